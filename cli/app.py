@@ -1,0 +1,103 @@
+"""The ``ackermann`` command line. A thin Typer layer: each command hands its raw Hydra
+overrides to :mod:`ackermann.cli.runner`, which validates them and runs Hydra for real.
+
+Only Typer is imported at start-up; Hydra, numpy, numba, pandas and matplotlib load inside
+the commands, so ``ackermann --help`` answers at once.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+OVERRIDES_HELP = (
+    "Hydra overrides: KEY=VALUE to change a value, GROUP=OPTION to pick a config file, "
+    "+KEY=VALUE to add, ~KEY to delete; Hydra flags such as --cfg job pass through."
+)
+PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+app = typer.Typer(
+    name="ackermann",
+    help=(
+        "Experiment runner for Ackermann-steered mobile robots: symmetric and asymmetric "
+        "dynamics, path tracking, friction sweeps and residual learning (reproducing "
+        "Knights et al., Symmetry 2025, 17, 1488).\n\n"
+        "Every command takes Hydra overrides, e.g.\n\n"
+        "  ackermann simulate plant=dynamic asymmetry=asymmetric friction=0.2\n\n"
+        "Results go to results/<command>/<timestamp>/ (set ACKERMANN_RESULTS to move the "
+        "root, or hydra.run.dir=DIR for one run)."
+    ),
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode=None,
+)
+
+
+@app.command(
+    context_settings=PASS_THROUGH,
+    help=(
+        "Simulate the robot and write timeseries.csv, metrics.csv and figures.\n\n"
+        "Config groups: robot=derived|paper_literal, plant=kinematic|dynamic, "
+        "asymmetry=symmetric|asymmetric, sim=table4, scenario=turn_test. "
+        "Keys: friction (mu, 0 < mu <= 1.5), seed, robot.mass, sim.dt, sim.duration, "
+        "asymmetry.steer_dead_time, ... (see all with --cfg job).\n\n"
+        "Examples:\n\n"
+        "  ackermann simulate\n\n"
+        "  ackermann simulate asymmetry=asymmetric plant=dynamic friction=0.2\n\n"
+        "  ackermann simulate robot.mass=1.6 sim.duration=30 hydra.run.dir=out/run1\n\n"
+        "  ackermann simulate --cfg job     (print the composed config, run nothing)"
+    ),
+)
+def simulate(
+    overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045 (Typer needs Optional)
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+) -> None:
+    from .runner import run
+
+    raise typer.Exit(run("simulate", list(overrides or [])))
+
+
+@app.command(
+    name="train-residual",
+    context_settings=PASS_THROUGH,
+    help=(
+        "Train the residual network of the paper's section 2.3.2 (13 -> 16 -> 8 -> 4, tanh). "
+        "Not available yet: it arrives with the residual-network milestone."
+    ),
+)
+def train_residual(
+    overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+) -> None:
+    _not_yet("train-residual", "the residual-network milestone")
+
+
+@app.command(
+    context_settings=PASS_THROUGH,
+    help=(
+        "Sweep configuration keys as a Hydra multirun, e.g. "
+        "ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9. "
+        "Not available yet: it arrives with the sweeps milestone."
+    ),
+)
+def sweep(
+    overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+) -> None:
+    _not_yet("sweep", "the sweeps milestone")
+
+
+def _not_yet(command: str, milestone: str) -> None:
+    typer.echo(f"ackermann {command}: not implemented yet (arrives with {milestone}); "
+               "nothing was run.", err=True)
+    raise typer.Exit(1)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,112 @@
+"""Result files of a run: CSV tables (written atomically), figures, run status.
+
+A file appears under its final name only once complete (written to a temporary name in the
+same directory, then renamed), and ``metrics.csv`` is written last: a run directory with
+``metrics.csv`` is a finished run; one with ``FAILED`` is not.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TIMESERIES_COLUMNS = ["t", "direction", "x", "y", "psi", "v_x", "delta", "omega_delta", "u1", "u2"]
+TURN_METRICS = ["turn_radius_left", "turn_radius_right", "turn_radius_asymmetry"]
+
+
+def write_atomic(path: Path, write: Any) -> None:
+    """Call ``write(tmp_path)`` then rename to ``path``, so readers never see a partial file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_csv(path: Path, frame: Any) -> None:
+    """Write a pandas DataFrame as CSV atomically."""
+    write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.10g"))
+
+
+def mark_failed(run_dir: Path, reason: str) -> None:
+    """Record a failed run (``FAILED`` holds the one-line reason)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "FAILED").write_text(reason.rstrip() + "\n")
+
+
+def turn_test_timeseries(result: Any) -> Any:
+    """Long-format table: one row per time step per direction (SI units).
+
+    u1, u2 are the commands held from each row's time to the next; the last row has none
+    (empty cells).
+    """
+    import pandas as pd
+
+    from ackermann.core.scenarios import DIRECTIONS
+
+    traj = result.trajectory
+    frames = []
+    for b, direction in enumerate(DIRECTIONS):
+        cmds = np.vstack([traj.commands[:, b, :], np.full((1, 2), np.nan)])
+        data = {"t": traj.t, "direction": direction}
+        for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
+            data[name] = traj.state(name)[:, b]
+        data["u1"], data["u2"] = cmds[:, 0], cmds[:, 1]
+        frames.append(pd.DataFrame(data, columns=TIMESERIES_COLUMNS))
+    return pd.concat(frames, ignore_index=True)
+
+
+def write_turn_test(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
+    """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
+    import pandas as pd
+
+    from . import figures
+
+    write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
+    fig = figures.turn_test_figure(result, ids)
+    figures.save(fig, run_dir / "turn_test")
+    write_atomic(run_dir / "run.json", lambda tmp: tmp.write_text(json.dumps(
+        run_info(plant), indent=2) + "\n"))
+    metrics = {
+        "turn_radius_left": result.radius_left,
+        "turn_radius_right": result.radius_right,
+        "turn_radius_asymmetry": result.radius_asymmetry,
+        **ids,
+    }
+    write_csv(run_dir / "metrics.csv", pd.DataFrame([metrics]))
+
+
+def run_info(plant: Any) -> dict[str, Any]:
+    """Numerics actually used and package versions (the config itself is in .hydra/)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(pkg: str) -> str:
+        try:
+            return version(pkg)
+        except PackageNotFoundError:
+            return "unknown"
+
+    return {
+        "plant_kind": plant.kind,
+        "dt": plant.dt,
+        "substeps": plant.substeps,
+        "steer_dead_time_steps": plant.delay_steps,
+        "versions": {p: v(p) for p in ("ackermann", "numpy", "numba", "hydra-core", "pandas",
+                                        "matplotlib")},
+    }

@@ -1,0 +1,146 @@
+"""Run a command's task under Hydra for real, after a pre-flight validation.
+
+Pre-flight: the overrides are composed with Hydra's Compose API and every group is built
+into its core object, so a bad key or value gives one line naming the key and the allowed
+values, exit code 2, and no run directory. Only then does ``hydra.main`` run the task with
+Hydra's run directory, ``.hydra/`` snapshot and logging.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+CONFIG_MODULE = "ackermann.conf"
+# Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
+FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i", "--config-name",
+                    "-cn", "--config-dir", "-cd", "--experimental-rerun"}
+FLAGS_ALONE = {"--resolve", "--hydra-help", "--shell-completion", "-sc"}
+INFO_CHOICES = {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
+
+
+class UsageError(Exception):
+    """A bad configuration: the message is the one line shown to the user (exit code 2)."""
+
+
+def split_overrides(args: list[str]) -> tuple[list[str], bool]:
+    """(overrides without Hydra's flags, whether a flag asks Hydra to only print)."""
+    overrides: list[str] = []
+    info_only = False
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a in FLAGS_WITH_VALUE:
+            info_only = info_only or a in {"--cfg", "-c", "--info", "-i"}
+            takes = a not in {"--info", "-i"} or (i + 1 < len(args) and args[i + 1] in INFO_CHOICES)
+            i += 2 if takes else 1
+            continue
+        if a in FLAGS_ALONE:
+            info_only = info_only or a == "--hydra-help"
+            i += 1
+            continue
+        overrides.append(a)
+        i += 1
+    return overrides, info_only
+
+
+def compose(config_name: str, overrides: list[str]):  # -> DictConfig
+    """Compose a config as a run would see it (tests and pre-flight)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from .schema import register
+
+    register()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
+            return hydra_compose(config_name=config_name, overrides=overrides)
+    except Exception as exc:  # noqa: BLE001 (every composition error becomes one line)
+        raise UsageError(describe_composition_error(exc, overrides)) from exc
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
+    """One line for a Hydra/OmegaConf composition error, naming the key and what is allowed."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
+
+    chain: list[BaseException] = []
+    e: BaseException | None = exc
+    while e is not None and len(chain) < 10:
+        chain.append(e)
+        e = e.__cause__ or e.__context__
+    for err in chain:
+        if isinstance(err, MissingConfigException):
+            group = (err.missing_cfg_file or "").split("/")[0]
+            wanted = next((o.split("=", 1)[1] for o in overrides
+                           if o.lstrip("+~").split("=", 1)[0] == group and "=" in o), "?")
+            options = ", ".join(sorted(err.options or [])) or "none"
+            if group and err.options:
+                return f"{group}={wanted}: unknown option for '{group}'; choose one of: {options}"
+            return _first_line(err)
+        if isinstance(err, OverrideParseException):
+            return f"cannot parse override: {_first_line(err)}"
+        if isinstance(err, ConfigKeyError) and getattr(err, "full_key", None):
+            return unknown_key_message(str(err.full_key))
+        if isinstance(err, OmegaConfBaseException) and getattr(err, "full_key", None):
+            msg = getattr(err, "msg", None) or _first_line(err)
+            value = str(msg).split("\n")[0]
+            return f"{err.full_key}: {value}"
+    return _first_line(exc)
+
+
+def unknown_key_message(full_key: str) -> str:
+    """'<key>: unknown key; keys in <group>: ...' using the schema's field names."""
+    from .schema import group_fields
+
+    parent, _, leaf = full_key.rpartition(".")
+    known = group_fields(parent)
+    where = parent or "the top level"
+    if known:
+        return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
+    return f"{full_key}: unknown key"
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.split("\n")[0] if text else type(exc).__name__
+
+
+def run(command: str, args: list[str]) -> int:
+    """Validate, then run ``command``'s task under ``hydra.main``; returns the exit code."""
+    from . import tasks
+
+    task, config_name, build = tasks.TASKS[command]
+    overrides, info_only = split_overrides(args)
+    try:
+        cfg = compose(config_name, overrides)
+        if not info_only:
+            build(cfg)
+    except UsageError as exc:
+        print(f"ackermann {command}: {exc}", file=sys.stderr)
+        return 2
+    return _run_hydra(task, config_name, args)
+
+
+def _run_hydra(task: Callable, config_name: str, args: list[str]) -> int:
+    import hydra
+
+    from .schema import register
+
+    register()
+    main = hydra.main(version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}",
+                      config_name=config_name)(task)
+    saved = sys.argv
+    sys.argv = ["ackermann", *args]
+    try:
+        main()
+    except SystemExit as exc:
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
+    finally:
+        sys.argv = saved
+    return 0

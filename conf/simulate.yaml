@@ -1,0 +1,23 @@
+# Primary config of `ackermann simulate`. Override any key on the command line:
+#   ackermann simulate plant=dynamic asymmetry=asymmetric friction=0.2 robot.mass=1.6
+defaults:
+  - simulate_schema          # types and ranges (ackermann/cli/schema.py)
+  - robot: derived           # Tables 1-3, Table 2 re-derived consistently (docs/model.md)
+  - plant: kinematic         # kinematic | dynamic
+  - asymmetry: symmetric     # symmetric | asymmetric
+  - sim: table4              # T = 0.01 s and the initial state of Table 4
+  - scenario: turn_test      # equal left and right open-loop turns
+  - _self_
+
+friction: 0.8   # mu, tire-ground adhesion limit (Table 5: 0.1 very smooth ... 0.9 extremely uneven)
+seed: 0         # recorded with every run; used by the stochastic parts (surface, sweeps)
+
+hydra:
+  run:
+    dir: ${oc.env:ACKERMANN_RESULTS,results}/simulate/${now:%Y-%m-%d_%H-%M-%S-%f}
+  sweep:
+    dir: ${oc.env:ACKERMANN_RESULTS,results}/sweeps/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    name: simulate
+    chdir: false

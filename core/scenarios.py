@@ -1,0 +1,95 @@
+"""Open-loop scenarios. ``turn_test``: equal-magnitude left and right turns.
+
+The turn test is the paper's symmetry statement made measurable (section 2.2): "when
+executing left and right turns with equal steering input magnitudes (+-delta), the resulting
+path curvature is theoretically identical but mirrored". Both turns run as one batch of two
+robots (row 0 left, row 1 right); the steady turn radius of each comes from a least-squares
+circle fit of the centre-of-gravity path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import _check
+from .plant import Plant
+from .rollout import Trajectory, rollout
+
+DIRECTIONS = ("left", "right")
+
+
+@dataclass(frozen=True)
+class TurnTest:
+    """Open-loop steer-in and hold, at a constant drive voltage."""
+
+    drive_voltage: float = 4.0  # u2 [V]; steady speed ~0.48 m/s on the derived robot
+    steer_rate_command: float = 1.0  # |u1| [rad/s] during the steer-in
+    steer_duration: float = 0.3  # [s] of steer-in; then u1 = 0 holds delta (~0.29 rad)
+    fit_start: float = 5.0  # [s] the circle fit uses the path from here on (steady turn)
+
+    def __post_init__(self) -> None:
+        _check(self, "drive_voltage", 0.0, 100.0, low_open=True)
+        _check(self, "steer_rate_command", 0.0, 100.0, low_open=True)
+        _check(self, "steer_duration", 0.0, 60.0, low_open=True)
+        _check(self, "fit_start", 0.0, None)
+
+    def commands(self, n_steps: int, dt: float) -> np.ndarray:
+        """``(n_steps, 2, 2)`` commands: batch row 0 turns left (u1 > 0), row 1 right."""
+        cmds = np.zeros((n_steps, 2, 2))
+        t = dt * np.arange(n_steps)
+        steering = np.where(t < self.steer_duration - 1e-12, self.steer_rate_command, 0.0)
+        cmds[:, 0, 0] = steering
+        cmds[:, 1, 0] = -steering
+        cmds[:, :, 1] = self.drive_voltage
+        return cmds
+
+
+@dataclass(frozen=True)
+class TurnTestResult:
+    """Trajectories (batch rows left, right) and fitted steady turn radii [m]."""
+
+    trajectory: Trajectory
+    radius_left: float
+    radius_right: float
+
+    @property
+    def radius_asymmetry(self) -> float:
+        """|R_L - R_R| / mean(R_L, R_R) [-]."""
+        return abs(self.radius_left - self.radius_right) / (
+            0.5 * (self.radius_left + self.radius_right))
+
+
+def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares (Kasa) circle through points: centre (xc, yc) and radius [m].
+
+    Solves x^2 + y^2 = 2 xc x + 2 yc y + c linearly; exact for points on a circle. The
+    points are centred first for conditioning.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if x.size < 3:
+        raise ValueError("a circle fit needs at least 3 points")
+    mx, my = x.mean(), y.mean()
+    u, v = x - mx, y - my
+    a = np.column_stack([2 * u, 2 * v, np.ones_like(u)])
+    sol, *_ = np.linalg.lstsq(a, u * u + v * v, rcond=None)
+    uc, vc, c = sol
+    return float(uc + mx), float(vc + my), float(math.sqrt(c + uc * uc + vc * vc))
+
+
+def run_turn_test(plant: Plant, test: TurnTest, *, duration: float, initial: np.ndarray
+                  ) -> TurnTestResult:
+    """Run the left and right turns from the same ``(1, n)`` initial state and fit radii."""
+    n_steps = int(round(duration / plant.dt))
+    if n_steps * plant.dt <= test.fit_start + 10 * plant.dt:
+        raise ValueError(f"duration ({duration:g} s) must extend past fit_start "
+                         f"({test.fit_start:g} s)")
+    start = np.repeat(np.asarray(initial, dtype=float).reshape(1, -1), 2, axis=0)
+    traj = rollout(plant, start, test.commands(n_steps, plant.dt))
+    steady = traj.t >= test.fit_start
+    x, y = traj.state("x")[steady], traj.state("y")[steady]
+    radii = [fit_circle(x[:, b], y[:, b])[2] for b in range(2)]
+    return TurnTestResult(trajectory=traj, radius_left=radii[0], radius_right=radii[1])
