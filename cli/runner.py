@@ -84,7 +84,8 @@ def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
             return _first_line(err)
         if isinstance(err, OverrideParseException):
             return f"cannot parse override: {_first_line(err)}"
-        if isinstance(err, ConfigKeyError) and getattr(err, "full_key", None):
+        if (isinstance(err, ConfigKeyError) or "not in '" in str(err)) and getattr(
+                err, "full_key", None):
             return unknown_key_message(str(err.full_key))
         if isinstance(err, OmegaConfBaseException) and getattr(err, "full_key", None):
             msg = getattr(err, "msg", None) or _first_line(err)

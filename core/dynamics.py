@@ -185,7 +185,7 @@ def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p, forces):
     mu = p[P_FRICTION]
     fz_front = m * g * lr / l
     fz_rear = m * g * lf / l
-    transfer = (lf / l) * m * v_x * yaw_rate * p[P_CG_HEIGHT] / p[P_TRACK]
+    transfer = clip((lf / l) * m * v_x * yaw_rate * p[P_CG_HEIGHT] / p[P_TRACK], 0.5 * fz_rear)
     fz_left = max(0.5 * fz_rear - transfer, 0.0)
     fz_right = max(0.5 * fz_rear + transfer, 0.0)
 
@@ -250,6 +250,10 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
         d_tv = steer_rate * v_x / (cd * cd) + t * dvx_k
         cl = p[P_REAR_DIST] / l
         dvy_k = cl * d_tv + (cl * t * v_x - v_y) / KINEMATIC_RELAX_TIME
+        # the no-slip constraint is held by tire forces too: body lateral acceleration
+        # dv_y + r v_x stays within adhesion, mu g
+        a_lat = soft_clip(dvy_k + yaw_rate * v_x, p[P_FRICTION] * p[P_GRAVITY])
+        dvy_k = a_lat - yaw_rate * v_x
         dr_k = d_tv / l + (t * v_x / l - yaw_rate) / KINEMATIC_RELAX_TIME
         dvx = w * dvx + (1.0 - w) * dvx_k
         dvy = w * dvy + (1.0 - w) * dvy_k

@@ -1,0 +1,35 @@
+"""Shared fixtures: parameter sets and plants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.plant import Plant
+
+ASYMMETRIC = AsymmetryParams(
+    steer_time_constant_left=0.01, steer_time_constant_right=0.05, steer_gain_left=1.0,
+    steer_gain_right=0.85, steer_dead_time=0.05, steer_misalignment_deg=1.5,
+    drive_torque_left=1.0, drive_torque_right=0.9, rear_stiffness_left=1.0,
+    rear_stiffness_right=0.8)
+
+
+@pytest.fixture
+def robot() -> RobotParams:
+    return RobotParams()
+
+
+def make_plant(kind: str = "kinematic", asymmetry: AsymmetryParams | None = None,
+               friction: float = 0.8, **kwargs) -> Plant:
+    return Plant.create(RobotParams(), asymmetry or AsymmetryParams(), GroundParams(friction),
+                        kind=kind, **kwargs)
+
+
+def mirror(plant: Plant, states: np.ndarray) -> np.ndarray:
+    """Reflect states about the x axis: y, psi, delta, omega (v_y, yaw rate, delay line) flip."""
+    m = states.copy()
+    flip = [1, 2, 4, 5] + ([6, 7] if plant.kind == "dynamic" else [])
+    flip += list(range(plant.n_physical, plant.n_states))
+    m[..., flip] *= -1.0
+    return m

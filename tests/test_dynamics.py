@@ -1,0 +1,348 @@
+"""Physics of the plant against independent references: analytic solutions, the
+Euler-Lagrange structure, energy, mirror symmetry, and a general-purpose ODE solver."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import ASYMMETRIC, make_plant, mirror
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.params import AsymmetryParams
+
+
+def _p(plant):
+    return plant.params[0]
+
+
+# --- Euler-Lagrange structure ------------------------------------------------------------------
+
+
+def _S(psi, delta, lr, l):
+    t = math.tan(delta)
+    return np.array([math.cos(psi) - lr / l * t * math.sin(psi),
+                     math.sin(psi) + lr / l * t * math.cos(psi), t / l])
+
+
+@pytest.mark.parametrize("delta", [-0.5, -0.2, 0.0, 0.1, 0.45])
+def test_inertia_matrix_symmetric_pd_and_projected_mass(robot, delta):
+    p = _p(make_plant())
+    H = np.diag([robot.mass, robot.mass, robot.inertia])
+    assert np.array_equal(H, H.T)
+    assert np.all(np.linalg.eigvalsh(H) > 0)
+    # M(delta) = S^T H S, built here from the constraint null space independently
+    S = _S(0.7, delta, robot.rear_distance, robot.wheelbase)
+    assert dyn.mass_term(delta, p) == pytest.approx(S @ H @ S, rel=1e-12)
+    # and the no-slip constraints annihilate S
+    lr, lf = robot.rear_distance, robot.front_distance
+    A = np.array([[-math.sin(0.7), math.cos(0.7), -lr],
+                  [-math.sin(0.7 + delta), math.cos(0.7 + delta), lf * math.cos(delta)]])
+    assert np.abs(A @ S).max() < 1e-14
+
+
+def test_mdot_minus_two_c_vanishes():
+    p = _p(make_plant())
+    t = np.linspace(0, 2, 201)
+    delta = 0.4 * np.sin(3 * t)
+    rate = 1.2 * np.cos(3 * t)
+    h = 1e-6  # M depends on delta only: M' = dM/ddelta * delta', central difference in delta
+    mdot = np.array([(dyn.mass_term(d + h, p) - dyn.mass_term(d - h, p)) / (2 * h) * w
+                     for d, w in zip(delta, rate)])
+    C = np.array([dyn.coriolis_term(d, w, p) for d, w in zip(delta, rate)])
+    assert np.abs(mdot - 2 * C).max() < 1e-7 * np.abs(C).max()
+    assert np.abs(C).max() > 0.1  # the term is not trivially zero
+
+
+def test_energy_balance_along_a_trajectory():
+    """dT/dt = F V_x with T = M(delta) V_x^2 / 2, from the integrated trajectory."""
+    plant = make_plant(dt=0.001)
+    p = _p(plant)
+    n = 3000
+    cmds = np.zeros((n, 1, 2))
+    cmds[:, 0, 0] = 0.8 * np.cos(np.linspace(0, 6, n))  # smooth steering sweep
+    cmds[:, 0, 1] = 6.0
+    s = plant.rollout(plant.initial_state(1, v_x=0.3), cmds)[:, 0]
+    T = np.array([0.5 * dyn.mass_term(r[dyn.DELTA], p) * r[dyn.VX] ** 2 for r in s])
+    power = np.array([dyn.kinematic_drive_force(r[dyn.VX], 6.0, r[dyn.DELTA], p) * r[dyn.VX]
+                      for r in s])
+    dT = (T[2:] - T[:-2]) / (2 * plant.dt)
+    err = np.abs(dT - power[1:-1])
+    assert err[10:].max() < 1e-3 * np.abs(power).max()
+
+
+# --- kinematics ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("delta", [0.1, -0.25, 0.45])
+def test_constant_steer_traces_the_analytic_circle(robot, delta):
+    plant = make_plant(substeps=4)  # RK4 error (~1e-9 m at h = T) well below the check
+    n = 2000
+    cmds = np.zeros((n, 1, 2))
+    cmds[:, 0, 1] = 5.0  # speed changes; the kinematic path must not
+    s = plant.rollout(plant.initial_state(1, v_x=0.2, delta=delta), cmds)[:, 0]
+    lr, l = robot.rear_distance, robot.wheelbase
+    R = math.sqrt(lr**2 + (l / math.tan(delta)) ** 2)
+    centre = np.array([-lr, l / math.tan(delta)])  # ICR, from the rear axle at start
+    dist = np.hypot(s[:, 0] - centre[0], s[:, 1] - centre[1])
+    assert np.abs(dist - R).max() < 1e-9
+    # yaw rate psi' = V_x tan(delta)/l: heading gained equals path length / R_rear
+    arc = np.sum(np.hypot(np.diff(s[:, 0]), np.diff(s[:, 1])))
+    assert abs(s[-1, dyn.PSI]) == pytest.approx(arc * math.cos(math.atan(lr / l * math.tan(
+        delta))) * abs(math.tan(delta)) / l, rel=1e-5)
+
+
+def test_steering_servo_matches_its_ode():
+    """Exact ZOH solution vs solve_ivp of delta' = omega, tau omega' = ca u1 - omega."""
+    tau, g = 0.03, 0.7
+    sol = solve_ivp(lambda t, z: [z[1], (g - z[1]) / tau], (0, 0.2), [0.05, -0.4],
+                    rtol=1e-12, atol=1e-14, dense_output=True)
+    for t in (0.001, 0.01, 0.05, 0.2):
+        d, w = dyn.steering_at(0.05, -0.4, g, tau, t, 1.0)
+        assert d == pytest.approx(sol.sol(t)[0], abs=1e-11)
+        assert w == pytest.approx(sol.sol(t)[1], abs=1e-10)
+
+
+# --- discretization against a general ODE solver ------------------------------------------------
+
+
+def _reference(plant, s0, cmds):
+    """solve_ivp (DOP853, rtol 1e-12) of the continuous model, command held per period."""
+    p = _p(plant)
+    dynamic = plant.kind == "dynamic"
+    out = [s0.copy()]
+    s = s0.copy()
+    for u1, u2 in cmds:
+        def f(t, z, u1=u1, u2=u2):
+            d = np.empty(plant.n_physical)
+            dyn.continuous_rhs(z, u1, u2, p, dynamic, d)
+            return d
+        s = solve_ivp(f, (0, plant.dt), s, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        out.append(s)
+    return np.array(out)
+
+
+def _maneuver(n, dt):
+    t = dt * np.arange(n)
+    cmds = np.zeros((n, 2))
+    cmds[:, 0] = 0.5 * np.cos(1.3 * t)  # delta ~ 0.38 sin(1.3 t): clear of the stop
+    cmds[:, 1] = 5.0 + 1.5 * np.sin(0.7 * t)
+    return cmds
+
+
+@pytest.mark.parametrize("kind, substeps", [("kinematic", (1, 2, 4, 8)),
+                                             ("dynamic", (2, 4, 8, 16))])
+def test_rk4_converges_to_solve_ivp_with_fourth_order(kind, substeps):
+    """Error slope against the sub-step size h = T/n is RK4's 4 (dynamic: once h*lambda is
+    inside RK4's asymptotic range, which T = 0.05 s with one sub-step is not)."""
+    dt = 0.05
+    cmds = _maneuver(60, dt)
+    ref_plant = make_plant(kind, dt=dt, substeps=1)
+    s0 = ref_plant.initial_state(1, v_x=0.5)[0]
+    ref = _reference(ref_plant, s0, cmds)
+    errors = []
+    hs = []
+    for n in substeps:
+        plant = make_plant(kind, dt=dt, substeps=n)
+        s = plant.rollout(s0[None], cmds[:, None, :])[:, 0]
+        assert s[:, dyn.VX].min() > 0.3  # stays above the slip-model blend band
+        errors.append(np.abs(s[:, :2] - ref[:, :2]).max())
+        hs.append(dt / n)
+    slope = np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    assert 3.5 < slope < 4.6, (errors, slope)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_default_scheme_is_accurate_at_the_paper_sample_time(kind):
+    plant = make_plant(kind)  # T = 0.01 s, automatic sub-steps
+    cmds = _maneuver(500, plant.dt)
+    s0 = plant.initial_state(1, v_x=0.5)[0]
+    ref = _reference(plant, s0, cmds)
+    s = plant.rollout(s0[None], cmds[:, None, :])[:, 0]
+    assert np.abs(s[:, :2] - ref[:, :2]).max() < 1e-6  # metres, over 5 s
+
+
+# --- symmetry -------------------------------------------------------------------------------------
+
+
+states_kin = st.lists(st.floats(-1, 1), min_size=6, max_size=6)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+@settings(max_examples=40, deadline=None)
+@given(raw=st.lists(st.floats(-1, 1), min_size=10, max_size=10))
+def test_symmetric_plant_mirrors_exactly(kind, raw):
+    plant = make_plant(kind)
+    s = plant.initial_state(1, v_x=0.3 + 0.5 * abs(raw[0]), psi=3 * raw[1], delta=0.4 * raw[2],
+                            omega_delta=raw[3], x=raw[4], y=raw[5])
+    if kind == "dynamic":
+        s[0, dyn.VY] += 0.05 * raw[6]
+        s[0, dyn.YAW_RATE] += 0.2 * raw[7]
+    u = np.array([[3 * raw[8], 6 + 6 * raw[9]]])
+    um = u * np.array([-1.0, 1.0])
+    a = plant.step(mirror(plant, s), um)
+    b = mirror(plant, plant.step(s, u))
+    assert np.allclose(a, b, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_asymmetric_plant_does_not_mirror(kind):
+    plant = make_plant(kind, ASYMMETRIC)
+    s = plant.initial_state(1, v_x=0.5)
+    u = np.array([[1.0, 5.0]])
+    left = s.copy()
+    right = s.copy()
+    for _ in range(100):
+        left = plant.step(left, u)
+        right = plant.step(right, u * np.array([-1.0, 1.0]))
+    assert np.abs(left[0, :6] - mirror(plant, right)[0, :6]).max() > 1e-2
+
+
+@pytest.mark.parametrize("knob", [
+    {"steer_time_constant_right": 0.05}, {"steer_gain_right": 0.85},
+    {"steer_misalignment_deg": 1.0}, {"drive_torque_right": 0.9}])
+def test_each_asymmetry_knob_breaks_the_mirror(knob):
+    plant = make_plant("dynamic", AsymmetryParams(**knob))
+    s = plant.initial_state(2, v_x=0.5)
+    u = np.array([[1.0, 5.0], [-1.0, 5.0]])
+    zero = np.array([[0.0, 5.0], [0.0, 5.0]])
+    for k in range(150):
+        s = plant.step(s, u if k < 30 else zero)
+    assert np.abs(s[0, :8] - mirror(plant, s[1:2])[0, :8]).max() > 1e-6
+
+
+def test_unequal_rear_stiffness_breaks_the_mirror_through_load_transfer():
+    plant = make_plant("dynamic", AsymmetryParams(rear_stiffness_right=0.5), friction=0.3)
+    s = plant.initial_state(2, v_x=1.0)
+    u = np.array([[2.0, 8.0], [-2.0, 8.0]])
+    for _ in range(200):
+        s = plant.step(s, u)
+    assert np.abs(s[0, :8] - mirror(plant, s[1:2])[0, :8]).max() > 1e-4
+
+
+# --- batch, saturation, friction, dead time -------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_batch_rows_equal_single_robot_runs(kind):
+    plant = make_plant(kind, ASYMMETRIC)
+    rng = np.random.default_rng(0)
+    B = 100  # above the threshold of the threaded kernel
+    s = plant.initial_state(B, v_x=0.5)
+    s[:, dyn.PSI] = rng.uniform(-3, 3, B)
+    s[:, dyn.DELTA] = rng.uniform(-0.4, 0.4, B)
+    u = np.column_stack([rng.uniform(-4, 4, B), rng.uniform(0, 12, B)])
+    batch = plant.step(s, u)
+    for i in (0, 17, 63, 99):
+        assert np.array_equal(batch[i], plant.step(s[i:i + 1], u[i:i + 1])[0])
+
+
+def test_per_robot_parameter_rows():
+    a = make_plant("dynamic")
+    b = make_plant("dynamic", friction=0.1)
+    both = a.stack([b])
+    s = a.initial_state(2, v_x=1.0)
+    u = np.array([[4.0, 12.0], [4.0, 12.0]])
+    out = both.step(s, u)
+    assert np.array_equal(out[0], a.step(s[:1], u[:1])[0])
+    assert np.array_equal(out[1], b.step(s[1:], u[1:])[0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(delta=st.floats(-0.6, 0.6), omega=st.floats(-20, 20), u1=st.floats(-1e3, 1e3),
+       u2=st.floats(-1e3, 1e3), kind=st.sampled_from(["kinematic", "dynamic"]))
+def test_saturations_hold(delta, omega, u1, u2, kind):
+    plant = make_plant(kind)
+    p = _p(plant)
+    max_steer = p[dyn.P_MAX_STEER]
+    s = plant.initial_state(1, v_x=0.5, delta=float(np.clip(delta, -max_steer, max_steer)),
+                            omega_delta=omega)
+    out = plant.step(s, np.array([[u1, u2]]))[0]
+    assert abs(out[dyn.DELTA]) <= max_steer
+    rate_limit = max(abs(omega), p[dyn.P_GAIN_L] * p[dyn.P_MAX_STEER_CMD])
+    assert abs(out[dyn.OMEGA]) <= rate_limit + 1e-12
+    # the drive never beats the motor's 12 V top speed
+    assert out[dyn.VX] <= 12 * p[dyn.P_DRIVE_GAIN] / p[dyn.P_DRIVE_DAMPING] + 1e-9
+    # command clipping: anything beyond the limits acts like the limit
+    clipped = plant.step(s, np.array([[np.clip(u1, -5, 5), np.clip(u2, -12, 12)]]))[0]
+    assert np.array_equal(out, clipped)
+
+
+def _lateral_acceleration(plant, s, u2):
+    d = np.empty(plant.n_physical)
+    dyn.continuous_rhs(s, 0.0, u2, _p(plant), True, d)
+    return d[dyn.VY] + s[dyn.YAW_RATE] * s[dyn.VX]
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.4, 0.9])
+def test_tire_forces_respect_the_friction_limit(mu, robot):
+    plant = make_plant("dynamic", friction=mu)
+    p = _p(plant)
+    s = plant.initial_state(1, v_x=1.2)
+    a_lat, usage = [], []
+    f = np.empty(7)
+    fz_front = robot.mass * 9.81 * robot.rear_distance / robot.wheelbase
+    for k in range(300):  # full steer at 1.2 m/s: lateral demand far beyond adhesion
+        s = plant.step(s, np.array([[5.0, 10.0]]))  # 10 V ~ cruise: little drive force
+        r = s[0]
+        a_lat.append(_lateral_acceleration(plant, r, 10.0))
+        dyn.tire_forces(r[dyn.VX], r[dyn.VY], r[dyn.YAW_RATE], r[dyn.DELTA], 10.0, p, f)
+        usage.append([abs(f[0]) / (mu * fz_front), math.hypot(f[1], f[2]) / (mu * f[5]),
+                      math.hypot(f[3], f[4]) / (mu * f[6])])
+        assert f[5] + f[6] == pytest.approx(robot.mass * 9.81 * robot.front_distance
+                                            / robot.wheelbase, rel=1e-12)
+    usage = np.array(usage)
+    assert usage.max() <= 1.0 + 1e-12  # every tire inside its friction circle
+    assert np.abs(a_lat).max() <= mu * 9.81 * (1 + 1e-12)  # so the body: |a_lat| <= mu g
+    if mu <= 0.4:  # ... and the limit binds: the front tire saturates (understeer)
+        assert usage[:, 0].max() > 0.99
+        assert np.abs(a_lat).max() > 0.5 * mu * 9.81
+
+
+def test_low_friction_changes_the_motion():
+    runs = {}
+    for mu in (0.1, 0.9):
+        plant = make_plant("dynamic", friction=mu)
+        s = plant.initial_state(1, v_x=1.0)
+        for _ in range(200):
+            s = plant.step(s, np.array([[3.0, 10.0]]))
+        runs[mu] = s[0]
+    assert np.hypot(*(runs[0.1][:2] - runs[0.9][:2])) > 0.1  # metres apart after 2 s
+
+
+def test_dead_time_alone_keeps_the_mirror():
+    """A pure delay acts the same on left and right commands: not an asymmetry by itself."""
+    plant = make_plant("dynamic", AsymmetryParams(steer_dead_time=0.03))
+    s = plant.initial_state(2, v_x=0.5)
+    for k in range(150):
+        s = plant.step(s, np.array([[1.0, 5.0], [-1.0, 5.0]]) if k < 30 else
+                       np.array([[0.0, 5.0], [0.0, 5.0]]))
+    assert np.allclose(s[0], mirror(plant, s[1:2])[0], rtol=0, atol=1e-13)
+
+
+def test_dead_time_delays_the_steering_by_whole_samples():
+    base = make_plant()
+    late = make_plant(asymmetry=AsymmetryParams(steer_dead_time=0.05))
+    assert late.delay_steps == 5
+    n = 60
+    cmds = np.zeros((n, 1, 2))
+    cmds[10:20, 0, 0] = 2.0
+    cmds[:, 0, 1] = 4.0
+    d0 = base.rollout(base.initial_state(1, v_x=0.5), cmds)[:, 0, dyn.DELTA]
+    d5 = late.rollout(late.initial_state(1, v_x=0.5), cmds)[:, 0, dyn.DELTA]
+    assert np.array_equal(d5[5:], d0[:-5])
+    assert np.all(d5[:15] == 0.0)
+
+
+def test_steering_branches_follow_the_command_sign():
+    """Left branch for u1 > 0 (toward delta > 0), right branch for u1 < 0."""
+    plant = make_plant(asymmetry=AsymmetryParams(steer_gain_left=1.0, steer_gain_right=0.5))
+    s = plant.initial_state(2)
+    for _ in range(50):
+        s = plant.step(s, np.array([[1.0, 0.0], [-1.0, 0.0]]))
+    assert s[0, dyn.DELTA] == pytest.approx(0.5 - 0.01 * (1 - math.exp(-50)), abs=1e-6)
+    assert s[1, dyn.DELTA] == pytest.approx(-0.5 * s[0, dyn.DELTA], rel=1e-6)
