@@ -51,7 +51,8 @@ app = typer.Typer(
 )
 def simulate(
     overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045 (Typer needs Optional)
-        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
+    ),
 ) -> None:
     from .runner import run
 
@@ -68,7 +69,8 @@ def simulate(
 )
 def train_residual(
     overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
-        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
+    ),
 ) -> None:
     _not_yet("train-residual", "the residual-network milestone")
 
@@ -83,14 +85,17 @@ def train_residual(
 )
 def sweep(
     overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
-        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."),
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
+    ),
 ) -> None:
     _not_yet("sweep", "the sweeps milestone")
 
 
 def _not_yet(command: str, milestone: str) -> None:
-    typer.echo(f"ackermann {command}: not implemented yet (arrives with {milestone}); "
-               "nothing was run.", err=True)
+    typer.echo(
+        f"ackermann {command}: not implemented yet (arrives with {milestone}); nothing was run.",
+        err=True,
+    )
     raise typer.Exit(1)
 
 

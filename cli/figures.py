@@ -15,8 +15,15 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3,
-                         "legend.fontsize": 8, "savefig.dpi": 200})
+    plt.rcParams.update(
+        {
+            "font.size": 9,
+            "axes.grid": True,
+            "grid.alpha": 0.3,
+            "legend.fontsize": 8,
+            "savefig.dpi": 200,
+        }
+    )
     return plt
 
 
@@ -27,8 +34,7 @@ def save(fig: Any, stem: Path) -> list[Path]:
     paths = []
     for ext in ("png", "svg"):
         path = stem.with_suffix(f".{ext}")
-        write_atomic(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext,
-                                                            bbox_inches="tight"))
+        write_atomic(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, bbox_inches="tight"))
         paths.append(path)
     _pyplot().close(fig)
     return paths
@@ -37,7 +43,6 @@ def save(fig: Any, stem: Path) -> list[Path]:
 def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     """Paths of the left and right turns, steering angle and speed over time."""
     import numpy as np
-
     from ackermann.core.scenarios import DIRECTIONS
 
     plt = _pyplot()
@@ -49,8 +54,12 @@ def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     ax_speed = fig.add_subplot(grid[1, 1], sharex=ax_delta)
     radii = {"left": result.radius_left, "right": result.radius_right}
     for b, d in enumerate(DIRECTIONS):
-        ax_path.plot(traj.state("x")[:, b], traj.state("y")[:, b], color=COLORS[d],
-                     label=f"{d} turn, R = {radii[d]:.4f} m")
+        ax_path.plot(
+            traj.state("x")[:, b],
+            traj.state("y")[:, b],
+            color=COLORS[d],
+            label=f"{d} turn, R = {radii[d]:.4f} m",
+        )
         ax_delta.plot(traj.t, np.degrees(traj.state("delta")[:, b]), color=COLORS[d], label=d)
         ax_speed.plot(traj.t, traj.state("v_x")[:, b], color=COLORS[d], label=d)
     ax_path.plot([traj.state("x")[0, 0]], [traj.state("y")[0, 0]], "ko", ms=4, label="start")
@@ -64,6 +73,9 @@ def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     ax_speed.set_ylabel("speed $V_x$ [m/s]")
     ax_speed.set_xlabel("time t [s]")
     ax_speed.legend(loc="best")
-    fig.suptitle(f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}, "
-                 f"μ={ids['friction']:g} ({ids['surface']})", fontsize=10)
+    fig.suptitle(
+        f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}, "
+        f"μ={ids['friction']:g} ({ids['surface']})",
+        fontsize=10,
+    )
     return fig

@@ -57,7 +57,6 @@ def turn_test_timeseries(result: Any) -> Any:
     (empty cells).
     """
     import pandas as pd
-
     from ackermann.core.scenarios import DIRECTIONS
 
     traj = result.trajectory
@@ -81,8 +80,10 @@ def write_turn_test(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any)
     write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
     fig = figures.turn_test_figure(result, ids)
     figures.save(fig, run_dir / "turn_test")
-    write_atomic(run_dir / "run.json", lambda tmp: tmp.write_text(json.dumps(
-        run_info(plant), indent=2) + "\n"))
+    write_atomic(
+        run_dir / "run.json",
+        lambda tmp: tmp.write_text(json.dumps(run_info(plant), indent=2) + "\n"),
+    )
     metrics = {
         "turn_radius_left": result.radius_left,
         "turn_radius_right": result.radius_right,
@@ -107,6 +108,7 @@ def run_info(plant: Any) -> dict[str, Any]:
         "dt": plant.dt,
         "substeps": plant.substeps,
         "steer_dead_time_steps": plant.delay_steps,
-        "versions": {p: v(p) for p in ("ackermann", "numpy", "numba", "hydra-core", "pandas",
-                                        "matplotlib")},
+        "versions": {
+            p: v(p) for p in ("ackermann", "numpy", "numba", "hydra-core", "pandas", "matplotlib")
+        },
     }

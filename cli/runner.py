@@ -13,8 +13,19 @@ from collections.abc import Callable
 
 CONFIG_MODULE = "ackermann.conf"
 # Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
-FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i", "--config-name",
-                    "-cn", "--config-dir", "-cd", "--experimental-rerun"}
+FLAGS_WITH_VALUE = {
+    "--cfg",
+    "-c",
+    "--package",
+    "-p",
+    "--info",
+    "-i",
+    "--config-name",
+    "-cn",
+    "--config-dir",
+    "-cd",
+    "--experimental-rerun",
+}
 FLAGS_ALONE = {"--resolve", "--hydra-help", "--shell-completion", "-sc"}
 INFO_CHOICES = {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
 
@@ -76,21 +87,26 @@ def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
     for err in chain:
         if isinstance(err, MissingConfigException):
             group = (err.missing_cfg_file or "").split("/")[0]
-            wanted = next((o.split("=", 1)[1] for o in overrides
-                           if o.lstrip("+~").split("=", 1)[0] == group and "=" in o), "?")
+            wanted = next(
+                (
+                    o.split("=", 1)[1]
+                    for o in overrides
+                    if o.lstrip("+~").split("=", 1)[0] == group and "=" in o
+                ),
+                "?",
+            )
             options = ", ".join(sorted(err.options or [])) or "none"
             if group and err.options:
                 return f"{group}={wanted}: unknown option for '{group}'; choose one of: {options}"
             return _first_line(err)
         if isinstance(err, OverrideParseException):
             return f"cannot parse override: {_first_line(err)}"
-        if (isinstance(err, ConfigKeyError) or "not in '" in str(err)) and getattr(
-                err, "full_key", None):
-            return unknown_key_message(str(err.full_key))
-        if isinstance(err, OmegaConfBaseException) and getattr(err, "full_key", None):
+        full_key = getattr(err, "full_key", None)
+        if full_key and (isinstance(err, ConfigKeyError) or "not in '" in str(err)):
+            return unknown_key_message(str(full_key))
+        if full_key and isinstance(err, OmegaConfBaseException):
             msg = getattr(err, "msg", None) or _first_line(err)
-            value = str(msg).split("\n")[0]
-            return f"{err.full_key}: {value}"
+            return f"{full_key}: {str(msg).splitlines()[0]}"
     return _first_line(exc)
 
 
@@ -133,8 +149,9 @@ def _run_hydra(task: Callable, config_name: str, args: list[str]) -> int:
     from .schema import register
 
     register()
-    main = hydra.main(version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}",
-                      config_name=config_name)(task)
+    main = hydra.main(
+        version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}", config_name=config_name
+    )(task)
     saved = sys.argv
     sys.argv = ["ackermann", *args]
     try:

@@ -45,8 +45,9 @@ class PlantConfig:
         from ackermann.core.plant import PLANT_KINDS
 
         if self.kind not in PLANT_KINDS:
-            raise ParameterError("kind", f"must be one of {', '.join(PLANT_KINDS)} "
-                                         f"(got {self.kind!r})")
+            raise ParameterError(
+                "kind", f"must be one of {', '.join(PLANT_KINDS)} (got {self.kind!r})"
+            )
 
 
 @dataclass
@@ -72,8 +73,9 @@ class SimConfig:
         for key in ("x0", "y0", "psi0"):
             _check(self, key, None, None)
         if self.duration / self.dt > 10_000_000:
-            raise ParameterError("duration", f"/ dt must give at most 1e7 steps (got "
-                                             f"{self.duration / self.dt:.3g})")
+            raise ParameterError(
+                "duration", f"/ dt must give at most 1e7 steps (got {self.duration / self.dt:.3g})"
+            )
 
 
 @dataclass

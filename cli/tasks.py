@@ -67,12 +67,16 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
     if sim.duration <= scenario.fit_start + 10 * sim.dt:
-        raise UsageError(f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
-                         f"({scenario.fit_start:g} s) by at least 10 steps")
-    plant = Plant.create(robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt,
-                         substeps=sim.substeps)
-    return SimulationSetup(robot=robot, asymmetry=asymmetry, ground=ground, plant=plant,
-                           sim=sim, scenario=scenario)
+        raise UsageError(
+            f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
+            f"({scenario.fit_start:g} s) by at least 10 steps"
+        )
+    plant = Plant.create(
+        robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt, substeps=sim.substeps
+    )
+    return SimulationSetup(
+        robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim, scenario=scenario
+    )
 
 
 def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
@@ -92,9 +96,8 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
 
 def simulate_task(cfg: Any) -> None:
     """``ackermann simulate``: run the configured scenario and write its results."""
-    from hydra.core.hydra_config import HydraConfig
-
     from ackermann.core.scenarios import run_turn_test
+    from hydra.core.hydra_config import HydraConfig
 
     from . import output
 
@@ -108,16 +111,18 @@ def simulate_task(cfg: Any) -> None:
         raise SystemExit(2) from None
     ids = identifiers(cfg, dict(hc.runtime.choices))
     sim = setup.sim
-    initial = setup.plant.initial_state(1, x=sim.x0, y=sim.y0, psi=sim.psi0, v_x=sim.v_x0,
-                                        delta=sim.delta0)
+    initial = setup.plant.initial_state(
+        1, x=sim.x0, y=sim.y0, psi=sim.psi0, v_x=sim.v_x0, delta=sim.delta0
+    )
     try:
-        result = run_turn_test(setup.plant, setup.scenario, duration=sim.duration,
-                               initial=initial)
+        result = run_turn_test(setup.plant, setup.scenario, duration=sim.duration, initial=initial)
         output.write_turn_test(run_dir, result, ids, setup.plant)
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
         output.mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
-        print(f"ackermann simulate: run failed: {type(exc).__name__}: {exc} "
-              f"(details in {run_dir})", file=sys.stderr)
+        print(
+            f"ackermann simulate: run failed: {type(exc).__name__}: {exc} (details in {run_dir})",
+            file=sys.stderr,
+        )
         raise SystemExit(1) from None
     print(f"run directory: {run_dir}")
 

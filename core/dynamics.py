@@ -28,11 +28,38 @@ DYNAMIC_STATES = KINEMATIC_STATES + ("v_y", "yaw_rate")
 STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
 
 # --- packed parameter indices --------------------------------------------------------------
-(P_WHEELBASE, P_REAR_DIST, P_FRONT_DIST, P_TRACK, P_CG_HEIGHT, P_MASS, P_INERTIA,
- P_AXLE_INERTIA, P_DRIVE_GAIN, P_DRIVE_DAMPING, P_ROLLING, P_GRAVITY, P_FRONT_STIFF,
- P_REAR_STIFF_L, P_REAR_STIFF_R, P_FRICTION, P_TORQUE_L, P_TORQUE_R, P_TAU_L, P_TAU_R,
- P_GAIN_L, P_GAIN_R, P_MISALIGN, P_MAX_STEER, P_MAX_STEER_CMD, P_MAX_VOLTAGE, P_BLEND_LO,
- P_BLEND_HI, P_BRANCH_EPS, P_ROLLING_EPS) = range(30)
+(
+    P_WHEELBASE,
+    P_REAR_DIST,
+    P_FRONT_DIST,
+    P_TRACK,
+    P_CG_HEIGHT,
+    P_MASS,
+    P_INERTIA,
+    P_AXLE_INERTIA,
+    P_DRIVE_GAIN,
+    P_DRIVE_DAMPING,
+    P_ROLLING,
+    P_GRAVITY,
+    P_FRONT_STIFF,
+    P_REAR_STIFF_L,
+    P_REAR_STIFF_R,
+    P_FRICTION,
+    P_TORQUE_L,
+    P_TORQUE_R,
+    P_TAU_L,
+    P_TAU_R,
+    P_GAIN_L,
+    P_GAIN_R,
+    P_MISALIGN,
+    P_MAX_STEER,
+    P_MAX_STEER_CMD,
+    P_MAX_VOLTAGE,
+    P_BLEND_LO,
+    P_BLEND_HI,
+    P_BRANCH_EPS,
+    P_ROLLING_EPS,
+) = range(30)
 N_PARAMS = 30
 
 SOFT_CLIP_ORDER = 8.0  # sharpness of the smooth saturation (1% below the limit at 1.0x)
@@ -239,13 +266,18 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
         f_roll = rolling_force(v_x, p)
         dvx = (f[1] + f[3] - f[0] * sd - f_roll) / m + yaw_rate * v_y
         dvy = (f[2] + f[4] + f[0] * cd) / m - yaw_rate * v_x
-        dr = (p[P_FRONT_DIST] * f[0] * cd - p[P_REAR_DIST] * (f[2] + f[4])
-              + 0.5 * p[P_TRACK] * (f[3] - f[1])) / p[P_INERTIA]
+        dr = (
+            p[P_FRONT_DIST] * f[0] * cd
+            - p[P_REAR_DIST] * (f[2] + f[4])
+            + 0.5 * p[P_TRACK] * (f[3] - f[1])
+        ) / p[P_INERTIA]
     if w < 1.0:
         t = math.tan(wheel_angle)
         cd = math.cos(wheel_angle)
         force = kinematic_drive_force(v_x, u2, wheel_angle, p)
-        dvx_k = (force - coriolis_term(wheel_angle, steer_rate, p) * v_x) / mass_term(wheel_angle, p)
+        dvx_k = (force - coriolis_term(wheel_angle, steer_rate, p) * v_x) / mass_term(
+            wheel_angle, p
+        )
         # d/dt [tan(delta) v_x] = sec^2(delta) delta' v_x + tan(delta) v_x'
         d_tv = steer_rate * v_x / (cd * cd) + t * dvx_k
         cl = p[P_REAR_DIST] / l

@@ -26,8 +26,16 @@ class ParameterError(ValueError):
         self.detail = message
 
 
-def _check(obj: object, key: str, low: float | None, high: float | None, *,
-           low_open: bool = False, high_open: bool = False, optional: bool = False) -> None:
+def _check(
+    obj: object,
+    key: str,
+    low: float | None,
+    high: float | None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    optional: bool = False,
+) -> None:
     """Check ``low <= obj.key <= high`` (open ends where asked); None passes if optional."""
     value = getattr(obj, key)
     if value is None and optional:
@@ -39,7 +47,9 @@ def _check(obj: object, key: str, low: float | None, high: float | None, *,
     if too_low or too_high:
         lo = "-inf" if low is None else f"{low:g}"
         hi = "inf" if high is None else f"{high:g}"
-        interval = f"{'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
+        left = "(" if low_open or low is None else "["
+        right = ")" if high_open or high is None else "]"
+        interval = f"{left}{lo}, {hi}{right}"
         raise ParameterError(key, f"must be in {interval} (got {value:g})")
 
 
@@ -80,10 +90,21 @@ class RobotParams:
     rear_cornering_stiffness: float = 17.5  # C_s [N/rad], each rear wheel, assumed
 
     def __post_init__(self) -> None:
-        for key in ("wheelbase", "track", "wheel_radius", "bumper_width", "armature_resistance",
-                    "armature_inductance", "torque_constant", "steer_gain",
-                    "steer_time_constant", "max_steer_rate_command", "max_drive_voltage",
-                    "front_cornering_stiffness", "rear_cornering_stiffness"):
+        for key in (
+            "wheelbase",
+            "track",
+            "wheel_radius",
+            "bumper_width",
+            "armature_resistance",
+            "armature_inductance",
+            "torque_constant",
+            "steer_gain",
+            "steer_time_constant",
+            "max_steer_rate_command",
+            "max_drive_voltage",
+            "front_cornering_stiffness",
+            "rear_cornering_stiffness",
+        ):
             _check(self, key, 0.0, None, low_open=True)
         _check(self, "mass", 0.0, 1000.0, low_open=True)
         _check(self, "cg_height", 0.0, None)
@@ -188,11 +209,14 @@ class AsymmetryParams:
     @property
     def is_symmetric(self) -> bool:
         """True when every knob is neutral (left and right behave as mirror images)."""
-        return (self.steer_time_constant_left == self.steer_time_constant_right
-                and self.steer_gain_left == self.steer_gain_right
-                and self.steer_dead_time == 0.0 and self.steer_misalignment_deg == 0.0
-                and self.drive_torque_left == self.drive_torque_right
-                and self.rear_stiffness_left == self.rear_stiffness_right)
+        return (
+            self.steer_time_constant_left == self.steer_time_constant_right
+            and self.steer_gain_left == self.steer_gain_right
+            and self.steer_dead_time == 0.0
+            and self.steer_misalignment_deg == 0.0
+            and self.drive_torque_left == self.drive_torque_right
+            and self.rear_stiffness_left == self.rear_stiffness_right
+        )
 
 
 # Table 5: friction coefficient and the paper's surface description.

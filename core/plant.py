@@ -28,8 +28,9 @@ BRANCH_BLEND = 0.05  # [rad/s] width of the steering-branch blend in u1
 ROLLING_SMOOTHING = 0.01  # [m/s] width of the rolling-resistance sign smoothing
 
 
-def pack_parameters(robot: RobotParams, asymmetry: AsymmetryParams,
-                    ground: GroundParams) -> np.ndarray:
+def pack_parameters(
+    robot: RobotParams, asymmetry: AsymmetryParams, ground: GroundParams
+) -> np.ndarray:
     """Pack the parameter objects into the float vector the kernels read (see dyn.P_*)."""
     p = np.zeros(dyn.N_PARAMS)
     p[dyn.P_WHEELBASE] = robot.wheelbase
@@ -122,9 +123,16 @@ class Plant:
     delay_steps: int
 
     @classmethod
-    def create(cls, robot: RobotParams, asymmetry: AsymmetryParams, ground: GroundParams, *,
-               kind: PlantKind = "kinematic", dt: float = 0.01,
-               substeps: int | None = None) -> Plant:
+    def create(
+        cls,
+        robot: RobotParams,
+        asymmetry: AsymmetryParams,
+        ground: GroundParams,
+        *,
+        kind: PlantKind = "kinematic",
+        dt: float = 0.01,
+        substeps: int | None = None,
+    ) -> Plant:
         """Plant from parameter objects; ``substeps=None`` picks them from the stiffness."""
         if kind not in PLANT_KINDS:
             raise ValueError(f"plant kind must be one of {PLANT_KINDS} (got {kind!r})")
@@ -152,8 +160,17 @@ class Plant:
         """Width of the state array: physical states plus the steering dead-time line."""
         return self.n_physical + self.delay_steps
 
-    def initial_state(self, batch: int = 1, *, x: float = 0.0, y: float = 0.0, psi: float = 0.0,
-                      v_x: float = 0.0, delta: float = 0.0, omega_delta: float = 0.0) -> np.ndarray:
+    def initial_state(
+        self,
+        batch: int = 1,
+        *,
+        x: float = 0.0,
+        y: float = 0.0,
+        psi: float = 0.0,
+        v_x: float = 0.0,
+        delta: float = 0.0,
+        omega_delta: float = 0.0,
+    ) -> np.ndarray:
         """``(batch, n_states)`` initial states; v_y and yaw rate start on their no-slip values."""
         s = np.zeros((batch, self.n_states))
         s[:, dyn.X], s[:, dyn.Y], s[:, dyn.PSI] = x, y, psi
@@ -176,25 +193,48 @@ class Plant:
         """
         states, commands = self._check(states, commands[None])
         kernel = _step_batch_parallel if states.shape[0] >= PARALLEL_MIN_BATCH else _step_batch
-        return kernel(states, commands[0], self.params, self.kind == "dynamic",
-                      self.delay_steps, self.dt, self.substeps)
+        return kernel(
+            states,
+            commands[0],
+            self.params,
+            self.kind == "dynamic",
+            self.delay_steps,
+            self.dt,
+            self.substeps,
+        )
 
     def rollout(self, initial: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """Open-loop run: ``(K+1, B, n_states)`` states for ``(K, B, 2)`` commands."""
         initial, commands = self._check(initial, commands)
-        return _rollout_kernel(initial, commands, self.params, self.kind == "dynamic",
-                               self.delay_steps, self.dt, self.substeps)
+        return _rollout_kernel(
+            initial,
+            commands,
+            self.params,
+            self.kind == "dynamic",
+            self.delay_steps,
+            self.dt,
+            self.substeps,
+        )
 
     def stack(self, others: list[Plant]) -> Plant:
         """One plant with a parameter row per robot: ``[self, *others]`` in batch order."""
         for o in others:
             if (o.kind, o.dt, o.substeps, o.delay_steps) != (
-                    self.kind, self.dt, self.substeps, self.delay_steps):
+                self.kind,
+                self.dt,
+                self.substeps,
+                self.delay_steps,
+            ):
                 raise ValueError("stacked plants must share kind, dt, substeps and dead time")
         params = np.concatenate([self.params] + [o.params for o in others], axis=0)
         params.flags.writeable = False
-        return Plant(kind=self.kind, params=params, dt=self.dt, substeps=self.substeps,
-                     delay_steps=self.delay_steps)
+        return Plant(
+            kind=self.kind,
+            params=params,
+            dt=self.dt,
+            substeps=self.substeps,
+            delay_steps=self.delay_steps,
+        )
 
     def _check(self, states: np.ndarray, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         states = np.ascontiguousarray(states, dtype=np.float64)
@@ -204,6 +244,7 @@ class Plant:
         if commands.ndim != 3 or commands.shape[1:] != (states.shape[0], 2):
             raise ValueError(f"commands must be (K, {states.shape[0]}, 2), got {commands.shape}")
         if self.params.shape[0] not in (1, states.shape[0]):
-            raise ValueError(f"plant has {self.params.shape[0]} parameter rows for "
-                             f"{states.shape[0]} robots")
+            raise ValueError(
+                f"plant has {self.params.shape[0]} parameter rows for {states.shape[0]} robots"
+            )
         return states, commands

@@ -34,10 +34,15 @@ class Trajectory:
         return self.states.shape[1]
 
 
-def rollout(plant: Plant, initial: np.ndarray, commands: np.ndarray, *,
-            t0: float = 0.0) -> Trajectory:
+def rollout(
+    plant: Plant, initial: np.ndarray, commands: np.ndarray, *, t0: float = 0.0
+) -> Trajectory:
     """Run ``plant`` from ``initial`` ``(B, n)`` under ``commands`` ``(K, B, 2)``."""
     states = plant.rollout(initial, commands)
     t = t0 + plant.dt * np.arange(states.shape[0])
-    return Trajectory(t=t, states=states, commands=np.asarray(commands, dtype=float),
-                      state_names=plant.state_names)
+    return Trajectory(
+        t=t,
+        states=states,
+        commands=np.asarray(commands, dtype=float),
+        state_names=plant.state_names,
+    )

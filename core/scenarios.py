@@ -59,7 +59,8 @@ class TurnTestResult:
     def radius_asymmetry(self) -> float:
         """|R_L - R_R| / mean(R_L, R_R) [-]."""
         return abs(self.radius_left - self.radius_right) / (
-            0.5 * (self.radius_left + self.radius_right))
+            0.5 * (self.radius_left + self.radius_right)
+        )
 
 
 def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
@@ -80,13 +81,15 @@ def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return float(uc + mx), float(vc + my), float(math.sqrt(c + uc * uc + vc * vc))
 
 
-def run_turn_test(plant: Plant, test: TurnTest, *, duration: float, initial: np.ndarray
-                  ) -> TurnTestResult:
+def run_turn_test(
+    plant: Plant, test: TurnTest, *, duration: float, initial: np.ndarray
+) -> TurnTestResult:
     """Run the left and right turns from the same ``(1, n)`` initial state and fit radii."""
     n_steps = int(round(duration / plant.dt))
     if n_steps * plant.dt <= test.fit_start + 10 * plant.dt:
-        raise ValueError(f"duration ({duration:g} s) must extend past fit_start "
-                         f"({test.fit_start:g} s)")
+        raise ValueError(
+            f"duration ({duration:g} s) must extend past fit_start ({test.fit_start:g} s)"
+        )
     start = np.repeat(np.asarray(initial, dtype=float).reshape(1, -1), 2, axis=0)
     traj = rollout(plant, start, test.commands(n_steps, plant.dt))
     steady = traj.t >= test.fit_start

@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
 from ackermann.core.plant import Plant
 
 ASYMMETRIC = AsymmetryParams(
-    steer_time_constant_left=0.01, steer_time_constant_right=0.05, steer_gain_left=1.0,
-    steer_gain_right=0.85, steer_dead_time=0.05, steer_misalignment_deg=1.5,
-    drive_torque_left=1.0, drive_torque_right=0.9, rear_stiffness_left=1.0,
-    rear_stiffness_right=0.8)
+    steer_time_constant_left=0.01,
+    steer_time_constant_right=0.05,
+    steer_gain_left=1.0,
+    steer_gain_right=0.85,
+    steer_dead_time=0.05,
+    steer_misalignment_deg=1.5,
+    drive_torque_left=1.0,
+    drive_torque_right=0.9,
+    rear_stiffness_left=1.0,
+    rear_stiffness_right=0.8,
+)
 
 
 @pytest.fixture
@@ -20,10 +26,15 @@ def robot() -> RobotParams:
     return RobotParams()
 
 
-def make_plant(kind: str = "kinematic", asymmetry: AsymmetryParams | None = None,
-               friction: float = 0.8, **kwargs) -> Plant:
-    return Plant.create(RobotParams(), asymmetry or AsymmetryParams(), GroundParams(friction),
-                        kind=kind, **kwargs)
+def make_plant(
+    kind: str = "kinematic",
+    asymmetry: AsymmetryParams | None = None,
+    friction: float = 0.8,
+    **kwargs,
+) -> Plant:
+    return Plant.create(
+        RobotParams(), asymmetry or AsymmetryParams(), GroundParams(friction), kind=kind, **kwargs
+    )
 
 
 def mirror(plant: Plant, states: np.ndarray) -> np.ndarray:

@@ -7,13 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from ackermann.core import dynamics as dyn
+from ackermann.core.params import AsymmetryParams
 from conftest import ASYMMETRIC, make_plant, mirror
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
-
-from ackermann.core import dynamics as dyn
-from ackermann.core.params import AsymmetryParams
 
 
 def _p(plant):
@@ -25,8 +24,13 @@ def _p(plant):
 
 def _S(psi, delta, lr, l):
     t = math.tan(delta)
-    return np.array([math.cos(psi) - lr / l * t * math.sin(psi),
-                     math.sin(psi) + lr / l * t * math.cos(psi), t / l])
+    return np.array(
+        [
+            math.cos(psi) - lr / l * t * math.sin(psi),
+            math.sin(psi) + lr / l * t * math.cos(psi),
+            t / l,
+        ]
+    )
 
 
 @pytest.mark.parametrize("delta", [-0.5, -0.2, 0.0, 0.1, 0.45])
@@ -40,8 +44,12 @@ def test_inertia_matrix_symmetric_pd_and_projected_mass(robot, delta):
     assert dyn.mass_term(delta, p) == pytest.approx(S @ H @ S, rel=1e-12)
     # and the no-slip constraints annihilate S
     lr, lf = robot.rear_distance, robot.front_distance
-    A = np.array([[-math.sin(0.7), math.cos(0.7), -lr],
-                  [-math.sin(0.7 + delta), math.cos(0.7 + delta), lf * math.cos(delta)]])
+    A = np.array(
+        [
+            [-math.sin(0.7), math.cos(0.7), -lr],
+            [-math.sin(0.7 + delta), math.cos(0.7 + delta), lf * math.cos(delta)],
+        ]
+    )
     assert np.abs(A @ S).max() < 1e-14
 
 
@@ -51,9 +59,13 @@ def test_mdot_minus_two_c_vanishes():
     delta = 0.4 * np.sin(3 * t)
     rate = 1.2 * np.cos(3 * t)
     h = 1e-6  # M depends on delta only: M' = dM/ddelta * delta', central difference in delta
-    mdot = np.array([(dyn.mass_term(d + h, p) - dyn.mass_term(d - h, p)) / (2 * h) * w
-                     for d, w in zip(delta, rate)])
-    C = np.array([dyn.coriolis_term(d, w, p) for d, w in zip(delta, rate)])
+    mdot = np.array(
+        [
+            (dyn.mass_term(d + h, p) - dyn.mass_term(d - h, p)) / (2 * h) * w
+            for d, w in zip(delta, rate, strict=True)
+        ]
+    )
+    C = np.array([dyn.coriolis_term(d, w, p) for d, w in zip(delta, rate, strict=True)])
     assert np.abs(mdot - 2 * C).max() < 1e-7 * np.abs(C).max()
     assert np.abs(C).max() > 0.1  # the term is not trivially zero
 
@@ -68,14 +80,15 @@ def test_energy_balance_along_a_trajectory():
     cmds[:, 0, 1] = 6.0
     s = plant.rollout(plant.initial_state(1, v_x=0.3), cmds)[:, 0]
     T = np.array([0.5 * dyn.mass_term(r[dyn.DELTA], p) * r[dyn.VX] ** 2 for r in s])
-    power = np.array([dyn.kinematic_drive_force(r[dyn.VX], 6.0, r[dyn.DELTA], p) * r[dyn.VX]
-                      for r in s])
+    power = np.array(
+        [dyn.kinematic_drive_force(r[dyn.VX], 6.0, r[dyn.DELTA], p) * r[dyn.VX] for r in s]
+    )
     dT = (T[2:] - T[:-2]) / (2 * plant.dt)
     err = np.abs(dT - power[1:-1])
     assert err[10:].max() < 1e-3 * np.abs(power).max()
 
 
-# --- kinematics ------------------------------------------------------------------------------------
+# --- kinematics ----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("delta", [0.1, -0.25, 0.45])
@@ -92,15 +105,22 @@ def test_constant_steer_traces_the_analytic_circle(robot, delta):
     assert np.abs(dist - R).max() < 1e-9
     # yaw rate psi' = V_x tan(delta)/l: heading gained equals path length / R_rear
     arc = np.sum(np.hypot(np.diff(s[:, 0]), np.diff(s[:, 1])))
-    assert abs(s[-1, dyn.PSI]) == pytest.approx(arc * math.cos(math.atan(lr / l * math.tan(
-        delta))) * abs(math.tan(delta)) / l, rel=1e-5)
+    assert abs(s[-1, dyn.PSI]) == pytest.approx(
+        arc * math.cos(math.atan(lr / l * math.tan(delta))) * abs(math.tan(delta)) / l, rel=1e-5
+    )
 
 
 def test_steering_servo_matches_its_ode():
     """Exact ZOH solution vs solve_ivp of delta' = omega, tau omega' = ca u1 - omega."""
     tau, g = 0.03, 0.7
-    sol = solve_ivp(lambda t, z: [z[1], (g - z[1]) / tau], (0, 0.2), [0.05, -0.4],
-                    rtol=1e-12, atol=1e-14, dense_output=True)
+    sol = solve_ivp(
+        lambda t, z: [z[1], (g - z[1]) / tau],
+        (0, 0.2),
+        [0.05, -0.4],
+        rtol=1e-12,
+        atol=1e-14,
+        dense_output=True,
+    )
     for t in (0.001, 0.01, 0.05, 0.2):
         d, w = dyn.steering_at(0.05, -0.4, g, tau, t, 1.0)
         assert d == pytest.approx(sol.sol(t)[0], abs=1e-11)
@@ -117,10 +137,12 @@ def _reference(plant, s0, cmds):
     out = [s0.copy()]
     s = s0.copy()
     for u1, u2 in cmds:
+
         def f(t, z, u1=u1, u2=u2):
             d = np.empty(plant.n_physical)
             dyn.continuous_rhs(z, u1, u2, p, dynamic, d)
             return d
+
         s = solve_ivp(f, (0, plant.dt), s, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
         out.append(s)
     return np.array(out)
@@ -134,8 +156,9 @@ def _maneuver(n, dt):
     return cmds
 
 
-@pytest.mark.parametrize("kind, substeps", [("kinematic", (1, 2, 4, 8)),
-                                             ("dynamic", (2, 4, 8, 16))])
+@pytest.mark.parametrize(
+    "kind, substeps", [("kinematic", (1, 2, 4, 8)), ("dynamic", (2, 4, 8, 16))]
+)
 def test_rk4_converges_to_solve_ivp_with_fourth_order(kind, substeps):
     """Error slope against the sub-step size h = T/n is RK4's 4 (dynamic: once h*lambda is
     inside RK4's asymptotic range, which T = 0.05 s with one sub-step is not)."""
@@ -177,8 +200,15 @@ states_kin = st.lists(st.floats(-1, 1), min_size=6, max_size=6)
 @given(raw=st.lists(st.floats(-1, 1), min_size=10, max_size=10))
 def test_symmetric_plant_mirrors_exactly(kind, raw):
     plant = make_plant(kind)
-    s = plant.initial_state(1, v_x=0.3 + 0.5 * abs(raw[0]), psi=3 * raw[1], delta=0.4 * raw[2],
-                            omega_delta=raw[3], x=raw[4], y=raw[5])
+    s = plant.initial_state(
+        1,
+        v_x=0.3 + 0.5 * abs(raw[0]),
+        psi=3 * raw[1],
+        delta=0.4 * raw[2],
+        omega_delta=raw[3],
+        x=raw[4],
+        y=raw[5],
+    )
     if kind == "dynamic":
         s[0, dyn.VY] += 0.05 * raw[6]
         s[0, dyn.YAW_RATE] += 0.2 * raw[7]
@@ -202,9 +232,15 @@ def test_asymmetric_plant_does_not_mirror(kind):
     assert np.abs(left[0, :6] - mirror(plant, right)[0, :6]).max() > 1e-2
 
 
-@pytest.mark.parametrize("knob", [
-    {"steer_time_constant_right": 0.05}, {"steer_gain_right": 0.85},
-    {"steer_misalignment_deg": 1.0}, {"drive_torque_right": 0.9}])
+@pytest.mark.parametrize(
+    "knob",
+    [
+        {"steer_time_constant_right": 0.05},
+        {"steer_gain_right": 0.85},
+        {"steer_misalignment_deg": 1.0},
+        {"drive_torque_right": 0.9},
+    ],
+)
 def test_each_asymmetry_knob_breaks_the_mirror(knob):
     plant = make_plant("dynamic", AsymmetryParams(**knob))
     s = plant.initial_state(2, v_x=0.5)
@@ -238,7 +274,7 @@ def test_batch_rows_equal_single_robot_runs(kind):
     u = np.column_stack([rng.uniform(-4, 4, B), rng.uniform(0, 12, B)])
     batch = plant.step(s, u)
     for i in (0, 17, 63, 99):
-        assert np.array_equal(batch[i], plant.step(s[i:i + 1], u[i:i + 1])[0])
+        assert np.array_equal(batch[i], plant.step(s[i : i + 1], u[i : i + 1])[0])
 
 
 def test_per_robot_parameter_rows():
@@ -253,14 +289,20 @@ def test_per_robot_parameter_rows():
 
 
 @settings(max_examples=200, deadline=None)
-@given(delta=st.floats(-0.6, 0.6), omega=st.floats(-20, 20), u1=st.floats(-1e3, 1e3),
-       u2=st.floats(-1e3, 1e3), kind=st.sampled_from(["kinematic", "dynamic"]))
+@given(
+    delta=st.floats(-0.6, 0.6),
+    omega=st.floats(-20, 20),
+    u1=st.floats(-1e3, 1e3),
+    u2=st.floats(-1e3, 1e3),
+    kind=st.sampled_from(["kinematic", "dynamic"]),
+)
 def test_saturations_hold(delta, omega, u1, u2, kind):
     plant = make_plant(kind)
     p = _p(plant)
     max_steer = p[dyn.P_MAX_STEER]
-    s = plant.initial_state(1, v_x=0.5, delta=float(np.clip(delta, -max_steer, max_steer)),
-                            omega_delta=omega)
+    s = plant.initial_state(
+        1, v_x=0.5, delta=float(np.clip(delta, -max_steer, max_steer)), omega_delta=omega
+    )
     out = plant.step(s, np.array([[u1, u2]]))[0]
     assert abs(out[dyn.DELTA]) <= max_steer
     rate_limit = max(abs(omega), p[dyn.P_GAIN_L] * p[dyn.P_MAX_STEER_CMD])
@@ -286,15 +328,21 @@ def test_tire_forces_respect_the_friction_limit(mu, robot):
     a_lat, usage = [], []
     f = np.empty(7)
     fz_front = robot.mass * 9.81 * robot.rear_distance / robot.wheelbase
-    for k in range(300):  # full steer at 1.2 m/s: lateral demand far beyond adhesion
+    for _ in range(300):  # full steer at 1.2 m/s: lateral demand far beyond adhesion
         s = plant.step(s, np.array([[5.0, 10.0]]))  # 10 V ~ cruise: little drive force
         r = s[0]
         a_lat.append(_lateral_acceleration(plant, r, 10.0))
         dyn.tire_forces(r[dyn.VX], r[dyn.VY], r[dyn.YAW_RATE], r[dyn.DELTA], 10.0, p, f)
-        usage.append([abs(f[0]) / (mu * fz_front), math.hypot(f[1], f[2]) / (mu * f[5]),
-                      math.hypot(f[3], f[4]) / (mu * f[6])])
-        assert f[5] + f[6] == pytest.approx(robot.mass * 9.81 * robot.front_distance
-                                            / robot.wheelbase, rel=1e-12)
+        usage.append(
+            [
+                abs(f[0]) / (mu * fz_front),
+                math.hypot(f[1], f[2]) / (mu * f[5]),
+                math.hypot(f[3], f[4]) / (mu * f[6]),
+            ]
+        )
+        assert f[5] + f[6] == pytest.approx(
+            robot.mass * 9.81 * robot.front_distance / robot.wheelbase, rel=1e-12
+        )
     usage = np.array(usage)
     assert usage.max() <= 1.0 + 1e-12  # every tire inside its friction circle
     assert np.abs(a_lat).max() <= mu * 9.81 * (1 + 1e-12)  # so the body: |a_lat| <= mu g
@@ -319,8 +367,9 @@ def test_dead_time_alone_keeps_the_mirror():
     plant = make_plant("dynamic", AsymmetryParams(steer_dead_time=0.03))
     s = plant.initial_state(2, v_x=0.5)
     for k in range(150):
-        s = plant.step(s, np.array([[1.0, 5.0], [-1.0, 5.0]]) if k < 30 else
-                       np.array([[0.0, 5.0], [0.0, 5.0]]))
+        s = plant.step(
+            s, np.array([[1.0, 5.0], [-1.0, 5.0]]) if k < 30 else np.array([[0.0, 5.0], [0.0, 5.0]])
+        )
     assert np.allclose(s[0], mirror(plant, s[1:2])[0], rtol=0, atol=1e-13)
 
 

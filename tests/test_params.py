@@ -8,9 +8,13 @@ from pathlib import Path
 
 import pytest
 import yaml
-
-from ackermann.core.params import (AsymmetryParams, GroundParams, ParameterError, RobotParams,
-                                   surface_name)
+from ackermann.core.params import (
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    surface_name,
+)
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -29,11 +33,11 @@ def test_derived_values_match_hand_computation(robot):
     # N^2 (Km Kb / Ra + bm) / Rw^2
     assert robot.drive_force_damping == pytest.approx(36.419, rel=1e-4)
     # motor-limited top speed at 12 V ~ 1.43 m/s (MODEL.md: ~1.4)
-    assert 12 * robot.drive_force_gain / robot.drive_force_damping == pytest.approx(1.4326,
-                                                                                    rel=1e-3)
+    assert 12 * robot.drive_force_gain / robot.drive_force_damping == pytest.approx(
+        1.4326, rel=1e-3
+    )
     # Table 2's CFD = Ra/La is an inverse time constant: 17,857 1/s
-    assert robot.armature_resistance / robot.armature_inductance == pytest.approx(17857.1,
-                                                                                  rel=1e-4)
+    assert robot.armature_resistance / robot.armature_inductance == pytest.approx(17857.1, rel=1e-4)
 
 
 def test_paper_cm_matches_table2(robot):
@@ -43,16 +47,25 @@ def test_paper_cm_matches_table2(robot):
 def test_overrides_replace_derived_values():
     r = RobotParams(equivalent_inertia=0.0739, drive_gain=819.6, drive_damping=1409.1)
     assert (r.rear_axle_inertia, r.drive_force_gain, r.drive_force_damping) == (
-        0.0739, 819.6, 1409.1)
+        0.0739,
+        819.6,
+        1409.1,
+    )
     # a derived value follows its inputs (never a stale stored default)
     assert RobotParams(mass=2.0).inertia == pytest.approx(0.1651 * 0.254 * 2.0)
 
 
-@pytest.mark.parametrize("kwargs, key", [
-    ({"mass": -1.0}, "mass"), ({"mass": 0.0}, "mass"), ({"distance_ratio": 1.0}, "distance_ratio"),
-    ({"max_steer_deg": 90.0}, "max_steer_deg"), ({"wheelbase": math.nan}, "wheelbase"),
-    ({"yaw_inertia": -0.1}, "yaw_inertia"),
-])
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"mass": -1.0}, "mass"),
+        ({"mass": 0.0}, "mass"),
+        ({"distance_ratio": 1.0}, "distance_ratio"),
+        ({"max_steer_deg": 90.0}, "max_steer_deg"),
+        ({"wheelbase": math.nan}, "wheelbase"),
+        ({"yaw_inertia": -0.1}, "yaw_inertia"),
+    ],
+)
 def test_robot_range_errors_name_the_key(kwargs, key):
     with pytest.raises(ParameterError) as err:
         RobotParams(**kwargs)
@@ -81,8 +94,10 @@ def test_surface_names_follow_table5():
     assert surface_name(0.33) == "custom"
 
 
-@pytest.mark.parametrize("path, cls", [("robot/derived.yaml", RobotParams),
-                                       ("asymmetry/symmetric.yaml", AsymmetryParams)])
+@pytest.mark.parametrize(
+    "path, cls",
+    [("robot/derived.yaml", RobotParams), ("asymmetry/symmetric.yaml", AsymmetryParams)],
+)
 def test_yaml_presets_equal_the_dataclass_defaults(path, cls):
     """The YAML a user reads and the code's defaults are the same numbers."""
     values = yaml.safe_load((CONF / path).read_text())

@@ -1,0 +1,50 @@
+# ackermann: the two commands of the README quick start are `make demo` and `make test`.
+# Both create .venv (with the Python on PATH) and install into it when needed.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+
+.PHONY: help demo test test-fast lint format bench clean
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e .
+	@touch $@
+
+$(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $@
+
+$(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e '.[dev,bench]'
+	@touch $@
+
+demo: $(VENV)/.installed  ## set up and run the default simulation (results/simulate/<timestamp>/)
+	$(BIN)/ackermann simulate
+
+test: $(VENV)/.installed-dev  ## set up and run the whole test suite
+	$(BIN)/python -m pytest
+
+test-fast: $(VENV)/.installed-dev  ## the suite without the slow end-to-end tests
+	$(BIN)/python -m pytest -m "not slow"
+
+lint: $(VENV)/.installed-dev  ## ruff lint and format check, mypy
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy core cli
+
+format: $(VENV)/.installed-dev  ## apply ruff's formatting and import order
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+bench: $(VENV)/.installed-bench  ## plant robot-steps/s at B=1 and B=1024 vs CommonRoad's models
+	$(BIN)/python benchmarks/bench_plant.py
+
+clean:  ## remove the virtual environment and caches (results/ is kept)
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .hypothesis
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

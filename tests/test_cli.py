@@ -1,0 +1,172 @@
+"""The command line as a user meets it: help, a real Hydra run into a temporary results
+root, one-line errors with exit code 2 and nothing left behind, lazy imports."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from ackermann.cli.app import app
+from typer.testing import CliRunner
+
+runner = CliRunner()
+ACKERMANN = [sys.executable, "-m", "ackermann.cli.app"]
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    return root
+
+
+def _run(*args, env_root=None):
+    env = dict(os.environ)
+    if env_root is not None:
+        env["ACKERMANN_RESULTS"] = str(env_root)
+    return subprocess.run([*ACKERMANN, *args], capture_output=True, text=True, env=env, timeout=120)
+
+
+def _only_run_dir(root: Path) -> Path:
+    runs = list((root / "simulate").iterdir())
+    assert len(runs) == 1
+    return runs[0]
+
+
+def test_help_lists_commands_and_examples():
+    out = runner.invoke(app, ["--help"])
+    assert out.exit_code == 0
+    for cmd in ("simulate", "train-residual", "sweep"):
+        assert cmd in out.output
+    sim = runner.invoke(app, ["simulate", "--help"])
+    assert sim.exit_code == 0
+    assert "ackermann simulate asymmetry=asymmetric" in sim.output
+    assert "OVERRIDES" in sim.output
+
+
+def test_help_imports_no_heavy_library():
+    code = (
+        "import sys; import ackermann.cli.app as a; "
+        "heavy = [m for m in ('numpy', 'numba', 'torch', 'matplotlib', 'pandas', 'scipy', "
+        "'hydra', 'omegaconf') if m in sys.modules]; print(heavy)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_simulate_writes_a_complete_run(results):
+    out = runner.invoke(app, ["simulate"])
+    assert out.exit_code == 0, out.output
+    run_dir = _only_run_dir(results)
+    assert f"run directory: {run_dir}" in out.output
+    for name in (
+        "timeseries.csv",
+        "metrics.csv",
+        "turn_test.png",
+        "turn_test.svg",
+        "run.json",
+        ".hydra/config.yaml",
+        ".hydra/overrides.yaml",
+    ):
+        assert (run_dir / name).is_file(), name
+    assert not (run_dir / "FAILED").exists()
+    ts = pd.read_csv(run_dir / "timeseries.csv")
+    assert list(ts.columns) == [
+        "t",
+        "direction",
+        "x",
+        "y",
+        "psi",
+        "v_x",
+        "delta",
+        "omega_delta",
+        "u1",
+        "u2",
+    ]
+    assert set(ts.direction) == {"left", "right"}
+    assert len(ts) == 2 * 2001  # 20 s at T = 0.01 s, both directions
+    m = pd.read_csv(run_dir / "metrics.csv")
+    assert list(m.columns[:3]) == ["turn_radius_left", "turn_radius_right", "turn_radius_asymmetry"]
+    row = m.iloc[0]
+    assert row.turn_radius_asymmetry <= 1e-9
+    assert (row.plant, row.asymmetry, row.friction, row.seed) == ("kinematic", "symmetric", 0.8, 0)
+    assert row.surface == "very rough"
+
+
+def test_asymmetric_dynamic_run_and_explicit_run_dir(tmp_path):
+    target = tmp_path / "my_run"
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "asymmetry=asymmetric",
+            "plant=dynamic",
+            "friction=0.2",
+            f"hydra.run.dir={target}",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    m = pd.read_csv(target / "metrics.csv").iloc[0]
+    assert m.turn_radius_asymmetry > 0.1
+    assert (m.plant, m.asymmetry, m.surface) == ("dynamic", "asymmetric", "smooth")
+
+
+def test_same_config_gives_the_same_numbers(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        out = runner.invoke(
+            app, ["simulate", "asymmetry=asymmetric", "plant=dynamic", f"hydra.run.dir={d}"]
+        )
+        assert out.exit_code == 0
+    assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
+    assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "robot.mass=-1",
+        "robot.mass=abc",
+        "robot.mas=1",
+        "+robot.mas=1",
+        "friction=7",
+        "friction=abc",
+        "sim.dt=0",
+        "plant=warp",
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_no_run_dir(tmp_path, override):
+    root = tmp_path / "results"
+    out = _run("simulate", override, env_root=root)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ackermann simulate: "), out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+    key = override.lstrip("+").split("=")[0]
+    assert key in lines[0]
+    assert not root.exists()
+
+
+def test_print_config_runs_nothing(results):
+    out = runner.invoke(app, ["simulate", "--cfg", "job", "robot.mass=2.5"])
+    assert out.exit_code == 0
+    assert "mass: 2.5" in out.output
+    assert not results.exists()
+
+
+@pytest.mark.parametrize("cmd", ["sweep", "train-residual"])
+def test_commands_still_to_come_say_so(cmd, results):
+    out = runner.invoke(app, [cmd, "friction=0.1,0.2"])
+    assert out.exit_code != 0
+    assert "not implemented yet" in out.output
+    assert not results.exists()
+
+
+def test_console_script_runs(tmp_path):
+    out = _run("simulate", "sim.duration=8", f"hydra.run.dir={tmp_path / 'r'}")
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "r" / "metrics.csv").is_file()
