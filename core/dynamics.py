@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 # --- state indices ---------------------------------------------------------------------
@@ -62,7 +61,6 @@ STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
 ) = range(30)
 N_PARAMS = 30
 
-SOFT_CLIP_ORDER = 8.0  # sharpness of the smooth saturation (1% below the limit at 1.0x)
 KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip values at low speed
 
 
@@ -71,8 +69,9 @@ def soft_clip(value, limit):
     """Smooth saturation: ~value for |value| << limit, never beyond +-limit (limit >= 0)."""
     if limit <= 0.0:
         return 0.0
-    r = abs(value) / limit
-    return value / (1.0 + r**SOFT_CLIP_ORDER) ** (1.0 / SOFT_CLIP_ORDER)
+    r2 = (value / limit) ** 2
+    r8 = (r2 * r2) ** 2
+    return value / math.sqrt(math.sqrt(math.sqrt(1.0 + r8)))  # order 8: x / (1 + r^8)^(1/8)
 
 
 @njit(cache=True)
@@ -105,9 +104,9 @@ def steering_at(delta0, omega0, rate_target, tau, t, max_steer):
     form, then applies the mechanical stop |delta| <= max_steer (omega = 0 at the stop).
     Returns (delta, omega).
     """
-    decay = math.exp(-t / tau)
-    omega = rate_target + (omega0 - rate_target) * decay
-    delta = delta0 + rate_target * t - (omega0 - rate_target) * tau * math.expm1(-t / tau)
+    em1 = math.expm1(-t / tau)  # exp(-t/tau) - 1, accurate for t << tau
+    omega = rate_target + (omega0 - rate_target) * (1.0 + em1)
+    delta = delta0 + rate_target * t - (omega0 - rate_target) * tau * em1
     if delta > max_steer:
         delta = max_steer
         omega = min(omega, 0.0)
@@ -132,17 +131,13 @@ def rolling_force(v_x, p):
 @njit(cache=True)
 def mass_term(wheel_angle, p):
     """M(delta) [kg] = m + Jeq tan^2(delta)/l^2: inertia along v_x under the no-slip constraints."""
-    t = math.tan(wheel_angle)
-    l = p[P_WHEELBASE]
-    return p[P_MASS] + p[P_AXLE_INERTIA] * t * t / (l * l)
+    return _mass(math.tan(wheel_angle), p)
 
 
 @njit(cache=True)
 def coriolis_term(wheel_angle, steer_rate, p):
     """C(delta, delta') [kg/s] = Jeq tan(delta) delta' / (l^2 cos^2 delta); M' = 2C."""
-    c = math.cos(wheel_angle)
-    l = p[P_WHEELBASE]
-    return p[P_AXLE_INERTIA] * math.tan(wheel_angle) * steer_rate / (l * l * c * c)
+    return _coriolis(math.tan(wheel_angle), math.cos(wheel_angle), steer_rate, p)
 
 
 @njit(cache=True)
@@ -152,32 +147,51 @@ def kinematic_drive_force(v_x, u2, wheel_angle, p):
     Per-wheel rear forces (torque split), each capped by adhesion mu F_z, projected onto the
     constraint's null space: F = F_L + F_R + (b/2)(F_R - F_L) tan(delta)/l - F_rr.
     """
+    return _drive_force(v_x, u2, math.tan(wheel_angle), p)
+
+
+# The kernels below take tan/cos/sin of the wheel angle precomputed: RK4's stages share
+# them (one evaluation per stage time instead of several per right-hand side).
+
+
+@njit(cache=True)
+def _mass(tan_d, p):
+    l = p[P_WHEELBASE]
+    return p[P_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
+
+
+@njit(cache=True)
+def _coriolis(tan_d, cos_d, steer_rate, p):
+    l = p[P_WHEELBASE]
+    return p[P_AXLE_INERTIA] * tan_d * steer_rate / (l * l * cos_d * cos_d)
+
+
+@njit(cache=True)
+def _drive_force(v_x, u2, tan_d, p):
+    """kinematic_drive_force with tan(delta) given."""
     fz_wheel = 0.5 * p[P_MASS] * p[P_GRAVITY] * p[P_FRONT_DIST] / p[P_WHEELBASE]
     fd = motor_force(v_x, u2, p)
     limit = p[P_FRICTION] * fz_wheel
     f_left = soft_clip(0.5 * p[P_TORQUE_L] * fd, limit)
     f_right = soft_clip(0.5 * p[P_TORQUE_R] * fd, limit)
-    moment_arm = 0.5 * p[P_TRACK] * math.tan(wheel_angle) / p[P_WHEELBASE]
+    moment_arm = 0.5 * p[P_TRACK] * tan_d / p[P_WHEELBASE]
     return f_left + f_right + moment_arm * (f_right - f_left) - rolling_force(v_x, p)
 
 
 @njit(cache=True)
-def kinematic_rhs(psi, v_x, wheel_angle, steer_rate, u2, p, out):
-    """Paper eq. 1 + Euler-Lagrange longitudinal dynamics: d/dt of (x, y, psi, v_x) into out.
+def kinematic_rhs(psi, v_x, tan_d, cos_d, steer_rate, u2, p):
+    """Paper eq. 1 + Euler-Lagrange longitudinal dynamics: d/dt of (x, y, psi, v_x).
 
     x' = v_x (cos psi - Cl tan(delta) sin psi), y' = v_x (sin psi + Cl tan(delta) cos psi),
     psi' = v_x tan(delta)/l, M(delta) v_x' + C(delta, delta') v_x = F.
     """
     l = p[P_WHEELBASE]
-    t = math.tan(wheel_angle)
-    cl_t = p[P_REAR_DIST] / l * t
+    cl_t = p[P_REAR_DIST] / l * tan_d
     cp = math.cos(psi)
     sp = math.sin(psi)
-    force = kinematic_drive_force(v_x, u2, wheel_angle, p)
-    out[0] = v_x * (cp - cl_t * sp)
-    out[1] = v_x * (sp + cl_t * cp)
-    out[2] = v_x * t / l
-    out[3] = (force - coriolis_term(wheel_angle, steer_rate, p) * v_x) / mass_term(wheel_angle, p)
+    force = _drive_force(v_x, u2, tan_d, p)
+    dvx = (force - _coriolis(tan_d, cos_d, steer_rate, p) * v_x) / _mass(tan_d, p)
+    return v_x * (cp - cl_t * sp), v_x * (sp + cl_t * cp), v_x * tan_d / l, dvx
 
 
 @njit(cache=True)
@@ -194,14 +208,13 @@ def blend_weight(v_x, p):
 
 
 @njit(cache=True)
-def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p, forces):
-    """Tire forces of the slip model into ``forces``.
+def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p):
+    """Tire forces of the slip model [N]: (F_yf, F_xrl, F_yrl, F_xrr, F_yrr, F_zrl, F_zrr).
 
-    Layout: [F_yf, F_xrl, F_yrl, F_xrr, F_yrr, F_zrl, F_zrr]. Front axle lumped (Ackermann
-    geometry), rear wheels separate at +-b/2 with their own stiffness (Cs_left, Cs_right),
-    drive share and load (static split plus lateral load transfer m a_y h/b). Each tire's
-    force stays inside its friction circle mu F_z: the drive force is capped first, the
-    lateral force gets what adhesion is left.
+    Front axle lumped (Ackermann geometry), rear wheels separate at +-b/2 with their own
+    stiffness (Cs_left, Cs_right), drive share and load (static split plus lateral load
+    transfer m a_y h/b). Each tire's force stays inside its friction circle mu F_z: the drive
+    force is capped first, the lateral force gets what adhesion is left.
     """
     m = p[P_MASS]
     g = p[P_GRAVITY]
@@ -225,20 +238,17 @@ def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p, forces):
     fx_r = soft_clip(0.5 * p[P_TORQUE_R] * fd, mu * fz_right)
     cap_l = math.sqrt(max((mu * fz_left) ** 2 - fx_l * fx_l, 0.0))
     cap_r = math.sqrt(max((mu * fz_right) ** 2 - fx_r * fx_r, 0.0))
-    forces[0] = soft_clip(p[P_FRONT_STIFF] * alpha_f, mu * fz_front)
-    forces[1] = fx_l
-    forces[2] = soft_clip(p[P_REAR_STIFF_L] * alpha_l, cap_l)
-    forces[3] = fx_r
-    forces[4] = soft_clip(p[P_REAR_STIFF_R] * alpha_r, cap_r)
-    forces[5] = fz_left
-    forces[6] = fz_right
+    fy_f = soft_clip(p[P_FRONT_STIFF] * alpha_f, mu * fz_front)
+    fy_l = soft_clip(p[P_REAR_STIFF_L] * alpha_l, cap_l)
+    fy_r = soft_clip(p[P_REAR_STIFF_R] * alpha_r, cap_r)
+    return fy_f, fx_l, fy_l, fx_r, fy_r, fz_left, fz_right
 
 
 @njit(cache=True)
-def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
+def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer_rate, u2, p):
     """Slip (single-track, per-wheel rear) model blended with the no-slip model at low speed.
 
-    d/dt of (x, y, psi, v_x, v_y, yaw_rate) into out. Above P_BLEND_HI:
+    d/dt of (x, y, psi, v_x, v_y, yaw_rate). Above P_BLEND_HI:
       m (v_x' - r v_y) = F_xl + F_xr - F_yf sin(delta) - F_rr
       m (v_y' + r v_x) = F_yl + F_yr + F_yf cos(delta)
       J r' = lf F_yf cos(delta) - lr (F_yl + F_yr) + (b/2)(F_xr - F_xl)
@@ -248,21 +258,14 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
     """
     m = p[P_MASS]
     l = p[P_WHEELBASE]
-    cp = math.cos(psi)
-    sp = math.sin(psi)
-    out[0] = v_x * cp - v_y * sp
-    out[1] = v_x * sp + v_y * cp
-    out[2] = yaw_rate
-
     w = blend_weight(v_x, p)
     dvx = 0.0
     dvy = 0.0
     dr = 0.0
     if w > 0.0:
-        f = np.empty(7)
-        tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p, f)
-        cd = math.cos(wheel_angle)
-        sd = math.sin(wheel_angle)
+        f = tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p)
+        cd = cos_d
+        sd = sin_d
         f_roll = rolling_force(v_x, p)
         dvx = (f[1] + f[3] - f[0] * sd - f_roll) / m + yaw_rate * v_y
         dvy = (f[2] + f[4] + f[0] * cd) / m - yaw_rate * v_x
@@ -272,12 +275,10 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
             + 0.5 * p[P_TRACK] * (f[3] - f[1])
         ) / p[P_INERTIA]
     if w < 1.0:
-        t = math.tan(wheel_angle)
-        cd = math.cos(wheel_angle)
-        force = kinematic_drive_force(v_x, u2, wheel_angle, p)
-        dvx_k = (force - coriolis_term(wheel_angle, steer_rate, p) * v_x) / mass_term(
-            wheel_angle, p
-        )
+        t = tan_d
+        cd = cos_d
+        force = _drive_force(v_x, u2, t, p)
+        dvx_k = (force - _coriolis(t, cd, steer_rate, p) * v_x) / _mass(t, p)
         # d/dt [tan(delta) v_x] = sec^2(delta) delta' v_x + tan(delta) v_x'
         d_tv = steer_rate * v_x / (cd * cd) + t * dvx_k
         cl = p[P_REAR_DIST] / l
@@ -290,88 +291,104 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, steer_rate, u2, p, out):
         dvx = w * dvx + (1.0 - w) * dvx_k
         dvy = w * dvy + (1.0 - w) * dvy_k
         dr = w * dr + (1.0 - w) * dr_k
-    out[3] = dvx
-    out[4] = dvy
-    out[5] = dr
+    cp = math.cos(psi)
+    sp = math.sin(psi)
+    return v_x * cp - v_y * sp, v_x * sp + v_y * cp, yaw_rate, dvx, dvy, dr
 
 
 @njit(cache=True)
-def mechanical_rhs(mech, wheel_angle, steer_rate, u2, p, dynamic, out):
-    """d/dt of the mechanical states (x, y, psi, v_x[, v_y, yaw_rate]) for either plant."""
+def mechanical_rhs(psi, v_x, v_y, yaw_rate, steer, u2, p, dynamic):
+    """d/dt of (x, y, psi, v_x, v_y, yaw_rate); on the no-slip plant the last two are 0.
+
+    ``steer`` is a :func:`steer_stage` tuple (wheel angle, its tan, cos, sin, steering rate).
+    """
+    wheel, tan_d, cos_d, sin_d, rate = steer
     if dynamic:
-        dynamic_rhs(mech[2], mech[3], mech[4], mech[5], wheel_angle, steer_rate, u2, p, out)
-    else:
-        kinematic_rhs(mech[2], mech[3], wheel_angle, steer_rate, u2, p, out)
+        return dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel, tan_d, cos_d, sin_d, rate, u2, p)
+    dx, dy, dpsi, dvx = kinematic_rhs(psi, v_x, tan_d, cos_d, rate, u2, p)
+    return dx, dy, dpsi, dvx, 0.0, 0.0
 
 
 @njit(cache=True)
-def advance(state, command, p, dynamic, n_delay, dt, substeps, out):
-    """One control period dt of one robot under a zero-order-held command; result into out.
+def steer_stage(delta, omega, misalign):
+    """(wheel angle, tan, cos, sin, steering rate) for servo angle delta and rate omega."""
+    wheel = delta + misalign
+    c = math.cos(wheel)
+    s = math.sin(wheel)
+    return wheel, s / c, c, s, omega
+
+
+@njit(cache=True)
+def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
+    """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
 
     1. Saturate the commands (|u1| <= u1_max, |u2| <= u2_max) and pass u1 through the
        dead-time line (n_delay samples).
     2. The steering servo is linear under a held command: solved exactly (``steering_at``).
     3. The mechanical states are integrated with classical RK4 over ``substeps`` sub-steps,
        evaluating the exact servo solution at every stage time.
+
+    Works on scalars only (the batch arrays are indexed, never sliced): no allocation and
+    no reference counting in the inner loop, so threads scale.
     """
+    pr = b if params.shape[0] > 1 else 0
+    p = params[pr]
     n_phys = 8 if dynamic else 6
-    n_mech = 6 if dynamic else 4
-    u1 = clip(command[STEER_CMD], p[P_MAX_STEER_CMD])
-    u2 = clip(command[DRIVE_CMD], p[P_MAX_VOLTAGE])
+    u1 = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
+    u2 = clip(commands[b, DRIVE_CMD], p[P_MAX_VOLTAGE])
     if n_delay > 0:
-        applied = state[n_phys]
+        applied = states[b, n_phys]
         for k in range(n_delay - 1):
-            out[n_phys + k] = state[n_phys + k + 1]
-        out[n_phys + n_delay - 1] = u1
+            out[b, n_phys + k] = states[b, n_phys + k + 1]
+        out[b, n_phys + n_delay - 1] = u1
         u1 = applied
     tau, gain = steering_branch(u1, p)
     rate_target = gain * u1
-    delta0 = state[DELTA]
-    omega0 = state[OMEGA]
+    delta0 = states[b, DELTA]
+    omega0 = states[b, OMEGA]
     max_steer = p[P_MAX_STEER]
     misalign = p[P_MISALIGN]
 
-    mech = np.empty(n_mech)
-    mech[0] = state[X]
-    mech[1] = state[Y]
-    mech[2] = state[PSI]
-    mech[3] = state[VX]
-    if dynamic:
-        mech[4] = state[VY]
-        mech[5] = state[YAW_RATE]
-    k1 = np.empty(n_mech)
-    k2 = np.empty(n_mech)
-    k3 = np.empty(n_mech)
-    k4 = np.empty(n_mech)
-    tmp = np.empty(n_mech)
+    x = states[b, X]
+    y = states[b, Y]
+    psi = states[b, PSI]
+    vx = states[b, VX]
+    vy = states[b, VY] if dynamic else 0.0
+    r = states[b, YAW_RATE] if dynamic else 0.0
     h = dt / substeps
+    d_b, w_b = delta0, omega0
+    st_a = steer_stage(delta0, omega0, misalign)
     for i in range(substeps):
         t0 = i * h
-        d, w = steering_at(delta0, omega0, rate_target, tau, t0, max_steer)
-        mechanical_rhs(mech, d + misalign, w, u2, p, dynamic, k1)
-        d, w = steering_at(delta0, omega0, rate_target, tau, t0 + 0.5 * h, max_steer)
-        for j in range(n_mech):
-            tmp[j] = mech[j] + 0.5 * h * k1[j]
-        mechanical_rhs(tmp, d + misalign, w, u2, p, dynamic, k2)
-        for j in range(n_mech):
-            tmp[j] = mech[j] + 0.5 * h * k2[j]
-        mechanical_rhs(tmp, d + misalign, w, u2, p, dynamic, k3)
-        d, w = steering_at(delta0, omega0, rate_target, tau, t0 + h, max_steer)
-        for j in range(n_mech):
-            tmp[j] = mech[j] + h * k3[j]
-        mechanical_rhs(tmp, d + misalign, w, u2, p, dynamic, k4)
-        for j in range(n_mech):
-            mech[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-    d, w = steering_at(delta0, omega0, rate_target, tau, dt, max_steer)
-    out[X] = mech[0]
-    out[Y] = mech[1]
-    out[PSI] = mech[2]
-    out[VX] = mech[3]
-    out[DELTA] = d
-    out[OMEGA] = w
+        d_m, w_m = steering_at(delta0, omega0, rate_target, tau, t0 + 0.5 * h, max_steer)
+        d_b, w_b = steering_at(delta0, omega0, rate_target, tau, t0 + h, max_steer)
+        st_m = steer_stage(d_m, w_m, misalign)
+        st_b = steer_stage(d_b, w_b, misalign)
+        k1 = mechanical_rhs(psi, vx, vy, r, st_a, u2, p, dynamic)
+        hh = 0.5 * h
+        k2 = mechanical_rhs(psi + hh * k1[2], vx + hh * k1[3], vy + hh * k1[4],
+                            r + hh * k1[5], st_m, u2, p, dynamic)  # fmt: skip
+        k3 = mechanical_rhs(psi + hh * k2[2], vx + hh * k2[3], vy + hh * k2[4],
+                            r + hh * k2[5], st_m, u2, p, dynamic)  # fmt: skip
+        k4 = mechanical_rhs(psi + h * k3[2], vx + h * k3[3], vy + h * k3[4],
+                            r + h * k3[5], st_b, u2, p, dynamic)  # fmt: skip
+        c = h / 6.0
+        x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        y += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        psi += c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        vx += c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+        vy += c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+        r += c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+        st_a = st_b
+    out[b, X] = x
+    out[b, Y] = y
+    out[b, PSI] = psi
+    out[b, VX] = vx
+    out[b, DELTA] = d_b
+    out[b, OMEGA] = w_b
     if dynamic:
-        out[VY] = mech[4]
-        out[YAW_RATE] = mech[5]
+        out[b, VY] = vy
+        out[b, YAW_RATE] = r
 
 
 @njit(cache=True)
@@ -382,23 +399,16 @@ def continuous_rhs(state, u1, u2, p, dynamic, out):
     :func:`advance`, with the servo written as delta' = omega, tau omega' = ca u1 - omega.
     """
     tau, gain = steering_branch(u1, p)
-    n_mech = 6 if dynamic else 4
-    mech = np.empty(n_mech)
-    mech[0] = state[X]
-    mech[1] = state[Y]
-    mech[2] = state[PSI]
-    mech[3] = state[VX]
-    if dynamic:
-        mech[4] = state[VY]
-        mech[5] = state[YAW_RATE]
-    d_mech = np.empty(n_mech)
-    mechanical_rhs(mech, state[DELTA] + p[P_MISALIGN], state[OMEGA], u2, p, dynamic, d_mech)
-    out[X] = d_mech[0]
-    out[Y] = d_mech[1]
-    out[PSI] = d_mech[2]
-    out[VX] = d_mech[3]
+    vy = state[VY] if dynamic else 0.0
+    r = state[YAW_RATE] if dynamic else 0.0
+    steer = steer_stage(state[DELTA], state[OMEGA], p[P_MISALIGN])
+    d = mechanical_rhs(state[PSI], state[VX], vy, r, steer, u2, p, dynamic)
+    out[X] = d[0]
+    out[Y] = d[1]
+    out[PSI] = d[2]
+    out[VX] = d[3]
     out[DELTA] = state[OMEGA]
     out[OMEGA] = (gain * u1 - state[OMEGA]) / tau
     if dynamic:
-        out[VY] = d_mech[4]
-        out[YAW_RATE] = d_mech[5]
+        out[VY] = d[4]
+        out[YAW_RATE] = d[5]

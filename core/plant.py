@@ -85,17 +85,23 @@ def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
     return max(1, math.ceil(rate * dt - 1e-9))
 
 
-def _step_batch_py(states, commands, params, dynamic, n_delay, dt, substeps):
+@njit(cache=True)
+def _step_batch(states, commands, params, dynamic, n_delay, dt, substeps):
     out = np.empty_like(states)
-    per_robot = params.shape[0] > 1
-    for b in prange(states.shape[0]):
-        p = params[b] if per_robot else params[0]
-        dyn.advance(states[b], commands[b], p, dynamic, n_delay, dt, substeps, out[b])
+    for b in range(states.shape[0]):
+        dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
     return out
 
 
-_step_batch = njit(cache=True)(_step_batch_py)
-_step_batch_parallel = njit(cache=True, parallel=True)(_step_batch_py)
+# A separate function, not a second compilation of _step_batch: numba's on-disk cache keys
+# on the Python function and signature, so a parallel twin would load the serial code.
+@njit(cache=True, parallel=True)
+def _step_batch_parallel(states, commands, params, dynamic, n_delay, dt, substeps):
+    out = np.empty_like(states)
+    for i in prange(states.shape[0]):
+        b = np.int64(i)  # prange indices are unsigned; keep the kernel's index signed
+        dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
+    return out
 
 
 @njit(cache=True)
@@ -206,6 +212,15 @@ class Plant:
     def rollout(self, initial: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """Open-loop run: ``(K+1, B, n_states)`` states for ``(K, B, 2)`` commands."""
         initial, commands = self._check(initial, commands)
+        if initial.shape[0] >= PARALLEL_MIN_BATCH:  # threads over robots, step by step
+            out = np.empty((commands.shape[0] + 1,) + initial.shape)
+            out[0] = initial
+            for k in range(commands.shape[0]):
+                out[k + 1] = _step_batch_parallel(
+                    out[k], commands[k], self.params, self.kind == "dynamic",
+                    self.delay_steps, self.dt, self.substeps,
+                )  # fmt: skip
+            return out
         return _rollout_kernel(
             initial,
             commands,

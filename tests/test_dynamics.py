@@ -326,13 +326,12 @@ def test_tire_forces_respect_the_friction_limit(mu, robot):
     p = _p(plant)
     s = plant.initial_state(1, v_x=1.2)
     a_lat, usage = [], []
-    f = np.empty(7)
     fz_front = robot.mass * 9.81 * robot.rear_distance / robot.wheelbase
     for _ in range(300):  # full steer at 1.2 m/s: lateral demand far beyond adhesion
         s = plant.step(s, np.array([[5.0, 10.0]]))  # 10 V ~ cruise: little drive force
         r = s[0]
         a_lat.append(_lateral_acceleration(plant, r, 10.0))
-        dyn.tire_forces(r[dyn.VX], r[dyn.VY], r[dyn.YAW_RATE], r[dyn.DELTA], 10.0, p, f)
+        f = dyn.tire_forces(r[dyn.VX], r[dyn.VY], r[dyn.YAW_RATE], r[dyn.DELTA], 10.0, p)
         usage.append(
             [
                 abs(f[0]) / (mu * fz_front),
