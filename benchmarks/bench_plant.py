@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import TurnTest

@@ -43,6 +43,7 @@ def save(fig: Any, stem: Path) -> list[Path]:
 def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     """Paths of the left and right turns, steering angle and speed over time."""
     import numpy as np
+
     from ackermann.core.scenarios import DIRECTIONS
 
     plt = _pyplot()

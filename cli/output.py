@@ -57,6 +57,7 @@ def turn_test_timeseries(result: Any) -> Any:
     (empty cells).
     """
     import pandas as pd
+
     from ackermann.core.scenarios import DIRECTIONS
 
     traj = result.trajectory

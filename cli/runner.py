@@ -13,21 +13,20 @@ from collections.abc import Callable
 
 CONFIG_MODULE = "ackermann.conf"
 # Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
-FLAGS_WITH_VALUE = {
-    "--cfg",
-    "-c",
-    "--package",
-    "-p",
-    "--info",
-    "-i",
-    "--config-name",
-    "-cn",
-    "--config-dir",
-    "-cd",
-    "--experimental-rerun",
-}
+FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i", "--experimental-rerun"}
 FLAGS_ALONE = {"--resolve", "--hydra-help", "--shell-completion", "-sc"}
 INFO_CHOICES = {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
+# Flags that would make Hydra run a config other than the one pre-flight checks.
+UNSUPPORTED = {
+    "--config-name": "the command picks its config",
+    "-cn": "the command picks its config",
+    "--config-path": "the command picks its config",
+    "-cp": "the command picks its config",
+    "--config-dir": "add config folders with hydra.searchpath=[file:///path/to/dir]",
+    "-cd": "add config folders with hydra.searchpath=[file:///path/to/dir]",
+    "--multirun": "use `ackermann sweep` for multiruns",
+    "-m": "use `ackermann sweep` for multiruns",
+}
 
 
 class UsageError(Exception):
@@ -38,9 +37,14 @@ def split_overrides(args: list[str]) -> tuple[list[str], bool]:
     """(overrides without Hydra's flags, whether a flag asks Hydra to only print)."""
     overrides: list[str] = []
     info_only = False
+    # --flag=value is the same as --flag value
+    args = [part for a in args for part in (a.split("=", 1) if a.startswith("-") and "=" in a
+                                             else [a])]  # fmt: skip
     i = 0
     while i < len(args):
         a = args[i]
+        if a in UNSUPPORTED:
+            raise UsageError(f"{a} is not supported here: {UNSUPPORTED[a]}")
         if a in FLAGS_WITH_VALUE:
             info_only = info_only or a in {"--cfg", "-c", "--info", "-i"}
             takes = a not in {"--info", "-i"} or (i + 1 < len(args) and args[i + 1] in INFO_CHOICES)
@@ -129,14 +133,19 @@ def _first_line(exc: BaseException) -> str:
 
 def run(command: str, args: list[str]) -> int:
     """Validate, then run ``command``'s task under ``hydra.main``; returns the exit code."""
+    from omegaconf.errors import OmegaConfBaseException
+
     from . import tasks
 
     task, config_name, build = tasks.TASKS[command]
-    overrides, info_only = split_overrides(args)
     try:
+        overrides, info_only = split_overrides(args)
         cfg = compose(config_name, overrides)
         if not info_only:
-            build(cfg)
+            try:
+                build(cfg)
+            except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
+                raise UsageError(describe_composition_error(exc, overrides)) from exc
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2

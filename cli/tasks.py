@@ -66,14 +66,26 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     scenario = _make(TurnTest, "scenario", _node(cfg, "scenario"))
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
+    if abs(sim.delta0) > robot.max_steer:
+        raise UsageError(
+            f"sim.delta0 must be within the steering limit +-{robot.max_steer:.4g} rad "
+            f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
+        )
+    if scenario.steer_rate_command > robot.max_steer_rate_command:
+        raise UsageError(f"scenario.steer_rate_command must be <= robot.max_steer_rate_command "
+                         f"({robot.max_steer_rate_command:g} rad/s); got "
+                         f"{scenario.steer_rate_command:g}")  # fmt: skip
     if sim.duration <= scenario.fit_start + 10 * sim.dt:
         raise UsageError(
             f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
             f"({scenario.fit_start:g} s) by at least 10 steps"
         )
-    plant = Plant.create(
-        robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt, substeps=sim.substeps
-    )
+    try:
+        plant = Plant.create(
+            robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt, substeps=sim.substeps
+        )
+    except ValueError as exc:  # dead time that is not a whole number of samples
+        raise UsageError(f"asymmetry.{exc}") from exc
     return SimulationSetup(
         robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim, scenario=scenario
     )
@@ -96,8 +108,9 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
 
 def simulate_task(cfg: Any) -> None:
     """``ackermann simulate``: run the configured scenario and write its results."""
-    from ackermann.core.scenarios import run_turn_test
     from hydra.core.hydra_config import HydraConfig
+
+    from ackermann.core.scenarios import run_turn_test
 
     from . import output
 

@@ -58,8 +58,9 @@ STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
     P_BLEND_HI,
     P_BRANCH_EPS,
     P_ROLLING_EPS,
-) = range(30)
-N_PARAMS = 30
+    P_MOTOR_MASS,
+) = range(31)
+N_PARAMS = 31
 
 KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip values at low speed
 
@@ -81,14 +82,18 @@ def clip(value, limit):
 
 
 @njit(cache=True)
-def steering_branch(u1, p):
-    """Time constant [s] and gain of the steering servo for command u1 (eq. 7 branches).
+def steering_branch(direction, p):
+    """Time constant [s] and gain of the steering servo (eq. 7 branches).
 
-    The left branch (u1 > 0) and right branch (u1 < 0) are blended with weights
-    (1 +- tanh(u1/eps))/2, so the coefficients change continuously through u1 = 0 and the
-    servo cannot chatter between branches; with equal branches the blend is exact.
+    ``direction`` = u1 + omega_delta [rad/s] says which way the servo is being driven: the
+    command while one is given, the current motion while it coasts (u1 = 0). The left branch
+    (direction > 0, toward delta > 0) and the right branch are blended with weights
+    (1 +- tanh(direction/eps))/2, so the coefficients change continuously and the servo
+    cannot chatter between branches; with equal branches the blend is exact. (Keyed on u1
+    alone, a servo coasting after a left steer-in would release with the mean time constant
+    and settle at a different angle: a lag asymmetry would turn into an angle offset.)
     """
-    s = math.tanh(u1 / p[P_BRANCH_EPS])
+    s = math.tanh(direction / p[P_BRANCH_EPS])
     w_left = 0.5 * (1.0 + s)
     w_right = 0.5 * (1.0 - s)
     tau = w_left * p[P_TAU_L] + w_right * p[P_TAU_R]
@@ -157,7 +162,7 @@ def kinematic_drive_force(v_x, u2, wheel_angle, p):
 @njit(cache=True)
 def _mass(tan_d, p):
     l = p[P_WHEELBASE]
-    return p[P_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
+    return p[P_MASS] + p[P_MOTOR_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
 
 
 @njit(cache=True)
@@ -189,9 +194,15 @@ def kinematic_rhs(psi, v_x, tan_d, cos_d, steer_rate, u2, p):
     cl_t = p[P_REAR_DIST] / l * tan_d
     cp = math.cos(psi)
     sp = math.sin(psi)
-    force = _drive_force(v_x, u2, tan_d, p)
-    dvx = (force - _coriolis(tan_d, cos_d, steer_rate, p) * v_x) / _mass(tan_d, p)
+    dvx = _longitudinal_accel(v_x, u2, tan_d, cos_d, steer_rate, p)
     return v_x * (cp - cl_t * sp), v_x * (sp + cl_t * cp), v_x * tan_d / l, dvx
+
+
+@njit(cache=True)
+def _longitudinal_accel(v_x, u2, tan_d, cos_d, steer_rate, p):
+    """v_x' [m/s^2] from M(delta) v_x' + C(delta, delta') v_x = F (no-slip plant)."""
+    force = _drive_force(v_x, u2, tan_d, p)
+    return (force - _coriolis(tan_d, cos_d, steer_rate, p) * v_x) / _mass(tan_d, p)
 
 
 @njit(cache=True)
@@ -267,7 +278,7 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer
         cd = cos_d
         sd = sin_d
         f_roll = rolling_force(v_x, p)
-        dvx = (f[1] + f[3] - f[0] * sd - f_roll) / m + yaw_rate * v_y
+        dvx = (f[1] + f[3] - f[0] * sd - f_roll + m * yaw_rate * v_y) / (m + p[P_MOTOR_MASS])
         dvy = (f[2] + f[4] + f[0] * cd) / m - yaw_rate * v_x
         dr = (
             p[P_FRONT_DIST] * f[0] * cd
@@ -277,8 +288,7 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer
     if w < 1.0:
         t = tan_d
         cd = cos_d
-        force = _drive_force(v_x, u2, t, p)
-        dvx_k = (force - _coriolis(t, cd, steer_rate, p) * v_x) / _mass(t, p)
+        dvx_k = _longitudinal_accel(v_x, u2, t, cd, steer_rate, p)
         # d/dt [tan(delta) v_x] = sec^2(delta) delta' v_x + tan(delta) v_x'
         d_tv = steer_rate * v_x / (cd * cd) + t * dvx_k
         cl = p[P_REAR_DIST] / l
@@ -342,10 +352,10 @@ def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
             out[b, n_phys + k] = states[b, n_phys + k + 1]
         out[b, n_phys + n_delay - 1] = u1
         u1 = applied
-    tau, gain = steering_branch(u1, p)
-    rate_target = gain * u1
     delta0 = states[b, DELTA]
     omega0 = states[b, OMEGA]
+    tau, gain = steering_branch(u1 + omega0, p)  # branch frozen over the period
+    rate_target = gain * u1
     max_steer = p[P_MAX_STEER]
     misalign = p[P_MISALIGN]
 
@@ -398,7 +408,7 @@ def continuous_rhs(state, u1, u2, p, dynamic, out):
     For checking the discrete scheme against a general-purpose ODE solver: same physics as
     :func:`advance`, with the servo written as delta' = omega, tau omega' = ca u1 - omega.
     """
-    tau, gain = steering_branch(u1, p)
+    tau, gain = steering_branch(u1 + state[OMEGA], p)
     vy = state[VY] if dynamic else 0.0
     r = state[YAW_RATE] if dynamic else 0.0
     steer = steer_stage(state[DELTA], state[OMEGA], p[P_MISALIGN])

@@ -70,12 +70,14 @@ class RobotParams:
     mass: float = 1.4175  # m [kg], Table 1
     distance_ratio: float = 0.5512  # Cl = lr/l [-], Table 2 (gives lr = 0.140 m)
     yaw_inertia: float | None = None  # J [kg m^2]; None: J = b*l*m (Table 1 formula, 0.0594)
-    equivalent_inertia: float | None = None  # Jeq [kg m^2]; None: J + m*lr^2 (0.0871); paper 0.0739
+    equivalent_inertia: float | None = None  # Jeq [kg m^2]; None: J + m*lr^2 (0.0872); paper 0.0739
     armature_resistance: float = 1.9  # Ra [ohm], Table 3
     armature_inductance: float = 1.064e-4  # La [H], Table 3 (quasi-static: La/Ra = 5.6e-5 s << T)
     torque_constant: float = 0.068  # Km [N m/A], Table 3
     back_emf_constant: float = 0.068  # Kb [V s/rad], Table 3
     motor_damping: float = 3.397e-5  # bm [N m s/rad], Table 3
+    motor_inertia: float = 0.002  # Jm [kg m^2], Table 3; counted only if reflect_motor_inertia
+    reflect_motor_inertia: bool = False  # add Jm N^2/Rw^2 (~29 kg!) to the drive's inertia
     gear_teeth_wheel: int = 81  # Nw [-], Table 3
     gear_teeth_motor: int = 21  # Nm [-], Table 3
     drive_gain: float | None = None  # [N/V]; None: N Km/(Ra Rw) = 4.35; paper Cu2 = 819.6
@@ -113,6 +115,9 @@ class RobotParams:
         _check(self, "equivalent_inertia", 0.0, None, low_open=True, optional=True)
         _check(self, "back_emf_constant", 0.0, None)
         _check(self, "motor_damping", 0.0, None)
+        _check(self, "motor_inertia", 0.0, None)
+        if not isinstance(self.reflect_motor_inertia, bool):
+            raise ParameterError("reflect_motor_inertia", "must be true or false")
         _check(self, "gear_teeth_wheel", 1, None)
         _check(self, "gear_teeth_motor", 1, None)
         _check(self, "drive_gain", 0.0, None, low_open=True, optional=True)
@@ -167,6 +172,13 @@ class RobotParams:
         return n**2 * (emf + self.motor_damping) / self.wheel_radius**2
 
     @property
+    def reflected_motor_mass(self) -> float:
+        """Jm N^2 / Rw^2 [kg] if ``reflect_motor_inertia``, else 0 (see docs/model.md)."""
+        if not self.reflect_motor_inertia:
+            return 0.0
+        return self.motor_inertia * self.gear_ratio**2 / self.wheel_radius**2
+
+    @property
     def max_steer(self) -> float:
         """|delta| limit [rad]."""
         return math.radians(self.max_steer_deg)
@@ -176,18 +188,18 @@ class RobotParams:
 class AsymmetryParams:
     """Left/right imperfections of the real robot (paper section 2.3.2 and MODEL.md).
 
-    Steering branches follow the sign of the (delayed) steering command u1, as eq. 7 writes
-    them, with the convention delta > 0 = left: the ``left`` branch is used for u1 > 0.
+    Steering branches (eq. 7) follow the direction the servo is driven, u1 + omega_delta, with
+    the convention delta > 0 = left: the ``left`` branch steers toward delta > 0 (u1 > 0).
     (Section 2.5 assigns tau_left to u1 < 0; that contradicts delta > 0 = left, see docs.)
     A None steering value means "the robot's nominal value" (robot.steer_gain /
     robot.steer_time_constant).
     """
 
-    steer_time_constant_left: float | None = None  # tau_1 [s], eq. 7 branch u1 > 0
-    steer_time_constant_right: float | None = None  # tau_2 [s], eq. 7 branch u1 < 0
+    steer_time_constant_left: float | None = None  # tau_1 [s], eq. 7 branch toward delta > 0
+    steer_time_constant_right: float | None = None  # tau_2 [s], eq. 7 branch toward delta < 0
     steer_gain_left: float | None = None  # ca_1 [-]
     steer_gain_right: float | None = None  # ca_2 [-]
-    steer_dead_time: float = 0.0  # [s], rounded to whole samples of sim.dt
+    steer_dead_time: float = 0.0  # [s], a whole number of samples of sim.dt
     steer_misalignment_deg: float = 0.0  # [deg], wheel angle = delta + offset (> 0: pulls left)
     drive_torque_left: float = 1.0  # [-], left rear wheel's share of the nominal half torque
     drive_torque_right: float = 1.0  # [-], right rear wheel's share

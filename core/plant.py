@@ -24,7 +24,7 @@ PARALLEL_MIN_BATCH = 64  # below this, threads cost more than they save
 
 BLEND_SPEED_LOW = 0.05  # [m/s] below: no-slip model only (dynamic plant)
 BLEND_SPEED_HIGH = 0.25  # [m/s] above: slip model only
-BRANCH_BLEND = 0.05  # [rad/s] width of the steering-branch blend in u1
+BRANCH_BLEND = 0.005  # [rad/s] width of the steering-branch blend in u1 + omega
 ROLLING_SMOOTHING = 0.01  # [m/s] width of the rolling-resistance sign smoothing
 
 
@@ -67,6 +67,7 @@ def pack_parameters(
     p[dyn.P_BLEND_HI] = BLEND_SPEED_HIGH
     p[dyn.P_BRANCH_EPS] = BRANCH_BLEND
     p[dyn.P_ROLLING_EPS] = ROLLING_SMOOTHING
+    p[dyn.P_MOTOR_MASS] = robot.reflected_motor_mass
     return p
 
 
@@ -77,7 +78,7 @@ def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
     gains) and, on the slip plant, the lateral tire pole (C_f + C_rl + C_rr)/(m v) at the
     middle of the blend band, where the slip model first carries weight.
     """
-    rate = p[dyn.P_DRIVE_DAMPING] / p[dyn.P_MASS]
+    rate = p[dyn.P_DRIVE_DAMPING] / (p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS])
     if kind == "dynamic":
         stiffness = p[dyn.P_FRONT_STIFF] + p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R]
         v_mid = 0.5 * (p[dyn.P_BLEND_LO] + p[dyn.P_BLEND_HI])
@@ -149,6 +150,9 @@ class Plant:
         if n < 1:
             raise ValueError(f"substeps must be >= 1 (got {substeps})")
         delay = int(round(asymmetry.steer_dead_time / dt))
+        if abs(delay * dt - asymmetry.steer_dead_time) > 1e-9:
+            raise ValueError(f"steer_dead_time ({asymmetry.steer_dead_time:g} s) must be a whole "
+                             f"number of samples of dt = {dt:g} s")  # fmt: skip
         p.flags.writeable = False
         return cls(kind=kind, params=p[None, :], dt=float(dt), substeps=n, delay_steps=delay)
 

@@ -27,7 +27,7 @@ class TurnTest:
 
     drive_voltage: float = 4.0  # u2 [V]; steady speed ~0.48 m/s on the derived robot
     steer_rate_command: float = 1.0  # |u1| [rad/s] during the steer-in
-    steer_duration: float = 0.3  # [s] of steer-in; then u1 = 0 holds delta (~0.29 rad)
+    steer_duration: float = 0.3  # [s] of steer-in; then u1 = 0 holds delta (0.30 rad)
     fit_start: float = 5.0  # [s] the circle fit uses the path from here on (steady turn)
 
     def __post_init__(self) -> None:

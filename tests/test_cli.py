@@ -10,8 +10,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from ackermann.cli.app import app
 from typer.testing import CliRunner
+
+from ackermann.cli.app import app
 
 runner = CliRunner()
 ACKERMANN = [sys.executable, "-m", "ackermann.cli.app"]
@@ -149,6 +150,14 @@ def test_bad_input_exits_2_with_one_line_and_no_run_dir(tmp_path, override):
     key = override.lstrip("+").split("=")[0]
     assert key in lines[0]
     assert not root.exists()
+
+
+@pytest.mark.parametrize("flag", ["-cd", "--config-name", "-m"])
+def test_flags_that_would_bypass_the_check_are_refused(tmp_path, flag):
+    out = _run("simulate", flag, "x", env_root=tmp_path / "results")
+    assert out.returncode == 2
+    assert f"{flag} is not supported here" in out.stderr
+    assert not (tmp_path / "results").exists()
 
 
 def test_print_config_runs_nothing(results):

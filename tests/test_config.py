@@ -6,10 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from ackermann.cli.runner import UsageError, compose, split_overrides
-from ackermann.cli.tasks import build_simulation
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from ackermann.cli.runner import UsageError, compose, split_overrides
+from ackermann.cli.tasks import build_simulation
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = {g.name: sorted(p.stem for p in g.glob("*.yaml")) for g in CONF.iterdir() if g.is_dir()}

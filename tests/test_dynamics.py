@@ -7,12 +7,14 @@ import math
 
 import numpy as np
 import pytest
-from ackermann.core import dynamics as dyn
-from ackermann.core.params import AsymmetryParams
 from conftest import ASYMMETRIC, make_plant, mirror
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.plant import BRANCH_BLEND, Plant
 
 
 def _p(plant):
@@ -34,14 +36,19 @@ def _S(psi, delta, lr, l):
 
 
 @pytest.mark.parametrize("delta", [-0.5, -0.2, 0.0, 0.1, 0.45])
-def test_inertia_matrix_symmetric_pd_and_projected_mass(robot, delta):
+def test_projected_inertia_is_twice_the_kinetic_energy_per_speed_squared(robot, delta):
+    """M(delta) v_x^2 / 2 = T = (m |v_C|^2 + J psi'^2) / 2, with H = diag(m, m, J) SPD."""
     p = _p(make_plant())
     H = np.diag([robot.mass, robot.mass, robot.inertia])
-    assert np.array_equal(H, H.T)
     assert np.all(np.linalg.eigvalsh(H) > 0)
-    # M(delta) = S^T H S, built here from the constraint null space independently
     S = _S(0.7, delta, robot.rear_distance, robot.wheelbase)
     assert dyn.mass_term(delta, p) == pytest.approx(S @ H @ S, rel=1e-12)
+    # the same from the rigid body's kinetic energy, written without S
+    v = 0.8
+    t = math.tan(delta)
+    v_c2 = v**2 * (1 + (robot.rear_distance / robot.wheelbase * t) ** 2)
+    energy = 0.5 * (robot.mass * v_c2 + robot.inertia * (v * t / robot.wheelbase) ** 2)
+    assert 0.5 * dyn.mass_term(delta, p) * v**2 == pytest.approx(energy, rel=1e-12)
     # and the no-slip constraints annihilate S
     lr, lf = robot.rear_distance, robot.front_distance
     A = np.array(
@@ -51,6 +58,41 @@ def test_inertia_matrix_symmetric_pd_and_projected_mass(robot, delta):
         ]
     )
     assert np.abs(A @ S).max() < 1e-14
+
+
+@pytest.mark.parametrize("delta, v", [(0.3, 0.4), (-0.45, 0.9), (0.1, 0.0)])
+def test_generalized_drive_force_is_the_wheels_virtual_power(robot, delta, v):
+    """F v_x = sum of rear wheel force x wheel contact speed, for unequal torque shares."""
+    asym = AsymmetryParams(drive_torque_left=1.0, drive_torque_right=0.6)
+    plant = make_plant(asymmetry=asym, friction=1.5)
+    p = _p(plant)
+    u2 = 0.3 + 36.42 / 4.348 * v  # small drive force: far from the adhesion limit
+    fd = robot.drive_force_gain * u2 - robot.drive_force_damping * v
+    f_left, f_right = 0.5 * 1.0 * fd, 0.5 * 0.6 * fd
+    # rear contact points r = (-lr, +-b/2) move at v_C + omega x r; per unit v_x, in body x:
+    omega = math.tan(delta) / robot.wheelbase  # yaw rate per unit v_x
+    r_left, r_right = (
+        np.array([-robot.rear_distance, robot.track / 2]),
+        np.array([-robot.rear_distance, -robot.track / 2]),
+    )
+    speed_left = 1.0 - omega * r_left[1]  # x of (1, Cl t) + omega e_z x r
+    speed_right = 1.0 - omega * r_right[1]
+    rolling = robot.rolling_resistance * robot.mass * 9.81 * math.tanh(v / 0.01)
+    expected = f_left * speed_left + f_right * speed_right - rolling
+    assert dyn.kinematic_drive_force(v, u2, delta, p) == pytest.approx(expected, rel=1e-6)
+
+
+def test_load_transfer_goes_to_the_outer_wheel(robot):
+    p = _p(make_plant("dynamic"))
+    v, r = 1.0, 0.8  # left turn: outer wheel is the right one
+    f = dyn.tire_forces(v, 0.0, r, 0.2, 8.0, p)
+    fz_left, fz_right = f[5], f[6]
+    expected = 2 * robot.front_distance / robot.wheelbase * robot.mass * v * r \
+        * robot.cg_height / robot.track  # fmt: skip
+    assert fz_right > fz_left
+    assert fz_right - fz_left == pytest.approx(expected, rel=1e-12)
+    g = dyn.tire_forces(v, 0.0, -r, -0.2, 8.0, p)
+    assert (g[5], g[6]) == pytest.approx((fz_right, fz_left), rel=1e-12)
 
 
 def test_mdot_minus_two_c_vanishes():
@@ -192,9 +234,6 @@ def test_default_scheme_is_accurate_at_the_paper_sample_time(kind):
 # --- symmetry -------------------------------------------------------------------------------------
 
 
-states_kin = st.lists(st.floats(-1, 1), min_size=6, max_size=6)
-
-
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
 @settings(max_examples=40, deadline=None)
 @given(raw=st.lists(st.floats(-1, 1), min_size=10, max_size=10))
@@ -251,13 +290,40 @@ def test_each_asymmetry_knob_breaks_the_mirror(knob):
     assert np.abs(s[0, :8] - mirror(plant, s[1:2])[0, :8]).max() > 1e-6
 
 
-def test_unequal_rear_stiffness_breaks_the_mirror_through_load_transfer():
-    plant = make_plant("dynamic", AsymmetryParams(rear_stiffness_right=0.5), friction=0.3)
+def _mirror_gap(plant):
     s = plant.initial_state(2, v_x=1.0)
     u = np.array([[2.0, 8.0], [-2.0, 8.0]])
     for _ in range(200):
         s = plant.step(s, u)
-    assert np.abs(s[0, :8] - mirror(plant, s[1:2])[0, :8]).max() > 1e-4
+    return np.abs(s[0, :8] - mirror(plant, s[1:2])[0, :8]).max()
+
+
+def test_unequal_rear_stiffness_acts_mostly_through_load_transfer():
+    """Unequal Cs alone barely matters in a linear model; with load transfer onto saturating
+    tires it does (MODEL.md). Without CG height only the +-r b/2 slip-angle split remains."""
+    soft = AsymmetryParams(rear_stiffness_right=0.5)
+    with_transfer = _mirror_gap(make_plant("dynamic", soft, friction=0.3))
+    flat = Plant.create(RobotParams(cg_height=0.0), soft, GroundParams(0.3), kind="dynamic")
+    without = _mirror_gap(flat)
+    assert with_transfer > 1e-3
+    assert with_transfer > 3 * without
+
+
+def test_reflected_motor_inertia_slows_the_drive_as_predicted():
+    """No steer, no rolling resistance, far from adhesion: v(t) = G u2/D (1 - exp(-D t/m'))."""
+    for reflect in (False, True):
+        robot = RobotParams(rolling_resistance=0.0, reflect_motor_inertia=reflect)
+        plant = Plant.create(
+            robot, AsymmetryParams(), GroundParams(1.5), kind="kinematic", substeps=4
+        )  # RK4 error (lambda h)^4 ~ 1e-7 of the speed, below the check
+        n = 300
+        cmds = np.tile([0.0, 0.5], (n, 1, 1))
+        v = plant.rollout(plant.initial_state(1), cmds)[:, 0, dyn.VX]
+        m_eff = robot.mass + robot.reflected_motor_mass
+        t = plant.dt * np.arange(n + 1)
+        G, D = robot.drive_force_gain, robot.drive_force_damping
+        analytic = G * 0.5 / D * (1 - np.exp(-D * t / m_eff))
+        assert np.abs(v - analytic).max() < 1e-6 * analytic.max()
 
 
 # --- batch, saturation, friction, dead time -------------------------------------------------------
@@ -384,6 +450,19 @@ def test_dead_time_delays_the_steering_by_whole_samples():
     d5 = late.rollout(late.initial_state(1, v_x=0.5), cmds)[:, 0, dyn.DELTA]
     assert np.array_equal(d5[5:], d0[:-5])
     assert np.all(d5[:15] == 0.0)
+
+
+def test_lag_asymmetry_alone_keeps_the_steady_angle():
+    """A slower branch lags, but a servo releases on its own branch: same final angle."""
+    plant = make_plant(asymmetry=AsymmetryParams(steer_time_constant_right=0.05))
+    s = plant.initial_state(2)
+    for k in range(100):
+        u1 = 1.0 if k < 30 else 0.0
+        s = plant.step(s, np.array([[u1, 0.0], [-u1, 0.0]]))
+    # only the last ~eps of coasting rate sees the blended time constant: <= 2 eps dtau
+    bound = 2 * BRANCH_BLEND * (0.05 - 0.01)
+    assert s[0, dyn.DELTA] == pytest.approx(0.3, abs=bound)
+    assert s[1, dyn.DELTA] == pytest.approx(-0.3, abs=bound)
 
 
 def test_steering_branches_follow_the_command_sign():

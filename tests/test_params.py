@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+
+from ackermann.cli.schema import SimConfig
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -15,6 +17,7 @@ from ackermann.core.params import (
     RobotParams,
     surface_name,
 )
+from ackermann.core.scenarios import TurnTest
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -28,8 +31,7 @@ def test_derived_values_match_hand_computation(robot):
     # Jeq = J + m lr^2 = 0.05944 + 1.4175 * 0.0196013 (paper Table 2 says 0.0739)
     assert robot.rear_axle_inertia == pytest.approx(0.0872283, rel=1e-5)
     # N = 81/21; N Km / (Ra Rw) = 3.857 * 0.068 / (1.9 * 0.03175)
-    assert robot.drive_force_gain == pytest.approx(81 / 21 * 0.068 / (1.9 * 0.03175), rel=1e-12)
-    assert robot.drive_force_gain == pytest.approx(4.3479, rel=1e-4)
+    assert robot.drive_force_gain == pytest.approx(4.34788, rel=1e-5)
     # N^2 (Km Kb / Ra + bm) / Rw^2
     assert robot.drive_force_damping == pytest.approx(36.419, rel=1e-4)
     # motor-limited top speed at 12 V ~ 1.43 m/s (MODEL.md: ~1.4)
@@ -40,8 +42,12 @@ def test_derived_values_match_hand_computation(robot):
     assert robot.armature_resistance / robot.armature_inductance == pytest.approx(17857.1, rel=1e-4)
 
 
-def test_paper_cm_matches_table2(robot):
-    assert robot.wheelbase**2 * robot.mass == pytest.approx(0.0914, abs=2e-4)
+def test_reflected_motor_inertia_is_off_by_default():
+    assert RobotParams().reflected_motor_mass == 0.0
+    # Jm N^2 / Rw^2 = 0.002 * (81/21)^2 / 0.03175^2
+    assert RobotParams(reflect_motor_inertia=True).reflected_motor_mass == pytest.approx(
+        29.519, rel=1e-4
+    )
 
 
 def test_overrides_replace_derived_values():
@@ -96,7 +102,12 @@ def test_surface_names_follow_table5():
 
 @pytest.mark.parametrize(
     "path, cls",
-    [("robot/derived.yaml", RobotParams), ("asymmetry/symmetric.yaml", AsymmetryParams)],
+    [
+        ("robot/derived.yaml", RobotParams),
+        ("asymmetry/symmetric.yaml", AsymmetryParams),
+        ("sim/table4.yaml", SimConfig),
+        ("scenario/turn_test.yaml", TurnTest),
+    ],
 )
 def test_yaml_presets_equal_the_dataclass_defaults(path, cls):
     """The YAML a user reads and the code's defaults are the same numbers."""

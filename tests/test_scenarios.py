@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from ackermann.core.scenarios import TurnTest, fit_circle, run_turn_test
 from conftest import ASYMMETRIC, make_plant
+
+from ackermann.core.params import AsymmetryParams
+from ackermann.core.scenarios import TurnTest, fit_circle, run_turn_test
 
 
 def test_fit_circle_is_exact_on_a_circle_arc():
@@ -61,3 +63,19 @@ def test_turn_test_rejects_a_run_shorter_than_the_fit_window():
     plant = make_plant()
     with pytest.raises(ValueError, match="fit_start"):
         run_turn_test(plant, TurnTest(fit_start=5.0), duration=4.0, initial=plant.initial_state(1))
+
+
+@pytest.mark.parametrize("offset, wider", [(1.0, "right"), (-1.0, "left")])
+def test_misalignment_pulls_toward_its_sign(offset, wider):
+    """Wheels toed toward delta > 0 (left): left turns tighten, right turns widen."""
+    res = _turn("kinematic", AsymmetryParams(steer_misalignment_deg=offset))
+    assert (res.radius_right > res.radius_left) == (wider == "right")
+
+
+def test_weaker_right_steering_widens_right_turns():
+    res = _turn("kinematic", AsymmetryParams(steer_gain_right=0.85))
+    assert res.radius_right > res.radius_left
+    # steady angle 0.85 x 0.30 rad on the right: the analytic circle for it
+    lr, l = 0.5512 * 0.254, 0.254
+    assert res.radius_right == pytest.approx(math.sqrt(lr**2 + (l / math.tan(0.255)) ** 2),
+                                             rel=1e-6)  # fmt: skip

@@ -18,6 +18,8 @@ armature_inductance: 1.064e-4   # La [H], Table 3
 torque_constant: 0.068          # Km [N m/A], Table 3
 back_emf_constant: 0.068        # Kb [V s/rad], Table 3
 motor_damping: 3.397e-5         # bm [N m s/rad], Table 3
+motor_inertia: 0.002            # Jm [kg m^2], Table 3 (only with reflect_motor_inertia)
+reflect_motor_inertia: false    # true adds Jm N^2/Rw^2 = 29.5 kg to the drive's inertia
 gear_teeth_wheel: 81            # Nw, Table 3
 gear_teeth_motor: 21            # Nm, Table 3
 drive_gain: null
