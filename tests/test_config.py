@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -13,7 +14,10 @@ from ackermann.cli.runner import UsageError, compose, split_overrides
 from ackermann.cli.tasks import build_simulation
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
-GROUPS = {g.name: sorted(p.stem for p in g.glob("*.yaml")) for g in CONF.iterdir() if g.is_dir()}
+# every option of every group the primary config composes (its defaults list)
+_DEFAULTS = yaml.safe_load((CONF / "simulate.yaml").read_text())["defaults"]
+_GROUP_NAMES = [next(iter(d)) for d in _DEFAULTS if isinstance(d, dict)]
+GROUPS = {g: sorted(p.stem for p in (CONF / g).glob("*.yaml")) for g in _GROUP_NAMES}
 
 
 def _build(*overrides):

@@ -1,0 +1,226 @@
+"""Obstacle shapes and the geometry the planner, sensors and collision checks share.
+
+Every shape is reduced to one of two exact primitives: a circle, or a simple polygon
+(rectangles exactly; ellipses as a 96-gon whose vertices lie on the ellipse, so the polygon
+sits inside it by at most a(1 - cos(pi/96)) ~ 5e-4 a). Signed distances are negative inside.
+All functions are vectorized over points ``(..., 2)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ELLIPSE_VERTICES = 96
+SHAPE_TYPES = ("circle", "rectangle", "polygon", "ellipse")
+
+
+class MapError(ValueError):
+    """An obstacle map that cannot be used; the message names the item and the problem."""
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle: ``kind`` is "circle" (centre, radius) or "polygon" (vertices, CCW)."""
+
+    name: str
+    shape: str  # the user's shape type (circle, rectangle, polygon, ellipse)
+    kind: str  # primitive: circle | polygon
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [m] from points ``(..., 2)`` to the boundary; negative inside."""
+        points = np.asarray(points, dtype=float)
+        if self.kind == "circle":
+            return np.hypot(points[..., 0] - self.center[0],
+                            points[..., 1] - self.center[1]) - self.radius  # fmt: skip
+        return polygon_signed_distance(self.vertices, points)
+
+    def gradient(self, points: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+        """Unit outward gradient of the signed distance at points ``(..., 2)``."""
+        points = np.asarray(points, dtype=float)
+        if self.kind == "circle":
+            d = points - np.asarray(self.center)
+            n = np.linalg.norm(d, axis=-1, keepdims=True)
+            return d / np.maximum(n, 1e-12)
+        gx = self.signed_distance(points + [eps, 0]) - self.signed_distance(points - [eps, 0])
+        gy = self.signed_distance(points + [0, eps]) - self.signed_distance(points - [0, eps])
+        g = np.stack([gx, gy], axis=-1) / (2 * eps)
+        return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
+
+    @property
+    def outline(self) -> np.ndarray:
+        """``(n, 2)`` closed outline for drawing."""
+        if self.kind == "circle":
+            th = np.linspace(0, 2 * math.pi, 97)
+            return np.column_stack([self.center[0] + self.radius * np.cos(th),
+                                    self.center[1] + self.radius * np.sin(th)])  # fmt: skip
+        return np.vstack([self.vertices, self.vertices[:1]])
+
+    @property
+    def label_point(self) -> tuple[float, float]:
+        if self.kind == "circle":
+            return self.center
+        c = self.vertices.mean(axis=0)
+        return float(c[0]), float(c[1])
+
+
+def polygon_signed_distance(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Signed distance from points ``(..., 2)`` to a simple polygon ``(n, 2)``."""
+    p = np.asarray(points, dtype=float)
+    px, py = p[..., 0], p[..., 1]
+    best = np.full(px.shape, np.inf)
+    inside = np.zeros(px.shape, dtype=bool)
+    n = len(vertices)
+    for k in range(n):  # one edge at a time: memory stays O(points)
+        ax, ay = vertices[k]
+        bx, by = vertices[(k + 1) % n]
+        ex, ey = bx - ax, by - ay
+        t = np.clip(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
+        best = np.minimum(best, np.hypot(px - ax - t * ex, py - ay - t * ey))
+        if (ay > py).any() or (by > py).any():  # even-odd crossing test
+            crosses = (ay > py) != (by > py)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x_int = ax + (py - ay) * ex / ey
+            inside ^= crosses & (px < x_int)
+    return np.where(inside, -best, best)
+
+
+def point_in_polygon(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Even-odd rule inside test for points ``(..., 2)``."""
+    return polygon_signed_distance(vertices, points) < 0
+
+
+def _polygon_area(v: np.ndarray) -> float:
+    x, y = v[:, 0], v[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _segments_intersect(p1, p2, p3, p4) -> bool:
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    d1, d2 = orient(p3, p4, p1), orient(p3, p4, p2)
+    d3, d4 = orient(p1, p2, p3), orient(p1, p2, p4)
+    return (d1 * d2 < 0) and (d3 * d4 < 0)
+
+
+def _check_simple(name: str, v: np.ndarray) -> None:
+    n = len(v)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(i - j) in (1, n - 1):
+                continue
+            if _segments_intersect(v[i], v[(i + 1) % n], v[j], v[(j + 1) % n]):
+                raise MapError(f"obstacle {name}: polygon edges {i} and {j} cross "
+                               "(vertices must trace a simple outline)")  # fmt: skip
+
+
+def _rotation(angle_deg: float) -> np.ndarray:
+    a = math.radians(angle_deg)
+    return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+
+
+def _pair(name: str, key: str, value) -> tuple[float, float]:
+    if value is None or len(value) != 2:
+        raise MapError(f"obstacle {name}: '{key}' must be two numbers [x, y] (got {value!r})")
+    x, y = float(value[0]), float(value[1])
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise MapError(f"obstacle {name}: '{key}' must be finite (got {value!r})")
+    return x, y
+
+
+def make_obstacle(spec: dict) -> Obstacle:
+    """Build an obstacle from a map entry (``type`` and its fields), checking its geometry."""
+    name = str(spec.get("name") or "?")
+    shape = spec.get("type")
+    if shape not in SHAPE_TYPES:
+        raise MapError(f"obstacle {name}: type must be one of {', '.join(SHAPE_TYPES)} "
+                       f"(got {shape!r})")  # fmt: skip
+    angle = float(spec.get("angle_deg") or 0.0)
+    if shape == "circle":
+        c = _pair(name, "center", spec.get("center"))
+        r = spec.get("radius")
+        if r is None or not float(r) > 0:
+            raise MapError(f"obstacle {name}: radius must be > 0 (got {r!r})")
+        return Obstacle(name=name, shape=shape, kind="circle", center=c, radius=float(r))
+    if shape in ("rectangle", "ellipse"):
+        centre = np.array(_pair(name, "center", spec.get("center")))
+        key = "size" if shape == "rectangle" else "axes"
+        w, h = _pair(name, key, spec.get(key))
+        if not (w > 0 and h > 0):
+            raise MapError(f"obstacle {name}: both {key} must be > 0 (got [{w:g}, {h:g}])")
+        if shape == "rectangle":
+            local = 0.5 * np.array([[-w, -h], [w, -h], [w, h], [-w, h]])
+        else:  # semi-axes
+            th = np.linspace(0, 2 * math.pi, ELLIPSE_VERTICES, endpoint=False)
+            local = np.column_stack([w * np.cos(th), h * np.sin(th)])
+        v = local @ _rotation(angle).T + centre
+    else:
+        raw = spec.get("vertices")
+        if raw is None or len(raw) < 3:
+            raise MapError(f"obstacle {name}: a polygon needs at least 3 vertices")
+        v = np.array([_pair(name, "vertices", p) for p in raw], dtype=float)
+        _check_simple(name, v)
+    area = _polygon_area(v)
+    if abs(area) < 1e-6:
+        raise MapError(f"obstacle {name}: degenerate polygon (area {abs(area):.2g} m^2)")
+    if area < 0:
+        v = v[::-1].copy()
+    return Obstacle(name=name, shape=shape, kind="polygon", vertices=v)
+
+
+@dataclass(frozen=True)
+class ObstacleMap:
+    """Start, goal and obstacles of a course."""
+
+    name: str
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    obstacles: tuple[Obstacle, ...]
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance [m] from points ``(..., 2)`` to the nearest obstacle (inf if none)."""
+        points = np.asarray(points, dtype=float)
+        d = np.full(points.shape[:-1], np.inf)
+        for ob in self.obstacles:
+            d = np.minimum(d, ob.signed_distance(points))
+        return d
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(signed distance, index of the nearest obstacle) for points ``(..., 2)``."""
+        points = np.asarray(points, dtype=float)
+        if not self.obstacles:
+            return np.full(points.shape[:-1], np.inf), np.zeros(points.shape[:-1], dtype=int)
+        all_d = np.stack([ob.signed_distance(points) for ob in self.obstacles], axis=-1)
+        idx = np.argmin(all_d, axis=-1)
+        return np.take_along_axis(all_d, idx[..., None], axis=-1)[..., 0], idx
+
+
+def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float) -> ObstacleMap:
+    """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
+    from every obstacle (the robot's half-length plus the planner's clearance)."""
+    s = _pair("start", "start", start)
+    g = _pair("goal", "goal", goal)
+    obs = tuple(make_obstacle(dict(o, name=o.get("name") or f"O{i + 1}"))
+                for i, o in enumerate(obstacles))  # fmt: skip
+    names = [o.name for o in obs]
+    if len(set(names)) != len(names):
+        raise MapError(f"map {name}: obstacle names must be unique (got {names})")
+    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs)
+    if math.dist(s, g) < 1.0:
+        raise MapError(f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
+                       "they must be at least 1 m apart")  # fmt: skip
+    for label, p in (("start", s), ("goal", g)):
+        d, i = m.nearest(np.array(p))
+        if d <= keep_out:
+            where = "inside" if d < 0 else "too close to"
+            raise MapError(
+                f"map {name}: {label} {p} is {where} obstacle {obs[int(i)].name} "
+                f"(free distance {float(d):.3f} m, needs > {keep_out:.3f} m)"
+            )
+    return m

@@ -1,0 +1,415 @@
+"""Reference trajectory: potential-field path out to the goal and back, made feasible.
+
+1. **Field and path** (``potential_field``, ``potential_field_path``): the attractive
+   potential is the travel cost to the target, computed by Dijkstra on a 5 cm grid, where a
+   step of length ds costs ds (1 + k_rep (1/d' - 1/d0)) inside the influence distance d0 of an
+   obstacle (d' = distance beyond the clearance; cells within the clearance are walls). A
+   travel cost has a single minimum, at the target, so the descent cannot be caught in a local
+   minimum: this is the escape from local minima, by construction (a navigation function),
+   and a target that cannot be reached is reported with the reachable point nearest to it.
+   The grid path is then pulled taut (line-of-sight shortcuts that keep the clearance).
+2. **Course**: outbound path start -> goal, a Dubins turn-around of radius ``turn_radius``
+   from the goal onto the return path, and the return path goal -> start.
+3. **Smoothing**: arc-length resampling and Gaussian smoothing of x(s), y(s), widened until
+   the curvature is within ``max_curvature``; then a check that the clearance still holds.
+4. **Timing**: speed v(s) = min(v_max, sqrt(a_lat/|kappa|)), with forward/backward passes for
+   the acceleration limit, starting at the robot's initial speed and stopping at home. x, y
+   and their first and second time derivatives come from one cubic spline of the course.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import MapError, ObstacleMap
+from .params import ParameterError, _check
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Potential field, smoothing and speed-profile settings."""
+
+    clearance: float = 0.35  # [m] least distance from the path to any obstacle
+    influence: float = 0.6  # d0 [m] beyond the clearance: repulsion acts inside it
+    repulsion: float = 0.25  # k_rep [-] relative weight of the repulsive field
+    grid: float = 0.05  # [m] cell size of the navigation potential
+    turn_radius: float = 0.8  # [m] of the Dubins turn-around at the goal
+    smoothing: float = 0.25  # [m] initial Gaussian smoothing width of the path
+    max_curvature: float = 1.6  # [1/m] reference curvature limit (steering 22 deg)
+    max_speed: float = 1.0  # [m/s] peak reference speed (paper Fig. 10c: ~1 m/s)
+    max_lateral_acceleration: float = 0.5  # [m/s^2]
+    max_acceleration: float = 0.4  # [m/s^2] tangential, speeding up and slowing down
+    start_speed: float = 0.5  # [m/s] reference speed at t = 0 (Table 4: V_x0)
+
+    def __post_init__(self) -> None:
+        for key in ("clearance", "influence", "repulsion", "grid", "turn_radius",
+                    "smoothing", "max_curvature", "max_speed", "max_lateral_acceleration",
+                    "max_acceleration"):  # fmt: skip
+            _check(self, key, 0.0, None, low_open=True)
+        _check(self, "start_speed", 0.0, None)
+        if self.grid > 0.5 * self.clearance:
+            raise ParameterError(
+                "grid", f"must be at most clearance / 2 ({0.5 * self.clearance:g} m)"
+            )
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A time-parametrized reference sampled at the control times.
+
+    Attributes:
+        t: ``(K,)`` [s].
+        values: ``(K, 6)``: x, y [m], dx, dy [m/s], ddx, ddy [m/s^2].
+        path: ``(N, 2)`` smoothed path [m]; ``s`` its arc length ``(N,)``.
+        arrival_time: [s] when the reference reaches home (after it, it rests there).
+        goal_time: [s] when the reference is nearest the goal.
+    """
+
+    t: np.ndarray
+    values: np.ndarray
+    path: np.ndarray
+    s: np.ndarray
+    arrival_time: float
+    goal_time: float
+
+    COLUMNS = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref")
+
+
+def potential_field(m: ObstacleMap, target, p: PlannerParams
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Navigation potential on a grid: (xs, ys, potential (ny, nx), distance to obstacles).
+
+    The potential of a cell is the least cost of travel from it to ``target``, where a step of
+    length ds costs ds (1 + k_rep (1/d' - 1/d0)) with d' the free distance beyond the clearance
+    (repulsion, inside the influence distance d0) and cells within the clearance are walls.
+    Being a travel cost, it has a single minimum, at the target: the descent cannot be caught
+    in a local minimum (Dijkstra on the 8-connected grid computes it).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    pts = [np.asarray(m.start), np.asarray(m.goal)]
+    pts += [ob.outline for ob in m.obstacles]
+    allp = np.vstack([np.atleast_2d(q) for q in pts])
+    lo = allp.min(axis=0) - (p.clearance + p.influence + p.turn_radius + 1.0)
+    hi = allp.max(axis=0) + (p.clearance + p.influence + p.turn_radius + 1.0)
+    h = p.grid
+    xs = np.arange(lo[0], hi[0] + h, h)
+    ys = np.arange(lo[1], hi[1] + h, h)
+    gx, gy = np.meshgrid(xs, ys)
+    dist = m.signed_distance(np.stack([gx, gy], axis=-1))
+    free = dist - p.clearance
+    weight = 1.0 + p.repulsion * np.clip(1.0 / np.maximum(free, 1e-3) - 1.0 / p.influence, 0, None)
+    ny, nx = gx.shape
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    rows, cols, costs = [], [], []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        jlo, jhi = max(0, -dx), nx - max(0, dx)
+        a = idx[0 : ny - dy, jlo:jhi].ravel()
+        b = idx[dy:ny, jlo + dx : jhi + dx].ravel()
+        ok = (free.ravel()[a] > 0) & (free.ravel()[b] > 0)
+        c = h * math.hypot(dx, dy) * 0.5 * (weight.ravel()[a] + weight.ravel()[b])
+        rows.append(a[ok])
+        cols.append(b[ok])
+        costs.append(c[ok])
+    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(costs)
+    graph = coo_matrix((np.concatenate([w, w]), (np.concatenate([r, c]), np.concatenate([c, r]))),
+                       shape=(nx * ny, nx * ny)).tocsr()  # fmt: skip
+    tj = int(round((target[0] - xs[0]) / h))
+    ti = int(round((target[1] - ys[0]) / h))
+    potential = dijkstra(graph, indices=int(idx[ti, tj])).reshape(ny, nx)
+    return xs, ys, potential, dist
+
+
+def potential_field_path(m: ObstacleMap, start, target, p: PlannerParams, *, leg: str
+                         ) -> np.ndarray:  # fmt: skip
+    """Path ``(n, 2)`` from ``start`` to ``target``: steepest descent of the navigation
+    potential (cell to lowest neighbour), ending exactly at the two points."""
+    xs, ys, pot, dist = potential_field(m, target, p)
+    h = p.grid
+    ny, nx = pot.shape
+    j = int(round((start[0] - xs[0]) / h))
+    i = int(round((start[1] - ys[0]) / h))
+    if not np.isfinite(pot[i, j]):
+        # where the search from the target stopped: its reachable cell nearest the start
+        ii, jj = np.nonzero(np.isfinite(pot))
+        k = int(np.argmin((xs[jj] - start[0]) ** 2 + (ys[ii] - start[1]) ** 2))
+        raise MapError(f"map {m.name}: the planner cannot reach the {leg} target "
+                       f"({target[0]:.2f}, {target[1]:.2f}) from ({start[0]:.2f}, {start[1]:.2f}): "
+                       f"no passage with {p.clearance:g} m clearance; stuck at "
+                       f"({xs[jj[k]]:.2f}, {ys[ii[k]]:.2f})")  # fmt: skip
+    cells = [(i, j)]
+    while pot[i, j] > 0:
+        best = (pot[i, j], i, j)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if 0 <= a < ny and 0 <= b < nx and pot[a, b] < best[0]:
+                    best = (pot[a, b], a, b)
+        if best[1:] == (i, j):
+            break
+        i, j = best[1], best[2]
+        cells.append((i, j))
+    path = np.array([[xs[b], ys[a]] for a, b in cells])
+    path[0] = start
+    path[-1] = target
+    taut = shortcut(path, _grid_lookup(xs, ys, dist), p.clearance + p.grid)
+    return _resample(taut, 0.5 * h)
+
+
+def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray):
+    """Bilinear interpolation of a grid field at points ``(n, 2)``."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((ys, xs), values, bounds_error=False, fill_value=np.inf)
+    return lambda pts: f(np.asarray(pts)[:, ::-1])
+
+
+def shortcut(path: np.ndarray, distance, clearance: float) -> np.ndarray:
+    """Pull the grid path taut: join each kept point to the farthest later point whose
+    straight segment keeps ``clearance`` from obstacles (``distance(points)``); removes the
+    grid's 45-degree staircase."""
+    out = [path[0]]
+    i, n = 0, len(path)
+    while i < n - 1:
+        j_ok = i + 1
+        for j in range(n - 1, i + 1, -1):
+            seg = path[j] - path[i]
+            k = max(2, int(np.linalg.norm(seg) / 0.02))
+            pts = path[i] + np.linspace(0.0, 1.0, k)[:, None] * seg
+            if np.all(distance(pts) >= clearance):
+                j_ok = j
+                break
+        out.append(path[j_ok])
+        i = j_ok
+    return np.array(out)
+
+
+# --- Dubins turn-around -----------------------------------------------------------------------
+
+
+def _mod2pi(a: float) -> float:
+    return a % (2 * math.pi)
+
+
+def dubins_words(start: tuple[float, float, float], end: tuple[float, float, float],
+                 radius: float) -> list[tuple[str, tuple[float, float, float]]]:  # fmt: skip
+    """All feasible Dubins words from pose ``start`` to ``end`` (x, y, heading), with segment
+    lengths in units of ``radius`` (angles for turns). Shortest first."""
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    d = math.hypot(dx, dy) / radius
+    th = _mod2pi(math.atan2(dy, dx))
+    a, b = _mod2pi(start[2] - th), _mod2pi(end[2] - th)
+    sa, ca, sb, cb = math.sin(a), math.cos(a), math.sin(b), math.cos(b)
+    c_ab = math.cos(a - b)
+    words = []
+    tmp = 2 + d * d - 2 * c_ab + 2 * d * (sa - sb)
+    if tmp >= 0:
+        phi = math.atan2(cb - ca, d + sa - sb)
+        words.append(("LSL", (_mod2pi(-a + phi), math.sqrt(tmp), _mod2pi(b - phi))))
+    tmp = 2 + d * d - 2 * c_ab + 2 * d * (sb - sa)
+    if tmp >= 0:
+        phi = math.atan2(ca - cb, d - sa + sb)
+        words.append(("RSR", (_mod2pi(a - phi), math.sqrt(tmp), _mod2pi(-b + phi))))
+    tmp = -2 + d * d + 2 * c_ab + 2 * d * (sa + sb)
+    if tmp >= 0:
+        pl = math.sqrt(tmp)
+        phi = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, pl)
+        words.append(("LSR", (_mod2pi(-a + phi), pl, _mod2pi(-_mod2pi(b) + phi))))
+    tmp = -2 + d * d + 2 * c_ab - 2 * d * (sa + sb)
+    if tmp >= 0:
+        pl = math.sqrt(tmp)
+        phi = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, pl)
+        words.append(("RSL", (_mod2pi(a - phi), pl, _mod2pi(b - phi))))
+    tmp = (6 - d * d + 2 * c_ab + 2 * d * (sa - sb)) / 8
+    if abs(tmp) <= 1:
+        pl = _mod2pi(2 * math.pi - math.acos(tmp))
+        t = _mod2pi(a - math.atan2(ca - cb, d - sa + sb) + pl / 2)
+        words.append(("RLR", (t, pl, _mod2pi(a - b - t + pl))))
+    tmp = (6 - d * d + 2 * c_ab + 2 * d * (sb - sa)) / 8
+    if abs(tmp) <= 1:
+        pl = _mod2pi(2 * math.pi - math.acos(tmp))
+        t = _mod2pi(-a - math.atan2(ca - cb, d + sa - sb) + pl / 2)
+        words.append(("LRL", (t, pl, _mod2pi(_mod2pi(b) - a - t + pl))))
+    return sorted(words, key=lambda w: sum(w[1]))
+
+
+def sample_dubins(start: tuple[float, float, float], word: str, lengths, radius: float,
+                  step: float) -> np.ndarray:  # fmt: skip
+    """Points ``(n, 3)`` (x, y, heading) along a Dubins word, every ``step`` metres."""
+    x, y, h = start
+    out = [(x, y, h)]
+    for kind, length in zip(word, lengths, strict=True):
+        seg = length * radius
+        n = max(1, int(math.ceil(seg / step)))
+        ds = seg / n
+        for _ in range(n):
+            if kind == "S":
+                x += ds * math.cos(h)
+                y += ds * math.sin(h)
+            else:
+                turn = 1.0 if kind == "L" else -1.0
+                dh = turn * ds / radius
+                x += radius * turn * (math.sin(h + dh) - math.sin(h))
+                y += -radius * turn * (math.cos(h + dh) - math.cos(h))
+                h += dh
+            out.append((x, y, h))
+    return np.array(out)
+
+
+# --- course, smoothing, timing ----------------------------------------------------------------
+
+
+def _resample(points: np.ndarray, ds: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    points = points[keep]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    n = max(int(math.ceil(s[-1] / ds)), 2)
+    grid = np.linspace(0.0, s[-1], n + 1)
+    return np.column_stack([np.interp(grid, s, points[:, 0]), np.interp(grid, s, points[:, 1])])
+
+
+def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
+    """Gaussian smoothing with the end points held (odd reflection about each end)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    if sigma_samples <= 0:
+        return points.copy()
+    pad = int(4 * sigma_samples) + 1
+    pad = min(pad, len(points) - 1)
+    head = 2 * points[0] - points[1 : pad + 1][::-1]
+    tail = 2 * points[-1] - points[-pad - 1 : -1][::-1]
+    ext = np.vstack([head, points, tail])
+    sm = gaussian_filter1d(ext, sigma_samples, axis=0, mode="nearest")
+    return sm[pad : pad + len(points)]
+
+
+def curvature(points: np.ndarray, ds: float) -> np.ndarray:
+    """Signed curvature [1/m] of a uniformly resampled path."""
+    d1 = np.gradient(points, ds, axis=0)
+    d2 = np.gradient(d1, ds, axis=0)
+    num = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return num / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-12)
+
+
+def _heading(path: np.ndarray, at_end: bool, span: float = 0.3) -> float:
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.cumsum(seg)
+    if at_end:
+        i = int(np.searchsorted(s, s[-1] - span))
+        v = path[-1] - path[min(i, len(path) - 2)]
+    else:
+        i = int(np.searchsorted(s, span))
+        v = path[min(i + 1, len(path) - 1)] - path[0]
+    return math.atan2(v[1], v[0])
+
+
+def _trim(path: np.ndarray, length: float, from_end: bool) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if from_end:
+        return path[s <= s[-1] - length]
+    return path[s >= length]
+
+
+def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.ndarray, int]:
+    """Smoothed course ``(N, 2)`` start -> goal -> start, resampled every ``ds``, and the
+    index of the sample nearest the goal."""
+    out_path = potential_field_path(m, m.start, m.goal, p, leg="outbound")
+    back_path = potential_field_path(m, m.goal, m.start, p, leg="return")
+    turn = None
+    # the turn-around starts at the goal on the arrival heading and joins the return path
+    pose_a = (m.goal[0], m.goal[1], _heading(out_path, at_end=True))
+    for trim in (1.0, 1.5, 2.0, 0.6, 3.0):
+        b = _trim(back_path, trim, from_end=False)
+        if len(b) < 2:
+            continue
+        pose_b = (b[0, 0], b[0, 1], _heading(b, at_end=False))
+        for word, lengths in dubins_words(pose_a, pose_b, p.turn_radius):
+            pts = sample_dubins(pose_a, word, lengths, p.turn_radius, ds)[:, :2]
+            if np.min(m.signed_distance(pts)) > p.clearance:
+                turn = (out_path, pts, b)
+                break
+        if turn:
+            break
+    if turn is None:
+        raise MapError(
+            f"map {m.name}: no room for a turn-around of radius {p.turn_radius:g} m "
+            f"with {p.clearance:g} m clearance near the goal {m.goal}"
+        )
+    a, pts, b = turn
+    course = _resample(np.vstack([a, pts[1:], b[1:]]), ds)
+    sigma = p.smoothing / ds
+    for _ in range(12):
+        smooth = _gaussian_smooth(course, sigma)
+        smooth = _resample(smooth, ds)
+        kappa = curvature(smooth, ds)
+        if np.max(np.abs(kappa[5:-5])) <= p.max_curvature:
+            break
+        sigma *= 1.4
+    else:
+        raise MapError(
+            f"map {m.name}: cannot smooth the course below curvature {p.max_curvature:g} 1/m"
+        )
+    clearance = m.signed_distance(smooth)
+    if np.min(clearance) < 0.8 * p.clearance:
+        i = int(np.argmin(clearance))
+        raise MapError(
+            f"map {m.name}: the smoothed course passes {clearance[i]:.2f} m from an "
+            f"obstacle at ({smooth[i, 0]:.2f}, {smooth[i, 1]:.2f}); "
+            f"needs {0.8 * p.clearance:.2f} m"
+        )
+    goal_index = int(np.argmin(np.linalg.norm(smooth - np.asarray(m.goal), axis=1)))
+    return smooth, goal_index
+
+
+def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams) -> np.ndarray:
+    """Speed [m/s] at each path sample: curvature-limited, acceleration-limited, ending at 0."""
+    v = np.minimum(p.max_speed, np.sqrt(p.max_lateral_acceleration / np.maximum(np.abs(kappa),
+                                                                                1e-9)))  # fmt: skip
+    v[0] = min(v[0], max(p.start_speed, 1e-3))
+    v[-1] = 0.0
+    a2 = 2 * p.max_acceleration * ds
+    for i in range(1, len(v)):
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + a2))
+    for i in range(len(v) - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + a2))
+    return v
+
+
+def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
+                   ds: float = 0.01) -> Reference:  # fmt: skip
+    """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration."""
+    from scipy.interpolate import CubicSpline
+
+    path, goal_index = plan_course(m, p, ds)
+    s = ds * np.arange(len(path))
+    spline = CubicSpline(s, path, axis=0)  # position and its derivatives from one curve
+    from scipy.ndimage import gaussian_filter1d
+
+    # speed limit from a slightly smoothed curvature (10 cm): a smooth speed profile, so the
+    # tangential acceleration (feedforward) does not inherit the curvature's sample noise
+    kappa = gaussian_filter1d(np.abs(curvature(path, ds)), 0.1 / ds, mode="nearest")
+    v = speed_profile(kappa, ds, p)
+    dt_seg = 2 * ds / (v[:-1] + v[1:])
+    t_path = np.concatenate([[0.0], np.cumsum(dt_seg)])
+    acc_seg = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)  # constant per segment
+
+    n = int(round(duration / dt))
+    t = dt * np.arange(n)
+    seg = np.clip(np.searchsorted(t_path, t, side="right") - 1, 0, len(path) - 2)
+    tau = np.clip(t - t_path[seg], 0.0, None)
+    a = acc_seg[seg]
+    v_t = np.maximum(v[seg] + a * tau, 0.0)
+    s_t = np.minimum(s[seg] + v[seg] * tau + 0.5 * a * tau * tau, s[-1])
+    done = t >= t_path[-1]
+    v_t[done], a[done], s_t[done] = 0.0, 0.0, s[-1]
+    a = np.where(v_t > 0, a, 0.0)
+    pos, d1, d2 = spline(s_t), spline(s_t, 1), spline(s_t, 2)
+    values = np.column_stack([pos, d1 * v_t[:, None], d2 * (v_t**2)[:, None] + d1 * a[:, None]])
+    return Reference(t=t, values=values, path=path, s=s, arrival_time=float(t_path[-1]),
+                     goal_time=float(t_path[goal_index]))  # fmt: skip

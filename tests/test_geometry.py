@@ -1,0 +1,78 @@
+"""Obstacle geometry: signed distances against closed forms, and map checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ackermann.core.geometry import MapError, make_map, make_obstacle
+
+
+def test_circle_signed_distance():
+    ob = make_obstacle({"name": "c", "type": "circle", "center": [1, 2], "radius": 0.5})
+    pts = np.array([[1, 2], [2, 2], [1, 2.5], [1.3, 2.4]])
+    assert ob.signed_distance(pts) == pytest.approx([-0.5, 0.5, 0.0, 0.0], abs=1e-12)
+
+
+def test_rectangle_signed_distance_and_rotation():
+    ob = make_obstacle({"name": "r", "type": "rectangle", "center": [0, 0], "size": [2, 1],
+                        "angle_deg": 90})  # fmt: skip
+    # rotated by 90 deg: 1 wide in x, 2 tall in y
+    pts = np.array([[0, 0], [1.5, 0], [0, 3], [1.5, 2]])
+    assert ob.signed_distance(pts) == pytest.approx([-0.5, 1.0, 2.0, math.hypot(1, 1)],
+                                                    abs=1e-12)  # fmt: skip
+
+
+def test_polygon_winding_does_not_matter():
+    cw = [[0, 0], [0, 1], [1, 1], [1, 0]]
+    a = make_obstacle({"name": "a", "type": "polygon", "vertices": cw})
+    b = make_obstacle({"name": "b", "type": "polygon", "vertices": cw[::-1]})
+    pts = np.array([[0.5, 0.5], [2, 0.5], [0.5, -0.25]])
+    assert a.signed_distance(pts) == pytest.approx(b.signed_distance(pts))
+    assert a.signed_distance(pts) == pytest.approx([-0.5, 1.0, 0.25])
+
+
+def test_ellipse_polygon_hugs_the_ellipse():
+    a, b, ang = 0.8, 0.3, 30.0
+    ob = make_obstacle({"name": "e", "type": "ellipse", "center": [1, -1], "axes": [a, b],
+                        "angle_deg": ang})  # fmt: skip
+    th = np.linspace(0, 2 * math.pi, 1000)
+    c, s = math.cos(math.radians(ang)), math.sin(math.radians(ang))
+    ex, ey = a * np.cos(th), b * np.sin(th)
+    pts = np.column_stack([1 + c * ex - s * ey, -1 + s * ex + c * ey])
+    d = ob.signed_distance(pts)
+    assert np.all(d >= -1e-12)  # vertices on the ellipse: the polygon is inside it
+    assert d.max() < a * (1 - math.cos(math.pi / 96)) * 1.01 + 1e-12
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ({"type": "circle", "center": [0, 0], "radius": 0}, "radius must be > 0"),
+        ({"type": "rectangle", "center": [0, 0], "size": [1, 0]}, "both size must be > 0"),
+        ({"type": "polygon", "vertices": [[0, 0], [1, 1]]}, "at least 3 vertices"),
+        ({"type": "polygon", "vertices": [[0, 0], [1, 1], [2, 2]]}, "degenerate polygon"),
+        ({"type": "polygon", "vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}, "edges 0 and 2 cross"),
+        ({"type": "hexagon", "center": [0, 0]}, "type must be one of"),
+        ({"type": "circle", "center": [0], "radius": 1}, "'center' must be two numbers"),
+    ],
+)
+def test_degenerate_shapes_are_refused(spec, message):
+    with pytest.raises(MapError, match=message):
+        make_obstacle(dict(spec, name="O9"))
+
+
+def test_start_goal_checks():
+    ring = [{"type": "circle", "center": [0.3, 0], "radius": 0.2}]
+    with pytest.raises(MapError, match="start .* too close to obstacle O1"):
+        make_map("m", [0, 0], [5, 0], ring, keep_out=0.3)
+    inside = [{"type": "circle", "center": [5, 0], "radius": 0.5}]
+    with pytest.raises(MapError, match="goal .* inside obstacle O1"):
+        make_map("m", [0, 0], [5, 0], inside, keep_out=0.3)
+    with pytest.raises(MapError, match="at least 1 m apart"):
+        make_map("m", [0, 0], [0.5, 0], [], keep_out=0.3)
+    twins = [{"name": "A", "type": "circle", "center": [2, 2], "radius": 0.2}] * 2
+    with pytest.raises(MapError, match="names must be unique"):
+        make_map("m", [0, 0], [5, 0], twins, keep_out=0.3)
