@@ -40,8 +40,29 @@ def _umask() -> int:
 
 
 def write_csv(path: Path, frame: Any) -> None:
-    """Write a pandas DataFrame as CSV atomically."""
-    write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False, float_format="%.10g"))
+    """Write a pandas DataFrame as CSV atomically (10 significant digits, NaN as empty)."""
+    import io
+
+    def write(tmp: Path) -> None:
+        numeric = [c for c in frame.columns if frame[c].dtype.kind in "fiu"]
+        if len(frame) < 1000 or not numeric:
+            frame.to_csv(tmp, index=False, float_format="%.10g")
+            return
+        # long tables: numpy formats the numbers (4x faster than pandas), strings spliced in
+        buf = io.StringIO()
+        np.savetxt(buf, frame[numeric].to_numpy(dtype=float), fmt="%.10g", delimiter=",")
+        rows = buf.getvalue().replace("nan", "").splitlines()
+        cells = [r.split(",") for r in rows]
+        order = list(frame.columns)
+        others = {c: frame[c].astype(str).tolist() for c in order if c not in numeric}
+        pos = {c: i for i, c in enumerate(numeric)}
+        with open(tmp, "w") as fh:
+            fh.write(",".join(order) + "\n")
+            for k, row in enumerate(cells):
+                fh.write(",".join(row[pos[c]] if c in pos else others[c][k] for c in order))
+                fh.write("\n")
+
+    write_atomic(path, write)
 
 
 def mark_failed(run_dir: Path, reason: str) -> None:
@@ -113,3 +134,45 @@ def run_info(plant: Any) -> dict[str, Any]:
             p: v(p) for p in ("ackermann", "numpy", "numba", "hydra-core", "pandas", "matplotlib")
         },
     }
+
+
+CLOSED_LOOP_EXTRA = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref", "error", "a_lat",
+                     "clearance"]  # fmt: skip
+BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
+
+
+def closed_loop_timeseries(result: Any) -> Any:
+    """One row per step: the foundation's columns (``direction`` = outbound / return / home),
+    the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges."""
+    import pandas as pd
+
+    run = result.run
+    cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
+    data: dict[str, Any] = {"t": run.t, "direction": result.legs}
+    for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
+        data[name] = run.state(name)[:, 0]
+    data["u1"], data["u2"] = cmds[:, 0], cmds[:, 1]
+    for j, name in enumerate(CLOSED_LOOP_EXTRA[:6]):
+        data[name] = run.references[:, 0, j]
+    data["error"], data["a_lat"], data["clearance"] = result.error, result.a_lat, result.clearance
+    for i, name in enumerate(BUMPER_COLUMNS):
+        data[name] = result.bumper[:, i]
+    return pd.DataFrame(data, columns=TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS)
+
+
+def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
+    """timeseries.csv, the Fig. 10/11 panels and composite, run.json, then metrics.csv."""
+    import pandas as pd
+
+    from . import figures
+
+    write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
+    fig, panels = figures.closed_loop_figures(result, ids)
+    figures.save_with_panels(fig, run_dir / "closed_loop", panels)
+    info = run_info(plant)
+    info["reference"] = {"arrival_time": result.reference.arrival_time,
+                         "goal_time": result.reference.goal_time,
+                         "path_length": float(result.reference.s[-1])}  # fmt: skip
+    write_atomic(run_dir / "run.json", lambda tmp: tmp.write_text(json.dumps(info, indent=2)
+                                                                  + "\n"))  # fmt: skip
+    write_csv(run_dir / "metrics.csv", pd.DataFrame([{**result.metrics, **ids}]))

@@ -71,7 +71,9 @@ def compose(config_name: str, overrides: list[str]):  # -> DictConfig
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
-            return hydra_compose(config_name=config_name, overrides=overrides)
+            return hydra_compose(
+                config_name=config_name, overrides=overrides, return_hydra_config=True
+            )
     except Exception as exc:  # noqa: BLE001 (every composition error becomes one line)
         raise UsageError(describe_composition_error(exc, overrides)) from exc
     finally:

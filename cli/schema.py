@@ -13,8 +13,9 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from ackermann.core.controller import ControllerGains
 from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams, _check
-from ackermann.core.scenarios import TurnTest
+from ackermann.core.planner import PlannerParams
 
 
 def schema_of(cls: type) -> type:
@@ -32,7 +33,18 @@ def schema_of(cls: type) -> type:
 
 RobotSchema = schema_of(RobotParams)
 AsymmetrySchema = schema_of(AsymmetryParams)
-TurnTestSchema = schema_of(TurnTest)
+PlannerSchema = schema_of(PlannerParams)
+ControllerSchema = schema_of(ControllerGains)
+
+
+@dataclass
+class ObstacleMapConfig:
+    """A course: start, goal and obstacles (each a dict: name, type and its shape's keys)."""
+
+    start: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    goal: list[float] = field(default_factory=lambda: [1.0, 0.0])
+    obstacles: list[Any] = field(default_factory=list)
+    bounds: Optional[list[float]] = None  # arena walls [x_min, y_min, x_max, y_max]  # noqa: UP045
 
 
 @dataclass
@@ -86,7 +98,10 @@ class SimulateConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
     asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
     sim: SimConfig = field(default_factory=SimConfig)
-    scenario: TurnTestSchema = field(default_factory=TurnTestSchema)  # type: ignore[valid-type]
+    obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)
+    planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
+    controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
+    scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
 
@@ -104,7 +119,9 @@ SCHEMAS: dict[str, type] = {
     "plant": PlantConfig,
     "asymmetry": AsymmetrySchema,
     "sim": SimConfig,
-    "scenario": TurnTestSchema,
+    "obstacles": ObstacleMapConfig,
+    "planner": PlannerSchema,
+    "controller": ControllerSchema,
 }
 
 

@@ -3,24 +3,42 @@ with the pre-flight check."""
 
 from __future__ import annotations
 
+import json
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from .runner import UsageError, unknown_key_message
 
+SCENARIO_KINDS = ("closed_loop", "turn_test")
+
 
 @dataclass(frozen=True)
 class SimulationSetup:
-    """Everything a simulate run needs, built and validated from the composed config."""
+    """Everything a simulate run needs, built and validated from the composed config.
 
+    For ``closed_loop`` runs ``course`` holds the obstacle map, the planned reference, the
+    controller gains and the nominal parameters the law is designed on; else it is None.
+    """
+
+    kind: str
     robot: Any
     asymmetry: Any
     ground: Any
     plant: Any
     sim: Any
     scenario: Any
+    course: Any = None
+
+
+@dataclass(frozen=True)
+class Course:
+    obstacle_map: Any
+    reference: Any
+    gains: Any
+    nominal: Any
 
 
 def _node(cfg: Any, key: str) -> dict:
@@ -39,18 +57,36 @@ def _make(cls: type, key: str, values: dict) -> Any:
     allowed = field_names(cls)
     for name in values:
         if name not in allowed:
-            raise UsageError(unknown_key_message(f"{key}.{name}" if key else name))
+            if key:
+                where = f"keys in {key}: {', '.join(allowed)}"
+                raise UsageError(f"{key}.{name}: unknown key '{name}'; {where}")
+            raise UsageError(unknown_key_message(name))
     try:
         return cls(**values)
     except ParameterError as exc:
         raise UsageError(f"{key + '.' if key else ''}{exc}") from exc
 
 
+_REFERENCES: dict[str, Any] = {}  # planned references, by map + planner + timing (one process)
+
+
+def _plan(obstacle_map: Any, spec: dict, planner: Any, dt: float, duration: float) -> Any:
+    from ackermann.core.geometry import MapError
+    from ackermann.core.planner import make_reference
+
+    key = json.dumps([spec, repr(planner), dt, duration], sort_keys=True, default=str)
+    if key not in _REFERENCES:
+        try:
+            _REFERENCES[key] = make_reference(obstacle_map, planner, dt=dt, duration=duration)
+        except MapError as exc:
+            raise UsageError(f"obstacles: {exc}") from exc
+    return _REFERENCES[key]
+
+
 def build_simulation(cfg: Any) -> SimulationSetup:
     """Validate a composed ``simulate`` config and build its core objects."""
     from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
     from ackermann.core.plant import Plant
-    from ackermann.core.scenarios import TurnTest
 
     from .schema import PlantConfig, SimConfig, group_fields
 
@@ -63,7 +99,6 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     ground = _make(GroundParams, "", {"friction": cfg.friction})
     plant_cfg = _make(PlantConfig, "plant", _node(cfg, "plant"))
     sim = _make(SimConfig, "sim", _node(cfg, "sim"))
-    scenario = _make(TurnTest, "scenario", _node(cfg, "scenario"))
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
     if abs(sim.delta0) > robot.max_steer:
@@ -71,24 +106,81 @@ def build_simulation(cfg: Any) -> SimulationSetup:
             f"sim.delta0 must be within the steering limit +-{robot.max_steer:.4g} rad "
             f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
         )
-    if scenario.steer_rate_command > robot.max_steer_rate_command:
-        raise UsageError(f"scenario.steer_rate_command must be <= robot.max_steer_rate_command "
-                         f"({robot.max_steer_rate_command:g} rad/s); got "
-                         f"{scenario.steer_rate_command:g}")  # fmt: skip
-    if sim.duration <= scenario.fit_start + 10 * sim.dt:
-        raise UsageError(
-            f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
-            f"({scenario.fit_start:g} s) by at least 10 steps"
-        )
     try:
         plant = Plant.create(
             robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt, substeps=sim.substeps
         )
     except ValueError as exc:  # dead time that is not a whole number of samples
         raise UsageError(f"asymmetry.{exc}") from exc
-    return SimulationSetup(
-        robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim, scenario=scenario
-    )
+    scenario_values = _node(cfg, "scenario")
+    kind = scenario_values.pop("kind", None)
+    if kind not in SCENARIO_KINDS:
+        raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
+                         f"(got {kind!r})")  # fmt: skip
+    common = dict(robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim)
+    if kind == "turn_test":
+        return _turn_test_setup(scenario_values, common)
+    return _closed_loop_setup(cfg, scenario_values, common)
+
+
+def _turn_test_setup(values: dict, common: dict) -> SimulationSetup:
+    from ackermann.core.scenarios import TurnTest
+
+    robot, sim = common["robot"], common["sim"]
+    scenario = _make(TurnTest, "scenario", values)
+    if scenario.steer_rate_command > robot.max_steer_rate_command:
+        raise UsageError(
+            f"scenario.steer_rate_command must be <= robot.max_steer_rate_command "
+            f"({robot.max_steer_rate_command:g} rad/s); got {scenario.steer_rate_command:g}"
+        )
+    if sim.duration <= scenario.fit_start + 10 * sim.dt:
+        raise UsageError(
+            f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
+            f"({scenario.fit_start:g} s) by at least 10 steps"
+        )
+    return SimulationSetup(kind="turn_test", scenario=scenario, **common)
+
+
+def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
+    from ackermann.core.controller import ControllerGains
+    from ackermann.core.geometry import MapError, make_map
+    from ackermann.core.params import AsymmetryParams
+    from ackermann.core.planner import PlannerParams
+    from ackermann.core.plant import pack_parameters
+    from ackermann.core.scenarios import ClosedLoop
+
+    from .schema import ObstacleMapConfig
+
+    robot, sim = common["robot"], common["sim"]
+    scenario = _make(ClosedLoop, "scenario", values)
+    planner = _make(PlannerParams, "planner", _node(cfg, "planner"))
+    gains = _make(ControllerGains, "controller", _node(cfg, "controller"))
+    spec = _node(cfg, "obstacles")
+    _make(ObstacleMapConfig, "obstacles", spec)
+    name = str(_choices(cfg).get("obstacles", "map"))
+    # the footprint's half diagonal must fit at start and goal, plus the planner's clearance
+    half_diagonal = max(robot.rear_distance, robot.front_distance) ** 2 + (robot.track / 2) ** 2
+    try:
+        obstacle_map = make_map(name, spec["start"], spec["goal"], spec["obstacles"],
+                                keep_out=half_diagonal**0.5, bounds=spec.get("bounds"))  # fmt: skip
+    except MapError as exc:
+        raise UsageError(f"obstacles: {exc}") from exc
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"obstacles: malformed map entry ({exc})") from exc
+    reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration)
+    nominal = pack_parameters(robot, AsymmetryParams(), common["ground"])
+    course = Course(obstacle_map=obstacle_map, reference=reference, gains=gains, nominal=nominal)
+    return SimulationSetup(kind="closed_loop", scenario=scenario, course=course, **common)
+
+
+def _choices(cfg: Any) -> dict:
+    """The config-group options picked for this run (``obstacles=dense`` -> "dense")."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if HydraConfig.initialized():
+        return dict(HydraConfig.get().runtime.choices)
+    node = cfg.get("hydra") if hasattr(cfg, "get") else None
+    return dict(node.runtime.choices) if node is not None else {}
 
 
 def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
@@ -97,6 +189,7 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
 
     return {
         "scenario": choices.get("scenario", "?"),
+        "map": choices.get("obstacles", "?"),
         "robot": choices.get("robot", "?"),
         "plant": choices.get("plant", "?"),
         "asymmetry": choices.get("asymmetry", "?"),
@@ -106,11 +199,32 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
     }
 
 
+def run_setup(setup: SimulationSetup) -> Any:
+    """Run a built setup; returns the scenario's result object."""
+    from ackermann.core.closed_loop import run_closed_loop
+    from ackermann.core.scenarios import evaluate_closed_loop, run_turn_test
+
+    sim = setup.sim
+    initial = setup.plant.initial_state(
+        1, x=sim.x0, y=sim.y0, psi=sim.psi0, v_x=sim.v_x0, delta=sim.delta0
+    )
+    if setup.kind == "turn_test":
+        return run_turn_test(setup.plant, setup.scenario, duration=sim.duration, initial=initial)
+    import numpy as np
+
+    course = setup.course
+    values = course.reference.values
+    refs = np.concatenate([values, values[-1:]])[None]  # K + 1 samples: one per state
+    t0 = time.perf_counter()
+    run = run_closed_loop(setup.plant, course.nominal, course.gains.pack(), initial, refs)
+    elapsed = time.perf_counter() - t0
+    return evaluate_closed_loop(run, course.reference, course.obstacle_map, setup.robot,
+                                setup.scenario, elapsed)  # fmt: skip
+
+
 def simulate_task(cfg: Any) -> None:
     """``ackermann simulate``: run the configured scenario and write its results."""
     from hydra.core.hydra_config import HydraConfig
-
-    from ackermann.core.scenarios import run_turn_test
 
     from . import output
 
@@ -123,13 +237,12 @@ def simulate_task(cfg: Any) -> None:
         print(f"ackermann simulate: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     ids = identifiers(cfg, dict(hc.runtime.choices))
-    sim = setup.sim
-    initial = setup.plant.initial_state(
-        1, x=sim.x0, y=sim.y0, psi=sim.psi0, v_x=sim.v_x0, delta=sim.delta0
-    )
     try:
-        result = run_turn_test(setup.plant, setup.scenario, duration=sim.duration, initial=initial)
-        output.write_turn_test(run_dir, result, ids, setup.plant)
+        result = run_setup(setup)
+        if setup.kind == "turn_test":
+            output.write_turn_test(run_dir, result, ids, setup.plant)
+        else:
+            output.write_closed_loop(run_dir, result, ids, setup.plant)
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
         output.mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
         print(

@@ -1,12 +1,15 @@
 # Primary config of `ackermann simulate`. Override any key on the command line:
-#   ackermann simulate plant=dynamic asymmetry=asymmetric friction=0.2 robot.mass=1.6
+#   ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric friction=0.2
 defaults:
   - simulate_schema          # types and ranges (ackermann/cli/schema.py)
   - robot: derived           # Tables 1-3, Table 2 re-derived consistently (docs/model.md)
   - plant: kinematic         # kinematic | dynamic
   - asymmetry: symmetric     # symmetric | asymmetric
   - sim: table4              # T = 0.01 s and the initial state of Table 4
-  - scenario: turn_test      # equal left and right open-loop turns
+  - obstacles: shapes        # shapes (Fig. 10) | dense (Fig. 11) | none; or your own map file
+  - planner: potential_field # reference trajectory
+  - controller: feedback_linearization
+  - scenario: closed_loop    # closed_loop (out to the goal and home) | turn_test
   - _self_
 
 friction: 0.8   # mu, tire-ground adhesion limit (Table 5: 0.1 very smooth ... 0.9 extremely uneven)

@@ -182,13 +182,21 @@ class ObstacleMap:
     start: tuple[float, float]
     goal: tuple[float, float]
     obstacles: tuple[Obstacle, ...]
+    bounds: tuple[float, float, float, float] | None = None  # arena walls: x0, y0, x1, y1
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        """Distance [m] from points ``(..., 2)`` to the nearest obstacle (inf if none)."""
+        """Distance [m] from points ``(..., 2)`` to the nearest obstacle or arena wall (inf if
+        there are none); negative inside an obstacle or outside the arena."""
         points = np.asarray(points, dtype=float)
         d = np.full(points.shape[:-1], np.inf)
         for ob in self.obstacles:
             d = np.minimum(d, ob.signed_distance(points))
+        if self.bounds is not None:
+            x0, y0, x1, y1 = self.bounds
+            px, py = points[..., 0], points[..., 1]
+            d = np.minimum(
+                d, np.minimum(np.minimum(px - x0, x1 - px), np.minimum(py - y0, y1 - py))
+            )
         return d
 
     def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +209,8 @@ class ObstacleMap:
         return np.take_along_axis(all_d, idx[..., None], axis=-1)[..., 0], idx
 
 
-def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float) -> ObstacleMap:
+def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
+             bounds=None) -> ObstacleMap:  # fmt: skip
     """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)
@@ -211,11 +220,28 @@ def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float) 
     names = [o.name for o in obs]
     if len(set(names)) != len(names):
         raise MapError(f"map {name}: obstacle names must be unique (got {names})")
-    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs)
+    box = None
+    if bounds is not None:
+        if len(bounds) != 4:
+            raise MapError(
+                f"map {name}: bounds must be [x_min, y_min, x_max, y_max] (got {bounds!r})"
+            )
+        box = tuple(float(v) for v in bounds)
+        if not (box[2] - box[0] > 1.0 and box[3] - box[1] > 1.0):
+            raise MapError(f"map {name}: bounds {list(box)} leave no room (x_max > x_min + 1 m, "
+                           "y_max > y_min + 1 m)")  # fmt: skip
+    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs, bounds=box)
     if math.dist(s, g) < 1.0:
         raise MapError(f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
                        "they must be at least 1 m apart")  # fmt: skip
     for label, p in (("start", s), ("goal", g)):
+        if box is not None:
+            wall = min(p[0] - box[0], box[2] - p[0], p[1] - box[1], box[3] - p[1])
+            if wall <= keep_out:
+                raise MapError(
+                    f"map {name}: {label} {p} is {'outside' if wall < 0 else 'too close to'} "
+                    f"the map bounds (free distance {wall:.3f} m, needs > {keep_out:.3f} m)"
+                )
         d, i = m.nearest(np.array(p))
         if d <= keep_out:
             where = "inside" if d < 0 else "too close to"

@@ -96,6 +96,9 @@ def potential_field(m: ObstacleMap, target, p: PlannerParams
     allp = np.vstack([np.atleast_2d(q) for q in pts])
     lo = allp.min(axis=0) - (p.clearance + p.influence + p.turn_radius + 1.0)
     hi = allp.max(axis=0) + (p.clearance + p.influence + p.turn_radius + 1.0)
+    if m.bounds is not None:  # the walls bound the search
+        lo = np.array(m.bounds[:2]) - p.grid
+        hi = np.array(m.bounds[2:]) + p.grid
     h = p.grid
     xs = np.arange(lo[0], hi[0] + h, h)
     ys = np.arange(lo[1], hi[1] + h, h)

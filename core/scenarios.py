@@ -96,3 +96,102 @@ def run_turn_test(
     x, y = traj.state("x")[steady], traj.state("y")[steady]
     radii = [fit_circle(x[:, b], y[:, b])[2] for b in range(2)]
     return TurnTestResult(trajectory=traj, radius_left=radii[0], radius_right=radii[1])
+
+
+# --- closed loop ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Settings of the closed-loop course (paper sections 3.1-3.2): out to the goal and home."""
+
+    steady_start: float = 5.0  # [s] rms_error_steady counts from here to arrival home
+    goal_tolerance: float = 0.3  # [m] goal_reached: the CG came this close to the goal
+    home_tolerance: float = 0.3  # [m] returned_home: the CG ends this close to the start
+
+    def __post_init__(self) -> None:
+        _check(self, "steady_start", 0.0, None)
+        _check(self, "goal_tolerance", 0.0, None, low_open=True)
+        _check(self, "home_tolerance", 0.0, None, low_open=True)
+
+
+CLOSED_LOOP_METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error",
+                       "final_error", "collisions", "min_clearance", "goal_reached",
+                       "returned_home", "sim_time")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """One robot's closed-loop run with its derived signals (all over the K+1 sample times).
+
+    ``error`` is the paper's eq. 14, the distance [m] from the CG to the reference point at the
+    same time; ``a_lat`` the body-lateral acceleration [m/s^2] of the CG; ``clearance`` the
+    footprint's distance [m] to the nearest obstacle; ``bumper`` the 16 ranges [m].
+    """
+
+    run: object  # ClosedLoopRun
+    reference: object  # planner.Reference
+    obstacle_map: object  # geometry.ObstacleMap
+    error: np.ndarray
+    a_lat: np.ndarray
+    clearance: np.ndarray
+    bumper: np.ndarray
+    legs: np.ndarray
+    metrics: dict
+
+
+def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
+                         ) -> np.ndarray:  # fmt: skip
+    """Body-lateral component of the CG's acceleration, by second differences of the path."""
+    ax = np.gradient(np.gradient(x, t), t)
+    ay = np.gradient(np.gradient(y, t), t)
+    return -np.sin(psi) * ax + np.cos(psi) * ay
+
+
+def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLoop,
+                         sim_time: float, b: int = 0) -> ClosedLoopResult:  # fmt: skip
+    """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``."""
+    from .sensors import (
+        FIELD_OF_VIEW_DEG,
+        MAX_RANGE,
+        bumper_ranges,
+        count_contacts,
+        footprint_clearance,  # fmt: skip
+        pack_obstacles,
+    )
+
+    t = run.t
+    x, y, psi = run.state("x")[:, b], run.state("y")[:, b], run.state("psi")[:, b]
+    ref = run.references[:, b]
+    error = np.hypot(x - ref[:, 0], y - ref[:, 1])
+    a_lat = lateral_acceleration(t, x, y, psi)
+    poses = np.ascontiguousarray(np.column_stack([x, y, psi]))
+    circles, edges, starts = pack_obstacles(obstacle_map)
+    clearance = footprint_clearance(poses, robot.rear_distance, robot.front_distance,
+                                    0.5 * robot.track, circles, edges, starts)  # fmt: skip
+    bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width,
+                           math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, edges)  # fmt: skip
+    legs = np.where(t < reference.goal_time, "outbound",
+                    np.where(t < reference.arrival_time, "return", "home"))  # fmt: skip
+    steady = (t >= scenario.steady_start) & (t <= reference.arrival_time)
+    if not steady.any():
+        steady = np.ones_like(t, dtype=bool)
+    goal = np.asarray(obstacle_map.goal)
+    start = np.asarray(obstacle_map.start)
+    metrics = {
+        "rms_error": float(np.sqrt(np.mean(error**2))),
+        "rms_error_steady": float(np.sqrt(np.mean(error[steady] ** 2))),
+        "max_error": float(error.max()),
+        "mean_error": float(error.mean()),
+        "final_error": float(error[-1]),
+        "collisions": count_contacts(clearance),
+        "min_clearance": float(clearance.min()) if np.isfinite(clearance.min()) else math.inf,
+        "goal_reached": bool(np.min(np.hypot(x - goal[0], y - goal[1])) <= scenario.goal_tolerance),
+        "returned_home": bool(
+            math.hypot(x[-1] - start[0], y[-1] - start[1]) <= scenario.home_tolerance
+        ),  # fmt: skip
+        "sim_time": float(sim_time),
+    }
+    return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map, error=error,
+                            a_lat=a_lat, clearance=clearance, bumper=bumper, legs=legs,
+                            metrics=metrics)  # fmt: skip

@@ -59,8 +59,8 @@ def test_help_imports_no_heavy_library():
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
 
 
-def test_simulate_writes_a_complete_run(results):
-    out = runner.invoke(app, ["simulate"])
+def test_turn_test_writes_a_complete_run(results):
+    out = runner.invoke(app, ["simulate", "scenario=turn_test"])
     assert out.exit_code == 0, out.output
     run_dir = _only_run_dir(results)
     assert f"run directory: {run_dir}" in out.output
@@ -104,6 +104,7 @@ def test_asymmetric_dynamic_run_and_explicit_run_dir(tmp_path):
         app,
         [
             "simulate",
+            "scenario=turn_test",
             "asymmetry=asymmetric",
             "plant=dynamic",
             "friction=0.2",
@@ -120,11 +121,13 @@ def test_same_config_gives_the_same_numbers(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
         out = runner.invoke(
-            app, ["simulate", "asymmetry=asymmetric", "plant=dynamic", f"hydra.run.dir={d}"]
-        )
+            app, ["simulate", "asymmetry=asymmetric", "plant=dynamic", "obstacles=dense",
+                  f"hydra.run.dir={d}"]
+        )  # fmt: skip
         assert out.exit_code == 0
     assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
-    assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+    ma, mb = (pd.read_csv(d / "metrics.csv").drop(columns="sim_time") for d in (a, b))
+    pd.testing.assert_frame_equal(ma, mb)  # everything but the wall-clock time
 
 
 @pytest.mark.parametrize(
@@ -160,6 +163,67 @@ def test_flags_that_would_bypass_the_check_are_refused(tmp_path, flag):
     assert not (tmp_path / "results").exists()
 
 
+def test_closed_loop_is_the_default_and_completes_the_course(results):
+    out = runner.invoke(app, ["simulate"])
+    assert out.exit_code == 0, out.output
+    run_dir = _only_run_dir(results)
+    for name in ("timeseries.csv", "metrics.csv", "closed_loop.png", "closed_loop.svg",
+                 "fig_a_trajectory.png", "fig_b_error.png", "fig_c_reference.png",
+                 "fig_d_positions.png", "run.json"):  # fmt: skip
+        assert (run_dir / name).is_file(), name
+    ts = pd.read_csv(run_dir / "timeseries.csv")
+    foundation = ["t", "direction", "x", "y", "psi", "v_x", "delta", "omega_delta", "u1", "u2"]
+    extra = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref", "error", "a_lat"]
+    assert list(ts.columns[:18]) == foundation + extra
+    assert [c for c in ts.columns if c.startswith("bumper_")] == [
+        f"bumper_{i:02d}" for i in range(16)
+    ]
+    assert set(ts.direction) == {"outbound", "return", "home"}
+    assert len(ts) == 10001  # 100 s at T = 0.01 s
+    m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
+    for key in ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
+                "collisions", "min_clearance", "goal_reached", "returned_home", "sim_time",
+                "map", "plant", "asymmetry", "friction", "seed"):  # fmt: skip
+        assert key in m.index, key
+    assert m["map"] == "shapes" and m.collisions == 0 and m.goal_reached and m.returned_home
+    assert 0 < m.rms_error_steady < m.max_error < 0.2
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "obstacles.goal=[2.2,-0.3]",
+            "obstacles: map shapes: goal (2.2, -0.3) is inside obstacle O1",
+        ),
+        ("obstacles.goal=[0.5,0.0]", "obstacles: map shapes: start (0.0, 0.0) and goal (0.5, 0.0)"),
+        ("obstacles.obstacles.0.radius=0", "obstacles: obstacle O1: radius must be > 0"),
+        ("scenario.steady_start=-1", "scenario.steady_start must be in [0, inf)"),
+        ("controller.kp=0", "controller.kp must be in (0, inf)"),
+    ],
+)
+def test_bad_maps_and_settings_fail_before_simulating(tmp_path, override, message):
+    out = _run("simulate", override, env_root=tmp_path / "results")
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().startswith(f"ackermann simulate: {message}"), out.stderr
+    assert not (tmp_path / "results").exists()
+
+
+def test_a_user_map_in_its_own_folder(tmp_path):
+    maps = tmp_path / "my_conf" / "obstacles"
+    maps.mkdir(parents=True)
+    (maps / "corridor.yaml").write_text(
+        "start: [0.0, 0.0]\ngoal: [6.0, 0.0]\nbounds: [-1.0, -2.2, 8.0, 2.2]\n"
+        "obstacles:\n  - {name: Box, type: rectangle, center: [3.0, 0.6], size: [0.6, 2.2]}\n"
+    )
+    out = runner.invoke(app, ["simulate", "obstacles=corridor",
+                              f"hydra.searchpath=[file://{tmp_path / 'my_conf'}]",
+                              f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    m = pd.read_csv(tmp_path / "run" / "metrics.csv").iloc[0]
+    assert m["map"] == "corridor" and m.collisions == 0 and m.returned_home
+
+
 def test_print_config_runs_nothing(results):
     out = runner.invoke(app, ["simulate", "--cfg", "job", "robot.mass=2.5"])
     assert out.exit_code == 0
@@ -176,6 +240,8 @@ def test_commands_still_to_come_say_so(cmd, results):
 
 
 def test_console_script_runs(tmp_path):
-    out = _run("simulate", "sim.duration=8", f"hydra.run.dir={tmp_path / 'r'}")
+    out = _run(
+        "simulate", "scenario=turn_test", "sim.duration=8", f"hydra.run.dir={tmp_path / 'r'}"
+    )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "r" / "metrics.csv").is_file()

@@ -83,13 +83,13 @@ def test_overrides_reach_the_plant():
         ),
         ("+foo=1", "foo: unknown key 'foo'; keys in the top level: robot, plant"),
         ("seed=-1", "seed must be an integer >= 0 (got -1)"),
-        ("sim.duration=3", "sim.duration (3 s) must exceed scenario.fit_start"),
+        ("scenario=turn_test sim.duration=3", "sim.duration (3 s) must exceed scenario.fit_start"),
         ("asymmetry.steer_gain_right=0", "asymmetry.steer_gain_right must be in (0, 10]"),
     ],
 )
 def test_bad_input_gives_one_line_naming_the_key(override, expected):
     with pytest.raises(UsageError) as err:
-        _build(override)
+        _build(*override.split())
     message = str(err.value)
     assert "\n" not in message
     assert message.startswith(expected), message

@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from ackermann.cli.schema import SimConfig
+from ackermann.core.controller import ControllerGains
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -17,7 +18,8 @@ from ackermann.core.params import (
     RobotParams,
     surface_name,
 )
-from ackermann.core.scenarios import TurnTest
+from ackermann.core.planner import PlannerParams
+from ackermann.core.scenarios import ClosedLoop, TurnTest
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -107,10 +109,15 @@ def test_surface_names_follow_table5():
         ("asymmetry/symmetric.yaml", AsymmetryParams),
         ("sim/table4.yaml", SimConfig),
         ("scenario/turn_test.yaml", TurnTest),
+        ("scenario/closed_loop.yaml", ClosedLoop),
+        ("planner/potential_field.yaml", PlannerParams),
+        ("controller/feedback_linearization.yaml", ControllerGains),
     ],
 )
 def test_yaml_presets_equal_the_dataclass_defaults(path, cls):
     """The YAML a user reads and the code's defaults are the same numbers."""
     values = yaml.safe_load((CONF / path).read_text())
+    if path.startswith("scenario/"):  # package _global_: the scenario's own keys
+        values = {k: v for k, v in values["scenario"].items() if k != "kind"}
     assert set(values) == {f.name for f in fields(cls)}
     assert cls(**values) == cls()

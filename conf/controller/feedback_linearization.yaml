@@ -1,0 +1,7 @@
+# Tracking law (core/controller.py, docs/controller.md): flatness feedforward + feedback
+# linearization at the CG, designed on the nominal symmetric model.
+kp: 1.44          # [1/s^2] position gain (omega_n = 1.2 rad/s)
+kd: 2.4           # [1/s] velocity gain (zeta = 1)
+k_steer: 10.0     # [1/s] steering-angle loop
+min_speed: 0.1    # [m/s] floor under V where the law divides by it
+steer_use: 0.9    # share of the steering limit the law may ask for

@@ -1,0 +1,109 @@
+"""Nonlinear trajectory tracking: flatness feedforward + feedback linearization at the CG.
+
+Designed on the nominal, symmetric model (paper eq. 1 and the Euler-Lagrange longitudinal
+dynamics, no asymmetry, no tire slip, no adhesion limit), so an asymmetric plant is a real
+mismatch. The centre of gravity C moves with speed V = v_x / cos(beta) along chi = psi + beta,
+beta = atan(Cl tan delta), so its acceleration is
+
+    p'' = V' (cos chi, sin chi) + V chi' (-sin chi, cos chi).
+
+Given the reference's position, velocity and acceleration (flat outputs x_ref, y_ref), the
+law asks for p''_des = p''_ref + k_p (p_ref - p) + k_d (p'_ref - p'), which makes the error
+dynamics e'' + k_d e' + k_p e = 0 where the actuators follow, and inverts the model:
+- tangential part -> V'_des -> v_x'_des = V'_des cos(beta) -> drive force through the nominal
+  M(delta) v_x' + C v_x = F, then the voltage u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to
+  [0, u2_max]: the tracker brakes with the motor, it never reverses);
+- normal part -> chi'_des = a_n / V -> quasi-static sideslip sin(beta_des) = lr chi'_des / V
+  (from psi' = V sin(beta)/lr, beta' neglected) -> delta_des = atan(tan(beta_des)/Cl), clipped
+  to the steering limit -> steering-rate command u1 = k_delta (delta_des - delta).
+The gains live in the config (``controller``); see docs/controller.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from . import dynamics as dyn
+from .params import _check
+
+# gain vector indices
+G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE = range(5)
+N_GAINS = 5
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Gains of the tracking law (position loop at the CG, steering-angle loop)."""
+
+    kp: float = 1.44  # [1/s^2] position gain (omega_n = 1.2 rad/s)
+    kd: float = 2.4  # [1/s] velocity gain (zeta = 1)
+    k_steer: float = 10.0  # [1/s] steering-angle loop: u1 = k_steer (delta_des - delta)
+    min_speed: float = 0.1  # [m/s] floor under V where it divides (at standstill)
+    steer_use: float = 0.9  # share of the steering limit the law may ask for
+
+    def __post_init__(self) -> None:
+        for key in ("kp", "kd", "k_steer", "min_speed"):
+            _check(self, key, 0.0, None, low_open=True)
+        _check(self, "steer_use", 0.0, 1.0, low_open=True)
+
+    def pack(self) -> np.ndarray:
+        g = np.zeros(N_GAINS)
+        g[G_KP], g[G_KD], g[G_KSTEER] = self.kp, self.kd, self.k_steer
+        g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
+        return g
+
+
+@njit(cache=True)
+def track(state, ref, nominal, gains):
+    """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.
+
+    Args:
+        state: plant state (first six: x, y, psi, v_x, delta, omega_delta).
+        ref: (x, y, dx, dy, ddx, ddy) of the reference at this time.
+        nominal: packed parameters of the nominal (symmetric) robot.
+        gains: packed :class:`ControllerGains`.
+    """
+    p = nominal
+    l = p[dyn.P_WHEELBASE]
+    cl = p[dyn.P_REAR_DIST] / l
+    lr = p[dyn.P_REAR_DIST]
+    psi = state[dyn.PSI]
+    vx = state[dyn.VX]
+    delta = state[dyn.DELTA]
+    omega = state[dyn.OMEGA]
+    tan_d = math.tan(delta)
+    beta = math.atan(cl * tan_d)
+    cb = math.cos(beta)
+    speed = vx / cb
+    chi = psi + beta
+    cc = math.cos(chi)
+    sc = math.sin(chi)
+    ex = ref[0] - state[dyn.X]
+    ey = ref[1] - state[dyn.Y]
+    evx = ref[2] - speed * cc
+    evy = ref[3] - speed * sc
+    ax = ref[4] + gains[G_KP] * ex + gains[G_KD] * evx
+    ay = ref[5] + gains[G_KP] * ey + gains[G_KD] * evy
+    a_t = ax * cc + ay * sc
+    a_n = -ax * sc + ay * cc
+    v_floor = max(speed, gains[G_VMIN])
+    chi_rate = a_n / v_floor
+    max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
+    max_sin_beta = math.sin(math.atan(cl * math.tan(max_delta)))
+    sin_beta = min(max(lr * chi_rate / v_floor, -max_sin_beta), max_sin_beta)
+    beta_des = math.asin(sin_beta)
+    delta_des = math.atan(math.tan(beta_des) / cl)
+    u1 = gains[G_KSTEER] * (delta_des - delta)
+    u1 = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
+    # drive: nominal M(delta) v_x' + C v_x = F_D - F_rr, F_D = Cu2 u2 - CVx v_x
+    vx_rate = a_t * cb
+    cos_d = math.cos(delta)
+    force = (dyn._mass(tan_d, p) * vx_rate + dyn._coriolis(tan_d, cos_d, omega, p) * vx
+             + dyn.rolling_force(vx, p))  # fmt: skip
+    u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
+    u2 = min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])
+    return u1, u2, delta_des

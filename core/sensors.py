@@ -1,0 +1,182 @@
+"""Bumper range sensors and footprint collision checks, over whole trajectories.
+
+Obstacles are packed once into arrays the compiled kernels read: circles ``(nc, 3)``
+(x, y, r) and polygon edges ``(ne, 4)`` (x1, y1, x2, y2) with ``starts`` giving each polygon's
+first edge. The robot's footprint is the rectangle of length l (rear to front axle) and
+width b (track) around the axles, i.e. body x in [-lr, lf], body y in [-b/2, b/2].
+
+Bumper (paper Table 4: 16 sensors; Table 1: 0.127 m bumper): 16 range rays from points spread
+evenly across the bumper at the front edge (body x = lf), fanned evenly over +-FIELD_OF_VIEW/2
+about the heading; each reads the distance to the first obstacle hit, or ``max_range``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .geometry import ObstacleMap
+
+N_BUMPER = 16
+FIELD_OF_VIEW_DEG = 120.0  # assumed: the paper gives the count, not the geometry
+MAX_RANGE = 1.5  # [m] assumed
+
+
+def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(circles (nc, 3), edges (ne, 4), polygon start indices (np + 1,)) of a map."""
+    circles = np.array([[*o.center, o.radius] for o in m.obstacles if o.kind == "circle"],
+                       dtype=float).reshape(-1, 3)  # fmt: skip
+    edges, starts = [], [0]
+    for o in m.obstacles:
+        if o.kind == "polygon":
+            v = o.vertices
+            edges.append(np.hstack([v, np.roll(v, -1, axis=0)]))
+            starts.append(starts[-1] + len(v))
+    e = np.vstack(edges) if edges else np.zeros((0, 4))
+    return circles, e, np.array(starts, dtype=np.int64)
+
+
+@njit(cache=True)
+def _ray_circle(ox, oy, dx, dy, cx, cy, r):
+    fx, fy = ox - cx, oy - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    if disc < 0.0:
+        return np.inf
+    sq = math.sqrt(disc)
+    t = -b - sq
+    if t < 0.0:
+        t = -b + sq
+    return t if t >= 0.0 else np.inf
+
+
+@njit(cache=True)
+def _ray_segment(ox, oy, dx, dy, x1, y1, x2, y2):
+    ex, ey = x2 - x1, y2 - y1
+    den = dx * ey - dy * ex
+    if abs(den) < 1e-15:
+        return np.inf
+    wx, wy = x1 - ox, y1 - oy
+    t = (wx * ey - wy * ex) / den
+    u = (wx * dy - wy * dx) / den
+    if t >= 0.0 and 0.0 <= u <= 1.0:
+        return t
+    return np.inf
+
+
+@njit(cache=True)
+def bumper_ranges(poses, front, width, fov, max_range, circles, edges):
+    """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
+    n = N_BUMPER
+    out = np.empty((poses.shape[0], n))
+    for k in range(poses.shape[0]):
+        x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
+        c, s = math.cos(psi), math.sin(psi)
+        for i in range(n):
+            frac = i / (n - 1) - 0.5  # -0.5 (right end) ... 0.5 (left end)
+            lat = -frac * width  # sensor 0 at the left end
+            ox = x + c * front - s * lat
+            oy = y + s * front + c * lat
+            ang = psi - frac * fov
+            dx, dy = math.cos(ang), math.sin(ang)
+            best = max_range
+            for j in range(circles.shape[0]):
+                best = min(best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1],
+                                             circles[j, 2]))  # fmt: skip
+            for j in range(edges.shape[0]):
+                best = min(best, _ray_segment(ox, oy, dx, dy, edges[j, 0], edges[j, 1],
+                                              edges[j, 2], edges[j, 3]))  # fmt: skip
+            out[k, i] = best
+    return out
+
+
+@njit(cache=True)
+def _box_distance(px, py, rear, front, half):
+    """Signed distance from a body-frame point to the footprint box."""
+    cx = 0.5 * (front - rear)
+    hx = 0.5 * (front + rear)
+    qx = abs(px - cx) - hx
+    qy = abs(py) - half
+    outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
+    return outside + min(max(qx, qy), 0.0)
+
+
+@njit(cache=True)
+def _segment_point(px, py, x1, y1, x2, y2):
+    ex, ey = x2 - x1, y2 - y1
+    t = ((px - x1) * ex + (py - y1) * ey) / (ex * ex + ey * ey)
+    t = min(max(t, 0.0), 1.0)
+    return math.hypot(px - x1 - t * ex, py - y1 - t * ey)
+
+
+@njit(cache=True)
+def _segments_cross(ax, ay, bx, by, cx, cy, dx, dy):
+    d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    d2 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    d4 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    return d1 * d2 < 0.0 and d3 * d4 < 0.0
+
+
+@njit(cache=True)
+def footprint_clearance(poses, rear, front, half, circles, edges, starts):
+    """``(K,)`` least distance [m] from the footprint to any obstacle; < 0 when they overlap
+    (for circles the exact penetration depth, for polygons the depth of the deepest point)."""
+    out = np.empty(poses.shape[0])
+    corners_x = np.array([-rear, front, front, -rear])
+    corners_y = np.array([-half, -half, half, half])
+    for k in range(poses.shape[0]):
+        x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
+        c, s = math.cos(psi), math.sin(psi)
+        best = np.inf
+        for j in range(circles.shape[0]):  # circle centre in the body frame
+            rx, ry = circles[j, 0] - x, circles[j, 1] - y
+            bx, by = c * rx + s * ry, -s * rx + c * ry
+            best = min(best, _box_distance(bx, by, rear, front, half) - circles[j, 2])
+        wx = np.empty(4)
+        wy = np.empty(4)
+        for q in range(4):
+            wx[q] = x + c * corners_x[q] - s * corners_y[q]
+            wy[q] = y + s * corners_x[q] + c * corners_y[q]
+        for pi in range(starts.shape[0] - 1):
+            d_min = np.inf
+            for j in range(starts[pi], starts[pi + 1]):
+                x1, y1, x2, y2 = edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                # polygon vertex against the box (in the body frame)
+                rx, ry = x1 - x, y1 - y
+                d_min = min(d_min, _box_distance(c * rx + s * ry, -s * rx + c * ry, rear,
+                                                 front, half))  # fmt: skip
+                # box corners against the polygon edge, and box edges crossing it
+                for q in range(4):
+                    d_min = min(d_min, _segment_point(wx[q], wy[q], x1, y1, x2, y2))
+                    r2 = (q + 1) % 4
+                    if _segments_cross(wx[q], wy[q], wx[r2], wy[r2], x1, y1, x2, y2):
+                        d_min = min(d_min, -1e-9)  # edges cross: overlap (depth ~ 0)
+            # a box corner inside the polygon (even-odd rule) means overlap
+            for q in range(4):
+                inside = False
+                for j in range(starts[pi], starts[pi + 1]):
+                    y1, y2 = edges[j, 1], edges[j, 3]
+                    if (y1 > wy[q]) != (y2 > wy[q]):
+                        xi = edges[j, 0] + (wy[q] - y1) * (edges[j, 2] - edges[j, 0]) / (y2 - y1)
+                        if wx[q] < xi:
+                            inside = not inside
+                if inside:
+                    d_corner = np.inf
+                    for j in range(starts[pi], starts[pi + 1]):
+                        d_corner = min(d_corner, _segment_point(wx[q], wy[q], edges[j, 0],
+                                                                edges[j, 1], edges[j, 2],
+                                                                edges[j, 3]))  # fmt: skip
+                    d_min = min(d_min, -d_corner)
+            best = min(best, d_min)
+        out[k] = best
+    return out
+
+
+def count_contacts(clearance: np.ndarray) -> int:
+    """Number of collision events: entries into overlap (clearance < 0)."""
+    hit = clearance < 0
+    return int(hit[0]) + int(np.sum(hit[1:] & ~hit[:-1]))
