@@ -220,13 +220,13 @@ def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
     names = [o.name for o in obs]
     if len(set(names)) != len(names):
         raise MapError(f"map {name}: obstacle names must be unique (got {names})")
-    box = None
+    box: tuple[float, float, float, float] | None = None
     if bounds is not None:
         if len(bounds) != 4:
             raise MapError(
                 f"map {name}: bounds must be [x_min, y_min, x_max, y_max] (got {bounds!r})"
             )
-        box = tuple(float(v) for v in bounds)
+        box = (float(bounds[0]), float(bounds[1]), float(bounds[2]), float(bounds[3]))
         if not (box[2] - box[0] > 1.0 and box[3] - box[1] > 1.0):
             raise MapError(f"map {name}: bounds {list(box)} leave no room (x_max > x_min + 1 m, "
                            "y_max > y_min + 1 m)")  # fmt: skip
