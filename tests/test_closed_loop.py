@@ -1,0 +1,104 @@
+"""The tracking law in closed loop: convergence on analytic references, bounded commands,
+the correction hook."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import make_plant
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.controller import ControllerGains, track
+from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.plant import pack_parameters
+
+NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams(0.8))
+GAINS = ControllerGains().pack()
+
+
+def straight(t, v=0.6):
+    return np.column_stack([v * t, 0 * t, v + 0 * t, 0 * t, 0 * t, 0 * t])
+
+
+def circle(t, radius=2.0, v=0.6):
+    w = v / radius
+    return np.column_stack([radius * np.sin(w * t), radius * (1 - np.cos(w * t)),
+                            v * np.cos(w * t), v * np.sin(w * t),
+                            -v * w * np.sin(w * t), v * w * np.cos(w * t)])  # fmt: skip
+
+
+def _run(kind, ref_fn, duration, **initial):
+    plant = make_plant(kind)
+    t = plant.dt * np.arange(int(duration / plant.dt) + 1)
+    refs = ref_fn(t)[None]
+    x0 = plant.initial_state(1, **initial)
+    run = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
+    err = np.hypot(run.state("x")[:, 0] - refs[0, :, 0], run.state("y")[:, 0] - refs[0, :, 1])
+    return run, err
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_converges_onto_a_straight_line_from_an_offset(kind):
+    run, err = _run(kind, straight, 20.0, y=0.3, v_x=0.6)
+    assert err[0] == pytest.approx(0.3)
+    assert err[-500:].max() < 1e-3  # last 5 s
+    # the decay is that of e'' + kd e' + kp e = 0 (omega_n = 1.2, zeta = 1) to within lag:
+    # after 8 s, (1 + w t) e^(-w t) = 7e-4 of the start; allow the actuators a factor 5
+    assert err[800] < 5 * 0.3 * (1 + 1.2 * 8) * math.exp(-1.2 * 8)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_tracks_a_circle_from_an_offset(kind):
+    run, err = _run(kind, circle, 40.0, y=-0.2, v_x=0.6)
+    # steady error on a 2 m circle at 0.6 m/s: the steering loop's lag and the neglected
+    # sideslip rate leave millimetres (the slip plant also understeers a little)
+    assert err[-1500:].max() < 5e-3
+    assert err.max() == pytest.approx(err[0], rel=0.5)  # no overshoot beyond the offset scale
+
+
+def test_commands_stay_in_their_limits_along_a_run():
+    run, _ = _run("kinematic", circle, 10.0, y=1.0, psi=2.0, v_x=0.1)  # a harsh start
+    u = run.commands[:, 0]
+    assert np.abs(u[:, 0]).max() <= 5.0 + 1e-12
+    assert u[:, 1].min() >= 0.0 and u[:, 1].max() <= 12.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=12, max_size=12))
+def test_commands_are_bounded_for_any_state_and_reference(raw):
+    state = np.array([raw[0], raw[1], raw[2], 2 * abs(raw[3]) / 5, 0.1 * raw[4], raw[5]])
+    ref = np.array(raw[6:12])
+    u1, u2, delta_des = track(state, ref, NOMINAL, GAINS)
+    assert abs(u1) <= NOMINAL[dyn.P_MAX_STEER_CMD]
+    assert 0.0 <= u2 <= NOMINAL[dyn.P_MAX_VOLTAGE]
+    assert abs(delta_des) <= 0.9 * NOMINAL[dyn.P_MAX_STEER] + 1e-12
+
+
+def test_correction_hook_path_matches_the_compiled_loop():
+    plant = make_plant("dynamic", AsymmetryParams(steer_misalignment_deg=1.0))
+    t = plant.dt * np.arange(1001)
+    refs = circle(t)[None]
+    x0 = plant.initial_state(1, v_x=0.6)
+    compiled = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
+    hooked = run_closed_loop(plant, NOMINAL, GAINS, x0, refs,
+                             correction=lambda k, s, r, u: np.zeros_like(u))  # fmt: skip
+    assert np.array_equal(compiled.states, hooked.states)
+    assert np.array_equal(compiled.commands, hooked.commands)
+
+
+def test_a_correction_reaches_the_plant():
+    """A constant steering-rate bias through the hook turns the robot off the line."""
+    plant = make_plant("kinematic")
+    t = plant.dt * np.arange(501)
+    refs = straight(t)[None]
+    x0 = plant.initial_state(1, v_x=0.6)
+    bias = np.array([[0.5, 0.0]])
+    run = run_closed_loop(plant, NOMINAL, GAINS, x0, refs, correction=lambda k, s, r, u: bias)
+    assert np.all(run.corrections[:, 0] == bias)
+    free = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
+    assert np.abs(run.state("y")[:, 0] - free.state("y")[:, 0]).max() > 1e-3

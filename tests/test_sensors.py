@@ -1,0 +1,90 @@
+"""Bumper rays and footprint clearance against hand-computed geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ackermann.core.geometry import make_map
+from ackermann.core.params import RobotParams
+from ackermann.core.sensors import (
+    FIELD_OF_VIEW_DEG,
+    MAX_RANGE,
+    N_BUMPER,
+    bumper_ranges,
+    count_contacts,  # fmt: skip
+    footprint_clearance,
+    pack_obstacles,
+)
+
+R = RobotParams()
+
+
+def _map(obstacles):
+    return make_map("t", [-5.0, -5.0], [5.0, 5.0], obstacles, keep_out=0.1)
+
+
+def _clearance(m, poses):
+    c, e, s = pack_obstacles(m)
+    return footprint_clearance(np.asarray(poses, dtype=float), R.rear_distance, R.front_distance,
+                               R.track / 2, c, e, s)  # fmt: skip
+
+
+def test_footprint_clearance_to_a_circle_ahead_and_beside():
+    m = _map([{"type": "circle", "center": [R.front_distance + 0.5, 0.0], "radius": 0.2}])
+    assert _clearance(m, [[0, 0, 0]])[0] == pytest.approx(0.3, abs=1e-12)
+    # turned by 90 degrees the circle is beside the robot: distance to the side face
+    side = math.hypot(R.front_distance + 0.5, 0) - R.track / 2 - 0.2
+    assert _clearance(m, [[0, 0, math.pi / 2]])[0] == pytest.approx(side, abs=1e-12)
+    # and overlapping by 5 cm reads -0.05
+    assert _clearance(m, [[0.35, 0, 0]])[0] == pytest.approx(-0.05, abs=1e-12)
+
+
+def test_footprint_clearance_to_a_polygon():
+    square = [[1.0, -0.5], [2.0, -0.5], [2.0, 0.5], [1.0, 0.5]]
+    m = _map([{"type": "polygon", "vertices": square}])
+    assert _clearance(m, [[0, 0, 0]])[0] == pytest.approx(1.0 - R.front_distance, abs=1e-12)
+    # a corner of the footprint inside the square: depth of that corner
+    d = _clearance(m, [[1.0 - R.front_distance + 0.04, 0.0, 0.0]])[0]
+    assert d == pytest.approx(-0.04, abs=1e-12)
+    # a thin bar crossing the footprint without a vertex inside it still collides
+    bar = [[-2.0, -0.01], [2.0, -0.01], [2.0, 0.01], [-2.0, 0.01]]
+    assert _clearance(_map([{"type": "polygon", "vertices": bar}]), [[0, 0, 0.3]])[0] < 0
+
+
+def test_contacts_are_counted_as_events():
+    assert count_contacts(np.array([0.2, 0.1, -0.01, -0.02, 0.05, -0.01, 0.1])) == 2
+    assert count_contacts(np.array([-0.1, 0.2])) == 1
+    assert count_contacts(np.array([0.3, 0.2])) == 0
+
+
+def _ray_circle(o, d, c, r):
+    f = o - c
+    b = f @ d
+    disc = b * b - (f @ f - r * r)
+    if disc < 0:
+        return math.inf
+    t = -b - math.sqrt(disc)
+    return t if t >= 0 else math.inf
+
+
+def test_bumper_rays_read_the_distance_to_a_circle():
+    centre, radius = np.array([1.2, 0.3]), 0.4
+    m = _map([{"type": "circle", "center": list(centre), "radius": radius}])
+    c, e, _ = pack_obstacles(m)
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    ranges = bumper_ranges(np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov,
+                           MAX_RANGE, c, e)[0]  # fmt: skip
+    assert ranges.shape == (N_BUMPER,)
+    hits = 0
+    for i in range(N_BUMPER):
+        frac = i / (N_BUMPER - 1) - 0.5
+        origin = np.array([R.front_distance, -frac * R.bumper_width])
+        ang = -frac * fov
+        expected = min(_ray_circle(origin, np.array([math.cos(ang), math.sin(ang)]), centre,
+                                   radius), MAX_RANGE)  # fmt: skip
+        assert ranges[i] == pytest.approx(expected, abs=1e-12)
+        hits += expected < MAX_RANGE
+    assert 0 < hits < N_BUMPER  # some rays see it, the outer ones do not
