@@ -14,7 +14,13 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from ackermann.core.controller import ControllerGains
-from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams, _check
+from ackermann.core.params import (
+    AsymmetryParams,
+    ParameterError,
+    RobotParams,
+    SurfaceParams,
+    _check,
+)
 from ackermann.core.planner import PlannerParams
 
 
@@ -34,6 +40,7 @@ def schema_of(cls: type) -> type:
 RobotSchema = schema_of(RobotParams)
 AsymmetrySchema = schema_of(AsymmetryParams)
 PlannerSchema = schema_of(PlannerParams)
+SurfaceSchema = schema_of(SurfaceParams)
 ControllerSchema = schema_of(ControllerGains)
 
 
@@ -98,6 +105,7 @@ class SimulateConfig:
     plant: PlantConfig = field(default_factory=PlantConfig)
     asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
     sim: SimConfig = field(default_factory=SimConfig)
+    surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
     obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)
     planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
     controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
@@ -119,6 +127,7 @@ SCHEMAS: dict[str, type] = {
     "plant": PlantConfig,
     "asymmetry": AsymmetrySchema,
     "sim": SimConfig,
+    "surface": SurfaceSchema,
     "obstacles": ObstacleMapConfig,
     "planner": PlannerSchema,
     "controller": ControllerSchema,

@@ -85,7 +85,7 @@ def _plan(obstacle_map: Any, spec: dict, planner: Any, dt: float, duration: floa
 
 def build_simulation(cfg: Any) -> SimulationSetup:
     """Validate a composed ``simulate`` config and build its core objects."""
-    from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+    from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams, SurfaceParams
     from ackermann.core.plant import Plant
 
     from .schema import PlantConfig, SimConfig, group_fields
@@ -99,6 +99,7 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     ground = _make(GroundParams, "", {"friction": cfg.friction})
     plant_cfg = _make(PlantConfig, "plant", _node(cfg, "plant"))
     sim = _make(SimConfig, "sim", _node(cfg, "sim"))
+    surface = _make(SurfaceParams, "surface", _node(cfg, "surface"))
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
     if abs(sim.delta0) > robot.max_steer:
@@ -107,9 +108,8 @@ def build_simulation(cfg: Any) -> SimulationSetup:
             f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
         )
     try:
-        plant = Plant.create(
-            robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt, substeps=sim.substeps
-        )
+        plant = Plant.create(robot, asymmetry, ground, kind=plant_cfg.kind, dt=sim.dt,
+                             substeps=sim.substeps, surface=surface, seed=cfg.seed)  # fmt: skip
     except ValueError as exc:  # dead time that is not a whole number of samples
         raise UsageError(f"asymmetry.{exc}") from exc
     scenario_values = _node(cfg, "scenario")
@@ -195,6 +195,7 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
         "asymmetry": choices.get("asymmetry", "?"),
         "friction": float(cfg.friction),
         "surface": surface_name(float(cfg.friction)),
+        "unevenness": choices.get("surface", "?"),
         "seed": int(cfg.seed),
     }
 

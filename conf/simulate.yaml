@@ -6,6 +6,7 @@ defaults:
   - plant: kinematic         # kinematic | dynamic
   - asymmetry: symmetric     # symmetric | asymmetric
   - sim: table4              # T = 0.01 s and the initial state of Table 4
+  - surface: flat            # flat | table5 (unevenness growing with mu, Fig. 12)
   - obstacles: shapes        # shapes (Fig. 10) | dense (Fig. 11) | none; or your own map file
   - planner: potential_field # reference trajectory
   - controller: feedback_linearization

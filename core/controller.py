@@ -8,11 +8,14 @@ beta = atan(Cl tan delta), so its acceleration is
     p'' = V' (cos chi, sin chi) + V chi' (-sin chi, cos chi).
 
 Given the reference's position, velocity and acceleration (flat outputs x_ref, y_ref), the
-law asks for p''_des = p''_ref + k_p (p_ref - p) + k_d (p'_ref - p'), which makes the error
+law asks for p''_des = p''_ref + k_p (p_ref - p) + k_d (p'_ref - p') (its norm bounded by
+``max_acceleration``), which makes the error
 dynamics e'' + k_d e' + k_p e = 0 where the actuators follow, and inverts the model:
 - tangential part -> V'_des -> v_x'_des = V'_des cos(beta) -> drive force through the nominal
   M(delta) v_x' + C v_x = F, then the voltage u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to
-  [0, u2_max]: the tracker brakes with the motor, it never reverses);
+  [0, u2_max]: the tracker brakes with the motor, it never reverses; farther than
+  ``creep_distance`` from its reference point it keeps at least the voltage that holds
+  ``min_speed``, so that it can always turn toward the reference);
 - normal part -> chi'_des = a_n / V -> quasi-static sideslip sin(beta_des) = lr chi'_des / V
   (from psi' = V sin(beta)/lr, beta' neglected) -> delta_des = atan(tan(beta_des)/Cl), clipped
   to the steering limit -> steering-rate command u1 = k_delta (delta_des - delta).
@@ -31,8 +34,8 @@ from . import dynamics as dyn
 from .params import _check
 
 # gain vector indices
-G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE = range(5)
-N_GAINS = 5
+G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP = range(7)
+N_GAINS = 7
 
 
 @dataclass(frozen=True)
@@ -44,9 +47,11 @@ class ControllerGains:
     k_steer: float = 10.0  # [1/s] steering-angle loop: u1 = k_steer (delta_des - delta)
     min_speed: float = 0.1  # [m/s] floor under V where it divides (at standstill)
     steer_use: float = 0.9  # share of the steering limit the law may ask for
+    max_acceleration: float = 1.5  # [m/s^2] bound on |p''_des| (a tracker's comfort limit)
+    creep_distance: float = 0.3  # [m] farther than this from its reference point, never stall
 
     def __post_init__(self) -> None:
-        for key in ("kp", "kd", "k_steer", "min_speed"):
+        for key in ("kp", "kd", "k_steer", "min_speed", "max_acceleration", "creep_distance"):
             _check(self, key, 0.0, None, low_open=True)
         _check(self, "steer_use", 0.0, 1.0, low_open=True)
 
@@ -54,6 +59,7 @@ class ControllerGains:
         g = np.zeros(N_GAINS)
         g[G_KP], g[G_KD], g[G_KSTEER] = self.kp, self.kd, self.k_steer
         g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
+        g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
         return g
 
 
@@ -88,6 +94,10 @@ def track(state, ref, nominal, gains):
     evy = ref[3] - speed * sc
     ax = ref[4] + gains[G_KP] * ex + gains[G_KD] * evx
     ay = ref[5] + gains[G_KP] * ey + gains[G_KD] * evy
+    a_norm = math.hypot(ax, ay)
+    if a_norm > gains[G_AMAX]:
+        ax *= gains[G_AMAX] / a_norm
+        ay *= gains[G_AMAX] / a_norm
     a_t = ax * cc + ay * sc
     a_n = -ax * sc + ay * cc
     v_floor = max(speed, gains[G_VMIN])
@@ -105,5 +115,10 @@ def track(state, ref, nominal, gains):
     force = (dyn._mass(tan_d, p) * vx_rate + dyn._coriolis(tan_d, cos_d, omega, p) * vx
              + dyn.rolling_force(vx, p))  # fmt: skip
     u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
+    if math.hypot(ex, ey) > gains[G_CREEP]:
+        # far from the reference point: keep rolling at least at min_speed so the steering
+        # can turn the robot toward it (standing still, it cannot turn: no reversing)
+        creep = p[dyn.P_DRIVE_DAMPING] * gains[G_VMIN] + dyn.rolling_force(gains[G_VMIN], p)
+        u2 = max(u2, creep / p[dyn.P_DRIVE_GAIN])
     u2 = min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])
     return u1, u2, delta_des

@@ -59,8 +59,13 @@ STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
     P_BRANCH_EPS,
     P_ROLLING_EPS,
     P_MOTOR_MASS,
-) = range(31)
-N_PARAMS = 31
+    P_ROUGH_LAT,
+    P_ROUGH_YAW,
+) = range(33)
+# surface unevenness: two random fields of N_MODES cosines, each (k_x, k_y, phase) [1/m, rad]
+N_MODES = 16
+P_FIELD = 33
+N_PARAMS = P_FIELD + 2 * 3 * N_MODES
 
 KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip values at low speed
 
@@ -307,16 +312,39 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer
 
 
 @njit(cache=True)
-def mechanical_rhs(psi, v_x, v_y, yaw_rate, steer, u2, p, dynamic):
+def mechanical_rhs(x, y, psi, v_x, v_y, yaw_rate, steer, u2, p, dynamic):
     """d/dt of (x, y, psi, v_x, v_y, yaw_rate); on the no-slip plant the last two are 0.
 
     ``steer`` is a :func:`steer_stage` tuple (wheel angle, its tan, cos, sin, steering rate).
     """
     wheel, tan_d, cos_d, sin_d, rate = steer
     if dynamic:
-        return dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel, tan_d, cos_d, sin_d, rate, u2, p)
+        d = dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel, tan_d, cos_d, sin_d, rate, u2, p)
+        if p[P_ROUGH_LAT] > 0.0 or p[P_ROUGH_YAW] > 0.0:
+            w = blend_weight(v_x, p)  # the slip model's share: where tires can slide
+            lat, yaw = surface_field(x, y, p)
+            return (d[0], d[1], d[2], d[3], d[4] + w * p[P_ROUGH_LAT] * lat,
+                    d[5] + w * p[P_ROUGH_YAW] * yaw)  # fmt: skip
+        return d
     dx, dy, dpsi, dvx = kinematic_rhs(psi, v_x, tan_d, cos_d, rate, u2, p)
     return dx, dy, dpsi, dvx, 0.0, 0.0
+
+
+@njit(cache=True)
+def surface_field(x, y, p):
+    """Two independent unit-variance random fields of the ground at (x, y): lateral and yaw
+    disturbances of an uneven surface, sqrt(2/N) sum cos(k_i . p + phi_i) (random Fourier
+    modes, Gaussian spectrum, drawn from the run's seed). A function of position only, so a
+    faster robot meets the bumps at a higher frequency."""
+    scale = math.sqrt(2.0 / N_MODES)
+    lat = 0.0
+    yaw = 0.0
+    for i in range(N_MODES):
+        j = P_FIELD + 3 * i
+        lat += math.cos(p[j] * x + p[j + 1] * y + p[j + 2])
+        j = P_FIELD + 3 * (N_MODES + i)
+        yaw += math.cos(p[j] * x + p[j + 1] * y + p[j + 2])
+    return scale * lat, scale * yaw
 
 
 @njit(cache=True)
@@ -374,13 +402,16 @@ def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
         d_b, w_b = steering_at(delta0, omega0, rate_target, tau, t0 + h, max_steer)
         st_m = steer_stage(d_m, w_m, misalign)
         st_b = steer_stage(d_b, w_b, misalign)
-        k1 = mechanical_rhs(psi, vx, vy, r, st_a, u2, p, dynamic)
+        k1 = mechanical_rhs(x, y, psi, vx, vy, r, st_a, u2, p, dynamic)
         hh = 0.5 * h
-        k2 = mechanical_rhs(psi + hh * k1[2], vx + hh * k1[3], vy + hh * k1[4],
+        k2 = mechanical_rhs(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2], vx + hh * k1[3],
+                            vy + hh * k1[4],
                             r + hh * k1[5], st_m, u2, p, dynamic)  # fmt: skip
-        k3 = mechanical_rhs(psi + hh * k2[2], vx + hh * k2[3], vy + hh * k2[4],
+        k3 = mechanical_rhs(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2], vx + hh * k2[3],
+                            vy + hh * k2[4],
                             r + hh * k2[5], st_m, u2, p, dynamic)  # fmt: skip
-        k4 = mechanical_rhs(psi + h * k3[2], vx + h * k3[3], vy + h * k3[4],
+        k4 = mechanical_rhs(x + h * k3[0], y + h * k3[1], psi + h * k3[2], vx + h * k3[3],
+                            vy + h * k3[4],
                             r + h * k3[5], st_b, u2, p, dynamic)  # fmt: skip
         c = h / 6.0
         x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
@@ -412,7 +443,7 @@ def continuous_rhs(state, u1, u2, p, dynamic, out):
     vy = state[VY] if dynamic else 0.0
     r = state[YAW_RATE] if dynamic else 0.0
     steer = steer_stage(state[DELTA], state[OMEGA], p[P_MISALIGN])
-    d = mechanical_rhs(state[PSI], state[VX], vy, r, steer, u2, p, dynamic)
+    d = mechanical_rhs(state[X], state[Y], state[PSI], state[VX], vy, r, steer, u2, p, dynamic)
     out[X] = d[0]
     out[Y] = d[1]
     out[PSI] = d[2]

@@ -262,6 +262,28 @@ class GroundParams:
         _check(self, "friction", *FRICTION_RANGE, low_open=True)
 
 
+@dataclass(frozen=True)
+class SurfaceParams:
+    """Unevenness of the ground (paper Table 5 / Fig. 12: rougher surfaces give larger, more
+    oscillatory lateral acceleration, which the adhesion limit alone cannot produce).
+
+    Modelled on the slip plant as lateral-force and yaw-moment disturbances from two random
+    fields of the ground (Gaussian correlation ``correlation_length``), with rms
+    ``lateral_per_friction * mu`` [m/s^2] and ``yaw_per_friction * mu`` [rad/s^2]: Table 5
+    orders its surfaces by mu from "very smooth" (0.1) to "extremely uneven" (0.9), so the
+    unevenness is tied to mu. The fields are drawn from the run's ``seed``.
+    """
+
+    lateral_per_friction: float = 0.0  # [m/s^2 per unit mu]; 0: a flat floor
+    yaw_per_friction: float = 0.0  # [rad/s^2 per unit mu]
+    correlation_length: float = 0.1  # [m] size of the bumps
+
+    def __post_init__(self) -> None:
+        _check(self, "lateral_per_friction", 0.0, 10.0)
+        _check(self, "yaw_per_friction", 0.0, 100.0)
+        _check(self, "correlation_length", 0.0, 10.0, low_open=True)
+
+
 def field_names(cls: type) -> list[str]:
     """Names of a dataclass's fields, in order."""
     return [f.name for f in fields(cls)]

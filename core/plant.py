@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import dynamics as dyn
-from .params import GRAVITY, AsymmetryParams, GroundParams, RobotParams
+from .params import GRAVITY, AsymmetryParams, GroundParams, RobotParams, SurfaceParams
 
 PlantKind = Literal["kinematic", "dynamic"]
 PLANT_KINDS: tuple[str, ...] = ("kinematic", "dynamic")
@@ -29,9 +29,16 @@ ROLLING_SMOOTHING = 0.01  # [m/s] width of the rolling-resistance sign smoothing
 
 
 def pack_parameters(
-    robot: RobotParams, asymmetry: AsymmetryParams, ground: GroundParams
+    robot: RobotParams,
+    asymmetry: AsymmetryParams,
+    ground: GroundParams,
+    surface: SurfaceParams | None = None,
+    seed: int = 0,
 ) -> np.ndarray:
-    """Pack the parameter objects into the float vector the kernels read (see dyn.P_*)."""
+    """Pack the parameter objects into the float vector the kernels read (see dyn.P_*).
+
+    The surface's random fields are drawn from ``seed``: same seed, same ground.
+    """
     p = np.zeros(dyn.N_PARAMS)
     p[dyn.P_WHEELBASE] = robot.wheelbase
     p[dyn.P_REAR_DIST] = robot.rear_distance
@@ -68,6 +75,14 @@ def pack_parameters(
     p[dyn.P_BRANCH_EPS] = BRANCH_BLEND
     p[dyn.P_ROLLING_EPS] = ROLLING_SMOOTHING
     p[dyn.P_MOTOR_MASS] = robot.reflected_motor_mass
+    surface = surface or SurfaceParams()
+    p[dyn.P_ROUGH_LAT] = surface.lateral_per_friction * ground.friction
+    p[dyn.P_ROUGH_YAW] = surface.yaw_per_friction * ground.friction
+    rng = np.random.default_rng(seed)
+    modes = np.empty((2 * dyn.N_MODES, 3))
+    modes[:, :2] = rng.normal(0.0, 1.0 / surface.correlation_length, (2 * dyn.N_MODES, 2))
+    modes[:, 2] = rng.uniform(0.0, 2 * math.pi, 2 * dyn.N_MODES)
+    p[dyn.P_FIELD :] = modes.ravel()
     return p
 
 
@@ -139,13 +154,15 @@ class Plant:
         kind: PlantKind = "kinematic",
         dt: float = 0.01,
         substeps: int | None = None,
+        surface: SurfaceParams | None = None,
+        seed: int = 0,
     ) -> Plant:
         """Plant from parameter objects; ``substeps=None`` picks them from the stiffness."""
         if kind not in PLANT_KINDS:
             raise ValueError(f"plant kind must be one of {PLANT_KINDS} (got {kind!r})")
         if not dt > 0:
             raise ValueError(f"dt must be > 0 (got {dt})")
-        p = pack_parameters(robot, asymmetry, ground)
+        p = pack_parameters(robot, asymmetry, ground, surface, seed)
         n = automatic_substeps(p, kind, dt) if substeps is None else int(substeps)
         if n < 1:
             raise ValueError(f"substeps must be >= 1 (got {substeps})")

@@ -5,3 +5,5 @@ kd: 2.4           # [1/s] velocity gain (zeta = 1)
 k_steer: 10.0     # [1/s] steering-angle loop
 min_speed: 0.1    # [m/s] floor under V where the law divides by it
 steer_use: 0.9    # share of the steering limit the law may ask for
+max_acceleration: 1.5   # [m/s^2] bound on the demanded acceleration |p''_des|
+creep_distance: 0.3     # [m] farther than this from the reference point, keep rolling
