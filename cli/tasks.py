@@ -217,7 +217,7 @@ def run_setup(setup: SimulationSetup) -> Any:
     values = course.reference.values
     refs = np.concatenate([values, values[-1:]])[None]  # K + 1 samples: one per state
     t0 = time.perf_counter()
-    run = run_closed_loop(setup.plant, course.nominal, course.gains.pack(), initial, refs)
+    run = run_closed_loop(setup.plant, course.nominal, course.gains.pack(sim.dt), initial, refs)
     elapsed = time.perf_counter() - t0
     return evaluate_closed_loop(run, course.reference, course.obstacle_map, setup.robot,
                                 setup.scenario, elapsed)  # fmt: skip

@@ -12,7 +12,8 @@ law asks for p''_des = p''_ref + k_p (p_ref - p) + k_d (p'_ref - p') (its norm b
 ``max_acceleration``), which makes the error
 dynamics e'' + k_d e' + k_p e = 0 where the actuators follow, and inverts the model:
 - tangential part -> V'_des -> v_x'_des = V'_des cos(beta) -> drive force through the nominal
-  M(delta) v_x' + C v_x = F, then the voltage u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to
+  M(delta) v_x' + C v_x = F (with the exact zero-order-hold gain of the drive's first-order
+  lag over one period), then the voltage u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to
   [0, u2_max]: the tracker brakes with the motor, it never reverses; farther than
   ``creep_distance`` from its reference point it keeps at least the voltage that holds
   ``min_speed``, so that it can always turn toward the reference);
@@ -34,8 +35,8 @@ from . import dynamics as dyn
 from .params import _check
 
 # gain vector indices
-G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP = range(7)
-N_GAINS = 7
+G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT = range(8)
+N_GAINS = 8
 
 
 @dataclass(frozen=True)
@@ -55,8 +56,10 @@ class ControllerGains:
             _check(self, key, 0.0, None, low_open=True)
         _check(self, "steer_use", 0.0, 1.0, low_open=True)
 
-    def pack(self) -> np.ndarray:
+    def pack(self, dt: float = 0.01) -> np.ndarray:
+        """Gain vector for :func:`track`; ``dt`` [s] is the control period."""
         g = np.zeros(N_GAINS)
+        g[G_DT] = dt
         g[G_KP], g[G_KD], g[G_KSTEER] = self.kp, self.kd, self.k_steer
         g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
         g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
@@ -112,7 +115,13 @@ def track(state, ref, nominal, gains):
     # drive: nominal M(delta) v_x' + C v_x = F_D - F_rr, F_D = Cu2 u2 - CVx v_x
     vx_rate = a_t * cb
     cos_d = math.cos(delta)
-    force = (dyn._mass(tan_d, p) * vx_rate + dyn._coriolis(tan_d, cos_d, omega, p) * vx
+    mass = dyn._mass(tan_d, p)
+    # the drive is a first-order lag (time constant M/CVx) under a held voltage: to gain
+    # v_x' dt over one period, the force must be M v_x' (dt/tau) / (1 - exp(-dt/tau))
+    # (-> M v_x' for tau >> dt; 10x that for the paper's literal 1 ms drive pole)
+    ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] / mass
+    zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
+    force = (mass * vx_rate * zoh + dyn._coriolis(tan_d, cos_d, omega, p) * vx
              + dyn.rolling_force(vx, p))  # fmt: skip
     u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
     if math.hypot(ex, ey) > gains[G_CREEP]:

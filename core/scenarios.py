@@ -117,7 +117,7 @@ class ClosedLoop:
 
 CLOSED_LOOP_METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error",
                        "final_error", "collisions", "min_clearance", "goal_reached",
-                       "returned_home", "sim_time")  # fmt: skip
+                       "returned_home", "sim_time", "steer_saturation", "a_lat_rms")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -191,6 +191,10 @@ def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLo
             math.hypot(x[-1] - start[0], y[-1] - start[1]) <= scenario.home_tolerance
         ),  # fmt: skip
         "sim_time": float(sim_time),
+        "steer_saturation": float(
+            np.mean(np.abs(run.commands[:, b, 0]) >= 0.999 * robot.max_steer_rate_command)
+        ),  # fmt: skip
+        "a_lat_rms": float(np.sqrt(np.mean(a_lat[steady] ** 2))),
     }
     return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map, error=error,
                             a_lat=a_lat, clearance=clearance, bumper=bumper, legs=legs,
