@@ -79,7 +79,7 @@ def test_overrides_reach_the_plant():
         (
             "asymmetry=lopsided",
             "asymmetry=lopsided: unknown option for 'asymmetry'; choose one of: "
-            "asymmetric, symmetric",
+            "asymmetric, paper, symmetric",
         ),
         ("+foo=1", "foo: unknown key 'foo'; keys in the top level: robot, plant"),
         ("seed=-1", "seed must be an integer >= 0 (got -1)"),
