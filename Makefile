@@ -42,8 +42,9 @@ format: $(VENV)/.installed-dev  ## apply ruff's formatting and import order
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-bench: $(VENV)/.installed-bench  ## plant robot-steps/s at B=1 and B=1024 vs CommonRoad's models
+bench: $(VENV)/.installed-bench  ## plant throughput vs CommonRoad; closed-loop run and command time
 	$(BIN)/python benchmarks/bench_plant.py
+	$(BIN)/python benchmarks/bench_closed_loop.py
 
 clean:  ## remove the virtual environment and caches (results/ is kept)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .hypothesis

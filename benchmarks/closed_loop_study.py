@@ -17,7 +17,8 @@ from ackermann.cli.runner import compose
 from ackermann.cli.tasks import build_simulation, identifiers, run_setup
 
 COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clearance",
-           "goal_reached", "returned_home", "steer_saturation", "a_lat_rms"]  # fmt: skip
+           "goal_reached", "returned_home", "steer_saturation", "a_lat_rms",
+           "a_lat_oscillation"]  # fmt: skip
 
 
 def run(*overrides: str) -> dict:

@@ -117,7 +117,8 @@ class ClosedLoop:
 
 CLOSED_LOOP_METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error",
                        "final_error", "collisions", "min_clearance", "goal_reached",
-                       "returned_home", "sim_time", "steer_saturation", "a_lat_rms")  # fmt: skip
+                       "returned_home", "sim_time", "steer_saturation", "a_lat_rms",
+                       "a_lat_oscillation")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -146,6 +147,16 @@ def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.nd
     ax = np.gradient(np.gradient(x, t), t)
     ay = np.gradient(np.gradient(y, t), t)
     return -np.sin(psi) * ax + np.cos(psi) * ay
+
+
+def _oscillation(t: np.ndarray, signal: np.ndarray, window: np.ndarray, span: float = 0.5
+                 ) -> float:  # fmt: skip
+    """RMS of ``signal`` about its centred ``span``-second moving average, over ``window``:
+    the oscillatory part (what shakes the robot), without the manoeuvre's own slow part."""
+    n = max(1, int(round(span / (t[1] - t[0]))))
+    kernel = np.ones(n) / n
+    smooth = np.convolve(signal, kernel, mode="same")
+    return float(np.sqrt(np.mean((signal - smooth)[window] ** 2)))
 
 
 def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLoop,
@@ -195,6 +206,7 @@ def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLo
             np.mean(np.abs(run.commands[:, b, 0]) >= 0.999 * robot.max_steer_rate_command)
         ),  # fmt: skip
         "a_lat_rms": float(np.sqrt(np.mean(a_lat[steady] ** 2))),
+        "a_lat_oscillation": _oscillation(t, a_lat, steady),
     }
     return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map, error=error,
                             a_lat=a_lat, clearance=clearance, bumper=bumper, legs=legs,
