@@ -118,7 +118,7 @@ def _trajectory(ax: Any, result: Any, ids: dict[str, Any]) -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"(a) Trajectory and obstacles ({ids['map']})", fontsize=9)
-    ax.legend(loc="best")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
 
 
 def _error(ax: Any, result: Any) -> None:
