@@ -47,6 +47,16 @@ class ClosedLoopRun:
 
 
 @njit(cache=True)
+def _control_batch(states, refs, nominal, gains, commands, demand):
+    """The tracking law for every robot of a batch at one step (into commands, demand)."""
+    for b in range(states.shape[0]):
+        u1, u2, d = track(states[b], refs[b], nominal, gains)
+        commands[b, 0] = u1
+        commands[b, 1] = u2
+        demand[b] = d
+
+
+@njit(cache=True)
 def _closed_loop_kernel(initial, refs, params, nominal, gains, dynamic, n_delay, dt, substeps):
     n_steps = refs.shape[1] - 1
     batch = initial.shape[0]
@@ -55,11 +65,7 @@ def _closed_loop_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
     demand = np.empty((n_steps, batch))
     states[0] = initial
     for k in range(n_steps):
-        for b in range(batch):
-            u1, u2, d = track(states[k, b], refs[b, k], nominal, gains)
-            commands[k, b, 0] = u1
-            commands[k, b, 1] = u2
-            demand[k, b] = d
+        _control_batch(states[k], refs[:, k], nominal, gains, commands[k], demand[k])
         states[k + 1] = _step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
     return states, commands, demand
 
@@ -92,10 +98,7 @@ def run_closed_loop(plant: Plant, nominal: np.ndarray, gains: np.ndarray, initia
         demand = np.empty((n_steps, batch))
         states[0] = initial
         for k in range(n_steps):
-            for b in range(batch):
-                u1, u2, d = track(states[k, b], refs[b, k], nominal, gains)
-                commands[k, b] = u1, u2
-                demand[k, b] = d
+            _control_batch(states[k], refs[:, k], nominal, gains, commands[k], demand[k])
             corrections[k] = correction(k, states[k], refs[:, k], commands[k].copy())
             commands[k] += corrections[k]
             states[k + 1] = plant.step(states[k], commands[k])
