@@ -4,6 +4,7 @@ with the pre-flight check."""
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass
@@ -158,15 +159,17 @@ def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
     spec = _node(cfg, "obstacles")
     _make(ObstacleMapConfig, "obstacles", spec)
     name = str(_choices(cfg).get("obstacles", "map"))
-    # the footprint's half diagonal must fit at start and goal, plus the planner's clearance
-    half_diagonal = max(robot.rear_distance, robot.front_distance) ** 2 + (robot.track / 2) ** 2
+    # start and goal need room for the footprint (its half diagonal) and for the planner (its
+    # clearance plus one grid cell)
+    half_diagonal = math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2)
+    keep_out = max(half_diagonal, planner.clearance + planner.grid)
     try:
         obstacle_map = make_map(name, spec["start"], spec["goal"], spec["obstacles"],
-                                keep_out=half_diagonal**0.5, bounds=spec.get("bounds"))  # fmt: skip
+                                keep_out=keep_out, bounds=spec.get("bounds"))  # fmt: skip
     except MapError as exc:
         raise UsageError(f"obstacles: {exc}") from exc
-    except (TypeError, ValueError) as exc:
-        raise UsageError(f"obstacles: malformed map entry ({exc})") from exc
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
     reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration)
     nominal = pack_parameters(robot, AsymmetryParams(), common["ground"])
     course = Course(obstacle_map=obstacle_map, reference=reference, gains=gains, nominal=nominal)

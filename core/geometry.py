@@ -125,13 +125,29 @@ def _rotation(angle_deg: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
+def _number(value) -> float | None:
+    """A finite real number (not a bool or string), else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
 def _pair(name: str, key: str, value) -> tuple[float, float]:
-    if value is None or len(value) != 2:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise MapError(f"obstacle {name}: '{key}' must be two numbers [x, y] (got {value!r})")
-    x, y = float(value[0]), float(value[1])
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise MapError(f"obstacle {name}: '{key}' must be finite (got {value!r})")
+    x, y = _number(value[0]), _number(value[1])
+    if x is None or y is None:
+        raise MapError(f"obstacle {name}: '{key}' must be two finite numbers (got {value!r})")
     return x, y
+
+
+SHAPE_KEYS = {
+    "circle": ("center", "radius"),
+    "rectangle": ("center", "size", "angle_deg"),
+    "ellipse": ("center", "axes", "angle_deg"),
+    "polygon": ("vertices",),
+}
 
 
 def make_obstacle(spec: dict) -> Obstacle:
@@ -141,13 +157,21 @@ def make_obstacle(spec: dict) -> Obstacle:
     if shape not in SHAPE_TYPES:
         raise MapError(f"obstacle {name}: type must be one of {', '.join(SHAPE_TYPES)} "
                        f"(got {shape!r})")  # fmt: skip
-    angle = float(spec.get("angle_deg") or 0.0)
+    allowed = ("name", "type") + SHAPE_KEYS[shape]
+    for key in spec:
+        if key not in allowed:
+            raise MapError(f"obstacle {name}: unknown key '{key}' for a {shape}; keys: "
+                           f"{', '.join(allowed)}")  # fmt: skip
+    angle = _number(spec.get("angle_deg", 0.0))
+    if angle is None:
+        raise MapError(f"obstacle {name}: angle_deg must be a finite number "
+                       f"(got {spec.get('angle_deg')!r})")  # fmt: skip
     if shape == "circle":
         c = _pair(name, "center", spec.get("center"))
-        r = spec.get("radius")
-        if r is None or not float(r) > 0:
-            raise MapError(f"obstacle {name}: radius must be > 0 (got {r!r})")
-        return Obstacle(name=name, shape=shape, kind="circle", center=c, radius=float(r))
+        r = _number(spec.get("radius"))
+        if r is None or not r > 0:
+            raise MapError(f"obstacle {name}: radius must be > 0 (got {spec.get('radius')!r})")
+        return Obstacle(name=name, shape=shape, kind="circle", center=c, radius=r)
     if shape in ("rectangle", "ellipse"):
         centre = np.array(_pair(name, "center", spec.get("center")))
         key = "size" if shape == "rectangle" else "axes"
@@ -162,9 +186,14 @@ def make_obstacle(spec: dict) -> Obstacle:
         v = local @ _rotation(angle).T + centre
     else:
         raw = spec.get("vertices")
-        if raw is None or len(raw) < 3:
-            raise MapError(f"obstacle {name}: a polygon needs at least 3 vertices")
-        v = np.array([_pair(name, "vertices", p) for p in raw], dtype=float)
+        if not isinstance(raw, (list, tuple)):
+            raise MapError(f"obstacle {name}: vertices must be a list of [x, y] (got {raw!r})")
+        v = np.array([_pair(name, "vertices", p) for p in raw], dtype=float).reshape(-1, 2)
+        # a repeated vertex (e.g. the outline closed on its first point) is dropped
+        keep = np.linalg.norm(v - np.roll(v, 1, axis=0), axis=1) > 1e-12
+        v = v[keep] if len(v) > 1 else v
+        if len(v) < 3:
+            raise MapError(f"obstacle {name}: a polygon needs at least 3 distinct vertices")
         _check_simple(name, v)
     area = _polygon_area(v)
     if abs(area) < 1e-6:
@@ -215,6 +244,12 @@ def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)
     g = _pair("goal", "goal", goal)
+    if not isinstance(obstacles, (list, tuple)):
+        raise MapError(f"map {name}: obstacles must be a list (got {obstacles!r})")
+    for i, o in enumerate(obstacles):
+        if not isinstance(o, dict):
+            raise MapError(f"map {name}: obstacle {i + 1} must be a mapping with a 'type' "
+                           f"(got {o!r})")  # fmt: skip
     obs = tuple(make_obstacle(dict(o, name=o.get("name") or f"O{i + 1}"))
                 for i, o in enumerate(obstacles))  # fmt: skip
     names = [o.name for o in obs]
@@ -222,14 +257,18 @@ def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
         raise MapError(f"map {name}: obstacle names must be unique (got {names})")
     box: tuple[float, float, float, float] | None = None
     if bounds is not None:
-        if len(bounds) != 4:
+        if not isinstance(bounds, (list, tuple)) or len(bounds) != 4:
             raise MapError(
                 f"map {name}: bounds must be [x_min, y_min, x_max, y_max] (got {bounds!r})"
             )
-        box = (float(bounds[0]), float(bounds[1]), float(bounds[2]), float(bounds[3]))
-        if not (box[2] - box[0] > 1.0 and box[3] - box[1] > 1.0):
-            raise MapError(f"map {name}: bounds {list(box)} leave no room (x_max > x_min + 1 m, "
-                           "y_max > y_min + 1 m)")  # fmt: skip
+        vals = [_number(b) for b in bounds]
+        x0, y0, x1, y1 = (v if v is not None else math.nan for v in vals)
+        if not all(math.isfinite(v) for v in (x0, y0, x1, y1)):
+            raise MapError(f"map {name}: bounds must be four finite numbers (got {bounds!r})")
+        if not (x1 - x0 > 1.0 and y1 - y0 > 1.0):
+            raise MapError(f"map {name}: bounds {[x0, y0, x1, y1]} leave no room (x_max > "
+                           "x_min + 1 m, y_max > y_min + 1 m)")  # fmt: skip
+        box = (x0, y0, x1, y1)
     m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs, bounds=box)
     if math.dist(s, g) < 1.0:
         raise MapError(f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
@@ -242,11 +281,12 @@ def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
                     f"map {name}: {label} {p} is {'outside' if wall < 0 else 'too close to'} "
                     f"the map bounds (free distance {wall:.3f} m, needs > {keep_out:.3f} m)"
                 )
-        d, i = m.nearest(np.array(p))
+        dist, idx = m.nearest(np.array(p))
+        d, i = float(dist), int(idx)
         if d <= keep_out:
             where = "inside" if d < 0 else "too close to"
             raise MapError(
-                f"map {name}: {label} {p} is {where} obstacle {obs[int(i)].name} "
-                f"(free distance {float(d):.3f} m, needs > {keep_out:.3f} m)"
+                f"map {name}: {label} {p} is {where} obstacle {obs[i].name} "
+                f"(free distance {d:.3f} m, needs > {keep_out:.3f} m)"
             )
     return m

@@ -27,6 +27,8 @@ import numpy as np
 from .geometry import MapError, ObstacleMap
 from .params import ParameterError, _check
 
+MAX_GRID_CELLS = 4e6  # ~ 100 m x 100 m at 5 cm
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -36,7 +38,7 @@ class PlannerParams:
     influence: float = 0.6  # d0 [m] beyond the clearance: repulsion acts inside it
     repulsion: float = 0.25  # k_rep [-] relative weight of the repulsive field
     grid: float = 0.05  # [m] cell size of the navigation potential
-    turn_radius: float = 0.8  # [m] of the Dubins turn-around at the goal
+    turn_radius: float = 1.0  # [m] of the Dubins turn-around at the goal
     smoothing: float = 0.25  # [m] initial Gaussian smoothing width of the path
     max_curvature: float = 1.6  # [1/m] reference curvature limit (steering 22 deg)
     max_speed: float = 1.0  # [m/s] peak reference speed (paper Fig. 10c: ~1 m/s)
@@ -100,6 +102,11 @@ def potential_field(m: ObstacleMap, target, p: PlannerParams
         lo = np.array(m.bounds[:2]) - p.grid
         hi = np.array(m.bounds[2:]) + p.grid
     h = p.grid
+    cells = (hi[0] - lo[0]) / h * (hi[1] - lo[1]) / h
+    if cells > MAX_GRID_CELLS:
+        raise MapError(f"map {m.name}: {(hi - lo)[0]:.0f} x {(hi - lo)[1]:.0f} m needs "
+                       f"{cells:.2g} grid cells at grid = {h:g} m (at most {MAX_GRID_CELLS:.0g}); "
+                       "raise planner.grid or add bounds")  # fmt: skip
     xs = np.arange(lo[0], hi[0] + h, h)
     ys = np.arange(lo[1], hi[1] + h, h)
     gx, gy = np.meshgrid(xs, ys)
@@ -291,10 +298,19 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     return sm[pad : pad + len(points)]
 
 
+def course_spline(points: np.ndarray, ds: float):
+    """Cubic spline through a path resampled every ``ds``, parametrized by s = ds * index:
+    the reference's positions and derivatives all come from it."""
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(ds * np.arange(len(points)), points, axis=0)
+
+
 def curvature(points: np.ndarray, ds: float) -> np.ndarray:
-    """Signed curvature [1/m] of a uniformly resampled path."""
-    d1 = np.gradient(points, ds, axis=0)
-    d2 = np.gradient(d1, ds, axis=0)
+    """Signed curvature [1/m] at the samples of the course's cubic spline."""
+    spline = course_spline(points, ds)
+    s = ds * np.arange(len(points))
+    d1, d2 = spline(s, 1), spline(s, 2)
     num = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
     return num / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-12)
 
@@ -351,7 +367,7 @@ def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.
         smooth = _gaussian_smooth(course, sigma)
         smooth = _resample(smooth, ds)
         kappa = curvature(smooth, ds)
-        if np.max(np.abs(kappa[5:-5])) <= p.max_curvature:
+        if np.max(np.abs(kappa)) <= p.max_curvature:
             break
         sigma *= 1.4
     else:
@@ -387,16 +403,14 @@ def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams) -> np.ndarray:
 def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
                    ds: float = 0.01) -> Reference:  # fmt: skip
     """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration."""
-    from scipy.interpolate import CubicSpline
+    from scipy.ndimage import maximum_filter1d
 
     path, goal_index = plan_course(m, p, ds)
     s = ds * np.arange(len(path))
-    spline = CubicSpline(s, path, axis=0)  # position and its derivatives from one curve
-    from scipy.ndimage import gaussian_filter1d
-
-    # speed limit from a slightly smoothed curvature (10 cm): a smooth speed profile, so the
-    # tangential acceleration (feedforward) does not inherit the curvature's sample noise
-    kappa = gaussian_filter1d(np.abs(curvature(path, ds)), 0.1 / ds, mode="nearest")
+    spline = course_spline(path, ds)  # position and its derivatives from one curve
+    # speed limit from the largest curvature within +-10 cm: v^2 |kappa| <= a_lat holds at
+    # every sample, and the profile does not follow the curvature's sample-to-sample wiggle
+    kappa = maximum_filter1d(np.abs(curvature(path, ds)), int(0.2 / ds) + 1, mode="nearest")
     v = speed_profile(kappa, ds, p)
     dt_seg = 2 * ds / (v[:-1] + v[1:])
     t_path = np.concatenate([[0.0], np.cumsum(dt_seg)])

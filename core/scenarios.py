@@ -167,8 +167,10 @@ def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLo
         MAX_RANGE,
         bumper_ranges,
         count_contacts,
-        footprint_clearance,  # fmt: skip
+        footprint_clearance,
         pack_obstacles,
+        wall_clearance,
+        wall_edges,
     )
 
     t = run.t
@@ -180,8 +182,12 @@ def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLo
     circles, edges, starts = pack_obstacles(obstacle_map)
     clearance = footprint_clearance(poses, robot.rear_distance, robot.front_distance,
                                     0.5 * robot.track, circles, edges, starts)  # fmt: skip
+    walls = wall_clearance(obstacle_map, poses, robot.rear_distance, robot.front_distance,
+                           0.5 * robot.track)  # fmt: skip
+    clearance = np.minimum(clearance, walls)
+    rays = np.ascontiguousarray(np.vstack([edges, wall_edges(obstacle_map)]))
     bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width,
-                           math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, edges)  # fmt: skip
+                           math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, rays)  # fmt: skip
     legs = np.where(t < reference.goal_time, "outbound",
                     np.where(t < reference.arrival_time, "return", "home"))  # fmt: skip
     steady = (t >= scenario.steady_start) & (t <= reference.arrival_time)

@@ -7,7 +7,8 @@ width b (track) around the axles, i.e. body x in [-lr, lf], body y in [-b/2, b/2
 
 Bumper (paper Table 4: 16 sensors; Table 1: 0.127 m bumper): 16 range rays from points spread
 evenly across the bumper at the front edge (body x = lf), fanned evenly over +-FIELD_OF_VIEW/2
-about the heading; each reads the distance to the first obstacle hit, or ``max_range``.
+about the heading; each reads the distance to the first obstacle or arena wall hit, or
+``max_range``. Collisions count obstacles and walls alike.
 """
 
 from __future__ import annotations
@@ -22,6 +23,30 @@ from .geometry import ObstacleMap
 N_BUMPER = 16
 FIELD_OF_VIEW_DEG = 120.0  # assumed: the paper gives the count, not the geometry
 MAX_RANGE = 1.5  # [m] assumed
+
+
+def wall_edges(m: ObstacleMap) -> np.ndarray:
+    """``(4, 4)`` segments of the arena walls (none if the map has no bounds)."""
+    if m.bounds is None:
+        return np.zeros((0, 4))
+    x0, y0, x1, y1 = m.bounds
+    return np.array([[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]])
+
+
+def wall_clearance(m: ObstacleMap, poses: np.ndarray, rear: float, front: float, half: float
+                   ) -> np.ndarray:  # fmt: skip
+    """``(K,)`` least distance [m] from the footprint's corners to the arena walls (inf if
+    none); negative once a corner is outside the arena."""
+    if m.bounds is None:
+        return np.full(len(poses), np.inf)
+    x0, y0, x1, y1 = m.bounds
+    c, s = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
+    bx = np.array([-rear, front, front, -rear])
+    by = np.array([-half, -half, half, half])
+    wx = poses[:, :1] + c * bx - s * by
+    wy = poses[:, 1:2] + s * bx + c * by
+    inside = np.minimum(np.minimum(wx - x0, x1 - wx), np.minimum(wy - y0, y1 - wy))
+    return inside.min(axis=1)
 
 
 def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -76,8 +101,8 @@ def bumper_ranges(poses, front, width, fov, max_range, circles, edges):
         x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
         c, s = math.cos(psi), math.sin(psi)
         for i in range(n):
-            frac = i / (n - 1) - 0.5  # -0.5 (right end) ... 0.5 (left end)
-            lat = -frac * width  # sensor 0 at the left end
+            frac = i / (n - 1) - 0.5  # sensor 0 at frac -0.5: the left end (lat = +width/2)
+            lat = -frac * width
             ox = x + c * front - s * lat
             oy = y + s * front + c * lat
             ang = psi - frac * fov

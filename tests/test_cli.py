@@ -200,6 +200,9 @@ def test_closed_loop_is_the_default_and_completes_the_course(results):
         ("obstacles.obstacles.0.radius=0", "obstacles: obstacle O1: radius must be > 0"),
         ("scenario.steady_start=-1", "scenario.steady_start must be in [0, inf)"),
         ("controller.kp=0", "controller.kp must be in (0, inf)"),
+        ("obstacles.obstacles=[foo]", "obstacles: map shapes: obstacle 1 must be a mapping"),
+        ("obstacles.bounds=[0,0,1]", "obstacles: map shapes: bounds must be"),
+        ("obstacles.goal=[2.2,0.85]", "obstacles: map shapes: goal (2.2, 0.85) is too close to"),
     ],
 )
 def test_bad_maps_and_settings_fail_before_simulating(tmp_path, override, message):
@@ -213,7 +216,7 @@ def test_a_user_map_in_its_own_folder(tmp_path):
     maps = tmp_path / "my_conf" / "obstacles"
     maps.mkdir(parents=True)
     (maps / "corridor.yaml").write_text(
-        "start: [0.0, 0.0]\ngoal: [6.0, 0.0]\nbounds: [-1.0, -2.2, 8.0, 2.2]\n"
+        "start: [0.0, 0.0]\ngoal: [6.0, 0.0]\nbounds: [-1.0, -2.6, 8.6, 2.6]\n"
         "obstacles:\n  - {name: Box, type: rectangle, center: [3.0, 0.6], size: [0.6, 2.2]}\n"
     )
     out = runner.invoke(app, ["simulate", "obstacles=corridor",

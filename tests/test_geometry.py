@@ -52,7 +52,7 @@ def test_ellipse_polygon_hugs_the_ellipse():
     [
         ({"type": "circle", "center": [0, 0], "radius": 0}, "radius must be > 0"),
         ({"type": "rectangle", "center": [0, 0], "size": [1, 0]}, "both size must be > 0"),
-        ({"type": "polygon", "vertices": [[0, 0], [1, 1]]}, "at least 3 vertices"),
+        ({"type": "polygon", "vertices": [[0, 0], [1, 1]]}, "at least 3 distinct vertices"),
         ({"type": "polygon", "vertices": [[0, 0], [1, 1], [2, 2]]}, "degenerate polygon"),
         ({"type": "polygon", "vertices": [[0, 0], [1, 1], [1, 0], [0, 1]]}, "edges 0 and 2 cross"),
         ({"type": "hexagon", "center": [0, 0]}, "type must be one of"),
@@ -76,3 +76,17 @@ def test_start_goal_checks():
     twins = [{"name": "A", "type": "circle", "center": [2, 2], "radius": 0.2}] * 2
     with pytest.raises(MapError, match="names must be unique"):
         make_map("m", [0, 0], [5, 0], twins, keep_out=0.3)
+
+
+def test_a_polygon_closed_on_its_first_vertex_is_fine():
+    closed = [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]
+    ob = make_obstacle({"name": "q", "type": "polygon", "vertices": closed})
+    assert len(ob.vertices) == 4
+    assert ob.signed_distance(np.array([[2.0, 0.5]]))[0] == pytest.approx(1.0)
+
+
+def test_non_mapping_entries_are_refused():
+    with pytest.raises(MapError, match="obstacle 1 must be a mapping"):
+        make_map("m", [0, 0], [5, 0], ["foo"], keep_out=0.3)
+    with pytest.raises(MapError, match="obstacles must be a list"):
+        make_map("m", [0, 0], [5, 0], "foo", keep_out=0.3)

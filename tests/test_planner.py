@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from ackermann.core.geometry import MapError, make_map
 from ackermann.core.planner import (
     PlannerParams,
-    curvature,
     dubins_words,
     make_reference,
     sample_dubins,  # fmt: skip
@@ -25,7 +24,8 @@ CONF = Path(__file__).resolve().parents[1] / "conf" / "obstacles"
 
 def _map(name):
     d = yaml.safe_load((CONF / f"{name}.yaml").read_text())
-    return make_map(name, d["start"], d["goal"], d["obstacles"], keep_out=0.5)
+    return make_map(name, d["start"], d["goal"], d["obstacles"], keep_out=0.4,
+                    bounds=d.get("bounds"))  # fmt: skip
 
 
 @settings(max_examples=60, deadline=None)
@@ -60,13 +60,22 @@ def test_reference_goes_out_and_comes_home(reference):
 
 
 def test_reference_is_feasible(reference):
+    """Checked on the reference the controller gets (its x, y derivatives), not the planner's
+    own intermediate curvature."""
     m, p, ref = reference
-    speed = np.hypot(ref.values[:, 2], ref.values[:, 3])
+    v = ref.values
+    speed = np.hypot(v[:, 2], v[:, 3])
     assert speed.max() <= p.max_speed + 1e-9
-    assert speed.max() >= 0.6  # the paper's range on straights
     assert abs(speed[0] - p.start_speed) < 1e-3  # |dx/ds| = 1 up to the resampling
-    kappa = curvature(ref.path, 0.01)
-    assert np.abs(kappa[5:-5]).max() <= p.max_curvature
+    moving = speed > 1e-3
+    cross = np.abs(v[:, 2] * v[:, 5] - v[:, 3] * v[:, 4])[moving]
+    kappa = cross / speed[moving] ** 3
+    a_lat = cross / speed[moving]
+    assert kappa.max() <= p.max_curvature * (1 + 1e-6)
+    assert a_lat.max() <= p.max_lateral_acceleration * (1 + 1e-3)
+    # on straight stretches (curvature below 0.05 1/m) the reference reaches >= 0.6 m/s
+    assert speed[moving][kappa < 0.05].max() >= 0.6
+    # the path keeps its clearance from obstacles and walls
     assert np.min(m.signed_distance(ref.path)) >= 0.8 * p.clearance
 
 
@@ -74,12 +83,17 @@ def test_reference_derivatives_are_consistent(reference):
     _, _, ref = reference
     dt = ref.t[1] - ref.t[0]
     v = ref.values
-    # central differences of position reproduce the velocity, of velocity the acceleration
+    # central differences of position reproduce the velocity
     dx = (v[2:, :2] - v[:-2, :2]) / (2 * dt)
     assert np.abs(dx - v[1:-1, 2:4]).max() < 5e-3
-    dd = (v[2:, 2:4] - v[:-2, 2:4]) / (2 * dt)
-    err = np.abs(dd - v[1:-1, 4:6])
-    assert np.quantile(err, 0.99) < 2e-2  # bar the instants where the tangential acc. switches
+    # the acceleration integrates to the velocity's change over every 0.1 s window (the
+    # tangential part is piecewise constant, so pointwise differences jump at its switches)
+    area = np.cumsum(0.5 * (v[1:, 4:6] + v[:-1, 4:6]) * dt, axis=0)
+    area = np.vstack([np.zeros((1, 2)), area])
+    window = 10
+    change = v[window:, 2:4] - v[:-window, 2:4]
+    integral = area[window:] - area[:-window]
+    assert np.abs(change - integral).max() < 1e-2
 
 
 def test_unreachable_goal_says_where_it_got_stuck():

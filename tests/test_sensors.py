@@ -88,3 +88,31 @@ def test_bumper_rays_read_the_distance_to_a_circle():
         assert ranges[i] == pytest.approx(expected, abs=1e-12)
         hits += expected < MAX_RANGE
     assert 0 < hits < N_BUMPER  # some rays see it, the outer ones do not
+
+
+def test_bumper_rays_read_the_distance_to_a_wall():
+    """A straight wall x = 1 ahead: each ray's range is the wall distance over cos(angle)."""
+    wall = [[1.0, -3.0], [1.5, -3.0], [1.5, 3.0], [1.0, 3.0]]
+    m = _map([{"type": "polygon", "vertices": wall}])
+    c, e, _ = pack_obstacles(m)
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    ranges = bumper_ranges(np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov,
+                           10.0, c, e)[0]  # fmt: skip
+    angles = np.linspace(fov / 2, -fov / 2, N_BUMPER)  # sensor 0 at the left end
+    expected = (1.0 - R.front_distance) / np.cos(angles)
+    assert ranges == pytest.approx(expected, rel=1e-12)
+
+
+def test_arena_walls_count_for_clearance_and_rays():
+    from ackermann.core.sensors import wall_clearance, wall_edges
+
+    m = make_map("w", [0.0, 0.0], [3.0, 0.0], [], keep_out=0.1, bounds=[-1.0, -1.0, 5.0, 1.0])
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.95, 0.0]])
+    d = wall_clearance(m, poses, R.rear_distance, R.front_distance, R.track / 2)
+    # nearest: the rear corners to the wall x = -1 (0.86 m), the sides to y = +-1 (0.917 m)
+    assert d[0] == pytest.approx(min(1.0 - R.rear_distance, 1.0 - R.track / 2))
+    assert d[1] < 0  # the left side is through the wall
+    ranges = bumper_ranges(np.array([[0.0, 0.0, math.pi / 2]]), R.front_distance,
+                           R.bumper_width, math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE,
+                           np.zeros((0, 3)), wall_edges(m))[0]  # fmt: skip
+    assert ranges.min() == pytest.approx(1.0 - R.front_distance, rel=0.05)

@@ -4,7 +4,7 @@ clearance: 0.35                 # least distance from the path to any obstacle
 influence: 0.6                  # repulsion acts within this distance beyond the clearance
 repulsion: 0.25                 # weight of the repulsive cost
 grid: 0.05                      # cell size of the potential
-turn_radius: 0.8                # Dubins turn-around at the goal
+turn_radius: 1.0                # Dubins turn-around at the goal
 smoothing: 0.25                 # initial Gaussian smoothing width
 max_curvature: 1.6              # [1/m], steering ~22 deg of the 30 deg limit
 max_speed: 1.0                  # peak reference speed (paper Fig. 10c: ~1 m/s)
