@@ -84,7 +84,8 @@ def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     return fig
 
 
-MAX_POINTS = 2500  # per plotted line: beyond that, paper-size figures show no difference
+FAST_PNG = {"compress_level": 3}  # zlib level: files ~10% larger, written ~3x faster
+MAX_POINTS = 1200  # per plotted line: more than one per pixel column at paper size
 
 
 def _thin(n: int) -> slice:
@@ -132,7 +133,7 @@ def _error(ax: Any, result: Any) -> None:
                  f"steady {m['rms_error_steady'] * 100:.2f} cm", fontsize=9)  # fmt: skip
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("error [cm]")
-    ax.legend(loc="best")
+    ax.legend(loc="upper right")
 
 
 def _reference_panels(axes: Any, result: Any) -> None:
@@ -145,7 +146,7 @@ def _reference_panels(axes: Any, result: Any) -> None:
         ax.plot(t, ref[:, j], color="#9467bd", lw=1.0, label=label.split(" ")[0])
         ax.set_ylabel(label)
         ax.set_xlabel("time t [s]")
-        ax.legend(loc="best")
+        ax.legend(loc="upper right")
 
 
 def _positions(ax: Any, result: Any) -> None:
@@ -159,7 +160,7 @@ def _positions(ax: Any, result: Any) -> None:
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("position [m]")
     ax.set_title("(d) Robot x and y positions", fontsize=9)
-    ax.legend(loc="best")
+    ax.legend(loc="upper right")
 
 
 def closed_loop_figures(result: Any, ids: dict[str, Any]) -> tuple[Any, dict[str, list]]:
@@ -206,10 +207,11 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
         y1 = min(int(height - min(b.y0 for b in boxes)) + 6, height)
         crop = np.ascontiguousarray(image[y0:y1, x0:x1])
         path = stem.parent / f"{name}.png"
-        write_atomic(path, lambda tmp, crop=crop: plt.imsave(tmp, crop, format="png"))
+        write_atomic(path, lambda tmp, crop=crop: plt.imsave(tmp, crop, format="png",
+                                                             pil_kwargs=FAST_PNG))  # fmt: skip
         paths.append(path)
     png = stem.with_suffix(".png")
-    write_atomic(png, lambda tmp: plt.imsave(tmp, image, format="png"))
+    write_atomic(png, lambda tmp: plt.imsave(tmp, image, format="png", pil_kwargs=FAST_PNG))
     svg = stem.with_suffix(".svg")
     write_atomic(svg, lambda tmp: fig.savefig(tmp, format="svg"))
     plt.close(fig)

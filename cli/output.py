@@ -39,30 +39,47 @@ def _umask() -> int:
     return mask
 
 
-def write_csv(path: Path, frame: Any) -> None:
-    """Write a pandas DataFrame as CSV atomically (10 significant digits, NaN as empty)."""
+def write_csv(path: Path, columns: dict[str, Any]) -> None:
+    """Write a table, given as ordered columns (name -> 1-D array or list), as CSV atomically.
+
+    Numbers with 10 significant digits, NaN as an empty cell, booleans as True/False, text
+    as is. numpy formats the numeric block (pandas would take ~3x longer for 10^4 rows and
+    cost its import); text columns are spliced in.
+    """
     import io
 
+    names = list(columns)
+    n = len(next(iter(columns.values()))) if columns else 0
+    numeric, text = [], {}
+    for name in names:
+        col = np.asarray(columns[name])
+        if len(col) != n:
+            raise ValueError(f"column {name} has {len(col)} rows, not {n}")
+        if col.dtype.kind in "fiu":
+            numeric.append(name)
+        else:
+            text[name] = [str(v) for v in col.tolist()]
+
     def write(tmp: Path) -> None:
-        numeric = [c for c in frame.columns if frame[c].dtype.kind in "fiu"]
-        if len(frame) < 1000 or not numeric:
-            frame.to_csv(tmp, index=False, float_format="%.10g")
-            return
-        # long tables: numpy formats the numbers (4x faster than pandas), strings spliced in
-        buf = io.StringIO()
-        np.savetxt(buf, frame[numeric].to_numpy(dtype=float), fmt="%.10g", delimiter=",")
-        rows = buf.getvalue().replace("nan", "").splitlines()
-        cells = [r.split(",") for r in rows]
-        order = list(frame.columns)
-        others = {c: frame[c].astype(str).tolist() for c in order if c not in numeric}
+        cells: list[list[str]] = [[] for _ in range(n)]
+        if numeric:
+            block = np.column_stack([np.asarray(columns[c], dtype=float) for c in numeric])
+            buf = io.StringIO()
+            np.savetxt(buf, block, fmt="%.10g", delimiter=",")
+            cells = [r.split(",") for r in buf.getvalue().replace("nan", "").splitlines()]
         pos = {c: i for i, c in enumerate(numeric)}
         with open(tmp, "w") as fh:
-            fh.write(",".join(order) + "\n")
-            for k, row in enumerate(cells):
-                fh.write(",".join(row[pos[c]] if c in pos else others[c][k] for c in order))
+            fh.write(",".join(names) + "\n")
+            for k in range(n):
+                fh.write(",".join(cells[k][pos[c]] if c in pos else text[c][k] for c in names))
                 fh.write("\n")
 
     write_atomic(path, write)
+
+
+def _row(values: dict[str, Any]) -> dict[str, list]:
+    """A one-row table (metrics.csv)."""
+    return {k: [v] for k, v in values.items()}
 
 
 def mark_failed(run_dir: Path, reason: str) -> None:
@@ -71,32 +88,30 @@ def mark_failed(run_dir: Path, reason: str) -> None:
     (run_dir / "FAILED").write_text(reason.rstrip() + "\n")
 
 
-def turn_test_timeseries(result: Any) -> Any:
+def turn_test_timeseries(result: Any) -> dict[str, Any]:
     """Long-format table: one row per time step per direction (SI units).
 
     u1, u2 are the commands held from each row's time to the next; the last row has none
     (empty cells).
     """
-    import pandas as pd
-
     from ackermann.core.scenarios import DIRECTIONS
 
     traj = result.trajectory
-    frames = []
+    n = len(traj.t)
+    table: dict[str, Any] = {c: [] for c in TIMESERIES_COLUMNS}
     for b, direction in enumerate(DIRECTIONS):
         cmds = np.vstack([traj.commands[:, b, :], np.full((1, 2), np.nan)])
-        data = {"t": traj.t, "direction": direction}
+        table["t"].append(traj.t)
+        table["direction"].append(np.full(n, direction))
         for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
-            data[name] = traj.state(name)[:, b]
-        data["u1"], data["u2"] = cmds[:, 0], cmds[:, 1]
-        frames.append(pd.DataFrame(data, columns=TIMESERIES_COLUMNS))
-    return pd.concat(frames, ignore_index=True)
+            table[name].append(traj.state(name)[:, b])
+        table["u1"].append(cmds[:, 0])
+        table["u2"].append(cmds[:, 1])
+    return {c: np.concatenate(v) for c, v in table.items()}
 
 
 def write_turn_test(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
     """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
-    import pandas as pd
-
     from . import figures
 
     write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
@@ -112,7 +127,7 @@ def write_turn_test(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any)
         "turn_radius_asymmetry": result.radius_asymmetry,
         **ids,
     }
-    write_csv(run_dir / "metrics.csv", pd.DataFrame([metrics]))
+    write_csv(run_dir / "metrics.csv", _row(metrics))
 
 
 def run_info(plant: Any) -> dict[str, Any]:
@@ -141,11 +156,9 @@ CLOSED_LOOP_EXTRA = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
 BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
 
 
-def closed_loop_timeseries(result: Any) -> Any:
+def closed_loop_timeseries(result: Any) -> dict[str, Any]:
     """One row per step: the foundation's columns (``direction`` = outbound / return / home),
     the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges."""
-    import pandas as pd
-
     run = result.run
     cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
     data: dict[str, Any] = {"t": run.t, "direction": result.legs}
@@ -157,13 +170,11 @@ def closed_loop_timeseries(result: Any) -> Any:
     data["error"], data["a_lat"], data["clearance"] = result.error, result.a_lat, result.clearance
     for i, name in enumerate(BUMPER_COLUMNS):
         data[name] = result.bumper[:, i]
-    return pd.DataFrame(data, columns=TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS)
+    return {c: data[c] for c in TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS}
 
 
 def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
     """timeseries.csv, the Fig. 10/11 panels and composite, run.json, then metrics.csv."""
-    import pandas as pd
-
     from . import figures
 
     write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
@@ -175,4 +186,4 @@ def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: An
                          "path_length": float(result.reference.s[-1])}  # fmt: skip
     write_atomic(run_dir / "run.json", lambda tmp: tmp.write_text(json.dumps(info, indent=2)
                                                                   + "\n"))  # fmt: skip
-    write_csv(run_dir / "metrics.csv", pd.DataFrame([{**result.metrics, **ids}]))
+    write_csv(run_dir / "metrics.csv", _row({**result.metrics, **ids}))

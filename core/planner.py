@@ -182,19 +182,27 @@ def shortcut(path: np.ndarray, distance, clearance: float) -> np.ndarray:
     """Pull the grid path taut: join each kept point to the farthest later point whose
     straight segment keeps ``clearance`` from obstacles (``distance(points)``); removes the
     grid's 45-degree staircase."""
+    def visible(i: int, j: int) -> bool:
+        seg = path[j] - path[i]
+        k = max(2, int(np.linalg.norm(seg) / 0.02))
+        pts = path[i] + np.linspace(0.0, 1.0, k)[:, None] * seg
+        return bool(np.all(distance(pts) >= clearance))
+
     out = [path[0]]
     i, n = 0, len(path)
     while i < n - 1:
-        j_ok = i + 1
-        for j in range(n - 1, i + 1, -1):
-            seg = path[j] - path[i]
-            k = max(2, int(np.linalg.norm(seg) / 0.02))
-            pts = path[i] + np.linspace(0.0, 1.0, k)[:, None] * seg
-            if np.all(distance(pts) >= clearance):
-                j_ok = j
+        j = i + 1  # walk forward while the straight segment stays clear (grid paths are
+        step = 1  # locally visible, so this visits each span once), doubling the stride
+        while j < n - 1:
+            nxt = min(j + step, n - 1)
+            if visible(i, nxt):
+                j, step = nxt, step * 2
+            elif step > 1:
+                step = 1
+            else:
                 break
-        out.append(path[j_ok])
-        i = j_ok
+        out.append(path[j])
+        i = j
     return np.array(out)
 
 
