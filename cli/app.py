@@ -24,7 +24,7 @@ app = typer.Typer(
         "dynamics, path tracking, friction sweeps and residual learning (reproducing "
         "Knights et al., Symmetry 2025, 17, 1488).\n\n"
         "Every command takes Hydra overrides, e.g.\n\n"
-        "  ackermann simulate plant=dynamic asymmetry=asymmetric friction=0.2\n\n"
+        "  ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric\n\n"
         "Results go to results/<command>/<timestamp>/ (set ACKERMANN_RESULTS to move the "
         "root, or hydra.run.dir=DIR for one run)."
     ),
@@ -37,15 +37,19 @@ app = typer.Typer(
 @app.command(
     context_settings=PASS_THROUGH,
     help=(
-        "Simulate the robot and write timeseries.csv, metrics.csv and figures.\n\n"
-        "Config groups: robot=derived|paper_literal, plant=kinematic|dynamic, "
-        "asymmetry=symmetric|asymmetric, sim=table4, scenario=turn_test. "
+        "Simulate the robot and write timeseries.csv, metrics.csv and figures. By default the "
+        "closed loop: out to the goal around the obstacles and home (paper Figs 10-11).\n\n"
+        "Config groups: scenario=closed_loop|turn_test, obstacles=shapes|dense|none, "
+        "plant=kinematic|dynamic, asymmetry=symmetric|asymmetric|paper, "
+        "robot=derived|paper_literal, surface=flat|table5, sim=table4, "
+        "planner=potential_field, controller=feedback_linearization. "
         "Keys: friction (mu, 0 < mu <= 1.5), seed, robot.mass, sim.dt, sim.duration, "
-        "asymmetry.steer_dead_time, ... (see all with --cfg job).\n\n"
+        "controller.kp, asymmetry.steer_dead_time, ... (see all with --cfg job).\n\n"
         "Examples:\n\n"
         "  ackermann simulate\n\n"
-        "  ackermann simulate asymmetry=asymmetric plant=dynamic friction=0.2\n\n"
-        "  ackermann simulate robot.mass=1.6 sim.duration=30 hydra.run.dir=out/run1\n\n"
+        "  ackermann simulate obstacles=dense asymmetry=asymmetric plant=dynamic\n\n"
+        "  ackermann simulate plant=dynamic surface=table5 friction=0.9\n\n"
+        "  ackermann simulate scenario=turn_test robot.mass=1.6 hydra.run.dir=out/run1\n\n"
         "  ackermann simulate --cfg job     (print the composed config, run nothing)"
     ),
 )

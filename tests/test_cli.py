@@ -45,7 +45,7 @@ def test_help_lists_commands_and_examples():
         assert cmd in out.output
     sim = runner.invoke(app, ["simulate", "--help"])
     assert sim.exit_code == 0
-    assert "ackermann simulate asymmetry=asymmetric" in sim.output
+    assert "ackermann simulate obstacles=dense asymmetry=asymmetric" in sim.output
     assert "OVERRIDES" in sim.output
 
 
