@@ -3,7 +3,7 @@
 Reports (1) the simulation itself, the compiled closed loop, first call in a process (loading
 the cached kernels) and warm; (2) the whole ``ackermann simulate obstacles=dense`` command
 (interpreter start, config, planning, simulation, sensors, CSV and figures), best and median
-of 3. Run: ``python benchmarks/bench_closed_loop.py``.
+of 5. Run: ``python benchmarks/bench_closed_loop.py``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def main() -> None:
     )
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(3):
+        for i in range(5):
             cmd = [sys.executable, "-m", "ackermann.cli.app", "simulate", "obstacles=dense",
                    f"hydra.run.dir={Path(tmp) / str(i)}"]  # fmt: skip
             t0 = time.perf_counter()

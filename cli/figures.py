@@ -213,6 +213,7 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
     png = stem.with_suffix(".png")
     write_atomic(png, lambda tmp: plt.imsave(tmp, image, format="png", pil_kwargs=FAST_PNG))
     svg = stem.with_suffix(".svg")
+    fig.set_layout_engine("none")  # keep the layout just drawn: the SVG matches the PNG
     write_atomic(svg, lambda tmp: fig.savefig(tmp, format="svg"))
     plt.close(fig)
     return [*paths, png, svg]
