@@ -45,6 +45,7 @@ format: $(VENV)/.installed-dev  ## apply ruff's formatting and import order
 bench: $(VENV)/.installed-bench  ## plant throughput vs CommonRoad; closed-loop run and command time
 	$(BIN)/python benchmarks/bench_plant.py
 	$(BIN)/python benchmarks/bench_closed_loop.py
+	$(BIN)/python benchmarks/bench_sweep.py
 
 clean:  ## remove the virtual environment and caches (results/ is kept)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .hypothesis

@@ -7,6 +7,7 @@ the commands, so ``ackermann --help`` answers at once.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Optional
 
 import typer
@@ -82,17 +83,47 @@ def train_residual(
 @app.command(
     context_settings=PASS_THROUGH,
     help=(
-        "Sweep configuration keys as a Hydra multirun, e.g. "
-        "ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9. "
-        "Not available yet: it arrives with the sweeps milestone."
+        "Sweep configuration keys as a Hydra multirun: one job (its own directory and files, "
+        "as simulate writes them) per combination, every point validated before any job "
+        "starts; then summary.csv and figures at the sweep root "
+        "(results/sweeps/<timestamp>/).\n\n"
+        "Examples:\n\n"
+        "  ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5\n\n"
+        "  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense "
+        "seed=range(0,5)\n\n"
+        "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n\n"
+        "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n\n"
+        "  ackermann sweep --aggregate results/sweeps/DIR  (rebuild summary and figures)"
     ),
 )
 def sweep(
     overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
         None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
     ),
+    task: str = typer.Option("simulate", help="the command to sweep: simulate"),
+    aggregate: Optional[Path] = typer.Option(  # noqa: UP045
+        None, help="rebuild summary.csv and figures of an existing sweep directory; run nothing"
+    ),
+    resume: Optional[Path] = typer.Option(  # noqa: UP045
+        None, help="re-run a sweep into its directory, skipping the jobs that finished"
+    ),
 ) -> None:
-    _not_yet("sweep", "the sweeps milestone")
+    if task == "train-residual":
+        _not_yet("sweep --task train-residual", "the residual-network milestone")
+    if task != "simulate":
+        typer.echo(f"ackermann sweep: --task must be simulate (got {task!r})", err=True)
+        raise typer.Exit(2)
+    from . import sweep as sweeping
+    from .runner import UsageError
+
+    if aggregate is not None:
+        try:
+            summary = sweeping.aggregate(aggregate)
+        except UsageError as exc:
+            typer.echo(f"ackermann sweep: {exc}", err=True)
+            raise typer.Exit(2) from None
+        raise typer.Exit(sweeping.report(summary, aggregate))
+    raise typer.Exit(sweeping.run("simulate", list(overrides or []), resume=resume))
 
 
 def _not_yet(command: str, milestone: str) -> None:

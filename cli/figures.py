@@ -217,3 +217,120 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
     write_atomic(svg, lambda tmp: fig.savefig(tmp, format="svg"))
     plt.close(fig)
     return [*paths, png, svg]
+
+
+SWEEP_METRICS = ("rms_error", "rms_error_steady", "max_error", "a_lat_oscillation",
+                 "min_clearance", "turn_radius_asymmetry")  # fmt: skip
+
+
+def _as_number(value: str) -> float | None:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
+def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    with path.open() as fh:
+        header = fh.readline().strip().split(",")
+    cols = [header.index(n) for n in names]
+    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=cols, ndmin=2)
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
+    """Fig. 12 when friction is swept (closed loop); a metric-vs-key figure for each swept key."""
+    rows = [r for r in summary["rows"] if r["status"] == "ok"]
+    swept = summary["swept"]
+    if "friction" in swept and all((Path(r["dir"]) / "timeseries.csv").is_file() for r in rows):
+        header = (Path(rows[0]["dir"]) / "timeseries.csv").open().readline()
+        if "a_lat" in header.split(","):
+            save(fig12(rows, swept), sweep_dir / "fig12_lateral_acceleration")
+    for key in swept:
+        fig = sweep_metric_figure(rows, swept, key)
+        if fig is not None:
+            save(fig, sweep_dir / f"sweep_{key.replace('/', '_')}")
+
+
+def fig12(rows: list[dict], swept: list[str]) -> Any:
+    """Lateral acceleration over time for each mu (Table 5 names), and the summary panels."""
+    from ackermann.core.params import surface_name
+
+    plt = _pyplot()
+    mus = sorted({float(r["friction"]) for r in rows})
+    others = [k for k in swept if k != "friction"]
+    fig = plt.figure(figsize=(10.0, 1.3 * len(mus) + 2.0), layout="constrained")
+    grid = fig.add_gridspec(len(mus), 2, width_ratios=[1.6, 1.0])
+    first = None
+    for i, mu in enumerate(mus):
+        ax = fig.add_subplot(grid[i, 0], sharex=first, sharey=first)
+        first = first or ax
+        for r in (r for r in rows if float(r["friction"]) == mu):
+            ts = _read_columns(Path(r["dir"]) / "timeseries.csv", ("t", "a_lat"))
+            k = _thin(len(ts["t"]))
+            label = " ".join(f"{o}={r[o]}" for o in others) or None
+            ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, label=label)
+        ax.set_ylabel("a_lat [m/s²]")
+        ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left")
+        if others:
+            ax.legend(loc="upper right", fontsize=6)
+    first.figure.axes[-1].set_xlabel("time t [s]")
+    ax_err = fig.add_subplot(grid[: max(1, len(mus) // 2), 1])
+    ax_lat = fig.add_subplot(grid[max(1, len(mus) // 2) :, 1], sharex=ax_err)
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
+    for name, group in groups.items():
+        group = sorted(group, key=lambda r: float(r["friction"]))
+        mu = [float(r["friction"]) for r in group]
+        suffix = f" ({name})" if name else ""
+        for metric, style in (("rms_error", "o-"), ("rms_error_steady", "s--")):
+            if metric in group[0]:
+                ax_err.plot(mu, [float(r[metric]) * 100 for r in group], style,
+                            label=f"{metric}{suffix}")  # fmt: skip
+        for metric, style in (("a_lat_oscillation", "o-"), ("a_lat_rms", "s--")):
+            if metric in group[0]:
+                ax_lat.plot(mu, [float(r[metric]) for r in group], style,
+                            label=f"{metric}{suffix}")  # fmt: skip
+    ax_err.set_ylabel("tracking error [cm]")
+    ax_err.set_yscale("log")
+    ax_err.legend(loc="upper right", fontsize=7)
+    ax_err.set_title("Tracking error against μ", fontsize=9)
+    ax_lat.set_ylabel("lateral acceleration [m/s²]")
+    ax_lat.set_xlabel("friction coefficient μ (Table 5)")
+    ax_lat.legend(loc="upper left", fontsize=7)
+    ax_lat.set_title("Lateral-acceleration spread against μ", fontsize=9)
+    fig.suptitle("Fig. 12: lateral acceleration on surfaces of different friction", fontsize=10)
+    return fig
+
+
+def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
+    """Each metric against one swept key; one line per combination of the other keys."""
+    metrics = [m for m in SWEEP_METRICS if rows and m in rows[0]]
+    if not metrics:
+        return None
+    plt = _pyplot()
+    others = [k for k in swept if k != key]
+    labels = sorted({r[key] for r in rows}, key=lambda v: (_as_number(v) is None,
+                                                          _as_number(v) or 0.0, v))  # fmt: skip
+    numeric = all(_as_number(v) is not None for v in labels)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.0 * len(metrics), 2.8),
+                             layout="constrained", squeeze=False)  # fmt: skip
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for name, group in groups.items():
+            group = sorted(group, key=lambda r: labels.index(r[key]))
+            x = [float(r[key]) if numeric else labels.index(r[key]) for r in group]
+            ax.plot(x, [float(r[metric]) for r in group], "o-", label=name or None)
+        ax.set_xlabel(key)
+        ax.set_ylabel(f"{metric} [m]" if metric != "a_lat_oscillation" else f"{metric} [m/s²]")
+        if metric == "turn_radius_asymmetry":
+            ax.set_ylabel(f"{metric} [-]")
+        if not numeric:
+            ax.set_xticks(range(len(labels)), labels, rotation=20)
+        if others:
+            ax.legend(fontsize=6)
+    fig.suptitle(f"Sweep over {key}", fontsize=10)
+    return fig

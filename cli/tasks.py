@@ -257,4 +257,39 @@ def simulate_task(cfg: Any) -> None:
     print(f"run directory: {run_dir}")
 
 
+def sweep_job_task(cfg: Any) -> str:
+    """One job of ``ackermann sweep``: like ``simulate`` but it never raises or exits, so a
+    failure cannot stop or kill its siblings (a SystemExit in a joblib worker does); it
+    records ``FAILED`` and returns "failed". With ``--resume`` a finished job is skipped."""
+    import os
+
+    from hydra.core.hydra_config import HydraConfig
+
+    from . import output
+    from .sweep import RESUME_ENV
+
+    hc = HydraConfig.get()
+    run_dir = Path(hc.runtime.output_dir)
+    done = (run_dir / "metrics.csv").is_file() and not (run_dir / "FAILED").is_file()
+    if os.environ.get(RESUME_ENV) == "1" and done:
+        print(f"job {hc.job.num}: finished before, skipped")
+        return "skipped"
+    (run_dir / "FAILED").unlink(missing_ok=True)
+    (run_dir / "metrics.csv").unlink(missing_ok=True)
+    try:
+        setup = build_simulation(cfg)
+        ids = identifiers(cfg, dict(hc.runtime.choices))
+        result = run_setup(setup)
+        if setup.kind == "turn_test":
+            output.write_turn_test(run_dir, result, ids, setup.plant)
+        else:
+            output.write_closed_loop(run_dir, result, ids, setup.plant)
+    except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
+        reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
+        output.mark_failed(run_dir, reason)
+        print(f"job {hc.job.num} failed: {reason}", file=sys.stderr)
+        return "failed"
+    return "ok"
+
+
 TASKS = {"simulate": (simulate_task, "simulate", build_simulation)}

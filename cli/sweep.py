@@ -1,0 +1,172 @@
+"""``ackermann sweep``: a real Hydra multirun over any keys, validated before any job starts,
+with per-job status files and one summary table and figures at the sweep root.
+
+Layout of a sweep directory (``results/sweeps/<timestamp>/``, or ``--resume DIR``):
+  ``0/ 1/ ...`` one Hydra job each (the files of ``simulate``, plus ``.hydra/``);
+  ``multirun.yaml`` Hydra's record of the sweep; ``summary.csv`` one row per job; figures.
+A job never raises: it records ``FAILED`` with its one-line reason and the others go on.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .runner import UsageError, compose, split_overrides
+
+RESUME_ENV = "ACKERMANN_SWEEP_RESUME"
+
+
+def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
+    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
+        raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
+    swept = [o.key_or_group for o in parsed if o.is_sweep_override()]
+    points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
+    return points, swept
+
+
+def describe(point: list[str], swept: list[str]) -> str:
+    """The swept part of a point, e.g. ``friction=0.2 seed=3``."""
+    shown = [p for p in point if p.split("=", 1)[0].lstrip("+~") in swept]
+    return " ".join(shown) or " ".join(point)
+
+
+def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, list[str]]:
+    """Compose and validate every point; a bad one raises UsageError naming it."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    points, swept = expand(overrides)
+    for i, point in enumerate(points):
+        try:
+            try:
+                build(compose(config_name, point))
+            except OmegaConfBaseException as exc:
+                raise UsageError(str(exc).splitlines()[0]) from exc
+        except UsageError as exc:
+            raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
+    return len(points), swept
+
+
+def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
+    """Validate all points, launch the multirun, aggregate; returns the exit code."""
+    from . import tasks
+
+    _, config_name, build = tasks.TASKS[command]
+    try:
+        overrides, info_only = split_overrides(args)
+        if resume is not None and not overrides:
+            overrides = _recorded_overrides(resume)
+            args = list(overrides)
+        count, _ = preflight(config_name, build, overrides)
+    except UsageError as exc:
+        print(f"ackermann sweep: {exc}", file=sys.stderr)
+        return 2
+    root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
+    sweep_dir = resume or root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    print(f"sweep: {count} jobs -> {sweep_dir}")
+    from .runner import _run_hydra
+
+    os.environ[RESUME_ENV] = "1" if resume is not None else "0"
+    try:
+        hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN"]
+        code = _run_hydra(tasks.sweep_job_task, config_name, hydra_args)
+    finally:
+        os.environ.pop(RESUME_ENV, None)
+    if info_only:
+        return code
+    summary = aggregate(sweep_dir)
+    return report(summary, sweep_dir)
+
+
+def _recorded_overrides(sweep_dir: Path) -> list[str]:
+    import yaml
+
+    path = sweep_dir / "multirun.yaml"
+    if not path.is_file():
+        raise UsageError(f"--resume {sweep_dir}: no multirun.yaml there (not a sweep directory)")
+    recorded = yaml.safe_load(path.read_text())
+    return list(recorded["hydra"]["overrides"]["task"])
+
+
+def report(summary: dict, sweep_dir: Path) -> int:
+    rows = summary["rows"]
+    failed = [r for r in rows if r["status"] != "ok"]
+    ok = len(rows) - len(failed)
+    print(f"summary: {sweep_dir / 'summary.csv'}")
+    if not failed:
+        print(f"{ok} of {len(rows)} jobs succeeded")
+        return 0
+    account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
+    more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
+    print(f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
+          file=sys.stderr)  # fmt: skip
+    return 1
+
+
+def _job_dirs(sweep_dir: Path) -> list[Path]:
+    return sorted((d for d in sweep_dir.iterdir() if d.is_dir() and d.name.isdigit()),
+                  key=lambda d: int(d.name))  # fmt: skip
+
+
+def aggregate(sweep_dir: Path) -> dict:
+    """Rebuild ``summary.csv`` and the figures from the job directories of a sweep."""
+    import yaml
+
+    from .output import write_csv
+
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise UsageError(f"{sweep_dir}: no such sweep directory")
+    jobs = _job_dirs(sweep_dir)
+    if not jobs:
+        raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ...) in it")
+    overrides = {}
+    for d in jobs:
+        path = d / ".hydra" / "overrides.yaml"
+        overrides[d] = yaml.safe_load(path.read_text()) if path.is_file() else []
+    values: dict[str, set] = {}
+    for ov in overrides.values():
+        for item in ov:
+            key, _, value = item.partition("=")
+            values.setdefault(key.lstrip("+~"), set()).add(value)
+    swept = [k for k, v in values.items() if len(v) > 1] or list(values)
+    rows, metric_names = [], []
+    for d in jobs:
+        point = dict(item.lstrip("+~").split("=", 1) for item in overrides[d] if "=" in item)
+        row: dict[str, Any] = {"job": int(d.name), **{k: point.get(k, "") for k in swept}}
+        metrics = d / "metrics.csv"
+        if (d / "FAILED").is_file():
+            row.update(status="failed", reason=(d / "FAILED").read_text().strip())
+        elif metrics.is_file():
+            with metrics.open() as fh:
+                data = next(csv.DictReader(fh))
+            for k in data:
+                if k not in metric_names and k not in swept:
+                    metric_names.append(k)
+            row.update({k: v for k, v in data.items() if k not in swept})
+            row.update(status="ok", reason="")
+        else:
+            row.update(status="failed", reason="did not finish (no metrics.csv)")
+        row["dir"] = str(d)
+        row["point"] = " ".join(f"{k}={point.get(k, '')}" for k in swept)
+        rows.append(row)
+    columns = ["job", *swept, *metric_names, "status", "reason", "dir"]
+    table = {c: [str(r.get(c, "")) for r in rows] for c in columns}
+    write_csv(sweep_dir / "summary.csv", table)
+    summary = {"rows": rows, "swept": swept, "metrics": metric_names}
+    ok_rows = [r for r in rows if r["status"] == "ok"]
+    if ok_rows:
+        from . import figures
+
+        figures.sweep_figures(sweep_dir, summary)
+    return summary

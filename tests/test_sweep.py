@@ -1,0 +1,150 @@
+"""``ackermann sweep``: a real Hydra multirun, validated up front, with per-job status,
+a summary table and figures, faults that do not stop the others, resume and re-aggregation."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ackermann.cli import tasks
+from ackermann.cli.app import app
+from ackermann.cli.sweep import expand
+
+runner = CliRunner()
+FAST = ["scenario=turn_test", "sim.duration=6"]  # the turn test: a second per job
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    return root
+
+
+def _sweep_dir(root: Path) -> Path:
+    dirs = list((root / "sweeps").iterdir())
+    assert len(dirs) == 1
+    return dirs[0]
+
+
+def _summary(sweep_dir: Path) -> list[dict]:
+    with (sweep_dir / "summary.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_expansion_follows_hydra():
+    points, swept = expand(["friction=0.1,0.2", "seed=range(0,3)", "plant=dynamic"])
+    assert len(points) == 6 and swept == ["friction", "seed"]
+    assert points[0] == ["friction=0.1", "seed=0", "plant=dynamic"]
+
+
+def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "asymmetry=symmetric,asymmetric",
+                              *FAST])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    assert "4 of 4 jobs succeeded" in out.output
+    rows = _summary(sweep_dir)
+    assert [r["job"] for r in rows] == ["0", "1", "2", "3"]
+    assert {(r["friction"], r["asymmetry"]) for r in rows} == {
+        ("0.2", "symmetric"),
+        ("0.2", "asymmetric"),
+        ("0.9", "symmetric"),
+        ("0.9", "asymmetric"),
+    }
+    assert all(r["status"] == "ok" for r in rows)
+    for r in rows:  # each job wrote what simulate writes, in its own directory
+        assert (Path(r["dir"]) / "metrics.csv").is_file()
+        assert (Path(r["dir"]) / ".hydra" / "overrides.yaml").is_file()
+        asym = float(r["turn_radius_asymmetry"])
+        assert (asym < 1e-9) == (r["asymmetry"] == "symmetric")
+    assert (sweep_dir / "multirun.yaml").is_file()
+    assert (sweep_dir / "sweep_friction.png").is_file()
+
+
+def test_a_bad_point_stops_the_sweep_before_any_job(results):
+    out = _cli("sweep", "friction=0.1,7", *FAST, env_root=results)
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("ackermann sweep: sweep point 1 (friction=7): friction must "
+                                  "be in (0, 1.5] (got 7)")  # fmt: skip
+    assert not results.exists()
+
+
+def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
+    real = tasks.run_setup
+
+    def flaky(setup):
+        if setup.ground.friction == 0.9:
+            raise RuntimeError("simulated divergence")
+        return real(setup)
+
+    monkeypatch.setattr(tasks, "run_setup", flaky)
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9,0.4", *FAST])
+    assert out.exit_code == 1
+    assert ("2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated "
+            "divergence") in out.output  # fmt: skip
+    rows = _summary(_sweep_dir(results))
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert (Path(rows[1]["dir"]) / "FAILED").is_file()
+    assert not (Path(rows[1]["dir"]) / "metrics.csv").exists()
+
+
+def test_resume_reruns_only_unfinished_jobs(results):
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
+    assert out.exit_code == 0
+    sweep_dir = _sweep_dir(results)
+    done = sweep_dir / "0" / "metrics.csv"
+    stamp = done.stat().st_mtime_ns
+    (sweep_dir / "1" / "metrics.csv").unlink()  # job 1 did not finish
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0, out.output
+    assert "job 0: finished before, skipped" in out.output
+    assert done.stat().st_mtime_ns == stamp
+    assert (sweep_dir / "1" / "metrics.csv").is_file()
+
+
+def test_aggregate_rebuilds_the_summary(results):
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
+    assert out.exit_code == 0
+    sweep_dir = _sweep_dir(results)
+    (sweep_dir / "summary.csv").unlink()
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    assert out.exit_code == 0
+    assert len(_summary(sweep_dir)) == 2
+    bad = runner.invoke(app, ["sweep", "--aggregate", str(results / "nowhere")])
+    assert bad.exit_code == 2
+
+
+def _cli(*args, env_root):
+    env = dict(os.environ, ACKERMANN_RESULTS=str(env_root))
+    return subprocess.run([sys.executable, "-m", "ackermann.cli.app", *args],
+                          capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_parallel_and_cluster_launchers(tmp_path, launcher):
+    root = tmp_path / "results"
+    extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else [
+        "hydra.launcher.timeout_min=5"]  # fmt: skip
+    out = _cli("sweep", "friction=0.2,0.4", *FAST, f"hydra/launcher={launcher}", *extra,
+               env_root=root)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = _summary(_sweep_dir(root))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+
+
+def test_closed_loop_friction_sweep_draws_fig12(results):
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "plant=dynamic", "surface=table5",
+                              "obstacles=none", "sim.duration=40"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    assert (sweep_dir / "fig12_lateral_acceleration.png").is_file()
+    rows = _summary(sweep_dir)
+    assert float(rows[1]["a_lat_oscillation"]) > float(rows[0]["a_lat_oscillation"])
