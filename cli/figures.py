@@ -30,13 +30,15 @@ def _pyplot():
 
 
 def save(fig: Any, stem: Path) -> list[Path]:
-    """Write ``stem.png`` and ``stem.svg``; returns the paths."""
+    """Write ``stem.png`` and ``stem.svg``; returns the paths. The layout is solved once."""
     from .output import write_atomic
 
+    fig.canvas.draw()
+    fig.set_layout_engine("none")  # both files share the layout just drawn
     paths = []
     for ext in ("png", "svg"):
         path = stem.with_suffix(f".{ext}")
-        write_atomic(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext, bbox_inches="tight"))
+        write_atomic(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext))
         paths.append(path)
     _pyplot().close(fig)
     return paths
@@ -231,11 +233,10 @@ def _as_number(value: str) -> float | None:
 
 
 def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    cols = [header.index(n) for n in names]
-    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=cols, ndmin=2)
-    return {n: data[:, i] for i, n in enumerate(names)}
+    import pandas as pd  # its C parser reads two columns of 10^4 rows in milliseconds
+
+    frame = pd.read_csv(path, usecols=list(names))
+    return {n: frame[n].to_numpy(dtype=float) for n in names}
 
 
 def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:

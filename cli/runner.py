@@ -61,6 +61,12 @@ def split_overrides(args: list[str]) -> tuple[list[str], bool]:
 
 def compose(config_name: str, overrides: list[str]):  # -> DictConfig
     """Compose a config as a run would see it (tests and pre-flight)."""
+    return next(compose_each(config_name, [overrides]))
+
+
+def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[DictConfig]
+    """Compose several override lists under one Hydra initialization (a sweep's pre-flight:
+    initializing once per point would cost ~0.2 s each)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
@@ -71,11 +77,13 @@ def compose(config_name: str, overrides: list[str]):  # -> DictConfig
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
-            return hydra_compose(
-                config_name=config_name, overrides=overrides, return_hydra_config=True
-            )
-    except Exception as exc:  # noqa: BLE001 (every composition error becomes one line)
-        raise UsageError(describe_composition_error(exc, overrides)) from exc
+            for overrides in points:
+                try:
+                    cfg = hydra_compose(config_name=config_name, overrides=overrides,
+                                        return_hydra_config=True)  # fmt: skip
+                except Exception as exc:  # noqa: BLE001 (every composition error: one line)
+                    raise UsageError(describe_composition_error(exc, overrides)) from exc
+                yield cfg
     finally:
         GlobalHydra.instance().clear()
 

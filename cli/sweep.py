@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .runner import UsageError, compose, split_overrides
+from .runner import UsageError, split_overrides
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"
 
@@ -45,14 +45,18 @@ def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, 
     """Compose and validate every point; a bad one raises UsageError naming it."""
     from omegaconf.errors import OmegaConfBaseException
 
+    from .runner import compose_each
+
     points, swept = expand(overrides)
+    configs = compose_each(config_name, points)
     for i, point in enumerate(points):
         try:
             try:
-                build(compose(config_name, point))
+                build(next(configs))
             except OmegaConfBaseException as exc:
                 raise UsageError(str(exc).splitlines()[0]) from exc
         except UsageError as exc:
+            configs.close()
             raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
 

@@ -234,9 +234,9 @@ def test_print_config_runs_nothing(results):
     assert not results.exists()
 
 
-@pytest.mark.parametrize("cmd", ["sweep", "train-residual"])
+@pytest.mark.parametrize("cmd", [["train-residual"], ["sweep", "--task", "train-residual"]])
 def test_commands_still_to_come_say_so(cmd, results):
-    out = runner.invoke(app, [cmd, "friction=0.1,0.2"])
+    out = runner.invoke(app, [*cmd, "friction=0.1,0.2"])
     assert out.exit_code != 0
     assert "not implemented yet" in out.output
     assert not results.exists()
