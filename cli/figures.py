@@ -71,7 +71,7 @@ def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     ax_path.set_aspect("equal", adjustable="datalim")
     ax_path.set_xlabel("x [m]")
     ax_path.set_ylabel("y [m]")
-    ax_path.set_title(f"Paths (|R_L - R_R| / R = {result.radius_asymmetry:.2e})", fontsize=9)
+    ax_path.set_title(f"Paths (|R_L - R_R| / R = {result.radius_asymmetry:.3g})", fontsize=9)
     ax_path.legend(loc="best")
     ax_delta.set_ylabel("steering angle δ [deg]")
     ax_delta.legend(loc="best")
@@ -112,8 +112,13 @@ def _trajectory(ax: Any, result: Any, ids: dict[str, Any]) -> None:
     _obstacles(ax, result.obstacle_map)
     ax.plot(run.references[k, 0, 0], run.references[k, 0, 1], "--", color="0.2", lw=1.0,
             label="reference")  # fmt: skip
-    ax.plot(run.state("x")[k, 0], run.state("y")[k, 0], color="#1f77b4", lw=1.4,
-            label="robot (CG)")  # fmt: skip
+    x, y = run.state("x")[k, 0], run.state("y")[k, 0]
+    legs = result.legs[k]
+    for leg, color in (("outbound", "#1f77b4"), ("return", "#ff7f0e"), ("home", "#2ca02c")):
+        mask = legs == leg
+        if mask.any():
+            ax.plot(np.where(mask, x, np.nan), np.where(mask, y, np.nan), color=color, lw=1.4,
+                    label=f"robot (CG), {leg}")  # fmt: skip
     s, g = result.obstacle_map.start, result.obstacle_map.goal
     ax.plot(*s, "o", color="#2ca02c", ms=7, label="start / home", zorder=6)
     ax.plot(*g, "*", color="#d62728", ms=11, label="goal", zorder=6)
@@ -157,8 +162,8 @@ def _positions(ax: Any, result: Any) -> None:
     t = run.t[k]
     ax.plot(t, run.state("x")[k, 0], color="#1f77b4", label="x (robot)")
     ax.plot(t, run.state("y")[k, 0], color="#ff7f0e", label="y (robot)")
-    ax.plot(t, run.references[k, 0, 0], "--", color="#1f77b4", lw=0.8, label="x_ref")
-    ax.plot(t, run.references[k, 0, 1], "--", color="#ff7f0e", lw=0.8, label="y_ref")
+    ax.plot(t, run.references[k, 0, 0], "--", color="k", lw=0.9, label="x_ref", zorder=3)
+    ax.plot(t, run.references[k, 0, 1], ":", color="k", lw=0.9, label="y_ref", zorder=3)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("position [m]")
     ax.set_title("(d) Robot x and y positions", fontsize=9)
@@ -168,8 +173,8 @@ def _positions(ax: Any, result: Any) -> None:
 def closed_loop_figures(result: Any, ids: dict[str, Any]) -> tuple[Any, dict[str, list]]:
     """The paper's Fig. 10/11 as one composite, and the axes of each panel (a)-(d)."""
     plt = _pyplot()
-    title = (f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, "
-             f"μ={ids['friction']:g} ({ids['surface']})")  # fmt: skip
+    title = (f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, μ={ids['friction']:g} "
+             f"(Table 5: {ids['surface']}), surface={ids['unevenness']}")  # fmt: skip
     fig = plt.figure(figsize=(11.0, 8.0), layout="constrained")
     grid = fig.add_gridspec(3, 4, height_ratios=[1.4, 1.0, 1.0])
     ax_a = fig.add_subplot(grid[0, :2])

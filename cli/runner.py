@@ -116,7 +116,9 @@ def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
         if isinstance(err, OverrideParseException):
             return f"cannot parse override: {_first_line(err)}"
         full_key = getattr(err, "full_key", None)
-        if full_key and (isinstance(err, ConfigKeyError) or "not in '" in str(err)):
+        text = str(err)
+        if full_key and (isinstance(err, ConfigKeyError) or "not in '" in text
+                         or "is not in struct" in text):  # fmt: skip
             return unknown_key_message(str(full_key))
         if full_key and isinstance(err, OmegaConfBaseException):
             msg = getattr(err, "msg", None) or _first_line(err)
@@ -133,7 +135,12 @@ def unknown_key_message(full_key: str) -> str:
     where = parent or "the top level"
     if known:
         return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
-    return f"{full_key}: unknown key"
+    if parent.startswith("obstacles.obstacles"):
+        from ackermann.core.geometry import SHAPE_KEYS
+
+        keys = ", ".join(f"{shape}: {', '.join(k)}" for shape, k in SHAPE_KEYS.items())
+        return f"{full_key}: unknown key '{leaf}'; an obstacle has name, type and ({keys})"
+    return f"{full_key}: unknown key '{leaf}'"
 
 
 def _first_line(exc: BaseException) -> str:

@@ -241,6 +241,12 @@ def simulate_task(cfg: Any) -> None:
         print(f"ackermann simulate: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     ids = identifiers(cfg, dict(hc.runtime.choices))
+    if setup.plant.kind == "kinematic" and ids["unevenness"] != "flat":
+        print(
+            f"ackermann simulate: note: surface={ids['unevenness']} acts on plant=dynamic "
+            "only (the no-slip plant's constraints carry any lateral force)",
+            file=sys.stderr,
+        )
     try:
         result = run_setup(setup)
         if setup.kind == "turn_test":

@@ -182,6 +182,7 @@ def shortcut(path: np.ndarray, distance, clearance: float) -> np.ndarray:
     """Pull the grid path taut: join each kept point to the farthest later point whose
     straight segment keeps ``clearance`` from obstacles (``distance(points)``); removes the
     grid's 45-degree staircase."""
+
     def visible(i: int, j: int) -> bool:
         seg = path[j] - path[i]
         k = max(2, int(np.linalg.norm(seg) / 0.02))
