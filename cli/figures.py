@@ -248,11 +248,13 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
     """Fig. 12 when friction is swept (closed loop); a metric-vs-key figure for each swept key."""
     rows = [r for r in summary["rows"] if r["status"] == "ok"]
     swept = summary["swept"]
+    drawn = set()
     if "friction" in swept and all((Path(r["dir"]) / "timeseries.csv").is_file() for r in rows):
         header = (Path(rows[0]["dir"]) / "timeseries.csv").open().readline()
         if "a_lat" in header.split(","):
             save(fig12(rows, swept), sweep_dir / "fig12_lateral_acceleration")
-    for key in swept:
+            drawn.add("friction")  # Fig. 12 has the metrics against mu already
+    for key in (k for k in swept if k not in drawn):
         fig = sweep_metric_figure(rows, swept, key)
         if fig is not None:
             save(fig, sweep_dir / f"sweep_{key.replace('/', '_')}")
