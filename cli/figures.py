@@ -282,7 +282,7 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
         ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left")
         if others:
             ax.legend(loc="upper right", fontsize=6)
-    first.figure.axes[-1].set_xlabel("time t [s]")
+    ax.set_xlabel("time t [s]")  # the last (lowest) of the stacked axes
     ax_err = fig.add_subplot(grid[: max(1, len(mus) // 2), 1])
     ax_lat = fig.add_subplot(grid[max(1, len(mus) // 2) :, 1], sharex=ax_err)
     groups: dict[str, list[dict]] = {}
@@ -290,15 +290,15 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
         groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
     for name, group in groups.items():
         group = sorted(group, key=lambda r: float(r["friction"]))
-        mu = [float(r["friction"]) for r in group]
+        mu_values = [float(r["friction"]) for r in group]
         suffix = f" ({name})" if name else ""
         for metric, style in (("rms_error", "o-"), ("rms_error_steady", "s--")):
             if metric in group[0]:
-                ax_err.plot(mu, [float(r[metric]) * 100 for r in group], style,
+                ax_err.plot(mu_values, [float(r[metric]) * 100 for r in group], style,
                             label=f"{metric}{suffix}")  # fmt: skip
         for metric, style in (("a_lat_oscillation", "o-"), ("a_lat_rms", "s--")):
             if metric in group[0]:
-                ax_lat.plot(mu, [float(r[metric]) for r in group], style,
+                ax_lat.plot(mu_values, [float(r[metric]) for r in group], style,
                             label=f"{metric}{suffix}")  # fmt: skip
     ax_err.set_ylabel("tracking error [cm]")
     ax_err.set_yscale("log")

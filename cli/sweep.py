@@ -42,23 +42,55 @@ def describe(point: list[str], swept: list[str]) -> str:
 
 
 def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, list[str]]:
-    """Compose and validate every point; a bad one raises UsageError naming it."""
+    """Compose and validate every point; a bad one raises UsageError naming it.
+
+    Hydra composes a point in ~0.4 s (it reloads every config file), so points that differ
+    from an already composed one only in plain ``key=value`` overrides of non-group keys are
+    derived from it by typed updates (the structured schema converts and checks them as a
+    composition would); any other point is composed in full.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf, open_dict
     from omegaconf.errors import OmegaConfBaseException
 
-    from .runner import compose_each
+    from .runner import compose, describe_composition_error
 
     points, swept = expand(overrides)
-    configs = compose_each(config_name, points)
+    parser = OverridesParser.create()
+    bases: dict[tuple, Any] = {}
+    groups: set[str] = set()
     for i, point in enumerate(points):
         try:
+            parsed = parser.parse_overrides(point)
+            plain = [o for o in parsed if not (o.is_add() or o.is_delete() or o.is_force_add())
+                     and o.package is None and not o.is_hydra_override()
+                     and o.key_or_group not in groups and "/" not in o.key_or_group]  # fmt: skip
+            structural = tuple(p for p, o in zip(point, parsed, strict=True) if o not in plain)
+            if structural not in bases:
+                bases[structural] = compose(config_name, list(structural))
+                groups.update(bases[structural].hydra.runtime.choices.keys())
+                plain = [o for o in plain if o.key_or_group not in groups]
+                structural = tuple(p for p, o in zip(point, parsed, strict=True)
+                                   if o not in plain)  # fmt: skip
+                if structural not in bases:
+                    bases[structural] = compose(config_name, list(structural))
+            cfg = copy_config(bases[structural])
             try:
-                build(next(configs))
+                for o in plain:
+                    with open_dict(cfg.hydra):
+                        OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
+                build(cfg)
             except OmegaConfBaseException as exc:
-                raise UsageError(str(exc).splitlines()[0]) from exc
+                raise UsageError(describe_composition_error(exc, point)) from exc
         except UsageError as exc:
-            configs.close()
             raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
+
+
+def copy_config(cfg: Any) -> Any:
+    import copy
+
+    return copy.deepcopy(cfg)
 
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
