@@ -35,8 +35,14 @@ def main() -> None:
         joblib = timed_sweep(Path(tmp) / "joblib", "hydra/launcher=joblib")
         t0 = time.perf_counter()
         preflight("simulate", tasks.build_simulation, STUDY)
+        t_pre_cold = time.perf_counter() - t0  # with the imports and the one planning
+        t0 = time.perf_counter()
+        preflight("simulate", tasks.build_simulation, STUDY)
         t_pre = time.perf_counter() - t0
         sweep_dir = next((Path(tmp) / "basic" / "sweeps").iterdir())
+        t0 = time.perf_counter()
+        aggregate(sweep_dir)
+        t_agg_cold = time.perf_counter() - t0  # with the pandas and matplotlib imports
         t0 = time.perf_counter()
         aggregate(sweep_dir)
         t_agg = time.perf_counter() - t0
@@ -49,8 +55,8 @@ def main() -> None:
         f"(basic / joblib = {basic / joblib:.2f})"
     )
     print(
-        f"  sweep overhead: pre-flight of all 6 points {t_pre:.2f} s (in a warm process), "
-        f"summary + figures {t_agg:.2f} s"
+        f"  sweep overhead: pre-flight of all 6 points {t_pre_cold:.2f} s cold "
+        f"({t_pre:.2f} s warm), summary + figures {t_agg_cold:.2f} s cold ({t_agg:.2f} s warm)"
     )
 
 
