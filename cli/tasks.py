@@ -226,6 +226,17 @@ def run_setup(setup: SimulationSetup) -> Any:
                                 setup.scenario, elapsed)  # fmt: skip
 
 
+def run_and_write(setup: SimulationSetup, run_dir: Path, ids: dict[str, Any]) -> None:
+    """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
+    from . import output
+
+    result = run_setup(setup)
+    if setup.kind == "turn_test":
+        output.write_turn_test(run_dir, result, ids, setup.plant)
+    else:
+        output.write_closed_loop(run_dir, result, ids, setup.plant)
+
+
 def simulate_task(cfg: Any) -> None:
     """``ackermann simulate``: run the configured scenario and write its results."""
     from hydra.core.hydra_config import HydraConfig
@@ -248,11 +259,7 @@ def simulate_task(cfg: Any) -> None:
             file=sys.stderr,
         )
     try:
-        result = run_setup(setup)
-        if setup.kind == "turn_test":
-            output.write_turn_test(run_dir, result, ids, setup.plant)
-        else:
-            output.write_closed_loop(run_dir, result, ids, setup.plant)
+        run_and_write(setup, run_dir, ids)
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
         output.mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
         print(
@@ -285,11 +292,7 @@ def sweep_job_task(cfg: Any) -> str:
     try:
         setup = build_simulation(cfg)
         ids = identifiers(cfg, dict(hc.runtime.choices))
-        result = run_setup(setup)
-        if setup.kind == "turn_test":
-            output.write_turn_test(run_dir, result, ids, setup.plant)
-        else:
-            output.write_closed_loop(run_dir, result, ids, setup.plant)
+        run_and_write(setup, run_dir, ids)
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
         output.mark_failed(run_dir, reason)
