@@ -9,6 +9,7 @@ A job never raises: it records ``FAILED`` with its one-line reason and the other
 
 from __future__ import annotations
 
+import copy
 import csv
 import os
 import sys
@@ -74,7 +75,7 @@ def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, 
                                    if o not in plain)  # fmt: skip
                 if structural not in bases:
                     bases[structural] = compose(config_name, list(structural))
-            cfg = copy_config(bases[structural])
+            cfg = copy.deepcopy(bases[structural])
             try:
                 for o in plain:
                     with open_dict(cfg.hydra):
@@ -85,12 +86,6 @@ def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, 
         except UsageError as exc:
             raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
-
-
-def copy_config(cfg: Any) -> Any:
-    import copy
-
-    return copy.deepcopy(cfg)
 
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:

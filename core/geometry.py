@@ -90,11 +90,6 @@ def polygon_signed_distance(vertices: np.ndarray, points: np.ndarray) -> np.ndar
     return np.where(inside, -best, best)
 
 
-def point_in_polygon(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Even-odd rule inside test for points ``(..., 2)``."""
-    return polygon_signed_distance(vertices, points) < 0
-
-
 def _polygon_area(v: np.ndarray) -> float:
     x, y = v[:, 0], v[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))

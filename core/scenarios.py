@@ -115,12 +115,6 @@ class ClosedLoop:
         _check(self, "home_tolerance", 0.0, None, low_open=True)
 
 
-CLOSED_LOOP_METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error",
-                       "final_error", "collisions", "min_clearance", "goal_reached",
-                       "returned_home", "sim_time", "steer_saturation", "a_lat_rms",
-                       "a_lat_oscillation")  # fmt: skip
-
-
 @dataclass(frozen=True)
 class ClosedLoopResult:
     """One robot's closed-loop run with its derived signals (all over the K+1 sample times).
