@@ -154,11 +154,13 @@ def run_info(plant: Any) -> dict[str, Any]:
 CLOSED_LOOP_EXTRA = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref", "error", "a_lat",
                      "clearance"]  # fmt: skip
 BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
+CORRECTION_COLUMNS = ["du1", "du2"]  # compensation's part of u1, u2 (zero without one)
 
 
 def closed_loop_timeseries(result: Any) -> dict[str, Any]:
     """One row per step: the foundation's columns (``direction`` = outbound / return / home),
-    the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges."""
+    the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges,
+    and du1, du2: the compensation's part of the applied u1, u2."""
     run = result.run
     cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
     data: dict[str, Any] = {"t": run.t, "direction": result.legs}
@@ -170,7 +172,10 @@ def closed_loop_timeseries(result: Any) -> dict[str, Any]:
     data["error"], data["a_lat"], data["clearance"] = result.error, result.a_lat, result.clearance
     for i, name in enumerate(BUMPER_COLUMNS):
         data[name] = result.bumper[:, i]
-    return {c: data[c] for c in TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS}
+    corr = np.vstack([run.corrections[:, 0, :], np.full((1, 2), np.nan)])
+    data["du1"], data["du2"] = corr[:, 0], corr[:, 1]
+    columns = TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS + CORRECTION_COLUMNS
+    return {c: data[c] for c in columns}
 
 
 def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:

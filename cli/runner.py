@@ -82,13 +82,24 @@ def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[Dict
                     cfg = hydra_compose(config_name=config_name, overrides=overrides,
                                         return_hydra_config=True)  # fmt: skip
                 except Exception as exc:  # noqa: BLE001 (every composition error: one line)
-                    raise UsageError(describe_composition_error(exc, overrides)) from exc
+                    raise UsageError(describe_composition_error(exc, overrides, config_name)
+                                     ) from exc  # fmt: skip
                 yield cfg
     finally:
         GlobalHydra.instance().clear()
 
 
-def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
+def as_run(cfg):  # -> DictConfig
+    """Make ``cfg`` the current Hydra config, as in a run, so ``${hydra:...}`` interpolations
+    (e.g. the config-group choices in ``residual.path``) resolve in pre-flight too."""
+    from hydra.core.hydra_config import HydraConfig
+
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+def describe_composition_error(exc: BaseException, overrides: list[str],
+                               config: str = "simulate") -> str:  # fmt: skip
     """One line for a Hydra/OmegaConf composition error, naming the key and what is allowed."""
     from hydra.errors import MissingConfigException, OverrideParseException
     from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
@@ -119,19 +130,19 @@ def describe_composition_error(exc: BaseException, overrides: list[str]) -> str:
         text = str(err)
         if full_key and (isinstance(err, ConfigKeyError) or "not in '" in text
                          or "is not in struct" in text):  # fmt: skip
-            return unknown_key_message(str(full_key))
+            return unknown_key_message(str(full_key), config)
         if full_key and isinstance(err, OmegaConfBaseException):
             msg = getattr(err, "msg", None) or _first_line(err)
             return f"{full_key}: {str(msg).splitlines()[0]}"
     return _first_line(exc)
 
 
-def unknown_key_message(full_key: str) -> str:
+def unknown_key_message(full_key: str, config: str = "simulate") -> str:
     """'<key>: unknown key; keys in <group>: ...' using the schema's field names."""
     from .schema import group_fields
 
     parent, _, leaf = full_key.rpartition(".")
-    known = group_fields(parent)
+    known = group_fields(parent, config)
     where = parent or "the top level"
     if known:
         return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
@@ -160,9 +171,9 @@ def run(command: str, args: list[str]) -> int:
         cfg = compose(config_name, overrides)
         if not info_only:
             try:
-                build(cfg)
+                build(as_run(cfg))
             except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
-                raise UsageError(describe_composition_error(exc, overrides)) from exc
+                raise UsageError(describe_composition_error(exc, overrides, config_name)) from exc
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2

@@ -22,6 +22,7 @@ from ackermann.core.params import (
     _check,
 )
 from ackermann.core.planner import PlannerParams
+from ackermann.core.training import TrainSettings
 
 
 def schema_of(cls: type) -> type:
@@ -98,6 +99,28 @@ class SimConfig:
 
 
 @dataclass
+class ResidualConfig:
+    """``residual=on``: the trained network corrects the tracking law's commands."""
+
+    enabled: bool = False
+    path: str = "results/residual/kinematic-asymmetric.pt"  # residual.pt from train-residual
+    steer_gain: float = 1.0  # share of the heading residual cancelled by steering
+    drive_gain: float = 1.0  # share of the speed residual cancelled by the drive
+    max_steer_correction: float = 0.1  # [rad]
+    max_voltage_correction: float = 3.0  # [V]
+
+
+@dataclass
+class CompensationConfig:
+    """Classical compensation (``compensation=none|integral|observer|oracle``)."""
+
+    kind: str = "none"
+    integral_gain: float = 0.0  # k_i [1/s^3]
+    integral_limit: float = 0.3  # [m s]
+    observer_time_constant: float = 0.1  # [s]
+
+
+@dataclass
 class SimulateConfig:
     """Primary config of ``ackermann simulate``."""
 
@@ -110,8 +133,56 @@ class SimulateConfig:
     planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
     controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
+    residual: ResidualConfig = field(default_factory=lambda: ResidualConfig())
+    compensation: CompensationConfig = field(default_factory=lambda: CompensationConfig())
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
+
+
+@dataclass
+class DataConfig:
+    """Training data of ``train-residual`` (ackermann.core.training_data.DataSettings)."""
+
+    trajectories: int = 40
+    samples: int = 10_000
+    frictions: list[float] = field(default_factory=lambda: [0.4, 0.6, 0.8, 0.9])
+    max_obstacles: int = 3
+    min_distance: float = 4.0
+    max_distance: float = 9.0
+    min_speed: float = 0.6
+    max_speed: float = 1.0
+    initial_offset: float = 0.15
+    initial_heading_offset: float = 0.2
+    seed: int = 0
+    path: Optional[str] = None  # load this dataset (.npz) instead of simulating  # noqa: UP045
+    cache: bool = True  # keep simulated datasets by content hash and reuse them
+
+
+@dataclass
+class NetworkConfig:
+    hidden: list[int] = field(default_factory=lambda: [16, 8])
+    activation: str = "tanh"
+
+
+TrainSchema = schema_of(TrainSettings)
+
+
+@dataclass
+class TrainResidualConfig:
+    """Primary config of ``ackermann train-residual``."""
+
+    robot: RobotSchema = field(default_factory=RobotSchema)  # type: ignore[valid-type]
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
+    sim: SimConfig = field(default_factory=SimConfig)
+    surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
+    planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
+    controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
+    features: Any = "extended"  # paper | extended | a list of feature names
+    data: DataConfig = field(default_factory=DataConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    train: TrainSchema = field(default_factory=TrainSchema)  # type: ignore[valid-type]
+    output: Optional[str] = None  # where the artifact is also copied; null: run dir only  # noqa: UP045
 
 
 def register() -> None:
@@ -120,6 +191,7 @@ def register() -> None:
 
     cs = ConfigStore.instance()
     cs.store(name="simulate_schema", node=SimulateConfig)
+    cs.store(name="train_residual_schema", node=TrainResidualConfig)
 
 
 SCHEMAS: dict[str, type] = {
@@ -131,12 +203,19 @@ SCHEMAS: dict[str, type] = {
     "obstacles": ObstacleMapConfig,
     "planner": PlannerSchema,
     "controller": ControllerSchema,
+    "residual": ResidualConfig,
+    "compensation": CompensationConfig,
+    "data": DataConfig,
+    "network": NetworkConfig,
+    "train": TrainSchema,
 }
+TOP_LEVEL: dict[str, type] = {"simulate": SimulateConfig, "train_residual": TrainResidualConfig}
 
 
-def group_fields(key: str) -> list[str]:
-    """Field names of the config node at ``key`` ('' = the top level); [] if unknown."""
+def group_fields(key: str, config: str = "simulate") -> list[str]:
+    """Field names of the config node at ``key`` ('' = the top level of ``config``); [] if
+    unknown."""
     if key == "":
-        return [f.name for f in dataclasses.fields(SimulateConfig)]
+        return [f.name for f in dataclasses.fields(TOP_LEVEL[config])]
     cls = SCHEMAS.get(key)
     return [f.name for f in dataclasses.fields(cls)] if cls else []

@@ -54,7 +54,7 @@ def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, 
     from omegaconf import OmegaConf, open_dict
     from omegaconf.errors import OmegaConfBaseException
 
-    from .runner import compose, describe_composition_error
+    from .runner import as_run, compose, describe_composition_error
 
     points, swept = expand(overrides)
     parser = OverridesParser.create()
@@ -80,9 +80,9 @@ def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, 
                 for o in plain:
                     with open_dict(cfg.hydra):
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
-                build(cfg)
+                build(as_run(cfg))
             except OmegaConfBaseException as exc:
-                raise UsageError(describe_composition_error(exc, point)) from exc
+                raise UsageError(describe_composition_error(exc, point, config_name)) from exc
         except UsageError as exc:
             raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept

@@ -40,6 +40,8 @@ class Course:
     reference: Any
     gains: Any
     nominal: Any
+    compensation: Any = None  # core.compensation.Compensation
+    network: Any = None  # core.residual.Network when residual=on
 
 
 def _node(cfg: Any, key: str) -> dict:
@@ -172,8 +174,89 @@ def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
         raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
     reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration)
     nominal = pack_parameters(robot, AsymmetryParams(), common["ground"])
-    course = Course(obstacle_map=obstacle_map, reference=reference, gains=gains, nominal=nominal)
+    compensation, network = _compensation(cfg, robot, sim)
+    course = Course(obstacle_map=obstacle_map, reference=reference, gains=gains, nominal=nominal,
+                    compensation=compensation, network=network)  # fmt: skip
     return SimulationSetup(kind="closed_loop", scenario=scenario, course=course, **common)
+
+
+COMPENSATION_KINDS = ("none", "integral", "observer", "observer_integral", "oracle")
+_NETWORKS: dict[tuple, Any] = {}  # loaded residual networks, by path and modification time
+
+
+def _compensation(cfg: Any, robot: Any, sim: Any) -> tuple[Any, Any]:
+    """The run's Compensation (residual group + compensation group) and network, checked."""
+    from ackermann.core.compensation import Compensation
+    from ackermann.core.params import ParameterError
+
+    from .schema import CompensationConfig, ResidualConfig
+
+    res = _make(ResidualConfig, "residual", _node(cfg, "residual"))
+    comp = _make(CompensationConfig, "compensation", _node(cfg, "compensation"))
+    if comp.kind not in COMPENSATION_KINDS:
+        raise UsageError(f"compensation.kind must be one of {', '.join(COMPENSATION_KINDS)} "
+                         f"(got {comp.kind!r})")  # fmt: skip
+    source = "oracle" if comp.kind == "oracle" else (
+        "observer" if comp.kind.startswith("observer") else "none")  # fmt: skip
+    network = None
+    if res.enabled:
+        if source != "none":
+            raise UsageError(f"residual=on and compensation={comp.kind} both correct with a "
+                             "residual estimate; pick one (compensation=none or integral "
+                             "go with residual=on)")  # fmt: skip
+        source = "network"
+        network = load_network(res.path, robot, sim.dt)
+    try:
+        compensation = Compensation(
+            source=source,
+            integral_gain=comp.integral_gain if "integral" in comp.kind else 0.0,
+            integral_limit=comp.integral_limit,
+            observer_time_constant=comp.observer_time_constant,
+            steer_gain=res.steer_gain, drive_gain=res.drive_gain,
+            max_steer_correction=res.max_steer_correction,
+            max_voltage_correction=res.max_voltage_correction,
+        )  # fmt: skip
+    except ParameterError as exc:
+        group = "compensation" if exc.key in {"integral_gain", "integral_limit",
+                                              "observer_time_constant"} else "residual"  # fmt: skip
+        raise UsageError(f"{group}.{exc}") from exc
+    return compensation, network
+
+
+def load_network(path: str, robot: Any, dt: float) -> Any:
+    """The residual network at ``path``, checked against this run's robot and period."""
+    import dataclasses
+    import os
+
+    from ackermann.core.training import ArtifactError, load_artifact
+
+    try:
+        key = (os.path.abspath(path), os.path.getmtime(path))
+    except OSError:
+        key = None
+    if key is None or key not in _NETWORKS:
+        try:
+            loaded = load_artifact(path)
+        except ArtifactError as exc:
+            raise UsageError(f"residual.path: {exc}") from exc
+        if key is not None:
+            _NETWORKS[key] = loaded
+    else:
+        loaded = _NETWORKS[key]
+    network, meta = loaded
+    trained_dt = meta.get("dt")
+    if trained_dt is None or abs(float(trained_dt) - dt) > 1e-12:
+        raise UsageError(f"residual.path: {path} was trained at sim.dt = {trained_dt}; this run "
+                         f"has sim.dt = {dt:g} (the residual is per control period)")  # fmt: skip
+    trained_robot = meta.get("robot") or {}
+    for f in dataclasses.fields(robot):
+        mine, theirs = getattr(robot, f.name), trained_robot.get(f.name)
+        if theirs is None or not math.isclose(float(mine), float(theirs), rel_tol=1e-9,
+                                              abs_tol=1e-12):  # fmt: skip
+            raise UsageError(f"residual.path: {path} was trained for another robot "
+                             f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
+                             "this robot with `ackermann train-residual`")  # fmt: skip
+    return network
 
 
 def _choices(cfg: Any) -> dict:
@@ -200,6 +283,8 @@ def identifiers(cfg: Any, choices: dict) -> dict[str, Any]:
         "surface": surface_name(float(cfg.friction)),
         "unevenness": choices.get("surface", "?"),
         "seed": int(cfg.seed),
+        "residual": choices.get("residual", "?"),
+        "compensation": choices.get("compensation", "?"),
     }
 
 
@@ -220,7 +305,14 @@ def run_setup(setup: SimulationSetup) -> Any:
     values = course.reference.values
     refs = np.concatenate([values, values[-1:]])[None]  # K + 1 samples: one per state
     t0 = time.perf_counter()
-    run = run_closed_loop(setup.plant, course.nominal, course.gains.pack(sim.dt), initial, refs)
+    if course.compensation is not None and course.compensation.active:
+        from ackermann.core.compensation import run_compensated
+
+        run = run_compensated(setup.plant, course.nominal, course.gains.pack(sim.dt), initial,
+                              refs, course.compensation, course.network)  # fmt: skip
+    else:
+        run = run_closed_loop(setup.plant, course.nominal, course.gains.pack(sim.dt), initial,
+                              refs)  # fmt: skip
     elapsed = time.perf_counter() - t0
     return evaluate_closed_loop(run, course.reference, course.obstacle_map, setup.robot,
                                 setup.scenario, elapsed)  # fmt: skip

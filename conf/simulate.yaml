@@ -11,6 +11,8 @@ defaults:
   - planner: potential_field # reference trajectory
   - controller: feedback_linearization
   - scenario: closed_loop    # closed_loop (out to the goal and home) | turn_test
+  - residual: "off"          # off | on (the trained residual network corrects the commands)
+  - compensation: none       # none | integral | observer | observer_integral | oracle
   - _self_
 
 friction: 0.8   # mu, tire-ground adhesion limit (Table 5: 0.1 very smooth ... 0.9 extremely uneven)

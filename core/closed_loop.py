@@ -32,6 +32,8 @@ class ClosedLoopRun:
         references: ``(K+1, B, 6)`` x, y, dx, dy, ddx, ddy of the reference.
         steer_demand: ``(K, B)`` the law's steering-angle demand delta_des [rad].
         state_names: names of the physical state columns.
+        estimates: ``(K, B, 4)`` residual estimates a compensator used (None without one;
+            see :mod:`ackermann.core.compensation`).
     """
 
     t: np.ndarray
@@ -41,6 +43,7 @@ class ClosedLoopRun:
     references: np.ndarray
     steer_demand: np.ndarray
     state_names: tuple[str, ...]
+    estimates: np.ndarray | None = None
 
     def state(self, name: str) -> np.ndarray:
         return self.states[:, :, self.state_names.index(name)]

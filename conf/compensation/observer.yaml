@@ -1,0 +1,7 @@
+# Disturbance observer: the residual measured over the last period (state now minus the
+# nominal model's prediction from the state before), low-pass filtered, cancelled through the
+# same map as the residual network's prediction. Causal, nothing to train.
+kind: observer
+integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
+integral_limit: 0.3
+observer_time_constant: 0.1   # [s]

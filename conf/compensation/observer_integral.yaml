@@ -1,0 +1,5 @@
+# Disturbance observer and integral action together.
+kind: observer_integral
+integral_gain: 0.6
+integral_limit: 0.3
+observer_time_constant: 0.1

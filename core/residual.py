@@ -1,0 +1,282 @@
+"""The residual model of the paper's section 2.3.2 (eq. 12): features, targets, the map to
+command corrections, and the network's forward pass in compiled code.
+
+Target (the paper leaves it open; docs/residual.md gives the reasons): the one-step residual
+between the true plant and the nominal (symmetric, no-slip) model's prediction from the same
+state under the same command,
+
+    r_k = x_{k+1} - f_nom(x_k, u_k)   for (x, y, psi, v_x),
+
+with the position part turned into the robot's frame at step k (``d_long``, ``d_lat``): a
+steering offset then gives a constant ``d_psi`` and ``d_lat`` whatever the heading, where the
+world-frame residual would rotate with psi.
+
+Map to commands (derived from the nominal model, tested to cancel an injected bias):
+- heading: the nominal yaw rate is psi' = v_x tan(delta) / l, so a heading residual r_psi per
+  period is cancelled by a wheel-angle change d_delta = -r_psi l cos^2(delta) / (v_x dt);
+  the steering loop u1 = k_steer (delta_des - delta) settles at delta_des + du1 / k_steer,
+  so du1 = k_steer d_delta;
+- speed: the nominal drive gains v_x' dt = F dt / (M zoh) over one period, so a speed residual
+  r_vx is cancelled by dF = -M zoh r_vx / dt, du2 = dF / Cu2 (zoh: the drive-lag factor of
+  the tracking law, controller.py).
+The position residuals are predicted and reported but not mapped: over one period they are
+the integrals of the heading and speed residuals, with no actuator path of their own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import dynamics as dyn
+from .controller import G_DT, G_KSTEER
+
+MAX_LAG = 10  # longest command history a feature can ask for [samples]
+PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
+                  "e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta")  # fmt: skip
+_EXTRA = ("u1", "u2", "omega_delta", "sin_psi", "cos_psi", "v_y", "yaw_rate")
+FEATURES = (PAPER_FEATURES + _EXTRA + tuple(f"u1_lag{i}" for i in range(1, MAX_LAG + 1))
+            + tuple(f"u2_lag{i}" for i in range(1, MAX_LAG + 1)))  # fmt: skip
+FEATURE_IDS = {name: i for i, name in enumerate(FEATURES)}
+_LAG1 = FEATURE_IDS["u1_lag1"]
+_LAG2 = FEATURE_IDS["u2_lag1"]
+FEATURE_SETS = {
+    "paper": PAPER_FEATURES,
+    # the commands and the steering commands still in the servo's dead-time line
+    "extended": PAPER_FEATURES + ("u1", "u2", "omega_delta")
+    + tuple(f"u1_lag{i}" for i in range(1, 7)) + ("u2_lag1",),
+}  # fmt: skip
+TARGETS = ("d_long", "d_lat", "d_psi", "d_vx")
+TARGET_UNITS = ("m", "m", "rad", "m/s")
+
+
+def feature_names(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """A named feature set (``paper``, ``extended``) or a list of feature names."""
+    if isinstance(spec, str):
+        if spec not in FEATURE_SETS:
+            raise ValueError(f"must be one of {', '.join(FEATURE_SETS)} or a list of feature "
+                             f"names (got {spec!r})")  # fmt: skip
+        return FEATURE_SETS[spec]
+    names = tuple(str(n) for n in spec)
+    unknown = [n for n in names if n not in FEATURE_IDS]
+    if unknown or not names:
+        raise ValueError(f"unknown feature {unknown[0] if unknown else '(empty list)'!r}; "
+                         f"known: {', '.join(FEATURES[:20])}, u1_lag1..{MAX_LAG}, "
+                         f"u2_lag1..{MAX_LAG}")  # fmt: skip
+    if len(set(names)) != len(names):
+        raise ValueError(f"features repeat a name: {list(names)}")
+    return names
+
+
+def feature_ids(names: tuple[str, ...]) -> np.ndarray:
+    return np.array([FEATURE_IDS[n] for n in names], dtype=np.int64)
+
+
+@njit(cache=True)
+def features_at(state, ref, u1, u2, commands, k, b, ids, nominal, dynamic, out):
+    """Features of robot ``b`` at step ``k`` into ``out``.
+
+    ``u1, u2``: the tracking law's commands at this step; ``commands[k - j, b]`` the commands
+    applied j steps back (zero before the start). Errors are the tracking law's own: the
+    reference minus the CG position and the nominal CG velocity (controller.py).
+    """
+    cl = nominal[dyn.P_REAR_DIST] / nominal[dyn.P_WHEELBASE]
+    psi = state[dyn.PSI]
+    vx = state[dyn.VX]
+    beta = math.atan(cl * math.tan(state[dyn.DELTA]))
+    speed = vx / math.cos(beta)
+    for j in range(ids.shape[0]):
+        f = ids[j]
+        if f < 6:
+            v = ref[f]
+        elif f == 6:
+            v = ref[0] - state[dyn.X]
+        elif f == 7:
+            v = ref[1] - state[dyn.Y]
+        elif f == 8:
+            v = ref[2] - speed * math.cos(psi + beta)
+        elif f == 9:
+            v = ref[3] - speed * math.sin(psi + beta)
+        elif f == 10:
+            v = psi
+        elif f == 11:
+            v = vx
+        elif f == 12:
+            v = state[dyn.DELTA]
+        elif f == 13:
+            v = u1
+        elif f == 14:
+            v = u2
+        elif f == 15:
+            v = state[dyn.OMEGA]
+        elif f == 16:
+            v = math.sin(psi)
+        elif f == 17:
+            v = math.cos(psi)
+        elif f == 18:
+            v = state[dyn.VY] if dynamic else 0.0
+        elif f == 19:
+            v = state[dyn.YAW_RATE] if dynamic else vx * math.tan(state[dyn.DELTA]) / (
+                nominal[dyn.P_WHEELBASE])
+        elif f < _LAG2:
+            lag = f - _LAG1 + 1
+            v = commands[k - lag, b, 0] if k - lag >= 0 else 0.0
+        else:
+            lag = f - _LAG2 + 1
+            v = commands[k - lag, b, 1] if k - lag >= 0 else 0.0
+        out[j] = v
+
+
+@njit(cache=True)
+def nominal_step(state, u1, u2, nominal, substeps, dt, work_in, work_cmd, work_out):
+    """The nominal model's (kinematic, symmetric, no dead time) state one period on from the
+    first six components of ``state``; into ``work_out[0]``."""
+    for i in range(6):
+        work_in[0, i] = state[i]
+    work_cmd[0, 0] = u1
+    work_cmd[0, 1] = u2
+    dyn.advance(work_in, work_cmd, nominal, 0, False, 0, dt, substeps, work_out)
+
+
+@njit(cache=True)
+def residual_of(state, predicted, actual, out):
+    """Residual (d_long, d_lat, d_psi, d_vx) of ``actual`` over ``predicted`` [next states],
+    the position part in the robot's frame at ``state``."""
+    c = math.cos(state[dyn.PSI])
+    s = math.sin(state[dyn.PSI])
+    dx = actual[dyn.X] - predicted[dyn.X]
+    dy = actual[dyn.Y] - predicted[dyn.Y]
+    out[0] = c * dx + s * dy
+    out[1] = -s * dx + c * dy
+    out[2] = actual[dyn.PSI] - predicted[dyn.PSI]
+    out[3] = actual[dyn.VX] - predicted[dyn.VX]
+
+
+@njit(cache=True)
+def residual_to_commands(r_psi, r_vx, state, nominal, gains, steer_gain, drive_gain,
+                         max_dsteer, max_du2, v_min):  # fmt: skip
+    """(du1, du2) that cancel a heading residual r_psi [rad] and a speed residual r_vx [m/s]
+    per control period, through the nominal model (module docstring)."""
+    dt = gains[G_DT]
+    l = nominal[dyn.P_WHEELBASE]
+    vx = max(state[dyn.VX], v_min)
+    delta = state[dyn.DELTA]
+    c = math.cos(delta)
+    d_delta = -steer_gain * r_psi * l * c * c / (vx * dt)
+    d_delta = min(max(d_delta, -max_dsteer), max_dsteer)
+    du1 = gains[G_KSTEER] * d_delta
+    mass = dyn._mass(math.tan(delta), nominal)
+    ratio = dt * nominal[dyn.P_DRIVE_DAMPING] / mass
+    zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
+    du2 = -drive_gain * mass * zoh * r_vx / (dt * nominal[dyn.P_DRIVE_GAIN])
+    du2 = min(max(du2, -max_du2), max_du2)
+    return du1, du2
+
+
+@njit(cache=True)
+def mlp_forward(layer_sizes, weights, relu, buf_a, buf_b):
+    """A dense network on the input in ``buf_a[:layer_sizes[0]]``; returns the buffer that
+    holds the output. ``weights``: per layer W (out x in, row-major) then b, flattened;
+    tanh (or ReLU) on hidden layers, linear output."""
+    n_layers = layer_sizes.shape[0] - 1
+    off = 0
+    src = buf_a
+    dst = buf_b
+    for li in range(n_layers):
+        n_in = layer_sizes[li]
+        n_out = layer_sizes[li + 1]
+        bias = off + n_out * n_in
+        for o in range(n_out):
+            acc = weights[bias + o]
+            row = off + o * n_in
+            for i in range(n_in):
+                acc += weights[row + i] * src[i]
+            if li < n_layers - 1:
+                acc = max(acc, 0.0) if relu else math.tanh(acc)
+            dst[o] = acc
+        off = bias + n_out
+        src, dst = dst, src
+    return src
+
+
+@njit(cache=True)
+def dataset_arrays(states, refs, commands, law_commands, nominal, gains, ids, dynamic,
+                   nominal_substeps):  # fmt: skip
+    """Features ``(K, B, F)`` and one-step residual targets ``(K, B, 4)`` of a recorded run.
+
+    ``states`` ``(K+1, B, n)``, ``refs`` ``(B, K+1, 6)``, ``commands`` ``(K, B, 2)``
+    applied, ``law_commands`` ``(K, B, 2)`` the tracking law's (equal without compensation).
+    """
+    n_steps = commands.shape[0]
+    batch = commands.shape[1]
+    feats = np.empty((n_steps, batch, ids.shape[0]))
+    targets = np.empty((n_steps, batch, 4))
+    work_in = np.empty((1, 6))
+    work_cmd = np.empty((1, 2))
+    work_out = np.empty((1, 6))
+    dt = gains[G_DT]
+    nominal2 = nominal.reshape(1, -1)
+    for k in range(n_steps):
+        for b in range(batch):
+            features_at(states[k, b], refs[b, k], law_commands[k, b, 0], law_commands[k, b, 1],
+                        commands, k, b, ids, nominal, dynamic, feats[k, b])  # fmt: skip
+            nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
+                         nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+            residual_of(states[k, b], work_out[0], states[k + 1, b], targets[k, b])
+    return feats, targets
+
+
+# --- the network as plain arrays --------------------------------------------------------------
+
+
+class Network:
+    """A trained residual network as numpy arrays, ready for the compiled loop.
+
+    Attributes:
+        features: input names; ``feature_ids`` their codes.
+        layer_sizes: ``(L+1,)`` widths, input first.
+        weights: flat parameters (see :func:`mlp_forward`).
+        relu: hidden activation is ReLU (else tanh).
+        x_mean, x_std, y_mean, y_std: z-score statistics of inputs and targets (training
+            split).
+    """
+
+    def __init__(self, features, layers, relu, x_mean, x_std, y_mean, y_std):
+        self.features = tuple(features)
+        self.feature_ids = feature_ids(self.features)
+        self.layer_sizes = np.array([w.shape[1] for w, _ in layers] + [layers[-1][0].shape[0]],
+                                    dtype=np.int64)  # fmt: skip
+        if self.layer_sizes[0] != len(self.features) or self.layer_sizes[-1] != len(TARGETS):
+            raise ValueError(f"network maps {self.layer_sizes[0]} inputs to "
+                             f"{self.layer_sizes[-1]} outputs; expected {len(self.features)} "
+                             f"features to {len(TARGETS)} residuals")  # fmt: skip
+        self.weights = np.concatenate([np.concatenate([np.ravel(w), np.ravel(b)])
+                                       for w, b in layers]).astype(float)  # fmt: skip
+        self.relu = bool(relu)
+        self.x_mean, self.x_std = np.asarray(x_mean, float), np.asarray(x_std, float)
+        self.y_mean, self.y_std = np.asarray(y_mean, float), np.asarray(y_std, float)
+
+    @property
+    def width(self) -> int:
+        return int(self.layer_sizes.max())
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Residuals ``(N, 4)`` for raw features ``(N, F)`` (numpy, for checks and tests)."""
+        h = (np.asarray(x, float) - self.x_mean) / self.x_std
+        off = 0
+        n_layers = len(self.layer_sizes) - 1
+        for li in range(n_layers):
+            n_in, n_out = self.layer_sizes[li], self.layer_sizes[li + 1]
+            w = self.weights[off : off + n_out * n_in].reshape(n_out, n_in)
+            b = self.weights[off + n_out * n_in : off + n_out * n_in + n_out]
+            off += n_out * n_in + n_out
+            h = h @ w.T + b
+            if li < n_layers - 1:
+                h = np.maximum(h, 0.0) if self.relu else np.tanh(h)
+        return h * self.y_std + self.y_mean
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi

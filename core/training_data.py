@@ -1,0 +1,184 @@
+"""Training data for the residual network: closed-loop runs of the (asymmetric) plant under
+the nominal tracking law on random courses, recorded as features and one-step residuals.
+
+Each trajectory is its own random course: a goal 4-9 m away in a random direction, up to
+``max_obstacles`` circles and rectangles near the straight line (obstacle avoidance; none:
+straight out, Dubins turn-around, straight home), a random peak speed, friction drawn from
+``frictions``, its own surface seed and a random initial offset. The courses are never the
+``shapes`` or ``dense`` maps, which stay held out for the evaluation. All trajectories run as
+one batch in compiled code; every feature of :data:`ackermann.core.residual.FEATURES` is
+stored, so a training run can pick any feature set without re-simulating.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .params import AsymmetryParams, GroundParams, RobotParams, SurfaceParams, _check
+
+
+@dataclass(frozen=True)
+class DataSettings:
+    """How many random courses, and how they vary."""
+
+    trajectories: int = 40  # random courses (the 70/30 split is by course)
+    samples: int = 10_000  # about this many samples in all, evenly strided in time
+    frictions: tuple[float, ...] = field(default=(0.3, 0.5, 0.8, 0.9))  # mu, drawn per course
+    max_obstacles: int = 3  # per course, 0..max_obstacles (circles and rectangles)
+    min_distance: float = 4.0  # [m] start to goal
+    max_distance: float = 9.0  # [m]
+    min_speed: float = 0.6  # [m/s] range of the course's peak reference speed
+    max_speed: float = 1.0  # [m/s]
+    initial_offset: float = 0.15  # [m] random start offset of the robot from the path
+    initial_heading_offset: float = 0.2  # [rad] random heading offset from the path's
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check(self, "trajectories", 4, 100_000)
+        _check(self, "samples", 100, 10_000_000)
+        _check(self, "max_obstacles", 0, 10)
+        _check(self, "min_distance", 1.5, 50.0)
+        _check(self, "max_distance", self.min_distance, 50.0)
+        _check(self, "min_speed", 0.05, 2.0)
+        _check(self, "max_speed", self.min_speed, 2.0)
+        _check(self, "initial_offset", 0.0, 1.0)
+        _check(self, "initial_heading_offset", 0.0, 1.0)
+        _check(self, "seed", 0, None)
+        if not self.frictions:
+            from .params import ParameterError
+
+            raise ParameterError("frictions", "must list at least one friction value")
+        for mu in self.frictions:
+            GroundParams(friction=float(mu))
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Samples of all features and the four residual targets, with their trajectory ids."""
+
+    features: np.ndarray  # (N, len(FEATURES))
+    targets: np.ndarray  # (N, 4)
+    trajectory: np.ndarray  # (N,) int course index
+    time: np.ndarray  # (N,) [s] sample time within its course
+    feature_names: tuple[str, ...]
+    target_names: tuple[str, ...]
+
+    def select(self, names: tuple[str, ...]) -> np.ndarray:
+        idx = [self.feature_names.index(n) for n in names]
+        return self.features[:, idx]
+
+    def save(self, path) -> None:
+        from pathlib import Path
+
+        path = Path(path)
+        tmp = path.with_name(path.name + ".part.npz")
+        np.savez_compressed(tmp, features=self.features, targets=self.targets,
+                            trajectory=self.trajectory, time=self.time,
+                            feature_names=np.array(self.feature_names),
+                            target_names=np.array(self.target_names))  # fmt: skip
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path) -> Dataset:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(features=z["features"], targets=z["targets"], trajectory=z["trajectory"],
+                       time=z["time"], feature_names=tuple(str(s) for s in z["feature_names"]),
+                       target_names=tuple(str(s) for s in z["target_names"]))  # fmt: skip
+
+
+def random_course(rng: np.random.Generator, s: DataSettings, keep_out: float):
+    """(map spec, peak speed) of one random course from the origin."""
+    angle = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(s.min_distance, s.max_distance)
+    ux, uy = math.cos(angle), math.sin(angle)
+    goal = [dist * ux, dist * uy]
+    obstacles = []
+    for j in range(int(rng.integers(0, s.max_obstacles + 1))):
+        along = rng.uniform(0.3, 0.7) * dist
+        side = rng.uniform(-0.8, 0.8)
+        cx, cy = along * ux - side * uy, along * uy + side * ux
+        if rng.random() < 0.5:
+            obstacles.append({"name": f"C{j}", "type": "circle", "center": [cx, cy],
+                              "radius": float(rng.uniform(0.25, 0.6))})  # fmt: skip
+        else:
+            obstacles.append({"name": f"R{j}", "type": "rectangle", "center": [cx, cy],
+                              "size": [float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.4, 1.2))],
+                              "angle_deg": float(rng.uniform(0, 180))})  # fmt: skip
+    return {"start": [0.0, 0.0], "goal": goal, "obstacles": obstacles}, float(
+        rng.uniform(s.min_speed, s.max_speed))
+
+
+def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
+             kind: str, dt: float, surface: SurfaceParams | None, planner, gains,
+             progress=None) -> Dataset:  # fmt: skip
+    """Simulate ``settings.trajectories`` random courses and record the dataset."""
+    from dataclasses import replace
+
+    from .closed_loop import run_closed_loop
+    from .compensation import nominal_substeps
+    from .geometry import MapError, make_map
+    from .planner import make_reference
+    from .plant import Plant, pack_parameters
+    from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
+
+    rng = np.random.default_rng(settings.seed)
+    keep_out = max(math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2),
+                   planner.clearance + planner.grid)  # fmt: skip
+    refs, plants, initials, lengths = [], [], [], []
+    tries = 0
+    while len(refs) < settings.trajectories:
+        tries += 1
+        if tries > 20 * settings.trajectories:
+            raise RuntimeError("could not plan enough random courses (maps too crowded)")
+        spec, speed = random_course(rng, settings, keep_out)
+        try:
+            m = make_map(f"random{len(refs)}", spec["start"], spec["goal"], spec["obstacles"],
+                         keep_out=keep_out)  # fmt: skip
+            ref = make_reference(m, replace(planner, max_speed=speed), dt=dt, duration=600.0)
+        except MapError:
+            continue
+        n = int(math.ceil((ref.arrival_time + 2.0) / dt))
+        refs.append(ref.values[: n + 1])
+        lengths.append(n)
+        mu = float(settings.frictions[int(rng.integers(len(settings.frictions)))])
+        plants.append(Plant.create(robot, asymmetry, GroundParams(friction=mu), kind=kind, dt=dt,
+                                   surface=surface, seed=int(rng.integers(2**31))))  # fmt: skip
+        v = ref.values[0]
+        heading = math.atan2(v[3], v[2]) + rng.uniform(-1, 1) * settings.initial_heading_offset
+        r, a = settings.initial_offset * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
+        initials.append((v[0] + r * math.cos(a), v[1] + r * math.sin(a), heading,
+                         math.hypot(v[2], v[3])))  # fmt: skip
+        if progress is not None:
+            progress(len(refs), settings.trajectories)
+    k_max = max(lengths)
+    batch = len(refs)
+    ref_arr = np.empty((batch, k_max + 1, 6))
+    for b, r in enumerate(refs):
+        ref_arr[b, : len(r)] = r
+        ref_arr[b, len(r) :] = r[-1]
+        ref_arr[b, len(r) :, 2:] = 0.0
+    plant = plants[0].stack(plants[1:])
+    initial = np.vstack([plants[0].initial_state(1, x=x, y=y, psi=p, v_x=v)
+                         for x, y, p, v in initials])  # fmt: skip
+    nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
+    packed = gains.pack(dt)
+    run = run_closed_loop(plant, nominal, packed, initial, ref_arr)
+    all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
+    feats, targets = dataset_arrays(run.states, ref_arr, run.commands, run.commands, nominal,
+                                    packed, all_ids, plant.kind == "dynamic",
+                                    nominal_substeps(nominal, dt))  # fmt: skip
+    stride = max(1, int(sum(lengths) // settings.samples))
+    xs, ys, ts, ks = [], [], [], []
+    for b, n in enumerate(lengths):
+        # random phase so courses are not all sampled at the same instants
+        idx = np.arange(int(rng.integers(stride)), n, stride)
+        xs.append(feats[idx, b])
+        ys.append(targets[idx, b])
+        ts.append(np.full(len(idx), b))
+        ks.append(idx * dt)
+    return Dataset(features=np.concatenate(xs), targets=np.concatenate(ys),
+                   trajectory=np.concatenate(ts), time=np.concatenate(ks),
+                   feature_names=FEATURES, target_names=TARGETS)  # fmt: skip
