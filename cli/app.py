@@ -68,8 +68,22 @@ def simulate(
     name="train-residual",
     context_settings=PASS_THROUGH,
     help=(
-        "Train the residual network of the paper's section 2.3.2 (13 -> 16 -> 8 -> 4, tanh). "
-        "Not available yet: it arrives with the residual-network milestone."
+        "Train the residual network of the paper's section 2.3.2 on closed-loop data of the "
+        "chosen plant: dataset.npz, history.csv, residual.pt, residual.onnx, Fig. 8 and "
+        "metrics.csv (test R^2, MSE) in results/train-residual/<timestamp>/, and a copy of "
+        "the network at results/residual/<plant>-<asymmetry>.pt for "
+        "`simulate residual=on`.\n\n"
+        "Config groups: plant=kinematic|dynamic, asymmetry=asymmetric|symmetric|paper, "
+        "robot=derived|paper_literal. Keys: features (paper|extended|[names]), "
+        "data.trajectories, data.samples, data.frictions, data.path, network.hidden, "
+        "network.activation, train.epochs, train.batch_size, train.lr, train.seed, output "
+        "(see all with --cfg job).\n\n"
+        "Examples:\n\n"
+        "  ackermann train-residual\n\n"
+        "  ackermann train-residual features=paper\n\n"
+        "  ackermann train-residual plant=dynamic asymmetry=symmetric\n\n"
+        "  ackermann sweep --task train-residual network.hidden=[16,8],[32,16] "
+        "train.lr=0.001,0.003     (grid search)"
     ),
 )
 def train_residual(
@@ -77,7 +91,9 @@ def train_residual(
         None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
     ),
 ) -> None:
-    _not_yet("train-residual", "the residual-network milestone")
+    from .runner import run
+
+    raise typer.Exit(run("train-residual", list(overrides or [])))
 
 
 @app.command(
@@ -92,6 +108,7 @@ def train_residual(
         "  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense "
         "seed=range(0,5)\n\n"
         "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n\n"
+        "  ackermann sweep --task train-residual train.lr=0.001,0.003  (grid search)\n\n"
         "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n\n"
         "  ackermann sweep --aggregate results/sweeps/DIR  (rebuild summary and figures)"
     ),
@@ -100,7 +117,9 @@ def sweep(
     overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
         None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
     ),
-    task: str = typer.Option("simulate", help="the command to sweep: simulate"),
+    task: str = typer.Option(
+        "simulate", help="the command to sweep: simulate or train-residual (grid search)"
+    ),
     aggregate: Optional[Path] = typer.Option(  # noqa: UP045
         None, help="rebuild summary.csv and figures of an existing sweep directory; run nothing"
     ),
@@ -108,10 +127,10 @@ def sweep(
         None, help="re-run a sweep into its directory, skipping the jobs that finished"
     ),
 ) -> None:
-    if task == "train-residual":
-        _not_yet("sweep --task train-residual", "the residual-network milestone")
-    if task != "simulate":
-        typer.echo(f"ackermann sweep: --task must be simulate (got {task!r})", err=True)
+    if task not in ("simulate", "train-residual"):
+        typer.echo(
+            f"ackermann sweep: --task must be simulate or train-residual (got {task!r})", err=True
+        )
         raise typer.Exit(2)
     from . import sweep as sweeping
     from .runner import UsageError
@@ -123,15 +142,7 @@ def sweep(
             typer.echo(f"ackermann sweep: {exc}", err=True)
             raise typer.Exit(2) from None
         raise typer.Exit(sweeping.report(summary, aggregate))
-    raise typer.Exit(sweeping.run("simulate", list(overrides or []), resume=resume))
-
-
-def _not_yet(command: str, milestone: str) -> None:
-    typer.echo(
-        f"ackermann {command}: not implemented yet (arrives with {milestone}); nothing was run.",
-        err=True,
-    )
-    raise typer.Exit(1)
+    raise typer.Exit(sweeping.run(task, list(overrides or []), resume=resume))
 
 
 def main() -> None:

@@ -342,3 +342,47 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             ax.legend(fontsize=6)
     fig.suptitle(f"Sweep over {key}", fontsize=10)
     return fig
+
+
+# per-period residuals are small: shown in mm, mrad, mm/s
+_RESIDUAL_AXES = {"d_long": ("longitudinal", "mm", 1e3), "d_lat": ("lateral", "mm", 1e3),
+                  "d_psi": ("heading", "mrad", 1e3), "d_vx": ("speed", "mm/s", 1e3)}  # fmt: skip
+
+
+def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, Any]) -> Any:
+    """Fig. 8: training and validation loss per epoch, and predicted against actual one-step
+    residuals on the test split (held-out trajectories), with R^2 and normalized MSE."""
+    from ackermann.core.residual import TARGETS
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(7.2, 4.4), layout="constrained")
+    grid = fig.add_gridspec(2, 3, width_ratios=[1.2, 1.0, 1.0])
+    ax_loss = fig.add_subplot(grid[:, 0])
+    h = result.history
+    ax_loss.semilogy(h["epoch"], h["train_loss"], label="training", color="#1f77b4")
+    if np.isfinite(np.asarray(h["validation_loss"], float)).any():
+        ax_loss.semilogy(h["epoch"], h["validation_loss"], label="validation", color="#d62728")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("MSE of z-scored residuals [-]")
+    ax_loss.set_title("(a) loss", loc="left", fontsize=9)
+    ax_loss.legend()
+    m = result.metrics
+    thin = _thin(len(result.test_targets))
+    for i, name in enumerate(TARGETS):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        label, unit, scale = _RESIDUAL_AXES[name]
+        y = result.test_targets[thin, i] * scale
+        p = result.test_predictions[thin, i] * scale
+        ax.scatter(y, p, s=2, alpha=0.3, color="#1f77b4", rasterized=True,
+                   label=f"R² {m[f'r2_{name}']:.3f}\nnMSE {m[f'nmse_{name}']:.3f}")  # fmt: skip
+        lo, hi = float(min(y.min(), p.min())), float(max(y.max(), p.max()))
+        ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8, ls="--")
+        ax.set_xlabel(f"actual [{unit}]")
+        ax.set_ylabel(f"predicted [{unit}]")
+        ax.set_title(f"({'bcde'[i]}) {label} residual", loc="left", fontsize=9)
+        ax.legend(loc="upper left", handlelength=0, handletextpad=0, markerscale=0)
+    set_name = "paper 13" if len(features) == 13 else f"{len(features)}"
+    fig.suptitle(f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
+                 f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
+                 f"(mean of 4)", fontsize=9)  # fmt: skip
+    return fig

@@ -165,7 +165,7 @@ def run(command: str, args: list[str]) -> int:
 
     from . import tasks
 
-    task, config_name, build = tasks.TASKS[command]
+    task, config_name, build, _ = tasks.TASKS[command]
     try:
         overrides, info_only = split_overrides(args)
         cfg = compose(config_name, overrides)

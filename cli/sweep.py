@@ -92,7 +92,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
     from . import tasks
 
-    _, config_name, build = tasks.TASKS[command]
+    _, config_name, build, job_task = tasks.TASKS[command]
     try:
         overrides, info_only = split_overrides(args)
         if resume is not None and not overrides:
@@ -110,7 +110,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     os.environ[RESUME_ENV] = "1" if resume is not None else "0"
     try:
         hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN"]
-        code = _run_hydra(tasks.sweep_job_task, config_name, hydra_args)
+        code = _run_hydra(job_task, config_name, hydra_args)
     finally:
         os.environ.pop(RESUME_ENV, None)
     if info_only:

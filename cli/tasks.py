@@ -250,9 +250,11 @@ def load_network(path: str, robot: Any, dt: float) -> Any:
                          f"has sim.dt = {dt:g} (the residual is per control period)")  # fmt: skip
     trained_robot = meta.get("robot") or {}
     for f in dataclasses.fields(robot):
-        mine, theirs = getattr(robot, f.name), trained_robot.get(f.name)
-        if theirs is None or not math.isclose(float(mine), float(theirs), rel_tol=1e-9,
-                                              abs_tol=1e-12):  # fmt: skip
+        mine, theirs = getattr(robot, f.name), trained_robot.get(f.name, "missing")
+        same = mine == theirs or (
+            isinstance(mine, (int, float)) and isinstance(theirs, (int, float))
+            and math.isclose(float(mine), float(theirs), rel_tol=1e-9, abs_tol=1e-12))  # fmt: skip
+        if not same:
             raise UsageError(f"residual.path: {path} was trained for another robot "
                              f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
                              "this robot with `ackermann train-residual`")  # fmt: skip
@@ -363,9 +365,15 @@ def simulate_task(cfg: Any) -> None:
 
 
 def sweep_job_task(cfg: Any) -> str:
-    """One job of ``ackermann sweep``: like ``simulate`` but it never raises or exits, so a
-    failure cannot stop or kill its siblings (a SystemExit in a joblib worker does); it
-    records ``FAILED`` and returns "failed". With ``--resume`` a finished job is skipped."""
+    """One job of ``ackermann sweep``: like ``simulate`` but it never raises or exits."""
+    return _sweep_job(cfg, lambda run_dir, choices: run_and_write(
+        build_simulation(cfg), run_dir, identifiers(cfg, choices)))  # fmt: skip
+
+
+def _sweep_job(cfg: Any, work: Any) -> str:
+    """Run ``work(run_dir, choices)`` as a sweep job: it never raises or exits, so a failure
+    cannot stop or kill its siblings (a SystemExit in a joblib worker does); it records
+    ``FAILED`` and returns "failed". With ``--resume`` a finished job is skipped."""
     import os
 
     from hydra.core.hydra_config import HydraConfig
@@ -382,9 +390,7 @@ def sweep_job_task(cfg: Any) -> str:
     (run_dir / "FAILED").unlink(missing_ok=True)
     (run_dir / "metrics.csv").unlink(missing_ok=True)
     try:
-        setup = build_simulation(cfg)
-        ids = identifiers(cfg, dict(hc.runtime.choices))
-        run_and_write(setup, run_dir, ids)
+        work(run_dir, dict(hc.runtime.choices))
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
         output.mark_failed(run_dir, reason)
@@ -393,4 +399,15 @@ def sweep_job_task(cfg: Any) -> str:
     return "ok"
 
 
-TASKS = {"simulate": (simulate_task, "simulate", build_simulation)}
+def _train_tasks() -> tuple:
+    from . import train
+
+    return (train.train_residual_task, "train_residual", train.build_training,
+            train.train_sweep_job_task)  # fmt: skip
+
+
+# command -> (task, config name, pre-flight builder, sweep job task)
+TASKS = {
+    "simulate": (simulate_task, "simulate", build_simulation, sweep_job_task),
+    "train-residual": _train_tasks(),
+}
