@@ -344,8 +344,8 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
     return fig
 
 
-# per-period residuals are small: shown in mm, mrad, mm/s
-_RESIDUAL_AXES = {"d_long": ("longitudinal", "mm", 1e3), "d_lat": ("lateral", "mm", 1e3),
+# per-period residuals are small: shown in µm, mm, mrad, mm/s
+_RESIDUAL_AXES = {"d_long": ("longitudinal", "µm", 1e6), "d_lat": ("lateral", "mm", 1e3),
                   "d_psi": ("heading", "mrad", 1e3), "d_vx": ("speed", "mm/s", 1e3)}  # fmt: skip
 
 
@@ -381,7 +381,10 @@ def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, A
         ax.set_ylabel(f"predicted [{unit}]")
         ax.set_title(f"({'bcde'[i]}) {label} residual", loc="left", fontsize=9)
         ax.legend(loc="upper left", handlelength=0, handletextpad=0, markerscale=0)
-    set_name = "paper 13" if len(features) == 13 else f"{len(features)}"
+    from ackermann.core.residual import FEATURE_SETS
+
+    named = [k for k, v in FEATURE_SETS.items() if tuple(v) == tuple(features)]
+    set_name = f"{named[0] if named else 'custom'} ({len(features)})"
     fig.suptitle(f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
                  f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
                  f"(mean of 4)", fontsize=9)  # fmt: skip

@@ -60,7 +60,8 @@ def split_overrides(args: list[str]) -> tuple[list[str], bool]:
 
 
 def compose(config_name: str, overrides: list[str]):  # -> DictConfig
-    """Compose a config as a run would see it (tests and pre-flight)."""
+    """Compose a config as a run would see it (tests, pre-flight, scripts), made the current
+    Hydra config so that ``${hydra:...}`` interpolations resolve."""
     return next(compose_each(config_name, [overrides]))
 
 
@@ -84,7 +85,7 @@ def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[Dict
                 except Exception as exc:  # noqa: BLE001 (every composition error: one line)
                     raise UsageError(describe_composition_error(exc, overrides, config_name)
                                      ) from exc  # fmt: skip
-                yield cfg
+                yield as_run(cfg)
     finally:
         GlobalHydra.instance().clear()
 

@@ -35,7 +35,7 @@ from .residual import (
     mlp_forward,
     nominal_step,
     residual_of,
-    residual_to_commands,
+    residual_to_corrections,
 )
 
 SOURCES = ("none", "network", "observer", "oracle")
@@ -107,6 +107,7 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
     integral = np.zeros((batch, 2))
     observed = np.zeros((batch, 4))
     ref = np.empty(6)
+    corrected = np.empty(n)
     feats = np.empty(ids.shape[0])
     width = max(layer_sizes.max(), 1) if layer_sizes.shape[0] > 0 else 1
     buf_a = np.empty(width)
@@ -124,9 +125,9 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
         for b in range(batch):
             state = states[k, b]
             u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
+            for i in range(6):
+                ref[i] = refs[b, k, i]
             if ki > 0.0:
-                for i in range(6):
-                    ref[i] = refs[b, k, i]
                 # the integral lives in the robot's frame: a body-fixed bias (a steering
                 # offset) stays put there while the robot turns around
                 c = math.cos(state[dyn.PSI])
@@ -170,15 +171,19 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
                 nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in,
                              work_cmd, work_out)  # fmt: skip
                 residual_of(state, work_out[0], true_out[0], r)
-            du1 = 0.0
             du2 = 0.0
             if source > 0:
-                du1, du2 = residual_to_commands(r[2], r[3], state, nominal, gains,
-                                                settings[S_STEER_GAIN], settings[S_DRIVE_GAIN],
-                                                settings[S_MAX_DSTEER], settings[S_MAX_DU2],
-                                                settings[S_VMIN])  # fmt: skip
+                d_delta, du2 = residual_to_corrections(
+                    r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
+                    settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
+                    settings[S_VMIN])  # fmt: skip
+                for i in range(n):
+                    corrected[i] = state[i]
+                corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
+                u1, u2, d = track(corrected, ref, nominal, gains)
+                demand[k, b] = d
             max_cmd = nominal[dyn.P_MAX_STEER_CMD]
-            u1 = min(max(u1 + du1, -max_cmd), max_cmd)
+            u1 = min(max(u1, -max_cmd), max_cmd)
             u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
             commands[k, b, 0] = u1
             commands[k, b, 1] = u2

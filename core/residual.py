@@ -13,9 +13,12 @@ world-frame residual would rotate with psi.
 
 Map to commands (derived from the nominal model, tested to cancel an injected bias):
 - heading: the nominal yaw rate is psi' = v_x tan(delta) / l, so a heading residual r_psi per
-  period is cancelled by a wheel-angle change d_delta = -r_psi l cos^2(delta) / (v_x dt);
-  the steering loop u1 = k_steer (delta_des - delta) settles at delta_des + du1 / k_steer,
-  so du1 = k_steer d_delta;
+  period is cancelled by a wheel-angle change d_delta = -r_psi l cos^2(delta) / (v_x dt)
+  (a steering offset m gives d_delta = -m). The tracking law then runs on its estimate of
+  the true wheel angle, delta - d_delta, in place of the servo angle: its steering loop
+  u1 = k_steer (delta_des - delta) gains k_steer d_delta and settles the wheels on delta_des,
+  and its sideslip (hence CG velocity) estimate is the corrected one; adding k_steer d_delta
+  to u1 alone would leave the law's velocity feedback biased by the offset;
 - speed: the nominal drive gains v_x' dt = F dt / (M zoh) over one period, so a speed residual
   r_vx is cancelled by dF = -M zoh r_vx / dt, du2 = dF / Cu2 (zoh: the drive-lag factor of
   the tracking law, controller.py).
@@ -155,10 +158,14 @@ def residual_of(state, predicted, actual, out):
 
 
 @njit(cache=True)
-def residual_to_commands(r_psi, r_vx, state, nominal, gains, steer_gain, drive_gain,
-                         max_dsteer, max_du2, v_min):  # fmt: skip
-    """(du1, du2) that cancel a heading residual r_psi [rad] and a speed residual r_vx [m/s]
-    per control period, through the nominal model (module docstring)."""
+def residual_to_corrections(r_psi, r_vx, state, nominal, gains, steer_gain, drive_gain,
+                            max_dsteer, max_du2, v_min):  # fmt: skip
+    """(d_delta [rad], du2 [V]) that cancel a heading residual r_psi [rad] and a speed
+    residual r_vx [m/s] per control period, through the nominal model (module docstring).
+
+    d_delta is the wheel-angle correction: the tracking law then runs on the servo angle
+    shifted by -d_delta (its estimate of the true wheel angle), so its steering command
+    gains k_steer d_delta and its sideslip estimate is the corrected one."""
     dt = gains[G_DT]
     l = nominal[dyn.P_WHEELBASE]
     vx = max(state[dyn.VX], v_min)
@@ -166,13 +173,12 @@ def residual_to_commands(r_psi, r_vx, state, nominal, gains, steer_gain, drive_g
     c = math.cos(delta)
     d_delta = -steer_gain * r_psi * l * c * c / (vx * dt)
     d_delta = min(max(d_delta, -max_dsteer), max_dsteer)
-    du1 = gains[G_KSTEER] * d_delta
     mass = dyn._mass(math.tan(delta), nominal)
     ratio = dt * nominal[dyn.P_DRIVE_DAMPING] / mass
     zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
     du2 = -drive_gain * mass * zoh * r_vx / (dt * nominal[dyn.P_DRIVE_GAIN])
     du2 = min(max(du2, -max_du2), max_du2)
-    return du1, du2
+    return d_delta, du2
 
 
 @njit(cache=True)

@@ -153,7 +153,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
                 loss = loss_fn(model(xtr[batch]), ytr[batch])
                 loss.backward()
                 opt.step()
-                total += float(loss) * len(batch)
+                total += float(loss.detach()) * len(batch)
             model.eval()
             with torch.no_grad():
                 val = float(loss_fn(model(xva), yva)) if len(xva) else math.nan

@@ -234,14 +234,6 @@ def test_print_config_runs_nothing(results):
     assert not results.exists()
 
 
-@pytest.mark.parametrize("cmd", [["train-residual"], ["sweep", "--task", "train-residual"]])
-def test_commands_still_to_come_say_so(cmd, results):
-    out = runner.invoke(app, [*cmd, "friction=0.1,0.2"])
-    assert out.exit_code != 0
-    assert "not implemented yet" in out.output
-    assert not results.exists()
-
-
 def test_console_script_runs(tmp_path):
     out = _run(
         "simulate", "scenario=turn_test", "sim.duration=8", f"hydra.run.dir={tmp_path / 'r'}"

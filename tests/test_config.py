@@ -34,7 +34,12 @@ def test_defaults_are_the_documented_ones():
 
 
 @pytest.mark.parametrize("group, option", [(g, o) for g, opts in GROUPS.items() for o in opts])
-def test_every_group_option_composes_and_builds(group, option):
+def test_every_group_option_composes_and_builds(group, option, tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    if (group, option) == ("residual", "on"):  # needs a trained network (test_train_residual)
+        with pytest.raises(UsageError, match="residual.path: .*kinematic-symmetric.pt: no such"):
+            _build(f"{group}={option}")
+        return
     setup = _build(f"{group}={option}")
     assert setup.plant.dt == 0.01
 

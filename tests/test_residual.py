@@ -1,0 +1,249 @@
+"""The residual model: features, one-step residual targets against the nominal model, the
+map to command corrections (it must cancel a known injected bias), the compiled network."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.compensation import Compensation, nominal_substeps, run_compensated
+from ackermann.core.controller import ControllerGains, track
+from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.plant import pack_parameters
+from ackermann.core.residual import (
+    FEATURE_IDS,
+    FEATURE_SETS,
+    FEATURES,
+    Network,
+    dataset_arrays,
+    feature_ids,
+    feature_names,
+    features_at,
+    mlp_forward,
+    residual_to_corrections,
+)
+
+from conftest import make_plant
+
+DT = 0.01
+NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams())
+GAINS = ControllerGains().pack(DT)
+
+
+def circle_reference(radius=3.0, speed=0.6, duration=30.0, dt=DT):
+    """A counter-clockwise circle from the origin, heading +x, constant speed: (1, K+1, 6)."""
+    t = dt * np.arange(int(round(duration / dt)) + 1)
+    w = speed / radius
+    a = w * t
+    ref = np.column_stack([radius * np.sin(a), radius * (1 - np.cos(a)),
+                           speed * np.cos(a), speed * np.sin(a),
+                           -speed * w * np.sin(a), speed * w * np.cos(a)])  # fmt: skip
+    return ref[None]
+
+
+def test_feature_sets():
+    assert len(FEATURE_SETS["paper"]) == 13
+    assert FEATURE_SETS["paper"] == ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
+                                     "e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta")
+    assert set(FEATURE_SETS["extended"]) >= set(FEATURE_SETS["paper"]) | {"u1", "u2"}
+    assert feature_names(["v_x", "u1_lag3"]) == ("v_x", "u1_lag3")
+    with pytest.raises(ValueError, match="unknown feature 'speed'"):
+        feature_names(["v_x", "speed"])
+    with pytest.raises(ValueError, match="must be one of"):
+        feature_names("everything")
+
+
+def test_features_match_hand_computation():
+    state = np.array([1.0, 2.0, 0.3, 0.7, 0.1, 0.05])
+    ref = np.array([1.1, 1.9, 0.6, 0.2, 0.01, -0.02])
+    commands = np.zeros((5, 1, 2))
+    commands[:, 0, 0] = [0.1, 0.2, 0.3, 0.4, 0.5]
+    commands[:, 0, 1] = [1.0, 2.0, 3.0, 4.0, 5.0]
+    names = ("e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta", "u1", "u2", "u1_lag1",
+             "u1_lag4", "u1_lag5", "u2_lag2", "x_ref", "ddy_ref", "omega_delta")
+    out = np.empty(len(names))
+    features_at(state, ref, -0.7, 6.5, commands, 4, 0, feature_ids(names), NOMINAL, False, out)
+    got = dict(zip(names, out, strict=True))
+    robot = RobotParams()
+    beta = math.atan(robot.rear_distance / robot.wheelbase * math.tan(0.1))
+    speed = 0.7 / math.cos(beta)
+    assert got["e_x"] == pytest.approx(0.1)
+    assert got["e_y"] == pytest.approx(-0.1)
+    assert got["de_x"] == pytest.approx(0.6 - speed * math.cos(0.3 + beta))
+    assert got["de_y"] == pytest.approx(0.2 - speed * math.sin(0.3 + beta))
+    assert (got["psi"], got["v_x"], got["delta"], got["omega_delta"]) == (0.3, 0.7, 0.1, 0.05)
+    assert (got["u1"], got["u2"]) == (-0.7, 6.5)
+    # lag j = the command applied j periods before step 4; none before the start
+    assert (got["u1_lag1"], got["u1_lag4"], got["u1_lag5"]) == (0.4, 0.1, 0.0)
+    assert got["u2_lag2"] == 3.0
+    assert (got["x_ref"], got["ddy_ref"]) == (1.1, -0.02)
+
+
+def _record(plant, refs, initial):
+    run = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
+    return dataset_arrays(run.states, refs, run.commands, run.commands, NOMINAL, GAINS, ids,
+                          plant.kind == "dynamic", nominal_substeps(NOMINAL, DT))
+
+
+def test_residual_is_zero_when_the_plant_is_the_nominal_model():
+    plant = make_plant("kinematic")
+    refs = circle_reference(duration=5.0)
+    _, targets = _record(plant, refs, plant.initial_state(1, v_x=0.6))
+    assert np.abs(targets).max() < 1e-12
+
+
+def test_misalignment_residual_matches_the_kinematics():
+    # a wheel offset m turns the robot at v tan(delta + m) / l instead of v tan(delta) / l
+    m = math.radians(2.0)
+    plant = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
+    refs = circle_reference(duration=8.0)
+    initial = plant.initial_state(1, v_x=0.6)
+    run = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    _, targets = _record(plant, refs, initial)
+    vx, delta = run.state("v_x")[:-1, 0], run.state("delta")[:-1, 0]
+    wheelbase = RobotParams().wheelbase
+    expected = vx * DT * (np.tan(delta + m) - np.tan(delta)) / wheelbase
+    steady = slice(300, None)
+    np.testing.assert_allclose(targets[steady, 0, 2], expected[steady], rtol=2e-2)
+    # the map turns that heading residual into a wheel-angle correction of -m
+    k = 500
+    d_delta, du2 = residual_to_corrections(targets[k, 0, 2], 0.0, run.states[k, 0], NOMINAL,
+                                           GAINS, 1.0, 1.0, 0.2, 3.0, 0.1)  # fmt: skip
+    assert d_delta == pytest.approx(-m, rel=3e-2)
+    assert du2 == 0.0
+
+
+def test_speed_map_undoes_a_force_deficit():
+    # a speed residual r per period asks for the voltage whose force gains r back
+    state = np.array([0.0, 0.0, 0.0, 0.8, 0.0, 0.0])
+    r = -1e-3
+    _, du2 = residual_to_corrections(0.0, r, state, NOMINAL, GAINS, 1.0, 1.0, 0.2, 10.0, 0.1)
+    plant = make_plant("kinematic")
+    u2 = 7.0  # drive force well inside the adhesion limit at 0.8 m/s
+    base = plant.step(state[None], np.array([[0.0, u2]]))[0, dyn.VX]
+    boosted = plant.step(state[None], np.array([[0.0, u2 + du2]]))[0, dyn.VX]
+    assert boosted - base == pytest.approx(-r, rel=1e-3)
+
+
+def _steady_rms(run, refs, start=10.0):
+    err = np.hypot(run.state("x")[:, 0] - refs[0, :, 0], run.state("y")[:, 0] - refs[0, :, 1])
+    return float(np.sqrt(np.mean(err[run.t >= start] ** 2)))
+
+
+@pytest.mark.parametrize("source", ["oracle", "observer"])
+def test_residual_correction_removes_an_injected_steering_offset(source):
+    refs = circle_reference()
+    biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
+    clean = make_plant("kinematic")
+    initial = clean.initial_state(1, v_x=0.6)
+    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs)
+    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs)
+    run = run_compensated(biased, NOMINAL, GAINS, initial, refs, Compensation(source=source))
+    e_fixed = _steady_rms(run, refs)
+    assert e_biased > 3 * e_clean  # the offset shows
+    # the correction takes away (almost) all the error the offset added
+    assert e_fixed - e_clean < 0.05 * (e_biased - e_clean)
+    # and it does so by settling the servo 2 degrees off the law's demand
+    servo = run.state("delta")[1500:-1, 0]
+    assert np.mean(servo - run.steer_demand[1500:, 0]) == pytest.approx(-math.radians(2.0),
+                                                                       rel=0.05)
+
+
+def test_no_correction_on_the_nominal_plant():
+    refs = circle_reference(duration=10.0)
+    plant = make_plant("kinematic")
+    initial = plant.initial_state(1, v_x=0.6)
+    plain = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    for source in ("oracle", "observer"):
+        run = run_compensated(plant, NOMINAL, GAINS, initial, refs, Compensation(source=source))
+        assert np.abs(run.corrections).max() < 1e-9
+        np.testing.assert_allclose(run.states, plain.states, atol=1e-9)
+
+
+def test_integral_action_removes_a_steady_offset():
+    refs = circle_reference()
+    biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
+    initial = biased.initial_state(1, v_x=0.6)
+    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs, 20.0)
+    run = run_compensated(biased, NOMINAL, GAINS, initial, refs,
+                          Compensation(integral_gain=0.6, integral_limit=1.0))
+    assert _steady_rms(run, refs, 20.0) < 0.1 * e_biased
+
+
+def _random_network(n_in, hidden, relu, seed=0):
+    rng = np.random.default_rng(seed)
+    widths = [n_in, *hidden, 4]
+    layers = [(rng.normal(0, 0.5, (widths[i + 1], widths[i])), rng.normal(0, 0.1, widths[i + 1]))
+              for i in range(len(widths) - 1)]
+    names = FEATURES[:n_in]
+    return Network(names, layers, relu, rng.normal(0, 1, n_in), rng.uniform(0.5, 2, n_in),
+                   rng.normal(0, 1, 4), rng.uniform(0.5, 2, 4)), layers
+
+
+@pytest.mark.parametrize("relu", [False, True])
+def test_compiled_network_matches_torch(relu):
+    torch = pytest.importorskip("torch")
+    net, layers = _random_network(13, (16, 8), relu)
+    mods = []
+    for i, (w, b) in enumerate(layers):
+        lin = torch.nn.Linear(w.shape[1], w.shape[0]).double()
+        with torch.no_grad():
+            lin.weight.copy_(torch.tensor(w))
+            lin.bias.copy_(torch.tensor(b))
+        mods.append(lin)
+        if i < len(layers) - 1:
+            mods.append(torch.nn.ReLU() if relu else torch.nn.Tanh())
+    model = torch.nn.Sequential(*mods)
+    x = np.random.default_rng(1).normal(0, 2, (50, 13))
+    with torch.no_grad():
+        ref = model(torch.tensor((x - net.x_mean) / net.x_std)).numpy() * net.y_std + net.y_mean
+    np.testing.assert_allclose(net.predict(x), ref, rtol=1e-12, atol=1e-12)
+    buf_a, buf_b = np.empty(net.width), np.empty(net.width)
+    for row in range(5):
+        buf_a[:13] = (x[row] - net.x_mean) / net.x_std
+        out = mlp_forward(net.layer_sizes, net.weights, net.relu, buf_a, buf_b)
+        np.testing.assert_allclose(out[:4] * net.y_std + net.y_mean, ref[row], rtol=1e-12)
+
+
+def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
+    """The compiled network path against the generic per-step hook doing the same by hand."""
+    names = FEATURE_SETS["extended"]
+    net, _ = _random_network(len(names), (8,), False, seed=3)
+    net = Network(names, [(np.zeros((8, len(names))), np.zeros(8)),
+                          (np.zeros((4, 8)), np.random.default_rng(4).normal(0, 1, 4))],
+                  False, net.x_mean, net.x_std, np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4]))
+    # zero first layer: the network outputs a constant residual, whatever the features
+    plant = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=1.0,
+                                                    steer_dead_time=0.03))
+    refs = circle_reference(duration=6.0)
+    initial = plant.initial_state(1, v_x=0.6)
+    comp = Compensation(source="network")
+    fast = run_compensated(plant, NOMINAL, GAINS, initial, refs, comp, net)
+    ids = feature_ids(names)
+    applied = np.zeros((refs.shape[1] - 1, 1, 2))
+
+    def hook(k, states, references, commands):
+        feats = np.empty(len(names))
+        features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
+                    NOMINAL, False, feats)
+        r = net.predict(feats[None])[0]
+        d_delta, du2 = residual_to_corrections(r[2], r[3], states[0], NOMINAL, GAINS, 1.0, 1.0,
+                                               0.1, 3.0, 0.1)
+        corrected = states[0].copy()
+        corrected[dyn.DELTA] -= d_delta
+        u1, u2, _ = track(corrected, references[0], NOMINAL, GAINS)
+        u = np.array([u1, u2 + du2])
+        u[0] = np.clip(u[0], -NOMINAL[dyn.P_MAX_STEER_CMD], NOMINAL[dyn.P_MAX_STEER_CMD])
+        u[1] = np.clip(u[1], 0.0, NOMINAL[dyn.P_MAX_VOLTAGE])
+        applied[k, 0] = u
+        return (u - commands[0])[None]
+
+    slow = run_closed_loop(plant, NOMINAL, GAINS, initial, refs, correction=hook)
+    assert np.abs(fast.corrections).max() > 1e-3
+    np.testing.assert_allclose(fast.states, slow.states, atol=1e-10)
+    np.testing.assert_allclose(fast.corrections, slow.corrections, atol=1e-10)

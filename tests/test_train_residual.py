@@ -1,0 +1,200 @@
+"""``ackermann train-residual`` end to end on a small dataset, the artifact (safe loading,
+clear errors, ONNX), training determinism, and ``simulate residual=on`` with the result."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from ackermann.cli.app import app
+
+runner = CliRunner()
+SMALL = ["data.trajectories=6", "data.samples=600", "train.epochs=3", "data.max_distance=5"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One small training run: (results root, run directory, published artifact)."""
+    root = tmp_path_factory.mktemp("results")
+    old = os.environ.get("ACKERMANN_RESULTS")
+    os.environ["ACKERMANN_RESULTS"] = str(root)
+    try:
+        out = runner.invoke(app, ["train-residual", *SMALL])
+    finally:
+        if old is None:
+            os.environ.pop("ACKERMANN_RESULTS")
+        else:
+            os.environ["ACKERMANN_RESULTS"] = old
+    assert out.exit_code == 0, out.output
+    (run_dir,) = list((root / "train-residual").iterdir())
+    return root, run_dir, root / "residual" / "kinematic-asymmetric.pt"
+
+
+def test_training_run_writes_its_files(trained):
+    root, run_dir, published = trained
+    for name in ("dataset.npz", "dataset.json", "history.csv", "metrics.csv", "residual.pt",
+                 "residual.onnx", "fig8.png", "fig8.svg", ".hydra/config.yaml"):
+        assert (run_dir / name).is_file(), name
+    assert published.is_file()
+    history = pd.read_csv(run_dir / "history.csv")
+    assert list(history.columns) == ["epoch", "train_loss", "validation_loss"]
+    assert list(history.epoch) == [1, 2, 3]
+    m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
+    for key in ("r2_d_long", "r2_d_lat", "r2_d_psi", "r2_d_vx", "r2_mean", "nmse_mean",
+                "mse_d_psi", "best_validation_loss", "n_train", "n_test"):
+        assert key in m.index
+    assert m.n_train + m.n_validation + m.n_test == len(np.load(run_dir / "dataset.npz")["targets"])
+    assert m.features == "extended" and m.hidden == "16x8"
+
+
+def test_artifact_loads_safely_and_matches_onnx(trained):
+    onnx = pytest.importorskip("onnx")
+    from onnx.reference import ReferenceEvaluator
+
+    from ackermann.core.training import load_artifact
+
+    _, run_dir, _ = trained
+    network, meta = load_artifact(run_dir / "residual.pt")
+    assert meta["plant"] == "kinematic" and meta["dt"] == 0.01
+    assert "mass" in meta["robot"] and meta["versions"]["torch"]
+    assert list(network.features) == meta["features"]
+    x = np.load(run_dir / "dataset.npz")["features"][:20]
+    names = list(np.load(run_dir / "dataset.npz")["feature_names"])
+    x = x[:, [names.index(f) for f in network.features]]
+    model = onnx.load(run_dir / "residual.onnx")
+    onnx.checker.check_model(model)
+    (got,) = ReferenceEvaluator(model).run(None, {"features": x.astype(np.float32)})
+    want = network.predict(x)
+    scale = np.abs(want).max(axis=0)  # float32 in ONNX: compare relative to each output's size
+    np.testing.assert_allclose(got / scale, want / scale, atol=1e-4)
+
+
+class _Boom:
+    def __reduce__(self):
+        return (os.system, ("touch pwned",))
+
+
+def test_loading_never_executes_code_from_the_file(tmp_path, monkeypatch):
+    import torch
+
+    from ackermann.core.training import ArtifactError, load_artifact
+
+    monkeypatch.chdir(tmp_path)
+    evil = tmp_path / "evil.pt"
+    torch.save({"format": "ackermann-residual", "payload": _Boom()}, evil)
+    with pytest.raises(ArtifactError, match="not a readable residual artifact"):
+        load_artifact(evil)
+    assert not (tmp_path / "pwned").exists()
+    raw = tmp_path / "raw.pt"
+    raw.write_bytes(pickle.dumps(_Boom()))
+    with pytest.raises(ArtifactError):
+        load_artifact(raw)
+    assert not (tmp_path / "pwned").exists()
+
+
+def test_same_seed_same_network(trained):
+    from ackermann.core.training import NetworkSettings, TrainSettings, train
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(400, 5))
+    y = np.column_stack([x @ rng.normal(size=5) for _ in range(4)]) + 0.01 * rng.normal(size=(400, 4))
+    traj = np.repeat(np.arange(20), 20)
+    names = ("v_x", "delta", "psi", "u1", "u2")
+    a = train(x, y, traj, names, NetworkSettings(), TrainSettings(epochs=40, lr=3e-3))
+    b = train(x, y, traj, names, NetworkSettings(), TrainSettings(epochs=40, lr=3e-3))
+    np.testing.assert_array_equal(a.network.weights, b.network.weights)
+    assert a.metrics["r2_mean"] > 0.95  # a linear map is learnt from held-out trajectories
+    c = train(x, y, traj, names, NetworkSettings(), TrainSettings(epochs=40, lr=3e-3, seed=1))
+    assert not np.array_equal(a.network.weights, c.network.weights)
+
+
+def test_split_is_by_trajectory():
+    from ackermann.core.training import split_by_trajectory
+
+    traj = np.repeat(np.arange(40), 25)
+    s = split_by_trajectory(traj, 0.3, 0.15, seed=0)
+    parts = [set(traj[p]) for p in (s.train, s.validation, s.test)]
+    assert len(parts[2]) == 12 and not parts[0] & parts[2] and not parts[1] & parts[2]
+    assert not parts[0] & parts[1]
+    assert sum(len(p) for p in (s.train, s.validation, s.test)) == len(traj)
+
+
+def test_simulate_with_the_trained_network(trained, monkeypatch):
+    root, _, published = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    out = runner.invoke(app, ["simulate", "residual=on", "asymmetry=asymmetric", "sim.duration=15",
+                              "hydra.run.dir=" + str(root / "sim")])
+    assert out.exit_code == 0, out.output
+    ts = pd.read_csv(root / "sim" / "timeseries.csv")
+    assert {"du1", "du2"} <= set(ts.columns)
+    assert ts.du1.abs().max() > 0
+    m = pd.read_csv(root / "sim" / "metrics.csv").iloc[0]
+    assert m.residual == "on" and m.compensation == "none"
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["residual.path=/nonexistent/residual.pt"], "residual.path: /nonexistent/residual.pt: no such file"),
+    (["robot.mass=2.0"], "trained for another robot (robot.mass"),
+    (["sim.dt=0.005"], "was trained at sim.dt = 0.01"),
+    (["compensation=observer"], "residual=on and compensation=observer both correct"),
+])  # fmt: skip
+def test_residual_errors_are_one_line(trained, monkeypatch, overrides, message):
+    root, _, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    out = runner.invoke(app, ["simulate", "residual=on", "asymmetry=asymmetric", *overrides])
+    assert out.exit_code == 2, out.output
+    assert message in out.output and "Traceback" not in out.output
+    assert len(out.output.strip().splitlines()) == 1
+
+
+def test_corrupt_or_foreign_artifact_is_a_clear_error(trained, tmp_path, monkeypatch):
+    root, _, published = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(published.read_bytes()[:200])
+    foreign = tmp_path / "foreign.pt"
+    import torch
+
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    for path, message in ((bad, "not a readable residual artifact"),
+                          (foreign, "not an ackermann residual artifact")):  # fmt: skip
+        out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={path}"])
+        assert out.exit_code == 2, out.output
+        assert message in out.output and len(out.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["features=[v_x,speed]"], "features: unknown feature 'speed'"),
+    (["network.activation=sigmoid"], "network.activation must be one of tanh, relu"),
+    (["train.lr=0"], "train.lr must be in (0, 1]"),
+    (["data.trajectories=2"], "data.trajectories must be in [4, 100000]"),
+    (["data.frictions=[0.5,3]"], "friction"),
+    (["data.path=/no/such.npz"], "data.path: /no/such.npz: no such dataset file"),
+    (["train.nope=1"], "train.nope"),
+])  # fmt: skip
+def test_training_config_errors(overrides, message, tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["train-residual", *overrides])
+    assert out.exit_code == 2, out.output
+    assert message in out.output, out.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_training_from_a_saved_dataset(trained, tmp_path, monkeypatch):
+    _, run_dir, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    data = tmp_path / "data.npz"
+    shutil.copyfile(run_dir / "dataset.npz", data)
+    out = runner.invoke(app, ["train-residual", f"data.path={data}", "features=paper",
+                              "train.epochs=2", "output=null"])
+    assert out.exit_code == 0, out.output
+    (new,) = list((tmp_path / "train-residual").iterdir())
+    m = pd.read_csv(new / "metrics.csv").iloc[0]
+    assert m.features == "paper" and m.n_features == 13
+    assert not (tmp_path / "residual").exists()  # output=null: nothing published
