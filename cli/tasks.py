@@ -32,6 +32,7 @@ class SimulationSetup:
     sim: Any
     scenario: Any
     course: Any = None
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,8 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     if kind not in SCENARIO_KINDS:
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
                          f"(got {kind!r})")  # fmt: skip
-    common = dict(robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim)
+    common = dict(robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim,
+                  seed=cfg.seed)  # fmt: skip
     if kind == "turn_test":
         return _turn_test_setup(scenario_values, common)
     return _closed_loop_setup(cfg, scenario_values, common)
@@ -296,8 +298,11 @@ def run_setup(setup: SimulationSetup) -> Any:
     from ackermann.core.scenarios import evaluate_closed_loop, run_turn_test
 
     sim = setup.sim
+    dx = dy = dpsi = 0.0
+    if setup.kind == "closed_loop":
+        dx, dy, dpsi = setup.scenario.start_offset(setup.seed)
     initial = setup.plant.initial_state(
-        1, x=sim.x0, y=sim.y0, psi=sim.psi0, v_x=sim.v_x0, delta=sim.delta0
+        1, x=sim.x0 + dx, y=sim.y0 + dy, psi=sim.psi0 + dpsi, v_x=sim.v_x0, delta=sim.delta0
     )
     if setup.kind == "turn_test":
         return run_turn_test(setup.plant, setup.scenario, duration=sim.duration, initial=initial)

@@ -108,11 +108,28 @@ class ClosedLoop:
     steady_start: float = 5.0  # [s] rms_error_steady counts from here to arrival home
     goal_tolerance: float = 0.3  # [m] goal_reached: the CG came this close to the goal
     home_tolerance: float = 0.3  # [m] returned_home: the CG ends this close to the start
+    initial_offset: float = 0.0  # [m] start offset drawn (from ``seed``) in a disk this wide
+    initial_heading_offset: float = 0.0  # [rad] heading offset drawn uniformly in +-this
 
     def __post_init__(self) -> None:
         _check(self, "steady_start", 0.0, None)
         _check(self, "goal_tolerance", 0.0, None, low_open=True)
         _check(self, "home_tolerance", 0.0, None, low_open=True)
+        _check(self, "initial_offset", 0.0, 2.0)
+        _check(self, "initial_heading_offset", 0.0, math.pi)
+
+    def start_offset(self, seed: int) -> tuple[float, float, float]:
+        """(dx [m], dy [m], dpsi [rad]) of the start for this seed; zeros when both are 0.
+
+        Its own random stream (not the surface's): the same seed gives the same start
+        whatever the surface."""
+        if self.initial_offset == 0 and self.initial_heading_offset == 0:
+            return 0.0, 0.0, 0.0
+        rng = np.random.default_rng([seed, 7])
+        r = self.initial_offset * math.sqrt(rng.random())
+        a = rng.uniform(0.0, 2 * math.pi)
+        return r * math.cos(a), r * math.sin(a), float(rng.uniform(-1, 1)) * (
+            self.initial_heading_offset)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -6,5 +6,7 @@ scenario:
   steady_start: 5.0      # [s] rms_error_steady counts from here to arrival home
   goal_tolerance: 0.3    # [m] goal_reached: the CG came this close to the goal
   home_tolerance: 0.3    # [m] returned_home: the CG ends this close to the start
+  initial_offset: 0.0    # [m] random start offset (from `seed`) within a disk this wide
+  initial_heading_offset: 0.0  # [rad] random heading offset within +-this
 sim:
   duration: 100.0        # [s] the course takes ~35 s; the robot then rests at home
