@@ -227,7 +227,10 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
 
 
 SWEEP_METRICS = ("rms_error", "rms_error_steady", "max_error", "a_lat_oscillation",
-                 "min_clearance", "turn_radius_asymmetry")  # fmt: skip
+                 "min_clearance", "turn_radius_asymmetry",
+                 "best_validation_loss", "r2_mean")  # fmt: skip
+METRIC_UNITS = {"a_lat_oscillation": "m/s²", "turn_radius_asymmetry": "-",
+                "best_validation_loss": "-", "r2_mean": "-"}  # others: m
 
 
 def _as_number(value: str) -> float | None:
@@ -257,7 +260,7 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
     for key in (k for k in swept if k not in drawn):
         fig = sweep_metric_figure(rows, swept, key)
         if fig is not None:
-            save(fig, sweep_dir / f"sweep_{key.replace('/', '_')}")
+            save(fig, sweep_dir / f"sweep_{key.replace('/', '_').replace('.', '_')}")
 
 
 def fig12(rows: list[dict], swept: list[str]) -> Any:
@@ -333,9 +336,7 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             x = [float(r[key]) if numeric else labels.index(r[key]) for r in group]
             ax.plot(x, [float(r[metric]) for r in group], "o-", label=name or None)
         ax.set_xlabel(key)
-        ax.set_ylabel(f"{metric} [m]" if metric != "a_lat_oscillation" else f"{metric} [m/s²]")
-        if metric == "turn_radius_asymmetry":
-            ax.set_ylabel(f"{metric} [-]")
+        ax.set_ylabel(f"{metric} [{METRIC_UNITS.get(metric, 'm')}]")
         if not numeric:
             ax.set_xticks(range(len(labels)), labels, rotation=20)
         if others:

@@ -134,6 +134,13 @@ def report(summary: dict, sweep_dir: Path) -> int:
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
     print(f"summary: {sweep_dir / 'summary.csv'}")
+    scored = [r for r in rows if r["status"] == "ok" and _number(r.get("best_validation_loss"))
+              is not None]  # fmt: skip
+    if scored:  # a grid search of train-residual: the paper chose by validation loss
+        best = min(scored, key=lambda r: _number(r["best_validation_loss"]))
+        print(f"best by validation loss: job {best['job']} {best['point']} "
+              f"(validation loss {_number(best['best_validation_loss']):.4g}, test R^2 "
+              f"{_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
         print(f"{ok} of {len(rows)} jobs succeeded")
         return 0
@@ -142,6 +149,14 @@ def report(summary: dict, sweep_dir: Path) -> int:
     print(f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
           file=sys.stderr)  # fmt: skip
     return 1
+
+
+def _number(value: Any) -> float | None:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if x == x else None  # NaN: no value
 
 
 def _job_dirs(sweep_dir: Path) -> list[Path]:

@@ -225,9 +225,8 @@ def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict
         progress.close()
     train_time = time.perf_counter() - t0
     write_csv(run_dir / "history.csv", result.history)
-    container = OmegaConf.to_container(cfg, resolve=True)
-    if isinstance(container, dict):
-        container.pop("hydra", None)
+    container = {str(k): OmegaConf.to_container(cfg[k], resolve=True)
+                 if OmegaConf.is_config(cfg[k]) else cfg[k] for k in cfg if k != "hydra"}  # fmt: skip
     meta = {
         "robot": dataclasses.asdict(setup.robot),
         "asymmetry": dataclasses.asdict(setup.asymmetry),

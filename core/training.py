@@ -172,11 +172,12 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
     pred = pred_z * y_std + y_mean
     y_test = y[split.test]
     r2 = r2_scores(y_test, pred)
+    r2[y_std == 0] = np.nan  # nothing to explain in an output that never varied
     nmse = np.mean(((pred - y_test) / y_scale) ** 2, axis=0)
     metrics: dict[str, float] = {}
     for i, name in enumerate(TARGETS):
         metrics[f"r2_{name}"] = float(r2[i])
-    metrics["r2_mean"] = float(np.mean(r2))
+    metrics["r2_mean"] = float(np.nanmean(r2)) if np.isfinite(r2).any() else math.nan
     for i, name in enumerate(TARGETS):
         metrics[f"nmse_{name}"] = float(nmse[i])
     metrics["nmse_mean"] = float(np.mean(nmse))
