@@ -43,8 +43,9 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
     """Write a table, given as ordered columns (name -> 1-D array or list), as CSV atomically.
 
     Numbers with 10 significant digits, NaN as an empty cell, booleans as True/False, text
-    as is. numpy formats the numeric block (pandas would take ~3x longer for 10^4 rows and
-    cost its import); text columns are spliced in.
+    as is (quoted, CSV-style, where it holds a comma, quote or line break). numpy formats
+    the numeric block (pandas would take ~3x longer for 10^4 rows and cost its import); text
+    columns are spliced in.
     """
     import io
 
@@ -58,7 +59,7 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
         if col.dtype.kind in "fiu":
             numeric.append(name)
         else:
-            text[name] = [str(v) for v in col.tolist()]
+            text[name] = [_quote(str(v)) for v in col.tolist()]
 
     def write(tmp: Path) -> None:
         cells: list[list[str]] = [[] for _ in range(n)]
@@ -69,12 +70,19 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
             cells = [r.split(",") for r in buf.getvalue().replace("nan", "").splitlines()]
         pos = {c: i for i, c in enumerate(numeric)}
         with open(tmp, "w") as fh:
-            fh.write(",".join(names) + "\n")
+            fh.write(",".join(_quote(str(c)) for c in names) + "\n")
             for k in range(n):
                 fh.write(",".join(cells[k][pos[c]] if c in pos else text[c][k] for c in names))
                 fh.write("\n")
 
     write_atomic(path, write)
+
+
+def _quote(cell: str) -> str:
+    """A text cell as CSV needs it: quoted when it holds a comma, quote or line break."""
+    if any(c in cell for c in ',"\n\r'):
+        return '"' + cell.replace('"', '""') + '"'
+    return cell
 
 
 def _row(values: dict[str, Any]) -> dict[str, list]:

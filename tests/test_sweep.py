@@ -148,3 +148,12 @@ def test_closed_loop_friction_sweep_draws_fig12(results):
     assert (sweep_dir / "fig12_lateral_acceleration.png").is_file()
     rows = _summary(sweep_dir)
     assert float(rows[1]["a_lat_oscillation"]) > float(rows[0]["a_lat_oscillation"])
+
+
+def test_text_cells_with_commas_survive_the_csv(tmp_path):
+    from ackermann.cli.output import write_csv
+
+    write_csv(tmp_path / "t.csv", {"point": ["network.hidden=[16,8]", 'say "hi"'], "x": [1.5, 2]})
+    with (tmp_path / "t.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows == [{"point": "network.hidden=[16,8]", "x": "1.5"}, {"point": 'say "hi"', "x": "2"}]

@@ -198,3 +198,25 @@ def test_training_from_a_saved_dataset(trained, tmp_path, monkeypatch):
     m = pd.read_csv(new / "metrics.csv").iloc[0]
     assert m.features == "paper" and m.n_features == 13
     assert not (tmp_path / "residual").exists()  # output=null: nothing published
+
+
+def test_grid_search_sweeps_train_residual(trained, tmp_path, monkeypatch):
+    """``sweep --task train-residual``: one training job per point, validated up front,
+    summarized with the validation loss, the best job named; nothing published."""
+    _, run_dir, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    data = f"data.path={run_dir / 'dataset.npz'}"
+    bad = runner.invoke(app, ["sweep", "--task", "train-residual", "train.lr=0.001,-1", data])
+    assert bad.exit_code == 2 and "sweep point 1 (train.lr=-1): train.lr must be in" in bad.output
+    assert not (tmp_path / "sweeps").exists()
+    out = runner.invoke(app, ["sweep", "--task", "train-residual", "network.hidden=[8],[16,8]",
+                              "train.lr=0.001,0.01", "train.epochs=2", data])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert "best by validation loss: job" in out.output
+    (sweep,) = list((tmp_path / "sweeps").iterdir())
+    summary = pd.read_csv(sweep / "summary.csv")
+    assert len(summary) == 4 and set(summary.status) == {"ok"}
+    assert {"network.hidden", "train.lr", "best_validation_loss", "r2_mean"} <= set(summary)
+    assert sorted(summary.hidden) == ["16x8", "16x8", "8", "8"]
+    assert (sweep / "sweep_train_lr.png").is_file()
+    assert not (tmp_path / "residual").exists()
