@@ -64,14 +64,30 @@ def main() -> None:
 
     names = FEATURE_SETS["extended"]
     ids = feature_ids(names)
-    model = torch.nn.Sequential(torch.nn.Linear(len(names), 16), torch.nn.Tanh(),
-                                torch.nn.Linear(16, 8), torch.nn.Tanh(), torch.nn.Linear(8, 4))
+    model = torch.nn.Sequential(
+        torch.nn.Linear(len(names), 16),
+        torch.nn.Tanh(),
+        torch.nn.Linear(16, 8),
+        torch.nn.Tanh(),
+        torch.nn.Linear(8, 4),
+    )
     applied = np.zeros((steps, 1, 2))
     feats = np.empty(len(names))
 
     def hook(k, states, references, commands):
-        features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
-                    course.nominal, False, feats)
+        features_at(
+            states[0],
+            references[0],
+            commands[0, 0],
+            commands[0, 1],
+            applied,
+            k,
+            0,
+            ids,
+            course.nominal,
+            False,
+            feats,
+        )
         with torch.no_grad():
             model(torch.from_numpy(feats[None]).float())
         applied[k] = commands
@@ -83,8 +99,7 @@ def main() -> None:
     base = rows[0][1]
     print(f"obstacles=dense, plant={plant.kind}, {steps} steps, one robot, warm, best of 5:")
     for label, t in rows:
-        print(f"  {label:46s} {t * 1e3:8.1f} ms  {t / steps * 1e6:6.2f} us/step  "
-              f"{t / base:5.2f}x")
+        print(f"  {label:46s} {t * 1e3:8.1f} ms  {t / steps * 1e6:6.2f} us/step  {t / base:5.2f}x")
 
 
 if __name__ == "__main__":

@@ -147,8 +147,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", default="kinematic,dynamic")
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--out", type=Path, default=Path(os.environ.get("ACKERMANN_RESULTS",
-                                                                    "results")) / "ablation")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "ablation",
+    )
     ap.add_argument("--retrain", action="store_true", help="train the networks again")
     args = ap.parse_args()
     if args.retrain and (args.out / "networks").exists():
@@ -164,16 +167,20 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     df.to_csv(args.out / "ablation.csv", index=False)
     print(f"\n{len(df)} runs in {time.perf_counter() - t0:.0f} s -> {args.out / 'ablation.csv'}\n")
-    print("Mean ± 95% CI over 2 held-out maps x", args.seeds, "random starts; change: mean "
-          "paired change against no compensation on the same plant, ± 95% CI.\n")
+    print(
+        "Mean ± 95% CI over 2 held-out maps x",
+        args.seeds,
+        "random starts; change: mean "
+        "paired change against no compensation on the same plant, ± 95% CI.\n",
+    )
     print(markdown(summary(df)))
     for plant in args.plants.split(","):
         for asym, features in NETWORKS:
             m = pd.read_csv(args.out / "networks" / f"{plant}-{asym}-{features}" / "metrics.csv")
             m = m.iloc[0]
-            print(f"\nnetwork {plant}-{asym}-{features}: test R^2 " + ", ".join(
-                f"{k[3:]} {m[k]:.3f}" for k in m.index if k.startswith("r2_")) + ", nMSE " +
-                  ", ".join(f"{k[5:]} {m[k]:.3f}" for k in m.index if k.startswith("nmse_")))  # fmt: skip
+            r2 = ", ".join(f"{k[3:]} {m[k]:.3f}" for k in m.index if k.startswith("r2_"))
+            nmse = ", ".join(f"{k[5:]} {m[k]:.3f}" for k in m.index if k.startswith("nmse_"))
+            print(f"\nnetwork {plant}-{asym}-{features}: test R^2 {r2}; nMSE {nmse}")
 
 
 if __name__ == "__main__":

@@ -47,13 +47,14 @@ class TrainingSetup:
 
 def build_training(cfg: Any) -> TrainingSetup:
     """Validate a composed ``train_residual`` config and build its settings."""
+    from omegaconf import OmegaConf
+
     from ackermann.core.controller import ControllerGains
     from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
     from ackermann.core.planner import PlannerParams
     from ackermann.core.residual import feature_names
     from ackermann.core.training import NetworkSettings, TrainSettings
     from ackermann.core.training_data import DataSettings
-    from omegaconf import OmegaConf
 
     from .schema import PlantConfig, SimConfig, group_fields
 
@@ -184,8 +185,9 @@ class _Progress:
         if sys.stderr.isatty():
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self.bar = Progress(TextColumn("training"), BarColumn(), TextColumn("{task.fields[info]}"),
-                                TimeRemainingColumn(), transient=False)  # fmt: skip
+            self.bar = Progress(TextColumn("training"), BarColumn(),
+                                TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
+                                transient=False)  # fmt: skip
             self.task = self.bar.add_task("train", total=total, info="")
             self.bar.start()
 
@@ -204,8 +206,9 @@ class _Progress:
 def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict,
                     say=print) -> dict:  # fmt: skip
     """Data, training and every file of the run directory (metrics.csv last)."""
-    from ackermann.core.training import export_onnx, save_artifact, train
     from omegaconf import OmegaConf
+
+    from ackermann.core.training import export_onnx, save_artifact, train
 
     from . import figures
     from .output import write_csv
@@ -225,8 +228,10 @@ def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict
         progress.close()
     train_time = time.perf_counter() - t0
     write_csv(run_dir / "history.csv", result.history)
-    container = {str(k): OmegaConf.to_container(cfg[k], resolve=True)
-                 if OmegaConf.is_config(cfg[k]) else cfg[k] for k in cfg if k != "hydra"}  # fmt: skip
+    container = {
+        str(k): OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k])
+        else cfg[k] for k in cfg if k != "hydra"
+    }  # fmt: skip
     meta = {
         "robot": dataclasses.asdict(setup.robot),
         "asymmetry": dataclasses.asdict(setup.asymmetry),

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .controller import G_DT, G_KSTEER
+from .controller import G_DT
 
 MAX_LAG = 10  # longest command history a feature can ask for [samples]
 PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
@@ -121,8 +121,11 @@ def features_at(state, ref, u1, u2, commands, k, b, ids, nominal, dynamic, out):
         elif f == 18:
             v = state[dyn.VY] if dynamic else 0.0
         elif f == 19:
-            v = state[dyn.YAW_RATE] if dynamic else vx * math.tan(state[dyn.DELTA]) / (
-                nominal[dyn.P_WHEELBASE])
+            v = (
+                state[dyn.YAW_RATE]
+                if dynamic
+                else vx * math.tan(state[dyn.DELTA]) / (nominal[dyn.P_WHEELBASE])
+            )
         elif f < _LAG2:
             lag = f - _LAG1 + 1
             v = commands[k - lag, b, 0] if k - lag >= 0 else 0.0

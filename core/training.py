@@ -260,11 +260,10 @@ def load_artifact(path) -> tuple[Network, dict]:
     if not path.is_file():
         raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
     import pickle
+    import warnings
     import zipfile
 
     import torch
-
-    import warnings
 
     try:
         with warnings.catch_warnings():  # a foreign pickle may warn before it is refused
@@ -283,9 +282,9 @@ def load_artifact(path) -> tuple[Network, dict]:
         from .residual import feature_names
 
         features = feature_names(list(payload["features"]))
-        network = network_from_state(
-            payload["state_dict"], features, payload["activation"], payload["x_mean"].numpy(),
-            payload["x_std"].numpy(), payload["y_mean"].numpy(), payload["y_std"].numpy())  # fmt: skip
+        stats = [payload[k].numpy() for k in ("x_mean", "x_std", "y_mean", "y_std")]
+        network = network_from_state(payload["state_dict"], features, payload["activation"],
+                                     *stats)  # fmt: skip
     except (KeyError, ValueError, AttributeError, TypeError) as exc:
         raise ArtifactError(f"{path}: incomplete or inconsistent artifact ({exc})") from exc
     return network, payload

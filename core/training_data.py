@@ -14,10 +14,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .params import AsymmetryParams, GroundParams, RobotParams, SurfaceParams, _check
+
+if TYPE_CHECKING:
+    from .plant import PlantKind
 
 
 @dataclass(frozen=True)
@@ -108,11 +112,12 @@ def random_course(rng: np.random.Generator, s: DataSettings, keep_out: float):
                               "size": [float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.4, 1.2))],
                               "angle_deg": float(rng.uniform(0, 180))})  # fmt: skip
     return {"start": [0.0, 0.0], "goal": goal, "obstacles": obstacles}, float(
-        rng.uniform(s.min_speed, s.max_speed))
+        rng.uniform(s.min_speed, s.max_speed)
+    )
 
 
 def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
-             kind: str, dt: float, surface: SurfaceParams | None, planner, gains,
+             kind: PlantKind, dt: float, surface: SurfaceParams | None, planner, gains,
              progress=None) -> Dataset:  # fmt: skip
     """Simulate ``settings.trajectories`` random courses and record the dataset."""
     from dataclasses import replace
@@ -127,7 +132,10 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     rng = np.random.default_rng(settings.seed)
     keep_out = max(math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2),
                    planner.clearance + planner.grid)  # fmt: skip
-    refs, plants, initials, lengths = [], [], [], []
+    refs: list[np.ndarray] = []
+    plants: list[Any] = []
+    initials: list[tuple[float, float, float, float]] = []
+    lengths: list[int] = []
     tries = 0
     while len(refs) < settings.trajectories:
         tries += 1
@@ -156,10 +164,10 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     k_max = max(lengths)
     batch = len(refs)
     ref_arr = np.empty((batch, k_max + 1, 6))
-    for b, r in enumerate(refs):
-        ref_arr[b, : len(r)] = r
-        ref_arr[b, len(r) :] = r[-1]
-        ref_arr[b, len(r) :, 2:] = 0.0
+    for b, values in enumerate(refs):  # padded with the rest at home
+        ref_arr[b, : len(values)] = values
+        ref_arr[b, len(values) :] = values[-1]
+        ref_arr[b, len(values) :, 2:] = 0.0
     plant = plants[0].stack(plants[1:])
     initial = np.vstack([plants[0].initial_state(1, x=x, y=y, psi=p, v_x=v)
                          for x, y, p, v in initials])  # fmt: skip

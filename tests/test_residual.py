@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import make_plant
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
@@ -27,8 +28,6 @@ from ackermann.core.residual import (
     residual_to_corrections,
 )
 
-from conftest import make_plant
-
 DT = 0.01
 NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams())
 GAINS = ControllerGains().pack(DT)
@@ -47,8 +46,21 @@ def circle_reference(radius=3.0, speed=0.6, duration=30.0, dt=DT):
 
 def test_feature_sets():
     assert len(FEATURE_SETS["paper"]) == 13
-    assert FEATURE_SETS["paper"] == ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
-                                     "e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta")
+    assert FEATURE_SETS["paper"] == (
+        "x_ref",
+        "y_ref",
+        "dx_ref",
+        "dy_ref",
+        "ddx_ref",
+        "ddy_ref",
+        "e_x",
+        "e_y",
+        "de_x",
+        "de_y",
+        "psi",
+        "v_x",
+        "delta",
+    )
     assert set(FEATURE_SETS["extended"]) >= set(FEATURE_SETS["paper"]) | {"u1", "u2"}
     assert feature_names(["v_x", "u1_lag3"]) == ("v_x", "u1_lag3")
     with pytest.raises(ValueError, match="unknown feature 'speed'"):
@@ -63,8 +75,24 @@ def test_features_match_hand_computation():
     commands = np.zeros((5, 1, 2))
     commands[:, 0, 0] = [0.1, 0.2, 0.3, 0.4, 0.5]
     commands[:, 0, 1] = [1.0, 2.0, 3.0, 4.0, 5.0]
-    names = ("e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta", "u1", "u2", "u1_lag1",
-             "u1_lag4", "u1_lag5", "u2_lag2", "x_ref", "ddy_ref", "omega_delta")
+    names = (
+        "e_x",
+        "e_y",
+        "de_x",
+        "de_y",
+        "psi",
+        "v_x",
+        "delta",
+        "u1",
+        "u2",
+        "u1_lag1",
+        "u1_lag4",
+        "u1_lag5",
+        "u2_lag2",
+        "x_ref",
+        "ddy_ref",
+        "omega_delta",
+    )
     out = np.empty(len(names))
     features_at(state, ref, -0.7, 6.5, commands, 4, 0, feature_ids(names), NOMINAL, False, out)
     got = dict(zip(names, out, strict=True))
@@ -86,8 +114,17 @@ def test_features_match_hand_computation():
 def _record(plant, refs, initial):
     run = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
     ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
-    return dataset_arrays(run.states, refs, run.commands, run.commands, NOMINAL, GAINS, ids,
-                          plant.kind == "dynamic", nominal_substeps(NOMINAL, DT))
+    return dataset_arrays(
+        run.states,
+        refs,
+        run.commands,
+        run.commands,
+        NOMINAL,
+        GAINS,
+        ids,
+        plant.kind == "dynamic",
+        nominal_substeps(NOMINAL, DT),
+    )
 
 
 def test_residual_is_zero_when_the_plant_is_the_nominal_model():
@@ -150,8 +187,9 @@ def test_residual_correction_removes_an_injected_steering_offset(source):
     assert e_fixed - e_clean < 0.05 * (e_biased - e_clean)
     # and it does so by settling the servo 2 degrees off the law's demand
     servo = run.state("delta")[1500:-1, 0]
-    assert np.mean(servo - run.steer_demand[1500:, 0]) == pytest.approx(-math.radians(2.0),
-                                                                       rel=0.05)
+    assert np.mean(servo - run.steer_demand[1500:, 0]) == pytest.approx(
+        -math.radians(2.0), rel=0.05
+    )
 
 
 def test_no_correction_on_the_nominal_plant():
@@ -170,19 +208,29 @@ def test_integral_action_removes_a_steady_offset():
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     initial = biased.initial_state(1, v_x=0.6)
     e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs, 20.0)
-    run = run_compensated(biased, NOMINAL, GAINS, initial, refs,
-                          Compensation(integral_gain=0.6, integral_limit=1.0))
+    run = run_compensated(
+        biased, NOMINAL, GAINS, initial, refs, Compensation(integral_gain=0.6, integral_limit=1.0)
+    )
     assert _steady_rms(run, refs, 20.0) < 0.1 * e_biased
 
 
 def _random_network(n_in, hidden, relu, seed=0):
     rng = np.random.default_rng(seed)
     widths = [n_in, *hidden, 4]
-    layers = [(rng.normal(0, 0.5, (widths[i + 1], widths[i])), rng.normal(0, 0.1, widths[i + 1]))
-              for i in range(len(widths) - 1)]
+    layers = [
+        (rng.normal(0, 0.5, (widths[i + 1], widths[i])), rng.normal(0, 0.1, widths[i + 1]))
+        for i in range(len(widths) - 1)
+    ]
     names = FEATURES[:n_in]
-    return Network(names, layers, relu, rng.normal(0, 1, n_in), rng.uniform(0.5, 2, n_in),
-                   rng.normal(0, 1, 4), rng.uniform(0.5, 2, 4)), layers
+    return Network(
+        names,
+        layers,
+        relu,
+        rng.normal(0, 1, n_in),
+        rng.uniform(0.5, 2, n_in),
+        rng.normal(0, 1, 4),
+        rng.uniform(0.5, 2, 4),
+    ), layers
 
 
 @pytest.mark.parametrize("relu", [False, True])
@@ -214,12 +262,22 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
     """The compiled network path against the generic per-step hook doing the same by hand."""
     names = FEATURE_SETS["extended"]
     net, _ = _random_network(len(names), (8,), False, seed=3)
-    net = Network(names, [(np.zeros((8, len(names))), np.zeros(8)),
-                          (np.zeros((4, 8)), np.random.default_rng(4).normal(0, 1, 4))],
-                  False, net.x_mean, net.x_std, np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4]))
+    net = Network(
+        names,
+        [
+            (np.zeros((8, len(names))), np.zeros(8)),
+            (np.zeros((4, 8)), np.random.default_rng(4).normal(0, 1, 4)),
+        ],
+        False,
+        net.x_mean,
+        net.x_std,
+        np.zeros(4),
+        np.array([1e-4, 1e-4, 2e-4, 1e-4]),
+    )
     # zero first layer: the network outputs a constant residual, whatever the features
-    plant = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=1.0,
-                                                    steer_dead_time=0.03))
+    plant = make_plant(
+        "kinematic", AsymmetryParams(steer_misalignment_deg=1.0, steer_dead_time=0.03)
+    )
     refs = circle_reference(duration=6.0)
     initial = plant.initial_state(1, v_x=0.6)
     comp = Compensation(source="network")
@@ -229,11 +287,23 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
 
     def hook(k, states, references, commands):
         feats = np.empty(len(names))
-        features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
-                    NOMINAL, False, feats)
+        features_at(
+            states[0],
+            references[0],
+            commands[0, 0],
+            commands[0, 1],
+            applied,
+            k,
+            0,
+            ids,
+            NOMINAL,
+            False,
+            feats,
+        )
         r = net.predict(feats[None])[0]
-        d_delta, du2 = residual_to_corrections(r[2], r[3], states[0], NOMINAL, GAINS, 1.0, 1.0,
-                                               0.1, 3.0, 0.1)
+        d_delta, du2 = residual_to_corrections(
+            r[2], r[3], states[0], NOMINAL, GAINS, 1.0, 1.0, 0.1, 3.0, 0.1
+        )
         corrected = states[0].copy()
         corrected[dyn.DELTA] -= d_delta
         u1, u2, _ = track(corrected, references[0], NOMINAL, GAINS)

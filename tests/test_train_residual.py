@@ -38,16 +38,35 @@ def trained(tmp_path_factory):
 
 def test_training_run_writes_its_files(trained):
     root, run_dir, published = trained
-    for name in ("dataset.npz", "dataset.json", "history.csv", "metrics.csv", "residual.pt",
-                 "residual.onnx", "fig8.png", "fig8.svg", ".hydra/config.yaml"):
+    for name in (
+        "dataset.npz",
+        "dataset.json",
+        "history.csv",
+        "metrics.csv",
+        "residual.pt",
+        "residual.onnx",
+        "fig8.png",
+        "fig8.svg",
+        ".hydra/config.yaml",
+    ):
         assert (run_dir / name).is_file(), name
     assert published.is_file()
     history = pd.read_csv(run_dir / "history.csv")
     assert list(history.columns) == ["epoch", "train_loss", "validation_loss"]
     assert list(history.epoch) == [1, 2, 3]
     m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
-    for key in ("r2_d_long", "r2_d_lat", "r2_d_psi", "r2_d_vx", "r2_mean", "nmse_mean",
-                "mse_d_psi", "best_validation_loss", "n_train", "n_test"):
+    for key in (
+        "r2_d_long",
+        "r2_d_lat",
+        "r2_d_psi",
+        "r2_d_vx",
+        "r2_mean",
+        "nmse_mean",
+        "mse_d_psi",
+        "best_validation_loss",
+        "n_train",
+        "n_test",
+    ):
         assert key in m.index
     assert m.n_train + m.n_validation + m.n_test == len(np.load(run_dir / "dataset.npz")["targets"])
     assert m.features == "extended" and m.hidden == "16x8"
@@ -103,7 +122,9 @@ def test_same_seed_same_network(trained):
 
     rng = np.random.default_rng(0)
     x = rng.normal(size=(400, 5))
-    y = np.column_stack([x @ rng.normal(size=5) for _ in range(4)]) + 0.01 * rng.normal(size=(400, 4))
+    y = np.column_stack([x @ rng.normal(size=5) for _ in range(4)]) + 0.01 * rng.normal(
+        size=(400, 4)
+    )
     traj = np.repeat(np.arange(20), 20)
     names = ("v_x", "delta", "psi", "u1", "u2")
     a = train(x, y, traj, names, NetworkSettings(), TrainSettings(epochs=40, lr=3e-3))
@@ -128,8 +149,16 @@ def test_split_is_by_trajectory():
 def test_simulate_with_the_trained_network(trained, monkeypatch):
     root, _, published = trained
     monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
-    out = runner.invoke(app, ["simulate", "residual=on", "asymmetry=asymmetric", "sim.duration=15",
-                              "hydra.run.dir=" + str(root / "sim")])
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "residual=on",
+            "asymmetry=asymmetric",
+            "sim.duration=15",
+            "hydra.run.dir=" + str(root / "sim"),
+        ],
+    )
     assert out.exit_code == 0, out.output
     ts = pd.read_csv(root / "sim" / "timeseries.csv")
     assert {"du1", "du2"} <= set(ts.columns)
@@ -139,7 +168,7 @@ def test_simulate_with_the_trained_network(trained, monkeypatch):
 
 
 @pytest.mark.parametrize("overrides, message", [
-    (["residual.path=/nonexistent/residual.pt"], "residual.path: /nonexistent/residual.pt: no such file"),
+    (["residual.path=/nonexistent/r.pt"], "residual.path: /nonexistent/r.pt: no such file"),
     (["robot.mass=2.0"], "trained for another robot (robot.mass"),
     (["sim.dt=0.005"], "was trained at sim.dt = 0.01"),
     (["compensation=observer"], "residual=on and compensation=observer both correct"),
@@ -191,8 +220,10 @@ def test_training_from_a_saved_dataset(trained, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     data = tmp_path / "data.npz"
     shutil.copyfile(run_dir / "dataset.npz", data)
-    out = runner.invoke(app, ["train-residual", f"data.path={data}", "features=paper",
-                              "train.epochs=2", "output=null"])
+    out = runner.invoke(
+        app,
+        ["train-residual", f"data.path={data}", "features=paper", "train.epochs=2", "output=null"],
+    )
     assert out.exit_code == 0, out.output
     (new,) = list((tmp_path / "train-residual").iterdir())
     m = pd.read_csv(new / "metrics.csv").iloc[0]
