@@ -217,10 +217,12 @@ def _compensation(cfg: Any, robot: Any, sim: Any) -> tuple[Any, Any]:
             steer_gain=res.steer_gain, drive_gain=res.drive_gain,
             max_steer_correction=res.max_steer_correction,
             max_voltage_correction=res.max_voltage_correction,
+            filter_time_constant=res.filter_time_constant,
         )  # fmt: skip
     except ParameterError as exc:
         group = "compensation" if exc.key in {"integral_gain", "integral_limit",
                                               "observer_time_constant"} else "residual"  # fmt: skip
+        # filter_time_constant, steer_gain, ...: residual.*
         raise UsageError(f"{group}.{exc}") from exc
     return compensation, network
 

@@ -41,8 +41,8 @@ from .residual import (
 SOURCES = ("none", "network", "observer", "oracle")
 # settings vector
 (S_SOURCE, S_KI, S_ILIMIT, S_OBS_ALPHA, S_STEER_GAIN, S_DRIVE_GAIN, S_MAX_DSTEER, S_MAX_DU2,
- S_VMIN) = range(9)  # fmt: skip
-N_SETTINGS = 9
+ S_VMIN, S_FILTER_ALPHA) = range(10)  # fmt: skip
+N_SETTINGS = 10
 
 
 @dataclass(frozen=True)
@@ -52,12 +52,13 @@ class Compensation:
     source: str = "none"  # none | network | observer | oracle
     integral_gain: float = 0.0  # k_i [1/s^3]; 0: no integral action
     integral_limit: float = 1.0  # [m s] clamp on each integral of the position error
-    observer_time_constant: float = 0.1  # [s] low-pass of the disturbance observer
+    observer_time_constant: float = 1.0  # [s] low-pass of the disturbance observer
     steer_gain: float = 1.0  # share of the heading residual cancelled through the steering
     drive_gain: float = 1.0  # share of the speed residual cancelled through the drive
     max_steer_correction: float = 0.1  # [rad] bound on the wheel-angle correction
     max_voltage_correction: float = 3.0  # [V] bound on the drive-voltage correction
     min_speed: float = 0.1  # [m/s] floor under v_x where the heading map divides by it
+    filter_time_constant: float = 1.0  # [s] low-pass on the network's / oracle's estimate
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -69,6 +70,7 @@ class Compensation:
         for key in ("integral_limit", "observer_time_constant", "max_steer_correction",
                     "max_voltage_correction", "min_speed"):  # fmt: skip
             _check(self, key, 0.0, None, low_open=True)
+        _check(self, "filter_time_constant", 0.0, 60.0)
         _check(self, "steer_gain", 0.0, 2.0)
         _check(self, "drive_gain", 0.0, 2.0)
 
@@ -84,6 +86,7 @@ class Compensation:
         s[S_STEER_GAIN], s[S_DRIVE_GAIN] = self.steer_gain, self.drive_gain
         s[S_MAX_DSTEER], s[S_MAX_DU2] = self.max_steer_correction, self.max_voltage_correction
         s[S_VMIN] = self.min_speed
+        s[S_FILTER_ALPHA] = dt / (self.filter_time_constant + dt)
         return s
 
 
@@ -106,6 +109,8 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
     alpha = settings[S_OBS_ALPHA]
     integral = np.zeros((batch, 2))
     observed = np.zeros((batch, 4))
+    filtered = np.zeros((batch, 4))
+    beta_f = settings[S_FILTER_ALPHA]
     ref = np.empty(6)
     corrected = np.empty(n)
     feats = np.empty(ids.shape[0])
@@ -171,6 +176,10 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
                 nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in,
                              work_cmd, work_out)  # fmt: skip
                 residual_of(state, work_out[0], true_out[0], r)
+            if source == 1 or source == 3:  # optional low-pass: the persistent part
+                for i in range(4):
+                    filtered[b, i] += beta_f * (r[i] - filtered[b, i])
+                    r[i] = filtered[b, i]
             du2 = 0.0
             if source > 0:
                 d_delta, du2 = residual_to_corrections(

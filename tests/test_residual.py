@@ -258,7 +258,8 @@ def test_compiled_network_matches_torch(relu):
         np.testing.assert_allclose(out[:4] * net.y_std + net.y_mean, ref[row], rtol=1e-12)
 
 
-def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
+@pytest.mark.parametrize("tau", [0.0, 0.5])
+def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     """The compiled network path against the generic per-step hook doing the same by hand."""
     names = FEATURE_SETS["extended"]
     net, _ = _random_network(len(names), (8,), False, seed=3)
@@ -280,10 +281,12 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
     )
     refs = circle_reference(duration=6.0)
     initial = plant.initial_state(1, v_x=0.6)
-    comp = Compensation(source="network")
+    comp = Compensation(source="network", filter_time_constant=tau)
     fast = run_compensated(plant, NOMINAL, GAINS, initial, refs, comp, net)
     ids = feature_ids(names)
     applied = np.zeros((refs.shape[1] - 1, 1, 2))
+    filtered = np.zeros(4)
+    alpha = DT / (tau + DT)
 
     def hook(k, states, references, commands):
         feats = np.empty(len(names))
@@ -300,7 +303,8 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook():
             False,
             feats,
         )
-        r = net.predict(feats[None])[0]
+        filtered[:] += alpha * (net.predict(feats[None])[0] - filtered)  # first-order low-pass
+        r = filtered
         d_delta, du2 = residual_to_corrections(
             r[2], r[3], states[0], NOMINAL, GAINS, 1.0, 1.0, 0.1, 3.0, 0.1
         )

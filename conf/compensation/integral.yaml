@@ -4,4 +4,4 @@
 kind: integral
 integral_gain: 0.6      # k_i [1/s^3]
 integral_limit: 0.3     # [m s] clamp on each integral (anti-windup)
-observer_time_constant: 0.1
+observer_time_constant: 1.0

@@ -2,4 +2,4 @@
 kind: none
 integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
-observer_time_constant: 0.1
+observer_time_constant: 1.0

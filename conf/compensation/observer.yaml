@@ -4,4 +4,4 @@
 kind: observer
 integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
-observer_time_constant: 0.1   # [s]
+observer_time_constant: 1.0   # [s] low-pass, the same as residual.filter_time_constant

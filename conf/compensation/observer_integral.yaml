@@ -2,4 +2,4 @@
 kind: observer_integral
 integral_gain: 0.6
 integral_limit: 0.3
-observer_time_constant: 0.1
+observer_time_constant: 1.0

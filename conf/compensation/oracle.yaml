@@ -3,4 +3,4 @@
 kind: oracle
 integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
-observer_time_constant: 0.1
+observer_time_constant: 1.0
