@@ -1,5 +1,5 @@
 """Cost of the residual network in the loop: one 100-s run of obstacles=dense (10,000 steps at
-T = 0.01 s) with no compensation, with the compiled residual network (13 -> 16 -> 8 -> 4 on the
+T = 0.01 s), on the no-slip and the slip plant, with no compensation, with the compiled residual network (13 -> 16 -> 8 -> 4 on the
 paper's features and 23 -> 16 -> 8 -> 4 on the extended set), with the disturbance observer, and
 for comparison the same network in PyTorch called from a per-step Python hook (what the loop
 avoids). Warm timings, best of 5; per step and per robot. Untrained random weights: the cost
@@ -41,7 +41,13 @@ def _best(fn, repeat=5):
 
 
 def main() -> None:
-    setup = build_simulation(compose("simulate", ["obstacles=dense", "asymmetry=asymmetric"]))
+    for plant in ("kinematic", "dynamic"):
+        bench(plant)
+
+
+def bench(plant_kind: str) -> None:
+    setup = build_simulation(compose("simulate", ["obstacles=dense", "asymmetry=asymmetric",
+                                                  f"plant={plant_kind}"]))  # fmt: skip
     course, sim, plant = setup.course, setup.sim, setup.plant
     values = course.reference.values
     refs = np.concatenate([values, values[-1:]])[None]
@@ -75,19 +81,8 @@ def main() -> None:
     feats = np.empty(len(names))
 
     def hook(k, states, references, commands):
-        features_at(
-            states[0],
-            references[0],
-            commands[0, 0],
-            commands[0, 1],
-            applied,
-            k,
-            0,
-            ids,
-            course.nominal,
-            False,
-            feats,
-        )
+        features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
+                    course.nominal, plant.kind == "dynamic", feats)  # fmt: skip
         with torch.no_grad():
             model(torch.from_numpy(feats[None]).float())
         applied[k] = commands

@@ -124,6 +124,9 @@ def build_simulation(cfg: Any) -> SimulationSetup:
     common = dict(robot=robot, asymmetry=asymmetry, ground=ground, plant=plant, sim=sim,
                   seed=cfg.seed)  # fmt: skip
     if kind == "turn_test":
+        if cfg.residual.enabled or cfg.compensation.kind != "none":
+            raise UsageError("residual=on and compensation= act on the tracking law: they need "
+                             "scenario=closed_loop (the turn test is open loop)")  # fmt: skip
         return _turn_test_setup(scenario_values, common)
     return _closed_loop_setup(cfg, scenario_values, common)
 

@@ -178,7 +178,7 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
                 residual_of(state, work_out[0], true_out[0], r)
             if source == 1 or source == 3:  # optional low-pass: the persistent part
                 for i in range(4):
-                    filtered[b, i] += beta_f * (r[i] - filtered[b, i])
+                    filtered[b, i] = dyn.flush(filtered[b, i] + beta_f * (r[i] - filtered[b, i]))
                     r[i] = filtered[b, i]
             du2 = 0.0
             if source > 0:
@@ -207,7 +207,7 @@ def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay,
                              nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
                 residual_of(states[k, b], work_out[0], states[k + 1, b], r)
                 for i in range(4):
-                    observed[b, i] += alpha * (r[i] - observed[b, i])
+                    observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
     return states, commands, corrections, estimates, demand
 
 

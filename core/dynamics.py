@@ -357,6 +357,13 @@ def steer_stage(delta, omega, misalign):
 
 
 @njit(cache=True)
+def flush(value):
+    """Zero for magnitudes below 1e-150: at rest the servo rate and the slip states decay
+    geometrically into subnormal numbers, which x86 arithmetic handles many times slower."""
+    return value if abs(value) > 1e-150 else 0.0
+
+
+@njit(cache=True)
 def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
     """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
 
@@ -424,12 +431,12 @@ def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
     out[b, X] = x
     out[b, Y] = y
     out[b, PSI] = psi
-    out[b, VX] = vx
+    out[b, VX] = flush(vx)
     out[b, DELTA] = d_b
-    out[b, OMEGA] = w_b
+    out[b, OMEGA] = flush(w_b)
     if dynamic:
-        out[b, VY] = vy
-        out[b, YAW_RATE] = r
+        out[b, VY] = flush(vy)
+        out[b, YAW_RATE] = flush(r)
 
 
 @njit(cache=True)
