@@ -166,7 +166,7 @@ def run(command: str, args: list[str]) -> int:
 
     from . import tasks
 
-    task, config_name, build, _ = tasks.TASKS[command]
+    task, config_name, build, _ = tasks.task(command)
     try:
         overrides, info_only = split_overrides(args)
         cfg = compose(config_name, overrides)

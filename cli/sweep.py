@@ -92,7 +92,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
     from . import tasks
 
-    _, config_name, build, job_task = tasks.TASKS[command]
+    _, config_name, build, job_task = tasks.task(command)
     try:
         overrides, info_only = split_overrides(args)
         if resume is not None and not overrides:

@@ -409,15 +409,13 @@ def _sweep_job(cfg: Any, work: Any) -> str:
     return "ok"
 
 
-def _train_tasks() -> tuple:
-    from . import train
+def task(command: str) -> tuple:
+    """(task, config name, pre-flight builder, sweep job task) of ``command``."""
+    if command == "simulate":
+        return simulate_task, "simulate", build_simulation, sweep_job_task
+    if command == "train-residual":
+        from . import train  # imports this module: resolved here, not at import time
 
-    return (train.train_residual_task, "train_residual", train.build_training,
-            train.train_sweep_job_task)  # fmt: skip
-
-
-# command -> (task, config name, pre-flight builder, sweep job task)
-TASKS = {
-    "simulate": (simulate_task, "simulate", build_simulation, sweep_job_task),
-    "train-residual": _train_tasks(),
-}
+        return (train.train_residual_task, "train_residual", train.build_training,
+                train.train_sweep_job_task)  # fmt: skip
+    raise KeyError(command)
