@@ -1,9 +1,10 @@
 """Cost of the residual network in the loop: one 100-s run of obstacles=dense (10,000 steps at
-T = 0.01 s), on the no-slip and the slip plant, with no compensation, with the compiled residual network (13 -> 16 -> 8 -> 4 on the
-paper's features and 23 -> 16 -> 8 -> 4 on the extended set), with the disturbance observer, and
-for comparison the same network in PyTorch called from a per-step Python hook (what the loop
-avoids). Warm timings, best of 5; per step and per robot. Untrained random weights: the cost
-does not depend on their values.
+T = 0.01 s), on the no-slip and the slip plant, with no compensation, with the compiled
+residual network (13 -> 16 -> 8 -> 4 on the paper's features and 23 -> 16 -> 8 -> 4 on the
+extended set), with the disturbance observer and integral action, and for comparison the
+same network in PyTorch called from a per-step Python hook (what the loop avoids). Warm
+timings, best of 5; per step and per robot. Untrained random weights: the cost does not
+depend on their values.
 
 Run: ``python benchmarks/bench_residual.py``.
 """

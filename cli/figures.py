@@ -228,11 +228,11 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
 
 SWEEP_METRICS = ("rms_error", "rms_error_steady", "max_error", "a_lat_oscillation",
                  "min_clearance", "turn_radius_asymmetry",
-                 "best_validation_loss", "r2_mean")  # fmt: skip
+                 "validation_loss", "r2_mean")  # fmt: skip
 METRIC_UNITS = {
     "a_lat_oscillation": "m/s²",
     "turn_radius_asymmetry": "-",
-    "best_validation_loss": "-",
+    "validation_loss": "-",
     "r2_mean": "-",
 }  # others: m
 

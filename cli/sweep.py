@@ -134,12 +134,13 @@ def report(summary: dict, sweep_dir: Path) -> int:
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
     print(f"summary: {sweep_dir / 'summary.csv'}")
-    scored = [r for r in rows if r["status"] == "ok" and _number(r.get("best_validation_loss"))
-              is not None]  # fmt: skip
+    scored = [r for r in rows if r["status"] == "ok" and "best_validation_loss" in r
+              and _number(r.get("validation_loss")) is not None]  # fmt: skip
     if scored:  # a grid search of train-residual: the paper chose by validation loss
-        best = min(scored, key=lambda r: _number(r["best_validation_loss"]) or 0.0)
+        # the final epoch's: the weights residual.pt holds
+        best = min(scored, key=lambda r: _number(r["validation_loss"]) or 0.0)
         print(f"best by validation loss: job {best['job']} {best['point']} "
-              f"(validation loss {_number(best['best_validation_loss']):.4g}, test R^2 "
+              f"(final validation loss {_number(best['validation_loss']):.4g}, test R^2 "
               f"{_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
         print(f"{ok} of {len(rows)} jobs succeeded")

@@ -152,7 +152,7 @@ def _turn_test_setup(values: dict, common: dict) -> SimulationSetup:
 def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
     from ackermann.core.controller import ControllerGains
     from ackermann.core.geometry import MapError, make_map
-    from ackermann.core.params import AsymmetryParams
+    from ackermann.core.params import AsymmetryParams, GroundParams
     from ackermann.core.planner import PlannerParams
     from ackermann.core.plant import pack_parameters
     from ackermann.core.scenarios import ClosedLoop
@@ -178,7 +178,9 @@ def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
     reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration)
-    nominal = pack_parameters(robot, AsymmetryParams(), common["ground"])
+    # the model the law is designed on, and the residual's reference: symmetric, at the
+    # default mu (the law itself does not read mu; training data use the same nominal)
+    nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
     compensation, network = _compensation(cfg, robot, sim)
     course = Course(obstacle_map=obstacle_map, reference=reference, gains=gains, nominal=nominal,
                     compensation=compensation, network=network)  # fmt: skip

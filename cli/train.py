@@ -99,7 +99,10 @@ def _data_key(setup: TrainingSetup) -> str:
     """Content hash of everything that determines the simulated dataset."""
     parts = [dataclasses.asdict(x) for x in (setup.robot, setup.asymmetry, setup.surface,
                                               setup.planner, setup.gains, setup.data)]  # fmt: skip
-    parts.append({"kind": setup.kind, "dt": setup.dt, "format": 1})
+    from ackermann.core import source_hash
+
+    # the core sources too: a dataset simulated before a change to the dynamics is not reused
+    parts.append({"kind": setup.kind, "dt": setup.dt, "format": 2, "core": source_hash()})
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -114,15 +117,17 @@ def dataset_for(setup: TrainingSetup, say=print) -> tuple[Any, str]:
     from ackermann.core.training_data import generate
 
     if setup.data_path is not None:
-        return _load_dataset(setup.data_path), setup.data_path
+        return _load_dataset(setup.data_path, setup), setup.data_path
     key = _data_key(setup)
     cached = _cache_dir() / f"{key}.npz"
     if setup.cache and cached.is_file():
-        return _load_dataset(str(cached)), str(cached)
+        return _load_dataset(str(cached), setup), str(cached)
     t0 = time.perf_counter()
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
     dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.kind, dt=setup.dt,
                        surface=setup.surface, planner=setup.planner, gains=setup.gains)  # fmt: skip
+    dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
+                                                           default=str))  # fmt: skip
     say(f"  {len(dataset.targets)} samples in {time.perf_counter() - t0:.1f} s")
     if setup.cache:
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -132,7 +137,9 @@ def dataset_for(setup: TrainingSetup, say=print) -> tuple[Any, str]:
     return dataset, "simulated"
 
 
-def _load_dataset(path: str) -> Any:
+def _load_dataset(path: str, setup: TrainingSetup) -> Any:
+    """A saved dataset, checked against the config: it must come from the same plant (robot,
+    asymmetry, fidelity, dt) and hold every requested feature."""
     from ackermann.core.residual import FEATURES, TARGETS
     from ackermann.core.training_data import Dataset
 
@@ -144,6 +151,27 @@ def _load_dataset(path: str) -> Any:
     if dataset.target_names != TARGETS or not set(dataset.feature_names) <= set(FEATURES):
         raise UsageError(f"data.path: {path}: dataset of another format (targets "
                          f"{list(dataset.target_names)})")  # fmt: skip
+    missing = [f for f in setup.features if f not in dataset.feature_names]
+    if missing:
+        raise UsageError(f"data.path: {path} has no feature {missing[0]!r} (features: "
+                         f"{', '.join(dataset.feature_names)})")  # fmt: skip
+    try:
+        info = json.loads(dataset.info)
+    except ValueError:
+        info = None
+    if not isinstance(info, dict):
+        raise UsageError(f"data.path: {path} does not record the plant it was simulated on")
+    mine = json.loads(json.dumps(_dataset_info(setup, ""), default=str))
+    for key in ("plant", "dt", "robot", "asymmetry"):
+        if info.get(key) != mine[key]:
+            theirs = info.get(key)
+            if isinstance(theirs, dict) and isinstance(mine[key], dict):
+                diff = next(k for k in mine[key] if theirs.get(k) != mine[key][k])
+                theirs, ours = f"{key}.{diff} = {theirs.get(diff)}", mine[key][diff]
+            else:
+                theirs, ours = f"{key} = {theirs}", mine[key]
+            raise UsageError(f"data.path: {path} was simulated with {theirs}, this config has "
+                             f"{ours}: set the same plant, or simulate anew")  # fmt: skip
     return dataset
 
 
@@ -288,6 +316,11 @@ def train_residual_task(cfg: Any) -> None:
         raise SystemExit(1) from None
     print(f"test R^2 (mean of 4 outputs) {metrics['r2_mean']:.3f}: " + ", ".join(
         f"{k[3:]} {metrics[k]:.3f}" for k in metrics if k.startswith("r2_d_")))  # fmt: skip
+    r2 = metrics["r2_mean"]
+    if not r2 >= 0.5:  # also NaN
+        print(f"ackermann train-residual: note: test R^2 {r2:.3f}: the network explains little "
+              "of the residual (on a plant equal to the nominal model there is nothing to "
+              "learn); residual=on will still use it", file=sys.stderr)  # fmt: skip
     if setup.output:
         dest = Path(setup.output)
         dest.parent.mkdir(parents=True, exist_ok=True)

@@ -14,16 +14,21 @@ import os
 from pathlib import Path
 
 
-def _cache_dir() -> str:
+def source_hash() -> str:
+    """A hash of all of this package's sources (the numerics that produced a result)."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha1()
     for path in sorted(here.glob("*.py")):
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _cache_dir() -> str:
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"), "ackermann"
     )
-    return os.path.join(base, f"numba-{digest.hexdigest()[:16]}")
+    return os.path.join(base, f"numba-{source_hash()}")
 
 
 def _configure_numba_cache() -> None:

@@ -8,7 +8,8 @@ corrections by :func:`ackermann.core.residual.residual_to_commands`:
   (the state now minus the nominal model's prediction from the state before), low-pass
   filtered with time constant ``observer_time_constant``;
 - ``oracle``: the exact one-step residual (the true plant stepped from the true state, minus
-  the nominal model): what a perfect network would predict; for checks and upper bounds.
+  the nominal model): what a perfect network would predict; a reference and a check (not an
+  upper bound on tracking: a filtered observer can track better).
 Integral action (``integral_gain`` > 0) is independent of the source: the tracking law's
 acceleration demand gets k_i times the integral of the position error, integrated in the
 robot's frame (PID on the feedback-linearized double integrator, stable for k_i < k_p k_d;
@@ -241,7 +242,9 @@ def run_compensated(plant: Plant, nominal: np.ndarray, gains: np.ndarray, initia
         if net is not None and compensation.source == "network"
         else (empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4), np.ones(4))
     )  # fmt: skip
-    assert abs(gains[G_DT] - plant.dt) < 1e-12, "gains were packed for another dt"
+    if abs(gains[G_DT] - plant.dt) > 1e-12:
+        raise ValueError(f"gains were packed for dt = {gains[G_DT]:g}, the plant steps "
+                         f"{plant.dt:g}")  # fmt: skip
     states, commands, corrections, estimates, demand = _compensated_kernel(
         initial, refs, plant.params, nominal, gains, plant.kind == "dynamic", plant.delay_steps,
         plant.dt, plant.substeps, nominal_substeps(nominal, plant.dt),

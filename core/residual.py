@@ -255,6 +255,16 @@ class Network:
     def __init__(self, features, layers, relu, x_mean, x_std, y_mean, y_std):
         self.features = tuple(features)
         self.feature_ids = feature_ids(self.features)
+        layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in layers]
+        if not layers:
+            raise ValueError("network has no layers")
+        # the compiled forward pass does no bounds checks: every shape is checked here
+        for i, (w, b) in enumerate(layers):
+            if w.ndim != 2 or b.shape != (w.shape[0],):
+                raise ValueError(f"layer {i}: weight {w.shape} and bias {b.shape} do not match")
+            if i and w.shape[1] != layers[i - 1][0].shape[0]:
+                raise ValueError(f"layer {i} takes {w.shape[1]} inputs but layer {i - 1} gives "
+                                 f"{layers[i - 1][0].shape[0]}")  # fmt: skip
         self.layer_sizes = np.array([w.shape[1] for w, _ in layers] + [layers[-1][0].shape[0]],
                                     dtype=np.int64)  # fmt: skip
         if self.layer_sizes[0] != len(self.features) or self.layer_sizes[-1] != len(TARGETS):
@@ -266,6 +276,18 @@ class Network:
         self.relu = bool(relu)
         self.x_mean, self.x_std = np.asarray(x_mean, float), np.asarray(x_std, float)
         self.y_mean, self.y_std = np.asarray(y_mean, float), np.asarray(y_std, float)
+        for name, v, n in (("x_mean", self.x_mean, len(self.features)),
+                           ("x_std", self.x_std, len(self.features)),
+                           ("y_mean", self.y_mean, len(TARGETS)),
+                           ("y_std", self.y_std, len(TARGETS))):  # fmt: skip
+            if v.shape != (n,):
+                raise ValueError(f"{name} has shape {v.shape}, expected ({n},)")
+        finite = [np.isfinite(a).all() for a in (self.weights, self.x_mean, self.x_std,
+                                                 self.y_mean, self.y_std)]  # fmt: skip
+        if not all(finite):
+            raise ValueError("weights or normalization statistics are not finite")
+        if (self.x_std <= 0).any() or (self.y_std < 0).any():
+            raise ValueError("x_std must be > 0 and y_std >= 0")
 
     @property
     def width(self) -> int:
@@ -285,7 +307,3 @@ class Network:
             if li < n_layers - 1:
                 h = np.maximum(h, 0.0) if self.relu else np.tanh(h)
         return h * self.y_std + self.y_mean
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi

@@ -116,6 +116,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
     import torch
 
     torch.manual_seed(settings.seed)
+    was_deterministic = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny matrices: threads only add nondeterminism and overhead
@@ -167,7 +168,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
         state = {k: v.detach().clone() for k, v in model.state_dict().items()}
     finally:
         torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(False)
+        torch.use_deterministic_algorithms(was_deterministic)
     network = network_from_state(state, features, net.activation, x_mean, x_std, y_mean, y_std)
     pred = pred_z * y_std + y_mean
     y_test = y[split.test]
@@ -281,6 +282,9 @@ def load_artifact(path) -> tuple[Network, dict]:
     try:
         from .residual import feature_names
 
+        if payload.get("activation") not in ACTIVATIONS:
+            raise ValueError(f"activation {payload.get('activation')!r} is not one of "
+                             f"{', '.join(ACTIVATIONS)}")  # fmt: skip
         features = feature_names(list(payload["features"]))
         stats = [payload[k].numpy() for k in ("x_mean", "x_std", "y_mean", "y_std")]
         network = network_from_state(payload["state_dict"], features, payload["activation"],

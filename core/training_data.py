@@ -69,6 +69,7 @@ class Dataset:
     time: np.ndarray  # (N,) [s] sample time within its course
     feature_names: tuple[str, ...]
     target_names: tuple[str, ...]
+    info: str = ""  # JSON: the settings and plant that produced it (written by train-residual)
 
     def select(self, names: tuple[str, ...]) -> np.ndarray:
         idx = [self.feature_names.index(n) for n in names]
@@ -82,7 +83,8 @@ class Dataset:
         np.savez_compressed(tmp, features=self.features, targets=self.targets,
                             trajectory=self.trajectory, time=self.time,
                             feature_names=np.array(self.feature_names),
-                            target_names=np.array(self.target_names))  # fmt: skip
+                            target_names=np.array(self.target_names),
+                            info=np.array(self.info))  # fmt: skip
         tmp.replace(path)
 
     @classmethod
@@ -90,7 +92,8 @@ class Dataset:
         with np.load(path, allow_pickle=False) as z:
             return cls(features=z["features"], targets=z["targets"], trajectory=z["trajectory"],
                        time=z["time"], feature_names=tuple(str(s) for s in z["feature_names"]),
-                       target_names=tuple(str(s) for s in z["target_names"]))  # fmt: skip
+                       target_names=tuple(str(s) for s in z["target_names"]),
+                       info=str(z["info"]) if "info" in z else "")  # fmt: skip
 
 
 def random_course(rng: np.random.Generator, s: DataSettings, keep_out: float):

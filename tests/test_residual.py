@@ -262,20 +262,15 @@ def test_compiled_network_matches_torch(relu):
 def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     """The compiled network path against the generic per-step hook doing the same by hand."""
     names = FEATURE_SETS["extended"]
-    net, _ = _random_network(len(names), (8,), False, seed=3)
-    net = Network(
-        names,
-        [
-            (np.zeros((8, len(names))), np.zeros(8)),
-            (np.zeros((4, 8)), np.random.default_rng(4).normal(0, 1, 4)),
-        ],
-        False,
-        net.x_mean,
-        net.x_std,
-        np.zeros(4),
-        np.array([1e-4, 1e-4, 2e-4, 1e-4]),
-    )
-    # zero first layer: the network outputs a constant residual, whatever the features
+    rng = np.random.default_rng(3)
+    x_mean = np.zeros(len(names))
+    x_std = np.ones(len(names))
+    x_std[names.index("x_ref")] = x_std[names.index("y_ref")] = 3.0
+    # every feature reaches the output (a feature computed wrongly in the loop would show)
+    layers = [(rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
+              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
+    net = Network(names, layers, False, x_mean, x_std, np.zeros(4),
+                  np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
     plant = make_plant(
         "kinematic", AsymmetryParams(steer_misalignment_deg=1.0, steer_dead_time=0.03)
     )

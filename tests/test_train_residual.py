@@ -117,6 +117,41 @@ def test_loading_never_executes_code_from_the_file(tmp_path, monkeypatch):
     assert not (tmp_path / "pwned").exists()
 
 
+@pytest.mark.parametrize("damage, message", [
+    (lambda p: p.update(x_mean=p["x_mean"][:3]), "x_mean has shape (3,)"),
+    (lambda p: p["state_dict"].update({"2.weight": p["state_dict"]["2.weight"][:, :5]}),
+     "layer 1 takes 5 inputs but layer 0 gives 16"),
+    (lambda p: p.update(activation="sigmoid"), "activation 'sigmoid' is not one of"),
+    (lambda p: p["x_std"].__setitem__(0, float("nan")), "not finite"),
+    (lambda p: p.update(features=p["features"][:-1]), "expected 22 features"),
+])  # fmt: skip
+def test_inconsistent_artifacts_are_refused(trained, tmp_path, damage, message):
+    import torch
+
+    from ackermann.core.training import ArtifactError, load_artifact
+
+    _, run_dir, _ = trained
+    payload = torch.load(run_dir / "residual.pt", weights_only=True)
+    damage(payload)
+    bad = tmp_path / "bad.pt"
+    torch.save(payload, bad)
+    with pytest.raises(ArtifactError, match="incomplete or inconsistent artifact") as err:
+        load_artifact(bad)
+    assert message in str(err.value)
+
+
+def test_a_dataset_of_another_plant_is_refused(trained, monkeypatch, tmp_path):
+    _, run_dir, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    data = f"data.path={run_dir / 'dataset.npz'}"
+    for override, message in (("asymmetry=symmetric", "asymmetry.steer_time_constant_left"),
+                              ("plant=dynamic", "plant = kinematic"),
+                              ("robot.mass=2.0", "robot.mass = ")):  # fmt: skip
+        out = runner.invoke(app, ["train-residual", data, override])
+        assert out.exit_code == 2, out.output
+        assert message in out.output and "was simulated with" in out.output, out.output
+
+
 def test_same_seed_same_network(trained):
     from ackermann.core.training import NetworkSettings, TrainSettings, train
 

@@ -1,5 +1,5 @@
 # The exact one-step residual (true plant minus nominal model, from the true state): what a
-# perfect residual network would predict. Not realizable on a robot; an upper bound and a check.
+# perfect residual network would predict. Not realizable on a robot; a reference and a check.
 kind: oracle
 integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
