@@ -108,7 +108,7 @@ class ResidualConfig:
     drive_gain: float = 1.0  # share of the speed residual cancelled by the drive
     max_steer_correction: float = 0.1  # [rad]
     max_voltage_correction: float = 3.0  # [V]
-    filter_time_constant: float = 1.0  # [s] low-pass on the estimate (also compensation=oracle)
+    filter_time_constant: float = 3.0  # [s] low-pass on the estimate (also compensation=oracle)
 
 
 @dataclass
@@ -118,7 +118,7 @@ class CompensationConfig:
     kind: str = "none"
     integral_gain: float = 0.0  # k_i [1/s^3]
     integral_limit: float = 0.3  # [m s]
-    observer_time_constant: float = 1.0  # [s]
+    observer_time_constant: float = 3.0  # [s]
 
 
 @dataclass

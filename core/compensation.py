@@ -53,13 +53,13 @@ class Compensation:
     source: str = "none"  # none | network | observer | oracle
     integral_gain: float = 0.0  # k_i [1/s^3]; 0: no integral action
     integral_limit: float = 1.0  # [m s] clamp on each integral of the position error
-    observer_time_constant: float = 1.0  # [s] low-pass of the disturbance observer
+    observer_time_constant: float = 3.0  # [s] low-pass of the disturbance observer
     steer_gain: float = 1.0  # share of the heading residual cancelled through the steering
     drive_gain: float = 1.0  # share of the speed residual cancelled through the drive
     max_steer_correction: float = 0.1  # [rad] bound on the wheel-angle correction
     max_voltage_correction: float = 3.0  # [V] bound on the drive-voltage correction
     min_speed: float = 0.1  # [m/s] floor under v_x where the heading map divides by it
-    filter_time_constant: float = 1.0  # [s] low-pass on the network's / oracle's estimate
+    filter_time_constant: float = 3.0  # [s] low-pass on the network's / oracle's estimate
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:

@@ -174,20 +174,21 @@ def _steady_rms(run, refs, start=10.0):
 
 @pytest.mark.parametrize("source", ["oracle", "observer"])
 def test_residual_correction_removes_an_injected_steering_offset(source):
-    refs = circle_reference()
+    # the estimate is low-passed (3 s by default): judge the steady state after 25 s
+    refs = circle_reference(duration=45.0)
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     clean = make_plant("kinematic")
     initial = clean.initial_state(1, v_x=0.6)
-    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs)
-    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs)
+    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs, 25.0)
+    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs, 25.0)
     run = run_compensated(biased, NOMINAL, GAINS, initial, refs, Compensation(source=source))
-    e_fixed = _steady_rms(run, refs)
+    e_fixed = _steady_rms(run, refs, 25.0)
     assert e_biased > 3 * e_clean  # the offset shows
     # the correction takes away (almost) all the error the offset added
     assert e_fixed - e_clean < 0.05 * (e_biased - e_clean)
     # and it does so by settling the servo 2 degrees off the law's demand
-    servo = run.state("delta")[1500:-1, 0]
-    assert np.mean(servo - run.steer_demand[1500:, 0]) == pytest.approx(
+    servo = run.state("delta")[2500:-1, 0]
+    assert np.mean(servo - run.steer_demand[2500:, 0]) == pytest.approx(
         -math.radians(2.0), rel=0.05
     )
 

@@ -2,6 +2,6 @@
 # nominal model's prediction from the state before), low-pass filtered, cancelled through the
 # same map as the residual network's prediction. Causal, nothing to train.
 kind: observer
-integral_gain: 0.6            # k_i [1/s^3], used by the kinds with integral action
+integral_gain: 0.3            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
-observer_time_constant: 1.0   # [s] low-pass, the same as residual.filter_time_constant
+observer_time_constant: 3.0   # [s] low-pass, the same as residual.filter_time_constant

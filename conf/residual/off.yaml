@@ -7,5 +7,5 @@ steer_gain: 1.0               # share of the predicted heading residual cancelle
 drive_gain: 1.0               # share of the predicted speed residual cancelled by the drive
 max_steer_correction: 0.1     # [rad] bound on the wheel-angle correction
 max_voltage_correction: 3.0   # [V] bound on the drive-voltage correction
-filter_time_constant: 1.0     # [s] low-pass on the prediction: its persistent part is corrected
+filter_time_constant: 3.0     # [s] low-pass on the prediction: its persistent part is corrected
                               # (also applies to compensation=oracle; docs/residual.md)
