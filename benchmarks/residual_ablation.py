@@ -17,8 +17,9 @@ For each plant fidelity (kinematic, dynamic):
    (Student t over maps x seeds) of rms_error_steady, rms_error and max_error, and the mean
    paired change against no compensation with its 95% CI.
 
-The same runs as CLI sweeps (per plant; residual.path picks each plant's own network):
-  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense seed=range(0,10)
+The same runs as CLI sweeps (README, "Residual network"; after ``ackermann train-residual``
+for each asymmetry, residual.path picks each plant's own network):
+  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense 'seed=range(0,10)'
       scenario.initial_offset=0.2 scenario.initial_heading_offset=0.2
       compensation=none,integral,observer,observer_integral,oracle
   ackermann sweep ... residual=on compensation=none,integral

@@ -84,7 +84,7 @@ def simulate(
         "  ackermann train-residual\n\n"
         "  ackermann train-residual features=paper\n\n"
         "  ackermann train-residual plant=dynamic asymmetry=symmetric\n\n"
-        "  ackermann sweep --task train-residual network.hidden=[16,8],[32,16] "
+        "  ackermann sweep --task train-residual 'network.hidden=[16,8],[32,16]' "
         "train.lr=0.001,0.003     (grid search)"
     ),
 )
@@ -108,7 +108,7 @@ def train_residual(
         "Examples:\n\n"
         "  ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5\n\n"
         "  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense "
-        "seed=range(0,5)\n\n"
+        "'seed=range(0,5)'\n\n"
         "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n\n"
         "  ackermann sweep --task train-residual train.lr=0.001,0.003  (grid search)\n\n"
         "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n\n"
