@@ -317,3 +317,30 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     assert np.abs(fast.corrections).max() > 1e-3
     np.testing.assert_allclose(fast.states, slow.states, atol=1e-10)
     np.testing.assert_allclose(fast.corrections, slow.corrections, atol=1e-10)
+
+
+def straight_reference(speed=0.6, duration=30.0, dt=DT):
+    """Along +x at constant speed from the origin: (1, K+1, 6)."""
+    t = dt * np.arange(int(round(duration / dt)) + 1)
+    ref = np.zeros((len(t), 6))
+    ref[:, 0], ref[:, 2] = speed * t, speed
+    return ref[None]
+
+
+def test_speed_correction_removes_a_drive_torque_deficit():
+    """The speed channel: a weaker right wheel (80% torque) slows the robot; the exact
+    residual through the drive map takes away the along-track lag it causes."""
+    refs = straight_reference()
+    weak = make_plant("kinematic", AsymmetryParams(drive_torque_right=0.8))
+    clean = make_plant("kinematic")
+    initial = clean.initial_state(1, v_x=0.6)
+    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs, 20.0)
+    e_weak = _steady_rms(run_closed_loop(weak, NOMINAL, GAINS, initial, refs), refs, 20.0)
+    run = run_compensated(weak, NOMINAL, GAINS, initial, refs, Compensation(source="oracle"))
+    e_fixed = _steady_rms(run, refs, 20.0)
+    assert e_weak > 1e-3 and e_weak > 3 * e_clean
+    # the map assumes the nominal drive: on this plant a volt gives (1 + 0.8) / 2 = 90% of the
+    # nominal force, so cancelling the residual of the law's command leaves about 10% of the
+    # deficit (the position loop takes a little more of it)
+    assert e_fixed - e_clean < 0.12 * (e_weak - e_clean)
+    assert run.corrections[2000:, 0, 1].mean() > 0  # more voltage for the weaker drive

@@ -286,3 +286,19 @@ def test_grid_search_sweeps_train_residual(trained, tmp_path, monkeypatch):
     assert sorted(summary.hidden) == ["16x8", "16x8", "8", "8"]
     assert (sweep / "sweep_train_lr.png").is_file()
     assert not (tmp_path / "residual").exists()
+
+
+def test_normalization_comes_from_the_training_split_only():
+    from ackermann.core.training import NetworkSettings, TrainSettings, split_by_trajectory, train
+
+    rng = np.random.default_rng(2)
+    traj = np.repeat(np.arange(20), 30)
+    x = rng.normal(size=(600, 3)) + traj[:, None]  # each course has its own offset
+    y = np.column_stack([x.sum(1)] * 4)
+    names = ("v_x", "delta", "psi")
+    settings = TrainSettings(epochs=1)
+    result = train(x, y, traj, names, NetworkSettings(), settings)
+    split = split_by_trajectory(traj, settings.test_fraction, settings.validation_fraction, 0)
+    np.testing.assert_allclose(result.network.x_mean, x[split.train].mean(axis=0))
+    np.testing.assert_allclose(result.network.y_std, y[split.train].std(axis=0))
+    assert not np.allclose(result.network.x_mean, x.mean(axis=0))
