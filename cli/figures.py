@@ -29,19 +29,22 @@ def _pyplot():
     return plt
 
 
-def save(fig: Any, stem: Path) -> list[Path]:
-    """Write ``stem.png`` and ``stem.svg``; returns the paths. The layout is solved once."""
+def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
+    """Write ``stem.png`` and ``stem.svg``; returns the paths. One raster draw solves the
+    layout and gives the PNG (written from the canvas, not drawn again); the SVG keeps that
+    layout."""
     from .output import write_atomic
 
+    plt = _pyplot()
+    fig.set_dpi(dpi or plt.rcParams["savefig.dpi"])
     fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())
+    png, svg = stem.with_suffix(".png"), stem.with_suffix(".svg")
+    write_atomic(png, lambda tmp: plt.imsave(tmp, image, format="png", pil_kwargs=FAST_PNG))
     fig.set_layout_engine("none")  # both files share the layout just drawn
-    paths = []
-    for ext in ("png", "svg"):
-        path = stem.with_suffix(f".{ext}")
-        write_atomic(path, lambda tmp, ext=ext: fig.savefig(tmp, format=ext))
-        paths.append(path)
-    _pyplot().close(fig)
-    return paths
+    write_atomic(svg, lambda tmp: fig.savefig(tmp, format="svg"))
+    plt.close(fig)
+    return [png, svg]
 
 
 def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
@@ -259,7 +262,8 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
     if "friction" in swept and all((Path(r["dir"]) / "timeseries.csv").is_file() for r in rows):
         header = (Path(rows[0]["dir"]) / "timeseries.csv").open().readline()
         if "a_lat" in header.split(","):
-            save(fig12(rows, swept), sweep_dir / "fig12_lateral_acceleration")
+            # 10 in wide: 150 dpi gives 1500 px, and draws in half the time of 200
+            save(fig12(rows, swept), sweep_dir / "fig12_lateral_acceleration", dpi=150)
             drawn.add("friction")  # Fig. 12 has the metrics against mu already
     for key in (k for k in swept if k not in drawn):
         fig = sweep_metric_figure(rows, swept, key)
