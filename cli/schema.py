@@ -122,17 +122,23 @@ class CompensationConfig:
 
 
 @dataclass
-class SimulateConfig:
-    """Primary config of ``ackermann simulate``."""
+class RobotAndLawConfig:
+    """The groups every command shares: the robot, its plant, and the nominal law."""
 
     robot: RobotSchema = field(default_factory=RobotSchema)  # type: ignore[valid-type]
     plant: PlantConfig = field(default_factory=PlantConfig)
     asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
     sim: SimConfig = field(default_factory=SimConfig)
     surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
-    obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)
     planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
     controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
+
+
+@dataclass
+class SimulateConfig(RobotAndLawConfig):
+    """Primary config of ``ackermann simulate``."""
+
+    obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
     residual: ResidualConfig = field(default_factory=lambda: ResidualConfig())
     compensation: CompensationConfig = field(default_factory=lambda: CompensationConfig())
@@ -169,16 +175,9 @@ TrainSchema = schema_of(TrainSettings)
 
 
 @dataclass
-class TrainResidualConfig:
+class TrainResidualConfig(RobotAndLawConfig):
     """Primary config of ``ackermann train-residual``."""
 
-    robot: RobotSchema = field(default_factory=RobotSchema)  # type: ignore[valid-type]
-    plant: PlantConfig = field(default_factory=PlantConfig)
-    asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
-    sim: SimConfig = field(default_factory=SimConfig)
-    surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
-    planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
-    controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
     features: Any = "extended"  # paper | extended | a list of feature names
     data: DataConfig = field(default_factory=DataConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
