@@ -1,9 +1,10 @@
 """Closed loop: reference -> tracking law -> plant, for a batch of robots.
 
-Without a correction the whole loop runs in compiled code. With a correction hook (the
-residual network of a later milestone, or any user compensator) the loop runs step by step in
-Python and calls ``correction(k, states, references, commands) -> delta_commands`` before the
-plant step; both paths use the same compiled law and plant step.
+Without a correction the whole loop runs in compiled code. With a correction hook (any user
+compensator) the loop runs step by step in Python and calls
+``correction(k, states, references, commands) -> delta_commands`` before the plant step; both
+paths use the same compiled law and plant step. The residual network and the classical
+compensators run in compiled code instead (:mod:`ackermann.core.compensation`).
 """
 
 from __future__ import annotations
