@@ -75,7 +75,8 @@ def simulate(
         "metrics.csv (test R^2, MSE) in results/train-residual/<timestamp>/, and a copy of "
         "the network at results/residual/<plant>-<asymmetry>.pt for "
         "`simulate residual=on`.\n\n"
-        "Config groups: plant=kinematic|dynamic, asymmetry=asymmetric|symmetric|paper, "
+        "Config groups: plant=kinematic|dynamic, asymmetry=asymmetric (default here)|symmetric|"
+        "paper, "
         "robot=derived|paper_literal. Keys: features (paper|extended|[names]), "
         "data.trajectories, data.samples, data.frictions, data.path, network.hidden, "
         "network.activation, train.epochs, train.batch_size, train.lr, train.seed, output "
@@ -84,8 +85,7 @@ def simulate(
         "  ackermann train-residual\n\n"
         "  ackermann train-residual features=paper\n\n"
         "  ackermann train-residual plant=dynamic asymmetry=symmetric\n\n"
-        "  ackermann sweep --task train-residual 'network.hidden=[16,8],[32,16]' "
-        "train.lr=0.001,0.003     (grid search)"
+        "  ackermann sweep --task train-residual train.lr=0.001,0.003     (grid search)"
     ),
 )
 def train_residual(

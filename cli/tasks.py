@@ -125,8 +125,9 @@ def build_simulation(cfg: Any) -> SimulationSetup:
                   seed=cfg.seed)  # fmt: skip
     if kind == "turn_test":
         if cfg.residual.enabled or cfg.compensation.kind != "none":
-            raise UsageError("residual=on and compensation= act on the tracking law: they need "
-                             "scenario=closed_loop (the turn test is open loop)")  # fmt: skip
+            raise UsageError("residual=on and compensation=... correct the tracking law: "
+                             "use them with scenario=closed_loop (the turn test is open "
+                             "loop)")  # fmt: skip
         return _turn_test_setup(scenario_values, common)
     return _closed_loop_setup(cfg, scenario_values, common)
 
@@ -364,6 +365,11 @@ def simulate_task(cfg: Any) -> None:
             "only (the no-slip plant's constraints carry any lateral force)",
             file=sys.stderr,
         )
+    ignored = [o for o in hc.overrides.task if o.startswith("residual.")
+               and not o.startswith("residual.enabled")]  # fmt: skip
+    if ignored and not cfg.residual.enabled:
+        print(f"ackermann simulate: note: {ignored[0]} has no effect without residual=on",
+              file=sys.stderr)  # fmt: skip
     try:
         run_and_write(setup, run_dir, ids)
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)

@@ -273,6 +273,8 @@ def load_artifact(path) -> tuple[Network, dict]:
     except (pickle.UnpicklingError, RuntimeError, zipfile.BadZipFile, EOFError, OSError,
             ValueError, AttributeError, TypeError) as exc:  # fmt: skip
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights only load failed" in first.lower():  # torch's long explanation
+            first = "weights-only loading refused it: not plain tensors and data"
         raise ArtifactError(f"{path}: not a readable residual artifact ({first[:160]})") from exc
     if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
         raise ArtifactError(f"{path}: not an ackermann residual artifact")
