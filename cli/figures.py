@@ -291,6 +291,8 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
             ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, label=label)
         ax.set_ylabel("a_lat [m/s²]")
         ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left")
+        if i < len(mus) - 1:
+            ax.tick_params(labelbottom=False)  # one time axis, at the bottom
         if others:
             ax.legend(loc="upper right", fontsize=6)
     ax.set_xlabel("time t [s]")  # the last (lowest) of the stacked axes
