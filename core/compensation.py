@@ -2,7 +2,7 @@
 measured against, all inside one compiled loop (no per-step Python or framework overhead).
 
 Residual sources (``source``), each giving a per-period residual estimate mapped to command
-corrections by :func:`ackermann.core.residual.residual_to_commands`:
+corrections by :func:`ackermann.core.residual.residual_to_corrections`:
 - ``network``: the trained residual network on this step's features (paper eq. 12);
 - ``observer``: a causal disturbance observer, the residual measured over the last period
   (the state now minus the nominal model's prediction from the state before), low-pass
