@@ -16,54 +16,41 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from ackermann.cli.runner import compose
 from ackermann.cli.tasks import build_simulation
 from ackermann.core.compensation import Compensation, run_compensated
-from ackermann.core.geometry import make_map
 from ackermann.core.params import GroundParams
-from ackermann.core.planner import make_reference
+from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import Plant
-from ackermann.core.training_data import DataSettings, random_course
+from ackermann.core.training_data import (
+    DataSettings,
+    course_keep_out,
+    pad_references,
+    plan_random_course,
+)
 
 STEADY_START = 5.0
 
 
-def courses(n: int, seed: int):
+def courses(n: int, seed: int, robot):
     """(references (B, K+1, 6), arrival times) of n random courses."""
     settings = DataSettings(seed=seed)
     rng = np.random.default_rng(seed)
-    keep_out = 0.4
+    planner = PlannerParams()
+    keep_out = course_keep_out(robot, planner)
     refs: list[np.ndarray] = []
     arrivals: list[float] = []
-    planner = _planner()
     while len(refs) < n:
-        spec, speed = random_course(rng, settings, keep_out)
-        try:
-            m = make_map("tune", spec["start"], spec["goal"], spec["obstacles"],
-                         keep_out=keep_out)  # fmt: skip
-            ref = make_reference(m, replace(planner, max_speed=speed), dt=0.01, duration=600.0)
-        except ValueError:
+        ref = plan_random_course(rng, settings, planner, keep_out, 0.01, "tune")
+        if ref is None:
             continue
         k = int(math.ceil((ref.arrival_time + 2.0) / 0.01))
         refs.append(ref.values[: k + 1])
         arrivals.append(ref.arrival_time)
-    k_max = max(len(r) for r in refs)
-    out = np.empty((n, k_max, 6))
-    for b, r in enumerate(refs):
-        out[b, : len(r)] = r
-        out[b, len(r) :] = r[-1]
-        out[b, len(r) :, 2:] = 0.0
-    return out, np.array(arrivals)
-
-
-def _planner():
-    from ackermann.core.planner import PlannerParams
-
-    return PlannerParams()
+    return pad_references(refs), np.array(arrivals)
 
 
 def steady_errors(run, refs, arrivals):
@@ -80,7 +67,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1000)
     args = ap.parse_args()
     base = build_simulation(compose("simulate", []))
-    refs, arrivals = courses(args.courses, args.seed)
+    refs, arrivals = courses(args.courses, args.seed, base.robot)
     nominal, gains = base.course.nominal, base.course.gains.pack(0.01)
     filters = (0.0, 0.3, 1.0, 3.0, 10.0)
     integrals = [(ki, lim) for ki in (0.15, 0.3, 0.6, 1.0) for lim in (0.1, 0.3, 1.0)]

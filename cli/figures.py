@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from .output import as_number
+
 COLORS = {"left": "#1f77b4", "right": "#d62728"}
 
 
@@ -240,13 +242,6 @@ METRIC_UNITS = {
 }  # others: m
 
 
-def _as_number(value: str) -> float | None:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return None
-
-
 def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     import pandas as pd  # its C parser reads two columns of 10^4 rows in milliseconds
 
@@ -332,9 +327,9 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
         return None
     plt = _pyplot()
     others = [k for k in swept if k != key]
-    labels = sorted({r[key] for r in rows}, key=lambda v: (_as_number(v) is None,
-                                                          _as_number(v) or 0.0, v))  # fmt: skip
-    numeric = all(_as_number(v) is not None for v in labels)
+    labels = sorted({r[key] for r in rows}, key=lambda v: (as_number(v) is None,
+                                                          as_number(v) or 0.0, v))  # fmt: skip
+    numeric = all(as_number(v) is not None for v in labels)
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.0 * len(metrics), 2.8),
                              layout="constrained", squeeze=False)  # fmt: skip
     groups: dict[str, list[dict]] = {}
@@ -392,10 +387,9 @@ def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, A
         ax.set_ylabel(f"predicted [{unit}]")
         ax.set_title(f"({'bcde'[i]}) {label} residual", loc="left", fontsize=9)
         ax.legend(loc="upper left", handlelength=0, handletextpad=0, markerscale=0)
-    from ackermann.core.residual import FEATURE_SETS
+    from ackermann.core.residual import feature_set_name
 
-    named = [k for k, v in FEATURE_SETS.items() if tuple(v) == tuple(features)]
-    set_name = f"{named[0] if named else 'custom'} ({len(features)})"
+    set_name = f"{feature_set_name(features) or 'custom'} ({len(features)})"
     fig.suptitle(f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
                  f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
                  f"(mean of 4)", fontsize=9)  # fmt: skip

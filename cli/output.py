@@ -78,6 +78,15 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
     write_atomic(path, write)
 
 
+def as_number(value: Any) -> float | None:
+    """A CSV cell as a number; None when it is not one (text, empty, NaN)."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        return None
+    return x if x == x else None
+
+
 def _quote(cell: str) -> str:
     """A text cell as CSV needs it: quoted when it holds a comma, quote or line break."""
     if any(c in cell for c in ',"\n\r'):

@@ -130,18 +130,20 @@ def _recorded_overrides(sweep_dir: Path) -> list[str]:
 
 
 def report(summary: dict, sweep_dir: Path) -> int:
+    from .output import as_number
+
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
     print(f"summary: {sweep_dir / 'summary.csv'}")
     scored = [r for r in rows if r["status"] == "ok" and "best_validation_loss" in r
-              and _number(r.get("validation_loss")) is not None]  # fmt: skip
+              and as_number(r.get("validation_loss")) is not None]  # fmt: skip
     if scored:  # a grid search of train-residual: the paper chose by validation loss
         # the final epoch's: the weights residual.pt holds
-        best = min(scored, key=lambda r: _number(r["validation_loss"]) or 0.0)
+        best = min(scored, key=lambda r: as_number(r["validation_loss"]) or 0.0)
         print(f"best by validation loss: job {best['job']} {best['point']} "
-              f"(final validation loss {_number(best['validation_loss']):.4g}, test R^2 "
-              f"{_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
+              f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
+              f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
         print(f"{ok} of {len(rows)} jobs succeeded")
         return 0
@@ -150,14 +152,6 @@ def report(summary: dict, sweep_dir: Path) -> int:
     print(f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
           file=sys.stderr)  # fmt: skip
     return 1
-
-
-def _number(value: Any) -> float | None:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return None
-    return x if x == x else None  # NaN: no value
 
 
 def _job_dirs(sweep_dir: Path) -> list[Path]:

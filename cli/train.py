@@ -286,12 +286,9 @@ def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict
 
 
 def _feature_label(features: tuple[str, ...]) -> str:
-    from ackermann.core.residual import FEATURE_SETS
+    from ackermann.core.residual import feature_set_name
 
-    for name, names in FEATURE_SETS.items():
-        if tuple(names) == tuple(features):
-            return name
-    return f"{len(features)} custom"
+    return feature_set_name(features) or f"{len(features)} custom"
 
 
 def train_residual_task(cfg: Any) -> None:

@@ -9,13 +9,16 @@ fresh cache. (``NUMBA_CACHE_DIR``, if set, is used as the parent folder.)
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 from pathlib import Path
 
 
+@functools.cache
 def source_hash() -> str:
-    """A hash of all of this package's sources (the numerics that produced a result)."""
+    """A hash of all of this package's sources (the numerics that produced a result); read
+    once per process."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha1()
     for path in sorted(here.glob("*.py")):

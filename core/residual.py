@@ -73,6 +73,11 @@ def feature_names(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     return names
 
 
+def feature_set_name(names: tuple[str, ...]) -> str | None:
+    """``paper`` / ``extended`` when ``names`` is exactly that set, else None."""
+    return next((k for k, v in FEATURE_SETS.items() if tuple(v) == tuple(names)), None)
+
+
 def feature_ids(names: tuple[str, ...]) -> np.ndarray:
     return np.array([FEATURE_IDS[n] for n in names], dtype=np.int64)
 

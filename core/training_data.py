@@ -96,7 +96,7 @@ class Dataset:
                        info=str(z["info"]) if "info" in z else "")  # fmt: skip
 
 
-def random_course(rng: np.random.Generator, s: DataSettings, keep_out: float):
+def random_course(rng: np.random.Generator, s: DataSettings):
     """(map spec, peak speed) of one random course from the origin."""
     angle = rng.uniform(-math.pi, math.pi)
     dist = rng.uniform(s.min_distance, s.max_distance)
@@ -119,22 +119,52 @@ def random_course(rng: np.random.Generator, s: DataSettings, keep_out: float):
     )
 
 
+def course_keep_out(robot: RobotParams, planner) -> float:
+    """Free distance start and goal need: the footprint's half diagonal, or the planner's
+    clearance plus one grid cell (as ``simulate`` checks its maps)."""
+    return max(math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2),
+               planner.clearance + planner.grid)  # fmt: skip
+
+
+def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner,
+                       keep_out: float, dt: float, name: str):  # fmt: skip
+    """The planned reference of one random course, or None when its map cannot be planned
+    (the draw is spent either way)."""
+    from dataclasses import replace
+
+    from .geometry import MapError, make_map
+    from .planner import make_reference
+
+    spec, speed = random_course(rng, settings)
+    try:
+        m = make_map(name, spec["start"], spec["goal"], spec["obstacles"], keep_out=keep_out)
+        return make_reference(m, replace(planner, max_speed=speed), dt=dt, duration=600.0)
+    except MapError:
+        return None
+
+
+def pad_references(refs: list[np.ndarray]) -> np.ndarray:
+    """``(B, K+1, 6)`` from references of different lengths, each padded with its resting end
+    (last position, zero velocity and acceleration)."""
+    out = np.empty((len(refs), max(len(r) for r in refs), 6))
+    for b, values in enumerate(refs):
+        out[b, : len(values)] = values
+        out[b, len(values) :] = values[-1]
+        out[b, len(values) :, 2:] = 0.0
+    return out
+
+
 def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
              kind: PlantKind, dt: float, surface: SurfaceParams | None, planner, gains,
              progress=None) -> Dataset:  # fmt: skip
     """Simulate ``settings.trajectories`` random courses and record the dataset."""
-    from dataclasses import replace
-
     from .closed_loop import run_closed_loop
     from .compensation import nominal_substeps
-    from .geometry import MapError, make_map
-    from .planner import make_reference
     from .plant import Plant, pack_parameters
     from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
 
     rng = np.random.default_rng(settings.seed)
-    keep_out = max(math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2),
-                   planner.clearance + planner.grid)  # fmt: skip
+    keep_out = course_keep_out(robot, planner)
     refs: list[np.ndarray] = []
     plants: list[Any] = []
     initials: list[tuple[float, float, float, float]] = []
@@ -144,12 +174,8 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         tries += 1
         if tries > 20 * settings.trajectories:
             raise RuntimeError("could not plan enough random courses (maps too crowded)")
-        spec, speed = random_course(rng, settings, keep_out)
-        try:
-            m = make_map(f"random{len(refs)}", spec["start"], spec["goal"], spec["obstacles"],
-                         keep_out=keep_out)  # fmt: skip
-            ref = make_reference(m, replace(planner, max_speed=speed), dt=dt, duration=600.0)
-        except MapError:
+        ref = plan_random_course(rng, settings, planner, keep_out, dt, f"random{len(refs)}")
+        if ref is None:
             continue
         n = int(math.ceil((ref.arrival_time + 2.0) / dt))
         refs.append(ref.values[: n + 1])
@@ -164,13 +190,7 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
                          math.hypot(v[2], v[3])))  # fmt: skip
         if progress is not None:
             progress(len(refs), settings.trajectories)
-    k_max = max(lengths)
-    batch = len(refs)
-    ref_arr = np.empty((batch, k_max + 1, 6))
-    for b, values in enumerate(refs):  # padded with the rest at home
-        ref_arr[b, : len(values)] = values
-        ref_arr[b, len(values) :] = values[-1]
-        ref_arr[b, len(values) :, 2:] = 0.0
+    ref_arr = pad_references(refs)
     plant = plants[0].stack(plants[1:])
     initial = np.vstack([plants[0].initial_state(1, x=x, y=y, psi=p, v_x=v)
                          for x, y, p, v in initials])  # fmt: skip
