@@ -1,63 +1,109 @@
 """Sweep speed: the six-job friction study (Table 5) with the basic launcher and with joblib
-on all cores, and the sweep's own overhead (validating every point before launch, and the
-summary and figures after).
+on all cores, and the sweep's own overhead.
 
-Run: ``python benchmarks/bench_sweep.py``. Each configuration runs once, as a user would, via
-``ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5``.
+Run: ``python benchmarks/bench_sweep.py [--repeats N]``. Each run is the command a user types,
+``ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5``, in a fresh
+process; the median of N runs (default 3) is reported.
+
+Overhead = the command's wall time (process start to exit) minus the time the six jobs' tasks
+took (each job records it: ``job_seconds`` in ``summary.csv``), with the basic launcher, which
+runs the jobs one after another in the sweep's own process. It is everything the sweep adds:
+starting Python, the pre-flight of every point, Hydra composing each job's config and writing
+its ``.hydra/`` files, and the summary and figures. The parts are timed in-process as well.
+For scale, the same jobs run as a bare Hydra multirun (no pre-flight, no summary, no figures)
+are timed the same way: that is Hydra's own cost of running them.
 """
 
 from __future__ import annotations
 
+import argparse
+import csv
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from ackermann.cli import tasks
-from ackermann.cli.sweep import aggregate, preflight
-
 STUDY = ["friction=0.1,0.2,0.4,0.6,0.8,0.9", "plant=dynamic", "surface=table5"]
 
 
-def timed_sweep(root: Path, *extra: str) -> float:
+def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
+    """(wall time of the command, sum of its jobs' task times) in seconds."""
     env = dict(os.environ, ACKERMANN_RESULTS=str(root))
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "ackermann.cli.app", "sweep", *STUDY, *extra],
                    check=True, capture_output=True, env=env)  # fmt: skip
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    (sweep_dir,) = (root / "sweeps").iterdir()
+    with (sweep_dir / "summary.csv").open() as fh:
+        jobs = sum(float(row["job_seconds"]) for row in csv.DictReader(fh))
+    return wall, jobs
+
+
+BARE = """import sys
+from ackermann.cli import tasks
+from ackermann.cli.runner import _run_hydra
+sys.exit(_run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:]))
+"""
+
+
+def timed_bare_multirun(root: Path) -> tuple[float, float]:
+    """The same six jobs as a bare Hydra multirun (Hydra's defaults: its sweeper composes
+    every point before launching; no pre-flight, no summary, no figures)."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", BARE, *STUDY, f"hydra.sweep.dir={root}",
+                    "hydra.mode=MULTIRUN"], check=True, capture_output=True)  # fmt: skip
+    wall = time.perf_counter() - t0
+    return wall, sum(float(p.read_text()) for p in root.glob("*/job_time.txt"))
+
+
+def parts(tmp: Path) -> dict[str, float]:
+    """The overhead's parts, timed in this process (cold: first call, with its imports)."""
+    from ackermann.cli import tasks
+    from ackermann.cli.sweep import aggregate, preflight
+
+    out = {}
+    for label in ("cold", "warm"):
+        t0 = time.perf_counter()
+        preflight("simulate", tasks.task("simulate").check, STUDY)
+        out[f"preflight_{label}"] = time.perf_counter() - t0
+    (sweep_dir,) = (tmp / "basic0" / "sweeps").iterdir()
+    for label in ("cold", "warm"):
+        t0 = time.perf_counter()
+        aggregate(sweep_dir)
+        out[f"aggregate_{label}"] = time.perf_counter() - t0
+    return out
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    n = ap.parse_args().repeats
+    basic, joblib, overhead, bare = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        basic = timed_sweep(Path(tmp) / "basic")
-        joblib = timed_sweep(Path(tmp) / "joblib", "hydra/launcher=joblib")
-        t0 = time.perf_counter()
-        preflight("simulate", tasks.build_simulation, STUDY)
-        t_pre_cold = time.perf_counter() - t0  # with the imports and the one planning
-        t0 = time.perf_counter()
-        preflight("simulate", tasks.build_simulation, STUDY)
-        t_pre = time.perf_counter() - t0
-        sweep_dir = next((Path(tmp) / "basic" / "sweeps").iterdir())
-        t0 = time.perf_counter()
-        aggregate(sweep_dir)
-        t_agg_cold = time.perf_counter() - t0  # with the pandas and matplotlib imports
-        t0 = time.perf_counter()
-        aggregate(sweep_dir)
-        t_agg = time.perf_counter() - t0
-    print(
-        f"friction study, 6 closed-loop jobs (plant=dynamic, surface=table5), "
-        f"{os.cpu_count()} cores:"
-    )
-    print(
-        f"  basic launcher: {basic:.1f} s; joblib: {joblib:.1f} s "
-        f"(basic / joblib = {basic / joblib:.2f})"
-    )
-    print(
-        f"  sweep overhead: pre-flight of all 6 points {t_pre_cold:.2f} s cold "
-        f"({t_pre:.2f} s warm), summary + figures {t_agg_cold:.2f} s cold ({t_agg:.2f} s warm)"
-    )
+        for i in range(n):  # interleaved, so that machine load affects all alike
+            wall, jobs = timed_sweep(Path(tmp) / f"basic{i}")
+            basic.append(wall)
+            overhead.append(wall - jobs)
+            joblib.append(timed_sweep(Path(tmp) / f"joblib{i}", "hydra/launcher=joblib")[0])
+            wall, jobs = timed_bare_multirun(Path(tmp) / f"bare{i}")
+            bare.append(wall - jobs)
+        p = parts(Path(tmp))
+    med = statistics.median
+    print(f"friction study, 6 closed-loop jobs (plant=dynamic, surface=table5), "
+          f"{os.cpu_count()} cores, median of {n}:")  # fmt: skip
+    print(f"  basic launcher: {med(basic):.1f} s; joblib: {med(joblib):.1f} s "
+          f"(basic / joblib = {med(basic) / med(joblib):.2f}; per run "
+          f"{', '.join(f'{b / j:.2f}' for b, j in zip(basic, joblib, strict=True))})")  # fmt: skip
+    print(f"  sweep overhead (wall time - jobs' task time, basic launcher): {med(overhead):.2f} s "
+          f"(runs: {', '.join(f'{o:.2f}' for o in overhead)})")  # fmt: skip
+    print(f"  the same jobs as a bare Hydra multirun (no pre-flight, summary or figures): "
+          f"overhead {med(bare):.2f} s (runs: {', '.join(f'{o:.2f}' for o in bare)})")  # fmt: skip
+    print(f"  parts, in-process: pre-flight of all 6 points {p['preflight_cold']:.2f} s cold "
+          f"({p['preflight_warm']:.2f} s warm); summary + Fig. 12 {p['aggregate_cold']:.2f} s "
+          f"cold ({p['aggregate_warm']:.2f} s warm)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,9 @@ def _pyplot():
             "grid.alpha": 0.3,
             "legend.fontsize": 8,
             "savefig.dpi": 200,
+            # titles at a fixed height above the axes: none of these figures has tick labels
+            # on top, and matplotlib's search for them was half of each draw
+            "axes.titley": 1.0,
         }
     )
     return plt
@@ -243,10 +247,14 @@ METRIC_UNITS = {
 
 
 def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    import pandas as pd  # its C parser reads two columns of 10^4 rows in milliseconds
-
-    frame = pd.read_csv(path, usecols=list(names))
-    return {n: frame[n].to_numpy(dtype=float) for n in names}
+    """Columns ``names`` of a CSV as float arrays (numpy's C reader: ~15 ms for 10^4 rows,
+    and no pandas import for a sweep's summary)."""
+    with path.open() as fh:
+        header = next(csv.reader(fh))
+    columns = [header.index(n) for n in names]
+    data = np.loadtxt(path, delimiter=",", quotechar='"', skiprows=1, usecols=columns,
+                      ndmin=2)  # fmt: skip
+    return {n: data[:, i] for i, n in enumerate(names)}
 
 
 def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
@@ -268,16 +276,24 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
 
 def fig12(rows: list[dict], swept: list[str]) -> Any:
     """Lateral acceleration over time for each mu (Table 5 names), and the summary panels."""
+    from matplotlib.ticker import LogFormatter
+
     from ackermann.core.params import surface_name
 
     plt = _pyplot()
     mus = sorted({float(r["friction"]) for r in rows})
     others = [k for k in swept if k != "friction"]
-    fig = plt.figure(figsize=(10.0, 1.3 * len(mus) + 2.0), layout="constrained")
-    grid = fig.add_gridspec(len(mus), 2, width_ratios=[1.6, 1.0])
+    width, height = 10.0, 1.3 * max(len(mus), 2) + 2.0
+    fig = plt.figure(figsize=(width, height))
+    # A fixed layout (margins in inches): its axes and labels are the same for any sweep, and
+    # it draws in half the time of constrained layout (text extents solved twice per file).
+    grid = fig.add_gridspec(max(len(mus), 2), 2, width_ratios=[1.6, 1.0], wspace=0.22,
+                            hspace=0.42, left=0.75 / width, right=1 - 0.15 / width,
+                            bottom=0.55 / height, top=1 - 0.62 / height)  # fmt: skip
     first = None
     for i, mu in enumerate(mus):
-        ax = fig.add_subplot(grid[i, 0], sharex=first, sharey=first)
+        ax = fig.add_subplot(grid[i, 0] if len(mus) > 1 else grid[:, 0], sharex=first,
+                             sharey=first)  # fmt: skip
         first = first or ax
         for r in (r for r in rows if float(r["friction"]) == mu):
             ts = _read_columns(Path(r["dir"]) / "timeseries.csv", ("t", "a_lat"))
@@ -291,8 +307,9 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
         if others:
             ax.legend(loc="upper right", fontsize=6)
     ax.set_xlabel("time t [s]")  # the last (lowest) of the stacked axes
-    ax_err = fig.add_subplot(grid[: max(1, len(mus) // 2), 1])
-    ax_lat = fig.add_subplot(grid[max(1, len(mus) // 2) :, 1], sharex=ax_err)
+    half = max(len(mus), 2) // 2
+    ax_err = fig.add_subplot(grid[:half, 1])
+    ax_lat = fig.add_subplot(grid[half:, 1], sharex=ax_err)
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
@@ -308,13 +325,16 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
             if metric in group[0]:
                 ax_lat.plot(mu_values, [float(r[metric]) for r in group], style,
                             label=f"{metric}{suffix}")  # fmt: skip
+    ax_err.tick_params(labelbottom=False)  # shares the μ axis of the panel below
     ax_err.set_ylabel("tracking error [cm]")
     ax_err.set_yscale("log")
-    ax_err.legend(loc="upper right", fontsize=7)
+    for axis_formatter in (ax_err.yaxis.set_major_formatter, ax_err.yaxis.set_minor_formatter):
+        axis_formatter(LogFormatter(labelOnlyBase=False))  # 1, 10, 100: plain numbers
+    ax_err.legend(loc="best", fontsize=7)
     ax_err.set_title("Tracking error against μ", fontsize=9)
     ax_lat.set_ylabel("lateral acceleration [m/s²]")
     ax_lat.set_xlabel("friction coefficient μ (Table 5)")
-    ax_lat.legend(loc="upper left", fontsize=7)
+    ax_lat.legend(loc="best", fontsize=7)
     ax_lat.set_title("Lateral-acceleration spread against μ", fontsize=9)
     fig.suptitle("Fig. 12: lateral acceleration on surfaces of different friction", fontsize=10)
     return fig

@@ -105,6 +105,14 @@ def mark_failed(run_dir: Path, reason: str) -> None:
     (run_dir / "FAILED").write_text(reason.rstrip() + "\n")
 
 
+JOB_TIME = "job_time.txt"  # a sweep job's wall time [s]: summary.csv's job_seconds
+
+
+def write_job_time(run_dir: Path, seconds: float) -> None:
+    """Record how long a sweep job's task took (wall clock), for ``summary.csv``."""
+    write_atomic(run_dir / JOB_TIME, lambda tmp: tmp.write_text(f"{seconds:.3f}\n"))
+
+
 def turn_test_timeseries(result: Any) -> dict[str, Any]:
     """Long-format table: one row per time step per direction (SI units).
 

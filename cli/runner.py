@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from contextlib import contextmanager
 
 CONFIG_MODULE = "ackermann.conf"
 # Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
@@ -62,12 +63,23 @@ def split_overrides(args: list[str]) -> tuple[list[str], bool]:
 def compose(config_name: str, overrides: list[str]):  # -> DictConfig
     """Compose a config as a run would see it (tests, pre-flight, scripts), made the current
     Hydra config so that ``${hydra:...}`` interpolations resolve."""
-    return next(compose_each(config_name, [overrides]))
+    with composing(config_name) as compose_one:
+        return compose_one(overrides)
 
 
 def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[DictConfig]
-    """Compose several override lists under one Hydra initialization (a sweep's pre-flight:
-    initializing once per point would cost ~0.2 s each)."""
+    """Compose several override lists under one Hydra initialization (initializing once per
+    point would cost ~0.1 s each)."""
+    with composing(config_name) as compose_one:
+        for overrides in points:
+            yield compose_one(overrides)
+
+
+@contextmanager
+def composing(config_name: str):  # -> Iterator[Callable[[list[str]], DictConfig]]
+    """One Hydra initialization; yields ``compose_one(overrides)``, which composes (errors:
+    UsageError, one line) and makes the result the current Hydra config. ``compose_one.groups``
+    names the config groups (``robot``, ``plant``, ..., ``hydra``)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
@@ -78,14 +90,19 @@ def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[Dict
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
-            for overrides in points:
+
+            def compose_one(overrides: list[str]):  # -> DictConfig
                 try:
                     cfg = hydra_compose(config_name=config_name, overrides=overrides,
                                         return_hydra_config=True)  # fmt: skip
                 except Exception as exc:  # noqa: BLE001 (every composition error: one line)
                     raise UsageError(describe_composition_error(exc, overrides, config_name)
                                      ) from exc  # fmt: skip
-                yield as_run(cfg)
+                return as_run(cfg)
+
+            loader = GlobalHydra.instance().config_loader()
+            compose_one.groups = set(loader.list_groups(""))  # type: ignore[attr-defined]
+            yield compose_one
     finally:
         GlobalHydra.instance().clear()
 
@@ -166,7 +183,7 @@ def run(command: str, args: list[str]) -> int:
 
     from . import tasks
 
-    task, config_name, build, _ = tasks.task(command)
+    task, config_name, build = tasks.task(command)[:3]
     try:
         overrides, info_only = split_overrides(args)
         cfg = compose(config_name, overrides)

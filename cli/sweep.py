@@ -14,6 +14,7 @@ import csv
 import os
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -36,55 +37,90 @@ def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
     return points, swept
 
 
+def _parse(parser: Any, override: str) -> Any:
+    try:
+        return parser.parse_override(override)
+    except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
+        raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
+
+
 def describe(point: list[str], swept: list[str]) -> str:
     """The swept part of a point, e.g. ``friction=0.2 seed=3``."""
     shown = [p for p in point if p.split("=", 1)[0].lstrip("+~") in swept]
     return " ".join(shown) or " ".join(point)
 
 
-def preflight(config_name: str, build: Any, overrides: list[str]) -> tuple[int, list[str]]:
+def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, list[str]]:
     """Compose and validate every point; a bad one raises UsageError naming it.
 
-    Hydra composes a point in ~0.4 s (it reloads every config file), so points that differ
+    Hydra composes a point in ~0.15 s (it reloads every config file), so points that differ
     from an already composed one only in plain ``key=value`` overrides of non-group keys are
     derived from it by typed updates (the structured schema converts and checks them as a
-    composition would); any other point is composed in full.
+    composition would); any other point is composed in full. All compositions share one
+    Hydra initialization.
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
     from omegaconf import OmegaConf, open_dict
     from omegaconf.errors import OmegaConfBaseException
 
-    from .runner import as_run, compose, describe_composition_error
+    from .runner import as_run, composing, describe_composition_error
 
     points, swept = expand(overrides)
     parser = OverridesParser.create()
-    bases: dict[tuple, Any] = {}
-    groups: set[str] = set()
-    for i, point in enumerate(points):
-        try:
-            parsed = parser.parse_overrides(point)
-            plain = [o for o in parsed if not (o.is_add() or o.is_delete() or o.is_force_add())
-                     and o.package is None and not o.is_hydra_override()
-                     and o.key_or_group not in groups and "/" not in o.key_or_group]  # fmt: skip
-            structural = tuple(p for p, o in zip(point, parsed, strict=True) if o not in plain)
+    # structural overrides -> (the composed config, a struct copy of its task part: derived
+    # points copy that, not the large ``hydra`` node, which plain overrides never change)
+    bases: dict[tuple, tuple[Any, Any]] = {}
+    current: tuple | None = None  # whose ``hydra`` node is the current Hydra config
+    parsed_once: dict[str, Any] = {}  # points share their key=value strings: parse each once
+    with composing(config_name) as compose_one:
+        groups: set[str] = set(compose_one.groups)
+
+        def base(structural: tuple) -> tuple[Any, Any]:
             if structural not in bases:
-                bases[structural] = compose(config_name, list(structural))
-                groups.update(bases[structural].hydra.runtime.choices.keys())
-                plain = [o for o in plain if o.key_or_group not in groups]
-                structural = tuple(p for p, o in zip(point, parsed, strict=True)
-                                   if o not in plain)  # fmt: skip
-                if structural not in bases:
-                    bases[structural] = compose(config_name, list(structural))
-            cfg = copy.deepcopy(bases[structural])
+                full = compose_one(list(structural))
+                task_part = copy.deepcopy(full)  # keeps the schema's types at the root
+                with open_dict(task_part):
+                    del task_part["hydra"]
+                bases[structural] = (full, task_part)
+            return bases[structural]
+
+        for i, point in enumerate(points):
             try:
-                for o in plain:
-                    with open_dict(cfg.hydra):
+                for p in point:
+                    if p not in parsed_once:
+                        parsed_once[p] = _parse(parser, p)
+                parsed = [parsed_once[p] for p in point]
+
+                def split(parsed=parsed, point=point) -> tuple[list, tuple]:
+                    plain = [o for o in parsed
+                             if not (o.is_add() or o.is_delete() or o.is_force_add())
+                             and o.package is None and not o.is_hydra_override()
+                             and o.key_or_group not in groups
+                             and "/" not in o.key_or_group]  # fmt: skip
+                    return plain, tuple(p for p, o in zip(point, parsed, strict=True)
+                                        if o not in plain)  # fmt: skip
+
+                plain, structural = split()
+                if structural not in bases:
+                    full, _ = base(structural)
+                    current = structural
+                    # a search-path override can bring config groups of its own
+                    groups.update(full.hydra.runtime.choices.keys())
+                    plain, structural = split()
+                full, task_part = base(structural)
+                if current != structural:
+                    as_run(full)
+                    current = structural
+                cfg = copy.deepcopy(task_part) if plain else task_part
+                try:
+                    for o in plain:
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
-                build(as_run(cfg))
-            except OmegaConfBaseException as exc:
-                raise UsageError(describe_composition_error(exc, point, config_name)) from exc
-        except UsageError as exc:
-            raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
+                    check(cfg)
+                except OmegaConfBaseException as exc:
+                    raise UsageError(describe_composition_error(exc, point, config_name)
+                                     ) from exc  # fmt: skip
+            except UsageError as exc:
+                raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
 
 
@@ -92,13 +128,13 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
     from . import tasks
 
-    _, config_name, build, job_task = tasks.task(command)
+    spec = tasks.task(command)
     try:
         overrides, info_only = split_overrides(args)
         if resume is not None and not overrides:
             overrides = _recorded_overrides(resume)
             args = list(overrides)
-        count, _ = preflight(config_name, build, overrides)
+        count, _ = preflight(spec.config_name, spec.check, overrides)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
@@ -110,13 +146,31 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     os.environ[RESUME_ENV] = "1" if resume is not None else "0"
     try:
         hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN"]
-        code = _run_hydra(job_task, config_name, hydra_args)
+        with _preflighted():
+            code = _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     finally:
         os.environ.pop(RESUME_ENV, None)
     if info_only:
         return code
     summary = aggregate(sweep_dir)
     return report(summary, sweep_dir)
+
+
+@contextmanager
+def _preflighted():  # -> Iterator[None]
+    """Hydra's basic sweeper composes every point once more before it launches them (its own
+    early check; ~0.15 s a point, Hydra issue #1324). The pre-flight has just composed and
+    checked every point, a stricter check, so within this call that second pass is skipped."""
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance()  # discovery (re)loads the plugin modules: patch the loaded class
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
+    BasicSweeper.validate_batch_is_legal = lambda self, batch: None  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        del BasicSweeper.validate_batch_is_legal  # the inherited check again
 
 
 def _recorded_overrides(sweep_dir: Path) -> list[str]:
@@ -163,7 +217,7 @@ def aggregate(sweep_dir: Path) -> dict:
     """Rebuild ``summary.csv`` and the figures from the job directories of a sweep."""
     import yaml
 
-    from .output import write_csv
+    from .output import JOB_TIME, write_csv
 
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
@@ -199,9 +253,11 @@ def aggregate(sweep_dir: Path) -> dict:
         else:
             row.update(status="failed", reason="did not finish (no metrics.csv)")
         row["dir"] = str(d)
+        timing = d / JOB_TIME
+        row["job_seconds"] = timing.read_text().strip() if timing.is_file() else ""
         row["point"] = " ".join(f"{k}={point.get(k, '')}" for k in swept)
         rows.append(row)
-    columns = ["job", *swept, *metric_names, "status", "reason", "dir"]
+    columns = ["job", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
     table = {c: [str(r.get(c, "")) for r in rows] for c in columns}
     write_csv(sweep_dir / "summary.csv", table)
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}

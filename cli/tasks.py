@@ -7,9 +7,10 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from .runner import UsageError, unknown_key_message
 
@@ -87,8 +88,9 @@ def _plan(obstacle_map: Any, spec: dict, planner: Any, dt: float, duration: floa
     return _REFERENCES[key]
 
 
-def build_simulation(cfg: Any) -> SimulationSetup:
-    """Validate a composed ``simulate`` config and build its core objects."""
+def build_simulation(cfg: Any, plan: bool = True) -> SimulationSetup:
+    """Validate a composed ``simulate`` config and build its core objects; ``plan=False``
+    leaves a closed loop's ``course.reference`` unplanned (None)."""
     from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams, SurfaceParams
     from ackermann.core.plant import Plant
 
@@ -129,7 +131,7 @@ def build_simulation(cfg: Any) -> SimulationSetup:
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
         return _turn_test_setup(scenario_values, common)
-    return _closed_loop_setup(cfg, scenario_values, common)
+    return _closed_loop_setup(cfg, scenario_values, common, plan)
 
 
 def _turn_test_setup(values: dict, common: dict) -> SimulationSetup:
@@ -150,7 +152,7 @@ def _turn_test_setup(values: dict, common: dict) -> SimulationSetup:
     return SimulationSetup(kind="turn_test", scenario=scenario, **common)
 
 
-def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
+def _closed_loop_setup(cfg: Any, values: dict, common: dict, plan: bool) -> SimulationSetup:
     from ackermann.core.controller import ControllerGains
     from ackermann.core.geometry import MapError, make_map
     from ackermann.core.params import AsymmetryParams, GroundParams
@@ -178,7 +180,7 @@ def _closed_loop_setup(cfg: Any, values: dict, common: dict) -> SimulationSetup:
         raise UsageError(f"obstacles: {exc}") from exc
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
-    reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration)
+    reference = _plan(obstacle_map, spec, planner, sim.dt, sim.duration) if plan else None
     # the model the law is designed on, and the residual's reference: symmetric, at the
     # default mu (the law itself does not read mu; training data use the same nominal)
     nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
@@ -407,23 +409,40 @@ def _sweep_job(cfg: Any, work: Any) -> str:
         return "skipped"
     (run_dir / "FAILED").unlink(missing_ok=True)
     (run_dir / "metrics.csv").unlink(missing_ok=True)
+    start = time.perf_counter()
     try:
         work(run_dir, dict(hc.runtime.choices))
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
         output.mark_failed(run_dir, reason)
+        output.write_job_time(run_dir, time.perf_counter() - start)
         print(f"job {hc.job.num} failed: {reason}", file=sys.stderr)
         return "failed"
+    output.write_job_time(run_dir, time.perf_counter() - start)
     return "ok"
 
 
-def task(command: str) -> tuple:
-    """(task, config name, pre-flight builder, sweep job task) of ``command``."""
+class Command(NamedTuple):
+    """What ``ackermann <command>`` runs: its Hydra task and primary config, the pre-flight
+    builder of a run (validates and builds everything, plans the reference), the task of one
+    sweep job, and the check of one sweep point (validates everything; the reference is
+    planned by the job, where a course the planner cannot solve fails that job alone)."""
+
+    task: Callable[[Any], Any]
+    config_name: str
+    build: Callable[[Any], Any]
+    sweep_job: Callable[[Any], Any]
+    check: Callable[[Any], Any]
+
+
+def task(command: str) -> Command:
+    """The :class:`Command` behind ``ackermann <command>``."""
     if command == "simulate":
-        return simulate_task, "simulate", build_simulation, sweep_job_task
+        return Command(simulate_task, "simulate", build_simulation, sweep_job_task,
+                       lambda cfg: build_simulation(cfg, plan=False))  # fmt: skip
     if command == "train-residual":
         from . import train  # imports this module: resolved here, not at import time
 
-        return (train.train_residual_task, "train_residual", train.build_training,
-                train.train_sweep_job_task)  # fmt: skip
+        return Command(train.train_residual_task, "train_residual", train.build_training,
+                       train.train_sweep_job_task, train.build_training)  # fmt: skip
     raise KeyError(command)

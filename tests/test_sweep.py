@@ -59,6 +59,7 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
         ("0.9", "asymmetric"),
     }
     assert all(r["status"] == "ok" for r in rows)
+    assert all(float(r["job_seconds"]) > 0 for r in rows)  # each job's own wall time
     for r in rows:  # each job wrote what simulate writes, in its own directory
         assert (Path(r["dir"]) / "metrics.csv").is_file()
         assert (Path(r["dir"]) / ".hydra" / "overrides.yaml").is_file()
@@ -74,6 +75,59 @@ def test_a_bad_point_stops_the_sweep_before_any_job(results):
     assert out.stderr.strip() == ("ackermann sweep: sweep point 1 (friction=7): friction must "
                                   "be in (0, 1.5] (got 7)")  # fmt: skip
     assert not results.exists()
+
+
+# Bad values of plain keys: the pre-flight derives such points from one composed config
+# (typed updates, no recomposition); the message must be the one a full composition gives.
+@pytest.mark.parametrize("key, good, bad", [
+    ("friction", "0.2", "abc"), ("seed", "1", "1.5"), ("seed", "1", "-1"),
+    ("robot.mass", "5", "abc"), ("robot.mass", "5", "-1"), ("robot.nosuch", "1", "2"),
+    ("sede", "1", "2"), ("obstacles.goal", "[12,1]", "[1]"),
+    ("residual.filter_time_constant", "1", "-1"),
+])  # fmt: skip
+def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, capsys):
+    from ackermann.cli import runner as cli_runner
+    from ackermann.cli.runner import UsageError
+    from ackermann.cli.sweep import preflight
+
+    with pytest.raises(UsageError) as err:
+        preflight("simulate", tasks.task("simulate").check, [f"{key}={good},{bad}"])
+    # the first failing point: the bad value, or the good one when the key itself is unknown
+    i = 0 if key in ("robot.nosuch", "sede") else 1
+    point = f"{key}={(good, bad)[i]}"
+    prefix = f"sweep point {i} ({point}): "
+    assert str(err.value).startswith(prefix)
+    assert cli_runner.run("simulate", [point]) == 2  # composed in full; stops before running
+    single = capsys.readouterr().err.strip().removeprefix("ackermann simulate: ")
+    assert str(err.value).removeprefix(prefix) == single
+
+
+def test_hydra_composes_each_point_once(results, monkeypatch):
+    """The pre-flight has composed and checked every point, so Hydra's sweeper does not
+    compose them all again before launching: one composition per job (the launcher's)."""
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+    from hydra.plugins.sweeper import Sweeper
+
+    calls = []
+    real = ConfigLoaderImpl.load_sweep_config
+    monkeypatch.setattr(ConfigLoaderImpl, "load_sweep_config",
+                        lambda self, cfg, overrides: calls.append(overrides) or real(
+                            self, cfg, overrides))  # fmt: skip
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4,0.9", *FAST])
+    assert out.exit_code == 0, out.output
+    assert sorted(o[0] for o in calls) == ["friction=0.2", "friction=0.4", "friction=0.9"]
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
+    assert BasicSweeper.validate_batch_is_legal is Sweeper.validate_batch_is_legal  # restored
+
+
+def test_a_course_the_planner_cannot_solve_fails_that_job_only(results):
+    out = runner.invoke(app, ["sweep", "planner.turn_radius=1,30", "sim.duration=5"])
+    assert out.exit_code == 1
+    rows = _summary(_sweep_dir(results))
+    assert [r["status"] for r in rows] == ["ok", "failed"]
+    assert "no room for a turn-around of radius 30 m" in rows[1]["reason"]
+    assert "1 of 2 jobs succeeded; failed: job 1 planner.turn_radius=30" in out.output
 
 
 def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
