@@ -38,7 +38,7 @@ def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
     wall = time.perf_counter() - t0
     (sweep_dir,) = (root / "sweeps").iterdir()
     with (sweep_dir / "summary.csv").open() as fh:
-        jobs = sum(float(row["job_seconds"]) for row in csv.DictReader(fh))
+        jobs = sum(float(row["job_seconds"] or 0) for row in csv.DictReader(fh))
     return wall, jobs
 
 
@@ -69,6 +69,9 @@ def parts(tmp: Path) -> dict[str, float]:
         t0 = time.perf_counter()
         preflight("simulate", tasks.task("simulate").check, STUDY)
         out[f"preflight_{label}"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    preflight("simulate", tasks.task("simulate").check, ["seed=range(0,200)"])
+    out["preflight_per_point"] = (time.perf_counter() - t0) / 200
     (sweep_dir,) = (tmp / "basic0" / "sweeps").iterdir()
     for label in ("cold", "warm"):
         t0 = time.perf_counter()
@@ -103,7 +106,8 @@ def main() -> None:
           f"overhead {med(bare):.2f} s (runs: {', '.join(f'{o:.2f}' for o in bare)})")  # fmt: skip
     print(f"  parts, in-process: pre-flight of all 6 points {p['preflight_cold']:.2f} s cold "
           f"({p['preflight_warm']:.2f} s warm); summary + Fig. 12 {p['aggregate_cold']:.2f} s "
-          f"cold ({p['aggregate_warm']:.2f} s warm)")  # fmt: skip
+          f"cold ({p['aggregate_warm']:.2f} s warm); a 200-point pre-flight "
+          f"{p['preflight_per_point'] * 1000:.0f} ms per point")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -27,9 +27,6 @@ def _pyplot():
             "grid.alpha": 0.3,
             "legend.fontsize": 8,
             "savefig.dpi": 200,
-            # titles at a fixed height above the axes: none of these figures has tick labels
-            # on top, and matplotlib's search for them was half of each draw
-            "axes.titley": 1.0,
         }
     )
     return plt
@@ -301,7 +298,9 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
             label = " ".join(f"{o}={r[o]}" for o in others) or None
             ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, label=label)
         ax.set_ylabel("a_lat [m/s²]")
-        ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left")
+        # y given: a fixed title height (no tick labels or offsets above these axes), which
+        # spares matplotlib's search for them, half of this figure's draw
+        ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left", y=1.0)
         if i < len(mus) - 1:
             ax.tick_params(labelbottom=False)  # one time axis, at the bottom
         if others:
@@ -331,11 +330,11 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
     for axis_formatter in (ax_err.yaxis.set_major_formatter, ax_err.yaxis.set_minor_formatter):
         axis_formatter(LogFormatter(labelOnlyBase=False))  # 1, 10, 100: plain numbers
     ax_err.legend(loc="best", fontsize=7)
-    ax_err.set_title("Tracking error against μ", fontsize=9)
+    ax_err.set_title("Tracking error against μ", fontsize=9, y=1.0)
     ax_lat.set_ylabel("lateral acceleration [m/s²]")
     ax_lat.set_xlabel("friction coefficient μ (Table 5)")
     ax_lat.legend(loc="best", fontsize=7)
-    ax_lat.set_title("Lateral-acceleration spread against μ", fontsize=9)
+    ax_lat.set_title("Lateral-acceleration spread against μ", fontsize=9, y=1.0)
     fig.suptitle("Fig. 12: lateral acceleration on surfaces of different friction", fontsize=10)
     return fig
 

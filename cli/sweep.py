@@ -97,6 +97,10 @@ def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, 
                              and o.package is None and not o.is_hydra_override()
                              and o.key_or_group not in groups
                              and "/" not in o.key_or_group]  # fmt: skip
+                    # a key that a structural override (+, ++, ~) also sets is composed in
+                    # full: Hydra applies the two in command-line order
+                    others = {o.key_or_group.lstrip("+~") for o in parsed if o not in plain}
+                    plain = [o for o in plain if o.key_or_group not in others]
                     return plain, tuple(p for p, o in zip(point, parsed, strict=True)
                                         if o not in plain)  # fmt: skip
 
@@ -166,11 +170,15 @@ def _preflighted():  # -> Iterator[None]
     Plugins.instance()  # discovery (re)loads the plugin modules: patch the loaded class
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 
+    own = BasicSweeper.__dict__.get("validate_batch_is_legal")  # None: inherited
     BasicSweeper.validate_batch_is_legal = lambda self, batch: None  # type: ignore[method-assign]
     try:
         yield
     finally:
-        del BasicSweeper.validate_batch_is_legal  # the inherited check again
+        if own is None:
+            del BasicSweeper.validate_batch_is_legal  # the inherited check again
+        else:
+            BasicSweeper.validate_batch_is_legal = own  # type: ignore[method-assign]
 
 
 def _recorded_overrides(sweep_dir: Path) -> list[str]:

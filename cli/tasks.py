@@ -72,7 +72,9 @@ def _make(cls: type, key: str, values: dict) -> Any:
         raise UsageError(f"{key + '.' if key else ''}{exc}") from exc
 
 
-_REFERENCES: dict[str, Any] = {}  # planned references, by map + planner + timing (one process)
+# planned references, or why planning failed (a sweep's jobs then fail at once), by map +
+# planner + timing (one process)
+_REFERENCES: dict[str, Any] = {}
 
 
 def _plan(obstacle_map: Any, spec: dict, planner: Any, dt: float, duration: float) -> Any:
@@ -84,7 +86,9 @@ def _plan(obstacle_map: Any, spec: dict, planner: Any, dt: float, duration: floa
         try:
             _REFERENCES[key] = make_reference(obstacle_map, planner, dt=dt, duration=duration)
         except MapError as exc:
-            raise UsageError(f"obstacles: {exc}") from exc
+            _REFERENCES[key] = UsageError(f"obstacles: {exc}")
+    if isinstance(_REFERENCES[key], UsageError):
+        raise UsageError(str(_REFERENCES[key]))
     return _REFERENCES[key]
 
 
@@ -407,8 +411,8 @@ def _sweep_job(cfg: Any, work: Any) -> str:
     if os.environ.get(RESUME_ENV) == "1" and done:
         print(f"job {hc.job.num}: finished before, skipped")
         return "skipped"
-    (run_dir / "FAILED").unlink(missing_ok=True)
-    (run_dir / "metrics.csv").unlink(missing_ok=True)
+    for stale in ("FAILED", "metrics.csv", output.JOB_TIME):
+        (run_dir / stale).unlink(missing_ok=True)
     start = time.perf_counter()
     try:
         work(run_dir, dict(hc.runtime.choices))

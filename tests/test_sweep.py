@@ -85,7 +85,7 @@ def test_a_bad_point_stops_the_sweep_before_any_job(results):
     ("sede", "1", "2"), ("obstacles.goal", "[12,1]", "[1]"),
     ("residual.filter_time_constant", "1", "-1"),
 ])  # fmt: skip
-def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, capsys):
+def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, results, capsys):
     from ackermann.cli import runner as cli_runner
     from ackermann.cli.runner import UsageError
     from ackermann.cli.sweep import preflight
@@ -100,6 +100,16 @@ def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, caps
     assert cli_runner.run("simulate", [point]) == 2  # composed in full; stops before running
     single = capsys.readouterr().err.strip().removeprefix("ackermann simulate: ")
     assert str(err.value).removeprefix(prefix) == single
+
+
+def test_a_key_set_twice_is_checked_in_command_line_order(results):
+    from ackermann.cli.runner import UsageError
+    from ackermann.cli.sweep import preflight
+
+    check = tasks.task("simulate").check
+    with pytest.raises(UsageError, match=r"point 0 .*friction must be in \(0, 1.5\] \(got 7\)"):
+        preflight("simulate", check, ["friction=0.2,0.9", "++friction=7"])  # 7 wins
+    assert preflight("simulate", check, ["++friction=7", "friction=0.2,0.9"])[0] == 2
 
 
 def test_hydra_composes_each_point_once(results, monkeypatch):
@@ -130,6 +140,23 @@ def test_a_course_the_planner_cannot_solve_fails_that_job_only(results):
     assert "1 of 2 jobs succeeded; failed: job 1 planner.turn_radius=30" in out.output
 
 
+def test_a_course_that_cannot_be_planned_is_planned_once(results, monkeypatch):
+    from ackermann.core import planner
+
+    calls = []
+    real = planner.make_reference
+    monkeypatch.setattr(tasks, "_REFERENCES", {})  # nothing planned before in this process
+    monkeypatch.setattr(planner, "make_reference",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))  # fmt: skip
+    out = runner.invoke(app, ["sweep", "planner.turn_radius=30", "seed=0,1,2", "sim.duration=5"])
+    assert out.exit_code == 1
+    rows = _summary(_sweep_dir(results))
+    assert [r["status"] for r in rows] == ["failed"] * 3
+    assert len({r["reason"] for r in rows}) == 1
+    assert all(float(r["job_seconds"]) >= 0 for r in rows)  # failed jobs are timed too
+    assert len(calls) == 1  # the failure is remembered: the other jobs fail at once
+
+
 def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     real = tasks.run_setup
 
@@ -145,6 +172,7 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
             "divergence") in out.output  # fmt: skip
     rows = _summary(_sweep_dir(results))
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert float(rows[1]["job_seconds"]) > 0
     assert (Path(rows[1]["dir"]) / "FAILED").is_file()
     assert not (Path(rows[1]["dir"]) / "metrics.csv").exists()
 
@@ -160,6 +188,7 @@ def test_resume_reruns_only_unfinished_jobs(results):
     assert out.exit_code == 0, out.output
     assert "job 0: finished before, skipped" in out.output
     assert done.stat().st_mtime_ns == stamp
+    assert all(float(r["job_seconds"]) > 0 for r in _summary(sweep_dir))  # job 0: its first run
     assert (sweep_dir / "1" / "metrics.csv").is_file()
 
 
