@@ -7,6 +7,7 @@ the commands, so ``ackermann --help`` answers at once.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Optional
 
@@ -148,8 +149,33 @@ def sweep(
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """Console-script entry point.
+
+    When the command has finished, the exit handlers run as usual (logging's flush, joblib's
+    worker shutdown, a coverage tool's report, ...) and then the process ends without the
+    interpreter's teardown of its objects: after a simulation that teardown, mostly numba's
+    and LLVM's, takes 0.3-0.7 s and writes nothing. Used as a library or under tests, ``app``
+    exits normally.
+    """
+    import atexit
+    import os
+
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)  # what Python would print for it
+    except KeyboardInterrupt:
+        code = 130  # as the shell reports Ctrl-C
+    atexit._run_exitfuncs()  # every registered handler, once (it clears them)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe, as in `ackermann ... | head`
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
