@@ -42,10 +42,15 @@ def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
     return wall, jobs
 
 
-BARE = """import sys
+# ends as the console script does (exit handlers, then no interpreter teardown), so that the
+# two differ only in the sweep's own steps
+BARE = """import atexit, os, sys
 from ackermann.cli import tasks
 from ackermann.cli.runner import _run_hydra
-sys.exit(_run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:]))
+code = _run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:])
+atexit._run_exitfuncs()
+sys.stdout.flush()
+os._exit(code)
 """
 
 

@@ -151,31 +151,36 @@ def sweep(
 def main() -> None:
     """Console-script entry point.
 
-    When the command has finished, the exit handlers run as usual (logging's flush, joblib's
-    worker shutdown, a coverage tool's report, ...) and then the process ends without the
-    interpreter's teardown of its objects: after a simulation that teardown, mostly numba's
-    and LLVM's, takes 0.3-0.7 s and writes nothing. Used as a library or under tests, ``app``
-    exits normally.
+    The process ends as usual (other threads joined, every exit handler run: logging's flush,
+    joblib's worker shutdown, ...) but without the interpreter's teardown of its objects:
+    after a simulation that teardown, mostly numba's and LLVM's, takes 0.3-0.7 s and writes
+    nothing. The handler that ends it is registered first, so it runs last. (Handlers
+    registered before this function, e.g. by a coverage tool's start-up hook, are skipped.)
+    Used as a library or under tests, ``app`` exits normally.
     """
     import atexit
     import os
 
+    status = {"code": 1}  # an exception that escapes: Python's exit status for it
+
+    def end() -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe, as in `ackermann ... | head`
+                pass
+        os._exit(status["code"])
+
+    atexit.register(end)
     try:
         app()
-        code = 0
     except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-        if isinstance(exc.code, str):
-            print(exc.code, file=sys.stderr)  # what Python would print for it
+        code = exc.code
+        status["code"] = code if isinstance(code, int) else (0 if code is None else 1)
+        raise
     except KeyboardInterrupt:
-        code = 130  # as the shell reports Ctrl-C
-    atexit._run_exitfuncs()  # every registered handler, once (it clears them)
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe, as in `ackermann ... | head`
-            pass
-    os._exit(code)
+        status["code"] = 130  # as the shell reports Ctrl-C
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -244,11 +244,16 @@ def test_console_script_runs(tmp_path):
 
 def test_the_console_script_runs_exit_handlers_and_keeps_the_exit_code(tmp_path):
     """main() ends the process without the interpreter's teardown, after the exit handlers:
-    a handler registered before it still runs, and the command's exit status is kept."""
+    one registered during the command still runs, and the command's exit status is kept."""
     mark = tmp_path / "handler_ran"
     code = (
         "import atexit, sys\n"
-        f"atexit.register(lambda: open({str(mark)!r}, 'w').write('ran'))\n"
+        "import ackermann.cli.tasks as tasks\n"
+        "real = tasks.build_simulation\n"
+        "def build(*a, **k):  # registers a handler while the command runs\n"
+        f"    atexit.register(lambda: open({str(mark)!r}, 'w').write('ran'))\n"
+        "    return real(*a, **k)\n"
+        "tasks.build_simulation = build\n"
         "sys.argv = ['ackermann', *sys.argv[1:]]\n"
         "from ackermann.cli.app import main\n"
         "main()\n"
@@ -259,8 +264,6 @@ def test_the_console_script_runs_exit_handlers_and_keeps_the_exit_code(tmp_path)
     assert bad.returncode == 2
     assert bad.stderr.strip() == "ackermann simulate: friction must be in (0, 1.5] (got 7)"
     assert mark.read_text() == "ran"
-    mark.unlink()
     ok = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True,
                         env=env, timeout=120)  # fmt: skip
     assert ok.returncode == 0 and "Commands:" in ok.stdout
-    assert mark.read_text() == "ran"
