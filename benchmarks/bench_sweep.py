@@ -45,12 +45,11 @@ def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
 # ends as the console script does (exit handlers, then no interpreter teardown), so that the
 # two differ only in the sweep's own steps
 BARE = """import atexit, os, sys
+status = [1]
+atexit.register(lambda: sys.stdout.flush() or os._exit(status[0]))  # first, so it runs last
 from ackermann.cli import tasks
 from ackermann.cli.runner import _run_hydra
-code = _run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:])
-atexit._run_exitfuncs()
-sys.stdout.flush()
-os._exit(code)
+status[0] = _run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:])
 """
 
 
