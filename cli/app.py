@@ -127,7 +127,10 @@ def sweep(
         None, help="rebuild summary.csv and figures of an existing sweep directory; run nothing"
     ),
     resume: Optional[Path] = typer.Option(  # noqa: UP045
-        None, help="re-run a sweep into its directory, skipping the jobs that finished"
+        None,
+        help="re-run a sweep (its recorded overrides and command) into its directory, "
+        "skipping the jobs that finished; Hydra settings may be added, e.g. "
+        "hydra/launcher=joblib",
     ),
 ) -> None:
     if task not in ("simulate", "train-residual"):

@@ -132,12 +132,12 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
     from . import tasks
 
-    spec = tasks.task(command)
     try:
         overrides, info_only = split_overrides(args)
-        if resume is not None and not overrides:
-            overrides = _recorded_overrides(resume)
+        if resume is not None:  # the recorded sweep, of the recorded command
+            command, overrides = _resumed(resume, overrides)
             args = list(overrides)
+        spec = tasks.task(command)
         count, _ = preflight(spec.config_name, spec.check, overrides)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
@@ -147,13 +147,13 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     print(f"sweep: {count} jobs -> {sweep_dir}")
     from .runner import _run_hydra
 
-    os.environ[RESUME_ENV] = "1" if resume is not None else "0"
-    try:
-        hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN"]
-        with _preflighted():
-            code = _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
-    finally:
-        os.environ.pop(RESUME_ENV, None)
+    # the resume flag travels in each job's config (Hydra sets it in the job's environment),
+    # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
+    flag = "1" if resume is not None else "0"
+    hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN",
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}"]  # fmt: skip
+    with _preflighted():
+        code = _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     if info_only:
         return code
     summary = aggregate(sweep_dir)
@@ -181,14 +181,30 @@ def _preflighted():  # -> Iterator[None]
             BasicSweeper.validate_batch_is_legal = own  # type: ignore[method-assign]
 
 
-def _recorded_overrides(sweep_dir: Path) -> list[str]:
+def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
+    """(command, overrides) that re-run the sweep recorded in ``sweep_dir``: its own overrides,
+    plus Hydra settings given now (``hydra/launcher=joblib``, ``hydra.launcher.n_jobs=2``)."""
     import yaml
+    from hydra.core.override_parser.overrides_parser import OverridesParser
 
     path = sweep_dir / "multirun.yaml"
     if not path.is_file():
         raise UsageError(f"--resume {sweep_dir}: no multirun.yaml there (not a sweep directory)")
-    recorded = yaml.safe_load(path.read_text())
-    return list(recorded["hydra"]["overrides"]["task"])
+    hydra_node = yaml.safe_load(path.read_text())["hydra"]
+    recorded = list(hydra_node["overrides"]["task"])
+    command = {"train_residual": "train-residual"}.get(hydra_node["job"]["config_name"],
+                                                         "simulate")  # fmt: skip
+    parser = OverridesParser.create()
+    parsed = [_parse(parser, g) for g in given]
+    task_given = [g for g, o in zip(given, parsed, strict=True) if not o.is_hydra_override()]
+    if task_given and task_given != recorded:
+        raise UsageError(
+            f"--resume {sweep_dir} re-runs its recorded sweep ({' '.join(recorded)}); besides "
+            f"it, pass only Hydra settings such as hydra/launcher=joblib (got "
+            f"{' '.join(task_given)})"
+        )
+    return command, recorded + [g for g, o in zip(given, parsed, strict=True)
+                                if o.is_hydra_override()]  # fmt: skip
 
 
 def report(summary: dict, sweep_dir: Path) -> int:

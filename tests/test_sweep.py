@@ -192,6 +192,36 @@ def test_resume_reruns_only_unfinished_jobs(results):
     assert (sweep_dir / "1" / "metrics.csv").is_file()
 
 
+def test_resume_takes_only_hydra_settings_beside_the_recorded_sweep(results):
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
+    assert out.exit_code == 0
+    sweep_dir = _sweep_dir(results)
+    bad = _cli("sweep", "--resume", str(sweep_dir), "friction=0.9", env_root=results)
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == (
+        f"ackermann sweep: --resume {sweep_dir} re-runs its recorded sweep (friction=0.2,0.4 "
+        f"{' '.join(FAST)}); besides it, pass only Hydra settings such as "
+        "hydra/launcher=joblib (got friction=0.9)")  # fmt: skip
+    same = runner.invoke(app, ["sweep", "--resume", str(sweep_dir), "friction=0.2,0.4", *FAST])
+    assert same.exit_code == 0 and same.output.count("finished before, skipped") == 2
+
+
+@pytest.mark.slow
+def test_resume_on_the_parallel_launcher(results):
+    """The resume flag reaches worker processes (it travels in each job's config)."""
+    joblib = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+    out = _cli("sweep", "friction=0.2,0.4", *FAST, *joblib, env_root=results)
+    assert out.returncode == 0, out.stderr[-2000:]
+    sweep_dir = _sweep_dir(results)
+    done = sweep_dir / "0" / "metrics.csv"
+    stamp = done.stat().st_mtime_ns
+    (sweep_dir / "1" / "metrics.csv").unlink()
+    out = _cli("sweep", "--resume", str(sweep_dir), *joblib, env_root=results)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert done.stat().st_mtime_ns == stamp  # job 0 skipped in its worker
+    assert (sweep_dir / "1" / "metrics.csv").is_file()
+
+
 def test_aggregate_rebuilds_the_summary(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
