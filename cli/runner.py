@@ -36,7 +36,14 @@ class UsageError(Exception):
 
 def split_overrides(args: list[str]) -> tuple[list[str], bool]:
     """(overrides without Hydra's flags, whether a flag asks Hydra to only print)."""
+    overrides, _, info_only = split_args(args)
+    return overrides, info_only
+
+
+def split_args(args: list[str]) -> tuple[list[str], list[str], bool]:
+    """(overrides, Hydra's flags with their values, whether a flag asks Hydra to only print)."""
     overrides: list[str] = []
+    flags: list[str] = []
     info_only = False
     # --flag=value is the same as --flag value
     args = [part for a in args for part in (a.split("=", 1) if a.startswith("-") and "=" in a
@@ -49,15 +56,17 @@ def split_overrides(args: list[str]) -> tuple[list[str], bool]:
         if a in FLAGS_WITH_VALUE:
             info_only = info_only or a in {"--cfg", "-c", "--info", "-i"}
             takes = a not in {"--info", "-i"} or (i + 1 < len(args) and args[i + 1] in INFO_CHOICES)
+            flags.extend(args[i : i + (2 if takes else 1)])
             i += 2 if takes else 1
             continue
         if a in FLAGS_ALONE:
             info_only = info_only or a == "--hydra-help"
+            flags.append(a)
             i += 1
             continue
         overrides.append(a)
         i += 1
-    return overrides, info_only
+    return overrides, flags, info_only
 
 
 def compose(config_name: str, overrides: list[str]):  # -> DictConfig

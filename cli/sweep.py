@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .runner import UsageError, split_overrides
+from .runner import UsageError, split_args
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"
 
@@ -133,10 +133,12 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     from . import tasks
 
     try:
-        overrides, info_only = split_overrides(args)
+        overrides, flags, info_only = split_args(args)
+        if info_only:  # Hydra prints one run's config, and refuses sweep values there
+            raise UsageError(f"{' '.join(flags)} prints one run's configuration: give one "
+                             f"point to `ackermann {command} ... {' '.join(flags)}`")  # fmt: skip
         if resume is not None:  # the recorded sweep, of the recorded command
             command, overrides = _resumed(resume, overrides)
-            args = list(overrides)
         spec = tasks.task(command)
         count, _ = preflight(spec.config_name, spec.check, overrides)
     except UsageError as exc:
@@ -150,12 +152,11 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
-    hydra_args = [*args, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}"]  # fmt: skip
+    # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
+    hydra_args = [*overrides, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN",
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}", *flags]  # fmt: skip
     with _preflighted():
-        code = _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
-    if info_only:
-        return code
+        _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     summary = aggregate(sweep_dir)
     return report(summary, sweep_dir)
 
@@ -192,6 +193,10 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
         raise UsageError(f"--resume {sweep_dir}: no multirun.yaml there (not a sweep directory)")
     hydra_node = yaml.safe_load(path.read_text())["hydra"]
     recorded = list(hydra_node["overrides"]["task"])
+    # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
+    ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
+    settings = [o for o in hydra_node["overrides"]["hydra"]
+                if o.lstrip("+~").split("=", 1)[0] not in ours]  # fmt: skip
     command = {"train_residual": "train-residual"}.get(hydra_node["job"]["config_name"],
                                                          "simulate")  # fmt: skip
     parser = OverridesParser.create()
@@ -199,12 +204,15 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     task_given = [g for g, o in zip(given, parsed, strict=True) if not o.is_hydra_override()]
     if task_given and task_given != recorded:
         raise UsageError(
-            f"--resume {sweep_dir} re-runs its recorded sweep ({' '.join(recorded)}); besides "
+            f"--resume {sweep_dir} re-runs its recorded sweep "
+            f"({' '.join(recorded) or 'no overrides'}); besides "
             f"it, pass only Hydra settings such as hydra/launcher=joblib (got "
             f"{' '.join(task_given)})"
         )
-    return command, recorded + [g for g, o in zip(given, parsed, strict=True)
-                                if o.is_hydra_override()]  # fmt: skip
+    given_settings = [(g, o) for g, o in zip(given, parsed, strict=True) if o.is_hydra_override()]
+    replaced = {o.key_or_group for _, o in given_settings}  # a setting given now wins
+    settings = [s for s in settings if s.lstrip("+~").split("=", 1)[0] not in replaced]
+    return command, recorded + settings + [g for g, _ in given_settings]
 
 
 def report(summary: dict, sweep_dir: Path) -> int:

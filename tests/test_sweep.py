@@ -216,8 +216,15 @@ def test_resume_on_the_parallel_launcher(results):
     done = sweep_dir / "0" / "metrics.csv"
     stamp = done.stat().st_mtime_ns
     (sweep_dir / "1" / "metrics.csv").unlink()
-    out = _cli("sweep", "--resume", str(sweep_dir), *joblib, env_root=results)
+    out = _cli("sweep", "--resume", str(sweep_dir), "--cfg", "hydra", env_root=results)
+    assert out.returncode == 2  # one run's config only; nothing runs
+    assert out.stderr.strip() == ("ackermann sweep: --cfg hydra prints one run's "
+                                  "configuration: give one point to `ackermann simulate ... "
+                                  "--cfg hydra`")  # fmt: skip
+    assert not (sweep_dir / "1" / "metrics.csv").exists()
+    out = _cli("sweep", "--resume", str(sweep_dir), env_root=results)  # the recorded launcher
     assert out.returncode == 0, out.stderr[-2000:]
+    assert "Joblib.Parallel(n_jobs=2" in out.stdout + out.stderr
     assert done.stat().st_mtime_ns == stamp  # job 0 skipped in its worker
     assert (sweep_dir / "1" / "metrics.csv").is_file()
 
