@@ -76,14 +76,6 @@ def compose(config_name: str, overrides: list[str]):  # -> DictConfig
         return compose_one(overrides)
 
 
-def compose_each(config_name: str, points: list[list[str]]):  # -> Iterator[DictConfig]
-    """Compose several override lists under one Hydra initialization (initializing once per
-    point would cost ~0.1 s each)."""
-    with composing(config_name) as compose_one:
-        for overrides in points:
-            yield compose_one(overrides)
-
-
 @contextmanager
 def composing(config_name: str):  # -> Iterator[Callable[[list[str]], DictConfig]]
     """One Hydra initialization; yields ``compose_one(overrides)``, which composes (errors:
@@ -192,19 +184,20 @@ def run(command: str, args: list[str]) -> int:
 
     from . import tasks
 
-    task, config_name, build = tasks.task(command)[:3]
+    spec = tasks.task(command)
     try:
         overrides, info_only = split_overrides(args)
-        cfg = compose(config_name, overrides)
+        cfg = compose(spec.config_name, overrides)
         if not info_only:
             try:
-                build(as_run(cfg))
+                spec.build(as_run(cfg))
             except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
-                raise UsageError(describe_composition_error(exc, overrides, config_name)) from exc
+                raise UsageError(describe_composition_error(exc, overrides, spec.config_name)
+                                 ) from exc  # fmt: skip
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
-    return _run_hydra(task, config_name, args)
+    return _run_hydra(spec.task, spec.config_name, args)
 
 
 def _run_hydra(task: Callable, config_name: str, args: list[str]) -> int:

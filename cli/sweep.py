@@ -28,10 +28,8 @@ def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    try:
-        parsed = OverridesParser.create().parse_overrides(overrides)
-    except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
-        raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
+    parser = OverridesParser.create()
+    parsed = [_parse(parser, o) for o in overrides]
     swept = [o.key_or_group for o in parsed if o.is_sweep_override()]
     points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
     return points, swept
@@ -44,9 +42,14 @@ def _parse(parser: Any, override: str) -> Any:
         raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
 
 
+def _key(override: str) -> str:
+    """The key or group an override string sets (``++a.b=1`` -> ``a.b``)."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
 def describe(point: list[str], swept: list[str]) -> str:
     """The swept part of a point, e.g. ``friction=0.2 seed=3``."""
-    shown = [p for p in point if p.split("=", 1)[0].lstrip("+~") in swept]
+    shown = [p for p in point if _key(p) in swept]
     return " ".join(shown) or " ".join(point)
 
 
@@ -99,7 +102,7 @@ def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, 
                              and "/" not in o.key_or_group]  # fmt: skip
                     # a key that a structural override (+, ++, ~) also sets is composed in
                     # full: Hydra applies the two in command-line order
-                    others = {o.key_or_group.lstrip("+~") for o in parsed if o not in plain}
+                    others = {o.key_or_group for o in parsed if o not in plain}
                     plain = [o for o in plain if o.key_or_group not in others]
                     return plain, tuple(p for p, o in zip(point, parsed, strict=True)
                                         if o not in plain)  # fmt: skip
@@ -195,8 +198,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     recorded = list(hydra_node["overrides"]["task"])
     # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
     ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
-    settings = [o for o in hydra_node["overrides"]["hydra"]
-                if o.lstrip("+~").split("=", 1)[0] not in ours]  # fmt: skip
+    settings = [o for o in hydra_node["overrides"]["hydra"] if _key(o) not in ours]
     command = {"train_residual": "train-residual"}.get(hydra_node["job"]["config_name"],
                                                          "simulate")  # fmt: skip
     parser = OverridesParser.create()
@@ -211,7 +213,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
         )
     given_settings = [(g, o) for g, o in zip(given, parsed, strict=True) if o.is_hydra_override()]
     replaced = {o.key_or_group for _, o in given_settings}  # a setting given now wins
-    settings = [s for s in settings if s.lstrip("+~").split("=", 1)[0] not in replaced]
+    settings = [s for s in settings if _key(s) not in replaced]
     return command, recorded + settings + [g for g, _ in given_settings]
 
 
