@@ -139,7 +139,7 @@ def sweep(
         )
         raise typer.Exit(2)
     from . import sweep as sweeping
-    from .runner import UsageError
+    from .errors import UsageError
 
     if aggregate is not None:
         try:

@@ -9,7 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from .output import as_number
+from ackermann.core.params import surface_name
+from ackermann.core.residual import TARGETS, feature_set_name
+from ackermann.core.scenarios import DIRECTIONS
+
+from .files import as_number, write_atomic
 
 COLORS = {"left": "#1f77b4", "right": "#d62728"}
 
@@ -36,8 +40,6 @@ def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
     """Write ``stem.png`` and ``stem.svg``; returns the paths. One raster draw solves the
     layout and gives the PNG (written from the canvas, not drawn again); the SVG keeps that
     layout."""
-    from .output import write_atomic
-
     plt = _pyplot()
     fig.set_dpi(dpi or plt.rcParams["savefig.dpi"])
     fig.canvas.draw()
@@ -52,10 +54,6 @@ def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
 
 def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
     """Paths of the left and right turns, steering angle and speed over time."""
-    import numpy as np
-
-    from ackermann.core.scenarios import DIRECTIONS
-
     plt = _pyplot()
     traj = result.trajectory
     fig = plt.figure(figsize=(7.0, 3.6), layout="constrained")
@@ -202,8 +200,6 @@ def closed_loop_figures(result: Any, ids: dict[str, Any]) -> tuple[Any, dict[str
 def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path]:
     """Write the composite (PNG + SVG) and each panel as a PNG cut from the same rendering
     (one draw instead of one per panel: the panels look exactly as in the composite)."""
-    from .output import write_atomic
-
     plt = _pyplot()
     dpi = plt.rcParams["savefig.dpi"]
     fig.set_dpi(dpi)
@@ -274,8 +270,6 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
 def fig12(rows: list[dict], swept: list[str]) -> Any:
     """Lateral acceleration over time for each mu (Table 5 names), and the summary panels."""
     from matplotlib.ticker import LogFormatter
-
-    from ackermann.core.params import surface_name
 
     plt = _pyplot()
     mus = sorted({float(r["friction"]) for r in rows})
@@ -377,8 +371,6 @@ _RESIDUAL_AXES = {"d_long": ("longitudinal", "µm", 1e6), "d_lat": ("lateral", "
 def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, Any]) -> Any:
     """Fig. 8: training and validation loss per epoch, and predicted against actual one-step
     residuals on the test split (held-out trajectories), with R^2 and normalized MSE."""
-    from ackermann.core.residual import TARGETS
-
     plt = _pyplot()
     fig = plt.figure(figsize=(7.2, 4.4), layout="constrained")
     grid = fig.add_gridspec(2, 3, width_ratios=[1.2, 1.0, 1.0])
@@ -406,8 +398,6 @@ def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, A
         ax.set_ylabel(f"predicted [{unit}]")
         ax.set_title(f"({'bcde'[i]}) {label} residual", loc="left", fontsize=9)
         ax.legend(loc="upper left", handlelength=0, handletextpad=0, markerscale=0)
-    from ackermann.core.residual import feature_set_name
-
     set_name = f"{feature_set_name(features) or 'custom'} ({len(features)})"
     fig.suptitle(f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
                  f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "

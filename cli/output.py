@@ -1,126 +1,32 @@
-"""Result files of a run: CSV tables (written atomically), figures, run status.
+"""Result files of a run: timeseries and metrics tables, figures, ``run.json``.
 
-A file appears under its final name only once complete (written to a temporary name in the
-same directory, then renamed), and ``metrics.csv`` is written last: a run directory with
-``metrics.csv`` is a finished run; one with ``FAILED`` is not.
+Every file is written atomically (:mod:`ackermann.cli.files`) and ``metrics.csv`` last: a run
+directory with ``metrics.csv`` is a finished run; one with ``FAILED`` is not.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ackermann.core.plant import Plant
+from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
+
+from . import figures
+from .files import one_row, write_csv, write_json
+
 TIMESERIES_COLUMNS = ["t", "direction", "x", "y", "psi", "v_x", "delta", "omega_delta", "u1", "u2"]
 TURN_METRICS = ["turn_radius_left", "turn_radius_right", "turn_radius_asymmetry"]
 
 
-def write_atomic(path: Path, write: Any) -> None:
-    """Call ``write(tmp_path)`` then rename to ``path``, so readers never see a partial file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_csv(path: Path, columns: dict[str, Any]) -> None:
-    """Write a table, given as ordered columns (name -> 1-D array or list), as CSV atomically.
-
-    Numbers with 10 significant digits, NaN as an empty cell, booleans as True/False, text
-    as is (quoted, CSV-style, where it holds a comma, quote or line break). numpy formats
-    the numeric block (pandas would take ~3x longer for 10^4 rows and cost its import); text
-    columns are spliced in.
-    """
-    import io
-
-    names = list(columns)
-    n = len(next(iter(columns.values()))) if columns else 0
-    numeric, text = [], {}
-    for name in names:
-        col = np.asarray(columns[name])
-        if len(col) != n:
-            raise ValueError(f"column {name} has {len(col)} rows, not {n}")
-        if col.dtype.kind in "fiu":
-            numeric.append(name)
-        else:
-            text[name] = [_quote(str(v)) for v in col.tolist()]
-
-    def write(tmp: Path) -> None:
-        cells: list[list[str]] = [[] for _ in range(n)]
-        if numeric:
-            block = np.column_stack([np.asarray(columns[c], dtype=float) for c in numeric])
-            buf = io.StringIO()
-            np.savetxt(buf, block, fmt="%.10g", delimiter=",")
-            cells = [r.split(",") for r in buf.getvalue().replace("nan", "").splitlines()]
-        pos = {c: i for i, c in enumerate(numeric)}
-        with open(tmp, "w") as fh:
-            fh.write(",".join(_quote(str(c)) for c in names) + "\n")
-            for k in range(n):
-                fh.write(",".join(cells[k][pos[c]] if c in pos else text[c][k] for c in names))
-                fh.write("\n")
-
-    write_atomic(path, write)
-
-
-def as_number(value: Any) -> float | None:
-    """A CSV cell as a number; None when it is not one (text, empty, NaN)."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        return None
-    return x if x == x else None
-
-
-def _quote(cell: str) -> str:
-    """A text cell as CSV needs it: quoted when it holds a comma, quote or line break."""
-    if any(c in cell for c in ',"\n\r'):
-        return '"' + cell.replace('"', '""') + '"'
-    return cell
-
-
-def _row(values: dict[str, Any]) -> dict[str, list]:
-    """A one-row table (metrics.csv)."""
-    return {k: [v] for k, v in values.items()}
-
-
-def mark_failed(run_dir: Path, reason: str) -> None:
-    """Record a failed run (``FAILED`` holds the one-line reason)."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "FAILED").write_text(reason.rstrip() + "\n")
-
-
-JOB_TIME = "job_time.txt"  # a sweep job's wall time [s]: summary.csv's job_seconds
-
-
-def write_job_time(run_dir: Path, seconds: float) -> None:
-    """Record how long a sweep job's task took (wall clock), for ``summary.csv``."""
-    write_atomic(run_dir / JOB_TIME, lambda tmp: tmp.write_text(f"{seconds:.3f}\n"))
-
-
-def turn_test_timeseries(result: Any) -> dict[str, Any]:
+def turn_test_timeseries(result: TurnTestResult) -> dict[str, Any]:
     """Long-format table: one row per time step per direction (SI units).
 
     u1, u2 are the commands held from each row's time to the next; the last row has none
     (empty cells).
     """
-    from ackermann.core.scenarios import DIRECTIONS
-
     traj = result.trajectory
     n = len(traj.t)
     table: dict[str, Any] = {c: [] for c in TIMESERIES_COLUMNS}
@@ -135,27 +41,23 @@ def turn_test_timeseries(result: Any) -> dict[str, Any]:
     return {c: np.concatenate(v) for c, v in table.items()}
 
 
-def write_turn_test(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
+def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], plant: Plant
+                    ) -> None:  # fmt: skip
     """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
-    from . import figures
-
     write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
     fig = figures.turn_test_figure(result, ids)
     figures.save(fig, run_dir / "turn_test")
-    write_atomic(
-        run_dir / "run.json",
-        lambda tmp: tmp.write_text(json.dumps(run_info(plant), indent=2) + "\n"),
-    )
+    write_json(run_dir / "run.json", run_info(plant))
     metrics = {
         "turn_radius_left": result.radius_left,
         "turn_radius_right": result.radius_right,
         "turn_radius_asymmetry": result.radius_asymmetry,
         **ids,
     }
-    write_csv(run_dir / "metrics.csv", _row(metrics))
+    write_csv(run_dir / "metrics.csv", one_row(metrics))
 
 
-def run_info(plant: Any) -> dict[str, Any]:
+def run_info(plant: Plant) -> dict[str, Any]:
     """Numerics actually used and package versions (the config itself is in .hydra/)."""
     from importlib.metadata import PackageNotFoundError, version
 
@@ -182,11 +84,12 @@ BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
 CORRECTION_COLUMNS = ["du1", "du2"]  # compensation's part of u1, u2 (zero without one)
 
 
-def closed_loop_timeseries(result: Any) -> dict[str, Any]:
+def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     """One row per step: the foundation's columns (``direction`` = outbound / return / home),
     the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges,
     and du1, du2: the compensation's part of the applied u1, u2."""
     run = result.run
+    assert run.references is not None and run.corrections is not None  # closed loop, recorded
     cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
     data: dict[str, Any] = {"t": run.t, "direction": result.legs}
     for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
@@ -203,10 +106,9 @@ def closed_loop_timeseries(result: Any) -> dict[str, Any]:
     return {c: data[c] for c in columns}
 
 
-def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: Any) -> None:
+def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, Any], plant: Plant
+                      ) -> None:  # fmt: skip
     """timeseries.csv, the Fig. 10/11 panels and composite, run.json, then metrics.csv."""
-    from . import figures
-
     write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
     fig, panels = figures.closed_loop_figures(result, ids)
     figures.save_with_panels(fig, run_dir / "closed_loop", panels)
@@ -214,6 +116,5 @@ def write_closed_loop(run_dir: Path, result: Any, ids: dict[str, Any], plant: An
     info["reference"] = {"arrival_time": result.reference.arrival_time,
                          "goal_time": result.reference.goal_time,
                          "path_length": float(result.reference.s[-1])}  # fmt: skip
-    write_atomic(run_dir / "run.json", lambda tmp: tmp.write_text(json.dumps(info, indent=2)
-                                                                  + "\n"))  # fmt: skip
-    write_csv(run_dir / "metrics.csv", _row({**result.metrics, **ids}))
+    write_json(run_dir / "run.json", info)
+    write_csv(run_dir / "metrics.csv", one_row({**result.metrics, **ids}))

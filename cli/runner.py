@@ -9,8 +9,24 @@ Hydra's run directory, ``.hydra/`` snapshot and logging.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any
+
+import hydra
+from hydra import compose as hydra_compose
+from hydra import initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import MissingConfigException, OverrideParseException
+from omegaconf import DictConfig
+from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
+
+from . import commands
+from .errors import UsageError
+from .schema import register, unknown_key_message
+
+__all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
 
 CONFIG_MODULE = "ackermann.conf"
 # Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
@@ -28,10 +44,6 @@ UNSUPPORTED = {
     "--multirun": "use `ackermann sweep` for multiruns",
     "-m": "use `ackermann sweep` for multiruns",
 }
-
-
-class UsageError(Exception):
-    """A bad configuration: the message is the one line shown to the user (exit code 2)."""
 
 
 def split_overrides(args: list[str]) -> tuple[list[str], bool]:
@@ -69,50 +81,48 @@ def split_args(args: list[str]) -> tuple[list[str], list[str], bool]:
     return overrides, flags, info_only
 
 
-def compose(config_name: str, overrides: list[str]):  # -> DictConfig
+def compose(config_name: str, overrides: list[str]) -> DictConfig:
     """Compose a config as a run would see it (tests, pre-flight, scripts), made the current
     Hydra config so that ``${hydra:...}`` interpolations resolve."""
     with composing(config_name) as compose_one:
         return compose_one(overrides)
 
 
+class Composer:
+    """``compose_one(overrides)`` of :func:`composing`, with the config ``groups`` it knows."""
+
+    def __init__(self, config_name: str, groups: set[str]) -> None:
+        self.config_name = config_name
+        self.groups = groups
+
+    def __call__(self, overrides: list[str]) -> DictConfig:
+        try:
+            cfg = hydra_compose(config_name=self.config_name, overrides=overrides,
+                                return_hydra_config=True)  # fmt: skip
+        except Exception as exc:  # noqa: BLE001 (every composition error: one line)
+            raise UsageError(describe_composition_error(exc, overrides, self.config_name)
+                             ) from exc  # fmt: skip
+        return as_run(cfg)
+
+
 @contextmanager
-def composing(config_name: str):  # -> Iterator[Callable[[list[str]], DictConfig]]
+def composing(config_name: str) -> Iterator[Composer]:
     """One Hydra initialization; yields ``compose_one(overrides)``, which composes (errors:
     UsageError, one line) and makes the result the current Hydra config. ``compose_one.groups``
     names the config groups (``robot``, ``plant``, ..., ``hydra``)."""
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-
-    from .schema import register
-
     register()
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
-
-            def compose_one(overrides: list[str]):  # -> DictConfig
-                try:
-                    cfg = hydra_compose(config_name=config_name, overrides=overrides,
-                                        return_hydra_config=True)  # fmt: skip
-                except Exception as exc:  # noqa: BLE001 (every composition error: one line)
-                    raise UsageError(describe_composition_error(exc, overrides, config_name)
-                                     ) from exc  # fmt: skip
-                return as_run(cfg)
-
             loader = GlobalHydra.instance().config_loader()
-            compose_one.groups = set(loader.list_groups(""))  # type: ignore[attr-defined]
-            yield compose_one
+            yield Composer(config_name, set(loader.list_groups("")))
     finally:
         GlobalHydra.instance().clear()
 
 
-def as_run(cfg):  # -> DictConfig
+def as_run(cfg: DictConfig) -> DictConfig:
     """Make ``cfg`` the current Hydra config, as in a run, so ``${hydra:...}`` interpolations
     (e.g. the config-group choices in ``residual.path``) resolve in pre-flight too."""
-    from hydra.core.hydra_config import HydraConfig
-
     HydraConfig.instance().set_config(cfg)
     return cfg
 
@@ -120,9 +130,6 @@ def as_run(cfg):  # -> DictConfig
 def describe_composition_error(exc: BaseException, overrides: list[str],
                                config: str = "simulate") -> str:  # fmt: skip
     """One line for a Hydra/OmegaConf composition error, naming the key and what is allowed."""
-    from hydra.errors import MissingConfigException, OverrideParseException
-    from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
-
     chain: list[BaseException] = []
     e: BaseException | None = exc
     while e is not None and len(chain) < 10:
@@ -156,23 +163,6 @@ def describe_composition_error(exc: BaseException, overrides: list[str],
     return _first_line(exc)
 
 
-def unknown_key_message(full_key: str, config: str = "simulate") -> str:
-    """'<key>: unknown key; keys in <group>: ...' using the schema's field names."""
-    from .schema import group_fields
-
-    parent, _, leaf = full_key.rpartition(".")
-    known = group_fields(parent, config)
-    where = parent or "the top level"
-    if known:
-        return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
-    if parent.startswith("obstacles.obstacles"):
-        from ackermann.core.geometry import SHAPE_KEYS
-
-        keys = ", ".join(f"{shape}: {', '.join(k)}" for shape, k in SHAPE_KEYS.items())
-        return f"{full_key}: unknown key '{leaf}'; an obstacle has name, type and ({keys})"
-    return f"{full_key}: unknown key '{leaf}'"
-
-
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.split("\n")[0] if text else type(exc).__name__
@@ -180,11 +170,7 @@ def _first_line(exc: BaseException) -> str:
 
 def run(command: str, args: list[str]) -> int:
     """Validate, then run ``command``'s task under ``hydra.main``; returns the exit code."""
-    from omegaconf.errors import OmegaConfBaseException
-
-    from . import tasks
-
-    spec = tasks.task(command)
+    spec = commands.task(command)
     try:
         overrides, info_only = split_overrides(args)
         cfg = compose(spec.config_name, overrides)
@@ -197,14 +183,11 @@ def run(command: str, args: list[str]) -> int:
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
-    return _run_hydra(spec.task, spec.config_name, args)
+    return run_hydra(spec.task, spec.config_name, args)
 
 
-def _run_hydra(task: Callable, config_name: str, args: list[str]) -> int:
-    import hydra
-
-    from .schema import register
-
+def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> int:
+    """Run ``task`` under ``hydra.main`` with command-line ``args``; returns the exit code."""
     register()
     main = hydra.main(
         version_base="1.3", config_path=f"pkg://{CONFIG_MODULE}", config_name=config_name

@@ -1,8 +1,9 @@
 """Structured-config schema: types for every key, range checks before anything runs.
 
-The physical parameter classes live in ``ackermann.core.params`` as frozen dataclasses with
-their own range checks. Their config schemas are generated from them (same fields, types
-and defaults, but mutable so Hydra can merge overrides), so the two can never drift apart.
+Every group's schema is generated from the core dataclass it configures (same fields, types
+and defaults, but mutable so Hydra can merge overrides), so the two cannot drift apart. The
+few keys that only the CLI has (``residual.enabled``, ``residual.path``, ``data.path``,
+``data.cache``) live in small subclasses of the generated schemas.
 """
 
 from __future__ import annotations
@@ -13,28 +14,46 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
-from ackermann.core.params import (
-    AsymmetryParams,
-    ParameterError,
-    RobotParams,
-    SurfaceParams,
-    _check,
-)
+from ackermann.core.experiment import MapSpec, SimSettings
+from ackermann.core.geometry import SHAPE_KEYS
+from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
-from ackermann.core.training import TrainSettings
+from ackermann.core.plant import PlantSettings
+from ackermann.core.training import NetworkSettings, TrainSettings
+from ackermann.core.training_data import DataSettings
+
+
+def _config_type(tp: Any) -> Any:
+    """The OmegaConf-friendly type of a field: ``X | None`` -> Optional[X], tuples -> lists."""
+    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return Optional[_config_type(args[0])] if len(args) == 1 else Any  # noqa: UP045
+    if typing.get_origin(tp) is tuple:
+        args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+        return list[args[0]] if len(set(args)) == 1 else list[Any]  # type: ignore[valid-type]
+    if typing.get_origin(tp) is list:
+        return list[Any] if typing.get_args(tp)[0] is dict else tp
+    return tp
+
+
+def _default(f: dataclasses.Field) -> Any:
+    """A field() spec with ``f``'s default (mutable defaults by factory, tuples as lists)."""
+    if f.default_factory is not dataclasses.MISSING:
+        factory = f.default_factory
+        return field(default_factory=lambda: list(factory()) if isinstance(factory(), tuple)
+                     else factory())  # fmt: skip
+    if isinstance(f.default, tuple):
+        value = list(f.default)
+        return field(default_factory=lambda: list(value))
+    return field(default=f.default)
 
 
 def schema_of(cls: type) -> type:
     """A mutable dataclass with the fields, types and defaults of frozen dataclass ``cls``."""
     hints = typing.get_type_hints(cls)
-    specs = []
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
-            args = [a for a in typing.get_args(tp) if a is not type(None)]
-            tp = Optional[args[0]] if len(args) == 1 else Any  # noqa: UP045 (OmegaConf)
-        specs.append((f.name, tp, field(default=f.default)))
+    specs = [(f.name, _config_type(hints[f.name]), _default(f)) for f in dataclasses.fields(cls)]
     return dataclasses.make_dataclass(f"{cls.__name__}Schema", specs)
 
 
@@ -43,82 +62,30 @@ AsymmetrySchema = schema_of(AsymmetryParams)
 PlannerSchema = schema_of(PlannerParams)
 SurfaceSchema = schema_of(SurfaceParams)
 ControllerSchema = schema_of(ControllerGains)
+PlantConfig = schema_of(PlantSettings)
+SimConfig = schema_of(SimSettings)
+ObstacleMapConfig = schema_of(MapSpec)
+CompensationConfig = schema_of(CompensationSettings)
+NetworkConfig = schema_of(NetworkSettings)
+TrainSchema = schema_of(TrainSettings)
+_ResidualSchema = schema_of(ResidualSettings)
+_DataSchema = schema_of(DataSettings)
 
 
 @dataclass
-class ObstacleMapConfig:
-    """A course: start, goal and obstacles (each a dict: name, type and its shape's keys)."""
-
-    start: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    goal: list[float] = field(default_factory=lambda: [1.0, 0.0])
-    obstacles: list[Any] = field(default_factory=list)
-    bounds: Optional[list[float]] = None  # arena walls [x_min, y_min, x_max, y_max]  # noqa: UP045
-
-
-@dataclass
-class PlantConfig:
-    """Physics fidelity: ``kinematic`` (paper eq. 1, no lateral slip) or ``dynamic`` (slip)."""
-
-    kind: str = "kinematic"
-
-    def __post_init__(self) -> None:
-        from ackermann.core.plant import PLANT_KINDS
-
-        if self.kind not in PLANT_KINDS:
-            raise ParameterError(
-                "kind", f"must be one of {', '.join(PLANT_KINDS)} (got {self.kind!r})"
-            )
-
-
-@dataclass
-class SimConfig:
-    """Simulation settings and initial state (paper Table 4)."""
-
-    dt: float = 0.01  # T [s], Table 4
-    duration: float = 20.0  # [s]
-    substeps: Optional[int] = None  # RK4 sub-steps per dt; None: from the stiffness  # noqa: UP045
-    x0: float = 0.0  # [m], Table 4
-    y0: float = 0.0  # [m], Table 4
-    psi0: float = 0.0  # [rad], Table 4
-    v_x0: float = 0.5  # [m/s], Table 4
-    delta0: float = 0.0  # [rad], Table 4
-
-    def __post_init__(self) -> None:
-        _check(self, "dt", 0.0, 0.1, low_open=True)
-        _check(self, "duration", 0.0, 3600.0, low_open=True)
-        if self.substeps is not None:
-            _check(self, "substeps", 1, 1000)
-        _check(self, "v_x0", -2.0, 2.0)
-        _check(self, "delta0", -1.0, 1.0)
-        for key in ("x0", "y0", "psi0"):
-            _check(self, key, None, None)
-        if self.duration / self.dt > 10_000_000:
-            raise ParameterError(
-                "duration", f"/ dt must give at most 1e7 steps (got {self.duration / self.dt:.3g})"
-            )
-
-
-@dataclass
-class ResidualConfig:
+class ResidualConfig(_ResidualSchema):  # type: ignore[valid-type,misc]
     """``residual=on``: the trained network corrects the tracking law's commands."""
 
     enabled: bool = False
     path: str = "results/residual/kinematic-asymmetric.pt"  # residual.pt from train-residual
-    steer_gain: float = 1.0  # share of the heading residual cancelled by steering
-    drive_gain: float = 1.0  # share of the speed residual cancelled by the drive
-    max_steer_correction: float = 0.1  # [rad]
-    max_voltage_correction: float = 3.0  # [V]
-    filter_time_constant: float = 3.0  # [s] low-pass on the estimate (also compensation=oracle)
 
 
 @dataclass
-class CompensationConfig:
-    """Classical compensation (``compensation=none|integral|observer|oracle``)."""
+class DataConfig(_DataSchema):  # type: ignore[valid-type,misc]
+    """Training data of ``train-residual``."""
 
-    kind: str = "none"
-    integral_gain: float = 0.0  # k_i [1/s^3]
-    integral_limit: float = 0.3  # [m s]
-    observer_time_constant: float = 3.0  # [s]
+    path: Optional[str] = None  # load this dataset (.npz) instead of simulating  # noqa: UP045
+    cache: bool = True  # keep simulated datasets by content hash and reuse them
 
 
 @dataclass
@@ -126,9 +93,9 @@ class RobotAndLawConfig:
     """The groups every command shares: the robot, its plant, and the nominal law."""
 
     robot: RobotSchema = field(default_factory=RobotSchema)  # type: ignore[valid-type]
-    plant: PlantConfig = field(default_factory=PlantConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)  # type: ignore[valid-type]
     asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
-    sim: SimConfig = field(default_factory=SimConfig)
+    sim: SimConfig = field(default_factory=SimConfig)  # type: ignore[valid-type]
     surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
     planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
     controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
@@ -138,40 +105,12 @@ class RobotAndLawConfig:
 class SimulateConfig(RobotAndLawConfig):
     """Primary config of ``ackermann simulate``."""
 
-    obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)
+    obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)  # type: ignore[valid-type]
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
-    residual: ResidualConfig = field(default_factory=lambda: ResidualConfig())
-    compensation: CompensationConfig = field(default_factory=lambda: CompensationConfig())
+    residual: ResidualConfig = field(default_factory=ResidualConfig)
+    compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
-
-
-@dataclass
-class DataConfig:
-    """Training data of ``train-residual`` (ackermann.core.training_data.DataSettings)."""
-
-    trajectories: int = 40
-    samples: int = 10_000
-    frictions: list[float] = field(default_factory=lambda: [0.4, 0.6, 0.8, 0.9])
-    max_obstacles: int = 3
-    min_distance: float = 4.0
-    max_distance: float = 9.0
-    min_speed: float = 0.6
-    max_speed: float = 1.0
-    initial_offset: float = 0.15
-    initial_heading_offset: float = 0.2
-    seed: int = 0
-    path: Optional[str] = None  # load this dataset (.npz) instead of simulating  # noqa: UP045
-    cache: bool = True  # keep simulated datasets by content hash and reuse them
-
-
-@dataclass
-class NetworkConfig:
-    hidden: list[int] = field(default_factory=lambda: [16, 8])
-    activation: str = "tanh"
-
-
-TrainSchema = schema_of(TrainSettings)
 
 
 @dataclass
@@ -180,7 +119,7 @@ class TrainResidualConfig(RobotAndLawConfig):
 
     features: Any = "extended"  # paper | extended | a list of feature names
     data: DataConfig = field(default_factory=DataConfig)
-    network: NetworkConfig = field(default_factory=NetworkConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)  # type: ignore[valid-type]
     train: TrainSchema = field(default_factory=TrainSchema)  # type: ignore[valid-type]
     output: Optional[str] = None  # where the artifact is also copied; null: run dir only  # noqa: UP045
 
@@ -209,6 +148,23 @@ SCHEMAS: dict[str, type] = {
     "network": NetworkConfig,
     "train": TrainSchema,
 }
+# the core dataclass each group configures (tests check every preset against it)
+CORE_CLASSES: dict[str, type] = {
+    "robot": RobotParams,
+    "plant": PlantSettings,
+    "asymmetry": AsymmetryParams,
+    "sim": SimSettings,
+    "surface": SurfaceParams,
+    "obstacles": MapSpec,
+    "planner": PlannerParams,
+    "controller": ControllerGains,
+    "residual": ResidualSettings,
+    "compensation": CompensationSettings,
+    "data": DataSettings,
+    "network": NetworkSettings,
+    "train": TrainSettings,
+}
+CLI_ONLY: dict[str, tuple[str, ...]] = {"residual": ("enabled", "path"), "data": ("path", "cache")}
 TOP_LEVEL: dict[str, type] = {"simulate": SimulateConfig, "train_residual": TrainResidualConfig}
 
 
@@ -219,3 +175,16 @@ def group_fields(key: str, config: str = "simulate") -> list[str]:
         return [f.name for f in dataclasses.fields(TOP_LEVEL[config])]
     cls = SCHEMAS.get(key)
     return [f.name for f in dataclasses.fields(cls)] if cls else []
+
+
+def unknown_key_message(full_key: str, config: str = "simulate") -> str:
+    """'<key>: unknown key; keys in <group>: ...' using the schema's field names."""
+    parent, _, leaf = full_key.rpartition(".")
+    known = group_fields(parent, config)
+    where = parent or "the top level"
+    if known:
+        return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
+    if parent.startswith("obstacles.obstacles"):
+        keys = ", ".join(f"{shape}: {', '.join(k)}" for shape, k in SHAPE_KEYS.items())
+        return f"{full_key}: unknown key '{leaf}'; an obstacle has name, type and ({keys})"
+    return f"{full_key}: unknown key '{leaf}'"

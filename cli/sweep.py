@@ -14,20 +14,28 @@ import csv
 import os
 import sys
 import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from .runner import UsageError, split_args
+import yaml
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override
+from hydra.core.plugins import Plugins
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 
-RESUME_ENV = "ACKERMANN_SWEEP_RESUME"
+from . import commands, figures
+from .errors import UsageError
+from .files import JOB_TIME, as_number, write_csv
+from .jobs import RESUME_ENV
+from .runner import as_run, composing, describe_composition_error, run_hydra, split_args
 
 
 def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
     """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     parser = OverridesParser.create()
     parsed = [_parse(parser, o) for o in overrides]
     swept = [o.key_or_group for o in parsed if o.is_sweep_override()]
@@ -35,7 +43,7 @@ def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
     return points, swept
 
 
-def _parse(parser: Any, override: str) -> Any:
+def _parse(parser: OverridesParser, override: str) -> Override:
     try:
         return parser.parse_override(override)
     except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
@@ -53,7 +61,8 @@ def describe(point: list[str], swept: list[str]) -> str:
     return " ".join(shown) or " ".join(point)
 
 
-def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, list[str]]:
+def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str]
+              ) -> tuple[int, list[str]]:  # fmt: skip
     """Compose and validate every point; a bad one raises UsageError naming it.
 
     Hydra composes a point in ~0.15 s (it reloads every config file), so points that differ
@@ -62,12 +71,6 @@ def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, 
     composition would); any other point is composed in full. All compositions share one
     Hydra initialization.
     """
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from omegaconf import OmegaConf, open_dict
-    from omegaconf.errors import OmegaConfBaseException
-
-    from .runner import as_run, composing, describe_composition_error
-
     points, swept = expand(overrides)
     parser = OverridesParser.create()
     # structural overrides -> (the composed config, a struct copy of its task part: derived
@@ -133,8 +136,6 @@ def preflight(config_name: str, check: Any, overrides: list[str]) -> tuple[int, 
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
-    from . import tasks
-
     try:
         overrides, flags, info_only = split_args(args)
         if info_only:  # Hydra prints one run's config, and refuses sweep values there
@@ -142,7 +143,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
                              f"point to `ackermann {command} ... {' '.join(flags)}`")  # fmt: skip
         if resume is not None:  # the recorded sweep, of the recorded command
             command, overrides = _resumed(resume, overrides)
-        spec = tasks.task(command)
+        spec = commands.task(command)
         count, _ = preflight(spec.config_name, spec.check, overrides)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
@@ -150,8 +151,6 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
     sweep_dir = resume or root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
     print(f"sweep: {count} jobs -> {sweep_dir}")
-    from .runner import _run_hydra
-
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
@@ -159,38 +158,32 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     hydra_args = [*overrides, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}", *flags]  # fmt: skip
     with _preflighted():
-        _run_hydra(spec.sweep_job, spec.config_name, hydra_args)
+        run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     summary = aggregate(sweep_dir)
     return report(summary, sweep_dir)
 
 
 @contextmanager
-def _preflighted():  # -> Iterator[None]
+def _preflighted() -> Iterator[None]:
     """Hydra's basic sweeper composes every point once more before it launches them (its own
     early check; ~0.15 s a point, Hydra issue #1324). The pre-flight has just composed and
     checked every point, a stricter check, so within this call that second pass is skipped."""
-    from hydra.core.plugins import Plugins
-
-    Plugins.instance()  # discovery (re)loads the plugin modules: patch the loaded class
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-
-    own = BasicSweeper.__dict__.get("validate_batch_is_legal")  # None: inherited
-    BasicSweeper.validate_batch_is_legal = lambda self, batch: None  # type: ignore[method-assign]
+    Plugins.instance()  # discovery (re)loads the plugin modules: patch the class it loaded
+    sweeper = sys.modules["hydra._internal.core_plugins.basic_sweeper"].BasicSweeper
+    own = sweeper.__dict__.get("validate_batch_is_legal")  # None: inherited
+    sweeper.validate_batch_is_legal = lambda self, batch: None
     try:
         yield
     finally:
         if own is None:
-            del BasicSweeper.validate_batch_is_legal  # the inherited check again
+            del sweeper.validate_batch_is_legal  # the inherited check again
         else:
-            BasicSweeper.validate_batch_is_legal = own  # type: ignore[method-assign]
+            sweeper.validate_batch_is_legal = own
 
 
 def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     """(command, overrides) that re-run the sweep recorded in ``sweep_dir``: its own overrides,
     plus Hydra settings given now (``hydra/launcher=joblib``, ``hydra.launcher.n_jobs=2``)."""
-    import yaml
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     path = sweep_dir / "multirun.yaml"
     if not path.is_file():
         raise UsageError(f"--resume {sweep_dir}: no multirun.yaml there (not a sweep directory)")
@@ -199,8 +192,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
     ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
     settings = [o for o in hydra_node["overrides"]["hydra"] if _key(o) not in ours]
-    command = {"train_residual": "train-residual"}.get(hydra_node["job"]["config_name"],
-                                                         "simulate")  # fmt: skip
+    command = commands.CONFIG_COMMANDS.get(hydra_node["job"]["config_name"], "simulate")
     parser = OverridesParser.create()
     parsed = [_parse(parser, g) for g in given]
     task_given = [g for g, o in zip(given, parsed, strict=True) if not o.is_hydra_override()]
@@ -217,9 +209,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     return command, recorded + settings + [g for g, _ in given_settings]
 
 
-def report(summary: dict, sweep_dir: Path) -> int:
-    from .output import as_number
-
+def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
@@ -247,12 +237,8 @@ def _job_dirs(sweep_dir: Path) -> list[Path]:
                   key=lambda d: int(d.name))  # fmt: skip
 
 
-def aggregate(sweep_dir: Path) -> dict:
+def aggregate(sweep_dir: Path) -> dict[str, Any]:
     """Rebuild ``summary.csv`` and the figures from the job directories of a sweep."""
-    import yaml
-
-    from .output import JOB_TIME, write_csv
-
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise UsageError(f"{sweep_dir}: no such sweep directory")
@@ -297,7 +283,5 @@ def aggregate(sweep_dir: Path) -> dict:
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
     if ok_rows:
-        from . import figures
-
         figures.sweep_figures(sweep_dir, summary)
     return summary

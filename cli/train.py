@@ -16,106 +16,45 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .runner import UsageError, unknown_key_message
-from .tasks import _choices, _make, _node
+from omegaconf import DictConfig, OmegaConf
 
+from ackermann.core import source_hash
+from ackermann.core.residual import FEATURES, TARGETS, feature_set_name
+from ackermann.core.training import export_onnx, save_artifact, train
+from ackermann.core.training_data import Dataset, generate
 
-@dataclass(frozen=True)
-class TrainingSetup:
-    robot: Any
-    asymmetry: Any
-    kind: str
-    dt: float
-    surface: Any
-    planner: Any
-    gains: Any
-    data: Any  # core.training_data.DataSettings
-    data_path: str | None
-    cache: bool
-    features: tuple[str, ...]
-    network: Any  # core.training.NetworkSettings
-    train: Any  # core.training.TrainSettings
-    output: str | None
+from . import figures
+from .build import TrainingSetup, build_training, choices
+from .errors import UsageError
+from .files import write_csv, write_json
+from .jobs import run_task, sweep_job
 
-
-def build_training(cfg: Any) -> TrainingSetup:
-    """Validate a composed ``train_residual`` config and build its settings."""
-    from omegaconf import OmegaConf
-
-    from ackermann.core.controller import ControllerGains
-    from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
-    from ackermann.core.planner import PlannerParams
-    from ackermann.core.residual import feature_names
-    from ackermann.core.training import NetworkSettings, TrainSettings
-    from ackermann.core.training_data import DataSettings
-
-    from .schema import PlantConfig, SimConfig, group_fields
-
-    top = set(group_fields("", "train_residual"))
-    for name in cfg:
-        if name not in top and name != "hydra":
-            raise UsageError(unknown_key_message(str(name), "train_residual"))
-    robot = _make(RobotParams, "robot", _node(cfg, "robot"))
-    asymmetry = _make(AsymmetryParams, "asymmetry", _node(cfg, "asymmetry"))
-    plant = _make(PlantConfig, "plant", _node(cfg, "plant"))
-    sim = _make(SimConfig, "sim", _node(cfg, "sim"))
-    surface = _make(SurfaceParams, "surface", _node(cfg, "surface"))
-    planner = _make(PlannerParams, "planner", _node(cfg, "planner"))
-    gains = _make(ControllerGains, "controller", _node(cfg, "controller"))
-    data = _node(cfg, "data")
-    data_path, cache = data.pop("path"), bool(data.pop("cache"))
-    data["frictions"] = tuple(float(v) for v in data["frictions"])
-    data_settings = _make(DataSettings, "data", data)
-    if data_path is not None and not Path(data_path).is_file():
-        raise UsageError(f"data.path: {data_path}: no such dataset file")
-    spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
-        cfg.features) else cfg.features  # fmt: skip
-    try:
-        features = feature_names(spec)  # type: ignore[arg-type]
-    except ValueError as exc:
-        raise UsageError(f"features: {exc}") from exc
-    net = _node(cfg, "network")
-    net["hidden"] = tuple(int(h) for h in net["hidden"])
-    network = _make(NetworkSettings, "network", net)
-    train = _make(TrainSettings, "train", _node(cfg, "train"))
-    if abs(asymmetry.steer_dead_time / sim.dt - round(asymmetry.steer_dead_time / sim.dt)) > 1e-9:
-        raise UsageError(f"asymmetry.steer_dead_time ({asymmetry.steer_dead_time:g} s) must be "
-                         f"a whole number of samples of sim.dt = {sim.dt:g} s")  # fmt: skip
-    output = cfg.output
-    return TrainingSetup(robot=robot, asymmetry=asymmetry, kind=plant.kind, dt=sim.dt,
-                         surface=surface, planner=planner, gains=gains, data=data_settings,
-                         data_path=data_path, cache=cache, features=features, network=network,
-                         train=train, output=None if output is None else str(output))  # fmt: skip
+Say = Callable[[str], Any]
 
 
 def _data_key(setup: TrainingSetup) -> str:
     """Content hash of everything that determines the simulated dataset."""
     parts = [dataclasses.asdict(x) for x in (setup.robot, setup.asymmetry, setup.surface,
                                               setup.planner, setup.gains, setup.data)]  # fmt: skip
-    from ackermann.core import source_hash
-
     # the core sources too: a dataset simulated before a change to the dynamics is not reused
     parts.append({"kind": setup.kind, "dt": setup.dt, "format": 2, "core": source_hash()})
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _cache_dir() -> Path:
-    import os
-
     return Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "residual" / "datasets"
 
 
-def dataset_for(setup: TrainingSetup, say=print) -> tuple[Any, str]:
+def dataset_for(setup: TrainingSetup, say: Say = print) -> tuple[Dataset, str]:
     """(dataset, where it came from): ``data.path``, the cache, or a new simulation."""
-    from ackermann.core.training_data import generate
-
     if setup.data_path is not None:
         return _load_dataset(setup.data_path, setup), setup.data_path
     key = _data_key(setup)
@@ -124,7 +63,7 @@ def dataset_for(setup: TrainingSetup, say=print) -> tuple[Any, str]:
         return _load_dataset(str(cached), setup), str(cached)
     t0 = time.perf_counter()
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
-    dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.kind, dt=setup.dt,
+    dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.kind, dt=setup.dt,  # type: ignore[arg-type]
                        surface=setup.surface, planner=setup.planner, gains=setup.gains)  # fmt: skip
     dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
                                                            default=str))  # fmt: skip
@@ -132,17 +71,14 @@ def dataset_for(setup: TrainingSetup, say=print) -> tuple[Any, str]:
     if setup.cache:
         cached.parent.mkdir(parents=True, exist_ok=True)
         dataset.save(cached)
-        _write_json(cached.with_suffix(".json"), _dataset_info(setup, key))
+        write_json(cached.with_suffix(".json"), _dataset_info(setup, key))
         return dataset, str(cached)
     return dataset, "simulated"
 
 
-def _load_dataset(path: str, setup: TrainingSetup) -> Any:
+def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     """A saved dataset, checked against the config: it must come from the same plant (robot,
     asymmetry, fidelity, dt) and hold every requested feature."""
-    from ackermann.core.residual import FEATURES, TARGETS
-    from ackermann.core.training_data import Dataset
-
     try:
         dataset = Dataset.load(path)
     except Exception as exc:  # noqa: BLE001 (any unreadable file: one line)
@@ -175,7 +111,7 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Any:
     return dataset
 
 
-def _dataset_info(setup: TrainingSetup, key: str) -> dict:
+def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
     return {"key": key, "plant": setup.kind, "dt": setup.dt,
             "robot": dataclasses.asdict(setup.robot),
             "asymmetry": dataclasses.asdict(setup.asymmetry),
@@ -183,13 +119,6 @@ def _dataset_info(setup: TrainingSetup, key: str) -> dict:
             "planner": dataclasses.asdict(setup.planner),
             "controller": dataclasses.asdict(setup.gains),
             "data": dataclasses.asdict(setup.data)}  # fmt: skip
-
-
-def _write_json(path: Path, value: dict) -> None:
-    from .output import write_atomic
-
-    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(value, indent=2, default=str)
-                                                  + "\n"))  # fmt: skip
 
 
 def _versions() -> dict[str, str]:
@@ -231,21 +160,14 @@ class _Progress:
             self.bar.stop()
 
 
-def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict,
-                    say=print) -> dict:  # fmt: skip
+def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
+                    picked: dict[str, Any], say: Say = print) -> dict[str, Any]:  # fmt: skip
     """Data, training and every file of the run directory (metrics.csv last)."""
-    from omegaconf import OmegaConf
-
-    from ackermann.core.training import export_onnx, save_artifact, train
-
-    from . import figures
-    from .output import write_csv
-
     dataset, source = dataset_for(setup, say)
     run_dir.mkdir(parents=True, exist_ok=True)
     dataset.save(run_dir / "dataset.npz")
     info = {"source": source, **_dataset_info(setup, _data_key(setup))}
-    _write_json(run_dir / "dataset.json", info)
+    write_json(run_dir / "dataset.json", info)
     x = dataset.select(setup.features)
     progress = _Progress(setup.train.epochs)
     t0 = time.perf_counter()
@@ -265,19 +187,19 @@ def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict
         "asymmetry": dataclasses.asdict(setup.asymmetry),
         "plant": setup.kind,
         "dt": setup.dt,
-        "choices": {k: str(v) for k, v in choices.items()},
+        "choices": {k: str(v) for k, v in picked.items()},
         "config": OmegaConf.to_yaml(OmegaConf.create(container)),
         "versions": _versions(),
         "metrics": {k: float(v) for k, v in result.metrics.items()},
     }
     save_artifact(run_dir / "residual.pt", result, setup.network, meta)
     export_onnx(run_dir / "residual.onnx", result, setup.network)
-    fig = figures.training_figure(result, setup.features, choices)
+    fig = figures.training_figure(result, setup.features, picked)
     figures.save(fig, run_dir / "fig8")
     metrics = {**result.metrics, "train_time": train_time, "n_features": len(setup.features),
                "features": "+".join(setup.features) if len(setup.features) < 6
                else _feature_label(setup.features),
-               "plant": setup.kind, "asymmetry": choices.get("asymmetry", "?"),
+               "plant": setup.kind, "asymmetry": picked.get("asymmetry", "?"),
                "hidden": "x".join(str(h) for h in setup.network.hidden),
                "activation": setup.network.activation, "lr": setup.train.lr,
                "seed": setup.train.seed}  # fmt: skip
@@ -286,31 +208,23 @@ def train_and_write(setup: TrainingSetup, cfg: Any, run_dir: Path, choices: dict
 
 
 def _feature_label(features: tuple[str, ...]) -> str:
-    from ackermann.core.residual import feature_set_name
-
     return feature_set_name(features) or f"{len(features)} custom"
 
 
-def train_residual_task(cfg: Any) -> None:
+def train_residual_task(cfg: DictConfig) -> None:
     """``ackermann train-residual``: train, write the run directory, publish the artifact."""
-    from hydra.core.hydra_config import HydraConfig
 
-    from . import output
-
-    hc = HydraConfig.get()
-    run_dir = Path(hc.runtime.output_dir)
-    try:
+    def work(run_dir: Path, picked: dict[str, Any]) -> None:
         setup = build_training(cfg)
-        metrics = train_and_write(setup, cfg, run_dir, dict(hc.runtime.choices))
-    except UsageError as exc:
-        output.mark_failed(run_dir, str(exc))
-        print(f"ackermann train-residual: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
-        output.mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
-        print(f"ackermann train-residual: failed: {type(exc).__name__}: {exc} "
-              f"(details in {run_dir})", file=sys.stderr)  # fmt: skip
-        raise SystemExit(1) from None
+        metrics = train_and_write(setup, cfg, run_dir, picked)
+        _report(metrics)
+        if setup.output:
+            _publish(run_dir / "residual.pt", Path(setup.output), setup, cfg)
+
+    run_task("train-residual", work)
+
+
+def _report(metrics: dict[str, Any]) -> None:
     print(f"test R^2 (mean of 4 outputs) {metrics['r2_mean']:.3f}: " + ", ".join(
         f"{k[3:]} {metrics[k]:.3f}" for k in metrics if k.startswith("r2_d_")))  # fmt: skip
     r2 = metrics["r2_mean"]
@@ -318,21 +232,23 @@ def train_residual_task(cfg: Any) -> None:
         print(f"ackermann train-residual: note: test R^2 {r2:.3f}: the network explains little "
               "of the residual (on a plant equal to the nominal model there is nothing to "
               "learn); residual=on will still use it", file=sys.stderr)  # fmt: skip
-    if setup.output:
-        dest = Path(setup.output)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dest.with_name(dest.name + ".part")
-        shutil.copyfile(run_dir / "residual.pt", tmp)
-        tmp.replace(dest)
-        print(f"network: {dest} (simulate residual=on uses it for plant={setup.kind} "
-              f"asymmetry={_choices(cfg).get('asymmetry', '?')})")  # fmt: skip
-    print(f"run directory: {run_dir}")
 
 
-def train_sweep_job_task(cfg: Any) -> str:
+def _publish(artifact: Path, dest: Path, setup: TrainingSetup, cfg: DictConfig) -> None:
+    """Copy the artifact to ``output`` (atomically: a reader never sees half a network)."""
+    if dest.is_dir():
+        raise UsageError(f"output: {dest} is a directory; give a file path for the network "
+                         f"(the run directory keeps it: {artifact})")  # fmt: skip
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(dest.name + ".part")
+    shutil.copyfile(artifact, tmp)
+    tmp.replace(dest)
+    print(f"network: {dest} (simulate residual=on uses it for plant={setup.kind} "
+          f"asymmetry={choices(cfg).get('asymmetry', '?')})")  # fmt: skip
+
+
+def train_sweep_job_task(cfg: DictConfig) -> str:
     """One job of ``ackermann sweep --task train-residual``: never raises (siblings go on) and
     does not publish the artifact (the grid search picks one by validation loss)."""
-    from .tasks import _sweep_job
-
-    return _sweep_job(cfg, lambda run_dir, choices: train_and_write(
-        build_training(cfg), cfg, run_dir, choices))  # fmt: skip
+    return sweep_job(lambda run_dir, picked: train_and_write(
+        build_training(cfg), cfg, run_dir, picked))  # fmt: skip

@@ -1,112 +1,277 @@
-"""Closed loop: reference -> tracking law -> plant, for a batch of robots.
+"""The closed loop: reference -> tracking law (+ compensation) -> plant, for a batch of robots.
 
-Without a correction the whole loop runs in compiled code. With a correction hook (any user
-compensator) the loop runs step by step in Python and calls
-``correction(k, states, references, commands) -> delta_commands`` before the plant step; both
-paths use the same compiled law and plant step. The residual network and the classical
-compensators run in compiled code instead (:mod:`ackermann.core.compensation`).
+One entry point, :func:`run_closed_loop`, and one compiled kernel. What the loop does is
+chosen by the objects passed, not by the function called: a :class:`TrackingLaw` (nominal
+model, gains, period), a :class:`~ackermann.core.compensation.Compensation` (none by default:
+the plain loop *is* the compensated loop with nothing to compensate), a residual
+:class:`~ackermann.core.residual.Network` for ``source="network"``, what to record, and an
+optional Python per-step ``correction`` hook
+``correction(k, states, references, commands) -> delta_commands`` (any user compensator).
+Without a hook the whole loop runs in compiled code; with one, the same compiled control and
+observer steps run one period at a time from Python and the hook's output is added to the
+commands before the plant step.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import math
+from collections.abc import Callable, Collection
 
 import numpy as np
 from numba import njit
 
-from .controller import track
+from . import dynamics as dyn
+from .compensation import (
+    S_DRIVE_GAIN,
+    S_FILTER_ALPHA,
+    S_ILIMIT,
+    S_KI,
+    S_MAX_DSTEER,
+    S_MAX_DU2,
+    S_OBS_ALPHA,
+    S_SOURCE,
+    S_STEER_GAIN,
+    S_VMIN,
+    Compensation,
+)
+from .controller import TrackingLaw, track
 from .plant import Plant, _step_batch
+from .residual import (
+    Network,
+    features_at,
+    mlp_forward,
+    nominal_step,
+    residual_of,
+    residual_to_corrections,
+)
+from .rollout import Trajectory
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class ClosedLoopRun:
-    """Result of a closed-loop run.
-
-    Attributes:
-        t: ``(K+1,)`` [s].
-        states: ``(K+1, B, n_states)``.
-        commands: ``(K, B, 2)`` applied (after any correction): u1 [rad/s], u2 [V].
-        corrections: ``(K, B, 2)`` the correction's part of ``commands`` (zeros without one).
-        references: ``(K+1, B, 6)`` x, y, dx, dy, ddx, ddy of the reference.
-        steer_demand: ``(K, B)`` the law's steering-angle demand delta_des [rad].
-        state_names: names of the physical state columns.
-        estimates: ``(K, B, 4)`` residual estimates a compensator used (None without one;
-            see :mod:`ackermann.core.compensation`).
-    """
-
-    t: np.ndarray
-    states: np.ndarray
-    commands: np.ndarray
-    corrections: np.ndarray
-    references: np.ndarray
-    steer_demand: np.ndarray
-    state_names: tuple[str, ...]
-    estimates: np.ndarray | None = None
-
-    def state(self, name: str) -> np.ndarray:
-        return self.states[:, :, self.state_names.index(name)]
+RECORDABLE = ("corrections", "steer_demand", "estimates")
+ClosedLoopRun = Trajectory  # the result type's former name
 
 
 @njit(cache=True)
-def _control_batch(states, refs, nominal, gains, commands, demand):
-    """The tracking law for every robot of a batch at one step (into commands, demand)."""
-    for b in range(states.shape[0]):
-        u1, u2, d = track(states[b], refs[b], nominal, gains)
-        commands[b, 0] = u1
-        commands[b, 1] = u2
-        demand[b] = d
+def _work(n, n_features, width, n_params):
+    """Scratch arrays of one control step (allocated once per run)."""
+    return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
+            np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
+            np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)))  # fmt: skip
 
 
 @njit(cache=True)
-def _closed_loop_kernel(initial, refs, params, nominal, gains, dynamic, n_delay, dt, substeps):
-    n_steps = refs.shape[1] - 1
-    batch = initial.shape[0]
-    states = np.empty((n_steps + 1,) + initial.shape)
-    commands = np.empty((n_steps, batch, 2))
-    demand = np.empty((n_steps, batch))
-    states[0] = initial
-    for k in range(n_steps):
-        _control_batch(states[k], refs[:, k], nominal, gains, commands[k], demand[k])
+def _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
+             nominal_substeps, settings, net, memory, out, work):  # fmt: skip
+    """Commands of every robot at step ``k`` into ``out`` (commands, corrections, estimates,
+    demand; a zero-length record is skipped); ``memory`` holds the integrals and filters."""
+    ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
+    integral, observed, filtered = memory
+    commands, corrections, estimates, demand = out
+    (ref, corrected, feats, buf_a, buf_b, r, work_in, work_cmd, work_out, true_in, true_cmd,
+     true_out, true_params) = work  # fmt: skip
+    n = states.shape[2]
+    source = int(settings[S_SOURCE])
+    ki = settings[S_KI]
+    ilimit = settings[S_ILIMIT]
+    beta_f = settings[S_FILTER_ALPHA]
+    nominal2 = nominal.reshape(1, -1)
+    for b in range(states.shape[1]):
+        state = states[k, b]
+        u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
+        for i in range(6):
+            ref[i] = refs[b, k, i]
+        if ki > 0.0:
+            # the integral lives in the robot's frame: a body-fixed bias (a steering offset)
+            # stays put there while the robot turns around
+            c = math.cos(state[dyn.PSI])
+            s = math.sin(state[dyn.PSI])
+            ex = ref[0] - state[dyn.X]
+            ey = ref[1] - state[dyn.Y]
+            if math.hypot(ref[2], ref[3]) > settings[S_VMIN]:  # off while it rests
+                integral[b, 0] += dt * (c * ex + s * ey)
+                integral[b, 1] += dt * (-s * ex + c * ey)
+                for i in range(2):
+                    integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
+                ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
+                ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
+            u1, u2, d = track(state, ref, nominal, gains)
+        else:
+            u1, u2, d = u1_plain, u2_plain, d_plain
+        for i in range(4):
+            r[i] = 0.0
+        if source == 1:  # network
+            features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
+                        dynamic, feats)  # fmt: skip
+            for i in range(ids.shape[0]):
+                buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
+            h = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
+            for i in range(4):
+                r[i] = h[i] * y_std[i] + y_mean[i]
+        elif source == 2:  # observer: last period's measured residual, filtered
+            for i in range(4):
+                r[i] = observed[b, i]
+        elif source == 3:  # oracle: the true plant's step minus the nominal one
+            for i in range(n):
+                true_in[0, i] = state[i]
+            true_cmd[0, 0] = u1
+            true_cmd[0, 1] = u2
+            pr = b if params.shape[0] > 1 else 0
+            for i in range(params.shape[1]):
+                true_params[0, i] = params[pr, i]
+            dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
+                        true_out)  # fmt: skip
+            nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in, work_cmd,
+                         work_out)  # fmt: skip
+            residual_of(state, work_out[0], true_out[0], r)
+        if source == 1 or source == 3:  # optional low-pass: the persistent part
+            for i in range(4):
+                filtered[b, i] = dyn.flush(filtered[b, i] + beta_f * (r[i] - filtered[b, i]))
+                r[i] = filtered[b, i]
+        du2 = 0.0
+        if source > 0:
+            d_delta, du2 = residual_to_corrections(
+                r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
+                settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
+                settings[S_VMIN])  # fmt: skip
+            for i in range(n):
+                corrected[i] = state[i]
+            corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
+            u1, u2, d = track(corrected, ref, nominal, gains)
+        max_cmd = nominal[dyn.P_MAX_STEER_CMD]
+        u1 = min(max(u1, -max_cmd), max_cmd)
+        u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
+        commands[k, b, 0] = u1
+        commands[k, b, 1] = u2
+        if demand.shape[0] > 0:
+            demand[k, b] = d
+        if corrections.shape[0] > 0:
+            corrections[k, b, 0] = u1 - u1_plain
+            corrections[k, b, 1] = u2 - u2_plain
+        if estimates.shape[0] > 0:
+            for i in range(4):
+                estimates[k, b, i] = r[i]
+
+
+@njit(cache=True)
+def _observe(k, states, commands, nominal, nominal_substeps, dt, settings, observed, work):
+    """The disturbance observer's update from step ``k`` to ``k + 1`` (every robot)."""
+    r, work_in, work_cmd, work_out = work[5], work[6], work[7], work[8]
+    alpha = settings[S_OBS_ALPHA]
+    nominal2 = nominal.reshape(1, -1)
+    for b in range(states.shape[1]):
+        nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
+                     nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+        residual_of(states[k, b], work_out[0], states[k + 1, b], r)
+        for i in range(4):
+            observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
+
+
+@njit(cache=True)
+def _loop(states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
+          nominal_substeps, settings, net, memory, out, work):  # fmt: skip
+    """The whole run in compiled code: ``states[0]`` given, the rest filled."""
+    observer = int(settings[S_SOURCE]) == 2
+    commands = out[0]
+    for k in range(refs.shape[1] - 1):
+        _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
+                 nominal_substeps, settings, net, memory, out, work)  # fmt: skip
         states[k + 1] = _step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
-    return states, commands, demand
+        if observer:
+            _observe(k, states, commands, nominal, nominal_substeps, dt, settings, memory[1],
+                     work)  # fmt: skip
 
 
-def run_closed_loop(plant: Plant, nominal: np.ndarray, gains: np.ndarray, initial: np.ndarray,
-                    references: np.ndarray, *, correction: Correction | None = None
-                    ) -> ClosedLoopRun:  # fmt: skip
-    """Track ``references`` ``(B, K+1, 6)`` from ``initial`` ``(B, n)``.
+def _network_arrays(compensation: Compensation, network: Network | None) -> tuple:
+    if compensation.source == "network":
+        if network is None:
+            raise ValueError("compensation source 'network' needs a network")
+        n = network
+        return (n.feature_ids, n.layer_sizes, n.weights, n.relu, n.x_mean, n.x_std, n.y_mean,
+                n.y_std)  # fmt: skip
+    empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
+    return (empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4), np.ones(4))
 
-    ``nominal`` is the packed parameter vector the law is designed on (the symmetric robot);
-    ``gains`` the packed :class:`ControllerGains`.
+
+def run_closed_loop(
+    plant: Plant,
+    law: TrackingLaw,
+    initial: np.ndarray,
+    references: np.ndarray,
+    *,
+    compensation: Compensation | None = None,
+    network: Network | None = None,
+    correction: Correction | None = None,
+    record: Collection[str] = RECORDABLE,
+) -> Trajectory:
+    """Track ``references`` from ``initial`` with ``law`` on ``plant``.
+
+    Args:
+        plant: the true robot(s); its period must be the law's.
+        law: the tracking law (nominal model, gains, period).
+        initial: ``(B, n_states)`` initial states.
+        references: ``(B, K+1, 6)`` x, y, dx, dy, ddx, ddy [m, m/s, m/s^2], one sample per
+            state (K steps).
+        compensation: what corrects the law's commands (default: nothing).
+        network: the residual network, for ``compensation.source == "network"``.
+        correction: a Python hook ``(k, states (B, n), references (B, 6), commands (B, 2))
+            -> (B, 2)`` added to the commands each step (the loop then steps from Python).
+        record: which optional series to keep, of ``RECORDABLE`` (states and commands are
+            always kept); the others come back as None.
+
+    Returns:
+        A :class:`~ackermann.core.rollout.Trajectory` with ``references`` and the recorded
+        series; ``estimates`` only with an active compensation.
     """
+    compensation = compensation or Compensation()
+    unknown = set(record) - set(RECORDABLE)
+    if unknown:
+        raise ValueError(f"record: unknown series {sorted(unknown)}; choose from {RECORDABLE}")
+    if abs(law.dt - plant.dt) > 1e-12:
+        raise ValueError(f"the law was designed for dt = {law.dt:g}, the plant steps "
+                         f"{plant.dt:g}")  # fmt: skip
     initial = np.ascontiguousarray(initial, dtype=float)
     refs = np.ascontiguousarray(references, dtype=float)
     if refs.ndim != 3 or refs.shape[0] != initial.shape[0] or refs.shape[2] != 6:
         raise ValueError(f"references must be (B, K+1, 6) with B = {initial.shape[0]}, "
                          f"got {refs.shape}")  # fmt: skip
-    dynamic = plant.kind == "dynamic"
-    nominal = np.ascontiguousarray(nominal, dtype=float)
+    if initial.ndim != 2 or initial.shape[1] != plant.n_states:
+        raise ValueError(f"initial must be (B, {plant.n_states}), got {initial.shape}")
+    net = _network_arrays(compensation, network)
+    n_steps, batch = refs.shape[1] - 1, initial.shape[0]
+    states = np.empty((n_steps + 1, batch, plant.n_states))
+    states[0] = initial
+
+    def series(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        return np.zeros((n_steps if name in record else 0, batch, *shape))
+
+    estimated = compensation.active
+    out = (np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
+           series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
+           series("steer_demand", ()))  # fmt: skip
+    memory = (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)))
+    width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
+    work = _work(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
+    settings = compensation.pack(plant.dt)
+    args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
+            plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
+            memory, out, work)  # fmt: skip
     if correction is None:
-        states, commands, demand = _closed_loop_kernel(
-            initial, refs, plant.params, nominal, gains, dynamic, plant.delay_steps, plant.dt,
-            plant.substeps)  # fmt: skip
-        corrections = np.zeros_like(commands)
+        _loop(states, refs, *args)
     else:
-        n_steps, batch = refs.shape[1] - 1, initial.shape[0]
-        states = np.empty((n_steps + 1,) + initial.shape)
-        commands = np.empty((n_steps, batch, 2))
-        corrections = np.zeros((n_steps, batch, 2))
-        demand = np.empty((n_steps, batch))
-        states[0] = initial
+        commands, corrections = out[0], out[1]
         for k in range(n_steps):
-            _control_batch(states[k], refs[:, k], nominal, gains, commands[k], demand[k])
-            corrections[k] = correction(k, states[k], refs[:, k], commands[k].copy())
-            commands[k] += corrections[k]
+            _control(k, states, refs, *args)
+            delta = correction(k, states[k], refs[:, k], commands[k].copy())
+            commands[k] += delta
+            if corrections.shape[0] > 0:
+                corrections[k] += delta
             states[k + 1] = plant.step(states[k], commands[k])
-    t = plant.dt * np.arange(states.shape[0])
-    return ClosedLoopRun(t=t, states=states, commands=commands, corrections=corrections,
-                         references=np.swapaxes(refs, 0, 1), steer_demand=demand,
-                         state_names=plant.state_names)  # fmt: skip
+            if compensation.source == "observer":
+                _observe(k, states, commands, law.nominal, law.nominal_substeps, plant.dt,
+                         settings, memory[1], work)  # fmt: skip
+    kept = {name: (out[i] if name in record else None)
+            for i, name in ((1, "corrections"), (3, "steer_demand"))}  # fmt: skip
+    return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],
+                      state_names=plant.state_names, references=np.swapaxes(refs, 0, 1),
+                      estimates=out[2] if estimated and "estimates" in record else None,
+                      **kept)  # fmt: skip

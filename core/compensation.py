@@ -1,5 +1,5 @@
 """Compensation in the closed loop: the residual network and the classical alternatives it is
-measured against, all inside one compiled loop (no per-step Python or framework overhead).
+measured against, run inside the one compiled closed loop (no per-step Python overhead).
 
 Residual sources (``source``), each giving a per-period residual estimate mapped to command
 corrections by :func:`ackermann.core.residual.residual_to_corrections`:
@@ -16,30 +16,23 @@ robot's frame (PID on the feedback-linearized double integrator, stable for k_i 
 the body frame keeps a body-fixed bias where it belongs when the robot turns around), each
 integral clamped to ``integral_limit``; it is off (held, not applied) while the reference
 rests, where it would hold the robot off its resting point.
+
+The loop itself is :func:`ackermann.core.closed_loop.run_closed_loop`; this module holds what
+it is told: :class:`Compensation`, and the user-facing settings it is made from
+(:class:`CompensationSettings`, the ``compensation`` config group, and
+:class:`ResidualSettings`, the numeric part of the ``residual`` group).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from . import dynamics as dyn
-from .controller import G_DT, track
-from .params import _check
-from .plant import Plant, _step_batch, automatic_substeps
-from .residual import (
-    Network,
-    features_at,
-    mlp_forward,
-    nominal_step,
-    residual_of,
-    residual_to_corrections,
-)
+from .params import ParameterError, _check
 
 SOURCES = ("none", "network", "observer", "oracle")
+KINDS = ("none", "integral", "observer", "observer_integral", "oracle")
 # settings vector
 (S_SOURCE, S_KI, S_ILIMIT, S_OBS_ALPHA, S_STEER_GAIN, S_DRIVE_GAIN, S_MAX_DSTEER, S_MAX_DU2,
  S_VMIN, S_FILTER_ALPHA) = range(10)  # fmt: skip
@@ -47,24 +40,78 @@ N_SETTINGS = 10
 
 
 @dataclass(frozen=True)
-class Compensation:
-    """What corrects the tracking law's commands, and how strongly."""
+class CompensationSettings:
+    """The classical compensation a run asks for (the ``compensation`` config group).
 
-    source: str = "none"  # none | network | observer | oracle
-    integral_gain: float = 0.0  # k_i [1/s^3]; 0: no integral action
-    integral_limit: float = 1.0  # [m s] clamp on each integral of the position error
+    The defaults were chosen on random courses the evaluation never uses
+    (benchmarks/tune_compensation.py); ``integral_gain`` acts only in the kinds with integral
+    action, ``observer_time_constant`` only in the observer kinds.
+    """
+
+    kind: str = "none"  # none | integral | observer | observer_integral | oracle
+    integral_gain: float = 0.3  # k_i [1/s^3] of the kinds with integral action
+    integral_limit: float = 0.3  # [m s] clamp on each integral of the position error
     observer_time_constant: float = 3.0  # [s] low-pass of the disturbance observer
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ParameterError("kind", f"must be one of {', '.join(KINDS)} (got {self.kind!r})")
+        _check(self, "integral_gain", 0.0, 10.0)
+        _check(self, "integral_limit", 0.0, None, low_open=True)
+        _check(self, "observer_time_constant", 0.0, None, low_open=True)
+
+    @property
+    def source(self) -> str:
+        """The residual source this kind uses (``none`` for integral action alone)."""
+        if self.kind == "oracle":
+            return "oracle"
+        return "observer" if self.kind.startswith("observer") else "none"
+
+
+@dataclass(frozen=True)
+class ResidualSettings:
+    """How a residual estimate (the network's, the observer's, the oracle's) becomes command
+    corrections (the numeric part of the ``residual`` config group)."""
+
     steer_gain: float = 1.0  # share of the heading residual cancelled through the steering
     drive_gain: float = 1.0  # share of the speed residual cancelled through the drive
     max_steer_correction: float = 0.1  # [rad] bound on the wheel-angle correction
     max_voltage_correction: float = 3.0  # [V] bound on the drive-voltage correction
-    min_speed: float = 0.1  # [m/s] floor under v_x where the heading map divides by it
     filter_time_constant: float = 3.0  # [s] low-pass on the network's / oracle's estimate
 
     def __post_init__(self) -> None:
-        if self.source not in SOURCES:
-            from .params import ParameterError
+        _check(self, "steer_gain", 0.0, 2.0)
+        _check(self, "drive_gain", 0.0, 2.0)
+        _check(self, "max_steer_correction", 0.0, None, low_open=True)
+        _check(self, "max_voltage_correction", 0.0, None, low_open=True)
+        _check(self, "filter_time_constant", 0.0, 60.0)
 
+
+_C, _R = CompensationSettings, ResidualSettings
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """What corrects the tracking law's commands, and how strongly (see the module docstring).
+
+    The defaults of the shared knobs are those of :class:`CompensationSettings` and
+    :class:`ResidualSettings`; ``integral_gain`` = 0 (the default here) means no integral
+    action. Build one from the config groups' settings with :meth:`from_settings`.
+    """
+
+    source: str = "none"  # none | network | observer | oracle
+    integral_gain: float = 0.0  # k_i [1/s^3]; 0: no integral action
+    integral_limit: float = _C.integral_limit  # [m s] clamp on each integral
+    observer_time_constant: float = _C.observer_time_constant  # [s]
+    steer_gain: float = _R.steer_gain
+    drive_gain: float = _R.drive_gain
+    max_steer_correction: float = _R.max_steer_correction  # [rad]
+    max_voltage_correction: float = _R.max_voltage_correction  # [V]
+    min_speed: float = 0.1  # [m/s] floor under v_x where the heading map divides by it
+    filter_time_constant: float = _R.filter_time_constant  # [s]
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
             raise ParameterError("source", f"must be one of {', '.join(SOURCES)} "
                                            f"(got {self.source!r})")  # fmt: skip
         _check(self, "integral_gain", 0.0, 10.0)
@@ -75,11 +122,36 @@ class Compensation:
         _check(self, "steer_gain", 0.0, 2.0)
         _check(self, "drive_gain", 0.0, 2.0)
 
+    @classmethod
+    def from_settings(cls, settings: CompensationSettings, residual: ResidualSettings,
+                      *, network: bool = False) -> Compensation:  # fmt: skip
+        """The compensation of a ``compensation`` kind, or of the residual network
+        (``network=True``, with kind ``none`` or ``integral``)."""
+        source = settings.source
+        if network:
+            if source != "none":
+                raise ParameterError("kind", f"{settings.kind} corrects with a residual estimate "
+                                             "of its own: with the network use none or "
+                                             "integral")  # fmt: skip
+            source = "network"
+        return cls(
+            source=source,
+            integral_gain=settings.integral_gain if "integral" in settings.kind else 0.0,
+            integral_limit=settings.integral_limit,
+            observer_time_constant=settings.observer_time_constant,
+            steer_gain=residual.steer_gain,
+            drive_gain=residual.drive_gain,
+            max_steer_correction=residual.max_steer_correction,
+            max_voltage_correction=residual.max_voltage_correction,
+            filter_time_constant=residual.filter_time_constant,
+        )
+
     @property
     def active(self) -> bool:
         return self.source != "none" or self.integral_gain > 0
 
     def pack(self, dt: float) -> np.ndarray:
+        """The settings vector (``S_*``) the compiled loop reads, for control period ``dt``."""
         s = np.zeros(N_SETTINGS)
         s[S_SOURCE] = SOURCES.index(self.source)
         s[S_KI], s[S_ILIMIT] = self.integral_gain, self.integral_limit
@@ -89,167 +161,3 @@ class Compensation:
         s[S_VMIN] = self.min_speed
         s[S_FILTER_ALPHA] = dt / (self.filter_time_constant + dt)
         return s
-
-
-@njit(cache=True)
-def _compensated_kernel(initial, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
-                        nominal_substeps, settings, ids, layer_sizes, weights, relu, x_mean,
-                        x_std, y_mean, y_std):  # fmt: skip
-    n_steps = refs.shape[1] - 1
-    batch = initial.shape[0]
-    n = initial.shape[1]
-    states = np.empty((n_steps + 1, batch, n))
-    commands = np.zeros((n_steps, batch, 2))
-    corrections = np.zeros((n_steps, batch, 2))
-    estimates = np.zeros((n_steps, batch, 4))
-    demand = np.empty((n_steps, batch))
-    states[0] = initial
-    source = int(settings[S_SOURCE])
-    ki = settings[S_KI]
-    ilimit = settings[S_ILIMIT]
-    alpha = settings[S_OBS_ALPHA]
-    integral = np.zeros((batch, 2))
-    observed = np.zeros((batch, 4))
-    filtered = np.zeros((batch, 4))
-    beta_f = settings[S_FILTER_ALPHA]
-    ref = np.empty(6)
-    corrected = np.empty(n)
-    feats = np.empty(ids.shape[0])
-    width = max(layer_sizes.max(), 1) if layer_sizes.shape[0] > 0 else 1
-    buf_a = np.empty(width)
-    buf_b = np.empty(width)
-    r = np.empty(4)
-    nominal2 = nominal.reshape(1, -1)
-    work_in = np.empty((1, 6))
-    work_cmd = np.empty((1, 2))
-    work_out = np.empty((1, 6))
-    true_in = np.empty((1, n))
-    true_cmd = np.empty((1, 2))
-    true_out = np.empty((1, n))
-    true_params = np.empty((1, params.shape[1]))
-    for k in range(n_steps):
-        for b in range(batch):
-            state = states[k, b]
-            u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
-            for i in range(6):
-                ref[i] = refs[b, k, i]
-            if ki > 0.0:
-                # the integral lives in the robot's frame: a body-fixed bias (a steering
-                # offset) stays put there while the robot turns around
-                c = math.cos(state[dyn.PSI])
-                s = math.sin(state[dyn.PSI])
-                ex = ref[0] - state[dyn.X]
-                ey = ref[1] - state[dyn.Y]
-                if math.hypot(ref[2], ref[3]) > settings[S_VMIN]:  # off while it rests
-                    integral[b, 0] += dt * (c * ex + s * ey)
-                    integral[b, 1] += dt * (-s * ex + c * ey)
-                    for i in range(2):
-                        integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
-                    ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
-                    ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
-                u1, u2, d = track(state, ref, nominal, gains)
-            else:
-                u1, u2, d = u1_plain, u2_plain, d_plain
-            demand[k, b] = d
-            for i in range(4):
-                r[i] = 0.0
-            if source == 1:  # network
-                features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids,
-                            nominal, dynamic, feats)  # fmt: skip
-                for i in range(ids.shape[0]):
-                    buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
-                out = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
-                for i in range(4):
-                    r[i] = out[i] * y_std[i] + y_mean[i]
-            elif source == 2:  # observer: last period's measured residual, filtered
-                for i in range(4):
-                    r[i] = observed[b, i]
-            elif source == 3:  # oracle: the true plant's step minus the nominal one
-                for i in range(n):
-                    true_in[0, i] = state[i]
-                true_cmd[0, 0] = u1
-                true_cmd[0, 1] = u2
-                pr = b if params.shape[0] > 1 else 0
-                for i in range(params.shape[1]):
-                    true_params[0, i] = params[pr, i]
-                dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
-                            true_out)  # fmt: skip
-                nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in,
-                             work_cmd, work_out)  # fmt: skip
-                residual_of(state, work_out[0], true_out[0], r)
-            if source == 1 or source == 3:  # optional low-pass: the persistent part
-                for i in range(4):
-                    filtered[b, i] = dyn.flush(filtered[b, i] + beta_f * (r[i] - filtered[b, i]))
-                    r[i] = filtered[b, i]
-            du2 = 0.0
-            if source > 0:
-                d_delta, du2 = residual_to_corrections(
-                    r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
-                    settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
-                    settings[S_VMIN])  # fmt: skip
-                for i in range(n):
-                    corrected[i] = state[i]
-                corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
-                u1, u2, d = track(corrected, ref, nominal, gains)
-                demand[k, b] = d
-            max_cmd = nominal[dyn.P_MAX_STEER_CMD]
-            u1 = min(max(u1, -max_cmd), max_cmd)
-            u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
-            commands[k, b, 0] = u1
-            commands[k, b, 1] = u2
-            corrections[k, b, 0] = u1 - u1_plain
-            corrections[k, b, 1] = u2 - u2_plain
-            for i in range(4):
-                estimates[k, b, i] = r[i]
-        states[k + 1] = _step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
-        if source == 2:
-            for b in range(batch):
-                nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
-                             nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
-                residual_of(states[k, b], work_out[0], states[k + 1, b], r)
-                for i in range(4):
-                    observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
-    return states, commands, corrections, estimates, demand
-
-
-def nominal_substeps(nominal: np.ndarray, dt: float) -> int:
-    return automatic_substeps(np.asarray(nominal), "kinematic", dt)
-
-
-def run_compensated(plant: Plant, nominal: np.ndarray, gains: np.ndarray, initial: np.ndarray,
-                    references: np.ndarray, compensation: Compensation,
-                    network: Network | None = None):  # fmt: skip
-    """Like :func:`ackermann.core.closed_loop.run_closed_loop`, with ``compensation``.
-
-    Returns a ClosedLoopRun whose ``corrections`` are the applied commands minus the
-    uncompensated law's, and ``estimates`` ``(K, B, 4)`` the residual estimates used.
-    """
-    from .closed_loop import ClosedLoopRun
-
-    if compensation.source == "network" and network is None:
-        raise ValueError("compensation source 'network' needs a network")
-    initial = np.ascontiguousarray(initial, dtype=float)
-    refs = np.ascontiguousarray(references, dtype=float)
-    if refs.ndim != 3 or refs.shape[0] != initial.shape[0] or refs.shape[2] != 6:
-        raise ValueError(f"references must be (B, K+1, 6) with B = {initial.shape[0]}, "
-                         f"got {refs.shape}")  # fmt: skip
-    nominal = np.ascontiguousarray(nominal, dtype=float)
-    empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
-    net = network
-    args = (
-        (net.feature_ids, net.layer_sizes, net.weights, net.relu, net.x_mean, net.x_std,
-         net.y_mean, net.y_std)
-        if net is not None and compensation.source == "network"
-        else (empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4), np.ones(4))
-    )  # fmt: skip
-    if abs(gains[G_DT] - plant.dt) > 1e-12:
-        raise ValueError(f"gains were packed for dt = {gains[G_DT]:g}, the plant steps "
-                         f"{plant.dt:g}")  # fmt: skip
-    states, commands, corrections, estimates, demand = _compensated_kernel(
-        initial, refs, plant.params, nominal, gains, plant.kind == "dynamic", plant.delay_steps,
-        plant.dt, plant.substeps, nominal_substeps(nominal, plant.dt),
-        compensation.pack(plant.dt), *args)  # fmt: skip
-    t = plant.dt * np.arange(states.shape[0])
-    return ClosedLoopRun(t=t, states=states, commands=commands, corrections=corrections,
-                         references=np.swapaxes(refs, 0, 1), steer_demand=demand,
-                         state_names=plant.state_names, estimates=estimates)  # fmt: skip

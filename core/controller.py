@@ -25,6 +25,7 @@ The gains live in the config (``controller``); see docs/controller.md.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,7 +33,8 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .params import _check
+from .params import AsymmetryParams, GroundParams, RobotParams, _check
+from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
 G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT = range(8)
@@ -64,6 +66,46 @@ class ControllerGains:
         g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
         g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
         return g
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingLaw:
+    """The tracking law as designed: the nominal model it inverts, its gains and its period.
+
+    Build with :meth:`design`; the closed loop reads :attr:`nominal` and :attr:`packed_gains`
+    and checks that :attr:`dt` is the plant's period.
+
+    Attributes:
+        nominal: packed parameters (``dyn.P_*``) of the model the law is designed on.
+        gains: the law's gains.
+        dt: control period [s].
+    """
+
+    nominal: np.ndarray
+    gains: ControllerGains
+    dt: float
+
+    @classmethod
+    def design(
+        cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01
+    ) -> TrackingLaw:
+        """The law for ``robot``: designed on its symmetric model at the default mu (the law
+        does not read mu; the residual network's targets use the same nominal model)."""
+        nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
+        nominal.flags.writeable = False
+        return cls(nominal=nominal, gains=gains or ControllerGains(), dt=float(dt))
+
+    @functools.cached_property
+    def packed_gains(self) -> np.ndarray:
+        """The gain vector :func:`track` reads (``G_*``), for this law's period."""
+        packed = self.gains.pack(self.dt)
+        packed.flags.writeable = False
+        return packed
+
+    @functools.cached_property
+    def nominal_substeps(self) -> int:
+        """RK4 sub-steps of the nominal (no-slip) model's one-period prediction."""
+        return automatic_substeps(self.nominal, "kinematic", self.dt)
 
 
 @njit(cache=True)

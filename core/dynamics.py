@@ -17,8 +17,12 @@ steering commands, if any, follows the physical states.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from numba import njit
+
+if TYPE_CHECKING:
+    import numpy as np
 
 # --- state indices ---------------------------------------------------------------------
 X, Y, PSI, VX, DELTA, OMEGA, VY, YAW_RATE = range(8)
@@ -71,7 +75,7 @@ KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip valu
 
 
 @njit(cache=True)
-def soft_clip(value, limit):
+def soft_clip(value: float, limit: float) -> float:
     """Smooth saturation: ~value for |value| << limit, never beyond +-limit (limit >= 0)."""
     if limit <= 0.0:
         return 0.0
@@ -81,13 +85,13 @@ def soft_clip(value, limit):
 
 
 @njit(cache=True)
-def clip(value, limit):
+def clip(value: float, limit: float) -> float:
     """Hard saturation to [-limit, limit]."""
     return min(max(value, -limit), limit)
 
 
 @njit(cache=True)
-def steering_branch(direction, p):
+def steering_branch(direction: float, p: np.ndarray) -> tuple[float, float]:
     """Time constant [s] and gain of the steering servo (eq. 7 branches).
 
     ``direction`` = u1 + omega_delta [rad/s] says which way the servo is being driven: the
@@ -107,7 +111,8 @@ def steering_branch(direction, p):
 
 
 @njit(cache=True)
-def steering_at(delta0, omega0, rate_target, tau, t, max_steer):
+def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t: float,
+                max_steer: float) -> tuple[float, float]:  # fmt: skip
     """Exact rate-lag servo response after time t under a held command.
 
     Solves delta' = omega, tau*omega' = rate_target - omega (rate_target = ca*u1) in closed
@@ -127,31 +132,31 @@ def steering_at(delta0, omega0, rate_target, tau, t, max_steer):
 
 
 @njit(cache=True)
-def motor_force(v_x, u2, p):
+def motor_force(v_x: float, u2: float, p: np.ndarray) -> float:
     """F_D [N]: total rear drive force of the quasi-static DC drive, Cu2/CFD u2 - CVx/CFD v_x."""
     return p[P_DRIVE_GAIN] * u2 - p[P_DRIVE_DAMPING] * v_x
 
 
 @njit(cache=True)
-def rolling_force(v_x, p):
+def rolling_force(v_x: float, p: np.ndarray) -> float:
     """F_rr [N]: rolling resistance c_rr m g, smoothed through v_x = 0."""
     return p[P_ROLLING] * p[P_MASS] * p[P_GRAVITY] * math.tanh(v_x / p[P_ROLLING_EPS])
 
 
 @njit(cache=True)
-def mass_term(wheel_angle, p):
+def mass_term(wheel_angle: float, p: np.ndarray) -> float:
     """M(delta) [kg] = m + Jeq tan^2(delta)/l^2: inertia along v_x under the no-slip constraints."""
     return _mass(math.tan(wheel_angle), p)
 
 
 @njit(cache=True)
-def coriolis_term(wheel_angle, steer_rate, p):
+def coriolis_term(wheel_angle: float, steer_rate: float, p: np.ndarray) -> float:
     """C(delta, delta') [kg/s] = Jeq tan(delta) delta' / (l^2 cos^2 delta); M' = 2C."""
     return _coriolis(math.tan(wheel_angle), math.cos(wheel_angle), steer_rate, p)
 
 
 @njit(cache=True)
-def kinematic_drive_force(v_x, u2, wheel_angle, p):
+def kinematic_drive_force(v_x: float, u2: float, wheel_angle: float, p: np.ndarray) -> float:
     """Generalized force along v_x [N] on the no-slip plant.
 
     Per-wheel rear forces (torque split), each capped by adhesion mu F_z, projected onto the
@@ -165,19 +170,19 @@ def kinematic_drive_force(v_x, u2, wheel_angle, p):
 
 
 @njit(cache=True)
-def _mass(tan_d, p):
+def _mass(tan_d: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_MASS] + p[P_MOTOR_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
 
 
 @njit(cache=True)
-def _coriolis(tan_d, cos_d, steer_rate, p):
+def _coriolis(tan_d: float, cos_d: float, steer_rate: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_AXLE_INERTIA] * tan_d * steer_rate / (l * l * cos_d * cos_d)
 
 
 @njit(cache=True)
-def _drive_force(v_x, u2, tan_d, p):
+def _drive_force(v_x: float, u2: float, tan_d: float, p: np.ndarray) -> float:
     """kinematic_drive_force with tan(delta) given."""
     fz_wheel = 0.5 * p[P_MASS] * p[P_GRAVITY] * p[P_FRONT_DIST] / p[P_WHEELBASE]
     fd = motor_force(v_x, u2, p)
@@ -189,7 +194,8 @@ def _drive_force(v_x, u2, tan_d, p):
 
 
 @njit(cache=True)
-def kinematic_rhs(psi, v_x, tan_d, cos_d, steer_rate, u2, p):
+def kinematic_rhs(psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate: float, u2: float,
+                  p: np.ndarray) -> tuple[float, float, float, float]:  # fmt: skip
     """Paper eq. 1 + Euler-Lagrange longitudinal dynamics: d/dt of (x, y, psi, v_x).
 
     x' = v_x (cos psi - Cl tan(delta) sin psi), y' = v_x (sin psi + Cl tan(delta) cos psi),
@@ -204,14 +210,15 @@ def kinematic_rhs(psi, v_x, tan_d, cos_d, steer_rate, u2, p):
 
 
 @njit(cache=True)
-def _longitudinal_accel(v_x, u2, tan_d, cos_d, steer_rate, p):
+def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer_rate: float,
+                        p: np.ndarray) -> float:  # fmt: skip
     """v_x' [m/s^2] from M(delta) v_x' + C(delta, delta') v_x = F (no-slip plant)."""
     force = _drive_force(v_x, u2, tan_d, p)
     return (force - _coriolis(tan_d, cos_d, steer_rate, p) * v_x) / _mass(tan_d, p)
 
 
 @njit(cache=True)
-def blend_weight(v_x, p):
+def blend_weight(v_x: float, p: np.ndarray) -> float:
     """Weight of the slip model: 0 below P_BLEND_LO, 1 above P_BLEND_HI, smoothstep between."""
     lo = p[P_BLEND_LO]
     hi = p[P_BLEND_HI]
@@ -224,7 +231,9 @@ def blend_weight(v_x, p):
 
 
 @njit(cache=True)
-def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p):
+def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2: float,
+                p: np.ndarray
+                ) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
     """Tire forces of the slip model [N]: (F_yf, F_xrl, F_yrl, F_xrr, F_yrr, F_zrl, F_zrr).
 
     Front axle lumped (Ackermann geometry), rear wheels separate at +-b/2 with their own
@@ -261,7 +270,9 @@ def tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p):
 
 
 @njit(cache=True)
-def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer_rate, u2, p):
+def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle: float,
+                tan_d: float, cos_d: float, sin_d: float, steer_rate: float, u2: float,
+                p: np.ndarray) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """Slip (single-track, per-wheel rear) model blended with the no-slip model at low speed.
 
     d/dt of (x, y, psi, v_x, v_y, yaw_rate). Above P_BLEND_HI:
@@ -312,7 +323,9 @@ def dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel_angle, tan_d, cos_d, sin_d, steer
 
 
 @njit(cache=True)
-def mechanical_rhs(x, y, psi, v_x, v_y, yaw_rate, steer, u2, p, dynamic):
+def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_rate: float,
+                   steer: tuple[float, float, float, float, float], u2: float, p: np.ndarray,
+                   dynamic: bool) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """d/dt of (x, y, psi, v_x, v_y, yaw_rate); on the no-slip plant the last two are 0.
 
     ``steer`` is a :func:`steer_stage` tuple (wheel angle, its tan, cos, sin, steering rate).
@@ -331,7 +344,7 @@ def mechanical_rhs(x, y, psi, v_x, v_y, yaw_rate, steer, u2, p, dynamic):
 
 
 @njit(cache=True)
-def surface_field(x, y, p):
+def surface_field(x: float, y: float, p: np.ndarray) -> tuple[float, float]:
     """Two independent unit-variance random fields of the ground at (x, y): lateral and yaw
     disturbances of an uneven surface, sqrt(2/N) sum cos(k_i . p + phi_i) (random Fourier
     modes, Gaussian spectrum, drawn from the run's seed). A function of position only, so a
@@ -348,7 +361,8 @@ def surface_field(x, y, p):
 
 
 @njit(cache=True)
-def steer_stage(delta, omega, misalign):
+def steer_stage(delta: float, omega: float, misalign: float
+                ) -> tuple[float, float, float, float, float]:  # fmt: skip
     """(wheel angle, tan, cos, sin, steering rate) for servo angle delta and rate omega."""
     wheel = delta + misalign
     c = math.cos(wheel)
@@ -357,14 +371,15 @@ def steer_stage(delta, omega, misalign):
 
 
 @njit(cache=True)
-def flush(value):
+def flush(value: float) -> float:
     """Zero for magnitudes below 1e-150: at rest the servo rate and the slip states decay
     geometrically into subnormal numbers, which x86 arithmetic handles many times slower."""
     return value if abs(value) > 1e-150 else 0.0
 
 
 @njit(cache=True)
-def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
+def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int, dynamic: bool,
+            n_delay: int, dt: float, substeps: int, out: np.ndarray) -> None:  # fmt: skip
     """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
 
     1. Saturate the commands (|u1| <= u1_max, |u2| <= u2_max) and pass u1 through the
@@ -440,7 +455,8 @@ def advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out):
 
 
 @njit(cache=True)
-def continuous_rhs(state, u1, u2, p, dynamic, out):
+def continuous_rhs(state: np.ndarray, u1: float, u2: float, p: np.ndarray, dynamic: bool,
+                   out: np.ndarray) -> None:  # fmt: skip
     """Full continuous-time right-hand side (steering servo as an ODE, no saturations hit).
 
     For checking the discrete scheme against a general-purpose ODE solver: same physics as

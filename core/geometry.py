@@ -95,8 +95,8 @@ def _polygon_area(v: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def _segments_intersect(p1, p2, p3, p4) -> bool:
-    def orient(a, b, c):
+def _segments_intersect(p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, p4: np.ndarray) -> bool:
+    def orient(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
         return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
     d1, d2 = orient(p3, p4, p1), orient(p3, p4, p2)
@@ -120,7 +120,7 @@ def _rotation(angle_deg: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
 
 
-def _number(value) -> float | None:
+def _number(value: object) -> float | None:
     """A finite real number (not a bool or string), else None."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return None
@@ -128,7 +128,7 @@ def _number(value) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _pair(name: str, key: str, value) -> tuple[float, float]:
+def _pair(name: str, key: str, value: object) -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise MapError(f"obstacle {name}: '{key}' must be two numbers [x, y] (got {value!r})")
     x, y = _number(value[0]), _number(value[1])
@@ -233,8 +233,8 @@ class ObstacleMap:
         return np.take_along_axis(all_d, idx[..., None], axis=-1)[..., 0], idx
 
 
-def make_map(name: str, start, goal, obstacles: list[dict], *, keep_out: float,
-             bounds=None) -> ObstacleMap:  # fmt: skip
+def make_map(name: str, start: object, goal: object, obstacles: list[dict], *, keep_out: float,
+             bounds: object = None) -> ObstacleMap:  # fmt: skip
     """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)

@@ -21,11 +21,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .geometry import MapError, ObstacleMap
 from .params import ParameterError, _check
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from scipy.interpolate import CubicSpline
 
 MAX_GRID_CELLS = 4e6  # ~ 100 m x 100 m at 5 cm
 
@@ -80,7 +86,7 @@ class Reference:
     COLUMNS = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref")
 
 
-def potential_field(m: ObstacleMap, target, p: PlannerParams
+def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParams
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Navigation potential on a grid: (xs, ys, potential (ny, nx), distance to obstacles).
 
@@ -134,8 +140,8 @@ def potential_field(m: ObstacleMap, target, p: PlannerParams
     return xs, ys, potential, dist
 
 
-def potential_field_path(m: ObstacleMap, start, target, p: PlannerParams, *, leg: str
-                         ) -> np.ndarray:  # fmt: skip
+def potential_field_path(m: ObstacleMap, start: tuple[float, float], target: tuple[float, float],
+                         p: PlannerParams, *, leg: str) -> np.ndarray:  # fmt: skip
     """Path ``(n, 2)`` from ``start`` to ``target``: steepest descent of the navigation
     potential (cell to lowest neighbour), ending exactly at the two points."""
     xs, ys, pot, dist = potential_field(m, target, p)
@@ -170,7 +176,8 @@ def potential_field_path(m: ObstacleMap, start, target, p: PlannerParams, *, leg
     return _resample(taut, 0.5 * h)
 
 
-def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray):
+def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray
+                 ) -> Callable[[np.ndarray], np.ndarray]:  # fmt: skip
     """Bilinear interpolation of a grid field at points ``(n, 2)``."""
     from scipy.interpolate import RegularGridInterpolator
 
@@ -178,7 +185,8 @@ def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray):
     return lambda pts: f(np.asarray(pts)[:, ::-1])
 
 
-def shortcut(path: np.ndarray, distance, clearance: float) -> np.ndarray:
+def shortcut(path: np.ndarray, distance: Callable[[np.ndarray], np.ndarray], clearance: float
+             ) -> np.ndarray:  # fmt: skip
     """Pull the grid path taut: join each kept point to the farthest later point whose
     straight segment keeps ``clearance`` from obstacles (``distance(points)``); removes the
     grid's 45-degree staircase."""
@@ -256,8 +264,9 @@ def dubins_words(start: tuple[float, float, float], end: tuple[float, float, flo
     return sorted(words, key=lambda w: sum(w[1]))
 
 
-def sample_dubins(start: tuple[float, float, float], word: str, lengths, radius: float,
-                  step: float) -> np.ndarray:  # fmt: skip
+def sample_dubins(start: tuple[float, float, float], word: str,
+                  lengths: tuple[float, float, float], radius: float, step: float
+                  ) -> np.ndarray:  # fmt: skip
     """Points ``(n, 3)`` (x, y, heading) along a Dubins word, every ``step`` metres."""
     x, y, h = start
     out = [(x, y, h)]
@@ -307,7 +316,7 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     return sm[pad : pad + len(points)]
 
 
-def course_spline(points: np.ndarray, ds: float):
+def course_spline(points: np.ndarray, ds: float) -> CubicSpline:
     """Cubic spline through a path resampled every ``ds``, parametrized by s = ds * index:
     the reference's positions and derivatives all come from it."""
     from scipy.interpolate import CubicSpline

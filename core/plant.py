@@ -16,7 +16,14 @@ import numpy as np
 from numba import njit, prange
 
 from . import dynamics as dyn
-from .params import GRAVITY, AsymmetryParams, GroundParams, RobotParams, SurfaceParams
+from .params import (
+    GRAVITY,
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    SurfaceParams,
+)
 
 PlantKind = Literal["kinematic", "dynamic"]
 PLANT_KINDS: tuple[str, ...] = ("kinematic", "dynamic")
@@ -26,6 +33,20 @@ BLEND_SPEED_LOW = 0.05  # [m/s] below: no-slip model only (dynamic plant)
 BLEND_SPEED_HIGH = 0.25  # [m/s] above: slip model only
 BRANCH_BLEND = 0.005  # [rad/s] width of the steering-branch blend in u1 + omega
 ROLLING_SMOOTHING = 0.01  # [m/s] width of the rolling-resistance sign smoothing
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Physics fidelity (the ``plant`` config group): ``kinematic`` (paper eq. 1, no lateral
+    slip) or ``dynamic`` (tire slip, adhesion limit)."""
+
+    kind: str = "kinematic"
+
+    def __post_init__(self) -> None:
+        if self.kind not in PLANT_KINDS:
+            raise ParameterError(
+                "kind", f"must be one of {', '.join(PLANT_KINDS)} (got {self.kind!r})"
+            )
 
 
 def pack_parameters(

@@ -29,12 +29,16 @@ the integrals of the heading and speed residuals, with no actuator path of their
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
 from .controller import G_DT
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
 
 MAX_LAG = 10  # longest command history a feature can ask for [samples]
 PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
@@ -83,7 +87,9 @@ def feature_ids(names: tuple[str, ...]) -> np.ndarray:
 
 
 @njit(cache=True)
-def features_at(state, ref, u1, u2, commands, k, b, ids, nominal, dynamic, out):
+def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, commands: np.ndarray,
+                k: int, b: int, ids: np.ndarray, nominal: np.ndarray, dynamic: bool,
+                out: np.ndarray) -> None:  # fmt: skip
     """Features of robot ``b`` at step ``k`` into ``out``.
 
     ``u1, u2``: the tracking law's commands at this step; ``commands[k - j, b]`` the commands
@@ -141,7 +147,9 @@ def features_at(state, ref, u1, u2, commands, k, b, ids, nominal, dynamic, out):
 
 
 @njit(cache=True)
-def nominal_step(state, u1, u2, nominal, substeps, dt, work_in, work_cmd, work_out):
+def nominal_step(state: np.ndarray, u1: float, u2: float, nominal: np.ndarray, substeps: int,
+                 dt: float, work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray
+                 ) -> None:  # fmt: skip
     """The nominal model's (kinematic, symmetric, no dead time) state one period on from the
     first six components of ``state``; into ``work_out[0]``."""
     for i in range(6):
@@ -152,7 +160,8 @@ def nominal_step(state, u1, u2, nominal, substeps, dt, work_in, work_cmd, work_o
 
 
 @njit(cache=True)
-def residual_of(state, predicted, actual, out):
+def residual_of(state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, out: np.ndarray
+                ) -> None:  # fmt: skip
     """Residual (d_long, d_lat, d_psi, d_vx) of ``actual`` over ``predicted`` [next states],
     the position part in the robot's frame at ``state``."""
     c = math.cos(state[dyn.PSI])
@@ -166,8 +175,10 @@ def residual_of(state, predicted, actual, out):
 
 
 @njit(cache=True)
-def residual_to_corrections(r_psi, r_vx, state, nominal, gains, steer_gain, drive_gain,
-                            max_dsteer, max_du2, v_min):  # fmt: skip
+def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nominal: np.ndarray,
+                            gains: np.ndarray, steer_gain: float, drive_gain: float,
+                            max_dsteer: float, max_du2: float, v_min: float
+                            ) -> tuple[float, float]:  # fmt: skip
     """(d_delta [rad], du2 [V]) that cancel a heading residual r_psi [rad] and a speed
     residual r_vx [m/s] per control period, through the nominal model (module docstring).
 
@@ -190,7 +201,8 @@ def residual_to_corrections(r_psi, r_vx, state, nominal, gains, steer_gain, driv
 
 
 @njit(cache=True)
-def mlp_forward(layer_sizes, weights, relu, buf_a, buf_b):
+def mlp_forward(layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a: np.ndarray,
+                buf_b: np.ndarray) -> np.ndarray:  # fmt: skip
     """A dense network on the input in ``buf_a[:layer_sizes[0]]``; returns the buffer that
     holds the output. ``weights``: per layer W (out x in, row-major) then b, flattened;
     tanh (or ReLU) on hidden layers, linear output."""
@@ -216,8 +228,10 @@ def mlp_forward(layer_sizes, weights, relu, buf_a, buf_b):
 
 
 @njit(cache=True)
-def dataset_arrays(states, refs, commands, law_commands, nominal, gains, ids, dynamic,
-                   nominal_substeps):  # fmt: skip
+def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
+                   law_commands: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
+                   ids: np.ndarray, dynamic: bool, nominal_substeps: int
+                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Features ``(K, B, F)`` and one-step residual targets ``(K, B, 4)`` of a recorded run.
 
     ``states`` ``(K+1, B, n)``, ``refs`` ``(B, K+1, 6)``, ``commands`` ``(K, B, 2)``
@@ -257,7 +271,9 @@ class Network:
             split).
     """
 
-    def __init__(self, features, layers, relu, x_mean, x_std, y_mean, y_std):
+    def __init__(self, features: Iterable[str], layers: Iterable[tuple[np.ndarray, np.ndarray]],
+                 relu: bool, x_mean: np.ndarray, x_std: np.ndarray, y_mean: np.ndarray,
+                 y_std: np.ndarray) -> None:  # fmt: skip
         self.features = tuple(features)
         self.feature_ids = feature_ids(self.features)
         layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in layers]

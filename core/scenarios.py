@@ -14,9 +14,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import _check
+from .geometry import ObstacleMap
+from .params import RobotParams, _check
+from .planner import Reference
 from .plant import Plant
 from .rollout import Trajectory, rollout
+from .sensors import (
+    FIELD_OF_VIEW_DEG,
+    MAX_RANGE,
+    bumper_ranges,
+    count_contacts,
+    footprint_clearance,
+    pack_obstacles,
+    wall_clearance,
+    wall_edges,
+)
 
 DIRECTIONS = ("left", "right")
 
@@ -141,15 +153,15 @@ class ClosedLoopResult:
     footprint's distance [m] to the nearest obstacle; ``bumper`` the 16 ranges [m].
     """
 
-    run: object  # ClosedLoopRun
-    reference: object  # planner.Reference
-    obstacle_map: object  # geometry.ObstacleMap
+    run: Trajectory
+    reference: Reference
+    obstacle_map: ObstacleMap
     error: np.ndarray
     a_lat: np.ndarray
     clearance: np.ndarray
     bumper: np.ndarray
     legs: np.ndarray
-    metrics: dict
+    metrics: dict[str, float | int | bool]
 
 
 def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
@@ -170,20 +182,11 @@ def _oscillation(t: np.ndarray, signal: np.ndarray, window: np.ndarray, span: fl
     return float(np.sqrt(np.mean((signal - smooth)[window] ** 2)))
 
 
-def evaluate_closed_loop(run, reference, obstacle_map, robot, scenario: ClosedLoop,
-                         sim_time: float, b: int = 0) -> ClosedLoopResult:  # fmt: skip
+def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: ObstacleMap,
+                         robot: RobotParams, scenario: ClosedLoop, sim_time: float, b: int = 0
+                         ) -> ClosedLoopResult:  # fmt: skip
     """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``."""
-    from .sensors import (
-        FIELD_OF_VIEW_DEG,
-        MAX_RANGE,
-        bumper_ranges,
-        count_contacts,
-        footprint_clearance,
-        pack_obstacles,
-        wall_clearance,
-        wall_edges,
-    )
-
+    assert run.references is not None, "a closed-loop run records its references"
     t = run.t
     x, y, psi = run.state("x")[:, b], run.state("y")[:, b], run.state("psi")[:, b]
     ref = run.references[:, b]

@@ -64,7 +64,8 @@ def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _ray_circle(ox, oy, dx, dy, cx, cy, r):
+def _ray_circle(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float
+                ) -> float:  # fmt: skip
     fx, fy = ox - cx, oy - cy
     b = fx * dx + fy * dy
     c = fx * fx + fy * fy - r * r
@@ -79,7 +80,8 @@ def _ray_circle(ox, oy, dx, dy, cx, cy, r):
 
 
 @njit(cache=True)
-def _ray_segment(ox, oy, dx, dy, x1, y1, x2, y2):
+def _ray_segment(ox: float, oy: float, dx: float, dy: float, x1: float, y1: float, x2: float,
+                 y2: float) -> float:  # fmt: skip
     ex, ey = x2 - x1, y2 - y1
     den = dx * ey - dy * ex
     if abs(den) < 1e-15:
@@ -93,7 +95,8 @@ def _ray_segment(ox, oy, dx, dy, x1, y1, x2, y2):
 
 
 @njit(cache=True)
-def bumper_ranges(poses, front, width, fov, max_range, circles, edges):
+def bumper_ranges(poses: np.ndarray, front: float, width: float, fov: float, max_range: float,
+                  circles: np.ndarray, edges: np.ndarray) -> np.ndarray:  # fmt: skip
     """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
     n = N_BUMPER
     out = np.empty((poses.shape[0], n))
@@ -119,7 +122,7 @@ def bumper_ranges(poses, front, width, fov, max_range, circles, edges):
 
 
 @njit(cache=True)
-def _box_distance(px, py, rear, front, half):
+def _box_distance(px: float, py: float, rear: float, front: float, half: float) -> float:
     """Signed distance from a body-frame point to the footprint box."""
     cx = 0.5 * (front - rear)
     hx = 0.5 * (front + rear)
@@ -130,7 +133,7 @@ def _box_distance(px, py, rear, front, half):
 
 
 @njit(cache=True)
-def _segment_point(px, py, x1, y1, x2, y2):
+def _segment_point(px: float, py: float, x1: float, y1: float, x2: float, y2: float) -> float:
     ex, ey = x2 - x1, y2 - y1
     t = ((px - x1) * ex + (py - y1) * ey) / (ex * ex + ey * ey)
     t = min(max(t, 0.0), 1.0)
@@ -138,7 +141,8 @@ def _segment_point(px, py, x1, y1, x2, y2):
 
 
 @njit(cache=True)
-def _segments_cross(ax, ay, bx, by, cx, cy, dx, dy):
+def _segments_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
+                    dy: float) -> bool:  # fmt: skip
     d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
     d2 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
     d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
@@ -147,7 +151,9 @@ def _segments_cross(ax, ay, bx, by, cx, cy, dx, dy):
 
 
 @njit(cache=True)
-def footprint_clearance(poses, rear, front, half, circles, edges, starts):
+def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: float,
+                        circles: np.ndarray, edges: np.ndarray, starts: np.ndarray
+                        ) -> np.ndarray:  # fmt: skip
     """``(K,)`` least distance [m] from the footprint to any obstacle; < 0 when they overlap
     (for circles the exact penetration depth, for polygons the depth of the deepest point)."""
     out = np.empty(poses.shape[0])

@@ -11,12 +11,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .params import ParameterError, _check
 from .residual import TARGETS, Network
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Callable
+
+    import torch
 
 ARTIFACT_FORMAT = "ackermann-residual"
 ARTIFACT_VERSION = 1
@@ -111,7 +117,9 @@ class TrainResult:
 
 
 def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[str, ...],
-          net: NetworkSettings, settings: TrainSettings, progress=None) -> TrainResult:  # fmt: skip
+          net: NetworkSettings, settings: TrainSettings,
+          progress: Callable[[int, int, float, float], None] | None = None
+          ) -> TrainResult:  # fmt: skip
     """Fit the network; deterministic for a given seed on CPU."""
     import torch
 
@@ -132,7 +140,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
         y_std = np.where(y_spread > 1e-12, y_spread, 0.0)
         y_scale = np.where(y_std > 0, y_std, 1.0)
 
-        def tensors(idx):
+        def tensors(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
             return (torch.tensor((x[idx] - x_mean) / x_std, dtype=torch.float32),
                     torch.tensor((y[idx] - y_mean) / y_scale, dtype=torch.float32))  # fmt: skip
 
@@ -196,7 +204,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
                        test_predictions=pred, state_dict=state, features=features)  # fmt: skip
 
 
-def build_model(n_inputs: int, net: NetworkSettings):
+def build_model(n_inputs: int, net: NetworkSettings) -> torch.nn.Sequential:
     import torch
 
     act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[net.activation]
@@ -209,8 +217,9 @@ def build_model(n_inputs: int, net: NetworkSettings):
     return torch.nn.Sequential(*layers)
 
 
-def network_from_state(state: dict, features, activation, x_mean, x_std, y_mean, y_std
-                       ) -> Network:  # fmt: skip
+def network_from_state(state: dict, features: tuple[str, ...], activation: str,
+                       x_mean: np.ndarray, x_std: np.ndarray, y_mean: np.ndarray,
+                       y_std: np.ndarray) -> Network:  # fmt: skip
     """Network (numpy) from a Sequential's state dict (``<index>.weight``/``.bias``)."""
     idx = sorted({int(k.split(".")[0]) for k in state})
     layers = [(np.asarray(state[f"{i}.weight"], float), np.asarray(state[f"{i}.bias"], float))
@@ -225,7 +234,8 @@ class ArtifactError(ValueError):
     """A residual artifact that is missing, unreadable or does not fit the run."""
 
 
-def save_artifact(path, result: TrainResult, net: NetworkSettings, meta: dict) -> None:
+def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings,
+                  meta: dict) -> None:  # fmt: skip
     """``residual.pt``: weights, feature names, normalization, config and versions."""
     from pathlib import Path
 
@@ -252,7 +262,7 @@ def save_artifact(path, result: TrainResult, net: NetworkSettings, meta: dict) -
     tmp.replace(path)
 
 
-def load_artifact(path) -> tuple[Network, dict]:
+def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     """(network, metadata) from ``residual.pt``; ArtifactError with one line if it is missing,
     corrupt or not a residual artifact. Never executes code from the file."""
     from pathlib import Path
@@ -296,7 +306,7 @@ def load_artifact(path) -> tuple[Network, dict]:
     return network, payload
 
 
-def export_onnx(path, result: TrainResult, net: NetworkSettings) -> None:
+def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings) -> None:
     """The network with its z-scoring built in: raw features in, residuals out (ONNX
     opset 17), for use outside Python (the paper moved its network into MATLAB)."""
     from pathlib import Path
@@ -308,6 +318,11 @@ def export_onnx(path, result: TrainResult, net: NetworkSettings) -> None:
     model.load_state_dict(result.state_dict)
 
     class Scaled(torch.nn.Module):
+        x_mean: torch.Tensor  # buffers (register_buffer below)
+        x_std: torch.Tensor
+        y_mean: torch.Tensor
+        y_std: torch.Tensor
+
         def __init__(self) -> None:
             super().__init__()
             self.net = model
@@ -316,7 +331,7 @@ def export_onnx(path, result: TrainResult, net: NetworkSettings) -> None:
             self.register_buffer("y_mean", torch.tensor(n.y_mean, dtype=torch.float32))
             self.register_buffer("y_std", torch.tensor(n.y_std, dtype=torch.float32))
 
-        def forward(self, x):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
             return self.net((x - self.x_mean) / self.x_std) * self.y_std + self.y_mean
 
     path = Path(path)

@@ -13,15 +13,30 @@ stored, so a training run can pick any feature set without re-simulating.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .params import AsymmetryParams, GroundParams, RobotParams, SurfaceParams, _check
+from .closed_loop import run_closed_loop
+from .controller import ControllerGains, TrackingLaw
+from .experiment import MapSpec, build_map, pad_references, reference_samples
+from .geometry import MapError
+from .params import (
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    SurfaceParams,
+    _check,
+)
+from .planner import PlannerParams, Reference, make_reference
+from .plant import Plant, PlantKind
+from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
 
-if TYPE_CHECKING:
-    from .plant import PlantKind
+__all__ = ["DataSettings", "Dataset", "generate", "pad_references", "plan_random_course"]
 
 
 @dataclass(frozen=True)
@@ -30,7 +45,7 @@ class DataSettings:
 
     trajectories: int = 40  # random courses (the 70/30 split is by course)
     samples: int = 10_000  # about this many samples in all, evenly strided in time
-    frictions: tuple[float, ...] = field(default=(0.3, 0.5, 0.8, 0.9))  # mu, drawn per course
+    frictions: tuple[float, ...] = (0.4, 0.6, 0.8, 0.9)  # mu, drawn per course (Table 5)
     max_obstacles: int = 3  # per course, 0..max_obstacles (circles and rectangles)
     min_distance: float = 4.0  # [m] start to goal
     max_distance: float = 9.0  # [m]
@@ -52,8 +67,6 @@ class DataSettings:
         _check(self, "initial_heading_offset", 0.0, 1.0)
         _check(self, "seed", 0, None)
         if not self.frictions:
-            from .params import ParameterError
-
             raise ParameterError("frictions", "must list at least one friction value")
         for mu in self.frictions:
             GroundParams(friction=float(mu))
@@ -75,9 +88,7 @@ class Dataset:
         idx = [self.feature_names.index(n) for n in names]
         return self.features[:, idx]
 
-    def save(self, path) -> None:
-        from pathlib import Path
-
+    def save(self, path: str | Path) -> None:
         path = Path(path)
         tmp = path.with_name(path.name + ".part.npz")
         np.savez_compressed(tmp, features=self.features, targets=self.targets,
@@ -88,7 +99,7 @@ class Dataset:
         tmp.replace(path)
 
     @classmethod
-    def load(cls, path) -> Dataset:
+    def load(cls, path: str | Path) -> Dataset:
         with np.load(path, allow_pickle=False) as z:
             return cls(features=z["features"], targets=z["targets"], trajectory=z["trajectory"],
                        time=z["time"], feature_names=tuple(str(s) for s in z["feature_names"]),
@@ -96,7 +107,7 @@ class Dataset:
                        info=str(z["info"]) if "info" in z else "")  # fmt: skip
 
 
-def random_course(rng: np.random.Generator, s: DataSettings):
+def random_course(rng: np.random.Generator, s: DataSettings) -> tuple[dict[str, Any], float]:
     """(map spec, peak speed) of one random course from the origin."""
     angle = rng.uniform(-math.pi, math.pi)
     dist = rng.uniform(s.min_distance, s.max_distance)
@@ -119,54 +130,26 @@ def random_course(rng: np.random.Generator, s: DataSettings):
     )
 
 
-def course_keep_out(robot: RobotParams, planner) -> float:
-    """Free distance start and goal need: the footprint's half diagonal, or the planner's
-    clearance plus one grid cell (as ``simulate`` checks its maps)."""
-    return max(math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2),
-               planner.clearance + planner.grid)  # fmt: skip
-
-
-def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner,
-                       keep_out: float, dt: float, name: str):  # fmt: skip
+def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner: PlannerParams,
+                       robot: RobotParams, dt: float, name: str) -> Reference | None:  # fmt: skip
     """The planned reference of one random course, or None when its map cannot be planned
     (the draw is spent either way)."""
-    from dataclasses import replace
-
-    from .geometry import MapError, make_map
-    from .planner import make_reference
-
     spec, speed = random_course(rng, settings)
     try:
-        m = make_map(name, spec["start"], spec["goal"], spec["obstacles"], keep_out=keep_out)
+        m = build_map(name, MapSpec(**spec), robot, planner)
         return make_reference(m, replace(planner, max_speed=speed), dt=dt, duration=600.0)
     except MapError:
         return None
 
 
-def pad_references(refs: list[np.ndarray]) -> np.ndarray:
-    """``(B, K+1, 6)`` from references of different lengths, each padded with its resting end
-    (last position, zero velocity and acceleration)."""
-    out = np.empty((len(refs), max(len(r) for r in refs), 6))
-    for b, values in enumerate(refs):
-        out[b, : len(values)] = values
-        out[b, len(values) :] = values[-1]
-        out[b, len(values) :, 2:] = 0.0
-    return out
-
-
 def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
-             kind: PlantKind, dt: float, surface: SurfaceParams | None, planner, gains,
-             progress=None) -> Dataset:  # fmt: skip
+             kind: PlantKind, dt: float, surface: SurfaceParams | None, planner: PlannerParams,
+             gains: ControllerGains, progress: Callable[[int, int], None] | None = None
+             ) -> Dataset:  # fmt: skip
     """Simulate ``settings.trajectories`` random courses and record the dataset."""
-    from .closed_loop import run_closed_loop
-    from .compensation import nominal_substeps
-    from .plant import Plant, pack_parameters
-    from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
-
     rng = np.random.default_rng(settings.seed)
-    keep_out = course_keep_out(robot, planner)
     refs: list[np.ndarray] = []
-    plants: list[Any] = []
+    plants: list[Plant] = []
     initials: list[tuple[float, float, float, float]] = []
     lengths: list[int] = []
     tries = 0
@@ -174,11 +157,11 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         tries += 1
         if tries > 20 * settings.trajectories:
             raise RuntimeError("could not plan enough random courses (maps too crowded)")
-        ref = plan_random_course(rng, settings, planner, keep_out, dt, f"random{len(refs)}")
+        ref = plan_random_course(rng, settings, planner, robot, dt, f"random{len(refs)}")
         if ref is None:
             continue
         n = int(math.ceil((ref.arrival_time + 2.0) / dt))
-        refs.append(ref.values[: n + 1])
+        refs.append(reference_samples(ref, n))
         lengths.append(n)
         mu = float(settings.frictions[int(rng.integers(len(settings.frictions)))])
         plants.append(Plant.create(robot, asymmetry, GroundParams(friction=mu), kind=kind, dt=dt,
@@ -194,13 +177,12 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     plant = plants[0].stack(plants[1:])
     initial = np.vstack([plants[0].initial_state(1, x=x, y=y, psi=p, v_x=v)
                          for x, y, p, v in initials])  # fmt: skip
-    nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
-    packed = gains.pack(dt)
-    run = run_closed_loop(plant, nominal, packed, initial, ref_arr)
+    law = TrackingLaw.design(robot, gains, dt)
+    run = run_closed_loop(plant, law, initial, ref_arr, record=())
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
-    feats, targets = dataset_arrays(run.states, ref_arr, run.commands, run.commands, nominal,
-                                    packed, all_ids, plant.kind == "dynamic",
-                                    nominal_substeps(nominal, dt))  # fmt: skip
+    feats, targets = dataset_arrays(run.states, ref_arr, run.commands, run.commands, law.nominal,
+                                    law.packed_gains, all_ids, plant.kind == "dynamic",
+                                    law.nominal_substeps)  # fmt: skip
     stride = max(1, int(sum(lengths) // settings.samples))
     xs, ys, ts, ks = [], [], [], []
     for b, n in enumerate(lengths):

@@ -1,0 +1,368 @@
+"""From a composed config to typed core objects, for every command: one place that validates
+a config (a bad key or value -> :class:`UsageError` naming it) and assembles the experiment
+with :mod:`ackermann.core.experiment`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
+from ackermann.core.controller import ControllerGains, TrackingLaw
+from ackermann.core.experiment import (
+    ClosedLoopExperiment,
+    MapSpec,
+    SimSettings,
+    build_map,
+    dead_time_steps,
+    initial_state,
+)
+from ackermann.core.geometry import MapError
+from ackermann.core.params import (
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    SurfaceParams,
+    field_names,
+    surface_name,
+)
+from ackermann.core.planner import PlannerParams, Reference, make_reference
+from ackermann.core.plant import Plant, PlantSettings
+from ackermann.core.residual import Network, feature_names
+from ackermann.core.scenarios import ClosedLoop, TurnTest
+from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
+from ackermann.core.training_data import DataSettings
+
+from .errors import UsageError
+from .schema import group_fields, unknown_key_message
+
+SCENARIO_KINDS = ("closed_loop", "turn_test")
+T = TypeVar("T")
+
+
+# --- the config's parts ---------------------------------------------------------------------
+
+
+def node(cfg: DictConfig, key: str) -> dict[str, Any]:
+    """The config group at ``key`` as a plain dict (interpolations resolved)."""
+    value = OmegaConf.to_container(cfg[key], resolve=True)
+    if not isinstance(value, dict):
+        raise UsageError(f"{key}: must be a config group, got {value!r}")
+    return {str(k): v for k, v in value.items()}
+
+
+def make(cls: type[T], key: str, values: dict[str, Any]) -> T:
+    """Instantiate ``cls`` from config ``values``; unknown keys and range errors -> UsageError."""
+    allowed = field_names(cls)
+    for name in values:
+        if name not in allowed:
+            if key:
+                where = f"keys in {key}: {', '.join(allowed)}"
+                raise UsageError(f"{key}.{name}: unknown key '{name}'; {where}")
+            raise UsageError(unknown_key_message(name))
+    try:
+        return cls(**values)
+    except ParameterError as exc:
+        raise UsageError(f"{key + '.' if key else ''}{exc}") from exc
+
+
+def choices(cfg: DictConfig) -> dict[str, Any]:
+    """The config-group options picked for this run (``obstacles=dense`` -> "dense")."""
+    if HydraConfig.initialized():
+        return dict(HydraConfig.get().runtime.choices)
+    hydra_node = cfg.get("hydra") if hasattr(cfg, "get") else None
+    return dict(hydra_node.runtime.choices) if hydra_node is not None else {}
+
+
+def identifiers(cfg: DictConfig, picked: dict[str, Any]) -> dict[str, Any]:
+    """Config identifiers written beside every metric (what produced this row)."""
+    return {
+        "scenario": picked.get("scenario", "?"),
+        "map": picked.get("obstacles", "?"),
+        "robot": picked.get("robot", "?"),
+        "plant": picked.get("plant", "?"),
+        "asymmetry": picked.get("asymmetry", "?"),
+        "friction": float(cfg.friction),
+        "surface": surface_name(float(cfg.friction)),
+        "unevenness": picked.get("surface", "?"),
+        "seed": int(cfg.seed),
+        "residual": picked.get("residual", "?"),
+        "compensation": picked.get("compensation", "?"),
+    }
+
+
+@dataclass(frozen=True)
+class RobotSetup:
+    """The groups every command shares, built and checked (the robot, its plant, the law)."""
+
+    robot: RobotParams
+    asymmetry: AsymmetryParams
+    plant: PlantSettings
+    sim: SimSettings
+    surface: SurfaceParams
+    planner: PlannerParams
+    gains: ControllerGains
+
+
+def build_robot(cfg: DictConfig, config: str) -> RobotSetup:
+    """Check the top-level keys of ``config`` and build the shared groups (the steering dead
+    time must be a whole number of samples)."""
+    top = set(group_fields("", config))
+    for name in cfg:
+        if name not in top and name != "hydra":
+            raise UsageError(unknown_key_message(str(name), config))
+    setup = RobotSetup(
+        robot=make(RobotParams, "robot", node(cfg, "robot")),
+        asymmetry=make(AsymmetryParams, "asymmetry", node(cfg, "asymmetry")),
+        plant=make(PlantSettings, "plant", node(cfg, "plant")),
+        sim=make(SimSettings, "sim", node(cfg, "sim")),
+        surface=make(SurfaceParams, "surface", node(cfg, "surface")),
+        planner=make(PlannerParams, "planner", node(cfg, "planner")),
+        gains=make(ControllerGains, "controller", node(cfg, "controller")),
+    )
+    try:
+        dead_time_steps(setup.asymmetry, setup.sim.dt)
+    except ParameterError as exc:
+        raise UsageError(f"asymmetry.{exc}") from exc
+    return setup
+
+
+# --- simulate ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SimulationSetup:
+    """Everything a simulate run needs, built and validated from the composed config.
+
+    ``experiment`` is the closed-loop run (its reference None when not planned yet) for
+    ``kind == "closed_loop"``; ``turn_test`` the scenario for ``kind == "turn_test"``.
+    """
+
+    kind: str
+    shared: RobotSetup
+    ground: GroundParams
+    plant: Plant
+    seed: int
+    experiment: ClosedLoopExperiment | None = None
+    turn_test: TurnTest | None = None
+
+    @property
+    def robot(self) -> RobotParams:
+        return self.shared.robot
+
+    @property
+    def asymmetry(self) -> AsymmetryParams:
+        return self.shared.asymmetry
+
+    @property
+    def sim(self) -> SimSettings:
+        return self.shared.sim
+
+
+def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
+    """Validate a composed ``simulate`` config and build its core objects; ``plan=False``
+    leaves a closed loop's reference unplanned (None)."""
+    shared = build_robot(cfg, "simulate")
+    robot, sim = shared.robot, shared.sim
+    ground = make(GroundParams, "", {"friction": cfg.friction})
+    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
+        raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
+    if abs(sim.delta0) > robot.max_steer:
+        raise UsageError(
+            f"sim.delta0 must be within the steering limit +-{robot.max_steer:.4g} rad "
+            f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
+        )
+    plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,  # type: ignore[arg-type]
+                         substeps=sim.substeps, surface=shared.surface, seed=cfg.seed)  # fmt: skip
+    scenario_values = node(cfg, "scenario")
+    kind = scenario_values.pop("kind", None)
+    if kind not in SCENARIO_KINDS:
+        raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
+                         f"(got {kind!r})")  # fmt: skip
+    common = dict(shared=shared, ground=ground, plant=plant, seed=cfg.seed)
+    if kind == "turn_test":
+        if cfg.residual.enabled or cfg.compensation.kind != "none":
+            raise UsageError("residual=on and compensation=... correct the tracking law: "
+                             "use them with scenario=closed_loop (the turn test is open "
+                             "loop)")  # fmt: skip
+        return SimulationSetup(kind="turn_test", turn_test=_turn_test(scenario_values, shared),
+                               **common)  # type: ignore[arg-type]  # fmt: skip
+    scenario = make(ClosedLoop, "scenario", scenario_values)
+    spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
+    name = str(choices(cfg).get("obstacles", "map"))
+    try:
+        obstacle_map = build_map(name, spec, robot, shared.planner)
+    except MapError as exc:
+        raise UsageError(f"obstacles: {exc}") from exc
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
+    reference = plan_reference(obstacle_map, spec, shared.planner, sim) if plan else None
+    compensation, network = build_compensation(cfg, robot, sim)
+    experiment = ClosedLoopExperiment(
+        plant=plant, law=TrackingLaw.design(robot, shared.gains, sim.dt), robot=robot, sim=sim,
+        scenario=scenario, obstacle_map=obstacle_map, reference=reference,  # type: ignore[arg-type]
+        compensation=compensation, network=network, seed=cfg.seed)  # fmt: skip
+    return SimulationSetup(kind="closed_loop", experiment=experiment, **common)  # type: ignore[arg-type]
+
+
+def check_simulation(cfg: DictConfig) -> SimulationSetup:
+    """A sweep point's check: everything but planning (its job plans, and a course the planner
+    cannot solve fails that job alone)."""
+    return build_simulation(cfg, plan=False)
+
+
+def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:
+    robot, sim = shared.robot, shared.sim
+    scenario = make(TurnTest, "scenario", values)
+    if scenario.steer_rate_command > robot.max_steer_rate_command:
+        raise UsageError(
+            f"scenario.steer_rate_command must be <= robot.max_steer_rate_command "
+            f"({robot.max_steer_rate_command:g} rad/s); got {scenario.steer_rate_command:g}"
+        )
+    if sim.duration <= scenario.fit_start + 10 * sim.dt:
+        raise UsageError(
+            f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
+            f"({scenario.fit_start:g} s) by at least 10 steps"
+        )
+    return scenario
+
+
+# planned references, or why planning failed (a sweep's jobs then fail at once), by map +
+# planner + timing (one process)
+_REFERENCES: dict[str, Reference | UsageError] = {}
+
+
+def plan_reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings
+                   ) -> Reference:  # fmt: skip
+    """The course's planned reference (planned once per process for the same map, planner
+    and timing; a planning failure is remembered too)."""
+    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
+                     sort_keys=True, default=str)  # fmt: skip
+    if key not in _REFERENCES:
+        try:
+            _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt,
+                                              duration=sim.duration)  # fmt: skip
+        except MapError as exc:
+            _REFERENCES[key] = UsageError(f"obstacles: {exc}")
+    found = _REFERENCES[key]
+    if isinstance(found, UsageError):
+        raise UsageError(str(found))
+    return found
+
+
+def build_compensation(cfg: DictConfig, robot: RobotParams, sim: SimSettings
+                       ) -> tuple[Compensation, Network | None]:  # fmt: skip
+    """The run's Compensation (compensation group + residual group) and network, checked."""
+    res = node(cfg, "residual")
+    enabled, path = bool(res.pop("enabled")), str(res.pop("path"))
+    residual = make(ResidualSettings, "residual", res)
+    settings = make(CompensationSettings, "compensation", node(cfg, "compensation"))
+    if enabled and settings.source != "none":
+        raise UsageError(f"residual=on and compensation={settings.kind} both correct with a "
+                         "residual estimate; pick one (compensation=none or integral "
+                         "go with residual=on)")  # fmt: skip
+    network = load_network(path, robot, sim.dt) if enabled else None
+    return Compensation.from_settings(settings, residual, network=enabled), network
+
+
+_NETWORKS: dict[tuple[str, float], tuple[Network, dict]] = {}  # by path and modification time
+
+
+def load_network(path: str, robot: RobotParams, dt: float) -> Network:
+    """The residual network at ``path``, checked against this run's robot and period."""
+    key: tuple[str, float] | None
+    try:
+        key = (os.path.abspath(path), os.path.getmtime(path))
+    except OSError:
+        key = None
+    if key is None or key not in _NETWORKS:
+        try:
+            loaded = load_artifact(path)
+        except ArtifactError as exc:
+            raise UsageError(f"residual.path: {exc}") from exc
+        if key is not None:
+            _NETWORKS[key] = loaded
+    else:
+        loaded = _NETWORKS[key]
+    network, meta = loaded
+    trained_dt = meta.get("dt")
+    if trained_dt is None or abs(float(trained_dt) - dt) > 1e-12:
+        raise UsageError(f"residual.path: {path} was trained at sim.dt = {trained_dt}; this run "
+                         f"has sim.dt = {dt:g} (the residual is per control period)")  # fmt: skip
+    trained_robot = meta.get("robot") or {}
+    for f in dataclasses.fields(robot):
+        mine, theirs = getattr(robot, f.name), trained_robot.get(f.name, "missing")
+        same = mine == theirs or (
+            isinstance(mine, (int, float)) and isinstance(theirs, (int, float))
+            and math.isclose(float(mine), float(theirs), rel_tol=1e-9, abs_tol=1e-12))  # fmt: skip
+        if not same:
+            raise UsageError(f"residual.path: {path} was trained for another robot "
+                             f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
+                             "this robot with `ackermann train-residual`")  # fmt: skip
+    return network
+
+
+def start_state(setup: SimulationSetup) -> Any:
+    """``(1, n)`` the run's initial state (a closed loop's offset drawn from its seed)."""
+    if setup.experiment is not None:
+        return setup.experiment.initial_state()
+    return initial_state(setup.plant, setup.sim)
+
+
+# --- train-residual ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrainingSetup:
+    """Everything a train-residual run needs, built and validated from the composed config."""
+
+    robot: RobotParams
+    asymmetry: AsymmetryParams
+    kind: str
+    dt: float
+    surface: SurfaceParams
+    planner: PlannerParams
+    gains: ControllerGains
+    data: DataSettings
+    data_path: str | None
+    cache: bool
+    features: tuple[str, ...]
+    network: NetworkSettings
+    train: TrainSettings
+    output: str | None
+
+
+def build_training(cfg: DictConfig) -> TrainingSetup:
+    """Validate a composed ``train_residual`` config and build its settings."""
+    shared = build_robot(cfg, "train_residual")
+    data = node(cfg, "data")
+    data_path, cache = data.pop("path"), bool(data.pop("cache"))
+    data["frictions"] = tuple(float(v) for v in data["frictions"])
+    data_settings = make(DataSettings, "data", data)
+    if data_path is not None and not Path(data_path).is_file():
+        raise UsageError(f"data.path: {data_path}: no such dataset file")
+    spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
+        cfg.features) else cfg.features  # fmt: skip
+    try:
+        features = feature_names(spec)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise UsageError(f"features: {exc}") from exc
+    net = node(cfg, "network")
+    net["hidden"] = tuple(int(h) for h in net["hidden"])
+    output = cfg.output
+    return TrainingSetup(
+        robot=shared.robot, asymmetry=shared.asymmetry, kind=shared.plant.kind,
+        dt=shared.sim.dt, surface=shared.surface, planner=shared.planner, gains=shared.gains,
+        data=data_settings, data_path=data_path, cache=cache, features=features,
+        network=make(NetworkSettings, "network", net),
+        train=make(TrainSettings, "train", node(cfg, "train")),
+        output=None if output is None else str(output))  # fmt: skip

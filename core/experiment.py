@@ -1,0 +1,197 @@
+"""Experiment assembly, one way for every caller (the CLI, the training data, benchmarks):
+
+    map spec -> keep-out -> obstacle map -> planned reference -> nominal law -> closed loop
+    -> evaluation
+
+:class:`SimSettings` is the ``sim`` config group and :class:`MapSpec` the ``obstacles`` group;
+:class:`ClosedLoopExperiment` holds everything one closed-loop run needs and runs it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .closed_loop import run_closed_loop
+from .compensation import Compensation
+from .controller import ControllerGains, TrackingLaw
+from .geometry import ObstacleMap, make_map
+from .params import (
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    SurfaceParams,
+    _check,
+)
+from .planner import PlannerParams, Reference, make_reference
+from .plant import Plant, PlantKind
+from .residual import Network
+from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
+
+MAX_STEPS = 10_000_000  # duration / dt
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Simulation settings and initial state (paper Table 4; the ``sim`` config group)."""
+
+    dt: float = 0.01  # T [s], Table 4
+    duration: float = 20.0  # [s]
+    substeps: int | None = None  # RK4 sub-steps per dt; None: from the stiffness
+    x0: float = 0.0  # [m], Table 4
+    y0: float = 0.0  # [m], Table 4
+    psi0: float = 0.0  # [rad], Table 4
+    v_x0: float = 0.5  # [m/s], Table 4
+    delta0: float = 0.0  # [rad], Table 4
+
+    def __post_init__(self) -> None:
+        _check(self, "dt", 0.0, 0.1, low_open=True)
+        _check(self, "duration", 0.0, 3600.0, low_open=True)
+        if self.substeps is not None:
+            _check(self, "substeps", 1, 1000)
+        _check(self, "v_x0", -2.0, 2.0)
+        _check(self, "delta0", -1.0, 1.0)
+        for key in ("x0", "y0", "psi0"):
+            _check(self, key, None, None)
+        if self.duration / self.dt > MAX_STEPS:
+            raise ParameterError(
+                "duration", f"/ dt must give at most 1e7 steps (got {self.duration / self.dt:.3g})"
+            )
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """A course as a config gives it (the ``obstacles`` group): start, goal, obstacles (each a
+    dict: name, type and its shape's keys, see :func:`ackermann.core.geometry.make_obstacle`)
+    and optional arena walls."""
+
+    start: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    goal: list[float] = field(default_factory=lambda: [1.0, 0.0])
+    obstacles: list[dict] = field(default_factory=list)
+    bounds: list[float] | None = None  # arena walls [x_min, y_min, x_max, y_max]
+
+
+def keep_out(robot: RobotParams, planner: PlannerParams) -> float:
+    """Free distance [m] start and goal need from every obstacle: room for the footprint (its
+    half diagonal) and for the planner (its clearance plus one grid cell)."""
+    half_diagonal = math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2)
+    return max(half_diagonal, planner.clearance + planner.grid)
+
+
+def build_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
+              ) -> ObstacleMap:  # fmt: skip
+    """The checked obstacle map of ``spec`` (:class:`~ackermann.core.geometry.MapError` when
+    start or goal lack room, or an obstacle is malformed)."""
+    return make_map(name, spec.start, spec.goal, spec.obstacles,
+                    keep_out=keep_out(robot, planner), bounds=spec.bounds)  # fmt: skip
+
+
+def reference_samples(reference: Reference, n_steps: int | None = None) -> np.ndarray:
+    """``(K+1, 6)``: one reference sample per state of a K-step run (K = ``n_steps``, by default
+    the reference's own length), the last sample repeated where the reference is shorter."""
+    values = reference.values
+    n = len(values) if n_steps is None else int(n_steps)
+    out = values[: n + 1]
+    if len(out) < n + 1:
+        out = np.concatenate([out, np.repeat(values[-1:], n + 1 - len(out), axis=0)])
+    return out
+
+
+def pad_references(refs: list[np.ndarray]) -> np.ndarray:
+    """``(B, K+1, 6)`` from references of different lengths, each padded with its resting end
+    (last position, zero velocity and acceleration)."""
+    out = np.empty((len(refs), max(len(r) for r in refs), 6))
+    for b, values in enumerate(refs):
+        out[b, : len(values)] = values
+        out[b, len(values) :] = values[-1]
+        out[b, len(values) :, 2:] = 0.0
+    return out
+
+
+def dead_time_steps(asymmetry: AsymmetryParams, dt: float) -> int:
+    """The steering dead time in samples; ParameterError (``steer_dead_time``) unless it is a
+    whole number of samples of ``dt``."""
+    steps = asymmetry.steer_dead_time / dt
+    if abs(steps - round(steps)) > 1e-9:
+        raise ParameterError("steer_dead_time", f"({asymmetry.steer_dead_time:g} s) must be a "
+                             f"whole number of samples of sim.dt = {dt:g} s")  # fmt: skip
+    return int(round(steps))
+
+
+def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, float] = (0, 0, 0)
+                  ) -> np.ndarray:  # fmt: skip
+    """``(1, n)`` the initial state of ``sim``, moved by ``offset`` (dx [m], dy [m], dpsi
+    [rad])."""
+    dx, dy, dpsi = offset
+    return plant.initial_state(1, x=sim.x0 + dx, y=sim.y0 + dy, psi=sim.psi0 + dpsi,
+                               v_x=sim.v_x0, delta=sim.delta0)  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopExperiment:
+    """One closed-loop course run: out to the goal around the obstacles and home (paper
+    sections 3.1-3.2). Build with :meth:`create` (it plans the reference) or field by field."""
+
+    plant: Plant
+    law: TrackingLaw
+    robot: RobotParams
+    sim: SimSettings
+    scenario: ClosedLoop
+    obstacle_map: ObstacleMap
+    reference: Reference
+    compensation: Compensation = field(default_factory=Compensation)
+    network: Network | None = None
+    seed: int = 0
+
+    @classmethod
+    def create(
+        cls,
+        spec: MapSpec,
+        *,
+        map_name: str = "map",
+        robot: RobotParams | None = None,
+        asymmetry: AsymmetryParams | None = None,
+        ground: GroundParams | None = None,
+        kind: PlantKind = "kinematic",
+        sim: SimSettings | None = None,
+        surface: SurfaceParams | None = None,
+        planner: PlannerParams | None = None,
+        gains: ControllerGains | None = None,
+        scenario: ClosedLoop | None = None,
+        compensation: Compensation | None = None,
+        network: Network | None = None,
+        seed: int = 0,
+    ) -> ClosedLoopExperiment:
+        """Assemble a run from parameter objects (defaults: the ``simulate`` defaults)."""
+        robot, sim = robot or RobotParams(), sim or SimSettings()
+        planner, asymmetry = planner or PlannerParams(), asymmetry or AsymmetryParams()
+        dead_time_steps(asymmetry, sim.dt)
+        plant = Plant.create(robot, asymmetry, ground or GroundParams(), kind=kind, dt=sim.dt,
+                             substeps=sim.substeps, surface=surface, seed=seed)  # fmt: skip
+        obstacle_map = build_map(map_name, spec, robot, planner)
+        reference = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+        return cls(plant=plant, law=TrackingLaw.design(robot, gains, sim.dt), robot=robot,
+                   sim=sim, scenario=scenario or ClosedLoop(), obstacle_map=obstacle_map,
+                   reference=reference, compensation=compensation or Compensation(),
+                   network=network, seed=seed)  # fmt: skip
+
+    def initial_state(self) -> np.ndarray:
+        """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
+        return initial_state(self.plant, self.sim, self.scenario.start_offset(self.seed))
+
+    def references(self) -> np.ndarray:
+        """``(1, K+1, 6)`` the reference, one sample per state."""
+        return reference_samples(self.reference)[None]
+
+    def run(self) -> ClosedLoopResult:
+        """Run the loop and evaluate it (error, sensors, collisions, metrics)."""
+        t0 = time.perf_counter()
+        run = run_closed_loop(self.plant, self.law, self.initial_state(), self.references(),
+                              compensation=self.compensation, network=self.network)  # fmt: skip
+        elapsed = time.perf_counter() - t0
+        return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
+                                    self.scenario, elapsed)  # fmt: skip
