@@ -15,28 +15,23 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from presets import experiment
 
-from ackermann.cli.runner import compose
-from ackermann.cli.tasks import build_simulation
 from ackermann.core.closed_loop import run_closed_loop
 
 
 def main() -> None:
-    setup = build_simulation(compose("simulate", ["obstacles=dense"]))
-    course, sim = setup.course, setup.sim
-    values = course.reference.values
-    refs = np.concatenate([values, values[-1:]])[None]
-    x0 = setup.plant.initial_state(1, v_x=sim.v_x0)
+    exp = experiment(["obstacles=dense"])
+    refs, x0 = exp.references(), exp.initial_state()
     times = []
     for _ in range(6):
         t0 = time.perf_counter()
-        run_closed_loop(setup.plant, course.nominal, course.gains.pack(sim.dt), x0, refs)
+        run_closed_loop(exp.plant, exp.law, x0, refs)
         times.append(time.perf_counter() - t0)
     steps = refs.shape[1] - 1
     print(
-        f"closed loop, obstacles=dense, {steps} steps ({steps * sim.dt:g} s simulated), "
-        f"plant={setup.plant.kind}:"
+        f"closed loop, obstacles=dense, {steps} steps ({steps * exp.sim.dt:g} s simulated), "
+        f"plant={exp.plant.kind}:"
     )
     print(
         f"  simulation: first call {times[0]:.3f} s, warm {min(times[1:]) * 1e3:.1f} ms "

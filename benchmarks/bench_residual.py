@@ -14,11 +14,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from presets import experiment
 
-from ackermann.cli.runner import compose
-from ackermann.cli.tasks import build_simulation
 from ackermann.core.closed_loop import run_closed_loop
-from ackermann.core.compensation import Compensation, run_compensated
+from ackermann.core.compensation import Compensation
 from ackermann.core.residual import FEATURE_SETS, Network, feature_ids, features_at
 
 
@@ -47,26 +46,21 @@ def main() -> None:
 
 
 def bench(plant_kind: str) -> None:
-    setup = build_simulation(compose("simulate", ["obstacles=dense", "asymmetry=asymmetric",
-                                                  f"plant={plant_kind}"]))  # fmt: skip
-    course, sim, plant = setup.course, setup.sim, setup.plant
-    values = course.reference.values
-    refs = np.concatenate([values, values[-1:]])[None]
-    x0 = plant.initial_state(1, v_x=sim.v_x0)
-    gains = course.gains.pack(sim.dt)
+    exp = experiment(["obstacles=dense", "asymmetry=asymmetric", f"plant={plant_kind}"])
+    plant, law = exp.plant, exp.law
+    refs, x0 = exp.references(), exp.initial_state()
     steps = refs.shape[1] - 1
-    rows = [("none (compiled loop)",
-             _best(lambda: run_closed_loop(plant, course.nominal, gains, x0, refs)))]  # fmt: skip
+    rows = [("none (compiled loop)", _best(lambda: run_closed_loop(plant, law, x0, refs)))]
     for label, names in (("paper", FEATURE_SETS["paper"]), ("extended", FEATURE_SETS["extended"])):
         net = _network(names)
         comp = Compensation(source="network")
         rows.append((f"residual network, {label} features ({len(names)})",
-                     _best(lambda net=net, comp=comp: run_compensated(
-                         plant, course.nominal, gains, x0, refs, comp, net))))  # fmt: skip
-    rows.append(("disturbance observer", _best(lambda: run_compensated(
-        plant, course.nominal, gains, x0, refs, Compensation(source="observer")))))  # fmt: skip
-    rows.append(("integral action", _best(lambda: run_compensated(
-        plant, course.nominal, gains, x0, refs, Compensation(integral_gain=0.6)))))  # fmt: skip
+                     _best(lambda net=net, comp=comp: run_closed_loop(
+                         plant, law, x0, refs, compensation=comp, network=net))))  # fmt: skip
+    rows.append(("disturbance observer", _best(lambda: run_closed_loop(
+        plant, law, x0, refs, compensation=Compensation(source="observer")))))  # fmt: skip
+    rows.append(("integral action", _best(lambda: run_closed_loop(
+        plant, law, x0, refs, compensation=Compensation(integral_gain=0.6)))))  # fmt: skip
     import torch
 
     names = FEATURE_SETS["extended"]
@@ -83,14 +77,14 @@ def bench(plant_kind: str) -> None:
 
     def hook(k, states, references, commands):
         features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
-                    course.nominal, plant.kind == "dynamic", feats)  # fmt: skip
+                    law.nominal, plant.kind == "dynamic", feats)  # fmt: skip
         with torch.no_grad():
             model(torch.from_numpy(feats[None]).float())
         applied[k] = commands
         return np.zeros((1, 2))
 
     rows.append(("PyTorch network from a per-step Python hook", _best(
-        lambda: run_closed_loop(plant, course.nominal, gains, x0, refs, correction=hook),
+        lambda: run_closed_loop(plant, law, x0, refs, correction=hook),
         repeat=2)))  # fmt: skip
     base = rows[0][1]
     print(f"obstacles=dense, plant={plant.kind}, {steps} steps, one robot, warm, best of 5:")

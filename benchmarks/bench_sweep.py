@@ -47,9 +47,9 @@ def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
 BARE = """import atexit, os, sys
 status = [1]
 atexit.register(lambda: sys.stdout.flush() or os._exit(status[0]))  # first, so it runs last
-from ackermann.cli import tasks
-from ackermann.cli.runner import _run_hydra
-status[0] = _run_hydra(tasks.sweep_job_task, "simulate", sys.argv[1:])
+from ackermann.cli.runner import run_hydra
+from ackermann.cli.tasks import sweep_job_task
+status[0] = run_hydra(sweep_job_task, "simulate", sys.argv[1:])
 """
 
 
@@ -65,16 +65,17 @@ def timed_bare_multirun(root: Path) -> tuple[float, float]:
 
 def parts(tmp: Path) -> dict[str, float]:
     """The overhead's parts, timed in this process (cold: first call, with its imports)."""
-    from ackermann.cli import tasks
+    from ackermann.cli.commands import task
     from ackermann.cli.sweep import aggregate, preflight
 
     out = {}
+    check = task("simulate").check
     for label in ("cold", "warm"):
         t0 = time.perf_counter()
-        preflight("simulate", tasks.task("simulate").check, STUDY)
+        preflight("simulate", check, STUDY)
         out[f"preflight_{label}"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    preflight("simulate", tasks.task("simulate").check, ["seed=range(0,200)"])
+    preflight("simulate", check, ["seed=range(0,200)"])
     out["preflight_per_point"] = (time.perf_counter() - t0) / 200
     (sweep_dir,) = (tmp / "basic0" / "sweeps").iterdir()
     for label in ("cold", "warm"):

@@ -2,7 +2,8 @@
 both maps, the paper's literal Table 2 robot, and the friction study on the slip plant.
 
 Run: ``python benchmarks/closed_loop_study.py`` (about a minute). Each row is one
-``ackermann simulate`` configuration, run in-process through the same builders; prints
+``ackermann simulate`` configuration, built in-process from the shipped presets (presets.py,
+the simulate command's defaults and overrides) and run through the core experiment; prints
 Markdown tables and writes ``results/benchmarks/closed_loop_study.csv``.
 """
 
@@ -12,9 +13,7 @@ import os
 from pathlib import Path
 
 import pandas as pd
-
-from ackermann.cli.runner import compose
-from ackermann.cli.tasks import build_simulation, identifiers, run_setup
+from presets import experiment, identifiers
 
 COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clearance",
            "goal_reached", "returned_home", "steer_saturation", "a_lat_rms",
@@ -22,10 +21,8 @@ COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clea
 
 
 def run(*overrides: str) -> dict:
-    cfg = compose("simulate", list(overrides))
-    result = run_setup(build_simulation(cfg))
-    ids = identifiers(cfg, dict(cfg.hydra.runtime.choices))
-    return {"overrides": " ".join(overrides), **ids, **result.metrics}
+    result = experiment(overrides).run()
+    return {"overrides": " ".join(overrides), **identifiers(overrides), **result.metrics}
 
 
 def markdown(df: pd.DataFrame, digits: int = 4) -> str:

@@ -18,19 +18,16 @@ import argparse
 import math
 
 import numpy as np
+from presets import compose, shared
 
-from ackermann.cli.runner import compose
-from ackermann.cli.tasks import build_simulation
-from ackermann.core.compensation import Compensation, run_compensated
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.compensation import Compensation
+from ackermann.core.controller import TrackingLaw
+from ackermann.core.experiment import pad_references
 from ackermann.core.params import GroundParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import Plant
-from ackermann.core.training_data import (
-    DataSettings,
-    course_keep_out,
-    pad_references,
-    plan_random_course,
-)
+from ackermann.core.training_data import DataSettings, plan_random_course
 
 STEADY_START = 5.0
 
@@ -40,11 +37,10 @@ def courses(n: int, seed: int, robot):
     settings = DataSettings(seed=seed)
     rng = np.random.default_rng(seed)
     planner = PlannerParams()
-    keep_out = course_keep_out(robot, planner)
     refs: list[np.ndarray] = []
     arrivals: list[float] = []
     while len(refs) < n:
-        ref = plan_random_course(rng, settings, planner, keep_out, 0.01, "tune")
+        ref = plan_random_course(rng, settings, planner, robot, 0.01, "tune")
         if ref is None:
             continue
         k = int(math.ceil((ref.arrival_time + 2.0) / 0.01))
@@ -66,9 +62,9 @@ def main() -> None:
     ap.add_argument("--courses", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1000)
     args = ap.parse_args()
-    base = build_simulation(compose("simulate", []))
+    base = shared(compose())  # the simulate defaults
     refs, arrivals = courses(args.courses, args.seed, base.robot)
-    nominal, gains = base.course.nominal, base.course.gains.pack(0.01)
+    law = TrackingLaw.design(base.robot, base.gains, 0.01)
     filters = (0.0, 0.3, 1.0, 3.0, 10.0)
     integrals = [(ki, lim) for ki in (0.15, 0.3, 0.6, 1.0) for lim in (0.1, 0.3, 1.0)]
     arms = {f"oracle tau={f:g}": Compensation(source="oracle", filter_time_constant=f)
@@ -81,17 +77,17 @@ def main() -> None:
     ratios: dict[str, list[float]] = {k: [] for k in arms}
     for kind in ("kinematic", "dynamic"):
         for asym in ("symmetric", "asymmetric"):
-            setup = build_simulation(compose("simulate", [f"plant={kind}",
-                                                          f"asymmetry={asym}"]))  # fmt: skip
-            plant = setup.plant
-            plants = Plant.create(setup.robot, setup.asymmetry, GroundParams(), kind=plant.kind)
+            setup = shared(compose([f"plant={kind}", f"asymmetry={asym}"]))
+            plants = Plant.create(setup.robot, setup.asymmetry, GroundParams(),
+                                  kind=setup.kind)  # type: ignore[arg-type]  # fmt: skip
             stacked = plants.stack([plants] * (args.courses - 1))
             initial = np.vstack([stacked.initial_state(1, x=r[0, 0], y=r[0, 1],
                                                        psi=math.atan2(r[0, 3], r[0, 2]),
                                                        v_x=math.hypot(r[0, 2], r[0, 3]))
                                  for r in refs])  # fmt: skip
-            none = steady_errors(run_compensated(stacked, nominal, gains, initial, refs,
-                                                 Compensation(filter_time_constant=0.0)),
+            none = steady_errors(run_closed_loop(stacked, law, initial, refs,
+                                                 compensation=Compensation(
+                                                     filter_time_constant=0.0)),
                                  refs, arrivals)  # fmt: skip
             print(
                 f"{kind} {asym}: uncompensated rms_error_steady "
@@ -99,8 +95,8 @@ def main() -> None:
                 flush=True,
             )
             for label, comp in arms.items():
-                e = steady_errors(run_compensated(stacked, nominal, gains, initial, refs, comp),
-                                  refs, arrivals)  # fmt: skip
+                e = steady_errors(run_closed_loop(stacked, law, initial, refs,
+                                                  compensation=comp), refs, arrivals)  # fmt: skip
                 ratios[label].append(float(np.mean(e / none)))
     print("\nmean ratio to uncompensated over (kinematic, dynamic) x (symmetric, asymmetric):")
     for label, r in ratios.items():

@@ -13,12 +13,13 @@ from hypothesis import strategies as st
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
-from ackermann.core.controller import ControllerGains, track
+from ackermann.core.controller import ControllerGains, TrackingLaw, track
 from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
 from ackermann.core.plant import pack_parameters
 
 NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams(0.8))
 GAINS = ControllerGains().pack()
+LAW = TrackingLaw(nominal=NOMINAL, gains=ControllerGains(), dt=0.01)
 
 
 def straight(t, v=0.6):
@@ -37,7 +38,7 @@ def _run(kind, ref_fn, duration, **initial):
     t = plant.dt * np.arange(int(duration / plant.dt) + 1)
     refs = ref_fn(t)[None]
     x0 = plant.initial_state(1, **initial)
-    run = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
+    run = run_closed_loop(plant, LAW, x0, refs)
     err = np.hypot(run.state("x")[:, 0] - refs[0, :, 0], run.state("y")[:, 0] - refs[0, :, 1])
     return run, err
 
@@ -84,8 +85,8 @@ def test_correction_hook_path_matches_the_compiled_loop():
     t = plant.dt * np.arange(1001)
     refs = circle(t)[None]
     x0 = plant.initial_state(1, v_x=0.6)
-    compiled = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
-    hooked = run_closed_loop(plant, NOMINAL, GAINS, x0, refs,
+    compiled = run_closed_loop(plant, LAW, x0, refs)
+    hooked = run_closed_loop(plant, LAW, x0, refs,
                              correction=lambda k, s, r, u: np.zeros_like(u))  # fmt: skip
     assert np.array_equal(compiled.states, hooked.states)
     assert np.array_equal(compiled.commands, hooked.commands)
@@ -98,7 +99,7 @@ def test_a_correction_reaches_the_plant():
     refs = straight(t)[None]
     x0 = plant.initial_state(1, v_x=0.6)
     bias = np.array([[0.5, 0.0]])
-    run = run_closed_loop(plant, NOMINAL, GAINS, x0, refs, correction=lambda k, s, r, u: bias)
+    run = run_closed_loop(plant, LAW, x0, refs, correction=lambda k, s, r, u: bias)
     assert np.all(run.corrections[:, 0] == bias)
-    free = run_closed_loop(plant, NOMINAL, GAINS, x0, refs)
+    free = run_closed_loop(plant, LAW, x0, refs)
     assert np.abs(run.state("y")[:, 0] - free.state("y")[:, 0]).max() > 1e-3

@@ -11,8 +11,8 @@ from conftest import make_plant
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
-from ackermann.core.compensation import Compensation, nominal_substeps, run_compensated
-from ackermann.core.controller import ControllerGains, track
+from ackermann.core.compensation import Compensation
+from ackermann.core.controller import ControllerGains, TrackingLaw, track
 from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
 from ackermann.core.plant import pack_parameters
 from ackermann.core.residual import (
@@ -31,6 +31,7 @@ from ackermann.core.residual import (
 DT = 0.01
 NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams())
 GAINS = ControllerGains().pack(DT)
+LAW = TrackingLaw(nominal=NOMINAL, gains=ControllerGains(), dt=DT)
 
 
 def circle_reference(radius=3.0, speed=0.6, duration=30.0, dt=DT):
@@ -112,7 +113,7 @@ def test_features_match_hand_computation():
 
 
 def _record(plant, refs, initial):
-    run = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    run = run_closed_loop(plant, LAW, initial, refs)
     ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
     return dataset_arrays(
         run.states,
@@ -123,7 +124,7 @@ def _record(plant, refs, initial):
         GAINS,
         ids,
         plant.kind == "dynamic",
-        nominal_substeps(NOMINAL, DT),
+        LAW.nominal_substeps,
     )
 
 
@@ -140,7 +141,7 @@ def test_misalignment_residual_matches_the_kinematics():
     plant = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     refs = circle_reference(duration=8.0)
     initial = plant.initial_state(1, v_x=0.6)
-    run = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    run = run_closed_loop(plant, LAW, initial, refs)
     _, targets = _record(plant, refs, initial)
     vx, delta = run.state("v_x")[:-1, 0], run.state("delta")[:-1, 0]
     wheelbase = RobotParams().wheelbase
@@ -179,9 +180,9 @@ def test_residual_correction_removes_an_injected_steering_offset(source):
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     clean = make_plant("kinematic")
     initial = clean.initial_state(1, v_x=0.6)
-    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs, 25.0)
-    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs, 25.0)
-    run = run_compensated(biased, NOMINAL, GAINS, initial, refs, Compensation(source=source))
+    e_clean = _steady_rms(run_closed_loop(clean, LAW, initial, refs), refs, 25.0)
+    e_biased = _steady_rms(run_closed_loop(biased, LAW, initial, refs), refs, 25.0)
+    run = run_closed_loop(biased, LAW, initial, refs, compensation=Compensation(source=source))
     e_fixed = _steady_rms(run, refs, 25.0)
     assert e_biased > 3 * e_clean  # the offset shows
     # the correction takes away (almost) all the error the offset added
@@ -197,9 +198,9 @@ def test_no_correction_on_the_nominal_plant():
     refs = circle_reference(duration=10.0)
     plant = make_plant("kinematic")
     initial = plant.initial_state(1, v_x=0.6)
-    plain = run_closed_loop(plant, NOMINAL, GAINS, initial, refs)
+    plain = run_closed_loop(plant, LAW, initial, refs)
     for source in ("oracle", "observer"):
-        run = run_compensated(plant, NOMINAL, GAINS, initial, refs, Compensation(source=source))
+        run = run_closed_loop(plant, LAW, initial, refs, compensation=Compensation(source=source))
         assert np.abs(run.corrections).max() < 1e-9
         np.testing.assert_allclose(run.states, plain.states, atol=1e-9)
 
@@ -208,10 +209,9 @@ def test_integral_action_removes_a_steady_offset():
     refs = circle_reference()
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     initial = biased.initial_state(1, v_x=0.6)
-    e_biased = _steady_rms(run_closed_loop(biased, NOMINAL, GAINS, initial, refs), refs, 20.0)
-    run = run_compensated(
-        biased, NOMINAL, GAINS, initial, refs, Compensation(integral_gain=0.6, integral_limit=1.0)
-    )
+    e_biased = _steady_rms(run_closed_loop(biased, LAW, initial, refs), refs, 20.0)
+    run = run_closed_loop(biased, LAW, initial, refs,
+                          compensation=Compensation(integral_gain=0.6, integral_limit=1.0))
     assert _steady_rms(run, refs, 20.0) < 0.1 * e_biased
 
 
@@ -278,7 +278,7 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     refs = circle_reference(duration=6.0)
     initial = plant.initial_state(1, v_x=0.6)
     comp = Compensation(source="network", filter_time_constant=tau)
-    fast = run_compensated(plant, NOMINAL, GAINS, initial, refs, comp, net)
+    fast = run_closed_loop(plant, LAW, initial, refs, compensation=comp, network=net)
     ids = feature_ids(names)
     applied = np.zeros((refs.shape[1] - 1, 1, 2))
     filtered = np.zeros(4)
@@ -313,7 +313,7 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
         applied[k, 0] = u
         return (u - commands[0])[None]
 
-    slow = run_closed_loop(plant, NOMINAL, GAINS, initial, refs, correction=hook)
+    slow = run_closed_loop(plant, LAW, initial, refs, correction=hook)
     assert np.abs(fast.corrections).max() > 1e-3
     np.testing.assert_allclose(fast.states, slow.states, atol=1e-10)
     np.testing.assert_allclose(fast.corrections, slow.corrections, atol=1e-10)
@@ -334,9 +334,9 @@ def test_speed_correction_removes_a_drive_torque_deficit():
     weak = make_plant("kinematic", AsymmetryParams(drive_torque_right=0.8))
     clean = make_plant("kinematic")
     initial = clean.initial_state(1, v_x=0.6)
-    e_clean = _steady_rms(run_closed_loop(clean, NOMINAL, GAINS, initial, refs), refs, 20.0)
-    e_weak = _steady_rms(run_closed_loop(weak, NOMINAL, GAINS, initial, refs), refs, 20.0)
-    run = run_compensated(weak, NOMINAL, GAINS, initial, refs, Compensation(source="oracle"))
+    e_clean = _steady_rms(run_closed_loop(clean, LAW, initial, refs), refs, 20.0)
+    e_weak = _steady_rms(run_closed_loop(weak, LAW, initial, refs), refs, 20.0)
+    run = run_closed_loop(weak, LAW, initial, refs, compensation=Compensation(source="oracle"))
     e_fixed = _steady_rms(run, refs, 20.0)
     assert e_weak > 1e-3 and e_weak > 3 * e_clean
     # the map assumes the nominal drive: on this plant a volt gives (1 + 0.8) / 2 = 90% of the

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from ackermann.cli import tasks
+from ackermann.cli import build, commands, tasks
 from ackermann.cli.app import app
 from ackermann.cli.sweep import expand
 
@@ -87,11 +87,11 @@ def test_a_bad_point_stops_the_sweep_before_any_job(results):
 ])  # fmt: skip
 def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, results, capsys):
     from ackermann.cli import runner as cli_runner
-    from ackermann.cli.runner import UsageError
+    from ackermann.cli.errors import UsageError
     from ackermann.cli.sweep import preflight
 
     with pytest.raises(UsageError) as err:
-        preflight("simulate", tasks.task("simulate").check, [f"{key}={good},{bad}"])
+        preflight("simulate", commands.task("simulate").check, [f"{key}={good},{bad}"])
     # the first failing point: the bad value, or the good one when the key itself is unknown
     i = 0 if key in ("robot.nosuch", "sede") else 1
     point = f"{key}={(good, bad)[i]}"
@@ -103,10 +103,10 @@ def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, resu
 
 
 def test_a_key_set_twice_is_checked_in_command_line_order(results):
-    from ackermann.cli.runner import UsageError
+    from ackermann.cli.errors import UsageError
     from ackermann.cli.sweep import preflight
 
-    check = tasks.task("simulate").check
+    check = commands.task("simulate").check
     with pytest.raises(UsageError, match=r"point 0 .*friction must be in \(0, 1.5\] \(got 7\)"):
         preflight("simulate", check, ["friction=0.2,0.9", "++friction=7"])  # 7 wins
     assert preflight("simulate", check, ["++friction=7", "friction=0.2,0.9"])[0] == 2
@@ -145,8 +145,8 @@ def test_a_course_that_cannot_be_planned_is_planned_once(results, monkeypatch):
 
     calls = []
     real = planner.make_reference
-    monkeypatch.setattr(tasks, "_REFERENCES", {})  # nothing planned before in this process
-    monkeypatch.setattr(planner, "make_reference",
+    monkeypatch.setattr(build, "_REFERENCES", {})  # nothing planned before in this process
+    monkeypatch.setattr(build, "make_reference",
                         lambda *a, **k: calls.append(1) or real(*a, **k))  # fmt: skip
     out = runner.invoke(app, ["sweep", "planner.turn_radius=30", "seed=0,1,2", "sim.duration=5"])
     assert out.exit_code == 1
@@ -271,7 +271,7 @@ def test_closed_loop_friction_sweep_draws_fig12(results):
 
 
 def test_text_cells_with_commas_survive_the_csv(tmp_path):
-    from ackermann.cli.output import write_csv
+    from ackermann.cli.files import write_csv
 
     write_csv(tmp_path / "t.csv", {"point": ["network.hidden=[16,8]", 'say "hi"'], "x": [1.5, 2]})
     with (tmp_path / "t.csv").open() as fh:

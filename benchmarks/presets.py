@@ -1,0 +1,281 @@
+"""The shipped presets (the YAML files of the installed ``ackermann.conf`` package) as core
+objects, for the benchmark scripts: no CLI, no Hydra.
+
+A run is named as on the command line, by overrides: ``group=option`` picks a preset
+(``obstacles=dense``, ``asymmetry=asymmetric``, ``plant=dynamic``, ...), ``group.key=value``
+sets one value (``planner.max_acceleration=0.15``), ``friction=0.2`` and ``seed=3`` the
+top-level keys. The rest are the command's defaults, read from its primary config
+(``conf/simulate.yaml``: robot=derived, plant=kinematic, asymmetry=symmetric, sim=table4,
+surface=flat, obstacles=shapes, planner=potential_field, controller=feedback_linearization,
+scenario=closed_loop (sim.duration = 100 s), residual=off, compensation=none, friction 0.8,
+seed 0). Composition follows Hydra's rules as far as the shipped files use them: each
+primary's defaults list in order (a group file's own defaults list too), ``# @package
+_global_`` files merged at the top level, dicts merged key by key, everything else replaced.
+
+    experiment(["obstacles=dense", "asymmetry=asymmetric"]).run().metrics
+
+gives the metrics of ``ackermann simulate obstacles=dense asymmetry=asymmetric``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import json
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+from importlib.resources import files
+from typing import Any
+
+import yaml
+
+from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
+from ackermann.core.controller import ControllerGains, TrackingLaw
+from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings, build_map
+from ackermann.core.params import (
+    AsymmetryParams,
+    GroundParams,
+    RobotParams,
+    SurfaceParams,
+    surface_name,
+)
+from ackermann.core.planner import PlannerParams, Reference, make_reference
+from ackermann.core.plant import Plant, PlantSettings
+from ackermann.core.residual import Network, feature_names
+from ackermann.core.scenarios import ClosedLoop
+from ackermann.core.training import NetworkSettings, TrainSettings, load_artifact
+from ackermann.core.training_data import DataSettings
+
+CONF = "ackermann.conf"
+SCHEMAS = ("simulate_schema", "train_residual_schema")  # structured configs, not files
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML as OmegaConf reads it: ``1e-3`` is a float too (YAML 1.1 wants ``1.0e-3``)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                   |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+                   |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                   |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."),
+)  # fmt: skip
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value as YAML: ``0.2`` -> float, ``null`` -> None, ``[16,8]`` -> list."""
+    return yaml.load(text, Loader=_Loader)
+
+
+@functools.cache
+def _read(path: str) -> tuple[dict[str, Any], bool]:
+    """(content, whether it is ``@package _global_``) of a file of ``ackermann.conf``."""
+    text = files(CONF).joinpath(path).read_text()
+    data = yaml.load(text, Loader=_Loader) or {}
+    return data, "# @package _global_" in text
+
+
+def _merge(into: dict[str, Any], values: dict[str, Any]) -> None:
+    """Hydra's merge: dicts key by key, everything else replaced."""
+    for key, value in values.items():
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = copy.deepcopy(value)
+
+
+def preset(group: str, name: str) -> tuple[dict[str, Any], bool]:
+    """(values, global?) of ``conf/<group>/<name>.yaml``, its own defaults list resolved."""
+    data, is_global = _read(f"{group}/{name}.yaml")
+    data = copy.deepcopy(data)
+    defaults = data.pop("defaults", None)
+    if not defaults:
+        return data, is_global
+    out: dict[str, Any] = {}
+    for entry in defaults:
+        if entry == "_self_":
+            _merge(out, data)
+        else:  # another option of the same group
+            _merge(out, preset(group, str(entry))[0])
+    if "_self_" not in defaults:
+        _merge(out, data)
+    return out, is_global
+
+
+@dataclass(frozen=True)
+class Config:
+    """A composed config: the options picked per group and the merged values."""
+
+    name: str
+    choices: dict[str, str]
+    values: dict[str, Any]
+
+    def group(self, key: str, *drop: str) -> dict[str, Any]:
+        """A copy of one group's values, without the keys ``drop``."""
+        return {k: v for k, v in copy.deepcopy(self.values[key]).items() if k not in drop}
+
+
+def compose(overrides: Iterable[str] = (), config: str = "simulate") -> Config:
+    """The ``config`` primary (``simulate`` or ``train_residual``) with ``overrides``."""
+    overrides = list(overrides)
+    primary, _ = _read(f"{config}.yaml")
+    primary = copy.deepcopy(primary)
+    defaults = primary.pop("defaults")
+    primary.pop("hydra", None)
+    picked: dict[str, str] = {}
+    for entry in defaults:
+        if isinstance(entry, dict):
+            ((group, option),) = entry.items()
+            picked[group] = str(option)
+    sets: list[tuple[str, Any]] = []
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"override {item!r}: expected key=value")
+        if key in picked:
+            picked[key] = text
+        else:
+            sets.append((key, parse_value(text)))
+    values: dict[str, Any] = {}
+    for entry in defaults:
+        if entry == "_self_":
+            _merge(values, primary)
+        elif isinstance(entry, dict):
+            ((group, _),) = entry.items()
+            data, is_global = preset(group, picked[group])
+            _merge(values, data if is_global else {group: data})
+        elif entry not in SCHEMAS:
+            raise ValueError(f"{config}.yaml: unexpected defaults entry {entry!r}")
+    for key, value in sets:
+        *path, last = key.split(".")
+        node = values
+        for part in path:
+            node = node[part]
+        if last not in node:
+            raise ValueError(f"override {key}: no such key in the {config} config")
+        node[last] = value
+    return Config(name=config, choices=picked, values=values)
+
+
+# --- simulate ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Shared:
+    """The groups both commands share, as core objects."""
+
+    robot: RobotParams
+    asymmetry: AsymmetryParams
+    kind: str
+    sim: SimSettings
+    surface: SurfaceParams
+    planner: PlannerParams
+    gains: ControllerGains
+
+
+def shared(cfg: Config) -> Shared:
+    return Shared(robot=RobotParams(**cfg.group("robot")),
+                  asymmetry=AsymmetryParams(**cfg.group("asymmetry")),
+                  kind=PlantSettings(**cfg.group("plant")).kind,
+                  sim=SimSettings(**cfg.group("sim")),
+                  surface=SurfaceParams(**cfg.group("surface")),
+                  planner=PlannerParams(**cfg.group("planner")),
+                  gains=ControllerGains(**cfg.group("controller")))  # fmt: skip
+
+
+_REFERENCES: dict[str, Reference] = {}  # planned once per process per course and timing
+
+
+def _reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings
+               ) -> Reference:  # fmt: skip
+    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
+                     sort_keys=True, default=str)  # fmt: skip
+    if key not in _REFERENCES:
+        _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+    return _REFERENCES[key]
+
+
+@functools.cache
+def load_network(path: str) -> tuple[Network, float]:
+    """(network, the sim.dt it was trained at) of a ``residual.pt``."""
+    network, meta = load_artifact(path)
+    return network, float(meta["dt"])
+
+
+def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
+               ) -> ClosedLoopExperiment:  # fmt: skip
+    """The closed-loop run of ``ackermann simulate <overrides>`` (scenario=closed_loop).
+
+    With ``residual=on`` the network is ``network`` or, if that is None, the artifact at
+    ``residual.path`` (which must then be given)."""
+    cfg = compose(overrides)
+    s = shared(cfg)
+    scenario_values = cfg.group("scenario")
+    if scenario_values.pop("kind") != "closed_loop":
+        raise ValueError("experiment(): only scenario=closed_loop runs a ClosedLoopExperiment")
+    residual_values = cfg.group("residual")
+    enabled, path = bool(residual_values.pop("enabled")), residual_values.pop("path")
+    settings = CompensationSettings(**cfg.group("compensation"))
+    compensation = Compensation.from_settings(settings, ResidualSettings(**residual_values),
+                                              network=enabled)  # fmt: skip
+    if not enabled:
+        network = None
+    elif network is None:
+        if "${" in str(path):
+            raise ValueError("residual=on: pass the network or set residual.path")
+        network, trained_dt = load_network(str(path))
+        if abs(trained_dt - s.sim.dt) > 1e-12:
+            raise ValueError(f"{path} was trained at sim.dt = {trained_dt:g}, not {s.sim.dt:g}")
+    seed = int(cfg.values["seed"])
+    spec = MapSpec(**cfg.group("obstacles"))
+    obstacle_map = build_map(cfg.choices["obstacles"], spec, s.robot, s.planner)
+    plant = Plant.create(s.robot, s.asymmetry, GroundParams(friction=float(cfg.values["friction"])),
+                         kind=s.kind, dt=s.sim.dt, substeps=s.sim.substeps, surface=s.surface,
+                         seed=seed)  # type: ignore[arg-type]  # fmt: skip
+    return ClosedLoopExperiment(
+        plant=plant, law=TrackingLaw.design(s.robot, s.gains, s.sim.dt), robot=s.robot,
+        sim=s.sim, scenario=ClosedLoop(**scenario_values), obstacle_map=obstacle_map,
+        reference=_reference(obstacle_map, spec, s.planner, s.sim), compensation=compensation,
+        network=network, seed=seed)  # fmt: skip
+
+
+def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """What the CLI writes beside every metric of ``ackermann simulate <overrides>``."""
+    cfg = compose(overrides)
+    c, friction = cfg.choices, float(cfg.values["friction"])
+    return {"scenario": c["scenario"], "map": c["obstacles"], "robot": c["robot"],
+            "plant": c["plant"], "asymmetry": c["asymmetry"], "friction": friction,
+            "surface": surface_name(friction), "unevenness": c["surface"],
+            "seed": int(cfg.values["seed"]), "residual": c["residual"],
+            "compensation": c["compensation"]}  # fmt: skip
+
+
+# --- train-residual ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Training:
+    """What ``ackermann train-residual <overrides>`` trains, as core objects."""
+
+    shared: Shared
+    choices: dict[str, str]
+    data: DataSettings
+    features: tuple[str, ...]
+    network: NetworkSettings
+    train: TrainSettings
+
+
+def training(overrides: Iterable[str] = ()) -> Training:
+    cfg = compose(overrides, "train_residual")
+    data = cfg.group("data", "path", "cache")
+    data["frictions"] = tuple(float(v) for v in data["frictions"])
+    net = cfg.group("network")
+    net["hidden"] = tuple(int(h) for h in net["hidden"])
+    return Training(shared=shared(cfg), choices=cfg.choices, data=DataSettings(**data),
+                    features=feature_names(cfg.values["features"]),
+                    network=NetworkSettings(**net),
+                    train=TrainSettings(**cfg.group("train")))  # fmt: skip
