@@ -7,6 +7,8 @@ the commands, so ``ackermann --help`` answers at once.
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -161,9 +163,6 @@ def main() -> None:
     registered before this function, e.g. by a coverage tool's start-up hook, are skipped.)
     Used as a library or under tests, ``app`` exits normally.
     """
-    import atexit
-    import os
-
     status = {"code": 1}  # an exception that escapes: Python's exit status for it
 
     def end() -> None:

@@ -144,10 +144,10 @@ class SimulationSetup:
     """Everything a simulate run needs, built and validated from the composed config.
 
     ``experiment`` is the closed-loop run (its reference None when not planned yet) for
-    ``kind == "closed_loop"``; ``turn_test`` the scenario for ``kind == "turn_test"``.
+    ``scenario_kind == "closed_loop"``; ``turn_test`` the scenario for ``"turn_test"``.
     """
 
-    kind: str
+    scenario_kind: str
     shared: RobotSetup
     ground: GroundParams
     plant: Plant
@@ -181,7 +181,7 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
             f"sim.delta0 must be within the steering limit +-{robot.max_steer:.4g} rad "
             f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
         )
-    plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,  # type: ignore[arg-type]
+    plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
                          substeps=sim.substeps, surface=shared.surface, seed=cfg.seed)  # fmt: skip
     scenario_values = node(cfg, "scenario")
     kind = scenario_values.pop("kind", None)
@@ -194,8 +194,8 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
-        return SimulationSetup(kind="turn_test", turn_test=_turn_test(scenario_values, shared),
-                               **common)  # type: ignore[arg-type]  # fmt: skip
+        turn_test = _turn_test(scenario_values, shared)
+        return SimulationSetup(scenario_kind="turn_test", turn_test=turn_test, **common)
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(choices(cfg).get("obstacles", "map"))
@@ -209,9 +209,9 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
     compensation, network = build_compensation(cfg, robot, sim)
     experiment = ClosedLoopExperiment(
         plant=plant, law=TrackingLaw.design(robot, shared.gains, sim.dt), robot=robot, sim=sim,
-        scenario=scenario, obstacle_map=obstacle_map, reference=reference,  # type: ignore[arg-type]
+        scenario=scenario, obstacle_map=obstacle_map, reference=reference,
         compensation=compensation, network=network, seed=cfg.seed)  # fmt: skip
-    return SimulationSetup(kind="closed_loop", experiment=experiment, **common)  # type: ignore[arg-type]
+    return SimulationSetup(scenario_kind="closed_loop", experiment=experiment, **common)
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
@@ -327,7 +327,7 @@ class TrainingSetup:
 
     robot: RobotParams
     asymmetry: AsymmetryParams
-    kind: str
+    plant_kind: str  # kinematic | dynamic
     dt: float
     surface: SurfaceParams
     planner: PlannerParams
@@ -353,14 +353,14 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
         cfg.features) else cfg.features  # fmt: skip
     try:
-        features = feature_names(spec)  # type: ignore[arg-type]
+        features = feature_names(spec)
     except ValueError as exc:
         raise UsageError(f"features: {exc}") from exc
     net = node(cfg, "network")
     net["hidden"] = tuple(int(h) for h in net["hidden"])
     output = cfg.output
     return TrainingSetup(
-        robot=shared.robot, asymmetry=shared.asymmetry, kind=shared.plant.kind,
+        robot=shared.robot, asymmetry=shared.asymmetry, plant_kind=shared.plant.kind,
         dt=shared.sim.dt, surface=shared.surface, planner=shared.planner, gains=shared.gains,
         data=data_settings, data_path=data_path, cache=cache, features=features,
         network=make(NetworkSettings, "network", net),

@@ -19,7 +19,8 @@ from typing import Any
 def resolve(ref: str) -> Callable[..., Any]:
     """The function named by ``"package.module:function"``."""
     module, _, name = ref.partition(":")
-    return getattr(importlib.import_module(module), name)  # type: ignore[no-any-return]
+    function: Callable[..., Any] = getattr(importlib.import_module(module), name)
+    return function
 
 
 @dataclass(frozen=True)

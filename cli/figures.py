@@ -18,7 +18,7 @@ from .files import as_number, write_atomic
 COLORS = {"left": "#1f77b4", "right": "#d62728"}
 
 
-def _pyplot():
+def _pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -216,8 +216,11 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
         y1 = min(int(height - min(b.y0 for b in boxes)) + 6, height)
         crop = np.ascontiguousarray(image[y0:y1, x0:x1])
         path = stem.parent / f"{name}.png"
-        write_atomic(path, lambda tmp, crop=crop: plt.imsave(tmp, crop, format="png",
-                                                             pil_kwargs=FAST_PNG))  # fmt: skip
+
+        def write(tmp: Path, crop: np.ndarray = crop) -> None:
+            plt.imsave(tmp, crop, format="png", pil_kwargs=FAST_PNG)
+
+        write_atomic(path, write)
         paths.append(path)
     png = stem.with_suffix(".png")
     write_atomic(png, lambda tmp: plt.imsave(tmp, image, format="png", pil_kwargs=FAST_PNG))

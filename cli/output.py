@@ -6,6 +6,7 @@ directory with ``metrics.csv`` is a finished run; one with ``FAILED`` is not.
 
 from __future__ import annotations
 
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +60,6 @@ def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], 
 
 def run_info(plant: Plant) -> dict[str, Any]:
     """Numerics actually used and package versions (the config itself is in .hydra/)."""
-    from importlib.metadata import PackageNotFoundError, version
 
     def v(pkg: str) -> str:
         try:

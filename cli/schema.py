@@ -14,6 +14,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from hydra.core.config_store import ConfigStore
+
 from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
 from ackermann.core.experiment import MapSpec, SimSettings
@@ -126,8 +128,6 @@ class TrainResidualConfig(RobotAndLawConfig):
 
 def register() -> None:
     """Put the schema in Hydra's ConfigStore (idempotent)."""
-    from hydra.core.config_store import ConfigStore
-
     cs = ConfigStore.instance()
     cs.store(name="simulate_schema", node=SimulateConfig)
     cs.store(name="train_residual_schema", node=TrainResidualConfig)

@@ -97,7 +97,8 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                         parsed_once[p] = _parse(parser, p)
                 parsed = [parsed_once[p] for p in point]
 
-                def split(parsed=parsed, point=point) -> tuple[list, tuple]:
+                def split(parsed: list[Override] = parsed, point: list[str] = point
+                          ) -> tuple[list[Override], tuple[str, ...]]:  # fmt: skip
                     plain = [o for o in parsed
                              if not (o.is_add() or o.is_delete() or o.is_force_add())
                              and o.package is None and not o.is_hydra_override()

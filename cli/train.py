@@ -21,6 +21,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ def _data_key(setup: TrainingSetup) -> str:
     parts = [dataclasses.asdict(x) for x in (setup.robot, setup.asymmetry, setup.surface,
                                               setup.planner, setup.gains, setup.data)]  # fmt: skip
     # the core sources too: a dataset simulated before a change to the dynamics is not reused
-    parts.append({"kind": setup.kind, "dt": setup.dt, "format": 2, "core": source_hash()})
+    parts.append({"kind": setup.plant_kind, "dt": setup.dt, "format": 2, "core": source_hash()})
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -63,7 +64,7 @@ def dataset_for(setup: TrainingSetup, say: Say = print) -> tuple[Dataset, str]:
         return _load_dataset(str(cached), setup), str(cached)
     t0 = time.perf_counter()
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
-    dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.kind, dt=setup.dt,  # type: ignore[arg-type]
+    dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.plant_kind, dt=setup.dt,
                        surface=setup.surface, planner=setup.planner, gains=setup.gains)  # fmt: skip
     dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
                                                            default=str))  # fmt: skip
@@ -112,7 +113,7 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
 
 
 def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
-    return {"key": key, "plant": setup.kind, "dt": setup.dt,
+    return {"key": key, "plant": setup.plant_kind, "dt": setup.dt,
             "robot": dataclasses.asdict(setup.robot),
             "asymmetry": dataclasses.asdict(setup.asymmetry),
             "surface": dataclasses.asdict(setup.surface),
@@ -122,8 +123,6 @@ def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
 
 
 def _versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
     out = {}
     for pkg in ("ackermann", "torch", "numpy", "numba", "onnx"):
         try:
@@ -185,7 +184,7 @@ def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
     meta = {
         "robot": dataclasses.asdict(setup.robot),
         "asymmetry": dataclasses.asdict(setup.asymmetry),
-        "plant": setup.kind,
+        "plant": setup.plant_kind,
         "dt": setup.dt,
         "choices": {k: str(v) for k, v in picked.items()},
         "config": OmegaConf.to_yaml(OmegaConf.create(container)),
@@ -199,7 +198,7 @@ def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
     metrics = {**result.metrics, "train_time": train_time, "n_features": len(setup.features),
                "features": "+".join(setup.features) if len(setup.features) < 6
                else _feature_label(setup.features),
-               "plant": setup.kind, "asymmetry": picked.get("asymmetry", "?"),
+               "plant": setup.plant_kind, "asymmetry": picked.get("asymmetry", "?"),
                "hidden": "x".join(str(h) for h in setup.network.hidden),
                "activation": setup.network.activation, "lr": setup.train.lr,
                "seed": setup.train.seed}  # fmt: skip
@@ -243,7 +242,7 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, cfg: DictConfig) 
     tmp = dest.with_name(dest.name + ".part")
     shutil.copyfile(artifact, tmp)
     tmp.replace(dest)
-    print(f"network: {dest} (simulate residual=on uses it for plant={setup.kind} "
+    print(f"network: {dest} (simulate residual=on uses it for plant={setup.plant_kind} "
           f"asymmetry={choices(cfg).get('asymmetry', '?')})")  # fmt: skip
 
 

@@ -52,7 +52,7 @@ ClosedLoopRun = Trajectory  # the result type's former name
 
 
 @njit(cache=True)
-def _work(n, n_features, width, n_params):
+def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarray, ...]:
     """Scratch arrays of one control step (allocated once per run)."""
     return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
             np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
@@ -60,8 +60,10 @@ def _work(n, n_features, width, n_params):
 
 
 @njit(cache=True)
-def _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
-             nominal_substeps, settings, net, memory, out, work):  # fmt: skip
+def _control(k: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
+             nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
+             substeps: int, nominal_substeps: int, settings: np.ndarray, net: tuple,
+             memory: tuple, out: tuple, work: tuple) -> None:  # fmt: skip
     """Commands of every robot at step ``k`` into ``out`` (commands, corrections, estimates,
     demand; a zero-length record is skipped); ``memory`` holds the integrals and filters."""
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
@@ -153,7 +155,9 @@ def _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, subs
 
 
 @njit(cache=True)
-def _observe(k, states, commands, nominal, nominal_substeps, dt, settings, observed, work):
+def _observe(k: int, states: np.ndarray, commands: np.ndarray, nominal: np.ndarray,
+             nominal_substeps: int, dt: float, settings: np.ndarray, observed: np.ndarray,
+             work: tuple) -> None:  # fmt: skip
     """The disturbance observer's update from step ``k`` to ``k + 1`` (every robot)."""
     r, work_in, work_cmd, work_out = work[5], work[6], work[7], work[8]
     alpha = settings[S_OBS_ALPHA]
@@ -167,8 +171,10 @@ def _observe(k, states, commands, nominal, nominal_substeps, dt, settings, obser
 
 
 @njit(cache=True)
-def _loop(states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
-          nominal_substeps, settings, net, memory, out, work):  # fmt: skip
+def _loop(states: np.ndarray, refs: np.ndarray, params: np.ndarray, nominal: np.ndarray,
+          gains: np.ndarray, dynamic: bool, n_delay: int, dt: float, substeps: int,
+          nominal_substeps: int, settings: np.ndarray, net: tuple, memory: tuple, out: tuple,
+          work: tuple) -> None:  # fmt: skip
     """The whole run in compiled code: ``states[0]`` given, the rest filled."""
     observer = int(settings[S_SOURCE]) == 2
     commands = out[0]

@@ -109,7 +109,8 @@ class TrackingLaw:
 
 
 @njit(cache=True)
-def track(state, ref, nominal, gains):
+def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray
+          ) -> tuple[float, float, float]:  # fmt: skip
     """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.
 
     Args:

@@ -123,7 +123,8 @@ def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
 
 
 @njit(cache=True)
-def _step_batch(states, commands, params, dynamic, n_delay, dt, substeps):
+def _step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
+                n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
     out = np.empty_like(states)
     for b in range(states.shape[0]):
         dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
@@ -133,16 +134,20 @@ def _step_batch(states, commands, params, dynamic, n_delay, dt, substeps):
 # A separate function, not a second compilation of _step_batch: numba's on-disk cache keys
 # on the Python function and signature, so a parallel twin would load the serial code.
 @njit(cache=True, parallel=True)
-def _step_batch_parallel(states, commands, params, dynamic, n_delay, dt, substeps):
+def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.ndarray,
+                         dynamic: bool, n_delay: int, dt: float, substeps: int
+                         ) -> np.ndarray:  # fmt: skip
     out = np.empty_like(states)
     for i in prange(states.shape[0]):
         b = np.int64(i)  # prange indices are unsigned; keep the kernel's index signed
-        dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
+        dyn.advance(states, commands, params, b,  # type: ignore[arg-type]
+                    dynamic, n_delay, dt, substeps, out)  # fmt: skip
     return out
 
 
 @njit(cache=True)
-def _rollout_kernel(initial, commands, params, dynamic, n_delay, dt, substeps):
+def _rollout_kernel(initial: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
+                    n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
     n_steps = commands.shape[0]
     out = np.empty((n_steps + 1,) + initial.shape)
     out[0] = initial

@@ -10,18 +10,21 @@ The artifact (``residual.pt``) holds plain tensors, strings and numbers only, so
 from __future__ import annotations
 
 import math
+import os
+import pickle
+import warnings
+import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .params import ParameterError, _check
-from .residual import TARGETS, Network
+from .residual import TARGETS, Network, feature_names
 
 if TYPE_CHECKING:
-    import os
-    from collections.abc import Callable
-
     import torch
 
 ARTIFACT_FORMAT = "ackermann-residual"
@@ -237,8 +240,6 @@ class ArtifactError(ValueError):
 def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings,
                   meta: dict) -> None:  # fmt: skip
     """``residual.pt``: weights, feature names, normalization, config and versions."""
-    from pathlib import Path
-
     import torch
 
     n = result.network
@@ -265,15 +266,9 @@ def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: Networ
 def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     """(network, metadata) from ``residual.pt``; ArtifactError with one line if it is missing,
     corrupt or not a residual artifact. Never executes code from the file."""
-    from pathlib import Path
-
     path = Path(path)
     if not path.is_file():
         raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
-    import pickle
-    import warnings
-    import zipfile
-
     import torch
 
     try:
@@ -292,8 +287,6 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         raise ArtifactError(f"{path}: artifact version {payload.get('version')!r}; this "
                             f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
     try:
-        from .residual import feature_names
-
         if payload.get("activation") not in ACTIVATIONS:
             raise ValueError(f"activation {payload.get('activation')!r} is not one of "
                              f"{', '.join(ACTIVATIONS)}")  # fmt: skip
@@ -309,8 +302,6 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
 def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings) -> None:
     """The network with its z-scoring built in: raw features in, residuals out (ONNX
     opset 17), for use outside Python (the paper moved its network into MATLAB)."""
-    from pathlib import Path
-
     import torch
 
     n = result.network
@@ -336,8 +327,6 @@ def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkS
 
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
-    import warnings
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(Scaled().eval(), (torch.zeros(1, len(result.features)),), str(tmp),

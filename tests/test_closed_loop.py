@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.compensation import Compensation
 from ackermann.core.controller import ControllerGains, TrackingLaw, track
 from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
 from ackermann.core.plant import pack_parameters
@@ -103,3 +104,53 @@ def test_a_correction_reaches_the_plant():
     assert np.all(run.corrections[:, 0] == bias)
     free = run_closed_loop(plant, LAW, x0, refs)
     assert np.abs(run.state("y")[:, 0] - free.state("y")[:, 0]).max() > 1e-3
+
+
+def test_no_compensation_is_the_plain_loop_and_the_hook_path_shares_the_kernel():
+    """Compensation() and no compensation are one loop; an observer run stepped from Python
+    through a zero hook equals the compiled one bit for bit (same control and observer steps)."""
+    plant = make_plant("dynamic", AsymmetryParams(steer_misalignment_deg=1.0, steer_dead_time=0.03))
+    t = plant.dt * np.arange(801)
+    refs = circle(t)[None]
+    x0 = plant.initial_state(1, v_x=0.6)
+    plain = run_closed_loop(plant, LAW, x0, refs)
+    none = run_closed_loop(plant, LAW, x0, refs, compensation=Compensation())
+    assert np.array_equal(plain.states, none.states) and none.estimates is None
+    observer = Compensation(source="observer", integral_gain=0.3)
+    compiled = run_closed_loop(plant, LAW, x0, refs, compensation=observer)
+    stepped = run_closed_loop(plant, LAW, x0, refs, compensation=observer,
+                              correction=lambda k, s, r, u: np.zeros_like(u))  # fmt: skip
+    assert np.abs(compiled.corrections).max() > 1e-3  # the observer did correct
+    for name in ("states", "commands", "corrections", "steer_demand", "estimates"):
+        assert np.array_equal(getattr(compiled, name), getattr(stepped, name)), name
+
+
+def test_record_keeps_only_the_series_asked_for():
+    plant = make_plant("kinematic")
+    t = plant.dt * np.arange(301)
+    refs = circle(t)[None]
+    x0 = plant.initial_state(1, v_x=0.6)
+    comp = Compensation(source="oracle")
+    full = run_closed_loop(plant, LAW, x0, refs, compensation=comp)
+    bare = run_closed_loop(plant, LAW, x0, refs, compensation=comp, record=())
+    assert bare.corrections is None and bare.steer_demand is None and bare.estimates is None
+    assert full.estimates is not None and full.estimates.shape == (300, 1, 4)
+    assert np.array_equal(full.states, bare.states)
+    assert np.array_equal(full.commands, bare.commands)
+    with pytest.raises(ValueError, match="record: unknown series"):
+        run_closed_loop(plant, LAW, x0, refs, record=("torques",))
+
+
+def test_the_law_must_be_designed_for_the_plants_period():
+    plant = make_plant("kinematic", dt=0.02)
+    t = plant.dt * np.arange(11)
+    with pytest.raises(ValueError, match="designed for dt = 0.01, the plant steps 0.02"):
+        run_closed_loop(plant, LAW, plant.initial_state(1), straight(t)[None])
+
+
+def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
+    robot = RobotParams(mass=1.6)
+    law = TrackingLaw.design(robot, ControllerGains(kp=2.0), dt=0.02)
+    assert np.array_equal(law.nominal, pack_parameters(robot, AsymmetryParams(), GroundParams()))
+    assert np.array_equal(law.packed_gains, ControllerGains(kp=2.0).pack(0.02))
+    assert not law.nominal.flags.writeable and not law.packed_gains.flags.writeable

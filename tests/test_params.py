@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ackermann.cli.schema import SimConfig
 from ackermann.core.controller import ControllerGains
+from ackermann.core.experiment import SimSettings
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -107,7 +107,7 @@ def test_surface_names_follow_table5():
     [
         ("robot/derived.yaml", RobotParams),
         ("asymmetry/symmetric.yaml", AsymmetryParams),
-        ("sim/table4.yaml", SimConfig),
+        ("sim/table4.yaml", SimSettings),
         ("scenario/turn_test.yaml", TurnTest),
         ("scenario/closed_loop.yaml", ClosedLoop),
         ("planner/potential_field.yaml", PlannerParams),

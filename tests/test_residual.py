@@ -210,8 +210,9 @@ def test_integral_action_removes_a_steady_offset():
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     initial = biased.initial_state(1, v_x=0.6)
     e_biased = _steady_rms(run_closed_loop(biased, LAW, initial, refs), refs, 20.0)
-    run = run_closed_loop(biased, LAW, initial, refs,
-                          compensation=Compensation(integral_gain=0.6, integral_limit=1.0))
+    run = run_closed_loop(
+        biased, LAW, initial, refs, compensation=Compensation(integral_gain=0.6, integral_limit=1.0)
+    )
     assert _steady_rms(run, refs, 20.0) < 0.1 * e_biased
 
 

@@ -18,14 +18,17 @@ from ackermann.cli.runner import compose
 
 
 def digest(a: np.ndarray | None) -> str | None:
-    return None if a is None else hashlib.sha256(np.ascontiguousarray(a, float).tobytes()).hexdigest()
+    return (
+        None if a is None else hashlib.sha256(np.ascontiguousarray(a, float).tobytes()).hexdigest()
+    )
 
 
 def configurations() -> list[list[str]]:
+    maps, plants = ["shapes", "dense"], ["kinematic", "dynamic"]
+    asymmetries = ["symmetric", "asymmetric", "paper"]
+    kinds = ["none", "integral", "observer", "observer_integral", "oracle"]
     combos = [[f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}"]
-              for m, p, a, c in itertools.product(
-                  ["shapes", "dense"], ["kinematic", "dynamic"], ["symmetric", "asymmetric", "paper"],
-                  ["none", "integral", "observer", "observer_integral", "oracle"])]  # fmt: skip
+              for m, p, a, c in itertools.product(maps, plants, asymmetries, kinds)]  # fmt: skip
     return combos + [
         ["obstacles=shapes", "plant=dynamic", "surface=table5", "friction=0.3", "seed=3",
          "asymmetry=asymmetric"],
