@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ackermann.core import source_hash
 from ackermann.core.residual import FEATURES, TARGETS, feature_set_name
@@ -139,8 +140,6 @@ class _Progress:
         self.total = total
         self.bar = None
         if sys.stderr.isatty():
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
             self.bar = Progress(TextColumn("training"), BarColumn(),
                                 TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
                                 transient=False)  # fmt: skip

@@ -14,6 +14,8 @@ import hashlib
 import os
 from pathlib import Path
 
+from numba.core import config
+
 
 @functools.cache
 def source_hash() -> str:
@@ -34,10 +36,4 @@ def _cache_dir() -> str:
     return os.path.join(base, f"numba-{source_hash()}")
 
 
-def _configure_numba_cache() -> None:
-    from numba.core import config
-
-    config.CACHE_DIR = _cache_dir()  # type: ignore[attr-defined]
-
-
-_configure_numba_cache()
+config.CACHE_DIR = _cache_dir()  # type: ignore[attr-defined]

@@ -35,7 +35,7 @@ from .compensation import (
     Compensation,
 )
 from .controller import TrackingLaw, track
-from .plant import Plant, _step_batch
+from .plant import Plant, step_batch
 from .residual import (
     Network,
     features_at,
@@ -181,7 +181,7 @@ def _loop(states: np.ndarray, refs: np.ndarray, params: np.ndarray, nominal: np.
     for k in range(refs.shape[1] - 1):
         _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
                  nominal_substeps, settings, net, memory, out, work)  # fmt: skip
-        states[k + 1] = _step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
+        states[k + 1] = step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
         if observer:
             _observe(k, states, commands, nominal, nominal_substeps, dt, settings, memory[1],
                      work)  # fmt: skip

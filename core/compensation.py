@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError, _check
+from .params import ParameterError, check_range
 
 SOURCES = ("none", "network", "observer", "oracle")
 KINDS = ("none", "integral", "observer", "observer_integral", "oracle")
@@ -56,9 +56,9 @@ class CompensationSettings:
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ParameterError("kind", f"must be one of {', '.join(KINDS)} (got {self.kind!r})")
-        _check(self, "integral_gain", 0.0, 10.0)
-        _check(self, "integral_limit", 0.0, None, low_open=True)
-        _check(self, "observer_time_constant", 0.0, None, low_open=True)
+        check_range(self, "integral_gain", 0.0, 10.0)
+        check_range(self, "integral_limit", 0.0, None, low_open=True)
+        check_range(self, "observer_time_constant", 0.0, None, low_open=True)
 
     @property
     def source(self) -> str:
@@ -80,11 +80,11 @@ class ResidualSettings:
     filter_time_constant: float = 3.0  # [s] low-pass on the network's / oracle's estimate
 
     def __post_init__(self) -> None:
-        _check(self, "steer_gain", 0.0, 2.0)
-        _check(self, "drive_gain", 0.0, 2.0)
-        _check(self, "max_steer_correction", 0.0, None, low_open=True)
-        _check(self, "max_voltage_correction", 0.0, None, low_open=True)
-        _check(self, "filter_time_constant", 0.0, 60.0)
+        check_range(self, "steer_gain", 0.0, 2.0)
+        check_range(self, "drive_gain", 0.0, 2.0)
+        check_range(self, "max_steer_correction", 0.0, None, low_open=True)
+        check_range(self, "max_voltage_correction", 0.0, None, low_open=True)
+        check_range(self, "filter_time_constant", 0.0, 60.0)
 
 
 _C, _R = CompensationSettings, ResidualSettings
@@ -114,13 +114,13 @@ class Compensation:
         if self.source not in SOURCES:
             raise ParameterError("source", f"must be one of {', '.join(SOURCES)} "
                                            f"(got {self.source!r})")  # fmt: skip
-        _check(self, "integral_gain", 0.0, 10.0)
+        check_range(self, "integral_gain", 0.0, 10.0)
         for key in ("integral_limit", "observer_time_constant", "max_steer_correction",
                     "max_voltage_correction", "min_speed"):  # fmt: skip
-            _check(self, key, 0.0, None, low_open=True)
-        _check(self, "filter_time_constant", 0.0, 60.0)
-        _check(self, "steer_gain", 0.0, 2.0)
-        _check(self, "drive_gain", 0.0, 2.0)
+            check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "filter_time_constant", 0.0, 60.0)
+        check_range(self, "steer_gain", 0.0, 2.0)
+        check_range(self, "drive_gain", 0.0, 2.0)
 
     @classmethod
     def from_settings(cls, settings: CompensationSettings, residual: ResidualSettings,

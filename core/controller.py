@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .params import AsymmetryParams, GroundParams, RobotParams, _check
+from .params import AsymmetryParams, GroundParams, RobotParams, check_range
 from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
@@ -55,8 +55,8 @@ class ControllerGains:
 
     def __post_init__(self) -> None:
         for key in ("kp", "kd", "k_steer", "min_speed", "max_acceleration", "creep_distance"):
-            _check(self, key, 0.0, None, low_open=True)
-        _check(self, "steer_use", 0.0, 1.0, low_open=True)
+            check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "steer_use", 0.0, 1.0, low_open=True)
 
     def pack(self, dt: float = 0.01) -> np.ndarray:
         """Gain vector for :func:`track`; ``dt`` [s] is the control period."""
@@ -158,13 +158,13 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     # drive: nominal M(delta) v_x' + C v_x = F_D - F_rr, F_D = Cu2 u2 - CVx v_x
     vx_rate = a_t * cb
     cos_d = math.cos(delta)
-    mass = dyn._mass(tan_d, p)
+    mass = dyn.mass_at(tan_d, p)
     # the drive is a first-order lag (time constant M/CVx) under a held voltage: to gain
     # v_x' dt over one period, the force must be M v_x' (dt/tau) / (1 - exp(-dt/tau))
     # (-> M v_x' for tau >> dt; 10x that for the paper's literal 1 ms drive pole)
     ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] / mass
     zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
-    force = (mass * vx_rate * zoh + dyn._coriolis(tan_d, cos_d, omega, p) * vx
+    force = (mass * vx_rate * zoh + dyn.coriolis_at(tan_d, cos_d, omega, p) * vx
              + dyn.rolling_force(vx, p))  # fmt: skip
     u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
     if math.hypot(ex, ey) > gains[G_CREEP]:

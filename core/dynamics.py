@@ -146,13 +146,13 @@ def rolling_force(v_x: float, p: np.ndarray) -> float:
 @njit(cache=True)
 def mass_term(wheel_angle: float, p: np.ndarray) -> float:
     """M(delta) [kg] = m + Jeq tan^2(delta)/l^2: inertia along v_x under the no-slip constraints."""
-    return _mass(math.tan(wheel_angle), p)
+    return mass_at(math.tan(wheel_angle), p)
 
 
 @njit(cache=True)
 def coriolis_term(wheel_angle: float, steer_rate: float, p: np.ndarray) -> float:
     """C(delta, delta') [kg/s] = Jeq tan(delta) delta' / (l^2 cos^2 delta); M' = 2C."""
-    return _coriolis(math.tan(wheel_angle), math.cos(wheel_angle), steer_rate, p)
+    return coriolis_at(math.tan(wheel_angle), math.cos(wheel_angle), steer_rate, p)
 
 
 @njit(cache=True)
@@ -170,13 +170,13 @@ def kinematic_drive_force(v_x: float, u2: float, wheel_angle: float, p: np.ndarr
 
 
 @njit(cache=True)
-def _mass(tan_d: float, p: np.ndarray) -> float:
+def mass_at(tan_d: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_MASS] + p[P_MOTOR_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
 
 
 @njit(cache=True)
-def _coriolis(tan_d: float, cos_d: float, steer_rate: float, p: np.ndarray) -> float:
+def coriolis_at(tan_d: float, cos_d: float, steer_rate: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_AXLE_INERTIA] * tan_d * steer_rate / (l * l * cos_d * cos_d)
 
@@ -214,7 +214,7 @@ def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer
                         p: np.ndarray) -> float:  # fmt: skip
     """v_x' [m/s^2] from M(delta) v_x' + C(delta, delta') v_x = F (no-slip plant)."""
     force = _drive_force(v_x, u2, tan_d, p)
-    return (force - _coriolis(tan_d, cos_d, steer_rate, p) * v_x) / _mass(tan_d, p)
+    return (force - coriolis_at(tan_d, cos_d, steer_rate, p) * v_x) / mass_at(tan_d, p)
 
 
 @njit(cache=True)

@@ -25,7 +25,7 @@ from .params import (
     ParameterError,
     RobotParams,
     SurfaceParams,
-    _check,
+    check_range,
 )
 from .planner import PlannerParams, Reference, make_reference
 from .plant import Plant, PlantKind
@@ -49,14 +49,14 @@ class SimSettings:
     delta0: float = 0.0  # [rad], Table 4
 
     def __post_init__(self) -> None:
-        _check(self, "dt", 0.0, 0.1, low_open=True)
-        _check(self, "duration", 0.0, 3600.0, low_open=True)
+        check_range(self, "dt", 0.0, 0.1, low_open=True)
+        check_range(self, "duration", 0.0, 3600.0, low_open=True)
         if self.substeps is not None:
-            _check(self, "substeps", 1, 1000)
-        _check(self, "v_x0", -2.0, 2.0)
-        _check(self, "delta0", -1.0, 1.0)
+            check_range(self, "substeps", 1, 1000)
+        check_range(self, "v_x0", -2.0, 2.0)
+        check_range(self, "delta0", -1.0, 1.0)
         for key in ("x0", "y0", "psi0"):
-            _check(self, key, None, None)
+            check_range(self, key, None, None)
         if self.duration / self.dt > MAX_STEPS:
             raise ParameterError(
                 "duration", f"/ dt must give at most 1e7 steps (got {self.duration / self.dt:.3g})"

@@ -26,7 +26,7 @@ class ParameterError(ValueError):
         self.detail = message
 
 
-def _check(
+def check_range(
     obj: object,
     key: str,
     low: float | None,
@@ -107,23 +107,23 @@ class RobotParams:
             "front_cornering_stiffness",
             "rear_cornering_stiffness",
         ):
-            _check(self, key, 0.0, None, low_open=True)
-        _check(self, "mass", 0.0, 1000.0, low_open=True)
-        _check(self, "cg_height", 0.0, None)
-        _check(self, "distance_ratio", 0.0, 1.0, low_open=True, high_open=True)
-        _check(self, "yaw_inertia", 0.0, None, low_open=True, optional=True)
-        _check(self, "equivalent_inertia", 0.0, None, low_open=True, optional=True)
-        _check(self, "back_emf_constant", 0.0, None)
-        _check(self, "motor_damping", 0.0, None)
-        _check(self, "motor_inertia", 0.0, None)
+            check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "mass", 0.0, 1000.0, low_open=True)
+        check_range(self, "cg_height", 0.0, None)
+        check_range(self, "distance_ratio", 0.0, 1.0, low_open=True, high_open=True)
+        check_range(self, "yaw_inertia", 0.0, None, low_open=True, optional=True)
+        check_range(self, "equivalent_inertia", 0.0, None, low_open=True, optional=True)
+        check_range(self, "back_emf_constant", 0.0, None)
+        check_range(self, "motor_damping", 0.0, None)
+        check_range(self, "motor_inertia", 0.0, None)
         if not isinstance(self.reflect_motor_inertia, bool):
             raise ParameterError("reflect_motor_inertia", "must be true or false")
-        _check(self, "gear_teeth_wheel", 1, None)
-        _check(self, "gear_teeth_motor", 1, None)
-        _check(self, "drive_gain", 0.0, None, low_open=True, optional=True)
-        _check(self, "drive_damping", 0.0, None, optional=True)
-        _check(self, "max_steer_deg", 0.0, 60.0, low_open=True)
-        _check(self, "rolling_resistance", 0.0, 0.3)
+        check_range(self, "gear_teeth_wheel", 1, None)
+        check_range(self, "gear_teeth_motor", 1, None)
+        check_range(self, "drive_gain", 0.0, None, low_open=True, optional=True)
+        check_range(self, "drive_damping", 0.0, None, optional=True)
+        check_range(self, "max_steer_deg", 0.0, 60.0, low_open=True)
+        check_range(self, "rolling_resistance", 0.0, 0.3)
 
     @property
     def rear_distance(self) -> float:
@@ -208,15 +208,15 @@ class AsymmetryParams:
 
     def __post_init__(self) -> None:
         for key in ("steer_time_constant_left", "steer_time_constant_right"):
-            _check(self, key, 0.0, 1.0, low_open=True, optional=True)
+            check_range(self, key, 0.0, 1.0, low_open=True, optional=True)
         for key in ("steer_gain_left", "steer_gain_right"):
-            _check(self, key, 0.0, 10.0, low_open=True, optional=True)
-        _check(self, "steer_dead_time", 0.0, 1.0)
-        _check(self, "steer_misalignment_deg", -10.0, 10.0)
+            check_range(self, key, 0.0, 10.0, low_open=True, optional=True)
+        check_range(self, "steer_dead_time", 0.0, 1.0)
+        check_range(self, "steer_misalignment_deg", -10.0, 10.0)
         for key in ("drive_torque_left", "drive_torque_right"):
-            _check(self, key, 0.0, 2.0)
+            check_range(self, key, 0.0, 2.0)
         for key in ("rear_stiffness_left", "rear_stiffness_right"):
-            _check(self, key, 0.0, 10.0, low_open=True)
+            check_range(self, key, 0.0, 10.0, low_open=True)
 
     @property
     def is_symmetric(self) -> bool:
@@ -259,7 +259,7 @@ class GroundParams:
     friction: float = 0.8  # mu [-], Table 5
 
     def __post_init__(self) -> None:
-        _check(self, "friction", *FRICTION_RANGE, low_open=True)
+        check_range(self, "friction", *FRICTION_RANGE, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -279,9 +279,9 @@ class SurfaceParams:
     correlation_length: float = 0.1  # [m] size of the bumps
 
     def __post_init__(self) -> None:
-        _check(self, "lateral_per_friction", 0.0, 10.0)
-        _check(self, "yaw_per_friction", 0.0, 100.0)
-        _check(self, "correlation_length", 0.0, 10.0, low_open=True)
+        check_range(self, "lateral_per_friction", 0.0, 10.0)
+        check_range(self, "yaw_per_friction", 0.0, 100.0)
+        check_range(self, "correlation_length", 0.0, 10.0, low_open=True)
 
 
 def field_names(cls: type) -> list[str]:

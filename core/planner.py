@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .geometry import MapError, ObstacleMap
-from .params import ParameterError, _check
+from .params import ParameterError, check_range
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -56,8 +56,8 @@ class PlannerParams:
         for key in ("clearance", "influence", "repulsion", "grid", "turn_radius",
                     "smoothing", "max_curvature", "max_speed", "max_lateral_acceleration",
                     "max_acceleration"):  # fmt: skip
-            _check(self, key, 0.0, None, low_open=True)
-        _check(self, "start_speed", 0.0, None)
+            check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "start_speed", 0.0, None)
         if self.grid > 0.5 * self.clearance:
             raise ParameterError(
                 "grid", f"must be at most clearance / 2 ({0.5 * self.clearance:g} m)"

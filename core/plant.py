@@ -123,7 +123,7 @@ def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
 
 
 @njit(cache=True)
-def _step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
+def step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
                 n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
     out = np.empty_like(states)
     for b in range(states.shape[0]):
@@ -131,7 +131,7 @@ def _step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dy
     return out
 
 
-# A separate function, not a second compilation of _step_batch: numba's on-disk cache keys
+# A separate function, not a second compilation of step_batch: numba's on-disk cache keys
 # on the Python function and signature, so a parallel twin would load the serial code.
 @njit(cache=True, parallel=True)
 def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.ndarray,
@@ -152,7 +152,7 @@ def _rollout_kernel(initial: np.ndarray, commands: np.ndarray, params: np.ndarra
     out = np.empty((n_steps + 1,) + initial.shape)
     out[0] = initial
     for k in range(n_steps):
-        out[k + 1] = _step_batch(out[k], commands[k], params, dynamic, n_delay, dt, substeps)
+        out[k + 1] = step_batch(out[k], commands[k], params, dynamic, n_delay, dt, substeps)
     return out
 
 
@@ -245,7 +245,7 @@ class Plant:
             ``(B, n_states)`` new array.
         """
         states, commands = self._check(states, commands[None])
-        kernel = _step_batch_parallel if states.shape[0] >= PARALLEL_MIN_BATCH else _step_batch
+        kernel = _step_batch_parallel if states.shape[0] >= PARALLEL_MIN_BATCH else step_batch
         return kernel(
             states,
             commands[0],

@@ -192,7 +192,7 @@ def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nomina
     c = math.cos(delta)
     d_delta = -steer_gain * r_psi * l * c * c / (vx * dt)
     d_delta = min(max(d_delta, -max_dsteer), max_dsteer)
-    mass = dyn._mass(math.tan(delta), nominal)
+    mass = dyn.mass_at(math.tan(delta), nominal)
     ratio = dt * nominal[dyn.P_DRIVE_DAMPING] / mass
     zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
     du2 = -drive_gain * mass * zoh * r_vx / (dt * nominal[dyn.P_DRIVE_GAIN])

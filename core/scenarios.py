@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import ObstacleMap
-from .params import RobotParams, _check
+from .params import RobotParams, check_range
 from .planner import Reference
 from .plant import Plant
 from .rollout import Trajectory, rollout
@@ -43,10 +43,10 @@ class TurnTest:
     fit_start: float = 5.0  # [s] the circle fit uses the path from here on (steady turn)
 
     def __post_init__(self) -> None:
-        _check(self, "drive_voltage", 0.0, 100.0, low_open=True)
-        _check(self, "steer_rate_command", 0.0, 100.0, low_open=True)
-        _check(self, "steer_duration", 0.0, 60.0, low_open=True)
-        _check(self, "fit_start", 0.0, None)
+        check_range(self, "drive_voltage", 0.0, 100.0, low_open=True)
+        check_range(self, "steer_rate_command", 0.0, 100.0, low_open=True)
+        check_range(self, "steer_duration", 0.0, 60.0, low_open=True)
+        check_range(self, "fit_start", 0.0, None)
 
     def commands(self, n_steps: int, dt: float) -> np.ndarray:
         """``(n_steps, 2, 2)`` commands: batch row 0 turns left (u1 > 0), row 1 right."""
@@ -124,11 +124,11 @@ class ClosedLoop:
     initial_heading_offset: float = 0.0  # [rad] heading offset drawn uniformly in +-this
 
     def __post_init__(self) -> None:
-        _check(self, "steady_start", 0.0, None)
-        _check(self, "goal_tolerance", 0.0, None, low_open=True)
-        _check(self, "home_tolerance", 0.0, None, low_open=True)
-        _check(self, "initial_offset", 0.0, 2.0)
-        _check(self, "initial_heading_offset", 0.0, math.pi)
+        check_range(self, "steady_start", 0.0, None)
+        check_range(self, "goal_tolerance", 0.0, None, low_open=True)
+        check_range(self, "home_tolerance", 0.0, None, low_open=True)
+        check_range(self, "initial_offset", 0.0, 2.0)
+        check_range(self, "initial_heading_offset", 0.0, math.pi)
 
     def start_offset(self, seed: int) -> tuple[float, float, float]:
         """(dx [m], dy [m], dpsi [rad]) of the start for this seed; zeros when both are 0.

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .params import ParameterError, _check
+from .params import ParameterError, check_range
 from .residual import TARGETS, Network, feature_names
 
 if TYPE_CHECKING:
@@ -61,13 +61,13 @@ class TrainSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _check(self, "epochs", 1, 100_000)
-        _check(self, "batch_size", 1, 1_000_000)
-        _check(self, "lr", 0.0, 1.0, low_open=True)
-        _check(self, "weight_decay", 0.0, 1.0)
-        _check(self, "test_fraction", 0.0, 0.9, low_open=True)
-        _check(self, "validation_fraction", 0.0, 0.5)
-        _check(self, "seed", 0, None)
+        check_range(self, "epochs", 1, 100_000)
+        check_range(self, "batch_size", 1, 1_000_000)
+        check_range(self, "lr", 0.0, 1.0, low_open=True)
+        check_range(self, "weight_decay", 0.0, 1.0)
+        check_range(self, "test_fraction", 0.0, 0.9, low_open=True)
+        check_range(self, "validation_fraction", 0.0, 0.5)
+        check_range(self, "seed", 0, None)
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from .params import (
     ParameterError,
     RobotParams,
     SurfaceParams,
-    _check,
+    check_range,
 )
 from .planner import PlannerParams, Reference, make_reference
 from .plant import Plant, PlantKind
@@ -56,16 +56,16 @@ class DataSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _check(self, "trajectories", 4, 100_000)
-        _check(self, "samples", 100, 10_000_000)
-        _check(self, "max_obstacles", 0, 10)
-        _check(self, "min_distance", 1.5, 50.0)
-        _check(self, "max_distance", self.min_distance, 50.0)
-        _check(self, "min_speed", 0.05, 2.0)
-        _check(self, "max_speed", self.min_speed, 2.0)
-        _check(self, "initial_offset", 0.0, 1.0)
-        _check(self, "initial_heading_offset", 0.0, 1.0)
-        _check(self, "seed", 0, None)
+        check_range(self, "trajectories", 4, 100_000)
+        check_range(self, "samples", 100, 10_000_000)
+        check_range(self, "max_obstacles", 0, 10)
+        check_range(self, "min_distance", 1.5, 50.0)
+        check_range(self, "max_distance", self.min_distance, 50.0)
+        check_range(self, "min_speed", 0.05, 2.0)
+        check_range(self, "max_speed", self.min_speed, 2.0)
+        check_range(self, "initial_offset", 0.0, 1.0)
+        check_range(self, "initial_heading_offset", 0.0, 1.0)
+        check_range(self, "seed", 0, None)
         if not self.frictions:
             raise ParameterError("frictions", "must list at least one friction value")
         for mu in self.frictions:
