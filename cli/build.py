@@ -359,6 +359,9 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     net = node(cfg, "network")
     net["hidden"] = tuple(int(h) for h in net["hidden"])
     output = cfg.output
+    if output is not None and Path(str(output)).is_dir():
+        raise UsageError(f"output: {output} is a directory; give a file path for the network "
+                         "(e.g. output=results/residual/mine.pt)")  # fmt: skip
     return TrainingSetup(
         robot=shared.robot, asymmetry=shared.asymmetry, plant_kind=shared.plant.kind,
         dt=shared.sim.dt, surface=shared.surface, planner=shared.planner, gains=shared.gains,

@@ -241,6 +241,7 @@ def test_corrupt_or_foreign_artifact_is_a_clear_error(trained, tmp_path, monkeyp
     (["data.frictions=[0.5,3]"], "friction"),
     (["data.path=/no/such.npz"], "data.path: /no/such.npz: no such dataset file"),
     (["train.nope=1"], "train.nope"),
+    (["output=/tmp"], "output: /tmp is a directory; give a file path"),
 ])  # fmt: skip
 def test_training_config_errors(overrides, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
