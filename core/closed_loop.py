@@ -60,12 +60,19 @@ def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarra
 
 
 @njit(cache=True)
-def _control(k: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
-             nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
-             substeps: int, nominal_substeps: int, settings: np.ndarray, net: tuple,
-             memory: tuple, out: tuple, work: tuple) -> None:  # fmt: skip
-    """Commands of every robot at step ``k`` into ``out`` (commands, corrections, estimates,
-    demand; a zero-length record is skipped); ``memory`` holds the integrals and filters."""
+def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
+             refs: np.ndarray, params: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
+             dynamic: bool, n_delay: int, dt: float, substeps: int, nominal_substeps: int,
+             settings: np.ndarray, net: tuple, memory: tuple, out: tuple, work: tuple
+             ) -> None:  # fmt: skip
+    """Steps ``k0 .. k1-1`` of the loop, the one kernel of every run.
+
+    Each step has two phases: ``control`` (the commands of every robot at step k into
+    ``out``: commands, corrections, estimates, demand; a zero-length record is skipped) and
+    ``physics`` (the plant step to k + 1, then the disturbance observer's update). The
+    compiled run calls both over all steps; the hook path calls them one step at a time with
+    the hook between. ``memory`` holds the integrals and filters across calls.
+    """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
     integral, observed, filtered = memory
     commands, corrections, estimates, demand = out
@@ -75,116 +82,97 @@ def _control(k: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
     source = int(settings[S_SOURCE])
     ki = settings[S_KI]
     ilimit = settings[S_ILIMIT]
+    alpha = settings[S_OBS_ALPHA]
     beta_f = settings[S_FILTER_ALPHA]
     nominal2 = nominal.reshape(1, -1)
-    for b in range(states.shape[1]):
-        state = states[k, b]
-        u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
-        for i in range(6):
-            ref[i] = refs[b, k, i]
-        if ki > 0.0:
-            # the integral lives in the robot's frame: a body-fixed bias (a steering offset)
-            # stays put there while the robot turns around
-            c = math.cos(state[dyn.PSI])
-            s = math.sin(state[dyn.PSI])
-            ex = ref[0] - state[dyn.X]
-            ey = ref[1] - state[dyn.Y]
-            if math.hypot(ref[2], ref[3]) > settings[S_VMIN]:  # off while it rests
-                integral[b, 0] += dt * (c * ex + s * ey)
-                integral[b, 1] += dt * (-s * ex + c * ey)
-                for i in range(2):
-                    integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
-                ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
-                ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
-            u1, u2, d = track(state, ref, nominal, gains)
-        else:
-            u1, u2, d = u1_plain, u2_plain, d_plain
-        for i in range(4):
-            r[i] = 0.0
-        if source == 1:  # network
-            features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
-                        dynamic, feats)  # fmt: skip
-            for i in range(ids.shape[0]):
-                buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
-            h = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
-            for i in range(4):
-                r[i] = h[i] * y_std[i] + y_mean[i]
-        elif source == 2:  # observer: last period's measured residual, filtered
-            for i in range(4):
-                r[i] = observed[b, i]
-        elif source == 3:  # oracle: the true plant's step minus the nominal one
-            for i in range(n):
-                true_in[0, i] = state[i]
-            true_cmd[0, 0] = u1
-            true_cmd[0, 1] = u2
-            pr = b if params.shape[0] > 1 else 0
-            for i in range(params.shape[1]):
-                true_params[0, i] = params[pr, i]
-            dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
-                        true_out)  # fmt: skip
-            nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in, work_cmd,
-                         work_out)  # fmt: skip
-            residual_of(state, work_out[0], true_out[0], r)
-        if source == 1 or source == 3:  # optional low-pass: the persistent part
-            for i in range(4):
-                filtered[b, i] = dyn.flush(filtered[b, i] + beta_f * (r[i] - filtered[b, i]))
-                r[i] = filtered[b, i]
-        du2 = 0.0
-        if source > 0:
-            d_delta, du2 = residual_to_corrections(
-                r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
-                settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
-                settings[S_VMIN])  # fmt: skip
-            for i in range(n):
-                corrected[i] = state[i]
-            corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
-            u1, u2, d = track(corrected, ref, nominal, gains)
-        max_cmd = nominal[dyn.P_MAX_STEER_CMD]
-        u1 = min(max(u1, -max_cmd), max_cmd)
-        u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
-        commands[k, b, 0] = u1
-        commands[k, b, 1] = u2
-        if demand.shape[0] > 0:
-            demand[k, b] = d
-        if corrections.shape[0] > 0:
-            corrections[k, b, 0] = u1 - u1_plain
-            corrections[k, b, 1] = u2 - u2_plain
-        if estimates.shape[0] > 0:
-            for i in range(4):
-                estimates[k, b, i] = r[i]
-
-
-@njit(cache=True)
-def _observe(k: int, states: np.ndarray, commands: np.ndarray, nominal: np.ndarray,
-             nominal_substeps: int, dt: float, settings: np.ndarray, observed: np.ndarray,
-             work: tuple) -> None:  # fmt: skip
-    """The disturbance observer's update from step ``k`` to ``k + 1`` (every robot)."""
-    r, work_in, work_cmd, work_out = work[5], work[6], work[7], work[8]
-    alpha = settings[S_OBS_ALPHA]
-    nominal2 = nominal.reshape(1, -1)
-    for b in range(states.shape[1]):
-        nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
-                     nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
-        residual_of(states[k, b], work_out[0], states[k + 1, b], r)
-        for i in range(4):
-            observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
-
-
-@njit(cache=True)
-def _loop(states: np.ndarray, refs: np.ndarray, params: np.ndarray, nominal: np.ndarray,
-          gains: np.ndarray, dynamic: bool, n_delay: int, dt: float, substeps: int,
-          nominal_substeps: int, settings: np.ndarray, net: tuple, memory: tuple, out: tuple,
-          work: tuple) -> None:  # fmt: skip
-    """The whole run in compiled code: ``states[0]`` given, the rest filled."""
-    observer = int(settings[S_SOURCE]) == 2
-    commands = out[0]
-    for k in range(refs.shape[1] - 1):
-        _control(k, states, refs, params, nominal, gains, dynamic, n_delay, dt, substeps,
-                 nominal_substeps, settings, net, memory, out, work)  # fmt: skip
+    for k in range(k0, k1):
+        if control:
+            for b in range(states.shape[1]):
+                state = states[k, b]
+                u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
+                for i in range(6):
+                    ref[i] = refs[b, k, i]
+                if ki > 0.0:
+                    # the integral lives in the robot's frame: a body-fixed bias (a steering
+                    # offset) stays put there while the robot turns around
+                    c = math.cos(state[dyn.PSI])
+                    s = math.sin(state[dyn.PSI])
+                    ex = ref[0] - state[dyn.X]
+                    ey = ref[1] - state[dyn.Y]
+                    if math.hypot(ref[2], ref[3]) > settings[S_VMIN]:  # off while it rests
+                        integral[b, 0] += dt * (c * ex + s * ey)
+                        integral[b, 1] += dt * (-s * ex + c * ey)
+                        for i in range(2):
+                            integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
+                        ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
+                        ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
+                    u1, u2, d = track(state, ref, nominal, gains)
+                else:
+                    u1, u2, d = u1_plain, u2_plain, d_plain
+                for i in range(4):
+                    r[i] = 0.0
+                if source == 1:  # network
+                    features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
+                                dynamic, feats)  # fmt: skip
+                    for i in range(ids.shape[0]):
+                        buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
+                    h = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
+                    for i in range(4):
+                        r[i] = h[i] * y_std[i] + y_mean[i]
+                elif source == 2:  # observer: last period's measured residual, filtered
+                    for i in range(4):
+                        r[i] = observed[b, i]
+                elif source == 3:  # oracle: the true plant's step minus the nominal one
+                    for i in range(n):
+                        true_in[0, i] = state[i]
+                    true_cmd[0, 0] = u1
+                    true_cmd[0, 1] = u2
+                    pr = b if params.shape[0] > 1 else 0
+                    for i in range(params.shape[1]):
+                        true_params[0, i] = params[pr, i]
+                    dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
+                                true_out)  # fmt: skip
+                    nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in, work_cmd,
+                                 work_out)  # fmt: skip
+                    residual_of(state, work_out[0], true_out[0], r)
+                if source == 1 or source == 3:  # optional low-pass: the persistent part
+                    for i in range(4):
+                        f = filtered[b, i] + beta_f * (r[i] - filtered[b, i])
+                        filtered[b, i] = dyn.flush(f)
+                        r[i] = filtered[b, i]
+                du2 = 0.0
+                if source > 0:
+                    d_delta, du2 = residual_to_corrections(
+                        r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
+                        settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
+                        settings[S_VMIN])  # fmt: skip
+                    for i in range(n):
+                        corrected[i] = state[i]
+                    corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
+                    u1, u2, d = track(corrected, ref, nominal, gains)
+                max_cmd = nominal[dyn.P_MAX_STEER_CMD]
+                u1 = min(max(u1, -max_cmd), max_cmd)
+                u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
+                commands[k, b, 0] = u1
+                commands[k, b, 1] = u2
+                if demand.shape[0] > 0:
+                    demand[k, b] = d
+                if corrections.shape[0] > 0:
+                    corrections[k, b, 0] = u1 - u1_plain
+                    corrections[k, b, 1] = u2 - u2_plain
+                if estimates.shape[0] > 0:
+                    for i in range(4):
+                        estimates[k, b, i] = r[i]
+        if not physics:
+            continue
         states[k + 1] = step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
-        if observer:
-            _observe(k, states, commands, nominal, nominal_substeps, dt, settings, memory[1],
-                     work)  # fmt: skip
+        if source == 2:  # the observer: the residual measured over this period, filtered
+            for b in range(states.shape[1]):
+                nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
+                             nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+                residual_of(states[k, b], work_out[0], states[k + 1, b], r)
+                for i in range(4):
+                    observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
 
 
 def _network_arrays(compensation: Compensation, network: Network | None) -> tuple:
@@ -262,19 +250,16 @@ def run_closed_loop(
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
             memory, out, work)  # fmt: skip
     if correction is None:
-        _loop(states, refs, *args)
+        _advance(0, n_steps, True, True, states, refs, *args)
     else:
         commands, corrections = out[0], out[1]
         for k in range(n_steps):
-            _control(k, states, refs, *args)
+            _advance(k, k + 1, True, False, states, refs, *args)
             delta = correction(k, states[k], refs[:, k], commands[k].copy())
             commands[k] += delta
             if corrections.shape[0] > 0:
                 corrections[k] += delta
-            states[k + 1] = plant.step(states[k], commands[k])
-            if compensation.source == "observer":
-                _observe(k, states, commands, law.nominal, law.nominal_substeps, plant.dt,
-                         settings, memory[1], work)  # fmt: skip
+            _advance(k, k + 1, False, True, states, refs, *args)
     kept = {name: (out[i] if name in record else None)
             for i, name in ((1, "corrections"), (3, "steer_demand"))}  # fmt: skip
     return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],
