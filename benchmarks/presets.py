@@ -27,7 +27,7 @@ import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.resources import files
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
@@ -42,7 +42,7 @@ from ackermann.core.params import (
     surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, make_reference
-from ackermann.core.plant import Plant, PlantSettings
+from ackermann.core.plant import Plant, PlantKind, PlantSettings
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.training import NetworkSettings, TrainSettings, load_artifact
@@ -170,7 +170,7 @@ class Shared:
 
     robot: RobotParams
     asymmetry: AsymmetryParams
-    kind: str
+    kind: PlantKind
     sim: SimSettings
     surface: SurfaceParams
     planner: PlannerParams
@@ -180,7 +180,7 @@ class Shared:
 def shared(cfg: Config) -> Shared:
     return Shared(robot=RobotParams(**cfg.group("robot")),
                   asymmetry=AsymmetryParams(**cfg.group("asymmetry")),
-                  kind=PlantSettings(**cfg.group("plant")).kind,
+                  kind=cast(PlantKind, PlantSettings(**cfg.group("plant")).kind),
                   sim=SimSettings(**cfg.group("sim")),
                   surface=SurfaceParams(**cfg.group("surface")),
                   planner=PlannerParams(**cfg.group("planner")),
@@ -235,7 +235,7 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
     obstacle_map = build_map(cfg.choices["obstacles"], spec, s.robot, s.planner)
     plant = Plant.create(s.robot, s.asymmetry, GroundParams(friction=float(cfg.values["friction"])),
                          kind=s.kind, dt=s.sim.dt, substeps=s.sim.substeps, surface=s.surface,
-                         seed=seed)  # type: ignore[arg-type]  # fmt: skip
+                         seed=seed)  # fmt: skip
     return ClosedLoopExperiment(
         plant=plant, law=TrackingLaw.design(s.robot, s.gains, s.sim.dt), robot=s.robot,
         sim=s.sim, scenario=ClosedLoop(**scenario_values), obstacle_map=obstacle_map,

@@ -4,8 +4,10 @@ how does it compare with classical compensation?
 For each plant fidelity (kinematic, dynamic):
 1. Train, as a user would on their robot, one network per plant on that plant's own data
    (random courses, never the shapes or dense maps), with the extended and with the paper's
-   13 features, on the asymmetric and on the symmetric plant. Same code
-   as ``ackermann train-residual``; the runs land in ``<out>/networks/``.
+   13 features, on the asymmetric and on the symmetric plant. The same data and training as
+   ``ackermann train-residual`` (its defaults, read from the shipped presets: presets.py) through
+   the core API; each run's ``residual.pt``, ``history.csv`` and ``metrics.csv`` land in
+   ``<out>/networks/``.
 2. Run the held-out courses, obstacles=shapes and dense, from ``--seeds`` random starts
    (scenario.initial_offset = 0.2 m, initial_heading_offset = 0.2 rad, drawn from ``seed``),
    on the symmetric and the asymmetric plant, under each compensation: none, residual
@@ -31,20 +33,25 @@ Run: ``python benchmarks/residual_ablation.py [--plants kinematic,dynamic] [--se
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from presets import Training, experiment, load_network, training
 
-from ackermann.cli.runner import compose
-from ackermann.cli.tasks import build_simulation, run_setup
+from ackermann.core.residual import feature_set_name
+from ackermann.core.training import save_artifact, train
+from ackermann.core.training_data import Dataset, generate
 
 METRICS = ("rms_error_steady", "rms_error", "max_error")
 NETWORKS = [(a, f) for a in ("asymmetric", "symmetric") for f in ("extended", "paper")]
+FMT = "%.10g"  # the CLI's CSV numbers: 10 significant digits
 START = ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2"]
 # label -> (compensation group, residual on?, network key)
 ARMS = {
@@ -60,23 +67,58 @@ ARMS = {
 
 
 def train_networks(plant: str, out: Path) -> dict[tuple[str, str], Path]:
-    """(asymmetry, features) -> residual.pt, trained through the train-residual code path."""
-    from ackermann.cli.train import build_training, train_and_write
-
+    """(asymmetry, features) -> residual.pt, trained as ``ackermann train-residual
+    plant=<plant> asymmetry=<asymmetry> features=<features>`` trains it."""
     nets = {}
+    datasets: dict[str, Dataset] = {}  # per asymmetry: the feature sets share the data
     for asym, features in NETWORKS:
         run_dir = out / "networks" / f"{plant}-{asym}-{features}"
         if not (run_dir / "metrics.csv").is_file():
-            cfg = compose("train_residual", [f"plant={plant}", f"asymmetry={asym}",
-                                             f"features={features}", "output=null"])  # fmt: skip
+            setup = training([f"plant={plant}", f"asymmetry={asym}", f"features={features}"])
             t0 = time.perf_counter()
-            train_and_write(build_training(cfg), cfg, run_dir,
-                            dict(cfg.hydra.runtime.choices), say=lambda *_: None)  # fmt: skip
+            if asym not in datasets:
+                s = setup.shared
+                datasets[asym] = generate(setup.data, s.robot, s.asymmetry, kind=s.kind,
+                                          dt=s.sim.dt, surface=s.surface, planner=s.planner,
+                                          gains=s.gains)  # fmt: skip
+            write_network(setup, datasets[asym], run_dir)
             m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
             print(f"  trained {run_dir.name}: test R^2 {m.r2_mean:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
         nets[(asym, features)] = run_dir / "residual.pt"
     return nets
+
+
+def write_network(setup: Training, dataset: Dataset, run_dir: Path) -> None:
+    """Train on ``dataset`` and write ``residual.pt``, ``history.csv`` and (last) ``metrics.csv``
+    into ``run_dir``, as train-residual writes them."""
+    s = setup.shared
+    t0 = time.perf_counter()
+    result = train(dataset.select(setup.features), dataset.targets, dataset.trajectory,
+                   setup.features, setup.network, setup.train, progress=_progress)  # fmt: skip
+    train_time = time.perf_counter() - t0
+    run_dir.mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(result.history).to_csv(run_dir / "history.csv", index=False, float_format=FMT)
+    meta = {"robot": dataclasses.asdict(s.robot), "asymmetry": dataclasses.asdict(s.asymmetry),
+            "plant": s.kind, "dt": s.sim.dt, "choices": dict(setup.choices),
+            "metrics": {k: float(v) for k, v in result.metrics.items()}}  # fmt: skip
+    save_artifact(run_dir / "residual.pt", result, setup.network, meta)
+    features = setup.features
+    metrics = {**result.metrics, "train_time": train_time, "n_features": len(features),
+               "features": "+".join(features) if len(features) < 6
+               else feature_set_name(features) or f"{len(features)} custom",
+               "plant": s.kind, "asymmetry": setup.choices["asymmetry"],
+               "hidden": "x".join(str(h) for h in setup.network.hidden),
+               "activation": setup.network.activation, "lr": setup.train.lr,
+               "seed": setup.train.seed}  # fmt: skip
+    pd.DataFrame([metrics]).to_csv(run_dir / "metrics.csv", index=False, float_format=FMT)
+
+
+def _progress(epoch: int, total: int, train_loss: float, validation_loss: float) -> None:
+    """A line every tenth of the epochs, on stderr (as train-residual off a terminal)."""
+    if epoch == total or epoch % max(1, total // 10) == 0:
+        print(f"  epoch {epoch}/{total} train {train_loss:.4f} validation {validation_loss:.4f}",
+              file=sys.stderr)  # fmt: skip
 
 
 def evaluate(plant: str, nets: dict, seeds: int) -> list[dict]:
@@ -88,12 +130,12 @@ def evaluate(plant: str, nets: dict, seeds: int) -> list[dict]:
             comp, features = ARMS.get(label, ("none", "extended"))
             overrides = [f"plant={plant}", f"asymmetry={asym}", f"obstacles={m}",
                          f"compensation={comp}", *START]  # fmt: skip
+            network = None
             if features is not None:
-                overrides += ["residual=on", f"residual.path={nets[(net_asym, features)]}"]
-            cfg = compose("simulate", overrides)
+                overrides.append("residual=on")
+                network = load_network(str(nets[(net_asym, features)]))[0]
             for seed in range(seeds):
-                cfg.seed = seed
-                result = run_setup(build_simulation(cfg))
+                result = experiment([*overrides, f"seed={seed}"], network=network).run()
                 rows.append({"plant": plant, "asymmetry": asym, "compensation": label,
                              "map": m, "seed": seed,
                              **{k: result.metrics[k] for k in (*METRICS, "collisions",

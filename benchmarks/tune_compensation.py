@@ -78,8 +78,7 @@ def main() -> None:
     for kind in ("kinematic", "dynamic"):
         for asym in ("symmetric", "asymmetric"):
             setup = shared(compose([f"plant={kind}", f"asymmetry={asym}"]))
-            plants = Plant.create(setup.robot, setup.asymmetry, GroundParams(),
-                                  kind=setup.kind)  # type: ignore[arg-type]  # fmt: skip
+            plants = Plant.create(setup.robot, setup.asymmetry, GroundParams(), kind=setup.kind)
             stacked = plants.stack([plants] * (args.courses - 1))
             initial = np.vstack([stacked.initial_state(1, x=r[0, 0], y=r[0, 1],
                                                        psi=math.atan2(r[0, 3], r[0, 2]),
