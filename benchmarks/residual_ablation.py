@@ -78,7 +78,7 @@ def train_networks(plant: str, out: Path) -> dict[tuple[str, str], Path]:
             t0 = time.perf_counter()
             if asym not in datasets:
                 s = setup.shared
-                datasets[asym] = generate(setup.data, s.robot, s.asymmetry, kind=s.kind,
+                datasets[asym] = generate(setup.data, s.robot, s.asymmetry, plant_kind=s.kind,
                                           dt=s.sim.dt, surface=s.surface, planner=s.planner,
                                           gains=s.gains)  # fmt: skip
             write_network(setup, datasets[asym], run_dir)

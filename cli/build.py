@@ -12,20 +12,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
-from ackermann.core.controller import ControllerGains, TrackingLaw
+from ackermann.core.controller import ControllerGains
 from ackermann.core.experiment import (
     ClosedLoopExperiment,
     MapSpec,
     SimSettings,
     build_map,
+    check_start,
     dead_time_steps,
     initial_state,
 )
-from ackermann.core.geometry import MapError
+from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -36,7 +38,7 @@ from ackermann.core.params import (
     surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, make_reference
-from ackermann.core.plant import Plant, PlantSettings
+from ackermann.core.plant import Plant, PlantKind, PlantSettings
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
@@ -176,26 +178,26 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
     ground = make(GroundParams, "", {"friction": cfg.friction})
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
-    if abs(sim.delta0) > robot.max_steer:
-        raise UsageError(
-            f"sim.delta0 must be within the steering limit +-{robot.max_steer:.4g} rad "
-            f"(robot.max_steer_deg = {robot.max_steer_deg:g}); got {sim.delta0:g}"
-        )
-    plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
-                         substeps=sim.substeps, surface=shared.surface, seed=cfg.seed)  # fmt: skip
+    seed = int(cfg.seed)
+    try:
+        check_start(sim, robot)
+    except ParameterError as exc:
+        raise UsageError(f"sim.{exc}") from exc
     scenario_values = node(cfg, "scenario")
     kind = scenario_values.pop("kind", None)
     if kind not in SCENARIO_KINDS:
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
                          f"(got {kind!r})")  # fmt: skip
-    common = dict(shared=shared, ground=ground, plant=plant, seed=cfg.seed)
     if kind == "turn_test":
         if cfg.residual.enabled or cfg.compensation.kind != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
         turn_test = _turn_test(scenario_values, shared)
-        return SimulationSetup(scenario_kind="turn_test", turn_test=turn_test, **common)
+        plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
+                             substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
+        return SimulationSetup(scenario_kind="turn_test", shared=shared, ground=ground,
+                               plant=plant, seed=seed, turn_test=turn_test)  # fmt: skip
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(choices(cfg).get("obstacles", "map"))
@@ -205,13 +207,18 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
         raise UsageError(f"obstacles: {exc}") from exc
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
-    reference = plan_reference(obstacle_map, spec, shared.planner, sim) if plan else None
     compensation, network = build_compensation(cfg, robot, sim)
-    experiment = ClosedLoopExperiment(
-        plant=plant, law=TrackingLaw.design(robot, shared.gains, sim.dt), robot=robot, sim=sim,
-        scenario=scenario, obstacle_map=obstacle_map, reference=reference,
-        compensation=compensation, network=network, seed=cfg.seed)  # fmt: skip
-    return SimulationSetup(scenario_kind="closed_loop", experiment=experiment, **common)
+
+    def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings) -> Reference | None:
+        return plan_reference(m, spec, planner, s) if plan else None
+
+    experiment = ClosedLoopExperiment.create(
+        obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
+        plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
+        gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
+        seed=seed, planning=planning)  # fmt: skip
+    return SimulationSetup(scenario_kind="closed_loop", shared=shared, ground=ground,
+                           plant=experiment.plant, seed=seed, experiment=experiment)  # fmt: skip
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
@@ -241,8 +248,8 @@ def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:
 _REFERENCES: dict[str, Reference | UsageError] = {}
 
 
-def plan_reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings
-                   ) -> Reference:  # fmt: skip
+def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerParams,
+                   sim: SimSettings) -> Reference:  # fmt: skip
     """The course's planned reference (planned once per process for the same map, planner
     and timing; a planning failure is remembered too)."""
     key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
@@ -311,7 +318,7 @@ def load_network(path: str, robot: RobotParams, dt: float) -> Network:
     return network
 
 
-def start_state(setup: SimulationSetup) -> Any:
+def start_state(setup: SimulationSetup) -> np.ndarray:
     """``(1, n)`` the run's initial state (a closed loop's offset drawn from its seed)."""
     if setup.experiment is not None:
         return setup.experiment.initial_state()
@@ -327,7 +334,7 @@ class TrainingSetup:
 
     robot: RobotParams
     asymmetry: AsymmetryParams
-    plant_kind: str  # kinematic | dynamic
+    plant_kind: PlantKind
     dt: float
     surface: SurfaceParams
     planner: PlannerParams
@@ -352,6 +359,8 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
         raise UsageError(f"data.path: {data_path}: no such dataset file")
     spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
         cfg.features) else cfg.features  # fmt: skip
+    if not isinstance(spec, (str, list)):
+        raise UsageError(f"features: must be paper, extended or a list of names (got {spec!r})")
     try:
         features = feature_names(spec)
     except ValueError as exc:

@@ -25,12 +25,15 @@ RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set thro
 Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choices)
 
 
-def run_task(command: str, work: Work) -> None:
-    """Run ``work`` as the one run of ``ackermann <command>`` (exit codes above)."""
+def run_task(command: str, work: Work, publish: Work | None = None) -> None:
+    """Run ``work`` as the one run of ``ackermann <command>`` (exit codes above), then
+    ``publish`` (copies of the finished run's files elsewhere): a failure there exits 1 with
+    one line but leaves the run directory as it is, complete."""
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
+    picked = dict(hc.runtime.choices)
     try:
-        work(run_dir, dict(hc.runtime.choices))
+        work(run_dir, picked)
     except UsageError as exc:
         mark_failed(run_dir, str(exc))
         print(f"ackermann {command}: {exc}", file=sys.stderr)
@@ -40,6 +43,13 @@ def run_task(command: str, work: Work) -> None:
         print(f"ackermann {command}: run failed: {type(exc).__name__}: {exc} "
               f"(details in {run_dir})", file=sys.stderr)  # fmt: skip
         raise SystemExit(1) from None
+    if publish is not None:
+        try:
+            publish(run_dir, picked)
+        except Exception as exc:  # noqa: BLE001 (reported on one line; the run is complete)
+            print(f"ackermann {command}: could not publish the result: {type(exc).__name__}: "
+                  f"{exc} (the run itself is complete in {run_dir})", file=sys.stderr)  # fmt: skip
+            raise SystemExit(1) from None
     print(f"run directory: {run_dir}")
 
 

@@ -28,7 +28,10 @@ from ackermann.core.training_data import DataSettings
 
 
 def _config_type(tp: Any) -> Any:
-    """The OmegaConf-friendly type of a field: ``X | None`` -> Optional[X], tuples -> lists."""
+    """The OmegaConf-friendly type of a field: ``X | None`` -> Optional[X], tuples -> lists,
+    ``Literal["a", "b"]`` -> the values' type (the dataclass checks the value itself)."""
+    if typing.get_origin(tp) is typing.Literal:
+        return type(typing.get_args(tp)[0])
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         return Optional[_config_type(args[0])] if len(args) == 1 else Any  # noqa: UP045
@@ -52,11 +55,14 @@ def _default(f: dataclasses.Field) -> Any:
     return field(default=f.default)
 
 
-def schema_of(cls: type) -> type:
-    """A mutable dataclass with the fields, types and defaults of frozen dataclass ``cls``."""
+def schema_of(cls: type, cli_first: tuple[tuple[str, Any, Any], ...] = (),
+              name: str | None = None) -> type:  # fmt: skip
+    """A mutable dataclass with the fields, types and defaults of frozen dataclass ``cls``,
+    after the CLI-only fields ``cli_first`` ((name, type, default), ...) if any."""
     hints = typing.get_type_hints(cls)
-    specs = [(f.name, _config_type(hints[f.name]), _default(f)) for f in dataclasses.fields(cls)]
-    return dataclasses.make_dataclass(f"{cls.__name__}Schema", specs)
+    specs = [(n, tp, field(default=default)) for n, tp, default in cli_first]
+    specs += [(f.name, _config_type(hints[f.name]), _default(f)) for f in dataclasses.fields(cls)]
+    return dataclasses.make_dataclass(name or f"{cls.__name__}Schema", specs)
 
 
 RobotSchema = schema_of(RobotParams)
@@ -70,16 +76,12 @@ ObstacleMapConfig = schema_of(MapSpec)
 CompensationConfig = schema_of(CompensationSettings)
 NetworkConfig = schema_of(NetworkSettings)
 TrainSchema = schema_of(TrainSettings)
-_ResidualSchema = schema_of(ResidualSettings)
+# ``residual=on``: the trained network (``path``: residual.pt from train-residual) corrects the
+# tracking law's commands; the CLI-only keys lead, as users read them in --cfg job
+ResidualConfig = schema_of(ResidualSettings, (
+    ("enabled", bool, False), ("path", str, "results/residual/kinematic-asymmetric.pt"),
+), name="ResidualConfig")  # fmt: skip
 _DataSchema = schema_of(DataSettings)
-
-
-@dataclass
-class ResidualConfig(_ResidualSchema):  # type: ignore[valid-type,misc]
-    """``residual=on``: the trained network corrects the tracking law's commands."""
-
-    enabled: bool = False
-    path: str = "results/residual/kinematic-asymmetric.pt"  # residual.pt from train-residual
 
 
 @dataclass
@@ -109,7 +111,7 @@ class SimulateConfig(RobotAndLawConfig):
 
     obstacles: ObstacleMapConfig = field(default_factory=ObstacleMapConfig)  # type: ignore[valid-type]
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
-    residual: ResidualConfig = field(default_factory=ResidualConfig)
+    residual: ResidualConfig = field(default_factory=ResidualConfig)  # type: ignore[valid-type]
     compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0

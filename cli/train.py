@@ -34,7 +34,7 @@ from ackermann.core.training import export_onnx, save_artifact, train
 from ackermann.core.training_data import Dataset, generate
 
 from . import figures
-from .build import TrainingSetup, build_training, choices
+from .build import TrainingSetup, build_training
 from .errors import UsageError
 from .files import write_csv, write_json
 from .jobs import run_task, sweep_job
@@ -65,8 +65,9 @@ def dataset_for(setup: TrainingSetup, say: Say = print) -> tuple[Dataset, str]:
         return _load_dataset(str(cached), setup), str(cached)
     t0 = time.perf_counter()
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
-    dataset = generate(setup.data, setup.robot, setup.asymmetry, kind=setup.plant_kind, dt=setup.dt,
-                       surface=setup.surface, planner=setup.planner, gains=setup.gains)  # fmt: skip
+    dataset = generate(setup.data, setup.robot, setup.asymmetry, plant_kind=setup.plant_kind,
+                       dt=setup.dt, surface=setup.surface, planner=setup.planner,
+                       gains=setup.gains)  # fmt: skip
     dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
                                                            default=str))  # fmt: skip
     say(f"  {len(dataset.targets)} samples in {time.perf_counter() - t0:.1f} s")
@@ -211,15 +212,18 @@ def _feature_label(features: tuple[str, ...]) -> str:
 
 def train_residual_task(cfg: DictConfig) -> None:
     """``ackermann train-residual``: train, write the run directory, publish the artifact."""
+    built: list[TrainingSetup] = []
 
     def work(run_dir: Path, picked: dict[str, Any]) -> None:
-        setup = build_training(cfg)
-        metrics = train_and_write(setup, cfg, run_dir, picked)
-        _report(metrics)
-        if setup.output:
-            _publish(run_dir / "residual.pt", Path(setup.output), setup, cfg)
+        built.append(build_training(cfg))
+        _report(train_and_write(built[0], cfg, run_dir, picked))
 
-    run_task("train-residual", work)
+    def publish(run_dir: Path, picked: dict[str, Any]) -> None:
+        setup = built[0]
+        if setup.output:
+            _publish(run_dir / "residual.pt", Path(setup.output), setup, picked)
+
+    run_task("train-residual", work, publish)
 
 
 def _report(metrics: dict[str, Any]) -> None:
@@ -232,17 +236,14 @@ def _report(metrics: dict[str, Any]) -> None:
               "learn); residual=on will still use it", file=sys.stderr)  # fmt: skip
 
 
-def _publish(artifact: Path, dest: Path, setup: TrainingSetup, cfg: DictConfig) -> None:
+def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str, Any]) -> None:
     """Copy the artifact to ``output`` (atomically: a reader never sees half a network)."""
-    if dest.is_dir():
-        raise UsageError(f"output: {dest} is a directory; give a file path for the network "
-                         f"(the run directory keeps it: {artifact})")  # fmt: skip
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(dest.name + ".part")
     shutil.copyfile(artifact, tmp)
     tmp.replace(dest)
     print(f"network: {dest} (simulate residual=on uses it for plant={setup.plant_kind} "
-          f"asymmetry={choices(cfg).get('asymmetry', '?')})")  # fmt: skip
+          f"asymmetry={picked.get('asymmetry', '?')})")  # fmt: skip
 
 
 def train_sweep_job_task(cfg: DictConfig) -> str:

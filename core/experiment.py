@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,11 +29,18 @@ from .params import (
     check_range,
 )
 from .planner import PlannerParams, Reference, make_reference
-from .plant import Plant, PlantKind
+from .plant import Plant, PlantKind, dead_time_steps
 from .residual import Network
 from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
 
 MAX_STEPS = 10_000_000  # duration / dt
+# [s] sim.duration of scenario=closed_loop (conf/scenario/closed_loop.yaml): the course takes
+# ~35 s, then the robot rests at home
+CLOSED_LOOP_DURATION = 100.0
+
+__all__ = ["ClosedLoopExperiment", "MapSpec", "SimSettings", "build_map", "check_start",
+           "dead_time_steps", "initial_state", "keep_out", "pad_references",
+           "reference_samples"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -112,14 +120,13 @@ def pad_references(refs: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def dead_time_steps(asymmetry: AsymmetryParams, dt: float) -> int:
-    """The steering dead time in samples; ParameterError (``steer_dead_time``) unless it is a
-    whole number of samples of ``dt``."""
-    steps = asymmetry.steer_dead_time / dt
-    if abs(steps - round(steps)) > 1e-9:
-        raise ParameterError("steer_dead_time", f"({asymmetry.steer_dead_time:g} s) must be a "
-                             f"whole number of samples of sim.dt = {dt:g} s")  # fmt: skip
-    return int(round(steps))
+def check_start(sim: SimSettings, robot: RobotParams) -> None:
+    """ParameterError (``delta0``) unless the initial steering angle is within the robot's
+    steering limit."""
+    if abs(sim.delta0) > robot.max_steer:
+        raise ParameterError("delta0", f"must be within the steering limit +-{robot.max_steer:.4g} "
+                             f"rad (robot.max_steer_deg = {robot.max_steer_deg:g}); got "
+                             f"{sim.delta0:g}")  # fmt: skip
 
 
 def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, float] = (0, 0, 0)
@@ -131,10 +138,18 @@ def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, fl
                                v_x=sim.v_x0, delta=sim.delta0)  # fmt: skip
 
 
+Planner = Callable[[ObstacleMap, PlannerParams, SimSettings], Reference | None]
+
+
+def plan(obstacle_map: ObstacleMap, planner: PlannerParams, sim: SimSettings) -> Reference:
+    """The planned reference of a course, sampled at ``sim.dt`` over ``sim.duration``."""
+    return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+
+
 @dataclass(frozen=True, eq=False)
 class ClosedLoopExperiment:
     """One closed-loop course run: out to the goal around the obstacles and home (paper
-    sections 3.1-3.2). Build with :meth:`create` (it plans the reference) or field by field."""
+    sections 3.1-3.2). Build with :meth:`create`; ``reference`` is None until planned."""
 
     plant: Plant
     law: TrackingLaw
@@ -142,7 +157,7 @@ class ClosedLoopExperiment:
     sim: SimSettings
     scenario: ClosedLoop
     obstacle_map: ObstacleMap
-    reference: Reference
+    reference: Reference | None
     compensation: Compensation = field(default_factory=Compensation)
     network: Network | None = None
     seed: int = 0
@@ -150,13 +165,13 @@ class ClosedLoopExperiment:
     @classmethod
     def create(
         cls,
-        spec: MapSpec,
+        course: MapSpec | ObstacleMap,
         *,
         map_name: str = "map",
         robot: RobotParams | None = None,
         asymmetry: AsymmetryParams | None = None,
         ground: GroundParams | None = None,
-        kind: PlantKind = "kinematic",
+        plant_kind: PlantKind = "kinematic",
         sim: SimSettings | None = None,
         surface: SurfaceParams | None = None,
         planner: PlannerParams | None = None,
@@ -165,19 +180,35 @@ class ClosedLoopExperiment:
         compensation: Compensation | None = None,
         network: Network | None = None,
         seed: int = 0,
+        planning: Planner = plan,
     ) -> ClosedLoopExperiment:
-        """Assemble a run from parameter objects (defaults: the ``simulate`` defaults)."""
-        robot, sim = robot or RobotParams(), sim or SimSettings()
-        planner, asymmetry = planner or PlannerParams(), asymmetry or AsymmetryParams()
-        dead_time_steps(asymmetry, sim.dt)
-        plant = Plant.create(robot, asymmetry, ground or GroundParams(), kind=kind, dt=sim.dt,
-                             substeps=sim.substeps, surface=surface, seed=seed)  # fmt: skip
-        obstacle_map = build_map(map_name, spec, robot, planner)
-        reference = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+        """Assemble a run from parameter objects; the defaults are ``ackermann simulate``'s
+        (``sim`` with the closed-loop scenario's ``CLOSED_LOOP_DURATION``).
+
+        Args:
+            course: the map, built (an ObstacleMap) or as the config gives it (a MapSpec,
+                built here with :func:`build_map` under ``map_name``).
+            planning: ``(map, planner, sim) -> Reference`` (default :func:`plan`; the CLI
+                passes its per-process cache, or a planner that returns None to check a
+                configuration without planning).
+        Raises:
+            ParameterError: a dead time that is not a whole number of samples, an initial
+                steering angle beyond the limit; MapError: a map without room for the robot.
+        """
+        robot = robot or RobotParams()
+        sim = sim or SimSettings(duration=CLOSED_LOOP_DURATION)
+        planner = planner or PlannerParams()
+        check_start(sim, robot)
+        plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground or GroundParams(),
+                             kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,
+                             seed=seed)  # fmt: skip
+        if isinstance(course, MapSpec):
+            course = build_map(map_name, course, robot, planner)
         return cls(plant=plant, law=TrackingLaw.design(robot, gains, sim.dt), robot=robot,
-                   sim=sim, scenario=scenario or ClosedLoop(), obstacle_map=obstacle_map,
-                   reference=reference, compensation=compensation or Compensation(),
-                   network=network, seed=seed)  # fmt: skip
+                   sim=sim, scenario=scenario or ClosedLoop(), obstacle_map=course,
+                   reference=planning(course, planner, sim),
+                   compensation=compensation or Compensation(), network=network,
+                   seed=seed)  # fmt: skip
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
@@ -185,12 +216,16 @@ class ClosedLoopExperiment:
 
     def references(self) -> np.ndarray:
         """``(1, K+1, 6)`` the reference, one sample per state."""
+        if self.reference is None:
+            raise ValueError("the experiment's reference is not planned")
         return reference_samples(self.reference)[None]
 
     def run(self) -> ClosedLoopResult:
         """Run the loop and evaluate it (error, sensors, collisions, metrics)."""
+        refs = self.references()
+        assert self.reference is not None
         t0 = time.perf_counter()
-        run = run_closed_loop(self.plant, self.law, self.initial_state(), self.references(),
+        run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
                               compensation=self.compensation, network=self.network)  # fmt: skip
         elapsed = time.perf_counter() - t0
         return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,

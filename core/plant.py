@@ -40,7 +40,7 @@ class PlantSettings:
     """Physics fidelity (the ``plant`` config group): ``kinematic`` (paper eq. 1, no lateral
     slip) or ``dynamic`` (tire slip, adhesion limit)."""
 
-    kind: str = "kinematic"
+    kind: PlantKind = "kinematic"
 
     def __post_init__(self) -> None:
         if self.kind not in PLANT_KINDS:
@@ -107,7 +107,17 @@ def pack_parameters(
     return p
 
 
-def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
+def dead_time_steps(asymmetry: AsymmetryParams, dt: float) -> int:
+    """The steering dead time in samples; ParameterError (``steer_dead_time``) unless it is a
+    whole number of samples of ``dt``."""
+    steps = asymmetry.steer_dead_time / dt
+    if abs(steps - round(steps)) > 1e-9:
+        raise ParameterError("steer_dead_time", f"({asymmetry.steer_dead_time:g} s) must be a "
+                             f"whole number of samples of sim.dt = {dt:g} s")  # fmt: skip
+    return int(round(steps))
+
+
+def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
     """RK4 sub-steps per control period so that |lambda| h <= 1 for the fastest mode.
 
     Fastest modes: the drive's mechanical pole CVx/(CFD m) (1000 /s for the paper's literal
@@ -115,7 +125,7 @@ def automatic_substeps(p: np.ndarray, kind: str, dt: float) -> int:
     middle of the blend band, where the slip model first carries weight.
     """
     rate = p[dyn.P_DRIVE_DAMPING] / (p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS])
-    if kind == "dynamic":
+    if plant_kind == "dynamic":
         stiffness = p[dyn.P_FRONT_STIFF] + p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R]
         v_mid = 0.5 * (p[dyn.P_BLEND_LO] + p[dyn.P_BLEND_HI])
         rate = max(rate, stiffness / (p[dyn.P_MASS] * v_mid))
@@ -140,8 +150,7 @@ def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.nd
     out = np.empty_like(states)
     for i in prange(states.shape[0]):
         b = np.int64(i)  # prange indices are unsigned; keep the kernel's index signed
-        dyn.advance(states, commands, params, b,  # type: ignore[arg-type]
-                    dynamic, n_delay, dt, substeps, out)  # fmt: skip
+        dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
     return out
 
 
@@ -192,10 +201,7 @@ class Plant:
         n = automatic_substeps(p, kind, dt) if substeps is None else int(substeps)
         if n < 1:
             raise ValueError(f"substeps must be >= 1 (got {substeps})")
-        delay = int(round(asymmetry.steer_dead_time / dt))
-        if abs(delay * dt - asymmetry.steer_dead_time) > 1e-9:
-            raise ValueError(f"steer_dead_time ({asymmetry.steer_dead_time:g} s) must be a whole "
-                             f"number of samples of dt = {dt:g} s")  # fmt: skip
+        delay = dead_time_steps(asymmetry, dt)
         p.flags.writeable = False
         return cls(kind=kind, params=p[None, :], dt=float(dt), substeps=n, delay_steps=delay)
 

@@ -143,9 +143,9 @@ def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner
 
 
 def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
-             kind: PlantKind, dt: float, surface: SurfaceParams | None, planner: PlannerParams,
-             gains: ControllerGains, progress: Callable[[int, int], None] | None = None
-             ) -> Dataset:  # fmt: skip
+             plant_kind: PlantKind, dt: float, surface: SurfaceParams | None,
+             planner: PlannerParams, gains: ControllerGains,
+             progress: Callable[[int, int], None] | None = None) -> Dataset:  # fmt: skip
     """Simulate ``settings.trajectories`` random courses and record the dataset."""
     rng = np.random.default_rng(settings.seed)
     refs: list[np.ndarray] = []
@@ -164,8 +164,9 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         refs.append(reference_samples(ref, n))
         lengths.append(n)
         mu = float(settings.frictions[int(rng.integers(len(settings.frictions)))])
-        plants.append(Plant.create(robot, asymmetry, GroundParams(friction=mu), kind=kind, dt=dt,
-                                   surface=surface, seed=int(rng.integers(2**31))))  # fmt: skip
+        plants.append(Plant.create(robot, asymmetry, GroundParams(friction=mu), kind=plant_kind,
+                                   dt=dt, surface=surface,
+                                   seed=int(rng.integers(2**31))))  # fmt: skip
         v = ref.values[0]
         heading = math.atan2(v[3], v[2]) + rng.uniform(-1, 1) * settings.initial_heading_offset
         r, a = settings.initial_offset * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
@@ -181,7 +182,7 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     run = run_closed_loop(plant, law, initial, ref_arr, record=())
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
     feats, targets = dataset_arrays(run.states, ref_arr, run.commands, run.commands, law.nominal,
-                                    law.packed_gains, all_ids, plant.kind == "dynamic",
+                                    law.packed_gains, all_ids, plant_kind == "dynamic",
                                     law.nominal_substeps)  # fmt: skip
     stride = max(1, int(sum(lengths) // settings.samples))
     xs, ys, ts, ks = [], [], [], []

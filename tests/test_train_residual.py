@@ -303,3 +303,21 @@ def test_normalization_comes_from_the_training_split_only():
     np.testing.assert_allclose(result.network.x_mean, x[split.train].mean(axis=0))
     np.testing.assert_allclose(result.network.y_std, y[split.train].std(axis=0))
     assert not np.allclose(result.network.x_mean, x.mean(axis=0))
+
+
+def test_a_publish_failure_leaves_the_run_complete(trained, tmp_path, monkeypatch):
+    """The artifact cannot be copied to ``output`` (its folder is a file): one line, exit 1,
+    and the run directory stays a finished run (metrics.csv, no FAILED)."""
+    _, run_dir, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    blocker = tmp_path / "blocker"
+    blocker.write_text("not a folder")
+    out = runner.invoke(app, ["train-residual", f"data.path={run_dir / 'dataset.npz'}",
+                              "train.epochs=2", f"output={blocker / 'net.pt'}"])  # fmt: skip
+    assert out.exit_code == 1, out.output
+    line = out.output.strip().splitlines()[-1]
+    assert line.startswith("ackermann train-residual: could not publish the result: ")
+    assert "the run itself is complete in" in line and "Traceback" not in out.output
+    (new,) = list((tmp_path / "train-residual").iterdir())
+    assert (new / "metrics.csv").is_file() and (new / "residual.pt").is_file()
+    assert not (new / "FAILED").exists()

@@ -1,0 +1,88 @@
+"""Experiment assembly in core: the defaults are ``ackermann simulate``'s, the checks refuse
+what the CLI refuses, the reference padding and the keep-out are as computed by hand."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ackermann.cli.build import build_simulation
+from ackermann.cli.runner import compose
+from ackermann.core.experiment import (
+    CLOSED_LOOP_DURATION,
+    ClosedLoopExperiment,
+    MapSpec,
+    SimSettings,
+    keep_out,
+    pad_references,
+    reference_samples,
+)
+from ackermann.core.geometry import MapError
+from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams
+from ackermann.core.planner import PlannerParams, Reference
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _spec(name: str) -> MapSpec:
+    return MapSpec(**yaml.safe_load((CONF / "obstacles" / f"{name}.yaml").read_text()))
+
+
+@pytest.mark.parametrize("name", ["shapes", "dense"])
+def test_create_with_its_defaults_is_the_simulate_command(name):
+    core = ClosedLoopExperiment.create(_spec(name), map_name=name).run().metrics
+    setup = build_simulation(compose("simulate", [f"obstacles={name}"]))
+    assert setup.experiment is not None
+    cli = setup.experiment.run().metrics
+    core.pop("sim_time"), cli.pop("sim_time")
+    assert core == cli
+
+
+def test_the_closed_loop_duration_is_the_scenario_presets():
+    preset = yaml.safe_load((CONF / "scenario" / "closed_loop.yaml").read_text())
+    assert preset["sim"]["duration"] == CLOSED_LOOP_DURATION
+    assert compose("simulate", []).sim.duration == CLOSED_LOOP_DURATION
+
+
+def test_create_refuses_what_the_cli_refuses():
+    spec = _spec("shapes")
+    with pytest.raises(ParameterError, match="steer_dead_time .* whole number of samples"):
+        ClosedLoopExperiment.create(spec, asymmetry=AsymmetryParams(steer_dead_time=0.015))
+    with pytest.raises(ParameterError, match="delta0 must be within the steering limit"):
+        ClosedLoopExperiment.create(spec, sim=SimSettings(delta0=0.9))
+    circle = {"type": "circle", "center": [0.2, 0.0], "radius": 0.1}
+    crowded = MapSpec(start=[0.0, 0.0], goal=[5.0, 0.0], obstacles=[circle])
+    with pytest.raises(MapError, match="start .* inside obstacle|too close to obstacle"):
+        ClosedLoopExperiment.create(crowded)
+
+
+def test_an_unplanned_experiment_says_so():
+    exp = ClosedLoopExperiment.create(_spec("none"), planning=lambda m, p, s: None)
+    with pytest.raises(ValueError, match="reference is not planned"):
+        exp.run()
+
+
+def test_keep_out_is_the_half_diagonal_or_the_planners_clearance():
+    robot = RobotParams()
+    half = math.hypot(max(robot.rear_distance, robot.front_distance), robot.track / 2)
+    assert keep_out(robot, PlannerParams()) == pytest.approx(max(half, 0.35 + 0.05))
+    wide = PlannerParams(clearance=2.0, grid=0.1)
+    assert keep_out(robot, wide) == pytest.approx(2.1)
+
+
+def test_reference_samples_give_one_per_state():
+    values = np.arange(5 * 6, dtype=float).reshape(5, 6)
+    ref = Reference(t=np.arange(5) * 0.1, values=values, path=np.zeros((2, 2)),
+                    s=np.zeros(2), arrival_time=0.4, goal_time=0.2)  # fmt: skip
+    full = reference_samples(ref)  # a K = 5 step run: 6 samples, the last repeated
+    assert full.shape == (6, 6) and np.array_equal(full[:5], values)
+    assert np.array_equal(full[5], values[4])
+    assert np.array_equal(reference_samples(ref, 2), values[:3])
+    padded = pad_references([values[:2], values])
+    assert padded.shape == (2, 5, 6)
+    assert np.array_equal(padded[0, 2:, :2], np.repeat(values[1:2, :2], 3, axis=0))
+    assert not padded[0, 2:, 2:].any()  # the resting end: no velocity, no acceleration
