@@ -1,5 +1,5 @@
 """The shipped presets (the YAML files of the installed ``ackermann.conf`` package) as core
-objects, for the benchmark scripts: no CLI, no Hydra.
+objects, for the benchmark scripts: no CLI, no Hydra (OmegaConf reads and merges the YAML).
 
 A run is named as on the command line, by overrides: ``group=option`` picks a preset
 (``obstacles=dense``, ``asymmetry=asymmetric``, ``plant=dynamic``, ...), ``group.key=value``
@@ -23,17 +23,16 @@ import copy
 import dataclasses
 import functools
 import json
-import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.resources import files
 from typing import Any, cast
 
-import yaml
+from omegaconf import OmegaConf
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
-from ackermann.core.controller import ControllerGains, TrackingLaw
-from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings, build_map
+from ackermann.core.controller import ControllerGains
+from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -42,7 +41,7 @@ from ackermann.core.params import (
     surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, make_reference
-from ackermann.core.plant import Plant, PlantKind, PlantSettings
+from ackermann.core.plant import PlantKind, PlantSettings
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.training import NetworkSettings, TrainSettings, load_artifact
@@ -52,40 +51,30 @@ CONF = "ackermann.conf"
 SCHEMAS = ("simulate_schema", "train_residual_schema")  # structured configs, not files
 
 
-class _Loader(yaml.SafeLoader):
-    """YAML as OmegaConf reads it: ``1e-3`` is a float too (YAML 1.1 wants ``1.0e-3``)."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                   |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
-                   |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-                   |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."),
-)  # fmt: skip
-
-
 def parse_value(text: str) -> Any:
-    """A command-line value as YAML: ``0.2`` -> float, ``null`` -> None, ``[16,8]`` -> list."""
-    return yaml.load(text, Loader=_Loader)
+    """A command-line value as YAML, read as OmegaConf reads it (``1e-3`` is a float too):
+    ``0.2`` -> float, ``null`` -> None, ``[16,8]`` -> list."""
+    return _read_yaml(f"v: {text}")["v"]
+
+
+def _read_yaml(text: str) -> dict[str, Any]:
+    value = OmegaConf.to_container(OmegaConf.create(text))
+    return {str(k): v for k, v in value.items()} if isinstance(value, dict) else {}
 
 
 @functools.cache
 def _read(path: str) -> tuple[dict[str, Any], bool]:
     """(content, whether it is ``@package _global_``) of a file of ``ackermann.conf``."""
     text = files(CONF).joinpath(path).read_text()
-    data = yaml.load(text, Loader=_Loader) or {}
-    return data, "# @package _global_" in text
+    return _read_yaml(text), "# @package _global_" in text
 
 
 def _merge(into: dict[str, Any], values: dict[str, Any]) -> None:
-    """Hydra's merge: dicts key by key, everything else replaced."""
-    for key, value in values.items():
-        if isinstance(value, dict) and isinstance(into.get(key), dict):
-            _merge(into[key], value)
-        else:
-            into[key] = copy.deepcopy(value)
+    """Hydra's merge (OmegaConf's): dicts key by key, everything else replaced."""
+    merged = OmegaConf.to_container(OmegaConf.merge(into, values))
+    assert isinstance(merged, dict)
+    into.clear()
+    into.update(merged)
 
 
 def preset(group: str, name: str) -> tuple[dict[str, Any], bool]:
@@ -230,17 +219,14 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
         network, trained_dt = load_network(str(path))
         if abs(trained_dt - s.sim.dt) > 1e-12:
             raise ValueError(f"{path} was trained at sim.dt = {trained_dt:g}, not {s.sim.dt:g}")
-    seed = int(cfg.values["seed"])
     spec = MapSpec(**cfg.group("obstacles"))
-    obstacle_map = build_map(cfg.choices["obstacles"], spec, s.robot, s.planner)
-    plant = Plant.create(s.robot, s.asymmetry, GroundParams(friction=float(cfg.values["friction"])),
-                         kind=s.kind, dt=s.sim.dt, substeps=s.sim.substeps, surface=s.surface,
-                         seed=seed)  # fmt: skip
-    return ClosedLoopExperiment(
-        plant=plant, law=TrackingLaw.design(s.robot, s.gains, s.sim.dt), robot=s.robot,
-        sim=s.sim, scenario=ClosedLoop(**scenario_values), obstacle_map=obstacle_map,
-        reference=_reference(obstacle_map, spec, s.planner, s.sim), compensation=compensation,
-        network=network, seed=seed)  # fmt: skip
+    return ClosedLoopExperiment.create(
+        spec, map_name=cfg.choices["obstacles"], robot=s.robot, asymmetry=s.asymmetry,
+        ground=GroundParams(friction=float(cfg.values["friction"])), plant_kind=s.kind,
+        sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains,
+        scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
+        seed=int(cfg.values["seed"]),
+        planning=lambda m, planner, sim: _reference(m, spec, planner, sim))  # fmt: skip
 
 
 def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
