@@ -64,7 +64,7 @@ def simulate(
         None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
     ),
 ) -> None:
-    from .runner import run
+    from .runner import run  # noqa: PLC0415 (start-up: --help loads Typer only)
 
     raise typer.Exit(run("simulate", list(overrides or [])))
 
@@ -96,7 +96,7 @@ def train_residual(
         None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
     ),
 ) -> None:
-    from .runner import run
+    from .runner import run  # noqa: PLC0415 (start-up: --help loads Typer only)
 
     raise typer.Exit(run("train-residual", list(overrides or [])))
 
@@ -140,8 +140,8 @@ def sweep(
             f"ackermann sweep: --task must be simulate or train-residual (got {task!r})", err=True
         )
         raise typer.Exit(2)
-    from . import sweep as sweeping
-    from .errors import UsageError
+    from . import sweep as sweeping  # noqa: PLC0415 (start-up: --help loads Typer only)
+    from .errors import UsageError  # noqa: PLC0415 (start-up: --help loads Typer only)
 
     if aggregate is not None:
         try:

@@ -9,9 +9,11 @@ from typing import Any
 
 import numpy as np
 
+from ackermann.core.geometry import ObstacleMap
 from ackermann.core.params import surface_name
 from ackermann.core.residual import TARGETS, feature_set_name
-from ackermann.core.scenarios import DIRECTIONS
+from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
+from ackermann.core.training import TrainResult
 
 from .files import as_number, write_atomic
 
@@ -19,10 +21,10 @@ COLORS = {"left": "#1f77b4", "right": "#d62728"}
 
 
 def _pyplot() -> Any:
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib: heavy)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib: heavy)
 
     plt.rcParams.update(
         {
@@ -52,7 +54,7 @@ def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
     return [png, svg]
 
 
-def turn_test_figure(result: Any, ids: dict[str, Any]) -> Any:
+def turn_test_figure(result: TurnTestResult, ids: dict[str, Any]) -> Any:
     """Paths of the left and right turns, steering angle and speed over time."""
     plt = _pyplot()
     traj = result.trajectory
@@ -99,7 +101,7 @@ def _thin(n: int) -> slice:
     return slice(None, None, max(1, -(-n // MAX_POINTS)))
 
 
-def _obstacles(ax: Any, obstacle_map: Any) -> None:
+def _obstacles(ax: Any, obstacle_map: ObstacleMap) -> None:
     if obstacle_map.bounds is not None:
         x0, y0, x1, y1 = obstacle_map.bounds
         ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="0.35", lw=1.5,
@@ -110,11 +112,11 @@ def _obstacles(ax: Any, obstacle_map: Any) -> None:
         ax.text(*ob.label_point, ob.name, ha="center", va="center", fontsize=8, zorder=5)
 
 
-def _trajectory(ax: Any, result: Any, ids: dict[str, Any]) -> None:
+def _trajectory(ax: Any, result: ClosedLoopResult, ids: dict[str, Any]) -> None:
     run = result.run
     k = _thin(len(run.t))
     _obstacles(ax, result.obstacle_map)
-    ax.plot(run.references[k, 0, 0], run.references[k, 0, 1], "--", color="0.2", lw=1.0,
+    ax.plot(result.references[k, 0, 0], result.references[k, 0, 1], "--", color="0.2", lw=1.0,
             label="reference")  # fmt: skip
     x, y = run.state("x")[k, 0], run.state("y")[k, 0]
     legs = result.legs[k]
@@ -133,7 +135,7 @@ def _trajectory(ax: Any, result: Any, ids: dict[str, Any]) -> None:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
 
 
-def _error(ax: Any, result: Any) -> None:
+def _error(ax: Any, result: ClosedLoopResult) -> None:
     k = _thin(len(result.run.t))
     t = result.run.t[k]
     ax.plot(t, result.error[k] * 100, color="#1f77b4", lw=1.0, label="tracking error (eq. 14)")
@@ -147,10 +149,10 @@ def _error(ax: Any, result: Any) -> None:
     ax.legend(loc="upper right")
 
 
-def _reference_panels(axes: Any, result: Any) -> None:
+def _reference_panels(axes: Any, result: ClosedLoopResult) -> None:
     k = _thin(len(result.run.t))
     t = result.run.t[k]
-    ref = result.run.references[k, 0]
+    ref = result.references[k, 0]
     labels = [("dx_ref [m/s]", 2), ("dy_ref [m/s]", 3), ("ddx_ref [m/s²]", 4),
               ("ddy_ref [m/s²]", 5)]  # fmt: skip
     for ax, (label, j) in zip(axes.ravel(), labels, strict=True):
@@ -160,21 +162,22 @@ def _reference_panels(axes: Any, result: Any) -> None:
         ax.legend(loc="upper right")
 
 
-def _positions(ax: Any, result: Any) -> None:
+def _positions(ax: Any, result: ClosedLoopResult) -> None:
     run = result.run
     k = _thin(len(run.t))
     t = run.t[k]
     ax.plot(t, run.state("x")[k, 0], color="#1f77b4", label="x (robot)")
     ax.plot(t, run.state("y")[k, 0], color="#ff7f0e", label="y (robot)")
-    ax.plot(t, run.references[k, 0, 0], "--", color="k", lw=0.9, label="x_ref", zorder=3)
-    ax.plot(t, run.references[k, 0, 1], ":", color="k", lw=0.9, label="y_ref", zorder=3)
+    ax.plot(t, result.references[k, 0, 0], "--", color="k", lw=0.9, label="x_ref", zorder=3)
+    ax.plot(t, result.references[k, 0, 1], ":", color="k", lw=0.9, label="y_ref", zorder=3)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("position [m]")
     ax.set_title("(d) Robot x and y positions", fontsize=9)
     ax.legend(loc="upper right")
 
 
-def closed_loop_figures(result: Any, ids: dict[str, Any]) -> tuple[Any, dict[str, list]]:
+def closed_loop_figures(result: ClosedLoopResult, ids: dict[str, Any]
+                        ) -> tuple[Any, dict[str, list]]:  # fmt: skip
     """The paper's Fig. 10/11 as one composite, and the axes of each panel (a)-(d)."""
     plt = _pyplot()
     title = (f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, μ={ids['friction']:g} "
@@ -272,7 +275,7 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
 
 def fig12(rows: list[dict], swept: list[str]) -> Any:
     """Lateral acceleration over time for each mu (Table 5 names), and the summary panels."""
-    from matplotlib.ticker import LogFormatter
+    from matplotlib.ticker import LogFormatter  # noqa: PLC0415 (matplotlib: heavy)
 
     plt = _pyplot()
     mus = sorted({float(r["friction"]) for r in rows})
@@ -371,7 +374,7 @@ _RESIDUAL_AXES = {"d_long": ("longitudinal", "µm", 1e6), "d_lat": ("lateral", "
                   "d_psi": ("heading", "mrad", 1e3), "d_vx": ("speed", "mm/s", 1e3)}  # fmt: skip
 
 
-def training_figure(result: Any, features: tuple[str, ...], choices: dict[str, Any]) -> Any:
+def training_figure(result: TrainResult, features: tuple[str, ...], choices: dict[str, Any]) -> Any:
     """Fig. 8: training and validation loss per epoch, and predicted against actual one-step
     residuals on the test split (held-out trajectories), with R^2 and normalized MSE."""
     plt = _pyplot()

@@ -89,14 +89,14 @@ def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges,
     and du1, du2: the compensation's part of the applied u1, u2."""
     run = result.run
-    assert run.references is not None and run.corrections is not None  # closed loop, recorded
+    assert run.corrections is not None  # recorded by default
     cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
     data: dict[str, Any] = {"t": run.t, "direction": result.legs}
     for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
         data[name] = run.state(name)[:, 0]
     data["u1"], data["u2"] = cmds[:, 0], cmds[:, 1]
     for j, name in enumerate(CLOSED_LOOP_EXTRA[:6]):
-        data[name] = run.references[:, 0, j]
+        data[name] = result.references[:, 0, j]
     data["error"], data["a_lat"], data["clearance"] = result.error, result.a_lat, result.clearance
     for i, name in enumerate(BUMPER_COLUMNS):
         data[name] = result.bumper[:, i]

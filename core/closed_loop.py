@@ -48,7 +48,10 @@ from .rollout import Trajectory
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 RECORDABLE = ("corrections", "steer_demand", "estimates")
-ClosedLoopRun = Trajectory  # the result type's former name
+Arrays = tuple[np.ndarray, ...]
+# a Network for the kernel: feature ids, layer sizes, weights, relu?, x mean/std, y mean/std
+NetworkArrays = tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray,
+                      np.ndarray, np.ndarray]  # fmt: skip
 
 
 @njit(cache=True)
@@ -63,7 +66,7 @@ def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarra
 def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
              refs: np.ndarray, params: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
              dynamic: bool, n_delay: int, dt: float, substeps: int, nominal_substeps: int,
-             settings: np.ndarray, net: tuple, memory: tuple, out: tuple, work: tuple
+             settings: np.ndarray, net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays
              ) -> None:  # fmt: skip
     """Steps ``k0 .. k1-1`` of the loop, the one kernel of every run.
 
@@ -175,7 +178,7 @@ def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
                     observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
 
 
-def _network_arrays(compensation: Compensation, network: Network | None) -> tuple:
+def _network_arrays(compensation: Compensation, network: Network | None) -> NetworkArrays:
     if compensation.source == "network":
         if network is None:
             raise ValueError("compensation source 'network' needs a network")

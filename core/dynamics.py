@@ -17,12 +17,9 @@ steering commands, if any, follows the physical states.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
+import numpy as np
 from numba import njit
-
-if TYPE_CHECKING:
-    import numpy as np
 
 # --- state indices ---------------------------------------------------------------------
 X, Y, PSI, VX, DELTA, OMEGA, VY, YAW_RATE = range(8)

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -28,9 +29,7 @@ import numpy as np
 from .geometry import MapError, ObstacleMap
 from .params import ParameterError, check_range
 
-if TYPE_CHECKING:
-    from collections.abc import Callable
-
+if TYPE_CHECKING:  # scipy loads inside the functions that use it
     from scipy.interpolate import CubicSpline
 
 MAX_GRID_CELLS = 4e6  # ~ 100 m x 100 m at 5 cm
@@ -96,8 +95,8 @@ def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParam
     Being a travel cost, it has a single minimum, at the target: the descent cannot be caught
     in a local minimum (Dijkstra on the 8-connected grid computes it).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
+    from scipy.sparse import coo_matrix  # noqa: PLC0415 (scipy: heavy)
+    from scipy.sparse.csgraph import dijkstra  # noqa: PLC0415 (scipy: heavy)
 
     pts = [np.asarray(m.start), np.asarray(m.goal)]
     pts += [ob.outline for ob in m.obstacles]
@@ -179,7 +178,7 @@ def potential_field_path(m: ObstacleMap, start: tuple[float, float], target: tup
 def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray
                  ) -> Callable[[np.ndarray], np.ndarray]:  # fmt: skip
     """Bilinear interpolation of a grid field at points ``(n, 2)``."""
-    from scipy.interpolate import RegularGridInterpolator
+    from scipy.interpolate import RegularGridInterpolator  # noqa: PLC0415 (scipy: heavy)
 
     f = RegularGridInterpolator((ys, xs), values, bounds_error=False, fill_value=np.inf)
     return lambda pts: f(np.asarray(pts)[:, ::-1])
@@ -303,7 +302,7 @@ def _resample(points: np.ndarray, ds: float) -> np.ndarray:
 
 def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     """Gaussian smoothing with the end points held (odd reflection about each end)."""
-    from scipy.ndimage import gaussian_filter1d
+    from scipy.ndimage import gaussian_filter1d  # noqa: PLC0415 (scipy: heavy)
 
     if sigma_samples <= 0:
         return points.copy()
@@ -319,7 +318,7 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
 def course_spline(points: np.ndarray, ds: float) -> CubicSpline:
     """Cubic spline through a path resampled every ``ds``, parametrized by s = ds * index:
     the reference's positions and derivatives all come from it."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # noqa: PLC0415 (scipy: heavy)
 
     return CubicSpline(ds * np.arange(len(points)), points, axis=0)
 
@@ -421,7 +420,7 @@ def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams) -> np.ndarray:
 def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
                    ds: float = 0.01) -> Reference:  # fmt: skip
     """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration."""
-    from scipy.ndimage import maximum_filter1d
+    from scipy.ndimage import maximum_filter1d  # noqa: PLC0415 (scipy: heavy)
 
     path, goal_index = plan_course(m, p, ds)
     s = ds * np.arange(len(path))

@@ -29,16 +29,13 @@ the integrals of the heading and speed residuals, with no actuator path of their
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Iterable
 
 import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
 from .controller import G_DT
-
-if TYPE_CHECKING:
-    from collections.abc import Iterable
 
 MAX_LAG = 10  # longest command history a feature can ask for [samples]
 PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",

@@ -163,6 +163,12 @@ class ClosedLoopResult:
     legs: np.ndarray
     metrics: dict[str, float | int | bool]
 
+    @property
+    def references(self) -> np.ndarray:
+        """``(K+1, B, 6)`` the run's reference samples (a closed loop always records them)."""
+        assert self.run.references is not None
+        return self.run.references
+
 
 def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
                          ) -> np.ndarray:  # fmt: skip

@@ -124,7 +124,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
           progress: Callable[[int, int, float, float], None] | None = None
           ) -> TrainResult:  # fmt: skip
     """Fit the network; deterministic for a given seed on CPU."""
-    import torch
+    import torch  # noqa: PLC0415 (torch: heavy)
 
     torch.manual_seed(settings.seed)
     was_deterministic = torch.are_deterministic_algorithms_enabled()
@@ -208,7 +208,7 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
 
 
 def build_model(n_inputs: int, net: NetworkSettings) -> torch.nn.Sequential:
-    import torch
+    import torch  # noqa: PLC0415 (torch: heavy)
 
     act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[net.activation]
     layers: list[Any] = []
@@ -240,7 +240,7 @@ class ArtifactError(ValueError):
 def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings,
                   meta: dict) -> None:  # fmt: skip
     """``residual.pt``: weights, feature names, normalization, config and versions."""
-    import torch
+    import torch  # noqa: PLC0415 (torch: heavy)
 
     n = result.network
     payload = {
@@ -269,7 +269,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     path = Path(path)
     if not path.is_file():
         raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
-    import torch
+    import torch  # noqa: PLC0415 (torch: heavy)
 
     try:
         with warnings.catch_warnings():  # a foreign pickle may warn before it is refused
@@ -302,7 +302,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
 def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings) -> None:
     """The network with its z-scoring built in: raw features in, residuals out (ONNX
     opset 17), for use outside Python (the paper moved its network into MATLAB)."""
-    import torch
+    import torch  # noqa: PLC0415 (torch: heavy)
 
     n = result.network
     model = build_model(len(result.features), net)

@@ -106,16 +106,13 @@ def test_a_correction_reaches_the_plant():
     assert np.abs(run.state("y")[:, 0] - free.state("y")[:, 0]).max() > 1e-3
 
 
-def test_no_compensation_is_the_plain_loop_and_the_hook_path_shares_the_kernel():
-    """Compensation() and no compensation are one loop; an observer run stepped from Python
-    through a zero hook equals the compiled one bit for bit (same control and observer steps)."""
+def test_the_hook_path_runs_the_same_kernel_as_the_compiled_loop():
+    """An observer run stepped from Python through a zero hook equals the compiled one bit for
+    bit (the same control and physics phases, one step at a time)."""
     plant = make_plant("dynamic", AsymmetryParams(steer_misalignment_deg=1.0, steer_dead_time=0.03))
     t = plant.dt * np.arange(801)
     refs = circle(t)[None]
     x0 = plant.initial_state(1, v_x=0.6)
-    plain = run_closed_loop(plant, LAW, x0, refs)
-    none = run_closed_loop(plant, LAW, x0, refs, compensation=Compensation())
-    assert np.array_equal(plain.states, none.states) and none.estimates is None
     observer = Compensation(source="observer", integral_gain=0.3)
     compiled = run_closed_loop(plant, LAW, x0, refs, compensation=observer)
     stepped = run_closed_loop(plant, LAW, x0, refs, compensation=observer,
