@@ -63,18 +63,18 @@ def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarra
 
 
 @njit(cache=True)
-def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
-             refs: np.ndarray, params: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
-             dynamic: bool, n_delay: int, dt: float, substeps: int, nominal_substeps: int,
-             settings: np.ndarray, net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays
-             ) -> None:  # fmt: skip
-    """Steps ``k0 .. k1-1`` of the loop, the one kernel of every run.
+def _advance(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
+             nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
+             substeps: int, nominal_substeps: int, settings: np.ndarray, net: NetworkArrays,
+             memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
+    """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
-    Each step has two phases: ``control`` (the commands of every robot at step k into
-    ``out``: commands, corrections, estimates, demand; a zero-length record is skipped) and
-    ``physics`` (the plant step to k + 1, then the disturbance observer's update). The
-    compiled run calls both over all steps; the hook path calls them one step at a time with
-    the hook between. ``memory`` holds the integrals and filters across calls.
+    Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
+    commands, corrections, estimates, demand; a zero-length record is skipped), and 2k + 1,
+    physics (the plant step to k + 1, then the disturbance observer's update). The compiled
+    run calls all 2K phases at once; the hook path calls phase 0, then after the hook of each
+    step k its physics and the next step's control (one call a step). ``memory`` holds the
+    integrals and filters across calls.
     """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
     integral, observed, filtered = memory
@@ -88,8 +88,9 @@ def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
     alpha = settings[S_OBS_ALPHA]
     beta_f = settings[S_FILTER_ALPHA]
     nominal2 = nominal.reshape(1, -1)
-    for k in range(k0, k1):
-        if control:
+    for p in range(p0, p1):
+        k = p // 2
+        if p % 2 == 0:  # control
             for b in range(states.shape[1]):
                 state = states[k, b]
                 u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
@@ -166,8 +167,8 @@ def _advance(k0: int, k1: int, control: bool, physics: bool, states: np.ndarray,
                 if estimates.shape[0] > 0:
                     for i in range(4):
                         estimates[k, b, i] = r[i]
-        if not physics:
             continue
+        # physics
         states[k + 1] = step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
         if source == 2:  # the observer: the residual measured over this period, filtered
             for b in range(states.shape[1]):
@@ -253,16 +254,17 @@ def run_closed_loop(
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
             memory, out, work)  # fmt: skip
     if correction is None:
-        _advance(0, n_steps, True, True, states, refs, *args)
+        _advance(0, 2 * n_steps, states, refs, *args)
     else:
         commands, corrections = out[0], out[1]
+        _advance(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control
         for k in range(n_steps):
-            _advance(k, k + 1, True, False, states, refs, *args)
             delta = correction(k, states[k], refs[:, k], commands[k].copy())
             commands[k] += delta
             if corrections.shape[0] > 0:
                 corrections[k] += delta
-            _advance(k, k + 1, False, True, states, refs, *args)
+            # this step's physics, and the next step's control (none after the last)
+            _advance(2 * k + 1, min(2 * k + 3, 2 * n_steps), states, refs, *args)
     kept = {name: (out[i] if name in record else None)
             for i, name in ((1, "corrections"), (3, "steer_demand"))}  # fmt: skip
     return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],
