@@ -19,7 +19,9 @@ OVERRIDES_HELP = (
     "Hydra overrides: KEY=VALUE to change a value, GROUP=OPTION to pick a config file, "
     "+KEY=VALUE to add, ~KEY to delete; Hydra flags such as --cfg job pass through."
 )
-PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True}
+HELP = ["-h", "--help"]
+PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True,
+                "help_option_names": HELP}  # fmt: skip
 
 app = typer.Typer(
     name="ackermann",
@@ -35,7 +37,25 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     rich_markup_mode=None,
+    context_settings={"help_option_names": HELP},
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version  # noqa: PLC0415 (start-up: only for --version)
+
+        typer.echo(f"ackermann {version('ackermann')}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    show_version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),  # fmt: skip
+) -> None:
+    """The commands below; ``--version`` answers before any of them."""
 
 
 @app.command(

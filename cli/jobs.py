@@ -22,7 +22,45 @@ from .errors import UsageError
 from .files import JOB_TIME, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
+RUN_MARK = ".ackermann-run"  # created exclusively in a directory claimed for one run or sweep
 Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choices)
+
+
+def check_results_root() -> None:
+    """``ACKERMANN_RESULTS`` set but empty would root results at ``/``: refused."""
+    if os.environ.get("ACKERMANN_RESULTS") == "":
+        raise UsageError("ACKERMANN_RESULTS is set but empty: unset it (results go to results/) "
+                         "or set it to a directory")  # fmt: skip
+
+
+def claim(path: Path, key: str, *, unique: bool) -> Path:
+    """Create ``path`` and claim it for one run (or one sweep), atomically: the claim is a
+    marker file created with O_EXCL, so of any number of concurrent commands exactly one gets
+    a directory. A directory that holds a run already (or whose run is going on) is refused,
+    naming ``key``; with ``unique`` (a default, timestamped name) the next free
+    ``<name>-1``, ``<name>-2``, ... is taken instead."""
+    if not str(path).strip() or str(path) == ".":
+        raise UsageError(f"{key}: empty; give a directory for the results")
+    for i in range(1000 if unique else 1):
+        where = path if i == 0 else path.with_name(f"{path.name}-{i}")
+        try:
+            where.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"{key}: cannot create {where} ({exc.strerror or exc})") from None
+        used = any((where / name).exists() for name in ("metrics.csv", "FAILED", "multirun.yaml"))
+        try:
+            fd = -1 if used else os.open(where / RUN_MARK, os.O_CREAT | os.O_EXCL | os.O_WRONLY,
+                                         0o644)  # fmt: skip
+        except FileExistsError:
+            fd = -1
+        except OSError as exc:
+            raise UsageError(f"{key}: cannot write in {where} ({exc.strerror or exc})") from None
+        if fd >= 0:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(f"pid {os.getpid()}\n")
+            return where
+    raise UsageError(f"{key}: {path} already holds a run (or one is running there); choose a "
+                     "new directory or remove that one")  # fmt: skip
 
 
 def run_task(command: str, work: Work, publish: Work | None = None) -> None:

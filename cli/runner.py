@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import hydra
@@ -24,6 +25,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from . import commands
 from .errors import UsageError
+from .jobs import check_results_root, claim
 from .schema import register, unknown_key_message
 
 __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
@@ -172,18 +174,34 @@ def run(command: str, args: list[str]) -> int:
     """Validate, then run ``command``'s task under ``hydra.main``; returns the exit code."""
     spec = commands.task(command)
     try:
-        overrides, info_only = split_overrides(args)
+        overrides, flags, info_only = split_args(args)
+        check_results_root()
         cfg = compose(spec.config_name, overrides)
         if not info_only:
             try:
                 spec.build(as_run(cfg))
+                run_dir = Path(str(cfg.hydra.run.dir))
             except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
                 raise UsageError(describe_composition_error(exc, overrides, spec.config_name)
                                  ) from exc  # fmt: skip
+            # the run's directory, claimed now (Hydra would compute its timestamp anew)
+            given = [o for o in overrides if o.split("=", 1)[0] == "hydra.run.dir"]
+            run_dir = claim(run_dir, "hydra.run.dir", unique=not given)
+            overrides = [o for o in overrides if o not in given]
+            args = [*overrides, f"hydra.run.dir={quote(str(run_dir))}", *flags]
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
     return run_hydra(spec.task, spec.config_name, args)
+
+
+def quote(value: str) -> str:
+    """``value`` as one quoted Hydra override value (commas, spaces and '=' kept as text)."""
+    if "'" not in value:
+        return f"'{value}'"
+    if '"' not in value:
+        return f'"{value}"'
+    raise UsageError(f"{value}: a path with both kinds of quote cannot be given to Hydra")
 
 
 def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> int:

@@ -30,8 +30,8 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, figures
 from .errors import UsageError
 from .files import JOB_TIME, as_number, write_csv
-from .jobs import RESUME_ENV
-from .runner import as_run, composing, describe_composition_error, run_hydra, split_args
+from .jobs import RESUME_ENV, check_results_root, claim
+from .runner import as_run, composing, describe_composition_error, quote, run_hydra, split_args
 
 
 def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
@@ -145,18 +145,20 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         if resume is not None:  # the recorded sweep, of the recorded command
             command, overrides = _resumed(resume, overrides)
         spec = commands.task(command)
+        check_results_root()
         count, _ = preflight(spec.config_name, spec.check, overrides)
+        root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
+        sweep_dir = resume or claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
+                                    "ACKERMANN_RESULTS", unique=True)  # fmt: skip
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
-    root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
-    sweep_dir = resume or root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
     print(f"sweep: {count} jobs -> {sweep_dir}")
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
-    hydra_args = [*overrides, f"hydra.sweep.dir={sweep_dir}", "hydra.mode=MULTIRUN",
+    hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}", *flags]  # fmt: skip
     with _preflighted():
         run_hydra(spec.sweep_job, spec.config_name, hydra_args)

@@ -49,6 +49,19 @@ def test_help_lists_commands_and_examples():
     assert "OVERRIDES" in sim.output
 
 
+@pytest.mark.parametrize("command", [[], ["simulate"], ["train-residual"], ["sweep"]])
+def test_dash_h_is_help_wherever_help_is(command):
+    long, short = runner.invoke(app, [*command, "--help"]), runner.invoke(app, [*command, "-h"])
+    assert short.exit_code == 0 and short.output == long.output
+
+
+def test_version():
+    from importlib.metadata import version
+
+    out = runner.invoke(app, ["--version"])
+    assert out.exit_code == 0 and out.output.strip() == f"ackermann {version('ackermann')}"
+
+
 def test_help_imports_no_heavy_library():
     code = (
         "import sys; import ackermann.cli.app as a; "
@@ -267,3 +280,49 @@ def test_the_console_script_runs_exit_handlers_and_keeps_the_exit_code(tmp_path)
     ok = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True,
                         env=env, timeout=120)  # fmt: skip
     assert ok.returncode == 0 and "Commands:" in ok.stdout
+
+
+def test_a_run_directory_that_holds_a_run_is_refused(tmp_path):
+    target = tmp_path / "run"
+    args = ["simulate", "scenario=turn_test", "sim.duration=6", f"hydra.run.dir={target}"]
+    assert runner.invoke(app, args).exit_code == 0
+    before = (target / "metrics.csv").read_bytes()
+    again = runner.invoke(app, [*args, "friction=0.3"])
+    assert again.exit_code == 2
+    assert again.output.strip() == (f"ackermann simulate: hydra.run.dir: {target} already holds "
+                                    "a run (or one is running there); choose a new directory or "
+                                    "remove that one")  # fmt: skip
+    assert (target / "metrics.csv").read_bytes() == before  # nothing of the first run lost
+    assert not (target / "FAILED").exists()
+
+
+def test_empty_or_unusable_result_locations_are_refused(tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    cases = [
+        (["hydra.run.dir="], "hydra.run.dir: empty; give a directory for the results"),
+        ([f"hydra.run.dir={blocker}/run"], "hydra.run.dir: cannot create"),
+    ]
+    for overrides, message in cases:
+        out = runner.invoke(app, ["simulate", "scenario=turn_test", *overrides])
+        assert out.exit_code == 2 and out.output.startswith(f"ackermann simulate: {message}")
+        assert len(out.output.strip().splitlines()) == 1
+    monkeypatch.setenv("ACKERMANN_RESULTS", "")
+    for command in (["simulate"], ["sweep", "friction=0.2,0.3"]):
+        out = runner.invoke(app, command)
+        assert out.exit_code == 2 and "ACKERMANN_RESULTS is set but empty" in out.output
+
+
+def test_a_claim_is_exclusive_under_concurrency(tmp_path):
+    """However many commands claim the same default directory at once, each gets its own."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ackermann.cli.errors import UsageError
+    from ackermann.cli.jobs import claim
+
+    base = tmp_path / "2026-01-01_00-00-00"
+    with ThreadPoolExecutor(8) as pool:
+        got = list(pool.map(lambda _: claim(base, "k", unique=True), range(16)))
+    assert len(set(got)) == 16 and base in got
+    with pytest.raises(UsageError, match="k: .* already holds a run"):
+        claim(base, "k", unique=False)

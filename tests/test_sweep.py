@@ -277,3 +277,31 @@ def test_text_cells_with_commas_survive_the_csv(tmp_path):
     with (tmp_path / "t.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert rows == [{"point": "network.hidden=[16,8]", "x": "1.5"}, {"point": 'say "hi"', "x": "2"}]
+
+
+def test_two_sweeps_in_the_same_second_get_their_own_directories(results, monkeypatch):
+    from ackermann.cli import sweep as sweeping
+
+    monkeypatch.setattr(sweeping.time, "strftime", lambda fmt: "2026-01-01_00-00-00")
+    first = runner.invoke(app, ["sweep", "friction=0.3,0.4", *FAST])
+    second = runner.invoke(app, ["sweep", "seed=7,8,9", *FAST])
+    assert first.exit_code == 0 and second.exit_code == 0, first.output + second.output
+    dirs = sorted((results / "sweeps").iterdir())
+    assert [d.name for d in dirs] == ["2026-01-01_00-00-00", "2026-01-01_00-00-00-1"]
+    assert [len(_summary(d)) for d in dirs] == [2, 3]
+    assert {r["friction"] for r in _summary(dirs[0])} == {"0.3", "0.4"}
+
+
+@pytest.mark.slow
+def test_concurrent_sweeps_do_not_mix(results):
+    """The reported case: two sweeps started together, each with its own directory, jobs and
+    summary, and each reporting its own jobs."""
+    cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", *FAST]
+    pipe = subprocess.PIPE
+    procs = [subprocess.Popen([*cmd, points], stdout=pipe, stderr=pipe, text=True)
+             for points in ("friction=0.3,0.4", "seed=7,8,9")]  # fmt: skip
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert "2 of 2 jobs succeeded" in outs[0][0] and "3 of 3 jobs succeeded" in outs[1][0]
+    dirs = sorted((results / "sweeps").iterdir())
+    assert sorted(len(_summary(d)) for d in dirs) == [2, 3]
