@@ -31,8 +31,8 @@ app = typer.Typer(
         "Knights et al., Symmetry 2025, 17, 1488).\n\n"
         "Every command takes Hydra overrides, e.g.\n\n"
         "  ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric\n\n"
-        "Results go to results/<command>/<timestamp>/ (set ACKERMANN_RESULTS to move the "
-        "root, or hydra.run.dir=DIR for one run)."
+        "Results go to results/<command>/<timestamp>/ and results/sweeps/<timestamp>/ (set "
+        "ACKERMANN_RESULTS to move the root, or hydra.run.dir=DIR for one run)."
     ),
     add_completion=False,
     no_args_is_help=True,

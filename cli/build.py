@@ -5,6 +5,7 @@ with :mod:`ackermann.core.experiment`."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -38,7 +39,7 @@ from ackermann.core.params import (
     surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, make_reference
-from ackermann.core.plant import Plant, PlantKind, PlantSettings
+from ackermann.core.plant import Plant, PlantKind, PlantSettings, automatic_substeps
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
@@ -86,7 +87,10 @@ def choices(cfg: DictConfig) -> dict[str, Any]:
 
 
 def identifiers(cfg: DictConfig, picked: dict[str, Any]) -> dict[str, Any]:
-    """Config identifiers written beside every metric (what produced this row)."""
+    """Config identifiers written beside every metric (what produced this row): the options
+    picked, then ``overrides`` (the run's own, as given) and ``config_hash`` (of the whole
+    resolved config: equal hashes, equal configs)."""
+    overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
     return {
         "scenario": picked.get("scenario", "?"),
         "map": picked.get("obstacles", "?"),
@@ -99,7 +103,17 @@ def identifiers(cfg: DictConfig, picked: dict[str, Any]) -> dict[str, Any]:
         "seed": int(cfg.seed),
         "residual": picked.get("residual", "?"),
         "compensation": picked.get("compensation", "?"),
+        "overrides": " ".join(overrides),
+        "config_hash": config_hash(cfg),
     }
+
+
+def config_hash(cfg: DictConfig) -> str:
+    """``cfg-`` and 16 hex digits of the resolved config's SHA-256 (Hydra's own node left out)."""
+    task = {str(k): cfg[k] for k in cfg if k != "hydra"}
+    data = OmegaConf.to_container(OmegaConf.create(task), resolve=True)
+    text = json.dumps(data, sort_keys=True, default=str)
+    return "cfg-" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -118,9 +132,9 @@ class RobotSetup:
 def build_robot(cfg: DictConfig, config: str) -> RobotSetup:
     """Check the top-level keys of ``config`` and build the shared groups (the steering dead
     time must be a whole number of samples)."""
-    top = set(group_fields("", config))
+    known = set(group_fields("", config))
     for name in cfg:
-        if name not in top and name != "hydra":
+        if name not in known and name != "hydra":
             raise UsageError(unknown_key_message(str(name), config))
     setup = RobotSetup(
         robot=make(RobotParams, "robot", node(cfg, "robot")),
@@ -135,6 +149,12 @@ def build_robot(cfg: DictConfig, config: str) -> RobotSetup:
         dead_time_steps(setup.asymmetry, setup.sim.dt)
     except ParameterError as exc:
         raise UsageError(f"asymmetry.{exc}") from exc
+    top = setup.robot.top_speed
+    for key in ("max_speed", "start_speed"):
+        value = getattr(setup.planner, key)
+        if value > top:
+            raise UsageError(f"planner.{key} must be <= the robot's top speed at "
+                             f"robot.max_drive_voltage ({top:.4g} m/s); got {value:g}")  # fmt: skip
     return setup
 
 
@@ -156,6 +176,7 @@ class SimulationSetup:
     seed: int
     experiment: ClosedLoopExperiment | None = None
     turn_test: TurnTest | None = None
+    notes: tuple[str, ...] = ()  # one-line notes on settings that act otherwise than asked
 
     @property
     def robot(self) -> RobotParams:
@@ -197,7 +218,8 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
         plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
                              substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
         return SimulationSetup(scenario_kind="turn_test", shared=shared, ground=ground,
-                               plant=plant, seed=seed, turn_test=turn_test)  # fmt: skip
+                               plant=plant, seed=seed, turn_test=turn_test,
+                               notes=_substep_notes(plant, sim))  # fmt: skip
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(choices(cfg).get("obstacles", "map"))
@@ -207,7 +229,7 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
         raise UsageError(f"obstacles: {exc}") from exc
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
-    compensation, network = build_compensation(cfg, robot, sim)
+    compensation, network, trained_plant = build_compensation(cfg, robot, sim)
 
     def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings) -> Reference | None:
         return plan_reference(m, spec, planner, s) if plan else None
@@ -217,8 +239,24 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
         gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
         seed=seed, planning=planning)  # fmt: skip
+    notes = _substep_notes(experiment.plant, sim)
+    if trained_plant is not None and trained_plant != shared.plant.kind:
+        notes += (f"residual.path was trained on plant={trained_plant}; this run is "
+                  f"plant={shared.plant.kind}",)  # fmt: skip
     return SimulationSetup(scenario_kind="closed_loop", shared=shared, ground=ground,
-                           plant=experiment.plant, seed=seed, experiment=experiment)  # fmt: skip
+                           plant=experiment.plant, seed=seed, experiment=experiment,
+                           notes=notes)  # fmt: skip
+
+
+def _substep_notes(plant: Plant, sim: SimSettings) -> tuple[str, ...]:
+    """A note where ``sim.substeps`` is below what the model's stiffness needs."""
+    needed = automatic_substeps(plant.params[0], plant.kind, plant.dt)
+    if sim.substeps is not None and sim.substeps < needed:
+        return (
+            f"sim.substeps={sim.substeps} is below the {needed} RK4 sub-steps this model's "
+            "stiffness needs (sim.substeps=null picks them): results may be inaccurate",
+        )
+    return ()
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
@@ -267,8 +305,9 @@ def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerPar
 
 
 def build_compensation(cfg: DictConfig, robot: RobotParams, sim: SimSettings
-                       ) -> tuple[Compensation, Network | None]:  # fmt: skip
-    """The run's Compensation (compensation group + residual group) and network, checked."""
+                       ) -> tuple[Compensation, Network | None, str | None]:  # fmt: skip
+    """The run's Compensation (compensation group + residual group), network, and the plant
+    the network was trained on, checked."""
     res = node(cfg, "residual")
     enabled, path = bool(res.pop("enabled")), str(res.pop("path"))
     residual = make(ResidualSettings, "residual", res)
@@ -277,15 +316,16 @@ def build_compensation(cfg: DictConfig, robot: RobotParams, sim: SimSettings
         raise UsageError(f"residual=on and compensation={settings.kind} both correct with a "
                          "residual estimate; pick one (compensation=none or integral "
                          "go with residual=on)")  # fmt: skip
-    network = load_network(path, robot, sim.dt) if enabled else None
-    return Compensation.from_settings(settings, residual, network=enabled), network
+    network, trained_plant = load_network(path, robot, sim.dt) if enabled else (None, None)
+    return Compensation.from_settings(settings, residual, network=enabled), network, trained_plant
 
 
 _NETWORKS: dict[tuple[str, float], tuple[Network, dict]] = {}  # by path and modification time
 
 
-def load_network(path: str, robot: RobotParams, dt: float) -> Network:
-    """The residual network at ``path``, checked against this run's robot and period."""
+def load_network(path: str, robot: RobotParams, dt: float) -> tuple[Network, str | None]:
+    """The residual network at ``path``, checked against this run's robot and period, and the
+    plant it was trained on."""
     key: tuple[str, float] | None
     try:
         key = (os.path.abspath(path), os.path.getmtime(path))
@@ -315,7 +355,8 @@ def load_network(path: str, robot: RobotParams, dt: float) -> Network:
             raise UsageError(f"residual.path: {path} was trained for another robot "
                              f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
                              "this robot with `ackermann train-residual`")  # fmt: skip
-    return network
+    plant = meta.get("plant")
+    return network, None if plant is None else str(plant)
 
 
 def start_state(setup: SimulationSetup) -> np.ndarray:
@@ -355,6 +396,10 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     data_path, cache = data.pop("path"), bool(data.pop("cache"))
     data["frictions"] = tuple(float(v) for v in data["frictions"])
     data_settings = make(DataSettings, "data", data)
+    if data_settings.max_speed > shared.robot.top_speed:
+        raise UsageError(f"data.max_speed must be <= the robot's top speed at "
+                         f"robot.max_drive_voltage ({shared.robot.top_speed:.4g} m/s); got "
+                         f"{data_settings.max_speed:g}")  # fmt: skip
     if data_path is not None and not Path(data_path).is_file():
         raise UsageError(f"data.path: {data_path}: no such dataset file")
     spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(

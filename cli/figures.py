@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,8 @@ COLORS = {"left": "#1f77b4", "right": "#d62728"}
 
 
 def _pyplot() -> Any:
+    # its font cache, built on first use, would log an INFO line into every run's output
+    logging.getLogger("matplotlib").setLevel(logging.WARNING)
     import matplotlib  # noqa: PLC0415 (matplotlib: heavy)
 
     matplotlib.use("Agg")

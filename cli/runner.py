@@ -90,14 +90,30 @@ def compose(config_name: str, overrides: list[str]) -> DictConfig:
         return compose_one(overrides)
 
 
+# config options that come with a package of their own, and how to get it
+OPTIONAL_PLUGINS = {"hydra/launcher": {
+    "ray": "install Ray's launcher in an environment of its own: pip install 'ackermann[ray]' "
+           "(it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
+}}  # fmt: skip
+
+
 class Composer:
     """``compose_one(overrides)`` of :func:`composing`, with the config ``groups`` it knows."""
 
-    def __init__(self, config_name: str, groups: set[str]) -> None:
+    def __init__(self, config_name: str, groups: set[str], options: Callable[[str], list[str]]
+                 ) -> None:  # fmt: skip
         self.config_name = config_name
         self.groups = groups
+        self.options = options
 
     def __call__(self, overrides: list[str]) -> DictConfig:
+        for o in overrides:  # a run needs every group: deleting one ran on bare schema defaults
+            key = o.split("=", 1)[0]
+            if key.startswith("~") and key[1:] in self.groups and key[1:] != "hydra":
+                group = key[1:]
+                choices = "|".join(self.options(group))
+                raise UsageError(f"{o}: the {group} group cannot be deleted (every run needs "
+                                 f"one); pick an option instead: {group}={choices}")  # fmt: skip
         try:
             cfg = hydra_compose(config_name=self.config_name, overrides=overrides,
                                 return_hydra_config=True)  # fmt: skip
@@ -117,7 +133,8 @@ def composing(config_name: str) -> Iterator[Composer]:
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
             loader = GlobalHydra.instance().config_loader()
-            yield Composer(config_name, set(loader.list_groups("")))
+            yield Composer(config_name, set(loader.list_groups("")),
+                           lambda group: sorted(loader.get_group_options(group)))  # fmt: skip
     finally:
         GlobalHydra.instance().clear()
 
@@ -139,7 +156,7 @@ def describe_composition_error(exc: BaseException, overrides: list[str],
         e = e.__cause__ or e.__context__
     for err in chain:
         if isinstance(err, MissingConfigException):
-            group = (err.missing_cfg_file or "").split("/")[0]
+            group = (err.missing_cfg_file or "").rpartition("/")[0]  # hydra/launcher/ray
             wanted = next(
                 (
                     o.split("=", 1)[1]
@@ -149,6 +166,9 @@ def describe_composition_error(exc: BaseException, overrides: list[str],
                 "?",
             )
             options = ", ".join(sorted(err.options or [])) or "none"
+            if group in OPTIONAL_PLUGINS and wanted in OPTIONAL_PLUGINS[group]:
+                need = OPTIONAL_PLUGINS[group][wanted]
+                return f"{group}={wanted}: not installed here ({need}); installed: {options}"
             if group and err.options:
                 return f"{group}={wanted}: unknown option for '{group}'; choose one of: {options}"
             return _first_line(err)

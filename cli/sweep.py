@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import csv
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -146,6 +147,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
             command, overrides = _resumed(resume, overrides)
         spec = commands.task(command)
         check_results_root()
+        _check_launcher(overrides)
         count, _ = preflight(spec.config_name, spec.check, overrides)
         root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
         sweep_dir = resume or claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
@@ -164,6 +166,16 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     summary = aggregate(sweep_dir)
     return report(summary, sweep_dir)
+
+
+def _check_launcher(overrides: list[str]) -> None:
+    """A launcher that cannot work on this machine is refused before any job (Slurm's needs
+    ``sbatch``; submitit would otherwise fail inside Hydra, job by job)."""
+    for o in overrides:
+        if o.replace(" ", "") == "hydra/launcher=submitit_slurm" and shutil.which("sbatch") is None:
+            raise UsageError("hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
+                             "not on PATH); run the sweep where Slurm is, or try it here with "
+                             "hydra/launcher=submitit_local")  # fmt: skip
 
 
 @contextmanager

@@ -26,26 +26,53 @@ def run_setup(setup: build.SimulationSetup) -> ClosedLoopResult | TurnTestResult
                          initial=build.start_state(setup))  # fmt: skip
 
 
-def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]) -> None:
+def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]
+                  ) -> ClosedLoopResult | TurnTestResult:  # fmt: skip
     """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
     result = run_setup(setup)
     if isinstance(result, TurnTestResult):
         output.write_turn_test(run_dir, result, ids, setup.plant)
     else:
         output.write_closed_loop(run_dir, result, ids, setup.plant)
+    return result
+
+
+def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> str:
+    """The run's outcome and main metrics, in a line or two."""
+    if isinstance(result, TurnTestResult):
+        return (
+            f"turn test: radius left {result.radius_left:.4f} m, right "
+            f"{result.radius_right:.4f} m, asymmetry {result.radius_asymmetry:.3g}"
+        )
+    m = result.metrics
+    course = ", ".join(
+        [
+            "goal reached" if m["goal_reached"] else "goal NOT reached",
+            "returned home" if m["returned_home"] else "NOT returned home",
+            f"{m['collisions']} collision{'s' if m['collisions'] != 1 else ''}",
+        ]
+    )
+    return (f"closed loop on {ids['map']}: {course}\n"
+            f"  rms_error_steady {m['rms_error_steady']:.4f} m, max_error "
+            f"{m['max_error']:.4f} m, min_clearance {m['min_clearance']:.3f} m")  # fmt: skip
 
 
 def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -> None:
-    """One-line notes on settings that have no effect in this run."""
-    if setup.plant.kind == "kinematic" and ids["unevenness"] != "flat":
-        print(f"ackermann simulate: note: surface={ids['unevenness']} acts on plant=dynamic "
-              "only (the no-slip plant's constraints carry any lateral force)",
-              file=sys.stderr)  # fmt: skip
-    ignored = [o for o in HydraConfig.get().overrides.task if o.startswith("residual.")
+    """One-line notes on settings that have no effect in this run, or not the one asked for."""
+    notes = list(setup.notes)
+    given = list(HydraConfig.get().overrides.task)
+    if setup.plant.kind == "kinematic":
+        if ids["unevenness"] != "flat":
+            notes.append(f"surface={ids['unevenness']} acts on plant=dynamic only (the no-slip "
+                         "plant's constraints carry any lateral force)")  # fmt: skip
+        if any(o.split("=", 1)[0] == "friction" for o in given):
+            notes.append("friction acts on plant=dynamic only (the no-slip plant never slides)")
+    ignored = [o for o in given if o.startswith("residual.")
                and not o.startswith("residual.enabled")]  # fmt: skip
     if ignored and not cfg.residual.enabled:
-        print(f"ackermann simulate: note: {ignored[0]} has no effect without residual=on",
-              file=sys.stderr)  # fmt: skip
+        notes.append(f"{ignored[0]} has no effect without residual=on")
+    for note in notes:
+        print(f"ackermann simulate: note: {note}", file=sys.stderr)
 
 
 def simulate_task(cfg: DictConfig) -> None:
@@ -55,7 +82,7 @@ def simulate_task(cfg: DictConfig) -> None:
         setup = build.build_simulation(cfg)
         ids = build.identifiers(cfg, picked)
         _notes(cfg, setup, ids)
-        run_and_write(setup, run_dir, ids)
+        print(outcome(run_and_write(setup, run_dir, ids), ids))
 
     run_task("simulate", work)
 

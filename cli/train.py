@@ -216,7 +216,7 @@ def train_residual_task(cfg: DictConfig) -> None:
 
     def work(run_dir: Path, picked: dict[str, Any]) -> None:
         built.append(build_training(cfg))
-        _report(train_and_write(built[0], cfg, run_dir, picked))
+        _report(train_and_write(built[0], cfg, run_dir, picked), built[0])
 
     def publish(run_dir: Path, picked: dict[str, Any]) -> None:
         setup = built[0]
@@ -226,14 +226,18 @@ def train_residual_task(cfg: DictConfig) -> None:
     run_task("train-residual", work, publish)
 
 
-def _report(metrics: dict[str, Any]) -> None:
+def _report(metrics: dict[str, Any], setup: TrainingSetup) -> None:
     print(f"test R^2 (mean of 4 outputs) {metrics['r2_mean']:.3f}: " + ", ".join(
         f"{k[3:]} {metrics[k]:.3f}" for k in metrics if k.startswith("r2_d_")))  # fmt: skip
     r2 = metrics["r2_mean"]
     if not r2 >= 0.5:  # also NaN
+        nominal = setup.plant_kind == "kinematic" and setup.asymmetry.is_symmetric
+        why = ("this plant equals the nominal model: there is nothing to learn" if nominal
+               else f"with {setup.train.epochs} epochs on {setup.data.samples} samples; more "
+               "(train.epochs, data.samples) may help")  # fmt: skip
         print(f"ackermann train-residual: note: test R^2 {r2:.3f}: the network explains little "
-              "of the residual (on a plant equal to the nominal model there is nothing to "
-              "learn); residual=on will still use it", file=sys.stderr)  # fmt: skip
+              f"of the residual ({why}); residual=on will still use it",
+              file=sys.stderr)  # fmt: skip
 
 
 def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str, Any]) -> None:
@@ -242,8 +246,15 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str,
     tmp = dest.with_name(dest.name + ".part")
     shutil.copyfile(artifact, tmp)
     tmp.replace(dest)
-    print(f"network: {dest} (simulate residual=on uses it for plant={setup.plant_kind} "
-          f"asymmetry={picked.get('asymmetry', '?')})")  # fmt: skip
+    plant, asymmetry = setup.plant_kind, picked.get("asymmetry", "?")
+    default = Path(os.environ.get("ACKERMANN_RESULTS") or "results") / "residual" / (
+        f"{plant}-{asymmetry}.pt")  # fmt: skip
+    if dest.resolve() == default.resolve():
+        print(f"network: {dest} (simulate residual=on uses it for plant={plant} "
+              f"asymmetry={asymmetry})")  # fmt: skip
+    else:
+        print(f"network: {dest} (use it with: ackermann simulate residual=on "
+              f"residual.path={dest} plant={plant} asymmetry={asymmetry})")  # fmt: skip
 
 
 def train_sweep_job_task(cfg: DictConfig) -> str:

@@ -19,7 +19,7 @@ import numpy as np
 from .closed_loop import run_closed_loop
 from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
-from .geometry import ObstacleMap, make_map
+from .geometry import MapError, ObstacleMap, make_map
 from .params import (
     AsymmetryParams,
     GroundParams,
@@ -77,8 +77,8 @@ class MapSpec:
     dict: name, type and its shape's keys, see :func:`ackermann.core.geometry.make_obstacle`)
     and optional arena walls."""
 
-    start: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    goal: list[float] = field(default_factory=lambda: [1.0, 0.0])
+    start: list[float] | None = None  # [x, y] [m]; a map must give it
+    goal: list[float] | None = None  # [x, y] [m]; a map must give it
     obstacles: list[dict] = field(default_factory=list)
     bounds: list[float] | None = None  # arena walls [x_min, y_min, x_max, y_max]
 
@@ -93,7 +93,11 @@ def keep_out(robot: RobotParams, planner: PlannerParams) -> float:
 def build_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
               ) -> ObstacleMap:  # fmt: skip
     """The checked obstacle map of ``spec`` (:class:`~ackermann.core.geometry.MapError` when
-    start or goal lack room, or an obstacle is malformed)."""
+    start or goal is missing or lacks room, or an obstacle is malformed)."""
+    for key in ("start", "goal"):
+        if getattr(spec, key) is None:
+            raise MapError(f"map {name}: no {key} (a map gives start: [x, y] and goal: [x, y]; "
+                           "an empty map file gives neither)")  # fmt: skip
     return make_map(name, spec.start, spec.goal, spec.obstacles,
                     keep_out=keep_out(robot, planner), bounds=spec.bounds)  # fmt: skip
 

@@ -126,6 +126,13 @@ class RobotParams:
         check_range(self, "rolling_resistance", 0.0, 0.3)
 
     @property
+    def top_speed(self) -> float:
+        """[m/s] steady speed at full drive voltage on flat ground, driving straight:
+        Cu2 u2_max = CVx v + c_rr m g (the fastest a reference can ask the robot to go)."""
+        drive = self.drive_force_gain * self.max_drive_voltage
+        return (drive - self.rolling_resistance * self.mass * GRAVITY) / self.drive_force_damping
+
+    @property
     def rear_distance(self) -> float:
         """lr [m]: CG to rear axle, lr = Cl*l."""
         return self.distance_ratio * self.wheelbase
@@ -186,7 +193,7 @@ class RobotParams:
 
 @dataclass(frozen=True)
 class AsymmetryParams:
-    """Left/right imperfections of the real robot (paper section 2.3.2 and MODEL.md).
+    """Left/right imperfections of the real robot (paper section 2.3.2 and docs/model.md).
 
     Steering branches (eq. 7) follow the direction the servo is driven, u1 + omega_delta, with
     the convention delta > 0 = left: the ``left`` branch steers toward delta > 0 (u1 > 0).

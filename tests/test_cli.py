@@ -326,3 +326,58 @@ def test_a_claim_is_exclusive_under_concurrency(tmp_path):
     assert len(set(got)) == 16 and base in got
     with pytest.raises(UsageError, match="k: .* already holds a run"):
         claim(base, "k", unique=False)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["~robot"], "~robot: the robot group cannot be deleted (every run needs one); pick an "
+                 "option instead: robot=derived|paper_literal"),
+    (["hydra/launcher=ray"], "hydra/launcher=ray: not installed here (install Ray's launcher"),
+    (["planner.max_speed=1e6"], "planner.max_speed must be <= the robot's top speed at "
+                                "robot.max_drive_voltage (1.427 m/s); got 1e+06"),
+    (["scenario=turn_test", "planner.clearance=-1"], "planner.clearance must be in (0, inf)"),
+])  # fmt: skip
+def test_settings_that_used_to_run_silently_are_refused(overrides, message, tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    out = runner.invoke(app, ["simulate", *overrides])
+    assert out.exit_code == 2, out.output
+    assert out.output.startswith(f"ackermann simulate: {message}"), out.output
+    assert len(out.output.strip().splitlines()) == 1
+    assert not (tmp_path / "simulate").exists()
+
+
+def test_an_empty_map_file_is_refused(tmp_path):
+    maps = tmp_path / "maps" / "obstacles"
+    maps.mkdir(parents=True)
+    (maps / "mine.yaml").write_text("")
+    out = runner.invoke(app, ["simulate", "obstacles=mine",
+                              f"hydra.searchpath=[file://{tmp_path / 'maps'}]"])  # fmt: skip
+    assert out.exit_code == 2
+    assert "obstacles: map mine: no start (a map gives start: [x, y] and goal" in out.output
+
+
+def test_notes_on_settings_that_act_otherwise(tmp_path):
+    out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6",
+                              "robot=paper_literal", "sim.substeps=1", "friction=0.3",
+                              f"hydra.run.dir={tmp_path / 'r'}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert "note: sim.substeps=1 is below the 10 RK4 sub-steps" in out.output
+    assert "note: friction acts on plant=dynamic only" in out.output
+
+
+def test_a_run_says_what_it_ran_and_how_it_went(tmp_path):
+    base = ["simulate", "scenario=turn_test", "sim.duration=6"]
+    rows = {}
+    for name, extra in (("a", []), ("b", []), ("c", ["robot.mass=1.6"])):
+        out = runner.invoke(app, [*base, *extra, f"hydra.run.dir={tmp_path / name}"])
+        assert out.exit_code == 0, out.output
+        assert out.output.splitlines()[-2].startswith("turn test: radius left ")
+        rows[name] = pd.read_csv(tmp_path / name / "metrics.csv").iloc[0]
+    assert rows["c"].overrides == "scenario=turn_test sim.duration=6 robot.mass=1.6"
+    assert rows["a"].config_hash == rows["b"].config_hash != rows["c"].config_hash
+    assert rows["a"].config_hash.startswith("cfg-") and len(rows["a"].config_hash) == 20
+    closed = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=40",
+                                 f"hydra.run.dir={tmp_path / 'cl'}"])  # fmt: skip
+    assert closed.exit_code == 0
+    first, second = closed.output.splitlines()[-3:-1]
+    assert first.startswith("closed loop on none: goal reached, returned home, 0 collisions")
+    assert second.startswith("  rms_error_steady ")

@@ -300,7 +300,7 @@ def _mirror_gap(plant):
 
 def test_unequal_rear_stiffness_acts_mostly_through_load_transfer():
     """Unequal Cs alone barely matters in a linear model; with load transfer onto saturating
-    tires it does (MODEL.md). Without CG height only the +-r b/2 slip-angle split remains."""
+    tires it does (docs/model.md). Without CG height only the +-r b/2 slip-angle split remains."""
     soft = AsymmetryParams(rear_stiffness_right=0.5)
     with_transfer = _mirror_gap(make_plant("dynamic", soft, friction=0.3))
     flat = Plant.create(RobotParams(cg_height=0.0), soft, GroundParams(0.3), kind="dynamic")

@@ -36,7 +36,7 @@ def test_derived_values_match_hand_computation(robot):
     assert robot.drive_force_gain == pytest.approx(4.34788, rel=1e-5)
     # N^2 (Km Kb / Ra + bm) / Rw^2
     assert robot.drive_force_damping == pytest.approx(36.419, rel=1e-4)
-    # motor-limited top speed at 12 V ~ 1.43 m/s (MODEL.md: ~1.4)
+    # motor-limited top speed at 12 V ~ 1.43 m/s (docs/model.md: ~1.4)
     assert 12 * robot.drive_force_gain / robot.drive_force_damping == pytest.approx(
         1.4326, rel=1e-3
     )

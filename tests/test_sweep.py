@@ -305,3 +305,14 @@ def test_concurrent_sweeps_do_not_mix(results):
     assert "2 of 2 jobs succeeded" in outs[0][0] and "3 of 3 jobs succeeded" in outs[1][0]
     dirs = sorted((results / "sweeps").iterdir())
     assert sorted(len(_summary(d)) for d in dirs) == [2, 3]
+
+
+def test_a_slurm_sweep_where_there_is_no_slurm_is_refused(results, monkeypatch):
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    out = runner.invoke(app, ["sweep", "hydra/launcher=submitit_slurm", "friction=0.2,0.3", *FAST])
+    assert out.exit_code == 2
+    assert "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is not on PATH)" in (
+        out.output)  # fmt: skip
+    assert not (results / "sweeps").exists()

@@ -321,3 +321,13 @@ def test_a_publish_failure_leaves_the_run_complete(trained, tmp_path, monkeypatc
     (new,) = list((tmp_path / "train-residual").iterdir())
     assert (new / "metrics.csv").is_file() and (new / "residual.pt").is_file()
     assert not (new / "FAILED").exists()
+
+
+def test_a_network_from_another_plant_is_noted(trained, tmp_path):
+    _, _, published = trained
+    out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={published}",
+                              "asymmetry=asymmetric", "plant=dynamic", "sim.duration=10",
+                              f"hydra.run.dir={tmp_path / 'r'}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert ("note: residual.path was trained on plant=kinematic; this run is plant=dynamic"
+            in out.output)  # fmt: skip

@@ -1,4 +1,4 @@
-# A real robot's imperfections (paper section 2.3.2; magnitudes from MODEL.md's feasibility
+# A real robot's imperfections (paper section 2.3.2; magnitudes from docs/model.md's feasibility
 # study, chosen so the effect is visible without saturating the steering).
 # Left branch = u1 > 0 (steering toward delta > 0, a left turn).
 steer_time_constant_left: 0.01   # [s] tau_1 (eq. 7), nominal

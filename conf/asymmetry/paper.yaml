@@ -1,6 +1,6 @@
 # Only the asymmetries the paper itself names (section 2.3.2, eqs. 7 and 10): direction-
 # dependent steering lag and gain, and unequal rear slip stiffness Cs_left != Cs_right. The
-# paper gives no magnitudes; these are MODEL.md's (tau 0.01/0.1 s, gain 1/0.8, Cs 1/0.8).
+# paper gives no magnitudes; these are docs/model.md's (tau 0.01/0.1 s, gain 1/0.8, Cs 1/0.8).
 steer_time_constant_left: 0.01
 steer_time_constant_right: 0.1
 steer_gain_left: 1.0
