@@ -55,7 +55,7 @@ NetworkArrays = tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.n
 
 
 @njit(cache=True)
-def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarray, ...]:
+def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarray, ...]:
     """Scratch arrays of one control step (allocated once per run)."""
     return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
             np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
@@ -63,7 +63,7 @@ def _work(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarra
 
 
 @njit(cache=True)
-def _advance(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
+def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
              nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
              substeps: int, nominal_substeps: int, settings: np.ndarray, net: NetworkArrays,
              memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
@@ -179,7 +179,7 @@ def _advance(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.
                     observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
 
 
-def _network_arrays(compensation: Compensation, network: Network | None) -> NetworkArrays:
+def network_arrays(compensation: Compensation, network: Network | None) -> NetworkArrays:
     if compensation.source == "network":
         if network is None:
             raise ValueError("compensation source 'network' needs a network")
@@ -234,7 +234,7 @@ def run_closed_loop(
                          f"got {refs.shape}")  # fmt: skip
     if initial.ndim != 2 or initial.shape[1] != plant.n_states:
         raise ValueError(f"initial must be (B, {plant.n_states}), got {initial.shape}")
-    net = _network_arrays(compensation, network)
+    net = network_arrays(compensation, network)
     n_steps, batch = refs.shape[1] - 1, initial.shape[0]
     states = np.empty((n_steps + 1, batch, plant.n_states))
     states[0] = initial
@@ -248,23 +248,23 @@ def run_closed_loop(
            series("steer_demand", ()))  # fmt: skip
     memory = (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)))
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
-    work = _work(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
+    work = scratch(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
     settings = compensation.pack(plant.dt)
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
             memory, out, work)  # fmt: skip
     if correction is None:
-        _advance(0, 2 * n_steps, states, refs, *args)
+        phases(0, 2 * n_steps, states, refs, *args)
     else:
         commands, corrections = out[0], out[1]
-        _advance(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control
+        phases(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control
         for k in range(n_steps):
             delta = correction(k, states[k], refs[:, k], commands[k].copy())
             commands[k] += delta
             if corrections.shape[0] > 0:
                 corrections[k] += delta
             # this step's physics, and the next step's control (none after the last)
-            _advance(2 * k + 1, min(2 * k + 3, 2 * n_steps), states, refs, *args)
+            phases(2 * k + 1, min(2 * k + 3, 2 * n_steps), states, refs, *args)
     kept = {name: (out[i] if name in record else None)
             for i, name in ((1, "corrections"), (3, "steer_demand"))}  # fmt: skip
     return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],

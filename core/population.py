@@ -1,0 +1,355 @@
+"""Populations: many closed-loop robots in one compiled batch, the metrics of each computed in
+the loop.
+
+:func:`run_population` takes closed-loop experiments that share their structure (plant
+fidelity, period, dead-time line, reference length, obstacle map, compensation) and may
+differ in everything the compiled loop takes per robot: the robot's parameters and its
+asymmetry, friction, surface seed, tracking-law gains, start offset, scenario tolerances.
+One parallel region runs over the robots (numba's ``prange``, threads from
+``NUMBA_NUM_THREADS``, default all cores) with each robot's whole time loop inside it: the
+loop is the one closed-loop kernel, :func:`ackermann.core.closed_loop.phases`, run on that
+robot alone, so a robot in a population follows exactly the states it follows run alone.
+A robot's history lives only while its thread works on it: its metrics (those of
+:func:`ackermann.core.scenarios.evaluate_closed_loop`, the same formulas in compiled code)
+are computed from it and it is dropped, so memory does not grow with the population. Robots
+that share a reference share its one copy. A robot whose state turns NaN or infinite stops
+there and is marked diverged; the others are unaffected.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from . import dynamics as dyn
+from .closed_loop import network_arrays, phases, scratch
+from .experiment import ClosedLoopExperiment, reference_samples
+from .sensors import footprint_clearance, pack_obstacles
+
+# evaluate_closed_loop's metrics, in its order, but for sim_time (the batch's wall time)
+METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
+           "collisions", "min_clearance", "goal_reached", "returned_home", "steer_saturation",
+           "a_lat_rms", "a_lat_oscillation")  # fmt: skip
+INTEGER_METRICS = ("collisions",)
+BOOLEAN_METRICS = ("goal_reached", "returned_home")
+OSCILLATION_SPAN = 0.5  # [s] the moving average of scenarios._oscillation
+CHUNK = 1000  # steps between divergence checks
+
+
+@dataclass(frozen=True, eq=False)
+class Population:
+    """The outcome of a population run, one entry per robot (in the experiments' order).
+
+    Attributes:
+        metrics: name -> ``(B,)``: the columns of ``metrics.csv`` (``METRICS``); NaN for a
+            robot that diverged. ``collisions`` int, ``goal_reached``/``returned_home`` bool
+            (False where diverged).
+        diverged_at: ``(B,)`` [s] the time of the first non-finite state; NaN if none.
+        final_states: ``(B, n_states)`` the states at the end (NaN where diverged).
+        sim_time: [s] wall time of the batch (all robots).
+    """
+
+    metrics: dict[str, np.ndarray]
+    diverged_at: np.ndarray
+    final_states: np.ndarray
+    sim_time: float
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """``(B,)`` True where the robot's state turned NaN or infinite."""
+        return ~np.isnan(self.diverged_at)
+
+
+@njit(cache=True)
+def _gradient(f: np.ndarray, dx: np.ndarray, uniform: bool, out: np.ndarray) -> None:
+    """``np.gradient(f, t)`` (edge order 1) into ``out``: numpy's formulas, in its order;
+    ``dx`` the spacings of t (numpy uses the scalar ``dx[0]`` where they are all equal)."""
+    n = f.shape[0]
+    if uniform:
+        h = dx[0]
+        for i in range(1, n - 1):
+            out[i] = (f[i + 1] - f[i - 1]) / (2.0 * h)
+        out[0] = (f[1] - f[0]) / h
+        out[n - 1] = (f[n - 1] - f[n - 2]) / h
+        return
+    for i in range(1, n - 1):
+        dx1, dx2 = dx[i - 1], dx[i]
+        a = -dx2 / (dx1 * (dx1 + dx2))
+        b = (dx2 - dx1) / (dx1 * dx2)
+        c = dx1 / (dx2 * (dx1 + dx2))
+        out[i] = a * f[i - 1] + b * f[i] + c * f[i + 1]
+    out[0] = (f[1] - f[0]) / dx[0]
+    out[n - 1] = (f[n - 1] - f[n - 2]) / dx[n - 2]
+
+
+@njit(cache=True)
+def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.ndarray,
+             uniform: bool, i0: int, i1: int, footprint: np.ndarray, goal: np.ndarray,
+             start: np.ndarray, tolerances: np.ndarray, max_cmd: float, circles: np.ndarray,
+             edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray, n_avg: int,
+             out: np.ndarray) -> None:  # fmt: skip
+    """The metrics of one robot's run (``METRICS`` order) into ``out``: states ``(K+1, 1, n)``,
+    commands ``(K, 1, 2)``, its reference ``(K+1, 6)``, the steady window ``i0..i1`` (empty:
+    every sample), footprint (rear, front, half width), tolerances (goal, home), bounds
+    (x0, y0, x1, y1; NaN: none)."""
+    n1 = states.shape[0]
+    x = np.empty(n1)
+    y = np.empty(n1)
+    poses = np.empty((n1, 3))
+    for k in range(n1):
+        x[k] = states[k, 0, dyn.X]
+        y[k] = states[k, 0, dyn.Y]
+        poses[k, 0] = x[k]
+        poses[k, 1] = y[k]
+        poses[k, 2] = states[k, 0, dyn.PSI]
+    lo, hi = (i0, i1) if i0 <= i1 else (0, n1 - 1)
+    # tracking error (paper eq. 14)
+    sum2 = 0.0
+    sum1 = 0.0
+    steady2 = 0.0
+    worst = -np.inf
+    nearest_goal = np.inf
+    e = 0.0
+    for k in range(n1):
+        e = math.hypot(x[k] - ref[k, 0], y[k] - ref[k, 1])
+        sum2 += e * e
+        sum1 += e
+        worst = max(worst, e)
+        if lo <= k <= hi:
+            steady2 += e * e
+        nearest_goal = min(nearest_goal, math.hypot(x[k] - goal[0], y[k] - goal[1]))
+    n_steady = hi - lo + 1
+    out[0] = math.sqrt(sum2 / n1)
+    out[1] = math.sqrt(steady2 / n_steady)
+    out[2] = worst
+    out[3] = sum1 / n1
+    out[4] = e
+    # clearance to obstacles and arena walls; collisions are entries into overlap
+    rear, front, half = footprint[0], footprint[1], footprint[2]
+    clearance = footprint_clearance(poses, rear, front, half, circles, edges, starts)
+    if not math.isnan(bounds[0]):
+        bx = (-rear, front, front, -rear)
+        by = (-half, -half, half, half)
+        for k in range(n1):
+            c = math.cos(poses[k, 2])
+            s = math.sin(poses[k, 2])
+            wall = np.inf
+            for q in range(4):
+                wx = poses[k, 0] + c * bx[q] - s * by[q]
+                wy = poses[k, 1] + s * bx[q] + c * by[q]
+                inside = min(min(wx - bounds[0], bounds[2] - wx),
+                             min(wy - bounds[1], bounds[3] - wy))  # fmt: skip
+                wall = min(wall, inside)
+            clearance[k] = min(clearance[k], wall)
+    hits = 0
+    least = np.inf
+    for k in range(n1):
+        if clearance[k] < 0 and (k == 0 or not clearance[k - 1] < 0):
+            hits += 1
+        least = min(least, clearance[k])
+    out[5] = hits
+    out[6] = least if math.isfinite(least) else np.inf
+    out[7] = 1.0 if nearest_goal <= tolerances[0] else 0.0
+    out[8] = 1.0 if math.hypot(x[n1 - 1] - start[0], y[n1 - 1] - start[1]) <= tolerances[1] else 0.0
+    saturated = 0
+    for k in range(commands.shape[0]):
+        if abs(commands[k, 0, 0]) >= 0.999 * max_cmd:
+            saturated += 1
+    out[9] = saturated / commands.shape[0]
+    # lateral acceleration: second differences of the path in the body frame
+    v = np.empty(n1)
+    ax = np.empty(n1)
+    ay = np.empty(n1)
+    _gradient(x, dx, uniform, v)
+    _gradient(v, dx, uniform, ax)
+    _gradient(y, dx, uniform, v)
+    _gradient(v, dx, uniform, ay)
+    a_lat = np.empty(n1)
+    for k in range(n1):
+        a_lat[k] = -math.sin(poses[k, 2]) * ax[k] + math.cos(poses[k, 2]) * ay[k]
+    rms = 0.0
+    wobble = 0.0
+    w = 1.0 / n_avg
+    left = n_avg // 2
+    for k in range(lo, hi + 1):
+        rms += a_lat[k] * a_lat[k]
+        smooth = 0.0  # np.convolve(a_lat, ones(n)/n, "same") at k
+        for m in range(max(0, k - left), min(n1, k - left + n_avg)):
+            smooth += a_lat[m] * w
+        wobble += (a_lat[k] - smooth) ** 2
+    out[10] = math.sqrt(rms / n_steady)
+    out[11] = math.sqrt(wobble / n_steady)
+
+
+@njit(cache=True, parallel=True)
+def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
+                params: np.ndarray, nominals: np.ndarray, gains: np.ndarray, dynamic: bool,
+                n_delay: int, dt: float, substeps: np.ndarray, nominal_substeps: np.ndarray,
+                settings: np.ndarray, net: tuple, n_features: int, width: int, dx: np.ndarray,
+                uniform: bool, steady: np.ndarray, footprints: np.ndarray, goal: np.ndarray,
+                start: np.ndarray, tolerances: np.ndarray, max_cmd: np.ndarray,
+                circles: np.ndarray, edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray,
+                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray
+                ) -> None:  # fmt: skip
+    """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
+    n_steps = refs.shape[1] - 1
+    n = initial.shape[1]
+    for i in prange(initial.shape[0]):
+        b = np.int64(i)  # prange indices are unsigned
+        states = np.empty((n_steps + 1, 1, n))
+        for j in range(n):
+            states[0, 0, j] = initial[b, j]
+        out = (np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
+               np.zeros((0, 1)))  # fmt: skip
+        memory = (np.zeros((1, 2)), np.zeros((1, 4)), np.zeros((1, 4)))
+        work = scratch(n, n_features, width, params.shape[1])
+        pr = b if params.shape[0] > 1 else 0
+        r = ref_index[b]
+        ref = refs[r : r + 1]
+        bad = -1
+        p = 0
+        while p < 2 * n_steps and bad < 0:
+            q = min(p + 2 * CHUNK, 2 * n_steps)
+            phases(p, q, states, ref, params[pr : pr + 1], nominals[b], gains[b], dynamic,
+                     n_delay, dt, substeps[b], nominal_substeps[b], settings, net, memory, out,
+                     work)  # fmt: skip
+            last = q // 2
+            for j in range(n):
+                if not math.isfinite(states[last, 0, j]):
+                    bad = last
+            if bad >= 0:  # the first step whose state is not finite
+                for k in range(p // 2 + 1, last + 1):
+                    finite = True
+                    for j in range(n):
+                        finite = finite and math.isfinite(states[k, 0, j])
+                    if not finite:
+                        bad = k
+                        break
+            p = q
+        if bad >= 0:
+            diverged_at[b] = bad * dt
+            for j in range(metrics.shape[1]):
+                metrics[b, j] = np.nan
+            for j in range(n):
+                final[b, j] = np.nan
+            continue
+        _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
+                 footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges, starts,
+                 bounds, n_avg, metrics[b])  # fmt: skip
+        for j in range(n):
+            final[b, j] = states[n_steps, 0, j]
+
+
+def _same_course(experiments: Sequence[ClosedLoopExperiment]) -> None:
+    """The structure a population shares (one compiled loop, one map): ValueError if not."""
+    first = experiments[0]
+    for e in experiments[1:]:
+        for what, mine, theirs in (
+            ("plant kind", e.plant.kind, first.plant.kind),
+            ("dt", e.plant.dt, first.plant.dt),
+            ("steering dead time", e.plant.delay_steps, first.plant.delay_steps),
+            ("compensation", e.compensation, first.compensation),
+            ("network", id(e.network), id(first.network)),
+            ("obstacle map", e.obstacle_map.name, first.obstacle_map.name),
+            ("map start and goal", (e.obstacle_map.start, e.obstacle_map.goal),
+             (first.obstacle_map.start, first.obstacle_map.goal)),
+            ("reference length", None if e.reference is None else len(e.reference.values),
+             None if first.reference is None else len(first.reference.values)),
+        ):  # fmt: skip
+            if mine != theirs:
+                raise ValueError(f"a population shares its {what}: {mine!r} is not {theirs!r}")
+        if e.obstacle_map is not first.obstacle_map and len(e.obstacle_map.obstacles) != len(
+                first.obstacle_map.obstacles):  # fmt: skip
+            raise ValueError("a population shares its obstacle map")
+
+
+def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int | None = None
+                   ) -> Population:  # fmt: skip
+    """Run closed-loop experiments that share their structure as one compiled batch.
+
+    Args:
+        experiments: the robots, each a planned :class:`ClosedLoopExperiment` (see the module
+            docstring for what they may differ in). Experiments whose ``reference`` is the
+            same object share its one copy.
+        threads: numba threads (default: ``NUMBA_NUM_THREADS``, all cores).
+    Returns:
+        A :class:`Population`; its metrics equal each experiment's ``run().metrics`` to
+        rounding (the sums run in another order).
+    """
+    if not experiments:
+        raise ValueError("a population needs at least one experiment")
+    _same_course(experiments)
+    first = experiments[0]
+    if any(e.reference is None for e in experiments):
+        raise ValueError("every experiment of a population needs its planned reference")
+    rows: dict[int, int] = {}
+    samples: list[np.ndarray] = []
+    for e in experiments:
+        if id(e.reference) not in rows:
+            rows[id(e.reference)] = len(samples)
+            samples.append(reference_samples(e.reference))  # type: ignore[arg-type]
+    refs = np.ascontiguousarray(np.stack(samples))
+    ref_index = np.array([rows[id(e.reference)] for e in experiments], dtype=np.int64)
+    n_steps = refs.shape[1] - 1
+    t = first.plant.dt * np.arange(n_steps + 1)  # as the single run's Trajectory.t
+    dx = np.diff(t)
+    uniform = bool((dx == dx[0]).all())
+    steady = np.empty((len(experiments), 2), dtype=np.int64)
+    for b, e in enumerate(experiments):
+        assert e.reference is not None
+        window = np.flatnonzero((t >= e.scenario.steady_start) & (t <= e.reference.arrival_time))
+        steady[b] = (window[0], window[-1]) if window.size else (1, 0)  # (1, 0): none
+    net = network_arrays(first.compensation, first.network)
+    width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
+    circles, edges, starts = pack_obstacles(first.obstacle_map)
+    m = first.obstacle_map
+    bounds = np.array(m.bounds if m.bounds is not None else (np.nan,) * 4, dtype=float)
+    n_avg = max(1, int(round(OSCILLATION_SPAN / (t[1] - t[0]))))
+    batch = len(experiments)
+    metrics = np.empty((batch, len(METRICS)))
+    final = np.empty((batch, first.plant.n_states))
+    diverged_at = np.full(batch, np.nan)
+    args = (
+        np.vstack([e.initial_state() for e in experiments]), refs, ref_index,
+        np.ascontiguousarray(np.vstack([e.plant.params for e in experiments])),
+        np.ascontiguousarray(np.vstack([e.law.nominal for e in experiments])),
+        np.ascontiguousarray(np.vstack([e.law.packed_gains for e in experiments])),
+        first.plant.kind == "dynamic", first.plant.delay_steps, first.plant.dt,
+        np.array([e.plant.substeps for e in experiments], dtype=np.int64),
+        np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
+        first.compensation.pack(first.plant.dt), net, int(net[0].shape[0]), width, dx,
+        uniform, steady,
+        np.array([(e.robot.rear_distance, e.robot.front_distance, 0.5 * e.robot.track)
+                  for e in experiments]),
+        np.asarray(m.goal, dtype=float), np.asarray(m.start, dtype=float),
+        np.array([(e.scenario.goal_tolerance, e.scenario.home_tolerance) for e in experiments]),
+        np.array([e.robot.max_steer_rate_command for e in experiments]),
+        circles, edges, starts, bounds, n_avg, metrics, final, diverged_at,
+    )  # fmt: skip
+    saved = numba.get_num_threads()
+    t0 = time.perf_counter()
+    try:
+        if threads is not None:
+            numba.set_num_threads(threads)
+        with numba.parallel_chunksize(1):  # robots handed out one at a time: a busy core
+            _population(*args)  # slows its thread, not the batch
+    finally:
+        numba.set_num_threads(saved)
+    elapsed = time.perf_counter() - t0
+    columns: dict[str, np.ndarray] = {}
+    for j, name in enumerate(METRICS):
+        col = metrics[:, j]
+        if name in INTEGER_METRICS:
+            columns[name] = np.where(np.isnan(col), -1, col).astype(np.int64)
+        elif name in BOOLEAN_METRICS:
+            columns[name] = col == 1.0
+        else:
+            columns[name] = col.copy()
+    return Population(metrics=columns, diverged_at=diverged_at, final_states=final,
+                      sim_time=elapsed)  # fmt: skip

@@ -1,0 +1,118 @@
+"""Populations: a robot in a compiled batch gives the metrics it gives run alone (relative
+difference <= 1e-9), whatever else is in the batch and however many threads run it; a robot
+that diverges is marked and stops alone."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ackermann.cli.build import build_simulation
+from ackermann.cli.runner import compose
+from ackermann.core.experiment import ClosedLoopExperiment
+from ackermann.core.population import BOOLEAN_METRICS, INTEGER_METRICS, METRICS, run_population
+
+
+def _experiment(*overrides: str) -> ClosedLoopExperiment:
+    setup = build_simulation(compose("simulate", ["sim.duration=40", *overrides]))
+    assert setup.experiment is not None
+    return setup.experiment
+
+
+def _assert_same(population_metrics: dict, b: int, alone: dict) -> None:
+    for name in METRICS:
+        got, want = population_metrics[name][b], alone[name]
+        if name in INTEGER_METRICS or name in BOOLEAN_METRICS:
+            assert got == want, name
+        elif want == 0 or not np.isfinite(want):
+            assert got == want, name
+        else:
+            assert abs(got - want) <= 1e-9 * abs(want), (name, got, want)
+
+
+GROUPS = {
+    "kinematic": ["obstacles=dense"],
+    "dynamic, table5 surface": ["obstacles=dense", "plant=dynamic", "surface=table5"],
+    "dynamic, observer and integral": ["obstacles=shapes", "plant=dynamic",
+                                       "compensation=observer_integral"],
+    "kinematic, oracle, asymmetric": ["obstacles=shapes", "compensation=oracle",
+                                      "asymmetry=asymmetric"],
+}  # fmt: skip
+POINTS = [
+    [],
+    ["friction=0.3", "seed=4"],
+    ["robot.mass=1.6", "controller.kp=2.0"],
+    ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2", "seed=2"],
+    ["asymmetry.steer_misalignment_deg=1.0", "asymmetry.rear_stiffness_right=0.7"],
+]
+
+
+@pytest.mark.parametrize("group", sorted(GROUPS))
+def test_a_robot_in_a_population_gives_its_metrics_run_alone(group):
+    experiments = [_experiment(*GROUPS[group], *point) for point in POINTS]
+    # robots that share a course share one reference
+    assert len({id(e.reference) for e in experiments}) == 1
+    population = run_population(experiments)
+    assert not population.diverged.any()
+    for b, e in enumerate(experiments):
+        result = e.run()
+        _assert_same(population.metrics, b, result.metrics)
+        assert np.array_equal(population.final_states[b], result.run.states[-1, 0])
+
+
+def test_threads_change_nothing():
+    experiments = [_experiment("obstacles=dense", "plant=dynamic", f"seed={s}", f"friction={mu}")
+                   for s, mu in ((0, 0.2), (1, 0.5), (2, 0.8), (3, 0.9))]  # fmt: skip
+    one = run_population(experiments, threads=1)
+    two = run_population(experiments, threads=2)
+    assert np.array_equal(one.final_states, two.final_states)
+    for name in METRICS:
+        assert np.array_equal(one.metrics[name], two.metrics[name]), name
+
+
+def test_a_diverging_robot_is_marked_and_stops_alone():
+    experiments = [_experiment("obstacles=dense", f"seed={s}") for s in range(3)]
+    broken = experiments[1].plant.params.copy()
+    broken[0, 5] = np.nan  # its mass (dyn.P_MASS): the state turns NaN at the first step
+    broken.flags.writeable = False
+    plant = dataclasses.replace(experiments[1].plant, params=broken)
+    experiments[1] = dataclasses.replace(experiments[1], plant=plant)
+    population = run_population(experiments)
+    assert list(population.diverged) == [False, True, False]
+    assert population.diverged_at[1] == pytest.approx(0.01)
+    assert np.isnan(population.metrics["rms_error"][1])
+    assert population.metrics["collisions"][1] == -1
+    _assert_same(population.metrics, 2, experiments[2].run().metrics)
+
+
+def test_a_population_shares_its_structure():
+    a = _experiment("obstacles=dense")
+    with pytest.raises(ValueError, match="shares its plant kind"):
+        run_population([a, _experiment("obstacles=dense", "plant=dynamic")])
+    with pytest.raises(ValueError, match="shares its obstacle map"):
+        run_population([a, _experiment("obstacles=shapes")])
+    with pytest.raises(ValueError, match="steering dead time"):
+        run_population([a, _experiment("obstacles=dense", "asymmetry=asymmetric")])
+
+
+def test_the_residual_network_in_a_population():
+    from ackermann.core.compensation import Compensation
+    from ackermann.core.residual import FEATURE_SETS, Network
+
+    names = FEATURE_SETS["extended"]
+    rng = np.random.default_rng(5)
+    layers = [(rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
+              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
+    net = Network(names, layers, False, np.zeros(len(names)), np.full(len(names), 2.0),
+                  np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
+    comp = Compensation(source="network", integral_gain=0.3)
+    bases = [_experiment("obstacles=shapes", "asymmetry=asymmetric", f"seed={s}",
+                         "scenario.initial_offset=0.1") for s in range(3)]  # fmt: skip
+    experiments = [dataclasses.replace(e, compensation=comp, network=net) for e in bases]
+    population = run_population(experiments)
+    for b, e in enumerate(experiments):
+        result = e.run()
+        assert np.abs(result.run.corrections).max() > 1e-3  # the network acted
+        _assert_same(population.metrics, b, result.metrics)
