@@ -35,7 +35,7 @@ from .compensation import (
     Compensation,
 )
 from .controller import TrackingLaw, track
-from .plant import Plant, step_batch
+from .plant import Plant
 from .residual import (
     Network,
     features_at,
@@ -169,7 +169,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                         estimates[k, b, i] = r[i]
             continue
         # physics
-        states[k + 1] = step_batch(states[k], commands[k], params, dynamic, n_delay, dt, substeps)
+        now, after = states[k], states[k + 1]  # the plant step, in place (no allocation)
+        for b in range(states.shape[1]):
+            dyn.advance(now, commands[k], params, b, dynamic, n_delay, dt, substeps, after)
         if source == 2:  # the observer: the residual measured over this period, filtered
             for b in range(states.shape[1]):
                 nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
