@@ -45,7 +45,13 @@ UNSUPPORTED = {
     "-cd": "add config folders with hydra.searchpath=[file:///path/to/dir]",
     "--multirun": "use `ackermann sweep` for multiruns",
     "-m": "use `ackermann sweep` for multiruns",
+    "--experimental-rerun": "it reruns into the recorded run directory, over a finished run",
 }
+
+
+def override_key(override: str) -> str:
+    """The key or group an override sets (``++hydra.run.dir=X`` -> ``hydra.run.dir``)."""
+    return override.split("=", 1)[0].lstrip("+~")
 
 
 def split_overrides(args: list[str]) -> tuple[list[str], bool]:
@@ -67,6 +73,9 @@ def split_args(args: list[str]) -> tuple[list[str], list[str], bool]:
         a = args[i]
         if a in UNSUPPORTED:
             raise UsageError(f"{a} is not supported here: {UNSUPPORTED[a]}")
+        if override_key(a) == "hydra.mode":
+            raise UsageError(f"{a} is not supported here: the command sets Hydra's mode (use "
+                             "`ackermann sweep` for multiruns)")  # fmt: skip
         if a in FLAGS_WITH_VALUE:
             info_only = info_only or a in {"--cfg", "-c", "--info", "-i"}
             takes = a not in {"--info", "-i"} or (i + 1 < len(args) and args[i + 1] in INFO_CHOICES)
@@ -205,7 +214,7 @@ def run(command: str, args: list[str]) -> int:
                 raise UsageError(describe_composition_error(exc, overrides, spec.config_name)
                                  ) from exc  # fmt: skip
             # the run's directory, claimed now (Hydra would compute its timestamp anew)
-            given = [o for o in overrides if o.split("=", 1)[0] == "hydra.run.dir"]
+            given = [o for o in overrides if override_key(o) == "hydra.run.dir"]
             run_dir = claim(run_dir, "hydra.run.dir", unique=not given)
             overrides = [o for o in overrides if o not in given]
             args = [*overrides, f"hydra.run.dir={quote(str(run_dir))}", *flags]
@@ -217,6 +226,9 @@ def run(command: str, args: list[str]) -> int:
 
 def quote(value: str) -> str:
     """``value`` as one quoted Hydra override value (commas, spaces and '=' kept as text)."""
+    if "\\" in value or "${" in value:
+        raise UsageError(f"{value}: a results path with a backslash or '${{' cannot be given "
+                         "to Hydra")  # fmt: skip
     if "'" not in value:
         return f"'{value}'"
     if '"' not in value:

@@ -32,7 +32,15 @@ from . import commands, figures
 from .errors import UsageError
 from .files import JOB_TIME, as_number, write_csv
 from .jobs import RESUME_ENV, check_results_root, claim
-from .runner import as_run, composing, describe_composition_error, quote, run_hydra, split_args
+from .runner import (
+    as_run,
+    composing,
+    describe_composition_error,
+    override_key,
+    quote,
+    run_hydra,
+    split_args,
+)
 
 
 def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
@@ -51,14 +59,9 @@ def _parse(parser: OverridesParser, override: str) -> Override:
         raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
 
 
-def _key(override: str) -> str:
-    """The key or group an override string sets (``++a.b=1`` -> ``a.b``)."""
-    return override.split("=", 1)[0].lstrip("+~")
-
-
 def describe(point: list[str], swept: list[str]) -> str:
     """The swept part of a point, e.g. ``friction=0.2 seed=3``."""
-    shown = [p for p in point if _key(p) in swept]
+    shown = [p for p in point if override_key(p) in swept]
     return " ".join(shown) or " ".join(point)
 
 
@@ -148,10 +151,23 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         spec = commands.task(command)
         check_results_root()
         _check_launcher(overrides)
+        if resume is None and not expand(overrides)[1] and not any(
+                override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
+            raise UsageError("nothing to sweep: give a key several values, e.g. "
+                             "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "
+                             f"{command})")  # fmt: skip
         count, _ = preflight(spec.config_name, spec.check, overrides)
         root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
-        sweep_dir = resume or claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
-                                    "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+        given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
+        overrides = [o for o in overrides if o not in given]
+        if resume is not None:
+            sweep_dir = resume
+        elif given:  # the user's directory, used once like a run's
+            sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")), "hydra.sweep.dir",
+                              unique=False)  # fmt: skip
+        else:
+            sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
+                              "ACKERMANN_RESULTS", unique=True)  # fmt: skip
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
@@ -172,7 +188,8 @@ def _check_launcher(overrides: list[str]) -> None:
     """A launcher that cannot work on this machine is refused before any job (Slurm's needs
     ``sbatch``; submitit would otherwise fail inside Hydra, job by job)."""
     for o in overrides:
-        if o.replace(" ", "") == "hydra/launcher=submitit_slurm" and shutil.which("sbatch") is None:
+        if o.replace(" ", "").lstrip("+") == "hydra/launcher=submitit_slurm" and (
+                shutil.which("sbatch") is None):  # fmt: skip
             raise UsageError("hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
                              "not on PATH); run the sweep where Slurm is, or try it here with "
                              "hydra/launcher=submitit_local")  # fmt: skip
@@ -206,7 +223,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     recorded = list(hydra_node["overrides"]["task"])
     # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
     ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
-    settings = [o for o in hydra_node["overrides"]["hydra"] if _key(o) not in ours]
+    settings = [o for o in hydra_node["overrides"]["hydra"] if override_key(o) not in ours]
     command = commands.CONFIG_COMMANDS.get(hydra_node["job"]["config_name"], "simulate")
     parser = OverridesParser.create()
     parsed = [_parse(parser, g) for g in given]
@@ -220,7 +237,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
         )
     given_settings = [(g, o) for g, o in zip(given, parsed, strict=True) if o.is_hydra_override()]
     replaced = {o.key_or_group for _, o in given_settings}  # a setting given now wins
-    settings = [s for s in settings if _key(s) not in replaced]
+    settings = [s for s in settings if override_key(s) not in replaced]
     return command, recorded + settings + [g for g, _ in given_settings]
 
 

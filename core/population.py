@@ -30,6 +30,7 @@ from numba import njit, prange
 from . import dynamics as dyn
 from .closed_loop import network_arrays, phases, scratch
 from .experiment import ClosedLoopExperiment, reference_samples
+from .geometry import ObstacleMap
 from .sensors import footprint_clearance, pack_obstacles
 
 # evaluate_closed_loop's metrics, in its order, but for sim_time (the batch's wall time)
@@ -47,9 +48,10 @@ class Population:
     """The outcome of a population run, one entry per robot (in the experiments' order).
 
     Attributes:
-        metrics: name -> ``(B,)``: the columns of ``metrics.csv`` (``METRICS``); NaN for a
-            robot that diverged. ``collisions`` int, ``goal_reached``/``returned_home`` bool
-            (False where diverged).
+        metrics: name -> ``(B,)``: the metric columns of ``metrics.csv`` (``METRICS``: all but
+            ``sim_time``, which is the batch's); NaN for a robot that diverged, but
+            ``collisions`` (int, -1 there) and ``goal_reached``/``returned_home`` (bool, False
+            there).
         diverged_at: ``(B,)`` [s] the time of the first non-finite state; NaN if none.
         final_states: ``(B, n_states)`` the states at the end (NaN where diverged).
         sim_time: [s] wall time of the batch (all robots).
@@ -246,9 +248,29 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
             final[b, j] = states[n_steps, 0, j]
 
 
+def _map_content(m: ObstacleMap) -> tuple:
+    """What of a map the metrics read: start, goal, walls and the packed obstacles."""
+    return (m.start, m.goal, m.bounds, *(a.tobytes() for a in pack_obstacles(m)))
+
+
 def _same_course(experiments: Sequence[ClosedLoopExperiment]) -> None:
     """The structure a population shares (one compiled loop, one map): ValueError if not."""
     first = experiments[0]
+    course = _map_content(first.obstacle_map)
+    for e in experiments:
+        if e.plant.params.shape[0] != 1:
+            raise ValueError("a population takes one robot per experiment (a stacked plant's "
+                             "experiment runs with run_closed_loop)")  # fmt: skip
+        if abs(e.law.dt - e.plant.dt) > 1e-12:
+            raise ValueError(f"the law was designed for dt = {e.law.dt:g}, the plant steps "
+                             f"{e.plant.dt:g}")  # fmt: skip
+        if e.reference is None:
+            raise ValueError("every experiment of a population needs its planned reference")
+        if e.obstacle_map is not first.obstacle_map and _map_content(e.obstacle_map) != course:
+            raise ValueError(
+                "a population shares its obstacle map: "
+                f"{e.obstacle_map.name} differs from {first.obstacle_map.name}"
+            )
     for e in experiments[1:]:
         for what, mine, theirs in (
             ("plant kind", e.plant.kind, first.plant.kind),
@@ -256,17 +278,11 @@ def _same_course(experiments: Sequence[ClosedLoopExperiment]) -> None:
             ("steering dead time", e.plant.delay_steps, first.plant.delay_steps),
             ("compensation", e.compensation, first.compensation),
             ("network", id(e.network), id(first.network)),
-            ("obstacle map", e.obstacle_map.name, first.obstacle_map.name),
-            ("map start and goal", (e.obstacle_map.start, e.obstacle_map.goal),
-             (first.obstacle_map.start, first.obstacle_map.goal)),
-            ("reference length", None if e.reference is None else len(e.reference.values),
-             None if first.reference is None else len(first.reference.values)),
+            ("reference length", len(e.reference.values),  # type: ignore[union-attr]
+             len(first.reference.values)),  # type: ignore[union-attr]
         ):  # fmt: skip
             if mine != theirs:
                 raise ValueError(f"a population shares its {what}: {mine!r} is not {theirs!r}")
-        if e.obstacle_map is not first.obstacle_map and len(e.obstacle_map.obstacles) != len(
-                first.obstacle_map.obstacles):  # fmt: skip
-            raise ValueError("a population shares its obstacle map")
 
 
 def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int | None = None
@@ -286,8 +302,6 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         raise ValueError("a population needs at least one experiment")
     _same_course(experiments)
     first = experiments[0]
-    if any(e.reference is None for e in experiments):
-        raise ValueError("every experiment of a population needs its planned reference")
     rows: dict[int, int] = {}
     samples: list[np.ndarray] = []
     for e in experiments:
@@ -310,7 +324,7 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
     circles, edges, starts = pack_obstacles(first.obstacle_map)
     m = first.obstacle_map
     bounds = np.array(m.bounds if m.bounds is not None else (np.nan,) * 4, dtype=float)
-    n_avg = max(1, int(round(OSCILLATION_SPAN / (t[1] - t[0]))))
+    n_avg = min(max(1, int(round(OSCILLATION_SPAN / (t[1] - t[0])))), len(t))
     batch = len(experiments)
     metrics = np.empty((batch, len(METRICS)))
     final = np.empty((batch, first.plant.n_states))

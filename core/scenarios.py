@@ -182,7 +182,7 @@ def _oscillation(t: np.ndarray, signal: np.ndarray, window: np.ndarray, span: fl
                  ) -> float:  # fmt: skip
     """RMS of ``signal`` about its centred ``span``-second moving average, over ``window``:
     the oscillatory part (what shakes the robot), without the manoeuvre's own slow part."""
-    n = max(1, int(round(span / (t[1] - t[0]))))
+    n = min(max(1, int(round(span / (t[1] - t[0])))), len(signal))  # a run shorter than span
     kernel = np.ones(n) / n
     smooth = np.convolve(signal, kernel, mode="same")
     return float(np.sqrt(np.mean((signal - smooth)[window] ** 2)))

@@ -381,3 +381,19 @@ def test_a_run_says_what_it_ran_and_how_it_went(tmp_path):
     first, second = closed.output.splitlines()[-3:-1]
     assert first.startswith("closed loop on none: goal reached, returned home, 0 collisions")
     assert second.startswith("  rms_error_steady ")
+
+
+def test_ways_around_the_run_directory_claim_are_closed(tmp_path):
+    target = tmp_path / "given"
+    args = ["simulate", "scenario=turn_test", "sim.duration=6", f"++hydra.run.dir={target}"]
+    assert runner.invoke(app, args).exit_code == 0
+    again = runner.invoke(app, args)  # the ++ form names the directory too: refused, not -1
+    assert again.exit_code == 2 and "already holds a run" in again.output
+    assert not (tmp_path / "given-1").exists()
+    for bad, message in (
+        (["hydra.mode=MULTIRUN"], "hydra.mode=MULTIRUN is not supported here"),
+        (["--experimental-rerun", "x.pickle"], "--experimental-rerun is not supported here"),
+        ([f"hydra.run.dir={tmp_path}/a\\\\b"], "a results path with a backslash"),
+    ):
+        out = runner.invoke(app, ["simulate", *bad])
+        assert out.exit_code == 2 and message in out.output, out.output

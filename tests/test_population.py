@@ -116,3 +116,40 @@ def test_the_residual_network_in_a_population():
         result = e.run()
         assert np.abs(result.run.corrections).max() > 1e-3  # the network acted
         _assert_same(population.metrics, b, result.metrics)
+
+
+def _course(obstacles: list, bounds: list | None = None) -> ClosedLoopExperiment:
+    from ackermann.core.experiment import MapSpec, SimSettings
+
+    spec = MapSpec(start=[0.0, 0.0], goal=[6.0, 0.0], obstacles=obstacles, bounds=bounds)
+    return ClosedLoopExperiment.create(spec, sim=SimSettings(duration=30.0))
+
+
+def test_robots_on_other_maps_are_refused():
+    circle = {"type": "circle", "center": [3.0, 0.0], "radius": 0.4}
+    moved = dict(circle, center=[3.0, 1.5])
+    with pytest.raises(ValueError, match="shares its obstacle map"):
+        run_population([_course([circle]), _course([moved])])  # same name, count, start, goal
+    with pytest.raises(ValueError, match="shares its obstacle map"):
+        run_population([_course([circle]), _course([circle], bounds=[-2.0, -4.0, 12.0, 4.0])])
+    a = _course([circle])
+    with pytest.raises(ValueError, match="one robot per experiment"):
+        run_population([dataclasses.replace(a, plant=a.plant.stack([a.plant]))])
+
+
+def test_walls_and_short_runs_give_the_single_run_metrics():
+    """Robots started up to 2 m off the start, some against the arena walls (collisions there
+    counted), and a run shorter than the 0.5-s moving average of a_lat_oscillation."""
+    walls = [_experiment("obstacles=shapes", "sim.duration=30", "scenario.initial_offset=2.0",
+                         f"seed={s}") for s in range(6)]  # fmt: skip
+    population = run_population(walls)
+    hits = []
+    for b, e in enumerate(walls):
+        alone = e.run().metrics
+        _assert_same(population.metrics, b, alone)
+        hits.append(alone["collisions"])
+    assert sum(hits) > 0  # some did touch
+    short = [_experiment("obstacles=shapes", "sim.duration=0.3", f"seed={s}") for s in range(2)]
+    population = run_population(short)
+    for b, e in enumerate(short):
+        _assert_same(population.metrics, b, e.run().metrics)

@@ -21,8 +21,8 @@ def test_the_python_example_runs_and_matches_the_command():
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
         exec(compile(block, "README.md", "exec"), {})  # noqa: S102 (the README's own code)
-    lines = out.getvalue().split()
-    assert len(lines) == 4
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 5
     overrides = ["obstacles=dense", "plant=dynamic", "asymmetry=asymmetric"]
     setup = build_simulation(compose("simulate", overrides))
     assert setup.experiment is not None
@@ -30,3 +30,5 @@ def test_the_python_example_runs_and_matches_the_command():
     assert float(lines[0]) == command
     assert float(lines[3]) == command  # the batch's mu = 0.8 robot is the command's robot
     assert float(lines[1]) != command  # mu = 0.2 is another robot
+    population = [float(v) for v in lines[4].split()]  # the same three as a population
+    assert population == pytest.approx([float(v) for v in lines[1:4]], rel=1e-9)

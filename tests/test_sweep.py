@@ -316,3 +316,21 @@ def test_a_slurm_sweep_where_there_is_no_slurm_is_refused(results, monkeypatch):
     assert "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is not on PATH)" in (
         out.output)  # fmt: skip
     assert not (results / "sweeps").exists()
+
+
+def test_a_given_sweep_directory_is_used_once(results, tmp_path):
+    mine = tmp_path / "my_sweep"
+    args = ["sweep", "friction=0.3,0.4", *FAST, f"hydra.sweep.dir={mine}"]
+    assert runner.invoke(app, args).exit_code == 0
+    assert len(_summary(mine)) == 2 and not (results / "sweeps").exists()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and f"hydra.sweep.dir: {mine} already holds a run" in again.output
+    assert runner.invoke(app, ["sweep", "--resume", str(mine)]).exit_code == 0  # resume: reuse
+
+
+@pytest.mark.parametrize("args", [[], ["friction=0.3"]])
+def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
+    out = runner.invoke(app, ["sweep", *args])
+    assert out.exit_code == 2
+    assert out.output.startswith("ackermann sweep: nothing to sweep: give a key several values")
+    assert not results.exists()
