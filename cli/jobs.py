@@ -17,6 +17,9 @@ from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
+from numba.core import config as numba_config
+
+import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
 from .errors import UsageError
 from .files import JOB_TIME, mark_failed, write_job_time
@@ -24,6 +27,15 @@ from .files import JOB_TIME, mark_failed, write_job_time
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
 RUN_MARK = ".ackermann-run"  # created exclusively in a directory claimed for one run or sweep
 Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choices)
+
+
+def say_if_first_run(command: str) -> None:
+    """One line when numba's kernel cache for these core sources is empty: this run compiles
+    the kernels (20-30 s; later runs load them)."""
+    folder = Path(numba_config.CACHE_DIR)  # type: ignore[attr-defined]  # set by ackermann.core
+    if not any(folder.rglob("*.nbi")):  # numba's index files, written once a kernel is cached
+        print(f"ackermann {command}: note: first run with these core sources: compiling the "
+              "numerical kernels (20-30 s; later runs load them)", file=sys.stderr)  # fmt: skip
 
 
 def check_results_root() -> None:

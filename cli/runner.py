@@ -25,7 +25,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from . import commands
 from .errors import UsageError
-from .jobs import check_results_root, claim
+from .jobs import check_results_root, claim, say_if_first_run
 from .schema import register, unknown_key_message
 
 __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
@@ -221,6 +221,8 @@ def run(command: str, args: list[str]) -> int:
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
+    if not info_only:
+        say_if_first_run(command)
     return run_hydra(spec.task, spec.config_name, args)
 
 

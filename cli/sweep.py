@@ -31,7 +31,7 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, figures
 from .errors import UsageError
 from .files import JOB_TIME, as_number, write_csv
-from .jobs import RESUME_ENV, check_results_root, claim
+from .jobs import RESUME_ENV, check_results_root, claim, say_if_first_run
 from .runner import (
     as_run,
     composing,
@@ -171,6 +171,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
+    say_if_first_run("sweep")
     print(f"sweep: {count} jobs -> {sweep_dir}")
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
