@@ -39,7 +39,14 @@ from ackermann.core.params import (
     surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, make_reference
-from ackermann.core.plant import Plant, PlantKind, PlantSettings, automatic_substeps
+from ackermann.core.plant import (
+    MAX_SUBSTEPS,
+    Plant,
+    PlantKind,
+    PlantSettings,
+    automatic_substeps,
+    pack_parameters,
+)
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
@@ -149,6 +156,13 @@ def build_robot(cfg: DictConfig, config: str) -> RobotSetup:
         dead_time_steps(setup.asymmetry, setup.sim.dt)
     except ParameterError as exc:
         raise UsageError(f"asymmetry.{exc}") from exc
+    if setup.sim.substeps is None:  # the automatic sub-steps: bounded, or the run never ends
+        packed = pack_parameters(setup.robot, setup.asymmetry, GroundParams())
+        needed = automatic_substeps(packed, setup.plant.kind, setup.sim.dt)
+        if needed > MAX_SUBSTEPS:
+            raise UsageError(f"robot: these parameters make the model too stiff to integrate: "
+                             f"{needed:.3g} RK4 sub-steps per sim.dt = {setup.sim.dt:g} s (at "
+                             f"most {MAX_SUBSTEPS}); a mass or inertia near zero?")  # fmt: skip
     top = setup.robot.top_speed
     for key in ("max_speed", "start_speed"):
         value = getattr(setup.planner, key)
@@ -209,6 +223,7 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
     if kind not in SCENARIO_KINDS:
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
                          f"(got {kind!r})")  # fmt: skip
+    check_memory(sim, robots=2 if kind == "turn_test" else 1)
     if kind == "turn_test":
         if cfg.residual.enabled or cfg.compensation.kind != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
@@ -257,6 +272,26 @@ def _substep_notes(plant: Plant, sim: SimSettings) -> tuple[str, ...]:
             "stiffness needs (sim.substeps=null picks them): results may be inaccurate",
         )
     return ()
+
+
+BYTES_PER_STEP = 3000  # [B] a run's memory per step and robot: states, evaluation, the CSV text
+
+
+def check_memory(sim: SimSettings, robots: int = 1) -> None:
+    """Refuse, before it starts, a run whose steps would not fit in half this machine's memory
+    (the history, its evaluation and the written table grow with sim.duration / sim.dt)."""
+    steps = sim.duration / sim.dt
+    need = steps * robots * BYTES_PER_STEP
+    try:
+        memory = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: 16 GB assumed
+        memory = 16e9
+    if need > 0.5 * memory:
+        fits = 0.5 * memory / (robots * BYTES_PER_STEP)
+        raise UsageError(f"sim.duration / sim.dt = {steps:.3g} steps would need about "
+                         f"{need / 1e9:.0f} GB of memory (this machine has {memory / 1e9:.0f} GB; "
+                         f"at most {fits:.2g} steps fit): shorten sim.duration or raise "
+                         "sim.dt")  # fmt: skip
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:

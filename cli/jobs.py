@@ -84,6 +84,10 @@ def run_task(command: str, work: Work, publish: Work | None = None) -> None:
     picked = dict(hc.runtime.choices)
     try:
         work(run_dir, picked)
+    except KeyboardInterrupt:
+        mark_failed(run_dir, "interrupted (Ctrl-C)")
+        print(f"ackermann {command}: interrupted; {run_dir} is marked FAILED", file=sys.stderr)
+        raise SystemExit(130) from None
     except UsageError as exc:
         mark_failed(run_dir, str(exc))
         print(f"ackermann {command}: {exc}", file=sys.stderr)
@@ -116,6 +120,9 @@ def sweep_job(work: Work) -> str:
     start = time.perf_counter()
     try:
         work(run_dir, dict(hc.runtime.choices))
+    except KeyboardInterrupt:  # the whole sweep stops; this job is not finished
+        mark_failed(run_dir, "interrupted (Ctrl-C)")
+        raise
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
         mark_failed(run_dir, reason)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import yaml
 from hydra import compose as hydra_compose
 from hydra import initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
@@ -104,6 +105,45 @@ OPTIONAL_PLUGINS = {"hydra/launcher": {
     "ray": "install Ray's launcher in an environment of its own: pip install 'ackermann[ray]' "
            "(it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
 }}  # fmt: skip
+
+
+MAX_CONFIG_FILE = 1_000_000  # [bytes] a user's config file (a map: ~100 bytes an obstacle)
+
+
+def check_user_configs(overrides: list[str]) -> None:
+    """The config files a user's ``hydra.searchpath`` brings (the group options picked from
+    it, e.g. a map) are read by Hydra in full, with every YAML alias expanded: refuse, before
+    Hydra reads them, a file over MAX_CONFIG_FILE bytes or one with YAML anchors or aliases
+    (an alias bomb of 400 bytes expands to gigabytes)."""
+    chosen = [(override_key(o), o.split("=", 1)[1].strip()) for o in overrides
+              if "=" in o and "." not in override_key(o)
+              and not override_key(o).startswith("hydra")]  # group=option  # fmt: skip
+    folders: list[str] = []
+    for o in overrides:
+        if override_key(o) == "hydra.searchpath" and "=" in o:
+            value = o.split("=", 1)[1].strip().strip("[]")
+            folders += [p.strip().strip("'\"") for p in value.split(",") if p.strip()]
+    for folder in folders:
+        if not folder.startswith("file://"):
+            continue
+        root = Path(folder.removeprefix("file://"))
+        # what Hydra reads there: the options picked (and primary configs it could shadow)
+        files = [root / group / f"{option}.yaml" for group, option in chosen]
+        files += sorted(root.glob("*.yaml"))[:100] if root.is_dir() else []
+        for path in (f for f in files if f.is_file()):
+            size = path.stat().st_size
+            if size > MAX_CONFIG_FILE:
+                raise UsageError(f"{path}: {size / 1e6:.1f} MB; config files of a search path "
+                                 f"may hold at most {MAX_CONFIG_FILE / 1e6:g} MB")  # fmt: skip
+            text = path.read_text(errors="replace")
+            try:
+                if any(isinstance(t, (yaml.AliasToken, yaml.AnchorToken)) for t in yaml.scan(text)):
+                    raise UsageError(f"{path}: YAML anchors and aliases (& and *) are not "
+                                     "accepted in config files of a search path")  # fmt: skip
+                yaml.compose(text, Loader=yaml.SafeLoader)  # its syntax, nothing expanded
+            except yaml.YAMLError as exc:
+                first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise UsageError(f"{path}: not valid YAML ({first})") from None
 
 
 class Composer:
@@ -205,6 +245,7 @@ def run(command: str, args: list[str]) -> int:
     try:
         overrides, flags, info_only = split_args(args)
         check_results_root()
+        check_user_configs(overrides)
         cfg = compose(spec.config_name, overrides)
         if not info_only:
             try:

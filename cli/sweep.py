@@ -34,6 +34,7 @@ from .files import JOB_TIME, as_number, write_csv
 from .jobs import RESUME_ENV, check_results_root, claim, say_if_first_run
 from .runner import (
     as_run,
+    check_user_configs,
     composing,
     describe_composition_error,
     override_key,
@@ -150,6 +151,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
             command, overrides = _resumed(resume, overrides)
         spec = commands.task(command)
         check_results_root()
+        check_user_configs(overrides)
         _check_launcher(overrides)
         if resume is None and not expand(overrides)[1] and not any(
                 override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
@@ -179,8 +181,14 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
     hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}", *flags]  # fmt: skip
-    with _preflighted():
-        run_hydra(spec.sweep_job, spec.config_name, hydra_args)
+    try:
+        with _preflighted():
+            run_hydra(spec.sweep_job, spec.config_name, hydra_args)
+    except KeyboardInterrupt:
+        print(f"ackermann sweep: interrupted; the finished jobs are kept: `ackermann sweep "
+              f"--resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
+        aggregate(sweep_dir)
+        return 130
     summary = aggregate(sweep_dir)
     return report(summary, sweep_dir)
 

@@ -48,6 +48,7 @@ from .rollout import Trajectory
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 RECORDABLE = ("corrections", "steer_demand", "estimates")
+SLICE = 5000  # steps of one compiled call (Python sees Ctrl-C between calls)
 Arrays = tuple[np.ndarray, ...]
 # a Network for the kernel: feature ids, layer sizes, weights, relu?, x mean/std, y mean/std
 NetworkArrays = tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray,
@@ -255,8 +256,9 @@ def run_closed_loop(
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
             memory, out, work)  # fmt: skip
-    if correction is None:
-        phases(0, 2 * n_steps, states, refs, *args)
+    if correction is None:  # in slices, so that Ctrl-C is seen between them
+        for p0 in range(0, 2 * n_steps, 2 * SLICE):
+            phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)
     else:
         commands, corrections = out[0], out[1]
         phases(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control

@@ -28,6 +28,7 @@ from .params import (
 PlantKind = Literal["kinematic", "dynamic"]
 PLANT_KINDS: tuple[str, ...] = ("kinematic", "dynamic")
 PARALLEL_MIN_BATCH = 64  # below this, threads cost more than they save
+MAX_SUBSTEPS = 1000  # RK4 sub-steps per control period a plant may need (sim.substeps's cap)
 
 BLEND_SPEED_LOW = 0.05  # [m/s] below: no-slip model only (dynamic plant)
 BLEND_SPEED_HIGH = 0.25  # [m/s] above: slip model only
@@ -201,6 +202,10 @@ class Plant:
         n = automatic_substeps(p, kind, dt) if substeps is None else int(substeps)
         if n < 1:
             raise ValueError(f"substeps must be >= 1 (got {substeps})")
+        if n > MAX_SUBSTEPS:
+            raise ParameterError("substeps", f"would be {n:.3g} RK4 sub-steps per period of "
+                                 f"{dt:g} s (at most {MAX_SUBSTEPS}): these parameters make the "
+                                 "model too stiff to integrate (a mass near zero?)")  # fmt: skip
         delay = dead_time_steps(asymmetry, dt)
         p.flags.writeable = False
         return cls(kind=kind, params=p[None, :], dt=float(dt), substeps=n, delay_steps=delay)

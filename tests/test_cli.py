@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -412,3 +413,72 @@ def test_the_first_run_says_it_compiles(tmp_path, monkeypatch, capsys):
     (tmp_path / "cache" / "core_x" / "plant.step-1.py311.nbi").write_bytes(b"")
     say_if_first_run("simulate")
     assert capsys.readouterr().err == ""
+
+
+BOMB = "\n".join([
+    'a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x"]',
+    *(f"{n}: &{n} [{', '.join([f'*{p}'] * 9)}]" for p, n in zip("abcdef", "bcdefg", strict=True)),
+    "start: [0, 0]", "goal: [5, 0]", "obstacles: *g",
+])  # fmt: skip  # 9^7 = 4.8e6 obstacles once expanded
+
+
+@pytest.mark.parametrize("name, text, message", [
+    ("bomb", BOMB, "YAML anchors and aliases (& and *) are not accepted"),
+    ("huge", "start: [0, 0]\ngoal: [5, 0]\nobstacles:\n"
+             + "  - {type: circle, center: [3, 9], radius: 0.1}\n" * 25_000,
+     "config files of a search path may hold at most 1 MB"),
+    ("broken", "start: [0, 0]\ngoal: [5, 0\n", "not valid YAML (while parsing a flow sequence)"),
+])  # fmt: skip
+def test_hostile_map_files_are_refused_fast(name, text, message, tmp_path):
+    maps = tmp_path / "maps" / "obstacles"
+    maps.mkdir(parents=True)
+    (maps / f"{name}.yaml").write_text(text)
+    t0 = time.perf_counter()
+    for command in (["simulate"], ["sweep", "friction=0.1,0.2"]):
+        out = runner.invoke(app, [*command, f"obstacles={name}",
+                                  f"hydra.searchpath=[file://{tmp_path / 'maps'}]"])  # fmt: skip
+        assert out.exit_code == 2, out.output
+        assert message in out.output and len(out.output.strip().splitlines()) == 1
+    assert time.perf_counter() - t0 < 20  # refused before Hydra reads the file (it took minutes)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["scenario=turn_test", "sim.dt=1e-6", "sim.duration=10"],
+     "sim.duration / sim.dt = 1e+07 steps would need about"),
+    (["robot.mass=1e-6", "plant=dynamic"],
+     "robot: these parameters make the model too stiff to integrate"),
+])  # fmt: skip
+def test_runs_that_would_never_end_are_refused_before_they_start(overrides, message, tmp_path,
+                                                                 monkeypatch):  # fmt: skip
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    t0 = time.perf_counter()
+    out = runner.invoke(app, ["simulate", *overrides])
+    assert out.exit_code == 2 and out.output.startswith(f"ackermann simulate: {message}")
+    assert time.perf_counter() - t0 < 10 and not (tmp_path / "simulate").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path):
+    import signal
+
+    env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path))
+    run_dir = tmp_path / "long"
+    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli.app", "simulate",
+                             "plant=dynamic", "robot=paper_literal", "sim.duration=3600",
+                             f"hydra.run.dir={run_dir}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    deadline = time.time() + 60
+    while not (run_dir / ".hydra").is_dir() and time.time() < deadline:  # the run has begun
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.time()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert time.time() - t0 < 2.0
+    assert (
+        err.strip().splitlines()[-1]
+        == f"ackermann simulate: interrupted; {run_dir} is marked FAILED"
+    )
+    assert (run_dir / "FAILED").read_text().strip() == "interrupted (Ctrl-C)"
+    assert not (run_dir / "metrics.csv").exists()
