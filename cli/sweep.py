@@ -228,12 +228,18 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     path = sweep_dir / "multirun.yaml"
     if not path.is_file():
         raise UsageError(f"--resume {sweep_dir}: no multirun.yaml there (not a sweep directory)")
-    hydra_node = yaml.safe_load(path.read_text())["hydra"]
-    recorded = list(hydra_node["overrides"]["task"])
+    try:
+        hydra_node = yaml.safe_load(path.read_text())["hydra"]
+        recorded = [str(o) for o in hydra_node["overrides"]["task"]]
+        hydra_overrides = [str(o) for o in hydra_node["overrides"]["hydra"]]
+        config_name = str(hydra_node["job"]["config_name"])
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise UsageError(f"--resume {sweep_dir}: multirun.yaml is unreadable or not Hydra's "
+                         f"record of a sweep ({type(exc).__name__})") from None  # fmt: skip
     # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
     ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
-    settings = [o for o in hydra_node["overrides"]["hydra"] if override_key(o) not in ours]
-    command = commands.CONFIG_COMMANDS.get(hydra_node["job"]["config_name"], "simulate")
+    settings = [o for o in hydra_overrides if override_key(o) not in ours]
+    command = commands.CONFIG_COMMANDS.get(config_name, "simulate")
     parser = OverridesParser.create()
     parsed = [_parse(parser, g) for g in given]
     task_given = [g for g, o in zip(given, parsed, strict=True) if not o.is_hydra_override()]
@@ -278,6 +284,28 @@ def _job_dirs(sweep_dir: Path) -> list[Path]:
                   key=lambda d: int(d.name))  # fmt: skip
 
 
+def _read_reason(path: Path) -> str:
+    """A FAILED file's one-line reason (whatever its bytes)."""
+    try:
+        text = path.read_bytes().decode("utf-8", errors="replace").strip()
+    except OSError as exc:
+        return f"unreadable FAILED ({exc.strerror or exc})"
+    return (text.splitlines() or ["failed (no reason recorded)"])[0][:500]
+
+
+def _read_metrics(path: Path) -> tuple[dict[str, str] | None, str]:
+    """(the one row of a job's metrics.csv, "") or (None, why it is not one)."""
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        return None, f"unreadable metrics.csv ({type(exc).__name__})"
+    if len(rows) != 2 or not rows[0] or len(rows[1]) != len(rows[0]):
+        return None, (f"garbled metrics.csv ({len(rows)} lines; a finished job's has a header "
+                      "and one row of as many fields)")  # fmt: skip
+    return dict(zip(rows[0], rows[1], strict=True)), ""
+
+
 def aggregate(sweep_dir: Path) -> dict[str, Any]:
     """Rebuild ``summary.csv`` and the figures from the job directories of a sweep."""
     sweep_dir = Path(sweep_dir)
@@ -286,10 +314,17 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     jobs = _job_dirs(sweep_dir)
     if not jobs:
         raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ...) in it")
-    overrides = {}
+    overrides: dict[Path, list[str]] = {}
+    unreadable: dict[Path, str] = {}
     for d in jobs:
         path = d / ".hydra" / "overrides.yaml"
-        overrides[d] = yaml.safe_load(path.read_text()) if path.is_file() else []
+        try:
+            loaded = yaml.safe_load(path.read_text()) if path.is_file() else []
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            loaded, unreadable[d] = [], f"unreadable .hydra/overrides.yaml ({type(exc).__name__})"
+        if not (isinstance(loaded, list) and all(isinstance(o, str) for o in loaded)):
+            loaded, unreadable[d] = [], "garbled .hydra/overrides.yaml (not a list of overrides)"
+        overrides[d] = loaded
     values: dict[str, set] = {}
     for ov in overrides.values():
         for item in ov:
@@ -302,15 +337,19 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         row: dict[str, Any] = {"job": int(d.name), **{k: point.get(k, "") for k in swept}}
         metrics = d / "metrics.csv"
         if (d / "FAILED").is_file():
-            row.update(status="failed", reason=(d / "FAILED").read_text().strip())
+            row.update(status="failed", reason=_read_reason(d / "FAILED"))
+        elif d in unreadable:
+            row.update(status="failed", reason=unreadable[d])
         elif metrics.is_file():
-            with metrics.open() as fh:
-                data = next(csv.DictReader(fh))
-            for k in data:
-                if k not in metric_names and k not in swept:
-                    metric_names.append(k)
-            row.update({k: v for k, v in data.items() if k not in swept})
-            row.update(status="ok", reason="")
+            data, problem = _read_metrics(metrics)
+            if data is None:
+                row.update(status="failed", reason=problem)
+            else:
+                for k in data:
+                    if k not in metric_names and k not in swept:
+                        metric_names.append(k)
+                row.update({k: v for k, v in data.items() if k not in swept})
+                row.update(status="ok", reason="")
         else:
             row.update(status="failed", reason="did not finish (no metrics.csv)")
         row["dir"] = str(d)

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-import pickle
 import warnings
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -275,8 +273,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         with warnings.catch_warnings():  # a foreign pickle may warn before it is refused
             warnings.simplefilter("ignore")
             payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, zipfile.BadZipFile, EOFError, OSError,
-            ValueError, AttributeError, TypeError) as exc:  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 (a foreign or broken file may raise anything)
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if "weights only load failed" in first.lower():  # torch's long explanation
             first = "weights-only loading refused it: not plain tensors and data"
@@ -294,7 +291,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         stats = [payload[k].numpy() for k in ("x_mean", "x_std", "y_mean", "y_std")]
         network = network_from_state(payload["state_dict"], features, payload["activation"],
                                      *stats)  # fmt: skip
-    except (KeyError, ValueError, AttributeError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 (any malformed content: one line)
         raise ArtifactError(f"{path}: incomplete or inconsistent artifact ({exc})") from exc
     return network, payload
 

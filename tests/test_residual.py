@@ -345,3 +345,44 @@ def test_speed_correction_removes_a_drive_torque_deficit():
     # deficit (the position loop takes a little more of it)
     assert e_fixed - e_clean < 0.12 * (e_weak - e_clean)
     assert run.corrections[2000:, 0, 1].mean() > 0  # more voltage for the weaker drive
+
+
+def test_any_malformed_artifact_is_an_artifact_error(tmp_path):
+    """Whatever the bytes or the content, loading a residual artifact fails with one
+    ArtifactError (the CLI prints it on one line), never with another exception."""
+    torch = pytest.importorskip("torch")
+    from ackermann.core.training import (
+        ARTIFACT_FORMAT,
+        ARTIFACT_VERSION,
+        ArtifactError,
+        load_artifact,
+    )
+
+    good = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION, "activation": "tanh",
+            "features": ["x_ref"], "state_dict": {}, "x_mean": torch.zeros(1),
+            "x_std": torch.ones(1), "y_mean": torch.zeros(4), "y_std": torch.ones(4)}  # fmt: skip
+    bad_payloads = [
+        {**good, "features": 5},
+        {**good, "features": ["no_such_feature"]},
+        {**good, "x_mean": "abc"},
+        {**good, "state_dict": {"0.weight": torch.zeros(3, 7), "0.bias": torch.zeros(2)}},
+        {**good, "state_dict": {"0.weight": torch.zeros(4, 1)}},
+        {**good, "activation": None},
+        [1, 2, 3],
+    ]
+    rng = np.random.default_rng(0)
+    paths = []
+    for i, payload in enumerate(bad_payloads):
+        path = tmp_path / f"payload{i}.pt"
+        torch.save(payload, path)
+        paths.append(path)
+    saved = paths[0].read_bytes()
+    noise = bytes(rng.integers(0, 256, 2000, dtype=np.uint8))
+    blobs = [b"", b"PK\x03\x04" + noise[:300], saved[: len(saved) // 2], noise]
+    for i, blob in enumerate(blobs):
+        path = tmp_path / f"blob{i}.pt"
+        path.write_bytes(blob)
+        paths.append(path)
+    for path in paths:
+        with pytest.raises(ArtifactError):
+            load_artifact(path)

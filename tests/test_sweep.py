@@ -334,3 +334,27 @@ def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
     assert out.exit_code == 2
     assert out.output.startswith("ackermann sweep: nothing to sweep: give a key several values")
     assert not results.exists()
+
+
+def test_aggregate_and_resume_over_damaged_files(results):
+    assert runner.invoke(app, ["sweep", "friction=0.2,0.3,0.4,0.5", *FAST]).exit_code == 0
+    sweep_dir = _sweep_dir(results)
+    jobs = [sweep_dir / str(i) for i in range(4)]
+    header = (jobs[0] / "metrics.csv").read_text().splitlines()[0]
+    (jobs[0] / "metrics.csv").write_text(header + "\n")  # header only
+    (jobs[1] / "metrics.csv").write_bytes(bytes(range(256)) * 4)  # binary junk
+    (jobs[2] / ".hydra" / "overrides.yaml").write_text("{a: [unclosed")  # not YAML
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    assert out.exit_code == 1 and "Traceback" not in out.output
+    assert len(out.output.strip().splitlines()) == 2  # the summary's path, one line of failures
+    rows = _summary(sweep_dir)
+    assert [r["status"] for r in rows] == ["failed", "failed", "failed", "ok"]
+    assert rows[0]["reason"].startswith("garbled metrics.csv (1 lines")
+    assert rows[1]["reason"].startswith(("unreadable metrics.csv", "garbled metrics.csv"))
+    assert rows[2]["reason"].startswith("unreadable .hydra/overrides.yaml")
+    (sweep_dir / "multirun.yaml").write_text("hydra: [1, 2")
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 2
+    assert out.output.strip().startswith(f"ackermann sweep: --resume {sweep_dir}: multirun.yaml "
+                                         "is unreadable")  # fmt: skip
+    assert len(out.output.strip().splitlines()) == 1
