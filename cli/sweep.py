@@ -189,7 +189,11 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
               f"--resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
         aggregate(sweep_dir)
         return 130
-    summary = aggregate(sweep_dir)
+    try:
+        summary = aggregate(sweep_dir)
+    except UsageError as exc:  # e.g. every job failed before writing its directory
+        print(f"ackermann sweep: {exc}", file=sys.stderr)
+        return 1
     return report(summary, sweep_dir)
 
 
@@ -280,8 +284,24 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
 
 
 def _job_dirs(sweep_dir: Path) -> list[Path]:
-    return sorted((d for d in sweep_dir.iterdir() if d.is_dir() and d.name.isdigit()),
-                  key=lambda d: int(d.name))  # fmt: skip
+    """The job directories of a sweep, in job order: ``0/``, ``1/``, ... by default, or any
+    directory whose ``.hydra/hydra.yaml`` gives its job number (``hydra.sweep.subdir`` set,
+    e.g. to ``${hydra.job.override_dirname}``)."""
+    found = []
+    for d in sweep_dir.iterdir():
+        if d.is_dir() and (num := _job_number(d)) is not None:
+            found.append((num, d.name, d))
+    return [d for _, _, d in sorted(found)]
+
+
+def _job_number(job_dir: Path) -> int | None:
+    if job_dir.name.isdigit():
+        return int(job_dir.name)
+    try:
+        record = yaml.safe_load((job_dir / ".hydra" / "hydra.yaml").read_text())
+        return int(record["hydra"]["job"]["num"])
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return None
 
 
 def _read_reason(path: Path) -> str:
@@ -313,7 +333,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         raise UsageError(f"{sweep_dir}: no such sweep directory")
     jobs = _job_dirs(sweep_dir)
     if not jobs:
-        raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ...) in it")
+        raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ... or with .hydra/) in it")
     overrides: dict[Path, list[str]] = {}
     unreadable: dict[Path, str] = {}
     for d in jobs:
@@ -334,7 +354,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     rows, metric_names = [], []
     for d in jobs:
         point = dict(item.lstrip("+~").split("=", 1) for item in overrides[d] if "=" in item)
-        row: dict[str, Any] = {"job": int(d.name), **{k: point.get(k, "") for k in swept}}
+        row: dict[str, Any] = {"job": _job_number(d), **{k: point.get(k, "") for k in swept}}
         metrics = d / "metrics.csv"
         if (d / "FAILED").is_file():
             row.update(status="failed", reason=_read_reason(d / "FAILED"))

@@ -358,3 +358,17 @@ def test_aggregate_and_resume_over_damaged_files(results):
     assert out.output.strip().startswith(f"ackermann sweep: --resume {sweep_dir}: multirun.yaml "
                                          "is unreadable")  # fmt: skip
     assert len(out.output.strip().splitlines()) == 1
+
+
+def test_a_custom_job_subdir_is_summarised_and_resumed(results):
+    """hydra.sweep.subdir works as Hydra users expect (it ended in a traceback)."""
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.3", *FAST,
+                              "hydra.sweep.subdir=${hydra.job.override_dirname}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    rows = _summary(sweep_dir)
+    assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
+        ("0", "0.2", "ok"), ("1", "0.3", "ok")]  # fmt: skip
+    assert all(Path(r["dir"]).name.startswith("friction=") for r in rows)
+    again = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert again.exit_code == 0 and "2 of 2 jobs succeeded" in again.output
