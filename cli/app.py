@@ -134,6 +134,11 @@ def train_residual(
         "'seed=range(0,5)'\n\n"
         "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n\n"
         "  ackermann sweep --task train-residual train.lr=0.001,0.003  (grid search)\n\n"
+        "  ackermann sweep --batch friction=0.2,0.5,0.8 'seed=range(0,100)' plant=dynamic     "
+        "(300 robots in one compiled batch)\n\n"
+        "  ackermann sweep --batch --samples 1000 --method lhs friction='interval(0.1,0.9)' "
+        "asymmetry.rear_stiffness_right='interval(0.6,1)'\n\n"
+        "  ackermann sweep --batch --samples 256 --method sobol ...     (sensitivity.csv)\n\n"
         "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n\n"
         "  ackermann sweep --aggregate results/sweeps/DIR  (rebuild summary and figures)"
     ),
@@ -154,6 +159,22 @@ def sweep(
         "skipping the jobs that finished; Hydra settings may be added, e.g. "
         "hydra/launcher=joblib",
     ),
+    batch: bool = typer.Option(
+        False, "--batch", help="run points that differ only in per-robot values (friction, "
+        "seed, robot.*, asymmetry.*, surface.*, controller.*, scenario start offsets and "
+        "tolerances) together as compiled populations, in shards that are Hydra jobs",
+    ),  # fmt: skip
+    shard_size: int = typer.Option(1024, help="--batch: at most this many points a shard (job)"),
+    samples: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="--batch: draw N points from the interval(a,b) and choice(...) values "
+        "instead of the grid (sobol: N base samples, N*(keys+2) points)",
+    ),  # fmt: skip
+    method: str = typer.Option("random", help="--samples: random, lhs or sobol (+ sensitivity)"),
+    sample_seed: int = typer.Option(0, help="--samples: the seed of the draw"),
+    record: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="--batch: write timeseries and figures for the first K points of each group "
+        "(default 1, or 0 with --samples)",
+    ),  # fmt: skip
 ) -> None:
     if task not in ("simulate", "train-residual"):
         typer.echo(
@@ -163,6 +184,32 @@ def sweep(
     from . import sweep as sweeping  # noqa: PLC0415 (start-up: --help loads Typer only)
     from .errors import UsageError  # noqa: PLC0415 (start-up: --help loads Typer only)
 
+    batch_only = {"--shard-size": shard_size != 1024, "--samples": samples is not None,
+                  "--method": method != "random", "--sample-seed": sample_seed != 0,
+                  "--record": record is not None}  # fmt: skip
+    given = [name for name, set_ in batch_only.items() if set_]
+    is_batch = batch or (resume is not None and (resume / "batch.json").is_file()) or (
+        aggregate is not None and (aggregate / "batch.json").is_file())  # fmt: skip
+    if given and not batch:
+        typer.echo(f"ackermann sweep: {given[0]} goes with --batch (add it)", err=True)
+        raise typer.Exit(2)
+    if is_batch and task != "simulate":
+        typer.echo("ackermann sweep: --batch runs simulate points (train-residual sweeps run "
+                   "one job a point)", err=True)  # fmt: skip
+        raise typer.Exit(2)
+    if is_batch:
+        from . import batch as batching  # noqa: PLC0415 (start-up: --help loads Typer only)
+
+        if aggregate is not None:
+            try:
+                summary = batching.aggregate(aggregate)
+            except UsageError as exc:
+                typer.echo(f"ackermann sweep: {exc}", err=True)
+                raise typer.Exit(2) from None
+            raise typer.Exit(batching.report(summary, aggregate))
+        options = batching.Options(shard_size=shard_size, samples=samples, method=method,
+                                   sample_seed=sample_seed, record=record)  # fmt: skip
+        raise typer.Exit(batching.run(list(overrides or []), options, resume=resume))
     if aggregate is not None:
         try:
             summary = sweeping.aggregate(aggregate)

@@ -27,6 +27,7 @@ from ackermann.core.experiment import (
     check_start,
     dead_time_steps,
     initial_state,
+    keep_out,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.params import (
@@ -62,9 +63,29 @@ T = TypeVar("T")
 # --- the config's parts ---------------------------------------------------------------------
 
 
-def node(cfg: DictConfig, key: str) -> dict[str, Any]:
-    """The config group at ``key`` as a plain dict (interpolations resolved)."""
-    value = OmegaConf.to_container(cfg[key], resolve=True)
+Config = DictConfig | dict[str, Any]  # a composed config, or its plain values (values_of)
+
+
+def values_of(cfg: Config) -> dict[str, Any]:
+    """The task part of a composed config as plain values (interpolations resolved, Hydra's
+    own node left out): what every builder reads, and what ``config_hash`` hashes. A plain
+    dict is returned as it is (a batch point: a group's values with the point's set)."""
+    if isinstance(cfg, dict):
+        return cfg
+    out: dict[str, Any] = {}
+    for k in cfg:
+        if k == "hydra":
+            continue
+        value = cfg[k]
+        out[str(k)] = (OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value)
+                       else value)  # fmt: skip
+    return out
+
+
+def node(cfg: Config, key: str) -> dict[str, Any]:
+    """The config group at ``key`` as a plain dict (interpolations resolved; a copy)."""
+    value = (dict(cfg[key]) if isinstance(cfg[key], dict) else cfg[key]) if isinstance(
+        cfg, dict) else OmegaConf.to_container(cfg[key], resolve=True)  # fmt: skip
     if not isinstance(value, dict):
         raise UsageError(f"{key}: must be a config group, got {value!r}")
     return {str(k): v for k, v in value.items()}
@@ -85,29 +106,37 @@ def make(cls: type[T], key: str, values: dict[str, Any]) -> T:
         raise UsageError(f"{key + '.' if key else ''}{exc}") from exc
 
 
-def choices(cfg: DictConfig) -> dict[str, Any]:
+def choices(cfg: Config) -> dict[str, Any]:
     """The config-group options picked for this run (``obstacles=dense`` -> "dense")."""
     if HydraConfig.initialized():
         return dict(HydraConfig.get().runtime.choices)
-    hydra_node = cfg.get("hydra") if hasattr(cfg, "get") else None
+    hydra_node = cfg.get("hydra") if isinstance(cfg, DictConfig) else None
     return dict(hydra_node.runtime.choices) if hydra_node is not None else {}
 
 
-def identifiers(cfg: DictConfig, picked: dict[str, Any]) -> dict[str, Any]:
+# the identifier columns beside the metrics (identifiers())
+IDENTIFIER_KEYS = ("scenario", "map", "robot", "plant", "asymmetry", "friction", "surface",
+                   "unevenness", "seed", "residual", "compensation", "overrides", "config_hash")
+
+
+def identifiers(cfg: Config, picked: dict[str, Any], overrides: list[str] | None = None
+                ) -> dict[str, Any]:  # fmt: skip
     """Config identifiers written beside every metric (what produced this row): the options
-    picked, then ``overrides`` (the run's own, as given) and ``config_hash`` (of the whole
-    resolved config: equal hashes, equal configs)."""
-    overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    picked, then ``overrides`` (the run's own, as given; default the current Hydra run's) and
+    ``config_hash`` (of the whole resolved config: equal hashes, equal configs)."""
+    if overrides is None:
+        overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    friction = cfg["friction"] if isinstance(cfg, dict) else cfg.friction
     return {
         "scenario": picked.get("scenario", "?"),
         "map": picked.get("obstacles", "?"),
         "robot": picked.get("robot", "?"),
         "plant": picked.get("plant", "?"),
         "asymmetry": picked.get("asymmetry", "?"),
-        "friction": float(cfg.friction),
-        "surface": surface_name(float(cfg.friction)),
+        "friction": float(friction),
+        "surface": surface_name(float(friction)),
         "unevenness": picked.get("surface", "?"),
-        "seed": int(cfg.seed),
+        "seed": int(cfg["seed"] if isinstance(cfg, dict) else cfg.seed),
         "residual": picked.get("residual", "?"),
         "compensation": picked.get("compensation", "?"),
         "overrides": " ".join(overrides),
@@ -115,11 +144,9 @@ def identifiers(cfg: DictConfig, picked: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def config_hash(cfg: DictConfig) -> str:
+def config_hash(cfg: Config) -> str:
     """``cfg-`` and 16 hex digits of the resolved config's SHA-256 (Hydra's own node left out)."""
-    task = {str(k): cfg[k] for k in cfg if k != "hydra"}
-    data = OmegaConf.to_container(OmegaConf.create(task), resolve=True)
-    text = json.dumps(data, sort_keys=True, default=str)
+    text = json.dumps(values_of(cfg), sort_keys=True, default=str)
     return "cfg-" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -136,7 +163,7 @@ class RobotSetup:
     gains: ControllerGains
 
 
-def build_robot(cfg: DictConfig, config: str) -> RobotSetup:
+def build_robot(cfg: Config, config: str) -> RobotSetup:
     """Check the top-level keys of ``config`` and build the shared groups (the steering dead
     time must be a whole number of samples)."""
     known = set(group_fields("", config))
@@ -205,15 +232,19 @@ class SimulationSetup:
         return self.shared.sim
 
 
-def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
-    """Validate a composed ``simulate`` config and build its core objects; ``plan=False``
-    leaves a closed loop's reference unplanned (None)."""
+def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | None = None
+                     ) -> SimulationSetup:  # fmt: skip
+    """Validate a composed ``simulate`` config (or its plain values) and build its core
+    objects; ``plan=False`` leaves a closed loop's reference unplanned (None). ``picked``: the
+    config-group choices (default: the current Hydra config's)."""
+    picked = choices(cfg) if picked is None else picked
+    cfg = values_of(cfg)
     shared = build_robot(cfg, "simulate")
     robot, sim = shared.robot, shared.sim
-    ground = make(GroundParams, "", {"friction": cfg.friction})
-    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise UsageError(f"seed must be an integer >= 0 (got {cfg.seed!r})")
-    seed = int(cfg.seed)
+    ground = make(GroundParams, "", {"friction": cfg["friction"]})
+    if isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int) or cfg["seed"] < 0:
+        raise UsageError(f"seed must be an integer >= 0 (got {cfg['seed']!r})")
+    seed = int(cfg["seed"])
     try:
         check_start(sim, robot)
     except ParameterError as exc:
@@ -225,7 +256,7 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
                          f"(got {kind!r})")  # fmt: skip
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
     if kind == "turn_test":
-        if cfg.residual.enabled or cfg.compensation.kind != "none":
+        if cfg["residual"]["enabled"] or cfg["compensation"]["kind"] != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
@@ -237,13 +268,8 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
                                notes=_substep_notes(plant, sim))  # fmt: skip
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
-    name = str(choices(cfg).get("obstacles", "map"))
-    try:
-        obstacle_map = build_map(name, spec, robot, shared.planner)
-    except MapError as exc:
-        raise UsageError(f"obstacles: {exc}") from exc
-    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
-        raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: {exc})") from exc
+    name = str(picked.get("obstacles", "map"))
+    obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     compensation, network, trained_plant = build_compensation(cfg, robot, sim)
 
     def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings) -> Reference | None:
@@ -261,6 +287,31 @@ def build_simulation(cfg: DictConfig, plan: bool = True) -> SimulationSetup:
     return SimulationSetup(scenario_kind="closed_loop", shared=shared, ground=ground,
                            plant=experiment.plant, seed=seed, experiment=experiment,
                            notes=notes)  # fmt: skip
+
+
+# built maps by name, content and keep-out distance (one process: a sweep's points share them;
+# a polygon map's checks take ~5 ms), or why the map is refused
+_MAPS: dict[str, ObstacleMap | UsageError] = {}
+
+
+def _obstacle_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
+                  ) -> ObstacleMap:  # fmt: skip
+    """The checked obstacle map of a course, built once per process for the same content and
+    keep-out distance."""
+    key = json.dumps([name, dataclasses.asdict(spec), keep_out(robot, planner)],
+                     sort_keys=True, default=repr)  # fmt: skip
+    if key not in _MAPS:
+        try:
+            _MAPS[key] = build_map(name, spec, robot, planner)
+        except MapError as exc:
+            _MAPS[key] = UsageError(f"obstacles: {exc}")
+        except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+            _MAPS[key] = UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: "
+                                    f"{exc})")  # fmt: skip
+    found = _MAPS[key]
+    if isinstance(found, UsageError):
+        raise UsageError(str(found))
+    return found
 
 
 def _substep_notes(plant: Plant, sim: SimSettings) -> tuple[str, ...]:
@@ -339,7 +390,7 @@ def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerPar
     return found
 
 
-def build_compensation(cfg: DictConfig, robot: RobotParams, sim: SimSettings
+def build_compensation(cfg: Config, robot: RobotParams, sim: SimSettings
                        ) -> tuple[Compensation, Network | None, str | None]:  # fmt: skip
     """The run's Compensation (compensation group + residual group), network, and the plant
     the network was trained on, checked."""

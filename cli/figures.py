@@ -412,3 +412,223 @@ def training_figure(result: TrainResult, features: tuple[str, ...], choices: dic
                  f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
                  f"(mean of 4)", fontsize=9)  # fmt: skip
     return fig
+
+
+# --- populations (``ackermann sweep --batch``) ----------------------------------------------
+
+POPULATION_METRICS = {"closed_loop": ("rms_error_steady", "max_error", "min_clearance",
+                                      "a_lat_oscillation"),
+                      "turn_test": ("turn_radius_left", "turn_radius_right",
+                                    "turn_radius_asymmetry")}  # fmt: skip
+MAX_SERIES = 10  # groups drawn with a legend entry each; the rest together as "other groups"
+
+
+def _population_groups(summary: dict[str, Any]) -> tuple[list[str], list[int]]:
+    """(a label per group: its swept structural overrides, or its dead time), and each ok
+    row's group index."""
+    plan = summary["plan"]
+    swept = set(summary["swept"])
+    labels = [" ".join(o.lstrip("+") for o in g["structural"]
+                       if o.split("=", 1)[0].lstrip("+") in swept) or "all points"
+              for g in plan["groups"]]  # fmt: skip
+    if len(set(labels)) < len(labels):  # groups split by the dead time alone
+        labels = [f"{label} (dead time {g['delay_steps']} samples)"
+                  for label, g in zip(labels, plan["groups"], strict=True)]  # fmt: skip
+    index = [int(plan["points"][int(r["job"])]["group"]) for r in summary["rows"]
+             if r["status"] == "ok"]  # fmt: skip
+    return labels, index
+
+
+def _metric_values(rows: list[dict], metric: str) -> np.ndarray:
+    out = []
+    for r in rows:
+        v = r.get(metric, "")
+        out.append(float(v == "True") if v in ("True", "False") else (as_number(v) if
+                   as_number(v) is not None else np.nan))  # fmt: skip
+    return np.asarray(out, dtype=float)
+
+
+def _unit(metric: str) -> str:
+    return METRIC_UNITS.get(metric, "m")
+
+
+def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
+    """The distributions of the main metrics per group (ECDF), each metric against each
+    numeric swept key (scatter with a binned median), and a heat map when two numeric keys
+    are swept on a grid."""
+    rows = [r for r in summary["rows"] if r["status"] == "ok"]
+    scenario = summary["plan"]["groups"][0]["scenario"]
+    metrics = [m for m in POPULATION_METRICS.get(scenario, ()) if m in rows[0]]
+    if not metrics:
+        return
+    labels, group_of = _population_groups(summary)
+    numeric = [k for k in summary["swept"]
+               if all(as_number(r.get(k, "")) is not None for r in rows)]  # fmt: skip
+    save(ecdf_figure(rows, metrics, labels, group_of), sweep_dir / "population_distributions")
+    if numeric:
+        save(scatter_figure(rows, metrics, numeric[:6], labels, group_of),
+             sweep_dir / "population_scatter")  # fmt: skip
+    if len(numeric) == 2 and not summary["plan"]["options"]["samples"]:
+        save(heatmap_figure(rows, metrics, numeric), sweep_dir / "population_heatmap")
+
+
+def _legend_below(fig: Any, handles: list, labels: list[str]) -> None:
+    """One legend for the whole figure, under its panels (never over the data)."""
+    if len(labels) > 1:
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(3, len(labels)),
+                   fontsize=7, frameon=False)  # fmt: skip
+
+
+def _series(labels: list[str], group_of: list[int]) -> list[tuple[str, np.ndarray]]:
+    """(label, row mask) per drawn series: the largest groups, the rest merged."""
+    group_of_arr = np.asarray(group_of)
+    sizes = np.bincount(group_of_arr, minlength=len(labels))
+    order = [g for g in np.argsort(-sizes, kind="stable") if sizes[g] > 0]
+    series = [(labels[g], group_of_arr == g) for g in order[:MAX_SERIES]]
+    rest = order[MAX_SERIES:]
+    if rest:
+        series.append((f"{len(rest)} other groups", np.isin(group_of_arr, rest)))
+    return series
+
+
+def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_of: list[int]
+                ) -> Any:  # fmt: skip
+    """Empirical distribution of each metric over the population, one line per group."""
+    plt = _pyplot()
+    series = _series(labels, group_of)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics) + 0.4, 2.9),
+                             layout="constrained", squeeze=False)  # fmt: skip
+    handles = []
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        values = _metric_values(rows, metric)
+        handles = []
+        for label, mask in series:
+            v = np.sort(values[mask][np.isfinite(values[mask])])
+            if v.size == 0:
+                continue
+            (h,) = ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", lw=1.2,
+                           label=f"{label} (n={v.size})")  # fmt: skip
+            handles.append(h)
+        ax.set_xlabel(f"{metric} [{_unit(metric)}]")
+        ax.set_ylim(0, 1.02)
+    axes[0][0].set_ylabel("fraction of robots ≤ value")
+    _legend_below(fig, handles, [h.get_label() for h in handles])
+    fig.suptitle(f"Population: distributions of the metrics ({len(rows)} robots)", fontsize=10)
+    return fig
+
+
+def _binned_median(x: np.ndarray, y: np.ndarray, bins: int = 12
+                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The median of y in quantile bins of x (the trend of a scatter)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if np.unique(x).size <= bins:  # a grid: the median at each value
+        xs = np.unique(x)
+        return xs, np.array([np.median(y[x == v]) for v in xs])
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+    which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    centres, medians = [], []
+    for b in range(len(edges) - 1):
+        if np.any(which == b):
+            centres.append(np.median(x[which == b]))
+            medians.append(np.median(y[which == b]))
+    return np.asarray(centres), np.asarray(medians)
+
+
+def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels: list[str],
+                   group_of: list[int]) -> Any:  # fmt: skip
+    """Each metric (rows of panels) against each swept numeric key (columns): the robots as
+    dots, the binned median as a line, a colour per group."""
+    plt = _pyplot()
+    series = _series(labels, group_of)
+    fig, axes = plt.subplots(len(metrics), len(keys), figsize=(2.5 * len(keys) + 0.6,
+                             1.9 * len(metrics) + 0.8), layout="constrained", squeeze=False,
+                             sharex="col", sharey="row")  # fmt: skip
+    alpha = float(np.clip(30.0 / max(len(rows), 1) ** 0.5, 0.05, 0.8))
+    handles = []
+    for j, key in enumerate(keys):
+        x_all = _metric_values(rows, key)
+        for i, metric in enumerate(metrics):
+            ax = axes[i][j]
+            y_all = _metric_values(rows, metric)
+            handles = []
+            for n, (label, mask) in enumerate(series):
+                color = f"C{n % 10}"
+                ax.scatter(x_all[mask], y_all[mask], s=4, color=color, alpha=alpha, lw=0,
+                           rasterized=True)  # fmt: skip
+                xs, ys = _binned_median(x_all[mask], y_all[mask])
+                (h,) = ax.plot(xs, ys, "-", color=color, lw=1.4, label=f"{label} (median)")
+                handles.append(h)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(key)
+            if j == 0:
+                ax.set_ylabel(f"{metric}\n[{_unit(metric)}]", fontsize=8)
+    _legend_below(fig, handles, [h.get_label() for h in handles])
+    fig.suptitle(f"Population: metrics against the swept keys ({len(rows)} robots; lines: "
+                 "binned medians)", fontsize=10)  # fmt: skip
+    return fig
+
+
+def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str]) -> Any:
+    """The mean of each metric over the points of each cell of a two-key grid."""
+    plt = _pyplot()
+    a, b = (_metric_values(rows, k) for k in keys)
+    xa, xb = np.unique(a), np.unique(b)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.9 * len(metrics) + 0.4, 2.9),
+                             layout="constrained", squeeze=False)  # fmt: skip
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        y = _metric_values(rows, metric)
+        grid = np.full((xb.size, xa.size), np.nan)
+        for p, va in enumerate(xa):
+            for q, vb in enumerate(xb):
+                cell = y[(a == va) & (b == vb)]
+                if cell.size and np.isfinite(cell).any():
+                    grid[q, p] = np.nanmean(cell)
+        image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(xa.size), [f"{v:g}" for v in xa], rotation=45, fontsize=7)
+        ax.set_yticks(range(xb.size), [f"{v:g}" for v in xb], fontsize=7)
+        ax.set_xlabel(keys[0])
+        ax.set_ylabel(keys[1])
+        ax.grid(False)
+        fig.colorbar(image, ax=ax, label=f"mean {metric} [{_unit(metric)}]", shrink=0.9)
+    fig.suptitle(f"Population: {keys[0]} × {keys[1]} (mean over the points of each cell)",
+                 fontsize=10)  # fmt: skip
+    return fig
+
+
+def sensitivity_figure(table: dict[str, list]) -> Any:
+    """Sobol indices per metric: first-order S1 and total ST of each sampled key, with their
+    95 % confidence half-widths."""
+    plt = _pyplot()
+    finite = list(dict.fromkeys(m for m, st in zip(table["metric"], table["ST"], strict=True)
+                                if np.isfinite(st)))  # fmt: skip
+    main = [m for group in POPULATION_METRICS.values() for m in group if m in finite]
+    metrics = main or finite[:4]
+    params = list(dict.fromkeys(table["parameter"]))
+    ncols = min(4, len(metrics))
+    nrows = -(-len(metrics) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(max(2.4, 0.5 * len(params) + 1.3) * ncols
+                             + 0.4, 2.6 * nrows + 0.9), layout="constrained", squeeze=False,
+                             sharey=True)  # fmt: skip
+    x = np.arange(len(params))
+    handles = []
+    for ax in axes.flat[len(metrics):]:
+        ax.set_visible(False)
+    for ax, metric in zip(axes.flat, metrics):
+        rows = [k for k, m in enumerate(table["metric"]) if m == metric]
+        s1 = [table["S1"][k] for k in rows]
+        st = [table["ST"][k] for k in rows]
+        h1 = ax.bar(x - 0.2, s1, 0.4, yerr=[table["S1_conf"][k] for k in rows], capsize=2,
+                    label="first order S1")  # fmt: skip
+        h2 = ax.bar(x + 0.2, st, 0.4, yerr=[table["ST_conf"][k] for k in rows], capsize=2,
+                    label="total ST")  # fmt: skip
+        handles = [h1, h2]
+        ax.set_xticks(x, params, rotation=30, ha="right", fontsize=7)
+        ax.set_title(metric, fontsize=9)
+        ax.axhline(0, color="k", lw=0.5)
+    for row in axes:
+        row[0].set_ylabel("Sobol index [-]")
+    _legend_below(fig, handles, [h.get_label() for h in handles])
+    fig.suptitle("Sensitivity: share of each metric's variance due to each sampled key",
+                 fontsize=10)  # fmt: skip
+    return fig

@@ -1,0 +1,740 @@
+"""``ackermann sweep --batch``: sweep points run as populations, many robots in one compiled
+batch, each batch (a shard) one ordinary Hydra job on any launcher.
+
+Pre-flight, in this process:
+  1. the points: Hydra's grid of the overrides, or ``--samples N`` drawn from their
+     ``interval(a, b)`` / ``choice(...)`` values (``--method random|lhs|sobol``);
+  2. each point split into its structural overrides (map, plant, scenario, sim, groups, ...:
+     composed once per distinct set) and its batch values (``BATCH_KEYS``: typed by the
+     config schema once per distinct value, then set on the group's plain values);
+  3. every point built and checked as ``ackermann simulate`` would (~0.3 ms a point);
+     groups = (structural overrides, steering dead-time samples), each cut into shards of
+     at most ``--shard-size`` points;
+  4. the plan written to ``batch.json``; one Hydra multirun over ``shard=0..S-1``
+     (config ``batch_shard``) runs the shards; then ``summary.csv`` and the figures.
+
+A shard job builds its points from ``batch.json`` alone (no composition), runs a closed
+loop's points with :func:`ackermann.core.population.run_population` (a turn test's one by
+one), writes ``points.csv`` (a row per point) and then ``metrics.csv`` (its counts, last: a
+finished shard). A point that fails to build, diverges or whose course cannot be planned
+fails alone, with its reason; a shard that fails or is interrupted leaves ``FAILED`` and
+``--resume`` runs it again.
+
+Layout of a batch sweep directory (``results/sweeps/<timestamp>/``):
+  ``batch.json``   the plan: options, groups (overrides, resolved config, choices), points
+  ``0/ 1/ ...``    one Hydra job per shard: ``.hydra/``, ``points.csv``, ``metrics.csv``,
+                   ``points/<point>/`` the files of ``simulate`` for each recorded point
+  ``summary.csv``  one row per point; ``population_*.png|svg``; with ``--method sobol``
+                   ``sensitivity.csv`` and ``sensitivity.png|svg``
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Override, RangeSweep
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
+
+from . import build, figures
+from .errors import UsageError
+from .files import JOB_TIME, as_number, one_row, write_csv, write_json
+from .jobs import RESUME_ENV, check_results_root, claim, say_if_first_run, sweep_job
+from .runner import (
+    check_user_configs,
+    composing,
+    describe_composition_error,
+    override_key,
+    quote,
+    run_hydra,
+    split_args,
+)
+from .sweep import _check_launcher, _job_dirs, _parse, _preflighted, _read_reason, expand
+
+PLAN = "batch.json"
+PLAN_FORMAT = 1
+SHARD_CONFIG = "batch_shard"
+METHODS = ("random", "lhs", "sobol")
+DEFAULT_SHARD_SIZE = 1024
+MAX_POINTS = 10_000_000
+# keys whose values the compiled loop takes per robot: points that differ only in these run
+# in one batch (every other key, and any group choice, makes a group of its own)
+BATCH_KEYS = ("friction", "seed")
+BATCH_GROUPS = ("robot", "asymmetry", "surface", "controller")
+BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_offset",
+                  "initial_heading_offset",  # closed loop
+                  "drive_voltage", "steer_rate_command", "steer_duration", "fit_start")  # fmt: skip
+# a shard's counts (its metrics.csv)
+SHARD_COLUMNS = ("points", "ok", "failed", "diverged", "sim_time", "robot_steps_per_s")
+
+
+def batches(key: str) -> bool:
+    """Whether points that differ in ``key`` can share one compiled batch."""
+    top, _, rest = key.partition(".")
+    if not rest:
+        return key in BATCH_KEYS
+    if top == "scenario":
+        return rest in BATCH_SCENARIO
+    return top in BATCH_GROUPS and "." not in rest
+
+
+# --- sampled points -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One sampled key: an ``interval(a, b)`` (uniform; ``int(interval(...))`` whole numbers,
+    ``tag(log, interval(...))`` log-uniform) or a ``choice(...)`` (each option equally
+    likely; a comma list and a ``range(...)`` are choices too)."""
+
+    key: str
+    prefix: str  # "+", "++" or "" as the override gave it
+    low: float = 0.0
+    high: float = 1.0
+    integer: bool = False
+    log: bool = False
+    options: tuple[Any, ...] = ()
+
+    @property
+    def is_choice(self) -> bool:
+        return bool(self.options)
+
+    def value(self, u: float) -> Any:
+        """The key's value at ``u`` in [0, 1) (a quantile)."""
+        if self.is_choice:
+            return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
+        if self.integer:
+            span = int(self.high) - int(self.low) + 1
+            return int(self.low) + min(int(u * span), span - 1)
+        if self.log:
+            return math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
+        return self.low + u * (self.high - self.low)
+
+    def describe(self) -> dict[str, Any]:
+        if self.is_choice:
+            return {"key": self.key, "choice": list(self.options)}
+        return {"key": self.key, "interval": [self.low, self.high], "integer": self.integer,
+                "log": self.log}  # fmt: skip
+
+
+def dimension(override: Override, text: str) -> Dimension:
+    """The :class:`Dimension` of a sweep override (UsageError for one that cannot be sampled)."""
+    key = override.key_or_group
+    prefix = "++" if override.is_force_add() else "+" if override.is_add() else ""
+    value = override.value()
+    if isinstance(value, IntervalSweep):
+        low, high = value.start, value.end
+        assert low is not None and high is not None
+        integer = isinstance(low, int) and isinstance(high, int)
+        log = "log" in value.tags
+        if not low < high:
+            raise UsageError(f"{text}: interval(a, b) needs a < b")
+        if log and low <= 0:
+            raise UsageError(f"{text}: a log interval needs a > 0")
+        return Dimension(key, prefix, float(low), float(high), integer, log)
+    if isinstance(value, RangeSweep):
+        options = tuple(override.sweep_iterator())
+    elif isinstance(value, ChoiceSweep):
+        options = tuple(value.list)
+    else:
+        raise UsageError(f"{text}: --samples draws from interval(a, b) and choice(...) values "
+                         "(glob(...) is not sampled)")  # fmt: skip
+    if not options:
+        raise UsageError(f"{text}: an empty choice")
+    return Dimension(key, prefix, options=options)
+
+
+def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
+    """``(points, d)`` quantiles in [0, 1): ``random`` (independent uniform), ``lhs`` (Latin
+    hypercube, scipy) or ``sobol`` (Saltelli's scheme for first and total Sobol indices,
+    SALib: ``count`` base samples give ``count * (d + 2)`` points)."""
+    if method == "random":
+        return np.random.default_rng(seed).random((count, d))
+    if method == "lhs":
+        from scipy.stats import qmc  # noqa: PLC0415 (scipy: heavy, only for this method)
+
+        return np.asarray(qmc.LatinHypercube(d=d, seed=seed).random(count))
+    from SALib.sample import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
+
+    with warnings.catch_warnings():  # N not a power of 2: said once, below
+        warnings.simplefilter("ignore")
+        u = sobol.sample(_problem(names), count, calc_second_order=False, seed=seed)
+    return np.clip(np.asarray(u, dtype=float), 0.0, np.nextafter(1.0, 0.0))
+
+
+def _problem(names: Sequence[str]) -> dict[str, Any]:
+    """SALib's problem over the quantiles of the sampled keys."""
+    return {"num_vars": len(names), "names": list(names), "bounds": [[0.0, 1.0]] * len(names)}
+
+
+def format_value(value: Any) -> str:
+    """A value as an override's text that Hydra parses back to the same value."""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return value
+    return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
+
+
+# --- pre-flight -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command-line options of a batch sweep."""
+
+    shard_size: int = DEFAULT_SHARD_SIZE
+    samples: int | None = None
+    method: str = "random"
+    sample_seed: int = 0
+    record: int | None = None  # default: 0 with --samples, else 1 per group
+
+    def check(self) -> None:
+        if not 1 <= self.shard_size <= 1_000_000:
+            raise UsageError(f"--shard-size must be in [1, 1000000] (got {self.shard_size})")
+        if self.samples is not None and not 1 <= self.samples <= MAX_POINTS:
+            raise UsageError(f"--samples must be in [1, {MAX_POINTS}] (got {self.samples})")
+        if self.method not in METHODS:
+            raise UsageError(f"--method must be one of {', '.join(METHODS)} (got {self.method!r})")
+        if self.method != "random" and self.samples is None:
+            raise UsageError(f"--method {self.method} draws points: give --samples N")
+        if self.sample_seed < 0:
+            raise UsageError(f"--sample-seed must be >= 0 (got {self.sample_seed})")
+        if self.record is not None and self.record < 0:
+            raise UsageError(f"--record must be >= 0 (got {self.record})")
+
+    @property
+    def recorded(self) -> int:
+        return self.record if self.record is not None else (0 if self.samples else 1)
+
+
+@dataclass
+class Point:
+    """One point of the plan: the overrides of its swept keys (as text), split into the
+    structural ones and the batch values (typed)."""
+
+    overrides: list[str]
+    structural: tuple[str, ...]
+    values: dict[str, Any]
+
+
+def points_of(overrides: list[str], options: Options
+              ) -> tuple[list[list[str]], list[str], list[Dimension]]:  # fmt: skip
+    """(each point's overrides, the swept keys, the sampled dimensions) of the task
+    overrides: Hydra's grid, or ``options.samples`` points drawn."""
+    parser = OverridesParser.create()
+    parsed = [_parse(parser, o) for o in overrides]
+    if options.samples is None:
+        for o, text in zip(parsed, overrides, strict=True):
+            if isinstance(o.value(), IntervalSweep):
+                raise UsageError(f"{text}: interval(a, b) is drawn from: give --samples N")
+        points, swept = expand(overrides)
+        if len(points) > MAX_POINTS:
+            raise UsageError(f"the grid has {len(points)} points (at most {MAX_POINTS})")
+        return points, swept, []
+    fixed = [text for o, text in zip(parsed, overrides, strict=True) if not o.is_sweep_override()]
+    dims = [dimension(o, text) for o, text in zip(parsed, overrides, strict=True)
+            if o.is_sweep_override()]  # fmt: skip
+    if not dims:
+        raise UsageError("--samples draws from interval(a, b) or choice(...) values: give at "
+                         "least one, e.g. friction='interval(0.1,0.9)'")  # fmt: skip
+    keys = [d.key for d in dims]
+    if len(set(keys)) != len(keys):
+        raise UsageError(f"a key is sampled twice: {' '.join(keys)}")
+    count = options.samples or 0
+    total = count * (len(dims) + 2) if options.method == "sobol" else count
+    if total > MAX_POINTS:
+        raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
+    u = quantiles(count, len(dims), options.method, options.sample_seed, keys)
+    points = [fixed + [f"{d.prefix}{d.key}={format_value(d.value(float(q)))}"
+                       for d, q in zip(dims, row, strict=True)] for row in u]  # fmt: skip
+    return points, keys, dims
+
+
+class Typist:
+    """Batch values typed and checked by a group's composed config (its structured schema),
+    once per distinct override: ``robot.mass=2`` -> 2.0, ``robot.mass=abc`` -> UsageError."""
+
+    def __init__(self, cfg: DictConfig, config_name: str) -> None:
+        self.scratch = copy.deepcopy(cfg)
+        with open_dict(self.scratch):
+            del self.scratch["hydra"]
+        self.config_name = config_name
+        self.seen: dict[str, Any] = {}
+
+    def __call__(self, override: str, parsed: Override) -> Any:
+        if override not in self.seen:
+            key = parsed.key_or_group
+            try:
+                OmegaConf.update(self.scratch, key, parsed.value(), merge=True)
+                value = OmegaConf.select(self.scratch, key, throw_on_missing=True)
+                if OmegaConf.is_config(value):
+                    value = OmegaConf.to_container(value, resolve=True)
+            except OmegaConfBaseException as exc:
+                raise UsageError(describe_composition_error(exc, [override], self.config_name)
+                                 ) from exc  # fmt: skip
+            self.seen[override] = value
+        return self.seen[override]
+
+
+def with_values(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
+    """A group's plain values with a point's batch values set (copies along each key's path;
+    the rest is shared)."""
+    out = dict(base)
+    for key, value in values.items():
+        parts = key.split(".")
+        where = out
+        for part in parts[:-1]:
+            where[part] = dict(where[part])
+            where = where[part]
+        where[parts[-1]] = value
+    return out
+
+
+def plan_points(config_name: str, overrides: list[str], options: Options
+                ) -> dict[str, Any]:  # fmt: skip
+    """The plan of a batch sweep (what ``batch.json`` holds): every point built and checked;
+    a bad one raises UsageError naming it."""
+    task = [o for o in overrides if not override_key(o).startswith("hydra")]
+    settings = [o for o in overrides if o not in task]
+    points, swept, dims = points_of(task, options)
+    if not swept and not points[1:]:
+        raise UsageError("nothing to sweep: give a key several values, e.g. friction=0.2,0.8, "
+                         "or draw points with --samples N friction='interval(0.1,0.9)'")  # fmt: skip
+    parser = OverridesParser.create()
+    parsed_once: dict[str, Override] = {}
+    groups: dict[tuple, dict[str, Any]] = {}  # (structural, delay steps) -> group
+    bases: dict[tuple[str, ...], tuple[dict[str, Any], dict[str, Any], Typist]] = {}
+    plan_points_: list[dict[str, Any]] = []
+    notes: list[str] = []
+    with composing(config_name) as compose_one:
+        known_groups = set(compose_one.groups)
+        for i, point in enumerate(points):
+            shown = {override_key(p): p.split("=", 1)[1] for p in point
+                     if override_key(p) in swept}  # fmt: skip
+            try:
+                for p in point:
+                    if p not in parsed_once:
+                        parsed_once[p] = _parse(parser, p)
+                batch = [p for p in point if override_key(p) in swept
+                         and _plain(parsed_once[p], known_groups) and batches(override_key(p))]
+                structural = tuple(p for p in point if p not in batch)
+                if structural not in bases:
+                    cfg = compose_one([*structural, *settings])
+                    build.check_simulation(cfg)  # the group's own values, checked in full
+                    bases[structural] = (build.values_of(cfg), dict(cfg.hydra.runtime.choices),
+                                         Typist(cfg, config_name))  # fmt: skip
+                values, picked, typist = bases[structural]
+                typed = {override_key(p): typist(p, parsed_once[p]) for p in batch}
+                setup = build.build_simulation(with_values(values, typed), plan=False,
+                                               picked=picked)  # fmt: skip
+            except UsageError as exc:
+                shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
+                raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
+            for note in setup.notes:
+                if note not in notes:
+                    notes.append(note)
+            if setup.plant.kind == "kinematic" and "friction" in typed and not any(
+                    n.startswith("friction") for n in notes):  # fmt: skip
+                notes.append("friction acts on plant=dynamic only (the no-slip plant never "
+                             "slides): the points differ only in their label")  # fmt: skip
+            key = (structural, setup.plant.delay_steps)
+            if key not in groups:
+                groups[key] = {"id": len(groups), "structural": list(structural),
+                               "delay_steps": setup.plant.delay_steps, "values": values,
+                               "choices": picked, "scenario": setup.scenario_kind,
+                               "points": []}  # fmt: skip
+            group = groups[key]
+            group["points"].append(i)
+            plan_points_.append({"group": group["id"], "set": typed, "shown": shown,
+                                 "overrides": list(point)})  # fmt: skip
+    shards = []
+    for group in groups.values():
+        members = group.pop("points")
+        for start in range(0, len(members), options.shard_size):
+            shards.append({"group": group["id"], "points": members[start:start + options.shard_size]})
+        for i in members[: options.recorded]:
+            plan_points_[i]["record"] = True
+    return {
+        "format": PLAN_FORMAT, "command": "simulate", "overrides": overrides,
+        "options": {"shard_size": options.shard_size, "samples": options.samples,
+                    "method": options.method, "sample_seed": options.sample_seed,
+                    "record": options.recorded},
+        "swept": swept, "sampled": [d.describe() for d in dims], "hydra": settings,
+        "groups": list(groups.values()), "shards": shards, "points": plan_points_,
+        "notes": notes,
+    }  # fmt: skip
+
+
+def _plain(o: Override, groups: set[str]) -> bool:
+    """A plain ``key=value`` of a config key (not a group choice, +, ++, ~ or a package)."""
+    return (not (o.is_add() or o.is_delete() or o.is_force_add()) and o.package is None
+            and not o.is_hydra_override() and o.key_or_group not in groups
+            and "/" not in o.key_or_group)  # fmt: skip
+
+
+def read_plan(sweep_dir: Path) -> dict[str, Any]:
+    """The plan of a batch sweep directory (UsageError when it is not one, or damaged)."""
+    path = Path(sweep_dir) / PLAN
+    try:
+        plan = json.loads(path.read_text())
+        if plan.get("format") != PLAN_FORMAT:
+            raise ValueError(f"format {plan.get('format')!r}, not {PLAN_FORMAT}")
+        for key in ("groups", "shards", "points", "swept", "options", "hydra"):
+            plan[key]  # noqa: B018 (present)
+    except FileNotFoundError:
+        raise UsageError(f"{sweep_dir}: no {PLAN} there (not a batch sweep directory)") from None
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise UsageError(f"{path}: unreadable or not a batch sweep's plan "
+                         f"({type(exc).__name__})") from None  # fmt: skip
+    return plan
+
+
+# --- the command ----------------------------------------------------------------------------
+
+
+def run(args: list[str], options: Options, *, resume: Path | None = None) -> int:
+    """``ackermann sweep --batch``: plan, launch the shards, aggregate; the exit code."""
+    try:
+        overrides, flags, info_only = split_args(args)
+        if flags or info_only:
+            raise UsageError(f"{' '.join(flags)}: not taken by a batch sweep (to see one point's "
+                             f"configuration: ackermann simulate ... {' '.join(flags)})")  # fmt: skip
+        check_results_root()
+        if resume is not None:
+            plan = read_plan(resume)
+            overrides = _resumed_settings(plan, overrides, resume)
+            sweep_dir = resume
+        else:
+            options.check()
+            check_user_configs(overrides)
+            _check_launcher(overrides)
+            given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
+            overrides = [o for o in overrides if o not in given]
+            t0 = time.perf_counter()
+            plan = plan_points("simulate", overrides, options)
+            planned = time.perf_counter() - t0
+            root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
+            if given:
+                sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")),
+                                  "hydra.sweep.dir", unique=False)  # fmt: skip
+            else:
+                sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
+                                  "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+            write_json(sweep_dir / PLAN, plan)
+            overrides = plan["hydra"]
+    except UsageError as exc:
+        print(f"ackermann sweep: {exc}", file=sys.stderr)
+        return 2
+    say_if_first_run("sweep")
+    n_points, n_shards = len(plan["points"]), len(plan["shards"])
+    if resume is None:
+        method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
+        for note in plan["notes"][:5]:
+            print(f"ackermann sweep: note: {note}", file=sys.stderr)
+        print(f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
+              f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
+              f"shard{'s' if n_shards != 1 else ''} of at most "
+              f"{plan['options']['shard_size']} (checked in {planned:.1f} s) -> {sweep_dir}")
+        if plan["options"]["method"] == "sobol" and plan["options"]["samples"] & (
+                plan["options"]["samples"] - 1):  # fmt: skip
+            print("sweep --batch: note: Sobol' indices converge best with --samples a power of "
+                  "2 (e.g. 512, 1024)", file=sys.stderr)  # fmt: skip
+    else:
+        print(f"sweep --batch: resuming {n_shards} shards ({n_points} points) -> {sweep_dir}")
+    flag = "1" if resume is not None else "0"
+    hydra_args = [f"shard=range(0,{n_shards})", *overrides,
+                  f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}"]  # fmt: skip
+    try:
+        with _preflighted():
+            run_hydra(shard_task, SHARD_CONFIG, hydra_args)
+    except KeyboardInterrupt:
+        print(f"ackermann sweep: interrupted; the finished shards are kept: `ackermann sweep "
+              f"--resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
+        try:
+            aggregate(sweep_dir)
+        except UsageError:
+            pass
+        return 130
+    try:
+        summary = aggregate(sweep_dir)
+    except UsageError as exc:
+        print(f"ackermann sweep: {exc}", file=sys.stderr)
+        return 1
+    return report(summary, sweep_dir)
+
+
+def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -> list[str]:
+    """The recorded Hydra settings, with those given now (they win); a task override is
+    refused (the recorded points are re-run as planned)."""
+    task = [g for g in given if not override_key(g).startswith("hydra")]
+    if task:
+        raise UsageError(f"--resume {sweep_dir} runs the recorded points of its plan; besides "
+                         f"it, pass only Hydra settings such as hydra/launcher=joblib (got "
+                         f"{' '.join(task)})")  # fmt: skip
+    if any(override_key(g) == "hydra.sweep.dir" for g in given):
+        raise UsageError(f"--resume {sweep_dir}: the sweep directory is that one")
+    replaced = {override_key(g) for g in given}
+    return [s for s in plan["hydra"] if override_key(s) not in replaced] + given
+
+
+def report(summary: dict[str, Any], sweep_dir: Path) -> int:
+    """Print where the summary is and the points that failed; the exit code."""
+    rows = summary["rows"]
+    failed = [r for r in rows if r["status"] != "ok"]
+    print(f"summary: {sweep_dir / 'summary.csv'}")
+    if not failed:
+        print(f"{len(rows)} of {len(rows)} points succeeded")
+        return 0
+    account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
+    more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
+    print(f"ackermann sweep: {len(rows) - len(failed)} of {len(rows)} points succeeded; "
+          f"failed: {account}{more}", file=sys.stderr)  # fmt: skip
+    return 1
+
+
+# --- a shard (one Hydra job) ----------------------------------------------------------------
+
+
+def shard_task(cfg: DictConfig) -> str:
+    """One shard of a batch sweep: its points from the sweep's plan; never raises."""
+    sweep_dir = Path(str(HydraConfig.get().sweep.dir))
+    return sweep_job(lambda run_dir, _: run_shard(sweep_dir, int(cfg.shard), run_dir))
+
+
+def _closed_loop_columns() -> list[str]:
+    """The metric columns of a closed loop's metrics.csv, in its order (sim_time included)."""
+    from ackermann.core.population import METRICS  # noqa: PLC0415 (numba kernels: in the job)
+
+    names = list(METRICS)
+    names.insert(names.index("returned_home") + 1, "sim_time")
+    return names
+
+
+def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
+    """Build, run and write one shard's points (``points.csv``, then ``metrics.csv``)."""
+    from ackermann.core.population import run_population  # noqa: PLC0415 (numba: in the job)
+
+    from .tasks import run_and_write, run_setup  # noqa: PLC0415 (its figures: in the job)
+
+    plan = read_plan(sweep_dir)
+    if not 0 <= shard < len(plan["shards"]):
+        raise UsageError(f"shard {shard}: the plan has shards 0..{len(plan['shards']) - 1}")
+    entry = plan["shards"][shard]
+    group = plan["groups"][entry["group"]]
+    picked = group["choices"]
+    rows: list[dict[str, Any]] = []
+    built: list[tuple[int, dict[str, Any], build.SimulationSetup, dict[str, Any]]] = []
+    for i in entry["points"]:
+        point = plan["points"][i]
+        row = {"job": i, "shard": shard, **point["shown"]}
+        rows.append(row)
+        values = with_values(group["values"], point["set"])
+        ids = build.identifiers(values, picked, overrides=point["overrides"])
+        try:
+            setup = build.build_simulation(values, picked=picked)
+        except UsageError as exc:
+            row.update(status="failed", reason=str(exc))
+            continue
+        built.append((len(rows) - 1, point, setup, ids))
+    start = time.perf_counter()
+    steps = 0
+    if group["scenario"] == "closed_loop" and built:
+        experiments = [setup.experiment for _, _, setup, _ in built]
+        population = run_population(experiments)  # type: ignore[arg-type]
+        share = population.sim_time / len(built)
+        columns = _closed_loop_columns()
+        for b, (r, _, setup, ids) in enumerate(built):
+            if population.diverged[b]:
+                rows[r].update(status="failed", reason=f"diverged at t = "
+                               f"{population.diverged_at[b]:.4g} s (a state turned NaN or "
+                               "infinite)")  # fmt: skip
+                continue
+            metrics = {name: (share if name == "sim_time" else population.metrics[name][b].item())
+                       for name in columns}  # fmt: skip
+            rows[r].update({**metrics, **ids, "status": "ok", "reason": ""})
+            steps += int(round(setup.sim.duration / setup.sim.dt))
+    else:
+        for r, _, setup, ids in built:
+            try:
+                result = run_setup(setup)
+            except (ValueError, FloatingPointError) as exc:
+                rows[r].update(status="failed", reason=f"{type(exc).__name__}: {exc}")
+                continue
+            radii = (result.radius_left, result.radius_right)  # type: ignore[union-attr]
+            if not all(math.isfinite(x) for x in radii):
+                rows[r].update(status="failed", reason="diverged (a turn radius is not finite)")
+                continue
+            rows[r].update({"turn_radius_left": radii[0], "turn_radius_right": radii[1],
+                            "turn_radius_asymmetry": result.radius_asymmetry,  # type: ignore[union-attr]
+                            **ids, "status": "ok", "reason": ""})  # fmt: skip
+            steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
+    elapsed = time.perf_counter() - start
+    for r, point, setup, ids in built:  # the recorded points: simulate's files, run alone
+        if point.get("record") and rows[r].get("status") == "ok":
+            point_dir = run_dir / "points" / str(rows[r]["job"])
+            run_and_write(setup, point_dir, ids)
+            rows[r]["dir"] = str(point_dir)
+    write_points(run_dir / "points.csv", rows, plan["swept"])
+    ok = sum(1 for r in rows if r.get("status") == "ok")
+    diverged = sum(1 for r in rows if str(r.get("reason", "")).startswith("diverged"))
+    counts = {"points": len(rows), "ok": ok, "failed": len(rows) - ok, "diverged": diverged,
+              "sim_time": elapsed, "robot_steps_per_s": steps / elapsed if elapsed > 0 else 0.0}
+    write_csv(run_dir / "metrics.csv", one_row(counts))
+    print(f"shard {shard}: {ok} of {len(rows)} points ok ({elapsed:.2f} s)")
+
+
+def write_points(path: Path, rows: list[dict[str, Any]], swept: list[str]) -> None:
+    """Rows of points as a CSV: job, shard, swept keys, metrics and identifiers, status,
+    reason, dir (a recorded point's files)."""
+    names: list[str] = ["job", "shard", *swept]
+    for r in rows:
+        for k in r:
+            if k not in names and k not in ("status", "reason", "dir"):
+                names.append(k)
+    names += ["status", "reason", "dir"]
+    table: dict[str, list[Any]] = {n: [] for n in names}
+    numeric = {n for n in names if n not in swept and all(
+        isinstance(r.get(n), (int, float)) and not isinstance(r.get(n), bool)
+        for r in rows if n in r)}  # fmt: skip
+    for r in rows:
+        for n in names:
+            v = r.get(n, "")
+            table[n].append(float("nan") if (n in numeric and v == "") else v)
+    write_csv(path, {n: (np.asarray(v, dtype=float) if n in numeric else [str(x) for x in v])
+                     for n, v in table.items()})  # fmt: skip
+
+
+# --- aggregate ------------------------------------------------------------------------------
+
+
+def aggregate(sweep_dir: Path) -> dict[str, Any]:
+    """Rebuild ``summary.csv``, the population figures and (Sobol) ``sensitivity.csv`` of a
+    batch sweep from its plan and its shards' ``points.csv``."""
+    sweep_dir = Path(sweep_dir)
+    plan = read_plan(sweep_dir)
+    swept = list(plan["swept"])
+    dirs = {}
+    for d in _job_dirs(sweep_dir):
+        num = int(d.name) if d.name.isdigit() else None
+        if num is None:
+            from .sweep import _job_number  # noqa: PLC0415 (only for renamed job directories)
+
+            num = _job_number(d)
+        dirs[num] = d
+    rows: list[dict[str, Any]] = []
+    metric_names: list[str] = []
+    for k, entry in enumerate(plan["shards"]):
+        d = dirs.get(k)
+        found, why = _shard_rows(d, k)
+        timing = (d / JOB_TIME) if d is not None else None
+        seconds = timing.read_text().strip() if timing is not None and timing.is_file() else ""
+        by_point = {str(r.get("job")): r for r in found}
+        for i in entry["points"]:
+            point = plan["points"][i]
+            row = by_point.get(str(i))
+            if row is None:
+                row = {"job": i, "shard": k, **point["shown"], "status": "failed",
+                       "reason": why or f"shard {k} has no row for it"}  # fmt: skip
+            for name in row:
+                if name not in metric_names and name not in swept and name not in (
+                        "job", "shard", "status", "reason", "dir"):  # fmt: skip
+                    metric_names.append(name)
+            row["job_seconds"] = seconds
+            row.setdefault("dir", str(d) if d is not None else "")
+            if not row["dir"]:
+                row["dir"] = str(d) if d is not None else ""
+            row["point"] = " ".join(f"{key}={point['shown'].get(key, '')}" for key in swept)
+            rows.append(row)
+    rows.sort(key=lambda r: int(r["job"]))
+    columns = ["job", "shard", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
+    write_csv(sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns})
+    summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
+    if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
+        sensitivity(sweep_dir, summary)
+    if any(r["status"] == "ok" for r in rows):
+        figures.population_figures(sweep_dir, summary)
+    return summary
+
+
+def _shard_rows(d: Path | None, shard: int) -> tuple[list[dict[str, str]], str]:
+    """(the rows of a finished shard's points.csv, "") or ([], why there are none)."""
+    if d is None:
+        return [], f"shard {shard} did not run (no job directory)"
+    if (d / "FAILED").is_file():
+        return [], f"shard {shard} failed: {_read_reason(d / 'FAILED')}"
+    if not (d / "metrics.csv").is_file() or not (d / "points.csv").is_file():
+        return [], f"shard {shard} did not finish (no points.csv and metrics.csv)"
+    try:
+        with (d / "points.csv").open(newline="", encoding="utf-8") as fh:
+            found = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        return [], f"shard {shard}: unreadable points.csv ({type(exc).__name__})"
+    if any(None in r or "job" not in r or "status" not in r for r in found):
+        return [], f"shard {shard}: garbled points.csv (rows of other widths than its header)"
+    return found, ""
+
+
+def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
+    """First-order and total Sobol indices (SALib) of every numeric metric with respect to
+    the sampled keys, with their 95 % confidence half-widths: ``sensitivity.csv`` and a
+    figure. A metric with a failed point (no value) gets none, and says why."""
+    from SALib.analyze import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
+
+    plan = summary["plan"]
+    names = [d["key"] for d in plan["sampled"]]
+    rows = summary["rows"]
+    table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", "S1", "S1_conf", "ST",
+                                                   "ST_conf", "points", "note")}  # fmt: skip
+    for metric in summary["metrics"]:
+        if metric in build.IDENTIFIER_KEYS or metric == "sim_time":
+            continue
+        values = [_value(r.get(metric, "")) if r["status"] == "ok" else None for r in rows]
+        if all(v is None for v in values):
+            continue
+        missing = sum(v is None for v in values)
+        indices: dict[str, np.ndarray] = {}
+        note = ""
+        y = np.array([np.nan if v is None else v for v in values])
+        if missing:
+            note = f"{missing} points failed or have no value: not computed"
+        elif np.ptp(y) == 0:
+            note = "the metric is the same at every point: no variance to apportion"
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                indices = sobol.analyze(_problem(names), y, calc_second_order=False,
+                                        seed=plan["options"]["sample_seed"])  # fmt: skip
+        for j, name in enumerate(names):
+            table["metric"].append(metric)
+            table["parameter"].append(name)
+            for col in ("S1", "S1_conf", "ST", "ST_conf"):
+                table[col].append(float(indices[col][j]) if indices else float("nan"))
+            table["points"].append(len(values) - missing)
+            table["note"].append(note)
+    write_csv(sweep_dir / "sensitivity.csv", table)
+    summary["sensitivity"] = table
+    if any(math.isfinite(v) for v in table["ST"]):
+        figures.save(figures.sensitivity_figure(table), sweep_dir / "sensitivity")
+
+
+def _value(cell: Any) -> float | None:
+    """A summary cell as a number (True/False as 1/0); None where there is none."""
+    if cell in ("True", "False", True, False):
+        return float(cell in ("True", True))
+    return as_number(cell)
