@@ -10,15 +10,21 @@ run on this machine:
    (``ClosedLoopExperiment.run``, 16 timed and extrapolated) and against one
    ``ackermann simulate`` command per point (4 timed and extrapolated);
 4. peak memory of a large population (10,000 robots x 10,000 steps by default, nothing
-   recorded), in a fresh process.
+   recorded), in a fresh process;
+5. the command itself, ``ackermann sweep --batch --samples N`` (pre-flight, shards, summary,
+   figures: the whole wall time): study 3 as a command against one ``ackermann simulate``
+   per point, and a 10,000-point turn-test population (against 4 turn-test commands timed
+   and extrapolated).
 
-Run: ``python benchmarks/bench_population.py [--robots 1024] [--dynamic 1000] [--big 10000]``.
+Run: ``python benchmarks/bench_population.py [--robots 1024] [--dynamic 1000] [--big 10000]
+[--turns 10000] [--only commands]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import subprocess
 import sys
 import tempfile
@@ -119,7 +125,7 @@ def measure(label: str, b: ClosedLoopExperiment, count: int) -> None:
           f"{one_b / two_b:.2f}x)", flush=True)  # fmt: skip
 
 
-def dynamic_study(count: int) -> None:
+def dynamic_study(count: int) -> float:
     from ackermann.core.params import SurfaceParams
 
     base = experiment(["obstacles=dense", "plant=dynamic", "surface=table5"])
@@ -140,6 +146,43 @@ def dynamic_study(count: int) -> None:
           f"each alone in-process {alone * count:.1f} s ({alone * count / t_pop:.1f}x); one "
           f"`ackermann simulate` per point {job * count:.0f} s ({job * count / t_pop:.0f}x)",
           flush=True)  # fmt: skip
+    return job
+
+
+def simulate_seconds(overrides: list[str], runs: int = 4) -> float:
+    """The median wall time of ``ackermann simulate`` with ``overrides`` (fresh processes)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "ackermann.cli.app", "simulate", *overrides]
+        jobs = [timed(lambda i=i: subprocess.run([*cmd, f"seed={i}", f"hydra.run.dir="
+                                                  f"{Path(tmp) / str(i)}"], check=True,
+                                                 capture_output=True))
+                for i in range(runs)]  # fmt: skip
+    return float(np.median(jobs))
+
+
+def batch_command(label: str, args: list[str], count: int, per_point: float) -> None:
+    """Time ``ackermann sweep --batch`` (all of it) against ``per_point`` s a simulate job."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", "--batch", *args]
+        env = {**os.environ, "ACKERMANN_RESULTS": tmp}
+        wall = timed(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env))
+    print(f"{label}: `ackermann sweep --batch` {wall:.1f} s for {count} points (all of the "
+          f"command); one `ackermann simulate` per point {per_point * count:.0f} s "
+          f"({per_point * count / wall:.0f}x)", flush=True)  # fmt: skip
+
+
+def commands(dynamic: int, turns: int, job: float | None = None) -> None:
+    study = ["obstacles=dense", "plant=dynamic", "surface=table5"]
+    job = job or simulate_seconds(study)
+    batch_command(f"{dynamic} robots, dense, dynamic, table5, 100 s",
+                  ["--samples", str(dynamic), *study, "friction=interval(0.2,0.9)",
+                   "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                   "asymmetry.rear_stiffness_right=interval(0.6,1)"], dynamic, job)  # fmt: skip
+    turn = ["scenario=turn_test", "plant=dynamic"]
+    batch_command(f"{turns}-point turn-test population (dynamic plant, 20 s)",
+                  ["--samples", str(turns), *turn, "friction=interval(0.2,0.9)",
+                   "asymmetry.rear_stiffness_right=interval(0.6,1)"], turns,
+                  simulate_seconds(turn))  # fmt: skip
 
 
 MEMORY = """
@@ -178,10 +221,16 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=1024)
     ap.add_argument("--dynamic", type=int, default=1000)
     ap.add_argument("--big", type=int, default=10_000)
+    ap.add_argument("--turns", type=int, default=10_000)
+    ap.add_argument("--only", choices=["commands"], default=None)
     args = ap.parse_args()
+    if args.only == "commands":
+        commands(args.dynamic, args.turns)
+        return
     throughput(args.robots)
-    dynamic_study(args.dynamic)
+    job = dynamic_study(args.dynamic)
     memory(args.big)
+    commands(args.dynamic, args.turns, job)
 
 
 if __name__ == "__main__":

@@ -160,19 +160,23 @@ def sweep(
         "hydra/launcher=joblib",
     ),
     batch: bool = typer.Option(
-        False, "--batch", help="run points that differ only in per-robot values (friction, "
+        False,
+        "--batch",
+        help="run points that differ only in per-robot values (friction, "
         "seed, robot.*, asymmetry.*, surface.*, controller.*, scenario start offsets and "
         "tolerances) together as compiled populations, in shards that are Hydra jobs",
     ),  # fmt: skip
     shard_size: int = typer.Option(1024, help="--batch: at most this many points a shard (job)"),
     samples: Optional[int] = typer.Option(  # noqa: UP045
-        None, help="--batch: draw N points from the interval(a,b) and choice(...) values "
+        None,
+        help="--batch: draw N points from the interval(a,b) and choice(...) values "
         "instead of the grid (sobol: N base samples, N*(keys+2) points)",
     ),  # fmt: skip
     method: str = typer.Option("random", help="--samples: random, lhs or sobol (+ sensitivity)"),
     sample_seed: int = typer.Option(0, help="--samples: the seed of the draw"),
     record: Optional[int] = typer.Option(  # noqa: UP045
-        None, help="--batch: write timeseries and figures for the first K points of each group "
+        None,
+        help="--batch: write timeseries and figures for the first K points of each group "
         "(default 1, or 0 with --samples)",
     ),  # fmt: skip
 ) -> None:

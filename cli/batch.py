@@ -63,7 +63,15 @@ from .runner import (
     run_hydra,
     split_args,
 )
-from .sweep import _check_launcher, _job_dirs, _parse, _preflighted, _read_reason, expand
+from .sweep import (
+    _check_launcher,
+    _job_dirs,
+    _job_number,
+    _parse,
+    _preflighted,
+    _read_reason,
+    expand,
+)
 
 PLAN = "batch.json"
 PLAN_FORMAT = 1
@@ -147,7 +155,7 @@ def dimension(override: Override, text: str) -> Dimension:
             raise UsageError(f"{text}: a log interval needs a > 0")
         return Dimension(key, prefix, float(low), float(high), integer, log)
     if isinstance(value, RangeSweep):
-        options = tuple(override.sweep_iterator())
+        options: tuple[Any, ...] = tuple(override.sweep_iterator())
     elif isinstance(value, ChoiceSweep):
         options = tuple(value.list)
     else:
@@ -313,8 +321,9 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     settings = [o for o in overrides if o not in task]
     points, swept, dims = points_of(task, options)
     if not swept and not points[1:]:
-        raise UsageError("nothing to sweep: give a key several values, e.g. friction=0.2,0.8, "
-                         "or draw points with --samples N friction='interval(0.1,0.9)'")  # fmt: skip
+        raise UsageError("nothing to sweep: give a key several values, e.g. "
+                         "friction=0.2,0.8, or draw points with --samples N "
+                         "friction='interval(0.1,0.9)'")  # fmt: skip
     parser = OverridesParser.create()
     parsed_once: dict[str, Override] = {}
     groups: dict[tuple, dict[str, Any]] = {}  # (structural, delay steps) -> group
@@ -330,8 +339,13 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                 for p in point:
                     if p not in parsed_once:
                         parsed_once[p] = _parse(parser, p)
-                batch = [p for p in point if override_key(p) in swept
-                         and _plain(parsed_once[p], known_groups) and batches(override_key(p))]
+                batch = [
+                    p
+                    for p in point
+                    if override_key(p) in swept
+                    and _plain(parsed_once[p], known_groups)
+                    and batches(override_key(p))
+                ]
                 structural = tuple(p for p in point if p not in batch)
                 if structural not in bases:
                     cfg = compose_one([*structural, *settings])
@@ -366,7 +380,9 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     for group in groups.values():
         members = group.pop("points")
         for start in range(0, len(members), options.shard_size):
-            shards.append({"group": group["id"], "points": members[start:start + options.shard_size]})
+            shards.append(
+                {"group": group["id"], "points": members[start : start + options.shard_size]}
+            )
         for i in members[: options.recorded]:
             plan_points_[i]["record"] = True
     return {
@@ -412,8 +428,9 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     try:
         overrides, flags, info_only = split_args(args)
         if flags or info_only:
-            raise UsageError(f"{' '.join(flags)}: not taken by a batch sweep (to see one point's "
-                             f"configuration: ackermann simulate ... {' '.join(flags)})")  # fmt: skip
+            shown = " ".join(flags)
+            raise UsageError(f"{shown}: not taken by a batch sweep (to see one point's "
+                             f"configuration: ackermann simulate ... {shown})")  # fmt: skip
         check_results_root()
         if resume is not None:
             plan = read_plan(resume)
@@ -446,10 +463,12 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
         for note in plan["notes"][:5]:
             print(f"ackermann sweep: note: {note}", file=sys.stderr)
-        print(f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
-              f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
-              f"shard{'s' if n_shards != 1 else ''} of at most "
-              f"{plan['options']['shard_size']} (checked in {planned:.1f} s) -> {sweep_dir}")
+        print(
+            f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
+            f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
+            f"shard{'s' if n_shards != 1 else ''} of at most "
+            f"{plan['options']['shard_size']} (checked in {planned:.1f} s) -> {sweep_dir}"
+        )
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"] & (
                 plan["options"]["samples"] - 1):  # fmt: skip
             print("sweep --batch: note: Sobol' indices converge best with --samples a power of "
@@ -593,8 +612,14 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     write_points(run_dir / "points.csv", rows, plan["swept"])
     ok = sum(1 for r in rows if r.get("status") == "ok")
     diverged = sum(1 for r in rows if str(r.get("reason", "")).startswith("diverged"))
-    counts = {"points": len(rows), "ok": ok, "failed": len(rows) - ok, "diverged": diverged,
-              "sim_time": elapsed, "robot_steps_per_s": steps / elapsed if elapsed > 0 else 0.0}
+    counts = {
+        "points": len(rows),
+        "ok": ok,
+        "failed": len(rows) - ok,
+        "diverged": diverged,
+        "sim_time": elapsed,
+        "robot_steps_per_s": steps / elapsed if elapsed > 0 else 0.0,
+    }
     write_csv(run_dir / "metrics.csv", one_row(counts))
     print(f"shard {shard}: {ok} of {len(rows)} points ok ({elapsed:.2f} s)")
 
@@ -629,14 +654,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     sweep_dir = Path(sweep_dir)
     plan = read_plan(sweep_dir)
     swept = list(plan["swept"])
-    dirs = {}
-    for d in _job_dirs(sweep_dir):
-        num = int(d.name) if d.name.isdigit() else None
-        if num is None:
-            from .sweep import _job_number  # noqa: PLC0415 (only for renamed job directories)
-
-            num = _job_number(d)
-        dirs[num] = d
+    dirs = {_job_number(d): d for d in _job_dirs(sweep_dir)}
     rows: list[dict[str, Any]] = []
     metric_names: list[str] = []
     for k, entry in enumerate(plan["shards"]):
@@ -647,9 +665,9 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         by_point = {str(r.get("job")): r for r in found}
         for i in entry["points"]:
             point = plan["points"][i]
-            row = by_point.get(str(i))
+            row: dict[str, Any] | None = by_point.get(str(i))
             if row is None:
-                row = {"job": i, "shard": k, **point["shown"], "status": "failed",
+                row = {"job": str(i), "shard": str(k), **point["shown"], "status": "failed",
                        "reason": why or f"shard {k} has no row for it"}  # fmt: skip
             for name in row:
                 if name not in metric_names and name not in swept and name not in (

@@ -115,8 +115,21 @@ def choices(cfg: Config) -> dict[str, Any]:
 
 
 # the identifier columns beside the metrics (identifiers())
-IDENTIFIER_KEYS = ("scenario", "map", "robot", "plant", "asymmetry", "friction", "surface",
-                   "unevenness", "seed", "residual", "compensation", "overrides", "config_hash")
+IDENTIFIER_KEYS = (
+    "scenario",
+    "map",
+    "robot",
+    "plant",
+    "asymmetry",
+    "friction",
+    "surface",
+    "unevenness",
+    "seed",
+    "residual",
+    "compensation",
+    "overrides",
+    "config_hash",
+)
 
 
 def identifiers(cfg: Config, picked: dict[str, Any], overrides: list[str] | None = None

@@ -498,7 +498,7 @@ def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_o
     series = _series(labels, group_of)
     fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics) + 0.4, 2.9),
                              layout="constrained", squeeze=False)  # fmt: skip
-    handles = []
+    handles: list[Any] = []
     for ax, metric in zip(axes[0], metrics, strict=True):
         values = _metric_values(rows, metric)
         handles = []
@@ -545,7 +545,7 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
                              1.9 * len(metrics) + 0.8), layout="constrained", squeeze=False,
                              sharex="col", sharey="row")  # fmt: skip
     alpha = float(np.clip(30.0 / max(len(rows), 1) ** 0.5, 0.05, 0.8))
-    handles = []
+    handles: list[Any] = []
     for j, key in enumerate(keys):
         x_all = _metric_values(rows, key)
         for i, metric in enumerate(metrics):
@@ -611,10 +611,10 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
                              + 0.4, 2.6 * nrows + 0.9), layout="constrained", squeeze=False,
                              sharey=True)  # fmt: skip
     x = np.arange(len(params))
-    handles = []
-    for ax in axes.flat[len(metrics):]:
+    handles: list[Any] = []
+    for ax in axes.flat[len(metrics) :]:
         ax.set_visible(False)
-    for ax, metric in zip(axes.flat, metrics):
+    for ax, metric in zip(axes.flat, metrics, strict=False):
         rows = [k for k, m in enumerate(table["metric"]) if m == metric]
         s1 = [table["S1"][k] for k in rows]
         st = [table["ST"][k] for k in rows]

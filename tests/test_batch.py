@@ -1,0 +1,348 @@
+"""``ackermann sweep --batch``: points as compiled populations in shards that are Hydra jobs.
+
+A point in a batch gives the metrics of the same point run alone with ``ackermann simulate``;
+structure splits groups; sampling follows Hydra's interval/choice values; failures stay with
+their point or shard; resume and aggregate rebuild what a run would have written."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ackermann.cli import batch
+from ackermann.cli.app import app
+from ackermann.core import experiment
+
+runner = CliRunner()
+SHORT = ["sim.duration=20"]  # a closed loop cut at 20 s: the way out, ~1 s a point alone
+IDS = {"scenario", "map", "robot", "plant", "asymmetry", "surface", "unevenness", "residual",
+       "compensation", "overrides", "config_hash"}  # fmt: skip
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    return root
+
+
+def _sweep_dir(root: Path) -> Path:
+    dirs = list((root / "sweeps").iterdir())
+    assert len(dirs) == 1
+    return dirs[0]
+
+
+def _rows(path: Path) -> list[dict]:
+    with path.open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def _simulate(results: Path, overrides: list[str]) -> dict:
+    out = runner.invoke(app, ["simulate", *overrides, f"hydra.run.dir={results}/alone/"
+                              f"{abs(hash(tuple(overrides)))}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    run_dir = Path(out.output.strip().splitlines()[-1].split(": ", 1)[1])
+    return _rows(run_dir / "metrics.csv")[0]
+
+
+def _same_metrics(row: dict, alone: dict) -> None:
+    for key, value in alone.items():
+        if key in ("sim_time", "overrides"):
+            continue
+        mine = row[key]
+        if key in IDS or value in ("True", "False"):
+            assert mine == value, key
+        else:
+            a, b = float(mine), float(value)
+            assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (key, a, b)
+
+
+@pytest.mark.parametrize("case", [
+    ["plant=dynamic", "surface=table5", "compensation=integral", "friction=0.3,0.9",
+     "asymmetry.steer_misalignment_deg=0,1.5"],
+    ["plant=kinematic", "compensation=observer", "asymmetry=asymmetric", "seed=0,1",
+     "scenario.initial_offset=0.2", "controller.kp=1.0,1.5"],
+])  # fmt: skip
+def test_a_point_in_a_batch_gives_its_metrics_run_alone(results, case):
+    out = runner.invoke(app, ["sweep", "--batch", *case, *SHORT])
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    rows = _rows(sweep_dir / "summary.csv")
+    assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
+    plan = json.loads((sweep_dir / "batch.json").read_text())
+    assert len(plan["groups"]) == 1 and len(plan["shards"]) == 1  # one compiled batch
+    for r in (rows[0], rows[3]):
+        overrides = plan["points"][int(r["job"])]["overrides"]
+        _same_metrics(r, _simulate(results, [*overrides, *SHORT]))
+
+
+def test_a_turn_test_point_gives_its_metrics_run_alone(results):
+    case = ["scenario=turn_test", "sim.duration=6", "plant=dynamic",
+            "asymmetry.rear_stiffness_right=0.7,1.0", "robot.mass=1.2,1.8"]  # fmt: skip
+    out = runner.invoke(app, ["sweep", "--batch", *case])
+    assert out.exit_code == 0, out.output
+    rows = _rows(_sweep_dir(results) / "summary.csv")
+    assert len(rows) == 4
+    assert float(rows[0]["turn_radius_asymmetry"]) > 1e-4  # stiffness 0.7: asymmetric
+    assert float(rows[1]["turn_radius_asymmetry"]) > 1e-4
+    assert float(rows[2]["turn_radius_asymmetry"]) < 1e-9  # 1.0: the symmetric robot
+    plan = json.loads((_sweep_dir(results) / "batch.json").read_text())
+    _same_metrics(rows[1], _simulate(results, plan["points"][1]["overrides"]))
+
+
+def test_the_keys_that_batch_and_those_that_split_groups():
+    for key in ("friction", "seed", "robot.mass", "asymmetry.steer_dead_time",
+                "surface.lateral_per_friction", "controller.kp", "scenario.initial_offset",
+                "scenario.drive_voltage"):  # fmt: skip
+        assert batch.batches(key), key
+    for key in ("sim.dt", "sim.duration", "plant.kind", "planner.grid", "scenario.kind",
+                "compensation.integral_gain", "obstacles.goal", "residual.path",
+                "robot"):  # fmt: skip
+        assert not batch.batches(key), key
+
+
+def test_structure_and_dead_time_split_groups_and_shards():
+    plan = batch.plan_points("simulate", [
+        "friction=0.3,0.8", "asymmetry.steer_dead_time=0,0.05", "obstacles=shapes,dense",
+        "plant=dynamic", *SHORT], batch.Options(shard_size=3))  # fmt: skip
+    assert len(plan["points"]) == 8
+    # map x dead time (0 or 5 samples of the delay line): 4 groups of the 2 frictions each
+    assert len(plan["groups"]) == 4
+    assert sorted(g["delay_steps"] for g in plan["groups"]) == [0, 0, 5, 5]
+    assert all(len(s["points"]) <= 3 for s in plan["shards"])
+    assert sorted(i for s in plan["shards"] for i in s["points"]) == list(range(8))
+    for s in plan["shards"]:  # a shard holds one group's points only
+        assert {plan["points"][i]["group"] for i in s["points"]} == {s["group"]}
+    recorded = [i for i, p in enumerate(plan["points"]) if p.get("record")]
+    assert len(recorded) == 4  # the first point of each group, by default on a grid
+
+
+def test_values_are_typed_by_the_schema_and_checked_per_point():
+    plan = batch.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], batch.Options())
+    assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]
+    assert isinstance(plan["points"][0]["set"]["robot.mass"], float)
+    with pytest.raises(batch.UsageError, match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
+                       r"must be in \(0, 1000\] \(got -1"):  # fmt: skip
+        batch.plan_points("simulate", ["robot.mass=1.5,-1"], batch.Options())
+    with pytest.raises(batch.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
+        batch.plan_points("simulate", ["robot.mass=1.5,abc"], batch.Options())
+    with pytest.raises(batch.UsageError, match=r"robot.nope"):
+        batch.plan_points("simulate", ["robot.nope=1,2"], batch.Options())
+
+
+def test_samples_follow_hydra_intervals_and_choices():
+    overrides = ["friction=interval(0.2,0.9)", "seed=int(interval(0,9))",
+                 "surface.lateral_per_friction=tag(log,interval(0.01,1))",
+                 "asymmetry=choice(symmetric,asymmetric)", "scenario=turn_test"]  # fmt: skip
+    points, keys, dims = batch.points_of(overrides, batch.Options(samples=400, sample_seed=3))
+    assert len(points) == 400 and keys == ["friction", "seed", "surface.lateral_per_friction",
+                                           "asymmetry"]  # fmt: skip
+    values = {k: [p[j + 1].split("=", 1)[1] for p in points] for j, k in enumerate(keys)}
+    mu = np.array(values["friction"], dtype=float)
+    assert mu.min() >= 0.2 and mu.max() < 0.9 and 0.45 < mu.mean() < 0.65
+    seeds = [int(v) for v in values["seed"]]  # whole numbers, both ends included
+    assert set(seeds) == set(range(10))
+    lat = np.log10(np.array(values["surface.lateral_per_friction"], dtype=float))
+    assert lat.min() >= -2 and lat.max() < 0 and abs(lat.mean() + 1) < 0.15  # log-uniform
+    assert 150 < values["asymmetry"].count("symmetric") < 250
+    again, _, _ = batch.points_of(overrides, batch.Options(samples=400, sample_seed=3))
+    other, _, _ = batch.points_of(overrides, batch.Options(samples=400, sample_seed=4))
+    assert again == points and other != points  # the seed of the draw decides it
+    lhs, _, _ = batch.points_of(["friction=interval(0,1)"],
+                                batch.Options(samples=50, method="lhs"))  # fmt: skip
+    strata = np.floor(np.array([float(p[0].split("=")[1]) for p in lhs]) * 50)
+    assert sorted(strata) == list(range(50))  # a Latin hypercube: one point per stratum
+    sobol, _, dims = batch.points_of(["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
+                                     batch.Options(samples=16, method="sobol"))  # fmt: skip
+    assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--samples", "4", "friction=0.2,0.4"], "--samples goes with --batch (add it)"),
+    (["--batch", "--method", "lhs", "friction=0.2,0.4"],
+     "--method lhs draws points: give --samples N"),
+    (["--batch", "--shard-size", "0", "friction=0.2,0.4"],
+     "--shard-size must be in [1, 1000000] (got 0)"),
+    (["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
+     "--method must be one of random, lhs, sobol (got 'halton')"),
+    (["--batch", "friction=interval(0.1,0.9)"], "friction=interval(0.1,0.9): interval(a, b) is "
+     "drawn from: give --samples N"),
+    (["--batch", "--samples", "4", "friction=0.3"], "--samples draws from interval(a, b) or "
+     "choice(...) values: give at least one, e.g. friction='interval(0.1,0.9)'"),
+    (["--batch", "plant=dynamic"], "nothing to sweep: give a key several values, e.g. "
+     "friction=0.2,0.8, or draw points with --samples N friction='interval(0.1,0.9)'"),
+    (["--batch", "--task", "train-residual", "train.lr=0.1,0.2"], "--batch runs simulate points "
+     "(train-residual sweeps run one job a point)"),
+    (["--batch", "friction=0.2,0.4", "--cfg", "job"], "--cfg job: not taken by a batch sweep"),
+])  # fmt: skip
+def test_bad_options_are_refused_on_one_line(results, args, message):
+    out = runner.invoke(app, ["sweep", *args])
+    assert out.exit_code == 2, out.output
+    assert out.output.strip().splitlines()[0].startswith(f"ackermann sweep: {message}")
+    assert not (results / "sweeps").exists()
+
+
+def test_a_point_that_diverges_fails_alone(results, monkeypatch):
+    real = experiment.ClosedLoopExperiment.initial_state
+
+    def poisoned(self):
+        state = real(self)
+        return state * np.nan if self.seed == 1 else state
+
+    monkeypatch.setattr(experiment.ClosedLoopExperiment, "initial_state", poisoned)
+    out = runner.invoke(app, ["sweep", "--batch", "seed=0,1,2", *SHORT])
+    assert out.exit_code == 1
+    rows = _rows(_sweep_dir(results) / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert rows[1]["reason"].startswith("diverged at t = ")
+    assert rows[1]["rms_error"] == "" and float(rows[2]["rms_error"]) > 0
+    assert "2 of 3 points succeeded; failed: point 1 seed=1: diverged at t" in out.output
+
+
+def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypatch):
+    from ackermann.cli import build
+    from ackermann.core.geometry import MapError
+
+    real = build.make_reference
+
+    def planner(obstacle_map, planner_params, **kwargs):
+        if obstacle_map.name == "dense":
+            raise MapError("no path from start to goal (test)")
+        return real(obstacle_map, planner_params, **kwargs)
+
+    monkeypatch.setattr(build, "make_reference", planner)
+    monkeypatch.setattr(build, "_REFERENCES", {})
+    out = runner.invoke(app, ["sweep", "--batch", "obstacles=shapes,dense", "seed=0,1", *SHORT])
+    assert out.exit_code == 1
+    rows = _rows(_sweep_dir(results) / "summary.csv")
+    status = {(r["obstacles"], r["seed"]): (r["status"], r["reason"]) for r in rows}
+    assert status[("shapes", "0")] == status[("shapes", "1")] == ("ok", "")
+    assert status[("dense", "0")] == ("failed", "obstacles: no path from start to goal (test)")
+
+
+def test_record_writes_the_files_of_the_first_points_only(results):
+    out = runner.invoke(app, ["sweep", "--batch", "--record", "2", "seed=0,1,2", *SHORT])
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    rows = _rows(sweep_dir / "summary.csv")
+    recorded = [Path(r["dir"]) for r in rows[:2]]
+    for d in recorded:  # simulate's files, and its metrics equal the batch row's
+        assert (d / "timeseries.csv").is_file() and (d / "closed_loop.png").is_file()
+    _same_metrics(rows[0], _rows(recorded[0] / "metrics.csv")[0])
+    assert rows[2]["dir"] == str(sweep_dir / "0")  # not recorded: its shard
+    assert not (sweep_dir / "0" / "points" / "2").exists()
+    assert len(list((sweep_dir / "0" / "points").iterdir())) == 2
+
+
+def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
+    args = ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
+            "asymmetry.rear_stiffness_right=0.6,0.7,0.8,0.9,1.0"]  # fmt: skip
+    out = runner.invoke(app, args)
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    first = _rows(sweep_dir / "summary.csv")
+    assert [r["shard"] for r in first] == ["0", "0", "1", "1", "2"]
+    (sweep_dir / "1" / "metrics.csv").unlink()  # shard 1 did not finish
+    (sweep_dir / "1" / "points.csv").unlink()
+    kept = (sweep_dir / "0" / "points.csv").stat().st_mtime_ns
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    assert out.exit_code == 1
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok", "failed", "failed", "ok"]
+    assert rows[2]["reason"] == "shard 1 did not finish (no points.csv and metrics.csv)"
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0, out.output
+    assert (sweep_dir / "0" / "points.csv").stat().st_mtime_ns == kept  # skipped
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok"] * 5
+    for a, b in zip(first, rows, strict=True):
+        assert a["turn_radius_asymmetry"] == b["turn_radius_asymmetry"]
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir), "friction=0.2"])
+    assert out.exit_code == 2
+    assert "runs the recorded points of its plan" in out.output
+
+
+def test_a_damaged_plan_or_shard_is_reported_on_one_line(results):
+    out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
+                              "sim.duration=6", "robot.mass=1.4,1.6"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    (sweep_dir / "1" / "points.csv").write_bytes(b"job,status\n1,ok,extra,cells\n\x00\xff")
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    assert out.exit_code == 1
+    rows = _rows(sweep_dir / "summary.csv")
+    assert rows[0]["status"] == "ok" and rows[1]["status"] == "failed"
+    assert rows[1]["reason"].startswith("shard 1: ")
+    (sweep_dir / "batch.json").write_text("{not json")
+    for flag in ("--aggregate", "--resume"):
+        out = runner.invoke(app, ["sweep", flag, str(sweep_dir)])
+        assert out.exit_code == 2
+        assert out.output.strip() == (f"ackermann sweep: {sweep_dir / 'batch.json'}: unreadable "
+                                      "or not a batch sweep's plan (JSONDecodeError)")  # fmt: skip
+
+
+def test_sobol_indices_find_the_key_that_matters(results):
+    """The turn test's radius asymmetry: the steering misalignment makes it, the seed (a flat
+    surface: no randomness) cannot. Saltelli's estimates: ST ~ 1 and ~ 0."""
+    out = runner.invoke(app, ["sweep", "--batch", "--samples", "64", "--method", "sobol",
+                              "scenario=turn_test", "sim.duration=6",
+                              "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                              "seed=int(interval(0,1000))"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    assert len(_rows(sweep_dir / "summary.csv")) == 64 * 4
+    table = {(r["metric"], r["parameter"]): r for r in _rows(sweep_dir / "sensitivity.csv")}
+    misalign = table[("turn_radius_asymmetry", "asymmetry.steer_misalignment_deg")]
+    seed = table[("turn_radius_asymmetry", "seed")]
+    assert float(misalign["ST"]) > 0.9 and abs(float(seed["ST"])) < 0.02
+    assert (sweep_dir / "sensitivity.png").is_file()
+    assert (sweep_dir / "population_distributions.png").is_file()
+    assert not any((sweep_dir / "0").glob("points"))  # --samples records nothing by default
+
+
+@pytest.mark.slow
+def test_a_sharded_study_on_submitit_local(tmp_path):
+    """Shards as jobs of submitit's local launcher (separate processes, as on a cluster)."""
+    root = tmp_path / "results"
+    env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
+    cmd = [shutil.which("ackermann") or str(Path(sys.executable).parent / "ackermann"), "sweep",
+           "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
+           "asymmetry.rear_stiffness_right=0.7,0.8,0.9,1.0", "hydra/launcher=submitit_local",
+           "hydra.launcher.timeout_min=10"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    sweep_dir = _sweep_dir(root)
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok"] * 4 and [r["shard"] for r in rows] == [
+        "0", "0", "1", "1"]  # fmt: skip
+    assert (sweep_dir / ".submitit").is_dir()  # the launcher's own records
+
+
+def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
+    """The README's 100,000-robot Slurm command: its options and overrides (the launcher's
+    keys included) plan as written, here with 8 points instead of 100,000."""
+    import shlex
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    block = readme.split("**On a Slurm cluster**", 1)[1].split("```bash", 1)[1].split("```")[0]
+    command = block.replace("\\\n", " ").splitlines()
+    study = next(line for line in command if "--samples" in line)
+    args = shlex.split(study.replace("$USER", "user"))[2:]  # after `ackermann sweep`
+    assert args[:4] == ["--batch", "--samples", "100000", "--method"]
+    overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
+    assert "hydra/launcher=submitit_slurm" in overrides
+    plan = batch.plan_points("simulate", overrides, batch.Options(samples=8, method="lhs",
+                                                                  shard_size=1024))  # fmt: skip
+    assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
+    assert [d["key"] for d in plan["sampled"]] == [
+        "friction", "asymmetry.steer_misalignment_deg", "asymmetry.rear_stiffness_right"]
