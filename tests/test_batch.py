@@ -345,4 +345,7 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
                                                                   shard_size=1024))  # fmt: skip
     assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
     assert [d["key"] for d in plan["sampled"]] == [
-        "friction", "asymmetry.steer_misalignment_deg", "asymmetry.rear_stiffness_right"]
+        "friction",
+        "asymmetry.steer_misalignment_deg",
+        "asymmetry.rear_stiffness_right",
+    ]
