@@ -178,8 +178,8 @@ def commands(dynamic: int, turns: int, job: float | None = None) -> None:
                   ["--samples", str(dynamic), *study, "friction=interval(0.2,0.9)",
                    "asymmetry.steer_misalignment_deg=interval(-2,2)",
                    "asymmetry.rear_stiffness_right=interval(0.6,1)"], dynamic, job)  # fmt: skip
-    turn = ["scenario=turn_test", "plant=dynamic"]
-    batch_command(f"{turns}-point turn-test population (dynamic plant, 20 s)",
+    turn = ["scenario=turn_test"]
+    batch_command(f"{turns}-point turn-test population (the default no-slip plant, 20 s)",
                   ["--samples", str(turns), *turn, "friction=interval(0.2,0.9)",
                    "asymmetry.rear_stiffness_right=interval(0.6,1)"], turns,
                   simulate_seconds(turn))  # fmt: skip

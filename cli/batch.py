@@ -14,11 +14,11 @@ Pre-flight, in this process:
      (config ``batch_shard``) runs the shards; then ``summary.csv`` and the figures.
 
 A shard job builds its points from ``batch.json`` alone (no composition), runs a closed
-loop's points with :func:`ackermann.core.population.run_population` (a turn test's one by
-one), writes ``points.csv`` (a row per point) and then ``metrics.csv`` (its counts, last: a
-finished shard). A point that fails to build, diverges or whose course cannot be planned
-fails alone, with its reason; a shard that fails or is interrupted leaves ``FAILED`` and
-``--resume`` runs it again.
+loop's points with :func:`ackermann.core.population.run_population` (a turn test's with
+:func:`~ackermann.core.population.run_turn_tests`), writes ``points.csv`` (a row per point)
+and then ``metrics.csv`` (its counts, last: a finished shard). A point that fails to build,
+diverges or whose course cannot be planned fails alone, with its reason; a shard that fails
+or is interrupted leaves ``FAILED`` and ``--resume`` runs it again.
 
 Layout of a batch sweep directory (``results/sweeps/<timestamp>/``):
   ``batch.json``   the plan: options, groups (overrides, resolved config, choices), points
@@ -547,9 +547,12 @@ def _closed_loop_columns() -> list[str]:
 
 def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     """Build, run and write one shard's points (``points.csv``, then ``metrics.csv``)."""
-    from ackermann.core.population import run_population  # noqa: PLC0415 (numba: in the job)
+    from ackermann.core.population import (  # noqa: PLC0415 (numba kernels: in the job)
+        run_population,
+        run_turn_tests,
+    )
 
-    from .tasks import run_and_write, run_setup  # noqa: PLC0415 (its figures: in the job)
+    from .tasks import run_and_write  # noqa: PLC0415 (its figures: in the job)
 
     plan = read_plan(sweep_dir)
     if not 0 <= shard < len(plan["shards"]):
@@ -588,19 +591,21 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
                        for name in columns}  # fmt: skip
             rows[r].update({**metrics, **ids, "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
-    else:
-        for r, _, setup, ids in built:
-            try:
-                result = run_setup(setup)
-            except (ValueError, FloatingPointError) as exc:
-                rows[r].update(status="failed", reason=f"{type(exc).__name__}: {exc}")
+    elif built:
+        setups = [setup for _, _, setup, _ in built]
+        starts = np.vstack([build.start_state(s) for s in setups])
+        turns = run_turn_tests([s.plant for s in setups],
+                               [s.turn_test for s in setups],  # type: ignore[misc]
+                               duration=setups[0].sim.duration, initial=starts)  # fmt: skip
+        asymmetry = turns.radius_asymmetry
+        for b, (r, _, setup, ids) in enumerate(built):
+            if turns.diverged[b]:
+                rows[r].update(status="failed", reason="diverged (a state or a fitted turn "
+                               "radius is not finite)")  # fmt: skip
                 continue
-            radii = (result.radius_left, result.radius_right)  # type: ignore[union-attr]
-            if not all(math.isfinite(x) for x in radii):
-                rows[r].update(status="failed", reason="diverged (a turn radius is not finite)")
-                continue
-            rows[r].update({"turn_radius_left": radii[0], "turn_radius_right": radii[1],
-                            "turn_radius_asymmetry": result.radius_asymmetry,  # type: ignore[union-attr]
+            rows[r].update({"turn_radius_left": turns.radius_left[b].item(),
+                            "turn_radius_right": turns.radius_right[b].item(),
+                            "turn_radius_asymmetry": asymmetry[b].item(),
                             **ids, "status": "ok", "reason": ""})  # fmt: skip
             steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
     elapsed = time.perf_counter() - start

@@ -506,14 +506,17 @@ def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_o
             v = np.sort(values[mask][np.isfinite(values[mask])])
             if v.size == 0:
                 continue
-            (h,) = ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", lw=1.2,
+            # at most 2,000 steps a line: the same picture at paper size, drawn in a tenth
+            k = np.unique(np.linspace(0, v.size - 1, min(v.size, 2000)).astype(int))
+            (h,) = ax.step(v[k], (k + 1) / v.size, where="post", lw=1.2,
                            label=f"{label} (n={v.size})")  # fmt: skip
             handles.append(h)
         ax.set_xlabel(f"{metric} [{_unit(metric)}]")
         ax.set_ylim(0, 1.02)
     axes[0][0].set_ylabel("fraction of robots ≤ value")
     _legend_below(fig, handles, [h.get_label() for h in handles])
-    fig.suptitle(f"Population: distributions of the metrics ({len(rows)} robots)", fontsize=10)
+    title = f"Population: distributions of the metrics ({len(rows)} robots)"
+    fig.suptitle(title if len(metrics) > 2 else title.replace(" (", "\n("), fontsize=10)
     return fig
 
 
@@ -564,7 +567,7 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
             if j == 0:
                 ax.set_ylabel(f"{metric}\n[{_unit(metric)}]", fontsize=8)
     _legend_below(fig, handles, [h.get_label() for h in handles])
-    fig.suptitle(f"Population: metrics against the swept keys ({len(rows)} robots; lines: "
+    fig.suptitle(f"Population: metrics against the swept keys\n({len(rows)} robots; lines: "
                  "binned medians)", fontsize=10)  # fmt: skip
     return fig
 

@@ -153,3 +153,44 @@ def test_walls_and_short_runs_give_the_single_run_metrics():
     population = run_population(short)
     for b, e in enumerate(short):
         _assert_same(population.metrics, b, e.run().metrics)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_a_turn_test_in_a_population_gives_its_radii_run_alone(kind):
+    from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+    from ackermann.core.plant import Plant
+    from ackermann.core.population import run_turn_tests
+    from ackermann.core.scenarios import TurnTest, run_turn_test
+
+    rng = np.random.default_rng(5)
+    plants, tests = [], []
+    for _ in range(12):
+        asym = AsymmetryParams(rear_stiffness_right=rng.uniform(0.6, 1.0), steer_dead_time=0.05,
+                               steer_misalignment_deg=rng.uniform(-2, 2))  # fmt: skip
+        plants.append(
+            Plant.create(
+                RobotParams(mass=rng.uniform(1.2, 2.0)),
+                asym,
+                GroundParams(rng.uniform(0.2, 0.9)),
+                kind=kind,
+                dt=0.01,
+            )
+        )
+        tests.append(TurnTest(drive_voltage=rng.uniform(3, 5), steer_duration=rng.uniform(0.2, 0.4),
+                              fit_start=rng.uniform(3, 5)))  # fmt: skip
+    x0 = plants[0].initial_state(1, v_x=0.5)
+    turns = run_turn_tests(plants, tests, duration=8.0, initial=x0, threads=2)
+    assert not turns.diverged.any()
+    for b, (plant, test) in enumerate(zip(plants, tests, strict=True)):
+        alone = run_turn_test(plant, test, duration=8.0, initial=x0)
+        for got, want in ((turns.radius_left[b], alone.radius_left),
+                          (turns.radius_right[b], alone.radius_right)):  # fmt: skip
+            assert abs(got - want) <= 1e-9 * want
+        assert abs(turns.radius_asymmetry[b] - alone.radius_asymmetry) <= 1e-9
+    one = run_turn_tests(plants, tests, duration=8.0, initial=x0, threads=1)
+    np.testing.assert_array_equal(one.radius_left, turns.radius_left)  # threads change nothing
+    with pytest.raises(ValueError, match="shares its plant kind"):
+        other = "dynamic" if kind == "kinematic" else "kinematic"
+        run_turn_tests([plants[0], Plant.create(RobotParams(), AsymmetryParams(), GroundParams(),
+                                                kind=other)], tests[:2],
+                       duration=8.0, initial=x0)  # fmt: skip
