@@ -470,8 +470,11 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
     for p in plants:
         if p.params.shape[0] != 1:
             raise ValueError("a turn-test population takes one robot per plant")
-        for what, mine, theirs in (("plant kind", p.kind, first.kind), ("dt", p.dt, first.dt),
-                                   ("steering dead time", p.delay_steps, first.delay_steps)):
+        for what, mine, theirs in (
+            ("plant kind", p.kind, first.kind),
+            ("dt", p.dt, first.dt),
+            ("steering dead time", p.delay_steps, first.delay_steps),
+        ):
             if mine != theirs:
                 raise ValueError(f"a population shares its {what}: {mine!r} is not {theirs!r}")
     n_steps = int(round(duration / first.dt))
@@ -498,5 +501,6 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
     finally:
         numba.set_num_threads(saved)
     elapsed = time.perf_counter() - t0
+    diverged = np.asarray(~np.isfinite(radii).all(axis=1))
     return TurnPopulation(radius_left=radii[:, 0].copy(), radius_right=radii[:, 1].copy(),
-                          diverged=~np.isfinite(radii).all(axis=1), sim_time=elapsed)  # fmt: skip
+                          diverged=diverged, sim_time=elapsed)  # fmt: skip
