@@ -290,43 +290,58 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
     grid = fig.add_gridspec(max(len(mus), 2), 2, width_ratios=[1.6, 1.0], wspace=0.22,
                             hspace=0.42, left=0.75 / width, right=1 - 0.15 / width,
                             bottom=0.55 / height, top=1 - 0.62 / height)  # fmt: skip
+    # a colour per combination of the other keys; seeds are replicates in that colour (the
+    # summary panels show their mean): a legend entry per series, never one per seed
+    series_keys = [o for o in others if o != "seed"]
+    seeds = len({r["seed"] for r in rows}) if "seed" in others else 1
+
+    def series(r: dict) -> str:
+        return " ".join(f"{o}={r[o]}" for o in series_keys)
+
+    names = list(dict.fromkeys(series(r) for r in rows))
+    color = {name: f"C{n % 10}" for n, name in enumerate(names)}
     first = None
     for i, mu in enumerate(mus):
         ax = fig.add_subplot(grid[i, 0] if len(mus) > 1 else grid[:, 0], sharex=first,
                              sharey=first)  # fmt: skip
         first = first or ax
+        labelled: set[str] = set()
         for r in (r for r in rows if float(r["friction"]) == mu):
             ts = _read_columns(Path(r["dir"]) / "timeseries.csv", ("t", "a_lat"))
             k = _thin(len(ts["t"]))
-            label = " ".join(f"{o}={r[o]}" for o in others) or None
-            ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, label=label)
+            name = series(r)
+            label = "_nolegend_" if name in labelled or not name else name
+            labelled.add(name)
+            ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, color=color[name], label=label,
+                    alpha=0.6 if seeds > 1 else 1.0)  # fmt: skip
         ax.set_ylabel("a_lat [m/s²]")
         # y given: a fixed title height (no tick labels or offsets above these axes), which
         # spares matplotlib's search for them, half of this figure's draw
         ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left", y=1.0)
         if i < len(mus) - 1:
             ax.tick_params(labelbottom=False)  # one time axis, at the bottom
-        if others:
-            ax.legend(loc="upper right", fontsize=6)
+        if i == 0 and series_keys:  # the colours, once
+            ax.legend(loc="upper right", fontsize=6, ncol=1 + (len(names) - 1) // 5)
     ax.set_xlabel("time t [s]")  # the last (lowest) of the stacked axes
     half = max(len(mus), 2) // 2
     ax_err = fig.add_subplot(grid[:half, 1])
     ax_lat = fig.add_subplot(grid[half:, 1], sharex=ax_err)
-    groups: dict[str, list[dict]] = {}
-    for r in rows:
-        groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
-    for name, group in groups.items():
-        group = sorted(group, key=lambda r: float(r["friction"]))
-        mu_values = [float(r["friction"]) for r in group]
-        suffix = f" ({name})" if name else ""
-        for metric, style in (("rms_error", "o-"), ("rms_error_steady", "s--")):
-            if metric in group[0]:
-                ax_err.plot(mu_values, [float(r[metric]) * 100 for r in group], style,
-                            label=f"{metric}{suffix}")  # fmt: skip
-        for metric, style in (("a_lat_oscillation", "o-"), ("a_lat_rms", "s--")):
-            if metric in group[0]:
-                ax_lat.plot(mu_values, [float(r[metric]) for r in group], style,
-                            label=f"{metric}{suffix}")  # fmt: skip
+    mean = f" (mean of {seeds} seeds)" if seeds > 1 else ""
+    for n, name in enumerate(names):
+        at: dict[float, list[dict]] = {}
+        for r in (r for r in rows if series(r) == name):
+            at.setdefault(float(r["friction"]), []).append(r)
+        mu_values = sorted(at)
+        for ax_sum, panel, scale in ((ax_err, (("rms_error", "o-"), ("rms_error_steady", "s--")),
+                                      100.0),
+                                     (ax_lat, (("a_lat_oscillation", "o-"),
+                                               ("a_lat_rms", "s--")), 1.0)):  # fmt: skip
+            for metric, style in panel:
+                if metric in rows[0]:
+                    y = [scale * float(np.mean([float(r[metric]) for r in at[m]]))
+                         for m in mu_values]  # fmt: skip
+                    ax_sum.plot(mu_values, y, style, color=color[name], ms=4,
+                                label=f"{metric}{mean}" if n == 0 else "_nolegend_")  # fmt: skip
     ax_err.tick_params(labelbottom=False)  # shares the μ axis of the panel below
     ax_err.set_ylabel("tracking error [cm]")
     ax_err.set_yscale("log")
@@ -343,31 +358,58 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
 
 
 def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
-    """Each metric against one swept key; one line per combination of the other keys."""
+    """Each metric against one swept key; one line per combination of the other keys. Seeds
+    are replicates, not series: with ``seed`` among the other keys each line is the mean over
+    the seeds with their range shaded. One legend, under the panels."""
     metrics = [m for m in SWEEP_METRICS if rows and m in rows[0]]
     if not metrics:
         return None
     plt = _pyplot()
     others = [k for k in swept if k != key]
+    replicates = "seed" in others
+    series_keys = [k for k in others if k != "seed"]
     labels = sorted({r[key] for r in rows}, key=lambda v: (as_number(v) is None,
                                                           as_number(v) or 0.0, v))  # fmt: skip
     numeric = all(as_number(v) is not None for v in labels)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.0 * len(metrics), 2.8),
+    ncols = min(len(metrics), 4)
+    nrows = -(-len(metrics) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 2.6 * nrows + 0.6),
                              layout="constrained", squeeze=False)  # fmt: skip
+    for ax in axes.flat[len(metrics) :]:
+        ax.set_visible(False)
     groups: dict[str, list[dict]] = {}
     for r in rows:
-        groups.setdefault(" ".join(f"{o}={r[o]}" for o in others), []).append(r)
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        for name, group in groups.items():
-            group = sorted(group, key=lambda r: labels.index(r[key]))
-            x = [float(r[key]) if numeric else labels.index(r[key]) for r in group]
-            ax.plot(x, [float(r[metric]) for r in group], "o-", label=name or None)
+        groups.setdefault(" ".join(f"{o}={r[o]}" for o in series_keys), []).append(r)
+    handles: list[Any] = []
+    for ax, metric in zip(axes.flat, metrics, strict=False):
+        handles = []
+        for n, (name, group) in enumerate(groups.items()):
+            at: dict[str, list[float]] = {}
+            for r in group:
+                value = as_number(r.get(metric))
+                if value is not None:
+                    at.setdefault(r[key], []).append(value)
+            keys = [v for v in labels if v in at]
+            x = [float(v) if numeric else labels.index(v) for v in keys]
+            mean = [float(np.mean(at[v])) for v in keys]
+            color = f"C{n % 10}"
+            seeds = max((len(at[v]) for v in keys), default=1)
+            label = name or metric
+            if replicates and seeds > 1:
+                ax.fill_between(x, [min(at[v]) for v in keys], [max(at[v]) for v in keys],
+                                color=color, alpha=0.2, lw=0)  # fmt: skip
+                label = f"{name} (mean of {seeds} seeds, range shaded)" if name else (
+                    f"mean of {seeds} seeds, range shaded")  # fmt: skip
+            (h,) = ax.plot(x, mean, "o-", color=color, ms=3, label=label)
+            handles.append(h)
         ax.set_xlabel(key)
         ax.set_ylabel(f"{metric} [{METRIC_UNITS.get(metric, 'm')}]")
         if not numeric:
-            ax.set_xticks(range(len(labels)), labels, rotation=20)
-        if others:
-            ax.legend(fontsize=6)
+            ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=7)
+    if len(handles) > 1 or replicates:
+        shown = handles[:12]
+        fig.legend(shown, [h.get_label() for h in shown], loc="outside lower center",
+                   ncol=min(3, len(shown)), fontsize=7, frameon=False)  # fmt: skip
     fig.suptitle(f"Sweep over {key}", fontsize=10)
     return fig
 
