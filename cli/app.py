@@ -34,7 +34,7 @@ app = typer.Typer(
         "Results go to results/<command>/<timestamp>/ and results/sweeps/<timestamp>/ (set "
         "ACKERMANN_RESULTS to move the root, or hydra.run.dir=DIR for one run)."
     ),
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion (Typer's, per shell)
     no_args_is_help=True,
     rich_markup_mode=None,
     context_settings={"help_option_names": HELP},
@@ -45,7 +45,9 @@ def _version(value: bool) -> None:
     if value:
         from importlib.metadata import version  # noqa: PLC0415 (start-up: only for --version)
 
-        typer.echo(f"ackermann {version('ackermann')}")
+        from . import DISTRIBUTION  # noqa: PLC0415 (start-up: only for --version)
+
+        typer.echo(f"ackermann {version(DISTRIBUTION)}")
         raise typer.Exit(0)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
 
-from . import figures
+from . import DISTRIBUTION, figures
 from .files import one_row, write_csv, write_json
 
 TIMESERIES_COLUMNS = ["t", "direction", "x", "y", "psi", "v_x", "delta", "omega_delta", "u1", "u2"]
@@ -73,7 +73,7 @@ def run_info(plant: Plant) -> dict[str, Any]:
         "substeps": plant.substeps,
         "steer_dead_time_steps": plant.delay_steps,
         "versions": {
-            p: v(p) for p in ("ackermann", "numpy", "numba", "hydra-core", "pandas", "matplotlib")
+            p: v(p) for p in (DISTRIBUTION, "numpy", "numba", "hydra-core", "pandas", "matplotlib")
         },
     }
 

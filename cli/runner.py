@@ -34,7 +34,7 @@ __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args
 CONFIG_MODULE = "ackermann.conf"
 # Hydra flags that take a value / take none. They are not overrides: pre-flight skips them.
 FLAGS_WITH_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i", "--experimental-rerun"}
-FLAGS_ALONE = {"--resolve", "--hydra-help", "--shell-completion", "-sc"}
+FLAGS_ALONE = {"--resolve", "--hydra-help"}
 INFO_CHOICES = {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
 # Flags that would make Hydra run a config other than the one pre-flight checks.
 UNSUPPORTED = {
@@ -47,6 +47,12 @@ UNSUPPORTED = {
     "--multirun": "use `ackermann sweep` for multiruns",
     "-m": "use `ackermann sweep` for multiruns",
     "--experimental-rerun": "it reruns into the recorded run directory, over a finished run",
+    # Hydra's completion needs its own app script; ackermann's commands and options complete
+    # through Typer's
+    "--shell-completion": "for completion run `ackermann --install-completion` (bash, zsh, "
+    "fish, PowerShell) once, then open a new shell",
+    "-sc": "for completion run `ackermann --install-completion` (bash, zsh, fish, PowerShell) "
+    "once, then open a new shell",
 }
 
 
@@ -102,8 +108,8 @@ def compose(config_name: str, overrides: list[str]) -> DictConfig:
 
 # config options that come with a package of their own, and how to get it
 OPTIONAL_PLUGINS = {"hydra/launcher": {
-    "ray": "install Ray's launcher in an environment of its own: pip install 'ackermann[ray]' "
-           "(it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
+    "ray": "install Ray's launcher in an environment of its own: pip install -e '.[ray]' in "
+           "a clone (it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
 }}  # fmt: skip
 
 

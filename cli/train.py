@@ -33,7 +33,7 @@ from ackermann.core.residual import FEATURES, TARGETS, feature_set_name
 from ackermann.core.training import export_onnx, save_artifact, train
 from ackermann.core.training_data import Dataset, generate
 
-from . import figures
+from . import DISTRIBUTION, figures
 from .build import TrainingSetup, build_training
 from .errors import UsageError
 from .files import write_csv, write_json
@@ -126,7 +126,7 @@ def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
 
 def _versions() -> dict[str, str]:
     out = {}
-    for pkg in ("ackermann", "torch", "numpy", "numba", "onnx"):
+    for pkg in (DISTRIBUTION, "torch", "numpy", "numba", "onnx"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:

@@ -60,7 +60,25 @@ def test_version():
     from importlib.metadata import version
 
     out = runner.invoke(app, ["--version"])
-    assert out.exit_code == 0 and out.output.strip() == f"ackermann {version('ackermann')}"
+    assert out.exit_code == 0 and out.output.strip() == f"ackermann {version('ackermann-runner')}"
+
+
+def test_shell_completion_completes_commands_and_options():
+    exe = str(Path(sys.executable).parent / "ackermann")
+    for words, cword, want in (
+        ("ackermann sw", "1", {"sweep"}),
+        ("ackermann sweep --sa", "2", {"--samples", "--sample-seed"}),
+    ):
+        env = {**os.environ, "_ACKERMANN_COMPLETE": "complete_bash", "COMP_WORDS": words,
+               "COMP_CWORD": cword}  # fmt: skip
+        out = subprocess.run([exe], capture_output=True, text=True, env=env, timeout=60)
+        assert set(out.stdout.split()) == want, out.stdout + out.stderr
+    script = runner.invoke(app, ["--show-completion", "bash"])
+    assert "_ACKERMANN_COMPLETE" in script.output
+    # Hydra's own completion needs an app script of its own: pointed to Typer's
+    hydra_sc = runner.invoke(app, ["simulate", "-sc", "install=bash"])
+    assert hydra_sc.exit_code == 2
+    assert "ackermann --install-completion" in hydra_sc.output
 
 
 def test_help_imports_no_heavy_library():

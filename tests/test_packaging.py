@@ -33,13 +33,13 @@ def wheel(tmp_path_factory) -> Path:
         check=True,
         capture_output=True,
     )
-    return next(out.glob("ackermann-*.whl"))
+    return next(out.glob("ackermann_runner-*.whl"))
 
 
 @pytest.mark.slow
 def test_wheel_layout(wheel):
     names = zipfile.ZipFile(wheel).namelist()
-    tops = {n.split("/")[0] for n in names if not n.startswith("ackermann-")}
+    tops = {n.split("/")[0] for n in names if not n.startswith("ackermann_runner-")}
     assert tops == {"ackermann"}
     for required in (
         "ackermann/cli/app.py",
@@ -52,6 +52,10 @@ def test_wheel_layout(wheel):
         assert required in names, required
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "ackermann = ackermann.cli.app:main" in zipfile.ZipFile(wheel).read(entry).decode()
+    # the distribution is not the public index's unrelated `ackermann`; the licence travels
+    meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("/METADATA"))).decode()
+    assert "Name: ackermann-runner" in meta and "License-Expression: MIT" in meta
+    assert any(n.endswith("licenses/LICENSE") for n in names)
 
 
 @pytest.mark.slow
