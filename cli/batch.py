@@ -53,7 +53,14 @@ from omegaconf.errors import OmegaConfBaseException
 from . import build, figures
 from .errors import UsageError
 from .files import JOB_TIME, as_number, one_row, write_csv, write_json
-from .jobs import RESUME_ENV, check_results_root, claim, say_if_first_run, sweep_job
+from .jobs import (
+    RESUME_ENV,
+    check_results_root,
+    claim,
+    progress_setting,
+    say_if_first_run,
+    sweep_job,
+)
 from .runner import (
     check_user_configs,
     composing,
@@ -478,7 +485,8 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
                   f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}"]  # fmt: skip
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}",
+                  progress_setting(n_shards, "shards")]  # fmt: skip
     try:
         with _preflighted():
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)

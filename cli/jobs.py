@@ -25,6 +25,9 @@ from .errors import UsageError
 from .files import JOB_TIME, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
+# the sweep's size and start, for each job's progress line (set through Hydra: any launcher)
+PROGRESS_ENV = "ACKERMANN_SWEEP_PROGRESS"  # "<jobs> <unit> <start time.time()>"
+RECORD = 32  # [bytes] one finished job in the sweep's progress file
 RUN_MARK = ".ackermann-run"  # created exclusively in a directory claimed for one run or sweep
 Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choices)
 
@@ -107,9 +110,53 @@ def run_task(command: str, work: Work, publish: Work | None = None) -> None:
     print(f"run directory: {run_dir}")
 
 
+def progress_setting(jobs: int, unit: str) -> str:
+    """The Hydra override that gives every job of a sweep of ``jobs`` its progress line."""
+    return f"++hydra.job.env_set.{PROGRESS_ENV}='{jobs} {unit} {time.time():.3f}'"
+
+
+def say_progress(sweep_dir: Path, num: int) -> None:
+    """One line after each job: how many of the sweep's jobs are done, and an estimate of the
+    time left. Each finished job appends a fixed-size record to the sweep's progress file
+    (one per sweep run: O_APPEND, so jobs in other processes or on other nodes may append at
+    once); its size counts them."""
+    setting = os.environ.get(PROGRESS_ENV, "").split()
+    if len(setting) != 3:
+        return
+    try:
+        total, unit, start = int(setting[0]), setting[1], float(setting[2])
+        path = sweep_dir / f".progress-{start:.3f}"
+        record = f"{num:>12d} {time.time():>18.3f}\n".encode()
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, record)
+            done = os.fstat(fd).st_size // RECORD
+        finally:
+            os.close(fd)
+    except (OSError, ValueError):  # progress is a courtesy: never fails a job
+        return
+    elapsed = time.time() - start
+    left = "" if done >= total or done == 0 else (
+        f", about {_clock(elapsed / done * (total - done))} left")  # fmt: skip
+    print(f"sweep: {min(done, total)} of {total} {unit} done ({_clock(elapsed)} elapsed{left})",
+          flush=True)  # fmt: skip
+
+
+def _clock(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"
+
+
 def sweep_job(work: Work) -> str:
     """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded) or "skipped"."""
     hc = HydraConfig.get()
+    outcome = _sweep_job(work, hc)  # Ctrl-C: no progress line, the sweep stops
+    say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
+    return outcome
+
+
+def _sweep_job(work: Work, hc: Any) -> str:
     run_dir = Path(hc.runtime.output_dir)
     done = (run_dir / "metrics.csv").is_file() and not (run_dir / "FAILED").is_file()
     if os.environ.get(RESUME_ENV) == "1" and done:

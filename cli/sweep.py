@@ -31,7 +31,7 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, figures
 from .errors import UsageError
 from .files import JOB_TIME, as_number, write_csv
-from .jobs import RESUME_ENV, check_results_root, claim, say_if_first_run
+from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
 from .runner import (
     as_run,
     check_user_configs,
@@ -180,7 +180,8 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     flag = "1" if resume is not None else "0"
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
     hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}", *flags]  # fmt: skip
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}", progress_setting(count, "jobs"),
+                  *flags]  # fmt: skip
     try:
         with _preflighted():
             run_hydra(spec.sweep_job, spec.config_name, hydra_args)

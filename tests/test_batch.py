@@ -252,6 +252,7 @@ def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
     sweep_dir = _sweep_dir(results)
     first = _rows(sweep_dir / "summary.csv")
     assert [r["shard"] for r in first] == ["0", "0", "1", "1", "2"]
+    assert "sweep: 3 of 3 shards done" in out.output
     (sweep_dir / "1" / "metrics.csv").unlink()  # shard 1 did not finish
     (sweep_dir / "1" / "points.csv").unlink()
     kept = (sweep_dir / "0" / "points.csv").stat().st_mtime_ns

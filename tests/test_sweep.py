@@ -50,6 +50,11 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
     assert out.exit_code == 0, out.output
     sweep_dir = _sweep_dir(results)
     assert "4 of 4 jobs succeeded" in out.output
+    # a progress line after each job (any launcher: jobs append to the sweep's progress file)
+    assert [line.split(" (")[0] for line in out.output.splitlines()
+            if line.startswith("sweep: ") and " done " in line] == [
+        f"sweep: {k} of 4 jobs done" for k in range(1, 5)]  # fmt: skip
+    assert "left)" in out.output
     rows = _summary(sweep_dir)
     assert [r["job"] for r in rows] == ["0", "1", "2", "3"]
     assert {(r["friction"], r["asymmetry"]) for r in rows} == {
