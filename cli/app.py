@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Optional
@@ -72,12 +73,12 @@ def _main(
         "compensation=none|integral|observer|observer_integral|oracle. "
         "Keys: friction (mu, 0 < mu <= 1.5), seed, robot.mass, sim.dt, sim.duration, "
         "controller.kp, asymmetry.steer_dead_time, ... (see all with --cfg job).\n\n"
-        "Examples:\n\n"
-        "  ackermann simulate\n\n"
-        "  ackermann simulate obstacles=dense asymmetry=asymmetric plant=dynamic\n\n"
-        "  ackermann simulate plant=dynamic surface=table5 friction=0.9\n\n"
-        "  ackermann simulate asymmetry=asymmetric residual=on     (after train-residual)\n\n"
-        "  ackermann simulate scenario=turn_test robot.mass=1.6 hydra.run.dir=out/run1\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann simulate\n"
+        "  ackermann simulate obstacles=dense asymmetry=asymmetric plant=dynamic\n"
+        "  ackermann simulate plant=dynamic surface=table5 friction=0.9\n"
+        "  ackermann simulate asymmetry=asymmetric residual=on     (after train-residual)\n"
+        "  ackermann simulate scenario=turn_test robot.mass=1.6 hydra.run.dir=out/run1\n"
         "  ackermann simulate --cfg job     (print the composed config, run nothing)"
     ),
 )
@@ -106,10 +107,10 @@ def simulate(
         "data.trajectories, data.samples, data.frictions, data.path, network.hidden, "
         "network.activation, train.epochs, train.batch_size, train.lr, train.seed, output "
         "(see all with --cfg job).\n\n"
-        "Examples:\n\n"
-        "  ackermann train-residual\n\n"
-        "  ackermann train-residual features=paper\n\n"
-        "  ackermann train-residual plant=dynamic asymmetry=symmetric\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann train-residual\n"
+        "  ackermann train-residual features=paper\n"
+        "  ackermann train-residual plant=dynamic asymmetry=symmetric\n"
         "  ackermann sweep --task train-residual train.lr=0.001,0.003     (grid search)"
     ),
 )
@@ -130,18 +131,16 @@ def train_residual(
         "as simulate writes them) per combination, every point validated before any job "
         "starts; then summary.csv and figures at the sweep root "
         "(results/sweeps/<timestamp>/).\n\n"
-        "Examples:\n\n"
-        "  ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann sweep friction=0.1,0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5\n"
         "  ackermann sweep asymmetry=symmetric,asymmetric obstacles=shapes,dense "
-        "'seed=range(0,5)'\n\n"
-        "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n\n"
-        "  ackermann sweep --task train-residual train.lr=0.001,0.003  (grid search)\n\n"
-        "  ackermann sweep --batch friction=0.2,0.5,0.8 'seed=range(0,100)' plant=dynamic     "
-        "(300 robots in one compiled batch)\n\n"
-        "  ackermann sweep --batch --samples 1000 --method lhs friction='interval(0.1,0.9)' "
-        "asymmetry.rear_stiffness_right='interval(0.6,1)'\n\n"
-        "  ackermann sweep --batch --samples 256 --method sobol ...     (sensitivity.csv)\n\n"
-        "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n\n"
+        "'seed=range(0,5)'\n"
+        "  ackermann sweep friction=0.1,0.9 hydra/launcher=joblib     (jobs in parallel)\n"
+        "  ackermann sweep --task train-residual train.lr=0.001,0.003  (grid search)\n"
+        "  ackermann sweep --batch friction=0.2,0.5,0.8 'seed=range(0,100)' plant=dynamic\n"
+        "  ackermann sweep --batch --samples 1000 --method lhs friction='interval(0.1,0.9)'\n"
+        "  ackermann sweep --batch --samples 256 --method sobol ...     (sensitivity.csv)\n"
+        "  ackermann sweep --resume results/sweeps/DIR     (re-run unfinished jobs)\n"
         "  ackermann sweep --aggregate results/sweeps/DIR  (rebuild summary and figures)"
     ),
 )
@@ -247,14 +246,22 @@ def main() -> None:
         os._exit(status["code"])
 
     atexit.register(end)
+
+    def terminate(signum: int, frame: object) -> None:  # a scheduler's SIGTERM, as Ctrl-C
+        from .errors import Terminated  # noqa: PLC0415 (start-up: only when it comes)
+
+        raise Terminated
+
+    signal.signal(signal.SIGTERM, terminate)
     try:
         app()
     except SystemExit as exc:
         code = exc.code
         status["code"] = code if isinstance(code, int) else (0 if code is None else 1)
         raise
-    except KeyboardInterrupt:
-        status["code"] = 130  # as the shell reports Ctrl-C
+    except KeyboardInterrupt as exc:
+        # as the shell reports Ctrl-C (130) or SIGTERM (143)
+        status["code"] = 143 if type(exc).__name__ == "Terminated" else 130
         raise
 
 

@@ -51,7 +51,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from . import build, figures
-from .errors import UsageError
+from .errors import UsageError, stopped
 from .files import JOB_TIME, as_number, one_row, write_csv, write_json
 from .jobs import (
     RESUME_ENV,
@@ -95,6 +95,7 @@ BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_o
                   "drive_voltage", "steer_rate_command", "steer_duration", "fit_start")  # fmt: skip
 # a shard's counts (its metrics.csv)
 SHARD_COLUMNS = ("points", "ok", "failed", "diverged", "sim_time", "robot_steps_per_s")
+SLICE = 128  # closed-loop robots per compiled call (turn tests: 4x): Ctrl-C is seen between
 
 
 def batches(key: str) -> bool:
@@ -481,7 +482,17 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             print("sweep --batch: note: Sobol' indices converge best with --samples a power of "
                   "2 (e.g. 512, 1024)", file=sys.stderr)  # fmt: skip
     else:
-        print(f"sweep --batch: resuming {n_shards} shards ({n_points} points) -> {sweep_dir}")
+        dirs = {_job_number(d): d for d in _job_dirs(sweep_dir)}
+
+        def finished(k: int) -> bool:
+            return k in dirs and (dirs[k] / "metrics.csv").is_file() and not (
+                dirs[k] / "FAILED").is_file()  # fmt: skip
+
+        left = [k for k in range(n_shards) if not finished(k)]
+        points_left = sum(len(plan["shards"][k]["points"]) for k in left)
+        print(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
+              f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
+              f"-> {sweep_dir}")  # fmt: skip
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
                   f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
@@ -490,14 +501,15 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     try:
         with _preflighted():
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)
-    except KeyboardInterrupt:
-        print(f"ackermann sweep: interrupted; the finished shards are kept: `ackermann sweep "
-              f"--resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
+    except KeyboardInterrupt as exc:
+        reason, code = stopped(exc)
+        print(f"ackermann sweep: {reason.split(' (')[0]}; the finished shards are kept: "
+              f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
         try:
             aggregate(sweep_dir)
         except UsageError:
             pass
-        return 130
+        return code
     try:
         summary = aggregate(sweep_dir)
     except UsageError as exc:
@@ -586,33 +598,42 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     steps = 0
     if group["scenario"] == "closed_loop" and built:
         experiments = [setup.experiment for _, _, setup, _ in built]
-        population = run_population(experiments)  # type: ignore[arg-type]
-        share = population.sim_time / len(built)
+        # in slices, so that Ctrl-C (or a scheduler's SIGTERM) is seen within seconds
+        parts = [run_population(experiments[i : i + SLICE])  # type: ignore[arg-type]
+                 for i in range(0, len(experiments), SLICE)]  # fmt: skip
+        share = sum(p.sim_time for p in parts) / len(built)
+        diverged_at = np.concatenate([p.diverged_at for p in parts])
+        found = {
+            name: np.concatenate([p.metrics[name] for p in parts]) for name in parts[0].metrics
+        }
         columns = _closed_loop_columns()
         for b, (r, _, setup, ids) in enumerate(built):
-            if population.diverged[b]:
-                rows[r].update(status="failed", reason=f"diverged at t = "
-                               f"{population.diverged_at[b]:.4g} s (a state turned NaN or "
-                               "infinite)")  # fmt: skip
+            if not np.isnan(diverged_at[b]):
+                rows[r].update(status="failed", reason=f"diverged at t = {diverged_at[b]:.4g} "
+                               "s (a state turned NaN or infinite)")  # fmt: skip
                 continue
-            metrics = {name: (share if name == "sim_time" else population.metrics[name][b].item())
+            metrics = {name: (share if name == "sim_time" else found[name][b].item())
                        for name in columns}  # fmt: skip
             rows[r].update({**metrics, **ids, "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
     elif built:
         setups = [setup for _, _, setup, _ in built]
         starts = np.vstack([build.start_state(s) for s in setups])
-        turns = run_turn_tests([s.plant for s in setups],
-                               [s.turn_test for s in setups],  # type: ignore[misc]
-                               duration=setups[0].sim.duration, initial=starts)  # fmt: skip
-        asymmetry = turns.radius_asymmetry
+        slices = [run_turn_tests([s.plant for s in setups[i : i + 4 * SLICE]],
+                                 [s.turn_test for s in setups[i : i + 4 * SLICE]],  # type: ignore[misc]
+                                 duration=setups[0].sim.duration, initial=starts[i : i + 4 * SLICE])
+                  for i in range(0, len(setups), 4 * SLICE)]  # fmt: skip
+        left = np.concatenate([t.radius_left for t in slices])
+        right = np.concatenate([t.radius_right for t in slices])
+        asymmetry = np.concatenate([t.radius_asymmetry for t in slices])
+        diverged = np.concatenate([t.diverged for t in slices])
         for b, (r, _, setup, ids) in enumerate(built):
-            if turns.diverged[b]:
+            if diverged[b]:
                 rows[r].update(status="failed", reason="diverged (a state or a fitted turn "
                                "radius is not finite)")  # fmt: skip
                 continue
-            rows[r].update({"turn_radius_left": turns.radius_left[b].item(),
-                            "turn_radius_right": turns.radius_right[b].item(),
+            rows[r].update({"turn_radius_left": left[b].item(),
+                            "turn_radius_right": right[b].item(),
                             "turn_radius_asymmetry": asymmetry[b].item(),
                             **ids, "status": "ok", "reason": ""})  # fmt: skip
             steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
@@ -624,12 +645,12 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
             rows[r]["dir"] = str(point_dir)
     write_points(run_dir / "points.csv", rows, plan["swept"])
     ok = sum(1 for r in rows if r.get("status") == "ok")
-    diverged = sum(1 for r in rows if str(r.get("reason", "")).startswith("diverged"))
+    n_diverged = sum(1 for r in rows if str(r.get("reason", "")).startswith("diverged"))
     counts = {
         "points": len(rows),
         "ok": ok,
         "failed": len(rows) - ok,
-        "diverged": diverged,
+        "diverged": n_diverged,
         "sim_time": elapsed,
         "robot_steps_per_s": steps / elapsed if elapsed > 0 else 0.0,
     }

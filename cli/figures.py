@@ -494,6 +494,19 @@ def _unit(metric: str) -> str:
     return METRIC_UNITS.get(metric, "m")
 
 
+def key_label(key: str) -> str:
+    """A swept key as an axis label, with its unit where the key's name gives it."""
+    name = key.rsplit(".", 1)[-1]
+    unit = ("-" if key in ("friction", "seed") or name.startswith(("rear_stiffness",
+            "steer_gain", "drive_torque")) else "deg" if name.endswith("_deg") else
+            "s" if name.endswith(("dead_time", "time_constant", "_left", "_right")) and
+            "time" in name else "kg" if name == "mass" else "V" if "voltage" in name else
+            "m" if name in ("initial_offset", "track", "wheelbase", "wheel_radius") else
+            "rad" if name == "initial_heading_offset" else "")  # fmt: skip
+    label = "friction μ" if key == "friction" else key
+    return f"{label} [{unit}]" if unit else label
+
+
 def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
     """The distributions of the main metrics per group (ECDF), each metric against each
     numeric swept key (scatter with a binned median), and a heat map when two numeric keys
@@ -510,15 +523,20 @@ def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
     if numeric:
         save(scatter_figure(rows, metrics, numeric[:6], labels, group_of),
              sweep_dir / "population_scatter")  # fmt: skip
-    if len(numeric) == 2 and not summary["plan"]["options"]["samples"]:
-        save(heatmap_figure(rows, metrics, numeric), sweep_dir / "population_heatmap")
+    grid = [k for k in numeric if k != "seed"]  # seeds are replicates: averaged in a cell
+    if len(grid) == 2 and not summary["plan"]["options"]["samples"] and len(set(group_of)) <= 4:
+        save(heatmap_figure(rows, metrics, grid, labels, group_of),
+             sweep_dir / "population_heatmap")  # fmt: skip
 
 
 def _legend_below(fig: Any, handles: list, labels: list[str]) -> None:
-    """One legend for the whole figure, under its panels (never over the data)."""
+    """One legend for the whole figure, under its panels (never over the data), in as many
+    columns as the figure's width holds (7-pt text: ~16 characters an inch)."""
     if len(labels) > 1:
-        fig.legend(handles, labels, loc="outside lower center", ncol=min(3, len(labels)),
-                   fontsize=7, frameon=False)  # fmt: skip
+        longest = max(len(label) for label in labels) + 6  # the line sample and the gap
+        ncol = int(max(1, min(3, len(labels), fig.get_figwidth() * 16 // longest)))
+        fig.legend(handles, labels, loc="outside lower center", ncol=ncol, fontsize=7,
+                   frameon=False)  # fmt: skip
 
 
 def _series(labels: list[str], group_of: list[int]) -> list[tuple[str, np.ndarray]]:
@@ -562,11 +580,12 @@ def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_o
     return fig
 
 
-def _binned_median(x: np.ndarray, y: np.ndarray, bins: int = 12
-                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """The median of y in quantile bins of x (the trend of a scatter)."""
+def _binned_median(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The median of y in quantile bins of x (the trend of a scatter): at least 25 points a
+    bin, 4 to 12 bins."""
     ok = np.isfinite(x) & np.isfinite(y)
     x, y = x[ok], y[ok]
+    bins = int(np.clip(x.size // 25, 4, 12))
     if np.unique(x).size <= bins:  # a grid: the median at each value
         xs = np.unique(x)
         return xs, np.array([np.median(y[x == v]) for v in xs])
@@ -602,10 +621,10 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
                 ax.scatter(x_all[mask], y_all[mask], s=4, color=color, alpha=alpha, lw=0,
                            rasterized=True)  # fmt: skip
                 xs, ys = _binned_median(x_all[mask], y_all[mask])
-                (h,) = ax.plot(xs, ys, "-", color=color, lw=1.4, label=f"{label} (median)")
+                (h,) = ax.plot(xs, ys, "-", color=color, lw=1.4, label=label)
                 handles.append(h)
             if i == len(metrics) - 1:
-                ax.set_xlabel(key)
+                ax.set_xlabel(key_label(key))
             if j == 0:
                 ax.set_ylabel(f"{metric}\n[{_unit(metric)}]", fontsize=8)
     _legend_below(fig, handles, [h.get_label() for h in handles])
@@ -614,36 +633,45 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
     return fig
 
 
-def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str]) -> Any:
-    """The mean of each metric over the points of each cell of a two-key grid."""
+def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels: list[str],
+                   group_of: list[int]) -> Any:  # fmt: skip
+    """The mean of each metric over the points of each cell of a two-key grid (over the
+    seeds, where seeds are swept): a row of panels per group."""
     plt = _pyplot()
     a, b = (_metric_values(rows, k) for k in keys)
     xa, xb = np.unique(a), np.unique(b)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(2.9 * len(metrics) + 0.4, 2.9),
-                             layout="constrained", squeeze=False)  # fmt: skip
-    for ax, metric in zip(axes[0], metrics, strict=True):
-        y = _metric_values(rows, metric)
-        grid = np.full((xb.size, xa.size), np.nan)
-        for p, va in enumerate(xa):
-            for q, vb in enumerate(xb):
-                cell = y[(a == va) & (b == vb)]
-                if cell.size and np.isfinite(cell).any():
-                    grid[q, p] = np.nanmean(cell)
-        image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
-        ax.set_xticks(range(xa.size), [f"{v:g}" for v in xa], rotation=45, fontsize=7)
-        ax.set_yticks(range(xb.size), [f"{v:g}" for v in xb], fontsize=7)
-        ax.set_xlabel(keys[0])
-        ax.set_ylabel(keys[1])
-        ax.grid(False)
-        fig.colorbar(image, ax=ax, label=f"mean {metric} [{_unit(metric)}]", shrink=0.9)
-    fig.suptitle(f"Population: {keys[0]} × {keys[1]} (mean over the points of each cell)",
+    groups = sorted(set(group_of))
+    member = np.asarray(group_of)
+    size = (2.9 * len(metrics) + 0.4, 2.5 * len(groups) + 0.5)
+    fig, axes = plt.subplots(len(groups), len(metrics), figsize=size, layout="constrained",
+                             squeeze=False)  # fmt: skip
+    for row, g in enumerate(groups):
+        for ax, metric in zip(axes[row], metrics, strict=True):
+            y = _metric_values(rows, metric)
+            grid = np.full((xb.size, xa.size), np.nan)
+            for p, va in enumerate(xa):
+                for q, vb in enumerate(xb):
+                    cell = y[(a == va) & (b == vb) & (member == g)]
+                    if cell.size and np.isfinite(cell).any():
+                        grid[q, p] = np.nanmean(cell)
+            image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(xa.size), [f"{v:g}" for v in xa], rotation=45, fontsize=7)
+            ax.set_yticks(range(xb.size), [f"{v:g}" for v in xb], fontsize=7)
+            ax.set_xlabel(key_label(keys[0]))
+            ax.set_ylabel(key_label(keys[1]))
+            ax.grid(False)
+            if len(groups) > 1:
+                ax.set_title(labels[g], fontsize=7)
+            fig.colorbar(image, ax=ax, label=f"mean {metric} [{_unit(metric)}]", shrink=0.9)
+    seeds = "seeds" if any("seed" in r for r in rows) else "points"
+    fig.suptitle(f"Population: {keys[0]} × {keys[1]} (each cell: the mean over its {seeds})",
                  fontsize=10)  # fmt: skip
     return fig
 
 
 def sensitivity_figure(table: dict[str, list]) -> Any:
     """Sobol indices per metric: first-order S1 and total ST of each sampled key, with their
-    95 % confidence half-widths."""
+    95 % confidence half-widths (horizontal bars: the keys' names read across)."""
     plt = _pyplot()
     finite = list(dict.fromkeys(m for m, st in zip(table["metric"], table["ST"], strict=True)
                                 if np.isfinite(st)))  # fmt: skip
@@ -652,27 +680,28 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
     params = list(dict.fromkeys(table["parameter"]))
     ncols = min(4, len(metrics))
     nrows = -(-len(metrics) // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(max(2.4, 0.5 * len(params) + 1.3) * ncols
-                             + 0.4, 2.6 * nrows + 0.9), layout="constrained", squeeze=False,
-                             sharey=True)  # fmt: skip
-    x = np.arange(len(params))
+    name_width = 0.06 * max(len(p) for p in params)  # [in] the keys' names, at 7 pt
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.3 * ncols + name_width + 0.4,
+                             (0.32 * len(params) + 0.9) * nrows + 0.8), layout="constrained",
+                             squeeze=False, sharey=True)  # fmt: skip
+    y = np.arange(len(params))
     handles: list[Any] = []
     for ax in axes.flat[len(metrics) :]:
         ax.set_visible(False)
     for ax, metric in zip(axes.flat, metrics, strict=False):
         rows = [k for k, m in enumerate(table["metric"]) if m == metric]
-        s1 = [table["S1"][k] for k in rows]
-        st = [table["ST"][k] for k in rows]
-        h1 = ax.bar(x - 0.2, s1, 0.4, yerr=[table["S1_conf"][k] for k in rows], capsize=2,
-                    label="first order S1")  # fmt: skip
-        h2 = ax.bar(x + 0.2, st, 0.4, yerr=[table["ST_conf"][k] for k in rows], capsize=2,
-                    label="total ST")  # fmt: skip
+        h1 = ax.barh(y - 0.2, [table["S1"][k] for k in rows], 0.4,
+                     xerr=[table["S1_conf"][k] for k in rows], capsize=2,
+                     label="first order S1")  # fmt: skip
+        h2 = ax.barh(y + 0.2, [table["ST"][k] for k in rows], 0.4,
+                     xerr=[table["ST_conf"][k] for k in rows], capsize=2,
+                     label="total ST")  # fmt: skip
         handles = [h1, h2]
-        ax.set_xticks(x, params, rotation=30, ha="right", fontsize=7)
+        ax.set_yticks(y, params, fontsize=7)
+        ax.invert_yaxis()  # the first sampled key on top
         ax.set_title(metric, fontsize=9)
-        ax.axhline(0, color="k", lw=0.5)
-    for row in axes:
-        row[0].set_ylabel("Sobol index [-]")
+        ax.axvline(0, color="k", lw=0.5)
+        ax.set_xlabel("Sobol index [-]")
     _legend_below(fig, handles, [h.get_label() for h in handles])
     fig.suptitle("Sensitivity: share of each metric's variance due to each sampled key",
                  fontsize=10)  # fmt: skip

@@ -9,10 +9,14 @@ and returns "failed", and with ``--resume`` a finished job is skipped.
 
 from __future__ import annotations
 
+import io
+import logging
 import os
+import re
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +25,7 @@ from numba.core import config as numba_config
 
 import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
-from .errors import UsageError
+from .errors import UsageError, stopped
 from .files import JOB_TIME, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
@@ -30,6 +34,48 @@ PROGRESS_ENV = "ACKERMANN_SWEEP_PROGRESS"  # "<jobs> <unit> <start time.time()>"
 RECORD = 32  # [bytes] one finished job in the sweep's progress file
 RUN_MARK = ".ackermann-run"  # created exclusively in a directory claimed for one run or sweep
 Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choices)
+
+
+LOG = logging.getLogger("ackermann")
+_ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+class _Tee(io.TextIOBase):
+    """A text stream that writes to ``stream`` and logs each whole line at ``level`` (the
+    run's log file; Hydra's job logging here has no terminal handler, so nothing shows
+    twice). Terminal redraws (a progress bar's escapes and carriage returns) are not logged."""
+
+    def __init__(self, stream: Any, level: int) -> None:
+        self.stream, self.level, self.pending = stream, level, ""
+
+    def write(self, text: str) -> int:
+        self.stream.write(text)
+        if "\n" in text:  # whole lines reach the terminal (and a pipe) in the order written
+            self.stream.flush()
+        self.pending += text
+        while "\n" in self.pending:
+            line, self.pending = self.pending.split("\n", 1)
+            if "\x1b" not in line and "\r" not in line and line.strip():
+                LOG.log(self.level, line)
+        return len(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def isatty(self) -> bool:
+        return bool(self.stream.isatty())
+
+    def fileno(self) -> int:
+        return int(self.stream.fileno())
+
+
+@contextmanager
+def logged() -> Iterator[None]:
+    """Within: what the run prints also goes, line by line, into the run's log
+    (``<run dir>/<command>.log``), stdout at INFO and stderr at WARNING."""
+    with redirect_stdout(_Tee(sys.stdout, logging.INFO)), redirect_stderr(
+            _Tee(sys.stderr, logging.WARNING)):  # fmt: skip
+        yield
 
 
 def say_if_first_run(command: str) -> None:
@@ -82,15 +128,22 @@ def run_task(command: str, work: Work, publish: Work | None = None) -> None:
     """Run ``work`` as the one run of ``ackermann <command>`` (exit codes above), then
     ``publish`` (copies of the finished run's files elsewhere): a failure there exits 1 with
     one line but leaves the run directory as it is, complete."""
+    with logged():
+        _run_task(command, work, publish)
+
+
+def _run_task(command: str, work: Work, publish: Work | None) -> None:
     hc = HydraConfig.get()
     run_dir = Path(hc.runtime.output_dir)
     picked = dict(hc.runtime.choices)
     try:
         work(run_dir, picked)
-    except KeyboardInterrupt:
-        mark_failed(run_dir, "interrupted (Ctrl-C)")
-        print(f"ackermann {command}: interrupted; {run_dir} is marked FAILED", file=sys.stderr)
-        raise SystemExit(130) from None
+    except KeyboardInterrupt as exc:
+        reason, code = stopped(exc)
+        mark_failed(run_dir, reason)
+        print(f"ackermann {command}: {reason.split(' (')[0]}; {run_dir} is marked FAILED",
+              file=sys.stderr)  # fmt: skip
+        raise SystemExit(code) from None
     except UsageError as exc:
         mark_failed(run_dir, str(exc))
         print(f"ackermann {command}: {exc}", file=sys.stderr)
@@ -151,8 +204,9 @@ def _clock(seconds: float) -> str:
 def sweep_job(work: Work) -> str:
     """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded) or "skipped"."""
     hc = HydraConfig.get()
-    outcome = _sweep_job(work, hc)  # Ctrl-C: no progress line, the sweep stops
-    say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
+    with logged():
+        outcome = _sweep_job(work, hc)  # Ctrl-C: no progress line, the sweep stops
+        say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
     return outcome
 
 
@@ -167,8 +221,8 @@ def _sweep_job(work: Work, hc: Any) -> str:
     start = time.perf_counter()
     try:
         work(run_dir, dict(hc.runtime.choices))
-    except KeyboardInterrupt:  # the whole sweep stops; this job is not finished
-        mark_failed(run_dir, "interrupted (Ctrl-C)")
+    except KeyboardInterrupt as exc:  # the whole sweep stops; this job is not finished
+        mark_failed(run_dir, stopped(exc)[0])
         raise
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"

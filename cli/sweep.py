@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from . import commands, figures
-from .errors import UsageError
+from .errors import UsageError, stopped
 from .files import JOB_TIME, as_number, write_csv
 from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
 from .runner import (
@@ -185,11 +185,12 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     try:
         with _preflighted():
             run_hydra(spec.sweep_job, spec.config_name, hydra_args)
-    except KeyboardInterrupt:
-        print(f"ackermann sweep: interrupted; the finished jobs are kept: `ackermann sweep "
-              f"--resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
+    except KeyboardInterrupt as exc:
+        reason, code = stopped(exc)
+        print(f"ackermann sweep: {reason.split(' (')[0]}; the finished jobs are kept: "
+              f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
         aggregate(sweep_dir)
-        return 130
+        return code
     try:
         summary = aggregate(sweep_dir)
     except UsageError as exc:  # e.g. every job failed before writing its directory

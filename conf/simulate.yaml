@@ -13,6 +13,7 @@ defaults:
   - scenario: closed_loop    # closed_loop (out to the goal and home) | turn_test
   - residual: "off"          # off | on (the trained residual network corrects the commands)
   - compensation: none       # none | integral | observer | observer_integral | oracle
+  - override hydra/job_logging: ackermann  # <run dir>/<command>.log: what the run printed
   - _self_
 
 friction: 0.8   # mu, tire-ground adhesion limit (Table 5: 0.1 very smooth ... 0.9 extremely uneven)

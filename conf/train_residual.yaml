@@ -10,6 +10,7 @@ defaults:
   - surface: flat
   - planner: potential_field    # times the random courses of the training data
   - controller: feedback_linearization   # the nominal law that drives the data runs
+  - override hydra/job_logging: ackermann  # <run dir>/<command>.log: what the run printed
   - _self_
 
 # paper: the paper's 13 (x_ref, y_ref, dx_ref, dy_ref, ddx_ref, ddy_ref, e_x, e_y, de_x, de_y,

@@ -263,6 +263,7 @@ def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
     assert rows[2]["reason"] == "shard 1 did not finish (no points.csv and metrics.csv)"
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert out.exit_code == 0, out.output
+    assert "resuming: 1 of 3 shards unfinished (2 of 5 points)" in out.output
     assert (sweep_dir / "0" / "points.csv").stat().st_mtime_ns == kept  # skipped
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows] == ["ok"] * 5
@@ -350,3 +351,31 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
         "asymmetry.steer_misalignment_deg",
         "asymmetry.rear_stiffness_right",
     ]
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_batch_within_seconds(tmp_path):
+    """A scheduler's SIGTERM in the middle of a shard of closed loops: the shard stops at the
+    next slice of robots, FAILED says why, exit 143 (--resume then runs it: tested above)."""
+    import signal
+    import time
+
+    root = tmp_path / "results"
+    env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
+    exe = str(Path(sys.executable).parent / "ackermann")
+    proc = subprocess.Popen([exe, "sweep", "--batch", "seed=range(0,600)", "plant=dynamic",
+                             "obstacles=dense"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    deadline = time.time() + 120
+    while not list(root.glob("sweeps/*/0/.hydra")) and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(3.0)  # inside the shard's compiled runs
+    proc.send_signal(signal.SIGTERM)
+    t0 = time.time()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert time.time() - t0 < 15.0  # a slice of 128 dynamic robots on dense takes a few s
+    assert "ackermann sweep: terminated; the finished shards are kept" in err
+    sweep_dir = _sweep_dir(root)
+    assert (sweep_dir / "0" / "FAILED").read_text().strip() == "terminated (SIGTERM)"
+    assert not (sweep_dir / "0" / "points.csv").exists()

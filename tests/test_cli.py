@@ -476,7 +476,11 @@ def test_runs_that_would_never_end_are_refused_before_they_start(overrides, mess
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path):
+@pytest.mark.parametrize(("signame", "code", "reason"), [
+    ("SIGINT", 130, "interrupted (Ctrl-C)"), ("SIGTERM", 143, "terminated (SIGTERM)")])  # fmt: skip
+def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path, signame, code, reason):
+    """Ctrl-C, or a scheduler's SIGTERM at its time limit: the run stops within a second or
+    two, says so on one line, and leaves FAILED with the reason."""
     import signal
 
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path))
@@ -489,14 +493,29 @@ def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path):
     while not (run_dir / ".hydra").is_dir() and time.time() < deadline:  # the run has begun
         time.sleep(0.1)
     time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, signame))
     t0 = time.time()
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert time.time() - t0 < 2.0
     assert (
         err.strip().splitlines()[-1]
-        == f"ackermann simulate: interrupted; {run_dir} is marked FAILED"
+        == f"ackermann simulate: {reason.split(' (')[0]}; {run_dir} is marked FAILED"
     )
-    assert (run_dir / "FAILED").read_text().strip() == "interrupted (Ctrl-C)"
+    assert (run_dir / "FAILED").read_text().strip() == reason
     assert not (run_dir / "metrics.csv").exists()
+
+
+def test_the_run_log_holds_what_the_run_printed(tmp_path, monkeypatch):
+    """<run dir>/simulate.log: the outcome, notes and directory the terminal showed, with times
+    (and only once on the terminal: Hydra's job logging writes the file alone)."""
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6", "friction=0.5",
+                              f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    log = (tmp_path / "run" / "simulate.log").read_text()
+    assert "[INFO] turn test: radius left" in log
+    assert f"[INFO] run directory: {tmp_path / 'run'}" in log
+    assert "[WARNING] ackermann simulate: note: friction acts on plant=dynamic only" in log
+    assert out.output.count("turn test: radius left") == 1
+    assert "[INFO]" not in out.output
