@@ -9,6 +9,7 @@ import hashlib
 import json
 import math
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -294,6 +295,8 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
         seed=seed, planning=planning)  # fmt: skip
     notes = _substep_notes(experiment.plant, sim)
+    if network is not None:
+        notes += (network_note(str(cfg["residual"]["path"])),)
     if trained_plant is not None and trained_plant != shared.plant.kind:
         notes += (f"residual.path was trained on plant={trained_plant}; this run is "
                   f"plant={shared.plant.kind}",)  # fmt: skip
@@ -456,6 +459,21 @@ def load_network(path: str, robot: RobotParams, dt: float) -> tuple[Network, str
                              "this robot with `ackermann train-residual`")  # fmt: skip
     plant = meta.get("plant")
     return network, None if plant is None else str(plant)
+
+
+def network_note(path: str) -> str:
+    """Which network a ``residual=on`` run uses: its path, when it was trained, its test R^2,
+    and the earlier versions train-residual kept beside it."""
+    key = (os.path.abspath(path), os.path.getmtime(path))
+    meta = _NETWORKS[key][1] if key in _NETWORKS else {}
+    when = str(meta.get("trained_at") or time.strftime("%Y-%m-%d %H:%M", time.localtime(key[1])))
+    r2 = (meta.get("metrics") or {}).get("r2_mean")
+    quality = f", test R^2 {float(r2):.3f}" if isinstance(r2, (int, float)) else ""
+    p = Path(path)
+    kept = sorted(p.parent.glob(f"{p.stem}.*{p.suffix}"))
+    earlier = (f"; {len(kept)} earlier version{'s' if len(kept) != 1 else ''} kept beside it "
+               f"(residual.path=... picks one)") if kept else ""  # fmt: skip
+    return f"residual network {path} (trained {when}{quality}){earlier}"
 
 
 def start_state(setup: SimulationSetup) -> np.ndarray:

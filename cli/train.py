@@ -190,6 +190,8 @@ def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
         "config": OmegaConf.to_yaml(OmegaConf.create(container)),
         "versions": _versions(),
         "metrics": {k: float(v) for k, v in result.metrics.items()},
+        "trained_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "run_dir": str(run_dir),
     }
     save_artifact(run_dir / "residual.pt", result, setup.network, meta)
     export_onnx(run_dir / "residual.onnx", result, setup.network)
@@ -245,7 +247,21 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str,
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(dest.name + ".part")
     shutil.copyfile(artifact, tmp)
+    kept = None
+    if dest.is_file():  # the network it replaces stays, as <name>.<its time>.pt
+        stamp = time.strftime("%Y-%m-%d_%H-%M-%S", time.localtime(dest.stat().st_mtime))
+        kept = dest.with_name(f"{dest.stem}.{stamp}{dest.suffix}")
+        for i in range(1, 1000):
+            if not kept.exists():
+                break
+            kept = dest.with_name(f"{dest.stem}.{stamp}-{i}{dest.suffix}")
+        try:
+            os.link(dest, kept)  # a second name for the old file: replaced below, still there
+        except OSError:  # a filesystem without hard links
+            shutil.copy2(dest, kept)
     tmp.replace(dest)
+    if kept is not None:
+        print(f"network: the one it replaces is kept as {kept}")
     plant, asymmetry = setup.plant_kind, picked.get("asymmetry", "?")
     default = Path(os.environ.get("ACKERMANN_RESULTS") or "results") / "residual" / (
         f"{plant}-{asymmetry}.pt")  # fmt: skip

@@ -331,3 +331,27 @@ def test_a_network_from_another_plant_is_noted(trained, tmp_path):
     assert out.exit_code == 0, out.output
     assert ("note: residual.path was trained on plant=kinematic; this run is plant=dynamic"
             in out.output)  # fmt: skip
+
+
+def test_retraining_keeps_the_network_it_replaces(trained, tmp_path, monkeypatch):
+    """train-residual publishes where simulate residual=on looks; the network there before is
+    kept beside it (not lost), and simulate says which one it uses."""
+    root, run_dir, _ = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    dest = tmp_path / "net.pt"
+    args = ["train-residual", f"data.path={run_dir / 'dataset.npz'}", "train.epochs=2",
+            f"output={dest}"]  # fmt: skip
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    before = dest.read_bytes()
+    second = runner.invoke(app, [*args, "train.seed=1"])
+    assert second.exit_code == 0, second.output
+    (kept,) = list(tmp_path.glob("net.*.pt"))
+    assert kept.read_bytes() == before and dest.read_bytes() != before
+    assert f"network: the one it replaces is kept as {kept}" in second.output
+    out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={dest}",
+                              "asymmetry=asymmetric", "sim.duration=5",
+                              f"hydra.run.dir={tmp_path / 'sim'}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    note = next(line for line in out.output.splitlines() if "note: residual network" in line)
+    assert str(dest) in note and "test R^2" in note and "1 earlier version kept" in note
