@@ -225,6 +225,39 @@ def sweep(
     raise typer.Exit(sweeping.run(task, list(overrides or []), resume=resume))
 
 
+@app.command(
+    help=(
+        "Animate a finished run as a GIF: the robot's footprint with its steered front wheels, "
+        "its path, the reference, the obstacles and the 16 bumper rays (from the run's "
+        "timeseries.csv and .hydra/config.yaml). Writes RUN_DIR/animation.gif.\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann animate results/simulate/2026-12-15_05-00-00-000000\n"
+        "  ackermann animate RUN_DIR --fps 20 --speed 2 --output docs/run.gif"
+    ),
+)
+def animate(
+    run_dir: Path = typer.Argument(..., help="a run directory of `ackermann simulate`"),
+    fps: float = typer.Option(10.0, help="frames per second of the GIF"),
+    speed: float = typer.Option(1.0, help="simulated seconds per second of the GIF"),
+    output: Optional[Path] = typer.Option(  # noqa: UP045
+        None, help="where to write the GIF (default RUN_DIR/animation.gif)"
+    ),
+) -> None:
+    import time  # noqa: PLC0415 (start-up: --help loads Typer only)
+
+    from .animate import animate as write_gif  # noqa: PLC0415 (start-up: matplotlib)
+    from .errors import UsageError  # noqa: PLC0415 (start-up: --help loads Typer only)
+
+    t0 = time.perf_counter()
+    try:
+        path, frames = write_gif(run_dir, output, fps=fps, speed=speed)
+    except UsageError as exc:
+        typer.echo(f"ackermann animate: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"animation: {path} ({frames} frames at {fps:g} fps, "
+               f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
+
+
 def main() -> None:
     """Console-script entry point.
 

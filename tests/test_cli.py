@@ -519,3 +519,30 @@ def test_the_run_log_holds_what_the_run_printed(tmp_path, monkeypatch):
     assert "[WARNING] ackermann simulate: note: friction acts on plant=dynamic only" in log
     assert out.output.count("turn test: radius left") == 1
     assert "[INFO]" not in out.output
+
+
+def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
+    from PIL import Image
+
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    for name, overrides in (("loop", ["sim.duration=4"]),
+                            ("turns", ["scenario=turn_test", "sim.duration=6"])):  # fmt: skip
+        run_dir = tmp_path / name
+        out = runner.invoke(app, ["simulate", *overrides, f"hydra.run.dir={run_dir}"])
+        assert out.exit_code == 0, out.output
+        out = runner.invoke(app, ["animate", str(run_dir), "--fps", "5"])
+        assert out.exit_code == 0, out.output
+        gif = Image.open(run_dir / "animation.gif")
+        seconds = 4 if name == "loop" else 6
+        assert gif.n_frames == seconds * 5 + 1  # a frame every 0.2 s of simulated time
+        assert f"animation: {run_dir / 'animation.gif'} ({seconds * 5 + 1} frames" in out.output
+    (tmp_path / "loop" / "FAILED").write_text("interrupted (Ctrl-C)\n")
+    for args, message in (
+        ([str(tmp_path / "nope")], "no such run directory"),
+        ([str(tmp_path / "loop")], "the run failed (FAILED); animate a finished run"),
+        ([str(tmp_path / "turns"), "--fps", "0"], "--fps must be in (0, 50] (got 0)"),
+        ([str(tmp_path)], "no timeseries.csv"),
+    ):
+        out = runner.invoke(app, ["animate", *args])
+        assert out.exit_code == 2 and message in out.output, out.output
+        assert len(out.output.strip().splitlines()) == 1

@@ -1,0 +1,299 @@
+"""``ackermann animate RUN_DIR``: a GIF of a finished run, from its own files.
+
+The robot's footprint with its steered front wheels, the path so far, the reference (closed
+loop), the obstacles and the 16 bumper rays, at ``--fps`` frames per second of simulated
+time (a frame every ``1 / fps`` s; ``--speed`` plays faster). Read from the run directory
+alone: ``timeseries.csv`` and the run's composed config ``.hydra/config.yaml`` (robot
+geometry and map). Written atomically as ``animation.gif`` (or ``--output``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ackermann.core.experiment import MapSpec, build_map
+from ackermann.core.geometry import MapError, ObstacleMap
+from ackermann.core.params import ParameterError, RobotParams, field_names
+from ackermann.core.planner import PlannerParams
+from ackermann.core.sensors import FIELD_OF_VIEW_DEG, N_BUMPER
+
+from . import figures
+from .errors import UsageError
+
+MAX_FRAMES = 3000  # a GIF of more is slow to write and to view: raise --speed
+WHEEL_COLOR = "0.15"
+
+
+def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str, Any]]:
+    """(numeric columns, directions, the composed config) of a finished run."""
+    if not run_dir.is_dir():
+        raise UsageError(f"{run_dir}: no such run directory")
+    if (run_dir / "FAILED").is_file():
+        raise UsageError(f"{run_dir}: the run failed (FAILED); animate a finished run")
+    ts, cfg_path = run_dir / "timeseries.csv", run_dir / ".hydra" / "config.yaml"
+    for path in (ts, cfg_path):
+        if not path.is_file():
+            raise UsageError(f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "
+                             "run directory of `ackermann simulate`, or a recorded sweep "
+                             "point)")  # fmt: skip
+    try:
+        cfg = yaml.safe_load(cfg_path.read_text())
+        with ts.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = next(reader)
+            rows = list(reader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, csv.Error, StopIteration) as exc:
+        raise UsageError(f"{run_dir}: unreadable run files ({type(exc).__name__})") from None
+    need = ("t", "direction", "x", "y", "psi", "delta")
+    if not isinstance(cfg, dict) or any(n not in header for n in need) or not rows:
+        raise UsageError(f"{ts}: not a simulate timeseries (needs columns {', '.join(need)})")
+    cols: dict[str, np.ndarray] = {}
+    index = {n: i for i, n in enumerate(header)}
+    try:
+        for name in header:
+            if name != "direction":
+                cols[name] = np.array([float(r[index[name]] or "nan") for r in rows])
+    except (ValueError, IndexError) as exc:
+        raise UsageError(f"{ts}: garbled ({type(exc).__name__})") from None
+    return cols, [r[index["direction"]] for r in rows], cfg
+
+
+def _robot(cfg: dict[str, Any]) -> RobotParams:
+    values = cfg.get("robot")
+    if not isinstance(values, dict):
+        raise UsageError("config.yaml: no robot group")
+    try:
+        return RobotParams(**{k: v for k, v in values.items() if k in field_names(RobotParams)})
+    except (ParameterError, TypeError) as exc:
+        raise UsageError(f"config.yaml: robot: {exc}") from None
+
+
+def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
+    spec = cfg.get("obstacles")
+    if cfg.get("scenario", {}).get("kind") != "closed_loop" or not isinstance(spec, dict):
+        return None
+    try:
+        planner = PlannerParams(**{k: v for k, v in (cfg.get("planner") or {}).items()
+                                   if k in field_names(PlannerParams)})  # fmt: skip
+        return build_map("map", MapSpec(**spec), robot, planner)
+    except (MapError, ParameterError, TypeError, ValueError) as exc:
+        raise UsageError(f"config.yaml: obstacles: {exc}") from None
+
+
+def _outline(robot: RobotParams) -> np.ndarray:
+    """The footprint's outline in the body frame (CG at the origin, x forward)."""
+    rear, front, half = robot.rear_distance, robot.front_distance, 0.5 * robot.track
+    return np.array([[-rear, -half], [front, -half], [front, half], [-rear, half],
+                     [-rear, -half]])  # fmt: skip
+
+
+def _place(points: np.ndarray, x: float, y: float, psi: float) -> np.ndarray:
+    c, s = math.cos(psi), math.sin(psi)
+    return np.column_stack([x + c * points[:, 0] - s * points[:, 1],
+                            y + s * points[:, 0] + c * points[:, 1]])  # fmt: skip
+
+
+ZOOM = 1.6  # [m] the side of the panel that follows the robot
+
+
+def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray],
+           robots: list[str], rays: bool, legend: bool) -> dict[str, tuple]:  # fmt: skip
+    """Draw the static picture on ``ax`` (obstacles, start, goal, reference) and create the
+    moving artists of each robot: path, footprint, four wheels, bumper rays."""
+    if obstacle_map is not None:
+        figures._obstacles(ax, obstacle_map)
+        ax.plot(*obstacle_map.start, "o", color="#2ca02c", ms=6, label="start / home", zorder=6)
+        ax.plot(*obstacle_map.goal, "*", color="#d62728", ms=10, label="goal", zorder=6)
+    if "x_ref" in cols:
+        ax.plot(cols["x_ref"], cols["y_ref"], "--", color="0.2", lw=1.0, label="reference",
+                zorder=4)  # fmt: skip
+    colors = {"robot": "#1f77b4", "left": "#1f77b4", "right": "#d62728"}
+    made = {}
+    for name in robots:
+        (path,) = ax.plot([], [], color=colors[name], lw=1.4, zorder=5,
+                          label="path (CG)" if name == "robot" else f"{name} turn")  # fmt: skip
+        (body,) = ax.plot([], [], color=colors[name], lw=1.2, zorder=7)
+        wheels = [ax.plot([], [], color=WHEEL_COLOR, lw=2.5, solid_capstyle="butt",
+                          zorder=8)[0] for _ in range(4)]  # fmt: skip
+        beams = [ax.plot([], [], color="#9467bd", lw=0.6, alpha=0.8, zorder=6)[0]
+                 for _ in range(N_BUMPER)] if rays else []  # fmt: skip
+        if beams and name == robots[0]:
+            beams[0].set_label("bumper rays")
+        made[name] = (path, body, wheels, beams)
+    if legend:  # above the panels, never over the course
+        handles, labels = ax.get_legend_handles_labels()
+        ax.figure.legend(handles, labels, loc="upper right", ncol=len(labels), fontsize=6,
+                         frameon=False, handlelength=1.5, columnspacing=1.0)  # fmt: skip
+    return made
+
+
+def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed: float = 1.0
+            ) -> tuple[Path, int]:  # fmt: skip
+    """Write the GIF of ``run_dir``; returns (its path, the number of frames)."""
+    if not 0 < fps <= 50:
+        raise UsageError(f"--fps must be in (0, 50] (got {fps:g})")
+    if not 0 < speed <= 1000:
+        raise UsageError(f"--speed must be in (0, 1000] (got {speed:g})")
+    cols, directions, cfg = _read_run(Path(run_dir))
+    robot = _robot(cfg)
+    obstacle_map = _map(cfg, robot)
+    robots = ["left", "right"] if "left" in directions else ["robot"]
+    rows = {name: np.array([d == name for d in directions]) if name != "robot"
+            else np.ones(len(directions), dtype=bool) for name in robots}  # fmt: skip
+    t = cols["t"][rows[robots[0]]]
+    frames = np.arange(0.0, t[-1] + 1e-9, speed / fps)
+    if len(frames) > MAX_FRAMES:
+        raise UsageError(f"{len(frames)} frames (at most {MAX_FRAMES}): raise --speed (e.g. "
+                         f"--speed {math.ceil(len(frames) / MAX_FRAMES)}) or lower "
+                         "--fps")  # fmt: skip
+    steps = np.clip(np.searchsorted(t, frames), 0, len(t) - 1)
+    # the course's extent: every robot's path and every obstacle
+    xs = np.concatenate([cols["x"][rows[n]] for n in robots])
+    ys = np.concatenate([cols["y"][rows[n]] for n in robots])
+    pad = robot.front_distance + 0.3
+    x0, x1, y0, y1 = xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
+    if obstacle_map is not None and obstacle_map.bounds is not None:
+        bx0, by0, bx1, by1 = obstacle_map.bounds
+        x0, x1, y0, y1 = min(x0, bx0 - 0.1), max(x1, bx1 + 0.1), min(y0, by0 - 0.1), max(
+            y1, by1 + 0.1)  # fmt: skip
+    if obstacle_map is not None and obstacle_map.obstacles:
+        every = np.vstack([ob.outline for ob in obstacle_map.obstacles])
+        x0, x1 = min(x0, every[:, 0].min() - 0.1), max(x1, every[:, 0].max() + 0.1)
+        y0, y1 = min(y0, every[:, 1].min() - 0.1), max(y1, every[:, 1].max() + 0.1)
+    plt = figures._pyplot()
+    from PIL import Image  # noqa: PLC0415 (Pillow: only here)
+
+    # the course panel sized to its aspect, and a square panel that follows the robot
+    height = 3.0
+    course_w = float(np.clip(height * (x1 - x0) / max(y1 - y0, 1e-9), 2.5, 8.0))
+    width = course_w + height + 0.9
+    fig = plt.figure(figsize=(width, height + 1.0), dpi=80)
+    grid = fig.add_gridspec(1, 2, width_ratios=[course_w, height], left=0.6 / width,
+                            right=1 - 0.1 / width, bottom=0.5 / (height + 1.0),
+                            top=1 - 0.5 / (height + 1.0), wspace=0.1)  # fmt: skip
+    ax, zoom = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
+    ax.set_aspect("equal", adjustable="box")
+    zoom.set_aspect("equal", adjustable="box")
+    zoom.set_box_aspect(1)
+    has_rays = "bumper_00" in cols
+    main = _scene(ax, obstacle_map, cols, robots, has_rays, legend=True)
+    near = _scene(zoom, obstacle_map, cols, robots, has_rays, legend=False)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    zoom.set_xticks([])
+    zoom.set_yticks([])
+    zoom.grid(False)
+    zoom.set_title(f"following the robot ({ZOOM:g} m × {ZOOM:g} m)", fontsize=8)
+    zoom.set_xlim(-ZOOM / 2, ZOOM / 2)
+    zoom.set_ylim(-ZOOM / 2, ZOOM / 2)
+    clock = fig.text(0.01, 0.975, "", fontsize=8, family="monospace", va="top")
+    outline = _outline(robot)
+    r = robot.wheel_radius
+    wheel = np.array([[-r, 0.0], [r, 0.0]])
+    half = 0.5 * robot.track
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    moving = [a for made in main.values() for a in (made[0], made[1], *made[2], *made[3])]
+    # the following panel: its frame is static, everything in it moves (drawn each frame)
+    for text in list(zoom.texts):  # obstacle names: the course panel has them
+        text.remove()
+    obstacles = [p for p in zoom.patches]
+    centres = np.array([p.get_path().vertices.mean(axis=0) for p in obstacles]).reshape(-1, 2)
+    radii = np.array([np.ptp(p.get_path().vertices, axis=0).max() for p in obstacles])
+    lines = [line for line in zoom.lines]
+    for a in (*moving, *obstacles, *lines, clock):
+        a.set_animated(True)  # not in the static picture: drawn each frame
+    reference = next((line for line in lines if line.get_label() == "reference"), None)
+    ref_xy = (cols["x_ref"], cols["y_ref"]) if "x_ref" in cols else None
+    stride = max(1, len(t) // 2000)  # the course panel's path: at most ~2000 points
+
+    shown: list = []  # the obstacles near the robot (the following panel draws those)
+
+    def update(frame: int) -> None:
+        k = int(steps[frame])
+        for name in robots:
+            sel = rows[name]
+            x, y, psi = cols["x"][sel], cols["y"][sel], cols["psi"][sel]
+            delta = cols["delta"][sel][k]
+            placed = _place(outline, x[k], y[k], psi[k])
+            axles = [(-robot.rear_distance, half, 0.0), (-robot.rear_distance, -half, 0.0),
+                     (robot.front_distance, half, delta), (robot.front_distance, -half, delta)]
+            shapes = []
+            for ax_x, ax_y, steer in axles:
+                c, s = math.cos(steer), math.sin(steer)
+                local = np.column_stack([ax_x + c * wheel[:, 0], ax_y + s * wheel[:, 0]])
+                shapes.append(_place(local, x[k], y[k], psi[k]))
+            beams = []
+            if has_rays:
+                for i in range(N_BUMPER):
+                    frac = i / (N_BUMPER - 1) - 0.5
+                    o = _place(np.array([[robot.front_distance, -frac * robot.bumper_width]]),
+                               x[k], y[k], psi[k])[0]  # fmt: skip
+                    ang = psi[k] - frac * fov
+                    rng = cols[f"bumper_{i:02d}"][sel][k]
+                    beams.append(([o[0], o[0] + rng * math.cos(ang)],
+                                  [o[1], o[1] + rng * math.sin(ang)]))  # fmt: skip
+            window = (np.abs(x[: k + 1] - x[k]) < ZOOM) & (np.abs(y[: k + 1] - y[k]) < ZOOM)
+            for made, (px, py) in ((main[name], (x[: k + 1 : stride], y[: k + 1 : stride])),
+                                   (near[name], (x[: k + 1][window], y[: k + 1][window]))):
+                path, body, wheels, rays = made
+                path.set_data(px, py)
+                body.set_data(placed[:, 0], placed[:, 1])
+                for line, w in zip(wheels, shapes, strict=True):
+                    line.set_data(w[:, 0], w[:, 1])
+                for line, (bx, by) in zip(rays, beams, strict=True):
+                    line.set_data(bx, by)
+        first = rows[robots[0]]
+        cx, cy = cols["x"][first][k], cols["y"][first][k]
+        zoom.set_xlim(cx - ZOOM / 2, cx + ZOOM / 2)
+        zoom.set_ylim(cy - ZOOM / 2, cy + ZOOM / 2)
+        if reference is not None and ref_xy is not None:
+            near_ref = (np.abs(ref_xy[0] - cx) < ZOOM) & (np.abs(ref_xy[1] - cy) < ZOOM)
+            reference.set_data(ref_xy[0][near_ref], ref_xy[1][near_ref])
+        shown[:] = [p for p, c, r in zip(obstacles, centres, radii, strict=True)
+                    if abs(c[0] - cx) < ZOOM + r and abs(c[1] - cy) < ZOOM + r]  # fmt: skip
+        delta0 = math.degrees(cols["delta"][first][k])
+        clock.set_text(f"t = {t[k]:5.1f} s   steering δ = {delta0:+5.1f}°"
+                       + ("  (left turn)" if len(robots) > 1 else ""))  # fmt: skip
+
+    out = Path(output) if output is not None else Path(run_dir) / "animation.gif"
+    # Blitting: the static picture (obstacles, reference, axes, legend) is drawn once; each
+    # frame restores it and draws the moving artists and the small following panel (~5 ms a
+    # frame, where a full draw takes ~0.2 s). One palette for every frame, and Pillow stores
+    # each frame as its difference from the last: a 1000-frame run is about a megabyte.
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+
+    def render(frame: int) -> Any:
+        update(frame)
+        fig.canvas.restore_region(background)
+        for artist in moving:
+            ax.draw_artist(artist)
+        fig.draw_artist(clock)
+        for artist in (*shown, *lines):
+            zoom.draw_artist(artist)
+        return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3])
+
+    palette = render(len(frames) // 2).quantize(colors=64, dither=Image.Dither.NONE)
+    images = [render(i).quantize(palette=palette, dither=Image.Dither.NONE)
+              for i in range(len(frames))]  # fmt: skip
+    plt.close(fig)
+    tmp = out.with_name(f".{out.stem}.part{out.suffix}")  # Pillow reads the format from it
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=round(1000 / fps), loop=0)  # fmt: skip
+        os.replace(tmp, out)  # complete, or not there
+    except OSError as exc:
+        raise UsageError(f"--output {out}: cannot write ({exc.strerror or exc})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out, len(frames)
