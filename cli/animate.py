@@ -224,8 +224,12 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
             x, y, psi = cols["x"][sel], cols["y"][sel], cols["psi"][sel]
             delta = cols["delta"][sel][k]
             placed = _place(outline, x[k], y[k], psi[k])
-            axles = [(-robot.rear_distance, half, 0.0), (-robot.rear_distance, -half, 0.0),
-                     (robot.front_distance, half, delta), (robot.front_distance, -half, delta)]
+            axles = [
+                (-robot.rear_distance, half, 0.0),
+                (-robot.rear_distance, -half, 0.0),
+                (robot.front_distance, half, delta),
+                (robot.front_distance, -half, delta),
+            ]
             shapes = []
             for ax_x, ax_y, steer in axles:
                 c, s = math.cos(steer), math.sin(steer)
@@ -242,8 +246,10 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
                     beams.append(([o[0], o[0] + rng * math.cos(ang)],
                                   [o[1], o[1] + rng * math.sin(ang)]))  # fmt: skip
             window = (np.abs(x[: k + 1] - x[k]) < ZOOM) & (np.abs(y[: k + 1] - y[k]) < ZOOM)
-            for made, (px, py) in ((main[name], (x[: k + 1 : stride], y[: k + 1 : stride])),
-                                   (near[name], (x[: k + 1][window], y[: k + 1][window]))):
+            for made, (px, py) in (
+                (main[name], (x[: k + 1 : stride], y[: k + 1 : stride])),
+                (near[name], (x[: k + 1][window], y[: k + 1][window])),
+            ):
                 path, body, wheels, rays = made
                 path.set_data(px, py)
                 body.set_data(placed[:, 0], placed[:, 1])

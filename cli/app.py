@@ -195,6 +195,11 @@ def sweep(
     given = [name for name, set_ in batch_only.items() if set_]
     is_batch = batch or (resume is not None and (resume / "batch.json").is_file()) or (
         aggregate is not None and (aggregate / "batch.json").is_file())  # fmt: skip
+    if given and (resume is not None or aggregate is not None):
+        which = "--resume" if resume is not None else "--aggregate"
+        typer.echo(f"ackermann sweep: {given[0]} is not taken with {which} (the sweep's "
+                   "recorded plan is used as it is)", err=True)  # fmt: skip
+        raise typer.Exit(2)
     if given and not batch:
         typer.echo(f"ackermann sweep: {given[0]} goes with --batch (add it)", err=True)
         raise typer.Exit(2)

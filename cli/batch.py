@@ -85,7 +85,7 @@ PLAN_FORMAT = 1
 SHARD_CONFIG = "batch_shard"
 METHODS = ("random", "lhs", "sobol")
 DEFAULT_SHARD_SIZE = 1024
-MAX_POINTS = 10_000_000
+MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keeps each (~300 B)
 # keys whose values the compiled loop takes per robot: points that differ only in these run
 # in one batch (every other key, and any group choice, makes a group of its own)
 BATCH_KEYS = ("friction", "seed")
@@ -133,6 +133,10 @@ class Dimension:
         """The key's value at ``u`` in [0, 1) (a quantile)."""
         if self.is_choice:
             return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
+        if self.integer and self.log:  # log-uniform over [low, high + 1), floored
+            value = math.exp(math.log(self.low) + u * (math.log(self.high + 1) -
+                                                       math.log(self.low)))  # fmt: skip
+            return min(int(value), int(self.high))
         if self.integer:
             span = int(self.high) - int(self.low) + 1
             return int(self.low) + min(int(u * span), span - 1)
@@ -293,6 +297,8 @@ class Typist:
         self.seen: dict[str, Any] = {}
 
     def __call__(self, override: str, parsed: Override) -> Any:
+        if len(self.seen) > 100_000:  # drawn values are all distinct: memory bounded
+            self.seen.clear()
         if override not in self.seen:
             key = parsed.key_or_group
             try:
@@ -327,6 +333,11 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     a bad one raises UsageError naming it."""
     task = [o for o in overrides if not override_key(o).startswith("hydra")]
     settings = [o for o in overrides if o not in task]
+    for o in task:
+        if "${" in o:  # resolved with its group's values, before a point's are set
+            raise UsageError(f"{o}: an interpolation is not taken by --batch (a point's batch "
+                             "values are set after its group's config is resolved); give the "
+                             "value itself, or sweep without --batch")  # fmt: skip
     points, swept, dims = points_of(task, options)
     if not swept and not points[1:]:
         raise UsageError("nothing to sweep: give a key several values, e.g. "
@@ -343,6 +354,8 @@ def plan_points(config_name: str, overrides: list[str], options: Options
         for i, point in enumerate(points):
             shown = {override_key(p): p.split("=", 1)[1] for p in point
                      if override_key(p) in swept}  # fmt: skip
+            if len(parsed_once) > 100_000:  # drawn points: every value new; memory bounded
+                parsed_once.clear()
             try:
                 for p in point:
                     if p not in parsed_once:
@@ -405,10 +418,45 @@ def plan_points(config_name: str, overrides: list[str], options: Options
 
 
 def _plain(o: Override, groups: set[str]) -> bool:
-    """A plain ``key=value`` of a config key (not a group choice, +, ++, ~ or a package)."""
-    return (not (o.is_add() or o.is_delete() or o.is_force_add()) and o.package is None
+    """A plain ``key=value`` (or ``++key=value``: the same for a key the config has) of a
+    config key: not a group choice, +, ~ or a package."""
+    return (not (o.is_add() or o.is_delete()) and o.package is None
             and not o.is_hydra_override() and o.key_or_group not in groups
             and "/" not in o.key_or_group)  # fmt: skip
+
+
+def _check_plan(plan: Any) -> None:
+    """ValueError unless ``plan`` has the structure :func:`plan_points` writes (its shards'
+    groups and points in range, every point's values a mapping)."""
+    if not isinstance(plan, dict):
+        raise ValueError("not a mapping")
+    groups, shards, points = plan["groups"], plan["shards"], plan["points"]
+    if not (isinstance(groups, list) and isinstance(shards, list) and isinstance(points, list)
+            and isinstance(plan["swept"], list) and isinstance(plan["hydra"], list)
+            and isinstance(plan["options"], dict)):  # fmt: skip
+        raise ValueError("groups, shards, points, swept, hydra: lists; options: a mapping")
+    for key in ("shard_size", "samples", "method", "sample_seed", "record"):
+        plan["options"][key]  # noqa: B018 (present)
+    for g in groups:
+        if not (isinstance(g, dict) and isinstance(g["values"], dict)
+                and isinstance(g["choices"], dict) and isinstance(g["structural"], list)
+                and g["scenario"] in ("closed_loop", "turn_test")
+                and isinstance(g["delay_steps"], int)):  # fmt: skip
+            raise ValueError("a malformed group")
+    for p in points:
+        if not (isinstance(p, dict) and isinstance(p["set"], dict) and isinstance(p["shown"], dict)
+                and isinstance(p["overrides"], list) and isinstance(p["group"], int)
+                and 0 <= p["group"] < len(groups)):  # fmt: skip
+            raise ValueError("a malformed point")
+    for sh in shards:
+        if not (
+            isinstance(sh, dict)
+            and isinstance(sh["group"], int)
+            and 0 <= sh["group"] < len(groups)
+            and isinstance(sh["points"], list)
+            and all(isinstance(i, int) and 0 <= i < len(points) for i in sh["points"])
+        ):
+            raise ValueError("a malformed shard")  # fmt: skip
 
 
 def read_plan(sweep_dir: Path) -> dict[str, Any]:
@@ -418,8 +466,7 @@ def read_plan(sweep_dir: Path) -> dict[str, Any]:
         plan = json.loads(path.read_text())
         if plan.get("format") != PLAN_FORMAT:
             raise ValueError(f"format {plan.get('format')!r}, not {PLAN_FORMAT}")
-        for key in ("groups", "shards", "points", "swept", "options", "hydra"):
-            plan[key]  # noqa: B018 (present)
+        _check_plan(plan)
     except FileNotFoundError:
         raise UsageError(f"{sweep_dir}: no {PLAN} there (not a batch sweep directory)") from None
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:
@@ -443,11 +490,16 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         if resume is not None:
             plan = read_plan(resume)
             overrides = _resumed_settings(plan, overrides, resume)
+            _check_settings(overrides)
+            _check_launcher(overrides)
+            with composing(SHARD_CONFIG) as compose_shard:  # a bad launcher: one line now
+                compose_shard(overrides)
             sweep_dir = resume
         else:
             options.check()
             check_user_configs(overrides)
             _check_launcher(overrides)
+            _check_settings(overrides)
             given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
             overrides = [o for o in overrides if o not in given]
             t0 = time.perf_counter()
@@ -484,18 +536,14 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     else:
         dirs = {_job_number(d): d for d in _job_dirs(sweep_dir)}
 
-        def finished(k: int) -> bool:
-            return k in dirs and (dirs[k] / "metrics.csv").is_file() and not (
-                dirs[k] / "FAILED").is_file()  # fmt: skip
-
-        left = [k for k in range(n_shards) if not finished(k)]
+        left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
         points_left = sum(len(plan["shards"][k]["points"]) for k in left)
         print(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
               f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
               f"-> {sweep_dir}")  # fmt: skip
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
-                  f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
+                  f"hydra.sweep.dir={quote(str(sweep_dir.resolve()))}", "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:
@@ -516,6 +564,15 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 1
     return report(summary, sweep_dir)
+
+
+def _check_settings(settings: list[str]) -> None:
+    """Hydra settings a batch sweep cannot take: its shard directories are its job numbers."""
+    for o in settings:
+        if override_key(o) in ("hydra.sweep.subdir", "hydra.job.chdir"):
+            raise UsageError(f"{o}: not taken by a batch sweep (its shards' directories are "
+                             "their job numbers, 0/ 1/ ..., and a shard reads the sweep's "
+                             "plan from there)")  # fmt: skip
 
 
 def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -> list[str]:
@@ -553,7 +610,14 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
 def shard_task(cfg: DictConfig) -> str:
     """One shard of a batch sweep: its points from the sweep's plan; never raises."""
     sweep_dir = Path(str(HydraConfig.get().sweep.dir))
-    return sweep_job(lambda run_dir, _: run_shard(sweep_dir, int(cfg.shard), run_dir))
+    shard = int(cfg.shard)
+    return sweep_job(lambda run_dir, _: run_shard(sweep_dir, shard, run_dir),
+                     done=lambda run_dir: shard_finished(run_dir, shard))  # fmt: skip
+
+
+def shard_finished(run_dir: Path | None, shard: int) -> bool:
+    """A finished shard: its counts and a readable ``points.csv`` (what aggregate reads)."""
+    return run_dir is not None and not _shard_rows(run_dir, shard)[1]
 
 
 def _closed_loop_columns() -> list[str]:
@@ -737,7 +801,8 @@ def _shard_rows(d: Path | None, shard: int) -> tuple[list[dict[str, str]], str]:
             found = list(csv.DictReader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         return [], f"shard {shard}: unreadable points.csv ({type(exc).__name__})"
-    if any(None in r or "job" not in r or "status" not in r for r in found):
+    if any(None in r or None in r.values() or "job" not in r or "status" not in r
+           for r in found):  # fmt: skip
         return [], f"shard {shard}: garbled points.csv (rows of other widths than its header)"
     return found, ""
 

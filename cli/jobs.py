@@ -201,18 +201,24 @@ def _clock(seconds: float) -> str:
     return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"
 
 
-def sweep_job(work: Work) -> str:
-    """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded) or "skipped"."""
+def finished(run_dir: Path) -> bool:
+    """A finished run or sweep job: ``metrics.csv`` (written last) and no ``FAILED``."""
+    return (run_dir / "metrics.csv").is_file() and not (run_dir / "FAILED").is_file()
+
+
+def sweep_job(work: Work, done: Callable[[Path], bool] = finished) -> str:
+    """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded) or "skipped" (a
+    resumed sweep's job that ``done`` says finished before)."""
     hc = HydraConfig.get()
     with logged():
-        outcome = _sweep_job(work, hc)  # Ctrl-C: no progress line, the sweep stops
+        outcome = _sweep_job(work, hc, done)  # Ctrl-C: no progress line, the sweep stops
         say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
     return outcome
 
 
-def _sweep_job(work: Work, hc: Any) -> str:
+def _sweep_job(work: Work, hc: Any, finished_before: Callable[[Path], bool]) -> str:
     run_dir = Path(hc.runtime.output_dir)
-    done = (run_dir / "metrics.csv").is_file() and not (run_dir / "FAILED").is_file()
+    done = finished_before(run_dir)
     if os.environ.get(RESUME_ENV) == "1" and done:
         print(f"job {hc.job.num}: finished before, skipped")
         return "skipped"

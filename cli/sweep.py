@@ -333,6 +333,11 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise UsageError(f"{sweep_dir}: no such sweep directory")
+    record = sweep_dir / "multirun.yaml"
+    if record.is_file() and "config_name: batch_shard" in record.read_text(errors="replace"):
+        raise UsageError(f"{sweep_dir}: a batch sweep without its plan (batch.json): its "
+                         "summary cannot be rebuilt; the shards' points.csv hold the points' "
+                         "rows")  # fmt: skip
     jobs = _job_dirs(sweep_dir)
     if not jobs:
         raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ... or with .hydra/) in it")

@@ -379,3 +379,68 @@ def test_sigterm_stops_a_batch_within_seconds(tmp_path):
     sweep_dir = _sweep_dir(root)
     assert (sweep_dir / "0" / "FAILED").read_text().strip() == "terminated (SIGTERM)"
     assert not (sweep_dir / "0" / "points.csv").exists()
+
+
+def test_review_cases_are_refused_on_one_line(results):
+    """Settings a batch sweep cannot honour: an interpolation (resolved with the group, before
+    the point's values are set), a shard directory layout of the user's, batch options with
+    --resume."""
+    cases = [
+        (["asymmetry.rear_stiffness_right=0.6,1.0",
+          "asymmetry.rear_stiffness_left=${asymmetry.rear_stiffness_right}"],
+         "an interpolation is not taken by --batch"),
+        (["friction=0.2,0.8", "hydra.sweep.subdir=fixed"], "hydra.sweep.subdir=fixed: not taken"),
+        (["friction=0.2,0.8", "hydra.job.chdir=true"], "hydra.job.chdir=true: not taken"),
+    ]  # fmt: skip
+    for overrides, message in cases:
+        out = runner.invoke(app, ["sweep", "--batch", "scenario=turn_test", *overrides])
+        assert out.exit_code == 2, out.output
+        assert message in out.output and len(out.output.strip().splitlines()) == 1
+    assert not (results / "sweeps").exists()
+    out = runner.invoke(app, ["sweep", "--resume", str(results), "--samples", "5"])
+    assert out.exit_code == 2
+    assert "--samples is not taken with --resume" in out.output
+
+
+def test_force_add_of_a_batch_key_batches_and_log_integers_are_log_uniform():
+    plan = batch.plan_points("simulate", ["++friction=0.2,0.8", "scenario=turn_test"],
+                             batch.Options())  # fmt: skip
+    assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [
+        0.2, 0.8]  # fmt: skip
+    points, _, _ = batch.points_of(["seed=tag(log,int(interval(1,100)))"],
+                                   batch.Options(samples=2000))  # fmt: skip
+    seeds = np.array([int(p[0].split("=")[1]) for p in points])
+    assert seeds.min() >= 1 and seeds.max() <= 100
+    assert 0.4 < np.mean(seeds < 10) < 0.6  # log-uniform: half of them below sqrt(100)
+
+
+def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(results):
+    out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
+                              "sim.duration=6", "robot.mass=1.4,1.6,1.8"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = _sweep_dir(results)
+    (sweep_dir / "1" / "points.csv").unlink()  # counts there, rows gone
+    text = (sweep_dir / "2" / "points.csv").read_text().splitlines()
+    (sweep_dir / "2" / "points.csv").write_text(text[0] + "\n" + text[1][:20] + "\n")
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "failed"]
+    assert rows[2]["reason"] == ("shard 2: garbled points.csv (rows of other widths than its "
+                                 "header)")  # fmt: skip
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir), "hydra/launcher=nonesuch"])
+    assert out.exit_code == 2 and "hydra/launcher=nonesuch: unknown option" in out.output
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0, out.output
+    assert "resuming: 2 of 3 shards unfinished (2 of 3 points)" in out.output
+    assert [r["status"] for r in _rows(sweep_dir / "summary.csv")] == ["ok"] * 3
+    # a plan damaged in its structure, not only its syntax: one line, exit 2
+    plan = json.loads((sweep_dir / "batch.json").read_text())
+    for damage in ({"shards": 5}, {"shards": [{"group": 0, "points": [99]}]},
+                   {"points": [{"group": 0, "set": None}]}, {"options": {}}):  # fmt: skip
+        (sweep_dir / "batch.json").write_text(json.dumps({**plan, **damage}))
+        out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+        assert out.exit_code == 2 and "not a batch sweep's plan" in out.output, out.output
+        assert len(out.output.strip().splitlines()) == 1
+    (sweep_dir / "batch.json").unlink()  # the plan lost: not summarised as an ordinary sweep
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    assert out.exit_code == 2 and "a batch sweep without its plan" in out.output
