@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 
-.PHONY: help demo test test-fast lint format bench clean
+.PHONY: help demo test test-fast lint format bench pictures clean
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/'
@@ -46,6 +46,9 @@ bench: $(VENV)/.installed-bench  ## plant throughput vs CommonRoad; closed-loop 
 	$(BIN)/python benchmarks/bench_plant.py
 	$(BIN)/python benchmarks/bench_closed_loop.py
 	$(BIN)/python benchmarks/bench_sweep.py
+
+pictures: $(VENV)/.installed  ## regenerate the README's pictures (docs/img/) from the shipped configs
+	$(BIN)/python docs/make_pictures.py
 
 clean:  ## remove the virtual environment and caches (results/ is kept)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .hypothesis

@@ -1,0 +1,100 @@
+"""Regenerate the pictures of the README (``docs/img/``) from the shipped configs: ``make
+pictures``.
+
+Each picture is the figure the tool itself writes, from one command (listed below), shrunk to
+a web size (at most 1100 px wide, 128 colours: each file < 300 KB):
+
+  fig10.png       ackermann simulate                                   (closed_loop.png)
+  fig11.png       ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric
+  fig12.png       ackermann sweep friction=0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5
+  fig8.png        ackermann train-residual                             (fig8.png)
+  population.png  ackermann sweep --batch --samples 256 ... (population_scatter.png)
+  run.gif         ackermann animate <the fig11 run> --speed 5 --fps 4
+
+Run: ``python docs/make_pictures.py`` (about two minutes on two cores).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from PIL import Image, ImageSequence
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "img"
+MAX_WIDTH = 1100
+LIMIT = 300_000  # [bytes] a picture of the README
+
+
+def ackermann(*args: str, env: dict[str, str]) -> None:
+    exe = Path(sys.executable).parent / "ackermann"
+    print("$ ackermann " + " ".join(args), flush=True)
+    subprocess.run([str(exe), *args], check=True, env=env, stdout=subprocess.DEVNULL)
+
+
+def shrink_png(src: Path, name: str) -> Path:
+    image = Image.open(src).convert("RGB")
+    if image.width > MAX_WIDTH:
+        image = image.resize((MAX_WIDTH, round(image.height * MAX_WIDTH / image.width)),
+                             Image.Resampling.LANCZOS)  # fmt: skip
+    dest = OUT / name
+    image.quantize(colors=128, dither=Image.Dither.NONE).save(dest, optimize=True)
+    return dest
+
+
+def shrink_gif(src: Path, name: str) -> Path:
+    dest = OUT / name
+    scale = 1.0
+    while True:
+        frames = [f.convert("RGB") for f in ImageSequence.Iterator(Image.open(src))]
+        if scale < 1:
+            size = (round(frames[0].width * scale), round(frames[0].height * scale))
+            frames = [f.resize(size, Image.Resampling.LANCZOS) for f in frames]
+        palette = frames[len(frames) // 2].quantize(colors=64, dither=Image.Dither.NONE)
+        images = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+        images[0].save(dest, save_all=True, append_images=images[1:],
+                       duration=Image.open(src).info.get("duration", 250), loop=0)  # fmt: skip
+        if dest.stat().st_size <= LIMIT or scale < 0.5:
+            return dest
+        scale *= 0.85
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = Path(tmp)
+        env = {**os.environ, "ACKERMANN_RESULTS": str(t / "results")}
+        ackermann("simulate", f"hydra.run.dir={t / 'fig10'}", env=env)
+        ackermann("simulate", "obstacles=dense", "plant=dynamic", "asymmetry=asymmetric",
+                  f"hydra.run.dir={t / 'fig11'}", env=env)  # fmt: skip
+        ackermann("sweep", "friction=0.2,0.4,0.6,0.8,0.9", "plant=dynamic", "surface=table5",
+                  "hydra/launcher=joblib", f"hydra.sweep.dir={t / 'fig12'}", env=env)  # fmt: skip
+        ackermann("train-residual", f"output={t / 'net.pt'}", f"hydra.run.dir={t / 'fig8'}",
+                  env=env)  # fmt: skip
+        ackermann("sweep", "--batch", "--samples", "256", "obstacles=dense", "plant=dynamic",
+                  "surface=table5", "friction=interval(0.2,0.9)",
+                  "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                  "asymmetry.rear_stiffness_right=interval(0.6,1)",
+                  f"hydra.sweep.dir={t / 'population'}", env=env)  # fmt: skip
+        ackermann("animate", str(t / "fig11"), "--speed", "5", "--fps", "4", "--output",
+                  str(t / "run.gif"), env=env)  # fmt: skip
+        made = [
+            shrink_png(t / "fig10" / "closed_loop.png", "fig10.png"),
+            shrink_png(t / "fig11" / "closed_loop.png", "fig11.png"),
+            shrink_png(t / "fig12" / "fig12_lateral_acceleration.png", "fig12.png"),
+            shrink_png(t / "fig8" / "fig8.png", "fig8.png"),
+            shrink_png(t / "population" / "population_scatter.png", "population.png"),
+            shrink_gif(t / "run.gif", "run.gif"),
+        ]
+    for path in made:
+        size = path.stat().st_size
+        print(f"{path.relative_to(HERE.parent)}: {size / 1000:.0f} KB"
+              + ("  (over 300 KB)" if size > LIMIT else ""))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
