@@ -12,7 +12,7 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 
@@ -207,26 +207,20 @@ def sweep(
         typer.echo("ackermann sweep: --batch runs simulate points (train-residual sweeps run "
                    "one job a point)", err=True)  # fmt: skip
         raise typer.Exit(2)
-    if is_batch:
-        from . import batch as batching  # noqa: PLC0415 (start-up: --help loads Typer only)
+    from . import batch as batching  # noqa: PLC0415 (start-up: --help loads Typer only)
 
-        if aggregate is not None:
-            try:
-                summary = batching.aggregate(aggregate)
-            except UsageError as exc:
-                typer.echo(f"ackermann sweep: {exc}", err=True)
-                raise typer.Exit(2) from None
-            raise typer.Exit(batching.report(summary, aggregate))
-        options = batching.Options(shard_size=shard_size, samples=samples, method=method,
-                                   sample_seed=sample_seed, record=record)  # fmt: skip
-        raise typer.Exit(batching.run(list(overrides or []), options, resume=resume))
+    kind: Any = batching if is_batch else sweeping  # a batch sweep's or a multirun's module
     if aggregate is not None:
         try:
-            summary = sweeping.aggregate(aggregate)
+            summary = kind.aggregate(aggregate)
         except UsageError as exc:
             typer.echo(f"ackermann sweep: {exc}", err=True)
             raise typer.Exit(2) from None
-        raise typer.Exit(sweeping.report(summary, aggregate))
+        raise typer.Exit(kind.report(summary, aggregate))
+    if is_batch:
+        options = batching.Options(shard_size=shard_size, samples=samples, method=method,
+                                   sample_seed=sample_seed, record=record)  # fmt: skip
+        raise typer.Exit(batching.run(list(overrides or []), options, resume=resume))
     raise typer.Exit(sweeping.run(task, list(overrides or []), resume=resume))
 
 
