@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -57,8 +58,10 @@ def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
     return [png, svg]
 
 
-def turn_test_figure(result: TurnTestResult, ids: dict[str, Any]) -> Any:
-    """Paths of the left and right turns, steering angle and speed over time."""
+def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: float = 0.0
+                     ) -> Any:  # fmt: skip
+    """Paths of the left and right turns, steering angle and speed over time; with a steering
+    misalignment [rad], the wheels' angle δ + misalignment too (what the turn follows)."""
     plt = _pyplot()
     traj = result.trajectory
     fig = plt.figure(figsize=(7.0, 3.6), layout="constrained")
@@ -75,15 +78,19 @@ def turn_test_figure(result: TurnTestResult, ids: dict[str, Any]) -> Any:
             label=f"{d} turn, R = {radii[d]:.4f} m",
         )
         ax_delta.plot(traj.t, np.degrees(traj.state("delta")[:, b]), color=COLORS[d], label=d)
+        if misalignment:
+            ax_delta.plot(traj.t, np.degrees(traj.state("delta")[:, b] + misalignment), "--",
+                          color=COLORS[d], lw=0.9, label=f"{d}: δ + misalignment")  # fmt: skip
         ax_speed.plot(traj.t, traj.state("v_x")[:, b], color=COLORS[d], label=d)
     ax_path.plot([traj.state("x")[0, 0]], [traj.state("y")[0, 0]], "ko", ms=4, label="start")
     ax_path.set_aspect("equal", adjustable="datalim")
     ax_path.set_xlabel("x [m]")
     ax_path.set_ylabel("y [m]")
     ax_path.set_title(f"Paths (|R_L - R_R| / R = {result.radius_asymmetry:.3g})", fontsize=9)
-    ax_path.legend(loc="best")
+    ax_path.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False,
+                   fontsize=7)  # below the circles, never on them  # fmt: skip
     ax_delta.set_ylabel("steering angle δ [deg]")
-    ax_delta.legend(loc="best")
+    ax_delta.legend(loc="best", fontsize=6)
     ax_speed.set_ylabel("speed $V_x$ [m/s]")
     ax_speed.set_xlabel("time t [s]")
     ax_speed.legend(loc="best")
@@ -119,8 +126,9 @@ def _trajectory(ax: Any, result: ClosedLoopResult, ids: dict[str, Any]) -> None:
     run = result.run
     k = _thin(len(run.t))
     _obstacles(ax, result.obstacle_map)
-    ax.plot(result.references[k, 0, 0], result.references[k, 0, 1], "--", color="0.2", lw=1.0,
-            label="reference")  # fmt: skip
+    # over the path: visible where the robot tracks it
+    ax.plot(result.references[k, 0, 0], result.references[k, 0, 1], "--", color="0.1", lw=0.9,
+            label="reference", zorder=4)  # fmt: skip
     x, y = run.state("x")[k, 0], run.state("y")[k, 0]
     legs = result.legs[k]
     for leg, color in (("outbound", "#1f77b4"), ("return", "#ff7f0e"), ("home", "#2ca02c")):
@@ -268,7 +276,8 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
         header = (Path(rows[0]["dir"]) / "timeseries.csv").open().readline()
         if "a_lat" in header.split(","):
             # 10 in wide: 150 dpi gives 1500 px, and draws in half the time of 200
-            save(fig12(rows, swept), sweep_dir / "fig12_lateral_acceleration", dpi=150)
+            failed = [r for r in summary["rows"] if r["status"] != "ok" and "friction" in r]
+            save(fig12(rows, swept, failed), sweep_dir / "fig12_lateral_acceleration", dpi=150)
             drawn.add("friction")  # Fig. 12 has the metrics against mu already
     for key in (k for k in swept if k not in drawn):
         fig = sweep_metric_figure(rows, swept, key)
@@ -276,8 +285,22 @@ def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
             save(fig, sweep_dir / f"sweep_{key.replace('/', '_').replace('.', '_')}")
 
 
-def fig12(rows: list[dict], swept: list[str]) -> Any:
-    """Lateral acceleration over time for each mu (Table 5 names), and the summary panels."""
+def _moving_until(rows: list[dict]) -> float | None:
+    """[s] when the course's reference comes to rest home (run.json), plus 5 s; None if not
+    recorded. After it the robot stands still: Fig. 12's time axis ends there."""
+    ends = []
+    for r in rows:
+        try:
+            info = json.loads((Path(r["dir"]) / "run.json").read_text())
+            ends.append(float(info["reference"]["arrival_time"]) + 5.0)
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+    return max(ends) if ends else None
+
+
+def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) -> Any:
+    """Lateral acceleration over time for each mu (Table 5 names), and the summary panels;
+    the μ of failed runs marked on them."""
     from matplotlib.ticker import LogFormatter  # noqa: PLC0415 (matplotlib: heavy)
 
     plt = _pyplot()
@@ -323,6 +346,9 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
         if i == 0 and series_keys:  # the colours, once
             ax.legend(loc="upper right", fontsize=6, ncol=1 + (len(names) - 1) // 5)
     ax.set_xlabel("time t [s]")  # the last (lowest) of the stacked axes
+    until = _moving_until(rows)
+    if until is not None:  # the moving part (the panels share the time axis)
+        ax.set_xlim(0.0, until)
     half = max(len(mus), 2) // 2
     ax_err = fig.add_subplot(grid[:half, 1])
     ax_lat = fig.add_subplot(grid[half:, 1], sharex=ax_err)
@@ -342,6 +368,15 @@ def fig12(rows: list[dict], swept: list[str]) -> Any:
                          for m in mu_values]  # fmt: skip
                     ax_sum.plot(mu_values, y, style, color=color[name], ms=4,
                                 label=f"{metric}{mean}" if n == 0 else "_nolegend_")  # fmt: skip
+    for n, r in enumerate(failed or []):  # a failed run has no metrics: its μ is marked
+        for ax_sum in (ax_err, ax_lat):
+            ax_sum.axvline(
+                float(r["friction"]),
+                color="#d62728",
+                ls=":",
+                lw=1.0,
+                label="failed run" if n == 0 and ax_sum is ax_err else "_nolegend_",
+            )
     ax_err.tick_params(labelbottom=False)  # shares the μ axis of the panel below
     ax_err.set_ylabel("tracking error [cm]")
     ax_err.set_yscale("log")
@@ -400,7 +435,9 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
                                 color=color, alpha=0.2, lw=0)  # fmt: skip
                 label = f"{name} (mean of {seeds} seeds, range shaded)" if name else (
                     f"mean of {seeds} seeds, range shaded")  # fmt: skip
-            (h,) = ax.plot(x, mean, "o-", color=color, ms=3, label=label)
+            # categories are not a scale: markers only, no line joining them
+            (h,) = ax.plot(x, mean, "o-" if numeric else "o", color=color, ms=3 if numeric
+                           else 5, label=label)  # fmt: skip
             handles.append(h)
         ax.set_xlabel(key)
         ax.set_ylabel(f"{metric} [{METRIC_UNITS.get(metric, 'm')}]")

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ackermann.core.dynamics import P_MISALIGN
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
 
@@ -46,7 +47,7 @@ def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], 
                     ) -> None:  # fmt: skip
     """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
     write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
-    fig = figures.turn_test_figure(result, ids)
+    fig = figures.turn_test_figure(result, ids, misalignment=float(plant.params[0, P_MISALIGN]))
     figures.save(fig, run_dir / "turn_test")
     write_json(run_dir / "run.json", run_info(plant))
     metrics = {
