@@ -26,6 +26,7 @@ from ackermann.core.experiment import (
     SimSettings,
     build_map,
     check_start,
+    check_start_pose,
     dead_time_steps,
     initial_state,
     keep_out,
@@ -289,6 +290,10 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings) -> Reference | None:
         return plan_reference(m, spec, planner, s) if plan else None
 
+    try:
+        check_start_pose(sim, obstacle_map, robot)
+    except ParameterError as exc:
+        raise UsageError(f"sim.{exc}") from exc
     experiment = ClosedLoopExperiment.create(
         obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,

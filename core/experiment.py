@@ -32,6 +32,7 @@ from .planner import PlannerParams, Reference, make_reference
 from .plant import Plant, PlantKind, dead_time_steps
 from .residual import Network
 from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
+from .sensors import footprint_clearance, pack_obstacles, wall_clearance
 
 MAX_STEPS = 10_000_000  # duration / dt
 # [s] sim.duration of scenario=closed_loop (conf/scenario/closed_loop.yaml): the course takes
@@ -39,8 +40,8 @@ MAX_STEPS = 10_000_000  # duration / dt
 CLOSED_LOOP_DURATION = 100.0
 
 __all__ = ["ClosedLoopExperiment", "MapSpec", "SimSettings", "build_map", "check_start",
-           "dead_time_steps", "initial_state", "keep_out", "pad_references",
-           "reference_samples"]  # fmt: skip
+           "check_start_pose", "course_start", "dead_time_steps", "initial_state", "keep_out",
+           "pad_references", "reference_samples", "start_pose"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -50,9 +51,12 @@ class SimSettings:
     dt: float = 0.01  # T [s], Table 4
     duration: float = 20.0  # [s]
     substeps: int | None = None  # RK4 sub-steps per dt; None: from the stiffness
-    x0: float = 0.0  # [m], Table 4
-    y0: float = 0.0  # [m], Table 4
-    psi0: float = 0.0  # [rad], Table 4
+    # the initial pose; None: the course's start and heading (the map's ``start``,
+    # ``start_heading``), the origin for the turn test. Table 4: 0, 0, 0 (the shipped maps
+    # start there)
+    x0: float | None = None  # [m]
+    y0: float | None = None  # [m]
+    psi0: float | None = None  # [rad]
     v_x0: float = 0.5  # [m/s], Table 4
     delta0: float = 0.0  # [rad], Table 4
 
@@ -64,7 +68,7 @@ class SimSettings:
         check_range(self, "v_x0", -2.0, 2.0)
         check_range(self, "delta0", -1.0, 1.0)
         for key in ("x0", "y0", "psi0"):
-            check_range(self, key, None, None)
+            check_range(self, key, None, None, optional=True)
         if self.duration / self.dt > MAX_STEPS:
             raise ParameterError(
                 "duration", f"/ dt must give at most 1e7 steps (got {self.duration / self.dt:.3g})"
@@ -79,6 +83,7 @@ class MapSpec:
 
     start: list[float] | None = None  # [x, y] [m]; a map must give it
     goal: list[float] | None = None  # [x, y] [m]; a map must give it
+    start_heading: float = 0.0  # [rad] the robot's heading at the start
     obstacles: list[dict] = field(default_factory=list)
     bounds: list[float] | None = None  # arena walls [x_min, y_min, x_max, y_max]
 
@@ -99,7 +104,8 @@ def build_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerPara
             raise MapError(f"map {name}: no {key} (a map gives start: [x, y] and goal: [x, y]; "
                            "an empty map file gives neither)")  # fmt: skip
     return make_map(name, spec.start, spec.goal, spec.obstacles,
-                    keep_out=keep_out(robot, planner), bounds=spec.bounds)  # fmt: skip
+                    keep_out=keep_out(robot, planner), bounds=spec.bounds,
+                    start_heading=spec.start_heading)  # fmt: skip
 
 
 def reference_samples(reference: Reference, n_steps: int | None = None) -> np.ndarray:
@@ -133,13 +139,47 @@ def check_start(sim: SimSettings, robot: RobotParams) -> None:
                              f"{sim.delta0:g}")  # fmt: skip
 
 
-def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, float] = (0, 0, 0)
-                  ) -> np.ndarray:  # fmt: skip
-    """``(1, n)`` the initial state of ``sim``, moved by ``offset`` (dx [m], dy [m], dpsi
-    [rad])."""
+def start_pose(sim: SimSettings, start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+               ) -> tuple[float, float, float]:  # fmt: skip
+    """(x [m], y [m], psi [rad]) the run starts from: ``sim.x0``, ``y0``, ``psi0`` where
+    given, else the course's ``start`` pose."""
+    given = (sim.x0, sim.y0, sim.psi0)
+    return tuple(float(g) if g is not None else float(d)  # type: ignore[return-value]
+                 for g, d in zip(given, start, strict=True))  # fmt: skip
+
+
+def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, float] = (0, 0, 0),
+                  start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:  # fmt: skip
+    """``(1, n)`` the initial state of ``sim`` (its pose, or ``start`` where it gives none),
+    moved by ``offset`` (dx [m], dy [m], dpsi [rad])."""
     dx, dy, dpsi = offset
-    return plant.initial_state(1, x=sim.x0 + dx, y=sim.y0 + dy, psi=sim.psi0 + dpsi,
-                               v_x=sim.v_x0, delta=sim.delta0)  # fmt: skip
+    x, y, psi = start_pose(sim, start)
+    return plant.initial_state(1, x=x + dx, y=y + dy, psi=psi + dpsi, v_x=sim.v_x0,
+                               delta=sim.delta0)  # fmt: skip
+
+
+def check_start_pose(sim: SimSettings, obstacle_map: ObstacleMap, robot: RobotParams) -> None:
+    """ParameterError (``x0``) when an initial pose given by ``sim`` puts the robot's
+    footprint on an obstacle or outside the arena walls (the map's own start is checked when
+    the map is built)."""
+    if sim.x0 is None and sim.y0 is None and sim.psi0 is None:
+        return
+    x, y, psi = start_pose(sim, course_start(obstacle_map))
+    pose = np.array([[x, y, psi]])
+    rear, front, half = robot.rear_distance, robot.front_distance, 0.5 * robot.track
+    circles, edges, starts = pack_obstacles(obstacle_map)
+    clear = min(float(footprint_clearance(pose, rear, front, half, circles, edges, starts)[0]),
+                float(wall_clearance(obstacle_map, pose, rear, front, half)[0]))  # fmt: skip
+    if clear <= 0:
+        raise ParameterError("x0", f"(with y0, psi0: the pose ({x:g}, {y:g}, {psi:g})) puts the "
+                             f"robot's footprint on an obstacle or outside the walls of map "
+                             f"{obstacle_map.name} (clearance {clear:.3f} m); leave them null "
+                             f"to start at the map's start {obstacle_map.start}")  # fmt: skip
+
+
+def course_start(obstacle_map: ObstacleMap) -> tuple[float, float, float]:
+    """The pose a course starts the robot from: its ``start`` and ``start_heading``."""
+    return (*obstacle_map.start, obstacle_map.start_heading)
 
 
 Planner = Callable[[ObstacleMap, PlannerParams, SimSettings], Reference | None]
@@ -208,6 +248,7 @@ class ClosedLoopExperiment:
                              seed=seed)  # fmt: skip
         if isinstance(course, MapSpec):
             course = build_map(map_name, course, robot, planner)
+        check_start_pose(sim, course, robot)
         return cls(plant=plant, law=TrackingLaw.design(robot, gains, sim.dt), robot=robot,
                    sim=sim, scenario=scenario or ClosedLoop(), obstacle_map=course,
                    reference=planning(course, planner, sim),
@@ -216,7 +257,8 @@ class ClosedLoopExperiment:
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
-        return initial_state(self.plant, self.sim, self.scenario.start_offset(self.seed))
+        return initial_state(self.plant, self.sim, self.scenario.start_offset(self.seed),
+                             course_start(self.obstacle_map))  # fmt: skip
 
     def references(self) -> np.ndarray:
         """``(1, K+1, 6)`` the reference, one sample per state."""

@@ -207,6 +207,7 @@ class ObstacleMap:
     goal: tuple[float, float]
     obstacles: tuple[Obstacle, ...]
     bounds: tuple[float, float, float, float] | None = None  # arena walls: x0, y0, x1, y1
+    start_heading: float = 0.0  # [rad] the robot's heading at the start
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """Distance [m] from points ``(..., 2)`` to the nearest obstacle or arena wall (inf if
@@ -234,7 +235,7 @@ class ObstacleMap:
 
 
 def make_map(name: str, start: object, goal: object, obstacles: list[dict], *, keep_out: float,
-             bounds: object = None) -> ObstacleMap:  # fmt: skip
+             bounds: object = None, start_heading: object = 0.0) -> ObstacleMap:  # fmt: skip
     """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)
@@ -264,7 +265,12 @@ def make_map(name: str, start: object, goal: object, obstacles: list[dict], *, k
             raise MapError(f"map {name}: bounds {[x0, y0, x1, y1]} leave no room (x_max > "
                            "x_min + 1 m, y_max > y_min + 1 m)")  # fmt: skip
         box = (x0, y0, x1, y1)
-    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs, bounds=box)
+    heading = _number(start_heading)
+    if heading is None or not math.isfinite(heading):
+        raise MapError(f"map {name}: start_heading must be a finite angle [rad] (got "
+                       f"{start_heading!r})")  # fmt: skip
+    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs, bounds=box,
+                    start_heading=float(heading))  # fmt: skip
     if math.dist(s, g) < 1.0:
         raise MapError(f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
                        "they must be at least 1 m apart")  # fmt: skip

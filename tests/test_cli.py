@@ -546,3 +546,16 @@ def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
         out = runner.invoke(app, ["animate", *args])
         assert out.exit_code == 2 and message in out.output, out.output
         assert len(out.output.strip().splitlines()) == 1
+
+
+def test_a_start_pose_on_an_obstacle_is_refused_on_one_line(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    out = runner.invoke(app, ["simulate", "obstacles=dense", "sim.x0=2.0", "sim.y0=0.0"])
+    assert out.exit_code == 2
+    assert out.output.strip() == (
+        "ackermann simulate: sim.x0 (with y0, psi0: the pose (2, 0, 0)) puts the robot's "
+        "footprint on an obstacle or outside the walls of map dense (clearance -0.433 m); "
+        "leave them null to start at the map's start (0.0, 0.0)")  # fmt: skip
+    # -0.433 m: the CG on the circle's centre, the footprint reaches 0.35 m (the radius) +
+    # 0.0826 m (half the track) into it
+    assert not (tmp_path / "simulate").exists()

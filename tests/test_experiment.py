@@ -86,3 +86,23 @@ def test_reference_samples_give_one_per_state():
     assert padded.shape == (2, 5, 6)
     assert np.array_equal(padded[0, 2:, :2], np.repeat(values[1:2, :2], 3, axis=0))
     assert not padded[0, 2:, 2:].any()  # the resting end: no velocity, no acceleration
+
+
+def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
+    """A course starts the robot at its map's start and heading (issue 12: a user map whose
+    start was not the origin began the run at sim.x0, y0 = 0, inside a wall); a pose given by
+    sim.x0, y0, psi0 wins, but not one on an obstacle."""
+    from ackermann.core.experiment import MapSpec, SimSettings
+    from ackermann.core.params import ParameterError
+
+    spec = MapSpec(start=[3.0, 1.0], goal=[10.0, 1.0], start_heading=0.5,
+                   obstacles=[{"type": "circle", "center": [6.0, 1.0], "radius": 0.5}])  # fmt: skip
+    exp = ClosedLoopExperiment.create(spec, planning=lambda *_: None)
+    x0 = exp.initial_state()[0]
+    assert (x0[0], x0[1], x0[2]) == (3.0, 1.0, 0.5)
+    given = ClosedLoopExperiment.create(spec, sim=SimSettings(x0=4.0, psi0=0.0),
+                                        planning=lambda *_: None)  # fmt: skip
+    assert tuple(given.initial_state()[0][:3]) == (4.0, 1.0, 0.0)
+    with pytest.raises(ParameterError, match=r"x0 \(with y0, psi0: the pose \(6, 1, 0.5\)\) "
+                       r"puts the robot's footprint on an obstacle"):  # fmt: skip
+        ClosedLoopExperiment.create(spec, sim=SimSettings(x0=6.0), planning=lambda *_: None)
