@@ -52,7 +52,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from . import build, figures
 from .errors import UsageError, stopped
-from .files import JOB_TIME, as_number, one_row, write_csv, write_json
+from .files import JOB_TIME, as_number, disk_error, one_row, write_csv, write_json
 from .jobs import (
     RESUME_ENV,
     check_results_root,
@@ -781,10 +781,14 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     columns = ["job", "shard", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
     write_csv(sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns})
     summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
-    if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
-        sensitivity(sweep_dir, summary)
-    if any(r["status"] == "ok" for r in rows):
-        figures.population_figures(sweep_dir, summary)
+    try:
+        if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
+            sensitivity(sweep_dir, summary)
+        if any(r["status"] == "ok" for r in rows):
+            figures.population_figures(sweep_dir, summary)
+    except OSError as exc:  # a full disk: the summary is written, the rest is not
+        raise UsageError(f"summary.csv is complete, but the figures and sensitivity are not: "
+                         f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
     return summary
 
 

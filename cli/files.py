@@ -103,10 +103,20 @@ def write_json(path: Path, value: Any) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(json.dumps(value, indent=2, default=str) + "\n"))
 
 
-def mark_failed(run_dir: Path, reason: str) -> None:
-    """Record a failed run (``FAILED`` holds the one-line reason)."""
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "FAILED").write_text(reason.rstrip() + "\n")
+def mark_failed(run_dir: Path, reason: str) -> bool:
+    """Record a failed run (``FAILED`` holds the one-line reason); False where even that
+    cannot be written (a full or read-only disk): the caller says so on its one line."""
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_atomic(run_dir / "FAILED", lambda tmp: tmp.write_text(reason.rstrip() + "\n"))
+    except OSError:
+        return False
+    return True
+
+
+def disk_error(exc: OSError, where: Path | str) -> str:
+    """A full, read-only or forbidden disk as one line naming the place."""
+    return f"cannot write in {where}: {exc.strerror or exc}"
 
 
 def write_job_time(run_dir: Path, seconds: float) -> None:

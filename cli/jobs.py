@@ -26,7 +26,7 @@ from numba.core import config as numba_config
 import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
 from .errors import UsageError, stopped
-from .files import JOB_TIME, mark_failed, write_job_time
+from .files import JOB_TIME, disk_error, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
 # the sweep's size and start, for each job's progress line (set through Hydra: any launcher)
@@ -148,6 +148,13 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
         mark_failed(run_dir, str(exc))
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    except OSError as exc:  # a full, read-only or forbidden disk under the run's files
+        reason = disk_error(exc, exc.filename or run_dir)
+        kept = mark_failed(run_dir, reason)
+        print(f"ackermann {command}: run failed: {reason}"
+              + ("" if kept else " (FAILED could not be written either)"),
+              file=sys.stderr)  # fmt: skip
+        raise SystemExit(1) from None
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
         mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
         print(f"ackermann {command}: run failed: {type(exc).__name__}: {exc} "

@@ -8,6 +8,7 @@ Hydra's run directory, ``.hydra/`` snapshot and logging.
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -26,6 +27,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from . import commands
 from .errors import UsageError
+from .files import disk_error
 from .jobs import check_results_root, claim, say_if_first_run
 from .schema import register, unknown_key_message
 
@@ -293,11 +295,30 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
     )(task)
     saved = sys.argv
     sys.argv = ["ackermann", *args]
+    # Hydra's own errors (its files on a full disk, a launcher that fails) come back to here
+    # as exceptions, not as Hydra's printed stack trace
+    full_error = os.environ.get("HYDRA_FULL_ERROR")
+    os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
         main()
     except SystemExit as exc:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)
+    except OSError as exc:  # Hydra's own files (.hydra/, the log) on a full or read-only disk
+        where = exc.filename or "the results directory"
+        print(f"ackermann: {disk_error(exc, where)} (Hydra writing the run's .hydra/ files)",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 (Hydra's or a launcher's error: one line)
+        print(f"ackermann: Hydra could not run the job: {type(exc).__name__}: "
+              f"{_first_line(exc)}", file=sys.stderr)  # fmt: skip
+        return 1
     finally:
         sys.argv = saved
+        if full_error is None:
+            os.environ.pop("HYDRA_FULL_ERROR", None)
+        else:
+            os.environ["HYDRA_FULL_ERROR"] = full_error
     return 0

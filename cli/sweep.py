@@ -30,7 +30,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from . import commands, figures
 from .errors import UsageError, stopped
-from .files import JOB_TIME, as_number, write_csv
+from .files import JOB_TIME, as_number, disk_error, write_csv
 from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
 from .runner import (
     as_run,
@@ -390,5 +390,9 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
     if ok_rows:
-        figures.sweep_figures(sweep_dir, summary)
+        try:
+            figures.sweep_figures(sweep_dir, summary)
+        except OSError as exc:  # a full disk: the summary is written, the figures are not
+            raise UsageError(f"summary.csv is complete, but the figures are not: "
+                             f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
     return summary

@@ -559,3 +559,49 @@ def test_a_start_pose_on_an_obstacle_is_refused_on_one_line(tmp_path, monkeypatc
     # -0.433 m: the CG on the circle's centre, the footprint reaches 0.35 m (the radius) +
     # 0.0826 m (half the track) into it
     assert not (tmp_path / "simulate").exists()
+
+
+def _full_disk(*args, **kwargs):
+    import errno
+
+    raise OSError(errno.ENOSPC, "No space left on device", "/results/file")
+
+
+def test_a_full_disk_is_one_line(tmp_path, monkeypatch):
+    """No space left: while the run writes its files (and FAILED cannot be written either), or
+    while Hydra writes .hydra/: one line, exit 1, no traceback."""
+    import hydra.core.utils
+
+    from ackermann.cli import figures, files, output  # noqa: F401 (imported before the patch:
+    # a module first imported under it would keep the patched function)
+
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    with monkeypatch.context() as m:
+        m.setattr(files, "write_atomic", _full_disk)
+        out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6"])
+    assert out.exit_code == 1
+    assert out.output.strip().splitlines()[-1] == (
+        "ackermann simulate: run failed: cannot write in /results/file: No space left on "
+        "device (FAILED could not be written either)")  # fmt: skip
+    with monkeypatch.context() as m:
+        m.setattr(hydra.core.utils, "_save_config", _full_disk)
+        out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6"])
+    assert out.exit_code == 1 and "Traceback" not in out.output
+    assert out.output.strip().splitlines()[-1] == (
+        "ackermann: cannot write in /results/file: No space left on device (Hydra writing the "
+        "run's .hydra/ files)")  # fmt: skip
+
+
+def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch):
+    from ackermann.cli import figures
+
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    monkeypatch.setattr(figures, "sweep_figures", _full_disk)  # the sweep's own figures
+    out = runner.invoke(app, ["sweep", "scenario=turn_test", "sim.duration=6",
+                              "friction=0.3,0.5"])  # fmt: skip
+    assert out.exit_code == 1 and "Traceback" not in out.output
+    assert out.output.strip().splitlines()[-1] == (
+        "ackermann sweep: summary.csv is complete, but the figures are not: cannot write in "
+        "/results/file: No space left on device")  # fmt: skip
+    (sweep_dir,) = list((tmp_path / "sweeps").iterdir())
+    assert (sweep_dir / "summary.csv").is_file()
