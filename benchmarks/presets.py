@@ -117,8 +117,11 @@ def compose(overrides: Iterable[str] = (), config: str = "simulate") -> Config:
     primary.pop("hydra", None)
     picked: dict[str, str] = {}
     # Hydra's own groups (``override hydra/job_logging: ...``) configure Hydra, not the task
-    defaults = [e for e in defaults
-                if not (isinstance(e, dict) and next(iter(e)).startswith("override hydra/"))]
+    defaults = [
+        e
+        for e in defaults
+        if not (isinstance(e, dict) and next(iter(e)).startswith("override hydra/"))
+    ]
     for entry in defaults:
         if isinstance(entry, dict):
             ((group, option),) = entry.items()
