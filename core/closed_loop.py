@@ -55,7 +55,7 @@ NetworkArrays = tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.n
                       np.ndarray, np.ndarray]  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarray, ...]:
     """Scratch arrays of one control step (allocated once per run)."""
     return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
@@ -63,7 +63,7 @@ def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndar
             np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)))  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
              nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
              substeps: int, nominal_substeps: int, settings: np.ndarray, net: NetworkArrays,

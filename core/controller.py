@@ -108,7 +108,7 @@ class TrackingLaw:
         return automatic_substeps(self.nominal, "kinematic", self.dt)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray
           ) -> tuple[float, float, float]:  # fmt: skip
     """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.

@@ -71,7 +71,7 @@ N_PARAMS = P_FIELD + 2 * 3 * N_MODES
 KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip values at low speed
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def soft_clip(value: float, limit: float) -> float:
     """Smooth saturation: ~value for |value| << limit, never beyond +-limit (limit >= 0)."""
     if limit <= 0.0:
@@ -81,13 +81,13 @@ def soft_clip(value: float, limit: float) -> float:
     return value / math.sqrt(math.sqrt(math.sqrt(1.0 + r8)))  # order 8: x / (1 + r^8)^(1/8)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def clip(value: float, limit: float) -> float:
     """Hard saturation to [-limit, limit]."""
     return min(max(value, -limit), limit)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def steering_branch(direction: float, p: np.ndarray) -> tuple[float, float]:
     """Time constant [s] and gain of the steering servo (eq. 7 branches).
 
@@ -107,7 +107,7 @@ def steering_branch(direction: float, p: np.ndarray) -> tuple[float, float]:
     return tau, gain
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t: float,
                 max_steer: float) -> tuple[float, float]:  # fmt: skip
     """Exact rate-lag servo response after time t under a held command.
@@ -128,31 +128,31 @@ def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t:
     return delta, omega
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def motor_force(v_x: float, u2: float, p: np.ndarray) -> float:
     """F_D [N]: total rear drive force of the quasi-static DC drive, Cu2/CFD u2 - CVx/CFD v_x."""
     return p[P_DRIVE_GAIN] * u2 - p[P_DRIVE_DAMPING] * v_x
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rolling_force(v_x: float, p: np.ndarray) -> float:
     """F_rr [N]: rolling resistance c_rr m g, smoothed through v_x = 0."""
     return p[P_ROLLING] * p[P_MASS] * p[P_GRAVITY] * math.tanh(v_x / p[P_ROLLING_EPS])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mass_term(wheel_angle: float, p: np.ndarray) -> float:
     """M(delta) [kg] = m + Jeq tan^2(delta)/l^2: inertia along v_x under the no-slip constraints."""
     return mass_at(math.tan(wheel_angle), p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def coriolis_term(wheel_angle: float, steer_rate: float, p: np.ndarray) -> float:
     """C(delta, delta') [kg/s] = Jeq tan(delta) delta' / (l^2 cos^2 delta); M' = 2C."""
     return coriolis_at(math.tan(wheel_angle), math.cos(wheel_angle), steer_rate, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kinematic_drive_force(v_x: float, u2: float, wheel_angle: float, p: np.ndarray) -> float:
     """Generalized force along v_x [N] on the no-slip plant.
 
@@ -166,19 +166,19 @@ def kinematic_drive_force(v_x: float, u2: float, wheel_angle: float, p: np.ndarr
 # them (one evaluation per stage time instead of several per right-hand side).
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mass_at(tan_d: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_MASS] + p[P_MOTOR_MASS] + p[P_AXLE_INERTIA] * tan_d * tan_d / (l * l)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def coriolis_at(tan_d: float, cos_d: float, steer_rate: float, p: np.ndarray) -> float:
     l = p[P_WHEELBASE]
     return p[P_AXLE_INERTIA] * tan_d * steer_rate / (l * l * cos_d * cos_d)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _drive_force(v_x: float, u2: float, tan_d: float, p: np.ndarray) -> float:
     """kinematic_drive_force with tan(delta) given."""
     fz_wheel = 0.5 * p[P_MASS] * p[P_GRAVITY] * p[P_FRONT_DIST] / p[P_WHEELBASE]
@@ -190,7 +190,7 @@ def _drive_force(v_x: float, u2: float, tan_d: float, p: np.ndarray) -> float:
     return f_left + f_right + moment_arm * (f_right - f_left) - rolling_force(v_x, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kinematic_rhs(psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate: float, u2: float,
                   p: np.ndarray) -> tuple[float, float, float, float]:  # fmt: skip
     """Paper eq. 1 + Euler-Lagrange longitudinal dynamics: d/dt of (x, y, psi, v_x).
@@ -206,7 +206,7 @@ def kinematic_rhs(psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate
     return v_x * (cp - cl_t * sp), v_x * (sp + cl_t * cp), v_x * tan_d / l, dvx
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer_rate: float,
                         p: np.ndarray) -> float:  # fmt: skip
     """v_x' [m/s^2] from M(delta) v_x' + C(delta, delta') v_x = F (no-slip plant)."""
@@ -214,7 +214,7 @@ def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer
     return (force - coriolis_at(tan_d, cos_d, steer_rate, p) * v_x) / mass_at(tan_d, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def blend_weight(v_x: float, p: np.ndarray) -> float:
     """Weight of the slip model: 0 below P_BLEND_LO, 1 above P_BLEND_HI, smoothstep between."""
     lo = p[P_BLEND_LO]
@@ -227,7 +227,7 @@ def blend_weight(v_x: float, p: np.ndarray) -> float:
     return s * s * (3.0 - 2.0 * s)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2: float,
                 p: np.ndarray
                 ) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
@@ -266,7 +266,7 @@ def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2:
     return fy_f, fx_l, fy_l, fx_r, fy_r, fz_left, fz_right
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle: float,
                 tan_d: float, cos_d: float, sin_d: float, steer_rate: float, u2: float,
                 p: np.ndarray) -> tuple[float, float, float, float, float, float]:  # fmt: skip
@@ -319,7 +319,7 @@ def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle
     return v_x * cp - v_y * sp, v_x * sp + v_y * cp, yaw_rate, dvx, dvy, dr
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_rate: float,
                    steer: tuple[float, float, float, float, float], u2: float, p: np.ndarray,
                    dynamic: bool) -> tuple[float, float, float, float, float, float]:  # fmt: skip
@@ -340,7 +340,7 @@ def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_r
     return dx, dy, dpsi, dvx, 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def surface_field(x: float, y: float, p: np.ndarray) -> tuple[float, float]:
     """Two independent unit-variance random fields of the ground at (x, y): lateral and yaw
     disturbances of an uneven surface, sqrt(2/N) sum cos(k_i . p + phi_i) (random Fourier
@@ -357,7 +357,7 @@ def surface_field(x: float, y: float, p: np.ndarray) -> tuple[float, float]:
     return scale * lat, scale * yaw
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def steer_stage(delta: float, omega: float, misalign: float
                 ) -> tuple[float, float, float, float, float]:  # fmt: skip
     """(wheel angle, tan, cos, sin, steering rate) for servo angle delta and rate omega."""
@@ -367,14 +367,14 @@ def steer_stage(delta: float, omega: float, misalign: float
     return wheel, s / c, c, s, omega
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flush(value: float) -> float:
     """Zero for magnitudes below 1e-150: at rest the servo rate and the slip states decay
     geometrically into subnormal numbers, which x86 arithmetic handles many times slower."""
     return value if abs(value) > 1e-150 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int, dynamic: bool,
             n_delay: int, dt: float, substeps: int, out: np.ndarray) -> None:  # fmt: skip
     """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
@@ -451,7 +451,7 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
         out[b, YAW_RATE] = flush(r)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def continuous_rhs(state: np.ndarray, u1: float, u2: float, p: np.ndarray, dynamic: bool,
                    out: np.ndarray) -> None:  # fmt: skip
     """Full continuous-time right-hand side (steering servo as an ODE, no saturations hit).

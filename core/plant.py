@@ -133,7 +133,7 @@ def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
     return max(1, math.ceil(rate * dt - 1e-9))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
                 n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
     out = np.empty_like(states)
@@ -144,7 +144,7 @@ def step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dyn
 
 # A separate function, not a second compilation of step_batch: numba's on-disk cache keys
 # on the Python function and signature, so a parallel twin would load the serial code.
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.ndarray,
                          dynamic: bool, n_delay: int, dt: float, substeps: int
                          ) -> np.ndarray:  # fmt: skip
@@ -155,7 +155,7 @@ def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.nd
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rollout_kernel(initial: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
                     n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
     n_steps = commands.shape[0]

@@ -70,7 +70,7 @@ class Population:
         return ~np.isnan(self.diverged_at)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gradient(f: np.ndarray, dx: np.ndarray, uniform: bool, out: np.ndarray) -> None:
     """``np.gradient(f, t)`` (edge order 1) into ``out``: numpy's formulas, in its order;
     ``dx`` the spacings of t (numpy uses the scalar ``dx[0]`` where they are all equal)."""
@@ -92,7 +92,7 @@ def _gradient(f: np.ndarray, dx: np.ndarray, uniform: bool, out: np.ndarray) -> 
     out[n - 1] = (f[n - 1] - f[n - 2]) / dx[n - 2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.ndarray,
              uniform: bool, i0: int, i1: int, footprint: np.ndarray, goal: np.ndarray,
              start: np.ndarray, tolerances: np.ndarray, max_cmd: float, circles: np.ndarray,
@@ -191,7 +191,7 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
     out[11] = math.sqrt(wobble / n_steady)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                 params: np.ndarray, nominals: np.ndarray, gains: np.ndarray, dynamic: bool,
                 n_delay: int, dt: float, substeps: np.ndarray, nominal_substeps: np.ndarray,
@@ -397,7 +397,7 @@ class TurnPopulation:
             0.5 * (self.radius_left + self.radius_right))  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fit_radius(x: np.ndarray, y: np.ndarray) -> float:
     """:func:`ackermann.core.scenarios.fit_circle`'s radius, in compiled code (its centred
     least-squares problem, solved by LAPACK's gelsd as numpy's lstsq does)."""
@@ -412,7 +412,7 @@ def _fit_radius(x: np.ndarray, y: np.ndarray) -> float:
     return math.sqrt(c + uc * uc + vc * vc)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay: int,
                 dt: float, substeps: np.ndarray, n_steps: int, tests: np.ndarray,
                 radii: np.ndarray) -> None:  # fmt: skip

@@ -83,7 +83,7 @@ def feature_ids(names: tuple[str, ...]) -> np.ndarray:
     return np.array([FEATURE_IDS[n] for n in names], dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, commands: np.ndarray,
                 k: int, b: int, ids: np.ndarray, nominal: np.ndarray, dynamic: bool,
                 out: np.ndarray) -> None:  # fmt: skip
@@ -143,7 +143,7 @@ def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, comman
         out[j] = v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def nominal_step(state: np.ndarray, u1: float, u2: float, nominal: np.ndarray, substeps: int,
                  dt: float, work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray
                  ) -> None:  # fmt: skip
@@ -156,7 +156,7 @@ def nominal_step(state: np.ndarray, u1: float, u2: float, nominal: np.ndarray, s
     dyn.advance(work_in, work_cmd, nominal, 0, False, 0, dt, substeps, work_out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residual_of(state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, out: np.ndarray
                 ) -> None:  # fmt: skip
     """Residual (d_long, d_lat, d_psi, d_vx) of ``actual`` over ``predicted`` [next states],
@@ -171,7 +171,7 @@ def residual_of(state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, ou
     out[3] = actual[dyn.VX] - predicted[dyn.VX]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nominal: np.ndarray,
                             gains: np.ndarray, steer_gain: float, drive_gain: float,
                             max_dsteer: float, max_du2: float, v_min: float
@@ -197,7 +197,7 @@ def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nomina
     return d_delta, du2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mlp_forward(layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a: np.ndarray,
                 buf_b: np.ndarray) -> np.ndarray:  # fmt: skip
     """A dense network on the input in ``buf_a[:layer_sizes[0]]``; returns the buffer that
@@ -224,7 +224,7 @@ def mlp_forward(layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a:
     return src
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
                    law_commands: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
                    ids: np.ndarray, dynamic: bool, nominal_substeps: int

@@ -63,7 +63,7 @@ def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return circles, e, np.array(starts, dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ray_circle(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float
                 ) -> float:  # fmt: skip
     fx, fy = ox - cx, oy - cy
@@ -79,7 +79,7 @@ def _ray_circle(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float
     return t if t >= 0.0 else np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ray_segment(ox: float, oy: float, dx: float, dy: float, x1: float, y1: float, x2: float,
                  y2: float) -> float:  # fmt: skip
     ex, ey = x2 - x1, y2 - y1
@@ -94,7 +94,7 @@ def _ray_segment(ox: float, oy: float, dx: float, dy: float, x1: float, y1: floa
     return np.inf
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bumper_ranges(poses: np.ndarray, front: float, width: float, fov: float, max_range: float,
                   circles: np.ndarray, edges: np.ndarray) -> np.ndarray:  # fmt: skip
     """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
@@ -121,7 +121,7 @@ def bumper_ranges(poses: np.ndarray, front: float, width: float, fov: float, max
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _box_distance(px: float, py: float, rear: float, front: float, half: float) -> float:
     """Signed distance from a body-frame point to the footprint box."""
     cx = 0.5 * (front - rear)
@@ -132,7 +132,7 @@ def _box_distance(px: float, py: float, rear: float, front: float, half: float) 
     return outside + min(max(qx, qy), 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _segment_point(px: float, py: float, x1: float, y1: float, x2: float, y2: float) -> float:
     ex, ey = x2 - x1, y2 - y1
     t = ((px - x1) * ex + (py - y1) * ey) / (ex * ex + ey * ey)
@@ -140,7 +140,7 @@ def _segment_point(px: float, py: float, x1: float, y1: float, x2: float, y2: fl
     return math.hypot(px - x1 - t * ex, py - y1 - t * ey)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _segments_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
                     dy: float) -> bool:  # fmt: skip
     d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
@@ -150,7 +150,7 @@ def _segments_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: f
     return d1 * d2 < 0.0 and d3 * d4 < 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: float,
                         circles: np.ndarray, edges: np.ndarray, starts: np.ndarray
                         ) -> np.ndarray:  # fmt: skip
