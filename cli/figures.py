@@ -133,7 +133,8 @@ def _trajectory(ax: Any, result: ClosedLoopResult, ids: dict[str, Any]) -> None:
     legs = result.legs[k]
     for leg, color in (("outbound", "#1f77b4"), ("return", "#ff7f0e"), ("home", "#2ca02c")):
         mask = legs == leg
-        if mask.any():
+        moved = float(np.hypot(np.ptp(x[mask]), np.ptp(y[mask]))) if mask.any() else 0.0
+        if moved > 0.01:  # a leg the robot stands still in draws nothing: no legend entry
             ax.plot(np.where(mask, x, np.nan), np.where(mask, y, np.nan), color=color, lw=1.4,
                     label=f"robot (CG), {leg}")  # fmt: skip
     s, g = result.obstacle_map.start, result.obstacle_map.goal
