@@ -41,8 +41,8 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
     for path in (ts, cfg_path):
         if not path.is_file():
             raise UsageError(f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "
-                             "run directory of `ackermann simulate`, or a recorded sweep "
-                             "point)")  # fmt: skip
+                             "run directory of `ackermann simulate`, a sweep job's or a batch "
+                             "sweep's recorded point)")  # fmt: skip
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
         with ts.open(newline="") as fh:
@@ -54,6 +54,7 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
     need = ("t", "direction", "x", "y", "psi", "delta")
     if not isinstance(cfg, dict) or any(n not in header for n in need) or not rows:
         raise UsageError(f"{ts}: not a simulate timeseries (needs columns {', '.join(need)})")
+    rows = [r for r in rows if r]  # blank lines
     cols: dict[str, np.ndarray] = {}
     index = {n: i for i, n in enumerate(header)}
     try:
@@ -62,7 +63,17 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
                 cols[name] = np.array([float(r[index[name]] or "nan") for r in rows])
     except (ValueError, IndexError) as exc:
         raise UsageError(f"{ts}: garbled ({type(exc).__name__})") from None
-    return cols, [r[index["direction"]] for r in rows], cfg
+    directions = [r[index["direction"]] for r in rows]
+    for name in ("t", "x", "y", "psi", "delta"):
+        if not rows or not np.isfinite(cols[name]).all():
+            raise UsageError(f"{ts}: column {name} is empty or not finite (a diverged run "
+                             "cannot be drawn)")  # fmt: skip
+    if not (np.diff(cols["t"][np.array(directions) == directions[0]]) > 0).all() or (
+            cols["t"][0] < 0):  # fmt: skip
+        raise UsageError(f"{ts}: column t must start at 0 or later and increase")
+    if ("left" in directions) != ("right" in directions):
+        raise UsageError(f"{ts}: a turn test has both a left and a right turn")
+    return cols, directions, cfg
 
 
 def _robot(cfg: dict[str, Any]) -> RobotParams:
@@ -76,12 +87,13 @@ def _robot(cfg: dict[str, Any]) -> RobotParams:
 
 
 def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
-    spec = cfg.get("obstacles")
-    if cfg.get("scenario", {}).get("kind") != "closed_loop" or not isinstance(spec, dict):
+    spec, scenario, planner_values = cfg.get("obstacles"), cfg.get("scenario"), cfg.get("planner")
+    if not (isinstance(scenario, dict) and scenario.get("kind") == "closed_loop"
+            and isinstance(spec, dict)):  # fmt: skip
         return None
     try:
-        planner = PlannerParams(**{k: v for k, v in (cfg.get("planner") or {}).items()
-                                   if k in field_names(PlannerParams)})  # fmt: skip
+        planner = PlannerParams(**{k: v for k, v in (planner_values if isinstance(
+            planner_values, dict) else {}).items() if k in field_names(PlannerParams)})  # fmt: skip
         return build_map("map", MapSpec(**spec), robot, planner)
     except (MapError, ParameterError, TypeError, ValueError) as exc:
         raise UsageError(f"config.yaml: obstacles: {exc}") from None
@@ -137,8 +149,8 @@ def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray
 def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed: float = 1.0
             ) -> tuple[Path, int]:  # fmt: skip
     """Write the GIF of ``run_dir``; returns (its path, the number of frames)."""
-    if not 0 < fps <= 50:
-        raise UsageError(f"--fps must be in (0, 50] (got {fps:g})")
+    if not 0.05 <= fps <= 50:  # a GIF's frame delay: 10 ms steps, at most 655 s
+        raise UsageError(f"--fps must be in [0.05, 50] (got {fps:g})")
     if not 0 < speed <= 1000:
         raise UsageError(f"--speed must be in (0, 1000] (got {speed:g})")
     cols, directions, cfg = _read_run(Path(run_dir))
@@ -274,7 +286,7 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     # Blitting: the static picture (obstacles, reference, axes, legend) is drawn once; each
     # frame restores it and draws the moving artists and the small following panel (~5 ms a
     # frame, where a full draw takes ~0.2 s). One palette for every frame, and Pillow stores
-    # each frame as its difference from the last: a 1000-frame run is about a megabyte.
+    # each frame as its difference from the last: a 1000-frame run is about 4 MB.
     fig.canvas.draw()
     background = fig.canvas.copy_from_bbox(fig.bbox)
 

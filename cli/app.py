@@ -280,8 +280,9 @@ def main() -> None:
     atexit.register(end)
 
     def terminate(signum: int, frame: object) -> None:  # a scheduler's SIGTERM, as Ctrl-C
-        from .errors import Terminated  # noqa: PLC0415 (start-up: only when it comes)
+        from .errors import SIGNALS, Terminated  # noqa: PLC0415 (start-up: only when it comes)
 
+        SIGNALS["terminated"] = True
         raise Terminated
 
     signal.signal(signal.SIGTERM, terminate)
@@ -290,6 +291,9 @@ def main() -> None:
     except SystemExit as exc:
         code = exc.code
         status["code"] = code if isinstance(code, int) else (0 if code is None else 1)
+        errors = sys.modules.get("ackermann.cli.errors")
+        if errors is not None and errors.SIGNALS["terminated"] and status["code"] in (0, 130):
+            status["code"] = 143  # SIGTERM, whatever caught it on the way (Typer: 130)
         raise
     except KeyboardInterrupt as exc:
         # as the shell reports Ctrl-C (130) or SIGTERM (143)

@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Override, RangeSweep
@@ -52,7 +53,15 @@ from omegaconf.errors import OmegaConfBaseException
 
 from . import build, figures
 from .errors import UsageError, stopped
-from .files import JOB_TIME, as_number, disk_error, one_row, write_csv, write_json
+from .files import (
+    JOB_TIME,
+    as_number,
+    disk_error,
+    one_row,
+    write_atomic,
+    write_csv,
+    write_json,
+)
 from .jobs import (
     RESUME_ENV,
     check_results_root,
@@ -706,6 +715,13 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         if point.get("record") and rows[r].get("status") == "ok":
             point_dir = run_dir / "points" / str(rows[r]["job"])
             run_and_write(setup, point_dir, ids)
+            # its full config, where a run keeps it (`ackermann animate` reads it there)
+            text = yaml.safe_dump(with_values(group["values"], point["set"]), sort_keys=False)
+
+            def write_config(tmp: Path, text: str = text) -> None:
+                tmp.write_text(text)
+
+            write_atomic(point_dir / ".hydra" / "config.yaml", write_config)
             rows[r]["dir"] = str(point_dir)
     write_points(run_dir / "points.csv", rows, plan["swept"])
     ok = sum(1 for r in rows if r.get("status") == "ok")
@@ -779,7 +795,14 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             rows.append(row)
     rows.sort(key=lambda r: int(r["job"]))
     columns = ["job", "shard", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
-    write_csv(sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns})
+    try:
+        write_csv(
+            sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns}
+        )
+    except OSError as exc:  # a full or read-only disk: the shards' own files are intact
+        raise UsageError(f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
+                         "shards' files are intact: `ackermann sweep --aggregate` rebuilds "
+                         "it)") from None  # fmt: skip
     summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
     try:
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:

@@ -369,15 +369,11 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
                          for m in mu_values]  # fmt: skip
                     ax_sum.plot(mu_values, y, style, color=color[name], ms=4,
                                 label=f"{metric}{mean}" if n == 0 else "_nolegend_")  # fmt: skip
-    for n, r in enumerate(failed or []):  # a failed run has no metrics: its μ is marked
+    marks = [m for m in (as_number(r.get("friction")) for r in failed or []) if m is not None]
+    for n, mu in enumerate(marks):  # a failed run has no metrics: its μ is marked
         for ax_sum in (ax_err, ax_lat):
-            ax_sum.axvline(
-                float(r["friction"]),
-                color="#d62728",
-                ls=":",
-                lw=1.0,
-                label="failed run" if n == 0 and ax_sum is ax_err else "_nolegend_",
-            )
+            label = "failed run" if n == 0 and ax_sum is ax_err else "_nolegend_"
+            ax_sum.axvline(mu, color="#d62728", ls=":", lw=1.0, label=label)
     ax_err.tick_params(labelbottom=False)  # shares the μ axis of the panel below
     ax_err.set_ylabel("tracking error [cm]")
     ax_err.set_yscale("log")

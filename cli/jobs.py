@@ -25,7 +25,7 @@ from numba.core import config as numba_config
 
 import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
-from .errors import UsageError, stopped
+from .errors import SIGNALS, Terminated, UsageError, stopped
 from .files import JOB_TIME, disk_error, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
@@ -46,17 +46,21 @@ class _Tee(io.TextIOBase):
     twice). Terminal redraws (a progress bar's escapes and carriage returns) are not logged."""
 
     def __init__(self, stream: Any, level: int) -> None:
-        self.stream, self.level, self.pending = stream, level, ""
+        self.stream, self.level, self.pending, self.busy = stream, level, "", False
 
     def write(self, text: str) -> int:
         self.stream.write(text)
         if "\n" in text:  # whole lines reach the terminal (and a pipe) in the order written
             self.stream.flush()
         self.pending += text
-        while "\n" in self.pending:
+        while "\n" in self.pending and not self.busy:
             line, self.pending = self.pending.split("\n", 1)
             if "\x1b" not in line and "\r" not in line and line.strip():
-                LOG.log(self.level, line)
+                self.busy = True  # a log that cannot be written must not log its own error
+                try:
+                    LOG.log(self.level, line)
+                finally:
+                    self.busy = False
         return len(text)
 
     def flush(self) -> None:
@@ -73,9 +77,14 @@ class _Tee(io.TextIOBase):
 def logged() -> Iterator[None]:
     """Within: what the run prints also goes, line by line, into the run's log
     (``<run dir>/<command>.log``), stdout at INFO and stderr at WARNING."""
-    with redirect_stdout(_Tee(sys.stdout, logging.INFO)), redirect_stderr(
-            _Tee(sys.stderr, logging.WARNING)):  # fmt: skip
-        yield
+    raising = logging.raiseExceptions
+    logging.raiseExceptions = False  # a full disk under the log: the run goes on, unlogged
+    try:
+        with redirect_stdout(_Tee(sys.stdout, logging.INFO)), redirect_stderr(
+                _Tee(sys.stderr, logging.WARNING)):  # fmt: skip
+            yield
+    finally:
+        logging.raiseExceptions = raising
 
 
 def say_if_first_run(command: str) -> None:
@@ -117,8 +126,13 @@ def claim(path: Path, key: str, *, unique: bool) -> Path:
         except OSError as exc:
             raise UsageError(f"{key}: cannot write in {where} ({exc.strerror or exc})") from None
         if fd >= 0:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(f"pid {os.getpid()}\n")
+            try:
+                with os.fdopen(fd, "w") as fh:
+                    fh.write(f"pid {os.getpid()}\n")
+            except OSError as exc:  # a full disk: the claim is given up, not left behind
+                (where / RUN_MARK).unlink(missing_ok=True)
+                raise UsageError(f"{key}: cannot write in {where} ({exc.strerror or exc})"
+                                 ) from None  # fmt: skip
             return where
     raise UsageError(f"{key}: {path} already holds a run (or one is running there); choose a "
                      "new directory or remove that one")  # fmt: skip
@@ -148,6 +162,10 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
         mark_failed(run_dir, str(exc))
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    except BrokenPipeError:  # the reader of our output went away (`... | head`)
+        if not (run_dir / "metrics.csv").is_file():
+            mark_failed(run_dir, "stopped: its output pipe was closed")
+        raise SystemExit(141) from None  # as a shell reports SIGPIPE
     except OSError as exc:  # a full, read-only or forbidden disk under the run's files
         reason = disk_error(exc, exc.filename or run_dir)
         kept = mark_failed(run_dir, reason)
@@ -224,6 +242,8 @@ def sweep_job(work: Work, done: Callable[[Path], bool] = finished) -> str:
 
 
 def _sweep_job(work: Work, hc: Any, finished_before: Callable[[Path], bool]) -> str:
+    if SIGNALS["terminated"]:  # a SIGTERM that a callback swallowed: no further job starts
+        raise Terminated
     run_dir = Path(hc.runtime.output_dir)
     done = finished_before(run_dir)
     if os.environ.get(RESUME_ENV) == "1" and done:

@@ -297,7 +297,7 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
     sys.argv = ["ackermann", *args]
     # Hydra's own errors (its files on a full disk, a launcher that fails) come back to here
     # as exceptions, not as Hydra's printed stack trace
-    full_error = os.environ.get("HYDRA_FULL_ERROR")
+    full_error = os.environ.get("HYDRA_FULL_ERROR")  # a user's own "1" keeps Hydra's trace
     os.environ["HYDRA_FULL_ERROR"] = "1"
     try:
         main()
@@ -312,6 +312,8 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
     except (KeyboardInterrupt, MemoryError):
         raise
     except Exception as exc:  # noqa: BLE001 (Hydra's or a launcher's error: one line)
+        if full_error == "1":  # asked for: the whole trace
+            raise
         print(f"ackermann: Hydra could not run the job: {type(exc).__name__}: "
               f"{_first_line(exc)}", file=sys.stderr)  # fmt: skip
         return 1

@@ -386,7 +386,12 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         rows.append(row)
     columns = ["job", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
     table = {c: [str(r.get(c, "")) for r in rows] for c in columns}
-    write_csv(sweep_dir / "summary.csv", table)
+    try:
+        write_csv(sweep_dir / "summary.csv", table)
+    except OSError as exc:  # a full or read-only disk: the jobs' own files are intact
+        raise UsageError(f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
+                         "jobs' files are intact: `ackermann sweep --aggregate` rebuilds "
+                         "it)") from None  # fmt: skip
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
     if ok_rows:

@@ -171,10 +171,13 @@ def check_start_pose(sim: SimSettings, obstacle_map: ObstacleMap, robot: RobotPa
     clear = min(float(footprint_clearance(pose, rear, front, half, circles, edges, starts)[0]),
                 float(wall_clearance(obstacle_map, pose, rear, front, half)[0]))  # fmt: skip
     if clear <= 0:
-        raise ParameterError("x0", f"(with y0, psi0: the pose ({x:g}, {y:g}, {psi:g})) puts the "
-                             f"robot's footprint on an obstacle or outside the walls of map "
-                             f"{obstacle_map.name} (clearance {clear:.3f} m); leave them null "
-                             f"to start at the map's start {obstacle_map.start}")  # fmt: skip
+        given = [k for k in ("x0", "y0", "psi0") if getattr(sim, k) is not None]
+        rest = f"(with {', '.join(given[1:])}) " if given[1:] else ""
+        raise ParameterError(given[0], f"{rest}gives the pose ({x:.4g}, {y:.4g}, {psi:.4g}), "
+                             "which puts the robot's footprint on an obstacle or outside the "
+                             f"walls of map {obstacle_map.name} (clearance {clear:.3g} m); "
+                             f"leave it null to start at the map's start "
+                             f"{obstacle_map.start}")  # fmt: skip
 
 
 def course_start(obstacle_map: ObstacleMap) -> tuple[float, float, float]:

@@ -239,6 +239,8 @@ def test_record_writes_the_files_of_the_first_points_only(results):
     for d in recorded:  # simulate's files, and its metrics equal the batch row's
         assert (d / "timeseries.csv").is_file() and (d / "closed_loop.png").is_file()
     _same_metrics(rows[0], _rows(recorded[0] / "metrics.csv")[0])
+    out = runner.invoke(app, ["animate", str(recorded[0]), "--fps", "2"])  # its config kept
+    assert out.exit_code == 0, out.output
     assert rows[2]["dir"] == str(sweep_dir / "0")  # not recorded: its shard
     assert not (sweep_dir / "0" / "points" / "2").exists()
     assert len(list((sweep_dir / "0" / "points").iterdir())) == 2

@@ -3,6 +3,7 @@ root, one-line errors with exit code 2 and nothing left behind, lazy imports."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -537,11 +538,27 @@ def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
         assert gif.n_frames == seconds * 5 + 1  # a frame every 0.2 s of simulated time
         assert f"animation: {run_dir / 'animation.gif'} ({seconds * 5 + 1} frames" in out.output
     (tmp_path / "loop" / "FAILED").write_text("interrupted (Ctrl-C)\n")
+    import shutil
+
+    for name, keep in (("left", lambda line: ",right," not in line),  # one turn only
+                       ("nan", lambda line: True)):  # fmt: skip
+        shutil.copytree(tmp_path / "turns", tmp_path / name)
+        lines = (tmp_path / name / "timeseries.csv").read_text().splitlines()
+        if name == "nan":  # a diverged run: x not finite
+            head = lines[0].split(",")
+            cells = lines[5].split(",")
+            cells[head.index("x")] = "nan"
+            lines[5] = ",".join(cells)
+        (tmp_path / name / "timeseries.csv").write_text(
+            "\n".join(line for line in lines if keep(line)) + "\n\n"
+        )  # a trailing blank line
     for args, message in (
         ([str(tmp_path / "nope")], "no such run directory"),
         ([str(tmp_path / "loop")], "the run failed (FAILED); animate a finished run"),
-        ([str(tmp_path / "turns"), "--fps", "0"], "--fps must be in (0, 50] (got 0)"),
+        ([str(tmp_path / "turns"), "--fps", "0"], "--fps must be in [0.05, 50] (got 0)"),
         ([str(tmp_path)], "no timeseries.csv"),
+        ([str(tmp_path / "left")], "a turn test has both a left and a right turn"),
+        ([str(tmp_path / "nan")], "column x is empty or not finite"),
     ):
         out = runner.invoke(app, ["animate", *args])
         assert out.exit_code == 2 and message in out.output, out.output
@@ -553,9 +570,9 @@ def test_a_start_pose_on_an_obstacle_is_refused_on_one_line(tmp_path, monkeypatc
     out = runner.invoke(app, ["simulate", "obstacles=dense", "sim.x0=2.0", "sim.y0=0.0"])
     assert out.exit_code == 2
     assert out.output.strip() == (
-        "ackermann simulate: sim.x0 (with y0, psi0: the pose (2, 0, 0)) puts the robot's "
+        "ackermann simulate: sim.x0 (with y0) gives the pose (2, 0, 0), which puts the robot's "
         "footprint on an obstacle or outside the walls of map dense (clearance -0.433 m); "
-        "leave them null to start at the map's start (0.0, 0.0)")  # fmt: skip
+        "leave it null to start at the map's start (0.0, 0.0)")  # fmt: skip
     # -0.433 m: the CG on the circle's centre, the footprint reaches 0.35 m (the radius) +
     # 0.0826 m (half the track) into it
     assert not (tmp_path / "simulate").exists()
@@ -613,3 +630,52 @@ def test_python_dash_m_runs_the_command():
     out = subprocess.run([sys.executable, "-m", "ackermann.cli", "--version"],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert out.returncode == 0 and out.stdout.strip() == f"ackermann {version('ackermann-runner')}"
+
+
+def test_a_log_that_cannot_be_written_does_not_loop():
+    """The run's log on a full disk: the tee's log handler fails; the run goes on (the line
+    still reaches the terminal), with no logging-error storm and no recursion."""
+    import io
+    import logging
+
+    from ackermann.cli import jobs
+
+    class Full(logging.Handler):  # as logging.FileHandler on a full disk
+        def emit(self, record):
+            try:
+                raise OSError(28, "No space left on device")
+            except OSError:
+                self.handleError(record)  # prints "--- Logging error ---" to stderr: the tee
+
+    handler = Full()
+    jobs.LOG.addHandler(handler)
+    seen = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(seen), contextlib.redirect_stderr(seen), jobs.logged():
+            print("outcome line")
+            print("a note", file=sys.stderr)
+    finally:
+        jobs.LOG.removeHandler(handler)
+    assert seen.getvalue() == "outcome line\na note\n"
+
+
+def test_a_claim_that_cannot_be_written_is_given_up(tmp_path, monkeypatch):
+    from ackermann.cli import jobs
+
+    monkeypatch.setattr(jobs.os, "fdopen", _full_disk)
+    with pytest.raises(jobs.UsageError, match=r"hydra.run.dir: cannot write in .*No space"):
+        jobs.claim(tmp_path / "run", "hydra.run.dir", unique=False)
+    assert not (tmp_path / "run" / jobs.RUN_MARK).exists()  # the directory stays usable
+
+
+def test_a_closed_output_pipe_keeps_a_finished_run(tmp_path):
+    env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli", "simulate",
+                             "scenario=turn_test", "sim.duration=6",
+                             f"hydra.run.dir={tmp_path / 'run'}"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env)  # fmt: skip
+    proc.stdout.close()  # as `ackermann simulate ... | true`
+    proc.wait(timeout=120)
+    assert proc.returncode in (0, 141)  # as a shell reports SIGPIPE, or done before it
+    assert (tmp_path / "run" / "metrics.csv").is_file()
+    assert not (tmp_path / "run" / "FAILED").exists()

@@ -103,6 +103,6 @@ def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
     given = ClosedLoopExperiment.create(spec, sim=SimSettings(x0=4.0, psi0=0.0),
                                         planning=lambda *_: None)  # fmt: skip
     assert tuple(given.initial_state()[0][:3]) == (4.0, 1.0, 0.0)
-    with pytest.raises(ParameterError, match=r"x0 \(with y0, psi0: the pose \(6, 1, 0.5\)\) "
-                       r"puts the robot's footprint on an obstacle"):  # fmt: skip
+    with pytest.raises(ParameterError, match=r"^x0 gives the pose \(6, 1, 0.5\), which puts "
+                       r"the robot's footprint on an obstacle"):  # fmt: skip
         ClosedLoopExperiment.create(spec, sim=SimSettings(x0=6.0), planning=lambda *_: None)

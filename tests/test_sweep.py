@@ -377,3 +377,22 @@ def test_a_custom_job_subdir_is_summarised_and_resumed(results):
     assert all(Path(r["dir"]).name.startswith("friction=") for r in rows)
     again = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert again.exit_code == 0 and "2 of 2 jobs succeeded" in again.output
+
+
+def test_a_summary_that_cannot_be_written_is_one_line(results, monkeypatch):
+    import errno
+
+    from ackermann.cli import sweep
+
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", *FAST])
+    assert out.exit_code == 0, out.output
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", "summary.csv")
+
+    monkeypatch.setattr(sweep, "write_csv", full)
+    out = runner.invoke(app, ["sweep", "--aggregate", str(_sweep_dir(results))])
+    assert out.exit_code == 2 and "Traceback" not in out.output
+    assert out.output.strip() == (
+        "ackermann sweep: summary.csv: cannot write in summary.csv: No space left on device "
+        "(the jobs' files are intact: `ackermann sweep --aggregate` rebuilds it)")  # fmt: skip
