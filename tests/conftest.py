@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -45,3 +47,18 @@ def mirror(plant: Plant, states: np.ndarray) -> np.ndarray:
     flip += list(range(plant.n_physical, plant.n_states))
     m[..., flip] *= -1.0
     return m
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    """The results root of a test (``ACKERMANN_RESULTS``), not yet created."""
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    return root
+
+
+def the_sweep_dir(root: Path) -> Path:
+    """The one sweep directory under a results root."""
+    dirs = list((root / "sweeps").iterdir())
+    assert len(dirs) == 1
+    return dirs[0]

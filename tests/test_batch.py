@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
 from ackermann.cli import batch
@@ -27,19 +28,6 @@ runner = CliRunner()
 SHORT = ["sim.duration=20"]  # a closed loop cut at 20 s: the way out, ~1 s a point alone
 IDS = {"scenario", "map", "robot", "plant", "asymmetry", "surface", "unevenness", "residual",
        "compensation", "overrides", "config_hash"}  # fmt: skip
-
-
-@pytest.fixture
-def results(tmp_path, monkeypatch):
-    root = tmp_path / "results"
-    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
-    return root
-
-
-def _sweep_dir(root: Path) -> Path:
-    dirs = list((root / "sweeps").iterdir())
-    assert len(dirs) == 1
-    return dirs[0]
 
 
 def _rows(path: Path) -> list[dict]:
@@ -76,7 +64,7 @@ def _same_metrics(row: dict, alone: dict) -> None:
 def test_a_point_in_a_batch_gives_its_metrics_run_alone(results, case):
     out = runner.invoke(app, ["sweep", "--batch", *case, *SHORT])
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     rows = _rows(sweep_dir / "summary.csv")
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows)
     plan = json.loads((sweep_dir / "batch.json").read_text())
@@ -91,12 +79,12 @@ def test_a_turn_test_point_gives_its_metrics_run_alone(results):
             "asymmetry.rear_stiffness_right=0.7,1.0", "robot.mass=1.2,1.8"]  # fmt: skip
     out = runner.invoke(app, ["sweep", "--batch", *case])
     assert out.exit_code == 0, out.output
-    rows = _rows(_sweep_dir(results) / "summary.csv")
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
     assert len(rows) == 4
     assert float(rows[0]["turn_radius_asymmetry"]) > 1e-4  # stiffness 0.7: asymmetric
     assert float(rows[1]["turn_radius_asymmetry"]) > 1e-4
     assert float(rows[2]["turn_radius_asymmetry"]) < 1e-9  # 1.0: the symmetric robot
-    plan = json.loads((_sweep_dir(results) / "batch.json").read_text())
+    plan = json.loads((the_sweep_dir(results) / "batch.json").read_text())
     _same_metrics(rows[1], _simulate(results, plan["points"][1]["overrides"]))
 
 
@@ -202,7 +190,7 @@ def test_a_point_that_diverges_fails_alone(results, monkeypatch):
     monkeypatch.setattr(experiment.ClosedLoopExperiment, "initial_state", poisoned)
     out = runner.invoke(app, ["sweep", "--batch", "seed=0,1,2", *SHORT])
     assert out.exit_code == 1
-    rows = _rows(_sweep_dir(results) / "summary.csv")
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
     assert rows[1]["reason"].startswith("diverged at t = ")
     assert rows[1]["rms_error"] == "" and float(rows[2]["rms_error"]) > 0
@@ -224,7 +212,7 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
     monkeypatch.setattr(build, "_REFERENCES", {})
     out = runner.invoke(app, ["sweep", "--batch", "obstacles=shapes,dense", "seed=0,1", *SHORT])
     assert out.exit_code == 1
-    rows = _rows(_sweep_dir(results) / "summary.csv")
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
     status = {(r["obstacles"], r["seed"]): (r["status"], r["reason"]) for r in rows}
     assert status[("shapes", "0")] == status[("shapes", "1")] == ("ok", "")
     assert status[("dense", "0")] == ("failed", "obstacles: no path from start to goal (test)")
@@ -233,7 +221,7 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
 def test_record_writes_the_files_of_the_first_points_only(results):
     out = runner.invoke(app, ["sweep", "--batch", "--record", "2", "seed=0,1,2", *SHORT])
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     rows = _rows(sweep_dir / "summary.csv")
     recorded = [Path(r["dir"]) for r in rows[:2]]
     for d in recorded:  # simulate's files, and its metrics equal the batch row's
@@ -251,7 +239,7 @@ def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
             "asymmetry.rear_stiffness_right=0.6,0.7,0.8,0.9,1.0"]  # fmt: skip
     out = runner.invoke(app, args)
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     first = _rows(sweep_dir / "summary.csv")
     assert [r["shard"] for r in first] == ["0", "0", "1", "1", "2"]
     assert "sweep: 3 of 3 shards done" in out.output
@@ -280,7 +268,7 @@ def test_a_damaged_plan_or_shard_is_reported_on_one_line(results):
     out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
                               "sim.duration=6", "robot.mass=1.4,1.6"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     (sweep_dir / "1" / "points.csv").write_bytes(b"job,status\n1,ok,extra,cells\n\x00\xff")
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     assert out.exit_code == 1
@@ -303,7 +291,7 @@ def test_sobol_indices_find_the_key_that_matters(results):
                               "asymmetry.steer_misalignment_deg=interval(-2,2)",
                               "seed=int(interval(0,1000))"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     assert len(_rows(sweep_dir / "summary.csv")) == 64 * 4
     table = {(r["metric"], r["parameter"]): r for r in _rows(sweep_dir / "sensitivity.csv")}
     misalign = table[("turn_radius_asymmetry", "asymmetry.steer_misalignment_deg")]
@@ -325,7 +313,7 @@ def test_a_sharded_study_on_submitit_local(tmp_path):
            "hydra.launcher.timeout_min=10"]  # fmt: skip
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
-    sweep_dir = _sweep_dir(root)
+    sweep_dir = the_sweep_dir(root)
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows] == ["ok"] * 4 and [r["shard"] for r in rows] == [
         "0", "0", "1", "1"]  # fmt: skip
@@ -378,7 +366,7 @@ def test_sigterm_stops_a_batch_within_seconds(tmp_path):
     assert proc.returncode == 143, err
     assert time.time() - t0 < 15.0  # a slice of 128 dynamic robots on dense takes a few s
     assert "ackermann sweep: terminated; the finished shards are kept" in err
-    sweep_dir = _sweep_dir(root)
+    sweep_dir = the_sweep_dir(root)
     assert (sweep_dir / "0" / "FAILED").read_text().strip() == "terminated (SIGTERM)"
     assert not (sweep_dir / "0" / "points.csv").exists()
 
@@ -420,7 +408,7 @@ def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(r
     out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
                               "sim.duration=6", "robot.mass=1.4,1.6,1.8"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     (sweep_dir / "1" / "points.csv").unlink()  # counts there, rows gone
     text = (sweep_dir / "2" / "points.csv").read_text().splitlines()
     (sweep_dir / "2" / "points.csv").write_text(text[0] + "\n" + text[1][:20] + "\n")

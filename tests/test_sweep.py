@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
 from ackermann.cli import build, commands, tasks
@@ -18,19 +19,6 @@ from ackermann.cli.sweep import expand
 
 runner = CliRunner()
 FAST = ["scenario=turn_test", "sim.duration=6"]  # the turn test: a second per job
-
-
-@pytest.fixture
-def results(tmp_path, monkeypatch):
-    root = tmp_path / "results"
-    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
-    return root
-
-
-def _sweep_dir(root: Path) -> Path:
-    dirs = list((root / "sweeps").iterdir())
-    assert len(dirs) == 1
-    return dirs[0]
 
 
 def _summary(sweep_dir: Path) -> list[dict]:
@@ -48,7 +36,7 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "asymmetry=symmetric,asymmetric",
                               *FAST])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     assert "4 of 4 jobs succeeded" in out.output
     # a progress line after each job (any launcher: jobs append to the sweep's progress file)
     assert [line.split(" (")[0] for line in out.output.splitlines()
@@ -139,7 +127,7 @@ def test_hydra_composes_each_point_once(results, monkeypatch):
 def test_a_course_the_planner_cannot_solve_fails_that_job_only(results):
     out = runner.invoke(app, ["sweep", "planner.turn_radius=1,30", "sim.duration=5"])
     assert out.exit_code == 1
-    rows = _summary(_sweep_dir(results))
+    rows = _summary(the_sweep_dir(results))
     assert [r["status"] for r in rows] == ["ok", "failed"]
     assert "no room for a turn-around of radius 30 m" in rows[1]["reason"]
     assert "1 of 2 jobs succeeded; failed: job 1 planner.turn_radius=30" in out.output
@@ -155,7 +143,7 @@ def test_a_course_that_cannot_be_planned_is_planned_once(results, monkeypatch):
                         lambda *a, **k: calls.append(1) or real(*a, **k))  # fmt: skip
     out = runner.invoke(app, ["sweep", "planner.turn_radius=30", "seed=0,1,2", "sim.duration=5"])
     assert out.exit_code == 1
-    rows = _summary(_sweep_dir(results))
+    rows = _summary(the_sweep_dir(results))
     assert [r["status"] for r in rows] == ["failed"] * 3
     assert len({r["reason"] for r in rows}) == 1
     assert all(float(r["job_seconds"]) >= 0 for r in rows)  # failed jobs are timed too
@@ -175,7 +163,7 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     assert out.exit_code == 1
     assert ("2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated "
             "divergence") in out.output  # fmt: skip
-    rows = _summary(_sweep_dir(results))
+    rows = _summary(the_sweep_dir(results))
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
     assert float(rows[1]["job_seconds"]) > 0
     assert (Path(rows[1]["dir"]) / "FAILED").is_file()
@@ -185,7 +173,7 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
 def test_resume_reruns_only_unfinished_jobs(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     done = sweep_dir / "0" / "metrics.csv"
     stamp = done.stat().st_mtime_ns
     (sweep_dir / "1" / "metrics.csv").unlink()  # job 1 did not finish
@@ -200,7 +188,7 @@ def test_resume_reruns_only_unfinished_jobs(results):
 def test_resume_takes_only_hydra_settings_beside_the_recorded_sweep(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     bad = _cli("sweep", "--resume", str(sweep_dir), "friction=0.9", env_root=results)
     assert bad.returncode == 2
     assert bad.stderr.strip() == (
@@ -217,7 +205,7 @@ def test_resume_on_the_parallel_launcher(results):
     joblib = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
     out = _cli("sweep", "friction=0.2,0.4", *FAST, *joblib, env_root=results)
     assert out.returncode == 0, out.stderr[-2000:]
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     done = sweep_dir / "0" / "metrics.csv"
     stamp = done.stat().st_mtime_ns
     (sweep_dir / "1" / "metrics.csv").unlink()
@@ -237,7 +225,7 @@ def test_resume_on_the_parallel_launcher(results):
 def test_aggregate_rebuilds_the_summary(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     (sweep_dir / "summary.csv").unlink()
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     assert out.exit_code == 0
@@ -261,7 +249,7 @@ def test_parallel_and_cluster_launchers(tmp_path, launcher):
     out = _cli("sweep", "friction=0.2,0.4", *FAST, f"hydra/launcher={launcher}", *extra,
                env_root=root)  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
-    rows = _summary(_sweep_dir(root))
+    rows = _summary(the_sweep_dir(root))
     assert [r["status"] for r in rows] == ["ok", "ok"]
 
 
@@ -269,7 +257,7 @@ def test_closed_loop_friction_sweep_draws_fig12(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "plant=dynamic", "surface=table5",
                               "obstacles=none", "sim.duration=40"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     assert (sweep_dir / "fig12_lateral_acceleration.png").is_file()
     rows = _summary(sweep_dir)
     assert float(rows[1]["a_lat_oscillation"]) > float(rows[0]["a_lat_oscillation"])
@@ -343,7 +331,7 @@ def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
 
 def test_aggregate_and_resume_over_damaged_files(results):
     assert runner.invoke(app, ["sweep", "friction=0.2,0.3,0.4,0.5", *FAST]).exit_code == 0
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     jobs = [sweep_dir / str(i) for i in range(4)]
     header = (jobs[0] / "metrics.csv").read_text().splitlines()[0]
     (jobs[0] / "metrics.csv").write_text(header + "\n")  # header only
@@ -370,7 +358,7 @@ def test_a_custom_job_subdir_is_summarised_and_resumed(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.3", *FAST,
                               "hydra.sweep.subdir=${hydra.job.override_dirname}"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    sweep_dir = _sweep_dir(results)
+    sweep_dir = the_sweep_dir(results)
     rows = _summary(sweep_dir)
     assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
         ("0", "0.2", "ok"), ("1", "0.3", "ok")]  # fmt: skip
@@ -391,7 +379,7 @@ def test_a_summary_that_cannot_be_written_is_one_line(results, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device", "summary.csv")
 
     monkeypatch.setattr(sweep, "write_csv", full)
-    out = runner.invoke(app, ["sweep", "--aggregate", str(_sweep_dir(results))])
+    out = runner.invoke(app, ["sweep", "--aggregate", str(the_sweep_dir(results))])
     assert out.exit_code == 2 and "Traceback" not in out.output
     assert out.output.strip() == (
         "ackermann sweep: summary.csv: cannot write in summary.csv: No space left on device "
