@@ -624,10 +624,11 @@ def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch
     assert (sweep_dir / "summary.csv").is_file()
 
 
-def test_python_dash_m_runs_the_command():
+@pytest.mark.parametrize("module", ["ackermann", "ackermann.cli"])
+def test_python_dash_m_runs_the_command(module):
     from importlib.metadata import version
 
-    out = subprocess.run([sys.executable, "-m", "ackermann.cli", "--version"],
+    out = subprocess.run([sys.executable, "-m", module, "--version"],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert out.returncode == 0 and out.stdout.strip() == f"ackermann {version('ackermann-runner')}"
 

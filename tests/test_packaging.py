@@ -42,6 +42,7 @@ def test_wheel_layout(wheel):
     tops = {n.split("/")[0] for n in names if not n.startswith("ackermann_runner-")}
     assert tops == {"ackermann"}
     for required in (
+        "ackermann/__main__.py",  # python -m ackermann (the namespace's only own file)
         "ackermann/cli/app.py",
         "ackermann/core/plant.py",
         "ackermann/conf/__init__.py",
