@@ -160,7 +160,8 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
     out[5] = hits
     out[6] = least if math.isfinite(least) else np.inf
     out[7] = 1.0 if nearest_goal <= tolerances[0] else 0.0
-    out[8] = 1.0 if math.hypot(x[n1 - 1] - start[0], y[n1 - 1] - start[1]) <= tolerances[1] else 0.0
+    home = math.hypot(x[n1 - 1] - start[0], y[n1 - 1] - start[1]) <= tolerances[1]
+    out[8] = 1.0 if home and out[7] == 1.0 else 0.0  # home after the goal
     saturated = 0
     for k in range(commands.shape[0]):
         if abs(commands[k, 0, 0]) >= 0.999 * max_cmd:

@@ -119,7 +119,8 @@ class ClosedLoop:
 
     steady_start: float = 5.0  # [s] rms_error_steady counts from here to arrival home
     goal_tolerance: float = 0.3  # [m] goal_reached: the CG came this close to the goal
-    home_tolerance: float = 0.3  # [m] returned_home: the CG ends this close to the start
+    home_tolerance: float = 0.3  # [m] returned_home: the CG, having reached the goal, ends this
+    # close to the start
     initial_offset: float = 0.0  # [m] start offset drawn (from ``seed``) in a disk this wide
     initial_heading_offset: float = 0.0  # [rad] heading offset drawn uniformly in +-this
 
@@ -215,6 +216,7 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
         steady = np.ones_like(t, dtype=bool)
     goal = np.asarray(obstacle_map.goal)
     start = np.asarray(obstacle_map.start)
+    reached = bool(np.min(np.hypot(x - goal[0], y - goal[1])) <= scenario.goal_tolerance)
     metrics = {
         "rms_error": float(np.sqrt(np.mean(error**2))),
         "rms_error_steady": float(np.sqrt(np.mean(error[steady] ** 2))),
@@ -223,8 +225,10 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
         "final_error": float(error[-1]),
         "collisions": count_contacts(clearance),
         "min_clearance": float(clearance.min()) if np.isfinite(clearance.min()) else math.inf,
-        "goal_reached": bool(np.min(np.hypot(x - goal[0], y - goal[1])) <= scenario.goal_tolerance),
-        "returned_home": bool(
+        "goal_reached": reached,
+        # home after the goal: a robot that never got there has not returned from it
+        "returned_home": reached
+        and bool(
             math.hypot(x[-1] - start[0], y[-1] - start[1]) <= scenario.home_tolerance
         ),  # fmt: skip
         "sim_time": float(sim_time),

@@ -194,3 +194,18 @@ def test_a_turn_test_in_a_population_gives_its_radii_run_alone(kind):
         run_turn_tests([plants[0], Plant.create(RobotParams(), AsymmetryParams(), GroundParams(),
                                                 kind=other)], tests[:2],
                        duration=8.0, initial=x0)  # fmt: skip
+
+
+def test_home_counts_only_after_the_goal():
+    """returned_home needs goal_reached (issue 12): with a goal tolerance the course never
+    meets, the robot still ends at the start, yet has not returned from the goal. Run alone
+    and in a population alike."""
+    tight = _experiment("obstacles=shapes", "sim.duration=60", "scenario.goal_tolerance=0.0001")
+    usual = _experiment("obstacles=shapes", "sim.duration=60")
+    alone = tight.run().metrics
+    assert not alone["goal_reached"] and not alone["returned_home"]
+    assert alone["final_error"] < 0.3  # it did end at the start
+    assert usual.run().metrics["returned_home"]
+    population = run_population([tight, usual])
+    assert list(population.metrics["returned_home"]) == [False, True]
+    assert list(population.metrics["goal_reached"]) == [False, True]
