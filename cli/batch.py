@@ -81,12 +81,11 @@ from .runner import (
 )
 from .sweep import (
     _check_launcher,
-    _job_dirs,
-    _job_number,
     _parse,
     _preflighted,
     _read_reason,
     expand,
+    job_dirs_by_number,
 )
 
 PLAN = "batch.json"
@@ -543,7 +542,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             print("sweep --batch: note: Sobol' indices converge best with --samples a power of "
                   "2 (e.g. 512, 1024)", file=sys.stderr)  # fmt: skip
     else:
-        dirs = {_job_number(d): d for d in _job_dirs(sweep_dir)}
+        dirs = job_dirs_by_number(sweep_dir)
 
         left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
         points_left = sum(len(plan["shards"][k]["points"]) for k in left)
@@ -692,10 +691,11 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     elif built:
         setups = [setup for _, _, setup, _ in built]
         starts = np.vstack([build.start_state(s) for s in setups])
-        slices = [run_turn_tests([s.plant for s in setups[i : i + 4 * SLICE]],
-                                 [s.turn_test for s in setups[i : i + 4 * SLICE]],  # type: ignore[misc]
-                                 duration=setups[0].sim.duration, initial=starts[i : i + 4 * SLICE])
-                  for i in range(0, len(setups), 4 * SLICE)]  # fmt: skip
+        step = 4 * SLICE  # a turn test is ~1/4 of a closed loop's cost
+        chunks = [(setups[i : i + step], starts[i : i + step]) for i in range(0, len(setups), step)]
+        slices = [run_turn_tests([s.plant for s in part], [s.turn_test for s in part],  # type: ignore[misc]
+                                 duration=setups[0].sim.duration, initial=x0)
+                  for part, x0 in chunks]  # fmt: skip
         left = np.concatenate([t.radius_left for t in slices])
         right = np.concatenate([t.radius_right for t in slices])
         asymmetry = np.concatenate([t.radius_asymmetry for t in slices])
@@ -768,7 +768,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     sweep_dir = Path(sweep_dir)
     plan = read_plan(sweep_dir)
     swept = list(plan["swept"])
-    dirs = {_job_number(d): d for d in _job_dirs(sweep_dir)}
+    dirs = job_dirs_by_number(sweep_dir)
     rows: list[dict[str, Any]] = []
     metric_names: list[str] = []
     for k, entry in enumerate(plan["shards"]):

@@ -10,6 +10,7 @@ import json
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -313,26 +314,40 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
 # built maps by name, content and keep-out distance (one process: a sweep's points share them;
 # a polygon map's checks take ~5 ms), or why the map is refused
 _MAPS: dict[str, ObstacleMap | UsageError] = {}
+V = TypeVar("V")
+
+
+def _remembered(cache: dict[str, Any], key: str, make: Callable[[], V]) -> V:
+    """``make()`` once per process for ``key``; a UsageError it raises is remembered too (the
+    points or jobs that share it fail at once, with the same line)."""
+    if key not in cache:
+        try:
+            cache[key] = make()
+        except UsageError as exc:
+            cache[key] = exc
+    found = cache[key]
+    if isinstance(found, UsageError):
+        raise UsageError(str(found))
+    return found
 
 
 def _obstacle_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
                   ) -> ObstacleMap:  # fmt: skip
     """The checked obstacle map of a course, built once per process for the same content and
     keep-out distance."""
+
+    def make() -> ObstacleMap:
+        try:
+            return build_map(name, spec, robot, planner)
+        except MapError as exc:
+            raise UsageError(f"obstacles: {exc}") from exc
+        except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+            raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: "
+                             f"{exc})") from exc  # fmt: skip
+
     key = json.dumps([name, dataclasses.asdict(spec), keep_out(robot, planner)],
                      sort_keys=True, default=repr)  # fmt: skip
-    if key not in _MAPS:
-        try:
-            _MAPS[key] = build_map(name, spec, robot, planner)
-        except MapError as exc:
-            _MAPS[key] = UsageError(f"obstacles: {exc}")
-        except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
-            _MAPS[key] = UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: "
-                                    f"{exc})")  # fmt: skip
-    found = _MAPS[key]
-    if isinstance(found, UsageError):
-        raise UsageError(str(found))
-    return found
+    return _remembered(_MAPS, key, make)
 
 
 def _substep_notes(plant: Plant, sim: SimSettings) -> tuple[str, ...]:
@@ -397,18 +412,16 @@ def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerPar
                    sim: SimSettings) -> Reference:  # fmt: skip
     """The course's planned reference (planned once per process for the same map, planner
     and timing; a planning failure is remembered too)."""
+
+    def make() -> Reference:
+        try:
+            return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+        except MapError as exc:
+            raise UsageError(f"obstacles: {exc}") from exc
+
     key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
                      sort_keys=True, default=str)  # fmt: skip
-    if key not in _REFERENCES:
-        try:
-            _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt,
-                                              duration=sim.duration)  # fmt: skip
-        except MapError as exc:
-            _REFERENCES[key] = UsageError(f"obstacles: {exc}")
-    found = _REFERENCES[key]
-    if isinstance(found, UsageError):
-        raise UsageError(str(found))
-    return found
+    return _remembered(_REFERENCES, key, make)
 
 
 def build_compensation(cfg: Config, robot: RobotParams, sim: SimSettings

@@ -286,14 +286,22 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
 
 
 def _job_dirs(sweep_dir: Path) -> list[Path]:
-    """The job directories of a sweep, in job order: ``0/``, ``1/``, ... by default, or any
+    """The job directories of a sweep, in job order (see :func:`job_dirs_by_number`)."""
+    return list(job_dirs_by_number(sweep_dir).values())
+
+
+def job_dirs_by_number(sweep_dir: Path) -> dict[int, Path]:
+    """Job number -> directory, in job order: ``0/``, ``1/``, ... by default, or any
     directory whose ``.hydra/hydra.yaml`` gives its job number (``hydra.sweep.subdir`` set,
-    e.g. to ``${hydra.job.override_dirname}``)."""
+    e.g. to ``${hydra.job.override_dirname}``); of two with one number, the first by name."""
     found = []
     for d in sweep_dir.iterdir():
         if d.is_dir() and (num := _job_number(d)) is not None:
             found.append((num, d.name, d))
-    return [d for _, _, d in sorted(found)]
+    out: dict[int, Path] = {}
+    for num, _, d in sorted(found):
+        out.setdefault(num, d)
+    return out
 
 
 def _job_number(job_dir: Path) -> int | None:
