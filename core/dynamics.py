@@ -110,11 +110,12 @@ def steering_branch(direction: float, p: np.ndarray) -> tuple[float, float]:
 @njit(cache=True, error_model="numpy")
 def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t: float,
                 max_steer: float) -> tuple[float, float]:  # fmt: skip
-    """Exact rate-lag servo response after time t under a held command.
+    """Exact rate-lag servo response after time t under a held command, clamped at the stop.
 
     Solves delta' = omega, tau*omega' = rate_target - omega (rate_target = ca*u1) in closed
-    form, then applies the mechanical stop |delta| <= max_steer (omega = 0 at the stop).
-    Returns (delta, omega).
+    form, then clamps to the mechanical stop |delta| <= max_steer (omega = 0 at the stop).
+    The clamp alone is exact only up to the moment of a hit: :func:`servo_plan` splits the
+    period there. Returns (delta, omega).
     """
     em1 = math.expm1(-t / tau)  # exp(-t/tau) - 1, accurate for t << tau
     omega = rate_target + (omega0 - rate_target) * (1.0 + em1)
@@ -126,6 +127,116 @@ def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t:
         delta = -max_steer
         omega = max(omega, 0.0)
     return delta, omega
+
+
+@njit(cache=True, error_model="numpy")
+def _free_angle(delta0: float, omega0: float, g: float, tau: float, t: float) -> float:
+    return delta0 + g * t - (omega0 - g) * tau * math.expm1(-t / tau)
+
+
+@njit(cache=True, error_model="numpy")
+def stop_hit(delta0: float, omega0: float, g: float, tau: float, horizon: float,
+             max_steer: float) -> tuple[float, float]:  # fmt: skip
+    """First time in (0, horizon] at which the free servo from (delta0, omega0), strictly
+    inside the stops, reaches one, and which (+1 upper, -1 lower); (inf, 0) if it does not.
+
+    omega(t) = g + (omega0 - g) exp(-t/tau) is monotone, so delta(t) has at most one
+    extremum: the hit is bracketed by the period's end or that extremum and found by
+    bisection to machine precision.
+    """
+    for side in (1.0, -1.0):
+        f0 = side * delta0 - max_steer
+        if f0 >= 0.0:
+            continue
+        end = horizon
+        rate_g = side * g
+        rate_0 = side * omega0
+        if rate_0 > 0.0 > rate_g:  # moves toward this stop, then turns back: the extremum
+            end = min(horizon, -tau * math.log(rate_g / (rate_g - rate_0)))
+        if side * _free_angle(delta0, omega0, g, tau, end) - max_steer <= 0.0:
+            continue
+        lo = 0.0
+        hi = end
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            if side * _free_angle(delta0, omega0, g, tau, mid) - max_steer > 0.0:
+                hi = mid
+            else:
+                lo = mid
+            if hi - lo <= 4e-16 * horizon:
+                break
+        return hi, side
+    return math.inf, 0.0
+
+
+# A period's servo motion is at most MAX_SEGMENTS pieces, each smooth: free, or held at a stop.
+MAX_SEGMENTS = 3
+ServoPlan = tuple[float, float, float, float, float, float, float, float, float, float, float,
+                  float]  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def servo_plan(delta0: float, omega0: float, g: float, tau: float, dt: float,
+               max_steer: float) -> ServoPlan:  # fmt: skip
+    """The servo's exact motion over one period under the held rate target g, as pieces.
+
+    A piece starts at time t_k from (delta_k, omega_k) and is free (the closed form of
+    :func:`steering_at`) or held at a stop (delta = +-max_steer, omega = 0, while g pushes
+    into it). A hit ends a free piece: the wheels stop there (omega -> 0, a perfectly
+    inelastic stop) and the next piece starts, held if g pushes on, free if it pulls away.
+    Returns (t_k, delta_k, omega_k, held_k) for k = 0, 1, 2; unused pieces start at inf.
+    """
+    t = np.full(MAX_SEGMENTS, math.inf)
+    d = np.zeros(MAX_SEGMENTS)
+    w = np.zeros(MAX_SEGMENTS)
+    held = np.zeros(MAX_SEGMENTS)
+    t[0] = 0.0
+    d[0] = min(max(delta0, -max_steer), max_steer)
+    w[0] = omega0
+    if abs(d[0]) >= max_steer and d[0] * omega0 >= 0.0:  # on a stop, not leaving it
+        w[0] = 0.0
+        if d[0] * g >= 0.0:
+            held[0] = 1.0  # pushed into it
+    for k in range(MAX_SEGMENTS - 1):
+        if held[k] > 0.0:
+            break
+        start = t[k]
+        hit, side = stop_hit(d[k], w[k], g, tau, dt - start, max_steer)
+        if start + hit >= dt:
+            break
+        t[k + 1] = start + hit
+        d[k + 1] = side * max_steer
+        w[k + 1] = 0.0
+        held[k + 1] = 1.0 if side * g >= 0.0 else 0.0
+    return (t[0], d[0], w[0], held[0], t[1], d[1], w[1], held[1], t[2], d[2], w[2],
+            held[2])  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def servo_at(plan: ServoPlan, g: float, tau: float, t: float, max_steer: float,
+             after: bool) -> tuple[float, float]:  # fmt: skip
+    """(delta, omega) at time t of the period from a :func:`servo_plan`.
+
+    At a piece's start time t_k, ``after`` picks the new piece (at rest on the stop) and
+    otherwise the piece that ends there (its rate of impact): an RK4 step that ends at a hit
+    sees its own smooth piece at its last stage.
+    """
+    k = 0
+    if t > plan[4] or (after and t == plan[4]):
+        k = 1
+    if t > plan[8] or (after and t == plan[8]):
+        k = 2
+    if plan[4 * k + 3] > 0.0:
+        return plan[4 * k + 1], 0.0
+    # a free piece is smooth up to and including its end: its rate there is the rate of
+    # impact (the next piece starts at rest); the clip only removes bisection's last ulp
+    d0 = plan[4 * k + 1]
+    w0 = plan[4 * k + 2]
+    s = t - plan[4 * k]
+    em1 = math.expm1(-s / tau)
+    omega = g + (w0 - g) * (1.0 + em1)
+    delta = d0 + g * s - (w0 - g) * tau * em1
+    return min(max(delta, -max_steer), max_steer), omega
 
 
 @njit(cache=True, error_model="numpy")
@@ -405,6 +516,7 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
     rate_target = gain * u1
     max_steer = p[P_MAX_STEER]
     misalign = p[P_MISALIGN]
+    plan = servo_plan(delta0, omega0, rate_target, tau, dt, max_steer)
 
     x = states[b, X]
     y = states[b, Y]
@@ -413,33 +525,49 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
     vy = states[b, VY] if dynamic else 0.0
     r = states[b, YAW_RATE] if dynamic else 0.0
     h = dt / substeps
-    d_b, w_b = delta0, omega0
-    st_a = steer_stage(delta0, omega0, misalign)
+    # a stop hit is a kink in the steering: RK4 steps end there (split sub-steps), so each
+    # step integrates one smooth piece and keeps its order
+    breaks = (plan[4], plan[8])
+    d_b, w_b = plan[1], plan[2]
+    st_a = steer_stage(d_b, w_b, misalign)
     for i in range(substeps):
-        t0 = i * h
-        d_m, w_m = steering_at(delta0, omega0, rate_target, tau, t0 + 0.5 * h, max_steer)
-        d_b, w_b = steering_at(delta0, omega0, rate_target, tau, t0 + h, max_steer)
-        st_m = steer_stage(d_m, w_m, misalign)
-        st_b = steer_stage(d_b, w_b, misalign)
-        k1 = mechanical_rhs(x, y, psi, vx, vy, r, st_a, u2, p, dynamic)
-        hh = 0.5 * h
-        k2 = mechanical_rhs(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2], vx + hh * k1[3],
-                            vy + hh * k1[4],
-                            r + hh * k1[5], st_m, u2, p, dynamic)  # fmt: skip
-        k3 = mechanical_rhs(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2], vx + hh * k2[3],
-                            vy + hh * k2[4],
-                            r + hh * k2[5], st_m, u2, p, dynamic)  # fmt: skip
-        k4 = mechanical_rhs(x + h * k3[0], y + h * k3[1], psi + h * k3[2], vx + h * k3[3],
-                            vy + h * k3[4],
-                            r + h * k3[5], st_b, u2, p, dynamic)  # fmt: skip
-        c = h / 6.0
-        x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        y += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        psi += c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        vx += c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-        vy += c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-        r += c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
-        st_a = st_b
+        t_a = i * h
+        t_end = dt if i == substeps - 1 else (i + 1) * h
+        while t_a < t_end:
+            t_b = t_end
+            for tb in breaks:
+                if t_a < tb < t_b:
+                    t_b = tb
+            hs = t_b - t_a
+            d_m, w_m = servo_at(plan, rate_target, tau, t_a + 0.5 * hs, max_steer, True)
+            d_b, w_b = servo_at(plan, rate_target, tau, t_b, max_steer, False)
+            st_m = steer_stage(d_m, w_m, misalign)
+            st_b = steer_stage(d_b, w_b, misalign)
+            k1 = mechanical_rhs(x, y, psi, vx, vy, r, st_a, u2, p, dynamic)
+            hh = 0.5 * hs
+            k2 = mechanical_rhs(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2],
+                                vx + hh * k1[3], vy + hh * k1[4], r + hh * k1[5], st_m, u2, p,
+                                dynamic)  # fmt: skip
+            k3 = mechanical_rhs(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2],
+                                vx + hh * k2[3], vy + hh * k2[4], r + hh * k2[5], st_m, u2, p,
+                                dynamic)  # fmt: skip
+            k4 = mechanical_rhs(x + hs * k3[0], y + hs * k3[1], psi + hs * k3[2],
+                                vx + hs * k3[3], vy + hs * k3[4], r + hs * k3[5], st_b, u2, p,
+                                dynamic)  # fmt: skip
+            c = hs / 6.0
+            x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            y += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            psi += c * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            vx += c * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+            vy += c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+            r += c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+            if t_b == breaks[0] or t_b == breaks[1]:  # the next piece starts at rest
+                d_b, w_b = servo_at(plan, rate_target, tau, t_b, max_steer, True)
+                st_b = steer_stage(d_b, w_b, misalign)
+            st_a = st_b
+            t_a = t_b
+    if abs(d_b) >= max_steer and d_b * w_b > 0.0:  # reached the stop at the period's end
+        w_b = 0.0
     out[b, X] = x
     out[b, Y] = y
     out[b, PSI] = psi

@@ -169,6 +169,68 @@ def test_steering_servo_matches_its_ode():
         assert w == pytest.approx(sol.sol(t)[1], abs=1e-10)
 
 
+def _servo_with_stop(d0, w0, g, tau, t_end, stop):
+    """solve_ivp of the servo with the stop as an event: at a hit omega -> 0, then held while
+    g pushes into the stop, free again if it pulls away."""
+    t, z = 0.0, np.array([d0, w0])
+    while t < t_end:
+
+        def hit(_t, y):
+            return abs(y[0]) - stop
+
+        hit.terminal = True
+        hit.direction = 1
+        sol = solve_ivp(lambda _t, y: [y[1], (g - y[1]) / tau], (t, t_end), z, events=hit,
+                        rtol=1e-12, atol=1e-14)  # fmt: skip
+        t, z = sol.t[-1], sol.y[:, -1]
+        if sol.status != 1:
+            break
+        z = np.array([math.copysign(stop, z[0]), 0.0])
+        if z[0] * g >= 0:  # held there to the end
+            break
+    return z
+
+
+@pytest.mark.parametrize(
+    "d0, w0, g",
+    [(0.45, 4.0, 5.0), (0.45, 9.0, -3.0), (-0.5, -2.0, 1.0), (0.0, 0.0, 5.0), (math.radians(30), 0.0, 2.0),
+     (math.radians(30), 0.0, -2.0)],
+)
+def test_servo_plan_matches_the_ode_with_the_stop_as_an_event(d0, w0, g):
+    """Hit, hold and release at the stop, within one period, against an event-driven solver
+    (among them a servo that overshoots to the stop and turns back within the period)."""
+    tau, stop = 0.01, math.radians(30)
+    for t_end in (0.002, 0.01, 0.03, 0.1):
+        plan = dyn.servo_plan(d0, w0, g, tau, t_end, stop)
+        d, w = dyn.servo_at(plan, g, tau, t_end, stop, True)
+        ref = _servo_with_stop(d0, w0, g, tau, t_end, stop)
+        assert d == pytest.approx(ref[0], abs=1e-10)
+        assert w == pytest.approx(ref[1], abs=1e-8)
+
+
+def test_a_stop_hit_keeps_rk4_fourth_order_and_energy():
+    """The lossless no-slip plant (no drive, no damping, no rolling resistance) conserves
+    T = M(delta) v_x^2 / 2 exactly in continuous time, also when the wheels hit the stop
+    (delta stays continuous). Steered into the stop mid-period, the energy error of the
+    scheme falls with the sub-step h at RK4's order 4 (a kink inside a step gives order 1:
+    it was 1e-3 of T, whatever the sub-steps)."""
+    robot = RobotParams(drive_damping=0.0, rolling_resistance=0.0)
+    errors = []
+    for n in (1, 2, 4, 8):
+        plant = Plant.create(robot, AsymmetryParams(), GroundParams(0.8), dt=0.01, substeps=n)
+        s0 = plant.initial_state(1, v_x=1.0, delta=0.40, omega_delta=3.0)
+        cmds = np.zeros((3, 1, 2))
+        cmds[:, 0, 0] = 5.0  # full rate: the stop (0.5236 rad) is hit in the third period
+        s = plant.rollout(s0, cmds)[:, 0]
+        assert s[2, dyn.DELTA] < math.radians(30) == s[3, dyn.DELTA]
+        p = _p(plant)
+        energy = [0.5 * dyn.mass_term(r[dyn.DELTA], p) * r[dyn.VX] ** 2 for r in s]
+        errors.append(abs(energy[-1] / energy[0] - 1.0))
+    slope = np.polyfit(np.log([1, 2, 4, 8]), np.log(errors), 1)[0]
+    assert slope < -3.7, errors
+    assert errors[0] < 1e-5
+
+
 # --- discretization against a general ODE solver ------------------------------------------------
 
 
