@@ -94,9 +94,8 @@ def _hook(k: int, states: np.ndarray, references: np.ndarray, commands: np.ndarr
     return out
 
 
-@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
-@pytest.mark.parametrize("case", ["network", "hook"])
-def test_network_and_hook_runs_give_the_recorded_run(case):
+def extra_run(case: str) -> dict[str, str | None]:
+    """Digests of the ``network`` or ``hook`` case (also what record_golden.py records)."""
     overrides = ["obstacles=shapes", "asymmetry=asymmetric", "plant=dynamic", "sim.duration=40"]
     exp = build_simulation(compose("simulate", overrides)).experiment
     assert exp is not None
@@ -106,18 +105,27 @@ def test_network_and_hook_runs_give_the_recorded_run(case):
         run = run_closed_loop(*args, compensation=comp, network=_network())
     else:
         run = run_closed_loop(*args, correction=_hook)
-    want = GOLDEN["extra"][case]
     assert np.abs(run.corrections).max() > 1e-3  # the correction acted
     got = {"states": run.states, "commands": run.commands, "corrections": run.corrections,
            "demand": run.steer_demand, "estimates": run.estimates}  # fmt: skip
-    assert {k: _digest(v) for k, v in got.items()} == want
+    return {k: _digest(v) for k, v in got.items()}
 
 
-@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
-def test_training_data_is_the_recorded_dataset():
+def extra_training_data() -> dict[str, str | None]:
+    """Digests of a small training set (also what record_golden.py records)."""
     asymmetry = AsymmetryParams(**yaml.safe_load((CONF / "asymmetry/asymmetric.yaml").read_text()))
     data = generate(DataSettings(trajectories=6, samples=2000, seed=3), RobotParams(), asymmetry,
                     plant_kind="dynamic", dt=0.01, surface=None, planner=PlannerParams(),
                     gains=ControllerGains())  # fmt: skip
-    got = {k: _digest(getattr(data, k)) for k in ("features", "targets", "trajectory", "time")}
-    assert got == GOLDEN["extra"]["training_data"]
+    return {k: _digest(getattr(data, k)) for k in ("features", "targets", "trajectory", "time")}
+
+
+@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
+@pytest.mark.parametrize("case", ["network", "hook"])
+def test_network_and_hook_runs_give_the_recorded_run(case):
+    assert extra_run(case) == GOLDEN["extra"][case]
+
+
+@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
+def test_training_data_is_the_recorded_dataset():
+    assert extra_training_data() == GOLDEN["extra"]["training_data"]

@@ -8,6 +8,7 @@ import itertools
 import json
 import platform
 import subprocess
+import sys
 from pathlib import Path
 
 import numba
@@ -59,6 +60,12 @@ def main() -> None:
                       "left out) and sha256 digests of the float64 arrays",
               "runs": runs}  # fmt: skip
     path = Path(__file__).with_name("closed_loop_golden.json")
+    sys.path.insert(0, str(Path(__file__).parents[1]))
+    import test_golden  # noqa: PLC0415 (the extra cases are defined beside their tests)
+
+    golden["extra"] = {"network": test_golden.extra_run("network"),
+                       "hook": test_golden.extra_run("hook"),
+                       "training_data": test_golden.extra_training_data()}  # fmt: skip
     path.write_text(json.dumps(golden, indent=1) + "\n")
 
 
