@@ -193,8 +193,14 @@ def _servo_with_stop(d0, w0, g, tau, t_end, stop):
 
 @pytest.mark.parametrize(
     "d0, w0, g",
-    [(0.45, 4.0, 5.0), (0.45, 9.0, -3.0), (-0.5, -2.0, 1.0), (0.0, 0.0, 5.0), (math.radians(30), 0.0, 2.0),
-     (math.radians(30), 0.0, -2.0)],
+    [
+        (0.45, 4.0, 5.0),
+        (0.45, 9.0, -3.0),
+        (-0.5, -2.0, 1.0),
+        (0.0, 0.0, 5.0),
+        (math.radians(30), 0.0, 2.0),
+        (math.radians(30), 0.0, -2.0),
+    ],  # fmt: skip
 )
 def test_servo_plan_matches_the_ode_with_the_stop_as_an_event(d0, w0, g):
     """Hit, hold and release at the stop, within one period, against an event-driven solver
