@@ -99,7 +99,7 @@ MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keep
 BATCH_KEYS = ("friction", "seed")
 BATCH_GROUPS = ("robot", "asymmetry", "surface", "controller")
 BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_offset",
-                  "initial_heading_offset",  # closed loop
+                  "initial_heading_offset", "stop_at_collision",  # closed loop
                   "drive_voltage", "steer_rate_command", "steer_duration", "fit_start")  # fmt: skip
 # a shard's counts (its metrics.csv)
 SHARD_COLUMNS = ("points", "ok", "failed", "diverged", "sim_time", "robot_steps_per_s")
@@ -632,7 +632,7 @@ def _closed_loop_columns() -> list[str]:
     """The metric columns of a closed loop's metrics.csv, in its order (sim_time included)."""
     from ackermann.core.population import METRICS  # noqa: PLC0415 (numba kernels: in the job)
 
-    names = list(METRICS)
+    names = list(METRICS) + ["outcome"]
     names.insert(names.index("returned_home") + 1, "sim_time")
     return names
 
@@ -644,6 +644,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         run_turn_tests,
     )
 
+    from . import output  # noqa: PLC0415 (its figures: in the job)
     from .tasks import run_and_write  # noqa: PLC0415 (its figures: in the job)
 
     plan = read_plan(sweep_dir)
@@ -681,12 +682,13 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         columns = _closed_loop_columns()
         for b, (r, _, setup, ids) in enumerate(built):
             if not np.isnan(diverged_at[b]):
-                rows[r].update(status="failed", reason=f"diverged at t = {diverged_at[b]:.4g} "
-                               "s (a state turned NaN or infinite)")  # fmt: skip
+                rows[r].update(outcome="diverged", status="failed",
+                               reason=f"diverged at t = {diverged_at[b]:.4g} s (a state turned "
+                               "NaN or infinite)")  # fmt: skip
                 continue
             metrics = {name: (share if name == "sim_time" else found[name][b].item())
                        for name in columns}  # fmt: skip
-            rows[r].update({**metrics, **ids, "status": "ok", "reason": ""})
+            rows[r].update({**output.metrics_row(metrics, ids), "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
     elif built:
         setups = [setup for _, _, setup, _ in built]

@@ -14,7 +14,12 @@ import numpy as np
 
 from ackermann.core.dynamics import P_MISALIGN
 from ackermann.core.plant import Plant
-from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
+from ackermann.core.scenarios import (
+    DIRECTIONS,
+    LATE_METRICS,
+    ClosedLoopResult,
+    TurnTestResult,
+)
 
 from . import DISTRIBUTION, figures
 from .files import one_row, write_csv, write_json
@@ -118,4 +123,11 @@ def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, An
                          "goal_time": result.reference.goal_time,
                          "path_length": float(result.reference.s[-1])}  # fmt: skip
     write_json(run_dir / "run.json", info)
-    write_csv(run_dir / "metrics.csv", one_row({**result.metrics, **ids}))
+    write_csv(run_dir / "metrics.csv", one_row(metrics_row(result.metrics, ids)))
+
+
+def metrics_row(metrics: dict[str, Any], ids: dict[str, Any]) -> dict[str, Any]:
+    """A closed loop's metrics.csv row: its metrics, the run's identifiers, then the metrics
+    added since (``LATE_METRICS``), so that earlier columns keep their places."""
+    late = {k: metrics[k] for k in LATE_METRICS if k in metrics}
+    return {**{k: v for k, v in metrics.items() if k not in late}, **ids, **late}

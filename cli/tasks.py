@@ -45,14 +45,17 @@ def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> s
             f"{result.radius_right:.4f} m, asymmetry {result.radius_asymmetry:.3g}"
         )
     m = result.metrics
-    course = ", ".join(
-        [
-            "goal reached" if m["goal_reached"] else "goal NOT reached",
-            "returned home" if m["returned_home"] else "NOT returned home",
-            f"{m['collisions']} collision{'s' if m['collisions'] != 1 else ''}",
-        ]
-    )
-    return (f"closed loop on {ids['map']}: {course}\n"
+    parts = [
+        "goal reached" if m["goal_reached"] else "goal NOT reached",
+        "returned home" if m["returned_home"] else "NOT returned home",
+        f"{m['collisions']} collision{'s' if m['collisions'] != 1 else ''}",
+    ]
+    if m["outcome"] == "collided":
+        ended = result.run.t[-1] == m["first_collision_time"]
+        parts.append(f"first contact at t = {m['first_collision_time']:.2f} s"
+                     + (", where the run ended" if ended else ""))  # fmt: skip
+    course = ", ".join(parts)
+    return (f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
             f"  rms_error_steady {m['rms_error_steady']:.4f} m, max_error "
             f"{m['max_error']:.4f} m, min_clearance {m['min_clearance']:.3f} m")  # fmt: skip
 

@@ -62,13 +62,12 @@ STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
     P_MOTOR_MASS,
     P_ROUGH_LAT,
     P_ROUGH_YAW,
-) = range(33)
+    P_SLIP_SPEED,
+) = range(34)
 # surface unevenness: two random fields of N_MODES cosines, each (k_x, k_y, phase) [1/m, rad]
 N_MODES = 16
-P_FIELD = 33
+P_FIELD = 34
 N_PARAMS = P_FIELD + 2 * 3 * N_MODES
-
-KINEMATIC_RELAX_TIME = 0.02  # [s] pull of (v_y, yaw_rate) to their no-slip values at low speed
 
 
 @njit(cache=True, error_model="numpy")
@@ -327,7 +326,8 @@ def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer
 
 @njit(cache=True, error_model="numpy")
 def blend_weight(v_x: float, p: np.ndarray) -> float:
-    """Weight of the slip model: 0 below P_BLEND_LO, 1 above P_BLEND_HI, smoothstep between."""
+    """Fade-in of the ground's unevenness with speed: 0 below P_BLEND_LO, 1 above
+    P_BLEND_HI, smoothstep between (a standing robot is not shaken)."""
     lo = p[P_BLEND_LO]
     hi = p[P_BLEND_HI]
     if v_x <= lo:
@@ -339,6 +339,19 @@ def blend_weight(v_x: float, p: np.ndarray) -> float:
 
 
 @njit(cache=True, error_model="numpy")
+def slip_angle(v_long: float, v_lat: float, slip_speed: float) -> float:
+    """Slip angle [rad] of a tire whose contact point moves at (v_long, v_lat) in its own
+    frame: -atan(v_lat / max(|v_long|, slip_speed)).
+
+    Above the slip speed this is the usual kinematic slip angle (forwards and in reverse);
+    below it the tire acts as a lateral damper of rate C / slip_speed, which keeps the model
+    integrable at standstill, holds the no-slip constraint there (zero lateral slip, zero
+    force) and, like every tire force here, only ever takes energy out of the motion.
+    """
+    return -math.atan(v_lat / max(abs(v_long), slip_speed))
+
+
+@njit(cache=True, error_model="numpy")
 def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2: float,
                 p: np.ndarray
                 ) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
@@ -347,7 +360,8 @@ def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2:
     Front axle lumped (Ackermann geometry), rear wheels separate at +-b/2 with their own
     stiffness (Cs_left, Cs_right), drive share and load (static split plus lateral load
     transfer m a_y h/b). Each tire's force stays inside its friction circle mu F_z: the drive
-    force is capped first, the lateral force gets what adhesion is left.
+    force is capped first, the lateral force gets what adhesion is left. F_yf acts along the
+    front wheels' lateral axis, the rear forces along the body axes.
     """
     m = p[P_MASS]
     g = p[P_GRAVITY]
@@ -356,15 +370,20 @@ def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2:
     lr = p[P_REAR_DIST]
     half_track = 0.5 * p[P_TRACK]
     mu = p[P_FRICTION]
+    slip_speed = p[P_SLIP_SPEED]
     fz_front = m * g * lr / l
     fz_rear = m * g * lf / l
     transfer = clip((lf / l) * m * v_x * yaw_rate * p[P_CG_HEIGHT] / p[P_TRACK], 0.5 * fz_rear)
     fz_left = max(0.5 * fz_rear - transfer, 0.0)
     fz_right = max(0.5 * fz_rear + transfer, 0.0)
 
-    alpha_f = wheel_angle - math.atan2(v_y + lf * yaw_rate, v_x)
-    alpha_l = -math.atan2(v_y - lr * yaw_rate, v_x - half_track * yaw_rate)
-    alpha_r = -math.atan2(v_y - lr * yaw_rate, v_x + half_track * yaw_rate)
+    c = math.cos(wheel_angle)
+    s = math.sin(wheel_angle)
+    v_front = v_y + lf * yaw_rate  # body-y speed of the front contact point
+    alpha_f = slip_angle(c * v_x + s * v_front, -s * v_x + c * v_front, slip_speed)
+    v_rear = v_y - lr * yaw_rate
+    alpha_l = slip_angle(v_x - half_track * yaw_rate, v_rear, slip_speed)
+    alpha_r = slip_angle(v_x + half_track * yaw_rate, v_rear, slip_speed)
 
     fd = motor_force(v_x, u2, p)
     fx_l = soft_clip(0.5 * p[P_TORQUE_L] * fd, mu * fz_left)
@@ -381,50 +400,28 @@ def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2:
 def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle: float,
                 tan_d: float, cos_d: float, sin_d: float, steer_rate: float, u2: float,
                 p: np.ndarray) -> tuple[float, float, float, float, float, float]:  # fmt: skip
-    """Slip (single-track, per-wheel rear) model blended with the no-slip model at low speed.
+    """Slip model (single-track front, per-wheel rear) at every speed: d/dt of
+    (x, y, psi, v_x, v_y, yaw_rate).
 
-    d/dt of (x, y, psi, v_x, v_y, yaw_rate). Above P_BLEND_HI:
       m (v_x' - r v_y) = F_xl + F_xr - F_yf sin(delta) - F_rr
       m (v_y' + r v_x) = F_yl + F_yr + F_yf cos(delta)
       J r' = lf F_yf cos(delta) - lr (F_yl + F_yr) + (b/2)(F_xr - F_xl)
-    Below P_BLEND_LO the no-slip model drives v_x and holds (v_y, r) on their kinematic values
-    Cl tan(delta) v_x and tan(delta) v_x / l; in between, a smoothstep blend of the two
-    (the slip model is stiff, ~(C_f + C_r)/(m v_x), as v_x -> 0).
+
+    The body's acceleration is the tires' force over m, and each tire's force is inside its
+    friction circle, so |a| <= (mu + c_rr) g in every regime; at low speed the slip angles'
+    floor (:func:`slip_angle`) keeps it integrable. (``tan_d`` and ``steer_rate`` are the
+    no-slip model's; unused here.)
     """
     m = p[P_MASS]
-    l = p[P_WHEELBASE]
-    w = blend_weight(v_x, p)
-    dvx = 0.0
-    dvy = 0.0
-    dr = 0.0
-    if w > 0.0:
-        f = tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p)
-        cd = cos_d
-        sd = sin_d
-        f_roll = rolling_force(v_x, p)
-        dvx = (f[1] + f[3] - f[0] * sd - f_roll + m * yaw_rate * v_y) / (m + p[P_MOTOR_MASS])
-        dvy = (f[2] + f[4] + f[0] * cd) / m - yaw_rate * v_x
-        dr = (
-            p[P_FRONT_DIST] * f[0] * cd
-            - p[P_REAR_DIST] * (f[2] + f[4])
-            + 0.5 * p[P_TRACK] * (f[3] - f[1])
-        ) / p[P_INERTIA]
-    if w < 1.0:
-        t = tan_d
-        cd = cos_d
-        dvx_k = _longitudinal_accel(v_x, u2, t, cd, steer_rate, p)
-        # d/dt [tan(delta) v_x] = sec^2(delta) delta' v_x + tan(delta) v_x'
-        d_tv = steer_rate * v_x / (cd * cd) + t * dvx_k
-        cl = p[P_REAR_DIST] / l
-        dvy_k = cl * d_tv + (cl * t * v_x - v_y) / KINEMATIC_RELAX_TIME
-        # the no-slip constraint is held by tire forces too: body lateral acceleration
-        # dv_y + r v_x stays within adhesion, mu g
-        a_lat = soft_clip(dvy_k + yaw_rate * v_x, p[P_FRICTION] * p[P_GRAVITY])
-        dvy_k = a_lat - yaw_rate * v_x
-        dr_k = d_tv / l + (t * v_x / l - yaw_rate) / KINEMATIC_RELAX_TIME
-        dvx = w * dvx + (1.0 - w) * dvx_k
-        dvy = w * dvy + (1.0 - w) * dvy_k
-        dr = w * dr + (1.0 - w) * dr_k
+    f = tire_forces(v_x, v_y, yaw_rate, wheel_angle, u2, p)
+    f_roll = rolling_force(v_x, p)
+    dvx = (f[1] + f[3] - f[0] * sin_d - f_roll + m * yaw_rate * v_y) / (m + p[P_MOTOR_MASS])
+    dvy = (f[2] + f[4] + f[0] * cos_d) / m - yaw_rate * v_x
+    dr = (
+        p[P_FRONT_DIST] * f[0] * cos_d
+        - p[P_REAR_DIST] * (f[2] + f[4])
+        + 0.5 * p[P_TRACK] * (f[3] - f[1])
+    ) / p[P_INERTIA]
     cp = math.cos(psi)
     sp = math.sin(psi)
     return v_x * cp - v_y * sp, v_x * sp + v_y * cp, yaw_rate, dvx, dvy, dr
@@ -442,7 +439,7 @@ def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_r
     if dynamic:
         d = dynamic_rhs(psi, v_x, v_y, yaw_rate, wheel, tan_d, cos_d, sin_d, rate, u2, p)
         if p[P_ROUGH_LAT] > 0.0 or p[P_ROUGH_YAW] > 0.0:
-            w = blend_weight(v_x, p)  # the slip model's share: where tires can slide
+            w = blend_weight(v_x, p)  # faded in with speed: a robot at rest is not shaken
             lat, yaw = surface_field(x, y, p)
             return (d[0], d[1], d[2], d[3], d[4] + w * p[P_ROUGH_LAT] * lat,
                     d[5] + w * p[P_ROUGH_YAW] * yaw)  # fmt: skip

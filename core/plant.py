@@ -30,8 +30,9 @@ PLANT_KINDS: tuple[str, ...] = ("kinematic", "dynamic")
 PARALLEL_MIN_BATCH = 64  # below this, threads cost more than they save
 MAX_SUBSTEPS = 1000  # RK4 sub-steps per control period a plant may need (sim.substeps's cap)
 
-BLEND_SPEED_LOW = 0.05  # [m/s] below: no-slip model only (dynamic plant)
-BLEND_SPEED_HIGH = 0.25  # [m/s] above: slip model only
+SLIP_SPEED = 0.15  # [m/s] slip angles' floor under the contact speed (dynamic plant)
+ROUGHNESS_SPEED_LOW = 0.05  # [m/s] the ground's unevenness fades in from here ...
+ROUGHNESS_SPEED_HIGH = 0.25  # [m/s] ... to full above this
 BRANCH_BLEND = 0.005  # [rad/s] width of the steering-branch blend in u1 + omega
 ROLLING_SMOOTHING = 0.01  # [m/s] width of the rolling-resistance sign smoothing
 
@@ -92,8 +93,9 @@ def pack_parameters(
     p[dyn.P_MAX_STEER] = robot.max_steer
     p[dyn.P_MAX_STEER_CMD] = robot.max_steer_rate_command
     p[dyn.P_MAX_VOLTAGE] = robot.max_drive_voltage
-    p[dyn.P_BLEND_LO] = BLEND_SPEED_LOW
-    p[dyn.P_BLEND_HI] = BLEND_SPEED_HIGH
+    p[dyn.P_SLIP_SPEED] = SLIP_SPEED
+    p[dyn.P_BLEND_LO] = ROUGHNESS_SPEED_LOW
+    p[dyn.P_BLEND_HI] = ROUGHNESS_SPEED_HIGH
     p[dyn.P_BRANCH_EPS] = BRANCH_BLEND
     p[dyn.P_ROLLING_EPS] = ROLLING_SMOOTHING
     p[dyn.P_MOTOR_MASS] = robot.reflected_motor_mass
@@ -123,13 +125,12 @@ def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
 
     Fastest modes: the drive's mechanical pole CVx/(CFD m) (1000 /s for the paper's literal
     gains) and, on the slip plant, the lateral tire pole (C_f + C_rl + C_rr)/(m v) at the
-    middle of the blend band, where the slip model first carries weight.
+    slip angles' speed floor, where it is fastest.
     """
     rate = p[dyn.P_DRIVE_DAMPING] / (p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS])
     if plant_kind == "dynamic":
         stiffness = p[dyn.P_FRONT_STIFF] + p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R]
-        v_mid = 0.5 * (p[dyn.P_BLEND_LO] + p[dyn.P_BLEND_HI])
-        rate = max(rate, stiffness / (p[dyn.P_MASS] * v_mid))
+        rate = max(rate, stiffness / (p[dyn.P_MASS] * p[dyn.P_SLIP_SPEED]))
     return max(1, math.ceil(rate * dt - 1e-9))
 
 

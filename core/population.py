@@ -32,13 +32,13 @@ from .closed_loop import network_arrays, phases, scratch
 from .experiment import ClosedLoopExperiment, reference_samples
 from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
-from .scenarios import TurnTest
+from .scenarios import TurnTest, outcome_of
 from .sensors import footprint_clearance, pack_obstacles
 
 # evaluate_closed_loop's metrics, in its order, but for sim_time (the batch's wall time)
 METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
            "collisions", "min_clearance", "goal_reached", "returned_home", "steer_saturation",
-           "a_lat_rms", "a_lat_oscillation")  # fmt: skip
+           "a_lat_rms", "a_lat_oscillation", "first_collision_time")  # fmt: skip
 INTEGER_METRICS = ("collisions",)
 BOOLEAN_METRICS = ("goal_reached", "returned_home")
 OSCILLATION_SPAN = 0.5  # [s] the moving average of scenarios._oscillation
@@ -53,9 +53,10 @@ class Population:
         metrics: name -> ``(B,)``: the metric columns of ``metrics.csv`` (``METRICS``: all but
             ``sim_time``, which is the batch's); NaN for a robot that diverged, but
             ``collisions`` (int, -1 there) and ``goal_reached``/``returned_home`` (bool, False
-            there).
+            there); and ``outcome`` (str, of ``scenarios.OUTCOMES``).
         diverged_at: ``(B,)`` [s] the time of the first non-finite state; NaN if none.
-        final_states: ``(B, n_states)`` the states at the end (NaN where diverged).
+        final_states: ``(B, n_states)`` the states at the end of each run (its first contact
+            where the run ends there; NaN where diverged).
         sim_time: [s] wall time of the batch (all robots).
     """
 
@@ -97,22 +98,49 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
              uniform: bool, i0: int, i1: int, footprint: np.ndarray, goal: np.ndarray,
              start: np.ndarray, tolerances: np.ndarray, max_cmd: float, circles: np.ndarray,
              edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray, n_avg: int,
-             out: np.ndarray) -> None:  # fmt: skip
-    """The metrics of one robot's run (``METRICS`` order) into ``out``: states ``(K+1, 1, n)``,
+             out: np.ndarray) -> int:  # fmt: skip
+    """The metrics of one robot's run (``METRICS`` order) into ``out``; returns the index of
+    its last sample (the first contact where the run ends there): states ``(K+1, 1, n)``,
     commands ``(K, 1, 2)``, its reference ``(K+1, 6)``, the steady window ``i0..i1`` (empty:
     every sample), footprint (rear, front, half width), tolerances (goal, home), bounds
     (x0, y0, x1, y1; NaN: none)."""
     n1 = states.shape[0]
-    x = np.empty(n1)
-    y = np.empty(n1)
     poses = np.empty((n1, 3))
     for k in range(n1):
-        x[k] = states[k, 0, dyn.X]
-        y[k] = states[k, 0, dyn.Y]
-        poses[k, 0] = x[k]
-        poses[k, 1] = y[k]
+        poses[k, 0] = states[k, 0, dyn.X]
+        poses[k, 1] = states[k, 0, dyn.Y]
         poses[k, 2] = states[k, 0, dyn.PSI]
-    lo, hi = (i0, i1) if i0 <= i1 else (0, n1 - 1)
+    # clearance to obstacles and arena walls; collisions are entries into overlap
+    rear, front, half = footprint[0], footprint[1], footprint[2]
+    clearance = footprint_clearance(poses, rear, front, half, circles, edges, starts)
+    if not math.isnan(bounds[0]):
+        bx = (-rear, front, front, -rear)
+        by = (-half, -half, half, half)
+        for k in range(n1):
+            c = math.cos(poses[k, 2])
+            s = math.sin(poses[k, 2])
+            wall = np.inf
+            for q in range(4):
+                wx = poses[k, 0] + c * bx[q] - s * by[q]
+                wy = poses[k, 1] + s * bx[q] + c * by[q]
+                inside = min(min(wx - bounds[0], bounds[2] - wx),
+                             min(wy - bounds[1], bounds[3] - wy))  # fmt: skip
+                wall = min(wall, inside)
+            clearance[k] = min(clearance[k], wall)
+    first_contact = -1
+    for k in range(n1):
+        if clearance[k] < 0:
+            first_contact = k
+            break
+    out[12] = first_contact * dx[0] if first_contact >= 0 else np.nan  # t = k dt
+    if first_contact >= 0 and tolerances[2] > 0.0:  # the run ends at first contact
+        n1 = first_contact + 1
+    x = np.empty(n1)
+    y = np.empty(n1)
+    for k in range(n1):
+        x[k] = poses[k, 0]
+        y[k] = poses[k, 1]
+    lo, hi = (i0, min(i1, n1 - 1)) if i0 <= min(i1, n1 - 1) else (0, n1 - 1)
     # tracking error (paper eq. 14)
     sum2 = 0.0
     sum1 = 0.0
@@ -134,23 +162,6 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
     out[2] = worst
     out[3] = sum1 / n1
     out[4] = e
-    # clearance to obstacles and arena walls; collisions are entries into overlap
-    rear, front, half = footprint[0], footprint[1], footprint[2]
-    clearance = footprint_clearance(poses, rear, front, half, circles, edges, starts)
-    if not math.isnan(bounds[0]):
-        bx = (-rear, front, front, -rear)
-        by = (-half, -half, half, half)
-        for k in range(n1):
-            c = math.cos(poses[k, 2])
-            s = math.sin(poses[k, 2])
-            wall = np.inf
-            for q in range(4):
-                wx = poses[k, 0] + c * bx[q] - s * by[q]
-                wy = poses[k, 1] + s * bx[q] + c * by[q]
-                inside = min(min(wx - bounds[0], bounds[2] - wx),
-                             min(wy - bounds[1], bounds[3] - wy))  # fmt: skip
-                wall = min(wall, inside)
-            clearance[k] = min(clearance[k], wall)
     hits = 0
     least = np.inf
     for k in range(n1):
@@ -163,33 +174,38 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
     home = math.hypot(x[n1 - 1] - start[0], y[n1 - 1] - start[1]) <= tolerances[1]
     out[8] = 1.0 if home and out[7] == 1.0 else 0.0  # home after the goal
     saturated = 0
-    for k in range(commands.shape[0]):
+    n_cmd = min(commands.shape[0], n1 - 1)
+    for k in range(n_cmd):
         if abs(commands[k, 0, 0]) >= 0.999 * max_cmd:
             saturated += 1
-    out[9] = saturated / commands.shape[0]
+    out[9] = saturated / n_cmd if n_cmd > 0 else 0.0
     # lateral acceleration: second differences of the path in the body frame
     v = np.empty(n1)
     ax = np.empty(n1)
     ay = np.empty(n1)
-    _gradient(x, dx, uniform, v)
-    _gradient(v, dx, uniform, ax)
-    _gradient(y, dx, uniform, v)
-    _gradient(v, dx, uniform, ay)
-    a_lat = np.empty(n1)
-    for k in range(n1):
-        a_lat[k] = -math.sin(poses[k, 2]) * ax[k] + math.cos(poses[k, 2]) * ay[k]
+    if n1 >= 2:
+        _gradient(x, dx, uniform, v)
+        _gradient(v, dx, uniform, ax)
+        _gradient(y, dx, uniform, v)
+        _gradient(v, dx, uniform, ay)
+    a_lat = np.zeros(n1)
+    if n1 >= 2:
+        for k in range(n1):
+            a_lat[k] = -math.sin(poses[k, 2]) * ax[k] + math.cos(poses[k, 2]) * ay[k]
     rms = 0.0
     wobble = 0.0
-    w = 1.0 / n_avg
-    left = n_avg // 2
+    n_win = min(n_avg, n1)  # a run ended early: its own length bounds the window
+    w = 1.0 / n_win
+    left = n_win // 2
     for k in range(lo, hi + 1):
         rms += a_lat[k] * a_lat[k]
         smooth = 0.0  # np.convolve(a_lat, ones(n)/n, "same") at k
-        for m in range(max(0, k - left), min(n1, k - left + n_avg)):
+        for m in range(max(0, k - left), min(n1, k - left + n_win)):
             smooth += a_lat[m] * w
         wobble += (a_lat[k] - smooth) ** 2
     out[10] = math.sqrt(rms / n_steady)
     out[11] = math.sqrt(wobble / n_steady)
+    return n1 - 1
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -244,11 +260,11 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
             for j in range(n):
                 final[b, j] = np.nan
             continue
-        _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
-                 footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges, starts,
-                 bounds, n_avg, metrics[b])  # fmt: skip
+        end = _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
+                       footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges,
+                       starts, bounds, n_avg, metrics[b])  # fmt: skip
         for j in range(n):
-            final[b, j] = states[n_steps, 0, j]
+            final[b, j] = states[end, 0, j]
 
 
 def _map_content(m: ObstacleMap) -> tuple:
@@ -345,7 +361,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         np.array([(e.robot.rear_distance, e.robot.front_distance, 0.5 * e.robot.track)
                   for e in experiments]),
         np.asarray(m.goal, dtype=float), np.asarray(m.start, dtype=float),
-        np.array([(e.scenario.goal_tolerance, e.scenario.home_tolerance) for e in experiments]),
+        np.array([(e.scenario.goal_tolerance, e.scenario.home_tolerance,
+                   float(e.scenario.stop_at_collision)) for e in experiments]),
         np.array([e.robot.max_steer_rate_command for e in experiments]),
         circles, edges, starts, bounds, n_avg, metrics, final, diverged_at,
     )  # fmt: skip
@@ -368,6 +385,11 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
             columns[name] = col == 1.0
         else:
             columns[name] = col.copy()
+    columns["outcome"] = np.array([
+        "diverged" if not math.isnan(diverged_at[b])
+        else outcome_of({"returned_home": columns["returned_home"][b]},
+                        not math.isnan(columns["first_collision_time"][b]))
+        for b in range(batch)])  # fmt: skip
     return Population(metrics=columns, diverged_at=diverged_at, final_states=final,
                       sim_time=elapsed)  # fmt: skip
 

@@ -123,6 +123,8 @@ class ClosedLoop:
     # close to the start
     initial_offset: float = 0.0  # [m] start offset drawn (from ``seed``) in a disk this wide
     initial_heading_offset: float = 0.0  # [rad] heading offset drawn uniformly in +-this
+    stop_at_collision: bool = True  # the run ends at first contact (False: drive through,
+    # counting contacts, as before)
 
     def __post_init__(self) -> None:
         check_range(self, "steady_start", 0.0, None)
@@ -162,13 +164,20 @@ class ClosedLoopResult:
     clearance: np.ndarray
     bumper: np.ndarray
     legs: np.ndarray
-    metrics: dict[str, float | int | bool]
+    metrics: dict[str, float | int | bool | str]
 
     @property
     def references(self) -> np.ndarray:
         """``(K+1, B, 6)`` the run's reference samples (a closed loop always records them)."""
         assert self.run.references is not None
         return self.run.references
+
+
+def outcome_of(metrics: dict, collided: bool) -> str:
+    """How a finished (finite) run ended, of ``OUTCOMES``."""
+    if collided:
+        return "collided"
+    return "completed" if metrics["returned_home"] else "timed_out"
 
 
 def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
@@ -189,23 +198,74 @@ def _oscillation(t: np.ndarray, signal: np.ndarray, window: np.ndarray, span: fl
     return float(np.sqrt(np.mean((signal - smooth)[window] ** 2)))
 
 
-def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: ObstacleMap,
-                         robot: RobotParams, scenario: ClosedLoop, sim_time: float, b: int = 0
-                         ) -> ClosedLoopResult:  # fmt: skip
-    """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``."""
-    assert run.references is not None, "a closed-loop run records its references"
-    t = run.t
-    x, y, psi = run.state("x")[:, b], run.state("y")[:, b], run.state("psi")[:, b]
-    ref = run.references[:, b]
-    error = np.hypot(x - ref[:, 0], y - ref[:, 1])
-    a_lat = lateral_acceleration(t, x, y, psi)
-    poses = np.ascontiguousarray(np.column_stack([x, y, psi]))
+OUTCOMES = ("completed", "collided", "timed_out", "diverged")
+# metrics added after the run identifiers in metrics.csv (columns are only ever appended)
+LATE_METRICS = ("first_collision_time", "outcome")
+
+
+class Diverged(ArithmeticError):
+    """A run whose state turned NaN or infinite: ``time`` [s] of the first such state."""
+
+    def __init__(self, time: float) -> None:
+        self.time = time
+        super().__init__(f"the run diverged at t = {time:.2f} s (a state turned NaN or "
+                         "infinite; smaller sim.dt or more sim.substeps may help)")  # fmt: skip
+
+
+def _clearance(obstacle_map: ObstacleMap, robot: RobotParams, poses: np.ndarray) -> np.ndarray:
     circles, edges, starts = pack_obstacles(obstacle_map)
     clearance = footprint_clearance(poses, robot.rear_distance, robot.front_distance,
                                     0.5 * robot.track, circles, edges, starts)  # fmt: skip
     walls = wall_clearance(obstacle_map, poses, robot.rear_distance, robot.front_distance,
                            0.5 * robot.track)  # fmt: skip
-    clearance = np.minimum(clearance, walls)
+    return np.minimum(clearance, walls)
+
+
+def _part(run: Trajectory, end: int, b: int) -> Trajectory:
+    """Robot ``b``'s first ``end + 1`` samples (and the commands between them)."""
+
+    def cut(a: np.ndarray | None, n: int) -> np.ndarray | None:
+        return None if a is None else a[:n, b : b + 1]
+
+    return Trajectory(t=run.t[: end + 1], states=run.states[: end + 1, b : b + 1],
+                      commands=run.commands[:end, b : b + 1], state_names=run.state_names,
+                      references=cut(run.references, end + 1),
+                      corrections=cut(run.corrections, end),
+                      steer_demand=cut(run.steer_demand, end),
+                      estimates=cut(run.estimates, end))  # fmt: skip
+
+
+def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: ObstacleMap,
+                         robot: RobotParams, scenario: ClosedLoop, sim_time: float, b: int = 0
+                         ) -> ClosedLoopResult:  # fmt: skip
+    """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``.
+
+    The run ends at the first contact with an obstacle or wall (``scenario.stop_at_collision``):
+    the result holds the samples up to and including it, and ``outcome`` says how the run
+    ended: ``completed`` (home after the goal), ``collided``, ``timed_out`` (the duration ran
+    out first). Raises :class:`Diverged` for a state that is not finite.
+    """
+    assert run.references is not None, "a closed-loop run records its references"
+    if b != 0 or run.batch != 1:
+        run, b = _part(run, len(run.t) - 1, b), 0
+    finite = np.isfinite(run.states[:, 0]).all(axis=1)
+    if not finite.all():
+        raise Diverged(float(run.t[int(np.argmin(finite))]))
+    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:, 0], run.state("y")[:, 0],
+                                                  run.state("psi")[:, 0]]))  # fmt: skip
+    clearance = _clearance(obstacle_map, robot, poses)
+    contact = np.flatnonzero(clearance < 0)
+    first_contact = float(run.t[contact[0]]) if contact.size else math.nan
+    if scenario.stop_at_collision and contact.size:  # the run ends there
+        end = int(contact[0])
+        run, clearance, poses = _part(run, end, 0), clearance[: end + 1], poses[: end + 1]
+    t = run.t
+    x, y, psi = poses[:, 0], poses[:, 1], poses[:, 2]
+    assert run.references is not None
+    ref = run.references[:, b]
+    error = np.hypot(x - ref[:, 0], y - ref[:, 1])
+    a_lat = lateral_acceleration(t, x, y, psi) if len(t) > 1 else np.zeros(len(t))
+    circles, edges, starts = pack_obstacles(obstacle_map)
     rays = np.ascontiguousarray(np.vstack([edges, wall_edges(obstacle_map)]))
     bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width,
                            math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, rays)  # fmt: skip
@@ -217,7 +277,7 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
     goal = np.asarray(obstacle_map.goal)
     start = np.asarray(obstacle_map.start)
     reached = bool(np.min(np.hypot(x - goal[0], y - goal[1])) <= scenario.goal_tolerance)
-    metrics = {
+    metrics: dict[str, float | int | bool | str] = {
         "rms_error": float(np.sqrt(np.mean(error**2))),
         "rms_error_steady": float(np.sqrt(np.mean(error[steady] ** 2))),
         "max_error": float(error.max()),
@@ -234,10 +294,14 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
         "sim_time": float(sim_time),
         "steer_saturation": float(
             np.mean(np.abs(run.commands[:, b, 0]) >= 0.999 * robot.max_steer_rate_command)
-        ),  # fmt: skip
+        )
+        if run.commands.shape[0]
+        else 0.0,  # fmt: skip
         "a_lat_rms": float(np.sqrt(np.mean(a_lat[steady] ** 2))),
-        "a_lat_oscillation": _oscillation(t, a_lat, steady),
+        "a_lat_oscillation": _oscillation(t, a_lat, steady) if len(t) > 1 else 0.0,
+        "first_collision_time": first_contact,
     }
+    metrics["outcome"] = outcome_of(metrics, math.isfinite(first_contact))
     return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map, error=error,
                             a_lat=a_lat, clearance=clearance, bumper=bumper, legs=legs,
                             metrics=metrics)  # fmt: skip

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -220,6 +221,41 @@ def test_closed_loop_is_the_default_and_completes_the_course(results):
         assert key in m.index, key
     assert m["map"] == "shapes" and m.collisions == 0 and m.goal_reached and m.returned_home
     assert 0 < m.rms_error_steady < m.max_error < 0.2
+    assert m.outcome == "completed" and np.isnan(m.first_collision_time)
+    # columns added since are appended: the earlier ones keep their places
+    assert list(m.index[-3:]) == ["config_hash", "first_collision_time", "outcome"]
+    assert list(m.index[:13]) == ["rms_error", "rms_error_steady", "max_error", "mean_error",
+                                  "final_error", "collisions", "min_clearance", "goal_reached",
+                                  "returned_home", "sim_time", "steer_saturation", "a_lat_rms",
+                                  "a_lat_oscillation"]  # fmt: skip
+    assert "completed: goal reached, returned home, 0 collisions" in out.output
+
+
+def test_a_collision_ends_the_run_and_says_when(results):
+    out = runner.invoke(app, ["simulate", "obstacles=dense", "sim.duration=20",
+                              "asymmetry.steer_misalignment_deg=10"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert "collided: goal NOT reached" in out.output and "where the run ended" in out.output
+    run_dir = _only_run_dir(results)
+    m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
+    ts = pd.read_csv(run_dir / "timeseries.csv")
+    assert m.outcome == "collided" and m.collisions == 1
+    assert ts.t.iloc[-1] == pytest.approx(m.first_collision_time) and ts.clearance.iloc[-1] < 0
+
+
+def test_a_diverged_run_is_marked_failed_with_its_time(results, monkeypatch):
+    from ackermann.core import experiment
+
+    real = experiment.ClosedLoopExperiment.initial_state
+    monkeypatch.setattr(experiment.ClosedLoopExperiment, "initial_state",
+                        lambda self: real(self) * np.nan)  # fmt: skip
+    out = runner.invoke(app, ["simulate", "sim.duration=2"])
+    assert out.exit_code == 1
+    assert "run failed: Diverged: the run diverged at t = 0.00 s" in out.output
+    assert "Traceback" not in out.output
+    run_dir = _only_run_dir(results)
+    assert "diverged at t = 0.00 s" in (run_dir / "FAILED").read_text()
+    assert not (run_dir / "metrics.csv").exists()
 
 
 @pytest.mark.parametrize(

@@ -282,7 +282,7 @@ def test_rk4_converges_to_solve_ivp_with_fourth_order(kind, substeps):
     for n in substeps:
         plant = make_plant(kind, dt=dt, substeps=n)
         s = plant.rollout(s0[None], cmds[:, None, :])[:, 0]
-        assert s[:, dyn.VX].min() > 0.3  # stays above the slip-model blend band
+        assert s[:, dyn.VX].min() > 0.3  # above the slip angles' speed floor
         errors.append(np.abs(s[:, :2] - ref[:, :2]).max())
         hs.append(dt / n)
     slope = np.polyfit(np.log(hs), np.log(errors), 1)[0]
@@ -479,9 +479,132 @@ def test_tire_forces_respect_the_friction_limit(mu, robot):
     usage = np.array(usage)
     assert usage.max() <= 1.0 + 1e-12  # every tire inside its friction circle
     assert np.abs(a_lat).max() <= mu * 9.81 * (1 + 1e-12)  # so the body: |a_lat| <= mu g
-    if mu <= 0.4:  # ... and the limit binds: the front tire saturates (understeer)
+    if mu <= 0.4:  # ... and the limit binds: a step to full steer saturates the front
         assert usage[:, 0].max() > 0.99
         assert np.abs(a_lat).max() > 0.5 * mu * 9.81
+
+
+def _body_acceleration(plant, s, u2):
+    """|a| of the centre of gravity in the ground frame [m/s^2] at state s under u2."""
+    d = np.empty(plant.n_physical)
+    dyn.continuous_rhs(s[: plant.n_physical], 0.0, u2, _p(plant), True, d)
+    return math.hypot(d[dyn.VX] - s[dyn.YAW_RATE] * s[dyn.VY],
+                      d[dyn.VY] + s[dyn.YAW_RATE] * s[dyn.VX])  # fmt: skip
+
+
+def _kinetic_energy(plant, s):
+    p = _p(plant)
+    return 0.5 * ((p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS]) * s[..., dyn.VX] ** 2
+                  + p[dyn.P_MASS] * s[..., dyn.VY] ** 2
+                  + p[dyn.P_INERTIA] * s[..., dyn.YAW_RATE] ** 2)  # fmt: skip
+
+
+_manoeuvre = st.fixed_dictionaries({
+    "mu": st.sampled_from([0.1, 0.2, 0.4, 0.6, 0.8, 0.9]),
+    "v_x": st.floats(-0.6, 1.6), "v_y": st.floats(-0.5, 0.5), "yaw_rate": st.floats(-8, 8),
+    "delta": st.floats(-0.52, 0.52),
+    "u1": st.lists(st.floats(-5, 5), min_size=8, max_size=8),
+    "u2": st.lists(st.floats(-12, 24), min_size=8, max_size=8),
+    "max_voltage": st.sampled_from([12.0, 24.0]),
+})  # fmt: skip
+
+
+def _random_run(m, robot):
+    """150 periods of piecewise-constant random commands from a random state (spins,
+    reversing, sliding sideways, standstill), on the slip plant."""
+    plant = Plant.create(robot, AsymmetryParams(), GroundParams(m["mu"]), kind="dynamic")
+    s = plant.initial_state(1, v_x=m["v_x"], delta=m["delta"])
+    s[0, dyn.VY], s[0, dyn.YAW_RATE] = m["v_y"], m["yaw_rate"]
+    cmds = np.repeat(np.column_stack([m["u1"], m["u2"]]), 19, axis=0)[:150, None, :]
+    return plant, plant.rollout(s, cmds)[:, 0], cmds[:, 0, 1]
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=_manoeuvre)
+def test_the_body_never_accelerates_beyond_adhesion(m):
+    """|a| <= (mu + c_rr) g at every state of random manoeuvres, the low-speed regime, spins
+    and reversing included (the old blend reached 1.06-1.70 mu g there)."""
+    robot = RobotParams(max_drive_voltage=m["max_voltage"])
+    plant, states, u2 = _random_run(m, robot)
+    limit = (m["mu"] + robot.rolling_resistance) * 9.81
+    u2 = np.clip(u2, -m["max_voltage"], m["max_voltage"])
+    worst = max(_body_acceleration(plant, s, u) for s, u in zip(states[:-1], u2, strict=True))
+    assert worst <= 1.01 * limit
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=_manoeuvre)
+def test_a_lossless_slip_plant_never_gains_kinetic_energy(m):
+    """No drive (u2 = 0, no back-EMF damping) and no rolling resistance: every tire force
+    opposes its contact point's slip, so T = (m v_x^2 + m v_y^2 + J r^2)/2 can only fall,
+    step by step, through every regime (the old low-speed blend gained 4.65%)."""
+    m = {**m, "u2": [0.0] * 8}
+    plant, states, _ = _random_run(m, RobotParams(drive_damping=0.0, rolling_resistance=0.0))
+    energy = _kinetic_energy(plant, states)
+    assert np.all(np.diff(energy) <= 1e-12 * energy[0] + 1e-300)
+
+
+def test_a_steady_spin_stays_within_adhesion_and_loses_energy():
+    """A robot spinning at 8 rad/s at standstill on ice (mu = 0.1) with the steering held:
+    the tires brake the spin at the friction limit, no faster."""
+    robot = RobotParams(drive_damping=0.0, rolling_resistance=0.0)
+    plant = Plant.create(robot, AsymmetryParams(), GroundParams(0.1), kind="dynamic")
+    s = plant.initial_state(1, v_x=0.0, delta=0.3)
+    s[0, dyn.YAW_RATE] = 8.0
+    states = plant.rollout(s, np.zeros((300, 1, 2)))[:, 0]
+    energy = _kinetic_energy(plant, states)
+    assert np.all(np.diff(energy) <= 0.0)
+    assert energy[-1] < 0.01 * energy[0]  # it does stop
+    assert max(_body_acceleration(plant, x, 0.0) for x in states) <= 0.1 * 9.81
+
+
+@pytest.mark.parametrize("delta", [0.1, 0.3])
+def test_at_low_speed_the_slip_plant_follows_the_no_slip_circle(delta):
+    """Below the slip angles' speed floor the tires hold the no-slip constraint: at 0.08 m/s
+    a constant steer traces the kinematic radius sqrt(lr^2 + (l / tan delta)^2)."""
+    robot = RobotParams()
+    plant = make_plant("dynamic", dt=0.01)
+    volts = (
+        plant.params[0, dyn.P_DRIVE_DAMPING] * 0.08 + robot.rolling_resistance * robot.mass * 9.81
+    ) / plant.params[0, dyn.P_DRIVE_GAIN]
+    s = plant.initial_state(1, v_x=0.08, delta=delta)
+    cmds = np.zeros((3000, 1, 2))
+    cmds[:, 0, 1] = volts
+    xy = plant.rollout(s, cmds)[1000:, 0, :2]
+    # least-squares circle (x^2 + y^2 = 2 a x + 2 b y + c) through the arc
+    lhs = np.column_stack([2 * xy, np.ones(len(xy))])
+    a, b, c = np.linalg.lstsq(lhs, (xy**2).sum(axis=1), rcond=None)[0]
+    radius = math.sqrt(c + a * a + b * b)
+    spread = np.hypot(xy[:, 0] - a, xy[:, 1] - b)
+    lr, l = robot.rear_distance, robot.wheelbase
+    assert radius == pytest.approx(math.hypot(lr, l / math.tan(delta)), rel=2e-3)
+    assert spread.std() < 1e-3 * radius
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_in_a_speeding_turn_the_inner_rear_tire_saturates_first(side):
+    """What docs/model.md says of the limit: in a steady turn whose speed rises, the inner
+    rear tire reaches its friction circle first (load transfer takes its load, and it carries
+    half the drive force), then the front, then the outer rear: the robot oversteers at the
+    limit, as a rear-driven car under power does."""
+    mu = 0.2
+    plant = make_plant("dynamic", friction=mu)
+    p = _p(plant)
+    s = plant.initial_state(1, v_x=0.3, delta=side * 0.25)
+    cmds = np.zeros((3000, 1, 2))
+    cmds[:, 0, 1] = np.linspace(2.5, 12.0, 3000)
+    states = plant.rollout(s, cmds)[:, 0]
+    fz_front = p[dyn.P_MASS] * 9.81 * p[dyn.P_REAR_DIST] / p[dyn.P_WHEELBASE]
+    first = {}
+    for k, x in enumerate(states[:-1]):
+        f = dyn.tire_forces(x[dyn.VX], x[dyn.VY], x[dyn.YAW_RATE], x[dyn.DELTA], cmds[k, 0, 1], p)
+        use = {"front": abs(f[0]) / (mu * fz_front),
+               "left": math.hypot(f[1], f[2]) / (mu * f[5]),
+               "right": math.hypot(f[3], f[4]) / (mu * f[6])}  # fmt: skip
+        for tire, u in use.items():
+            first.setdefault(tire, k) if u > 0.95 else None
+    inner, outer = ("left", "right") if side > 0 else ("right", "left")
+    assert first[inner] < first["front"] < first[outer]
 
 
 def test_low_friction_changes_the_motion():

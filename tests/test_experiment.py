@@ -106,3 +106,54 @@ def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
     with pytest.raises(ParameterError, match=r"^x0 gives the pose \(6, 1, 0.5\), which puts "
                        r"the robot's footprint on an obstacle"):  # fmt: skip
         ClosedLoopExperiment.create(spec, sim=SimSettings(x0=6.0), planning=lambda *_: None)
+
+
+# --- how a run ends -----------------------------------------------------------------------------
+
+
+def _closed_loop(*overrides: str):
+    setup = build_simulation(compose("simulate", ["obstacles=dense", "sim.duration=40",
+                                                  *overrides]))  # fmt: skip
+    assert setup.experiment is not None
+    return setup.experiment
+
+
+def test_a_collision_ends_the_run_at_first_contact():
+    """A 10-degree misalignment drives the robot into an obstacle of `dense`: the run ends at
+    the first sample whose footprint overlaps it, and says so."""
+    through = _closed_loop("asymmetry.steer_misalignment_deg=10",
+                           "scenario.stop_at_collision=false").run()  # fmt: skip
+    contact = int(np.argmax(through.clearance < 0))
+    assert contact > 0 and through.metrics["collisions"] >= 1
+    stopped = _closed_loop("asymmetry.steer_misalignment_deg=10").run()
+    m = stopped.metrics
+    assert len(stopped.run.t) == contact + 1  # the robot stops there
+    assert stopped.clearance[-1] < 0 <= stopped.clearance[:-1].min()
+    assert m["first_collision_time"] == through.metrics["first_collision_time"]
+    assert m["first_collision_time"] == pytest.approx(contact * 0.01)
+    assert (m["outcome"], m["collisions"], m["goal_reached"]) == ("collided", 1, False)
+    assert through.metrics["outcome"] == "collided"
+    # up to the contact the two runs are the same run
+    np.testing.assert_array_equal(stopped.run.states[:, 0], through.run.states[: contact + 1, 0])
+    assert m["max_error"] == pytest.approx(through.error[: contact + 1].max(), rel=1e-15)
+    assert len(stopped.error) == len(stopped.bumper) == len(stopped.legs) == contact + 1
+
+
+def test_outcomes_of_runs_that_do_not_collide():
+    ok = _closed_loop("sim.duration=100").run().metrics
+    assert (ok["outcome"], ok["returned_home"]) == ("completed", True)
+    assert math.isnan(ok["first_collision_time"])
+    short = _closed_loop("sim.duration=10").run().metrics  # the course takes ~35 s
+    assert (short["outcome"], short["returned_home"]) == ("timed_out", False)
+
+
+def test_a_state_that_is_not_finite_raises_diverged(monkeypatch):
+    from ackermann.core import experiment as experiment_module
+    from ackermann.core.scenarios import Diverged
+
+    exp = _closed_loop()
+    real = experiment_module.ClosedLoopExperiment.initial_state
+    monkeypatch.setattr(experiment_module.ClosedLoopExperiment, "initial_state",
+                        lambda self: real(self) * np.nan)  # fmt: skip
+    with pytest.raises(Diverged, match=r"diverged at t = 0\.00 s"):
+        exp.run()

@@ -22,10 +22,13 @@ def _experiment(*overrides: str) -> ClosedLoopExperiment:
 
 
 def _assert_same(population_metrics: dict, b: int, alone: dict) -> None:
+    assert population_metrics["outcome"][b] == alone["outcome"]
     for name in METRICS:
         got, want = population_metrics[name][b], alone[name]
         if name in INTEGER_METRICS or name in BOOLEAN_METRICS:
             assert got == want, name
+        elif np.isnan(want):
+            assert np.isnan(got), name
         elif want == 0 or not np.isfinite(want):
             assert got == want, name
         else:
@@ -46,6 +49,8 @@ POINTS = [
     ["robot.mass=1.6", "controller.kp=2.0"],
     ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2", "seed=2"],
     ["asymmetry.steer_misalignment_deg=1.0", "asymmetry.rear_stiffness_right=0.7"],
+    ["asymmetry.steer_misalignment_deg=10"],  # it hits an obstacle: the run ends there
+    ["asymmetry.steer_misalignment_deg=10", "scenario.stop_at_collision=false"],
 ]
 
 
@@ -69,7 +74,7 @@ def test_threads_change_nothing():
     two = run_population(experiments, threads=2)
     assert np.array_equal(one.final_states, two.final_states)
     for name in METRICS:
-        assert np.array_equal(one.metrics[name], two.metrics[name]), name
+        assert np.array_equal(one.metrics[name], two.metrics[name], equal_nan=True), name
 
 
 def test_a_diverging_robot_is_marked_and_stops_alone():

@@ -8,5 +8,6 @@ scenario:
   home_tolerance: 0.3    # [m] returned_home: the CG ends this close to the start
   initial_offset: 0.0    # [m] random start offset (from `seed`) within a disk this wide
   initial_heading_offset: 0.0  # [rad] random heading offset within +-this
+  stop_at_collision: true  # the run ends at first contact (false: drives through, counting)
 sim:
   duration: 100.0        # [s] the course takes ~35 s; the robot then rests at home
