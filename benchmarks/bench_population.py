@@ -59,7 +59,7 @@ def robots(base: ClosedLoopExperiment, count: int, *, plant_kind: str = "kinemat
             ground=GroundParams(friction=mu), sim=base.sim, surface=surface,  # type: ignore[arg-type]
             planner=None, gains=base.law.gains, scenario=base.scenario,
             compensation=base.compensation, network=base.network, seed=i,
-            planning=lambda m, p, s: base.reference))  # fmt: skip
+            planning=lambda m, p, s, t: base.reference))  # fmt: skip
     return out
 
 
@@ -89,7 +89,7 @@ def throughput(count: int) -> None:
     net_base = ClosedLoopExperiment.create(
         base.obstacle_map, robot=base.robot, sim=base.sim, scenario=base.scenario,
         compensation=Compensation(source="network"), network=network(),
-        planning=lambda m, p, s: base.reference)  # fmt: skip
+        planning=lambda m, p, s, t: base.reference)  # fmt: skip
     for label, b in (("plain", base), ("network", net_base)):
         measure(label, b, count)
 

@@ -40,7 +40,7 @@ from ackermann.core.params import (
     SurfaceParams,
     surface_name,
 )
-from ackermann.core.planner import PlannerParams, Reference, make_reference
+from ackermann.core.planner import PlannerParams, Reference, Traction, make_reference
 from ackermann.core.plant import PlantKind, PlantSettings
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop
@@ -185,12 +185,15 @@ def shared(cfg: Config) -> Shared:
 _REFERENCES: dict[str, Reference] = {}  # planned once per process per course and timing
 
 
-def _reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings
-               ) -> Reference:  # fmt: skip
-    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
+def _reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings,
+               traction: Traction | None = None) -> Reference:  # fmt: skip
+    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration,
+                      # what of mu the reference depends on: the limits it sets
+                      None if traction is None else traction.limits(planner)],
                      sort_keys=True, default=str)  # fmt: skip
     if key not in _REFERENCES:
-        _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+        _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
+                                          traction=traction)  # fmt: skip
     return _REFERENCES[key]
 
 
@@ -232,7 +235,8 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
         sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains,
         scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
         seed=int(cfg.values["seed"]),
-        planning=lambda m, planner, sim: _reference(m, spec, planner, sim))  # fmt: skip
+        planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim,
+                                                              traction))  # fmt: skip
 
 
 def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:

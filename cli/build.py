@@ -42,7 +42,7 @@ from ackermann.core.params import (
     field_names,
     surface_name,
 )
-from ackermann.core.planner import PlannerParams, Reference, make_reference
+from ackermann.core.planner import PlannerParams, Reference, Traction, make_reference
 from ackermann.core.plant import (
     MAX_SUBSTEPS,
     Plant,
@@ -288,8 +288,9 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     compensation, network, trained_plant = build_compensation(cfg, robot, sim)
 
-    def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings) -> Reference | None:
-        return plan_reference(m, spec, planner, s) if plan else None
+    def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings,
+                 traction: Traction | None) -> Reference | None:  # fmt: skip
+        return plan_reference(m, spec, planner, s, traction) if plan else None
 
     try:
         check_start_pose(sim, obstacle_map, robot)
@@ -409,17 +410,20 @@ _REFERENCES: dict[str, Reference | UsageError] = {}
 
 
 def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerParams,
-                   sim: SimSettings) -> Reference:  # fmt: skip
-    """The course's planned reference (planned once per process for the same map, planner
-    and timing; a planning failure is remembered too)."""
+                   sim: SimSettings, traction: Traction | None = None) -> Reference:  # fmt: skip
+    """The course's planned reference (planned once per process for the same map, planner,
+    timing and traction; a planning failure is remembered too)."""
 
     def make() -> Reference:
         try:
-            return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+            return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
+                                  traction=traction)  # fmt: skip
         except MapError as exc:
             raise UsageError(f"obstacles: {exc}") from exc
 
-    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration],
+    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration,
+                      # what of mu the reference depends on: the limits it sets
+                      None if traction is None else traction.limits(planner)],
                      sort_keys=True, default=str)  # fmt: skip
     return _remembered(_REFERENCES, key, make)
 

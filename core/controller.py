@@ -37,8 +37,8 @@ from .params import AsymmetryParams, GroundParams, RobotParams, check_range
 from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
-G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT = range(8)
-N_GAINS = 8
+G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT, G_GRIP, G_SHARE = range(10)
+N_GAINS = 10
 
 
 @dataclass(frozen=True)
@@ -52,16 +52,22 @@ class ControllerGains:
     steer_use: float = 0.9  # share of the steering limit the law may ask for
     max_acceleration: float = 1.5  # [m/s^2] bound on |p''_des| (a tracker's comfort limit)
     creep_distance: float = 0.3  # [m] farther than this from its reference point, never stall
+    traction_aware: bool = True  # the law and the reference's speed profile respect mu
+    friction_share: float = 0.8  # share of the adhesion the law may ask of the tires
 
     def __post_init__(self) -> None:
         for key in ("kp", "kd", "k_steer", "min_speed", "max_acceleration", "creep_distance"):
             check_range(self, key, 0.0, None, low_open=True)
         check_range(self, "steer_use", 0.0, 1.0, low_open=True)
+        check_range(self, "friction_share", 0.0, 1.0, low_open=True)
 
-    def pack(self, dt: float = 0.01) -> np.ndarray:
-        """Gain vector for :func:`track`; ``dt`` [s] is the control period."""
+    def pack(self, dt: float = 0.01, grip: float = 0.0) -> np.ndarray:
+        """Gain vector for :func:`track`; ``dt`` [s] is the control period, ``grip`` = mu g
+        [m/s^2] the adhesion a traction-aware law respects (0: none)."""
         g = np.zeros(N_GAINS)
         g[G_DT] = dt
+        g[G_GRIP] = grip if self.traction_aware else 0.0
+        g[G_SHARE] = self.friction_share
         g[G_KP], g[G_KD], g[G_KSTEER] = self.kp, self.kd, self.k_steer
         g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
         g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
@@ -84,21 +90,27 @@ class TrackingLaw:
     nominal: np.ndarray
     gains: ControllerGains
     dt: float
+    friction: float | None = None
 
     @classmethod
     def design(
-        cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01
-    ) -> TrackingLaw:
-        """The law for ``robot``: designed on its symmetric model at the default mu (the law
-        does not read mu; the residual network's targets use the same nominal model)."""
+        cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01,
+        friction: float | None = None,
+    ) -> TrackingLaw:  # fmt: skip
+        """The law for ``robot``: designed on its symmetric model (the residual network's
+        targets use the same nominal model). ``friction``: the ground's mu, which a
+        traction-aware law (``gains.traction_aware``) knows as an operating condition; its
+        nominal model keeps the default mu."""
         nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
         nominal.flags.writeable = False
-        return cls(nominal=nominal, gains=gains or ControllerGains(), dt=float(dt))
+        return cls(nominal=nominal, gains=gains or ControllerGains(), dt=float(dt),
+                   friction=friction)  # fmt: skip
 
     @functools.cached_property
     def packed_gains(self) -> np.ndarray:
-        """The gain vector :func:`track` reads (``G_*``), for this law's period."""
-        packed = self.gains.pack(self.dt)
+        """The gain vector :func:`track` reads (``G_*``), for this law's period and mu."""
+        grip = 0.0 if self.friction is None else self.friction * self.nominal[dyn.P_GRAVITY]
+        packed = self.gains.pack(self.dt, grip)
         packed.flags.writeable = False
         return packed
 
@@ -140,12 +152,23 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     evy = ref[3] - speed * sc
     ax = ref[4] + gains[G_KP] * ex + gains[G_KD] * evx
     ay = ref[5] + gains[G_KP] * ey + gains[G_KD] * evy
+    a_max = gains[G_AMAX]
+    grip = gains[G_SHARE] * gains[G_GRIP]  # [m/s^2] the adhesion it may use; 0: not aware
+    if grip > 0.0:
+        a_max = min(a_max, grip)  # the friction circle of the whole robot
     a_norm = math.hypot(ax, ay)
-    if a_norm > gains[G_AMAX]:
-        ax *= gains[G_AMAX] / a_norm
-        ay *= gains[G_AMAX] / a_norm
+    if a_norm > a_max:
+        ax *= a_max / a_norm
+        ay *= a_max / a_norm
     a_t = ax * cc + ay * sc
     a_n = -ax * sc + ay * cc
+    drive_room = math.inf  # [m/s^2] longitudinal force per unit mass the driven axle can give
+    if grip > 0.0:
+        # the rear axle carries lf/l of the weight, lf/l of the lateral force (moment balance)
+        # and all of the drive force: (F_x)^2 + (m a_n lf/l)^2 <= (grip m lf/l)^2
+        load = p[dyn.P_FRONT_DIST] / l
+        drive_room = load * math.sqrt(max(grip * grip - a_n * a_n, 0.0))
+        a_t = min(max(a_t, -drive_room), drive_room)
     v_floor = max(speed, gains[G_VMIN])
     chi_rate = a_n / v_floor
     max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
@@ -172,5 +195,13 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         # can turn the robot toward it (standing still, it cannot turn: no reversing)
         creep = p[dyn.P_DRIVE_DAMPING] * gains[G_VMIN] + dyn.rolling_force(gains[G_VMIN], p)
         u2 = max(u2, creep / p[dyn.P_DRIVE_GAIN])
+    if grip > 0.0:
+        # the motor's force F_D = Cu2 u2 - CVx v_x within what the driven axle can give, both
+        # ways: cutting the voltage at speed brakes with the back-EMF (36 N at 1 m/s), which
+        # would lock the rear wheels and leave them no lateral grip
+        room = mass * drive_room * zoh  # (zoh: the held voltage's force over the period)
+        back_emf = p[dyn.P_DRIVE_DAMPING] * vx
+        u2 = min(max(u2, (back_emf - room) / p[dyn.P_DRIVE_GAIN]),
+                 (back_emf + room) / p[dyn.P_DRIVE_GAIN])  # fmt: skip
     u2 = min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])
     return u1, u2, delta_des

@@ -21,6 +21,7 @@ from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
 from .geometry import MapError, ObstacleMap, make_map
 from .params import (
+    GRAVITY,
     AsymmetryParams,
     GroundParams,
     ParameterError,
@@ -28,7 +29,7 @@ from .params import (
     SurfaceParams,
     check_range,
 )
-from .planner import PlannerParams, Reference, make_reference
+from .planner import PlannerParams, Reference, Traction, make_reference
 from .plant import Plant, PlantKind, dead_time_steps
 from .residual import Network
 from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
@@ -185,12 +186,23 @@ def course_start(obstacle_map: ObstacleMap) -> tuple[float, float, float]:
     return (*obstacle_map.start, obstacle_map.start_heading)
 
 
-Planner = Callable[[ObstacleMap, PlannerParams, SimSettings], Reference | None]
+Planner = Callable[[ObstacleMap, PlannerParams, SimSettings, Traction | None], Reference | None]
 
 
-def plan(obstacle_map: ObstacleMap, planner: PlannerParams, sim: SimSettings) -> Reference:
+def plan(obstacle_map: ObstacleMap, planner: PlannerParams, sim: SimSettings,
+         traction: Traction | None = None) -> Reference:  # fmt: skip
     """The planned reference of a course, sampled at ``sim.dt`` over ``sim.duration``."""
-    return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration)
+    return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
+                          traction=traction)  # fmt: skip
+
+
+def traction_of(robot: RobotParams, ground: GroundParams, gains: ControllerGains
+                ) -> Traction | None:  # fmt: skip
+    """What a traction-aware reference knows (None when ``gains.traction_aware`` is off)."""
+    if not gains.traction_aware:
+        return None
+    return Traction(grip=ground.friction * GRAVITY,
+                    drive_load=robot.front_distance / robot.wheelbase)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -235,7 +247,8 @@ class ClosedLoopExperiment:
         Args:
             course: the map, built (an ObstacleMap) or as the config gives it (a MapSpec,
                 built here with :func:`build_map` under ``map_name``).
-            planning: ``(map, planner, sim) -> Reference`` (default :func:`plan`; the CLI
+            planning: ``(map, planner, sim, traction) -> Reference`` (default :func:`plan`;
+                ``traction`` is :func:`traction_of` the run's robot, ground and gains; the CLI
                 passes its per-process cache, or a planner that returns None to check a
                 configuration without planning).
         Raises:
@@ -245,16 +258,19 @@ class ClosedLoopExperiment:
         robot = robot or RobotParams()
         sim = sim or SimSettings(duration=CLOSED_LOOP_DURATION)
         planner = planner or PlannerParams()
+        ground = ground or GroundParams()
+        gains = gains or ControllerGains()
         check_start(sim, robot)
-        plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground or GroundParams(),
+        plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground,
                              kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,
                              seed=seed)  # fmt: skip
         if isinstance(course, MapSpec):
             course = build_map(map_name, course, robot, planner)
         check_start_pose(sim, course, robot)
-        return cls(plant=plant, law=TrackingLaw.design(robot, gains, sim.dt), robot=robot,
-                   sim=sim, scenario=scenario or ClosedLoop(), obstacle_map=course,
-                   reference=planning(course, planner, sim),
+        return cls(plant=plant, robot=robot, sim=sim, scenario=scenario or ClosedLoop(),
+                   law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction),
+                   obstacle_map=course,
+                   reference=planning(course, planner, sim, traction_of(robot, ground, gains)),
                    compensation=compensation or Compensation(), network=network,
                    seed=seed)  # fmt: skip
 

@@ -50,17 +50,39 @@ class PlannerParams:
     max_lateral_acceleration: float = 0.5  # [m/s^2]
     max_acceleration: float = 0.4  # [m/s^2] tangential, speeding up and slowing down
     start_speed: float = 0.5  # [m/s] reference speed at t = 0 (Table 4: V_x0)
+    friction_share: float = 0.5  # traction-aware (controller.traction_aware): share of the
+    # adhesion mu g the reference may use, laterally and, on the driven axle, tangentially
+    max_jerk: float | None = 5.0  # [m/s^3] bound on |d/dt of the reference's acceleration|
+    # (None: no bound, the acceleration steps as it did before)
 
     def __post_init__(self) -> None:
         for key in ("clearance", "influence", "repulsion", "grid", "turn_radius",
                     "smoothing", "max_curvature", "max_speed", "max_lateral_acceleration",
                     "max_acceleration"):  # fmt: skip
             check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "max_jerk", 0.0, None, low_open=True, optional=True)
         check_range(self, "start_speed", 0.0, None)
+        check_range(self, "friction_share", 0.0, 1.0, low_open=True)
         if self.grid > 0.5 * self.clearance:
             raise ParameterError(
                 "grid", f"must be at most clearance / 2 ({0.5 * self.clearance:g} m)"
             )
+
+
+@dataclass(frozen=True)
+class Traction:
+    """What a traction-aware reference knows of the ground and the robot: ``grip`` = mu g
+    [m/s^2] and ``drive_load``, the share of the weight on the driven (rear) axle (lf / l)."""
+
+    grip: float
+    drive_load: float
+
+    def limits(self, p: PlannerParams) -> tuple[float, float]:
+        """(lateral, tangential) acceleration limits [m/s^2]: the planner's own, lowered to
+        ``friction_share`` of the adhesion (tangentially, of the driven axle's)."""
+        share = p.friction_share * self.grip
+        return (min(p.max_lateral_acceleration, share),
+                min(p.max_acceleration, share * self.drive_load))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -403,13 +425,23 @@ def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.
     return smooth, goal_index
 
 
-def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams) -> np.ndarray:
-    """Speed [m/s] at each path sample: curvature-limited, acceleration-limited, ending at 0."""
-    v = np.minimum(p.max_speed, np.sqrt(p.max_lateral_acceleration / np.maximum(np.abs(kappa),
-                                                                                1e-9)))  # fmt: skip
+def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams,
+                  traction: Traction | None = None, kappa_rate: np.ndarray | None = None,
+                  lateral_jerk: float = math.inf, stop_beyond: float = 0.0
+                  ) -> np.ndarray:  # fmt: skip
+    """Speed [m/s] at each path sample: curvature-limited, acceleration-limited, ending at 0
+    (with ``traction``, within its share of the adhesion; with ``kappa_rate`` = |dkappa/ds|,
+    also v^3 |dkappa/ds| <= ``lateral_jerk``, the jerk of turning into a curve; with
+    ``stop_beyond`` [m], the stop is planned that far past the last sample, for
+    :func:`jerk_limited`)."""
+    a_lat, a_tan = (p.max_lateral_acceleration, p.max_acceleration) if traction is None \
+        else traction.limits(p)  # fmt: skip
+    v = np.minimum(p.max_speed, np.sqrt(a_lat / np.maximum(np.abs(kappa), 1e-9)))
+    if kappa_rate is not None:
+        v = np.minimum(v, np.cbrt(lateral_jerk / np.maximum(kappa_rate, 1e-9)))
     v[0] = min(v[0], max(p.start_speed, 1e-3))
-    v[-1] = 0.0
-    a2 = 2 * p.max_acceleration * ds
+    v[-1] = min(v[-1], math.sqrt(2 * a_tan * stop_beyond))
+    a2 = 2 * a_tan * ds
     for i in range(1, len(v)):
         v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + a2))
     for i in range(len(v) - 2, -1, -1):
@@ -417,22 +449,96 @@ def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams) -> np.ndarray:
     return v
 
 
-def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
-                   ds: float = 0.01) -> Reference:  # fmt: skip
-    """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration."""
-    from scipy.ndimage import maximum_filter1d  # noqa: PLC0415 (scipy: heavy)
+def _jerk_window(width: float, ds: float) -> tuple[int, int]:
+    """(box, radius) in samples of :func:`jerk_limited`'s two moving averages of ``width``
+    [m] (an odd number of samples, so that they are centred) and of its erosion."""
+    k = max(1, int(round(width / ds)))
+    box = k if k % 2 == 1 else k + 1
+    return box, box - 1
 
-    path, goal_index = plan_course(m, p, ds)
-    s = ds * np.arange(len(path))
-    spline = course_spline(path, ds)  # position and its derivatives from one curve
-    # speed limit from the largest curvature within +-10 cm: v^2 |kappa| <= a_lat holds at
-    # every sample, and the profile does not follow the curvature's sample-to-sample wiggle
-    kappa = maximum_filter1d(np.abs(curvature(path, ds)), int(0.2 / ds) + 1, mode="nearest")
-    v = speed_profile(kappa, ds, p)
-    dt_seg = 2 * ds / (v[:-1] + v[1:])
-    t_path = np.concatenate([[0.0], np.cumsum(dt_seg)])
+
+def stop_margin(width: float, ds: float, early: int = 0) -> float:
+    """[m] how far past the last sample :func:`jerk_limited` needs its input's stop planned
+    (``speed_profile``'s ``stop_beyond``), for a stop ``early`` samples before it."""
+    return (_jerk_window(width, ds)[1] - early) * ds
+
+
+def jerk_limited(v: np.ndarray, ds: float, a_tan: float, width: float, early: int = 0
+                 ) -> np.ndarray:  # fmt: skip
+    """The speed profile v(s) with a continuous tangential acceleration of bounded rate.
+
+    ``v`` must plan its stop :func:`stop_margin` past its last sample. On q = v^2 (whose slope
+    is twice the tangential acceleration): an erosion (moving minimum) of radius r, then two
+    centred moving averages of ``width`` (together of radius r). Each eroded value within r of
+    a sample is at most the limit there, so their average is: every speed limit still holds.
+    Neither step steepens q, so |a_t| <= a_tan still; after the two averages dq/ds is
+    continuous and |d^2q/ds^2| <= 4 a_tan / width, so the tangential jerk v q''/2 is at most
+    2 a_tan v_max / width. The stop: the erosion moves the planned stop back by r onto the
+    last sample; the eroded q is continued past it as its odd reflection (so the symmetric
+    averages are 0 there, and the slope stays within 2 a_tan), so the result comes to rest
+    exactly at the last sample, no earlier. (The approach's last centimetres are eased in
+    time by the sampling, :func:`_sample`, which needs a little room: with ``early`` > 0 the
+    profile is at rest that many samples before the last.)
+    """
+    from scipy.ndimage import minimum_filter1d, uniform_filter1d  # noqa: PLC0415 (scipy: heavy)
+
+    n = len(v)
+    box, r = _jerk_window(width, ds)
+    pad = 3 * r + 3 + early
+    q = v**2
+    # past the last sample: its speed limit held on, down the ramp to the planned stop
+    # r - early samples on, and below zero beyond
+    beyond = np.minimum(q[-1], 2 * a_tan * ds * (r - early - np.arange(1, pad + 1)))
+    ext = np.concatenate([np.full(pad, q[0]), q, beyond])
+    eroded = minimum_filter1d(ext, 2 * r + 1, mode="nearest")
+    end = pad + n - 1 - early
+    eroded[end] = min(eroded[end], 0.0)
+    right = len(eroded) - end - 1
+    eroded[end + 1 :] = -eroded[end - 1 : end - right - 1 : -1]  # odd about the stop
+    smooth = uniform_filter1d(uniform_filter1d(eroded, box, mode="nearest"), box,
+                              mode="nearest")  # fmt: skip
+    out = np.sqrt(np.clip(smooth[pad : pad + n], 0.0, None))
+    out[n - 1 - early :] = 0.0
+    return out
+
+
+def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray, ds: float,
+            dt: float, duration: float, stop_jerk: float = math.inf, a_stop: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray, float]:  # fmt: skip
+    """(t, values (K, 6), arrival time): the course timed by the speed profile, sampled every
+    dt. With a finite ``stop_jerk`` [m/s^3] the last deceleration eases out at that jerk,
+    timed exactly (the path's samples are too coarse for it): from where the profile's speed
+    falls to a^2 / (2 j), a = ``a_stop`` the planned deceleration, to rest after T = a / j."""
+    t_path = _times(v, ds)
     acc_seg = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)  # constant per segment
-
+    ease = None  # (t_j, T, quintic coefficients) of the final easing
+    if math.isfinite(stop_jerk) and a_stop > 0.0 and len(v) > 2:
+        # from where the profile's speed falls below 1.5 a^2 / j (~1 cm before rest at the
+        # defaults), a quintic in time to rest at the last sample: it starts with the
+        # profile's position, speed and acceleration, and ends with zero speed and zero
+        # acceleration; its duration is the one whose peak jerk is least, of those that keep
+        # within the deceleration limit
+        v_e = 1.5 * a_stop * a_stop / stop_jerk
+        above = np.flatnonzero(v[:-1] > v_e)
+        k = int(above[-1]) if above.size else 0
+        a_k = acc_seg[k]
+        if a_k < 0.0 and v[k + 1] < v_e < v[k]:
+            tau = (v_e - v[k]) / a_k
+            s_e = s[k] + v[k] * tau + 0.5 * a_k * tau * tau
+            rest = s[-1] - s_e
+            best = None
+            for period in rest / v_e * np.linspace(1.2, 4.0, 57):
+                c = _quintic(s_e, v_e, a_k, s[-1], period)
+                x = np.linspace(0.0, period, 65)
+                speed = c[1] + 2 * c[2] * x + 3 * c[3] * x**2 + 4 * c[4] * x**3 + 5 * c[5] * x**4
+                accel = 2 * c[2] + 6 * c[3] * x + 12 * c[4] * x**2 + 20 * c[5] * x**3
+                if speed.min() < -1e-12 or np.abs(accel).max() > max(a_stop, -a_k) * (1 + 1e-9):
+                    continue  # not backwards, not beyond the acceleration limit
+                jerk = np.abs(6 * c[3] + 24 * c[4] * x + 60 * c[5] * x**2).max()
+                if best is None or jerk < best[0]:
+                    best = (jerk, period, c)
+            if best is not None:
+                ease = (t_path[k] + tau, best[1], best[2])
     n = int(round(duration / dt))
     t = dt * np.arange(n)
     seg = np.clip(np.searchsorted(t_path, t, side="right") - 1, 0, len(path) - 2)
@@ -440,10 +546,93 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
     a = acc_seg[seg]
     v_t = np.maximum(v[seg] + a * tau, 0.0)
     s_t = np.minimum(s[seg] + v[seg] * tau + 0.5 * a * tau * tau, s[-1])
-    done = t >= t_path[-1]
+    arrival = float(t_path[-1])
+    if ease is not None:
+        t_j, period, c = ease
+        arrival = t_j + period
+        late = t >= t_j
+        x = np.minimum(t[late] - t_j, period)
+        powers = np.vander(x, 6, increasing=True)  # 1, x, ..., x^5
+        s_t[late] = np.minimum(powers @ c, s[-1])
+        v_t[late] = np.maximum(powers[:, :5] @ (c[1:] * np.arange(1, 6)), 0.0)
+        a[late] = powers[:, :4] @ (c[2:] * np.array([2.0, 6.0, 12.0, 20.0]))
+    done = t >= arrival
     v_t[done], a[done], s_t[done] = 0.0, 0.0, s[-1]
     a = np.where(v_t > 0, a, 0.0)
     pos, d1, d2 = spline(s_t), spline(s_t, 1), spline(s_t, 2)
     values = np.column_stack([pos, d1 * v_t[:, None], d2 * (v_t**2)[:, None] + d1 * a[:, None]])
-    return Reference(t=t, values=values, path=path, s=s, arrival_time=float(t_path[-1]),
-                     goal_time=float(t_path[goal_index]))  # fmt: skip
+    return t, values, arrival
+
+
+def _quintic(s0: float, v0: float, a0: float, s1: float, period: float) -> np.ndarray:
+    """Coefficients c_0..c_5 of s(x) = sum c_k x^k from (s0, v0, a0) at x = 0 to rest at s1 at
+    x = ``period``."""
+    T = period
+    c = np.array([s0, v0, 0.5 * a0, 0.0, 0.0, 0.0])
+    # the remaining three from s, s', s'' at T
+    m = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4],
+                  [6 * T, 12 * T**2, 20 * T**3]])  # fmt: skip
+    rhs = np.array([s1 - (s0 + v0 * T + 0.5 * a0 * T * T), -(v0 + a0 * T), -a0])
+    c[3:] = np.linalg.solve(m, rhs)
+    return c
+
+
+def max_jerk_of(values: np.ndarray, dt: float) -> float:
+    """[m/s^3] the largest change of the reference's acceleration vector between samples,
+    per second."""
+    return float(np.max(np.hypot(*np.diff(values[:, 4:6], axis=0).T), initial=0.0) / dt)
+
+
+def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
+                   ds: float = 0.01, traction: Traction | None = None) -> Reference:  # fmt: skip
+    """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration
+    (``traction``: a speed profile within the adhesion, see :class:`Traction`).
+
+    The reference's jerk (the rate of its acceleration vector, at the samples) is held within
+    ``p.max_jerk``: half of it goes to turning into curves (v^3 |dkappa/ds|), the tangential
+    part to :func:`jerk_limited`; what the two leave (kappa^2 v^3, kappa v a_t) is measured,
+    and both are tightened until the sampled reference keeps the bound."""
+    from scipy.ndimage import maximum_filter1d  # noqa: PLC0415 (scipy: heavy)
+
+    path, goal_index = plan_course(m, p, ds)
+    s = ds * np.arange(len(path))
+    spline = course_spline(path, ds)  # position and its derivatives from one curve
+    # speed limit from the largest curvature within +-10 cm: v^2 |kappa| <= a_lat holds at
+    # every sample, and the profile does not follow the curvature's sample-to-sample wiggle
+    window = int(0.2 / ds) + 1
+    signed = curvature(path, ds)
+    kappa = maximum_filter1d(np.abs(signed), window, mode="nearest")
+    kappa_rate = maximum_filter1d(np.abs(np.gradient(signed, ds)), window, mode="nearest")
+    if p.max_jerk is None:
+        v = speed_profile(kappa, ds, p, traction)
+        t, values, arrival = _sample(path, s, spline, v, ds, dt, duration)
+        return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
+                         goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
+    a_tan = p.max_acceleration if traction is None else traction.limits(p)[1]
+    share = 0.5
+    width = 2 * a_tan * p.max_speed / (share * p.max_jerk)
+    for _ in range(12):
+        stop_jerk = share * p.max_jerk
+        # the easing to rest (in _sample) from 1.5 a^2/j at constant jerk covers
+        # 2 v^2 / (3 a): the profile's ramp stops that much less v^2 / (2 a) before the end
+        v_e = 1.5 * a_tan * a_tan / stop_jerk
+        early = min(max(1, math.ceil(v_e * v_e / (6 * a_tan) / ds)), _jerk_window(width, ds)[1])
+        v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
+                          stop_beyond=stop_margin(width, ds, early))  # fmt: skip
+        v = jerk_limited(v, ds, a_tan, width, early)
+        t, values, arrival = _sample(path, s, spline, v, ds, dt, duration, stop_jerk, a_tan)
+        if max_jerk_of(values, dt) <= p.max_jerk:
+            break
+        share *= 0.8
+        width /= 0.8
+    else:
+        raise MapError(f"map {m.name}: cannot keep the reference's jerk within planner."
+                       f"max_jerk = {p.max_jerk:g} m/s^3 (it is {max_jerk_of(values, dt):.3g}); "
+                       "raise it, or null for none")  # fmt: skip
+    return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
+                     goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
+
+
+def _times(v: np.ndarray, ds: float) -> np.ndarray:
+    """[s] when the speed profile v (constant acceleration per segment) passes each sample."""
+    return np.concatenate([[0.0], np.cumsum(2 * ds / np.maximum(v[:-1] + v[1:], 1e-12))])

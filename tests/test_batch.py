@@ -48,8 +48,8 @@ def _same_metrics(row: dict, alone: dict) -> None:
         if key in ("sim_time", "overrides"):
             continue
         mine = row[key]
-        if key in IDS or value in ("True", "False"):
-            assert mine == value, key
+        if key in IDS or key == "outcome" or value in ("True", "False", ""):
+            assert mine == value, key  # "": a NaN (first_collision_time without contact)
         else:
             a, b = float(mine), float(value)
             assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (key, a, b)

@@ -75,8 +75,11 @@ def test_shell_completion_completes_commands_and_options():
                "COMP_CWORD": cword}  # fmt: skip
         out = subprocess.run([exe], capture_output=True, text=True, env=env, timeout=60)
         assert set(out.stdout.split()) == want, out.stdout + out.stderr
-    script = runner.invoke(app, ["--show-completion", "bash"])
-    assert "_ACKERMANN_COMPLETE" in script.output
+    # the script --install-completion writes (asked through the protocol, since
+    # --show-completion detects the shell from the process tree, which a test cannot fix)
+    env = {**os.environ, "_ACKERMANN_COMPLETE": "source_bash"}
+    script = subprocess.run([exe], capture_output=True, text=True, env=env, timeout=60)
+    assert "_ACKERMANN_COMPLETE" in script.stdout and "complete_bash" in script.stdout
     # Hydra's own completion needs an app script of its own: pointed to Typer's
     hydra_sc = runner.invoke(app, ["simulate", "-sc", "install=bash"])
     assert hydra_sc.exit_code == 2
@@ -435,7 +438,9 @@ def test_a_run_says_what_it_ran_and_how_it_went(tmp_path):
                                  f"hydra.run.dir={tmp_path / 'cl'}"])  # fmt: skip
     assert closed.exit_code == 0
     first, second = closed.output.splitlines()[-3:-1]
-    assert first.startswith("closed loop on none: goal reached, returned home, 0 collisions")
+    assert first.startswith(
+        "closed loop on none: completed: goal reached, returned home, 0 collisions"
+    )
     assert second.startswith("  rms_error_steady ")
 
 

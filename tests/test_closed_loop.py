@@ -151,3 +151,71 @@ def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
     assert np.array_equal(law.nominal, pack_parameters(robot, AsymmetryParams(), GroundParams()))
     assert np.array_equal(law.packed_gains, ControllerGains(kp=2.0).pack(0.02))
     assert not law.nominal.flags.writeable and not law.packed_gains.flags.writeable
+
+
+# --- traction-aware tracking (issue 12, item 3) -------------------------------------------------
+
+
+def _dense_on_ice(*overrides: str):
+    from ackermann.cli.build import build_simulation
+    from ackermann.cli.runner import compose
+
+    setup = build_simulation(compose("simulate", ["obstacles=dense", "plant=dynamic",
+                                                  "asymmetry=asymmetric", "friction=0.1",
+                                                  *overrides]))  # fmt: skip
+    assert setup.experiment is not None
+    return setup.experiment
+
+
+def test_traction_aware_tracking_drives_on_ice_and_the_ablation_spins_out():
+    """mu = 0.1 (Table 5's 'very smooth'), dense map, asymmetric slip plant: the traction-aware
+    law and reference complete the course; the tracking of before (controller.traction_aware=
+    false, planner.max_jerk=null) asks drive forces that leave the rear tires no lateral grip,
+    and the robot spins into an obstacle. Without traction awareness but with the smooth
+    reference it gets round, with a larger error."""
+    aware = _dense_on_ice().run().metrics
+    assert (aware["outcome"], aware["collisions"]) == ("completed", 0)
+    before = _dense_on_ice("controller.traction_aware=false", "planner.max_jerk=null").run()
+    assert before.metrics["outcome"] == "collided"
+    blind = _dense_on_ice("controller.traction_aware=false").run().metrics
+    assert blind["rms_error_steady"] > 1.2 * aware["rms_error_steady"]
+
+
+def test_a_traction_aware_law_keeps_its_drive_force_inside_the_rear_friction_circle():
+    """Over random states and references, the motor force F_D = Cu2 u2 - CVx v_x the law asks
+    for stays within what the driven axle can give (share mu g m lf / l, averaged over the held
+    period), whatever u2 would otherwise be: also when cutting the voltage at speed would brake
+    with the back-EMF."""
+    robot = RobotParams()
+    mu, share = 0.1, 0.8
+    law = TrackingLaw.design(robot, ControllerGains(friction_share=share), dt=0.01, friction=mu)
+    p = law.nominal
+    rng = np.random.default_rng(3)
+    limit = share * mu * 9.81 * robot.mass * robot.front_distance / robot.wheelbase
+    checked = 0
+    for _ in range(2000):
+        state = np.zeros(6)
+        state[2] = rng.uniform(-np.pi, np.pi)
+        state[3] = rng.uniform(0.0, 1.4)
+        state[4] = rng.uniform(-0.45, 0.45)
+        ref = np.concatenate([rng.normal(0, 0.5, 2), rng.normal(0, 1.0, 2), rng.normal(0, 2, 2)])
+        u1, u2, _ = track(state, ref, p, law.packed_gains)
+        force = p[dyn.P_DRIVE_GAIN] * u2 - p[dyn.P_DRIVE_DAMPING] * state[3]
+        if 0.0 < u2 < p[dyn.P_MAX_VOLTAGE]:  # not at the voltage limits
+            mass = dyn.mass_term(state[4], p)
+            # at the period's start: its average over the held period is within the limit
+            ratio = 0.01 * p[dyn.P_DRIVE_DAMPING] / mass
+            zoh = ratio / -math.expm1(-ratio)
+            assert abs(force) <= limit * (1 + 1e-9) * mass / robot.mass * zoh
+            checked += 1
+    assert checked > 1000
+    # the bound binds: the same law without it asks for more in some of these states
+    blind = TrackingLaw.design(robot, ControllerGains(traction_aware=False), dt=0.01, friction=mu)
+    rng = np.random.default_rng(3)
+    beyond = 0
+    for _ in range(200):
+        state = np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi), rng.uniform(0.2, 1.4), 0.0, 0.0])
+        ref = np.concatenate([rng.normal(0, 0.5, 2), rng.normal(0, 1.0, 2), rng.normal(0, 2, 2)])
+        _, u2, _ = track(state, ref, p, blind.packed_gains)
+        beyond += abs(p[dyn.P_DRIVE_GAIN] * u2 - p[dyn.P_DRIVE_DAMPING] * state[3]) > 1.5 * limit
+    assert beyond > 20

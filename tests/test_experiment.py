@@ -61,7 +61,7 @@ def test_create_refuses_what_the_cli_refuses():
 
 
 def test_an_unplanned_experiment_says_so():
-    exp = ClosedLoopExperiment.create(_spec("none"), planning=lambda m, p, s: None)
+    exp = ClosedLoopExperiment.create(_spec("none"), planning=lambda m, p, s, t: None)
     with pytest.raises(ValueError, match="reference is not planned"):
         exp.run()
 

@@ -15,7 +15,9 @@ from ackermann.core.geometry import MapError, make_map
 from ackermann.core.planner import (
     PlannerParams,
     dubins_words,
+    jerk_limited,
     make_reference,
+    max_jerk_of,
     sample_dubins,  # fmt: skip
 )
 
@@ -96,6 +98,48 @@ def test_reference_derivatives_are_consistent(reference):
     assert np.abs(change - integral).max() < 1e-2
 
 
+def test_reference_is_jerk_limited(reference):
+    """The reference's acceleration vector changes by at most max_jerk * dt between samples
+    (so it is continuous at the control rate), the stop at home included; before the bound,
+    it stepped between +-0.4 m/s^2 and 0 (186 jumps over 0.1 m/s^2 on shapes)."""
+    m, p, ref = reference
+    assert max_jerk_of(ref.values, ref.t[1] - ref.t[0]) <= p.max_jerk
+    jumps = np.hypot(*np.diff(ref.values[:, 4:6], axis=0).T)
+    assert (jumps > 0.1).sum() == 0
+    unbounded = make_reference(m, PlannerParams(max_jerk=None), dt=0.01, duration=100.0)
+    assert max_jerk_of(unbounded.values, 0.01) > 10 * p.max_jerk  # what the bound removes
+
+
+@settings(max_examples=60, deadline=None)
+@given(raw=st.lists(st.floats(0.0, 4.0), min_size=7, max_size=7), a=st.floats(0.1, 0.6),
+       width=st.floats(0.05, 0.6), start=st.floats(0.0, 1.0))  # fmt: skip
+def test_jerk_limiting_keeps_every_limit_and_stops_at_the_end(raw, a, width, start):
+    """On a random curvature: the smoothed profile never exceeds the plain profile (so every
+    speed, lateral and stopping limit holds), keeps |dv^2/ds| <= 2 a, changes its tangential
+    acceleration by at most 4 a ds / width per sample (continuous), and is at rest at the
+    sample it was asked to stop at (the last, or one before for the easing), not before."""
+    from ackermann.core.planner import speed_profile, stop_margin
+
+    ds = 0.01
+    s = np.arange(0, 6.0, ds)
+    kappa = np.interp(s, np.linspace(0, 6.0, 7), raw)
+    p = PlannerParams(max_acceleration=a, start_speed=start)
+    plain = speed_profile(kappa, ds, p)
+    early = 1 if width >= 0.02 else 0
+    moved = speed_profile(kappa, ds, p, stop_beyond=stop_margin(width, ds, early))
+    out = jerk_limited(moved, ds, a, width, early)
+    assert np.all(out <= plain * (1 + 1e-9) + 1e-12)
+    q = out**2
+    assert np.abs(np.diff(q)).max() <= 2 * a * ds * (1 + 1e-9) + 1e-15
+    stop = len(out) - 1 - early
+    accel = np.diff(q[: stop + 1]) / (2 * ds)  # up to rest (the easing, in time, ends it)
+    box = max(1, round(width / ds))
+    box += 1 - box % 2
+    assert np.abs(np.diff(accel)).max() <= 4 * a * ds / (box * ds) * (1 + 1e-6) + 1e-12
+    stop = len(out) - 1 - early
+    assert np.all(out[stop:] == 0.0) and np.all(out[1:stop] > 0.0)
+
+
 def test_unreachable_goal_says_where_it_got_stuck():
     ring = [{"name": f"W{k}", "type": "circle",
              "center": [5 + 1.2 * math.cos(a), 1.2 * math.sin(a)], "radius": 0.5}
@@ -103,3 +147,24 @@ def test_unreachable_goal_says_where_it_got_stuck():
     m = make_map("walled", [0, 0], [5, 0], ring, keep_out=0.3)
     with pytest.raises(MapError, match=r"cannot reach .*stuck at \("):
         make_reference(m, PlannerParams(), dt=0.01, duration=60.0)
+
+
+def test_a_traction_aware_reference_stays_within_its_share_of_adhesion():
+    """With mu = 0.1 (Traction: grip 0.981 m/s^2, 45% of the weight on the driven axle), the
+    reference's lateral acceleration stays within friction_share * mu g and its tangential
+    acceleration within friction_share * mu g * lf / l; without it, the planner's own limits."""
+    from ackermann.core.planner import Traction
+
+    m = _map("shapes")
+    p = PlannerParams()
+    traction = Traction(grip=0.1 * 9.81, drive_load=0.449)
+    for t, (lat_max, tan_max) in ((None, (0.5, 0.4)), (traction, traction.limits(p))):
+        ref = make_reference(m, p, dt=0.01, duration=150.0, traction=t)
+        v = ref.values
+        speed = np.hypot(v[:, 2], v[:, 3])
+        moving = speed > 0.05
+        tangential = (v[:, 2] * v[:, 4] + v[:, 3] * v[:, 5])[moving] / speed[moving]
+        lateral = (v[:, 2] * v[:, 5] - v[:, 3] * v[:, 4])[moving] / speed[moving]
+        assert np.abs(lateral).max() <= lat_max * 1.02
+        assert np.abs(tangential).max() <= tan_max * 1.02
+    assert traction.limits(p) == pytest.approx((0.5 * 0.981, 0.5 * 0.981 * 0.449))

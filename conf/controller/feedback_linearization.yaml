@@ -7,3 +7,6 @@ min_speed: 0.1    # [m/s] floor under V where the law divides by it
 steer_use: 0.9    # share of the steering limit the law may ask for
 max_acceleration: 1.5   # [m/s^2] bound on the demanded acceleration |p''_des|
 creep_distance: 0.3     # [m] farther than this from the reference point, keep rolling
+traction_aware: true    # the law and the reference's speed profile respect mu (false: the
+                        # ablation; docs/controller.md)
+friction_share: 0.8     # share of the adhesion mu g the law may ask of the tires

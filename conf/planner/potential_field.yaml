@@ -11,3 +11,7 @@ max_speed: 1.0                  # peak reference speed (paper Fig. 10c: ~1 m/s)
 max_lateral_acceleration: 0.5
 max_acceleration: 0.4
 start_speed: 0.5                # reference speed at t = 0 (Table 4: V_x0)
+friction_share: 0.5     # traction-aware: share of mu g the reference may use (laterally, and
+                        # tangentially on the driven axle)
+max_jerk: 5.0                   # [m/s^3] bound on the rate of the reference's acceleration
+                                # (null: none, the acceleration steps)
