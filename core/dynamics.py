@@ -168,8 +168,7 @@ def stop_hit(delta0: float, omega0: float, g: float, tau: float, horizon: float,
     return math.inf, 0.0
 
 
-# A period's servo motion is at most MAX_SEGMENTS pieces, each smooth: free, or held at a stop.
-MAX_SEGMENTS = 3
+# A period's servo motion is at most three pieces, each smooth: free, or held at a stop.
 ServoPlan = tuple[float, float, float, float, float, float, float, float, float, float, float,
                   float]  # fmt: skip
 
@@ -184,31 +183,28 @@ def servo_plan(delta0: float, omega0: float, g: float, tau: float, dt: float,
     into it). A hit ends a free piece: the wheels stop there (omega -> 0, a perfectly
     inelastic stop) and the next piece starts, held if g pushes on, free if it pulls away.
     Returns (t_k, delta_k, omega_k, held_k) for k = 0, 1, 2; unused pieces start at inf.
+    Scalars only: it runs for every robot at every step.
     """
-    t = np.full(MAX_SEGMENTS, math.inf)
-    d = np.zeros(MAX_SEGMENTS)
-    w = np.zeros(MAX_SEGMENTS)
-    held = np.zeros(MAX_SEGMENTS)
-    t[0] = 0.0
-    d[0] = min(max(delta0, -max_steer), max_steer)
-    w[0] = omega0
-    if abs(d[0]) >= max_steer and d[0] * omega0 >= 0.0:  # on a stop, not leaving it
-        w[0] = 0.0
-        if d[0] * g >= 0.0:
-            held[0] = 1.0  # pushed into it
-    for k in range(MAX_SEGMENTS - 1):
-        if held[k] > 0.0:
-            break
-        start = t[k]
-        hit, side = stop_hit(d[k], w[k], g, tau, dt - start, max_steer)
-        if start + hit >= dt:
-            break
-        t[k + 1] = start + hit
-        d[k + 1] = side * max_steer
-        w[k + 1] = 0.0
-        held[k + 1] = 1.0 if side * g >= 0.0 else 0.0
-    return (t[0], d[0], w[0], held[0], t[1], d[1], w[1], held[1], t[2], d[2], w[2],
-            held[2])  # fmt: skip
+    d0 = min(max(delta0, -max_steer), max_steer)
+    w0 = omega0
+    h0 = 0.0
+    if abs(d0) >= max_steer and d0 * omega0 >= 0.0:  # on a stop, not leaving it
+        w0 = 0.0
+        if d0 * g >= 0.0:
+            h0 = 1.0  # pushed into it
+    t1, d1, h1 = math.inf, 0.0, 0.0
+    t2, d2, h2 = math.inf, 0.0, 0.0
+    if h0 == 0.0:
+        hit, side = stop_hit(d0, w0, g, tau, dt, max_steer)
+        if hit < dt:
+            t1, d1 = hit, side * max_steer
+            h1 = 1.0 if side * g >= 0.0 else 0.0
+            if h1 == 0.0:  # released from rest: it may reach the other stop
+                hit, side = stop_hit(d1, 0.0, g, tau, dt - t1, max_steer)
+                if t1 + hit < dt:
+                    t2, d2 = t1 + hit, side * max_steer
+                    h2 = 1.0 if side * g >= 0.0 else 0.0
+    return (0.0, d0, w0, h0, t1, d1, 0.0, h1, t2, d2, 0.0, h2)
 
 
 @njit(cache=True, error_model="numpy")
