@@ -57,6 +57,7 @@ from .files import (
     JOB_TIME,
     as_number,
     disk_error,
+    late_last,
     one_row,
     write_atomic,
     write_csv,
@@ -685,7 +686,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
                 rows[r].update(outcome="diverged", status="failed",
                                reason=f"diverged at t = {diverged_at[b]:.4g} s (a state turned "
                                "NaN or infinite)")  # fmt: skip
-                continue
+                continue  # (its metrics stay empty; late_last keeps its outcome at the end)
             metrics = {name: (share if name == "sim_time" else found[name][b].item())
                        for name in columns}  # fmt: skip
             rows[r].update({**output.metrics_row(metrics, ids), "status": "ok", "reason": ""})
@@ -748,7 +749,7 @@ def write_points(path: Path, rows: list[dict[str, Any]], swept: list[str]) -> No
         for k in r:
             if k not in names and k not in ("status", "reason", "dir"):
                 names.append(k)
-    names += ["status", "reason", "dir"]
+    names = late_last(names + ["status", "reason", "dir"])
     table: dict[str, list[Any]] = {n: [] for n in names}
     numeric = {n for n in names if n not in swept and all(
         isinstance(r.get(n), (int, float)) and not isinstance(r.get(n), bool)
@@ -796,7 +797,8 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             row["point"] = " ".join(f"{key}={point['shown'].get(key, '')}" for key in swept)
             rows.append(row)
     rows.sort(key=lambda r: int(r["job"]))
-    columns = ["job", "shard", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
+    columns = late_last(["job", "shard", *swept, *metric_names, "status", "reason", "dir",
+                         "job_seconds"])  # fmt: skip
     try:
         write_csv(
             sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns}

@@ -30,7 +30,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from . import commands, figures
 from .errors import UsageError, stopped
-from .files import JOB_TIME, as_number, disk_error, write_csv
+from .files import JOB_TIME, as_number, disk_error, late_last, write_csv
 from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
 from .runner import (
     as_run,
@@ -392,7 +392,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         row["job_seconds"] = timing.read_text().strip() if timing.is_file() else ""
         row["point"] = " ".join(f"{k}={point.get(k, '')}" for k in swept)
         rows.append(row)
-    columns = ["job", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
+    columns = late_last(["job", *swept, *metric_names, "status", "reason", "dir", "job_seconds"])
     table = {c: [str(r.get(c, "")) for r in rows] for c in columns}
     try:
         write_csv(sweep_dir / "summary.csv", table)

@@ -34,7 +34,7 @@ from .compensation import (
     S_VMIN,
     Compensation,
 )
-from .controller import TrackingLaw, track
+from .controller import TrackingLaw, track, within_traction
 from .plant import Plant
 from .residual import (
     Network,
@@ -157,7 +157,12 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     u1, u2, d = track(corrected, ref, nominal, gains)
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]
                 u1 = min(max(u1, -max_cmd), max_cmd)
-                u2 = min(max(u2 + du2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
+                if du2 != 0.0:  # the correction within the same adhesion as the law's voltage
+                    vx = state[dyn.VX]
+                    tan_d = math.tan(state[dyn.DELTA])
+                    turning = vx * vx * abs(tan_d) / nominal[dyn.P_WHEELBASE]
+                    u2 = within_traction(u2 + du2, vx, tan_d, turning, nominal, gains)
+                u2 = min(max(u2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
                 commands[k, b, 0] = u1
                 commands[k, b, 1] = u2
                 if demand.shape[0] > 0:

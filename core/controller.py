@@ -162,13 +162,12 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         ay *= a_max / a_norm
     a_t = ax * cc + ay * sc
     a_n = -ax * sc + ay * cc
-    drive_room = math.inf  # [m/s^2] longitudinal force per unit mass the driven axle can give
+    # the lateral acceleration the robot will turn with: what is asked, but no more than it
+    # can turn at its speed (standing, it cannot turn: all the adhesion is the drive's)
+    max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
+    turning = min(abs(a_n), speed * speed * math.tan(max_delta) / l)
     if grip > 0.0:
-        # the rear axle carries lf/l of the weight, lf/l of the lateral force (moment balance)
-        # and all of the drive force: (F_x)^2 + (m a_n lf/l)^2 <= (grip m lf/l)^2
-        load = p[dyn.P_FRONT_DIST] / l
-        drive_room = load * math.sqrt(max(grip * grip - a_n * a_n, 0.0))
-        a_t = min(max(a_t, -drive_room), drive_room)
+        a_t = min(max(a_t, -drive_room(turning, p, gains)), drive_room(turning, p, gains))
     v_floor = max(speed, gains[G_VMIN])
     chi_rate = a_n / v_floor
     max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
@@ -195,13 +194,39 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         # can turn the robot toward it (standing still, it cannot turn: no reversing)
         creep = p[dyn.P_DRIVE_DAMPING] * gains[G_VMIN] + dyn.rolling_force(gains[G_VMIN], p)
         u2 = max(u2, creep / p[dyn.P_DRIVE_GAIN])
-    if grip > 0.0:
-        # the motor's force F_D = Cu2 u2 - CVx v_x within what the driven axle can give, both
-        # ways: cutting the voltage at speed brakes with the back-EMF (36 N at 1 m/s), which
-        # would lock the rear wheels and leave them no lateral grip
-        room = mass * drive_room * zoh  # (zoh: the held voltage's force over the period)
-        back_emf = p[dyn.P_DRIVE_DAMPING] * vx
-        u2 = min(max(u2, (back_emf - room) / p[dyn.P_DRIVE_GAIN]),
-                 (back_emf + room) / p[dyn.P_DRIVE_GAIN])  # fmt: skip
-    u2 = min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])
+    u2 = within_traction(u2, vx, tan_d, turning, p, gains)
     return u1, u2, delta_des
+
+
+@njit(cache=True, error_model="numpy")
+def drive_room(turning: float, p: np.ndarray, gains: np.ndarray) -> float:
+    """[m/s^2] the longitudinal force per unit mass the driven (rear) axle can give while the
+    robot turns with lateral acceleration ``turning``; inf when the law is not traction-aware.
+
+    The rear axle carries lf/l of the weight, lf/l of the lateral force (moment balance) and
+    all of the drive force: F_x^2 + (m a_n lf/l)^2 <= (share mu g m lf/l)^2."""
+    grip = gains[G_SHARE] * gains[G_GRIP]
+    if grip <= 0.0:
+        return math.inf
+    load = p[dyn.P_FRONT_DIST] / p[dyn.P_WHEELBASE]
+    return load * math.sqrt(max(grip * grip - turning * turning, 0.0))
+
+
+@njit(cache=True, error_model="numpy")
+def within_traction(u2: float, vx: float, tan_d: float, turning: float, p: np.ndarray,
+                    gains: np.ndarray) -> float:  # fmt: skip
+    """The drive voltage u2 [V] kept to [0, u2_max] and, for a traction-aware law, to the
+    motor force F_D = Cu2 u2 - CVx v_x the driven axle can give, both ways: cutting the
+    voltage at speed brakes with the back-EMF (36 N at 1 m/s), which would lock the rear
+    wheels and leave them no lateral grip. (Applied to the law's voltage and again to it
+    with a compensation's correction added.)"""
+    room = drive_room(turning, p, gains)
+    if math.isfinite(room):
+        mass = dyn.mass_at(tan_d, p)
+        ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] / mass
+        zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
+        force = mass * room * zoh  # (zoh: the held voltage's force averaged over the period)
+        back_emf = p[dyn.P_DRIVE_DAMPING] * vx
+        u2 = min(max(u2, (back_emf - force) / p[dyn.P_DRIVE_GAIN]),
+                 (back_emf + force) / p[dyn.P_DRIVE_GAIN])  # fmt: skip
+    return min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])

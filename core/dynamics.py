@@ -136,25 +136,30 @@ def _free_angle(delta0: float, omega0: float, g: float, tau: float, t: float) ->
 @njit(cache=True, error_model="numpy")
 def stop_hit(delta0: float, omega0: float, g: float, tau: float, horizon: float,
              max_steer: float) -> tuple[float, float]:  # fmt: skip
-    """First time in (0, horizon] at which the free servo from (delta0, omega0), strictly
-    inside the stops, reaches one, and which (+1 upper, -1 lower); (inf, 0) if it does not.
+    """First time in (0, horizon] at which the free servo from (delta0, omega0) reaches a
+    stop moving into it, and which (+1 upper, -1 lower); (inf, 0) if it does not. (From on a
+    stop, moving away from it: the return to it, if it is pushed back within the horizon.)
 
     omega(t) = g + (omega0 - g) exp(-t/tau) is monotone, so delta(t) has at most one
-    extremum: the hit is bracketed by the period's end or that extremum and found by
+    extremum: the hit is bracketed by the period's end and that extremum and found by
     bisection to machine precision.
     """
     for side in (1.0, -1.0):
         f0 = side * delta0 - max_steer
-        if f0 >= 0.0:
-            continue
+        lo = 0.0
         end = horizon
         rate_g = side * g
         rate_0 = side * omega0
-        if rate_0 > 0.0 > rate_g:  # moves toward this stop, then turns back: the extremum
+        if f0 >= 0.0:  # on this stop: a hit only after leaving it and being pushed back
+            if not rate_0 < 0.0 < rate_g:
+                continue
+            lo = -tau * math.log(rate_g / (rate_g - rate_0))  # where it turns back
+            if lo >= horizon:
+                continue
+        elif rate_0 > 0.0 > rate_g:  # moves toward this stop, then turns back: the extremum
             end = min(horizon, -tau * math.log(rate_g / (rate_g - rate_0)))
         if side * _free_angle(delta0, omega0, g, tau, end) - max_steer <= 0.0:
             continue
-        lo = 0.0
         hi = end
         for _ in range(64):
             mid = 0.5 * (lo + hi)

@@ -503,37 +503,44 @@ def jerk_limited(v: np.ndarray, ds: float, a_tan: float, width: float, early: in
 
 
 def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray, ds: float,
-            dt: float, duration: float, stop_jerk: float = math.inf, a_stop: float = 0.0
-            ) -> tuple[np.ndarray, np.ndarray, float]:  # fmt: skip
-    """(t, values (K, 6), arrival time): the course timed by the speed profile, sampled every
-    dt. With a finite ``stop_jerk`` [m/s^3] the last deceleration eases out at that jerk,
-    timed exactly (the path's samples are too coarse for it): from where the profile's speed
-    falls to a^2 / (2 j), a = ``a_stop`` the planned deceleration, to rest after T = a / j."""
+            dt: float, duration: float, ease_speed: float = 0.0
+            ) -> tuple[np.ndarray, np.ndarray, float, bool]:  # fmt: skip
+    """(t, values (K, 6), arrival time, eased): the course timed by the speed profile, sampled
+    every dt.
+
+    With ``ease_speed`` > 0 [m/s] the profile's last deceleration, from where its speed falls
+    to ``ease_speed`` (or from its last peak, if it never reaches it), eases out in time (the
+    path's samples are too coarse for it): a quintic from the profile's position, speed and
+    acceleration there to rest at the last sample with zero acceleration, of the duration
+    whose peak jerk is least among those that neither reverse nor exceed the deceleration.
+    ``eased`` says whether one was found (the profile may then be at rest before the last
+    sample: :func:`jerk_limited`'s ``early``)."""
     t_path = _times(v, ds)
     acc_seg = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)  # constant per segment
     ease = None  # (t_j, T, quintic coefficients) of the final easing
-    if math.isfinite(stop_jerk) and a_stop > 0.0 and len(v) > 2:
-        # from where the profile's speed falls below 1.5 a^2 / j (~1 cm before rest at the
-        # defaults), a quintic in time to rest at the last sample: it starts with the
-        # profile's position, speed and acceleration, and ends with zero speed and zero
-        # acceleration; its duration is the one whose peak jerk is least, of those that keep
-        # within the deceleration limit
-        v_e = 1.5 * a_stop * a_stop / stop_jerk
-        above = np.flatnonzero(v[:-1] > v_e)
-        k = int(above[-1]) if above.size else 0
-        a_k = acc_seg[k]
-        if a_k < 0.0 and v[k + 1] < v_e < v[k]:
-            tau = (v_e - v[k]) / a_k
+    moving = np.flatnonzero(v[:-1] > 0.0)
+    if ease_speed > 0.0 and moving.size:
+        last = int(moving[-1])  # the last segment that starts moving
+        ramp = np.flatnonzero(acc_seg[: last + 1] >= 0.0)
+        top = int(ramp[-1]) + 1 if ramp.size else 0  # where the final deceleration starts
+        v_e = min(ease_speed, 0.5 * float(v[top]))
+        above = np.flatnonzero(v[top : last + 1] > v_e)
+        if above.size and v_e > 0.0:
+            k = top + int(above[-1])
+            a_k = acc_seg[k]
+            tau = (v_e - v[k]) / a_k if a_k < 0.0 else 0.0
+            v_e = v[k] + a_k * tau
             s_e = s[k] + v[k] * tau + 0.5 * a_k * tau * tau
             rest = s[-1] - s_e
+            limit = max(-a_k, float(np.max(-acc_seg[top : last + 1])))
             best = None
-            for period in rest / v_e * np.linspace(1.2, 4.0, 57):
+            for period in rest / v_e * np.linspace(1.0, 8.0, 141):
                 c = _quintic(s_e, v_e, a_k, s[-1], period)
                 x = np.linspace(0.0, period, 65)
                 speed = c[1] + 2 * c[2] * x + 3 * c[3] * x**2 + 4 * c[4] * x**3 + 5 * c[5] * x**4
                 accel = 2 * c[2] + 6 * c[3] * x + 12 * c[4] * x**2 + 20 * c[5] * x**3
-                if speed.min() < -1e-12 or np.abs(accel).max() > max(a_stop, -a_k) * (1 + 1e-9):
-                    continue  # not backwards, not beyond the acceleration limit
+                if speed.min() < -1e-12 or np.abs(accel).max() > limit * (1 + 1e-9):
+                    continue  # not backwards, not beyond the deceleration it had
                 jerk = np.abs(6 * c[3] + 24 * c[4] * x + 60 * c[5] * x**2).max()
                 if best is None or jerk < best[0]:
                     best = (jerk, period, c)
@@ -546,7 +553,7 @@ def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray,
     a = acc_seg[seg]
     v_t = np.maximum(v[seg] + a * tau, 0.0)
     s_t = np.minimum(s[seg] + v[seg] * tau + 0.5 * a * tau * tau, s[-1])
-    arrival = float(t_path[-1])
+    arrival = float(t_path[-1])  # (not finite where the profile rests before the end)
     if ease is not None:
         t_j, period, c = ease
         arrival = t_j + period
@@ -561,7 +568,7 @@ def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray,
     a = np.where(v_t > 0, a, 0.0)
     pos, d1, d2 = spline(s_t), spline(s_t, 1), spline(s_t, 2)
     values = np.column_stack([pos, d1 * v_t[:, None], d2 * (v_t**2)[:, None] + d1 * a[:, None]])
-    return t, values, arrival
+    return t, values, arrival, ease is not None
 
 
 def _quintic(s0: float, v0: float, a0: float, s1: float, period: float) -> np.ndarray:
@@ -605,23 +612,29 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
     kappa_rate = maximum_filter1d(np.abs(np.gradient(signed, ds)), window, mode="nearest")
     if p.max_jerk is None:
         v = speed_profile(kappa, ds, p, traction)
-        t, values, arrival = _sample(path, s, spline, v, ds, dt, duration)
+        t, values, arrival, _ = _sample(path, s, spline, v, ds, dt, duration)
         return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
                          goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
     a_tan = p.max_acceleration if traction is None else traction.limits(p)[1]
     share = 0.5
     width = 2 * a_tan * p.max_speed / (share * p.max_jerk)
     for _ in range(12):
+        # the easing to rest (in _sample) from v_e at constant jerk a^2 / (2 v_e) covers
+        # 2 v_e^2 / (3 a), v_e^2 / (6 a) more than the ramp would: the profile's ramp stops
+        # ``early`` samples before the end to leave that room, and v_e follows from it
         stop_jerk = share * p.max_jerk
-        # the easing to rest (in _sample) from 1.5 a^2/j at constant jerk covers
-        # 2 v^2 / (3 a): the profile's ramp stops that much less v^2 / (2 a) before the end
-        v_e = 1.5 * a_tan * a_tan / stop_jerk
-        early = min(max(1, math.ceil(v_e * v_e / (6 * a_tan) / ds)), _jerk_window(width, ds)[1])
-        v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
-                          stop_beyond=stop_margin(width, ds, early))  # fmt: skip
-        v = jerk_limited(v, ds, a_tan, width, early)
-        t, values, arrival = _sample(path, s, spline, v, ds, dt, duration, stop_jerk, a_tan)
-        if max_jerk_of(values, dt) <= p.max_jerk:
+        early = max(1, math.ceil((a_tan * a_tan / (2 * stop_jerk)) ** 2 / (6 * a_tan * ds)))
+        early = min(early, _jerk_window(width, ds)[1])
+        for room in (early, 0):  # no room: the profile itself stops at the last sample
+            v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
+                              stop_beyond=stop_margin(width, ds, room))  # fmt: skip
+            v = jerk_limited(v, ds, a_tan, width, room)
+            ease_speed = math.sqrt(6 * a_tan * room * ds) if room else 0.0
+            t, values, arrival, eased = _sample(path, s, spline, v, ds, dt, duration,
+                                                ease_speed)  # fmt: skip
+            if eased or room == 0:
+                break
+        if math.isfinite(arrival) and max_jerk_of(values, dt) <= p.max_jerk:
             break
         share *= 0.8
         width /= 0.8

@@ -98,13 +98,14 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
              uniform: bool, i0: int, i1: int, footprint: np.ndarray, goal: np.ndarray,
              start: np.ndarray, tolerances: np.ndarray, max_cmd: float, circles: np.ndarray,
              edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray, n_avg: int,
-             out: np.ndarray) -> int:  # fmt: skip
+             valid: int, out: np.ndarray) -> int:  # fmt: skip
     """The metrics of one robot's run (``METRICS`` order) into ``out``; returns the index of
-    its last sample (the first contact where the run ends there): states ``(K+1, 1, n)``,
+    its last sample (the first contact where the run ends there), or -1 when a state turns
+    non-finite (at sample ``valid`` < K+1) before any contact ends the run: states ``(K+1, 1, n)``,
     commands ``(K, 1, 2)``, its reference ``(K+1, 6)``, the steady window ``i0..i1`` (empty:
     every sample), footprint (rear, front, half width), tolerances (goal, home), bounds
     (x0, y0, x1, y1; NaN: none)."""
-    n1 = states.shape[0]
+    n1 = valid
     poses = np.empty((n1, 3))
     for k in range(n1):
         poses[k, 0] = states[k, 0, dyn.X]
@@ -135,6 +136,8 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
     out[12] = first_contact * dx[0] if first_contact >= 0 else np.nan  # t = k dt
     if first_contact >= 0 and tolerances[2] > 0.0:  # the run ends at first contact
         n1 = first_contact + 1
+    elif valid < states.shape[0]:
+        return -1  # diverged, with no contact to end the run before
     x = np.empty(n1)
     y = np.empty(n1)
     for k in range(n1):
@@ -253,16 +256,17 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                         bad = k
                         break
             p = q
-        if bad >= 0:
+        end = _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
+                       footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges,
+                       starts, bounds, n_avg, bad if bad >= 0 else n_steps + 1,
+                       metrics[b])  # fmt: skip
+        if end < 0:
             diverged_at[b] = bad * dt
             for j in range(metrics.shape[1]):
                 metrics[b, j] = np.nan
             for j in range(n):
                 final[b, j] = np.nan
             continue
-        end = _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
-                       footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges,
-                       starts, bounds, n_avg, metrics[b])  # fmt: skip
         for j in range(n):
             final[b, j] = states[end, 0, j]
 

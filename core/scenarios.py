@@ -249,16 +249,18 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
     if b != 0 or run.batch != 1:
         run, b = _part(run, len(run.t) - 1, b), 0
     finite = np.isfinite(run.states[:, 0]).all(axis=1)
-    if not finite.all():
-        raise Diverged(float(run.t[int(np.argmin(finite))]))
-    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:, 0], run.state("y")[:, 0],
-                                                  run.state("psi")[:, 0]]))  # fmt: skip
+    valid = len(finite) if finite.all() else int(np.argmin(finite))  # samples before any NaN
+    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:valid, 0],
+                                                  run.state("y")[:valid, 0],
+                                                  run.state("psi")[:valid, 0]]))  # fmt: skip
     clearance = _clearance(obstacle_map, robot, poses)
     contact = np.flatnonzero(clearance < 0)
     first_contact = float(run.t[contact[0]]) if contact.size else math.nan
     if scenario.stop_at_collision and contact.size:  # the run ends there
         end = int(contact[0])
         run, clearance, poses = _part(run, end, 0), clearance[: end + 1], poses[: end + 1]
+    elif valid < len(finite):  # (a run that ended at a contact does not diverge after it)
+        raise Diverged(float(run.t[valid]))
     t = run.t
     x, y, psi = poses[:, 0], poses[:, 1], poses[:, 2]
     assert run.references is not None

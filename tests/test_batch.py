@@ -194,6 +194,11 @@ def test_a_point_that_diverges_fails_alone(results, monkeypatch):
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
     assert rows[1]["reason"].startswith("diverged at t = ")
     assert rows[1]["rms_error"] == "" and float(rows[2]["rms_error"]) > 0
+    assert [r["outcome"] for r in rows] == ["timed_out", "diverged", "timed_out"]  # 20 s
+    # the columns added since come last, whatever the first point did
+    header = (the_sweep_dir(results) / "summary.csv").read_text().splitlines()[0].split(",")
+    assert header[-2:] == ["first_collision_time", "outcome"]
+    assert header[header.index("status") :][:4] == ["status", "reason", "dir", "job_seconds"]
     assert "2 of 3 points succeeded; failed: point 1 seed=1: diverged at t" in out.output
 
 

@@ -219,3 +219,17 @@ def test_a_traction_aware_law_keeps_its_drive_force_inside_the_rear_friction_cir
         _, u2, _ = track(state, ref, p, blind.packed_gains)
         beyond += abs(p[dyn.P_DRIVE_GAIN] * u2 - p[dyn.P_DRIVE_DAMPING] * state[3]) > 1.5 * limit
     assert beyond > 20
+
+
+def test_a_traction_aware_law_still_creeps_toward_a_reference_it_stands_beside():
+    """At rest with the reference 1 m to its side, on ice: the robot cannot turn standing, so
+    no adhesion is held back for turning, and the law still asks a drive force that moves it
+    (beyond rolling resistance); the limit is on the force, not on the creep."""
+    robot = RobotParams()
+    law = TrackingLaw.design(robot, ControllerGains(), dt=0.01, friction=0.1)
+    p = law.nominal
+    for delta in (0.0, 0.4):
+        state = np.array([0.0, 0.0, 0.0, 0.0, delta, 0.0])
+        _, u2, _ = track(state, np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]), p, law.packed_gains)
+        force = p[dyn.P_DRIVE_GAIN] * u2
+        assert force > 1.5 * robot.rolling_resistance * robot.mass * 9.81

@@ -200,6 +200,7 @@ def _servo_with_stop(d0, w0, g, tau, t_end, stop):
         (0.0, 0.0, 5.0),
         (math.radians(30), 0.0, 2.0),
         (math.radians(30), 0.0, -2.0),
+        (math.radians(30), -3.0, 5.0),  # leaves the stop, is pushed back into it
     ],  # fmt: skip
 )
 def test_servo_plan_matches_the_ode_with_the_stop_as_an_event(d0, w0, g):

@@ -3,6 +3,7 @@ what the CLI refuses, the reference padding and the keep-out are as computed by 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -157,3 +158,27 @@ def test_a_state_that_is_not_finite_raises_diverged(monkeypatch):
                         lambda self: real(self) * np.nan)  # fmt: skip
     with pytest.raises(Diverged, match=r"diverged at t = 0\.00 s"):
         exp.run()
+
+
+def test_a_run_that_ended_at_a_contact_does_not_diverge_after_it():
+    """States after the first contact are no part of the run: a NaN there (a plant that blew
+    up after the robot hit the obstacle) leaves the outcome `collided`."""
+    from ackermann.core.closed_loop import run_closed_loop
+    from ackermann.core.rollout import Trajectory
+    from ackermann.core.scenarios import Diverged, evaluate_closed_loop
+
+    exp = _closed_loop("asymmetry.steer_misalignment_deg=10")
+    run = run_closed_loop(exp.plant, exp.law, exp.initial_state(), exp.references())
+    contact = len(exp.run().run.t) - 1
+    states = run.states.copy()
+    states[contact + 5 :] = np.nan
+    poisoned = Trajectory(t=run.t, states=states, commands=run.commands,
+                          state_names=run.state_names, references=run.references,
+                          corrections=run.corrections, steer_demand=run.steer_demand)  # fmt: skip
+    assert exp.reference is not None
+    args = (exp.reference, exp.obstacle_map, exp.robot)
+    result = evaluate_closed_loop(poisoned, *args, exp.scenario, 0.0)
+    assert result.metrics["outcome"] == "collided" and len(result.run.t) == contact + 1
+    through = dataclasses.replace(exp.scenario, stop_at_collision=False)
+    with pytest.raises(Diverged, match=f"t = {(contact + 5) * 0.01:.2f} s"):
+        evaluate_closed_loop(poisoned, *args, through, 0.0)

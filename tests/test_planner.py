@@ -168,3 +168,19 @@ def test_a_traction_aware_reference_stays_within_its_share_of_adhesion():
         assert np.abs(lateral).max() <= lat_max * 1.02
         assert np.abs(tangential).max() <= tan_max * 1.02
     assert traction.limits(p) == pytest.approx((0.5 * 0.981, 0.5 * 0.981 * 0.449))
+
+
+@pytest.mark.parametrize("max_jerk, max_acceleration", [(0.5, 0.4), (1.0, 0.4), (40.0, 0.4),
+                                                        (100.0, 0.4), (50.0, 0.05)])  # fmt: skip
+def test_a_jerk_bound_of_any_size_still_brings_the_reference_home(max_jerk, max_acceleration):
+    """Small and large bounds alike: the reference ends at rest at home, at a finite arrival
+    time within the run, keeping its bound and its own derivatives consistent."""
+    m = _map("shapes")
+    p = PlannerParams(max_jerk=max_jerk, max_acceleration=max_acceleration)
+    ref = make_reference(m, p, dt=0.01, duration=200.0)
+    v = ref.values
+    assert ref.arrival_time < 200.0
+    assert v[-1, :2] == pytest.approx(m.start, abs=1e-9) and np.all(v[-1, 2:] == 0.0)
+    assert max_jerk_of(v, 0.01) <= max_jerk
+    velocity = (v[2:, :2] - v[:-2, :2]) / 0.02
+    assert np.abs(velocity - v[1:-1, 2:4]).max() < 2e-3

@@ -384,3 +384,12 @@ def test_a_summary_that_cannot_be_written_is_one_line(results, monkeypatch):
     assert out.output.strip() == (
         "ackermann sweep: summary.csv: cannot write in summary.csv: No space left on device "
         "(the jobs' files are intact: `ackermann sweep --aggregate` rebuilds it)")  # fmt: skip
+
+
+def test_late_columns_are_the_cores_late_metrics():
+    from ackermann.cli.files import LATE_COLUMNS, late_last
+    from ackermann.core.scenarios import LATE_METRICS
+
+    assert LATE_COLUMNS == LATE_METRICS
+    assert late_last(["job", "outcome", "rms_error", "first_collision_time", "status"]) == [
+        "job", "rms_error", "status", "first_collision_time", "outcome"]  # fmt: skip
