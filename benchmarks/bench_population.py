@@ -17,7 +17,7 @@ run on this machine:
    and extrapolated).
 
 Run: ``python benchmarks/bench_population.py [--robots 1024] [--dynamic 1000] [--big 10000]
-[--turns 10000] [--only commands]``.
+[--turns 10000] [--only commands|throughput]``.
 """
 
 from __future__ import annotations
@@ -222,10 +222,13 @@ def main() -> None:
     ap.add_argument("--dynamic", type=int, default=1000)
     ap.add_argument("--big", type=int, default=10_000)
     ap.add_argument("--turns", type=int, default=10_000)
-    ap.add_argument("--only", choices=["commands"], default=None)
+    ap.add_argument("--only", choices=["commands", "throughput"], default=None)
     args = ap.parse_args()
     if args.only == "commands":
         commands(args.dynamic, args.turns)
+        return
+    if args.only == "throughput":
+        throughput(args.robots)
         return
     throughput(args.robots)
     job = dynamic_study(args.dynamic)

@@ -199,6 +199,11 @@ def servo_plan(delta0: float, omega0: float, g: float, tau: float, dt: float,
             h0 = 1.0  # pushed into it
     t1, d1, h1 = math.inf, 0.0, 0.0
     t2, d2, h2 = math.inf, 0.0, 0.0
+    if h0 == 0.0 and abs(d0) < max_steer and w0 * g >= 0.0:
+        # the common case: omega keeps its sign, so delta is monotone over the period and
+        # stays inside the stops if it ends inside them (one closed-form evaluation)
+        if abs(_free_angle(d0, w0, g, tau, dt)) < max_steer:
+            return (0.0, d0, w0, h0, t1, d1, 0.0, h1, t2, d2, 0.0, h2)
     if h0 == 0.0:
         hit, side = stop_hit(d0, w0, g, tau, dt, max_steer)
         if hit < dt:
