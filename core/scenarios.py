@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import ObstacleMap
-from .params import RobotParams, check_range
+from .params import ParameterError, RobotParams, check_range
 from .planner import Reference
 from .plant import Plant
 from .rollout import Trajectory, rollout
@@ -132,6 +132,9 @@ class ClosedLoop:
         check_range(self, "home_tolerance", 0.0, None, low_open=True)
         check_range(self, "initial_offset", 0.0, 2.0)
         check_range(self, "initial_heading_offset", 0.0, math.pi)
+        if not isinstance(self.stop_at_collision, bool | np.bool_):
+            raise ParameterError("stop_at_collision", f"must be true or false (got "
+                                 f"{self.stop_at_collision!r})")  # fmt: skip
 
     def start_offset(self, seed: int) -> tuple[float, float, float]:
         """(dx [m], dy [m], dpsi [rad]) of the start for this seed; zeros when both are 0.

@@ -275,6 +275,9 @@ def test_a_diverged_run_is_marked_failed_with_its_time(results, monkeypatch):
         ("obstacles.obstacles=[foo]", "obstacles: map shapes: obstacle 1 must be a mapping"),
         ("obstacles.bounds=[0,0,1]", "obstacles: map shapes: bounds must be"),
         ("obstacles.goal=[2.2,0.85]", "obstacles: map shapes: goal (2.2, 0.85) is too close to"),
+        ("scenario.stop_at_collision=3", "scenario.stop_at_collision must be true or false"),
+        ("planner.max_jerk=0", "planner.max_jerk must be in (0, inf)"),
+        ("controller.friction_share=1.5", "controller.friction_share must be in (0, 1]"),
     ],
 )
 def test_bad_maps_and_settings_fail_before_simulating(tmp_path, override, message):
