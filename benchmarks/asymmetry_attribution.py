@@ -1,0 +1,127 @@
+"""Which asymmetry matters? Global (Sobol) and one-at-a-time attribution of the tracking error
+to every asymmetry knob (issue 14, item 1).
+
+1. For each map (shapes, dense) and plant (kinematic, dynamic): ``ackermann sweep --batch
+   --samples N --method sobol`` over the knobs below and mu, so N (k + 2) robots per course;
+   the first-order (S1) and total (ST) Sobol indices of ``rms_error_steady`` and ``max_error``
+   come from the command's own ``sensitivity.csv`` (SALib).
+2. One at a time: each mechanism alone at the asymmetric preset's value, against the
+   symmetric robot, on every map and plant (mu = 0.8, flat floor), and the whole preset.
+
+Ranges, for a small robot like the paper's (1.4 kg, 0.25 m wheelbase, a hobby servo):
+- ``steer_misalignment_deg`` +-2 deg: a toe/centring error of a hobby servo horn is one
+  spline tooth, about 1.5-2 deg (the preset's 1.5 deg);
+- ``steer_dead_time`` 0-0.08 s in whole samples: a 50 Hz servo frame and its processing give
+  20-40 ms, a bus and scheduler up to 80 ms;
+- ``steer_time_constant_right`` 0.01-0.1 s and ``steer_gain_right`` 0.7-1.0: the paper's own
+  direction-dependent lag and gain (eq. 7; its 0.1 s and 0.8 are the ends of the ranges);
+- ``drive_torque_right`` 0.8-1.2: +-20% between two brushed motors or wheel radii;
+- ``rear_stiffness_right`` 0.6-1.0: the paper's unequal slip stiffness (its 0.8 in the middle),
+  a worn or under-inflated tire;
+- ``friction`` 0.1-0.9: Table 5.
+
+Run: ``python benchmarks/asymmetry_attribution.py [--samples 64]`` (about 5 minutes on 2
+cores at 64); prints Markdown tables and writes ``results/benchmarks/asymmetry_attribution/``
+(each sweep, ``sobol.csv``, ``one_at_a_time.csv``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+from presets import experiment
+
+KNOBS = {
+    "asymmetry.steer_misalignment_deg": "interval(-2,2)",
+    "asymmetry.steer_dead_time": "choice(0,0.01,0.02,0.03,0.04,0.05,0.06,0.07,0.08)",
+    "asymmetry.steer_time_constant_right": "interval(0.01,0.1)",
+    "asymmetry.steer_gain_right": "interval(0.7,1.0)",
+    "asymmetry.drive_torque_right": "interval(0.8,1.2)",
+    "asymmetry.rear_stiffness_right": "interval(0.6,1.0)",
+    "friction": "interval(0.1,0.9)",
+}
+PRESET = {  # the asymmetric preset's value of each mechanism (conf/asymmetry/asymmetric.yaml)
+    "misalignment 1.5 deg": "asymmetry.steer_misalignment_deg=1.5",
+    "dead time 0.05 s": "asymmetry.steer_dead_time=0.05",
+    "right lag 0.05 s": "asymmetry.steer_time_constant_right=0.05",
+    "right gain 0.85": "asymmetry.steer_gain_right=0.85",
+    "right torque 0.9": "asymmetry.drive_torque_right=0.9",
+    "right rear stiffness 0.8": "asymmetry.rear_stiffness_right=0.8",
+}
+COURSES = list(itertools.product(("shapes", "dense"), ("kinematic", "dynamic")))
+
+
+def markdown(df: pd.DataFrame, digits: int = 3) -> str:
+    def cell(v: object) -> str:
+        return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def sobol(out: Path, samples: int) -> pd.DataFrame:
+    frames = []
+    for m, plant in COURSES:
+        sweep = out / f"sobol-{m}-{plant}"
+        cmd = [str(Path(sys.executable).parent / "ackermann"), "sweep", "--batch",
+               "--samples", str(samples), "--method", "sobol", "--sample-seed", "1",
+               f"obstacles={m}", f"plant={plant}",
+               *(f"{k}={v}" for k, v in KNOBS.items()), f"hydra.sweep.dir={sweep}"]  # fmt: skip
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
+                       env={**os.environ, "ACKERMANN_RESULTS": str(out)})  # fmt: skip
+        table = pd.read_csv(sweep / "sensitivity.csv")
+        table.insert(0, "plant", plant)
+        table.insert(0, "map", m)
+        frames.append(table)
+    return pd.concat(frames)
+
+
+def one_at_a_time() -> pd.DataFrame:
+    rows = []
+    for m, plant in COURSES:
+        base = experiment([f"obstacles={m}", f"plant={plant}"]).run().metrics
+        for name, override in [*PRESET.items(), ("whole preset", "asymmetry=asymmetric")]:
+            got = experiment([f"obstacles={m}", f"plant={plant}", override]).run().metrics
+            rows.append({"map": m, "plant": plant, "mechanism": name,
+                         "rms_error_steady": got["rms_error_steady"],
+                         "ratio": got["rms_error_steady"] / base["rms_error_steady"],
+                         "outcome": got["outcome"]})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=64, help="Sobol base samples N per course")
+    args = ap.parse_args()
+    out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
+    out = out / "asymmetry_attribution"
+    out.mkdir(parents=True, exist_ok=True)
+    table = sobol(out, args.samples)
+    table.to_csv(out / "sobol.csv", index=False)
+    for metric in ("rms_error_steady", "max_error"):
+        print(f"\n## Sobol indices of {metric} (N = {args.samples}, {len(KNOBS) + 2} N robots "
+              "a course)\n")  # fmt: skip
+        part = table[table.metric == metric].copy()
+        part["parameter"] = part.parameter.str.replace("asymmetry.", "", regex=False)
+        wide = part.pivot_table(index="parameter", columns=["map", "plant"], values="ST")
+        wide.columns = [f"ST {m} {p}" for m, p in wide.columns]
+        print(markdown(wide.reset_index(), digits=3))
+    oat = one_at_a_time()
+    oat.to_csv(out / "one_at_a_time.csv", index=False)
+    print("\n## One at a time: each mechanism alone, rms_error_steady / the symmetric robot's\n")
+    wide = oat.pivot_table(index="mechanism", columns=["map", "plant"], values="ratio",
+                           sort=False)  # fmt: skip
+    wide.columns = [f"{m} {p}" for m, p in wide.columns]
+    print(markdown(wide.reset_index(), digits=2))
+    print(f"\nwritten: {out}")
+
+
+if __name__ == "__main__":
+    main()
