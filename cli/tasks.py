@@ -57,7 +57,7 @@ def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> s
     course = ", ".join(parts)
     return (f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
             f"  rms_error_steady {m['rms_error_steady']:.4f} m, max_error "
-            f"{m['max_error']:.4f} m, min_clearance {m['min_clearance']:.3f} m")  # fmt: skip
+            f"{m['max_error']:.4f} m, min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
 
 
 def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -> None:
