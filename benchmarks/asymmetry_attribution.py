@@ -35,7 +35,7 @@ import sys
 from pathlib import Path
 
 import pandas as pd
-from presets import experiment
+from presets import experiment, markdown
 
 KNOBS = {
     "asymmetry.steer_misalignment_deg": "interval(-2,2)",
@@ -55,15 +55,6 @@ PRESET = {  # the asymmetric preset's value of each mechanism (conf/asymmetry/as
     "right rear stiffness 0.8": "asymmetry.rear_stiffness_right=0.8",
 }
 COURSES = list(itertools.product(("shapes", "dense"), ("kinematic", "dynamic")))
-
-
-def markdown(df: pd.DataFrame, digits: int = 3) -> str:
-    def cell(v: object) -> str:
-        return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines)
 
 
 def sobol(out: Path, samples: int) -> pd.DataFrame:

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 import pandas as pd
-from presets import experiment, identifiers
+from presets import experiment, identifiers, markdown
 
 COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clearance",
            "goal_reached", "returned_home", "steer_saturation", "a_lat_rms",
@@ -23,15 +23,6 @@ COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clea
 def run(*overrides: str) -> dict:
     result = experiment(overrides).run()
     return {"overrides": " ".join(overrides), **identifiers(overrides), **result.metrics}
-
-
-def markdown(df: pd.DataFrame, digits: int = 4) -> str:
-    def cell(v: object) -> str:
-        return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(df.columns) + " |", "|" + "---|" * len(df.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines)
 
 
 def table(rows: list[dict], keys: list[str]) -> str:

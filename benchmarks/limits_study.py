@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 
 import pandas as pd
-from presets import experiment, identifiers
+from presets import experiment, identifiers, markdown
 
 from ackermann.core.planner import max_jerk_of
 
@@ -33,15 +33,6 @@ COLUMNS = ["outcome", "rms_error_steady", "max_error", "min_clearance", "first_c
 def run(*overrides: str) -> dict:
     result = experiment(list(overrides)).run()
     return {"overrides": " ".join(overrides), **identifiers(list(overrides)), **result.metrics}
-
-
-def markdown(df: pd.DataFrame, digits: int = 4) -> str:
-    def cell(v: object) -> str:
-        return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
-
-    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines)
 
 
 def main() -> None:

@@ -275,3 +275,16 @@ def training(overrides: Iterable[str] = ()) -> Training:
                     features=feature_names(cfg.values["features"]),
                     network=NetworkSettings(**net),
                     train=TrainSettings(**cfg.group("train")))  # fmt: skip
+
+
+def markdown(rows: Any, digits: int = 4) -> str:
+    """A Markdown table of a pandas DataFrame (floats to ``digits`` places), for the
+    benchmark scripts' printed results."""
+
+    def cell(v: object) -> str:
+        return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(map(str, rows.columns)) + " |", "|" + "---|" * len(rows.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |"
+              for row in rows.itertuples(index=False)]  # fmt: skip
+    return "\n".join(lines)

@@ -167,7 +167,8 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
     turning = min(abs(a_n), speed * speed * math.tan(max_delta) / l)
     if grip > 0.0:
-        a_t = min(max(a_t, -drive_room(turning, p, gains)), drive_room(turning, p, gains))
+        room = drive_room(turning, p, gains)
+        a_t = min(max(a_t, -room), room)
     v_floor = max(speed, gains[G_VMIN])
     chi_rate = a_n / v_floor
     max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]

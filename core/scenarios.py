@@ -215,8 +215,9 @@ class Diverged(ArithmeticError):
                          "infinite; smaller sim.dt or more sim.substeps may help)")  # fmt: skip
 
 
-def _clearance(obstacle_map: ObstacleMap, robot: RobotParams, poses: np.ndarray) -> np.ndarray:
-    circles, edges, starts = pack_obstacles(obstacle_map)
+def _clearance(obstacle_map: ObstacleMap, robot: RobotParams, poses: np.ndarray,
+               packed: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
+    circles, edges, starts = packed
     clearance = footprint_clearance(poses, robot.rear_distance, robot.front_distance,
                                     0.5 * robot.track, circles, edges, starts)  # fmt: skip
     walls = wall_clearance(obstacle_map, poses, robot.rear_distance, robot.front_distance,
@@ -256,7 +257,8 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
     poses = np.ascontiguousarray(np.column_stack([run.state("x")[:valid, 0],
                                                   run.state("y")[:valid, 0],
                                                   run.state("psi")[:valid, 0]]))  # fmt: skip
-    clearance = _clearance(obstacle_map, robot, poses)
+    circles, edges, starts = packed = pack_obstacles(obstacle_map)
+    clearance = _clearance(obstacle_map, robot, poses, packed)
     contact = np.flatnonzero(clearance < 0)
     first_contact = float(run.t[contact[0]]) if contact.size else math.nan
     if scenario.stop_at_collision and contact.size:  # the run ends there
@@ -270,7 +272,6 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
     ref = run.references[:, b]
     error = np.hypot(x - ref[:, 0], y - ref[:, 1])
     a_lat = lateral_acceleration(t, x, y, psi) if len(t) > 1 else np.zeros(len(t))
-    circles, edges, starts = pack_obstacles(obstacle_map)
     rays = np.ascontiguousarray(np.vstack([edges, wall_edges(obstacle_map)]))
     bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width,
                            math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, rays)  # fmt: skip
