@@ -493,8 +493,9 @@ def jerk_limited(v: np.ndarray, ds: float, a_tan: float, width: float, early: in
     eroded = minimum_filter1d(ext, 2 * r + 1, mode="nearest")
     end = pad + n - 1 - early
     eroded[end] = min(eroded[end], 0.0)
+    mirror = -eroded[:end][::-1]  # odd about the stop (as far as there is a left side)
     right = len(eroded) - end - 1
-    eroded[end + 1 :] = -eroded[end - 1 : end - right - 1 : -1]  # odd about the stop
+    eroded[end + 1 :] = np.concatenate([mirror, np.full(max(right - end, 0), mirror[-1])])[:right]
     smooth = uniform_filter1d(uniform_filter1d(eroded, box, mode="nearest"), box,
                               mode="nearest")  # fmt: skip
     out = np.sqrt(np.clip(smooth[pad : pad + n], 0.0, None))
@@ -617,14 +618,16 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
                          goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
     a_tan = p.max_acceleration if traction is None else traction.limits(p)[1]
     share = 0.5
-    width = 2 * a_tan * p.max_speed / (share * p.max_jerk)
+    # (no wider than the course: a smoothing window beyond it changes nothing but the memory
+    # it takes, which for an absurdly small max_jerk would be gigabytes)
+    width = min(2 * a_tan * p.max_speed / (share * p.max_jerk), s[-1])
     for _ in range(12):
         # the easing to rest (in _sample) from v_e at constant jerk a^2 / (2 v_e) covers
         # 2 v_e^2 / (3 a), v_e^2 / (6 a) more than the ramp would: the profile's ramp stops
         # ``early`` samples before the end to leave that room, and v_e follows from it
         stop_jerk = share * p.max_jerk
         early = max(1, math.ceil((a_tan * a_tan / (2 * stop_jerk)) ** 2 / (6 * a_tan * ds)))
-        early = min(early, _jerk_window(width, ds)[1])
+        early = min(early, _jerk_window(width, ds)[1], (len(s) - 1) // 2)
         for room in (early, 0):  # no room: the profile itself stops at the last sample
             v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
                               stop_beyond=stop_margin(width, ds, room))  # fmt: skip
@@ -637,7 +640,7 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
         if math.isfinite(arrival) and max_jerk_of(values, dt) <= p.max_jerk:
             break
         share *= 0.8
-        width /= 0.8
+        width = min(width / 0.8, s[-1])
     else:
         raise MapError(f"map {m.name}: cannot keep the reference's jerk within planner."
                        f"max_jerk = {p.max_jerk:g} m/s^3 (it is {max_jerk_of(values, dt):.3g}); "

@@ -184,3 +184,11 @@ def test_a_jerk_bound_of_any_size_still_brings_the_reference_home(max_jerk, max_
     assert max_jerk_of(v, 0.01) <= max_jerk
     velocity = (v[2:, :2] - v[:-2, :2]) / 0.02
     assert np.abs(velocity - v[1:-1, 2:4]).max() < 2e-3
+
+
+def test_an_absurdly_small_jerk_bound_is_refused_on_one_line_not_by_the_memory():
+    """max_jerk = 1e-6 m/s^3 would ask for a smoothing window of 1,600 km (it took 24 GB and
+    the OOM killer): the window is held to the course's length, and the bound is refused."""
+    with pytest.raises(MapError, match=r"cannot keep the reference's jerk within planner\."
+                                       r"max_jerk = 1e-06"):  # fmt: skip
+        make_reference(_map("shapes"), PlannerParams(max_jerk=1e-6), dt=0.01, duration=20.0)
