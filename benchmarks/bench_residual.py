@@ -77,7 +77,7 @@ def bench(plant_kind: str) -> None:
 
     def hook(k, states, references, commands):
         features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
-                    law.nominal, plant.kind == "dynamic", feats)  # fmt: skip
+                    law.nominal, plant.kind == "dynamic", np.zeros((3, 4)), feats)  # fmt: skip
         with torch.no_grad():
             model(torch.from_numpy(feats[None]).float())
         applied[k] = commands

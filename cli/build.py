@@ -33,6 +33,7 @@ from ackermann.core.experiment import (
     keep_out,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
+from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
     AsymmetryParams,
     GroundParams,
@@ -177,6 +178,7 @@ class RobotSetup:
     surface: SurfaceParams
     planner: PlannerParams
     gains: ControllerGains
+    sensors: SensorNoise
 
 
 def build_robot(cfg: Config, config: str) -> RobotSetup:
@@ -194,6 +196,7 @@ def build_robot(cfg: Config, config: str) -> RobotSetup:
         surface=make(SurfaceParams, "surface", node(cfg, "surface")),
         planner=make(PlannerParams, "planner", node(cfg, "planner")),
         gains=make(ControllerGains, "controller", node(cfg, "controller")),
+        sensors=make(SensorNoise, "sensors", node(cfg, "sensors")),
     )
     try:
         dead_time_steps(setup.asymmetry, setup.sim.dt)
@@ -276,6 +279,10 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
+        if shared.sensors.active:
+            raise UsageError("sensors: measurement noise is what the tracking law reads: use "
+                             "it with scenario=closed_loop (the turn test is open loop; "
+                             "sensors=ideal)")  # fmt: skip
         turn_test = _turn_test(scenario_values, shared)
         plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
                              substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
@@ -300,7 +307,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
         gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
-        seed=seed, planning=planning)  # fmt: skip
+        seed=seed, planning=planning, sensors=shared.sensors)  # fmt: skip
     notes = _substep_notes(experiment.plant, sim)
     if network is not None:
         notes += (network_note(str(cfg["residual"]["path"])),)
@@ -526,6 +533,7 @@ class TrainingSetup:
     network: NetworkSettings
     train: TrainSettings
     output: str | None
+    sensors: SensorNoise = SensorNoise()
 
 
 def build_training(cfg: DictConfig) -> TrainingSetup:
@@ -561,4 +569,4 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
         data=data_settings, data_path=data_path, cache=cache, features=features,
         network=make(NetworkSettings, "network", net),
         train=make(TrainSettings, "train", node(cfg, "train")),
-        output=None if output is None else str(output))  # fmt: skip
+        output=None if output is None else str(output), sensors=shared.sensors)  # fmt: skip

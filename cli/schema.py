@@ -20,6 +20,7 @@ from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
 from ackermann.core.experiment import MapSpec, SimSettings
 from ackermann.core.geometry import SHAPE_KEYS
+from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import PlantSettings
@@ -40,6 +41,8 @@ def _config_type(tp: Any) -> Any:
         return list[args[0]] if len(set(args)) == 1 else list[Any]  # type: ignore[valid-type]
     if typing.get_origin(tp) is list:
         return list[Any] if typing.get_args(tp)[0] is dict else tp
+    if typing.get_origin(tp) is dict:  # untyped: OmegaConf cannot merge a dict into a typed
+        return Any  # Optional[Dict] that is None (the dataclass checks the value itself)
     return tp
 
 
@@ -76,6 +79,7 @@ ObstacleMapConfig = schema_of(MapSpec)
 CompensationConfig = schema_of(CompensationSettings)
 NetworkConfig = schema_of(NetworkSettings)
 TrainSchema = schema_of(TrainSettings)
+SensorsSchema = schema_of(SensorNoise)
 # ``residual=on``: the trained network (``path``: residual.pt from train-residual) corrects the
 # tracking law's commands; the CLI-only keys lead, as users read them in --cfg job
 ResidualConfig = schema_of(ResidualSettings, (
@@ -103,6 +107,7 @@ class RobotAndLawConfig:
     surface: SurfaceSchema = field(default_factory=SurfaceSchema)  # type: ignore[valid-type]
     planner: PlannerSchema = field(default_factory=PlannerSchema)  # type: ignore[valid-type]
     controller: ControllerSchema = field(default_factory=ControllerSchema)  # type: ignore[valid-type]
+    sensors: SensorsSchema = field(default_factory=SensorsSchema)  # type: ignore[valid-type]
 
 
 @dataclass
@@ -149,6 +154,7 @@ SCHEMAS: dict[str, type] = {
     "data": DataConfig,
     "network": NetworkConfig,
     "train": TrainSchema,
+    "sensors": SensorsSchema,
 }
 # the core dataclass each group configures (tests check every preset against it)
 CORE_CLASSES: dict[str, type] = {
@@ -165,6 +171,7 @@ CORE_CLASSES: dict[str, type] = {
     "data": DataSettings,
     "network": NetworkSettings,
     "train": TrainSettings,
+    "sensors": SensorNoise,
 }
 CLI_ONLY: dict[str, tuple[str, ...]] = {"residual": ("enabled", "path"), "data": ("path", "cache")}
 TOP_LEVEL: dict[str, type] = {"simulate": SimulateConfig, "train_residual": TrainResidualConfig}

@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ackermann.core import source_hash
+from ackermann.core.measurement import SensorNoise
 from ackermann.core.residual import FEATURES, TARGETS, feature_set_name
 from ackermann.core.training import export_onnx, save_artifact, train
 from ackermann.core.training_data import Dataset, generate
@@ -45,7 +46,8 @@ Say = Callable[[str], Any]
 def _data_key(setup: TrainingSetup) -> str:
     """Content hash of everything that determines the simulated dataset."""
     parts = [dataclasses.asdict(x) for x in (setup.robot, setup.asymmetry, setup.surface,
-                                              setup.planner, setup.gains, setup.data)]  # fmt: skip
+                                              setup.planner, setup.gains, setup.data,
+                                              setup.sensors)]  # fmt: skip
     # the core sources too: a dataset simulated before a change to the dynamics is not reused
     parts.append({"kind": setup.plant_kind, "dt": setup.dt, "format": 2, "core": source_hash()})
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -67,7 +69,7 @@ def dataset_for(setup: TrainingSetup, say: Say = print) -> tuple[Dataset, str]:
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
     dataset = generate(setup.data, setup.robot, setup.asymmetry, plant_kind=setup.plant_kind,
                        dt=setup.dt, surface=setup.surface, planner=setup.planner,
-                       gains=setup.gains)  # fmt: skip
+                       gains=setup.gains, sensors=setup.sensors)  # fmt: skip
     dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
                                                            default=str))  # fmt: skip
     say(f"  {len(dataset.targets)} samples in {time.perf_counter() - t0:.1f} s")
@@ -101,7 +103,9 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     if not isinstance(info, dict):
         raise UsageError(f"data.path: {path} does not record the plant it was simulated on")
     mine = json.loads(json.dumps(_dataset_info(setup, ""), default=str))
-    for key in ("plant", "dt", "robot", "asymmetry"):
+    # (a dataset from before the sensors group was measured exactly)
+    info.setdefault("sensors", dataclasses.asdict(SensorNoise()))
+    for key in ("plant", "dt", "robot", "asymmetry", "sensors"):
         if info.get(key) != mine[key]:
             theirs = info.get(key)
             if isinstance(theirs, dict) and isinstance(mine[key], dict):
@@ -121,7 +125,8 @@ def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
             "surface": dataclasses.asdict(setup.surface),
             "planner": dataclasses.asdict(setup.planner),
             "controller": dataclasses.asdict(setup.gains),
-            "data": dataclasses.asdict(setup.data)}  # fmt: skip
+            "data": dataclasses.asdict(setup.data),
+            "sensors": dataclasses.asdict(setup.sensors)}  # fmt: skip
 
 
 def _versions() -> dict[str, str]:

@@ -10,6 +10,7 @@ defaults:
   - obstacles: shapes        # shapes (Fig. 10) | dense (Fig. 11) | none; or your own map file
   - planner: potential_field # reference trajectory
   - controller: feedback_linearization
+  - sensors: ideal           # ideal | typical (measurement noise the controller sees)
   - scenario: closed_loop    # closed_loop (out to the goal and home) | turn_test
   - residual: "off"          # off | on (the trained residual network corrects the commands)
   - compensation: none       # none | integral | observer | observer_integral | oracle

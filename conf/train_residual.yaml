@@ -10,6 +10,7 @@ defaults:
   - surface: flat
   - planner: potential_field    # times the random courses of the training data
   - controller: feedback_linearization   # the nominal law that drives the data runs
+  - sensors: ideal           # ideal | typical (measurement noise the controller sees)
   - override hydra/job_logging: ackermann  # <run dir>/<command>.log: what the run printed
   - _self_
 
@@ -30,6 +31,10 @@ data:
   initial_offset: 0.15    # [m] random offset of the robot's start from the path
   initial_heading_offset: 0.2   # [rad]
   seed: 0
+  # a population: each course's robot draws these asymmetry keys uniformly from [low, high]
+  # (steer_dead_time in whole samples; the others from the asymmetry group). null: one robot.
+  # e.g. data.asymmetry_ranges='{steer_misalignment_deg: [-2, 2], steer_dead_time: [0, 0.08]}'
+  asymmetry_ranges: null
   path: null              # a dataset.npz to train on instead of simulating
   cache: true             # reuse a simulated dataset with the same settings (results/residual/datasets)
 

@@ -35,14 +35,18 @@ from .compensation import (
     Compensation,
 )
 from .controller import TrackingLaw, track, within_traction
+from .measurement import SensorNoise, measure
 from .plant import Plant
 from .residual import (
+    ADAPTIVE_FIRST,
+    ADAPTIVE_TIME_CONSTANTS,
     Network,
     features_at,
     mlp_forward,
     nominal_step,
     residual_of,
     residual_to_corrections,
+    update_adaptive,
 )
 from .rollout import Trajectory
 
@@ -60,14 +64,23 @@ def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndar
     """Scratch arrays of one control step (allocated once per run)."""
     return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
             np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
-            np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)))  # fmt: skip
+            np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)), np.empty(n),
+            np.empty(n))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def memories(batch: int) -> Arrays:
+    """What the loop carries from step to step, per robot: the integrals, the observer's
+    estimate, the low-pass of the network's / oracle's estimate, the adaptive features'."""
+    return (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
+            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
              nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
-             substeps: int, nominal_substeps: int, settings: np.ndarray, net: NetworkArrays,
-             memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
+             substeps: int, nominal_substeps: int, settings: np.ndarray, noise: np.ndarray,
+             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
     """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
     Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
@@ -75,13 +88,20 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     physics (the plant step to k + 1, then the disturbance observer's update). The compiled
     run calls all 2K phases at once; the hook path calls phase 0, then after the hook of each
     step k its physics and the next step's control (one call a step). ``memory`` holds the
-    integrals and filters across calls.
+    integrals and filters across calls (:func:`memories`).
+
+    The controller (law, integral, observer, network) reads the state as measured with the
+    noise of ``noise[b]`` (``measurement.py``; exact where it is zero); the plant and the
+    oracle's true step the true state.
     """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
-    integral, observed, filtered = memory
+    integral, observed, filtered, adaptive = memory
     commands, corrections, estimates, demand = out
     (ref, corrected, feats, buf_a, buf_b, r, work_in, work_cmd, work_out, true_in, true_cmd,
-     true_out, true_params) = work  # fmt: skip
+     true_out, true_params, state, after_meas) = work  # fmt: skip
+    uses_adaptive = False
+    for i in range(ids.shape[0]):
+        uses_adaptive = uses_adaptive or ids[i] >= ADAPTIVE_FIRST
     n = states.shape[2]
     source = int(settings[S_SOURCE])
     ki = settings[S_KI]
@@ -93,7 +113,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         k = p // 2
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
-                state = states[k, b]
+                measure(states[k, b], noise[b], b, k, state)
                 u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
                 for i in range(6):
                     ref[i] = refs[b, k, i]
@@ -118,7 +138,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     r[i] = 0.0
                 if source == 1:  # network
                     features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
-                                dynamic, feats)  # fmt: skip
+                                dynamic, adaptive[b], feats)  # fmt: skip
                     for i in range(ids.shape[0]):
                         buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
                     h = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
@@ -127,9 +147,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                 elif source == 2:  # observer: last period's measured residual, filtered
                     for i in range(4):
                         r[i] = observed[b, i]
-                elif source == 3:  # oracle: the true plant's step minus the nominal one
-                    for i in range(n):
-                        true_in[0, i] = state[i]
+                elif source == 3:  # oracle: the true plant's step minus the nominal one,
+                    for i in range(n):  # from the true state
+                        true_in[0, i] = states[k, b, i]
                     true_cmd[0, 0] = u1
                     true_cmd[0, 1] = u2
                     pr = b if params.shape[0] > 1 else 0
@@ -137,9 +157,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                         true_params[0, i] = params[pr, i]
                     dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
                                 true_out)  # fmt: skip
-                    nominal_step(state, u1, u2, nominal2, nominal_substeps, dt, work_in, work_cmd,
-                                 work_out)  # fmt: skip
-                    residual_of(state, work_out[0], true_out[0], r)
+                    nominal_step(states[k, b], u1, u2, nominal2, nominal_substeps, dt, work_in,
+                                 work_cmd, work_out)  # fmt: skip
+                    residual_of(states[k, b], work_out[0], true_out[0], r)
                 if source == 1 or source == 3:  # optional low-pass: the persistent part
                     for i in range(4):
                         f = filtered[b, i] + beta_f * (r[i] - filtered[b, i])
@@ -178,13 +198,19 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         now, after = states[k], states[k + 1]  # the plant step, in place (no allocation)
         for b in range(states.shape[1]):
             dyn.advance(now, commands[k], params, b, dynamic, n_delay, dt, substeps, after)
-        if source == 2:  # the observer: the residual measured over this period, filtered
+        if source == 2 or uses_adaptive:  # the residual measured over this period, filtered
             for b in range(states.shape[1]):
-                nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
+                measure(states[k, b], noise[b], b, k, state)
+                measure(states[k + 1, b], noise[b], b, k + 1, after_meas)
+                nominal_step(state, commands[k, b, 0], commands[k, b, 1], nominal2,
                              nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
-                residual_of(states[k, b], work_out[0], states[k + 1, b], r)
-                for i in range(4):
-                    observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
+                residual_of(state, work_out[0], after_meas, r)
+                if source == 2:  # the observer
+                    for i in range(4):
+                        observed[b, i] = dyn.flush(observed[b, i]
+                                                   + alpha * (r[i] - observed[b, i]))  # fmt: skip
+                if uses_adaptive:
+                    update_adaptive(adaptive[b], r, dt)
 
 
 def network_arrays(compensation: Compensation, network: Network | None) -> NetworkArrays:
@@ -208,6 +234,8 @@ def run_closed_loop(
     network: Network | None = None,
     correction: Correction | None = None,
     record: Collection[str] = RECORDABLE,
+    sensors: SensorNoise | None = None,
+    seed: int = 0,
 ) -> Trajectory:
     """Track ``references`` from ``initial`` with ``law`` on ``plant``.
 
@@ -223,6 +251,8 @@ def run_closed_loop(
             -> (B, 2)`` added to the commands each step (the loop then steps from Python).
         record: which optional series to keep, of ``RECORDABLE`` (states and commands are
             always kept); the others come back as None.
+        sensors: the measurement noise of what the controller reads (default: none).
+        seed: the noise's seed (robot b of the batch draws its own stream from it).
 
     Returns:
         A :class:`~ackermann.core.rollout.Trajectory` with ``references`` and the recorded
@@ -254,13 +284,14 @@ def run_closed_loop(
     out = (np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
            series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
            series("steer_demand", ()))  # fmt: skip
-    memory = (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)))
+    memory = memories(batch)
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
     work = scratch(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
     settings = compensation.pack(plant.dt)
+    noise = np.repeat((sensors or SensorNoise()).pack(seed)[None], batch, axis=0)
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
-            plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, net,
-            memory, out, work)  # fmt: skip
+            plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
+            net, memory, out, work)  # fmt: skip
     if correction is None:  # in slices, so that Ctrl-C is seen between them
         for p0 in range(0, 2 * n_steps, 2 * SLICE):
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)

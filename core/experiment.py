@@ -20,6 +20,7 @@ from .closed_loop import run_closed_loop
 from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
 from .geometry import MapError, ObstacleMap, make_map
+from .measurement import SensorNoise
 from .params import (
     GRAVITY,
     AsymmetryParams,
@@ -220,6 +221,7 @@ class ClosedLoopExperiment:
     compensation: Compensation = field(default_factory=Compensation)
     network: Network | None = None
     seed: int = 0
+    sensors: SensorNoise = field(default_factory=SensorNoise)
 
     @classmethod
     def create(
@@ -240,6 +242,7 @@ class ClosedLoopExperiment:
         network: Network | None = None,
         seed: int = 0,
         planning: Planner = plan,
+        sensors: SensorNoise | None = None,
     ) -> ClosedLoopExperiment:
         """Assemble a run from parameter objects; the defaults are ``ackermann simulate``'s
         (``sim`` with the closed-loop scenario's ``CLOSED_LOOP_DURATION``).
@@ -251,6 +254,8 @@ class ClosedLoopExperiment:
                 ``traction`` is :func:`traction_of` the run's robot, ground and gains; the CLI
                 passes its per-process cache, or a planner that returns None to check a
                 configuration without planning).
+            sensors: the noise on what the controller measures (default: none), drawn from
+                ``seed``.
         Raises:
             ParameterError: a dead time that is not a whole number of samples, an initial
                 steering angle beyond the limit; MapError: a map without room for the robot.
@@ -272,7 +277,7 @@ class ClosedLoopExperiment:
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction_of(robot, ground, gains)),
                    compensation=compensation or Compensation(), network=network,
-                   seed=seed)  # fmt: skip
+                   seed=seed, sensors=sensors or SensorNoise())  # fmt: skip
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
@@ -291,7 +296,8 @@ class ClosedLoopExperiment:
         assert self.reference is not None
         t0 = time.perf_counter()
         run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
-                              compensation=self.compensation, network=self.network)  # fmt: skip
+                              compensation=self.compensation, network=self.network,
+                              sensors=self.sensors, seed=self.seed)  # fmt: skip
         elapsed = time.perf_counter() - t0
         return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
                                     self.scenario, elapsed)  # fmt: skip

@@ -28,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import dynamics as dyn
-from .closed_loop import network_arrays, phases, scratch
+from .closed_loop import memories, network_arrays, phases, scratch
 from .experiment import ClosedLoopExperiment, reference_samples
 from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
@@ -215,7 +215,8 @@ def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.n
 def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                 params: np.ndarray, nominals: np.ndarray, gains: np.ndarray, dynamic: bool,
                 n_delay: int, dt: float, substeps: np.ndarray, nominal_substeps: np.ndarray,
-                settings: np.ndarray, net: tuple, n_features: int, width: int, dx: np.ndarray,
+                settings: np.ndarray, noise: np.ndarray, net: tuple, n_features: int, width: int,
+                dx: np.ndarray,
                 uniform: bool, steady: np.ndarray, footprints: np.ndarray, goal: np.ndarray,
                 start: np.ndarray, tolerances: np.ndarray, max_cmd: np.ndarray,
                 circles: np.ndarray, edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray,
@@ -231,7 +232,7 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
             states[0, 0, j] = initial[b, j]
         out = (np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
                np.zeros((0, 1)))  # fmt: skip
-        memory = (np.zeros((1, 2)), np.zeros((1, 4)), np.zeros((1, 4)))
+        memory = memories(1)
         work = scratch(n, n_features, width, params.shape[1])
         pr = b if params.shape[0] > 1 else 0
         r = ref_index[b]
@@ -241,7 +242,8 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
         while p < 2 * n_steps and bad < 0:
             q = min(p + 2 * CHUNK, 2 * n_steps)
             phases(p, q, states, ref, params[pr : pr + 1], nominals[b], gains[b], dynamic,
-                     n_delay, dt, substeps[b], nominal_substeps[b], settings, net, memory, out,
+                     n_delay, dt, substeps[b], nominal_substeps[b], settings,
+                     noise[b : b + 1], net, memory, out,
                      work)  # fmt: skip
             last = q // 2
             for j in range(n):
@@ -360,7 +362,9 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         first.plant.kind == "dynamic", first.plant.delay_steps, first.plant.dt,
         np.array([e.plant.substeps for e in experiments], dtype=np.int64),
         np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
-        first.compensation.pack(first.plant.dt), net, int(net[0].shape[0]), width, dx,
+        first.compensation.pack(first.plant.dt),
+        np.vstack([e.sensors.pack(e.seed) for e in experiments]), net, int(net[0].shape[0]),
+        width, dx,
         uniform, steady,
         np.array([(e.robot.rear_distance, e.robot.front_distance, 0.5 * e.robot.track)
                   for e in experiments]),

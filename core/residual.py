@@ -41,19 +41,29 @@ MAX_LAG = 10  # longest command history a feature can ask for [samples]
 PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
                   "e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta")  # fmt: skip
 _EXTRA = ("u1", "u2", "omega_delta", "sin_psi", "cos_psi", "v_y", "yaw_rate")
+TARGETS = ("d_long", "d_lat", "d_psi", "d_vx")
+TARGET_UNITS = ("m", "m", "rad", "m/s")
+# the adaptive features: the one-step residual measured over each past period (as the
+# disturbance observer measures it), through first-order low-passes of these time constants
+ADAPTIVE_TIME_CONSTANTS = (3.0, 1.0, 0.3)  # [s]
+_TAGS = ("3s", "1s", "300ms")
+ADAPTIVE_FEATURES = tuple(f"{t}_lp{tag}" for tag in _TAGS for t in TARGETS)
 FEATURES = (PAPER_FEATURES + _EXTRA + tuple(f"u1_lag{i}" for i in range(1, MAX_LAG + 1))
-            + tuple(f"u2_lag{i}" for i in range(1, MAX_LAG + 1)))  # fmt: skip
+            + tuple(f"u2_lag{i}" for i in range(1, MAX_LAG + 1))
+            + ADAPTIVE_FEATURES)  # fmt: skip
 FEATURE_IDS = {name: i for i, name in enumerate(FEATURES)}
 _LAG1 = FEATURE_IDS["u1_lag1"]
 _LAG2 = FEATURE_IDS["u2_lag1"]
+ADAPTIVE_FIRST = FEATURE_IDS[ADAPTIVE_FEATURES[0]]
+_TAUS = np.array(ADAPTIVE_TIME_CONSTANTS)
 FEATURE_SETS = {
     "paper": PAPER_FEATURES,
     # the commands and the steering commands still in the servo's dead-time line
     "extended": PAPER_FEATURES + ("u1", "u2", "omega_delta")
     + tuple(f"u1_lag{i}" for i in range(1, 7)) + ("u2_lag1",),
 }  # fmt: skip
-TARGETS = ("d_long", "d_lat", "d_psi", "d_vx")
-TARGET_UNITS = ("m", "m", "rad", "m/s")
+# extended + the measured residual, low-passed: what lets one network tell robots apart
+FEATURE_SETS["adaptive"] = FEATURE_SETS["extended"] + ADAPTIVE_FEATURES
 
 
 def feature_names(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
@@ -68,7 +78,7 @@ def feature_names(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     if unknown or not names:
         raise ValueError(f"unknown feature {unknown[0] if unknown else '(empty list)'!r}; "
                          f"known: {', '.join(FEATURES[:20])}, u1_lag1..{MAX_LAG}, "
-                         f"u2_lag1..{MAX_LAG}")  # fmt: skip
+                         f"u2_lag1..{MAX_LAG}, {', '.join(ADAPTIVE_FEATURES)}")  # fmt: skip
     if len(set(names)) != len(names):
         raise ValueError(f"features repeat a name: {list(names)}")
     return names
@@ -84,14 +94,26 @@ def feature_ids(names: tuple[str, ...]) -> np.ndarray:
 
 
 @njit(cache=True, error_model="numpy")
+def update_adaptive(memory: np.ndarray, r: np.ndarray, dt: float) -> None:
+    """One period of the adaptive features' low-passes ``memory`` ``(3, 4)`` on the residual
+    ``r`` measured over it."""
+    for j in range(memory.shape[0]):
+        alpha = dt / (_TAUS[j] + dt)
+        for i in range(4):
+            memory[j, i] = dyn.flush(memory[j, i] + alpha * (r[i] - memory[j, i]))
+
+
+@njit(cache=True, error_model="numpy")
 def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, commands: np.ndarray,
                 k: int, b: int, ids: np.ndarray, nominal: np.ndarray, dynamic: bool,
-                out: np.ndarray) -> None:  # fmt: skip
+                adaptive: np.ndarray, out: np.ndarray) -> None:  # fmt: skip
     """Features of robot ``b`` at step ``k`` into ``out``.
 
-    ``u1, u2``: the tracking law's commands at this step; ``commands[k - j, b]`` the commands
-    applied j steps back (zero before the start). Errors are the tracking law's own: the
-    reference minus the CG position and the nominal CG velocity (controller.py).
+    ``state``: what the controller measures. ``u1, u2``: the tracking law's commands at this
+    step; ``commands[k - j, b]`` the commands applied j steps back (zero before the start).
+    Errors are the tracking law's own: the reference minus the CG position and the nominal CG
+    velocity (controller.py). ``adaptive`` ``(3, 4)``: the low-passed measured residuals up to
+    the period that ended at step k (:func:`update_adaptive`).
     """
     cl = nominal[dyn.P_REAR_DIST] / nominal[dyn.P_WHEELBASE]
     psi = state[dyn.PSI]
@@ -100,7 +122,9 @@ def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, comman
     speed = vx / math.cos(beta)
     for j in range(ids.shape[0]):
         f = ids[j]
-        if f < 6:
+        if f >= ADAPTIVE_FIRST:
+            v = adaptive[(f - ADAPTIVE_FIRST) // 4, (f - ADAPTIVE_FIRST) % 4]
+        elif f < 6:
             v = ref[f]
         elif f == 6:
             v = ref[0] - state[dyn.X]
@@ -231,8 +255,11 @@ def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
                    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Features ``(K, B, F)`` and one-step residual targets ``(K, B, 4)`` of a recorded run.
 
-    ``states`` ``(K+1, B, n)``, ``refs`` ``(B, K+1, 6)``, ``commands`` ``(K, B, 2)``
-    applied, ``law_commands`` ``(K, B, 2)`` the tracking law's (equal without compensation).
+    ``states`` ``(K+1, B, n)`` as the controller measured them (the true states when it
+    measured them exactly), ``refs`` ``(B, K+1, 6)``, ``commands`` ``(K, B, 2)`` applied,
+    ``law_commands`` ``(K, B, 2)`` the tracking law's (equal without compensation). The
+    targets are the measured residuals; the adaptive features at step k low-pass the targets
+    of the steps before k, as the closed loop computes them.
     """
     n_steps = commands.shape[0]
     batch = commands.shape[1]
@@ -243,13 +270,16 @@ def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
     work_out = np.empty((1, 6))
     dt = gains[G_DT]
     nominal2 = nominal.reshape(1, -1)
+    adaptive = np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4))
     for k in range(n_steps):
         for b in range(batch):
             features_at(states[k, b], refs[b, k], law_commands[k, b, 0], law_commands[k, b, 1],
-                        commands, k, b, ids, nominal, dynamic, feats[k, b])  # fmt: skip
+                        commands, k, b, ids, nominal, dynamic, adaptive[b],
+                        feats[k, b])  # fmt: skip
             nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
                          nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
             residual_of(states[k, b], work_out[0], states[k + 1, b], targets[k, b])
+            update_adaptive(adaptive[b], targets[k, b], dt)
     return feats, targets
 
 

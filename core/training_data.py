@@ -4,10 +4,15 @@ the nominal tracking law on random courses, recorded as features and one-step re
 Each trajectory is its own random course: a goal 4-9 m away in a random direction, up to
 ``max_obstacles`` circles and rectangles near the straight line (obstacle avoidance; none:
 straight out, Dubins turn-around, straight home), a random peak speed, friction drawn from
-``frictions``, its own surface seed and a random initial offset. The courses are never the
-``shapes`` or ``dense`` maps, which stay held out for the evaluation. All trajectories run as
-one batch in compiled code; every feature of :data:`ackermann.core.residual.FEATURES` is
-stored, so a training run can pick any feature set without re-simulating.
+``frictions``, its own surface seed and a random initial offset. With ``asymmetry_ranges``
+each course also has its own robot: those asymmetry keys drawn uniformly from their ranges
+(a population), the others the given asymmetry's; without, every course is the one robot.
+The controller may measure with noise (:class:`~ackermann.core.measurement.SensorNoise`):
+the features and the targets are then what it measured, as a real robot's log would be.
+The courses are never the ``shapes`` or ``dense`` maps, which stay held out for the
+evaluation. All trajectories run in compiled code (one batch per dead time); every feature
+of :data:`ackermann.core.residual.FEATURES` is stored, so a training run can pick any feature
+set without re-simulating.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from .closed_loop import run_closed_loop
 from .controller import ControllerGains, TrackingLaw
 from .experiment import MapSpec, build_map, pad_references, reference_samples
 from .geometry import MapError
+from .measurement import SensorNoise, measured_states
 from .params import (
     AsymmetryParams,
     GroundParams,
@@ -36,7 +42,13 @@ from .planner import PlannerParams, Reference, make_reference
 from .plant import Plant, PlantKind
 from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
 
-__all__ = ["DataSettings", "Dataset", "generate", "pad_references", "plan_random_course"]
+__all__ = ["DataSettings", "Dataset", "draw_asymmetry", "generate", "pad_references",
+           "plan_random_course"]  # fmt: skip
+# the asymmetry keys a population may draw (the numeric ones)
+DRAWABLE = ("steer_time_constant_left", "steer_time_constant_right", "steer_gain_left",
+            "steer_gain_right", "steer_dead_time", "steer_misalignment_deg",
+            "drive_torque_left", "drive_torque_right", "rear_stiffness_left",
+            "rear_stiffness_right")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,9 @@ class DataSettings:
     initial_offset: float = 0.15  # [m] random start offset of the robot from the path
     initial_heading_offset: float = 0.2  # [rad] random heading offset from the path's
     seed: int = 0
+    # {asymmetry key: [low, high]}: each course's robot draws these uniformly (a population;
+    # steer_dead_time in whole samples); None or empty: every course is the configured robot
+    asymmetry_ranges: dict[str, list[float]] | None = None
 
     def __post_init__(self) -> None:
         check_range(self, "trajectories", 4, 100_000)
@@ -70,6 +85,25 @@ class DataSettings:
             raise ParameterError("frictions", "must list at least one friction value")
         for mu in self.frictions:
             GroundParams(friction=float(mu))
+        if self.asymmetry_ranges is not None and not isinstance(self.asymmetry_ranges, dict):
+            raise ParameterError("asymmetry_ranges", "must be a mapping {asymmetry key: [low, "
+                                 f"high]}} or null (got {self.asymmetry_ranges!r})")  # fmt: skip
+        for key, bounds in (self.asymmetry_ranges or {}).items():
+            where = f"asymmetry_ranges.{key}"
+            if key not in DRAWABLE:
+                raise ParameterError(where, f"is not an asymmetry key that can be drawn; "
+                                            f"choose from {', '.join(DRAWABLE)}")  # fmt: skip
+            ok = (isinstance(bounds, list | tuple) and len(bounds) == 2
+                  and all(isinstance(v, int | float) and not isinstance(v, bool)
+                          and math.isfinite(v) for v in bounds))  # fmt: skip
+            if not ok or bounds[0] > bounds[1]:
+                raise ParameterError(where, f"must be [low, high] with low <= high (got "
+                                            f"{bounds!r})")  # fmt: skip
+            for v in bounds:
+                try:
+                    AsymmetryParams(**{key: float(v)})
+                except ParameterError as exc:
+                    raise ParameterError(where, f"end {v:g}: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -142,12 +176,32 @@ def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner
         return None
 
 
+def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
+                   ranges: dict[str, list[float]], dt: float) -> AsymmetryParams:  # fmt: skip
+    """``base`` with each key of ``ranges`` drawn uniformly from its [low, high] (in sorted
+    key order; ``steer_dead_time`` rounded to whole samples of ``dt``)."""
+    drawn: dict[str, float] = {}
+    for key in sorted(ranges):
+        low, high = (float(v) for v in ranges[key])
+        value = float(rng.uniform(low, high))
+        if key == "steer_dead_time":
+            value = round(value / dt) * dt
+            value = min(max(value, math.ceil(low / dt - 1e-9) * dt), high)
+        drawn[key] = value
+    return replace(base, **drawn)
+
+
 def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
              plant_kind: PlantKind, dt: float, surface: SurfaceParams | None,
              planner: PlannerParams, gains: ControllerGains,
-             progress: Callable[[int, int], None] | None = None) -> Dataset:  # fmt: skip
-    """Simulate ``settings.trajectories`` random courses and record the dataset."""
+             progress: Callable[[int, int], None] | None = None,
+             sensors: SensorNoise | None = None) -> Dataset:  # fmt: skip
+    """Simulate ``settings.trajectories`` random courses and record the dataset (the robots of
+    the courses are drawn from ``settings.asymmetry_ranges`` when it gives any; what the
+    controller measures has the noise of ``sensors``)."""
     rng = np.random.default_rng(settings.seed)
+    robots = np.random.default_rng([settings.seed, 1])  # apart: the courses stay the same
+    sensors = sensors or SensorNoise()
     refs: list[np.ndarray] = []
     plants: list[Plant] = []
     initials: list[tuple[float, float, float, float]] = []
@@ -164,7 +218,9 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         refs.append(reference_samples(ref, n))
         lengths.append(n)
         mu = float(settings.frictions[int(rng.integers(len(settings.frictions)))])
-        plants.append(Plant.create(robot, asymmetry, GroundParams(friction=mu), kind=plant_kind,
+        mine = (draw_asymmetry(robots, asymmetry, settings.asymmetry_ranges, dt)
+                if settings.asymmetry_ranges else asymmetry)  # fmt: skip
+        plants.append(Plant.create(robot, mine, GroundParams(friction=mu), kind=plant_kind,
                                    dt=dt, surface=surface,
                                    seed=int(rng.integers(2**31))))  # fmt: skip
         v = ref.values[0]
@@ -175,15 +231,30 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         if progress is not None:
             progress(len(refs), settings.trajectories)
     ref_arr = pad_references(refs)
-    plant = plants[0].stack(plants[1:])
-    initial = np.vstack([plants[0].initial_state(1, x=x, y=y, psi=p, v_x=v)
-                         for x, y, p, v in initials])  # fmt: skip
     law = TrackingLaw.design(robot, gains, dt)
-    run = run_closed_loop(plant, law, initial, ref_arr, record=())
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
-    feats, targets = dataset_arrays(run.states, ref_arr, run.commands, run.commands, law.nominal,
-                                    law.packed_gains, all_ids, plant_kind == "dynamic",
-                                    law.nominal_substeps)  # fmt: skip
+    feats = np.empty((ref_arr.shape[1] - 1, len(refs), len(FEATURES)))
+    targets = np.empty((ref_arr.shape[1] - 1, len(refs), 4))
+    # one batch per dead time (the dead-time line is part of the state): all one without a
+    # population; each course's noise is its own stream of the data seed
+    for delay in sorted({p.delay_steps for p in plants}):
+        group = [b for b, p in enumerate(plants) if p.delay_steps == delay]
+        plant = plants[group[0]].stack([plants[b] for b in group[1:]])
+        initial = np.vstack([plants[b].initial_state(1, x=initials[b][0], y=initials[b][1],
+                                                     psi=initials[b][2], v_x=initials[b][3])
+                             for b in group])  # fmt: skip
+        group_refs = np.ascontiguousarray(ref_arr[group])
+        seed = settings.seed if len(group) == len(plants) else settings.seed + 1000 * (delay + 1)
+        run = run_closed_loop(plant, law, initial, group_refs, record=(), sensors=sensors,
+                              seed=seed)  # fmt: skip
+        seen = run.states
+        if sensors.active:
+            rows = np.repeat(sensors.pack(seed)[None], len(group), axis=0)
+            seen = measured_states(run.states, rows)
+        f, t = dataset_arrays(seen, group_refs, run.commands, run.commands, law.nominal,
+                              law.packed_gains, all_ids, plant_kind == "dynamic",
+                              law.nominal_substeps)  # fmt: skip
+        feats[:, group], targets[:, group] = f, t
     stride = max(1, int(sum(lengths) // settings.samples))
     xs, ys, ts, ks = [], [], [], []
     for b, n in enumerate(lengths):

@@ -30,7 +30,7 @@ from ackermann.core.compensation import Compensation
 from ackermann.core.controller import ControllerGains
 from ackermann.core.params import AsymmetryParams, RobotParams
 from ackermann.core.planner import PlannerParams
-from ackermann.core.residual import FEATURE_SETS, Network
+from ackermann.core.residual import ADAPTIVE_FIRST, FEATURE_SETS, Network
 from ackermann.core.training_data import DataSettings, generate
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "closed_loop_golden.json").read_text())
@@ -117,7 +117,11 @@ def extra_training_data() -> dict[str, str | None]:
     data = generate(DataSettings(trajectories=6, samples=2000, seed=3), RobotParams(), asymmetry,
                     plant_kind="dynamic", dt=0.01, surface=None, planner=PlannerParams(),
                     gains=ControllerGains())  # fmt: skip
-    return {k: _digest(getattr(data, k)) for k in ("features", "targets", "trajectory", "time")}
+    digests = {k: _digest(getattr(data, k)) for k in ("targets", "trajectory", "time")}
+    # the columns before the adaptive features (added later) keep their recorded digest
+    digests["features"] = _digest(np.ascontiguousarray(data.features[:, :ADAPTIVE_FIRST]))
+    digests["adaptive_features"] = _digest(np.ascontiguousarray(data.features[:, ADAPTIVE_FIRST:]))
+    return digests
 
 
 @pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")

@@ -95,7 +95,8 @@ def test_features_match_hand_computation():
         "omega_delta",
     )
     out = np.empty(len(names))
-    features_at(state, ref, -0.7, 6.5, commands, 4, 0, feature_ids(names), NOMINAL, False, out)
+    features_at(state, ref, -0.7, 6.5, commands, 4, 0, feature_ids(names), NOMINAL, False,
+                np.zeros((3, 4)), out)  # fmt: skip
     got = dict(zip(names, out, strict=True))
     robot = RobotParams()
     beta = math.atan(robot.rear_distance / robot.wheelbase * math.tan(0.1))
@@ -298,6 +299,7 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
             ids,
             NOMINAL,
             False,
+            np.zeros((3, 4)),
             feats,
         )
         filtered[:] += alpha * (net.predict(feats[None])[0] - filtered)  # first-order low-pass

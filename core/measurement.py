@@ -1,0 +1,143 @@
+"""What the controller measures: the true state plus seeded, white measurement noise.
+
+The tracking law, integral action, the disturbance observer and the residual network all read
+the *measured* state; the plant integrates the true one. Each channel is the true value plus
+zero-mean Gaussian noise, independent between channels and samples:
+
+============  =====================  =========  ================================================
+channel       states                 typical    where the magnitude comes from
+============  =====================  =========  ================================================
+position      x, y [m]               0.01       indoor localisation of a small robot (lidar scan
+                                                matching or UWB fused with odometry): 1-3 cm
+heading       psi [rad]              0.005      IMU-fused yaw, about 0.3 deg
+speed         v_x [m/s]              0.01       wheel-encoder speed over one 10 ms period: a
+                                                512-line quadrature encoder on the 0.032 m wheel
+                                                resolves 0.0097 m/s a period (0.0028 m/s rms),
+                                                plus wheel slip and vibration
+steer         delta [rad]            0.003      the servo's potentiometer read by a 10-bit ADC
+                                                over 180 deg (0.0031 rad a step) and its noise
+steer rate    omega_delta [rad/s]    0.4        that angle differenced over one period:
+                                                sqrt(2) 0.003 / 0.01 s
+============  =====================  =========  ================================================
+
+The lateral speed and yaw rate of the slip plant are not read by the law or by the shipped
+feature sets, and are left exact.
+
+Noise is a pure function of (seed, robot index in its run, step, channel): a counter-based
+generator (SplitMix64 finaliser, Box-Muller), so a run is reproducible whatever the thread
+count or the order robots are stepped in, a robot of a compiled population sees exactly the
+noise of its own single run, and the observer can re-measure the state of the step before
+without storing it. The seed is the run's ``seed`` (the one that draws the start offset and the
+surface), so points of a sweep that share a seed share their noise sequence (common random
+numbers: differences between points are not noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from . import dynamics as dyn
+from .params import check_range
+
+# packed row: the five standard deviations, the seed, and 1.0 when any is > 0
+NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED, NZ_ON = range(7)
+N_NOISE = 7
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_STREAM = np.uint64(0x6D65617375726521)  # keeps this stream apart from other uses of a seed
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the measurement noise (the ``sensors`` config group; all zero:
+    the controller measures the true state, the default)."""
+
+    position_std: float = 0.0  # [m] on x and y
+    heading_std: float = 0.0  # [rad] on psi
+    speed_std: float = 0.0  # [m/s] on v_x
+    steer_std: float = 0.0  # [rad] on the wheel angle delta
+    steer_rate_std: float = 0.0  # [rad/s] on the servo rate omega_delta
+
+    def __post_init__(self) -> None:
+        check_range(self, "position_std", 0.0, 1.0)
+        check_range(self, "heading_std", 0.0, 0.5)
+        check_range(self, "speed_std", 0.0, 1.0)
+        check_range(self, "steer_std", 0.0, 0.2)
+        check_range(self, "steer_rate_std", 0.0, 20.0)
+
+    @property
+    def active(self) -> bool:
+        return any(v > 0 for v in (self.position_std, self.heading_std, self.speed_std,
+                                   self.steer_std, self.steer_rate_std))  # fmt: skip
+
+    def pack(self, seed: int) -> np.ndarray:
+        """The ``(N_NOISE,)`` row the compiled loop reads, for the run seeded ``seed``."""
+        if not 0 <= int(seed) < 2**53:
+            raise ValueError(f"seed must be in [0, 2^53) (got {seed})")
+        row = np.zeros(N_NOISE)
+        row[:5] = (self.position_std, self.heading_std, self.speed_std, self.steer_std,
+                   self.steer_rate_std)  # fmt: skip
+        row[NZ_SEED] = float(int(seed))
+        row[NZ_ON] = 1.0 if self.active else 0.0
+        return row
+
+
+def no_noise(batch: int = 1) -> np.ndarray:
+    """``(batch, N_NOISE)`` rows of an exact measurement."""
+    return np.zeros((batch, N_NOISE))
+
+
+@njit(cache=True, error_model="numpy")
+def _mix(z: np.uint64) -> np.uint64:
+    """The SplitMix64 finaliser: a bijection of 64-bit words that scrambles every bit."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True, error_model="numpy")
+def gaussian(seed: np.uint64, robot: int, step: int, channel: int) -> float:
+    """A standard normal number, a pure function of its four arguments."""
+    z = _mix(seed ^ _STREAM)
+    z = _mix(z + _GOLDEN * np.uint64(robot + 1))
+    z = _mix(z + _GOLDEN * np.uint64(step + 1))
+    z = _mix(z + _GOLDEN * np.uint64(2 * channel + 1))
+    w = _mix(z + _GOLDEN)
+    u1 = (np.float64(z >> _S11) + 0.5) * (1.0 / 9007199254740992.0)  # (0, 1)
+    u2 = np.float64(w >> _S11) * (1.0 / 9007199254740992.0)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True, error_model="numpy")
+def measure(state: np.ndarray, row: np.ndarray, robot: int, step: int, out: np.ndarray
+            ) -> None:  # fmt: skip
+    """The measured state of ``robot`` at ``step`` into ``out`` (a copy of ``state`` with the
+    noise of ``row`` added)."""
+    for i in range(state.shape[0]):
+        out[i] = state[i]
+    if row[NZ_ON] == 0.0:
+        return
+    seed = np.uint64(np.int64(row[NZ_SEED]))
+    out[dyn.X] += row[NZ_POS] * gaussian(seed, robot, step, 0)
+    out[dyn.Y] += row[NZ_POS] * gaussian(seed, robot, step, 1)
+    out[dyn.PSI] += row[NZ_PSI] * gaussian(seed, robot, step, 2)
+    out[dyn.VX] += row[NZ_V] * gaussian(seed, robot, step, 3)
+    out[dyn.DELTA] += row[NZ_DELTA] * gaussian(seed, robot, step, 4)
+    out[dyn.OMEGA] += row[NZ_OMEGA] * gaussian(seed, robot, step, 5)
+
+
+@njit(cache=True, error_model="numpy")
+def measured_states(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``(K+1, B, n)`` what the controller measured of a recorded run's true ``states``, robot
+    b with ``rows[b]`` (``rows`` ``(B, N_NOISE)``)."""
+    out = np.empty_like(states)
+    for k in range(states.shape[0]):
+        for b in range(states.shape[1]):
+            measure(states[k, b], rows[b], b, k, out[k, b])
+    return out

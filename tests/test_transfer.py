@@ -1,0 +1,128 @@
+"""Training data from a population of robots (``data.asymmetry_ranges``) and under
+measurement noise (``sensors``): each course's robot is drawn from the ranges, the courses
+stay those of the one-robot dataset, and bad ranges are refused on one line."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from ackermann.cli.app import app
+from ackermann.core.controller import ControllerGains
+from ackermann.core.measurement import SensorNoise
+from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams
+from ackermann.core.planner import PlannerParams
+from ackermann.core.training_data import DataSettings, draw_asymmetry, generate
+
+runner = CliRunner()
+RANGES = {"steer_misalignment_deg": [-2.0, 2.0], "steer_dead_time": [0.0, 0.08],
+          "drive_torque_right": [0.8, 1.2]}  # fmt: skip
+
+
+def test_a_drawn_robot_keeps_to_its_ranges_and_whole_dead_time_samples():
+    rng = np.random.default_rng(0)
+    base = AsymmetryParams(steer_gain_right=0.85)
+    drawn = [draw_asymmetry(rng, base, RANGES, 0.01) for _ in range(400)]
+    mis = np.array([d.steer_misalignment_deg for d in drawn])
+    dead = np.array([d.steer_dead_time for d in drawn])
+    assert mis.min() >= -2 and mis.max() <= 2 and abs(mis.mean()) < 0.25  # uniform: sd 1.15
+    assert np.allclose(dead / 0.01, np.round(dead / 0.01), atol=1e-9)
+    assert dead.min() == 0 and dead.max() == pytest.approx(0.08)
+    assert all(d.steer_gain_right == 0.85 for d in drawn)  # the keys not drawn stay the base's
+
+
+def _data(**kw):
+    settings = DataSettings(trajectories=4, samples=800, seed=5, max_distance=5.0, **kw)
+    return generate(settings, RobotParams(), AsymmetryParams(steer_misalignment_deg=1.5),
+                    plant_kind="kinematic", dt=0.01, surface=None, planner=PlannerParams(),
+                    gains=ControllerGains())  # fmt: skip
+
+
+def test_a_population_dataset_has_the_same_courses_and_other_robots():
+    one, many = _data(), _data(asymmetry_ranges=RANGES)
+    # the same courses, sampled at the same instants: the reference features agree
+    assert np.array_equal(one.trajectory, many.trajectory)
+    assert np.array_equal(one.time, many.time)
+    ref = [one.feature_names.index(f) for f in ("x_ref", "y_ref", "dx_ref", "dy_ref")]
+    assert np.array_equal(one.features[:, ref], many.features[:, ref])
+    # another robot on each course: a steady heading residual of each course's own sign
+    psi = one.target_names.index("d_psi")
+    per_course = [np.median(many.targets[many.trajectory == b, psi]) for b in range(4)]
+    single = [np.median(one.targets[one.trajectory == b, psi]) for b in range(4)]
+    assert np.ptp(per_course) > 5 * np.ptp(single)
+    again = _data(asymmetry_ranges=RANGES)
+    assert np.array_equal(again.features, many.features)
+
+
+def test_noisy_training_data_hold_the_measured_residuals():
+    exact = _data()
+    noisy = generate(DataSettings(trajectories=4, samples=800, seed=5, max_distance=5.0),
+                     RobotParams(), AsymmetryParams(steer_misalignment_deg=1.5),
+                     plant_kind="kinematic", dt=0.01, surface=None, planner=PlannerParams(),
+                     gains=ControllerGains(), sensors=SensorNoise(heading_std=0.005))  # fmt: skip
+    psi = exact.target_names.index("d_psi")
+    # a heading residual differences two measured headings: its noise is sqrt(2) * 0.005
+    spread = np.std(noisy.targets[:, psi] - np.median(noisy.targets[:, psi]))
+    assert spread == pytest.approx(np.sqrt(2) * 0.005, rel=0.15)
+    assert np.std(exact.targets[:, psi]) < 0.1 * spread
+
+
+@pytest.mark.parametrize("ranges, message", [
+    ({"steer_misalignment": [-1, 1]}, "asymmetry_ranges.steer_misalignment is not an asymmetry "
+                                      "key that can be drawn"),
+    ({"steer_misalignment_deg": [2, -2]}, "must be [low, high] with low <= high"),
+    ({"steer_misalignment_deg": [1]}, "must be [low, high]"),
+    ({"drive_torque_right": [0.5, 3.0]}, "asymmetry_ranges.drive_torque_right end 3: "
+                                         "drive_torque_right must be in [0, 2]"),
+])  # fmt: skip
+def test_bad_ranges_are_refused(ranges, message):
+    with pytest.raises(ParameterError, match=None) as info:
+        DataSettings(asymmetry_ranges=ranges)
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
+     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high] with low <= high"),
+    ("data.asymmetry_ranges={nope: [0, 1]}", "data.asymmetry_ranges.nope is not an asymmetry"),
+    ("data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
+    ("sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
+])  # fmt: skip
+def test_bad_population_or_noise_keys_are_one_line_errors(override, message, tmp_path,
+                                                          monkeypatch):  # fmt: skip
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["train-residual", override])
+    assert out.exit_code == 2, out.output
+    assert message in out.output, out.output
+    assert "Traceback" not in out.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_train_residual_on_a_noisy_population_records_how(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    out = runner.invoke(
+        app,
+        [
+            "train-residual",
+            "data.trajectories=4",
+            "data.samples=400",
+            "train.epochs=2",
+            "data.max_distance=5",
+            "sensors=typical",
+            "features=adaptive",
+            "data.asymmetry_ranges={steer_misalignment_deg: [-2, 2]}",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    (run_dir,) = list((tmp_path / "train-residual").iterdir())
+    config = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
+    assert config["data"]["asymmetry_ranges"] == {"steer_misalignment_deg": [-2, 2]}
+    assert config["sensors"]["position_std"] == 0.01
+    (info,) = list((tmp_path / "residual" / "datasets").glob("*.json"))
+    recorded = json.loads(info.read_text())
+    assert recorded["sensors"]["heading_std"] == 0.005
+    assert recorded["data"]["asymmetry_ranges"] == {"steer_misalignment_deg": [-2, 2]}
