@@ -17,6 +17,9 @@ Compensations (``rms_error_steady``, 5 s to arrival, per robot):
 - ``net: adaptive``: the same population, ``features=adaptive`` (the measured one-step
   residual low-passed at 3, 1 and 0.3 s among the inputs, so one network can tell robots
   apart);
+- ``net: adaptive, 1-s target``: the same, trained on the mean residual of the next second
+  (``data.target_horizon=100``): a one-step target holds the noise of the measurement the
+  features hold too, and the closed loop turns that correlation into feedback;
 each network trained ``--seeds`` times (5; data and training seed both), 60 courses, and
 under noise retrained on noisy data (what a robot would log). The symmetric robot without
 compensation, same offsets and noise, is the reference the compensated population is
@@ -35,6 +38,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -73,10 +77,13 @@ TUNE_SEED = 777  # the tuning robots' draw and courses
 TRAJECTORIES = 60
 # each robot's start offset from its seed, as in residual_ablation.py
 START = ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2"]
-NETWORKS = {  # label -> train-residual overrides
-    "net: one robot": ["features=extended"],
-    "net: population": ["features=extended", "data.asymmetry_ranges={ranges}"],
-    "net: adaptive": ["features=adaptive", "data.asymmetry_ranges={ranges}"],
+NETWORKS = {  # label -> (file name, train-residual overrides)
+    "net: one robot": ("one-robot", ["features=extended"]),
+    "net: population": ("population", ["features=extended", "data.asymmetry_ranges={ranges}"]),
+    "net: adaptive": ("adaptive", ["features=adaptive", "data.asymmetry_ranges={ranges}"]),
+    "net: adaptive, 1-s target": ("adaptive-1s", ["features=adaptive",
+                                                  "data.asymmetry_ranges={ranges}",
+                                                  "data.target_horizon=100"]),
 }
 SENSORS = {
     "ideal": SensorNoise(),
@@ -93,9 +100,9 @@ def train_networks(out: Path, seeds: int) -> dict[tuple[str, str, int], Path]:
     one thread each); an artifact already there is reused."""
     jobs = {}
     for sensors in SENSORS:
-        for label, overrides in NETWORKS.items():
+        for label, (slug, overrides) in NETWORKS.items():
             for s in range(seeds):
-                path = out / "networks" / f"{sensors}-{label.split(': ')[1]}-{s}.pt"
+                path = out / "networks" / f"{sensors}-{slug}-{s}.pt"
                 args = [
                     f"plant={PLANT}",
                     "asymmetry=asymmetric",
@@ -115,7 +122,8 @@ def train_networks(out: Path, seeds: int) -> dict[tuple[str, str, int], Path]:
 
     def run(item: tuple[Path, list[str]]) -> None:
         path, args = item
-        if not path.is_file():
+        if not path.is_file():  # (a run directory left by a failed try is tried again)
+            shutil.rmtree(out / "runs" / path.stem, ignore_errors=True)
             subprocess.run([exe, "train-residual", *args], check=True, env=env,
                            stdout=subprocess.DEVNULL)  # fmt: skip
 
@@ -247,26 +255,27 @@ def figure(summary: pd.DataFrame, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    methods = list(dict.fromkeys(summary.method))
-    fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(7.5, 4.4))
     for ax, sensors in zip(axes, SENSORS, strict=True):
+        mine = summary[summary.sensors == sensors]
+        methods = list(dict.fromkeys(mine.method))
         for j, m in enumerate(MAPS):
-            part = summary[(summary.sensors == sensors) & (summary.map == m)].set_index("method")
+            part = mine[mine["map"] == m].set_index("method").reindex(methods)
             y = np.arange(len(methods)) + (j - 0.5) * 0.36
-            mean = part.loc[methods, "mean_mm"].to_numpy()
-            err = np.vstack([mean - part.loc[methods, "low_mm"],
-                             part.loc[methods, "high_mm"] - mean])  # fmt: skip
+            mean = part["mean_mm"].to_numpy()
+            err = np.vstack([mean - part["low_mm"], part["high_mm"] - mean])
             ax.barh(y, mean, height=0.34, xerr=err, capsize=2, label=f"map {m}")
-        sym = summary[(summary.sensors == sensors) & (summary.method == "symmetric robot")]
+        sym = mine[mine.method == "symmetric robot"]
         ax.axvline(sym.mean_mm.mean(), color="k", lw=0.8, ls="--", label="symmetric robot")
-        ax.set_yticks(np.arange(len(methods)), methods)
+        ax.set_yticks(np.arange(len(methods)), methods, fontsize=7)
         ax.invert_yaxis()
-        ax.set_xlabel("steady RMS tracking error [mm]")
-        ax.set_title(f"sensors={sensors}")
-        ax.grid(axis="x", alpha=0.3)
+        ax.set_xscale("log")
+        ax.set_xlabel("steady RMS tracking error [mm] (log)")
+        ax.set_title(f"sensors={sensors}", fontsize=9)
+        ax.grid(axis="x", alpha=0.3, which="both")
     axes[0].legend(loc="lower right", fontsize=7)
-    fig.suptitle(f"{len(robots_cache)} held-out robots, 95% intervals over robots and training "
-                 "seeds", fontsize=9)  # fmt: skip
+    fig.suptitle(f"{len(robots_cache)} held-out robots, no-slip plant; 95% intervals over robots "
+                 "and training seeds", fontsize=9)  # fmt: skip
     fig.tight_layout()
     for suffix in (".png", ".svg"):
         fig.savefig(path.with_suffix(suffix), dpi=200)
@@ -307,6 +316,12 @@ def main() -> None:
             methods[label] = [(Compensation(source="network"),
                                load_network(str(nets[(sensors_name, label, s)]))[0])
                               for s in range(args.seeds)]  # fmt: skip
+        if sensors.active:  # the networks trained on exact measurements, run on noisy ones
+            for label in NETWORKS:
+                methods[f"{label}, trained exact"] = [
+                    (Compensation(source="network"),
+                     load_network(str(nets[("ideal", label, s)]))[0])
+                    for s in range(args.seeds)]  # fmt: skip
         for map_name in MAPS:
             errs: dict[str, np.ndarray] = {}
             for label, arms in methods.items():

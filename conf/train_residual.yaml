@@ -35,6 +35,9 @@ data:
   # (steer_dead_time in whole samples; the others from the asymmetry group). null: one robot.
   # e.g. data.asymmetry_ranges='{steer_misalignment_deg: [-2, 2], steer_dead_time: [0, 0.08]}'
   asymmetry_ranges: null
+  # the target: 1 = the one-step residual (paper eq. 12); H > 1 = the mean per-period residual
+  # of the next H periods, which holds 1/H of one measurement's noise (sensors=typical)
+  target_horizon: 1
   path: null              # a dataset.npz to train on instead of simulating
   cache: true             # reuse a simulated dataset with the same settings (results/residual/datasets)
 

@@ -18,6 +18,8 @@ set without re-simulating.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -69,6 +71,9 @@ class DataSettings:
     # {asymmetry key: [low, high]}: each course's robot draws these uniformly (a population;
     # steer_dead_time in whole samples); None or empty: every course is the configured robot
     asymmetry_ranges: dict[str, list[float]] | None = None
+    # periods the target averages over: 1, the one-step residual (paper); H > 1, the mean
+    # per-period residual of the next H periods (less of one measurement's noise in it)
+    target_horizon: int = 1
 
     def __post_init__(self) -> None:
         check_range(self, "trajectories", 4, 100_000)
@@ -81,6 +86,7 @@ class DataSettings:
         check_range(self, "initial_offset", 0.0, 1.0)
         check_range(self, "initial_heading_offset", 0.0, 1.0)
         check_range(self, "seed", 0, None)
+        check_range(self, "target_horizon", 1, 10_000)
         if not self.frictions:
             raise ParameterError("frictions", "must list at least one friction value")
         for mu in self.frictions:
@@ -123,14 +129,22 @@ class Dataset:
         return self.features[:, idx]
 
     def save(self, path: str | Path) -> None:
+        """Write ``path`` atomically: through a temporary file of this writer's own, so two
+        runs that simulate the same dataset at once (a cache both fill) do not collide."""
         path = Path(path)
-        tmp = path.with_name(path.name + ".part.npz")
-        np.savez_compressed(tmp, features=self.features, targets=self.targets,
-                            trajectory=self.trajectory, time=self.time,
-                            feature_names=np.array(self.feature_names),
-                            target_names=np.array(self.target_names),
-                            info=np.array(self.info))  # fmt: skip
-        tmp.replace(path)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part.npz", dir=path.parent)
+        os.close(fd)
+        tmp = Path(name)
+        try:
+            np.savez_compressed(tmp, features=self.features, targets=self.targets,
+                                trajectory=self.trajectory, time=self.time,
+                                feature_names=np.array(self.feature_names),
+                                target_names=np.array(self.target_names),
+                                info=np.array(self.info))  # fmt: skip
+            tmp.replace(path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
     @classmethod
     def load(cls, path: str | Path) -> Dataset:
@@ -174,6 +188,18 @@ def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner
         return make_reference(m, replace(planner, max_speed=speed), dt=dt, duration=600.0)
     except MapError:
         return None
+
+
+def forward_mean(targets: np.ndarray, horizon: int) -> np.ndarray:
+    """``(K, B, 4)``: at each step the mean of ``targets`` over it and the next ``horizon`` - 1
+    steps (fewer at the end of the run); ``targets`` itself for a horizon of 1."""
+    if horizon <= 1:
+        return targets
+    n = targets.shape[0]
+    total = np.concatenate([np.zeros((1, *targets.shape[1:])), np.cumsum(targets, axis=0)])
+    end = np.minimum(np.arange(n) + horizon, n)
+    count = (end - np.arange(n)).reshape(-1, *([1] * (targets.ndim - 1)))
+    return (total[end] - total[:-1]) / count
 
 
 def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
@@ -254,7 +280,7 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         f, t = dataset_arrays(seen, group_refs, run.commands, run.commands, law.nominal,
                               law.packed_gains, all_ids, plant_kind == "dynamic",
                               law.nominal_substeps)  # fmt: skip
-        feats[:, group], targets[:, group] = f, t
+        feats[:, group], targets[:, group] = f, forward_mean(t, settings.target_horizon)
     stride = max(1, int(sum(lengths) // settings.samples))
     xs, ys, ts, ks = [], [], [], []
     for b, n in enumerate(lengths):

@@ -16,7 +16,7 @@ from ackermann.core.controller import ControllerGains
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams
 from ackermann.core.planner import PlannerParams
-from ackermann.core.training_data import DataSettings, draw_asymmetry, generate
+from ackermann.core.training_data import DataSettings, draw_asymmetry, forward_mean, generate
 
 runner = CliRunner()
 RANGES = {"steer_misalignment_deg": [-2.0, 2.0], "steer_dead_time": [0.0, 0.08],
@@ -126,3 +126,25 @@ def test_train_residual_on_a_noisy_population_records_how(tmp_path, monkeypatch)
     recorded = json.loads(info.read_text())
     assert recorded["sensors"]["heading_std"] == 0.005
     assert recorded["data"]["asymmetry_ranges"] == {"steer_misalignment_deg": [-2, 2]}
+
+
+@pytest.mark.parametrize("horizon", [1, 3, 50])
+def test_the_multi_step_target_is_the_mean_of_the_next_steps(horizon):
+    t = np.random.default_rng(2).normal(size=(40, 3, 4))
+    want = np.stack([t[k : k + horizon].mean(axis=0) for k in range(40)])
+    assert np.allclose(forward_mean(t, horizon), want, rtol=1e-12, atol=1e-14)
+
+
+def test_two_runs_that_fill_the_same_dataset_cache_at_once_do_not_collide(tmp_path):
+    """Two trainings with the same data settings write the same cache file: each through a
+    temporary file of its own, the last rename wins, and the file is whole."""
+    from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+
+    from ackermann.core.training_data import Dataset  # noqa: PLC0415
+
+    data = _data()
+    target = tmp_path / "cache.npz"
+    with ThreadPoolExecutor(4) as pool:
+        list(pool.map(lambda _: data.save(target), range(8)))
+    assert np.array_equal(Dataset.load(target).features, data.features)
+    assert [p.name for p in tmp_path.iterdir()] == ["cache.npz"]
