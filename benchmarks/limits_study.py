@@ -13,6 +13,10 @@ overrides), run through the core experiment; prints Markdown tables and writes
    ``controller.traction_aware=false`` and against that with ``planner.max_jerk=null`` too
    (the tracking and reference of before).
 3. The reference itself: its largest jerk and its arrival time, with and without the bound.
+4. How mu reaches a flat floor's tracking: every mu x both maps, the symmetric robot on the
+   slip plant, on the no-slip plant (no adhesion limit: what changes there is the reference's
+   and the law's doing) and on the slip plant with traction-aware tracking off (the
+   reference and the law then ignore mu: what changes there is the tires').
 """
 
 from __future__ import annotations
@@ -84,9 +88,32 @@ def main() -> None:
                      "arrival [s]": exp.reference.arrival_time})  # fmt: skip
     print(markdown(pd.DataFrame(refs), digits=2))
 
+    print("\n## 4. Through which term mu reaches a flat floor's tracking (symmetric robot)\n")
+    terms = []
+    for mu, m in itertools.product(FRICTIONS, ("shapes", "dense")):
+        reference = experiment([f"friction={mu}", f"obstacles={m}"]).reference
+        assert reference is not None
+        for name, extra in (
+            ("slip plant", ["plant=dynamic"]),
+            ("no-slip plant", ["plant=kinematic"]),
+            ("slip, traction-aware off", ["plant=dynamic", "controller.traction_aware=false"]),
+        ):
+            r = run(f"friction={mu}", f"obstacles={m}", *extra)
+            terms.append({"study": "mu terms", "variant": name,
+                          "arrival [s]": reference.arrival_time, **r})  # fmt: skip
+    wide = pd.DataFrame(terms).pivot_table(index=["friction", "map", "arrival [s]"],
+                                           columns="variant", values="rms_error_steady",
+                                           sort=False).reset_index()  # fmt: skip
+    print(markdown(wide))
+    print(
+        "\n(the no-slip plant has no adhesion limit: what mu does there is the reference's "
+        "and the law's; with traction-aware tracking off the reference and the law ignore "
+        "mu: what it does there is the tires')"
+    )
+
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out.mkdir(parents=True, exist_ok=True)
-    pd.concat([every, table]).to_csv(out / "limits_study.csv", index=False)
+    pd.concat([every, table, pd.DataFrame(terms)]).to_csv(out / "limits_study.csv", index=False)
     print(f"\nwritten: {out / 'limits_study.csv'}")
 
 

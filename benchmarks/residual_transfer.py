@@ -20,8 +20,9 @@ Compensations (``rms_error_steady``, 5 s to arrival, per robot):
 - ``net: adaptive, 1-s target``: the same, trained on the mean residual of the next second
   (``data.target_horizon=100``): a one-step target holds the noise of the measurement the
   features hold too, and the closed loop turns that correlation into feedback;
-each network trained ``--seeds`` times (5; data and training seed both), 60 courses, and
-under noise retrained on noisy data (what a robot would log). The symmetric robot without
+each network trained ``--seeds`` times (5; data and training seed both), 60 courses; under
+noise the networks trained on exact data are run, and the adaptive ones are also retrained
+on noisy data (what a robot would log). The symmetric robot without
 compensation, same offsets and noise, is the reference the compensated population is
 measured against.
 
@@ -77,14 +78,16 @@ TUNE_SEED = 777  # the tuning robots' draw and courses
 TRAJECTORIES = 60
 # each robot's start offset from its seed, as in residual_ablation.py
 START = ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2"]
-NETWORKS = {  # label -> (file name, train-residual overrides)
+NETWORKS = {  # label -> (file name, train-residual overrides); NOISY: retrained on noisy data
     "net: one robot": ("one-robot", ["features=extended"]),
     "net: population": ("population", ["features=extended", "data.asymmetry_ranges={ranges}"]),
     "net: adaptive": ("adaptive", ["features=adaptive", "data.asymmetry_ranges={ranges}"]),
-    "net: adaptive, 1-s target": ("adaptive-1s", ["features=adaptive",
-                                                  "data.asymmetry_ranges={ranges}",
-                                                  "data.target_horizon=100"]),
+    "net: adaptive, 1-s target": (
+        "adaptive-1s",
+        ["features=adaptive", "data.asymmetry_ranges={ranges}", "data.target_horizon=100"],
+    ),
 }
+NOISY = ("net: adaptive", "net: adaptive, 1-s target")
 SENSORS = {
     "ideal": SensorNoise(),
     "typical": SensorNoise(**compose(["sensors=typical"]).values["sensors"]),
@@ -101,6 +104,8 @@ def train_networks(out: Path, seeds: int) -> dict[tuple[str, str, int], Path]:
     jobs = {}
     for sensors in SENSORS:
         for label, (slug, overrides) in NETWORKS.items():
+            if sensors != "ideal" and label not in NOISY:
+                continue
             for s in range(seeds):
                 path = out / "networks" / f"{sensors}-{slug}-{s}.pt"
                 args = [
@@ -185,7 +190,7 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
             )
             run = run_closed_loop(plant, law, initial, np.ascontiguousarray(ref_arr[group]),
                                   compensation=comp, record=(), sensors=sensors,
-                                  seed=TUNE_SEED + delay)  # fmt: skip
+                                  seed=TUNE_SEED, robots=group)  # fmt: skip
             err = np.hypot(run.states[:, :, 0] - ref_arr[group, :, 0].T,
                            run.states[:, :, 1] - ref_arr[group, :, 1].T)  # fmt: skip
             t = run.t[:, None]
@@ -229,15 +234,19 @@ def evaluate(
 def bootstrap(
     matrix: np.ndarray, reference: np.ndarray | None = None, reps: int = 2000, seed: int = 0
 ) -> tuple[float, float, float]:
-    """(mean, low, high): the 95% interval of the mean of ``matrix`` (seeds x robots),
-    resampling robots and seeds; with ``reference`` (robots,), of the ratio of means, the
-    robots paired."""
+    """(mean, low, high): the 95% interval of the mean of ``matrix`` (seeds x robots) over its
+    completed runs, resampling robots and seeds; with ``reference`` (robots,), of the ratio of
+    means over the runs completed in both, the robots paired."""
     rng = np.random.default_rng(seed)
     m = np.atleast_2d(matrix)
     n_s, n_r = m.shape
 
     def stat(mm: np.ndarray, ref: np.ndarray | None) -> float:
-        return float(np.nanmean(mm) / np.nanmean(ref)) if ref is not None else float(np.nanmean(mm))
+        if ref is None:
+            return float(np.nanmean(mm))
+        both = np.isfinite(mm) & np.isfinite(ref)[None, :]
+        refs = np.broadcast_to(ref, mm.shape)
+        return float(mm[both].mean() / refs[both].mean()) if both.any() else math.nan
 
     est = stat(m, reference)
     draws = np.empty(reps)
@@ -245,7 +254,9 @@ def bootstrap(
         r = rng.integers(n_r, size=n_r)
         s = rng.integers(n_s, size=n_s)
         draws[i] = stat(m[np.ix_(s, r)], None if reference is None else reference[r])
-    low, high = np.percentile(draws, [2.5, 97.5])
+    if np.isnan(draws).all():
+        return est, math.nan, math.nan
+    low, high = np.nanpercentile(draws, [2.5, 97.5])
     return est, float(low), float(high)
 
 
@@ -313,6 +324,8 @@ def main() -> None:
             "observer (tuned)": [(tuned, None)],
         }
         for label in NETWORKS:
+            if sensors.active and label not in NOISY:
+                continue
             methods[label] = [(Compensation(source="network"),
                                load_network(str(nets[(sensors_name, label, s)]))[0])
                               for s in range(args.seeds)]  # fmt: skip
@@ -345,7 +358,8 @@ def main() -> None:
                                 "vs_observer_low_%": 100 * (vs_obs[1] - 1),
                                 "vs_observer_high_%": 100 * (vs_obs[2] - 1),
                                 "vs_symmetric_%": 100 * (vs_sym[0] - 1),
-                                "not_completed": int(np.isnan(m).sum())})  # fmt: skip
+                                "not_completed": int(np.isnan(m).sum()),
+                                "runs": int(m.size)})  # fmt: skip
     per_robot = pd.DataFrame(rows)
     per_robot.to_csv(out / "per_robot.csv", index=False)
     pd.concat(tuning).to_csv(out / "tuning.csv", index=False)
@@ -363,7 +377,33 @@ def main() -> None:
                              part["vs_observer_high_%"], strict=True)],
             vs_symmetric=[f"{a:+.0f}%" for a in part["vs_symmetric_%"]])  # fmt: skip
         print(markdown(shown[["map", "method", "mean", "vs_observer", "vs_symmetric",
-                              "not_completed"]]))  # fmt: skip
+                              "not_completed", "runs"]]))  # fmt: skip
+    print("\n## What the compensation leaves: error / the symmetric robot's, by dead time\n")
+    knobs = pd.DataFrame([{k: getattr(a, k) for k in RANGES} for a in robots_cache])
+    bins = pd.cut(
+        knobs.steer_dead_time,
+        [-1e-9, 0.015, 0.035, 0.055, 0.085],
+        labels=["0-0.01 s", "0.02-0.03 s", "0.04-0.05 s", "0.06-0.08 s"],
+    )
+    left = []
+    for (sensors_name, map_name), part in per_robot.groupby(["sensors", "map"], sort=False):
+        mean = part.groupby(["method", "robot"]).rms_error_steady.mean().unstack()
+        for method in ("observer", "observer (tuned)", "net: adaptive, 1-s target"):
+            ratio = mean.loc[method] / mean.loc["symmetric robot"]
+            by_bin = ratio.groupby(bins.to_numpy(), observed=True).mean()
+            left.append(
+                {
+                    "sensors": sensors_name,
+                    "map": map_name,
+                    "method": method,
+                    **by_bin.round(3).to_dict(),
+                    "all": round(float(ratio.mean()), 3),
+                }
+            )
+    left_table = pd.DataFrame(left)
+    left_table.to_csv(out / "by_dead_time.csv", index=False)
+    print(markdown(left_table, digits=3))
+    print(f"\n(robots per bin: {bins.value_counts(sort=False).to_dict()})")
     if args.figure is not None:
         figure(table, args.figure)
     print(f"\nwritten: {out} ({time.perf_counter() - t_start:.0f} s)")

@@ -55,7 +55,7 @@ from ackermann.core.plant import (
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
-from ackermann.core.training_data import DataSettings
+from ackermann.core.training_data import DataSettings, dead_time_samples
 
 from .errors import UsageError
 from .schema import group_fields, unknown_key_message
@@ -549,10 +549,17 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
                          f"{data_settings.max_speed:g}")  # fmt: skip
     if data_path is not None and not Path(data_path).is_file():
         raise UsageError(f"data.path: {data_path}: no such dataset file")
+    dead = (data_settings.asymmetry_ranges or {}).get("steer_dead_time")
+    if dead is not None:
+        try:
+            dead_time_samples(float(dead[0]), float(dead[1]), shared.sim.dt)
+        except ParameterError as exc:
+            raise UsageError(f"data.{exc}") from exc
     spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
         cfg.features) else cfg.features  # fmt: skip
     if not isinstance(spec, (str, list)):
-        raise UsageError(f"features: must be paper, extended or a list of names (got {spec!r})")
+        raise UsageError(f"features: must be paper, extended, adaptive or a list of names (got "
+                         f"{spec!r})")  # fmt: skip
     try:
         features = feature_names(spec)
     except ValueError as exc:

@@ -126,7 +126,7 @@ class SimulateConfig(RobotAndLawConfig):
 class TrainResidualConfig(RobotAndLawConfig):
     """Primary config of ``ackermann train-residual``."""
 
-    features: Any = "extended"  # paper | extended | a list of feature names
+    features: Any = "extended"  # paper | extended | adaptive | a list of feature names
     data: DataConfig = field(default_factory=DataConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)  # type: ignore[valid-type]
     train: TrainSchema = field(default_factory=TrainSchema)  # type: ignore[valid-type]

@@ -103,9 +103,14 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     if not isinstance(info, dict):
         raise UsageError(f"data.path: {path} does not record the plant it was simulated on")
     mine = json.loads(json.dumps(_dataset_info(setup, ""), default=str))
-    # (a dataset from before the sensors group was measured exactly)
+    # (a dataset from before the sensors group was measured exactly, of one robot, on one-step
+    # targets)
     info.setdefault("sensors", dataclasses.asdict(SensorNoise()))
-    for key in ("plant", "dt", "robot", "asymmetry", "sensors"):
+    theirs_data = info.get("data") if isinstance(info.get("data"), dict) else {}
+    info = {**info, "data": {"asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
+                             "target_horizon": theirs_data.get("target_horizon", 1)}}
+    mine["data"] = {k: mine["data"][k] for k in ("asymmetry_ranges", "target_horizon")}
+    for key in ("plant", "dt", "robot", "asymmetry", "sensors", "data"):
         if info.get(key) != mine[key]:
             theirs = info.get(key)
             if isinstance(theirs, dict) and isinstance(mine[key], dict):

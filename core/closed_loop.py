@@ -35,7 +35,7 @@ from .compensation import (
     Compensation,
 )
 from .controller import TrackingLaw, track, within_traction
-from .measurement import SensorNoise, measure
+from .measurement import SensorNoise, measure, measure_batch
 from .plant import Plant
 from .residual import (
     ADAPTIVE_FIRST,
@@ -113,7 +113,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         k = p // 2
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
-                measure(states[k, b], noise[b], b, k, state)
+                measure(states[k, b], noise[b], k, state)
                 u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
                 for i in range(6):
                     ref[i] = refs[b, k, i]
@@ -200,8 +200,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
             dyn.advance(now, commands[k], params, b, dynamic, n_delay, dt, substeps, after)
         if source == 2 or uses_adaptive:  # the residual measured over this period, filtered
             for b in range(states.shape[1]):
-                measure(states[k, b], noise[b], b, k, state)
-                measure(states[k + 1, b], noise[b], b, k + 1, after_meas)
+                measure(states[k, b], noise[b], k, state)
+                measure(states[k + 1, b], noise[b], k + 1, after_meas)
                 nominal_step(state, commands[k, b, 0], commands[k, b, 1], nominal2,
                              nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
                 residual_of(state, work_out[0], after_meas, r)
@@ -236,6 +236,7 @@ def run_closed_loop(
     record: Collection[str] = RECORDABLE,
     sensors: SensorNoise | None = None,
     seed: int = 0,
+    robots: Collection[int] | None = None,
 ) -> Trajectory:
     """Track ``references`` from ``initial`` with ``law`` on ``plant``.
 
@@ -251,8 +252,10 @@ def run_closed_loop(
             -> (B, 2)`` added to the commands each step (the loop then steps from Python).
         record: which optional series to keep, of ``RECORDABLE`` (states and commands are
             always kept); the others come back as None.
-        sensors: the measurement noise of what the controller reads (default: none).
-        seed: the noise's seed (robot b of the batch draws its own stream from it).
+        sensors: the measurement noise of what the controller reads (default: none); the
+            hook is given the measured states too.
+        seed: the noise's seed.
+        robots: each robot's index among that seed's noise streams (default 0 .. B-1).
 
     Returns:
         A :class:`~ackermann.core.rollout.Trajectory` with ``references`` and the recorded
@@ -288,7 +291,11 @@ def run_closed_loop(
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
     work = scratch(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
     settings = compensation.pack(plant.dt)
-    noise = np.repeat((sensors or SensorNoise()).pack(seed)[None], batch, axis=0)
+    sensors = sensors or SensorNoise()
+    robot_ids = list(range(batch)) if robots is None else [int(r) for r in robots]
+    if len(robot_ids) != batch:
+        raise ValueError(f"robots: {len(robot_ids)} indices for a batch of {batch}")
+    noise = sensors.rows(seed, robot_ids)
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
             net, memory, out, work)  # fmt: skip
@@ -297,9 +304,11 @@ def run_closed_loop(
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)
     else:
         commands, corrections = out[0], out[1]
+        seen = np.empty_like(states[0])
         phases(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control
         for k in range(n_steps):
-            delta = correction(k, states[k], refs[:, k], commands[k].copy())
+            measure_batch(states[k], noise, k, seen)  # what the controller reads
+            delta = correction(k, seen.copy(), refs[:, k], commands[k].copy())
             commands[k] += delta
             if corrections.shape[0] > 0:
                 corrections[k] += delta

@@ -23,7 +23,7 @@ steer rate    omega_delta [rad/s]    0.4        that angle differenced over one 
 The lateral speed and yaw rate of the slip plant are not read by the law or by the shipped
 feature sets, and are left exact.
 
-Noise is a pure function of (seed, robot index in its run, step, channel): a counter-based
+Noise is a pure function of (seed, robot index, step, channel): a counter-based
 generator (SplitMix64 finaliser, Box-Muller), so a run is reproducible whatever the thread
 count or the order robots are stepped in, a robot of a compiled population sees exactly the
 noise of its own single run, and the observer can re-measure the state of the step before
@@ -43,9 +43,11 @@ from numba import njit
 from . import dynamics as dyn
 from .params import check_range
 
-# packed row: the five standard deviations, the seed, and 1.0 when any is > 0
-NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED, NZ_ON = range(7)
-N_NOISE = 7
+# packed row: the five standard deviations, the seed's high and low 32 bits, the robot's index
+# among the noise streams of that seed, and 1.0 when any deviation is > 0
+NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED_HI, NZ_SEED_LO, NZ_ROBOT, NZ_ON = range(9)
+N_NOISE = 9
+_MASK64 = 2**64 - 1
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -76,21 +78,25 @@ class SensorNoise:
         return any(v > 0 for v in (self.position_std, self.heading_std, self.speed_std,
                                    self.steer_std, self.steer_rate_std))  # fmt: skip
 
-    def pack(self, seed: int) -> np.ndarray:
-        """The ``(N_NOISE,)`` row the compiled loop reads, for the run seeded ``seed``."""
-        if not 0 <= int(seed) < 2**53:
-            raise ValueError(f"seed must be in [0, 2^53) (got {seed})")
+    def pack(self, seed: int, robot: int = 0) -> np.ndarray:
+        """The ``(N_NOISE,)`` row the compiled loop reads: the noise of robot ``robot`` of the
+        run seeded ``seed`` (any integer >= 0; taken modulo 2^64)."""
+        if int(seed) < 0 or int(robot) < 0:
+            raise ValueError(f"seed and robot must be >= 0 (got {seed}, {robot})")
+        folded = int(seed) & _MASK64
         row = np.zeros(N_NOISE)
         row[:5] = (self.position_std, self.heading_std, self.speed_std, self.steer_std,
                    self.steer_rate_std)  # fmt: skip
-        row[NZ_SEED] = float(int(seed))
+        row[NZ_SEED_HI], row[NZ_SEED_LO] = float(folded >> 32), float(folded & 0xFFFFFFFF)
+        row[NZ_ROBOT] = float(int(robot))
         row[NZ_ON] = 1.0 if self.active else 0.0
         return row
 
-
-def no_noise(batch: int = 1) -> np.ndarray:
-    """``(batch, N_NOISE)`` rows of an exact measurement."""
-    return np.zeros((batch, N_NOISE))
+    def rows(self, seed: int, robots: int | np.ndarray | list[int]) -> np.ndarray:
+        """``(B, N_NOISE)``: the rows of robots ``0 .. robots-1`` (an int) or of the given
+        robot indices, of the run seeded ``seed``."""
+        ids = range(robots) if isinstance(robots, int) else [int(r) for r in robots]
+        return np.vstack([self.pack(seed, r) for r in ids]).reshape(-1, N_NOISE)
 
 
 @njit(cache=True, error_model="numpy")
@@ -115,15 +121,16 @@ def gaussian(seed: np.uint64, robot: int, step: int, channel: int) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def measure(state: np.ndarray, row: np.ndarray, robot: int, step: int, out: np.ndarray
-            ) -> None:  # fmt: skip
-    """The measured state of ``robot`` at ``step`` into ``out`` (a copy of ``state`` with the
-    noise of ``row`` added)."""
+def measure(state: np.ndarray, row: np.ndarray, step: int, out: np.ndarray) -> None:
+    """The measured state at ``step`` into ``out``: a copy of ``state`` with the noise of
+    ``row`` (its standard deviations, seed and robot index) added."""
     for i in range(state.shape[0]):
         out[i] = state[i]
     if row[NZ_ON] == 0.0:
         return
-    seed = np.uint64(np.int64(row[NZ_SEED]))
+    seed = (np.uint64(np.int64(row[NZ_SEED_HI])) << np.uint64(32)) | np.uint64(
+        np.int64(row[NZ_SEED_LO]))
+    robot = np.int64(row[NZ_ROBOT])
     out[dyn.X] += row[NZ_POS] * gaussian(seed, robot, step, 0)
     out[dyn.Y] += row[NZ_POS] * gaussian(seed, robot, step, 1)
     out[dyn.PSI] += row[NZ_PSI] * gaussian(seed, robot, step, 2)
@@ -133,11 +140,26 @@ def measure(state: np.ndarray, row: np.ndarray, robot: int, step: int, out: np.n
 
 
 @njit(cache=True, error_model="numpy")
-def measured_states(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """``(K+1, B, n)`` what the controller measured of a recorded run's true ``states``, robot
-    b with ``rows[b]`` (``rows`` ``(B, N_NOISE)``)."""
+def measure_batch(states: np.ndarray, rows: np.ndarray, step: int, out: np.ndarray) -> None:
+    """``out[b]``: the measured ``states[b]`` (``(B, n)``) at ``step``, robot b by ``rows[b]``."""
+    for b in range(states.shape[0]):
+        measure(states[b], rows[b], step, out[b])
+
+
+@njit(cache=True, error_model="numpy")
+def _measured_states(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
     out = np.empty_like(states)
     for k in range(states.shape[0]):
-        for b in range(states.shape[1]):
-            measure(states[k, b], rows[b], b, k, out[k, b])
+        measure_batch(states[k], rows, k, out[k])
     return out
+
+
+def measured_states(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """``(K+1, B, n)`` what the controller measured of a recorded run's true ``states``,
+    robot b with ``rows[b]`` (``rows`` ``(B, N_NOISE)``: :meth:`SensorNoise.rows`)."""
+    states = np.ascontiguousarray(states, dtype=float)
+    rows = np.ascontiguousarray(rows, dtype=float)
+    if states.ndim != 3 or rows.shape != (states.shape[1], N_NOISE):
+        raise ValueError(f"rows must be ({states.shape[1] if states.ndim == 3 else 'B'}, "
+                         f"{N_NOISE}) for states {states.shape}, got {rows.shape}")  # fmt: skip
+    return _measured_states(states, rows)

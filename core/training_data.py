@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -86,6 +86,9 @@ class DataSettings:
         check_range(self, "initial_offset", 0.0, 1.0)
         check_range(self, "initial_heading_offset", 0.0, 1.0)
         check_range(self, "seed", 0, None)
+        if isinstance(self.target_horizon, bool) or not isinstance(self.target_horizon, int):
+            raise ParameterError("target_horizon", f"must be a whole number of periods (got "
+                                                   f"{self.target_horizon!r})")  # fmt: skip
         check_range(self, "target_horizon", 1, 10_000)
         if not self.frictions:
             raise ParameterError("frictions", "must list at least one friction value")
@@ -132,9 +135,8 @@ class Dataset:
         """Write ``path`` atomically: through a temporary file of this writer's own, so two
         runs that simulate the same dataset at once (a cache both fill) do not collide."""
         path = Path(path)
-        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part.npz", dir=path.parent)
-        os.close(fd)
-        tmp = Path(name)
+        # (created by numpy with the umask's permissions, unlike mkstemp's 0600)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.part.npz")
         try:
             np.savez_compressed(tmp, features=self.features, targets=self.targets,
                                 trajectory=self.trajectory, time=self.time,
@@ -202,6 +204,16 @@ def forward_mean(targets: np.ndarray, horizon: int) -> np.ndarray:
     return (total[end] - total[:-1]) / count
 
 
+def dead_time_samples(low: float, high: float, dt: float) -> tuple[int, int]:
+    """(first, last) whole samples of ``dt`` within the dead-time range [low, high] [s];
+    ParameterError when it holds none."""
+    first, last = math.ceil(low / dt - 1e-9), math.floor(high / dt + 1e-9)
+    if first > last:
+        raise ParameterError("asymmetry_ranges.steer_dead_time",
+                             f"[{low:g}, {high:g}] s holds no whole sample of dt = {dt:g} s")
+    return first, last
+
+
 def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
                    ranges: dict[str, list[float]], dt: float) -> AsymmetryParams:  # fmt: skip
     """``base`` with each key of ``ranges`` drawn uniformly from its [low, high] (in sorted
@@ -210,9 +222,9 @@ def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
     for key in sorted(ranges):
         low, high = (float(v) for v in ranges[key])
         value = float(rng.uniform(low, high))
-        if key == "steer_dead_time":
-            value = round(value / dt) * dt
-            value = min(max(value, math.ceil(low / dt - 1e-9) * dt), high)
+        if key == "steer_dead_time":  # whole samples within the range (dead_time_samples)
+            first, last = dead_time_samples(low, high, dt)
+            value = min(max(round(value / dt), first), last) * dt
         drawn[key] = value
     return replace(base, **drawn)
 
@@ -261,21 +273,24 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
     feats = np.empty((ref_arr.shape[1] - 1, len(refs), len(FEATURES)))
     targets = np.empty((ref_arr.shape[1] - 1, len(refs), 4))
-    # one batch per dead time (the dead-time line is part of the state): all one without a
-    # population; each course's noise is its own stream of the data seed
-    for delay in sorted({p.delay_steps for p in plants}):
-        group = [b for b, p in enumerate(plants) if p.delay_steps == delay]
+    # one batch per dead time and sub-step count (a stacked plant shares both: the dead-time
+    # line is part of the state); all one without a population. Each course's noise is its
+    # own stream of the data seed, by its index among all the courses
+    groups: dict[tuple[int, int], list[int]] = {}
+    for b, p in enumerate(plants):
+        groups.setdefault((p.delay_steps, p.substeps), []).append(b)
+    for key in sorted(groups):
+        group = groups[key]
         plant = plants[group[0]].stack([plants[b] for b in group[1:]])
         initial = np.vstack([plants[b].initial_state(1, x=initials[b][0], y=initials[b][1],
                                                      psi=initials[b][2], v_x=initials[b][3])
                              for b in group])  # fmt: skip
         group_refs = np.ascontiguousarray(ref_arr[group])
-        seed = settings.seed if len(group) == len(plants) else settings.seed + 1000 * (delay + 1)
         run = run_closed_loop(plant, law, initial, group_refs, record=(), sensors=sensors,
-                              seed=seed)  # fmt: skip
+                              seed=settings.seed, robots=group)  # fmt: skip
         seen = run.states
         if sensors.active:
-            rows = np.repeat(sensors.pack(seed)[None], len(group), axis=0)
+            rows = sensors.rows(settings.seed, group)
             seen = measured_states(run.states, rows)
         f, t = dataset_arrays(seen, group_refs, run.commands, run.commands, law.nominal,
                               law.packed_gains, all_ids, plant_kind == "dynamic",

@@ -53,9 +53,9 @@ def test_the_noise_is_standard_normal_and_white():
 
 def test_noise_free_sensors_measure_the_true_state():
     states = np.random.default_rng(0).normal(size=(20, 3, 8))
-    rows = np.repeat(SensorNoise().pack(5)[None], 3, axis=0)
+    rows = SensorNoise().rows(5, 3)
     assert np.array_equal(measured_states(states, rows), states)
-    noisy = measured_states(states, np.repeat(TYPICAL.pack(5)[None], 3, axis=0)) - states
+    noisy = measured_states(states, TYPICAL.rows(5, 3)) - states
     # x, y, psi, v_x, delta, omega_delta carry noise of their own size; v_y and yaw rate none
     stds = noisy.reshape(-1, 8).std(axis=0)
     want = [0.01, 0.01, 0.005, 0.01, 0.003, 0.4]
@@ -148,3 +148,35 @@ def test_a_network_on_adaptive_features_sees_in_the_loop_what_it_is_trained_on()
                               e.law.nominal, e.law.packed_gains, net.feature_ids, False,
                               e.law.nominal_substeps)  # fmt: skip
     assert np.allclose(run.estimates[:, 0], net.predict(feats[:, 0]), rtol=1e-9, atol=1e-12)
+
+
+def test_any_seed_draws_its_own_noise_and_rows_must_fit_the_batch():
+    e = _experiment()
+    args = (e.plant, e.law, e.initial_state(), e.references())
+    big = [run_closed_loop(*args, sensors=TYPICAL, seed=s).states[-1, 0, 0]
+           for s in (3, 2**40 + 3, 2**64 + 3)]  # fmt: skip
+    assert big[0] != big[1] and big[2] == big[0]  # seeds are taken modulo 2^64
+    states = np.zeros((5, 2, 6))
+    with pytest.raises(ValueError, match=r"rows must be \(2, 9\)"):
+        measured_states(states, TYPICAL.pack(1)[None])
+    two = measured_states(states, TYPICAL.rows(1, 2))
+    assert not np.array_equal(two[:, 0], two[:, 1])  # two robots, two streams
+    moved = measured_states(states, TYPICAL.rows(1, [7, 8]))
+    assert np.array_equal(moved[:, 0], measured_states(states[:, :1], TYPICAL.rows(1, [7]))[:, 0])
+
+
+def test_a_correction_hook_reads_the_measured_states():
+    e = _experiment("asymmetry=asymmetric")
+    seen = []
+
+    def hook(k, states, references, commands):
+        seen.append(states.copy())
+        return np.zeros_like(commands)
+
+    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), correction=hook,
+                          sensors=TYPICAL, seed=4)  # fmt: skip
+    measured = measured_states(run.states, TYPICAL.rows(4, 1))
+    assert np.array_equal(np.stack(seen), measured[:-1])
+    compiled = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
+                               sensors=TYPICAL, seed=4)  # fmt: skip
+    assert np.allclose(compiled.states, run.states, rtol=0, atol=1e-10)

@@ -148,3 +148,56 @@ def test_two_runs_that_fill_the_same_dataset_cache_at_once_do_not_collide(tmp_pa
         list(pool.map(lambda _: data.save(target), range(8)))
     assert np.array_equal(Dataset.load(target).features, data.features)
     assert [p.name for p in tmp_path.iterdir()] == ["cache.npz"]
+
+
+def test_a_population_of_slip_plants_with_other_sub_steps_is_simulated():
+    """Rear stiffness changes the automatic sub-steps, and a stacked batch shares them."""
+    settings = DataSettings(trajectories=4, samples=400, seed=2, max_distance=5.0,
+                            asymmetry_ranges={"rear_stiffness_right": [0.6, 1.0],
+                                              "steer_dead_time": [0.0, 0.02]})  # fmt: skip
+    data = generate(settings, RobotParams(), AsymmetryParams(), plant_kind="dynamic", dt=0.01,
+                    surface=None, planner=PlannerParams(), gains=ControllerGains())  # fmt: skip
+    assert np.isfinite(data.targets).all() and len(np.unique(data.trajectory)) == 4
+
+
+def test_a_dead_time_range_is_drawn_in_whole_samples_inside_it():
+    rng = np.random.default_rng(3)
+    drawn = {draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.0, 0.087]}, 0.01
+                            ).steer_dead_time for _ in range(300)}  # fmt: skip
+    assert max(drawn) == pytest.approx(0.08) and min(drawn) == 0.0
+    with pytest.raises(ParameterError, match="holds no whole sample"):
+        draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.003, 0.007]}, 0.01)
+    with pytest.raises(ParameterError, match="target_horizon must be a whole number"):
+        DataSettings(target_horizon=2.5)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("data.asymmetry_ranges={steer_dead_time: [0.003, 0.007]}",
+     "data.asymmetry_ranges.steer_dead_time [0.003, 0.007] s holds no whole sample of dt = "
+     "0.01 s"),
+    ("data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
+])  # fmt: skip
+def test_ranges_and_horizons_a_run_cannot_use_are_one_line_errors(override, message, tmp_path,
+                                                                  monkeypatch):  # fmt: skip
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["train-residual", override])
+    assert out.exit_code == 2, out.output
+    assert message in out.output, out.output
+
+
+def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
+    out = runner.invoke(app, ["train-residual", *small])
+    assert out.exit_code == 0, out.output
+    (run_dir,) = list((tmp_path / "train-residual").iterdir())
+    data = f"data.path={run_dir / 'dataset.npz'}"
+    for override, message in (
+        ("data.asymmetry_ranges={steer_misalignment_deg: [-2, 2]}",
+         "was simulated with data.asymmetry_ranges = None"),
+        ("data.target_horizon=100", "was simulated with data.target_horizon = 1"),
+        ("sensors=typical", "was simulated with sensors.position_std = 0.0"),
+    ):
+        out = runner.invoke(app, ["train-residual", *small, data, override])
+        assert out.exit_code == 2, (override, out.output)
+        assert message in out.output, (override, out.output)
