@@ -107,8 +107,13 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     # targets)
     info.setdefault("sensors", dataclasses.asdict(SensorNoise()))
     theirs_data = info.get("data") if isinstance(info.get("data"), dict) else {}
-    info = {**info, "data": {"asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
-                             "target_horizon": theirs_data.get("target_horizon", 1)}}
+    info = {
+        **info,
+        "data": {
+            "asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
+            "target_horizon": theirs_data.get("target_horizon", 1),
+        },
+    }
     mine["data"] = {k: mine["data"][k] for k in ("asymmetry_ranges", "target_horizon")}
     for key in ("plant", "dt", "robot", "asymmetry", "sensors", "data"):
         if info.get(key) != mine[key]:

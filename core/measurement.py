@@ -129,7 +129,8 @@ def measure(state: np.ndarray, row: np.ndarray, step: int, out: np.ndarray) -> N
     if row[NZ_ON] == 0.0:
         return
     seed = (np.uint64(np.int64(row[NZ_SEED_HI])) << np.uint64(32)) | np.uint64(
-        np.int64(row[NZ_SEED_LO]))
+        np.int64(row[NZ_SEED_LO])
+    )
     robot = np.int64(row[NZ_ROBOT])
     out[dyn.X] += row[NZ_POS] * gaussian(seed, robot, step, 0)
     out[dyn.Y] += row[NZ_POS] * gaussian(seed, robot, step, 1)

@@ -209,8 +209,10 @@ def dead_time_samples(low: float, high: float, dt: float) -> tuple[int, int]:
     ParameterError when it holds none."""
     first, last = math.ceil(low / dt - 1e-9), math.floor(high / dt + 1e-9)
     if first > last:
-        raise ParameterError("asymmetry_ranges.steer_dead_time",
-                             f"[{low:g}, {high:g}] s holds no whole sample of dt = {dt:g} s")
+        raise ParameterError(
+            "asymmetry_ranges.steer_dead_time",
+            f"[{low:g}, {high:g}] s holds no whole sample of dt = {dt:g} s",
+        )
     return first, last
 
 

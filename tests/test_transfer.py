@@ -193,8 +193,10 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
     (run_dir,) = list((tmp_path / "train-residual").iterdir())
     data = f"data.path={run_dir / 'dataset.npz'}"
     for override, message in (
-        ("data.asymmetry_ranges={steer_misalignment_deg: [-2, 2]}",
-         "was simulated with data.asymmetry_ranges = None"),
+        (
+            "data.asymmetry_ranges={steer_misalignment_deg: [-2, 2]}",
+            "was simulated with data.asymmetry_ranges = None",
+        ),
         ("data.target_horizon=100", "was simulated with data.target_horizon = 1"),
         ("sensors=typical", "was simulated with sensors.position_std = 0.0"),
     ):
