@@ -106,14 +106,10 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     # (a dataset from before the sensors group was measured exactly, of one robot, on one-step
     # targets)
     info.setdefault("sensors", dataclasses.asdict(SensorNoise()))
-    theirs_data = info.get("data") if isinstance(info.get("data"), dict) else {}
-    info = {
-        **info,
-        "data": {
-            "asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
-            "target_horizon": theirs_data.get("target_horizon", 1),
-        },
-    }
+    recorded = info.get("data")
+    theirs_data: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
+    info = {**info, "data": {"asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
+                             "target_horizon": theirs_data.get("target_horizon", 1)}}  # fmt: skip
     mine["data"] = {k: mine["data"][k] for k in ("asymmetry_ranges", "target_horizon")}
     for key in ("plant", "dt", "robot", "asymmetry", "sensors", "data"):
         if info.get(key) != mine[key]:
