@@ -20,11 +20,11 @@ Compensations (``rms_error_steady``, 5 s to arrival, per robot):
 - ``net: adaptive, 1-s target``: the same, trained on the mean residual of the next second
   (``data.target_horizon=100``): a one-step target holds the noise of the measurement the
   features hold too, and the closed loop turns that correlation into feedback;
-each network trained ``--seeds`` times (5; data and training seed both), 60 courses; under
-noise the networks trained on exact data are run, and the adaptive ones are also retrained
-on noisy data (what a robot would log). The symmetric robot without
-compensation, same offsets and noise, is the reference the compensated population is
-measured against.
+each network trained ``--seeds`` times (5; data and training seed both) on 40 courses (the
+``train-residual`` default); under noise the networks trained on exact data are run, and
+the adaptive ones are also retrained on noisy data (what a robot would log). The symmetric
+robot without compensation, same offsets and noise, is the reference the compensated
+population is measured against.
 
 Statistics: means over robots (and training seeds) with 95% bootstrap intervals that
 resample robots and seeds; "vs observer" is the ratio of means, paired by robot.
@@ -59,6 +59,7 @@ from ackermann.core.params import AsymmetryParams, GroundParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import Plant
 from ackermann.core.population import run_population
+from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.training_data import DataSettings, draw_asymmetry, plan_random_course
 
 RANGES = {  # asymmetry_attribution.py's ranges and their sources
@@ -75,7 +76,7 @@ DT = 0.01
 DURATION = 60.0  # [s] both courses arrive by 52 s
 EVAL_SEED = 20261215  # the held-out robots' draw
 TUNE_SEED = 777  # the tuning robots' draw and courses
-TRAJECTORIES = 60
+TRAJECTORIES = 40  # train-residual's default (and its 10,000 samples)
 # each robot's start offset from its seed, as in residual_ablation.py
 START = ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2"]
 NETWORKS = {  # label -> (file name, train-residual overrides); NOISY: retrained on noisy data
@@ -151,8 +152,9 @@ def robots(n: int, seed: int) -> list[AsymmetryParams]:
 
 def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
     """The observer's time constant and integral action, chosen on ``n`` random training
-    courses, each with its own robot of another draw: the design with the least mean
-    rms_error_steady relative to the symmetric robot on the same course."""
+    courses, each with its own robot of another draw and a start offset drawn as the
+    evaluation's are: the design with the least mean rms_error_steady relative to the
+    symmetric robot on the same course and start."""
     base = shared(compose([f"plant={PLANT}"]))
     rng = np.random.default_rng(TUNE_SEED)
     settings = DataSettings(seed=TUNE_SEED)
@@ -166,6 +168,7 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
     ref_arr, arrivals_arr = pad_references(refs), np.array(arrivals)
     asyms = robots(n, TUNE_SEED + 1)
     law = TrackingLaw.design(base.robot, base.gains, DT)
+    start = ClosedLoop(initial_offset=0.2, initial_heading_offset=0.2)  # START
     designs = {"none": Compensation()}
     for tau in (0.3, 1.0, 3.0, 10.0):
         designs[f"observer tau={tau:g}"] = Compensation(
@@ -185,9 +188,12 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
             group = [b for b, p in enumerate(plants) if p.delay_steps == delay]
             plant = plants[group[0]].stack([plants[b] for b in group[1:]])
             v = ref_arr[group, 0]
+            # each course's start offset as the evaluation draws them (START), seeds apart
+            off = np.array([start.start_offset(TUNE_SEED + b) for b in group])
             initial = plant.initial_state(
-                len(group), x=v[:, 0], y=v[:, 1], psi=np.arctan2(v[:, 3], v[:, 2]), v_x=0.5
-            )
+                len(group), x=v[:, 0] + off[:, 0], y=v[:, 1] + off[:, 1],
+                psi=np.arctan2(v[:, 3], v[:, 2]) + off[:, 2], v_x=0.5,
+            )  # fmt: skip
             run = run_closed_loop(plant, law, initial, np.ascontiguousarray(ref_arr[group]),
                                   compensation=comp, record=(), sensors=sensors,
                                   seed=TUNE_SEED, robots=group)  # fmt: skip
@@ -260,13 +266,15 @@ def bootstrap(
     return est, float(low), float(high)
 
 
-def figure(summary: pd.DataFrame, path: Path) -> None:
+def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.ticker import FixedLocator, NullLocator  # noqa: PLC0415
 
-    fig, axes = plt.subplots(1, 2, figsize=(7.5, 4.4))
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.8), layout="constrained")
+    ticks = [5, 10, 20, 50, 100, 200, 500]
     for ax, sensors in zip(axes, SENSORS, strict=True):
         mine = summary[summary.sensors == sensors]
         methods = list(dict.fromkeys(mine.method))
@@ -276,18 +284,26 @@ def figure(summary: pd.DataFrame, path: Path) -> None:
             mean = part["mean_mm"].to_numpy()
             err = np.vstack([mean - part["low_mm"], part["high_mm"] - mean])
             ax.barh(y, mean, height=0.34, xerr=err, capsize=2, label=f"map {m}")
+            for yi, mi, lost, runs in zip(y, mean, part["not_completed"], part["runs"],
+                                          strict=True):  # fmt: skip
+                if lost:
+                    ax.text(mi * 1.35, yi, f"{100 * lost / runs:.0f}% did not complete",
+                            va="center", fontsize=6)  # fmt: skip
         sym = mine[mine.method == "symmetric robot"]
         ax.axvline(sym.mean_mm.mean(), color="k", lw=0.8, ls="--", label="symmetric robot")
         ax.set_yticks(np.arange(len(methods)), methods, fontsize=7)
         ax.invert_yaxis()
         ax.set_xscale("log")
-        ax.set_xlabel("steady RMS tracking error [mm] (log)")
+        ax.set_xlim(5, 2000)
+        ax.xaxis.set_major_locator(FixedLocator(ticks))
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.set_xticks(ticks, [str(t) for t in ticks])
+        ax.set_xlabel("steady RMS tracking error [mm], log scale")
         ax.set_title(f"sensors={sensors}", fontsize=9)
-        ax.grid(axis="x", alpha=0.3, which="both")
+        ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=7)
-    fig.suptitle(f"{len(robots_cache)} held-out robots, no-slip plant; 95% intervals over robots "
-                 "and training seeds", fontsize=9)  # fmt: skip
-    fig.tight_layout()
+    fig.suptitle(f"{n_robots} held-out robots, no-slip plant, mean and 95% interval over "
+                 "robots and training seeds", fontsize=9)  # fmt: skip
     for suffix in (".png", ".svg"):
         fig.savefig(path.with_suffix(suffix), dpi=200)
     plt.close(fig)
@@ -302,9 +318,16 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="training seeds of each network")
     ap.add_argument("--tune-courses", type=int, default=60)
     ap.add_argument("--figure", type=Path, default=None, help="also write this PNG (and SVG)")
+    ap.add_argument("--replot", action="store_true",
+                    help="only draw --figure from the last run's summary.csv")  # fmt: skip
     args = ap.parse_args()
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out = out / "residual_transfer"
+    if args.replot:
+        if args.figure is None:
+            ap.error("--replot draws --figure: give its path")
+        figure(pd.read_csv(out / "summary.csv"), args.figure, args.robots)
+        return
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     nets = train_networks(out, args.seeds)
@@ -405,7 +428,7 @@ def main() -> None:
     print(markdown(left_table, digits=3))
     print(f"\n(robots per bin: {bins.value_counts(sort=False).to_dict()})")
     if args.figure is not None:
-        figure(table, args.figure)
+        figure(table, args.figure, args.robots)
     print(f"\nwritten: {out} ({time.perf_counter() - t_start:.0f} s)")
 
 
