@@ -23,6 +23,7 @@ Run: ``python benchmarks/bench_population.py [--robots 1024] [--dynamic 1000] [-
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import os
 import subprocess
@@ -32,11 +33,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-from presets import experiment
+from presets import compose, experiment
 
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation
 from ackermann.core.experiment import ClosedLoopExperiment
+from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, GroundParams
 from ackermann.core.population import run_population
 from ackermann.core.residual import FEATURE_SETS, Network
@@ -59,7 +61,7 @@ def robots(base: ClosedLoopExperiment, count: int, *, plant_kind: str = "kinemat
             ground=GroundParams(friction=mu), sim=base.sim, surface=surface,  # type: ignore[arg-type]
             planner=None, gains=base.law.gains, scenario=base.scenario,
             compensation=base.compensation, network=base.network, seed=i,
-            planning=lambda m, p, s, t: base.reference))  # fmt: skip
+            sensors=base.sensors, planning=lambda m, p, s, t: base.reference))  # fmt: skip
     return out
 
 
@@ -90,7 +92,9 @@ def throughput(count: int) -> None:
         base.obstacle_map, robot=base.robot, sim=base.sim, scenario=base.scenario,
         compensation=Compensation(source="network"), network=network(),
         planning=lambda m, p, s, t: base.reference)  # fmt: skip
-    for label, b in (("plain", base), ("network", net_base)):
+    noisy = dataclasses.replace(base, sensors=SensorNoise(**compose(["sensors=typical"])
+                                                         .values["sensors"]))  # fmt: skip
+    for label, b in (("plain", base), ("plain, sensors=typical", noisy), ("network", net_base)):
         measure(label, b, count)
 
 
