@@ -35,6 +35,7 @@ from ackermann.core.experiment import (
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
+    MAX_SEED,
     AsymmetryParams,
     GroundParams,
     ParameterError,
@@ -181,9 +182,10 @@ class RobotSetup:
     sensors: SensorNoise
 
 
-def build_robot(cfg: Config, config: str) -> RobotSetup:
+def build_robot(cfg: Config, config: str, *, drawn_dead_time: bool = False) -> RobotSetup:
     """Check the top-level keys of ``config`` and build the shared groups (the steering dead
-    time must be a whole number of samples)."""
+    time must be a whole number of samples, unless each course draws its own:
+    ``drawn_dead_time``)."""
     known = set(group_fields("", config))
     for name in cfg:
         if name not in known and name != "hydra":
@@ -199,7 +201,8 @@ def build_robot(cfg: Config, config: str) -> RobotSetup:
         sensors=make(SensorNoise, "sensors", node(cfg, "sensors")),
     )
     try:
-        dead_time_steps(setup.asymmetry, setup.sim.dt)
+        if not drawn_dead_time:
+            dead_time_steps(setup.asymmetry, setup.sim.dt)
     except ParameterError as exc:
         raise UsageError(f"asymmetry.{exc}") from exc
     if setup.sim.substeps is None:  # the automatic sub-steps: bounded, or the run never ends
@@ -261,8 +264,9 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     shared = build_robot(cfg, "simulate")
     robot, sim = shared.robot, shared.sim
     ground = make(GroundParams, "", {"friction": cfg["friction"]})
-    if isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int) or cfg["seed"] < 0:
-        raise UsageError(f"seed must be an integer >= 0 (got {cfg['seed']!r})")
+    if (isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int)
+            or not 0 <= cfg["seed"] <= MAX_SEED):  # fmt: skip
+        raise UsageError(f"seed must be an integer in [0, 2^63 - 1] (got {cfg['seed']!r})")
     seed = int(cfg["seed"])
     try:
         check_start(sim, robot)
@@ -538,7 +542,9 @@ class TrainingSetup:
 
 def build_training(cfg: DictConfig) -> TrainingSetup:
     """Validate a composed ``train_residual`` config and build its settings."""
-    shared = build_robot(cfg, "train_residual")
+    ranges = cfg["data"]["asymmetry_ranges"] if "data" in cfg else None
+    drawn = isinstance(ranges, DictConfig | dict) and "steer_dead_time" in ranges
+    shared = build_robot(cfg, "train_residual", drawn_dead_time=drawn)
     data = node(cfg, "data")
     data_path, cache = data.pop("path"), bool(data.pop("cache"))
     data["frictions"] = tuple(float(v) for v in data["frictions"])

@@ -61,8 +61,10 @@ def write_csv(path: Path, columns: dict[str, Any]) -> None:
         col = np.asarray(columns[name])
         if len(col) != n:
             raise ValueError(f"column {name} has {len(col)} rows, not {n}")
-        if col.dtype.kind in "fiu":
+        if col.dtype.kind == "f":
             numeric.append(name)
+        elif col.dtype.kind in "iu":  # exactly (a seed of 12 digits is not 1.23e+11)
+            text[name] = [str(int(v)) for v in col.tolist()]
         else:
             text[name] = [quote(str(v)) for v in col.tolist()]
 

@@ -193,6 +193,12 @@ def unknown_key_message(full_key: str, config: str = "simulate") -> str:
     where = parent or "the top level"
     if known:
         return f"{full_key}: unknown key '{leaf}'; keys in {where}: {', '.join(known)}"
+    if parent == "data.asymmetry_ranges":
+        return (
+            f"{full_key}: give the ranges as one mapping, "
+            f"data.asymmetry_ranges='{{{leaf}: [low, high], ...}}' (or add a key with "
+            f"+{full_key}=[low,high])"
+        )
     if parent.startswith("obstacles.obstacles"):
         keys = ", ".join(f"{shape}: {', '.join(k)}" for shape, k in SHAPE_KEYS.items())
         return f"{full_key}: unknown key '{leaf}'; an obstacle has name, type and ({keys})"

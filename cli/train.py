@@ -30,7 +30,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ackermann.core import source_hash
 from ackermann.core.measurement import SensorNoise
-from ackermann.core.residual import FEATURES, TARGETS, feature_set_name
+from ackermann.core.residual import ADAPTIVE_FEATURES, FEATURES, TARGETS, feature_set_name
 from ackermann.core.training import export_onnx, save_artifact, train
 from ackermann.core.training_data import Dataset, generate
 
@@ -116,12 +116,34 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
             theirs = info.get(key)
             if isinstance(theirs, dict) and isinstance(mine[key], dict):
                 diff = next(k for k in mine[key] if theirs.get(k) != mine[key][k])
-                theirs, ours = f"{key}.{diff} = {theirs.get(diff)}", mine[key][diff]
+                theirs, ours = f"{key}.{diff} = {_shown(theirs.get(diff))}", mine[key][diff]
             else:
-                theirs, ours = f"{key} = {theirs}", mine[key]
+                theirs, ours = f"{key} = {_shown(theirs)}", mine[key]
             raise UsageError(f"data.path: {path} was simulated with {theirs}, this config has "
-                             f"{ours}: set the same plant, or simulate anew")  # fmt: skip
+                             f"{_shown(ours)}: set the same values, or simulate anew")  # fmt: skip
     return dataset
+
+
+def _advice(setup: TrainingSetup) -> list[str]:
+    """Notes on settings the transfer study found to work badly (docs/residual.md)."""
+    notes = []
+    if setup.sensors.active and setup.data.target_horizon == 1:
+        notes.append(
+            "one-step residuals of noisy measurements hold the noise the features "
+            "hold: the network can learn it and destabilize the loop; "
+            "data.target_horizon=100 averages it out (docs/residual.md)"
+        )
+    if set(setup.features) & set(ADAPTIVE_FEATURES) and not setup.data.asymmetry_ranges:
+        notes.append(
+            "adaptive features on one robot: their measured residual hardly varies; "
+            "draw a population with data.asymmetry_ranges (docs/residual.md)"
+        )
+    return notes
+
+
+def _shown(value: Any) -> str:
+    """A config value as the config writes it (None as null)."""
+    return "null" if value is None else str(value)
 
 
 def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
@@ -173,6 +195,8 @@ class _Progress:
 def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
                     picked: dict[str, Any], say: Say = print) -> dict[str, Any]:  # fmt: skip
     """Data, training and every file of the run directory (metrics.csv last)."""
+    for note in _advice(setup):
+        print(f"ackermann train-residual: note: {note}", file=sys.stderr)
     dataset, source = dataset_for(setup, say)
     run_dir.mkdir(parents=True, exist_ok=True)
     dataset.save(run_dir / "dataset.npz")

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, fields
 
 GRAVITY = 9.81  # [m/s^2]
+MAX_SEED = 2**63 - 1  # every seed (run, data, training) fits a signed 64-bit integer
 
 
 class ParameterError(ValueError):

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .params import ParameterError, check_range
+from .params import MAX_SEED, ParameterError, check_range
 from .residual import TARGETS, Network, feature_names
 
 if TYPE_CHECKING:
@@ -65,7 +65,7 @@ class TrainSettings:
         check_range(self, "weight_decay", 0.0, 1.0)
         check_range(self, "test_fraction", 0.0, 0.9, low_open=True)
         check_range(self, "validation_fraction", 0.0, 0.5)
-        check_range(self, "seed", 0, None)
+        check_range(self, "seed", 0, MAX_SEED)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from .experiment import MapSpec, build_map, pad_references, reference_samples
 from .geometry import MapError
 from .measurement import SensorNoise, measured_states
 from .params import (
+    MAX_SEED,
     AsymmetryParams,
     GroundParams,
     ParameterError,
@@ -85,7 +86,7 @@ class DataSettings:
         check_range(self, "max_speed", self.min_speed, 2.0)
         check_range(self, "initial_offset", 0.0, 1.0)
         check_range(self, "initial_heading_offset", 0.0, 1.0)
-        check_range(self, "seed", 0, None)
+        check_range(self, "seed", 0, MAX_SEED)
         if isinstance(self.target_horizon, bool) or not isinstance(self.target_horizon, int):
             raise ParameterError("target_horizon", f"must be a whole number of periods (got "
                                                    f"{self.target_horizon!r})")  # fmt: skip
@@ -106,8 +107,8 @@ class DataSettings:
                   and all(isinstance(v, int | float) and not isinstance(v, bool)
                           and math.isfinite(v) for v in bounds))  # fmt: skip
             if not ok or bounds[0] > bounds[1]:
-                raise ParameterError(where, f"must be [low, high] with low <= high (got "
-                                            f"{bounds!r})")  # fmt: skip
+                raise ParameterError(where, f"must be [low, high], two finite numbers with low "
+                                            f"<= high (got {bounds!r})")  # fmt: skip
             for v in bounds:
                 try:
                     AsymmetryParams(**{key: float(v)})

@@ -180,3 +180,17 @@ def test_a_correction_hook_reads_the_measured_states():
     compiled = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
                                sensors=TYPICAL, seed=4)  # fmt: skip
     assert np.allclose(compiled.states, run.states, rtol=0, atol=1e-10)
+
+
+def test_metrics_csv_writes_a_large_seed_exactly(tmp_path, monkeypatch):
+    from typer.testing import CliRunner  # noqa: PLC0415
+
+    from ackermann.cli.app import app  # noqa: PLC0415
+
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    out = CliRunner().invoke(app, ["simulate", "sim.duration=2", "seed=12345678901",
+                                   "sensors=typical"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    (metrics,) = list((tmp_path / "simulate").glob("*/metrics.csv"))
+    header, row = metrics.read_text().splitlines()
+    assert dict(zip(header.split(","), row.split(","), strict=True))["seed"] == "12345678901"

@@ -74,7 +74,7 @@ def test_noisy_training_data_hold_the_measured_residuals():
 @pytest.mark.parametrize("ranges, message", [
     ({"steer_misalignment": [-1, 1]}, "asymmetry_ranges.steer_misalignment is not an asymmetry "
                                       "key that can be drawn"),
-    ({"steer_misalignment_deg": [2, -2]}, "must be [low, high] with low <= high"),
+    ({"steer_misalignment_deg": [2, -2]}, "two finite numbers with low <= high"),
     ({"steer_misalignment_deg": [1]}, "must be [low, high]"),
     ({"drive_torque_right": [0.5, 3.0]}, "asymmetry_ranges.drive_torque_right end 3: "
                                          "drive_torque_right must be in [0, 2]"),
@@ -87,7 +87,7 @@ def test_bad_ranges_are_refused(ranges, message):
 
 @pytest.mark.parametrize("override, message", [
     ("data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
-     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high] with low <= high"),
+     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high], two finite numbers"),
     ("data.asymmetry_ranges={nope: [0, 1]}", "data.asymmetry_ranges.nope is not an asymmetry"),
     ("data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
     ("sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
@@ -195,7 +195,7 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
     for override, message in (
         (
             "data.asymmetry_ranges={steer_misalignment_deg: [-2, 2]}",
-            "was simulated with data.asymmetry_ranges = None",
+            "was simulated with data.asymmetry_ranges = null, this config has ",
         ),
         ("data.target_horizon=100", "was simulated with data.target_horizon = 1"),
         ("sensors=typical", "was simulated with sensors.position_std = 0.0"),
@@ -203,3 +203,52 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
         out = runner.invoke(app, ["train-residual", *small, data, override])
         assert out.exit_code == 2, (override, out.output)
         assert message in out.output, (override, out.output)
+
+
+@pytest.mark.parametrize("command, override, message", [
+    ("simulate", "seed=9223372036854775808", "seed must be an integer in [0, 2^63 - 1]"),
+    ("train-residual", "train.seed=18446744073709551616", "train.seed must be in [0, 9.22337e+18]"),
+    ("train-residual", "data.seed=-1", "data.seed must be in [0, 9.22337e+18]"),
+    ("train-residual", "data.asymmetry_ranges={steer_misalignment_deg: [-.inf, 2]}",
+     "two finite numbers with low <= high"),
+    ("train-residual", "data.asymmetry_ranges.steer_misalignment_deg=[-2,2]",
+     "give the ranges as one mapping, data.asymmetry_ranges='{steer_misalignment_deg: [low, "
+     "high], ...}' (or add a key with +data.asymmetry_ranges.steer_misalignment_deg="),
+])  # fmt: skip
+def test_seeds_and_range_syntax_a_run_cannot_take_are_one_line_errors(
+        command, override, message, tmp_path, monkeypatch):  # fmt: skip
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, [command, override])
+    assert out.exit_code == 2, out.output
+    assert message in out.output, out.output
+    assert len(out.output.strip().splitlines()) == 1
+
+
+def test_a_drawn_dead_time_need_not_suit_the_groups_dead_time(tmp_path, monkeypatch):
+    """At sim.dt = 0.02 the asymmetric preset's 0.05 s is not a whole number of samples, but
+    every course draws its own dead time from the range."""
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
+    out = runner.invoke(
+        app,
+        [
+            "train-residual",
+            *small,
+            "sim.dt=0.02",
+            "data.asymmetry_ranges={steer_dead_time: [0, 0.08]}",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    refused = runner.invoke(app, ["train-residual", *small, "sim.dt=0.02"])
+    assert refused.exit_code == 2 and "asymmetry.steer_dead_time" in refused.output
+
+
+def test_train_residual_notes_the_settings_the_study_advises_against(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
+    out = runner.invoke(app, ["train-residual", *small, "sensors=typical", "features=adaptive"])
+    assert out.exit_code == 0, out.output
+    assert "data.target_horizon=100 averages it out" in out.output
+    assert "draw a population with data.asymmetry_ranges" in out.output
+    quiet = runner.invoke(app, ["train-residual", *small, "data.seed=1"])
+    assert "target_horizon" not in quiet.output and "population" not in quiet.output
