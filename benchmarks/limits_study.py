@@ -100,8 +100,8 @@ def main() -> None:
         ):
             r = run(f"friction={mu}", f"obstacles={m}", *extra)
             terms.append({"study": "mu terms", "variant": name,
-                          "arrival [s]": reference.arrival_time, **r})  # fmt: skip
-    wide = pd.DataFrame(terms).pivot_table(index=["friction", "map", "arrival [s]"],
+                          "arrival, aware [s]": reference.arrival_time, **r})  # fmt: skip
+    wide = pd.DataFrame(terms).pivot_table(index=["friction", "map", "arrival, aware [s]"],
                                            columns="variant", values="rms_error_steady",
                                            sort=False).reset_index()  # fmt: skip
     print(markdown(wide))
