@@ -21,7 +21,7 @@ import math
 import os
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -48,10 +48,7 @@ from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
 __all__ = ["DataSettings", "Dataset", "draw_asymmetry", "generate", "pad_references",
            "plan_random_course"]  # fmt: skip
 # the asymmetry keys a population may draw (the numeric ones)
-DRAWABLE = ("steer_time_constant_left", "steer_time_constant_right", "steer_gain_left",
-            "steer_gain_right", "steer_dead_time", "steer_misalignment_deg",
-            "drive_torque_left", "drive_torque_right", "rear_stiffness_left",
-            "rear_stiffness_right")  # fmt: skip
+DRAWABLE = tuple(f.name for f in fields(AsymmetryParams))  # every one is a number
 
 
 @dataclass(frozen=True)

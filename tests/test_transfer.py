@@ -19,6 +19,7 @@ from ackermann.core.planner import PlannerParams
 from ackermann.core.training_data import DataSettings, draw_asymmetry, forward_mean, generate
 
 runner = CliRunner()
+SMALL = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
 RANGES = {"steer_misalignment_deg": [-2.0, 2.0], "steer_dead_time": [0.0, 0.08],
           "drive_torque_right": [0.8, 1.2]}  # fmt: skip
 
@@ -83,23 +84,6 @@ def test_bad_ranges_are_refused(ranges, message):
     with pytest.raises(ParameterError, match=None) as info:
         DataSettings(asymmetry_ranges=ranges)
     assert message in str(info.value)
-
-
-@pytest.mark.parametrize("override, message", [
-    ("data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
-     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high], two finite numbers"),
-    ("data.asymmetry_ranges={nope: [0, 1]}", "data.asymmetry_ranges.nope is not an asymmetry"),
-    ("data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
-    ("sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
-])  # fmt: skip
-def test_bad_population_or_noise_keys_are_one_line_errors(override, message, tmp_path,
-                                                          monkeypatch):  # fmt: skip
-    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
-    out = runner.invoke(app, ["train-residual", override])
-    assert out.exit_code == 2, out.output
-    assert message in out.output, out.output
-    assert "Traceback" not in out.output
-    assert not (tmp_path / "r").exists()
 
 
 def test_train_residual_on_a_noisy_population_records_how(tmp_path, monkeypatch):
@@ -171,24 +155,9 @@ def test_a_dead_time_range_is_drawn_in_whole_samples_inside_it():
         DataSettings(target_horizon=2.5)
 
 
-@pytest.mark.parametrize("override, message", [
-    ("data.asymmetry_ranges={steer_dead_time: [0.003, 0.007]}",
-     "data.asymmetry_ranges.steer_dead_time [0.003, 0.007] s holds no whole sample of dt = "
-     "0.01 s"),
-    ("data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
-])  # fmt: skip
-def test_ranges_and_horizons_a_run_cannot_use_are_one_line_errors(override, message, tmp_path,
-                                                                  monkeypatch):  # fmt: skip
-    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
-    out = runner.invoke(app, ["train-residual", override])
-    assert out.exit_code == 2, out.output
-    assert message in out.output, out.output
-
-
 def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
-    out = runner.invoke(app, ["train-residual", *small])
+    out = runner.invoke(app, ["train-residual", *SMALL])
     assert out.exit_code == 0, out.output
     (run_dir,) = list((tmp_path / "train-residual").iterdir())
     data = f"data.path={run_dir / 'dataset.npz'}"
@@ -200,12 +169,22 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
         ("data.target_horizon=100", "was simulated with data.target_horizon = 1"),
         ("sensors=typical", "was simulated with sensors.position_std = 0.0"),
     ):
-        out = runner.invoke(app, ["train-residual", *small, data, override])
+        out = runner.invoke(app, ["train-residual", *SMALL, data, override])
         assert out.exit_code == 2, (override, out.output)
         assert message in out.output, (override, out.output)
 
 
 @pytest.mark.parametrize("command, override, message", [
+    ("train-residual", "data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
+     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high], two finite numbers"),
+    ("train-residual", "data.asymmetry_ranges={nope: [0, 1]}",
+     "data.asymmetry_ranges.nope is not an asymmetry"),
+    ("train-residual", "data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
+    ("train-residual", "sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
+    ("train-residual", "data.asymmetry_ranges={steer_dead_time: [0.003, 0.007]}",
+     "data.asymmetry_ranges.steer_dead_time [0.003, 0.007] s holds no whole sample of dt = "
+     "0.01 s"),
+    ("train-residual", "data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
     ("simulate", "seed=9223372036854775808", "seed must be an integer in [0, 2^63 - 1]"),
     ("train-residual", "train.seed=18446744073709551616", "train.seed must be in [0, 9.22337e+18]"),
     ("train-residual", "data.seed=-1", "data.seed must be in [0, 9.22337e+18]"),
@@ -215,40 +194,40 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
      "give the ranges as one mapping, data.asymmetry_ranges='{steer_misalignment_deg: [low, "
      "high], ...}' (or add a key with +data.asymmetry_ranges.steer_misalignment_deg="),
 ])  # fmt: skip
-def test_seeds_and_range_syntax_a_run_cannot_take_are_one_line_errors(
+def test_population_noise_seed_and_horizon_keys_a_run_cannot_take_are_one_line_errors(
         command, override, message, tmp_path, monkeypatch):  # fmt: skip
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
     out = runner.invoke(app, [command, override])
     assert out.exit_code == 2, out.output
     assert message in out.output, out.output
     assert len(out.output.strip().splitlines()) == 1
+    assert "Traceback" not in out.output
+    assert not (tmp_path / "r").exists()
 
 
 def test_a_drawn_dead_time_need_not_suit_the_groups_dead_time(tmp_path, monkeypatch):
     """At sim.dt = 0.02 the asymmetric preset's 0.05 s is not a whole number of samples, but
     every course draws its own dead time from the range."""
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
     out = runner.invoke(
         app,
         [
             "train-residual",
-            *small,
+            *SMALL,
             "sim.dt=0.02",
             "data.asymmetry_ranges={steer_dead_time: [0, 0.08]}",
         ],
     )
     assert out.exit_code == 0, out.output
-    refused = runner.invoke(app, ["train-residual", *small, "sim.dt=0.02"])
+    refused = runner.invoke(app, ["train-residual", *SMALL, "sim.dt=0.02"])
     assert refused.exit_code == 2 and "asymmetry.steer_dead_time" in refused.output
 
 
 def test_train_residual_notes_the_settings_the_study_advises_against(tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    small = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
-    out = runner.invoke(app, ["train-residual", *small, "sensors=typical", "features=adaptive"])
+    out = runner.invoke(app, ["train-residual", *SMALL, "sensors=typical", "features=adaptive"])
     assert out.exit_code == 0, out.output
     assert "data.target_horizon=100 averages it out" in out.output
     assert "draw a population with data.asymmetry_ranges" in out.output
-    quiet = runner.invoke(app, ["train-residual", *small, "data.seed=1"])
+    quiet = runner.invoke(app, ["train-residual", *SMALL, "data.seed=1"])
     assert "target_horizon" not in quiet.output and "population" not in quiet.output
