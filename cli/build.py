@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import math
 import os
@@ -540,8 +541,22 @@ class TrainingSetup:
     sensors: SensorNoise = SensorNoise()
 
 
+TRAIN_EXTRA = "pip install 'ackermann-runner[train]'"
+
+
+def require_training_libraries() -> None:
+    """UsageError (one line) if PyTorch or ONNX, which only training needs, is not installed."""
+    missing = [name for name, module in (("PyTorch", "torch"), ("ONNX", "onnx"))
+               if importlib.util.find_spec(module) is None]  # fmt: skip
+    if missing:
+        raise UsageError(f"training needs {' and '.join(missing)}, which the base install leaves "
+                         f"out: {TRAIN_EXTRA} (README: Installing, for PyTorch's CPU-only "
+                         "build)")  # fmt: skip
+
+
 def build_training(cfg: DictConfig) -> TrainingSetup:
     """Validate a composed ``train_residual`` config and build its settings."""
+    require_training_libraries()
     ranges = cfg["data"]["asymmetry_ranges"] if "data" in cfg else None
     drawn = isinstance(ranges, DictConfig | dict) and "steer_dead_time" in ranges
     shared = build_robot(cfg, "train_residual", drawn_dead_time=drawn)

@@ -31,7 +31,13 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from ackermann.core import source_hash
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.residual import ADAPTIVE_FEATURES, FEATURES, TARGETS, feature_set_name
-from ackermann.core.training import export_onnx, save_artifact, train
+from ackermann.core.training import (
+    WEIGHTS_SUFFIX,
+    export_onnx,
+    save_artifact,
+    train,
+    weights_path,
+)
 from ackermann.core.training_data import Dataset, generate
 
 from . import DISTRIBUTION, figures
@@ -278,25 +284,24 @@ def _report(metrics: dict[str, Any], setup: TrainingSetup) -> None:
 
 
 def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str, Any]) -> None:
-    """Copy the artifact to ``output`` (atomically: a reader never sees half a network)."""
+    """Copy the artifact (``.pt`` and its torch-free ``.npz``) to ``output``, atomically: a
+    reader never sees half a network. The network it replaces stays, under its time."""
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(dest.name + ".part")
-    shutil.copyfile(artifact, tmp)
-    kept = None
-    if dest.is_file():  # the network it replaces stays, as <name>.<its time>.pt
-        stamp = time.strftime("%Y-%m-%d_%H-%M-%S", time.localtime(dest.stat().st_mtime))
-        kept = dest.with_name(f"{dest.stem}.{stamp}{dest.suffix}")
-        for i in range(1, 1000):
-            if not kept.exists():
-                break
-            kept = dest.with_name(f"{dest.stem}.{stamp}-{i}{dest.suffix}")
-        try:
-            os.link(dest, kept)  # a second name for the old file: replaced below, still there
-        except OSError:  # a filesystem without hard links
-            shutil.copy2(dest, kept)
-    tmp.replace(dest)
-    if kept is not None:
-        print(f"network: the one it replaces is kept as {kept}")
+    pairs = [(artifact, dest), (weights_path(artifact), weights_path(dest))]
+    if dest.suffix == WEIGHTS_SUFFIX:  # output=....npz: the torch-free file alone
+        pairs = pairs[1:]
+    kept = _kept_names(dest, [target for _, target in pairs])
+    for source, target in pairs:
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.part")
+        shutil.copyfile(source, tmp)
+        if target in kept and target.is_file():
+            try:
+                os.link(target, kept[target])  # a second name for the old file: replaced below
+            except OSError:  # a filesystem without hard links
+                shutil.copy2(target, kept[target])
+        tmp.replace(target)
+    if kept:
+        print(f"network: the one it replaces is kept as {kept[dest]}")
     plant, asymmetry = setup.plant_kind, picked.get("asymmetry", "?")
     default = Path(os.environ.get("ACKERMANN_RESULTS") or "results") / "residual" / (
         f"{plant}-{asymmetry}.pt")  # fmt: skip
@@ -306,6 +311,20 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str,
     else:
         print(f"network: {dest} (use it with: ackermann simulate residual=on "
               f"residual.path={dest} plant={plant} asymmetry={asymmetry})")  # fmt: skip
+
+
+def _kept_names(dest: Path, targets: list[Path]) -> dict[Path, Path]:
+    """Where the files an existing ``dest`` network is made of stay: ``<name>.<its time>``
+    (one free time stamp for all of them); none if there is no network at ``dest``."""
+    if not dest.is_file():
+        return {}
+    stamp = time.strftime("%Y-%m-%d_%H-%M-%S", time.localtime(dest.stat().st_mtime))
+    for i in range(1000):
+        tag = stamp if i == 0 else f"{stamp}-{i}"
+        names = {t: t.with_name(f"{t.stem}.{tag}{t.suffix}") for t in targets}
+        if not any(n.exists() for n in names.values()):
+            break
+    return names
 
 
 def train_sweep_job_task(cfg: DictConfig) -> str:

@@ -3,12 +3,17 @@ z-scored targets, split by trajectory. PyTorch is imported here only, when a com
 or loads a network; the closed loop runs the trained weights in compiled code
 (:class:`ackermann.core.residual.Network`).
 
-The artifact (``residual.pt``) holds plain tensors, strings and numbers only, so it loads with
-``torch.load(weights_only=True)``: loading never runs code from the file.
+The artifact is written twice, with the same content: ``residual.pt`` (plain tensors, strings
+and numbers only, so it loads with ``torch.load(weights_only=True)``) and ``residual.npz``
+beside it (numpy arrays and a JSON string, read with ``allow_pickle=False``). Loading never
+runs code from either file; the ``.npz`` needs no PyTorch, so a base install without the
+``train`` extra runs ``residual=on``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import warnings
@@ -256,18 +261,124 @@ def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: Networ
         **meta,
     }
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
+    tmp = _part(path)
     torch.save(payload, tmp)
+    tmp.replace(path)
+    save_weights(
+        weights_path(path),
+        n,
+        {k: v for k, v in payload.items() if k not in WEIGHTS_KEYS},
+        pt_digest=_sha256(path),
+    )
+
+
+def _part(path: Path) -> Path:
+    """A temporary name beside ``path`` of this writer's own (two writers never share one)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{id(path):x}.part")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+WEIGHTS_SUFFIX = ".npz"
+# payload entries the weights file stores as arrays (everything else goes in its JSON)
+WEIGHTS_KEYS = ("state_dict", "x_mean", "x_std", "y_mean", "y_std")
+
+
+def weights_path(path: str | os.PathLike[str]) -> Path:
+    """The torch-free twin of an artifact: ``residual.pt`` -> ``residual.npz``."""
+    return Path(path).with_suffix(WEIGHTS_SUFFIX)
+
+
+def save_weights(path: str | os.PathLike[str], network: Network, meta: dict[str, Any],
+                 pt_digest: str | None = None) -> None:  # fmt: skip
+    """The network as ``.npz`` (no PyTorch needed to read it): each layer's weight and bias,
+    the z-score statistics, and ``meta`` (JSON: features, activation, robot, dt, ...);
+    ``pt_digest`` is the sha256 of the ``.pt`` written with it (a later, different ``.pt``
+    beside it is then noticed)."""
+    sizes = [int(s) for s in network.layer_sizes]
+    arrays: dict[str, np.ndarray] = {}
+    at = 0
+    for i in range(len(sizes) - 1):
+        n_in, n_out = sizes[i], sizes[i + 1]
+        arrays[f"layer{i}_weight"] = network.weights[at : at + n_in * n_out].reshape(n_out, n_in)
+        at += n_in * n_out
+        arrays[f"layer{i}_bias"] = network.weights[at : at + n_out].copy()
+        at += n_out
+    info = {**{k: v for k, v in meta.items() if k not in WEIGHTS_KEYS},
+            "format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,
+            "features": list(network.features), "targets": list(TARGETS),
+            "activation": "relu" if network.relu else "tanh", "layers": len(sizes) - 1,
+            "pt_sha256": pt_digest}  # fmt: skip
+    arrays.update(x_mean=network.x_mean, x_std=network.x_std, y_mean=network.y_mean,
+                  y_std=network.y_std, meta=np.array(json.dumps(info, default=str)))  # fmt: skip
+    path = Path(path)
+    tmp = _part(path)
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
     tmp.replace(path)
 
 
-def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
-    """(network, metadata) from ``residual.pt``; ArtifactError with one line if it is missing,
-    corrupt or not a residual artifact. Never executes code from the file."""
+def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
+    """(network, metadata) from a ``.npz`` of :func:`save_weights`, with numpy alone;
+    ArtifactError with one line if it is missing, corrupt or not a residual network."""
     path = Path(path)
     if not path.is_file():
         raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
-    import torch  # noqa: PLC0415 (torch: heavy)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        info = json.loads(str(arrays.pop("meta")))
+    except Exception as exc:  # noqa: BLE001 (a foreign or broken file may raise anything)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ArtifactError(f"{path}: not a readable residual artifact ({first[:160]})") from exc
+    if not isinstance(info, dict) or info.get("format") != ARTIFACT_FORMAT:
+        raise ArtifactError(f"{path}: not an ackermann residual artifact")
+    if info.get("version") != ARTIFACT_VERSION:
+        raise ArtifactError(f"{path}: artifact version {info.get('version')!r}; this "
+                            f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
+    try:
+        if info.get("activation") not in ACTIVATIONS:
+            raise ValueError(f"activation {info.get('activation')!r} is not one of "
+                             f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+        n_layers = int(info["layers"])
+        layers = [(arrays[f"layer{i}_weight"], arrays[f"layer{i}_bias"])
+                  for i in range(n_layers)]  # fmt: skip
+        network = Network(feature_names(list(info["features"])), layers,
+                          info["activation"] == "relu",
+                          *(arrays[k] for k in ("x_mean", "x_std", "y_mean", "y_std")))  # fmt: skip
+    except Exception as exc:  # noqa: BLE001 (any malformed content: one line)
+        raise ArtifactError(f"{path}: incomplete or inconsistent artifact ({exc})") from exc
+    return network, info
+
+
+def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
+    """(network, metadata) from ``residual.pt`` or its ``residual.npz``; ArtifactError with one
+    line if it is missing, corrupt or not a residual artifact. Never executes code from the
+    file.
+
+    A ``.npz`` path, or a ``.pt`` with its ``.npz`` beside it (written with it: the digest it
+    records matches), is read with numpy alone; a ``.pt`` without one needs PyTorch (the
+    ``train`` extra)."""
+    path = Path(path)
+    if path.suffix == WEIGHTS_SUFFIX:
+        return load_weights(path)
+    if not path.is_file():
+        raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
+    twin = weights_path(path)
+    if twin.is_file() and twin != path:
+        network, info = load_weights(twin)
+        if info.get("pt_sha256") == _sha256(path):
+            return network, info
+    try:
+        import torch  # noqa: PLC0415 (torch: heavy)
+    except ImportError:
+        why = (f"{twin.name} beside it was written with another {path.name}" if twin.is_file()
+               else f"no {twin.name} lies beside it")  # fmt: skip
+        raise ArtifactError(f"{path}: reading a .pt needs PyTorch and {why}; install the train "
+                            "extra (pip install 'ackermann-runner[train]') or point "
+                            "residual.path at the network's .npz") from None  # fmt: skip
 
     try:
         with warnings.catch_warnings():  # a foreign pickle may warn before it is refused
@@ -323,7 +434,7 @@ def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkS
             return self.net((x - self.x_mean) / self.x_std) * self.y_std + self.y_mean
 
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
+    tmp = _part(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(Scaled().eval(), (torch.zeros(1, len(result.features)),), str(tmp),

@@ -355,3 +355,118 @@ def test_retraining_keeps_the_network_it_replaces(trained, tmp_path, monkeypatch
     assert out.exit_code == 0, out.output
     note = next(line for line in out.output.splitlines() if "note: residual network" in line)
     assert str(dest) in note and "test R^2" in note and "1 earlier version kept" in note
+
+
+def test_the_torch_free_weights_are_the_same_network(trained, tmp_path):
+    """Training writes residual.npz beside residual.pt (and publishes both); read with numpy
+    alone it is the network torch.load gives, to the bit."""
+    from ackermann.core.training import load_artifact, load_weights
+
+    _, run_dir, published = trained
+    assert (run_dir / "residual.npz").is_file() and published.with_suffix(".npz").is_file()
+    alone = tmp_path / "alone.pt"
+    shutil.copyfile(run_dir / "residual.pt", alone)  # no .npz beside it: torch reads it
+    by_torch, meta_torch = load_artifact(alone)
+    by_numpy, meta_numpy = load_weights(run_dir / "residual.npz")
+    assert by_numpy.features == by_torch.features and by_numpy.relu == by_torch.relu
+    np.testing.assert_array_equal(by_numpy.weights, by_torch.weights)
+    np.testing.assert_array_equal(by_numpy.layer_sizes, by_torch.layer_sizes)
+    for k in ("x_mean", "x_std", "y_mean", "y_std"):
+        np.testing.assert_array_equal(getattr(by_numpy, k), getattr(by_torch, k))
+    for k in ("plant", "dt", "robot", "asymmetry", "metrics", "trained_at"):
+        assert meta_numpy[k] == meta_torch[k], k
+
+
+def _without_torch(monkeypatch):
+    """Imports of torch and onnx fail, as in a base install."""
+    import importlib.util
+    import sys
+
+    for name in ("torch", "onnx"):
+        monkeypatch.setitem(sys.modules, name, None)  # `import torch` raises ImportError
+    real = importlib.util.find_spec
+
+    def find_spec(name, *args):
+        return None if name in ("torch", "onnx") else real(name, *args)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+
+
+def test_residual_on_runs_without_torch(trained, tmp_path, monkeypatch):
+    """A base install (no PyTorch) runs simulate residual=on from the .npz, with the numbers the
+    torch-read network gives; a .pt alone is then refused on one line naming the extra."""
+    root, _, published = trained
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    args = ["simulate", "residual=on", "asymmetry=asymmetric", "sim.duration=8"]
+    with_torch = runner.invoke(app, [*args, f"hydra.run.dir={tmp_path / 'a'}"])
+    assert with_torch.exit_code == 0, with_torch.output
+    alone = tmp_path / "alone.pt"
+    shutil.copyfile(published, alone)
+    _without_torch(monkeypatch)
+    out = runner.invoke(app, [*args, f"hydra.run.dir={tmp_path / 'b'}"])
+    assert out.exit_code == 0, out.output
+    a = pd.read_csv(tmp_path / "a" / "metrics.csv").iloc[0]
+    b = pd.read_csv(tmp_path / "b" / "metrics.csv").iloc[0]
+    assert a.rms_error_steady == b.rms_error_steady and a.max_error == b.max_error
+    refused = runner.invoke(app, [*args, f"residual.path={alone}"])
+    assert refused.exit_code == 2, refused.output
+    line = refused.output.strip()
+    assert len(line.splitlines()) == 1 and "needs PyTorch" in line
+    assert "ackermann-runner[train]" in line and "Traceback" not in line
+
+
+def test_a_stale_npz_beside_a_replaced_pt_is_not_used(trained, tmp_path):
+    """A .pt copied over by hand (its .npz not): the .npz records another .pt's digest, so
+    the .pt itself is read (with torch) rather than the stale weights."""
+    import torch
+
+    from ackermann.core.training import load_artifact
+
+    _, run_dir, _ = trained
+    shutil.copyfile(run_dir / "residual.npz", tmp_path / "net.npz")
+    payload = torch.load(run_dir / "residual.pt", weights_only=True)
+    payload["state_dict"]["0.bias"] = payload["state_dict"]["0.bias"] + 1.0
+    torch.save(payload, tmp_path / "net.pt")
+    network, _ = load_artifact(tmp_path / "net.pt")
+    stale, _ = load_artifact(tmp_path / "net.npz")
+    assert not np.array_equal(network.weights, stale.weights)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "pickle", "foreign", "version"])
+def test_a_broken_npz_is_one_clear_error(trained, tmp_path, damage):
+    """A weights file that is cut short, holds a pickled object, is some other .npz or of
+    another format version: ArtifactError (one line), nothing executed."""
+    import json
+
+    from ackermann.core.training import ArtifactError, load_weights
+
+    _, run_dir, _ = trained
+    good = (run_dir / "residual.npz").read_bytes()
+    path = tmp_path / "net.npz"
+    if damage == "truncate":
+        path.write_bytes(good[: len(good) // 2])
+    elif damage == "pickle":
+        np.savez(path, meta=np.array([_Boom()], dtype=object))
+    elif damage == "foreign":
+        np.savez(path, meta=np.array(json.dumps({"format": "other"})))
+    else:
+        with np.load(run_dir / "residual.npz") as data:
+            arrays = {k: data[k] for k in data.files}
+        info = json.loads(str(arrays["meta"]))
+        arrays["meta"] = np.array(json.dumps({**info, "version": 99}))
+        np.savez(path, **arrays)
+    monkey = tmp_path / "pwned"
+    with pytest.raises(ArtifactError) as err:
+        load_weights(path)
+    assert len(str(err.value).splitlines()) == 1 and not monkey.exists()
+
+
+def test_training_without_torch_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    _without_torch(monkeypatch)
+    out = runner.invoke(app, ["train-residual", *SMALL])
+    assert out.exit_code == 2, out.output
+    line = out.output.strip()
+    assert len(line.splitlines()) == 1 and "training needs PyTorch and ONNX" in line
+    assert "pip install 'ackermann-runner[train]'" in line
+    assert not (tmp_path / "r").exists()
