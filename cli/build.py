@@ -60,6 +60,7 @@ from ackermann.core.training import ArtifactError, NetworkSettings, TrainSetting
 from ackermann.core.training_data import DataSettings, dead_time_samples
 
 from .errors import UsageError
+from .output import Outputs
 from .schema import group_fields, unknown_key_message
 
 SCENARIO_KINDS = ("closed_loop", "turn_test")
@@ -241,6 +242,7 @@ class SimulationSetup:
     experiment: ClosedLoopExperiment | None = None
     turn_test: TurnTest | None = None
     notes: tuple[str, ...] = ()  # one-line notes on settings that act otherwise than asked
+    outputs: Outputs = Outputs()  # the optional files the run writes (the output keys)
 
     @property
     def robot(self) -> RobotParams:
@@ -269,6 +271,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
             or not 0 <= cfg["seed"] <= MAX_SEED):  # fmt: skip
         raise UsageError(f"seed must be an integer in [0, 2^63 - 1] (got {cfg['seed']!r})")
     seed = int(cfg["seed"])
+    outputs = build_outputs(cfg)
     try:
         check_start(sim, robot)
     except ParameterError as exc:
@@ -293,7 +296,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
                              substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
         return SimulationSetup(scenario_kind="turn_test", shared=shared, ground=ground,
                                plant=plant, seed=seed, turn_test=turn_test,
-                               notes=_substep_notes(plant, sim))  # fmt: skip
+                               notes=_substep_notes(plant, sim), outputs=outputs)  # fmt: skip
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(picked.get("obstacles", "map"))
@@ -321,7 +324,19 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
                   f"plant={shared.plant.kind}",)  # fmt: skip
     return SimulationSetup(scenario_kind="closed_loop", shared=shared, ground=ground,
                            plant=experiment.plant, seed=seed, experiment=experiment,
-                           notes=notes)  # fmt: skip
+                           notes=notes, outputs=outputs)  # fmt: skip
+
+
+def build_outputs(cfg: Config) -> Outputs:
+    """The ``output`` keys: which optional files the run writes (true or false each)."""
+    given = dict(cfg.get("output") or {})
+    unknown = sorted(set(given) - {f.name for f in dataclasses.fields(Outputs)})
+    if unknown:
+        raise UsageError(f"output.{unknown[0]}: unknown key; keys in output: figures, timeseries")
+    for key, value in given.items():
+        if not isinstance(value, bool):
+            raise UsageError(f"output.{key} must be true or false (got {value!r})")
+    return Outputs(**given)
 
 
 # built maps by name, content and keep-out distance (one process: a sweep's points share them;

@@ -6,6 +6,7 @@ directory with ``metrics.csv`` is a finished run; one with ``FAILED`` is not.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -48,12 +49,24 @@ def turn_test_timeseries(result: TurnTestResult) -> dict[str, Any]:
     return {c: np.concatenate(v) for c, v in table.items()}
 
 
-def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], plant: Plant
-                    ) -> None:  # fmt: skip
+@dataclass(frozen=True)
+class Outputs:
+    """Which of a run's optional files it writes (the ``output`` keys); metrics.csv, run.json
+    and the config are always written."""
+
+    figures: bool = True
+    timeseries: bool = True
+
+
+def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], plant: Plant,
+                    outputs: Outputs = Outputs()) -> None:  # fmt: skip
     """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
-    write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
-    fig = figures.turn_test_figure(result, ids, misalignment=float(plant.params[0, P_MISALIGN]))
-    figures.save(fig, run_dir / "turn_test")
+    if outputs.timeseries:
+        write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
+    if outputs.figures:
+        misalignment = float(plant.params[0, P_MISALIGN])
+        figures.save(figures.turn_test_figure(result, ids, misalignment=misalignment),
+                     run_dir / "turn_test")  # fmt: skip
     write_json(run_dir / "run.json", run_info(plant))
     metrics = {
         "turn_radius_left": result.radius_left,
@@ -112,12 +125,14 @@ def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     return {c: data[c] for c in columns}
 
 
-def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, Any], plant: Plant
-                      ) -> None:  # fmt: skip
+def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, Any], plant: Plant,
+                      outputs: Outputs = Outputs()) -> None:  # fmt: skip
     """timeseries.csv, the Fig. 10/11 panels and composite, run.json, then metrics.csv."""
-    write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
-    fig, panels = figures.closed_loop_figures(result, ids)
-    figures.save_with_panels(fig, run_dir / "closed_loop", panels)
+    if outputs.timeseries:
+        write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
+    if outputs.figures:
+        fig, panels = figures.closed_loop_figures(result, ids)
+        figures.save_with_panels(fig, run_dir / "closed_loop", panels)
     info = run_info(plant)
     info["reference"] = {"arrival_time": result.reference.arrival_time,
                          "goal_time": result.reference.goal_time,

@@ -111,6 +111,14 @@ class RobotAndLawConfig:
 
 
 @dataclass
+class OutputConfig:
+    """What a run writes besides metrics.csv, run.json and its config (always written)."""
+
+    figures: bool = True  # the Fig. 10/11 panels or the turn test's figure (PNG and SVG)
+    timeseries: bool = True  # timeseries.csv, one row per step (animate needs it)
+
+
+@dataclass
 class SimulateConfig(RobotAndLawConfig):
     """Primary config of ``ackermann simulate``."""
 
@@ -120,6 +128,7 @@ class SimulateConfig(RobotAndLawConfig):
     compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
+    output: OutputConfig = field(default_factory=OutputConfig)
 
 
 @dataclass
@@ -155,6 +164,7 @@ SCHEMAS: dict[str, type] = {
     "network": NetworkConfig,
     "train": TrainSchema,
     "sensors": SensorsSchema,
+    "output": OutputConfig,
 }
 # the core dataclass each group configures (tests check every preset against it)
 CORE_CLASSES: dict[str, type] = {

@@ -31,9 +31,9 @@ def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, An
     """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
     result = run_setup(setup)
     if isinstance(result, TurnTestResult):
-        output.write_turn_test(run_dir, result, ids, setup.plant)
+        output.write_turn_test(run_dir, result, ids, setup.plant, setup.outputs)
     else:
-        output.write_closed_loop(run_dir, result, ids, setup.plant)
+        output.write_closed_loop(run_dir, result, ids, setup.plant, setup.outputs)
     return result
 
 
