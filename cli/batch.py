@@ -36,9 +36,11 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,6 +69,7 @@ from .jobs import (
     RESUME_ENV,
     check_results_root,
     claim,
+    clock,
     progress_setting,
     say_if_first_run,
     sweep_job,
@@ -105,6 +108,12 @@ BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_o
 # a shard's counts (its metrics.csv)
 SHARD_COLUMNS = ("points", "ok", "failed", "diverged", "sim_time", "robot_steps_per_s")
 SLICE = 128  # closed-loop robots per compiled call (turn tests: 4x): Ctrl-C is seen between
+# Slices after the first are sized from the time its robots took, to about SLICE_SECONDS each,
+# so that a progress line (and Ctrl-C) comes every few seconds whatever a robot costs.
+SLICE_SECONDS = 2.0
+SLICE_RANGE = (16, 4096)
+PROGRESS_EVERY = 5.0  # [s] at most one progress line this often (ACKERMANN_PROGRESS_EVERY)
+PROGRESS_FILE = ".progress"  # "<robots done> <robots>" of a running shard, in its directory
 
 
 def batches(key: str) -> bool:
@@ -526,7 +535,9 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
-    say_if_first_run("sweep")
+    scenarios = {g.get("scenario") for g in plan["groups"]}
+    kernels = {"closed_loop": "population", "turn_test": "turn tests"}
+    say_if_first_run("sweep", tuple(kernels[s] for s in sorted(scenarios) if s in kernels))
     n_points, n_shards = len(plan["points"]), len(plan["shards"])
     if resume is None:
         method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
@@ -556,7 +567,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:
-        with _preflighted():
+        with _preflighted(), watching(sweep_dir, plan, overrides):
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
@@ -638,6 +649,112 @@ def _closed_loop_columns() -> list[str]:
     return names
 
 
+def progress_every() -> float:
+    """Seconds between progress lines: ``ACKERMANN_PROGRESS_EVERY`` or PROGRESS_EVERY."""
+    try:
+        return max(0.0, float(os.environ.get("ACKERMANN_PROGRESS_EVERY", PROGRESS_EVERY)))
+    except ValueError:
+        return PROGRESS_EVERY
+
+
+class Ticker:
+    """A shard's progress: at most one line every ``every`` seconds (the first after as long),
+    with robots done, elapsed time and an estimate of the time left, and a last line when a
+    shard that talked is done. Printed to stdout: the terminal with the basic and joblib
+    launchers, the job's log with submitit (and ``<job>/batch_shard.log`` on every launcher);
+    with ``record`` also written there (``.progress``), where the sweep's own process reads it
+    for launchers whose jobs print elsewhere."""
+
+    def __init__(self, label: str, total: int, every: float | None = None,
+                 say: Callable[[str], None] | None = None, record: Path | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:  # fmt: skip
+        self.label, self.total = label, total
+        self.every = progress_every() if every is None else every
+        self.say = say or (lambda line: print(line, flush=True))
+        self.record, self.clock = record, clock
+        self.start = self.last = clock()
+        self.talked = False
+        self._write(0)
+
+    def _write(self, done: int) -> None:
+        if self.record is None:
+            return
+        try:  # progress is a courtesy: never fails a shard
+            write_atomic(self.record, lambda tmp: tmp.write_text(f"{done} {self.total}\n"))
+        except (OSError, UsageError):
+            pass
+
+    def __call__(self, done: int) -> None:
+        self._write(done)
+        now = self.clock()
+        if now - self.last < self.every and not (done >= self.total and self.talked):
+            return
+        self.say(progress_line(self.label, done, self.total, now - self.start))
+        self.last, self.talked = now, True
+
+
+def progress_line(label: str, done: int, total: int, elapsed: float) -> str:
+    left = (f", about {clock(elapsed / done * (total - done))} left" if 0 < done < total
+            else "")  # fmt: skip
+    return f"{label}: {done} of {total} robots done ({clock(elapsed)} elapsed{left})"
+
+
+@contextmanager
+def watching(sweep_dir: Path, plan: dict[str, Any], settings: list[str]) -> Iterator[None]:
+    """While the shards run on a launcher whose jobs print elsewhere (submitit, Ray: not the
+    basic or joblib launcher, whose jobs print here), a thread of this process sums the
+    shards' ``.progress`` records and prints the sweep's progress, at most every few
+    seconds, when it changed."""
+    launcher = next((o.split("=", 1)[1] for o in settings if override_key(o) == "hydra/launcher"),
+                    "basic")  # fmt: skip
+    if launcher in ("basic", "joblib"):
+        yield
+        return
+    total = len(plan["points"])
+    stop = threading.Event()
+    start = time.perf_counter()
+
+    def watch() -> None:
+        shown = -1
+        while not stop.wait(max(0.2, progress_every())):
+            done = 0
+            for record in sweep_dir.glob(f"*/{PROGRESS_FILE}"):
+                try:
+                    done += int(record.read_text().split()[0])
+                except (OSError, ValueError, IndexError):
+                    continue
+            if done != shown:
+                print(progress_line("sweep", min(done, total), total,
+                                    time.perf_counter() - start), flush=True)  # fmt: skip
+                shown = done
+
+    thread = threading.Thread(target=watch, name="ackermann-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=1.0)
+
+
+def in_slices(run: Callable[[int, int], Any], total: int, first: int, tick: Ticker,
+              seconds: float = SLICE_SECONDS) -> list[Any]:  # fmt: skip
+    """``run(i, j)`` over ``[0, total)`` in consecutive slices: the first of ``first`` items,
+    each next one sized from the last one's time per item to take about ``seconds``; between
+    slices a progress tick (and a Ctrl-C or SIGTERM is seen)."""
+    parts, i, size = [], 0, max(1, first)
+    while i < total:
+        j = min(total, i + size)
+        t0 = tick.clock()
+        parts.append(run(i, j))
+        per_item = (tick.clock() - t0) / (j - i)
+        i = j
+        tick(i)
+        low, high = SLICE_RANGE
+        size = int(min(high, max(low, seconds / per_item))) if per_item > 0 else high
+    return parts
+
+
 def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     """Build, run and write one shard's points (``points.csv``, then ``metrics.csv``)."""
     from ackermann.core.population import (  # noqa: PLC0415 (numba kernels: in the job)
@@ -672,9 +789,11 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     steps = 0
     if group["scenario"] == "closed_loop" and built:
         experiments = [setup.experiment for _, _, setup, _ in built]
-        # in slices, so that Ctrl-C (or a scheduler's SIGTERM) is seen within seconds
-        parts = [run_population(experiments[i : i + SLICE])  # type: ignore[arg-type]
-                 for i in range(0, len(experiments), SLICE)]  # fmt: skip
+        # in slices, so that progress shows and Ctrl-C (or a scheduler's SIGTERM) is seen
+        # within seconds
+        tick = Ticker(f"shard {shard}", len(experiments), record=run_dir / PROGRESS_FILE)
+        parts = in_slices(lambda i, j: run_population(experiments[i:j]),  # type: ignore[arg-type]
+                          len(experiments), min(SLICE, 32), tick)  # fmt: skip
         share = sum(p.sim_time for p in parts) / len(built)
         diverged_at = np.concatenate([p.diverged_at for p in parts])
         found = {
@@ -694,11 +813,12 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     elif built:
         setups = [setup for _, _, setup, _ in built]
         starts = np.vstack([build.start_state(s) for s in setups])
-        step = 4 * SLICE  # a turn test is ~1/4 of a closed loop's cost
-        chunks = [(setups[i : i + step], starts[i : i + step]) for i in range(0, len(setups), step)]
-        slices = [run_turn_tests([s.plant for s in part], [s.turn_test for s in part],  # type: ignore[misc]
-                                 duration=setups[0].sim.duration, initial=x0)
-                  for part, x0 in chunks]  # fmt: skip
+        tick = Ticker(f"shard {shard}", len(setups), record=run_dir / PROGRESS_FILE)
+        slices = in_slices(
+            lambda i, j: run_turn_tests([s.plant for s in setups[i:j]],
+                                        [s.turn_test for s in setups[i:j]],  # type: ignore[misc]
+                                        duration=setups[0].sim.duration, initial=starts[i:j]),
+            len(setups), 4 * 32, tick)  # fmt: skip
         left = np.concatenate([t.radius_left for t in slices])
         right = np.concatenate([t.radius_right for t in slices])
         asymmetry = np.concatenate([t.radius_asymmetry for t in slices])

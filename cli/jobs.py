@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
-from numba.core import config as numba_config
 
 import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
@@ -87,13 +86,41 @@ def logged() -> Iterator[None]:
         logging.raiseExceptions = raising
 
 
-def say_if_first_run(command: str) -> None:
-    """One line when numba's kernel cache for these core sources is empty: this run compiles
-    the kernels (20-30 s; later runs load them)."""
-    folder = Path(numba_config.CACHE_DIR)  # type: ignore[attr-defined]  # set by ackermann.core
-    if not any(folder.rglob("*.nbi")):  # numba's index files, written once a kernel is cached
-        print(f"ackermann {command}: note: first run with these core sources: compiling the "
-              "numerical kernels (20-30 s; later runs load them)", file=sys.stderr)  # fmt: skip
+# the kernel families a command may wait for, by the core module whose COMPILED names them
+KERNEL_MODULES = {"closed loop": "closed_loop", "population": "population",
+                  "turn tests": "population", "plant": "plant"}  # fmt: skip
+
+
+def cold_kernels(families: tuple[str, ...]) -> list[str]:
+    """The kernel families of ``families`` that numba has no machine code for here: no entry
+    for this CPU and these core sources in the cache it will actually load from (the
+    folder ackermann.core sets, or numba's fallback where that one is not writable)."""
+    import importlib  # noqa: PLC0415 (the core modules: only when a command runs)
+
+    cold = []
+    for family in families:
+        module = importlib.import_module(f"ackermann.core.{KERNEL_MODULES[family]}")
+        kernel = module.COMPILED[family]
+        try:
+            magic = kernel.targetctx.codegen().magic_tuple()
+            index = kernel._cache._cache_file._load_index()  # {} if absent or stale
+            warm = any(isinstance(key, tuple) and len(key) > 1 and key[1] == magic
+                       for key in index)  # fmt: skip
+        except Exception:  # noqa: BLE001 (numba's internals moved: say nothing rather than wrong)
+            warm = True
+        if not warm:
+            cold.append(family)
+    return cold
+
+
+def say_if_first_run(command: str, families: tuple[str, ...] = ("closed loop",)) -> None:
+    """One line naming the kernel families this command will compile first (numba has none
+    cached for this CPU and these core sources): 20-60 s each, once; later runs load them."""
+    cold = cold_kernels(families)
+    if cold:
+        print(f"ackermann {command}: note: compiling the {' and '.join(cold)} kernels for this "
+              "CPU and these core sources (20-60 s each, once; later runs load them)",
+              file=sys.stderr)  # fmt: skip
 
 
 def check_results_root() -> None:
@@ -215,12 +242,12 @@ def say_progress(sweep_dir: Path, num: int) -> None:
         return
     elapsed = time.time() - start
     left = "" if done >= total or done == 0 else (
-        f", about {_clock(elapsed / done * (total - done))} left")  # fmt: skip
-    print(f"sweep: {min(done, total)} of {total} {unit} done ({_clock(elapsed)} elapsed{left})",
+        f", about {clock(elapsed / done * (total - done))} left")  # fmt: skip
+    print(f"sweep: {min(done, total)} of {total} {unit} done ({clock(elapsed)} elapsed{left})",
           flush=True)  # fmt: skip
 
 
-def _clock(seconds: float) -> str:
+def clock(seconds: float) -> str:
     seconds = max(0, int(round(seconds)))
     hours, rest = divmod(seconds, 3600)
     return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"

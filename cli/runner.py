@@ -271,7 +271,8 @@ def run(command: str, args: list[str]) -> int:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
     if not info_only:
-        say_if_first_run(command)
+        turn_test = command == "simulate" and cfg.scenario.get("kind") == "turn_test"
+        say_if_first_run(command, ("plant",) if turn_test else ("closed loop",))
     return run_hydra(spec.task, spec.config_name, args)
 
 

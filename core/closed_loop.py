@@ -320,3 +320,7 @@ def run_closed_loop(
                       state_names=plant.state_names, references=np.swapaxes(refs, 0, 1),
                       estimates=out[2] if estimated and "estimates" in record else None,
                       **kept)  # fmt: skip
+
+
+# the compiled entry points a caller waits for on a cold cache, by what they run
+COMPILED = {"closed loop": phases}

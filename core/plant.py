@@ -322,3 +322,7 @@ class Plant:
                 f"plant has {self.params.shape[0]} parameter rows for {states.shape[0]} robots"
             )
         return states, commands
+
+
+# the compiled entry points a caller waits for on a cold cache, by what they run
+COMPILED = {"plant": _rollout_kernel}

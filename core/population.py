@@ -536,3 +536,7 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
     diverged = np.asarray(~np.isfinite(radii).all(axis=1))
     return TurnPopulation(radius_left=radii[:, 0].copy(), radius_right=radii[:, 1].copy(),
                           diverged=diverged, sim_time=elapsed)  # fmt: skip
+
+
+# the compiled entry points a caller waits for on a cold cache, by what they run
+COMPILED = {"population": _population, "turn tests": _turn_tests}

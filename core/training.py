@@ -316,7 +316,7 @@ def save_weights(path: str | os.PathLike[str], network: Network, meta: dict[str,
     path = Path(path)
     tmp = _part(path)
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez(f, **arrays)  # type: ignore[arg-type]
     tmp.replace(path)
 
 

@@ -1,135 +1,86 @@
-"""Regression against recorded outputs: the one compiled closed loop gives, bit for bit, what
-the code before it gave (a plain and a compensated compiled loop, and a Python hook loop):
-on the shipped configurations (plain and every compensation kind), with a residual network,
-with a correction hook, and in the training data.
-
-``data/closed_loop_golden.json`` was recorded at the commit it names, through that commit's
-config composition and builders. Where this machine's platform (CPU architecture, numpy,
-numba) is the recording one, states, commands, corrections, steering demands and estimates
-must hash alike and the metrics be equal; elsewhere a different libm may move the last bits,
-and the metrics are compared to 1e-9 instead (the extra cases are then skipped).
-"""
+"""Regression against recorded outputs (``data/closed_loop_golden.json``, see ``golden.py``):
+the shipped configurations (plain and every compensation kind, both maps and plants), a
+residual network, a Python correction hook and the training data give what was recorded:
+bit for bit on a case's own platform, within ``golden.REL_TOL`` on any other CPU."""
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
-import platform
 from pathlib import Path
 
-import numba
-import numpy as np
+import golden
 import pytest
-import yaml
 
-from ackermann.cli.build import build_simulation
-from ackermann.cli.runner import compose
-from ackermann.core.closed_loop import run_closed_loop
-from ackermann.core.compensation import Compensation
-from ackermann.core.controller import ControllerGains
-from ackermann.core.params import AsymmetryParams, RobotParams
-from ackermann.core.planner import PlannerParams
-from ackermann.core.residual import ADAPTIVE_FIRST, FEATURE_SETS, Network
-from ackermann.core.training_data import DataSettings, generate
-
-GOLDEN = json.loads((Path(__file__).parent / "data" / "closed_loop_golden.json").read_text())
-RECORDED = GOLDEN["recorded_with"]
-SAME_PLATFORM = (platform.machine(), np.__version__, numba.__version__) == (
-    RECORDED["machine"], RECORDED["numpy"], RECORDED["numba"])  # fmt: skip
-
-
-def _digest(a: np.ndarray | None) -> str | None:
-    if a is None:
-        return None
-    return hashlib.sha256(np.ascontiguousarray(a, dtype=float).tobytes()).hexdigest()
+GOLDEN_FILE = Path(__file__).parent / "data" / "closed_loop_golden.json"
+GOLDEN = json.loads(GOLDEN_FILE.read_text())
+DEFAULT_CASE = "obstacles=shapes plant=kinematic asymmetry=symmetric compensation=none"
 
 
 @pytest.mark.parametrize("overrides", sorted(GOLDEN["runs"]))
 def test_shipped_configuration_gives_the_recorded_run(overrides):
-    want = GOLDEN["runs"][overrides]
-    setup = build_simulation(compose("simulate", overrides.split()))
-    assert setup.experiment is not None
-    result = setup.experiment.run()
-    got = {k: v for k, v in result.metrics.items() if k != "sim_time"}
-    assert set(got) == set(want["metrics"])
-    run = result.run
-    if SAME_PLATFORM:
-        assert {k: repr(v) if isinstance(v, float) else v for k, v in got.items()} == want[
-            "metrics"]  # fmt: skip
-        assert _digest(run.states) == want["states"]
-        assert _digest(run.commands) == want["commands"]
-        assert _digest(run.corrections) == want["corrections"]
-        assert _digest(run.steer_demand) == want["demand"]
-        assert _digest(run.estimates) == want["estimates"]
-    else:
-        for key, value in want["metrics"].items():
-            if isinstance(value, str):
-                assert math.isclose(got[key], float(value), rel_tol=1e-9, abs_tol=1e-12), key
-            else:
-                assert got[key] == value, key
+    metrics, arrays = golden.run_case(overrides)
+    assert golden.case_mismatches(GOLDEN["runs"][overrides], metrics, arrays) == []
 
 
-# --- the extra cases: definitions as they were recorded ---------------------------------------
-
-CONF = Path(__file__).resolve().parents[1] / "conf"
-
-
-def _network() -> Network:
-    names = FEATURE_SETS["extended"]
-    rng = np.random.default_rng(11)
-    n = len(names)
-    layers = [(rng.normal(0, 0.3, (8, n)), rng.normal(0, 0.1, 8)),
-              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
-    x_mean, x_std = rng.normal(0, 0.1, n), rng.uniform(0.5, 3.0, n)
-    return Network(names, layers, False, x_mean, x_std, np.zeros(4),
-                   np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
+@pytest.mark.parametrize("case", golden.EXTRA_CASES)
+def test_network_hook_and_training_data_give_the_recorded_arrays(case):
+    entry = GOLDEN["extra"][case]
+    exact = golden.same_platform(entry["recorded_with"])
+    assert golden.array_mismatches(golden.extra_arrays(case), entry, exact) == []
 
 
-def _hook(k: int, states: np.ndarray, references: np.ndarray, commands: np.ndarray
-          ) -> np.ndarray:  # fmt: skip
-    out = np.zeros_like(commands)
-    out[:, 0] = 0.05 * np.sin(0.01 * k) - 0.2 * (states[:, 1] - references[:, 1])
-    out[:, 1] = 0.1 * np.cos(0.02 * k)
-    return out
+@pytest.mark.parametrize(
+    "perturbation",
+    [
+        "robot.mass=1.417514",  # 1e-5 of the 1.4175 kg robot
+        "controller.kp=1.4400144",  # 1e-5 of the default 1.44 1/s^2
+        "asymmetry.steer_misalignment_deg=0.0001",
+    ],
+)
+def test_the_tolerance_catches_a_real_change(perturbation):
+    """Off the recording platform the comparison is by tolerance: it must still fail a run of
+    a slightly changed robot or law (and pass the unchanged run compared the same way)."""
+    entry = GOLDEN["runs"][DEFAULT_CASE]
+    metrics, arrays = golden.run_case(f"{DEFAULT_CASE} {perturbation}")
+    assert golden.case_mismatches(entry, metrics, arrays, exact=False) != []
+    metrics, arrays = golden.run_case(DEFAULT_CASE)
+    assert golden.case_mismatches(entry, metrics, arrays, exact=False) == []
 
 
-def extra_run(case: str) -> dict[str, str | None]:
-    """Digests of the ``network`` or ``hook`` case (also what record_golden.py records)."""
-    overrides = ["obstacles=shapes", "asymmetry=asymmetric", "plant=dynamic", "sim.duration=40"]
-    exp = build_simulation(compose("simulate", overrides)).experiment
-    assert exp is not None
-    args = (exp.plant, exp.law, exp.initial_state(), exp.references())
-    if case == "network":
-        comp = Compensation(source="network", integral_gain=0.3, integral_limit=0.3)
-        run = run_closed_loop(*args, compensation=comp, network=_network())
-    else:
-        run = run_closed_loop(*args, correction=_hook)
-    assert np.abs(run.corrections).max() > 1e-3  # the correction acted
-    got = {"states": run.states, "commands": run.commands, "corrections": run.corrections,
-           "demand": run.steer_demand, "estimates": run.estimates}  # fmt: skip
-    return {k: _digest(v) for k, v in got.items()}
+def test_bit_identity_is_asked_only_of_the_recording_platform(monkeypatch):
+    """The platform key holds the CPU numba compiles for: a case recorded for another CPU
+    (same architecture, numpy and numba) is compared by tolerance, not bit for bit."""
+    here = golden.this_platform()
+    assert {"machine", "cpu", "cpu_features", "libc", "numpy", "numba"} <= set(here)
+    assert golden.same_platform(here)
+    assert not golden.same_platform({**here, "cpu": "some-other-cpu"})
+    assert not golden.same_platform({**here, "cpu_features": "0" * 12})
+    monkeypatch.setattr(golden.numba.config, "CPU_NAME", "generic")
+    assert golden.this_platform()["cpu"] == "generic"
 
 
-def extra_training_data() -> dict[str, str | None]:
-    """Digests of a small training set (also what record_golden.py records)."""
-    asymmetry = AsymmetryParams(**yaml.safe_load((CONF / "asymmetry/asymmetric.yaml").read_text()))
-    data = generate(DataSettings(trajectories=6, samples=2000, seed=3), RobotParams(), asymmetry,
-                    plant_kind="dynamic", dt=0.01, surface=None, planner=PlannerParams(),
-                    gains=ControllerGains())  # fmt: skip
-    digests = {k: _digest(getattr(data, k)) for k in ("targets", "trajectory", "time")}
-    # the columns before the adaptive features (added later) keep their recorded digest
-    digests["features"] = _digest(np.ascontiguousarray(data.features[:, :ADAPTIVE_FIRST]))
-    digests["adaptive_features"] = _digest(np.ascontiguousarray(data.features[:, ADAPTIVE_FIRST:]))
-    return digests
+def test_re_recording_one_case_leaves_the_others(tmp_path):
+    """record_golden.py --only re-records the cases it names, with this platform, and keeps
+    every other entry (and its platform) as it was."""
+    import importlib.util
 
-
-@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
-@pytest.mark.parametrize("case", ["network", "hook"])
-def test_network_and_hook_runs_give_the_recorded_run(case):
-    assert extra_run(case) == GOLDEN["extra"][case]
-
-
-@pytest.mark.skipif(not SAME_PLATFORM, reason="digests are of the recording platform")
-def test_training_data_is_the_recorded_dataset():
-    assert extra_training_data() == GOLDEN["extra"]["training_data"]
+    spec = importlib.util.spec_from_file_location(
+        "record_golden", Path(__file__).parent / "data" / "record_golden.py"
+    )
+    assert spec is not None and spec.loader is not None
+    record = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(record)
+    copy = tmp_path / "golden.json"
+    old = json.loads(GOLDEN_FILE.read_text())
+    old["runs"][DEFAULT_CASE]["recorded_with"] = {"machine": "elsewhere"}
+    for entry in old["runs"].values():
+        entry["recorded_with"] = {**entry["recorded_with"], "commit": "before"}
+    copy.write_text(json.dumps(old))
+    record.main(["--file", str(copy), "--only", DEFAULT_CASE])
+    new = json.loads(copy.read_text())
+    assert set(new["runs"]) == set(old["runs"]) and new["extra"] == old["extra"]
+    for case, entry in new["runs"].items():
+        if case == DEFAULT_CASE:
+            assert golden.same_platform(entry["recorded_with"])
+        else:
+            assert entry == old["runs"][case]

@@ -1,72 +1,99 @@
-"""Re-record closed_loop_golden.json (only after a change meant to alter the numbers; say
-which in the commit). Run: python tests/data/record_golden.py > /dev/null"""
+r"""Record closed_loop_golden.json, or re-record some of its cases (only after a change meant to
+alter their numbers; say which in the commit). Each case keeps the platform it was recorded
+on (tests/golden.py), so re-recording one case leaves every other entry as it was.
+
+  python tests/data/record_golden.py              # every case, on this platform
+  python tests/data/record_golden.py --only 'obstacles=dense robot=paper_literal \
+      asymmetry=asymmetric'                    # one case (repeat --only for more)
+  python tests/data/record_golden.py --only hook  # an extra: network, hook, training_data
+"""
 
 from __future__ import annotations
 
-import hashlib
+import argparse
 import itertools
 import json
-import platform
 import subprocess
 import sys
 from pathlib import Path
 
-import numba
-import numpy as np
-
-from ackermann.cli.build import build_simulation
-from ackermann.cli.runner import compose
-
-
-def digest(a: np.ndarray | None) -> str | None:
-    return (
-        None if a is None else hashlib.sha256(np.ascontiguousarray(a, float).tobytes()).hexdigest()
-    )
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+import golden  # noqa: E402 (tests/golden.py: the cases and how they are compared)
 
 
 def configurations() -> list[list[str]]:
     maps, plants = ["shapes", "dense"], ["kinematic", "dynamic"]
     asymmetries = ["symmetric", "asymmetric", "paper"]
     kinds = ["none", "integral", "observer", "observer_integral", "oracle"]
-    combos = [[f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}"]
-              for m, p, a, c in itertools.product(maps, plants, asymmetries, kinds)]  # fmt: skip
+    combos = [
+        [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}"]
+        for m, p, a, c in itertools.product(maps, plants, asymmetries, kinds)
+    ]
     return combos + [
-        ["obstacles=shapes", "plant=dynamic", "surface=table5", "friction=0.3", "seed=3",
-         "asymmetry=asymmetric"],
+        [
+            "obstacles=shapes",
+            "plant=dynamic",
+            "surface=table5",
+            "friction=0.3",
+            "seed=3",
+            "asymmetry=asymmetric",
+        ],
         ["obstacles=dense", "robot=paper_literal", "asymmetry=asymmetric"],
-        ["obstacles=shapes", "scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.1",
-         "seed=5", "compensation=observer_integral", "compensation.integral_gain=0.3"],
-    ]  # fmt: skip
+        [
+            "obstacles=shapes",
+            "scenario.initial_offset=0.2",
+            "scenario.initial_heading_offset=0.1",
+            "seed=5",
+            "compensation=observer_integral",
+            "compensation.integral_gain=0.3",
+        ],
+    ]
 
 
-def main() -> None:
-    runs = {}
-    for overrides in configurations():
-        result = build_simulation(compose("simulate", overrides)).experiment.run()  # type: ignore[union-attr]
-        run = result.run
-        runs[" ".join(overrides)] = {
-            "metrics": {k: repr(v) if isinstance(v, float) else v
-                        for k, v in result.metrics.items() if k != "sim_time"},
-            "states": digest(run.states), "commands": digest(run.commands),
-            "corrections": digest(run.corrections), "demand": digest(run.steer_demand),
-            "estimates": digest(run.estimates),
-            "final_state": [repr(float(v)) for v in run.states[-1, 0]],
-        }  # fmt: skip
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout
-    golden = {"recorded_with": {"commit": commit.strip(), "machine": platform.machine(),
-                                "numpy": np.__version__, "numba": numba.__version__,
-                                "python": platform.python_version()},
-              "note": "closed-loop outputs of shipped configurations: metrics (repr, sim_time "
-                      "left out) and sha256 digests of the float64 arrays",
-              "runs": runs}  # fmt: skip
-    path = Path(__file__).with_name("closed_loop_golden.json")
-    sys.path.insert(0, str(Path(__file__).parents[1]))
-    import test_golden  # noqa: PLC0415 (the extra cases are defined beside their tests)
-
-    golden["extra"] = {"network": test_golden.extra_run("network"),
-                       "hook": test_golden.extra_run("hook"),
-                       "training_data": test_golden.extra_training_data()}  # fmt: skip
-    path.write_text(json.dumps(golden, indent=1) + "\n")
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--file", type=Path, default=HERE / "closed_loop_golden.json")
+    parser.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        help="a case to re-record (its overrides, or an extra case's name); "
+        "repeatable; default every case",
+    )
+    args = parser.parse_args(argv)
+    old = json.loads(args.file.read_text()) if args.file.is_file() else {}
+    runs, extra = dict(old.get("runs", {})), dict(old.get("extra", {}))
+    cases = [" ".join(c) for c in configurations()]
+    unknown = [c for c in args.only if c not in cases and c not in golden.EXTRA_CASES]
+    if unknown:
+        raise SystemExit(f"record_golden.py: no case {unknown[0]!r}")
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=HERE
+    ).stdout.strip()
+    for case in cases:
+        if not args.only or case in args.only:
+            print(f"recording {case}", file=sys.stderr)
+            entry = golden.record_case(case)
+            entry["recorded_with"]["commit"] = commit
+            runs[case] = entry
+    for case in golden.EXTRA_CASES:
+        if not args.only or case in args.only:
+            print(f"recording {case}", file=sys.stderr)
+            entry = golden.record_extra(case)
+            entry["recorded_with"]["commit"] = commit
+            extra[case] = entry
+    out = {
+        "note": "closed-loop outputs of shipped configurations and extra cases: metrics "
+        "(repr, sim_time left out), sha256 digests and per-column fingerprints "
+        "(mean, mean magnitude, last value) of the float64 arrays, each case with "
+        "the platform it was recorded on (tests/golden.py)",
+        "runs": {c: runs[c] for c in sorted(runs)},
+        "extra": extra,
+    }
+    tmp = args.file.with_name(args.file.name + ".part")
+    tmp.write_text(json.dumps(out, indent=1) + "\n")
+    tmp.replace(args.file)
 
 
 if __name__ == "__main__":
