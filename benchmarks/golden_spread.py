@@ -65,13 +65,16 @@ def main() -> None:
     cases = sorted(golden["runs"])
     samples = {"recorded": {c: {"metrics": {k: float(v) for k, v in r["metrics"].items()
                                             if isinstance(v, str) and k != "outcome"},
-                                "final_state": [float(v) for v in r["final_state"]]}
+                                "final_state": [float(v) for v in r["final_state"]]
+                                if "final_state" in r else
+                                [float(v) for v in r["fingerprints"]["states"]["last"]]}
                             for c, r in golden["runs"].items()}}  # fmt: skip
     for target in args.targets.split(","):
         print(f"running {len(cases)} cases compiled for {target} ...", file=sys.stderr)
         samples[target] = run_target(target, cases)
     names = list(samples)
     worst: dict[str, tuple[float, str, str]] = {}
+    by_pair: dict[str, tuple[float, str]] = {}
     for case in cases:
         for i, a in enumerate(names):
             for b in names[i + 1 :]:
@@ -80,6 +83,8 @@ def main() -> None:
                     d = rel(ma[key], mb[key])
                     if d > worst.get(key, (-1.0, "", ""))[0]:
                         worst[key] = (d, case, f"{a} vs {b}")
+                    if d > by_pair.get(f"{a} vs {b}", (-1.0, ""))[0]:
+                        by_pair[f"{a} vs {b}"] = (d, key)
                 fa, fb = samples[a][case]["final_state"], samples[b][case]["final_state"]
                 d = max(abs(x - y) for x, y in zip(fa, fb, strict=True))
                 if d > worst.get("final_state (abs)", (-1.0, "", ""))[0]:
@@ -87,6 +92,9 @@ def main() -> None:
     print("| quantity | largest relative difference | case | between |\n|---|---|---|---|")
     for key, (d, case, pair) in sorted(worst.items(), key=lambda kv: -kv[1][0]):
         print(f"| {key} | {d:.2e} | {case} | {pair} |")
+    print("\n| between | largest relative difference of a metric | metric |\n|---|---|---|")
+    for pair, (d, key) in sorted(by_pair.items(), key=lambda kv: -kv[1][0]):
+        print(f"| {pair} | {d:.2e} | {key} |")
 
 
 if __name__ == "__main__":

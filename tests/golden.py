@@ -22,10 +22,11 @@ from typing import Any
 import numba
 import numpy as np
 
-# Off the recording platform: the largest spread measured (benchmarks/golden_spread.py:
-# generic, x86-64-v2/v3 and znver3 targets and the first recording CPU) was 2.0e-8 relative
-# (max_error on a slip-plant run on dense) and most metrics agree to 1e-12; 1e-6 leaves a
-# factor of 50 above it, and the smallest perturbation tested moves a metric by more.
+# Off the recording platform: the largest spread measured (benchmarks/golden_spread.py, every
+# case: the first recording CPU against this znver3 host, and code compiled for generic
+# x86-64, x86-64-v2 and -v3 on it) is 2.8e-8 relative (a_lat_oscillation); 1e-6 leaves a
+# factor of 36 above it, while a change of 1e-5 in a control gain or of 1e-4 deg in the
+# steering misalignment moves the metrics by 2e-5 or more (test_golden.py fails those).
 REL_TOL = 1e-6
 ABS_TOL = 1e-12  # metrics that are zero on one platform and a rounding error on another
 

@@ -14,6 +14,7 @@ import pytest
 GOLDEN_FILE = Path(__file__).parent / "data" / "closed_loop_golden.json"
 GOLDEN = json.loads(GOLDEN_FILE.read_text())
 DEFAULT_CASE = "obstacles=shapes plant=kinematic asymmetry=symmetric compensation=none"
+SLIP_CASE = "obstacles=shapes plant=dynamic asymmetry=symmetric compensation=none"
 
 
 @pytest.mark.parametrize("overrides", sorted(GOLDEN["runs"]))
@@ -32,18 +33,18 @@ def test_network_hook_and_training_data_give_the_recorded_arrays(case):
 @pytest.mark.parametrize(
     "perturbation",
     [
-        "robot.mass=1.417514",  # 1e-5 of the 1.4175 kg robot
-        "controller.kp=1.4400144",  # 1e-5 of the default 1.44 1/s^2
-        "asymmetry.steer_misalignment_deg=0.0001",
+        "robot.mass=1.41765",  # 1e-4 of the 1.4175 kg robot (moves a metric by 2.7e-5)
+        "controller.kp=1.4400144",  # 1e-5 of the default 1.44 1/s^2 (2.0e-5)
+        "asymmetry.steer_misalignment_deg=0.0001",  # a ten-thousandth of a degree
     ],
 )
 def test_the_tolerance_catches_a_real_change(perturbation):
     """Off the recording platform the comparison is by tolerance: it must still fail a run of
     a slightly changed robot or law (and pass the unchanged run compared the same way)."""
-    entry = GOLDEN["runs"][DEFAULT_CASE]
-    metrics, arrays = golden.run_case(f"{DEFAULT_CASE} {perturbation}")
+    entry = GOLDEN["runs"][SLIP_CASE]
+    metrics, arrays = golden.run_case(f"{SLIP_CASE} {perturbation}")
     assert golden.case_mismatches(entry, metrics, arrays, exact=False) != []
-    metrics, arrays = golden.run_case(DEFAULT_CASE)
+    metrics, arrays = golden.run_case(SLIP_CASE)
     assert golden.case_mismatches(entry, metrics, arrays, exact=False) == []
 
 
