@@ -16,7 +16,13 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e .
 	@touch $@
 
+# The dev extras include training's (PyTorch, ONNX). From the public index PyTorch resolves to
+# a CUDA build of several GB; `make test TORCH_INDEX=URL` takes it from URL first, e.g.
+# PyTorch's own CPU-only wheel index (README: Installing).
+TORCH_INDEX ?=
+
 $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
+	$(if $(TORCH_INDEX),$(BIN)/python -m pip install -q torch==2.13.0 --index-url $(TORCH_INDEX))
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	@touch $@
 

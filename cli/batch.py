@@ -196,6 +196,19 @@ def dimension(override: Override, text: str) -> Dimension:
     return Dimension(key, prefix, options=options)
 
 
+SENSITIVITY_EXTRA = "pip install 'ackermann-runner[sensitivity]'"
+
+
+def require_salib() -> None:
+    """UsageError (one line) if SALib, which only ``--method sobol`` needs, is not installed
+    (it brings pandas: the base install leaves both out)."""
+    import importlib.util  # noqa: PLC0415 (only for --method sobol)
+
+    if importlib.util.find_spec("SALib") is None:
+        raise UsageError(f"--method sobol needs SALib, which the base install leaves out: "
+                         f"{SENSITIVITY_EXTRA}")  # fmt: skip
+
+
 def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
     """``(points, d)`` quantiles in [0, 1): ``random`` (independent uniform), ``lhs`` (Latin
     hypercube, scipy) or ``sobol`` (Saltelli's scheme for first and total Sobol indices,
@@ -206,6 +219,7 @@ def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) 
         from scipy.stats import qmc  # noqa: PLC0415 (scipy: heavy, only for this method)
 
         return np.asarray(qmc.LatinHypercube(d=d, seed=seed).random(count))
+    require_salib()
     from SALib.sample import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
 
     with warnings.catch_warnings():  # N not a power of 2: said once, below
@@ -930,7 +944,10 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
     try:
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
-            sensitivity(sweep_dir, summary)
+            try:
+                sensitivity(sweep_dir, summary)
+            except UsageError as exc:  # no SALib here: the summary and figures still come
+                print(f"ackermann sweep: note: no sensitivity.csv: {exc}", file=sys.stderr)
         if any(r["status"] == "ok" for r in rows):
             figures.population_figures(sweep_dir, summary)
     except OSError as exc:  # a full disk: the summary is written, the rest is not
@@ -962,6 +979,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     """First-order and total Sobol indices (SALib) of every numeric metric with respect to
     the sampled keys, with their 95 % confidence half-widths: ``sensitivity.csv`` and a
     figure. A metric with a failed point (no value) gets none, and says why."""
+    require_salib()
     from SALib.analyze import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
 
     plan = summary["plan"]
