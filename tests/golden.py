@@ -2,8 +2,8 @@
 and compared. Used by ``test_golden.py`` and ``data/record_golden.py``.
 
 Every case records the platform it was made on: the CPU architecture, the CPU numba compiled
-for (its name and features: ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` or the host's), the C
-library, numpy and numba. Where this machine's platform is a case's own, the case must come
+for (its name and features: ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` or the host's), the CPU
+it ran on, the C library, numpy and numba. Where this machine's platform is a case's own, the case must come
 out bit for bit (array digests, metrics' ``repr``). Elsewhere another instruction set
 contracts other multiply-adds into FMAs and another libm rounds its last bit otherwise; the
 closed loop carries those differences on, so a case is compared within ``REL_TOL``: sized from
@@ -22,24 +22,37 @@ from typing import Any
 import numba
 import numpy as np
 
-# Off the recording platform: the largest spread measured (benchmarks/golden_spread.py, every
-# case: the first recording CPU against this znver3 host, and code compiled for generic
-# x86-64, x86-64-v2 and -v3 on it) is 2.8e-8 relative (a_lat_oscillation); 1e-6 leaves a
-# factor of 36 above it, while a change of 1e-5 in a control gain or of 1e-4 deg in the
-# steering misalignment moves the metrics by 2e-5 or more (test_golden.py fails those).
+# Off the recording platform: code compiled for generic x86-64, x86-64-v2, -v3 and znver3 gives
+# the same bits on one host, so the spread comes from the machine the code runs on (its C
+# library's math functions, which pick their code by CPU at run time): the largest measured
+# (benchmarks/golden_spread.py, every case, the first recording machine against this znver3
+# host) is 2.8e-8 relative (a_lat_oscillation). 1e-6 leaves a factor of 36 above it, while a
+# change of 1e-5 in a control gain or of 1e-4 deg in the steering misalignment moves the
+# metrics by 2e-5 or more (test_golden.py fails those).
 REL_TOL = 1e-6
 ABS_TOL = 1e-12  # metrics that are zero on one platform and a rounding error on another
 
 ARRAYS = ("states", "commands", "corrections", "demand", "estimates")
 
 
+def _short(text: str) -> str:
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
 def compile_target() -> dict[str, str]:
-    """The CPU numba compiles for: its name and a digest of its feature string."""
+    """The CPU numba compiles for (its name and a digest of its features) and the CPU the code
+    runs on (the C library picks its math functions' code by it at run time)."""
     import llvmlite.binding as llvm
 
-    name = numba.config.CPU_NAME or llvm.get_host_cpu_name()
-    features = numba.config.CPU_FEATURES or llvm.get_host_cpu_features().flatten()
-    return {"cpu": str(name), "cpu_features": hashlib.sha1(str(features).encode()).hexdigest()[:12]}
+    host, host_features = llvm.get_host_cpu_name(), llvm.get_host_cpu_features().flatten()
+    name = numba.config.CPU_NAME or host
+    features = numba.config.CPU_FEATURES or host_features
+    return {
+        "cpu": str(name),
+        "cpu_features": _short(str(features)),
+        "host_cpu": str(host),
+        "host_features": _short(str(host_features)),
+    }
 
 
 def this_platform() -> dict[str, str]:

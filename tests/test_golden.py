@@ -52,10 +52,11 @@ def test_bit_identity_is_asked_only_of_the_recording_platform(monkeypatch):
     """The platform key holds the CPU numba compiles for: a case recorded for another CPU
     (same architecture, numpy and numba) is compared by tolerance, not bit for bit."""
     here = golden.this_platform()
-    assert {"machine", "cpu", "cpu_features", "libc", "numpy", "numba"} <= set(here)
+    assert {"machine", "cpu", "cpu_features", "host_cpu", "libc", "numpy", "numba"} <= set(here)
     assert golden.same_platform(here)
     assert not golden.same_platform({**here, "cpu": "some-other-cpu"})
     assert not golden.same_platform({**here, "cpu_features": "0" * 12})
+    assert not golden.same_platform({**here, "host_cpu": "another-host"})  # its libm differs
     monkeypatch.setattr(golden.numba.config, "CPU_NAME", "generic")
     assert golden.this_platform()["cpu"] == "generic"
 
