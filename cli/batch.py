@@ -87,6 +87,7 @@ from .sweep import (
     _read_reason,
     expand,
     job_dirs_by_number,
+    relative_dir,
 )
 
 PLAN = "batch.json"
@@ -791,9 +792,10 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                         "job", "shard", "status", "reason", "dir"):  # fmt: skip
                     metric_names.append(name)
             row["job_seconds"] = seconds
-            row.setdefault("dir", str(d) if d is not None else "")
-            if not row["dir"]:
-                row["dir"] = str(d) if d is not None else ""
+            # a recorded point's files (<shard>/points/<point>/, wherever the sweep directory
+            # lies now), else its shard's; relative to the sweep directory
+            here = (d / "points" / str(row["job"]) if row.get("dir") else d) if d else None
+            row["dir"] = relative_dir(here, sweep_dir) if here is not None else ""
             row["point"] = " ".join(f"{key}={point['shown'].get(key, '')}" for key in swept)
             rows.append(row)
     rows.sort(key=lambda r: int(r["job"]))
@@ -811,8 +813,10 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     try:
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
             sensitivity(sweep_dir, summary)
-        if any(r["status"] == "ok" for r in rows):
-            figures.population_figures(sweep_dir, summary)
+        written = (figures.population_figures(sweep_dir, summary)
+                   if any(r["status"] == "ok" for r in rows) else [])  # fmt: skip
+        # the figures of an earlier aggregation that this one did not draw
+        figures.remove_stale_figures(sweep_dir, list(figures.POPULATION_STEMS), written)
     except OSError as exc:  # a full disk: the summary is written, the rest is not
         raise UsageError(f"summary.csv is complete, but the figures and sensitivity are not: "
                          f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip

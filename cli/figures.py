@@ -58,6 +58,24 @@ def save(fig: Any, stem: Path, dpi: float | None = None) -> list[Path]:
     return [png, svg]
 
 
+def ground_words(ids: dict[str, Any]) -> str:
+    """The ground of a run as a title says it. Table 5's surface name (which ties the ground's
+    unevenness to μ) only on that ground, ``surface=table5``; on a flat floor μ is the tires'
+    adhesion limit alone; the no-slip plant never slides, so neither acts on it."""
+    mu = f"μ={float(ids['friction']):g}"
+    uneven = str(ids.get("unevenness", "?"))
+    name = surface_name(float(ids["friction"]))
+    if uneven == "table5":
+        ground = f"{mu}, surface=table5" + (f" (Table 5: {name})" if name != "custom" else "")
+    elif uneven == "flat":
+        ground = f"{mu} (adhesion limit), flat floor"
+    else:
+        ground = f"{mu}, surface={uneven}"
+    if ids.get("plant") == "kinematic":
+        ground = ground.replace(" (adhesion limit)", "") + " (no effect: the no-slip plant)"
+    return ground
+
+
 def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: float = 0.0
                      ) -> Any:  # fmt: skip
     """Paths of the left and right turns, steering angle and speed over time; with a steering
@@ -95,8 +113,7 @@ def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: 
     ax_speed.set_xlabel("time t [s]")
     ax_speed.legend(loc="best")
     fig.suptitle(
-        f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}, "
-        f"μ={ids['friction']:g} ({ids['surface']})",
+        f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}, {ground_words(ids)}",
         fontsize=10,
     )
     return fig
@@ -192,8 +209,7 @@ def closed_loop_figures(result: ClosedLoopResult, ids: dict[str, Any]
                         ) -> tuple[Any, dict[str, list]]:  # fmt: skip
     """The paper's Fig. 10/11 as one composite, and the axes of each panel (a)-(d)."""
     plt = _pyplot()
-    title = (f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, μ={ids['friction']:g} "
-             f"(Table 5: {ids['surface']}), surface={ids['unevenness']}")  # fmt: skip
+    title = f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, {ground_words(ids)}"
     fig = plt.figure(figsize=(11.0, 8.0), layout="constrained")
     grid = fig.add_gridspec(3, 4, height_ratios=[1.4, 1.0, 1.0])
     ax_a = fig.add_subplot(grid[0, :2])
@@ -249,12 +265,40 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
 SWEEP_METRICS = ("rms_error", "rms_error_steady", "max_error", "a_lat_oscillation",
                  "min_clearance", "turn_radius_asymmetry",
                  "validation_loss", "r2_mean")  # fmt: skip
-METRIC_UNITS = {
-    "a_lat_oscillation": "m/s²",
-    "turn_radius_asymmetry": "-",
-    "validation_loss": "-",
-    "r2_mean": "-",
-}  # others: m
+# a CSV column as a reader reads it: (words, unit); figures never show a raw column name
+METRIC_LABELS = {
+    "rms_error": ("RMS tracking error", "m"),
+    "rms_error_steady": ("steady RMS tracking error", "m"),
+    "max_error": ("largest tracking error", "m"),
+    "mean_error": ("mean tracking error", "m"),
+    "final_error": ("final tracking error", "m"),
+    "min_clearance": ("smallest clearance to an obstacle", "m"),
+    "a_lat_rms": ("RMS lateral acceleration", "m/s²"),
+    "a_lat_oscillation": ("lateral-acceleration oscillation", "m/s²"),
+    "turn_radius_left": ("left turn radius $R_L$", "m"),
+    "turn_radius_right": ("right turn radius $R_R$", "m"),
+    "turn_radius_asymmetry": ("turn-radius asymmetry $|R_L - R_R|\\,/\\,R$", "-"),
+    "validation_loss": ("validation loss (MSE, z-scored)", "-"),
+    "best_validation_loss": ("best validation loss (MSE, z-scored)", "-"),
+    "r2_mean": ("test R² (mean of 4 residuals)", "-"),
+    "first_collision_time": ("time of the first contact", "s"),
+    "steer_saturation": ("share of time at the steering limit", "-"),
+    "sim_time": ("simulation wall time", "s"),
+}
+METRIC_UNITS = {m: unit for m, (_, unit) in METRIC_LABELS.items()}
+
+
+def metric_words(metric: str) -> str:
+    """A metric's name in words (no unit), e.g. ``rms_error_steady`` -> "steady RMS
+    tracking error"; a column without an entry reads with its underscores as spaces."""
+    return METRIC_LABELS.get(metric, (metric.replace("_", " "), ""))[0]
+
+
+def metric_label(metric: str, unit: str | None = None) -> str:
+    """A metric as an axis label: its words and unit, e.g. "steady RMS tracking error [m]"
+    (``unit`` given: the unit it is drawn in, e.g. "cm")."""
+    unit = unit or _unit(metric)
+    return f"{metric_words(metric)} [{unit}]" if unit else metric_words(metric)
 
 
 def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -268,22 +312,55 @@ def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     return {n: data[:, i] for i, n in enumerate(names)}
 
 
-def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
-    """Fig. 12 when friction is swept (closed loop); a metric-vs-key figure for each swept key."""
-    rows = [r for r in summary["rows"] if r["status"] == "ok"]
+FIG12_STEM = "fig12_lateral_acceleration"
+FIGURE_SUFFIXES = (".png", ".svg")
+
+
+def sweep_figure_stem(key: str) -> str:
+    """The file stem of the figure of one swept key: ``sweep_<key>`` (``.`` and ``/`` as
+    ``_``)."""
+    return f"sweep_{key.replace('/', '_').replace('.', '_')}"
+
+
+def sweep_figures(sweep_dir: Path, summary: dict[str, Any]) -> list[str]:
+    """Fig. 12 when friction is swept (closed loop); a metric-vs-key figure for each swept key.
+    A row's ``dir`` is relative to ``sweep_dir``. Returns the stems written."""
+    rows = [{**r, "dir": str(sweep_dir / r["dir"])} for r in summary["rows"]
+            if r["status"] == "ok"]  # fmt: skip
     swept = summary["swept"]
     drawn = set()
+    written = []
     if "friction" in swept and all((Path(r["dir"]) / "timeseries.csv").is_file() for r in rows):
         header = (Path(rows[0]["dir"]) / "timeseries.csv").open().readline()
         if "a_lat" in header.split(","):
             # 10 in wide: 150 dpi gives 1500 px, and draws in half the time of 200
             failed = [r for r in summary["rows"] if r["status"] != "ok" and "friction" in r]
-            save(fig12(rows, swept, failed), sweep_dir / "fig12_lateral_acceleration", dpi=150)
+            save(fig12(rows, swept, failed), sweep_dir / FIG12_STEM, dpi=150)
             drawn.add("friction")  # Fig. 12 has the metrics against mu already
+            written.append(FIG12_STEM)
     for key in (k for k in swept if k not in drawn):
         fig = sweep_metric_figure(rows, swept, key)
         if fig is not None:
-            save(fig, sweep_dir / f"sweep_{key.replace('/', '_').replace('.', '_')}")
+            save(fig, sweep_dir / sweep_figure_stem(key))
+            written.append(sweep_figure_stem(key))
+    return written
+
+
+def remove_stale_figures(sweep_dir: Path, ours: list[str], written: list[str]) -> list[Path]:
+    """Delete the figures (PNG and SVG) named ``ours`` that this aggregation did not write
+    (``written``): a figure of an earlier aggregation or of a key no longer swept would
+    show what the summary no longer says. Only these names: a user's own files stay.
+    Returns the paths removed."""
+    removed = []
+    for stem in dict.fromkeys(ours):
+        if stem in written:
+            continue
+        for suffix in FIGURE_SUFFIXES:
+            path = sweep_dir / f"{stem}{suffix}"
+            if path.is_file():
+                path.unlink()
+                removed.append(path)
+    return removed
 
 
 def _moving_until(rows: list[dict]) -> float | None:
@@ -300,11 +377,10 @@ def _moving_until(rows: list[dict]) -> float | None:
 
 
 def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) -> Any:
-    """Lateral acceleration over time for each mu (Table 5 names), and the summary panels;
-    the μ of failed runs marked on them."""
-    from matplotlib.ticker import LogFormatter  # noqa: PLC0415 (matplotlib: heavy)
-
+    """Lateral acceleration over time for each mu (with Table 5's names on its uneven
+    ground, ``surface=table5``), and the summary panels; the μ of failed runs marked on them."""
     plt = _pyplot()
+    table5 = bool(rows) and all(r.get("unevenness") == "table5" for r in rows)
     mus = sorted({float(r["friction"]) for r in rows})
     others = [k for k in swept if k != "friction"]
     width, height = 10.0, 1.3 * max(len(mus), 2) + 2.0
@@ -338,10 +414,12 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
             labelled.add(name)
             ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, color=color[name], label=label,
                     alpha=0.6 if seeds > 1 else 1.0)  # fmt: skip
-        ax.set_ylabel("a_lat [m/s²]")
+        ax.set_ylabel("$a_{lat}$ [m/s²]")
         # y given: a fixed title height (no tick labels or offsets above these axes), which
         # spares matplotlib's search for them, half of this figure's draw
-        ax.set_title(f"μ = {mu:g}: {surface_name(mu)}", fontsize=8, loc="left", y=1.0)
+        name = surface_name(mu) if table5 else "custom"
+        ax.set_title(f"μ = {mu:g}" + (f": {name}" if name != "custom" else ""), fontsize=8,
+                     loc="left", y=1.0)  # fmt: skip
         if i < len(mus) - 1:
             ax.tick_params(labelbottom=False)  # one time axis, at the bottom
         if i == 0 and series_keys:  # the colours, once
@@ -368,7 +446,8 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
                     y = [scale * float(np.mean([float(r[metric]) for r in at[m]]))
                          for m in mu_values]  # fmt: skip
                     ax_sum.plot(mu_values, y, style, color=color[name], ms=4,
-                                label=f"{metric}{mean}" if n == 0 else "_nolegend_")  # fmt: skip
+                                label=f"{metric_words(metric)}{mean}" if n == 0
+                                else "_nolegend_")  # fmt: skip
     marks = [m for m in (as_number(r.get("friction")) for r in failed or []) if m is not None]
     for n, mu in enumerate(marks):  # a failed run has no metrics: its μ is marked
         for ax_sum in (ax_err, ax_lat):
@@ -376,17 +455,44 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
             ax_sum.axvline(mu, color="#d62728", ls=":", lw=1.0, label=label)
     ax_err.tick_params(labelbottom=False)  # shares the μ axis of the panel below
     ax_err.set_ylabel("tracking error [cm]")
-    ax_err.set_yscale("log")
-    for axis_formatter in (ax_err.yaxis.set_major_formatter, ax_err.yaxis.set_minor_formatter):
-        axis_formatter(LogFormatter(labelOnlyBase=False))  # 1, 10, 100: plain numbers
+    for ax_sum in (ax_err, ax_lat):
+        plain_decimal_axis(ax_sum)
     ax_err.legend(loc="best", fontsize=7)
     ax_err.set_title("Tracking error against μ", fontsize=9, y=1.0)
     ax_lat.set_ylabel("lateral acceleration [m/s²]")
-    ax_lat.set_xlabel("friction coefficient μ (Table 5)")
+    ax_lat.set_xlabel("friction coefficient μ" + (" (Table 5)" if table5 else " [-]"))
     ax_lat.legend(loc="best", fontsize=7)
     ax_lat.set_title("Lateral-acceleration spread against μ", fontsize=9, y=1.0)
-    fig.suptitle("Fig. 12: lateral acceleration on surfaces of different friction", fontsize=10)
+    ground = "surfaces of different friction" if table5 else "a flat floor, friction μ swept"
+    fig.suptitle(f"Fig. 12: lateral acceleration on {ground}", fontsize=10)
     return fig
+
+
+def plain_decimal_axis(ax: Any) -> None:
+    """The y axis of a summary panel, its tick labels plain decimals (0.2, 0.5, 1, 2), never
+    powers like 9e-01: linear while its lines span less than a factor of 5, else
+    logarithmic with ticks at 1, 2 and 5 of each decade (each labelled)."""
+    from matplotlib.ticker import (  # noqa: PLC0415 (matplotlib: heavy)
+        FuncFormatter,
+        LogLocator,
+        NullFormatter,
+        ScalarFormatter,
+    )
+
+    # the data's lines (not the failed runs' marks, drawn across the axes)
+    data = [np.asarray(line.get_ydata(), float) for line in ax.get_lines()
+            if line.get_transform() == ax.transData]  # fmt: skip
+    values = np.concatenate(data) if data else np.array([])
+    values = values[np.isfinite(values) & (values > 0)]
+    if values.size == 0 or values.max() < 5 * values.min():
+        formatter = ScalarFormatter(useOffset=False)
+        formatter.set_scientific(False)
+        ax.yaxis.set_major_formatter(formatter)
+        return
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.10g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
 
 
 def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
@@ -426,7 +532,7 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             mean = [float(np.mean(at[v])) for v in keys]
             color = f"C{n % 10}"
             seeds = max((len(at[v]) for v in keys), default=1)
-            label = name or metric
+            label = name or metric_words(metric)
             if replicates and seeds > 1:
                 ax.fill_between(x, [min(at[v]) for v in keys], [max(at[v]) for v in keys],
                                 color=color, alpha=0.2, lw=0)  # fmt: skip
@@ -436,8 +542,8 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             (h,) = ax.plot(x, mean, "o-" if numeric else "o", color=color, ms=3 if numeric
                            else 5, label=label)  # fmt: skip
             handles.append(h)
-        ax.set_xlabel(key)
-        ax.set_ylabel(f"{metric} [{METRIC_UNITS.get(metric, 'm')}]")
+        ax.set_xlabel(key_label(key))
+        ax.set_ylabel(metric_label(metric), fontsize=8)
         if not numeric:
             ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=7)
     if len(handles) > 1 or replicates:
@@ -525,7 +631,7 @@ def _metric_values(rows: list[dict], metric: str) -> np.ndarray:
 
 
 def _unit(metric: str) -> str:
-    return METRIC_UNITS.get(metric, "m")
+    return METRIC_UNITS.get(metric, "")
 
 
 def key_label(key: str) -> str:
@@ -541,26 +647,35 @@ def key_label(key: str) -> str:
     return f"{label} [{unit}]" if unit else label
 
 
-def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> None:
+POPULATION_STEMS = ("population_distributions", "population_scatter", "population_heatmap")
+
+
+def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> list[str]:
     """The distributions of the main metrics per group (ECDF), each metric against each
     numeric swept key (scatter with a binned median), and a heat map when two numeric keys
-    are swept on a grid."""
+    are swept on a grid. Returns the stems written (of ``POPULATION_STEMS``)."""
     rows = [r for r in summary["rows"] if r["status"] == "ok"]
+    if not rows:
+        return []
     scenario = summary["plan"]["groups"][0]["scenario"]
     metrics = [m for m in POPULATION_METRICS.get(scenario, ()) if m in rows[0]]
     if not metrics:
-        return
+        return []
     labels, group_of = _population_groups(summary)
     numeric = [k for k in summary["swept"]
                if all(as_number(r.get(k, "")) is not None for r in rows)]  # fmt: skip
-    save(ecdf_figure(rows, metrics, labels, group_of), sweep_dir / "population_distributions")
+    distributions, scatter, heatmap = POPULATION_STEMS
+    save(ecdf_figure(rows, metrics, labels, group_of), sweep_dir / distributions)
+    written = [distributions]
     if numeric:
         save(scatter_figure(rows, metrics, numeric[:6], labels, group_of),
-             sweep_dir / "population_scatter")  # fmt: skip
+             sweep_dir / scatter)  # fmt: skip
+        written.append(scatter)
     grid = [k for k in numeric if k != "seed"]  # seeds are replicates: averaged in a cell
     if len(grid) == 2 and not summary["plan"]["options"]["samples"] and len(set(group_of)) <= 4:
-        save(heatmap_figure(rows, metrics, grid, labels, group_of),
-             sweep_dir / "population_heatmap")  # fmt: skip
+        save(heatmap_figure(rows, metrics, grid, labels, group_of), sweep_dir / heatmap)
+        written.append(heatmap)
+    return written
 
 
 def _legend_below(fig: Any, handles: list, labels: list[str]) -> None:
@@ -605,7 +720,7 @@ def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_o
             (h,) = ax.step(v[k], (k + 1) / v.size, where="post", lw=1.2,
                            label=f"{label} (n={v.size})")  # fmt: skip
             handles.append(h)
-        ax.set_xlabel(f"{metric} [{_unit(metric)}]")
+        ax.set_xlabel(metric_label(metric), fontsize=8)
         ax.set_ylim(0, 1.02)
     axes[0][0].set_ylabel("fraction of robots ≤ value")
     _legend_below(fig, handles, [h.get_label() for h in handles])
@@ -660,7 +775,7 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
             if i == len(metrics) - 1:
                 ax.set_xlabel(key_label(key))
             if j == 0:
-                ax.set_ylabel(f"{metric}\n[{_unit(metric)}]", fontsize=8)
+                ax.set_ylabel(metric_label(metric).replace(" [", "\n["), fontsize=8)
     _legend_below(fig, handles, [h.get_label() for h in handles])
     fig.suptitle(f"Population: metrics against the swept keys\n({len(rows)} robots; lines: "
                  "binned medians)", fontsize=10)  # fmt: skip
@@ -696,7 +811,7 @@ def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
             ax.grid(False)
             if len(groups) > 1:
                 ax.set_title(labels[g], fontsize=7)
-            fig.colorbar(image, ax=ax, label=f"mean {metric} [{_unit(metric)}]", shrink=0.9)
+            fig.colorbar(image, ax=ax, label=f"mean {metric_label(metric)}", shrink=0.9)
     seeds = "seeds" if any("seed" in r for r in rows) else "points"
     fig.suptitle(f"Population: {keys[0]} × {keys[1]} (each cell: the mean over its {seeds})",
                  fontsize=10)  # fmt: skip
@@ -733,7 +848,7 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
         handles = [h1, h2]
         ax.set_yticks(y, params, fontsize=7)
         ax.invert_yaxis()  # the first sampled key on top
-        ax.set_title(metric, fontsize=9)
+        ax.set_title(metric_words(metric), fontsize=9)
         ax.axvline(0, color="k", lw=0.5)
         ax.set_xlabel("Sobol index [-]")
     _legend_below(fig, handles, [h.get_label() for h in handles])

@@ -274,7 +274,8 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
         best = min(scored, key=lambda r: as_number(r["validation_loss"]) or 0.0)
         print(f"best by validation loss: job {best['job']} {best['point']} "
               f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
-              f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
+              f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): "
+              f"{sweep_dir / best['dir']}")  # fmt: skip
     if not failed:
         print(f"{ok} of {len(rows)} jobs succeeded")
         return 0
@@ -302,6 +303,18 @@ def job_dirs_by_number(sweep_dir: Path) -> dict[int, Path]:
     for num, _, d in sorted(found):
         out.setdefault(num, d)
     return out
+
+
+def relative_dir(path: Path | str, sweep_dir: Path) -> str:
+    """A job's or point's directory as ``summary.csv``'s ``dir`` gives it: relative to the
+    sweep directory (``0``, ``3/points/7``), however either was spelled (absolute, or
+    relative to where the command ran), so the summary stays true when the sweep directory
+    is moved or read from elsewhere."""
+    full, base = Path(path).resolve(), sweep_dir.resolve()
+    try:
+        return full.relative_to(base).as_posix()
+    except ValueError:  # outside the sweep directory: the way there from it
+        return Path(os.path.relpath(full, base)).as_posix()
 
 
 def _job_number(job_dir: Path) -> int | None:
@@ -387,7 +400,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                 row.update(status="ok", reason="")
         else:
             row.update(status="failed", reason="did not finish (no metrics.csv)")
-        row["dir"] = str(d)
+        row["dir"] = relative_dir(d, sweep_dir)
         timing = d / JOB_TIME
         row["job_seconds"] = timing.read_text().strip() if timing.is_file() else ""
         row["point"] = " ".join(f"{k}={point.get(k, '')}" for k in swept)
@@ -402,10 +415,12 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                          "it)") from None  # fmt: skip
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
-    if ok_rows:
-        try:
-            figures.sweep_figures(sweep_dir, summary)
-        except OSError as exc:  # a full disk: the summary is written, the figures are not
-            raise UsageError(f"summary.csv is complete, but the figures are not: "
-                             f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
+    try:
+        written = figures.sweep_figures(sweep_dir, summary) if ok_rows else []
+        # the figures of an earlier aggregation that this one did not draw
+        ours = [figures.FIG12_STEM, *(figures.sweep_figure_stem(k) for k in values)]
+        figures.remove_stale_figures(sweep_dir, ours, written)
+    except OSError as exc:  # a full disk: the summary is written, the figures are not
+        raise UsageError(f"summary.csv is complete, but the figures are not: "
+                         f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
     return summary

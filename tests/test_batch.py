@@ -223,20 +223,29 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
     assert status[("dense", "0")] == ("failed", "obstacles: no path from start to goal (test)")
 
 
-def test_record_writes_the_files_of_the_first_points_only(results):
+def test_record_writes_the_files_of_the_first_points_only(results, monkeypatch):
     out = runner.invoke(app, ["sweep", "--batch", "--record", "2", "seed=0,1,2", *SHORT])
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     rows = _rows(sweep_dir / "summary.csv")
-    recorded = [Path(r["dir"]) for r in rows[:2]]
+    recorded = [sweep_dir / r["dir"] for r in rows[:2]]  # relative to the sweep directory
+    assert [r["dir"] for r in rows] == ["0/points/0", "0/points/1", "0"]
     for d in recorded:  # simulate's files, and its metrics equal the batch row's
         assert (d / "timeseries.csv").is_file() and (d / "closed_loop.png").is_file()
     _same_metrics(rows[0], _rows(recorded[0] / "metrics.csv")[0])
     out = runner.invoke(app, ["animate", str(recorded[0]), "--fps", "2"])  # its config kept
     assert out.exit_code == 0, out.output
-    assert rows[2]["dir"] == str(sweep_dir / "0")  # not recorded: its shard
-    assert not (sweep_dir / "0" / "points" / "2").exists()
+    assert not (sweep_dir / "0" / "points" / "2").exists()  # not recorded: its shard
     assert len(list((sweep_dir / "0" / "points").iterdir())) == 2
+    # the sweep directory moved, aggregated by a relative path: the same dirs, still true
+    moved = results.parent / "moved"
+    sweep_dir.rename(moved)
+    monkeypatch.chdir(results.parent)
+    out = runner.invoke(app, ["sweep", "--aggregate", "moved"])
+    assert out.exit_code == 0, out.output
+    again = _rows(moved / "summary.csv")
+    assert [r["dir"] for r in again] == ["0/points/0", "0/points/1", "0"]
+    assert all((moved / r["dir"] / "metrics.csv").is_file() for r in again[:2])
 
 
 def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):

@@ -53,9 +53,10 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
     }
     assert all(r["status"] == "ok" for r in rows)
     assert all(float(r["job_seconds"]) > 0 for r in rows)  # each job's own wall time
+    assert [r["dir"] for r in rows] == ["0", "1", "2", "3"]  # relative to the sweep directory
     for r in rows:  # each job wrote what simulate writes, in its own directory
-        assert (Path(r["dir"]) / "metrics.csv").is_file()
-        assert (Path(r["dir"]) / ".hydra" / "overrides.yaml").is_file()
+        assert (sweep_dir / r["dir"] / "metrics.csv").is_file()
+        assert (sweep_dir / r["dir"] / ".hydra" / "overrides.yaml").is_file()
         asym = float(r["turn_radius_asymmetry"])
         assert (asym < 1e-9) == (r["asymmetry"] == "symmetric")
     assert (sweep_dir / "multirun.yaml").is_file()
@@ -163,11 +164,12 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     assert out.exit_code == 1
     assert ("2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated "
             "divergence") in out.output  # fmt: skip
-    rows = _summary(the_sweep_dir(results))
+    sweep_dir = the_sweep_dir(results)
+    rows = _summary(sweep_dir)
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
     assert float(rows[1]["job_seconds"]) > 0
-    assert (Path(rows[1]["dir"]) / "FAILED").is_file()
-    assert not (Path(rows[1]["dir"]) / "metrics.csv").exists()
+    assert (sweep_dir / rows[1]["dir"] / "FAILED").is_file()
+    assert not (sweep_dir / rows[1]["dir"] / "metrics.csv").exists()
 
 
 def test_resume_reruns_only_unfinished_jobs(results):
@@ -362,7 +364,8 @@ def test_a_custom_job_subdir_is_summarised_and_resumed(results):
     rows = _summary(sweep_dir)
     assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
         ("0", "0.2", "ok"), ("1", "0.3", "ok")]  # fmt: skip
-    assert all(Path(r["dir"]).name.startswith("friction=") for r in rows)
+    assert all(r["dir"].startswith("friction=") for r in rows)  # relative to the sweep dir
+    assert all((sweep_dir / r["dir"] / "metrics.csv").is_file() for r in rows)
     again = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert again.exit_code == 0 and "2 of 2 jobs succeeded" in again.output
 
