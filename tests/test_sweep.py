@@ -229,9 +229,18 @@ def test_aggregate_rebuilds_the_summary(results):
     assert out.exit_code == 0
     sweep_dir = the_sweep_dir(results)
     (sweep_dir / "summary.csv").unlink()
+    assert (sweep_dir / "sweep_friction.png").is_file()
+    # figures this aggregation will not draw (Fig. 12 of a closed loop, a key not swept
+    # now), and the user's own files
+    stale = ["fig12_lateral_acceleration.png", "sweep_scenario.svg", "sweep_sim_duration.png"]
+    mine = ["sweep_notes.png", "my_figure.png"]
+    for name in stale + mine:
+        (sweep_dir / name).write_text("x")
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     assert out.exit_code == 0
     assert len(_summary(sweep_dir)) == 2
+    assert not any((sweep_dir / name).exists() for name in stale)
+    assert all((sweep_dir / name).is_file() for name in [*mine, "sweep_friction.png"])
     bad = runner.invoke(app, ["sweep", "--aggregate", str(results / "nowhere")])
     assert bad.exit_code == 2
 
