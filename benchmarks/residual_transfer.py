@@ -273,7 +273,9 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
     from matplotlib.ticker import FixedLocator, NullLocator  # noqa: PLC0415
 
-    fig, axes = plt.subplots(1, 2, figsize=(9.0, 4.8), layout="constrained")
+    plt.rcParams.update({"font.size": 8})
+    # the figure's own dpi from the start: the layout is solved once, at the size it is saved
+    fig, axes = plt.subplots(1, 2, figsize=(10.0, 5.0), layout="constrained", dpi=200)
     ticks = [5, 10, 20, 50, 100, 200, 500]
     for ax, sensors in zip(axes, SENSORS, strict=True):
         mine = summary[summary.sensors == sensors]
@@ -294,18 +296,18 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
         ax.set_yticks(np.arange(len(methods)), methods, fontsize=7)
         ax.invert_yaxis()
         ax.set_xscale("log")
-        ax.set_xlim(5, 2000)
+        ax.set_xlim(5, 1000)  # room for the "did not complete" notes
         ax.xaxis.set_major_locator(FixedLocator(ticks))
         ax.xaxis.set_minor_locator(NullLocator())
-        ax.set_xticks(ticks, [str(t) for t in ticks])
-        ax.set_xlabel("steady RMS tracking error [mm], log scale")
+        ax.set_xticks(ticks, [str(t) for t in ticks], fontsize=8)
+        ax.set_xlabel("steady RMS tracking error [mm] (log scale)", fontsize=8)
         ax.set_title(f"sensors={sensors}", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=7)
     fig.suptitle(f"{n_robots} held-out robots, no-slip plant, mean and 95% interval over "
                  "robots and training seeds", fontsize=9)  # fmt: skip
-    for suffix in (".png", ".svg"):
-        fig.savefig(path.with_suffix(suffix), dpi=200)
+    for suffix in (".png", ".svg"):  # "tight": every label inside the picture, whatever its text
+        fig.savefig(path.with_suffix(suffix), dpi=200, bbox_inches="tight", pad_inches=0.05)
     plt.close(fig)
 
 
