@@ -1,5 +1,5 @@
 """Which asymmetry matters? Global (Sobol) and one-at-a-time attribution of the tracking error
-to every asymmetry knob (issue 14, item 1).
+to every asymmetry knob.
 
 1. For each map (shapes, dense) and plant (kinematic, dynamic): ``ackermann sweep --batch
    --samples N --method sobol`` over the knobs below and mu, so N (k + 2) robots per course;

@@ -11,7 +11,7 @@ overrides), run through the core experiment; prints Markdown tables and writes
    reference): how each run ended.
 2. mu = 0.1 (Table 5's "very smooth"), slip plant, flat floor: the defaults against
    ``controller.traction_aware=false`` and against that with ``planner.max_jerk=null`` too
-   (the tracking and reference of before).
+   (neither limit).
 3. The reference itself: its largest jerk and its arrival time, with and without the bound.
 4. How mu reaches a flat floor's tracking: every mu x both maps, the symmetric robot on the
    slip plant, on the no-slip plant (no adhesion limit: what changes there is the reference's
@@ -67,8 +67,8 @@ def main() -> None:
     variants = {
         "defaults": [],
         "traction-aware off": ["controller.traction_aware=false"],
-        "traction-aware off, no jerk bound (before)": ["controller.traction_aware=false",
-                                                       "planner.max_jerk=null"],
+        "traction-aware off, no jerk bound": ["controller.traction_aware=false",
+                                              "planner.max_jerk=null"],
     }  # fmt: skip
     ablation = []
     for (name, extra), m, a in itertools.product(variants.items(), ("shapes", "dense"),

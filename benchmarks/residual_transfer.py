@@ -1,4 +1,4 @@
-"""Does a learned correction carry over to the next robot? (issue 14, items 2 and 3)
+"""Does a learned correction carry over to the next robot?
 
 Every compensation is evaluated on the same held-out population: ``--robots`` robots (200)
 drawn from the asymmetry ranges of ``asymmetry_attribution.py`` with a seed no training
@@ -10,8 +10,8 @@ Compensations (``rms_error_steady``, 5 s to arrival, per robot):
 - ``none``, ``integral``, ``observer`` (the shipped defaults), and ``observer (tuned)``: the
   observer time constant and integral action chosen on random training courses with
   another draw of robots (``tune``; never the evaluation's maps or robots);
-- ``net: one robot``: ``train-residual`` on the asymmetric preset alone (what the README
-  used to recommend);
+- ``net: one robot``: ``train-residual`` on the asymmetric preset alone (one robot's
+  network run on others);
 - ``net: population``: ``train-residual data.asymmetry_ranges=...``, each training course
   with its own robot drawn from the ranges;
 - ``net: adaptive``: the same population, ``features=adaptive`` (the measured one-step

@@ -28,6 +28,7 @@ from . import figures
 from .errors import UsageError
 
 MAX_FRAMES = 3000  # a GIF of more is slow to write and to view: raise --speed
+DPI = 100  # a 100-m course: ~1200 px wide, its 8-pt labels ~11 px high (readable on a page)
 WHEEL_COLOR = "0.15"
 
 
@@ -141,7 +142,8 @@ def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray
         made[name] = (path, body, wheels, beams)
     if legend:  # above the panels, never over the course
         handles, labels = ax.get_legend_handles_labels()
-        ax.figure.legend(handles, labels, loc="upper right", ncol=len(labels), fontsize=6,
+        ncol = len(labels) if ax.figure.get_figwidth() > 9 else -(-len(labels) // 2)
+        ax.figure.legend(handles, labels, loc="upper right", ncol=ncol, fontsize=8,
                          frameon=False, handlelength=1.5, columnspacing=1.0)  # fmt: skip
     return made
 
@@ -186,7 +188,7 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     height = 3.0
     course_w = float(np.clip(height * (x1 - x0) / max(y1 - y0, 1e-9), 2.5, 8.0))
     width = course_w + height + 0.9
-    fig = plt.figure(figsize=(width, height + 1.0), dpi=80)
+    fig = plt.figure(figsize=(width, height + 1.0), dpi=DPI)
     grid = fig.add_gridspec(1, 2, width_ratios=[course_w, height], left=0.6 / width,
                             right=1 - 0.1 / width, bottom=0.5 / (height + 1.0),
                             top=1 - 0.5 / (height + 1.0), wspace=0.1)  # fmt: skip
@@ -204,10 +206,10 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     zoom.set_xticks([])
     zoom.set_yticks([])
     zoom.grid(False)
-    zoom.set_title(f"following the robot ({ZOOM:g} m × {ZOOM:g} m)", fontsize=8)
+    zoom.set_title(f"following the robot ({ZOOM:g} m × {ZOOM:g} m)", fontsize=9)
     zoom.set_xlim(-ZOOM / 2, ZOOM / 2)
     zoom.set_ylim(-ZOOM / 2, ZOOM / 2)
-    clock = fig.text(0.01, 0.975, "", fontsize=8, family="monospace", va="top")
+    clock = fig.text(0.01, 0.975, "", fontsize=9, family="monospace", va="top")
     outline = _outline(robot)
     r = robot.wheel_radius
     wheel = np.array([[-r, 0.0], [r, 0.0]])

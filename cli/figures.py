@@ -72,7 +72,7 @@ def ground_words(ids: dict[str, Any]) -> str:
     else:
         ground = f"{mu}, surface={uneven}"
     if ids.get("plant") == "kinematic":
-        ground = ground.replace(" (adhesion limit)", "") + " (no effect: the no-slip plant)"
+        ground = ground.replace(" (adhesion limit)", "") + " (neither acts on the no-slip plant)"
     return ground
 
 
@@ -182,13 +182,16 @@ def _reference_panels(axes: Any, result: ClosedLoopResult) -> None:
     k = _thin(len(result.run.t))
     t = result.run.t[k]
     ref = result.references[k, 0]
-    labels = [("dx_ref [m/s]", 2), ("dy_ref [m/s]", 3), ("ddx_ref [m/s²]", 4),
-              ("ddy_ref [m/s²]", 5)]  # fmt: skip
-    for ax, (label, j) in zip(axes.ravel(), labels, strict=True):
-        ax.plot(t, ref[:, j], color="#9467bd", lw=1.0, label=label.split(" ")[0])
+    # (symbol [unit], words, column of the reference)
+    labels = [("$\\dot{x}_{ref}$ [m/s]", "reference velocity, x", 2),
+              ("$\\dot{y}_{ref}$ [m/s]", "reference velocity, y", 3),
+              ("$\\ddot{x}_{ref}$ [m/s²]", "reference acceleration, x", 4),
+              ("$\\ddot{y}_{ref}$ [m/s²]", "reference acceleration, y", 5)]  # fmt: skip
+    for ax, (label, words, j) in zip(axes.ravel(), labels, strict=True):
+        ax.plot(t, ref[:, j], color="#9467bd", lw=1.0, label=words)
         ax.set_ylabel(label)
         ax.set_xlabel("time t [s]")
-        ax.legend(loc="upper right")
+        ax.legend(loc="upper right", fontsize=7)
 
 
 def _positions(ax: Any, result: ClosedLoopResult) -> None:
@@ -197,8 +200,8 @@ def _positions(ax: Any, result: ClosedLoopResult) -> None:
     t = run.t[k]
     ax.plot(t, run.state("x")[k, 0], color="#1f77b4", label="x (robot)")
     ax.plot(t, run.state("y")[k, 0], color="#ff7f0e", label="y (robot)")
-    ax.plot(t, result.references[k, 0, 0], "--", color="k", lw=0.9, label="x_ref", zorder=3)
-    ax.plot(t, result.references[k, 0, 1], ":", color="k", lw=0.9, label="y_ref", zorder=3)
+    ax.plot(t, result.references[k, 0, 0], "--", color="k", lw=0.9, label="x reference", zorder=3)
+    ax.plot(t, result.references[k, 0, 1], ":", color="k", lw=0.9, label="y reference", zorder=3)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("position [m]")
     ax.set_title("(d) Robot x and y positions", fontsize=9)

@@ -2,20 +2,24 @@
 pictures``.
 
 Each picture is the figure the tool itself writes, from one command (listed below), shrunk to
-a web size (at most 1100 px wide, 128 colours: each file < 300 KB):
+a web size (at most 1100 px wide, 128 colours: each file < 300 KB). The GIF keeps the size
+animate draws it at (about 1200 px wide: its labels stay readable); its frame rate keeps it
+under 300 KB.
 
   fig10.png       ackermann simulate                                   (closed_loop.png)
   fig11.png       ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric
   fig12.png       ackermann sweep friction=0.2,0.4,0.6,0.8,0.9 plant=dynamic surface=table5
   fig8.png        ackermann train-residual                             (fig8.png)
   population.png  ackermann sweep --batch --samples 256 ... (population_scatter.png)
-  run.gif         ackermann animate <the fig11 run> --speed 5 --fps 4
+  run.gif         ackermann animate <the fig11 run> --speed 10 --fps 3  (animation.gif)
 
-Run: ``python docs/make_pictures.py`` (about two minutes on two cores).
+Run: ``python docs/make_pictures.py`` (about two minutes on two cores), or only some:
+``python docs/make_pictures.py fig10.png run.gif`` (runs only the commands they need).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -27,6 +31,7 @@ from PIL import Image, ImageSequence
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "img"
 MAX_WIDTH = 1100
+GIF_MIN_WIDTH = 900  # [px] narrower, the animation's 8-pt labels blur
 LIMIT = 300_000  # [bytes] a picture of the README
 
 
@@ -47,49 +52,64 @@ def shrink_png(src: Path, name: str) -> Path:
 
 
 def shrink_gif(src: Path, name: str) -> Path:
+    """The animation at the size animate draws it (never resampled: a scaled GIF is larger
+    and blurred), with fewer colours while over LIMIT."""
     dest = OUT / name
-    scale = 1.0
-    while True:
-        frames = [f.convert("RGB") for f in ImageSequence.Iterator(Image.open(src))]
-        if scale < 1:
-            size = (round(frames[0].width * scale), round(frames[0].height * scale))
-            frames = [f.resize(size, Image.Resampling.LANCZOS) for f in frames]
-        palette = frames[len(frames) // 2].quantize(colors=64, dither=Image.Dither.NONE)
+    frames = [f.convert("RGB") for f in ImageSequence.Iterator(Image.open(src))]
+    if frames[0].width < GIF_MIN_WIDTH:
+        raise SystemExit(f"{src}: {frames[0].width} px wide, under {GIF_MIN_WIDTH}: unreadable")
+    for colors in (64, 32, 16):
+        palette = frames[len(frames) // 2].quantize(colors=colors, dither=Image.Dither.NONE)
         images = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
         images[0].save(dest, save_all=True, append_images=images[1:],
                        duration=Image.open(src).info.get("duration", 250), loop=0)  # fmt: skip
-        if dest.stat().st_size <= LIMIT or scale < 0.5:
-            return dest
-        scale *= 0.85
+        if dest.stat().st_size <= LIMIT:
+            break
+    return dest
+
+
+PICTURES = ("fig10.png", "fig11.png", "fig12.png", "fig8.png", "population.png", "run.gif")
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description="Regenerate the README's pictures.")
+    parser.add_argument("names", nargs="*", choices=[[], *PICTURES], metavar="NAME",
+                        help=f"only these ({', '.join(PICTURES)}; default all)")  # fmt: skip
+    wanted = set(parser.parse_args().names or PICTURES)
     OUT.mkdir(exist_ok=True)
+    made = []
     with tempfile.TemporaryDirectory() as tmp:
         t = Path(tmp)
         env = {**os.environ, "ACKERMANN_RESULTS": str(t / "results")}
-        ackermann("simulate", f"hydra.run.dir={t / 'fig10'}", env=env)
-        ackermann("simulate", "obstacles=dense", "plant=dynamic", "asymmetry=asymmetric",
-                  f"hydra.run.dir={t / 'fig11'}", env=env)  # fmt: skip
-        ackermann("sweep", "friction=0.2,0.4,0.6,0.8,0.9", "plant=dynamic", "surface=table5",
-                  "hydra/launcher=joblib", f"hydra.sweep.dir={t / 'fig12'}", env=env)  # fmt: skip
-        ackermann("train-residual", f"output={t / 'net.pt'}", f"hydra.run.dir={t / 'fig8'}",
-                  env=env)  # fmt: skip
-        ackermann("sweep", "--batch", "--samples", "256", "obstacles=dense", "plant=dynamic",
-                  "surface=table5", "friction=interval(0.2,0.9)",
-                  "asymmetry.steer_misalignment_deg=interval(-2,2)",
-                  "asymmetry.rear_stiffness_right=interval(0.6,1)",
-                  f"hydra.sweep.dir={t / 'population'}", env=env)  # fmt: skip
-        ackermann("animate", str(t / "fig11"), "--speed", "5", "--fps", "4", "--output",
-                  str(t / "run.gif"), env=env)  # fmt: skip
-        made = [
-            shrink_png(t / "fig10" / "closed_loop.png", "fig10.png"),
-            shrink_png(t / "fig11" / "closed_loop.png", "fig11.png"),
-            shrink_png(t / "fig12" / "fig12_lateral_acceleration.png", "fig12.png"),
-            shrink_png(t / "fig8" / "fig8.png", "fig8.png"),
-            shrink_png(t / "population" / "population_scatter.png", "population.png"),
-            shrink_gif(t / "run.gif", "run.gif"),
-        ]
+        if "fig10.png" in wanted:
+            ackermann("simulate", f"hydra.run.dir={t / 'fig10'}", env=env)
+            made.append(shrink_png(t / "fig10" / "closed_loop.png", "fig10.png"))
+        if wanted & {"fig11.png", "run.gif"}:  # the animation is of this run
+            ackermann("simulate", "obstacles=dense", "plant=dynamic", "asymmetry=asymmetric",
+                      f"hydra.run.dir={t / 'fig11'}", env=env)  # fmt: skip
+            if "fig11.png" in wanted:
+                made.append(shrink_png(t / "fig11" / "closed_loop.png", "fig11.png"))
+        if "fig12.png" in wanted:
+            ackermann("sweep", "friction=0.2,0.4,0.6,0.8,0.9", "plant=dynamic",
+                      "surface=table5", "hydra/launcher=joblib",
+                      f"hydra.sweep.dir={t / 'fig12'}", env=env)  # fmt: skip
+            made.append(shrink_png(t / "fig12" / "fig12_lateral_acceleration.png", "fig12.png"))
+        if "fig8.png" in wanted:
+            ackermann("train-residual", f"output={t / 'net.pt'}", f"hydra.run.dir={t / 'fig8'}",
+                      env=env)  # fmt: skip
+            made.append(shrink_png(t / "fig8" / "fig8.png", "fig8.png"))
+        if "population.png" in wanted:
+            ackermann("sweep", "--batch", "--samples", "256", "obstacles=dense", "plant=dynamic",
+                      "surface=table5", "friction=interval(0.2,0.9)",
+                      "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                      "asymmetry.rear_stiffness_right=interval(0.6,1)",
+                      f"hydra.sweep.dir={t / 'population'}", env=env)  # fmt: skip
+            made.append(shrink_png(t / "population" / "population_scatter.png",
+                                   "population.png"))  # fmt: skip
+        if "run.gif" in wanted:
+            ackermann("animate", str(t / "fig11"), "--speed", "10", "--fps", "3", "--output",
+                      str(t / "run.gif"), env=env)  # fmt: skip
+            made.append(shrink_gif(t / "run.gif", "run.gif"))
     for path in made:
         size = path.stat().st_size
         print(f"{path.relative_to(HERE.parent)}: {size / 1000:.0f} KB"

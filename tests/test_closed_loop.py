@@ -153,7 +153,7 @@ def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
     assert not law.nominal.flags.writeable and not law.packed_gains.flags.writeable
 
 
-# --- traction-aware tracking (issue 12, item 3) -------------------------------------------------
+# --- traction-aware tracking ---------------------------------------------------------------------
 
 
 def _dense_on_ice(*overrides: str):
@@ -169,10 +169,10 @@ def _dense_on_ice(*overrides: str):
 
 def test_traction_aware_tracking_drives_on_ice_and_the_ablation_spins_out():
     """mu = 0.1 (Table 5's 'very smooth'), dense map, asymmetric slip plant: the traction-aware
-    law and reference complete the course; the tracking of before (controller.traction_aware=
-    false, planner.max_jerk=null) asks drive forces that leave the rear tires no lateral grip,
-    and the robot spins into an obstacle. Without traction awareness but with the smooth
-    reference it gets round, with a larger error."""
+    law and reference complete the course; without both limits (controller.traction_aware=
+    false, planner.max_jerk=null) the law asks drive forces that leave the rear tires no
+    lateral grip, and the robot spins into an obstacle. Without traction awareness but with
+    the smooth reference it gets round, with a larger error."""
     aware = _dense_on_ice().run().metrics
     assert (aware["outcome"], aware["collisions"]) == ("completed", 0)
     before = _dense_on_ice("controller.traction_aware=false", "planner.max_jerk=null").run()

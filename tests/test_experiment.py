@@ -90,8 +90,8 @@ def test_reference_samples_give_one_per_state():
 
 
 def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
-    """A course starts the robot at its map's start and heading (issue 12: a user map whose
-    start was not the origin began the run at sim.x0, y0 = 0, inside a wall); a pose given by
+    """A course starts the robot at its map's start and heading (a user map whose start is
+    not the origin must not begin the run at sim.x0, y0 = 0, inside a wall); a pose given by
     sim.x0, y0, psi0 wins, but not one on an obstacle."""
     from ackermann.core.experiment import MapSpec, SimSettings
     from ackermann.core.params import ParameterError

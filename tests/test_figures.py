@@ -44,8 +44,13 @@ def _tick_texts(ax) -> list[str]:
             if t.get_text() and lo <= t.get_position()[1] <= hi]  # fmt: skip
 
 
-@pytest.mark.parametrize("errors", [[0.008, 0.009, 0.011, 0.015, 0.022],  # within a factor 3
-                                    [0.001, 0.004, 0.02, 0.1, 0.3]])  # over two decades
+@pytest.mark.parametrize(
+    "errors",
+    [
+        [0.008, 0.009, 0.011, 0.015, 0.022],  # within a factor 3
+        [0.001, 0.004, 0.02, 0.1, 0.3],  # over two decades
+    ],
+)
 def test_fig12_summary_panels_label_their_ticks_in_plain_decimals(tmp_path, errors):
     fig = figures.fig12(_fig12_rows(tmp_path, errors, "table5"), ["friction"])
     panels = _drawn(fig)
@@ -79,14 +84,15 @@ IDS = {"plant": "dynamic", "asymmetry": "symmetric", "friction": 0.8}
     ({**IDS, "unevenness": "table5", "friction": 0.5}, "μ=0.5, surface=table5"),
     ({**IDS, "unevenness": "flat"}, "μ=0.8 (adhesion limit), flat floor"),
     ({**IDS, "unevenness": "flat", "plant": "kinematic"},
-     "μ=0.8, flat floor (no effect: the no-slip plant)"),
+     "μ=0.8, flat floor (neither acts on the no-slip plant)"),
 ])  # fmt: skip
 def test_a_title_names_table5_surfaces_only_where_they_apply(ids, words):
     assert figures.ground_words(ids) == words
 
 
 def test_every_label_of_a_sweep_metric_figure_has_words_and_a_unit():
-    rows = [{"friction": mu, "seed": s, "status": "ok", "rms_error": 0.01 * float(mu) + int(s) * 1e-3,
+    rows = [{"friction": mu, "seed": s, "status": "ok",
+             "rms_error": 0.01 * float(mu) + int(s) * 1e-3,
              "rms_error_steady": 0.02, "max_error": 0.05, "a_lat_oscillation": 0.03,
              "min_clearance": 0.2, "turn_radius_asymmetry": 0.1}
             for mu in ("0.2", "0.8") for s in ("0", "1")]  # fmt: skip
@@ -107,11 +113,18 @@ def test_every_metric_a_figure_draws_has_words_and_a_unit():
 
 
 def test_aggregation_removes_only_its_own_figures_it_did_not_draw(tmp_path):
-    for name in ("fig12_lateral_acceleration.png", "fig12_lateral_acceleration.svg",
-                 "sweep_seed.png", "sweep_friction.png", "sweep_notes.png", "mine.png"):
+    for name in (
+        "fig12_lateral_acceleration.png",
+        "fig12_lateral_acceleration.svg",
+        "sweep_seed.png",
+        "sweep_friction.png",
+        "sweep_notes.png",
+        "mine.png",
+    ):
         (tmp_path / name).write_text("x")  # fmt: skip
     removed = figures.remove_stale_figures(
-        tmp_path, [figures.FIG12_STEM, "sweep_seed", "sweep_friction"], ["sweep_friction"])
+        tmp_path, [figures.FIG12_STEM, "sweep_seed", "sweep_friction"], ["sweep_friction"]
+    )
     assert sorted(p.name for p in removed) == ["fig12_lateral_acceleration.png",
                                                "fig12_lateral_acceleration.svg",
                                                "sweep_seed.png"]  # fmt: skip

@@ -202,7 +202,7 @@ def test_a_turn_test_in_a_population_gives_its_radii_run_alone(kind):
 
 
 def test_home_counts_only_after_the_goal():
-    """returned_home needs goal_reached (issue 12): with a goal tolerance the course never
+    """returned_home needs goal_reached: with a goal tolerance the course never
     meets, the robot still ends at the start, yet has not returned from the goal. Run alone
     and in a population alike."""
     tight = _experiment("obstacles=shapes", "sim.duration=60", "scenario.goal_tolerance=0.0001")

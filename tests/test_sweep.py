@@ -298,7 +298,7 @@ def test_two_sweeps_in_the_same_second_get_their_own_directories(results, monkey
 
 @pytest.mark.slow
 def test_concurrent_sweeps_do_not_mix(results):
-    """The reported case: two sweeps started together, each with its own directory, jobs and
+    """Two sweeps started together, each with its own directory, jobs and
     summary, and each reporting its own jobs."""
     cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", *FAST]
     pipe = subprocess.PIPE
