@@ -638,7 +638,8 @@ def _unit(metric: str) -> str:
 
 
 def key_label(key: str) -> str:
-    """A swept key as an axis label, with its unit where the key's name gives it."""
+    """A swept key as an axis label, e.g. ``asymmetry.steer_misalignment_deg`` -> "steer
+    misalignment [deg]", with its unit where the key's name gives it."""
     name = key.rsplit(".", 1)[-1]
     unit = ("-" if key in ("friction", "seed") or name.startswith(("rear_stiffness",
             "steer_gain", "drive_torque")) else "deg" if name.endswith("_deg") else
@@ -646,7 +647,10 @@ def key_label(key: str) -> str:
             "time" in name else "kg" if name == "mass" else "V" if "voltage" in name else
             "m" if name in ("initial_offset", "track", "wheelbase", "wheel_radius") else
             "rad" if name == "initial_heading_offset" else "")  # fmt: skip
-    label = "friction μ" if key == "friction" else key
+    if name == "duration":
+        unit = "s"
+    # the key's own name in words (its group and unit suffix dropped): it reads across a panel
+    label = "friction μ" if key == "friction" else name.removesuffix("_deg").replace("_", " ")
     return f"{label} [{unit}]" if unit else label
 
 

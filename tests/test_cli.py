@@ -580,6 +580,7 @@ def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
         gif = Image.open(run_dir / "animation.gif")
         seconds = 4 if name == "loop" else 6
         assert gif.n_frames == seconds * 5 + 1  # a frame every 0.2 s of simulated time
+        assert gif.height >= 400  # 4 in at 100 dpi: its 8-pt labels are ~11 px high
         assert f"animation: {run_dir / 'animation.gif'} ({seconds * 5 + 1} frames" in out.output
     (tmp_path / "loop" / "FAILED").write_text("interrupted (Ctrl-C)\n")
     import shutil

@@ -130,3 +130,13 @@ def test_aggregation_removes_only_its_own_figures_it_did_not_draw(tmp_path):
                                                "sweep_seed.png"]  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.png", "sweep_friction.png",
                                                           "sweep_notes.png"]  # fmt: skip
+
+
+@pytest.mark.parametrize(("key", "label"), [
+    ("friction", "friction μ [-]"),
+    ("asymmetry.steer_misalignment_deg", "steer misalignment [deg]"),
+    ("asymmetry.rear_stiffness_right", "rear stiffness right [-]"),
+    ("sim.duration", "duration [s]"),
+])  # fmt: skip
+def test_a_swept_key_reads_as_words_with_its_unit(key, label):
+    assert figures.key_label(key) == label
