@@ -104,7 +104,7 @@ def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: 
     ax_path.set_aspect("equal", adjustable="datalim")
     ax_path.set_xlabel("x [m]")
     ax_path.set_ylabel("y [m]")
-    ax_path.set_title(f"Paths (|R_L - R_R| / R = {result.radius_asymmetry:.3g})", fontsize=9)
+    ax_path.set_title(f"Paths ($|R_L - R_R|\\,/\\,R$ = {result.radius_asymmetry:.3g})", fontsize=9)
     ax_path.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False,
                    fontsize=7)  # below the circles, never on them  # fmt: skip
     ax_delta.set_ylabel("steering angle δ [deg]")
@@ -112,8 +112,8 @@ def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: 
     ax_speed.set_ylabel("speed $V_x$ [m/s]")
     ax_speed.set_xlabel("time t [s]")
     ax_speed.legend(loc="best")
-    fig.suptitle(
-        f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}, {ground_words(ids)}",
+    fig.suptitle(  # two lines: the ground's words would not fit the width beside the rest
+        f"Turn test: plant={ids['plant']}, asymmetry={ids['asymmetry']}\n{ground_words(ids)}",
         fontsize=10,
     )
     return fig
