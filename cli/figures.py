@@ -820,8 +820,8 @@ def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
                 ax.set_title(labels[g], fontsize=7)
             fig.colorbar(image, ax=ax, label=f"mean {metric_label(metric)}", shrink=0.9)
     seeds = "seeds" if any("seed" in r for r in rows) else "points"
-    fig.suptitle(f"Population: {keys[0]} × {keys[1]} (each cell: the mean over its {seeds})",
-                 fontsize=10)  # fmt: skip
+    fig.suptitle(f"Population: {key_label(keys[0])} × {key_label(keys[1])} (each cell: the "
+                 f"mean over its {seeds})", fontsize=10)  # fmt: skip
     return fig
 
 

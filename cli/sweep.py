@@ -213,8 +213,9 @@ def _check_launcher(overrides: list[str]) -> None:
 @contextmanager
 def _preflighted() -> Iterator[None]:
     """Hydra's basic sweeper composes every point once more before it launches them (its own
-    early check; ~0.15 s a point, facebookresearch/hydra#1324). The pre-flight has just composed and
-    checked every point, a stricter check, so within this call that second pass is skipped."""
+    early check; ~0.15 s a point, facebookresearch/hydra#1324). The pre-flight has just
+    composed and checked every point, a stricter check, so within this call that second pass
+    is skipped."""
     Plugins.instance()  # discovery (re)loads the plugin modules: patch the class it loaded
     sweeper = sys.modules["hydra._internal.core_plugins.basic_sweeper"].BasicSweeper
     own = sweeper.__dict__.get("validate_batch_is_legal")  # None: inherited
