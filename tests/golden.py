@@ -3,11 +3,11 @@ and compared. Used by ``test_golden.py`` and ``data/record_golden.py``.
 
 Every case records the platform it was made on: the CPU architecture, the CPU numba compiled
 for (its name and features: ``NUMBA_CPU_NAME``/``NUMBA_CPU_FEATURES`` or the host's), the CPU
-it ran on, the C library, numpy and numba. Where this machine's platform is a case's own, the case must come
-out bit for bit (array digests, metrics' ``repr``). Elsewhere another instruction set
-contracts other multiply-adds into FMAs and another libm rounds its last bit otherwise; the
-closed loop carries those differences on, so a case is compared within ``REL_TOL``: sized from
-the spread measured between compile targets and CPUs (``benchmarks/golden_spread.py``), and
+it ran on, the C library, numpy and numba. Where this machine's platform is a case's own,
+the case must come out bit for bit (array digests, metrics' ``repr``). Elsewhere the last
+bits of a step may differ (another machine's math library rounds otherwise) and the closed
+loop carries the difference on, so a case is compared within ``REL_TOL``: sized from the
+spread measured between machines and compile targets (``benchmarks/golden_spread.py``), and
 tight enough that a real change fails it (``test_golden.py`` proves that with perturbed
 parameters).
 """

@@ -53,9 +53,10 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
     }
     assert all(r["status"] == "ok" for r in rows)
     assert all(float(r["job_seconds"]) > 0 for r in rows)  # each job's own wall time
+    assert [r["dir"] for r in rows] == [str(sweep_dir / k) for k in ("0", "1", "2", "3")]
     for r in rows:  # each job wrote what simulate writes, in its own directory
-        assert (Path(r["dir"]) / "metrics.csv").is_file()
-        assert (Path(r["dir"]) / ".hydra" / "overrides.yaml").is_file()
+        assert (sweep_dir / r["dir"] / "metrics.csv").is_file()
+        assert (sweep_dir / r["dir"] / ".hydra" / "overrides.yaml").is_file()
         asym = float(r["turn_radius_asymmetry"])
         assert (asym < 1e-9) == (r["asymmetry"] == "symmetric")
     assert (sweep_dir / "multirun.yaml").is_file()
@@ -163,11 +164,12 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     assert out.exit_code == 1
     assert ("2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated "
             "divergence") in out.output  # fmt: skip
-    rows = _summary(the_sweep_dir(results))
+    sweep_dir = the_sweep_dir(results)
+    rows = _summary(sweep_dir)
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
     assert float(rows[1]["job_seconds"]) > 0
-    assert (Path(rows[1]["dir"]) / "FAILED").is_file()
-    assert not (Path(rows[1]["dir"]) / "metrics.csv").exists()
+    assert (sweep_dir / rows[1]["dir"] / "FAILED").is_file()
+    assert not (sweep_dir / rows[1]["dir"] / "metrics.csv").exists()
 
 
 def test_resume_reruns_only_unfinished_jobs(results):
@@ -227,9 +229,18 @@ def test_aggregate_rebuilds_the_summary(results):
     assert out.exit_code == 0
     sweep_dir = the_sweep_dir(results)
     (sweep_dir / "summary.csv").unlink()
+    assert (sweep_dir / "sweep_friction.png").is_file()
+    # figures this aggregation will not draw (Fig. 12 of a closed loop, a key not swept
+    # now), and the user's own files
+    stale = ["fig12_lateral_acceleration.png", "sweep_scenario.svg", "sweep_sim_duration.png"]
+    mine = ["sweep_notes.png", "my_figure.png"]
+    for name in stale + mine:
+        (sweep_dir / name).write_text("x")
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     assert out.exit_code == 0
     assert len(_summary(sweep_dir)) == 2
+    assert not any((sweep_dir / name).exists() for name in stale)
+    assert all((sweep_dir / name).is_file() for name in [*mine, "sweep_friction.png"])
     bad = runner.invoke(app, ["sweep", "--aggregate", str(results / "nowhere")])
     assert bad.exit_code == 2
 
@@ -287,7 +298,7 @@ def test_two_sweeps_in_the_same_second_get_their_own_directories(results, monkey
 
 @pytest.mark.slow
 def test_concurrent_sweeps_do_not_mix(results):
-    """The reported case: two sweeps started together, each with its own directory, jobs and
+    """Two sweeps started together, each with its own directory, jobs and
     summary, and each reporting its own jobs."""
     cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", *FAST]
     pipe = subprocess.PIPE
@@ -362,7 +373,9 @@ def test_a_custom_job_subdir_is_summarised_and_resumed(results):
     rows = _summary(sweep_dir)
     assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
         ("0", "0.2", "ok"), ("1", "0.3", "ok")]  # fmt: skip
+    assert all(Path(r["dir"]).parent == sweep_dir for r in rows)
     assert all(Path(r["dir"]).name.startswith("friction=") for r in rows)
+    assert all((Path(r["dir"]) / "metrics.csv").is_file() for r in rows)
     again = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert again.exit_code == 0 and "2 of 2 jobs succeeded" in again.output
 
