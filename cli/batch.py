@@ -36,11 +36,9 @@ import json
 import math
 import os
 import sys
-import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,10 +67,12 @@ from .jobs import (
     RESUME_ENV,
     check_results_root,
     claim,
-    clock,
+    progress_every,
+    progress_line,
     progress_setting,
     say_if_first_run,
     sweep_job,
+    watching,
 )
 from .runner import (
     check_user_configs,
@@ -113,7 +113,6 @@ SLICE = 128  # closed-loop robots per compiled call (turn tests: 4x): Ctrl-C is 
 # so that a progress line (and Ctrl-C) comes every few seconds whatever a robot costs.
 SLICE_SECONDS = 2.0
 SLICE_RANGE = (16, 4096)
-PROGRESS_EVERY = 5.0  # [s] at most one progress line this often (ACKERMANN_PROGRESS_EVERY)
 PROGRESS_FILE = ".progress"  # "<robots done> <robots>" of a running shard, in its directory
 
 
@@ -582,7 +581,16 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:
-        with _preflighted(), watching(sweep_dir, plan, overrides):
+        with (
+            _preflighted(),
+            watching(
+                overrides,
+                "sweep",
+                len(plan["points"]),
+                "robots",
+                lambda: shard_robots_done(sweep_dir),
+            ),
+        ):
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
@@ -664,14 +672,6 @@ def _closed_loop_columns() -> list[str]:
     return names
 
 
-def progress_every() -> float:
-    """Seconds between progress lines: ``ACKERMANN_PROGRESS_EVERY`` or PROGRESS_EVERY."""
-    try:
-        return max(0.0, float(os.environ.get("ACKERMANN_PROGRESS_EVERY", PROGRESS_EVERY)))
-    except ValueError:
-        return PROGRESS_EVERY
-
-
 class Ticker:
     """A shard's progress: at most one line every ``every`` seconds (the first after as long),
     with robots done, elapsed time and an estimate of the time left, and a last line when a
@@ -704,52 +704,19 @@ class Ticker:
         now = self.clock()
         if now - self.last < self.every and not (done >= self.total and self.talked):
             return
-        self.say(progress_line(self.label, done, self.total, now - self.start))
+        self.say(progress_line(self.label, done, self.total, "robots", now - self.start))
         self.last, self.talked = now, True
 
 
-def progress_line(label: str, done: int, total: int, elapsed: float) -> str:
-    left = (f", about {clock(elapsed / done * (total - done))} left" if 0 < done < total
-            else "")  # fmt: skip
-    return f"{label}: {done} of {total} robots done ({clock(elapsed)} elapsed{left})"
-
-
-@contextmanager
-def watching(sweep_dir: Path, plan: dict[str, Any], settings: list[str]) -> Iterator[None]:
-    """While the shards run on a launcher whose jobs print elsewhere (submitit, Ray: not the
-    basic or joblib launcher, whose jobs print here), a thread of this process sums the
-    shards' ``.progress`` records and prints the sweep's progress, at most every few
-    seconds, when it changed."""
-    launcher = next((o.split("=", 1)[1] for o in settings if override_key(o) == "hydra/launcher"),
-                    "basic")  # fmt: skip
-    if launcher in ("basic", "joblib"):
-        yield
-        return
-    total = len(plan["points"])
-    stop = threading.Event()
-    start = time.perf_counter()
-
-    def watch() -> None:
-        shown = -1
-        while not stop.wait(max(0.2, progress_every())):
-            done = 0
-            for record in sweep_dir.glob(f"*/{PROGRESS_FILE}"):
-                try:
-                    done += int(record.read_text().split()[0])
-                except (OSError, ValueError, IndexError):
-                    continue
-            if done != shown:
-                print(progress_line("sweep", min(done, total), total,
-                                    time.perf_counter() - start), flush=True)  # fmt: skip
-                shown = done
-
-    thread = threading.Thread(target=watch, name="ackermann-progress", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        thread.join(timeout=1.0)
+def shard_robots_done(sweep_dir: Path) -> int:
+    """Robots done over the sweep's running and finished shards (their ``.progress``)."""
+    done = 0
+    for record in sweep_dir.glob(f"*/{PROGRESS_FILE}"):
+        try:
+            done += int(record.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+    return done
 
 
 def in_slices(run: Callable[[int, int], Any], total: int, first: int, tick: Ticker,

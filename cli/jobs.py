@@ -14,6 +14,7 @@ import logging
 import os
 import re
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
@@ -215,9 +216,85 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
     print(f"run directory: {run_dir}")
 
 
-def progress_setting(jobs: int, unit: str) -> str:
-    """The Hydra override that gives every job of a sweep of ``jobs`` its progress line."""
-    return f"++hydra.job.env_set.{PROGRESS_ENV}='{jobs} {unit} {time.time():.3f}'"
+def progress_setting(jobs: int, unit: str, start: float | None = None) -> str:
+    """The Hydra override that gives every job of a sweep of ``jobs`` its progress line
+    (``start``: the sweep's ``time.time()``, which names its progress file)."""
+    start = time.time() if start is None else start
+    return f"++hydra.job.env_set.{PROGRESS_ENV}='{jobs} {unit} {start:.3f}'"
+
+
+def jobs_done(sweep_dir: Path, start: float) -> int:
+    """How many jobs of the sweep run that started at ``start`` have finished (its progress
+    file's records)."""
+    try:
+        return (sweep_dir / f".progress-{start:.3f}").stat().st_size // RECORD
+    except OSError:
+        return 0
+
+
+def prints_here(settings: list[str]) -> bool:
+    """Whether the jobs of a multirun with these Hydra settings print to this terminal: the
+    basic launcher runs them in this process, joblib's workers share its output; submitit's
+    and Ray's jobs print to their own logs."""
+    chosen = [value.strip() for key, _, value in (o.partition("=") for o in settings)
+              if key.lstrip("+~").strip() == "hydra/launcher"]  # fmt: skip
+    return not chosen or chosen[-1] in ("basic", "joblib")
+
+
+@contextmanager
+def watching(settings: list[str], label: str, total: int, unit: str,
+             done: Callable[[], int]) -> Iterator[None]:  # fmt: skip
+    """While a multirun's jobs print elsewhere (``prints_here`` false), a thread of this
+    process prints ``done()`` of ``total`` at most every few seconds (``ACKERMANN_PROGRESS_
+    EVERY``, default 5), when it changed: the terminal sees the sweep advance."""
+    if prints_here(settings):
+        yield
+        return
+    stop = threading.Event()
+    start = time.perf_counter()
+    shown = [0]  # the count last printed (nothing printed for none done)
+
+    def show() -> None:
+        try:
+            now = min(int(done()), total)
+        except Exception:  # noqa: BLE001 (progress is a courtesy: never fails the sweep)
+            return
+        if now != shown[0]:
+            print(progress_line(label, now, total, unit, time.perf_counter() - start),
+                  flush=True)  # fmt: skip
+            shown[0] = now
+
+    def watch() -> None:
+        while not stop.wait(max(0.2, progress_every())):
+            show()
+
+    thread = threading.Thread(target=watch, name="ackermann-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=1.0)
+        if not thread.is_alive():
+            show()  # where the sweep ended, if the last interval moved it
+
+
+PROGRESS_EVERY = 5.0  # [s] at most one progress line this often (ACKERMANN_PROGRESS_EVERY)
+
+
+def progress_every() -> float:
+    """Seconds between progress lines: ``ACKERMANN_PROGRESS_EVERY`` or PROGRESS_EVERY."""
+    try:
+        return max(0.0, float(os.environ.get("ACKERMANN_PROGRESS_EVERY", PROGRESS_EVERY)))
+    except ValueError:
+        return PROGRESS_EVERY
+
+
+def progress_line(label: str, done: int, total: int, unit: str, elapsed: float) -> str:
+    """``<label>: <done> of <total> <unit> done (<elapsed> elapsed, about <left> left)``."""
+    left = (f", about {clock(elapsed / done * (total - done))} left" if 0 < done < total
+            else "")  # fmt: skip
+    return f"{label}: {done} of {total} {unit} done ({clock(elapsed)} elapsed{left})"
 
 
 def say_progress(sweep_dir: Path, num: int) -> None:

@@ -31,7 +31,15 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, figures
 from .errors import UsageError, stopped
 from .files import JOB_TIME, as_number, disk_error, late_last, write_csv
-from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
+from .jobs import (
+    RESUME_ENV,
+    check_results_root,
+    claim,
+    jobs_done,
+    progress_setting,
+    say_if_first_run,
+    watching,
+)
 from .runner import (
     as_run,
     check_user_configs,
@@ -179,11 +187,13 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
+    start = time.time()
     hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}", progress_setting(count, "jobs"),
-                  *flags]  # fmt: skip
+                  f"++hydra.job.env_set.{RESUME_ENV}={flag}",
+                  progress_setting(count, "jobs", start), *flags]  # fmt: skip
     try:
-        with _preflighted():
+        with _preflighted(), watching(overrides, "sweep", count, "jobs",
+                                      lambda: jobs_done(sweep_dir, start)):  # fmt: skip
             run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)

@@ -327,9 +327,14 @@ def test_a_sharded_study_on_submitit_local(tmp_path):
            "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
            "asymmetry.rear_stiffness_right=0.7,0.8,0.9,1.0", "hydra/launcher=submitit_local",
            "hydra.launcher.timeout_min=10"]  # fmt: skip
+    env["ACKERMANN_PROGRESS_EVERY"] = "0"  # every line (the watcher still waits 0.2 s)
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
+    # submitit's jobs print to their logs; the sweep's own process says how far it is
+    assert "sweep: 4 of 4 robots done" in done.stdout, done.stdout
     sweep_dir = the_sweep_dir(root)
+    logs = "".join(p.read_text() for p in (sweep_dir / ".submitit").rglob("*_log.out"))
+    assert "shard 0: 2 of 2 robots done" in logs  # each shard's own line, in its log
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows] == ["ok"] * 4 and [r["shard"] for r in rows] == [
         "0", "0", "1", "1"]  # fmt: skip

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 
 import pytest
 from typer.testing import CliRunner
@@ -121,3 +122,39 @@ def test_no_compile_note_where_kernels_load_from_numbas_fallback(tmp_path):
         )
         assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize("settings, here", [
+    ([], True),
+    (["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], True),
+    (["hydra/launcher=submitit_local"], False),
+    (["hydra/launcher=submitit_slurm", "hydra/launcher=basic"], True),  # the last one counts
+    (["hydra/launcher=ray"], False),
+])  # fmt: skip
+def test_which_launchers_print_to_this_terminal(settings, here):
+    from ackermann.cli.jobs import prints_here
+
+    assert prints_here(settings) is here
+
+
+def test_the_sweeps_own_process_prints_progress_for_jobs_elsewhere(capsys, monkeypatch):
+    """With a launcher whose jobs print to their own logs, a thread of the sweep's process
+    prints the count as it changes, and where it ended; with the basic launcher, nothing."""
+    from ackermann.cli.jobs import watching
+
+    monkeypatch.setenv("ACKERMANN_PROGRESS_EVERY", "0")
+    counts = iter([1, 1, 2, 3])
+    seen = ""
+    with watching(["hydra/launcher=submitit_local"], "sweep", 4, "jobs",
+                  lambda: next(counts, 4)):  # fmt: skip
+        for _ in range(400):  # until the thread has looked a few times (a hang guard only)
+            seen += capsys.readouterr().out
+            if "4 of 4" in seen:
+                break
+            threading.Event().wait(0.05)
+    seen += capsys.readouterr().out
+    lines = [line.split(" (")[0] for line in seen.splitlines()]
+    assert lines == [f"sweep: {k} of 4 jobs done" for k in (1, 2, 3, 4)]
+    with watching([], "sweep", 4, "jobs", lambda: 4):
+        pass
+    assert capsys.readouterr().out == ""

@@ -262,6 +262,9 @@ def test_parallel_and_cluster_launchers(tmp_path, launcher):
     assert out.returncode == 0, out.stderr[-2000:]
     rows = _summary(the_sweep_dir(root))
     assert [r["status"] for r in rows] == ["ok", "ok"]
+    # the jobs' progress reaches this terminal: joblib's workers print here, submitit's jobs
+    # to their logs (the sweep's own process prints the count for them)
+    assert "sweep: 2 of 2 jobs done" in out.stdout, out.stdout
 
 
 def test_closed_loop_friction_sweep_draws_fig12(results):
