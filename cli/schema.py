@@ -164,7 +164,6 @@ SCHEMAS: dict[str, type] = {
     "network": NetworkConfig,
     "train": TrainSchema,
     "sensors": SensorsSchema,
-    "output": OutputConfig,
 }
 # the core dataclass each group configures (tests check every preset against it)
 CORE_CLASSES: dict[str, type] = {

@@ -19,6 +19,9 @@ defaults:
 
 friction: 0.8   # mu, tire-ground adhesion limit (Table 5: 0.1 very smooth ... 0.9 extremely uneven)
 seed: 0         # recorded with every run; used by the stochastic parts (surface, sweeps)
+output:         # the optional files of a run (metrics.csv, run.json and the config always)
+  figures: true     # the Fig. 10/11 panels or the turn test's figure (PNG and SVG)
+  timeseries: true  # timeseries.csv, one row per step (animate needs it)
 
 hydra:
   run:

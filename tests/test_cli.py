@@ -463,18 +463,17 @@ def test_ways_around_the_run_directory_claim_are_closed(tmp_path):
         assert out.exit_code == 2 and message in out.output, out.output
 
 
-def test_the_first_run_says_it_compiles(tmp_path, monkeypatch, capsys):
-    from numba.core import config
+def test_the_first_run_says_what_it_compiles(monkeypatch, capsys):
+    """The note names the cold kernel families (tests/test_progress.py checks which are cold);
+    none cold: nothing said."""
+    from ackermann.cli import jobs
 
-    from ackermann.cli.jobs import say_if_first_run
-
-    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "cache"))
-    say_if_first_run("simulate")
-    assert capsys.readouterr().err.startswith("ackermann simulate: note: first run with these "
-                                              "core sources: compiling")  # fmt: skip
-    (tmp_path / "cache" / "core_x").mkdir(parents=True)
-    (tmp_path / "cache" / "core_x" / "plant.step-1.py311.nbi").write_bytes(b"")
-    say_if_first_run("simulate")
+    monkeypatch.setattr(jobs, "cold_kernels", lambda families: ["closed loop"])
+    jobs.say_if_first_run("simulate")
+    assert capsys.readouterr().err.startswith("ackermann simulate: note: compiling the closed "
+                                              "loop kernels for this CPU")  # fmt: skip
+    monkeypatch.setattr(jobs, "cold_kernels", lambda families: [])
+    jobs.say_if_first_run("simulate")
     assert capsys.readouterr().err == ""
 
 
