@@ -67,7 +67,10 @@ from .jobs import (
     RESUME_ENV,
     check_results_root,
     claim,
+    exit_code,
+    launching,
     progress_setting,
+    say,
     say_if_first_run,
     sweep_job,
 )
@@ -532,7 +535,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
         for note in plan["notes"][:5]:
             print(f"ackermann sweep: note: {note}", file=sys.stderr)
-        print(
+        say(
             f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
             f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
             f"shard{'s' if n_shards != 1 else ''} of at most "
@@ -547,16 +550,16 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
 
         left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
         points_left = sum(len(plan["shards"][k]["points"]) for k in left)
-        print(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
-              f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
-              f"-> {sweep_dir}")  # fmt: skip
+        say(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
+            f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
+            f"-> {sweep_dir}")  # fmt: skip
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
                   f"hydra.sweep.dir={quote(str(sweep_dir.resolve()))}", "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:
-        with _preflighted():
+        with _preflighted(), launching():
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
@@ -571,8 +574,8 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         summary = aggregate(sweep_dir)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return 1
-    return report(summary, sweep_dir)
+        return exit_code(1)
+    return exit_code(report(summary, sweep_dir))
 
 
 def _check_settings(settings: list[str]) -> None:
@@ -602,9 +605,9 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     """Print where the summary is and the points that failed; the exit code."""
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
-    print(f"summary: {sweep_dir / 'summary.csv'}")
+    say(f"summary: {sweep_dir / 'summary.csv'}")
     if not failed:
-        print(f"{len(rows)} of {len(rows)} points succeeded")
+        say(f"{len(rows)} of {len(rows)} points succeeded")
         return 0
     account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""

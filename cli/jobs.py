@@ -25,7 +25,7 @@ from numba.core import config as numba_config
 
 import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
 
-from .errors import SIGNALS, Terminated, UsageError, stopped
+from .errors import SIGNALS, OutputClosed, Terminated, UsageError, stopped
 from .files import JOB_TIME, disk_error, mark_failed, write_job_time
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
@@ -37,6 +37,7 @@ Work = Callable[[Path, dict[str, Any]], Any]  # work(run_dir, config-group choic
 
 
 LOG = logging.getLogger("ackermann")
+SWEEP_PROCESS = {"pid": -1}  # the process that launches a sweep's jobs (see output_closed)
 _ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 
 
@@ -85,6 +86,59 @@ def logged() -> Iterator[None]:
             yield
     finally:
         logging.raiseExceptions = raising
+
+
+def output_closed() -> None:
+    """The reader of stdout went away (``ackermann sweep ... | head``): what this process
+    writes there from now on is discarded (no later line fails, and no logging handler prints
+    a traceback), and a sweep launched from this process stops before its next job."""
+    SIGNALS["output_closed"] = True
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(fd, sys.stdout.fileno())
+        finally:
+            os.close(fd)
+    except (OSError, ValueError):  # no file descriptor (a test's captured stdout): nothing to do
+        pass
+
+
+def say(text: str) -> None:
+    """Print ``text`` on stdout at once; a closed output pipe is noted (:func:`output_closed`),
+    never raised."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        output_closed()
+
+
+@contextmanager
+def launching() -> Iterator[None]:
+    """Around the launch of a sweep's jobs, in the process that launches them: if its output
+    pipe closes, the sweep stops there before its next job (a job in a worker process of a
+    parallel launcher runs on, its lines going nowhere), and a logging handler's write to
+    the closed pipe (Hydra's launcher logs each job) prints no traceback."""
+    SIGNALS["output_closed"] = False
+    SWEEP_PROCESS["pid"] = os.getpid()
+    raising = logging.raiseExceptions
+    logging.raiseExceptions = False
+    try:
+        yield
+    finally:
+        logging.raiseExceptions = raising
+        SWEEP_PROCESS["pid"] = -1
+
+
+def exit_code(code: int) -> int:
+    """A sweep's exit code: ``code``, or 141 (as a shell reports SIGPIPE) when its output pipe
+    was closed on the way (its files are complete all the same)."""
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        output_closed()
+    except (OSError, ValueError):
+        pass
+    return 141 if SIGNALS["output_closed"] else code
 
 
 def say_if_first_run(command: str) -> None:
@@ -237,17 +291,22 @@ def sweep_job(work: Work, done: Callable[[Path], bool] = finished) -> str:
     hc = HydraConfig.get()
     with logged():
         outcome = _sweep_job(work, hc, done)  # Ctrl-C: no progress line, the sweep stops
-        say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
+        try:
+            say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
+        except BrokenPipeError:  # the job is done; the next one is not started
+            output_closed()
     return outcome
 
 
 def _sweep_job(work: Work, hc: Any, finished_before: Callable[[Path], bool]) -> str:
     if SIGNALS["terminated"]:  # a SIGTERM that a callback swallowed: no further job starts
         raise Terminated
+    if SIGNALS["output_closed"] and os.getpid() == SWEEP_PROCESS["pid"]:
+        raise OutputClosed  # as SIGPIPE would stop it, but between jobs: nothing half-written
     run_dir = Path(hc.runtime.output_dir)
     done = finished_before(run_dir)
     if os.environ.get(RESUME_ENV) == "1" and done:
-        print(f"job {hc.job.num}: finished before, skipped")
+        say(f"job {hc.job.num}: finished before, skipped")
         return "skipped"
     for stale in ("FAILED", "metrics.csv", JOB_TIME):
         (run_dir / stale).unlink(missing_ok=True)
@@ -257,6 +316,13 @@ def _sweep_job(work: Work, hc: Any, finished_before: Callable[[Path], bool]) -> 
     except KeyboardInterrupt as exc:  # the whole sweep stops; this job is not finished
         mark_failed(run_dir, stopped(exc)[0])
         raise
+    except BrokenPipeError:  # a line to a closed output pipe: the job's files say if it is done
+        output_closed()
+        write_job_time(run_dir, time.perf_counter() - start)
+        if finished_before(run_dir):  # complete before the line that failed
+            return "ok"
+        mark_failed(run_dir, stopped(OutputClosed())[0])
+        return "failed"
     except Exception as exc:  # noqa: BLE001 (recorded; the sweep reports it on one line)
         reason = str(exc) if isinstance(exc, UsageError) else f"{type(exc).__name__}: {exc}"
         mark_failed(run_dir, reason)

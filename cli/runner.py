@@ -28,7 +28,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from . import commands
 from .errors import UsageError
 from .files import disk_error
-from .jobs import check_results_root, claim, say_if_first_run
+from .jobs import check_results_root, claim, output_closed, say_if_first_run
 from .schema import register, unknown_key_message
 
 __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
@@ -304,6 +304,9 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
     except SystemExit as exc:
         code = exc.code
         return code if isinstance(code, int) else (0 if code is None else 1)
+    except BrokenPipeError:  # a line to stdout whose reader went away (`... | head`)
+        output_closed()
+        return 141
     except OSError as exc:  # Hydra's own files (.hydra/, the log) on a full or read-only disk
         where = exc.filename or "the results directory"
         print(f"ackermann: {disk_error(exc, where)} (Hydra writing the run's .hydra/ files)",

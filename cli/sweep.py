@@ -31,7 +31,16 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, figures
 from .errors import UsageError, stopped
 from .files import JOB_TIME, as_number, disk_error, late_last, write_csv
-from .jobs import RESUME_ENV, check_results_root, claim, progress_setting, say_if_first_run
+from .jobs import (
+    RESUME_ENV,
+    check_results_root,
+    claim,
+    exit_code,
+    launching,
+    progress_setting,
+    say,
+    say_if_first_run,
+)
 from .runner import (
     as_run,
     check_user_configs,
@@ -174,7 +183,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
     say_if_first_run("sweep")
-    print(f"sweep: {count} jobs -> {sweep_dir}")
+    say(f"sweep: {count} jobs -> {sweep_dir}")
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
@@ -183,20 +192,23 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}", progress_setting(count, "jobs"),
                   *flags]  # fmt: skip
     try:
-        with _preflighted():
+        with _preflighted(), launching():
             run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         print(f"ackermann sweep: {reason.split(' (')[0]}; the finished jobs are kept: "
               f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
-        aggregate(sweep_dir)
+        try:
+            aggregate(sweep_dir)
+        except UsageError:  # e.g. stopped before any job wrote its directory
+            pass
         return code
     try:
         summary = aggregate(sweep_dir)
     except UsageError as exc:  # e.g. every job failed before writing its directory
         print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return 1
-    return report(summary, sweep_dir)
+        return exit_code(1)
+    return exit_code(report(summary, sweep_dir))
 
 
 def _check_launcher(overrides: list[str]) -> None:
@@ -266,17 +278,17 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
-    print(f"summary: {sweep_dir / 'summary.csv'}")
+    say(f"summary: {sweep_dir / 'summary.csv'}")
     scored = [r for r in rows if r["status"] == "ok" and "best_validation_loss" in r
               and as_number(r.get("validation_loss")) is not None]  # fmt: skip
     if scored:  # a grid search of train-residual: the paper chose by validation loss
         # the final epoch's: the weights residual.pt holds
         best = min(scored, key=lambda r: as_number(r["validation_loss"]) or 0.0)
-        print(f"best by validation loss: job {best['job']} {best['point']} "
-              f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
-              f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
+        say(f"best by validation loss: job {best['job']} {best['point']} "
+            f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
+            f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
-        print(f"{ok} of {len(rows)} jobs succeeded")
+        say(f"{ok} of {len(rows)} jobs succeeded")
         return 0
     account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""

@@ -376,6 +376,33 @@ def test_sigterm_stops_a_batch_within_seconds(tmp_path):
     assert not (sweep_dir / "0" / "points.csv").exists()
 
 
+@pytest.mark.slow
+def test_a_closed_output_pipe_keeps_finished_shards_and_the_summary(tmp_path):
+    """``ackermann sweep --batch ... | head -1``: the shard that saw the pipe closed had
+    finished (its points stay ok), the next one is not started, the summary is written,
+    no traceback, exit 141; --resume runs the rest."""
+    from test_sweep import closed_after_first_line
+
+    root = tmp_path / "results"
+    code, first, err = closed_after_first_line(
+        ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
+         "robot.mass=1.4,1.6,1.8,2.0"], root)  # fmt: skip
+    assert first.startswith("sweep --batch: 4 points (grid)")
+    assert code == 141, err
+    assert "Traceback" not in err and "Logging error" not in err
+    sweep_dir = the_sweep_dir(root)
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows[:2]] == ["ok", "ok"]
+    assert not (sweep_dir / "0" / "FAILED").exists()
+    assert all(r["status"] == "ok" or r["reason"].startswith("shard 1 did not")
+               for r in rows[2:])  # fmt: skip
+    env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
+    done = subprocess.run([sys.executable, "-m", "ackermann.cli", "sweep", "--resume",
+                           str(sweep_dir)], capture_output=True, text=True, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert [r["status"] for r in _rows(sweep_dir / "summary.csv")] == ["ok"] * 4
+
+
 def test_review_cases_are_refused_on_one_line(results):
     """Settings a batch sweep cannot honour: an interpolation (resolved with the group, before
     the point's values are set), a shard directory layout of the user's, batch options with

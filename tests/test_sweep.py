@@ -240,6 +240,35 @@ def _cli(*args, env_root):
                           capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
 
 
+def closed_after_first_line(args: list[str], root: Path) -> tuple[int, str, str]:
+    """(exit code, first line, stderr) of ``ackermann ARGS`` whose stdout is read for one
+    line and then closed, as ``ackermann ... | head -1`` does."""
+    env = dict(os.environ, ACKERMANN_RESULTS=str(root))
+    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    return proc.wait(timeout=300), first, err
+
+
+@pytest.mark.slow
+def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(results):
+    code, first, err = closed_after_first_line(["sweep", "friction=0.2,0.4,0.6", *FAST], results)
+    assert first.startswith("sweep: 3 jobs -> ")
+    assert code == 141, err  # as a shell reports SIGPIPE
+    assert "Traceback" not in err and "Logging error" not in err
+    assert err.strip().endswith("runs the rest")  # one line: stopped, the finished jobs kept
+    sweep_dir = the_sweep_dir(results)
+    rows = _summary(sweep_dir)
+    assert rows[0]["status"] == "ok"  # the job that saw the pipe closed had finished
+    assert all(r["status"] == "ok" or r["reason"] == "did not finish (no metrics.csv)"
+               for r in rows)  # fmt: skip
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
 def test_parallel_and_cluster_launchers(tmp_path, launcher):
