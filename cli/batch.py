@@ -98,6 +98,12 @@ SHARD_CONFIG = "batch_shard"
 METHODS = ("random", "lhs", "sobol")
 DEFAULT_SHARD_SIZE = 1024
 MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keeps each (~300 B)
+# the fewest Sobol' base samples N taken: SALib's confidence half-widths are bootstrap
+# estimates over the N base rows (100 resamples of them); with N = 1 every resample is the
+# same row (S1 = ST = 2, half-width 0: nonsense with no warning), and with a handful of rows
+# the resamples' spread does not estimate the estimator's. 16 is also a power of 2 (the
+# Sobol' sequence's balance).
+MIN_SOBOL_SAMPLES = 16
 # keys whose values the compiled loop takes per robot: points that differ only in these run
 # in one batch (every other key, and any group choice, makes a group of its own)
 BATCH_KEYS = ("friction", "seed")
@@ -244,6 +250,11 @@ class Options:
             raise UsageError(f"--method must be one of {', '.join(METHODS)} (got {self.method!r})")
         if self.method != "random" and self.samples is None:
             raise UsageError(f"--method {self.method} draws points: give --samples N")
+        if self.method == "sobol" and self.samples is not None and (
+                self.samples < MIN_SOBOL_SAMPLES):  # fmt: skip
+            raise UsageError(f"--method sobol needs --samples >= {MIN_SOBOL_SAMPLES} (got "
+                             f"{self.samples}): fewer base samples give no meaningful Sobol' "
+                             "indices or confidence half-widths")  # fmt: skip
         if self.sample_seed < 0:
             raise UsageError(f"--sample-seed must be >= 0 (got {self.sample_seed})")
         if self.record is not None and self.record < 0:
@@ -850,6 +861,10 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     plan = summary["plan"]
     names = [d["key"] for d in plan["sampled"]]
     rows = summary["rows"]
+    base_samples = int(plan["options"]["samples"])
+    # SALib takes seed 0 as "unseeded" (its bootstrap then differs on every call): a seed
+    # derived from the draw's, never 0, so the same sweep always gives the same half-widths
+    bootstrap_seed = int(plan["options"]["sample_seed"]) + 1
     table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", "S1", "S1_conf", "ST",
                                                    "ST_conf", "points", "note")}  # fmt: skip
     for metric in summary["metrics"]:
@@ -862,7 +877,10 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
         indices: dict[str, np.ndarray] = {}
         note = ""
         y = np.array([np.nan if v is None else v for v in values])
-        if missing:
+        if base_samples < MIN_SOBOL_SAMPLES:
+            note = (f"{base_samples} base samples: too few for meaningful indices (at least "
+                    f"{MIN_SOBOL_SAMPLES}): not computed")  # fmt: skip
+        elif missing:
             note = f"{missing} points failed or have no value: not computed"
         elif np.ptp(y) == 0:
             note = "the metric is the same at every point: no variance to apportion"
@@ -870,7 +888,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 indices = sobol.analyze(_problem(names), y, calc_second_order=False,
-                                        seed=plan["options"]["sample_seed"])  # fmt: skip
+                                        seed=bootstrap_seed)  # fmt: skip
         for j, name in enumerate(names):
             table["metric"].append(metric)
             table["parameter"].append(name)

@@ -161,6 +161,8 @@ def test_samples_follow_hydra_intervals_and_choices():
      "--method lhs draws points: give --samples N"),
     (["--batch", "--shard-size", "0", "friction=0.2,0.4"],
      "--shard-size must be in [1, 1000000] (got 0)"),
+    (["--batch", "--samples", "1", "--method", "sobol", "friction=interval(0,1)"],
+     "--method sobol needs --samples >= 16 (got 1): fewer base samples give no meaningful"),
     (["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
      "--method must be one of random, lhs, sobol (got 'halton')"),
     (["--batch", "friction=interval(0.1,0.9)"], "friction=interval(0.1,0.9): interval(a, b) is "
@@ -305,6 +307,31 @@ def test_sobol_indices_find_the_key_that_matters(results):
     assert (sweep_dir / "sensitivity.png").is_file()
     assert (sweep_dir / "population_distributions.png").is_file()
     assert not any((sweep_dir / "0").glob("points"))  # --samples records nothing by default
+
+
+def test_sensitivity_is_the_same_on_every_aggregate_and_refuses_too_few_samples(results):
+    """The default --sample-seed 0 (SALib's "unseeded") seeds the bootstrap too: the same
+    sweep aggregated again gives the same confidence half-widths. A plan of fewer base
+    samples than the minimum (an older sweep's) gets no indices, and says why."""
+    out = runner.invoke(app, ["sweep", "--batch", "--samples", "16", "--method", "sobol",
+                              "scenario=turn_test", "sim.duration=6",
+                              "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                              "robot.mass=interval(1.2,1.8)"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    first = (sweep_dir / "sensitivity.csv").read_text()
+    assert any(float(r["ST_conf"]) > 0 for r in _rows(sweep_dir / "sensitivity.csv"))
+    for _ in range(2):
+        assert runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)]).exit_code == 0
+        assert (sweep_dir / "sensitivity.csv").read_text() == first
+    plan = json.loads((sweep_dir / "batch.json").read_text())
+    plan["options"]["samples"] = 1
+    (sweep_dir / "batch.json").write_text(json.dumps(plan))
+    assert runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)]).exit_code == 0
+    rows = _rows(sweep_dir / "sensitivity.csv")
+    assert all(r["S1"] == r["ST"] == "" for r in rows)  # NaN, not nonsense
+    assert rows[0]["note"] == ("1 base samples: too few for meaningful indices (at least 16): "
+                               "not computed")  # fmt: skip
 
 
 @pytest.mark.slow
