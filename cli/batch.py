@@ -862,9 +862,10 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     names = [d["key"] for d in plan["sampled"]]
     rows = summary["rows"]
     base_samples = int(plan["options"]["samples"])
-    # SALib takes seed 0 as "unseeded" (its bootstrap then differs on every call): a seed
-    # derived from the draw's, never 0, so the same sweep always gives the same half-widths
-    bootstrap_seed = int(plan["options"]["sample_seed"]) + 1
+    # SALib takes seed 0 as "unseeded" (its bootstrap then differs on every call): the
+    # draw's seed, and for 0 a fixed one of its own, so that the same sweep always gives the
+    # same half-widths (other seeds' half-widths stay those SALib gave them before)
+    bootstrap_seed = int(plan["options"]["sample_seed"]) or 2**32
     table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", "S1", "S1_conf", "ST",
                                                    "ST_conf", "points", "note")}  # fmt: skip
     for metric in summary["metrics"]:
