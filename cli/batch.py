@@ -58,6 +58,7 @@ from .files import (
     as_number,
     disk_error,
     late_last,
+    mark_failed,
     one_row,
     write_atomic,
     write_csv,
@@ -398,8 +399,23 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                                          Typist(cfg, config_name))  # fmt: skip
                 values, picked, typist = bases[structural]
                 typed = {override_key(p): typist(p, parsed_once[p]) for p in batch}
-                setup = build.build_simulation(with_values(values, typed), plan=False,
-                                               picked=picked)  # fmt: skip
+                try:
+                    setup = build.build_simulation(with_values(values, typed), plan=False,
+                                                   picked=picked)  # fmt: skip
+                except UsageError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 (not the input's fault: the point fails alone)
+                    error = f"{type(exc).__name__}: {exc}"
+                    key = (structural, None)  # a group of its own, never run: see run_shard
+                    if key not in groups:
+                        groups[key] = {"id": len(groups), "structural": list(structural),
+                                       "delay_steps": -1, "values": values, "choices": picked,
+                                       "scenario": "closed_loop", "points": []}  # fmt: skip
+                    groups[key]["points"].append(i)
+                    plan_points_.append({"group": groups[key]["id"], "set": typed,
+                                         "shown": shown, "overrides": list(point),
+                                         "error": error})  # fmt: skip
+                    continue
             except UsageError as exc:
                 shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
                 raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
@@ -674,12 +690,18 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         point = plan["points"][i]
         row = {"job": i, "shard": shard, **point["shown"]}
         rows.append(row)
+        if point.get("error"):  # it could not be built in the pre-flight either
+            row.update(status="failed", reason=point["error"])
+            continue
         values = with_values(group["values"], point["set"])
-        ids = build.identifiers(values, picked, overrides=point["overrides"])
         try:
+            ids = build.identifiers(values, picked, overrides=point["overrides"])
             setup = build.build_simulation(values, picked=picked)
         except UsageError as exc:
             row.update(status="failed", reason=str(exc))
+            continue
+        except Exception as exc:  # noqa: BLE001 (its planning or build: this point fails alone)
+            row.update(status="failed", reason=f"{type(exc).__name__}: {exc}")
             continue
         built.append((len(rows) - 1, point, setup, ids))
     start = time.perf_counter()
@@ -731,7 +753,15 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     for r, point, setup, ids in built:  # the recorded points: simulate's files, run alone
         if point.get("record") and rows[r].get("status") == "ok":
             point_dir = run_dir / "points" / str(rows[r]["job"])
-            run_and_write(setup, point_dir, ids)
+            try:
+                run_and_write(setup, point_dir, ids)
+            except OSError:  # a full or read-only disk: the shard's, not the point's
+                raise
+            except Exception as exc:  # noqa: BLE001 (its recorded run: this point fails alone)
+                mark_failed(point_dir, f"{type(exc).__name__}: {exc}")
+                rows[r].update(status="failed", reason=f"its recorded run (files in "
+                               f"{point_dir}) failed: {type(exc).__name__}: {exc}")  # fmt: skip
+                continue
             # its full config, where a run keeps it (`ackermann animate` reads it there)
             text = yaml.safe_dump(with_values(group["values"], point["set"]), sort_keys=False)
 

@@ -140,13 +140,24 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                 try:
                     for o in plain:
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
-                    check(cfg)
+                    _check_point(check, cfg)
                 except OmegaConfBaseException as exc:
                     raise UsageError(describe_composition_error(exc, point, config_name)
                                      ) from exc  # fmt: skip
             except UsageError as exc:
                 raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
+
+
+def _check_point(check: Callable[[DictConfig], Any], cfg: DictConfig) -> None:
+    """``check(cfg)``: a bad value raises (UsageError, one line). Any other error is not the
+    input's: the point's job meets it again and fails alone, with its reason."""
+    try:
+        check(cfg)
+    except (UsageError, OmegaConfBaseException):
+        raise
+    except Exception:  # noqa: BLE001 (recorded by the job; the other points run)
+        pass
 
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:

@@ -225,6 +225,40 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
     assert status[("dense", "0")] == ("failed", "obstacles: no path from start to goal (test)")
 
 
+@pytest.mark.parametrize("stage", ["shard", "pre-flight"])
+def test_a_point_whose_build_raises_fails_alone(results, monkeypatch, stage):
+    """An unexpected error building or planning one point (not a bad value: the input is in
+    range) fails that point alone, with its reason; the others of its shard complete."""
+    from ackermann.cli import build
+
+    real = build.build_simulation
+
+    def flaky(cfg, plan=True, picked=None):
+        if cfg["friction"] == 0.3 and plan == (stage == "shard"):  # the shard plans
+            raise ZeroDivisionError("float division by zero (test)")
+        return real(cfg, plan=plan, picked=picked)
+
+    monkeypatch.setattr(build, "build_simulation", flaky)
+    out = runner.invoke(app, ["sweep", "--batch", "friction=0.2,0.3,0.4", "scenario=turn_test",
+                              "sim.duration=6"])  # fmt: skip
+    assert out.exit_code == 1, out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert rows[1]["reason"] == "ZeroDivisionError: float division by zero (test)"
+    assert float(rows[2]["turn_radius_left"]) > 0
+
+
+def test_a_tiny_friction_fails_or_runs_alone(results):
+    """The smallest positive friction (in the allowed range): whatever the planner makes of
+    it, the other point of the shard completes."""
+    out = runner.invoke(app, ["sweep", "--batch", "plant=dynamic", "sim.duration=5",
+                              "friction=5e-324,0.5"])  # fmt: skip
+    assert out.exit_code in (0, 1), out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    assert rows[1]["status"] == "ok" and float(rows[1]["rms_error"]) > 0
+    assert rows[0]["status"] == "ok" or rows[0]["reason"].strip()
+
+
 def test_record_writes_the_files_of_the_first_points_only(results):
     out = runner.invoke(app, ["sweep", "--batch", "--record", "2", "seed=0,1,2", *SHORT])
     assert out.exit_code == 0, out.output

@@ -170,6 +170,23 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     assert not (Path(rows[1]["dir"]) / "metrics.csv").exists()
 
 
+def test_an_unexpected_error_of_a_point_fails_its_job_alone(results, monkeypatch):
+    """The pre-flight refuses bad values; an error that is not one (a point in range whose
+    build raises) is left to its job, which records it; the others run."""
+    real = build.build_simulation
+
+    def flaky(cfg, plan=True, picked=None):
+        if cfg["friction"] == 0.9:
+            raise ZeroDivisionError("float division by zero (test)")
+        return real(cfg, plan=plan, picked=picked)
+
+    monkeypatch.setattr(build, "build_simulation", flaky)
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", *FAST])
+    assert out.exit_code == 1
+    assert "failed: job 1 friction=0.9: ZeroDivisionError: float division by zero" in out.output
+    assert [r["status"] for r in _summary(the_sweep_dir(results))] == ["ok", "failed"]
+
+
 def test_resume_reruns_only_unfinished_jobs(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
