@@ -79,8 +79,8 @@ from .runner import (
     check_user_configs,
     composing,
     describe_composition_error,
+    hydra_path,
     override_key,
-    quote,
     run_hydra,
     split_args,
 )
@@ -534,6 +534,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             with composing(SHARD_CONFIG) as compose_shard:  # a bad launcher: one line now
                 compose_shard(overrides)
             sweep_dir = resume
+            hydra_path(sweep_dir.resolve(), "--resume")
         else:
             options.check()
             check_user_configs(overrides)
@@ -545,12 +546,15 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             plan = plan_points("simulate", overrides, options)
             planned = time.perf_counter() - t0
             root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
+            # Hydra is given the directory's full path: checked before it is claimed
             if given:
-                sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")),
-                                  "hydra.sweep.dir", unique=False)  # fmt: skip
+                sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
+                hydra_path(sweep_dir.resolve(), "hydra.sweep.dir")
+                sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
             else:
-                sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
-                                  "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+                sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
+                hydra_path(sweep_dir.resolve(), "ACKERMANN_RESULTS")
+                sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
             write_json(sweep_dir / PLAN, plan)
             overrides = plan["hydra"]
     except UsageError as exc:
@@ -582,7 +586,8 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             f"-> {sweep_dir}")  # fmt: skip
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
-                  f"hydra.sweep.dir={quote(str(sweep_dir.resolve()))}", "hydra.mode=MULTIRUN",
+                  f"hydra.sweep.dir={hydra_path(sweep_dir.resolve(), 'hydra.sweep.dir')}",
+                  "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:

@@ -262,11 +262,13 @@ def run(command: str, args: list[str]) -> int:
             except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
                 raise UsageError(describe_composition_error(exc, overrides, spec.config_name)
                                  ) from exc  # fmt: skip
-            # the run's directory, claimed now (Hydra would compute its timestamp anew)
+            # the run's directory, claimed now (Hydra would compute its timestamp anew), once
+            # it is known that Hydra can be given it
             given = [o for o in overrides if override_key(o) == "hydra.run.dir"]
+            hydra_path(run_dir, "hydra.run.dir" if given else "ACKERMANN_RESULTS")
             run_dir = claim(run_dir, "hydra.run.dir", unique=not given)
             overrides = [o for o in overrides if o not in given]
-            args = [*overrides, f"hydra.run.dir={quote(str(run_dir))}", *flags]
+            args = [*overrides, f"hydra.run.dir={hydra_path(run_dir, 'hydra.run.dir')}", *flags]
     except UsageError as exc:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
@@ -275,11 +277,21 @@ def run(command: str, args: list[str]) -> int:
     return run_hydra(spec.task, spec.config_name, args)
 
 
+def hydra_path(path: Path, key: str) -> str:
+    """``path`` as one quoted Hydra override value; where it cannot be one, UsageError naming
+    ``key`` (the setting it came from: called before the directory is claimed)."""
+    try:
+        return quote(str(path))
+    except UsageError as exc:
+        raise UsageError(f"{key}: {exc}") from None
+
+
 def quote(value: str) -> str:
     """``value`` as one quoted Hydra override value (commas, spaces and '=' kept as text)."""
     if "\\" in value or "${" in value:
         raise UsageError(f"{value}: a results path with a backslash or '${{' cannot be given "
-                         "to Hydra")  # fmt: skip
+                         "to Hydra (it reads them as escapes and interpolations); choose one "
+                         "without")  # fmt: skip
     if "'" not in value:
         return f"'{value}'"
     if '"' not in value:

@@ -46,8 +46,8 @@ from .runner import (
     check_user_configs,
     composing,
     describe_composition_error,
+    hydra_path,
     override_key,
-    quote,
     run_hydra,
     split_args,
 )
@@ -184,12 +184,15 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         overrides = [o for o in overrides if o not in given]
         if resume is not None:
             sweep_dir = resume
+            hydra_path(sweep_dir, "--resume")
         elif given:  # the user's directory, used once like a run's
-            sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")), "hydra.sweep.dir",
-                              unique=False)  # fmt: skip
+            sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
+            hydra_path(sweep_dir, "hydra.sweep.dir")  # before it is claimed
+            sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
         else:
-            sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
-                              "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+            sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
+            hydra_path(sweep_dir, "ACKERMANN_RESULTS")
+            sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
@@ -199,7 +202,8 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
-    hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
+    hydra_args = [*overrides, f"hydra.sweep.dir={hydra_path(sweep_dir, 'hydra.sweep.dir')}",
+                  "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}", progress_setting(count, "jobs"),
                   *flags]  # fmt: skip
     try:

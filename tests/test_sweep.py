@@ -367,6 +367,41 @@ def test_a_given_sweep_directory_is_used_once(results, tmp_path):
     assert runner.invoke(app, ["sweep", "--resume", str(mine)]).exit_code == 0  # resume: reuse
 
 
+@pytest.mark.parametrize(("command", "where", "bad"), [
+    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "${oc.env:HOME}"),
+    (["sweep", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+    (["sweep", "--batch", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+    (["sweep", "--batch", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "a\\b"),
+    (["simulate"], "hydra.run.dir", "a\\b"),
+    (["simulate"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+])  # fmt: skip
+def test_a_results_path_hydra_cannot_take_is_refused_before_it_is_claimed(
+        tmp_path, monkeypatch, command, where, bad):  # fmt: skip
+    """A backslash or '${' in the results directory: Hydra would read it as an escape or an
+    interpolation. One line naming the setting, exit 2, and nothing created or claimed."""
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root / bad if where == "ACKERMANN_RESULTS"
+                                                 else root))  # fmt: skip
+    given = [f"{where}={root / bad}"] if where.startswith("hydra") else []
+    out = runner.invoke(app, [*command, *FAST, *given])
+    assert out.exit_code == 2, out.output
+    assert out.output.startswith(f"ackermann {command[0]}: {where}: ")
+    assert "a results path with a backslash or '${' cannot be given to Hydra" in out.output
+    assert len(out.output.strip().splitlines()) == 1
+    assert not root.exists()
+
+
+def test_resuming_a_sweep_moved_to_a_path_hydra_cannot_take_is_refused(results, tmp_path):
+    out = runner.invoke(app, ["sweep", "--batch", "friction=0.3,0.4", *FAST])
+    assert out.exit_code == 0, out.output
+    moved = tmp_path / "a\\b"
+    the_sweep_dir(results).rename(moved)
+    out = runner.invoke(app, ["sweep", "--resume", str(moved)])
+    assert out.exit_code == 2
+    assert out.output.startswith("ackermann sweep: --resume: ") and "backslash" in out.output
+
+
 @pytest.mark.parametrize("args", [[], ["friction=0.3"]])
 def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
     out = runner.invoke(app, ["sweep", *args])
