@@ -35,6 +35,7 @@ import csv
 import json
 import math
 import os
+import re
 import sys
 import time
 import warnings
@@ -138,7 +139,7 @@ class Dimension:
 
     key: str
     prefix: str  # "+", "++" or "" as the override gave it
-    low: float = 0.0
+    low: float = 0.0  # an int, exactly as written, for whole numbers
     high: float = 1.0
     integer: bool = False
     log: bool = False
@@ -149,19 +150,29 @@ class Dimension:
         return bool(self.options)
 
     def value(self, u: float) -> Any:
-        """The key's value at ``u`` in [0, 1) (a quantile)."""
+        """The key's value at ``u`` in [0, 1) (a quantile), never outside [low, high]: a
+        rounding of the float arithmetic is clamped, and whole numbers are mapped exactly
+        (``u``'s binary fraction times the span, in integers), however wide the range."""
         if self.is_choice:
             return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
         if self.integer and self.log:  # log-uniform over [low, high + 1), floored
             value = math.exp(math.log(self.low) + u * (math.log(self.high + 1) -
                                                        math.log(self.low)))  # fmt: skip
-            return min(int(value), int(self.high))
+            return max(int(self.low), min(int(value), int(self.high)))
         if self.integer:
-            span = int(self.high) - int(self.low) + 1
-            return int(self.low) + min(int(u * span), span - 1)
+            low, span = int(self.low), int(self.high) - int(self.low) + 1
+            num, den = float(u).as_integer_ratio()
+            return low + min(span * num // den, span - 1)
         if self.log:
-            return math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
-        return self.low + u * (self.high - self.low)
+            value = math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
+        else:
+            value = self.low + u * (self.high - self.low)
+        return min(max(value, self.low), self.high)
+
+    @property
+    def is_whole_uniform(self) -> bool:
+        """Uniform whole numbers (``int(interval(a, b))``), drawn as integers by ``random``."""
+        return self.integer and not self.log
 
     def describe(self) -> dict[str, Any]:
         if self.is_choice:
@@ -180,10 +191,14 @@ def dimension(override: Override, text: str) -> Dimension:
         assert low is not None and high is not None
         integer = isinstance(low, int) and isinstance(high, int)
         log = "log" in value.tags
+        if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
+            low, high = _whole_bounds(text) or (low, high)
         if not low < high:
             raise UsageError(f"{text}: interval(a, b) needs a < b")
         if log and low <= 0:
             raise UsageError(f"{text}: a log interval needs a > 0")
+        if integer:
+            return Dimension(key, prefix, int(low), int(high), integer, log)
         return Dimension(key, prefix, float(low), float(high), integer, log)
     if isinstance(value, RangeSweep):
         options: tuple[Any, ...] = tuple(override.sweep_iterator())
@@ -195,6 +210,39 @@ def dimension(override: Override, text: str) -> Dimension:
     if not options:
         raise UsageError(f"{text}: an empty choice")
     return Dimension(key, prefix, options=options)
+
+
+_WHOLE_INTERVAL = re.compile(r"interval\(\s*([+-]?\d[\d_]*)\s*,\s*([+-]?\d[\d_]*)\s*\)")
+
+
+def _whole_bounds(text: str) -> tuple[int, int] | None:
+    """The bounds of ``int(interval(a, b))`` exactly as written (None: not whole literals)."""
+    found = _WHOLE_INTERVAL.search(text)
+    return (int(found.group(1)), int(found.group(2))) if found else None
+
+
+INT64 = np.iinfo(np.int64)
+
+
+def draw(dims: Sequence[Dimension], count: int, method: str, seed: int) -> list[list[Any]]:
+    """Each point's values of ``dims``: from :func:`quantiles`, except that ``random`` draws
+    uniform whole numbers as integers (numpy's exact draws, after the quantiles from the same
+    generator: the other keys' values stay those of the quantiles alone); a Latin hypercube's
+    or Saltelli's whole numbers come from their quantiles, mapped exactly, to keep the design."""
+    names = [d.key for d in dims]
+    whole: dict[int, list[int]] = {}
+    if method == "random":
+        rng = np.random.default_rng(seed)
+        u = rng.random((count, len(dims)))
+        for j, d in enumerate(dims):
+            if d.is_whole_uniform and INT64.min <= d.low and d.high <= INT64.max:
+                whole[j] = rng.integers(int(d.low), int(d.high), size=count, dtype=np.int64,
+                                        endpoint=True).tolist()  # fmt: skip
+    else:
+        u = quantiles(count, len(dims), method, seed, names)
+    return [[whole[j][i] if j in whole else d.value(float(q))
+             for j, (d, q) in enumerate(zip(dims, row, strict=True))]
+            for i, row in enumerate(u)]  # fmt: skip
 
 
 def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
@@ -303,9 +351,9 @@ def points_of(overrides: list[str], options: Options
     total = count * (len(dims) + 2) if options.method == "sobol" else count
     if total > MAX_POINTS:
         raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
-    u = quantiles(count, len(dims), options.method, options.sample_seed, keys)
-    points = [fixed + [f"{d.prefix}{d.key}={format_value(d.value(float(q)))}"
-                       for d, q in zip(dims, row, strict=True)] for row in u]  # fmt: skip
+    drawn = draw(dims, count, options.method, options.sample_seed)
+    points = [fixed + [f"{d.prefix}{d.key}={format_value(v)}"
+                       for d, v in zip(dims, row, strict=True)] for row in drawn]  # fmt: skip
     return points, keys, dims
 
 
@@ -406,13 +454,14 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                     raise
                 except Exception as exc:  # noqa: BLE001 (not the input's fault: the point fails alone)
                     error = f"{type(exc).__name__}: {exc}"
-                    key = (structural, None)  # a group of its own, never run: see run_shard
-                    if key not in groups:
-                        groups[key] = {"id": len(groups), "structural": list(structural),
-                                       "delay_steps": -1, "values": values, "choices": picked,
-                                       "scenario": "closed_loop", "points": []}  # fmt: skip
-                    groups[key]["points"].append(i)
-                    plan_points_.append({"group": groups[key]["id"], "set": typed,
+                    alone = (structural, -1)  # a group of its own, never run: see run_shard
+                    if alone not in groups:
+                        groups[alone] = {"id": len(groups), "structural": list(structural),
+                                         "delay_steps": -1, "values": values,
+                                         "choices": picked, "scenario": "closed_loop",
+                                         "points": []}  # fmt: skip
+                    groups[alone]["points"].append(i)
+                    plan_points_.append({"group": groups[alone]["id"], "set": typed,
                                          "shown": shown, "overrides": list(point),
                                          "error": error})  # fmt: skip
                     continue

@@ -155,6 +155,25 @@ def test_samples_follow_hydra_intervals_and_choices():
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
 
+@pytest.mark.parametrize("method", batch.METHODS)
+def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
+    """Bounds beyond 2^53 (Hydra passes them through floats) and draws of whole numbers:
+    exact integers, inside the range as written, for every method."""
+    top = 2**63 - 1  # the largest seed
+    for low, high in ((top - 10, top), (0, 9_000_000_000_000_000_000)):
+        points, _, dims = batch.points_of([f"seed=int(interval({low}, {high}))"],
+                                          batch.Options(samples=16, method=method))  # fmt: skip
+        assert (dims[0].low, dims[0].high) == (low, high)
+        seeds = [int(p[0].split("=")[1]) for p in points]
+        assert all(low <= s <= high for s in seeds) and len(set(seeds)) > 3
+    if method == "random":  # numpy's integer draws: not the multiples of 2^k of a float
+        assert any(s % 1024 for s in seeds)
+    dim = batch.Dimension("friction", "", 0.1, 0.3)  # a float range's ends hold after rounding
+    assert dim.value(np.nextafter(1.0, 0.0)) <= 0.3
+    log = batch.Dimension("friction", "", 0.1, 1.5, log=True)
+    assert 0.1 <= log.value(0.0) and log.value(np.nextafter(1.0, 0.0)) <= 1.5
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--samples", "4", "friction=0.2,0.4"], "--samples goes with --batch (add it)"),
     (["--batch", "--method", "lhs", "friction=0.2,0.4"],
