@@ -22,8 +22,9 @@ from typing import Any
 
 import yaml
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import Override
+from hydra.core.override_parser.types import Glob, Override
 from hydra.core.plugins import Plugins
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
@@ -53,13 +54,33 @@ from .runner import (
 )
 
 
-def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
-    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way."""
-    parser = OverridesParser.create()
-    parsed = [_parse(parser, o) for o in overrides]
-    swept = [o.key_or_group for o in parsed if o.is_sweep_override()]
+def expand(overrides: list[str], config_name: str = "simulate"
+           ) -> tuple[list[list[str]], list[str]]:  # fmt: skip
+    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way (a
+    ``glob(...)`` of a group's options is matched against ``config_name``'s groups)."""
+    parsed = [_parse(OverridesParser.create(), o) for o in overrides]
+    if any(isinstance(o.value(), Glob) for o in parsed):
+        with composing(config_name):  # the groups' options, as Hydra's sweeper reads them
+            loader = GlobalHydra.instance().config_loader()
+            for o in parsed:
+                o.config_loader = loader  # as Hydra's parse_overrides sets it
+            points, empty = _split(parsed, overrides)
+    else:
+        points, empty = _split(parsed, overrides)
+    if not points:  # a key swept over no values: nothing would run, and nothing be reported
+        raise UsageError(f"{(empty or overrides)[0]}: sweeps over no values, so the sweep "
+                         "has no points; give the key at least one, e.g. "
+                         "'seed=range(0,5)'")  # fmt: skip
+    return points, [o.key_or_group for o in parsed if o.is_sweep_override()]
+
+
+def _split(parsed: list[Override], texts: list[str]) -> tuple[list[list[str]], list[str]]:
+    """(the points of ``parsed``, the overrides among ``texts`` that sweep over no values)."""
     points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
-    return points, swept
+    empty = [] if points else [text for o, text in zip(parsed, texts, strict=True)
+                               if o.is_sweep_override()
+                               and not any(True for _ in o.sweep_string_iterator())]  # fmt: skip
+    return points, empty
 
 
 def _parse(parser: OverridesParser, override: str) -> Override:
@@ -85,7 +106,7 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
     composition would); any other point is composed in full. All compositions share one
     Hydra initialization.
     """
-    points, swept = expand(overrides)
+    points, swept = expand(overrides, config_name)
     parser = OverridesParser.create()
     # structural overrides -> (the composed config, a struct copy of its task part: derived
     # points copy that, not the large ``hydra`` node, which plain overrides never change)
@@ -173,7 +194,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         check_results_root()
         check_user_configs(overrides)
         _check_launcher(overrides)
-        if resume is None and not expand(overrides)[1] and not any(
+        if resume is None and not expand(overrides, spec.config_name)[1] and not any(
                 override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
             raise UsageError("nothing to sweep: give a key several values, e.g. "
                              "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "

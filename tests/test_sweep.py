@@ -367,6 +367,13 @@ def test_a_given_sweep_directory_is_used_once(results, tmp_path):
     assert runner.invoke(app, ["sweep", "--resume", str(mine)]).exit_code == 0  # resume: reuse
 
 
+def test_a_glob_of_a_group_sweeps_its_matching_options(results):
+    points, swept = expand(["asymmetry=glob(sym*)", "friction=0.2,0.4"])
+    assert swept == ["asymmetry", "friction"] and points == [
+        ["asymmetry=symmetric", "friction=0.2"], ["asymmetry=symmetric", "friction=0.4"]
+    ]  # fmt: skip
+
+
 @pytest.mark.parametrize(("command", "where", "bad"), [
     (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
     (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "${oc.env:HOME}"),
@@ -407,6 +414,17 @@ def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
     out = runner.invoke(app, ["sweep", *args])
     assert out.exit_code == 2
     assert out.output.startswith("ackermann sweep: nothing to sweep: give a key several values")
+    assert not results.exists()
+
+
+@pytest.mark.parametrize("batch", [[], ["--batch"]])
+@pytest.mark.parametrize("empty", ["seed=range(0,0)", "seed=range(5,2)", "asymmetry=glob(zz*)"])
+def test_a_sweep_over_no_values_is_refused(results, batch, empty):
+    out = runner.invoke(app, ["sweep", *batch, "friction=0.2,0.4", empty, *FAST])
+    assert out.exit_code == 2
+    assert out.output.strip() == (f"ackermann sweep: {empty}: sweeps over no values, so the "
+                                  "sweep has no points; give the key at least one, e.g. "
+                                  "'seed=range(0,5)'")  # fmt: skip
     assert not results.exists()
 
 
