@@ -52,7 +52,7 @@ from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
-from . import build, figures
+from . import build, commands, figures
 from .errors import UsageError, stopped
 from .files import (
     JOB_TIME,
@@ -86,6 +86,7 @@ from .runner import (
     split_args,
 )
 from .sweep import (
+    SeedUse,
     _check_launcher,
     _parse,
     _preflighted,
@@ -421,6 +422,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     bases: dict[tuple[str, ...], tuple[dict[str, Any], dict[str, Any], Typist]] = {}
     plan_points_: list[dict[str, Any]] = []
     notes: list[str] = []
+    seed_use = SeedUse(commands.task("simulate").seed_draws)
     with composing(config_name) as compose_one:
         known_groups = set(compose_one.groups)
         for i, point in enumerate(points):
@@ -461,6 +463,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                                          "choices": picked, "scenario": "closed_loop",
                                          "points": []}  # fmt: skip
                     groups[alone]["points"].append(i)
+                    seed_use.see(None)
                     plan_points_.append({"group": groups[alone]["id"], "set": typed,
                                          "shown": shown, "overrides": list(point),
                                          "error": error})  # fmt: skip
@@ -468,6 +471,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
             except UsageError as exc:
                 shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
                 raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
+            seed_use.see(setup)
             for note in setup.notes:
                 if note not in notes:
                     notes.append(note)
@@ -485,6 +489,8 @@ def plan_points(config_name: str, overrides: list[str], options: Options
             group["points"].append(i)
             plan_points_.append({"group": group["id"], "set": typed, "shown": shown,
                                  "overrides": list(point)})  # fmt: skip
+    if seed_note := seed_use.note(swept):  # first: at most 5 notes are shown
+        notes.insert(0, seed_note)
     shards = []
     for group in groups.values():
         members = group.pop("points")
@@ -614,7 +620,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     if resume is None:
         method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
         for note in plan["notes"][:5]:
-            print(f"ackermann sweep: note: {note}", file=sys.stderr)
+            print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
         say(
             f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
             f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "

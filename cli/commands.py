@@ -32,6 +32,7 @@ class Command:
     build_ref: str
     sweep_job_ref: str
     check_ref: str
+    seed_draws_ref: str = ""  # what in a checked point draws from ``seed`` ("": not known)
 
     @property
     def task(self) -> Callable[[Any], Any]:
@@ -49,6 +50,10 @@ class Command:
     def check(self) -> Callable[[Any], Any]:
         return resolve(self.check_ref)
 
+    @property
+    def seed_draws(self) -> Callable[[Any], list[str]] | None:
+        return resolve(self.seed_draws_ref) if self.seed_draws_ref else None
+
 
 _CLI = "ackermann.cli"
 COMMANDS: dict[str, Command] = {
@@ -58,6 +63,7 @@ COMMANDS: dict[str, Command] = {
         build_ref=f"{_CLI}.build:build_simulation",
         sweep_job_ref=f"{_CLI}.tasks:sweep_job_task",
         check_ref=f"{_CLI}.build:check_simulation",
+        seed_draws_ref=f"{_CLI}.tasks:seed_draws",
     ),
     "train-residual": Command(
         config_name="train_residual",

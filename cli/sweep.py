@@ -53,6 +53,30 @@ from .runner import (
     split_args,
 )
 
+# said once, before a sweep over ``seed`` runs, when no point draws anything from it
+SEED_NOTE = (
+    "seed is swept, but nothing in these runs draws from it (a flat floor or the "
+    "no-slip plant, ideal sensors, no random start): the points are identical "
+    "copies; the seed matters with surface=table5 on plant=dynamic, sensors=typical "
+    "or scenario.initial_offset / scenario.initial_heading_offset"
+)
+
+
+class SeedUse:
+    """Whether any checked point draws from its ``seed`` (``draws``: the command's
+    :attr:`~ackermann.cli.commands.Command.seed_draws`; None: not known, never noted)."""
+
+    def __init__(self, draws: Callable[[Any], list[str]] | None) -> None:
+        self.draws, self.used = draws, draws is None
+
+    def see(self, setup: Any) -> None:
+        """One point's built setup (None: it could not be built here; not known)."""
+        if not self.used:
+            self.used = setup is None or bool(self.draws(setup))  # type: ignore[misc]
+
+    def note(self, swept: list[str]) -> str | None:
+        return SEED_NOTE if "seed" in swept and not self.used else None
+
 
 def expand(overrides: list[str], config_name: str = "simulate"
            ) -> tuple[list[list[str]], list[str]]:  # fmt: skip
@@ -96,9 +120,10 @@ def describe(point: list[str], swept: list[str]) -> str:
     return " ".join(shown) or " ".join(point)
 
 
-def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str]
-              ) -> tuple[int, list[str]]:  # fmt: skip
-    """Compose and validate every point; a bad one raises UsageError naming it.
+def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str],
+              seen: Callable[[Any], None] | None = None) -> tuple[int, list[str]]:  # fmt: skip
+    """Compose and validate every point; a bad one raises UsageError naming it. ``seen``
+    gets each point's checked result (None where its check raised an unexpected error).
 
     Hydra composes a point in ~0.15 s (it reloads every config file), so points that differ
     from an already composed one only in plain ``key=value`` overrides of non-group keys are
@@ -161,7 +186,9 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                 try:
                     for o in plain:
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
-                    _check_point(check, cfg)
+                    checked = _check_point(check, cfg)
+                    if seen is not None:
+                        seen(checked)
                 except OmegaConfBaseException as exc:
                     raise UsageError(describe_composition_error(exc, point, config_name)
                                      ) from exc  # fmt: skip
@@ -170,15 +197,16 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
     return len(points), swept
 
 
-def _check_point(check: Callable[[DictConfig], Any], cfg: DictConfig) -> None:
-    """``check(cfg)``: a bad value raises (UsageError, one line). Any other error is not the
-    input's: the point's job meets it again and fails alone, with its reason."""
+def _check_point(check: Callable[[DictConfig], Any], cfg: DictConfig) -> Any:
+    """``check(cfg)``, its result: a bad value raises (UsageError, one line). Any other error
+    is not the input's: the point's job meets it again and fails alone, with its reason
+    (None here)."""
     try:
-        check(cfg)
+        return check(cfg)
     except (UsageError, OmegaConfBaseException):
         raise
     except Exception:  # noqa: BLE001 (recorded by the job; the other points run)
-        pass
+        return None
 
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
@@ -199,7 +227,8 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
             raise UsageError("nothing to sweep: give a key several values, e.g. "
                              "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "
                              f"{command})")  # fmt: skip
-        count, _ = preflight(spec.config_name, spec.check, overrides)
+        seed_use = SeedUse(spec.seed_draws)
+        count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see)
         root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
         given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
         overrides = [o for o in overrides if o not in given]
@@ -218,6 +247,8 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
     say_if_first_run("sweep")
+    if resume is None and (note := seed_use.note(swept)):
+        print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
     say(f"sweep: {count} jobs -> {sweep_dir}")
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray

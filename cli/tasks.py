@@ -37,6 +37,26 @@ def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, An
     return result
 
 
+def seed_draws(setup: build.SimulationSetup) -> list[str]:
+    """What in a built run draws from its ``seed``: the random ground (a surface with
+    unevenness, e.g. ``surface=table5``, on the slip plant: the no-slip plant ignores it),
+    measurement noise (``sensors=typical``: a closed loop's), a random start
+    (``scenario.initial_offset`` / ``initial_heading_offset``). Empty: the seed changes
+    nothing in this run."""
+    uses = []
+    surface = setup.shared.surface
+    if setup.plant.kind == "dynamic" and (surface.lateral_per_friction > 0
+                                          or surface.yaw_per_friction > 0):  # fmt: skip
+        uses.append("the ground's random field")
+    if setup.experiment is not None:
+        if setup.experiment.sensors.active:
+            uses.append("measurement noise")
+        scenario = setup.experiment.scenario
+        if scenario.initial_offset != 0 or scenario.initial_heading_offset != 0:
+            uses.append("the random start")
+    return uses
+
+
 def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> str:
     """The run's outcome and main metrics, in a line or two."""
     if isinstance(result, TurnTestResult):

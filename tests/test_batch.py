@@ -278,6 +278,28 @@ def test_a_tiny_friction_fails_or_runs_alone(results):
     assert rows[0]["status"] == "ok" or rows[0]["reason"].strip()
 
 
+CLOSED = ["obstacles=none", "sim.duration=5"]
+TURN = ["scenario=turn_test", "sim.duration=6"]
+
+
+@pytest.mark.parametrize("case", [
+    CLOSED, [*CLOSED, "surface=table5"], TURN, [*TURN, "surface=table5"],  # identical copies
+    [*CLOSED, "sensors=typical"], [*CLOSED, "scenario.initial_offset=0.1"],
+    [*CLOSED, "scenario.initial_heading_offset=0.1"], [*TURN, "plant=dynamic", "surface=table5"],
+])  # fmt: skip
+def test_a_seed_that_draws_nothing_is_noted_once(results, case):
+    """The note that a swept seed changes nothing comes exactly when two seeds give the same
+    metrics (what draws from the seed: the slip plant's random ground, sensor noise, a random
+    start)."""
+    out = runner.invoke(app, ["sweep", "--batch", "seed=0,1", *case])
+    assert out.exit_code == 0, out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    labels = {"job", "shard", "seed", "dir", "job_seconds", "overrides", "config_hash",
+              "sim_time", "point"}  # fmt: skip
+    same = all(rows[0][k] == rows[1][k] for k in rows[0] if k not in labels)
+    assert out.output.count("note: seed is swept, but nothing in these runs draws") == int(same)
+
+
 def test_record_writes_the_files_of_the_first_points_only(results):
     out = runner.invoke(app, ["sweep", "--batch", "--record", "2", "seed=0,1,2", *SHORT])
     assert out.exit_code == 0, out.output

@@ -187,6 +187,20 @@ def test_an_unexpected_error_of_a_point_fails_its_job_alone(results, monkeypatch
     assert [r["status"] for r in _summary(the_sweep_dir(results))] == ["ok", "failed"]
 
 
+@pytest.mark.parametrize(("case", "noted"), [
+    (FAST, True), ([*FAST, "plant=dynamic", "surface=table5"], False)])  # fmt: skip
+def test_a_sweep_over_a_seed_that_draws_nothing_says_so_before_it_runs(results, case, noted):
+    out = runner.invoke(app, ["sweep", "seed=0,1", *case])
+    assert out.exit_code == 0, out.output
+    note = "ackermann sweep: note: seed is swept, but nothing in these runs draws from it"
+    assert (note in out.output) == noted
+    if noted:  # once, before the jobs
+        assert out.output.count(note) == 1
+        assert out.output.index(note) < out.output.index("sweep: 2 jobs -> ")
+    rows = _summary(the_sweep_dir(results))
+    assert (rows[0]["turn_radius_left"] == rows[1]["turn_radius_left"]) == noted
+
+
 def test_resume_reruns_only_unfinished_jobs(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
