@@ -74,6 +74,7 @@ from .jobs import (
     progress_setting,
     say,
     say_if_first_run,
+    start_output,
     sweep_job,
 )
 from .runner import (
@@ -574,6 +575,7 @@ def read_plan(sweep_dir: Path) -> dict[str, Any]:
 
 def run(args: list[str], options: Options, *, resume: Path | None = None) -> int:
     """``ackermann sweep --batch``: plan, launch the shards, aggregate; the exit code."""
+    start_output()
     try:
         overrides, flags, info_only = split_args(args)
         if flags or info_only:

@@ -103,6 +103,12 @@ def output_closed() -> None:
         pass
 
 
+def start_output() -> None:
+    """At the start of a sweep command: its output pipe is not known to be closed (a test's
+    earlier sweep in this process may have found its own closed)."""
+    SIGNALS["output_closed"] = False
+
+
 def say(text: str) -> None:
     """Print ``text`` on stdout at once; a closed output pipe is noted (:func:`output_closed`),
     never raised."""
@@ -117,8 +123,8 @@ def launching() -> Iterator[None]:
     """Around the launch of a sweep's jobs, in the process that launches them: if its output
     pipe closes, the sweep stops there before its next job (a job in a worker process of a
     parallel launcher runs on, its lines going nowhere), and a logging handler's write to
-    the closed pipe (Hydra's launcher logs each job) prints no traceback."""
-    SIGNALS["output_closed"] = False
+    the closed pipe (Hydra's launcher logs each job) prints no traceback. (A pipe found
+    closed before, by the sweep's first lines, stops it before its first job.)"""
     SWEEP_PROCESS["pid"] = os.getpid()
     raising = logging.raiseExceptions
     logging.raiseExceptions = False

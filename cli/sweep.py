@@ -41,6 +41,7 @@ from .jobs import (
     progress_setting,
     say,
     say_if_first_run,
+    start_output,
 )
 from .runner import (
     as_run,
@@ -211,6 +212,7 @@ def _check_point(check: Callable[[DictConfig], Any], cfg: DictConfig) -> Any:
 
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
+    start_output()
     try:
         overrides, flags, info_only = split_args(args)
         if info_only:  # Hydra prints one run's config, and refuses sweep values there
