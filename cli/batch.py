@@ -35,6 +35,7 @@ import csv
 import json
 import math
 import os
+import re
 import sys
 import time
 import warnings
@@ -51,13 +52,14 @@ from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
-from . import build, figures
+from . import build, commands, figures
 from .errors import UsageError, stopped
 from .files import (
     JOB_TIME,
     as_number,
     disk_error,
     late_last,
+    mark_failed,
     one_row,
     write_atomic,
     write_csv,
@@ -67,10 +69,14 @@ from .jobs import (
     RESUME_ENV,
     check_results_root,
     claim,
+    exit_code,
+    launching,
     progress_every,
     progress_line,
     progress_setting,
+    say,
     say_if_first_run,
+    start_output,
     sweep_job,
     watching,
 )
@@ -78,12 +84,13 @@ from .runner import (
     check_user_configs,
     composing,
     describe_composition_error,
+    hydra_path,
     override_key,
-    quote,
     run_hydra,
     split_args,
 )
 from .sweep import (
+    SeedUse,
     _check_launcher,
     _parse,
     _preflighted,
@@ -99,6 +106,12 @@ SHARD_CONFIG = "batch_shard"
 METHODS = ("random", "lhs", "sobol")
 DEFAULT_SHARD_SIZE = 1024
 MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keeps each (~300 B)
+# the fewest Sobol' base samples N taken: SALib's confidence half-widths are bootstrap
+# estimates over the N base rows (100 resamples of them); with N = 1 every resample is the
+# same row (S1 = ST = 2, half-width 0: nonsense with no warning), and with a handful of rows
+# the resamples' spread does not estimate the estimator's. 16 is also a power of 2 (the
+# Sobol' sequence's balance).
+MIN_SOBOL_SAMPLES = 16
 # keys whose values the compiled loop takes per robot: points that differ only in these run
 # in one batch (every other key, and any group choice, makes a group of its own)
 BATCH_KEYS = ("friction", "seed")
@@ -137,7 +150,7 @@ class Dimension:
 
     key: str
     prefix: str  # "+", "++" or "" as the override gave it
-    low: float = 0.0
+    low: float = 0.0  # an int, exactly as written, for whole numbers
     high: float = 1.0
     integer: bool = False
     log: bool = False
@@ -148,19 +161,29 @@ class Dimension:
         return bool(self.options)
 
     def value(self, u: float) -> Any:
-        """The key's value at ``u`` in [0, 1) (a quantile)."""
+        """The key's value at ``u`` in [0, 1) (a quantile), never outside [low, high]: a
+        rounding of the float arithmetic is clamped, and whole numbers are mapped exactly
+        (``u``'s binary fraction times the span, in integers), however wide the range."""
         if self.is_choice:
             return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
         if self.integer and self.log:  # log-uniform over [low, high + 1), floored
             value = math.exp(math.log(self.low) + u * (math.log(self.high + 1) -
                                                        math.log(self.low)))  # fmt: skip
-            return min(int(value), int(self.high))
+            return max(int(self.low), min(int(value), int(self.high)))
         if self.integer:
-            span = int(self.high) - int(self.low) + 1
-            return int(self.low) + min(int(u * span), span - 1)
+            low, span = int(self.low), int(self.high) - int(self.low) + 1
+            num, den = float(u).as_integer_ratio()
+            return low + min(span * num // den, span - 1)
         if self.log:
-            return math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
-        return self.low + u * (self.high - self.low)
+            value = math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
+        else:
+            value = self.low + u * (self.high - self.low)
+        return min(max(value, self.low), self.high)
+
+    @property
+    def is_whole_uniform(self) -> bool:
+        """Uniform whole numbers (``int(interval(a, b))``), drawn as integers by ``random``."""
+        return self.integer and not self.log
 
     def describe(self) -> dict[str, Any]:
         if self.is_choice:
@@ -179,10 +202,14 @@ def dimension(override: Override, text: str) -> Dimension:
         assert low is not None and high is not None
         integer = isinstance(low, int) and isinstance(high, int)
         log = "log" in value.tags
+        if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
+            low, high = _whole_bounds(text) or (low, high)
         if not low < high:
             raise UsageError(f"{text}: interval(a, b) needs a < b")
         if log and low <= 0:
             raise UsageError(f"{text}: a log interval needs a > 0")
+        if integer:
+            return Dimension(key, prefix, int(low), int(high), integer, log)
         return Dimension(key, prefix, float(low), float(high), integer, log)
     if isinstance(value, RangeSweep):
         options: tuple[Any, ...] = tuple(override.sweep_iterator())
@@ -207,6 +234,39 @@ def require_salib() -> None:
     if importlib.util.find_spec("SALib") is None:
         raise UsageError(f"--method sobol needs SALib, which the base install leaves out: "
                          f"{SENSITIVITY_EXTRA}")  # fmt: skip
+
+
+_WHOLE_INTERVAL = re.compile(r"interval\(\s*([+-]?\d[\d_]*)\s*,\s*([+-]?\d[\d_]*)\s*\)")
+
+
+def _whole_bounds(text: str) -> tuple[int, int] | None:
+    """The bounds of ``int(interval(a, b))`` exactly as written (None: not whole literals)."""
+    found = _WHOLE_INTERVAL.search(text)
+    return (int(found.group(1)), int(found.group(2))) if found else None
+
+
+INT64 = np.iinfo(np.int64)
+
+
+def draw(dims: Sequence[Dimension], count: int, method: str, seed: int) -> list[list[Any]]:
+    """Each point's values of ``dims``: from :func:`quantiles`, except that ``random`` draws
+    uniform whole numbers as integers (numpy's exact draws, after the quantiles from the same
+    generator: the other keys' values stay those of the quantiles alone); a Latin hypercube's
+    or Saltelli's whole numbers come from their quantiles, mapped exactly, to keep the design."""
+    names = [d.key for d in dims]
+    whole: dict[int, list[int]] = {}
+    if method == "random":
+        rng = np.random.default_rng(seed)
+        u = rng.random((count, len(dims)))
+        for j, d in enumerate(dims):
+            if d.is_whole_uniform and INT64.min <= d.low and d.high <= INT64.max:
+                whole[j] = rng.integers(int(d.low), int(d.high), size=count, dtype=np.int64,
+                                        endpoint=True).tolist()  # fmt: skip
+    else:
+        u = quantiles(count, len(dims), method, seed, names)
+    return [[whole[j][i] if j in whole else d.value(float(q))
+             for j, (d, q) in enumerate(zip(dims, row, strict=True))]
+            for i, row in enumerate(u)]  # fmt: skip
 
 
 def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
@@ -264,6 +324,11 @@ class Options:
             raise UsageError(f"--method must be one of {', '.join(METHODS)} (got {self.method!r})")
         if self.method != "random" and self.samples is None:
             raise UsageError(f"--method {self.method} draws points: give --samples N")
+        if self.method == "sobol" and self.samples is not None and (
+                self.samples < MIN_SOBOL_SAMPLES):  # fmt: skip
+            raise UsageError(f"--method sobol needs --samples >= {MIN_SOBOL_SAMPLES} (got "
+                             f"{self.samples}): fewer base samples give no meaningful Sobol' "
+                             "indices or confidence half-widths")  # fmt: skip
         if self.sample_seed < 0:
             raise UsageError(f"--sample-seed must be >= 0 (got {self.sample_seed})")
         if self.record is not None and self.record < 0:
@@ -311,9 +376,9 @@ def points_of(overrides: list[str], options: Options
     total = count * (len(dims) + 2) if options.method == "sobol" else count
     if total > MAX_POINTS:
         raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
-    u = quantiles(count, len(dims), options.method, options.sample_seed, keys)
-    points = [fixed + [f"{d.prefix}{d.key}={format_value(d.value(float(q)))}"
-                       for d, q in zip(dims, row, strict=True)] for row in u]  # fmt: skip
+    drawn = draw(dims, count, options.method, options.sample_seed)
+    points = [fixed + [f"{d.prefix}{d.key}={format_value(v)}"
+                       for d, v in zip(dims, row, strict=True)] for row in drawn]  # fmt: skip
     return points, keys, dims
 
 
@@ -381,6 +446,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     bases: dict[tuple[str, ...], tuple[dict[str, Any], dict[str, Any], Typist]] = {}
     plan_points_: list[dict[str, Any]] = []
     notes: list[str] = []
+    seed_use = SeedUse(commands.task("simulate").seed_draws)
     with composing(config_name) as compose_one:
         known_groups = set(compose_one.groups)
         for i, point in enumerate(points):
@@ -407,11 +473,29 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                                          Typist(cfg, config_name))  # fmt: skip
                 values, picked, typist = bases[structural]
                 typed = {override_key(p): typist(p, parsed_once[p]) for p in batch}
-                setup = build.build_simulation(with_values(values, typed), plan=False,
-                                               picked=picked)  # fmt: skip
+                try:
+                    setup = build.build_simulation(with_values(values, typed), plan=False,
+                                                   picked=picked)  # fmt: skip
+                except UsageError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 (not the input's fault: the point fails alone)
+                    error = f"{type(exc).__name__}: {exc}"
+                    alone = (structural, -1)  # a group of its own, never run: see run_shard
+                    if alone not in groups:
+                        groups[alone] = {"id": len(groups), "structural": list(structural),
+                                         "delay_steps": -1, "values": values,
+                                         "choices": picked, "scenario": "closed_loop",
+                                         "points": []}  # fmt: skip
+                    groups[alone]["points"].append(i)
+                    seed_use.see(None)
+                    plan_points_.append({"group": groups[alone]["id"], "set": typed,
+                                         "shown": shown, "overrides": list(point),
+                                         "error": error})  # fmt: skip
+                    continue
             except UsageError as exc:
                 shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
                 raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
+            seed_use.see(setup)
             for note in setup.notes:
                 if note not in notes:
                     notes.append(note)
@@ -429,6 +513,8 @@ def plan_points(config_name: str, overrides: list[str], options: Options
             group["points"].append(i)
             plan_points_.append({"group": group["id"], "set": typed, "shown": shown,
                                  "overrides": list(point)})  # fmt: skip
+    if seed_note := seed_use.note(swept):  # first: at most 5 notes are shown
+        notes.insert(0, seed_note)
     shards = []
     for group in groups.values():
         members = group.pop("points")
@@ -512,6 +598,7 @@ def read_plan(sweep_dir: Path) -> dict[str, Any]:
 
 def run(args: list[str], options: Options, *, resume: Path | None = None) -> int:
     """``ackermann sweep --batch``: plan, launch the shards, aggregate; the exit code."""
+    start_output()
     try:
         overrides, flags, info_only = split_args(args)
         if flags or info_only:
@@ -527,6 +614,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             with composing(SHARD_CONFIG) as compose_shard:  # a bad launcher: one line now
                 compose_shard(overrides)
             sweep_dir = resume
+            hydra_path(sweep_dir.resolve(), "--resume")
         else:
             options.check()
             check_user_configs(overrides)
@@ -538,12 +626,15 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             plan = plan_points("simulate", overrides, options)
             planned = time.perf_counter() - t0
             root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
+            # Hydra is given the directory's full path: checked before it is claimed
             if given:
-                sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")),
-                                  "hydra.sweep.dir", unique=False)  # fmt: skip
+                sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
+                hydra_path(sweep_dir.resolve(), "hydra.sweep.dir")
+                sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
             else:
-                sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
-                                  "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+                sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
+                hydra_path(sweep_dir.resolve(), "ACKERMANN_RESULTS")
+                sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
             write_json(sweep_dir / PLAN, plan)
             overrides = plan["hydra"]
     except UsageError as exc:
@@ -556,8 +647,8 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
     if resume is None:
         method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
         for note in plan["notes"][:5]:
-            print(f"ackermann sweep: note: {note}", file=sys.stderr)
-        print(
+            print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
+        say(
             f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
             f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
             f"shard{'s' if n_shards != 1 else ''} of at most "
@@ -572,25 +663,22 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
 
         left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
         points_left = sum(len(plan["shards"][k]["points"]) for k in left)
-        print(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
-              f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
-              f"-> {sweep_dir}")  # fmt: skip
+        say(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
+            f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
+            f"-> {sweep_dir}")  # fmt: skip
     flag = "1" if resume is not None else "0"
     hydra_args = [f"shard=range(0,{n_shards})", *overrides,
-                  f"hydra.sweep.dir={quote(str(sweep_dir.resolve()))}", "hydra.mode=MULTIRUN",
+                  f"hydra.sweep.dir={hydra_path(sweep_dir.resolve(), 'hydra.sweep.dir')}",
+                  "hydra.mode=MULTIRUN",
                   f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(n_shards, "shards")]  # fmt: skip
     try:
         with (
             _preflighted(),
-            watching(
-                overrides,
-                "sweep",
-                len(plan["points"]),
-                "robots",
-                lambda: shard_robots_done(sweep_dir),
-            ),
-        ):
+            launching(),
+            watching(overrides, "sweep", len(plan["points"]), "robots",
+                     lambda: shard_robots_done(sweep_dir)),
+        ):  # fmt: skip
             run_hydra(shard_task, SHARD_CONFIG, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
@@ -605,8 +693,8 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         summary = aggregate(sweep_dir)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return 1
-    return report(summary, sweep_dir)
+        return exit_code(1)
+    return exit_code(report(summary, sweep_dir))
 
 
 def _check_settings(settings: list[str]) -> None:
@@ -636,9 +724,9 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     """Print where the summary is and the points that failed; the exit code."""
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
-    print(f"summary: {sweep_dir / 'summary.csv'}")
+    say(f"summary: {sweep_dir / 'summary.csv'}")
     if not failed:
-        print(f"{len(rows)} of {len(rows)} points succeeded")
+        say(f"{len(rows)} of {len(rows)} points succeeded")
         return 0
     account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
@@ -681,11 +769,11 @@ class Ticker:
     for launchers whose jobs print elsewhere."""
 
     def __init__(self, label: str, total: int, every: float | None = None,
-                 say: Callable[[str], None] | None = None, record: Path | None = None,
+                 out: Callable[[str], None] | None = None, record: Path | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:  # fmt: skip
         self.label, self.total = label, total
         self.every = progress_every() if every is None else every
-        self.say = say or (lambda line: print(line, flush=True))
+        self.out = out or say  # jobs.say: a closed output pipe is noted, never raised
         self.record, self.clock = record, clock
         self.start = self.last = clock()
         self.talked = False
@@ -704,7 +792,7 @@ class Ticker:
         now = self.clock()
         if now - self.last < self.every and not (done >= self.total and self.talked):
             return
-        self.say(progress_line(self.label, done, self.total, "robots", now - self.start))
+        self.out(progress_line(self.label, done, self.total, "robots", now - self.start))
         self.last, self.talked = now, True
 
 
@@ -759,12 +847,18 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         point = plan["points"][i]
         row = {"job": i, "shard": shard, **point["shown"]}
         rows.append(row)
+        if point.get("error"):  # it could not be built in the pre-flight either
+            row.update(status="failed", reason=point["error"])
+            continue
         values = with_values(group["values"], point["set"])
-        ids = build.identifiers(values, picked, overrides=point["overrides"])
         try:
+            ids = build.identifiers(values, picked, overrides=point["overrides"])
             setup = build.build_simulation(values, picked=picked)
         except UsageError as exc:
             row.update(status="failed", reason=str(exc))
+            continue
+        except Exception as exc:  # noqa: BLE001 (its planning or build: this point fails alone)
+            row.update(status="failed", reason=f"{type(exc).__name__}: {exc}")
             continue
         built.append((len(rows) - 1, point, setup, ids))
     start = time.perf_counter()
@@ -819,7 +913,15 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     for r, point, setup, ids in built:  # the recorded points: simulate's files, run alone
         if point.get("record") and rows[r].get("status") == "ok":
             point_dir = run_dir / "points" / str(rows[r]["job"])
-            run_and_write(setup, point_dir, ids)
+            try:
+                run_and_write(setup, point_dir, ids)
+            except OSError:  # a full or read-only disk: the shard's, not the point's
+                raise
+            except Exception as exc:  # noqa: BLE001 (its recorded run: this point fails alone)
+                mark_failed(point_dir, f"{type(exc).__name__}: {exc}")
+                rows[r].update(status="failed", reason=f"its recorded run (files in "
+                               f"{point_dir}) failed: {type(exc).__name__}: {exc}")  # fmt: skip
+                continue
             # its full config, where a run keeps it (`ackermann animate` reads it there)
             text = yaml.safe_dump(with_values(group["values"], point["set"]), sort_keys=False)
 
@@ -956,6 +1058,11 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     plan = summary["plan"]
     names = [d["key"] for d in plan["sampled"]]
     rows = summary["rows"]
+    base_samples = int(plan["options"]["samples"])
+    # SALib takes seed 0 as "unseeded" (its bootstrap then differs on every call): the
+    # draw's seed, and for 0 a fixed one of its own, so that the same sweep always gives the
+    # same half-widths (other seeds' half-widths stay those SALib gave them before)
+    bootstrap_seed = int(plan["options"]["sample_seed"]) or 2**32
     table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", "S1", "S1_conf", "ST",
                                                    "ST_conf", "points", "note")}  # fmt: skip
     for metric in summary["metrics"]:
@@ -968,7 +1075,10 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
         indices: dict[str, np.ndarray] = {}
         note = ""
         y = np.array([np.nan if v is None else v for v in values])
-        if missing:
+        if base_samples < MIN_SOBOL_SAMPLES:
+            note = (f"{base_samples} base samples: too few for meaningful indices (at least "
+                    f"{MIN_SOBOL_SAMPLES}): not computed")  # fmt: skip
+        elif missing:
             note = f"{missing} points failed or have no value: not computed"
         elif np.ptp(y) == 0:
             note = "the metric is the same at every point: no variance to apportion"
@@ -976,7 +1086,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 indices = sobol.analyze(_problem(names), y, calc_second_order=False,
-                                        seed=plan["options"]["sample_seed"])  # fmt: skip
+                                        seed=bootstrap_seed)  # fmt: skip
         for j, name in enumerate(names):
             table["metric"].append(metric)
             table["parameter"].append(name)

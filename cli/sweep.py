@@ -22,8 +22,9 @@ from typing import Any
 
 import yaml
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import Override
+from hydra.core.override_parser.types import Glob, Override
 from hydra.core.plugins import Plugins
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
@@ -35,9 +36,13 @@ from .jobs import (
     RESUME_ENV,
     check_results_root,
     claim,
+    exit_code,
     jobs_done,
+    launching,
     progress_setting,
+    say,
     say_if_first_run,
+    start_output,
     watching,
 )
 from .runner import (
@@ -45,20 +50,64 @@ from .runner import (
     check_user_configs,
     composing,
     describe_composition_error,
+    hydra_path,
     override_key,
-    quote,
     run_hydra,
     split_args,
 )
 
+# said once, before a sweep over ``seed`` runs, when no point draws anything from it
+SEED_NOTE = (
+    "seed is swept, but nothing in these runs draws from it (a flat floor or the "
+    "no-slip plant, ideal sensors, no random start): the points are identical "
+    "copies; the seed matters with surface=table5 on plant=dynamic, sensors=typical "
+    "or scenario.initial_offset / scenario.initial_heading_offset"
+)
 
-def expand(overrides: list[str]) -> tuple[list[list[str]], list[str]]:
-    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way."""
-    parser = OverridesParser.create()
-    parsed = [_parse(parser, o) for o in overrides]
-    swept = [o.key_or_group for o in parsed if o.is_sweep_override()]
+
+class SeedUse:
+    """Whether any checked point draws from its ``seed`` (``draws``: the command's
+    :attr:`~ackermann.cli.commands.Command.seed_draws`; None: not known, never noted)."""
+
+    def __init__(self, draws: Callable[[Any], list[str]] | None) -> None:
+        self.draws, self.used = draws, draws is None
+
+    def see(self, setup: Any) -> None:
+        """One point's built setup (None: it could not be built here; not known)."""
+        if not self.used:
+            self.used = setup is None or bool(self.draws(setup))  # type: ignore[misc]
+
+    def note(self, swept: list[str]) -> str | None:
+        return SEED_NOTE if "seed" in swept and not self.used else None
+
+
+def expand(overrides: list[str], config_name: str = "simulate"
+           ) -> tuple[list[list[str]], list[str]]:  # fmt: skip
+    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way (a
+    ``glob(...)`` of a group's options is matched against ``config_name``'s groups)."""
+    parsed = [_parse(OverridesParser.create(), o) for o in overrides]
+    if any(isinstance(o.value(), Glob) for o in parsed):
+        with composing(config_name):  # the groups' options, as Hydra's sweeper reads them
+            loader = GlobalHydra.instance().config_loader()
+            for o in parsed:
+                o.config_loader = loader  # as Hydra's parse_overrides sets it
+            points, empty = _split(parsed, overrides)
+    else:
+        points, empty = _split(parsed, overrides)
+    if not points:  # a key swept over no values: nothing would run, and nothing be reported
+        raise UsageError(f"{(empty or overrides)[0]}: sweeps over no values, so the sweep "
+                         "has no points; give the key at least one, e.g. "
+                         "'seed=range(0,5)'")  # fmt: skip
+    return points, [o.key_or_group for o in parsed if o.is_sweep_override()]
+
+
+def _split(parsed: list[Override], texts: list[str]) -> tuple[list[list[str]], list[str]]:
+    """(the points of ``parsed``, the overrides among ``texts`` that sweep over no values)."""
     points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
-    return points, swept
+    empty = [] if points else [text for o, text in zip(parsed, texts, strict=True)
+                               if o.is_sweep_override()
+                               and not any(True for _ in o.sweep_string_iterator())]  # fmt: skip
+    return points, empty
 
 
 def _parse(parser: OverridesParser, override: str) -> Override:
@@ -74,9 +123,10 @@ def describe(point: list[str], swept: list[str]) -> str:
     return " ".join(shown) or " ".join(point)
 
 
-def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str]
-              ) -> tuple[int, list[str]]:  # fmt: skip
-    """Compose and validate every point; a bad one raises UsageError naming it.
+def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str],
+              seen: Callable[[Any], None] | None = None) -> tuple[int, list[str]]:  # fmt: skip
+    """Compose and validate every point; a bad one raises UsageError naming it. ``seen``
+    gets each point's checked result (None where its check raised an unexpected error).
 
     Hydra composes a point in ~0.15 s (it reloads every config file), so points that differ
     from an already composed one only in plain ``key=value`` overrides of non-group keys are
@@ -84,7 +134,7 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
     composition would); any other point is composed in full. All compositions share one
     Hydra initialization.
     """
-    points, swept = expand(overrides)
+    points, swept = expand(overrides, config_name)
     parser = OverridesParser.create()
     # structural overrides -> (the composed config, a struct copy of its task part: derived
     # points copy that, not the large ``hydra`` node, which plain overrides never change)
@@ -139,7 +189,9 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                 try:
                     for o in plain:
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
-                    check(cfg)
+                    checked = _check_point(check, cfg)
+                    if seen is not None:
+                        seen(checked)
                 except OmegaConfBaseException as exc:
                     raise UsageError(describe_composition_error(exc, point, config_name)
                                      ) from exc  # fmt: skip
@@ -148,8 +200,21 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
     return len(points), swept
 
 
+def _check_point(check: Callable[[DictConfig], Any], cfg: DictConfig) -> Any:
+    """``check(cfg)``, its result: a bad value raises (UsageError, one line). Any other error
+    is not the input's: the point's job meets it again and fails alone, with its reason
+    (None here)."""
+    try:
+        return check(cfg)
+    except (UsageError, OmegaConfBaseException):
+        raise
+    except Exception:  # noqa: BLE001 (recorded by the job; the other points run)
+        return None
+
+
 def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     """Validate all points, launch the multirun, aggregate; returns the exit code."""
+    start_output()
     try:
         overrides, flags, info_only = split_args(args)
         if info_only:  # Hydra prints one run's config, and refuses sweep values there
@@ -161,52 +226,61 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         check_results_root()
         check_user_configs(overrides)
         _check_launcher(overrides)
-        if resume is None and not expand(overrides)[1] and not any(
+        if resume is None and not expand(overrides, spec.config_name)[1] and not any(
                 override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
             raise UsageError("nothing to sweep: give a key several values, e.g. "
                              "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "
                              f"{command})")  # fmt: skip
-        count, _ = preflight(spec.config_name, spec.check, overrides)
+        seed_use = SeedUse(spec.seed_draws)
+        count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see)
         root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
         given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
         overrides = [o for o in overrides if o not in given]
         if resume is not None:
             sweep_dir = resume
+            hydra_path(sweep_dir, "--resume")
         elif given:  # the user's directory, used once like a run's
-            sweep_dir = claim(Path(given[-1].split("=", 1)[1].strip("'\"")), "hydra.sweep.dir",
-                              unique=False)  # fmt: skip
+            sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
+            hydra_path(sweep_dir, "hydra.sweep.dir")  # before it is claimed
+            sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
         else:
-            sweep_dir = claim(root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S"),
-                              "ACKERMANN_RESULTS", unique=True)  # fmt: skip
+            sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
+            hydra_path(sweep_dir, "ACKERMANN_RESULTS")
+            sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
     say_if_first_run("sweep")
-    print(f"sweep: {count} jobs -> {sweep_dir}")
+    if resume is None and (note := seed_use.note(swept)):
+        print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
+    say(f"sweep: {count} jobs -> {sweep_dir}")
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
     flag = "1" if resume is not None else "0"
     # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
     start = time.time()
-    hydra_args = [*overrides, f"hydra.sweep.dir={quote(str(sweep_dir))}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}",
+    hydra_args = [*overrides, f"hydra.sweep.dir={hydra_path(sweep_dir, 'hydra.sweep.dir')}",
+                  "hydra.mode=MULTIRUN", f"++hydra.job.env_set.{RESUME_ENV}={flag}",
                   progress_setting(count, "jobs", start), *flags]  # fmt: skip
     try:
-        with _preflighted(), watching(overrides, "sweep", count, "jobs",
-                                      lambda: jobs_done(sweep_dir, start)):  # fmt: skip
+        done = lambda: jobs_done(sweep_dir, start)  # noqa: E731 (read by the progress thread)
+        with _preflighted(), launching(), watching(overrides, "sweep", count, "jobs", done):
             run_hydra(spec.sweep_job, spec.config_name, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         print(f"ackermann sweep: {reason.split(' (')[0]}; the finished jobs are kept: "
               f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
-        aggregate(sweep_dir)
+        try:
+            aggregate(sweep_dir)
+        except UsageError:  # e.g. stopped before any job wrote its directory
+            pass
         return code
     try:
         summary = aggregate(sweep_dir)
     except UsageError as exc:  # e.g. every job failed before writing its directory
         print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return 1
-    return report(summary, sweep_dir)
+        return exit_code(1)
+    return exit_code(report(summary, sweep_dir))
 
 
 def _check_launcher(overrides: list[str]) -> None:
@@ -277,18 +351,17 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
-    print(f"summary: {sweep_dir / 'summary.csv'}")
+    say(f"summary: {sweep_dir / 'summary.csv'}")
     scored = [r for r in rows if r["status"] == "ok" and "best_validation_loss" in r
               and as_number(r.get("validation_loss")) is not None]  # fmt: skip
     if scored:  # a grid search of train-residual: the paper chose by validation loss
         # the final epoch's: the weights residual.pt holds
         best = min(scored, key=lambda r: as_number(r["validation_loss"]) or 0.0)
-        print(f"best by validation loss: job {best['job']} {best['point']} "
-              f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
-              f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): "
-              f"{best['dir']}")  # fmt: skip
+        say(f"best by validation loss: job {best['job']} {best['point']} "
+            f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
+            f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
-        print(f"{ok} of {len(rows)} jobs succeeded")
+        say(f"{ok} of {len(rows)} jobs succeeded")
         return 0
     account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""

@@ -155,12 +155,33 @@ def test_samples_follow_hydra_intervals_and_choices():
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
 
+@pytest.mark.parametrize("method", batch.METHODS)
+def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
+    """Bounds beyond 2^53 (Hydra passes them through floats) and draws of whole numbers:
+    exact integers, inside the range as written, for every method."""
+    top = 2**63 - 1  # the largest seed
+    for low, high in ((top - 10, top), (0, 9_000_000_000_000_000_000)):
+        points, _, dims = batch.points_of([f"seed=int(interval({low}, {high}))"],
+                                          batch.Options(samples=16, method=method))  # fmt: skip
+        assert (dims[0].low, dims[0].high) == (low, high)
+        seeds = [int(p[0].split("=")[1]) for p in points]
+        assert all(low <= s <= high for s in seeds) and len(set(seeds)) > 3
+    if method == "random":  # numpy's integer draws: not the multiples of 2^k of a float
+        assert any(s % 1024 for s in seeds)
+    dim = batch.Dimension("friction", "", 0.1, 0.3)  # a float range's ends hold after rounding
+    assert dim.value(np.nextafter(1.0, 0.0)) <= 0.3
+    log = batch.Dimension("friction", "", 0.1, 1.5, log=True)
+    assert 0.1 <= log.value(0.0) and log.value(np.nextafter(1.0, 0.0)) <= 1.5
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--samples", "4", "friction=0.2,0.4"], "--samples goes with --batch (add it)"),
     (["--batch", "--method", "lhs", "friction=0.2,0.4"],
      "--method lhs draws points: give --samples N"),
     (["--batch", "--shard-size", "0", "friction=0.2,0.4"],
      "--shard-size must be in [1, 1000000] (got 0)"),
+    (["--batch", "--samples", "1", "--method", "sobol", "friction=interval(0,1)"],
+     "--method sobol needs --samples >= 16 (got 1): fewer base samples give no meaningful"),
     (["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
      "--method must be one of random, lhs, sobol (got 'halton')"),
     (["--batch", "friction=interval(0.1,0.9)"], "friction=interval(0.1,0.9): interval(a, b) is "
@@ -221,6 +242,62 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
     status = {(r["obstacles"], r["seed"]): (r["status"], r["reason"]) for r in rows}
     assert status[("shapes", "0")] == status[("shapes", "1")] == ("ok", "")
     assert status[("dense", "0")] == ("failed", "obstacles: no path from start to goal (test)")
+
+
+@pytest.mark.parametrize("stage", ["shard", "pre-flight"])
+def test_a_point_whose_build_raises_fails_alone(results, monkeypatch, stage):
+    """An unexpected error building or planning one point (not a bad value: the input is in
+    range) fails that point alone, with its reason; the others of its shard complete."""
+    from ackermann.cli import build
+
+    real = build.build_simulation
+
+    def flaky(cfg, plan=True, picked=None):
+        if cfg["friction"] == 0.3 and plan == (stage == "shard"):  # the shard plans
+            raise ZeroDivisionError("float division by zero (test)")
+        return real(cfg, plan=plan, picked=picked)
+
+    monkeypatch.setattr(build, "build_simulation", flaky)
+    out = runner.invoke(app, ["sweep", "--batch", "friction=0.2,0.3,0.4", "scenario=turn_test",
+                              "sim.duration=6"])  # fmt: skip
+    assert out.exit_code == 1, out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
+    assert rows[1]["reason"] == "ZeroDivisionError: float division by zero (test)"
+    assert float(rows[2]["turn_radius_left"]) > 0
+
+
+def test_a_tiny_friction_fails_or_runs_alone(results):
+    """The smallest positive friction (in the allowed range): whatever the planner makes of
+    it, the other point of the shard completes."""
+    out = runner.invoke(app, ["sweep", "--batch", "plant=dynamic", "sim.duration=5",
+                              "friction=5e-324,0.5"])  # fmt: skip
+    assert out.exit_code in (0, 1), out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    assert rows[1]["status"] == "ok" and float(rows[1]["rms_error"]) > 0
+    assert rows[0]["status"] == "ok" or rows[0]["reason"].strip()
+
+
+CLOSED = ["obstacles=none", "sim.duration=5"]
+TURN = ["scenario=turn_test", "sim.duration=6"]
+
+
+@pytest.mark.parametrize("case", [
+    CLOSED, [*CLOSED, "surface=table5"], TURN, [*TURN, "surface=table5"],  # identical copies
+    [*CLOSED, "sensors=typical"], [*CLOSED, "scenario.initial_offset=0.1"],
+    [*CLOSED, "scenario.initial_heading_offset=0.1"], [*TURN, "plant=dynamic", "surface=table5"],
+])  # fmt: skip
+def test_a_seed_that_draws_nothing_is_noted_once(results, case):
+    """The note that a swept seed changes nothing comes exactly when two seeds give the same
+    metrics (what draws from the seed: the slip plant's random ground, sensor noise, a random
+    start)."""
+    out = runner.invoke(app, ["sweep", "--batch", "seed=0,1", *case])
+    assert out.exit_code == 0, out.output
+    rows = _rows(the_sweep_dir(results) / "summary.csv")
+    labels = {"job", "shard", "seed", "dir", "job_seconds", "overrides", "config_hash",
+              "sim_time", "point"}  # fmt: skip
+    same = all(rows[0][k] == rows[1][k] for k in rows[0] if k not in labels)
+    assert out.output.count("note: seed is swept, but nothing in these runs draws") == int(same)
 
 
 def test_record_writes_the_files_of_the_first_points_only(results, monkeypatch):
@@ -318,6 +395,31 @@ def test_sobol_indices_find_the_key_that_matters(results):
     assert not any((sweep_dir / "0").glob("points"))  # --samples records nothing by default
 
 
+def test_sensitivity_is_the_same_on_every_aggregate_and_refuses_too_few_samples(results):
+    """The default --sample-seed 0 (SALib's "unseeded") seeds the bootstrap too: the same
+    sweep aggregated again gives the same confidence half-widths. A plan of fewer base
+    samples than the minimum (an older sweep's) gets no indices, and says why."""
+    out = runner.invoke(app, ["sweep", "--batch", "--samples", "16", "--method", "sobol",
+                              "scenario=turn_test", "sim.duration=6",
+                              "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                              "robot.mass=interval(1.2,1.8)"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    first = (sweep_dir / "sensitivity.csv").read_text()
+    assert any(float(r["ST_conf"]) > 0 for r in _rows(sweep_dir / "sensitivity.csv"))
+    for _ in range(2):
+        assert runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)]).exit_code == 0
+        assert (sweep_dir / "sensitivity.csv").read_text() == first
+    plan = json.loads((sweep_dir / "batch.json").read_text())
+    plan["options"]["samples"] = 1
+    (sweep_dir / "batch.json").write_text(json.dumps(plan))
+    assert runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)]).exit_code == 0
+    rows = _rows(sweep_dir / "sensitivity.csv")
+    assert all(r["S1"] == r["ST"] == "" for r in rows)  # NaN, not nonsense
+    assert rows[0]["note"] == ("1 base samples: too few for meaningful indices (at least 16): "
+                               "not computed")  # fmt: skip
+
+
 @pytest.mark.slow
 def test_a_sharded_study_on_submitit_local(tmp_path):
     """Shards as jobs of submitit's local launcher (separate processes, as on a cluster)."""
@@ -388,6 +490,33 @@ def test_sigterm_stops_a_batch_within_seconds(tmp_path):
     sweep_dir = the_sweep_dir(root)
     assert (sweep_dir / "0" / "FAILED").read_text().strip() == "terminated (SIGTERM)"
     assert not (sweep_dir / "0" / "points.csv").exists()
+
+
+@pytest.mark.slow
+def test_a_closed_output_pipe_keeps_finished_shards_and_the_summary(tmp_path):
+    """``ackermann sweep --batch ... | head -1``: the shard that saw the pipe closed had
+    finished (its points stay ok), the next one is not started, the summary is written,
+    no traceback, exit 141; --resume runs the rest."""
+    from test_sweep import closed_after_first_line
+
+    root = tmp_path / "results"
+    code, first, err = closed_after_first_line(
+        ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
+         "robot.mass=1.4,1.6,1.8,2.0"], root)  # fmt: skip
+    assert first.startswith("sweep --batch: 4 points (grid)")
+    assert code == 141, err
+    assert "Traceback" not in err and "Logging error" not in err
+    sweep_dir = the_sweep_dir(root)
+    rows = _rows(sweep_dir / "summary.csv")
+    assert [r["status"] for r in rows[:2]] == ["ok", "ok"]
+    assert not (sweep_dir / "0" / "FAILED").exists()
+    assert all(r["status"] == "ok" or r["reason"].startswith("shard 1 did not")
+               for r in rows[2:])  # fmt: skip
+    env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
+    done = subprocess.run([sys.executable, "-m", "ackermann.cli", "sweep", "--resume",
+                           str(sweep_dir)], capture_output=True, text=True, env=env)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert [r["status"] for r in _rows(sweep_dir / "summary.csv")] == ["ok"] * 4
 
 
 def test_review_cases_are_refused_on_one_line(results):

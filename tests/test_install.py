@@ -61,7 +61,7 @@ def test_sobol_without_salib_is_one_line(tmp_path, monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a: None if name == "SALib" else real(name, *a))  # fmt: skip
-    out = runner.invoke(app, ["sweep", "--batch", "--samples", "4", "--method", "sobol",
+    out = runner.invoke(app, ["sweep", "--batch", "--samples", "16", "--method", "sobol",
                               "obstacles=none", "friction=interval(0.2,0.9)"])  # fmt: skip
     assert out.exit_code == 2, out.output
     line = out.output.strip()

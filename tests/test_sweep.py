@@ -172,6 +172,37 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     assert not (sweep_dir / rows[1]["dir"] / "metrics.csv").exists()
 
 
+def test_an_unexpected_error_of_a_point_fails_its_job_alone(results, monkeypatch):
+    """The pre-flight refuses bad values; an error that is not one (a point in range whose
+    build raises) is left to its job, which records it; the others run."""
+    real = build.build_simulation
+
+    def flaky(cfg, plan=True, picked=None):
+        if cfg["friction"] == 0.9:
+            raise ZeroDivisionError("float division by zero (test)")
+        return real(cfg, plan=plan, picked=picked)
+
+    monkeypatch.setattr(build, "build_simulation", flaky)
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", *FAST])
+    assert out.exit_code == 1
+    assert "failed: job 1 friction=0.9: ZeroDivisionError: float division by zero" in out.output
+    assert [r["status"] for r in _summary(the_sweep_dir(results))] == ["ok", "failed"]
+
+
+@pytest.mark.parametrize(("case", "noted"), [
+    (FAST, True), ([*FAST, "plant=dynamic", "surface=table5"], False)])  # fmt: skip
+def test_a_sweep_over_a_seed_that_draws_nothing_says_so_before_it_runs(results, case, noted):
+    out = runner.invoke(app, ["sweep", "seed=0,1", *case])
+    assert out.exit_code == 0, out.output
+    note = "ackermann sweep: note: seed is swept, but nothing in these runs draws from it"
+    assert (note in out.output) == noted
+    if noted:  # once, before the jobs
+        assert out.output.count(note) == 1
+        assert out.output.index(note) < out.output.index("sweep: 2 jobs -> ")
+    rows = _summary(the_sweep_dir(results))
+    assert (rows[0]["turn_radius_left"] == rows[1]["turn_radius_left"]) == noted
+
+
 def test_resume_reruns_only_unfinished_jobs(results):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0
@@ -249,6 +280,35 @@ def _cli(*args, env_root):
     env = dict(os.environ, ACKERMANN_RESULTS=str(env_root))
     return subprocess.run([sys.executable, "-m", "ackermann.cli.app", *args],
                           capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+
+
+def closed_after_first_line(args: list[str], root: Path) -> tuple[int, str, str]:
+    """(exit code, first line, stderr) of ``ackermann ARGS`` whose stdout is read for one
+    line and then closed, as ``ackermann ... | head -1`` does."""
+    env = dict(os.environ, ACKERMANN_RESULTS=str(root))
+    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    return proc.wait(timeout=300), first, err
+
+
+@pytest.mark.slow
+def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(results):
+    code, first, err = closed_after_first_line(["sweep", "friction=0.2,0.4,0.6", *FAST], results)
+    assert first.startswith("sweep: 3 jobs -> ")
+    assert code == 141, err  # as a shell reports SIGPIPE
+    assert "Traceback" not in err and "Logging error" not in err
+    assert err.strip().endswith("runs the rest")  # one line: stopped, the finished jobs kept
+    sweep_dir = the_sweep_dir(results)
+    rows = _summary(sweep_dir)
+    assert rows[0]["status"] == "ok"  # the job that saw the pipe closed had finished
+    assert all(r["status"] == "ok" or r["reason"] == "did not finish (no metrics.csv)"
+               for r in rows)  # fmt: skip
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output
 
 
 @pytest.mark.slow
@@ -335,11 +395,64 @@ def test_a_given_sweep_directory_is_used_once(results, tmp_path):
     assert runner.invoke(app, ["sweep", "--resume", str(mine)]).exit_code == 0  # resume: reuse
 
 
+def test_a_glob_of_a_group_sweeps_its_matching_options(results):
+    points, swept = expand(["asymmetry=glob(sym*)", "friction=0.2,0.4"])
+    assert swept == ["asymmetry", "friction"] and points == [
+        ["asymmetry=symmetric", "friction=0.2"], ["asymmetry=symmetric", "friction=0.4"]
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(("command", "where", "bad"), [
+    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "${oc.env:HOME}"),
+    (["sweep", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+    (["sweep", "--batch", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+    (["sweep", "--batch", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "a\\b"),
+    (["simulate"], "hydra.run.dir", "a\\b"),
+    (["simulate"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+])  # fmt: skip
+def test_a_results_path_hydra_cannot_take_is_refused_before_it_is_claimed(
+        tmp_path, monkeypatch, command, where, bad):  # fmt: skip
+    """A backslash or '${' in the results directory: Hydra would read it as an escape or an
+    interpolation. One line naming the setting, exit 2, and nothing created or claimed."""
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root / bad if where == "ACKERMANN_RESULTS"
+                                                 else root))  # fmt: skip
+    given = [f"{where}={root / bad}"] if where.startswith("hydra") else []
+    out = runner.invoke(app, [*command, *FAST, *given])
+    assert out.exit_code == 2, out.output
+    assert out.output.startswith(f"ackermann {command[0]}: {where}: ")
+    assert "a results path with a backslash or '${' cannot be given to Hydra" in out.output
+    assert len(out.output.strip().splitlines()) == 1
+    assert not root.exists()
+
+
+def test_resuming_a_sweep_moved_to_a_path_hydra_cannot_take_is_refused(results, tmp_path):
+    out = runner.invoke(app, ["sweep", "--batch", "friction=0.3,0.4", *FAST])
+    assert out.exit_code == 0, out.output
+    moved = tmp_path / "a\\b"
+    the_sweep_dir(results).rename(moved)
+    out = runner.invoke(app, ["sweep", "--resume", str(moved)])
+    assert out.exit_code == 2
+    assert out.output.startswith("ackermann sweep: --resume: ") and "backslash" in out.output
+
+
 @pytest.mark.parametrize("args", [[], ["friction=0.3"]])
 def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
     out = runner.invoke(app, ["sweep", *args])
     assert out.exit_code == 2
     assert out.output.startswith("ackermann sweep: nothing to sweep: give a key several values")
+    assert not results.exists()
+
+
+@pytest.mark.parametrize("batch", [[], ["--batch"]])
+@pytest.mark.parametrize("empty", ["seed=range(0,0)", "seed=range(5,2)", "asymmetry=glob(zz*)"])
+def test_a_sweep_over_no_values_is_refused(results, batch, empty):
+    out = runner.invoke(app, ["sweep", *batch, "friction=0.2,0.4", empty, *FAST])
+    assert out.exit_code == 2
+    assert out.output.strip() == (f"ackermann sweep: {empty}: sweeps over no values, so the "
+                                  "sweep has no points; give the key at least one, e.g. "
+                                  "'seed=range(0,5)'")  # fmt: skip
     assert not results.exists()
 
 
