@@ -146,6 +146,32 @@ def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray
     return made
 
 
+GIF_MAGIC = (b"GIF87a", b"GIF89a")
+
+
+def _output(run_dir: Path, output: Path | None) -> Path:
+    """Where the GIF goes: ``output`` or RUN_DIR/animation.gif. Refused: a name that does not
+    end in .gif, a directory, and an existing file that is not a GIF (a run's own data, or
+    anything else the animation would destroy); an earlier animation is replaced."""
+    out = Path(output) if output is not None else run_dir / "animation.gif"
+    if out.suffix.lower() != ".gif":
+        raise UsageError(f"--output {out}: must be a .gif file (got suffix "
+                         f"{out.suffix or 'none'!r})")  # fmt: skip
+    if out.is_dir():
+        raise UsageError(f"--output {out}: is a directory; give a .gif file path")
+    if out.exists():
+        try:
+            with out.open("rb") as fh:
+                head = fh.read(6)
+        except OSError as exc:
+            raise UsageError(f"--output {out}: cannot read it ({exc.strerror or exc}); "
+                             "refusing to overwrite it") from None  # fmt: skip
+        if head not in GIF_MAGIC:
+            raise UsageError(f"--output {out}: exists and is not a GIF; refusing to overwrite "
+                             "it (give a new .gif path)")  # fmt: skip
+    return out
+
+
 def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed: float = 1.0
             ) -> tuple[Path, int]:  # fmt: skip
     """Write the GIF of ``run_dir``; returns (its path, the number of frames)."""
@@ -153,6 +179,7 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
         raise UsageError(f"--fps must be in [0.05, 50] (got {fps:g})")
     if not 0 < speed <= 1000:
         raise UsageError(f"--speed must be in (0, 1000] (got {speed:g})")
+    out = _output(Path(run_dir), output)
     cols, directions, cfg = _read_run(Path(run_dir))
     robot = _robot(cfg)
     obstacle_map = _map(cfg, robot)
@@ -160,11 +187,16 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     rows = {name: np.array([d == name for d in directions]) if name != "robot"
             else np.ones(len(directions), dtype=bool) for name in robots}  # fmt: skip
     t = cols["t"][rows[robots[0]]]
-    frames = np.arange(0.0, t[-1] + 1e-9, speed / fps)
-    if len(frames) > MAX_FRAMES:
-        raise UsageError(f"{len(frames)} frames (at most {MAX_FRAMES}): raise --speed (e.g. "
-                         f"--speed {math.ceil(len(frames) / MAX_FRAMES)}) or lower "
-                         "--fps")  # fmt: skip
+    # the frame count from the settings, before anything of that size is made
+    step = speed / fps  # [s] of simulated time per frame (0 where it underflows)
+    span = (float(t[-1]) + 1e-9) / step if step > 0 else math.inf
+    count = math.floor(span) + 1 if span <= MAX_FRAMES else math.inf
+    if count > MAX_FRAMES:
+        least = float(t[-1]) * fps / (MAX_FRAMES - 1)  # the --speed that gives MAX_FRAMES
+        raise UsageError(f"--speed {speed:g} at --fps {fps:g} makes {span:.3g} frames of "
+                         f"this {float(t[-1]):g} s run (at most {MAX_FRAMES}): --speed must "
+                         f"be in [{least:.3g}, 1000] here (or lower --fps)")  # fmt: skip
+    frames = np.arange(count) * step
     steps = np.clip(np.searchsorted(t, frames), 0, len(t) - 1)
     # the course's extent: every robot's path and every obstacle
     xs = np.concatenate([cols["x"][rows[n]] for n in robots])
@@ -282,7 +314,6 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
         clock.set_text(f"t = {t[k]:5.1f} s   steering δ = {delta0:+5.1f}°"
                        + ("  (left turn)" if len(robots) > 1 else ""))  # fmt: skip
 
-    out = Path(output) if output is not None else Path(run_dir) / "animation.gif"
     # Blitting: the static picture (obstacles, reference, axes, legend) is drawn once; each
     # frame restores it and draws the moving artists and the small following panel (~5 ms a
     # frame, where a full draw takes ~0.2 s). One palette for every frame, and Pillow stores

@@ -394,8 +394,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                     notes.append(note)
             if setup.plant.kind == "kinematic" and "friction" in typed and not any(
                     n.startswith("friction") for n in notes):  # fmt: skip
-                notes.append("friction acts on plant=dynamic only (the no-slip plant never "
-                             "slides): the points differ only in their label")  # fmt: skip
+                notes.append(build.kinematic_friction_note(setup))
             key = (structural, setup.plant.delay_steps)
             if key not in groups:
                 groups[key] = {"id": len(groups), "structural": list(structural),

@@ -10,6 +10,8 @@ import json
 import math
 import os
 import time
+import types
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,7 +55,7 @@ from ackermann.core.plant import (
     automatic_substeps,
     pack_parameters,
 )
-from ackermann.core.residual import Network, feature_names
+from ackermann.core.residual import FEATURES, TARGETS, Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
 from ackermann.core.training_data import DataSettings, dead_time_samples
@@ -96,8 +98,32 @@ def node(cfg: Config, key: str) -> dict[str, Any]:
     return {str(k): v for k, v in value.items()}
 
 
+def flag(key: str, value: Any, optional: bool = False) -> bool | None:
+    """A boolean config value, as given: ``true`` or ``false`` (None where ``optional``);
+    anything else (``3``, ``"yes"``, ``1.0``) -> UsageError naming ``key``. The schema keeps
+    boolean keys untyped (``schema.FLAG_TYPE``) so that OmegaConf does not turn 3 into true
+    before this check sees it."""
+    if isinstance(value, bool | np.bool_) or (optional and value is None):
+        return None if value is None else bool(value)
+    raise UsageError(f"{key} must be true or false (got {value!r})")
+
+
+def boolean_fields(cls: type) -> dict[str, bool]:
+    """{name: optional} of the fields of dataclass ``cls`` typed ``bool`` (or ``bool | None``)."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        args = set(typing.get_args(tp)) if typing.get_origin(tp) in (typing.Union,
+                                                                     types.UnionType) else {tp}
+        if bool in args and args <= {bool, type(None)}:
+            out[f.name] = type(None) in args
+    return out
+
+
 def make(cls: type[T], key: str, values: dict[str, Any]) -> T:
-    """Instantiate ``cls`` from config ``values``; unknown keys and range errors -> UsageError."""
+    """Instantiate ``cls`` from config ``values``; unknown keys, a boolean key given anything
+    but true or false, and range errors -> UsageError."""
     allowed = field_names(cls)
     for name in values:
         if name not in allowed:
@@ -105,6 +131,9 @@ def make(cls: type[T], key: str, values: dict[str, Any]) -> T:
                 where = f"keys in {key}: {', '.join(allowed)}"
                 raise UsageError(f"{key}.{name}: unknown key '{name}'; {where}")
             raise UsageError(unknown_key_message(name))
+    for name, optional in boolean_fields(cls).items():
+        if name in values:
+            flag(f"{key + '.' if key else ''}{name}", values[name], optional)
     try:
         return cls(**values)
     except ParameterError as exc:
@@ -279,7 +308,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
                          f"(got {kind!r})")  # fmt: skip
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
     if kind == "turn_test":
-        if cfg["residual"]["enabled"] or cfg["compensation"]["kind"] != "none":
+        if flag("residual.enabled", cfg["residual"]["enabled"]) or cfg["compensation"]["kind"] != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip
@@ -376,21 +405,75 @@ def _substep_notes(plant: Plant, sim: SimSettings) -> tuple[str, ...]:
 BYTES_PER_STEP = 3000  # [B] a run's memory per step and robot: states, evaluation, the CSV text
 
 
+def physical_memory() -> float:
+    """[B] this machine's memory (16 GB where the system does not say)."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not a POSIX system
+        return 16e9
+
+
 def check_memory(sim: SimSettings, robots: int = 1) -> None:
     """Refuse, before it starts, a run whose steps would not fit in half this machine's memory
     (the history, its evaluation and the written table grow with sim.duration / sim.dt)."""
     steps = sim.duration / sim.dt
     need = steps * robots * BYTES_PER_STEP
-    try:
-        memory = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):  # not a POSIX system: 16 GB assumed
-        memory = 16e9
+    memory = physical_memory()
     if need > 0.5 * memory:
         fits = 0.5 * memory / (robots * BYTES_PER_STEP)
         raise UsageError(f"sim.duration / sim.dt = {steps:.3g} steps would need about "
                          f"{need / 1e9:.0f} GB of memory (this machine has {memory / 1e9:.0f} GB; "
                          f"at most {fits:.2g} steps fit): shorten sim.duration or raise "
                          "sim.dt")  # fmt: skip
+
+
+def kinematic_friction_note(setup: SimulationSetup) -> str:
+    """What friction does on the no-slip plant (it never slides): nothing in the open-loop
+    turn test or without ``controller.traction_aware``; otherwise it sets the limits of the
+    traction-aware reference and tracking law."""
+    if setup.experiment is not None and setup.shared.gains.traction_aware:
+        return ("friction acts on plant=kinematic only through the traction-aware reference "
+                "and tracking law (controller.traction_aware keeps them within mu); the "
+                "no-slip plant itself never slides")  # fmt: skip
+    why = ("the open-loop turn test has no traction-aware reference or law"
+           if setup.experiment is None else "controller.traction_aware=false")  # fmt: skip
+    return f"friction acts on plant=dynamic only here (the no-slip plant never slides; {why})"
+
+
+# [B] per step and course of the training data's simulation: every feature twice (the
+# compiled kernel's output and the array it is copied into), the targets twice, the states
+# (and what the sensors measured), the reference and the commands
+BYTES_PER_COURSE_STEP = 8 * (2 * len(FEATURES) + 2 * len(TARGETS) + 2 * 8 + 6 + 2)
+# [B] per kept sample: its features, targets, course and time, the concatenated copy, and the
+# network's float32 copy of features and targets
+BYTES_PER_SAMPLE = 8 * 2 * (len(FEATURES) + len(TARGETS) + 2) + 4 * (len(FEATURES) + len(TARGETS))
+
+
+def course_steps(data: DataSettings, planner: PlannerParams, dt: float) -> float:
+    """A bound on the steps of the longest random course (all are padded to it): out and back
+    over data.max_distance with detours, the turn-around, at half the lowest peak speed, and
+    the 2 s of rest the data keeps after arrival."""
+    length = 2.5 * data.max_distance + 2 * math.pi * planner.turn_radius + 2.0
+    return (length / (0.5 * min(data.min_speed, planner.max_speed)) + 2.0) / dt
+
+
+def check_training_memory(data: DataSettings, planner: PlannerParams, dt: float) -> None:
+    """Refuse, before any course is simulated, training data that would not fit in half this
+    machine's memory: the simulation grows with data.trajectories (times the course length),
+    the dataset and its training copies with data.samples."""
+    steps = course_steps(data, planner, dt)
+    simulation = data.trajectories * steps * BYTES_PER_COURSE_STEP
+    dataset = min(data.samples, data.trajectories * steps) * BYTES_PER_SAMPLE
+    memory = physical_memory()
+    if simulation + dataset > 0.5 * memory:
+        courses = 0.5 * memory / (steps * (BYTES_PER_COURSE_STEP + BYTES_PER_SAMPLE))
+        raise UsageError(f"data.trajectories = {data.trajectories} courses of up to {steps:.3g} "
+                         f"steps and data.samples = {data.samples} would need about "
+                         f"{(simulation + dataset) / 1e9:.3g} GB of memory (simulation "
+                         f"{simulation / 1e9:.3g} GB, dataset {dataset / 1e9:.3g} GB; at most "
+                         f"{0.5 * memory / 1e9:.0f} GB, half of this machine's): lower "
+                         f"data.trajectories (about {max(int(courses), 0)} fit) or "
+                         "data.samples")  # fmt: skip
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
@@ -444,7 +527,7 @@ def build_compensation(cfg: Config, robot: RobotParams, sim: SimSettings
     """The run's Compensation (compensation group + residual group), network, and the plant
     the network was trained on, checked."""
     res = node(cfg, "residual")
-    enabled, path = bool(res.pop("enabled")), str(res.pop("path"))
+    enabled, path = bool(flag("residual.enabled", res.pop("enabled"))), str(res.pop("path"))
     residual = make(ResidualSettings, "residual", res)
     settings = make(CompensationSettings, "compensation", node(cfg, "compensation"))
     if enabled and settings.source != "none":
@@ -546,7 +629,7 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     drawn = isinstance(ranges, DictConfig | dict) and "steer_dead_time" in ranges
     shared = build_robot(cfg, "train_residual", drawn_dead_time=drawn)
     data = node(cfg, "data")
-    data_path, cache = data.pop("path"), bool(data.pop("cache"))
+    data_path, cache = data.pop("path"), bool(flag("data.cache", data.pop("cache")))
     data["frictions"] = tuple(float(v) for v in data["frictions"])
     data_settings = make(DataSettings, "data", data)
     if data_settings.max_speed > shared.robot.top_speed:
@@ -555,6 +638,8 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
                          f"{data_settings.max_speed:g}")  # fmt: skip
     if data_path is not None and not Path(data_path).is_file():
         raise UsageError(f"data.path: {data_path}: no such dataset file")
+    if data_path is None:  # it simulates
+        check_training_memory(data_settings, shared.planner, shared.sim.dt)
     dead = (data_settings.asymmetry_ranges or {}).get("steer_dead_time")
     if dead is not None:
         try:

@@ -25,6 +25,8 @@ from hydra.errors import MissingConfigException, OverrideParseException
 from omegaconf import DictConfig
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
+from ackermann.core.geometry import MAX_OBSTACLES
+
 from . import commands
 from .errors import UsageError
 from .files import disk_error
@@ -118,6 +120,22 @@ OPTIONAL_PLUGINS = {"hydra/launcher": {
 MAX_CONFIG_FILE = 1_000_000  # [bytes] a user's config file (a map: ~100 bytes an obstacle)
 
 
+YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's, where installed
+
+
+def check_map_size(path: Path, node: yaml.Node | None) -> None:
+    """Refuse a map file (a YAML mapping with an ``obstacles`` list) of more than
+    ``MAX_OBSTACLES`` obstacles."""
+    if not isinstance(node, yaml.MappingNode):
+        return
+    for key, value in node.value:
+        if (getattr(key, "value", None) == "obstacles" and isinstance(value, yaml.SequenceNode)
+                and len(value.value) > MAX_OBSTACLES):  # fmt: skip
+            raise UsageError(f"{path}: {len(value.value)} obstacles; a map holds at most "
+                             f"{MAX_OBSTACLES} (the planner and the bumper rays visit "
+                             "each)")  # fmt: skip
+
+
 def check_user_configs(overrides: list[str]) -> None:
     """The config files a user's ``hydra.searchpath`` brings (the group options picked from
     it, e.g. a map) are read by Hydra in full, with every YAML alias expanded: refuse, before
@@ -145,10 +163,13 @@ def check_user_configs(overrides: list[str]) -> None:
                                  f"may hold at most {MAX_CONFIG_FILE / 1e6:g} MB")  # fmt: skip
             text = path.read_text(errors="replace")
             try:
-                if any(isinstance(t, (yaml.AliasToken, yaml.AnchorToken)) for t in yaml.scan(text)):
+                if any(isinstance(t, (yaml.AliasToken, yaml.AnchorToken))
+                       for t in yaml.scan(text, Loader=YAML_LOADER)):  # fmt: skip
                     raise UsageError(f"{path}: YAML anchors and aliases (& and *) are not "
                                      "accepted in config files of a search path")  # fmt: skip
-                yaml.compose(text, Loader=yaml.SafeLoader)  # its syntax, nothing expanded
+                # its syntax, nothing expanded; and a map's size, before Hydra reads it (it
+                # takes seconds an obstacle hundred)
+                check_map_size(path, yaml.compose(text, Loader=YAML_LOADER))
             except yaml.YAMLError as exc:
                 first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise UsageError(f"{path}: not valid YAML ({first})") from None

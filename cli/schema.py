@@ -28,9 +28,18 @@ from ackermann.core.training import NetworkSettings, TrainSettings
 from ackermann.core.training_data import DataSettings
 
 
+# the schema's type of a boolean key: untyped, so that OmegaConf keeps the value as given
+# (its BooleanNode would turn 3 or "yes" into true); the builder accepts only true or false
+# (``ackermann.cli.build.make`` and ``flag``)
+FLAG_TYPE: Any = Any
+
+
 def _config_type(tp: Any) -> Any:
     """The OmegaConf-friendly type of a field: ``X | None`` -> Optional[X], tuples -> lists,
-    ``Literal["a", "b"]`` -> the values' type (the dataclass checks the value itself)."""
+    ``Literal["a", "b"]`` -> the values' type (the dataclass checks the value itself), a
+    boolean untyped (``FLAG_TYPE``)."""
+    if tp is bool:
+        return FLAG_TYPE
     if typing.get_origin(tp) is typing.Literal:
         return type(typing.get_args(tp)[0])
     if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
@@ -63,7 +72,7 @@ def schema_of(cls: type, cli_first: tuple[tuple[str, Any, Any], ...] = (),
     """A mutable dataclass with the fields, types and defaults of frozen dataclass ``cls``,
     after the CLI-only fields ``cli_first`` ((name, type, default), ...) if any."""
     hints = typing.get_type_hints(cls)
-    specs = [(n, tp, field(default=default)) for n, tp, default in cli_first]
+    specs = [(n, _config_type(tp), field(default=default)) for n, tp, default in cli_first]
     specs += [(f.name, _config_type(hints[f.name]), _default(f)) for f in dataclasses.fields(cls)]
     return dataclasses.make_dataclass(name or f"{cls.__name__}Schema", specs)
 
@@ -93,7 +102,7 @@ class DataConfig(_DataSchema):  # type: ignore[valid-type,misc]
     """Training data of ``train-residual``."""
 
     path: Optional[str] = None  # load this dataset (.npz) instead of simulating  # noqa: UP045
-    cache: bool = True  # keep simulated datasets by content hash and reuse them
+    cache: Any = True  # (a bool: FLAG_TYPE) keep simulated datasets by content hash and reuse them
 
 
 @dataclass

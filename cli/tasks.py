@@ -69,7 +69,7 @@ def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -
             notes.append(f"surface={ids['unevenness']} acts on plant=dynamic only (the no-slip "
                          "plant's constraints carry any lateral force)")  # fmt: skip
         if any(o.split("=", 1)[0] == "friction" for o in given):
-            notes.append("friction acts on plant=dynamic only (the no-slip plant never slides)")
+            notes.append(build.kinematic_friction_note(setup))
     ignored = [o for o in given if o.startswith("residual.")
                and not o.startswith("residual.enabled")]  # fmt: skip
     if ignored and not cfg.residual.enabled:

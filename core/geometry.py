@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 ELLIPSE_VERTICES = 96
+# the most obstacles a map may hold: the planner's distance field, the footprint clearance and
+# the 16 bumper rays of every step each visit every obstacle (the shipped dense map has 14)
+MAX_OBSTACLES = 500
 SHAPE_TYPES = ("circle", "rectangle", "polygon", "ellipse")
 
 
@@ -242,6 +245,9 @@ def make_map(name: str, start: object, goal: object, obstacles: list[dict], *, k
     g = _pair("goal", "goal", goal)
     if not isinstance(obstacles, (list, tuple)):
         raise MapError(f"map {name}: obstacles must be a list (got {obstacles!r})")
+    if len(obstacles) > MAX_OBSTACLES:
+        raise MapError(f"map {name}: {len(obstacles)} obstacles; a map holds at most "
+                       f"{MAX_OBSTACLES} (the planner and the bumper rays visit each)")  # fmt: skip
     for i, o in enumerate(obstacles):
         if not isinstance(o, dict):
             raise MapError(f"map {name}: obstacle {i + 1} must be a mapping with a 'type' "
