@@ -54,11 +54,17 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
+    ctx: typer.Context,
     show_version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="print the version and exit"
     ),  # fmt: skip
 ) -> None:
     """The commands below; ``--version`` answers before any of them."""
+    import warnings  # noqa: PLC0415 (start-up: only when a command runs)
+
+    from .notices import OneLineWarnings  # noqa: PLC0415 (start-up: only when a command runs)
+
+    warnings.showwarning = OneLineWarnings(f"ackermann {ctx.invoked_subcommand}")
 
 
 @app.command(

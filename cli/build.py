@@ -33,6 +33,7 @@ from ackermann.core.experiment import (
     dead_time_steps,
     initial_state,
     keep_out,
+    traction_of,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.measurement import SensorNoise
@@ -336,6 +337,12 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         check_start_pose(sim, obstacle_map, robot)
     except ParameterError as exc:
         raise UsageError(f"sim.{exc}") from exc
+    traction = traction_of(robot, ground, shared.gains)
+    try:
+        if traction is not None:
+            traction.check(shared.planner)
+    except ParameterError as exc:
+        raise UsageError(str(exc)) from exc
     experiment = ClosedLoopExperiment.create(
         obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,

@@ -43,7 +43,7 @@ CLOSED_LOOP_DURATION = 100.0
 
 __all__ = ["ClosedLoopExperiment", "MapSpec", "SimSettings", "build_map", "check_start",
            "check_start_pose", "course_start", "dead_time_steps", "initial_state", "keep_out",
-           "pad_references", "reference_samples", "start_pose"]  # fmt: skip
+           "pad_references", "reference_samples", "start_pose", "traction_of"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -258,7 +258,8 @@ class ClosedLoopExperiment:
                 ``seed``.
         Raises:
             ParameterError: a dead time that is not a whole number of samples, an initial
-                steering angle beyond the limit; MapError: a map without room for the robot.
+                steering angle beyond the limit, a traction-aware reference on a ground too
+                slippery to plan on (``friction``); MapError: a map without room for the robot.
         """
         robot = robot or RobotParams()
         sim = sim or SimSettings(duration=CLOSED_LOOP_DURATION)
@@ -272,10 +273,13 @@ class ClosedLoopExperiment:
         if isinstance(course, MapSpec):
             course = build_map(map_name, course, robot, planner)
         check_start_pose(sim, course, robot)
+        traction = traction_of(robot, ground, gains)
+        if traction is not None:
+            traction.check(planner)
         return cls(plant=plant, robot=robot, sim=sim, scenario=scenario or ClosedLoop(),
                    law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction),
                    obstacle_map=course,
-                   reference=planning(course, planner, sim, traction_of(robot, ground, gains)),
+                   reference=planning(course, planner, sim, traction),
                    compensation=compensation or Compensation(), network=network,
                    seed=seed, sensors=sensors or SensorNoise())  # fmt: skip
 

@@ -54,6 +54,19 @@ def check_range(
         raise ParameterError(key, f"must be in {interval} (got {value:g})")
 
 
+# RobotParams' derived quantities that must come out finite and >= 0: (property, the key
+# that may give it instead, what it is derived from)
+_DERIVED = (
+    ("inertia", "yaw_inertia", "track, wheelbase, mass"),
+    ("rear_axle_inertia", "equivalent_inertia", "yaw inertia, mass, distance_ratio, wheelbase"),
+    ("drive_force_gain", "drive_gain",
+     "gear teeth, torque_constant, armature_resistance, wheel_radius"),
+    ("drive_force_damping", "drive_damping", "gear teeth, torque_constant, back_emf_constant, "
+     "armature_resistance, motor_damping, wheel_radius"),
+    ("reflected_motor_mass", "motor_inertia", "motor_inertia, gear teeth, wheel_radius"),
+)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Geometry, mass, drive train and steering servo of the robot (paper Tables 1-3).
@@ -125,6 +138,17 @@ class RobotParams:
         check_range(self, "drive_damping", 0.0, None, optional=True)
         check_range(self, "max_steer_deg", 0.0, 60.0, low_open=True)
         check_range(self, "rolling_resistance", 0.0, 0.3)
+        # each in range, together they may still give a quantity the model cannot use (an
+        # inertia of inf, a drive gain divided by a wheel radius of 1e-300)
+        for prop, key, inputs in _DERIVED:
+            try:
+                value = float(getattr(self, prop))
+            except ArithmeticError:  # ZeroDivisionError, OverflowError
+                value = math.nan
+            if not (math.isfinite(value) and value >= 0):
+                raise ParameterError(key, f"(derived from {inputs} unless given) comes out as "
+                                     f"{value:g}: these values are beyond what the model can "
+                                     "compute with")  # fmt: skip
 
     @property
     def top_speed(self) -> float:

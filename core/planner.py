@@ -27,12 +27,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .geometry import MapError, ObstacleMap
-from .params import ParameterError, check_range
+from .params import GRAVITY, ParameterError, check_range
 
 if TYPE_CHECKING:  # scipy loads inside the functions that use it
     from scipy.interpolate import CubicSpline
 
 MAX_GRID_CELLS = 4e6  # ~ 100 m x 100 m at 5 cm
+# [m/s^2] the least acceleration limit a reference is planned with (the planner's keys, and a
+# traction-aware reference's share of the adhesion): below it the course would take days and
+# its timing leaves floating point (1e-3 m/s^2 takes ~5 min to reach 0.3 m/s)
+MIN_ACCELERATION = 1e-3
+MAX_ACCELERATION = 100.0  # [m/s^2] ten g: beyond any tyre
 
 
 @dataclass(frozen=True)
@@ -56,10 +61,15 @@ class PlannerParams:
     # (None: no bound, the acceleration steps as it did before)
 
     def __post_init__(self) -> None:
-        for key in ("clearance", "influence", "repulsion", "grid", "turn_radius",
-                    "smoothing", "max_curvature", "max_speed", "max_lateral_acceleration",
-                    "max_acceleration"):  # fmt: skip
+        for key in ("repulsion", "smoothing", "max_curvature", "max_speed"):
             check_range(self, key, 0.0, None, low_open=True)
+        # lengths of an indoor course: the grid's extent grows with them
+        for key in ("clearance", "influence"):
+            check_range(self, key, 0.0, 10.0, low_open=True)
+        check_range(self, "turn_radius", 0.01, 20.0)
+        check_range(self, "grid", 0.001, None)
+        for key in ("max_lateral_acceleration", "max_acceleration"):
+            check_range(self, key, MIN_ACCELERATION, MAX_ACCELERATION)
         check_range(self, "max_jerk", 0.0, None, low_open=True, optional=True)
         check_range(self, "start_speed", 0.0, None)
         check_range(self, "friction_share", 0.0, 1.0, low_open=True)
@@ -83,6 +93,17 @@ class Traction:
         share = p.friction_share * self.grip
         return (min(p.max_lateral_acceleration, share),
                 min(p.max_acceleration, share * self.drive_load))  # fmt: skip
+
+    def check(self, p: PlannerParams) -> None:
+        """ParameterError (``friction``) where the limits fall below ``MIN_ACCELERATION``: a
+        ground too slippery to plan a course on within floating point."""
+        least = min(self.limits(p))
+        if not least >= MIN_ACCELERATION:
+            raise ParameterError("friction", f"= {self.grip / GRAVITY:.3g} leaves the "
+                                 f"traction-aware reference {least:.3g} m/s^2 of acceleration "
+                                 f"(planner.friction_share of mu g; at least {MIN_ACCELERATION:g}"
+                                 "): raise friction or planner.friction_share, or set "
+                                 "controller.traction_aware=false")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -129,7 +150,8 @@ def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParam
         lo = np.array(m.bounds[:2]) - p.grid
         hi = np.array(m.bounds[2:]) + p.grid
     h = p.grid
-    cells = (hi[0] - lo[0]) / h * (hi[1] - lo[1]) / h
+    cells = float(hi[0] - lo[0]) / h * (float(hi[1] - lo[1]) / h)  # (Python floats: inf, no
+    # overflow warning, for a map far out)
     if cells > MAX_GRID_CELLS:
         raise MapError(f"map {m.name}: {(hi - lo)[0]:.0f} x {(hi - lo)[1]:.0f} m needs "
                        f"{cells:.2g} grid cells at grid = {h:g} m (at most {MAX_GRID_CELLS:.0g}); "
@@ -326,8 +348,9 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
     """Gaussian smoothing with the end points held (odd reflection about each end)."""
     from scipy.ndimage import gaussian_filter1d  # noqa: PLC0415 (scipy: heavy)
 
-    if sigma_samples <= 0:
+    if sigma_samples < 1e-3:  # narrower than a sample: its weights beside the centre are 0
         return points.copy()
+    sigma_samples = min(sigma_samples, float(len(points)))  # wider: the course is a line
     pad = int(4 * sigma_samples) + 1
     pad = min(pad, len(points) - 1)
     head = 2 * points[0] - points[1 : pad + 1][::-1]
@@ -438,7 +461,8 @@ def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams,
         else traction.limits(p)  # fmt: skip
     v = np.minimum(p.max_speed, np.sqrt(a_lat / np.maximum(np.abs(kappa), 1e-9)))
     if kappa_rate is not None:
-        v = np.minimum(v, np.cbrt(lateral_jerk / np.maximum(kappa_rate, 1e-9)))
+        with np.errstate(over="ignore"):  # a huge bound: inf, no limit (as it should be)
+            v = np.minimum(v, np.cbrt(lateral_jerk / np.maximum(kappa_rate, 1e-9)))
     v[0] = min(v[0], max(p.start_speed, 1e-3))
     v[-1] = min(v[-1], math.sqrt(2 * a_tan * stop_beyond))
     a2 = 2 * a_tan * ds
@@ -535,7 +559,10 @@ def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray,
             rest = s[-1] - s_e
             limit = max(-a_k, float(np.max(-acc_seg[top : last + 1])))
             best = None
-            for period in rest / v_e * np.linspace(1.0, 8.0, 141):
+            # (an easing longer than the run, from absurdly small limits, is none: its
+            # powers of the period would overflow)
+            periods = rest / v_e * np.linspace(1.0, 8.0, 141) if rest <= duration * v_e else []
+            for period in periods:
                 c = _quintic(s_e, v_e, a_k, s[-1], period)
                 x = np.linspace(0.0, period, 65)
                 speed = c[1] + 2 * c[2] * x + 3 * c[3] * x**2 + 4 * c[4] * x**3 + 5 * c[5] * x**4
@@ -602,6 +629,8 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
     and both are tightened until the sampled reference keeps the bound."""
     from scipy.ndimage import maximum_filter1d  # noqa: PLC0415 (scipy: heavy)
 
+    if traction is not None:
+        traction.check(p)
     path, goal_index = plan_course(m, p, ds)
     s = ds * np.arange(len(path))
     spline = course_spline(path, ds)  # position and its derivatives from one curve
@@ -620,14 +649,17 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
     share = 0.5
     # (no wider than the course: a smoothing window beyond it changes nothing but the memory
     # it takes, which for an absurdly small max_jerk would be gigabytes)
-    width = min(2 * a_tan * p.max_speed / (share * p.max_jerk), s[-1])
+    width = min(_ratio(2 * a_tan * p.max_speed, share * p.max_jerk), s[-1])
     for _ in range(12):
         # the easing to rest (in _sample) from v_e at constant jerk a^2 / (2 v_e) covers
         # 2 v_e^2 / (3 a), v_e^2 / (6 a) more than the ramp would: the profile's ramp stops
         # ``early`` samples before the end to leave that room, and v_e follows from it
         stop_jerk = share * p.max_jerk
-        early = max(1, math.ceil((a_tan * a_tan / (2 * stop_jerk)) ** 2 / (6 * a_tan * ds)))
-        early = min(early, _jerk_window(width, ds)[1], (len(s) - 1) // 2)
+        ratio = _ratio(a_tan * a_tan, 2 * stop_jerk)
+        squared = ratio**2 if ratio < 1e150 else math.inf  # (overflow: inf, no exception)
+        room_needed = _ratio(squared, 6 * a_tan * ds)  # [samples]
+        early = min(_jerk_window(width, ds)[1], (len(s) - 1) // 2)
+        early = early if room_needed >= early else max(1, math.ceil(room_needed))
         for room in (early, 0):  # no room: the profile itself stops at the last sample
             v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
                               stop_beyond=stop_margin(width, ds, room))  # fmt: skip
@@ -647,6 +679,12 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
                        "raise it, or null for none")  # fmt: skip
     return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
                      goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b for a >= 0, b >= 0 in Python floats: inf where b underflowed to 0 or the
+    quotient overflows (an absurd setting), never an exception."""
+    return a / b if b > 0 else math.inf
 
 
 def _times(v: np.ndarray, ds: float) -> np.ndarray:
