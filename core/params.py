@@ -155,7 +155,11 @@ class RobotParams:
         """[m/s] steady speed at full drive voltage on flat ground, driving straight:
         Cu2 u2_max = CVx v + c_rr m g (the fastest a reference can ask the robot to go)."""
         drive = self.drive_force_gain * self.max_drive_voltage
-        return (drive - self.rolling_resistance * self.mass * GRAVITY) / self.drive_force_damping
+        net = drive - self.rolling_resistance * self.mass * GRAVITY
+        damping = self.drive_force_damping
+        if damping > 0:
+            return net / damping
+        return math.inf if net > 0 else 0.0  # no damping: nothing bounds the speed
 
     @property
     def rear_distance(self) -> float:

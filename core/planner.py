@@ -61,10 +61,11 @@ class PlannerParams:
     # (None: no bound, the acceleration steps as it did before)
 
     def __post_init__(self) -> None:
-        for key in ("repulsion", "smoothing", "max_curvature", "max_speed"):
+        for key in ("repulsion", "max_curvature", "max_speed"):
             check_range(self, key, 0.0, None, low_open=True)
-        # lengths of an indoor course: the grid's extent grows with them
-        for key in ("clearance", "influence"):
+        # lengths of an indoor course: the grid's extent (and the smoothing's cost) grow with
+        # them
+        for key in ("clearance", "influence", "smoothing"):
             check_range(self, key, 0.0, 10.0, low_open=True)
         check_range(self, "turn_radius", 0.01, 20.0)
         check_range(self, "grid", 0.001, None)
@@ -350,7 +351,8 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
 
     if sigma_samples < 1e-3:  # narrower than a sample: its weights beside the centre are 0
         return points.copy()
-    sigma_samples = min(sigma_samples, float(len(points)))  # wider: the course is a line
+    # (wider than the course, it is a line already; the cost grows with the width)
+    sigma_samples = min(sigma_samples, float(len(points)))
     pad = int(4 * sigma_samples) + 1
     pad = min(pad, len(points) - 1)
     head = 2 * points[0] - points[1 : pad + 1][::-1]

@@ -127,11 +127,13 @@ def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
     gains) and, on the slip plant, the lateral tire pole (C_f + C_rl + C_rr)/(m v) at the
     slip angles' speed floor, where it is fastest.
     """
-    # (in Python floats: a mass near zero gives inf, refused by the caller, with no warning)
-    rate = float(p[dyn.P_DRIVE_DAMPING]) / float(p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS])
+    def per(a: float, b: float) -> float:  # a mass near zero: inf (refused by the caller)
+        return float(a) / float(b) if b > 0 else math.inf
+
+    rate = per(p[dyn.P_DRIVE_DAMPING], p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS])
     if plant_kind == "dynamic":
-        stiffness = float(p[dyn.P_FRONT_STIFF] + p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R])
-        rate = max(rate, stiffness / float(p[dyn.P_MASS] * p[dyn.P_SLIP_SPEED]))
+        stiffness = p[dyn.P_FRONT_STIFF] + p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R]
+        rate = max(rate, per(stiffness, p[dyn.P_MASS] * p[dyn.P_SLIP_SPEED]))
     needed = rate * dt - 1e-9
     return max(1, math.ceil(needed)) if needed < 2**62 else 2**62
 
