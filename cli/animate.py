@@ -25,9 +25,11 @@ from ackermann.core.planner import PlannerParams
 from ackermann.core.sensors import FIELD_OF_VIEW_DEG, N_BUMPER
 
 from . import figures
+from .build import physical_memory
 from .errors import UsageError
 
 MAX_FRAMES = 3000  # a GIF of more is slow to write and to view: raise --speed
+CSV_MEMORY_FACTOR = 12  # [B per byte of timeseries.csv] its rows as Python strings, then floats
 WHEEL_COLOR = "0.15"
 
 
@@ -43,6 +45,11 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
             raise UsageError(f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "
                              "run directory of `ackermann simulate`, a sweep job's or a batch "
                              "sweep's recorded point)")  # fmt: skip
+    size, memory = ts.stat().st_size, physical_memory()
+    if size * CSV_MEMORY_FACTOR > 0.5 * memory:  # read as rows of strings before the columns
+        raise UsageError(f"{ts}: {size / 1e9:.3g} GB is too large to animate here (at most "
+                         f"{0.5 * memory / CSV_MEMORY_FACTOR / 1e9:.3g} GB on this machine's "
+                         f"{memory / 1e9:.0f} GB)")  # fmt: skip
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
         with ts.open(newline="") as fh:

@@ -115,8 +115,11 @@ def boolean_fields(cls: type) -> dict[str, bool]:
     out = {}
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
-        args = set(typing.get_args(tp)) if typing.get_origin(tp) in (typing.Union,
-                                                                     types.UnionType) else {tp}
+        args = (
+            set(typing.get_args(tp))
+            if typing.get_origin(tp) in (typing.Union, types.UnionType)
+            else {tp}
+        )
         if bool in args and args <= {bool, type(None)}:
             out[f.name] = type(None) in args
     return out
@@ -309,7 +312,8 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
                          f"(got {kind!r})")  # fmt: skip
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
     if kind == "turn_test":
-        if flag("residual.enabled", cfg["residual"]["enabled"]) or cfg["compensation"]["kind"] != "none":
+        residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
+        if residual_on or cfg["compensation"]["kind"] != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
                              "use them with scenario=closed_loop (the turn test is open "
                              "loop)")  # fmt: skip

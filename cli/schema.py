@@ -27,7 +27,6 @@ from ackermann.core.plant import PlantSettings
 from ackermann.core.training import NetworkSettings, TrainSettings
 from ackermann.core.training_data import DataSettings
 
-
 # the schema's type of a boolean key: untyped, so that OmegaConf keeps the value as given
 # (its BooleanNode would turn 3 or "yes" into true); the builder accepts only true or false
 # (``ackermann.cli.build.make`` and ``flag``)

@@ -127,6 +127,7 @@ def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
     gains) and, on the slip plant, the lateral tire pole (C_f + C_rl + C_rr)/(m v) at the
     slip angles' speed floor, where it is fastest.
     """
+
     def per(a: float, b: float) -> float:  # a mass near zero: inf (refused by the caller)
         return float(a) / float(b) if b > 0 else math.inf
 

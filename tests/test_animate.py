@@ -20,8 +20,8 @@ def run_dir(tmp_path):
     (run / ".hydra" / "config.yaml").write_text("robot: {}\nscenario: {kind: turn_test}\n")
     rows = ["t,direction,x,y,psi,delta"]
     for name, sign in (("left", 1), ("right", -1)):
-        rows += [f"{k * 0.1:.1f},{name},{k * 0.05:.2f},{sign * k * 0.001:.3f},{sign * k * 0.01:.2f},"
-                 f"{sign * 0.2}" for k in range(21)]  # fmt: skip
+        rows += [f"{k * 0.1:.1f},{name},{k * 0.05:.2f},{sign * k * 0.001:.3f},"
+                 f"{sign * k * 0.01:.2f},{sign * 0.2}" for k in range(21)]  # fmt: skip
     (run / "timeseries.csv").write_text("\n".join(rows) + "\n")
     (run / "metrics.csv").write_text("radius_left,radius_right\n1.0,1.1\n")
     return run
@@ -73,6 +73,19 @@ def test_an_earlier_animation_is_replaced(run_dir, tmp_path):
 def test_too_many_frames_are_refused_before_any_is_made(run_dir, speed, fps, frames):
     """The count comes from the settings before anything of its size is allocated (1e-9 was a
     MemoryError); the line names --speed and --fps and the range of --speed that fits."""
-    _refused([str(run_dir), "--speed", speed, "--fps", fps],
-             f"makes {frames} frames of this 2 s run (at most 3000): --speed must be in [")
+    _refused(
+        [str(run_dir), "--speed", speed, "--fps", fps],
+        f"makes {frames} frames of this 2 s run (at most 3000): --speed must be in [",
+    )
     assert not (run_dir / "animation.gif").exists()
+
+
+def test_a_timeseries_too_large_for_this_machine_is_refused_before_it_is_read(run_dir, monkeypatch):
+    from ackermann.cli import animate
+
+    monkeypatch.setattr(animate, "physical_memory", lambda: 1e4)  # ~ 400 B may be read
+    _refused(
+        [str(run_dir)],
+        f"{run_dir / 'timeseries.csv'}: 1.33e-06 GB is too large to animate "
+        "here (at most 4.17e-07 GB on this machine's 0 GB)",
+    )

@@ -83,15 +83,17 @@ def test_a_boolean_key_given_a_number_is_one_line_exit_2(tmp_path, monkeypatch):
     out = runner.invoke(app, ["simulate", "controller.traction_aware=3", "obstacles=none"])
     assert out.exit_code == 2
     assert out.output.strip() == (
-        "ackermann simulate: controller.traction_aware must be true or false (got 3)")
+        "ackermann simulate: controller.traction_aware must be true or false (got 3)"
+    )
     assert not (tmp_path / "simulate").exists()
 
 
 # --- values far out in their ranges: planner, traction, robot --------------------------------
 
 ABSURD_PLANNER = [("max_jerk", 5e-324), ("max_jerk", 1e-300), ("max_jerk", 1e300),
-                  ("smoothing", 1e-300), ("smoothing", 1e9), ("smoothing", 10.0), ("turn_radius", 1e-300),
-                  ("turn_radius", 1e300), ("clearance", 1e300), ("influence", 1e300),
+                  ("smoothing", 1e-300), ("smoothing", 1e9), ("smoothing", 10.0),
+                  ("turn_radius", 1e-300), ("turn_radius", 1e300), ("clearance", 1e300),
+                  ("influence", 1e300),
                   ("grid", 5e-324), ("max_acceleration", 5e-324), ("max_acceleration", 1e300),
                   ("max_lateral_acceleration", 1e-300), ("max_lateral_acceleration", 1e300),
                   ("max_speed", 1e-300), ("friction_share", 5e-324)]  # fmt: skip
@@ -123,8 +125,11 @@ def test_a_ground_too_slippery_to_plan_on_is_refused_naming_friction(tmp_path, m
     """friction = 5e-324 is inside (0, 1.5], but the traction-aware limits underflow to 0 (a
     ZeroDivisionError in the planner's timing); mu = 1e-3 is slow but plans."""
     p = PlannerParams()
-    with pytest.raises(ParameterError, match=r"^friction = 4.94e-324 leaves the traction-aware "
-                                             r"reference 9.88e-324 m/s\^2 of acceleration"):
+    with pytest.raises(
+        ParameterError,
+        match=r"^friction = 4.94e-324 leaves the traction-aware "
+        r"reference 9.88e-324 m/s\^2 of acceleration",
+    ):
         Traction(grip=5e-324 * GRAVITY, drive_load=0.45).check(p)
     Traction(grip=1e-3 * GRAVITY, drive_load=0.45).check(p)
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
@@ -168,9 +173,12 @@ def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_
         build_training(compose_one(["data.trajectories=150"]))
         for overrides in (["data.trajectories=400"],
                           ["data.trajectories=150", "data.samples=10000000"]):  # fmt: skip
-            with pytest.raises(UsageError, match=r"^data.trajectories = \d+ courses of up to "
-                                                 r".* steps and data.samples = \d+ would need "
-                                                 r"about .* GB of memory .*at most 2 GB"):
+            with pytest.raises(
+                UsageError,
+                match=r"^data.trajectories = \d+ courses of up to "
+                r".* steps and data.samples = \d+ would need "
+                r"about .* GB of memory .*at most 2 GB",
+            ):
                 build_training(compose_one(overrides))
         # a dataset given by data.path is not simulated
         data = tmp_path / "data.npz"
@@ -270,6 +278,7 @@ def test_the_friction_note_of_the_no_slip_plant_says_what_friction_does_there():
     from ackermann.cli.build import kinematic_friction_note
 
     with composing("simulate") as compose_one:
+
         def note(*overrides):
             return kinematic_friction_note(build_simulation(compose_one(list(overrides)),
                                                             plan=False))  # fmt: skip
