@@ -11,6 +11,7 @@ import atexit
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Optional
 
@@ -59,9 +60,8 @@ def _main(
         False, "--version", callback=_version, is_eager=True, help="print the version and exit"
     ),  # fmt: skip
 ) -> None:
-    """The commands below; ``--version`` answers before any of them."""
-    import warnings  # noqa: PLC0415 (start-up: only when a command runs)
-
+    """The commands below; ``--version`` answers before any of them. A warning reaches the
+    terminal as one line for each kind (:mod:`ackermann.cli.notices`)."""
     from .notices import OneLineWarnings  # noqa: PLC0415 (start-up: only when a command runs)
 
     warnings.showwarning = OneLineWarnings(f"ackermann {ctx.invoked_subcommand}")

@@ -56,6 +56,15 @@ class Obstacle:
         return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
 
     @property
+    def box(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1) [m]: the bounding box of the obstacle."""
+        if self.kind == "circle":
+            (cx, cy), r = self.center, self.radius
+            return cx - r, cy - r, cx + r, cy + r
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    @property
     def outline(self) -> np.ndarray:
         """``(n, 2)`` closed outline for drawing."""
         if self.kind == "circle":
@@ -72,25 +81,31 @@ class Obstacle:
         return float(c[0]), float(c[1])
 
 
+POLYGON_CHUNK = 1 << 20  # points x edges computed at once: memory stays ~50 MB
+
+
 def polygon_signed_distance(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Signed distance from points ``(..., 2)`` to a simple polygon ``(n, 2)``."""
     p = np.asarray(points, dtype=float)
-    px, py = p[..., 0], p[..., 1]
-    best = np.full(px.shape, np.inf)
-    inside = np.zeros(px.shape, dtype=bool)
-    n = len(vertices)
-    for k in range(n):  # one edge at a time: memory stays O(points)
-        ax, ay = vertices[k]
-        bx, by = vertices[(k + 1) % n]
-        ex, ey = bx - ax, by - ay
-        t = np.clip(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0, 1.0)
-        best = np.minimum(best, np.hypot(px - ax - t * ex, py - ay - t * ey))
-        if (ay > py).any() or (by > py).any():  # even-odd crossing test
-            crosses = (ay > py) != (by > py)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x_int = ax + (py - ay) * ex / ey
-            inside ^= crosses & (px < x_int)
-    return np.where(inside, -best, best)
+    shape = p.shape[:-1]
+    flat = p.reshape(-1, 2)
+    a = np.asarray(vertices, dtype=float)
+    b = np.roll(a, -1, axis=0)
+    e = b - a
+    ax, ay, by, ex, ey = a[:, 0], a[:, 1], b[:, 1], e[:, 0], e[:, 1]
+    length2 = ex * ex + ey * ey
+    out = np.empty(len(flat))
+    step = max(1, POLYGON_CHUNK // max(len(a), 1))
+    for k in range(0, len(flat), step):  # all edges at once, over a chunk of points
+        px, py = flat[k : k + step, 0:1], flat[k : k + step, 1:2]
+        t = np.clip(((px - ax) * ex + (py - ay) * ey) / length2, 0.0, 1.0)
+        best = np.hypot(px - ax - t * ex, py - ay - t * ey).min(axis=1)
+        crosses = (ay > py) != (by > py)  # even-odd crossing test
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_int = ax + (py - ay) * ex / ey
+        inside = np.bitwise_xor.reduce(crosses & (px < x_int), axis=1)
+        out[k : k + step] = np.where(inside, -best, best)
+    return out.reshape(shape)
 
 
 def _polygon_area(v: np.ndarray) -> float:
@@ -212,13 +227,50 @@ class ObstacleMap:
     bounds: tuple[float, float, float, float] | None = None  # arena walls: x0, y0, x1, y1
     start_heading: float = 0.0  # [rad] the robot's heading at the start
 
-    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+    def signed_distance(self, points: np.ndarray, cap: float | None = None) -> np.ndarray:
         """Distance [m] from points ``(..., 2)`` to the nearest obstacle or arena wall (inf if
-        there are none); negative inside an obstacle or outside the arena."""
+        there are none); negative inside an obstacle or outside the arena. With ``cap`` [m]
+        > 0, a distance beyond it comes out as ``cap`` (and those below it exactly as
+        without): each obstacle then visits only the points within ``cap`` of its bounding
+        box, so a map of many small obstacles costs what the points near each cost."""
         points = np.asarray(points, dtype=float)
-        d = np.full(points.shape[:-1], np.inf)
+        d: np.ndarray
+        if cap is None:
+            d = np.full(points.shape[:-1], np.inf)
+            for ob in self.obstacles:
+                d = np.minimum(d, ob.signed_distance(points))
+        else:
+            flat = points.reshape(-1, 2)
+            d = np.full(len(flat), float(cap))
+            for ob in self.obstacles:
+                x0, y0, x1, y1 = ob.box
+                px, py = flat[:, 0], flat[:, 1]
+                near = np.flatnonzero((px >= x0 - cap) & (px <= x1 + cap)
+                                      & (py >= y0 - cap) & (py <= y1 + cap))  # fmt: skip
+                if near.size:
+                    d[near] = np.minimum(d[near], ob.signed_distance(flat[near]))
+            d = d.reshape(points.shape[:-1])
+        return self._walls(points, d)
+
+    def distance_grid(self, xs: np.ndarray, ys: np.ndarray, cap: float) -> np.ndarray:
+        """``(len(ys), len(xs))``: :meth:`signed_distance` with ``cap`` at the grid points
+        (xs[j], ys[i]) (both increasing), each obstacle visiting only the block of the grid
+        within ``cap`` of its bounding box."""
+        gx, gy = np.meshgrid(xs, ys)
+        points = np.stack([gx, gy], axis=-1)
+        d = np.full(gx.shape, float(cap))
         for ob in self.obstacles:
-            d = np.minimum(d, ob.signed_distance(points))
+            x0, y0, x1, y1 = ob.box
+            j0, j1 = np.searchsorted(xs, [x0 - cap, x1 + cap], side="left")
+            i0, i1 = np.searchsorted(ys, [y0 - cap, y1 + cap], side="left")
+            j1, i1 = min(j1 + 1, len(xs)), min(i1 + 1, len(ys))  # (the last one within)
+            if j0 < j1 and i0 < i1:
+                block = d[i0:i1, j0:j1]
+                d[i0:i1, j0:j1] = np.minimum(block, ob.signed_distance(points[i0:i1, j0:j1]))
+        return self._walls(points, d)
+
+    def _walls(self, points: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``d`` lowered to the distance from ``points`` to the arena walls, if any."""
         if self.bounds is not None:
             x0, y0, x1, y1 = self.bounds
             px, py = points[..., 0], points[..., 1]

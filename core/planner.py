@@ -67,7 +67,7 @@ class PlannerParams:
         # them
         for key in ("clearance", "influence", "smoothing"):
             check_range(self, key, 0.0, 10.0, low_open=True)
-        check_range(self, "turn_radius", 0.01, 20.0)
+        check_range(self, "turn_radius", 0.01, 100.0)
         check_range(self, "grid", 0.001, None)
         for key in ("max_lateral_acceleration", "max_acceleration"):
             check_range(self, key, MIN_ACCELERATION, MAX_ACCELERATION)
@@ -129,6 +129,11 @@ class Reference:
     COLUMNS = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref")
 
 
+def field_cap(p: PlannerParams) -> float:
+    """[m] the distance beyond which the planner's checks read any larger one as the same."""
+    return p.clearance + p.influence + 3 * p.grid
+
+
 def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParams
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Navigation potential on a grid: (xs, ys, potential (ny, nx), distance to obstacles).
@@ -160,7 +165,10 @@ def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParam
     xs = np.arange(lo[0], hi[0] + h, h)
     ys = np.arange(lo[1], hi[1] + h, h)
     gx, gy = np.meshgrid(xs, ys)
-    dist = m.signed_distance(np.stack([gx, gy], axis=-1))
+    # exact up to where it matters (the weights are 1 beyond clearance + influence; the
+    # path's line-of-sight test interpolates it at clearance + grid, within a cell's
+    # diagonal of the values it reads), capped beyond: each obstacle visits its neighbourhood
+    dist = m.distance_grid(xs, ys, cap=field_cap(p))
     free = dist - p.clearance
     weight = 1.0 + p.repulsion * np.clip(1.0 / np.maximum(free, 1e-3) - 1.0 / p.influence, 0, None)
     ny, nx = gx.shape
@@ -414,7 +422,7 @@ def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.
         pose_b = (b[0, 0], b[0, 1], _heading(b, at_end=False))
         for word, lengths in dubins_words(pose_a, pose_b, p.turn_radius):
             pts = sample_dubins(pose_a, word, lengths, p.turn_radius, ds)[:, :2]
-            if np.min(m.signed_distance(pts)) > p.clearance:
+            if np.min(m.signed_distance(pts, cap=field_cap(p))) > p.clearance:
                 turn = (out_path, pts, b)
                 break
         if turn:
@@ -438,7 +446,7 @@ def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.
         raise MapError(
             f"map {m.name}: cannot smooth the course below curvature {p.max_curvature:g} 1/m"
         )
-    clearance = m.signed_distance(smooth)
+    clearance = m.signed_distance(smooth, cap=field_cap(p))  # (only a value below it counts)
     if np.min(clearance) < 0.8 * p.clearance:
         i = int(np.argmin(clearance))
         raise MapError(

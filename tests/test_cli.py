@@ -396,7 +396,7 @@ def test_a_claim_is_exclusive_under_concurrency(tmp_path):
     (["hydra/launcher=ray"], "hydra/launcher=ray: not installed here (install Ray's launcher"),
     (["planner.max_speed=1e6"], "planner.max_speed must be <= the robot's top speed at "
                                 "robot.max_drive_voltage (1.427 m/s); got 1e+06"),
-    (["scenario=turn_test", "planner.clearance=-1"], "planner.clearance must be in (0, inf)"),
+    (["scenario=turn_test", "planner.clearance=-1"], "planner.clearance must be in (0, 10]"),
 ])  # fmt: skip
 def test_settings_that_used_to_run_silently_are_refused(overrides, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))

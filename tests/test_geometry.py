@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ackermann.core.geometry import MapError, make_map, make_obstacle
+from ackermann.core.geometry import MapError, make_map, make_obstacle, polygon_signed_distance
 
 
 def test_circle_signed_distance():
@@ -90,3 +90,72 @@ def test_non_mapping_entries_are_refused():
         make_map("m", [0, 0], [5, 0], ["foo"], keep_out=0.3)
     with pytest.raises(MapError, match="obstacles must be a list"):
         make_map("m", [0, 0], [5, 0], "foo", keep_out=0.3)
+
+
+def _naive_polygon_distance(vertices, points):
+    """One edge at a time, one point at a time: the plain version the vectorized one must
+    equal exactly."""
+    out = []
+    for px, py in np.asarray(points, dtype=float).reshape(-1, 2):
+        best, inside = math.inf, False
+        for k in range(len(vertices)):
+            (ax, ay), (bx, by) = vertices[k], vertices[(k + 1) % len(vertices)]
+            ex, ey = bx - ax, by - ay
+            t = min(max(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+            best = min(best, float(np.hypot(px - ax - t * ex, py - ay - t * ey)))
+            if (ay > py) != (by > py) and px < ax + (py - ay) * ex / ey:
+                inside = not inside
+        out.append(-best if inside else best)
+    return np.array(out)
+
+
+def test_the_polygon_distance_equals_its_naive_twin():
+    rng = np.random.default_rng(3)
+    for spec in ({"type": "ellipse", "center": [0.2, -0.1], "axes": [0.5, 0.3], "angle_deg": 9},
+                 {"type": "polygon", "vertices": [[0, 0], [2, 0], [2, 1], [1, 0.4], [0, 1]]}
+                 ):  # fmt: skip
+        ob = make_obstacle(dict(spec, name="x"))
+        pts = np.vstack([rng.normal(size=(400, 2)), ob.vertices])
+        assert np.array_equal(polygon_signed_distance(ob.vertices, pts),
+                              _naive_polygon_distance(ob.vertices, pts))  # fmt: skip
+        assert polygon_signed_distance(ob.vertices, pts[:400].reshape(2, 200, 2)).shape == (2, 200)
+
+
+def _crowded_map(count):
+    rng = np.random.default_rng(4)
+    obstacles = []
+    for i in range(count):
+        c = [float(v) for v in rng.uniform(1, 14, size=2)]
+        angle = float(rng.uniform(0, 180))
+        obstacles.append([{"type": "circle", "center": c, "radius": 0.1},
+                          {"type": "rectangle", "center": c, "size": [0.2, 0.1],
+                           "angle_deg": angle},
+                          {"type": "ellipse", "center": c, "axes": [0.12, 0.08],
+                           "angle_deg": angle}][i % 3 if i % 8 == 0 else i % 2])  # fmt: skip
+    return make_map("crowded", [0, 0], [15, 15], obstacles, keep_out=0.0, bounds=[-1, -1, 16, 16])
+
+
+def test_a_capped_distance_is_exact_below_the_cap_and_visits_only_the_neighbourhoods(
+        monkeypatch):  # fmt: skip
+    """The planner's distance field of a map of many small obstacles: exact below the cap,
+    the cap beyond it, and each obstacle visits only the points within the cap of it (the
+    cost grows with the obstacles' neighbourhoods, not obstacles x the whole grid)."""
+    from ackermann.core.geometry import Obstacle
+
+    m = _crowded_map(40)
+    xs, ys = np.arange(-1.0, 16.0, 0.15), np.arange(-1.0, 16.0, 0.15)
+    gx, gy = np.meshgrid(xs, ys)
+    exact = m.signed_distance(np.stack([gx, gy], axis=-1))
+    cap = 0.5
+    assert np.array_equal(m.distance_grid(xs, ys, cap), np.minimum(exact, cap))
+    pts = np.stack([gx, gy], axis=-1)[::7, ::3]
+    assert np.array_equal(m.signed_distance(pts, cap=cap), np.minimum(exact[::7, ::3], cap))
+    visited = []
+    real = Obstacle.signed_distance
+    monkeypatch.setattr(
+        Obstacle,
+        "signed_distance",
+        lambda self, p: visited.append(np.asarray(p).size // 2) or real(self, p),
+    )
+    m.distance_grid(xs, ys, cap)
+    assert len(visited) == 40 and sum(visited) < 0.05 * 40 * gx.size
