@@ -230,8 +230,8 @@ class ObstacleMap:
     def signed_distance(self, points: np.ndarray, cap: float | None = None) -> np.ndarray:
         """Distance [m] from points ``(..., 2)`` to the nearest obstacle or arena wall (inf if
         there are none); negative inside an obstacle or outside the arena. With ``cap`` [m]
-        > 0, a distance beyond it comes out as ``cap`` (and those below it exactly as
-        without): each obstacle then visits only the points within ``cap`` of its bounding
+        > 0, a distance beyond it comes out as ``cap`` (those below it exactly as without; a
+        map without obstacles as without): each obstacle then visits only the points within ``cap`` of its bounding
         box, so a map of many small obstacles costs what the points near each cost."""
         points = np.asarray(points, dtype=float)
         d: np.ndarray
@@ -241,7 +241,7 @@ class ObstacleMap:
                 d = np.minimum(d, ob.signed_distance(points))
         else:
             flat = points.reshape(-1, 2)
-            d = np.full(len(flat), float(cap))
+            d = np.full(len(flat), self._beyond(cap))
             for ob in self.obstacles:
                 x0, y0, x1, y1 = ob.box
                 px, py = flat[:, 0], flat[:, 1]
@@ -258,7 +258,7 @@ class ObstacleMap:
         within ``cap`` of its bounding box."""
         gx, gy = np.meshgrid(xs, ys)
         points = np.stack([gx, gy], axis=-1)
-        d = np.full(gx.shape, float(cap))
+        d = np.full(gx.shape, self._beyond(cap))
         for ob in self.obstacles:
             x0, y0, x1, y1 = ob.box
             j0, j1 = np.searchsorted(xs, [x0 - cap, x1 + cap], side="left")
@@ -268,6 +268,11 @@ class ObstacleMap:
                 block = d[i0:i1, j0:j1]
                 d[i0:i1, j0:j1] = np.minimum(block, ob.signed_distance(points[i0:i1, j0:j1]))
         return self._walls(points, d)
+
+    def _beyond(self, cap: float) -> float:
+        """What a capped distance reads where no obstacle is near: ``cap``, or inf on a map
+        without obstacles (as uncapped: the planner's line-of-sight test reads that field)."""
+        return float(cap) if self.obstacles else math.inf
 
     def _walls(self, points: np.ndarray, d: np.ndarray) -> np.ndarray:
         """``d`` lowered to the distance from ``points`` to the arena walls, if any."""

@@ -159,3 +159,5 @@ def test_a_capped_distance_is_exact_below_the_cap_and_visits_only_the_neighbourh
     )
     m.distance_grid(xs, ys, cap)
     assert len(visited) == 40 and sum(visited) < 0.05 * 40 * gx.size
+    empty = make_map("empty", [0, 0], [5, 5], [], keep_out=0.0)  # no obstacles, no walls
+    assert np.all(empty.distance_grid(xs, ys, cap) == np.inf)  # as uncapped
