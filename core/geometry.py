@@ -231,8 +231,9 @@ class ObstacleMap:
         """Distance [m] from points ``(..., 2)`` to the nearest obstacle or arena wall (inf if
         there are none); negative inside an obstacle or outside the arena. With ``cap`` [m]
         > 0, a distance beyond it comes out as ``cap`` (those below it exactly as without; a
-        map without obstacles as without): each obstacle then visits only the points within ``cap`` of its bounding
-        box, so a map of many small obstacles costs what the points near each cost."""
+        map without obstacles as without): each obstacle then visits only the points within
+        ``cap`` of its bounding box, so a map of many small obstacles costs what the points
+        near each cost."""
         points = np.asarray(points, dtype=float)
         d: np.ndarray
         if cap is None:

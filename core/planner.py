@@ -38,6 +38,7 @@ MAX_GRID_CELLS = 4e6  # ~ 100 m x 100 m at 5 cm
 # its timing leaves floating point (1e-3 m/s^2 takes ~5 min to reach 0.3 m/s)
 MIN_ACCELERATION = 1e-3
 MAX_ACCELERATION = 100.0  # [m/s^2] ten g: beyond any tyre
+MAX_EASE = 1e6  # [s] the longest final easing to rest the timing tries
 
 
 @dataclass(frozen=True)
@@ -359,8 +360,8 @@ def _gaussian_smooth(points: np.ndarray, sigma_samples: float) -> np.ndarray:
 
     if sigma_samples < 1e-3:  # narrower than a sample: its weights beside the centre are 0
         return points.copy()
-    # (wider than the course, it is a line already; the cost grows with the width)
-    sigma_samples = min(sigma_samples, float(len(points)))
+    # (four times wider than the course, it is a line already; the cost grows with the width)
+    sigma_samples = min(sigma_samples, 4.0 * len(points))
     pad = int(4 * sigma_samples) + 1
     pad = min(pad, len(points) - 1)
     head = 2 * points[0] - points[1 : pad + 1][::-1]
@@ -569,9 +570,9 @@ def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray,
             rest = s[-1] - s_e
             limit = max(-a_k, float(np.max(-acc_seg[top : last + 1])))
             best = None
-            # (an easing longer than the run, from absurdly small limits, is none: its
-            # powers of the period would overflow)
-            periods = rest / v_e * np.linspace(1.0, 8.0, 141) if rest <= duration * v_e else []
+            # (an easing of days, from absurdly small limits, is none: the powers of its
+            # period would overflow)
+            periods = rest / v_e * np.linspace(1.0, 8.0, 141) if rest <= MAX_EASE * v_e else []
             for period in periods:
                 c = _quintic(s_e, v_e, a_k, s[-1], period)
                 x = np.linspace(0.0, period, 65)
