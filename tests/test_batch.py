@@ -267,15 +267,19 @@ def test_a_point_whose_build_raises_fails_alone(results, monkeypatch, stage):
     assert float(rows[2]["turn_radius_left"]) > 0
 
 
-def test_a_tiny_friction_fails_or_runs_alone(results):
-    """The smallest positive friction (in the allowed range): whatever the planner makes of
-    it, the other point of the shard completes."""
+def test_a_tiny_friction_is_refused_before_the_sweep_runs(results):
+    """The smallest positive friction (in the allowed range) leaves the traction-aware
+    reference no acceleration: the pre-flight refuses that point on one line, naming it and
+    the keys that help, before anything is claimed (a point that raises unexpectedly fails
+    alone instead: the test above)."""
     out = runner.invoke(app, ["sweep", "--batch", "plant=dynamic", "sim.duration=5",
                               "friction=5e-324,0.5"])  # fmt: skip
-    assert out.exit_code in (0, 1), out.output
-    rows = _rows(the_sweep_dir(results) / "summary.csv")
-    assert rows[1]["status"] == "ok" and float(rows[1]["rms_error"]) > 0
-    assert rows[0]["status"] == "ok" or rows[0]["reason"].strip()
+    assert out.exit_code == 2, out.output
+    line = out.output.strip()
+    assert len(line.splitlines()) == 1 and "Traceback" not in line
+    assert line.startswith("ackermann sweep: sweep point 0 (friction=5e-324): friction = ")
+    assert "raise friction or planner.friction_share" in line
+    assert not (results / "sweeps").exists()
 
 
 CLOSED = ["obstacles=none", "sim.duration=5"]
