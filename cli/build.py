@@ -198,8 +198,11 @@ def identifiers(cfg: Config, picked: dict[str, Any], overrides: list[str] | None
 
 
 def config_hash(cfg: Config) -> str:
-    """``cfg-`` and 16 hex digits of the resolved config's SHA-256 (Hydra's own node left out)."""
-    text = json.dumps(values_of(cfg), sort_keys=True, default=str)
+    """``cfg-`` and 16 hex digits of the resolved config's SHA-256, Hydra's own node and the
+    ``output`` keys left out: which files a run writes does not change its numbers, so the
+    same run with and without its figures hashes alike (and as before those keys existed)."""
+    values = {k: v for k, v in values_of(cfg).items() if k != "output"}
+    text = json.dumps(values, sort_keys=True, default=str)
     return "cfg-" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -36,7 +36,9 @@ def _rows(path: Path) -> list[dict]:
 
 
 def _simulate(results: Path, overrides: list[str]) -> dict:
-    out = runner.invoke(app, ["simulate", *overrides, f"hydra.run.dir={results}/alone/"
+    """The metrics of ``ackermann simulate`` alone (its figures and timeseries not written)."""
+    lean = ["output.figures=false", "output.timeseries=false"]
+    out = runner.invoke(app, ["simulate", *overrides, *lean, f"hydra.run.dir={results}/alone/"
                               f"{abs(hash(tuple(overrides)))}"])  # fmt: skip
     assert out.exit_code == 0, out.output
     run_dir = Path(out.output.strip().splitlines()[-1].split(": ", 1)[1])

@@ -738,6 +738,7 @@ def test_outputs_on_demand(tmp_path, monkeypatch):
     assert (lean / ".hydra" / "config.yaml").is_file()
     a, b = pd.read_csv(full / "metrics.csv"), pd.read_csv(lean / "metrics.csv")
     assert a.turn_radius_left.item() == b.turn_radius_left.item()
+    assert a.config_hash.item() == b.config_hash.item()  # which files: not the numbers' config
     loop = ["simulate", "obstacles=none", "sim.duration=3", "output.figures=false"]
     out = runner.invoke(app, [*loop, f"hydra.run.dir={tmp_path / 'loop'}"])
     assert out.exit_code == 0, out.output

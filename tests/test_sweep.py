@@ -18,7 +18,7 @@ from ackermann.cli.app import app
 from ackermann.cli.sweep import expand
 
 runner = CliRunner()
-FAST = ["scenario=turn_test", "sim.duration=6"]  # the turn test: a second per job
+FAST = ["scenario=turn_test", "sim.duration=6", "output.figures=false"]  # a second per job
 
 
 def _summary(sweep_dir: Path) -> list[dict]:
