@@ -33,11 +33,11 @@ $(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed  ## set up and run the default simulation (results/simulate/<timestamp>/)
 	$(BIN)/ackermann simulate
 
-test: $(VENV)/.installed-dev  ## set up and run the whole test suite
-	$(BIN)/python -m pytest
+test: $(VENV)/.installed-dev  ## set up and run the whole test suite (on every core)
+	$(BIN)/python -m pytest -n auto
 
 test-fast: $(VENV)/.installed-dev  ## the suite without the slow end-to-end tests
-	$(BIN)/python -m pytest -m "not slow"
+	$(BIN)/python -m pytest -n auto -m "not slow"
 
 lint: $(VENV)/.installed-dev  ## ruff lint and format check, mypy
 	$(BIN)/ruff check .
