@@ -320,6 +320,21 @@ def save_weights(path: str | os.PathLike[str], network: Network, meta: dict[str,
     tmp.replace(path)
 
 
+def _check_header(path: Path, payload: Any) -> None:
+    """ArtifactError unless ``payload`` is an ackermann residual artifact of this version."""
+    if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
+        raise ArtifactError(f"{path}: not an ackermann residual artifact")
+    if payload.get("version") != ARTIFACT_VERSION:
+        raise ArtifactError(f"{path}: artifact version {payload.get('version')!r}; this "
+                            f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
+
+
+def _check_activation(payload: dict) -> None:
+    if payload.get("activation") not in ACTIVATIONS:
+        raise ValueError(f"activation {payload.get('activation')!r} is not one of "
+                         f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+
+
 def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     """(network, metadata) from a ``.npz`` of :func:`save_weights`, with numpy alone;
     ArtifactError with one line if it is missing, corrupt or not a residual network."""
@@ -333,15 +348,9 @@ def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     except Exception as exc:  # noqa: BLE001 (a foreign or broken file may raise anything)
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ArtifactError(f"{path}: not a readable residual artifact ({first[:160]})") from exc
-    if not isinstance(info, dict) or info.get("format") != ARTIFACT_FORMAT:
-        raise ArtifactError(f"{path}: not an ackermann residual artifact")
-    if info.get("version") != ARTIFACT_VERSION:
-        raise ArtifactError(f"{path}: artifact version {info.get('version')!r}; this "
-                            f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
+    _check_header(path, info)
     try:
-        if info.get("activation") not in ACTIVATIONS:
-            raise ValueError(f"activation {info.get('activation')!r} is not one of "
-                             f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+        _check_activation(info)
         n_layers = int(info["layers"])
         layers = [(arrays[f"layer{i}_weight"], arrays[f"layer{i}_bias"])
                   for i in range(n_layers)]  # fmt: skip
@@ -389,15 +398,9 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         if "weights only load failed" in first.lower():  # torch's long explanation
             first = "weights-only loading refused it: not plain tensors and data"
         raise ArtifactError(f"{path}: not a readable residual artifact ({first[:160]})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
-        raise ArtifactError(f"{path}: not an ackermann residual artifact")
-    if payload.get("version") != ARTIFACT_VERSION:
-        raise ArtifactError(f"{path}: artifact version {payload.get('version')!r}; this "
-                            f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
+    _check_header(path, payload)
     try:
-        if payload.get("activation") not in ACTIVATIONS:
-            raise ValueError(f"activation {payload.get('activation')!r} is not one of "
-                             f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+        _check_activation(payload)
         features = feature_names(list(payload["features"]))
         stats = [payload[k].numpy() for k in ("x_mean", "x_std", "y_mean", "y_std")]
         network = network_from_state(payload["state_dict"], features, payload["activation"],
