@@ -223,7 +223,10 @@ def dimension(override: Override, text: str) -> Dimension:
     return Dimension(key, prefix, options=options)
 
 
-SENSITIVITY_EXTRA = "pip install 'ackermann-runner[sensitivity]'"
+SENSITIVITY_EXTRA = (
+    "pip install 'ackermann-runner[sensitivity]' (in a clone: .venv/bin/pip "
+    "install -e '.[sensitivity]')"
+)
 
 
 def require_salib() -> None:

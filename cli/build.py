@@ -650,7 +650,9 @@ class TrainingSetup:
     sensors: SensorNoise = SensorNoise()
 
 
-TRAIN_EXTRA = "pip install 'ackermann-runner[train]'"
+TRAIN_EXTRA = (
+    "pip install 'ackermann-runner[train]' (in a clone: .venv/bin/pip install -e '.[train]')"
+)
 
 
 def require_training_libraries() -> None:
@@ -659,8 +661,8 @@ def require_training_libraries() -> None:
                if importlib.util.find_spec(module) is None]  # fmt: skip
     if missing:
         raise UsageError(f"training needs {' and '.join(missing)}, which the base install leaves "
-                         f"out: {TRAIN_EXTRA} (README: Installing, for PyTorch's CPU-only "
-                         "build)")  # fmt: skip
+                         f"out: {TRAIN_EXTRA}; README, Installing: PyTorch's CPU-only "
+                         "build")  # fmt: skip
 
 
 def build_training(cfg: DictConfig) -> TrainingSetup:

@@ -273,7 +273,10 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
             print(f"ackermann {command}: could not publish the result: {type(exc).__name__}: "
                   f"{exc} (the run itself is complete in {run_dir})", file=sys.stderr)  # fmt: skip
             raise SystemExit(1) from None
-    print(f"run directory: {run_dir}")
+    try:
+        print(f"run directory: {run_dir}", flush=True)
+    except BrokenPipeError:  # the reader left after the outcome: the run is complete
+        raise SystemExit(141) from None
 
 
 def progress_setting(jobs: int, unit: str, start: float | None = None) -> str:

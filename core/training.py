@@ -386,7 +386,8 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         why = (f"{twin.name} beside it was written with another {path.name}" if twin.is_file()
                else f"no {twin.name} lies beside it")  # fmt: skip
         raise ArtifactError(f"{path}: reading a .pt needs PyTorch and {why}; install the train "
-                            "extra (pip install 'ackermann-runner[train]') or point "
+                            "extra (pip install 'ackermann-runner[train]'; in a clone "
+                            ".venv/bin/pip install -e '.[train]') or point "
                             "residual.path at the network's .npz") from None  # fmt: skip
 
     try:

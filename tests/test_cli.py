@@ -721,6 +721,17 @@ def test_a_closed_output_pipe_keeps_a_finished_run(tmp_path):
     assert proc.returncode in (0, 141)  # as a shell reports SIGPIPE, or done before it
     assert (tmp_path / "run" / "metrics.csv").is_file()
     assert not (tmp_path / "run" / "FAILED").exists()
+    # `| head -1`: the reader leaves after the outcome line, before "run directory: ..."
+    line = (
+        f"{sys.executable} -m ackermann.cli simulate scenario=turn_test sim.duration=6 "
+        f"hydra.run.dir={tmp_path / 'head'} | head -1"
+    )
+    head = subprocess.run(line, shell=True, capture_output=True, text=True, env=env,
+                          timeout=120)  # fmt: skip
+    assert head.stdout.startswith("turn test: radius left")
+    assert "Error executing job" not in head.stderr and "Traceback" not in head.stderr
+    assert (tmp_path / "head" / "metrics.csv").is_file()
+    assert not (tmp_path / "head" / "FAILED").exists()
 
 
 def test_outputs_on_demand(tmp_path, monkeypatch):
