@@ -97,6 +97,7 @@ from .sweep import (
     _read_reason,
     expand,
     job_dirs_by_number,
+    outcomes_said,
     relative_dir,
 )
 
@@ -728,7 +729,7 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     failed = [r for r in rows if r["status"] != "ok"]
     say(f"summary: {sweep_dir / 'summary.csv'}")
     if not failed:
-        say(f"{len(rows)} of {len(rows)} points succeeded")
+        say(f"{len(rows)} of {len(rows)} points succeeded{outcomes_said(rows)}")
         return 0
     account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""

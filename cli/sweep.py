@@ -347,6 +347,24 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     return command, recorded + settings + [g for g, _ in given_settings]
 
 
+OUTCOME_WORDS = {"timed_out": "timed out (not home within sim.duration)",
+                 "collided": "collided", "diverged": "diverged"}  # fmt: skip
+
+
+def outcomes_said(rows: list[dict[str, Any]]) -> str:
+    """``"; of them 4 timed out (...)"`` for the finished closed loops that did not complete
+    the course (``outcome`` other than completed), or ``""``."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        outcome = str(r.get("outcome") or "")
+        if r.get("status") == "ok" and outcome and outcome != "completed":
+            counts[outcome] = counts.get(outcome, 0) + 1
+    if not counts:
+        return ""
+    return "; of them " + ", ".join(f"{n} {OUTCOME_WORDS.get(k, k)}"
+                                    for k, n in sorted(counts.items()))  # fmt: skip
+
+
 def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     rows = summary["rows"]
     failed = [r for r in rows if r["status"] != "ok"]
@@ -361,7 +379,7 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
             f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
             f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
     if not failed:
-        say(f"{ok} of {len(rows)} jobs succeeded")
+        say(f"{ok} of {len(rows)} jobs succeeded{outcomes_said(rows)}")
         return 0
     account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""

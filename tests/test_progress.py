@@ -158,3 +158,22 @@ def test_the_sweeps_own_process_prints_progress_for_jobs_elsewhere(capsys, monke
     with watching([], "sweep", 4, "jobs", lambda: 4):
         pass
     assert capsys.readouterr().out == ""
+
+
+def test_a_sweep_says_how_many_finished_runs_did_not_complete_the_course():
+    """A report of all points succeeded said nothing of runs cut short by sim.duration: it
+    names the finished closed loops whose outcome is not completed (failed ones apart)."""
+    from ackermann.cli.sweep import outcomes_said
+
+    rows = [{"status": "ok", "outcome": "completed"}, {"status": "ok", "outcome": "timed_out"},
+            {"status": "ok", "outcome": "timed_out"}, {"status": "ok", "outcome": "collided"},
+            {"status": "failed", "outcome": "diverged"}, {"status": "ok"}]  # fmt: skip
+    assert outcomes_said(rows) == ("; of them 1 collided, 2 timed out (not home within "
+                                   "sim.duration)")  # fmt: skip
+    assert outcomes_said(rows[:1]) == outcomes_said([{"status": "ok", "turn_radius_left": 1}]) == ""
+
+
+def test_a_short_batch_sweep_reports_its_timed_out_runs(results):
+    out = runner.invoke(app, ["sweep", "--batch", "seed=0,1", "sim.duration=8"])
+    assert out.exit_code == 0, out.output
+    assert "2 of 2 points succeeded; of them 2 timed out" in out.output
