@@ -372,10 +372,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
 
 def build_outputs(cfg: Config) -> Outputs:
     """The ``output`` keys: which optional files the run writes (true or false each)."""
-    given = dict(cfg.get("output") or {})
-    unknown = sorted(set(given) - {f.name for f in dataclasses.fields(Outputs)})
-    if unknown:
-        raise UsageError(f"output.{unknown[0]}: unknown key; keys in output: figures, timeseries")
+    given = dict(cfg.get("output") or {})  # its keys: the schema's (Hydra refuses others)
     return Outputs(**{key: bool(flag(f"output.{key}", value)) for key, value in given.items()})
 
 

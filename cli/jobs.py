@@ -286,11 +286,16 @@ def progress_setting(jobs: int, unit: str, start: float | None = None) -> str:
     return f"++hydra.job.env_set.{PROGRESS_ENV}='{jobs} {unit} {start:.3f}'"
 
 
+def progress_file(sweep_dir: Path, start: float) -> Path:
+    """The progress file of the sweep run that started at ``start``: a record a finished job."""
+    return sweep_dir / f".progress-{start:.3f}"
+
+
 def jobs_done(sweep_dir: Path, start: float) -> int:
     """How many jobs of the sweep run that started at ``start`` have finished (its progress
     file's records)."""
     try:
-        return (sweep_dir / f".progress-{start:.3f}").stat().st_size // RECORD
+        return progress_file(sweep_dir, start).stat().st_size // RECORD
     except OSError:
         return 0
 
@@ -369,7 +374,7 @@ def say_progress(sweep_dir: Path, num: int) -> None:
         return
     try:
         total, unit, start = int(setting[0]), setting[1], float(setting[2])
-        path = sweep_dir / f".progress-{start:.3f}"
+        path = progress_file(sweep_dir, start)
         record = f"{num:>12d} {time.time():>18.3f}\n".encode()
         fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
@@ -379,11 +384,7 @@ def say_progress(sweep_dir: Path, num: int) -> None:
             os.close(fd)
     except (OSError, ValueError):  # progress is a courtesy: never fails a job
         return
-    elapsed = time.time() - start
-    left = "" if done >= total or done == 0 else (
-        f", about {clock(elapsed / done * (total - done))} left")  # fmt: skip
-    print(f"sweep: {min(done, total)} of {total} {unit} done ({clock(elapsed)} elapsed{left})",
-          flush=True)  # fmt: skip
+    say(progress_line("sweep", min(done, total), total, unit, time.time() - start))
 
 
 def clock(seconds: float) -> str:

@@ -376,7 +376,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     if not path.is_file():
         raise ArtifactError(f"{path}: no such file (train one with `ackermann train-residual`)")
     twin = weights_path(path)
-    if twin.is_file() and twin != path:
+    if twin.is_file():
         network, info = load_weights(twin)
         if info.get("pt_sha256") == _sha256(path):
             return network, info
