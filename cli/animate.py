@@ -41,6 +41,11 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
     if (run_dir / "FAILED").is_file():
         raise UsageError(f"{run_dir}: the run failed (FAILED); animate a finished run")
     ts, cfg_path = run_dir / "timeseries.csv", run_dir / ".hydra" / "config.yaml"
+    if not ts.is_file() and cfg_path.is_file() and "timeseries: false" in cfg_path.read_text():
+        raise UsageError(
+            f"{run_dir}: no timeseries.csv: the run was made with "
+            "output.timeseries=false (run it again without that to animate it)"
+        )
     for path in (ts, cfg_path):
         if not path.is_file():
             raise UsageError(f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "

@@ -347,6 +347,8 @@ def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
         info = json.loads(str(arrays.pop("meta")))
     except Exception as exc:  # noqa: BLE001 (a foreign or broken file may raise anything)
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "pickle" in first.lower():  # numpy advises loading it unsafely: not ours to give
+            first = "it holds pickled objects, which are never loaded: not plain arrays"
         raise ArtifactError(f"{path}: not a readable residual artifact ({first[:160]})") from exc
     _check_header(path, info)
     try:

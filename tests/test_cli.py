@@ -767,3 +767,14 @@ def test_output_keys_refuse_what_they_do_not_take(override, message, tmp_path, m
     assert out.exit_code == 2, out.output
     assert message in out.output and len(out.output.strip().splitlines()) == 1
     assert not (tmp_path / "simulate").exists()
+
+
+def test_animating_a_run_without_its_timeseries_says_why(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    run_dir = tmp_path / "lean"
+    out = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=3",
+                              "output.timeseries=false", f"hydra.run.dir={run_dir}"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    out = runner.invoke(app, ["animate", str(run_dir)])
+    assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1
+    assert "the run was made with output.timeseries=false" in out.output

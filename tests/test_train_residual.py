@@ -470,3 +470,15 @@ def test_training_without_torch_is_one_line(tmp_path, monkeypatch):
     assert len(line.splitlines()) == 1 and "training needs PyTorch and ONNX" in line
     assert "pip install 'ackermann-runner[train]'" in line
     assert not (tmp_path / "r").exists()
+
+
+def test_a_pickle_in_place_of_weights_is_refused_without_advice_to_load_it(tmp_path):
+    from ackermann.core.training import ArtifactError, load_weights
+
+    path = tmp_path / "net.npz"
+    np.save(path.with_suffix(".npy"), np.array([_Boom()], dtype=object), allow_pickle=True)
+    path.write_bytes(path.with_suffix(".npy").read_bytes())  # a pickle where an .npz belongs
+    with pytest.raises(ArtifactError) as err:
+        load_weights(path)
+    assert "holds pickled objects, which are never loaded" in str(err.value)
+    assert "allow_pickle" not in str(err.value) and not (tmp_path / "pwned").exists()
