@@ -268,6 +268,9 @@ def run_closed_loop(
     if abs(law.dt - plant.dt) > 1e-12:
         raise ValueError(f"the law was designed for dt = {law.dt:g}, the plant steps "
                          f"{plant.dt:g}")  # fmt: skip
+    if law.slip and plant.kind != "dynamic":
+        raise ValueError("a law designed on the slip model reads the yaw rate: it needs the "
+                         f"dynamic plant, not the {plant.kind} one")  # fmt: skip
     initial = np.ascontiguousarray(initial, dtype=float)
     refs = np.ascontiguousarray(references, dtype=float)
     if refs.ndim != 3 or refs.shape[0] != initial.shape[0] or refs.shape[2] != 6:

@@ -33,12 +33,14 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .params import AsymmetryParams, GroundParams, RobotParams, check_range
+from .params import AsymmetryParams, GroundParams, ParameterError, RobotParams, check_range
 from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
-G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT, G_GRIP, G_SHARE = range(10)
-N_GAINS = 10
+(G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT, G_GRIP, G_SHARE,
+ G_LAW, G_SLIP) = range(12)  # fmt: skip
+N_GAINS = 12
+LAWS = ("sideslip", "paper")  # G_LAW: 0 = the sideslip dynamics, 1 = the paper's quasi-static
 
 
 @dataclass(frozen=True)
@@ -54,14 +56,17 @@ class ControllerGains:
     creep_distance: float = 0.3  # [m] farther than this from its reference point, never stall
     traction_aware: bool = True  # the law and the reference's speed profile respect mu
     friction_share: float = 0.8  # share of the adhesion the law may ask of the tires
+    law: str = "sideslip"  # sideslip (beta' and the servo) | paper (quasi-static sideslip)
 
     def __post_init__(self) -> None:
         for key in ("kp", "kd", "k_steer", "min_speed", "max_acceleration", "creep_distance"):
             check_range(self, key, 0.0, None, low_open=True)
         check_range(self, "steer_use", 0.0, 1.0, low_open=True)
         check_range(self, "friction_share", 0.0, 1.0, low_open=True)
+        if self.law not in LAWS:
+            raise ParameterError("law", f"must be one of {', '.join(LAWS)} (got {self.law!r})")
 
-    def pack(self, dt: float = 0.01, grip: float = 0.0) -> np.ndarray:
+    def pack(self, dt: float = 0.01, grip: float = 0.0, slip: bool = False) -> np.ndarray:
         """Gain vector for :func:`track`; ``dt`` [s] is the control period, ``grip`` = mu g
         [m/s^2] the adhesion a traction-aware law respects (0: none)."""
         g = np.zeros(N_GAINS)
@@ -71,6 +76,8 @@ class ControllerGains:
         g[G_KP], g[G_KD], g[G_KSTEER] = self.kp, self.kd, self.k_steer
         g[G_VMIN], g[G_STEER_USE] = self.min_speed, self.steer_use
         g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
+        g[G_LAW] = LAWS.index(self.law)
+        g[G_SLIP] = 1.0 if slip else 0.0
         return g
 
 
@@ -91,11 +98,12 @@ class TrackingLaw:
     gains: ControllerGains
     dt: float
     friction: float | None = None
+    slip: bool = False
 
     @classmethod
     def design(
         cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01,
-        friction: float | None = None,
+        friction: float | None = None, slip: bool = False,
     ) -> TrackingLaw:  # fmt: skip
         """The law for ``robot``: designed on its symmetric model (the residual network's
         targets use the same nominal model). ``friction``: the ground's mu, which a
@@ -104,13 +112,13 @@ class TrackingLaw:
         nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
         nominal.flags.writeable = False
         return cls(nominal=nominal, gains=gains or ControllerGains(), dt=float(dt),
-                   friction=friction)  # fmt: skip
+                   friction=friction, slip=slip)  # fmt: skip
 
     @functools.cached_property
     def packed_gains(self) -> np.ndarray:
         """The gain vector :func:`track` reads (``G_*``), for this law's period and mu."""
         grip = 0.0 if self.friction is None else self.friction * self.nominal[dyn.P_GRAVITY]
-        packed = self.gains.pack(self.dt, grip)
+        packed = self.gains.pack(self.dt, grip, self.slip)
         packed.flags.writeable = False
         return packed
 
@@ -121,12 +129,43 @@ class TrackingLaw:
 
 
 @njit(cache=True, error_model="numpy")
+def sideslip(vx: float, delta: float, p: np.ndarray, slip: bool) -> tuple[float, float, float]:
+    """The CG's sideslip beta [rad] at steering angle delta, tan(delta_e) and dbeta/ddelta.
+
+    No-slip model: beta = atan(Cl tan delta), delta_e = delta. Slip model (linear tires in
+    quasi-steady state): the axles' slip angles alpha_f = c_f a_y, alpha_r = c_r a_y,
+    c_f = m lr / (l C_f), c_r = m lf / (l C_r), turn the wheels' angle into the kinematically
+    equivalent delta_e = delta - (c_f - c_r) a_y with a_y = v_x^2 tan(delta_e) / l, and
+    beta = atan(Cl tan delta_e) - c_r a_y. (The yaw rate is v_x tan(delta_e) / l either way.)
+    """
+    l = p[dyn.P_WHEELBASE]
+    cl = p[dyn.P_REAR_DIST] / l
+    if not slip:
+        tan_d = math.tan(delta)
+        return math.atan(cl * tan_d), tan_d, cl * (1.0 + tan_d * tan_d) / (1.0 + (cl * tan_d) ** 2)
+    m = p[dyn.P_MASS]
+    c_rear = m * p[dyn.P_FRONT_DIST] / (l * (p[dyn.P_REAR_STIFF_L] + p[dyn.P_REAR_STIFF_R]))
+    under = m * p[dyn.P_REAR_DIST] / (l * p[dyn.P_FRONT_STIFF]) - c_rear  # [rad s^2/m]
+    k = under * vx * vx / l
+    d_e = delta
+    for _ in range(6):  # d_e + k tan(d_e) = delta, a contraction for k < 1 (k ~ 0.02 at 1 m/s)
+        d_e = delta - k * math.tan(d_e)
+    tan_e = math.tan(d_e)
+    sec2 = 1.0 + tan_e * tan_e
+    scale = 1.0 / (1.0 + k * sec2)  # d delta_e / d delta
+    beta = math.atan(cl * tan_e) - c_rear * vx * vx * tan_e / l
+    dbeta = scale * (cl * sec2 / (1.0 + (cl * tan_e) ** 2) - c_rear * vx * vx * sec2 / l)
+    return beta, tan_e, dbeta
+
+
+@njit(cache=True, error_model="numpy")
 def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray
           ) -> tuple[float, float, float]:  # fmt: skip
     """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.
 
     Args:
-        state: plant state (first six: x, y, psi, v_x, delta, omega_delta).
+        state: plant state (first six: x, y, psi, v_x, delta, omega_delta; a slip-model law,
+            ``G_SLIP``, reads the gyro's yaw rate at index ``dyn.YAW_RATE``).
         ref: (x, y, dx, dy, ddx, ddy) of the reference at this time.
         nominal: packed parameters of the nominal (symmetric) robot.
         gains: packed :class:`ControllerGains`.
@@ -140,7 +179,9 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     delta = state[dyn.DELTA]
     omega = state[dyn.OMEGA]
     tan_d = math.tan(delta)
-    beta = math.atan(cl * tan_d)
+    paper = gains[G_LAW] == 1.0
+    slip = not paper and gains[G_SLIP] > 0.0
+    beta, tan_e, dbeta = sideslip(vx, delta, p, slip)
     cb = math.cos(beta)
     speed = vx / cb
     chi = psi + beta
@@ -171,24 +212,43 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         a_t = min(max(a_t, -room), room)
     v_floor = max(speed, gains[G_VMIN])
     chi_rate = a_n / v_floor
-    max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
     max_sin_beta = math.sin(math.atan(cl * math.tan(max_delta)))
     sin_beta = min(max(lr * chi_rate / v_floor, -max_sin_beta), max_sin_beta)
     beta_des = math.asin(sin_beta)
-    delta_des = math.atan(math.tan(beta_des) / cl)
-    u1 = gains[G_KSTEER] * (delta_des - delta)
+    delta_des = math.atan(math.tan(beta_des) / cl)  # the quasi-static steering target
+    if paper:
+        u1 = gains[G_KSTEER] * (delta_des - delta)
+    else:
+        # chi' = psi' + beta' with beta' = dbeta/ddelta omega_delta: the steering rate that
+        # turns the CG's velocity at chi'_des now, whatever the sideslip lags behind (the
+        # paper's law sets beta itself to its quasi-static value: a lead of about lr / V)
+        yaw_rate = state[dyn.YAW_RATE] if slip else vx * tan_e / l
+        u1 = (chi_rate - yaw_rate) / dbeta
+        # toward the steering limit no faster than the angle loop would
+        u1 = min(max(u1, gains[G_KSTEER] * (-max_delta - delta)),
+                 gains[G_KSTEER] * (max_delta - delta))  # fmt: skip
     u1 = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
-    # drive: nominal M(delta) v_x' + C v_x = F_D - F_rr, F_D = Cu2 u2 - CVx v_x
     vx_rate = a_t * cb
+    if not paper:  # V = v_x / cos(beta): V' = v_x' / cos(beta) + V tan(beta) beta'
+        vx_rate = (a_t - speed * math.tan(beta) * dbeta * u1) * cb
     cos_d = math.cos(delta)
-    mass = dyn.mass_at(tan_d, p)
+    if slip:
+        # the slip model's m v_x' = F_x - F_yf sin(delta) + m r v_y - F_rr, with the front
+        # tire's F_yf cos(delta) = m a_y lr / l in quasi-steady state, a_y = v_x r
+        m = p[dyn.P_MASS]
+        mass = m + p[dyn.P_MOTOR_MASS]
+        r = state[dyn.YAW_RATE]
+        resist = m * vx * r * (lr / l * math.tan(delta) - math.tan(beta))
+    else:
+        # the no-slip model's M(delta) v_x' + C(delta, delta') v_x = F_D - F_rr
+        mass = dyn.mass_at(tan_d, p)
+        resist = dyn.coriolis_at(tan_d, cos_d, omega, p) * vx
     # the drive is a first-order lag (time constant M/CVx) under a held voltage: to gain
     # v_x' dt over one period, the force must be M v_x' (dt/tau) / (1 - exp(-dt/tau))
     # (-> M v_x' for tau >> dt; 10x that for the paper's literal 1 ms drive pole)
     ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] / mass
     zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
-    force = (mass * vx_rate * zoh + dyn.coriolis_at(tan_d, cos_d, omega, p) * vx
-             + dyn.rolling_force(vx, p))  # fmt: skip
+    force = mass * vx_rate * zoh + resist + dyn.rolling_force(vx, p)
     u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
     if math.hypot(ex, ey) > gains[G_CREEP]:
         # far from the reference point: keep rolling at least at min_speed so the steering

@@ -277,7 +277,8 @@ class ClosedLoopExperiment:
         if traction is not None:
             traction.check(planner)
         return cls(plant=plant, robot=robot, sim=sim, scenario=scenario or ClosedLoop(),
-                   law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction),
+                   law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction,
+                                         slip=plant_kind == "dynamic"),
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction),
                    compensation=compensation or Compensation(), network=network,

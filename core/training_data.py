@@ -269,7 +269,7 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         if progress is not None:
             progress(len(refs), settings.trajectories)
     ref_arr = pad_references(refs)
-    law = TrackingLaw.design(robot, gains, dt)
+    law = TrackingLaw.design(robot, gains, dt, slip=plant_kind == "dynamic")
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
     feats = np.empty((ref_arr.shape[1] - 1, len(refs), len(FEATURES)))
     targets = np.empty((ref_arr.shape[1] - 1, len(refs), 4))

@@ -10,3 +10,5 @@ creep_distance: 0.3     # [m] farther than this from the reference point, keep r
 traction_aware: true    # the law and the reference's speed profile respect mu (false: the
                         # ablation; docs/controller.md)
 friction_share: 0.8     # share of the adhesion mu g the law may ask of the tires
+law: sideslip           # sideslip: the CG's sideslip dynamics (beta', docs/controller.md);
+                        # paper: the paper's quasi-static inversion (controller=paper_fl)
