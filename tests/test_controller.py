@@ -1,0 +1,154 @@
+"""The tracking law against independent references: the exact motion of the CG along a circle
+and a clothoid (scipy's solve_ivp at tight tolerances), the slip plant's steady turn, and the
+paper's quasi-static law beside it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.controller import ControllerGains, TrackingLaw, sideslip, track
+from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.plant import Plant, pack_parameters
+
+ROBOT = RobotParams()
+NOMINAL = pack_parameters(ROBOT, AsymmetryParams(), GroundParams(0.8))
+L, LR = ROBOT.wheelbase, ROBOT.wheelbase * ROBOT.distance_ratio
+SIDESLIP = ControllerGains().pack()
+PAPER = ControllerGains(law="paper").pack()
+
+
+def cg_motion(vx: float, delta0: float, rate: float, t_end: float):
+    """The no-slip robot's CG under delta(t) = delta0 + rate t at constant v_x, integrated
+    here (x' = v_x (cos psi - Cl tan delta sin psi), y' = v_x (sin psi + Cl tan delta cos psi),
+    psi' = v_x tan delta / l): a circle for rate 0, a clothoid-like spiral otherwise."""
+    cl = LR / L
+
+    def rhs(t, s):
+        tan_d = math.tan(delta0 + rate * t)
+        return [vx * (math.cos(s[2]) - cl * tan_d * math.sin(s[2])),
+                vx * (math.sin(s[2]) + cl * tan_d * math.cos(s[2])), vx * tan_d / L]  # fmt: skip
+
+    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, 0.0], rtol=1e-12, atol=1e-13,
+                    dense_output=True)  # fmt: skip
+    return sol.sol, rhs
+
+
+def exact_point(vx, delta0, rate, t, h=1e-4):
+    """(state, reference) at time t: the CG's position, velocity and acceleration, the last by
+    central differences of the velocity along the integrated motion."""
+    path, rhs = cg_motion(vx, delta0, rate, t + 2 * h)
+    s = path(t)
+    v = np.array(rhs(t, s)[:2])
+    acc = (np.array(rhs(t + h, path(t + h))[:2]) - np.array(rhs(t - h, path(t - h))[:2])) / (2 * h)
+    state = np.array([s[0], s[1], s[2], vx, delta0 + rate * t, rate])
+    return state, np.array([s[0], s[1], v[0], v[1], acc[0], acc[1]])
+
+
+@pytest.mark.parametrize("rate", [0.0, 0.05, -0.08])
+def test_on_the_exact_motion_the_law_asks_for_the_steering_rate_that_made_it(rate):
+    # on the reference, with no error, the sideslip law's steering rate is the true delta'
+    # (0 on the circle), and its voltage holds v_x: the inversion is exact, beta' included
+    state, ref = exact_point(0.7, 0.15, rate, 2.0)
+    u1, u2, _ = track(state, ref, NOMINAL, SIDESLIP)
+    assert u1 == pytest.approx(rate, abs=2e-6)
+    # the voltage for which the plant's own longitudinal model has v_x' = 0 (bisection)
+    tan_d, cos_d = math.tan(state[4]), math.cos(state[4])
+
+    def accel(volts):
+        return dyn._longitudinal_accel(0.7, volts, tan_d, cos_d, rate, NOMINAL)
+
+    lo, hi = 0.0, 12.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if accel(mid) < 0 else (lo, mid)
+    assert u2 == pytest.approx(lo, rel=1e-6)
+
+
+def test_the_papers_law_leads_the_sideslip_on_a_clothoid():
+    # the quasi-static law sets beta to its steady value for chi'_des: on a clothoid that
+    # asks for an angle ahead of the true one by about (lr / V) delta' (the lead it ignores)
+    vx, rate = 0.7, 0.05
+    state, ref = exact_point(vx, 0.15, rate, 2.0)
+    _, _, d_des = track(state, ref, NOMINAL, PAPER)
+    lead = d_des - state[4]
+    assert lead > 0
+    assert lead == pytest.approx(LR / (vx / math.cos(math.atan(LR / L * math.tan(state[4]))))
+                             * rate, rel=0.15)  # fmt: skip
+    u1_paper, _, _ = track(state, ref, NOMINAL, PAPER)
+    assert u1_paper == pytest.approx(ControllerGains().k_steer * lead)
+    assert abs(u1_paper - rate) > 0.5 * rate  # k_steer x lead (2 delta' here), not delta'
+
+
+def test_the_slip_models_sideslip_is_the_slip_plants_steady_turn():
+    # the dynamic plant (symmetric, linear tires well inside mu) held at a steering angle
+    # and voltage reaches a steady turn; the law's quasi-steady sideslip and yaw rate match it
+    plant = Plant.create(ROBOT, AsymmetryParams(), GroundParams(0.8), kind="dynamic")
+    delta, volts = 0.12, 6.0
+    x = plant.initial_state(1, v_x=0.5)
+    x[0, dyn.DELTA] = delta
+    cmd = np.array([[0.0, volts]])
+    for _ in range(1500):
+        x = plant.step(x, cmd)
+    vx, vy, r = x[0, dyn.VX], x[0, dyn.VY], x[0, dyn.YAW_RATE]
+    beta_slip, tan_e, _ = sideslip(vx, delta, NOMINAL, True)
+    beta_kin, _, _ = sideslip(vx, delta, NOMINAL, False)
+    true_beta = math.atan2(vy, vx)
+    assert abs(true_beta - beta_kin) > 4e-3  # the slip is there to see (30x the bound below)
+    assert beta_slip == pytest.approx(true_beta, abs=1.5e-4)  # 3e-5 here
+    assert vx * tan_e / L == pytest.approx(r, rel=3e-3)
+
+
+def test_the_sideslip_derivative_is_the_derivative():
+    for slip in (False, True):
+        for d in (-0.4, 0.0, 0.2):
+            h = 1e-6
+            beta, _, dbeta = sideslip(0.8, d, NOMINAL, slip)
+            numeric = (sideslip(0.8, d + h, NOMINAL, slip)[0]
+                       - sideslip(0.8, d - h, NOMINAL, slip)[0]) / (2 * h)  # fmt: skip
+            assert dbeta == pytest.approx(numeric, rel=1e-6)
+
+
+def clothoid_run(law: ControllerGains, duration: float = 6.0):
+    """Close the loop on the exact motion of a varying-curvature turn, from its start."""
+    plant = Plant.create(ROBOT, AsymmetryParams(), GroundParams(0.8), kind="kinematic")
+    vx, rate = 0.7, 0.04
+    t = plant.dt * np.arange(int(duration / plant.dt) + 1)
+    path, rhs = cg_motion(vx, -0.12, rate, duration + 0.01)
+    h = 1e-4
+    refs = np.empty((len(t), 6))
+    for i, ti in enumerate(t):
+        s = path(ti)
+        v = rhs(ti, s)
+        lo = rhs(max(ti - h, 0.0), path(max(ti - h, 0.0)))
+        hi = rhs(ti + h, path(ti + h))
+        refs[i] = (s[0], s[1], v[0], v[1], (hi[0] - lo[0]) / (ti + h - max(ti - h, 0.0)),
+                   (hi[1] - lo[1]) / (ti + h - max(ti - h, 0.0)))  # fmt: skip
+    x0 = plant.initial_state(1, v_x=vx)
+    x0[0, dyn.DELTA], x0[0, dyn.OMEGA] = -0.12, rate
+    run = run_closed_loop(plant, TrackingLaw.design(ROBOT, law), x0, refs[None])
+    return np.hypot(run.state("x")[:, 0] - refs[:, 0], run.state("y")[:, 0] - refs[:, 1])
+
+
+def test_in_closed_loop_the_sideslip_law_stays_on_a_clothoid_the_papers_law_leaves():
+    err_new = clothoid_run(ControllerGains())
+    err_paper = clothoid_run(ControllerGains(law="paper"))
+    assert err_new.max() < 2e-5  # 3.4 um: the servo's 10 ms lag and the held commands
+    assert err_paper.max() > 1e-3  # 5.3 mm: the lead of about lr / V it ignores
+
+
+def test_a_slip_model_law_refuses_the_no_slip_plant():
+    plant = Plant.create(ROBOT, AsymmetryParams(), GroundParams(0.8), kind="kinematic")
+    law = TrackingLaw.design(ROBOT, dt=plant.dt, slip=True)
+    with pytest.raises(ValueError, match="dynamic plant"):
+        run_closed_loop(plant, law, plant.initial_state(1), np.zeros((1, 3, 6)))
+
+
+def test_an_unknown_law_is_refused_by_name():
+    with pytest.raises(ValueError, match="law must be one of sideslip, paper"):
+        ControllerGains(law="pid")
