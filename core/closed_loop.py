@@ -298,7 +298,7 @@ def run_closed_loop(
     robot_ids = list(range(batch)) if robots is None else [int(r) for r in robots]
     if len(robot_ids) != batch:
         raise ValueError(f"robots: {len(robot_ids)} indices for a batch of {batch}")
-    noise = sensors.rows(seed, robot_ids)
+    noise = sensors.rows(seed, robot_ids, gyro=plant.kind == "dynamic")
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
             net, memory, out, work)  # fmt: skip

@@ -1,26 +1,30 @@
 """Nonlinear trajectory tracking: flatness feedforward + feedback linearization at the CG.
 
-Designed on the nominal, symmetric model (paper eq. 1 and the Euler-Lagrange longitudinal
-dynamics, no asymmetry, no tire slip, no adhesion limit), so an asymmetric plant is a real
-mismatch. The centre of gravity C moves with speed V = v_x / cos(beta) along chi = psi + beta,
-beta = atan(Cl tan delta), so its acceleration is
+Designed on the nominal, symmetric model (no asymmetry, no adhesion limit), so an asymmetric
+plant is a real mismatch. The centre of gravity C moves with speed V = v_x / cos(beta) along
+chi = psi + beta, beta = atan(Cl tan delta) without slip, so its acceleration is
 
     p'' = V' (cos chi, sin chi) + V chi' (-sin chi, cos chi).
 
 Given the reference's position, velocity and acceleration (flat outputs x_ref, y_ref), the
 law asks for p''_des = p''_ref + k_p (p_ref - p) + k_d (p'_ref - p') (its norm bounded by
-``max_acceleration``), which makes the error
-dynamics e'' + k_d e' + k_p e = 0 where the actuators follow, and inverts the model:
-- tangential part -> V'_des -> v_x'_des = V'_des cos(beta) -> drive force through the nominal
-  M(delta) v_x' + C v_x = F (with the exact zero-order-hold gain of the drive's first-order
-  lag over one period), then the voltage u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to
-  [0, u2_max]: the tracker brakes with the motor, it never reverses; farther than
-  ``creep_distance`` from its reference point it keeps at least the voltage that holds
-  ``min_speed``, so that it can always turn toward the reference);
-- normal part -> chi'_des = a_n / V -> quasi-static sideslip sin(beta_des) = lr chi'_des / V
-  (from psi' = V sin(beta)/lr, beta' neglected) -> delta_des = atan(tan(beta_des)/Cl), clipped
-  to the steering limit -> steering-rate command u1 = k_delta (delta_des - delta).
-The gains live in the config (``controller``); see docs/controller.md.
+``max_acceleration``), which makes the error dynamics e'' + k_d e' + k_p e = 0 where the
+actuators follow, and inverts the model (docs/controller.md derives both laws):
+
+- normal part -> chi'_des = a_n / V. ``law="sideslip"`` (the default): chi' = psi' + beta'
+  with beta' = dbeta/ddelta omega_delta, so the steering-rate command is
+  u1 = (chi'_des - psi'(delta)) / beta'(delta); on the slip plant (``slip``) beta comes from
+  the linear tires in quasi-steady state and psi' is the gyro's yaw rate. ``law="paper"``:
+  the quasi-static sideslip sin(beta_des) = lr chi'_des / V (beta' neglected) ->
+  delta_des = atan(tan(beta_des)/Cl), clipped to the steering limit -> the angle loop
+  u1 = k_delta (delta_des - delta);
+- tangential part -> V'_des -> v_x'_des (= V'_des cos(beta), less V tan(beta) beta' for the
+  sideslip law) -> drive force through the nominal longitudinal model (with the exact
+  zero-order-hold gain of the drive's first-order lag over one period), then the voltage
+  u2 = (F + F_rr + CVx v_x)/Cu2 (clipped to [0, u2_max]: the tracker brakes with the motor,
+  it never reverses; farther than ``creep_distance`` from its reference point it keeps at
+  least the voltage that holds ``min_speed``, so that it can always turn toward it).
+The gains live in the config (``controller``).
 """
 
 from __future__ import annotations

@@ -18,10 +18,14 @@ steer         delta [rad]            0.003      the servo's potentiometer read b
                                                 over 180 deg (0.0031 rad a step) and its noise
 steer rate    omega_delta [rad/s]    0.4        that angle differenced over one period:
                                                 sqrt(2) 0.003 / 0.01 s
+yaw rate      yaw_rate [rad/s]       0.002      a MEMS gyro (noise density about 0.014 deg/s
+              (slip plant only)                 per sqrt(Hz)) over a 50 Hz bandwidth:
+                                                0.1 deg/s
 ============  =====================  =========  ================================================
 
-The lateral speed and yaw rate of the slip plant are not read by the law or by the shipped
-feature sets, and are left exact.
+The slip plant's yaw rate is what the sideslip law reads as the gyro (the no-slip plant has no
+yaw-rate state: its yaw rate is v_x tan(delta) / l); its lateral speed is not read by the law
+or by the shipped feature sets, and is left exact.
 
 Noise is a pure function of (seed, robot index, step, channel): a counter-based
 generator (SplitMix64 finaliser, Box-Muller), so a run is reproducible whatever the thread
@@ -43,10 +47,12 @@ from numba import njit
 from . import dynamics as dyn
 from .params import check_range
 
-# packed row: the five standard deviations, the seed's high and low 32 bits, the robot's index
-# among the noise streams of that seed, and 1.0 when any deviation is > 0
-NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED_HI, NZ_SEED_LO, NZ_ROBOT, NZ_ON = range(9)
-N_NOISE = 9
+# packed row: five standard deviations, the seed's high and low 32 bits, the robot's index
+# among the noise streams of that seed, 1.0 when any deviation is > 0, the gyro's deviation
+# and 1.0 when the state has a yaw rate to measure (the slip plant)
+(NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED_HI, NZ_SEED_LO, NZ_ROBOT, NZ_ON, NZ_YAW_RATE,
+ NZ_GYRO) = range(11)  # fmt: skip
+N_NOISE = 11
 _MASK64 = 2**64 - 1
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -65,6 +71,7 @@ class SensorNoise:
     speed_std: float = 0.0  # [m/s] on v_x
     steer_std: float = 0.0  # [rad] on the wheel angle delta
     steer_rate_std: float = 0.0  # [rad/s] on the servo rate omega_delta
+    yaw_rate_std: float = 0.0  # [rad/s] on the slip plant's yaw rate (the gyro)
 
     def __post_init__(self) -> None:
         check_range(self, "position_std", 0.0, 1.0)
@@ -72,15 +79,18 @@ class SensorNoise:
         check_range(self, "speed_std", 0.0, 1.0)
         check_range(self, "steer_std", 0.0, 0.2)
         check_range(self, "steer_rate_std", 0.0, 20.0)
+        check_range(self, "yaw_rate_std", 0.0, 5.0)
 
     @property
     def active(self) -> bool:
         return any(v > 0 for v in (self.position_std, self.heading_std, self.speed_std,
-                                   self.steer_std, self.steer_rate_std))  # fmt: skip
+                                   self.steer_std, self.steer_rate_std,
+                                   self.yaw_rate_std))  # fmt: skip
 
-    def pack(self, seed: int, robot: int = 0) -> np.ndarray:
+    def pack(self, seed: int, robot: int = 0, gyro: bool = False) -> np.ndarray:
         """The ``(N_NOISE,)`` row the compiled loop reads: the noise of robot ``robot`` of the
-        run seeded ``seed`` (any integer >= 0; taken modulo 2^64)."""
+        run seeded ``seed`` (any integer >= 0; taken modulo 2^64); ``gyro``: the state has a
+        yaw rate (the slip plant's) to measure."""
         if int(seed) < 0 or int(robot) < 0:
             raise ValueError(f"seed and robot must be >= 0 (got {seed}, {robot})")
         folded = int(seed) & _MASK64
@@ -90,13 +100,16 @@ class SensorNoise:
         row[NZ_SEED_HI], row[NZ_SEED_LO] = float(folded >> 32), float(folded & 0xFFFFFFFF)
         row[NZ_ROBOT] = float(int(robot))
         row[NZ_ON] = 1.0 if self.active else 0.0
+        row[NZ_YAW_RATE] = self.yaw_rate_std
+        row[NZ_GYRO] = 1.0 if gyro else 0.0
         return row
 
-    def rows(self, seed: int, robots: int | np.ndarray | list[int]) -> np.ndarray:
+    def rows(self, seed: int, robots: int | np.ndarray | list[int], gyro: bool = False
+             ) -> np.ndarray:  # fmt: skip
         """``(B, N_NOISE)``: the rows of robots ``0 .. robots-1`` (an int) or of the given
-        robot indices, of the run seeded ``seed``."""
+        robot indices, of the run seeded ``seed`` (``gyro``: see :meth:`pack`)."""
         ids = range(robots) if isinstance(robots, int) else [int(r) for r in robots]
-        return np.vstack([self.pack(seed, r) for r in ids]).reshape(-1, N_NOISE)
+        return np.vstack([self.pack(seed, r, gyro) for r in ids]).reshape(-1, N_NOISE)
 
 
 @njit(cache=True, error_model="numpy")
@@ -138,6 +151,8 @@ def measure(state: np.ndarray, row: np.ndarray, step: int, out: np.ndarray) -> N
     out[dyn.VX] += row[NZ_V] * gaussian(seed, robot, step, 3)
     out[dyn.DELTA] += row[NZ_DELTA] * gaussian(seed, robot, step, 4)
     out[dyn.OMEGA] += row[NZ_OMEGA] * gaussian(seed, robot, step, 5)
+    if row[NZ_GYRO] > 0.0 and row[NZ_YAW_RATE] > 0.0:
+        out[dyn.YAW_RATE] += row[NZ_YAW_RATE] * gaussian(seed, robot, step, 6)
 
 
 @njit(cache=True, error_model="numpy")

@@ -290,7 +290,7 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
                               seed=settings.seed, robots=group)  # fmt: skip
         seen = run.states
         if sensors.active:
-            rows = sensors.rows(settings.seed, group)
+            rows = sensors.rows(settings.seed, group, gyro=plant_kind == "dynamic")
             seen = measured_states(run.states, rows)
         f, t = dataset_arrays(seen, group_refs, run.commands, run.commands, law.nominal,
                               law.packed_gains, all_ids, plant_kind == "dynamic",

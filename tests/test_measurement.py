@@ -15,7 +15,7 @@ from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation
 from ackermann.core.controller import track
 from ackermann.core.experiment import ClosedLoopExperiment
-from ackermann.core.measurement import SensorNoise, gaussian, measured_states
+from ackermann.core.measurement import N_NOISE, SensorNoise, gaussian, measured_states
 from ackermann.core.population import run_population
 from ackermann.core.residual import (
     ADAPTIVE_FEATURES,
@@ -157,7 +157,7 @@ def test_any_seed_draws_its_own_noise_and_rows_must_fit_the_batch():
            for s in (3, 2**40 + 3, 2**64 + 3)]  # fmt: skip
     assert big[0] != big[1] and big[2] == big[0]  # seeds are taken modulo 2^64
     states = np.zeros((5, 2, 6))
-    with pytest.raises(ValueError, match=r"rows must be \(2, 9\)"):
+    with pytest.raises(ValueError, match=rf"rows must be \(2, {N_NOISE}\)"):
         measured_states(states, TYPICAL.pack(1)[None])
     two = measured_states(states, TYPICAL.rows(1, 2))
     assert not np.array_equal(two[:, 0], two[:, 1])  # two robots, two streams
@@ -194,3 +194,16 @@ def test_metrics_csv_writes_a_large_seed_exactly(tmp_path, monkeypatch):
     (metrics,) = list((tmp_path / "simulate").glob("*/metrics.csv"))
     header, row = metrics.read_text().splitlines()
     assert dict(zip(header.split(","), row.split(","), strict=True))["seed"] == "12345678901"
+
+
+def test_the_gyro_is_measured_on_the_slip_plant_only():
+    # index 7 is the slip plant's yaw rate; on the no-slip plant it may be the dead-time line
+    gyro = SensorNoise(yaw_rate_std=0.002)
+    states = np.zeros((4000, 1, 8))
+    slip = measured_states(states, gyro.rows(3, 1, gyro=True))[:, 0]
+    assert np.std(slip[:, 7]) == pytest.approx(0.002, rel=0.05)
+    assert np.all(slip[:, :7] == 0.0)  # the other channels are zero-std here
+    no_slip = measured_states(states, gyro.rows(3, 1))[:, 0]
+    assert np.all(no_slip == 0.0)
+    with pytest.raises(ValueError, match="yaw_rate_std"):
+        SensorNoise(yaw_rate_std=6.0)

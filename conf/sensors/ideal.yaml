@@ -6,3 +6,4 @@ heading_std: 0.0      # [rad] on psi
 speed_std: 0.0        # [m/s] on v_x
 steer_std: 0.0        # [rad] on the wheel angle delta
 steer_rate_std: 0.0   # [rad/s] on the servo rate omega_delta
+yaw_rate_std: 0.0    # [rad/s] on the slip plant's yaw rate (the gyro)

@@ -7,3 +7,5 @@ heading_std: 0.005    # [rad] IMU-fused yaw, about 0.3 deg
 speed_std: 0.01       # [m/s] wheel-encoder speed over one 10 ms period, and wheel slip
 steer_std: 0.003      # [rad] servo potentiometer through a 10-bit ADC
 steer_rate_std: 0.4   # [rad/s] that angle differenced over one period
+yaw_rate_std: 0.002   # [rad/s] the slip plant's gyro (MEMS, 0.1 deg/s over 50 Hz), which the
+                      # sideslip law reads
