@@ -363,7 +363,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         np.array([e.plant.substeps for e in experiments], dtype=np.int64),
         np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
         first.compensation.pack(first.plant.dt),
-        np.vstack([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic") for e in experiments]), net,
+        np.vstack([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic")
+                   for e in experiments]), net,
         int(net[0].shape[0]),
         width, dx,
         uniform, steady,
