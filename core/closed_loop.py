@@ -71,9 +71,11 @@ def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndar
 @njit(cache=True, error_model="numpy")
 def memories(batch: int) -> Arrays:
     """What the loop carries from step to step, per robot: the integrals, the observer's
-    estimate, the low-pass of the network's / oracle's estimate, the adaptive features'."""
+    estimate, the low-pass of the network's / oracle's estimate, the adaptive features', the
+    law's intended steering angle (NaN: not yet)."""
     return (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
-            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)))  # fmt: skip
+            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)),
+            np.full(batch, np.nan))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -95,7 +97,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     oracle's true step the true state.
     """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
-    integral, observed, filtered, adaptive = memory
+    integral, observed, filtered, adaptive, intended = memory
     commands, corrections, estimates, demand = out
     (ref, corrected, feats, buf_a, buf_b, r, work_in, work_cmd, work_out, true_in, true_cmd,
      true_out, true_params, state, after_meas) = work  # fmt: skip
@@ -114,7 +116,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
-                u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
+                u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains,
+                                                    intended[b])  # fmt: skip
                 for i in range(6):
                     ref[i] = refs[b, k, i]
                 if ki > 0.0:
@@ -131,7 +134,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                             integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
                         ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
                         ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
-                    u1, u2, d = track(state, ref, nominal, gains)
+                    u1, u2, d = track(state, ref, nominal, gains, intended[b])
                 else:
                     u1, u2, d = u1_plain, u2_plain, d_plain
                 for i in range(4):
@@ -174,7 +177,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     for i in range(n):
                         corrected[i] = state[i]
                     corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
-                    u1, u2, d = track(corrected, ref, nominal, gains)
+                    u1, u2, d = track(corrected, ref, nominal, gains, intended[b])
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]
                 u1 = min(max(u1, -max_cmd), max_cmd)
                 if du2 != 0.0:  # the correction within the same adhesion as the law's voltage
@@ -185,6 +188,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                 u2 = min(max(u2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
                 commands[k, b, 0] = u1
                 commands[k, b, 1] = u2
+                intended[b] = d
                 if demand.shape[0] > 0:
                     demand[k, b] = d
                 if corrections.shape[0] > 0:

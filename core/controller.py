@@ -163,8 +163,8 @@ def sideslip(vx: float, delta: float, p: np.ndarray, slip: bool) -> tuple[float,
 
 
 @njit(cache=True, error_model="numpy")
-def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray
-          ) -> tuple[float, float, float]:  # fmt: skip
+def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
+          intended: float = math.nan) -> tuple[float, float, float]:  # fmt: skip
     """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.
 
     Args:
@@ -173,6 +173,12 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         ref: (x, y, dx, dy, ddx, ddy) of the reference at this time.
         nominal: packed parameters of the nominal (symmetric) robot.
         gains: packed :class:`ControllerGains`.
+        intended: the sideslip law's intended steering angle [rad], its ``delta_des`` of the
+            step before (NaN: start from the measured angle); the paper's law ignores it.
+
+    Returns:
+        u1, u2 and delta_des: the paper's law's quasi-static steering target, or the sideslip
+        law's intended angle for the next step (what to pass as ``intended`` then).
     """
     p = nominal
     l = p[dyn.P_WHEELBASE]
@@ -225,12 +231,20 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     else:
         # chi' = psi' + beta' with beta' = dbeta/ddelta omega_delta: the steering rate that
         # turns the CG's velocity at chi'_des now, whatever the sideslip lags behind (the
-        # paper's law sets beta itself to its quasi-static value: a lead of about lr / V)
-        yaw_rate = state[dyn.YAW_RATE] if slip else vx * tan_e / l
-        u1 = (chi_rate - yaw_rate) / dbeta
+        # paper's law sets beta itself to its quasi-static value: a lead of about lr / V).
+        # It moves the intended angle; the angle loop holds the servo on it (its gain and
+        # lag need not be the nominal ones)
+        aim = min(max(delta if math.isnan(intended) else intended, -max_delta), max_delta)
+        _, tan_aim, dbeta_aim = sideslip(vx, aim, p, slip)
+        yaw_rate = vx * tan_aim / l
+        if slip:  # and what the gyro sees beyond the model at the servo's actual angle
+            yaw_rate += state[dyn.YAW_RATE] - vx * tan_e / l
+        rate = (chi_rate - yaw_rate) / dbeta_aim
         # toward the steering limit no faster than the angle loop would
-        u1 = min(max(u1, gains[G_KSTEER] * (-max_delta - delta)),
-                 gains[G_KSTEER] * (max_delta - delta))  # fmt: skip
+        rate = min(max(rate, gains[G_KSTEER] * (-max_delta - aim)),
+                   gains[G_KSTEER] * (max_delta - aim))  # fmt: skip
+        u1 = rate + gains[G_KSTEER] * (aim - delta)
+        delta_des = min(max(aim + gains[G_DT] * rate, -max_delta), max_delta)
     u1 = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
     vx_rate = a_t * cb
     if not paper:  # V = v_x / cos(beta): V' = v_x' / cos(beta) + V tan(beta) beta'

@@ -68,8 +68,9 @@ def test_the_law_reads_the_measured_state_and_the_plant_integrates_the_true_one(
     refs = e.references()
     run = run_closed_loop(e.plant, e.law, e.initial_state(), refs, sensors=TYPICAL, seed=7)
     seen = measured_states(run.states, TYPICAL.pack(7)[None])
-    for k in range(0, run.commands.shape[0], 97):
-        u1, u2, _ = track(seen[k, 0], refs[0, k], e.law.nominal, e.law.packed_gains)
+    for k in range(0, run.commands.shape[0], 97):  # the law's memory: its intended angle
+        intended = run.steer_demand[k - 1, 0] if k > 0 else np.nan
+        u1, u2, _ = track(seen[k, 0], refs[0, k], e.law.nominal, e.law.packed_gains, intended)
         assert run.commands[k, 0].tolist() == [u1, u2]
     # the recorded commands replayed open loop on the plant give the recorded true states
     replay = e.plant.rollout(run.states[0], run.commands)
