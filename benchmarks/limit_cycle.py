@@ -65,9 +65,11 @@ def main() -> None:
     for law in laws:
         sub = frame[frame.law == law]
         cyc = sub[sub.limit_cycle]
-        print(f"\n{law}: limit cycles at dead times {sorted(set(cyc.dead_time))}; "
-              f"the shortest with each (lag, gain): "
-              f"{cyc.groupby(['lag_right', 'gain_right']).dead_time.min().to_dict()}")
+        print(
+            f"\n{law}: limit cycles at dead times {sorted(set(cyc.dead_time))}; "
+            f"the shortest with each (lag, gain): "
+            f"{cyc.groupby(['lag_right', 'gain_right']).dead_time.min().to_dict()}"
+        )
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "limit_cycle.csv", index=False)
