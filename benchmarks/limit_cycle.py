@@ -2,10 +2,11 @@
 lag and its right-branch gain (the other asymmetries off), for both tracking laws, on the
 no-slip plant and the ``shapes`` course.
 
-A run is in a limit cycle when the steering angle oscillates about its own 0.5-s centred
-moving average by more than ``THRESHOLD`` rad RMS over the steady window (5 s to arrival):
-the symmetric robot's is below 1e-4 rad, so the threshold (0.005 rad, 0.3 deg) separates a
-sustained oscillation from a tracking transient.
+A run is in a limit cycle when its ``a_lat_oscillation`` (the RMS of the body-lateral
+acceleration about its 0.5-s centred moving average over the steady window, 5 s to arrival)
+exceeds ``THRESHOLD`` = 0.1 m/s^2: ten times the symmetric robot's (0.006 m/s^2 with the
+sideslip law, 0.010 with the paper's), and below the 0.7-1.6 m/s^2 of the runs that visibly
+oscillate. The steering angle's RMS about its 0.1-s and 0.5-s moving averages is listed too.
 
 Run: ``python benchmarks/limit_cycle.py [--law sideslip|paper|both]`` (about 5 minutes a law on
 2 cores). Prints the grid as Markdown; writes ``results/benchmarks/limit_cycle.csv``.
@@ -25,16 +26,17 @@ from presets import experiment, markdown
 DEAD_TIMES = (0.0, 0.02, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1)  # [s]
 LAGS = (0.01, 0.05, 0.1)  # [s] right-branch time constant
 GAINS = (1.0, 0.85, 0.7)  # right-branch gain
-THRESHOLD = 0.005  # [rad] RMS steering oscillation that counts as a limit cycle
+THRESHOLD = 0.1  # [m/s^2] a_lat_oscillation that counts as a limit cycle
 STEADY_START = 5.0
 LAWS = {"sideslip": [], "paper": ["controller=paper_fl"]}
 
 
-def steer_oscillation(result) -> float:
-    """RMS [rad] of the steering angle about its 0.5-s centred moving average, steady window."""
+def steer_oscillation(result, width: float = 0.5) -> float:
+    """RMS [rad] of the steering angle about its ``width``-s centred moving average over the
+    steady window, while the reference moves."""
     run = result.run
     delta = run.state("delta")[:, 0]
-    n = int(round(0.5 / (run.t[1] - run.t[0])))
+    n = int(round(width / (run.t[1] - run.t[0])))
     smooth = np.convolve(delta, np.ones(n) / n, mode="same")
     end = result.reference.arrival_time
     window = (run.t >= STEADY_START + 0.25) & (run.t <= min(end, run.t[-1] - 0.25))
@@ -55,7 +57,9 @@ def main() -> None:
         result = experiment(overrides).run()
         osc = steer_oscillation(result)
         rows.append({"law": law, "dead_time": dead, "lag_right": lag, "gain_right": gain,
-                     "steer_oscillation": osc, "limit_cycle": osc > THRESHOLD,
+                     "steer_oscillation": osc,
+                     "limit_cycle": result.metrics["a_lat_oscillation"] > THRESHOLD,
+                     "steer_oscillation_fast": steer_oscillation(result, 0.1),
                      "rms_error_steady_mm": 1e3 * result.metrics["rms_error_steady"],
                      "a_lat_oscillation": result.metrics["a_lat_oscillation"],
                      "outcome": result.metrics["outcome"]})  # fmt: skip
