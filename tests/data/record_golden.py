@@ -30,7 +30,13 @@ def configurations() -> list[list[str]]:
         [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}"]
         for m, p, a, c in itertools.product(maps, plants, asymmetries, kinds)
     ]
-    return combos + [
+    paper_law = [  # the paper's law, which reproduces the paper's figures
+        [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}",
+         "controller=paper_fl"]
+        for m, p, a, c in itertools.product(maps, plants, ["symmetric", "asymmetric"],
+                                            ["none", "observer"])
+    ]  # fmt: skip
+    return combos + paper_law + [
         [
             "obstacles=shapes",
             "plant=dynamic",
