@@ -36,7 +36,7 @@ def configurations() -> list[list[str]]:
         for m, p, a, c in itertools.product(maps, plants, ["symmetric", "asymmetric"],
                                             ["none", "observer"])
     ]  # fmt: skip
-    return combos + paper_law + [
+    others = [
         [
             "obstacles=shapes",
             "plant=dynamic",
@@ -55,6 +55,7 @@ def configurations() -> list[list[str]]:
             "compensation.integral_gain=0.3",
         ],
     ]
+    return combos + paper_law + others
 
 
 def main(argv: list[str] | None = None) -> None:
