@@ -233,6 +233,84 @@ def sweep(
 
 
 @app.command(
+    context_settings=PASS_THROUGH,
+    help=(
+        "Tune numeric config keys (e.g. the tracking law's gains) on a population of "
+        "robots with Optuna's TPE sampler. Each trial runs the --robots training robots as "
+        "compiled populations (each course planned once) and scores the --statistic of "
+        "the --metric over them; a robot that diverged, collided or could not be built "
+        "counts as --penalty (never dropped). The best trial and the defaults then run on "
+        "--holdout robots drawn with --holdout-seed (default --seed + 1).\n\n"
+        "SEARCHED keys: --search GROUP.KEY=SPEC, repeated, SPEC one of interval(a,b) "
+        "(uniform), tag(log,interval(a,b)) (log-uniform), int(interval(a,b)) (whole "
+        "numbers), choice(a,b,...) (numbers). The ROBOT POPULATION: the overrides with "
+        "interval(...) or choice(...) values, drawn per robot as `sweep --batch --samples` "
+        "draws its points (each robot draws its own seed unless seed is given); plain "
+        "overrides hold for every robot.\n\n"
+        "Writes results/tune/<timestamp>/: .hydra/config.yaml, tune.json, study.db (Optuna, "
+        "sqlite: --resume RUN_DIR continues it; Ctrl-C keeps the finished trials), "
+        "trials.csv, holdout.csv, summary.csv, tune.png|svg and <group>/tuned.yaml (the "
+        "whole group with the tuned keys: ackermann simulate controller=tuned "
+        "hydra.searchpath=[file://RUN_DIR]). Needs the tune extra: pip install "
+        "'ackermann-runner[tune]'.\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann tune --search controller.kp='interval(0.5,4)' "
+        "--search controller.kd='tag(log,interval(1,20))' "
+        "asymmetry.steer_gain_right='interval(0.8,1)'\n"
+        "  ackermann tune --search controller.k_steer='interval(4,20)' "
+        "'obstacles=choice(shapes,dense)' --statistic q90 --trials 100\n"
+        "  ackermann tune --resume results/tune/DIR --trials 80     (go on to 80 trials)"
+    ),
+)
+def tune(
+    overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
+        None, help="the robot population (ranges) and fixed overrides", metavar="[OVERRIDES]..."
+    ),
+    search: Optional[list[str]] = typer.Option(  # noqa: UP045
+        None, "--search", help="a searched key, GROUP.KEY=SPEC (repeat for several)"
+    ),
+    trials: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="finished trials the study should hold [default: 50]"
+    ),
+    robots: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="training robots, drawn with --seed [default: 64]"
+    ),
+    holdout: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="held-out robots, drawn with --holdout-seed [default: 200]"
+    ),
+    seed: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="seed of the training robots and of the sampler [default: 0]"
+    ),
+    holdout_seed: Optional[int] = typer.Option(  # noqa: UP045
+        None, help="seed of the held-out robots [default: --seed + 1]"
+    ),
+    metric: Optional[str] = typer.Option(  # noqa: UP045
+        None, help="a metrics.csv column [default: rms_error_steady]"
+    ),
+    statistic: Optional[str] = typer.Option(  # noqa: UP045
+        None, help="mean, median, max, min or qNN (a percentile, e.g. q90) [default: mean]"
+    ),
+    direction: Optional[str] = typer.Option(  # noqa: UP045
+        None, help="minimize or maximize the objective [default: minimize]"
+    ),
+    penalty: Optional[float] = typer.Option(  # noqa: UP045
+        None, help="the metric value of a robot that diverged, collided or could not be "
+        "built, in the metric's units [default: 1.0]",
+    ),  # fmt: skip
+    resume: Optional[Path] = typer.Option(  # noqa: UP045
+        None, help="continue the study of a tune run directory (same search space)"
+    ),
+) -> None:
+    from . import tune as tuning  # noqa: PLC0415 (start-up: --help loads Typer only)
+
+    options = tuning.Options(search=tuple(search or ()), trials=trials, robots=robots,
+                             holdout=holdout, seed=seed, holdout_seed=holdout_seed,
+                             metric=metric, statistic=statistic, direction=direction,
+                             penalty=penalty)  # fmt: skip
+    raise typer.Exit(tuning.run(list(overrides or []), options, resume=resume))
+
+
+@app.command(
     help=(
         "Animate a finished run as a GIF: the robot's footprint with its steered front wheels, "
         "its path, the reference, the obstacles and the 16 bumper rays (from the run's "

@@ -861,3 +861,42 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
     fig.suptitle("Sensitivity: share of each metric's variance due to each sampled key",
                  fontsize=10)  # fmt: skip
     return fig
+
+
+def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], metric: str,
+                statistic: str, minimize: bool = True) -> Any:  # fmt: skip
+    """A tuning study: the objective of each finished trial with the running best (left), and
+    each searched key's values against the objective (a panel per key; the best trial
+    ringed). ``trials``: ``number``, ``objective`` (NaN: not finished) and one list per key."""
+    plt = _pyplot()
+    number = np.asarray(trials["number"], dtype=float)
+    value = np.asarray(trials["objective"], dtype=float)
+    done = np.isfinite(value)
+    panels = 1 + len(keys)
+    cols = min(panels, 3)
+    rows = -(-panels // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), squeeze=False,
+                             layout="constrained")  # fmt: skip
+    flat = axes.ravel()
+    unit = METRIC_UNITS.get(metric, "-")
+    y_label = f"{statistic} of {metric} [{unit}]"
+    ax = flat[0]
+    ax.plot(number[done], value[done], "o", ms=3, color="#1f77b4", label="trial")
+    if done.any():
+        running = (np.fmin.accumulate if minimize else np.fmax.accumulate)(value[done])
+        ax.step(number[done], running, where="post", color="#d62728", label="best so far")
+    ax.set_xlabel("trial [-]")
+    ax.set_ylabel(y_label)
+    ax.set_title("objective per trial")
+    ax.legend(loc="best")
+    best = int(np.nanargmin(value) if minimize else np.nanargmax(value)) if done.any() else -1
+    for ax, key in zip(flat[1:], keys, strict=False):
+        x = np.asarray(trials[key], dtype=float)
+        ax.plot(x[done], value[done], "o", ms=3, color="#1f77b4")
+        if best >= 0:
+            ax.plot([x[best]], [value[best]], "o", ms=9, mfc="none", color="#d62728")
+        ax.set_xlabel(f"{key} [{units.get(key, '-')}]")
+        ax.set_ylabel(y_label)
+    for ax in flat[panels:]:
+        ax.set_visible(False)
+    return fig
