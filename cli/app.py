@@ -294,7 +294,8 @@ def tune(
         None, help="minimize or maximize the objective [default: minimize]"
     ),
     penalty: Optional[float] = typer.Option(  # noqa: UP045
-        None, help="the metric value of a robot that diverged, collided or could not be "
+        None,
+        help="the metric value of a robot that diverged, collided or could not be "
         "built, in the metric's units [default: 1.0]",
     ),  # fmt: skip
     resume: Optional[Path] = typer.Option(  # noqa: UP045

@@ -111,8 +111,18 @@ def flag(key: str, value: Any, optional: bool = False) -> bool | None:
     raise UsageError(f"{key} must be true or false (got {value!r})")
 
 
+_BOOLEAN_FIELDS: dict[type, dict[str, bool]] = {}  # by class: its fields do not change
+
+
 def boolean_fields(cls: type) -> dict[str, bool]:
-    """{name: optional} of the fields of dataclass ``cls`` typed ``bool`` (or ``bool | None``)."""
+    """{name: optional} of the fields of dataclass ``cls`` typed ``bool`` (or ``bool | None``);
+    worked out once per class (a robot's build asks for each of its groups)."""
+    if cls not in _BOOLEAN_FIELDS:
+        _BOOLEAN_FIELDS[cls] = _boolean_fields(cls)
+    return _BOOLEAN_FIELDS[cls]
+
+
+def _boolean_fields(cls: type) -> dict[str, bool]:
     hints = typing.get_type_hints(cls)
     out = {}
     for f in dataclasses.fields(cls):

@@ -235,15 +235,16 @@ def parse_search(texts: tuple[str, ...], base: dict[str, Any], groups: set[str],
         if o.is_add() or o.is_delete() or o.package is not None or o.is_hydra_override():
             raise UsageError(f"{where}: give a plain GROUP.KEY=SPEC (no +, ~, @ or hydra keys)")
         if group not in groups or group == "hydra" or not name or "." in name:
-            raise UsageError(f"{where}: {key} is not a key of a config group; searched keys are "
-                             f"GROUP.KEY (groups: {', '.join(sorted(groups - {'hydra'}))})")  # fmt: skip
+            names = ", ".join(sorted(groups - {"hydra"}))
+            raise UsageError(f"{where}: {key} is not a key of a config group; searched keys "
+                             f"are GROUP.KEY (groups: {names})")  # fmt: skip
         if name not in base.get(group, {}):
             keys = ", ".join(base.get(group, {}))
             raise UsageError(f"{where}: unknown key '{name}'; keys in {group}: {keys}")
         default = base[group][name]
         if not _number(default):
             raise UsageError(f"{where}: {key} is not a number (it holds {default!r}); only "
-                             "numeric keys are searched (a choice of options: several runs)")  # fmt: skip
+                             "numeric keys are searched")  # fmt: skip
         if not o.is_sweep_override():
             raise UsageError(f"{where}: give a range: interval(a,b), tag(log,interval(a,b)), "
                              "int(interval(a,b)) or choice(a,b,...)")  # fmt: skip
@@ -321,7 +322,8 @@ def draw_population(overrides: list[str], settings: list[str], count: int, seed:
     groups = []
     for g in plan["groups"]:
         points = [i for i, p in enumerate(plan["points"]) if p["group"] == g["id"]]
-        for i in (i for i in points if i not in broken):  # plan its course now (the planner's cache keeps the reference)
+        # each course planned now (the planner's cache keeps its reference for the trials)
+        for i in (i for i in points if i not in broken):
             try:
                 build.build_simulation(with_values(g["values"], sets[i]), picked=g["choices"])
             except Exception as exc:  # noqa: BLE001 (its course or build: this robot fails alone)
@@ -408,8 +410,16 @@ def write_config(run_dir: Path, base: dict[str, Any], overrides: list[str]) -> N
     """The run's config where every run keeps it: ``.hydra/config.yaml`` (the base config:
     the population's ranges are in ``tune.json``) and ``.hydra/overrides.yaml``."""
     for name, value in (("config.yaml", base), ("overrides.yaml", overrides)):
-        text = yaml.safe_dump(value, sort_keys=False)
-        write_atomic(run_dir / ".hydra" / name, lambda tmp, text=text: tmp.write_text(text))
+        write_text(run_dir / ".hydra" / name, yaml.safe_dump(value, sort_keys=False))
+
+
+def write_text(path: Path, text: str) -> None:
+    """``text`` into ``path``, atomically."""
+
+    def write(tmp: Path) -> None:
+        tmp.write_text(text)
+
+    write_atomic(path, write)
 
 
 def write_trials(run_dir: Path, study: Any, searched: list[Searched]) -> dict[str, list[Any]]:
@@ -447,7 +457,7 @@ def write_groups(run_dir: Path, base: dict[str, Any], best: dict[str, Any], sear
                 f"it with {group}={TUNED} hydra.searchpath=[file://{run_dir.resolve()}]\n"
                 + yaml.safe_dump(values, sort_keys=False))  # fmt: skip
         path = run_dir / group / f"{TUNED}.yaml"
-        write_atomic(path, lambda tmp, text=text: tmp.write_text(text))
+        write_text(path, text)
         written.append(path)
     return written
 
@@ -480,8 +490,9 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         require_optuna()
         overrides, flags, _ = split_args(args)
         if flags:
-            raise UsageError(f"{' '.join(flags)}: not taken by tune (to see a robot's "
-                             f"configuration: ackermann simulate ... {' '.join(flags)})")  # fmt: skip
+            shown = " ".join(flags)
+            raise UsageError(f"{shown}: not taken by tune (to see a robot's configuration: "
+                             f"ackermann simulate ... {shown})")  # fmt: skip
         check_results_root()
         if resume is not None:
             spec = read_spec(resume)
@@ -498,8 +509,9 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
                                  f"{' '.join(recorded.search)}; a resumed study keeps its "
                                  "search space (start a new study for another)")  # fmt: skip
             if overrides and overrides != spec["overrides"]:
+                recorded_overrides = " ".join(spec["overrides"]) or "none"
                 raise UsageError(f"--resume {resume}: the study's overrides are recorded "
-                                 f"({' '.join(spec['overrides']) or 'none'}); give none")  # fmt: skip
+                                 f"({recorded_overrides}); give none")  # fmt: skip
             options = resolved(replace(given, search=()), recorded)
             overrides = list(spec["overrides"])
         else:
@@ -525,8 +537,13 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
             cfg = compose_one([*fixed, *settings])
             groups = set(compose_one.groups)
         base = build.values_of(cfg)
-        searched = parse_search(options.search, base, groups, population,
-                                {p.key_or_group for p, _ in parsed if p.is_sweep_override()})
+        searched = parse_search(
+            options.search,
+            base,
+            groups,
+            population,
+            {p.key_or_group for p, _ in parsed if p.is_sweep_override()},
+        )
         t0 = time.perf_counter()
         training = draw_population([*fixed, *drawn], settings, int(options.robots or 0),
                                    int(options.seed or 0), "training")  # fmt: skip
@@ -597,8 +614,9 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
     storage = f"sqlite:///{(run_dir / STORAGE).resolve()}"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        study_ = optuna.create_study(storage=storage, study_name=STUDY, direction=o.direction,
-                                     load_if_exists=True)  # fmt: skip
+        study_ = optuna.create_study(storage=storage, study_name=STUDY, load_if_exists=True,
+                                     direction="maximize" if o.direction == "maximize"
+                                     else "minimize")  # fmt: skip
     space = {s.key: s.distribution() for s in searched}
     for t in study_.get_trials(deepcopy=False):
         if t.state == optuna.trial.TrialState.RUNNING:  # a run killed mid-trial: not finished
@@ -667,11 +685,15 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
         holdout = draw_population(population, settings, int(o.holdout or 0),
                                   int(o.holdout_seed or 0), "held-out")  # fmt: skip
         on_holdout = {"tuned": evaluate(holdout, tuned, o), "default": evaluate(holdout, {}, o)}
-        on_training = {"tuned": float(best.value), "default": evaluate(training, {}, o)}
+        on_training = {"tuned": float(best.value or 0.0),
+                       "default": evaluate(training, {}, o).objective}  # fmt: skip
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
-        print(f"ackermann tune: {reason.split(' (')[0]} in the held-out evaluation; the trials "
-              f"are kept: `ackermann tune --resume {run_dir}` evaluates again", file=sys.stderr)
+        print(
+            f"ackermann tune: {reason.split(' (')[0]} in the held-out evaluation; the trials "
+            f"are kept: `ackermann tune --resume {run_dir}` evaluates again",
+            file=sys.stderr,
+        )
         return code
     columns = ["config", "robot", *holdout.drawn, *tuned, *METRICS, "outcome", "penalized",
                "value", "reason"]  # fmt: skip
@@ -693,8 +715,7 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
         summary["holdout_objective"].append(e.objective)
         summary["holdout_robots"].append(len(holdout.sets))
         summary["holdout_penalized"].append(int(e.failed.sum()))
-        summary["training_objective"].append(train if isinstance(train, float)
-                                             else train.objective)  # fmt: skip
+        summary["training_objective"].append(train)
         summary["training_robots"].append(len(training.sets))
         summary["best_trial"].append(best.number if which == "tuned" else "")
         summary["trials"].append(done)

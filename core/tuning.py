@@ -26,7 +26,7 @@ def check_statistic(statistic: str) -> None:
         return
     found = _QUANTILE.fullmatch(statistic)
     if found is None or not 0.0 <= float(found.group(1)) <= 100.0:
-        raise ParameterError(f"statistic must be one of {', '.join(STATISTICS)} (got "
+        raise ParameterError("statistic", f"must be one of {', '.join(STATISTICS)} (got "
                              f"{statistic!r})")  # fmt: skip
 
 
@@ -44,7 +44,7 @@ def objective(values: np.ndarray, statistic: str) -> float:
     check_statistic(statistic)
     values = np.asarray(values, dtype=float)
     if values.size == 0:
-        raise ParameterError("the population has no robot")
+        raise ParameterError("values", "must hold one value a robot, at least one (got none)")
     if statistic == "mean":
         return float(values.mean())
     if statistic == "median":

@@ -1,0 +1,267 @@
+"""``ackermann tune``: a study on a tiny population (two robots, short courses without
+obstacles), its files, the tuned config group used by ``simulate``, resuming and Ctrl-C, the
+penalty for failed robots, and the one-line refusals of bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from ackermann.cli import tune
+from ackermann.cli.app import app
+from ackermann.core.params import ParameterError
+from ackermann.core.tuning import check_statistic, objective, penalized
+
+runner = CliRunner()
+TINY = ["obstacles=none", "sim.duration=3", "output.figures=false"]
+KP = "controller.kp=interval(0.5,4)"
+SMALL = ["--robots", "2", "--holdout", "2"]
+
+
+@pytest.fixture
+def results(tmp_path, monkeypatch):
+    root = tmp_path / "results"
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
+    return root
+
+
+def _tune(*args: str):
+    return runner.invoke(app, ["tune", *args])
+
+
+def _run_dir(root: Path) -> Path:
+    (run_dir,) = (root / "tune").iterdir()
+    return run_dir
+
+
+def _stderr_line(out) -> str:
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, out.output
+    return lines[0]
+
+
+# --- the objective ---------------------------------------------------------------------------
+
+
+def test_failed_robots_count_with_the_penalty_and_statistics_follow_numpy():
+    values = penalized(np.array([0.1, np.nan, 0.3, 0.2]), np.array([False, False, True, False]),
+                       5.0)  # fmt: skip
+    assert values.tolist() == [0.1, 5.0, 5.0, 0.2]  # NaN and failed: the penalty, never dropped
+    assert objective(values, "mean") == pytest.approx(np.mean(values))
+    assert objective(values, "q90") == pytest.approx(np.percentile(values, 90))
+    assert objective(values, "median") == pytest.approx(np.median(values))
+    assert objective(values, "max") == 5.0
+    for bad in ("q101", "mode", "q", "90"):
+        with pytest.raises(ParameterError, match="statistic must be one of"):
+            check_statistic(bad)
+
+
+def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
+    """The outcome of each robot, as the population reports it, decides its penalty."""
+    from ackermann.core.population import METRICS
+
+    class Fake:
+        def __init__(self, n):
+            self.metrics = {m: np.full(n, 0.25) for m in METRICS}
+            self.metrics["outcome"] = np.array(["completed", "collided", "diverged"][:n])
+            self.metrics["rms_error_steady"][2] = np.nan
+
+    monkeypatch.setattr(tune, "run_population", lambda experiments: Fake(len(experiments)))
+    monkeypatch.setattr(tune.build, "build_simulation", lambda *a, **k: type(
+        "Setup", (), {"experiment": object()})())  # fmt: skip
+    robots = tune.Robots(groups=[({}, {}, [0, 1, 2, 3])], sets=[{}] * 4, shown=[{}] * 4,
+                         broken={3: "its course cannot be planned"}, drawn=[])  # fmt: skip
+    options = tune.resolved(tune.Options(penalty=7.0))
+    e = tune.evaluate(robots, {}, options)
+    assert e.outcome == ["completed", "collided", "diverged", "not built"]
+    assert e.values.tolist() == [0.25, 7.0, 7.0, 7.0]
+    assert e.objective == pytest.approx((0.25 + 21.0) / 4)
+
+
+# --- a study ---------------------------------------------------------------------------------
+
+
+def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
+    out = _tune("--search", KP, "--trials", "2", *SMALL,
+                "asymmetry.steer_gain_right=interval(0.8,1)", *TINY)  # fmt: skip
+    assert out.exit_code == 0, out.output
+    run_dir = _run_dir(results)
+    for name in (".hydra/config.yaml", ".hydra/overrides.yaml", "tune.json", "study.db",
+                 "trials.csv", "holdout.csv", "summary.csv", "tune.png", "tune.svg",
+                 "controller/tuned.yaml"):  # fmt: skip
+        assert (run_dir / name).is_file(), name
+    assert "tune: 2 of 2 trials done" in out.output
+    trials = pd.read_csv(run_dir / "trials.csv")
+    assert trials["state"].tolist() == ["COMPLETE", "COMPLETE"]
+    assert trials["controller.kp"].between(0.5, 4).all()
+    assert np.isfinite(trials["objective"]).all() and (trials["penalized"] == 0).all()
+    holdout = pd.read_csv(run_dir / "holdout.csv")
+    assert sorted(holdout["config"]) == ["default"] * 2 + ["tuned"] * 2
+    # the held-out robots are drawn with another seed than the training robots
+    train_robots = tune.draw_population(
+        ["asymmetry.steer_gain_right=interval(0.8,1)", f"seed={tune.SEED_RANGE}", *TINY],
+        [],
+        2,
+        0,
+        "t",
+    )
+    assert set(holdout["seed"]).isdisjoint(s["seed"] for s in train_robots.sets)
+    summary = pd.read_csv(run_dir / "summary.csv").set_index("config")
+    best = trials.loc[trials["objective"].idxmin()]
+    assert summary.loc["tuned", "controller.kp"] == pytest.approx(best["controller.kp"])
+    assert summary.loc["default", "controller.kp"] == pytest.approx(1.44)
+    tuned = yaml.safe_load((run_dir / "controller" / "tuned.yaml").read_text())
+    defaults = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["controller"]
+    assert set(tuned) == set(defaults)  # the whole group
+    assert tuned == {**defaults, "kp": pytest.approx(best["controller.kp"])}
+
+    sim = runner.invoke(app, ["simulate", "controller=tuned",
+                              f"hydra.searchpath=[file://{run_dir.resolve()}]", *TINY,
+                              "output.timeseries=false"])  # fmt: skip
+    assert sim.exit_code == 0, sim.output
+    (sim_dir,) = (results / "simulate").iterdir()
+    used = yaml.safe_load((sim_dir / ".hydra" / "config.yaml").read_text())["controller"]
+    assert used["kp"] == pytest.approx(best["controller.kp"])
+
+
+def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(results):
+    args = ["--search", KP, *SMALL, *TINY]
+    assert _tune(*args, "--trials", "1").exit_code == 0
+    run_dir = _run_dir(results)
+    out = _tune("--resume", str(run_dir), "--trials", "2")
+    assert out.exit_code == 0, out.output
+    trials = pd.read_csv(run_dir / "trials.csv")
+    assert trials["number"].tolist() == [0, 1]
+    assert (trials["state"] == "COMPLETE").all()
+    assert len(pd.read_csv(run_dir / "summary.csv")) == 2  # evaluated again, with 2 trials
+    other = _tune("--resume", str(run_dir), "--search", "controller.kd=interval(1,3)")
+    assert other.exit_code == 2
+    assert "keeps its search space" in _stderr_line(other)
+    metric = _tune("--resume", str(run_dir), "--metric", "max_error")
+    assert metric.exit_code == 2 and "a resumed study keeps it" in _stderr_line(metric)
+    overrides = _tune("--resume", str(run_dir), "obstacles=dense")
+    assert overrides.exit_code == 2 and "give none" in _stderr_line(overrides)
+    assert len(pd.read_csv(run_dir / "trials.csv")) == 2  # nothing lost
+
+
+def test_ctrl_c_keeps_the_finished_trials_and_resume_finishes_the_study(results, monkeypatch):
+    real = tune.evaluate
+    calls = {"n": 0}
+
+    def interrupted(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(tune, "evaluate", interrupted)
+    out = _tune("--search", KP, "--trials", "3", *SMALL, *TINY)
+    assert out.exit_code == 130, out.output
+    assert "--resume" in out.stderr
+    run_dir = _run_dir(results)
+    assert not (run_dir / "summary.csv").exists()  # not presented as finished
+    study = optuna.load_study(study_name=tune.STUDY,
+                              storage=f"sqlite:///{run_dir / tune.STORAGE}")  # fmt: skip
+    assert [t.state.name for t in study.trials] == ["COMPLETE", "FAIL"]
+    monkeypatch.setattr(tune, "evaluate", real)
+    assert _tune("--resume", str(run_dir)).exit_code == 0
+    states = pd.read_csv(run_dir / "trials.csv")["state"].tolist()
+    assert states.count("COMPLETE") == 3 and states.count("FAIL") == 1
+    assert (run_dir / "summary.csv").is_file()
+
+
+# --- refusals --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--search", "controller.kpp=interval(1,2)"], "unknown key 'kpp'"),
+        (["--search", "controller.kp=interval(2,1)"], "interval(a, b) needs a < b"),
+        (["--search", "controller.kp=interval(-1,2)"], "at controller.kp=-1.0: controller.kp"),
+        (["--search", "controller.kp=3"], "give a range"),
+        (["--search", "controller.kp"], "give KEY=SPEC"),
+        (["--search", "plant.kind=choice(1,2)"], "plant.kind is not a number"),
+        (["--search", "controller.traction_aware=choice(0,1)"], "is not a number"),
+        (["--search", "controller.kp=choice(1,fast)"], "'fast' is not one"),
+        (["--search", "robot.gear_teeth_wheel=interval(70,90)"], "holds whole numbers"),
+        (["--search", "friction=interval(0.1,0.9)"], "not a key of a config group"),
+        (["--search", KP, "--search", KP], "searched twice"),
+        (["--search", KP, "controller.kp=2"], "also set by an override"),
+        (["--search", KP, "controller=choice(feedback_linearization)"], "group is drawn"),
+        (["--search", KP, "--trials", "0"], "--trials must be in [1, 100000]"),
+        (["--search", KP, "--robots", "0"], "--robots must be in"),
+        (["--search", KP, "--holdout-seed", "0"], "--holdout-seed must differ"),
+        (["--search", KP, "--metric", "outcome"], "--metric must be a metric column"),
+        (["--search", KP, "--statistic", "q200"], "--statistic must be one of"),
+        (["--search", KP, "--direction", "up"], "--direction must be minimize or maximize"),
+        (["--search", KP, "robot.mas=interval(1,2)"], "robot.mas"),
+        (["--search", KP, "scenario=turn_test"], "tune runs closed loops"),
+        (["--search", KP, "--cfg", "job"], "not taken by tune"),
+        (["--search", KP, "seed=3"], "no population to draw from"),
+        ([], "nothing to tune"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_no_run_directory(results, args, words):
+    out = _tune(*SMALL, *args, *TINY)  # (the later of two same options wins)
+    assert out.exit_code == 2, out.output
+    line = _stderr_line(out)
+    assert line.startswith("ackermann tune: ") and words in line, line
+    assert "Traceback" not in out.output
+    assert not (results / "tune").exists()
+
+
+def test_resume_of_a_directory_without_a_study_is_refused(results, tmp_path):
+    out = _tune("--resume", str(tmp_path))
+    assert out.exit_code == 2
+    assert "not a tune run directory" in _stderr_line(out)
+
+
+def test_without_optuna_the_command_says_how_to_install_it(results, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "optuna" else real(name, *a))  # fmt: skip
+    out = _tune("--search", KP, *TINY)
+    assert out.exit_code == 2
+    line = _stderr_line(out)
+    assert "tune needs Optuna" in line and "ackermann-runner[tune]" in line
+
+
+def test_tune_help_loads_neither_optuna_nor_the_numerics():
+    code = (
+        "import sys\nfrom typer.testing import CliRunner\nfrom ackermann.cli.app import app\n"
+        "out = CliRunner().invoke(app, ['tune', '--help'])\n"
+        "assert out.exit_code == 0 and '--search' in out.output and '--resume' in out.output\n"
+        "print(sorted(m for m in ('optuna', 'numpy', 'numba', 'matplotlib', 'hydra') "
+        "if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr
+
+
+def test_the_study_figure_has_a_panel_per_key_with_units():
+    from ackermann.cli import figures
+
+    trials = {"number": [0, 1, 2], "objective": [0.3, float("nan"), 0.2],
+              "controller.kp": [1.0, 2.0, 3.0], "controller.kd": [2.0, 3.0, 4.0]}  # fmt: skip
+    fig = figures.tune_figure(trials, ["controller.kp", "controller.kd"],
+                              {"controller.kp": "1/s^2", "controller.kd": "1/s"},
+                              "rms_error_steady", "q90")  # fmt: skip
+    visible = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(visible) == 3
+    assert visible[0].get_ylabel() == "q90 of rms_error_steady [m]"
+    assert [ax.get_xlabel() for ax in visible[1:]] == ["controller.kp [1/s^2]",
+                                                       "controller.kd [1/s]"]  # fmt: skip
+    assert tune.unit_of("controller.kp") == "1/s^2"
+    assert tune.unit_of("controller.steer_use") == "-"
