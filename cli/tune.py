@@ -61,7 +61,7 @@ from . import build, figures
 from .batch import Dimension, dimension, plan_points, with_values
 from .batch import Options as BatchOptions
 from .errors import UsageError, stopped
-from .files import write_atomic, write_csv, write_json
+from .files import disk_error, write_atomic, write_csv, write_json
 from .jobs import (
     check_results_root,
     claim,
@@ -72,7 +72,6 @@ from .jobs import (
     start_output,
 )
 from .runner import check_user_configs, composing, hydra_path, override_key, split_args
-from .sweep import _parse
 
 SPEC = "tune.json"
 SPEC_FORMAT = 1
@@ -87,6 +86,8 @@ MAX_ROBOTS = 100_000
 MAX_TRIALS = 100_000
 SEED_RANGE = "int(interval(0,2147483647))"  # each robot's own seed, when none is given
 DIRECTIONS = ("minimize", "maximize")
+CLOSED_LOOPS_ONLY = ("tune runs closed loops (its metrics are theirs): scenario=turn_test is "
+                     "not taken")  # fmt: skip
 TUNE_EXTRA = ("pip install 'ackermann-runner[tune]' (in a clone: .venv/bin/pip install -e "
               "'.[tune]')")  # fmt: skip
 # the core dataclass of each group, whose field comments give the searched keys' units
@@ -207,6 +208,14 @@ class Searched:
         return optuna.distributions.FloatDistribution(float(d.low), float(d.high), log=d.log)
 
 
+def _parse(parser: OverridesParser, override: str) -> Any:
+    """Hydra's parse of one override (a parse error: UsageError, one line)."""
+    try:
+        return parser.parse_override(override)
+    except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
+        raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from None
+
+
 def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -315,7 +324,7 @@ def draw_population(overrides: list[str], settings: list[str], count: int, seed:
     except UsageError as exc:
         raise UsageError(str(exc).replace("sweep point", f"{label} robot", 1)) from None
     if any(g["scenario"] != "closed_loop" for g in plan["groups"]):
-        raise UsageError("tune runs closed loops: scenario=turn_test is not taken")
+        raise UsageError(CLOSED_LOOPS_ONLY)
     sets = [p["set"] for p in plan["points"]]
     shown = [p["shown"] for p in plan["points"]]
     broken = {i: str(p["error"]) for i, p in enumerate(plan["points"]) if p.get("error")}
@@ -537,6 +546,8 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
             cfg = compose_one([*fixed, *settings])
             groups = set(compose_one.groups)
         base = build.values_of(cfg)
+        if base["scenario"].get("kind") != "closed_loop":
+            raise UsageError(CLOSED_LOOPS_ONLY)
         searched = parse_search(
             options.search,
             base,
@@ -584,6 +595,16 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
     except UsageError as exc:
         print(f"ackermann tune: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full or read-only disk under the run's files
+        print(f"ackermann tune: {disk_error(exc, exc.filename or run_dir)} (the finished "
+              f"trials are kept in {run_dir / STORAGE}: `ackermann tune --resume {run_dir}`)",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    except Exception as exc:  # noqa: BLE001 (the study's storage, Optuna: one line)
+        print(f"ackermann tune: the study failed: {type(exc).__name__}: "
+              f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''} (its finished "
+              f"trials are kept in {run_dir / STORAGE})", file=sys.stderr)  # fmt: skip
+        return 1
 
 
 def check_bounds(robots: Robots, searched: list[Searched]) -> None:

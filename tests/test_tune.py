@@ -89,6 +89,7 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
 # --- a study ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     out = _tune("--search", KP, "--trials", "2", *SMALL,
                 "asymmetry.steer_gain_right=interval(0.8,1)", *TINY)  # fmt: skip
@@ -132,6 +133,7 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     assert used["kp"] == pytest.approx(best["controller.kp"])
 
 
+@pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(results):
     args = ["--search", KP, *SMALL, *TINY]
     assert _tune(*args, "--trials", "1").exit_code == 0
@@ -152,6 +154,7 @@ def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(resul
     assert len(pd.read_csv(run_dir / "trials.csv")) == 2  # nothing lost
 
 
+@pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_ctrl_c_keeps_the_finished_trials_and_resume_finishes_the_study(results, monkeypatch):
     real = tune.evaluate
     calls = {"n": 0}
@@ -223,6 +226,22 @@ def test_resume_of_a_directory_without_a_study_is_refused(results, tmp_path):
     out = _tune("--resume", str(tmp_path))
     assert out.exit_code == 2
     assert "not a tune run directory" in _stderr_line(out)
+    (tmp_path / tune.SPEC).write_text("{not json")
+    out = _tune("--resume", str(tmp_path))
+    assert out.exit_code == 2
+    assert "unreadable or not a tune study's" in _stderr_line(out)
+
+
+@pytest.mark.slow  # a whole study first
+def test_a_damaged_study_database_is_one_line_and_exit_1(results):
+    assert _tune("--search", KP, "--trials", "1", *SMALL, *TINY).exit_code == 0
+    run_dir = _run_dir(results)
+    (run_dir / tune.STORAGE).write_bytes(b"not a database" * 100)
+    out = _tune("--resume", str(run_dir), "--trials", "2")
+    assert out.exit_code == 1
+    line = _stderr_line(out)
+    assert line.startswith("ackermann tune: the study failed: ") and "Traceback" not in out.output
+    assert len(pd.read_csv(run_dir / "trials.csv")) == 1  # what was written stays
 
 
 def test_without_optuna_the_command_says_how_to_install_it(results, monkeypatch):
