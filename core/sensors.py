@@ -150,6 +150,31 @@ def _segments_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: f
     return d1 * d2 < 0.0 and d3 * d4 < 0.0
 
 
+PRUNE_MARGIN = 1e-6  # [m] a polygon is skipped only when its bound exceeds the least by this
+
+
+@njit(cache=True, error_model="numpy")
+def _polygon_bounds(edges: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """``(P, 3)`` each polygon's bounding circle: centre (its vertices' mean) and radius (to
+    its farthest edge end)."""
+    n = max(starts.shape[0] - 1, 0)
+    out = np.zeros((n, 3))
+    for pi in range(n):
+        count = starts[pi + 1] - starts[pi]
+        cx, cy = 0.0, 0.0
+        for j in range(starts[pi], starts[pi + 1]):
+            cx += edges[j, 0]
+            cy += edges[j, 1]
+        cx /= max(count, 1)
+        cy /= max(count, 1)
+        radius = 0.0
+        for j in range(starts[pi], starts[pi + 1]):
+            radius = max(radius, math.hypot(edges[j, 0] - cx, edges[j, 1] - cy),
+                         math.hypot(edges[j, 2] - cx, edges[j, 3] - cy))  # fmt: skip
+        out[pi, 0], out[pi, 1], out[pi, 2] = cx, cy, radius
+    return out
+
+
 @njit(cache=True, error_model="numpy")
 def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: float,
                         circles: np.ndarray, edges: np.ndarray, starts: np.ndarray
@@ -159,6 +184,10 @@ def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: floa
     out = np.empty(poses.shape[0])
     corners_x = np.array([-rear, front, front, -rear])
     corners_y = np.array([-half, -half, half, half])
+    bounds = _polygon_bounds(edges, starts)
+    reach = max(math.hypot(rear, half), math.hypot(front, half))  # farthest footprint point
+    wx = np.empty(4)
+    wy = np.empty(4)
     for k in range(poses.shape[0]):
         x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
         c, s = math.cos(psi), math.sin(psi)
@@ -167,12 +196,17 @@ def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: floa
             rx, ry = circles[j, 0] - x, circles[j, 1] - y
             bx, by = c * rx + s * ry, -s * rx + c * ry
             best = min(best, _box_distance(bx, by, rear, front, half) - circles[j, 2])
-        wx = np.empty(4)
-        wy = np.empty(4)
         for q in range(4):
             wx[q] = x + c * corners_x[q] - s * corners_y[q]
             wy[q] = y + s * corners_x[q] + c * corners_y[q]
         for pi in range(starts.shape[0] - 1):
+            # no point of the polygon is nearer the footprint than its bounding circle is (and
+            # an overlap is no deeper than that circle allows): a polygon whose bound is above
+            # the least distance found cannot change it, and is skipped (the result is the
+            # same; a polygon far away costs one distance instead of its edges)
+            lower = math.hypot(bounds[pi, 0] - x, bounds[pi, 1] - y) - bounds[pi, 2] - reach
+            if lower > best + PRUNE_MARGIN:
+                continue
             d_min = np.inf
             for j in range(starts[pi], starts[pi + 1]):
                 x1, y1, x2, y2 = edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]

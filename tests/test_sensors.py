@@ -54,6 +54,25 @@ def test_footprint_clearance_to_a_polygon():
     assert _clearance(_map([{"type": "polygon", "vertices": bar}]), [[0, 0, 0.3]])[0] < 0
 
 
+def test_polygons_far_from_the_footprint_are_skipped_without_changing_the_clearance():
+    """The clearance to several obstacles is exactly the least of the clearances to each
+    alone (where nothing is skipped): poses near, touching and inside each of them."""
+    obstacles = [
+        {"type": "circle", "center": [-2.0, 2.0], "radius": 0.4},
+        {"type": "polygon", "vertices": [[1.0, -0.5], [2.0, -0.5], [2.0, 0.5], [1.0, 0.5]]},
+        {"type": "polygon", "vertices": [[-3.0, -3.0], [-1.0, -2.5], [-2.0, -1.0]]},
+        {"type": "polygon", "vertices": [[2.5, 2.0], [3.5, 2.2], [3.0, 3.5], [2.4, 3.0]]},
+    ]
+    rng = np.random.default_rng(3)
+    centres = np.array([[-2.0, 2.0], [1.5, 0.0], [-2.0, -2.2], [3.0, 2.7], [0.0, 0.0]])
+    poses = np.column_stack([centres[rng.integers(0, 5, 2000)] + rng.normal(0, 0.6, (2000, 2)),
+                             rng.uniform(-math.pi, math.pi, 2000)])  # fmt: skip
+    together = _clearance(_map(obstacles), poses)
+    alone = np.min([_clearance(_map([o]), poses) for o in obstacles], axis=0)
+    assert (together < 0).any() and (together > 0.5).any()  # overlaps and free poses both
+    np.testing.assert_array_equal(together, alone)
+
+
 def test_contacts_are_counted_as_events():
     assert count_contacts(np.array([0.2, 0.1, -0.01, -0.02, 0.05, -0.01, 0.1])) == 2
     assert count_contacts(np.array([-0.1, 0.2])) == 1
