@@ -886,6 +886,7 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
         running = (np.fmin.accumulate if minimize else np.fmax.accumulate)(value[done])
         ax.step(number[done], running, where="post", color="#d62728", label="best so far")
     ax.set_xlabel("trial [-]")
+    ax.xaxis.get_major_locator().set_params(integer=True)  # trial numbers are whole
     ax.set_ylabel(y_label)
     ax.set_title("objective per trial")
     ax.legend(loc="best")

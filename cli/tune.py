@@ -650,7 +650,9 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
     done = len(study_.get_trials(deepcopy=False, states=(complete,)))
     total = int(o.trials or 0)
     # seeded: the same study, the same proposals; a resumed one goes on from a new seed
-    study_.sampler = optuna.samplers.TPESampler(seed=int(o.seed or 0) + len(study_.trials))
+    study_.sampler = optuna.samplers.TPESampler(
+        seed=int(o.seed or 0) + len(study_.get_trials(deepcopy=False))
+    )
     minimize = o.direction == "minimize"
     start = time.perf_counter()
     if done < total:
@@ -670,7 +672,7 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
                                 ("seconds", round(time.perf_counter() - t0, 3))):  # fmt: skip
                 trial.set_user_attr(name, value)
             study_.tell(trial, e.objective)
-            trial = None
+            number, trial = trial.number, None
             done += 1
             write_trials(run_dir, study_, searched)
             best = study_.best_trial
@@ -680,7 +682,7 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
             penal = f", {int(e.failed.sum())} penalized" if e.failed.any() else ""
             say(progress_line("tune", done - first_done, total - first_done, "trials",
                               time.perf_counter() - start)
-                + f": trial {study_.trials[-1].number} {shown}: {e.objective:.5g} {unit}{penal}"
+                + f": trial {number} {shown}: {e.objective:.5g} {unit}{penal}"
                 f" (best {best.value:.5g}, trial {best.number})")  # fmt: skip
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)

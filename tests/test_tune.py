@@ -91,8 +91,9 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
 
 @pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
-    out = _tune("--search", KP, "--trials", "2", *SMALL,
-                "asymmetry.steer_gain_right=interval(0.8,1)", *TINY)  # fmt: skip
+    out = _tune("--search", KP, "--search", "compensation.integral_gain=interval(0.1,0.5)",
+                "--trials", "2", *SMALL, "asymmetry.steer_gain_right=interval(0.8,1)",
+                *TINY)  # fmt: skip
     assert out.exit_code == 0, out.output
     run_dir = _run_dir(results)
     for name in (".hydra/config.yaml", ".hydra/overrides.yaml", "tune.json", "study.db",
@@ -123,6 +124,11 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     defaults = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["controller"]
     assert set(tuned) == set(defaults)  # the whole group
     assert tuned == {**defaults, "kp": pytest.approx(best["controller.kp"])}
+    # a file per group, each holding its own group's keys only
+    compensation = yaml.safe_load((run_dir / "compensation" / "tuned.yaml").read_text())
+    base = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["compensation"]
+    assert compensation == {**base, "integral_gain": pytest.approx(
+        best["compensation.integral_gain"])}  # fmt: skip
 
     sim = runner.invoke(app, ["simulate", "controller=tuned",
                               f"hydra.searchpath=[file://{run_dir.resolve()}]", *TINY,
