@@ -296,7 +296,7 @@ def tune(
     penalty: Optional[float] = typer.Option(  # noqa: UP045
         None,
         help="the metric value of a robot that diverged, collided or could not be "
-        "built, in the metric's units [default: 1.0]",
+        "built, in the metric's units [default: 1.0; -1.0 with --direction maximize]",
     ),  # fmt: skip
     resume: Optional[Path] = typer.Option(  # noqa: UP045
         None, help="continue the study of a tune run directory (same search space)"

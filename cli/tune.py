@@ -86,6 +86,7 @@ MAX_ROBOTS = 100_000
 MAX_TRIALS = 100_000
 SEED_RANGE = "int(interval(0,2147483647))"  # each robot's own seed, when none is given
 DIRECTIONS = ("minimize", "maximize")
+REPLANNED = ("planner", "sim", "obstacles")  # groups whose keys change a course's reference
 CLOSED_LOOPS_ONLY = ("tune runs closed loops (its metrics are theirs): scenario=turn_test is "
                      "not taken")  # fmt: skip
 TUNE_EXTRA = ("pip install 'ackermann-runner[tune]' (in a clone: .venv/bin/pip install -e "
@@ -126,7 +127,9 @@ class Options:
 
 
 DEFAULTS = Options(trials=50, robots=64, holdout=200, seed=0, metric="rms_error_steady",
-                   statistic="mean", direction="minimize", penalty=1.0)  # fmt: skip
+                   statistic="mean", direction="minimize")  # fmt: skip
+PENALTY = {"minimize": 1.0, "maximize": -1.0}  # the default penalty: worse than any robot that
+# tracks (1 m of tracking error; for a metric maximized, e.g. min_clearance, -1)
 RECORDED = ("robots", "holdout", "seed", "holdout_seed", "metric", "statistic", "direction",
             "penalty")  # what a resumed study keeps  # fmt: skip
 
@@ -138,6 +141,8 @@ def resolved(given: Options, base: Options = DEFAULTS) -> Options:
     out = replace(base, **values, search=given.search or base.search)
     if out.holdout_seed is None:
         out = replace(out, holdout_seed=int(out.seed or 0) + 1)
+    if out.penalty is None:
+        out = replace(out, penalty=PENALTY.get(str(out.direction), 1.0))
     return out
 
 
@@ -406,6 +411,9 @@ def read_spec(run_dir: Path) -> dict[str, Any]:
             raise ValueError("format")
         for key in ("overrides", "search", "options"):
             spec[key]  # noqa: B018 (present)
+        if not (isinstance(spec["overrides"], list) and isinstance(spec["search"], list)):
+            raise ValueError("overrides and search: lists")
+        Options(search=tuple(spec["search"]), **spec["options"])
     except FileNotFoundError:
         raise UsageError(f"--resume {run_dir}: no {SPEC} there (not a tune run directory)"
                          ) from None  # fmt: skip
@@ -582,6 +590,13 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         print(f"ackermann tune: {exc}", file=sys.stderr)
         return 2
     say_if_first_run("tune", ("population",))
+    replans = [s.key for s in searched if s.group in REPLANNED]
+    if replans:
+        print(
+            f"ackermann tune: note: {replans[0]} shapes the planned reference: each trial "
+            "plans its courses anew (the planner is the costly part)",
+            file=sys.stderr,
+        )
     broken = len(training.broken)
     say(f"tune: {len(searched)} searched key{'s' if len(searched) != 1 else ''} "
         f"({', '.join(s.key for s in searched)}) on {len(training.sets)} training robots in "
@@ -660,6 +675,8 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
             f"{len(training.sets)} robots, {o.direction})")  # fmt: skip
     first_done = done
     trial = None
+    if done < total:  # an earlier finish's summary no longer describes the study
+        (run_dir / SUMMARY).unlink(missing_ok=True)
     try:
         while done < total:
             t0 = time.perf_counter()
@@ -697,9 +714,6 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
     best = study_.best_trial
     tuned = {s.key: s.typed(best.params[s.key]) for s in searched}
     paths = write_groups(run_dir, base, tuned, searched, best.number)
-    units = {s.key: unit_of(s.key) for s in searched}
-    figures.save(figures.tune_figure(table, [s.key for s in searched], units, str(o.metric),
-                                     str(o.statistic), minimize), run_dir / FIGURE)  # fmt: skip
     say(f"tune: best trial {best.number}: "
         + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
                    for k, v in tuned.items())
@@ -744,7 +758,10 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
         summary["trials"].append(done)
         for k, v in keys.items():
             summary[k].append(v)
-    write_csv(run_dir / SUMMARY, summary)
+    units = {s.key: unit_of(s.key) for s in searched}
+    figures.save(figures.tune_figure(table, [s.key for s in searched], units, str(o.metric),
+                                     str(o.statistic), minimize), run_dir / FIGURE)  # fmt: skip
+    write_csv(run_dir / SUMMARY, summary)  # last: the study is finished
     unit = figures.METRIC_UNITS.get(str(o.metric), "-")
     say(f"held-out ({len(holdout.sets)} robots, seed {o.holdout_seed}): {o.statistic} of "
         f"{o.metric} {on_holdout['tuned'].objective:.5g} {unit} tuned, "

@@ -79,6 +79,9 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
         "Setup", (), {"experiment": object()})())  # fmt: skip
     robots = tune.Robots(groups=[({}, {}, [0, 1, 2, 3])], sets=[{}] * 4, shown=[{}] * 4,
                          broken={3: "its course cannot be planned"}, drawn=[])  # fmt: skip
+    # the default penalty is worse than any tracking robot, whichever way the metric goes
+    assert tune.resolved(tune.Options()).penalty == 1.0
+    assert tune.resolved(tune.Options(direction="maximize")).penalty == -1.0
     options = tune.resolved(tune.Options(penalty=7.0))
     e = tune.evaluate(robots, {}, options)
     assert e.outcome == ["completed", "collided", "diverged", "not built"]
@@ -140,12 +143,13 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
 
 
 @pytest.mark.slow  # a whole study, the held-out runs and its files
-def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(results):
+def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(results, monkeypatch):
     args = ["--search", KP, *SMALL, *TINY]
     assert _tune(*args, "--trials", "1").exit_code == 0
     run_dir = _run_dir(results)
     out = _tune("--resume", str(run_dir), "--trials", "2")
     assert out.exit_code == 0, out.output
+    assert "tune: 1 of 1 trials done" in out.output  # the one trial left
     trials = pd.read_csv(run_dir / "trials.csv")
     assert trials["number"].tolist() == [0, 1]
     assert (trials["state"] == "COMPLETE").all()
@@ -158,6 +162,14 @@ def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(resul
     overrides = _tune("--resume", str(run_dir), "obstacles=dense")
     assert overrides.exit_code == 2 and "give none" in _stderr_line(overrides)
     assert len(pd.read_csv(run_dir / "trials.csv")) == 2  # nothing lost
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tune, "evaluate", interrupted)  # going on to 3, stopped in the trial
+    assert _tune("--resume", str(run_dir), "--trials", "3").exit_code == 130
+    assert not (run_dir / "summary.csv").exists()  # the earlier finish no longer stands
+    assert pd.read_csv(run_dir / "trials.csv")["state"].tolist() == ["COMPLETE"] * 2 + ["FAIL"]
 
 
 @pytest.mark.slow  # a whole study, the held-out runs and its files
@@ -232,10 +244,12 @@ def test_resume_of_a_directory_without_a_study_is_refused(results, tmp_path):
     out = _tune("--resume", str(tmp_path))
     assert out.exit_code == 2
     assert "not a tune run directory" in _stderr_line(out)
-    (tmp_path / tune.SPEC).write_text("{not json")
-    out = _tune("--resume", str(tmp_path))
-    assert out.exit_code == 2
-    assert "unreadable or not a tune study's" in _stderr_line(out)
+    for text in ("{not json", '{"format": 1, "overrides": [], "search": [], '
+                 '"options": {"robotz": 3}}'):  # fmt: skip
+        (tmp_path / tune.SPEC).write_text(text)
+        out = _tune("--resume", str(tmp_path))
+        assert out.exit_code == 2
+        assert "unreadable or not a tune study's" in _stderr_line(out)
 
 
 @pytest.mark.slow  # a whole study first
