@@ -864,10 +864,12 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
 
 
 def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], metric: str,
-                statistic: str, minimize: bool = True) -> Any:  # fmt: skip
+                statistic: str, minimize: bool = True, log: frozenset[str] = frozenset()
+                ) -> Any:  # fmt: skip
     """A tuning study: the objective of each finished trial with the running best (left), and
-    each searched key's values against the objective (a panel per key; the best trial
-    ringed). ``trials``: ``number``, ``objective`` (NaN: not finished) and one list per key."""
+    each searched key's values against the objective (a panel per key, on a log axis for the
+    keys in ``log``; the best trial ringed). ``trials``: ``number``, ``objective`` (NaN: not
+    finished) and one list per key."""
     plt = _pyplot()
     number = np.asarray(trials["number"], dtype=float)
     value = np.asarray(trials["objective"], dtype=float)
@@ -897,6 +899,8 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
         if best >= 0:
             ax.plot([x[best]], [value[best]], "o", ms=9, mfc="none", color="#d62728")
         ax.set_xlabel(f"{key} [{units.get(key, '-')}]")
+        if key in log:  # searched log-uniformly: the values spread evenly on a log axis
+            ax.set_xscale("log")
         ax.set_ylabel(y_label)
     for ax in flat[panels:]:
         ax.set_visible(False)

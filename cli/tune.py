@@ -759,8 +759,10 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
         for k, v in keys.items():
             summary[k].append(v)
     units = {s.key: unit_of(s.key) for s in searched}
-    figures.save(figures.tune_figure(table, [s.key for s in searched], units, str(o.metric),
-                                     str(o.statistic), minimize), run_dir / FIGURE)  # fmt: skip
+    logs = frozenset(s.key for s in searched if s.dim.log)
+    figure = figures.tune_figure(table, [s.key for s in searched], units, str(o.metric),
+                                 str(o.statistic), minimize, logs)  # fmt: skip
+    figures.save(figure, run_dir / FIGURE)
     write_csv(run_dir / SUMMARY, summary)  # last: the study is finished
     unit = figures.METRIC_UNITS.get(str(o.metric), "-")
     say(f"held-out ({len(holdout.sets)} robots, seed {o.holdout_seed}): {o.statistic} of "

@@ -296,11 +296,13 @@ def test_the_study_figure_has_a_panel_per_key_with_units():
               "controller.kp": [1.0, 2.0, 3.0], "controller.kd": [2.0, 3.0, 4.0]}  # fmt: skip
     fig = figures.tune_figure(trials, ["controller.kp", "controller.kd"],
                               {"controller.kp": "1/s^2", "controller.kd": "1/s"},
-                              "rms_error_steady", "q90")  # fmt: skip
+                              "rms_error_steady", "q90",
+                              log=frozenset({"controller.kd"}))  # fmt: skip
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert len(visible) == 3
     assert visible[0].get_ylabel() == "q90 of rms_error_steady [m]"
     assert [ax.get_xlabel() for ax in visible[1:]] == ["controller.kp [1/s^2]",
                                                        "controller.kd [1/s]"]  # fmt: skip
+    assert [ax.get_xscale() for ax in visible[1:]] == ["linear", "log"]
     assert tune.unit_of("controller.kp") == "1/s^2"
     assert tune.unit_of("controller.steer_use") == "-"
