@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 from ackermann.cli import tune
 from ackermann.cli.app import app
+from ackermann.cli.errors import UsageError
 from ackermann.core.params import ParameterError
 from ackermann.core.tuning import check_statistic, objective, penalized
 
@@ -74,19 +75,26 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
             self.metrics["outcome"] = np.array(["completed", "collided", "diverged"][:n])
             self.metrics["rms_error_steady"][2] = np.nan
 
+    def build(values, **_):  # robot 4 refuses the searched value (a range its group checks)
+        if values.get("robot") == 4:
+            raise UsageError("controller.kp must be > 0 (got -1)")
+        return type("Setup", (), {"experiment": object()})()
+
     monkeypatch.setattr(tune, "run_population", lambda experiments: Fake(len(experiments)))
-    monkeypatch.setattr(tune.build, "build_simulation", lambda *a, **k: type(
-        "Setup", (), {"experiment": object()})())  # fmt: skip
-    robots = tune.Robots(groups=[({}, {}, [0, 1, 2, 3])], sets=[{}] * 4, shown=[{}] * 4,
+    monkeypatch.setattr(tune, "with_values", lambda values, point: point)
+    monkeypatch.setattr(tune.build, "build_simulation", build)
+    robots = tune.Robots(groups=[({}, {}, [0, 1, 2, 3, 4])],
+                         sets=[{"robot": i} for i in range(5)], shown=[{}] * 5,
                          broken={3: "its course cannot be planned"}, drawn=[])  # fmt: skip
     # the default penalty is worse than any tracking robot, whichever way the metric goes
     assert tune.resolved(tune.Options()).penalty == 1.0
     assert tune.resolved(tune.Options(direction="maximize")).penalty == -1.0
     options = tune.resolved(tune.Options(penalty=7.0))
     e = tune.evaluate(robots, {}, options)
-    assert e.outcome == ["completed", "collided", "diverged", "not built"]
-    assert e.values.tolist() == [0.25, 7.0, 7.0, 7.0]
-    assert e.objective == pytest.approx((0.25 + 21.0) / 4)
+    assert e.outcome == ["completed", "collided", "diverged", "not built", "not built"]
+    assert e.values.tolist() == [0.25, 7.0, 7.0, 7.0, 7.0]
+    assert e.objective == pytest.approx((0.25 + 28.0) / 5)
+    assert "controller.kp must be > 0" in e.reasons[4]
 
 
 # --- a study ---------------------------------------------------------------------------------
@@ -250,6 +258,17 @@ def test_resume_of_a_directory_without_a_study_is_refused(results, tmp_path):
         out = _tune("--resume", str(tmp_path))
         assert out.exit_code == 2
         assert "unreadable or not a tune study's" in _stderr_line(out)
+
+
+@pytest.mark.slow  # a whole study
+def test_a_chosen_run_directory_is_used_and_never_written_over(results, tmp_path):
+    where = tmp_path / "my_study"
+    args = ["--search", KP, "--trials", "1", *SMALL, *TINY, f"hydra.run.dir={where}"]
+    assert _tune(*args).exit_code == 0
+    assert (where / "summary.csv").is_file() and not (results / "tune").exists()
+    again = _tune(*args)
+    assert again.exit_code == 2 and "already holds a run" in _stderr_line(again)
+    assert len(pd.read_csv(where / "trials.csv")) == 1
 
 
 @pytest.mark.slow  # a whole study first
