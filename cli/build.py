@@ -31,7 +31,6 @@ from ackermann.core.experiment import (
     build_map,
     check_start,
     check_start_pose,
-    dead_time_steps,
     initial_state,
     keep_out,
     traction_of,
@@ -60,7 +59,7 @@ from ackermann.core.plant import (
 from ackermann.core.residual import FEATURES, TARGETS, Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
-from ackermann.core.training_data import DataSettings, dead_time_samples
+from ackermann.core.training_data import DataSettings
 
 from .errors import UsageError
 from .output import Outputs
@@ -220,10 +219,8 @@ class RobotSetup:
     sensors: SensorNoise
 
 
-def build_robot(cfg: Config, config: str, *, drawn_dead_time: bool = False) -> RobotSetup:
-    """Check the top-level keys of ``config`` and build the shared groups (the steering dead
-    time must be a whole number of samples, unless each course draws its own:
-    ``drawn_dead_time``)."""
+def build_robot(cfg: Config, config: str) -> RobotSetup:
+    """Check the top-level keys of ``config`` and build the shared groups."""
     known = set(group_fields("", config))
     for name in cfg:
         if name not in known and name != "hydra":
@@ -238,11 +235,6 @@ def build_robot(cfg: Config, config: str, *, drawn_dead_time: bool = False) -> R
         gains=make(ControllerGains, "controller", node(cfg, "controller")),
         sensors=make(SensorNoise, "sensors", node(cfg, "sensors")),
     )
-    try:
-        if not drawn_dead_time:
-            dead_time_steps(setup.asymmetry, setup.sim.dt)
-    except ParameterError as exc:
-        raise UsageError(f"asymmetry.{exc}") from exc
     if setup.sim.substeps is None:  # the automatic sub-steps: bounded, or the run never ends
         packed = pack_parameters(setup.robot, setup.asymmetry, GroundParams())
         needed = automatic_substeps(packed, setup.plant.kind, setup.sim.dt)
@@ -665,9 +657,7 @@ def require_training_libraries() -> None:
 def build_training(cfg: DictConfig) -> TrainingSetup:
     """Validate a composed ``train_residual`` config and build its settings."""
     require_training_libraries()
-    ranges = cfg["data"]["asymmetry_ranges"] if "data" in cfg else None
-    drawn = isinstance(ranges, DictConfig | dict) and "steer_dead_time" in ranges
-    shared = build_robot(cfg, "train_residual", drawn_dead_time=drawn)
+    shared = build_robot(cfg, "train_residual")
     data = node(cfg, "data")
     data_path, cache = data.pop("path"), bool(flag("data.cache", data.pop("cache")))
     data["frictions"] = tuple(float(v) for v in data["frictions"])
@@ -680,12 +670,6 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
         raise UsageError(f"data.path: {data_path}: no such dataset file")
     if data_path is None:  # it simulates
         check_training_memory(data_settings, shared.planner, shared.sim.dt)
-    dead = (data_settings.asymmetry_ranges or {}).get("steer_dead_time")
-    if dead is not None:
-        try:
-            dead_time_samples(float(dead[0]), float(dead[1]), shared.sim.dt)
-        except ParameterError as exc:
-            raise UsageError(f"data.{exc}") from exc
     spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
         cfg.features) else cfg.features  # fmt: skip
     if not isinstance(spec, (str, list)):

@@ -90,7 +90,8 @@ def run_info(plant: Plant) -> dict[str, Any]:
         "plant_kind": plant.kind,
         "dt": plant.dt,
         "substeps": plant.substeps,
-        "steer_dead_time_steps": plant.delay_steps,
+        "steer_dead_time_steps": plant.delay_steps,  # the line's length: ceil(dead time / dt)
+        "steer_dead_time": float(plant.dead_times[0]),  # [s] the exact dead time
         "versions": {
             p: v(p) for p in (DISTRIBUTION, "numpy", "numba", "hydra-core", "pandas", "matplotlib")
         },

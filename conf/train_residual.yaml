@@ -32,7 +32,7 @@ data:
   initial_heading_offset: 0.2   # [rad]
   seed: 0
   # a population: each course's robot draws these asymmetry keys uniformly from [low, high]
-  # (steer_dead_time in whole samples; the others from the asymmetry group). null: one robot.
+  # (steer_dead_time at any value; the others from the asymmetry group). null: one robot.
   # e.g. data.asymmetry_ranges='{steer_misalignment_deg: [-2, 2], steer_dead_time: [0, 0.08]}'
   asymmetry_ranges: null
   # the target: 1 = the one-step residual (paper eq. 12); H > 1 = the mean per-period residual

@@ -11,7 +11,8 @@ Conventions: SI units, world frame right-handed, psi counter-clockwise, delta > 
 
 State layout (named indices): x, y, psi, v_x, delta, omega_delta for both plants; the
 dynamic plant adds v_y (body-y velocity of C) and yaw_rate. A dead-time line of delayed
-steering commands, if any, follows the physical states.
+steering commands, if any, follows the physical states (oldest first): a dead time of
+(n + f) dt, 0 <= f < 1, keeps the last n + 1 commands (n if f = 0).
 """
 
 from __future__ import annotations
@@ -63,10 +64,13 @@ STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
     P_ROUGH_LAT,
     P_ROUGH_YAW,
     P_SLIP_SPEED,
-) = range(34)
+    P_DEAD_FRACTION,
+) = range(35)
+# P_DEAD_FRACTION: a steering dead time d = (n + f) dt holds f in [0, 1); its line then has
+# n + 1 samples (n if f = 0) and within a period the servo's command switches at f dt
 # surface unevenness: two random fields of N_MODES cosines, each (k_x, k_y, phase) [1/m, rad]
 N_MODES = 16
-P_FIELD = 34
+P_FIELD = 35
 N_PARAMS = P_FIELD + 2 * 3 * N_MODES
 
 
@@ -489,61 +493,36 @@ def flush(value: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int, dynamic: bool,
-            n_delay: int, dt: float, substeps: int, out: np.ndarray) -> None:  # fmt: skip
-    """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
-
-    1. Saturate the commands (|u1| <= u1_max, |u2| <= u2_max) and pass u1 through the
-       dead-time line (n_delay samples).
-    2. The steering servo is linear under a held command: solved exactly (``steering_at``).
-    3. The mechanical states are integrated with classical RK4 over ``substeps`` sub-steps,
-       evaluating the exact servo solution at every stage time.
-
-    Works on scalars only (the batch arrays are indexed, never sliced): no allocation and
-    no reference counting in the inner loop, so threads scale.
-    """
-    pr = b if params.shape[0] > 1 else 0
-    p = params[pr]
-    n_phys = 8 if dynamic else 6
-    u1 = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
-    u2 = clip(commands[b, DRIVE_CMD], p[P_MAX_VOLTAGE])
-    if n_delay > 0:
-        applied = states[b, n_phys]
-        for k in range(n_delay - 1):
-            out[b, n_phys + k] = states[b, n_phys + k + 1]
-        out[b, n_phys + n_delay - 1] = u1
-        u1 = applied
-    delta0 = states[b, DELTA]
-    omega0 = states[b, OMEGA]
-    tau, gain = steering_branch(u1 + omega0, p)  # branch frozen over the period
+def hold(x: float, y: float, psi: float, vx: float, vy: float, r: float, delta0: float,
+         omega0: float, u1: float, u2: float, p: np.ndarray, dynamic: bool, t0: float,
+         t1: float, dt: float, substeps: int
+         ) -> tuple[float, float, float, float, float, float, float, float]:  # fmt: skip
+    """The motion over [t0, t1] of a period dt under held (u1, u2): the servo exactly
+    (:func:`servo_plan` from t0), the mechanical states by RK4 on the period's grid of
+    ``substeps`` steps, cut at t0, t1 and every stop hit. Returns (x, y, psi, v_x, v_y,
+    yaw rate, delta, omega) at t1."""
+    tau, gain = steering_branch(u1 + omega0, p)  # branch frozen over the piece
     rate_target = gain * u1
     max_steer = p[P_MAX_STEER]
     misalign = p[P_MISALIGN]
-    plan = servo_plan(delta0, omega0, rate_target, tau, dt, max_steer)
-
-    x = states[b, X]
-    y = states[b, Y]
-    psi = states[b, PSI]
-    vx = states[b, VX]
-    vy = states[b, VY] if dynamic else 0.0
-    r = states[b, YAW_RATE] if dynamic else 0.0
+    plan = servo_plan(delta0, omega0, rate_target, tau, t1 - t0, max_steer)
     h = dt / substeps
     # a stop hit is a kink in the steering: RK4 steps end there (split sub-steps), so each
     # step integrates one smooth piece and keeps its order
-    breaks = (plan[4], plan[8])
+    breaks = (t0 + plan[4], t0 + plan[8])
     d_b, w_b = plan[1], plan[2]
     st_a = steer_stage(d_b, w_b, misalign)
     for i in range(substeps):
-        t_a = i * h
-        t_end = dt if i == substeps - 1 else (i + 1) * h
+        t_a = max(i * h, t0)
+        t_end = min(dt if i == substeps - 1 else (i + 1) * h, t1)
         while t_a < t_end:
             t_b = t_end
             for tb in breaks:
                 if t_a < tb < t_b:
                     t_b = tb
             hs = t_b - t_a
-            d_m, w_m = servo_at(plan, rate_target, tau, t_a + 0.5 * hs, max_steer, True)
-            d_b, w_b = servo_at(plan, rate_target, tau, t_b, max_steer, False)
+            d_m, w_m = servo_at(plan, rate_target, tau, t_a + 0.5 * hs - t0, max_steer, True)
+            d_b, w_b = servo_at(plan, rate_target, tau, t_b - t0, max_steer, False)
             st_m = steer_stage(d_m, w_m, misalign)
             st_b = steer_stage(d_b, w_b, misalign)
             k1 = mechanical_rhs(x, y, psi, vx, vy, r, st_a, u2, p, dynamic)
@@ -565,12 +544,56 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
             vy += c * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
             r += c * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
             if t_b == breaks[0] or t_b == breaks[1]:  # the next piece starts at rest
-                d_b, w_b = servo_at(plan, rate_target, tau, t_b, max_steer, True)
+                d_b, w_b = servo_at(plan, rate_target, tau, t_b - t0, max_steer, True)
                 st_b = steer_stage(d_b, w_b, misalign)
             st_a = st_b
             t_a = t_b
-    if abs(d_b) >= max_steer and d_b * w_b > 0.0:  # reached the stop at the period's end
+    if abs(d_b) >= max_steer and d_b * w_b > 0.0:  # reached the stop at the piece's end
         w_b = 0.0
+    return x, y, psi, vx, vy, r, d_b, w_b
+
+
+@njit(cache=True, error_model="numpy")
+def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int, dynamic: bool,
+            n_delay: int, dt: float, substeps: int, out: np.ndarray) -> None:  # fmt: skip
+    """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
+
+    1. Saturate the commands (|u1| <= u1_max, |u2| <= u2_max) and pass u1 through the
+       dead-time line (n_delay samples). A dead time of (n + f) dt with 0 < f < 1 (f is
+       ``P_DEAD_FRACTION``; the line then has n + 1 samples) switches the servo's command
+       from the line's oldest to the next (or, for n = 0, to this period's) at f dt, the
+       moment that command arrives: the period is split there.
+    2. The steering servo is linear under a held command: solved exactly (``steering_at``),
+       restarted at the switch.
+    3. The mechanical states are integrated with classical RK4 over ``substeps`` sub-steps,
+       evaluating the exact servo solution at every stage time; steps end at the switch.
+
+    Works on scalars only (the batch arrays are indexed, never sliced): no allocation and
+    no reference counting in the inner loop, so threads scale.
+    """
+    pr = b if params.shape[0] > 1 else 0
+    p = params[pr]
+    n_phys = 8 if dynamic else 6
+    u1 = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
+    u2 = clip(commands[b, DRIVE_CMD], p[P_MAX_VOLTAGE])
+    first = u1  # the command acting from the period's start
+    switch = dt  # when the next one takes over (dt: it does not, within this period)
+    if n_delay > 0:
+        first = states[b, n_phys]
+        if p[P_DEAD_FRACTION] > 0.0:
+            switch = p[P_DEAD_FRACTION] * dt
+            if n_delay > 1:
+                u1 = states[b, n_phys + 1]
+        for k in range(n_delay - 1):
+            out[b, n_phys + k] = states[b, n_phys + k + 1]
+        out[b, n_phys + n_delay - 1] = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
+    x, y, psi, vx, vy, r, d_b, w_b = hold(
+        states[b, X], states[b, Y], states[b, PSI], states[b, VX],
+        states[b, VY] if dynamic else 0.0, states[b, YAW_RATE] if dynamic else 0.0,
+        states[b, DELTA], states[b, OMEGA], first, u2, p, dynamic, 0.0, switch, dt, substeps)
+    if switch < dt:
+        x, y, psi, vx, vy, r, d_b, w_b = hold(x, y, psi, vx, vy, r, d_b, w_b, u1, u2, p,
+                                              dynamic, switch, dt, dt, substeps)  # fmt: skip
     out[b, X] = x
     out[b, Y] = y
     out[b, PSI] = psi

@@ -257,8 +257,7 @@ class ClosedLoopExperiment:
             sensors: the noise on what the controller measures (default: none), drawn from
                 ``seed``.
         Raises:
-            ParameterError: a dead time that is not a whole number of samples, an initial
-                steering angle beyond the limit, a traction-aware reference on a ground too
+            ParameterError: an initial steering angle beyond the limit, a traction-aware reference on a ground too
                 slippery to plan on (``friction``); MapError: a map without room for the robot.
         """
         robot = robot or RobotParams()

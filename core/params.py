@@ -235,7 +235,7 @@ class AsymmetryParams:
     steer_time_constant_right: float | None = None  # tau_2 [s], eq. 7 branch toward delta < 0
     steer_gain_left: float | None = None  # ca_1 [-]
     steer_gain_right: float | None = None  # ca_2 [-]
-    steer_dead_time: float = 0.0  # [s], a whole number of samples of sim.dt
+    steer_dead_time: float = 0.0  # [s], any value (the plant splits a period at an arrival)
     steer_misalignment_deg: float = 0.0  # [deg], wheel angle = delta + offset (> 0: pulls left)
     drive_torque_left: float = 1.0  # [-], left rear wheel's share of the nominal half torque
     drive_torque_right: float = 1.0  # [-], right rear wheel's share

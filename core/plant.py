@@ -110,14 +110,22 @@ def pack_parameters(
     return p
 
 
+def dead_time_split(dead_time: float, dt: float) -> tuple[int, float]:
+    """(n, f) with dead_time = (n + f) dt, n whole, 0 <= f < 1; a dead time within 1e-9
+    samples of a whole number is that number (f = 0), so 0.03 s is 3 samples of 0.01 s."""
+    steps = dead_time / dt
+    whole = round(steps)
+    if abs(steps - whole) <= 1e-9:
+        return int(whole), 0.0
+    n = math.floor(steps)
+    return int(n), float(steps - n)
+
+
 def dead_time_steps(asymmetry: AsymmetryParams, dt: float) -> int:
-    """The steering dead time in samples; ParameterError (``steer_dead_time``) unless it is a
-    whole number of samples of ``dt``."""
-    steps = asymmetry.steer_dead_time / dt
-    if abs(steps - round(steps)) > 1e-9:
-        raise ParameterError("steer_dead_time", f"({asymmetry.steer_dead_time:g} s) must be a "
-                             f"whole number of samples of sim.dt = {dt:g} s")  # fmt: skip
-    return int(round(steps))
+    """The length in samples of the steering dead time's line of delayed commands:
+    ceil(steer_dead_time / dt) (:func:`dead_time_split`: n, or n + 1 with a fraction)."""
+    n, fraction = dead_time_split(asymmetry.steer_dead_time, dt)
+    return n + 1 if fraction > 0.0 else n
 
 
 def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
@@ -213,6 +221,7 @@ class Plant:
                                  f"{dt:g} s (at most {MAX_SUBSTEPS}): these parameters make the "
                                  "model too stiff to integrate (a mass near zero?)")  # fmt: skip
         delay = dead_time_steps(asymmetry, dt)
+        p[dyn.P_DEAD_FRACTION] = dead_time_split(asymmetry.steer_dead_time, dt)[1]
         p.flags.writeable = False
         return cls(kind=kind, params=p[None, :], dt=float(dt), substeps=n, delay_steps=delay)
 
@@ -220,6 +229,13 @@ class Plant:
     def state_names(self) -> tuple[str, ...]:
         """Names of the physical state columns (the dead-time line follows them)."""
         return dyn.DYNAMIC_STATES if self.kind == "dynamic" else dyn.KINEMATIC_STATES
+
+    @property
+    def dead_times(self) -> np.ndarray:
+        """``(rows,)`` each parameter row's steering dead time [s]: (n + f) dt of a line of
+        ``delay_steps`` samples (n + 1 of them when the fraction f > 0)."""
+        f = self.params[:, dyn.P_DEAD_FRACTION]
+        return self.dt * np.where(f > 0.0, self.delay_steps - 1 + f, self.delay_steps)
 
     @property
     def n_physical(self) -> int:

@@ -67,7 +67,7 @@ class DataSettings:
     initial_heading_offset: float = 0.2  # [rad] random heading offset from the path's
     seed: int = 0
     # {asymmetry key: [low, high]}: each course's robot draws these uniformly (a population;
-    # steer_dead_time in whole samples); None or empty: every course is the configured robot
+    # steer_dead_time at any value); None or empty: every course is the configured robot
     asymmetry_ranges: dict[str, list[float]] | None = None
     # periods the target averages over: 1, the one-step residual (paper); H > 1, the mean
     # per-period residual of the next H periods (less of one measurement's noise in it)
@@ -202,30 +202,15 @@ def forward_mean(targets: np.ndarray, horizon: int) -> np.ndarray:
     return (total[end] - total[:-1]) / count
 
 
-def dead_time_samples(low: float, high: float, dt: float) -> tuple[int, int]:
-    """(first, last) whole samples of ``dt`` within the dead-time range [low, high] [s];
-    ParameterError when it holds none."""
-    first, last = math.ceil(low / dt - 1e-9), math.floor(high / dt + 1e-9)
-    if first > last:
-        raise ParameterError(
-            "asymmetry_ranges.steer_dead_time",
-            f"[{low:g}, {high:g}] s holds no whole sample of dt = {dt:g} s",
-        )
-    return first, last
-
-
 def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
                    ranges: dict[str, list[float]], dt: float) -> AsymmetryParams:  # fmt: skip
     """``base`` with each key of ``ranges`` drawn uniformly from its [low, high] (in sorted
-    key order; ``steer_dead_time`` rounded to whole samples of ``dt``)."""
+    key order; ``steer_dead_time`` too, at any value: the plant splits the period where a
+    delayed command arrives). ``dt`` is kept for callers' sake; no key depends on it."""
     drawn: dict[str, float] = {}
     for key in sorted(ranges):
         low, high = (float(v) for v in ranges[key])
-        value = float(rng.uniform(low, high))
-        if key == "steer_dead_time":  # whole samples within the range (dead_time_samples)
-            first, last = dead_time_samples(low, high, dt)
-            value = min(max(round(value / dt), first), last) * dt
-        drawn[key] = value
+        drawn[key] = float(rng.uniform(low, high))
     return replace(base, **drawn)
 
 
@@ -273,8 +258,8 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     all_ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
     feats = np.empty((ref_arr.shape[1] - 1, len(refs), len(FEATURES)))
     targets = np.empty((ref_arr.shape[1] - 1, len(refs), 4))
-    # one batch per dead time and sub-step count (a stacked plant shares both: the dead-time
-    # line is part of the state); all one without a population. Each course's noise is its
+    # one batch per dead-time line length and sub-step count (a stacked plant shares both: the
+    # line is part of the state; each robot keeps its own fraction of a period); all one without a population. Each course's noise is its
     # own stream of the data seed, by its index among all the courses
     groups: dict[tuple[int, int], list[int]] = {}
     for b, p in enumerate(plants):

@@ -117,6 +117,36 @@ def test_structure_and_dead_time_split_groups_and_shards():
     assert len(recorded) == 4  # the first point of each group, by default on a grid
 
 
+def test_a_drawn_dead_time_batches_by_its_line_length():
+    """Dead times drawn from an interval are any fraction of a period: each point's group is
+    its line's length, ceil(dead time / dt)."""
+    plan = batch.plan_points("simulate", ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
+                             batch.Options(samples=12, sample_seed=1))  # fmt: skip
+    assert len(plan["points"]) == 12
+    dead = [p["set"]["asymmetry.steer_dead_time"] for p in plan["points"]]
+    assert all(0 <= d <= 0.06 for d in dead) and len({round(d / 0.01, 6) for d in dead}) == 12
+    groups = {g_id: g["delay_steps"] for g_id, g in enumerate(plan["groups"])}
+    for p, d in zip(plan["points"], dead, strict=True):
+        assert groups[p["group"]] == math.ceil(d / 0.01 - 1e-9)
+
+
+def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
+    out = runner.invoke(app, ["sweep", "--batch", "--samples", "3",
+                              "asymmetry.steer_dead_time=interval(0.011,0.019)", *SHORT])
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    rows = _rows(sweep_dir / "summary.csv")
+    assert len(rows) == 3 and all(r["status"] == "ok" for r in rows)
+    plan = json.loads((sweep_dir / "batch.json").read_text())
+    assert len(plan["groups"]) == 1  # one line of 2 samples, each robot its own fraction
+    overrides = plan["points"][int(rows[1]["job"])]["overrides"]
+    _same_metrics(rows[1], _simulate(results, [*overrides, *SHORT]))
+    (info,) = [json.loads(p.read_text()) for p in (results / "alone").glob("*/run.json")]
+    assert info["steer_dead_time_steps"] == 2  # the line's length
+    assert info["steer_dead_time"] == pytest.approx(plan["points"][int(rows[1]["job"])]["set"][
+        "asymmetry.steer_dead_time"], rel=1e-12)  # fmt: skip
+
+
 def test_values_are_typed_by_the_schema_and_checked_per_point():
     plan = batch.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], batch.Options())
     assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]

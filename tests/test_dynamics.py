@@ -665,3 +665,105 @@ def test_steering_branches_follow_the_command_sign():
         s = plant.step(s, np.array([[1.0, 0.0], [-1.0, 0.0]]))
     assert s[0, dyn.DELTA] == pytest.approx(0.5 - 0.01 * (1 - math.exp(-50)), abs=1e-6)
     assert s[1, dyn.DELTA] == pytest.approx(-0.5 * s[0, dyn.DELTA], rel=1e-6)
+
+
+# --- a dead time that is not a whole number of periods ------------------------------------------
+
+
+def _delayed_reference(plant, s0, cmds, dead_time):
+    """solve_ivp (DOP853, rtol 1e-12) of the continuous model under u1(t - dead_time) (zero
+    before the first command arrives), u2 undelayed: each period is integrated piece by piece
+    between the arrivals of the delayed commands."""
+    p = _p(plant)
+    dynamic = plant.kind == "dynamic"
+    dt = plant.dt
+    out = [s0.copy()]
+    s = s0.copy()
+    for k, (_, u2) in enumerate(cmds):
+        t0, t1 = k * dt, (k + 1) * dt
+        arrivals = [j * dt + dead_time for j in range(len(cmds)) if t0 < j * dt + dead_time < t1]
+        cuts = [t0, *arrivals, t1]
+        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+            j = math.floor((0.5 * (a + b) - dead_time) / dt + 1e-12)
+            u1 = cmds[j, 0] if j >= 0 else 0.0
+
+            def f(t, z, u1=u1, u2=u2):
+                d = np.empty(plant.n_physical)
+                dyn.continuous_rhs(z, u1, u2, p, dynamic, d)
+                return d
+
+            s = solve_ivp(f, (a, b), s, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        out.append(s)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+@pytest.mark.parametrize("dead_time", [0.0037, 0.023])
+def test_a_fractional_dead_time_matches_solve_ivp_of_the_delayed_command(kind, dead_time):
+    plant = make_plant(kind, AsymmetryParams(steer_dead_time=dead_time))
+    assert plant.delay_steps == math.ceil(dead_time / plant.dt)
+    cmds = _maneuver(150, plant.dt)
+    cmds[20:30, 0] -= 1.0  # a step inside the run (clear of the stop): the switch matters
+    s0 = plant.initial_state(1, v_x=0.5)[0]
+    ref = _delayed_reference(plant, s0[: plant.n_physical], cmds, dead_time)
+    s = plant.rollout(s0[None], cmds[:, None, :])[:, 0, : plant.n_physical]
+    assert np.abs(s[:, dyn.DELTA] - ref[:, dyn.DELTA]).max() < 1e-9  # the servo: exact
+    assert np.abs(s[:, :2] - ref[:, :2]).max() < 1e-6  # metres, over 1.5 s
+    # a whole-sample delay's rounding is not what the plant does: it is far from both neighbours
+    for whole in (math.floor(dead_time / plant.dt), math.ceil(dead_time / plant.dt)):
+        rounded = make_plant(kind, AsymmetryParams(steer_dead_time=whole * plant.dt))
+        r = rounded.rollout(rounded.initial_state(1, v_x=0.5), cmds[:, None, :])[:, 0]
+        assert np.abs(r[:, dyn.DELTA] - ref[:, dyn.DELTA]).max() > 1e-4
+
+
+def test_rk4_keeps_its_fourth_order_with_a_fractional_dead_time():
+    """The switch ends an RK4 step: the error slope against h stays 4."""
+    dt, dead_time = 0.05, 0.063
+    cmds = _maneuver(40, dt)
+    cmds[8:12, 0] -= 1.0
+    ref_plant = make_plant(dt=dt, substeps=1, asymmetry=AsymmetryParams(steer_dead_time=dead_time))
+    s0 = ref_plant.initial_state(1, v_x=0.5)[0]
+    ref = _delayed_reference(ref_plant, s0[: ref_plant.n_physical], cmds, dead_time)
+    errors, hs = [], []
+    for n in (1, 2, 4, 8):
+        plant = make_plant(dt=dt, substeps=n, asymmetry=AsymmetryParams(steer_dead_time=dead_time))
+        s = plant.rollout(s0[None], cmds[:, None, :])[:, 0]
+        errors.append(np.abs(s[:, :2] - ref[:, :2]).max())
+        hs.append(dt / n)
+    slope = np.polyfit(np.log(hs), np.log(errors), 1)[0]
+    assert 3.5 < slope < 4.6, (errors, slope)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_a_fractional_dead_time_tends_to_its_whole_neighbours(kind):
+    """f -> 0 is n samples, f -> 1 is n + 1 samples (physical states; the line is longer)."""
+    cmds = _maneuver(120, 0.01)
+    cmds[30:50, 0] += 2.0
+    cmds = cmds[:, None, :]
+
+    def run(dead_time):
+        plant = make_plant(kind, AsymmetryParams(steer_dead_time=dead_time))
+        s = plant.rollout(plant.initial_state(1, v_x=0.5), cmds)
+        return s[:, 0, : plant.n_physical], plant.delay_steps
+
+    two, line2 = run(0.02)
+    three, line3 = run(0.03)
+    above, line_above = run(0.02 * (1 + 1e-7))
+    below, line_below = run(0.03 * (1 - 1e-7))
+    assert (line2, line3, line_above, line_below) == (2, 3, 3, 3)
+    assert np.abs(above - two).max() < 1e-6
+    assert np.abs(below - three).max() < 1e-6
+    assert np.abs(two - three).max() > 1e-3  # the two limits are apart
+
+
+def test_robots_of_one_line_length_keep_their_own_fraction_in_one_batch():
+    """Dead times of 0.021 s and 0.03 s share a 3-sample line: stacked, each robot moves as
+    its own plant does."""
+    plants = [make_plant(asymmetry=AsymmetryParams(steer_dead_time=d)) for d in (0.021, 0.03)]
+    stacked = plants[0].stack(plants[1:])
+    cmds = np.repeat(_maneuver(80, 0.01)[:, None, :], 2, axis=1)
+    both = stacked.rollout(stacked.initial_state(2, v_x=0.5), cmds)
+    for b, plant in enumerate(plants):
+        alone = plant.rollout(plant.initial_state(1, v_x=0.5), cmds[:, b : b + 1])
+        assert np.array_equal(both[:, b], alone[:, 0])
+    assert np.abs(both[:, 0, dyn.DELTA] - both[:, 1, dyn.DELTA]).max() > 1e-4

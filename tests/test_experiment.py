@@ -51,8 +51,8 @@ def test_the_closed_loop_duration_is_the_scenario_presets():
 
 def test_create_refuses_what_the_cli_refuses():
     spec = _spec("shapes")
-    with pytest.raises(ParameterError, match="steer_dead_time .* whole number of samples"):
-        ClosedLoopExperiment.create(spec, asymmetry=AsymmetryParams(steer_dead_time=0.015))
+    half = ClosedLoopExperiment.create(spec, asymmetry=AsymmetryParams(steer_dead_time=0.015))
+    assert half.plant.delay_steps == 2 and half.plant.dead_times[0] == pytest.approx(0.015)
     with pytest.raises(ParameterError, match="delta0 must be within the steering limit"):
         ClosedLoopExperiment.create(spec, sim=SimSettings(delta0=0.9))
     circle = {"type": "circle", "center": [0.2, 0.0], "radius": 0.1}

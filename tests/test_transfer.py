@@ -24,15 +24,15 @@ RANGES = {"steer_misalignment_deg": [-2.0, 2.0], "steer_dead_time": [0.0, 0.08],
           "drive_torque_right": [0.8, 1.2]}  # fmt: skip
 
 
-def test_a_drawn_robot_keeps_to_its_ranges_and_whole_dead_time_samples():
+def test_a_drawn_robot_keeps_to_its_ranges():
     rng = np.random.default_rng(0)
     base = AsymmetryParams(steer_gain_right=0.85)
     drawn = [draw_asymmetry(rng, base, RANGES, 0.01) for _ in range(400)]
     mis = np.array([d.steer_misalignment_deg for d in drawn])
     dead = np.array([d.steer_dead_time for d in drawn])
     assert mis.min() >= -2 and mis.max() <= 2 and abs(mis.mean()) < 0.25  # uniform: sd 1.15
-    assert np.allclose(dead / 0.01, np.round(dead / 0.01), atol=1e-9)
-    assert dead.min() == 0 and dead.max() == pytest.approx(0.08)
+    assert dead.min() >= 0 and dead.max() <= 0.08 and abs(dead.mean() - 0.04) < 0.005
+    assert np.abs(dead / 0.01 - np.round(dead / 0.01)).max() > 0.1  # not rounded to samples
     assert all(d.steer_gain_right == 0.85 for d in drawn)  # the keys not drawn stay the base's
 
 
@@ -144,13 +144,11 @@ def test_a_population_of_slip_plants_with_other_sub_steps_is_simulated():
     assert np.isfinite(data.targets).all() and len(np.unique(data.trajectory)) == 4
 
 
-def test_a_dead_time_range_is_drawn_in_whole_samples_inside_it():
+def test_a_dead_time_range_within_one_period_is_drawn_inside_it():
     rng = np.random.default_rng(3)
-    drawn = {draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.0, 0.087]}, 0.01
-                            ).steer_dead_time for _ in range(300)}  # fmt: skip
-    assert max(drawn) == pytest.approx(0.08) and min(drawn) == 0.0
-    with pytest.raises(ParameterError, match="holds no whole sample"):
-        draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.003, 0.007]}, 0.01)
+    drawn = [draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.003, 0.007]}, 0.01
+                            ).steer_dead_time for _ in range(300)]  # fmt: skip
+    assert 0.003 <= min(drawn) < 0.0035 and 0.0065 < max(drawn) <= 0.007
     with pytest.raises(ParameterError, match="target_horizon must be a whole number"):
         DataSettings(target_horizon=2.5)
 
@@ -181,9 +179,6 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
      "data.asymmetry_ranges.nope is not an asymmetry"),
     ("train-residual", "data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
     ("train-residual", "sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
-    ("train-residual", "data.asymmetry_ranges={steer_dead_time: [0.003, 0.007]}",
-     "data.asymmetry_ranges.steer_dead_time [0.003, 0.007] s holds no whole sample of dt = "
-     "0.01 s"),
     ("train-residual", "data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
     ("simulate", "seed=9223372036854775808", "seed must be an integer in [0, 2^63 - 1]"),
     ("train-residual", "train.seed=18446744073709551616", "train.seed must be in [0, 9.22337e+18]"),
@@ -205,9 +200,9 @@ def test_population_noise_seed_and_horizon_keys_a_run_cannot_take_are_one_line_e
     assert not (tmp_path / "r").exists()
 
 
-def test_a_drawn_dead_time_need_not_suit_the_groups_dead_time(tmp_path, monkeypatch):
-    """At sim.dt = 0.02 the asymmetric preset's 0.05 s is not a whole number of samples, but
-    every course draws its own dead time from the range."""
+def test_a_drawn_dead_time_need_not_be_whole_samples(tmp_path, monkeypatch):
+    """At sim.dt = 0.02 every course draws its own dead time from the range, most of them
+    fractions of a period; the asymmetric preset's 0.05 s is 2.5 samples."""
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(
         app,
@@ -219,8 +214,6 @@ def test_a_drawn_dead_time_need_not_suit_the_groups_dead_time(tmp_path, monkeypa
         ],
     )
     assert out.exit_code == 0, out.output
-    refused = runner.invoke(app, ["train-residual", *SMALL, "sim.dt=0.02"])
-    assert refused.exit_code == 2 and "asymmetry.steer_dead_time" in refused.output
 
 
 def test_train_residual_notes_the_settings_the_study_advises_against(tmp_path, monkeypatch):
