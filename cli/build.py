@@ -37,6 +37,7 @@ from ackermann.core.experiment import (
 )
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.measurement import SensorNoise
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.params import (
     MAX_SEED,
     AsymmetryParams,
@@ -310,7 +311,12 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
                          f"(got {kind!r})")  # fmt: skip
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
+    predictor = make(PredictorSettings, "predictor", node(cfg, "predictor"))
     if kind == "turn_test":
+        if predictor.kind != "none":
+            raise UsageError(f"predictor={predictor.kind}: the dead-time predictor is part of the "
+                             "tracking law: use it with scenario=closed_loop (the turn test is "
+                             "open loop; predictor=none)")  # fmt: skip
         residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
         if residual_on or cfg["compensation"]["kind"] != "none":
             raise UsageError("residual=on and compensation=... correct the tracking law: "
@@ -350,7 +356,7 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
         gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
-        seed=seed, planning=planning, sensors=shared.sensors)  # fmt: skip
+        seed=seed, planning=planning, sensors=shared.sensors, predictor=predictor)  # fmt: skip
     notes = _substep_notes(experiment.plant, sim)
     if network is not None:
         notes += (network_note(str(cfg["residual"]["path"])),)

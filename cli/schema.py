@@ -24,6 +24,7 @@ from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import PlantSettings
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.training import NetworkSettings, TrainSettings
 from ackermann.core.training_data import DataSettings
 
@@ -88,6 +89,7 @@ CompensationConfig = schema_of(CompensationSettings)
 NetworkConfig = schema_of(NetworkSettings)
 TrainSchema = schema_of(TrainSettings)
 SensorsSchema = schema_of(SensorNoise)
+PredictorConfig = schema_of(PredictorSettings)
 # ``residual=on``: the trained network (``path``: residual.pt from train-residual) corrects the
 # tracking law's commands; the CLI-only keys lead, as users read them in --cfg job
 ResidualConfig = schema_of(ResidualSettings, (
@@ -135,6 +137,7 @@ class SimulateConfig(RobotAndLawConfig):
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
     residual: ResidualConfig = field(default_factory=ResidualConfig)  # type: ignore[valid-type]
     compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -169,6 +172,7 @@ SCHEMAS: dict[str, type] = {
     "controller": ControllerSchema,
     "residual": ResidualConfig,
     "compensation": CompensationConfig,
+    "predictor": PredictorConfig,
     "data": DataConfig,
     "network": NetworkConfig,
     "train": TrainSchema,
@@ -186,6 +190,7 @@ CORE_CLASSES: dict[str, type] = {
     "controller": ControllerGains,
     "residual": ResidualSettings,
     "compensation": CompensationSettings,
+    "predictor": PredictorSettings,
     "data": DataSettings,
     "network": NetworkSettings,
     "train": TrainSettings,

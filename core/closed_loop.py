@@ -37,6 +37,7 @@ from .compensation import (
 from .controller import TrackingLaw, track, within_traction
 from .measurement import SensorNoise, measure, measure_batch
 from .plant import Plant
+from .predictor import PredictorArrays, PredictorSettings, predict, predictor_arrays
 from .residual import (
     ADAPTIVE_FIRST,
     ADAPTIVE_TIME_CONSTANTS,
@@ -77,10 +78,25 @@ def memories(batch: int) -> Arrays:
 
 
 @njit(cache=True, error_model="numpy")
+def track_ahead(state: np.ndarray, ref: np.ndarray, ahead: np.ndarray, ref_ahead: np.ndarray,
+                predicting: bool, nominal: np.ndarray, gains: np.ndarray
+                ) -> tuple[float, float, float]:  # fmt: skip
+    """The law's (u1, u2, delta_des): with a dead-time predictor, the steering (u1, and the
+    demand it steers to) from the state and reference at the command's arrival, the drive
+    (u2, undelayed) from those of now; without one, :func:`track` of now."""
+    if not predicting:
+        return track(state, ref, nominal, gains)
+    u1, _, d = track(ahead, ref_ahead, nominal, gains)
+    _, u2, _ = track(state, ref, nominal, gains)
+    return u1, u2, d
+
+
+@njit(cache=True, error_model="numpy")
 def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
              nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
              substeps: int, nominal_substeps: int, settings: np.ndarray, noise: np.ndarray,
-             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
+             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays,
+             pred: PredictorArrays) -> None:  # fmt: skip
     """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
     Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
@@ -92,7 +108,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
 
     The controller (law, integral, observer, network) reads the state as measured with the
     noise of ``noise[b]`` (``measurement.py``; exact where it is zero); the plant and the
-    oracle's true step the true state.
+    oracle's true step the true state. A dead-time predictor (``pred``,
+    :mod:`ackermann.core.predictor`) gives the law's steering the measured state carried to
+    the command's arrival (:func:`track_ahead`).
     """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
     integral, observed, filtered, adaptive = memory
@@ -109,12 +127,17 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     alpha = settings[S_OBS_ALPHA]
     beta_f = settings[S_FILTER_ALPHA]
     nominal2 = nominal.reshape(1, -1)
+    ahead, ref_ahead, corrected_ahead = pred[6][0], pred[6][1], pred[6][2]
     for p in range(p0, p1):
         k = p // 2
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
-                u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
+                # the dead-time predictor: the state and reference at the command's arrival
+                predicting = predict(state, refs[b], k, commands, b, nominal, dt,
+                                     nominal_substeps, pred, b)  # fmt: skip
+                u1_plain, u2_plain, d_plain = track_ahead(state, refs[b, k], ahead, ref_ahead,
+                                                          predicting, nominal, gains)  # fmt: skip
                 for i in range(6):
                     ref[i] = refs[b, k, i]
                 if ki > 0.0:
@@ -129,9 +152,15 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                         integral[b, 1] += dt * (-s * ex + c * ey)
                         for i in range(2):
                             integral[b, i] = min(max(integral[b, i], -ilimit), ilimit)
-                        ref[4] += ki * (c * integral[b, 0] - s * integral[b, 1])
-                        ref[5] += ki * (s * integral[b, 0] + c * integral[b, 1])
-                    u1, u2, d = track(state, ref, nominal, gains)
+                        push_x = ki * (c * integral[b, 0] - s * integral[b, 1])
+                        push_y = ki * (s * integral[b, 0] + c * integral[b, 1])
+                        ref[4] += push_x
+                        ref[5] += push_y
+                        if predicting:  # the same push at the arrival's reference
+                            ref_ahead[4] += push_x
+                            ref_ahead[5] += push_y
+                    u1, u2, d = track_ahead(state, ref, ahead, ref_ahead, predicting, nominal,
+                                            gains)  # fmt: skip
                 else:
                     u1, u2, d = u1_plain, u2_plain, d_plain
                 for i in range(4):
@@ -174,7 +203,12 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     for i in range(n):
                         corrected[i] = state[i]
                     corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
-                    u1, u2, d = track(corrected, ref, nominal, gains)
+                    if predicting:
+                        for i in range(n):
+                            corrected_ahead[i] = ahead[i]
+                        corrected_ahead[dyn.DELTA] = ahead[dyn.DELTA] - d_delta
+                    u1, u2, d = track_ahead(corrected, ref, corrected_ahead, ref_ahead,
+                                            predicting, nominal, gains)  # fmt: skip
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]
                 u1 = min(max(u1, -max_cmd), max_cmd)
                 if du2 != 0.0:  # the correction within the same adhesion as the law's voltage
@@ -237,6 +271,7 @@ def run_closed_loop(
     sensors: SensorNoise | None = None,
     seed: int = 0,
     robots: Collection[int] | None = None,
+    predictor: PredictorSettings | None = None,
 ) -> Trajectory:
     """Track ``references`` from ``initial`` with ``law`` on ``plant``.
 
@@ -256,6 +291,8 @@ def run_closed_loop(
             hook is given the measured states too.
         seed: the noise's seed.
         robots: each robot's index among that seed's noise streams (default 0 .. B-1).
+        predictor: the law's dead-time predictor (default: none); ``known`` with
+            ``dead_time=None`` predicts over each robot's own dead time (``plant.dead_times``).
 
     Returns:
         A :class:`~ackermann.core.rollout.Trajectory` with ``references`` and the recorded
@@ -296,9 +333,13 @@ def run_closed_loop(
     if len(robot_ids) != batch:
         raise ValueError(f"robots: {len(robot_ids)} indices for a batch of {batch}")
     noise = sensors.rows(seed, robot_ids)
+    predictor = predictor or PredictorSettings()
+    dead_times = np.broadcast_to(plant.dead_times, (batch,))
+    pred = predictor_arrays(np.vstack([predictor.pack(plant.dt, float(d)) for d in dead_times]),
+                            plant.n_states)  # fmt: skip
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
-            net, memory, out, work)  # fmt: skip
+            net, memory, out, work, pred)  # fmt: skip
     if correction is None:  # in slices, so that Ctrl-C is seen between them
         for p0 in range(0, 2 * n_steps, 2 * SLICE):
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)

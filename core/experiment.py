@@ -32,6 +32,7 @@ from .params import (
 )
 from .planner import PlannerParams, Reference, Traction, make_reference
 from .plant import Plant, PlantKind, dead_time_steps
+from .predictor import PredictorSettings
 from .residual import Network
 from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
 from .sensors import footprint_clearance, pack_obstacles, wall_clearance
@@ -222,6 +223,7 @@ class ClosedLoopExperiment:
     network: Network | None = None
     seed: int = 0
     sensors: SensorNoise = field(default_factory=SensorNoise)
+    predictor: PredictorSettings = field(default_factory=PredictorSettings)
 
     @classmethod
     def create(
@@ -243,6 +245,7 @@ class ClosedLoopExperiment:
         seed: int = 0,
         planning: Planner = plan,
         sensors: SensorNoise | None = None,
+        predictor: PredictorSettings | None = None,
     ) -> ClosedLoopExperiment:
         """Assemble a run from parameter objects; the defaults are ``ackermann simulate``'s
         (``sim`` with the closed-loop scenario's ``CLOSED_LOOP_DURATION``).
@@ -256,9 +259,11 @@ class ClosedLoopExperiment:
                 configuration without planning).
             sensors: the noise on what the controller measures (default: none), drawn from
                 ``seed``.
+            predictor: the tracking law's dead-time predictor (default: none).
         Raises:
-            ParameterError: an initial steering angle beyond the limit, a traction-aware reference on a ground too
-                slippery to plan on (``friction``); MapError: a map without room for the robot.
+            ParameterError: an initial steering angle beyond the limit, a traction-aware
+                reference on a ground too slippery to plan on (``friction``); MapError: a
+                map without room for the robot.
         """
         robot = robot or RobotParams()
         sim = sim or SimSettings(duration=CLOSED_LOOP_DURATION)
@@ -280,7 +285,8 @@ class ClosedLoopExperiment:
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction),
                    compensation=compensation or Compensation(), network=network,
-                   seed=seed, sensors=sensors or SensorNoise())  # fmt: skip
+                   seed=seed, sensors=sensors or SensorNoise(),
+                   predictor=predictor or PredictorSettings())  # fmt: skip
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
@@ -300,7 +306,8 @@ class ClosedLoopExperiment:
         t0 = time.perf_counter()
         run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
                               compensation=self.compensation, network=self.network,
-                              sensors=self.sensors, seed=self.seed)  # fmt: skip
+                              sensors=self.sensors, seed=self.seed,
+                              predictor=self.predictor)  # fmt: skip
         elapsed = time.perf_counter() - t0
         return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
                                     self.scenario, elapsed)  # fmt: skip

@@ -32,6 +32,7 @@ from .closed_loop import memories, network_arrays, phases, scratch
 from .experiment import ClosedLoopExperiment, reference_samples
 from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
+from .predictor import allocate, bank_size
 from .scenarios import TurnTest, outcome_of
 from .sensors import footprint_clearance, pack_obstacles
 
@@ -220,8 +221,8 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                 uniform: bool, steady: np.ndarray, footprints: np.ndarray, goal: np.ndarray,
                 start: np.ndarray, tolerances: np.ndarray, max_cmd: np.ndarray,
                 circles: np.ndarray, edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray,
-                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray
-                ) -> None:  # fmt: skip
+                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray,
+                predictors: np.ndarray, bank: tuple[int, int]) -> None:  # fmt: skip
     """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
     n_steps = refs.shape[1] - 1
     n = initial.shape[1]
@@ -234,6 +235,7 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                np.zeros((0, 1)))  # fmt: skip
         memory = memories(1)
         work = scratch(n, n_features, width, params.shape[1])
+        pred = allocate(predictors[b : b + 1], bank[0], bank[1], n)
         pr = b if params.shape[0] > 1 else 0
         r = ref_index[b]
         ref = refs[r : r + 1]
@@ -244,7 +246,7 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
             phases(p, q, states, ref, params[pr : pr + 1], nominals[b], gains[b], dynamic,
                      n_delay, dt, substeps[b], nominal_substeps[b], settings,
                      noise[b : b + 1], net, memory, out,
-                     work)  # fmt: skip
+                     work, pred)  # fmt: skip
             last = q // 2
             for j in range(n):
                 if not math.isfinite(states[last, 0, j]):
@@ -344,6 +346,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         assert e.reference is not None
         window = np.flatnonzero((t >= e.scenario.steady_start) & (t <= e.reference.arrival_time))
         steady[b] = (window[0], window[-1]) if window.size else (1, 0)  # (1, 0): none
+    predictors = np.vstack([e.predictor.pack(e.plant.dt, float(e.plant.dead_times[0]))
+                            for e in experiments])  # fmt: skip
     net = network_arrays(first.compensation, first.network)
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
     circles, edges, starts = pack_obstacles(first.obstacle_map)
@@ -373,7 +377,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         np.array([(e.scenario.goal_tolerance, e.scenario.home_tolerance,
                    float(e.scenario.stop_at_collision)) for e in experiments]),
         np.array([e.robot.max_steer_rate_command for e in experiments]),
-        circles, edges, starts, bounds, n_avg, metrics, final, diverged_at,
+        circles, edges, starts, bounds, n_avg, metrics, final, diverged_at, predictors,
+        bank_size(predictors),
     )  # fmt: skip
     saved = numba.get_num_threads()
     t0 = time.perf_counter()

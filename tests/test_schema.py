@@ -15,6 +15,8 @@ from ackermann.cli.runner import compose
 from ackermann.cli.schema import CLI_ONLY, CORE_CLASSES, SCHEMAS
 from ackermann.core.compensation import KINDS, Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.plant import PlantSettings
+from ackermann.core.predictor import KINDS as PREDICTOR_KINDS
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.training import NetworkSettings, TrainSettings
 from ackermann.core.training_data import DataSettings
 
@@ -60,6 +62,12 @@ def test_default_presets_equal_the_dataclass_defaults(path, cls):
 def test_every_compensation_preset_is_its_kinds_defaults(kind):
     values = _preset(f"compensation/{kind}.yaml")
     assert CompensationSettings(**values) == CompensationSettings(kind=kind)
+
+
+@pytest.mark.parametrize("kind", PREDICTOR_KINDS)
+def test_every_predictor_preset_is_its_kinds_defaults(kind):
+    values = _preset(f"predictor/{kind}.yaml")
+    assert PredictorSettings(**values) == PredictorSettings(kind=kind)
 
 
 def test_train_residual_blocks_equal_the_dataclass_defaults():

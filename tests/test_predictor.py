@@ -1,0 +1,181 @@
+"""The tracking law's dead-time predictor: the prediction is the true plant's state at the
+command's arrival (symmetric robot, no noise, no-slip plant), it helps where the dead time
+dominates the error, the identified dead time converges to the true one, and the predictor
+runs the same in the hook path, a population and the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import make_plant
+from typer.testing import CliRunner
+
+from ackermann.cli.app import app
+from ackermann.core import dynamics as dyn
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.controller import ControllerGains, TrackingLaw
+from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
+from ackermann.core.measurement import SensorNoise, measured_states
+from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams
+from ackermann.core.population import run_population
+from ackermann.core.predictor import PredictorSettings, identify_dead_time, predict_state, split
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+OPEN = MapSpec(start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=[])
+SHORT = SimSettings(duration=20.0)
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("dead_time", [0.03, 0.025, 0.004])
+def test_the_prediction_is_the_true_plants_state_at_the_arrival(dead_time):
+    law = TrackingLaw.design(RobotParams(), ControllerGains(), 0.01)
+    plant = make_plant(asymmetry=AsymmetryParams(steer_dead_time=dead_time),
+                       substeps=law.nominal_substeps)  # fmt: skip
+    t = plant.dt * np.arange(200)
+    cmds = np.zeros((200, 1, 2))
+    cmds[:, 0, 0] = 0.8 * np.sin(2.1 * t) + (t > 0.9) * 0.6  # a step: the history matters
+    cmds[:, 0, 1] = 5.0
+    run = plant.rollout(plant.initial_state(1, v_x=0.4), cmds)[:, 0]
+    n, f = split(dead_time, plant.dt)
+    out = np.empty(plant.n_states)
+    for k in (0, 3, 91, 150):
+        predict_state(run[k], dead_time, cmds, k, 0, 5.0, law.nominal, plant.dt,
+                      law.nominal_substeps, out)  # fmt: skip
+        if f == 0.0:  # the arrival is a sample: the plant's state there
+            assert np.abs(out[:6] - run[k + n, :6]).max() < 1e-12
+            continue
+        # mid-period: carried on to the period's end under the command that arrives there,
+        # it is the plant's next sample
+        end = dyn.hold(*out[:4], 0.0, 0.0, out[4], out[5], cmds[k, 0, 0], 5.0, law.nominal,
+                       False, f * plant.dt, plant.dt, plant.dt, law.nominal_substeps)  # fmt: skip
+        state = np.array(end)[[0, 1, 2, 3, 6, 7]]
+        assert np.abs(state - run[k + n + 1, :6]).max() < 1e-12
+    moved = np.abs(out[:6] - run[150, :6]).max()
+    assert moved > 1e-4  # the prediction is not the state it started from
+
+
+def _asymmetric(dead_time: float) -> AsymmetryParams:
+    values = yaml.safe_load((CONF / "asymmetry" / "asymmetric.yaml").read_text())
+    return AsymmetryParams(**{**values, "steer_dead_time": dead_time})
+
+
+def _rms(asymmetry: AsymmetryParams, kind: str, plant_kind: str = "kinematic") -> float:
+    e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SHORT, plant_kind=plant_kind,
+                                    predictor=PredictorSettings(kind=kind))  # fmt: skip
+    return float(e.run().metrics["rms_error_steady"])
+
+
+@pytest.mark.parametrize("plant_kind", ["kinematic", "dynamic"])
+def test_the_known_dead_time_predictor_removes_the_delays_oscillation(plant_kind):
+    """The asymmetric preset with a dead time long enough to dominate its error (0.12 s: the
+    steering oscillates without prediction; with it, the error is that of the other
+    asymmetries)."""
+    late = _asymmetric(0.12)
+    plain, predicted = _rms(late, "none", plant_kind), _rms(late, "known", plant_kind)
+    assert predicted < 0.6 * plain, (plain, predicted)
+    assert predicted < 1.5 * _rms(_asymmetric(0.0), "none", plant_kind)
+
+
+@pytest.mark.parametrize("dead_time", [0.03, 0.025])
+def test_the_identified_dead_time_converges_to_the_true_one_without_noise(dead_time):
+    settings = PredictorSettings(kind="identified")
+    e = ClosedLoopExperiment.create(OPEN, asymmetry=AsymmetryParams(steer_dead_time=dead_time),
+                                    sim=SimSettings(duration=10.0), predictor=settings)  # fmt: skip
+    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings)
+    found = identify_dead_time(settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA],
+                               run.commands[:, 0])  # fmt: skip
+    assert found[-1] == pytest.approx(dead_time, abs=1e-12)
+    assert np.abs(found[len(found) // 4 :] - dead_time).max() < 1e-12  # and stays there
+    # the loop predicted over what it found: it is the known predictor's run from then on
+    known = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
+                            predictor=PredictorSettings(kind="known"))  # fmt: skip
+    assert not np.array_equal(run.commands, known.commands)  # it started from 0
+    assert np.abs(run.states[-1, 0, :2] - known.states[-1, 0, :2]).max() < 1e-3
+
+
+def test_the_identification_works_through_the_measurement_noise_path():
+    """With noisy sensors the bank reads the noisy angle (the loop's measurement, replayed):
+    the loop stays finite and the estimate within the bank."""
+    settings = PredictorSettings(kind="identified")
+    noise = SensorNoise(steer_std=0.003)
+    e = ClosedLoopExperiment.create(OPEN, asymmetry=AsymmetryParams(steer_dead_time=0.03),
+                                    sim=SimSettings(duration=10.0), predictor=settings,
+                                    sensors=noise)  # fmt: skip
+    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings,
+                          sensors=noise, seed=e.seed)  # fmt: skip
+    assert np.isfinite(run.states).all()
+    seen = measured_states(run.states, noise.rows(e.seed, 1))[:, 0, dyn.DELTA]
+    assert np.abs(seen - run.states[:, 0, dyn.DELTA]).max() > 1e-3  # the noise is there
+    found = identify_dead_time(settings, e.law.nominal, e.plant.dt, seen, run.commands[:, 0])
+    assert np.isfinite(found).all()
+    assert 0.0 <= found.min() and found.max() <= settings.max_dead_time
+
+
+@pytest.mark.parametrize("kind", ["known", "identified"])
+def test_the_hook_path_and_a_population_run_the_same_predictor(kind):
+    settings = PredictorSettings(kind=kind)
+    e = ClosedLoopExperiment.create(OPEN, asymmetry=_asymmetric(0.035),
+                                    sim=SimSettings(duration=8.0), predictor=settings)  # fmt: skip
+    compiled = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
+                               predictor=settings)  # fmt: skip
+    hooked = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
+                             predictor=settings,
+                             correction=lambda k, s, r, c: np.zeros_like(c))  # fmt: skip
+    assert np.array_equal(compiled.states, hooked.states)
+    plain = run_closed_loop(e.plant, e.law, e.initial_state(), e.references())
+    assert not np.array_equal(compiled.commands, plain.commands)
+    other = ClosedLoopExperiment.create(OPEN, asymmetry=_asymmetric(0.031),
+                                        sim=SimSettings(duration=8.0),
+                                        predictor=settings)  # fmt: skip
+    pop = run_population([e, other])
+    for b, one in enumerate((e, other)):
+        alone = one.run().metrics
+        for name in ("rms_error_steady", "max_error"):
+            assert math.isclose(pop.metrics[name][b], alone[name], rel_tol=1e-9), name
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"kind": "guess"}, "kind must be one of none, known, identified"),
+    ({"dead_time": -0.01}, "dead_time must be in [0, 1]"),
+    ({"resolution": 0.0}, "resolution must be in (0, 1]"),
+    ({"max_dead_time": 1.0, "resolution": 1e-4}, "at most 1000"),
+])  # fmt: skip
+def test_predictor_settings_refuse_what_they_cannot_do(values, message):
+    with pytest.raises(ParameterError) as info:
+        PredictorSettings(**values)
+    assert message in str(info.value)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("predictor.kind=guess", "predictor.kind must be one of none, known, identified"),
+    ("predictor.dead_time=2", "predictor.dead_time must be in [0, 1]"),
+    ("predictor.window=0", "predictor.window must be in (0, 10]"),
+])  # fmt: skip
+def test_bad_predictor_keys_are_one_line_errors(override, message, tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["simulate", "predictor=known", override])
+    assert out.exit_code == 2, out.output
+    assert message in out.output and len(out.output.strip().splitlines()) == 1
+    assert "Traceback" not in out.output and not (tmp_path / "r").exists()
+
+
+def test_the_turn_test_refuses_a_predictor(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["simulate", "scenario=turn_test", "predictor=identified"])
+    assert out.exit_code == 2 and "use it with scenario=closed_loop" in out.output, out.output
+
+
+def test_simulate_with_a_predictor_and_a_fractional_dead_time(tmp_path, monkeypatch):
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    lean = ["obstacles=none", "sim.duration=5", "output.figures=false", "output.timeseries=false"]
+    out = runner.invoke(app, ["simulate", "predictor=known", "asymmetry.steer_dead_time=0.037",
+                              *lean])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    (run_dir,) = (tmp_path / "simulate").iterdir()
+    info = json.loads((run_dir / "run.json").read_text())
+    assert info["steer_dead_time_steps"] == 4 and info["steer_dead_time"] == pytest.approx(0.037)
