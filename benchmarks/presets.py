@@ -43,6 +43,7 @@ from ackermann.core.params import (
 )
 from ackermann.core.planner import PlannerParams, Reference, Traction, make_reference
 from ackermann.core.plant import PlantKind, PlantSettings
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.residual import Network, feature_names
 from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.training import NetworkSettings, TrainSettings, load_artifact
@@ -236,6 +237,7 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
         sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains,
         scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
         seed=int(cfg.values["seed"]), sensors=SensorNoise(**cfg.group("sensors")),
+        predictor=PredictorSettings(**cfg.group("predictor")),
         planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim,
                                                               traction))  # fmt: skip
 

@@ -37,7 +37,6 @@ from ackermann.core.experiment import (
 )
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.measurement import SensorNoise
-from ackermann.core.predictor import PredictorSettings
 from ackermann.core.params import (
     MAX_SEED,
     AsymmetryParams,
@@ -57,6 +56,7 @@ from ackermann.core.plant import (
     automatic_substeps,
     pack_parameters,
 )
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.residual import FEATURES, TARGETS, Network, feature_names
 from ackermann.core.scenarios import ClosedLoop, TurnTest
 from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact

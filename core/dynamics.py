@@ -588,9 +588,23 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
             out[b, n_phys + k] = states[b, n_phys + k + 1]
         out[b, n_phys + n_delay - 1] = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
     x, y, psi, vx, vy, r, d_b, w_b = hold(
-        states[b, X], states[b, Y], states[b, PSI], states[b, VX],
-        states[b, VY] if dynamic else 0.0, states[b, YAW_RATE] if dynamic else 0.0,
-        states[b, DELTA], states[b, OMEGA], first, u2, p, dynamic, 0.0, switch, dt, substeps)
+        states[b, X],
+        states[b, Y],
+        states[b, PSI],
+        states[b, VX],
+        states[b, VY] if dynamic else 0.0,
+        states[b, YAW_RATE] if dynamic else 0.0,
+        states[b, DELTA],
+        states[b, OMEGA],
+        first,
+        u2,
+        p,
+        dynamic,
+        0.0,
+        switch,
+        dt,
+        substeps,
+    )
     if switch < dt:
         x, y, psi, vx, vy, r, d_b, w_b = hold(x, y, psi, vx, vy, r, d_b, w_b, u1, u2, p,
                                               dynamic, switch, dt, dt, substeps)  # fmt: skip

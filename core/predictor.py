@@ -263,8 +263,13 @@ def _identify(measured_delta: np.ndarray, commands: np.ndarray, nominal: np.ndar
         out[k] = update_bank(k, measured_delta[k], commands, 0, nominal, dt, pred, 0)
 
 
-def identify_dead_time(settings: PredictorSettings, nominal: np.ndarray, dt: float,
-                       measured_delta: np.ndarray, commands: np.ndarray) -> np.ndarray:
+def identify_dead_time(
+    settings: PredictorSettings,
+    nominal: np.ndarray,
+    dt: float,
+    measured_delta: np.ndarray,
+    commands: np.ndarray,
+) -> np.ndarray:
     """``(K,)`` the identified dead time [s] at each step of a recorded run of one robot: the
     same bank as the closed loop's ``identified`` predictor, replayed on the measured
     steering angle ``(K+1,)`` (or ``(K,)``) and the commands sent ``(K, 2)``.

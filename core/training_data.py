@@ -259,8 +259,9 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     feats = np.empty((ref_arr.shape[1] - 1, len(refs), len(FEATURES)))
     targets = np.empty((ref_arr.shape[1] - 1, len(refs), 4))
     # one batch per dead-time line length and sub-step count (a stacked plant shares both: the
-    # line is part of the state; each robot keeps its own fraction of a period); all one without a population. Each course's noise is its
-    # own stream of the data seed, by its index among all the courses
+    # line is part of the state; each robot keeps its own fraction of a period); all one
+    # without a population. Each course's noise is its own stream of the data seed, by its
+    # index among all the courses
     groups: dict[tuple[int, int], list[int]] = {}
     for b, p in enumerate(plants):
         groups.setdefault((p.delay_steps, p.substeps), []).append(b)

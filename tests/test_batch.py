@@ -131,8 +131,17 @@ def test_a_drawn_dead_time_batches_by_its_line_length():
 
 
 def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
-    out = runner.invoke(app, ["sweep", "--batch", "--samples", "3",
-                              "asymmetry.steer_dead_time=interval(0.011,0.019)", *SHORT])
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "3",
+            "asymmetry.steer_dead_time=interval(0.011,0.019)",
+            *SHORT,
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     rows = _rows(sweep_dir / "summary.csv")
