@@ -616,7 +616,7 @@ def _population_groups(summary: dict[str, Any]) -> tuple[list[str], list[int]]:
                        if o.split("=", 1)[0].lstrip("+") in swept) or "all points"
               for g in plan["groups"]]  # fmt: skip
     if len(set(labels)) < len(labels):  # groups split by the dead time alone
-        labels = [f"{label} (dead time {g['delay_steps']} samples)"
+        labels = [f"{label} (dead-time line {g['delay_steps']} samples)"
                   for label, g in zip(labels, plan["groups"], strict=True)]  # fmt: skip
     index = [int(plan["points"][int(r["job"])]["group"]) for r in summary["rows"]
              if r["status"] == "ok"]  # fmt: skip

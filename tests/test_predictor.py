@@ -71,10 +71,10 @@ def _rms(asymmetry: AsymmetryParams, kind: str, plant_kind: str = "kinematic") -
 
 
 @pytest.mark.parametrize("plant_kind", ["kinematic", "dynamic"])
-def test_the_known_dead_time_predictor_removes_the_delays_oscillation(plant_kind):
+def test_the_known_dead_time_predictor_removes_a_long_dead_times_error(plant_kind):
     """The asymmetric preset with a dead time long enough to dominate its error (0.12 s: the
-    steering oscillates without prediction; with it, the error is that of the other
-    asymmetries)."""
+    error is about three times the preset's without prediction; with it, about that of the
+    other asymmetries alone)."""
     late = _asymmetric(0.12)
     plain, predicted = _rms(late, "none", plant_kind), _rms(late, "known", plant_kind)
     assert predicted < 0.6 * plain, (plain, predicted)
