@@ -138,7 +138,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                 measure(states[k, b], noise[b], k, state)
                 # the dead-time predictor: the state and reference at the command's arrival
                 predicting = predict(state, refs[b], k, commands, b, nominal, dt,
-                                     nominal_substeps, pred, b)  # fmt: skip
+                                     nominal_substeps, pred, b, dynamic)  # fmt: skip
                 u1_plain, u2_plain, d_plain = track_ahead(state, refs[b, k], ahead, ref_ahead,
                                                           predicting, nominal, gains,
                                                           intended[b])  # fmt: skip

@@ -189,11 +189,13 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
 
 @njit(cache=True, error_model="numpy")
 def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: int, b: int,
-                  u2: float, nominal: np.ndarray, dt: float, substeps: int, out: np.ndarray
-                  ) -> None:  # fmt: skip
+                  u2: float, nominal: np.ndarray, dt: float, substeps: int, out: np.ndarray,
+                  dynamic: bool = False) -> None:  # fmt: skip
     """``out``: ``state`` (its first six) carried over ``dead_time`` [s] from t_k on the
     nominal model under the steering commands already sent to robot b (``commands[.., b, 0]``
-    before k, 0 before the first) and the drive u2 held; the rest of ``state`` copied.
+    before k, 0 before the first) and the drive u2 held; the rest of ``state`` copied, but
+    on the slip plant (``dynamic``) its measured yaw rate moved by the nominal model's change
+    of v_x tan(delta) / l over the horizon (what the gyro will read then, to first order).
 
     Command j acts from j dt + dead_time: with dead_time = (n + f) dt, period k + i holds
     command k + i - n - 1 up to f dt and k + i - n after it (the plant's own switch, integrated
@@ -227,12 +229,16 @@ def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: 
     out[dyn.VX] = vx
     out[dyn.DELTA] = delta
     out[dyn.OMEGA] = omega
+    if dynamic:
+        l = nominal[dyn.P_WHEELBASE]
+        out[dyn.YAW_RATE] = state[dyn.YAW_RATE] + (vx * math.tan(delta) - state[dyn.VX]
+                                                   * math.tan(state[dyn.DELTA])) / l  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b: int,
-            nominal: np.ndarray, dt: float, substeps: int, pred: PredictorArrays, pb: int
-            ) -> bool:  # fmt: skip
+            nominal: np.ndarray, dt: float, substeps: int, pred: PredictorArrays, pb: int,
+            dynamic: bool = False) -> bool:  # fmt: skip
     """The predictor's part of step k's control for robot b (row pb of ``pred``), from the
     measured ``state`` and the robot's references ``refs`` ``(K+1, 6)``: False for
     ``none``; else True, with the state predicted at the arrival time in ``pred``'s work row
@@ -246,7 +252,7 @@ def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b
     else:
         dead_time = rows[pb, PR_DEAD_TIME]
     u2 = commands[k - 1, b, 1] if k > 0 else 0.0
-    predict_state(state, dead_time, commands, k, b, u2, nominal, dt, substeps, work[0])
+    predict_state(state, dead_time, commands, k, b, u2, nominal, dt, substeps, work[0], dynamic)
     n, f = split(dead_time, dt)
     last = refs.shape[0] - 1
     lo = min(k + n, last)

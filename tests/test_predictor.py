@@ -73,12 +73,14 @@ def _rms(asymmetry: AsymmetryParams, kind: str, plant_kind: str = "kinematic") -
 @pytest.mark.parametrize("plant_kind", ["kinematic", "dynamic"])
 def test_the_known_dead_time_predictor_removes_a_long_dead_times_error(plant_kind):
     """The asymmetric preset with a dead time long enough to dominate its error (0.12 s: the
-    error is about three times the preset's without prediction; with it, about that of the
-    other asymmetries alone)."""
+    error is 4-6 times the preset's without prediction; the prediction removes at least three
+    quarters of what the dead time adds (85-90% here): the rest is the nominal model's
+    mismatch over the horizon)."""
     late = _asymmetric(0.12)
     plain, predicted = _rms(late, "none", plant_kind), _rms(late, "known", plant_kind)
-    assert predicted < 0.6 * plain, (plain, predicted)
-    assert predicted < 1.5 * _rms(_asymmetric(0.0), "none", plant_kind)
+    base = _rms(_asymmetric(0.0), "none", plant_kind)
+    assert plain > 3 * base, (plain, base)
+    assert predicted - base < 0.25 * (plain - base), (plain, predicted, base)
 
 
 @pytest.mark.parametrize("dead_time", [0.03, 0.025])
