@@ -32,6 +32,7 @@ from omegaconf import OmegaConf
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
@@ -236,6 +237,7 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
         sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains,
         scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
         seed=int(cfg.values["seed"]), sensors=SensorNoise(**cfg.group("sensors")),
+        estimator=EstimatorSettings(**cfg.group("estimator")),
         planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim,
                                                               traction))  # fmt: skip
 

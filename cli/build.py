@@ -37,6 +37,7 @@ from ackermann.core.experiment import (
     traction_of,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
     MAX_SEED,
@@ -318,6 +319,8 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
                          f"(got {kind!r})")  # fmt: skip
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
+    estimator = make(EstimatorSettings, "estimator",
+                     node(cfg, "estimator") if "estimator" in cfg else {})  # fmt: skip
     if kind == "turn_test":
         residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
         if residual_on or cfg["compensation"]["kind"] != "none":
@@ -328,6 +331,10 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
             raise UsageError("sensors: measurement noise is what the tracking law reads: use "
                              "it with scenario=closed_loop (the turn test is open loop; "
                              "sensors=ideal)")  # fmt: skip
+        if estimator.active:
+            raise UsageError("estimator: the state estimator feeds the tracking law: use it "
+                             "with scenario=closed_loop (the turn test is open loop; "
+                             "estimator=none)")  # fmt: skip
         turn_test = _turn_test(scenario_values, shared)
         plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
                              substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
@@ -358,8 +365,12 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
         obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
         plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
         gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
-        seed=seed, planning=planning, sensors=shared.sensors)  # fmt: skip
+        seed=seed, planning=planning, sensors=shared.sensors,
+        estimator=estimator)  # fmt: skip
     notes = _substep_notes(experiment.plant, sim)
+    if estimator.active and not shared.sensors.active:
+        notes += ("estimator=kalman with sensors=ideal: the measurement is exact and the "
+                  "filter passes it through",)  # fmt: skip
     if network is not None:
         notes += (network_note(str(cfg["residual"]["path"])),)
     if trained_plant is not None and trained_plant != shared.plant.kind:

@@ -18,6 +18,7 @@ from hydra.core.config_store import ConfigStore
 
 from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import MapSpec, SimSettings
 from ackermann.core.geometry import SHAPE_KEYS
 from ackermann.core.measurement import SensorNoise
@@ -85,6 +86,7 @@ PlantConfig = schema_of(PlantSettings)
 SimConfig = schema_of(SimSettings)
 ObstacleMapConfig = schema_of(MapSpec)
 CompensationConfig = schema_of(CompensationSettings)
+EstimatorConfig = schema_of(EstimatorSettings)
 NetworkConfig = schema_of(NetworkSettings)
 TrainSchema = schema_of(TrainSettings)
 SensorsSchema = schema_of(SensorNoise)
@@ -135,6 +137,7 @@ class SimulateConfig(RobotAndLawConfig):
     scenario: Any = field(default_factory=dict)  # fields depend on scenario.kind
     residual: ResidualConfig = field(default_factory=ResidualConfig)  # type: ignore[valid-type]
     compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -169,6 +172,7 @@ SCHEMAS: dict[str, type] = {
     "controller": ControllerSchema,
     "residual": ResidualConfig,
     "compensation": CompensationConfig,
+    "estimator": EstimatorConfig,
     "data": DataConfig,
     "network": NetworkConfig,
     "train": TrainSchema,
@@ -186,6 +190,7 @@ CORE_CLASSES: dict[str, type] = {
     "controller": ControllerGains,
     "residual": ResidualSettings,
     "compensation": CompensationSettings,
+    "estimator": EstimatorSettings,
     "data": DataSettings,
     "network": NetworkSettings,
     "train": TrainSettings,

@@ -14,6 +14,7 @@ defaults:
   - scenario: closed_loop    # closed_loop (out to the goal and home) | turn_test
   - residual: "off"          # off | on (the trained residual network corrects the commands)
   - compensation: none       # none | integral | observer | observer_integral | oracle
+  - estimator: none          # none | kalman (what the controller makes of the measurement)
   - override hydra/job_logging: ackermann  # <run dir>/<command>.log: what the run printed
   - _self_
 

@@ -35,6 +35,8 @@ from .compensation import (
     Compensation,
 )
 from .controller import TrackingLaw, track, within_traction
+from .estimation import EstimatorSettings, estimate_state
+from .estimation import pack as pack_estimator
 from .measurement import SensorNoise, measure, measure_batch
 from .plant import Plant
 from .residual import (
@@ -51,7 +53,7 @@ from .residual import (
 from .rollout import Trajectory
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-RECORDABLE = ("corrections", "steer_demand", "estimates")
+RECORDABLE = ("corrections", "steer_demand", "estimates", "state_estimates")
 SLICE = 5000  # steps of one compiled call (Python sees Ctrl-C between calls)
 Arrays = tuple[np.ndarray, ...]
 # a Network for the kernel: feature ids, layer sizes, weights, relu?, x mean/std, y mean/std
@@ -65,22 +67,24 @@ def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndar
     return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
             np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
             np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)), np.empty(n),
-            np.empty(n))  # fmt: skip
+            np.empty(n), np.empty((3, 6)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def memories(batch: int) -> Arrays:
     """What the loop carries from step to step, per robot: the integrals, the observer's
-    estimate, the low-pass of the network's / oracle's estimate, the adaptive features'."""
+    estimate, the low-pass of the network's / oracle's estimate, the adaptive features', the
+    state estimator's last estimate."""
     return (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
-            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)))  # fmt: skip
+            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)), np.zeros((batch, 6)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
 def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
              nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
              substeps: int, nominal_substeps: int, settings: np.ndarray, noise: np.ndarray,
-             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays) -> None:  # fmt: skip
+             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays,
+             estimator: np.ndarray) -> None:  # fmt: skip
     """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
     Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
@@ -91,14 +95,17 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     integrals and filters across calls (:func:`memories`).
 
     The controller (law, integral, observer, network) reads the state as measured with the
-    noise of ``noise[b]`` (``measurement.py``; exact where it is zero); the plant and the
-    oracle's true step the true state.
+    noise of ``noise[b]`` (``measurement.py``; exact where it is zero), or the state
+    estimator's estimate from it (``estimator``: its packed row, ``estimation.py``; then the
+    observer measures its residual between estimates); the plant and the oracle's true step
+    the true state.
     """
     ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
-    integral, observed, filtered, adaptive = memory
-    commands, corrections, estimates, demand = out
+    integral, observed, filtered, adaptive, last_estimate = memory
+    commands, corrections, estimates, demand, state_estimates = out
     (ref, corrected, feats, buf_a, buf_b, r, work_in, work_cmd, work_out, true_in, true_cmd,
-     true_out, true_params, state, after_meas) = work  # fmt: skip
+     true_out, true_params, state, after_meas, est_work) = work  # fmt: skip
+    estimating = estimator[0] != 0.0
     uses_adaptive = False
     for i in range(ids.shape[0]):
         uses_adaptive = uses_adaptive or ids[i] >= ADAPTIVE_FIRST
@@ -114,6 +121,13 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
+                estimate_state(k, estimator, state, last_estimate[b], commands[k - 1, b],
+                               observed[b], source == 2, alpha, adaptive[b], uses_adaptive,
+                               nominal2, nominal_substeps, dt, work_in, work_cmd, work_out,
+                               est_work)  # fmt: skip
+                if state_estimates.shape[0] > 0:
+                    for i in range(6):
+                        state_estimates[k, b, i] = state[i]
                 u1_plain, u2_plain, d_plain = track(state, refs[b, k], nominal, gains)
                 for i in range(6):
                     ref[i] = refs[b, k, i]
@@ -198,7 +212,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
         now, after = states[k], states[k + 1]  # the plant step, in place (no allocation)
         for b in range(states.shape[1]):
             dyn.advance(now, commands[k], params, b, dynamic, n_delay, dt, substeps, after)
-        if source == 2 or uses_adaptive:  # the residual measured over this period, filtered
+        if (source == 2 or uses_adaptive) and not estimating:  # the residual measured over this
+            # period, filtered (with an estimator: in estimate_state, between estimates)
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
                 measure(states[k + 1, b], noise[b], k + 1, after_meas)
@@ -237,6 +252,7 @@ def run_closed_loop(
     sensors: SensorNoise | None = None,
     seed: int = 0,
     robots: Collection[int] | None = None,
+    estimator: EstimatorSettings | None = None,
 ) -> Trajectory:
     """Track ``references`` from ``initial`` with ``law`` on ``plant``.
 
@@ -256,10 +272,13 @@ def run_closed_loop(
             hook is given the measured states too.
         seed: the noise's seed.
         robots: each robot's index among that seed's noise streams (default 0 .. B-1).
+        estimator: what turns the measurement into the state the controller reads (default:
+            none, the measurement itself); its gains come from ``sensors``.
 
     Returns:
         A :class:`~ackermann.core.rollout.Trajectory` with ``references`` and the recorded
-        series; ``estimates`` only with an active compensation.
+        series; ``estimates`` only with an active compensation, ``state_estimates`` only with
+        an active estimator.
     """
     compensation = compensation or Compensation()
     unknown = set(record) - set(RECORDABLE)
@@ -284,9 +303,11 @@ def run_closed_loop(
         return np.zeros((n_steps if name in record else 0, batch, *shape))
 
     estimated = compensation.active
+    filtering = estimator is not None and estimator.active
     out = (np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
            series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
-           series("steer_demand", ()))  # fmt: skip
+           series("steer_demand", ()),
+           series("state_estimates", (6,)) if filtering else np.zeros((0, batch, 6)))  # fmt: skip
     memory = memories(batch)
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
     work = scratch(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
@@ -296,9 +317,10 @@ def run_closed_loop(
     if len(robot_ids) != batch:
         raise ValueError(f"robots: {len(robot_ids)} indices for a batch of {batch}")
     noise = sensors.rows(seed, robot_ids)
+    estimator_row = pack_estimator(estimator, sensors, law.nominal, law.nominal_substeps, plant.dt)
     args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
             plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
-            net, memory, out, work)  # fmt: skip
+            net, memory, out, work, estimator_row)  # fmt: skip
     if correction is None:  # in slices, so that Ctrl-C is seen between them
         for p0 in range(0, 2 * n_steps, 2 * SLICE):
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)
@@ -319,6 +341,8 @@ def run_closed_loop(
     return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],
                       state_names=plant.state_names, references=np.swapaxes(refs, 0, 1),
                       estimates=out[2] if estimated and "estimates" in record else None,
+                      state_estimates=(out[4] if filtering and "state_estimates" in record
+                                       else None),
                       **kept)  # fmt: skip
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from .closed_loop import run_closed_loop
 from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
+from .estimation import EstimatorSettings
 from .geometry import MapError, ObstacleMap, make_map
 from .measurement import SensorNoise
 from .params import (
@@ -222,6 +223,7 @@ class ClosedLoopExperiment:
     network: Network | None = None
     seed: int = 0
     sensors: SensorNoise = field(default_factory=SensorNoise)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
     @classmethod
     def create(
@@ -243,6 +245,7 @@ class ClosedLoopExperiment:
         seed: int = 0,
         planning: Planner = plan,
         sensors: SensorNoise | None = None,
+        estimator: EstimatorSettings | None = None,
     ) -> ClosedLoopExperiment:
         """Assemble a run from parameter objects; the defaults are ``ackermann simulate``'s
         (``sim`` with the closed-loop scenario's ``CLOSED_LOOP_DURATION``).
@@ -256,6 +259,7 @@ class ClosedLoopExperiment:
                 configuration without planning).
             sensors: the noise on what the controller measures (default: none), drawn from
                 ``seed``.
+            estimator: what the controller makes of the measurement (default: none).
         Raises:
             ParameterError: a dead time that is not a whole number of samples, an initial
                 steering angle beyond the limit, a traction-aware reference on a ground too
@@ -281,7 +285,8 @@ class ClosedLoopExperiment:
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction),
                    compensation=compensation or Compensation(), network=network,
-                   seed=seed, sensors=sensors or SensorNoise())  # fmt: skip
+                   seed=seed, sensors=sensors or SensorNoise(),
+                   estimator=estimator or EstimatorSettings())  # fmt: skip
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
@@ -301,7 +306,8 @@ class ClosedLoopExperiment:
         t0 = time.perf_counter()
         run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
                               compensation=self.compensation, network=self.network,
-                              sensors=self.sensors, seed=self.seed)  # fmt: skip
+                              sensors=self.sensors, seed=self.seed,
+                              estimator=self.estimator)  # fmt: skip
         elapsed = time.perf_counter() - t0
         return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
                                     self.scenario, elapsed)  # fmt: skip

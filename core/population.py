@@ -4,7 +4,8 @@ the loop.
 :func:`run_population` takes closed-loop experiments that share their structure (plant
 fidelity, period, dead-time line, reference length, obstacle map, compensation) and may
 differ in everything the compiled loop takes per robot: the robot's parameters and its
-asymmetry, friction, surface seed, tracking-law gains, start offset, scenario tolerances.
+asymmetry, friction, surface seed, tracking-law gains, start offset, scenario tolerances,
+sensor noise and state estimator.
 One parallel region runs over the robots (numba's ``prange``, threads from
 ``NUMBA_NUM_THREADS``, default all cores) with each robot's whole time loop inside it: the
 loop is the one closed-loop kernel, :func:`ackermann.core.closed_loop.phases`, run on that
@@ -29,6 +30,7 @@ from numba import njit, prange
 
 from . import dynamics as dyn
 from .closed_loop import memories, network_arrays, phases, scratch
+from .estimation import pack as pack_estimator
 from .experiment import ClosedLoopExperiment, reference_samples
 from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
@@ -220,8 +222,8 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                 uniform: bool, steady: np.ndarray, footprints: np.ndarray, goal: np.ndarray,
                 start: np.ndarray, tolerances: np.ndarray, max_cmd: np.ndarray,
                 circles: np.ndarray, edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray,
-                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray
-                ) -> None:  # fmt: skip
+                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray,
+                estimators: np.ndarray) -> None:  # fmt: skip
     """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
     n_steps = refs.shape[1] - 1
     n = initial.shape[1]
@@ -231,7 +233,7 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
         for j in range(n):
             states[0, 0, j] = initial[b, j]
         out = (np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
-               np.zeros((0, 1)))  # fmt: skip
+               np.zeros((0, 1)), np.zeros((0, 1, 6)))  # fmt: skip
         memory = memories(1)
         work = scratch(n, n_features, width, params.shape[1])
         pr = b if params.shape[0] > 1 else 0
@@ -244,7 +246,7 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
             phases(p, q, states, ref, params[pr : pr + 1], nominals[b], gains[b], dynamic,
                      n_delay, dt, substeps[b], nominal_substeps[b], settings,
                      noise[b : b + 1], net, memory, out,
-                     work)  # fmt: skip
+                     work, estimators[b])  # fmt: skip
             last = q // 2
             for j in range(n):
                 if not math.isfinite(states[last, 0, j]):
@@ -374,6 +376,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
                    float(e.scenario.stop_at_collision)) for e in experiments]),
         np.array([e.robot.max_steer_rate_command for e in experiments]),
         circles, edges, starts, bounds, n_avg, metrics, final, diverged_at,
+        np.vstack([pack_estimator(e.estimator, e.sensors, e.law.nominal, e.law.nominal_substeps,
+                                  e.plant.dt) for e in experiments]),
     )  # fmt: skip
     saved = numba.get_num_threads()
     t0 = time.perf_counter()

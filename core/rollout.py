@@ -27,6 +27,9 @@ class Trajectory:
             (None open loop or when not recorded).
         estimates: ``(K, B, 4)`` residual estimates the compensation used (None without
             compensation or when not recorded; see :mod:`ackermann.core.compensation`).
+        state_estimates: ``(K, B, 6)`` what the state estimator made of the measurement at
+            each control step, x, y, psi, v_x, delta, omega_delta (None without an estimator
+            or when not recorded; see :mod:`ackermann.core.estimation`).
     """
 
     t: np.ndarray
@@ -37,6 +40,7 @@ class Trajectory:
     corrections: np.ndarray | None = None
     steer_demand: np.ndarray | None = None
     estimates: np.ndarray | None = None
+    state_estimates: np.ndarray | None = None
 
     def state(self, name: str) -> np.ndarray:
         """``(K+1, B)`` time series of one named state."""
