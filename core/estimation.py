@@ -72,11 +72,11 @@ class EstimatorSettings:
     """
 
     kind: str = "none"  # none | kalman
-    position_process_std: float = 0.05  # [m/s] unmodelled velocity of the CG (slip, offsets)
-    heading_process_std: float = 0.05  # [rad/s] unmodelled yaw rate
-    speed_process_std: float = 0.5  # [m/s^2] unmodelled acceleration
+    position_process_std: float = 0.2  # [m/s] unmodelled velocity of the CG (slip, offsets)
+    heading_process_std: float = 0.5  # [rad/s] unmodelled yaw rate
+    speed_process_std: float = 0.1  # [m/s^2] unmodelled acceleration
     steer_process_std: float = 0.3  # [rad/s] unmodelled steering rate (servo, dead time)
-    steer_rate_process_std: float = 30.0  # [rad/s^2] unmodelled servo acceleration
+    steer_rate_process_std: float = 100.0  # [rad/s^2] unmodelled servo acceleration
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:

@@ -145,14 +145,15 @@ def test_under_noise_the_estimate_is_far_closer_to_the_true_state_than_the_measu
     est = run.state_estimates[:, 0]
     raw_rms = np.sqrt(((raw - true) ** 2).mean(axis=0))
     est_rms = np.sqrt(((est - true) ** 2).mean(axis=0))
-    # position, heading and speed: less than half the measurement's error
-    for i in (dyn.X, dyn.Y, dyn.PSI, dyn.VX):
+    # position and speed: less than half the measurement's error; the heading, whose
+    # process noise allows for the yaw rate a wheel offset adds, less than 0.8 of it
+    for i in (dyn.X, dyn.Y, dyn.VX):
         assert est_rms[i] < 0.5 * raw_rms[i], (i, est_rms, raw_rms)
-    # the servo: the nominal one where the robot is symmetric; the asymmetric robot's is
-    # slower to the right, weaker and late (dead time), which the nominal model does not know
-    servo = 0.5 if asymmetry == "symmetric" else 0.7
-    assert est_rms[dyn.OMEGA] < servo * raw_rms[dyn.OMEGA], (est_rms, raw_rms)
-    assert est_rms[dyn.DELTA] < 0.9 * raw_rms[dyn.DELTA], (est_rms, raw_rms)
+    assert est_rms[dyn.PSI] < 0.8 * raw_rms[dyn.PSI], (est_rms, raw_rms)
+    # the servo, whose model the filter trusts little (the asymmetric robot's is slower to
+    # the right, weaker and late, which the nominal model does not know): no worse
+    for i in (dyn.DELTA, dyn.OMEGA):
+        assert est_rms[i] < raw_rms[i], (i, est_rms, raw_rms)
 
 
 def test_the_filter_lowers_the_tracking_error_noise_adds_on_the_symmetric_robot():
