@@ -82,8 +82,8 @@ def main() -> None:
                                    "compensation=observer", "sensors=typical",
                                    "estimator=kalman", *args.overrides])  # fmt: skip
         for name, values in (("raw", raw), ("kalman", est)):
-            lines.append({"asymmetry": asymmetry, "reads": name,
-                          **{c: float(v) for c, v in zip(CHANNELS, values, strict=True)}})  # fmt: skip
+            errors = {c: float(v) for c, v in zip(CHANNELS, values, strict=True)}
+            lines.append({"asymmetry": asymmetry, "reads": name, **errors})
     print(markdown(pd.DataFrame(lines), digits=5))
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out.mkdir(parents=True, exist_ok=True)

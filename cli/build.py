@@ -24,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import (
     ClosedLoopExperiment,
     MapSpec,
@@ -37,7 +38,6 @@ from ackermann.core.experiment import (
     traction_of,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
-from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
     MAX_SEED,

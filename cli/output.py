@@ -101,12 +101,15 @@ CLOSED_LOOP_EXTRA = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
                      "clearance"]  # fmt: skip
 BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
 CORRECTION_COLUMNS = ["du1", "du2"]  # compensation's part of u1, u2 (zero without one)
+# what the state estimator made of the measurement (only with estimator=kalman)
+ESTIMATE_COLUMNS = [f"{name}_estimated" for name in TIMESERIES_COLUMNS[2:8]]
 
 
 def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     """One row per step: the foundation's columns (``direction`` = outbound / return / home),
     the reference and its derivatives, error (eq. 14), a_lat, clearance, 16 bumper ranges,
-    and du1, du2: the compensation's part of the applied u1, u2."""
+    and du1, du2: the compensation's part of the applied u1, u2; with a state estimator, then
+    its estimate of each state (``ESTIMATE_COLUMNS``, NaN on the last row)."""
     run = result.run
     assert run.corrections is not None  # recorded by default
     cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
@@ -122,6 +125,11 @@ def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     corr = np.vstack([run.corrections[:, 0, :], np.full((1, 2), np.nan)])
     data["du1"], data["du2"] = corr[:, 0], corr[:, 1]
     columns = TIMESERIES_COLUMNS + CLOSED_LOOP_EXTRA + BUMPER_COLUMNS + CORRECTION_COLUMNS
+    if run.state_estimates is not None:
+        est = np.vstack([run.state_estimates[:, 0, :], np.full((1, 6), np.nan)])
+        for j, name in enumerate(ESTIMATE_COLUMNS):
+            data[name] = est[:, j]
+        columns = columns + ESTIMATE_COLUMNS
     return {c: data[c] for c in columns}
 
 

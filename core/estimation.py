@@ -206,8 +206,9 @@ def _wrap(angle: float) -> float:
 def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
                    command: np.ndarray, observed: np.ndarray, use_observer: bool,
                    alpha: float, adaptive: np.ndarray, uses_adaptive: bool,
-                   nominal2: np.ndarray, nominal_substeps: int, dt: float, work_in: np.ndarray,
-                   work_cmd: np.ndarray, work_out: np.ndarray, work: np.ndarray) -> None:  # fmt: skip
+                   nominal2: np.ndarray, nominal_substeps: int, dt: float,
+                   work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray,
+                   work: np.ndarray) -> None:  # fmt: skip
     """The estimate at step ``k`` into ``state`` (given the measurement there), one robot.
 
     ``last`` ``(6,)``: the estimate at k - 1, replaced by this one; ``command`` ``(2,)``:

@@ -121,8 +121,10 @@ def test_fed_the_exact_states_of_a_symmetric_run_the_filter_stays_on_them():
     assert np.ptp(run.states[:, 0, dyn.PSI]) > 0.3
 
 
-@pytest.mark.parametrize("overrides", [("asymmetry=symmetric",),
-                                       ("asymmetry=asymmetric", "compensation=observer_integral")])
+@pytest.mark.parametrize(
+    "overrides",
+    [("asymmetry=symmetric",), ("asymmetry=asymmetric", "compensation=observer_integral")],
+)
 def test_with_exact_sensors_the_estimator_leaves_the_run_unchanged(overrides):
     """With no noise R = 0: the gain is the identity and the estimate the measurement (to
     rounding), so the observer's residual between estimates is its residual between
@@ -232,14 +234,26 @@ def test_the_turn_test_refuses_an_estimator():
                          plan=False)  # fmt: skip
 
 
-def test_the_kalman_preset_runs_from_the_command_line(tmp_path, monkeypatch):
+@pytest.mark.parametrize("estimator", ["none", "kalman"])
+def test_timeseries_holds_the_estimate_beside_the_true_state(estimator, tmp_path, monkeypatch):
+    import pandas as pd  # noqa: PLC0415
+
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=2", "sensors=typical",
-                              "estimator=kalman", "compensation=observer",
+                              f"estimator={estimator}", "compensation=observer",
                               "output.figures=false"])  # fmt: skip
     assert out.exit_code == 0, out.output
-    (metrics,) = list((tmp_path / "simulate").glob("*/metrics.csv"))
-    assert "rms_error" in metrics.read_text()
+    (run_dir,) = list((tmp_path / "simulate").glob("*/"))
+    assert (run_dir / "metrics.csv").is_file()
+    ts = pd.read_csv(run_dir / "timeseries.csv")
+    names = ["x", "y", "psi", "v_x", "delta", "omega_delta"]
+    if estimator == "none":
+        assert not any(c.endswith("_estimated") for c in ts.columns)
+        return
+    assert list(ts.columns[-6:]) == [f"{n}_estimated" for n in names]  # added at the end
+    assert ts[f"{names[0]}_estimated"].isna().tolist() == [False] * (len(ts) - 1) + [True]
+    speed_error = (ts["v_x_estimated"] - ts["v_x"]).iloc[:-1]
+    assert np.sqrt((speed_error**2).mean()) < 0.5 * TYPICAL.speed_std
 
 
 def test_a_compensation_object_needs_no_estimator_and_the_plain_loop_is_unchanged():

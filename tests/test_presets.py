@@ -19,6 +19,7 @@ import presets  # noqa: E402 (the benchmarks' folder, added above)
     [], ["obstacles=dense", "plant=dynamic", "surface=table5"],
     ["asymmetry=asymmetric", "friction=0.3", "robot=paper_literal"],
     ["scenario=turn_test", "compensation=observer"], ["sensors=typical"],
+    ["sensors=typical", "estimator=kalman", "compensation=observer"],
 ])  # fmt: skip
 def test_presets_compose_what_hydra_composes(overrides):
     mine = presets.compose(overrides)
