@@ -140,15 +140,17 @@ def linearised(nominal: np.ndarray, speed: float, dt: float, substeps: int) -> n
     return a
 
 
-@njit(cache=True, error_model="numpy")
 def riccati(a: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """The prior covariance P of the steady Kalman filter of ``x' = A x + w``, ``z = x + v``
-    (cov w = Q, cov v = R): the fixed point of ``P = A (P - P (P + R)^-1 P) A' + Q``."""
-    p = q.copy()
+    (cov w = Q, cov v = R): the fixed point of ``P = A (P - P (P + R)^-1 P) A' + Q``, iterated
+    from Q (numpy; ``a`` ``(n, n)`` or a stack ``(m, n, n)``, solved together)."""
+    a = np.asarray(a, dtype=float)
+    p = np.broadcast_to(np.asarray(q, dtype=float), a.shape).copy()
+    at = np.swapaxes(a, -1, -2)
     for _ in range(_RICCATI_ITERATIONS):
         post = p - p @ np.linalg.solve(p + r, p)
-        new = a @ post @ a.T + q
-        new = 0.5 * (new + new.T)
+        new = a @ post @ at + q
+        new = 0.5 * (new + np.swapaxes(new, -1, -2))
         change = np.abs(new - p).max()
         p = new
         if change <= _RICCATI_TOL * max(np.abs(p).max(), 1e-300):
@@ -157,10 +159,12 @@ def riccati(a: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def steady_gain(a: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """``(n, n)`` the steady Kalman gain ``K = P (P + R)^-1`` of the model (see :func:`riccati`)."""
-    a, q, r = (np.ascontiguousarray(m, dtype=float) for m in (a, q, r))
+    """The steady Kalman gain ``K = P (P + R)^-1`` of the model (see :func:`riccati`), of the
+    shape of ``a``."""
+    r = np.asarray(r, dtype=float)
     p = riccati(a, q, r)
-    return np.linalg.solve((p + r).T, p.T).T
+    return np.swapaxes(np.linalg.solve(np.swapaxes(p + r, -1, -2), np.swapaxes(p, -1, -2)),
+                       -1, -2)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=256)
@@ -169,9 +173,9 @@ def _gain_table(nominal: bytes, substeps: int, dt: float, q: bytes, r: bytes) ->
     qm = np.frombuffer(q).reshape(N_ESTIMATED, N_ESTIMATED)
     rm = np.frombuffer(r).reshape(N_ESTIMATED, N_ESTIMATED)
     top = top_speed(vector)
-    table = np.empty((GAIN_SPEEDS, N_ESTIMATED, N_ESTIMATED))
-    for i, v in enumerate(np.linspace(0.0, top, GAIN_SPEEDS)):
-        table[i] = steady_gain(linearised(vector, float(v), dt, substeps), qm, rm)
+    models = np.stack([linearised(vector, float(v), dt, substeps)
+                       for v in np.linspace(0.0, top, GAIN_SPEEDS)])  # fmt: skip
+    table = steady_gain(models, qm, rm)
     table.flags.writeable = False
     return table
 
