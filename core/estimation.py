@@ -67,8 +67,9 @@ class EstimatorSettings:
     the raw measurement, the default).
 
     The process noise is what the nominal model does not know, as an unmodelled rate of
-    change of each state; the defaults were chosen on the symmetric and asymmetric robots
-    (benchmarks/bench_estimator.py, docs/controller.md "State estimation").
+    change of each state; the defaults were chosen on the shapes course, symmetric and
+    asymmetric robots, by the tracking error and the estimate's own error (docs/controller.md,
+    "State estimation"; benchmarks/bench_estimator.py measures them).
     """
 
     kind: str = "none"  # none | kalman
@@ -254,6 +255,8 @@ def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
     n = N_ESTIMATED
     top = row[E_TOP_SPEED]
     at = min(max(prior[dyn.VX], 0.0), top) / top * (GAIN_SPEEDS - 1)
+    if not math.isfinite(at):  # a diverging run: any gain, but an index inside the table
+        at = 0.0
     lo = min(int(math.floor(at)), GAIN_SPEEDS - 2)
     w = at - lo
     base0 = E_GAINS + lo * n * n

@@ -121,6 +121,22 @@ def test_fed_the_exact_states_of_a_symmetric_run_the_filter_stays_on_them():
     assert np.ptp(run.states[:, 0, dyn.PSI]) > 0.3
 
 
+def test_a_state_gone_non_finite_gives_a_non_finite_estimate_not_a_stray_read():
+    """A diverging run is reported as diverged: the gain lookup at a NaN speed stays inside
+    its table and the NaN goes on into the estimate."""
+    e = _experiment("obstacles=none", duration=1.0)
+    row = pack(KALMAN, TYPICAL, e.law.nominal, e.law.nominal_substeps, e.plant.dt)
+    nominal2 = np.ascontiguousarray(e.law.nominal).reshape(1, -1)
+    work = (np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((3, 6)))
+    for bad in (math.nan, math.inf):
+        last = np.array([0.0, 0.0, 0.0, bad, 0.0, 0.0])
+        state = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
+        estimate_state(1, row, state, last, np.array([0.0, 1.0]), np.zeros(4), False, 0.0,
+                       np.zeros((3, 4)), False, nominal2, e.law.nominal_substeps, e.plant.dt,
+                       *work)  # fmt: skip
+        assert not np.isfinite(state).all()
+
+
 @pytest.mark.parametrize(
     "overrides",
     [("asymmetry=symmetric",), ("asymmetry=asymmetric", "compensation=observer_integral")],
