@@ -32,6 +32,7 @@ from omegaconf import OmegaConf
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
@@ -238,6 +239,7 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
         scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
         seed=int(cfg.values["seed"]), sensors=SensorNoise(**cfg.group("sensors")),
         predictor=PredictorSettings(**cfg.group("predictor")),
+        estimator=EstimatorSettings(**cfg.group("estimator")),
         planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim,
                                                               traction))  # fmt: skip
 

@@ -18,6 +18,7 @@ from hydra.core.config_store import ConfigStore
 
 from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import MapSpec, SimSettings
 from ackermann.core.geometry import SHAPE_KEYS
 from ackermann.core.measurement import SensorNoise
@@ -86,6 +87,7 @@ PlantConfig = schema_of(PlantSettings)
 SimConfig = schema_of(SimSettings)
 ObstacleMapConfig = schema_of(MapSpec)
 CompensationConfig = schema_of(CompensationSettings)
+EstimatorConfig = schema_of(EstimatorSettings)
 NetworkConfig = schema_of(NetworkSettings)
 TrainSchema = schema_of(TrainSettings)
 SensorsSchema = schema_of(SensorNoise)
@@ -138,6 +140,7 @@ class SimulateConfig(RobotAndLawConfig):
     residual: ResidualConfig = field(default_factory=ResidualConfig)  # type: ignore[valid-type]
     compensation: CompensationConfig = field(default_factory=CompensationConfig)  # type: ignore[valid-type]
     predictor: PredictorConfig = field(default_factory=PredictorConfig)  # type: ignore[valid-type]
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)  # type: ignore[valid-type]
     friction: float = 0.8  # mu [-], Table 5
     seed: int = 0
     output: OutputConfig = field(default_factory=OutputConfig)
@@ -173,6 +176,7 @@ SCHEMAS: dict[str, type] = {
     "residual": ResidualConfig,
     "compensation": CompensationConfig,
     "predictor": PredictorConfig,
+    "estimator": EstimatorConfig,
     "data": DataConfig,
     "network": NetworkConfig,
     "train": TrainSchema,
@@ -191,6 +195,7 @@ CORE_CLASSES: dict[str, type] = {
     "residual": ResidualSettings,
     "compensation": CompensationSettings,
     "predictor": PredictorSettings,
+    "estimator": EstimatorSettings,
     "data": DataSettings,
     "network": NetworkSettings,
     "train": TrainSettings,

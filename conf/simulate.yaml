@@ -15,6 +15,7 @@ defaults:
   - residual: "off"          # off | on (the trained residual network corrects the commands)
   - compensation: none       # none | integral | observer | observer_integral | oracle
   - predictor: none          # none | known | identified (the law steers the state at arrival)
+  - estimator: none          # none | kalman (what the controller makes of the measurement)
   - override hydra/job_logging: ackermann  # <run dir>/<command>.log: what the run printed
   - _self_
 

@@ -19,6 +19,7 @@ import numpy as np
 from .closed_loop import run_closed_loop
 from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
+from .estimation import EstimatorSettings
 from .geometry import MapError, ObstacleMap, make_map
 from .measurement import SensorNoise
 from .params import (
@@ -224,6 +225,7 @@ class ClosedLoopExperiment:
     seed: int = 0
     sensors: SensorNoise = field(default_factory=SensorNoise)
     predictor: PredictorSettings = field(default_factory=PredictorSettings)
+    estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
 
     @classmethod
     def create(
@@ -246,6 +248,7 @@ class ClosedLoopExperiment:
         planning: Planner = plan,
         sensors: SensorNoise | None = None,
         predictor: PredictorSettings | None = None,
+        estimator: EstimatorSettings | None = None,
     ) -> ClosedLoopExperiment:
         """Assemble a run from parameter objects; the defaults are ``ackermann simulate``'s
         (``sim`` with the closed-loop scenario's ``CLOSED_LOOP_DURATION``).
@@ -260,6 +263,7 @@ class ClosedLoopExperiment:
             sensors: the noise on what the controller measures (default: none), drawn from
                 ``seed``.
             predictor: the tracking law's dead-time predictor (default: none).
+            estimator: what the controller makes of the measurement (default: none).
         Raises:
             ParameterError: an initial steering angle beyond the limit, a traction-aware
                 reference on a ground too slippery to plan on (``friction``); MapError: a
@@ -287,7 +291,8 @@ class ClosedLoopExperiment:
                    reference=planning(course, planner, sim, traction),
                    compensation=compensation or Compensation(), network=network,
                    seed=seed, sensors=sensors or SensorNoise(),
-                   predictor=predictor or PredictorSettings())  # fmt: skip
+                   predictor=predictor or PredictorSettings(),
+                   estimator=estimator or EstimatorSettings())  # fmt: skip
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
@@ -308,7 +313,8 @@ class ClosedLoopExperiment:
         run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
                               compensation=self.compensation, network=self.network,
                               sensors=self.sensors, seed=self.seed,
-                              predictor=self.predictor)  # fmt: skip
+                              predictor=self.predictor,
+                              estimator=self.estimator)  # fmt: skip
         elapsed = time.perf_counter() - t0
         return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
                                     self.scenario, elapsed)  # fmt: skip
