@@ -53,12 +53,14 @@ from presets import compose, experiment, load_network, markdown, shared
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation
 from ackermann.core.controller import TrackingLaw
+from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import ClosedLoopExperiment, pad_references
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, GroundParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import Plant
 from ackermann.core.population import run_population
+from ackermann.core.predictor import PredictorSettings
 from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.training_data import DataSettings, draw_asymmetry, plan_random_course
 
@@ -217,9 +219,11 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
 
 
 def evaluate(
-    map_name: str, asyms: list[AsymmetryParams], comp: Compensation, network, sensors: SensorNoise
-) -> np.ndarray:
-    """rms_error_steady of each robot (NaN where a run did not complete)."""
+    map_name: str, asyms: list[AsymmetryParams], comp: Compensation, network, sensors: SensorNoise,
+    extras: dict | None = None,
+) -> np.ndarray:  # fmt: skip
+    """rms_error_steady of each robot (NaN where a run did not complete); ``extras``: the
+    ``estimator`` and ``predictor`` of ClosedLoopExperiment.create."""
     overrides = [f"obstacles={map_name}", f"plant={PLANT}", f"sim.duration={DURATION}", *START]
     base = experiment(overrides)
     s = shared(compose(overrides))
@@ -227,7 +231,8 @@ def evaluate(
         base.obstacle_map, robot=s.robot, asymmetry=a, ground=GroundParams(), plant_kind=PLANT,
         sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains, scenario=base.scenario,
         compensation=comp, network=network, seed=i, sensors=sensors,
-        planning=lambda *_: base.reference) for i, a in enumerate(asyms)]  # fmt: skip
+        planning=lambda *_: base.reference, **(extras or {}))
+        for i, a in enumerate(asyms)]  # fmt: skip
     out = np.full(len(exps), np.nan)
     for delay in sorted({e.plant.delay_steps for e in exps}):
         group = [i for i, e in enumerate(exps) if e.plant.delay_steps == delay]
@@ -341,13 +346,23 @@ def main() -> None:
         tuning.append(table)
         print(f"\n## Tuning on {args.tune_courses} training courses, sensors={sensors_name}\n")
         print(markdown(table, digits=3))
-        methods: dict[str, list[tuple[Compensation, object]]] = {
+        shipped = compose(["compensation=observer"]).values["compensation"]
+        observer = Compensation(
+            source="observer", observer_time_constant=shipped["observer_time_constant"]
+        )
+        kalman = {"estimator": EstimatorSettings(kind="kalman")}
+        methods: dict[str, list[tuple]] = {
             "symmetric robot": [(Compensation(), None)],
             "none": [(Compensation(), None)],
             "integral": [(Compensation(integral_gain=0.3), None)],
-            "observer": [(Compensation(source="observer"), None)],
+            "observer": [(observer, None)],
             "observer (tuned)": [(tuned, None)],
-        }
+            "observer + estimator": [(observer, None, kalman)],
+            "observer + estimator + predictor (known)": [
+                (observer, None, {**kalman, "predictor": PredictorSettings(kind="known")})],
+            "observer + estimator + predictor (identified)": [
+                (observer, None, {**kalman, "predictor": PredictorSettings(kind="identified")})],
+        }  # fmt: skip
         for label in NETWORKS:
             if sensors.active and label not in NOISY:
                 continue
@@ -364,8 +379,9 @@ def main() -> None:
             errs: dict[str, np.ndarray] = {}
             for label, arms in methods.items():
                 pop = [AsymmetryParams()] * args.robots if label == "symmetric robot" else None
-                errs[label] = np.vstack([evaluate(map_name, pop or robots_cache, c, n, sensors)
-                                         for c, n in arms])  # fmt: skip
+                errs[label] = np.vstack([evaluate(map_name, pop or robots_cache, arm[0], arm[1],
+                                                  sensors, arm[2] if len(arm) > 2 else None)
+                                         for arm in arms])  # fmt: skip
                 for s, row in enumerate(errs[label]):
                     rows += [{"sensors": sensors_name, "map": map_name, "method": label,
                               "seed": s, "robot": i, "rms_error_steady": v}
@@ -413,7 +429,12 @@ def main() -> None:
     left = []
     for (sensors_name, map_name), part in per_robot.groupby(["sensors", "map"], sort=False):
         mean = part.groupby(["method", "robot"]).rms_error_steady.mean().unstack()
-        for method in ("observer", "observer (tuned)", "net: adaptive, 1-s target"):
+        for method in (
+            "observer",
+            "observer (tuned)",
+            "observer + estimator + predictor (identified)",
+            "net: adaptive, 1-s target",
+        ):
             ratio = mean.loc[method] / mean.loc["symmetric robot"]
             by_bin = ratio.groupby(bins.to_numpy(), observed=True).mean()
             left.append(

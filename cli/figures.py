@@ -871,6 +871,12 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
     keys in ``log``; the best trial ringed). ``trials``: ``number``, ``objective`` (NaN: not
     finished) and one list per key."""
     plt = _pyplot()
+    from matplotlib.ticker import (  # noqa: PLC0415 (matplotlib only inside figures)
+        FuncFormatter,
+        LogLocator,
+        NullFormatter,
+    )
+
     number = np.asarray(trials["number"], dtype=float)
     value = np.asarray(trials["objective"], dtype=float)
     done = np.isfinite(value)
@@ -901,7 +907,15 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
         ax.set_xlabel(f"{key} [{units.get(key, '-')}]")
         if key in log:  # searched log-uniformly: the values spread evenly on a log axis
             ax.set_xscale("log")
+            # plain numbers at the decades and at 2 and 5 between them (no crowded 2x10^0)
+            ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(y_label)
+    finite = value[done & np.isfinite(value)]
+    if finite.size and finite.min() > 0 and finite.max() > 20 * np.median(finite):
+        for ax in flat[:panels]:  # a few bad trials would flatten the rest: log objective
+            ax.set_yscale("log")
     for ax in flat[panels:]:
         ax.set_visible(False)
     return fig

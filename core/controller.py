@@ -51,9 +51,9 @@ LAWS = ("sideslip", "paper")  # G_LAW: 0 = the sideslip dynamics, 1 = the paper'
 class ControllerGains:
     """Gains of the tracking law (position loop at the CG, steering-angle loop)."""
 
-    kp: float = 1.44  # [1/s^2] position gain (omega_n = 1.2 rad/s)
-    kd: float = 2.4  # [1/s] velocity gain (zeta = 1)
-    k_steer: float = 10.0  # [1/s] steering-angle loop: u1 = k_steer (delta_des - delta)
+    kp: float = 7.8  # [1/s^2] position gain (omega_n = 2.8 rad/s; tuned, docs/controller.md)
+    kd: float = 5.6  # [1/s] velocity gain (zeta = 1.0)
+    k_steer: float = 4.9  # [1/s] steering-angle loop (the paper's law: 10)
     min_speed: float = 0.1  # [m/s] floor under V where it divides (at standstill)
     steer_use: float = 0.9  # share of the steering limit the law may ask for
     max_acceleration: float = 1.5  # [m/s^2] bound on |p''_des| (a tracker's comfort limit)

@@ -10,6 +10,7 @@ import pytest
 from conftest import make_plant
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.linalg import expm
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
@@ -46,12 +47,17 @@ def _run(kind, ref_fn, duration, **initial):
 
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
 def test_converges_onto_a_straight_line_from_an_offset(kind):
-    run, err = _run(kind, straight, 20.0, y=0.3, v_x=0.6)
-    assert err[0] == pytest.approx(0.3)
-    assert err[-500:].max() < 1e-3  # last 5 s
-    # the decay is that of e'' + kd e' + kp e = 0 (omega_n = 1.2, zeta = 1) to within lag:
-    # after 8 s, (1 + w t) e^(-w t) = 7e-4 of the start; allow the actuators a factor 5
-    assert err[800] < 5 * 0.3 * (1 + 1.2 * 8) * math.exp(-1.2 * 8)
+    run, err = _run(kind, straight, 20.0, y=0.1, v_x=0.6)
+    assert err[0] == pytest.approx(0.1)
+    assert err[-500:].max() < 1e-4  # last 5 s
+    # the decay is that of e'' + kd e' + kp e = 0 from e = 0.1, e' = 0 (the 0.1 m offset keeps
+    # kp e under the acceleration bound): the solution by the matrix exponential, to within
+    # the steering servo's lag and the held commands
+    gains = ControllerGains()
+    a = np.array([[0.0, 1.0], [-gains.kp, -gains.kd]])
+    for t in (1.0, 2.0, 3.0):
+        analytic = (expm(a * t) @ [0.1, 0.0])[0]
+        assert err[round(t / 0.01)] == pytest.approx(analytic, rel=0.25)
 
 
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])

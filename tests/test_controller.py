@@ -20,7 +20,8 @@ ROBOT = RobotParams()
 NOMINAL = pack_parameters(ROBOT, AsymmetryParams(), GroundParams(0.8))
 L, LR = ROBOT.wheelbase, ROBOT.wheelbase * ROBOT.distance_ratio
 SIDESLIP = ControllerGains().pack()
-PAPER = ControllerGains(law="paper").pack()
+PAPER_FL = ControllerGains(kp=1.44, kd=2.4, k_steer=10.0, law="paper")  # controller=paper_fl
+PAPER = PAPER_FL.pack()
 
 
 def cg_motion(vx: float, delta0: float, rate: float, t_end: float):
@@ -81,7 +82,7 @@ def test_the_papers_law_leads_the_sideslip_on_a_clothoid():
     assert lead == pytest.approx(LR / (vx / math.cos(math.atan(LR / L * math.tan(state[4]))))
                              * rate, rel=0.15)  # fmt: skip
     u1_paper, _, _ = track(state, ref, NOMINAL, PAPER)
-    assert u1_paper == pytest.approx(ControllerGains().k_steer * lead)
+    assert u1_paper == pytest.approx(PAPER_FL.k_steer * lead)
     assert abs(u1_paper - rate) > 0.5 * rate  # k_steer x lead (2 delta' here), not delta'
 
 
@@ -137,7 +138,7 @@ def clothoid_run(law: ControllerGains, duration: float = 6.0):
 
 def test_in_closed_loop_the_sideslip_law_stays_on_a_clothoid_the_papers_law_leaves():
     err_new = clothoid_run(ControllerGains())
-    err_paper = clothoid_run(ControllerGains(law="paper"))
+    err_paper = clothoid_run(PAPER_FL)
     assert err_new.max() < 2e-5  # 3.4 um: the servo's 10 ms lag and the held commands
     assert err_paper.max() > 1e-3  # 5.3 mm: the lead of about lr / V it ignores
 

@@ -175,7 +175,9 @@ def test_under_noise_the_estimate_is_far_closer_to_the_true_state_than_the_measu
 
 
 def test_the_filter_lowers_the_tracking_error_noise_adds_on_the_symmetric_robot():
-    e = _experiment("compensation=observer", duration=40.0)
+    # without the observer: the shipped observer (0.44 s) low-passes the same noise on its
+    # own, and with it the filter takes 16% off what noise adds (35% here)
+    e = _experiment(duration=40.0)
     exact = _run(e).states
     noisy = _run(e, sensors=TYPICAL).states
     filtered = _run(e, sensors=TYPICAL, estimator=KALMAN).states

@@ -34,7 +34,7 @@ def test_network_hook_and_training_data_give_the_recorded_arrays(case):
     "perturbation",
     [
         "robot.mass=1.41765",  # 1e-4 of the 1.4175 kg robot (moves a metric by 2.7e-5)
-        "controller.kp=1.4400144",  # 1e-5 of the default 1.44 1/s^2 (2.0e-5)
+        "controller.kp=7.800078",  # 1e-5 of the default 7.8 1/s^2
         "asymmetry.steer_misalignment_deg=0.0001",  # a ten-thousandth of a degree
     ],
 )

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from ackermann.cli import tune
 from ackermann.cli.app import app
 from ackermann.cli.errors import UsageError
+from ackermann.core.controller import ControllerGains
 from ackermann.core.params import ParameterError
 from ackermann.core.tuning import check_statistic, objective, penalized
 
@@ -130,7 +131,7 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     summary = pd.read_csv(run_dir / "summary.csv").set_index("config")
     best = trials.loc[trials["objective"].idxmin()]
     assert summary.loc["tuned", "controller.kp"] == pytest.approx(best["controller.kp"])
-    assert summary.loc["default", "controller.kp"] == pytest.approx(1.44)
+    assert summary.loc["default", "controller.kp"] == pytest.approx(ControllerGains().kp)
     tuned = yaml.safe_load((run_dir / "controller" / "tuned.yaml").read_text())
     defaults = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["controller"]
     assert set(tuned) == set(defaults)  # the whole group

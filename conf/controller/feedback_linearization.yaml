@@ -1,8 +1,9 @@
 # Tracking law (core/controller.py, docs/controller.md): flatness feedforward + feedback
 # linearization at the CG, designed on the nominal symmetric model.
-kp: 1.44          # [1/s^2] position gain (omega_n = 1.2 rad/s)
-kd: 2.4           # [1/s] velocity gain (zeta = 1)
-k_steer: 10.0     # [1/s] steering-angle loop
+kp: 7.8           # [1/s^2] position gain (omega_n = 2.8 rad/s); kp, kd, k_steer tuned:
+                  # benchmarks/tune_defaults.sh (docs/controller.md)
+kd: 5.6           # [1/s] velocity gain (zeta = 1.0)
+k_steer: 4.9      # [1/s] steering-angle loop around the intended angle
 min_speed: 0.1    # [m/s] floor under V where the law divides by it
 steer_use: 0.9    # share of the steering limit the law may ask for
 max_acceleration: 1.5   # [m/s^2] bound on the demanded acceleration |p''_des|
