@@ -354,7 +354,7 @@ def main() -> None:
         methods: dict[str, list[tuple]] = {
             "symmetric robot": [(Compensation(), None)],
             "none": [(Compensation(), None)],
-            "integral": [(Compensation(integral_gain=0.3), None)],
+            "integral": [(Compensation(integral_gain=shipped["integral_gain"]), None)],
             "observer": [(observer, None)],
             "observer (tuned)": [(tuned, None)],
             "observer + estimator": [(observer, None, kalman)],

@@ -27,3 +27,18 @@ ackermann tune \
   'asymmetry.drive_torque_right=interval(0.8,1.2)' \
   'asymmetry.rear_stiffness_right=interval(0.6,1.0)' \
   --robots 64 --trials 100 --holdout 200 "hydra.run.dir=${1:-results/tune/defaults}"
+
+# Integral action's k_i for those gains (compensation=integral, the same robots; 20 trials):
+# best 3.50 (trial 12), held out at 3.45 mm against 5.09 mm with the 0.3 chosen for the
+# paper-era gains; shipped as 3.5 in every compensation preset.
+ackermann tune \
+  --search compensation.integral_gain='tag(log,interval(0.1,10))' \
+  'obstacles=choice(shapes,dense)' 'plant=choice(kinematic,dynamic)' \
+  sensors=typical estimator=kalman compensation=integral \
+  'asymmetry.steer_misalignment_deg=interval(-2,2)' \
+  'asymmetry.steer_dead_time=interval(0,0.08)' \
+  'asymmetry.steer_time_constant_right=interval(0.01,0.1)' \
+  'asymmetry.steer_gain_right=interval(0.7,1.0)' \
+  'asymmetry.drive_torque_right=interval(0.8,1.2)' \
+  'asymmetry.rear_stiffness_right=interval(0.6,1.0)' \
+  --robots 64 --trials 20 --holdout 200 "hydra.run.dir=${2:-results/tune/integral}"

@@ -43,15 +43,15 @@ N_SETTINGS = 10
 class CompensationSettings:
     """The classical compensation a run asks for (the ``compensation`` config group).
 
-    The defaults were chosen on random courses the evaluation never uses
-    (benchmarks/tune_compensation.py); ``integral_gain`` acts only in the kinds with integral
-    action, ``observer_time_constant`` only in the observer kinds.
+    The defaults were tuned with the tracking law's gains on training robots the evaluation
+    never uses (benchmarks/tune_defaults.sh); ``integral_gain`` acts only in the kinds with
+    integral action, ``observer_time_constant`` only in the observer kinds.
     """
 
     kind: str = "none"  # none | integral | observer | observer_integral | oracle
-    integral_gain: float = 0.3  # k_i [1/s^3] of the kinds with integral action
+    integral_gain: float = 3.5  # k_i [1/s^3] of the kinds with integral action (tuned)
     integral_limit: float = 0.3  # [m s] clamp on each integral of the position error
-    observer_time_constant: float = 3.0  # [s] low-pass of the disturbance observer
+    observer_time_constant: float = 0.44  # [s] low-pass of the disturbance observer (tuned)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:

@@ -235,8 +235,8 @@ def test_closed_loop_is_the_default_and_completes_the_course(results):
 
 
 def test_a_collision_ends_the_run_and_says_when(results):
-    out = runner.invoke(app, ["simulate", "obstacles=dense", "sim.duration=20",
-                              "asymmetry.steer_misalignment_deg=10"])  # fmt: skip
+    misaligned = ["controller=paper_fl", "asymmetry.steer_misalignment_deg=10"]  # it collides
+    out = runner.invoke(app, ["simulate", "obstacles=dense", "sim.duration=20", *misaligned])
     assert out.exit_code == 0, out.output
     assert "collided: goal NOT reached" in out.output and "where the run ended" in out.output
     run_dir = _only_run_dir(results)

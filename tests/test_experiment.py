@@ -112,6 +112,9 @@ def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
 # --- how a run ends -----------------------------------------------------------------------------
 
 
+PAPER_MISALIGNED = ("controller=paper_fl", "asymmetry.steer_misalignment_deg=10")
+
+
 def _closed_loop(*overrides: str):
     setup = build_simulation(compose("simulate", ["obstacles=dense", "sim.duration=40",
                                                   *overrides]))  # fmt: skip
@@ -120,13 +123,13 @@ def _closed_loop(*overrides: str):
 
 
 def test_a_collision_ends_the_run_at_first_contact():
-    """A 10-degree misalignment drives the robot into an obstacle of `dense`: the run ends at
-    the first sample whose footprint overlaps it, and says so."""
-    through = _closed_loop("asymmetry.steer_misalignment_deg=10",
-                           "scenario.stop_at_collision=false").run()  # fmt: skip
+    """Under the paper's law a 10-degree misalignment drives the robot into an obstacle of
+    `dense` (the sideslip law holds it clear): the run ends at the first sample whose
+    footprint overlaps it, and says so."""
+    through = _closed_loop(*PAPER_MISALIGNED, "scenario.stop_at_collision=false").run()
     contact = int(np.argmax(through.clearance < 0))
     assert contact > 0 and through.metrics["collisions"] >= 1
-    stopped = _closed_loop("asymmetry.steer_misalignment_deg=10").run()
+    stopped = _closed_loop(*PAPER_MISALIGNED).run()
     m = stopped.metrics
     assert len(stopped.run.t) == contact + 1  # the robot stops there
     assert stopped.clearance[-1] < 0 <= stopped.clearance[:-1].min()
@@ -167,7 +170,7 @@ def test_a_run_that_ended_at_a_contact_does_not_diverge_after_it():
     from ackermann.core.rollout import Trajectory
     from ackermann.core.scenarios import Diverged, evaluate_closed_loop
 
-    exp = _closed_loop("asymmetry.steer_misalignment_deg=10")
+    exp = _closed_loop(*PAPER_MISALIGNED)
     run = run_closed_loop(exp.plant, exp.law, exp.initial_state(), exp.references())
     contact = len(exp.run().run.t) - 1
     states = run.states.copy()

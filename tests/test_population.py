@@ -49,8 +49,12 @@ POINTS = [
     ["robot.mass=1.6", "controller.kp=2.0"],
     ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2", "seed=2"],
     ["asymmetry.steer_misalignment_deg=1.0", "asymmetry.rear_stiffness_right=0.7"],
-    ["asymmetry.steer_misalignment_deg=10"],  # it hits an obstacle: the run ends there
-    ["asymmetry.steer_misalignment_deg=10", "scenario.stop_at_collision=false"],
+    ["controller=paper_fl", "asymmetry.steer_misalignment_deg=10"],  # two groups hit an obstacle
+    [
+        "controller=paper_fl",
+        "asymmetry.steer_misalignment_deg=10",
+        "scenario.stop_at_collision=false",
+    ],
 ]
 
 

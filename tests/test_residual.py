@@ -211,8 +211,11 @@ def test_integral_action_removes_a_steady_offset():
     biased = make_plant("kinematic", AsymmetryParams(steer_misalignment_deg=2.0))
     initial = biased.initial_state(1, v_x=0.6)
     e_biased = _steady_rms(run_closed_loop(biased, LAW, initial, refs), refs, 20.0)
+    # k_i = 0.4 k_p: the integral's own pole near k_i / k_p = 0.4 1/s, well below the
+    # position loop's (s^3 + k_d s^2 + k_p s + k_i stable: k_d k_p > k_i)
+    ki = 0.4 * ControllerGains().kp
     run = run_closed_loop(
-        biased, LAW, initial, refs, compensation=Compensation(integral_gain=0.6, integral_limit=1.0)
+        biased, LAW, initial, refs, compensation=Compensation(integral_gain=ki, integral_limit=1.0)
     )
     assert _steady_rms(run, refs, 20.0) < 0.1 * e_biased
 
@@ -285,14 +288,18 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     applied = np.zeros((refs.shape[1] - 1, 1, 2))
     filtered = np.zeros(4)
     alpha = DT / (tau + DT)
+    intended = np.array([np.nan])  # the law's memory, as the compiled loop keeps it
 
     def hook(k, states, references, commands):
+        # the plain law's commands from this twin's own memory (the loop's memory follows
+        # its plain commands, the compiled loop's the corrected ones)
+        plain_u1, plain_u2, _ = track(states[0], references[0], NOMINAL, GAINS, intended[0])
         feats = np.empty(len(names))
         features_at(
             states[0],
             references[0],
-            commands[0, 0],
-            commands[0, 1],
+            plain_u1,
+            plain_u2,
             applied,
             k,
             0,
@@ -309,17 +316,19 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
         )
         corrected = states[0].copy()
         corrected[dyn.DELTA] -= d_delta
-        u1, u2, _ = track(corrected, references[0], NOMINAL, GAINS)
+        u1, u2, intended[0] = track(corrected, references[0], NOMINAL, GAINS, intended[0])
         u = np.array([u1, u2 + du2])
         u[0] = np.clip(u[0], -NOMINAL[dyn.P_MAX_STEER_CMD], NOMINAL[dyn.P_MAX_STEER_CMD])
         u[1] = np.clip(u[1], 0.0, NOMINAL[dyn.P_MAX_VOLTAGE])
         applied[k, 0] = u
+        own[k, 0] = u - [plain_u1, plain_u2]  # the correction against this twin's plain law
         return (u - commands[0])[None]
 
+    own = np.zeros_like(applied)
     slow = run_closed_loop(plant, LAW, initial, refs, correction=hook)
     assert np.abs(fast.corrections).max() > 1e-3
     np.testing.assert_allclose(fast.states, slow.states, atol=1e-10)
-    np.testing.assert_allclose(fast.corrections, slow.corrections, atol=1e-10)
+    np.testing.assert_allclose(fast.corrections, own, atol=1e-10)
 
 
 def straight_reference(speed=0.6, duration=30.0, dt=DT):

@@ -85,7 +85,7 @@ def test_the_two_former_drifts_have_one_value():
     sim_cfg = compose("simulate", ["compensation=integral"])
     assert sim_cfg.compensation.integral_limit == Compensation().integral_limit == 0.3
     built = Compensation.from_settings(CompensationSettings(kind="integral"), ResidualSettings())
-    assert built == Compensation(integral_gain=0.3, integral_limit=0.3)
+    assert built == Compensation(integral_gain=3.5, integral_limit=0.3)
 
 
 def test_from_settings_maps_kinds_to_sources():
@@ -97,6 +97,6 @@ def test_from_settings_maps_kinds_to_sources():
     assert Compensation.from_settings(CompensationSettings(kind="observer"), residual
                                       ).integral_gain == 0.0  # fmt: skip
     net = Compensation.from_settings(CompensationSettings(kind="integral"), residual, network=True)
-    assert (net.source, net.integral_gain) == ("network", 0.3)
+    assert (net.source, net.integral_gain) == ("network", 3.5)
     with pytest.raises(ValueError, match="with the network use none or integral"):
         Compensation.from_settings(CompensationSettings(kind="oracle"), residual, network=True)

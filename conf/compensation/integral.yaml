@@ -1,8 +1,8 @@
 # Integral action: the tracking law's acceleration demand gets k_i times the integral of the
 # position error, integrated in the robot's frame (PID on the linearized double integrator,
-# stable for k_i < kp kd = 3.46). Gains chosen on random courses, not the evaluation maps
-# (benchmarks/tune_compensation.py, docs/residual.md).
+# stable for k_i < kp kd = 43.7). k_i tuned with the law's gains on training robots, not the
+# evaluation's (benchmarks/tune_defaults.sh; 0.3 with the paper-era gains).
 kind: integral
-integral_gain: 0.3      # k_i [1/s^3]
+integral_gain: 3.5      # k_i [1/s^3]
 integral_limit: 0.3     # [m s] clamp on each integral (anti-windup)
-observer_time_constant: 3.0
+observer_time_constant: 0.44

@@ -1,5 +1,5 @@
 # No classical compensation (the paper's controller as it is).
 kind: none
-integral_gain: 0.3            # k_i [1/s^3], used by the kinds with integral action
+integral_gain: 3.5            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
-observer_time_constant: 3.0
+observer_time_constant: 0.44

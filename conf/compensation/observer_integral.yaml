@@ -1,5 +1,5 @@
 # Disturbance observer and integral action together.
 kind: observer_integral
-integral_gain: 0.3
+integral_gain: 3.5
 integral_limit: 0.3
-observer_time_constant: 3.0
+observer_time_constant: 0.44
