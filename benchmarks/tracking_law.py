@@ -17,7 +17,9 @@ import numpy as np
 import pandas as pd
 from presets import experiment, markdown
 
-LAWS = {"sideslip": [], "paper": ["controller=paper_fl"]}
+# the paper's law with integral action at the k_i chosen for its gains (3.5, the tuned law's,
+# is above its stability bound kp kd = 3.46 and refused)
+LAWS = {"sideslip": [], "paper": ["controller=paper_fl", "compensation.integral_gain=0.3"]}
 STEADY_START = 5.0
 
 

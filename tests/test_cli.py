@@ -358,6 +358,20 @@ def test_a_run_directory_that_holds_a_run_is_refused(tmp_path):
     assert not (target / "FAILED").exists()
 
 
+def test_integral_action_above_the_loops_stability_bound_is_refused(results):
+    """k_i >= kp kd makes s^3 + kd s^2 + kp s + ki unstable (Routh): the tuned k_i (3.5) with
+    the paper's gains (kp kd = 1.44 x 2.4 = 3.456) is refused before anything runs."""
+    out = runner.invoke(app, ["simulate", "controller=paper_fl", "compensation=integral"])
+    assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
+    assert out.output.startswith("ackermann simulate: compensation.integral_gain must be below "
+                                 "controller.kp x controller.kd = 3.456 (got 3.5)")  # fmt: skip
+    assert not results.exists() or not any(results.rglob("metrics.csv"))
+    ok = runner.invoke(app, ["simulate", "controller=paper_fl", "compensation=integral",
+                             "compensation.integral_gain=0.3", "sim.duration=2",
+                             "obstacles=none", "output.figures=false"])  # fmt: skip
+    assert ok.exit_code == 0, ok.output
+
+
 def test_empty_or_unusable_result_locations_are_refused(tmp_path, monkeypatch):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
