@@ -22,7 +22,7 @@ Ranges, for a small robot like the paper's (1.4 kg, 0.25 m wheelbase, a hobby se
 
 Run: ``python benchmarks/asymmetry_attribution.py [--samples 64]`` (about 5 minutes on 2
 cores at 64); prints Markdown tables and writes ``results/benchmarks/asymmetry_attribution/``
-(each sweep, ``sobol.csv``, ``one_at_a_time.csv``).
+(each sweep, ``sobol.csv``, ``one_at_a_time.csv``, ``by_dead_time.csv``).
 """
 
 from __future__ import annotations
@@ -87,6 +87,23 @@ def one_at_a_time() -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+LIMIT_CYCLE = 0.1  # [m/s^2] a_lat_oscillation of a limit cycle (benchmarks/limit_cycle.py)
+
+
+def by_dead_time(out: Path) -> pd.DataFrame:
+    """Per course and drawn dead time: the median steady error and the robots whose lateral
+    acceleration oscillates as in a limit cycle, from each sweep's summary.csv."""
+    rows = []
+    for m, plant in COURSES:
+        summary = pd.read_csv(out / f"sobol-{m}-{plant}" / "summary.csv")
+        for dead, group in summary.groupby("asymmetry.steer_dead_time"):
+            rows.append({"map": m, "plant": plant, "dead_time": dead,
+                         "median_rms_error_steady_mm": 1e3 * group.rms_error_steady.median(),
+                         "cycling": int((group.a_lat_oscillation > LIMIT_CYCLE).sum()),
+                         "robots": len(group)})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=64, help="Sobol base samples N per course")
@@ -109,6 +126,15 @@ def main() -> None:
     print("\n## One at a time: each mechanism alone, rms_error_steady / the symmetric robot's\n")
     wide = oat.pivot_table(index="mechanism", columns=["map", "plant"], values="ratio",
                            sort=False)  # fmt: skip
+    wide.columns = [f"{m} {p}" for m, p in wide.columns]
+    print(markdown(wide.reset_index(), digits=2))
+    dead = by_dead_time(out)
+    dead.to_csv(out / "by_dead_time.csv", index=False)
+    print(f"\n## By dead time: robots in a limit cycle (a_lat_oscillation > {LIMIT_CYCLE} "
+          "m/s^2) of those drawn\n")  # fmt: skip
+    dead["cell"] = dead.cycling.astype(str) + " / " + dead.robots.astype(str)
+    wide = dead.pivot_table(index="dead_time", columns=["map", "plant"], values="cell",
+                            aggfunc="first")  # fmt: skip
     wide.columns = [f"{m} {p}" for m, p in wide.columns]
     print(markdown(wide.reset_index(), digits=2))
     print(f"\nwritten: {out}")

@@ -5,11 +5,13 @@ no-slip plant and the ``shapes`` course.
 A run is in a limit cycle when its ``a_lat_oscillation`` (the RMS of the body-lateral
 acceleration about its 0.5-s centred moving average over the steady window, 5 s to arrival)
 exceeds ``THRESHOLD`` = 0.1 m/s^2: ten times the symmetric robot's (0.006 m/s^2 with the
-sideslip law, 0.010 with the paper's), and below the 0.7-1.6 m/s^2 of the runs that visibly
-oscillate. The steering angle's RMS about its 0.1-s and 0.5-s moving averages is listed too.
+sideslip law, 0.010 with the paper's), and below the 0.5-1.6 m/s^2 of the runs that visibly
+oscillate (the largest steady run below it: 0.068 m/s^2). The steering angle's RMS about its
+0.1-s and 0.5-s moving averages is listed too.
 
-Run: ``python benchmarks/limit_cycle.py [--law sideslip|paper|both]`` (about 5 minutes a law on
-2 cores). Prints the grid as Markdown; writes ``results/benchmarks/limit_cycle.csv``.
+Run: ``python benchmarks/limit_cycle.py [--law sideslip|paper|both]`` (about a minute for both
+laws on 2 cores once the kernels are compiled). Prints the grid as Markdown; writes
+``results/benchmarks/limit_cycle.csv``.
 """
 
 from __future__ import annotations
