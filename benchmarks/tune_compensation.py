@@ -1,5 +1,8 @@
-"""How the compensation defaults were chosen, on courses the ablation never uses: random
-courses of the training-data generator (another seed), never the shapes or dense maps.
+"""A grid over the compensation's filter and integral gains, on courses the ablation never
+uses: random courses of the training-data generator (another seed), never the shapes or dense
+maps. It chose the defaults for the paper-era gains (3-s filter, k_i 0.3 s^-3); the shipped
+ones (observer 0.44 s, k_i 3.5 s^-3) are tuned with the law's gains by ``ackermann tune``
+(benchmarks/tune_defaults.sh). The residual network's filter (3 s) is still this grid's.
 
 - The low-pass time constant of the residual estimate (``residual.filter_time_constant``,
   ``compensation.observer_time_constant``), for the oracle (a perfect network) and the
