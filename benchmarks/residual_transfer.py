@@ -281,7 +281,11 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
     plt.rcParams.update({"font.size": 8})
     # the figure's own dpi from the start: the layout is solved once, at the size it is saved
     fig, axes = plt.subplots(1, 2, figsize=(10.0, 5.0), layout="constrained", dpi=200)
-    ticks = [5, 10, 20, 50, 100, 200, 500]
+    # a log axis from a decade below the smallest interval to room for the notes
+    left = 10.0 ** np.floor(np.log10(max(summary["low_mm"].min(), 1e-3)))
+    room = 20.0 if (summary["not_completed"] > 0).any() else 2.0
+    right = room * summary["high_mm"].max()
+    ticks = [t for t in (0.1, 0.3, 1, 3, 10, 30, 100, 300, 1000) if left <= t <= right]
     for ax, sensors in zip(axes, SENSORS, strict=True):
         mine = summary[summary.sensors == sensors]
         methods = list(dict.fromkeys(mine.method))
@@ -301,10 +305,10 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
         ax.set_yticks(np.arange(len(methods)), methods, fontsize=7)
         ax.invert_yaxis()
         ax.set_xscale("log")
-        ax.set_xlim(5, 1000)  # room for the "did not complete" notes
+        ax.set_xlim(left, right)  # room for the "did not complete" notes
         ax.xaxis.set_major_locator(FixedLocator(ticks))
         ax.xaxis.set_minor_locator(NullLocator())
-        ax.set_xticks(ticks, [str(t) for t in ticks], fontsize=8)
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=8)
         ax.set_xlabel("steady RMS tracking error [mm] (log scale)", fontsize=8)
         ax.set_title(f"sensors={sensors}", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
