@@ -30,9 +30,11 @@ def configurations() -> list[list[str]]:
         [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}"]
         for m, p, a, c in itertools.product(maps, plants, asymmetries, kinds)
     ]
-    paper_law = [  # the paper's law, which reproduces the paper's figures
+    paper_law = [  # the paper's law, which reproduces the paper's figures, with the
+        # observer of its era (3 s): these runs are the earlier recordings of the default
         [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}",
-         "controller=paper_fl"]
+         "controller=paper_fl", *(["compensation.observer_time_constant=3.0"]
+                                  if c == "observer" else [])]
         for m, p, a, c in itertools.product(maps, plants, ["symmetric", "asymmetric"],
                                             ["none", "observer"])
     ]  # fmt: skip
@@ -70,7 +72,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     old = json.loads(args.file.read_text()) if args.file.is_file() else {}
-    runs, extra = dict(old.get("runs", {})), dict(old.get("extra", {}))
+    # a whole recording holds the current cases only; --only keeps the others as recorded
+    runs = dict(old.get("runs", {})) if args.only else {}
+    extra = dict(old.get("extra", {})) if args.only else {}
     cases = [" ".join(c) for c in configurations()]
     unknown = [c for c in args.only if c not in cases and c not in golden.EXTRA_CASES]
     if unknown:
