@@ -5,9 +5,9 @@ Run: ``python benchmarks/bench_tune.py [--trials 50] [--robots 64] [--holdout 20
 [EXTRA OVERRIDES]``. It runs the command a user types, in a fresh process, into a temporary
 results root:
 
-    ackermann tune --search controller.kp='interval(0.5,4)'
+    ackermann tune --search controller.kp='tag(log,interval(1,20))'
         --search controller.kd='tag(log,interval(1,20))'
-        --search controller.k_steer='interval(4,20)'
+        --search controller.k_steer='tag(log,interval(2,20))'
         'asymmetry.steer_gain_right=interval(0.8,1)'
         'asymmetry.steer_misalignment_deg=interval(-2,2)'
 
@@ -28,9 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
-SEARCH = ["--search", "controller.kp=interval(0.5,4)",
+SEARCH = ["--search", "controller.kp=tag(log,interval(1,20))",
           "--search", "controller.kd=tag(log,interval(1,20))",
-          "--search", "controller.k_steer=interval(4,20)"]  # fmt: skip
+          "--search", "controller.k_steer=tag(log,interval(2,20))"]  # fmt: skip
 POPULATION = ["asymmetry.steer_gain_right=interval(0.8,1)",
               "asymmetry.steer_misalignment_deg=interval(-2,2)"]  # fmt: skip
 
