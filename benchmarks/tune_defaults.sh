@@ -11,21 +11,25 @@
 # k_steer in [2, 30] the same study's best (trial 89: kp 10.35, kd 6.94, k_steer 3.98,
 # tau 1.37) holds out at 2.86 mm, 1.3% better, and the optimum is flat from kp 6 to 20
 # (docs/img/tune.png). The shipped gains are the lower-bandwidth pair: the same error at
-# less bandwidth (ω_n 2.8 against 3.2 rad/s).
+# less bandwidth (ω_n 2.8 against 3.2 rad/s). The study behind the shipped values ran as
+# --trials 50 and then `ackermann tune --resume RUN_DIR --trials 100`; a study run straight to
+# 100 trials may pick another point of the same flat optimum.
 set -euo pipefail
+POPULATION=(
+  'obstacles=choice(shapes,dense)' 'plant=choice(kinematic,dynamic)'
+  'asymmetry.steer_misalignment_deg=interval(-2,2)'
+  'asymmetry.steer_dead_time=interval(0,0.08)'
+  'asymmetry.steer_time_constant_right=interval(0.01,0.1)'
+  'asymmetry.steer_gain_right=interval(0.7,1.0)'
+  'asymmetry.drive_torque_right=interval(0.8,1.2)'
+  'asymmetry.rear_stiffness_right=interval(0.6,1.0)'
+)
 ackermann tune \
   --search controller.kp='tag(log,interval(0.5,8))' \
   --search controller.kd='tag(log,interval(1,10))' \
   --search controller.k_steer='tag(log,interval(3,30))' \
   --search compensation.observer_time_constant='tag(log,interval(0.1,5))' \
-  'obstacles=choice(shapes,dense)' 'plant=choice(kinematic,dynamic)' \
-  sensors=typical estimator=kalman compensation=observer \
-  'asymmetry.steer_misalignment_deg=interval(-2,2)' \
-  'asymmetry.steer_dead_time=interval(0,0.08)' \
-  'asymmetry.steer_time_constant_right=interval(0.01,0.1)' \
-  'asymmetry.steer_gain_right=interval(0.7,1.0)' \
-  'asymmetry.drive_torque_right=interval(0.8,1.2)' \
-  'asymmetry.rear_stiffness_right=interval(0.6,1.0)' \
+  "${POPULATION[@]}" sensors=typical estimator=kalman compensation=observer \
   --robots 64 --trials 100 --holdout 200 "hydra.run.dir=${1:-results/tune/defaults}"
 
 # Integral action's k_i for those gains (compensation=integral, the same robots; 20 trials):
@@ -33,12 +37,5 @@ ackermann tune \
 # paper-era gains; shipped as 3.5 in every compensation preset.
 ackermann tune \
   --search compensation.integral_gain='tag(log,interval(0.1,10))' \
-  'obstacles=choice(shapes,dense)' 'plant=choice(kinematic,dynamic)' \
-  sensors=typical estimator=kalman compensation=integral \
-  'asymmetry.steer_misalignment_deg=interval(-2,2)' \
-  'asymmetry.steer_dead_time=interval(0,0.08)' \
-  'asymmetry.steer_time_constant_right=interval(0.01,0.1)' \
-  'asymmetry.steer_gain_right=interval(0.7,1.0)' \
-  'asymmetry.drive_torque_right=interval(0.8,1.2)' \
-  'asymmetry.rear_stiffness_right=interval(0.6,1.0)' \
+  "${POPULATION[@]}" sensors=typical estimator=kalman compensation=integral \
   --robots 64 --trials 20 --holdout 200 "hydra.run.dir=${2:-results/tune/integral}"
