@@ -6,8 +6,8 @@ ones (observer 0.44 s, k_i 3.5 s^-3) are tuned with the law's gains by ``ackerma
 
 - The low-pass time constant of the residual estimate (``residual.filter_time_constant``,
   ``compensation.observer_time_constant``), for the oracle (a perfect network) and the
-  disturbance observer, over 0, 0.3, 1 and 3 s.
-- Integral action: k_i over 0.3, 0.6, 1.0 s^-3 and the clamp over 0.03, 0.1, 0.3 m s.
+  disturbance observer, over 0, 0.3, 1, 3 and 10 s.
+- Integral action: k_i over 0.15, 0.3, 0.6, 1.0 s^-3 and the clamp over 0.1, 0.3, 1.0 m s.
 
 Criterion: the mean, over the no-slip and slip plants, symmetric and asymmetric, of
 rms_error_steady (5 s to arrival) divided by the uncompensated run's, averaged over the courses.

@@ -5,4 +5,4 @@ kind: observer
 integral_gain: 3.5            # k_i [1/s^3], used by the kinds with integral action
 integral_limit: 0.3
 observer_time_constant: 0.44  # [s] low-pass, tuned with the tracking law's gains
-                              # (benchmarks/tune_defaults.sh; 3 s before)
+                              # (benchmarks/tune_defaults.sh)

@@ -1,4 +1,4 @@
-# No dead-time predictor: the tracking law steers the state as measured (the paper's law).
+# No dead-time predictor: the tracking law steers the state as measured.
 kind: none
 dead_time: null          # [s] known: predicted over; null: the robot's asymmetry.steer_dead_time
 max_dead_time: 0.1       # [s] identified: the longest delay hypothesis

@@ -1,4 +1,4 @@
-# No residual network (the paper's nominal controller). `residual=on` switches it in.
+# No residual network (the nominal tracking law alone). `residual=on` switches it in.
 enabled: false
 # residual.pt written by `ackermann train-residual` (which also copies it here by default):
 # one per plant fidelity and asymmetry, so each plant runs with its own network

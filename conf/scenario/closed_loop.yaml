@@ -10,4 +10,4 @@ scenario:
   initial_heading_offset: 0.0  # [rad] random heading offset within +-this
   stop_at_collision: true  # the run ends at first contact (false: drives through, counting)
 sim:
-  duration: 100.0        # [s] the course takes ~35 s; the robot then rests at home
+  duration: 100.0        # [s] the course takes ~50 s; the robot then rests at home
