@@ -454,11 +454,13 @@ def test_a_run_says_what_it_ran_and_how_it_went(tmp_path):
     closed = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=40",
                                  f"hydra.run.dir={tmp_path / 'cl'}"])  # fmt: skip
     assert closed.exit_code == 0
-    first, second = closed.output.splitlines()[-3:-1]
-    assert first.startswith(
-        "closed loop on none: completed: goal reached, returned home, 0 collisions"
-    )
-    assert second.startswith("  rms_error_steady ")
+    lines = closed.output.splitlines()  # a cold machine adds its compile notes
+    outcome = [i for i, line in enumerate(lines) if line.startswith("closed loop on none: ")]
+    assert len(outcome) == 1, closed.output
+    assert lines[outcome[0]] == ("closed loop on none: completed: goal reached, returned home, "
+                                 "0 collisions")  # fmt: skip
+    assert lines[outcome[0] + 1].startswith("  rms_error_steady ")
+    assert lines[-1].startswith("run directory: ")
 
 
 def test_ways_around_the_run_directory_claim_are_closed(tmp_path):

@@ -49,10 +49,11 @@ POINTS = [
     ["robot.mass=1.6", "controller.kp=2.0"],
     ["scenario.initial_offset=0.2", "scenario.initial_heading_offset=0.2", "seed=2"],
     ["asymmetry.steer_misalignment_deg=1.0", "asymmetry.rear_stiffness_right=0.7"],
-    ["controller=paper_fl", "asymmetry.steer_misalignment_deg=10"],  # two groups hit an obstacle
+    # a 10-degree offset and a law held to 0.3 m/s^2: it hits an obstacle
+    ["asymmetry.steer_misalignment_deg=10", "controller.max_acceleration=0.3"],
     [
-        "controller=paper_fl",
         "asymmetry.steer_misalignment_deg=10",
+        "controller.max_acceleration=0.3",
         "scenario.stop_at_collision=false",
     ],
 ]
