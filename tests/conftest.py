@@ -1,7 +1,10 @@
-"""Shared fixtures: parameter sets and plants."""
+"""Shared fixtures: parameter sets and plants; on a parallel run, the kernels compiled once
+before the workers start (``warm_kernels.py``)."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,20 @@ ASYMMETRIC = AsymmetryParams(
     rear_stiffness_left=1.0,
     rear_stiffness_right=0.8,
 )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """On the controller of ``pytest -n N`` (N > 1), compile the kernel families into the
+    on-disk cache in two processes side by side, so the workers load them instead of each
+    compiling all of them (on a warm cache this takes a few seconds)."""
+    workers = getattr(config.option, "numprocesses", None)
+    if hasattr(config, "workerinput") or not workers or workers == 1:
+        return
+    script = Path(__file__).with_name("warm_kernels.py")
+    procs = [subprocess.Popen([sys.executable, str(script), family])
+             for family in ("loop", "population")]  # fmt: skip
+    for proc in procs:
+        proc.wait()
 
 
 @pytest.fixture
