@@ -1,6 +1,6 @@
 """When does the steering loop oscillate? A grid over the servo's dead time, its right-branch
-lag and its right-branch gain (the other asymmetries off), for both tracking laws, on the
-no-slip plant and the ``shapes`` course.
+lag and its right-branch gain (the other asymmetries off), for both tracking laws, on both
+plants and the ``shapes`` course.
 
 A run is in a limit cycle when its ``a_lat_oscillation`` (the RMS of the body-lateral
 acceleration about its 0.5-s centred moving average over the steady window, 5 s to arrival)
@@ -9,8 +9,9 @@ sideslip law, 0.010 with the paper's), and below the 0.5-1.6 m/s^2 of the runs t
 oscillate (the largest steady run below it: 0.068 m/s^2). The steering angle's RMS about its
 0.1-s and 0.5-s moving averages is listed too.
 
-Run: ``python benchmarks/limit_cycle.py [--law sideslip|paper|both]`` (about a minute for both
-laws on 2 cores once the kernels are compiled). Prints the grid as Markdown; writes
+Run: ``python benchmarks/limit_cycle.py [--law sideslip|paper|both] [--plant
+kinematic|dynamic|both]`` (about two minutes for all on 2 cores once the kernels are
+compiled). Prints the grid as Markdown; writes
 ``results/benchmarks/limit_cycle.csv``.
 """
 
@@ -31,6 +32,7 @@ GAINS = (1.0, 0.85, 0.7)  # right-branch gain
 THRESHOLD = 0.1  # [m/s^2] a_lat_oscillation that counts as a limit cycle
 STEADY_START = 5.0
 LAWS = {"sideslip": [], "paper": ["controller=paper_fl"]}
+PLANTS = ("kinematic", "dynamic")
 
 
 def steer_oscillation(result, width: float = 0.5) -> float:
@@ -49,17 +51,20 @@ def steer_oscillation(result, width: float = 0.5) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--law", choices=[*LAWS, "both"], default="both")
+    parser.add_argument("--plant", choices=[*PLANTS, "both"], default="both")
     args = parser.parse_args()
     laws = list(LAWS) if args.law == "both" else [args.law]
+    plants = list(PLANTS) if args.plant == "both" else [args.plant]
     rows = []
-    for law, dead, lag, gain in itertools.product(laws, DEAD_TIMES, LAGS, GAINS):
-        overrides = [*LAWS[law], "obstacles=shapes", f"asymmetry.steer_dead_time={dead}",
+    for plant, law, dead, lag, gain in itertools.product(plants, laws, DEAD_TIMES, LAGS, GAINS):
+        overrides = [*LAWS[law], f"plant={plant}", "obstacles=shapes",
+                     f"asymmetry.steer_dead_time={dead}",
                      f"asymmetry.steer_time_constant_right={lag}",
                      f"asymmetry.steer_gain_right={gain}"]  # fmt: skip
         result = experiment(overrides).run()
         osc = steer_oscillation(result)
-        rows.append({"law": law, "dead_time": dead, "lag_right": lag, "gain_right": gain,
-                     "steer_oscillation": osc,
+        rows.append({"plant": plant, "law": law, "dead_time": dead, "lag_right": lag,
+                     "gain_right": gain, "steer_oscillation": osc,
                      "limit_cycle": result.metrics["a_lat_oscillation"] > THRESHOLD,
                      "steer_oscillation_fast": steer_oscillation(result, 0.1),
                      "rms_error_steady_mm": 1e3 * result.metrics["rms_error_steady"],
@@ -68,11 +73,11 @@ def main() -> None:
         print(rows[-1], flush=True)
     frame = pd.DataFrame(rows)
     print(markdown(frame, digits=4))
-    for law in laws:
-        sub = frame[frame.law == law]
+    for plant, law in itertools.product(plants, laws):
+        sub = frame[(frame.law == law) & (frame.plant == plant)]
         cyc = sub[sub.limit_cycle]
         print(
-            f"\n{law}: limit cycles at dead times {sorted(set(cyc.dead_time))}; "
+            f"\n{plant}, {law}: limit cycles at dead times {sorted(set(cyc.dead_time))}; "
             f"the shortest with each (lag, gain): "
             f"{cyc.groupby(['lag_right', 'gain_right']).dead_time.min().to_dict()}"
         )
