@@ -899,11 +899,14 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
     ax.set_title("objective per trial")
     ax.legend(loc="best")
     best = int(np.nanargmin(value) if minimize else np.nanargmax(value)) if done.any() else -1
-    for ax, key in zip(flat[1:], keys, strict=False):
+    for i, (ax, key) in enumerate(zip(flat[1:], keys, strict=False)):
         x = np.asarray(trials[key], dtype=float)
-        ax.plot(x[done], value[done], "o", ms=3, color="#1f77b4")
+        ax.plot(x[done], value[done], "o", ms=3, color="#1f77b4", label="trial")
         if best >= 0:
-            ax.plot([x[best]], [value[best]], "o", ms=9, mfc="none", color="#d62728")
+            ax.plot([x[best]], [value[best]], "o", ms=9, mfc="none", color="#d62728",
+                    label=f"best (trial {int(number[best])})")  # fmt: skip
+        if i == 0:
+            ax.legend(loc="best")
         ax.set_xlabel(f"{key} [{units.get(key, '-')}]")
         if key in log:  # searched log-uniformly: the values spread evenly on a log axis
             ax.set_xscale("log")
