@@ -76,8 +76,8 @@ def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> s
                      + (", where the run ended" if ended else ""))  # fmt: skip
     course = ", ".join(parts)
     return (f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
-            f"  rms_error_steady {m['rms_error_steady']:.4f} m, max_error "
-            f"{m['max_error']:.4f} m, min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
+            f"  rms_error_steady {1e3 * m['rms_error_steady']:.3g} mm, max_error "
+            f"{1e3 * m['max_error']:.3g} mm, min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
 
 
 def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -> None:
