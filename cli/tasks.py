@@ -75,9 +75,10 @@ def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> s
         parts.append(f"first contact at t = {m['first_collision_time']:.2f} s"
                      + (", where the run ended" if ended else ""))  # fmt: skip
     course = ", ".join(parts)
+    steady, worst = 1e3 * float(m["rms_error_steady"]), 1e3 * float(m["max_error"])  # [mm]
     return (f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
-            f"  rms_error_steady {1e3 * m['rms_error_steady']:.3g} mm, max_error "
-            f"{1e3 * m['max_error']:.3g} mm, min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
+            f"  rms_error_steady {steady:.3g} mm, max_error {worst:.3g} mm, "
+            f"min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
 
 
 def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -> None:
