@@ -106,7 +106,7 @@ def measure(label: str, b: ClosedLoopExperiment, count: int) -> None:
     stacked = pop[0].plant.stack([e.plant for e in pop[1:]])
     x0 = np.vstack([e.initial_state() for e in pop])
     refs = np.repeat(b.references(), count, axis=0)
-    run_closed_loop(stacked, b.law, x0[:1], refs[:1], compensation=b.compensation,
+    run_closed_loop(pop[0].plant, b.law, x0[:1], refs[:1], compensation=b.compensation,
                     network=b.network)  # fmt: skip
     batch = timed(lambda: run_closed_loop(stacked, b.law, x0, refs, record=(),
                                           compensation=b.compensation,

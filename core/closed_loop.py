@@ -336,6 +336,10 @@ def run_closed_loop(
                          f"got {refs.shape}")  # fmt: skip
     if initial.ndim != 2 or initial.shape[1] != plant.n_states:
         raise ValueError(f"initial must be (B, {plant.n_states}), got {initial.shape}")
+    if plant.params.shape[0] not in (1, initial.shape[0]):
+        raise ValueError(f"the plant holds {plant.params.shape[0]} robots' parameters and "
+                         f"initial {initial.shape[0]} robots' states: give one plant or one "
+                         "per robot")  # fmt: skip
     net = network_arrays(compensation, network)
     n_steps, batch = refs.shape[1] - 1, initial.shape[0]
     states = np.empty((n_steps + 1, batch, plant.n_states))

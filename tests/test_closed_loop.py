@@ -151,6 +151,21 @@ def test_the_law_must_be_designed_for_the_plants_period():
         run_closed_loop(plant, LAW, plant.initial_state(1), straight(t)[None])
 
 
+def test_a_plant_of_several_robots_needs_a_state_for_each():
+    """Three robots' parameters and one robot's state: refused, not run on the first robot
+    (nor indexed past the last when there are more states than robots)."""
+    one = make_plant("kinematic")
+    three = one.stack([make_plant("kinematic", friction=f) for f in (0.4, 0.6)])
+    t = one.dt * np.arange(11)
+    for states in (1, 2):
+        with pytest.raises(ValueError, match="3 robots' parameters and initial "
+                                             f"{states} robots' states"):  # fmt: skip
+            run_closed_loop(three, LAW, three.initial_state(3)[:states],
+                            np.repeat(straight(t)[None], states, axis=0))  # fmt: skip
+    run = run_closed_loop(three, LAW, three.initial_state(3), np.repeat(straight(t)[None], 3, 0))
+    assert run.states.shape == (11, 3, one.n_states)
+
+
 def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
     robot = RobotParams(mass=1.6)
     law = TrackingLaw.design(robot, ControllerGains(kp=2.0), dt=0.02)
