@@ -354,13 +354,10 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     name = str(picked.get("obstacles", "map"))
     obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     compensation, network, trained_plant = build_compensation(cfg, robot, sim)
-    gains = shared.gains
-    if compensation.integral_gain >= gains.kp * gains.kd:
-        raise UsageError(f"compensation.integral_gain must be below controller.kp x "
-                         f"controller.kd = {gains.kp * gains.kd:.4g} (got "
-                         f"{compensation.integral_gain:g}): above it the loop "
-                         "s^3 + kd s^2 + kp s + ki is unstable (the paper's gains, "
-                         "controller=paper_fl, take compensation.integral_gain=0.3)")  # fmt: skip
+    try:
+        compensation.check_stable(shared.gains.kp, shared.gains.kd)
+    except ParameterError as exc:
+        raise UsageError(f"compensation.{exc}") from exc
 
     def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings,
                  traction: Traction | None) -> Reference | None:  # fmt: skip

@@ -915,7 +915,7 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
             ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
             ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_ylabel(y_label)
-    finite = value[done & np.isfinite(value)]
+    finite = value[done]
     if finite.size and finite.min() > 0 and finite.max() > 20 * np.median(finite):
         for ax in flat[:panels]:  # a few bad trials would flatten the rest: log objective
             ax.set_yscale("log")

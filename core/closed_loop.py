@@ -340,6 +340,7 @@ def run_closed_loop(
         raise ValueError(f"the plant holds {plant.params.shape[0]} robots' parameters and "
                          f"initial {initial.shape[0]} robots' states: give one plant or one "
                          "per robot")  # fmt: skip
+    compensation.check_stable(law.gains.kp, law.gains.kd)
     net = network_arrays(compensation, network)
     n_steps, batch = refs.shape[1] - 1, initial.shape[0]
     states = np.empty((n_steps + 1, batch, plant.n_states))

@@ -146,6 +146,16 @@ class Compensation:
             filter_time_constant=residual.filter_time_constant,
         )
 
+    def check_stable(self, kp: float, kd: float) -> None:
+        """ParameterError (key ``integral_gain``) unless integral action keeps the law's
+        linearized loop s^3 + kd s^2 + kp s + k_i stable: k_i < kp kd (Routh)."""
+        if self.integral_gain >= kp * kd:
+            raise ParameterError("integral_gain", f"must be below controller.kp x "
+                                 f"controller.kd = {kp * kd:.4g} (got {self.integral_gain:g}): "
+                                 "above it the loop s^3 + kd s^2 + kp s + ki is unstable (the "
+                                 "paper's gains, controller=paper_fl, take "
+                                 "compensation.integral_gain=0.3)")  # fmt: skip
+
     @property
     def active(self) -> bool:
         return self.source != "none" or self.integral_gain > 0

@@ -274,6 +274,8 @@ class ClosedLoopExperiment:
         planner = planner or PlannerParams()
         ground = ground or GroundParams()
         gains = gains or ControllerGains()
+        compensation = compensation or Compensation()
+        compensation.check_stable(gains.kp, gains.kd)
         check_start(sim, robot)
         plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground,
                              kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,
@@ -289,7 +291,7 @@ class ClosedLoopExperiment:
                                          slip=plant_kind == "dynamic"),
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction),
-                   compensation=compensation or Compensation(), network=network,
+                   compensation=compensation, network=network,
                    seed=seed, sensors=sensors or SensorNoise(),
                    predictor=predictor or PredictorSettings(),
                    estimator=estimator or EstimatorSettings())  # fmt: skip

@@ -16,7 +16,7 @@ from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation
 from ackermann.core.controller import ControllerGains, TrackingLaw, track
-from ackermann.core.params import AsymmetryParams, GroundParams, RobotParams
+from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 from ackermann.core.plant import pack_parameters
 
 NOMINAL = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams(0.8))
@@ -164,6 +164,27 @@ def test_a_plant_of_several_robots_needs_a_state_for_each():
                             np.repeat(straight(t)[None], states, axis=0))  # fmt: skip
     run = run_closed_loop(three, LAW, three.initial_state(3), np.repeat(straight(t)[None], 3, 0))
     assert run.states.shape == (11, 3, one.n_states)
+
+
+def test_integral_action_at_the_stability_bound_is_refused_in_core():
+    """k_i >= kp kd: s^3 + kd s^2 + kp s + k_i has a root in the right half-plane (Routh)."""
+    plant = make_plant("kinematic")
+    t = plant.dt * np.arange(11)
+    paper = TrackingLaw(nominal=NOMINAL, gains=ControllerGains(kp=1.44, kd=2.4), dt=0.01)
+    bound = 1.44 * 2.4
+    assert np.roots([1.0, 2.4, 1.44, 1.01 * bound]).real.max() > 0  # the bound is the edge
+    assert np.roots([1.0, 2.4, 1.44, 0.99 * bound]).real.max() < 0
+    with pytest.raises(ParameterError, match=r"integral_gain must be below controller.kp x "
+                                             r"controller.kd = 3.456 \(got 3.5\)"):  # fmt: skip
+        run_closed_loop(plant, paper, plant.initial_state(1), straight(t)[None],
+                        compensation=Compensation(integral_gain=3.5))  # fmt: skip
+    run_closed_loop(
+        plant,
+        paper,
+        plant.initial_state(1),
+        straight(t)[None],
+        compensation=Compensation(integral_gain=0.3),
+    )
 
 
 def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
