@@ -20,6 +20,9 @@ Compensations (``rms_error_steady``, 5 s to arrival, per robot):
 - ``net: adaptive, 1-s target``: the same, trained on the mean residual of the next second
   (``data.target_horizon=100``): a one-step target holds the noise of the measurement the
   features hold too, and the closed loop turns that correlation into feedback;
+- ``known model + ...``: the law designed on each robot's own asymmetry
+  (``controller.model=known``, what identifying the robot gives), its dead time predicted
+  (``predictor=known``), with the estimator, without and with the observer;
 each network trained ``--seeds`` times (5; data and training seed both) on 40 courses (the
 ``train-residual`` default); under noise the networks trained on exact data are run, and
 the adaptive ones are also retrained on noisy data (what a robot would log). The symmetric
@@ -37,6 +40,7 @@ reuses the trained networks and datasets under ``results/benchmarks/residual_tra
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import shutil
@@ -223,15 +227,18 @@ def evaluate(
     extras: dict | None = None,
 ) -> np.ndarray:  # fmt: skip
     """rms_error_steady of each robot (NaN where a run did not complete); ``extras``: the
-    ``estimator`` and ``predictor`` of ClosedLoopExperiment.create."""
+    ``estimator`` and ``predictor`` of ClosedLoopExperiment.create, and ``model``: the
+    model the law inverts (``known``: each robot's own asymmetry)."""
     overrides = [f"obstacles={map_name}", f"plant={PLANT}", f"sim.duration={DURATION}", *START]
     base = experiment(overrides)
     s = shared(compose(overrides))
+    extras = dict(extras or {})
+    gains = dataclasses.replace(s.gains, model=extras.pop("model", s.gains.model))
     exps = [ClosedLoopExperiment.create(
         base.obstacle_map, robot=s.robot, asymmetry=a, ground=GroundParams(), plant_kind=PLANT,
-        sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains, scenario=base.scenario,
+        sim=s.sim, surface=s.surface, planner=s.planner, gains=gains, scenario=base.scenario,
         compensation=comp, network=network, seed=i, sensors=sensors,
-        planning=lambda *_: base.reference, **(extras or {}))
+        planning=lambda *_: base.reference, **extras)
         for i, a in enumerate(asyms)]  # fmt: skip
     out = np.full(len(exps), np.nan)
     for delay in sorted({e.plant.delay_steps for e in exps}):
@@ -355,6 +362,8 @@ def main() -> None:
             source="observer", observer_time_constant=shipped["observer_time_constant"]
         )
         kalman = {"estimator": EstimatorSettings(kind="kalman")}
+        # each robot's asymmetry known to the law (as identified), its dead time predicted
+        known = {"model": "known", "predictor": PredictorSettings(kind="known")}
         methods: dict[str, list[tuple]] = {
             "symmetric robot": [(Compensation(), None)],
             "none": [(Compensation(), None)],
@@ -366,6 +375,10 @@ def main() -> None:
                 (observer, None, {**kalman, "predictor": PredictorSettings(kind="known")})],
             "observer + estimator + predictor (identified)": [
                 (observer, None, {**kalman, "predictor": PredictorSettings(kind="identified")})],
+            "known model + estimator + predictor (known)": [
+                (Compensation(), None, {**kalman, **known})],
+            "known model + estimator + predictor + observer": [
+                (observer, None, {**kalman, **known})],
         }  # fmt: skip
         for label in NETWORKS:
             if sensors.active and label not in NOISY:
@@ -437,6 +450,7 @@ def main() -> None:
             "observer",
             "observer (tuned)",
             "observer + estimator + predictor (identified)",
+            "known model + estimator + predictor (known)",
             "net: adaptive, 1-s target",
         ):
             ratio = mean.loc[method] / mean.loc["symmetric robot"]

@@ -354,6 +354,10 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     name = str(picked.get("obstacles", "map"))
     obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     compensation, network, trained_plant = build_compensation(cfg, robot, sim)
+    if network is not None and shared.gains.model != "nominal":
+        raise UsageError("controller.model: the residual network predicts the residual of "
+                         "the nominal model; with residual=on use "
+                         "controller.model=nominal")  # fmt: skip
     try:
         compensation.check_stable(shared.gains.kp, shared.gains.kd)
     except ParameterError as exc:
@@ -689,6 +693,10 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     """Validate a composed ``train_residual`` config and build its settings."""
     require_training_libraries()
     shared = build_robot(cfg, "train_residual")
+    if shared.gains.model != "nominal":
+        raise UsageError(f"controller.model: the network learns the residual of the nominal "
+                         f"model, so training needs controller.model=nominal (got "
+                         f"{shared.gains.model})")  # fmt: skip
     data = node(cfg, "data")
     data_path, cache = data.pop("path"), bool(flag("data.cache", data.pop("cache")))
     data["frictions"] = tuple(float(v) for v in data["frictions"])

@@ -39,7 +39,13 @@ from .estimation import EstimatorSettings, estimate_state
 from .estimation import pack as pack_estimator
 from .measurement import SensorNoise, measure, measure_batch
 from .plant import Plant
-from .predictor import PredictorArrays, PredictorSettings, predict, predictor_arrays
+from .predictor import (
+    PredictorArrays,
+    PredictorSettings,
+    predict,
+    predictor_arrays,
+    predicts,
+)
 from .residual import (
     ADAPTIVE_FIRST,
     ADAPTIVE_TIME_CONSTANTS,
@@ -148,8 +154,12 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     for i in range(6):
                         state_estimates[k, b, i] = state[i]
                 # the dead-time predictor: the state and reference at the command's arrival
+                # (held over it: the drive the law asks for now, which acts undelayed)
+                drive = math.nan
+                if predicts(pred, b):
+                    drive = track(state, refs[b, k], nominal, gains, intended[b])[1]
                 predicting = predict(state, refs[b], k, commands, b, nominal, dt,
-                                     nominal_substeps, pred, b, dynamic)  # fmt: skip
+                                     nominal_substeps, pred, b, dynamic, drive)  # fmt: skip
                 u1_plain, u2_plain, d_plain = track_ahead(state, refs[b, k], ahead, ref_ahead,
                                                           predicting, nominal, gains,
                                                           intended[b])  # fmt: skip

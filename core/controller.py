@@ -42,9 +42,10 @@ from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
 (G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT, G_GRIP, G_SHARE,
- G_LAW, G_SLIP) = range(12)  # fmt: skip
-N_GAINS = 12
+ G_LAW, G_SLIP, G_MODEL) = range(13)  # fmt: skip
+N_GAINS = 13
 LAWS = ("sideslip", "paper")  # G_LAW: 0 = the sideslip dynamics, 1 = the paper's quasi-static
+MODELS = ("nominal", "known")  # G_MODEL: 0 = the symmetric robot, 1 = its known asymmetry
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class ControllerGains:
     traction_aware: bool = True  # the law and the reference's speed profile respect mu
     friction_share: float = 0.8  # share of the adhesion the law may ask of the tires
     law: str = "sideslip"  # sideslip (beta' and the servo) | paper (quasi-static sideslip)
+    model: str = "nominal"  # nominal (the symmetric robot) | known (the robot's asymmetry)
 
     def __post_init__(self) -> None:
         for key in ("kp", "kd", "k_steer", "min_speed", "max_acceleration", "creep_distance"):
@@ -69,6 +71,9 @@ class ControllerGains:
         check_range(self, "friction_share", 0.0, 1.0, low_open=True)
         if self.law not in LAWS:
             raise ParameterError("law", f"must be one of {', '.join(LAWS)} (got {self.law!r})")
+        if self.model not in MODELS:
+            raise ParameterError("model", f"must be one of {', '.join(MODELS)} "
+                                          f"(got {self.model!r})")  # fmt: skip
 
     def pack(self, dt: float = 0.01, grip: float = 0.0, slip: bool = False) -> np.ndarray:
         """Gain vector for :func:`track`; ``dt`` [s] is the control period, ``grip`` = mu g
@@ -82,6 +87,7 @@ class ControllerGains:
         g[G_AMAX], g[G_CREEP] = self.max_acceleration, self.creep_distance
         g[G_LAW] = LAWS.index(self.law)
         g[G_SLIP] = 1.0 if slip else 0.0
+        g[G_MODEL] = MODELS.index(self.model)
         return g
 
 
@@ -108,14 +114,19 @@ class TrackingLaw:
     def design(
         cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01,
         friction: float | None = None, slip: bool = False,
+        asymmetry: AsymmetryParams | None = None,
     ) -> TrackingLaw:  # fmt: skip
         """The law for ``robot``: designed on its symmetric model (the residual network's
-        targets use the same nominal model). ``friction``: the ground's mu, which a
-        traction-aware law (``gains.traction_aware``) knows as an operating condition; its
-        nominal model keeps the default mu."""
-        nominal = pack_parameters(robot, AsymmetryParams(), GroundParams())
+        targets, the observer, the estimator and the predictor use the same model), or, with
+        ``gains.model == "known"``, on the robot with ``asymmetry`` (its misalignment,
+        steering branches, drive split and rear stiffness; the dead time is the predictor's).
+        ``friction``: the ground's mu, which a traction-aware law (``gains.traction_aware``)
+        knows as an operating condition; its model keeps the default mu."""
+        gains = gains or ControllerGains()
+        known = asymmetry if gains.model == "known" and asymmetry is not None else None
+        nominal = pack_parameters(robot, known or AsymmetryParams(), GroundParams())
         nominal.flags.writeable = False
-        return cls(nominal=nominal, gains=gains or ControllerGains(), dt=float(dt),
+        return cls(nominal=nominal, gains=gains, dt=float(dt),
                    friction=friction, slip=slip)  # fmt: skip
 
     @functools.cached_property
@@ -186,7 +197,10 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     lr = p[dyn.P_REAR_DIST]
     psi = state[dyn.PSI]
     vx = state[dyn.VX]
+    known = gains[G_MODEL] == 1.0
     delta = state[dyn.DELTA]
+    if known:  # the wheels' angle: the servo's plus the known misalignment
+        delta += p[dyn.P_MISALIGN]
     omega = state[dyn.OMEGA]
     tan_d = math.tan(delta)
     paper = gains[G_LAW] == 1.0
@@ -245,10 +259,15 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
                    gains[G_KSTEER] * (max_delta - aim))  # fmt: skip
         u1 = rate + gains[G_KSTEER] * (aim - delta)
         delta_des = min(max(aim + gains[G_DT] * rate, -max_delta), max_delta)
-    u1 = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
+    servo_rate = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
+    if known:  # the servo's branches answer as one symmetric, fast servo
+        u1 = min(max(invert_servo(u1, omega, p, gains[G_DT]), -p[dyn.P_MAX_STEER_CMD]),
+                 p[dyn.P_MAX_STEER_CMD])  # fmt: skip
+    else:
+        u1 = servo_rate
     vx_rate = a_t * cb
     if not paper:  # V = v_x / cos(beta): V' = v_x' / cos(beta) + V tan(beta) beta'
-        vx_rate = (a_t - speed * math.tan(beta) * dbeta * u1) * cb
+        vx_rate = (a_t - speed * math.tan(beta) * dbeta * servo_rate) * cb
     cos_d = math.cos(delta)
     if slip:
         # the slip model's m v_x' = F_x - F_yf sin(delta) + m r v_y - F_rr, with the front
@@ -264,10 +283,11 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
     # the drive is a first-order lag (time constant M/CVx) under a held voltage: to gain
     # v_x' dt over one period, the force must be M v_x' (dt/tau) / (1 - exp(-dt/tau))
     # (-> M v_x' for tau >> dt; 10x that for the paper's literal 1 ms drive pole)
-    ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] / mass
+    share = drive_share(tan_d, p, slip) if known else 1.0
+    ratio = gains[G_DT] * p[dyn.P_DRIVE_DAMPING] * share / mass
     zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
     force = mass * vx_rate * zoh + resist + dyn.rolling_force(vx, p)
-    u2 = (force + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
+    u2 = (force / share + p[dyn.P_DRIVE_DAMPING] * vx) / p[dyn.P_DRIVE_GAIN]
     if math.hypot(ex, ey) > gains[G_CREEP]:
         # far from the reference point: keep rolling at least at min_speed so the steering
         # can turn the robot toward it (standing still, it cannot turn: no reversing)
@@ -275,6 +295,38 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
         u2 = max(u2, creep / p[dyn.P_DRIVE_GAIN])
     u2 = within_traction(u2, vx, tan_d, turning, p, gains)
     return u1, u2, delta_des
+
+
+@njit(cache=True, error_model="numpy")
+def invert_servo(command: float, omega: float, p: np.ndarray, dt: float) -> float:
+    """The command u1 that makes the known, asymmetric servo answer ``command`` as a symmetric
+    servo with unit gain and the faster branch's time constant tau_0 would: over one period
+    under a held u1, the rate lag tau omega' = g u1 - omega reaches g u1 + (omega - g u1) a
+    (a = exp(-dt/tau)), so matching it to command + (omega - command) a_0 gives
+    g u1 = (command (1 - a_0) + omega (a_0 - a)) / (1 - a). The branch (tau, g) is blended
+    on u1 + omega as in :func:`dyn.steering_branch`: a few fixed-point steps, since it
+    depends on the command it divides. Equal branches of unit gain return ``command``.
+    """
+    tau_0 = min(p[dyn.P_TAU_L], p[dyn.P_TAU_R])
+    a_0 = math.exp(-dt / tau_0)
+    u1 = command
+    for _ in range(4):
+        tau, gain = dyn.steering_branch(u1 + omega, p)
+        a = math.exp(-dt / tau)
+        u1 = (command * (1.0 - a_0) + omega * (a_0 - a)) / ((1.0 - a) * gain)
+    return u1
+
+
+@njit(cache=True, error_model="numpy")
+def drive_share(tan_d: float, p: np.ndarray, slip: bool) -> float:
+    """The share of the motor force that drives the robot forward: the mean of the rear
+    wheels' torque shares, and on the no-slip plant the yaw couple of unequal wheels that
+    the steered front axle turns into thrust (``dyn._drive_force``); 1 for equal wheels."""
+    left, right = p[dyn.P_TORQUE_L], p[dyn.P_TORQUE_R]
+    share = 0.5 * (left + right)
+    if not slip:
+        share += 0.25 * p[dyn.P_TRACK] * tan_d / p[dyn.P_WHEELBASE] * (right - left)
+    return share
 
 
 @njit(cache=True, error_model="numpy")

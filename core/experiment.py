@@ -276,6 +276,10 @@ class ClosedLoopExperiment:
         gains = gains or ControllerGains()
         compensation = compensation or Compensation()
         compensation.check_stable(gains.kp, gains.kd)
+        if network is not None and gains.model != "nominal":
+            raise ParameterError("model", "the residual network predicts the nominal "
+                                          "model's residual: with one use model "
+                                          "nominal")  # fmt: skip
         check_start(sim, robot)
         plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground,
                              kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,
@@ -288,7 +292,7 @@ class ClosedLoopExperiment:
             traction.check(planner)
         return cls(plant=plant, robot=robot, sim=sim, scenario=scenario or ClosedLoop(),
                    law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction,
-                                         slip=plant_kind == "dynamic"),
+                                         slip=plant_kind == "dynamic", asymmetry=asymmetry),
                    obstacle_map=course,
                    reference=planning(course, planner, sim, traction),
                    compensation=compensation, network=network,

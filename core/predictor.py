@@ -236,13 +236,21 @@ def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: 
 
 
 @njit(cache=True, error_model="numpy")
+def predicts(pred: PredictorArrays, pb: int) -> bool:
+    """Whether row pb of ``pred`` predicts at all (its kind is not ``none``)."""
+    return pred[0][pb, PR_KIND] != 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b: int,
             nominal: np.ndarray, dt: float, substeps: int, pred: PredictorArrays, pb: int,
-            dynamic: bool = False) -> bool:  # fmt: skip
+            dynamic: bool = False, drive: float = math.nan) -> bool:  # fmt: skip
     """The predictor's part of step k's control for robot b (row pb of ``pred``), from the
     measured ``state`` and the robot's references ``refs`` ``(K+1, 6)``: False for
     ``none``; else True, with the state predicted at the arrival time in ``pred``'s work row
-    0 and the reference then (linear between samples, held after the last) in row 1."""
+    0 and the reference then (linear between samples, held after the last) in row 1.
+    ``drive``: the voltage held over the prediction, the law's drive command of now (the
+    drive acts undelayed; NaN: the last command sent)."""
     rows, work = pred[0], pred[6]
     kind = rows[pb, PR_KIND]
     if kind == 0.0:
@@ -251,7 +259,9 @@ def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b
         dead_time = update_bank(k, state[dyn.DELTA], commands, b, nominal, dt, pred, pb)
     else:
         dead_time = rows[pb, PR_DEAD_TIME]
-    u2 = commands[k - 1, b, 1] if k > 0 else 0.0
+    u2 = drive
+    if math.isnan(u2):
+        u2 = commands[k - 1, b, 1] if k > 0 else 0.0
     predict_state(state, dead_time, commands, k, b, u2, nominal, dt, substeps, work[0], dynamic)
     n, f = split(dead_time, dt)
     last = refs.shape[0] - 1

@@ -222,6 +222,10 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     """Simulate ``settings.trajectories`` random courses and record the dataset (the robots of
     the courses are drawn from ``settings.asymmetry_ranges`` when it gives any; what the
     controller measures has the noise of ``sensors``)."""
+    if gains.model != "nominal":
+        raise ParameterError("model", f"the residual's targets are the nominal model's: "
+                                      f"training needs model nominal "
+                                      f"(got {gains.model})")  # fmt: skip
     rng = np.random.default_rng(settings.seed)
     robots = np.random.default_rng([settings.seed, 1])  # apart: the courses stay the same
     sensors = sensors or SensorNoise()

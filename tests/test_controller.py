@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from ackermann.core import controller
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.controller import ControllerGains, TrackingLaw, sideslip, track
@@ -139,7 +140,7 @@ def clothoid_run(law: ControllerGains, duration: float = 6.0):
 def test_in_closed_loop_the_sideslip_law_stays_on_a_clothoid_the_papers_law_leaves():
     err_new = clothoid_run(ControllerGains())
     err_paper = clothoid_run(PAPER_FL)
-    assert err_new.max() < 2e-5  # 3.4 um: the servo's 10 ms lag and the held commands
+    assert err_new.max() < 2e-6  # 0.6 um: the servo's 10 ms lag and the held commands
     assert err_paper.max() > 1e-3  # 5.3 mm: the lead of about lr / V it ignores
 
 
@@ -153,3 +154,94 @@ def test_a_slip_model_law_refuses_the_no_slip_plant():
 def test_an_unknown_law_is_refused_by_name():
     with pytest.raises(ValueError, match="law must be one of sideslip, paper"):
         ControllerGains(law="pid")
+
+
+# the law on the robot's own model (controller.model=known)
+ASYMMETRIC = AsymmetryParams(steer_time_constant_right=0.05, steer_gain_right=0.85,
+                             steer_misalignment_deg=1.5, drive_torque_right=0.9)  # fmt: skip
+KNOWN = pack_parameters(ROBOT, ASYMMETRIC, GroundParams(0.8))
+
+
+@pytest.mark.parametrize("command, omega", [(0.3, 0.0), (-0.3, 0.0), (-0.2, 0.25), (0.5, -0.1)])
+def test_the_inverted_servo_command_moves_the_servo_as_the_fast_symmetric_servo(command, omega):
+    # the rate lag tau omega' = g u1 - omega of either branch, held over one period (its exact
+    # response, dyn.steering_at), ends at the rate the unit-gain servo with the faster
+    # branch's tau reaches under the law's command
+    dt = 0.01
+    u1 = controller.invert_servo(command, omega, KNOWN, dt)
+    tau, gain = dyn.steering_branch(u1 + omega, KNOWN)
+    _, reached = dyn.steering_at(0.0, omega, gain * u1, tau, dt, 10.0)
+    _, wanted = dyn.steering_at(0.0, omega, command, 0.01, dt, 10.0)
+    assert reached == pytest.approx(wanted, rel=1e-9, abs=1e-12)
+    if command < 0 and omega == 0.0:  # the right branch: weaker and slower, so more is asked
+        assert u1 < command / 0.85
+
+
+def test_equal_unit_branches_invert_to_the_command_itself():
+    for command, omega in ((0.3, 0.0), (-0.2, 0.1)):
+        assert controller.invert_servo(command, omega, NOMINAL, 0.01) == pytest.approx(
+            command, rel=1e-12)  # fmt: skip
+
+
+def test_the_drive_share_is_what_the_plants_wheels_give():
+    # the no-slip plant's forward force from the motor force F_D on unequal wheels (inside
+    # their adhesion), over F_D, is the share the known law divides by; equal wheels give 1
+    v, tan_d = 0.8, math.tan(0.2)
+    for p, slip in ((KNOWN, False), (NOMINAL, False), (KNOWN, True)):
+        share = controller.drive_share(tan_d, p, slip)
+        u2 = (p[dyn.P_DRIVE_DAMPING] * v + 0.5) / p[dyn.P_DRIVE_GAIN]  # F_D = 0.5 N
+        fd = dyn.motor_force(v, u2, p)
+        assert fd == pytest.approx(0.5)
+        forward = dyn._drive_force(v, u2, tan_d, p) + dyn.rolling_force(v, p)
+        if not slip:
+            assert share * fd == pytest.approx(forward, rel=1e-6)  # far inside the adhesion
+        else:  # the slip plant turns the wheels' difference into a yaw moment, not thrust
+            assert share == pytest.approx(0.95)
+    assert controller.drive_share(tan_d, NOMINAL, False) == 1.0
+
+
+def test_on_the_symmetric_robot_the_known_model_is_the_nominal_law():
+    state, ref = exact_point(0.7, 0.15, 0.05, 2.0)
+    nominal = track(state, ref, NOMINAL, SIDESLIP)
+    known = track(state, ref, NOMINAL, ControllerGains(model="known").pack())
+    assert known == pytest.approx(nominal, rel=1e-12)
+
+
+def asymmetric_clothoid_run(law: ControllerGains) -> np.ndarray:
+    """The clothoid of :func:`clothoid_run` driven by the robot with the misaligned, weak and
+    slow right steering branch and the weaker right wheel (no dead time)."""
+    plant = Plant.create(ROBOT, ASYMMETRIC, GroundParams(0.8), kind="kinematic")
+    vx, rate, duration = 0.7, 0.04, 6.0
+    t = plant.dt * np.arange(int(duration / plant.dt) + 1)
+    path, rhs = cg_motion(vx, -0.12, rate, duration + 0.01)
+    refs = np.empty((len(t), 6))
+    h = 1e-4
+    for i, ti in enumerate(t):
+        s = path(ti)
+        v = rhs(ti, s)
+        lo, hi = rhs(max(ti - h, 0.0), path(max(ti - h, 0.0))), rhs(ti + h, path(ti + h))
+        span = ti + h - max(ti - h, 0.0)
+        refs[i] = (s[0], s[1], v[0], v[1], (hi[0] - lo[0]) / span, (hi[1] - lo[1]) / span)
+    x0 = plant.initial_state(1, v_x=vx)
+    x0[0, dyn.DELTA] = -0.12 - math.radians(ASYMMETRIC.steer_misalignment_deg)  # wheels on it
+    x0[0, dyn.OMEGA] = rate
+    law_design = TrackingLaw.design(ROBOT, law, asymmetry=ASYMMETRIC)
+    run = run_closed_loop(plant, law_design, x0, refs[None])
+    return np.hypot(run.state("x")[:, 0] - refs[:, 0], run.state("y")[:, 0] - refs[:, 1])
+
+
+def test_on_its_own_model_the_law_keeps_the_asymmetric_robot_on_a_clothoid():
+    # misalignment, a weak and slow right branch and a weaker right wheel, all known: the law
+    # inverts them and stays as close as the symmetric robot does (0.7 um against 0.6 um);
+    # on the nominal model the same robot leaves by the misalignment's 14 mm
+    known = asymmetric_clothoid_run(ControllerGains(model="known"))
+    nominal = asymmetric_clothoid_run(ControllerGains())
+    symmetric = clothoid_run(ControllerGains())
+    assert known.max() < 1.5 * symmetric.max()
+    assert known.max() < 2e-6
+    assert nominal.max() > 1e-2
+
+
+def test_an_unknown_model_is_refused_by_name():
+    with pytest.raises(ValueError, match="model must be one of nominal, known"):
+        ControllerGains(model="exact")

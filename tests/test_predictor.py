@@ -5,6 +5,7 @@ runs the same in the hook path, a population and the CLI."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -18,12 +19,21 @@ from typer.testing import CliRunner
 from ackermann.cli.app import app
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.compensation import Compensation
 from ackermann.core.controller import ControllerGains, TrackingLaw
 from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
 from ackermann.core.measurement import SensorNoise, measured_states
 from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams
 from ackermann.core.population import run_population
-from ackermann.core.predictor import PredictorSettings, identify_dead_time, predict_state, split
+from ackermann.core.predictor import (
+    PredictorSettings,
+    identify_dead_time,
+    predict,
+    predict_state,
+    predictor_arrays,
+    predicts,
+    split,
+)
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 OPEN = MapSpec(start=[0.0, 0.0], goal=[4.0, 0.0], obstacles=[])
@@ -59,6 +69,33 @@ def test_the_prediction_is_the_true_plants_state_at_the_arrival(dead_time):
     assert moved > 1e-4  # the prediction is not the state it started from
 
 
+def test_the_prediction_holds_the_drive_the_law_asks_for_now():
+    # the drive acts undelayed: over the horizon the prediction holds the voltage given (the
+    # law's of now), and the last one sent when none is given
+    law = TrackingLaw.design(RobotParams(), ControllerGains(), 0.01)
+    pred = predictor_arrays(PredictorSettings(kind="known", dead_time=0.05).pack(0.01), 6)
+    assert predicts(pred, 0)
+    assert not predicts(predictor_arrays(PredictorSettings().pack(0.01), 6), 0)
+    state = np.array([0.0, 0.0, 0.0, 0.5, 0.1, 0.0])
+    cmds = np.zeros((10, 1, 2))
+    cmds[:, 0, 0], cmds[:, 0, 1] = 0.2, 3.0
+    refs = np.zeros((20, 6))
+    expected = np.empty(6)
+    for drive, held in ((6.0, 6.0), (math.nan, 3.0)):
+        assert predict(state, refs, 5, cmds, 0, law.nominal, 0.01, law.nominal_substeps, pred, 0,
+                       False, drive)  # fmt: skip
+        predict_state(state, 0.05, cmds, 5, 0, held, law.nominal, 0.01, law.nominal_substeps,
+                      expected)  # fmt: skip
+        assert np.array_equal(pred[6][0, :6], expected)
+    assert pred[6][0, dyn.VX] != predict_state_vx(state, cmds, law, 6.0)
+
+
+def predict_state_vx(state: np.ndarray, cmds: np.ndarray, law: TrackingLaw, u2: float) -> float:
+    out = np.empty(6)
+    predict_state(state, 0.05, cmds, 5, 0, u2, law.nominal, 0.01, law.nominal_substeps, out)
+    return float(out[dyn.VX])
+
+
 def _asymmetric(dead_time: float) -> AsymmetryParams:
     values = yaml.safe_load((CONF / "asymmetry" / "asymmetric.yaml").read_text())
     return AsymmetryParams(**{**values, "steer_dead_time": dead_time})
@@ -81,6 +118,27 @@ def test_the_known_dead_time_predictor_removes_a_long_dead_times_error(plant_kin
     base = _rms(_asymmetric(0.0), "none", plant_kind)
     assert plain > 3 * base, (plain, base)
     assert predicted - base < 0.25 * (plain - base), (plain, predicted, base)
+
+
+@pytest.mark.parametrize("plant_kind, within", [("kinematic", 1.1), ("dynamic", 1.4)])
+def test_on_its_own_model_with_the_predictor_the_asymmetric_preset_tracks_as_the_symmetric_robot(
+        plant_kind, within):  # fmt: skip
+    # every knob of the preset known (controller.model=known) and its 0.05 s dead time
+    # predicted: on the no-slip plant the model is exact and the cost of the asymmetry is gone
+    # (1.005x here); the slip plant's tires are inverted in quasi-steady state only (1.23x).
+    # The nominal law with the observer, the best it has without the model, is 8.7x / 2.3x.
+    def rms(asymmetry, **kw):
+        e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SHORT,
+                                        plant_kind=plant_kind, **kw)  # fmt: skip
+        return float(e.run().metrics["rms_error_steady"])
+
+    preset = _asymmetric(0.05)
+    symmetric = rms(AsymmetryParams())
+    known = rms(preset, gains=ControllerGains(model="known"),
+                predictor=PredictorSettings(kind="known"))  # fmt: skip
+    observer = rms(preset, compensation=Compensation(source="observer"))
+    assert known < within * symmetric, (known, symmetric)
+    assert known < 0.6 * observer, (known, observer)
 
 
 @pytest.mark.parametrize("dead_time", [0.03, 0.025])
@@ -181,3 +239,23 @@ def test_simulate_with_a_predictor_and_a_fractional_dead_time(tmp_path, monkeypa
     (run_dir,) = (tmp_path / "simulate").iterdir()
     info = json.loads((run_dir / "run.json").read_text())
     assert info["steer_dead_time_steps"] == 4 and info["steer_dead_time"] == pytest.approx(0.037)
+
+
+def test_simulate_on_the_robots_own_model(tmp_path, monkeypatch):
+    # controller.model=known from the command line: the law takes the run's asymmetry as
+    # known, and its saved config says so
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
+    lean = ["obstacles=none", "sim.duration=5", "output.figures=false", "output.timeseries=false"]
+    runs = {}
+    for model in ("nominal", "known"):
+        out = runner.invoke(app, ["simulate", "asymmetry=asymmetric", "predictor=known",
+                                  f"controller.model={model}", f"hydra.run.dir={tmp_path / model}",
+                                  *lean])  # fmt: skip
+        assert out.exit_code == 0, out.output
+        config = yaml.safe_load((tmp_path / model / ".hydra" / "config.yaml").read_text())
+        assert config["controller"]["model"] == model
+        with open(tmp_path / model / "metrics.csv", newline="") as fh:
+            runs[model] = float(next(csv.DictReader(fh))["rms_error_steady"])
+    assert runs["known"] < 0.5 * runs["nominal"], runs
+    bad = runner.invoke(app, ["simulate", "controller.model=exact", *lean])
+    assert bad.exit_code == 2 and "controller.model must be one of nominal, known" in bad.output

@@ -207,6 +207,7 @@ def test_simulate_with_the_trained_network(trained, monkeypatch):
     (["robot.mass=2.0"], "trained for another robot (robot.mass"),
     (["sim.dt=0.005"], "was trained at sim.dt = 0.01"),
     (["compensation=observer"], "residual=on and compensation=observer both correct"),
+    (["controller.model=known"], "controller.model: the residual network predicts the residual"),
 ])  # fmt: skip
 def test_residual_errors_are_one_line(trained, monkeypatch, overrides, message):
     root, _, _ = trained
@@ -482,3 +483,13 @@ def test_a_pickle_in_place_of_weights_is_refused_without_advice_to_load_it(tmp_p
         load_weights(path)
     assert "holds pickled objects, which are never loaded" in str(err.value)
     assert "allow_pickle" not in str(err.value) and not (tmp_path / "pwned").exists()
+
+
+def test_training_on_the_known_model_is_refused_in_one_line(tmp_path, monkeypatch):
+    # the targets are the nominal model's residual: on the robot's own model there is none
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
+    out = runner.invoke(app, ["train-residual", "controller.model=known"])
+    assert out.exit_code == 2, out.output
+    assert "controller.model: the network learns the residual of the nominal model" in out.output
+    assert len(out.output.strip().splitlines()) == 1 and "Traceback" not in out.output
+    assert not (tmp_path / "r").exists()

@@ -12,3 +12,6 @@ traction_aware: true    # the law and the reference's speed profile respect mu (
                         # ablation; docs/controller.md)
 friction_share: 0.8     # share of the adhesion mu g the law may ask of the tires
 law: paper              # the paper's quasi-static sideslip inversion (docs/controller.md)
+model: nominal          # the model the law inverts: nominal (the symmetric robot, the paper's
+                        # design) or known (the robot's configured or identified asymmetry:
+                        # misalignment, steering branches, drive split; docs/controller.md)
