@@ -617,8 +617,8 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         return 1
     except Exception as exc:  # noqa: BLE001 (the study's storage, Optuna: one line)
         print(f"ackermann tune: the study failed: {type(exc).__name__}: "
-              f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''} (its finished "
-              f"trials are kept in {run_dir / STORAGE})", file=sys.stderr)  # fmt: skip
+              f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''} (the trials "
+              f"finished before it are listed in {run_dir / TRIALS})", file=sys.stderr)  # fmt: skip
         return 1
 
 

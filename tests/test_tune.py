@@ -281,6 +281,8 @@ def test_a_damaged_study_database_is_one_line_and_exit_1(results):
     assert out.exit_code == 1
     line = _stderr_line(out)
     assert line.startswith("ackermann tune: the study failed: ") and "Traceback" not in out.output
+    # the database is what failed: the line points at the trials table, which stays
+    assert line.endswith(f"(the trials finished before it are listed in {run_dir / 'trials.csv'})")
     assert len(pd.read_csv(run_dir / "trials.csv")) == 1  # what was written stays
 
 
