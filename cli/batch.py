@@ -756,7 +756,7 @@ def shard_finished(run_dir: Path | None, shard: int) -> bool:
 
 def _closed_loop_columns() -> list[str]:
     """The metric columns of a closed loop's metrics.csv, in its order (sim_time included)."""
-    from ackermann.core.population import METRICS  # noqa: PLC0415 (numba kernels: in the job)
+    from ackermann.core.evaluation import METRICS  # noqa: PLC0415 (numba kernels: in the job)
 
     names = list(METRICS) + ["outcome"]
     names.insert(names.index("returned_home") + 1, "sim_time")

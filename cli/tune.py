@@ -48,12 +48,13 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
+from ackermann.core.evaluation import METRICS
 from ackermann.core.experiment import MapSpec, SimSettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, ParameterError, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import PlantSettings
-from ackermann.core.population import METRICS, run_population
+from ackermann.core.population import run_population
 from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 

@@ -204,8 +204,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                 elif source == 3:  # oracle: the true plant's step minus the nominal one,
                     for i in range(n):  # from the true state
                         true_in[0, i] = states[k, b, i]
-                    true_cmd[0, 0] = u1
-                    true_cmd[0, 1] = u2
+                    true_cmd[0, dyn.STEER_CMD] = u1
+                    true_cmd[0, dyn.DRIVE_CMD] = u2
                     pr = b if params.shape[0] > 1 else 0
                     for i in range(params.shape[1]):
                         true_params[0, i] = params[pr, i]
@@ -242,8 +242,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     turning = vx * vx * abs(tan_d) / nominal[dyn.P_WHEELBASE]
                     u2 = within_traction(u2 + du2, vx, tan_d, turning, nominal, gains)
                 u2 = min(max(u2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
-                commands[k, b, 0] = u1
-                commands[k, b, 1] = u2
+                commands[k, b, dyn.STEER_CMD] = u1
+                commands[k, b, dyn.DRIVE_CMD] = u2
                 intended[b] = d
                 if demand.shape[0] > 0:
                     demand[k, b] = d
@@ -263,8 +263,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
                 measure(states[k + 1, b], noise[b], k + 1, after_meas)
-                nominal_step(state, commands[k, b, 0], commands[k, b, 1], nominal2,
-                             nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+                nominal_step(state, commands[k, b, dyn.STEER_CMD],
+                             commands[k, b, dyn.DRIVE_CMD], nominal2, nominal_substeps, dt,
+                             work_in, work_cmd, work_out)  # fmt: skip
                 residual_of(state, work_out[0], after_meas, r)
                 if source == 2:  # the observer
                     for i in range(4):

@@ -229,8 +229,8 @@ def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
             last[i] = state[i]
         return
     prior, nominal_next, r = work[0], work[1], work[2]
-    nominal_step(last, command[0], command[1], nominal2, nominal_substeps, dt, work_in,
-                 work_cmd, work_out)  # fmt: skip
+    nominal_step(last, command[dyn.STEER_CMD], command[dyn.DRIVE_CMD], nominal2,
+                 nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
     for i in range(N_ESTIMATED):
         nominal_next[i] = work_out[0, i]
         prior[i] = nominal_next[i]

@@ -20,6 +20,7 @@ from .closed_loop import run_closed_loop
 from .compensation import Compensation
 from .controller import ControllerGains, TrackingLaw
 from .estimation import EstimatorSettings
+from .evaluation import clearance_of, course_of
 from .geometry import MapError, ObstacleMap, make_map
 from .measurement import SensorNoise
 from .params import (
@@ -36,7 +37,6 @@ from .plant import Plant, PlantKind, dead_time_steps
 from .predictor import PredictorSettings
 from .residual import Network
 from .scenarios import ClosedLoop, ClosedLoopResult, evaluate_closed_loop
-from .sensors import footprint_clearance, pack_obstacles, wall_clearance
 
 MAX_STEPS = 10_000_000  # duration / dt
 # [s] sim.duration of scenario=closed_loop (conf/scenario/closed_loop.yaml): the course takes
@@ -170,10 +170,8 @@ def check_start_pose(sim: SimSettings, obstacle_map: ObstacleMap, robot: RobotPa
         return
     x, y, psi = start_pose(sim, course_start(obstacle_map))
     pose = np.array([[x, y, psi]])
-    rear, front, half = robot.rear_distance, robot.front_distance, 0.5 * robot.track
-    circles, edges, starts = pack_obstacles(obstacle_map)
-    clear = min(float(footprint_clearance(pose, rear, front, half, circles, edges, starts)[0]),
-                float(wall_clearance(obstacle_map, pose, rear, front, half)[0]))  # fmt: skip
+    footprint = np.array([robot.rear_distance, robot.front_distance, 0.5 * robot.track])
+    clear = float(clearance_of(pose, footprint, course_of(obstacle_map))[0])
     if clear <= 0:
         given = [k for k in ("x0", "y0", "psi0") if getattr(sim, k) is not None]
         rest = f"(with {', '.join(given[1:])}) " if given[1:] else ""

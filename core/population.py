@@ -10,9 +10,9 @@ One parallel region runs over the robots (numba's ``prange``, threads from
 ``NUMBA_NUM_THREADS``, default all cores) with each robot's whole time loop inside it: the
 loop is the one closed-loop kernel, :func:`ackermann.core.closed_loop.phases`, run on that
 robot alone, so a robot in a population follows exactly the states it follows run alone.
-A robot's history lives only while its thread works on it: its metrics (those of
-:func:`ackermann.core.scenarios.evaluate_closed_loop`, the same formulas in compiled code)
-are computed from it and it is dropped, so memory does not grow with the population. Robots
+A robot's history lives only while its thread works on it: its metrics (the one compiled
+evaluation a single run uses too, :func:`ackermann.core.evaluation.evaluate_run`) are
+computed from it and it is dropped, so memory does not grow with the population. Robots
 that share a reference share its one copy. A robot whose state turns NaN or infinite stops
 there and is marked diverged; the others are unaffected.
 """
@@ -31,20 +31,26 @@ from numba import njit, prange
 from . import dynamics as dyn
 from .closed_loop import memories, network_arrays, phases, scratch
 from .estimation import pack as pack_estimator
+from .evaluation import (
+    BOOLEAN_METRICS,
+    INTEGER_METRICS,
+    METRICS,
+    Course,
+    Judging,
+    Timing,
+    course_of,
+    evaluate_run,
+    judging_of,
+    steady_window,
+    timing_of,
+)
 from .experiment import ClosedLoopExperiment, reference_samples
 from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
 from .predictor import allocate, bank_size
-from .scenarios import TurnTest, outcome_of
-from .sensors import footprint_clearance, pack_obstacles
+from .scenarios import TurnTest, circle_through, outcome_of, turn_commands
+from .sensors import pack_obstacles
 
-# evaluate_closed_loop's metrics, in its order, but for sim_time (the batch's wall time)
-METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
-           "collisions", "min_clearance", "goal_reached", "returned_home", "steer_saturation",
-           "a_lat_rms", "a_lat_oscillation", "first_collision_time")  # fmt: skip
-INTEGER_METRICS = ("collisions",)
-BOOLEAN_METRICS = ("goal_reached", "returned_home")
-OSCILLATION_SPAN = 0.5  # [s] the moving average of scenarios._oscillation
 CHUNK = 1000  # steps between divergence checks
 
 
@@ -74,161 +80,18 @@ class Population:
         return ~np.isnan(self.diverged_at)
 
 
-@njit(cache=True, error_model="numpy")
-def _gradient(f: np.ndarray, dx: np.ndarray, uniform: bool, out: np.ndarray) -> None:
-    """``np.gradient(f, t)`` (edge order 1) into ``out``: numpy's formulas, in its order;
-    ``dx`` the spacings of t (numpy uses the scalar ``dx[0]`` where they are all equal)."""
-    n = f.shape[0]
-    if uniform:
-        h = dx[0]
-        for i in range(1, n - 1):
-            out[i] = (f[i + 1] - f[i - 1]) / (2.0 * h)
-        out[0] = (f[1] - f[0]) / h
-        out[n - 1] = (f[n - 1] - f[n - 2]) / h
-        return
-    for i in range(1, n - 1):
-        dx1, dx2 = dx[i - 1], dx[i]
-        a = -dx2 / (dx1 * (dx1 + dx2))
-        b = (dx2 - dx1) / (dx1 * dx2)
-        c = dx1 / (dx2 * (dx1 + dx2))
-        out[i] = a * f[i - 1] + b * f[i] + c * f[i + 1]
-    out[0] = (f[1] - f[0]) / dx[0]
-    out[n - 1] = (f[n - 1] - f[n - 2]) / dx[n - 2]
-
-
-@njit(cache=True, error_model="numpy")
-def _metrics(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, dx: np.ndarray,
-             uniform: bool, i0: int, i1: int, footprint: np.ndarray, goal: np.ndarray,
-             start: np.ndarray, tolerances: np.ndarray, max_cmd: float, circles: np.ndarray,
-             edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray, n_avg: int,
-             valid: int, out: np.ndarray) -> int:  # fmt: skip
-    """The metrics of one robot's run (``METRICS`` order) into ``out``; returns the index of
-    its last sample (the first contact where the run ends there), or -1 when a state turns
-    non-finite (at sample ``valid`` < K+1) before any contact ends the run: states ``(K+1, 1, n)``,
-    commands ``(K, 1, 2)``, its reference ``(K+1, 6)``, the steady window ``i0..i1`` (empty:
-    every sample), footprint (rear, front, half width), tolerances (goal, home), bounds
-    (x0, y0, x1, y1; NaN: none)."""
-    n1 = valid
-    poses = np.empty((n1, 3))
-    for k in range(n1):
-        poses[k, 0] = states[k, 0, dyn.X]
-        poses[k, 1] = states[k, 0, dyn.Y]
-        poses[k, 2] = states[k, 0, dyn.PSI]
-    # clearance to obstacles and arena walls; collisions are entries into overlap
-    rear, front, half = footprint[0], footprint[1], footprint[2]
-    clearance = footprint_clearance(poses, rear, front, half, circles, edges, starts)
-    if not math.isnan(bounds[0]):
-        bx = (-rear, front, front, -rear)
-        by = (-half, -half, half, half)
-        for k in range(n1):
-            c = math.cos(poses[k, 2])
-            s = math.sin(poses[k, 2])
-            wall = np.inf
-            for q in range(4):
-                wx = poses[k, 0] + c * bx[q] - s * by[q]
-                wy = poses[k, 1] + s * bx[q] + c * by[q]
-                inside = min(min(wx - bounds[0], bounds[2] - wx),
-                             min(wy - bounds[1], bounds[3] - wy))  # fmt: skip
-                wall = min(wall, inside)
-            clearance[k] = min(clearance[k], wall)
-    first_contact = -1
-    for k in range(n1):
-        if clearance[k] < 0:
-            first_contact = k
-            break
-    out[12] = first_contact * dx[0] if first_contact >= 0 else np.nan  # t = k dt
-    if first_contact >= 0 and tolerances[2] > 0.0:  # the run ends at first contact
-        n1 = first_contact + 1
-    elif valid < states.shape[0]:
-        return -1  # diverged, with no contact to end the run before
-    x = np.empty(n1)
-    y = np.empty(n1)
-    for k in range(n1):
-        x[k] = poses[k, 0]
-        y[k] = poses[k, 1]
-    lo, hi = (i0, min(i1, n1 - 1)) if i0 <= min(i1, n1 - 1) else (0, n1 - 1)
-    # tracking error (paper eq. 14)
-    sum2 = 0.0
-    sum1 = 0.0
-    steady2 = 0.0
-    worst = -np.inf
-    nearest_goal = np.inf
-    e = 0.0
-    for k in range(n1):
-        e = math.hypot(x[k] - ref[k, 0], y[k] - ref[k, 1])
-        sum2 += e * e
-        sum1 += e
-        worst = max(worst, e)
-        if lo <= k <= hi:
-            steady2 += e * e
-        nearest_goal = min(nearest_goal, math.hypot(x[k] - goal[0], y[k] - goal[1]))
-    n_steady = hi - lo + 1
-    out[0] = math.sqrt(sum2 / n1)
-    out[1] = math.sqrt(steady2 / n_steady)
-    out[2] = worst
-    out[3] = sum1 / n1
-    out[4] = e
-    hits = 0
-    least = np.inf
-    for k in range(n1):
-        if clearance[k] < 0 and (k == 0 or not clearance[k - 1] < 0):
-            hits += 1
-        least = min(least, clearance[k])
-    out[5] = hits
-    out[6] = least if math.isfinite(least) else np.inf
-    out[7] = 1.0 if nearest_goal <= tolerances[0] else 0.0
-    home = math.hypot(x[n1 - 1] - start[0], y[n1 - 1] - start[1]) <= tolerances[1]
-    out[8] = 1.0 if home and out[7] == 1.0 else 0.0  # home after the goal
-    saturated = 0
-    n_cmd = min(commands.shape[0], n1 - 1)
-    for k in range(n_cmd):
-        if abs(commands[k, 0, 0]) >= 0.999 * max_cmd:
-            saturated += 1
-    out[9] = saturated / n_cmd if n_cmd > 0 else 0.0
-    # lateral acceleration: second differences of the path in the body frame
-    v = np.empty(n1)
-    ax = np.empty(n1)
-    ay = np.empty(n1)
-    if n1 >= 2:
-        _gradient(x, dx, uniform, v)
-        _gradient(v, dx, uniform, ax)
-        _gradient(y, dx, uniform, v)
-        _gradient(v, dx, uniform, ay)
-    a_lat = np.zeros(n1)
-    if n1 >= 2:
-        for k in range(n1):
-            a_lat[k] = -math.sin(poses[k, 2]) * ax[k] + math.cos(poses[k, 2]) * ay[k]
-    rms = 0.0
-    wobble = 0.0
-    n_win = min(n_avg, n1)  # a run ended early: its own length bounds the window
-    w = 1.0 / n_win
-    left = n_win // 2
-    for k in range(lo, hi + 1):
-        rms += a_lat[k] * a_lat[k]
-        smooth = 0.0  # np.convolve(a_lat, ones(n)/n, "same") at k
-        for m in range(max(0, k - left), min(n1, k - left + n_win)):
-            smooth += a_lat[m] * w
-        wobble += (a_lat[k] - smooth) ** 2
-    out[10] = math.sqrt(rms / n_steady)
-    out[11] = math.sqrt(wobble / n_steady)
-    return n1 - 1
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
 def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                 params: np.ndarray, nominals: np.ndarray, gains: np.ndarray, dynamic: bool,
                 n_delay: int, dt: float, substeps: np.ndarray, nominal_substeps: np.ndarray,
                 settings: np.ndarray, noise: np.ndarray, net: tuple, n_features: int, width: int,
-                dx: np.ndarray,
-                uniform: bool, steady: np.ndarray, footprints: np.ndarray, goal: np.ndarray,
-                start: np.ndarray, tolerances: np.ndarray, max_cmd: np.ndarray,
-                circles: np.ndarray, edges: np.ndarray, starts: np.ndarray, bounds: np.ndarray,
-                n_avg: int, metrics: np.ndarray, final: np.ndarray, diverged_at: np.ndarray,
-                predictors: np.ndarray, bank: tuple[int, int], estimators: np.ndarray
-                ) -> None:  # fmt: skip
+                course: Course, judging: Judging, timing: Timing, metrics: np.ndarray,
+                final: np.ndarray, diverged_at: np.ndarray, predictors: np.ndarray,
+                bank: tuple[int, int], estimators: np.ndarray) -> None:  # fmt: skip
     """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
     n_steps = refs.shape[1] - 1
     n = initial.shape[1]
+    no_traces = np.empty((3, 0))
     for i in prange(initial.shape[0]):
         b = np.int64(i)  # prange indices are unsigned
         states = np.empty((n_steps + 1, 1, n))
@@ -263,10 +126,8 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                         bad = k
                         break
             p = q
-        end = _metrics(states, out[0], refs[r], dx, uniform, steady[b, 0], steady[b, 1],
-                       footprints[b], goal, start, tolerances[b], max_cmd[b], circles, edges,
-                       starts, bounds, n_avg, bad if bad >= 0 else n_steps + 1,
-                       metrics[b])  # fmt: skip
+        end = evaluate_run(states, out[0], refs[r], bad if bad >= 0 else n_steps + 1, course,
+                           judging, b, timing, metrics[b], no_traces)  # fmt: skip
         if end < 0:
             diverged_at[b] = bad * dt
             for j in range(metrics.shape[1]):
@@ -342,21 +203,16 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
     ref_index = np.array([rows[id(e.reference)] for e in experiments], dtype=np.int64)
     n_steps = refs.shape[1] - 1
     t = first.plant.dt * np.arange(n_steps + 1)  # as the single run's Trajectory.t
-    dx = np.diff(t)
-    uniform = bool((dx == dx[0]).all())
-    steady = np.empty((len(experiments), 2), dtype=np.int64)
-    for b, e in enumerate(experiments):
-        assert e.reference is not None
-        window = np.flatnonzero((t >= e.scenario.steady_start) & (t <= e.reference.arrival_time))
-        steady[b] = (window[0], window[-1]) if window.size else (1, 0)  # (1, 0): none
+    judging = judging_of(
+        [e.robot for e in experiments],
+        [(e.scenario.goal_tolerance, e.scenario.home_tolerance, e.scenario.stop_at_collision)
+         for e in experiments],
+        [steady_window(t, e.scenario.steady_start, e.reference.arrival_time)  # type: ignore[union-attr]
+         for e in experiments])  # fmt: skip
     predictors = np.vstack([e.predictor.pack(e.plant.dt, float(e.plant.dead_times[0]))
                             for e in experiments])  # fmt: skip
     net = network_arrays(first.compensation, first.network)
     width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
-    circles, edges, starts = pack_obstacles(first.obstacle_map)
-    m = first.obstacle_map
-    bounds = np.array(m.bounds if m.bounds is not None else (np.nan,) * 4, dtype=float)
-    n_avg = min(max(1, int(round(OSCILLATION_SPAN / (t[1] - t[0])))), len(t))
     batch = len(experiments)
     metrics = np.empty((batch, len(METRICS)))
     final = np.empty((batch, first.plant.n_states))
@@ -373,15 +229,8 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         np.vstack([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic")
                    for e in experiments]), net,
         int(net[0].shape[0]),
-        width, dx,
-        uniform, steady,
-        np.array([(e.robot.rear_distance, e.robot.front_distance, 0.5 * e.robot.track)
-                  for e in experiments]),
-        np.asarray(m.goal, dtype=float), np.asarray(m.start, dtype=float),
-        np.array([(e.scenario.goal_tolerance, e.scenario.home_tolerance,
-                   float(e.scenario.stop_at_collision)) for e in experiments]),
-        np.array([e.robot.max_steer_rate_command for e in experiments]),
-        circles, edges, starts, bounds, n_avg, metrics, final, diverged_at, predictors,
+        width, course_of(first.obstacle_map), judging, timing_of(t), metrics, final, diverged_at,
+        predictors,
         bank_size(predictors),
         np.vstack([pack_estimator(e.estimator, e.sensors, e.law.nominal, e.law.nominal_substeps,
                                   e.plant.dt) for e in experiments]),
@@ -440,37 +289,16 @@ class TurnPopulation:
             0.5 * (self.radius_left + self.radius_right))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
-def _fit_radius(x: np.ndarray, y: np.ndarray) -> float:
-    """:func:`ackermann.core.scenarios.fit_circle`'s radius, in compiled code (its centred
-    least-squares problem, solved by LAPACK's gelsd as numpy's lstsq does)."""
-    mx, my = x.mean(), y.mean()
-    u, v = x - mx, y - my
-    a = np.empty((u.size, 3))
-    a[:, 0] = 2 * u
-    a[:, 1] = 2 * v
-    a[:, 2] = 1.0
-    sol = np.linalg.lstsq(a, u * u + v * v)[0]
-    uc, vc, c = sol[0], sol[1], sol[2]
-    return math.sqrt(c + uc * uc + vc * vc)
-
-
 @njit(cache=True, parallel=True, error_model="numpy")
 def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay: int,
                 dt: float, substeps: np.ndarray, n_steps: int, tests: np.ndarray,
                 radii: np.ndarray) -> None:  # fmt: skip
     """Every robot's left and right turn (batch rows 0, 1 of its own rollout) and the fitted
-    radii; ``tests`` rows: drive voltage, steer-rate command, steer duration, fit start."""
+    radii; ``tests`` rows: :meth:`~ackermann.core.scenarios.TurnTest.pack`."""
     for i in prange(initial.shape[0]):
         b = np.int64(i)  # prange indices are unsigned
         commands = np.zeros((n_steps, 2, 2))
-        for k in range(n_steps):  # TurnTest.commands
-            t = dt * k
-            steering = tests[b, 1] if t < tests[b, 2] - 1e-12 else 0.0
-            commands[k, 0, 0] = steering
-            commands[k, 1, 0] = -steering
-            commands[k, 0, 1] = tests[b, 0]
-            commands[k, 1, 1] = tests[b, 0]
+        turn_commands(tests[b], dt, commands)
         start = np.empty((2, initial.shape[1]))
         start[0] = initial[b]
         start[1] = initial[b]
@@ -489,7 +317,7 @@ def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay:
                 continue
             x = states[first:, side, dyn.X].copy()
             y = states[first:, side, dyn.Y].copy()
-            radii[b, side] = _fit_radius(x, y)
+            radii[b, side] = circle_through(x, y)[2]
 
 
 def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, duration: float,
@@ -532,8 +360,7 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
     args = (start, np.ascontiguousarray(np.vstack([p.params for p in plants])),
             first.kind == "dynamic", first.delay_steps, first.dt,
             np.array([p.substeps for p in plants], dtype=np.int64), n_steps,
-            np.array([(t.drive_voltage, t.steer_rate_command, t.steer_duration, t.fit_start)
-                      for t in tests], dtype=float), radii)  # fmt: skip
+            np.vstack([t.pack() for t in tests]), radii)  # fmt: skip
     saved = numba.get_num_threads()
     t0 = time.perf_counter()
     try:

@@ -133,7 +133,7 @@ def split(dead_time: float, dt: float) -> tuple[int, float]:
 @njit(cache=True, error_model="numpy")
 def sent(commands: np.ndarray, j: int, b: int, limit: float) -> float:
     """Steering command j of robot b as the servo gets it (0 before the first, clipped)."""
-    return min(max(commands[j, b, 0], -limit), limit) if j >= 0 else 0.0
+    return min(max(commands[j, b, dyn.STEER_CMD], -limit), limit) if j >= 0 else 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -261,7 +261,7 @@ def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b
         dead_time = rows[pb, PR_DEAD_TIME]
     u2 = drive
     if math.isnan(u2):
-        u2 = commands[k - 1, b, 1] if k > 0 else 0.0
+        u2 = commands[k - 1, b, dyn.DRIVE_CMD] if k > 0 else 0.0
     predict_state(state, dead_time, commands, k, b, u2, nominal, dt, substeps, work[0], dynamic)
     n, f = split(dead_time, dt)
     last = refs.shape[0] - 1

@@ -160,10 +160,10 @@ def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, comman
             )
         elif f < _LAG2:
             lag = f - _LAG1 + 1
-            v = commands[k - lag, b, 0] if k - lag >= 0 else 0.0
+            v = commands[k - lag, b, dyn.STEER_CMD] if k - lag >= 0 else 0.0
         else:
             lag = f - _LAG2 + 1
-            v = commands[k - lag, b, 1] if k - lag >= 0 else 0.0
+            v = commands[k - lag, b, dyn.DRIVE_CMD] if k - lag >= 0 else 0.0
         out[j] = v
 
 
@@ -171,12 +171,13 @@ def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, comman
 def nominal_step(state: np.ndarray, u1: float, u2: float, nominal: np.ndarray, substeps: int,
                  dt: float, work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray
                  ) -> None:  # fmt: skip
-    """The nominal model's (kinematic, symmetric, no dead time) state one period on from the
-    first six components of ``state``; into ``work_out[0]``."""
+    """The law's model's (kinematic, no dead time; the symmetric robot unless the law is on
+    the robot's own model) state one period on from the first six components of ``state``;
+    into ``work_out[0]``."""
     for i in range(6):
         work_in[0, i] = state[i]
-    work_cmd[0, 0] = u1
-    work_cmd[0, 1] = u2
+    work_cmd[0, dyn.STEER_CMD] = u1
+    work_cmd[0, dyn.DRIVE_CMD] = u2
     dyn.advance(work_in, work_cmd, nominal, 0, False, 0, dt, substeps, work_out)
 
 
@@ -273,11 +274,12 @@ def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
     adaptive = np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4))
     for k in range(n_steps):
         for b in range(batch):
-            features_at(states[k, b], refs[b, k], law_commands[k, b, 0], law_commands[k, b, 1],
-                        commands, k, b, ids, nominal, dynamic, adaptive[b],
-                        feats[k, b])  # fmt: skip
-            nominal_step(states[k, b], commands[k, b, 0], commands[k, b, 1], nominal2,
-                         nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+            features_at(states[k, b], refs[b, k], law_commands[k, b, dyn.STEER_CMD],
+                        law_commands[k, b, dyn.DRIVE_CMD], commands, k, b, ids, nominal,
+                        dynamic, adaptive[b], feats[k, b])  # fmt: skip
+            nominal_step(states[k, b], commands[k, b, dyn.STEER_CMD],
+                         commands[k, b, dyn.DRIVE_CMD], nominal2, nominal_substeps, dt, work_in,
+                         work_cmd, work_out)  # fmt: skip
             residual_of(states[k, b], work_out[0], states[k + 1, b], targets[k, b])
             update_adaptive(adaptive[b], targets[k, b], dt)
     return feats, targets

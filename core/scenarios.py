@@ -13,22 +13,29 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from . import dynamics as dyn
+from .evaluation import (
+    BOOLEAN_METRICS,
+    INTEGER_METRICS,
+    METRICS,
+    T_A_LAT,
+    T_CLEARANCE,
+    T_ERROR,
+    Timing,
+    course_of,
+    evaluate_run,
+    judging_of,
+    steady_window,
+    timing_of,
+)
 from .geometry import ObstacleMap
 from .params import ParameterError, RobotParams, check_range
 from .planner import Reference
 from .plant import Plant
 from .rollout import Trajectory, rollout
-from .sensors import (
-    FIELD_OF_VIEW_DEG,
-    MAX_RANGE,
-    bumper_ranges,
-    count_contacts,
-    footprint_clearance,
-    pack_obstacles,
-    wall_clearance,
-    wall_edges,
-)
+from .sensors import FIELD_OF_VIEW_DEG, MAX_RANGE, bumper_ranges, wall_edges
 
 DIRECTIONS = ("left", "right")
 
@@ -48,15 +55,30 @@ class TurnTest:
         check_range(self, "steer_duration", 0.0, 60.0, low_open=True)
         check_range(self, "fit_start", 0.0, None)
 
+    def pack(self) -> np.ndarray:
+        """``(4,)``: drive voltage, steer-rate command, steer duration, fit start (what the
+        compiled :func:`turn_commands` and a turn-test population read)."""
+        return np.array([self.drive_voltage, self.steer_rate_command, self.steer_duration,
+                         self.fit_start])  # fmt: skip
+
     def commands(self, n_steps: int, dt: float) -> np.ndarray:
         """``(n_steps, 2, 2)`` commands: batch row 0 turns left (u1 > 0), row 1 right."""
         cmds = np.zeros((n_steps, 2, 2))
-        t = dt * np.arange(n_steps)
-        steering = np.where(t < self.steer_duration - 1e-12, self.steer_rate_command, 0.0)
-        cmds[:, 0, 0] = steering
-        cmds[:, 1, 0] = -steering
-        cmds[:, :, 1] = self.drive_voltage
+        turn_commands(self.pack(), dt, cmds)
         return cmds
+
+
+@njit(cache=True, error_model="numpy")
+def turn_commands(test: np.ndarray, dt: float, out: np.ndarray) -> None:
+    """A :meth:`TurnTest.pack` test's commands into ``out`` ``(n_steps, 2, 2)``: row 0 steers
+    in to the left (u1 > 0) for the steer duration, row 1 to the right, then both hold;
+    both at the drive voltage."""
+    for k in range(out.shape[0]):
+        steering = test[1] if dt * k < test[2] - 1e-12 else 0.0
+        out[k, 0, dyn.STEER_CMD] = steering
+        out[k, 1, dyn.STEER_CMD] = -steering
+        out[k, 0, dyn.DRIVE_CMD] = test[0]
+        out[k, 1, dyn.DRIVE_CMD] = test[0]
 
 
 @dataclass(frozen=True)
@@ -79,18 +101,30 @@ def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     """Least-squares (Kasa) circle through points: centre (xc, yc) and radius [m].
 
     Solves x^2 + y^2 = 2 xc x + 2 yc y + c linearly; exact for points on a circle. The
-    points are centred first for conditioning.
+    points are centred first for conditioning (compiled: :func:`circle_through`, which a
+    turn-test population calls too).
     """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
+    x = np.ascontiguousarray(x, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
     if x.size < 3:
         raise ValueError("a circle fit needs at least 3 points")
+    xc, yc, r = circle_through(x, y)
+    return float(xc), float(yc), float(r)
+
+
+@njit(cache=True, error_model="numpy")
+def circle_through(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """:func:`fit_circle` in compiled code: its centred least-squares problem, solved by
+    LAPACK's gelsd as numpy's lstsq does; (xc, yc, r)."""
     mx, my = x.mean(), y.mean()
     u, v = x - mx, y - my
-    a = np.column_stack([2 * u, 2 * v, np.ones_like(u)])
-    sol, *_ = np.linalg.lstsq(a, u * u + v * v, rcond=None)
-    uc, vc, c = sol
-    return float(uc + mx), float(vc + my), float(math.sqrt(c + uc * uc + vc * vc))
+    a = np.empty((u.size, 3))
+    a[:, 0] = 2 * u
+    a[:, 1] = 2 * v
+    a[:, 2] = 1.0
+    sol = np.linalg.lstsq(a, u * u + v * v)[0]
+    uc, vc, c = sol[0], sol[1], sol[2]
+    return uc + mx, vc + my, math.sqrt(c + uc * uc + vc * vc)
 
 
 def run_turn_test(
@@ -144,10 +178,16 @@ class ClosedLoop:
         if self.initial_offset == 0 and self.initial_heading_offset == 0:
             return 0.0, 0.0, 0.0
         rng = np.random.default_rng([seed, 7])
-        r = self.initial_offset * math.sqrt(rng.random())
-        a = rng.uniform(0.0, 2 * math.pi)
-        return r * math.cos(a), r * math.sin(a), float(rng.uniform(-1, 1)) * (
-            self.initial_heading_offset)  # fmt: skip
+        dx, dy = uniform_in_disc(rng, self.initial_offset)
+        return dx, dy, float(rng.uniform(-1, 1)) * self.initial_heading_offset
+
+
+def uniform_in_disc(rng: np.random.Generator, radius: float) -> tuple[float, float]:
+    """(dx, dy) [m] drawn uniformly over the disc of ``radius`` (two draws of ``rng``: the
+    distance as radius sqrt(u), then the direction): a random start's offset."""
+    r = radius * math.sqrt(rng.random())
+    a = rng.uniform(0.0, 2 * math.pi)
+    return r * math.cos(a), r * math.sin(a)
 
 
 @dataclass(frozen=True)
@@ -183,24 +223,6 @@ def outcome_of(metrics: dict, collided: bool) -> str:
     return "completed" if metrics["returned_home"] else "timed_out"
 
 
-def lateral_acceleration(t: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray
-                         ) -> np.ndarray:  # fmt: skip
-    """Body-lateral component of the CG's acceleration, by second differences of the path."""
-    ax = np.gradient(np.gradient(x, t), t)
-    ay = np.gradient(np.gradient(y, t), t)
-    return -np.sin(psi) * ax + np.cos(psi) * ay
-
-
-def _oscillation(t: np.ndarray, signal: np.ndarray, window: np.ndarray, span: float = 0.5
-                 ) -> float:  # fmt: skip
-    """RMS of ``signal`` about its centred ``span``-second moving average, over ``window``:
-    the oscillatory part (what shakes the robot), without the manoeuvre's own slow part."""
-    n = min(max(1, int(round(span / (t[1] - t[0])))), len(signal))  # a run shorter than span
-    kernel = np.ones(n) / n
-    smooth = np.convolve(signal, kernel, mode="same")
-    return float(np.sqrt(np.mean((signal - smooth)[window] ** 2)))
-
-
 OUTCOMES = ("completed", "collided", "timed_out", "diverged")
 # metrics added after the run identifiers in metrics.csv (columns are only ever appended)
 LATE_METRICS = ("first_collision_time", "outcome")
@@ -213,16 +235,6 @@ class Diverged(ArithmeticError):
         self.time = time
         super().__init__(f"the run diverged at t = {time:.2f} s (a state turned NaN or "
                          "infinite; smaller sim.dt or more sim.substeps may help)")  # fmt: skip
-
-
-def _clearance(obstacle_map: ObstacleMap, robot: RobotParams, poses: np.ndarray,
-               packed: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:  # fmt: skip
-    circles, edges, starts = packed
-    clearance = footprint_clearance(poses, robot.rear_distance, robot.front_distance,
-                                    0.5 * robot.track, circles, edges, starts)  # fmt: skip
-    walls = wall_clearance(obstacle_map, poses, robot.rear_distance, robot.front_distance,
-                           0.5 * robot.track)  # fmt: skip
-    return np.minimum(clearance, walls)
 
 
 def _part(run: Trajectory, end: int, b: int) -> Trajectory:
@@ -242,7 +254,8 @@ def _part(run: Trajectory, end: int, b: int) -> Trajectory:
 def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: ObstacleMap,
                          robot: RobotParams, scenario: ClosedLoop, sim_time: float, b: int = 0
                          ) -> ClosedLoopResult:  # fmt: skip
-    """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``.
+    """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``, by the one
+    compiled evaluation (:func:`ackermann.core.evaluation.evaluate_run`).
 
     The run ends at the first contact with an obstacle or wall (``scenario.stop_at_collision``):
     the result holds the samples up to and including it, and ``outcome`` says how the run
@@ -254,60 +267,52 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
         run, b = _part(run, len(run.t) - 1, b), 0
     finite = np.isfinite(run.states[:, 0]).all(axis=1)
     valid = len(finite) if finite.all() else int(np.argmin(finite))  # samples before any NaN
-    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:valid, 0],
-                                                  run.state("y")[:valid, 0],
-                                                  run.state("psi")[:valid, 0]]))  # fmt: skip
-    circles, edges, starts = packed = pack_obstacles(obstacle_map)
-    clearance = _clearance(obstacle_map, robot, poses, packed)
-    contact = np.flatnonzero(clearance < 0)
-    first_contact = float(run.t[contact[0]]) if contact.size else math.nan
-    if scenario.stop_at_collision and contact.size:  # the run ends there
-        end = int(contact[0])
-        run, clearance, poses = _part(run, end, 0), clearance[: end + 1], poses[: end + 1]
-    elif valid < len(finite):  # (a run that ended at a contact does not diverge after it)
+    course = course_of(obstacle_map)
+    window = steady_window(run.t, scenario.steady_start, reference.arrival_time)
+    judging = judging_of([robot], [(scenario.goal_tolerance, scenario.home_tolerance,
+                                    scenario.stop_at_collision)], [window])  # fmt: skip
+    values = np.empty(len(METRICS))
+    traces = np.full((3, len(run.t)), np.nan)
+    timing = timing_of(run.t) if len(run.t) > 1 else Timing(np.ones(1), True, 1)
+    references = run.references
+    assert references is not None
+    end = evaluate_run(np.ascontiguousarray(run.states), np.ascontiguousarray(run.commands),
+                       np.ascontiguousarray(references[:, 0]), valid, course, judging, 0,
+                       timing, values, traces)  # fmt: skip
+    if end < 0:
         raise Diverged(float(run.t[valid]))
+    if end < len(run.t) - 1:  # the run ends at its first contact
+        run = _part(run, end, 0)
+    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:, 0], run.state("y")[:, 0],
+                                                  run.state("psi")[:, 0]]))  # fmt: skip
+    rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(obstacle_map)]))
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width, fov, MAX_RANGE,
+                           course.circles, rays)  # fmt: skip
     t = run.t
-    x, y, psi = poses[:, 0], poses[:, 1], poses[:, 2]
-    assert run.references is not None
-    ref = run.references[:, b]
-    error = np.hypot(x - ref[:, 0], y - ref[:, 1])
-    a_lat = lateral_acceleration(t, x, y, psi) if len(t) > 1 else np.zeros(len(t))
-    rays = np.ascontiguousarray(np.vstack([edges, wall_edges(obstacle_map)]))
-    bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width,
-                           math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE, circles, rays)  # fmt: skip
     legs = np.where(t < reference.goal_time, "outbound",
                     np.where(t < reference.arrival_time, "return", "home"))  # fmt: skip
-    steady = (t >= scenario.steady_start) & (t <= reference.arrival_time)
-    if not steady.any():
-        steady = np.ones_like(t, dtype=bool)
-    goal = np.asarray(obstacle_map.goal)
-    start = np.asarray(obstacle_map.start)
-    reached = bool(np.min(np.hypot(x - goal[0], y - goal[1])) <= scenario.goal_tolerance)
-    metrics: dict[str, float | int | bool | str] = {
-        "rms_error": float(np.sqrt(np.mean(error**2))),
-        "rms_error_steady": float(np.sqrt(np.mean(error[steady] ** 2))),
-        "max_error": float(error.max()),
-        "mean_error": float(error.mean()),
-        "final_error": float(error[-1]),
-        "collisions": count_contacts(clearance),
-        "min_clearance": float(clearance.min()) if np.isfinite(clearance.min()) else math.inf,
-        "goal_reached": reached,
-        # home after the goal: a robot that never got there has not returned from it
-        "returned_home": reached
-        and bool(
-            math.hypot(x[-1] - start[0], y[-1] - start[1]) <= scenario.home_tolerance
-        ),  # fmt: skip
-        "sim_time": float(sim_time),
-        "steer_saturation": float(
-            np.mean(np.abs(run.commands[:, b, 0]) >= 0.999 * robot.max_steer_rate_command)
-        )
-        if run.commands.shape[0]
-        else 0.0,  # fmt: skip
-        "a_lat_rms": float(np.sqrt(np.mean(a_lat[steady] ** 2))),
-        "a_lat_oscillation": _oscillation(t, a_lat, steady) if len(t) > 1 else 0.0,
-        "first_collision_time": first_contact,
-    }
-    metrics["outcome"] = outcome_of(metrics, math.isfinite(first_contact))
-    return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map, error=error,
-                            a_lat=a_lat, clearance=clearance, bumper=bumper, legs=legs,
-                            metrics=metrics)  # fmt: skip
+    metrics = metrics_of(values, sim_time)
+    return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map,
+                            error=traces[T_ERROR, : end + 1].copy(),
+                            a_lat=traces[T_A_LAT, : end + 1].copy(),
+                            clearance=traces[T_CLEARANCE, : end + 1].copy(), bumper=bumper,
+                            legs=legs, metrics=metrics)  # fmt: skip
+
+
+def metrics_of(values: np.ndarray, sim_time: float) -> dict[str, float | int | bool | str]:
+    """The metrics of ``metrics.csv`` from :func:`~ackermann.core.evaluation.evaluate_run`'s
+    values (``METRICS`` order), typed, with ``sim_time`` after ``returned_home`` and the
+    ``outcome``."""
+    metrics: dict[str, float | int | bool | str] = {}
+    for name, value in zip(METRICS, values, strict=True):
+        if name == "steer_saturation":
+            metrics["sim_time"] = float(sim_time)
+        if name in INTEGER_METRICS:
+            metrics[name] = int(value)
+        elif name in BOOLEAN_METRICS:
+            metrics[name] = bool(value == 1.0)
+        else:  # (math.nan itself for none, as a float metric always was)
+            metrics[name] = math.nan if math.isnan(value) else float(value)
+    metrics["outcome"] = outcome_of(metrics, math.isfinite(float(metrics["first_collision_time"])))
+    return metrics

@@ -33,22 +33,6 @@ def wall_edges(m: ObstacleMap) -> np.ndarray:
     return np.array([[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]])
 
 
-def wall_clearance(m: ObstacleMap, poses: np.ndarray, rear: float, front: float, half: float
-                   ) -> np.ndarray:  # fmt: skip
-    """``(K,)`` least distance [m] from the footprint's corners to the arena walls (inf if
-    none); negative once a corner is outside the arena."""
-    if m.bounds is None:
-        return np.full(len(poses), np.inf)
-    x0, y0, x1, y1 = m.bounds
-    c, s = np.cos(poses[:, 2:3]), np.sin(poses[:, 2:3])
-    bx = np.array([-rear, front, front, -rear])
-    by = np.array([-half, -half, half, half])
-    wx = poses[:, :1] + c * bx - s * by
-    wy = poses[:, 1:2] + s * bx + c * by
-    inside = np.minimum(np.minimum(wx - x0, x1 - wx), np.minimum(wy - y0, y1 - wy))
-    return inside.min(axis=1)
-
-
 def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(circles (nc, 3), edges (ne, 4), polygon start indices (np + 1,)) of a map."""
     circles = np.array([[*o.center, o.radius] for o in m.obstacles if o.kind == "circle"],
@@ -239,9 +223,3 @@ def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: floa
             best = min(best, d_min)
         out[k] = best
     return out
-
-
-def count_contacts(clearance: np.ndarray) -> int:
-    """Number of collision events: entries into overlap (clearance < 0)."""
-    hit = clearance < 0
-    return int(hit[0]) + int(np.sum(hit[1:] & ~hit[:-1]))

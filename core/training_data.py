@@ -44,6 +44,7 @@ from .params import (
 from .planner import PlannerParams, Reference, make_reference
 from .plant import Plant, PlantKind
 from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
+from .scenarios import uniform_in_disc
 
 __all__ = ["DataSettings", "Dataset", "draw_asymmetry", "generate", "pad_references",
            "plan_random_course"]  # fmt: skip
@@ -252,8 +253,8 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
                                    seed=int(rng.integers(2**31))))  # fmt: skip
         v = ref.values[0]
         heading = math.atan2(v[3], v[2]) + rng.uniform(-1, 1) * settings.initial_heading_offset
-        r, a = settings.initial_offset * math.sqrt(rng.random()), rng.uniform(0, 2 * math.pi)
-        initials.append((v[0] + r * math.cos(a), v[1] + r * math.sin(a), heading,
+        dx, dy = uniform_in_disc(rng, settings.initial_offset)
+        initials.append((v[0] + dx, v[1] + dy, heading,
                          math.hypot(v[2], v[3])))  # fmt: skip
         if progress is not None:
             progress(len(refs), settings.trajectories)

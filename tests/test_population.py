@@ -11,8 +11,9 @@ import pytest
 
 from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.core.evaluation import BOOLEAN_METRICS, INTEGER_METRICS, METRICS
 from ackermann.core.experiment import ClosedLoopExperiment
-from ackermann.core.population import BOOLEAN_METRICS, INTEGER_METRICS, METRICS, run_population
+from ackermann.core.population import run_population
 
 
 def _experiment(*overrides: str) -> ClosedLoopExperiment:

@@ -14,7 +14,6 @@ from ackermann.core.sensors import (
     MAX_RANGE,
     N_BUMPER,
     bumper_ranges,
-    count_contacts,  # fmt: skip
     footprint_clearance,
     pack_obstacles,
 )
@@ -73,12 +72,6 @@ def test_polygons_far_from_the_footprint_are_skipped_without_changing_the_cleara
     np.testing.assert_array_equal(together, alone)
 
 
-def test_contacts_are_counted_as_events():
-    assert count_contacts(np.array([0.2, 0.1, -0.01, -0.02, 0.05, -0.01, 0.1])) == 2
-    assert count_contacts(np.array([-0.1, 0.2])) == 1
-    assert count_contacts(np.array([0.3, 0.2])) == 0
-
-
 def _ray_circle(o, d, c, r):
     f = o - c
     b = f @ d
@@ -123,11 +116,13 @@ def test_bumper_rays_read_the_distance_to_a_wall():
 
 
 def test_arena_walls_count_for_clearance_and_rays():
-    from ackermann.core.sensors import wall_clearance, wall_edges
+    from ackermann.core.evaluation import clearance_of, course_of
+    from ackermann.core.sensors import wall_edges
 
     m = make_map("w", [0.0, 0.0], [3.0, 0.0], [], keep_out=0.1, bounds=[-1.0, -1.0, 5.0, 1.0])
     poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.95, 0.0]])
-    d = wall_clearance(m, poses, R.rear_distance, R.front_distance, R.track / 2)
+    footprint = np.array([R.rear_distance, R.front_distance, R.track / 2])
+    d = clearance_of(poses, footprint, course_of(m))
     # nearest: the rear corners to the wall x = -1 (0.86 m), the sides to y = +-1 (0.917 m)
     assert d[0] == pytest.approx(min(1.0 - R.rear_distance, 1.0 - R.track / 2))
     assert d[1] < 0  # the left side is through the wall

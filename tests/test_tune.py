@@ -68,7 +68,7 @@ def test_failed_robots_count_with_the_penalty_and_statistics_follow_numpy():
 
 def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
     """The outcome of each robot, as the population reports it, decides its penalty."""
-    from ackermann.core.population import METRICS
+    from ackermann.core.evaluation import METRICS
 
     class Fake:
         def __init__(self, n):
