@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Collection
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -50,6 +51,7 @@ from .residual import (
     ADAPTIVE_FIRST,
     ADAPTIVE_TIME_CONSTANTS,
     Network,
+    NominalModel,
     features_at,
     mlp_forward,
     nominal_step,
@@ -62,29 +64,106 @@ from .rollout import Trajectory
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 RECORDABLE = ("corrections", "steer_demand", "estimates", "state_estimates")
 SLICE = 5000  # steps of one compiled call (Python sees Ctrl-C between calls)
-Arrays = tuple[np.ndarray, ...]
-# a Network for the kernel: feature ids, layer sizes, weights, relu?, x mean/std, y mean/std
-NetworkArrays = tuple[np.ndarray, np.ndarray, np.ndarray, bool, np.ndarray, np.ndarray,
-                      np.ndarray, np.ndarray]  # fmt: skip
+
+
+class NetworkArrays(NamedTuple):
+    """A residual network as the kernel reads it (:func:`network_arrays`; empty: none)."""
+
+    feature_ids: np.ndarray  # (F,) int64
+    layer_sizes: np.ndarray  # (L + 1,) int64
+    weights: np.ndarray  # every layer's weights and biases, flat
+    relu: bool  # ReLU (else tanh) hidden activations
+    x_mean: np.ndarray  # (F,) feature scaling
+    x_std: np.ndarray
+    y_mean: np.ndarray  # (4,) output scaling
+    y_std: np.ndarray
+
+
+class LoopPlant(NamedTuple):
+    """The true robots as the loop steps them."""
+
+    params: np.ndarray  # (1 or B, N_PARAMS) packed parameters (one row: all robots)
+    dynamic: bool  # the slip plant
+    n_delay: int  # whole periods of steering dead time (the state's command line)
+    dt: float  # [s] the control period
+    substeps: int  # RK4 sub-steps of a period
+
+
+class LoopLaw(NamedTuple):
+    """The controller's side of the loop: what it measures, estimates, predicts and inverts."""
+
+    nominal: np.ndarray  # (N_PARAMS,) the law's model, packed
+    gains: np.ndarray  # the law's packed gains (controller.G_*)
+    nominal_substeps: int  # RK4 sub-steps of the law's model over a period
+    noise: np.ndarray  # (B, ...) each robot's measurement noise row (measurement.py)
+    estimator: np.ndarray  # the state estimator's packed row (estimation.py)
+    pred: PredictorArrays  # the dead-time predictor's rows, bank and scratch (predictor.py)
+
+
+class LoopCompensation(NamedTuple):
+    """What corrects the law's commands: the packed settings and the network's arrays."""
+
+    settings: np.ndarray  # compensation.S_*
+    net: NetworkArrays
+
+
+class Memory(NamedTuple):
+    """What the loop carries from step to step, per robot (:func:`memories`)."""
+
+    integral: np.ndarray  # (B, 2) the position error's integrals (robot frame)
+    observed: np.ndarray  # (B, 4) the disturbance observer's estimate
+    filtered: np.ndarray  # (B, 4) the low-pass of the network's / oracle's estimate
+    adaptive: np.ndarray  # (B, len(ADAPTIVE_TIME_CONSTANTS), 4) the adaptive features
+    intended: np.ndarray  # (B,) the law's intended steering angle (NaN: not yet)
+    last_estimate: np.ndarray  # (B, 6) the state estimator's last estimate
+
+
+class Record(NamedTuple):
+    """The series the loop writes, each ``(K, B, ...)`` (zero-length: not recorded)."""
+
+    commands: np.ndarray  # (K, B, 2) always
+    corrections: np.ndarray  # (K, B, 2) what the compensation added
+    estimates: np.ndarray  # (K, B, 4) the compensation's residual estimate
+    demand: np.ndarray  # (K, B) the law's steering demand
+    state_estimates: np.ndarray  # (K, B, 6) what the controller read
+
+
+class Scratch(NamedTuple):
+    """Scratch arrays of one control step (:func:`scratch`, allocated once per run)."""
+
+    ref: np.ndarray  # (6,) the reference with integral action's push
+    corrected: np.ndarray  # (n,) the state with the compensation's steering correction
+    feats: np.ndarray  # (F,) the network's features
+    buf_a: np.ndarray  # (width,) the network's layer buffers
+    buf_b: np.ndarray
+    residual: np.ndarray  # (4,) the residual estimate of this step
+    work_in: np.ndarray  # (1, 6) the law's model's step
+    work_cmd: np.ndarray  # (1, 2)
+    work_out: np.ndarray  # (1, 6)
+    true_in: np.ndarray  # (1, n) the true plant's step (the oracle)
+    true_cmd: np.ndarray  # (1, 2)
+    true_out: np.ndarray  # (1, n)
+    true_params: np.ndarray  # (1, N_PARAMS)
+    state: np.ndarray  # (n,) what the controller reads now
+    after_meas: np.ndarray  # (n,) ... and after the step
+    est_work: np.ndarray  # (3, 6) the estimator's scratch
 
 
 @njit(cache=True, error_model="numpy")
-def scratch(n: int, n_features: int, width: int, n_params: int) -> tuple[np.ndarray, ...]:
-    """Scratch arrays of one control step (allocated once per run)."""
-    return (np.empty(6), np.empty(n), np.empty(n_features), np.empty(width), np.empty(width),
-            np.empty(4), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((1, n)),
-            np.empty((1, 2)), np.empty((1, n)), np.empty((1, n_params)), np.empty(n),
-            np.empty(n), np.empty((3, 6)))  # fmt: skip
+def scratch(n: int, n_features: int, width: int, n_params: int) -> Scratch:
+    """The :class:`Scratch` of one robot's loop."""
+    return Scratch(np.empty(6), np.empty(n), np.empty(n_features), np.empty(width),
+                   np.empty(width), np.empty(4), np.empty((1, 6)), np.empty((1, 2)),
+                   np.empty((1, 6)), np.empty((1, n)), np.empty((1, 2)), np.empty((1, n)),
+                   np.empty((1, n_params)), np.empty(n), np.empty(n), np.empty((3, 6)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
-def memories(batch: int) -> Arrays:
-    """What the loop carries from step to step, per robot: the integrals, the observer's
-    estimate, the low-pass of the network's / oracle's estimate, the adaptive features', the
-    law's intended steering angle (NaN: not yet), the state estimator's last estimate."""
-    return (np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
-            np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)), np.full(batch, np.nan),
-            np.zeros((batch, 6)))  # fmt: skip
+def memories(batch: int) -> Memory:
+    """A fresh :class:`Memory` for ``batch`` robots."""
+    return Memory(np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
+                  np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)), np.full(batch, np.nan),
+                  np.zeros((batch, 6)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -103,11 +182,9 @@ def track_ahead(state: np.ndarray, ref: np.ndarray, ahead: np.ndarray, ref_ahead
 
 
 @njit(cache=True, error_model="numpy")
-def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.ndarray,
-             nominal: np.ndarray, gains: np.ndarray, dynamic: bool, n_delay: int, dt: float,
-             substeps: int, nominal_substeps: int, settings: np.ndarray, noise: np.ndarray,
-             net: NetworkArrays, memory: Arrays, out: Arrays, work: Arrays,
-             pred: PredictorArrays, estimator: np.ndarray) -> None:  # fmt: skip
+def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPlant,
+           law: LoopLaw, compensation: LoopCompensation, memory: Memory, out: Record,
+           work: Scratch) -> None:  # fmt: skip
     """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
     Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
@@ -124,11 +201,19 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     the true state. A dead-time predictor (``pred``, :mod:`ackermann.core.predictor`) gives
     the law's steering that state carried to the command's arrival (:func:`track_ahead`).
     """
-    ids, layer_sizes, weights, relu, x_mean, x_std, y_mean, y_std = net
-    integral, observed, filtered, adaptive, intended, last_estimate = memory
-    commands, corrections, estimates, demand, state_estimates = out
-    (ref, corrected, feats, buf_a, buf_b, r, work_in, work_cmd, work_out, true_in, true_cmd,
-     true_out, true_params, state, after_meas, est_work) = work  # fmt: skip
+    params, dynamic, n_delay, dt, substeps = (plant.params, plant.dynamic, plant.n_delay,
+                                              plant.dt, plant.substeps)  # fmt: skip
+    nominal, gains, nominal_substeps = law.nominal, law.gains, law.nominal_substeps
+    noise, estimator, pred = law.noise, law.estimator, law.pred
+    settings, net = compensation.settings, compensation.net
+    ids = net.feature_ids
+    integral, observed, filtered = memory.integral, memory.observed, memory.filtered
+    adaptive, intended, last_estimate = memory.adaptive, memory.intended, memory.last_estimate
+    commands, corrections, estimates = out.commands, out.corrections, out.estimates
+    demand, state_estimates = out.demand, out.state_estimates
+    ref, corrected, feats, r = work.ref, work.corrected, work.feats, work.residual
+    true_in, true_cmd, true_out = work.true_in, work.true_cmd, work.true_out
+    true_params, state, after_meas = work.true_params, work.state, work.after_meas
     estimating = estimator[0] != 0.0
     uses_adaptive = False
     for i in range(ids.shape[0]):
@@ -139,7 +224,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
     ilimit = settings[S_ILIMIT]
     alpha = settings[S_OBS_ALPHA]
     beta_f = settings[S_FILTER_ALPHA]
-    nominal2 = nominal.reshape(1, -1)
+    model = NominalModel(nominal.reshape(1, -1), nominal_substeps, dt, work.work_in,
+                         work.work_cmd, work.work_out)  # fmt: skip
     ahead, ref_ahead, corrected_ahead = pred[6][0], pred[6][1], pred[6][2]
     for p in range(p0, p1):
         k = p // 2
@@ -148,8 +234,7 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                 measure(states[k, b], noise[b], k, state)
                 estimate_state(k, estimator, state, last_estimate[b], commands[k - 1, b],
                                observed[b], source == 2, alpha, adaptive[b], uses_adaptive,
-                               nominal2, nominal_substeps, dt, work_in, work_cmd, work_out,
-                               est_work)  # fmt: skip
+                               model, work.est_work)  # fmt: skip
                 if state_estimates.shape[0] > 0:
                     for i in range(6):
                         state_estimates[k, b, i] = state[i]
@@ -194,10 +279,11 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                     features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
                                 dynamic, adaptive[b], feats)  # fmt: skip
                     for i in range(ids.shape[0]):
-                        buf_a[i] = (feats[i] - x_mean[i]) / x_std[i]
-                    h = mlp_forward(layer_sizes, weights, relu, buf_a, buf_b)
+                        work.buf_a[i] = (feats[i] - net.x_mean[i]) / net.x_std[i]
+                    h = mlp_forward(net.layer_sizes, net.weights, net.relu, work.buf_a,
+                                    work.buf_b)  # fmt: skip
                     for i in range(4):
-                        r[i] = h[i] * y_std[i] + y_mean[i]
+                        r[i] = h[i] * net.y_std[i] + net.y_mean[i]
                 elif source == 2:  # observer: last period's measured residual, filtered
                     for i in range(4):
                         r[i] = observed[b, i]
@@ -211,9 +297,8 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
                         true_params[0, i] = params[pr, i]
                     dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
                                 true_out)  # fmt: skip
-                    nominal_step(states[k, b], u1, u2, nominal2, nominal_substeps, dt, work_in,
-                                 work_cmd, work_out)  # fmt: skip
-                    residual_of(states[k, b], work_out[0], true_out[0], r)
+                    predicted = nominal_step(states[k, b], u1, u2, model)
+                    residual_of(states[k, b], predicted, true_out[0], r)
                 if source == 1 or source == 3:  # optional low-pass: the persistent part
                     for i in range(4):
                         f = filtered[b, i] + beta_f * (r[i] - filtered[b, i])
@@ -263,10 +348,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, params: np.nd
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
                 measure(states[k + 1, b], noise[b], k + 1, after_meas)
-                nominal_step(state, commands[k, b, dyn.STEER_CMD],
-                             commands[k, b, dyn.DRIVE_CMD], nominal2, nominal_substeps, dt,
-                             work_in, work_cmd, work_out)  # fmt: skip
-                residual_of(state, work_out[0], after_meas, r)
+                predicted = nominal_step(state, commands[k, b, dyn.STEER_CMD],
+                                         commands[k, b, dyn.DRIVE_CMD], model)  # fmt: skip
+                residual_of(state, predicted, after_meas, r)
                 if source == 2:  # the observer
                     for i in range(4):
                         observed[b, i] = dyn.flush(observed[b, i]
@@ -280,10 +364,11 @@ def network_arrays(compensation: Compensation, network: Network | None) -> Netwo
         if network is None:
             raise ValueError("compensation source 'network' needs a network")
         n = network
-        return (n.feature_ids, n.layer_sizes, n.weights, n.relu, n.x_mean, n.x_std, n.y_mean,
-                n.y_std)  # fmt: skip
+        return NetworkArrays(n.feature_ids, n.layer_sizes, n.weights, n.relu, n.x_mean,
+                             n.x_std, n.y_mean, n.y_std)  # fmt: skip
     empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
-    return (empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4), np.ones(4))
+    return NetworkArrays(empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4),
+                         np.ones(4))  # fmt: skip
 
 
 def run_closed_loop(
@@ -362,13 +447,15 @@ def run_closed_loop(
 
     estimated = compensation.active
     filtering = estimator is not None and estimator.active
-    out = (np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
-           series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
-           series("steer_demand", ()),
-           series("state_estimates", (6,)) if filtering else np.zeros((0, batch, 6)))  # fmt: skip
+    out = Record(
+        np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
+        series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
+        series("steer_demand", ()),
+        series("state_estimates", (6,)) if filtering else np.zeros((0, batch, 6)),
+    )  # fmt: skip
     memory = memories(batch)
-    width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
-    work = scratch(plant.n_states, net[0].shape[0], width, plant.params.shape[1])
+    width = max(int(net.layer_sizes.max()), 1) if net.layer_sizes.shape[0] > 0 else 1
+    work = scratch(plant.n_states, net.feature_ids.shape[0], width, plant.params.shape[1])
     settings = compensation.pack(plant.dt)
     sensors = sensors or SensorNoise()
     robot_ids = list(range(batch)) if robots is None else [int(r) for r in robots]
@@ -380,14 +467,16 @@ def run_closed_loop(
     pred = predictor_arrays(np.vstack([predictor.pack(plant.dt, float(d)) for d in dead_times]),
                             plant.n_states)  # fmt: skip
     estimator_row = pack_estimator(estimator, sensors, law.nominal, law.nominal_substeps, plant.dt)
-    args = (plant.params, law.nominal, law.packed_gains, plant.kind == "dynamic",
-            plant.delay_steps, plant.dt, plant.substeps, law.nominal_substeps, settings, noise,
-            net, memory, out, work, pred, estimator_row)  # fmt: skip
+    args = (LoopPlant(plant.params, plant.kind == "dynamic", plant.delay_steps, plant.dt,
+                      plant.substeps),
+            LoopLaw(law.nominal, law.packed_gains, law.nominal_substeps, noise, estimator_row,
+                    pred),
+            LoopCompensation(settings, net), memory, out, work)  # fmt: skip
     if correction is None:  # in slices, so that Ctrl-C is seen between them
         for p0 in range(0, 2 * n_steps, 2 * SLICE):
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)
     else:
-        commands, corrections = out[0], out[1]
+        commands, corrections = out.commands, out.corrections
         seen = np.empty_like(states[0])
         phases(0, min(1, 2 * n_steps), states, refs, *args)  # step 0's control
         for k in range(n_steps):
@@ -398,12 +487,14 @@ def run_closed_loop(
                 corrections[k] += delta
             # this step's physics, and the next step's control (none after the last)
             phases(2 * k + 1, min(2 * k + 3, 2 * n_steps), states, refs, *args)
-    kept = {name: (out[i] if name in record else None)
-            for i, name in ((1, "corrections"), (3, "steer_demand"))}  # fmt: skip
-    return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out[0],
+    kept = {name: (series_ if name in record else None)
+            for series_, name in ((out.corrections, "corrections"),
+                                  (out.demand, "steer_demand"))}  # fmt: skip
+    return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out.commands,
                       state_names=plant.state_names, references=np.swapaxes(refs, 0, 1),
-                      estimates=out[2] if estimated and "estimates" in record else None,
-                      state_estimates=(out[4] if filtering and "state_estimates" in record
+                      estimates=out.estimates if estimated and "estimates" in record else None,
+                      state_estimates=(out.state_estimates if filtering
+                                       and "state_estimates" in record
                                        else None),
                       **kept)  # fmt: skip
 

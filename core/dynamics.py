@@ -27,6 +27,8 @@ X, Y, PSI, VX, DELTA, OMEGA, VY, YAW_RATE = range(8)
 KINEMATIC_STATES = ("x", "y", "psi", "v_x", "delta", "omega_delta")
 DYNAMIC_STATES = KINEMATIC_STATES + ("v_y", "yaw_rate")
 STEER_CMD, DRIVE_CMD = 0, 1  # input indices: u1 [rad/s], u2 [V]
+# a robot's motion as :func:`hold` carries it: x, y, psi, v_x, v_y, yaw rate, delta, omega
+Motion = tuple[float, float, float, float, float, float, float, float]
 
 # --- packed parameter indices --------------------------------------------------------------
 (
@@ -493,14 +495,14 @@ def flush(value: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def hold(x: float, y: float, psi: float, vx: float, vy: float, r: float, delta0: float,
-         omega0: float, u1: float, u2: float, p: np.ndarray, dynamic: bool, t0: float,
-         t1: float, dt: float, substeps: int
-         ) -> tuple[float, float, float, float, float, float, float, float]:  # fmt: skip
-    """The motion over [t0, t1] of a period dt under held (u1, u2): the servo exactly
-    (:func:`servo_plan` from t0), the mechanical states by RK4 on the period's grid of
-    ``substeps`` steps, cut at t0, t1 and every stop hit. Returns (x, y, psi, v_x, v_y,
-    yaw rate, delta, omega) at t1."""
+def hold(motion: Motion, u1: float, u2: float, p: np.ndarray, dynamic: bool,
+         piece: tuple[float, float], dt: float, substeps: int) -> Motion:  # fmt: skip
+    """The motion over the piece [t0, t1] of a period dt under held (u1, u2): the servo
+    exactly (:func:`servo_plan` from t0), the mechanical states by RK4 on the period's grid
+    of ``substeps`` steps, cut at t0, t1 and every stop hit. ``motion`` and the result:
+    (x, y, psi, v_x, v_y, yaw rate, delta, omega), at t0 and at t1."""
+    x, y, psi, vx, vy, r, delta0, omega0 = motion
+    t0, t1 = piece
     tau, gain = steering_branch(u1 + omega0, p)  # branch frozen over the piece
     rate_target = gain * u1
     max_steer = p[P_MAX_STEER]
@@ -587,27 +589,13 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
         for k in range(n_delay - 1):
             out[b, n_phys + k] = states[b, n_phys + k + 1]
         out[b, n_phys + n_delay - 1] = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
-    x, y, psi, vx, vy, r, d_b, w_b = hold(
-        states[b, X],
-        states[b, Y],
-        states[b, PSI],
-        states[b, VX],
-        states[b, VY] if dynamic else 0.0,
-        states[b, YAW_RATE] if dynamic else 0.0,
-        states[b, DELTA],
-        states[b, OMEGA],
-        first,
-        u2,
-        p,
-        dynamic,
-        0.0,
-        switch,
-        dt,
-        substeps,
-    )
+    motion = (states[b, X], states[b, Y], states[b, PSI], states[b, VX],
+              states[b, VY] if dynamic else 0.0, states[b, YAW_RATE] if dynamic else 0.0,
+              states[b, DELTA], states[b, OMEGA])  # fmt: skip
+    motion = hold(motion, first, u2, p, dynamic, (0.0, switch), dt, substeps)
     if switch < dt:
-        x, y, psi, vx, vy, r, d_b, w_b = hold(x, y, psi, vx, vy, r, d_b, w_b, u1, u2, p,
-                                              dynamic, switch, dt, dt, substeps)  # fmt: skip
+        motion = hold(motion, u1, u2, p, dynamic, (switch, dt), dt, substeps)
+    x, y, psi, vx, vy, r, d_b, w_b = motion
     out[b, X] = x
     out[b, Y] = y
     out[b, PSI] = psi

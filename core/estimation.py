@@ -2,7 +2,7 @@
 
 What the controller reads (``measurement.py``) is the state plus white noise. The ``kalman``
 estimator filters it with the nominal one-period model the disturbance observer uses
-(:func:`ackermann.core.residual.nominal_step`: kinematic, symmetric, no dead time), each
+(:func:`ackermann.core.residual.nominal_step`: kinematic, no dead time, the law's model), each
 period:
 
 1. predict from the last estimate under the command applied over the period,
@@ -47,7 +47,7 @@ from numba import njit
 from . import dynamics as dyn
 from .measurement import SensorNoise
 from .params import ParameterError, check_range
-from .residual import nominal_step, residual_of, update_adaptive
+from .residual import NominalModel, nominal_model, nominal_step, residual_of, update_adaptive
 
 KINDS = ("none", "kalman")
 N_ESTIMATED = 6  # x, y, psi, v_x, delta, omega_delta (the rest is measured exactly)
@@ -126,8 +126,7 @@ def linearised(nominal: np.ndarray, speed: float, dt: float, substeps: int) -> n
         dyn.P_GRAVITY] * math.tanh(speed / p[dyn.P_ROLLING_EPS])  # fmt: skip
     u2 = min(max(drag / p[dyn.P_DRIVE_GAIN], 0.0), p[dyn.P_MAX_VOLTAGE])
     point = np.array([0.0, 0.0, 0.0, speed, 0.0, 0.0])
-    nominal2 = np.ascontiguousarray(nominal, dtype=float).reshape(1, -1)
-    work_in, work_cmd, work_out = np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6))
+    model = nominal_model(nominal, substeps, dt)
     a = np.empty((N_ESTIMATED, N_ESTIMATED))
     for j in range(N_ESTIMATED):
         h = 1e-6 * (1.0 + abs(point[j]))
@@ -135,8 +134,7 @@ def linearised(nominal: np.ndarray, speed: float, dt: float, substeps: int) -> n
         for sign in (1.0, -1.0):
             x = point.copy()
             x[j] += sign * h
-            nominal_step(x, 0.0, u2, nominal2, substeps, dt, work_in, work_cmd, work_out)
-            ends.append(work_out[0].copy())
+            ends.append(nominal_step(x, 0.0, u2, model).copy())
         a[:, j] = (ends[0] - ends[1]) / (2 * h)
     return a
 
@@ -211,9 +209,7 @@ def _wrap(angle: float) -> float:
 def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
                    command: np.ndarray, observed: np.ndarray, use_observer: bool,
                    alpha: float, adaptive: np.ndarray, uses_adaptive: bool,
-                   nominal2: np.ndarray, nominal_substeps: int, dt: float,
-                   work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray,
-                   work: np.ndarray) -> None:  # fmt: skip
+                   model: NominalModel, work: np.ndarray) -> None:  # fmt: skip
     """The estimate at step ``k`` into ``state`` (given the measurement there), one robot.
 
     ``last`` ``(6,)``: the estimate at k - 1, replaced by this one; ``command`` ``(2,)``:
@@ -229,10 +225,9 @@ def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
             last[i] = state[i]
         return
     prior, nominal_next, r = work[0], work[1], work[2]
-    nominal_step(last, command[dyn.STEER_CMD], command[dyn.DRIVE_CMD], nominal2,
-                 nominal_substeps, dt, work_in, work_cmd, work_out)  # fmt: skip
+    stepped = nominal_step(last, command[dyn.STEER_CMD], command[dyn.DRIVE_CMD], model)
     for i in range(N_ESTIMATED):
-        nominal_next[i] = work_out[0, i]
+        nominal_next[i] = stepped[i]
         prior[i] = nominal_next[i]
     if use_observer:  # the observer's residual: the robot frame at k - 1 into the world's
         c0 = math.cos(last[dyn.PSI])
@@ -283,6 +278,6 @@ def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
             for i in range(4):
                 observed[i] = dyn.flush(observed[i] + alpha * (r[i] - observed[i]))
         if uses_adaptive:
-            update_adaptive(adaptive, r, dt)
+            update_adaptive(adaptive, r, model.dt)
     for i in range(N_ESTIMATED):
         last[i] = state[i]

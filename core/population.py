@@ -23,13 +23,24 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numba import njit, prange
 
 from . import dynamics as dyn
-from .closed_loop import memories, network_arrays, phases, scratch
+from .closed_loop import (
+    LoopCompensation,
+    LoopLaw,
+    LoopPlant,
+    NetworkArrays,
+    Record,
+    memories,
+    network_arrays,
+    phases,
+    scratch,
+)
 from .estimation import pack as pack_estimator
 from .evaluation import (
     BOOLEAN_METRICS,
@@ -80,39 +91,81 @@ class Population:
         return ~np.isnan(self.diverged_at)
 
 
+class Robots(NamedTuple):
+    """Each robot of a population as the kernel reads it, one row per robot."""
+
+    initial: np.ndarray  # (B, n) initial states
+    ref_index: np.ndarray  # (B,) int64: the row of its reference in Shared.refs
+    params: np.ndarray  # (B, N_PARAMS) the true robot, packed
+    nominals: np.ndarray  # (B, N_PARAMS) the law's model
+    gains: np.ndarray  # (B, N_GAINS) the law's packed gains
+    substeps: np.ndarray  # (B,) int64 RK4 sub-steps of the plant
+    nominal_substeps: np.ndarray  # (B,) int64 ... of the law's model
+    noise: np.ndarray  # (B, ...) measurement noise rows
+    predictors: np.ndarray  # (B, N_PREDICTOR) packed predictor rows
+    estimators: np.ndarray  # (B, ...) packed estimator rows
+
+
+class Shared(NamedTuple):
+    """What every robot of a population shares."""
+
+    refs: np.ndarray  # (R, K+1, 6) the distinct references
+    dynamic: bool  # the slip plant
+    n_delay: int  # whole periods of steering dead time
+    dt: float  # [s] the control period
+    compensation: LoopCompensation
+    width: int  # the network's widest layer (1 without one)
+    bank: tuple[int, int]  # (hypotheses, window) of the dead-time identification bank
+
+
+class Outcome(NamedTuple):
+    """What the kernel writes, one row per robot."""
+
+    metrics: np.ndarray  # (B, len(METRICS))
+    final: np.ndarray  # (B, n) the state at the run's end (NaN: diverged)
+    diverged_at: np.ndarray  # (B,) [s] the first non-finite state (NaN: none)
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
-def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
-                params: np.ndarray, nominals: np.ndarray, gains: np.ndarray, dynamic: bool,
-                n_delay: int, dt: float, substeps: np.ndarray, nominal_substeps: np.ndarray,
-                settings: np.ndarray, noise: np.ndarray, net: tuple, n_features: int, width: int,
-                course: Course, judging: Judging, timing: Timing, metrics: np.ndarray,
-                final: np.ndarray, diverged_at: np.ndarray, predictors: np.ndarray,
-                bank: tuple[int, int], estimators: np.ndarray) -> None:  # fmt: skip
+def _population(robots: Robots, shared: Shared, course: Course, judging: Judging,
+                timing: Timing, outcome: Outcome) -> None:  # fmt: skip
     """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
+    refs, metrics, final = shared.refs, outcome.metrics, outcome.final
+    diverged_at = outcome.diverged_at
     n_steps = refs.shape[1] - 1
+    initial, params = robots.initial, robots.params
     n = initial.shape[1]
+    # the parallel region takes a named tuple only as an argument or as built by its class:
+    # the parts of ``shared`` are taken apart here and the network's arrays built anew
+    dynamic, n_delay, dt, width = shared.dynamic, shared.n_delay, shared.dt, shared.width
+    hypotheses, window = shared.bank
+    settings, c = shared.compensation.settings, shared.compensation.net
+    net = NetworkArrays(c.feature_ids, c.layer_sizes, c.weights, c.relu, c.x_mean, c.x_std,
+                        c.y_mean, c.y_std)  # fmt: skip
+    n_features = c.feature_ids.shape[0]
     no_traces = np.empty((3, 0))
     for i in prange(initial.shape[0]):
         b = np.int64(i)  # prange indices are unsigned
         states = np.empty((n_steps + 1, 1, n))
         for j in range(n):
             states[0, 0, j] = initial[b, j]
-        out = (np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
-               np.zeros((0, 1)), np.zeros((0, 1, 6)))  # fmt: skip
+        out = Record(np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
+                     np.zeros((0, 1)), np.zeros((0, 1, 6)))  # fmt: skip
         memory = memories(1)
         work = scratch(n, n_features, width, params.shape[1])
-        pred = allocate(predictors[b : b + 1], bank[0], bank[1], n)
+        pred = allocate(robots.predictors[b : b + 1], hypotheses, window, n)
         pr = b if params.shape[0] > 1 else 0
-        r = ref_index[b]
+        plant = LoopPlant(params[pr : pr + 1], dynamic, n_delay, dt, robots.substeps[b])
+        law = LoopLaw(robots.nominals[b], robots.gains[b], robots.nominal_substeps[b],
+                      robots.noise[b : b + 1], robots.estimators[b], pred)  # fmt: skip
+        r = robots.ref_index[b]
         ref = refs[r : r + 1]
         bad = -1
         p = 0
         while p < 2 * n_steps and bad < 0:
             q = min(p + 2 * CHUNK, 2 * n_steps)
-            phases(p, q, states, ref, params[pr : pr + 1], nominals[b], gains[b], dynamic,
-                     n_delay, dt, substeps[b], nominal_substeps[b], settings,
-                     noise[b : b + 1], net, memory, out,
-                     work, pred, estimators[b])  # fmt: skip
+            phases(p, q, states, ref, plant, law, LoopCompensation(settings, net), memory, out,
+                   work)  # fmt: skip
             last = q // 2
             for j in range(n):
                 if not math.isfinite(states[last, 0, j]):
@@ -126,8 +179,8 @@ def _population(initial: np.ndarray, refs: np.ndarray, ref_index: np.ndarray,
                         bad = k
                         break
             p = q
-        end = evaluate_run(states, out[0], refs[r], bad if bad >= 0 else n_steps + 1, course,
-                           judging, b, timing, metrics[b], no_traces)  # fmt: skip
+        end = evaluate_run(states, out.commands, refs[r], bad if bad >= 0 else n_steps + 1,
+                           course, judging, b, timing, metrics[b], no_traces)  # fmt: skip
         if end < 0:
             diverged_at[b] = bad * dt
             for j in range(metrics.shape[1]):
@@ -212,29 +265,34 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
     predictors = np.vstack([e.predictor.pack(e.plant.dt, float(e.plant.dead_times[0]))
                             for e in experiments])  # fmt: skip
     net = network_arrays(first.compensation, first.network)
-    width = max(int(net[1].max()), 1) if net[1].shape[0] > 0 else 1
+    width = max(int(net.layer_sizes.max()), 1) if net.layer_sizes.shape[0] > 0 else 1
     batch = len(experiments)
-    metrics = np.empty((batch, len(METRICS)))
-    final = np.empty((batch, first.plant.n_states))
-    diverged_at = np.full(batch, np.nan)
-    args = (
-        np.vstack([e.initial_state() for e in experiments]), refs, ref_index,
-        np.ascontiguousarray(np.vstack([e.plant.params for e in experiments])),
-        np.ascontiguousarray(np.vstack([e.law.nominal for e in experiments])),
-        np.ascontiguousarray(np.vstack([e.law.packed_gains for e in experiments])),
-        first.plant.kind == "dynamic", first.plant.delay_steps, first.plant.dt,
-        np.array([e.plant.substeps for e in experiments], dtype=np.int64),
-        np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
-        first.compensation.pack(first.plant.dt),
-        np.vstack([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic")
-                   for e in experiments]), net,
-        int(net[0].shape[0]),
-        width, course_of(first.obstacle_map), judging, timing_of(t), metrics, final, diverged_at,
-        predictors,
-        bank_size(predictors),
-        np.vstack([pack_estimator(e.estimator, e.sensors, e.law.nominal, e.law.nominal_substeps,
-                                  e.plant.dt) for e in experiments]),
+    outcome = Outcome(np.empty((batch, len(METRICS))), np.empty((batch, first.plant.n_states)),
+                      np.full(batch, np.nan))  # fmt: skip
+    metrics, diverged_at = outcome.metrics, outcome.diverged_at
+
+    def stacked(rows: list[np.ndarray]) -> np.ndarray:
+        return np.ascontiguousarray(np.vstack(rows))
+
+    robots = Robots(
+        initial=stacked([e.initial_state() for e in experiments]),
+        ref_index=ref_index,
+        params=stacked([e.plant.params for e in experiments]),
+        nominals=stacked([e.law.nominal for e in experiments]),
+        gains=stacked([e.law.packed_gains for e in experiments]),
+        substeps=np.array([e.plant.substeps for e in experiments], dtype=np.int64),
+        nominal_substeps=np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
+        noise=stacked([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic")
+                       for e in experiments]),
+        predictors=predictors,
+        estimators=stacked([pack_estimator(e.estimator, e.sensors, e.law.nominal,
+                                           e.law.nominal_substeps, e.plant.dt)
+                            for e in experiments]),
     )  # fmt: skip
+    shared = Shared(refs, first.plant.kind == "dynamic", first.plant.delay_steps, first.plant.dt,
+                    LoopCompensation(first.compensation.pack(first.plant.dt), net), width,
+                    bank_size(predictors))  # fmt: skip
+    args = (robots, shared, course_of(first.obstacle_map), judging, timing_of(t), outcome)
     saved = numba.get_num_threads()
     t0 = time.perf_counter()
     try:
@@ -259,7 +317,7 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         else outcome_of({"returned_home": columns["returned_home"][b]},
                         not math.isnan(columns["first_collision_time"][b]))
         for b in range(batch)])  # fmt: skip
-    return Population(metrics=columns, diverged_at=diverged_at, final_states=final,
+    return Population(metrics=columns, diverged_at=diverged_at, final_states=outcome.final,
                       sim_time=elapsed)  # fmt: skip
 
 

@@ -209,20 +209,18 @@ def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: 
     n, f = split(dead_time, dt)
     limit = nominal[dyn.P_MAX_STEER_CMD]
     u2 = min(max(u2, -nominal[dyn.P_MAX_VOLTAGE]), nominal[dyn.P_MAX_VOLTAGE])
-    x, y, psi, vx = state[dyn.X], state[dyn.Y], state[dyn.PSI], state[dyn.VX]
-    vy, r = 0.0, 0.0
-    delta, omega = state[dyn.DELTA], state[dyn.OMEGA]
+    motion = (state[dyn.X], state[dyn.Y], state[dyn.PSI], state[dyn.VX], 0.0, 0.0,
+              state[dyn.DELTA], state[dyn.OMEGA])  # fmt: skip
     for i in range(n + 1):
         j = k + i - n  # the command that arrives within this period (at f dt)
         if f > 0.0:
-            x, y, psi, vx, vy, r, delta, omega = dyn.hold(
-                x, y, psi, vx, vy, r, delta, omega, sent(commands, j - 1, b, limit), u2,
-                nominal, False, 0.0, f * dt, dt, substeps)  # fmt: skip
+            motion = dyn.hold(motion, sent(commands, j - 1, b, limit), u2, nominal, False,
+                              (0.0, f * dt), dt, substeps)  # fmt: skip
         if i == n:
             break
-        x, y, psi, vx, vy, r, delta, omega = dyn.hold(
-            x, y, psi, vx, vy, r, delta, omega, sent(commands, j, b, limit), u2, nominal,
-            False, f * dt, dt, dt, substeps)  # fmt: skip
+        motion = dyn.hold(motion, sent(commands, j, b, limit), u2, nominal, False,
+                          (f * dt, dt), dt, substeps)  # fmt: skip
+    x, y, psi, vx, _, _, delta, omega = motion
     out[dyn.X] = x
     out[dyn.Y] = y
     out[dyn.PSI] = psi

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -167,18 +168,36 @@ def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, comman
         out[j] = v
 
 
+class NominalModel(NamedTuple):
+    """The law's model as :func:`nominal_step` steps it one period, with its scratch."""
+
+    params: np.ndarray  # (1, N_PARAMS) its packed parameters
+    substeps: int  # RK4 sub-steps of the period
+    dt: float  # [s] the period
+    work_in: np.ndarray  # (1, 6)
+    work_cmd: np.ndarray  # (1, 2)
+    work_out: np.ndarray  # (1, 6) where the step lands
+
+
+def nominal_model(nominal: np.ndarray, substeps: int, dt: float) -> NominalModel:
+    """A :class:`NominalModel` of packed parameters ``nominal`` with scratch of its own."""
+    params = np.ascontiguousarray(nominal, dtype=float).reshape(1, -1)
+    return NominalModel(params, int(substeps), float(dt), np.empty((1, 6)), np.empty((1, 2)),
+                        np.empty((1, 6)))  # fmt: skip
+
+
 @njit(cache=True, error_model="numpy")
-def nominal_step(state: np.ndarray, u1: float, u2: float, nominal: np.ndarray, substeps: int,
-                 dt: float, work_in: np.ndarray, work_cmd: np.ndarray, work_out: np.ndarray
-                 ) -> None:  # fmt: skip
+def nominal_step(state: np.ndarray, u1: float, u2: float, model: NominalModel) -> np.ndarray:
     """The law's model's (kinematic, no dead time; the symmetric robot unless the law is on
-    the robot's own model) state one period on from the first six components of ``state``;
-    into ``work_out[0]``."""
+    the robot's own model) state one period on from the first six components of ``state``
+    under (u1, u2): ``model.work_out[0]``, returned."""
     for i in range(6):
-        work_in[0, i] = state[i]
-    work_cmd[0, dyn.STEER_CMD] = u1
-    work_cmd[0, dyn.DRIVE_CMD] = u2
-    dyn.advance(work_in, work_cmd, nominal, 0, False, 0, dt, substeps, work_out)
+        model.work_in[0, i] = state[i]
+    model.work_cmd[0, dyn.STEER_CMD] = u1
+    model.work_cmd[0, dyn.DRIVE_CMD] = u2
+    dyn.advance(model.work_in, model.work_cmd, model.params, 0, False, 0, model.dt,
+                model.substeps, model.work_out)  # fmt: skip
+    return model.work_out[0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -266,21 +285,18 @@ def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
     batch = commands.shape[1]
     feats = np.empty((n_steps, batch, ids.shape[0]))
     targets = np.empty((n_steps, batch, 4))
-    work_in = np.empty((1, 6))
-    work_cmd = np.empty((1, 2))
-    work_out = np.empty((1, 6))
     dt = gains[G_DT]
-    nominal2 = nominal.reshape(1, -1)
+    model = NominalModel(nominal.reshape(1, -1), nominal_substeps, dt, np.empty((1, 6)),
+                         np.empty((1, 2)), np.empty((1, 6)))  # fmt: skip
     adaptive = np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4))
     for k in range(n_steps):
         for b in range(batch):
             features_at(states[k, b], refs[b, k], law_commands[k, b, dyn.STEER_CMD],
                         law_commands[k, b, dyn.DRIVE_CMD], commands, k, b, ids, nominal,
                         dynamic, adaptive[b], feats[k, b])  # fmt: skip
-            nominal_step(states[k, b], commands[k, b, dyn.STEER_CMD],
-                         commands[k, b, dyn.DRIVE_CMD], nominal2, nominal_substeps, dt, work_in,
-                         work_cmd, work_out)  # fmt: skip
-            residual_of(states[k, b], work_out[0], states[k + 1, b], targets[k, b])
+            predicted = nominal_step(states[k, b], commands[k, b, dyn.STEER_CMD],
+                                     commands[k, b, dyn.DRIVE_CMD], model)  # fmt: skip
+            residual_of(states[k, b], predicted, states[k + 1, b], targets[k, b])
             update_adaptive(adaptive[b], targets[k, b], dt)
     return feats, targets
 

@@ -33,6 +33,7 @@ from ackermann.core.experiment import ClosedLoopExperiment
 from ackermann.core.measurement import SensorNoise, measured_states
 from ackermann.core.params import ParameterError
 from ackermann.core.population import run_population
+from ackermann.core.residual import nominal_model
 
 TYPICAL = SensorNoise(position_std=0.01, heading_std=0.005, speed_std=0.01, steer_std=0.003,
                       steer_rate_std=0.4)  # fmt: skip
@@ -106,15 +107,14 @@ def test_fed_the_exact_states_of_a_symmetric_run_the_filter_stays_on_them():
     e = _experiment("obstacles=none", duration=10.0)
     run = _run(e)
     row = pack(KALMAN, TYPICAL, e.law.nominal, e.law.nominal_substeps, e.plant.dt)
-    nominal2 = np.ascontiguousarray(e.law.nominal).reshape(1, -1)
+    model = nominal_model(e.law.nominal, e.law.nominal_substeps, e.plant.dt)
     last, observed, adaptive = np.zeros(6), np.zeros(4), np.zeros((3, 4))
-    work = (np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((3, 6)))
     worst = 0.0
     for k in range(run.commands.shape[0]):
         state = run.states[k, 0].copy()
         command = run.commands[k - 1, 0] if k > 0 else np.zeros(2)
         estimate_state(k, row, state, last, command, observed, False, 0.0, adaptive, False,
-                       nominal2, e.law.nominal_substeps, e.plant.dt, *work)  # fmt: skip
+                       model, np.empty((3, 6)))  # fmt: skip
         worst = max(worst, float(np.abs(state - run.states[k, 0]).max()))
     assert worst < 1e-8
     assert np.abs(run.states[:, 0, dyn.VX]).max() > 0.3  # it did drive and turn
@@ -126,14 +126,12 @@ def test_a_state_gone_non_finite_gives_a_non_finite_estimate_not_a_stray_read():
     its table and the NaN goes on into the estimate."""
     e = _experiment("obstacles=none", duration=1.0)
     row = pack(KALMAN, TYPICAL, e.law.nominal, e.law.nominal_substeps, e.plant.dt)
-    nominal2 = np.ascontiguousarray(e.law.nominal).reshape(1, -1)
-    work = (np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6)), np.empty((3, 6)))
+    model = nominal_model(e.law.nominal, e.law.nominal_substeps, e.plant.dt)
     for bad in (math.nan, math.inf):
         last = np.array([0.0, 0.0, 0.0, bad, 0.0, 0.0])
         state = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
         estimate_state(1, row, state, last, np.array([0.0, 1.0]), np.zeros(4), False, 0.0,
-                       np.zeros((3, 4)), False, nominal2, e.law.nominal_substeps, e.plant.dt,
-                       *work)  # fmt: skip
+                       np.zeros((3, 4)), False, model, np.empty((3, 6)))  # fmt: skip
         assert not np.isfinite(state).all()
 
 

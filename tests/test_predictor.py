@@ -61,8 +61,9 @@ def test_the_prediction_is_the_true_plants_state_at_the_arrival(dead_time):
             continue
         # mid-period: carried on to the period's end under the command that arrives there,
         # it is the plant's next sample
-        end = dyn.hold(*out[:4], 0.0, 0.0, out[4], out[5], cmds[k, 0, 0], 5.0, law.nominal,
-                       False, f * plant.dt, plant.dt, plant.dt, law.nominal_substeps)  # fmt: skip
+        motion = (*out[:4], 0.0, 0.0, out[4], out[5])
+        end = dyn.hold(motion, cmds[k, 0, 0], 5.0, law.nominal, False, (f * plant.dt, plant.dt),
+                       plant.dt, law.nominal_substeps)  # fmt: skip
         state = np.array(end)[[0, 1, 2, 3, 6, 7]]
         assert np.abs(state - run[k + n + 1, :6]).max() < 1e-12
     moved = np.abs(out[:6] - run[150, :6]).max()
