@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -88,7 +89,7 @@ class MapSpec:
     start: list[float] | None = None  # [x, y] [m]; a map must give it
     goal: list[float] | None = None  # [x, y] [m]; a map must give it
     start_heading: float = 0.0  # [rad] the robot's heading at the start
-    obstacles: list[dict] = field(default_factory=list)
+    obstacles: list[dict[str, Any]] = field(default_factory=list)
     bounds: list[float] | None = None  # arena walls [x_min, y_min, x_max, y_max]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -163,7 +164,7 @@ SHAPE_KEYS = {
 }
 
 
-def make_obstacle(spec: dict) -> Obstacle:
+def make_obstacle(spec: dict[str, Any]) -> Obstacle:
     """Build an obstacle from a map entry (``type`` and its fields), checking its geometry."""
     name = str(spec.get("name") or "?")
     shape = spec.get("type")
@@ -295,8 +296,9 @@ class ObstacleMap:
         return np.take_along_axis(all_d, idx[..., None], axis=-1)[..., 0], idx
 
 
-def make_map(name: str, start: object, goal: object, obstacles: list[dict], *, keep_out: float,
-             bounds: object = None, start_heading: object = 0.0) -> ObstacleMap:  # fmt: skip
+def make_map(name: str, start: object, goal: object, obstacles: list[dict[str, Any]], *,
+             keep_out: float, bounds: object = None, start_heading: object = 0.0
+             ) -> ObstacleMap:  # fmt: skip
     """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)

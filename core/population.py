@@ -192,7 +192,7 @@ def _population(robots: Robots, shared: Shared, course: Course, judging: Judging
             final[b, j] = states[end, 0, j]
 
 
-def _map_content(m: ObstacleMap) -> tuple:
+def _map_content(m: ObstacleMap) -> tuple[object, ...]:
     """What of a map the metrics read: start, goal, walls and the packed obstacles."""
     return (m.start, m.goal, m.bounds, *(a.tobytes() for a in pack_obstacles(m)))
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -216,7 +217,7 @@ class ClosedLoopResult:
         return self.run.references
 
 
-def outcome_of(metrics: dict, collided: bool) -> str:
+def outcome_of(metrics: dict[str, Any], collided: bool) -> str:
     """How a finished (finite) run ended, of ``OUTCOMES``."""
     if collided:
         return "collided"

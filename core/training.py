@@ -223,7 +223,7 @@ def build_model(n_inputs: int, net: NetworkSettings) -> torch.nn.Sequential:
     return torch.nn.Sequential(*layers)
 
 
-def network_from_state(state: dict, features: tuple[str, ...], activation: str,
+def network_from_state(state: dict[str, Any], features: tuple[str, ...], activation: str,
                        x_mean: np.ndarray, x_std: np.ndarray, y_mean: np.ndarray,
                        y_std: np.ndarray) -> Network:  # fmt: skip
     """Network (numpy) from a Sequential's state dict (``<index>.weight``/``.bias``)."""
@@ -241,7 +241,7 @@ class ArtifactError(ValueError):
 
 
 def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings,
-                  meta: dict) -> None:  # fmt: skip
+                  meta: dict[str, Any]) -> None:  # fmt: skip
     """``residual.pt``: weights, feature names, normalization, config and versions."""
     import torch  # noqa: PLC0415 (torch: heavy)
 
@@ -329,13 +329,13 @@ def _check_header(path: Path, payload: Any) -> None:
                             f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
 
 
-def _check_activation(payload: dict) -> None:
+def _check_activation(payload: dict[str, Any]) -> None:
     if payload.get("activation") not in ACTIVATIONS:
         raise ValueError(f"activation {payload.get('activation')!r} is not one of "
                          f"{', '.join(ACTIVATIONS)}")  # fmt: skip
 
 
-def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
+def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]]:
     """(network, metadata) from a ``.npz`` of :func:`save_weights`, with numpy alone;
     ArtifactError with one line if it is missing, corrupt or not a residual network."""
     path = Path(path)
@@ -364,7 +364,7 @@ def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict]:
     return network, info
 
 
-def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict]:
+def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]]:
     """(network, metadata) from ``residual.pt`` or its ``residual.npz``; ArtifactError with one
     line if it is missing, corrupt or not a residual artifact. Never executes code from the
     file.
