@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import statistics
 import subprocess
@@ -63,26 +64,36 @@ def timed_bare_multirun(root: Path) -> tuple[float, float]:
     return wall, sum(float(p.read_text()) for p in root.glob("*/job_time.txt"))
 
 
-def parts(tmp: Path) -> dict[str, float]:
-    """The overhead's parts, timed in this process (cold: first call, with its imports)."""
-    from ackermann.cli.commands import task
-    from ackermann.cli.sweep import aggregate, preflight
-
-    out = {}
-    check = task("simulate").check
-    for label in ("cold", "warm"):
-        t0 = time.perf_counter()
-        preflight("simulate", check, STUDY)
-        out[f"preflight_{label}"] = time.perf_counter() - t0
+# the overhead's parts, timed in a process of their own (cold: first call, with its imports)
+PARTS = r"""import json, sys, time
+from pathlib import Path
+from ackermann.cli.commands import task
+from ackermann.cli.sweep import aggregate, preflight
+study, sweep_dir = json.loads(sys.argv[1]), Path(sys.argv[2])
+out = {}
+check = task("simulate").check
+for label in ("cold", "warm"):
     t0 = time.perf_counter()
-    preflight("simulate", check, ["seed=range(0,200)"])
-    out["preflight_per_point"] = (time.perf_counter() - t0) / 200
+    preflight("simulate", check, study)
+    out[f"preflight_{label}"] = time.perf_counter() - t0
+t0 = time.perf_counter()
+preflight("simulate", check, ["seed=range(0,200)"])
+out["preflight_per_point"] = (time.perf_counter() - t0) / 200
+for label in ("cold", "warm"):
+    t0 = time.perf_counter()
+    aggregate(sweep_dir)
+    out[f"aggregate_{label}"] = time.perf_counter() - t0
+print(json.dumps(out))
+"""
+
+
+def parts(tmp: Path) -> dict[str, float]:
+    """The overhead's parts (pre-flight and summary), timed by the command's own functions in
+    a fresh process (this script drives the tool only through processes)."""
     (sweep_dir,) = (tmp / "basic0" / "sweeps").iterdir()
-    for label in ("cold", "warm"):
-        t0 = time.perf_counter()
-        aggregate(sweep_dir)
-        out[f"aggregate_{label}"] = time.perf_counter() - t0
-    return out
+    done = subprocess.run([sys.executable, "-c", PARTS, json.dumps(STUDY), str(sweep_dir)],
+                          check=True, capture_output=True, text=True)  # fmt: skip
+    return {k: float(v) for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
 
 
 def main() -> None:

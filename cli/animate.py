@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -349,7 +350,9 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     images = [render(i).quantize(palette=palette, dither=Image.Dither.NONE)
               for i in range(len(frames))]  # fmt: skip
     plt.close(fig)
-    tmp = out.with_name(f".{out.stem}.part{out.suffix}")  # Pillow reads the format from it
+    # a name of this writer's own (two animations of one run at once do not share it); the
+    # suffix last: Pillow reads the format from it
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.{uuid.uuid4().hex[:12]}.part{out.suffix}")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],

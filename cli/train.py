@@ -20,6 +20,7 @@ import os
 import shutil
 import sys
 import time
+import uuid
 from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -292,7 +293,7 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str,
         pairs = pairs[1:]
     kept = _kept_names(dest, [target for _, target in pairs])
     for source, target in pairs:
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.part")
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.part")
         shutil.copyfile(source, tmp)
         if target in kept and target.is_file():
             try:
