@@ -50,7 +50,8 @@ def _config_type(tp: Any) -> Any:
         args = [a for a in typing.get_args(tp) if a is not Ellipsis]
         return list[args[0]] if len(set(args)) == 1 else list[Any]  # type: ignore[valid-type]
     if typing.get_origin(tp) is list:
-        return list[Any] if typing.get_args(tp)[0] is dict else tp
+        item = typing.get_args(tp)[0]  # a list of dicts untyped: the core checks each item
+        return list[Any] if item is dict or typing.get_origin(item) is dict else tp
     if typing.get_origin(tp) is dict:  # untyped: OmegaConf cannot merge a dict into a typed
         return Any  # Optional[Dict] that is None (the dataclass checks the value itself)
     return tp
