@@ -303,18 +303,39 @@ def invert_servo(command: float, omega: float, p: np.ndarray, dt: float) -> floa
     servo with unit gain and the faster branch's time constant tau_0 would: over one period
     under a held u1, the rate lag tau omega' = g u1 - omega reaches g u1 + (omega - g u1) a
     (a = exp(-dt/tau)), so matching it to command + (omega - command) a_0 gives
-    g u1 = (command (1 - a_0) + omega (a_0 - a)) / (1 - a). The branch (tau, g) is blended
-    on u1 + omega as in :func:`dyn.steering_branch`: a few fixed-point steps, since it
-    depends on the command it divides. Equal branches of unit gain return ``command``.
+
+        g u1 = (command (1 - a_0) + omega (a_0 - a)) / (1 - a).
+
+    The plant takes its branch from u1 + omega (:func:`dyn.steering_branch`): each branch's
+    solution is kept only where it drives the servo that branch's way. Where one is, it is
+    the answer (where both are, the one of the command's own direction). Where neither is,
+    the target lies between what either branch can reach in the period (a reversal the slow
+    branch must make): the faster branch's solution then, which asks no more than that servo
+    would (aiming at the razor-thin blend between the branches instead would steer on the
+    noise of the measured rate). Equal branches of unit gain return ``command``.
     """
-    tau_0 = min(p[dyn.P_TAU_L], p[dyn.P_TAU_R])
-    a_0 = math.exp(-dt / tau_0)
-    u1 = command
-    for _ in range(4):
-        tau, gain = dyn.steering_branch(u1 + omega, p)
-        a = math.exp(-dt / tau)
-        u1 = (command * (1.0 - a_0) + omega * (a_0 - a)) / ((1.0 - a) * gain)
+    a_0 = math.exp(-dt / min(p[dyn.P_TAU_L], p[dyn.P_TAU_R]))
+    target = command * (1.0 - a_0)
+    left = _servo_command(target, omega, a_0, dt, p[dyn.P_TAU_L], p[dyn.P_GAIN_L])
+    right = _servo_command(target, omega, a_0, dt, p[dyn.P_TAU_R], p[dyn.P_GAIN_R])
+    left_ok = left + omega > 0.0
+    right_ok = right + omega < 0.0
+    if not (left_ok or right_ok):
+        return left if p[dyn.P_TAU_L] <= p[dyn.P_TAU_R] else right
+    u1 = left if left_ok and (command + omega >= 0.0 or not right_ok) else right
+    for _ in range(2):  # the branch as the plant blends it at that command (pure but within
+        tau, gain = dyn.steering_branch(u1 + omega, p)  # a few blend widths of the boundary)
+        u1 = _servo_command(target, omega, a_0, dt, tau, gain)
     return u1
+
+
+@njit(cache=True, error_model="numpy")
+def _servo_command(target: float, omega: float, a_0: float, dt: float, tau: float,
+                   gain: float) -> float:  # fmt: skip
+    """u1 with g u1 (1 - a) + omega a = target + omega a_0, a = exp(-dt/tau), g = ``gain``:
+    the servo's rate after one period is the fast symmetric servo's (:func:`invert_servo`)."""
+    a = math.exp(-dt / tau)
+    return (target + omega * (a_0 - a)) / ((1.0 - a) * gain)
 
 
 @njit(cache=True, error_model="numpy")

@@ -277,8 +277,8 @@ class ClosedLoopExperiment:
         compensation.check_stable(gains.kp, gains.kd)
         if network is not None and gains.model != "nominal":
             raise ParameterError("model", "the residual network predicts the nominal "
-                                          "model's residual: with one use model "
-                                          "nominal")  # fmt: skip
+                                          "model's residual: a run with a network needs "
+                                          "model nominal")  # fmt: skip
         check_start(sim, robot)
         plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground,
                              kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,

@@ -3,11 +3,11 @@
 A steering command sent at t_k reaches the servo a dead time d later, so a law that steers the
 state measured now corrects an error the wheels can act on only at t_k + d. The predictor
 gives the law, for its steering command u1, the state predicted at the arrival time t_k + d on
-the nominal model (kinematic, symmetric: the model the law inverts), from the measured state
-and the steering commands already sent but not yet acting, with the reference at that time
-(refs are known ahead; the last one is held). The drive u2 acts without delay: it comes from
-the law at the measured state and the reference now. Over the prediction the drive is held at
-its last command (the new one is the law's output, not yet known).
+the law's model (kinematic: the symmetric robot, or the robot's own with
+``controller.model=known``), from the measured state and the steering commands already sent
+but not yet acting, with the reference at that time (refs are known ahead; the last one is
+held). The drive u2 acts without delay: it comes from the law at the measured state and the
+reference now, and over the prediction the drive is held at that command.
 
 Kinds (the ``predictor`` config group, :class:`PredictorSettings`):
 
@@ -137,6 +137,17 @@ def sent(commands: np.ndarray, j: int, b: int, limit: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
+def _servo_piece(delta: float, omega: float, u1: float, nominal: np.ndarray, two: bool,
+                 t: float) -> tuple[float, float]:  # fmt: skip
+    """The law's servo model over a piece of ``t`` [s] under a held u1 (no stop): the left
+    branch alone unless ``two`` branches differ, then the one ``u1 + omega`` drives."""
+    tau, gain = nominal[dyn.P_TAU_L], nominal[dyn.P_GAIN_L]
+    if two:
+        tau, gain = dyn.steering_branch(u1 + omega, nominal)
+    return dyn.steering_at(delta, omega, gain * u1, tau, t, math.inf)
+
+
+@njit(cache=True, error_model="numpy")
 def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nominal: np.ndarray,
                 dt: float, pred: PredictorArrays, pb: int) -> float:  # fmt: skip
     """Step k of the identification of robot b (row pb of ``pred``): each hypothesis' servo
@@ -147,8 +158,10 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
     window = int(rows[pb, PR_WINDOW])
     step = rows[pb, PR_STEP]
     forget = rows[pb, PR_FORGET]
-    tau = nominal[dyn.P_TAU_L]  # the nominal servo is symmetric: one branch
-    gain = nominal[dyn.P_GAIN_L]
+    # the law's servo model: one branch on the symmetric robot; on the robot's own model
+    # (controller.model=known) each piece takes the branch its command drives (as the plant)
+    two = nominal[dyn.P_TAU_L] != nominal[dyn.P_TAU_R] or nominal[dyn.P_GAIN_L] != nominal[
+        dyn.P_GAIN_R]  # fmt: skip
     limit = nominal[dyn.P_MAX_STEER_CMD]
     slot = k % (window + 1)
     if k == 0:
@@ -168,13 +181,13 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
         i = k - 1  # the period just over
         delta, omega = models[pb, j, 0], models[pb, j, 1]
         if f > 0.0:
-            delta, omega = dyn.steering_at(delta, omega, gain * sent(commands, i - n - 1, b, limit),
-                                           tau, f * dt, math.inf)  # fmt: skip
-            delta, omega = dyn.steering_at(delta, omega, gain * sent(commands, i - n, b, limit),
-                                           tau, dt - f * dt, math.inf)  # fmt: skip
+            delta, omega = _servo_piece(delta, omega, sent(commands, i - n - 1, b, limit),
+                                        nominal, two, f * dt)  # fmt: skip
+            delta, omega = _servo_piece(delta, omega, sent(commands, i - n, b, limit), nominal,
+                                        two, dt - f * dt)  # fmt: skip
         else:
-            delta, omega = dyn.steering_at(delta, omega, gain * sent(commands, i - n, b, limit),
-                                           tau, dt, math.inf)  # fmt: skip
+            delta, omega = _servo_piece(delta, omega, sent(commands, i - n, b, limit), nominal,
+                                        two, dt)  # fmt: skip
         models[pb, j, 0] = delta
         models[pb, j, 1] = dyn.flush(omega)
         ring_model[pb, j, slot] = delta

@@ -24,6 +24,7 @@ class Trajectory:
         corrections: ``(K, B, 2)`` the compensation's and correction hook's part of
             ``commands`` (zeros without either; None open loop or when not recorded).
         steer_demand: ``(K, B)`` the tracking law's steering-angle demand delta_des [rad]
+            (the wheels' angle: the servo's plus the misalignment with ``controller.model=known``)
             (None open loop or when not recorded).
         estimates: ``(K, B, 4)`` residual estimates the compensation used (None without
             compensation or when not recorded; see :mod:`ackermann.core.compensation`).

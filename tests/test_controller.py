@@ -177,6 +177,20 @@ def test_the_inverted_servo_command_moves_the_servo_as_the_fast_symmetric_servo(
         assert u1 < command / 0.85
 
 
+def test_a_reversal_the_slow_branch_cannot_make_gets_the_fast_branchs_command():
+    # the servo still turning right (omega < 0, the slow, weak branch) and a command to the
+    # left: no command of either branch's direction reaches the fast servo's rate within the
+    # period (the left one reverses too far, the right one too little), so the inversion asks
+    # what the fast branch would (here the command itself), not a rate on the branch boundary
+    dt, command, omega = 0.01, 0.05, -0.1
+    a_0, a_r = math.exp(-dt / 0.01), math.exp(-dt / 0.05)
+    target = command + (omega - command) * a_0
+    just_left = 1.0 * (-omega) * (1 - a_0) + omega * a_0  # the least a left command reaches
+    just_right = 0.85 * (-omega) * (1 - a_r) + omega * a_r  # the most a right one reaches
+    assert just_right < target < just_left
+    assert controller.invert_servo(command, omega, KNOWN, dt) == pytest.approx(command)
+
+
 def test_equal_unit_branches_invert_to_the_command_itself():
     for command, omega in ((0.3, 0.0), (-0.2, 0.1)):
         assert controller.invert_servo(command, omega, NOMINAL, 0.01) == pytest.approx(

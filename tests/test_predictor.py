@@ -159,6 +159,24 @@ def test_the_identified_dead_time_converges_to_the_true_one_without_noise(dead_t
     assert np.abs(run.states[-1, 0, :2] - known.states[-1, 0, :2]).max() < 1e-3
 
 
+def test_on_the_robots_own_model_the_bank_identifies_through_both_branches():
+    # the slow, weak right branch known to the law: each hypothesis runs the branch its
+    # command drives, so the true dead time is found exactly (a one-branch bank would read
+    # the right branch's extra lag as dead time)
+    settings = PredictorSettings(kind="identified")
+    asymmetry = AsymmetryParams(steer_time_constant_right=0.05, steer_gain_right=0.85,
+                                steer_dead_time=0.03)  # fmt: skip
+    e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SimSettings(duration=10.0),
+                                    gains=ControllerGains(model="known"),
+                                    predictor=settings)  # fmt: skip
+    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings)
+    steering = run.commands[:, 0, 0]
+    assert steering.max() > 0.05 and steering.min() < -0.05  # both branches driven
+    found = identify_dead_time(settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA],
+                               run.commands[:, 0])  # fmt: skip
+    assert np.abs(found[len(found) // 4 :] - 0.03).max() < 1e-12
+
+
 def test_the_identification_works_through_the_measurement_noise_path():
     """With noisy sensors the bank reads the noisy angle (the loop's measurement, replayed):
     the loop stays finite and the estimate within the bank."""
