@@ -34,12 +34,10 @@ import copy
 import csv
 import json
 import math
-import os
 import re
 import sys
 import time
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,8 +50,19 @@ from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
+from ackermann.core.params import ParameterError
+from ackermann.core.study import (
+    Dimension,
+    batches,
+    check_method,
+    draw,
+    points_drawn,
+    sensitivity_table,
+    shards_of,
+)
+
 from . import build, commands, figures
-from .errors import UsageError, stopped
+from .errors import UsageError
 from .files import (
     JOB_TIME,
     as_number,
@@ -66,19 +75,26 @@ from .files import (
     write_json,
 )
 from .jobs import (
-    RESUME_ENV,
     check_results_root,
-    claim,
-    exit_code,
-    launching,
     progress_every,
     progress_line,
-    progress_setting,
     say,
     say_if_first_run,
     start_output,
     sweep_job,
-    watching,
+)
+from .multirun import (
+    Launch,
+    SeedUse,
+    check_launcher,
+    expand,
+    job_dirs_by_number,
+    launch,
+    outcomes_said,
+    parse_override,
+    read_reason,
+    relative_dir,
+    sweep_directory,
 )
 from .runner import (
     check_user_configs,
@@ -86,40 +102,14 @@ from .runner import (
     describe_composition_error,
     hydra_path,
     override_key,
-    run_hydra,
     split_args,
-)
-from .sweep import (
-    SeedUse,
-    _check_launcher,
-    _parse,
-    _preflighted,
-    _read_reason,
-    expand,
-    job_dirs_by_number,
-    outcomes_said,
-    relative_dir,
 )
 
 PLAN = "batch.json"
 PLAN_FORMAT = 1
 SHARD_CONFIG = "batch_shard"
-METHODS = ("random", "lhs", "sobol")
 DEFAULT_SHARD_SIZE = 1024
 MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keeps each (~300 B)
-# the fewest Sobol' base samples N taken: SALib's confidence half-widths are bootstrap
-# estimates over the N base rows (100 resamples of them); with N = 1 every resample is the
-# same row (S1 = ST = 2, half-width 0: nonsense with no warning), and with a handful of rows
-# the resamples' spread does not estimate the estimator's. 16 is also a power of 2 (the
-# Sobol' sequence's balance).
-MIN_SOBOL_SAMPLES = 16
-# keys whose values the compiled loop takes per robot: points that differ only in these run
-# in one batch (every other key, and any group choice, makes a group of its own)
-BATCH_KEYS = ("friction", "seed")
-BATCH_GROUPS = ("robot", "asymmetry", "surface", "controller")
-BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_offset",
-                  "initial_heading_offset", "stop_at_collision",  # closed loop
-                  "drive_voltage", "steer_rate_command", "steer_duration", "fit_start")  # fmt: skip
 # a shard's counts (its metrics.csv)
 SHARD_COLUMNS = ("points", "ok", "failed", "diverged", "sim_time", "robot_steps_per_s")
 SLICE = 128  # closed-loop robots per compiled call (turn tests: 4x): Ctrl-C is seen between
@@ -130,98 +120,33 @@ SLICE_RANGE = (16, 4096)
 PROGRESS_FILE = ".progress"  # "<robots done> <robots>" of a running shard, in its directory
 
 
-def batches(key: str) -> bool:
-    """Whether points that differ in ``key`` can share one compiled batch."""
-    top, _, rest = key.partition(".")
-    if not rest:
-        return key in BATCH_KEYS
-    if top == "scenario":
-        return rest in BATCH_SCENARIO
-    return top in BATCH_GROUPS and "." not in rest
-
-
 # --- sampled points -------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Dimension:
-    """One sampled key: an ``interval(a, b)`` (uniform; ``int(interval(...))`` whole numbers,
-    ``tag(log, interval(...))`` log-uniform) or a ``choice(...)`` (each option equally
-    likely; a comma list and a ``range(...)`` are choices too)."""
-
-    key: str
-    prefix: str  # "+", "++" or "" as the override gave it
-    low: float = 0.0  # an int, exactly as written, for whole numbers
-    high: float = 1.0
-    integer: bool = False
-    log: bool = False
-    options: tuple[Any, ...] = ()
-
-    @property
-    def is_choice(self) -> bool:
-        return bool(self.options)
-
-    def value(self, u: float) -> Any:
-        """The key's value at ``u`` in [0, 1) (a quantile), never outside [low, high]: a
-        rounding of the float arithmetic is clamped, and whole numbers are mapped exactly
-        (``u``'s binary fraction times the span, in integers), however wide the range."""
-        if self.is_choice:
-            return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
-        if self.integer and self.log:  # log-uniform over [low, high + 1), floored
-            value = math.exp(math.log(self.low) + u * (math.log(self.high + 1) -
-                                                       math.log(self.low)))  # fmt: skip
-            return max(int(self.low), min(int(value), int(self.high)))
-        if self.integer:
-            low, span = int(self.low), int(self.high) - int(self.low) + 1
-            num, den = float(u).as_integer_ratio()
-            return low + min(span * num // den, span - 1)
-        if self.log:
-            value = math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
-        else:
-            value = self.low + u * (self.high - self.low)
-        return min(max(value, self.low), self.high)
-
-    @property
-    def is_whole_uniform(self) -> bool:
-        """Uniform whole numbers (``int(interval(a, b))``), drawn as integers by ``random``."""
-        return self.integer and not self.log
-
-    def describe(self) -> dict[str, Any]:
-        if self.is_choice:
-            return {"key": self.key, "choice": list(self.options)}
-        return {"key": self.key, "interval": [self.low, self.high], "integer": self.integer,
-                "log": self.log}  # fmt: skip
-
-
 def dimension(override: Override, text: str) -> Dimension:
-    """The :class:`Dimension` of a sweep override (UsageError for one that cannot be sampled)."""
+    """The :class:`~ackermann.core.study.Dimension` of a sweep override: an ``interval(a, b)``
+    (``int(...)`` whole numbers, ``tag(log, ...)`` log-uniform) or a ``choice(...)`` (a comma
+    list and a ``range(...)`` are choices too); UsageError for one that cannot be sampled."""
     key = override.key_or_group
     prefix = "++" if override.is_force_add() else "+" if override.is_add() else ""
     value = override.value()
-    if isinstance(value, IntervalSweep):
-        low, high = value.start, value.end
-        assert low is not None and high is not None
-        integer = isinstance(low, int) and isinstance(high, int)
-        log = "log" in value.tags
-        if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
-            low, high = _whole_bounds(text) or (low, high)
-        if not low < high:
-            raise UsageError(f"{text}: interval(a, b) needs a < b")
-        if log and low <= 0:
-            raise UsageError(f"{text}: a log interval needs a > 0")
-        if integer:
-            return Dimension(key, prefix, int(low), int(high), integer, log)
-        return Dimension(key, prefix, float(low), float(high), integer, log)
-    if isinstance(value, RangeSweep):
-        options: tuple[Any, ...] = tuple(override.sweep_iterator())
-    elif isinstance(value, ChoiceSweep):
-        options = tuple(value.list)
-    else:
-        raise UsageError(f"{text}: --samples draws from interval(a, b) and choice(...) values "
-                         "(glob(...) is not sampled)")  # fmt: skip
-    if not options:
-        raise UsageError(f"{text}: an empty choice")
-    return Dimension(key, prefix, options=options)
+    try:
+        if isinstance(value, IntervalSweep):
+            low, high = value.start, value.end
+            assert low is not None and high is not None
+            integer = isinstance(low, int) and isinstance(high, int)
+            if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
+                low, high = _whole_bounds(text) or (low, high)
+            return Dimension.interval(key, low, high, integer=integer, log="log" in value.tags,
+                                      prefix=prefix)  # fmt: skip
+        if isinstance(value, RangeSweep):
+            return Dimension.choice(key, tuple(override.sweep_iterator()), prefix=prefix)
+        if isinstance(value, ChoiceSweep):
+            return Dimension.choice(key, tuple(value.list), prefix=prefix)
+    except ParameterError as exc:
+        raise UsageError(f"{text}: {exc.detail}") from None
+    raise UsageError(f"{text}: --samples draws from interval(a, b) and choice(...) values "
+                     "(glob(...) is not sampled)")  # fmt: skip
 
 
 SENSITIVITY_EXTRA = (
@@ -247,54 +172,6 @@ def _whole_bounds(text: str) -> tuple[int, int] | None:
     """The bounds of ``int(interval(a, b))`` exactly as written (None: not whole literals)."""
     found = _WHOLE_INTERVAL.search(text)
     return (int(found.group(1)), int(found.group(2))) if found else None
-
-
-INT64 = np.iinfo(np.int64)
-
-
-def draw(dims: Sequence[Dimension], count: int, method: str, seed: int) -> list[list[Any]]:
-    """Each point's values of ``dims``: from :func:`quantiles`, except that ``random`` draws
-    uniform whole numbers as integers (numpy's exact draws, after the quantiles from the same
-    generator: the other keys' values stay those of the quantiles alone); a Latin hypercube's
-    or Saltelli's whole numbers come from their quantiles, mapped exactly, to keep the design."""
-    names = [d.key for d in dims]
-    whole: dict[int, list[int]] = {}
-    if method == "random":
-        rng = np.random.default_rng(seed)
-        u = rng.random((count, len(dims)))
-        for j, d in enumerate(dims):
-            if d.is_whole_uniform and INT64.min <= d.low and d.high <= INT64.max:
-                whole[j] = rng.integers(int(d.low), int(d.high), size=count, dtype=np.int64,
-                                        endpoint=True).tolist()  # fmt: skip
-    else:
-        u = quantiles(count, len(dims), method, seed, names)
-    return [[whole[j][i] if j in whole else d.value(float(q))
-             for j, (d, q) in enumerate(zip(dims, row, strict=True))]
-            for i, row in enumerate(u)]  # fmt: skip
-
-
-def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
-    """``(points, d)`` quantiles in [0, 1): ``random`` (independent uniform), ``lhs`` (Latin
-    hypercube, scipy) or ``sobol`` (Saltelli's scheme for first and total Sobol indices,
-    SALib: ``count`` base samples give ``count * (d + 2)`` points)."""
-    if method == "random":
-        return np.random.default_rng(seed).random((count, d))
-    if method == "lhs":
-        from scipy.stats import qmc  # noqa: PLC0415 (scipy: heavy, only for this method)
-
-        return np.asarray(qmc.LatinHypercube(d=d, seed=seed).random(count))
-    require_salib()
-    from SALib.sample import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
-
-    with warnings.catch_warnings():  # N not a power of 2: said once, below
-        warnings.simplefilter("ignore")
-        u = sobol.sample(_problem(names), count, calc_second_order=False, seed=seed)
-    return np.clip(np.asarray(u, dtype=float), 0.0, np.nextafter(1.0, 0.0))
-
-
-def _problem(names: Sequence[str]) -> dict[str, Any]:
-    """SALib's problem over the quantiles of the sampled keys."""
-    return {"num_vars": len(names), "names": list(names), "bounds": [[0.0, 1.0]] * len(names)}
 
 
 def format_value(value: Any) -> str:
@@ -324,15 +201,12 @@ class Options:
             raise UsageError(f"--shard-size must be in [1, 1000000] (got {self.shard_size})")
         if self.samples is not None and not 1 <= self.samples <= MAX_POINTS:
             raise UsageError(f"--samples must be in [1, {MAX_POINTS}] (got {self.samples})")
-        if self.method not in METHODS:
-            raise UsageError(f"--method must be one of {', '.join(METHODS)} (got {self.method!r})")
+        try:
+            check_method(self.method, self.samples)
+        except ParameterError as exc:  # its key is the option's name
+            raise UsageError(f"--{exc}") from None
         if self.method != "random" and self.samples is None:
             raise UsageError(f"--method {self.method} draws points: give --samples N")
-        if self.method == "sobol" and self.samples is not None and (
-                self.samples < MIN_SOBOL_SAMPLES):  # fmt: skip
-            raise UsageError(f"--method sobol needs --samples >= {MIN_SOBOL_SAMPLES} (got "
-                             f"{self.samples}): fewer base samples give no meaningful Sobol' "
-                             "indices or confidence half-widths")  # fmt: skip
         if self.sample_seed < 0:
             raise UsageError(f"--sample-seed must be >= 0 (got {self.sample_seed})")
         if self.record is not None and self.record < 0:
@@ -358,7 +232,7 @@ def points_of(overrides: list[str], options: Options
     """(each point's overrides, the swept keys, the sampled dimensions) of the task
     overrides: Hydra's grid, or ``options.samples`` points drawn."""
     parser = OverridesParser.create()
-    parsed = [_parse(parser, o) for o in overrides]
+    parsed = [parse_override(parser, o) for o in overrides]
     if options.samples is None:
         for o, text in zip(parsed, overrides, strict=True):
             if isinstance(o.value(), IntervalSweep):
@@ -377,7 +251,7 @@ def points_of(overrides: list[str], options: Options
     if len(set(keys)) != len(keys):
         raise UsageError(f"a key is sampled twice: {' '.join(keys)}")
     count = options.samples or 0
-    total = count * (len(dims) + 2) if options.method == "sobol" else count
+    total = points_drawn(count, len(dims), options.method)
     if total > MAX_POINTS:
         raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
     drawn = draw(dims, count, options.method, options.sample_seed)
@@ -461,7 +335,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
             try:
                 for p in point:
                     if p not in parsed_once:
-                        parsed_once[p] = _parse(parser, p)
+                        parsed_once[p] = parse_override(parser, p)
                 batch = [
                     p
                     for p in point
@@ -521,10 +395,8 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     shards = []
     for group in groups.values():
         members = group.pop("points")
-        for start in range(0, len(members), options.shard_size):
-            shards.append(
-                {"group": group["id"], "points": members[start : start + options.shard_size]}
-            )
+        shards += [{"group": group["id"], "points": shard}
+                   for shard in shards_of(members, options.shard_size)]  # fmt: skip
         for i in members[: options.recorded]:
             plan_points_[i]["record"] = True
     return {
@@ -613,31 +485,22 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             plan = read_plan(resume)
             overrides = _resumed_settings(plan, overrides, resume)
             _check_settings(overrides)
-            _check_launcher(overrides)
+            check_launcher(overrides)
             with composing(SHARD_CONFIG) as compose_shard:  # a bad launcher: one line now
                 compose_shard(overrides)
-            sweep_dir = resume
-            hydra_path(sweep_dir.resolve(), "--resume")
+            sweep_dir = sweep_directory([], resume, resolve=True)
         else:
             options.check()
             check_user_configs(overrides)
-            _check_launcher(overrides)
+            check_launcher(overrides)
             _check_settings(overrides)
             given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
             overrides = [o for o in overrides if o not in given]
             t0 = time.perf_counter()
             plan = plan_points("simulate", overrides, options)
             planned = time.perf_counter() - t0
-            root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
             # Hydra is given the directory's full path: checked before it is claimed
-            if given:
-                sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
-                hydra_path(sweep_dir.resolve(), "hydra.sweep.dir")
-                sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
-            else:
-                sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
-                hydra_path(sweep_dir.resolve(), "ACKERMANN_RESULTS")
-                sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
+            sweep_dir = sweep_directory(given, None, resolve=True)
             write_json(sweep_dir / PLAN, plan)
             overrides = plan["hydra"]
     except UsageError as exc:
@@ -669,35 +532,11 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         say(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
             f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
             f"-> {sweep_dir}")  # fmt: skip
-    flag = "1" if resume is not None else "0"
-    hydra_args = [f"shard=range(0,{n_shards})", *overrides,
-                  f"hydra.sweep.dir={hydra_path(sweep_dir.resolve(), 'hydra.sweep.dir')}",
-                  "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={flag}",
-                  progress_setting(n_shards, "shards")]  # fmt: skip
-    try:
-        with (
-            _preflighted(),
-            launching(),
-            watching(overrides, "sweep", len(plan["points"]), "robots",
-                     lambda: shard_robots_done(sweep_dir)),
-        ):  # fmt: skip
-            run_hydra(shard_task, SHARD_CONFIG, hydra_args)
-    except KeyboardInterrupt as exc:
-        reason, code = stopped(exc)
-        print(f"ackermann sweep: {reason.split(' (')[0]}; the finished shards are kept: "
-              f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
-        try:
-            aggregate(sweep_dir)
-        except UsageError:
-            pass
-        return code
-    try:
-        summary = aggregate(sweep_dir)
-    except UsageError as exc:
-        print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return exit_code(1)
-    return exit_code(report(summary, sweep_dir))
+    hydra_dir = hydra_path(sweep_dir.resolve(), "hydra.sweep.dir")
+    return launch(Launch(shard_task, SHARD_CONFIG, [f"shard=range(0,{n_shards})", *overrides],
+                         overrides, sweep_dir, hydra_dir, resume is not None, n_shards,
+                         "shards", n_points, "robots", lambda: shard_robots_done(sweep_dir)),
+                  aggregate, report)  # fmt: skip
 
 
 def _check_settings(settings: list[str]) -> None:
@@ -1037,7 +876,7 @@ def _shard_rows(d: Path | None, shard: int) -> tuple[list[dict[str, str]], str]:
     if d is None:
         return [], f"shard {shard} did not run (no job directory)"
     if (d / "FAILED").is_file():
-        return [], f"shard {shard} failed: {_read_reason(d / 'FAILED')}"
+        return [], f"shard {shard} failed: {read_reason(d / 'FAILED')}"
     if not (d / "metrics.csv").is_file() or not (d / "points.csv").is_file():
         return [], f"shard {shard} did not finish (no points.csv and metrics.csv)"
     try:
@@ -1056,47 +895,19 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     the sampled keys, with their 95 % confidence half-widths: ``sensitivity.csv`` and a
     figure. A metric with a failed point (no value) gets none, and says why."""
     require_salib()
-    from SALib.analyze import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
-
     plan = summary["plan"]
-    names = [d["key"] for d in plan["sampled"]]
     rows = summary["rows"]
-    base_samples = int(plan["options"]["samples"])
-    # SALib takes seed 0 as "unseeded" (its bootstrap then differs on every call): the
-    # draw's seed, and for 0 a fixed one of its own, so that the same sweep always gives the
-    # same half-widths (other seeds' half-widths stay those SALib gave them before)
-    bootstrap_seed = int(plan["options"]["sample_seed"]) or 2**32
-    table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", "S1", "S1_conf", "ST",
-                                                   "ST_conf", "points", "note")}  # fmt: skip
+    metrics: dict[str, list[float | None]] = {}
     for metric in summary["metrics"]:
         if metric in build.IDENTIFIER_KEYS or metric == "sim_time":
             continue
         values = [_value(r.get(metric, "")) if r["status"] == "ok" else None for r in rows]
-        if all(v is None for v in values):
-            continue
-        missing = sum(v is None for v in values)
-        indices: dict[str, np.ndarray] = {}
-        note = ""
-        y = np.array([np.nan if v is None else v for v in values])
-        if base_samples < MIN_SOBOL_SAMPLES:
-            note = (f"{base_samples} base samples: too few for meaningful indices (at least "
-                    f"{MIN_SOBOL_SAMPLES}): not computed")  # fmt: skip
-        elif missing:
-            note = f"{missing} points failed or have no value: not computed"
-        elif np.ptp(y) == 0:
-            note = "the metric is the same at every point: no variance to apportion"
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                indices = sobol.analyze(_problem(names), y, calc_second_order=False,
-                                        seed=bootstrap_seed)  # fmt: skip
-        for j, name in enumerate(names):
-            table["metric"].append(metric)
-            table["parameter"].append(name)
-            for col in ("S1", "S1_conf", "ST", "ST_conf"):
-                table[col].append(float(indices[col][j]) if indices else float("nan"))
-            table["points"].append(len(values) - missing)
-            table["note"].append(note)
+        if any(v is not None for v in values):
+            metrics[metric] = values
+    # the draw's seed seeds the bootstrap: the same sweep always gives the same half-widths
+    table = sensitivity_table([d["key"] for d in plan["sampled"]], metrics,
+                              int(plan["options"]["samples"]),
+                              int(plan["options"]["sample_seed"]))  # fmt: skip
     write_csv(sweep_dir / "sensitivity.csv", table)
     summary["sensitivity"] = table
     if any(math.isfinite(v) for v in table["ST"]):

@@ -11,39 +11,43 @@ from __future__ import annotations
 
 import copy
 import csv
-import os
-import shutil
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import yaml
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import Glob, Override
-from hydra.core.plugins import Plugins
+from hydra.core.override_parser.types import Override
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from . import commands, figures
-from .errors import UsageError, stopped
+from .errors import UsageError
 from .files import JOB_TIME, as_number, disk_error, late_last, write_csv
 from .jobs import (
     RESUME_ENV,
     check_results_root,
-    claim,
-    exit_code,
     jobs_done,
-    launching,
-    progress_setting,
     say,
     say_if_first_run,
     start_output,
-    watching,
+)
+from .multirun import (
+    Launch,
+    SeedUse,
+    check_launcher,
+    describe,
+    expand,
+    job_dirs,
+    job_number,
+    launch,
+    outcomes_said,
+    parse_override,
+    read_reason,
+    relative_dir,
+    sweep_directory,
 )
 from .runner import (
     as_run,
@@ -52,75 +56,8 @@ from .runner import (
     describe_composition_error,
     hydra_path,
     override_key,
-    run_hydra,
     split_args,
 )
-
-# said once, before a sweep over ``seed`` runs, when no point draws anything from it
-SEED_NOTE = (
-    "seed is swept, but nothing in these runs draws from it (a flat floor or the "
-    "no-slip plant, ideal sensors, no random start): the points are identical "
-    "copies; the seed matters with surface=table5 on plant=dynamic, sensors=typical "
-    "or scenario.initial_offset / scenario.initial_heading_offset"
-)
-
-
-class SeedUse:
-    """Whether any checked point draws from its ``seed`` (``draws``: the command's
-    :attr:`~ackermann.cli.commands.Command.seed_draws`; None: not known, never noted)."""
-
-    def __init__(self, draws: Callable[[Any], list[str]] | None) -> None:
-        self.draws, self.used = draws, draws is None
-
-    def see(self, setup: Any) -> None:
-        """One point's built setup (None: it could not be built here; not known)."""
-        if not self.used:
-            self.used = setup is None or bool(self.draws(setup))  # type: ignore[misc]
-
-    def note(self, swept: list[str]) -> str | None:
-        return SEED_NOTE if "seed" in swept and not self.used else None
-
-
-def expand(overrides: list[str], config_name: str = "simulate"
-           ) -> tuple[list[list[str]], list[str]]:  # fmt: skip
-    """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way (a
-    ``glob(...)`` of a group's options is matched against ``config_name``'s groups)."""
-    parsed = [_parse(OverridesParser.create(), o) for o in overrides]
-    if any(isinstance(o.value(), Glob) for o in parsed):
-        with composing(config_name):  # the groups' options, as Hydra's sweeper reads them
-            loader = GlobalHydra.instance().config_loader()
-            for o in parsed:
-                o.config_loader = loader  # as Hydra's parse_overrides sets it
-            points, empty = _split(parsed, overrides)
-    else:
-        points, empty = _split(parsed, overrides)
-    if not points:  # a key swept over no values: nothing would run, and nothing be reported
-        raise UsageError(f"{(empty or overrides)[0]}: sweeps over no values, so the sweep "
-                         "has no points; give the key at least one, e.g. "
-                         "'seed=range(0,5)'")  # fmt: skip
-    return points, [o.key_or_group for o in parsed if o.is_sweep_override()]
-
-
-def _split(parsed: list[Override], texts: list[str]) -> tuple[list[list[str]], list[str]]:
-    """(the points of ``parsed``, the overrides among ``texts`` that sweep over no values)."""
-    points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
-    empty = [] if points else [text for o, text in zip(parsed, texts, strict=True)
-                               if o.is_sweep_override()
-                               and not any(True for _ in o.sweep_string_iterator())]  # fmt: skip
-    return points, empty
-
-
-def _parse(parser: OverridesParser, override: str) -> Override:
-    try:
-        return parser.parse_override(override)
-    except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)
-        raise UsageError(f"cannot parse override: {str(exc).splitlines()[0]}") from exc
-
-
-def describe(point: list[str], swept: list[str]) -> str:
-    """The swept part of a point, e.g. ``friction=0.2 seed=3``."""
-    shown = [p for p in point if override_key(p) in swept]
-    return " ".join(shown) or " ".join(point)
 
 
 def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str],
@@ -157,7 +94,7 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
             try:
                 for p in point:
                     if p not in parsed_once:
-                        parsed_once[p] = _parse(parser, p)
+                        parsed_once[p] = parse_override(parser, p)
                 parsed = [parsed_once[p] for p in point]
 
                 def split(parsed: list[Override] = parsed, point: list[str] = point
@@ -225,7 +162,7 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         spec = commands.task(command)
         check_results_root()
         check_user_configs(overrides)
-        _check_launcher(overrides)
+        check_launcher(overrides)
         if resume is None and not expand(overrides, spec.config_name)[1] and not any(
                 override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
             raise UsageError("nothing to sweep: give a key several values, e.g. "
@@ -233,20 +170,9 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
                              f"{command})")  # fmt: skip
         seed_use = SeedUse(spec.seed_draws)
         count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see)
-        root = Path(os.environ.get("ACKERMANN_RESULTS", "results"))
         given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
         overrides = [o for o in overrides if o not in given]
-        if resume is not None:
-            sweep_dir = resume
-            hydra_path(sweep_dir, "--resume")
-        elif given:  # the user's directory, used once like a run's
-            sweep_dir = Path(given[-1].split("=", 1)[1].strip("'\""))
-            hydra_path(sweep_dir, "hydra.sweep.dir")  # before it is claimed
-            sweep_dir = claim(sweep_dir, "hydra.sweep.dir", unique=False)
-        else:
-            sweep_dir = root / "sweeps" / time.strftime("%Y-%m-%d_%H-%M-%S")
-            hydra_path(sweep_dir, "ACKERMANN_RESULTS")
-            sweep_dir = claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
+        sweep_dir = sweep_directory(given, resume)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
@@ -254,63 +180,11 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     if resume is None and (note := seed_use.note(swept)):
         print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
     say(f"sweep: {count} jobs -> {sweep_dir}")
-    # the resume flag travels in each job's config (Hydra sets it in the job's environment),
-    # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray
-    flag = "1" if resume is not None else "0"
-    # Hydra's parser takes the overrides together, before its flags (--cfg job, ...)
     start = time.time()
-    hydra_args = [*overrides, f"hydra.sweep.dir={hydra_path(sweep_dir, 'hydra.sweep.dir')}",
-                  "hydra.mode=MULTIRUN", f"++hydra.job.env_set.{RESUME_ENV}={flag}",
-                  progress_setting(count, "jobs", start), *flags]  # fmt: skip
-    try:
-        done = lambda: jobs_done(sweep_dir, start)  # noqa: E731 (read by the progress thread)
-        with _preflighted(), launching(), watching(overrides, "sweep", count, "jobs", done):
-            run_hydra(spec.sweep_job, spec.config_name, hydra_args)
-    except KeyboardInterrupt as exc:
-        reason, code = stopped(exc)
-        print(f"ackermann sweep: {reason.split(' (')[0]}; the finished jobs are kept: "
-              f"`ackermann sweep --resume {sweep_dir}` runs the rest", file=sys.stderr)  # fmt: skip
-        try:
-            aggregate(sweep_dir)
-        except UsageError:  # e.g. stopped before any job wrote its directory
-            pass
-        return code
-    try:
-        summary = aggregate(sweep_dir)
-    except UsageError as exc:  # e.g. every job failed before writing its directory
-        print(f"ackermann sweep: {exc}", file=sys.stderr)
-        return exit_code(1)
-    return exit_code(report(summary, sweep_dir))
-
-
-def _check_launcher(overrides: list[str]) -> None:
-    """A launcher that cannot work on this machine is refused before any job (Slurm's needs
-    ``sbatch``; submitit would otherwise fail inside Hydra, job by job)."""
-    for o in overrides:
-        if o.replace(" ", "").lstrip("+") == "hydra/launcher=submitit_slurm" and (
-                shutil.which("sbatch") is None):  # fmt: skip
-            raise UsageError("hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
-                             "not on PATH); run the sweep where Slurm is, or try it here with "
-                             "hydra/launcher=submitit_local")  # fmt: skip
-
-
-@contextmanager
-def _preflighted() -> Iterator[None]:
-    """Hydra's basic sweeper composes every point once more before it launches them (its own
-    early check; ~0.15 s a point, facebookresearch/hydra#1324). The pre-flight has just
-    composed and checked every point, a stricter check, so within this call that second pass
-    is skipped."""
-    Plugins.instance()  # discovery (re)loads the plugin modules: patch the class it loaded
-    sweeper = sys.modules["hydra._internal.core_plugins.basic_sweeper"].BasicSweeper
-    own = sweeper.__dict__.get("validate_batch_is_legal")  # None: inherited
-    sweeper.validate_batch_is_legal = lambda self, batch: None
-    try:
-        yield
-    finally:
-        if own is None:
-            del sweeper.validate_batch_is_legal  # the inherited check again
-        else:
-            sweeper.validate_batch_is_legal = own
+    return launch(Launch(spec.sweep_job, spec.config_name, overrides, overrides, sweep_dir,
+                         hydra_path(sweep_dir, "hydra.sweep.dir"), resume is not None, count,
+                         "jobs", count, "jobs", lambda: jobs_done(sweep_dir, start), start,
+                         tuple(flags)), aggregate, report)  # fmt: skip
 
 
 def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
@@ -332,7 +206,7 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     settings = [o for o in hydra_overrides if override_key(o) not in ours]
     command = commands.CONFIG_COMMANDS.get(config_name, "simulate")
     parser = OverridesParser.create()
-    parsed = [_parse(parser, g) for g in given]
+    parsed = [parse_override(parser, g) for g in given]
     task_given = [g for g, o in zip(given, parsed, strict=True) if not o.is_hydra_override()]
     if task_given and task_given != recorded:
         raise UsageError(
@@ -345,24 +219,6 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
     replaced = {o.key_or_group for _, o in given_settings}  # a setting given now wins
     settings = [s for s in settings if override_key(s) not in replaced]
     return command, recorded + settings + [g for g, _ in given_settings]
-
-
-OUTCOME_WORDS = {"timed_out": "timed out (not home within sim.duration)",
-                 "collided": "collided", "diverged": "diverged"}  # fmt: skip
-
-
-def outcomes_said(rows: list[dict[str, Any]]) -> str:
-    """``"; of them 4 timed out (...)"`` for the finished closed loops that did not complete
-    the course (``outcome`` other than completed), or ``""``."""
-    counts: dict[str, int] = {}
-    for r in rows:
-        outcome = str(r.get("outcome") or "")
-        if r.get("status") == "ok" and outcome and outcome != "completed":
-            counts[outcome] = counts.get(outcome, 0) + 1
-    if not counts:
-        return ""
-    return "; of them " + ", ".join(f"{n} {OUTCOME_WORDS.get(k, k)}"
-                                    for k, n in sorted(counts.items()))  # fmt: skip
 
 
 def report(summary: dict[str, Any], sweep_dir: Path) -> int:
@@ -388,57 +244,6 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     return 1
 
 
-def _job_dirs(sweep_dir: Path) -> list[Path]:
-    """The job directories of a sweep, in job order (see :func:`job_dirs_by_number`)."""
-    return list(job_dirs_by_number(sweep_dir).values())
-
-
-def job_dirs_by_number(sweep_dir: Path) -> dict[int, Path]:
-    """Job number -> directory, in job order: ``0/``, ``1/``, ... by default, or any
-    directory whose ``.hydra/hydra.yaml`` gives its job number (``hydra.sweep.subdir`` set,
-    e.g. to ``${hydra.job.override_dirname}``); of two with one number, the first by name."""
-    found = []
-    for d in sweep_dir.iterdir():
-        if d.is_dir() and (num := _job_number(d)) is not None:
-            found.append((num, d.name, d))
-    out: dict[int, Path] = {}
-    for num, _, d in sorted(found):
-        out.setdefault(num, d)
-    return out
-
-
-def relative_dir(path: Path | str, sweep_dir: Path) -> str:
-    """A job's or point's directory as ``summary.csv``'s ``dir`` gives it: the sweep directory
-    as the command was given it (absolute, or relative to where it ran), then the job's way
-    inside it (``<sweep>/0``, ``<sweep>/3/points/7``), for plain and batch sweeps alike,
-    however Hydra spelled the job's own path."""
-    full, base = Path(path).resolve(), sweep_dir.resolve()
-    try:
-        inside = full.relative_to(base)
-    except ValueError:  # outside the sweep directory: the way there from it
-        inside = Path(os.path.relpath(full, base))
-    return str(sweep_dir / inside)
-
-
-def _job_number(job_dir: Path) -> int | None:
-    if job_dir.name.isdigit():
-        return int(job_dir.name)
-    try:
-        record = yaml.safe_load((job_dir / ".hydra" / "hydra.yaml").read_text())
-        return int(record["hydra"]["job"]["num"])
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, ValueError):
-        return None
-
-
-def _read_reason(path: Path) -> str:
-    """A FAILED file's one-line reason (whatever its bytes)."""
-    try:
-        text = path.read_bytes().decode("utf-8", errors="replace").strip()
-    except OSError as exc:
-        return f"unreadable FAILED ({exc.strerror or exc})"
-    return (text.splitlines() or ["failed (no reason recorded)"])[0][:500]
-
-
 def _read_metrics(path: Path) -> tuple[dict[str, str] | None, str]:
     """(the one row of a job's metrics.csv, "") or (None, why it is not one)."""
     try:
@@ -462,7 +267,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         raise UsageError(f"{sweep_dir}: a batch sweep without its plan (batch.json): its "
                          "summary cannot be rebuilt; the shards' points.csv hold the points' "
                          "rows")  # fmt: skip
-    jobs = _job_dirs(sweep_dir)
+    jobs = job_dirs(sweep_dir)
     if not jobs:
         raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ... or with .hydra/) in it")
     overrides: dict[Path, list[str]] = {}
@@ -485,10 +290,10 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     rows, metric_names = [], []
     for d in jobs:
         point = dict(item.lstrip("+~").split("=", 1) for item in overrides[d] if "=" in item)
-        row: dict[str, Any] = {"job": _job_number(d), **{k: point.get(k, "") for k in swept}}
+        row: dict[str, Any] = {"job": job_number(d), **{k: point.get(k, "") for k in swept}}
         metrics = d / "metrics.csv"
         if (d / "FAILED").is_file():
-            row.update(status="failed", reason=_read_reason(d / "FAILED"))
+            row.update(status="failed", reason=read_reason(d / "FAILED"))
         elif d in unreadable:
             row.update(status="failed", reason=unreadable[d])
         elif metrics.is_file():

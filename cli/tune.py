@@ -56,11 +56,12 @@ from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import PlantSettings
 from ackermann.core.population import run_population
 from ackermann.core.scenarios import ClosedLoop
+from ackermann.core.study import Dimension
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 
 from . import build, figures
-from .batch import Dimension, dimension, plan_points, with_values
 from .batch import Options as BatchOptions
+from .batch import dimension, plan_points, with_values
 from .errors import UsageError, stopped
 from .files import disk_error, write_atomic, write_csv, write_json
 from .jobs import (
@@ -180,7 +181,7 @@ def check_options(o: Options) -> None:
 
 @dataclass(frozen=True)
 class Searched:
-    """One searched key: its range (a :class:`~ackermann.cli.batch.Dimension`), as given."""
+    """One searched key: its range (a :class:`~ackermann.core.study.Dimension`), as given."""
 
     text: str  # KEY=SPEC as given
     dim: Dimension

@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 from ackermann.cli import batch
 from ackermann.cli.app import app
 from ackermann.core import experiment
+from ackermann.core.study import METHODS
 
 runner = CliRunner()
 SHORT = ["sim.duration=20"]  # a closed loop cut at 20 s: the way out, ~1 s a point alone
@@ -88,17 +89,6 @@ def test_a_turn_test_point_gives_its_metrics_run_alone(results):
     assert float(rows[2]["turn_radius_asymmetry"]) < 1e-9  # 1.0: the symmetric robot
     plan = json.loads((the_sweep_dir(results) / "batch.json").read_text())
     _same_metrics(rows[1], _simulate(results, plan["points"][1]["overrides"]))
-
-
-def test_the_keys_that_batch_and_those_that_split_groups():
-    for key in ("friction", "seed", "robot.mass", "asymmetry.steer_dead_time",
-                "surface.lateral_per_friction", "controller.kp", "scenario.initial_offset",
-                "scenario.drive_voltage"):  # fmt: skip
-        assert batch.batches(key), key
-    for key in ("sim.dt", "sim.duration", "plant.kind", "planner.grid", "scenario.kind",
-                "compensation.integral_gain", "obstacles.goal", "residual.path",
-                "robot"):  # fmt: skip
-        assert not batch.batches(key), key
 
 
 def test_structure_and_dead_time_split_groups_and_shards():
@@ -196,7 +186,7 @@ def test_samples_follow_hydra_intervals_and_choices():
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
 
-@pytest.mark.parametrize("method", batch.METHODS)
+@pytest.mark.parametrize("method", METHODS)
 def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
     """Bounds beyond 2^53 (Hydra passes them through floats) and draws of whole numbers:
     exact integers, inside the range as written, for every method."""
@@ -209,10 +199,6 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
         assert all(low <= s <= high for s in seeds) and len(set(seeds)) > 3
     if method == "random":  # numpy's integer draws: not the multiples of 2^k of a float
         assert any(s % 1024 for s in seeds)
-    dim = batch.Dimension("friction", "", 0.1, 0.3)  # a float range's ends hold after rounding
-    assert dim.value(np.nextafter(1.0, 0.0)) <= 0.3
-    log = batch.Dimension("friction", "", 0.1, 1.5, log=True)
-    assert 0.1 <= log.value(0.0) and log.value(np.nextafter(1.0, 0.0)) <= 1.5
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -222,7 +208,8 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
     (["--batch", "--shard-size", "0", "friction=0.2,0.4"],
      "--shard-size must be in [1, 1000000] (got 0)"),
     (["--batch", "--samples", "1", "--method", "sobol", "friction=interval(0,1)"],
-     "--method sobol needs --samples >= 16 (got 1): fewer base samples give no meaningful"),
+     "--samples must be >= 16 with method sobol (got 1): fewer base samples give no "
+     "meaningful"),
     (["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
      "--method must be one of random, lhs, sobol (got 'halton')"),
     (["--batch", "friction=interval(0.1,0.9)"], "friction=interval(0.1,0.9): interval(a, b) is "

@@ -163,7 +163,7 @@ def test_the_sweeps_own_process_prints_progress_for_jobs_elsewhere(capsys, monke
 def test_a_sweep_says_how_many_finished_runs_did_not_complete_the_course():
     """A report of all points succeeded said nothing of runs cut short by sim.duration: it
     names the finished closed loops whose outcome is not completed (failed ones apart)."""
-    from ackermann.cli.sweep import outcomes_said
+    from ackermann.cli.multirun import outcomes_said
 
     rows = [{"status": "ok", "outcome": "completed"}, {"status": "ok", "outcome": "timed_out"},
             {"status": "ok", "outcome": "timed_out"}, {"status": "ok", "outcome": "collided"},

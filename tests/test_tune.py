@@ -215,7 +215,10 @@ def test_ctrl_c_keeps_the_finished_trials_and_resume_finishes_the_study(results,
     ("args", "words"),
     [
         (["--search", "controller.kpp=interval(1,2)"], "unknown key 'kpp'"),
-        (["--search", "controller.kp=interval(2,1)"], "interval(a, b) needs a < b"),
+        (
+            ["--search", "controller.kp=interval(2,1)"],
+            "needs an interval with low < high (got [2.0, 1.0])",
+        ),
         (["--search", "controller.kp=interval(-1,2)"], "at controller.kp=-1.0: controller.kp"),
         (["--search", "controller.kp=3"], "give a range"),
         (["--search", "controller.kp"], "give KEY=SPEC"),
