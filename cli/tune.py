@@ -60,8 +60,6 @@ from ackermann.core.study import Dimension
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 
 from . import build, figures
-from .batch import Options as BatchOptions
-from .batch import dimension, plan_points, with_values
 from .errors import UsageError, stopped
 from .files import disk_error, write_atomic, write_csv, write_json
 from .jobs import (
@@ -73,6 +71,8 @@ from .jobs import (
     say_if_first_run,
     start_output,
 )
+from .plan import Options as BatchOptions
+from .plan import dimension, plan_points, with_values
 from .runner import check_user_configs, composing, hydra_path, override_key, split_args
 
 SPEC = "tune.json"

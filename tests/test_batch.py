@@ -20,7 +20,7 @@ import pytest
 from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
-from ackermann.cli import batch
+from ackermann.cli import plan as planning
 from ackermann.cli.app import app
 from ackermann.core import experiment
 from ackermann.core.study import METHODS
@@ -92,9 +92,9 @@ def test_a_turn_test_point_gives_its_metrics_run_alone(results):
 
 
 def test_structure_and_dead_time_split_groups_and_shards():
-    plan = batch.plan_points("simulate", [
+    plan = planning.plan_points("simulate", [
         "friction=0.3,0.8", "asymmetry.steer_dead_time=0,0.05", "obstacles=shapes,dense",
-        "plant=dynamic", *SHORT], batch.Options(shard_size=3))  # fmt: skip
+        "plant=dynamic", *SHORT], planning.Options(shard_size=3))  # fmt: skip
     assert len(plan["points"]) == 8
     # map x dead time (0 or 5 samples of the delay line): 4 groups of the 2 frictions each
     assert len(plan["groups"]) == 4
@@ -110,8 +110,8 @@ def test_structure_and_dead_time_split_groups_and_shards():
 def test_a_drawn_dead_time_batches_by_its_line_length():
     """Dead times drawn from an interval are any fraction of a period: each point's group is
     its line's length, ceil(dead time / dt)."""
-    plan = batch.plan_points("simulate", ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
-                             batch.Options(samples=12, sample_seed=1))  # fmt: skip
+    plan = planning.plan_points("simulate", ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
+                             planning.Options(samples=12, sample_seed=1))  # fmt: skip
     assert len(plan["points"]) == 12
     dead = [p["set"]["asymmetry.steer_dead_time"] for p in plan["points"]]
     assert all(0 <= d <= 0.06 for d in dead) and len({round(d / 0.01, 6) for d in dead}) == 12
@@ -147,23 +147,23 @@ def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
 
 
 def test_values_are_typed_by_the_schema_and_checked_per_point():
-    plan = batch.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], batch.Options())
+    plan = planning.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], planning.Options())
     assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]
     assert isinstance(plan["points"][0]["set"]["robot.mass"], float)
-    with pytest.raises(batch.UsageError, match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
+    with pytest.raises(planning.UsageError, match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
                        r"must be in \(0, 1000\] \(got -1"):  # fmt: skip
-        batch.plan_points("simulate", ["robot.mass=1.5,-1"], batch.Options())
-    with pytest.raises(batch.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
-        batch.plan_points("simulate", ["robot.mass=1.5,abc"], batch.Options())
-    with pytest.raises(batch.UsageError, match=r"robot.nope"):
-        batch.plan_points("simulate", ["robot.nope=1,2"], batch.Options())
+        planning.plan_points("simulate", ["robot.mass=1.5,-1"], planning.Options())
+    with pytest.raises(planning.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
+        planning.plan_points("simulate", ["robot.mass=1.5,abc"], planning.Options())
+    with pytest.raises(planning.UsageError, match=r"robot.nope"):
+        planning.plan_points("simulate", ["robot.nope=1,2"], planning.Options())
 
 
 def test_samples_follow_hydra_intervals_and_choices():
     overrides = ["friction=interval(0.2,0.9)", "seed=int(interval(0,9))",
                  "surface.lateral_per_friction=tag(log,interval(0.01,1))",
                  "asymmetry=choice(symmetric,asymmetric)", "scenario=turn_test"]  # fmt: skip
-    points, keys, dims = batch.points_of(overrides, batch.Options(samples=400, sample_seed=3))
+    points, keys, dims = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
     assert len(points) == 400 and keys == ["friction", "seed", "surface.lateral_per_friction",
                                            "asymmetry"]  # fmt: skip
     values = {k: [p[j + 1].split("=", 1)[1] for p in points] for j, k in enumerate(keys)}
@@ -174,15 +174,15 @@ def test_samples_follow_hydra_intervals_and_choices():
     lat = np.log10(np.array(values["surface.lateral_per_friction"], dtype=float))
     assert lat.min() >= -2 and lat.max() < 0 and abs(lat.mean() + 1) < 0.15  # log-uniform
     assert 150 < values["asymmetry"].count("symmetric") < 250
-    again, _, _ = batch.points_of(overrides, batch.Options(samples=400, sample_seed=3))
-    other, _, _ = batch.points_of(overrides, batch.Options(samples=400, sample_seed=4))
+    again, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
+    other, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=4))
     assert again == points and other != points  # the seed of the draw decides it
-    lhs, _, _ = batch.points_of(["friction=interval(0,1)"],
-                                batch.Options(samples=50, method="lhs"))  # fmt: skip
+    lhs, _, _ = planning.points_of(["friction=interval(0,1)"],
+                                planning.Options(samples=50, method="lhs"))  # fmt: skip
     strata = np.floor(np.array([float(p[0].split("=")[1]) for p in lhs]) * 50)
     assert sorted(strata) == list(range(50))  # a Latin hypercube: one point per stratum
-    sobol, _, dims = batch.points_of(["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
-                                     batch.Options(samples=16, method="sobol"))  # fmt: skip
+    sobol, _, dims = planning.points_of(["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
+                                     planning.Options(samples=16, method="sobol"))  # fmt: skip
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
 
@@ -192,8 +192,8 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
     exact integers, inside the range as written, for every method."""
     top = 2**63 - 1  # the largest seed
     for low, high in ((top - 10, top), (0, 9_000_000_000_000_000_000)):
-        points, _, dims = batch.points_of([f"seed=int(interval({low}, {high}))"],
-                                          batch.Options(samples=16, method=method))  # fmt: skip
+        points, _, dims = planning.points_of([f"seed=int(interval({low}, {high}))"],
+                                          planning.Options(samples=16, method=method))  # fmt: skip
         assert (dims[0].low, dims[0].high) == (low, high)
         seeds = [int(p[0].split("=")[1]) for p in points]
         assert all(low <= s <= high for s in seeds) and len(set(seeds)) > 3
@@ -488,7 +488,7 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
     assert args[:4] == ["--batch", "--samples", "100000", "--method"]
     overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
     assert "hydra/launcher=submitit_slurm" in overrides
-    plan = batch.plan_points("simulate", overrides, batch.Options(samples=8, method="lhs",
+    plan = planning.plan_points("simulate", overrides, planning.Options(samples=8, method="lhs",
                                                                   shard_size=1024))  # fmt: skip
     assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
     assert [d["key"] for d in plan["sampled"]] == [
@@ -573,12 +573,12 @@ def test_review_cases_are_refused_on_one_line(results):
 
 
 def test_force_add_of_a_batch_key_batches_and_log_integers_are_log_uniform():
-    plan = batch.plan_points("simulate", ["++friction=0.2,0.8", "scenario=turn_test"],
-                             batch.Options())  # fmt: skip
+    plan = planning.plan_points("simulate", ["++friction=0.2,0.8", "scenario=turn_test"],
+                             planning.Options())  # fmt: skip
     assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [
         0.2, 0.8]  # fmt: skip
-    points, _, _ = batch.points_of(["seed=tag(log,int(interval(1,100)))"],
-                                   batch.Options(samples=2000))  # fmt: skip
+    points, _, _ = planning.points_of(["seed=tag(log,int(interval(1,100)))"],
+                                   planning.Options(samples=2000))  # fmt: skip
     seeds = np.array([int(p[0].split("=")[1]) for p in points])
     assert seeds.min() >= 1 and seeds.max() <= 100
     assert 0.4 < np.mean(seeds < 10) < 0.6  # log-uniform: half of them below sqrt(100)

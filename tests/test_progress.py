@@ -12,7 +12,7 @@ import threading
 import pytest
 from typer.testing import CliRunner
 
-from ackermann.cli import batch
+from ackermann.cli import shard
 from ackermann.cli.app import app
 from ackermann.cli.jobs import cold_kernels
 
@@ -29,7 +29,7 @@ class FakeClock:
 
 def test_a_shard_talks_at_most_every_few_seconds_and_when_done():
     clock, lines = FakeClock(), []
-    tick = batch.Ticker("shard 3", 100, every=5.0, out=lines.append, clock=clock)
+    tick = shard.Ticker("shard 3", 100, every=5.0, out=lines.append, clock=clock)
     for t, done in ((1.0, 10), (4.9, 20), (6.0, 30), (7.0, 40), (12.0, 60)):
         clock.now = t
         tick(done)
@@ -41,7 +41,7 @@ def test_a_shard_talks_at_most_every_few_seconds_and_when_done():
     tick(100)  # the last line of a shard that talked, whenever it comes
     assert lines[-1] == "shard 3: 100 of 100 robots done (0:13 elapsed)"
     quiet, said = (
-        batch.Ticker("shard 0", 8, every=5.0, out=lines.append, clock=FakeClock()),
+        shard.Ticker("shard 0", 8, every=5.0, out=lines.append, clock=FakeClock()),
         len(lines),
     )
     quiet(8)  # a shard done within the first interval says nothing
@@ -49,8 +49,8 @@ def test_a_shard_talks_at_most_every_few_seconds_and_when_done():
 
 
 def test_progress_is_recorded_for_the_sweeps_own_process(tmp_path):
-    record = tmp_path / batch.PROGRESS_FILE
-    tick = batch.Ticker("shard 0", 50, every=1e9, out=lambda line: None, record=record)
+    record = tmp_path / shard.PROGRESS_FILE
+    tick = shard.Ticker("shard 0", 50, every=1e9, out=lambda line: None, record=record)
     assert record.read_text().split() == ["0", "50"]
     tick(20)
     assert record.read_text().split() == ["20", "50"]
@@ -68,8 +68,8 @@ def test_slices_are_sized_to_a_few_seconds(per_item, second):
         clock.now += per_item * (j - i)
         return (i, j)
 
-    tick = batch.Ticker("shard 0", 10_000, every=1e9, out=lambda line: None, clock=clock)
-    parts = batch.in_slices(run, 10_000, 32, tick, seconds=2.0)
+    tick = shard.Ticker("shard 0", 10_000, every=1e9, out=lambda line: None, clock=clock)
+    parts = shard.in_slices(run, 10_000, 32, tick, seconds=2.0)
     assert sizes[0] == 32 and sizes[1] == second
     assert ran == list(range(10_000)) and parts[0] == (0, 32)
 

@@ -1,0 +1,396 @@
+"""The plan of ``ackermann sweep --batch`` (``batch.json``): its points, Hydra's grid of
+the overrides or drawn from their ``interval(a, b)`` / ``choice(...)`` values by a design of
+:mod:`ackermann.core.study`, each built and checked as ``ackermann simulate`` would, grouped
+by what a compiled batch must share (:func:`ackermann.core.study.batches`) and cut into
+shards. A shard job reads the plan alone (:mod:`ackermann.cli.shard`).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Override, RangeSweep
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
+
+from ackermann.core.params import ParameterError
+from ackermann.core.study import (
+    Dimension,
+    batches,
+    check_method,
+    draw,
+    points_drawn,
+    shards_of,
+)
+
+from . import build, commands
+from .errors import UsageError
+from .multirun import (
+    SeedUse,
+    expand,
+    parse_override,
+)
+from .runner import (
+    composing,
+    describe_composition_error,
+    override_key,
+)
+
+PLAN = "batch.json"
+PLAN_FORMAT = 1
+DEFAULT_SHARD_SIZE = 1024
+MAX_POINTS = 1_000_000  # the pre-flight builds each (~0.5 ms) and the plan keeps each (~300 B)
+
+
+# --- sampled points -------------------------------------------------------------------------
+
+
+def dimension(override: Override, text: str) -> Dimension:
+    """The :class:`~ackermann.core.study.Dimension` of a sweep override: an ``interval(a, b)``
+    (``int(...)`` whole numbers, ``tag(log, ...)`` log-uniform) or a ``choice(...)`` (a comma
+    list and a ``range(...)`` are choices too); UsageError for one that cannot be sampled."""
+    key = override.key_or_group
+    prefix = "++" if override.is_force_add() else "+" if override.is_add() else ""
+    value = override.value()
+    try:
+        if isinstance(value, IntervalSweep):
+            low, high = value.start, value.end
+            assert low is not None and high is not None
+            integer = isinstance(low, int) and isinstance(high, int)
+            if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
+                low, high = _whole_bounds(text) or (low, high)
+            return Dimension.interval(key, low, high, integer=integer, log="log" in value.tags,
+                                      prefix=prefix)  # fmt: skip
+        if isinstance(value, RangeSweep):
+            return Dimension.choice(key, tuple(override.sweep_iterator()), prefix=prefix)
+        if isinstance(value, ChoiceSweep):
+            return Dimension.choice(key, tuple(value.list), prefix=prefix)
+    except ParameterError as exc:
+        raise UsageError(f"{text}: {exc.detail}") from None
+    raise UsageError(f"{text}: --samples draws from interval(a, b) and choice(...) values "
+                     "(glob(...) is not sampled)")  # fmt: skip
+
+
+SENSITIVITY_EXTRA = (
+    "pip install 'ackermann-runner[sensitivity]' (in a clone: .venv/bin/pip "
+    "install -e '.[sensitivity]')"
+)
+
+
+def require_salib() -> None:
+    """UsageError (one line) if SALib, which only ``--method sobol`` needs, is not installed
+    (it brings pandas: the base install leaves both out)."""
+    import importlib.util  # noqa: PLC0415 (only for --method sobol)
+
+    if importlib.util.find_spec("SALib") is None:
+        raise UsageError(f"--method sobol needs SALib, which the base install leaves out: "
+                         f"{SENSITIVITY_EXTRA}")  # fmt: skip
+
+
+_WHOLE_INTERVAL = re.compile(r"interval\(\s*([+-]?\d[\d_]*)\s*,\s*([+-]?\d[\d_]*)\s*\)")
+
+
+def _whole_bounds(text: str) -> tuple[int, int] | None:
+    """The bounds of ``int(interval(a, b))`` exactly as written (None: not whole literals)."""
+    found = _WHOLE_INTERVAL.search(text)
+    return (int(found.group(1)), int(found.group(2))) if found else None
+
+
+def format_value(value: Any) -> str:
+    """A value as an override's text that Hydra parses back to the same value."""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return value
+    return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
+
+
+# --- pre-flight -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Options:
+    """The command-line options of a batch sweep."""
+
+    shard_size: int = DEFAULT_SHARD_SIZE
+    samples: int | None = None
+    method: str = "random"
+    sample_seed: int = 0
+    record: int | None = None  # default: 0 with --samples, else 1 per group
+
+    def check(self) -> None:
+        if not 1 <= self.shard_size <= 1_000_000:
+            raise UsageError(f"--shard-size must be in [1, 1000000] (got {self.shard_size})")
+        if self.samples is not None and not 1 <= self.samples <= MAX_POINTS:
+            raise UsageError(f"--samples must be in [1, {MAX_POINTS}] (got {self.samples})")
+        try:
+            check_method(self.method, self.samples)
+        except ParameterError as exc:  # its key is the option's name
+            raise UsageError(f"--{exc}") from None
+        if self.method != "random" and self.samples is None:
+            raise UsageError(f"--method {self.method} draws points: give --samples N")
+        if self.sample_seed < 0:
+            raise UsageError(f"--sample-seed must be >= 0 (got {self.sample_seed})")
+        if self.record is not None and self.record < 0:
+            raise UsageError(f"--record must be >= 0 (got {self.record})")
+
+    @property
+    def recorded(self) -> int:
+        return self.record if self.record is not None else (0 if self.samples else 1)
+
+
+@dataclass
+class Point:
+    """One point of the plan: the overrides of its swept keys (as text), split into the
+    structural ones and the batch values (typed)."""
+
+    overrides: list[str]
+    structural: tuple[str, ...]
+    values: dict[str, Any]
+
+
+def points_of(overrides: list[str], options: Options
+              ) -> tuple[list[list[str]], list[str], list[Dimension]]:  # fmt: skip
+    """(each point's overrides, the swept keys, the sampled dimensions) of the task
+    overrides: Hydra's grid, or ``options.samples`` points drawn."""
+    parser = OverridesParser.create()
+    parsed = [parse_override(parser, o) for o in overrides]
+    if options.samples is None:
+        for o, text in zip(parsed, overrides, strict=True):
+            if isinstance(o.value(), IntervalSweep):
+                raise UsageError(f"{text}: interval(a, b) is drawn from: give --samples N")
+        points, swept = expand(overrides)
+        if len(points) > MAX_POINTS:
+            raise UsageError(f"the grid has {len(points)} points (at most {MAX_POINTS})")
+        return points, swept, []
+    fixed = [text for o, text in zip(parsed, overrides, strict=True) if not o.is_sweep_override()]
+    dims = [dimension(o, text) for o, text in zip(parsed, overrides, strict=True)
+            if o.is_sweep_override()]  # fmt: skip
+    if not dims:
+        raise UsageError("--samples draws from interval(a, b) or choice(...) values: give at "
+                         "least one, e.g. friction='interval(0.1,0.9)'")  # fmt: skip
+    keys = [d.key for d in dims]
+    if len(set(keys)) != len(keys):
+        raise UsageError(f"a key is sampled twice: {' '.join(keys)}")
+    count = options.samples or 0
+    total = points_drawn(count, len(dims), options.method)
+    if total > MAX_POINTS:
+        raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
+    drawn = draw(dims, count, options.method, options.sample_seed)
+    points = [fixed + [f"{d.prefix}{d.key}={format_value(v)}"
+                       for d, v in zip(dims, row, strict=True)] for row in drawn]  # fmt: skip
+    return points, keys, dims
+
+
+class Typist:
+    """Batch values typed and checked by a group's composed config (its structured schema),
+    once per distinct override: ``robot.mass=2`` -> 2.0, ``robot.mass=abc`` -> UsageError."""
+
+    def __init__(self, cfg: DictConfig, config_name: str) -> None:
+        self.scratch = copy.deepcopy(cfg)
+        with open_dict(self.scratch):
+            del self.scratch["hydra"]
+        self.config_name = config_name
+        self.seen: dict[str, Any] = {}
+
+    def __call__(self, override: str, parsed: Override) -> Any:
+        if len(self.seen) > 100_000:  # drawn values are all distinct: memory bounded
+            self.seen.clear()
+        if override not in self.seen:
+            key = parsed.key_or_group
+            try:
+                OmegaConf.update(self.scratch, key, parsed.value(), merge=True)
+                value = OmegaConf.select(self.scratch, key, throw_on_missing=True)
+                if OmegaConf.is_config(value):
+                    value = OmegaConf.to_container(value, resolve=True)
+            except OmegaConfBaseException as exc:
+                raise UsageError(describe_composition_error(exc, [override], self.config_name)
+                                 ) from exc  # fmt: skip
+            self.seen[override] = value
+        return self.seen[override]
+
+
+def with_values(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
+    """A group's plain values with a point's batch values set (copies along each key's path;
+    the rest is shared)."""
+    out = dict(base)
+    for key, value in values.items():
+        parts = key.split(".")
+        where = out
+        for part in parts[:-1]:
+            where[part] = dict(where[part])
+            where = where[part]
+        where[parts[-1]] = value
+    return out
+
+
+def plan_points(config_name: str, overrides: list[str], options: Options
+                ) -> dict[str, Any]:  # fmt: skip
+    """The plan of a batch sweep (what ``batch.json`` holds): every point built and checked;
+    a bad one raises UsageError naming it."""
+    task = [o for o in overrides if not override_key(o).startswith("hydra")]
+    settings = [o for o in overrides if o not in task]
+    for o in task:
+        if "${" in o:  # resolved with its group's values, before a point's are set
+            raise UsageError(f"{o}: an interpolation is not taken by --batch (a point's batch "
+                             "values are set after its group's config is resolved); give the "
+                             "value itself, or sweep without --batch")  # fmt: skip
+    points, swept, dims = points_of(task, options)
+    if not swept and not points[1:]:
+        raise UsageError("nothing to sweep: give a key several values, e.g. "
+                         "friction=0.2,0.8, or draw points with --samples N "
+                         "friction='interval(0.1,0.9)'")  # fmt: skip
+    parser = OverridesParser.create()
+    parsed_once: dict[str, Override] = {}
+    groups: dict[tuple, dict[str, Any]] = {}  # (structural, delay steps) -> group
+    bases: dict[tuple[str, ...], tuple[dict[str, Any], dict[str, Any], Typist]] = {}
+    plan_points_: list[dict[str, Any]] = []
+    notes: list[str] = []
+    seed_use = SeedUse(commands.task("simulate").seed_draws)
+    with composing(config_name) as compose_one:
+        known_groups = set(compose_one.groups)
+        for i, point in enumerate(points):
+            shown = {override_key(p): p.split("=", 1)[1] for p in point
+                     if override_key(p) in swept}  # fmt: skip
+            if len(parsed_once) > 100_000:  # drawn points: every value new; memory bounded
+                parsed_once.clear()
+            try:
+                for p in point:
+                    if p not in parsed_once:
+                        parsed_once[p] = parse_override(parser, p)
+                batch = [
+                    p
+                    for p in point
+                    if override_key(p) in swept
+                    and _plain(parsed_once[p], known_groups)
+                    and batches(override_key(p))
+                ]
+                structural = tuple(p for p in point if p not in batch)
+                if structural not in bases:
+                    cfg = compose_one([*structural, *settings])
+                    build.check_simulation(cfg)  # the group's own values, checked in full
+                    bases[structural] = (build.values_of(cfg), dict(cfg.hydra.runtime.choices),
+                                         Typist(cfg, config_name))  # fmt: skip
+                values, picked, typist = bases[structural]
+                typed = {override_key(p): typist(p, parsed_once[p]) for p in batch}
+                try:
+                    setup = build.build_simulation(with_values(values, typed), plan=False,
+                                                   picked=picked)  # fmt: skip
+                except UsageError:
+                    raise
+                except Exception as exc:  # noqa: BLE001 (not the input's fault: the point fails alone)
+                    error = f"{type(exc).__name__}: {exc}"
+                    alone = (structural, -1)  # a group of its own, never run: see run_shard
+                    if alone not in groups:
+                        groups[alone] = {"id": len(groups), "structural": list(structural),
+                                         "delay_steps": -1, "values": values,
+                                         "choices": picked, "scenario": "closed_loop",
+                                         "points": []}  # fmt: skip
+                    groups[alone]["points"].append(i)
+                    seed_use.see(None)
+                    plan_points_.append({"group": groups[alone]["id"], "set": typed,
+                                         "shown": shown, "overrides": list(point),
+                                         "error": error})  # fmt: skip
+                    continue
+            except UsageError as exc:
+                shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
+                raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
+            seed_use.see(setup)
+            for note in setup.notes:
+                if note not in notes:
+                    notes.append(note)
+            if setup.plant.kind == "kinematic" and "friction" in typed and not any(
+                    n.startswith("friction") for n in notes):  # fmt: skip
+                notes.append(build.kinematic_friction_note(setup))
+            key = (structural, setup.plant.delay_steps)
+            if key not in groups:
+                groups[key] = {"id": len(groups), "structural": list(structural),
+                               "delay_steps": setup.plant.delay_steps, "values": values,
+                               "choices": picked, "scenario": setup.scenario_kind,
+                               "points": []}  # fmt: skip
+            group = groups[key]
+            group["points"].append(i)
+            plan_points_.append({"group": group["id"], "set": typed, "shown": shown,
+                                 "overrides": list(point)})  # fmt: skip
+    if seed_note := seed_use.note(swept):  # first: at most 5 notes are shown
+        notes.insert(0, seed_note)
+    shards = []
+    for group in groups.values():
+        members = group.pop("points")
+        shards += [{"group": group["id"], "points": shard}
+                   for shard in shards_of(members, options.shard_size)]  # fmt: skip
+        for i in members[: options.recorded]:
+            plan_points_[i]["record"] = True
+    return {
+        "format": PLAN_FORMAT, "command": "simulate", "overrides": overrides,
+        "options": {"shard_size": options.shard_size, "samples": options.samples,
+                    "method": options.method, "sample_seed": options.sample_seed,
+                    "record": options.recorded},
+        "swept": swept, "sampled": [d.describe() for d in dims], "hydra": settings,
+        "groups": list(groups.values()), "shards": shards, "points": plan_points_,
+        "notes": notes,
+    }  # fmt: skip
+
+
+def _plain(o: Override, groups: set[str]) -> bool:
+    """A plain ``key=value`` (or ``++key=value``: the same for a key the config has) of a
+    config key: not a group choice, +, ~ or a package."""
+    return (not (o.is_add() or o.is_delete()) and o.package is None
+            and not o.is_hydra_override() and o.key_or_group not in groups
+            and "/" not in o.key_or_group)  # fmt: skip
+
+
+def _check_plan(plan: Any) -> None:
+    """ValueError unless ``plan`` has the structure :func:`plan_points` writes (its shards'
+    groups and points in range, every point's values a mapping)."""
+    if not isinstance(plan, dict):
+        raise ValueError("not a mapping")
+    groups, shards, points = plan["groups"], plan["shards"], plan["points"]
+    if not (isinstance(groups, list) and isinstance(shards, list) and isinstance(points, list)
+            and isinstance(plan["swept"], list) and isinstance(plan["hydra"], list)
+            and isinstance(plan["options"], dict)):  # fmt: skip
+        raise ValueError("groups, shards, points, swept, hydra: lists; options: a mapping")
+    for key in ("shard_size", "samples", "method", "sample_seed", "record"):
+        plan["options"][key]  # noqa: B018 (present)
+    for g in groups:
+        if not (isinstance(g, dict) and isinstance(g["values"], dict)
+                and isinstance(g["choices"], dict) and isinstance(g["structural"], list)
+                and g["scenario"] in ("closed_loop", "turn_test")
+                and isinstance(g["delay_steps"], int)):  # fmt: skip
+            raise ValueError("a malformed group")
+    for p in points:
+        if not (isinstance(p, dict) and isinstance(p["set"], dict) and isinstance(p["shown"], dict)
+                and isinstance(p["overrides"], list) and isinstance(p["group"], int)
+                and 0 <= p["group"] < len(groups)):  # fmt: skip
+            raise ValueError("a malformed point")
+    for sh in shards:
+        if not (
+            isinstance(sh, dict)
+            and isinstance(sh["group"], int)
+            and 0 <= sh["group"] < len(groups)
+            and isinstance(sh["points"], list)
+            and all(isinstance(i, int) and 0 <= i < len(points) for i in sh["points"])
+        ):
+            raise ValueError("a malformed shard")  # fmt: skip
+
+
+def read_plan(sweep_dir: Path) -> dict[str, Any]:
+    """The plan of a batch sweep directory (UsageError when it is not one, or damaged)."""
+    path = Path(sweep_dir) / PLAN
+    try:
+        plan = json.loads(path.read_text())
+        if plan.get("format") != PLAN_FORMAT:
+            raise ValueError(f"format {plan.get('format')!r}, not {PLAN_FORMAT}")
+        _check_plan(plan)
+    except FileNotFoundError:
+        raise UsageError(f"{sweep_dir}: no {PLAN} there (not a batch sweep directory)") from None
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise UsageError(f"{path}: unreadable or not a batch sweep's plan "
+                         f"({type(exc).__name__})") from None  # fmt: skip
+    return plan
