@@ -61,12 +61,27 @@ def sobol(out: Path, samples: int) -> pd.DataFrame:
     frames = []
     for m, plant in COURSES:
         sweep = out / f"sobol-{m}-{plant}"
-        cmd = [str(Path(sys.executable).parent / "ackermann"), "sweep", "--batch",
-               "--samples", str(samples), "--method", "sobol", "--sample-seed", "1",
-               f"obstacles={m}", f"plant={plant}",
-               *(f"{k}={v}" for k, v in KNOBS.items()), f"hydra.sweep.dir={sweep}"]  # fmt: skip
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL,
-                       env={**os.environ, "ACKERMANN_RESULTS": str(out)})  # fmt: skip
+        cmd = [
+            str(Path(sys.executable).parent / "ackermann"),
+            "sweep",
+            "--batch",
+            "--samples",
+            str(samples),
+            "--method",
+            "sobol",
+            "--sample-seed",
+            "1",
+            f"obstacles={m}",
+            f"plant={plant}",
+            *(f"{k}={v}" for k, v in KNOBS.items()),
+            f"hydra.sweep.dir={sweep}",
+        ]
+        subprocess.run(
+            cmd,
+            check=True,
+            stdout=subprocess.DEVNULL,
+            env={**os.environ, "ACKERMANN_RESULTS": str(out)},
+        )
         table = pd.read_csv(sweep / "sensitivity.csv")
         table.insert(0, "plant", plant)
         table.insert(0, "map", m)
@@ -80,10 +95,16 @@ def one_at_a_time() -> pd.DataFrame:
         base = experiment([f"obstacles={m}", f"plant={plant}"]).run().metrics
         for name, override in [*PRESET.items(), ("whole preset", "asymmetry=asymmetric")]:
             got = experiment([f"obstacles={m}", f"plant={plant}", override]).run().metrics
-            rows.append({"map": m, "plant": plant, "mechanism": name,
-                         "rms_error_steady": got["rms_error_steady"],
-                         "ratio": got["rms_error_steady"] / base["rms_error_steady"],
-                         "outcome": got["outcome"]})  # fmt: skip
+            rows.append(
+                {
+                    "map": m,
+                    "plant": plant,
+                    "mechanism": name,
+                    "rms_error_steady": got["rms_error_steady"],
+                    "ratio": got["rms_error_steady"] / base["rms_error_steady"],
+                    "outcome": got["outcome"],
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -97,10 +118,16 @@ def by_dead_time(out: Path) -> pd.DataFrame:
     for m, plant in COURSES:
         summary = pd.read_csv(out / f"sobol-{m}-{plant}" / "summary.csv")
         for dead, group in summary.groupby("asymmetry.steer_dead_time"):
-            rows.append({"map": m, "plant": plant, "dead_time": dead,
-                         "median_rms_error_steady_mm": 1e3 * group.rms_error_steady.median(),
-                         "cycling": int((group.a_lat_oscillation > LIMIT_CYCLE).sum()),
-                         "robots": len(group)})  # fmt: skip
+            rows.append(
+                {
+                    "map": m,
+                    "plant": plant,
+                    "dead_time": dead,
+                    "median_rms_error_steady_mm": 1e3 * group.rms_error_steady.median(),
+                    "cycling": int((group.a_lat_oscillation > LIMIT_CYCLE).sum()),
+                    "robots": len(group),
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -114,8 +141,10 @@ def main() -> None:
     table = sobol(out, args.samples)
     table.to_csv(out / "sobol.csv", index=False)
     for metric in ("rms_error_steady", "max_error"):
-        print(f"\n## Sobol indices of {metric} (N = {args.samples}, {len(KNOBS) + 2} N robots "
-              "a course)\n")  # fmt: skip
+        print(
+            f"\n## Sobol indices of {metric} (N = {args.samples}, {len(KNOBS) + 2} N robots "
+            "a course)\n"
+        )
         part = table[table.metric == metric].copy()
         part["parameter"] = part.parameter.str.replace("asymmetry.", "", regex=False)
         wide = part.pivot_table(index="parameter", columns=["map", "plant"], values="ST")
@@ -124,17 +153,19 @@ def main() -> None:
     oat = one_at_a_time()
     oat.to_csv(out / "one_at_a_time.csv", index=False)
     print("\n## One at a time: each mechanism alone, rms_error_steady / the symmetric robot's\n")
-    wide = oat.pivot_table(index="mechanism", columns=["map", "plant"], values="ratio",
-                           sort=False)  # fmt: skip
+    wide = oat.pivot_table(index="mechanism", columns=["map", "plant"], values="ratio", sort=False)
     wide.columns = [f"{m} {p}" for m, p in wide.columns]
     print(markdown(wide.reset_index(), digits=2))
     dead = by_dead_time(out)
     dead.to_csv(out / "by_dead_time.csv", index=False)
-    print(f"\n## By dead time: robots in a limit cycle (a_lat_oscillation > {LIMIT_CYCLE} "
-          "m/s^2) of those drawn\n")  # fmt: skip
+    print(
+        f"\n## By dead time: robots in a limit cycle (a_lat_oscillation > {LIMIT_CYCLE} "
+        "m/s^2) of those drawn\n"
+    )
     dead["cell"] = dead.cycling.astype(str) + " / " + dead.robots.astype(str)
-    wide = dead.pivot_table(index="dead_time", columns=["map", "plant"], values="cell",
-                            aggfunc="first")  # fmt: skip
+    wide = dead.pivot_table(
+        index="dead_time", columns=["map", "plant"], values="cell", aggfunc="first"
+    )
     wide.columns = [f"{m} {p}" for m, p in wide.columns]
     print(markdown(wide.reset_index(), digits=2))
     print(f"\nwritten: {out}")

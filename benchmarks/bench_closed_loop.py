@@ -40,8 +40,14 @@ def main() -> None:
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(5):
-            cmd = [sys.executable, "-m", "ackermann.cli.app", "simulate", "obstacles=dense",
-                   f"hydra.run.dir={Path(tmp) / str(i)}"]  # fmt: skip
+            cmd = [
+                sys.executable,
+                "-m",
+                "ackermann.cli.app",
+                "simulate",
+                "obstacles=dense",
+                f"hydra.run.dir={Path(tmp) / str(i)}",
+            ]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, capture_output=True)
             walls.append(time.perf_counter() - t0)

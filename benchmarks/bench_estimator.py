@@ -39,9 +39,16 @@ def population(overrides: list[str], seeds: int) -> np.ndarray:
 def channel_errors(overrides: list[str]) -> tuple[np.ndarray, np.ndarray]:
     """RMS error against the true state of the raw measurement and of the estimate (seed 0)."""
     e = experiment(overrides)
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                          compensation=e.compensation, sensors=e.sensors, seed=e.seed,
-                          estimator=e.estimator)  # fmt: skip
+    run = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        compensation=e.compensation,
+        sensors=e.sensors,
+        seed=e.seed,
+        estimator=e.estimator,
+    )
     true = run.states[:-1, 0, :6]
     raw = measured_states(run.states, e.sensors.rows(e.seed, 1))[:-1, 0, :6]
     assert run.state_estimates is not None
@@ -58,29 +65,50 @@ def main() -> None:
     for obstacles in ("shapes", "dense"):
         for asymmetry in ("symmetric", "asymmetric"):
             for compensation in ("none", "observer"):
-                base = ["plant=kinematic", f"obstacles={obstacles}", f"asymmetry={asymmetry}",
-                        f"compensation={compensation}"]  # fmt: skip
+                base = [
+                    "plant=kinematic",
+                    f"obstacles={obstacles}",
+                    f"asymmetry={asymmetry}",
+                    f"compensation={compensation}",
+                ]
                 ideal = population([*base, "sensors=ideal"], args.seeds)
                 raw = population([*base, "sensors=typical", "estimator=none"], args.seeds)
-                filtered = population([*base, "sensors=typical", "estimator=kalman",
-                                       *args.overrides], args.seeds)  # fmt: skip
-                rows.append({
-                    "map": obstacles, "asymmetry": asymmetry, "compensation": compensation,
-                    "ideal": ideal.mean(), "none": raw.mean(), "kalman": filtered.mean(),
-                    "none_max": raw.max(), "kalman_max": filtered.max(),
-                    "kalman/none": filtered.mean() / raw.mean(),
-                })  # fmt: skip
+                filtered = population(
+                    [*base, "sensors=typical", "estimator=kalman", *args.overrides], args.seeds
+                )
+                rows.append(
+                    {
+                        "map": obstacles,
+                        "asymmetry": asymmetry,
+                        "compensation": compensation,
+                        "ideal": ideal.mean(),
+                        "none": raw.mean(),
+                        "kalman": filtered.mean(),
+                        "none_max": raw.max(),
+                        "kalman_max": filtered.max(),
+                        "kalman/none": filtered.mean() / raw.mean(),
+                    }
+                )
                 print(rows[-1], flush=True)
     table = pd.DataFrame(rows)
     print(f"\n## rms_error_steady [m], sensors=typical, mean over {args.seeds} seeds\n")
     print(markdown(table))
-    print("\n## RMS error of what the controller reads, against the true state (shapes, "
-          "seed 0, compensation=observer)\n")  # fmt: skip
+    print(
+        "\n## RMS error of what the controller reads, against the true state (shapes, "
+        "seed 0, compensation=observer)\n"
+    )
     lines = []
     for asymmetry in ("symmetric", "asymmetric"):
-        raw, est = channel_errors(["obstacles=shapes", f"asymmetry={asymmetry}",
-                                   "compensation=observer", "sensors=typical",
-                                   "estimator=kalman", *args.overrides])  # fmt: skip
+        raw, est = channel_errors(
+            [
+                "obstacles=shapes",
+                f"asymmetry={asymmetry}",
+                "compensation=observer",
+                "sensors=typical",
+                "estimator=kalman",
+                *args.overrides,
+            ]
+        )
         for name, values in (("raw", raw), ("kalman", est)):
             errors = {c: float(v) for c, v in zip(CHANNELS, values, strict=True)}
             lines.append({"asymmetry": asymmetry, "reads": name, **errors})

@@ -44,9 +44,15 @@ from ackermann.core.population import run_population
 from ackermann.core.residual import FEATURE_SETS, Network
 
 
-def robots(base: ClosedLoopExperiment, count: int, *, plant_kind: str = "kinematic",
-           surface: object = None, sampled: bool = False, seed: int = 0
-           ) -> list[ClosedLoopExperiment]:  # fmt: skip
+def robots(
+    base: ClosedLoopExperiment,
+    count: int,
+    *,
+    plant_kind: str = "kinematic",
+    surface: object = None,
+    sampled: bool = False,
+    seed: int = 0,
+) -> list[ClosedLoopExperiment]:
     """``count`` robots on ``base``'s course (its one reference shared): seeds, and where
     ``sampled``, friction and two asymmetry keys drawn uniformly."""
     rng = np.random.default_rng(seed)
@@ -55,13 +61,27 @@ def robots(base: ClosedLoopExperiment, count: int, *, plant_kind: str = "kinemat
         mu, misalign, ratio = 0.8, 0.0, 1.0
         if sampled:
             mu, misalign, ratio = rng.uniform(0.2, 0.9), rng.uniform(-2, 2), rng.uniform(0.6, 1)
-        out.append(ClosedLoopExperiment.create(
-            base.obstacle_map, robot=base.robot, plant_kind=plant_kind,  # type: ignore[arg-type]
-            asymmetry=AsymmetryParams(steer_misalignment_deg=misalign, rear_stiffness_right=ratio),
-            ground=GroundParams(friction=mu), sim=base.sim, surface=surface,  # type: ignore[arg-type]
-            planner=None, gains=base.law.gains, scenario=base.scenario,
-            compensation=base.compensation, network=base.network, seed=i,
-            sensors=base.sensors, planning=lambda m, p, s, t: base.reference))  # fmt: skip
+        out.append(
+            ClosedLoopExperiment.create(
+                base.obstacle_map,
+                robot=base.robot,
+                plant_kind=plant_kind,  # type: ignore[arg-type]
+                asymmetry=AsymmetryParams(
+                    steer_misalignment_deg=misalign, rear_stiffness_right=ratio
+                ),
+                ground=GroundParams(friction=mu),
+                sim=base.sim,
+                surface=surface,  # type: ignore[arg-type]
+                planner=None,
+                gains=base.law.gains,
+                scenario=base.scenario,
+                compensation=base.compensation,
+                network=base.network,
+                seed=i,
+                sensors=base.sensors,
+                planning=lambda m, p, s, t: base.reference,
+            )
+        )
     return out
 
 
@@ -74,11 +94,20 @@ def timed(f: object) -> float:
 def network() -> Network:
     names = FEATURE_SETS["extended"]
     rng = np.random.default_rng(0)
-    layers = [(rng.normal(0, 0.3, (16, len(names))), rng.normal(0, 0.1, 16)),
-              (rng.normal(0, 0.3, (8, 16)), rng.normal(0, 0.1, 8)),
-              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
-    return Network(names, layers, False, np.zeros(len(names)), np.full(len(names), 2.0),
-                   np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
+    layers = [
+        (rng.normal(0, 0.3, (16, len(names))), rng.normal(0, 0.1, 16)),
+        (rng.normal(0, 0.3, (8, 16)), rng.normal(0, 0.1, 8)),
+        (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4)),
+    ]
+    return Network(
+        names,
+        layers,
+        False,
+        np.zeros(len(names)),
+        np.full(len(names), 2.0),
+        np.zeros(4),
+        np.array([1e-4, 1e-4, 2e-4, 1e-4]),
+    )
 
 
 def busy() -> None:  # holds one core
@@ -89,11 +118,17 @@ def busy() -> None:  # holds one core
 def throughput(count: int) -> None:
     base = experiment(["obstacles=dense"])
     net_base = ClosedLoopExperiment.create(
-        base.obstacle_map, robot=base.robot, sim=base.sim, scenario=base.scenario,
-        compensation=Compensation(source="network"), network=network(),
-        planning=lambda m, p, s, t: base.reference)  # fmt: skip
-    noisy = dataclasses.replace(base, sensors=SensorNoise(**compose(["sensors=typical"])
-                                                         .values["sensors"]))  # fmt: skip
+        base.obstacle_map,
+        robot=base.robot,
+        sim=base.sim,
+        scenario=base.scenario,
+        compensation=Compensation(source="network"),
+        network=network(),
+        planning=lambda m, p, s, t: base.reference,
+    )
+    noisy = dataclasses.replace(
+        base, sensors=SensorNoise(**compose(["sensors=typical"]).values["sensors"])
+    )
     for label, b in (("plain", base), ("plain, sensors=typical", noisy), ("network", net_base)):
         measure(label, b, count)
 
@@ -106,15 +141,20 @@ def measure(label: str, b: ClosedLoopExperiment, count: int) -> None:
     stacked = pop[0].plant.stack([e.plant for e in pop[1:]])
     x0 = np.vstack([e.initial_state() for e in pop])
     refs = np.repeat(b.references(), count, axis=0)
-    run_closed_loop(pop[0].plant, b.law, x0[:1], refs[:1], compensation=b.compensation,
-                    network=b.network)  # fmt: skip
-    batch = timed(lambda: run_closed_loop(stacked, b.law, x0, refs, record=(),
-                                          compensation=b.compensation,
-                                          network=b.network))  # fmt: skip
-    print(f"{label}, B = {count}: population {steps / one / 1e6:.2f} M robot-steps/s on 1 "
-          f"thread, {steps / two / 1e6:.2f} M on 2 ({one / two:.2f}x; metrics included); "
-          f"batched run_closed_loop {steps / batch / 1e6:.2f} M (1 thread, no metrics)",
-          flush=True)  # fmt: skip
+    run_closed_loop(
+        pop[0].plant, b.law, x0[:1], refs[:1], compensation=b.compensation, network=b.network
+    )
+    batch = timed(
+        lambda: run_closed_loop(
+            stacked, b.law, x0, refs, record=(), compensation=b.compensation, network=b.network
+        )
+    )
+    print(
+        f"{label}, B = {count}: population {steps / one / 1e6:.2f} M robot-steps/s on 1 "
+        f"thread, {steps / two / 1e6:.2f} M on 2 ({one / two:.2f}x; metrics included); "
+        f"batched run_closed_loop {steps / batch / 1e6:.2f} M (1 thread, no metrics)",
+        flush=True,
+    )
     if label != "plain":
         return
     hog = multiprocessing.Process(target=busy, daemon=True)
@@ -124,9 +164,12 @@ def measure(label: str, b: ClosedLoopExperiment, count: int) -> None:
         one_b, two_b = (timed(lambda th=th: run_population(pop, threads=th)) for th in (1, 2))
     finally:
         hog.terminate()
-    print(f"  one core held by a busy process: 1 thread {steps / one_b / 1e6:.2f} M, "
-          f"2 threads {steps / two_b / 1e6:.2f} M robot-steps/s (2 / 1 threads: "
-          f"{one_b / two_b:.2f}x)", flush=True)  # fmt: skip
+    print(
+        f"  one core held by a busy process: 1 thread {steps / one_b / 1e6:.2f} M, "
+        f"2 threads {steps / two_b / 1e6:.2f} M robot-steps/s (2 / 1 threads: "
+        f"{one_b / two_b:.2f}x)",
+        flush=True,
+    )
 
 
 def dynamic_study(count: int) -> float:
@@ -139,17 +182,37 @@ def dynamic_study(count: int) -> float:
     t_pop = timed(lambda: run_population(pop))
     alone = timed(lambda: [e.run() for e in pop[:16]]) / 16
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "ackermann.cli.app", "simulate", "obstacles=dense",
-               "plant=dynamic", "surface=table5"]  # fmt: skip
-        jobs = [timed(lambda i=i: subprocess.run([*cmd, f"seed={i}", f"friction={0.2 + 0.1 * i}",
-                                                  f"hydra.run.dir={Path(tmp) / str(i)}"],
-                                                 check=True, capture_output=True))
-                for i in range(4)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "ackermann.cli.app",
+            "simulate",
+            "obstacles=dense",
+            "plant=dynamic",
+            "surface=table5",
+        ]
+        jobs = [
+            timed(
+                lambda i=i: subprocess.run(
+                    [
+                        *cmd,
+                        f"seed={i}",
+                        f"friction={0.2 + 0.1 * i}",
+                        f"hydra.run.dir={Path(tmp) / str(i)}",
+                    ],
+                    check=True,
+                    capture_output=True,
+                )
+            )
+            for i in range(4)
+        ]
     job = float(np.median(jobs))
-    print(f"dynamic, dense, table5, {count} sampled robots x 100 s: population {t_pop:.1f} s; "
-          f"each alone in-process {alone * count:.1f} s ({alone * count / t_pop:.1f}x); one "
-          f"`ackermann simulate` per point {job * count:.0f} s ({job * count / t_pop:.0f}x)",
-          flush=True)  # fmt: skip
+    print(
+        f"dynamic, dense, table5, {count} sampled robots x 100 s: population {t_pop:.1f} s; "
+        f"each alone in-process {alone * count:.1f} s ({alone * count / t_pop:.1f}x); one "
+        f"`ackermann simulate` per point {job * count:.0f} s ({job * count / t_pop:.0f}x)",
+        flush=True,
+    )
     return job
 
 
@@ -157,10 +220,16 @@ def simulate_seconds(overrides: list[str], runs: int = 4) -> float:
     """The median wall time of ``ackermann simulate`` with ``overrides`` (fresh processes)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "ackermann.cli.app", "simulate", *overrides]
-        jobs = [timed(lambda i=i: subprocess.run([*cmd, f"seed={i}", f"hydra.run.dir="
-                                                  f"{Path(tmp) / str(i)}"], check=True,
-                                                 capture_output=True))
-                for i in range(runs)]  # fmt: skip
+        jobs = [
+            timed(
+                lambda i=i: subprocess.run(
+                    [*cmd, f"seed={i}", f"hydra.run.dir={Path(tmp) / str(i)}"],
+                    check=True,
+                    capture_output=True,
+                )
+            )
+            for i in range(runs)
+        ]
     return float(np.median(jobs))
 
 
@@ -170,23 +239,43 @@ def batch_command(label: str, args: list[str], count: int, per_point: float) -> 
         cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", "--batch", *args]
         env = {**os.environ, "ACKERMANN_RESULTS": tmp}
         wall = timed(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env))
-    print(f"{label}: `ackermann sweep --batch` {wall:.1f} s for {count} points (all of the "
-          f"command); one `ackermann simulate` per point {per_point * count:.0f} s "
-          f"({per_point * count / wall:.0f}x)", flush=True)  # fmt: skip
+    print(
+        f"{label}: `ackermann sweep --batch` {wall:.1f} s for {count} points (all of the "
+        f"command); one `ackermann simulate` per point {per_point * count:.0f} s "
+        f"({per_point * count / wall:.0f}x)",
+        flush=True,
+    )
 
 
 def commands(dynamic: int, turns: int, job: float | None = None) -> None:
     study = ["obstacles=dense", "plant=dynamic", "surface=table5"]
     job = job or simulate_seconds(study)
-    batch_command(f"{dynamic} robots, dense, dynamic, table5, 100 s",
-                  ["--samples", str(dynamic), *study, "friction=interval(0.2,0.9)",
-                   "asymmetry.steer_misalignment_deg=interval(-2,2)",
-                   "asymmetry.rear_stiffness_right=interval(0.6,1)"], dynamic, job)  # fmt: skip
+    batch_command(
+        f"{dynamic} robots, dense, dynamic, table5, 100 s",
+        [
+            "--samples",
+            str(dynamic),
+            *study,
+            "friction=interval(0.2,0.9)",
+            "asymmetry.steer_misalignment_deg=interval(-2,2)",
+            "asymmetry.rear_stiffness_right=interval(0.6,1)",
+        ],
+        dynamic,
+        job,
+    )
     turn = ["scenario=turn_test"]
-    batch_command(f"{turns}-point turn-test population (the default no-slip plant, 20 s)",
-                  ["--samples", str(turns), *turn, "friction=interval(0.2,0.9)",
-                   "asymmetry.rear_stiffness_right=interval(0.6,1)"], turns,
-                  simulate_seconds(turn))  # fmt: skip
+    batch_command(
+        f"{turns}-point turn-test population (the default no-slip plant, 20 s)",
+        [
+            "--samples",
+            str(turns),
+            *turn,
+            "friction=interval(0.2,0.9)",
+            "asymmetry.rear_stiffness_right=interval(0.6,1)",
+        ],
+        turns,
+        simulate_seconds(turn),
+    )
 
 
 MEMORY = """
@@ -212,12 +301,16 @@ print(before, peak())
 def memory(count: int) -> None:
     code = MEMORY.format(here=str(Path(__file__).parent), count=count)
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()
     before, after = (float(v) for v in out)
-    print(f"{count} robots x 10,000 steps, nothing recorded: peak memory {after:.0f} MB, of "
-          f"which {before:.0f} MB before the run (interpreter, libraries, kernels, the "
-          f"robots' inputs); {time.perf_counter() - t0:.0f} s", flush=True)  # fmt: skip
+    print(
+        f"{count} robots x 10,000 steps, nothing recorded: peak memory {after:.0f} MB, of "
+        f"which {before:.0f} MB before the run (interpreter, libraries, kernels, the "
+        f"robots' inputs); {time.perf_counter() - t0:.0f} s",
+        flush=True,
+    )
 
 
 def main() -> None:

@@ -24,10 +24,19 @@ from ackermann.core.residual import FEATURE_SETS, Network, feature_ids, features
 def _network(names, hidden=(16, 8), seed=0):
     rng = np.random.default_rng(seed)
     widths = [len(names), *hidden, 4]
-    layers = [(rng.normal(0, 0.3, (widths[i + 1], widths[i])), np.zeros(widths[i + 1]))
-              for i in range(len(widths) - 1)]  # fmt: skip
-    return Network(names, layers, False, np.zeros(len(names)), np.ones(len(names)),
-                   np.zeros(4), np.full(4, 1e-6))  # fmt: skip
+    layers = [
+        (rng.normal(0, 0.3, (widths[i + 1], widths[i])), np.zeros(widths[i + 1]))
+        for i in range(len(widths) - 1)
+    ]
+    return Network(
+        names,
+        layers,
+        False,
+        np.zeros(len(names)),
+        np.ones(len(names)),
+        np.zeros(4),
+        np.full(4, 1e-6),
+    )
 
 
 def _best(fn, repeat=5):
@@ -54,13 +63,36 @@ def bench(plant_kind: str) -> None:
     for label, names in (("paper", FEATURE_SETS["paper"]), ("extended", FEATURE_SETS["extended"])):
         net = _network(names)
         comp = Compensation(source="network")
-        rows.append((f"residual network, {label} features ({len(names)})",
-                     _best(lambda net=net, comp=comp: run_closed_loop(
-                         plant, law, x0, refs, compensation=comp, network=net))))  # fmt: skip
-    rows.append(("disturbance observer", _best(lambda: run_closed_loop(
-        plant, law, x0, refs, compensation=Compensation(source="observer")))))  # fmt: skip
-    rows.append(("integral action", _best(lambda: run_closed_loop(
-        plant, law, x0, refs, compensation=Compensation(integral_gain=0.6)))))  # fmt: skip
+        rows.append(
+            (
+                f"residual network, {label} features ({len(names)})",
+                _best(
+                    lambda net=net, comp=comp: run_closed_loop(
+                        plant, law, x0, refs, compensation=comp, network=net
+                    )
+                ),
+            )
+        )
+    rows.append(
+        (
+            "disturbance observer",
+            _best(
+                lambda: run_closed_loop(
+                    plant, law, x0, refs, compensation=Compensation(source="observer")
+                )
+            ),
+        )
+    )
+    rows.append(
+        (
+            "integral action",
+            _best(
+                lambda: run_closed_loop(
+                    plant, law, x0, refs, compensation=Compensation(integral_gain=0.6)
+                )
+            ),
+        )
+    )
     import torch
 
     names = FEATURE_SETS["extended"]
@@ -76,16 +108,31 @@ def bench(plant_kind: str) -> None:
     feats = np.empty(len(names))
 
     def hook(k, states, references, commands):
-        features_at(states[0], references[0], commands[0, 0], commands[0, 1], applied, k, 0, ids,
-                    law.nominal, plant.kind == "dynamic", np.zeros((3, 4)), feats)  # fmt: skip
+        features_at(
+            states[0],
+            references[0],
+            commands[0, 0],
+            commands[0, 1],
+            applied,
+            k,
+            0,
+            ids,
+            law.nominal,
+            plant.kind == "dynamic",
+            np.zeros((3, 4)),
+            feats,
+        )
         with torch.no_grad():
             model(torch.from_numpy(feats[None]).float())
         applied[k] = commands
         return np.zeros((1, 2))
 
-    rows.append(("PyTorch network from a per-step Python hook", _best(
-        lambda: run_closed_loop(plant, law, x0, refs, correction=hook),
-        repeat=2)))  # fmt: skip
+    rows.append(
+        (
+            "PyTorch network from a per-step Python hook",
+            _best(lambda: run_closed_loop(plant, law, x0, refs, correction=hook), repeat=2),
+        )
+    )
     base = rows[0][1]
     print(f"obstacles=dense, plant={plant.kind}, {steps} steps, one robot, warm, best of 5:")
     for label, t in rows:

@@ -34,8 +34,12 @@ def timed_sweep(root: Path, *extra: str) -> tuple[float, float]:
     """(wall time of the command, sum of its jobs' task times) in seconds."""
     env = dict(os.environ, ACKERMANN_RESULTS=str(root))
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "ackermann.cli.app", "sweep", *STUDY, *extra],
-                   check=True, capture_output=True, env=env)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-m", "ackermann.cli.app", "sweep", *STUDY, *extra],
+        check=True,
+        capture_output=True,
+        env=env,
+    )
     wall = time.perf_counter() - t0
     (sweep_dir,) = (root / "sweeps").iterdir()
     with (sweep_dir / "summary.csv").open() as fh:
@@ -58,8 +62,11 @@ def timed_bare_multirun(root: Path) -> tuple[float, float]:
     """The same six jobs as a bare Hydra multirun (Hydra's defaults: its sweeper composes
     every point before launching; no pre-flight, no summary, no figures)."""
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", BARE, *STUDY, f"hydra.sweep.dir={root}",
-                    "hydra.mode=MULTIRUN"], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-c", BARE, *STUDY, f"hydra.sweep.dir={root}", "hydra.mode=MULTIRUN"],
+        check=True,
+        capture_output=True,
+    )
     wall = time.perf_counter() - t0
     return wall, sum(float(p.read_text()) for p in root.glob("*/job_time.txt"))
 
@@ -91,8 +98,12 @@ def parts(tmp: Path) -> dict[str, float]:
     """The overhead's parts (pre-flight and summary), timed by the command's own functions in
     a fresh process (this script drives the tool only through processes)."""
     (sweep_dir,) = (tmp / "basic0" / "sweeps").iterdir()
-    done = subprocess.run([sys.executable, "-c", PARTS, json.dumps(STUDY), str(sweep_dir)],
-                          check=True, capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-c", PARTS, json.dumps(STUDY), str(sweep_dir)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return {k: float(v) for k, v in json.loads(done.stdout.strip().splitlines()[-1]).items()}
 
 
@@ -111,19 +122,29 @@ def main() -> None:
             bare.append(wall - jobs)
         p = parts(Path(tmp))
     med = statistics.median
-    print(f"friction study, 6 closed-loop jobs (plant=dynamic, surface=table5), "
-          f"{os.cpu_count()} cores, median of {n}:")  # fmt: skip
-    print(f"  basic launcher: {med(basic):.1f} s; joblib: {med(joblib):.1f} s "
-          f"(basic / joblib = {med(basic) / med(joblib):.2f}; per run "
-          f"{', '.join(f'{b / j:.2f}' for b, j in zip(basic, joblib, strict=True))})")  # fmt: skip
-    print(f"  sweep overhead (wall time - jobs' task time, basic launcher): {med(overhead):.2f} s "
-          f"(runs: {', '.join(f'{o:.2f}' for o in overhead)})")  # fmt: skip
-    print(f"  the same jobs as a bare Hydra multirun (no pre-flight, summary or figures): "
-          f"overhead {med(bare):.2f} s (runs: {', '.join(f'{o:.2f}' for o in bare)})")  # fmt: skip
-    print(f"  parts, in-process: pre-flight of all 6 points {p['preflight_cold']:.2f} s cold "
-          f"({p['preflight_warm']:.2f} s warm); summary + Fig. 12 {p['aggregate_cold']:.2f} s "
-          f"cold ({p['aggregate_warm']:.2f} s warm); a 200-point pre-flight "
-          f"{p['preflight_per_point'] * 1000:.0f} ms per point")  # fmt: skip
+    print(
+        f"friction study, 6 closed-loop jobs (plant=dynamic, surface=table5), "
+        f"{os.cpu_count()} cores, median of {n}:"
+    )
+    print(
+        f"  basic launcher: {med(basic):.1f} s; joblib: {med(joblib):.1f} s "
+        f"(basic / joblib = {med(basic) / med(joblib):.2f}; per run "
+        f"{', '.join(f'{b / j:.2f}' for b, j in zip(basic, joblib, strict=True))})"
+    )
+    print(
+        f"  sweep overhead (wall time - jobs' task time, basic launcher): {med(overhead):.2f} s "
+        f"(runs: {', '.join(f'{o:.2f}' for o in overhead)})"
+    )
+    print(
+        f"  the same jobs as a bare Hydra multirun (no pre-flight, summary or figures): "
+        f"overhead {med(bare):.2f} s (runs: {', '.join(f'{o:.2f}' for o in bare)})"
+    )
+    print(
+        f"  parts, in-process: pre-flight of all 6 points {p['preflight_cold']:.2f} s cold "
+        f"({p['preflight_warm']:.2f} s warm); summary + Fig. 12 {p['aggregate_cold']:.2f} s "
+        f"cold ({p['aggregate_warm']:.2f} s warm); a 200-point pre-flight "
+        f"{p['preflight_per_point'] * 1000:.0f} ms per point"
+    )
 
 
 if __name__ == "__main__":

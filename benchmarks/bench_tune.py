@@ -28,11 +28,18 @@ import tempfile
 import time
 from pathlib import Path
 
-SEARCH = ["--search", "controller.kp=tag(log,interval(1,20))",
-          "--search", "controller.kd=tag(log,interval(1,20))",
-          "--search", "controller.k_steer=tag(log,interval(2,20))"]  # fmt: skip
-POPULATION = ["asymmetry.steer_gain_right=interval(0.8,1)",
-              "asymmetry.steer_misalignment_deg=interval(-2,2)"]  # fmt: skip
+SEARCH = [
+    "--search",
+    "controller.kp=tag(log,interval(1,20))",
+    "--search",
+    "controller.kd=tag(log,interval(1,20))",
+    "--search",
+    "controller.k_steer=tag(log,interval(2,20))",
+]
+POPULATION = [
+    "asymmetry.steer_gain_right=interval(0.8,1)",
+    "asymmetry.steer_misalignment_deg=interval(-2,2)",
+]
 
 
 def main() -> None:
@@ -43,9 +50,21 @@ def main() -> None:
     args, extra = parser.parse_known_args()
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, ACKERMANN_RESULTS=tmp)
-        command = [sys.executable, "-m", "ackermann.cli.app", "tune", *SEARCH, *POPULATION,
-                   "--trials", str(args.trials), "--robots", str(args.robots),
-                   "--holdout", str(args.holdout), *extra]  # fmt: skip
+        command = [
+            sys.executable,
+            "-m",
+            "ackermann.cli.app",
+            "tune",
+            *SEARCH,
+            *POPULATION,
+            "--trials",
+            str(args.trials),
+            "--robots",
+            str(args.robots),
+            "--holdout",
+            str(args.holdout),
+            *extra,
+        ]
         t0 = time.perf_counter()
         subprocess.run(command, check=True, env=env)
         wall = time.perf_counter() - t0

@@ -15,9 +15,18 @@ from pathlib import Path
 import pandas as pd
 from presets import experiment, identifiers, markdown
 
-COLUMNS = ["rms_error", "rms_error_steady", "max_error", "collisions", "min_clearance",
-           "goal_reached", "returned_home", "steer_saturation", "a_lat_rms",
-           "a_lat_oscillation"]  # fmt: skip
+COLUMNS = [
+    "rms_error",
+    "rms_error_steady",
+    "max_error",
+    "collisions",
+    "min_clearance",
+    "goal_reached",
+    "returned_home",
+    "steer_saturation",
+    "a_lat_rms",
+    "a_lat_oscillation",
+]
 
 
 def run(*overrides: str) -> dict:
@@ -42,13 +51,17 @@ def main() -> None:
                 ]
                 study += trio
                 for other in trio[1:]:
-                    rows.append({
-                        "robot": robot, "map": m, "plant": plant,
-                        "asymmetry": other["asymmetry"],
-                        "ratio_rms_error_steady": other["rms_error_steady"]
-                        / trio[0]["rms_error_steady"],
-                        "ratio_rms_error": other["rms_error"] / trio[0]["rms_error"],
-                    })  # fmt: skip
+                    rows.append(
+                        {
+                            "robot": robot,
+                            "map": m,
+                            "plant": plant,
+                            "asymmetry": other["asymmetry"],
+                            "ratio_rms_error_steady": other["rms_error_steady"]
+                            / trio[0]["rms_error_steady"],
+                            "ratio_rms_error": other["rms_error"] / trio[0]["rms_error"],
+                        }
+                    )
     print(table(study, ["robot", "map", "plant", "asymmetry"]))
     print("\nagainst the symmetric plant:\n")
     print(markdown(pd.DataFrame(rows), digits=2))

@@ -35,17 +35,26 @@ SETTLE = 10.0  # [s] the estimate is judged after this much of the course
 
 def identification(overrides: list[str], truth: float) -> dict:
     e = experiment(overrides)
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                          sensors=e.sensors, seed=e.seed, predictor=e.predictor)  # fmt: skip
+    run = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        sensors=e.sensors,
+        seed=e.seed,
+        predictor=e.predictor,
+    )
     seen = measured_states(run.states, e.sensors.rows(e.seed, 1))[:, 0, dyn.DELTA]
     found = identify_dead_time(e.predictor, e.law.nominal, e.plant.dt, seen, run.commands[:, 0])
     late = found[run.t[:-1] >= SETTLE]
     error = late - truth
-    return {"median_estimate": float(np.median(late)), "rms_estimate_error": float(
-        np.sqrt(np.mean(error**2))), "share_exact": float(np.mean(
-            np.abs(error) <= 0.5 * e.predictor.resolution + 1e-12)),
+    return {
+        "median_estimate": float(np.median(late)),
+        "rms_estimate_error": float(np.sqrt(np.mean(error**2))),
+        "share_exact": float(np.mean(np.abs(error) <= 0.5 * e.predictor.resolution + 1e-12)),
         "share_within_dt": float(np.mean(np.abs(error) <= e.plant.dt + 1e-12)),
-        "final_estimate": float(found[-1])}  # fmt: skip
+        "final_estimate": float(found[-1]),
+    }
 
 
 def main() -> None:
@@ -55,28 +64,67 @@ def main() -> None:
     for asymmetry in ("symmetric", "asymmetric"):
         for truth in DEAD_TIMES:
             for seed in seeds:
-                base = ["obstacles=shapes", "sensors=typical", f"asymmetry={asymmetry}",
-                        f"asymmetry.steer_dead_time={truth}", f"seed={seed}"]  # fmt: skip
-                row = {"asymmetry": asymmetry, "dead_time": truth, "seed": seed,
-                       **identification([*base, "predictor=identified"], truth)}  # fmt: skip
+                base = [
+                    "obstacles=shapes",
+                    "sensors=typical",
+                    f"asymmetry={asymmetry}",
+                    f"asymmetry.steer_dead_time={truth}",
+                    f"seed={seed}",
+                ]
+                row = {
+                    "asymmetry": asymmetry,
+                    "dead_time": truth,
+                    "seed": seed,
+                    **identification([*base, "predictor=identified"], truth),
+                }
                 for kind in ("none", "known", "identified"):
                     metrics = experiment([*base, f"predictor={kind}"]).run().metrics
                     row[f"rms_error_steady_{kind}"] = metrics["rms_error_steady"]
                 rows.append(row)
-                print(f"{asymmetry} {truth:g} s seed {seed}: median estimate "
-                      f"{row['median_estimate']:.3f} s", file=sys.stderr)  # fmt: skip
+                print(
+                    f"{asymmetry} {truth:g} s seed {seed}: median estimate "
+                    f"{row['median_estimate']:.3f} s",
+                    file=sys.stderr,
+                )
     frame = pd.DataFrame(rows)
-    summary = frame.groupby(["asymmetry", "dead_time"]).mean(numeric_only=True).drop(
-        columns="seed").reset_index()  # fmt: skip
+    summary = (
+        frame.groupby(["asymmetry", "dead_time"])
+        .mean(numeric_only=True)
+        .drop(columns="seed")
+        .reset_index()
+    )
     print(
         "## Identified dead time, sensors=typical (mean over seeds; after "
         f"{SETTLE:g} s of the course)\n"
     )
-    print(markdown(summary[["asymmetry", "dead_time", "median_estimate", "rms_estimate_error",
-                            "share_exact", "share_within_dt"]]))  # fmt: skip
+    print(
+        markdown(
+            summary[
+                [
+                    "asymmetry",
+                    "dead_time",
+                    "median_estimate",
+                    "rms_estimate_error",
+                    "share_exact",
+                    "share_within_dt",
+                ]
+            ]
+        )
+    )
     print("\n## rms_error_steady [m] by predictor, sensors=typical (mean over seeds)\n")
-    print(markdown(summary[["asymmetry", "dead_time", "rms_error_steady_none",
-                            "rms_error_steady_known", "rms_error_steady_identified"]]))  # fmt: skip
+    print(
+        markdown(
+            summary[
+                [
+                    "asymmetry",
+                    "dead_time",
+                    "rms_error_steady_none",
+                    "rms_error_steady_known",
+                    "rms_error_steady_identified",
+                ]
+            ]
+        )
+    )
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "dead_time_identification.csv", index=False)

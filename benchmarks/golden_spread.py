@@ -46,8 +46,13 @@ def run_target(target: str, cases: list[str]) -> dict:
         if target != "host":
             env["NUMBA_CPU_NAME"] = target
             env["NUMBA_CPU_FEATURES"] = ""
-        done = subprocess.run([sys.executable, "-c", WORKER, json.dumps(cases)], env=env,
-                              capture_output=True, text=True, check=True)  # fmt: skip
+        done = subprocess.run(
+            [sys.executable, "-c", WORKER, json.dumps(cases)],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
     return json.loads(done.stdout)
 
 
@@ -63,12 +68,21 @@ def main() -> None:
     args = parser.parse_args()
     golden = json.loads(GOLDEN.read_text())
     cases = sorted(golden["runs"])
-    samples = {"recorded": {c: {"metrics": {k: float(v) for k, v in r["metrics"].items()
-                                            if isinstance(v, str) and k != "outcome"},
-                                "final_state": [float(v) for v in r["final_state"]]
-                                if "final_state" in r else
-                                [float(v) for v in r["fingerprints"]["states"]["last"]]}
-                            for c, r in golden["runs"].items()}}  # fmt: skip
+    samples = {
+        "recorded": {
+            c: {
+                "metrics": {
+                    k: float(v)
+                    for k, v in r["metrics"].items()
+                    if isinstance(v, str) and k != "outcome"
+                },
+                "final_state": [float(v) for v in r["final_state"]]
+                if "final_state" in r
+                else [float(v) for v in r["fingerprints"]["states"]["last"]],
+            }
+            for c, r in golden["runs"].items()
+        }
+    }
     for target in args.targets.split(","):
         print(f"running {len(cases)} cases compiled for {target} ...", file=sys.stderr)
         samples[target] = run_target(target, cases)

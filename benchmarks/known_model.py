@@ -32,18 +32,22 @@ KNOWN = ["controller.model=known", "predictor=known"]
 EXACT = [
     ("nominal law, no compensation", []),
     ("nominal law, observer", ["compensation=observer"]),
-    ("nominal law, observer + predictor (known dead time)",
-     ["compensation=observer", "predictor=known"]),
+    (
+        "nominal law, observer + predictor (known dead time)",
+        ["compensation=observer", "predictor=known"],
+    ),
     ("known model", ["controller.model=known"]),
     ("known model + predictor", KNOWN),
     ("known model + predictor + observer", [*KNOWN, "compensation=observer"]),
-]  # fmt: skip
+]
 NOISY = [
     ("nominal law, observer + estimator", ["compensation=observer", "estimator=kalman"]),
     ("known model + predictor + estimator", [*KNOWN, "estimator=kalman"]),
-    ("known model + predictor + estimator + observer",
-     [*KNOWN, "estimator=kalman", "compensation=observer"]),
-]  # fmt: skip
+    (
+        "known model + predictor + estimator + observer",
+        [*KNOWN, "estimator=kalman", "compensation=observer"],
+    ),
+]
 DEAD_TIME_ONLY = [
     ("nominal law", ["asymmetry.steer_dead_time=0.05"]),
     ("nominal law + predictor", ["asymmetry.steer_dead_time=0.05", "predictor=known"]),
@@ -66,23 +70,47 @@ def main() -> None:
         noisy = error_mm([*base, "sensors=typical", *NOISY_SYMMETRIC], NOISE_SEEDS)
         floors = {"ideal": error_mm([*base, "asymmetry=symmetric"]), "typical": noisy}
         for sensors, table in (("ideal", EXACT), ("typical", NOISY)):
-            rows.append({"plant": plant, "map": course, "sensors": sensors,
-                         "robot": "symmetric", "design": "floor", "rms_error_steady_mm":
-                         floors[sensors], "ratio": 1.0})  # fmt: skip
+            rows.append(
+                {
+                    "plant": plant,
+                    "map": course,
+                    "sensors": sensors,
+                    "robot": "symmetric",
+                    "design": "floor",
+                    "rms_error_steady_mm": floors[sensors],
+                    "ratio": 1.0,
+                }
+            )
             if sensors == "ideal":  # what the preset's dead time costs the symmetric robot
                 for name, extra in DEAD_TIME_ONLY:
                     mm = error_mm([*base, "asymmetry=symmetric", *extra])
-                    rows.append({"plant": plant, "map": course, "sensors": sensors,
-                                 "robot": "symmetric, dead time 0.05 s", "design": name,
-                                 "rms_error_steady_mm": mm,
-                                 "ratio": mm / floors[sensors]})  # fmt: skip
+                    rows.append(
+                        {
+                            "plant": plant,
+                            "map": course,
+                            "sensors": sensors,
+                            "robot": "symmetric, dead time 0.05 s",
+                            "design": name,
+                            "rms_error_steady_mm": mm,
+                            "ratio": mm / floors[sensors],
+                        }
+                    )
             for name, extra in table:
                 noise = ["sensors=typical"] if sensors == "typical" else []
-                mm = error_mm([*base, *noise, "asymmetry=asymmetric", *extra],
-                              NOISE_SEEDS if noise else None)  # fmt: skip
-                rows.append({"plant": plant, "map": course, "sensors": sensors,
-                             "robot": "asymmetric", "design": name, "rms_error_steady_mm": mm,
-                             "ratio": mm / floors[sensors]})  # fmt: skip
+                mm = error_mm(
+                    [*base, *noise, "asymmetry=asymmetric", *extra], NOISE_SEEDS if noise else None
+                )
+                rows.append(
+                    {
+                        "plant": plant,
+                        "map": course,
+                        "sensors": sensors,
+                        "robot": "asymmetric",
+                        "design": name,
+                        "rms_error_steady_mm": mm,
+                        "ratio": mm / floors[sensors],
+                    }
+                )
                 print(rows[-1], flush=True)
     df = pd.DataFrame(rows)
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
@@ -90,14 +118,17 @@ def main() -> None:
     df.to_csv(out / "known_model.csv", index=False)
     for sensors in ("ideal", "typical"):
         part = df[df.sensors == sensors]
-        wide = part.pivot_table(index=["robot", "design"], columns=["plant", "map"],
-                                values=["rms_error_steady_mm", "ratio"], sort=False)  # fmt: skip
+        wide = part.pivot_table(
+            index=["robot", "design"],
+            columns=["plant", "map"],
+            values=["rms_error_steady_mm", "ratio"],
+            sort=False,
+        )
         print(f"\n### sensors={sensors}: rms_error_steady [mm] (ratio to the symmetric robot)\n")
         table = []
         for (robot, design), row in wide.iterrows():
             cells = {"robot": robot, "design": design}
-            for plant, course in itertools.product(("kinematic", "dynamic"),
-                                                   ("shapes", "dense")):  # fmt: skip
+            for plant, course in itertools.product(("kinematic", "dynamic"), ("shapes", "dense")):
                 mm = row[("rms_error_steady_mm", plant, course)]
                 ratio = row[("ratio", plant, course)]
                 cells[f"{course}, {plant}"] = f"{mm:.3f} ({ratio:.2f}×)"

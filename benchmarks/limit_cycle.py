@@ -57,19 +57,31 @@ def main() -> None:
     plants = list(PLANTS) if args.plant == "both" else [args.plant]
     rows = []
     for plant, law, dead, lag, gain in itertools.product(plants, laws, DEAD_TIMES, LAGS, GAINS):
-        overrides = [*LAWS[law], f"plant={plant}", "obstacles=shapes",
-                     f"asymmetry.steer_dead_time={dead}",
-                     f"asymmetry.steer_time_constant_right={lag}",
-                     f"asymmetry.steer_gain_right={gain}"]  # fmt: skip
+        overrides = [
+            *LAWS[law],
+            f"plant={plant}",
+            "obstacles=shapes",
+            f"asymmetry.steer_dead_time={dead}",
+            f"asymmetry.steer_time_constant_right={lag}",
+            f"asymmetry.steer_gain_right={gain}",
+        ]
         result = experiment(overrides).run()
         osc = steer_oscillation(result)
-        rows.append({"plant": plant, "law": law, "dead_time": dead, "lag_right": lag,
-                     "gain_right": gain, "steer_oscillation": osc,
-                     "limit_cycle": result.metrics["a_lat_oscillation"] > THRESHOLD,
-                     "steer_oscillation_fast": steer_oscillation(result, 0.1),
-                     "rms_error_steady_mm": 1e3 * result.metrics["rms_error_steady"],
-                     "a_lat_oscillation": result.metrics["a_lat_oscillation"],
-                     "outcome": result.metrics["outcome"]})  # fmt: skip
+        rows.append(
+            {
+                "plant": plant,
+                "law": law,
+                "dead_time": dead,
+                "lag_right": lag,
+                "gain_right": gain,
+                "steer_oscillation": osc,
+                "limit_cycle": result.metrics["a_lat_oscillation"] > THRESHOLD,
+                "steer_oscillation_fast": steer_oscillation(result, 0.1),
+                "rms_error_steady_mm": 1e3 * result.metrics["rms_error_steady"],
+                "a_lat_oscillation": result.metrics["a_lat_oscillation"],
+                "outcome": result.metrics["outcome"],
+            }
+        )
         print(rows[-1], flush=True)
     frame = pd.DataFrame(rows)
     print(markdown(frame, digits=4))

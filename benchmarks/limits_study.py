@@ -43,12 +43,24 @@ def main() -> None:
     rows = []
     print("## 1. Every Table 5 surface, the defaults\n")
     for mu, m, plant, a, surface in itertools.product(
-        FRICTIONS, ("shapes", "dense"), ("kinematic", "dynamic"), ("symmetric", "asymmetric"),
+        FRICTIONS,
+        ("shapes", "dense"),
+        ("kinematic", "dynamic"),
+        ("symmetric", "asymmetric"),
         ("flat", "table5"),
-    ):  # fmt: skip
-        rows.append({"study": "every surface", **run(f"friction={mu}", f"obstacles={m}",
-                                                      f"plant={plant}", f"asymmetry={a}",
-                                                      f"surface={surface}")})  # fmt: skip
+    ):
+        rows.append(
+            {
+                "study": "every surface",
+                **run(
+                    f"friction={mu}",
+                    f"obstacles={m}",
+                    f"plant={plant}",
+                    f"asymmetry={a}",
+                    f"surface={surface}",
+                ),
+            }
+        )
     every = pd.DataFrame(rows)
     summary = (
         every.groupby("friction")
@@ -67,12 +79,15 @@ def main() -> None:
     variants = {
         "defaults": [],
         "traction-aware off": ["controller.traction_aware=false"],
-        "traction-aware off, no jerk bound": ["controller.traction_aware=false",
-                                              "planner.max_jerk=null"],
-    }  # fmt: skip
+        "traction-aware off, no jerk bound": [
+            "controller.traction_aware=false",
+            "planner.max_jerk=null",
+        ],
+    }
     ablation = []
-    for (name, extra), m, a in itertools.product(variants.items(), ("shapes", "dense"),
-                                                 ("symmetric", "asymmetric")):  # fmt: skip
+    for (name, extra), m, a in itertools.product(
+        variants.items(), ("shapes", "dense"), ("symmetric", "asymmetric")
+    ):
         r = run("friction=0.1", "plant=dynamic", f"obstacles={m}", f"asymmetry={a}", *extra)
         ablation.append({"study": "ablation", "variant": name, **r})
     table = pd.DataFrame(ablation)
@@ -83,9 +98,14 @@ def main() -> None:
     for m, bound in itertools.product(("shapes", "dense"), ("5.0", "null")):
         exp = experiment([f"obstacles={m}", f"planner.max_jerk={bound}"])
         assert exp.reference is not None
-        refs.append({"map": m, "planner.max_jerk": bound,
-                     "largest jerk [m/s^3]": max_jerk_of(exp.reference.values, exp.sim.dt),
-                     "arrival [s]": exp.reference.arrival_time})  # fmt: skip
+        refs.append(
+            {
+                "map": m,
+                "planner.max_jerk": bound,
+                "largest jerk [m/s^3]": max_jerk_of(exp.reference.values, exp.sim.dt),
+                "arrival [s]": exp.reference.arrival_time,
+            }
+        )
     print(markdown(pd.DataFrame(refs), digits=2))
 
     print("\n## 4. Through which term mu reaches a flat floor's tracking (symmetric robot)\n")
@@ -99,11 +119,24 @@ def main() -> None:
             ("slip, traction-aware off", ["plant=dynamic", "controller.traction_aware=false"]),
         ):
             r = run(f"friction={mu}", f"obstacles={m}", *extra)
-            terms.append({"study": "mu terms", "variant": name,
-                          "arrival, aware [s]": reference.arrival_time, **r})  # fmt: skip
-    wide = pd.DataFrame(terms).pivot_table(index=["friction", "map", "arrival, aware [s]"],
-                                           columns="variant", values="rms_error_steady",
-                                           sort=False).reset_index()  # fmt: skip
+            terms.append(
+                {
+                    "study": "mu terms",
+                    "variant": name,
+                    "arrival, aware [s]": reference.arrival_time,
+                    **r,
+                }
+            )
+    wide = (
+        pd.DataFrame(terms)
+        .pivot_table(
+            index=["friction", "map", "arrival, aware [s]"],
+            columns="variant",
+            values="rms_error_steady",
+            sort=False,
+        )
+        .reset_index()
+    )
     print(markdown(wide))
     print(
         "\n(the no-slip plant has no adhesion limit: what mu does there is the reference's "

@@ -176,27 +176,43 @@ class Shared:
 
 
 def shared(cfg: Config) -> Shared:
-    return Shared(robot=RobotParams(**cfg.group("robot")),
-                  asymmetry=AsymmetryParams(**cfg.group("asymmetry")),
-                  kind=cast(PlantKind, PlantSettings(**cfg.group("plant")).kind),
-                  sim=SimSettings(**cfg.group("sim")),
-                  surface=SurfaceParams(**cfg.group("surface")),
-                  planner=PlannerParams(**cfg.group("planner")),
-                  gains=ControllerGains(**cfg.group("controller")))  # fmt: skip
+    return Shared(
+        robot=RobotParams(**cfg.group("robot")),
+        asymmetry=AsymmetryParams(**cfg.group("asymmetry")),
+        kind=cast(PlantKind, PlantSettings(**cfg.group("plant")).kind),
+        sim=SimSettings(**cfg.group("sim")),
+        surface=SurfaceParams(**cfg.group("surface")),
+        planner=PlannerParams(**cfg.group("planner")),
+        gains=ControllerGains(**cfg.group("controller")),
+    )
 
 
 _REFERENCES: dict[str, Reference] = {}  # planned once per process per course and timing
 
 
-def _reference(obstacle_map: Any, spec: MapSpec, planner: PlannerParams, sim: SimSettings,
-               traction: Traction | None = None) -> Reference:  # fmt: skip
-    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration,
-                      # what of mu the reference depends on: the limits it sets
-                      None if traction is None else traction.limits(planner)],
-                     sort_keys=True, default=str)  # fmt: skip
+def _reference(
+    obstacle_map: Any,
+    spec: MapSpec,
+    planner: PlannerParams,
+    sim: SimSettings,
+    traction: Traction | None = None,
+) -> Reference:
+    key = json.dumps(
+        [
+            dataclasses.asdict(spec),
+            repr(planner),
+            sim.dt,
+            sim.duration,
+            # what of mu the reference depends on: the limits it sets
+            None if traction is None else traction.limits(planner),
+        ],
+        sort_keys=True,
+        default=str,
+    )
     if key not in _REFERENCES:
-        _REFERENCES[key] = make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
-                                          traction=traction)  # fmt: skip
+        _REFERENCES[key] = make_reference(
+            obstacle_map, planner, dt=sim.dt, duration=sim.duration, traction=traction
+        )
     return _REFERENCES[key]
 
 
@@ -207,8 +223,9 @@ def load_network(path: str) -> tuple[Network, float]:
     return network, float(meta["dt"])
 
 
-def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
-               ) -> ClosedLoopExperiment:  # fmt: skip
+def experiment(
+    overrides: Iterable[str] = (), *, network: Network | None = None
+) -> ClosedLoopExperiment:
     """The closed-loop run of ``ackermann simulate <overrides>`` (scenario=closed_loop).
 
     With ``residual=on`` the network is ``network`` or, if that is None, the artifact at
@@ -221,8 +238,9 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
     residual_values = cfg.group("residual")
     enabled, path = bool(residual_values.pop("enabled")), residual_values.pop("path")
     settings = CompensationSettings(**cfg.group("compensation"))
-    compensation = Compensation.from_settings(settings, ResidualSettings(**residual_values),
-                                              network=enabled)  # fmt: skip
+    compensation = Compensation.from_settings(
+        settings, ResidualSettings(**residual_values), network=enabled
+    )
     if not enabled:
         network = None
     elif network is None:
@@ -233,26 +251,44 @@ def experiment(overrides: Iterable[str] = (), *, network: Network | None = None
             raise ValueError(f"{path} was trained at sim.dt = {trained_dt:g}, not {s.sim.dt:g}")
     spec = MapSpec(**cfg.group("obstacles"))
     return ClosedLoopExperiment.create(
-        spec, map_name=cfg.choices["obstacles"], robot=s.robot, asymmetry=s.asymmetry,
-        ground=GroundParams(friction=float(cfg.values["friction"])), plant_kind=s.kind,
-        sim=s.sim, surface=s.surface, planner=s.planner, gains=s.gains,
-        scenario=ClosedLoop(**scenario_values), compensation=compensation, network=network,
-        seed=int(cfg.values["seed"]), sensors=SensorNoise(**cfg.group("sensors")),
+        spec,
+        map_name=cfg.choices["obstacles"],
+        robot=s.robot,
+        asymmetry=s.asymmetry,
+        ground=GroundParams(friction=float(cfg.values["friction"])),
+        plant_kind=s.kind,
+        sim=s.sim,
+        surface=s.surface,
+        planner=s.planner,
+        gains=s.gains,
+        scenario=ClosedLoop(**scenario_values),
+        compensation=compensation,
+        network=network,
+        seed=int(cfg.values["seed"]),
+        sensors=SensorNoise(**cfg.group("sensors")),
         predictor=PredictorSettings(**cfg.group("predictor")),
         estimator=EstimatorSettings(**cfg.group("estimator")),
-        planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim,
-                                                              traction))  # fmt: skip
+        planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim, traction),
+    )
 
 
 def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
     """What the CLI writes beside every metric of ``ackermann simulate <overrides>``."""
     cfg = compose(overrides)
     c, friction = cfg.choices, float(cfg.values["friction"])
-    return {"scenario": c["scenario"], "map": c["obstacles"], "robot": c["robot"],
-            "plant": c["plant"], "asymmetry": c["asymmetry"], "friction": friction,
-            "surface": surface_name(friction), "unevenness": c["surface"],
-            "seed": int(cfg.values["seed"]), "residual": c["residual"],
-            "compensation": c["compensation"]}  # fmt: skip
+    return {
+        "scenario": c["scenario"],
+        "map": c["obstacles"],
+        "robot": c["robot"],
+        "plant": c["plant"],
+        "asymmetry": c["asymmetry"],
+        "friction": friction,
+        "surface": surface_name(friction),
+        "unevenness": c["surface"],
+        "seed": int(cfg.values["seed"]),
+        "residual": c["residual"],
+        "compensation": c["compensation"],
+    }
 
 
 # --- train-residual ---------------------------------------------------------------------------
@@ -276,10 +312,14 @@ def training(overrides: Iterable[str] = ()) -> Training:
     data["frictions"] = tuple(float(v) for v in data["frictions"])
     net = cfg.group("network")
     net["hidden"] = tuple(int(h) for h in net["hidden"])
-    return Training(shared=shared(cfg), choices=cfg.choices, data=DataSettings(**data),
-                    features=feature_names(cfg.values["features"]),
-                    network=NetworkSettings(**net),
-                    train=TrainSettings(**cfg.group("train")))  # fmt: skip
+    return Training(
+        shared=shared(cfg),
+        choices=cfg.choices,
+        data=DataSettings(**data),
+        features=feature_names(cfg.values["features"]),
+        network=NetworkSettings(**net),
+        train=TrainSettings(**cfg.group("train")),
+    )
 
 
 def markdown(rows: Any, digits: int = 4) -> str:
@@ -290,6 +330,7 @@ def markdown(rows: Any, digits: int = 4) -> str:
         return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
 
     lines = ["| " + " | ".join(map(str, rows.columns)) + " |", "|" + "---|" * len(rows.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |"
-              for row in rows.itertuples(index=False)]  # fmt: skip
+    lines += [
+        "| " + " | ".join(cell(v) for v in row) + " |" for row in rows.itertuples(index=False)
+    ]
     return "\n".join(lines)

@@ -78,13 +78,23 @@ def train_networks(plant: str, out: Path) -> dict[tuple[str, str], Path]:
             t0 = time.perf_counter()
             if asym not in datasets:
                 s = setup.shared
-                datasets[asym] = generate(setup.data, s.robot, s.asymmetry, plant_kind=s.kind,
-                                          dt=s.sim.dt, surface=s.surface, planner=s.planner,
-                                          gains=s.gains)  # fmt: skip
+                datasets[asym] = generate(
+                    setup.data,
+                    s.robot,
+                    s.asymmetry,
+                    plant_kind=s.kind,
+                    dt=s.sim.dt,
+                    surface=s.surface,
+                    planner=s.planner,
+                    gains=s.gains,
+                )
             write_network(setup, datasets[asym], run_dir)
             m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
-            print(f"  trained {run_dir.name}: test R^2 {m.r2_mean:.3f} "
-                  f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+            print(
+                f"  trained {run_dir.name}: test R^2 {m.r2_mean:.3f} "
+                f"({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
         nets[(asym, features)] = run_dir / "residual.pt"
     return nets
 
@@ -94,31 +104,52 @@ def write_network(setup: Training, dataset: Dataset, run_dir: Path) -> None:
     into ``run_dir``, as train-residual writes them."""
     s = setup.shared
     t0 = time.perf_counter()
-    result = train(dataset.select(setup.features), dataset.targets, dataset.trajectory,
-                   setup.features, setup.network, setup.train, progress=_progress)  # fmt: skip
+    result = train(
+        dataset.select(setup.features),
+        dataset.targets,
+        dataset.trajectory,
+        setup.features,
+        setup.network,
+        setup.train,
+        progress=_progress,
+    )
     train_time = time.perf_counter() - t0
     run_dir.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(result.history).to_csv(run_dir / "history.csv", index=False, float_format=FMT)
-    meta = {"robot": dataclasses.asdict(s.robot), "asymmetry": dataclasses.asdict(s.asymmetry),
-            "plant": s.kind, "dt": s.sim.dt, "choices": dict(setup.choices),
-            "metrics": {k: float(v) for k, v in result.metrics.items()}}  # fmt: skip
+    meta = {
+        "robot": dataclasses.asdict(s.robot),
+        "asymmetry": dataclasses.asdict(s.asymmetry),
+        "plant": s.kind,
+        "dt": s.sim.dt,
+        "choices": dict(setup.choices),
+        "metrics": {k: float(v) for k, v in result.metrics.items()},
+    }
     save_artifact(run_dir / "residual.pt", result, setup.network, meta)
     features = setup.features
-    metrics = {**result.metrics, "train_time": train_time, "n_features": len(features),
-               "features": "+".join(features) if len(features) < 6
-               else feature_set_name(features) or f"{len(features)} custom",
-               "plant": s.kind, "asymmetry": setup.choices["asymmetry"],
-               "hidden": "x".join(str(h) for h in setup.network.hidden),
-               "activation": setup.network.activation, "lr": setup.train.lr,
-               "seed": setup.train.seed}  # fmt: skip
+    metrics = {
+        **result.metrics,
+        "train_time": train_time,
+        "n_features": len(features),
+        "features": "+".join(features)
+        if len(features) < 6
+        else feature_set_name(features) or f"{len(features)} custom",
+        "plant": s.kind,
+        "asymmetry": setup.choices["asymmetry"],
+        "hidden": "x".join(str(h) for h in setup.network.hidden),
+        "activation": setup.network.activation,
+        "lr": setup.train.lr,
+        "seed": setup.train.seed,
+    }
     pd.DataFrame([metrics]).to_csv(run_dir / "metrics.csv", index=False, float_format=FMT)
 
 
 def _progress(epoch: int, total: int, train_loss: float, validation_loss: float) -> None:
     """A line every tenth of the epochs, on stderr (as train-residual off a terminal)."""
     if epoch == total or epoch % max(1, total // 10) == 0:
-        print(f"  epoch {epoch}/{total} train {train_loss:.4f} validation {validation_loss:.4f}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"  epoch {epoch}/{total} train {train_loss:.4f} validation {validation_loss:.4f}",
+            file=sys.stderr,
+        )
 
 
 def evaluate(plant: str, nets: dict, seeds: int) -> list[dict]:
@@ -128,18 +159,32 @@ def evaluate(plant: str, nets: dict, seeds: int) -> list[dict]:
     for m in ("shapes", "dense"):
         for asym, label, net_asym in cases:
             comp, features = ARMS.get(label, ("none", "extended"))
-            overrides = [f"plant={plant}", f"asymmetry={asym}", f"obstacles={m}",
-                         f"compensation={comp}", *START]  # fmt: skip
+            overrides = [
+                f"plant={plant}",
+                f"asymmetry={asym}",
+                f"obstacles={m}",
+                f"compensation={comp}",
+                *START,
+            ]
             network = None
             if features is not None:
                 overrides.append("residual=on")
                 network = load_network(str(nets[(net_asym, features)]))[0]
             for seed in range(seeds):
                 result = experiment([*overrides, f"seed={seed}"], network=network).run()
-                rows.append({"plant": plant, "asymmetry": asym, "compensation": label,
-                             "map": m, "seed": seed,
-                             **{k: result.metrics[k] for k in (*METRICS, "collisions",
-                                                               "steer_saturation")}})  # fmt: skip
+                rows.append(
+                    {
+                        "plant": plant,
+                        "asymmetry": asym,
+                        "compensation": label,
+                        "map": m,
+                        "seed": seed,
+                        **{
+                            k: result.metrics[k]
+                            for k in (*METRICS, "collisions", "steer_saturation")
+                        },
+                    }
+                )
     return rows
 
 
@@ -170,8 +215,10 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def markdown(s: pd.DataFrame) -> str:
-    head = ("| plant | compensation | rms_error_steady [mm] | change | rms_error [mm] | change "
-            "| max_error [mm] | change | collisions |")  # fmt: skip
+    head = (
+        "| plant | compensation | rms_error_steady [mm] | change | rms_error [mm] | change "
+        "| max_error [mm] | change | collisions |"
+    )
     lines = [head, "|" + "---|" * 9]
     for r in s.itertuples(index=False):
         cells = [f"{r.plant} {r.asymmetry}", r.compensation]
@@ -179,8 +226,9 @@ def markdown(s: pd.DataFrame) -> str:
             mean, half = getattr(r, k)
             change, chalf = getattr(r, f"{k}_change")
             cells.append(f"{1e3 * mean:.1f} ± {1e3 * half:.1f}")
-            cells.append("—" if r.compensation == "none"
-                         else f"{100 * change:+.0f}% ± {100 * chalf:.0f}")  # fmt: skip
+            cells.append(
+                "—" if r.compensation == "none" else f"{100 * change:+.0f}% ± {100 * chalf:.0f}"
+            )
         cells.append(str(r.collisions))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

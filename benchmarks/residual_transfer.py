@@ -128,16 +128,21 @@ def train_networks(out: Path, seeds: int) -> dict[tuple[str, str, int], Path]:
                     *(o.replace("{ranges}", _ranges_override()) for o in overrides),
                 ]
                 jobs[(sensors, label, s)] = (path, args)
-    env = {**os.environ, "ACKERMANN_RESULTS": str(out), "OMP_NUM_THREADS": "1",
-           "NUMBA_NUM_THREADS": "1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "ACKERMANN_RESULTS": str(out),
+        "OMP_NUM_THREADS": "1",
+        "NUMBA_NUM_THREADS": "1",
+    }
     exe = str(Path(sys.executable).parent / "ackermann")
 
     def run(item: tuple[Path, list[str]]) -> None:
         path, args = item
         if not path.is_file():  # (a run directory left by a failed try is tried again)
             shutil.rmtree(out / "runs" / path.stem, ignore_errors=True)
-            subprocess.run([exe, "train-residual", *args], check=True, env=env,
-                           stdout=subprocess.DEVNULL)  # fmt: skip
+            subprocess.run(
+                [exe, "train-residual", *args], check=True, env=env, stdout=subprocess.DEVNULL
+            )
 
     todo = [j for j in jobs.values() if not j[0].is_file()]
     t0 = time.perf_counter()
@@ -197,23 +202,37 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
             # each course's start offset as the evaluation draws them (START), seeds apart
             off = np.array([start.start_offset(TUNE_SEED + b) for b in group])
             initial = plant.initial_state(
-                len(group), x=v[:, 0] + off[:, 0], y=v[:, 1] + off[:, 1],
-                psi=np.arctan2(v[:, 3], v[:, 2]) + off[:, 2], v_x=0.5,
-            )  # fmt: skip
-            run = run_closed_loop(plant, law, initial, np.ascontiguousarray(ref_arr[group]),
-                                  compensation=comp, record=(), sensors=sensors,
-                                  seed=TUNE_SEED, robots=group)  # fmt: skip
-            err = np.hypot(run.states[:, :, 0] - ref_arr[group, :, 0].T,
-                           run.states[:, :, 1] - ref_arr[group, :, 1].T)  # fmt: skip
+                len(group),
+                x=v[:, 0] + off[:, 0],
+                y=v[:, 1] + off[:, 1],
+                psi=np.arctan2(v[:, 3], v[:, 2]) + off[:, 2],
+                v_x=0.5,
+            )
+            run = run_closed_loop(
+                plant,
+                law,
+                initial,
+                np.ascontiguousarray(ref_arr[group]),
+                compensation=comp,
+                record=(),
+                sensors=sensors,
+                seed=TUNE_SEED,
+                robots=group,
+            )
+            err = np.hypot(
+                run.states[:, :, 0] - ref_arr[group, :, 0].T,
+                run.states[:, :, 1] - ref_arr[group, :, 1].T,
+            )
             t = run.t[:, None]
             window = (t >= 5.0) & (t <= arrivals_arr[group][None, :])
             out[group] = np.sqrt((err**2 * window).sum(0) / window.sum(0))
         return out
 
     symmetric = errors([AsymmetryParams()] * n, Compensation())
-    rows = [{"design": name, "mean_ratio_to_symmetric": float(np.mean(errors(asyms, c)
-                                                                     / symmetric))}
-            for name, c in designs.items()]  # fmt: skip
+    rows = [
+        {"design": name, "mean_ratio_to_symmetric": float(np.mean(errors(asyms, c) / symmetric))}
+        for name, c in designs.items()
+    ]
     table = pd.DataFrame(rows).sort_values("mean_ratio_to_symmetric")
     best = designs[table.iloc[0].design] if table.iloc[0].design != "none" else Compensation()
     return table, best
@@ -223,9 +242,13 @@ def tune(n: int, sensors: SensorNoise) -> tuple[pd.DataFrame, Compensation]:
 
 
 def evaluate(
-    map_name: str, asyms: list[AsymmetryParams], comp: Compensation, network, sensors: SensorNoise,
+    map_name: str,
+    asyms: list[AsymmetryParams],
+    comp: Compensation,
+    network,
+    sensors: SensorNoise,
     extras: dict | None = None,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """rms_error_steady of each robot (NaN where a run did not complete); ``extras``: the
     ``estimator`` and ``predictor`` of ClosedLoopExperiment.create, and ``model``: the
     model the law inverts (``known``: each robot's own asymmetry)."""
@@ -234,12 +257,27 @@ def evaluate(
     s = shared(compose(overrides))
     extras = dict(extras or {})
     gains = dataclasses.replace(s.gains, model=extras.pop("model", s.gains.model))
-    exps = [ClosedLoopExperiment.create(
-        base.obstacle_map, robot=s.robot, asymmetry=a, ground=GroundParams(), plant_kind=PLANT,
-        sim=s.sim, surface=s.surface, planner=s.planner, gains=gains, scenario=base.scenario,
-        compensation=comp, network=network, seed=i, sensors=sensors,
-        planning=lambda *_: base.reference, **extras)
-        for i, a in enumerate(asyms)]  # fmt: skip
+    exps = [
+        ClosedLoopExperiment.create(
+            base.obstacle_map,
+            robot=s.robot,
+            asymmetry=a,
+            ground=GroundParams(),
+            plant_kind=PLANT,
+            sim=s.sim,
+            surface=s.surface,
+            planner=s.planner,
+            gains=gains,
+            scenario=base.scenario,
+            compensation=comp,
+            network=network,
+            seed=i,
+            sensors=sensors,
+            planning=lambda *_: base.reference,
+            **extras,
+        )
+        for i, a in enumerate(asyms)
+    ]
     out = np.full(len(exps), np.nan)
     for delay in sorted({e.plant.delay_steps for e in exps}):
         group = [i for i, e in enumerate(exps) if e.plant.delay_steps == delay]
@@ -302,11 +340,17 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
             mean = part["mean_mm"].to_numpy()
             err = np.vstack([mean - part["low_mm"], part["high_mm"] - mean])
             ax.barh(y, mean, height=0.34, xerr=err, capsize=2, label=f"map {m}")
-            for yi, mi, lost, runs in zip(y, mean, part["not_completed"], part["runs"],
-                                          strict=True):  # fmt: skip
+            for yi, mi, lost, runs in zip(
+                y, mean, part["not_completed"], part["runs"], strict=True
+            ):
                 if lost:
-                    ax.text(mi * 1.35, yi, f"{100 * lost / runs:.0f}% did not complete",
-                            va="center", fontsize=6)  # fmt: skip
+                    ax.text(
+                        mi * 1.35,
+                        yi,
+                        f"{100 * lost / runs:.0f}% did not complete",
+                        va="center",
+                        fontsize=6,
+                    )
         sym = mine[mine.method == "symmetric robot"]
         ax.axvline(sym.mean_mm.mean(), color="k", lw=0.8, ls="--", label="symmetric robot")
         ax.set_yticks(np.arange(len(methods)), methods, fontsize=7)
@@ -320,8 +364,11 @@ def figure(summary: pd.DataFrame, path: Path, n_robots: int) -> None:
         ax.set_title(f"sensors={sensors}", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=7)
-    fig.suptitle(f"{n_robots} held-out robots, no-slip plant, mean and 95% interval over "
-                 "robots and training seeds", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"{n_robots} held-out robots, no-slip plant, mean and 95% interval over "
+        "robots and training seeds",
+        fontsize=9,
+    )
     for suffix in (".png", ".svg"):  # "tight": every label inside the picture, whatever its text
         fig.savefig(path.with_suffix(suffix), dpi=200, bbox_inches="tight", pad_inches=0.05)
     plt.close(fig)
@@ -336,8 +383,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="training seeds of each network")
     ap.add_argument("--tune-courses", type=int, default=60)
     ap.add_argument("--figure", type=Path, default=None, help="also write this PNG (and SVG)")
-    ap.add_argument("--replot", action="store_true",
-                    help="only draw --figure from the last run's summary.csv")  # fmt: skip
+    ap.add_argument(
+        "--replot", action="store_true", help="only draw --figure from the last run's summary.csv"
+    )
     args = ap.parse_args()
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"
     out = out / "residual_transfer"
@@ -372,52 +420,88 @@ def main() -> None:
             "observer (tuned)": [(tuned, None)],
             "observer + estimator": [(observer, None, kalman)],
             "observer + estimator + predictor (known)": [
-                (observer, None, {**kalman, "predictor": PredictorSettings(kind="known")})],
+                (observer, None, {**kalman, "predictor": PredictorSettings(kind="known")})
+            ],
             "observer + estimator + predictor (identified)": [
-                (observer, None, {**kalman, "predictor": PredictorSettings(kind="identified")})],
+                (observer, None, {**kalman, "predictor": PredictorSettings(kind="identified")})
+            ],
             "known model + estimator + predictor (known)": [
-                (Compensation(), None, {**kalman, **known})],
+                (Compensation(), None, {**kalman, **known})
+            ],
             "known model + estimator + predictor + observer": [
-                (observer, None, {**kalman, **known})],
-        }  # fmt: skip
+                (observer, None, {**kalman, **known})
+            ],
+        }
         for label in NETWORKS:
             if sensors.active and label not in NOISY:
                 continue
-            methods[label] = [(Compensation(source="network"),
-                               load_network(str(nets[(sensors_name, label, s)]))[0])
-                              for s in range(args.seeds)]  # fmt: skip
+            methods[label] = [
+                (
+                    Compensation(source="network"),
+                    load_network(str(nets[(sensors_name, label, s)]))[0],
+                )
+                for s in range(args.seeds)
+            ]
         if sensors.active:  # the networks trained on exact measurements, run on noisy ones
             for label in NETWORKS:
                 methods[f"{label}, trained exact"] = [
-                    (Compensation(source="network"),
-                     load_network(str(nets[("ideal", label, s)]))[0])
-                    for s in range(args.seeds)]  # fmt: skip
+                    (
+                        Compensation(source="network"),
+                        load_network(str(nets[("ideal", label, s)]))[0],
+                    )
+                    for s in range(args.seeds)
+                ]
         for map_name in MAPS:
             errs: dict[str, np.ndarray] = {}
             for label, arms in methods.items():
                 pop = [AsymmetryParams()] * args.robots if label == "symmetric robot" else None
-                errs[label] = np.vstack([evaluate(map_name, pop or robots_cache, arm[0], arm[1],
-                                                  sensors, arm[2] if len(arm) > 2 else None)
-                                         for arm in arms])  # fmt: skip
+                errs[label] = np.vstack(
+                    [
+                        evaluate(
+                            map_name,
+                            pop or robots_cache,
+                            arm[0],
+                            arm[1],
+                            sensors,
+                            arm[2] if len(arm) > 2 else None,
+                        )
+                        for arm in arms
+                    ]
+                )
                 for s, row in enumerate(errs[label]):
-                    rows += [{"sensors": sensors_name, "map": map_name, "method": label,
-                              "seed": s, "robot": i, "rms_error_steady": v}
-                             for i, v in enumerate(row)]  # fmt: skip
+                    rows += [
+                        {
+                            "sensors": sensors_name,
+                            "map": map_name,
+                            "method": label,
+                            "seed": s,
+                            "robot": i,
+                            "rms_error_steady": v,
+                        }
+                        for i, v in enumerate(row)
+                    ]
             observer = errs["observer"][0]
             symmetric = errs["symmetric robot"][0]
             for label, m in errs.items():
                 mean, low, high = bootstrap(m)
                 vs_obs = bootstrap(m, observer)
                 vs_sym = bootstrap(m, symmetric)
-                summary.append({"sensors": sensors_name, "map": map_name, "method": label,
-                                "mean_mm": 1e3 * mean, "low_mm": 1e3 * low,
-                                "high_mm": 1e3 * high,
-                                "vs_observer_%": 100 * (vs_obs[0] - 1),
-                                "vs_observer_low_%": 100 * (vs_obs[1] - 1),
-                                "vs_observer_high_%": 100 * (vs_obs[2] - 1),
-                                "vs_symmetric_%": 100 * (vs_sym[0] - 1),
-                                "not_completed": int(np.isnan(m).sum()),
-                                "runs": int(m.size)})  # fmt: skip
+                summary.append(
+                    {
+                        "sensors": sensors_name,
+                        "map": map_name,
+                        "method": label,
+                        "mean_mm": 1e3 * mean,
+                        "low_mm": 1e3 * low,
+                        "high_mm": 1e3 * high,
+                        "vs_observer_%": 100 * (vs_obs[0] - 1),
+                        "vs_observer_low_%": 100 * (vs_obs[1] - 1),
+                        "vs_observer_high_%": 100 * (vs_obs[2] - 1),
+                        "vs_symmetric_%": 100 * (vs_sym[0] - 1),
+                        "not_completed": int(np.isnan(m).sum()),
+                        "runs": int(m.size),
+                    }
+                )
     per_robot = pd.DataFrame(rows)
     per_robot.to_csv(out / "per_robot.csv", index=False)
     pd.concat(tuning).to_csv(out / "tuning.csv", index=False)
@@ -425,17 +509,40 @@ def main() -> None:
     table.to_csv(out / "summary.csv", index=False)
     for sensors_name in SENSORS:
         part = table[table.sensors == sensors_name]
-        print(f"\n## rms_error_steady [mm], {args.robots} held-out robots, sensors={sensors_name}"
-              "\n")  # fmt: skip
+        print(
+            f"\n## rms_error_steady [mm], {args.robots} held-out robots, sensors={sensors_name}\n"
+        )
         shown = part.assign(
-            mean=[f"{a:.2f} [{b:.2f}, {c:.2f}]" for a, b, c in
-                  zip(part.mean_mm, part.low_mm, part.high_mm, strict=True)],
-            vs_observer=[f"{a:+.0f}% [{b:+.0f}, {c:+.0f}]" for a, b, c in
-                         zip(part["vs_observer_%"], part["vs_observer_low_%"],
-                             part["vs_observer_high_%"], strict=True)],
-            vs_symmetric=[f"{a:+.0f}%" for a in part["vs_symmetric_%"]])  # fmt: skip
-        print(markdown(shown[["map", "method", "mean", "vs_observer", "vs_symmetric",
-                              "not_completed", "runs"]]))  # fmt: skip
+            mean=[
+                f"{a:.2f} [{b:.2f}, {c:.2f}]"
+                for a, b, c in zip(part.mean_mm, part.low_mm, part.high_mm, strict=True)
+            ],
+            vs_observer=[
+                f"{a:+.0f}% [{b:+.0f}, {c:+.0f}]"
+                for a, b, c in zip(
+                    part["vs_observer_%"],
+                    part["vs_observer_low_%"],
+                    part["vs_observer_high_%"],
+                    strict=True,
+                )
+            ],
+            vs_symmetric=[f"{a:+.0f}%" for a in part["vs_symmetric_%"]],
+        )
+        print(
+            markdown(
+                shown[
+                    [
+                        "map",
+                        "method",
+                        "mean",
+                        "vs_observer",
+                        "vs_symmetric",
+                        "not_completed",
+                        "runs",
+                    ]
+                ]
+            )
+        )
     print("\n## What the compensation leaves: error / the symmetric robot's, by dead time\n")
     knobs = pd.DataFrame([{k: getattr(a, k) for k in RANGES} for a in robots_cache])
     bins = pd.cut(

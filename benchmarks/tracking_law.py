@@ -38,27 +38,64 @@ def curvature_correlation(result) -> float:
 
 def main() -> None:
     rows = []
-    for law, plant, course in itertools.product(LAWS, ("kinematic", "dynamic"),
-                                                ("shapes", "dense")):  # fmt: skip
-        for asym, comp in (("symmetric", "none"), ("asymmetric", "none"),
-                           ("asymmetric", "integral"), ("asymmetric", "observer"),
-                           ("asymmetric", "observer_integral")):  # fmt: skip
-            overrides = [*LAWS[law], f"plant={plant}", f"obstacles={course}",
-                         f"asymmetry={asym}", f"compensation={comp}"]  # fmt: skip
+    for law, plant, course in itertools.product(
+        LAWS, ("kinematic", "dynamic"), ("shapes", "dense")
+    ):
+        for asym, comp in (
+            ("symmetric", "none"),
+            ("asymmetric", "none"),
+            ("asymmetric", "integral"),
+            ("asymmetric", "observer"),
+            ("asymmetric", "observer_integral"),
+        ):
+            overrides = [
+                *LAWS[law],
+                f"plant={plant}",
+                f"obstacles={course}",
+                f"asymmetry={asym}",
+                f"compensation={comp}",
+            ]
             result = experiment(overrides).run()
             m = result.metrics
-            rows.append({"law": law, "plant": plant, "map": course, "asymmetry": asym,
-                         "compensation": comp, "rms_error_steady_mm": 1e3 * m["rms_error_steady"],
-                         "max_error_mm": 1e3 * m["max_error"], "outcome": m["outcome"],
-                         "cross_curvature_corr": curvature_correlation(result)})  # fmt: skip
+            rows.append(
+                {
+                    "law": law,
+                    "plant": plant,
+                    "map": course,
+                    "asymmetry": asym,
+                    "compensation": comp,
+                    "rms_error_steady_mm": 1e3 * m["rms_error_steady"],
+                    "max_error_mm": 1e3 * m["max_error"],
+                    "outcome": m["outcome"],
+                    "cross_curvature_corr": curvature_correlation(result),
+                }
+            )
             print(rows[-1], flush=True)
     for plant, course in itertools.product(("kinematic", "dynamic"), ("shapes", "dense")):
-        m = experiment(["controller=paper_fl", "controller.k_steer=5", f"plant={plant}",
-                        f"obstacles={course}"]).run().metrics  # fmt: skip
-        rows.append({"law": "paper k_steer=5", "plant": plant, "map": course,
-                     "asymmetry": "symmetric", "compensation": "none",
-                     "rms_error_steady_mm": 1e3 * m["rms_error_steady"],
-                     "max_error_mm": 1e3 * m["max_error"], "outcome": m["outcome"]})  # fmt: skip
+        m = (
+            experiment(
+                [
+                    "controller=paper_fl",
+                    "controller.k_steer=5",
+                    f"plant={plant}",
+                    f"obstacles={course}",
+                ]
+            )
+            .run()
+            .metrics
+        )
+        rows.append(
+            {
+                "law": "paper k_steer=5",
+                "plant": plant,
+                "map": course,
+                "asymmetry": "symmetric",
+                "compensation": "none",
+                "rms_error_steady_mm": 1e3 * m["rms_error_steady"],
+                "max_error_mm": 1e3 * m["max_error"],
+                "outcome": m["outcome"],
+            }
+        )
     frame = pd.DataFrame(rows)
     print(markdown(frame, digits=3))
     out = Path(os.environ.get("ACKERMANN_RESULTS", "results")) / "benchmarks"

@@ -70,35 +70,53 @@ def main() -> None:
     law = TrackingLaw.design(base.robot, base.gains, 0.01)
     filters = (0.0, 0.3, 1.0, 3.0, 10.0)
     integrals = [(ki, lim) for ki in (0.15, 0.3, 0.6, 1.0) for lim in (0.1, 0.3, 1.0)]
-    arms = {f"oracle tau={f:g}": Compensation(source="oracle", filter_time_constant=f)
-            for f in filters}  # fmt: skip
-    arms |= {f"observer tau={max(f, 0.01):g}": Compensation(
-        source="observer", observer_time_constant=max(f, 0.01)) for f in filters}  # fmt: skip
-    arms |= {f"integral ki={ki:g} limit={lim:g}": Compensation(integral_gain=ki,
-                                                              integral_limit=lim)
-             for ki, lim in integrals}  # fmt: skip
+    arms = {
+        f"oracle tau={f:g}": Compensation(source="oracle", filter_time_constant=f) for f in filters
+    }
+    arms |= {
+        f"observer tau={max(f, 0.01):g}": Compensation(
+            source="observer", observer_time_constant=max(f, 0.01)
+        )
+        for f in filters
+    }
+    arms |= {
+        f"integral ki={ki:g} limit={lim:g}": Compensation(integral_gain=ki, integral_limit=lim)
+        for ki, lim in integrals
+    }
     ratios: dict[str, list[float]] = {k: [] for k in arms}
     for kind in ("kinematic", "dynamic"):
         for asym in ("symmetric", "asymmetric"):
             setup = shared(compose([f"plant={kind}", f"asymmetry={asym}"]))
             plants = Plant.create(setup.robot, setup.asymmetry, GroundParams(), kind=setup.kind)
             stacked = plants.stack([plants] * (args.courses - 1))
-            initial = np.vstack([stacked.initial_state(1, x=r[0, 0], y=r[0, 1],
-                                                       psi=math.atan2(r[0, 3], r[0, 2]),
-                                                       v_x=math.hypot(r[0, 2], r[0, 3]))
-                                 for r in refs])  # fmt: skip
-            none = steady_errors(run_closed_loop(stacked, law, initial, refs,
-                                                 compensation=Compensation(
-                                                     filter_time_constant=0.0)),
-                                 refs, arrivals)  # fmt: skip
+            initial = np.vstack(
+                [
+                    stacked.initial_state(
+                        1,
+                        x=r[0, 0],
+                        y=r[0, 1],
+                        psi=math.atan2(r[0, 3], r[0, 2]),
+                        v_x=math.hypot(r[0, 2], r[0, 3]),
+                    )
+                    for r in refs
+                ]
+            )
+            none = steady_errors(
+                run_closed_loop(
+                    stacked, law, initial, refs, compensation=Compensation(filter_time_constant=0.0)
+                ),
+                refs,
+                arrivals,
+            )
             print(
                 f"{kind} {asym}: uncompensated rms_error_steady "
                 f"{1e3 * none.mean():.1f} mm (mean of {args.courses} courses)",
                 flush=True,
             )
             for label, comp in arms.items():
-                e = steady_errors(run_closed_loop(stacked, law, initial, refs,
-                                                  compensation=comp), refs, arrivals)  # fmt: skip
+                e = steady_errors(
+                    run_closed_loop(stacked, law, initial, refs, compensation=comp), refs, arrivals
+                )
                 ratios[label].append(float(np.mean(e / none)))
     print("\nmean ratio to uncompensated over (kinematic, dynamic) x (symmetric, asymmetric):")
     for label, r in ratios.items():

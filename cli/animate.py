@@ -49,14 +49,18 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
         )
     for path in (ts, cfg_path):
         if not path.is_file():
-            raise UsageError(f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "
-                             "run directory of `ackermann simulate`, a sweep job's or a batch "
-                             "sweep's recorded point)")  # fmt: skip
+            raise UsageError(
+                f"{run_dir}: no {path.relative_to(run_dir)} (animate takes a "
+                "run directory of `ackermann simulate`, a sweep job's or a batch "
+                "sweep's recorded point)"
+            )
     size, memory = ts.stat().st_size, physical_memory()
     if size * CSV_MEMORY_FACTOR > 0.5 * memory:  # read as rows of strings before the columns
-        raise UsageError(f"{ts}: {size / 1e9:.3g} GB is too large to animate here (at most "
-                         f"{0.5 * memory / CSV_MEMORY_FACTOR / 1e9:.3g} GB on this machine's "
-                         f"{memory / 1e9:.0f} GB)")  # fmt: skip
+        raise UsageError(
+            f"{ts}: {size / 1e9:.3g} GB is too large to animate here (at most "
+            f"{0.5 * memory / CSV_MEMORY_FACTOR / 1e9:.3g} GB on this machine's "
+            f"{memory / 1e9:.0f} GB)"
+        )
     try:
         cfg = yaml.safe_load(cfg_path.read_text())
         with ts.open(newline="") as fh:
@@ -80,10 +84,12 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
     directions = [r[index["direction"]] for r in rows]
     for name in ("t", "x", "y", "psi", "delta"):
         if not rows or not np.isfinite(cols[name]).all():
-            raise UsageError(f"{ts}: column {name} is empty or not finite (a diverged run "
-                             "cannot be drawn)")  # fmt: skip
+            raise UsageError(
+                f"{ts}: column {name} is empty or not finite (a diverged run cannot be drawn)"
+            )
     if not (np.diff(cols["t"][np.array(directions) == directions[0]]) > 0).all() or (
-            cols["t"][0] < 0):  # fmt: skip
+        cols["t"][0] < 0
+    ):
         raise UsageError(f"{ts}: column t must start at 0 or later and increase")
     if ("left" in directions) != ("right" in directions):
         raise UsageError(f"{ts}: a turn test has both a left and a right turn")
@@ -102,12 +108,20 @@ def _robot(cfg: dict[str, Any]) -> RobotParams:
 
 def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
     spec, scenario, planner_values = cfg.get("obstacles"), cfg.get("scenario"), cfg.get("planner")
-    if not (isinstance(scenario, dict) and scenario.get("kind") == "closed_loop"
-            and isinstance(spec, dict)):  # fmt: skip
+    if not (
+        isinstance(scenario, dict)
+        and scenario.get("kind") == "closed_loop"
+        and isinstance(spec, dict)
+    ):
         return None
     try:
-        planner = PlannerParams(**{k: v for k, v in (planner_values if isinstance(
-            planner_values, dict) else {}).items() if k in field_names(PlannerParams)})  # fmt: skip
+        planner = PlannerParams(
+            **{
+                k: v
+                for k, v in (planner_values if isinstance(planner_values, dict) else {}).items()
+                if k in field_names(PlannerParams)
+            }
+        )
         return build_map("map", MapSpec(**spec), robot, planner)
     except (MapError, ParameterError, TypeError, ValueError) as exc:
         raise UsageError(f"config.yaml: obstacles: {exc}") from None
@@ -116,21 +130,27 @@ def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
 def _outline(robot: RobotParams) -> np.ndarray:
     """The footprint's outline in the body frame (CG at the origin, x forward)."""
     rear, front, half = robot.rear_distance, robot.front_distance, 0.5 * robot.track
-    return np.array([[-rear, -half], [front, -half], [front, half], [-rear, half],
-                     [-rear, -half]])  # fmt: skip
+    return np.array([[-rear, -half], [front, -half], [front, half], [-rear, half], [-rear, -half]])
 
 
 def _place(points: np.ndarray, x: float, y: float, psi: float) -> np.ndarray:
     c, s = math.cos(psi), math.sin(psi)
-    return np.column_stack([x + c * points[:, 0] - s * points[:, 1],
-                            y + s * points[:, 0] + c * points[:, 1]])  # fmt: skip
+    return np.column_stack(
+        [x + c * points[:, 0] - s * points[:, 1], y + s * points[:, 0] + c * points[:, 1]]
+    )
 
 
 ZOOM = 1.6  # [m] the side of the panel that follows the robot
 
 
-def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray],
-           robots: list[str], rays: bool, legend: bool) -> dict[str, tuple]:  # fmt: skip
+def _scene(
+    ax: Any,
+    obstacle_map: ObstacleMap | None,
+    cols: dict[str, np.ndarray],
+    robots: list[str],
+    rays: bool,
+    legend: bool,
+) -> dict[str, tuple]:
     """Draw the static picture on ``ax`` (obstacles, start, goal, reference) and create the
     moving artists of each robot: path, footprint, four wheels, bumper rays."""
     if obstacle_map is not None:
@@ -138,26 +158,49 @@ def _scene(ax: Any, obstacle_map: ObstacleMap | None, cols: dict[str, np.ndarray
         ax.plot(*obstacle_map.start, "o", color="#2ca02c", ms=6, label="start / home", zorder=6)
         ax.plot(*obstacle_map.goal, "*", color="#d62728", ms=10, label="goal", zorder=6)
     if "x_ref" in cols:
-        ax.plot(cols["x_ref"], cols["y_ref"], "--", color="0.2", lw=1.0, label="reference",
-                zorder=4)  # fmt: skip
+        ax.plot(
+            cols["x_ref"], cols["y_ref"], "--", color="0.2", lw=1.0, label="reference", zorder=4
+        )
     colors = {"robot": "#1f77b4", "left": "#1f77b4", "right": "#d62728"}
     made = {}
     for name in robots:
-        (path,) = ax.plot([], [], color=colors[name], lw=1.4, zorder=5,
-                          label="path (CG)" if name == "robot" else f"{name} turn")  # fmt: skip
+        (path,) = ax.plot(
+            [],
+            [],
+            color=colors[name],
+            lw=1.4,
+            zorder=5,
+            label="path (CG)" if name == "robot" else f"{name} turn",
+        )
         (body,) = ax.plot([], [], color=colors[name], lw=1.2, zorder=7)
-        wheels = [ax.plot([], [], color=WHEEL_COLOR, lw=2.5, solid_capstyle="butt",
-                          zorder=8)[0] for _ in range(4)]  # fmt: skip
-        beams = [ax.plot([], [], color="#9467bd", lw=0.6, alpha=0.8, zorder=6)[0]
-                 for _ in range(N_BUMPER)] if rays else []  # fmt: skip
+        wheels = [
+            ax.plot([], [], color=WHEEL_COLOR, lw=2.5, solid_capstyle="butt", zorder=8)[0]
+            for _ in range(4)
+        ]
+        beams = (
+            [
+                ax.plot([], [], color="#9467bd", lw=0.6, alpha=0.8, zorder=6)[0]
+                for _ in range(N_BUMPER)
+            ]
+            if rays
+            else []
+        )
         if beams and name == robots[0]:
             beams[0].set_label("bumper rays")
         made[name] = (path, body, wheels, beams)
     if legend:  # above the panels, never over the course
         handles, labels = ax.get_legend_handles_labels()
         ncol = len(labels) if ax.figure.get_figwidth() > 9 else -(-len(labels) // 2)
-        ax.figure.legend(handles, labels, loc="upper right", ncol=ncol, fontsize=8,
-                         frameon=False, handlelength=1.5, columnspacing=1.0)  # fmt: skip
+        ax.figure.legend(
+            handles,
+            labels,
+            loc="upper right",
+            ncol=ncol,
+            fontsize=8,
+            frameon=False,
+            handlelength=1.5,
+            columnspacing=1.0,
+        )
     return made
 
 
@@ -170,8 +213,9 @@ def _output(run_dir: Path, output: Path | None) -> Path:
     anything else the animation would destroy); an earlier animation is replaced."""
     out = Path(output) if output is not None else run_dir / "animation.gif"
     if out.suffix.lower() != ".gif":
-        raise UsageError(f"--output {out}: must be a .gif file (got suffix "
-                         f"{out.suffix or 'none'!r})")  # fmt: skip
+        raise UsageError(
+            f"--output {out}: must be a .gif file (got suffix {out.suffix or 'none'!r})"
+        )
     if out.is_dir():
         raise UsageError(f"--output {out}: is a directory; give a .gif file path")
     if out.exists():
@@ -179,16 +223,20 @@ def _output(run_dir: Path, output: Path | None) -> Path:
             with out.open("rb") as fh:
                 head = fh.read(6)
         except OSError as exc:
-            raise UsageError(f"--output {out}: cannot read it ({exc.strerror or exc}); "
-                             "refusing to overwrite it") from None  # fmt: skip
+            raise UsageError(
+                f"--output {out}: cannot read it ({exc.strerror or exc}); refusing to overwrite it"
+            ) from None
         if head not in GIF_MAGIC:
-            raise UsageError(f"--output {out}: exists and is not a GIF; refusing to overwrite "
-                             "it (give a new .gif path)")  # fmt: skip
+            raise UsageError(
+                f"--output {out}: exists and is not a GIF; refusing to overwrite "
+                "it (give a new .gif path)"
+            )
     return out
 
 
-def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed: float = 1.0
-            ) -> tuple[Path, int]:  # fmt: skip
+def animate(
+    run_dir: Path, output: Path | None = None, fps: float = 10.0, speed: float = 1.0
+) -> tuple[Path, int]:
     """Write the GIF of ``run_dir``; returns (its path, the number of frames)."""
     if not 0.05 <= fps <= 50:  # a GIF's frame delay: 10 ms steps, at most 655 s
         raise UsageError(f"--fps must be in [0.05, 50] (got {fps:g})")
@@ -199,8 +247,12 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     robot = _robot(cfg)
     obstacle_map = _map(cfg, robot)
     robots = ["left", "right"] if "left" in directions else ["robot"]
-    rows = {name: np.array([d == name for d in directions]) if name != "robot"
-            else np.ones(len(directions), dtype=bool) for name in robots}  # fmt: skip
+    rows = {
+        name: np.array([d == name for d in directions])
+        if name != "robot"
+        else np.ones(len(directions), dtype=bool)
+        for name in robots
+    }
     t = cols["t"][rows[robots[0]]]
     # the frame count from the settings, before anything of that size is made
     step = speed / fps  # [s] of simulated time per frame (0 where it underflows)
@@ -208,9 +260,11 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     count = math.floor(span) + 1 if span <= MAX_FRAMES else math.inf
     if count > MAX_FRAMES:
         least = float(t[-1]) * fps / (MAX_FRAMES - 1)  # the --speed that gives MAX_FRAMES
-        raise UsageError(f"--speed {speed:g} at --fps {fps:g} makes {span:.3g} frames of "
-                         f"this {float(t[-1]):g} s run (at most {MAX_FRAMES}): --speed must "
-                         f"be in [{least:.3g}, 1000] here (or lower --fps)")  # fmt: skip
+        raise UsageError(
+            f"--speed {speed:g} at --fps {fps:g} makes {span:.3g} frames of "
+            f"this {float(t[-1]):g} s run (at most {MAX_FRAMES}): --speed must "
+            f"be in [{least:.3g}, 1000] here (or lower --fps)"
+        )
     frames = np.arange(count) * step
     steps = np.clip(np.searchsorted(t, frames), 0, len(t) - 1)
     # the course's extent: every robot's path and every obstacle
@@ -220,8 +274,12 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     x0, x1, y0, y1 = xs.min() - pad, xs.max() + pad, ys.min() - pad, ys.max() + pad
     if obstacle_map is not None and obstacle_map.bounds is not None:
         bx0, by0, bx1, by1 = obstacle_map.bounds
-        x0, x1, y0, y1 = min(x0, bx0 - 0.1), max(x1, bx1 + 0.1), min(y0, by0 - 0.1), max(
-            y1, by1 + 0.1)  # fmt: skip
+        x0, x1, y0, y1 = (
+            min(x0, bx0 - 0.1),
+            max(x1, bx1 + 0.1),
+            min(y0, by0 - 0.1),
+            max(y1, by1 + 0.1),
+        )
     if obstacle_map is not None and obstacle_map.obstacles:
         every = np.vstack([ob.outline for ob in obstacle_map.obstacles])
         x0, x1 = min(x0, every[:, 0].min() - 0.1), max(x1, every[:, 0].max() + 0.1)
@@ -234,9 +292,16 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
     course_w = float(np.clip(height * (x1 - x0) / max(y1 - y0, 1e-9), 2.5, 8.0))
     width = course_w + height + 0.9
     fig = plt.figure(figsize=(width, height + 1.0), dpi=DPI)
-    grid = fig.add_gridspec(1, 2, width_ratios=[course_w, height], left=0.6 / width,
-                            right=1 - 0.1 / width, bottom=0.5 / (height + 1.0),
-                            top=1 - 0.5 / (height + 1.0), wspace=0.1)  # fmt: skip
+    grid = fig.add_gridspec(
+        1,
+        2,
+        width_ratios=[course_w, height],
+        left=0.6 / width,
+        right=1 - 0.1 / width,
+        bottom=0.5 / (height + 1.0),
+        top=1 - 0.5 / (height + 1.0),
+        wspace=0.1,
+    )
     ax, zoom = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
     ax.set_aspect("equal", adjustable="box")
     zoom.set_aspect("equal", adjustable="box")
@@ -298,12 +363,17 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
             if has_rays:
                 for i in range(N_BUMPER):
                     frac = i / (N_BUMPER - 1) - 0.5
-                    o = _place(np.array([[robot.front_distance, -frac * robot.bumper_width]]),
-                               x[k], y[k], psi[k])[0]  # fmt: skip
+                    o = _place(
+                        np.array([[robot.front_distance, -frac * robot.bumper_width]]),
+                        x[k],
+                        y[k],
+                        psi[k],
+                    )[0]
                     ang = psi[k] - frac * fov
                     rng = cols[f"bumper_{i:02d}"][sel][k]
-                    beams.append(([o[0], o[0] + rng * math.cos(ang)],
-                                  [o[1], o[1] + rng * math.sin(ang)]))  # fmt: skip
+                    beams.append(
+                        ([o[0], o[0] + rng * math.cos(ang)], [o[1], o[1] + rng * math.sin(ang)])
+                    )
             window = (np.abs(x[: k + 1] - x[k]) < ZOOM) & (np.abs(y[: k + 1] - y[k]) < ZOOM)
             for made, (px, py) in (
                 (main[name], (x[: k + 1 : stride], y[: k + 1 : stride])),
@@ -323,11 +393,16 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
         if reference is not None and ref_xy is not None:
             near_ref = (np.abs(ref_xy[0] - cx) < ZOOM) & (np.abs(ref_xy[1] - cy) < ZOOM)
             reference.set_data(ref_xy[0][near_ref], ref_xy[1][near_ref])
-        shown[:] = [p for p, c, r in zip(obstacles, centres, radii, strict=True)
-                    if abs(c[0] - cx) < ZOOM + r and abs(c[1] - cy) < ZOOM + r]  # fmt: skip
+        shown[:] = [
+            p
+            for p, c, r in zip(obstacles, centres, radii, strict=True)
+            if abs(c[0] - cx) < ZOOM + r and abs(c[1] - cy) < ZOOM + r
+        ]
         delta0 = math.degrees(cols["delta"][first][k])
-        clock.set_text(f"t = {t[k]:5.1f} s   steering δ = {delta0:+5.1f}°"
-                       + ("  (left turn)" if len(robots) > 1 else ""))  # fmt: skip
+        clock.set_text(
+            f"t = {t[k]:5.1f} s   steering δ = {delta0:+5.1f}°"
+            + ("  (left turn)" if len(robots) > 1 else "")
+        )
 
     # Blitting: the static picture (obstacles, reference, axes, legend) is drawn once; each
     # frame restores it and draws the moving artists and the small following panel (~5 ms a
@@ -347,16 +422,23 @@ def animate(run_dir: Path, output: Path | None = None, fps: float = 10.0, speed:
         return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3])
 
     palette = render(len(frames) // 2).quantize(colors=64, dither=Image.Dither.NONE)
-    images = [render(i).quantize(palette=palette, dither=Image.Dither.NONE)
-              for i in range(len(frames))]  # fmt: skip
+    images = [
+        render(i).quantize(palette=palette, dither=Image.Dither.NONE) for i in range(len(frames))
+    ]
     plt.close(fig)
     # a name of this writer's own (two animations of one run at once do not share it); the
     # suffix last: Pillow reads the format from it
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.{uuid.uuid4().hex[:12]}.part{out.suffix}")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                       duration=round(1000 / fps), loop=0)  # fmt: skip
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / fps),
+            loop=0,
+        )
         os.replace(tmp, out)  # complete, or not there
     except OSError as exc:
         raise UsageError(f"--output {out}: cannot write ({exc.strerror or exc})") from None

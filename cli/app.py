@@ -22,8 +22,7 @@ OVERRIDES_HELP = (
     "+KEY=VALUE to add, ~KEY to delete; Hydra flags such as --cfg job pass through."
 )
 HELP = ["-h", "--help"]
-PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True,
-                "help_option_names": HELP}  # fmt: skip
+PASS_THROUGH = {"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": HELP}
 
 app = typer.Typer(
     name="ackermann",
@@ -58,7 +57,7 @@ def _main(
     ctx: typer.Context,
     show_version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="print the version and exit"
-    ),  # fmt: skip
+    ),
 ) -> None:
     """The commands below; ``--version`` answers before any of them. A warning reaches the
     terminal as one line for each kind (:mod:`ackermann.cli.notices`)."""
@@ -174,20 +173,20 @@ def sweep(
         help="run points that differ only in per-robot values (friction, "
         "seed, robot.*, asymmetry.*, surface.*, controller.*, scenario start offsets and "
         "tolerances) together as compiled populations, in shards that are Hydra jobs",
-    ),  # fmt: skip
+    ),
     shard_size: int = typer.Option(1024, help="--batch: at most this many points a shard (job)"),
     samples: Optional[int] = typer.Option(  # noqa: UP045
         None,
         help="--batch: draw N points from the interval(a,b) and choice(...) values "
         "instead of the grid (sobol: N base samples, N*(keys+2) points)",
-    ),  # fmt: skip
+    ),
     method: str = typer.Option("random", help="--samples: random, lhs or sobol (+ sensitivity)"),
     sample_seed: int = typer.Option(0, help="--samples: the seed of the draw"),
     record: Optional[int] = typer.Option(  # noqa: UP045
         None,
         help="--batch: write timeseries and figures for the first K points of each group "
         "(default 1, or 0 with --samples)",
-    ),  # fmt: skip
+    ),
 ) -> None:
     if task not in ("simulate", "train-residual"):
         typer.echo(
@@ -197,23 +196,36 @@ def sweep(
     from . import sweep as sweeping  # noqa: PLC0415 (start-up: --help loads Typer only)
     from .errors import UsageError  # noqa: PLC0415 (start-up: --help loads Typer only)
 
-    batch_only = {"--shard-size": shard_size != 1024, "--samples": samples is not None,
-                  "--method": method != "random", "--sample-seed": sample_seed != 0,
-                  "--record": record is not None}  # fmt: skip
+    batch_only = {
+        "--shard-size": shard_size != 1024,
+        "--samples": samples is not None,
+        "--method": method != "random",
+        "--sample-seed": sample_seed != 0,
+        "--record": record is not None,
+    }
     given = [name for name, set_ in batch_only.items() if set_]
-    is_batch = batch or (resume is not None and (resume / "batch.json").is_file()) or (
-        aggregate is not None and (aggregate / "batch.json").is_file())  # fmt: skip
+    is_batch = (
+        batch
+        or (resume is not None and (resume / "batch.json").is_file())
+        or (aggregate is not None and (aggregate / "batch.json").is_file())
+    )
     if given and (resume is not None or aggregate is not None):
         which = "--resume" if resume is not None else "--aggregate"
-        typer.echo(f"ackermann sweep: {given[0]} is not taken with {which} (the sweep's "
-                   "recorded plan is used as it is)", err=True)  # fmt: skip
+        typer.echo(
+            f"ackermann sweep: {given[0]} is not taken with {which} (the sweep's "
+            "recorded plan is used as it is)",
+            err=True,
+        )
         raise typer.Exit(2)
     if given and not batch:
         typer.echo(f"ackermann sweep: {given[0]} goes with --batch (add it)", err=True)
         raise typer.Exit(2)
     if is_batch and task != "simulate":
-        typer.echo("ackermann sweep: --batch runs simulate points (train-residual sweeps run "
-                   "one job a point)", err=True)  # fmt: skip
+        typer.echo(
+            "ackermann sweep: --batch runs simulate points (train-residual sweeps run "
+            "one job a point)",
+            err=True,
+        )
         raise typer.Exit(2)
     from . import batch as batching  # noqa: PLC0415 (start-up: --help loads Typer only)
 
@@ -226,8 +238,13 @@ def sweep(
             raise typer.Exit(2) from None
         raise typer.Exit(kind.report(summary, aggregate))
     if is_batch:
-        options = batching.Options(shard_size=shard_size, samples=samples, method=method,
-                                   sample_seed=sample_seed, record=record)  # fmt: skip
+        options = batching.Options(
+            shard_size=shard_size,
+            samples=samples,
+            method=method,
+            sample_seed=sample_seed,
+            record=record,
+        )
         raise typer.Exit(batching.run(list(overrides or []), options, resume=resume))
     raise typer.Exit(sweeping.run(task, list(overrides or []), resume=resume))
 
@@ -297,17 +314,25 @@ def tune(
         None,
         help="the metric value of a robot that diverged, collided or could not be "
         "built, in the metric's units [default: 1.0; -1.0 with --direction maximize]",
-    ),  # fmt: skip
+    ),
     resume: Optional[Path] = typer.Option(  # noqa: UP045
         None, help="continue the study of a tune run directory (same search space)"
     ),
 ) -> None:
     from . import tune as tuning  # noqa: PLC0415 (start-up: --help loads Typer only)
 
-    options = tuning.Options(search=tuple(search or ()), trials=trials, robots=robots,
-                             holdout=holdout, seed=seed, holdout_seed=holdout_seed,
-                             metric=metric, statistic=statistic, direction=direction,
-                             penalty=penalty)  # fmt: skip
+    options = tuning.Options(
+        search=tuple(search or ()),
+        trials=trials,
+        robots=robots,
+        holdout=holdout,
+        seed=seed,
+        holdout_seed=holdout_seed,
+        metric=metric,
+        statistic=statistic,
+        direction=direction,
+        penalty=penalty,
+    )
     raise typer.Exit(tuning.run(list(overrides or []), options, resume=resume))
 
 
@@ -340,8 +365,9 @@ def animate(
     except UsageError as exc:
         typer.echo(f"ackermann animate: {exc}", err=True)
         raise typer.Exit(2) from None
-    typer.echo(f"animation: {path} ({frames} frames at {fps:g} fps, "
-               f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
+    typer.echo(
+        f"animation: {path} ({frames} frames at {fps:g} fps, {time.perf_counter() - t0:.1f} s)"
+    )
 
 
 def main() -> None:

@@ -91,8 +91,10 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         overrides, flags, info_only = split_args(args)
         if flags or info_only:
             shown = " ".join(flags)
-            raise UsageError(f"{shown}: not taken by a batch sweep (to see one point's "
-                             f"configuration: ackermann simulate ... {shown})")  # fmt: skip
+            raise UsageError(
+                f"{shown}: not taken by a batch sweep (to see one point's "
+                f"configuration: ackermann simulate ... {shown})"
+            )
         check_results_root()
         if resume is not None:
             plan = read_plan(resume)
@@ -134,31 +136,53 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             f"{plan['options']['shard_size']} (checked in {planned:.1f} s) -> {sweep_dir}"
         )
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"] & (
-                plan["options"]["samples"] - 1):  # fmt: skip
-            print("sweep --batch: note: Sobol' indices converge best with --samples a power of "
-                  "2 (e.g. 512, 1024)", file=sys.stderr)  # fmt: skip
+            plan["options"]["samples"] - 1
+        ):
+            print(
+                "sweep --batch: note: Sobol' indices converge best with --samples a power of "
+                "2 (e.g. 512, 1024)",
+                file=sys.stderr,
+            )
     else:
         dirs = job_dirs_by_number(sweep_dir)
 
         left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
         points_left = sum(len(plan["shards"][k]["points"]) for k in left)
-        say(f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
+        say(
+            f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
             f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
-            f"-> {sweep_dir}")  # fmt: skip
+            f"-> {sweep_dir}"
+        )
     hydra_dir = hydra_path(sweep_dir.resolve(), "hydra.sweep.dir")
-    return launch(Launch(shard_task, SHARD_CONFIG, [f"shard=range(0,{n_shards})", *overrides],
-                         overrides, sweep_dir, hydra_dir, resume is not None, n_shards,
-                         "shards", n_points, "robots", lambda: shard_robots_done(sweep_dir)),
-                  aggregate, report)  # fmt: skip
+    return launch(
+        Launch(
+            shard_task,
+            SHARD_CONFIG,
+            [f"shard=range(0,{n_shards})", *overrides],
+            overrides,
+            sweep_dir,
+            hydra_dir,
+            resume is not None,
+            n_shards,
+            "shards",
+            n_points,
+            "robots",
+            lambda: shard_robots_done(sweep_dir),
+        ),
+        aggregate,
+        report,
+    )
 
 
 def _check_settings(settings: list[str]) -> None:
     """Hydra settings a batch sweep cannot take: its shard directories are its job numbers."""
     for o in settings:
         if override_key(o) in ("hydra.sweep.subdir", "hydra.job.chdir"):
-            raise UsageError(f"{o}: not taken by a batch sweep (its shards' directories are "
-                             "their job numbers, 0/ 1/ ..., and a shard reads the sweep's "
-                             "plan from there)")  # fmt: skip
+            raise UsageError(
+                f"{o}: not taken by a batch sweep (its shards' directories are "
+                "their job numbers, 0/ 1/ ..., and a shard reads the sweep's "
+                "plan from there)"
+            )
 
 
 def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -> list[str]:
@@ -166,9 +190,11 @@ def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -
     refused (the recorded points are re-run as planned)."""
     task = [g for g in given if not override_key(g).startswith("hydra")]
     if task:
-        raise UsageError(f"--resume {sweep_dir} runs the recorded points of its plan; besides "
-                         f"it, pass only Hydra settings such as hydra/launcher=joblib (got "
-                         f"{' '.join(task)})")  # fmt: skip
+        raise UsageError(
+            f"--resume {sweep_dir} runs the recorded points of its plan; besides "
+            f"it, pass only Hydra settings such as hydra/launcher=joblib (got "
+            f"{' '.join(task)})"
+        )
     if any(override_key(g) == "hydra.sweep.dir" for g in given):
         raise UsageError(f"--resume {sweep_dir}: the sweep directory is that one")
     replaced = {override_key(g) for g in given}
@@ -185,8 +211,11 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
         return 0
     account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
-    print(f"ackermann sweep: {len(rows) - len(failed)} of {len(rows)} points succeeded; "
-          f"failed: {account}{more}", file=sys.stderr)  # fmt: skip
+    print(
+        f"ackermann sweep: {len(rows) - len(failed)} of {len(rows)} points succeeded; "
+        f"failed: {account}{more}",
+        file=sys.stderr,
+    )
     return 1
 
 
@@ -212,11 +241,19 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             point = plan["points"][i]
             row: dict[str, Any] | None = by_point.get(str(i))
             if row is None:
-                row = {"job": str(i), "shard": str(k), **point["shown"], "status": "failed",
-                       "reason": why or f"shard {k} has no row for it"}  # fmt: skip
+                row = {
+                    "job": str(i),
+                    "shard": str(k),
+                    **point["shown"],
+                    "status": "failed",
+                    "reason": why or f"shard {k} has no row for it",
+                }
             for name in row:
-                if name not in metric_names and name not in swept and name not in (
-                        "job", "shard", "status", "reason", "dir"):  # fmt: skip
+                if (
+                    name not in metric_names
+                    and name not in swept
+                    and name not in ("job", "shard", "status", "reason", "dir")
+                ):
                     metric_names.append(name)
             row["job_seconds"] = seconds
             # a recorded point's files (<shard>/points/<point>/, wherever the sweep directory
@@ -226,16 +263,19 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             row["point"] = " ".join(f"{key}={point['shown'].get(key, '')}" for key in swept)
             rows.append(row)
     rows.sort(key=lambda r: int(r["job"]))
-    columns = late_last(["job", "shard", *swept, *metric_names, "status", "reason", "dir",
-                         "job_seconds"])  # fmt: skip
+    columns = late_last(
+        ["job", "shard", *swept, *metric_names, "status", "reason", "dir", "job_seconds"]
+    )
     try:
         write_csv(
             sweep_dir / "summary.csv", {c: [str(r.get(c, "")) for r in rows] for c in columns}
         )
     except OSError as exc:  # a full or read-only disk: the shards' own files are intact
-        raise UsageError(f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
-                         "shards' files are intact: `ackermann sweep --aggregate` rebuilds "
-                         "it)") from None  # fmt: skip
+        raise UsageError(
+            f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
+            "shards' files are intact: `ackermann sweep --aggregate` rebuilds "
+            "it)"
+        ) from None
     summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
     try:
         if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
@@ -243,13 +283,18 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                 sensitivity(sweep_dir, summary)
             except UsageError as exc:  # no SALib here: the summary and figures still come
                 print(f"ackermann sweep: note: no sensitivity.csv: {exc}", file=sys.stderr)
-        written = (figures.population_figures(sweep_dir, summary)
-                   if any(r["status"] == "ok" for r in rows) else [])  # fmt: skip
+        written = (
+            figures.population_figures(sweep_dir, summary)
+            if any(r["status"] == "ok" for r in rows)
+            else []
+        )
         # the figures of an earlier aggregation that this one did not draw
         figures.remove_stale_figures(sweep_dir, list(figures.POPULATION_STEMS), written)
     except OSError as exc:  # a full disk: the summary is written, the rest is not
-        raise UsageError(f"summary.csv is complete, but the figures and sensitivity are not: "
-                         f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
+        raise UsageError(
+            f"summary.csv is complete, but the figures and sensitivity are not: "
+            f"{disk_error(exc, exc.filename or sweep_dir)}"
+        ) from None
     return summary
 
 
@@ -268,9 +313,12 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
         if any(v is not None for v in values):
             metrics[metric] = values
     # the draw's seed seeds the bootstrap: the same sweep always gives the same half-widths
-    table = sensitivity_table([d["key"] for d in plan["sampled"]], metrics,
-                              int(plan["options"]["samples"]),
-                              int(plan["options"]["sample_seed"]))  # fmt: skip
+    table = sensitivity_table(
+        [d["key"] for d in plan["sampled"]],
+        metrics,
+        int(plan["options"]["samples"]),
+        int(plan["options"]["sample_seed"]),
+    )
     write_csv(sweep_dir / "sensitivity.csv", table)
     summary["sensitivity"] = table
     if any(math.isfinite(v) for v in table["ST"]):

@@ -88,15 +88,19 @@ def values_of(cfg: Config) -> dict[str, Any]:
         if k == "hydra":
             continue
         value = cfg[k]
-        out[str(k)] = (OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value)
-                       else value)  # fmt: skip
+        out[str(k)] = (
+            OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+        )
     return out
 
 
 def node(cfg: Config, key: str) -> dict[str, Any]:
     """The config group at ``key`` as a plain dict (interpolations resolved; a copy)."""
-    value = (dict(cfg[key]) if isinstance(cfg[key], dict) else cfg[key]) if isinstance(
-        cfg, dict) else OmegaConf.to_container(cfg[key], resolve=True)  # fmt: skip
+    value = (
+        (dict(cfg[key]) if isinstance(cfg[key], dict) else cfg[key])
+        if isinstance(cfg, dict)
+        else OmegaConf.to_container(cfg[key], resolve=True)
+    )
     if not isinstance(value, dict):
         raise UsageError(f"{key}: must be a config group, got {value!r}")
     return {str(k): v for k, v in value.items()}
@@ -183,8 +187,9 @@ IDENTIFIER_KEYS = (
 )
 
 
-def identifiers(cfg: Config, picked: dict[str, Any], overrides: list[str] | None = None
-                ) -> dict[str, Any]:  # fmt: skip
+def identifiers(
+    cfg: Config, picked: dict[str, Any], overrides: list[str] | None = None
+) -> dict[str, Any]:
     """Config identifiers written beside every metric (what produced this row): the options
     picked, then ``overrides`` (the run's own, as given; default the current Hydra run's) and
     ``config_hash`` (of the whole resolved config: equal hashes, equal configs)."""
@@ -251,15 +256,19 @@ def build_robot(cfg: Config, config: str) -> RobotSetup:
         packed = pack_parameters(setup.robot, setup.asymmetry, GroundParams())
         needed = automatic_substeps(packed, setup.plant.kind, setup.sim.dt)
         if needed > MAX_SUBSTEPS:
-            raise UsageError(f"robot: these parameters make the model too stiff to integrate: "
-                             f"{needed:.3g} RK4 sub-steps per sim.dt = {setup.sim.dt:g} s (at "
-                             f"most {MAX_SUBSTEPS}); a mass or inertia near zero?")  # fmt: skip
+            raise UsageError(
+                f"robot: these parameters make the model too stiff to integrate: "
+                f"{needed:.3g} RK4 sub-steps per sim.dt = {setup.sim.dt:g} s (at "
+                f"most {MAX_SUBSTEPS}); a mass or inertia near zero?"
+            )
     top = setup.robot.top_speed
     for key in ("max_speed", "start_speed"):
         value = getattr(setup.planner, key)
         if value > top:
-            raise UsageError(f"planner.{key} must be <= the robot's top speed at "
-                             f"robot.max_drive_voltage ({top:.4g} m/s); got {value:g}")  # fmt: skip
+            raise UsageError(
+                f"planner.{key} must be <= the robot's top speed at "
+                f"robot.max_drive_voltage ({top:.4g} m/s); got {value:g}"
+            )
     return setup
 
 
@@ -297,8 +306,9 @@ class SimulationSetup:
         return self.shared.sim
 
 
-def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | None = None
-                     ) -> SimulationSetup:  # fmt: skip
+def build_simulation(
+    cfg: Config, plan: bool = True, picked: dict[str, Any] | None = None
+) -> SimulationSetup:
     """Validate a composed ``simulate`` config (or its plain values) and build its core
     objects; ``plan=False`` leaves a closed loop's reference unplanned (None). ``picked``: the
     config-group choices (default: the current Hydra config's)."""
@@ -307,8 +317,11 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     shared = build_robot(cfg, "simulate")
     robot, sim = shared.robot, shared.sim
     ground = make(GroundParams, "", {"friction": cfg["friction"]})
-    if (isinstance(cfg["seed"], bool) or not isinstance(cfg["seed"], int)
-            or not 0 <= cfg["seed"] <= MAX_SEED):  # fmt: skip
+    if (
+        isinstance(cfg["seed"], bool)
+        or not isinstance(cfg["seed"], int)
+        or not 0 <= cfg["seed"] <= MAX_SEED
+    ):
         raise UsageError(f"seed must be an integer in [0, 2^63 - 1] (got {cfg['seed']!r})")
     seed = int(cfg["seed"])
     outputs = build_outputs(cfg)
@@ -319,52 +332,78 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     scenario_values = node(cfg, "scenario")
     kind = scenario_values.pop("kind", None)
     if kind not in SCENARIO_KINDS:
-        raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} "
-                         f"(got {kind!r})")  # fmt: skip
+        raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} (got {kind!r})")
     check_memory(sim, robots=2 if kind == "turn_test" else 1)
     predictor = make(PredictorSettings, "predictor", node(cfg, "predictor"))
-    estimator = make(EstimatorSettings, "estimator",
-                     node(cfg, "estimator") if "estimator" in cfg else {})  # fmt: skip
+    estimator = make(
+        EstimatorSettings, "estimator", node(cfg, "estimator") if "estimator" in cfg else {}
+    )
     if kind == "turn_test":
         if predictor.kind != "none":
-            raise UsageError(f"predictor={predictor.kind}: the dead-time predictor is part of the "
-                             "tracking law: use it with scenario=closed_loop (the turn test is "
-                             "open loop; predictor=none)")  # fmt: skip
+            raise UsageError(
+                f"predictor={predictor.kind}: the dead-time predictor is part of the "
+                "tracking law: use it with scenario=closed_loop (the turn test is "
+                "open loop; predictor=none)"
+            )
         residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
         if residual_on or cfg["compensation"]["kind"] != "none":
-            raise UsageError("residual=on and compensation=... correct the tracking law: "
-                             "use them with scenario=closed_loop (the turn test is open "
-                             "loop)")  # fmt: skip
+            raise UsageError(
+                "residual=on and compensation=... correct the tracking law: "
+                "use them with scenario=closed_loop (the turn test is open "
+                "loop)"
+            )
         if shared.sensors.active:
-            raise UsageError("sensors: measurement noise is what the tracking law reads: use "
-                             "it with scenario=closed_loop (the turn test is open loop; "
-                             "sensors=ideal)")  # fmt: skip
+            raise UsageError(
+                "sensors: measurement noise is what the tracking law reads: use "
+                "it with scenario=closed_loop (the turn test is open loop; "
+                "sensors=ideal)"
+            )
         if estimator.active:
-            raise UsageError("estimator: the state estimator feeds the tracking law: use it "
-                             "with scenario=closed_loop (the turn test is open loop; "
-                             "estimator=none)")  # fmt: skip
+            raise UsageError(
+                "estimator: the state estimator feeds the tracking law: use it "
+                "with scenario=closed_loop (the turn test is open loop; "
+                "estimator=none)"
+            )
         turn_test = _turn_test(scenario_values, shared)
-        plant = Plant.create(robot, shared.asymmetry, ground, kind=shared.plant.kind, dt=sim.dt,
-                             substeps=sim.substeps, surface=shared.surface, seed=seed)  # fmt: skip
-        return SimulationSetup(scenario_kind="turn_test", shared=shared, ground=ground,
-                               plant=plant, seed=seed, turn_test=turn_test,
-                               notes=_substep_notes(plant, sim), outputs=outputs)  # fmt: skip
+        plant = Plant.create(
+            robot,
+            shared.asymmetry,
+            ground,
+            kind=shared.plant.kind,
+            dt=sim.dt,
+            substeps=sim.substeps,
+            surface=shared.surface,
+            seed=seed,
+        )
+        return SimulationSetup(
+            scenario_kind="turn_test",
+            shared=shared,
+            ground=ground,
+            plant=plant,
+            seed=seed,
+            turn_test=turn_test,
+            notes=_substep_notes(plant, sim),
+            outputs=outputs,
+        )
     scenario = make(ClosedLoop, "scenario", scenario_values)
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(picked.get("obstacles", "map"))
     obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     compensation, network, trained_plant = build_compensation(cfg, robot, sim)
     if network is not None and shared.gains.model != "nominal":
-        raise UsageError("controller.model: the residual network predicts the residual of "
-                         "the nominal model; with residual=on use "
-                         "controller.model=nominal")  # fmt: skip
+        raise UsageError(
+            "controller.model: the residual network predicts the residual of "
+            "the nominal model; with residual=on use "
+            "controller.model=nominal"
+        )
     try:
         compensation.check_stable(shared.gains.kp, shared.gains.kd)
     except ParameterError as exc:
         raise UsageError(f"compensation.{exc}") from exc
 
-    def planning(m: ObstacleMap, planner: PlannerParams, s: SimSettings,
-                 traction: Traction | None) -> Reference | None:  # fmt: skip
+    def planning(
+        m: ObstacleMap, planner: PlannerParams, s: SimSettings, traction: Traction | None
+    ) -> Reference | None:
         return plan_reference(m, spec, planner, s, traction) if plan else None
 
     try:
@@ -378,23 +417,47 @@ def build_simulation(cfg: Config, plan: bool = True, picked: dict[str, Any] | No
     except ParameterError as exc:
         raise UsageError(str(exc)) from exc
     experiment = ClosedLoopExperiment.create(
-        obstacle_map, robot=robot, asymmetry=shared.asymmetry, ground=ground,
-        plant_kind=shared.plant.kind, sim=sim, surface=shared.surface, planner=shared.planner,
-        gains=shared.gains, scenario=scenario, compensation=compensation, network=network,
-        seed=seed, planning=planning, sensors=shared.sensors, predictor=predictor,
-        estimator=estimator)  # fmt: skip
+        obstacle_map,
+        robot=robot,
+        asymmetry=shared.asymmetry,
+        ground=ground,
+        plant_kind=shared.plant.kind,
+        sim=sim,
+        surface=shared.surface,
+        planner=shared.planner,
+        gains=shared.gains,
+        scenario=scenario,
+        compensation=compensation,
+        network=network,
+        seed=seed,
+        planning=planning,
+        sensors=shared.sensors,
+        predictor=predictor,
+        estimator=estimator,
+    )
     notes = _substep_notes(experiment.plant, sim)
     if estimator.active and not shared.sensors.active:
-        notes += ("estimator=kalman with sensors=ideal: the measurement is exact and the "
-                  "filter passes it through",)  # fmt: skip
+        notes += (
+            "estimator=kalman with sensors=ideal: the measurement is exact and the "
+            "filter passes it through",
+        )
     if network is not None:
         notes += (network_note(str(cfg["residual"]["path"])),)
     if trained_plant is not None and trained_plant != shared.plant.kind:
-        notes += (f"residual.path was trained on plant={trained_plant}; this run is "
-                  f"plant={shared.plant.kind}",)  # fmt: skip
-    return SimulationSetup(scenario_kind="closed_loop", shared=shared, ground=ground,
-                           plant=experiment.plant, seed=seed, experiment=experiment,
-                           notes=notes, outputs=outputs)  # fmt: skip
+        notes += (
+            f"residual.path was trained on plant={trained_plant}; this run is "
+            f"plant={shared.plant.kind}",
+        )
+    return SimulationSetup(
+        scenario_kind="closed_loop",
+        shared=shared,
+        ground=ground,
+        plant=experiment.plant,
+        seed=seed,
+        experiment=experiment,
+        notes=notes,
+        outputs=outputs,
+    )
 
 
 def build_outputs(cfg: Config) -> Outputs:
@@ -423,8 +486,9 @@ def _remembered(cache: dict[str, Any], key: str, make: Callable[[], V]) -> V:
     return found
 
 
-def _obstacle_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
-                  ) -> ObstacleMap:  # fmt: skip
+def _obstacle_map(
+    name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
+) -> ObstacleMap:
     """The checked obstacle map of a course, built once per process for the same content and
     keep-out distance."""
 
@@ -434,11 +498,13 @@ def _obstacle_map(name: str, spec: MapSpec, robot: RobotParams, planner: Planner
         except MapError as exc:
             raise UsageError(f"obstacles: {exc}") from exc
         except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
-            raise UsageError(f"obstacles: malformed map entry ({type(exc).__name__}: "
-                             f"{exc})") from exc  # fmt: skip
+            raise UsageError(
+                f"obstacles: malformed map entry ({type(exc).__name__}: {exc})"
+            ) from exc
 
-    key = json.dumps([name, dataclasses.asdict(spec), keep_out(robot, planner)],
-                     sort_keys=True, default=repr)  # fmt: skip
+    key = json.dumps(
+        [name, dataclasses.asdict(spec), keep_out(robot, planner)], sort_keys=True, default=repr
+    )
     return _remembered(_MAPS, key, make)
 
 
@@ -472,10 +538,12 @@ def check_memory(sim: SimSettings, robots: int = 1) -> None:
     memory = physical_memory()
     if need > 0.5 * memory:
         fits = 0.5 * memory / (robots * BYTES_PER_STEP)
-        raise UsageError(f"sim.duration / sim.dt = {steps:.3g} steps would need about "
-                         f"{need / 1e9:.0f} GB of memory (this machine has {memory / 1e9:.0f} GB; "
-                         f"at most {fits:.2g} steps fit): shorten sim.duration or raise "
-                         "sim.dt")  # fmt: skip
+        raise UsageError(
+            f"sim.duration / sim.dt = {steps:.3g} steps would need about "
+            f"{need / 1e9:.0f} GB of memory (this machine has {memory / 1e9:.0f} GB; "
+            f"at most {fits:.2g} steps fit): shorten sim.duration or raise "
+            "sim.dt"
+        )
 
 
 def kinematic_friction_note(setup: SimulationSetup) -> str:
@@ -483,11 +551,16 @@ def kinematic_friction_note(setup: SimulationSetup) -> str:
     turn test or without ``controller.traction_aware``; otherwise it sets the limits of the
     traction-aware reference and tracking law."""
     if setup.experiment is not None and setup.shared.gains.traction_aware:
-        return ("friction acts on plant=kinematic only through the traction-aware reference "
-                "and tracking law (controller.traction_aware keeps them within mu); the "
-                "no-slip plant itself never slides")  # fmt: skip
-    why = ("the open-loop turn test has no traction-aware reference or law"
-           if setup.experiment is None else "controller.traction_aware=false")  # fmt: skip
+        return (
+            "friction acts on plant=kinematic only through the traction-aware reference "
+            "and tracking law (controller.traction_aware keeps them within mu); the "
+            "no-slip plant itself never slides"
+        )
+    why = (
+        "the open-loop turn test has no traction-aware reference or law"
+        if setup.experiment is None
+        else "controller.traction_aware=false"
+    )
     return f"friction acts on plant=dynamic only here (the no-slip plant never slides; {why})"
 
 
@@ -518,13 +591,15 @@ def check_training_memory(data: DataSettings, planner: PlannerParams, dt: float)
     memory = physical_memory()
     if simulation + dataset > 0.5 * memory:
         courses = 0.5 * memory / (steps * (BYTES_PER_COURSE_STEP + BYTES_PER_SAMPLE))
-        raise UsageError(f"data.trajectories = {data.trajectories} courses of up to {steps:.3g} "
-                         f"steps and data.samples = {data.samples} would need about "
-                         f"{(simulation + dataset) / 1e9:.3g} GB of memory (simulation "
-                         f"{simulation / 1e9:.3g} GB, dataset {dataset / 1e9:.3g} GB; at most "
-                         f"{0.5 * memory / 1e9:.0f} GB, half of this machine's): lower "
-                         f"data.trajectories (about {max(int(courses), 0)} fit) or "
-                         "data.samples")  # fmt: skip
+        raise UsageError(
+            f"data.trajectories = {data.trajectories} courses of up to {steps:.3g} "
+            f"steps and data.samples = {data.samples} would need about "
+            f"{(simulation + dataset) / 1e9:.3g} GB of memory (simulation "
+            f"{simulation / 1e9:.3g} GB, dataset {dataset / 1e9:.3g} GB; at most "
+            f"{0.5 * memory / 1e9:.0f} GB, half of this machine's): lower "
+            f"data.trajectories (about {max(int(courses), 0)} fit) or "
+            "data.samples"
+        )
 
 
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
@@ -554,27 +629,42 @@ def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:
 _REFERENCES: dict[str, Reference | UsageError] = {}
 
 
-def plan_reference(obstacle_map: ObstacleMap, spec: MapSpec, planner: PlannerParams,
-                   sim: SimSettings, traction: Traction | None = None) -> Reference:  # fmt: skip
+def plan_reference(
+    obstacle_map: ObstacleMap,
+    spec: MapSpec,
+    planner: PlannerParams,
+    sim: SimSettings,
+    traction: Traction | None = None,
+) -> Reference:
     """The course's planned reference (planned once per process for the same map, planner,
     timing and traction; a planning failure is remembered too)."""
 
     def make() -> Reference:
         try:
-            return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
-                                  traction=traction)  # fmt: skip
+            return make_reference(
+                obstacle_map, planner, dt=sim.dt, duration=sim.duration, traction=traction
+            )
         except MapError as exc:
             raise UsageError(f"obstacles: {exc}") from exc
 
-    key = json.dumps([dataclasses.asdict(spec), repr(planner), sim.dt, sim.duration,
-                      # what of mu the reference depends on: the limits it sets
-                      None if traction is None else traction.limits(planner)],
-                     sort_keys=True, default=str)  # fmt: skip
+    key = json.dumps(
+        [
+            dataclasses.asdict(spec),
+            repr(planner),
+            sim.dt,
+            sim.duration,
+            # what of mu the reference depends on: the limits it sets
+            None if traction is None else traction.limits(planner),
+        ],
+        sort_keys=True,
+        default=str,
+    )
     return _remembered(_REFERENCES, key, make)
 
 
-def build_compensation(cfg: Config, robot: RobotParams, sim: SimSettings
-                       ) -> tuple[Compensation, Network | None, str | None]:  # fmt: skip
+def build_compensation(
+    cfg: Config, robot: RobotParams, sim: SimSettings
+) -> tuple[Compensation, Network | None, str | None]:
     """The run's Compensation (compensation group + residual group), network, and the plant
     the network was trained on, checked."""
     res = node(cfg, "residual")
@@ -582,9 +672,11 @@ def build_compensation(cfg: Config, robot: RobotParams, sim: SimSettings
     residual = make(ResidualSettings, "residual", res)
     settings = make(CompensationSettings, "compensation", node(cfg, "compensation"))
     if enabled and settings.source != "none":
-        raise UsageError(f"residual=on and compensation={settings.kind} both correct with a "
-                         "residual estimate; pick one (compensation=none or integral "
-                         "go with residual=on)")  # fmt: skip
+        raise UsageError(
+            f"residual=on and compensation={settings.kind} both correct with a "
+            "residual estimate; pick one (compensation=none or integral "
+            "go with residual=on)"
+        )
     network, trained_plant = load_network(path, robot, sim.dt) if enabled else (None, None)
     return Compensation.from_settings(settings, residual, network=enabled), network, trained_plant
 
@@ -612,18 +704,24 @@ def load_network(path: str, robot: RobotParams, dt: float) -> tuple[Network, str
     network, meta = loaded
     trained_dt = meta.get("dt")
     if trained_dt is None or abs(float(trained_dt) - dt) > 1e-12:
-        raise UsageError(f"residual.path: {path} was trained at sim.dt = {trained_dt}; this run "
-                         f"has sim.dt = {dt:g} (the residual is per control period)")  # fmt: skip
+        raise UsageError(
+            f"residual.path: {path} was trained at sim.dt = {trained_dt}; this run "
+            f"has sim.dt = {dt:g} (the residual is per control period)"
+        )
     trained_robot = meta.get("robot") or {}
     for f in dataclasses.fields(robot):
         mine, theirs = getattr(robot, f.name), trained_robot.get(f.name, "missing")
         same = mine == theirs or (
-            isinstance(mine, (int, float)) and isinstance(theirs, (int, float))
-            and math.isclose(float(mine), float(theirs), rel_tol=1e-9, abs_tol=1e-12))  # fmt: skip
+            isinstance(mine, (int, float))
+            and isinstance(theirs, (int, float))
+            and math.isclose(float(mine), float(theirs), rel_tol=1e-9, abs_tol=1e-12)
+        )
         if not same:
-            raise UsageError(f"residual.path: {path} was trained for another robot "
-                             f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
-                             "this robot with `ackermann train-residual`")  # fmt: skip
+            raise UsageError(
+                f"residual.path: {path} was trained for another robot "
+                f"(robot.{f.name} = {theirs}, this run has {mine}); train one for "
+                "this robot with `ackermann train-residual`"
+            )
     plant = meta.get("plant")
     return network, None if plant is None else str(plant)
 
@@ -638,8 +736,14 @@ def network_note(path: str) -> str:
     quality = f", test R^2 {float(r2):.3f}" if isinstance(r2, (int, float)) else ""
     p = Path(path)
     kept = sorted(p.parent.glob(f"{p.stem}.*{p.suffix}"))
-    earlier = (f"; {len(kept)} earlier version{'s' if len(kept) != 1 else ''} kept beside it "
-               f"(residual.path=... picks one)") if kept else ""  # fmt: skip
+    earlier = (
+        (
+            f"; {len(kept)} earlier version{'s' if len(kept) != 1 else ''} kept beside it "
+            f"(residual.path=... picks one)"
+        )
+        if kept
+        else ""
+    )
     return f"residual network {path} (trained {when}{quality}){earlier}"
 
 
@@ -681,12 +785,17 @@ TRAIN_EXTRA = (
 
 def require_training_libraries() -> None:
     """UsageError (one line) if PyTorch or ONNX, which only training needs, is not installed."""
-    missing = [name for name, module in (("PyTorch", "torch"), ("ONNX", "onnx"))
-               if importlib.util.find_spec(module) is None]  # fmt: skip
+    missing = [
+        name
+        for name, module in (("PyTorch", "torch"), ("ONNX", "onnx"))
+        if importlib.util.find_spec(module) is None
+    ]
     if missing:
-        raise UsageError(f"training needs {' and '.join(missing)}, which the base install leaves "
-                         f"out: {TRAIN_EXTRA}; README, Installing: PyTorch's CPU-only "
-                         "build")  # fmt: skip
+        raise UsageError(
+            f"training needs {' and '.join(missing)}, which the base install leaves "
+            f"out: {TRAIN_EXTRA}; README, Installing: PyTorch's CPU-only "
+            "build"
+        )
 
 
 def build_training(cfg: DictConfig) -> TrainingSetup:
@@ -694,26 +803,34 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     require_training_libraries()
     shared = build_robot(cfg, "train_residual")
     if shared.gains.model != "nominal":
-        raise UsageError(f"controller.model: the network learns the residual of the nominal "
-                         f"model, so training needs controller.model=nominal (got "
-                         f"{shared.gains.model})")  # fmt: skip
+        raise UsageError(
+            f"controller.model: the network learns the residual of the nominal "
+            f"model, so training needs controller.model=nominal (got "
+            f"{shared.gains.model})"
+        )
     data = node(cfg, "data")
     data_path, cache = data.pop("path"), bool(flag("data.cache", data.pop("cache")))
     data["frictions"] = tuple(float(v) for v in data["frictions"])
     data_settings = make(DataSettings, "data", data)
     if data_settings.max_speed > shared.robot.top_speed:
-        raise UsageError(f"data.max_speed must be <= the robot's top speed at "
-                         f"robot.max_drive_voltage ({shared.robot.top_speed:.4g} m/s); got "
-                         f"{data_settings.max_speed:g}")  # fmt: skip
+        raise UsageError(
+            f"data.max_speed must be <= the robot's top speed at "
+            f"robot.max_drive_voltage ({shared.robot.top_speed:.4g} m/s); got "
+            f"{data_settings.max_speed:g}"
+        )
     if data_path is not None and not Path(data_path).is_file():
         raise UsageError(f"data.path: {data_path}: no such dataset file")
     if data_path is None:  # it simulates
         check_training_memory(data_settings, shared.planner, shared.sim.dt)
-    spec = OmegaConf.to_container(cfg.features, resolve=True) if OmegaConf.is_config(
-        cfg.features) else cfg.features  # fmt: skip
+    spec = (
+        OmegaConf.to_container(cfg.features, resolve=True)
+        if OmegaConf.is_config(cfg.features)
+        else cfg.features
+    )
     if not isinstance(spec, (str, list)):
-        raise UsageError(f"features: must be paper, extended, adaptive or a list of names (got "
-                         f"{spec!r})")  # fmt: skip
+        raise UsageError(
+            f"features: must be paper, extended, adaptive or a list of names (got {spec!r})"
+        )
     try:
         features = feature_names(spec)
     except ValueError as exc:
@@ -722,12 +839,24 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
     net["hidden"] = tuple(int(h) for h in net["hidden"])
     output = cfg.output
     if output is not None and Path(str(output)).is_dir():
-        raise UsageError(f"output: {output} is a directory; give a file path for the network "
-                         "(e.g. output=results/residual/mine.pt)")  # fmt: skip
+        raise UsageError(
+            f"output: {output} is a directory; give a file path for the network "
+            "(e.g. output=results/residual/mine.pt)"
+        )
     return TrainingSetup(
-        robot=shared.robot, asymmetry=shared.asymmetry, plant_kind=shared.plant.kind,
-        dt=shared.sim.dt, surface=shared.surface, planner=shared.planner, gains=shared.gains,
-        data=data_settings, data_path=data_path, cache=cache, features=features,
+        robot=shared.robot,
+        asymmetry=shared.asymmetry,
+        plant_kind=shared.plant.kind,
+        dt=shared.sim.dt,
+        surface=shared.surface,
+        planner=shared.planner,
+        gains=shared.gains,
+        data=data_settings,
+        data_path=data_path,
+        cache=cache,
+        features=features,
         network=make(NetworkSettings, "network", net),
         train=make(TrainSettings, "train", node(cfg, "train")),
-        output=None if output is None else str(output), sensors=shared.sensors)  # fmt: skip
+        output=None if output is None else str(output),
+        sensors=shared.sensors,
+    )

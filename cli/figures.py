@@ -76,8 +76,7 @@ def ground_words(ids: dict[str, Any]) -> str:
     return ground
 
 
-def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: float = 0.0
-                     ) -> Any:  # fmt: skip
+def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: float = 0.0) -> Any:
     """Paths of the left and right turns, steering angle and speed over time; with a steering
     misalignment [rad], the wheels' angle δ + misalignment too (what the turn follows)."""
     plt = _pyplot()
@@ -97,16 +96,23 @@ def turn_test_figure(result: TurnTestResult, ids: dict[str, Any], misalignment: 
         )
         ax_delta.plot(traj.t, np.degrees(traj.state("delta")[:, b]), color=COLORS[d], label=d)
         if misalignment:
-            ax_delta.plot(traj.t, np.degrees(traj.state("delta")[:, b] + misalignment), "--",
-                          color=COLORS[d], lw=0.9, label=f"{d}: δ + misalignment")  # fmt: skip
+            ax_delta.plot(
+                traj.t,
+                np.degrees(traj.state("delta")[:, b] + misalignment),
+                "--",
+                color=COLORS[d],
+                lw=0.9,
+                label=f"{d}: δ + misalignment",
+            )
         ax_speed.plot(traj.t, traj.state("v_x")[:, b], color=COLORS[d], label=d)
     ax_path.plot([traj.state("x")[0, 0]], [traj.state("y")[0, 0]], "ko", ms=4, label="start")
     ax_path.set_aspect("equal", adjustable="datalim")
     ax_path.set_xlabel("x [m]")
     ax_path.set_ylabel("y [m]")
     ax_path.set_title(f"Paths ($|R_L - R_R|\\,/\\,R$ = {result.radius_asymmetry:.3g})", fontsize=9)
-    ax_path.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False,
-                   fontsize=7)  # below the circles, never on them  # fmt: skip
+    ax_path.legend(
+        loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False, fontsize=7
+    )  # below the circles, never on them
     ax_delta.set_ylabel("steering angle δ [deg]")
     ax_delta.legend(loc="best", fontsize=6)
     ax_speed.set_ylabel("speed $V_x$ [m/s]")
@@ -131,8 +137,9 @@ def _thin(n: int) -> slice:
 def _obstacles(ax: Any, obstacle_map: ObstacleMap) -> None:
     if obstacle_map.bounds is not None:
         x0, y0, x1, y1 = obstacle_map.bounds
-        ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="0.35", lw=1.5,
-                label="arena walls")  # fmt: skip
+        ax.plot(
+            [x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="0.35", lw=1.5, label="arena walls"
+        )
     for ob in obstacle_map.obstacles:
         outline = ob.outline
         ax.fill(outline[:, 0], outline[:, 1], color="0.75", ec="0.35", lw=0.8, zorder=1)
@@ -144,16 +151,28 @@ def _trajectory(ax: Any, result: ClosedLoopResult, ids: dict[str, Any]) -> None:
     k = _thin(len(run.t))
     _obstacles(ax, result.obstacle_map)
     # over the path: visible where the robot tracks it
-    ax.plot(result.references[k, 0, 0], result.references[k, 0, 1], "--", color="0.1", lw=0.9,
-            label="reference", zorder=4)  # fmt: skip
+    ax.plot(
+        result.references[k, 0, 0],
+        result.references[k, 0, 1],
+        "--",
+        color="0.1",
+        lw=0.9,
+        label="reference",
+        zorder=4,
+    )
     x, y = run.state("x")[k, 0], run.state("y")[k, 0]
     legs = result.legs[k]
     for leg, color in (("outbound", "#1f77b4"), ("return", "#ff7f0e"), ("home", "#2ca02c")):
         mask = legs == leg
         moved = float(np.hypot(np.ptp(x[mask]), np.ptp(y[mask]))) if mask.any() else 0.0
         if moved > 0.01:  # a leg the robot stands still in draws nothing: no legend entry
-            ax.plot(np.where(mask, x, np.nan), np.where(mask, y, np.nan), color=color, lw=1.4,
-                    label=f"robot (CG), {leg}")  # fmt: skip
+            ax.plot(
+                np.where(mask, x, np.nan),
+                np.where(mask, y, np.nan),
+                color=color,
+                lw=1.4,
+                label=f"robot (CG), {leg}",
+            )
     s, g = result.obstacle_map.start, result.obstacle_map.goal
     ax.plot(*s, "o", color="#2ca02c", ms=7, label="start / home", zorder=6)
     ax.plot(*g, "*", color="#d62728", ms=11, label="goal", zorder=6)
@@ -171,8 +190,11 @@ def _error(ax: Any, result: ClosedLoopResult) -> None:
     ax.axvline(result.reference.goal_time, color="#d62728", ls=":", lw=1, label="at goal")
     ax.axvline(result.reference.arrival_time, color="#2ca02c", ls=":", lw=1, label="home")
     m = result.metrics
-    ax.set_title(f"(b) Tracking error: RMS {m['rms_error'] * 100:.2f} cm, "
-                 f"steady {m['rms_error_steady'] * 100:.2f} cm", fontsize=9)  # fmt: skip
+    ax.set_title(
+        f"(b) Tracking error: RMS {m['rms_error'] * 100:.2f} cm, "
+        f"steady {m['rms_error_steady'] * 100:.2f} cm",
+        fontsize=9,
+    )
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("error [cm]")
     ax.legend(loc="upper right")
@@ -183,10 +205,12 @@ def _reference_panels(axes: Any, result: ClosedLoopResult) -> None:
     t = result.run.t[k]
     ref = result.references[k, 0]
     # (symbol [unit], words, column of the reference)
-    labels = [("$\\dot{x}_{ref}$ [m/s]", "reference velocity, x", 2),
-              ("$\\dot{y}_{ref}$ [m/s]", "reference velocity, y", 3),
-              ("$\\ddot{x}_{ref}$ [m/s²]", "reference acceleration, x", 4),
-              ("$\\ddot{y}_{ref}$ [m/s²]", "reference acceleration, y", 5)]  # fmt: skip
+    labels = [
+        ("$\\dot{x}_{ref}$ [m/s]", "reference velocity, x", 2),
+        ("$\\dot{y}_{ref}$ [m/s]", "reference velocity, y", 3),
+        ("$\\ddot{x}_{ref}$ [m/s²]", "reference acceleration, x", 4),
+        ("$\\ddot{y}_{ref}$ [m/s²]", "reference acceleration, y", 5),
+    ]
     for ax, (label, words, j) in zip(axes.ravel(), labels, strict=True):
         ax.plot(t, ref[:, j], color="#9467bd", lw=1.0, label=words)
         ax.set_ylabel(label)
@@ -208,8 +232,9 @@ def _positions(ax: Any, result: ClosedLoopResult) -> None:
     ax.legend(loc="upper right")
 
 
-def closed_loop_figures(result: ClosedLoopResult, ids: dict[str, Any]
-                        ) -> tuple[Any, dict[str, list]]:  # fmt: skip
+def closed_loop_figures(
+    result: ClosedLoopResult, ids: dict[str, Any]
+) -> tuple[Any, dict[str, list]]:
     """The paper's Fig. 10/11 as one composite, and the axes of each panel (a)-(d)."""
     plt = _pyplot()
     title = f"plant={ids['plant']}, asymmetry={ids['asymmetry']}, {ground_words(ids)}"
@@ -219,15 +244,23 @@ def closed_loop_figures(result: ClosedLoopResult, ids: dict[str, Any]
     _trajectory(ax_a, result, ids)
     ax_b = fig.add_subplot(grid[0, 2:])
     _error(ax_b, result)
-    axes = np.array([[fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])],
-                     [fig.add_subplot(grid[2, 0]), fig.add_subplot(grid[2, 1])]])  # fmt: skip
+    axes = np.array(
+        [
+            [fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])],
+            [fig.add_subplot(grid[2, 0]), fig.add_subplot(grid[2, 1])],
+        ]
+    )
     _reference_panels(axes, result)
     axes[0, 0].set_title("(c) Reference velocity and acceleration", fontsize=9, loc="left")
     ax_d = fig.add_subplot(grid[1:, 2:])
     _positions(ax_d, result)
     fig.suptitle(f"Closed loop on '{ids['map']}': {title}", fontsize=11)
-    panels = {"fig_a_trajectory": [ax_a], "fig_b_error": [ax_b],
-              "fig_c_reference": list(axes.ravel()), "fig_d_positions": [ax_d]}  # fmt: skip
+    panels = {
+        "fig_a_trajectory": [ax_a],
+        "fig_b_error": [ax_b],
+        "fig_c_reference": list(axes.ravel()),
+        "fig_d_positions": [ax_d],
+    }
     return fig, panels
 
 
@@ -265,9 +298,16 @@ def save_with_panels(fig: Any, stem: Path, panels: dict[str, list]) -> list[Path
     return [*paths, png, svg]
 
 
-SWEEP_METRICS = ("rms_error", "rms_error_steady", "max_error", "a_lat_oscillation",
-                 "min_clearance", "turn_radius_asymmetry",
-                 "validation_loss", "r2_mean")  # fmt: skip
+SWEEP_METRICS = (
+    "rms_error",
+    "rms_error_steady",
+    "max_error",
+    "a_lat_oscillation",
+    "min_clearance",
+    "turn_radius_asymmetry",
+    "validation_loss",
+    "r2_mean",
+)
 # a CSV column as a reader reads it: (words, unit); figures never show a raw column name
 METRIC_LABELS = {
     "rms_error": ("RMS tracking error", "m"),
@@ -310,8 +350,7 @@ def _read_columns(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     with path.open() as fh:
         header = next(csv.reader(fh))
     columns = [header.index(n) for n in names]
-    data = np.loadtxt(path, delimiter=",", quotechar='"', skiprows=1, usecols=columns,
-                      ndmin=2)  # fmt: skip
+    data = np.loadtxt(path, delimiter=",", quotechar='"', skiprows=1, usecols=columns, ndmin=2)
     return {n: data[:, i] for i, n in enumerate(names)}
 
 
@@ -389,9 +428,17 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
     fig = plt.figure(figsize=(width, height))
     # A fixed layout (margins in inches): its axes and labels are the same for any sweep, and
     # it draws in half the time of constrained layout (text extents solved twice per file).
-    grid = fig.add_gridspec(max(len(mus), 2), 2, width_ratios=[1.6, 1.0], wspace=0.22,
-                            hspace=0.42, left=0.75 / width, right=1 - 0.15 / width,
-                            bottom=0.55 / height, top=1 - 0.62 / height)  # fmt: skip
+    grid = fig.add_gridspec(
+        max(len(mus), 2),
+        2,
+        width_ratios=[1.6, 1.0],
+        wspace=0.22,
+        hspace=0.42,
+        left=0.75 / width,
+        right=1 - 0.15 / width,
+        bottom=0.55 / height,
+        top=1 - 0.62 / height,
+    )
     # a colour per combination of the other keys; seeds are replicates in that colour (the
     # summary panels show their mean): a legend entry per series, never one per seed
     series_keys = [o for o in others if o != "seed"]
@@ -404,8 +451,7 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
     color = {name: f"C{n % 10}" for n, name in enumerate(names)}
     first = None
     for i, mu in enumerate(mus):
-        ax = fig.add_subplot(grid[i, 0] if len(mus) > 1 else grid[:, 0], sharex=first,
-                             sharey=first)  # fmt: skip
+        ax = fig.add_subplot(grid[i, 0] if len(mus) > 1 else grid[:, 0], sharex=first, sharey=first)
         first = first or ax
         labelled: set[str] = set()
         for r in (r for r in rows if float(r["friction"]) == mu):
@@ -414,14 +460,21 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
             name = series(r)
             label = "_nolegend_" if name in labelled or not name else name
             labelled.add(name)
-            ax.plot(ts["t"][k], ts["a_lat"][k], lw=0.8, color=color[name], label=label,
-                    alpha=0.6 if seeds > 1 else 1.0)  # fmt: skip
+            ax.plot(
+                ts["t"][k],
+                ts["a_lat"][k],
+                lw=0.8,
+                color=color[name],
+                label=label,
+                alpha=0.6 if seeds > 1 else 1.0,
+            )
         ax.set_ylabel("$a_{lat}$ [m/s²]")
         # y given: a fixed title height (no tick labels or offsets above these axes), which
         # spares matplotlib's search for them, half of this figure's draw
         name = surface_name(mu) if table5 else "custom"
-        ax.set_title(f"μ = {mu:g}" + (f": {name}" if name != "custom" else ""), fontsize=8,
-                     loc="left", y=1.0)  # fmt: skip
+        ax.set_title(
+            f"μ = {mu:g}" + (f": {name}" if name != "custom" else ""), fontsize=8, loc="left", y=1.0
+        )
         if i < len(mus) - 1:
             ax.tick_params(labelbottom=False)  # one time axis, at the bottom
         if i == 0 and series_keys:  # the colours, once
@@ -439,17 +492,23 @@ def fig12(rows: list[dict], swept: list[str], failed: list[dict] | None = None) 
         for r in (r for r in rows if series(r) == name):
             at.setdefault(float(r["friction"]), []).append(r)
         mu_values = sorted(at)
-        for ax_sum, panel, scale in ((ax_err, (("rms_error", "o-"), ("rms_error_steady", "s--")),
-                                      100.0),
-                                     (ax_lat, (("a_lat_oscillation", "o-"),
-                                               ("a_lat_rms", "s--")), 1.0)):  # fmt: skip
+        for ax_sum, panel, scale in (
+            (ax_err, (("rms_error", "o-"), ("rms_error_steady", "s--")), 100.0),
+            (ax_lat, (("a_lat_oscillation", "o-"), ("a_lat_rms", "s--")), 1.0),
+        ):
             for metric, style in panel:
                 if metric in rows[0]:
-                    y = [scale * float(np.mean([float(r[metric]) for r in at[m]]))
-                         for m in mu_values]  # fmt: skip
-                    ax_sum.plot(mu_values, y, style, color=color[name], ms=4,
-                                label=f"{metric_words(metric)}{mean}" if n == 0
-                                else "_nolegend_")  # fmt: skip
+                    y = [
+                        scale * float(np.mean([float(r[metric]) for r in at[m]])) for m in mu_values
+                    ]
+                    ax_sum.plot(
+                        mu_values,
+                        y,
+                        style,
+                        color=color[name],
+                        ms=4,
+                        label=f"{metric_words(metric)}{mean}" if n == 0 else "_nolegend_",
+                    )
     marks = [m for m in (as_number(r.get("friction")) for r in failed or []) if m is not None]
     for n, mu in enumerate(marks):  # a failed run has no metrics: its μ is marked
         for ax_sum in (ax_err, ax_lat):
@@ -482,8 +541,11 @@ def plain_decimal_axis(ax: Any) -> None:
     )
 
     # the data's lines (not the failed runs' marks, drawn across the axes)
-    data = [np.asarray(line.get_ydata(), float) for line in ax.get_lines()
-            if line.get_transform() == ax.transData]  # fmt: skip
+    data = [
+        np.asarray(line.get_ydata(), float)
+        for line in ax.get_lines()
+        if line.get_transform() == ax.transData
+    ]
     values = np.concatenate(data) if data else np.array([])
     values = values[np.isfinite(values) & (values > 0)]
     if values.size == 0 or values.max() < 5 * values.min():
@@ -508,13 +570,15 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
     others = [k for k in swept if k != key]
     replicates = "seed" in others
     series_keys = [k for k in others if k != "seed"]
-    labels = sorted({r[key] for r in rows}, key=lambda v: (as_number(v) is None,
-                                                          as_number(v) or 0.0, v))  # fmt: skip
+    labels = sorted(
+        {r[key] for r in rows}, key=lambda v: (as_number(v) is None, as_number(v) or 0.0, v)
+    )
     numeric = all(as_number(v) is not None for v in labels)
     ncols = min(len(metrics), 4)
     nrows = -(-len(metrics) // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 2.6 * nrows + 0.6),
-                             layout="constrained", squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        nrows, ncols, figsize=(3.0 * ncols, 2.6 * nrows + 0.6), layout="constrained", squeeze=False
+    )
     for ax in axes.flat[len(metrics) :]:
         ax.set_visible(False)
     groups: dict[str, list[dict]] = {}
@@ -536,13 +600,23 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             seeds = max((len(at[v]) for v in keys), default=1)
             label = name or metric_words(metric)
             if replicates and seeds > 1:
-                ax.fill_between(x, [min(at[v]) for v in keys], [max(at[v]) for v in keys],
-                                color=color, alpha=0.2, lw=0)  # fmt: skip
-                label = f"{name} (mean of {seeds} seeds, range shaded)" if name else (
-                    f"mean of {seeds} seeds, range shaded")  # fmt: skip
+                ax.fill_between(
+                    x,
+                    [min(at[v]) for v in keys],
+                    [max(at[v]) for v in keys],
+                    color=color,
+                    alpha=0.2,
+                    lw=0,
+                )
+                label = (
+                    f"{name} (mean of {seeds} seeds, range shaded)"
+                    if name
+                    else (f"mean of {seeds} seeds, range shaded")
+                )
             # categories are not a scale: markers only, no line joining them
-            (h,) = ax.plot(x, mean, "o-" if numeric else "o", color=color, ms=3 if numeric
-                           else 5, label=label)  # fmt: skip
+            (h,) = ax.plot(
+                x, mean, "o-" if numeric else "o", color=color, ms=3 if numeric else 5, label=label
+            )
             handles.append(h)
         ax.set_xlabel(key_label(key))
         ax.set_ylabel(metric_label(metric), fontsize=8)
@@ -550,15 +624,25 @@ def sweep_metric_figure(rows: list[dict], swept: list[str], key: str) -> Any:
             ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=7)
     if len(handles) > 1 or replicates:
         shown = handles[:12]
-        fig.legend(shown, [h.get_label() for h in shown], loc="outside lower center",
-                   ncol=min(3, len(shown)), fontsize=7, frameon=False)  # fmt: skip
+        fig.legend(
+            shown,
+            [h.get_label() for h in shown],
+            loc="outside lower center",
+            ncol=min(3, len(shown)),
+            fontsize=7,
+            frameon=False,
+        )
     fig.suptitle(f"Sweep over {key}", fontsize=10)
     return fig
 
 
 # per-period residuals are small: shown in µm, mm, mrad, mm/s
-_RESIDUAL_AXES = {"d_long": ("longitudinal", "µm", 1e6), "d_lat": ("lateral", "mm", 1e3),
-                  "d_psi": ("heading", "mrad", 1e3), "d_vx": ("speed", "mm/s", 1e3)}  # fmt: skip
+_RESIDUAL_AXES = {
+    "d_long": ("longitudinal", "µm", 1e6),
+    "d_lat": ("lateral", "mm", 1e3),
+    "d_psi": ("heading", "mrad", 1e3),
+    "d_vx": ("speed", "mm/s", 1e3),
+}
 
 
 def training_figure(result: TrainResult, features: tuple[str, ...], choices: dict[str, Any]) -> Any:
@@ -583,8 +667,15 @@ def training_figure(result: TrainResult, features: tuple[str, ...], choices: dic
         label, unit, scale = _RESIDUAL_AXES[name]
         y = result.test_targets[thin, i] * scale
         p = result.test_predictions[thin, i] * scale
-        ax.scatter(y, p, s=2, alpha=0.3, color="#1f77b4", rasterized=True,
-                   label=f"R² {m[f'r2_{name}']:.3f}\nnMSE {m[f'nmse_{name}']:.3f}")  # fmt: skip
+        ax.scatter(
+            y,
+            p,
+            s=2,
+            alpha=0.3,
+            color="#1f77b4",
+            rasterized=True,
+            label=f"R² {m[f'r2_{name}']:.3f}\nnMSE {m[f'nmse_{name}']:.3f}",
+        )
         lo, hi = float(min(y.min(), p.min())), float(max(y.max(), p.max()))
         ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8, ls="--")
         ax.set_xlabel(f"actual [{unit}]")
@@ -592,18 +683,21 @@ def training_figure(result: TrainResult, features: tuple[str, ...], choices: dic
         ax.set_title(f"({'bcde'[i]}) {label} residual", loc="left", fontsize=9)
         ax.legend(loc="upper left", handlelength=0, handletextpad=0, markerscale=0)
     set_name = f"{feature_set_name(features) or 'custom'} ({len(features)})"
-    fig.suptitle(f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
-                 f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
-                 f"(mean of 4)", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"Residual network, {set_name} features, plant={choices.get('plant', '?')} "
+        f"asymmetry={choices.get('asymmetry', '?')}: test R² {m['r2_mean']:.3f} "
+        f"(mean of 4)",
+        fontsize=9,
+    )
     return fig
 
 
 # --- populations (``ackermann sweep --batch``) ----------------------------------------------
 
-POPULATION_METRICS = {"closed_loop": ("rms_error_steady", "max_error", "min_clearance",
-                                      "a_lat_oscillation"),
-                      "turn_test": ("turn_radius_left", "turn_radius_right",
-                                    "turn_radius_asymmetry")}  # fmt: skip
+POPULATION_METRICS = {
+    "closed_loop": ("rms_error_steady", "max_error", "min_clearance", "a_lat_oscillation"),
+    "turn_test": ("turn_radius_left", "turn_radius_right", "turn_radius_asymmetry"),
+}
 MAX_SERIES = 10  # groups drawn with a legend entry each; the rest together as "other groups"
 
 
@@ -612,14 +706,19 @@ def _population_groups(summary: dict[str, Any]) -> tuple[list[str], list[int]]:
     row's group index."""
     plan = summary["plan"]
     swept = set(summary["swept"])
-    labels = [" ".join(o.lstrip("+") for o in g["structural"]
-                       if o.split("=", 1)[0].lstrip("+") in swept) or "all points"
-              for g in plan["groups"]]  # fmt: skip
+    labels = [
+        " ".join(o.lstrip("+") for o in g["structural"] if o.split("=", 1)[0].lstrip("+") in swept)
+        or "all points"
+        for g in plan["groups"]
+    ]
     if len(set(labels)) < len(labels):  # groups split by the dead time alone
-        labels = [f"{label} (dead-time line {g['delay_steps']} samples)"
-                  for label, g in zip(labels, plan["groups"], strict=True)]  # fmt: skip
-    index = [int(plan["points"][int(r["job"])]["group"]) for r in summary["rows"]
-             if r["status"] == "ok"]  # fmt: skip
+        labels = [
+            f"{label} (dead-time line {g['delay_steps']} samples)"
+            for label, g in zip(labels, plan["groups"], strict=True)
+        ]
+    index = [
+        int(plan["points"][int(r["job"])]["group"]) for r in summary["rows"] if r["status"] == "ok"
+    ]
     return labels, index
 
 
@@ -627,8 +726,11 @@ def _metric_values(rows: list[dict], metric: str) -> np.ndarray:
     out = []
     for r in rows:
         v = r.get(metric, "")
-        out.append(float(v == "True") if v in ("True", "False") else (as_number(v) if
-                   as_number(v) is not None else np.nan))  # fmt: skip
+        out.append(
+            float(v == "True")
+            if v in ("True", "False")
+            else (as_number(v) if as_number(v) is not None else np.nan)
+        )
     return np.asarray(out, dtype=float)
 
 
@@ -640,12 +742,24 @@ def key_label(key: str) -> str:
     """A swept key as an axis label, e.g. ``asymmetry.steer_misalignment_deg`` -> "steer
     misalignment [deg]", with its unit where the key's name gives it."""
     name = key.rsplit(".", 1)[-1]
-    unit = ("-" if key in ("friction", "seed") or name.startswith(("rear_stiffness",
-            "steer_gain", "drive_torque")) else "deg" if name.endswith("_deg") else
-            "s" if name.endswith(("dead_time", "time_constant", "_left", "_right")) and
-            "time" in name else "kg" if name == "mass" else "V" if "voltage" in name else
-            "m" if name in ("initial_offset", "track", "wheelbase", "wheel_radius") else
-            "rad" if name == "initial_heading_offset" else "")  # fmt: skip
+    unit = (
+        "-"
+        if key in ("friction", "seed")
+        or name.startswith(("rear_stiffness", "steer_gain", "drive_torque"))
+        else "deg"
+        if name.endswith("_deg")
+        else "s"
+        if name.endswith(("dead_time", "time_constant", "_left", "_right")) and "time" in name
+        else "kg"
+        if name == "mass"
+        else "V"
+        if "voltage" in name
+        else "m"
+        if name in ("initial_offset", "track", "wheelbase", "wheel_radius")
+        else "rad"
+        if name == "initial_heading_offset"
+        else ""
+    )
     if name == "duration":
         unit = "s"
     # the key's own name in words (its group and unit suffix dropped): it reads across a panel
@@ -668,14 +782,14 @@ def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> list[str]:
     if not metrics:
         return []
     labels, group_of = _population_groups(summary)
-    numeric = [k for k in summary["swept"]
-               if all(as_number(r.get(k, "")) is not None for r in rows)]  # fmt: skip
+    numeric = [
+        k for k in summary["swept"] if all(as_number(r.get(k, "")) is not None for r in rows)
+    ]
     distributions, scatter, heatmap = POPULATION_STEMS
     save(ecdf_figure(rows, metrics, labels, group_of), sweep_dir / distributions)
     written = [distributions]
     if numeric:
-        save(scatter_figure(rows, metrics, numeric[:6], labels, group_of),
-             sweep_dir / scatter)  # fmt: skip
+        save(scatter_figure(rows, metrics, numeric[:6], labels, group_of), sweep_dir / scatter)
         written.append(scatter)
     grid = [k for k in numeric if k != "seed"]  # seeds are replicates: averaged in a cell
     if len(grid) == 2 and not summary["plan"]["options"]["samples"] and len(set(group_of)) <= 4:
@@ -690,8 +804,9 @@ def _legend_below(fig: Any, handles: list, labels: list[str]) -> None:
     if len(labels) > 1:
         longest = max(len(label) for label in labels) + 6  # the line sample and the gap
         ncol = int(max(1, min(3, len(labels), fig.get_figwidth() * 16 // longest)))
-        fig.legend(handles, labels, loc="outside lower center", ncol=ncol, fontsize=7,
-                   frameon=False)  # fmt: skip
+        fig.legend(
+            handles, labels, loc="outside lower center", ncol=ncol, fontsize=7, frameon=False
+        )
 
 
 def _series(labels: list[str], group_of: list[int]) -> list[tuple[str, np.ndarray]]:
@@ -706,13 +821,19 @@ def _series(labels: list[str], group_of: list[int]) -> list[tuple[str, np.ndarra
     return series
 
 
-def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_of: list[int]
-                ) -> Any:  # fmt: skip
+def ecdf_figure(
+    rows: list[dict], metrics: list[str], labels: list[str], group_of: list[int]
+) -> Any:
     """Empirical distribution of each metric over the population, one line per group."""
     plt = _pyplot()
     series = _series(labels, group_of)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics) + 0.4, 2.9),
-                             layout="constrained", squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1,
+        len(metrics),
+        figsize=(2.6 * len(metrics) + 0.4, 2.9),
+        layout="constrained",
+        squeeze=False,
+    )
     handles: list[Any] = []
     for ax, metric in zip(axes[0], metrics, strict=True):
         values = _metric_values(rows, metric)
@@ -723,8 +844,9 @@ def ecdf_figure(rows: list[dict], metrics: list[str], labels: list[str], group_o
                 continue
             # at most 2,000 steps a line: the same picture at paper size, drawn in a tenth
             k = np.unique(np.linspace(0, v.size - 1, min(v.size, 2000)).astype(int))
-            (h,) = ax.step(v[k], (k + 1) / v.size, where="post", lw=1.2,
-                           label=f"{label} (n={v.size})")  # fmt: skip
+            (h,) = ax.step(
+                v[k], (k + 1) / v.size, where="post", lw=1.2, label=f"{label} (n={v.size})"
+            )
             handles.append(h)
         ax.set_xlabel(metric_label(metric), fontsize=8)
         ax.set_ylim(0, 1.02)
@@ -754,15 +876,22 @@ def _binned_median(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.asarray(centres), np.asarray(medians)
 
 
-def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels: list[str],
-                   group_of: list[int]) -> Any:  # fmt: skip
+def scatter_figure(
+    rows: list[dict], metrics: list[str], keys: list[str], labels: list[str], group_of: list[int]
+) -> Any:
     """Each metric (rows of panels) against each swept numeric key (columns): the robots as
     dots, the binned median as a line, a colour per group."""
     plt = _pyplot()
     series = _series(labels, group_of)
-    fig, axes = plt.subplots(len(metrics), len(keys), figsize=(2.5 * len(keys) + 0.6,
-                             1.9 * len(metrics) + 0.8), layout="constrained", squeeze=False,
-                             sharex="col", sharey="row")  # fmt: skip
+    fig, axes = plt.subplots(
+        len(metrics),
+        len(keys),
+        figsize=(2.5 * len(keys) + 0.6, 1.9 * len(metrics) + 0.8),
+        layout="constrained",
+        squeeze=False,
+        sharex="col",
+        sharey="row",
+    )
     alpha = float(np.clip(30.0 / max(len(rows), 1) ** 0.5, 0.05, 0.8))
     handles: list[Any] = []
     for j, key in enumerate(keys):
@@ -773,8 +902,9 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
             handles = []
             for n, (label, mask) in enumerate(series):
                 color = f"C{n % 10}"
-                ax.scatter(x_all[mask], y_all[mask], s=4, color=color, alpha=alpha, lw=0,
-                           rasterized=True)  # fmt: skip
+                ax.scatter(
+                    x_all[mask], y_all[mask], s=4, color=color, alpha=alpha, lw=0, rasterized=True
+                )
                 xs, ys = _binned_median(x_all[mask], y_all[mask])
                 (h,) = ax.plot(xs, ys, "-", color=color, lw=1.4, label=label)
                 handles.append(h)
@@ -783,13 +913,16 @@ def scatter_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
             if j == 0:
                 ax.set_ylabel(metric_label(metric).replace(" [", "\n["), fontsize=8)
     _legend_below(fig, handles, [h.get_label() for h in handles])
-    fig.suptitle(f"Population: metrics against the swept keys\n({len(rows)} robots; lines: "
-                 "binned medians)", fontsize=10)  # fmt: skip
+    fig.suptitle(
+        f"Population: metrics against the swept keys\n({len(rows)} robots; lines: binned medians)",
+        fontsize=10,
+    )
     return fig
 
 
-def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels: list[str],
-                   group_of: list[int]) -> Any:  # fmt: skip
+def heatmap_figure(
+    rows: list[dict], metrics: list[str], keys: list[str], labels: list[str], group_of: list[int]
+) -> Any:
     """The mean of each metric over the points of each cell of a two-key grid (over the
     seeds, where seeds are swept): a row of panels per group."""
     plt = _pyplot()
@@ -798,8 +931,9 @@ def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
     groups = sorted(set(group_of))
     member = np.asarray(group_of)
     size = (2.9 * len(metrics) + 0.4, 2.5 * len(groups) + 0.5)
-    fig, axes = plt.subplots(len(groups), len(metrics), figsize=size, layout="constrained",
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        len(groups), len(metrics), figsize=size, layout="constrained", squeeze=False
+    )
     for row, g in enumerate(groups):
         for ax, metric in zip(axes[row], metrics, strict=True):
             y = _metric_values(rows, metric)
@@ -819,8 +953,11 @@ def heatmap_figure(rows: list[dict], metrics: list[str], keys: list[str], labels
                 ax.set_title(labels[g], fontsize=7)
             fig.colorbar(image, ax=ax, label=f"mean {metric_label(metric)}", shrink=0.9)
     seeds = "seeds" if any("seed" in r for r in rows) else "points"
-    fig.suptitle(f"Population: {key_label(keys[0])} × {key_label(keys[1])} (each cell: the "
-                 f"mean over its {seeds})", fontsize=10)  # fmt: skip
+    fig.suptitle(
+        f"Population: {key_label(keys[0])} × {key_label(keys[1])} (each cell: the "
+        f"mean over its {seeds})",
+        fontsize=10,
+    )
     return fig
 
 
@@ -828,29 +965,47 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
     """Sobol indices per metric: first-order S1 and total ST of each sampled key, with their
     95 % confidence half-widths (horizontal bars: the keys' names read across)."""
     plt = _pyplot()
-    finite = list(dict.fromkeys(m for m, st in zip(table["metric"], table["ST"], strict=True)
-                                if np.isfinite(st)))  # fmt: skip
+    finite = list(
+        dict.fromkeys(
+            m for m, st in zip(table["metric"], table["ST"], strict=True) if np.isfinite(st)
+        )
+    )
     main = [m for group in POPULATION_METRICS.values() for m in group if m in finite]
     metrics = main or finite[:4]
     params = list(dict.fromkeys(table["parameter"]))
     ncols = min(4, len(metrics))
     nrows = -(-len(metrics) // ncols)
     name_width = 0.06 * max(len(p) for p in params)  # [in] the keys' names, at 7 pt
-    fig, axes = plt.subplots(nrows, ncols, figsize=(2.3 * ncols + name_width + 0.4,
-                             (0.32 * len(params) + 0.9) * nrows + 0.8), layout="constrained",
-                             squeeze=False, sharey=True)  # fmt: skip
+    fig, axes = plt.subplots(
+        nrows,
+        ncols,
+        figsize=(2.3 * ncols + name_width + 0.4, (0.32 * len(params) + 0.9) * nrows + 0.8),
+        layout="constrained",
+        squeeze=False,
+        sharey=True,
+    )
     y = np.arange(len(params))
     handles: list[Any] = []
     for ax in axes.flat[len(metrics) :]:
         ax.set_visible(False)
     for ax, metric in zip(axes.flat, metrics, strict=False):
         rows = [k for k, m in enumerate(table["metric"]) if m == metric]
-        h1 = ax.barh(y - 0.2, [table["S1"][k] for k in rows], 0.4,
-                     xerr=[table["S1_conf"][k] for k in rows], capsize=2,
-                     label="first order S1")  # fmt: skip
-        h2 = ax.barh(y + 0.2, [table["ST"][k] for k in rows], 0.4,
-                     xerr=[table["ST_conf"][k] for k in rows], capsize=2,
-                     label="total ST")  # fmt: skip
+        h1 = ax.barh(
+            y - 0.2,
+            [table["S1"][k] for k in rows],
+            0.4,
+            xerr=[table["S1_conf"][k] for k in rows],
+            capsize=2,
+            label="first order S1",
+        )
+        h2 = ax.barh(
+            y + 0.2,
+            [table["ST"][k] for k in rows],
+            0.4,
+            xerr=[table["ST_conf"][k] for k in rows],
+            capsize=2,
+            label="total ST",
+        )
         handles = [h1, h2]
         ax.set_yticks(y, params, fontsize=7)
         ax.invert_yaxis()  # the first sampled key on top
@@ -858,14 +1013,21 @@ def sensitivity_figure(table: dict[str, list]) -> Any:
         ax.axvline(0, color="k", lw=0.5)
         ax.set_xlabel("Sobol index [-]")
     _legend_below(fig, handles, [h.get_label() for h in handles])
-    fig.suptitle("Sensitivity: share of each metric's variance due to each sampled key",
-                 fontsize=10)  # fmt: skip
+    fig.suptitle(
+        "Sensitivity: share of each metric's variance due to each sampled key", fontsize=10
+    )
     return fig
 
 
-def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], metric: str,
-                statistic: str, minimize: bool = True, log: frozenset[str] = frozenset()
-                ) -> Any:  # fmt: skip
+def tune_figure(
+    trials: dict[str, Any],
+    keys: list[str],
+    units: dict[str, str],
+    metric: str,
+    statistic: str,
+    minimize: bool = True,
+    log: frozenset[str] = frozenset(),
+) -> Any:
     """A tuning study: the objective of each finished trial with the running best (left), and
     each searched key's values against the objective (a panel per key, on a log axis for the
     keys in ``log``; the best trial ringed). ``trials``: ``number``, ``objective`` (NaN: not
@@ -883,8 +1045,9 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
     panels = 1 + len(keys)
     cols = min(panels, 3)
     rows = -(-panels // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), squeeze=False,
-                             layout="constrained")  # fmt: skip
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(3.4 * cols, 2.8 * rows), squeeze=False, layout="constrained"
+    )
     flat = axes.ravel()
     unit = METRIC_UNITS.get(metric, "-")
     y_label = f"{statistic} of {metric} [{unit}]"
@@ -903,8 +1066,15 @@ def tune_figure(trials: dict[str, Any], keys: list[str], units: dict[str, str], 
         x = np.asarray(trials[key], dtype=float)
         ax.plot(x[done], value[done], "o", ms=3, color="#1f77b4", label="trial")
         if best >= 0:
-            ax.plot([x[best]], [value[best]], "o", ms=9, mfc="none", color="#d62728",
-                    label=f"best (trial {int(number[best])})")  # fmt: skip
+            ax.plot(
+                [x[best]],
+                [value[best]],
+                "o",
+                ms=9,
+                mfc="none",
+                color="#d62728",
+                label=f"best (trial {int(number[best])})",
+            )
         if i == 0:
             ax.legend(loc="best")
         ax.set_xlabel(f"{key} [{units.get(key, '-')}]")

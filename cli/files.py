@@ -108,8 +108,7 @@ LATE_COLUMNS = ("first_collision_time", "outcome")
 
 def late_last(columns: list[str]) -> list[str]:
     """``columns`` with ``LATE_COLUMNS`` moved to the end, so earlier ones keep their places."""
-    return [c for c in columns if c not in LATE_COLUMNS] + [c for c in LATE_COLUMNS
-                                                            if c in columns]  # fmt: skip
+    return [c for c in columns if c not in LATE_COLUMNS] + [c for c in LATE_COLUMNS if c in columns]
 
 
 def one_row(values: dict[str, Any]) -> dict[str, list]:

@@ -81,16 +81,22 @@ def logged() -> Iterator[None]:
     raising = logging.raiseExceptions
     logging.raiseExceptions = False  # a full disk under the log: the run goes on, unlogged
     try:
-        with redirect_stdout(_Tee(sys.stdout, logging.INFO)), redirect_stderr(
-                _Tee(sys.stderr, logging.WARNING)):  # fmt: skip
+        with (
+            redirect_stdout(_Tee(sys.stdout, logging.INFO)),
+            redirect_stderr(_Tee(sys.stderr, logging.WARNING)),
+        ):
             yield
     finally:
         logging.raiseExceptions = raising
 
 
 # the kernel families a command may wait for, by the core module whose COMPILED names them
-KERNEL_MODULES = {"closed loop": "closed_loop", "population": "population",
-                  "turn tests": "population", "plant": "plant"}  # fmt: skip
+KERNEL_MODULES = {
+    "closed loop": "closed_loop",
+    "population": "population",
+    "turn tests": "population",
+    "plant": "plant",
+}
 
 
 def cold_kernels(families: tuple[str, ...]) -> list[str]:
@@ -106,8 +112,7 @@ def cold_kernels(families: tuple[str, ...]) -> list[str]:
         try:
             magic = kernel.targetctx.codegen().magic_tuple()
             index = kernel._cache._cache_file._load_index()  # {} if absent or stale
-            warm = any(isinstance(key, tuple) and len(key) > 1 and key[1] == magic
-                       for key in index)  # fmt: skip
+            warm = any(isinstance(key, tuple) and len(key) > 1 and key[1] == magic for key in index)
         except Exception:  # noqa: BLE001 (numba's internals moved: say nothing rather than wrong)
             warm = True
         if not warm:
@@ -120,9 +125,11 @@ def say_if_first_run(command: str, families: tuple[str, ...] = ("closed loop",))
     cached for this CPU and these core sources): 20-60 s each, once; later runs load them."""
     cold = cold_kernels(families)
     if cold:
-        print(f"ackermann {command}: note: compiling the {' and '.join(cold)} kernels for this "
-              "CPU and these core sources (20-60 s each, once; later runs load them)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann {command}: note: compiling the {' and '.join(cold)} kernels for this "
+            "CPU and these core sources (20-60 s each, once; later runs load them)",
+            file=sys.stderr,
+        )
 
 
 def output_closed() -> None:
@@ -187,8 +194,10 @@ def exit_code(code: int) -> int:
 def check_results_root() -> None:
     """``ACKERMANN_RESULTS`` set but empty would root results at ``/``: refused."""
     if os.environ.get("ACKERMANN_RESULTS") == "":
-        raise UsageError("ACKERMANN_RESULTS is set but empty: unset it (results go to results/) "
-                         "or set it to a directory")  # fmt: skip
+        raise UsageError(
+            "ACKERMANN_RESULTS is set but empty: unset it (results go to results/) "
+            "or set it to a directory"
+        )
 
 
 def claim(path: Path, key: str, *, unique: bool) -> Path:
@@ -207,8 +216,11 @@ def claim(path: Path, key: str, *, unique: bool) -> Path:
             raise UsageError(f"{key}: cannot create {where} ({exc.strerror or exc})") from None
         used = any((where / name).exists() for name in ("metrics.csv", "FAILED", "multirun.yaml"))
         try:
-            fd = -1 if used else os.open(where / RUN_MARK, os.O_CREAT | os.O_EXCL | os.O_WRONLY,
-                                         0o644)  # fmt: skip
+            fd = (
+                -1
+                if used
+                else os.open(where / RUN_MARK, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            )
         except FileExistsError:
             fd = -1
         except OSError as exc:
@@ -219,11 +231,14 @@ def claim(path: Path, key: str, *, unique: bool) -> Path:
                     fh.write(f"pid {os.getpid()}\n")
             except OSError as exc:  # a full disk: the claim is given up, not left behind
                 (where / RUN_MARK).unlink(missing_ok=True)
-                raise UsageError(f"{key}: cannot write in {where} ({exc.strerror or exc})"
-                                 ) from None  # fmt: skip
+                raise UsageError(
+                    f"{key}: cannot write in {where} ({exc.strerror or exc})"
+                ) from None
             return where
-    raise UsageError(f"{key}: {path} already holds a run (or one is running there); choose a "
-                     "new directory or remove that one")  # fmt: skip
+    raise UsageError(
+        f"{key}: {path} already holds a run (or one is running there); choose a "
+        "new directory or remove that one"
+    )
 
 
 def run_task(command: str, work: Work, publish: Work | None = None) -> None:
@@ -243,8 +258,10 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         mark_failed(run_dir, reason)
-        print(f"ackermann {command}: {reason.split(' (')[0]}; {run_dir} is marked FAILED",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann {command}: {reason.split(' (')[0]}; {run_dir} is marked FAILED",
+            file=sys.stderr,
+        )
         raise SystemExit(code) from None
     except UsageError as exc:
         mark_failed(run_dir, str(exc))
@@ -257,21 +274,28 @@ def _run_task(command: str, work: Work, publish: Work | None) -> None:
     except OSError as exc:  # a full, read-only or forbidden disk under the run's files
         reason = disk_error(exc, exc.filename or run_dir)
         kept = mark_failed(run_dir, reason)
-        print(f"ackermann {command}: run failed: {reason}"
-              + ("" if kept else " (FAILED could not be written either)"),
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann {command}: run failed: {reason}"
+            + ("" if kept else " (FAILED could not be written either)"),
+            file=sys.stderr,
+        )
         raise SystemExit(1) from None
     except Exception as exc:  # noqa: BLE001 (recorded, then reported on one line)
         mark_failed(run_dir, f"{type(exc).__name__}: {exc}")
-        print(f"ackermann {command}: run failed: {type(exc).__name__}: {exc} "
-              f"(details in {run_dir})", file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann {command}: run failed: {type(exc).__name__}: {exc} (details in {run_dir})",
+            file=sys.stderr,
+        )
         raise SystemExit(1) from None
     if publish is not None:
         try:
             publish(run_dir, picked)
         except Exception as exc:  # noqa: BLE001 (reported on one line; the run is complete)
-            print(f"ackermann {command}: could not publish the result: {type(exc).__name__}: "
-                  f"{exc} (the run itself is complete in {run_dir})", file=sys.stderr)  # fmt: skip
+            print(
+                f"ackermann {command}: could not publish the result: {type(exc).__name__}: "
+                f"{exc} (the run itself is complete in {run_dir})",
+                file=sys.stderr,
+            )
             raise SystemExit(1) from None
     try:
         print(f"run directory: {run_dir}", flush=True)
@@ -304,14 +328,18 @@ def prints_here(settings: list[str]) -> bool:
     """Whether the jobs of a multirun with these Hydra settings print to this terminal: the
     basic launcher runs them in this process, joblib's workers share its output; submitit's
     and Ray's jobs print to their own logs."""
-    chosen = [value.strip() for key, _, value in (o.partition("=") for o in settings)
-              if key.lstrip("+~").strip() == "hydra/launcher"]  # fmt: skip
+    chosen = [
+        value.strip()
+        for key, _, value in (o.partition("=") for o in settings)
+        if key.lstrip("+~").strip() == "hydra/launcher"
+    ]
     return not chosen or chosen[-1] in ("basic", "joblib")
 
 
 @contextmanager
-def watching(settings: list[str], label: str, total: int, unit: str,
-             done: Callable[[], int]) -> Iterator[None]:  # fmt: skip
+def watching(
+    settings: list[str], label: str, total: int, unit: str, done: Callable[[], int]
+) -> Iterator[None]:
     """While a multirun's jobs print elsewhere (``prints_here`` false), a thread of this
     process prints ``done()`` of ``total`` at most every few seconds (``ACKERMANN_PROGRESS_
     EVERY``, default 5), when it changed: the terminal sees the sweep advance."""
@@ -359,8 +387,7 @@ def progress_every() -> float:
 
 def progress_line(label: str, done: int, total: int, unit: str, elapsed: float) -> str:
     """``<label>: <done> of <total> <unit> done (<elapsed> elapsed, about <left> left)``."""
-    left = (f", about {clock(elapsed / done * (total - done))} left" if 0 < done < total
-            else "")  # fmt: skip
+    left = f", about {clock(elapsed / done * (total - done))} left" if 0 < done < total else ""
     return f"{label}: {done} of {total} {unit} done ({clock(elapsed)} elapsed{left})"
 
 

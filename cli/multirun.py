@@ -74,26 +74,39 @@ def sweep_directory(given: list[str], resume: Path | None, *, resolve: bool = Fa
     return claim(sweep_dir, "ACKERMANN_RESULTS", unique=True)
 
 
-def launch(run: Launch, aggregate: Callable[[Path], dict[str, Any]],
-           report: Callable[[dict[str, Any], Path], int]) -> int:  # fmt: skip
+def launch(
+    run: Launch,
+    aggregate: Callable[[Path], dict[str, Any]],
+    report: Callable[[dict[str, Any], Path], int],
+) -> int:
     """Run the multirun's jobs under Hydra, then ``aggregate`` what they left and
     ``report`` it; the exit code. At Ctrl-C (or SIGTERM) the finished jobs are kept and
     summarized, and the line says how ``--resume`` runs the rest."""
     # the resume flag travels in each job's config (Hydra sets it in the job's environment),
     # so it reaches jobs on any launcher: worker processes, cluster nodes, Ray; Hydra's
     # parser takes the overrides together, before its flags (--cfg job, ...)
-    hydra_args = [*run.arguments, f"hydra.sweep.dir={run.hydra_dir}", "hydra.mode=MULTIRUN",
-                  f"++hydra.job.env_set.{RESUME_ENV}={'1' if run.resume else '0'}",
-                  progress_setting(run.jobs, run.kind, run.start), *run.flags]  # fmt: skip
+    hydra_args = [
+        *run.arguments,
+        f"hydra.sweep.dir={run.hydra_dir}",
+        "hydra.mode=MULTIRUN",
+        f"++hydra.job.env_set.{RESUME_ENV}={'1' if run.resume else '0'}",
+        progress_setting(run.jobs, run.kind, run.start),
+        *run.flags,
+    ]
     try:
-        with (preflighted(), launching(),
-              watching(run.settings, "sweep", run.total, run.unit, run.done)):  # fmt: skip
+        with (
+            preflighted(),
+            launching(),
+            watching(run.settings, "sweep", run.total, run.unit, run.done),
+        ):
             run_hydra(run.task, run.config_name, hydra_args)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
-        print(f"ackermann sweep: {reason.split(' (')[0]}; the finished {run.kind} are kept: "
-              f"`ackermann sweep --resume {run.sweep_dir}` runs the rest",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann sweep: {reason.split(' (')[0]}; the finished {run.kind} are kept: "
+            f"`ackermann sweep --resume {run.sweep_dir}` runs the rest",
+            file=sys.stderr,
+        )
         try:
             aggregate(run.sweep_dir)
         except UsageError:  # e.g. stopped before any job wrote its directory
@@ -132,8 +145,9 @@ class SeedUse:
         return SEED_NOTE if "seed" in swept and not self.used else None
 
 
-def expand(overrides: list[str], config_name: str = "simulate"
-           ) -> tuple[list[list[str]], list[str]]:  # fmt: skip
+def expand(
+    overrides: list[str], config_name: str = "simulate"
+) -> tuple[list[list[str]], list[str]]:
     """All sweep points (lists of ``key=value``) and the swept keys, Hydra's own way (a
     ``glob(...)`` of a group's options is matched against ``config_name``'s groups)."""
     parsed = [parse_override(OverridesParser.create(), o) for o in overrides]
@@ -146,18 +160,26 @@ def expand(overrides: list[str], config_name: str = "simulate"
     else:
         points, empty = _split(parsed, overrides)
     if not points:  # a key swept over no values: nothing would run, and nothing be reported
-        raise UsageError(f"{(empty or overrides)[0]}: sweeps over no values, so the sweep "
-                         "has no points; give the key at least one, e.g. "
-                         "'seed=range(0,5)'")  # fmt: skip
+        raise UsageError(
+            f"{(empty or overrides)[0]}: sweeps over no values, so the sweep "
+            "has no points; give the key at least one, e.g. "
+            "'seed=range(0,5)'"
+        )
     return points, [o.key_or_group for o in parsed if o.is_sweep_override()]
 
 
 def _split(parsed: list[Override], texts: list[str]) -> tuple[list[list[str]], list[str]]:
     """(the points of ``parsed``, the overrides among ``texts`` that sweep over no values)."""
     points = [p for batch in BasicSweeper.split_arguments(parsed, None) for p in batch]
-    empty = [] if points else [text for o, text in zip(parsed, texts, strict=True)
-                               if o.is_sweep_override()
-                               and not any(True for _ in o.sweep_string_iterator())]  # fmt: skip
+    empty = (
+        []
+        if points
+        else [
+            text
+            for o, text in zip(parsed, texts, strict=True)
+            if o.is_sweep_override() and not any(True for _ in o.sweep_string_iterator())
+        ]
+    )
     return points, empty
 
 
@@ -179,10 +201,13 @@ def check_launcher(overrides: list[str]) -> None:
     ``sbatch``; submitit would otherwise fail inside Hydra, job by job)."""
     for o in overrides:
         if o.replace(" ", "").lstrip("+") == "hydra/launcher=submitit_slurm" and (
-                shutil.which("sbatch") is None):  # fmt: skip
-            raise UsageError("hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
-                             "not on PATH); run the sweep where Slurm is, or try it here with "
-                             "hydra/launcher=submitit_local")  # fmt: skip
+            shutil.which("sbatch") is None
+        ):
+            raise UsageError(
+                "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
+                "not on PATH); run the sweep where Slurm is, or try it here with "
+                "hydra/launcher=submitit_local"
+            )
 
 
 @contextmanager
@@ -204,8 +229,11 @@ def preflighted() -> Iterator[None]:
             sweeper.validate_batch_is_legal = own
 
 
-OUTCOME_WORDS = {"timed_out": "timed out (not home within sim.duration)",
-                 "collided": "collided", "diverged": "diverged"}  # fmt: skip
+OUTCOME_WORDS = {
+    "timed_out": "timed out (not home within sim.duration)",
+    "collided": "collided",
+    "diverged": "diverged",
+}
 
 
 def outcomes_said(rows: list[dict[str, Any]]) -> str:
@@ -218,8 +246,9 @@ def outcomes_said(rows: list[dict[str, Any]]) -> str:
             counts[outcome] = counts.get(outcome, 0) + 1
     if not counts:
         return ""
-    return "; of them " + ", ".join(f"{n} {OUTCOME_WORDS.get(k, k)}"
-                                    for k, n in sorted(counts.items()))  # fmt: skip
+    return "; of them " + ", ".join(
+        f"{n} {OUTCOME_WORDS.get(k, k)}" for k, n in sorted(counts.items())
+    )
 
 
 def job_dirs(sweep_dir: Path) -> list[Path]:

@@ -32,16 +32,24 @@ class OneLineWarnings:
         self.program = program
         self.seen: set[tuple[str, str]] = set()
 
-    def __call__(self, message: Warning | str, category: type[Warning], filename: str,
-                 lineno: int, file: TextIO | None = None, line: str | None = None
-                 ) -> None:  # fmt: skip
+    def __call__(
+        self,
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
         lines = str(message).strip().splitlines()
         text = lines[0] if lines else category.__name__
         glyph = _GLYPH.match(text)
         if glyph:
             key = ("glyph", "")
-            shown = (f"the figures' font ({glyph.group(2)}) lacks characters of the names "
-                     f"drawn (e.g. {_character(glyph.group(1))}): they show as boxes")  # fmt: skip
+            shown = (
+                f"the figures' font ({glyph.group(2)}) lacks characters of the names "
+                f"drawn (e.g. {_character(glyph.group(1))}): they show as boxes"
+            )
         else:
             where = Path(filename).stem
             key = (category.__name__, where)

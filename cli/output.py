@@ -58,15 +58,21 @@ class Outputs:
     timeseries: bool = True
 
 
-def write_turn_test(run_dir: Path, result: TurnTestResult, ids: dict[str, Any], plant: Plant,
-                    outputs: Outputs = Outputs()) -> None:  # fmt: skip
+def write_turn_test(
+    run_dir: Path,
+    result: TurnTestResult,
+    ids: dict[str, Any],
+    plant: Plant,
+    outputs: Outputs = Outputs(),
+) -> None:
     """timeseries.csv, figures, run.json, then metrics.csv (last: marks the run complete)."""
     if outputs.timeseries:
         write_csv(run_dir / "timeseries.csv", turn_test_timeseries(result))
     if outputs.figures:
         misalignment = float(plant.params[0, P_MISALIGN])
-        figures.save(figures.turn_test_figure(result, ids, misalignment=misalignment),
-                     run_dir / "turn_test")  # fmt: skip
+        figures.save(
+            figures.turn_test_figure(result, ids, misalignment=misalignment), run_dir / "turn_test"
+        )
     write_json(run_dir / "run.json", run_info(plant))
     metrics = {
         "turn_radius_left": result.radius_left,
@@ -98,8 +104,17 @@ def run_info(plant: Plant) -> dict[str, Any]:
     }
 
 
-CLOSED_LOOP_EXTRA = ["x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref", "error", "a_lat",
-                     "clearance"]  # fmt: skip
+CLOSED_LOOP_EXTRA = [
+    "x_ref",
+    "y_ref",
+    "dx_ref",
+    "dy_ref",
+    "ddx_ref",
+    "ddy_ref",
+    "error",
+    "a_lat",
+    "clearance",
+]
 BUMPER_COLUMNS = [f"bumper_{i:02d}" for i in range(16)]
 CORRECTION_COLUMNS = ["du1", "du2"]  # compensation's part of u1, u2 (zero without one)
 # what the state estimator made of the measurement (only with estimator=kalman)
@@ -134,8 +149,13 @@ def closed_loop_timeseries(result: ClosedLoopResult) -> dict[str, Any]:
     return {c: data[c] for c in columns}
 
 
-def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, Any], plant: Plant,
-                      outputs: Outputs = Outputs()) -> None:  # fmt: skip
+def write_closed_loop(
+    run_dir: Path,
+    result: ClosedLoopResult,
+    ids: dict[str, Any],
+    plant: Plant,
+    outputs: Outputs = Outputs(),
+) -> None:
     """timeseries.csv, the Fig. 10/11 panels and composite, run.json, then metrics.csv."""
     if outputs.timeseries:
         write_csv(run_dir / "timeseries.csv", closed_loop_timeseries(result))
@@ -143,9 +163,11 @@ def write_closed_loop(run_dir: Path, result: ClosedLoopResult, ids: dict[str, An
         fig, panels = figures.closed_loop_figures(result, ids)
         figures.save_with_panels(fig, run_dir / "closed_loop", panels)
     info = run_info(plant)
-    info["reference"] = {"arrival_time": result.reference.arrival_time,
-                         "goal_time": result.reference.goal_time,
-                         "path_length": float(result.reference.s[-1])}  # fmt: skip
+    info["reference"] = {
+        "arrival_time": result.reference.arrival_time,
+        "goal_time": result.reference.goal_time,
+        "path_length": float(result.reference.s[-1]),
+    }
     write_json(run_dir / "run.json", info)
     write_csv(run_dir / "metrics.csv", one_row(metrics_row(result.metrics, ids)))
 

@@ -65,16 +65,19 @@ def dimension(override: Override, text: str) -> Dimension:
             integer = isinstance(low, int) and isinstance(high, int)
             if integer:  # Hydra passes the bounds through floats: wide ones come back rounded
                 low, high = _whole_bounds(text) or (low, high)
-            return Dimension.interval(key, low, high, integer=integer, log="log" in value.tags,
-                                      prefix=prefix)  # fmt: skip
+            return Dimension.interval(
+                key, low, high, integer=integer, log="log" in value.tags, prefix=prefix
+            )
         if isinstance(value, RangeSweep):
             return Dimension.choice(key, tuple(override.sweep_iterator()), prefix=prefix)
         if isinstance(value, ChoiceSweep):
             return Dimension.choice(key, tuple(value.list), prefix=prefix)
     except ParameterError as exc:
         raise UsageError(f"{text}: {exc.detail}") from None
-    raise UsageError(f"{text}: --samples draws from interval(a, b) and choice(...) values "
-                     "(glob(...) is not sampled)")  # fmt: skip
+    raise UsageError(
+        f"{text}: --samples draws from interval(a, b) and choice(...) values "
+        "(glob(...) is not sampled)"
+    )
 
 
 SENSITIVITY_EXTRA = (
@@ -89,8 +92,9 @@ def require_salib() -> None:
     import importlib.util  # noqa: PLC0415 (only for --method sobol)
 
     if importlib.util.find_spec("SALib") is None:
-        raise UsageError(f"--method sobol needs SALib, which the base install leaves out: "
-                         f"{SENSITIVITY_EXTRA}")  # fmt: skip
+        raise UsageError(
+            f"--method sobol needs SALib, which the base install leaves out: {SENSITIVITY_EXTRA}"
+        )
 
 
 _WHOLE_INTERVAL = re.compile(r"interval\(\s*([+-]?\d[\d_]*)\s*,\s*([+-]?\d[\d_]*)\s*\)")
@@ -155,8 +159,9 @@ class Point:
     values: dict[str, Any]
 
 
-def points_of(overrides: list[str], options: Options
-              ) -> tuple[list[list[str]], list[str], list[Dimension]]:  # fmt: skip
+def points_of(
+    overrides: list[str], options: Options
+) -> tuple[list[list[str]], list[str], list[Dimension]]:
     """(each point's overrides, the swept keys, the sampled dimensions) of the task
     overrides: Hydra's grid, or ``options.samples`` points drawn."""
     parser = OverridesParser.create()
@@ -170,11 +175,16 @@ def points_of(overrides: list[str], options: Options
             raise UsageError(f"the grid has {len(points)} points (at most {MAX_POINTS})")
         return points, swept, []
     fixed = [text for o, text in zip(parsed, overrides, strict=True) if not o.is_sweep_override()]
-    dims = [dimension(o, text) for o, text in zip(parsed, overrides, strict=True)
-            if o.is_sweep_override()]  # fmt: skip
+    dims = [
+        dimension(o, text)
+        for o, text in zip(parsed, overrides, strict=True)
+        if o.is_sweep_override()
+    ]
     if not dims:
-        raise UsageError("--samples draws from interval(a, b) or choice(...) values: give at "
-                         "least one, e.g. friction='interval(0.1,0.9)'")  # fmt: skip
+        raise UsageError(
+            "--samples draws from interval(a, b) or choice(...) values: give at "
+            "least one, e.g. friction='interval(0.1,0.9)'"
+        )
     keys = [d.key for d in dims]
     if len(set(keys)) != len(keys):
         raise UsageError(f"a key is sampled twice: {' '.join(keys)}")
@@ -182,9 +192,13 @@ def points_of(overrides: list[str], options: Options
     total = points_drawn(count, len(dims), options.method)
     if total > MAX_POINTS:
         raise UsageError(f"--samples {count} gives {total} points (at most {MAX_POINTS})")
+    if options.method == "sobol":
+        require_salib()  # one line naming the extra, before core imports it
     drawn = draw(dims, count, options.method, options.sample_seed)
-    points = [fixed + [f"{d.prefix}{d.key}={format_value(v)}"
-                       for d, v in zip(dims, row, strict=True)] for row in drawn]  # fmt: skip
+    points = [
+        fixed + [f"{d.prefix}{d.key}={format_value(v)}" for d, v in zip(dims, row, strict=True)]
+        for row in drawn
+    ]
     return points, keys, dims
 
 
@@ -210,8 +224,9 @@ class Typist:
                 if OmegaConf.is_config(value):
                     value = OmegaConf.to_container(value, resolve=True)
             except OmegaConfBaseException as exc:
-                raise UsageError(describe_composition_error(exc, [override], self.config_name)
-                                 ) from exc  # fmt: skip
+                raise UsageError(
+                    describe_composition_error(exc, [override], self.config_name)
+                ) from exc
             self.seen[override] = value
         return self.seen[override]
 
@@ -230,22 +245,25 @@ def with_values(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def plan_points(config_name: str, overrides: list[str], options: Options
-                ) -> dict[str, Any]:  # fmt: skip
+def plan_points(config_name: str, overrides: list[str], options: Options) -> dict[str, Any]:
     """The plan of a batch sweep (what ``batch.json`` holds): every point built and checked;
     a bad one raises UsageError naming it."""
     task = [o for o in overrides if not override_key(o).startswith("hydra")]
     settings = [o for o in overrides if o not in task]
     for o in task:
         if "${" in o:  # resolved with its group's values, before a point's are set
-            raise UsageError(f"{o}: an interpolation is not taken by --batch (a point's batch "
-                             "values are set after its group's config is resolved); give the "
-                             "value itself, or sweep without --batch")  # fmt: skip
+            raise UsageError(
+                f"{o}: an interpolation is not taken by --batch (a point's batch "
+                "values are set after its group's config is resolved); give the "
+                "value itself, or sweep without --batch"
+            )
     points, swept, dims = points_of(task, options)
     if not swept and not points[1:]:
-        raise UsageError("nothing to sweep: give a key several values, e.g. "
-                         "friction=0.2,0.8, or draw points with --samples N "
-                         "friction='interval(0.1,0.9)'")  # fmt: skip
+        raise UsageError(
+            "nothing to sweep: give a key several values, e.g. "
+            "friction=0.2,0.8, or draw points with --samples N "
+            "friction='interval(0.1,0.9)'"
+        )
     parser = OverridesParser.create()
     parsed_once: dict[str, Override] = {}
     groups: dict[tuple, dict[str, Any]] = {}  # (structural, delay steps) -> group
@@ -256,8 +274,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options
     with composing(config_name) as compose_one:
         known_groups = set(compose_one.groups)
         for i, point in enumerate(points):
-            shown = {override_key(p): p.split("=", 1)[1] for p in point
-                     if override_key(p) in swept}  # fmt: skip
+            shown = {override_key(p): p.split("=", 1)[1] for p in point if override_key(p) in swept}
             if len(parsed_once) > 100_000:  # drawn points: every value new; memory bounded
                 parsed_once.clear()
             try:
@@ -275,28 +292,43 @@ def plan_points(config_name: str, overrides: list[str], options: Options
                 if structural not in bases:
                     cfg = compose_one([*structural, *settings])
                     build.check_simulation(cfg)  # the group's own values, checked in full
-                    bases[structural] = (build.values_of(cfg), dict(cfg.hydra.runtime.choices),
-                                         Typist(cfg, config_name))  # fmt: skip
+                    bases[structural] = (
+                        build.values_of(cfg),
+                        dict(cfg.hydra.runtime.choices),
+                        Typist(cfg, config_name),
+                    )
                 values, picked, typist = bases[structural]
                 typed = {override_key(p): typist(p, parsed_once[p]) for p in batch}
                 try:
-                    setup = build.build_simulation(with_values(values, typed), plan=False,
-                                                   picked=picked)  # fmt: skip
+                    setup = build.build_simulation(
+                        with_values(values, typed), plan=False, picked=picked
+                    )
                 except UsageError:
                     raise
                 except Exception as exc:  # noqa: BLE001 (not the input's fault: the point fails alone)
                     error = f"{type(exc).__name__}: {exc}"
                     alone = (structural, -1)  # a group of its own, never run: see run_shard
                     if alone not in groups:
-                        groups[alone] = {"id": len(groups), "structural": list(structural),
-                                         "delay_steps": -1, "values": values,
-                                         "choices": picked, "scenario": "closed_loop",
-                                         "points": []}  # fmt: skip
+                        groups[alone] = {
+                            "id": len(groups),
+                            "structural": list(structural),
+                            "delay_steps": -1,
+                            "values": values,
+                            "choices": picked,
+                            "scenario": "closed_loop",
+                            "points": [],
+                        }
                     groups[alone]["points"].append(i)
                     seed_use.see(None)
-                    plan_points_.append({"group": groups[alone]["id"], "set": typed,
-                                         "shown": shown, "overrides": list(point),
-                                         "error": error})  # fmt: skip
+                    plan_points_.append(
+                        {
+                            "group": groups[alone]["id"],
+                            "set": typed,
+                            "shown": shown,
+                            "overrides": list(point),
+                            "error": error,
+                        }
+                    )
                     continue
             except UsageError as exc:
                 shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
@@ -305,45 +337,70 @@ def plan_points(config_name: str, overrides: list[str], options: Options
             for note in setup.notes:
                 if note not in notes:
                     notes.append(note)
-            if setup.plant.kind == "kinematic" and "friction" in typed and not any(
-                    n.startswith("friction") for n in notes):  # fmt: skip
+            if (
+                setup.plant.kind == "kinematic"
+                and "friction" in typed
+                and not any(n.startswith("friction") for n in notes)
+            ):
                 notes.append(build.kinematic_friction_note(setup))
             key = (structural, setup.plant.delay_steps)
             if key not in groups:
-                groups[key] = {"id": len(groups), "structural": list(structural),
-                               "delay_steps": setup.plant.delay_steps, "values": values,
-                               "choices": picked, "scenario": setup.scenario_kind,
-                               "points": []}  # fmt: skip
+                groups[key] = {
+                    "id": len(groups),
+                    "structural": list(structural),
+                    "delay_steps": setup.plant.delay_steps,
+                    "values": values,
+                    "choices": picked,
+                    "scenario": setup.scenario_kind,
+                    "points": [],
+                }
             group = groups[key]
             group["points"].append(i)
-            plan_points_.append({"group": group["id"], "set": typed, "shown": shown,
-                                 "overrides": list(point)})  # fmt: skip
+            plan_points_.append(
+                {"group": group["id"], "set": typed, "shown": shown, "overrides": list(point)}
+            )
     if seed_note := seed_use.note(swept):  # first: at most 5 notes are shown
         notes.insert(0, seed_note)
     shards = []
     for group in groups.values():
         members = group.pop("points")
-        shards += [{"group": group["id"], "points": shard}
-                   for shard in shards_of(members, options.shard_size)]  # fmt: skip
+        shards += [
+            {"group": group["id"], "points": shard}
+            for shard in shards_of(members, options.shard_size)
+        ]
         for i in members[: options.recorded]:
             plan_points_[i]["record"] = True
     return {
-        "format": PLAN_FORMAT, "command": "simulate", "overrides": overrides,
-        "options": {"shard_size": options.shard_size, "samples": options.samples,
-                    "method": options.method, "sample_seed": options.sample_seed,
-                    "record": options.recorded},
-        "swept": swept, "sampled": [d.describe() for d in dims], "hydra": settings,
-        "groups": list(groups.values()), "shards": shards, "points": plan_points_,
+        "format": PLAN_FORMAT,
+        "command": "simulate",
+        "overrides": overrides,
+        "options": {
+            "shard_size": options.shard_size,
+            "samples": options.samples,
+            "method": options.method,
+            "sample_seed": options.sample_seed,
+            "record": options.recorded,
+        },
+        "swept": swept,
+        "sampled": [d.describe() for d in dims],
+        "hydra": settings,
+        "groups": list(groups.values()),
+        "shards": shards,
+        "points": plan_points_,
         "notes": notes,
-    }  # fmt: skip
+    }
 
 
 def _plain(o: Override, groups: set[str]) -> bool:
     """A plain ``key=value`` (or ``++key=value``: the same for a key the config has) of a
     config key: not a group choice, +, ~ or a package."""
-    return (not (o.is_add() or o.is_delete()) and o.package is None
-            and not o.is_hydra_override() and o.key_or_group not in groups
-            and "/" not in o.key_or_group)  # fmt: skip
+    return (
+        not (o.is_add() or o.is_delete())
+        and o.package is None
+        and not o.is_hydra_override()
+        and o.key_or_group not in groups
+        and "/" not in o.key_or_group
+    )
 
 
 def _check_plan(plan: Any) -> None:
@@ -352,22 +409,36 @@ def _check_plan(plan: Any) -> None:
     if not isinstance(plan, dict):
         raise ValueError("not a mapping")
     groups, shards, points = plan["groups"], plan["shards"], plan["points"]
-    if not (isinstance(groups, list) and isinstance(shards, list) and isinstance(points, list)
-            and isinstance(plan["swept"], list) and isinstance(plan["hydra"], list)
-            and isinstance(plan["options"], dict)):  # fmt: skip
+    if not (
+        isinstance(groups, list)
+        and isinstance(shards, list)
+        and isinstance(points, list)
+        and isinstance(plan["swept"], list)
+        and isinstance(plan["hydra"], list)
+        and isinstance(plan["options"], dict)
+    ):
         raise ValueError("groups, shards, points, swept, hydra: lists; options: a mapping")
     for key in ("shard_size", "samples", "method", "sample_seed", "record"):
         plan["options"][key]  # noqa: B018 (present)
     for g in groups:
-        if not (isinstance(g, dict) and isinstance(g["values"], dict)
-                and isinstance(g["choices"], dict) and isinstance(g["structural"], list)
-                and g["scenario"] in ("closed_loop", "turn_test")
-                and isinstance(g["delay_steps"], int)):  # fmt: skip
+        if not (
+            isinstance(g, dict)
+            and isinstance(g["values"], dict)
+            and isinstance(g["choices"], dict)
+            and isinstance(g["structural"], list)
+            and g["scenario"] in ("closed_loop", "turn_test")
+            and isinstance(g["delay_steps"], int)
+        ):
             raise ValueError("a malformed group")
     for p in points:
-        if not (isinstance(p, dict) and isinstance(p["set"], dict) and isinstance(p["shown"], dict)
-                and isinstance(p["overrides"], list) and isinstance(p["group"], int)
-                and 0 <= p["group"] < len(groups)):  # fmt: skip
+        if not (
+            isinstance(p, dict)
+            and isinstance(p["set"], dict)
+            and isinstance(p["shown"], dict)
+            and isinstance(p["overrides"], list)
+            and isinstance(p["group"], int)
+            and 0 <= p["group"] < len(groups)
+        ):
             raise ValueError("a malformed point")
     for sh in shards:
         if not (
@@ -377,7 +448,7 @@ def _check_plan(plan: Any) -> None:
             and isinstance(sh["points"], list)
             and all(isinstance(i, int) and 0 <= i < len(points) for i in sh["points"])
         ):
-            raise ValueError("a malformed shard")  # fmt: skip
+            raise ValueError("a malformed shard")
 
 
 def read_plan(sweep_dir: Path) -> dict[str, Any]:
@@ -391,6 +462,7 @@ def read_plan(sweep_dir: Path) -> dict[str, Any]:
     except FileNotFoundError:
         raise UsageError(f"{sweep_dir}: no {PLAN} there (not a batch sweep directory)") from None
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise UsageError(f"{path}: unreadable or not a batch sweep's plan "
-                         f"({type(exc).__name__})") from None  # fmt: skip
+        raise UsageError(
+            f"{path}: unreadable or not a batch sweep's plan ({type(exc).__name__})"
+        ) from None
     return plan

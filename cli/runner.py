@@ -77,16 +77,19 @@ def split_args(args: list[str]) -> tuple[list[str], list[str], bool]:
     flags: list[str] = []
     info_only = False
     # --flag=value is the same as --flag value
-    args = [part for a in args for part in (a.split("=", 1) if a.startswith("-") and "=" in a
-                                             else [a])]  # fmt: skip
+    args = [
+        part for a in args for part in (a.split("=", 1) if a.startswith("-") and "=" in a else [a])
+    ]
     i = 0
     while i < len(args):
         a = args[i]
         if a in UNSUPPORTED:
             raise UsageError(f"{a} is not supported here: {UNSUPPORTED[a]}")
         if override_key(a) == "hydra.mode":
-            raise UsageError(f"{a} is not supported here: the command sets Hydra's mode (use "
-                             "`ackermann sweep` for multiruns)")  # fmt: skip
+            raise UsageError(
+                f"{a} is not supported here: the command sets Hydra's mode (use "
+                "`ackermann sweep` for multiruns)"
+            )
         if a in FLAGS_WITH_VALUE:
             info_only = info_only or a in {"--cfg", "-c", "--info", "-i"}
             takes = a not in {"--info", "-i"} or (i + 1 < len(args) and args[i + 1] in INFO_CHOICES)
@@ -111,10 +114,12 @@ def compose(config_name: str, overrides: list[str]) -> DictConfig:
 
 
 # config options that come with a package of their own, and how to get it
-OPTIONAL_PLUGINS = {"hydra/launcher": {
-    "ray": "install Ray's launcher in an environment of its own: pip install -e '.[ray]' in "
-           "a clone (it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
-}}  # fmt: skip
+OPTIONAL_PLUGINS = {
+    "hydra/launcher": {
+        "ray": "install Ray's launcher in an environment of its own: pip install -e '.[ray]' in "
+        "a clone (it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
+    }
+}
 
 
 MAX_CONFIG_FILE = 1_000_000  # [bytes] a user's config file (a map: ~100 bytes an obstacle)
@@ -129,11 +134,16 @@ def check_map_size(path: Path, node: yaml.Node | None) -> None:
     if not isinstance(node, yaml.MappingNode):
         return
     for key, value in node.value:
-        if (getattr(key, "value", None) == "obstacles" and isinstance(value, yaml.SequenceNode)
-                and len(value.value) > MAX_OBSTACLES):  # fmt: skip
-            raise UsageError(f"{path}: {len(value.value)} obstacles; a map holds at most "
-                             f"{MAX_OBSTACLES} (the planner and the bumper rays visit "
-                             "each)")  # fmt: skip
+        if (
+            getattr(key, "value", None) == "obstacles"
+            and isinstance(value, yaml.SequenceNode)
+            and len(value.value) > MAX_OBSTACLES
+        ):
+            raise UsageError(
+                f"{path}: {len(value.value)} obstacles; a map holds at most "
+                f"{MAX_OBSTACLES} (the planner and the bumper rays visit "
+                "each)"
+            )
 
 
 def check_user_configs(overrides: list[str]) -> None:
@@ -141,9 +151,11 @@ def check_user_configs(overrides: list[str]) -> None:
     it, e.g. a map) are read by Hydra in full, with every YAML alias expanded: refuse, before
     Hydra reads them, a file over MAX_CONFIG_FILE bytes or one with YAML anchors or aliases
     (an alias bomb of 400 bytes expands to gigabytes)."""
-    chosen = [(override_key(o), o.split("=", 1)[1].strip()) for o in overrides
-              if "=" in o and "." not in override_key(o)
-              and not override_key(o).startswith("hydra")]  # group=option  # fmt: skip
+    chosen = [
+        (override_key(o), o.split("=", 1)[1].strip())
+        for o in overrides
+        if "=" in o and "." not in override_key(o) and not override_key(o).startswith("hydra")
+    ]  # group=option
     folders: list[str] = []
     for o in overrides:
         if override_key(o) == "hydra.searchpath" and "=" in o:
@@ -159,14 +171,20 @@ def check_user_configs(overrides: list[str]) -> None:
         for path in (f for f in files if f.is_file()):
             size = path.stat().st_size
             if size > MAX_CONFIG_FILE:
-                raise UsageError(f"{path}: {size / 1e6:.1f} MB; config files of a search path "
-                                 f"may hold at most {MAX_CONFIG_FILE / 1e6:g} MB")  # fmt: skip
+                raise UsageError(
+                    f"{path}: {size / 1e6:.1f} MB; config files of a search path "
+                    f"may hold at most {MAX_CONFIG_FILE / 1e6:g} MB"
+                )
             text = path.read_text(errors="replace")
             try:
-                if any(isinstance(t, (yaml.AliasToken, yaml.AnchorToken))
-                       for t in yaml.scan(text, Loader=YAML_LOADER)):  # fmt: skip
-                    raise UsageError(f"{path}: YAML anchors and aliases (& and *) are not "
-                                     "accepted in config files of a search path")  # fmt: skip
+                if any(
+                    isinstance(t, (yaml.AliasToken, yaml.AnchorToken))
+                    for t in yaml.scan(text, Loader=YAML_LOADER)
+                ):
+                    raise UsageError(
+                        f"{path}: YAML anchors and aliases (& and *) are not "
+                        "accepted in config files of a search path"
+                    )
                 # its syntax, nothing expanded; and a map's size, before Hydra reads it (it
                 # takes seconds an obstacle hundred)
                 check_map_size(path, yaml.compose(text, Loader=YAML_LOADER))
@@ -178,8 +196,9 @@ def check_user_configs(overrides: list[str]) -> None:
 class Composer:
     """``compose_one(overrides)`` of :func:`composing`, with the config ``groups`` it knows."""
 
-    def __init__(self, config_name: str, groups: set[str], options: Callable[[str], list[str]]
-                 ) -> None:  # fmt: skip
+    def __init__(
+        self, config_name: str, groups: set[str], options: Callable[[str], list[str]]
+    ) -> None:
         self.config_name = config_name
         self.groups = groups
         self.options = options
@@ -190,14 +209,16 @@ class Composer:
             if key.startswith("~") and key[1:] in self.groups and key[1:] != "hydra":
                 group = key[1:]
                 choices = "|".join(self.options(group))
-                raise UsageError(f"{o}: the {group} group cannot be deleted (every run needs "
-                                 f"one); pick an option instead: {group}={choices}")  # fmt: skip
+                raise UsageError(
+                    f"{o}: the {group} group cannot be deleted (every run needs "
+                    f"one); pick an option instead: {group}={choices}"
+                )
         try:
-            cfg = hydra_compose(config_name=self.config_name, overrides=overrides,
-                                return_hydra_config=True)  # fmt: skip
+            cfg = hydra_compose(
+                config_name=self.config_name, overrides=overrides, return_hydra_config=True
+            )
         except Exception as exc:  # noqa: BLE001 (every composition error: one line)
-            raise UsageError(describe_composition_error(exc, overrides, self.config_name)
-                             ) from exc  # fmt: skip
+            raise UsageError(describe_composition_error(exc, overrides, self.config_name)) from exc
         return as_run(cfg)
 
 
@@ -211,8 +232,11 @@ def composing(config_name: str) -> Iterator[Composer]:
     try:
         with initialize_config_module(config_module=CONFIG_MODULE, version_base="1.3"):
             loader = GlobalHydra.instance().config_loader()
-            yield Composer(config_name, set(loader.list_groups("")),
-                           lambda group: sorted(loader.get_group_options(group)))  # fmt: skip
+            yield Composer(
+                config_name,
+                set(loader.list_groups("")),
+                lambda group: sorted(loader.get_group_options(group)),
+            )
     finally:
         GlobalHydra.instance().clear()
 
@@ -224,8 +248,9 @@ def as_run(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
-def describe_composition_error(exc: BaseException, overrides: list[str],
-                               config: str = "simulate") -> str:  # fmt: skip
+def describe_composition_error(
+    exc: BaseException, overrides: list[str], config: str = "simulate"
+) -> str:
     """One line for a Hydra/OmegaConf composition error, naming the key and what is allowed."""
     chain: list[BaseException] = []
     e: BaseException | None = exc
@@ -254,8 +279,9 @@ def describe_composition_error(exc: BaseException, overrides: list[str],
             return f"cannot parse override: {_first_line(err)}"
         full_key = getattr(err, "full_key", None)
         text = str(err)
-        if full_key and (isinstance(err, ConfigKeyError) or "not in '" in text
-                         or "is not in struct" in text):  # fmt: skip
+        if full_key and (
+            isinstance(err, ConfigKeyError) or "not in '" in text or "is not in struct" in text
+        ):
             return unknown_key_message(str(full_key), config)
         if full_key and isinstance(err, OmegaConfBaseException):
             msg = getattr(err, "msg", None) or _first_line(err)
@@ -281,8 +307,9 @@ def run(command: str, args: list[str]) -> int:
                 spec.build(as_run(cfg))
                 run_dir = Path(str(cfg.hydra.run.dir))
             except OmegaConfBaseException as exc:  # e.g. an interpolation that cannot resolve
-                raise UsageError(describe_composition_error(exc, overrides, spec.config_name)
-                                 ) from exc  # fmt: skip
+                raise UsageError(
+                    describe_composition_error(exc, overrides, spec.config_name)
+                ) from exc
             # the run's directory, claimed now (Hydra would compute its timestamp anew), once
             # it is known that Hydra can be given it
             given = [o for o in overrides if override_key(o) == "hydra.run.dir"]
@@ -311,9 +338,11 @@ def hydra_path(path: Path, key: str) -> str:
 def quote(value: str) -> str:
     """``value`` as one quoted Hydra override value (commas, spaces and '=' kept as text)."""
     if "\\" in value or "${" in value:
-        raise UsageError(f"{value}: a results path with a backslash or '${{' cannot be given "
-                         "to Hydra (it reads them as escapes and interpolations); choose one "
-                         "without")  # fmt: skip
+        raise UsageError(
+            f"{value}: a results path with a backslash or '${{' cannot be given "
+            "to Hydra (it reads them as escapes and interpolations); choose one "
+            "without"
+        )
     if "'" not in value:
         return f"'{value}'"
     if '"' not in value:
@@ -343,16 +372,20 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
         return 141
     except OSError as exc:  # Hydra's own files (.hydra/, the log) on a full or read-only disk
         where = exc.filename or "the results directory"
-        print(f"ackermann: {disk_error(exc, where)} (Hydra writing the run's .hydra/ files)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann: {disk_error(exc, where)} (Hydra writing the run's .hydra/ files)",
+            file=sys.stderr,
+        )
         return 1
     except (KeyboardInterrupt, MemoryError):
         raise
     except Exception as exc:  # noqa: BLE001 (Hydra's or a launcher's error: one line)
         if full_error == "1":  # asked for: the whole trace
             raise
-        print(f"ackermann: Hydra could not run the job: {type(exc).__name__}: "
-              f"{_first_line(exc)}", file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann: Hydra could not run the job: {type(exc).__name__}: {_first_line(exc)}",
+            file=sys.stderr,
+        )
         return 1
     finally:
         sys.argv = saved

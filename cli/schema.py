@@ -61,16 +61,18 @@ def _default(f: dataclasses.Field) -> Any:
     """A field() spec with ``f``'s default (mutable defaults by factory, tuples as lists)."""
     if f.default_factory is not dataclasses.MISSING:
         factory = f.default_factory
-        return field(default_factory=lambda: list(factory()) if isinstance(factory(), tuple)
-                     else factory())  # fmt: skip
+        return field(
+            default_factory=lambda: list(factory()) if isinstance(factory(), tuple) else factory()
+        )
     if isinstance(f.default, tuple):
         value = list(f.default)
         return field(default_factory=lambda: list(value))
     return field(default=f.default)
 
 
-def schema_of(cls: type, cli_first: tuple[tuple[str, Any, Any], ...] = (),
-              name: str | None = None) -> type:  # fmt: skip
+def schema_of(
+    cls: type, cli_first: tuple[tuple[str, Any, Any], ...] = (), name: str | None = None
+) -> type:
     """A mutable dataclass with the fields, types and defaults of frozen dataclass ``cls``,
     after the CLI-only fields ``cli_first`` ((name, type, default), ...) if any."""
     hints = typing.get_type_hints(cls)
@@ -95,9 +97,14 @@ SensorsSchema = schema_of(SensorNoise)
 PredictorConfig = schema_of(PredictorSettings)
 # ``residual=on``: the trained network (``path``: residual.pt from train-residual) corrects the
 # tracking law's commands; the CLI-only keys lead, as users read them in --cfg job
-ResidualConfig = schema_of(ResidualSettings, (
-    ("enabled", bool, False), ("path", str, "results/residual/kinematic-asymmetric.pt"),
-), name="ResidualConfig")  # fmt: skip
+ResidualConfig = schema_of(
+    ResidualSettings,
+    (
+        ("enabled", bool, False),
+        ("path", str, "results/residual/kinematic-asymmetric.pt"),
+    ),
+    name="ResidualConfig",
+)
 _DataSchema = schema_of(DataSettings)
 
 

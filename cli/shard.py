@@ -54,8 +54,10 @@ def shard_task(cfg: DictConfig) -> str:
     """One shard of a batch sweep: its points from the sweep's plan; never raises."""
     sweep_dir = Path(str(HydraConfig.get().sweep.dir))
     shard = int(cfg.shard)
-    return sweep_job(lambda run_dir, _: run_shard(sweep_dir, shard, run_dir),
-                     done=lambda run_dir: shard_finished(run_dir, shard))  # fmt: skip
+    return sweep_job(
+        lambda run_dir, _: run_shard(sweep_dir, shard, run_dir),
+        done=lambda run_dir: shard_finished(run_dir, shard),
+    )
 
 
 def shard_finished(run_dir: Path | None, shard: int) -> bool:
@@ -80,9 +82,15 @@ class Ticker:
     with ``record`` also written there (``.progress``), where the sweep's own process reads it
     for launchers whose jobs print elsewhere."""
 
-    def __init__(self, label: str, total: int, every: float | None = None,
-                 out: Callable[[str], None] | None = None, record: Path | None = None,
-                 clock: Callable[[], float] = time.perf_counter) -> None:  # fmt: skip
+    def __init__(
+        self,
+        label: str,
+        total: int,
+        every: float | None = None,
+        out: Callable[[str], None] | None = None,
+        record: Path | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.label, self.total = label, total
         self.every = progress_every() if every is None else every
         self.out = out or say  # jobs.say: a closed output pipe is noted, never raised
@@ -119,8 +127,13 @@ def shard_robots_done(sweep_dir: Path) -> int:
     return done
 
 
-def in_slices(run: Callable[[int, int], Any], total: int, first: int, tick: Ticker,
-              seconds: float = SLICE_SECONDS) -> list[Any]:  # fmt: skip
+def in_slices(
+    run: Callable[[int, int], Any],
+    total: int,
+    first: int,
+    tick: Ticker,
+    seconds: float = SLICE_SECONDS,
+) -> list[Any]:
     """``run(i, j)`` over ``[0, total)`` in consecutive slices: the first of ``first`` items,
     each next one sized from the last one's time per item to take about ``seconds``; between
     slices a progress tick (and a Ctrl-C or SIGTERM is seen)."""
@@ -180,8 +193,12 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         # in slices, so that progress shows and Ctrl-C (or a scheduler's SIGTERM) is seen
         # within seconds
         tick = Ticker(f"shard {shard}", len(experiments), record=run_dir / PROGRESS_FILE)
-        parts = in_slices(lambda i, j: run_population(experiments[i:j]),  # type: ignore[arg-type]
-                          len(experiments), min(SLICE, 32), tick)  # fmt: skip
+        parts = in_slices(
+            lambda i, j: run_population(experiments[i:j]),  # type: ignore[arg-type]
+            len(experiments),
+            min(SLICE, 32),
+            tick,
+        )
         share = sum(p.sim_time for p in parts) / len(built)
         diverged_at = np.concatenate([p.diverged_at for p in parts])
         found = {
@@ -190,12 +207,16 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         columns = _closed_loop_columns()
         for b, (r, _, setup, ids) in enumerate(built):
             if not np.isnan(diverged_at[b]):
-                rows[r].update(outcome="diverged", status="failed",
-                               reason=f"diverged at t = {diverged_at[b]:.4g} s (a state turned "
-                               "NaN or infinite)")  # fmt: skip
+                rows[r].update(
+                    outcome="diverged",
+                    status="failed",
+                    reason=f"diverged at t = {diverged_at[b]:.4g} s (a state turned "
+                    "NaN or infinite)",
+                )
                 continue  # (its metrics stay empty; late_last keeps its outcome at the end)
-            metrics = {name: (share if name == "sim_time" else found[name][b].item())
-                       for name in columns}  # fmt: skip
+            metrics = {
+                name: (share if name == "sim_time" else found[name][b].item()) for name in columns
+            }
             rows[r].update({**output.metrics_row(metrics, ids), "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
     elif built:
@@ -203,23 +224,37 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         starts = np.vstack([build.start_state(s) for s in setups])
         tick = Ticker(f"shard {shard}", len(setups), record=run_dir / PROGRESS_FILE)
         slices = in_slices(
-            lambda i, j: run_turn_tests([s.plant for s in setups[i:j]],
-                                        [s.turn_test for s in setups[i:j]],  # type: ignore[misc]
-                                        duration=setups[0].sim.duration, initial=starts[i:j]),
-            len(setups), 4 * 32, tick)  # fmt: skip
+            lambda i, j: run_turn_tests(
+                [s.plant for s in setups[i:j]],
+                [s.turn_test for s in setups[i:j]],  # type: ignore[misc]
+                duration=setups[0].sim.duration,
+                initial=starts[i:j],
+            ),
+            len(setups),
+            4 * 32,
+            tick,
+        )
         left = np.concatenate([t.radius_left for t in slices])
         right = np.concatenate([t.radius_right for t in slices])
         asymmetry = np.concatenate([t.radius_asymmetry for t in slices])
         diverged = np.concatenate([t.diverged for t in slices])
         for b, (r, _, setup, ids) in enumerate(built):
             if diverged[b]:
-                rows[r].update(status="failed", reason="diverged (a state or a fitted turn "
-                               "radius is not finite)")  # fmt: skip
+                rows[r].update(
+                    status="failed",
+                    reason="diverged (a state or a fitted turn radius is not finite)",
+                )
                 continue
-            rows[r].update({"turn_radius_left": left[b].item(),
-                            "turn_radius_right": right[b].item(),
-                            "turn_radius_asymmetry": asymmetry[b].item(),
-                            **ids, "status": "ok", "reason": ""})  # fmt: skip
+            rows[r].update(
+                {
+                    "turn_radius_left": left[b].item(),
+                    "turn_radius_right": right[b].item(),
+                    "turn_radius_asymmetry": asymmetry[b].item(),
+                    **ids,
+                    "status": "ok",
+                    "reason": "",
+                }
+            )
             steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
     elapsed = time.perf_counter() - start
     for r, point, setup, ids in built:  # the recorded points: simulate's files, run alone
@@ -231,8 +266,11 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
                 raise
             except Exception as exc:  # noqa: BLE001 (its recorded run: this point fails alone)
                 mark_failed(point_dir, f"{type(exc).__name__}: {exc}")
-                rows[r].update(status="failed", reason=f"its recorded run (files in "
-                               f"{point_dir}) failed: {type(exc).__name__}: {exc}")  # fmt: skip
+                rows[r].update(
+                    status="failed",
+                    reason=f"its recorded run (files in "
+                    f"{point_dir}) failed: {type(exc).__name__}: {exc}",
+                )
                 continue
             # its full config, where a run keeps it (`ackermann animate` reads it there)
             text = yaml.safe_dump(with_values(group["values"], point["set"]), sort_keys=False)
@@ -267,15 +305,27 @@ def write_points(path: Path, rows: list[dict[str, Any]], swept: list[str]) -> No
                 names.append(k)
     names = late_last(names + ["status", "reason", "dir"])
     table: dict[str, list[Any]] = {n: [] for n in names}
-    numeric = {n for n in names if n not in swept and all(
-        isinstance(r.get(n), (int, float)) and not isinstance(r.get(n), bool)
-        for r in rows if n in r)}  # fmt: skip
+    numeric = {
+        n
+        for n in names
+        if n not in swept
+        and all(
+            isinstance(r.get(n), (int, float)) and not isinstance(r.get(n), bool)
+            for r in rows
+            if n in r
+        )
+    }
     for r in rows:
         for n in names:
             v = r.get(n, "")
             table[n].append(float("nan") if (n in numeric and v == "") else v)
-    write_csv(path, {n: (np.asarray(v, dtype=float) if n in numeric else [str(x) for x in v])
-                     for n, v in table.items()})  # fmt: skip
+    write_csv(
+        path,
+        {
+            n: (np.asarray(v, dtype=float) if n in numeric else [str(x) for x in v])
+            for n, v in table.items()
+        },
+    )
 
 
 def shard_rows(d: Path | None, shard: int) -> tuple[list[dict[str, str]], str]:
@@ -291,7 +341,6 @@ def shard_rows(d: Path | None, shard: int) -> tuple[list[dict[str, str]], str]:
             found = list(csv.DictReader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         return [], f"shard {shard}: unreadable points.csv ({type(exc).__name__})"
-    if any(None in r or None in r.values() or "job" not in r or "status" not in r
-           for r in found):  # fmt: skip
+    if any(None in r or None in r.values() or "job" not in r or "status" not in r for r in found):
         return [], f"shard {shard}: garbled points.csv (rows of other widths than its header)"
     return found, ""

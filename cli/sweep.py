@@ -60,8 +60,12 @@ from .runner import (
 )
 
 
-def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: list[str],
-              seen: Callable[[Any], None] | None = None) -> tuple[int, list[str]]:  # fmt: skip
+def preflight(
+    config_name: str,
+    check: Callable[[DictConfig], Any],
+    overrides: list[str],
+    seen: Callable[[Any], None] | None = None,
+) -> tuple[int, list[str]]:
     """Compose and validate every point; a bad one raises UsageError naming it. ``seen``
     gets each point's checked result (None where its check raised an unexpected error).
 
@@ -97,19 +101,25 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                         parsed_once[p] = parse_override(parser, p)
                 parsed = [parsed_once[p] for p in point]
 
-                def split(parsed: list[Override] = parsed, point: list[str] = point
-                          ) -> tuple[list[Override], tuple[str, ...]]:  # fmt: skip
-                    plain = [o for o in parsed
-                             if not (o.is_add() or o.is_delete() or o.is_force_add())
-                             and o.package is None and not o.is_hydra_override()
-                             and o.key_or_group not in groups
-                             and "/" not in o.key_or_group]  # fmt: skip
+                def split(
+                    parsed: list[Override] = parsed, point: list[str] = point
+                ) -> tuple[list[Override], tuple[str, ...]]:
+                    plain = [
+                        o
+                        for o in parsed
+                        if not (o.is_add() or o.is_delete() or o.is_force_add())
+                        and o.package is None
+                        and not o.is_hydra_override()
+                        and o.key_or_group not in groups
+                        and "/" not in o.key_or_group
+                    ]
                     # a key that a structural override (+, ++, ~) also sets is composed in
                     # full: Hydra applies the two in command-line order
                     others = {o.key_or_group for o in parsed if o not in plain}
                     plain = [o for o in plain if o.key_or_group not in others]
-                    return plain, tuple(p for p, o in zip(point, parsed, strict=True)
-                                        if o not in plain)  # fmt: skip
+                    return plain, tuple(
+                        p for p, o in zip(point, parsed, strict=True) if o not in plain
+                    )
 
                 plain, structural = split()
                 if structural not in bases:
@@ -130,8 +140,7 @@ def preflight(config_name: str, check: Callable[[DictConfig], Any], overrides: l
                     if seen is not None:
                         seen(checked)
                 except OmegaConfBaseException as exc:
-                    raise UsageError(describe_composition_error(exc, point, config_name)
-                                     ) from exc  # fmt: skip
+                    raise UsageError(describe_composition_error(exc, point, config_name)) from exc
             except UsageError as exc:
                 raise UsageError(f"sweep point {i} ({describe(point, swept)}): {exc}") from exc
     return len(points), swept
@@ -155,19 +164,26 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
     try:
         overrides, flags, info_only = split_args(args)
         if info_only:  # Hydra prints one run's config, and refuses sweep values there
-            raise UsageError(f"{' '.join(flags)} prints one run's configuration: give one "
-                             f"point to `ackermann {command} ... {' '.join(flags)}`")  # fmt: skip
+            raise UsageError(
+                f"{' '.join(flags)} prints one run's configuration: give one "
+                f"point to `ackermann {command} ... {' '.join(flags)}`"
+            )
         if resume is not None:  # the recorded sweep, of the recorded command
             command, overrides = _resumed(resume, overrides)
         spec = commands.task(command)
         check_results_root()
         check_user_configs(overrides)
         check_launcher(overrides)
-        if resume is None and not expand(overrides, spec.config_name)[1] and not any(
-                override_key(o).startswith("hydra.sweeper") for o in overrides):  # fmt: skip
-            raise UsageError("nothing to sweep: give a key several values, e.g. "
-                             "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "
-                             f"{command})")  # fmt: skip
+        if (
+            resume is None
+            and not expand(overrides, spec.config_name)[1]
+            and not any(override_key(o).startswith("hydra.sweeper") for o in overrides)
+        ):
+            raise UsageError(
+                "nothing to sweep: give a key several values, e.g. "
+                "friction=0.2,0.8 or 'seed=range(0,5)' (one run: ackermann "
+                f"{command})"
+            )
         seed_use = SeedUse(spec.seed_draws)
         count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see)
         given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
@@ -181,10 +197,26 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
         print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
     say(f"sweep: {count} jobs -> {sweep_dir}")
     start = time.time()
-    return launch(Launch(spec.sweep_job, spec.config_name, overrides, overrides, sweep_dir,
-                         hydra_path(sweep_dir, "hydra.sweep.dir"), resume is not None, count,
-                         "jobs", count, "jobs", lambda: jobs_done(sweep_dir, start), start,
-                         tuple(flags)), aggregate, report)  # fmt: skip
+    return launch(
+        Launch(
+            spec.sweep_job,
+            spec.config_name,
+            overrides,
+            overrides,
+            sweep_dir,
+            hydra_path(sweep_dir, "hydra.sweep.dir"),
+            resume is not None,
+            count,
+            "jobs",
+            count,
+            "jobs",
+            lambda: jobs_done(sweep_dir, start),
+            start,
+            tuple(flags),
+        ),
+        aggregate,
+        report,
+    )
 
 
 def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
@@ -199,8 +231,10 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
         hydra_overrides = [str(o) for o in hydra_node["overrides"]["hydra"]]
         config_name = str(hydra_node["job"]["config_name"])
     except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
-        raise UsageError(f"--resume {sweep_dir}: multirun.yaml is unreadable or not Hydra's "
-                         f"record of a sweep ({type(exc).__name__})") from None  # fmt: skip
+        raise UsageError(
+            f"--resume {sweep_dir}: multirun.yaml is unreadable or not Hydra's "
+            f"record of a sweep ({type(exc).__name__})"
+        ) from None
     # and its Hydra settings (launcher, search path, ...), but for what each run sets itself
     ours = ("hydra.sweep.dir", "hydra.mode", f"hydra.job.env_set.{RESUME_ENV}")
     settings = [o for o in hydra_overrides if override_key(o) not in ours]
@@ -226,21 +260,30 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     failed = [r for r in rows if r["status"] != "ok"]
     ok = len(rows) - len(failed)
     say(f"summary: {sweep_dir / 'summary.csv'}")
-    scored = [r for r in rows if r["status"] == "ok" and "best_validation_loss" in r
-              and as_number(r.get("validation_loss")) is not None]  # fmt: skip
+    scored = [
+        r
+        for r in rows
+        if r["status"] == "ok"
+        and "best_validation_loss" in r
+        and as_number(r.get("validation_loss")) is not None
+    ]
     if scored:  # a grid search of train-residual: the paper chose by validation loss
         # the final epoch's: the weights residual.pt holds
         best = min(scored, key=lambda r: as_number(r["validation_loss"]) or 0.0)
-        say(f"best by validation loss: job {best['job']} {best['point']} "
+        say(
+            f"best by validation loss: job {best['job']} {best['point']} "
             f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
-            f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}")  # fmt: skip
+            f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}"
+        )
     if not failed:
         say(f"{ok} of {len(rows)} jobs succeeded{outcomes_said(rows)}")
         return 0
     account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
     more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
-    print(f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
+        file=sys.stderr,
+    )
     return 1
 
 
@@ -252,8 +295,10 @@ def _read_metrics(path: Path) -> tuple[dict[str, str] | None, str]:
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         return None, f"unreadable metrics.csv ({type(exc).__name__})"
     if len(rows) != 2 or not rows[0] or len(rows[1]) != len(rows[0]):
-        return None, (f"garbled metrics.csv ({len(rows)} lines; a finished job's has a header "
-                      "and one row of as many fields)")  # fmt: skip
+        return None, (
+            f"garbled metrics.csv ({len(rows)} lines; a finished job's has a header "
+            "and one row of as many fields)"
+        )
     return dict(zip(rows[0], rows[1], strict=True)), ""
 
 
@@ -264,9 +309,11 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         raise UsageError(f"{sweep_dir}: no such sweep directory")
     record = sweep_dir / "multirun.yaml"
     if record.is_file() and "config_name: batch_shard" in record.read_text(errors="replace"):
-        raise UsageError(f"{sweep_dir}: a batch sweep without its plan (batch.json): its "
-                         "summary cannot be rebuilt; the shards' points.csv hold the points' "
-                         "rows")  # fmt: skip
+        raise UsageError(
+            f"{sweep_dir}: a batch sweep without its plan (batch.json): its "
+            "summary cannot be rebuilt; the shards' points.csv hold the points' "
+            "rows"
+        )
     jobs = job_dirs(sweep_dir)
     if not jobs:
         raise UsageError(f"{sweep_dir}: no job directories (0/, 1/, ... or with .hydra/) in it")
@@ -318,9 +365,11 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     try:
         write_csv(sweep_dir / "summary.csv", table)
     except OSError as exc:  # a full or read-only disk: the jobs' own files are intact
-        raise UsageError(f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
-                         "jobs' files are intact: `ackermann sweep --aggregate` rebuilds "
-                         "it)") from None  # fmt: skip
+        raise UsageError(
+            f"summary.csv: {disk_error(exc, exc.filename or sweep_dir)} (the "
+            "jobs' files are intact: `ackermann sweep --aggregate` rebuilds "
+            "it)"
+        ) from None
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
     try:
@@ -329,6 +378,8 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         ours = [figures.FIG12_STEM, *(figures.sweep_figure_stem(k) for k in values)]
         figures.remove_stale_figures(sweep_dir, ours, written)
     except OSError as exc:  # a full disk: the summary is written, the figures are not
-        raise UsageError(f"summary.csv is complete, but the figures are not: "
-                         f"{disk_error(exc, exc.filename or sweep_dir)}") from None  # fmt: skip
+        raise UsageError(
+            f"summary.csv is complete, but the figures are not: "
+            f"{disk_error(exc, exc.filename or sweep_dir)}"
+        ) from None
     return summary

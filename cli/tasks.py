@@ -22,12 +22,14 @@ def run_setup(setup: build.SimulationSetup) -> ClosedLoopResult | TurnTestResult
     if setup.experiment is not None:
         return setup.experiment.run()
     assert setup.turn_test is not None
-    return run_turn_test(setup.plant, setup.turn_test, duration=setup.sim.duration,
-                         initial=build.start_state(setup))  # fmt: skip
+    return run_turn_test(
+        setup.plant, setup.turn_test, duration=setup.sim.duration, initial=build.start_state(setup)
+    )
 
 
-def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]
-                  ) -> ClosedLoopResult | TurnTestResult:  # fmt: skip
+def run_and_write(
+    setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]
+) -> ClosedLoopResult | TurnTestResult:
     """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
     result = run_setup(setup)
     if isinstance(result, TurnTestResult):
@@ -45,8 +47,9 @@ def seed_draws(setup: build.SimulationSetup) -> list[str]:
     nothing in this run."""
     uses = []
     surface = setup.shared.surface
-    if setup.plant.kind == "dynamic" and (surface.lateral_per_friction > 0
-                                          or surface.yaw_per_friction > 0):  # fmt: skip
+    if setup.plant.kind == "dynamic" and (
+        surface.lateral_per_friction > 0 or surface.yaw_per_friction > 0
+    ):
         uses.append("the ground's random field")
     if setup.experiment is not None:
         if setup.experiment.sensors.active:
@@ -72,13 +75,17 @@ def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> s
     ]
     if m["outcome"] == "collided":
         ended = result.run.t[-1] == m["first_collision_time"]
-        parts.append(f"first contact at t = {m['first_collision_time']:.2f} s"
-                     + (", where the run ended" if ended else ""))  # fmt: skip
+        parts.append(
+            f"first contact at t = {m['first_collision_time']:.2f} s"
+            + (", where the run ended" if ended else "")
+        )
     course = ", ".join(parts)
     steady, worst = 1e3 * float(m["rms_error_steady"]), 1e3 * float(m["max_error"])  # [mm]
-    return (f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
-            f"  rms_error_steady {steady:.3g} mm, max_error {worst:.3g} mm, "
-            f"min_clearance {m['min_clearance']:.3g} m")  # fmt: skip
+    return (
+        f"closed loop on {ids['map']}: {m['outcome']}: {course}\n"
+        f"  rms_error_steady {steady:.3g} mm, max_error {worst:.3g} mm, "
+        f"min_clearance {m['min_clearance']:.3g} m"
+    )
 
 
 def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -> None:
@@ -87,12 +94,15 @@ def _notes(cfg: DictConfig, setup: build.SimulationSetup, ids: dict[str, Any]) -
     given = list(HydraConfig.get().overrides.task)
     if setup.plant.kind == "kinematic":
         if ids["unevenness"] != "flat":
-            notes.append(f"surface={ids['unevenness']} acts on plant=dynamic only (the no-slip "
-                         "plant's constraints carry any lateral force)")  # fmt: skip
+            notes.append(
+                f"surface={ids['unevenness']} acts on plant=dynamic only (the no-slip "
+                "plant's constraints carry any lateral force)"
+            )
         if any(o.split("=", 1)[0] == "friction" for o in given):
             notes.append(build.kinematic_friction_note(setup))
-    ignored = [o for o in given if o.startswith("residual.")
-               and not o.startswith("residual.enabled")]  # fmt: skip
+    ignored = [
+        o for o in given if o.startswith("residual.") and not o.startswith("residual.enabled")
+    ]
     if ignored and not cfg.residual.enabled:
         notes.append(f"{ignored[0]} has no effect without residual=on")
     for note in notes:
@@ -113,5 +123,8 @@ def simulate_task(cfg: DictConfig) -> None:
 
 def sweep_job_task(cfg: DictConfig) -> str:
     """One job of ``ackermann sweep``: like ``simulate`` but it never raises or exits."""
-    return sweep_job(lambda run_dir, picked: run_and_write(
-        build.build_simulation(cfg), run_dir, build.identifiers(cfg, picked)))  # fmt: skip
+    return sweep_job(
+        lambda run_dir, picked: run_and_write(
+            build.build_simulation(cfg), run_dir, build.identifiers(cfg, picked)
+        )
+    )

@@ -52,9 +52,18 @@ Say = Callable[[str], Any]
 
 def _data_key(setup: TrainingSetup) -> str:
     """Content hash of everything that determines the simulated dataset."""
-    parts = [dataclasses.asdict(x) for x in (setup.robot, setup.asymmetry, setup.surface,
-                                              setup.planner, setup.gains, setup.data,
-                                              setup.sensors)]  # fmt: skip
+    parts = [
+        dataclasses.asdict(x)
+        for x in (
+            setup.robot,
+            setup.asymmetry,
+            setup.surface,
+            setup.planner,
+            setup.gains,
+            setup.data,
+            setup.sensors,
+        )
+    ]
     # the core sources too: a dataset simulated before a change to the dynamics is not reused
     parts.append({"kind": setup.plant_kind, "dt": setup.dt, "format": 2, "core": source_hash()})
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -74,11 +83,18 @@ def dataset_for(setup: TrainingSetup, say: Say = print) -> tuple[Dataset, str]:
         return _load_dataset(str(cached), setup), str(cached)
     t0 = time.perf_counter()
     say(f"simulating {setup.data.trajectories} random courses for the training data ...")
-    dataset = generate(setup.data, setup.robot, setup.asymmetry, plant_kind=setup.plant_kind,
-                       dt=setup.dt, surface=setup.surface, planner=setup.planner,
-                       gains=setup.gains, sensors=setup.sensors)  # fmt: skip
-    dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key),
-                                                           default=str))  # fmt: skip
+    dataset = generate(
+        setup.data,
+        setup.robot,
+        setup.asymmetry,
+        plant_kind=setup.plant_kind,
+        dt=setup.dt,
+        surface=setup.surface,
+        planner=setup.planner,
+        gains=setup.gains,
+        sensors=setup.sensors,
+    )
+    dataset = dataclasses.replace(dataset, info=json.dumps(_dataset_info(setup, key), default=str))
     say(f"  {len(dataset.targets)} samples in {time.perf_counter() - t0:.1f} s")
     if setup.cache:
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -94,15 +110,20 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     try:
         dataset = Dataset.load(path)
     except Exception as exc:  # noqa: BLE001 (any unreadable file: one line)
-        raise UsageError(f"data.path: {path}: not a readable dataset ({type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''})") from exc  # fmt: skip
+        raise UsageError(
+            f"data.path: {path}: not a readable dataset ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from exc
     if dataset.target_names != TARGETS or not set(dataset.feature_names) <= set(FEATURES):
-        raise UsageError(f"data.path: {path}: dataset of another format (targets "
-                         f"{list(dataset.target_names)})")  # fmt: skip
+        raise UsageError(
+            f"data.path: {path}: dataset of another format (targets {list(dataset.target_names)})"
+        )
     missing = [f for f in setup.features if f not in dataset.feature_names]
     if missing:
-        raise UsageError(f"data.path: {path} has no feature {missing[0]!r} (features: "
-                         f"{', '.join(dataset.feature_names)})")  # fmt: skip
+        raise UsageError(
+            f"data.path: {path} has no feature {missing[0]!r} (features: "
+            f"{', '.join(dataset.feature_names)})"
+        )
     try:
         info = json.loads(dataset.info)
     except ValueError:
@@ -115,8 +136,13 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
     info.setdefault("sensors", dataclasses.asdict(SensorNoise()))
     recorded = info.get("data")
     theirs_data: dict[str, Any] = recorded if isinstance(recorded, dict) else {}
-    info = {**info, "data": {"asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
-                             "target_horizon": theirs_data.get("target_horizon", 1)}}  # fmt: skip
+    info = {
+        **info,
+        "data": {
+            "asymmetry_ranges": theirs_data.get("asymmetry_ranges"),
+            "target_horizon": theirs_data.get("target_horizon", 1),
+        },
+    }
     mine["data"] = {k: mine["data"][k] for k in ("asymmetry_ranges", "target_horizon")}
     for key in ("plant", "dt", "robot", "asymmetry", "sensors", "data"):
         if info.get(key) != mine[key]:
@@ -126,8 +152,10 @@ def _load_dataset(path: str, setup: TrainingSetup) -> Dataset:
                 theirs, ours = f"{key}.{diff} = {_shown(theirs.get(diff))}", mine[key][diff]
             else:
                 theirs, ours = f"{key} = {_shown(theirs)}", mine[key]
-            raise UsageError(f"data.path: {path} was simulated with {theirs}, this config has "
-                             f"{_shown(ours)}: set the same values, or simulate anew")  # fmt: skip
+            raise UsageError(
+                f"data.path: {path} was simulated with {theirs}, this config has "
+                f"{_shown(ours)}: set the same values, or simulate anew"
+            )
     return dataset
 
 
@@ -154,14 +182,18 @@ def _shown(value: Any) -> str:
 
 
 def _dataset_info(setup: TrainingSetup, key: str) -> dict[str, Any]:
-    return {"key": key, "plant": setup.plant_kind, "dt": setup.dt,
-            "robot": dataclasses.asdict(setup.robot),
-            "asymmetry": dataclasses.asdict(setup.asymmetry),
-            "surface": dataclasses.asdict(setup.surface),
-            "planner": dataclasses.asdict(setup.planner),
-            "controller": dataclasses.asdict(setup.gains),
-            "data": dataclasses.asdict(setup.data),
-            "sensors": dataclasses.asdict(setup.sensors)}  # fmt: skip
+    return {
+        "key": key,
+        "plant": setup.plant_kind,
+        "dt": setup.dt,
+        "robot": dataclasses.asdict(setup.robot),
+        "asymmetry": dataclasses.asdict(setup.asymmetry),
+        "surface": dataclasses.asdict(setup.surface),
+        "planner": dataclasses.asdict(setup.planner),
+        "controller": dataclasses.asdict(setup.gains),
+        "data": dataclasses.asdict(setup.data),
+        "sensors": dataclasses.asdict(setup.sensors),
+    }
 
 
 def _versions() -> dict[str, str]:
@@ -181,9 +213,13 @@ class _Progress:
         self.total = total
         self.bar = None
         if sys.stderr.isatty():
-            self.bar = Progress(TextColumn("training"), BarColumn(),
-                                TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
-                                transient=False)  # fmt: skip
+            self.bar = Progress(
+                TextColumn("training"),
+                BarColumn(),
+                TextColumn("{task.fields[info]}"),
+                TimeRemainingColumn(),
+                transient=False,
+            )
             self.task = self.bar.add_task("train", total=total, info="")
             self.bar.start()
 
@@ -199,8 +235,9 @@ class _Progress:
             self.bar.stop()
 
 
-def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
-                    picked: dict[str, Any], say: Say = print) -> dict[str, Any]:  # fmt: skip
+def train_and_write(
+    setup: TrainingSetup, cfg: DictConfig, run_dir: Path, picked: dict[str, Any], say: Say = print
+) -> dict[str, Any]:
     """Data, training and every file of the run directory (metrics.csv last)."""
     for note in _advice(setup):
         print(f"ackermann train-residual: note: {note}", file=sys.stderr)
@@ -213,16 +250,26 @@ def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
     progress = _Progress(setup.train.epochs)
     t0 = time.perf_counter()
     try:
-        result = train(x, dataset.targets, dataset.trajectory, setup.features, setup.network,
-                       setup.train, progress=progress)  # fmt: skip
+        result = train(
+            x,
+            dataset.targets,
+            dataset.trajectory,
+            setup.features,
+            setup.network,
+            setup.train,
+            progress=progress,
+        )
     finally:
         progress.close()
     train_time = time.perf_counter() - t0
     write_csv(run_dir / "history.csv", result.history)
     container = {
-        str(k): OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k])
-        else cfg[k] for k in cfg if k != "hydra"
-    }  # fmt: skip
+        str(k): OmegaConf.to_container(cfg[k], resolve=True)
+        if OmegaConf.is_config(cfg[k])
+        else cfg[k]
+        for k in cfg
+        if k != "hydra"
+    }
     meta = {
         "robot": dataclasses.asdict(setup.robot),
         "asymmetry": dataclasses.asdict(setup.asymmetry),
@@ -239,13 +286,20 @@ def train_and_write(setup: TrainingSetup, cfg: DictConfig, run_dir: Path,
     export_onnx(run_dir / "residual.onnx", result, setup.network)
     fig = figures.training_figure(result, setup.features, picked)
     figures.save(fig, run_dir / "fig8")
-    metrics = {**result.metrics, "train_time": train_time, "n_features": len(setup.features),
-               "features": "+".join(setup.features) if len(setup.features) < 6
-               else _feature_label(setup.features),
-               "plant": setup.plant_kind, "asymmetry": picked.get("asymmetry", "?"),
-               "hidden": "x".join(str(h) for h in setup.network.hidden),
-               "activation": setup.network.activation, "lr": setup.train.lr,
-               "seed": setup.train.seed}  # fmt: skip
+    metrics = {
+        **result.metrics,
+        "train_time": train_time,
+        "n_features": len(setup.features),
+        "features": "+".join(setup.features)
+        if len(setup.features) < 6
+        else _feature_label(setup.features),
+        "plant": setup.plant_kind,
+        "asymmetry": picked.get("asymmetry", "?"),
+        "hidden": "x".join(str(h) for h in setup.network.hidden),
+        "activation": setup.network.activation,
+        "lr": setup.train.lr,
+        "seed": setup.train.seed,
+    }
     write_csv(run_dir / "metrics.csv", {k: [v] for k, v in metrics.items()})
     return metrics
 
@@ -271,17 +325,24 @@ def train_residual_task(cfg: DictConfig) -> None:
 
 
 def _report(metrics: dict[str, Any], setup: TrainingSetup) -> None:
-    print(f"test R^2 (mean of 4 outputs) {metrics['r2_mean']:.3f}: " + ", ".join(
-        f"{k[3:]} {metrics[k]:.3f}" for k in metrics if k.startswith("r2_d_")))  # fmt: skip
+    print(
+        f"test R^2 (mean of 4 outputs) {metrics['r2_mean']:.3f}: "
+        + ", ".join(f"{k[3:]} {metrics[k]:.3f}" for k in metrics if k.startswith("r2_d_"))
+    )
     r2 = metrics["r2_mean"]
     if not r2 >= 0.5:  # also NaN
         nominal = setup.plant_kind == "kinematic" and setup.asymmetry.is_symmetric
-        why = ("this plant equals the nominal model: there is nothing to learn" if nominal
-               else f"with {setup.train.epochs} epochs on {setup.data.samples} samples; more "
-               "(train.epochs, data.samples) may help")  # fmt: skip
-        print(f"ackermann train-residual: note: test R^2 {r2:.3f}: the network explains little "
-              f"of the residual ({why}); residual=on will still use it",
-              file=sys.stderr)  # fmt: skip
+        why = (
+            "this plant equals the nominal model: there is nothing to learn"
+            if nominal
+            else f"with {setup.train.epochs} epochs on {setup.data.samples} samples; more "
+            "(train.epochs, data.samples) may help"
+        )
+        print(
+            f"ackermann train-residual: note: test R^2 {r2:.3f}: the network explains little "
+            f"of the residual ({why}); residual=on will still use it",
+            file=sys.stderr,
+        )
 
 
 def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str, Any]) -> None:
@@ -304,14 +365,21 @@ def _publish(artifact: Path, dest: Path, setup: TrainingSetup, picked: dict[str,
     if kept:
         print(f"network: the one it replaces is kept as {kept[dest]}")
     plant, asymmetry = setup.plant_kind, picked.get("asymmetry", "?")
-    default = Path(os.environ.get("ACKERMANN_RESULTS") or "results") / "residual" / (
-        f"{plant}-{asymmetry}.pt")  # fmt: skip
+    default = (
+        Path(os.environ.get("ACKERMANN_RESULTS") or "results")
+        / "residual"
+        / (f"{plant}-{asymmetry}.pt")
+    )
     if dest.resolve() == default.resolve():
-        print(f"network: {dest} (simulate residual=on uses it for plant={plant} "
-              f"asymmetry={asymmetry})")  # fmt: skip
+        print(
+            f"network: {dest} (simulate residual=on uses it for plant={plant} "
+            f"asymmetry={asymmetry})"
+        )
     else:
-        print(f"network: {dest} (use it with: ackermann simulate residual=on "
-              f"residual.path={dest} plant={plant} asymmetry={asymmetry})")  # fmt: skip
+        print(
+            f"network: {dest} (use it with: ackermann simulate residual=on "
+            f"residual.path={dest} plant={plant} asymmetry={asymmetry})"
+        )
 
 
 def _kept_names(dest: Path, targets: list[Path]) -> dict[Path, Path]:
@@ -331,5 +399,6 @@ def _kept_names(dest: Path, targets: list[Path]) -> dict[Path, Path]:
 def train_sweep_job_task(cfg: DictConfig) -> str:
     """One job of ``ackermann sweep --task train-residual``: never raises (siblings go on) and
     does not publish the artifact (the grid search picks one by validation loss)."""
-    return sweep_job(lambda run_dir, picked: train_and_write(
-        build_training(cfg), cfg, run_dir, picked))  # fmt: skip
+    return sweep_job(
+        lambda run_dir, picked: train_and_write(build_training(cfg), cfg, run_dir, picked)
+    )

@@ -89,18 +89,25 @@ MAX_TRIALS = 100_000
 SEED_RANGE = "int(interval(0,2147483647))"  # each robot's own seed, when none is given
 DIRECTIONS = ("minimize", "maximize")
 REPLANNED = ("planner", "sim", "obstacles")  # groups whose keys change a course's reference
-CLOSED_LOOPS_ONLY = ("tune runs closed loops (its metrics are theirs): scenario=turn_test is "
-                     "not taken")  # fmt: skip
-TUNE_EXTRA = ("pip install 'ackermann-runner[tune]' (in a clone: .venv/bin/pip install -e "
-              "'.[tune]')")  # fmt: skip
+CLOSED_LOOPS_ONLY = (
+    "tune runs closed loops (its metrics are theirs): scenario=turn_test is not taken"
+)
+TUNE_EXTRA = "pip install 'ackermann-runner[tune]' (in a clone: .venv/bin/pip install -e '.[tune]')"
 # the core dataclass of each group, whose field comments give the searched keys' units
 GROUP_CLASSES: dict[str, type] = {
-    "robot": RobotParams, "asymmetry": AsymmetryParams, "surface": SurfaceParams,
-    "planner": PlannerParams, "controller": ControllerGains, "sim": SimSettings,
-    "compensation": CompensationSettings, "residual": ResidualSettings,
-    "sensors": SensorNoise, "plant": PlantSettings, "scenario": ClosedLoop,
+    "robot": RobotParams,
+    "asymmetry": AsymmetryParams,
+    "surface": SurfaceParams,
+    "planner": PlannerParams,
+    "controller": ControllerGains,
+    "sim": SimSettings,
+    "compensation": CompensationSettings,
+    "residual": ResidualSettings,
+    "sensors": SensorNoise,
+    "plant": PlantSettings,
+    "scenario": ClosedLoop,
     "obstacles": MapSpec,
-}  # fmt: skip
+}
 
 
 def require_optuna() -> None:
@@ -128,18 +135,36 @@ class Options:
     penalty: float | None = None
 
 
-DEFAULTS = Options(trials=50, robots=64, holdout=200, seed=0, metric="rms_error_steady",
-                   statistic="mean", direction="minimize")  # fmt: skip
+DEFAULTS = Options(
+    trials=50,
+    robots=64,
+    holdout=200,
+    seed=0,
+    metric="rms_error_steady",
+    statistic="mean",
+    direction="minimize",
+)
 PENALTY = {"minimize": 1.0, "maximize": -1.0}  # the default penalty: worse than any robot that
 # tracks (1 m of tracking error; for a metric maximized, e.g. min_clearance, -1)
-RECORDED = ("robots", "holdout", "seed", "holdout_seed", "metric", "statistic", "direction",
-            "penalty")  # what a resumed study keeps  # fmt: skip
+RECORDED = (
+    "robots",
+    "holdout",
+    "seed",
+    "holdout_seed",
+    "metric",
+    "statistic",
+    "direction",
+    "penalty",
+)  # what a resumed study keeps
 
 
 def resolved(given: Options, base: Options = DEFAULTS) -> Options:
     """``given``'s values, ``base``'s where not given; the held-out seed defaults to seed + 1."""
-    values = {k: (v if v is not None else getattr(base, k)) for k, v in asdict(given).items()
-              if k != "search"}  # fmt: skip
+    values = {
+        k: (v if v is not None else getattr(base, k))
+        for k, v in asdict(given).items()
+        if k != "search"
+    }
     out = replace(base, **values, search=given.search or base.search)
     if out.holdout_seed is None:
         out = replace(out, holdout_seed=int(out.seed or 0) + 1)
@@ -161,11 +186,15 @@ def check_options(o: Options) -> None:
         if value is None or not 0 <= value < 2**63:
             raise UsageError(f"{name} must be an integer in [0, 2^63 - 1] (got {value})")
     if o.holdout_seed == o.seed:
-        raise UsageError(f"--holdout-seed must differ from --seed ({o.seed}): the held-out "
-                         "robots would be the training robots")  # fmt: skip
+        raise UsageError(
+            f"--holdout-seed must differ from --seed ({o.seed}): the held-out "
+            "robots would be the training robots"
+        )
     if o.metric not in METRICS:
-        raise UsageError(f"--metric must be a metric column of metrics.csv: "
-                         f"{', '.join(METRICS)} (got {o.metric!r})")  # fmt: skip
+        raise UsageError(
+            f"--metric must be a metric column of metrics.csv: "
+            f"{', '.join(METRICS)} (got {o.metric!r})"
+        )
     try:
         check_statistic(str(o.statistic))
     except ParameterError as exc:
@@ -227,15 +256,18 @@ def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def parse_search(texts: tuple[str, ...], base: dict[str, Any], groups: set[str],
-                 given: set[str], drawn: set[str]) -> list[Searched]:  # fmt: skip
+def parse_search(
+    texts: tuple[str, ...], base: dict[str, Any], groups: set[str], given: set[str], drawn: set[str]
+) -> list[Searched]:
     """The searched keys of ``--search KEY=SPEC`` options (UsageError, one line, naming the
     option, for a key that is unknown, not a number, given twice or also set, and for an
     empty or malformed range). ``base``: the config's plain values; ``groups``: its config
     groups; ``given``: the keys and groups the overrides set; ``drawn``: those drawn."""
     if not texts:
-        raise UsageError("nothing to tune: give the searched keys with --search KEY=SPEC, e.g. "
-                         "--search controller.kp='interval(0.5,4)'")  # fmt: skip
+        raise UsageError(
+            "nothing to tune: give the searched keys with --search KEY=SPEC, e.g. "
+            "--search controller.kp='interval(0.5,4)'"
+        )
     parser = OverridesParser.create()
     out: list[Searched] = []
     for text in texts:
@@ -252,18 +284,24 @@ def parse_search(texts: tuple[str, ...], base: dict[str, Any], groups: set[str],
             raise UsageError(f"{where}: give a plain GROUP.KEY=SPEC (no +, ~, @ or hydra keys)")
         if group not in groups or group == "hydra" or not name or "." in name:
             names = ", ".join(sorted(groups - {"hydra"}))
-            raise UsageError(f"{where}: {key} is not a key of a config group; searched keys "
-                             f"are GROUP.KEY (groups: {names})")  # fmt: skip
+            raise UsageError(
+                f"{where}: {key} is not a key of a config group; searched keys "
+                f"are GROUP.KEY (groups: {names})"
+            )
         if name not in base.get(group, {}):
             keys = ", ".join(base.get(group, {}))
             raise UsageError(f"{where}: unknown key '{name}'; keys in {group}: {keys}")
         default = base[group][name]
         if not _number(default):
-            raise UsageError(f"{where}: {key} is not a number (it holds {default!r}); only "
-                             "numeric keys are searched")  # fmt: skip
+            raise UsageError(
+                f"{where}: {key} is not a number (it holds {default!r}); only "
+                "numeric keys are searched"
+            )
         if not o.is_sweep_override():
-            raise UsageError(f"{where}: give a range: interval(a,b), tag(log,interval(a,b)), "
-                             "int(interval(a,b)) or choice(a,b,...)")  # fmt: skip
+            raise UsageError(
+                f"{where}: give a range: interval(a,b), tag(log,interval(a,b)), "
+                "int(interval(a,b)) or choice(a,b,...)"
+            )
         try:
             dim = dimension(o, text)
         except UsageError as exc:
@@ -275,14 +313,20 @@ def parse_search(texts: tuple[str, ...], base: dict[str, Any], groups: set[str],
                 kind = "whole numbers" if whole else "numbers"
                 raise UsageError(f"{where}: {key} takes {kind}; {bad[0]!r} is not one")
         elif whole and not dim.integer:
-            raise UsageError(f"{where}: {key} holds whole numbers: search it with "
-                             "int(interval(a,b)) or a choice of whole numbers")  # fmt: skip
+            raise UsageError(
+                f"{where}: {key} holds whole numbers: search it with "
+                "int(interval(a,b)) or a choice of whole numbers"
+            )
         if key in given:
-            raise UsageError(f"{where}: {key} is also set by an override; a key is either "
-                             "searched or set (drawn or fixed)")  # fmt: skip
+            raise UsageError(
+                f"{where}: {key} is also set by an override; a key is either "
+                "searched or set (drawn or fixed)"
+            )
         if group in drawn:
-            raise UsageError(f"{where}: the {group} group is drawn by the population; a "
-                             "searched key's group is the same for every robot")  # fmt: skip
+            raise UsageError(
+                f"{where}: the {group} group is drawn by the population; a "
+                "searched key's group is the same for every robot"
+            )
         if any(s.key == key for s in out):
             raise UsageError(f"{where}: {key} is searched twice")
         out.append(Searched(text, dim, whole))
@@ -320,12 +364,12 @@ class Robots:
     drawn: list[str]  # the population's keys
 
 
-def draw_population(overrides: list[str], settings: list[str], count: int, seed: int,
-                    label: str) -> Robots:  # fmt: skip
+def draw_population(
+    overrides: list[str], settings: list[str], count: int, seed: int, label: str
+) -> Robots:
     """``count`` robots drawn with ``seed`` from the population overrides, each built and its
     course planned (once: later evaluations reuse the reference)."""
-    options = BatchOptions(shard_size=MAX_ROBOTS, samples=count, method="random",
-                           sample_seed=seed)  # fmt: skip
+    options = BatchOptions(shard_size=MAX_ROBOTS, samples=count, method="random", sample_seed=seed)
     try:
         plan = plan_points("simulate", [*overrides, *settings], options)
     except UsageError as exc:
@@ -343,8 +387,9 @@ def draw_population(overrides: list[str], settings: list[str], count: int, seed:
             try:
                 build.build_simulation(with_values(g["values"], sets[i]), picked=g["choices"])
             except Exception as exc:  # noqa: BLE001 (its course or build: this robot fails alone)
-                broken[i] = str(exc) if isinstance(exc, UsageError) else (
-                    f"{type(exc).__name__}: {exc}")  # fmt: skip
+                broken[i] = (
+                    str(exc) if isinstance(exc, UsageError) else (f"{type(exc).__name__}: {exc}")
+                )
         groups.append((g["values"], g["choices"], points))
     return Robots(groups, sets, shown, broken, list(plan["swept"]))
 
@@ -379,11 +424,13 @@ def evaluate(robots: Robots, searched: dict[str, Any], o: Options) -> Evaluation
             if i in robots.broken:
                 continue
             try:
-                setup = build.build_simulation(with_values(values, {**robots.sets[i], **searched}),
-                                               picked=picked)  # fmt: skip
+                setup = build.build_simulation(
+                    with_values(values, {**robots.sets[i], **searched}), picked=picked
+                )
             except Exception as exc:  # noqa: BLE001 (these values on this robot: it fails alone)
-                reasons[i] = str(exc) if isinstance(exc, UsageError) else (
-                    f"{type(exc).__name__}: {exc}")  # fmt: skip
+                reasons[i] = (
+                    str(exc) if isinstance(exc, UsageError) else (f"{type(exc).__name__}: {exc}")
+                )
                 outcome[i] = "not built"
                 continue
             experiments.append(setup.experiment)
@@ -397,8 +444,9 @@ def evaluate(robots: Robots, searched: dict[str, Any], o: Options) -> Evaluation
             outcome[i] = str(population.metrics["outcome"][j])
     failed = np.array([out in FAILED_OUTCOMES or out == "not built" for out in outcome])
     values_ = penalized(metrics[str(o.metric)], failed, float(o.penalty or 0.0))
-    return Evaluation(metrics, outcome, values_, failed, reasons,
-                      objective(values_, str(o.statistic)))  # fmt: skip
+    return Evaluation(
+        metrics, outcome, values_, failed, reasons, objective(values_, str(o.statistic))
+    )
 
 
 # --- files -----------------------------------------------------------------------------------
@@ -417,11 +465,13 @@ def read_spec(run_dir: Path) -> dict[str, Any]:
             raise ValueError("overrides and search: lists")
         Options(search=tuple(spec["search"]), **spec["options"])
     except FileNotFoundError:
-        raise UsageError(f"--resume {run_dir}: no {SPEC} there (not a tune run directory)"
-                         ) from None  # fmt: skip
+        raise UsageError(
+            f"--resume {run_dir}: no {SPEC} there (not a tune run directory)"
+        ) from None
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
-        raise UsageError(f"--resume {run_dir}: {SPEC} is unreadable or not a tune study's "
-                         f"({type(exc).__name__})") from None  # fmt: skip
+        raise UsageError(
+            f"--resume {run_dir}: {SPEC} is unreadable or not a tune study's ({type(exc).__name__})"
+        ) from None
     return spec
 
 
@@ -461,8 +511,9 @@ def write_trials(run_dir: Path, study: Any, searched: list[Searched]) -> dict[st
     return table
 
 
-def write_groups(run_dir: Path, base: dict[str, Any], best: dict[str, Any], searched:
-                 list[Searched], trial: int) -> list[Path]:  # fmt: skip
+def write_groups(
+    run_dir: Path, base: dict[str, Any], best: dict[str, Any], searched: list[Searched], trial: int
+) -> list[Path]:
     """``<group>/tuned.yaml`` for each group with a searched key: the whole group, its tuned
     keys replaced (a config-group option: ``<group>=tuned hydra.searchpath=[file://RUN_DIR]``)."""
     written = []
@@ -472,17 +523,20 @@ def write_groups(run_dir: Path, base: dict[str, Any], best: dict[str, Any], sear
             if s.group == group:
                 values[s.key.split(".", 1)[1]] = best[s.key]
         keys = ", ".join(s.key for s in searched if s.group == group)
-        text = (f"# {group} tuned by `ackermann tune` (trial {trial}; searched: {keys}); use "
-                f"it with {group}={TUNED} hydra.searchpath=[file://{run_dir.resolve()}]\n"
-                + yaml.safe_dump(values, sort_keys=False))  # fmt: skip
+        text = (
+            f"# {group} tuned by `ackermann tune` (trial {trial}; searched: {keys}); use "
+            f"it with {group}={TUNED} hydra.searchpath=[file://{run_dir.resolve()}]\n"
+            + yaml.safe_dump(values, sort_keys=False)
+        )
         path = run_dir / group / f"{TUNED}.yaml"
         write_text(path, text)
         written.append(path)
     return written
 
 
-def holdout_rows(robots: Robots, which: str, e: Evaluation, searched: dict[str, Any],
-                 table: dict[str, list[Any]]) -> None:  # fmt: skip
+def holdout_rows(
+    robots: Robots, which: str, e: Evaluation, searched: dict[str, Any], table: dict[str, list[Any]]
+) -> None:
     """Append one row per held-out robot of configuration ``which`` (tuned | default)."""
     for i in range(len(robots.sets)):
         table["config"].append(which)
@@ -510,8 +564,10 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         overrides, flags, _ = split_args(args)
         if flags:
             shown = " ".join(flags)
-            raise UsageError(f"{shown}: not taken by tune (to see a robot's configuration: "
-                             f"ackermann simulate ... {shown})")  # fmt: skip
+            raise UsageError(
+                f"{shown}: not taken by tune (to see a robot's configuration: "
+                f"ackermann simulate ... {shown})"
+            )
         check_results_root()
         if resume is not None:
             spec = read_spec(resume)
@@ -520,17 +576,23 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
                 mine = getattr(given, name)
                 if mine is not None and mine != getattr(recorded, name):
                     flag = "--" + name.replace("_", "-")
-                    raise UsageError(f"{flag} {mine}: the study in {resume} was run with "
-                                     f"{flag} {getattr(recorded, name)}; a resumed study keeps "
-                                     "it")  # fmt: skip
+                    raise UsageError(
+                        f"{flag} {mine}: the study in {resume} was run with "
+                        f"{flag} {getattr(recorded, name)}; a resumed study keeps "
+                        "it"
+                    )
             if given.search and sorted(given.search) != sorted(recorded.search):
-                raise UsageError(f"--search: the study in {resume} searches "
-                                 f"{' '.join(recorded.search)}; a resumed study keeps its "
-                                 "search space (start a new study for another)")  # fmt: skip
+                raise UsageError(
+                    f"--search: the study in {resume} searches "
+                    f"{' '.join(recorded.search)}; a resumed study keeps its "
+                    "search space (start a new study for another)"
+                )
             if overrides and overrides != spec["overrides"]:
                 recorded_overrides = " ".join(spec["overrides"]) or "none"
-                raise UsageError(f"--resume {resume}: the study's overrides are recorded "
-                                 f"({recorded_overrides}); give none")  # fmt: skip
+                raise UsageError(
+                    f"--resume {resume}: the study's overrides are recorded "
+                    f"({recorded_overrides}); give none"
+                )
             options = resolved(replace(given, search=()), recorded)
             overrides = list(spec["overrides"])
         else:
@@ -549,9 +611,11 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         if "seed" not in population:  # each robot its own seed (ground, noise, start)
             drawn.append(f"seed={SEED_RANGE}")
         elif not drawn:
-            raise UsageError("no population to draw from: give ranges such as "
-                             "asymmetry.steer_gain_right='interval(0.8,1)', or leave seed "
-                             "free (each robot then draws its own)")  # fmt: skip
+            raise UsageError(
+                "no population to draw from: give ranges such as "
+                "asymmetry.steer_gain_right='interval(0.8,1)', or leave seed "
+                "free (each robot then draws its own)"
+            )
         with composing("simulate") as compose_one:
             cfg = compose_one([*fixed, *settings])
             groups = set(compose_one.groups)
@@ -566,8 +630,9 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
             {p.key_or_group for p, _ in parsed if p.is_sweep_override()},
         )
         t0 = time.perf_counter()
-        training = draw_population([*fixed, *drawn], settings, int(options.robots or 0),
-                                   int(options.seed or 0), "training")  # fmt: skip
+        training = draw_population(
+            [*fixed, *drawn], settings, int(options.robots or 0), int(options.seed or 0), "training"
+        )
         check_bounds(training, searched)
         if resume is not None:
             run_dir = resume
@@ -581,12 +646,17 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
             run_dir = claim(run_dir, "ACKERMANN_RESULTS", unique=True)
         if resume is None:
             write_config(run_dir, base, [*overrides, *run_dir_given])
-            write_json(run_dir / SPEC, {
-                "format": SPEC_FORMAT, "overrides": [*overrides, *run_dir_given],
-                "search": list(options.search),
-                "space": [s.dim.describe() for s in searched], "population": drawn,
-                "options": {k: getattr(options, k) for k in ("trials", *RECORDED)},
-            })  # fmt: skip
+            write_json(
+                run_dir / SPEC,
+                {
+                    "format": SPEC_FORMAT,
+                    "overrides": [*overrides, *run_dir_given],
+                    "search": list(options.search),
+                    "space": [s.dim.describe() for s in searched],
+                    "population": drawn,
+                    "options": {k: getattr(options, k) for k in ("trials", *RECORDED)},
+                },
+            )
         prepared = time.perf_counter() - t0
     except UsageError as exc:
         print(f"ackermann tune: {exc}", file=sys.stderr)
@@ -600,50 +670,74 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
             file=sys.stderr,
         )
     broken = len(training.broken)
-    say(f"tune: {len(searched)} searched key{'s' if len(searched) != 1 else ''} "
+    say(
+        f"tune: {len(searched)} searched key{'s' if len(searched) != 1 else ''} "
         f"({', '.join(s.key for s in searched)}) on {len(training.sets)} training robots in "
         f"{len(training.groups)} course group{'s' if len(training.groups) != 1 else ''} "
         f"(built and planned in {prepared:.1f} s"
         + (f"; {broken} cannot run and count with the penalty" if broken else "")
-        + f") -> {run_dir}")  # fmt: skip
+        + f") -> {run_dir}"
+    )
     try:
-        return exit_code(study(run_dir, options, searched, training, base,
-                               [*fixed, *drawn], settings))  # fmt: skip
+        return exit_code(
+            study(run_dir, options, searched, training, base, [*fixed, *drawn], settings)
+        )
     except UsageError as exc:
         print(f"ackermann tune: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full or read-only disk under the run's files
-        print(f"ackermann tune: {disk_error(exc, exc.filename or run_dir)} (the finished "
-              f"trials are kept in {run_dir / STORAGE}: `ackermann tune --resume {run_dir}`)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann tune: {disk_error(exc, exc.filename or run_dir)} (the finished "
+            f"trials are kept in {run_dir / STORAGE}: `ackermann tune --resume {run_dir}`)",
+            file=sys.stderr,
+        )
         return 1
     except Exception as exc:  # noqa: BLE001 (the study's storage, Optuna: one line)
-        print(f"ackermann tune: the study failed: {type(exc).__name__}: "
-              f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''} (the trials "
-              f"finished before it are listed in {run_dir / TRIALS})", file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann tune: the study failed: {type(exc).__name__}: "
+            f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''} (the trials "
+            f"finished before it are listed in {run_dir / TRIALS})",
+            file=sys.stderr,
+        )
         return 1
 
 
 def check_bounds(robots: Robots, searched: list[Searched]) -> None:
     """Each searched key at each end of its range (each option of a choice), on the first
     training robot that builds: a value its group refuses is named now, before any trial."""
-    first = next(((values, picked, i) for values, picked, members in robots.groups
-                  for i in members if i not in robots.broken), None)  # fmt: skip
+    first = next(
+        (
+            (values, picked, i)
+            for values, picked, members in robots.groups
+            for i in members
+            if i not in robots.broken
+        ),
+        None,
+    )
     if first is None:
         return
     values, picked, i = first
     for s in searched:
         for bound in s.bounds():
             try:
-                build.build_simulation(with_values(values, {**robots.sets[i], s.key:
-                                                            s.typed(bound)}),
-                                       plan=False, picked=picked)  # fmt: skip
+                build.build_simulation(
+                    with_values(values, {**robots.sets[i], s.key: s.typed(bound)}),
+                    plan=False,
+                    picked=picked,
+                )
             except UsageError as exc:
                 raise UsageError(f"--search {s.text}: at {s.key}={bound}: {exc}") from None
 
 
-def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
-          base: dict[str, Any], population: list[str], settings: list[str]) -> int:  # fmt: skip
+def study(
+    run_dir: Path,
+    o: Options,
+    searched: list[Searched],
+    training: Robots,
+    base: dict[str, Any],
+    population: list[str],
+    settings: list[str],
+) -> int:
     """Run the trials left (up to ``o.trials`` finished), then evaluate the best on the
     held-out robots and write the results; the exit code."""
     import optuna  # noqa: PLC0415 (Optuna: an extra, only for tune)
@@ -652,17 +746,23 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
     storage = f"sqlite:///{(run_dir / STORAGE).resolve()}"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        study_ = optuna.create_study(storage=storage, study_name=STUDY, load_if_exists=True,
-                                     direction="maximize" if o.direction == "maximize"
-                                     else "minimize")  # fmt: skip
+        study_ = optuna.create_study(
+            storage=storage,
+            study_name=STUDY,
+            load_if_exists=True,
+            direction="maximize" if o.direction == "maximize" else "minimize",
+        )
     space = {s.key: s.distribution() for s in searched}
     for t in study_.get_trials(deepcopy=False):
         if t.state == optuna.trial.TrialState.RUNNING:  # a run killed mid-trial: not finished
             study_.tell(t.number, state=optuna.trial.TrialState.FAIL)
-        elif t.distributions and t.distributions != {k: space[k] for k in t.distributions
-                                                     if k in space}:  # fmt: skip
-            raise UsageError(f"{run_dir / STORAGE}: its trials searched another space; a "
-                             "resumed study keeps its search space")  # fmt: skip
+        elif t.distributions and t.distributions != {
+            k: space[k] for k in t.distributions if k in space
+        }:
+            raise UsageError(
+                f"{run_dir / STORAGE}: its trials searched another space; a "
+                "resumed study keeps its search space"
+            )
     complete = optuna.trial.TrialState.COMPLETE
     done = len(study_.get_trials(deepcopy=False, states=(complete,)))
     total = int(o.trials or 0)
@@ -673,8 +773,10 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
     minimize = o.direction == "minimize"
     start = time.perf_counter()
     if done < total:
-        say(f"tune: trials {done + 1} to {total} ({o.statistic} of {o.metric} over "
-            f"{len(training.sets)} robots, {o.direction})")  # fmt: skip
+        say(
+            f"tune: trials {done + 1} to {total} ({o.statistic} of {o.metric} over "
+            f"{len(training.sets)} robots, {o.direction})"
+        )
     first_done = done
     trial = None
     if done < total:  # an earlier finish's summary no longer describes the study
@@ -685,47 +787,63 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
             trial = study_.ask(space)
             values = {s.key: s.typed(trial.params[s.key]) for s in searched}
             e = evaluate(training, values, o)
-            for name, value in (("penalized", int(e.failed.sum())),
-                                ("diverged", e.count("diverged")),
-                                ("collided", e.count("collided")),
-                                ("seconds", round(time.perf_counter() - t0, 3))):  # fmt: skip
+            for name, value in (
+                ("penalized", int(e.failed.sum())),
+                ("diverged", e.count("diverged")),
+                ("collided", e.count("collided")),
+                ("seconds", round(time.perf_counter() - t0, 3)),
+            ):
                 trial.set_user_attr(name, value)
             study_.tell(trial, e.objective)
             number, trial = trial.number, None
             done += 1
             write_trials(run_dir, study_, searched)
             best = study_.best_trial
-            shown = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                             for k, v in values.items())  # fmt: skip
+            shown = " ".join(
+                f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()
+            )
             unit = figures.METRIC_UNITS.get(str(o.metric), "-")
             penal = f", {int(e.failed.sum())} penalized" if e.failed.any() else ""
-            say(progress_line("tune", done - first_done, total - first_done, "trials",
-                              time.perf_counter() - start)
+            say(
+                progress_line(
+                    "tune",
+                    done - first_done,
+                    total - first_done,
+                    "trials",
+                    time.perf_counter() - start,
+                )
                 + f": trial {number} {shown}: {e.objective:.5g} {unit}{penal}"
-                f" (best {best.value:.5g}, trial {best.number})")  # fmt: skip
+                f" (best {best.value:.5g}, trial {best.number})"
+            )
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         if trial is not None:  # the trial under way: not finished
             study_.tell(trial, state=optuna.trial.TrialState.FAIL)
         write_trials(run_dir, study_, searched)
-        print(f"ackermann tune: {reason.split(' (')[0]}; {done} finished trials kept in "
-              f"{run_dir / STORAGE}: `ackermann tune --resume {run_dir}` goes on",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"ackermann tune: {reason.split(' (')[0]}; {done} finished trials kept in "
+            f"{run_dir / STORAGE}: `ackermann tune --resume {run_dir}` goes on",
+            file=sys.stderr,
+        )
         return code
     table = write_trials(run_dir, study_, searched)
     best = study_.best_trial
     tuned = {s.key: s.typed(best.params[s.key]) for s in searched}
     paths = write_groups(run_dir, base, tuned, searched, best.number)
-    say(f"tune: best trial {best.number}: "
-        + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
-                   for k, v in tuned.items())
-        + f" ({o.statistic} of {o.metric} {best.value:.5g}); held-out robots next")  # fmt: skip
+    say(
+        f"tune: best trial {best.number}: "
+        + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in tuned.items())
+        + f" ({o.statistic} of {o.metric} {best.value:.5g}); held-out robots next"
+    )
     try:
-        holdout = draw_population(population, settings, int(o.holdout or 0),
-                                  int(o.holdout_seed or 0), "held-out")  # fmt: skip
+        holdout = draw_population(
+            population, settings, int(o.holdout or 0), int(o.holdout_seed or 0), "held-out"
+        )
         on_holdout = {"tuned": evaluate(holdout, tuned, o), "default": evaluate(holdout, {}, o)}
-        on_training = {"tuned": float(best.value or 0.0),
-                       "default": evaluate(training, {}, o).objective}  # fmt: skip
+        on_training = {
+            "tuned": float(best.value or 0.0),
+            "default": evaluate(training, {}, o).objective,
+        }
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         print(
@@ -734,17 +852,38 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
             file=sys.stderr,
         )
         return code
-    columns = ["config", "robot", *holdout.drawn, *tuned, *METRICS, "outcome", "penalized",
-               "value", "reason"]  # fmt: skip
+    columns = [
+        "config",
+        "robot",
+        *holdout.drawn,
+        *tuned,
+        *METRICS,
+        "outcome",
+        "penalized",
+        "value",
+        "reason",
+    ]
     rows: dict[str, list[Any]] = {c: [] for c in columns}
     defaults = {s.key: base[s.group][s.key.split(".", 1)[1]] for s in searched}
     holdout_rows(holdout, "tuned", on_holdout["tuned"], tuned, rows)
     holdout_rows(holdout, "default", on_holdout["default"], defaults, rows)
     write_csv(run_dir / HOLDOUT, rows)
-    summary: dict[str, list[Any]] = {c: [] for c in (
-        "config", "metric", "statistic", "holdout_objective", "holdout_robots",
-        "holdout_penalized", "training_objective", "training_robots", "best_trial",
-        "trials", *tuned)}  # fmt: skip
+    summary: dict[str, list[Any]] = {
+        c: []
+        for c in (
+            "config",
+            "metric",
+            "statistic",
+            "holdout_objective",
+            "holdout_robots",
+            "holdout_penalized",
+            "training_objective",
+            "training_robots",
+            "best_trial",
+            "trials",
+            *tuned,
+        )
+    }
     for which, keys in (("tuned", tuned), ("default", defaults)):
         e = on_holdout[which]
         train = on_training[which]
@@ -762,17 +901,22 @@ def study(run_dir: Path, o: Options, searched: list[Searched], training: Robots,
             summary[k].append(v)
     units = {s.key: unit_of(s.key) for s in searched}
     logs = frozenset(s.key for s in searched if s.dim.log)
-    figure = figures.tune_figure(table, [s.key for s in searched], units, str(o.metric),
-                                 str(o.statistic), minimize, logs)  # fmt: skip
+    figure = figures.tune_figure(
+        table, [s.key for s in searched], units, str(o.metric), str(o.statistic), minimize, logs
+    )
     figures.save(figure, run_dir / FIGURE)
     write_csv(run_dir / SUMMARY, summary)  # last: the study is finished
     unit = figures.METRIC_UNITS.get(str(o.metric), "-")
-    say(f"held-out ({len(holdout.sets)} robots, seed {o.holdout_seed}): {o.statistic} of "
+    say(
+        f"held-out ({len(holdout.sets)} robots, seed {o.holdout_seed}): {o.statistic} of "
         f"{o.metric} {on_holdout['tuned'].objective:.5g} {unit} tuned, "
-        f"{on_holdout['default'].objective:.5g} {unit} with the defaults")  # fmt: skip
+        f"{on_holdout['default'].objective:.5g} {unit} with the defaults"
+    )
     for path in paths:
         group = path.parent.name
-        say(f"tuned {group}: {path} (ackermann simulate {group}={TUNED} "
-            f"hydra.searchpath=[file://{run_dir.resolve()}])")  # fmt: skip
+        say(
+            f"tuned {group}: {path} (ackermann simulate {group}={TUNED} "
+            f"hydra.searchpath=[file://{run_dir.resolve()}])"
+        )
     say(f"run directory: {run_dir}")
     return 0

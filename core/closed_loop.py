@@ -152,24 +152,50 @@ class Scratch(NamedTuple):
 @njit(cache=True, error_model="numpy")
 def scratch(n: int, n_features: int, width: int, n_params: int) -> Scratch:
     """The :class:`Scratch` of one robot's loop."""
-    return Scratch(np.empty(6), np.empty(n), np.empty(n_features), np.empty(width),
-                   np.empty(width), np.empty(4), np.empty((1, 6)), np.empty((1, 2)),
-                   np.empty((1, 6)), np.empty((1, n)), np.empty((1, 2)), np.empty((1, n)),
-                   np.empty((1, n_params)), np.empty(n), np.empty(n), np.empty((3, 6)))  # fmt: skip
+    return Scratch(
+        np.empty(6),
+        np.empty(n),
+        np.empty(n_features),
+        np.empty(width),
+        np.empty(width),
+        np.empty(4),
+        np.empty((1, 6)),
+        np.empty((1, 2)),
+        np.empty((1, 6)),
+        np.empty((1, n)),
+        np.empty((1, 2)),
+        np.empty((1, n)),
+        np.empty((1, n_params)),
+        np.empty(n),
+        np.empty(n),
+        np.empty((3, 6)),
+    )
 
 
 @njit(cache=True, error_model="numpy")
 def memories(batch: int) -> Memory:
     """A fresh :class:`Memory` for ``batch`` robots."""
-    return Memory(np.zeros((batch, 2)), np.zeros((batch, 4)), np.zeros((batch, 4)),
-                  np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)), np.full(batch, np.nan),
-                  np.zeros((batch, 6)))  # fmt: skip
+    return Memory(
+        np.zeros((batch, 2)),
+        np.zeros((batch, 4)),
+        np.zeros((batch, 4)),
+        np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)),
+        np.full(batch, np.nan),
+        np.zeros((batch, 6)),
+    )
 
 
 @njit(cache=True, error_model="numpy")
-def track_ahead(state: np.ndarray, ref: np.ndarray, ahead: np.ndarray, ref_ahead: np.ndarray,
-                predicting: bool, nominal: np.ndarray, gains: np.ndarray, intended: float
-                ) -> tuple[float, float, float]:  # fmt: skip
+def track_ahead(
+    state: np.ndarray,
+    ref: np.ndarray,
+    ahead: np.ndarray,
+    ref_ahead: np.ndarray,
+    predicting: bool,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    intended: float,
+) -> tuple[float, float, float]:
     """The law's (u1, u2, delta_des): with a dead-time predictor, the steering (u1, and the
     demand it steers to) from the state and reference at the command's arrival, the drive
     (u2, undelayed) from those of now; without one, :func:`track` of now. ``intended``: the
@@ -182,9 +208,18 @@ def track_ahead(state: np.ndarray, ref: np.ndarray, ahead: np.ndarray, ref_ahead
 
 
 @njit(cache=True, error_model="numpy")
-def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPlant,
-           law: LoopLaw, compensation: LoopCompensation, memory: Memory, out: Record,
-           work: Scratch) -> None:  # fmt: skip
+def phases(
+    p0: int,
+    p1: int,
+    states: np.ndarray,
+    refs: np.ndarray,
+    plant: LoopPlant,
+    law: LoopLaw,
+    compensation: LoopCompensation,
+    memory: Memory,
+    out: Record,
+    work: Scratch,
+) -> None:
     """Phases ``p0 .. p1-1`` of the loop, the one kernel of every run.
 
     Step k has two phases: 2k, control (the commands of every robot at step k into ``out``:
@@ -201,8 +236,13 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
     the true state. A dead-time predictor (``pred``, :mod:`ackermann.core.predictor`) gives
     the law's steering that state carried to the command's arrival (:func:`track_ahead`).
     """
-    params, dynamic, n_delay, dt, substeps = (plant.params, plant.dynamic, plant.n_delay,
-                                              plant.dt, plant.substeps)  # fmt: skip
+    params, dynamic, n_delay, dt, substeps = (
+        plant.params,
+        plant.dynamic,
+        plant.n_delay,
+        plant.dt,
+        plant.substeps,
+    )
     nominal, gains, nominal_substeps = law.nominal, law.gains, law.nominal_substeps
     noise, estimator, pred = law.noise, law.estimator, law.pred
     settings, net = compensation.settings, compensation.net
@@ -224,17 +264,29 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
     ilimit = settings[S_ILIMIT]
     alpha = settings[S_OBS_ALPHA]
     beta_f = settings[S_FILTER_ALPHA]
-    model = NominalModel(nominal.reshape(1, -1), nominal_substeps, dt, work.work_in,
-                         work.work_cmd, work.work_out)  # fmt: skip
+    model = NominalModel(
+        nominal.reshape(1, -1), nominal_substeps, dt, work.work_in, work.work_cmd, work.work_out
+    )
     ahead, ref_ahead, corrected_ahead = pred[6][0], pred[6][1], pred[6][2]
     for p in range(p0, p1):
         k = p // 2
         if p % 2 == 0:  # control
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
-                estimate_state(k, estimator, state, last_estimate[b], commands[k - 1, b],
-                               observed[b], source == 2, alpha, adaptive[b], uses_adaptive,
-                               model, work.est_work)  # fmt: skip
+                estimate_state(
+                    k,
+                    estimator,
+                    state,
+                    last_estimate[b],
+                    commands[k - 1, b],
+                    observed[b],
+                    source == 2,
+                    alpha,
+                    adaptive[b],
+                    uses_adaptive,
+                    model,
+                    work.est_work,
+                )
                 if state_estimates.shape[0] > 0:
                     for i in range(6):
                         state_estimates[k, b, i] = state[i]
@@ -243,11 +295,23 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
                 drive = math.nan
                 if predicts(pred, b):
                     drive = track(state, refs[b, k], nominal, gains, intended[b])[1]
-                predicting = predict(state, refs[b], k, commands, b, nominal, dt,
-                                     nominal_substeps, pred, b, dynamic, drive)  # fmt: skip
-                u1_plain, u2_plain, d_plain = track_ahead(state, refs[b, k], ahead, ref_ahead,
-                                                          predicting, nominal, gains,
-                                                          intended[b])  # fmt: skip
+                predicting = predict(
+                    state,
+                    refs[b],
+                    k,
+                    commands,
+                    b,
+                    nominal,
+                    dt,
+                    nominal_substeps,
+                    pred,
+                    b,
+                    dynamic,
+                    drive,
+                )
+                u1_plain, u2_plain, d_plain = track_ahead(
+                    state, refs[b, k], ahead, ref_ahead, predicting, nominal, gains, intended[b]
+                )
                 for i in range(6):
                     ref[i] = refs[b, k, i]
                 if ki > 0.0:
@@ -269,19 +333,31 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
                         if predicting:  # the same push at the arrival's reference
                             ref_ahead[4] += push_x
                             ref_ahead[5] += push_y
-                    u1, u2, d = track_ahead(state, ref, ahead, ref_ahead, predicting, nominal,
-                                            gains, intended[b])  # fmt: skip
+                    u1, u2, d = track_ahead(
+                        state, ref, ahead, ref_ahead, predicting, nominal, gains, intended[b]
+                    )
                 else:
                     u1, u2, d = u1_plain, u2_plain, d_plain
                 for i in range(4):
                     r[i] = 0.0
                 if source == 1:  # network
-                    features_at(state, refs[b, k], u1_plain, u2_plain, commands, k, b, ids, nominal,
-                                dynamic, adaptive[b], feats)  # fmt: skip
+                    features_at(
+                        state,
+                        refs[b, k],
+                        u1_plain,
+                        u2_plain,
+                        commands,
+                        k,
+                        b,
+                        ids,
+                        nominal,
+                        dynamic,
+                        adaptive[b],
+                        feats,
+                    )
                     for i in range(ids.shape[0]):
                         work.buf_a[i] = (feats[i] - net.x_mean[i]) / net.x_std[i]
-                    h = mlp_forward(net.layer_sizes, net.weights, net.relu, work.buf_a,
-                                    work.buf_b)  # fmt: skip
+                    h = mlp_forward(net.layer_sizes, net.weights, net.relu, work.buf_a, work.buf_b)
                     for i in range(4):
                         r[i] = h[i] * net.y_std[i] + net.y_mean[i]
                 elif source == 2:  # observer: last period's measured residual, filtered
@@ -295,8 +371,9 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
                     pr = b if params.shape[0] > 1 else 0
                     for i in range(params.shape[1]):
                         true_params[0, i] = params[pr, i]
-                    dyn.advance(true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps,
-                                true_out)  # fmt: skip
+                    dyn.advance(
+                        true_in, true_cmd, true_params, 0, dynamic, n_delay, dt, substeps, true_out
+                    )
                     predicted = nominal_step(states[k, b], u1, u2, model)
                     residual_of(states[k, b], predicted, true_out[0], r)
                 if source == 1 or source == 3:  # optional low-pass: the persistent part
@@ -307,9 +384,17 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
                 du2 = 0.0
                 if source > 0:
                     d_delta, du2 = residual_to_corrections(
-                        r[2], r[3], state, nominal, gains, settings[S_STEER_GAIN],
-                        settings[S_DRIVE_GAIN], settings[S_MAX_DSTEER], settings[S_MAX_DU2],
-                        settings[S_VMIN])  # fmt: skip
+                        r[2],
+                        r[3],
+                        state,
+                        nominal,
+                        gains,
+                        settings[S_STEER_GAIN],
+                        settings[S_DRIVE_GAIN],
+                        settings[S_MAX_DSTEER],
+                        settings[S_MAX_DU2],
+                        settings[S_VMIN],
+                    )
                     for i in range(n):
                         corrected[i] = state[i]
                     corrected[dyn.DELTA] = state[dyn.DELTA] - d_delta
@@ -317,8 +402,16 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
                         for i in range(n):
                             corrected_ahead[i] = ahead[i]
                         corrected_ahead[dyn.DELTA] = ahead[dyn.DELTA] - d_delta
-                    u1, u2, d = track_ahead(corrected, ref, corrected_ahead, ref_ahead,
-                                            predicting, nominal, gains, intended[b])  # fmt: skip
+                    u1, u2, d = track_ahead(
+                        corrected,
+                        ref,
+                        corrected_ahead,
+                        ref_ahead,
+                        predicting,
+                        nominal,
+                        gains,
+                        intended[b],
+                    )
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]
                 u1 = min(max(u1, -max_cmd), max_cmd)
                 if du2 != 0.0:  # the correction within the same adhesion as the law's voltage
@@ -348,13 +441,13 @@ def phases(p0: int, p1: int, states: np.ndarray, refs: np.ndarray, plant: LoopPl
             for b in range(states.shape[1]):
                 measure(states[k, b], noise[b], k, state)
                 measure(states[k + 1, b], noise[b], k + 1, after_meas)
-                predicted = nominal_step(state, commands[k, b, dyn.STEER_CMD],
-                                         commands[k, b, dyn.DRIVE_CMD], model)  # fmt: skip
+                predicted = nominal_step(
+                    state, commands[k, b, dyn.STEER_CMD], commands[k, b, dyn.DRIVE_CMD], model
+                )
                 residual_of(state, predicted, after_meas, r)
                 if source == 2:  # the observer
                     for i in range(4):
-                        observed[b, i] = dyn.flush(observed[b, i]
-                                                   + alpha * (r[i] - observed[b, i]))  # fmt: skip
+                        observed[b, i] = dyn.flush(observed[b, i] + alpha * (r[i] - observed[b, i]))
                 if uses_adaptive:
                     update_adaptive(adaptive[b], r, dt)
 
@@ -364,11 +457,13 @@ def network_arrays(compensation: Compensation, network: Network | None) -> Netwo
         if network is None:
             raise ValueError("compensation source 'network' needs a network")
         n = network
-        return NetworkArrays(n.feature_ids, n.layer_sizes, n.weights, n.relu, n.x_mean,
-                             n.x_std, n.y_mean, n.y_std)  # fmt: skip
+        return NetworkArrays(
+            n.feature_ids, n.layer_sizes, n.weights, n.relu, n.x_mean, n.x_std, n.y_mean, n.y_std
+        )
     empty_i, empty_f = np.zeros(0, dtype=np.int64), np.zeros(0)
-    return NetworkArrays(empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4),
-                         np.ones(4))  # fmt: skip
+    return NetworkArrays(
+        empty_i, empty_i, empty_f, False, empty_f, empty_f, np.zeros(4), np.ones(4)
+    )
 
 
 def run_closed_loop(
@@ -420,22 +515,26 @@ def run_closed_loop(
     if unknown:
         raise ValueError(f"record: unknown series {sorted(unknown)}; choose from {RECORDABLE}")
     if abs(law.dt - plant.dt) > 1e-12:
-        raise ValueError(f"the law was designed for dt = {law.dt:g}, the plant steps "
-                         f"{plant.dt:g}")  # fmt: skip
+        raise ValueError(f"the law was designed for dt = {law.dt:g}, the plant steps {plant.dt:g}")
     if law.slip and plant.kind != "dynamic":
-        raise ValueError("a law designed on the slip model reads the yaw rate: it needs the "
-                         f"dynamic plant, not the {plant.kind} one")  # fmt: skip
+        raise ValueError(
+            "a law designed on the slip model reads the yaw rate: it needs the "
+            f"dynamic plant, not the {plant.kind} one"
+        )
     initial = np.ascontiguousarray(initial, dtype=float)
     refs = np.ascontiguousarray(references, dtype=float)
     if refs.ndim != 3 or refs.shape[0] != initial.shape[0] or refs.shape[2] != 6:
-        raise ValueError(f"references must be (B, K+1, 6) with B = {initial.shape[0]}, "
-                         f"got {refs.shape}")  # fmt: skip
+        raise ValueError(
+            f"references must be (B, K+1, 6) with B = {initial.shape[0]}, got {refs.shape}"
+        )
     if initial.ndim != 2 or initial.shape[1] != plant.n_states:
         raise ValueError(f"initial must be (B, {plant.n_states}), got {initial.shape}")
     if plant.params.shape[0] not in (1, initial.shape[0]):
-        raise ValueError(f"the plant holds {plant.params.shape[0]} robots' parameters and "
-                         f"initial {initial.shape[0]} robots' states: give one plant or one "
-                         "per robot")  # fmt: skip
+        raise ValueError(
+            f"the plant holds {plant.params.shape[0]} robots' parameters and "
+            f"initial {initial.shape[0]} robots' states: give one plant or one "
+            "per robot"
+        )
     compensation.check_stable(law.gains.kp, law.gains.kd)
     net = network_arrays(compensation, network)
     n_steps, batch = refs.shape[1] - 1, initial.shape[0]
@@ -448,11 +547,12 @@ def run_closed_loop(
     estimated = compensation.active
     filtering = estimator is not None and estimator.active
     out = Record(
-        np.zeros((n_steps, batch, 2)), series("corrections", (2,)),
+        np.zeros((n_steps, batch, 2)),
+        series("corrections", (2,)),
         series("estimates", (4,)) if estimated else np.zeros((0, batch, 4)),
         series("steer_demand", ()),
         series("state_estimates", (6,)) if filtering else np.zeros((0, batch, 6)),
-    )  # fmt: skip
+    )
     memory = memories(batch)
     width = max(int(net.layer_sizes.max()), 1) if net.layer_sizes.shape[0] > 0 else 1
     work = scratch(plant.n_states, net.feature_ids.shape[0], width, plant.params.shape[1])
@@ -464,14 +564,20 @@ def run_closed_loop(
     noise = sensors.rows(seed, robot_ids, gyro=plant.kind == "dynamic")
     predictor = predictor or PredictorSettings()
     dead_times = np.broadcast_to(plant.dead_times, (batch,))
-    pred = predictor_arrays(np.vstack([predictor.pack(plant.dt, float(d)) for d in dead_times]),
-                            plant.n_states)  # fmt: skip
+    pred = predictor_arrays(
+        np.vstack([predictor.pack(plant.dt, float(d)) for d in dead_times]), plant.n_states
+    )
     estimator_row = pack_estimator(estimator, sensors, law.nominal, law.nominal_substeps, plant.dt)
-    args = (LoopPlant(plant.params, plant.kind == "dynamic", plant.delay_steps, plant.dt,
-                      plant.substeps),
-            LoopLaw(law.nominal, law.packed_gains, law.nominal_substeps, noise, estimator_row,
-                    pred),
-            LoopCompensation(settings, net), memory, out, work)  # fmt: skip
+    args = (
+        LoopPlant(
+            plant.params, plant.kind == "dynamic", plant.delay_steps, plant.dt, plant.substeps
+        ),
+        LoopLaw(law.nominal, law.packed_gains, law.nominal_substeps, noise, estimator_row, pred),
+        LoopCompensation(settings, net),
+        memory,
+        out,
+        work,
+    )
     if correction is None:  # in slices, so that Ctrl-C is seen between them
         for p0 in range(0, 2 * n_steps, 2 * SLICE):
             phases(p0, min(p0 + 2 * SLICE, 2 * n_steps), states, refs, *args)
@@ -487,16 +593,22 @@ def run_closed_loop(
                 corrections[k] += delta
             # this step's physics, and the next step's control (none after the last)
             phases(2 * k + 1, min(2 * k + 3, 2 * n_steps), states, refs, *args)
-    kept = {name: (series_ if name in record else None)
-            for series_, name in ((out.corrections, "corrections"),
-                                  (out.demand, "steer_demand"))}  # fmt: skip
-    return Trajectory(t=plant.dt * np.arange(n_steps + 1), states=states, commands=out.commands,
-                      state_names=plant.state_names, references=np.swapaxes(refs, 0, 1),
-                      estimates=out.estimates if estimated and "estimates" in record else None,
-                      state_estimates=(out.state_estimates if filtering
-                                       and "state_estimates" in record
-                                       else None),
-                      **kept)  # fmt: skip
+    kept = {
+        name: (series_ if name in record else None)
+        for series_, name in ((out.corrections, "corrections"), (out.demand, "steer_demand"))
+    }
+    return Trajectory(
+        t=plant.dt * np.arange(n_steps + 1),
+        states=states,
+        commands=out.commands,
+        state_names=plant.state_names,
+        references=np.swapaxes(refs, 0, 1),
+        estimates=out.estimates if estimated and "estimates" in record else None,
+        state_estimates=(
+            out.state_estimates if filtering and "state_estimates" in record else None
+        ),
+        **kept,
+    )
 
 
 # the compiled entry points a caller waits for on a cold cache, by what they run

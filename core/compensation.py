@@ -34,8 +34,18 @@ from .params import ParameterError, check_range
 SOURCES = ("none", "network", "observer", "oracle")
 KINDS = ("none", "integral", "observer", "observer_integral", "oracle")
 # settings vector
-(S_SOURCE, S_KI, S_ILIMIT, S_OBS_ALPHA, S_STEER_GAIN, S_DRIVE_GAIN, S_MAX_DSTEER, S_MAX_DU2,
- S_VMIN, S_FILTER_ALPHA) = range(10)  # fmt: skip
+(
+    S_SOURCE,
+    S_KI,
+    S_ILIMIT,
+    S_OBS_ALPHA,
+    S_STEER_GAIN,
+    S_DRIVE_GAIN,
+    S_MAX_DSTEER,
+    S_MAX_DU2,
+    S_VMIN,
+    S_FILTER_ALPHA,
+) = range(10)
 N_SETTINGS = 10
 
 
@@ -112,27 +122,37 @@ class Compensation:
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
-            raise ParameterError("source", f"must be one of {', '.join(SOURCES)} "
-                                           f"(got {self.source!r})")  # fmt: skip
+            raise ParameterError(
+                "source", f"must be one of {', '.join(SOURCES)} (got {self.source!r})"
+            )
         check_range(self, "integral_gain", 0.0, 10.0)
-        for key in ("integral_limit", "observer_time_constant", "max_steer_correction",
-                    "max_voltage_correction", "min_speed"):  # fmt: skip
+        for key in (
+            "integral_limit",
+            "observer_time_constant",
+            "max_steer_correction",
+            "max_voltage_correction",
+            "min_speed",
+        ):
             check_range(self, key, 0.0, None, low_open=True)
         check_range(self, "filter_time_constant", 0.0, 60.0)
         check_range(self, "steer_gain", 0.0, 2.0)
         check_range(self, "drive_gain", 0.0, 2.0)
 
     @classmethod
-    def from_settings(cls, settings: CompensationSettings, residual: ResidualSettings,
-                      *, network: bool = False) -> Compensation:  # fmt: skip
+    def from_settings(
+        cls, settings: CompensationSettings, residual: ResidualSettings, *, network: bool = False
+    ) -> Compensation:
         """The compensation of a ``compensation`` kind, or of the residual network
         (``network=True``, with kind ``none`` or ``integral``)."""
         source = settings.source
         if network:
             if source != "none":
-                raise ParameterError("kind", f"{settings.kind} corrects with a residual estimate "
-                                             "of its own: with the network use none or "
-                                             "integral")  # fmt: skip
+                raise ParameterError(
+                    "kind",
+                    f"{settings.kind} corrects with a residual estimate "
+                    "of its own: with the network use none or "
+                    "integral",
+                )
             source = "network"
         return cls(
             source=source,
@@ -150,11 +170,14 @@ class Compensation:
         """ParameterError (key ``integral_gain``) unless integral action keeps the law's
         linearized loop s^3 + kd s^2 + kp s + k_i stable: k_i < kp kd (Routh)."""
         if self.integral_gain >= kp * kd:
-            raise ParameterError("integral_gain", f"must be below controller.kp x "
-                                 f"controller.kd = {kp * kd:.4g} (got {self.integral_gain:g}): "
-                                 "above it the loop s^3 + kd s^2 + kp s + ki is unstable (the "
-                                 "paper's gains, controller=paper_fl, take "
-                                 "compensation.integral_gain=0.3)")  # fmt: skip
+            raise ParameterError(
+                "integral_gain",
+                f"must be below controller.kp x "
+                f"controller.kd = {kp * kd:.4g} (got {self.integral_gain:g}): "
+                "above it the loop s^3 + kd s^2 + kp s + ki is unstable (the "
+                "paper's gains, controller=paper_fl, take "
+                "compensation.integral_gain=0.3)",
+            )
 
     @property
     def active(self) -> bool:

@@ -41,8 +41,21 @@ from .params import AsymmetryParams, GroundParams, ParameterError, RobotParams, 
 from .plant import automatic_substeps, pack_parameters
 
 # gain vector indices
-(G_KP, G_KD, G_KSTEER, G_VMIN, G_STEER_USE, G_AMAX, G_CREEP, G_DT, G_GRIP, G_SHARE,
- G_LAW, G_SLIP, G_MODEL) = range(13)  # fmt: skip
+(
+    G_KP,
+    G_KD,
+    G_KSTEER,
+    G_VMIN,
+    G_STEER_USE,
+    G_AMAX,
+    G_CREEP,
+    G_DT,
+    G_GRIP,
+    G_SHARE,
+    G_LAW,
+    G_SLIP,
+    G_MODEL,
+) = range(13)
 N_GAINS = 13
 LAWS = ("sideslip", "paper")  # G_LAW: 0 = the sideslip dynamics, 1 = the paper's quasi-static
 MODELS = ("nominal", "known")  # G_MODEL: 0 = the symmetric robot, 1 = its known asymmetry
@@ -72,8 +85,9 @@ class ControllerGains:
         if self.law not in LAWS:
             raise ParameterError("law", f"must be one of {', '.join(LAWS)} (got {self.law!r})")
         if self.model not in MODELS:
-            raise ParameterError("model", f"must be one of {', '.join(MODELS)} "
-                                          f"(got {self.model!r})")  # fmt: skip
+            raise ParameterError(
+                "model", f"must be one of {', '.join(MODELS)} (got {self.model!r})"
+            )
 
     def pack(self, dt: float = 0.01, grip: float = 0.0, slip: bool = False) -> np.ndarray:
         """Gain vector for :func:`track`; ``dt`` [s] is the control period, ``grip`` = mu g
@@ -112,10 +126,14 @@ class TrackingLaw:
 
     @classmethod
     def design(
-        cls, robot: RobotParams, gains: ControllerGains | None = None, dt: float = 0.01,
-        friction: float | None = None, slip: bool = False,
+        cls,
+        robot: RobotParams,
+        gains: ControllerGains | None = None,
+        dt: float = 0.01,
+        friction: float | None = None,
+        slip: bool = False,
         asymmetry: AsymmetryParams | None = None,
-    ) -> TrackingLaw:  # fmt: skip
+    ) -> TrackingLaw:
         """The law for ``robot``: designed on its symmetric model (the residual network's
         targets, the observer, the estimator and the predictor use the same model), or, with
         ``gains.model == "known"``, on the robot with ``asymmetry`` (its misalignment,
@@ -126,8 +144,7 @@ class TrackingLaw:
         known = asymmetry if gains.model == "known" and asymmetry is not None else None
         nominal = pack_parameters(robot, known or AsymmetryParams(), GroundParams())
         nominal.flags.writeable = False
-        return cls(nominal=nominal, gains=gains, dt=float(dt),
-                   friction=friction, slip=slip)  # fmt: skip
+        return cls(nominal=nominal, gains=gains, dt=float(dt), friction=friction, slip=slip)
 
     @functools.cached_property
     def packed_gains(self) -> np.ndarray:
@@ -174,8 +191,13 @@ def sideslip(vx: float, delta: float, p: np.ndarray, slip: bool) -> tuple[float,
 
 
 @njit(cache=True, error_model="numpy")
-def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
-          intended: float = math.nan) -> tuple[float, float, float]:  # fmt: skip
+def track(
+    state: np.ndarray,
+    ref: np.ndarray,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    intended: float = math.nan,
+) -> tuple[float, float, float]:
     """Commands (u1 [rad/s], u2 [V], delta_des [rad]) for one robot.
 
     Args:
@@ -255,14 +277,17 @@ def track(state: np.ndarray, ref: np.ndarray, nominal: np.ndarray, gains: np.nda
             yaw_rate += state[dyn.YAW_RATE] - vx * tan_e / l
         rate = (chi_rate - yaw_rate) / dbeta_aim
         # toward the steering limit no faster than the angle loop would
-        rate = min(max(rate, gains[G_KSTEER] * (-max_delta - aim)),
-                   gains[G_KSTEER] * (max_delta - aim))  # fmt: skip
+        rate = min(
+            max(rate, gains[G_KSTEER] * (-max_delta - aim)), gains[G_KSTEER] * (max_delta - aim)
+        )
         u1 = rate + gains[G_KSTEER] * (aim - delta)
         delta_des = min(max(aim + gains[G_DT] * rate, -max_delta), max_delta)
     servo_rate = min(max(u1, -p[dyn.P_MAX_STEER_CMD]), p[dyn.P_MAX_STEER_CMD])
     if known:  # the servo's branches answer as one symmetric, fast servo
-        u1 = min(max(invert_servo(u1, omega, p, gains[G_DT]), -p[dyn.P_MAX_STEER_CMD]),
-                 p[dyn.P_MAX_STEER_CMD])  # fmt: skip
+        u1 = min(
+            max(invert_servo(u1, omega, p, gains[G_DT]), -p[dyn.P_MAX_STEER_CMD]),
+            p[dyn.P_MAX_STEER_CMD],
+        )
     else:
         u1 = servo_rate
     vx_rate = a_t * cb
@@ -330,8 +355,9 @@ def invert_servo(command: float, omega: float, p: np.ndarray, dt: float) -> floa
 
 
 @njit(cache=True, error_model="numpy")
-def _servo_command(target: float, omega: float, a_0: float, dt: float, tau: float,
-                   gain: float) -> float:  # fmt: skip
+def _servo_command(
+    target: float, omega: float, a_0: float, dt: float, tau: float, gain: float
+) -> float:
     """u1 with g u1 (1 - a) + omega a = target + omega a_0, a = exp(-dt/tau), g = ``gain``:
     the servo's rate after one period is the fast symmetric servo's (:func:`invert_servo`)."""
     a = math.exp(-dt / tau)
@@ -365,8 +391,9 @@ def drive_room(turning: float, p: np.ndarray, gains: np.ndarray) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def within_traction(u2: float, vx: float, tan_d: float, turning: float, p: np.ndarray,
-                    gains: np.ndarray) -> float:  # fmt: skip
+def within_traction(
+    u2: float, vx: float, tan_d: float, turning: float, p: np.ndarray, gains: np.ndarray
+) -> float:
     """The drive voltage u2 [V] kept to [0, u2_max] and, for a traction-aware law, to the
     motor force F_D = Cu2 u2 - CVx v_x the driven axle can give, both ways: cutting the
     voltage at speed brakes with the back-EMF (36 N at 1 m/s), which would lock the rear
@@ -379,6 +406,8 @@ def within_traction(u2: float, vx: float, tan_d: float, turning: float, p: np.nd
         zoh = ratio / -math.expm1(-ratio) if ratio > 1e-9 else 1.0
         force = mass * room * zoh  # (zoh: the held voltage's force averaged over the period)
         back_emf = p[dyn.P_DRIVE_DAMPING] * vx
-        u2 = min(max(u2, (back_emf - force) / p[dyn.P_DRIVE_GAIN]),
-                 (back_emf + force) / p[dyn.P_DRIVE_GAIN])  # fmt: skip
+        u2 = min(
+            max(u2, (back_emf - force) / p[dyn.P_DRIVE_GAIN]),
+            (back_emf + force) / p[dyn.P_DRIVE_GAIN],
+        )
     return min(max(u2, 0.0), p[dyn.P_MAX_VOLTAGE])

@@ -113,8 +113,9 @@ def steering_branch(direction: float, p: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True, error_model="numpy")
-def steering_at(delta0: float, omega0: float, rate_target: float, tau: float, t: float,
-                max_steer: float) -> tuple[float, float]:  # fmt: skip
+def steering_at(
+    delta0: float, omega0: float, rate_target: float, tau: float, t: float, max_steer: float
+) -> tuple[float, float]:
     """Exact rate-lag servo response after time t under a held command, clamped at the stop.
 
     Solves delta' = omega, tau*omega' = rate_target - omega (rate_target = ca*u1) in closed
@@ -140,8 +141,9 @@ def _free_angle(delta0: float, omega0: float, g: float, tau: float, t: float) ->
 
 
 @njit(cache=True, error_model="numpy")
-def stop_hit(delta0: float, omega0: float, g: float, tau: float, horizon: float,
-             max_steer: float) -> tuple[float, float]:  # fmt: skip
+def stop_hit(
+    delta0: float, omega0: float, g: float, tau: float, horizon: float, max_steer: float
+) -> tuple[float, float]:
     """First time in (0, horizon] at which the free servo from (delta0, omega0) reaches a
     stop moving into it, and which (+1 upper, -1 lower); (inf, 0) if it does not. (From on a
     stop, moving away from it: the return to it, if it is pushed back within the horizon.)
@@ -180,13 +182,15 @@ def stop_hit(delta0: float, omega0: float, g: float, tau: float, horizon: float,
 
 
 # A period's servo motion is at most three pieces, each smooth: free, or held at a stop.
-ServoPlan = tuple[float, float, float, float, float, float, float, float, float, float, float,
-                  float]  # fmt: skip
+ServoPlan = tuple[
+    float, float, float, float, float, float, float, float, float, float, float, float
+]
 
 
 @njit(cache=True, error_model="numpy")
-def servo_plan(delta0: float, omega0: float, g: float, tau: float, dt: float,
-               max_steer: float) -> ServoPlan:  # fmt: skip
+def servo_plan(
+    delta0: float, omega0: float, g: float, tau: float, dt: float, max_steer: float
+) -> ServoPlan:
     """The servo's exact motion over one period under the held rate target g, as pieces.
 
     A piece starts at time t_k from (delta_k, omega_k) and is free (the closed form of
@@ -224,8 +228,9 @@ def servo_plan(delta0: float, omega0: float, g: float, tau: float, dt: float,
 
 
 @njit(cache=True, error_model="numpy")
-def servo_at(plan: ServoPlan, g: float, tau: float, t: float, max_steer: float,
-             after: bool) -> tuple[float, float]:  # fmt: skip
+def servo_at(
+    plan: ServoPlan, g: float, tau: float, t: float, max_steer: float, after: bool
+) -> tuple[float, float]:
     """(delta, omega) at time t of the period from a :func:`servo_plan`.
 
     At a piece's start time t_k, ``after`` picks the new piece (at rest on the stop) and
@@ -313,8 +318,9 @@ def _drive_force(v_x: float, u2: float, tan_d: float, p: np.ndarray) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def kinematic_rhs(psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate: float, u2: float,
-                  p: np.ndarray) -> tuple[float, float, float, float]:  # fmt: skip
+def kinematic_rhs(
+    psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate: float, u2: float, p: np.ndarray
+) -> tuple[float, float, float, float]:
     """Paper eq. 1 + Euler-Lagrange longitudinal dynamics: d/dt of (x, y, psi, v_x).
 
     x' = v_x (cos psi - Cl tan(delta) sin psi), y' = v_x (sin psi + Cl tan(delta) cos psi),
@@ -329,8 +335,9 @@ def kinematic_rhs(psi: float, v_x: float, tan_d: float, cos_d: float, steer_rate
 
 
 @njit(cache=True, error_model="numpy")
-def _longitudinal_accel(v_x: float, u2: float, tan_d: float, cos_d: float, steer_rate: float,
-                        p: np.ndarray) -> float:  # fmt: skip
+def _longitudinal_accel(
+    v_x: float, u2: float, tan_d: float, cos_d: float, steer_rate: float, p: np.ndarray
+) -> float:
     """v_x' [m/s^2] from M(delta) v_x' + C(delta, delta') v_x = F (no-slip plant)."""
     force = _drive_force(v_x, u2, tan_d, p)
     return (force - coriolis_at(tan_d, cos_d, steer_rate, p) * v_x) / mass_at(tan_d, p)
@@ -364,9 +371,9 @@ def slip_angle(v_long: float, v_lat: float, slip_speed: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2: float,
-                p: np.ndarray
-                ) -> tuple[float, float, float, float, float, float, float]:  # fmt: skip
+def tire_forces(
+    v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2: float, p: np.ndarray
+) -> tuple[float, float, float, float, float, float, float]:
     """Tire forces of the slip model [N]: (F_yf, F_xrl, F_yrl, F_xrr, F_yrr, F_zrl, F_zrr).
 
     Front axle lumped (Ackermann geometry), rear wheels separate at +-b/2 with their own
@@ -409,9 +416,19 @@ def tire_forces(v_x: float, v_y: float, yaw_rate: float, wheel_angle: float, u2:
 
 
 @njit(cache=True, error_model="numpy")
-def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle: float,
-                tan_d: float, cos_d: float, sin_d: float, steer_rate: float, u2: float,
-                p: np.ndarray) -> tuple[float, float, float, float, float, float]:  # fmt: skip
+def dynamic_rhs(
+    psi: float,
+    v_x: float,
+    v_y: float,
+    yaw_rate: float,
+    wheel_angle: float,
+    tan_d: float,
+    cos_d: float,
+    sin_d: float,
+    steer_rate: float,
+    u2: float,
+    p: np.ndarray,
+) -> tuple[float, float, float, float, float, float]:
     """Slip model (single-track front, per-wheel rear) at every speed: d/dt of
     (x, y, psi, v_x, v_y, yaw_rate).
 
@@ -440,9 +457,18 @@ def dynamic_rhs(psi: float, v_x: float, v_y: float, yaw_rate: float, wheel_angle
 
 
 @njit(cache=True, error_model="numpy")
-def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_rate: float,
-                   steer: tuple[float, float, float, float, float], u2: float, p: np.ndarray,
-                   dynamic: bool) -> tuple[float, float, float, float, float, float]:  # fmt: skip
+def mechanical_rhs(
+    x: float,
+    y: float,
+    psi: float,
+    v_x: float,
+    v_y: float,
+    yaw_rate: float,
+    steer: tuple[float, float, float, float, float],
+    u2: float,
+    p: np.ndarray,
+    dynamic: bool,
+) -> tuple[float, float, float, float, float, float]:
     """d/dt of (x, y, psi, v_x, v_y, yaw_rate); on the no-slip plant the last two are 0.
 
     ``steer`` is a :func:`steer_stage` tuple (wheel angle, its tan, cos, sin, steering rate).
@@ -453,8 +479,14 @@ def mechanical_rhs(x: float, y: float, psi: float, v_x: float, v_y: float, yaw_r
         if p[P_ROUGH_LAT] > 0.0 or p[P_ROUGH_YAW] > 0.0:
             w = blend_weight(v_x, p)  # faded in with speed: a robot at rest is not shaken
             lat, yaw = surface_field(x, y, p)
-            return (d[0], d[1], d[2], d[3], d[4] + w * p[P_ROUGH_LAT] * lat,
-                    d[5] + w * p[P_ROUGH_YAW] * yaw)  # fmt: skip
+            return (
+                d[0],
+                d[1],
+                d[2],
+                d[3],
+                d[4] + w * p[P_ROUGH_LAT] * lat,
+                d[5] + w * p[P_ROUGH_YAW] * yaw,
+            )
         return d
     dx, dy, dpsi, dvx = kinematic_rhs(psi, v_x, tan_d, cos_d, rate, u2, p)
     return dx, dy, dpsi, dvx, 0.0, 0.0
@@ -478,8 +510,9 @@ def surface_field(x: float, y: float, p: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True, error_model="numpy")
-def steer_stage(delta: float, omega: float, misalign: float
-                ) -> tuple[float, float, float, float, float]:  # fmt: skip
+def steer_stage(
+    delta: float, omega: float, misalign: float
+) -> tuple[float, float, float, float, float]:
     """(wheel angle, tan, cos, sin, steering rate) for servo angle delta and rate omega."""
     wheel = delta + misalign
     c = math.cos(wheel)
@@ -495,8 +528,16 @@ def flush(value: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def hold(motion: Motion, u1: float, u2: float, p: np.ndarray, dynamic: bool,
-         piece: tuple[float, float], dt: float, substeps: int) -> Motion:  # fmt: skip
+def hold(
+    motion: Motion,
+    u1: float,
+    u2: float,
+    p: np.ndarray,
+    dynamic: bool,
+    piece: tuple[float, float],
+    dt: float,
+    substeps: int,
+) -> Motion:
     """The motion over the piece [t0, t1] of a period dt under held (u1, u2): the servo
     exactly (:func:`servo_plan` from t0), the mechanical states by RK4 on the period's grid
     of ``substeps`` steps, cut at t0, t1 and every stop hit. ``motion`` and the result:
@@ -529,15 +570,42 @@ def hold(motion: Motion, u1: float, u2: float, p: np.ndarray, dynamic: bool,
             st_b = steer_stage(d_b, w_b, misalign)
             k1 = mechanical_rhs(x, y, psi, vx, vy, r, st_a, u2, p, dynamic)
             hh = 0.5 * hs
-            k2 = mechanical_rhs(x + hh * k1[0], y + hh * k1[1], psi + hh * k1[2],
-                                vx + hh * k1[3], vy + hh * k1[4], r + hh * k1[5], st_m, u2, p,
-                                dynamic)  # fmt: skip
-            k3 = mechanical_rhs(x + hh * k2[0], y + hh * k2[1], psi + hh * k2[2],
-                                vx + hh * k2[3], vy + hh * k2[4], r + hh * k2[5], st_m, u2, p,
-                                dynamic)  # fmt: skip
-            k4 = mechanical_rhs(x + hs * k3[0], y + hs * k3[1], psi + hs * k3[2],
-                                vx + hs * k3[3], vy + hs * k3[4], r + hs * k3[5], st_b, u2, p,
-                                dynamic)  # fmt: skip
+            k2 = mechanical_rhs(
+                x + hh * k1[0],
+                y + hh * k1[1],
+                psi + hh * k1[2],
+                vx + hh * k1[3],
+                vy + hh * k1[4],
+                r + hh * k1[5],
+                st_m,
+                u2,
+                p,
+                dynamic,
+            )
+            k3 = mechanical_rhs(
+                x + hh * k2[0],
+                y + hh * k2[1],
+                psi + hh * k2[2],
+                vx + hh * k2[3],
+                vy + hh * k2[4],
+                r + hh * k2[5],
+                st_m,
+                u2,
+                p,
+                dynamic,
+            )
+            k4 = mechanical_rhs(
+                x + hs * k3[0],
+                y + hs * k3[1],
+                psi + hs * k3[2],
+                vx + hs * k3[3],
+                vy + hs * k3[4],
+                r + hs * k3[5],
+                st_b,
+                u2,
+                p,
+                dynamic,
+            )
             c = hs / 6.0
             x += c * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             y += c * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
@@ -556,8 +624,17 @@ def hold(motion: Motion, u1: float, u2: float, p: np.ndarray, dynamic: bool,
 
 
 @njit(cache=True, error_model="numpy")
-def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int, dynamic: bool,
-            n_delay: int, dt: float, substeps: int, out: np.ndarray) -> None:  # fmt: skip
+def advance(
+    states: np.ndarray,
+    commands: np.ndarray,
+    params: np.ndarray,
+    b: int,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: int,
+    out: np.ndarray,
+) -> None:
     """One control period dt of robot ``b`` under a zero-order-held command, into ``out[b]``.
 
     1. Saturate the commands (|u1| <= u1_max, |u2| <= u2_max) and pass u1 through the
@@ -589,9 +666,16 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
         for k in range(n_delay - 1):
             out[b, n_phys + k] = states[b, n_phys + k + 1]
         out[b, n_phys + n_delay - 1] = clip(commands[b, STEER_CMD], p[P_MAX_STEER_CMD])
-    motion = (states[b, X], states[b, Y], states[b, PSI], states[b, VX],
-              states[b, VY] if dynamic else 0.0, states[b, YAW_RATE] if dynamic else 0.0,
-              states[b, DELTA], states[b, OMEGA])  # fmt: skip
+    motion = (
+        states[b, X],
+        states[b, Y],
+        states[b, PSI],
+        states[b, VX],
+        states[b, VY] if dynamic else 0.0,
+        states[b, YAW_RATE] if dynamic else 0.0,
+        states[b, DELTA],
+        states[b, OMEGA],
+    )
     motion = hold(motion, first, u2, p, dynamic, (0.0, switch), dt, substeps)
     if switch < dt:
         motion = hold(motion, u1, u2, p, dynamic, (switch, dt), dt, substeps)
@@ -608,8 +692,9 @@ def advance(states: np.ndarray, commands: np.ndarray, params: np.ndarray, b: int
 
 
 @njit(cache=True, error_model="numpy")
-def continuous_rhs(state: np.ndarray, u1: float, u2: float, p: np.ndarray, dynamic: bool,
-                   out: np.ndarray) -> None:  # fmt: skip
+def continuous_rhs(
+    state: np.ndarray, u1: float, u2: float, p: np.ndarray, dynamic: bool, out: np.ndarray
+) -> None:
     """Full continuous-time right-hand side (steering servo as an ODE, no saturations hit).
 
     For checking the discrete scheme against a general-purpose ODE solver: same physics as

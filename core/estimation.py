@@ -94,24 +94,44 @@ class EstimatorSettings:
 
     def process_noise(self, dt: float) -> np.ndarray:
         """``(6, 6)`` Q: the per-period variance of each state's unmodelled change."""
-        q = np.array([self.position_process_std, self.position_process_std,
-                      self.heading_process_std, self.speed_process_std,
-                      self.steer_process_std, self.steer_rate_process_std]) * dt  # fmt: skip
+        q = (
+            np.array(
+                [
+                    self.position_process_std,
+                    self.position_process_std,
+                    self.heading_process_std,
+                    self.speed_process_std,
+                    self.steer_process_std,
+                    self.steer_rate_process_std,
+                ]
+            )
+            * dt
+        )
         return np.diag(q * q)
 
 
 def measurement_noise(sensors: SensorNoise) -> np.ndarray:
     """``(6, 6)`` R: the variance of each measured channel (``sensors``)."""
-    s = np.array([sensors.position_std, sensors.position_std, sensors.heading_std,
-                  sensors.speed_std, sensors.steer_std, sensors.steer_rate_std])  # fmt: skip
+    s = np.array(
+        [
+            sensors.position_std,
+            sensors.position_std,
+            sensors.heading_std,
+            sensors.speed_std,
+            sensors.steer_std,
+            sensors.steer_rate_std,
+        ]
+    )
     return np.diag(s * s)
 
 
 def top_speed(nominal: np.ndarray) -> float:
     """[m/s] the nominal robot's steady speed at full voltage (``RobotParams.top_speed``)."""
     p = nominal
-    net = p[dyn.P_DRIVE_GAIN] * p[dyn.P_MAX_VOLTAGE] - p[dyn.P_ROLLING] * p[dyn.P_MASS] * p[
-        dyn.P_GRAVITY]  # fmt: skip
+    net = (
+        p[dyn.P_DRIVE_GAIN] * p[dyn.P_MAX_VOLTAGE]
+        - p[dyn.P_ROLLING] * p[dyn.P_MASS] * p[dyn.P_GRAVITY]
+    )
     damping = p[dyn.P_DRIVE_DAMPING]
     v = net / damping if damping > 0 else math.inf
     return float(v) if math.isfinite(v) and v > 0.1 else FALLBACK_TOP_SPEED
@@ -123,7 +143,8 @@ def linearised(nominal: np.ndarray, speed: float, dt: float, substeps: int) -> n
     differences."""
     p = nominal
     drag = p[dyn.P_DRIVE_DAMPING] * speed + p[dyn.P_ROLLING] * p[dyn.P_MASS] * p[
-        dyn.P_GRAVITY] * math.tanh(speed / p[dyn.P_ROLLING_EPS])  # fmt: skip
+        dyn.P_GRAVITY
+    ] * math.tanh(speed / p[dyn.P_ROLLING_EPS])
     u2 = min(max(drag / p[dyn.P_DRIVE_GAIN], 0.0), p[dyn.P_MAX_VOLTAGE])
     point = np.array([0.0, 0.0, 0.0, speed, 0.0, 0.0])
     model = nominal_model(nominal, substeps, dt)
@@ -162,8 +183,7 @@ def steady_gain(a: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
     shape of ``a``."""
     r = np.asarray(r, dtype=float)
     p = riccati(a, q, r)
-    return np.swapaxes(np.linalg.solve(np.swapaxes(p + r, -1, -2), np.swapaxes(p, -1, -2)),
-                       -1, -2)  # fmt: skip
+    return np.swapaxes(np.linalg.solve(np.swapaxes(p + r, -1, -2), np.swapaxes(p, -1, -2)), -1, -2)
 
 
 @functools.lru_cache(maxsize=256)
@@ -172,24 +192,39 @@ def _gain_table(nominal: bytes, substeps: int, dt: float, q: bytes, r: bytes) ->
     qm = np.frombuffer(q).reshape(N_ESTIMATED, N_ESTIMATED)
     rm = np.frombuffer(r).reshape(N_ESTIMATED, N_ESTIMATED)
     top = top_speed(vector)
-    models = np.stack([linearised(vector, float(v), dt, substeps)
-                       for v in np.linspace(0.0, top, GAIN_SPEEDS)])  # fmt: skip
+    models = np.stack(
+        [linearised(vector, float(v), dt, substeps) for v in np.linspace(0.0, top, GAIN_SPEEDS)]
+    )
     table = steady_gain(models, qm, rm)
     table.flags.writeable = False
     return table
 
 
-def gain_table(settings: EstimatorSettings, sensors: SensorNoise, nominal: np.ndarray,
-               nominal_substeps: int, dt: float) -> np.ndarray:  # fmt: skip
+def gain_table(
+    settings: EstimatorSettings,
+    sensors: SensorNoise,
+    nominal: np.ndarray,
+    nominal_substeps: int,
+    dt: float,
+) -> np.ndarray:
     """``(GAIN_SPEEDS, 6, 6)`` the steady gains at speeds ``linspace(0, top_speed, n)``."""
     nominal = np.ascontiguousarray(nominal, dtype=float)
-    return _gain_table(nominal.tobytes(), int(nominal_substeps), float(dt),
-                       settings.process_noise(dt).tobytes(),
-                       measurement_noise(sensors).tobytes())  # fmt: skip
+    return _gain_table(
+        nominal.tobytes(),
+        int(nominal_substeps),
+        float(dt),
+        settings.process_noise(dt).tobytes(),
+        measurement_noise(sensors).tobytes(),
+    )
 
 
-def pack(settings: EstimatorSettings | None, sensors: SensorNoise, nominal: np.ndarray,
-         nominal_substeps: int, dt: float) -> np.ndarray:  # fmt: skip
+def pack(
+    settings: EstimatorSettings | None,
+    sensors: SensorNoise,
+    nominal: np.ndarray,
+    nominal_substeps: int,
+    dt: float,
+) -> np.ndarray:
     """The ``(N_ESTIMATOR,)`` row the compiled loop reads (all zero: no estimator)."""
     row = np.zeros(N_ESTIMATOR)
     if settings is None or not settings.active:
@@ -206,10 +241,20 @@ def _wrap(angle: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def estimate_state(k: int, row: np.ndarray, state: np.ndarray, last: np.ndarray,
-                   command: np.ndarray, observed: np.ndarray, use_observer: bool,
-                   alpha: float, adaptive: np.ndarray, uses_adaptive: bool,
-                   model: NominalModel, work: np.ndarray) -> None:  # fmt: skip
+def estimate_state(
+    k: int,
+    row: np.ndarray,
+    state: np.ndarray,
+    last: np.ndarray,
+    command: np.ndarray,
+    observed: np.ndarray,
+    use_observer: bool,
+    alpha: float,
+    adaptive: np.ndarray,
+    uses_adaptive: bool,
+    model: NominalModel,
+    work: np.ndarray,
+) -> None:
     """The estimate at step ``k`` into ``state`` (given the measurement there), one robot.
 
     ``last`` ``(6,)``: the estimate at k - 1, replaced by this one; ``command`` ``(2,)``:

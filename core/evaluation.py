@@ -30,11 +30,36 @@ from .sensors import footprint_clearance, pack_obstacles
 
 # the metric columns of metrics.csv in their order, but for sim_time (the caller's wall time,
 # written after returned_home) and outcome (from returned_home and first_collision_time)
-METRICS = ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
-           "collisions", "min_clearance", "goal_reached", "returned_home", "steer_saturation",
-           "a_lat_rms", "a_lat_oscillation", "first_collision_time")  # fmt: skip
-(M_RMS, M_RMS_STEADY, M_MAX, M_MEAN, M_FINAL, M_COLLISIONS, M_CLEARANCE, M_GOAL, M_HOME,
- M_SATURATION, M_A_LAT_RMS, M_A_LAT_OSCILLATION, M_FIRST_CONTACT) = range(len(METRICS))  # fmt: skip
+METRICS = (
+    "rms_error",
+    "rms_error_steady",
+    "max_error",
+    "mean_error",
+    "final_error",
+    "collisions",
+    "min_clearance",
+    "goal_reached",
+    "returned_home",
+    "steer_saturation",
+    "a_lat_rms",
+    "a_lat_oscillation",
+    "first_collision_time",
+)
+(
+    M_RMS,
+    M_RMS_STEADY,
+    M_MAX,
+    M_MEAN,
+    M_FINAL,
+    M_COLLISIONS,
+    M_CLEARANCE,
+    M_GOAL,
+    M_HOME,
+    M_SATURATION,
+    M_A_LAT_RMS,
+    M_A_LAT_OSCILLATION,
+    M_FIRST_CONTACT,
+) = range(len(METRICS))
 INTEGER_METRICS = ("collisions",)
 BOOLEAN_METRICS = ("goal_reached", "returned_home")
 OSCILLATION_SPAN = 0.5  # [s] the centred moving average a_lat_oscillation is measured about
@@ -57,8 +82,14 @@ def course_of(m: ObstacleMap) -> Course:
     """The :class:`Course` of map ``m``."""
     circles, edges, starts = pack_obstacles(m)
     bounds = np.array(m.bounds if m.bounds is not None else (np.nan,) * 4, dtype=float)
-    return Course(np.asarray(m.goal, dtype=float), np.asarray(m.start, dtype=float), bounds,
-                  circles, edges, starts)  # fmt: skip
+    return Course(
+        np.asarray(m.goal, dtype=float),
+        np.asarray(m.start, dtype=float),
+        bounds,
+        circles,
+        edges,
+        starts,
+    )
 
 
 class Judging(NamedTuple):
@@ -77,8 +108,11 @@ def steady_window(t: np.ndarray, steady_start: float, arrival_time: float) -> tu
     return (int(window[0]), int(window[-1])) if window.size else (1, 0)
 
 
-def judging_of(robots: list[RobotParams], tolerances: list[tuple[float, float, bool]],
-               windows: list[tuple[int, int]]) -> Judging:  # fmt: skip
+def judging_of(
+    robots: list[RobotParams],
+    tolerances: list[tuple[float, float, bool]],
+    windows: list[tuple[int, int]],
+) -> Judging:
     """The :class:`Judging` of a batch: each robot, its (goal tolerance, home tolerance, stop at
     collision) and its :func:`steady_window`."""
     return Judging(
@@ -131,8 +165,9 @@ def clearance_of(poses: np.ndarray, footprint: np.ndarray, course: Course) -> np
     """``(K,)`` [m] the footprint's least distance to the obstacles and the arena walls at
     each pose (x, y, psi); negative in overlap."""
     rear, front, half = footprint[0], footprint[1], footprint[2]
-    clearance = footprint_clearance(poses, rear, front, half, course.circles, course.edges,
-                                    course.starts)  # fmt: skip
+    clearance = footprint_clearance(
+        poses, rear, front, half, course.circles, course.edges, course.starts
+    )
     bounds = course.bounds
     if not math.isnan(bounds[0]):  # the walls: the corners' distance inside the arena
         bx = (-rear, front, front, -rear)
@@ -144,17 +179,27 @@ def clearance_of(poses: np.ndarray, footprint: np.ndarray, course: Course) -> np
             for q in range(4):
                 wx = poses[k, 0] + c * bx[q] - s * by[q]
                 wy = poses[k, 1] + s * bx[q] + c * by[q]
-                inside = min(min(wx - bounds[0], bounds[2] - wx),
-                             min(wy - bounds[1], bounds[3] - wy))  # fmt: skip
+                inside = min(
+                    min(wx - bounds[0], bounds[2] - wx), min(wy - bounds[1], bounds[3] - wy)
+                )
                 wall = min(wall, inside)
             clearance[k] = min(clearance[k], wall)
     return clearance
 
 
 @njit(cache=True, error_model="numpy")
-def evaluate_run(states: np.ndarray, commands: np.ndarray, ref: np.ndarray, valid: int,
-                 course: Course, judging: Judging, b: int, timing: Timing, out: np.ndarray,
-                 traces: np.ndarray) -> int:  # fmt: skip
+def evaluate_run(
+    states: np.ndarray,
+    commands: np.ndarray,
+    ref: np.ndarray,
+    valid: int,
+    course: Course,
+    judging: Judging,
+    b: int,
+    timing: Timing,
+    out: np.ndarray,
+    traces: np.ndarray,
+) -> int:
     """The ``METRICS`` of one robot's run into ``out``, judged by row ``b`` of ``judging``.
 
     Args:

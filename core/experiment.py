@@ -44,9 +44,22 @@ MAX_STEPS = 10_000_000  # duration / dt
 # ~35 s, then the robot rests at home
 CLOSED_LOOP_DURATION = 100.0
 
-__all__ = ["ClosedLoopExperiment", "MapSpec", "SimSettings", "build_map", "check_start",
-           "check_start_pose", "course_start", "dead_time_steps", "initial_state", "keep_out",
-           "pad_references", "reference_samples", "start_pose", "traction_of"]  # fmt: skip
+__all__ = [
+    "ClosedLoopExperiment",
+    "MapSpec",
+    "SimSettings",
+    "build_map",
+    "check_start",
+    "check_start_pose",
+    "course_start",
+    "dead_time_steps",
+    "initial_state",
+    "keep_out",
+    "pad_references",
+    "reference_samples",
+    "start_pose",
+    "traction_of",
+]
 
 
 @dataclass(frozen=True)
@@ -100,17 +113,24 @@ def keep_out(robot: RobotParams, planner: PlannerParams) -> float:
     return max(half_diagonal, planner.clearance + planner.grid)
 
 
-def build_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams
-              ) -> ObstacleMap:  # fmt: skip
+def build_map(name: str, spec: MapSpec, robot: RobotParams, planner: PlannerParams) -> ObstacleMap:
     """The checked obstacle map of ``spec`` (:class:`~ackermann.core.geometry.MapError` when
     start or goal is missing or lacks room, or an obstacle is malformed)."""
     for key in ("start", "goal"):
         if getattr(spec, key) is None:
-            raise MapError(f"map {name}: no {key} (a map gives start: [x, y] and goal: [x, y]; "
-                           "an empty map file gives neither)")  # fmt: skip
-    return make_map(name, spec.start, spec.goal, spec.obstacles,
-                    keep_out=keep_out(robot, planner), bounds=spec.bounds,
-                    start_heading=spec.start_heading)  # fmt: skip
+            raise MapError(
+                f"map {name}: no {key} (a map gives start: [x, y] and goal: [x, y]; "
+                "an empty map file gives neither)"
+            )
+    return make_map(
+        name,
+        spec.start,
+        spec.goal,
+        spec.obstacles,
+        keep_out=keep_out(robot, planner),
+        bounds=spec.bounds,
+        start_heading=spec.start_heading,
+    )
 
 
 def reference_samples(reference: Reference, n_steps: int | None = None) -> np.ndarray:
@@ -139,28 +159,39 @@ def check_start(sim: SimSettings, robot: RobotParams) -> None:
     """ParameterError (``delta0``) unless the initial steering angle is within the robot's
     steering limit."""
     if abs(sim.delta0) > robot.max_steer:
-        raise ParameterError("delta0", f"must be within the steering limit +-{robot.max_steer:.4g} "
-                             f"rad (robot.max_steer_deg = {robot.max_steer_deg:g}); got "
-                             f"{sim.delta0:g}")  # fmt: skip
+        raise ParameterError(
+            "delta0",
+            f"must be within the steering limit +-{robot.max_steer:.4g} "
+            f"rad (robot.max_steer_deg = {robot.max_steer_deg:g}); got "
+            f"{sim.delta0:g}",
+        )
 
 
-def start_pose(sim: SimSettings, start: tuple[float, float, float] = (0.0, 0.0, 0.0)
-               ) -> tuple[float, float, float]:  # fmt: skip
+def start_pose(
+    sim: SimSettings, start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+) -> tuple[float, float, float]:
     """(x [m], y [m], psi [rad]) the run starts from: ``sim.x0``, ``y0``, ``psi0`` where
     given, else the course's ``start`` pose."""
     given = (sim.x0, sim.y0, sim.psi0)
-    return tuple(float(g) if g is not None else float(d)  # type: ignore[return-value]
-                 for g, d in zip(given, start, strict=True))  # fmt: skip
+    return tuple(
+        float(g) if g is not None else float(d)  # type: ignore[return-value]
+        for g, d in zip(given, start, strict=True)
+    )
 
 
-def initial_state(plant: Plant, sim: SimSettings, offset: tuple[float, float, float] = (0, 0, 0),
-                  start: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:  # fmt: skip
+def initial_state(
+    plant: Plant,
+    sim: SimSettings,
+    offset: tuple[float, float, float] = (0, 0, 0),
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> np.ndarray:
     """``(1, n)`` the initial state of ``sim`` (its pose, or ``start`` where it gives none),
     moved by ``offset`` (dx [m], dy [m], dpsi [rad])."""
     dx, dy, dpsi = offset
     x, y, psi = start_pose(sim, start)
-    return plant.initial_state(1, x=x + dx, y=y + dy, psi=psi + dpsi, v_x=sim.v_x0,
-                               delta=sim.delta0)  # fmt: skip
+    return plant.initial_state(
+        1, x=x + dx, y=y + dy, psi=psi + dpsi, v_x=sim.v_x0, delta=sim.delta0
+    )
 
 
 def check_start_pose(sim: SimSettings, obstacle_map: ObstacleMap, robot: RobotParams) -> None:
@@ -176,11 +207,14 @@ def check_start_pose(sim: SimSettings, obstacle_map: ObstacleMap, robot: RobotPa
     if clear <= 0:
         given = [k for k in ("x0", "y0", "psi0") if getattr(sim, k) is not None]
         rest = f"(with {', '.join(given[1:])}) " if given[1:] else ""
-        raise ParameterError(given[0], f"{rest}gives the pose ({x:.4g}, {y:.4g}, {psi:.4g}), "
-                             "which puts the robot's footprint on an obstacle or outside the "
-                             f"walls of map {obstacle_map.name} (clearance {clear:.3g} m); "
-                             f"leave it null to start at the map's start "
-                             f"{obstacle_map.start}")  # fmt: skip
+        raise ParameterError(
+            given[0],
+            f"{rest}gives the pose ({x:.4g}, {y:.4g}, {psi:.4g}), "
+            "which puts the robot's footprint on an obstacle or outside the "
+            f"walls of map {obstacle_map.name} (clearance {clear:.3g} m); "
+            f"leave it null to start at the map's start "
+            f"{obstacle_map.start}",
+        )
 
 
 def course_start(obstacle_map: ObstacleMap) -> tuple[float, float, float]:
@@ -191,20 +225,27 @@ def course_start(obstacle_map: ObstacleMap) -> tuple[float, float, float]:
 Planner = Callable[[ObstacleMap, PlannerParams, SimSettings, Traction | None], Reference | None]
 
 
-def plan(obstacle_map: ObstacleMap, planner: PlannerParams, sim: SimSettings,
-         traction: Traction | None = None) -> Reference:  # fmt: skip
+def plan(
+    obstacle_map: ObstacleMap,
+    planner: PlannerParams,
+    sim: SimSettings,
+    traction: Traction | None = None,
+) -> Reference:
     """The planned reference of a course, sampled at ``sim.dt`` over ``sim.duration``."""
-    return make_reference(obstacle_map, planner, dt=sim.dt, duration=sim.duration,
-                          traction=traction)  # fmt: skip
+    return make_reference(
+        obstacle_map, planner, dt=sim.dt, duration=sim.duration, traction=traction
+    )
 
 
-def traction_of(robot: RobotParams, ground: GroundParams, gains: ControllerGains
-                ) -> Traction | None:  # fmt: skip
+def traction_of(
+    robot: RobotParams, ground: GroundParams, gains: ControllerGains
+) -> Traction | None:
     """What a traction-aware reference knows (None when ``gains.traction_aware`` is off)."""
     if not gains.traction_aware:
         return None
-    return Traction(grip=ground.friction * GRAVITY,
-                    drive_load=robot.front_distance / robot.wheelbase)  # fmt: skip
+    return Traction(
+        grip=ground.friction * GRAVITY, drive_load=robot.front_distance / robot.wheelbase
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,33 +317,60 @@ class ClosedLoopExperiment:
         compensation = compensation or Compensation()
         compensation.check_stable(gains.kp, gains.kd)
         if network is not None and gains.model != "nominal":
-            raise ParameterError("model", "the residual network predicts the nominal "
-                                          "model's residual: a run with a network needs "
-                                          "model nominal")  # fmt: skip
+            raise ParameterError(
+                "model",
+                "the residual network predicts the nominal "
+                "model's residual: a run with a network needs "
+                "model nominal",
+            )
         check_start(sim, robot)
-        plant = Plant.create(robot, asymmetry or AsymmetryParams(), ground,
-                             kind=plant_kind, dt=sim.dt, substeps=sim.substeps, surface=surface,
-                             seed=seed)  # fmt: skip
+        plant = Plant.create(
+            robot,
+            asymmetry or AsymmetryParams(),
+            ground,
+            kind=plant_kind,
+            dt=sim.dt,
+            substeps=sim.substeps,
+            surface=surface,
+            seed=seed,
+        )
         if isinstance(course, MapSpec):
             course = build_map(map_name, course, robot, planner)
         check_start_pose(sim, course, robot)
         traction = traction_of(robot, ground, gains)
         if traction is not None:
             traction.check(planner)
-        return cls(plant=plant, robot=robot, sim=sim, scenario=scenario or ClosedLoop(),
-                   law=TrackingLaw.design(robot, gains, sim.dt, friction=ground.friction,
-                                         slip=plant_kind == "dynamic", asymmetry=asymmetry),
-                   obstacle_map=course,
-                   reference=planning(course, planner, sim, traction),
-                   compensation=compensation, network=network,
-                   seed=seed, sensors=sensors or SensorNoise(),
-                   predictor=predictor or PredictorSettings(),
-                   estimator=estimator or EstimatorSettings())  # fmt: skip
+        return cls(
+            plant=plant,
+            robot=robot,
+            sim=sim,
+            scenario=scenario or ClosedLoop(),
+            law=TrackingLaw.design(
+                robot,
+                gains,
+                sim.dt,
+                friction=ground.friction,
+                slip=plant_kind == "dynamic",
+                asymmetry=asymmetry,
+            ),
+            obstacle_map=course,
+            reference=planning(course, planner, sim, traction),
+            compensation=compensation,
+            network=network,
+            seed=seed,
+            sensors=sensors or SensorNoise(),
+            predictor=predictor or PredictorSettings(),
+            estimator=estimator or EstimatorSettings(),
+        )
 
     def initial_state(self) -> np.ndarray:
         """``(1, n)``: the ``sim`` initial state, offset as the scenario draws it from the seed."""
-        return initial_state(self.plant, self.sim, self.scenario.start_offset(self.seed),
-                             course_start(self.obstacle_map))  # fmt: skip
+        return initial_state(
+            self.plant,
+            self.sim,
+            self.scenario.start_offset(self.seed),
+            course_start(self.obstacle_map),
+        )
 
     def references(self) -> np.ndarray:
         """``(1, K+1, 6)`` the reference, one sample per state."""
@@ -315,11 +383,19 @@ class ClosedLoopExperiment:
         refs = self.references()
         assert self.reference is not None
         t0 = time.perf_counter()
-        run = run_closed_loop(self.plant, self.law, self.initial_state(), refs,
-                              compensation=self.compensation, network=self.network,
-                              sensors=self.sensors, seed=self.seed,
-                              predictor=self.predictor,
-                              estimator=self.estimator)  # fmt: skip
+        run = run_closed_loop(
+            self.plant,
+            self.law,
+            self.initial_state(),
+            refs,
+            compensation=self.compensation,
+            network=self.network,
+            sensors=self.sensors,
+            seed=self.seed,
+            predictor=self.predictor,
+            estimator=self.estimator,
+        )
         elapsed = time.perf_counter() - t0
-        return evaluate_closed_loop(run, self.reference, self.obstacle_map, self.robot,
-                                    self.scenario, elapsed)  # fmt: skip
+        return evaluate_closed_loop(
+            run, self.reference, self.obstacle_map, self.robot, self.scenario, elapsed
+        )

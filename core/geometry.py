@@ -40,8 +40,10 @@ class Obstacle:
         """Distance [m] from points ``(..., 2)`` to the boundary; negative inside."""
         points = np.asarray(points, dtype=float)
         if self.kind == "circle":
-            return np.hypot(points[..., 0] - self.center[0],
-                            points[..., 1] - self.center[1]) - self.radius  # fmt: skip
+            return (
+                np.hypot(points[..., 0] - self.center[0], points[..., 1] - self.center[1])
+                - self.radius
+            )
         return polygon_signed_distance(self.vertices, points)
 
     def gradient(self, points: np.ndarray, eps: float = 1e-6) -> np.ndarray:
@@ -70,8 +72,12 @@ class Obstacle:
         """``(n, 2)`` closed outline for drawing."""
         if self.kind == "circle":
             th = np.linspace(0, 2 * math.pi, 97)
-            return np.column_stack([self.center[0] + self.radius * np.cos(th),
-                                    self.center[1] + self.radius * np.sin(th)])  # fmt: skip
+            return np.column_stack(
+                [
+                    self.center[0] + self.radius * np.cos(th),
+                    self.center[1] + self.radius * np.sin(th),
+                ]
+            )
         return np.vstack([self.vertices, self.vertices[:1]])
 
     @property
@@ -130,8 +136,10 @@ def _check_simple(name: str, v: np.ndarray) -> None:
             if abs(i - j) in (1, n - 1):
                 continue
             if _segments_intersect(v[i], v[(i + 1) % n], v[j], v[(j + 1) % n]):
-                raise MapError(f"obstacle {name}: polygon edges {i} and {j} cross "
-                               "(vertices must trace a simple outline)")  # fmt: skip
+                raise MapError(
+                    f"obstacle {name}: polygon edges {i} and {j} cross "
+                    "(vertices must trace a simple outline)"
+                )
 
 
 def _rotation(angle_deg: float) -> np.ndarray:
@@ -169,17 +177,20 @@ def make_obstacle(spec: dict[str, Any]) -> Obstacle:
     name = str(spec.get("name") or "?")
     shape = spec.get("type")
     if shape not in SHAPE_TYPES:
-        raise MapError(f"obstacle {name}: type must be one of {', '.join(SHAPE_TYPES)} "
-                       f"(got {shape!r})")  # fmt: skip
+        raise MapError(
+            f"obstacle {name}: type must be one of {', '.join(SHAPE_TYPES)} (got {shape!r})"
+        )
     allowed = ("name", "type") + SHAPE_KEYS[shape]
     for key in spec:
         if key not in allowed:
-            raise MapError(f"obstacle {name}: unknown key '{key}' for a {shape}; keys: "
-                           f"{', '.join(allowed)}")  # fmt: skip
+            raise MapError(
+                f"obstacle {name}: unknown key '{key}' for a {shape}; keys: {', '.join(allowed)}"
+            )
     angle = _number(spec.get("angle_deg", 0.0))
     if angle is None:
-        raise MapError(f"obstacle {name}: angle_deg must be a finite number "
-                       f"(got {spec.get('angle_deg')!r})")  # fmt: skip
+        raise MapError(
+            f"obstacle {name}: angle_deg must be a finite number (got {spec.get('angle_deg')!r})"
+        )
     if shape == "circle":
         c = _pair(name, "center", spec.get("center"))
         r = _number(spec.get("radius"))
@@ -247,8 +258,9 @@ class ObstacleMap:
             for ob in self.obstacles:
                 x0, y0, x1, y1 = ob.box
                 px, py = flat[:, 0], flat[:, 1]
-                near = np.flatnonzero((px >= x0 - cap) & (px <= x1 + cap)
-                                      & (py >= y0 - cap) & (py <= y1 + cap))  # fmt: skip
+                near = np.flatnonzero(
+                    (px >= x0 - cap) & (px <= x1 + cap) & (py >= y0 - cap) & (py <= y1 + cap)
+                )
                 if near.size:
                     d[near] = np.minimum(d[near], ob.signed_distance(flat[near]))
             d = d.reshape(points.shape[:-1])
@@ -296,9 +308,16 @@ class ObstacleMap:
         return np.take_along_axis(all_d, idx[..., None], axis=-1)[..., 0], idx
 
 
-def make_map(name: str, start: object, goal: object, obstacles: list[dict[str, Any]], *,
-             keep_out: float, bounds: object = None, start_heading: object = 0.0
-             ) -> ObstacleMap:  # fmt: skip
+def make_map(
+    name: str,
+    start: object,
+    goal: object,
+    obstacles: list[dict[str, Any]],
+    *,
+    keep_out: float,
+    bounds: object = None,
+    start_heading: object = 0.0,
+) -> ObstacleMap:
     """Build and check a map. ``keep_out`` [m]: the least free distance start and goal need
     from every obstacle (the robot's half-length plus the planner's clearance)."""
     s = _pair("start", "start", start)
@@ -306,14 +325,18 @@ def make_map(name: str, start: object, goal: object, obstacles: list[dict[str, A
     if not isinstance(obstacles, (list, tuple)):
         raise MapError(f"map {name}: obstacles must be a list (got {obstacles!r})")
     if len(obstacles) > MAX_OBSTACLES:
-        raise MapError(f"map {name}: {len(obstacles)} obstacles; a map holds at most "
-                       f"{MAX_OBSTACLES} (the planner and the bumper rays visit each)")  # fmt: skip
+        raise MapError(
+            f"map {name}: {len(obstacles)} obstacles; a map holds at most "
+            f"{MAX_OBSTACLES} (the planner and the bumper rays visit each)"
+        )
     for i, o in enumerate(obstacles):
         if not isinstance(o, dict):
-            raise MapError(f"map {name}: obstacle {i + 1} must be a mapping with a 'type' "
-                           f"(got {o!r})")  # fmt: skip
-    obs = tuple(make_obstacle(dict(o, name=o.get("name") or f"O{i + 1}"))
-                for i, o in enumerate(obstacles))  # fmt: skip
+            raise MapError(
+                f"map {name}: obstacle {i + 1} must be a mapping with a 'type' (got {o!r})"
+            )
+    obs = tuple(
+        make_obstacle(dict(o, name=o.get("name") or f"O{i + 1}")) for i, o in enumerate(obstacles)
+    )
     names = [o.name for o in obs]
     if len(set(names)) != len(names):
         raise MapError(f"map {name}: obstacle names must be unique (got {names})")
@@ -328,18 +351,24 @@ def make_map(name: str, start: object, goal: object, obstacles: list[dict[str, A
         if not all(math.isfinite(v) for v in (x0, y0, x1, y1)):
             raise MapError(f"map {name}: bounds must be four finite numbers (got {bounds!r})")
         if not (x1 - x0 > 1.0 and y1 - y0 > 1.0):
-            raise MapError(f"map {name}: bounds {[x0, y0, x1, y1]} leave no room (x_max > "
-                           "x_min + 1 m, y_max > y_min + 1 m)")  # fmt: skip
+            raise MapError(
+                f"map {name}: bounds {[x0, y0, x1, y1]} leave no room (x_max > "
+                "x_min + 1 m, y_max > y_min + 1 m)"
+            )
         box = (x0, y0, x1, y1)
     heading = _number(start_heading)
     if heading is None or not math.isfinite(heading):
-        raise MapError(f"map {name}: start_heading must be a finite angle [rad] (got "
-                       f"{start_heading!r})")  # fmt: skip
-    m = ObstacleMap(name=name, start=s, goal=g, obstacles=obs, bounds=box,
-                    start_heading=float(heading))  # fmt: skip
+        raise MapError(
+            f"map {name}: start_heading must be a finite angle [rad] (got {start_heading!r})"
+        )
+    m = ObstacleMap(
+        name=name, start=s, goal=g, obstacles=obs, bounds=box, start_heading=float(heading)
+    )
     if math.dist(s, g) < 1.0:
-        raise MapError(f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
-                       "they must be at least 1 m apart")  # fmt: skip
+        raise MapError(
+            f"map {name}: start {s} and goal {g} are {math.dist(s, g):.2f} m apart; "
+            "they must be at least 1 m apart"
+        )
     for label, p in (("start", s), ("goal", g)):
         if box is not None:
             wall = min(p[0] - box[0], box[2] - p[0], p[1] - box[1], box[3] - p[1])

@@ -50,8 +50,19 @@ from .params import check_range
 # packed row: five standard deviations, the seed's high and low 32 bits, the robot's index
 # among the noise streams of that seed, 1.0 when any deviation is > 0, the gyro's deviation
 # and 1.0 when the state has a yaw rate to measure (the slip plant)
-(NZ_POS, NZ_PSI, NZ_V, NZ_DELTA, NZ_OMEGA, NZ_SEED_HI, NZ_SEED_LO, NZ_ROBOT, NZ_ON, NZ_YAW_RATE,
- NZ_GYRO) = range(11)  # fmt: skip
+(
+    NZ_POS,
+    NZ_PSI,
+    NZ_V,
+    NZ_DELTA,
+    NZ_OMEGA,
+    NZ_SEED_HI,
+    NZ_SEED_LO,
+    NZ_ROBOT,
+    NZ_ON,
+    NZ_YAW_RATE,
+    NZ_GYRO,
+) = range(11)
 N_NOISE = 11
 _MASK64 = 2**64 - 1
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -83,9 +94,17 @@ class SensorNoise:
 
     @property
     def active(self) -> bool:
-        return any(v > 0 for v in (self.position_std, self.heading_std, self.speed_std,
-                                   self.steer_std, self.steer_rate_std,
-                                   self.yaw_rate_std))  # fmt: skip
+        return any(
+            v > 0
+            for v in (
+                self.position_std,
+                self.heading_std,
+                self.speed_std,
+                self.steer_std,
+                self.steer_rate_std,
+                self.yaw_rate_std,
+            )
+        )
 
     def pack(self, seed: int, robot: int = 0, gyro: bool = False) -> np.ndarray:
         """The ``(N_NOISE,)`` row the compiled loop reads: the noise of robot ``robot`` of the
@@ -95,8 +114,13 @@ class SensorNoise:
             raise ValueError(f"seed and robot must be >= 0 (got {seed}, {robot})")
         folded = int(seed) & _MASK64
         row = np.zeros(N_NOISE)
-        row[:5] = (self.position_std, self.heading_std, self.speed_std, self.steer_std,
-                   self.steer_rate_std)  # fmt: skip
+        row[:5] = (
+            self.position_std,
+            self.heading_std,
+            self.speed_std,
+            self.steer_std,
+            self.steer_rate_std,
+        )
         row[NZ_SEED_HI], row[NZ_SEED_LO] = float(folded >> 32), float(folded & 0xFFFFFFFF)
         row[NZ_ROBOT] = float(int(robot))
         row[NZ_ON] = 1.0 if self.active else 0.0
@@ -104,8 +128,9 @@ class SensorNoise:
         row[NZ_GYRO] = 1.0 if gyro else 0.0
         return row
 
-    def rows(self, seed: int, robots: int | np.ndarray | list[int], gyro: bool = False
-             ) -> np.ndarray:  # fmt: skip
+    def rows(
+        self, seed: int, robots: int | np.ndarray | list[int], gyro: bool = False
+    ) -> np.ndarray:
         """``(B, N_NOISE)``: the rows of robots ``0 .. robots-1`` (an int) or of the given
         robot indices, of the run seeded ``seed`` (``gyro``: see :meth:`pack`)."""
         ids = range(robots) if isinstance(robots, int) else [int(r) for r in robots]
@@ -176,6 +201,8 @@ def measured_states(states: np.ndarray, rows: np.ndarray) -> np.ndarray:
     states = np.ascontiguousarray(states, dtype=float)
     rows = np.ascontiguousarray(rows, dtype=float)
     if states.ndim != 3 or rows.shape != (states.shape[1], N_NOISE):
-        raise ValueError(f"rows must be ({states.shape[1] if states.ndim == 3 else 'B'}, "
-                         f"{N_NOISE}) for states {states.shape}, got {rows.shape}")  # fmt: skip
+        raise ValueError(
+            f"rows must be ({states.shape[1] if states.ndim == 3 else 'B'}, "
+            f"{N_NOISE}) for states {states.shape}, got {rows.shape}"
+        )
     return _measured_states(states, rows)

@@ -59,12 +59,19 @@ def check_range(
 _DERIVED = (
     ("inertia", "yaw_inertia", "track, wheelbase, mass"),
     ("rear_axle_inertia", "equivalent_inertia", "yaw inertia, mass, distance_ratio, wheelbase"),
-    ("drive_force_gain", "drive_gain",
-     "gear teeth, torque_constant, armature_resistance, wheel_radius"),
-    ("drive_force_damping", "drive_damping", "gear teeth, torque_constant, back_emf_constant, "
-     "armature_resistance, motor_damping, wheel_radius"),
+    (
+        "drive_force_gain",
+        "drive_gain",
+        "gear teeth, torque_constant, armature_resistance, wheel_radius",
+    ),
+    (
+        "drive_force_damping",
+        "drive_damping",
+        "gear teeth, torque_constant, back_emf_constant, "
+        "armature_resistance, motor_damping, wheel_radius",
+    ),
     ("reflected_motor_mass", "motor_inertia", "motor_inertia, gear teeth, wheel_radius"),
-)  # fmt: skip
+)
 
 
 @dataclass(frozen=True)
@@ -146,9 +153,12 @@ class RobotParams:
             except ArithmeticError:  # ZeroDivisionError, OverflowError
                 value = math.nan
             if not (math.isfinite(value) and value >= 0):
-                raise ParameterError(key, f"(derived from {inputs} unless given) comes out as "
-                                     f"{value:g}: these values are beyond what the model can "
-                                     "compute with")  # fmt: skip
+                raise ParameterError(
+                    key,
+                    f"(derived from {inputs} unless given) comes out as "
+                    f"{value:g}: these values are beyond what the model can "
+                    "compute with",
+                )
 
     @property
     def top_speed(self) -> float:

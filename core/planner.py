@@ -93,19 +93,24 @@ class Traction:
         """(lateral, tangential) acceleration limits [m/s^2]: the planner's own, lowered to
         ``friction_share`` of the adhesion (tangentially, of the driven axle's)."""
         share = p.friction_share * self.grip
-        return (min(p.max_lateral_acceleration, share),
-                min(p.max_acceleration, share * self.drive_load))  # fmt: skip
+        return (
+            min(p.max_lateral_acceleration, share),
+            min(p.max_acceleration, share * self.drive_load),
+        )
 
     def check(self, p: PlannerParams) -> None:
         """ParameterError (``friction``) where the limits fall below ``MIN_ACCELERATION``: a
         ground too slippery to plan a course on within floating point."""
         least = min(self.limits(p))
         if not least >= MIN_ACCELERATION:
-            raise ParameterError("friction", f"= {self.grip / GRAVITY:.3g} leaves the "
-                                 f"traction-aware reference {least:.3g} m/s^2 of acceleration "
-                                 f"(planner.friction_share of mu g; at least {MIN_ACCELERATION:g}"
-                                 "): raise friction or planner.friction_share, or set "
-                                 "controller.traction_aware=false")  # fmt: skip
+            raise ParameterError(
+                "friction",
+                f"= {self.grip / GRAVITY:.3g} leaves the "
+                f"traction-aware reference {least:.3g} m/s^2 of acceleration "
+                f"(planner.friction_share of mu g; at least {MIN_ACCELERATION:g}"
+                "): raise friction or planner.friction_share, or set "
+                "controller.traction_aware=false",
+            )
 
 
 @dataclass(frozen=True)
@@ -135,8 +140,9 @@ def field_cap(p: PlannerParams) -> float:
     return p.clearance + p.influence + 3 * p.grid
 
 
-def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParams
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def potential_field(
+    m: ObstacleMap, target: tuple[float, float], p: PlannerParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Navigation potential on a grid: (xs, ys, potential (ny, nx), distance to obstacles).
 
     The potential of a cell is the least cost of travel from it to ``target``, where a step of
@@ -160,9 +166,11 @@ def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParam
     cells = float(hi[0] - lo[0]) / h * (float(hi[1] - lo[1]) / h)  # (Python floats: inf, no
     # overflow warning, for a map far out)
     if cells > MAX_GRID_CELLS:
-        raise MapError(f"map {m.name}: {(hi - lo)[0]:.0f} x {(hi - lo)[1]:.0f} m needs "
-                       f"{cells:.2g} grid cells at grid = {h:g} m (at most {MAX_GRID_CELLS:.0g}); "
-                       "raise planner.grid or add bounds")  # fmt: skip
+        raise MapError(
+            f"map {m.name}: {(hi - lo)[0]:.0f} x {(hi - lo)[1]:.0f} m needs "
+            f"{cells:.2g} grid cells at grid = {h:g} m (at most {MAX_GRID_CELLS:.0g}); "
+            "raise planner.grid or add bounds"
+        )
     xs = np.arange(lo[0], hi[0] + h, h)
     ys = np.arange(lo[1], hi[1] + h, h)
     gx, gy = np.meshgrid(xs, ys)
@@ -185,16 +193,24 @@ def potential_field(m: ObstacleMap, target: tuple[float, float], p: PlannerParam
         cols.append(b[ok])
         costs.append(c[ok])
     r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(costs)
-    graph = coo_matrix((np.concatenate([w, w]), (np.concatenate([r, c]), np.concatenate([c, r]))),
-                       shape=(nx * ny, nx * ny)).tocsr()  # fmt: skip
+    graph = coo_matrix(
+        (np.concatenate([w, w]), (np.concatenate([r, c]), np.concatenate([c, r]))),
+        shape=(nx * ny, nx * ny),
+    ).tocsr()
     tj = int(round((target[0] - xs[0]) / h))
     ti = int(round((target[1] - ys[0]) / h))
     potential = dijkstra(graph, indices=int(idx[ti, tj])).reshape(ny, nx)
     return xs, ys, potential, dist
 
 
-def potential_field_path(m: ObstacleMap, start: tuple[float, float], target: tuple[float, float],
-                         p: PlannerParams, *, leg: str) -> np.ndarray:  # fmt: skip
+def potential_field_path(
+    m: ObstacleMap,
+    start: tuple[float, float],
+    target: tuple[float, float],
+    p: PlannerParams,
+    *,
+    leg: str,
+) -> np.ndarray:
     """Path ``(n, 2)`` from ``start`` to ``target``: steepest descent of the navigation
     potential (cell to lowest neighbour), ending exactly at the two points."""
     xs, ys, pot, dist = potential_field(m, target, p)
@@ -206,10 +222,12 @@ def potential_field_path(m: ObstacleMap, start: tuple[float, float], target: tup
         # where the search from the target stopped: its reachable cell nearest the start
         ii, jj = np.nonzero(np.isfinite(pot))
         k = int(np.argmin((xs[jj] - start[0]) ** 2 + (ys[ii] - start[1]) ** 2))
-        raise MapError(f"map {m.name}: the planner cannot reach the {leg} target "
-                       f"({target[0]:.2f}, {target[1]:.2f}) from ({start[0]:.2f}, {start[1]:.2f}): "
-                       f"no passage with {p.clearance:g} m clearance; stuck at "
-                       f"({xs[jj[k]]:.2f}, {ys[ii[k]]:.2f})")  # fmt: skip
+        raise MapError(
+            f"map {m.name}: the planner cannot reach the {leg} target "
+            f"({target[0]:.2f}, {target[1]:.2f}) from ({start[0]:.2f}, {start[1]:.2f}): "
+            f"no passage with {p.clearance:g} m clearance; stuck at "
+            f"({xs[jj[k]]:.2f}, {ys[ii[k]]:.2f})"
+        )
     cells = [(i, j)]
     while pot[i, j] > 0:
         best = (pot[i, j], i, j)
@@ -229,8 +247,9 @@ def potential_field_path(m: ObstacleMap, start: tuple[float, float], target: tup
     return _resample(taut, 0.5 * h)
 
 
-def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray
-                 ) -> Callable[[np.ndarray], np.ndarray]:  # fmt: skip
+def _grid_lookup(
+    xs: np.ndarray, ys: np.ndarray, values: np.ndarray
+) -> Callable[[np.ndarray], np.ndarray]:
     """Bilinear interpolation of a grid field at points ``(n, 2)``."""
     from scipy.interpolate import RegularGridInterpolator  # noqa: PLC0415 (scipy: heavy)
 
@@ -238,8 +257,9 @@ def _grid_lookup(xs: np.ndarray, ys: np.ndarray, values: np.ndarray
     return lambda pts: f(np.asarray(pts)[:, ::-1])
 
 
-def shortcut(path: np.ndarray, distance: Callable[[np.ndarray], np.ndarray], clearance: float
-             ) -> np.ndarray:  # fmt: skip
+def shortcut(
+    path: np.ndarray, distance: Callable[[np.ndarray], np.ndarray], clearance: float
+) -> np.ndarray:
     """Pull the grid path taut: join each kept point to the farthest later point whose
     straight segment keeps ``clearance`` from obstacles (``distance(points)``); removes the
     grid's 45-degree staircase."""
@@ -275,8 +295,9 @@ def _mod2pi(a: float) -> float:
     return a % (2 * math.pi)
 
 
-def dubins_words(start: tuple[float, float, float], end: tuple[float, float, float],
-                 radius: float) -> list[tuple[str, tuple[float, float, float]]]:  # fmt: skip
+def dubins_words(
+    start: tuple[float, float, float], end: tuple[float, float, float], radius: float
+) -> list[tuple[str, tuple[float, float, float]]]:
     """All feasible Dubins words from pose ``start`` to ``end`` (x, y, heading), with segment
     lengths in units of ``radius`` (angles for turns). Shortest first."""
     dx, dy = end[0] - start[0], end[1] - start[1]
@@ -317,9 +338,13 @@ def dubins_words(start: tuple[float, float, float], end: tuple[float, float, flo
     return sorted(words, key=lambda w: sum(w[1]))
 
 
-def sample_dubins(start: tuple[float, float, float], word: str,
-                  lengths: tuple[float, float, float], radius: float, step: float
-                  ) -> np.ndarray:  # fmt: skip
+def sample_dubins(
+    start: tuple[float, float, float],
+    word: str,
+    lengths: tuple[float, float, float],
+    radius: float,
+    step: float,
+) -> np.ndarray:
     """Points ``(n, 3)`` (x, y, heading) along a Dubins word, every ``step`` metres."""
     x, y, h = start
     out = [(x, y, h)]
@@ -459,17 +484,23 @@ def plan_course(m: ObstacleMap, p: PlannerParams, ds: float = 0.01) -> tuple[np.
     return smooth, goal_index
 
 
-def speed_profile(kappa: np.ndarray, ds: float, p: PlannerParams,
-                  traction: Traction | None = None, kappa_rate: np.ndarray | None = None,
-                  lateral_jerk: float = math.inf, stop_beyond: float = 0.0
-                  ) -> np.ndarray:  # fmt: skip
+def speed_profile(
+    kappa: np.ndarray,
+    ds: float,
+    p: PlannerParams,
+    traction: Traction | None = None,
+    kappa_rate: np.ndarray | None = None,
+    lateral_jerk: float = math.inf,
+    stop_beyond: float = 0.0,
+) -> np.ndarray:
     """Speed [m/s] at each path sample: curvature-limited, acceleration-limited, ending at 0
     (with ``traction``, within its share of the adhesion; with ``kappa_rate`` = |dkappa/ds|,
     also v^3 |dkappa/ds| <= ``lateral_jerk``, the jerk of turning into a curve; with
     ``stop_beyond`` [m], the stop is planned that far past the last sample, for
     :func:`jerk_limited`)."""
-    a_lat, a_tan = (p.max_lateral_acceleration, p.max_acceleration) if traction is None \
-        else traction.limits(p)  # fmt: skip
+    a_lat, a_tan = (
+        (p.max_lateral_acceleration, p.max_acceleration) if traction is None else traction.limits(p)
+    )
     v = np.minimum(p.max_speed, np.sqrt(a_lat / np.maximum(np.abs(kappa), 1e-9)))
     if kappa_rate is not None:
         with np.errstate(over="ignore"):  # a huge bound: inf, no limit (as it should be)
@@ -498,8 +529,9 @@ def stop_margin(width: float, ds: float, early: int = 0) -> float:
     return (_jerk_window(width, ds)[1] - early) * ds
 
 
-def jerk_limited(v: np.ndarray, ds: float, a_tan: float, width: float, early: int = 0
-                 ) -> np.ndarray:  # fmt: skip
+def jerk_limited(
+    v: np.ndarray, ds: float, a_tan: float, width: float, early: int = 0
+) -> np.ndarray:
     """The speed profile v(s) with a continuous tangential acceleration of bounded rate.
 
     ``v`` must plan its stop :func:`stop_margin` past its last sample. On q = v^2 (whose slope
@@ -531,16 +563,22 @@ def jerk_limited(v: np.ndarray, ds: float, a_tan: float, width: float, early: in
     mirror = -eroded[:end][::-1]  # odd about the stop (as far as there is a left side)
     right = len(eroded) - end - 1
     eroded[end + 1 :] = np.concatenate([mirror, np.full(max(right - end, 0), mirror[-1])])[:right]
-    smooth = uniform_filter1d(uniform_filter1d(eroded, box, mode="nearest"), box,
-                              mode="nearest")  # fmt: skip
+    smooth = uniform_filter1d(uniform_filter1d(eroded, box, mode="nearest"), box, mode="nearest")
     out = np.sqrt(np.clip(smooth[pad : pad + n], 0.0, None))
     out[n - 1 - early :] = 0.0
     return out
 
 
-def _sample(path: np.ndarray, s: np.ndarray, spline: CubicSpline, v: np.ndarray, ds: float,
-            dt: float, duration: float, ease_speed: float = 0.0
-            ) -> tuple[np.ndarray, np.ndarray, float, bool]:  # fmt: skip
+def _sample(
+    path: np.ndarray,
+    s: np.ndarray,
+    spline: CubicSpline,
+    v: np.ndarray,
+    ds: float,
+    dt: float,
+    duration: float,
+    ease_speed: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, float, bool]:
     """(t, values (K, 6), arrival time, eased): the course timed by the speed profile, sampled
     every dt.
 
@@ -616,8 +654,9 @@ def _quintic(s0: float, v0: float, a0: float, s1: float, period: float) -> np.nd
     T = period
     c = np.array([s0, v0, 0.5 * a0, 0.0, 0.0, 0.0])
     # the remaining three from s, s', s'' at T
-    m = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4],
-                  [6 * T, 12 * T**2, 20 * T**3]])  # fmt: skip
+    m = np.array(
+        [[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]]
+    )
     rhs = np.array([s1 - (s0 + v0 * T + 0.5 * a0 * T * T), -(v0 + a0 * T), -a0])
     c[3:] = np.linalg.solve(m, rhs)
     return c
@@ -629,8 +668,15 @@ def max_jerk_of(values: np.ndarray, dt: float) -> float:
     return float(np.max(np.hypot(*np.diff(values[:, 4:6], axis=0).T), initial=0.0) / dt)
 
 
-def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: float,
-                   ds: float = 0.01, traction: Traction | None = None) -> Reference:  # fmt: skip
+def make_reference(
+    m: ObstacleMap,
+    p: PlannerParams,
+    *,
+    dt: float,
+    duration: float,
+    ds: float = 0.01,
+    traction: Traction | None = None,
+) -> Reference:
     """Plan the course and sample x, y and their derivatives at t = 0, dt, ... < duration
     (``traction``: a speed profile within the adhesion, see :class:`Traction`).
 
@@ -654,8 +700,14 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
     if p.max_jerk is None:
         v = speed_profile(kappa, ds, p, traction)
         t, values, arrival, _ = _sample(path, s, spline, v, ds, dt, duration)
-        return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
-                         goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
+        return Reference(
+            t=t,
+            values=values,
+            path=path,
+            s=s,
+            arrival_time=arrival,
+            goal_time=float(_times(v, ds)[goal_index]),
+        )
     a_tan = p.max_acceleration if traction is None else traction.limits(p)[1]
     share = 0.5
     # (no wider than the course: a smoothing window beyond it changes nothing but the memory
@@ -672,12 +724,18 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
         early = min(_jerk_window(width, ds)[1], (len(s) - 1) // 2)
         early = early if room_needed >= early else max(1, math.ceil(room_needed))
         for room in (early, 0):  # no room: the profile itself stops at the last sample
-            v = speed_profile(kappa, ds, p, traction, kappa_rate, share * p.max_jerk,
-                              stop_beyond=stop_margin(width, ds, room))  # fmt: skip
+            v = speed_profile(
+                kappa,
+                ds,
+                p,
+                traction,
+                kappa_rate,
+                share * p.max_jerk,
+                stop_beyond=stop_margin(width, ds, room),
+            )
             v = jerk_limited(v, ds, a_tan, width, room)
             ease_speed = math.sqrt(6 * a_tan * room * ds) if room else 0.0
-            t, values, arrival, eased = _sample(path, s, spline, v, ds, dt, duration,
-                                                ease_speed)  # fmt: skip
+            t, values, arrival, eased = _sample(path, s, spline, v, ds, dt, duration, ease_speed)
             if eased or room == 0:
                 break
         if math.isfinite(arrival) and max_jerk_of(values, dt) <= p.max_jerk:
@@ -685,11 +743,19 @@ def make_reference(m: ObstacleMap, p: PlannerParams, *, dt: float, duration: flo
         share *= 0.8
         width = min(width / 0.8, s[-1])
     else:
-        raise MapError(f"map {m.name}: cannot keep the reference's jerk within planner."
-                       f"max_jerk = {p.max_jerk:g} m/s^3 (it is {max_jerk_of(values, dt):.3g}); "
-                       "raise it, or null for none")  # fmt: skip
-    return Reference(t=t, values=values, path=path, s=s, arrival_time=arrival,
-                     goal_time=float(_times(v, ds)[goal_index]))  # fmt: skip
+        raise MapError(
+            f"map {m.name}: cannot keep the reference's jerk within planner."
+            f"max_jerk = {p.max_jerk:g} m/s^3 (it is {max_jerk_of(values, dt):.3g}); "
+            "raise it, or null for none"
+        )
+    return Reference(
+        t=t,
+        values=values,
+        path=path,
+        s=s,
+        arrival_time=arrival,
+        goal_time=float(_times(v, ds)[goal_index]),
+    )
 
 
 def _ratio(a: float, b: float) -> float:

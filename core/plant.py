@@ -148,8 +148,15 @@ def automatic_substeps(p: np.ndarray, plant_kind: str, dt: float) -> int:
 
 
 @njit(cache=True, error_model="numpy")
-def step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
-                n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
+def step_batch(
+    states: np.ndarray,
+    commands: np.ndarray,
+    params: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: int,
+) -> np.ndarray:
     out = np.empty_like(states)
     for b in range(states.shape[0]):
         dyn.advance(states, commands, params, b, dynamic, n_delay, dt, substeps, out)
@@ -159,9 +166,15 @@ def step_batch(states: np.ndarray, commands: np.ndarray, params: np.ndarray, dyn
 # A separate function, not a second compilation of step_batch: numba's on-disk cache keys
 # on the Python function and signature, so a parallel twin would load the serial code.
 @njit(cache=True, parallel=True, error_model="numpy")
-def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.ndarray,
-                         dynamic: bool, n_delay: int, dt: float, substeps: int
-                         ) -> np.ndarray:  # fmt: skip
+def _step_batch_parallel(
+    states: np.ndarray,
+    commands: np.ndarray,
+    params: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: int,
+) -> np.ndarray:
     out = np.empty_like(states)
     for i in prange(states.shape[0]):
         b = np.int64(i)  # prange indices are unsigned; keep the kernel's index signed
@@ -170,8 +183,15 @@ def _step_batch_parallel(states: np.ndarray, commands: np.ndarray, params: np.nd
 
 
 @njit(cache=True, error_model="numpy")
-def _rollout_kernel(initial: np.ndarray, commands: np.ndarray, params: np.ndarray, dynamic: bool,
-                    n_delay: int, dt: float, substeps: int) -> np.ndarray:  # fmt: skip
+def _rollout_kernel(
+    initial: np.ndarray,
+    commands: np.ndarray,
+    params: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: int,
+) -> np.ndarray:
     n_steps = commands.shape[0]
     out = np.empty((n_steps + 1,) + initial.shape)
     out[0] = initial
@@ -217,9 +237,12 @@ class Plant:
         if n < 1:
             raise ValueError(f"substeps must be >= 1 (got {substeps})")
         if n > MAX_SUBSTEPS:
-            raise ParameterError("substeps", f"would be {n:.3g} RK4 sub-steps per period of "
-                                 f"{dt:g} s (at most {MAX_SUBSTEPS}): these parameters make the "
-                                 "model too stiff to integrate (a mass near zero?)")  # fmt: skip
+            raise ParameterError(
+                "substeps",
+                f"would be {n:.3g} RK4 sub-steps per period of "
+                f"{dt:g} s (at most {MAX_SUBSTEPS}): these parameters make the "
+                "model too stiff to integrate (a mass near zero?)",
+            )
         delay = dead_time_steps(asymmetry, dt)
         p[dyn.P_DEAD_FRACTION] = dead_time_split(asymmetry.steer_dead_time, dt)[1]
         p.flags.writeable = False
@@ -297,9 +320,14 @@ class Plant:
             out[0] = initial
             for k in range(commands.shape[0]):
                 out[k + 1] = _step_batch_parallel(
-                    out[k], commands[k], self.params, self.kind == "dynamic",
-                    self.delay_steps, self.dt, self.substeps,
-                )  # fmt: skip
+                    out[k],
+                    commands[k],
+                    self.params,
+                    self.kind == "dynamic",
+                    self.delay_steps,
+                    self.dt,
+                    self.substeps,
+                )
             return out
         return _rollout_kernel(
             initial,

@@ -127,8 +127,14 @@ class Outcome(NamedTuple):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _population(robots: Robots, shared: Shared, course: Course, judging: Judging,
-                timing: Timing, outcome: Outcome) -> None:  # fmt: skip
+def _population(
+    robots: Robots,
+    shared: Shared,
+    course: Course,
+    judging: Judging,
+    timing: Timing,
+    outcome: Outcome,
+) -> None:
     """Every robot's run and metrics: one parallel region, each robot's time loop inside."""
     refs, metrics, final = shared.refs, outcome.metrics, outcome.final
     diverged_at = outcome.diverged_at
@@ -140,8 +146,9 @@ def _population(robots: Robots, shared: Shared, course: Course, judging: Judging
     dynamic, n_delay, dt, width = shared.dynamic, shared.n_delay, shared.dt, shared.width
     hypotheses, window = shared.bank
     settings, c = shared.compensation.settings, shared.compensation.net
-    net = NetworkArrays(c.feature_ids, c.layer_sizes, c.weights, c.relu, c.x_mean, c.x_std,
-                        c.y_mean, c.y_std)  # fmt: skip
+    net = NetworkArrays(
+        c.feature_ids, c.layer_sizes, c.weights, c.relu, c.x_mean, c.x_std, c.y_mean, c.y_std
+    )
     n_features = c.feature_ids.shape[0]
     no_traces = np.empty((3, 0))
     for i in prange(initial.shape[0]):
@@ -149,23 +156,35 @@ def _population(robots: Robots, shared: Shared, course: Course, judging: Judging
         states = np.empty((n_steps + 1, 1, n))
         for j in range(n):
             states[0, 0, j] = initial[b, j]
-        out = Record(np.zeros((n_steps, 1, 2)), np.zeros((0, 1, 2)), np.zeros((0, 1, 4)),
-                     np.zeros((0, 1)), np.zeros((0, 1, 6)))  # fmt: skip
+        out = Record(
+            np.zeros((n_steps, 1, 2)),
+            np.zeros((0, 1, 2)),
+            np.zeros((0, 1, 4)),
+            np.zeros((0, 1)),
+            np.zeros((0, 1, 6)),
+        )
         memory = memories(1)
         work = scratch(n, n_features, width, params.shape[1])
         pred = allocate(robots.predictors[b : b + 1], hypotheses, window, n)
         pr = b if params.shape[0] > 1 else 0
         plant = LoopPlant(params[pr : pr + 1], dynamic, n_delay, dt, robots.substeps[b])
-        law = LoopLaw(robots.nominals[b], robots.gains[b], robots.nominal_substeps[b],
-                      robots.noise[b : b + 1], robots.estimators[b], pred)  # fmt: skip
+        law = LoopLaw(
+            robots.nominals[b],
+            robots.gains[b],
+            robots.nominal_substeps[b],
+            robots.noise[b : b + 1],
+            robots.estimators[b],
+            pred,
+        )
         r = robots.ref_index[b]
         ref = refs[r : r + 1]
         bad = -1
         p = 0
         while p < 2 * n_steps and bad < 0:
             q = min(p + 2 * CHUNK, 2 * n_steps)
-            phases(p, q, states, ref, plant, law, LoopCompensation(settings, net), memory, out,
-                   work)  # fmt: skip
+            phases(
+                p, q, states, ref, plant, law, LoopCompensation(settings, net), memory, out, work
+            )
             last = q // 2
             for j in range(n):
                 if not math.isfinite(states[last, 0, j]):
@@ -179,8 +198,18 @@ def _population(robots: Robots, shared: Shared, course: Course, judging: Judging
                         bad = k
                         break
             p = q
-        end = evaluate_run(states, out.commands, refs[r], bad if bad >= 0 else n_steps + 1,
-                           course, judging, b, timing, metrics[b], no_traces)  # fmt: skip
+        end = evaluate_run(
+            states,
+            out.commands,
+            refs[r],
+            bad if bad >= 0 else n_steps + 1,
+            course,
+            judging,
+            b,
+            timing,
+            metrics[b],
+            no_traces,
+        )
         if end < 0:
             diverged_at[b] = bad * dt
             for j in range(metrics.shape[1]):
@@ -203,11 +232,14 @@ def _same_course(experiments: Sequence[ClosedLoopExperiment]) -> None:
     course = _map_content(first.obstacle_map)
     for e in experiments:
         if e.plant.params.shape[0] != 1:
-            raise ValueError("a population takes one robot per experiment (a stacked plant's "
-                             "experiment runs with run_closed_loop)")  # fmt: skip
+            raise ValueError(
+                "a population takes one robot per experiment (a stacked plant's "
+                "experiment runs with run_closed_loop)"
+            )
         if abs(e.law.dt - e.plant.dt) > 1e-12:
-            raise ValueError(f"the law was designed for dt = {e.law.dt:g}, the plant steps "
-                             f"{e.plant.dt:g}")  # fmt: skip
+            raise ValueError(
+                f"the law was designed for dt = {e.law.dt:g}, the plant steps {e.plant.dt:g}"
+            )
         if e.reference is None:
             raise ValueError("every experiment of a population needs its planned reference")
         if e.obstacle_map is not first.obstacle_map and _map_content(e.obstacle_map) != course:
@@ -222,15 +254,19 @@ def _same_course(experiments: Sequence[ClosedLoopExperiment]) -> None:
             ("steering dead time", e.plant.delay_steps, first.plant.delay_steps),
             ("compensation", e.compensation, first.compensation),
             ("network", id(e.network), id(first.network)),
-            ("reference length", len(e.reference.values),  # type: ignore[union-attr]
-             len(first.reference.values)),  # type: ignore[union-attr]
-        ):  # fmt: skip
+            (
+                "reference length",
+                len(e.reference.values),  # type: ignore[union-attr]
+                len(first.reference.values),  # type: ignore[union-attr]
+            ),
+        ):
             if mine != theirs:
                 raise ValueError(f"a population shares its {what}: {mine!r} is not {theirs!r}")
 
 
-def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int | None = None
-                   ) -> Population:  # fmt: skip
+def run_population(
+    experiments: Sequence[ClosedLoopExperiment], *, threads: int | None = None
+) -> Population:
     """Run closed-loop experiments that share their structure as one compiled batch.
 
     Args:
@@ -258,17 +294,26 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
     t = first.plant.dt * np.arange(n_steps + 1)  # as the single run's Trajectory.t
     judging = judging_of(
         [e.robot for e in experiments],
-        [(e.scenario.goal_tolerance, e.scenario.home_tolerance, e.scenario.stop_at_collision)
-         for e in experiments],
-        [steady_window(t, e.scenario.steady_start, e.reference.arrival_time)  # type: ignore[union-attr]
-         for e in experiments])  # fmt: skip
-    predictors = np.vstack([e.predictor.pack(e.plant.dt, float(e.plant.dead_times[0]))
-                            for e in experiments])  # fmt: skip
+        [
+            (e.scenario.goal_tolerance, e.scenario.home_tolerance, e.scenario.stop_at_collision)
+            for e in experiments
+        ],
+        [
+            steady_window(t, e.scenario.steady_start, e.reference.arrival_time)  # type: ignore[union-attr]
+            for e in experiments
+        ],
+    )
+    predictors = np.vstack(
+        [e.predictor.pack(e.plant.dt, float(e.plant.dead_times[0])) for e in experiments]
+    )
     net = network_arrays(first.compensation, first.network)
     width = max(int(net.layer_sizes.max()), 1) if net.layer_sizes.shape[0] > 0 else 1
     batch = len(experiments)
-    outcome = Outcome(np.empty((batch, len(METRICS))), np.empty((batch, first.plant.n_states)),
-                      np.full(batch, np.nan))  # fmt: skip
+    outcome = Outcome(
+        np.empty((batch, len(METRICS))),
+        np.empty((batch, first.plant.n_states)),
+        np.full(batch, np.nan),
+    )
     metrics, diverged_at = outcome.metrics, outcome.diverged_at
 
     def stacked(rows: list[np.ndarray]) -> np.ndarray:
@@ -282,16 +327,28 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
         gains=stacked([e.law.packed_gains for e in experiments]),
         substeps=np.array([e.plant.substeps for e in experiments], dtype=np.int64),
         nominal_substeps=np.array([e.law.nominal_substeps for e in experiments], dtype=np.int64),
-        noise=stacked([e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic")
-                       for e in experiments]),
+        noise=stacked(
+            [e.sensors.pack(e.seed, robot=0, gyro=e.plant.kind == "dynamic") for e in experiments]
+        ),
         predictors=predictors,
-        estimators=stacked([pack_estimator(e.estimator, e.sensors, e.law.nominal,
-                                           e.law.nominal_substeps, e.plant.dt)
-                            for e in experiments]),
-    )  # fmt: skip
-    shared = Shared(refs, first.plant.kind == "dynamic", first.plant.delay_steps, first.plant.dt,
-                    LoopCompensation(first.compensation.pack(first.plant.dt), net), width,
-                    bank_size(predictors))  # fmt: skip
+        estimators=stacked(
+            [
+                pack_estimator(
+                    e.estimator, e.sensors, e.law.nominal, e.law.nominal_substeps, e.plant.dt
+                )
+                for e in experiments
+            ]
+        ),
+    )
+    shared = Shared(
+        refs,
+        first.plant.kind == "dynamic",
+        first.plant.delay_steps,
+        first.plant.dt,
+        LoopCompensation(first.compensation.pack(first.plant.dt), net),
+        width,
+        bank_size(predictors),
+    )
     args = (robots, shared, course_of(first.obstacle_map), judging, timing_of(t), outcome)
     saved = numba.get_num_threads()
     t0 = time.perf_counter()
@@ -312,13 +369,20 @@ def run_population(experiments: Sequence[ClosedLoopExperiment], *, threads: int 
             columns[name] = col == 1.0
         else:
             columns[name] = col.copy()
-    columns["outcome"] = np.array([
-        "diverged" if not math.isnan(diverged_at[b])
-        else outcome_of({"returned_home": columns["returned_home"][b]},
-                        not math.isnan(columns["first_collision_time"][b]))
-        for b in range(batch)])  # fmt: skip
-    return Population(metrics=columns, diverged_at=diverged_at, final_states=outcome.final,
-                      sim_time=elapsed)  # fmt: skip
+    columns["outcome"] = np.array(
+        [
+            "diverged"
+            if not math.isnan(diverged_at[b])
+            else outcome_of(
+                {"returned_home": columns["returned_home"][b]},
+                not math.isnan(columns["first_collision_time"][b]),
+            )
+            for b in range(batch)
+        ]
+    )
+    return Population(
+        metrics=columns, diverged_at=diverged_at, final_states=outcome.final, sim_time=elapsed
+    )
 
 
 # --- turn tests -----------------------------------------------------------------------------
@@ -344,13 +408,22 @@ class TurnPopulation:
     def radius_asymmetry(self) -> np.ndarray:
         """``(B,)`` |R_L - R_R| / mean(R_L, R_R) [-]."""
         return np.abs(self.radius_left - self.radius_right) / (
-            0.5 * (self.radius_left + self.radius_right))  # fmt: skip
+            0.5 * (self.radius_left + self.radius_right)
+        )
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay: int,
-                dt: float, substeps: np.ndarray, n_steps: int, tests: np.ndarray,
-                radii: np.ndarray) -> None:  # fmt: skip
+def _turn_tests(
+    initial: np.ndarray,
+    params: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: np.ndarray,
+    n_steps: int,
+    tests: np.ndarray,
+    radii: np.ndarray,
+) -> None:
     """Every robot's left and right turn (batch rows 0, 1 of its own rollout) and the fitted
     radii; ``tests`` rows: :meth:`~ackermann.core.scenarios.TurnTest.pack`."""
     for i in prange(initial.shape[0]):
@@ -360,8 +433,9 @@ def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay:
         start = np.empty((2, initial.shape[1]))
         start[0] = initial[b]
         start[1] = initial[b]
-        states = _rollout_kernel(start, commands, params[b : b + 1], dynamic, n_delay, dt,
-                                 substeps[b])  # fmt: skip
+        states = _rollout_kernel(
+            start, commands, params[b : b + 1], dynamic, n_delay, dt, substeps[b]
+        )
         first = 0
         while dt * first < tests[b, 3]:  # rollout's t >= fit_start
             first += 1
@@ -378,8 +452,14 @@ def _turn_tests(initial: np.ndarray, params: np.ndarray, dynamic: bool, n_delay:
             radii[b, side] = circle_through(x, y)[2]
 
 
-def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, duration: float,
-                   initial: np.ndarray, threads: int | None = None) -> TurnPopulation:  # fmt: skip
+def run_turn_tests(
+    plants: Sequence[Plant],
+    tests: Sequence[TurnTest],
+    *,
+    duration: float,
+    initial: np.ndarray,
+    threads: int | None = None,
+) -> TurnPopulation:
     """Run :func:`ackermann.core.scenarios.run_turn_test` for many robots as one compiled
     batch (one parallel region over the robots, each robot's two turns inside).
 
@@ -409,16 +489,25 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
     n_steps = int(round(duration / first.dt))
     for test in tests:
         if n_steps * first.dt <= test.fit_start + 10 * first.dt:
-            raise ValueError(f"duration ({duration:g} s) must extend past fit_start "
-                             f"({test.fit_start:g} s)")  # fmt: skip
+            raise ValueError(
+                f"duration ({duration:g} s) must extend past fit_start ({test.fit_start:g} s)"
+            )
     batch = len(plants)
-    start = np.ascontiguousarray(np.broadcast_to(np.asarray(initial, dtype=float),
-                                                 (batch, first.n_states)))  # fmt: skip
+    start = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(initial, dtype=float), (batch, first.n_states))
+    )
     radii = np.empty((batch, 2))
-    args = (start, np.ascontiguousarray(np.vstack([p.params for p in plants])),
-            first.kind == "dynamic", first.delay_steps, first.dt,
-            np.array([p.substeps for p in plants], dtype=np.int64), n_steps,
-            np.vstack([t.pack() for t in tests]), radii)  # fmt: skip
+    args = (
+        start,
+        np.ascontiguousarray(np.vstack([p.params for p in plants])),
+        first.kind == "dynamic",
+        first.delay_steps,
+        first.dt,
+        np.array([p.substeps for p in plants], dtype=np.int64),
+        n_steps,
+        np.vstack([t.pack() for t in tests]),
+        radii,
+    )
     saved = numba.get_num_threads()
     t0 = time.perf_counter()
     try:
@@ -430,8 +519,12 @@ def run_turn_tests(plants: Sequence[Plant], tests: Sequence[TurnTest], *, durati
         numba.set_num_threads(saved)
     elapsed = time.perf_counter() - t0
     diverged = np.asarray(~np.isfinite(radii).all(axis=1))
-    return TurnPopulation(radius_left=radii[:, 0].copy(), radius_right=radii[:, 1].copy(),
-                          diverged=diverged, sim_time=elapsed)  # fmt: skip
+    return TurnPopulation(
+        radius_left=radii[:, 0].copy(),
+        radius_right=radii[:, 1].copy(),
+        diverged=diverged,
+        sim_time=elapsed,
+    )
 
 
 # the compiled entry points a caller waits for on a cold cache, by what they run

@@ -51,8 +51,9 @@ WHOLE = 1e-9
 # each hypothesis' servo model (delta, omega) (B, H, 2); the last window+1 model angles
 # (B, H, W+1) and measured angles (B, W+1); the dead time in use [s] (B,); and work rows
 # (3, n): the predicted state, its reference, the predicted state corrected
-PredictorArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                        np.ndarray, np.ndarray]  # fmt: skip
+PredictorArrays = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray
+]
 
 
 @dataclass(frozen=True)
@@ -75,9 +76,12 @@ class PredictorSettings:
         check_range(self, "forgetting_time", 0.0, 1000.0, low_open=True)
         check_range(self, "window", 0.0, 10.0, low_open=True)
         if self.max_dead_time / self.resolution > 1000:
-            raise ParameterError("resolution", f"gives {self.max_dead_time / self.resolution:.0f}"
-                                 " delay hypotheses up to max_dead_time (at most 1000): make "
-                                 "it coarser")  # fmt: skip
+            raise ParameterError(
+                "resolution",
+                f"gives {self.max_dead_time / self.resolution:.0f}"
+                " delay hypotheses up to max_dead_time (at most 1000): make "
+                "it coarser",
+            )
 
     def pack(self, dt: float, plant_dead_time: float = 0.0) -> np.ndarray:
         """The ``(N_PREDICTOR,)`` row the kernel reads, for period ``dt`` [s];
@@ -108,9 +112,15 @@ def allocate(rows: np.ndarray, count: int, window: int, n_states: int) -> Predic
     bank of ``count`` hypotheses and ``window`` periods (:func:`bank_size`), states
     ``n_states`` wide."""
     batch = rows.shape[0]
-    return (rows, np.zeros((batch, count)), np.zeros((batch, count, 2)),
-            np.zeros((batch, count, window + 1)), np.zeros((batch, window + 1)),
-            np.zeros(batch), np.zeros((3, max(n_states, 6))))  # fmt: skip
+    return (
+        rows,
+        np.zeros((batch, count)),
+        np.zeros((batch, count, 2)),
+        np.zeros((batch, count, window + 1)),
+        np.zeros((batch, window + 1)),
+        np.zeros(batch),
+        np.zeros((3, max(n_states, 6))),
+    )
 
 
 def predictor_arrays(rows: np.ndarray, n_states: int) -> PredictorArrays:
@@ -137,8 +147,9 @@ def sent(commands: np.ndarray, j: int, b: int, limit: float) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def _servo_piece(delta: float, omega: float, u1: float, nominal: np.ndarray, two: bool,
-                 t: float) -> tuple[float, float]:  # fmt: skip
+def _servo_piece(
+    delta: float, omega: float, u1: float, nominal: np.ndarray, two: bool, t: float
+) -> tuple[float, float]:
     """The law's servo model over a piece of ``t`` [s] under a held u1 (no stop): the left
     branch alone unless ``two`` branches differ, then the one ``u1 + omega`` drives."""
     tau, gain = nominal[dyn.P_TAU_L], nominal[dyn.P_GAIN_L]
@@ -148,8 +159,16 @@ def _servo_piece(delta: float, omega: float, u1: float, nominal: np.ndarray, two
 
 
 @njit(cache=True, error_model="numpy")
-def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nominal: np.ndarray,
-                dt: float, pred: PredictorArrays, pb: int) -> float:  # fmt: skip
+def update_bank(
+    k: int,
+    measured_delta: float,
+    commands: np.ndarray,
+    b: int,
+    nominal: np.ndarray,
+    dt: float,
+    pred: PredictorArrays,
+    pb: int,
+) -> float:
     """Step k of the identification of robot b (row pb of ``pred``): each hypothesis' servo
     model over period k-1, its score against the measured angle; returns the best
     hypothesis' dead time [s]."""
@@ -160,8 +179,10 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
     forget = rows[pb, PR_FORGET]
     # the law's servo model: one branch on the symmetric robot; on the robot's own model
     # (controller.model=known) each piece takes the branch its command drives (as the plant)
-    two = nominal[dyn.P_TAU_L] != nominal[dyn.P_TAU_R] or nominal[dyn.P_GAIN_L] != nominal[
-        dyn.P_GAIN_R]  # fmt: skip
+    two = (
+        nominal[dyn.P_TAU_L] != nominal[dyn.P_TAU_R]
+        or nominal[dyn.P_GAIN_L] != nominal[dyn.P_GAIN_R]
+    )
     limit = nominal[dyn.P_MAX_STEER_CMD]
     slot = k % (window + 1)
     if k == 0:
@@ -181,13 +202,16 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
         i = k - 1  # the period just over
         delta, omega = models[pb, j, 0], models[pb, j, 1]
         if f > 0.0:
-            delta, omega = _servo_piece(delta, omega, sent(commands, i - n - 1, b, limit),
-                                        nominal, two, f * dt)  # fmt: skip
-            delta, omega = _servo_piece(delta, omega, sent(commands, i - n, b, limit), nominal,
-                                        two, dt - f * dt)  # fmt: skip
+            delta, omega = _servo_piece(
+                delta, omega, sent(commands, i - n - 1, b, limit), nominal, two, f * dt
+            )
+            delta, omega = _servo_piece(
+                delta, omega, sent(commands, i - n, b, limit), nominal, two, dt - f * dt
+            )
         else:
-            delta, omega = _servo_piece(delta, omega, sent(commands, i - n, b, limit), nominal,
-                                        two, dt)  # fmt: skip
+            delta, omega = _servo_piece(
+                delta, omega, sent(commands, i - n, b, limit), nominal, two, dt
+            )
         models[pb, j, 0] = delta
         models[pb, j, 1] = dyn.flush(omega)
         ring_model[pb, j, slot] = delta
@@ -201,9 +225,19 @@ def update_bank(k: int, measured_delta: float, commands: np.ndarray, b: int, nom
 
 
 @njit(cache=True, error_model="numpy")
-def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: int, b: int,
-                  u2: float, nominal: np.ndarray, dt: float, substeps: int, out: np.ndarray,
-                  dynamic: bool = False) -> None:  # fmt: skip
+def predict_state(
+    state: np.ndarray,
+    dead_time: float,
+    commands: np.ndarray,
+    k: int,
+    b: int,
+    u2: float,
+    nominal: np.ndarray,
+    dt: float,
+    substeps: int,
+    out: np.ndarray,
+    dynamic: bool = False,
+) -> None:
     """``out``: ``state`` (its first six) carried over ``dead_time`` [s] from t_k on the
     nominal model under the steering commands already sent to robot b (``commands[.., b, 0]``
     before k, 0 before the first) and the drive u2 held; the rest of ``state`` copied, but
@@ -222,17 +256,34 @@ def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: 
     n, f = split(dead_time, dt)
     limit = nominal[dyn.P_MAX_STEER_CMD]
     u2 = min(max(u2, -nominal[dyn.P_MAX_VOLTAGE]), nominal[dyn.P_MAX_VOLTAGE])
-    motion = (state[dyn.X], state[dyn.Y], state[dyn.PSI], state[dyn.VX], 0.0, 0.0,
-              state[dyn.DELTA], state[dyn.OMEGA])  # fmt: skip
+    motion = (
+        state[dyn.X],
+        state[dyn.Y],
+        state[dyn.PSI],
+        state[dyn.VX],
+        0.0,
+        0.0,
+        state[dyn.DELTA],
+        state[dyn.OMEGA],
+    )
     for i in range(n + 1):
         j = k + i - n  # the command that arrives within this period (at f dt)
         if f > 0.0:
-            motion = dyn.hold(motion, sent(commands, j - 1, b, limit), u2, nominal, False,
-                              (0.0, f * dt), dt, substeps)  # fmt: skip
+            motion = dyn.hold(
+                motion,
+                sent(commands, j - 1, b, limit),
+                u2,
+                nominal,
+                False,
+                (0.0, f * dt),
+                dt,
+                substeps,
+            )
         if i == n:
             break
-        motion = dyn.hold(motion, sent(commands, j, b, limit), u2, nominal, False,
-                          (f * dt, dt), dt, substeps)  # fmt: skip
+        motion = dyn.hold(
+            motion, sent(commands, j, b, limit), u2, nominal, False, (f * dt, dt), dt, substeps
+        )
     x, y, psi, vx, _, _, delta, omega = motion
     out[dyn.X] = x
     out[dyn.Y] = y
@@ -242,8 +293,10 @@ def predict_state(state: np.ndarray, dead_time: float, commands: np.ndarray, k: 
     out[dyn.OMEGA] = omega
     if dynamic:
         l = nominal[dyn.P_WHEELBASE]
-        out[dyn.YAW_RATE] = state[dyn.YAW_RATE] + (vx * math.tan(delta) - state[dyn.VX]
-                                                   * math.tan(state[dyn.DELTA])) / l  # fmt: skip
+        out[dyn.YAW_RATE] = (
+            state[dyn.YAW_RATE]
+            + (vx * math.tan(delta) - state[dyn.VX] * math.tan(state[dyn.DELTA])) / l
+        )
 
 
 @njit(cache=True, error_model="numpy")
@@ -253,9 +306,20 @@ def predicts(pred: PredictorArrays, pb: int) -> bool:
 
 
 @njit(cache=True, error_model="numpy")
-def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b: int,
-            nominal: np.ndarray, dt: float, substeps: int, pred: PredictorArrays, pb: int,
-            dynamic: bool = False, drive: float = math.nan) -> bool:  # fmt: skip
+def predict(
+    state: np.ndarray,
+    refs: np.ndarray,
+    k: int,
+    commands: np.ndarray,
+    b: int,
+    nominal: np.ndarray,
+    dt: float,
+    substeps: int,
+    pred: PredictorArrays,
+    pb: int,
+    dynamic: bool = False,
+    drive: float = math.nan,
+) -> bool:
     """The predictor's part of step k's control for robot b (row pb of ``pred``), from the
     measured ``state`` and the robot's references ``refs`` ``(K+1, 6)``: False for
     ``none``; else True, with the state predicted at the arrival time in ``pred``'s work row
@@ -284,8 +348,14 @@ def predict(state: np.ndarray, refs: np.ndarray, k: int, commands: np.ndarray, b
 
 
 @njit(cache=True, error_model="numpy")
-def _identify(measured_delta: np.ndarray, commands: np.ndarray, nominal: np.ndarray, dt: float,
-              pred: PredictorArrays, out: np.ndarray) -> None:  # fmt: skip
+def _identify(
+    measured_delta: np.ndarray,
+    commands: np.ndarray,
+    nominal: np.ndarray,
+    dt: float,
+    pred: PredictorArrays,
+    out: np.ndarray,
+) -> None:
     for k in range(measured_delta.shape[0]):
         out[k] = update_bank(k, measured_delta[k], commands, 0, nominal, dt, pred, 0)
 

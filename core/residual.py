@@ -39,8 +39,21 @@ from . import dynamics as dyn
 from .controller import G_DT
 
 MAX_LAG = 10  # longest command history a feature can ask for [samples]
-PAPER_FEATURES = ("x_ref", "y_ref", "dx_ref", "dy_ref", "ddx_ref", "ddy_ref",
-                  "e_x", "e_y", "de_x", "de_y", "psi", "v_x", "delta")  # fmt: skip
+PAPER_FEATURES = (
+    "x_ref",
+    "y_ref",
+    "dx_ref",
+    "dy_ref",
+    "ddx_ref",
+    "ddy_ref",
+    "e_x",
+    "e_y",
+    "de_x",
+    "de_y",
+    "psi",
+    "v_x",
+    "delta",
+)
 _EXTRA = ("u1", "u2", "omega_delta", "sin_psi", "cos_psi", "v_y", "yaw_rate")
 TARGETS = ("d_long", "d_lat", "d_psi", "d_vx")
 TARGET_UNITS = ("m", "m", "rad", "m/s")
@@ -49,9 +62,13 @@ TARGET_UNITS = ("m", "m", "rad", "m/s")
 ADAPTIVE_TIME_CONSTANTS = (3.0, 1.0, 0.3)  # [s]
 _TAGS = ("3s", "1s", "300ms")
 ADAPTIVE_FEATURES = tuple(f"{t}_lp{tag}" for tag in _TAGS for t in TARGETS)
-FEATURES = (PAPER_FEATURES + _EXTRA + tuple(f"u1_lag{i}" for i in range(1, MAX_LAG + 1))
-            + tuple(f"u2_lag{i}" for i in range(1, MAX_LAG + 1))
-            + ADAPTIVE_FEATURES)  # fmt: skip
+FEATURES = (
+    PAPER_FEATURES
+    + _EXTRA
+    + tuple(f"u1_lag{i}" for i in range(1, MAX_LAG + 1))
+    + tuple(f"u2_lag{i}" for i in range(1, MAX_LAG + 1))
+    + ADAPTIVE_FEATURES
+)
 FEATURE_IDS = {name: i for i, name in enumerate(FEATURES)}
 _LAG1 = FEATURE_IDS["u1_lag1"]
 _LAG2 = FEATURE_IDS["u2_lag1"]
@@ -60,9 +77,11 @@ _TAUS = np.array(ADAPTIVE_TIME_CONSTANTS)
 FEATURE_SETS = {
     "paper": PAPER_FEATURES,
     # the commands and the steering commands still in the servo's dead-time line
-    "extended": PAPER_FEATURES + ("u1", "u2", "omega_delta")
-    + tuple(f"u1_lag{i}" for i in range(1, 7)) + ("u2_lag1",),
-}  # fmt: skip
+    "extended": PAPER_FEATURES
+    + ("u1", "u2", "omega_delta")
+    + tuple(f"u1_lag{i}" for i in range(1, 7))
+    + ("u2_lag1",),
+}
 # extended + the measured residual, low-passed: what lets one network tell robots apart
 FEATURE_SETS["adaptive"] = FEATURE_SETS["extended"] + ADAPTIVE_FEATURES
 
@@ -71,15 +90,19 @@ def feature_names(spec: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     """A named feature set (``paper``, ``extended``) or a list of feature names."""
     if isinstance(spec, str):
         if spec not in FEATURE_SETS:
-            raise ValueError(f"must be one of {', '.join(FEATURE_SETS)} or a list of feature "
-                             f"names (got {spec!r})")  # fmt: skip
+            raise ValueError(
+                f"must be one of {', '.join(FEATURE_SETS)} or a list of feature "
+                f"names (got {spec!r})"
+            )
         return FEATURE_SETS[spec]
     names = tuple(str(n) for n in spec)
     unknown = [n for n in names if n not in FEATURE_IDS]
     if unknown or not names:
-        raise ValueError(f"unknown feature {unknown[0] if unknown else '(empty list)'!r}; "
-                         f"known: {', '.join(FEATURES[:20])}, u1_lag1..{MAX_LAG}, "
-                         f"u2_lag1..{MAX_LAG}, {', '.join(ADAPTIVE_FEATURES)}")  # fmt: skip
+        raise ValueError(
+            f"unknown feature {unknown[0] if unknown else '(empty list)'!r}; "
+            f"known: {', '.join(FEATURES[:20])}, u1_lag1..{MAX_LAG}, "
+            f"u2_lag1..{MAX_LAG}, {', '.join(ADAPTIVE_FEATURES)}"
+        )
     if len(set(names)) != len(names):
         raise ValueError(f"features repeat a name: {list(names)}")
     return names
@@ -105,9 +128,20 @@ def update_adaptive(memory: np.ndarray, r: np.ndarray, dt: float) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def features_at(state: np.ndarray, ref: np.ndarray, u1: float, u2: float, commands: np.ndarray,
-                k: int, b: int, ids: np.ndarray, nominal: np.ndarray, dynamic: bool,
-                adaptive: np.ndarray, out: np.ndarray) -> None:  # fmt: skip
+def features_at(
+    state: np.ndarray,
+    ref: np.ndarray,
+    u1: float,
+    u2: float,
+    commands: np.ndarray,
+    k: int,
+    b: int,
+    ids: np.ndarray,
+    nominal: np.ndarray,
+    dynamic: bool,
+    adaptive: np.ndarray,
+    out: np.ndarray,
+) -> None:
     """Features of robot ``b`` at step ``k`` into ``out``.
 
     ``state``: what the controller measures. ``u1, u2``: the tracking law's commands at this
@@ -182,8 +216,9 @@ class NominalModel(NamedTuple):
 def nominal_model(nominal: np.ndarray, substeps: int, dt: float) -> NominalModel:
     """A :class:`NominalModel` of packed parameters ``nominal`` with scratch of its own."""
     params = np.ascontiguousarray(nominal, dtype=float).reshape(1, -1)
-    return NominalModel(params, int(substeps), float(dt), np.empty((1, 6)), np.empty((1, 2)),
-                        np.empty((1, 6)))  # fmt: skip
+    return NominalModel(
+        params, int(substeps), float(dt), np.empty((1, 6)), np.empty((1, 2)), np.empty((1, 6))
+    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -195,14 +230,24 @@ def nominal_step(state: np.ndarray, u1: float, u2: float, model: NominalModel) -
         model.work_in[0, i] = state[i]
     model.work_cmd[0, dyn.STEER_CMD] = u1
     model.work_cmd[0, dyn.DRIVE_CMD] = u2
-    dyn.advance(model.work_in, model.work_cmd, model.params, 0, False, 0, model.dt,
-                model.substeps, model.work_out)  # fmt: skip
+    dyn.advance(
+        model.work_in,
+        model.work_cmd,
+        model.params,
+        0,
+        False,
+        0,
+        model.dt,
+        model.substeps,
+        model.work_out,
+    )
     return model.work_out[0]
 
 
 @njit(cache=True, error_model="numpy")
-def residual_of(state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, out: np.ndarray
-                ) -> None:  # fmt: skip
+def residual_of(
+    state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, out: np.ndarray
+) -> None:
     """Residual (d_long, d_lat, d_psi, d_vx) of ``actual`` over ``predicted`` [next states],
     the position part in the robot's frame at ``state``."""
     c = math.cos(state[dyn.PSI])
@@ -216,10 +261,18 @@ def residual_of(state: np.ndarray, predicted: np.ndarray, actual: np.ndarray, ou
 
 
 @njit(cache=True, error_model="numpy")
-def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nominal: np.ndarray,
-                            gains: np.ndarray, steer_gain: float, drive_gain: float,
-                            max_dsteer: float, max_du2: float, v_min: float
-                            ) -> tuple[float, float]:  # fmt: skip
+def residual_to_corrections(
+    r_psi: float,
+    r_vx: float,
+    state: np.ndarray,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    steer_gain: float,
+    drive_gain: float,
+    max_dsteer: float,
+    max_du2: float,
+    v_min: float,
+) -> tuple[float, float]:
     """(d_delta [rad], du2 [V]) that cancel a heading residual r_psi [rad] and a speed
     residual r_vx [m/s] per control period, through the nominal model (module docstring).
 
@@ -242,8 +295,9 @@ def residual_to_corrections(r_psi: float, r_vx: float, state: np.ndarray, nomina
 
 
 @njit(cache=True, error_model="numpy")
-def mlp_forward(layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a: np.ndarray,
-                buf_b: np.ndarray) -> np.ndarray:  # fmt: skip
+def mlp_forward(
+    layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a: np.ndarray, buf_b: np.ndarray
+) -> np.ndarray:
     """A dense network on the input in ``buf_a[:layer_sizes[0]]``; returns the buffer that
     holds the output. ``weights``: per layer W (out x in, row-major) then b, flattened;
     tanh (or ReLU) on hidden layers, linear output."""
@@ -269,10 +323,17 @@ def mlp_forward(layer_sizes: np.ndarray, weights: np.ndarray, relu: bool, buf_a:
 
 
 @njit(cache=True, error_model="numpy")
-def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
-                   law_commands: np.ndarray, nominal: np.ndarray, gains: np.ndarray,
-                   ids: np.ndarray, dynamic: bool, nominal_substeps: int
-                   ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def dataset_arrays(
+    states: np.ndarray,
+    refs: np.ndarray,
+    commands: np.ndarray,
+    law_commands: np.ndarray,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    ids: np.ndarray,
+    dynamic: bool,
+    nominal_substeps: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """Features ``(K, B, F)`` and one-step residual targets ``(K, B, 4)`` of a recorded run.
 
     ``states`` ``(K+1, B, n)`` as the controller measured them (the true states when it
@@ -286,16 +347,34 @@ def dataset_arrays(states: np.ndarray, refs: np.ndarray, commands: np.ndarray,
     feats = np.empty((n_steps, batch, ids.shape[0]))
     targets = np.empty((n_steps, batch, 4))
     dt = gains[G_DT]
-    model = NominalModel(nominal.reshape(1, -1), nominal_substeps, dt, np.empty((1, 6)),
-                         np.empty((1, 2)), np.empty((1, 6)))  # fmt: skip
+    model = NominalModel(
+        nominal.reshape(1, -1),
+        nominal_substeps,
+        dt,
+        np.empty((1, 6)),
+        np.empty((1, 2)),
+        np.empty((1, 6)),
+    )
     adaptive = np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4))
     for k in range(n_steps):
         for b in range(batch):
-            features_at(states[k, b], refs[b, k], law_commands[k, b, dyn.STEER_CMD],
-                        law_commands[k, b, dyn.DRIVE_CMD], commands, k, b, ids, nominal,
-                        dynamic, adaptive[b], feats[k, b])  # fmt: skip
-            predicted = nominal_step(states[k, b], commands[k, b, dyn.STEER_CMD],
-                                     commands[k, b, dyn.DRIVE_CMD], model)  # fmt: skip
+            features_at(
+                states[k, b],
+                refs[b, k],
+                law_commands[k, b, dyn.STEER_CMD],
+                law_commands[k, b, dyn.DRIVE_CMD],
+                commands,
+                k,
+                b,
+                ids,
+                nominal,
+                dynamic,
+                adaptive[b],
+                feats[k, b],
+            )
+            predicted = nominal_step(
+                states[k, b], commands[k, b, dyn.STEER_CMD], commands[k, b, dyn.DRIVE_CMD], model
+            )
             residual_of(states[k, b], predicted, states[k + 1, b], targets[k, b])
             update_adaptive(adaptive[b], targets[k, b], dt)
     return feats, targets
@@ -316,9 +395,16 @@ class Network:
             split).
     """
 
-    def __init__(self, features: Iterable[str], layers: Iterable[tuple[np.ndarray, np.ndarray]],
-                 relu: bool, x_mean: np.ndarray, x_std: np.ndarray, y_mean: np.ndarray,
-                 y_std: np.ndarray) -> None:  # fmt: skip
+    def __init__(
+        self,
+        features: Iterable[str],
+        layers: Iterable[tuple[np.ndarray, np.ndarray]],
+        relu: bool,
+        x_mean: np.ndarray,
+        x_std: np.ndarray,
+        y_mean: np.ndarray,
+        y_std: np.ndarray,
+    ) -> None:
         self.features = tuple(features)
         self.feature_ids = feature_ids(self.features)
         layers = [(np.asarray(w, float), np.asarray(b, float)) for w, b in layers]
@@ -329,27 +415,37 @@ class Network:
             if w.ndim != 2 or b.shape != (w.shape[0],):
                 raise ValueError(f"layer {i}: weight {w.shape} and bias {b.shape} do not match")
             if i and w.shape[1] != layers[i - 1][0].shape[0]:
-                raise ValueError(f"layer {i} takes {w.shape[1]} inputs but layer {i - 1} gives "
-                                 f"{layers[i - 1][0].shape[0]}")  # fmt: skip
-        self.layer_sizes = np.array([w.shape[1] for w, _ in layers] + [layers[-1][0].shape[0]],
-                                    dtype=np.int64)  # fmt: skip
+                raise ValueError(
+                    f"layer {i} takes {w.shape[1]} inputs but layer {i - 1} gives "
+                    f"{layers[i - 1][0].shape[0]}"
+                )
+        self.layer_sizes = np.array(
+            [w.shape[1] for w, _ in layers] + [layers[-1][0].shape[0]], dtype=np.int64
+        )
         if self.layer_sizes[0] != len(self.features) or self.layer_sizes[-1] != len(TARGETS):
-            raise ValueError(f"network maps {self.layer_sizes[0]} inputs to "
-                             f"{self.layer_sizes[-1]} outputs; expected {len(self.features)} "
-                             f"features to {len(TARGETS)} residuals")  # fmt: skip
-        self.weights = np.concatenate([np.concatenate([np.ravel(w), np.ravel(b)])
-                                       for w, b in layers]).astype(float)  # fmt: skip
+            raise ValueError(
+                f"network maps {self.layer_sizes[0]} inputs to "
+                f"{self.layer_sizes[-1]} outputs; expected {len(self.features)} "
+                f"features to {len(TARGETS)} residuals"
+            )
+        self.weights = np.concatenate(
+            [np.concatenate([np.ravel(w), np.ravel(b)]) for w, b in layers]
+        ).astype(float)
         self.relu = bool(relu)
         self.x_mean, self.x_std = np.asarray(x_mean, float), np.asarray(x_std, float)
         self.y_mean, self.y_std = np.asarray(y_mean, float), np.asarray(y_std, float)
-        for name, v, n in (("x_mean", self.x_mean, len(self.features)),
-                           ("x_std", self.x_std, len(self.features)),
-                           ("y_mean", self.y_mean, len(TARGETS)),
-                           ("y_std", self.y_std, len(TARGETS))):  # fmt: skip
+        for name, v, n in (
+            ("x_mean", self.x_mean, len(self.features)),
+            ("x_std", self.x_std, len(self.features)),
+            ("y_mean", self.y_mean, len(TARGETS)),
+            ("y_std", self.y_std, len(TARGETS)),
+        ):
             if v.shape != (n,):
                 raise ValueError(f"{name} has shape {v.shape}, expected ({n},)")
-        finite = [np.isfinite(a).all() for a in (self.weights, self.x_mean, self.x_std,
-                                                 self.y_mean, self.y_std)]  # fmt: skip
+        finite = [
+            np.isfinite(a).all()
+            for a in (self.weights, self.x_mean, self.x_std, self.y_mean, self.y_std)
+        ]
         if not all(finite):
             raise ValueError("weights or normalization statistics are not finite")
         if (self.x_std <= 0).any() or (self.y_std < 0).any():

@@ -59,8 +59,9 @@ class TurnTest:
     def pack(self) -> np.ndarray:
         """``(4,)``: drive voltage, steer-rate command, steer duration, fit start (what the
         compiled :func:`turn_commands` and a turn-test population read)."""
-        return np.array([self.drive_voltage, self.steer_rate_command, self.steer_duration,
-                         self.fit_start])  # fmt: skip
+        return np.array(
+            [self.drive_voltage, self.steer_rate_command, self.steer_duration, self.fit_start]
+        )
 
     def commands(self, n_steps: int, dt: float) -> np.ndarray:
         """``(n_steps, 2, 2)`` commands: batch row 0 turns left (u1 > 0), row 1 right."""
@@ -168,8 +169,9 @@ class ClosedLoop:
         check_range(self, "initial_offset", 0.0, 2.0)
         check_range(self, "initial_heading_offset", 0.0, math.pi)
         if not isinstance(self.stop_at_collision, bool | np.bool_):
-            raise ParameterError("stop_at_collision", f"must be true or false (got "
-                                 f"{self.stop_at_collision!r})")  # fmt: skip
+            raise ParameterError(
+                "stop_at_collision", f"must be true or false (got {self.stop_at_collision!r})"
+            )
 
     def start_offset(self, seed: int) -> tuple[float, float, float]:
         """(dx [m], dy [m], dpsi [rad]) of the start for this seed; zeros when both are 0.
@@ -234,8 +236,10 @@ class Diverged(ArithmeticError):
 
     def __init__(self, time: float) -> None:
         self.time = time
-        super().__init__(f"the run diverged at t = {time:.2f} s (a state turned NaN or "
-                         "infinite; smaller sim.dt or more sim.substeps may help)")  # fmt: skip
+        super().__init__(
+            f"the run diverged at t = {time:.2f} s (a state turned NaN or "
+            "infinite; smaller sim.dt or more sim.substeps may help)"
+        )
 
 
 def _part(run: Trajectory, end: int, b: int) -> Trajectory:
@@ -244,17 +248,27 @@ def _part(run: Trajectory, end: int, b: int) -> Trajectory:
     def cut(a: np.ndarray | None, n: int) -> np.ndarray | None:
         return None if a is None else a[:n, b : b + 1]
 
-    return Trajectory(t=run.t[: end + 1], states=run.states[: end + 1, b : b + 1],
-                      commands=run.commands[:end, b : b + 1], state_names=run.state_names,
-                      references=cut(run.references, end + 1),
-                      corrections=cut(run.corrections, end),
-                      steer_demand=cut(run.steer_demand, end),
-                      estimates=cut(run.estimates, end))  # fmt: skip
+    return Trajectory(
+        t=run.t[: end + 1],
+        states=run.states[: end + 1, b : b + 1],
+        commands=run.commands[:end, b : b + 1],
+        state_names=run.state_names,
+        references=cut(run.references, end + 1),
+        corrections=cut(run.corrections, end),
+        steer_demand=cut(run.steer_demand, end),
+        estimates=cut(run.estimates, end),
+    )
 
 
-def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: ObstacleMap,
-                         robot: RobotParams, scenario: ClosedLoop, sim_time: float, b: int = 0
-                         ) -> ClosedLoopResult:  # fmt: skip
+def evaluate_closed_loop(
+    run: Trajectory,
+    reference: Reference,
+    obstacle_map: ObstacleMap,
+    robot: RobotParams,
+    scenario: ClosedLoop,
+    sim_time: float,
+    b: int = 0,
+) -> ClosedLoopResult:
     """Error, lateral acceleration, sensors, collisions and metrics of robot ``b``, by the one
     compiled evaluation (:func:`ackermann.core.evaluation.evaluate_run`).
 
@@ -270,35 +284,56 @@ def evaluate_closed_loop(run: Trajectory, reference: Reference, obstacle_map: Ob
     valid = len(finite) if finite.all() else int(np.argmin(finite))  # samples before any NaN
     course = course_of(obstacle_map)
     window = steady_window(run.t, scenario.steady_start, reference.arrival_time)
-    judging = judging_of([robot], [(scenario.goal_tolerance, scenario.home_tolerance,
-                                    scenario.stop_at_collision)], [window])  # fmt: skip
+    judging = judging_of(
+        [robot],
+        [(scenario.goal_tolerance, scenario.home_tolerance, scenario.stop_at_collision)],
+        [window],
+    )
     values = np.empty(len(METRICS))
     traces = np.full((3, len(run.t)), np.nan)
     timing = timing_of(run.t) if len(run.t) > 1 else Timing(np.ones(1), True, 1)
     references = run.references
     assert references is not None
-    end = evaluate_run(np.ascontiguousarray(run.states), np.ascontiguousarray(run.commands),
-                       np.ascontiguousarray(references[:, 0]), valid, course, judging, 0,
-                       timing, values, traces)  # fmt: skip
+    end = evaluate_run(
+        np.ascontiguousarray(run.states),
+        np.ascontiguousarray(run.commands),
+        np.ascontiguousarray(references[:, 0]),
+        valid,
+        course,
+        judging,
+        0,
+        timing,
+        values,
+        traces,
+    )
     if end < 0:
         raise Diverged(float(run.t[valid]))
     if end < len(run.t) - 1:  # the run ends at its first contact
         run = _part(run, end, 0)
-    poses = np.ascontiguousarray(np.column_stack([run.state("x")[:, 0], run.state("y")[:, 0],
-                                                  run.state("psi")[:, 0]]))  # fmt: skip
+    poses = np.ascontiguousarray(
+        np.column_stack([run.state("x")[:, 0], run.state("y")[:, 0], run.state("psi")[:, 0]])
+    )
     rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(obstacle_map)]))
     fov = math.radians(FIELD_OF_VIEW_DEG)
-    bumper = bumper_ranges(poses, robot.front_distance, robot.bumper_width, fov, MAX_RANGE,
-                           course.circles, rays)  # fmt: skip
+    bumper = bumper_ranges(
+        poses, robot.front_distance, robot.bumper_width, fov, MAX_RANGE, course.circles, rays
+    )
     t = run.t
-    legs = np.where(t < reference.goal_time, "outbound",
-                    np.where(t < reference.arrival_time, "return", "home"))  # fmt: skip
+    legs = np.where(
+        t < reference.goal_time, "outbound", np.where(t < reference.arrival_time, "return", "home")
+    )
     metrics = metrics_of(values, sim_time)
-    return ClosedLoopResult(run=run, reference=reference, obstacle_map=obstacle_map,
-                            error=traces[T_ERROR, : end + 1].copy(),
-                            a_lat=traces[T_A_LAT, : end + 1].copy(),
-                            clearance=traces[T_CLEARANCE, : end + 1].copy(), bumper=bumper,
-                            legs=legs, metrics=metrics)  # fmt: skip
+    return ClosedLoopResult(
+        run=run,
+        reference=reference,
+        obstacle_map=obstacle_map,
+        error=traces[T_ERROR, : end + 1].copy(),
+        a_lat=traces[T_A_LAT, : end + 1].copy(),
+        clearance=traces[T_CLEARANCE, : end + 1].copy(),
+        bumper=bumper,
+        legs=legs,
+        metrics=metrics,
+    )
 
 
 def metrics_of(values: np.ndarray, sim_time: float) -> dict[str, float | int | bool | str]:

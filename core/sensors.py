@@ -35,8 +35,9 @@ def wall_edges(m: ObstacleMap) -> np.ndarray:
 
 def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(circles (nc, 3), edges (ne, 4), polygon start indices (np + 1,)) of a map."""
-    circles = np.array([[*o.center, o.radius] for o in m.obstacles if o.kind == "circle"],
-                       dtype=float).reshape(-1, 3)  # fmt: skip
+    circles = np.array(
+        [[*o.center, o.radius] for o in m.obstacles if o.kind == "circle"], dtype=float
+    ).reshape(-1, 3)
     edges, starts = [], [0]
     for o in m.obstacles:
         if o.kind == "polygon":
@@ -48,8 +49,9 @@ def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, error_model="numpy")
-def _ray_circle(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float
-                ) -> float:  # fmt: skip
+def _ray_circle(
+    ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float
+) -> float:
     fx, fy = ox - cx, oy - cy
     b = fx * dx + fy * dy
     c = fx * fx + fy * fy - r * r
@@ -64,8 +66,9 @@ def _ray_circle(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float
 
 
 @njit(cache=True, error_model="numpy")
-def _ray_segment(ox: float, oy: float, dx: float, dy: float, x1: float, y1: float, x2: float,
-                 y2: float) -> float:  # fmt: skip
+def _ray_segment(
+    ox: float, oy: float, dx: float, dy: float, x1: float, y1: float, x2: float, y2: float
+) -> float:
     ex, ey = x2 - x1, y2 - y1
     den = dx * ey - dy * ex
     if abs(den) < 1e-15:
@@ -79,8 +82,15 @@ def _ray_segment(ox: float, oy: float, dx: float, dy: float, x1: float, y1: floa
 
 
 @njit(cache=True, error_model="numpy")
-def bumper_ranges(poses: np.ndarray, front: float, width: float, fov: float, max_range: float,
-                  circles: np.ndarray, edges: np.ndarray) -> np.ndarray:  # fmt: skip
+def bumper_ranges(
+    poses: np.ndarray,
+    front: float,
+    width: float,
+    fov: float,
+    max_range: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+) -> np.ndarray:
     """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
     n = N_BUMPER
     out = np.empty((poses.shape[0], n))
@@ -96,11 +106,16 @@ def bumper_ranges(poses: np.ndarray, front: float, width: float, fov: float, max
             dx, dy = math.cos(ang), math.sin(ang)
             best = max_range
             for j in range(circles.shape[0]):
-                best = min(best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1],
-                                             circles[j, 2]))  # fmt: skip
+                best = min(
+                    best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1], circles[j, 2])
+                )
             for j in range(edges.shape[0]):
-                best = min(best, _ray_segment(ox, oy, dx, dy, edges[j, 0], edges[j, 1],
-                                              edges[j, 2], edges[j, 3]))  # fmt: skip
+                best = min(
+                    best,
+                    _ray_segment(
+                        ox, oy, dx, dy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                    ),
+                )
             out[k, i] = best
     return out
 
@@ -125,8 +140,9 @@ def _segment_point(px: float, py: float, x1: float, y1: float, x2: float, y2: fl
 
 
 @njit(cache=True, error_model="numpy")
-def _segments_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
-                    dy: float) -> bool:  # fmt: skip
+def _segments_cross(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> bool:
     d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
     d2 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
     d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
@@ -153,16 +169,25 @@ def _polygon_bounds(edges: np.ndarray, starts: np.ndarray) -> np.ndarray:
         cy /= max(count, 1)
         radius = 0.0
         for j in range(starts[pi], starts[pi + 1]):
-            radius = max(radius, math.hypot(edges[j, 0] - cx, edges[j, 1] - cy),
-                         math.hypot(edges[j, 2] - cx, edges[j, 3] - cy))  # fmt: skip
+            radius = max(
+                radius,
+                math.hypot(edges[j, 0] - cx, edges[j, 1] - cy),
+                math.hypot(edges[j, 2] - cx, edges[j, 3] - cy),
+            )
         out[pi, 0], out[pi, 1], out[pi, 2] = cx, cy, radius
     return out
 
 
 @njit(cache=True, error_model="numpy")
-def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: float,
-                        circles: np.ndarray, edges: np.ndarray, starts: np.ndarray
-                        ) -> np.ndarray:  # fmt: skip
+def footprint_clearance(
+    poses: np.ndarray,
+    rear: float,
+    front: float,
+    half: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    starts: np.ndarray,
+) -> np.ndarray:
     """``(K,)`` least distance [m] from the footprint to any obstacle; < 0 when they overlap
     (for circles the exact penetration depth, for polygons the depth of the deepest point)."""
     out = np.empty(poses.shape[0])
@@ -196,8 +221,9 @@ def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: floa
                 x1, y1, x2, y2 = edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
                 # polygon vertex against the box (in the body frame)
                 rx, ry = x1 - x, y1 - y
-                d_min = min(d_min, _box_distance(c * rx + s * ry, -s * rx + c * ry, rear,
-                                                 front, half))  # fmt: skip
+                d_min = min(
+                    d_min, _box_distance(c * rx + s * ry, -s * rx + c * ry, rear, front, half)
+                )
                 # box corners against the polygon edge, and box edges crossing it
                 for q in range(4):
                     d_min = min(d_min, _segment_point(wx[q], wy[q], x1, y1, x2, y2))
@@ -216,9 +242,12 @@ def footprint_clearance(poses: np.ndarray, rear: float, front: float, half: floa
                 if inside:
                     d_corner = np.inf
                     for j in range(starts[pi], starts[pi + 1]):
-                        d_corner = min(d_corner, _segment_point(wx[q], wy[q], edges[j, 0],
-                                                                edges[j, 1], edges[j, 2],
-                                                                edges[j, 3]))  # fmt: skip
+                        d_corner = min(
+                            d_corner,
+                            _segment_point(
+                                wx[q], wy[q], edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                            ),
+                        )
                     d_min = min(d_min, -d_corner)
             best = min(best, d_min)
         out[k] = best

@@ -46,9 +46,18 @@ SOBOL_COLUMNS = ("S1", "S1_conf", "ST", "ST_conf")
 # in one batch (every other key, and any group choice, makes a group of its own)
 BATCH_KEYS = ("friction", "seed")
 BATCH_GROUPS = ("robot", "asymmetry", "surface", "controller")
-BATCH_SCENARIO = ("steady_start", "goal_tolerance", "home_tolerance", "initial_offset",
-                  "initial_heading_offset", "stop_at_collision",  # closed loop
-                  "drive_voltage", "steer_rate_command", "steer_duration", "fit_start")  # fmt: skip
+BATCH_SCENARIO = (
+    "steady_start",
+    "goal_tolerance",
+    "home_tolerance",
+    "initial_offset",
+    "initial_heading_offset",
+    "stop_at_collision",  # closed loop
+    "drive_voltage",
+    "steer_rate_command",
+    "steer_duration",
+    "fit_start",
+)
 
 _INT64 = np.iinfo(np.int64)
 
@@ -80,8 +89,16 @@ class Dimension:
     options: tuple[Any, ...] = ()
 
     @classmethod
-    def interval(cls, key: str, low: float, high: float, *, integer: bool = False,
-                 log: bool = False, prefix: str = "") -> Dimension:  # fmt: skip
+    def interval(
+        cls,
+        key: str,
+        low: float,
+        high: float,
+        *,
+        integer: bool = False,
+        log: bool = False,
+        prefix: str = "",
+    ) -> Dimension:
         """A checked interval: ParameterError naming ``key`` unless low < high (and low > 0
         for a log interval)."""
         if not low < high:
@@ -110,8 +127,9 @@ class Dimension:
         if self.is_choice:
             return self.options[min(int(u * len(self.options)), len(self.options) - 1)]
         if self.integer and self.log:  # log-uniform over [low, high + 1), floored
-            value = math.exp(math.log(self.low) + u * (math.log(self.high + 1) -
-                                                       math.log(self.low)))  # fmt: skip
+            value = math.exp(
+                math.log(self.low) + u * (math.log(self.high + 1) - math.log(self.low))
+            )
             return max(int(self.low), min(int(value), int(self.high)))
         if self.integer:
             low, span = int(self.low), int(self.high) - int(self.low) + 1
@@ -132,8 +150,12 @@ class Dimension:
         """The dimension as plain data (a plan's ``sampled`` entry)."""
         if self.is_choice:
             return {"key": self.key, "choice": list(self.options)}
-        return {"key": self.key, "interval": [self.low, self.high], "integer": self.integer,
-                "log": self.log}  # fmt: skip
+        return {
+            "key": self.key,
+            "interval": [self.low, self.high],
+            "integer": self.integer,
+            "log": self.log,
+        }
 
 
 def check_method(method: str, samples: int | None) -> None:
@@ -142,9 +164,12 @@ def check_method(method: str, samples: int | None) -> None:
     if method not in METHODS:
         raise ParameterError("method", f"must be one of {', '.join(METHODS)} (got {method!r})")
     if method == "sobol" and samples is not None and samples < MIN_SOBOL_SAMPLES:
-        raise ParameterError("samples", f"must be >= {MIN_SOBOL_SAMPLES} with method sobol (got "
-                             f"{samples}): fewer base samples give no meaningful Sobol' "
-                             "indices or confidence half-widths")  # fmt: skip
+        raise ParameterError(
+            "samples",
+            f"must be >= {MIN_SOBOL_SAMPLES} with method sobol (got "
+            f"{samples}): fewer base samples give no meaningful Sobol' "
+            "indices or confidence half-widths",
+        )
 
 
 def points_drawn(count: int, d: int, method: str) -> int:
@@ -164,13 +189,18 @@ def draw(dims: Sequence[Dimension], count: int, method: str, seed: int) -> list[
         u = rng.random((count, len(dims)))
         for j, d in enumerate(dims):
             if d.is_whole_uniform and _INT64.min <= d.low and d.high <= _INT64.max:
-                whole[j] = rng.integers(int(d.low), int(d.high), size=count, dtype=np.int64,
-                                        endpoint=True).tolist()  # fmt: skip
+                whole[j] = rng.integers(
+                    int(d.low), int(d.high), size=count, dtype=np.int64, endpoint=True
+                ).tolist()
     else:
         u = quantiles(count, len(dims), method, seed, names)
-    return [[whole[j][i] if j in whole else d.value(float(q))
-             for j, (d, q) in enumerate(zip(dims, row, strict=True))]
-            for i, row in enumerate(u)]  # fmt: skip
+    return [
+        [
+            whole[j][i] if j in whole else d.value(float(q))
+            for j, (d, q) in enumerate(zip(dims, row, strict=True))
+        ]
+        for i, row in enumerate(u)
+    ]
 
 
 def quantiles(count: int, d: int, method: str, seed: int, names: Sequence[str]) -> np.ndarray:
@@ -207,32 +237,37 @@ def sobol_indices(names: Sequence[str], y: np.ndarray, seed: int) -> dict[str, n
 
     y = np.asarray(y, dtype=float)
     if y.shape != (points_drawn(len(y) // (len(names) + 2), len(names), "sobol"),):
-        raise ParameterError("values", f"need N ({len(names)} + 2) of them, one per point "
-                             f"of the design (got {y.shape})")  # fmt: skip
+        raise ParameterError(
+            "values",
+            f"need N ({len(names)} + 2) of them, one per point of the design (got {y.shape})",
+        )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        found = sobol.analyze(sobol_problem(names), y, calc_second_order=False,
-                              seed=seed or 2**32)  # fmt: skip
+        found = sobol.analyze(sobol_problem(names), y, calc_second_order=False, seed=seed or 2**32)
     return {c: np.asarray(found[c], dtype=float) for c in SOBOL_COLUMNS}
 
 
-def sensitivity_table(names: Sequence[str], metrics: dict[str, list[float | None]],
-                      base_samples: int, seed: int) -> dict[str, list[Any]]:  # fmt: skip
+def sensitivity_table(
+    names: Sequence[str], metrics: dict[str, list[float | None]], base_samples: int, seed: int
+) -> dict[str, list[Any]]:
     """Sobol' indices of each metric (``metrics``: its value at each point, None where the
     point failed or has none) for each sampled key, as columns ``metric, parameter, S1,
     S1_conf, ST, ST_conf, points, note``. A metric with a missing value, or with the same
     value everywhere, or a design of fewer than ``MIN_SOBOL_SAMPLES`` base samples, gets NaN
     indices and a note saying why."""
-    table: dict[str, list[Any]] = {c: [] for c in ("metric", "parameter", *SOBOL_COLUMNS,
-                                                   "points", "note")}  # fmt: skip
+    table: dict[str, list[Any]] = {
+        c: [] for c in ("metric", "parameter", *SOBOL_COLUMNS, "points", "note")
+    }
     for metric, values in metrics.items():
         missing = sum(v is None for v in values)
         y = np.array([np.nan if v is None else v for v in values], dtype=float)
         indices: dict[str, np.ndarray] = {}
         note = ""
         if base_samples < MIN_SOBOL_SAMPLES:
-            note = (f"{base_samples} base samples: too few for meaningful indices (at least "
-                    f"{MIN_SOBOL_SAMPLES}): not computed")  # fmt: skip
+            note = (
+                f"{base_samples} base samples: too few for meaningful indices (at least "
+                f"{MIN_SOBOL_SAMPLES}): not computed"
+            )
         elif missing:
             note = f"{missing} points failed or have no value: not computed"
         elif np.ptp(y) == 0:

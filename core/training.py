@@ -44,11 +44,13 @@ class NetworkSettings:
 
     def __post_init__(self) -> None:
         if not self.hidden or any(int(h) < 1 or int(h) > 4096 for h in self.hidden):
-            raise ParameterError("hidden", f"must list layer widths in [1, 4096] "
-                                           f"(got {list(self.hidden)})")  # fmt: skip
+            raise ParameterError(
+                "hidden", f"must list layer widths in [1, 4096] (got {list(self.hidden)})"
+            )
         if self.activation not in ACTIVATIONS:
-            raise ParameterError("activation", f"must be one of {', '.join(ACTIVATIONS)} "
-                                               f"(got {self.activation!r})")  # fmt: skip
+            raise ParameterError(
+                "activation", f"must be one of {', '.join(ACTIVATIONS)} (got {self.activation!r})"
+            )
 
 
 @dataclass(frozen=True)
@@ -82,8 +84,9 @@ class Split:
     test: np.ndarray
 
 
-def split_by_trajectory(trajectory: np.ndarray, test_fraction: float,
-                        validation_fraction: float, seed: int) -> Split:  # fmt: skip
+def split_by_trajectory(
+    trajectory: np.ndarray, test_fraction: float, validation_fraction: float, seed: int
+) -> Split:
     """Shuffle the trajectory ids (seeded) and cut them: test first, then validation."""
     ids = np.unique(trajectory)
     rng = np.random.default_rng(seed)
@@ -96,12 +99,17 @@ def split_by_trajectory(trajectory: np.ndarray, test_fraction: float,
     if len(rest) - n_val < 1:
         raise ParameterError("test_fraction", f"leaves no training trajectory of {len(ids)}")
     test, val, train = ids[:n_test], rest[:n_val], rest[n_val:]
-    part = {int(t): name for name, group in (("test", test), ("validation", val),
-                                             ("train", train)) for t in group}  # fmt: skip
+    part = {
+        int(t): name
+        for name, group in (("test", test), ("validation", val), ("train", train))
+        for t in group
+    }
     where = np.array([part[int(t)] for t in trajectory])
-    return Split(train=np.flatnonzero(where == "train"),
-                 validation=np.flatnonzero(where == "validation"),
-                 test=np.flatnonzero(where == "test"))  # fmt: skip
+    return Split(
+        train=np.flatnonzero(where == "train"),
+        validation=np.flatnonzero(where == "validation"),
+        test=np.flatnonzero(where == "test"),
+    )
 
 
 def r2_scores(y: np.ndarray, pred: np.ndarray) -> np.ndarray:
@@ -122,10 +130,15 @@ class TrainResult:
     features: tuple[str, ...]
 
 
-def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[str, ...],
-          net: NetworkSettings, settings: TrainSettings,
-          progress: Callable[[int, int, float, float], None] | None = None
-          ) -> TrainResult:  # fmt: skip
+def train(
+    x: np.ndarray,
+    y: np.ndarray,
+    trajectory: np.ndarray,
+    features: tuple[str, ...],
+    net: NetworkSettings,
+    settings: TrainSettings,
+    progress: Callable[[int, int, float, float], None] | None = None,
+) -> TrainResult:
     """Fit the network; deterministic for a given seed on CPU."""
     import torch  # noqa: PLC0415 (torch: heavy)
 
@@ -135,8 +148,9 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny matrices: threads only add nondeterminism and overhead
     try:
-        split = split_by_trajectory(trajectory, settings.test_fraction,
-                                    settings.validation_fraction, settings.seed)  # fmt: skip
+        split = split_by_trajectory(
+            trajectory, settings.test_fraction, settings.validation_fraction, settings.seed
+        )
         xt, yt = x[split.train], y[split.train]
         x_mean, x_std = xt.mean(axis=0), xt.std(axis=0)
         x_std = np.where(x_std > 1e-12, x_std, 1.0)  # a constant feature: leave it at zero
@@ -147,14 +161,18 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
         y_scale = np.where(y_std > 0, y_std, 1.0)
 
         def tensors(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-            return (torch.tensor((x[idx] - x_mean) / x_std, dtype=torch.float32),
-                    torch.tensor((y[idx] - y_mean) / y_scale, dtype=torch.float32))  # fmt: skip
+            return (
+                torch.tensor((x[idx] - x_mean) / x_std, dtype=torch.float32),
+                torch.tensor((y[idx] - y_mean) / y_scale, dtype=torch.float32),
+            )
 
-        (xtr, ytr), (xva, yva), (xte, yte) = (tensors(i) for i in (split.train, split.validation,
-                                                                   split.test))  # fmt: skip
+        (xtr, ytr), (xva, yva), (xte, yte) = (
+            tensors(i) for i in (split.train, split.validation, split.test)
+        )
         model = build_model(len(features), net)
-        opt = torch.optim.Adam(model.parameters(), lr=settings.lr,
-                               weight_decay=settings.weight_decay)  # fmt: skip
+        opt = torch.optim.Adam(
+            model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay
+        )
         loss_fn = torch.nn.MSELoss()
         gen = torch.Generator().manual_seed(settings.seed)
         history: dict[str, list[float]] = {"epoch": [], "train_loss": [], "validation_loss": []}
@@ -200,14 +218,22 @@ def train(x: np.ndarray, y: np.ndarray, trajectory: np.ndarray, features: tuple[
         metrics[f"mse_{name}"] = float(np.mean((pred[:, i] - y_test[:, i]) ** 2))
     metrics["train_loss"] = history["train_loss"][-1]
     metrics["validation_loss"] = history["validation_loss"][-1]
-    metrics["best_validation_loss"] = float(np.nanmin(history["validation_loss"])) if len(
-        xva) else math.nan  # fmt: skip
+    metrics["best_validation_loss"] = (
+        float(np.nanmin(history["validation_loss"])) if len(xva) else math.nan
+    )
     metrics["n_train"] = int(len(split.train))
     metrics["n_validation"] = int(len(split.validation))
     metrics["n_test"] = int(len(split.test))
     metrics["n_parameters"] = int(network.weights.size)
-    return TrainResult(network=network, history=history, metrics=metrics, test_targets=y_test,
-                       test_predictions=pred, state_dict=state, features=features)  # fmt: skip
+    return TrainResult(
+        network=network,
+        history=history,
+        metrics=metrics,
+        test_targets=y_test,
+        test_predictions=pred,
+        state_dict=state,
+        features=features,
+    )
 
 
 def build_model(n_inputs: int, net: NetworkSettings) -> torch.nn.Sequential:
@@ -223,13 +249,21 @@ def build_model(n_inputs: int, net: NetworkSettings) -> torch.nn.Sequential:
     return torch.nn.Sequential(*layers)
 
 
-def network_from_state(state: dict[str, Any], features: tuple[str, ...], activation: str,
-                       x_mean: np.ndarray, x_std: np.ndarray, y_mean: np.ndarray,
-                       y_std: np.ndarray) -> Network:  # fmt: skip
+def network_from_state(
+    state: dict[str, Any],
+    features: tuple[str, ...],
+    activation: str,
+    x_mean: np.ndarray,
+    x_std: np.ndarray,
+    y_mean: np.ndarray,
+    y_std: np.ndarray,
+) -> Network:
     """Network (numpy) from a Sequential's state dict (``<index>.weight``/``.bias``)."""
     idx = sorted({int(k.split(".")[0]) for k in state})
-    layers = [(np.asarray(state[f"{i}.weight"], float), np.asarray(state[f"{i}.bias"], float))
-              for i in idx]  # fmt: skip
+    layers = [
+        (np.asarray(state[f"{i}.weight"], float), np.asarray(state[f"{i}.bias"], float))
+        for i in idx
+    ]
     return Network(features, layers, activation == "relu", x_mean, x_std, y_mean, y_std)
 
 
@@ -240,8 +274,9 @@ class ArtifactError(ValueError):
     """A residual artifact that is missing, unreadable or does not fit the run."""
 
 
-def save_artifact(path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings,
-                  meta: dict[str, Any]) -> None:  # fmt: skip
+def save_artifact(
+    path: str | os.PathLike[str], result: TrainResult, net: NetworkSettings, meta: dict[str, Any]
+) -> None:
     """``residual.pt``: weights, feature names, normalization, config and versions."""
     import torch  # noqa: PLC0415 (torch: heavy)
 
@@ -291,8 +326,12 @@ def weights_path(path: str | os.PathLike[str]) -> Path:
     return Path(path).with_suffix(WEIGHTS_SUFFIX)
 
 
-def save_weights(path: str | os.PathLike[str], network: Network, meta: dict[str, Any],
-                 pt_digest: str | None = None) -> None:  # fmt: skip
+def save_weights(
+    path: str | os.PathLike[str],
+    network: Network,
+    meta: dict[str, Any],
+    pt_digest: str | None = None,
+) -> None:
     """The network as ``.npz`` (no PyTorch needed to read it): each layer's weight and bias,
     the z-score statistics, and ``meta`` (JSON: features, activation, robot, dt, ...);
     ``pt_digest`` is the sha256 of the ``.pt`` written with it (a later, different ``.pt``
@@ -306,13 +345,23 @@ def save_weights(path: str | os.PathLike[str], network: Network, meta: dict[str,
         at += n_in * n_out
         arrays[f"layer{i}_bias"] = network.weights[at : at + n_out].copy()
         at += n_out
-    info = {**{k: v for k, v in meta.items() if k not in WEIGHTS_KEYS},
-            "format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION,
-            "features": list(network.features), "targets": list(TARGETS),
-            "activation": "relu" if network.relu else "tanh", "layers": len(sizes) - 1,
-            "pt_sha256": pt_digest}  # fmt: skip
-    arrays.update(x_mean=network.x_mean, x_std=network.x_std, y_mean=network.y_mean,
-                  y_std=network.y_std, meta=np.array(json.dumps(info, default=str)))  # fmt: skip
+    info = {
+        **{k: v for k, v in meta.items() if k not in WEIGHTS_KEYS},
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "features": list(network.features),
+        "targets": list(TARGETS),
+        "activation": "relu" if network.relu else "tanh",
+        "layers": len(sizes) - 1,
+        "pt_sha256": pt_digest,
+    }
+    arrays.update(
+        x_mean=network.x_mean,
+        x_std=network.x_std,
+        y_mean=network.y_mean,
+        y_std=network.y_std,
+        meta=np.array(json.dumps(info, default=str)),
+    )
     path = Path(path)
     tmp = _part(path)
     with open(tmp, "wb") as f:
@@ -325,14 +374,17 @@ def _check_header(path: Path, payload: Any) -> None:
     if not isinstance(payload, dict) or payload.get("format") != ARTIFACT_FORMAT:
         raise ArtifactError(f"{path}: not an ackermann residual artifact")
     if payload.get("version") != ARTIFACT_VERSION:
-        raise ArtifactError(f"{path}: artifact version {payload.get('version')!r}; this "
-                            f"ackermann reads version {ARTIFACT_VERSION}")  # fmt: skip
+        raise ArtifactError(
+            f"{path}: artifact version {payload.get('version')!r}; this "
+            f"ackermann reads version {ARTIFACT_VERSION}"
+        )
 
 
 def _check_activation(payload: dict[str, Any]) -> None:
     if payload.get("activation") not in ACTIVATIONS:
-        raise ValueError(f"activation {payload.get('activation')!r} is not one of "
-                         f"{', '.join(ACTIVATIONS)}")  # fmt: skip
+        raise ValueError(
+            f"activation {payload.get('activation')!r} is not one of {', '.join(ACTIVATIONS)}"
+        )
 
 
 def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]]:
@@ -354,11 +406,13 @@ def load_weights(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]]
     try:
         _check_activation(info)
         n_layers = int(info["layers"])
-        layers = [(arrays[f"layer{i}_weight"], arrays[f"layer{i}_bias"])
-                  for i in range(n_layers)]  # fmt: skip
-        network = Network(feature_names(list(info["features"])), layers,
-                          info["activation"] == "relu",
-                          *(arrays[k] for k in ("x_mean", "x_std", "y_mean", "y_std")))  # fmt: skip
+        layers = [(arrays[f"layer{i}_weight"], arrays[f"layer{i}_bias"]) for i in range(n_layers)]
+        network = Network(
+            feature_names(list(info["features"])),
+            layers,
+            info["activation"] == "relu",
+            *(arrays[k] for k in ("x_mean", "x_std", "y_mean", "y_std")),
+        )
     except Exception as exc:  # noqa: BLE001 (any malformed content: one line)
         raise ArtifactError(f"{path}: incomplete or inconsistent artifact ({exc})") from exc
     return network, info
@@ -385,12 +439,17 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]
     try:
         import torch  # noqa: PLC0415 (torch: heavy)
     except ImportError:
-        why = (f"{twin.name} beside it was written with another {path.name}" if twin.is_file()
-               else f"no {twin.name} lies beside it")  # fmt: skip
-        raise ArtifactError(f"{path}: reading a .pt needs PyTorch and {why}; install the train "
-                            "extra (pip install 'ackermann-runner[train]'; in a clone "
-                            ".venv/bin/pip install -e '.[train]') or point "
-                            "residual.path at the network's .npz") from None  # fmt: skip
+        why = (
+            f"{twin.name} beside it was written with another {path.name}"
+            if twin.is_file()
+            else f"no {twin.name} lies beside it"
+        )
+        raise ArtifactError(
+            f"{path}: reading a .pt needs PyTorch and {why}; install the train "
+            "extra (pip install 'ackermann-runner[train]'; in a clone "
+            ".venv/bin/pip install -e '.[train]') or point "
+            "residual.path at the network's .npz"
+        ) from None
 
     try:
         with warnings.catch_warnings():  # a foreign pickle may warn before it is refused
@@ -406,8 +465,7 @@ def load_artifact(path: str | os.PathLike[str]) -> tuple[Network, dict[str, Any]
         _check_activation(payload)
         features = feature_names(list(payload["features"]))
         stats = [payload[k].numpy() for k in ("x_mean", "x_std", "y_mean", "y_std")]
-        network = network_from_state(payload["state_dict"], features, payload["activation"],
-                                     *stats)  # fmt: skip
+        network = network_from_state(payload["state_dict"], features, payload["activation"], *stats)
     except Exception as exc:  # noqa: BLE001 (any malformed content: one line)
         raise ArtifactError(f"{path}: incomplete or inconsistent artifact ({exc})") from exc
     return network, payload
@@ -443,8 +501,14 @@ def export_onnx(path: str | os.PathLike[str], result: TrainResult, net: NetworkS
     tmp = _part(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(Scaled().eval(), (torch.zeros(1, len(result.features)),), str(tmp),
-                          input_names=["features"], output_names=["residual"],
-                          dynamic_axes={"features": {0: "batch"}, "residual": {0: "batch"}},
-                          opset_version=17, dynamo=False)  # fmt: skip
+        torch.onnx.export(
+            Scaled().eval(),
+            (torch.zeros(1, len(result.features)),),
+            str(tmp),
+            input_names=["features"],
+            output_names=["residual"],
+            dynamic_axes={"features": {0: "batch"}, "residual": {0: "batch"}},
+            opset_version=17,
+            dynamo=False,
+        )
     tmp.replace(path)

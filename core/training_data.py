@@ -46,8 +46,14 @@ from .plant import Plant, PlantKind
 from .residual import FEATURE_IDS, FEATURES, TARGETS, dataset_arrays
 from .scenarios import uniform_in_disc
 
-__all__ = ["DataSettings", "Dataset", "draw_asymmetry", "generate", "pad_references",
-           "plan_random_course"]  # fmt: skip
+__all__ = [
+    "DataSettings",
+    "Dataset",
+    "draw_asymmetry",
+    "generate",
+    "pad_references",
+    "plan_random_course",
+]
 # the asymmetry keys a population may draw (the numeric ones)
 DRAWABLE = tuple(f.name for f in fields(AsymmetryParams))  # every one is a number
 
@@ -86,27 +92,40 @@ class DataSettings:
         check_range(self, "initial_heading_offset", 0.0, 1.0)
         check_range(self, "seed", 0, MAX_SEED)
         if isinstance(self.target_horizon, bool) or not isinstance(self.target_horizon, int):
-            raise ParameterError("target_horizon", f"must be a whole number of periods (got "
-                                                   f"{self.target_horizon!r})")  # fmt: skip
+            raise ParameterError(
+                "target_horizon", f"must be a whole number of periods (got {self.target_horizon!r})"
+            )
         check_range(self, "target_horizon", 1, 10_000)
         if not self.frictions:
             raise ParameterError("frictions", "must list at least one friction value")
         for mu in self.frictions:
             GroundParams(friction=float(mu))
         if self.asymmetry_ranges is not None and not isinstance(self.asymmetry_ranges, dict):
-            raise ParameterError("asymmetry_ranges", "must be a mapping {asymmetry key: [low, "
-                                 f"high]}} or null (got {self.asymmetry_ranges!r})")  # fmt: skip
+            raise ParameterError(
+                "asymmetry_ranges",
+                "must be a mapping {asymmetry key: [low, "
+                f"high]}} or null (got {self.asymmetry_ranges!r})",
+            )
         for key, bounds in (self.asymmetry_ranges or {}).items():
             where = f"asymmetry_ranges.{key}"
             if key not in DRAWABLE:
-                raise ParameterError(where, f"is not an asymmetry key that can be drawn; "
-                                            f"choose from {', '.join(DRAWABLE)}")  # fmt: skip
-            ok = (isinstance(bounds, list | tuple) and len(bounds) == 2
-                  and all(isinstance(v, int | float) and not isinstance(v, bool)
-                          and math.isfinite(v) for v in bounds))  # fmt: skip
+                raise ParameterError(
+                    where,
+                    f"is not an asymmetry key that can be drawn; choose from {', '.join(DRAWABLE)}",
+                )
+            ok = (
+                isinstance(bounds, list | tuple)
+                and len(bounds) == 2
+                and all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in bounds
+                )
+            )
             if not ok or bounds[0] > bounds[1]:
-                raise ParameterError(where, f"must be [low, high], two finite numbers with low "
-                                            f"<= high (got {bounds!r})")  # fmt: skip
+                raise ParameterError(
+                    where,
+                    f"must be [low, high], two finite numbers with low <= high (got {bounds!r})",
+                )
             for v in bounds:
                 try:
                     AsymmetryParams(**{key: float(v)})
@@ -137,11 +156,16 @@ class Dataset:
         # (created by numpy with the umask's permissions, unlike mkstemp's 0600)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.part.npz")
         try:
-            np.savez_compressed(tmp, features=self.features, targets=self.targets,
-                                trajectory=self.trajectory, time=self.time,
-                                feature_names=np.array(self.feature_names),
-                                target_names=np.array(self.target_names),
-                                info=np.array(self.info))  # fmt: skip
+            np.savez_compressed(
+                tmp,
+                features=self.features,
+                targets=self.targets,
+                trajectory=self.trajectory,
+                time=self.time,
+                feature_names=np.array(self.feature_names),
+                target_names=np.array(self.target_names),
+                info=np.array(self.info),
+            )
             tmp.replace(path)
         except BaseException:
             tmp.unlink(missing_ok=True)
@@ -150,10 +174,15 @@ class Dataset:
     @classmethod
     def load(cls, path: str | Path) -> Dataset:
         with np.load(path, allow_pickle=False) as z:
-            return cls(features=z["features"], targets=z["targets"], trajectory=z["trajectory"],
-                       time=z["time"], feature_names=tuple(str(s) for s in z["feature_names"]),
-                       target_names=tuple(str(s) for s in z["target_names"]),
-                       info=str(z["info"]) if "info" in z else "")  # fmt: skip
+            return cls(
+                features=z["features"],
+                targets=z["targets"],
+                trajectory=z["trajectory"],
+                time=z["time"],
+                feature_names=tuple(str(s) for s in z["feature_names"]),
+                target_names=tuple(str(s) for s in z["target_names"]),
+                info=str(z["info"]) if "info" in z else "",
+            )
 
 
 def random_course(rng: np.random.Generator, s: DataSettings) -> tuple[dict[str, Any], float]:
@@ -168,19 +197,37 @@ def random_course(rng: np.random.Generator, s: DataSettings) -> tuple[dict[str, 
         side = rng.uniform(-0.8, 0.8)
         cx, cy = along * ux - side * uy, along * uy + side * ux
         if rng.random() < 0.5:
-            obstacles.append({"name": f"C{j}", "type": "circle", "center": [cx, cy],
-                              "radius": float(rng.uniform(0.25, 0.6))})  # fmt: skip
+            obstacles.append(
+                {
+                    "name": f"C{j}",
+                    "type": "circle",
+                    "center": [cx, cy],
+                    "radius": float(rng.uniform(0.25, 0.6)),
+                }
+            )
         else:
-            obstacles.append({"name": f"R{j}", "type": "rectangle", "center": [cx, cy],
-                              "size": [float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.4, 1.2))],
-                              "angle_deg": float(rng.uniform(0, 180))})  # fmt: skip
+            obstacles.append(
+                {
+                    "name": f"R{j}",
+                    "type": "rectangle",
+                    "center": [cx, cy],
+                    "size": [float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.4, 1.2))],
+                    "angle_deg": float(rng.uniform(0, 180)),
+                }
+            )
     return {"start": [0.0, 0.0], "goal": goal, "obstacles": obstacles}, float(
         rng.uniform(s.min_speed, s.max_speed)
     )
 
 
-def plan_random_course(rng: np.random.Generator, settings: DataSettings, planner: PlannerParams,
-                       robot: RobotParams, dt: float, name: str) -> Reference | None:  # fmt: skip
+def plan_random_course(
+    rng: np.random.Generator,
+    settings: DataSettings,
+    planner: PlannerParams,
+    robot: RobotParams,
+    dt: float,
+    name: str,
+) -> Reference | None:
     """The planned reference of one random course, or None when its map cannot be planned
     (the draw is spent either way)."""
     spec, speed = random_course(rng, settings)
@@ -203,8 +250,9 @@ def forward_mean(targets: np.ndarray, horizon: int) -> np.ndarray:
     return (total[end] - total[:-1]) / count
 
 
-def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
-                   ranges: dict[str, list[float]], dt: float) -> AsymmetryParams:  # fmt: skip
+def draw_asymmetry(
+    rng: np.random.Generator, base: AsymmetryParams, ranges: dict[str, list[float]], dt: float
+) -> AsymmetryParams:
     """``base`` with each key of ``ranges`` drawn uniformly from its [low, high] (in sorted
     key order; ``steer_dead_time`` too, at any value: the plant splits the period where a
     delayed command arrives). ``dt`` is kept for callers' sake; no key depends on it."""
@@ -215,18 +263,29 @@ def draw_asymmetry(rng: np.random.Generator, base: AsymmetryParams,
     return replace(base, **drawn)
 
 
-def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryParams, *,
-             plant_kind: PlantKind, dt: float, surface: SurfaceParams | None,
-             planner: PlannerParams, gains: ControllerGains,
-             progress: Callable[[int, int], None] | None = None,
-             sensors: SensorNoise | None = None) -> Dataset:  # fmt: skip
+def generate(
+    settings: DataSettings,
+    robot: RobotParams,
+    asymmetry: AsymmetryParams,
+    *,
+    plant_kind: PlantKind,
+    dt: float,
+    surface: SurfaceParams | None,
+    planner: PlannerParams,
+    gains: ControllerGains,
+    progress: Callable[[int, int], None] | None = None,
+    sensors: SensorNoise | None = None,
+) -> Dataset:
     """Simulate ``settings.trajectories`` random courses and record the dataset (the robots of
     the courses are drawn from ``settings.asymmetry_ranges`` when it gives any; what the
     controller measures has the noise of ``sensors``)."""
     if gains.model != "nominal":
-        raise ParameterError("model", f"the residual's targets are the nominal model's: "
-                                      f"training needs model nominal "
-                                      f"(got {gains.model})")  # fmt: skip
+        raise ParameterError(
+            "model",
+            f"the residual's targets are the nominal model's: "
+            f"training needs model nominal "
+            f"(got {gains.model})",
+        )
     rng = np.random.default_rng(settings.seed)
     robots = np.random.default_rng([settings.seed, 1])  # apart: the courses stay the same
     sensors = sensors or SensorNoise()
@@ -246,16 +305,26 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         refs.append(reference_samples(ref, n))
         lengths.append(n)
         mu = float(settings.frictions[int(rng.integers(len(settings.frictions)))])
-        mine = (draw_asymmetry(robots, asymmetry, settings.asymmetry_ranges, dt)
-                if settings.asymmetry_ranges else asymmetry)  # fmt: skip
-        plants.append(Plant.create(robot, mine, GroundParams(friction=mu), kind=plant_kind,
-                                   dt=dt, surface=surface,
-                                   seed=int(rng.integers(2**31))))  # fmt: skip
+        mine = (
+            draw_asymmetry(robots, asymmetry, settings.asymmetry_ranges, dt)
+            if settings.asymmetry_ranges
+            else asymmetry
+        )
+        plants.append(
+            Plant.create(
+                robot,
+                mine,
+                GroundParams(friction=mu),
+                kind=plant_kind,
+                dt=dt,
+                surface=surface,
+                seed=int(rng.integers(2**31)),
+            )
+        )
         v = ref.values[0]
         heading = math.atan2(v[3], v[2]) + rng.uniform(-1, 1) * settings.initial_heading_offset
         dx, dy = uniform_in_disc(rng, settings.initial_offset)
-        initials.append((v[0] + dx, v[1] + dy, heading,
-                         math.hypot(v[2], v[3])))  # fmt: skip
+        initials.append((v[0] + dx, v[1] + dy, heading, math.hypot(v[2], v[3])))
         if progress is not None:
             progress(len(refs), settings.trajectories)
     ref_arr = pad_references(refs)
@@ -273,19 +342,40 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
     for key in sorted(groups):
         group = groups[key]
         plant = plants[group[0]].stack([plants[b] for b in group[1:]])
-        initial = np.vstack([plants[b].initial_state(1, x=initials[b][0], y=initials[b][1],
-                                                     psi=initials[b][2], v_x=initials[b][3])
-                             for b in group])  # fmt: skip
+        initial = np.vstack(
+            [
+                plants[b].initial_state(
+                    1, x=initials[b][0], y=initials[b][1], psi=initials[b][2], v_x=initials[b][3]
+                )
+                for b in group
+            ]
+        )
         group_refs = np.ascontiguousarray(ref_arr[group])
-        run = run_closed_loop(plant, law, initial, group_refs, record=(), sensors=sensors,
-                              seed=settings.seed, robots=group)  # fmt: skip
+        run = run_closed_loop(
+            plant,
+            law,
+            initial,
+            group_refs,
+            record=(),
+            sensors=sensors,
+            seed=settings.seed,
+            robots=group,
+        )
         seen = run.states
         if sensors.active:
             rows = sensors.rows(settings.seed, group, gyro=plant_kind == "dynamic")
             seen = measured_states(run.states, rows)
-        f, t = dataset_arrays(seen, group_refs, run.commands, run.commands, law.nominal,
-                              law.packed_gains, all_ids, plant_kind == "dynamic",
-                              law.nominal_substeps)  # fmt: skip
+        f, t = dataset_arrays(
+            seen,
+            group_refs,
+            run.commands,
+            run.commands,
+            law.nominal,
+            law.packed_gains,
+            all_ids,
+            plant_kind == "dynamic",
+            law.nominal_substeps,
+        )
         feats[:, group], targets[:, group] = f, forward_mean(t, settings.target_horizon)
     stride = max(1, int(sum(lengths) // settings.samples))
     xs, ys, ts, ks = [], [], [], []
@@ -296,6 +386,11 @@ def generate(settings: DataSettings, robot: RobotParams, asymmetry: AsymmetryPar
         ys.append(targets[idx, b])
         ts.append(np.full(len(idx), b))
         ks.append(idx * dt)
-    return Dataset(features=np.concatenate(xs), targets=np.concatenate(ys),
-                   trajectory=np.concatenate(ts), time=np.concatenate(ks),
-                   feature_names=FEATURES, target_names=TARGETS)  # fmt: skip
+    return Dataset(
+        features=np.concatenate(xs),
+        targets=np.concatenate(ys),
+        trajectory=np.concatenate(ts),
+        time=np.concatenate(ks),
+        feature_names=FEATURES,
+        target_names=TARGETS,
+    )

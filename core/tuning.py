@@ -26,8 +26,9 @@ def check_statistic(statistic: str) -> None:
         return
     found = _QUANTILE.fullmatch(statistic)
     if found is None or not 0.0 <= float(found.group(1)) <= 100.0:
-        raise ParameterError("statistic", f"must be one of {', '.join(STATISTICS)} (got "
-                             f"{statistic!r})")  # fmt: skip
+        raise ParameterError(
+            "statistic", f"must be one of {', '.join(STATISTICS)} (got {statistic!r})"
+        )
 
 
 def penalized(values: np.ndarray, failed: np.ndarray, penalty: float) -> np.ndarray:

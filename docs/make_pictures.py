@@ -44,8 +44,9 @@ def ackermann(*args: str, env: dict[str, str]) -> None:
 def shrink_png(src: Path, name: str) -> Path:
     image = Image.open(src).convert("RGB")
     if image.width > MAX_WIDTH:
-        image = image.resize((MAX_WIDTH, round(image.height * MAX_WIDTH / image.width)),
-                             Image.Resampling.LANCZOS)  # fmt: skip
+        image = image.resize(
+            (MAX_WIDTH, round(image.height * MAX_WIDTH / image.width)), Image.Resampling.LANCZOS
+        )
     dest = OUT / name
     image.quantize(colors=128, dither=Image.Dither.NONE).save(dest, optimize=True)
     return dest
@@ -61,8 +62,13 @@ def shrink_gif(src: Path, name: str) -> Path:
     for colors in (64, 32, 16):
         palette = frames[len(frames) // 2].quantize(colors=colors, dither=Image.Dither.NONE)
         images = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
-        images[0].save(dest, save_all=True, append_images=images[1:],
-                       duration=Image.open(src).info.get("duration", 250), loop=0)  # fmt: skip
+        images[0].save(
+            dest,
+            save_all=True,
+            append_images=images[1:],
+            duration=Image.open(src).info.get("duration", 250),
+            loop=0,
+        )
         if dest.stat().st_size <= LIMIT:
             break
     return dest
@@ -73,8 +79,13 @@ PICTURES = ("fig10.png", "fig11.png", "fig12.png", "fig8.png", "population.png",
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="Regenerate the README's pictures.")
-    parser.add_argument("names", nargs="*", choices=[[], *PICTURES], metavar="NAME",
-                        help=f"only these ({', '.join(PICTURES)}; default all)")  # fmt: skip
+    parser.add_argument(
+        "names",
+        nargs="*",
+        choices=[[], *PICTURES],
+        metavar="NAME",
+        help=f"only these ({', '.join(PICTURES)}; default all)",
+    )
     wanted = set(parser.parse_args().names or PICTURES)
     OUT.mkdir(exist_ok=True)
     made = []
@@ -85,35 +96,67 @@ def main() -> None:
             ackermann("simulate", f"hydra.run.dir={t / 'fig10'}", env=env)
             made.append(shrink_png(t / "fig10" / "closed_loop.png", "fig10.png"))
         if wanted & {"fig11.png", "run.gif"}:  # the animation is of this run
-            ackermann("simulate", "obstacles=dense", "plant=dynamic", "asymmetry=asymmetric",
-                      f"hydra.run.dir={t / 'fig11'}", env=env)  # fmt: skip
+            ackermann(
+                "simulate",
+                "obstacles=dense",
+                "plant=dynamic",
+                "asymmetry=asymmetric",
+                f"hydra.run.dir={t / 'fig11'}",
+                env=env,
+            )
             if "fig11.png" in wanted:
                 made.append(shrink_png(t / "fig11" / "closed_loop.png", "fig11.png"))
         if "fig12.png" in wanted:
-            ackermann("sweep", "friction=0.2,0.4,0.6,0.8,0.9", "plant=dynamic",
-                      "surface=table5", "hydra/launcher=joblib",
-                      f"hydra.sweep.dir={t / 'fig12'}", env=env)  # fmt: skip
+            ackermann(
+                "sweep",
+                "friction=0.2,0.4,0.6,0.8,0.9",
+                "plant=dynamic",
+                "surface=table5",
+                "hydra/launcher=joblib",
+                f"hydra.sweep.dir={t / 'fig12'}",
+                env=env,
+            )
             made.append(shrink_png(t / "fig12" / "fig12_lateral_acceleration.png", "fig12.png"))
         if "fig8.png" in wanted:
-            ackermann("train-residual", f"output={t / 'net.pt'}", f"hydra.run.dir={t / 'fig8'}",
-                      env=env)  # fmt: skip
+            ackermann(
+                "train-residual", f"output={t / 'net.pt'}", f"hydra.run.dir={t / 'fig8'}", env=env
+            )
             made.append(shrink_png(t / "fig8" / "fig8.png", "fig8.png"))
         if "population.png" in wanted:
-            ackermann("sweep", "--batch", "--samples", "256", "obstacles=dense", "plant=dynamic",
-                      "surface=table5", "friction=interval(0.2,0.9)",
-                      "asymmetry.steer_misalignment_deg=interval(-2,2)",
-                      "asymmetry.rear_stiffness_right=interval(0.6,1)",
-                      f"hydra.sweep.dir={t / 'population'}", env=env)  # fmt: skip
-            made.append(shrink_png(t / "population" / "population_scatter.png",
-                                   "population.png"))  # fmt: skip
+            ackermann(
+                "sweep",
+                "--batch",
+                "--samples",
+                "256",
+                "obstacles=dense",
+                "plant=dynamic",
+                "surface=table5",
+                "friction=interval(0.2,0.9)",
+                "asymmetry.steer_misalignment_deg=interval(-2,2)",
+                "asymmetry.rear_stiffness_right=interval(0.6,1)",
+                f"hydra.sweep.dir={t / 'population'}",
+                env=env,
+            )
+            made.append(shrink_png(t / "population" / "population_scatter.png", "population.png"))
         if "run.gif" in wanted:
-            ackermann("animate", str(t / "fig11"), "--speed", "10", "--fps", "3", "--output",
-                      str(t / "run.gif"), env=env)  # fmt: skip
+            ackermann(
+                "animate",
+                str(t / "fig11"),
+                "--speed",
+                "10",
+                "--fps",
+                "3",
+                "--output",
+                str(t / "run.gif"),
+                env=env,
+            )
             made.append(shrink_gif(t / "run.gif", "run.gif"))
     for path in made:
         size = path.stat().st_size
-        print(f"{path.relative_to(HERE.parent)}: {size / 1000:.0f} KB"
-              + ("  (over 300 KB)" if size > LIMIT else ""))  # fmt: skip
+        print(
+            f"{path.relative_to(HERE.parent)}: {size / 1000:.0f} KB"
+            + ("  (over 300 KB)" if size > LIMIT else "")
+        )
 
 
 if __name__ == "__main__":

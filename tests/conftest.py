@@ -35,8 +35,9 @@ def pytest_configure(config: pytest.Config) -> None:
     if hasattr(config, "workerinput") or not workers or workers == 1:
         return
     script = Path(__file__).with_name("warm_kernels.py")
-    procs = [subprocess.Popen([sys.executable, str(script), family])
-             for family in ("loop", "population")]  # fmt: skip
+    procs = [
+        subprocess.Popen([sys.executable, str(script), family]) for family in ("loop", "population")
+    ]
     for proc in procs:
         proc.wait()
 

@@ -29,8 +29,10 @@ def wall_clearance(bounds, poses: np.ndarray, rear: float, front: float, half: f
 def clearance(obstacle_map, robot, poses: np.ndarray) -> np.ndarray:
     circles, edges, starts = pack_obstacles(obstacle_map)
     rear, front, half = robot.rear_distance, robot.front_distance, 0.5 * robot.track
-    return np.minimum(footprint_clearance(poses, rear, front, half, circles, edges, starts),
-                      wall_clearance(obstacle_map.bounds, poses, rear, front, half))  # fmt: skip
+    return np.minimum(
+        footprint_clearance(poses, rear, front, half, circles, edges, starts),
+        wall_clearance(obstacle_map.bounds, poses, rear, front, half),
+    )
 
 
 def count_contacts(clearance: np.ndarray) -> int:

@@ -20,8 +20,11 @@ def run_dir(tmp_path):
     (run / ".hydra" / "config.yaml").write_text("robot: {}\nscenario: {kind: turn_test}\n")
     rows = ["t,direction,x,y,psi,delta"]
     for name, sign in (("left", 1), ("right", -1)):
-        rows += [f"{k * 0.1:.1f},{name},{k * 0.05:.2f},{sign * k * 0.001:.3f},"
-                 f"{sign * k * 0.01:.2f},{sign * 0.2}" for k in range(21)]  # fmt: skip
+        rows += [
+            f"{k * 0.1:.1f},{name},{k * 0.05:.2f},{sign * k * 0.001:.3f},"
+            f"{sign * k * 0.01:.2f},{sign * 0.2}"
+            for k in range(21)
+        ]
     (run / "timeseries.csv").write_text("\n".join(rows) + "\n")
     (run / "metrics.csv").write_text("radius_left,radius_right\n1.0,1.1\n")
     return run
@@ -63,13 +66,16 @@ def test_an_earlier_animation_is_replaced(run_dir, tmp_path):
         out = runner.invoke(app, ["animate", str(run_dir), "--fps", "5"])
         assert out.exit_code == 0, out.output
     assert Image.open(run_dir / "animation.gif").n_frames == 11
-    out = runner.invoke(app, ["animate", str(run_dir), "--fps", "5", "--output",
-                              str(run_dir / "animation.gif")])  # fmt: skip
+    out = runner.invoke(
+        app, ["animate", str(run_dir), "--fps", "5", "--output", str(run_dir / "animation.gif")]
+    )
     assert out.exit_code == 0, out.output
 
 
-@pytest.mark.parametrize("speed, fps, frames", [("1e-9", "10", "2e+10"), ("5e-324", "10", "inf"),
-                                                ("0.001", "50", "1e+05")])  # fmt: skip
+@pytest.mark.parametrize(
+    "speed, fps, frames",
+    [("1e-9", "10", "2e+10"), ("5e-324", "10", "inf"), ("0.001", "50", "1e+05")],
+)
 def test_too_many_frames_are_refused_before_any_is_made(run_dir, speed, fps, frames):
     """The count comes from the settings before anything of its size is allocated (1e-9 was a
     MemoryError); the line names --speed and --fps and the range of --speed that fits."""

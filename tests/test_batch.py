@@ -27,8 +27,19 @@ from ackermann.core.study import METHODS
 
 runner = CliRunner()
 SHORT = ["sim.duration=20"]  # a closed loop cut at 20 s: the way out, ~1 s a point alone
-IDS = {"scenario", "map", "robot", "plant", "asymmetry", "surface", "unevenness", "residual",
-       "compensation", "overrides", "config_hash"}  # fmt: skip
+IDS = {
+    "scenario",
+    "map",
+    "robot",
+    "plant",
+    "asymmetry",
+    "surface",
+    "unevenness",
+    "residual",
+    "compensation",
+    "overrides",
+    "config_hash",
+}
 
 
 def _rows(path: Path) -> list[dict]:
@@ -39,8 +50,15 @@ def _rows(path: Path) -> list[dict]:
 def _simulate(results: Path, overrides: list[str]) -> dict:
     """The metrics of ``ackermann simulate`` alone (its figures and timeseries not written)."""
     lean = ["output.figures=false", "output.timeseries=false"]
-    out = runner.invoke(app, ["simulate", *overrides, *lean, f"hydra.run.dir={results}/alone/"
-                              f"{abs(hash(tuple(overrides)))}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            *overrides,
+            *lean,
+            f"hydra.run.dir={results}/alone/{abs(hash(tuple(overrides)))}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     run_dir = Path(out.output.strip().splitlines()[-1].split(": ", 1)[1])
     return _rows(run_dir / "metrics.csv")[0]
@@ -58,12 +76,26 @@ def _same_metrics(row: dict, alone: dict) -> None:
             assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (key, a, b)
 
 
-@pytest.mark.parametrize("case", [
-    ["plant=dynamic", "surface=table5", "compensation=integral", "friction=0.3,0.9",
-     "asymmetry.steer_misalignment_deg=0,1.5"],
-    ["plant=kinematic", "compensation=observer", "asymmetry=asymmetric", "seed=0,1",
-     "scenario.initial_offset=0.2", "controller.kp=1.0,1.5"],
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "case",
+    [
+        [
+            "plant=dynamic",
+            "surface=table5",
+            "compensation=integral",
+            "friction=0.3,0.9",
+            "asymmetry.steer_misalignment_deg=0,1.5",
+        ],
+        [
+            "plant=kinematic",
+            "compensation=observer",
+            "asymmetry=asymmetric",
+            "seed=0,1",
+            "scenario.initial_offset=0.2",
+            "controller.kp=1.0,1.5",
+        ],
+    ],
+)
 def test_a_point_in_a_batch_gives_its_metrics_run_alone(results, case):
     out = runner.invoke(app, ["sweep", "--batch", *case, *SHORT])
     assert out.exit_code == 0, out.output
@@ -78,8 +110,13 @@ def test_a_point_in_a_batch_gives_its_metrics_run_alone(results, case):
 
 
 def test_a_turn_test_point_gives_its_metrics_run_alone(results):
-    case = ["scenario=turn_test", "sim.duration=6", "plant=dynamic",
-            "asymmetry.rear_stiffness_right=0.7,1.0", "robot.mass=1.2,1.8"]  # fmt: skip
+    case = [
+        "scenario=turn_test",
+        "sim.duration=6",
+        "plant=dynamic",
+        "asymmetry.rear_stiffness_right=0.7,1.0",
+        "robot.mass=1.2,1.8",
+    ]
     out = runner.invoke(app, ["sweep", "--batch", *case])
     assert out.exit_code == 0, out.output
     rows = _rows(the_sweep_dir(results) / "summary.csv")
@@ -92,9 +129,17 @@ def test_a_turn_test_point_gives_its_metrics_run_alone(results):
 
 
 def test_structure_and_dead_time_split_groups_and_shards():
-    plan = planning.plan_points("simulate", [
-        "friction=0.3,0.8", "asymmetry.steer_dead_time=0,0.05", "obstacles=shapes,dense",
-        "plant=dynamic", *SHORT], planning.Options(shard_size=3))  # fmt: skip
+    plan = planning.plan_points(
+        "simulate",
+        [
+            "friction=0.3,0.8",
+            "asymmetry.steer_dead_time=0,0.05",
+            "obstacles=shapes,dense",
+            "plant=dynamic",
+            *SHORT,
+        ],
+        planning.Options(shard_size=3),
+    )
     assert len(plan["points"]) == 8
     # map x dead time (0 or 5 samples of the delay line): 4 groups of the 2 frictions each
     assert len(plan["groups"]) == 4
@@ -110,8 +155,11 @@ def test_structure_and_dead_time_split_groups_and_shards():
 def test_a_drawn_dead_time_batches_by_its_line_length():
     """Dead times drawn from an interval are any fraction of a period: each point's group is
     its line's length, ceil(dead time / dt)."""
-    plan = planning.plan_points("simulate", ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
-                             planning.Options(samples=12, sample_seed=1))  # fmt: skip
+    plan = planning.plan_points(
+        "simulate",
+        ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
+        planning.Options(samples=12, sample_seed=1),
+    )
     assert len(plan["points"]) == 12
     dead = [p["set"]["asymmetry.steer_dead_time"] for p in plan["points"]]
     assert all(0 <= d <= 0.06 for d in dead) and len({round(d / 0.01, 6) for d in dead}) == 12
@@ -142,16 +190,20 @@ def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
     _same_metrics(rows[1], _simulate(results, [*overrides, *SHORT]))
     (info,) = [json.loads(p.read_text()) for p in (results / "alone").glob("*/run.json")]
     assert info["steer_dead_time_steps"] == 2  # the line's length
-    assert info["steer_dead_time"] == pytest.approx(plan["points"][int(rows[1]["job"])]["set"][
-        "asymmetry.steer_dead_time"], rel=1e-12)  # fmt: skip
+    assert info["steer_dead_time"] == pytest.approx(
+        plan["points"][int(rows[1]["job"])]["set"]["asymmetry.steer_dead_time"], rel=1e-12
+    )
 
 
 def test_values_are_typed_by_the_schema_and_checked_per_point():
     plan = planning.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], planning.Options())
     assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]
     assert isinstance(plan["points"][0]["set"]["robot.mass"], float)
-    with pytest.raises(planning.UsageError, match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
-                       r"must be in \(0, 1000\] \(got -1"):  # fmt: skip
+    with pytest.raises(
+        planning.UsageError,
+        match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
+        r"must be in \(0, 1000\] \(got -1",
+    ):
         planning.plan_points("simulate", ["robot.mass=1.5,-1"], planning.Options())
     with pytest.raises(planning.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
         planning.plan_points("simulate", ["robot.mass=1.5,abc"], planning.Options())
@@ -160,12 +212,20 @@ def test_values_are_typed_by_the_schema_and_checked_per_point():
 
 
 def test_samples_follow_hydra_intervals_and_choices():
-    overrides = ["friction=interval(0.2,0.9)", "seed=int(interval(0,9))",
-                 "surface.lateral_per_friction=tag(log,interval(0.01,1))",
-                 "asymmetry=choice(symmetric,asymmetric)", "scenario=turn_test"]  # fmt: skip
+    overrides = [
+        "friction=interval(0.2,0.9)",
+        "seed=int(interval(0,9))",
+        "surface.lateral_per_friction=tag(log,interval(0.01,1))",
+        "asymmetry=choice(symmetric,asymmetric)",
+        "scenario=turn_test",
+    ]
     points, keys, dims = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
-    assert len(points) == 400 and keys == ["friction", "seed", "surface.lateral_per_friction",
-                                           "asymmetry"]  # fmt: skip
+    assert len(points) == 400 and keys == [
+        "friction",
+        "seed",
+        "surface.lateral_per_friction",
+        "asymmetry",
+    ]
     values = {k: [p[j + 1].split("=", 1)[1] for p in points] for j, k in enumerate(keys)}
     mu = np.array(values["friction"], dtype=float)
     assert mu.min() >= 0.2 and mu.max() < 0.9 and 0.45 < mu.mean() < 0.65
@@ -177,12 +237,15 @@ def test_samples_follow_hydra_intervals_and_choices():
     again, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
     other, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=4))
     assert again == points and other != points  # the seed of the draw decides it
-    lhs, _, _ = planning.points_of(["friction=interval(0,1)"],
-                                planning.Options(samples=50, method="lhs"))  # fmt: skip
+    lhs, _, _ = planning.points_of(
+        ["friction=interval(0,1)"], planning.Options(samples=50, method="lhs")
+    )
     strata = np.floor(np.array([float(p[0].split("=")[1]) for p in lhs]) * 50)
     assert sorted(strata) == list(range(50))  # a Latin hypercube: one point per stratum
-    sobol, _, dims = planning.points_of(["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
-                                     planning.Options(samples=16, method="sobol"))  # fmt: skip
+    sobol, _, dims = planning.points_of(
+        ["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
+        planning.Options(samples=16, method="sobol"),
+    )
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
 
@@ -192,8 +255,9 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
     exact integers, inside the range as written, for every method."""
     top = 2**63 - 1  # the largest seed
     for low, high in ((top - 10, top), (0, 9_000_000_000_000_000_000)):
-        points, _, dims = planning.points_of([f"seed=int(interval({low}, {high}))"],
-                                          planning.Options(samples=16, method=method))  # fmt: skip
+        points, _, dims = planning.points_of(
+            [f"seed=int(interval({low}, {high}))"], planning.Options(samples=16, method=method)
+        )
         assert (dims[0].low, dims[0].high) == (low, high)
         seeds = [int(p[0].split("=")[1]) for p in points]
         assert all(low <= s <= high for s in seeds) and len(set(seeds)) > 3
@@ -201,27 +265,48 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
         assert any(s % 1024 for s in seeds)
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--samples", "4", "friction=0.2,0.4"], "--samples goes with --batch (add it)"),
-    (["--batch", "--method", "lhs", "friction=0.2,0.4"],
-     "--method lhs draws points: give --samples N"),
-    (["--batch", "--shard-size", "0", "friction=0.2,0.4"],
-     "--shard-size must be in [1, 1000000] (got 0)"),
-    (["--batch", "--samples", "1", "--method", "sobol", "friction=interval(0,1)"],
-     "--samples must be >= 16 with method sobol (got 1): fewer base samples give no "
-     "meaningful"),
-    (["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
-     "--method must be one of random, lhs, sobol (got 'halton')"),
-    (["--batch", "friction=interval(0.1,0.9)"], "friction=interval(0.1,0.9): interval(a, b) is "
-     "drawn from: give --samples N"),
-    (["--batch", "--samples", "4", "friction=0.3"], "--samples draws from interval(a, b) or "
-     "choice(...) values: give at least one, e.g. friction='interval(0.1,0.9)'"),
-    (["--batch", "plant=dynamic"], "nothing to sweep: give a key several values, e.g. "
-     "friction=0.2,0.8, or draw points with --samples N friction='interval(0.1,0.9)'"),
-    (["--batch", "--task", "train-residual", "train.lr=0.1,0.2"], "--batch runs simulate points "
-     "(train-residual sweeps run one job a point)"),
-    (["--batch", "friction=0.2,0.4", "--cfg", "job"], "--cfg job: not taken by a batch sweep"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--samples", "4", "friction=0.2,0.4"], "--samples goes with --batch (add it)"),
+        (
+            ["--batch", "--method", "lhs", "friction=0.2,0.4"],
+            "--method lhs draws points: give --samples N",
+        ),
+        (
+            ["--batch", "--shard-size", "0", "friction=0.2,0.4"],
+            "--shard-size must be in [1, 1000000] (got 0)",
+        ),
+        (
+            ["--batch", "--samples", "1", "--method", "sobol", "friction=interval(0,1)"],
+            "--samples must be >= 16 with method sobol (got 1): fewer base samples give no "
+            "meaningful",
+        ),
+        (
+            ["--batch", "--samples", "4", "--method", "halton", "friction=interval(0,1)"],
+            "--method must be one of random, lhs, sobol (got 'halton')",
+        ),
+        (
+            ["--batch", "friction=interval(0.1,0.9)"],
+            "friction=interval(0.1,0.9): interval(a, b) is drawn from: give --samples N",
+        ),
+        (
+            ["--batch", "--samples", "4", "friction=0.3"],
+            "--samples draws from interval(a, b) or "
+            "choice(...) values: give at least one, e.g. friction='interval(0.1,0.9)'",
+        ),
+        (
+            ["--batch", "plant=dynamic"],
+            "nothing to sweep: give a key several values, e.g. "
+            "friction=0.2,0.8, or draw points with --samples N friction='interval(0.1,0.9)'",
+        ),
+        (
+            ["--batch", "--task", "train-residual", "train.lr=0.1,0.2"],
+            "--batch runs simulate points (train-residual sweeps run one job a point)",
+        ),
+        (["--batch", "friction=0.2,0.4", "--cfg", "job"], "--cfg job: not taken by a batch sweep"),
+    ],
+)
 def test_bad_options_are_refused_on_one_line(results, args, message):
     out = runner.invoke(app, ["sweep", *args])
     assert out.exit_code == 2, out.output
@@ -286,8 +371,9 @@ def test_a_point_whose_build_raises_fails_alone(results, monkeypatch, stage):
         return real(cfg, plan=plan, picked=picked)
 
     monkeypatch.setattr(build, "build_simulation", flaky)
-    out = runner.invoke(app, ["sweep", "--batch", "friction=0.2,0.3,0.4", "scenario=turn_test",
-                              "sim.duration=6"])  # fmt: skip
+    out = runner.invoke(
+        app, ["sweep", "--batch", "friction=0.2,0.3,0.4", "scenario=turn_test", "sim.duration=6"]
+    )
     assert out.exit_code == 1, out.output
     rows = _rows(the_sweep_dir(results) / "summary.csv")
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
@@ -300,8 +386,9 @@ def test_a_tiny_friction_is_refused_before_the_sweep_runs(results):
     reference no acceleration: the pre-flight refuses that point on one line, naming it and
     the keys that help, before anything is claimed (a point that raises unexpectedly fails
     alone instead: the test above)."""
-    out = runner.invoke(app, ["sweep", "--batch", "plant=dynamic", "sim.duration=5",
-                              "friction=5e-324,0.5"])  # fmt: skip
+    out = runner.invoke(
+        app, ["sweep", "--batch", "plant=dynamic", "sim.duration=5", "friction=5e-324,0.5"]
+    )
     assert out.exit_code == 2, out.output
     line = out.output.strip()
     assert len(line.splitlines()) == 1 and "Traceback" not in line
@@ -314,11 +401,19 @@ CLOSED = ["obstacles=none", "sim.duration=5"]
 TURN = ["scenario=turn_test", "sim.duration=6"]
 
 
-@pytest.mark.parametrize("case", [
-    CLOSED, [*CLOSED, "surface=table5"], TURN, [*TURN, "surface=table5"],  # identical copies
-    [*CLOSED, "sensors=typical"], [*CLOSED, "scenario.initial_offset=0.1"],
-    [*CLOSED, "scenario.initial_heading_offset=0.1"], [*TURN, "plant=dynamic", "surface=table5"],
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "case",
+    [
+        CLOSED,
+        [*CLOSED, "surface=table5"],
+        TURN,
+        [*TURN, "surface=table5"],  # identical copies
+        [*CLOSED, "sensors=typical"],
+        [*CLOSED, "scenario.initial_offset=0.1"],
+        [*CLOSED, "scenario.initial_heading_offset=0.1"],
+        [*TURN, "plant=dynamic", "surface=table5"],
+    ],
+)
 def test_a_seed_that_draws_nothing_is_noted_once(results, case):
     """The note that a swept seed changes nothing comes exactly when two seeds give the same
     metrics (what draws from the seed: the slip plant's random ground, sensor noise, a random
@@ -326,8 +421,17 @@ def test_a_seed_that_draws_nothing_is_noted_once(results, case):
     out = runner.invoke(app, ["sweep", "--batch", "seed=0,1", *case])
     assert out.exit_code == 0, out.output
     rows = _rows(the_sweep_dir(results) / "summary.csv")
-    labels = {"job", "shard", "seed", "dir", "job_seconds", "overrides", "config_hash",
-              "sim_time", "point"}  # fmt: skip
+    labels = {
+        "job",
+        "shard",
+        "seed",
+        "dir",
+        "job_seconds",
+        "overrides",
+        "config_hash",
+        "sim_time",
+        "point",
+    }
     same = all(rows[0][k] == rows[1][k] for k in rows[0] if k not in labels)
     assert out.output.count("note: seed is swept, but nothing in these runs draws") == int(same)
 
@@ -338,8 +442,9 @@ def test_record_writes_the_files_of_the_first_points_only(results, monkeypatch):
     sweep_dir = the_sweep_dir(results)
     rows = _rows(sweep_dir / "summary.csv")
     recorded = [Path(r["dir"]) for r in rows[:2]]
-    assert [r["dir"] for r in rows] == [str(sweep_dir / d) for d in ("0/points/0", "0/points/1",
-                                                                     "0")]  # fmt: skip
+    assert [r["dir"] for r in rows] == [
+        str(sweep_dir / d) for d in ("0/points/0", "0/points/1", "0")
+    ]
     for d in recorded:  # simulate's files, and its metrics equal the batch row's
         assert (d / "timeseries.csv").is_file() and (d / "closed_loop.png").is_file()
     _same_metrics(rows[0], _rows(recorded[0] / "metrics.csv")[0])
@@ -360,8 +465,15 @@ def test_record_writes_the_files_of_the_first_points_only(results, monkeypatch):
 
 
 def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
-    args = ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
-            "asymmetry.rear_stiffness_right=0.6,0.7,0.8,0.9,1.0"]  # fmt: skip
+    args = [
+        "sweep",
+        "--batch",
+        "--shard-size",
+        "2",
+        "scenario=turn_test",
+        "sim.duration=6",
+        "asymmetry.rear_stiffness_right=0.6,0.7,0.8,0.9,1.0",
+    ]
     out = runner.invoke(app, args)
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
@@ -390,8 +502,18 @@ def test_resume_reruns_unfinished_shards_and_aggregate_rebuilds(results):
 
 
 def test_a_damaged_plan_or_shard_is_reported_on_one_line(results):
-    out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
-                              "sim.duration=6", "robot.mass=1.4,1.6"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--shard-size",
+            "1",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "robot.mass=1.4,1.6",
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     (sweep_dir / "1" / "points.csv").write_bytes(b"job,status\n1,ok,extra,cells\n\x00\xff")
@@ -404,17 +526,30 @@ def test_a_damaged_plan_or_shard_is_reported_on_one_line(results):
     for flag in ("--aggregate", "--resume"):
         out = runner.invoke(app, ["sweep", flag, str(sweep_dir)])
         assert out.exit_code == 2
-        assert out.output.strip() == (f"ackermann sweep: {sweep_dir / 'batch.json'}: unreadable "
-                                      "or not a batch sweep's plan (JSONDecodeError)")  # fmt: skip
+        assert out.output.strip() == (
+            f"ackermann sweep: {sweep_dir / 'batch.json'}: unreadable "
+            "or not a batch sweep's plan (JSONDecodeError)"
+        )
 
 
 def test_sobol_indices_find_the_key_that_matters(results):
     """The turn test's radius asymmetry: the steering misalignment makes it, the seed (a flat
     surface: no randomness) cannot. Saltelli's estimates: ST ~ 1 and ~ 0."""
-    out = runner.invoke(app, ["sweep", "--batch", "--samples", "64", "--method", "sobol",
-                              "scenario=turn_test", "sim.duration=6",
-                              "asymmetry.steer_misalignment_deg=interval(-2,2)",
-                              "seed=int(interval(0,1000))"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "64",
+            "--method",
+            "sobol",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "asymmetry.steer_misalignment_deg=interval(-2,2)",
+            "seed=int(interval(0,1000))",
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     assert len(_rows(sweep_dir / "summary.csv")) == 64 * 4
@@ -431,10 +566,21 @@ def test_sensitivity_is_the_same_on_every_aggregate_and_refuses_too_few_samples(
     """The default --sample-seed 0 (SALib's "unseeded") seeds the bootstrap too: the same
     sweep aggregated again gives the same confidence half-widths. A plan of fewer base
     samples than the minimum (an older sweep's) gets no indices, and says why."""
-    out = runner.invoke(app, ["sweep", "--batch", "--samples", "16", "--method", "sobol",
-                              "scenario=turn_test", "sim.duration=6",
-                              "asymmetry.steer_misalignment_deg=interval(-2,2)",
-                              "robot.mass=interval(1.2,1.8)"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "16",
+            "--method",
+            "sobol",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "asymmetry.steer_misalignment_deg=interval(-2,2)",
+            "robot.mass=interval(1.2,1.8)",
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     first = (sweep_dir / "sensitivity.csv").read_text()
@@ -448,8 +594,9 @@ def test_sensitivity_is_the_same_on_every_aggregate_and_refuses_too_few_samples(
     assert runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)]).exit_code == 0
     rows = _rows(sweep_dir / "sensitivity.csv")
     assert all(r["S1"] == r["ST"] == "" for r in rows)  # NaN, not nonsense
-    assert rows[0]["note"] == ("1 base samples: too few for meaningful indices (at least 16): "
-                               "not computed")  # fmt: skip
+    assert rows[0]["note"] == (
+        "1 base samples: too few for meaningful indices (at least 16): not computed"
+    )
 
 
 @pytest.mark.slow
@@ -457,10 +604,18 @@ def test_a_sharded_study_on_submitit_local(tmp_path):
     """Shards as jobs of submitit's local launcher (separate processes, as on a cluster)."""
     root = tmp_path / "results"
     env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
-    cmd = [shutil.which("ackermann") or str(Path(sys.executable).parent / "ackermann"), "sweep",
-           "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
-           "asymmetry.rear_stiffness_right=0.7,0.8,0.9,1.0", "hydra/launcher=submitit_local",
-           "hydra.launcher.timeout_min=10"]  # fmt: skip
+    cmd = [
+        shutil.which("ackermann") or str(Path(sys.executable).parent / "ackermann"),
+        "sweep",
+        "--batch",
+        "--shard-size",
+        "2",
+        "scenario=turn_test",
+        "sim.duration=6",
+        "asymmetry.rear_stiffness_right=0.7,0.8,0.9,1.0",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10",
+    ]
     env["ACKERMANN_PROGRESS_EVERY"] = "0"  # every line (the watcher still waits 0.2 s)
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
@@ -471,7 +626,11 @@ def test_a_sharded_study_on_submitit_local(tmp_path):
     assert "shard 0: 2 of 2 robots done" in logs  # each shard's own line, in its log
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows] == ["ok"] * 4 and [r["shard"] for r in rows] == [
-        "0", "0", "1", "1"]  # fmt: skip
+        "0",
+        "0",
+        "1",
+        "1",
+    ]
     assert (sweep_dir / ".submitit").is_dir()  # the launcher's own records
 
 
@@ -488,8 +647,9 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
     assert args[:4] == ["--batch", "--samples", "100000", "--method"]
     overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
     assert "hydra/launcher=submitit_slurm" in overrides
-    plan = planning.plan_points("simulate", overrides, planning.Options(samples=8, method="lhs",
-                                                                  shard_size=1024))  # fmt: skip
+    plan = planning.plan_points(
+        "simulate", overrides, planning.Options(samples=8, method="lhs", shard_size=1024)
+    )
     assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
     assert [d["key"] for d in plan["sampled"]] == [
         "friction",
@@ -508,9 +668,13 @@ def test_sigterm_stops_a_batch_within_seconds(tmp_path):
     root = tmp_path / "results"
     env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
     exe = str(Path(sys.executable).parent / "ackermann")
-    proc = subprocess.Popen([exe, "sweep", "--batch", "seed=range(0,600)", "plant=dynamic",
-                             "obstacles=dense"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [exe, "sweep", "--batch", "seed=range(0,600)", "plant=dynamic", "obstacles=dense"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     deadline = time.time() + 120
     while not list(root.glob("sweeps/*/0/.hydra")) and time.time() < deadline:
         time.sleep(0.2)
@@ -533,8 +697,17 @@ def test_a_closed_output_pipe_keeps_finished_shards_and_the_summary(tmp_path):
 
     root = tmp_path / "results"
     code, first, err = closed_after_first_line(
-        ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6",
-         "robot.mass=1.4,1.6,1.8,2.0"], root)  # fmt: skip
+        [
+            "sweep",
+            "--batch",
+            "--shard-size",
+            "2",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "robot.mass=1.4,1.6,1.8,2.0",
+        ],
+        root,
+    )
     assert first.startswith("sweep --batch: 4 points (grid)")
     assert code == 141, err
     assert "Traceback" not in err and "Logging error" not in err
@@ -542,11 +715,14 @@ def test_a_closed_output_pipe_keeps_finished_shards_and_the_summary(tmp_path):
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows[:2]] == ["ok", "ok"]
     assert not (sweep_dir / "0" / "FAILED").exists()
-    assert all(r["status"] == "ok" or r["reason"].startswith("shard 1 did not")
-               for r in rows[2:])  # fmt: skip
+    assert all(r["status"] == "ok" or r["reason"].startswith("shard 1 did not") for r in rows[2:])
     env = {**os.environ, "ACKERMANN_RESULTS": str(root)}
-    done = subprocess.run([sys.executable, "-m", "ackermann.cli", "sweep", "--resume",
-                           str(sweep_dir)], capture_output=True, text=True, env=env)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "ackermann.cli", "sweep", "--resume", str(sweep_dir)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert done.returncode == 0, done.stderr
     assert [r["status"] for r in _rows(sweep_dir / "summary.csv")] == ["ok"] * 4
 
@@ -556,12 +732,16 @@ def test_review_cases_are_refused_on_one_line(results):
     the point's values are set), a shard directory layout of the user's, batch options with
     --resume."""
     cases = [
-        (["asymmetry.rear_stiffness_right=0.6,1.0",
-          "asymmetry.rear_stiffness_left=${asymmetry.rear_stiffness_right}"],
-         "an interpolation is not taken by --batch"),
+        (
+            [
+                "asymmetry.rear_stiffness_right=0.6,1.0",
+                "asymmetry.rear_stiffness_left=${asymmetry.rear_stiffness_right}",
+            ],
+            "an interpolation is not taken by --batch",
+        ),
         (["friction=0.2,0.8", "hydra.sweep.subdir=fixed"], "hydra.sweep.subdir=fixed: not taken"),
         (["friction=0.2,0.8", "hydra.job.chdir=true"], "hydra.job.chdir=true: not taken"),
-    ]  # fmt: skip
+    ]
     for overrides, message in cases:
         out = runner.invoke(app, ["sweep", "--batch", "scenario=turn_test", *overrides])
         assert out.exit_code == 2, out.output
@@ -573,20 +753,31 @@ def test_review_cases_are_refused_on_one_line(results):
 
 
 def test_force_add_of_a_batch_key_batches_and_log_integers_are_log_uniform():
-    plan = planning.plan_points("simulate", ["++friction=0.2,0.8", "scenario=turn_test"],
-                             planning.Options())  # fmt: skip
-    assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [
-        0.2, 0.8]  # fmt: skip
-    points, _, _ = planning.points_of(["seed=tag(log,int(interval(1,100)))"],
-                                   planning.Options(samples=2000))  # fmt: skip
+    plan = planning.plan_points(
+        "simulate", ["++friction=0.2,0.8", "scenario=turn_test"], planning.Options()
+    )
+    assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [0.2, 0.8]
+    points, _, _ = planning.points_of(
+        ["seed=tag(log,int(interval(1,100)))"], planning.Options(samples=2000)
+    )
     seeds = np.array([int(p[0].split("=")[1]) for p in points])
     assert seeds.min() >= 1 and seeds.max() <= 100
     assert 0.4 < np.mean(seeds < 10) < 0.6  # log-uniform: half of them below sqrt(100)
 
 
 def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(results):
-    out = runner.invoke(app, ["sweep", "--batch", "--shard-size", "1", "scenario=turn_test",
-                              "sim.duration=6", "robot.mass=1.4,1.6,1.8"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--shard-size",
+            "1",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "robot.mass=1.4,1.6,1.8",
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     (sweep_dir / "1" / "points.csv").unlink()  # counts there, rows gone
@@ -595,8 +786,9 @@ def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(r
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     rows = _rows(sweep_dir / "summary.csv")
     assert [r["status"] for r in rows] == ["ok", "failed", "failed"]
-    assert rows[2]["reason"] == ("shard 2: garbled points.csv (rows of other widths than its "
-                                 "header)")  # fmt: skip
+    assert rows[2]["reason"] == (
+        "shard 2: garbled points.csv (rows of other widths than its header)"
+    )
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir), "hydra/launcher=nonesuch"])
     assert out.exit_code == 2 and "hydra/launcher=nonesuch: unknown option" in out.output
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
@@ -605,8 +797,12 @@ def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(r
     assert [r["status"] for r in _rows(sweep_dir / "summary.csv")] == ["ok"] * 3
     # a plan damaged in its structure, not only its syntax: one line, exit 2
     plan = json.loads((sweep_dir / "batch.json").read_text())
-    for damage in ({"shards": 5}, {"shards": [{"group": 0, "points": [99]}]},
-                   {"points": [{"group": 0, "set": None}]}, {"options": {}}):  # fmt: skip
+    for damage in (
+        {"shards": 5},
+        {"shards": [{"group": 0, "points": [99]}]},
+        {"points": [{"group": 0, "set": None}]},
+        {"options": {}},
+    ):
         (sweep_dir / "batch.json").write_text(json.dumps({**plan, **damage}))
         out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
         assert out.exit_code == 2 and "not a batch sweep's plan" in out.output, out.output

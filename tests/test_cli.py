@@ -71,8 +71,12 @@ def test_shell_completion_completes_commands_and_options():
         ("ackermann sw", "1", {"sweep"}),
         ("ackermann sweep --sa", "2", {"--samples", "--sample-seed"}),
     ):
-        env = {**os.environ, "_ACKERMANN_COMPLETE": "complete_bash", "COMP_WORDS": words,
-               "COMP_CWORD": cword}  # fmt: skip
+        env = {
+            **os.environ,
+            "_ACKERMANN_COMPLETE": "complete_bash",
+            "COMP_WORDS": words,
+            "COMP_CWORD": cword,
+        }
         out = subprocess.run([exe], capture_output=True, text=True, env=env, timeout=60)
         assert set(out.stdout.split()) == want, out.stdout + out.stderr
     # the script --install-completion writes (asked through the protocol, since
@@ -158,9 +162,15 @@ def test_same_config_gives_the_same_numbers(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
         out = runner.invoke(
-            app, ["simulate", "asymmetry=asymmetric", "plant=dynamic", "obstacles=dense",
-                  f"hydra.run.dir={d}"]
-        )  # fmt: skip
+            app,
+            [
+                "simulate",
+                "asymmetry=asymmetric",
+                "plant=dynamic",
+                "obstacles=dense",
+                f"hydra.run.dir={d}",
+            ],
+        )
         assert out.exit_code == 0
     assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
     ma, mb = (pd.read_csv(d / "metrics.csv").drop(columns="sim_time") for d in (a, b))
@@ -204,9 +214,17 @@ def test_closed_loop_is_the_default_and_completes_the_course(results):
     out = runner.invoke(app, ["simulate"])
     assert out.exit_code == 0, out.output
     run_dir = _only_run_dir(results)
-    for name in ("timeseries.csv", "metrics.csv", "closed_loop.png", "closed_loop.svg",
-                 "fig_a_trajectory.png", "fig_b_error.png", "fig_c_reference.png",
-                 "fig_d_positions.png", "run.json"):  # fmt: skip
+    for name in (
+        "timeseries.csv",
+        "metrics.csv",
+        "closed_loop.png",
+        "closed_loop.svg",
+        "fig_a_trajectory.png",
+        "fig_b_error.png",
+        "fig_c_reference.png",
+        "fig_d_positions.png",
+        "run.json",
+    ):
         assert (run_dir / name).is_file(), name
     ts = pd.read_csv(run_dir / "timeseries.csv")
     foundation = ["t", "direction", "x", "y", "psi", "v_x", "delta", "omega_delta", "u1", "u2"]
@@ -218,19 +236,44 @@ def test_closed_loop_is_the_default_and_completes_the_course(results):
     assert set(ts.direction) == {"outbound", "return", "home"}
     assert len(ts) == 10001  # 100 s at T = 0.01 s
     m = pd.read_csv(run_dir / "metrics.csv").iloc[0]
-    for key in ("rms_error", "rms_error_steady", "max_error", "mean_error", "final_error",
-                "collisions", "min_clearance", "goal_reached", "returned_home", "sim_time",
-                "map", "plant", "asymmetry", "friction", "seed"):  # fmt: skip
+    for key in (
+        "rms_error",
+        "rms_error_steady",
+        "max_error",
+        "mean_error",
+        "final_error",
+        "collisions",
+        "min_clearance",
+        "goal_reached",
+        "returned_home",
+        "sim_time",
+        "map",
+        "plant",
+        "asymmetry",
+        "friction",
+        "seed",
+    ):
         assert key in m.index, key
     assert m["map"] == "shapes" and m.collisions == 0 and m.goal_reached and m.returned_home
     assert 0 < m.rms_error_steady < m.max_error < 0.2
     assert m.outcome == "completed" and np.isnan(m.first_collision_time)
     # columns added since are appended: the earlier ones keep their places
     assert list(m.index[-3:]) == ["config_hash", "first_collision_time", "outcome"]
-    assert list(m.index[:13]) == ["rms_error", "rms_error_steady", "max_error", "mean_error",
-                                  "final_error", "collisions", "min_clearance", "goal_reached",
-                                  "returned_home", "sim_time", "steer_saturation", "a_lat_rms",
-                                  "a_lat_oscillation"]  # fmt: skip
+    assert list(m.index[:13]) == [
+        "rms_error",
+        "rms_error_steady",
+        "max_error",
+        "mean_error",
+        "final_error",
+        "collisions",
+        "min_clearance",
+        "goal_reached",
+        "returned_home",
+        "sim_time",
+        "steer_saturation",
+        "a_lat_rms",
+        "a_lat_oscillation",
+    ]
     assert "completed: goal reached, returned home, 0 collisions" in out.output
 
 
@@ -250,8 +293,9 @@ def test_a_diverged_run_is_marked_failed_with_its_time(results, monkeypatch):
     from ackermann.core import experiment
 
     real = experiment.ClosedLoopExperiment.initial_state
-    monkeypatch.setattr(experiment.ClosedLoopExperiment, "initial_state",
-                        lambda self: real(self) * np.nan)  # fmt: skip
+    monkeypatch.setattr(
+        experiment.ClosedLoopExperiment, "initial_state", lambda self: real(self) * np.nan
+    )
     out = runner.invoke(app, ["simulate", "sim.duration=2"])
     assert out.exit_code == 1
     assert "run failed: Diverged: the run diverged at t = 0.00 s" in out.output
@@ -294,9 +338,15 @@ def test_a_user_map_in_its_own_folder(tmp_path):
         "start: [0.0, 0.0]\ngoal: [6.0, 0.0]\nbounds: [-1.0, -2.6, 8.6, 2.6]\n"
         "obstacles:\n  - {name: Box, type: rectangle, center: [3.0, 0.6], size: [0.6, 2.2]}\n"
     )
-    out = runner.invoke(app, ["simulate", "obstacles=corridor",
-                              f"hydra.searchpath=[file://{tmp_path / 'my_conf'}]",
-                              f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "obstacles=corridor",
+            f"hydra.searchpath=[file://{tmp_path / 'my_conf'}]",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     m = pd.read_csv(tmp_path / "run" / "metrics.csv").iloc[0]
     assert m["map"] == "corridor" and m.collisions == 0 and m.returned_home
@@ -334,13 +384,19 @@ def test_the_console_script_runs_exit_handlers_and_keeps_the_exit_code(tmp_path)
         "main()\n"
     )
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path / "results"))
-    bad = subprocess.run([sys.executable, "-c", code, "simulate", "friction=7"],
-                         capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
+    bad = subprocess.run(
+        [sys.executable, "-c", code, "simulate", "friction=7"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert bad.returncode == 2
     assert bad.stderr.strip() == "ackermann simulate: friction must be in (0, 1.5] (got 7)"
     assert mark.read_text() == "ran"
-    ok = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True,
-                        env=env, timeout=120)  # fmt: skip
+    ok = subprocess.run(
+        [sys.executable, "-c", code, "--help"], capture_output=True, text=True, env=env, timeout=120
+    )
     assert ok.returncode == 0 and "Commands:" in ok.stdout
 
 
@@ -351,9 +407,11 @@ def test_a_run_directory_that_holds_a_run_is_refused(tmp_path):
     before = (target / "metrics.csv").read_bytes()
     again = runner.invoke(app, [*args, "friction=0.3"])
     assert again.exit_code == 2
-    assert again.output.strip() == (f"ackermann simulate: hydra.run.dir: {target} already holds "
-                                    "a run (or one is running there); choose a new directory or "
-                                    "remove that one")  # fmt: skip
+    assert again.output.strip() == (
+        f"ackermann simulate: hydra.run.dir: {target} already holds "
+        "a run (or one is running there); choose a new directory or "
+        "remove that one"
+    )
     assert (target / "metrics.csv").read_bytes() == before  # nothing of the first run lost
     assert not (target / "FAILED").exists()
 
@@ -363,12 +421,23 @@ def test_integral_action_above_the_loops_stability_bound_is_refused(results):
     the paper's gains (kp kd = 1.44 x 2.4 = 3.456) is refused before anything runs."""
     out = runner.invoke(app, ["simulate", "controller=paper_fl", "compensation=integral"])
     assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
-    assert out.output.startswith("ackermann simulate: compensation.integral_gain must be below "
-                                 "controller.kp x controller.kd = 3.456 (got 3.5)")  # fmt: skip
+    assert out.output.startswith(
+        "ackermann simulate: compensation.integral_gain must be below "
+        "controller.kp x controller.kd = 3.456 (got 3.5)"
+    )
     assert not results.exists() or not any(results.rglob("metrics.csv"))
-    ok = runner.invoke(app, ["simulate", "controller=paper_fl", "compensation=integral",
-                             "compensation.integral_gain=0.3", "sim.duration=2",
-                             "obstacles=none", "output.figures=false"])  # fmt: skip
+    ok = runner.invoke(
+        app,
+        [
+            "simulate",
+            "controller=paper_fl",
+            "compensation=integral",
+            "compensation.integral_gain=0.3",
+            "sim.duration=2",
+            "obstacles=none",
+            "output.figures=false",
+        ],
+    )
     assert ok.exit_code == 0, ok.output
 
 
@@ -404,14 +473,23 @@ def test_a_claim_is_exclusive_under_concurrency(tmp_path):
         claim(base, "k", unique=False)
 
 
-@pytest.mark.parametrize("overrides, message", [
-    (["~robot"], "~robot: the robot group cannot be deleted (every run needs one); pick an "
-                 "option instead: robot=derived|paper_literal"),
-    (["hydra/launcher=ray"], "hydra/launcher=ray: not installed here (install Ray's launcher"),
-    (["planner.max_speed=1e6"], "planner.max_speed must be <= the robot's top speed at "
-                                "robot.max_drive_voltage (1.427 m/s); got 1e+06"),
-    (["scenario=turn_test", "planner.clearance=-1"], "planner.clearance must be in (0, 10]"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (
+            ["~robot"],
+            "~robot: the robot group cannot be deleted (every run needs one); pick an "
+            "option instead: robot=derived|paper_literal",
+        ),
+        (["hydra/launcher=ray"], "hydra/launcher=ray: not installed here (install Ray's launcher"),
+        (
+            ["planner.max_speed=1e6"],
+            "planner.max_speed must be <= the robot's top speed at "
+            "robot.max_drive_voltage (1.427 m/s); got 1e+06",
+        ),
+        (["scenario=turn_test", "planner.clearance=-1"], "planner.clearance must be in (0, 10]"),
+    ],
+)
 def test_settings_that_used_to_run_silently_are_refused(overrides, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(app, ["simulate", *overrides])
@@ -425,16 +503,26 @@ def test_an_empty_map_file_is_refused(tmp_path):
     maps = tmp_path / "maps" / "obstacles"
     maps.mkdir(parents=True)
     (maps / "mine.yaml").write_text("")
-    out = runner.invoke(app, ["simulate", "obstacles=mine",
-                              f"hydra.searchpath=[file://{tmp_path / 'maps'}]"])  # fmt: skip
+    out = runner.invoke(
+        app, ["simulate", "obstacles=mine", f"hydra.searchpath=[file://{tmp_path / 'maps'}]"]
+    )
     assert out.exit_code == 2
     assert "obstacles: map mine: no start (a map gives start: [x, y] and goal" in out.output
 
 
 def test_notes_on_settings_that_act_otherwise(tmp_path):
-    out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6",
-                              "robot=paper_literal", "sim.substeps=1", "friction=0.3",
-                              f"hydra.run.dir={tmp_path / 'r'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "robot=paper_literal",
+            "sim.substeps=1",
+            "friction=0.3",
+            f"hydra.run.dir={tmp_path / 'r'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     assert "note: sim.substeps=1 is below the 10 RK4 sub-steps" in out.output
     assert "note: friction acts on plant=dynamic only" in out.output
@@ -451,14 +539,16 @@ def test_a_run_says_what_it_ran_and_how_it_went(tmp_path):
     assert rows["c"].overrides == "scenario=turn_test sim.duration=6 robot.mass=1.6"
     assert rows["a"].config_hash == rows["b"].config_hash != rows["c"].config_hash
     assert rows["a"].config_hash.startswith("cfg-") and len(rows["a"].config_hash) == 20
-    closed = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=40",
-                                 f"hydra.run.dir={tmp_path / 'cl'}"])  # fmt: skip
+    closed = runner.invoke(
+        app, ["simulate", "obstacles=none", "sim.duration=40", f"hydra.run.dir={tmp_path / 'cl'}"]
+    )
     assert closed.exit_code == 0
     lines = closed.output.splitlines()  # a cold machine adds its compile notes
     outcome = [i for i, line in enumerate(lines) if line.startswith("closed loop on none: ")]
     assert len(outcome) == 1, closed.output
-    assert lines[outcome[0]] == ("closed loop on none: completed: goal reached, returned home, "
-                                 "0 collisions")  # fmt: skip
+    assert lines[outcome[0]] == (
+        "closed loop on none: completed: goal reached, returned home, 0 collisions"
+    )
     assert lines[outcome[0] + 1].startswith("  rms_error_steady ")
     assert lines[-1].startswith("run directory: ")
 
@@ -486,8 +576,9 @@ def test_the_first_run_says_what_it_compiles(monkeypatch, capsys):
 
     monkeypatch.setattr(jobs, "cold_kernels", lambda families: ["closed loop"])
     jobs.say_if_first_run("simulate")
-    assert capsys.readouterr().err.startswith("ackermann simulate: note: compiling the closed "
-                                              "loop kernels for this CPU")  # fmt: skip
+    assert capsys.readouterr().err.startswith(
+        "ackermann simulate: note: compiling the closed loop kernels for this CPU"
+    )
     monkeypatch.setattr(jobs, "cold_kernels", lambda families: [])
     jobs.say_if_first_run("simulate")
     assert capsys.readouterr().err == ""
@@ -500,33 +591,52 @@ BOMB = "\n".join([
 ])  # fmt: skip  # 9^7 = 4.8e6 obstacles once expanded
 
 
-@pytest.mark.parametrize("name, text, message", [
-    ("bomb", BOMB, "YAML anchors and aliases (& and *) are not accepted"),
-    ("huge", "start: [0, 0]\ngoal: [5, 0]\nobstacles:\n"
-             + "  - {type: circle, center: [3, 9], radius: 0.1}\n" * 25_000,
-     "config files of a search path may hold at most 1 MB"),
-    ("broken", "start: [0, 0]\ngoal: [5, 0\n", "not valid YAML (while parsing a flow sequence)"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, text, message",
+    [
+        ("bomb", BOMB, "YAML anchors and aliases (& and *) are not accepted"),
+        (
+            "huge",
+            "start: [0, 0]\ngoal: [5, 0]\nobstacles:\n"
+            + "  - {type: circle, center: [3, 9], radius: 0.1}\n" * 25_000,
+            "config files of a search path may hold at most 1 MB",
+        ),
+        (
+            "broken",
+            "start: [0, 0]\ngoal: [5, 0\n",
+            "not valid YAML (while parsing a flow sequence)",
+        ),
+    ],
+)
 def test_hostile_map_files_are_refused_fast(name, text, message, tmp_path):
     maps = tmp_path / "maps" / "obstacles"
     maps.mkdir(parents=True)
     (maps / f"{name}.yaml").write_text(text)
     for command in (["simulate"], ["sweep", "friction=0.1,0.2"]):
-        out = runner.invoke(app, [*command, f"obstacles={name}",
-                                  f"hydra.searchpath=[file://{tmp_path / 'maps'}]"])  # fmt: skip
+        out = runner.invoke(
+            app, [*command, f"obstacles={name}", f"hydra.searchpath=[file://{tmp_path / 'maps'}]"]
+        )
         assert out.exit_code == 2, out.output
         # the message is the check's own, made before Hydra reads the file (that took minutes)
         assert message in out.output and len(out.output.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("overrides, message", [
-    (["scenario=turn_test", "sim.dt=1e-6", "sim.duration=10"],
-     "sim.duration / sim.dt = 1e+07 steps would need about"),
-    (["robot.mass=1e-6", "plant=dynamic"],
-     "robot: these parameters make the model too stiff to integrate"),
-])  # fmt: skip
-def test_runs_that_would_never_end_are_refused_before_they_start(overrides, message, tmp_path,
-                                                                 monkeypatch):  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (
+            ["scenario=turn_test", "sim.dt=1e-6", "sim.duration=10"],
+            "sim.duration / sim.dt = 1e+07 steps would need about",
+        ),
+        (
+            ["robot.mass=1e-6", "plant=dynamic"],
+            "robot: these parameters make the model too stiff to integrate",
+        ),
+    ],
+)
+def test_runs_that_would_never_end_are_refused_before_they_start(
+    overrides, message, tmp_path, monkeypatch
+):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(app, ["simulate", *overrides])
     assert out.exit_code == 2 and out.output.startswith(f"ackermann simulate: {message}")
@@ -534,8 +644,10 @@ def test_runs_that_would_never_end_are_refused_before_they_start(overrides, mess
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("signame", "code", "reason"), [
-    ("SIGINT", 130, "interrupted (Ctrl-C)"), ("SIGTERM", 143, "terminated (SIGTERM)")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("signame", "code", "reason"),
+    [("SIGINT", 130, "interrupted (Ctrl-C)"), ("SIGTERM", 143, "terminated (SIGTERM)")],
+)
 def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path, signame, code, reason):
     """Ctrl-C, or a scheduler's SIGTERM at its time limit: the run stops (long before the
     hour it was asked to simulate, which would take many minutes), says so on one line, and
@@ -544,10 +656,22 @@ def test_ctrl_c_stops_a_run_at_once_and_marks_it(tmp_path, signame, code, reason
 
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path))
     run_dir = tmp_path / "long"
-    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli.app", "simulate",
-                             "plant=dynamic", "robot=paper_literal", "sim.duration=3600",
-                             f"hydra.run.dir={run_dir}"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ackermann.cli.app",
+            "simulate",
+            "plant=dynamic",
+            "robot=paper_literal",
+            "sim.duration=3600",
+            f"hydra.run.dir={run_dir}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     deadline = time.time() + 60
     while not (run_dir / ".hydra").is_dir() and time.time() < deadline:  # the run has begun
         time.sleep(0.1)
@@ -567,8 +691,16 @@ def test_the_run_log_holds_what_the_run_printed(tmp_path, monkeypatch):
     """<run dir>/simulate.log: the outcome, notes and directory the terminal showed, with times
     (and only once on the terminal: Hydra's job logging writes the file alone)."""
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6", "friction=0.5",
-                              f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "scenario=turn_test",
+            "sim.duration=6",
+            "friction=0.5",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     log = (tmp_path / "run" / "simulate.log").read_text()
     assert "[INFO] turn test: radius left" in log
@@ -582,8 +714,10 @@ def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
     from PIL import Image
 
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    for name, overrides in (("loop", ["sim.duration=4"]),
-                            ("turns", ["scenario=turn_test", "sim.duration=6"])):  # fmt: skip
+    for name, overrides in (
+        ("loop", ["sim.duration=4"]),
+        ("turns", ["scenario=turn_test", "sim.duration=6"]),
+    ):
         run_dir = tmp_path / name
         out = runner.invoke(app, ["simulate", *overrides, f"hydra.run.dir={run_dir}"])
         assert out.exit_code == 0, out.output
@@ -597,8 +731,10 @@ def test_animate_writes_a_gif_of_a_run(tmp_path, monkeypatch):
     (tmp_path / "loop" / "FAILED").write_text("interrupted (Ctrl-C)\n")
     import shutil
 
-    for name, keep in (("left", lambda line: ",right," not in line),  # one turn only
-                       ("nan", lambda line: True)):  # fmt: skip
+    for name, keep in (
+        ("left", lambda line: ",right," not in line),  # one turn only
+        ("nan", lambda line: True),
+    ):
         shutil.copytree(tmp_path / "turns", tmp_path / name)
         lines = (tmp_path / name / "timeseries.csv").read_text().splitlines()
         if name == "nan":  # a diverged run: x not finite
@@ -629,7 +765,8 @@ def test_a_start_pose_on_an_obstacle_is_refused_on_one_line(tmp_path, monkeypatc
     assert out.output.strip() == (
         "ackermann simulate: sim.x0 (with y0) gives the pose (2, 0, 0), which puts the robot's "
         "footprint on an obstacle or outside the walls of map dense (clearance -0.433 m); "
-        "leave it null to start at the map's start (0.0, 0.0)")  # fmt: skip
+        "leave it null to start at the map's start (0.0, 0.0)"
+    )
     # -0.433 m: the CG on the circle's centre, the footprint reaches 0.35 m (the radius) +
     # 0.0826 m (half the track) into it
     assert not (tmp_path / "simulate").exists()
@@ -656,14 +793,16 @@ def test_a_full_disk_is_one_line(tmp_path, monkeypatch):
     assert out.exit_code == 1
     assert out.output.strip().splitlines()[-1] == (
         "ackermann simulate: run failed: cannot write in /results/file: No space left on "
-        "device (FAILED could not be written either)")  # fmt: skip
+        "device (FAILED could not be written either)"
+    )
     with monkeypatch.context() as m:
         m.setattr(hydra.core.utils, "_save_config", _full_disk)
         out = runner.invoke(app, ["simulate", "scenario=turn_test", "sim.duration=6"])
     assert out.exit_code == 1 and "Traceback" not in out.output
     assert out.output.strip().splitlines()[-1] == (
         "ackermann: cannot write in /results/file: No space left on device (Hydra writing the "
-        "run's .hydra/ files)")  # fmt: skip
+        "run's .hydra/ files)"
+    )
 
 
 def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch):
@@ -671,12 +810,12 @@ def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch
 
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     monkeypatch.setattr(figures, "sweep_figures", _full_disk)  # the sweep's own figures
-    out = runner.invoke(app, ["sweep", "scenario=turn_test", "sim.duration=6",
-                              "friction=0.3,0.5"])  # fmt: skip
+    out = runner.invoke(app, ["sweep", "scenario=turn_test", "sim.duration=6", "friction=0.3,0.5"])
     assert out.exit_code == 1 and "Traceback" not in out.output
     assert out.output.strip().splitlines()[-1] == (
         "ackermann sweep: summary.csv is complete, but the figures are not: cannot write in "
-        "/results/file: No space left on device")  # fmt: skip
+        "/results/file: No space left on device"
+    )
     (sweep_dir,) = list((tmp_path / "sweeps").iterdir())
     assert (sweep_dir / "summary.csv").is_file()
 
@@ -685,8 +824,9 @@ def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch
 def test_python_dash_m_runs_the_command(module):
     from importlib.metadata import version
 
-    out = subprocess.run([sys.executable, "-m", module, "--version"],
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", module, "--version"], capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0 and out.stdout.strip() == f"ackermann {version('ackermann-runner')}"
 
 
@@ -728,10 +868,20 @@ def test_a_claim_that_cannot_be_written_is_given_up(tmp_path, monkeypatch):
 
 def test_a_closed_output_pipe_keeps_a_finished_run(tmp_path):
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path))
-    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli", "simulate",
-                             "scenario=turn_test", "sim.duration=6",
-                             f"hydra.run.dir={tmp_path / 'run'}"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ackermann.cli",
+            "simulate",
+            "scenario=turn_test",
+            "sim.duration=6",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
     proc.stdout.close()  # as `ackermann simulate ... | true`
     proc.wait(timeout=120)
     assert proc.returncode in (0, 141)  # as a shell reports SIGPIPE, or done before it
@@ -742,8 +892,7 @@ def test_a_closed_output_pipe_keeps_a_finished_run(tmp_path):
         f"{sys.executable} -m ackermann.cli simulate scenario=turn_test sim.duration=6 "
         f"hydra.run.dir={tmp_path / 'head'} | head -1"
     )
-    head = subprocess.run(line, shell=True, capture_output=True, text=True, env=env,
-                          timeout=120)  # fmt: skip
+    head = subprocess.run(line, shell=True, capture_output=True, text=True, env=env, timeout=120)
     assert head.stdout.startswith("turn test: radius left")
     assert "Error executing job" not in head.stderr and "Traceback" not in head.stderr
     assert (tmp_path / "head" / "metrics.csv").is_file()
@@ -773,10 +922,13 @@ def test_outputs_on_demand(tmp_path, monkeypatch):
     assert not list((tmp_path / "loop").glob("*.png"))
 
 
-@pytest.mark.parametrize("override, message", [
-    ("output.figures=maybe", "output.figures"),
-    ("output.pictures=false", "output.pictures"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("output.figures=maybe", "output.figures"),
+        ("output.pictures=false", "output.pictures"),
+    ],
+)
 def test_output_keys_refuse_what_they_do_not_take(override, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(app, ["simulate", override])
@@ -788,8 +940,16 @@ def test_output_keys_refuse_what_they_do_not_take(override, message, tmp_path, m
 def test_animating_a_run_without_its_timeseries_says_why(tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     run_dir = tmp_path / "lean"
-    out = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=3",
-                              "output.timeseries=false", f"hydra.run.dir={run_dir}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "obstacles=none",
+            "sim.duration=3",
+            "output.timeseries=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     out = runner.invoke(app, ["animate", str(run_dir)])
     assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1

@@ -30,9 +30,16 @@ def straight(t, v=0.6):
 
 def circle(t, radius=2.0, v=0.6):
     w = v / radius
-    return np.column_stack([radius * np.sin(w * t), radius * (1 - np.cos(w * t)),
-                            v * np.cos(w * t), v * np.sin(w * t),
-                            -v * w * np.sin(w * t), v * w * np.cos(w * t)])  # fmt: skip
+    return np.column_stack(
+        [
+            radius * np.sin(w * t),
+            radius * (1 - np.cos(w * t)),
+            v * np.cos(w * t),
+            v * np.sin(w * t),
+            -v * w * np.sin(w * t),
+            v * w * np.cos(w * t),
+        ]
+    )
 
 
 def _run(kind, ref_fn, duration, **initial):
@@ -93,8 +100,7 @@ def test_correction_hook_path_matches_the_compiled_loop():
     refs = circle(t)[None]
     x0 = plant.initial_state(1, v_x=0.6)
     compiled = run_closed_loop(plant, LAW, x0, refs)
-    hooked = run_closed_loop(plant, LAW, x0, refs,
-                             correction=lambda k, s, r, u: np.zeros_like(u))  # fmt: skip
+    hooked = run_closed_loop(plant, LAW, x0, refs, correction=lambda k, s, r, u: np.zeros_like(u))
     assert np.array_equal(compiled.states, hooked.states)
     assert np.array_equal(compiled.commands, hooked.commands)
 
@@ -121,8 +127,9 @@ def test_the_hook_path_runs_the_same_kernel_as_the_compiled_loop():
     x0 = plant.initial_state(1, v_x=0.6)
     observer = Compensation(source="observer", integral_gain=0.3)
     compiled = run_closed_loop(plant, LAW, x0, refs, compensation=observer)
-    stepped = run_closed_loop(plant, LAW, x0, refs, compensation=observer,
-                              correction=lambda k, s, r, u: np.zeros_like(u))  # fmt: skip
+    stepped = run_closed_loop(
+        plant, LAW, x0, refs, compensation=observer, correction=lambda k, s, r, u: np.zeros_like(u)
+    )
     assert np.abs(compiled.corrections).max() > 1e-3  # the observer did correct
     for name in ("states", "commands", "corrections", "steer_demand", "estimates"):
         assert np.array_equal(getattr(compiled, name), getattr(stepped, name)), name
@@ -158,10 +165,15 @@ def test_a_plant_of_several_robots_needs_a_state_for_each():
     three = one.stack([make_plant("kinematic", friction=f) for f in (0.4, 0.6)])
     t = one.dt * np.arange(11)
     for states in (1, 2):
-        with pytest.raises(ValueError, match="3 robots' parameters and initial "
-                                             f"{states} robots' states"):  # fmt: skip
-            run_closed_loop(three, LAW, three.initial_state(3)[:states],
-                            np.repeat(straight(t)[None], states, axis=0))  # fmt: skip
+        with pytest.raises(
+            ValueError, match=f"3 robots' parameters and initial {states} robots' states"
+        ):
+            run_closed_loop(
+                three,
+                LAW,
+                three.initial_state(3)[:states],
+                np.repeat(straight(t)[None], states, axis=0),
+            )
     run = run_closed_loop(three, LAW, three.initial_state(3), np.repeat(straight(t)[None], 3, 0))
     assert run.states.shape == (11, 3, one.n_states)
 
@@ -174,10 +186,18 @@ def test_integral_action_at_the_stability_bound_is_refused_in_core():
     bound = 1.44 * 2.4
     assert np.roots([1.0, 2.4, 1.44, 1.01 * bound]).real.max() > 0  # the bound is the edge
     assert np.roots([1.0, 2.4, 1.44, 0.99 * bound]).real.max() < 0
-    with pytest.raises(ParameterError, match=r"integral_gain must be below controller.kp x "
-                                             r"controller.kd = 3.456 \(got 3.5\)"):  # fmt: skip
-        run_closed_loop(plant, paper, plant.initial_state(1), straight(t)[None],
-                        compensation=Compensation(integral_gain=3.5))  # fmt: skip
+    with pytest.raises(
+        ParameterError,
+        match=r"integral_gain must be below controller.kp x "
+        r"controller.kd = 3.456 \(got 3.5\)",
+    ):
+        run_closed_loop(
+            plant,
+            paper,
+            plant.initial_state(1),
+            straight(t)[None],
+            compensation=Compensation(integral_gain=3.5),
+        )
     run_closed_loop(
         plant,
         paper,
@@ -202,9 +222,18 @@ def _dense_on_ice(*overrides: str):
     from ackermann.cli.build import build_simulation
     from ackermann.cli.runner import compose
 
-    setup = build_simulation(compose("simulate", ["obstacles=dense", "plant=dynamic",
-                                                  "asymmetry=asymmetric", "friction=0.1",
-                                                  *overrides]))  # fmt: skip
+    setup = build_simulation(
+        compose(
+            "simulate",
+            [
+                "obstacles=dense",
+                "plant=dynamic",
+                "asymmetry=asymmetric",
+                "friction=0.1",
+                *overrides,
+            ],
+        )
+    )
     assert setup.experiment is not None
     return setup.experiment
 

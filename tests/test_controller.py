@@ -33,11 +33,13 @@ def cg_motion(vx: float, delta0: float, rate: float, t_end: float):
 
     def rhs(t, s):
         tan_d = math.tan(delta0 + rate * t)
-        return [vx * (math.cos(s[2]) - cl * tan_d * math.sin(s[2])),
-                vx * (math.sin(s[2]) + cl * tan_d * math.cos(s[2])), vx * tan_d / L]  # fmt: skip
+        return [
+            vx * (math.cos(s[2]) - cl * tan_d * math.sin(s[2])),
+            vx * (math.sin(s[2]) + cl * tan_d * math.cos(s[2])),
+            vx * tan_d / L,
+        ]
 
-    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, 0.0], rtol=1e-12, atol=1e-13,
-                    dense_output=True)  # fmt: skip
+    sol = solve_ivp(rhs, (0.0, t_end), [0.0, 0.0, 0.0], rtol=1e-12, atol=1e-13, dense_output=True)
     return sol.sol, rhs
 
 
@@ -80,8 +82,9 @@ def test_the_papers_law_leads_the_sideslip_on_a_clothoid():
     _, _, d_des = track(state, ref, NOMINAL, PAPER)
     lead = d_des - state[4]
     assert lead > 0
-    assert lead == pytest.approx(LR / (vx / math.cos(math.atan(LR / L * math.tan(state[4]))))
-                             * rate, rel=0.15)  # fmt: skip
+    assert lead == pytest.approx(
+        LR / (vx / math.cos(math.atan(LR / L * math.tan(state[4])))) * rate, rel=0.15
+    )
     u1_paper, _, _ = track(state, ref, NOMINAL, PAPER)
     assert u1_paper == pytest.approx(PAPER_FL.k_steer * lead)
     assert abs(u1_paper - rate) > 0.5 * rate  # k_steer x lead (2 delta' here), not delta'
@@ -111,8 +114,9 @@ def test_the_sideslip_derivative_is_the_derivative():
         for d in (-0.4, 0.0, 0.2):
             h = 1e-6
             beta, _, dbeta = sideslip(0.8, d, NOMINAL, slip)
-            numeric = (sideslip(0.8, d + h, NOMINAL, slip)[0]
-                       - sideslip(0.8, d - h, NOMINAL, slip)[0]) / (2 * h)  # fmt: skip
+            numeric = (
+                sideslip(0.8, d + h, NOMINAL, slip)[0] - sideslip(0.8, d - h, NOMINAL, slip)[0]
+            ) / (2 * h)
             assert dbeta == pytest.approx(numeric, rel=1e-6)
 
 
@@ -129,8 +133,14 @@ def clothoid_run(law: ControllerGains, duration: float = 6.0):
         v = rhs(ti, s)
         lo = rhs(max(ti - h, 0.0), path(max(ti - h, 0.0)))
         hi = rhs(ti + h, path(ti + h))
-        refs[i] = (s[0], s[1], v[0], v[1], (hi[0] - lo[0]) / (ti + h - max(ti - h, 0.0)),
-                   (hi[1] - lo[1]) / (ti + h - max(ti - h, 0.0)))  # fmt: skip
+        refs[i] = (
+            s[0],
+            s[1],
+            v[0],
+            v[1],
+            (hi[0] - lo[0]) / (ti + h - max(ti - h, 0.0)),
+            (hi[1] - lo[1]) / (ti + h - max(ti - h, 0.0)),
+        )
     x0 = plant.initial_state(1, v_x=vx)
     x0[0, dyn.DELTA], x0[0, dyn.OMEGA] = -0.12, rate
     run = run_closed_loop(plant, TrackingLaw.design(ROBOT, law), x0, refs[None])
@@ -157,8 +167,12 @@ def test_an_unknown_law_is_refused_by_name():
 
 
 # the law on the robot's own model (controller.model=known)
-ASYMMETRIC = AsymmetryParams(steer_time_constant_right=0.05, steer_gain_right=0.85,
-                             steer_misalignment_deg=1.5, drive_torque_right=0.9)  # fmt: skip
+ASYMMETRIC = AsymmetryParams(
+    steer_time_constant_right=0.05,
+    steer_gain_right=0.85,
+    steer_misalignment_deg=1.5,
+    drive_torque_right=0.9,
+)
 KNOWN = pack_parameters(ROBOT, ASYMMETRIC, GroundParams(0.8))
 
 
@@ -194,7 +208,8 @@ def test_a_reversal_the_slow_branch_cannot_make_gets_the_fast_branchs_command():
 def test_equal_unit_branches_invert_to_the_command_itself():
     for command, omega in ((0.3, 0.0), (-0.2, 0.1)):
         assert controller.invert_servo(command, omega, NOMINAL, 0.01) == pytest.approx(
-            command, rel=1e-12)  # fmt: skip
+            command, rel=1e-12
+        )
 
 
 def test_the_drive_share_is_what_the_plants_wheels_give():

@@ -87,8 +87,16 @@ def test_load_transfer_goes_to_the_outer_wheel(robot):
     v, r = 1.0, 0.8  # left turn: outer wheel is the right one
     f = dyn.tire_forces(v, 0.0, r, 0.2, 8.0, p)
     fz_left, fz_right = f[5], f[6]
-    expected = 2 * robot.front_distance / robot.wheelbase * robot.mass * v * r \
-        * robot.cg_height / robot.track  # fmt: skip
+    expected = (
+        2
+        * robot.front_distance
+        / robot.wheelbase
+        * robot.mass
+        * v
+        * r
+        * robot.cg_height
+        / robot.track
+    )
     assert fz_right > fz_left
     assert fz_right - fz_left == pytest.approx(expected, rel=1e-12)
     g = dyn.tire_forces(v, 0.0, -r, -0.2, 8.0, p)
@@ -180,8 +188,14 @@ def _servo_with_stop(d0, w0, g, tau, t_end, stop):
 
         hit.terminal = True
         hit.direction = 1
-        sol = solve_ivp(lambda _t, y: [y[1], (g - y[1]) / tau], (t, t_end), z, events=hit,
-                        rtol=1e-12, atol=1e-14)  # fmt: skip
+        sol = solve_ivp(
+            lambda _t, y: [y[1], (g - y[1]) / tau],
+            (t, t_end),
+            z,
+            events=hit,
+            rtol=1e-12,
+            atol=1e-14,
+        )
         t, z = sol.t[-1], sol.y[:, -1]
         if sol.status != 1:
             break
@@ -201,7 +215,7 @@ def _servo_with_stop(d0, w0, g, tau, t_end, stop):
         (math.radians(30), 0.0, 2.0),
         (math.radians(30), 0.0, -2.0),
         (math.radians(30), -3.0, 5.0),  # leaves the stop, is pushed back into it
-    ],  # fmt: skip
+    ],
 )
 def test_servo_plan_matches_the_ode_with_the_stop_as_an_event(d0, w0, g):
     """Hit, hold and release at the stop, within one period, against an event-driven solver
@@ -489,25 +503,32 @@ def _body_acceleration(plant, s, u2):
     """|a| of the centre of gravity in the ground frame [m/s^2] at state s under u2."""
     d = np.empty(plant.n_physical)
     dyn.continuous_rhs(s[: plant.n_physical], 0.0, u2, _p(plant), True, d)
-    return math.hypot(d[dyn.VX] - s[dyn.YAW_RATE] * s[dyn.VY],
-                      d[dyn.VY] + s[dyn.YAW_RATE] * s[dyn.VX])  # fmt: skip
+    return math.hypot(
+        d[dyn.VX] - s[dyn.YAW_RATE] * s[dyn.VY], d[dyn.VY] + s[dyn.YAW_RATE] * s[dyn.VX]
+    )
 
 
 def _kinetic_energy(plant, s):
     p = _p(plant)
-    return 0.5 * ((p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS]) * s[..., dyn.VX] ** 2
-                  + p[dyn.P_MASS] * s[..., dyn.VY] ** 2
-                  + p[dyn.P_INERTIA] * s[..., dyn.YAW_RATE] ** 2)  # fmt: skip
+    return 0.5 * (
+        (p[dyn.P_MASS] + p[dyn.P_MOTOR_MASS]) * s[..., dyn.VX] ** 2
+        + p[dyn.P_MASS] * s[..., dyn.VY] ** 2
+        + p[dyn.P_INERTIA] * s[..., dyn.YAW_RATE] ** 2
+    )
 
 
-_manoeuvre = st.fixed_dictionaries({
-    "mu": st.sampled_from([0.1, 0.2, 0.4, 0.6, 0.8, 0.9]),
-    "v_x": st.floats(-0.6, 1.6), "v_y": st.floats(-0.5, 0.5), "yaw_rate": st.floats(-8, 8),
-    "delta": st.floats(-0.52, 0.52),
-    "u1": st.lists(st.floats(-5, 5), min_size=8, max_size=8),
-    "u2": st.lists(st.floats(-12, 24), min_size=8, max_size=8),
-    "max_voltage": st.sampled_from([12.0, 24.0]),
-})  # fmt: skip
+_manoeuvre = st.fixed_dictionaries(
+    {
+        "mu": st.sampled_from([0.1, 0.2, 0.4, 0.6, 0.8, 0.9]),
+        "v_x": st.floats(-0.6, 1.6),
+        "v_y": st.floats(-0.5, 0.5),
+        "yaw_rate": st.floats(-8, 8),
+        "delta": st.floats(-0.52, 0.52),
+        "u1": st.lists(st.floats(-5, 5), min_size=8, max_size=8),
+        "u2": st.lists(st.floats(-12, 24), min_size=8, max_size=8),
+        "max_voltage": st.sampled_from([12.0, 24.0]),
+    }
+)
 
 
 def _random_run(m, robot):
@@ -599,9 +620,11 @@ def test_in_a_speeding_turn_the_inner_rear_tire_saturates_first(side):
     first = {}
     for k, x in enumerate(states[:-1]):
         f = dyn.tire_forces(x[dyn.VX], x[dyn.VY], x[dyn.YAW_RATE], x[dyn.DELTA], cmds[k, 0, 1], p)
-        use = {"front": abs(f[0]) / (mu * fz_front),
-               "left": math.hypot(f[1], f[2]) / (mu * f[5]),
-               "right": math.hypot(f[3], f[4]) / (mu * f[6])}  # fmt: skip
+        use = {
+            "front": abs(f[0]) / (mu * fz_front),
+            "left": math.hypot(f[1], f[2]) / (mu * f[5]),
+            "right": math.hypot(f[3], f[4]) / (mu * f[6]),
+        }
         for tire, u in use.items():
             first.setdefault(tire, k) if u > 0.95 else None
     inner, outer = ("left", "right") if side > 0 else ("right", "left")

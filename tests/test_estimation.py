@@ -35,8 +35,9 @@ from ackermann.core.params import ParameterError
 from ackermann.core.population import run_population
 from ackermann.core.residual import nominal_model
 
-TYPICAL = SensorNoise(position_std=0.01, heading_std=0.005, speed_std=0.01, steer_std=0.003,
-                      steer_rate_std=0.4)  # fmt: skip
+TYPICAL = SensorNoise(
+    position_std=0.01, heading_std=0.005, speed_std=0.01, steer_std=0.003, steer_rate_std=0.4
+)
 KALMAN = EstimatorSettings(kind="kalman")
 runner = CliRunner()
 
@@ -48,8 +49,15 @@ def _experiment(*overrides: str, duration: float = 20.0) -> ClosedLoopExperiment
 
 
 def _run(e: ClosedLoopExperiment, **kwargs):
-    return run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                           compensation=e.compensation, seed=e.seed, **kwargs)  # fmt: skip
+    return run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        compensation=e.compensation,
+        seed=e.seed,
+        **kwargs,
+    )
 
 
 def _scalar_gain(q: float, r: float) -> float:
@@ -72,8 +80,10 @@ def test_at_rest_the_lateral_position_and_the_heading_are_random_walks():
     dt = e.plant.dt
     table = gain_table(KALMAN, TYPICAL, e.law.nominal, e.law.nominal_substeps, dt)
     assert table.shape == (GAIN_SPEEDS, 6, 6)
-    for i, q, r in ((dyn.Y, KALMAN.position_process_std, TYPICAL.position_std),
-                    (dyn.PSI, KALMAN.heading_process_std, TYPICAL.heading_std)):  # fmt: skip
+    for i, q, r in (
+        (dyn.Y, KALMAN.position_process_std, TYPICAL.position_std),
+        (dyn.PSI, KALMAN.heading_process_std, TYPICAL.heading_std),
+    ):
         assert table[0, i, i] == pytest.approx(_scalar_gain((q * dt) ** 2, r**2), rel=1e-6)
         others = np.delete(np.arange(6), i)
         assert np.abs(table[0, i, others]).max() < 1e-9
@@ -113,8 +123,20 @@ def test_fed_the_exact_states_of_a_symmetric_run_the_filter_stays_on_them():
     for k in range(run.commands.shape[0]):
         state = run.states[k, 0].copy()
         command = run.commands[k - 1, 0] if k > 0 else np.zeros(2)
-        estimate_state(k, row, state, last, command, observed, False, 0.0, adaptive, False,
-                       model, np.empty((3, 6)))  # fmt: skip
+        estimate_state(
+            k,
+            row,
+            state,
+            last,
+            command,
+            observed,
+            False,
+            0.0,
+            adaptive,
+            False,
+            model,
+            np.empty((3, 6)),
+        )
         worst = max(worst, float(np.abs(state - run.states[k, 0]).max()))
     assert worst < 1e-8
     assert np.abs(run.states[:, 0, dyn.VX]).max() > 0.3  # it did drive and turn
@@ -130,8 +152,20 @@ def test_a_state_gone_non_finite_gives_a_non_finite_estimate_not_a_stray_read():
     for bad in (math.nan, math.inf):
         last = np.array([0.0, 0.0, 0.0, bad, 0.0, 0.0])
         state = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
-        estimate_state(1, row, state, last, np.array([0.0, 1.0]), np.zeros(4), False, 0.0,
-                       np.zeros((3, 4)), False, model, np.empty((3, 6)))  # fmt: skip
+        estimate_state(
+            1,
+            row,
+            state,
+            last,
+            np.array([0.0, 1.0]),
+            np.zeros(4),
+            False,
+            0.0,
+            np.zeros((3, 4)),
+            False,
+            model,
+            np.empty((3, 6)),
+        )
         assert not np.isfinite(state).all()
 
 
@@ -152,8 +186,7 @@ def test_with_exact_sensors_the_estimator_leaves_the_run_unchanged(overrides):
 
 
 @pytest.mark.parametrize("asymmetry", ["symmetric", "asymmetric"])
-def test_under_noise_the_estimate_is_far_closer_to_the_true_state_than_the_measurement(
-        asymmetry):  # fmt: skip
+def test_under_noise_the_estimate_is_far_closer_to_the_true_state_than_the_measurement(asymmetry):
     e = _experiment(f"asymmetry={asymmetry}", "compensation=observer", duration=25.0)
     run = _run(e, sensors=TYPICAL, estimator=KALMAN)
     true = run.states[:-1, 0, :6]
@@ -191,12 +224,20 @@ def test_the_filter_lowers_the_tracking_error_noise_adds_on_the_symmetric_robot(
 
 
 def test_a_filtered_robot_gives_the_same_run_alone_in_a_population_and_through_the_hook():
-    experiments = [dataclasses.replace(_experiment("asymmetry=asymmetric", f"seed={s}",
-                                                   "compensation=observer", "sensors=typical",
-                                                   "estimator=kalman", duration=15.0))
-                   for s in (0, 1)]  # fmt: skip
-    experiments = [dataclasses.replace(e, reference=experiments[0].reference)
-                   for e in experiments]  # fmt: skip
+    experiments = [
+        dataclasses.replace(
+            _experiment(
+                "asymmetry=asymmetric",
+                f"seed={s}",
+                "compensation=observer",
+                "sensors=typical",
+                "estimator=kalman",
+                duration=15.0,
+            )
+        )
+        for s in (0, 1)
+    ]
+    experiments = [dataclasses.replace(e, reference=experiments[0].reference) for e in experiments]
     population = run_population(experiments, threads=2)
     for b, e in enumerate(experiments):
         alone = e.run().metrics
@@ -204,8 +245,9 @@ def test_a_filtered_robot_gives_the_same_run_alone_in_a_population_and_through_t
             assert population.metrics[name][b] == pytest.approx(alone[name], rel=1e-9), name
     e = experiments[0]
     compiled = _run(e, sensors=e.sensors, estimator=e.estimator)
-    hooked = _run(e, sensors=e.sensors, estimator=e.estimator,
-                  correction=lambda k, s, r, c: np.zeros_like(c))  # fmt: skip
+    hooked = _run(
+        e, sensors=e.sensors, estimator=e.estimator, correction=lambda k, s, r, c: np.zeros_like(c)
+    )
     assert np.allclose(hooked.states, compiled.states, rtol=0, atol=1e-10)
     assert np.allclose(hooked.state_estimates, compiled.state_estimates, rtol=0, atol=1e-10)
 
@@ -222,20 +264,33 @@ def test_the_estimate_is_recorded_only_when_asked_and_only_with_an_estimator():
 def test_a_settings_value_out_of_range_names_the_key():
     with pytest.raises(ParameterError, match=r"^kind must be one of none, kalman"):
         EstimatorSettings(kind="ekf")
-    for key in ("position_process_std", "heading_process_std", "speed_process_std",
-                "steer_process_std", "steer_rate_process_std"):  # fmt: skip
+    for key in (
+        "position_process_std",
+        "heading_process_std",
+        "speed_process_std",
+        "steer_process_std",
+        "steer_rate_process_std",
+    ):
         for bad in (0.0, -1.0, math.nan, 1e9):
             with pytest.raises(ParameterError, match=rf"^{key} must "):
                 EstimatorSettings(kind="kalman", **{key: bad})
 
 
-@pytest.mark.parametrize("override, message", [
-    ("estimator.kind=ekf", "estimator.kind must be one of none, kalman (got 'ekf')"),
-    ("estimator.speed_process_std=0", "estimator.speed_process_std must be in (0, 100] (got 0)"),
-    ("estimator.heading_process_std=-1",
-     "estimator.heading_process_std must be in (0, 10] (got -1)"),
-    ("+estimator.gain=1", "estimator.gain: unknown key 'gain'; keys in estimator: kind, "),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("estimator.kind=ekf", "estimator.kind must be one of none, kalman (got 'ekf')"),
+        (
+            "estimator.speed_process_std=0",
+            "estimator.speed_process_std must be in (0, 100] (got 0)",
+        ),
+        (
+            "estimator.heading_process_std=-1",
+            "estimator.heading_process_std must be in (0, 10] (got -1)",
+        ),
+        ("+estimator.gain=1", "estimator.gain: unknown key 'gain'; keys in estimator: kind, "),
+    ],
+)
 def test_a_bad_estimator_value_is_one_line_exit_2(override, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     out = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=1", override])
@@ -246,8 +301,9 @@ def test_a_bad_estimator_value_is_one_line_exit_2(override, message, tmp_path, m
 
 def test_the_turn_test_refuses_an_estimator():
     with pytest.raises(UsageError, match=r"^estimator: the state estimator feeds the tracking"):
-        build_simulation(compose("simulate", ["scenario=turn_test", "estimator=kalman"]),
-                         plan=False)  # fmt: skip
+        build_simulation(
+            compose("simulate", ["scenario=turn_test", "estimator=kalman"]), plan=False
+        )
 
 
 @pytest.mark.parametrize("estimator", ["none", "kalman"])
@@ -255,9 +311,18 @@ def test_timeseries_holds_the_estimate_beside_the_true_state(estimator, tmp_path
     import pandas as pd  # noqa: PLC0415
 
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    out = runner.invoke(app, ["simulate", "obstacles=none", "sim.duration=2", "sensors=typical",
-                              f"estimator={estimator}", "compensation=observer",
-                              "output.figures=false"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "obstacles=none",
+            "sim.duration=2",
+            "sensors=typical",
+            f"estimator={estimator}",
+            "compensation=observer",
+            "output.figures=false",
+        ],
+    )
     assert out.exit_code == 0, out.output
     (run_dir,) = list((tmp_path / "simulate").glob("*/"))
     assert (run_dir / "metrics.csv").is_file()
@@ -275,8 +340,23 @@ def test_timeseries_holds_the_estimate_beside_the_true_state(estimator, tmp_path
 def test_a_compensation_object_needs_no_estimator_and_the_plain_loop_is_unchanged():
     e = _experiment("obstacles=none", duration=2.0)
     comp = Compensation(source="observer")
-    a = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), compensation=comp,
-                        sensors=TYPICAL, seed=1)  # fmt: skip
-    b = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), compensation=comp,
-                        sensors=TYPICAL, seed=1, estimator=EstimatorSettings())  # fmt: skip
+    a = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        compensation=comp,
+        sensors=TYPICAL,
+        seed=1,
+    )
+    b = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        compensation=comp,
+        sensors=TYPICAL,
+        seed=1,
+        estimator=EstimatorSettings(),
+    )
     assert np.array_equal(a.states, b.states)

@@ -17,17 +17,31 @@ from ackermann.core.evaluation import METRICS
 
 RUNS = {
     "default course": ["obstacles=shapes", "sim.duration=40"],
-    "dense, slip plant, asymmetric": ["obstacles=dense", "plant=dynamic",
-                                      "asymmetry=asymmetric", "sim.duration=40"],
-    "into an obstacle, cut there": ["asymmetry.steer_misalignment_deg=10",
-                                    "controller.max_acceleration=0.3", "sim.duration=40"],
-    "into an obstacle, driven on": ["asymmetry.steer_misalignment_deg=10",
-                                    "controller.max_acceleration=0.3", "sim.duration=40",
-                                    "scenario.stop_at_collision=false"],
-    "against the walls": ["scenario.initial_offset=2.0", "seed=3", "sim.duration=30",
-                          "scenario.stop_at_collision=false"],
+    "dense, slip plant, asymmetric": [
+        "obstacles=dense",
+        "plant=dynamic",
+        "asymmetry=asymmetric",
+        "sim.duration=40",
+    ],
+    "into an obstacle, cut there": [
+        "asymmetry.steer_misalignment_deg=10",
+        "controller.max_acceleration=0.3",
+        "sim.duration=40",
+    ],
+    "into an obstacle, driven on": [
+        "asymmetry.steer_misalignment_deg=10",
+        "controller.max_acceleration=0.3",
+        "sim.duration=40",
+        "scenario.stop_at_collision=false",
+    ],
+    "against the walls": [
+        "scenario.initial_offset=2.0",
+        "seed=3",
+        "sim.duration=30",
+        "scenario.stop_at_collision=false",
+    ],
     "shorter than the moving average": ["sim.duration=0.3"],
-}  # fmt: skip
+}
 
 
 @pytest.mark.parametrize("name", sorted(RUNS))
@@ -38,9 +52,18 @@ def test_the_compiled_evaluation_is_the_numpy_one(name):
     # the twin reads the whole run (the result's own is cut at a contact that ends it)
     from ackermann.core.closed_loop import run_closed_loop
 
-    whole = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                            compensation=e.compensation, network=e.network, sensors=e.sensors,
-                            seed=e.seed, predictor=e.predictor, estimator=e.estimator)  # fmt: skip
+    whole = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        compensation=e.compensation,
+        network=e.network,
+        sensors=e.sensors,
+        seed=e.seed,
+        predictor=e.predictor,
+        estimator=e.estimator,
+    )
     want, signals = reference.evaluate(whole, e.reference, e.obstacle_map, e.robot, e.scenario)
     for metric in METRICS:
         got, expected = result.metrics[metric], want[metric]

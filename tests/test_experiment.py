@@ -77,8 +77,14 @@ def test_keep_out_is_the_half_diagonal_or_the_planners_clearance():
 
 def test_reference_samples_give_one_per_state():
     values = np.arange(5 * 6, dtype=float).reshape(5, 6)
-    ref = Reference(t=np.arange(5) * 0.1, values=values, path=np.zeros((2, 2)),
-                    s=np.zeros(2), arrival_time=0.4, goal_time=0.2)  # fmt: skip
+    ref = Reference(
+        t=np.arange(5) * 0.1,
+        values=values,
+        path=np.zeros((2, 2)),
+        s=np.zeros(2),
+        arrival_time=0.4,
+        goal_time=0.2,
+    )
     full = reference_samples(ref)  # a K = 5 step run: 6 samples, the last repeated
     assert full.shape == (6, 6) and np.array_equal(full[:5], values)
     assert np.array_equal(full[5], values[4])
@@ -96,16 +102,24 @@ def test_the_map_start_is_the_robot_start_and_a_given_pose_is_checked():
     from ackermann.core.experiment import MapSpec, SimSettings
     from ackermann.core.params import ParameterError
 
-    spec = MapSpec(start=[3.0, 1.0], goal=[10.0, 1.0], start_heading=0.5,
-                   obstacles=[{"type": "circle", "center": [6.0, 1.0], "radius": 0.5}])  # fmt: skip
+    spec = MapSpec(
+        start=[3.0, 1.0],
+        goal=[10.0, 1.0],
+        start_heading=0.5,
+        obstacles=[{"type": "circle", "center": [6.0, 1.0], "radius": 0.5}],
+    )
     exp = ClosedLoopExperiment.create(spec, planning=lambda *_: None)
     x0 = exp.initial_state()[0]
     assert (x0[0], x0[1], x0[2]) == (3.0, 1.0, 0.5)
-    given = ClosedLoopExperiment.create(spec, sim=SimSettings(x0=4.0, psi0=0.0),
-                                        planning=lambda *_: None)  # fmt: skip
+    given = ClosedLoopExperiment.create(
+        spec, sim=SimSettings(x0=4.0, psi0=0.0), planning=lambda *_: None
+    )
     assert tuple(given.initial_state()[0][:3]) == (4.0, 1.0, 0.0)
-    with pytest.raises(ParameterError, match=r"^x0 gives the pose \(6, 1, 0.5\), which puts "
-                       r"the robot's footprint on an obstacle"):  # fmt: skip
+    with pytest.raises(
+        ParameterError,
+        match=r"^x0 gives the pose \(6, 1, 0.5\), which puts "
+        r"the robot's footprint on an obstacle",
+    ):
         ClosedLoopExperiment.create(spec, sim=SimSettings(x0=6.0), planning=lambda *_: None)
 
 
@@ -116,8 +130,9 @@ PAPER_MISALIGNED = ("controller=paper_fl", "asymmetry.steer_misalignment_deg=10"
 
 
 def _closed_loop(*overrides: str):
-    setup = build_simulation(compose("simulate", ["obstacles=dense", "sim.duration=40",
-                                                  *overrides]))  # fmt: skip
+    setup = build_simulation(
+        compose("simulate", ["obstacles=dense", "sim.duration=40", *overrides])
+    )
     assert setup.experiment is not None
     return setup.experiment
 
@@ -157,8 +172,9 @@ def test_a_state_that_is_not_finite_raises_diverged(monkeypatch):
 
     exp = _closed_loop()
     real = experiment_module.ClosedLoopExperiment.initial_state
-    monkeypatch.setattr(experiment_module.ClosedLoopExperiment, "initial_state",
-                        lambda self: real(self) * np.nan)  # fmt: skip
+    monkeypatch.setattr(
+        experiment_module.ClosedLoopExperiment, "initial_state", lambda self: real(self) * np.nan
+    )
     with pytest.raises(Diverged, match=r"diverged at t = 0\.00 s"):
         exp.run()
 
@@ -175,9 +191,15 @@ def test_a_run_that_ended_at_a_contact_does_not_diverge_after_it():
     contact = len(exp.run().run.t) - 1
     states = run.states.copy()
     states[contact + 5 :] = np.nan
-    poisoned = Trajectory(t=run.t, states=states, commands=run.commands,
-                          state_names=run.state_names, references=run.references,
-                          corrections=run.corrections, steer_demand=run.steer_demand)  # fmt: skip
+    poisoned = Trajectory(
+        t=run.t,
+        states=states,
+        commands=run.commands,
+        state_names=run.state_names,
+        references=run.references,
+        corrections=run.corrections,
+        steer_demand=run.steer_demand,
+    )
     assert exp.reference is not None
     args = (exp.reference, exp.obstacle_map, exp.robot)
     result = evaluate_closed_loop(poisoned, *args, exp.scenario, 0.0)

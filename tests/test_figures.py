@@ -26,10 +26,19 @@ def _fig12_rows(tmp_path: Path, errors: list[float], unevenness: str) -> list[di
         a_lat = 0.3 * np.sin(t) * mu
         rows_text = "\n".join(f"{a:g},{b:g}" for a, b in zip(t, a_lat, strict=True))
         (d / "timeseries.csv").write_text("t,a_lat\n" + rows_text + "\n")
-        rows.append({"job": str(k), "friction": str(mu), "status": "ok", "dir": str(d),
-                     "rms_error": str(e), "rms_error_steady": str(0.8 * e),
-                     "a_lat_oscillation": str(0.01 + 0.03 * mu), "a_lat_rms": str(0.2 + 0.01 * mu),
-                     "unevenness": unevenness})  # fmt: skip
+        rows.append(
+            {
+                "job": str(k),
+                "friction": str(mu),
+                "status": "ok",
+                "dir": str(d),
+                "rms_error": str(e),
+                "rms_error_steady": str(0.8 * e),
+                "a_lat_oscillation": str(0.01 + 0.03 * mu),
+                "a_lat_rms": str(0.2 + 0.01 * mu),
+                "unevenness": unevenness,
+            }
+        )
     return rows
 
 
@@ -40,8 +49,11 @@ def _drawn(fig):
 
 def _tick_texts(ax) -> list[str]:
     lo, hi = sorted(ax.get_ylim())
-    return [t.get_text() for t in ax.get_yticklabels()
-            if t.get_text() and lo <= t.get_position()[1] <= hi]  # fmt: skip
+    return [
+        t.get_text()
+        for t in ax.get_yticklabels()
+        if t.get_text() and lo <= t.get_position()[1] <= hi
+    ]
 
 
 @pytest.mark.parametrize(
@@ -79,23 +91,38 @@ def test_fig12_names_table5_surfaces_only_on_that_ground(tmp_path):
 IDS = {"plant": "dynamic", "asymmetry": "symmetric", "friction": 0.8}
 
 
-@pytest.mark.parametrize(("ids", "words"), [
-    ({**IDS, "unevenness": "table5"}, "μ=0.8, surface=table5 (Table 5: very rough)"),
-    ({**IDS, "unevenness": "table5", "friction": 0.5}, "μ=0.5, surface=table5"),
-    ({**IDS, "unevenness": "flat"}, "μ=0.8 (adhesion limit), flat floor"),
-    ({**IDS, "unevenness": "flat", "plant": "kinematic"},
-     "μ=0.8, flat floor (neither acts on the no-slip plant)"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("ids", "words"),
+    [
+        ({**IDS, "unevenness": "table5"}, "μ=0.8, surface=table5 (Table 5: very rough)"),
+        ({**IDS, "unevenness": "table5", "friction": 0.5}, "μ=0.5, surface=table5"),
+        ({**IDS, "unevenness": "flat"}, "μ=0.8 (adhesion limit), flat floor"),
+        (
+            {**IDS, "unevenness": "flat", "plant": "kinematic"},
+            "μ=0.8, flat floor (neither acts on the no-slip plant)",
+        ),
+    ],
+)
 def test_a_title_names_table5_surfaces_only_where_they_apply(ids, words):
     assert figures.ground_words(ids) == words
 
 
 def test_every_label_of_a_sweep_metric_figure_has_words_and_a_unit():
-    rows = [{"friction": mu, "seed": s, "status": "ok",
-             "rms_error": 0.01 * float(mu) + int(s) * 1e-3,
-             "rms_error_steady": 0.02, "max_error": 0.05, "a_lat_oscillation": 0.03,
-             "min_clearance": 0.2, "turn_radius_asymmetry": 0.1}
-            for mu in ("0.2", "0.8") for s in ("0", "1")]  # fmt: skip
+    rows = [
+        {
+            "friction": mu,
+            "seed": s,
+            "status": "ok",
+            "rms_error": 0.01 * float(mu) + int(s) * 1e-3,
+            "rms_error_steady": 0.02,
+            "max_error": 0.05,
+            "a_lat_oscillation": 0.03,
+            "min_clearance": 0.2,
+            "turn_radius_asymmetry": 0.1,
+        }
+        for mu in ("0.2", "0.8")
+        for s in ("0", "1")
+    ]
     fig = figures.sweep_metric_figure(rows, ["friction", "seed"], "friction")
     labels = [ax.get_ylabel() for ax in fig.axes if ax.get_visible()]
     assert labels[:2] == ["RMS tracking error [m]", "steady RMS tracking error [m]"]
@@ -105,8 +132,11 @@ def test_every_label_of_a_sweep_metric_figure_has_words_and_a_unit():
 
 
 def test_every_metric_a_figure_draws_has_words_and_a_unit():
-    drawn = {*figures.SWEEP_METRICS, "a_lat_rms",
-             *(m for group in figures.POPULATION_METRICS.values() for m in group)}  # fmt: skip
+    drawn = {
+        *figures.SWEEP_METRICS,
+        "a_lat_rms",
+        *(m for group in figures.POPULATION_METRICS.values() for m in group),
+    }
     for metric in drawn:
         label = figures.metric_label(metric)
         assert not COLUMN.search(label) and label.endswith("]"), label
@@ -121,22 +151,30 @@ def test_aggregation_removes_only_its_own_figures_it_did_not_draw(tmp_path):
         "sweep_notes.png",
         "mine.png",
     ):
-        (tmp_path / name).write_text("x")  # fmt: skip
+        (tmp_path / name).write_text("x")
     removed = figures.remove_stale_figures(
         tmp_path, [figures.FIG12_STEM, "sweep_seed", "sweep_friction"], ["sweep_friction"]
     )
-    assert sorted(p.name for p in removed) == ["fig12_lateral_acceleration.png",
-                                               "fig12_lateral_acceleration.svg",
-                                               "sweep_seed.png"]  # fmt: skip
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.png", "sweep_friction.png",
-                                                          "sweep_notes.png"]  # fmt: skip
+    assert sorted(p.name for p in removed) == [
+        "fig12_lateral_acceleration.png",
+        "fig12_lateral_acceleration.svg",
+        "sweep_seed.png",
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "mine.png",
+        "sweep_friction.png",
+        "sweep_notes.png",
+    ]
 
 
-@pytest.mark.parametrize(("key", "label"), [
-    ("friction", "friction μ [-]"),
-    ("asymmetry.steer_misalignment_deg", "steer misalignment [deg]"),
-    ("asymmetry.rear_stiffness_right", "rear stiffness right [-]"),
-    ("sim.duration", "duration [s]"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("key", "label"),
+    [
+        ("friction", "friction μ [-]"),
+        ("asymmetry.steer_misalignment_deg", "steer misalignment [deg]"),
+        ("asymmetry.rear_stiffness_right", "rear stiffness right [-]"),
+        ("sim.duration", "duration [s]"),
+    ],
+)
 def test_a_swept_key_reads_as_words_with_its_unit(key, label):
     assert figures.key_label(key) == label

@@ -17,12 +17,12 @@ def test_circle_signed_distance():
 
 
 def test_rectangle_signed_distance_and_rotation():
-    ob = make_obstacle({"name": "r", "type": "rectangle", "center": [0, 0], "size": [2, 1],
-                        "angle_deg": 90})  # fmt: skip
+    ob = make_obstacle(
+        {"name": "r", "type": "rectangle", "center": [0, 0], "size": [2, 1], "angle_deg": 90}
+    )
     # rotated by 90 deg: 1 wide in x, 2 tall in y
     pts = np.array([[0, 0], [1.5, 0], [0, 3], [1.5, 2]])
-    assert ob.signed_distance(pts) == pytest.approx([-0.5, 1.0, 2.0, math.hypot(1, 1)],
-                                                    abs=1e-12)  # fmt: skip
+    assert ob.signed_distance(pts) == pytest.approx([-0.5, 1.0, 2.0, math.hypot(1, 1)], abs=1e-12)
 
 
 def test_polygon_winding_does_not_matter():
@@ -36,8 +36,9 @@ def test_polygon_winding_does_not_matter():
 
 def test_ellipse_polygon_hugs_the_ellipse():
     a, b, ang = 0.8, 0.3, 30.0
-    ob = make_obstacle({"name": "e", "type": "ellipse", "center": [1, -1], "axes": [a, b],
-                        "angle_deg": ang})  # fmt: skip
+    ob = make_obstacle(
+        {"name": "e", "type": "ellipse", "center": [1, -1], "axes": [a, b], "angle_deg": ang}
+    )
     th = np.linspace(0, 2 * math.pi, 1000)
     c, s = math.cos(math.radians(ang)), math.sin(math.radians(ang))
     ex, ey = a * np.cos(th), b * np.sin(th)
@@ -111,13 +112,15 @@ def _naive_polygon_distance(vertices, points):
 
 def test_the_polygon_distance_equals_its_naive_twin():
     rng = np.random.default_rng(3)
-    for spec in ({"type": "ellipse", "center": [0.2, -0.1], "axes": [0.5, 0.3], "angle_deg": 9},
-                 {"type": "polygon", "vertices": [[0, 0], [2, 0], [2, 1], [1, 0.4], [0, 1]]}
-                 ):  # fmt: skip
+    for spec in (
+        {"type": "ellipse", "center": [0.2, -0.1], "axes": [0.5, 0.3], "angle_deg": 9},
+        {"type": "polygon", "vertices": [[0, 0], [2, 0], [2, 1], [1, 0.4], [0, 1]]},
+    ):
         ob = make_obstacle(dict(spec, name="x"))
         pts = np.vstack([rng.normal(size=(400, 2)), ob.vertices])
-        assert np.array_equal(polygon_signed_distance(ob.vertices, pts),
-                              _naive_polygon_distance(ob.vertices, pts))  # fmt: skip
+        assert np.array_equal(
+            polygon_signed_distance(ob.vertices, pts), _naive_polygon_distance(ob.vertices, pts)
+        )
         assert polygon_signed_distance(ob.vertices, pts[:400].reshape(2, 200, 2)).shape == (2, 200)
 
 
@@ -127,16 +130,17 @@ def _crowded_map(count):
     for i in range(count):
         c = [float(v) for v in rng.uniform(1, 14, size=2)]
         angle = float(rng.uniform(0, 180))
-        obstacles.append([{"type": "circle", "center": c, "radius": 0.1},
-                          {"type": "rectangle", "center": c, "size": [0.2, 0.1],
-                           "angle_deg": angle},
-                          {"type": "ellipse", "center": c, "axes": [0.12, 0.08],
-                           "angle_deg": angle}][i % 3 if i % 8 == 0 else i % 2])  # fmt: skip
+        obstacles.append(
+            [
+                {"type": "circle", "center": c, "radius": 0.1},
+                {"type": "rectangle", "center": c, "size": [0.2, 0.1], "angle_deg": angle},
+                {"type": "ellipse", "center": c, "axes": [0.12, 0.08], "angle_deg": angle},
+            ][i % 3 if i % 8 == 0 else i % 2]
+        )
     return make_map("crowded", [0, 0], [15, 15], obstacles, keep_out=0.0, bounds=[-1, -1, 16, 16])
 
 
-def test_a_capped_distance_is_exact_below_the_cap_and_visits_only_the_neighbourhoods(
-        monkeypatch):  # fmt: skip
+def test_a_capped_distance_is_exact_below_the_cap_and_visits_only_the_neighbourhoods(monkeypatch):
     """The planner's distance field of a map of many small obstacles: exact below the cap,
     the cap beyond it, and each obstacle visits only the points within the cap of it (the
     cost grows with the obstacles' neighbourhoods, not obstacles x the whole grid)."""

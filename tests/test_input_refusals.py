@@ -34,8 +34,16 @@ def _boolean_keys(cfg) -> list[str]:
             elif isinstance(value, bool):
                 found.append(f"{prefix}{key}")
 
-    walk({str(k): OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k])
-          else cfg[k] for k in cfg if k != "hydra"}, "")  # fmt: skip
+    walk(
+        {
+            str(k): OmegaConf.to_container(cfg[k], resolve=True)
+            if OmegaConf.is_config(cfg[k])
+            else cfg[k]
+            for k in cfg
+            if k != "hydra"
+        },
+        "",
+    )
     return found
 
 
@@ -44,8 +52,12 @@ TRAIN_FLAGS = _boolean_keys(compose("train_residual", []))
 
 
 def test_the_boolean_keys_are_all_found():
-    assert {"controller.traction_aware", "robot.reflect_motor_inertia", "residual.enabled",
-            "scenario.stop_at_collision"} <= set(SIMULATE_FLAGS)  # fmt: skip
+    assert {
+        "controller.traction_aware",
+        "robot.reflect_motor_inertia",
+        "residual.enabled",
+        "scenario.stop_at_collision",
+    } <= set(SIMULATE_FLAGS)
     assert {"controller.traction_aware", "data.cache"} <= set(TRAIN_FLAGS)
 
 
@@ -57,8 +69,11 @@ def test_a_boolean_key_takes_only_true_or_false(config):
 
             def build(value, key=key):
                 cfg = compose_one([f"{key}={value}"])
-                return (build_simulation(cfg, plan=False) if config == "simulate"
-                        else build_training(cfg))  # fmt: skip
+                return (
+                    build_simulation(cfg, plan=False)
+                    if config == "simulate"
+                    else build_training(cfg)
+                )
 
             for value, shown in (("3", "3"), ("yes", "'yes'")):  # (OmegaConf: both true)
                 with pytest.raises(UsageError) as err:
@@ -90,13 +105,25 @@ def test_a_boolean_key_given_a_number_is_one_line_exit_2(tmp_path, monkeypatch):
 
 # --- values far out in their ranges: planner, traction, robot --------------------------------
 
-ABSURD_PLANNER = [("max_jerk", 5e-324), ("max_jerk", 1e-300), ("max_jerk", 1e300),
-                  ("smoothing", 1e-300), ("smoothing", 1e9), ("smoothing", 10.0),
-                  ("turn_radius", 1e-300), ("turn_radius", 1e300), ("clearance", 1e300),
-                  ("influence", 1e300),
-                  ("grid", 5e-324), ("max_acceleration", 5e-324), ("max_acceleration", 1e300),
-                  ("max_lateral_acceleration", 1e-300), ("max_lateral_acceleration", 1e300),
-                  ("max_speed", 1e-300), ("friction_share", 5e-324)]  # fmt: skip
+ABSURD_PLANNER = [
+    ("max_jerk", 5e-324),
+    ("max_jerk", 1e-300),
+    ("max_jerk", 1e300),
+    ("smoothing", 1e-300),
+    ("smoothing", 1e9),
+    ("smoothing", 10.0),
+    ("turn_radius", 1e-300),
+    ("turn_radius", 1e300),
+    ("clearance", 1e300),
+    ("influence", 1e300),
+    ("grid", 5e-324),
+    ("max_acceleration", 5e-324),
+    ("max_acceleration", 1e300),
+    ("max_lateral_acceleration", 1e-300),
+    ("max_lateral_acceleration", 1e300),
+    ("max_speed", 1e-300),
+    ("friction_share", 5e-324),
+]
 
 
 @pytest.mark.parametrize("key, value", ABSURD_PLANNER)
@@ -140,10 +167,15 @@ def test_a_ground_too_slippery_to_plan_on_is_refused_naming_friction(tmp_path, m
     assert not (tmp_path / "simulate").exists()
 
 
-@pytest.mark.parametrize("values, key", [({"wheel_radius": 5e-324}, "drive_gain"),
-                                         ({"armature_resistance": 5e-324}, "drive_gain"),
-                                         ({"wheel_radius": 1e300}, "drive_damping"),
-                                         ({"wheelbase": 1e300}, "equivalent_inertia")])  # fmt: skip
+@pytest.mark.parametrize(
+    "values, key",
+    [
+        ({"wheel_radius": 5e-324}, "drive_gain"),
+        ({"armature_resistance": 5e-324}, "drive_gain"),
+        ({"wheel_radius": 1e300}, "drive_damping"),
+        ({"wheelbase": 1e300}, "equivalent_inertia"),
+    ],
+)
 def test_robot_values_whose_derived_quantities_overflow_are_refused(values, key):
     with pytest.raises(ParameterError, match=rf"^{key} \(derived from .* comes out as (inf|nan)"):
         RobotParams(**values)
@@ -171,8 +203,10 @@ def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_
     monkeypatch.setattr(build, "physical_memory", lambda: 4e9)
     with composing("train_residual") as compose_one:
         build_training(compose_one(["data.trajectories=150"]))
-        for overrides in (["data.trajectories=400"],
-                          ["data.trajectories=150", "data.samples=10000000"]):  # fmt: skip
+        for overrides in (
+            ["data.trajectories=400"],
+            ["data.trajectories=150", "data.samples=10000000"],
+        ):
             with pytest.raises(
                 UsageError,
                 match=r"^data.trajectories = \d+ courses of up to "
@@ -185,8 +219,9 @@ def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_
         data.write_bytes(b"")
         build_training(compose_one(["data.trajectories=400", f"data.path={data}"]))
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    out = runner.invoke(app, ["train-residual", "data.trajectories=100000",
-                              "data.samples=10000000"])  # fmt: skip
+    out = runner.invoke(
+        app, ["train-residual", "data.trajectories=100000", "data.samples=10000000"]
+    )
     assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
     assert "lower data.trajectories (about " in out.output and "or data.samples" in out.output
     assert not (tmp_path / "train-residual").exists()
@@ -194,8 +229,11 @@ def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_
 
 def _map_file(folder, count):
     lines = ["start: [0.0, 0.0]", "goal: [9.0, 9.0]", "obstacles:"]
-    lines += [f"  - {{name: O{i}, type: circle, center: [{1 + i % 7}.5, {1 + i // 7 % 7}.5], "
-              f"radius: 0.1}}" for i in range(count)]  # fmt: skip
+    lines += [
+        f"  - {{name: O{i}, type: circle, center: [{1 + i % 7}.5, {1 + i // 7 % 7}.5], "
+        f"radius: 0.1}}"
+        for i in range(count)
+    ]
     (folder / "obstacles").mkdir(parents=True, exist_ok=True)
     (folder / "obstacles" / f"n{count}.yaml").write_text("\n".join(lines) + "\n")
 
@@ -208,20 +246,32 @@ def test_a_map_of_more_than_the_most_obstacles_is_refused_before_hydra_reads_it(
 
     _map_file(tmp_path, MAX_OBSTACLES + 1)
     for extra in ([], ["--cfg", "job"]):
-        out = runner.invoke(app, ["simulate", f"obstacles=n{MAX_OBSTACLES + 1}",
-                                  f"hydra.searchpath=[file://{tmp_path}]", *extra])  # fmt: skip
+        out = runner.invoke(
+            app,
+            [
+                "simulate",
+                f"obstacles=n{MAX_OBSTACLES + 1}",
+                f"hydra.searchpath=[file://{tmp_path}]",
+                *extra,
+            ],
+        )
         assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1, out.output
         assert out.output.strip() == (
             f"ackermann simulate: {tmp_path / 'obstacles' / f'n{MAX_OBSTACLES + 1}.yaml'}: "
             f"{MAX_OBSTACLES + 1} obstacles; a map holds at most {MAX_OBSTACLES} (the planner "
-            "and the bumper rays visit each)")  # fmt: skip
+            "and the bumper rays visit each)"
+        )
     circle = {"type": "circle", "center": [5.0, 5.0], "radius": 0.1}
-    with pytest.raises(MapError, match=rf"^map big: {MAX_OBSTACLES + 1} obstacles; a map holds "
-                                       rf"at most {MAX_OBSTACLES} "):  # fmt: skip
+    with pytest.raises(
+        MapError,
+        match=rf"^map big: {MAX_OBSTACLES + 1} obstacles; a map holds "
+        rf"at most {MAX_OBSTACLES} ",
+    ):
         make_map("big", [0, 0], [9, 9], [circle] * (MAX_OBSTACLES + 1), keep_out=0.4)
     _map_file(tmp_path, 40)  # below it: composed as before
-    out = runner.invoke(app, ["simulate", "obstacles=n40", f"hydra.searchpath=[file://{tmp_path}]",
-                              "--cfg", "job"])  # fmt: skip
+    out = runner.invoke(
+        app, ["simulate", "obstacles=n40", f"hydra.searchpath=[file://{tmp_path}]", "--cfg", "job"]
+    )
     assert out.exit_code == 0 and "name: O39" in out.output, out.output
 
 
@@ -236,12 +286,24 @@ def test_warnings_are_one_line_for_each_kind():
     stream = io.StringIO()
     show = OneLineWarnings("ackermann simulate")
     for code in range(0x969C, 0x969C + 17):  # 17 characters of names the font lacks
-        show(UserWarning(f"Glyph {code} (\\N{{CJK UNIFIED IDEOGRAPH-{code:X}}}) missing from "
-                         "font(s) DejaVu Sans."), UserWarning, "/x/cli/figures.py", 221,
-             file=stream)  # fmt: skip
+        show(
+            UserWarning(
+                f"Glyph {code} (\\N{{CJK UNIFIED IDEOGRAPH-{code:X}}}) missing from "
+                "font(s) DejaVu Sans."
+            ),
+            UserWarning,
+            "/x/cli/figures.py",
+            221,
+            file=stream,
+        )
     for _ in range(3):
-        show(RuntimeWarning("overflow encountered in divide"), RuntimeWarning,
-             "/x/core/planner.py", 441, file=stream)  # fmt: skip
+        show(
+            RuntimeWarning("overflow encountered in divide"),
+            RuntimeWarning,
+            "/x/core/planner.py",
+            441,
+            file=stream,
+        )
     assert stream.getvalue().splitlines() == [
         "ackermann simulate: warning: the figures' font (DejaVu Sans) lacks characters of the "
         "names drawn (e.g. '\u969c'): they show as boxes",
@@ -257,10 +319,18 @@ def test_names_the_figure_font_lacks_give_one_line_and_the_figures(tmp_path, mon
     (folder / "names.yaml").write_text(
         "start: [0.0, 0.0]\ngoal: [6.0, 0.0]\nobstacles:\n"
         "  - {name: 障碍物, type: circle, center: [3.0, 1.5], radius: 0.3}\n"
-        "  - {name: عقبة, type: circle, center: [3.0, -1.5], radius: 0.3}\n")  # fmt: skip
-    out = runner.invoke(app, ["simulate", "obstacles=names", "sim.duration=1",
-                              f"hydra.searchpath=[file://{tmp_path / 'maps'}]",
-                              f"hydra.run.dir={tmp_path / 'run'}"])  # fmt: skip
+        "  - {name: عقبة, type: circle, center: [3.0, -1.5], radius: 0.3}\n"
+    )
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "obstacles=names",
+            "sim.duration=1",
+            f"hydra.searchpath=[file://{tmp_path / 'maps'}]",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     assert "Warning:" not in out.output and ".py:" not in out.output, out.output
     assert out.output.count("warning:") <= 1
@@ -280,16 +350,21 @@ def test_the_friction_note_of_the_no_slip_plant_says_what_friction_does_there():
     with composing("simulate") as compose_one:
 
         def note(*overrides):
-            return kinematic_friction_note(build_simulation(compose_one(list(overrides)),
-                                                            plan=False))  # fmt: skip
+            return kinematic_friction_note(
+                build_simulation(compose_one(list(overrides)), plan=False)
+            )
 
         aware = note("friction=0.1", "obstacles=none")
-        assert aware.startswith("friction acts on plant=kinematic only through the "
-                                "traction-aware reference and tracking law")  # fmt: skip
+        assert aware.startswith(
+            "friction acts on plant=kinematic only through the "
+            "traction-aware reference and tracking law"
+        )
         assert "plant=dynamic only" not in aware
         assert note("friction=0.1", "obstacles=none", "controller.traction_aware=false") == (
             "friction acts on plant=dynamic only here (the no-slip plant never slides; "
-            "controller.traction_aware=false)")  # fmt: skip
+            "controller.traction_aware=false)"
+        )
         assert note("friction=0.1", "scenario=turn_test", "sim.duration=6") == (
             "friction acts on plant=dynamic only here (the no-slip plant never slides; the "
-            "open-loop turn test has no traction-aware reference or law)")  # fmt: skip
+            "open-loop turn test has no traction-aware reference or law)"
+        )

@@ -53,8 +53,9 @@ def test_a_simulation_and_a_batch_sweep_load_none_of_the_extras(tmp_path):
         "print(sorted(m for m in ('torch', 'onnx', 'SALib', 'pandas', 'optuna')\n"
         "             if m in sys.modules))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
-                         text=True, timeout=600)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=600
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]"
 
@@ -62,10 +63,22 @@ def test_a_simulation_and_a_batch_sweep_load_none_of_the_extras(tmp_path):
 def test_sobol_without_salib_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "SALib" else real(name, *a))  # fmt: skip
-    out = runner.invoke(app, ["sweep", "--batch", "--samples", "16", "--method", "sobol",
-                              "obstacles=none", "friction=interval(0.2,0.9)"])  # fmt: skip
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "SALib" else real(name, *a)
+    )
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "16",
+            "--method",
+            "sobol",
+            "obstacles=none",
+            "friction=interval(0.2,0.9)",
+        ],
+    )
     assert out.exit_code == 2, out.output
     line = out.output.strip()
     assert len(line.splitlines()) == 1 and "--method sobol needs SALib" in line

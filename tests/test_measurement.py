@@ -25,8 +25,9 @@ from ackermann.core.residual import (
     dataset_arrays,
 )
 
-TYPICAL = SensorNoise(position_std=0.01, heading_std=0.005, speed_std=0.01, steer_std=0.003,
-                      steer_rate_std=0.4)  # fmt: skip
+TYPICAL = SensorNoise(
+    position_std=0.01, heading_std=0.005, speed_std=0.01, steer_std=0.003, steer_rate_std=0.4
+)
 
 
 def _experiment(*overrides: str) -> ClosedLoopExperiment:
@@ -92,11 +93,14 @@ def test_a_run_with_noise_is_reproducible_and_its_seed_matters():
 
 
 def test_a_noisy_robot_in_a_population_gives_its_metrics_run_alone():
-    experiments = [dataclasses.replace(_experiment("asymmetry=asymmetric", f"seed={s}",
-                                                   "compensation=observer"), sensors=TYPICAL)
-                   for s in (0, 1, 2)]  # fmt: skip
-    experiments = [dataclasses.replace(e, reference=experiments[0].reference)
-                   for e in experiments]  # fmt: skip
+    experiments = [
+        dataclasses.replace(
+            _experiment("asymmetry=asymmetric", f"seed={s}", "compensation=observer"),
+            sensors=TYPICAL,
+        )
+        for s in (0, 1, 2)
+    ]
+    experiments = [dataclasses.replace(e, reference=experiments[0].reference) for e in experiments]
     population = run_population(experiments, threads=2)
     for b, e in enumerate(experiments):
         alone = e.run().metrics
@@ -113,14 +117,23 @@ def test_the_observer_and_the_adaptive_features_low_pass_the_measured_residual()
     e = _experiment("asymmetry=asymmetric")
     refs = e.references()
     comp = Compensation(source="observer", observer_time_constant=3.0)
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), refs, compensation=comp,
-                          sensors=TYPICAL, seed=2)  # fmt: skip
+    run = run_closed_loop(
+        e.plant, e.law, e.initial_state(), refs, compensation=comp, sensors=TYPICAL, seed=2
+    )
     seen = measured_states(run.states, TYPICAL.pack(2)[None])
     law_commands = run.commands - run.corrections
     ids = np.array([FEATURE_IDS[f] for f in FEATURES], dtype=np.int64)
-    feats, targets = dataset_arrays(seen, refs, run.commands, law_commands, e.law.nominal,
-                                    e.law.packed_gains, ids, False,
-                                    e.law.nominal_substeps)  # fmt: skip
+    feats, targets = dataset_arrays(
+        seen,
+        refs,
+        run.commands,
+        law_commands,
+        e.law.nominal,
+        e.law.packed_gains,
+        ids,
+        False,
+        e.law.nominal_substeps,
+    )
     for j, target in enumerate(("d_long", "d_lat", "d_psi", "d_vx")):
         offline = feats[:, 0, FEATURES.index(f"{target}_lp3s")]
         assert np.allclose(run.estimates[:, 0, j], offline, rtol=1e-9, atol=1e-15), target
@@ -135,27 +148,48 @@ def test_a_network_on_adaptive_features_sees_in_the_loop_what_it_is_trained_on()
     refs = e.references()
     names = ("v_x", "delta", *ADAPTIVE_FEATURES)
     rng = np.random.default_rng(1)
-    layers = [(rng.normal(size=(6, len(names))) * 0.3, rng.normal(size=6) * 0.1),
-              (rng.normal(size=(4, 6)) * 0.3, np.zeros(4))]  # fmt: skip
+    layers = [
+        (rng.normal(size=(6, len(names))) * 0.3, rng.normal(size=6) * 0.1),
+        (rng.normal(size=(4, 6)) * 0.3, np.zeros(4)),
+    ]
     stats = np.ones(len(names))
-    net = Network(names, layers, False, np.zeros(len(names)), stats * 1e-3, np.zeros(4),
-                  np.full(4, 1e-4))  # fmt: skip
+    net = Network(
+        names, layers, False, np.zeros(len(names)), stats * 1e-3, np.zeros(4), np.full(4, 1e-4)
+    )
     comp = Compensation(source="network", filter_time_constant=0.0)  # no low-pass: r = output
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), refs, compensation=comp,
-                          network=net, sensors=TYPICAL, seed=9)  # fmt: skip
+    run = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        refs,
+        compensation=comp,
+        network=net,
+        sensors=TYPICAL,
+        seed=9,
+    )
     assert np.abs(run.corrections).max() > 0
     seen = measured_states(run.states, TYPICAL.pack(9)[None])
-    feats, _ = dataset_arrays(seen, refs, run.commands, run.commands - run.corrections,
-                              e.law.nominal, e.law.packed_gains, net.feature_ids, False,
-                              e.law.nominal_substeps)  # fmt: skip
+    feats, _ = dataset_arrays(
+        seen,
+        refs,
+        run.commands,
+        run.commands - run.corrections,
+        e.law.nominal,
+        e.law.packed_gains,
+        net.feature_ids,
+        False,
+        e.law.nominal_substeps,
+    )
     assert np.allclose(run.estimates[:, 0], net.predict(feats[:, 0]), rtol=1e-9, atol=1e-12)
 
 
 def test_any_seed_draws_its_own_noise_and_rows_must_fit_the_batch():
     e = _experiment()
     args = (e.plant, e.law, e.initial_state(), e.references())
-    big = [run_closed_loop(*args, sensors=TYPICAL, seed=s).states[-1, 0, 0]
-           for s in (3, 2**40 + 3, 2**64 + 3)]  # fmt: skip
+    big = [
+        run_closed_loop(*args, sensors=TYPICAL, seed=s).states[-1, 0, 0]
+        for s in (3, 2**40 + 3, 2**64 + 3)
+    ]
     assert big[0] != big[1] and big[2] == big[0]  # seeds are taken modulo 2^64
     states = np.zeros((5, 2, 6))
     with pytest.raises(ValueError, match=rf"rows must be \(2, {N_NOISE}\)"):
@@ -174,12 +208,14 @@ def test_a_correction_hook_reads_the_measured_states():
         seen.append(states.copy())
         return np.zeros_like(commands)
 
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), correction=hook,
-                          sensors=TYPICAL, seed=4)  # fmt: skip
+    run = run_closed_loop(
+        e.plant, e.law, e.initial_state(), e.references(), correction=hook, sensors=TYPICAL, seed=4
+    )
     measured = measured_states(run.states, TYPICAL.rows(4, 1))
     assert np.array_equal(np.stack(seen), measured[:-1])
-    compiled = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                               sensors=TYPICAL, seed=4)  # fmt: skip
+    compiled = run_closed_loop(
+        e.plant, e.law, e.initial_state(), e.references(), sensors=TYPICAL, seed=4
+    )
     assert np.allclose(compiled.states, run.states, rtol=0, atol=1e-10)
 
 
@@ -189,8 +225,9 @@ def test_metrics_csv_writes_a_large_seed_exactly(tmp_path, monkeypatch):
     from ackermann.cli.app import app  # noqa: PLC0415
 
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    out = CliRunner().invoke(app, ["simulate", "sim.duration=2", "seed=12345678901",
-                                   "sensors=typical"])  # fmt: skip
+    out = CliRunner().invoke(
+        app, ["simulate", "sim.duration=2", "seed=12345678901", "sensors=typical"]
+    )
     assert out.exit_code == 0, out.output
     (metrics,) = list((tmp_path / "simulate").glob("*/metrics.csv"))
     header, row = metrics.read_text().splitlines()

@@ -18,7 +18,7 @@ from ackermann.core.planner import (
     jerk_limited,
     make_reference,
     max_jerk_of,
-    sample_dubins,  # fmt: skip
+    sample_dubins,
 )
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "obstacles"
@@ -26,8 +26,9 @@ CONF = Path(__file__).resolve().parents[1] / "conf" / "obstacles"
 
 def _map(name):
     d = yaml.safe_load((CONF / f"{name}.yaml").read_text())
-    return make_map(name, d["start"], d["goal"], d["obstacles"], keep_out=0.4,
-                    bounds=d.get("bounds"))  # fmt: skip
+    return make_map(
+        name, d["start"], d["goal"], d["obstacles"], keep_out=0.4, bounds=d.get("bounds")
+    )
 
 
 @settings(max_examples=60, deadline=None)
@@ -111,8 +112,12 @@ def test_reference_is_jerk_limited(reference):
 
 
 @settings(max_examples=60, deadline=None)
-@given(raw=st.lists(st.floats(0.0, 4.0), min_size=7, max_size=7), a=st.floats(0.1, 0.6),
-       width=st.floats(0.05, 0.6), start=st.floats(0.0, 1.0))  # fmt: skip
+@given(
+    raw=st.lists(st.floats(0.0, 4.0), min_size=7, max_size=7),
+    a=st.floats(0.1, 0.6),
+    width=st.floats(0.05, 0.6),
+    start=st.floats(0.0, 1.0),
+)
 def test_jerk_limiting_keeps_every_limit_and_stops_at_the_end(raw, a, width, start):
     """On a random curvature: the smoothed profile never exceeds the plain profile (so every
     speed, lateral and stopping limit holds), keeps |dv^2/ds| <= 2 a, changes its tangential
@@ -141,9 +146,15 @@ def test_jerk_limiting_keeps_every_limit_and_stops_at_the_end(raw, a, width, sta
 
 
 def test_unreachable_goal_says_where_it_got_stuck():
-    ring = [{"name": f"W{k}", "type": "circle",
-             "center": [5 + 1.2 * math.cos(a), 1.2 * math.sin(a)], "radius": 0.5}
-            for k, a in enumerate(np.linspace(0, 2 * math.pi, 10, endpoint=False))]  # fmt: skip
+    ring = [
+        {
+            "name": f"W{k}",
+            "type": "circle",
+            "center": [5 + 1.2 * math.cos(a), 1.2 * math.sin(a)],
+            "radius": 0.5,
+        }
+        for k, a in enumerate(np.linspace(0, 2 * math.pi, 10, endpoint=False))
+    ]
     m = make_map("walled", [0, 0], [5, 0], ring, keep_out=0.3)
     with pytest.raises(MapError, match=r"cannot reach .*stuck at \("):
         make_reference(m, PlannerParams(), dt=0.01, duration=60.0)
@@ -170,8 +181,9 @@ def test_a_traction_aware_reference_stays_within_its_share_of_adhesion():
     assert traction.limits(p) == pytest.approx((0.5 * 0.981, 0.5 * 0.981 * 0.449))
 
 
-@pytest.mark.parametrize("max_jerk, max_acceleration", [(0.5, 0.4), (1.0, 0.4), (40.0, 0.4),
-                                                        (100.0, 0.4), (50.0, 0.05)])  # fmt: skip
+@pytest.mark.parametrize(
+    "max_jerk, max_acceleration", [(0.5, 0.4), (1.0, 0.4), (40.0, 0.4), (100.0, 0.4), (50.0, 0.05)]
+)
 def test_a_jerk_bound_of_any_size_still_brings_the_reference_home(max_jerk, max_acceleration):
     """Small and large bounds alike: the reference ends at rest at home, at a finite arrival
     time within the run, keeping its bound and its own derivatives consistent."""
@@ -189,6 +201,9 @@ def test_a_jerk_bound_of_any_size_still_brings_the_reference_home(max_jerk, max_
 def test_an_absurdly_small_jerk_bound_is_refused_on_one_line_not_by_the_memory():
     """max_jerk = 1e-6 m/s^3 would ask for a smoothing window of 1,600 km (it took 24 GB and
     the OOM killer): the window is held to the course's length, and the bound is refused."""
-    with pytest.raises(MapError, match=r"cannot keep the reference's jerk within planner\."
-                                       r"max_jerk = 1e-06"):  # fmt: skip
+    with pytest.raises(
+        MapError,
+        match=r"cannot keep the reference's jerk within planner\."
+        r"max_jerk = 1e-06",
+    ):
         make_reference(_map("shapes"), PlannerParams(max_jerk=1e-6), dt=0.01, duration=20.0)

@@ -39,11 +39,17 @@ def _assert_same(population_metrics: dict, b: int, alone: dict) -> None:
 GROUPS = {
     "kinematic": ["obstacles=dense"],
     "dynamic, table5 surface": ["obstacles=dense", "plant=dynamic", "surface=table5"],
-    "dynamic, observer and integral": ["obstacles=shapes", "plant=dynamic",
-                                       "compensation=observer_integral"],
-    "kinematic, oracle, asymmetric": ["obstacles=shapes", "compensation=oracle",
-                                      "asymmetry=asymmetric"],
-}  # fmt: skip
+    "dynamic, observer and integral": [
+        "obstacles=shapes",
+        "plant=dynamic",
+        "compensation=observer_integral",
+    ],
+    "kinematic, oracle, asymmetric": [
+        "obstacles=shapes",
+        "compensation=oracle",
+        "asymmetry=asymmetric",
+    ],
+}
 POINTS = [
     [],
     ["friction=0.3", "seed=4"],
@@ -74,8 +80,10 @@ def test_a_robot_in_a_population_gives_its_metrics_run_alone(group):
 
 
 def test_threads_change_nothing():
-    experiments = [_experiment("obstacles=dense", "plant=dynamic", f"seed={s}", f"friction={mu}")
-                   for s, mu in ((0, 0.2), (1, 0.5), (2, 0.8), (3, 0.9))]  # fmt: skip
+    experiments = [
+        _experiment("obstacles=dense", "plant=dynamic", f"seed={s}", f"friction={mu}")
+        for s, mu in ((0, 0.2), (1, 0.5), (2, 0.8), (3, 0.9))
+    ]
     one = run_population(experiments, threads=1)
     two = run_population(experiments, threads=2)
     assert np.array_equal(one.final_states, two.final_states)
@@ -114,13 +122,26 @@ def test_the_residual_network_in_a_population():
 
     names = FEATURE_SETS["extended"]
     rng = np.random.default_rng(5)
-    layers = [(rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
-              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
-    net = Network(names, layers, False, np.zeros(len(names)), np.full(len(names), 2.0),
-                  np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
+    layers = [
+        (rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
+        (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4)),
+    ]
+    net = Network(
+        names,
+        layers,
+        False,
+        np.zeros(len(names)),
+        np.full(len(names), 2.0),
+        np.zeros(4),
+        np.array([1e-4, 1e-4, 2e-4, 1e-4]),
+    )
     comp = Compensation(source="network", integral_gain=0.3)
-    bases = [_experiment("obstacles=shapes", "asymmetry=asymmetric", f"seed={s}",
-                         "scenario.initial_offset=0.1") for s in range(3)]  # fmt: skip
+    bases = [
+        _experiment(
+            "obstacles=shapes", "asymmetry=asymmetric", f"seed={s}", "scenario.initial_offset=0.1"
+        )
+        for s in range(3)
+    ]
     experiments = [dataclasses.replace(e, compensation=comp, network=net) for e in bases]
     population = run_population(experiments)
     for b, e in enumerate(experiments):
@@ -151,8 +172,12 @@ def test_robots_on_other_maps_are_refused():
 def test_walls_and_short_runs_give_the_single_run_metrics():
     """Robots started up to 2 m off the start, some against the arena walls (collisions there
     counted), and a run shorter than the 0.5-s moving average of a_lat_oscillation."""
-    walls = [_experiment("obstacles=shapes", "sim.duration=30", "scenario.initial_offset=2.0",
-                         f"seed={s}") for s in range(6)]  # fmt: skip
+    walls = [
+        _experiment(
+            "obstacles=shapes", "sim.duration=30", "scenario.initial_offset=2.0", f"seed={s}"
+        )
+        for s in range(6)
+    ]
     population = run_population(walls)
     hits = []
     for b, e in enumerate(walls):
@@ -176,8 +201,11 @@ def test_a_turn_test_in_a_population_gives_its_radii_run_alone(kind):
     rng = np.random.default_rng(5)
     plants, tests = [], []
     for _ in range(12):
-        asym = AsymmetryParams(rear_stiffness_right=rng.uniform(0.6, 1.0), steer_dead_time=0.05,
-                               steer_misalignment_deg=rng.uniform(-2, 2))  # fmt: skip
+        asym = AsymmetryParams(
+            rear_stiffness_right=rng.uniform(0.6, 1.0),
+            steer_dead_time=0.05,
+            steer_misalignment_deg=rng.uniform(-2, 2),
+        )
         plants.append(
             Plant.create(
                 RobotParams(mass=rng.uniform(1.2, 2.0)),
@@ -187,24 +215,34 @@ def test_a_turn_test_in_a_population_gives_its_radii_run_alone(kind):
                 dt=0.01,
             )
         )
-        tests.append(TurnTest(drive_voltage=rng.uniform(3, 5), steer_duration=rng.uniform(0.2, 0.4),
-                              fit_start=rng.uniform(3, 5)))  # fmt: skip
+        tests.append(
+            TurnTest(
+                drive_voltage=rng.uniform(3, 5),
+                steer_duration=rng.uniform(0.2, 0.4),
+                fit_start=rng.uniform(3, 5),
+            )
+        )
     x0 = plants[0].initial_state(1, v_x=0.5)
     turns = run_turn_tests(plants, tests, duration=8.0, initial=x0, threads=2)
     assert not turns.diverged.any()
     for b, (plant, test) in enumerate(zip(plants, tests, strict=True)):
         alone = run_turn_test(plant, test, duration=8.0, initial=x0)
-        for got, want in ((turns.radius_left[b], alone.radius_left),
-                          (turns.radius_right[b], alone.radius_right)):  # fmt: skip
+        for got, want in (
+            (turns.radius_left[b], alone.radius_left),
+            (turns.radius_right[b], alone.radius_right),
+        ):
             assert abs(got - want) <= 1e-9 * want
         assert abs(turns.radius_asymmetry[b] - alone.radius_asymmetry) <= 1e-9
     one = run_turn_tests(plants, tests, duration=8.0, initial=x0, threads=1)
     np.testing.assert_array_equal(one.radius_left, turns.radius_left)  # threads change nothing
     with pytest.raises(ValueError, match="shares its plant kind"):
         other = "dynamic" if kind == "kinematic" else "kinematic"
-        run_turn_tests([plants[0], Plant.create(RobotParams(), AsymmetryParams(), GroundParams(),
-                                                kind=other)], tests[:2],
-                       duration=8.0, initial=x0)  # fmt: skip
+        run_turn_tests(
+            [plants[0], Plant.create(RobotParams(), AsymmetryParams(), GroundParams(), kind=other)],
+            tests[:2],
+            duration=8.0,
+            initial=x0,
+        )
 
 
 def test_home_counts_only_after_the_goal():

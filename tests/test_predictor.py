@@ -44,8 +44,9 @@ runner = CliRunner()
 @pytest.mark.parametrize("dead_time", [0.03, 0.025, 0.004])
 def test_the_prediction_is_the_true_plants_state_at_the_arrival(dead_time):
     law = TrackingLaw.design(RobotParams(), ControllerGains(), 0.01)
-    plant = make_plant(asymmetry=AsymmetryParams(steer_dead_time=dead_time),
-                       substeps=law.nominal_substeps)  # fmt: skip
+    plant = make_plant(
+        asymmetry=AsymmetryParams(steer_dead_time=dead_time), substeps=law.nominal_substeps
+    )
     t = plant.dt * np.arange(200)
     cmds = np.zeros((200, 1, 2))
     cmds[:, 0, 0] = 0.8 * np.sin(2.1 * t) + (t > 0.9) * 0.6  # a step: the history matters
@@ -54,16 +55,25 @@ def test_the_prediction_is_the_true_plants_state_at_the_arrival(dead_time):
     n, f = split(dead_time, plant.dt)
     out = np.empty(plant.n_states)
     for k in (0, 3, 91, 150):
-        predict_state(run[k], dead_time, cmds, k, 0, 5.0, law.nominal, plant.dt,
-                      law.nominal_substeps, out)  # fmt: skip
+        predict_state(
+            run[k], dead_time, cmds, k, 0, 5.0, law.nominal, plant.dt, law.nominal_substeps, out
+        )
         if f == 0.0:  # the arrival is a sample: the plant's state there
             assert np.abs(out[:6] - run[k + n, :6]).max() < 1e-12
             continue
         # mid-period: carried on to the period's end under the command that arrives there,
         # it is the plant's next sample
         motion = (*out[:4], 0.0, 0.0, out[4], out[5])
-        end = dyn.hold(motion, cmds[k, 0, 0], 5.0, law.nominal, False, (f * plant.dt, plant.dt),
-                       plant.dt, law.nominal_substeps)  # fmt: skip
+        end = dyn.hold(
+            motion,
+            cmds[k, 0, 0],
+            5.0,
+            law.nominal,
+            False,
+            (f * plant.dt, plant.dt),
+            plant.dt,
+            law.nominal_substeps,
+        )
         state = np.array(end)[[0, 1, 2, 3, 6, 7]]
         assert np.abs(state - run[k + n + 1, :6]).max() < 1e-12
     moved = np.abs(out[:6] - run[150, :6]).max()
@@ -83,10 +93,12 @@ def test_the_prediction_holds_the_drive_the_law_asks_for_now():
     refs = np.zeros((20, 6))
     expected = np.empty(6)
     for drive, held in ((6.0, 6.0), (math.nan, 3.0)):
-        assert predict(state, refs, 5, cmds, 0, law.nominal, 0.01, law.nominal_substeps, pred, 0,
-                       False, drive)  # fmt: skip
-        predict_state(state, 0.05, cmds, 5, 0, held, law.nominal, 0.01, law.nominal_substeps,
-                      expected)  # fmt: skip
+        assert predict(
+            state, refs, 5, cmds, 0, law.nominal, 0.01, law.nominal_substeps, pred, 0, False, drive
+        )
+        predict_state(
+            state, 0.05, cmds, 5, 0, held, law.nominal, 0.01, law.nominal_substeps, expected
+        )
         assert np.array_equal(pred[6][0, :6], expected)
     assert pred[6][0, dyn.VX] != predict_state_vx(state, cmds, law, 6.0)
 
@@ -103,8 +115,13 @@ def _asymmetric(dead_time: float) -> AsymmetryParams:
 
 
 def _rms(asymmetry: AsymmetryParams, kind: str, plant_kind: str = "kinematic") -> float:
-    e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SHORT, plant_kind=plant_kind,
-                                    predictor=PredictorSettings(kind=kind))  # fmt: skip
+    e = ClosedLoopExperiment.create(
+        OPEN,
+        asymmetry=asymmetry,
+        sim=SHORT,
+        plant_kind=plant_kind,
+        predictor=PredictorSettings(kind=kind),
+    )
     return float(e.run().metrics["rms_error_steady"])
 
 
@@ -123,20 +140,23 @@ def test_the_known_dead_time_predictor_removes_a_long_dead_times_error(plant_kin
 
 @pytest.mark.parametrize("plant_kind, within", [("kinematic", 1.1), ("dynamic", 1.4)])
 def test_on_its_own_model_with_the_predictor_the_asymmetric_preset_tracks_as_the_symmetric_robot(
-        plant_kind, within):  # fmt: skip
+    plant_kind, within
+):
     # every knob of the preset known (controller.model=known) and its 0.05 s dead time
     # predicted: on the no-slip plant the model is exact and the cost of the asymmetry is gone
     # (1.005x here); the slip plant's tires are inverted in quasi-steady state only (1.23x).
     # The nominal law with the observer, the best it has without the model, is 8.7x / 2.3x.
     def rms(asymmetry, **kw):
-        e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SHORT,
-                                        plant_kind=plant_kind, **kw)  # fmt: skip
+        e = ClosedLoopExperiment.create(
+            OPEN, asymmetry=asymmetry, sim=SHORT, plant_kind=plant_kind, **kw
+        )
         return float(e.run().metrics["rms_error_steady"])
 
     preset = _asymmetric(0.05)
     symmetric = rms(AsymmetryParams())
-    known = rms(preset, gains=ControllerGains(model="known"),
-                predictor=PredictorSettings(kind="known"))  # fmt: skip
+    known = rms(
+        preset, gains=ControllerGains(model="known"), predictor=PredictorSettings(kind="known")
+    )
     observer = rms(preset, compensation=Compensation(source="observer"))
     assert known < within * symmetric, (known, symmetric)
     assert known < 0.6 * observer, (known, observer)
@@ -145,16 +165,22 @@ def test_on_its_own_model_with_the_predictor_the_asymmetric_preset_tracks_as_the
 @pytest.mark.parametrize("dead_time", [0.03, 0.025])
 def test_the_identified_dead_time_converges_to_the_true_one_without_noise(dead_time):
     settings = PredictorSettings(kind="identified")
-    e = ClosedLoopExperiment.create(OPEN, asymmetry=AsymmetryParams(steer_dead_time=dead_time),
-                                    sim=SimSettings(duration=10.0), predictor=settings)  # fmt: skip
+    e = ClosedLoopExperiment.create(
+        OPEN,
+        asymmetry=AsymmetryParams(steer_dead_time=dead_time),
+        sim=SimSettings(duration=10.0),
+        predictor=settings,
+    )
     run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings)
-    found = identify_dead_time(settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA],
-                               run.commands[:, 0])  # fmt: skip
+    found = identify_dead_time(
+        settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA], run.commands[:, 0]
+    )
     assert found[-1] == pytest.approx(dead_time, abs=1e-12)
     assert np.abs(found[len(found) // 4 :] - dead_time).max() < 1e-12  # and stays there
     # the loop predicted over what it found: it is the known predictor's run from then on
-    known = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                            predictor=PredictorSettings(kind="known"))  # fmt: skip
+    known = run_closed_loop(
+        e.plant, e.law, e.initial_state(), e.references(), predictor=PredictorSettings(kind="known")
+    )
     assert not np.array_equal(run.commands, known.commands)  # it started from 0
     assert np.abs(run.states[-1, 0, :2] - known.states[-1, 0, :2]).max() < 1e-3
 
@@ -164,16 +190,22 @@ def test_on_the_robots_own_model_the_bank_identifies_through_both_branches():
     # command drives, so the true dead time is found exactly (a one-branch bank would read
     # the right branch's extra lag as dead time)
     settings = PredictorSettings(kind="identified")
-    asymmetry = AsymmetryParams(steer_time_constant_right=0.05, steer_gain_right=0.85,
-                                steer_dead_time=0.03)  # fmt: skip
-    e = ClosedLoopExperiment.create(OPEN, asymmetry=asymmetry, sim=SimSettings(duration=10.0),
-                                    gains=ControllerGains(model="known"),
-                                    predictor=settings)  # fmt: skip
+    asymmetry = AsymmetryParams(
+        steer_time_constant_right=0.05, steer_gain_right=0.85, steer_dead_time=0.03
+    )
+    e = ClosedLoopExperiment.create(
+        OPEN,
+        asymmetry=asymmetry,
+        sim=SimSettings(duration=10.0),
+        gains=ControllerGains(model="known"),
+        predictor=settings,
+    )
     run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings)
     steering = run.commands[:, 0, 0]
     assert steering.max() > 0.05 and steering.min() < -0.05  # both branches driven
-    found = identify_dead_time(settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA],
-                               run.commands[:, 0])  # fmt: skip
+    found = identify_dead_time(
+        settings, e.law.nominal, e.plant.dt, run.states[:, 0, dyn.DELTA], run.commands[:, 0]
+    )
     assert np.abs(found[len(found) // 4 :] - 0.03).max() < 1e-12
 
 
@@ -182,11 +214,22 @@ def test_the_identification_works_through_the_measurement_noise_path():
     the loop stays finite and the estimate within the bank."""
     settings = PredictorSettings(kind="identified")
     noise = SensorNoise(steer_std=0.003)
-    e = ClosedLoopExperiment.create(OPEN, asymmetry=AsymmetryParams(steer_dead_time=0.03),
-                                    sim=SimSettings(duration=10.0), predictor=settings,
-                                    sensors=noise)  # fmt: skip
-    run = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(), predictor=settings,
-                          sensors=noise, seed=e.seed)  # fmt: skip
+    e = ClosedLoopExperiment.create(
+        OPEN,
+        asymmetry=AsymmetryParams(steer_dead_time=0.03),
+        sim=SimSettings(duration=10.0),
+        predictor=settings,
+        sensors=noise,
+    )
+    run = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        predictor=settings,
+        sensors=noise,
+        seed=e.seed,
+    )
     assert np.isfinite(run.states).all()
     seen = measured_states(run.states, noise.rows(e.seed, 1))[:, 0, dyn.DELTA]
     assert np.abs(seen - run.states[:, 0, dyn.DELTA]).max() > 1e-3  # the noise is there
@@ -198,19 +241,26 @@ def test_the_identification_works_through_the_measurement_noise_path():
 @pytest.mark.parametrize("kind", ["known", "identified"])
 def test_the_hook_path_and_a_population_run_the_same_predictor(kind):
     settings = PredictorSettings(kind=kind)
-    e = ClosedLoopExperiment.create(OPEN, asymmetry=_asymmetric(0.035),
-                                    sim=SimSettings(duration=8.0), predictor=settings)  # fmt: skip
-    compiled = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                               predictor=settings)  # fmt: skip
-    hooked = run_closed_loop(e.plant, e.law, e.initial_state(), e.references(),
-                             predictor=settings,
-                             correction=lambda k, s, r, c: np.zeros_like(c))  # fmt: skip
+    e = ClosedLoopExperiment.create(
+        OPEN, asymmetry=_asymmetric(0.035), sim=SimSettings(duration=8.0), predictor=settings
+    )
+    compiled = run_closed_loop(
+        e.plant, e.law, e.initial_state(), e.references(), predictor=settings
+    )
+    hooked = run_closed_loop(
+        e.plant,
+        e.law,
+        e.initial_state(),
+        e.references(),
+        predictor=settings,
+        correction=lambda k, s, r, c: np.zeros_like(c),
+    )
     assert np.array_equal(compiled.states, hooked.states)
     plain = run_closed_loop(e.plant, e.law, e.initial_state(), e.references())
     assert not np.array_equal(compiled.commands, plain.commands)
-    other = ClosedLoopExperiment.create(OPEN, asymmetry=_asymmetric(0.031),
-                                        sim=SimSettings(duration=8.0),
-                                        predictor=settings)  # fmt: skip
+    other = ClosedLoopExperiment.create(
+        OPEN, asymmetry=_asymmetric(0.031), sim=SimSettings(duration=8.0), predictor=settings
+    )
     pop = run_population([e, other])
     for b, one in enumerate((e, other)):
         alone = one.run().metrics
@@ -218,23 +268,29 @@ def test_the_hook_path_and_a_population_run_the_same_predictor(kind):
             assert math.isclose(pop.metrics[name][b], alone[name], rel_tol=1e-9), name
 
 
-@pytest.mark.parametrize("values, message", [
-    ({"kind": "guess"}, "kind must be one of none, known, identified"),
-    ({"dead_time": -0.01}, "dead_time must be in [0, 1]"),
-    ({"resolution": 0.0}, "resolution must be in (0, 1]"),
-    ({"max_dead_time": 1.0, "resolution": 1e-4}, "at most 1000"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "values, message",
+    [
+        ({"kind": "guess"}, "kind must be one of none, known, identified"),
+        ({"dead_time": -0.01}, "dead_time must be in [0, 1]"),
+        ({"resolution": 0.0}, "resolution must be in (0, 1]"),
+        ({"max_dead_time": 1.0, "resolution": 1e-4}, "at most 1000"),
+    ],
+)
 def test_predictor_settings_refuse_what_they_cannot_do(values, message):
     with pytest.raises(ParameterError) as info:
         PredictorSettings(**values)
     assert message in str(info.value)
 
 
-@pytest.mark.parametrize("override, message", [
-    ("predictor.kind=guess", "predictor.kind must be one of none, known, identified"),
-    ("predictor.dead_time=2", "predictor.dead_time must be in [0, 1]"),
-    ("predictor.window=0", "predictor.window must be in (0, 10]"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("predictor.kind=guess", "predictor.kind must be one of none, known, identified"),
+        ("predictor.dead_time=2", "predictor.dead_time must be in [0, 1]"),
+        ("predictor.window=0", "predictor.window must be in (0, 10]"),
+    ],
+)
 def test_bad_predictor_keys_are_one_line_errors(override, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
     out = runner.invoke(app, ["simulate", "predictor=known", override])
@@ -252,8 +308,9 @@ def test_the_turn_test_refuses_a_predictor(tmp_path, monkeypatch):
 def test_simulate_with_a_predictor_and_a_fractional_dead_time(tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     lean = ["obstacles=none", "sim.duration=5", "output.figures=false", "output.timeseries=false"]
-    out = runner.invoke(app, ["simulate", "predictor=known", "asymmetry.steer_dead_time=0.037",
-                              *lean])  # fmt: skip
+    out = runner.invoke(
+        app, ["simulate", "predictor=known", "asymmetry.steer_dead_time=0.037", *lean]
+    )
     assert out.exit_code == 0, out.output
     (run_dir,) = (tmp_path / "simulate").iterdir()
     info = json.loads((run_dir / "run.json").read_text())
@@ -267,9 +324,17 @@ def test_simulate_on_the_robots_own_model(tmp_path, monkeypatch):
     lean = ["obstacles=none", "sim.duration=5", "output.figures=false", "output.timeseries=false"]
     runs = {}
     for model in ("nominal", "known"):
-        out = runner.invoke(app, ["simulate", "asymmetry=asymmetric", "predictor=known",
-                                  f"controller.model={model}", f"hydra.run.dir={tmp_path / model}",
-                                  *lean])  # fmt: skip
+        out = runner.invoke(
+            app,
+            [
+                "simulate",
+                "asymmetry=asymmetric",
+                "predictor=known",
+                f"controller.model={model}",
+                f"hydra.run.dir={tmp_path / model}",
+                *lean,
+            ],
+        )
         assert out.exit_code == 0, out.output
         config = yaml.safe_load((tmp_path / model / ".hydra" / "config.yaml").read_text())
         assert config["controller"]["model"] == model

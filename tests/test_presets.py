@@ -15,12 +15,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import presets  # noqa: E402 (the benchmarks' folder, added above)
 
 
-@pytest.mark.parametrize("overrides", [
-    [], ["obstacles=dense", "plant=dynamic", "surface=table5"],
-    ["asymmetry=asymmetric", "friction=0.3", "robot=paper_literal"],
-    ["scenario=turn_test", "compensation=observer"], ["sensors=typical"],
-    ["sensors=typical", "estimator=kalman", "compensation=observer"],
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["obstacles=dense", "plant=dynamic", "surface=table5"],
+        ["asymmetry=asymmetric", "friction=0.3", "robot=paper_literal"],
+        ["scenario=turn_test", "compensation=observer"],
+        ["sensors=typical"],
+        ["sensors=typical", "estimator=kalman", "compensation=observer"],
+    ],
+)
 def test_presets_compose_what_hydra_composes(overrides):
     mine = presets.compose(overrides)
     hydra = values_of(compose("simulate", overrides))

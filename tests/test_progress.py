@@ -124,13 +124,16 @@ def test_no_compile_note_where_kernels_load_from_numbas_fallback(tmp_path):
     assert out.stdout.strip().splitlines()[-1] == "[]"
 
 
-@pytest.mark.parametrize("settings, here", [
-    ([], True),
-    (["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], True),
-    (["hydra/launcher=submitit_local"], False),
-    (["hydra/launcher=submitit_slurm", "hydra/launcher=basic"], True),  # the last one counts
-    (["hydra/launcher=ray"], False),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "settings, here",
+    [
+        ([], True),
+        (["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], True),
+        (["hydra/launcher=submitit_local"], False),
+        (["hydra/launcher=submitit_slurm", "hydra/launcher=basic"], True),  # the last one counts
+        (["hydra/launcher=ray"], False),
+    ],
+)
 def test_which_launchers_print_to_this_terminal(settings, here):
     from ackermann.cli.jobs import prints_here
 
@@ -145,8 +148,7 @@ def test_the_sweeps_own_process_prints_progress_for_jobs_elsewhere(capsys, monke
     monkeypatch.setenv("ACKERMANN_PROGRESS_EVERY", "0")
     counts = iter([1, 1, 2, 3])
     seen = ""
-    with watching(["hydra/launcher=submitit_local"], "sweep", 4, "jobs",
-                  lambda: next(counts, 4)):  # fmt: skip
+    with watching(["hydra/launcher=submitit_local"], "sweep", 4, "jobs", lambda: next(counts, 4)):
         for _ in range(400):  # until the thread has looked a few times (a hang guard only)
             seen += capsys.readouterr().out
             if "4 of 4" in seen:
@@ -165,11 +167,17 @@ def test_a_sweep_says_how_many_finished_runs_did_not_complete_the_course():
     names the finished closed loops whose outcome is not completed (failed ones apart)."""
     from ackermann.cli.multirun import outcomes_said
 
-    rows = [{"status": "ok", "outcome": "completed"}, {"status": "ok", "outcome": "timed_out"},
-            {"status": "ok", "outcome": "timed_out"}, {"status": "ok", "outcome": "collided"},
-            {"status": "failed", "outcome": "diverged"}, {"status": "ok"}]  # fmt: skip
-    assert outcomes_said(rows) == ("; of them 1 collided, 2 timed out (not home within "
-                                   "sim.duration)")  # fmt: skip
+    rows = [
+        {"status": "ok", "outcome": "completed"},
+        {"status": "ok", "outcome": "timed_out"},
+        {"status": "ok", "outcome": "timed_out"},
+        {"status": "ok", "outcome": "collided"},
+        {"status": "failed", "outcome": "diverged"},
+        {"status": "ok"},
+    ]
+    assert outcomes_said(rows) == (
+        "; of them 1 collided, 2 timed out (not home within sim.duration)"
+    )
     assert outcomes_said(rows[:1]) == outcomes_said([{"status": "ok", "turn_radius_left": 1}]) == ""
 
 

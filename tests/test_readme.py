@@ -37,23 +37,40 @@ def test_the_python_example_runs_and_matches_the_command():
 # --- words for users ---------------------------------------------------------------------------
 
 ROOT = Path(__file__).resolve().parents[1]
-PROSE = [ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "results" / "README.md",
-         *sorted((ROOT / "docs").glob("*.md"))]  # fmt: skip
-SOURCES = [ROOT / "Makefile", *sorted((ROOT / "docs").glob("*.py")),
-           *(p for folder in ("tests", "benchmarks", "cli", "core", "conf")
-             for p in sorted((ROOT / folder).rglob("*"))
-             if p.suffix in (".py", ".yaml"))]  # fmt: skip
+PROSE = [
+    ROOT / "README.md",
+    ROOT / "CONTRIBUTING.md",
+    ROOT / "results" / "README.md",
+    *sorted((ROOT / "docs").glob("*.md")),
+]
+SOURCES = [
+    ROOT / "Makefile",
+    *sorted((ROOT / "docs").glob("*.py")),
+    *(
+        p
+        for folder in ("tests", "benchmarks", "cli", "core", "conf")
+        for p in sorted((ROOT / folder).rglob("*"))
+        if p.suffix in (".py", ".yaml")
+    ),
+]
 # a tracker's numbers, the history of the work, a revision: what a reader cannot look up
-HISTORY = re.compile(r"\bissues?\s+#?\d+|\bitems?\s+\d+|\bsession\b|refactor|"
-                     r"\bold commit|\bearlier revision", re.IGNORECASE)  # fmt: skip
+HISTORY = re.compile(
+    r"\bissues?\s+#?\d+|\bitems?\s+\d+|\bsession\b|refactor|"
+    r"\bold commit|\bearlier revision",
+    re.IGNORECASE,
+)
 REVISION = re.compile(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b")
 
 
 def _mentions(paths: list[Path], pattern: re.Pattern) -> list[str]:
     here = Path(__file__).resolve()
-    return [f"{p.relative_to(ROOT)}:{n}: {line.strip()}" for p in paths if p.resolve() != here
-            for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
-            if pattern.search(line)]  # fmt: skip
+    return [
+        f"{p.relative_to(ROOT)}:{n}: {line.strip()}"
+        for p in paths
+        if p.resolve() != here
+        for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+        if pattern.search(line)
+    ]
 
 
 def test_docs_tests_and_benchmarks_speak_of_the_project_not_its_work_history():

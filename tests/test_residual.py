@@ -39,9 +39,16 @@ def circle_reference(radius=3.0, speed=0.6, duration=30.0, dt=DT):
     t = dt * np.arange(int(round(duration / dt)) + 1)
     w = speed / radius
     a = w * t
-    ref = np.column_stack([radius * np.sin(a), radius * (1 - np.cos(a)),
-                           speed * np.cos(a), speed * np.sin(a),
-                           -speed * w * np.sin(a), speed * w * np.cos(a)])  # fmt: skip
+    ref = np.column_stack(
+        [
+            radius * np.sin(a),
+            radius * (1 - np.cos(a)),
+            speed * np.cos(a),
+            speed * np.sin(a),
+            -speed * w * np.sin(a),
+            speed * w * np.cos(a),
+        ]
+    )
     return ref[None]
 
 
@@ -95,8 +102,20 @@ def test_features_match_hand_computation():
         "omega_delta",
     )
     out = np.empty(len(names))
-    features_at(state, ref, -0.7, 6.5, commands, 4, 0, feature_ids(names), NOMINAL, False,
-                np.zeros((3, 4)), out)  # fmt: skip
+    features_at(
+        state,
+        ref,
+        -0.7,
+        6.5,
+        commands,
+        4,
+        0,
+        feature_ids(names),
+        NOMINAL,
+        False,
+        np.zeros((3, 4)),
+        out,
+    )
     got = dict(zip(names, out, strict=True))
     robot = RobotParams()
     beta = math.atan(robot.rear_distance / robot.wheelbase * math.tan(0.1))
@@ -151,8 +170,9 @@ def test_misalignment_residual_matches_the_kinematics():
     np.testing.assert_allclose(targets[steady, 0, 2], expected[steady], rtol=2e-2)
     # the map turns that heading residual into a wheel-angle correction of -m
     k = 500
-    d_delta, du2 = residual_to_corrections(targets[k, 0, 2], 0.0, run.states[k, 0], NOMINAL,
-                                           GAINS, 1.0, 1.0, 0.2, 3.0, 0.1)  # fmt: skip
+    d_delta, du2 = residual_to_corrections(
+        targets[k, 0, 2], 0.0, run.states[k, 0], NOMINAL, GAINS, 1.0, 1.0, 0.2, 3.0, 0.1
+    )
     assert d_delta == pytest.approx(-m, rel=3e-2)
     assert du2 == 0.0
 
@@ -273,10 +293,13 @@ def test_network_in_the_compiled_loop_equals_a_python_correction_hook(tau):
     x_std = np.ones(len(names))
     x_std[names.index("x_ref")] = x_std[names.index("y_ref")] = 3.0
     # every feature reaches the output (a feature computed wrongly in the loop would show)
-    layers = [(rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
-              (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4))]  # fmt: skip
-    net = Network(names, layers, False, x_mean, x_std, np.zeros(4),
-                  np.array([1e-4, 1e-4, 2e-4, 1e-4]))  # fmt: skip
+    layers = [
+        (rng.normal(0, 0.3, (8, len(names))), rng.normal(0, 0.1, 8)),
+        (rng.normal(0, 1, (4, 8)), rng.normal(0, 1, 4)),
+    ]
+    net = Network(
+        names, layers, False, x_mean, x_std, np.zeros(4), np.array([1e-4, 1e-4, 2e-4, 1e-4])
+    )
     plant = make_plant(
         "kinematic", AsymmetryParams(steer_misalignment_deg=1.0, steer_dead_time=0.03)
     )
@@ -369,9 +392,17 @@ def test_any_malformed_artifact_is_an_artifact_error(tmp_path):
         load_artifact,
     )
 
-    good = {"format": ARTIFACT_FORMAT, "version": ARTIFACT_VERSION, "activation": "tanh",
-            "features": ["x_ref"], "state_dict": {}, "x_mean": torch.zeros(1),
-            "x_std": torch.ones(1), "y_mean": torch.zeros(4), "y_std": torch.ones(4)}  # fmt: skip
+    good = {
+        "format": ARTIFACT_FORMAT,
+        "version": ARTIFACT_VERSION,
+        "activation": "tanh",
+        "features": ["x_ref"],
+        "state_dict": {},
+        "x_mean": torch.zeros(1),
+        "x_std": torch.ones(1),
+        "y_mean": torch.zeros(4),
+        "y_std": torch.ones(4),
+    }
     bad_payloads = [
         {**good, "features": 5},
         {**good, "features": ["no_such_feature"]},

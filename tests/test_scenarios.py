@@ -77,5 +77,6 @@ def test_weaker_right_steering_widens_right_turns():
     assert res.radius_right > res.radius_left
     # steady angle 0.85 x 0.30 rad on the right: the analytic circle for it
     lr, l = 0.5512 * 0.254, 0.254
-    assert res.radius_right == pytest.approx(math.sqrt(lr**2 + (l / math.tan(0.255)) ** 2),
-                                             rel=1e-6)  # fmt: skip
+    assert res.radius_right == pytest.approx(
+        math.sqrt(lr**2 + (l / math.tan(0.255)) ** 2), rel=1e-6
+    )

@@ -26,8 +26,9 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 def _as_core(cls: type, values: dict) -> object:
     """``cls`` from config values (lists -> tuples where the dataclass holds a tuple)."""
     defaults = cls()
-    return cls(**{k: tuple(v) if isinstance(getattr(defaults, k), tuple) else v
-                  for k, v in values.items()})  # fmt: skip
+    return cls(
+        **{k: tuple(v) if isinstance(getattr(defaults, k), tuple) else v for k, v in values.items()}
+    )
 
 
 @pytest.mark.parametrize("group", sorted(SCHEMAS))
@@ -36,7 +37,8 @@ def test_each_schema_is_its_core_dataclass_plus_the_cli_keys(group):
     cli_only = CLI_ONLY.get(group, ())
     schema_fields = [f.name for f in dataclasses.fields(schema)]
     assert [n for n in schema_fields if n not in cli_only] == [
-        f.name for f in dataclasses.fields(core)]  # fmt: skip
+        f.name for f in dataclasses.fields(core)
+    ]
     defaults = dataclasses.asdict(schema())
     values = {k: v for k, v in defaults.items() if k not in cli_only}
     assert _as_core(core, values) == core()
@@ -46,12 +48,15 @@ def _preset(path: str) -> dict:
     return yaml.safe_load((CONF / path).read_text())
 
 
-@pytest.mark.parametrize("path, cls", [
-    ("plant/kinematic.yaml", PlantSettings),
-    ("surface/flat.yaml", CORE_CLASSES["surface"]),
-    ("residual/off.yaml", ResidualSettings),
-    ("residual/on.yaml", ResidualSettings),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "path, cls",
+    [
+        ("plant/kinematic.yaml", PlantSettings),
+        ("surface/flat.yaml", CORE_CLASSES["surface"]),
+        ("residual/off.yaml", ResidualSettings),
+        ("residual/on.yaml", ResidualSettings),
+    ],
+)
 def test_default_presets_equal_the_dataclass_defaults(path, cls):
     values = {k: v for k, v in _preset(path).items() if k not in ("enabled", "path")}
     assert set(values) == {f.name for f in dataclasses.fields(cls)}
@@ -90,12 +95,20 @@ def test_the_two_former_drifts_have_one_value():
 
 def test_from_settings_maps_kinds_to_sources():
     residual = ResidualSettings()
-    source = {k: Compensation.from_settings(CompensationSettings(kind=k), residual).source
-              for k in KINDS}  # fmt: skip
-    assert source == {"none": "none", "integral": "none", "observer": "observer",
-                      "observer_integral": "observer", "oracle": "oracle"}  # fmt: skip
-    assert Compensation.from_settings(CompensationSettings(kind="observer"), residual
-                                      ).integral_gain == 0.0  # fmt: skip
+    source = {
+        k: Compensation.from_settings(CompensationSettings(kind=k), residual).source for k in KINDS
+    }
+    assert source == {
+        "none": "none",
+        "integral": "none",
+        "observer": "observer",
+        "observer_integral": "observer",
+        "oracle": "oracle",
+    }
+    assert (
+        Compensation.from_settings(CompensationSettings(kind="observer"), residual).integral_gain
+        == 0.0
+    )
     net = Compensation.from_settings(CompensationSettings(kind="integral"), residual, network=True)
     assert (net.source, net.integral_gain) == ("network", 3.5)
     with pytest.raises(ValueError, match="with the network use none or integral"):

@@ -27,8 +27,9 @@ def _map(obstacles):
 
 def _clearance(m, poses):
     c, e, s = pack_obstacles(m)
-    return footprint_clearance(np.asarray(poses, dtype=float), R.rear_distance, R.front_distance,
-                               R.track / 2, c, e, s)  # fmt: skip
+    return footprint_clearance(
+        np.asarray(poses, dtype=float), R.rear_distance, R.front_distance, R.track / 2, c, e, s
+    )
 
 
 def test_footprint_clearance_to_a_circle_ahead_and_beside():
@@ -64,8 +65,12 @@ def test_polygons_far_from_the_footprint_are_skipped_without_changing_the_cleara
     ]
     rng = np.random.default_rng(3)
     centres = np.array([[-2.0, 2.0], [1.5, 0.0], [-2.0, -2.2], [3.0, 2.7], [0.0, 0.0]])
-    poses = np.column_stack([centres[rng.integers(0, 5, 2000)] + rng.normal(0, 0.6, (2000, 2)),
-                             rng.uniform(-math.pi, math.pi, 2000)])  # fmt: skip
+    poses = np.column_stack(
+        [
+            centres[rng.integers(0, 5, 2000)] + rng.normal(0, 0.6, (2000, 2)),
+            rng.uniform(-math.pi, math.pi, 2000),
+        ]
+    )
     together = _clearance(_map(obstacles), poses)
     alone = np.min([_clearance(_map([o]), poses) for o in obstacles], axis=0)
     assert (together < 0).any() and (together > 0.5).any()  # overlaps and free poses both
@@ -87,16 +92,18 @@ def test_bumper_rays_read_the_distance_to_a_circle():
     m = _map([{"type": "circle", "center": list(centre), "radius": radius}])
     c, e, _ = pack_obstacles(m)
     fov = math.radians(FIELD_OF_VIEW_DEG)
-    ranges = bumper_ranges(np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov,
-                           MAX_RANGE, c, e)[0]  # fmt: skip
+    ranges = bumper_ranges(
+        np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov, MAX_RANGE, c, e
+    )[0]
     assert ranges.shape == (N_BUMPER,)
     hits = 0
     for i in range(N_BUMPER):
         frac = i / (N_BUMPER - 1) - 0.5
         origin = np.array([R.front_distance, -frac * R.bumper_width])
         ang = -frac * fov
-        expected = min(_ray_circle(origin, np.array([math.cos(ang), math.sin(ang)]), centre,
-                                   radius), MAX_RANGE)  # fmt: skip
+        expected = min(
+            _ray_circle(origin, np.array([math.cos(ang), math.sin(ang)]), centre, radius), MAX_RANGE
+        )
         assert ranges[i] == pytest.approx(expected, abs=1e-12)
         hits += expected < MAX_RANGE
     assert 0 < hits < N_BUMPER  # some rays see it, the outer ones do not
@@ -108,8 +115,9 @@ def test_bumper_rays_read_the_distance_to_a_wall():
     m = _map([{"type": "polygon", "vertices": wall}])
     c, e, _ = pack_obstacles(m)
     fov = math.radians(FIELD_OF_VIEW_DEG)
-    ranges = bumper_ranges(np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov,
-                           10.0, c, e)[0]  # fmt: skip
+    ranges = bumper_ranges(
+        np.array([[0.0, 0.0, 0.0]]), R.front_distance, R.bumper_width, fov, 10.0, c, e
+    )[0]
     angles = np.linspace(fov / 2, -fov / 2, N_BUMPER)  # sensor 0 at the left end
     expected = (1.0 - R.front_distance) / np.cos(angles)
     assert ranges == pytest.approx(expected, rel=1e-12)
@@ -126,7 +134,13 @@ def test_arena_walls_count_for_clearance_and_rays():
     # nearest: the rear corners to the wall x = -1 (0.86 m), the sides to y = +-1 (0.917 m)
     assert d[0] == pytest.approx(min(1.0 - R.rear_distance, 1.0 - R.track / 2))
     assert d[1] < 0  # the left side is through the wall
-    ranges = bumper_ranges(np.array([[0.0, 0.0, math.pi / 2]]), R.front_distance,
-                           R.bumper_width, math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE,
-                           np.zeros((0, 3)), wall_edges(m))[0]  # fmt: skip
+    ranges = bumper_ranges(
+        np.array([[0.0, 0.0, math.pi / 2]]),
+        R.front_distance,
+        R.bumper_width,
+        math.radians(FIELD_OF_VIEW_DEG),
+        MAX_RANGE,
+        np.zeros((0, 3)),
+        wall_edges(m),
+    )[0]
     assert ranges.min() == pytest.approx(1.0 - R.front_distance, rel=0.05)

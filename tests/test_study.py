@@ -25,13 +25,28 @@ pytest.importorskip("SALib")
 
 
 def test_the_keys_that_batch_and_those_that_split_groups():
-    for key in ("friction", "seed", "robot.mass", "asymmetry.steer_dead_time",
-                "surface.lateral_per_friction", "controller.kp", "scenario.initial_offset",
-                "scenario.drive_voltage"):  # fmt: skip
+    for key in (
+        "friction",
+        "seed",
+        "robot.mass",
+        "asymmetry.steer_dead_time",
+        "surface.lateral_per_friction",
+        "controller.kp",
+        "scenario.initial_offset",
+        "scenario.drive_voltage",
+    ):
         assert batches(key), key
-    for key in ("sim.dt", "sim.duration", "plant.kind", "planner.grid", "scenario.kind",
-                "compensation.integral_gain", "obstacles.goal", "residual.path",
-                "robot"):  # fmt: skip
+    for key in (
+        "sim.dt",
+        "sim.duration",
+        "plant.kind",
+        "planner.grid",
+        "scenario.kind",
+        "compensation.integral_gain",
+        "obstacles.goal",
+        "residual.path",
+        "robot",
+    ):
         assert not batches(key), key
 
 
@@ -65,14 +80,17 @@ def test_values_stay_in_their_ranges_at_the_ends():
 
 @pytest.mark.parametrize("method", METHODS)
 def test_a_draw_is_seeded_and_in_range(method):
-    dims = [Dimension.interval("friction", 0.1, 0.9),
-            Dimension.interval("seed", 0, 9, integer=True),
-            Dimension.choice("obstacles", ("shapes", "dense"))]  # fmt: skip
+    dims = [
+        Dimension.interval("friction", 0.1, 0.9),
+        Dimension.interval("seed", 0, 9, integer=True),
+        Dimension.choice("obstacles", ("shapes", "dense")),
+    ]
     rows = draw(dims, 16, method, seed=3)
     assert len(rows) == points_drawn(16, 3, method)
     assert rows == draw(dims, 16, method, seed=3) and rows != draw(dims, 16, method, seed=4)
-    assert all(0.1 <= r[0] <= 0.9 and r[1] in range(10) and r[2] in ("shapes", "dense")
-               for r in rows)  # fmt: skip
+    assert all(
+        0.1 <= r[0] <= 0.9 and r[1] in range(10) and r[2] in ("shapes", "dense") for r in rows
+    )
 
 
 def test_a_latin_hypercube_puts_one_point_in_each_stratum():
@@ -106,8 +124,9 @@ def test_the_sensitivity_table_says_why_a_metric_has_no_indices():
     names = ["x1", "x2"]
     u = quantiles(16, 2, "sobol", seed=0, names=names)
     y = list(u[:, 0])
-    table = sensitivity_table(names, {"ok": y, "flat": [1.0] * len(y),
-                                      "failed": [None, *y[1:]]}, 16, seed=0)  # fmt: skip
+    table = sensitivity_table(
+        names, {"ok": y, "flat": [1.0] * len(y), "failed": [None, *y[1:]]}, 16, seed=0
+    )
     notes = dict(zip(table["metric"], table["note"], strict=True))
     assert notes["ok"] == "" and "no variance" in notes["flat"]
     assert "1 points failed" in notes["failed"]

@@ -32,14 +32,16 @@ def test_field_is_correlated_over_its_length_scale():
     pts = np.random.default_rng(2).uniform(-20, 20, (300, 2))
     for r, expected in ((0.01, np.exp(-0.5 * 0.01)), (0.1, np.exp(-0.5)), (1.0, 0.0)):
         shifted = pts + [r, 0.0]
-        prod = [np.mean(_field(seed, pts)[:, 0] * _field(seed, shifted)[:, 0])
-                for seed in range(30)]  # fmt: skip
+        prod = [
+            np.mean(_field(seed, pts)[:, 0] * _field(seed, shifted)[:, 0]) for seed in range(30)
+        ]
         assert np.mean(prod) == pytest.approx(expected, abs=0.08)
 
 
 def _straight_run(mu, surface, kind="dynamic"):
-    plant = Plant.create(RobotParams(), AsymmetryParams(), GroundParams(mu), kind=kind,
-                         surface=surface, seed=0)  # fmt: skip
+    plant = Plant.create(
+        RobotParams(), AsymmetryParams(), GroundParams(mu), kind=kind, surface=surface, seed=0
+    )
     s = plant.initial_state(1, v_x=0.8)
     cmds = np.tile([0.0, 8.0], (800, 1, 1))
     return plant.rollout(s, cmds)[:, 0]

@@ -33,15 +33,16 @@ def test_expansion_follows_hydra():
 
 
 def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
-    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "asymmetry=symmetric,asymmetric",
-                              *FAST])  # fmt: skip
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "asymmetry=symmetric,asymmetric", *FAST])
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     assert "4 of 4 jobs succeeded" in out.output
     # a progress line after each job (any launcher: jobs append to the sweep's progress file)
-    assert [line.split(" (")[0] for line in out.output.splitlines()
-            if line.startswith("sweep: ") and " done " in line] == [
-        f"sweep: {k} of 4 jobs done" for k in range(1, 5)]  # fmt: skip
+    assert [
+        line.split(" (")[0]
+        for line in out.output.splitlines()
+        if line.startswith("sweep: ") and " done " in line
+    ] == [f"sweep: {k} of 4 jobs done" for k in range(1, 5)]
     assert "left)" in out.output
     rows = _summary(sweep_dir)
     assert [r["job"] for r in rows] == ["0", "1", "2", "3"]
@@ -66,19 +67,28 @@ def test_a_sweep_runs_one_job_per_point_and_summarizes(results):
 def test_a_bad_point_stops_the_sweep_before_any_job(results):
     out = _cli("sweep", "friction=0.1,7", *FAST, env_root=results)
     assert out.returncode == 2
-    assert out.stderr.strip() == ("ackermann sweep: sweep point 1 (friction=7): friction must "
-                                  "be in (0, 1.5] (got 7)")  # fmt: skip
+    assert out.stderr.strip() == (
+        "ackermann sweep: sweep point 1 (friction=7): friction must be in (0, 1.5] (got 7)"
+    )
     assert not results.exists()
 
 
 # Bad values of plain keys: the pre-flight derives such points from one composed config
 # (typed updates, no recomposition); the message must be the one a full composition gives.
-@pytest.mark.parametrize("key, good, bad", [
-    ("friction", "0.2", "abc"), ("seed", "1", "1.5"), ("seed", "1", "-1"),
-    ("robot.mass", "5", "abc"), ("robot.mass", "5", "-1"), ("robot.nosuch", "1", "2"),
-    ("sede", "1", "2"), ("obstacles.goal", "[12,1]", "[1]"),
-    ("residual.filter_time_constant", "1", "-1"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "key, good, bad",
+    [
+        ("friction", "0.2", "abc"),
+        ("seed", "1", "1.5"),
+        ("seed", "1", "-1"),
+        ("robot.mass", "5", "abc"),
+        ("robot.mass", "5", "-1"),
+        ("robot.nosuch", "1", "2"),
+        ("sede", "1", "2"),
+        ("obstacles.goal", "[12,1]", "[1]"),
+        ("residual.filter_time_constant", "1", "-1"),
+    ],
+)
 def test_a_derived_point_fails_as_its_full_composition_does(key, good, bad, results, capsys):
     from ackermann.cli import runner as cli_runner
     from ackermann.cli.errors import UsageError
@@ -114,9 +124,11 @@ def test_hydra_composes_each_point_once(results, monkeypatch):
 
     calls = []
     real = ConfigLoaderImpl.load_sweep_config
-    monkeypatch.setattr(ConfigLoaderImpl, "load_sweep_config",
-                        lambda self, cfg, overrides: calls.append(overrides) or real(
-                            self, cfg, overrides))  # fmt: skip
+    monkeypatch.setattr(
+        ConfigLoaderImpl,
+        "load_sweep_config",
+        lambda self, cfg, overrides: calls.append(overrides) or real(self, cfg, overrides),
+    )
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4,0.9", *FAST])
     assert out.exit_code == 0, out.output
     assert sorted(o[0] for o in calls) == ["friction=0.2", "friction=0.4", "friction=0.9"]
@@ -140,8 +152,7 @@ def test_a_course_that_cannot_be_planned_is_planned_once(results, monkeypatch):
     calls = []
     real = planner.make_reference
     monkeypatch.setattr(build, "_REFERENCES", {})  # nothing planned before in this process
-    monkeypatch.setattr(build, "make_reference",
-                        lambda *a, **k: calls.append(1) or real(*a, **k))  # fmt: skip
+    monkeypatch.setattr(build, "make_reference", lambda *a, **k: calls.append(1) or real(*a, **k))
     out = runner.invoke(app, ["sweep", "planner.turn_radius=30", "seed=0,1,2", "sim.duration=5"])
     assert out.exit_code == 1
     rows = _summary(the_sweep_dir(results))
@@ -162,8 +173,9 @@ def test_a_failing_job_does_not_stop_the_others(results, monkeypatch):
     monkeypatch.setattr(tasks, "run_setup", flaky)
     out = runner.invoke(app, ["sweep", "friction=0.2,0.9,0.4", *FAST])
     assert out.exit_code == 1
-    assert ("2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated "
-            "divergence") in out.output  # fmt: skip
+    assert (
+        "2 of 3 jobs succeeded; failed: job 1 friction=0.9: RuntimeError: simulated divergence"
+    ) in out.output
     sweep_dir = the_sweep_dir(results)
     rows = _summary(sweep_dir)
     assert [r["status"] for r in rows] == ["ok", "failed", "ok"]
@@ -189,8 +201,9 @@ def test_an_unexpected_error_of_a_point_fails_its_job_alone(results, monkeypatch
     assert [r["status"] for r in _summary(the_sweep_dir(results))] == ["ok", "failed"]
 
 
-@pytest.mark.parametrize(("case", "noted"), [
-    (FAST, True), ([*FAST, "plant=dynamic", "surface=table5"], False)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("case", "noted"), [(FAST, True), ([*FAST, "plant=dynamic", "surface=table5"], False)]
+)
 def test_a_sweep_over_a_seed_that_draws_nothing_says_so_before_it_runs(results, case, noted):
     out = runner.invoke(app, ["sweep", "seed=0,1", *case])
     assert out.exit_code == 0, out.output
@@ -227,7 +240,8 @@ def test_resume_takes_only_hydra_settings_beside_the_recorded_sweep(results):
     assert bad.stderr.strip() == (
         f"ackermann sweep: --resume {sweep_dir} re-runs its recorded sweep (friction=0.2,0.4 "
         f"{' '.join(FAST)}); besides it, pass only Hydra settings such as "
-        "hydra/launcher=joblib (got friction=0.9)")  # fmt: skip
+        "hydra/launcher=joblib (got friction=0.9)"
+    )
     same = runner.invoke(app, ["sweep", "--resume", str(sweep_dir), "friction=0.2,0.4", *FAST])
     assert same.exit_code == 0 and same.output.count("finished before, skipped") == 2
 
@@ -244,9 +258,11 @@ def test_resume_on_the_parallel_launcher(results):
     (sweep_dir / "1" / "metrics.csv").unlink()
     out = _cli("sweep", "--resume", str(sweep_dir), "--cfg", "hydra", env_root=results)
     assert out.returncode == 2  # one run's config only; nothing runs
-    assert out.stderr.strip() == ("ackermann sweep: --cfg hydra prints one run's "
-                                  "configuration: give one point to `ackermann simulate ... "
-                                  "--cfg hydra`")  # fmt: skip
+    assert out.stderr.strip() == (
+        "ackermann sweep: --cfg hydra prints one run's "
+        "configuration: give one point to `ackermann simulate ... "
+        "--cfg hydra`"
+    )
     assert not (sweep_dir / "1" / "metrics.csv").exists()
     out = _cli("sweep", "--resume", str(sweep_dir), env_root=results)  # the recorded launcher
     assert out.returncode == 0, out.stderr[-2000:]
@@ -278,16 +294,26 @@ def test_aggregate_rebuilds_the_summary(results):
 
 def _cli(*args, env_root):
     env = dict(os.environ, ACKERMANN_RESULTS=str(env_root))
-    return subprocess.run([sys.executable, "-m", "ackermann.cli.app", *args],
-                          capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "ackermann.cli.app", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
 
 
 def closed_after_first_line(args: list[str], root: Path) -> tuple[int, str, str]:
     """(exit code, first line, stderr) of ``ackermann ARGS`` whose stdout is read for one
     line and then closed, as ``ackermann ... | head -1`` does."""
     env = dict(os.environ, ACKERMANN_RESULTS=str(root))
-    proc = subprocess.Popen([sys.executable, "-m", "ackermann.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ackermann.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     assert proc.stdout is not None and proc.stderr is not None
     first = proc.stdout.readline()
     proc.stdout.close()
@@ -305,8 +331,9 @@ def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(result
     sweep_dir = the_sweep_dir(results)
     rows = _summary(sweep_dir)
     assert rows[0]["status"] == "ok"  # the job that saw the pipe closed had finished
-    assert all(r["status"] == "ok" or r["reason"] == "did not finish (no metrics.csv)"
-               for r in rows)  # fmt: skip
+    assert all(
+        r["status"] == "ok" or r["reason"] == "did not finish (no metrics.csv)" for r in rows
+    )
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output
 
@@ -315,10 +342,12 @@ def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(result
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
 def test_parallel_and_cluster_launchers(tmp_path, launcher):
     root = tmp_path / "results"
-    extra = ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else [
-        "hydra.launcher.timeout_min=5"]  # fmt: skip
-    out = _cli("sweep", "friction=0.2,0.4", *FAST, f"hydra/launcher={launcher}", *extra,
-               env_root=root)  # fmt: skip
+    extra = (
+        ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=5"]
+    )
+    out = _cli(
+        "sweep", "friction=0.2,0.4", *FAST, f"hydra/launcher={launcher}", *extra, env_root=root
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     rows = _summary(the_sweep_dir(root))
     assert [r["status"] for r in rows] == ["ok", "ok"]
@@ -328,8 +357,17 @@ def test_parallel_and_cluster_launchers(tmp_path, launcher):
 
 
 def test_closed_loop_friction_sweep_draws_fig12(results):
-    out = runner.invoke(app, ["sweep", "friction=0.2,0.9", "plant=dynamic", "surface=table5",
-                              "obstacles=none", "sim.duration=40"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "friction=0.2,0.9",
+            "plant=dynamic",
+            "surface=table5",
+            "obstacles=none",
+            "sim.duration=40",
+        ],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     assert (sweep_dir / "fig12_lateral_acceleration.png").is_file()
@@ -365,8 +403,10 @@ def test_concurrent_sweeps_do_not_mix(results):
     summary, and each reporting its own jobs."""
     cmd = [sys.executable, "-m", "ackermann.cli.app", "sweep", *FAST]
     pipe = subprocess.PIPE
-    procs = [subprocess.Popen([*cmd, points], stdout=pipe, stderr=pipe, text=True)
-             for points in ("friction=0.3,0.4", "seed=7,8,9")]  # fmt: skip
+    procs = [
+        subprocess.Popen([*cmd, points], stdout=pipe, stderr=pipe, text=True)
+        for points in ("friction=0.3,0.4", "seed=7,8,9")
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     assert "2 of 2 jobs succeeded" in outs[0][0] and "3 of 3 jobs succeeded" in outs[1][0]
@@ -381,7 +421,8 @@ def test_a_slurm_sweep_where_there_is_no_slurm_is_refused(results, monkeypatch):
     out = runner.invoke(app, ["sweep", "hydra/launcher=submitit_slurm", "friction=0.2,0.3", *FAST])
     assert out.exit_code == 2
     assert "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is not on PATH)" in (
-        out.output)  # fmt: skip
+        out.output
+    )
     assert not (results / "sweeps").exists()
 
 
@@ -398,26 +439,32 @@ def test_a_given_sweep_directory_is_used_once(results, tmp_path):
 def test_a_glob_of_a_group_sweeps_its_matching_options(results):
     points, swept = expand(["asymmetry=glob(sym*)", "friction=0.2,0.4"])
     assert swept == ["asymmetry", "friction"] and points == [
-        ["asymmetry=symmetric", "friction=0.2"], ["asymmetry=symmetric", "friction=0.4"]
-    ]  # fmt: skip
+        ["asymmetry=symmetric", "friction=0.2"],
+        ["asymmetry=symmetric", "friction=0.4"],
+    ]
 
 
-@pytest.mark.parametrize(("command", "where", "bad"), [
-    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
-    (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "${oc.env:HOME}"),
-    (["sweep", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
-    (["sweep", "--batch", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
-    (["sweep", "--batch", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "a\\b"),
-    (["simulate"], "hydra.run.dir", "a\\b"),
-    (["simulate"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("command", "where", "bad"),
+    [
+        (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+        (["sweep", "friction=0.2,0.4"], "hydra.sweep.dir", "${oc.env:HOME}"),
+        (["sweep", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+        (["sweep", "--batch", "friction=0.2,0.4"], "hydra.sweep.dir", "a\\b"),
+        (["sweep", "--batch", "friction=0.2,0.4"], "ACKERMANN_RESULTS", "a\\b"),
+        (["simulate"], "hydra.run.dir", "a\\b"),
+        (["simulate"], "ACKERMANN_RESULTS", "${oc.env:HOME}"),
+    ],
+)
 def test_a_results_path_hydra_cannot_take_is_refused_before_it_is_claimed(
-        tmp_path, monkeypatch, command, where, bad):  # fmt: skip
+    tmp_path, monkeypatch, command, where, bad
+):
     """A backslash or '${' in the results directory: Hydra would read it as an escape or an
     interpolation. One line naming the setting, exit 2, and nothing created or claimed."""
     root = tmp_path / "results"
-    monkeypatch.setenv("ACKERMANN_RESULTS", str(root / bad if where == "ACKERMANN_RESULTS"
-                                                 else root))  # fmt: skip
+    monkeypatch.setenv(
+        "ACKERMANN_RESULTS", str(root / bad if where == "ACKERMANN_RESULTS" else root)
+    )
     given = [f"{where}={root / bad}"] if where.startswith("hydra") else []
     out = runner.invoke(app, [*command, *FAST, *given])
     assert out.exit_code == 2, out.output
@@ -450,9 +497,11 @@ def test_a_sweep_with_nothing_to_sweep_is_refused(results, args):
 def test_a_sweep_over_no_values_is_refused(results, batch, empty):
     out = runner.invoke(app, ["sweep", *batch, "friction=0.2,0.4", empty, *FAST])
     assert out.exit_code == 2
-    assert out.output.strip() == (f"ackermann sweep: {empty}: sweeps over no values, so the "
-                                  "sweep has no points; give the key at least one, e.g. "
-                                  "'seed=range(0,5)'")  # fmt: skip
+    assert out.output.strip() == (
+        f"ackermann sweep: {empty}: sweeps over no values, so the "
+        "sweep has no points; give the key at least one, e.g. "
+        "'seed=range(0,5)'"
+    )
     assert not results.exists()
 
 
@@ -475,20 +524,25 @@ def test_aggregate_and_resume_over_damaged_files(results):
     (sweep_dir / "multirun.yaml").write_text("hydra: [1, 2")
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert out.exit_code == 2
-    assert out.output.strip().startswith(f"ackermann sweep: --resume {sweep_dir}: multirun.yaml "
-                                         "is unreadable")  # fmt: skip
+    assert out.output.strip().startswith(
+        f"ackermann sweep: --resume {sweep_dir}: multirun.yaml is unreadable"
+    )
     assert len(out.output.strip().splitlines()) == 1
 
 
 def test_a_custom_job_subdir_is_summarised_and_resumed(results):
     """hydra.sweep.subdir works as Hydra users expect (it ended in a traceback)."""
-    out = runner.invoke(app, ["sweep", "friction=0.2,0.3", *FAST,
-                              "hydra.sweep.subdir=${hydra.job.override_dirname}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        ["sweep", "friction=0.2,0.3", *FAST, "hydra.sweep.subdir=${hydra.job.override_dirname}"],
+    )
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
     rows = _summary(sweep_dir)
     assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
-        ("0", "0.2", "ok"), ("1", "0.3", "ok")]  # fmt: skip
+        ("0", "0.2", "ok"),
+        ("1", "0.3", "ok"),
+    ]
     assert all(Path(r["dir"]).parent == sweep_dir for r in rows)
     assert all(Path(r["dir"]).name.startswith("friction=") for r in rows)
     assert all((Path(r["dir"]) / "metrics.csv").is_file() for r in rows)
@@ -512,7 +566,8 @@ def test_a_summary_that_cannot_be_written_is_one_line(results, monkeypatch):
     assert out.exit_code == 2 and "Traceback" not in out.output
     assert out.output.strip() == (
         "ackermann sweep: summary.csv: cannot write in summary.csv: No space left on device "
-        "(the jobs' files are intact: `ackermann sweep --aggregate` rebuilds it)")  # fmt: skip
+        "(the jobs' files are intact: `ackermann sweep --aggregate` rebuilds it)"
+    )
 
 
 def test_late_columns_are_the_cores_late_metrics():
@@ -521,4 +576,9 @@ def test_late_columns_are_the_cores_late_metrics():
 
     assert LATE_COLUMNS == LATE_METRICS
     assert late_last(["job", "outcome", "rms_error", "first_collision_time", "status"]) == [
-        "job", "rms_error", "status", "first_collision_time", "outcome"]  # fmt: skip
+        "job",
+        "rms_error",
+        "status",
+        "first_collision_time",
+        "outcome",
+    ]

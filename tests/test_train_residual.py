@@ -117,14 +117,19 @@ def test_loading_never_executes_code_from_the_file(tmp_path, monkeypatch):
     assert not (tmp_path / "pwned").exists()
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda p: p.update(x_mean=p["x_mean"][:3]), "x_mean has shape (3,)"),
-    (lambda p: p["state_dict"].update({"2.weight": p["state_dict"]["2.weight"][:, :5]}),
-     "layer 1 takes 5 inputs but layer 0 gives 16"),
-    (lambda p: p.update(activation="sigmoid"), "activation 'sigmoid' is not one of"),
-    (lambda p: p["x_std"].__setitem__(0, float("nan")), "not finite"),
-    (lambda p: p.update(features=p["features"][:-1]), "expected 22 features"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda p: p.update(x_mean=p["x_mean"][:3]), "x_mean has shape (3,)"),
+        (
+            lambda p: p["state_dict"].update({"2.weight": p["state_dict"]["2.weight"][:, :5]}),
+            "layer 1 takes 5 inputs but layer 0 gives 16",
+        ),
+        (lambda p: p.update(activation="sigmoid"), "activation 'sigmoid' is not one of"),
+        (lambda p: p["x_std"].__setitem__(0, float("nan")), "not finite"),
+        (lambda p: p.update(features=p["features"][:-1]), "expected 22 features"),
+    ],
+)
 def test_inconsistent_artifacts_are_refused(trained, tmp_path, damage, message):
     import torch
 
@@ -144,9 +149,11 @@ def test_a_dataset_of_another_plant_is_refused(trained, monkeypatch, tmp_path):
     _, run_dir, _ = trained
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     data = f"data.path={run_dir / 'dataset.npz'}"
-    for override, message in (("asymmetry=symmetric", "asymmetry.steer_time_constant_left"),
-                              ("plant=dynamic", "plant = kinematic"),
-                              ("robot.mass=2.0", "robot.mass = ")):  # fmt: skip
+    for override, message in (
+        ("asymmetry=symmetric", "asymmetry.steer_time_constant_left"),
+        ("plant=dynamic", "plant = kinematic"),
+        ("robot.mass=2.0", "robot.mass = "),
+    ):
         out = runner.invoke(app, ["train-residual", data, override])
         assert out.exit_code == 2, out.output
         assert message in out.output and "was simulated with" in out.output, out.output
@@ -202,13 +209,19 @@ def test_simulate_with_the_trained_network(trained, monkeypatch):
     assert m.residual == "on" and m.compensation == "none"
 
 
-@pytest.mark.parametrize("overrides, message", [
-    (["residual.path=/nonexistent/r.pt"], "residual.path: /nonexistent/r.pt: no such file"),
-    (["robot.mass=2.0"], "trained for another robot (robot.mass"),
-    (["sim.dt=0.005"], "was trained at sim.dt = 0.01"),
-    (["compensation=observer"], "residual=on and compensation=observer both correct"),
-    (["controller.model=known"], "controller.model: the residual network predicts the residual"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["residual.path=/nonexistent/r.pt"], "residual.path: /nonexistent/r.pt: no such file"),
+        (["robot.mass=2.0"], "trained for another robot (robot.mass"),
+        (["sim.dt=0.005"], "was trained at sim.dt = 0.01"),
+        (["compensation=observer"], "residual=on and compensation=observer both correct"),
+        (
+            ["controller.model=known"],
+            "controller.model: the residual network predicts the residual",
+        ),
+    ],
+)
 def test_residual_errors_are_one_line(trained, monkeypatch, overrides, message):
     root, _, _ = trained
     monkeypatch.setenv("ACKERMANN_RESULTS", str(root))
@@ -227,23 +240,28 @@ def test_corrupt_or_foreign_artifact_is_a_clear_error(trained, tmp_path, monkeyp
     import torch
 
     torch.save({"weights": torch.zeros(3)}, foreign)
-    for path, message in ((bad, "not a readable residual artifact"),
-                          (foreign, "not an ackermann residual artifact")):  # fmt: skip
+    for path, message in (
+        (bad, "not a readable residual artifact"),
+        (foreign, "not an ackermann residual artifact"),
+    ):
         out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={path}"])
         assert out.exit_code == 2, out.output
         assert message in out.output and len(out.output.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("overrides, message", [
-    (["features=[v_x,speed]"], "features: unknown feature 'speed'"),
-    (["network.activation=sigmoid"], "network.activation must be one of tanh, relu"),
-    (["train.lr=0"], "train.lr must be in (0, 1]"),
-    (["data.trajectories=2"], "data.trajectories must be in [4, 100000]"),
-    (["data.frictions=[0.5,3]"], "friction"),
-    (["data.path=/no/such.npz"], "data.path: /no/such.npz: no such dataset file"),
-    (["train.nope=1"], "train.nope"),
-    (["output=/tmp"], "output: /tmp is a directory; give a file path"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["features=[v_x,speed]"], "features: unknown feature 'speed'"),
+        (["network.activation=sigmoid"], "network.activation must be one of tanh, relu"),
+        (["train.lr=0"], "train.lr must be in (0, 1]"),
+        (["data.trajectories=2"], "data.trajectories must be in [4, 100000]"),
+        (["data.frictions=[0.5,3]"], "friction"),
+        (["data.path=/no/such.npz"], "data.path: /no/such.npz: no such dataset file"),
+        (["train.nope=1"], "train.nope"),
+        (["output=/tmp"], "output: /tmp is a directory; give a file path"),
+    ],
+)
 def test_training_config_errors(overrides, message, tmp_path, monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
     out = runner.invoke(app, ["train-residual", *overrides])
@@ -277,8 +295,18 @@ def test_grid_search_sweeps_train_residual(trained, tmp_path, monkeypatch):
     bad = runner.invoke(app, ["sweep", "--task", "train-residual", "train.lr=0.001,-1", data])
     assert bad.exit_code == 2 and "sweep point 1 (train.lr=-1): train.lr must be in" in bad.output
     assert not (tmp_path / "sweeps").exists()
-    out = runner.invoke(app, ["sweep", "--task", "train-residual", "network.hidden=[8],[16,8]",
-                              "train.lr=0.001,0.01", "train.epochs=2", data])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "sweep",
+            "--task",
+            "train-residual",
+            "network.hidden=[8],[16,8]",
+            "train.lr=0.001,0.01",
+            "train.epochs=2",
+            data,
+        ],
+    )
     assert out.exit_code == 0, out.output
     assert "best by validation loss: job" in out.output
     (sweep,) = list((tmp_path / "sweeps").iterdir())
@@ -313,8 +341,15 @@ def test_a_publish_failure_leaves_the_run_complete(trained, tmp_path, monkeypatc
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     blocker = tmp_path / "blocker"
     blocker.write_text("not a folder")
-    out = runner.invoke(app, ["train-residual", f"data.path={run_dir / 'dataset.npz'}",
-                              "train.epochs=2", f"output={blocker / 'net.pt'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "train-residual",
+            f"data.path={run_dir / 'dataset.npz'}",
+            "train.epochs=2",
+            f"output={blocker / 'net.pt'}",
+        ],
+    )
     assert out.exit_code == 1, out.output
     line = out.output.strip().splitlines()[-1]
     assert line.startswith("ackermann train-residual: could not publish the result: ")
@@ -326,12 +361,23 @@ def test_a_publish_failure_leaves_the_run_complete(trained, tmp_path, monkeypatc
 
 def test_a_network_from_another_plant_is_noted(trained, tmp_path):
     _, _, published = trained
-    out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={published}",
-                              "asymmetry=asymmetric", "plant=dynamic", "sim.duration=10",
-                              f"hydra.run.dir={tmp_path / 'r'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "residual=on",
+            f"residual.path={published}",
+            "asymmetry=asymmetric",
+            "plant=dynamic",
+            "sim.duration=10",
+            f"hydra.run.dir={tmp_path / 'r'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
-    assert ("note: residual.path was trained on plant=kinematic; this run is plant=dynamic"
-            in out.output)  # fmt: skip
+    assert (
+        "note: residual.path was trained on plant=kinematic; this run is plant=dynamic"
+        in out.output
+    )
 
 
 def test_retraining_keeps_the_network_it_replaces(trained, tmp_path, monkeypatch):
@@ -340,8 +386,12 @@ def test_retraining_keeps_the_network_it_replaces(trained, tmp_path, monkeypatch
     root, run_dir, _ = trained
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
     dest = tmp_path / "net.pt"
-    args = ["train-residual", f"data.path={run_dir / 'dataset.npz'}", "train.epochs=2",
-            f"output={dest}"]  # fmt: skip
+    args = [
+        "train-residual",
+        f"data.path={run_dir / 'dataset.npz'}",
+        "train.epochs=2",
+        f"output={dest}",
+    ]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     before = dest.read_bytes()
@@ -350,9 +400,17 @@ def test_retraining_keeps_the_network_it_replaces(trained, tmp_path, monkeypatch
     (kept,) = list(tmp_path.glob("net.*.pt"))
     assert kept.read_bytes() == before and dest.read_bytes() != before
     assert f"network: the one it replaces is kept as {kept}" in second.output
-    out = runner.invoke(app, ["simulate", "residual=on", f"residual.path={dest}",
-                              "asymmetry=asymmetric", "sim.duration=5",
-                              f"hydra.run.dir={tmp_path / 'sim'}"])  # fmt: skip
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "residual=on",
+            f"residual.path={dest}",
+            "asymmetry=asymmetric",
+            "sim.duration=5",
+            f"hydra.run.dir={tmp_path / 'sim'}",
+        ],
+    )
     assert out.exit_code == 0, out.output
     note = next(line for line in out.output.splitlines() if "note: residual network" in line)
     assert str(dest) in note and "test R^2" in note and "1 earlier version kept" in note

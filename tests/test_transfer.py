@@ -20,8 +20,11 @@ from ackermann.core.training_data import DataSettings, draw_asymmetry, forward_m
 
 runner = CliRunner()
 SMALL = ["data.trajectories=4", "data.samples=400", "train.epochs=1", "data.max_distance=5"]
-RANGES = {"steer_misalignment_deg": [-2.0, 2.0], "steer_dead_time": [0.0, 0.08],
-          "drive_torque_right": [0.8, 1.2]}  # fmt: skip
+RANGES = {
+    "steer_misalignment_deg": [-2.0, 2.0],
+    "steer_dead_time": [0.0, 0.08],
+    "drive_torque_right": [0.8, 1.2],
+}
 
 
 def test_a_drawn_robot_keeps_to_its_ranges():
@@ -38,9 +41,16 @@ def test_a_drawn_robot_keeps_to_its_ranges():
 
 def _data(**kw):
     settings = DataSettings(trajectories=4, samples=800, seed=5, max_distance=5.0, **kw)
-    return generate(settings, RobotParams(), AsymmetryParams(steer_misalignment_deg=1.5),
-                    plant_kind="kinematic", dt=0.01, surface=None, planner=PlannerParams(),
-                    gains=ControllerGains())  # fmt: skip
+    return generate(
+        settings,
+        RobotParams(),
+        AsymmetryParams(steer_misalignment_deg=1.5),
+        plant_kind="kinematic",
+        dt=0.01,
+        surface=None,
+        planner=PlannerParams(),
+        gains=ControllerGains(),
+    )
 
 
 def test_a_population_dataset_has_the_same_courses_and_other_robots():
@@ -61,10 +71,17 @@ def test_a_population_dataset_has_the_same_courses_and_other_robots():
 
 def test_noisy_training_data_hold_the_measured_residuals():
     exact = _data()
-    noisy = generate(DataSettings(trajectories=4, samples=800, seed=5, max_distance=5.0),
-                     RobotParams(), AsymmetryParams(steer_misalignment_deg=1.5),
-                     plant_kind="kinematic", dt=0.01, surface=None, planner=PlannerParams(),
-                     gains=ControllerGains(), sensors=SensorNoise(heading_std=0.005))  # fmt: skip
+    noisy = generate(
+        DataSettings(trajectories=4, samples=800, seed=5, max_distance=5.0),
+        RobotParams(),
+        AsymmetryParams(steer_misalignment_deg=1.5),
+        plant_kind="kinematic",
+        dt=0.01,
+        surface=None,
+        planner=PlannerParams(),
+        gains=ControllerGains(),
+        sensors=SensorNoise(heading_std=0.005),
+    )
     psi = exact.target_names.index("d_psi")
     # a heading residual differences two measured headings: its noise is sqrt(2) * 0.005
     spread = np.std(noisy.targets[:, psi] - np.median(noisy.targets[:, psi]))
@@ -72,14 +89,21 @@ def test_noisy_training_data_hold_the_measured_residuals():
     assert np.std(exact.targets[:, psi]) < 0.1 * spread
 
 
-@pytest.mark.parametrize("ranges, message", [
-    ({"steer_misalignment": [-1, 1]}, "asymmetry_ranges.steer_misalignment is not an asymmetry "
-                                      "key that can be drawn"),
-    ({"steer_misalignment_deg": [2, -2]}, "two finite numbers with low <= high"),
-    ({"steer_misalignment_deg": [1]}, "must be [low, high]"),
-    ({"drive_torque_right": [0.5, 3.0]}, "asymmetry_ranges.drive_torque_right end 3: "
-                                         "drive_torque_right must be in [0, 2]"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "ranges, message",
+    [
+        (
+            {"steer_misalignment": [-1, 1]},
+            "asymmetry_ranges.steer_misalignment is not an asymmetry key that can be drawn",
+        ),
+        ({"steer_misalignment_deg": [2, -2]}, "two finite numbers with low <= high"),
+        ({"steer_misalignment_deg": [1]}, "must be [low, high]"),
+        (
+            {"drive_torque_right": [0.5, 3.0]},
+            "asymmetry_ranges.drive_torque_right end 3: drive_torque_right must be in [0, 2]",
+        ),
+    ],
+)
 def test_bad_ranges_are_refused(ranges, message):
     with pytest.raises(ParameterError, match=None) as info:
         DataSettings(asymmetry_ranges=ranges)
@@ -136,18 +160,34 @@ def test_two_runs_that_fill_the_same_dataset_cache_at_once_do_not_collide(tmp_pa
 
 def test_a_population_of_slip_plants_with_other_sub_steps_is_simulated():
     """Rear stiffness changes the automatic sub-steps, and a stacked batch shares them."""
-    settings = DataSettings(trajectories=4, samples=400, seed=2, max_distance=5.0,
-                            asymmetry_ranges={"rear_stiffness_right": [0.6, 1.0],
-                                              "steer_dead_time": [0.0, 0.02]})  # fmt: skip
-    data = generate(settings, RobotParams(), AsymmetryParams(), plant_kind="dynamic", dt=0.01,
-                    surface=None, planner=PlannerParams(), gains=ControllerGains())  # fmt: skip
+    settings = DataSettings(
+        trajectories=4,
+        samples=400,
+        seed=2,
+        max_distance=5.0,
+        asymmetry_ranges={"rear_stiffness_right": [0.6, 1.0], "steer_dead_time": [0.0, 0.02]},
+    )
+    data = generate(
+        settings,
+        RobotParams(),
+        AsymmetryParams(),
+        plant_kind="dynamic",
+        dt=0.01,
+        surface=None,
+        planner=PlannerParams(),
+        gains=ControllerGains(),
+    )
     assert np.isfinite(data.targets).all() and len(np.unique(data.trajectory)) == 4
 
 
 def test_a_dead_time_range_within_one_period_is_drawn_inside_it():
     rng = np.random.default_rng(3)
-    drawn = [draw_asymmetry(rng, AsymmetryParams(), {"steer_dead_time": [0.003, 0.007]}, 0.01
-                            ).steer_dead_time for _ in range(300)]  # fmt: skip
+    drawn = [
+        draw_asymmetry(
+            rng, AsymmetryParams(), {"steer_dead_time": [0.003, 0.007]}, 0.01
+        ).steer_dead_time
+        for _ in range(300)
+    ]
     assert 0.003 <= min(drawn) < 0.0035 and 0.0065 < max(drawn) <= 0.007
     with pytest.raises(ParameterError, match="target_horizon must be a whole number"):
         DataSettings(target_horizon=2.5)
@@ -172,25 +212,49 @@ def test_a_saved_dataset_of_another_population_or_target_is_refused(tmp_path, mo
         assert message in out.output, (override, out.output)
 
 
-@pytest.mark.parametrize("command, override, message", [
-    ("train-residual", "data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
-     "data.asymmetry_ranges.steer_misalignment_deg must be [low, high], two finite numbers"),
-    ("train-residual", "data.asymmetry_ranges={nope: [0, 1]}",
-     "data.asymmetry_ranges.nope is not an asymmetry"),
-    ("train-residual", "data.asymmetry_ranges=[1, 2]", "data.asymmetry_ranges must be a mapping"),
-    ("train-residual", "sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
-    ("train-residual", "data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
-    ("simulate", "seed=9223372036854775808", "seed must be an integer in [0, 2^63 - 1]"),
-    ("train-residual", "train.seed=18446744073709551616", "train.seed must be in [0, 9.22337e+18]"),
-    ("train-residual", "data.seed=-1", "data.seed must be in [0, 9.22337e+18]"),
-    ("train-residual", "data.asymmetry_ranges={steer_misalignment_deg: [-.inf, 2]}",
-     "two finite numbers with low <= high"),
-    ("train-residual", "data.asymmetry_ranges.steer_misalignment_deg=[-2,2]",
-     "give the ranges as one mapping, data.asymmetry_ranges='{steer_misalignment_deg: [low, "
-     "high], ...}' (or add a key with +data.asymmetry_ranges.steer_misalignment_deg="),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "command, override, message",
+    [
+        (
+            "train-residual",
+            "data.asymmetry_ranges={steer_misalignment_deg: [2, -2]}",
+            "data.asymmetry_ranges.steer_misalignment_deg must be [low, high], two finite numbers",
+        ),
+        (
+            "train-residual",
+            "data.asymmetry_ranges={nope: [0, 1]}",
+            "data.asymmetry_ranges.nope is not an asymmetry",
+        ),
+        (
+            "train-residual",
+            "data.asymmetry_ranges=[1, 2]",
+            "data.asymmetry_ranges must be a mapping",
+        ),
+        ("train-residual", "sensors.speed_std=-0.1", "sensors.speed_std must be in [0, 1]"),
+        ("train-residual", "data.target_horizon=0", "data.target_horizon must be in [1, 10000]"),
+        ("simulate", "seed=9223372036854775808", "seed must be an integer in [0, 2^63 - 1]"),
+        (
+            "train-residual",
+            "train.seed=18446744073709551616",
+            "train.seed must be in [0, 9.22337e+18]",
+        ),
+        ("train-residual", "data.seed=-1", "data.seed must be in [0, 9.22337e+18]"),
+        (
+            "train-residual",
+            "data.asymmetry_ranges={steer_misalignment_deg: [-.inf, 2]}",
+            "two finite numbers with low <= high",
+        ),
+        (
+            "train-residual",
+            "data.asymmetry_ranges.steer_misalignment_deg=[-2,2]",
+            "give the ranges as one mapping, data.asymmetry_ranges='{steer_misalignment_deg: [low, "
+            "high], ...}' (or add a key with +data.asymmetry_ranges.steer_misalignment_deg=",
+        ),
+    ],
+)
 def test_population_noise_seed_and_horizon_keys_a_run_cannot_take_are_one_line_errors(
-        command, override, message, tmp_path, monkeypatch):  # fmt: skip
+    command, override, message, tmp_path, monkeypatch
+):
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "r"))
     out = runner.invoke(app, [command, override])
     assert out.exit_code == 2, out.output

@@ -54,8 +54,9 @@ def _stderr_line(out) -> str:
 
 
 def test_failed_robots_count_with_the_penalty_and_statistics_follow_numpy():
-    values = penalized(np.array([0.1, np.nan, 0.3, 0.2]), np.array([False, False, True, False]),
-                       5.0)  # fmt: skip
+    values = penalized(
+        np.array([0.1, np.nan, 0.3, 0.2]), np.array([False, False, True, False]), 5.0
+    )
     assert values.tolist() == [0.1, 5.0, 5.0, 0.2]  # NaN and failed: the penalty, never dropped
     assert objective(values, "mean") == pytest.approx(np.mean(values))
     assert objective(values, "q90") == pytest.approx(np.percentile(values, 90))
@@ -84,9 +85,13 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
     monkeypatch.setattr(tune, "run_population", lambda experiments: Fake(len(experiments)))
     monkeypatch.setattr(tune, "with_values", lambda values, point: point)
     monkeypatch.setattr(tune.build, "build_simulation", build)
-    robots = tune.Robots(groups=[({}, {}, [0, 1, 2, 3, 4])],
-                         sets=[{"robot": i} for i in range(5)], shown=[{}] * 5,
-                         broken={3: "its course cannot be planned"}, drawn=[])  # fmt: skip
+    robots = tune.Robots(
+        groups=[({}, {}, [0, 1, 2, 3, 4])],
+        sets=[{"robot": i} for i in range(5)],
+        shown=[{}] * 5,
+        broken={3: "its course cannot be planned"},
+        drawn=[],
+    )
     # the default penalty is worse than any tracking robot, whichever way the metric goes
     assert tune.resolved(tune.Options()).penalty == 1.0
     assert tune.resolved(tune.Options(direction="maximize")).penalty == -1.0
@@ -103,14 +108,31 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
 
 @pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
-    out = _tune("--search", KP, "--search", "compensation.integral_gain=interval(0.1,0.5)",
-                "--trials", "2", *SMALL, "asymmetry.steer_gain_right=interval(0.8,1)",
-                *TINY)  # fmt: skip
+    out = _tune(
+        "--search",
+        KP,
+        "--search",
+        "compensation.integral_gain=interval(0.1,0.5)",
+        "--trials",
+        "2",
+        *SMALL,
+        "asymmetry.steer_gain_right=interval(0.8,1)",
+        *TINY,
+    )
     assert out.exit_code == 0, out.output
     run_dir = _run_dir(results)
-    for name in (".hydra/config.yaml", ".hydra/overrides.yaml", "tune.json", "study.db",
-                 "trials.csv", "holdout.csv", "summary.csv", "tune.png", "tune.svg",
-                 "controller/tuned.yaml"):  # fmt: skip
+    for name in (
+        ".hydra/config.yaml",
+        ".hydra/overrides.yaml",
+        "tune.json",
+        "study.db",
+        "trials.csv",
+        "holdout.csv",
+        "summary.csv",
+        "tune.png",
+        "tune.svg",
+        "controller/tuned.yaml",
+    ):
         assert (run_dir / name).is_file(), name
     assert "tune: 2 of 2 trials done" in out.output
     trials = pd.read_csv(run_dir / "trials.csv")
@@ -139,12 +161,21 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     # a file per group, each holding its own group's keys only
     compensation = yaml.safe_load((run_dir / "compensation" / "tuned.yaml").read_text())
     base = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["compensation"]
-    assert compensation == {**base, "integral_gain": pytest.approx(
-        best["compensation.integral_gain"])}  # fmt: skip
+    assert compensation == {
+        **base,
+        "integral_gain": pytest.approx(best["compensation.integral_gain"]),
+    }
 
-    sim = runner.invoke(app, ["simulate", "controller=tuned",
-                              f"hydra.searchpath=[file://{run_dir.resolve()}]", *TINY,
-                              "output.timeseries=false"])  # fmt: skip
+    sim = runner.invoke(
+        app,
+        [
+            "simulate",
+            "controller=tuned",
+            f"hydra.searchpath=[file://{run_dir.resolve()}]",
+            *TINY,
+            "output.timeseries=false",
+        ],
+    )
     assert sim.exit_code == 0, sim.output
     (sim_dir,) = (results / "simulate").iterdir()
     used = yaml.safe_load((sim_dir / ".hydra" / "config.yaml").read_text())["controller"]
@@ -198,8 +229,7 @@ def test_ctrl_c_keeps_the_finished_trials_and_resume_finishes_the_study(results,
     assert "--resume" in out.stderr
     run_dir = _run_dir(results)
     assert not (run_dir / "summary.csv").exists()  # not presented as finished
-    study = optuna.load_study(study_name=tune.STUDY,
-                              storage=f"sqlite:///{run_dir / tune.STORAGE}")  # fmt: skip
+    study = optuna.load_study(study_name=tune.STUDY, storage=f"sqlite:///{run_dir / tune.STORAGE}")
     assert [t.state.name for t in study.trials] == ["COMPLETE", "FAIL"]
     monkeypatch.setattr(tune, "evaluate", real)
     assert _tune("--resume", str(run_dir)).exit_code == 0
@@ -256,8 +286,10 @@ def test_resume_of_a_directory_without_a_study_is_refused(results, tmp_path):
     out = _tune("--resume", str(tmp_path))
     assert out.exit_code == 2
     assert "not a tune run directory" in _stderr_line(out)
-    for text in ("{not json", '{"format": 1, "overrides": [], "search": [], '
-                 '"options": {"robotz": 3}}'):  # fmt: skip
+    for text in (
+        "{not json",
+        '{"format": 1, "overrides": [], "search": [], "options": {"robotz": 3}}',
+    ):
         (tmp_path / tune.SPEC).write_text(text)
         out = _tune("--resume", str(tmp_path))
         assert out.exit_code == 2
@@ -293,8 +325,9 @@ def test_without_optuna_the_command_says_how_to_install_it(results, monkeypatch)
     import importlib.util
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "optuna" else real(name, *a))  # fmt: skip
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "optuna" else real(name, *a)
+    )
     out = _tune("--search", KP, *TINY)
     assert out.exit_code == 2
     line = _stderr_line(out)
@@ -309,25 +342,34 @@ def test_tune_help_loads_neither_optuna_nor_the_numerics():
         "print(sorted(m for m in ('optuna', 'numpy', 'numba', 'matplotlib', 'hydra') "
         "if m in sys.modules))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=60)  # fmt: skip
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.stdout.strip() == "[]", done.stdout + done.stderr
 
 
 def test_the_study_figure_has_a_panel_per_key_with_units():
     from ackermann.cli import figures
 
-    trials = {"number": [0, 1, 2], "objective": [0.3, float("nan"), 0.2],
-              "controller.kp": [1.0, 2.0, 3.0], "controller.kd": [2.0, 3.0, 4.0]}  # fmt: skip
-    fig = figures.tune_figure(trials, ["controller.kp", "controller.kd"],
-                              {"controller.kp": "1/s^2", "controller.kd": "1/s"},
-                              "rms_error_steady", "q90",
-                              log=frozenset({"controller.kd"}))  # fmt: skip
+    trials = {
+        "number": [0, 1, 2],
+        "objective": [0.3, float("nan"), 0.2],
+        "controller.kp": [1.0, 2.0, 3.0],
+        "controller.kd": [2.0, 3.0, 4.0],
+    }
+    fig = figures.tune_figure(
+        trials,
+        ["controller.kp", "controller.kd"],
+        {"controller.kp": "1/s^2", "controller.kd": "1/s"},
+        "rms_error_steady",
+        "q90",
+        log=frozenset({"controller.kd"}),
+    )
     visible = [ax for ax in fig.axes if ax.get_visible()]
     assert len(visible) == 3
     assert visible[0].get_ylabel() == "q90 of rms_error_steady [m]"
-    assert [ax.get_xlabel() for ax in visible[1:]] == ["controller.kp [1/s^2]",
-                                                       "controller.kd [1/s]"]  # fmt: skip
+    assert [ax.get_xlabel() for ax in visible[1:]] == [
+        "controller.kp [1/s^2]",
+        "controller.kd [1/s]",
+    ]
     assert [ax.get_xscale() for ax in visible[1:]] == ["linear", "log"]
     assert tune.unit_of("controller.kp") == "1/s^2"
     assert tune.unit_of("controller.steer_use") == "-"

@@ -21,21 +21,40 @@ FAMILIES = {
         ["simulate", "scenario=turn_test", *SHORT],
     ],
     "population": [
-        ["sweep", "--batch", "--samples", "2", "friction=interval(0.3,0.9)", "obstacles=none",
-         *SHORT],
-        ["sweep", "--batch", "--samples", "2", "friction=interval(0.3,0.9)",
-         "scenario=turn_test", *SHORT],
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "2",
+            "friction=interval(0.3,0.9)",
+            "obstacles=none",
+            *SHORT,
+        ],
+        [
+            "sweep",
+            "--batch",
+            "--samples",
+            "2",
+            "friction=interval(0.3,0.9)",
+            "scenario=turn_test",
+            *SHORT,
+        ],
     ],
-}  # fmt: skip
+}
 
 
 def main(family: str) -> None:
     with tempfile.TemporaryDirectory() as root:
         env = {**os.environ, "ACKERMANN_RESULTS": root}
         for args in FAMILIES[family]:
-            subprocess.run([sys.executable, "-m", "ackermann.cli.app", *args], env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False,
-                           timeout=600)  # fmt: skip
+            subprocess.run(
+                [sys.executable, "-m", "ackermann.cli.app", *args],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                check=False,
+                timeout=600,
+            )
 
 
 if __name__ == "__main__":

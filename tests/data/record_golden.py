@@ -32,12 +32,18 @@ def configurations() -> list[list[str]]:
     ]
     paper_law = [  # the paper's law, which reproduces the paper's figures, with the
         # observer of its era (3 s): these runs are the earlier recordings of the default
-        [f"obstacles={m}", f"plant={p}", f"asymmetry={a}", f"compensation={c}",
-         "controller=paper_fl", *(["compensation.observer_time_constant=3.0"]
-                                  if c == "observer" else [])]
-        for m, p, a, c in itertools.product(maps, plants, ["symmetric", "asymmetric"],
-                                            ["none", "observer"])
-    ]  # fmt: skip
+        [
+            f"obstacles={m}",
+            f"plant={p}",
+            f"asymmetry={a}",
+            f"compensation={c}",
+            "controller=paper_fl",
+            *(["compensation.observer_time_constant=3.0"] if c == "observer" else []),
+        ]
+        for m, p, a, c in itertools.product(
+            maps, plants, ["symmetric", "asymmetric"], ["none", "observer"]
+        )
+    ]
     others = [
         [
             "obstacles=shapes",
