@@ -23,7 +23,7 @@ from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 
-import ackermann.core  # noqa: F401 (sets numba's cache folder for the core sources)
+import ackermann.core  # noqa: F401 (its kernels cache in the folder of these sources)
 
 from .errors import SIGNALS, OutputClosed, Terminated, UsageError, stopped
 from .files import JOB_TIME, disk_error, mark_failed, write_job_time

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -185,3 +186,38 @@ def test_a_short_batch_sweep_reports_its_timed_out_runs(results):
     out = runner.invoke(app, ["sweep", "--batch", "seed=0,1", "sim.duration=8"])
     assert out.exit_code == 0, out.output
     assert "2 of 2 points succeeded; of them 2 timed out" in out.output
+
+
+def test_the_core_kernels_cache_in_their_own_folder_and_no_other_packages(tmp_path):
+    """Importing ackermann leaves numba's cache settings as they were: its kernels cache in
+    the folder of these sources (under XDG_CACHE_HOME/ackermann), a kernel of another package
+    where numba would put it anyway (its source's __pycache__)."""
+    (tmp_path / "other.py").write_text(
+        "from numba import njit\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n"
+    )
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1])\n"
+        "from numba.core import config; before = config.CACHE_DIR\n"
+        "import ackermann.core as core\n"
+        "from ackermann.core.dynamics import flush\n"
+        "import other\n"
+        "flush(1.0); other.twice(2.0)\n"
+        "print(config.CACHE_DIR == before, core.cache_dir())\n"
+    )
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    env.pop("NUMBA_CACHE_DIR", None)
+    env.pop("NUMBA_CACHE_LOCATOR_CLASSES", None)
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    unchanged, folder = out.stdout.split()
+    assert unchanged == "True"
+    assert Path(folder).parent == tmp_path / "cache" / "ackermann"
+    assert any(p.name.startswith("dynamics.flush") for p in Path(folder).rglob("*.nbi"))
+    assert not list(Path(folder).rglob("other.*"))  # not ours: numba's own place for it
+    assert list((tmp_path / "__pycache__").glob("other.twice*.nbi"))
