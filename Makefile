@@ -42,7 +42,7 @@ test-fast: $(VENV)/.installed-dev  ## the suite without the slow end-to-end test
 lint: $(VENV)/.installed-dev  ## ruff lint and format check, mypy
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/mypy  # core/ and cli/ as ackermann.core, ackermann.cli (pyproject.toml)
+	$(BIN)/mypy  # core/, conf/ and cli/ as ackermann.core, .conf, .cli (pyproject.toml)
 
 format: $(VENV)/.installed-dev  ## apply ruff's formatting and import order
 	$(BIN)/ruff check --fix .

@@ -27,11 +27,11 @@ GOLDEN = ROOT / "tests" / "data" / "closed_loop_golden.json"
 
 WORKER = r"""
 import json, sys
-from ackermann.cli.build import build_simulation
-from ackermann.cli.runner import compose
+sys.path.insert(0, sys.argv[2])
+from presets import experiment
 out = {}
 for overrides in json.loads(sys.argv[1]):
-    result = build_simulation(compose("simulate", overrides.split())).experiment.run()
+    result = experiment(overrides.split()).run()
     out[overrides] = {"metrics": {k: float(v) for k, v in result.metrics.items()
                                   if isinstance(v, float) and k != "sim_time"},
                       "final_state": [float(v) for v in result.run.states[-1, 0]]}
@@ -47,7 +47,7 @@ def run_target(target: str, cases: list[str]) -> dict:
             env["NUMBA_CPU_NAME"] = target
             env["NUMBA_CPU_FEATURES"] = ""
         done = subprocess.run(
-            [sys.executable, "-c", WORKER, json.dumps(cases)],
+            [sys.executable, "-c", WORKER, json.dumps(cases), str(ROOT / "benchmarks")],
             env=env,
             capture_output=True,
             text=True,

@@ -1,5 +1,8 @@
 """The shipped presets (the YAML files of the installed ``ackermann.conf`` package) as core
-objects, for the benchmark scripts: no CLI, no Hydra (OmegaConf reads and merges the YAML).
+objects, for the benchmark scripts: no CLI. OmegaConf reads and merges the YAML (a Hydra
+composition takes ~0.15 s, and a study builds thousands of runs; ``tests/test_presets.py``
+holds the result equal to Hydra's), and the config's own assembly
+(:mod:`ackermann.conf.assembly`, what every command uses) builds and checks the core objects.
 
 A run is named as on the command line, by overrides: ``group=option`` picks a preset
 (``obstacles=dense``, ``asymmetry=asymmetric``, ``plant=dynamic``, ...), ``group.key=value``
@@ -20,33 +23,25 @@ gives the metrics of ``ackermann simulate obstacles=dense asymmetry=asymmetric``
 from __future__ import annotations
 
 import copy
-import dataclasses
 import functools
-import json
 from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.resources import files
-from typing import Any, cast
+from typing import Any
 
 from omegaconf import OmegaConf
 
-from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
+from ackermann.conf import assembly
 from ackermann.core.controller import ControllerGains
-from ackermann.core.estimation import EstimatorSettings
-from ackermann.core.experiment import ClosedLoopExperiment, MapSpec, SimSettings
-from ackermann.core.measurement import SensorNoise
+from ackermann.core.experiment import ClosedLoopExperiment, SimSettings
 from ackermann.core.params import (
     AsymmetryParams,
-    GroundParams,
     RobotParams,
     SurfaceParams,
-    surface_name,
 )
-from ackermann.core.planner import PlannerParams, Reference, Traction, make_reference
-from ackermann.core.plant import PlantKind, PlantSettings
-from ackermann.core.predictor import PredictorSettings
-from ackermann.core.residual import Network, feature_names
-from ackermann.core.scenarios import ClosedLoop
+from ackermann.core.planner import PlannerParams
+from ackermann.core.plant import PlantKind
+from ackermann.core.residual import Network
 from ackermann.core.training import NetworkSettings, TrainSettings, load_artifact
 from ackermann.core.training_data import DataSettings
 
@@ -176,44 +171,17 @@ class Shared:
 
 
 def shared(cfg: Config) -> Shared:
+    """The shared groups of ``cfg``, built and checked by the CLI's own assembly."""
+    s = assembly.build_robot(cfg.values, cfg.name)
     return Shared(
-        robot=RobotParams(**cfg.group("robot")),
-        asymmetry=AsymmetryParams(**cfg.group("asymmetry")),
-        kind=cast(PlantKind, PlantSettings(**cfg.group("plant")).kind),
-        sim=SimSettings(**cfg.group("sim")),
-        surface=SurfaceParams(**cfg.group("surface")),
-        planner=PlannerParams(**cfg.group("planner")),
-        gains=ControllerGains(**cfg.group("controller")),
+        robot=s.robot,
+        asymmetry=s.asymmetry,
+        kind=s.plant.kind,
+        sim=s.sim,
+        surface=s.surface,
+        planner=s.planner,
+        gains=s.gains,
     )
-
-
-_REFERENCES: dict[str, Reference] = {}  # planned once per process per course and timing
-
-
-def _reference(
-    obstacle_map: Any,
-    spec: MapSpec,
-    planner: PlannerParams,
-    sim: SimSettings,
-    traction: Traction | None = None,
-) -> Reference:
-    key = json.dumps(
-        [
-            dataclasses.asdict(spec),
-            repr(planner),
-            sim.dt,
-            sim.duration,
-            # what of mu the reference depends on: the limits it sets
-            None if traction is None else traction.limits(planner),
-        ],
-        sort_keys=True,
-        default=str,
-    )
-    if key not in _REFERENCES:
-        _REFERENCES[key] = make_reference(
-            obstacle_map, planner, dt=sim.dt, duration=sim.duration, traction=traction
-        )
-    return _REFERENCES[key]
 
 
 @functools.cache
@@ -226,69 +194,31 @@ def load_network(path: str) -> tuple[Network, float]:
 def experiment(
     overrides: Iterable[str] = (), *, network: Network | None = None
 ) -> ClosedLoopExperiment:
-    """The closed-loop run of ``ackermann simulate <overrides>`` (scenario=closed_loop).
+    """The closed-loop run of ``ackermann simulate <overrides>`` (scenario=closed_loop), built
+    and checked by the CLI's own assembly (:func:`ackermann.conf.assembly.build_simulation`;
+    a bad value raises its UsageError).
 
     With ``residual=on`` the network is ``network`` or, if that is None, the artifact at
     ``residual.path`` (which must then be given)."""
     cfg = compose(overrides)
-    s = shared(cfg)
-    scenario_values = cfg.group("scenario")
-    if scenario_values.pop("kind") != "closed_loop":
+    if (
+        network is None
+        and cfg.values["residual"]["enabled"]
+        and "${" in str(cfg.values["residual"]["path"])
+    ):
+        raise ValueError("residual=on: pass the network or set residual.path")
+    setup = assembly.build_simulation(cfg.values, picked=cfg.choices, network=network)
+    if setup.experiment is None:
         raise ValueError("experiment(): only scenario=closed_loop runs a ClosedLoopExperiment")
-    residual_values = cfg.group("residual")
-    enabled, path = bool(residual_values.pop("enabled")), residual_values.pop("path")
-    settings = CompensationSettings(**cfg.group("compensation"))
-    compensation = Compensation.from_settings(
-        settings, ResidualSettings(**residual_values), network=enabled
-    )
-    if not enabled:
-        network = None
-    elif network is None:
-        if "${" in str(path):
-            raise ValueError("residual=on: pass the network or set residual.path")
-        network, trained_dt = load_network(str(path))
-        if abs(trained_dt - s.sim.dt) > 1e-12:
-            raise ValueError(f"{path} was trained at sim.dt = {trained_dt:g}, not {s.sim.dt:g}")
-    spec = MapSpec(**cfg.group("obstacles"))
-    return ClosedLoopExperiment.create(
-        spec,
-        map_name=cfg.choices["obstacles"],
-        robot=s.robot,
-        asymmetry=s.asymmetry,
-        ground=GroundParams(friction=float(cfg.values["friction"])),
-        plant_kind=s.kind,
-        sim=s.sim,
-        surface=s.surface,
-        planner=s.planner,
-        gains=s.gains,
-        scenario=ClosedLoop(**scenario_values),
-        compensation=compensation,
-        network=network,
-        seed=int(cfg.values["seed"]),
-        sensors=SensorNoise(**cfg.group("sensors")),
-        predictor=PredictorSettings(**cfg.group("predictor")),
-        estimator=EstimatorSettings(**cfg.group("estimator")),
-        planning=lambda m, planner, sim, traction: _reference(m, spec, planner, sim, traction),
-    )
+    return setup.experiment
 
 
 def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
-    """What the CLI writes beside every metric of ``ackermann simulate <overrides>``."""
+    """What the CLI writes beside every metric of ``ackermann simulate <overrides>`` (but for
+    its ``overrides`` and ``config_hash``, which are the command line's)."""
     cfg = compose(overrides)
-    c, friction = cfg.choices, float(cfg.values["friction"])
-    return {
-        "scenario": c["scenario"],
-        "map": c["obstacles"],
-        "robot": c["robot"],
-        "plant": c["plant"],
-        "asymmetry": c["asymmetry"],
-        "friction": friction,
-        "surface": surface_name(friction),
-        "unevenness": c["surface"],
-        "seed": int(cfg.values["seed"]),
-        "residual": c["residual"],
-        "compensation": c["compensation"],
-    }
+    ids = assembly.identifiers(cfg.values, cfg.choices, overrides=[])
+    return {k: v for k, v in ids.items() if k not in ("overrides", "config_hash")}
 
 
 # --- train-residual ---------------------------------------------------------------------------
@@ -307,18 +237,17 @@ class Training:
 
 
 def training(overrides: Iterable[str] = ()) -> Training:
+    """What ``ackermann train-residual <overrides>`` trains, built and checked by the CLI's
+    own assembly (:func:`ackermann.conf.assembly.build_training`)."""
     cfg = compose(overrides, "train_residual")
-    data = cfg.group("data", "path", "cache")
-    data["frictions"] = tuple(float(v) for v in data["frictions"])
-    net = cfg.group("network")
-    net["hidden"] = tuple(int(h) for h in net["hidden"])
+    setup = assembly.build_training(cfg.values, libraries=False)
     return Training(
         shared=shared(cfg),
         choices=cfg.choices,
-        data=DataSettings(**data),
-        features=feature_names(cfg.values["features"]),
-        network=NetworkSettings(**net),
-        train=TrainSettings(**cfg.group("train")),
+        data=setup.data,
+        features=setup.features,
+        network=setup.network,
+        train=setup.train,
     )
 
 

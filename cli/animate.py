@@ -19,14 +19,14 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ackermann.conf.assembly import make, physical_memory
 from ackermann.core.experiment import MapSpec, build_map
 from ackermann.core.geometry import MapError, ObstacleMap
-from ackermann.core.params import ParameterError, RobotParams, field_names
+from ackermann.core.params import ParameterError, RobotParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.sensors import FIELD_OF_VIEW_DEG, N_BUMPER
 
 from . import figures
-from .build import physical_memory
 from .errors import UsageError
 
 MAX_FRAMES = 3000  # a GIF of more is slow to write and to view: raise --speed
@@ -97,16 +97,18 @@ def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], list[str], dict[str
 
 
 def _robot(cfg: dict[str, Any]) -> RobotParams:
+    """The run's robot, built and checked as the run built it (:mod:`ackermann.conf.assembly`)."""
     values = cfg.get("robot")
     if not isinstance(values, dict):
         raise UsageError("config.yaml: no robot group")
     try:
-        return RobotParams(**{k: v for k, v in values.items() if k in field_names(RobotParams)})
-    except (ParameterError, TypeError) as exc:
-        raise UsageError(f"config.yaml: robot: {exc}") from None
+        return make(RobotParams, "robot", values)
+    except UsageError as exc:
+        raise UsageError(f"config.yaml: {exc}") from None
 
 
 def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
+    """The run's obstacle map (None for a turn test), built and checked as the run built it."""
     spec, scenario, planner_values = cfg.get("obstacles"), cfg.get("scenario"), cfg.get("planner")
     if not (
         isinstance(scenario, dict)
@@ -115,14 +117,14 @@ def _map(cfg: dict[str, Any], robot: RobotParams) -> ObstacleMap | None:
     ):
         return None
     try:
-        planner = PlannerParams(
-            **{
-                k: v
-                for k, v in (planner_values if isinstance(planner_values, dict) else {}).items()
-                if k in field_names(PlannerParams)
-            }
+        planner = make(
+            PlannerParams, "planner", planner_values if isinstance(planner_values, dict) else {}
         )
-        return build_map("map", MapSpec(**spec), robot, planner)
+        map_spec = make(MapSpec, "obstacles", spec)
+    except UsageError as exc:
+        raise UsageError(f"config.yaml: {exc}") from None
+    try:
+        return build_map("map", map_spec, robot, planner)
     except (MapError, ParameterError, TypeError, ValueError) as exc:
         raise UsageError(f"config.yaml: obstacles: {exc}") from None
 

@@ -36,11 +36,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ackermann.conf import assembly as build
 from ackermann.core.study import (
     sensitivity_table,
 )
 
-from . import build, figures
+from . import figures
 from .errors import UsageError
 from .files import (
     JOB_TIME,

@@ -60,17 +60,17 @@ COMMANDS: dict[str, Command] = {
     "simulate": Command(
         config_name="simulate",
         task_ref=f"{_CLI}.tasks:simulate_task",
-        build_ref=f"{_CLI}.build:build_simulation",
+        build_ref="ackermann.conf.assembly:build_simulation",
         sweep_job_ref=f"{_CLI}.tasks:sweep_job_task",
-        check_ref=f"{_CLI}.build:check_simulation",
+        check_ref="ackermann.conf.assembly:check_simulation",
         seed_draws_ref=f"{_CLI}.tasks:seed_draws",
     ),
     "train-residual": Command(
         config_name="train_residual",
         task_ref=f"{_CLI}.train:train_residual_task",
-        build_ref=f"{_CLI}.build:build_training",
+        build_ref="ackermann.conf.assembly:build_training",
         sweep_job_ref=f"{_CLI}.train:train_sweep_job_task",
-        check_ref=f"{_CLI}.build:build_training",
+        check_ref="ackermann.conf.assembly:build_training",
     ),
 }
 CONFIG_COMMANDS = {c.config_name: name for name, c in COMMANDS.items()}  # config -> command

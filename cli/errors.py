@@ -1,11 +1,12 @@
-"""The user-error type every layer of the CLI raises, and how a run was stopped (a leaf: it
-imports nothing)."""
+"""The user-error type every layer of the CLI raises (the config's own,
+:class:`ackermann.conf.errors.UsageError`), and how a run was stopped (a leaf: it imports
+only that one)."""
 
 from __future__ import annotations
 
+from ackermann.conf.errors import UsageError
 
-class UsageError(Exception):
-    """A bad configuration or input: the message is the one line shown to the user (exit 2)."""
+__all__ = ["UsageError", "Terminated", "OutputClosed", "SIGNALS", "stopped"]
 
 
 class Terminated(KeyboardInterrupt):

@@ -6,13 +6,13 @@ directory with ``metrics.csv`` is a finished run; one with ``FAILED`` is not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ackermann.conf.assembly import Outputs
 from ackermann.core.dynamics import P_MISALIGN
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import (
@@ -47,15 +47,6 @@ def turn_test_timeseries(result: TurnTestResult) -> dict[str, Any]:
         table["u1"].append(cmds[:, 0])
         table["u2"].append(cmds[:, 1])
     return {c: np.concatenate(v) for c, v in table.items()}
-
-
-@dataclass(frozen=True)
-class Outputs:
-    """Which of a run's optional files it writes (the ``output`` keys); metrics.csv, run.json
-    and the config are always written."""
-
-    figures: bool = True
-    timeseries: bool = True
 
 
 def write_turn_test(

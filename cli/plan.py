@@ -19,6 +19,7 @@ from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
+from ackermann.conf import assembly as build
 from ackermann.core.params import ParameterError
 from ackermann.core.study import (
     Dimension,
@@ -29,7 +30,7 @@ from ackermann.core.study import (
     shards_of,
 )
 
-from . import build, commands
+from . import commands
 from .errors import UsageError
 from .multirun import (
     SeedUse,

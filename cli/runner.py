@@ -25,13 +25,13 @@ from hydra.errors import MissingConfigException, OverrideParseException
 from omegaconf import DictConfig
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
+from ackermann.conf.schema import register, unknown_key_message
 from ackermann.core.geometry import MAX_OBSTACLES
 
 from . import commands
 from .errors import UsageError
 from .files import disk_error
 from .jobs import check_results_root, claim, output_closed, say_if_first_run
-from .schema import register, unknown_key_message
 
 __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
 

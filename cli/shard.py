@@ -18,7 +18,8 @@ import yaml
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from . import build
+from ackermann.conf import assembly as build
+
 from .errors import UsageError
 from .files import (
     late_last,

@@ -1,5 +1,5 @@
 """The Hydra tasks of ``ackermann simulate`` and of its sweep jobs: thin, over the builders
-(:mod:`ackermann.cli.build`), the core experiment and the run protocol
+(:mod:`ackermann.conf.assembly`), the core experiment and the run protocol
 (:mod:`ackermann.cli.jobs`)."""
 
 from __future__ import annotations
@@ -11,9 +11,10 @@ from typing import Any
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from ackermann.conf import assembly as build
 from ackermann.core.scenarios import ClosedLoopResult, TurnTestResult, run_turn_test
 
-from . import build, output
+from . import output
 from .jobs import run_task, sweep_job
 
 

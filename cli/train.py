@@ -29,6 +29,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from ackermann.conf.assembly import TrainingSetup, build_training
 from ackermann.core import source_hash
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.residual import ADAPTIVE_FEATURES, FEATURES, TARGETS, feature_set_name
@@ -42,7 +43,6 @@ from ackermann.core.training import (
 from ackermann.core.training_data import Dataset, generate
 
 from . import DISTRIBUTION, figures
-from .build import TrainingSetup, build_training
 from .errors import UsageError
 from .files import write_csv, write_json
 from .jobs import run_task, sweep_job

@@ -46,6 +46,7 @@ import numpy as np
 import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
+from ackermann.conf import assembly as build
 from ackermann.core.compensation import CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
 from ackermann.core.evaluation import METRICS
@@ -59,7 +60,7 @@ from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.study import Dimension
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 
-from . import build, figures
+from . import figures
 from .errors import UsageError, stopped
 from .files import disk_error, write_atomic, write_csv, write_json
 from .jobs import (

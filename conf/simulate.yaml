@@ -1,7 +1,7 @@
 # Primary config of `ackermann simulate`. Override any key on the command line:
 #   ackermann simulate obstacles=dense plant=dynamic asymmetry=asymmetric friction=0.2
 defaults:
-  - simulate_schema          # types and ranges (ackermann/cli/schema.py)
+  - simulate_schema          # types and ranges (ackermann/conf/schema.py)
   - robot: derived           # Tables 1-3, Table 2 re-derived consistently (docs/model.md)
   - plant: kinematic         # kinematic | dynamic
   - asymmetry: symmetric     # symmetric | asymmetric

@@ -156,8 +156,8 @@ def array_mismatches(
 
 def run_case(overrides: str) -> tuple[dict[str, Any], dict[str, np.ndarray | None]]:
     """(metrics without sim_time, the run's arrays) of one shipped configuration."""
-    from ackermann.cli.build import build_simulation
     from ackermann.cli.runner import compose
+    from ackermann.conf.assembly import build_simulation
 
     setup = build_simulation(compose("simulate", overrides.split()))
     assert setup.experiment is not None
@@ -226,8 +226,8 @@ def _hook(k: int, states: np.ndarray, references: np.ndarray, commands: np.ndarr
 
 def extra_arrays(case: str) -> dict[str, np.ndarray | None]:
     """The arrays of the ``network``, ``hook`` or ``training_data`` case."""
-    from ackermann.cli.build import build_simulation
     from ackermann.cli.runner import compose
+    from ackermann.conf.assembly import build_simulation
     from ackermann.core.closed_loop import run_closed_loop
     from ackermann.core.compensation import Compensation
 

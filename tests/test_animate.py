@@ -95,3 +95,24 @@ def test_a_timeseries_too_large_for_this_machine_is_refused_before_it_is_read(ru
         f"{run_dir / 'timeseries.csv'}: 1.33e-06 GB is too large to animate "
         "here (at most 4.17e-07 GB on this machine's 0 GB)",
     )
+
+
+@pytest.mark.parametrize(
+    "config, message",
+    [
+        ("robot: {mas: 2.0}\n", "config.yaml: robot.mas: unknown key 'mas'; keys in robot:"),
+        ("robot: {mass: -1}\n", "config.yaml: robot.mass must be in (0, 1000] (got -1)"),
+        (
+            "robot: {}\nscenario: {kind: closed_loop}\nobstacles: {start: [0, 0], goal: [2, 0],"
+            " typo: 1}\n",
+            "config.yaml: obstacles.typo: unknown key 'typo'",
+        ),
+    ],
+)
+def test_a_run_config_is_built_as_the_run_built_it(run_dir, config, message):
+    """The run's saved config goes through the same assembly as the run: a key no run has,
+    or a value out of range, is refused on one line (not dropped or read silently)."""
+    (run_dir / ".hydra" / "config.yaml").write_text(
+        config + "scenario: {kind: turn_test}\n" if "scenario" not in config else config
+    )
+    _refused([str(run_dir)], message)

@@ -337,7 +337,7 @@ def test_a_point_that_diverges_fails_alone(results, monkeypatch):
 
 
 def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypatch):
-    from ackermann.cli import build
+    from ackermann.conf import assembly as build
     from ackermann.core.geometry import MapError
 
     real = build.make_reference
@@ -361,7 +361,7 @@ def test_a_course_that_cannot_be_planned_fails_its_points_only(results, monkeypa
 def test_a_point_whose_build_raises_fails_alone(results, monkeypatch, stage):
     """An unexpected error building or planning one point (not a bad value: the input is in
     range) fails that point alone, with its reason; the others of its shard complete."""
-    from ackermann.cli import build
+    from ackermann.conf import assembly as build
 
     real = build.build_simulation
 

@@ -373,7 +373,7 @@ def test_the_console_script_runs_exit_handlers_and_keeps_the_exit_code(tmp_path)
     mark = tmp_path / "handler_ran"
     code = (
         "import atexit, sys\n"
-        "import ackermann.cli.build as build\n"
+        "import ackermann.conf.assembly as build\n"
         "real = build.build_simulation\n"
         "def build_hook(*a, **k):  # registers a handler while the command runs\n"
         f"    atexit.register(lambda: open({str(mark)!r}, 'w').write('ran'))\n"

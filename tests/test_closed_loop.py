@@ -219,8 +219,8 @@ def test_tracking_law_design_is_the_symmetric_robot_at_default_mu():
 
 
 def _dense_on_ice(*overrides: str):
-    from ackermann.cli.build import build_simulation
     from ackermann.cli.runner import compose
+    from ackermann.conf.assembly import build_simulation
 
     setup = build_simulation(
         compose(

@@ -10,8 +10,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import UsageError, compose, split_overrides
+from ackermann.conf.assembly import build_simulation
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 # every option of every group the primary config composes (its defaults list)

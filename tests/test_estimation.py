@@ -13,8 +13,8 @@ import pytest
 from typer.testing import CliRunner
 
 from ackermann.cli.app import app
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import UsageError, compose
+from ackermann.conf.assembly import build_simulation
 from ackermann.core import dynamics as dyn
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import reference_evaluation as reference
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
 from ackermann.core.evaluation import METRICS
 
 RUNS = {

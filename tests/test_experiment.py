@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import yaml
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
 from ackermann.core.experiment import (
     CLOSED_LOOP_DURATION,
     ClosedLoopExperiment,

@@ -1,6 +1,6 @@
-"""The import graph of ``core/`` and ``cli/``, built from the source with every import counted
-(function-level and ``TYPE_CHECKING`` ones too), has no cycle; the command registry names
-functions that exist; ``core/`` imports nothing of ``cli/``."""
+"""The import graph of ``core/``, ``conf/`` and ``cli/``, built from the source with every
+import counted (function-level and ``TYPE_CHECKING`` ones too), has no cycle; the command
+registry names functions that exist; imports run core <- conf <- cli, never back."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = {"core": "ackermann.core", "cli": "ackermann.cli"}
+PACKAGES = {"core": "ackermann.core", "conf": "ackermann.conf", "cli": "ackermann.cli"}
 
 
 def _module_name(path: Path) -> str:
@@ -80,7 +80,8 @@ def test_the_graph_sees_function_level_and_relative_imports():
     # app.py imports the runner inside its commands (start-up time): still an edge
     assert "ackermann.cli.runner" in graph["ackermann.cli.app"]
     assert "ackermann.core.plant" in graph["ackermann.core.closed_loop"]
-    assert "ackermann.cli.errors" in graph["ackermann.cli.build"]
+    assert "ackermann.conf.errors" in graph["ackermann.conf.assembly"]
+    assert "ackermann.conf.assembly" in graph["ackermann.cli.tasks"]
 
 
 def test_no_import_cycle_in_core_and_cli():
@@ -88,12 +89,15 @@ def test_no_import_cycle_in_core_and_cli():
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
-def test_core_imports_nothing_of_cli_and_the_leaves_import_nothing_of_the_project():
+def test_imports_run_from_cli_to_conf_to_core_and_the_leaves_import_nothing_of_the_project():
     graph = import_graph()
     for module, deps in graph.items():
         if module.startswith("ackermann.core"):
+            assert not {d for d in deps if not d.startswith("ackermann.core")}, module
+        if module.startswith("ackermann.conf"):
             assert not {d for d in deps if d.startswith("ackermann.cli")}, module
-    assert graph["ackermann.cli.errors"] == set()
+    assert graph["ackermann.conf.errors"] == set()
+    assert graph["ackermann.cli.errors"] == {"ackermann.conf.errors"}
     assert graph["ackermann.cli.files"] == set()
 
 

@@ -13,8 +13,8 @@ from omegaconf import OmegaConf
 from typer.testing import CliRunner
 
 from ackermann.cli.app import app
-from ackermann.cli.build import build_simulation, build_training, flag
 from ackermann.cli.runner import UsageError, compose, composing
+from ackermann.conf.assembly import build_simulation, build_training, flag
 from ackermann.core.experiment import keep_out
 from ackermann.core.geometry import MapError, make_map
 from ackermann.core.params import GRAVITY, ParameterError, RobotParams
@@ -198,7 +198,7 @@ def test_a_mass_near_zero_is_too_stiff_without_a_warning():
 def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_path, monkeypatch):
     """400 courses took 3.2 GB: on a machine of 4 GB (2 GB usable) they are refused before
     any is simulated; 150 courses fit, unless the samples kept of them do not."""
-    from ackermann.cli import build
+    from ackermann.conf import assembly as build
 
     monkeypatch.setattr(build, "physical_memory", lambda: 4e9)
     with composing("train_residual") as compose_one:
@@ -345,7 +345,7 @@ def test_the_friction_note_of_the_no_slip_plant_says_what_friction_does_there():
     """On plant=kinematic friction still sets the traction-aware reference's and law's limits
     (mu = 0.1 vs 0.9 changes rms_error_steady by 13%); it does nothing in the open-loop turn
     test or with controller.traction_aware=false."""
-    from ackermann.cli.build import kinematic_friction_note
+    from ackermann.conf.assembly import kinematic_friction_note
 
     with composing("simulate") as compose_one:
 

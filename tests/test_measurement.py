@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
 from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.compensation import Compensation
 from ackermann.core.controller import track

@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
 from ackermann.core.evaluation import BOOLEAN_METRICS, INTEGER_METRICS, METRICS
 from ackermann.core.experiment import ClosedLoopExperiment
 from ackermann.core.population import run_population

@@ -96,8 +96,8 @@ def test_the_compile_note_names_the_cold_families(tmp_path):
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300
     )
     assert out.stdout.strip() == "['closed loop', 'population']", out.stderr
-    from ackermann.cli.build import build_simulation
     from ackermann.cli.runner import compose
+    from ackermann.conf.assembly import build_simulation
 
     build_simulation(compose("simulate", ["obstacles=none", "sim.duration=2"])).experiment.run()
     assert cold_kernels(("closed loop",)) == []

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from ackermann.cli.build import build_simulation
 from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
 

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from ackermann.cli.runner import compose
-from ackermann.cli.schema import CLI_ONLY, CORE_CLASSES, SCHEMAS
+from ackermann.conf.schema import CLI_ONLY, CORE_CLASSES, SCHEMAS
 from ackermann.core.compensation import KINDS, Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.plant import PlantSettings
 from ackermann.core.predictor import KINDS as PREDICTOR_KINDS

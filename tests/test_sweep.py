@@ -13,9 +13,10 @@ import pytest
 from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
-from ackermann.cli import build, commands, tasks
+from ackermann.cli import commands, tasks
 from ackermann.cli.app import app
 from ackermann.cli.sweep import expand
+from ackermann.conf import assembly as build
 
 runner = CliRunner()
 FAST = ["scenario=turn_test", "sim.duration=6", "output.figures=false"]  # a second per job

@@ -31,7 +31,7 @@ from ackermann.core.training_data import DataSettings
 
 # the schema's type of a boolean key: untyped, so that OmegaConf keeps the value as given
 # (its BooleanNode would turn 3 or "yes" into true); the builder accepts only true or false
-# (``ackermann.cli.build.make`` and ``flag``)
+# (``ackermann.conf.assembly.make`` and ``flag``)
 FLAG_TYPE: Any = Any
 
 

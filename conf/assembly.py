@@ -64,8 +64,17 @@ from ackermann.core.training import ArtifactError, NetworkSettings, TrainSetting
 from ackermann.core.training_data import DataSettings
 
 from .errors import UsageError
-from .output import Outputs
 from .schema import group_fields, unknown_key_message
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Which of a run's optional files it writes (the ``output`` keys); metrics.csv, run.json
+    and the config are always written."""
+
+    figures: bool = True
+    timeseries: bool = True
+
 
 SCENARIO_KINDS = ("closed_loop", "turn_test")
 T = TypeVar("T")
@@ -307,11 +316,15 @@ class SimulationSetup:
 
 
 def build_simulation(
-    cfg: Config, plan: bool = True, picked: dict[str, Any] | None = None
+    cfg: Config,
+    plan: bool = True,
+    picked: dict[str, Any] | None = None,
+    network: Network | None = None,
 ) -> SimulationSetup:
     """Validate a composed ``simulate`` config (or its plain values) and build its core
     objects; ``plan=False`` leaves a closed loop's reference unplanned (None). ``picked``: the
-    config-group choices (default: the current Hydra config's)."""
+    config-group choices (default: the current Hydra config's). ``network``: with
+    ``residual=on``, the network to use (default: the artifact at ``residual.path``)."""
     picked = choices(cfg) if picked is None else picked
     cfg = values_of(cfg)
     shared = build_robot(cfg, "simulate")
@@ -389,7 +402,8 @@ def build_simulation(
     spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
     name = str(picked.get("obstacles", "map"))
     obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
-    compensation, network, trained_plant = build_compensation(cfg, robot, sim)
+    given = network is not None
+    compensation, network, trained_plant = build_compensation(cfg, robot, sim, network)
     if network is not None and shared.gains.model != "nominal":
         raise UsageError(
             "controller.model: the residual network predicts the residual of "
@@ -442,7 +456,7 @@ def build_simulation(
             "filter passes it through",
         )
     if network is not None:
-        notes += (network_note(str(cfg["residual"]["path"])),)
+        notes += () if given else (network_note(str(cfg["residual"]["path"])),)
     if trained_plant is not None and trained_plant != shared.plant.kind:
         notes += (
             f"residual.path was trained on plant={trained_plant}; this run is "
@@ -663,10 +677,11 @@ def plan_reference(
 
 
 def build_compensation(
-    cfg: Config, robot: RobotParams, sim: SimSettings
+    cfg: Config, robot: RobotParams, sim: SimSettings, network: Network | None = None
 ) -> tuple[Compensation, Network | None, str | None]:
     """The run's Compensation (compensation group + residual group), network, and the plant
-    the network was trained on, checked."""
+    the network was trained on, checked. ``network``: with ``residual=on``, this one, not the
+    artifact at ``residual.path`` (a network in memory: its training plant is not known)."""
     res = node(cfg, "residual")
     enabled, path = bool(flag("residual.enabled", res.pop("enabled"))), str(res.pop("path"))
     residual = make(ResidualSettings, "residual", res)
@@ -677,7 +692,11 @@ def build_compensation(
             "residual estimate; pick one (compensation=none or integral "
             "go with residual=on)"
         )
-    network, trained_plant = load_network(path, robot, sim.dt) if enabled else (None, None)
+    trained_plant = None
+    if not enabled:
+        network = None
+    elif network is None:
+        network, trained_plant = load_network(path, robot, sim.dt)
     return Compensation.from_settings(settings, residual, network=enabled), network, trained_plant
 
 
@@ -798,9 +817,11 @@ def require_training_libraries() -> None:
         )
 
 
-def build_training(cfg: DictConfig) -> TrainingSetup:
-    """Validate a composed ``train_residual`` config and build its settings."""
-    require_training_libraries()
+def build_training(cfg: Config, *, libraries: bool = True) -> TrainingSetup:
+    """Validate a composed ``train_residual`` config (or its plain values) and build its
+    settings; ``libraries``: refuse it where PyTorch or ONNX is missing."""
+    if libraries:
+        require_training_libraries()
     shared = build_robot(cfg, "train_residual")
     if shared.gains.model != "nominal":
         raise UsageError(
@@ -822,11 +843,7 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
         raise UsageError(f"data.path: {data_path}: no such dataset file")
     if data_path is None:  # it simulates
         check_training_memory(data_settings, shared.planner, shared.sim.dt)
-    spec = (
-        OmegaConf.to_container(cfg.features, resolve=True)
-        if OmegaConf.is_config(cfg.features)
-        else cfg.features
-    )
+    spec = values_of(cfg)["features"]
     if not isinstance(spec, (str, list)):
         raise UsageError(
             f"features: must be paper, extended, adaptive or a list of names (got {spec!r})"
@@ -837,7 +854,7 @@ def build_training(cfg: DictConfig) -> TrainingSetup:
         raise UsageError(f"features: {exc}") from exc
     net = node(cfg, "network")
     net["hidden"] = tuple(int(h) for h in net["hidden"])
-    output = cfg.output
+    output = values_of(cfg).get("output")
     if output is not None and Path(str(output)).is_dir():
         raise UsageError(
             f"output: {output} is a directory; give a file path for the network "
