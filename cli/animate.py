@@ -20,11 +20,11 @@ import numpy as np
 import yaml
 
 from ackermann.conf.assembly import make, physical_memory
+from ackermann.core.contact import FIELD_OF_VIEW_DEG, N_BUMPER
 from ackermann.core.experiment import MapSpec, build_map
 from ackermann.core.geometry import MapError, ObstacleMap
 from ackermann.core.params import ParameterError, RobotParams
 from ackermann.core.planner import PlannerParams
-from ackermann.core.sensors import FIELD_OF_VIEW_DEG, N_BUMPER
 
 from . import figures
 from .errors import UsageError

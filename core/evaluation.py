@@ -24,9 +24,9 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
+from .contact import footprint_clearance, pack_obstacles
 from .geometry import ObstacleMap
 from .params import RobotParams
-from .sensors import footprint_clearance, pack_obstacles
 
 # the metric columns of metrics.csv in their order, but for sim_time (the caller's wall time,
 # written after returned_home) and outcome (from returned_home and first_collision_time)

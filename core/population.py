@@ -41,6 +41,7 @@ from .closed_loop import (
     phases,
     scratch,
 )
+from .contact import pack_obstacles
 from .estimation import pack as pack_estimator
 from .evaluation import (
     BOOLEAN_METRICS,
@@ -60,7 +61,6 @@ from .geometry import ObstacleMap
 from .plant import Plant, _rollout_kernel
 from .predictor import allocate, bank_size
 from .scenarios import TurnTest, circle_through, outcome_of, turn_commands
-from .sensors import pack_obstacles
 
 CHUNK = 1000  # steps between divergence checks
 

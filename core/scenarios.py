@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
+from .contact import FIELD_OF_VIEW_DEG, MAX_RANGE, bumper_ranges, wall_edges
 from .evaluation import (
     BOOLEAN_METRICS,
     INTEGER_METRICS,
@@ -36,7 +37,6 @@ from .params import ParameterError, RobotParams, check_range
 from .planner import Reference
 from .plant import Plant
 from .rollout import Trajectory, rollout
-from .sensors import FIELD_OF_VIEW_DEG, MAX_RANGE, bumper_ranges, wall_edges
 
 DIRECTIONS = ("left", "right")
 

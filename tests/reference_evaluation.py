@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ackermann.core.sensors import footprint_clearance, pack_obstacles
+from ackermann.core.contact import footprint_clearance, pack_obstacles
 
 
 def wall_clearance(bounds, poses: np.ndarray, rear: float, front: float, half: float) -> np.ndarray:

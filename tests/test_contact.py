@@ -7,9 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ackermann.core.geometry import make_map
-from ackermann.core.params import RobotParams
-from ackermann.core.sensors import (
+from ackermann.core.contact import (
     FIELD_OF_VIEW_DEG,
     MAX_RANGE,
     N_BUMPER,
@@ -17,6 +15,8 @@ from ackermann.core.sensors import (
     footprint_clearance,
     pack_obstacles,
 )
+from ackermann.core.geometry import make_map
+from ackermann.core.params import RobotParams
 
 R = RobotParams()
 
@@ -124,8 +124,8 @@ def test_bumper_rays_read_the_distance_to_a_wall():
 
 
 def test_arena_walls_count_for_clearance_and_rays():
+    from ackermann.core.contact import wall_edges
     from ackermann.core.evaluation import clearance_of, course_of
-    from ackermann.core.sensors import wall_edges
 
     m = make_map("w", [0.0, 0.0], [3.0, 0.0], [], keep_out=0.1, bounds=[-1.0, -1.0, 5.0, 1.0])
     poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.95, 0.0]])
@@ -144,3 +144,11 @@ def test_arena_walls_count_for_clearance_and_rays():
         wall_edges(m),
     )[0]
     assert ranges.min() == pytest.approx(1.0 - R.front_distance, rel=0.05)
+
+
+def test_the_earlier_module_name_still_imports_the_same_functions():
+    from ackermann.core import contact, sensors
+
+    assert sensors.bumper_ranges is contact.bumper_ranges
+    assert sensors.footprint_clearance is contact.footprint_clearance
+    assert sensors.N_BUMPER == contact.N_BUMPER == 16

@@ -1,0 +1,254 @@
+"""Bumper range sensors and footprint collision checks, over whole trajectories.
+
+Obstacles are packed once into arrays the compiled kernels read: circles ``(nc, 3)``
+(x, y, r) and polygon edges ``(ne, 4)`` (x1, y1, x2, y2) with ``starts`` giving each polygon's
+first edge. The robot's footprint is the rectangle of length l (rear to front axle) and
+width b (track) around the axles, i.e. body x in [-lr, lf], body y in [-b/2, b/2].
+
+Bumper (paper Table 4: 16 sensors; Table 1: 0.127 m bumper): 16 range rays from points spread
+evenly across the bumper at the front edge (body x = lf), fanned evenly over +-FIELD_OF_VIEW/2
+about the heading; each reads the distance to the first obstacle or arena wall hit, or
+``max_range``. Collisions count obstacles and walls alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .geometry import ObstacleMap
+
+N_BUMPER = 16
+FIELD_OF_VIEW_DEG = 120.0  # assumed: the paper gives the count, not the geometry
+MAX_RANGE = 1.5  # [m] assumed
+
+
+def wall_edges(m: ObstacleMap) -> np.ndarray:
+    """``(4, 4)`` segments of the arena walls (none if the map has no bounds)."""
+    if m.bounds is None:
+        return np.zeros((0, 4))
+    x0, y0, x1, y1 = m.bounds
+    return np.array([[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]])
+
+
+def pack_obstacles(m: ObstacleMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(circles (nc, 3), edges (ne, 4), polygon start indices (np + 1,)) of a map."""
+    circles = np.array(
+        [[*o.center, o.radius] for o in m.obstacles if o.kind == "circle"], dtype=float
+    ).reshape(-1, 3)
+    edges, starts = [], [0]
+    for o in m.obstacles:
+        if o.kind == "polygon":
+            v = o.vertices
+            edges.append(np.hstack([v, np.roll(v, -1, axis=0)]))
+            starts.append(starts[-1] + len(v))
+    e = np.vstack(edges) if edges else np.zeros((0, 4))
+    return circles, e, np.array(starts, dtype=np.int64)
+
+
+@njit(cache=True, error_model="numpy")
+def _ray_circle(
+    ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, r: float
+) -> float:
+    fx, fy = ox - cx, oy - cy
+    b = fx * dx + fy * dy
+    c = fx * fx + fy * fy - r * r
+    disc = b * b - c
+    if disc < 0.0:
+        return np.inf
+    sq = math.sqrt(disc)
+    t = -b - sq
+    if t < 0.0:
+        t = -b + sq
+    return t if t >= 0.0 else np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _ray_segment(
+    ox: float, oy: float, dx: float, dy: float, x1: float, y1: float, x2: float, y2: float
+) -> float:
+    ex, ey = x2 - x1, y2 - y1
+    den = dx * ey - dy * ex
+    if abs(den) < 1e-15:
+        return np.inf
+    wx, wy = x1 - ox, y1 - oy
+    t = (wx * ey - wy * ex) / den
+    u = (wx * dy - wy * dx) / den
+    if t >= 0.0 and 0.0 <= u <= 1.0:
+        return t
+    return np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def bumper_ranges(
+    poses: np.ndarray,
+    front: float,
+    width: float,
+    fov: float,
+    max_range: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+) -> np.ndarray:
+    """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
+    n = N_BUMPER
+    out = np.empty((poses.shape[0], n))
+    for k in range(poses.shape[0]):
+        x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
+        c, s = math.cos(psi), math.sin(psi)
+        for i in range(n):
+            frac = i / (n - 1) - 0.5  # sensor 0 at frac -0.5: the left end (lat = +width/2)
+            lat = -frac * width
+            ox = x + c * front - s * lat
+            oy = y + s * front + c * lat
+            ang = psi - frac * fov
+            dx, dy = math.cos(ang), math.sin(ang)
+            best = max_range
+            for j in range(circles.shape[0]):
+                best = min(
+                    best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1], circles[j, 2])
+                )
+            for j in range(edges.shape[0]):
+                best = min(
+                    best,
+                    _ray_segment(
+                        ox, oy, dx, dy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                    ),
+                )
+            out[k, i] = best
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _box_distance(px: float, py: float, rear: float, front: float, half: float) -> float:
+    """Signed distance from a body-frame point to the footprint box."""
+    cx = 0.5 * (front - rear)
+    hx = 0.5 * (front + rear)
+    qx = abs(px - cx) - hx
+    qy = abs(py) - half
+    outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
+    return outside + min(max(qx, qy), 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _segment_point(px: float, py: float, x1: float, y1: float, x2: float, y2: float) -> float:
+    ex, ey = x2 - x1, y2 - y1
+    t = ((px - x1) * ex + (py - y1) * ey) / (ex * ex + ey * ey)
+    t = min(max(t, 0.0), 1.0)
+    return math.hypot(px - x1 - t * ex, py - y1 - t * ey)
+
+
+@njit(cache=True, error_model="numpy")
+def _segments_cross(
+    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float
+) -> bool:
+    d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    d2 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    d4 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    return d1 * d2 < 0.0 and d3 * d4 < 0.0
+
+
+PRUNE_MARGIN = 1e-6  # [m] a polygon is skipped only when its bound exceeds the least by this
+
+
+@njit(cache=True, error_model="numpy")
+def _polygon_bounds(edges: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """``(P, 3)`` each polygon's bounding circle: centre (its vertices' mean) and radius (to
+    its farthest edge end)."""
+    n = max(starts.shape[0] - 1, 0)
+    out = np.zeros((n, 3))
+    for pi in range(n):
+        count = starts[pi + 1] - starts[pi]
+        cx, cy = 0.0, 0.0
+        for j in range(starts[pi], starts[pi + 1]):
+            cx += edges[j, 0]
+            cy += edges[j, 1]
+        cx /= max(count, 1)
+        cy /= max(count, 1)
+        radius = 0.0
+        for j in range(starts[pi], starts[pi + 1]):
+            radius = max(
+                radius,
+                math.hypot(edges[j, 0] - cx, edges[j, 1] - cy),
+                math.hypot(edges[j, 2] - cx, edges[j, 3] - cy),
+            )
+        out[pi, 0], out[pi, 1], out[pi, 2] = cx, cy, radius
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def footprint_clearance(
+    poses: np.ndarray,
+    rear: float,
+    front: float,
+    half: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    starts: np.ndarray,
+) -> np.ndarray:
+    """``(K,)`` least distance [m] from the footprint to any obstacle; < 0 when they overlap
+    (for circles the exact penetration depth, for polygons the depth of the deepest point)."""
+    out = np.empty(poses.shape[0])
+    corners_x = np.array([-rear, front, front, -rear])
+    corners_y = np.array([-half, -half, half, half])
+    bounds = _polygon_bounds(edges, starts)
+    reach = max(math.hypot(rear, half), math.hypot(front, half))  # farthest footprint point
+    wx = np.empty(4)
+    wy = np.empty(4)
+    for k in range(poses.shape[0]):
+        x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
+        c, s = math.cos(psi), math.sin(psi)
+        best = np.inf
+        for j in range(circles.shape[0]):  # circle centre in the body frame
+            rx, ry = circles[j, 0] - x, circles[j, 1] - y
+            bx, by = c * rx + s * ry, -s * rx + c * ry
+            best = min(best, _box_distance(bx, by, rear, front, half) - circles[j, 2])
+        for q in range(4):
+            wx[q] = x + c * corners_x[q] - s * corners_y[q]
+            wy[q] = y + s * corners_x[q] + c * corners_y[q]
+        for pi in range(starts.shape[0] - 1):
+            # no point of the polygon is nearer the footprint than its bounding circle is (and
+            # an overlap is no deeper than that circle allows): a polygon whose bound is above
+            # the least distance found cannot change it, and is skipped (the result is the
+            # same; a polygon far away costs one distance instead of its edges)
+            lower = math.hypot(bounds[pi, 0] - x, bounds[pi, 1] - y) - bounds[pi, 2] - reach
+            if lower > best + PRUNE_MARGIN:
+                continue
+            d_min = np.inf
+            for j in range(starts[pi], starts[pi + 1]):
+                x1, y1, x2, y2 = edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                # polygon vertex against the box (in the body frame)
+                rx, ry = x1 - x, y1 - y
+                d_min = min(
+                    d_min, _box_distance(c * rx + s * ry, -s * rx + c * ry, rear, front, half)
+                )
+                # box corners against the polygon edge, and box edges crossing it
+                for q in range(4):
+                    d_min = min(d_min, _segment_point(wx[q], wy[q], x1, y1, x2, y2))
+                    r2 = (q + 1) % 4
+                    if _segments_cross(wx[q], wy[q], wx[r2], wy[r2], x1, y1, x2, y2):
+                        d_min = min(d_min, -1e-9)  # edges cross: overlap (depth ~ 0)
+            # a box corner inside the polygon (even-odd rule) means overlap
+            for q in range(4):
+                inside = False
+                for j in range(starts[pi], starts[pi + 1]):
+                    y1, y2 = edges[j, 1], edges[j, 3]
+                    if (y1 > wy[q]) != (y2 > wy[q]):
+                        xi = edges[j, 0] + (wy[q] - y1) * (edges[j, 2] - edges[j, 0]) / (y2 - y1)
+                        if wx[q] < xi:
+                            inside = not inside
+                if inside:
+                    d_corner = np.inf
+                    for j in range(starts[pi], starts[pi + 1]):
+                        d_corner = min(
+                            d_corner,
+                            _segment_point(
+                                wx[q], wy[q], edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                            ),
+                        )
+                    d_min = min(d_min, -d_corner)
+            best = min(best, d_min)
+        out[k] = best
+    return out
