@@ -630,11 +630,10 @@ def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:
             f"scenario.steer_rate_command must be <= robot.max_steer_rate_command "
             f"({robot.max_steer_rate_command:g} rad/s); got {scenario.steer_rate_command:g}"
         )
-    if sim.duration <= scenario.fit_start + 10 * sim.dt:
-        raise UsageError(
-            f"sim.duration ({sim.duration:g} s) must exceed scenario.fit_start "
-            f"({scenario.fit_start:g} s) by at least 10 steps"
-        )
+    try:
+        scenario.check_duration(sim.duration, sim.dt)
+    except ParameterError as exc:
+        raise UsageError(f"sim.{exc}") from None
     return scenario
 
 

@@ -488,10 +488,7 @@ def run_turn_tests(
                 raise ValueError(f"a population shares its {what}: {mine!r} is not {theirs!r}")
     n_steps = int(round(duration / first.dt))
     for test in tests:
-        if n_steps * first.dt <= test.fit_start + 10 * first.dt:
-            raise ValueError(
-                f"duration ({duration:g} s) must extend past fit_start ({test.fit_start:g} s)"
-            )
+        test.check_duration(duration, first.dt)
     batch = len(plants)
     start = np.ascontiguousarray(
         np.broadcast_to(np.asarray(initial, dtype=float), (batch, first.n_states))

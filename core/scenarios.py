@@ -63,6 +63,16 @@ class TurnTest:
             [self.drive_voltage, self.steer_rate_command, self.steer_duration, self.fit_start]
         )
 
+    def check_duration(self, duration: float, dt: float) -> None:
+        """ParameterError (key ``duration``) unless a run of ``duration`` [s] in periods of
+        ``dt`` leaves at least 10 samples after ``fit_start`` for the circle fit."""
+        if int(round(duration / dt)) * dt <= self.fit_start + 10 * dt:
+            raise ParameterError(
+                "duration",
+                f"({duration:g} s) must exceed the turn test's fit_start ({self.fit_start:g} s) "
+                "by at least 10 steps",
+            )
+
     def commands(self, n_steps: int, dt: float) -> np.ndarray:
         """``(n_steps, 2, 2)`` commands: batch row 0 turns left (u1 > 0), row 1 right."""
         cmds = np.zeros((n_steps, 2, 2))
@@ -133,11 +143,8 @@ def run_turn_test(
     plant: Plant, test: TurnTest, *, duration: float, initial: np.ndarray
 ) -> TurnTestResult:
     """Run the left and right turns from the same ``(1, n)`` initial state and fit radii."""
+    test.check_duration(duration, plant.dt)
     n_steps = int(round(duration / plant.dt))
-    if n_steps * plant.dt <= test.fit_start + 10 * plant.dt:
-        raise ValueError(
-            f"duration ({duration:g} s) must extend past fit_start ({test.fit_start:g} s)"
-        )
     start = np.repeat(np.asarray(initial, dtype=float).reshape(1, -1), 2, axis=0)
     traj = rollout(plant, start, test.commands(n_steps, plant.dt))
     steady = traj.t >= test.fit_start

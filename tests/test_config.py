@@ -88,7 +88,10 @@ def test_overrides_reach_the_plant():
         ),
         ("+foo=1", "foo: unknown key 'foo'; keys in the top level: robot, plant"),
         ("seed=-1", "seed must be an integer in [0, 2^63 - 1] (got -1)"),
-        ("scenario=turn_test sim.duration=3", "sim.duration (3 s) must exceed scenario.fit_start"),
+        (
+            "scenario=turn_test sim.duration=3",
+            "sim.duration (3 s) must exceed the turn test's fit_start (5 s)",
+        ),
         ("asymmetry.steer_gain_right=0", "asymmetry.steer_gain_right must be in (0, 10]"),
     ],
 )

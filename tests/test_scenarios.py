@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import ASYMMETRIC, make_plant
 
-from ackermann.core.params import AsymmetryParams
+from ackermann.core.params import AsymmetryParams, ParameterError
 from ackermann.core.scenarios import TurnTest, fit_circle, run_turn_test
 
 
@@ -63,6 +63,10 @@ def test_turn_test_rejects_a_run_shorter_than_the_fit_window():
     plant = make_plant()
     with pytest.raises(ValueError, match="fit_start"):
         run_turn_test(plant, TurnTest(fit_start=5.0), duration=4.0, initial=plant.initial_state(1))
+    test = TurnTest(fit_start=5.0)  # the fit needs 10 samples past fit_start
+    with pytest.raises(ParameterError, match=r"duration \(5.05 s\) must exceed .* 10 steps"):
+        test.check_duration(5.05, 0.01)  # 5 samples past it
+    test.check_duration(5.2, 0.01)  # 20
 
 
 @pytest.mark.parametrize("offset, wider", [(1.0, "right"), (-1.0, "left")])
