@@ -66,7 +66,7 @@ from .multirun import (
     relative_dir,
     sweep_directory,
 )
-from .plan import PLAN, Options, plan_points, read_plan, require_salib
+from .plan import PLAN, Options, Plan, plan_points, read_plan, require_salib
 from .runner import (
     check_user_configs,
     composing,
@@ -117,28 +117,26 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
             planned = time.perf_counter() - t0
             # Hydra is given the directory's full path: checked before it is claimed
             sweep_dir = sweep_directory(given, None, resolve=True)
-            write_json(sweep_dir / PLAN, plan)
-            overrides = plan["hydra"]
+            write_json(sweep_dir / PLAN, plan.to_json())
+            overrides = plan.hydra
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
-    scenarios = {g.get("scenario") for g in plan["groups"]}
+    scenarios = {g.scenario for g in plan.groups}
     kernels = {"closed_loop": "population", "turn_test": "turn tests"}
     say_if_first_run("sweep", tuple(kernels[s] for s in sorted(scenarios) if s in kernels))
-    n_points, n_shards = len(plan["points"]), len(plan["shards"])
+    n_points, n_shards = len(plan.points), len(plan.shards)
     if resume is None:
-        method = plan["options"]["method"] if plan["options"]["samples"] else "grid"
-        for note in plan["notes"][:5]:
+        for note in plan.notes[:5]:
             print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
         say(
-            f"sweep --batch: {n_points} points ({method}) in {len(plan['groups'])} "
-            f"group{'s' if len(plan['groups']) != 1 else ''}, {n_shards} "
+            f"sweep --batch: {n_points} points ({plan.method}) in {len(plan.groups)} "
+            f"group{'s' if len(plan.groups) != 1 else ''}, {n_shards} "
             f"shard{'s' if n_shards != 1 else ''} of at most "
-            f"{plan['options']['shard_size']} (checked in {planned:.1f} s) -> {sweep_dir}"
+            f"{plan.options.shard_size} (checked in {planned:.1f} s) -> {sweep_dir}"
         )
-        if plan["options"]["method"] == "sobol" and plan["options"]["samples"] & (
-            plan["options"]["samples"] - 1
-        ):
+        samples = plan.options.samples or 0
+        if plan.options.method == "sobol" and samples & (samples - 1):
             print(
                 "sweep --batch: note: Sobol' indices converge best with --samples a power of "
                 "2 (e.g. 512, 1024)",
@@ -148,7 +146,7 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         dirs = job_dirs_by_number(sweep_dir)
 
         left = [k for k in range(n_shards) if not shard_finished(dirs.get(k), k)]
-        points_left = sum(len(plan["shards"][k]["points"]) for k in left)
+        points_left = sum(len(plan.shards[k].points) for k in left)
         say(
             f"sweep --batch: resuming: {len(left)} of {n_shards} shard"
             f"{'s' if n_shards != 1 else ''} unfinished ({points_left} of {n_points} points) "
@@ -186,7 +184,7 @@ def _check_settings(settings: list[str]) -> None:
             )
 
 
-def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -> list[str]:
+def _resumed_settings(plan: Plan, given: list[str], sweep_dir: Path) -> list[str]:
     """The recorded Hydra settings, with those given now (they win); a task override is
     refused (the recorded points are re-run as planned)."""
     task = [g for g in given if not override_key(g).startswith("hydra")]
@@ -199,7 +197,7 @@ def _resumed_settings(plan: dict[str, Any], given: list[str], sweep_dir: Path) -
     if any(override_key(g) == "hydra.sweep.dir" for g in given):
         raise UsageError(f"--resume {sweep_dir}: the sweep directory is that one")
     replaced = {override_key(g) for g in given}
-    return [s for s in plan["hydra"] if override_key(s) not in replaced] + given
+    return [s for s in plan.hydra if override_key(s) not in replaced] + given
 
 
 def report(summary: dict[str, Any], sweep_dir: Path) -> int:
@@ -228,24 +226,24 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     batch sweep from its plan and its shards' ``points.csv``."""
     sweep_dir = Path(sweep_dir)
     plan = read_plan(sweep_dir)
-    swept = list(plan["swept"])
+    swept = list(plan.swept)
     dirs = job_dirs_by_number(sweep_dir)
     rows: list[dict[str, Any]] = []
     metric_names: list[str] = []
-    for k, entry in enumerate(plan["shards"]):
+    for k, entry in enumerate(plan.shards):
         d = dirs.get(k)
         found, why = shard_rows(d, k)
         timing = (d / JOB_TIME) if d is not None else None
         seconds = timing.read_text().strip() if timing is not None and timing.is_file() else ""
         by_point = {str(r.get("job")): r for r in found}
-        for i in entry["points"]:
-            point = plan["points"][i]
+        for i in entry.points:
+            point = plan.points[i]
             row: dict[str, Any] | None = by_point.get(str(i))
             if row is None:
                 row = {
                     "job": str(i),
                     "shard": str(k),
-                    **point["shown"],
+                    **point.shown,
                     "status": "failed",
                     "reason": why or f"shard {k} has no row for it",
                 }
@@ -261,7 +259,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             # lies now), else its shard's; relative to the sweep directory
             here = (d / "points" / str(row["job"]) if row.get("dir") else d) if d else None
             row["dir"] = relative_dir(here, sweep_dir) if here is not None else ""
-            row["point"] = " ".join(f"{key}={point['shown'].get(key, '')}" for key in swept)
+            row["point"] = " ".join(f"{key}={point.shown.get(key, '')}" for key in swept)
             rows.append(row)
     rows.sort(key=lambda r: int(r["job"]))
     columns = late_last(
@@ -279,7 +277,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         ) from None
     summary = {"rows": rows, "swept": swept, "metrics": metric_names, "plan": plan}
     try:
-        if plan["options"]["method"] == "sobol" and plan["options"]["samples"]:
+        if plan.options.method == "sobol" and plan.options.samples:
             try:
                 sensitivity(sweep_dir, summary)
             except UsageError as exc:  # no SALib here: the summary and figures still come
@@ -304,7 +302,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     the sampled keys, with their 95 % confidence half-widths: ``sensitivity.csv`` and a
     figure. A metric with a failed point (no value) gets none, and says why."""
     require_salib()
-    plan = summary["plan"]
+    plan: Plan = summary["plan"]
     rows = summary["rows"]
     metrics: dict[str, list[float | None]] = {}
     for metric in summary["metrics"]:
@@ -315,10 +313,10 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
             metrics[metric] = values
     # the draw's seed seeds the bootstrap: the same sweep always gives the same half-widths
     table = sensitivity_table(
-        [d["key"] for d in plan["sampled"]],
+        [d["key"] for d in plan.sampled],
         metrics,
-        int(plan["options"]["samples"]),
-        int(plan["options"]["sample_seed"]),
+        int(plan.options.samples or 0),
+        int(plan.options.sample_seed),
     )
     write_csv(sweep_dir / "sensitivity.csv", table)
     summary["sensitivity"] = table

@@ -707,18 +707,16 @@ def _population_groups(summary: dict[str, Any]) -> tuple[list[str], list[int]]:
     plan = summary["plan"]
     swept = set(summary["swept"])
     labels = [
-        " ".join(o.lstrip("+") for o in g["structural"] if o.split("=", 1)[0].lstrip("+") in swept)
+        " ".join(o.lstrip("+") for o in g.structural if o.split("=", 1)[0].lstrip("+") in swept)
         or "all points"
-        for g in plan["groups"]
+        for g in plan.groups
     ]
     if len(set(labels)) < len(labels):  # groups split by the dead time alone
         labels = [
-            f"{label} (dead-time line {g['delay_steps']} samples)"
-            for label, g in zip(labels, plan["groups"], strict=True)
+            f"{label} (dead-time line {g.delay_steps} samples)"
+            for label, g in zip(labels, plan.groups, strict=True)
         ]
-    index = [
-        int(plan["points"][int(r["job"])]["group"]) for r in summary["rows"] if r["status"] == "ok"
-    ]
+    index = [int(plan.points[int(r["job"])].group) for r in summary["rows"] if r["status"] == "ok"]
     return labels, index
 
 
@@ -777,7 +775,7 @@ def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> list[str]:
     rows = [r for r in summary["rows"] if r["status"] == "ok"]
     if not rows:
         return []
-    scenario = summary["plan"]["groups"][0]["scenario"]
+    scenario = summary["plan"].groups[0].scenario
     metrics = [m for m in POPULATION_METRICS.get(scenario, ()) if m in rows[0]]
     if not metrics:
         return []
@@ -792,7 +790,7 @@ def population_figures(sweep_dir: Path, summary: dict[str, Any]) -> list[str]:
         save(scatter_figure(rows, metrics, numeric[:6], labels, group_of), sweep_dir / scatter)
         written.append(scatter)
     grid = [k for k in numeric if k != "seed"]  # seeds are replicates: averaged in a cell
-    if len(grid) == 2 and not summary["plan"]["options"]["samples"] and len(set(group_of)) <= 4:
+    if len(grid) == 2 and not summary["plan"].options.samples and len(set(group_of)) <= 4:
         save(heatmap_figure(rows, metrics, grid, labels, group_of), sweep_dir / heatmap)
         written.append(heatmap)
     return written

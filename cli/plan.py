@@ -8,6 +8,7 @@ shards. A shard job reads the plan alone (:mod:`ackermann.cli.shard`).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import re
 from dataclasses import dataclass
@@ -246,7 +247,7 @@ def with_values(base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def plan_points(config_name: str, overrides: list[str], options: Options) -> dict[str, Any]:
+def plan_points(config_name: str, overrides: list[str], options: Options) -> Plan:
     """The plan of a batch sweep (what ``batch.json`` holds): every point built and checked;
     a bad one raises UsageError naming it."""
     task = [o for o in overrides if not override_key(o).startswith("hydra")]
@@ -371,25 +372,27 @@ def plan_points(config_name: str, overrides: list[str], options: Options) -> dic
         ]
         for i in members[: options.recorded]:
             plan_points_[i]["record"] = True
-    return {
-        "format": PLAN_FORMAT,
-        "command": "simulate",
-        "overrides": overrides,
-        "options": {
-            "shard_size": options.shard_size,
-            "samples": options.samples,
-            "method": options.method,
-            "sample_seed": options.sample_seed,
-            "record": options.recorded,
-        },
-        "swept": swept,
-        "sampled": [d.describe() for d in dims],
-        "hydra": settings,
-        "groups": list(groups.values()),
-        "shards": shards,
-        "points": plan_points_,
-        "notes": notes,
-    }
+    return Plan.from_json(
+        {
+            "format": PLAN_FORMAT,
+            "command": "simulate",
+            "overrides": overrides,
+            "options": {
+                "shard_size": options.shard_size,
+                "samples": options.samples,
+                "method": options.method,
+                "sample_seed": options.sample_seed,
+                "record": options.recorded,
+            },
+            "swept": swept,
+            "sampled": [d.describe() for d in dims],
+            "hydra": settings,
+            "groups": list(groups.values()),
+            "shards": shards,
+            "points": plan_points_,
+            "notes": notes,
+        }
+    )
 
 
 def _plain(o: Override, groups: set[str]) -> bool:
@@ -404,62 +407,185 @@ def _plain(o: Override, groups: set[str]) -> bool:
     )
 
 
-def _check_plan(plan: Any) -> None:
-    """ValueError unless ``plan`` has the structure :func:`plan_points` writes (its shards'
-    groups and points in range, every point's values a mapping)."""
-    if not isinstance(plan, dict):
-        raise ValueError("not a mapping")
-    groups, shards, points = plan["groups"], plan["shards"], plan["points"]
-    if not (
-        isinstance(groups, list)
-        and isinstance(shards, list)
-        and isinstance(points, list)
-        and isinstance(plan["swept"], list)
-        and isinstance(plan["hydra"], list)
-        and isinstance(plan["options"], dict)
-    ):
-        raise ValueError("groups, shards, points, swept, hydra: lists; options: a mapping")
-    for key in ("shard_size", "samples", "method", "sample_seed", "record"):
-        plan["options"][key]  # noqa: B018 (present)
-    for g in groups:
-        if not (
-            isinstance(g, dict)
-            and isinstance(g["values"], dict)
-            and isinstance(g["choices"], dict)
-            and isinstance(g["structural"], list)
-            and g["scenario"] in ("closed_loop", "turn_test")
-            and isinstance(g["delay_steps"], int)
-        ):
-            raise ValueError("a malformed group")
-    for p in points:
-        if not (
-            isinstance(p, dict)
-            and isinstance(p["set"], dict)
-            and isinstance(p["shown"], dict)
-            and isinstance(p["overrides"], list)
-            and isinstance(p["group"], int)
-            and 0 <= p["group"] < len(groups)
-        ):
-            raise ValueError("a malformed point")
-    for sh in shards:
-        if not (
-            isinstance(sh, dict)
-            and isinstance(sh["group"], int)
-            and 0 <= sh["group"] < len(groups)
-            and isinstance(sh["points"], list)
-            and all(isinstance(i, int) and 0 <= i < len(points) for i in sh["points"])
-        ):
-            raise ValueError("a malformed shard")
+def _need(ok: bool, what: str) -> None:
+    if not ok:
+        raise ValueError(what)
 
 
-def read_plan(sweep_dir: Path) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Group:
+    """Points that share one compiled batch: their structural overrides and steering dead
+    time (``delay_steps``; -1: points that could not be built, never run), the resolved
+    config they share (``values``), its group choices and the scenario kind."""
+
+    id: int
+    structural: list[str]
+    delay_steps: int
+    values: dict[str, Any]
+    choices: dict[str, Any]
+    scenario: str
+
+    @classmethod
+    def from_json(cls, d: Any) -> Group:
+        _need(isinstance(d, dict), "a group is not a mapping")
+        group = cls(
+            d["id"], d["structural"], d["delay_steps"], d["values"], d["choices"], d["scenario"]
+        )
+        _need(
+            isinstance(group.id, int)
+            and isinstance(group.structural, list)
+            and isinstance(group.delay_steps, int)
+            and isinstance(group.values, dict)
+            and isinstance(group.choices, dict)
+            and group.scenario in ("closed_loop", "turn_test"),
+            "a malformed group",
+        )
+        return group
+
+
+@dataclass(frozen=True)
+class PlanPoint:
+    """One point: its group, its batch values (``set``, typed), its swept keys as given
+    (``shown``), its overrides; ``error`` where it could not be built, ``record`` where its
+    files are written."""
+
+    group: int
+    set: dict[str, Any]
+    shown: dict[str, Any]
+    overrides: list[str]
+    error: str | None = None
+    record: bool = False
+
+    @classmethod
+    def from_json(cls, d: Any, groups: int) -> PlanPoint:
+        _need(isinstance(d, dict), "a point is not a mapping")
+        point = cls(
+            d["group"], d["set"], d["shown"], d["overrides"], d.get("error"), d.get("record", False)
+        )
+        _need(
+            isinstance(point.set, dict)
+            and isinstance(point.shown, dict)
+            and isinstance(point.overrides, list)
+            and isinstance(point.group, int)
+            and 0 <= point.group < groups
+            and (point.error is None or isinstance(point.error, str))
+            and isinstance(point.record, bool),
+            "a malformed point",
+        )
+        return point
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "group": self.group,
+            "set": self.set,
+            "shown": self.shown,
+            "overrides": self.overrides,
+        }
+        if self.error is not None:
+            out["error"] = self.error
+        if self.record:
+            out["record"] = True
+        return out
+
+
+@dataclass(frozen=True)
+class Shard:
+    """One Hydra job of the sweep: points of one group, by number."""
+
+    group: int
+    points: list[int]
+
+    @classmethod
+    def from_json(cls, d: Any, groups: int, points: int) -> Shard:
+        _need(isinstance(d, dict), "a shard is not a mapping")
+        shard = cls(d["group"], d["points"])
+        _need(
+            isinstance(shard.group, int)
+            and 0 <= shard.group < groups
+            and isinstance(shard.points, list)
+            and all(isinstance(i, int) and 0 <= i < points for i in shard.points),
+            "a malformed shard",
+        )
+        return shard
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What ``batch.json`` holds: the command's overrides, the options, the swept keys and
+    sampled dimensions, the Hydra settings, the groups, shards and points, and the notes said
+    before the run."""
+
+    overrides: list[str]
+    options: Options  # ``record``: the points recorded per group, as resolved
+    swept: list[str]
+    sampled: list[dict[str, Any]]
+    hydra: list[str]
+    groups: list[Group]
+    shards: list[Shard]
+    points: list[PlanPoint]
+    notes: list[str]
+    command: str = "simulate"
+
+    @property
+    def method(self) -> str:
+        """How the points came: ``grid``, or the sampling method."""
+        return self.options.method if self.options.samples else "grid"
+
+    def to_json(self) -> dict[str, Any]:
+        """The plan as ``batch.json`` writes it (format ``PLAN_FORMAT``)."""
+        return {
+            "format": PLAN_FORMAT,
+            "command": self.command,
+            "overrides": self.overrides,
+            "options": {
+                "shard_size": self.options.shard_size,
+                "samples": self.options.samples,
+                "method": self.options.method,
+                "sample_seed": self.options.sample_seed,
+                "record": self.options.recorded,
+            },
+            "swept": self.swept,
+            "sampled": self.sampled,
+            "hydra": self.hydra,
+            "groups": [dataclasses.asdict(g) for g in self.groups],
+            "shards": [dataclasses.asdict(s) for s in self.shards],
+            "points": [p.to_json() for p in self.points],
+            "notes": self.notes,
+        }
+
+    @classmethod
+    def from_json(cls, d: Any) -> Plan:
+        """The plan of a ``batch.json`` (ValueError, KeyError or TypeError unless it has the
+        structure :meth:`to_json` writes: shards' groups and points in range, every point's
+        values a mapping)."""
+        _need(isinstance(d, dict), "not a mapping")
+        _need(d.get("format") == PLAN_FORMAT, f"format {d.get('format')!r}, not {PLAN_FORMAT}")
+        o = d["options"]
+        _need(isinstance(o, dict), "options: not a mapping")
+        options = Options(o["shard_size"], o["samples"], o["method"], o["sample_seed"], o["record"])
+        for key in ("groups", "shards", "points", "swept", "hydra", "overrides"):
+            _need(isinstance(d[key], list), f"{key}: not a list")
+        groups = [Group.from_json(g) for g in d["groups"]]
+        points = [PlanPoint.from_json(p, len(groups)) for p in d["points"]]
+        return cls(
+            overrides=d["overrides"],
+            options=options,
+            swept=d["swept"],
+            sampled=list(d.get("sampled", [])),
+            hydra=d["hydra"],
+            groups=groups,
+            shards=[Shard.from_json(s, len(groups), len(points)) for s in d["shards"]],
+            points=points,
+            notes=list(d.get("notes", [])),
+            command=str(d.get("command", "simulate")),
+        )
+
+
+def read_plan(sweep_dir: Path) -> Plan:
     """The plan of a batch sweep directory (UsageError when it is not one, or damaged)."""
     path = Path(sweep_dir) / PLAN
     try:
-        plan = json.loads(path.read_text())
-        if plan.get("format") != PLAN_FORMAT:
-            raise ValueError(f"format {plan.get('format')!r}, not {PLAN_FORMAT}")
-        _check_plan(plan)
+        plan = Plan.from_json(json.loads(path.read_text()))
     except FileNotFoundError:
         raise UsageError(f"{sweep_dir}: no {PLAN} there (not a batch sweep directory)") from None
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError) as exc:

@@ -35,7 +35,7 @@ from .jobs import (
     sweep_job,
 )
 from .multirun import read_reason
-from .plan import read_plan, with_values
+from .plan import PlanPoint, read_plan, with_values
 
 SHARD_CONFIG = "batch_shard"
 # a shard's counts (its metrics.csv)
@@ -162,23 +162,23 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     from .tasks import run_and_write  # noqa: PLC0415 (its figures: in the job)
 
     plan = read_plan(sweep_dir)
-    if not 0 <= shard < len(plan["shards"]):
-        raise UsageError(f"shard {shard}: the plan has shards 0..{len(plan['shards']) - 1}")
-    entry = plan["shards"][shard]
-    group = plan["groups"][entry["group"]]
-    picked = group["choices"]
+    if not 0 <= shard < len(plan.shards):
+        raise UsageError(f"shard {shard}: the plan has shards 0..{len(plan.shards) - 1}")
+    entry = plan.shards[shard]
+    group = plan.groups[entry.group]
+    picked = group.choices
     rows: list[dict[str, Any]] = []
-    built: list[tuple[int, dict[str, Any], build.SimulationSetup, dict[str, Any]]] = []
-    for i in entry["points"]:
-        point = plan["points"][i]
-        row = {"job": i, "shard": shard, **point["shown"]}
+    built: list[tuple[int, PlanPoint, build.SimulationSetup, dict[str, Any]]] = []
+    for i in entry.points:
+        point = plan.points[i]
+        row = {"job": i, "shard": shard, **point.shown}
         rows.append(row)
-        if point.get("error"):  # it could not be built in the pre-flight either
-            row.update(status="failed", reason=point["error"])
+        if point.error:  # it could not be built in the pre-flight either
+            row.update(status="failed", reason=point.error)
             continue
-        values = with_values(group["values"], point["set"])
+        values = with_values(group.values, point.set)
         try:
-            ids = build.identifiers(values, picked, overrides=point["overrides"])
+            ids = build.identifiers(values, picked, overrides=point.overrides)
             setup = build.build_simulation(values, picked=picked)
         except UsageError as exc:
             row.update(status="failed", reason=str(exc))
@@ -189,7 +189,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         built.append((len(rows) - 1, point, setup, ids))
     start = time.perf_counter()
     steps = 0
-    if group["scenario"] == "closed_loop" and built:
+    if group.scenario == "closed_loop" and built:
         experiments = [setup.experiment for _, _, setup, _ in built]
         # in slices, so that progress shows and Ctrl-C (or a scheduler's SIGTERM) is seen
         # within seconds
@@ -259,7 +259,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
             steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
     elapsed = time.perf_counter() - start
     for r, point, setup, ids in built:  # the recorded points: simulate's files, run alone
-        if point.get("record") and rows[r].get("status") == "ok":
+        if point.record and rows[r].get("status") == "ok":
             point_dir = run_dir / "points" / str(rows[r]["job"])
             try:
                 run_and_write(setup, point_dir, ids)
@@ -274,14 +274,14 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
                 )
                 continue
             # its full config, where a run keeps it (`ackermann animate` reads it there)
-            text = yaml.safe_dump(with_values(group["values"], point["set"]), sort_keys=False)
+            text = yaml.safe_dump(with_values(group.values, point.set), sort_keys=False)
 
             def write_config(tmp: Path, text: str = text) -> None:
                 tmp.write_text(text)
 
             write_atomic(point_dir / ".hydra" / "config.yaml", write_config)
             rows[r]["dir"] = str(point_dir)
-    write_points(run_dir / "points.csv", rows, plan["swept"])
+    write_points(run_dir / "points.csv", rows, plan.swept)
     ok = sum(1 for r in rows if r.get("status") == "ok")
     n_diverged = sum(1 for r in rows if str(r.get("reason", "")).startswith("diverged"))
     counts = {

@@ -375,24 +375,24 @@ def draw_population(
         plan = plan_points("simulate", [*overrides, *settings], options)
     except UsageError as exc:
         raise UsageError(str(exc).replace("sweep point", f"{label} robot", 1)) from None
-    if any(g["scenario"] != "closed_loop" for g in plan["groups"]):
+    if any(g.scenario != "closed_loop" for g in plan.groups):
         raise UsageError(CLOSED_LOOPS_ONLY)
-    sets = [p["set"] for p in plan["points"]]
-    shown = [p["shown"] for p in plan["points"]]
-    broken = {i: str(p["error"]) for i, p in enumerate(plan["points"]) if p.get("error")}
+    sets = [p.set for p in plan.points]
+    shown = [p.shown for p in plan.points]
+    broken = {i: str(p.error) for i, p in enumerate(plan.points) if p.error}
     groups = []
-    for g in plan["groups"]:
-        points = [i for i, p in enumerate(plan["points"]) if p["group"] == g["id"]]
+    for g in plan.groups:
+        points = [i for i, p in enumerate(plan.points) if p.group == g.id]
         # each course planned now (the planner's cache keeps its reference for the trials)
         for i in (i for i in points if i not in broken):
             try:
-                build.build_simulation(with_values(g["values"], sets[i]), picked=g["choices"])
+                build.build_simulation(with_values(g.values, sets[i]), picked=g.choices)
             except Exception as exc:  # noqa: BLE001 (its course or build: this robot fails alone)
                 broken[i] = (
                     str(exc) if isinstance(exc, UsageError) else (f"{type(exc).__name__}: {exc}")
                 )
-        groups.append((g["values"], g["choices"], points))
-    return Robots(groups, sets, shown, broken, list(plan["swept"]))
+        groups.append((g.values, g.choices, points))
+    return Robots(groups, sets, shown, broken, list(plan.swept))
 
 
 @dataclass(frozen=True)

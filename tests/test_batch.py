@@ -42,6 +42,11 @@ IDS = {
 }
 
 
+def plan_of(*args):
+    """A plan as batch.json holds it (``Plan.to_json``)."""
+    return planning.plan_points(*args).to_json()
+
+
 def _rows(path: Path) -> list[dict]:
     with path.open() as fh:
         return list(csv.DictReader(fh))
@@ -129,7 +134,7 @@ def test_a_turn_test_point_gives_its_metrics_run_alone(results):
 
 
 def test_structure_and_dead_time_split_groups_and_shards():
-    plan = planning.plan_points(
+    plan = plan_of(
         "simulate",
         [
             "friction=0.3,0.8",
@@ -155,7 +160,7 @@ def test_structure_and_dead_time_split_groups_and_shards():
 def test_a_drawn_dead_time_batches_by_its_line_length():
     """Dead times drawn from an interval are any fraction of a period: each point's group is
     its line's length, ceil(dead time / dt)."""
-    plan = planning.plan_points(
+    plan = plan_of(
         "simulate",
         ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
         planning.Options(samples=12, sample_seed=1),
@@ -196,7 +201,7 @@ def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
 
 
 def test_values_are_typed_by_the_schema_and_checked_per_point():
-    plan = planning.plan_points("simulate", ["robot.mass=2,1.5", *SHORT], planning.Options())
+    plan = plan_of("simulate", ["robot.mass=2,1.5", *SHORT], planning.Options())
     assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]
     assert isinstance(plan["points"][0]["set"]["robot.mass"], float)
     with pytest.raises(
@@ -204,11 +209,11 @@ def test_values_are_typed_by_the_schema_and_checked_per_point():
         match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
         r"must be in \(0, 1000\] \(got -1",
     ):
-        planning.plan_points("simulate", ["robot.mass=1.5,-1"], planning.Options())
+        plan_of("simulate", ["robot.mass=1.5,-1"], planning.Options())
     with pytest.raises(planning.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
-        planning.plan_points("simulate", ["robot.mass=1.5,abc"], planning.Options())
+        plan_of("simulate", ["robot.mass=1.5,abc"], planning.Options())
     with pytest.raises(planning.UsageError, match=r"robot.nope"):
-        planning.plan_points("simulate", ["robot.nope=1,2"], planning.Options())
+        plan_of("simulate", ["robot.nope=1,2"], planning.Options())
 
 
 def test_samples_follow_hydra_intervals_and_choices():
@@ -647,7 +652,7 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
     assert args[:4] == ["--batch", "--samples", "100000", "--method"]
     overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
     assert "hydra/launcher=submitit_slurm" in overrides
-    plan = planning.plan_points(
+    plan = plan_of(
         "simulate", overrides, planning.Options(samples=8, method="lhs", shard_size=1024)
     )
     assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
@@ -753,9 +758,7 @@ def test_review_cases_are_refused_on_one_line(results):
 
 
 def test_force_add_of_a_batch_key_batches_and_log_integers_are_log_uniform():
-    plan = planning.plan_points(
-        "simulate", ["++friction=0.2,0.8", "scenario=turn_test"], planning.Options()
-    )
+    plan = plan_of("simulate", ["++friction=0.2,0.8", "scenario=turn_test"], planning.Options())
     assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [0.2, 0.8]
     points, _, _ = planning.points_of(
         ["seed=tag(log,int(interval(1,100)))"], planning.Options(samples=2000)
@@ -810,3 +813,17 @@ def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(r
     (sweep_dir / "batch.json").unlink()  # the plan lost: not summarised as an ordinary sweep
     out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
     assert out.exit_code == 2 and "a batch sweep without its plan" in out.output
+
+
+def test_a_plan_reads_back_as_written_and_a_damaged_one_is_refused(tmp_path):
+    plan = planning.plan_points(
+        "simulate", ["friction=0.2,0.8", "obstacles=none", "sim.duration=2"], planning.Options()
+    )
+    text = json.dumps(plan.to_json())
+    assert planning.Plan.from_json(json.loads(text)) == plan
+    assert plan.method == "grid" and [p.set["friction"] for p in plan.points] == [0.2, 0.8]
+    data = json.loads(text)
+    data["shards"][0]["points"] = [0, 7]  # a point the plan does not have
+    (tmp_path / "batch.json").write_text(json.dumps(data))
+    with pytest.raises(planning.UsageError, match="not a batch sweep's plan"):
+        planning.read_plan(tmp_path)
