@@ -47,7 +47,6 @@ from .files import (
     JOB_TIME,
     as_number,
     disk_error,
-    late_last,
     write_csv,
     write_json,
 )
@@ -66,6 +65,7 @@ from .multirun import (
     relative_dir,
     sweep_directory,
 )
+from .output import late_last
 from .plan import PLAN, Options, Plan, plan_points, read_plan, require_salib
 from .runner import (
     check_user_configs,

@@ -101,16 +101,6 @@ def quote(cell: str) -> str:
     return cell
 
 
-# columns added to metrics.csv since its first release: appended, after every earlier column
-# (core.scenarios.LATE_METRICS; a test checks they agree)
-LATE_COLUMNS = ("first_collision_time", "outcome")
-
-
-def late_last(columns: list[str]) -> list[str]:
-    """``columns`` with ``LATE_COLUMNS`` moved to the end, so earlier ones keep their places."""
-    return [c for c in columns if c not in LATE_COLUMNS] + [c for c in LATE_COLUMNS if c in columns]
-
-
 def one_row(values: dict[str, Any]) -> dict[str, list]:
     """A one-row table (metrics.csv)."""
     return {k: [v] for k, v in values.items()}

@@ -49,6 +49,12 @@ def turn_test_timeseries(result: TurnTestResult) -> dict[str, Any]:
     return {c: np.concatenate(v) for c, v in table.items()}
 
 
+def late_last(columns: list[str]) -> list[str]:
+    """``columns`` with the metrics added to metrics.csv since its first release
+    (``LATE_METRICS``) moved to the end, so that earlier columns keep their places."""
+    return [c for c in columns if c not in LATE_METRICS] + [c for c in LATE_METRICS if c in columns]
+
+
 def write_turn_test(
     run_dir: Path,
     result: TurnTestResult,

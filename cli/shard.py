@@ -22,7 +22,6 @@ from ackermann.conf import assembly as build
 
 from .errors import UsageError
 from .files import (
-    late_last,
     mark_failed,
     one_row,
     write_atomic,
@@ -35,6 +34,7 @@ from .jobs import (
     sweep_job,
 )
 from .multirun import read_reason
+from .output import late_last
 from .plan import PlanPoint, read_plan, with_values
 
 SHARD_CONFIG = "batch_shard"

@@ -25,7 +25,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from . import commands, figures
 from .errors import UsageError
-from .files import JOB_TIME, as_number, disk_error, late_last, write_csv
+from .files import JOB_TIME, as_number, disk_error, write_csv
 from .jobs import (
     RESUME_ENV,
     check_results_root,
@@ -49,6 +49,7 @@ from .multirun import (
     relative_dir,
     sweep_directory,
 )
+from .output import late_last
 from .runner import (
     as_run,
     check_user_configs,

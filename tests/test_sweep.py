@@ -571,11 +571,9 @@ def test_a_summary_that_cannot_be_written_is_one_line(results, monkeypatch):
     )
 
 
-def test_late_columns_are_the_cores_late_metrics():
-    from ackermann.cli.files import LATE_COLUMNS, late_last
-    from ackermann.core.scenarios import LATE_METRICS
+def test_the_late_metrics_go_last():
+    from ackermann.cli.output import late_last
 
-    assert LATE_COLUMNS == LATE_METRICS
     assert late_last(["job", "outcome", "rms_error", "first_collision_time", "status"]) == [
         "job",
         "rms_error",
