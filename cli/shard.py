@@ -34,7 +34,7 @@ from .jobs import (
     sweep_job,
 )
 from .multirun import read_reason
-from .output import late_last
+from .output import late_last, metrics_row
 from .plan import PlanPoint, read_plan, with_values
 
 SHARD_CONFIG = "batch_shard"
@@ -158,7 +158,6 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
         run_turn_tests,
     )
 
-    from . import output  # noqa: PLC0415 (its figures: in the job)
     from .tasks import run_and_write  # noqa: PLC0415 (its figures: in the job)
 
     plan = read_plan(sweep_dir)
@@ -218,7 +217,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
             metrics = {
                 name: (share if name == "sim_time" else found[name][b].item()) for name in columns
             }
-            rows[r].update({**output.metrics_row(metrics, ids), "status": "ok", "reason": ""})
+            rows[r].update({**metrics_row(metrics, ids), "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
     elif built:
         setups = [setup for _, _, setup, _ in built]

@@ -43,14 +43,20 @@ def cache_dir() -> str:
     return os.path.join(base, f"numba-{source_hash()}")
 
 
-class CoreCacheLocator(caching.UserProvidedCacheLocator):
+# numba's locator of a user-given cache folder (_UserProvidedCacheLocator before numba 0.62)
+_USER_LOCATOR: type = getattr(caching, "UserProvidedCacheLocator", None) or getattr(  # noqa: B009
+    caching, "_UserProvidedCacheLocator"
+)
+
+
+class CoreCacheLocator(_USER_LOCATOR):  # type: ignore[misc]
     """Numba's cache locator for this package's functions: :func:`cache_dir`. For any other
     function it declines (numba asks its own locators next)."""
 
     def __init__(self, py_func: Any, py_file: str) -> None:
         self._py_file = py_file
         self._lineno = py_func.__code__.co_firstlineno
-        subpath = self.get_suitable_cache_subpath(py_file)  # type: ignore[no-untyped-call]
+        subpath = self.get_suitable_cache_subpath(py_file)
         self._cache_path = os.path.join(cache_dir(), subpath)
 
     @classmethod
@@ -59,13 +65,13 @@ class CoreCacheLocator(caching.UserProvidedCacheLocator):
             return None
         self = cls(py_func, py_file)
         try:
-            self.ensure_cache_path()  # type: ignore[no-untyped-call]
+            self.ensure_cache_path()
         except OSError:  # a folder that cannot be written: numba's own locators next
             return None
         return self
 
 
-# numba asks its locators in order (CacheImpl: _CacheImpl before numba 0.61)
+# numba asks its locators in order (CacheImpl's list; _CacheImpl in older numba)
 _IMPL = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl")  # noqa: B009
 _LOCATORS: list[type] = _IMPL._locator_classes
 if CoreCacheLocator not in _LOCATORS:

@@ -827,3 +827,62 @@ def test_a_plan_reads_back_as_written_and_a_damaged_one_is_refused(tmp_path):
     (tmp_path / "batch.json").write_text(json.dumps(data))
     with pytest.raises(planning.UsageError, match="not a batch sweep's plan"):
         planning.read_plan(tmp_path)
+
+
+def test_a_plan_written_before_the_plan_was_typed_reads_back_byte_for_byte():
+    """batch.json as earlier versions wrote it (a failed point, a recorded one, a sampled
+    dimension): read and written again unchanged, so their sweeps resume."""
+    old = {
+        "format": 1,
+        "command": "simulate",
+        "overrides": ["friction=interval(0.2,0.8)", "robot.mass=-1,2"],
+        "options": {
+            "shard_size": 2,
+            "samples": 2,
+            "method": "random",
+            "sample_seed": 0,
+            "record": 1,
+        },
+        "swept": ["friction"],
+        "sampled": [{"key": "friction", "interval": [0.2, 0.8], "integer": False, "log": False}],
+        "hydra": ["hydra/launcher=joblib"],
+        "groups": [
+            {
+                "id": 0,
+                "structural": [],
+                "delay_steps": 0,
+                "values": {"friction": 0.8},
+                "choices": {"obstacles": "none"},
+                "scenario": "closed_loop",
+            },
+            {
+                "id": 1,
+                "structural": ["plant=dynamic"],
+                "delay_steps": -1,
+                "values": {},
+                "choices": {},
+                "scenario": "closed_loop",
+            },
+        ],
+        "shards": [{"group": 0, "points": [0]}, {"group": 1, "points": [1]}],
+        "points": [
+            {
+                "group": 0,
+                "set": {"friction": 0.3},
+                "shown": {"friction": "0.3"},
+                "overrides": ["friction=0.3"],
+                "record": True,
+            },
+            {
+                "group": 1,
+                "set": {},
+                "shown": {"friction": "0.5"},
+                "overrides": ["friction=0.5"],
+                "error": "ValueError: no course",
+            },
+        ],
+        "notes": ["a note"],
+    }
+    plan = planning.Plan.from_json(json.loads(json.dumps(old)))
+    assert json.dumps(plan.to_json()) == json.dumps(old)
+    assert plan.points[1].error == "ValueError: no course" and plan.points[0].record

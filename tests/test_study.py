@@ -2,6 +2,7 @@
 properties, Sobol' indices match those of functions whose variance splits analytically, and
 the batching rule matches what a population shares."""
 
+import importlib.util
 import math
 
 import numpy as np
@@ -21,7 +22,9 @@ from ackermann.core.study import (
     sobol_indices,
 )
 
-pytest.importorskip("SALib")
+needs_salib = pytest.mark.skipif(
+    importlib.util.find_spec("SALib") is None, reason="the sensitivity extra (SALib)"
+)
 
 
 def test_the_keys_that_batch_and_those_that_split_groups():
@@ -78,6 +81,7 @@ def test_values_stay_in_their_ranges_at_the_ends():
     assert [pick.value(u) for u in (0.0, 0.49, 0.5, top)] == ["shapes", "shapes", "dense", "dense"]
 
 
+@needs_salib
 @pytest.mark.parametrize("method", METHODS)
 def test_a_draw_is_seeded_and_in_range(method):
     dims = [
@@ -99,6 +103,7 @@ def test_a_latin_hypercube_puts_one_point_in_each_stratum():
         assert sorted(np.floor(u[:, j] * 50).astype(int)) == list(range(50))
 
 
+@needs_salib
 def test_sobol_indices_of_an_additive_function_split_its_variance_analytically():
     """y = 2 x1 + x2 with x1, x2 uniform on [0, 1) and x3 unused: var = (4 + 1)/12, so
     S1 = ST = (0.8, 0.2, 0)."""
@@ -110,6 +115,7 @@ def test_sobol_indices_of_an_additive_function_split_its_variance_analytically()
     assert np.all(found["S1_conf"][:2] > 0) and np.all(found["S1_conf"] < 0.1)  # x3: exactly 0
 
 
+@needs_salib
 def test_sobol_indices_see_an_interaction_only_in_the_total_index():
     """y = x1 x2 with x1, x2 uniform on [-1, 1): no first-order effect (each mean is 0), all
     the variance in the interaction: S1 = (0, 0), ST = (1, 1)."""
@@ -120,6 +126,7 @@ def test_sobol_indices_see_an_interaction_only_in_the_total_index():
     np.testing.assert_allclose(found["ST"], [1.0, 1.0], atol=0.05)
 
 
+@needs_salib
 def test_the_sensitivity_table_says_why_a_metric_has_no_indices():
     names = ["x1", "x2"]
     u = quantiles(16, 2, "sobol", seed=0, names=names)
