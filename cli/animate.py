@@ -156,7 +156,7 @@ def _scene(
     """Draw the static picture on ``ax`` (obstacles, start, goal, reference) and create the
     moving artists of each robot: path, footprint, four wheels, bumper rays."""
     if obstacle_map is not None:
-        figures._obstacles(ax, obstacle_map)
+        figures.obstacles(ax, obstacle_map)
         ax.plot(*obstacle_map.start, "o", color="#2ca02c", ms=6, label="start / home", zorder=6)
         ax.plot(*obstacle_map.goal, "*", color="#d62728", ms=10, label="goal", zorder=6)
     if "x_ref" in cols:
@@ -286,7 +286,7 @@ def animate(
         every = np.vstack([ob.outline for ob in obstacle_map.obstacles])
         x0, x1 = min(x0, every[:, 0].min() - 0.1), max(x1, every[:, 0].max() + 0.1)
         y0, y1 = min(y0, every[:, 1].min() - 0.1), max(y1, every[:, 1].max() + 0.1)
-    plt = figures._pyplot()
+    plt = figures.pyplot()
     from PIL import Image  # noqa: PLC0415 (Pillow: only here)
 
     # the course panel sized to its aspect, and a square panel that follows the robot

@@ -41,7 +41,7 @@ from ackermann.core.study import (
     sensitivity_table,
 )
 
-from . import figures
+from . import figures, population_plots, sweep_plots
 from .errors import UsageError
 from .files import (
     JOB_TIME,
@@ -283,12 +283,14 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
             except UsageError as exc:  # no SALib here: the summary and figures still come
                 print(f"ackermann sweep: note: no sensitivity.csv: {exc}", file=sys.stderr)
         written = (
-            figures.population_figures(sweep_dir, summary)
+            population_plots.population_figures(sweep_dir, summary)
             if any(r["status"] == "ok" for r in rows)
             else []
         )
         # the figures of an earlier aggregation that this one did not draw
-        figures.remove_stale_figures(sweep_dir, list(figures.POPULATION_STEMS), written)
+        sweep_plots.remove_stale_figures(
+            sweep_dir, list(population_plots.POPULATION_STEMS), written
+        )
     except OSError as exc:  # a full disk: the summary is written, the rest is not
         raise UsageError(
             f"summary.csv is complete, but the figures and sensitivity are not: "
@@ -321,7 +323,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     write_csv(sweep_dir / "sensitivity.csv", table)
     summary["sensitivity"] = table
     if any(math.isfinite(v) for v in table["ST"]):
-        figures.save(figures.sensitivity_figure(table), sweep_dir / "sensitivity")
+        figures.save(population_plots.sensitivity_figure(table), sweep_dir / "sensitivity")
 
 
 def _value(cell: Any) -> float | None:

@@ -23,7 +23,7 @@ from hydra.core.override_parser.types import Override
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
-from . import commands, figures
+from . import commands, sweep_plots
 from .errors import UsageError
 from .files import JOB_TIME, as_number, disk_error, write_csv
 from .jobs import (
@@ -374,10 +374,10 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     summary = {"rows": rows, "swept": swept, "metrics": metric_names}
     ok_rows = [r for r in rows if r["status"] == "ok"]
     try:
-        written = figures.sweep_figures(sweep_dir, summary) if ok_rows else []
+        written = sweep_plots.sweep_figures(sweep_dir, summary) if ok_rows else []
         # the figures of an earlier aggregation that this one did not draw
-        ours = [figures.FIG12_STEM, *(figures.sweep_figure_stem(k) for k in values)]
-        figures.remove_stale_figures(sweep_dir, ours, written)
+        ours = [sweep_plots.FIG12_STEM, *(sweep_plots.sweep_figure_stem(k) for k in values)]
+        sweep_plots.remove_stale_figures(sweep_dir, ours, written)
     except OSError as exc:  # a full disk: the summary is written, the figures are not
         raise UsageError(
             f"summary.csv is complete, but the figures are not: "

@@ -60,7 +60,7 @@ from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.study import Dimension
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 
-from . import figures
+from . import figures, population_plots
 from .errors import UsageError, stopped
 from .files import disk_error, write_atomic, write_csv, write_json
 from .jobs import (
@@ -902,7 +902,7 @@ def study(
             summary[k].append(v)
     units = {s.key: unit_of(s.key) for s in searched}
     logs = frozenset(s.key for s in searched if s.dim.log)
-    figure = figures.tune_figure(
+    figure = population_plots.tune_figure(
         table, [s.key for s in searched], units, str(o.metric), str(o.statistic), minimize, logs
     )
     figures.save(figure, run_dir / FIGURE)

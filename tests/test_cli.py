@@ -806,10 +806,10 @@ def test_a_full_disk_is_one_line(tmp_path, monkeypatch):
 
 
 def test_a_full_disk_while_a_sweep_draws_keeps_its_summary(tmp_path, monkeypatch):
-    from ackermann.cli import figures
+    from ackermann.cli import sweep_plots
 
     monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path))
-    monkeypatch.setattr(figures, "sweep_figures", _full_disk)  # the sweep's own figures
+    monkeypatch.setattr(sweep_plots, "sweep_figures", _full_disk)  # the sweep's own figures
     out = runner.invoke(app, ["sweep", "scenario=turn_test", "sim.duration=6", "friction=0.3,0.5"])
     assert out.exit_code == 1 and "Traceback" not in out.output
     assert out.output.strip().splitlines()[-1] == (

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ackermann.cli import figures
+from ackermann.cli import figures, population_plots, sweep_plots
 
 PLAIN_DECIMAL = re.compile(r"^\d+(\.\d+)?$")  # 0.2, 1, 50: no 9e-01, no 10^x
 COLUMN = re.compile(r"[a-z0-9]+_[a-z0-9_]+")  # a CSV column's name: rms_error_steady
@@ -64,7 +64,7 @@ def _tick_texts(ax) -> list[str]:
     ],
 )
 def test_fig12_summary_panels_label_their_ticks_in_plain_decimals(tmp_path, errors):
-    fig = figures.fig12(_fig12_rows(tmp_path, errors, "table5"), ["friction"])
+    fig = sweep_plots.fig12(_fig12_rows(tmp_path, errors, "table5"), ["friction"])
     panels = _drawn(fig)
     for title in ("Tracking error against μ", "Lateral-acceleration spread against μ"):
         texts = _tick_texts(panels[title])
@@ -73,15 +73,15 @@ def test_fig12_summary_panels_label_their_ticks_in_plain_decimals(tmp_path, erro
     # the legends speak words, not the CSV's column names
     legend = [t.get_text() for t in panels["Tracking error against μ"].get_legend().get_texts()]
     assert legend == ["RMS tracking error", "steady RMS tracking error"]
-    figures._pyplot().close(fig)
+    figures.pyplot().close(fig)
 
 
 def test_fig12_names_table5_surfaces_only_on_that_ground(tmp_path):
     rows = _fig12_rows(tmp_path, [0.01, 0.02], "table5")
-    titles = [ax.get_title(loc="left") for ax in figures.fig12(rows, ["friction"]).axes]
+    titles = [ax.get_title(loc="left") for ax in sweep_plots.fig12(rows, ["friction"]).axes]
     assert "μ = 0.2: smooth" in titles and "μ = 0.4: medium-friction" in titles
     flat = [{**r, "unevenness": "flat"} for r in rows]
-    fig = figures.fig12(flat, ["friction"])
+    fig = sweep_plots.fig12(flat, ["friction"])
     titles = [ax.get_title(loc="left") for ax in fig.axes]
     assert "μ = 0.2" in titles and not any("smooth" in t for t in titles)
     assert "Table 5" not in fig.get_suptitle() + " ".join(ax.get_xlabel() for ax in fig.axes)
@@ -123,19 +123,19 @@ def test_every_label_of_a_sweep_metric_figure_has_words_and_a_unit():
         for mu in ("0.2", "0.8")
         for s in ("0", "1")
     ]
-    fig = figures.sweep_metric_figure(rows, ["friction", "seed"], "friction")
+    fig = sweep_plots.sweep_metric_figure(rows, ["friction", "seed"], "friction")
     labels = [ax.get_ylabel() for ax in fig.axes if ax.get_visible()]
     assert labels[:2] == ["RMS tracking error [m]", "steady RMS tracking error [m]"]
     assert all(re.search(r"\[.+\]$", label) and not COLUMN.search(label) for label in labels)
     assert {ax.get_xlabel() for ax in fig.axes if ax.get_visible()} == {"friction μ [-]"}
-    figures._pyplot().close(fig)
+    figures.pyplot().close(fig)
 
 
 def test_every_metric_a_figure_draws_has_words_and_a_unit():
     drawn = {
         *figures.SWEEP_METRICS,
         "a_lat_rms",
-        *(m for group in figures.POPULATION_METRICS.values() for m in group),
+        *(m for group in population_plots.POPULATION_METRICS.values() for m in group),
     }
     for metric in drawn:
         label = figures.metric_label(metric)
@@ -152,8 +152,8 @@ def test_aggregation_removes_only_its_own_figures_it_did_not_draw(tmp_path):
         "mine.png",
     ):
         (tmp_path / name).write_text("x")
-    removed = figures.remove_stale_figures(
-        tmp_path, [figures.FIG12_STEM, "sweep_seed", "sweep_friction"], ["sweep_friction"]
+    removed = sweep_plots.remove_stale_figures(
+        tmp_path, [sweep_plots.FIG12_STEM, "sweep_seed", "sweep_friction"], ["sweep_friction"]
     )
     assert sorted(p.name for p in removed) == [
         "fig12_lateral_acceleration.png",

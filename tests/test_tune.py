@@ -15,7 +15,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from ackermann.cli import tune
+from ackermann.cli import population_plots, tune
 from ackermann.cli.app import app
 from ackermann.cli.errors import UsageError
 from ackermann.core.controller import ControllerGains
@@ -347,7 +347,6 @@ def test_tune_help_loads_neither_optuna_nor_the_numerics():
 
 
 def test_the_study_figure_has_a_panel_per_key_with_units():
-    from ackermann.cli import figures
 
     trials = {
         "number": [0, 1, 2],
@@ -355,7 +354,7 @@ def test_the_study_figure_has_a_panel_per_key_with_units():
         "controller.kp": [1.0, 2.0, 3.0],
         "controller.kd": [2.0, 3.0, 4.0],
     }
-    fig = figures.tune_figure(
+    fig = population_plots.tune_figure(
         trials,
         ["controller.kp", "controller.kd"],
         {"controller.kp": "1/s^2", "controller.kd": "1/s"},
