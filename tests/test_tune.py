@@ -15,7 +15,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from ackermann.cli import population_plots, tune
+from ackermann.cli import population_plots, tune, tune_space
 from ackermann.cli.app import app
 from ackermann.cli.errors import UsageError
 from ackermann.core.controller import ControllerGains
@@ -82,10 +82,10 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
             raise UsageError("controller.kp must be > 0 (got -1)")
         return type("Setup", (), {"experiment": object()})()
 
-    monkeypatch.setattr(tune, "run_population", lambda experiments: Fake(len(experiments)))
-    monkeypatch.setattr(tune, "with_values", lambda values, point: point)
-    monkeypatch.setattr(tune.build, "build_simulation", build)
-    robots = tune.Robots(
+    monkeypatch.setattr(tune_space, "run_population", lambda experiments: Fake(len(experiments)))
+    monkeypatch.setattr(tune_space, "with_values", lambda values, point: point)
+    monkeypatch.setattr(tune_space.build, "build_simulation", build)
+    robots = tune_space.Robots(
         groups=[({}, {}, [0, 1, 2, 3, 4])],
         sets=[{"robot": i} for i in range(5)],
         shown=[{}] * 5,
@@ -93,10 +93,10 @@ def test_a_diverged_or_collided_robot_counts_with_the_penalty(monkeypatch):
         drawn=[],
     )
     # the default penalty is worse than any tracking robot, whichever way the metric goes
-    assert tune.resolved(tune.Options()).penalty == 1.0
-    assert tune.resolved(tune.Options(direction="maximize")).penalty == -1.0
-    options = tune.resolved(tune.Options(penalty=7.0))
-    e = tune.evaluate(robots, {}, options)
+    assert tune_space.resolved(tune_space.Options()).penalty == 1.0
+    assert tune_space.resolved(tune_space.Options(direction="maximize")).penalty == -1.0
+    options = tune_space.resolved(tune_space.Options(penalty=7.0))
+    e = tune_space.evaluate(robots, {}, options)
     assert e.outcome == ["completed", "collided", "diverged", "not built", "not built"]
     assert e.values.tolist() == [0.25, 7.0, 7.0, 7.0, 7.0]
     assert e.objective == pytest.approx((0.25 + 28.0) / 5)
