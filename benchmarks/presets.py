@@ -31,7 +31,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ackermann.conf import assembly
+from ackermann.conf import assembly, train_setup, values
 from ackermann.core.controller import ControllerGains
 from ackermann.core.experiment import ClosedLoopExperiment, SimSettings
 from ackermann.core.params import (
@@ -217,7 +217,7 @@ def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
     """What the CLI writes beside every metric of ``ackermann simulate <overrides>`` (but for
     its ``overrides`` and ``config_hash``, which are the command line's)."""
     cfg = compose(overrides)
-    ids = assembly.identifiers(cfg.values, cfg.choices, overrides=[])
+    ids = values.identifiers(cfg.values, cfg.choices, overrides=[])
     return {k: v for k, v in ids.items() if k not in ("overrides", "config_hash")}
 
 
@@ -238,9 +238,9 @@ class Training:
 
 def training(overrides: Iterable[str] = ()) -> Training:
     """What ``ackermann train-residual <overrides>`` trains, built and checked by the CLI's
-    own assembly (:func:`ackermann.conf.assembly.build_training`)."""
+    own assembly (:func:`ackermann.conf.train_setup.build_training`)."""
     cfg = compose(overrides, "train_residual")
-    setup = assembly.build_training(cfg.values, libraries=False)
+    setup = train_setup.build_training(cfg.values, libraries=False)
     return Training(
         shared=shared(cfg),
         choices=cfg.choices,

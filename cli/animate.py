@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ackermann.conf.assembly import make, physical_memory
+from ackermann.conf.assembly import physical_memory
+from ackermann.conf.values import make
 from ackermann.core.contact import FIELD_OF_VIEW_DEG, N_BUMPER
 from ackermann.core.experiment import MapSpec, build_map
 from ackermann.core.geometry import MapError, ObstacleMap

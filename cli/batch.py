@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ackermann.conf import assembly as build
+from ackermann.conf import values as config_values
 from ackermann.core.study import (
     sensitivity_table,
 )
@@ -308,7 +308,7 @@ def sensitivity(sweep_dir: Path, summary: dict[str, Any]) -> None:
     rows = summary["rows"]
     metrics: dict[str, list[float | None]] = {}
     for metric in summary["metrics"]:
-        if metric in build.IDENTIFIER_KEYS or metric == "sim_time":
+        if metric in config_values.IDENTIFIER_KEYS or metric == "sim_time":
             continue
         values = [_value(r.get(metric, "")) if r["status"] == "ok" else None for r in rows]
         if any(v is not None for v in values):

@@ -68,9 +68,9 @@ COMMANDS: dict[str, Command] = {
     "train-residual": Command(
         config_name="train_residual",
         task_ref=f"{_CLI}.train:train_residual_task",
-        build_ref="ackermann.conf.assembly:build_training",
+        build_ref="ackermann.conf.train_setup:build_training",
         sweep_job_ref=f"{_CLI}.train:train_sweep_job_task",
-        check_ref="ackermann.conf.assembly:build_training",
+        check_ref="ackermann.conf.train_setup:build_training",
     ),
 }
 CONFIG_COMMANDS = {c.config_name: name for name, c in COMMANDS.items()}  # config -> command

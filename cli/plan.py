@@ -21,6 +21,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from ackermann.conf import assembly as build
+from ackermann.conf import values as config_values
 from ackermann.core.params import ParameterError
 from ackermann.core.study import (
     Dimension,
@@ -295,7 +296,7 @@ def plan_points(config_name: str, overrides: list[str], options: Options) -> Pla
                     cfg = compose_one([*structural, *settings])
                     build.check_simulation(cfg)  # the group's own values, checked in full
                     bases[structural] = (
-                        build.values_of(cfg),
+                        config_values.values_of(cfg),
                         dict(cfg.hydra.runtime.choices),
                         Typist(cfg, config_name),
                     )

@@ -19,6 +19,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from ackermann.conf import assembly as build
+from ackermann.conf import values as config_values
 
 from .errors import UsageError
 from .files import (
@@ -177,7 +178,7 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
             continue
         values = with_values(group.values, point.set)
         try:
-            ids = build.identifiers(values, picked, overrides=point.overrides)
+            ids = config_values.identifiers(values, picked, overrides=point.overrides)
             setup = build.build_simulation(values, picked=picked)
         except UsageError as exc:
             row.update(status="failed", reason=str(exc))

@@ -12,6 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from ackermann.conf import assembly as build
+from ackermann.conf import values as config_values
 from ackermann.core.scenarios import ClosedLoopResult, TurnTestResult, run_turn_test
 
 from . import output
@@ -115,7 +116,7 @@ def simulate_task(cfg: DictConfig) -> None:
 
     def work(run_dir: Path, picked: dict[str, Any]) -> None:
         setup = build.build_simulation(cfg)
-        ids = build.identifiers(cfg, picked)
+        ids = config_values.identifiers(cfg, picked)
         _notes(cfg, setup, ids)
         print(outcome(run_and_write(setup, run_dir, ids), ids))
 
@@ -126,6 +127,6 @@ def sweep_job_task(cfg: DictConfig) -> str:
     """One job of ``ackermann sweep``: like ``simulate`` but it never raises or exits."""
     return sweep_job(
         lambda run_dir, picked: run_and_write(
-            build.build_simulation(cfg), run_dir, build.identifiers(cfg, picked)
+            build.build_simulation(cfg), run_dir, config_values.identifiers(cfg, picked)
         )
     )

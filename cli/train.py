@@ -29,7 +29,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from ackermann.conf.assembly import TrainingSetup, build_training
+from ackermann.conf.train_setup import TrainingSetup, build_training
 from ackermann.core import source_hash
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.residual import ADAPTIVE_FEATURES, FEATURES, TARGETS, feature_set_name

@@ -42,6 +42,7 @@ import yaml
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from ackermann.conf import assembly as build
+from ackermann.conf import values as config_values
 from ackermann.core.evaluation import METRICS
 
 from . import figures, population_plots
@@ -257,7 +258,7 @@ def run(args: list[str], given: Options, *, resume: Path | None = None) -> int:
         with composing("simulate") as compose_one:
             cfg = compose_one([*fixed, *settings])
             groups = set(compose_one.groups)
-        base = build.values_of(cfg)
+        base = config_values.values_of(cfg)
         if base["scenario"].get("kind") != "closed_loop":
             raise UsageError(CLOSED_LOOPS_ONLY)
         searched = parse_search(

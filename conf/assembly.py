@@ -5,22 +5,17 @@ with :mod:`ackermann.core.experiment`."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import importlib.util
 import json
 import math
 import os
 import time
-import types
-import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from ackermann.core.compensation import Compensation, CompensationSettings, ResidualSettings
 from ackermann.core.controller import ControllerGains
@@ -45,26 +40,30 @@ from ackermann.core.params import (
     ParameterError,
     RobotParams,
     SurfaceParams,
-    field_names,
-    surface_name,
 )
 from ackermann.core.planner import PlannerParams, Reference, Traction, make_reference
 from ackermann.core.plant import (
     MAX_SUBSTEPS,
     Plant,
-    PlantKind,
     PlantSettings,
     automatic_substeps,
     pack_parameters,
 )
 from ackermann.core.predictor import PredictorSettings
-from ackermann.core.residual import FEATURES, TARGETS, Network, feature_names
+from ackermann.core.residual import Network
 from ackermann.core.scenarios import ClosedLoop, TurnTest
-from ackermann.core.training import ArtifactError, NetworkSettings, TrainSettings, load_artifact
-from ackermann.core.training_data import DataSettings
+from ackermann.core.training import ArtifactError, load_artifact
 
 from .errors import UsageError
 from .schema import group_fields, unknown_key_message
+from .values import (
+    Config,
+    choices,
+    flag,
+    make,
+    node,
+    values_of,
+)
 
 
 @dataclass(frozen=True)
@@ -78,157 +77,6 @@ class Outputs:
 
 SCENARIO_KINDS = ("closed_loop", "turn_test")
 T = TypeVar("T")
-
-
-# --- the config's parts ---------------------------------------------------------------------
-
-
-Config = DictConfig | dict[str, Any]  # a composed config, or its plain values (values_of)
-
-
-def values_of(cfg: Config) -> dict[str, Any]:
-    """The task part of a composed config as plain values (interpolations resolved, Hydra's
-    own node left out): what every builder reads, and what ``config_hash`` hashes. A plain
-    dict is returned as it is (a batch point: a group's values with the point's set)."""
-    if isinstance(cfg, dict):
-        return cfg
-    out: dict[str, Any] = {}
-    for k in cfg:
-        if k == "hydra":
-            continue
-        value = cfg[k]
-        out[str(k)] = (
-            OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
-        )
-    return out
-
-
-def node(cfg: Config, key: str) -> dict[str, Any]:
-    """The config group at ``key`` as a plain dict (interpolations resolved; a copy)."""
-    value = (
-        (dict(cfg[key]) if isinstance(cfg[key], dict) else cfg[key])
-        if isinstance(cfg, dict)
-        else OmegaConf.to_container(cfg[key], resolve=True)
-    )
-    if not isinstance(value, dict):
-        raise UsageError(f"{key}: must be a config group, got {value!r}")
-    return {str(k): v for k, v in value.items()}
-
-
-def flag(key: str, value: Any, optional: bool = False) -> bool | None:
-    """A boolean config value, as given: ``true`` or ``false`` (None where ``optional``);
-    anything else (``3``, ``"yes"``, ``1.0``) -> UsageError naming ``key``. The schema keeps
-    boolean keys untyped (``schema.FLAG_TYPE``) so that OmegaConf does not turn 3 into true
-    before this check sees it."""
-    if isinstance(value, bool | np.bool_) or (optional and value is None):
-        return None if value is None else bool(value)
-    raise UsageError(f"{key} must be true or false (got {value!r})")
-
-
-_BOOLEAN_FIELDS: dict[type, dict[str, bool]] = {}  # by class: its fields do not change
-
-
-def boolean_fields(cls: type) -> dict[str, bool]:
-    """{name: optional} of the fields of dataclass ``cls`` typed ``bool`` (or ``bool | None``);
-    worked out once per class (a robot's build asks for each of its groups)."""
-    if cls not in _BOOLEAN_FIELDS:
-        _BOOLEAN_FIELDS[cls] = _boolean_fields(cls)
-    return _BOOLEAN_FIELDS[cls]
-
-
-def _boolean_fields(cls: type) -> dict[str, bool]:
-    hints = typing.get_type_hints(cls)
-    out = {}
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        args = (
-            set(typing.get_args(tp))
-            if typing.get_origin(tp) in (typing.Union, types.UnionType)
-            else {tp}
-        )
-        if bool in args and args <= {bool, type(None)}:
-            out[f.name] = type(None) in args
-    return out
-
-
-def make(cls: type[T], key: str, values: dict[str, Any]) -> T:
-    """Instantiate ``cls`` from config ``values``; unknown keys, a boolean key given anything
-    but true or false, and range errors -> UsageError."""
-    allowed = field_names(cls)
-    for name in values:
-        if name not in allowed:
-            if key:
-                where = f"keys in {key}: {', '.join(allowed)}"
-                raise UsageError(f"{key}.{name}: unknown key '{name}'; {where}")
-            raise UsageError(unknown_key_message(name))
-    for name, optional in boolean_fields(cls).items():
-        if name in values:
-            flag(f"{key + '.' if key else ''}{name}", values[name], optional)
-    try:
-        return cls(**values)
-    except ParameterError as exc:
-        raise UsageError(f"{key + '.' if key else ''}{exc}") from exc
-
-
-def choices(cfg: Config) -> dict[str, Any]:
-    """The config-group options picked for this run (``obstacles=dense`` -> "dense")."""
-    if HydraConfig.initialized():
-        return dict(HydraConfig.get().runtime.choices)
-    hydra_node = cfg.get("hydra") if isinstance(cfg, DictConfig) else None
-    return dict(hydra_node.runtime.choices) if hydra_node is not None else {}
-
-
-# the identifier columns beside the metrics (identifiers())
-IDENTIFIER_KEYS = (
-    "scenario",
-    "map",
-    "robot",
-    "plant",
-    "asymmetry",
-    "friction",
-    "surface",
-    "unevenness",
-    "seed",
-    "residual",
-    "compensation",
-    "overrides",
-    "config_hash",
-)
-
-
-def identifiers(
-    cfg: Config, picked: dict[str, Any], overrides: list[str] | None = None
-) -> dict[str, Any]:
-    """Config identifiers written beside every metric (what produced this row): the options
-    picked, then ``overrides`` (the run's own, as given; default the current Hydra run's) and
-    ``config_hash`` (of the whole resolved config: equal hashes, equal configs)."""
-    if overrides is None:
-        overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
-    friction = cfg["friction"] if isinstance(cfg, dict) else cfg.friction
-    return {
-        "scenario": picked.get("scenario", "?"),
-        "map": picked.get("obstacles", "?"),
-        "robot": picked.get("robot", "?"),
-        "plant": picked.get("plant", "?"),
-        "asymmetry": picked.get("asymmetry", "?"),
-        "friction": float(friction),
-        "surface": surface_name(float(friction)),
-        "unevenness": picked.get("surface", "?"),
-        "seed": int(cfg["seed"] if isinstance(cfg, dict) else cfg.seed),
-        "residual": picked.get("residual", "?"),
-        "compensation": picked.get("compensation", "?"),
-        "overrides": " ".join(overrides),
-        "config_hash": config_hash(cfg),
-    }
-
-
-def config_hash(cfg: Config) -> str:
-    """``cfg-`` and 16 hex digits of the resolved config's SHA-256, Hydra's own node and the
-    ``output`` keys left out: which files a run writes does not change its numbers, so the
-    same run with and without its figures hashes alike (and as before those keys existed)."""
-    values = {k: v for k, v in values_of(cfg).items() if k != "output"}
-    text = json.dumps(values, sort_keys=True, default=str)
-    return "cfg-" + hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -578,44 +426,6 @@ def kinematic_friction_note(setup: SimulationSetup) -> str:
     return f"friction acts on plant=dynamic only here (the no-slip plant never slides; {why})"
 
 
-# [B] per step and course of the training data's simulation: every feature twice (the
-# compiled kernel's output and the array it is copied into), the targets twice, the states
-# (and what the sensors measured), the reference and the commands
-BYTES_PER_COURSE_STEP = 8 * (2 * len(FEATURES) + 2 * len(TARGETS) + 2 * 8 + 6 + 2)
-# [B] per kept sample: its features, targets, course and time, the concatenated copy, and the
-# network's float32 copy of features and targets
-BYTES_PER_SAMPLE = 8 * 2 * (len(FEATURES) + len(TARGETS) + 2) + 4 * (len(FEATURES) + len(TARGETS))
-
-
-def course_steps(data: DataSettings, planner: PlannerParams, dt: float) -> float:
-    """A bound on the steps of the longest random course (all are padded to it): out and back
-    over data.max_distance with detours, the turn-around, at half the lowest peak speed, and
-    the 2 s of rest the data keeps after arrival."""
-    length = 2.5 * data.max_distance + 2 * math.pi * planner.turn_radius + 2.0
-    return (length / (0.5 * min(data.min_speed, planner.max_speed)) + 2.0) / dt
-
-
-def check_training_memory(data: DataSettings, planner: PlannerParams, dt: float) -> None:
-    """Refuse, before any course is simulated, training data that would not fit in half this
-    machine's memory: the simulation grows with data.trajectories (times the course length),
-    the dataset and its training copies with data.samples."""
-    steps = course_steps(data, planner, dt)
-    simulation = data.trajectories * steps * BYTES_PER_COURSE_STEP
-    dataset = min(data.samples, data.trajectories * steps) * BYTES_PER_SAMPLE
-    memory = physical_memory()
-    if simulation + dataset > 0.5 * memory:
-        courses = 0.5 * memory / (steps * (BYTES_PER_COURSE_STEP + BYTES_PER_SAMPLE))
-        raise UsageError(
-            f"data.trajectories = {data.trajectories} courses of up to {steps:.3g} "
-            f"steps and data.samples = {data.samples} would need about "
-            f"{(simulation + dataset) / 1e9:.3g} GB of memory (simulation "
-            f"{simulation / 1e9:.3g} GB, dataset {dataset / 1e9:.3g} GB; at most "
-            f"{0.5 * memory / 1e9:.0f} GB, half of this machine's): lower "
-            f"data.trajectories (about {max(int(courses), 0)} fit) or "
-            "data.samples"
-        )
-
-
 def check_simulation(cfg: DictConfig) -> SimulationSetup:
     """A sweep point's check: everything but planning (its job plans, and a course the planner
     cannot solve fails that job alone)."""
@@ -770,109 +580,3 @@ def start_state(setup: SimulationSetup) -> np.ndarray:
     if setup.experiment is not None:
         return setup.experiment.initial_state()
     return initial_state(setup.plant, setup.sim)
-
-
-# --- train-residual ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TrainingSetup:
-    """Everything a train-residual run needs, built and validated from the composed config."""
-
-    robot: RobotParams
-    asymmetry: AsymmetryParams
-    plant_kind: PlantKind
-    dt: float
-    surface: SurfaceParams
-    planner: PlannerParams
-    gains: ControllerGains
-    data: DataSettings
-    data_path: str | None
-    cache: bool
-    features: tuple[str, ...]
-    network: NetworkSettings
-    train: TrainSettings
-    output: str | None
-    sensors: SensorNoise = SensorNoise()
-
-
-TRAIN_EXTRA = (
-    "pip install 'ackermann-runner[train]' (in a clone: .venv/bin/pip install -e '.[train]')"
-)
-
-
-def require_training_libraries() -> None:
-    """UsageError (one line) if PyTorch or ONNX, which only training needs, is not installed."""
-    missing = [
-        name
-        for name, module in (("PyTorch", "torch"), ("ONNX", "onnx"))
-        if importlib.util.find_spec(module) is None
-    ]
-    if missing:
-        raise UsageError(
-            f"training needs {' and '.join(missing)}, which the base install leaves "
-            f"out: {TRAIN_EXTRA}; README, Installing: PyTorch's CPU-only "
-            "build"
-        )
-
-
-def build_training(cfg: Config, *, libraries: bool = True) -> TrainingSetup:
-    """Validate a composed ``train_residual`` config (or its plain values) and build its
-    settings; ``libraries``: refuse it where PyTorch or ONNX is missing."""
-    if libraries:
-        require_training_libraries()
-    shared = build_robot(cfg, "train_residual")
-    if shared.gains.model != "nominal":
-        raise UsageError(
-            f"controller.model: the network learns the residual of the nominal "
-            f"model, so training needs controller.model=nominal (got "
-            f"{shared.gains.model})"
-        )
-    data = node(cfg, "data")
-    data_path, cache = data.pop("path"), bool(flag("data.cache", data.pop("cache")))
-    data["frictions"] = tuple(float(v) for v in data["frictions"])
-    data_settings = make(DataSettings, "data", data)
-    if data_settings.max_speed > shared.robot.top_speed:
-        raise UsageError(
-            f"data.max_speed must be <= the robot's top speed at "
-            f"robot.max_drive_voltage ({shared.robot.top_speed:.4g} m/s); got "
-            f"{data_settings.max_speed:g}"
-        )
-    if data_path is not None and not Path(data_path).is_file():
-        raise UsageError(f"data.path: {data_path}: no such dataset file")
-    if data_path is None:  # it simulates
-        check_training_memory(data_settings, shared.planner, shared.sim.dt)
-    spec = values_of(cfg)["features"]
-    if not isinstance(spec, (str, list)):
-        raise UsageError(
-            f"features: must be paper, extended, adaptive or a list of names (got {spec!r})"
-        )
-    try:
-        features = feature_names(spec)
-    except ValueError as exc:
-        raise UsageError(f"features: {exc}") from exc
-    net = node(cfg, "network")
-    net["hidden"] = tuple(int(h) for h in net["hidden"])
-    output = values_of(cfg).get("output")
-    if output is not None and Path(str(output)).is_dir():
-        raise UsageError(
-            f"output: {output} is a directory; give a file path for the network "
-            "(e.g. output=results/residual/mine.pt)"
-        )
-    return TrainingSetup(
-        robot=shared.robot,
-        asymmetry=shared.asymmetry,
-        plant_kind=shared.plant.kind,
-        dt=shared.sim.dt,
-        surface=shared.surface,
-        planner=shared.planner,
-        gains=shared.gains,
-        data=data_settings,
-        data_path=data_path,
-        cache=cache,
-        features=features,
-        network=make(NetworkSettings, "network", net),
-        train=make(TrainSettings, "train", node(cfg, "train")),
-        output=None if output is None else str(output),
-        sensors=shared.sensors,
-    )

@@ -14,7 +14,9 @@ from typer.testing import CliRunner
 
 from ackermann.cli.app import app
 from ackermann.cli.runner import UsageError, compose, composing
-from ackermann.conf.assembly import build_simulation, build_training, flag
+from ackermann.conf.assembly import build_simulation
+from ackermann.conf.train_setup import build_training
+from ackermann.conf.values import flag
 from ackermann.core.experiment import keep_out
 from ackermann.core.geometry import MapError, make_map
 from ackermann.core.params import GRAVITY, ParameterError, RobotParams
@@ -198,9 +200,9 @@ def test_a_mass_near_zero_is_too_stiff_without_a_warning():
 def test_training_data_that_cannot_fit_in_memory_is_refused_naming_the_keys(tmp_path, monkeypatch):
     """400 courses took 3.2 GB: on a machine of 4 GB (2 GB usable) they are refused before
     any is simulated; 150 courses fit, unless the samples kept of them do not."""
-    from ackermann.conf import assembly as build
+    from ackermann.conf import train_setup
 
-    monkeypatch.setattr(build, "physical_memory", lambda: 4e9)
+    monkeypatch.setattr(train_setup, "physical_memory", lambda: 4e9)
     with composing("train_residual") as compose_one:
         build_training(compose_one(["data.trajectories=150"]))
         for overrides in (

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from ackermann.cli.runner import compose
-from ackermann.conf.assembly import values_of
+from ackermann.conf.values import values_of
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import presets  # noqa: E402 (the benchmarks' folder, added above)
