@@ -42,6 +42,7 @@ from ackermann.core.study import (
 )
 
 from . import figures, population_plots, sweep_plots
+from .batch_plan import PLAN, Options, Plan, read_plan
 from .errors import UsageError
 from .files import (
     JOB_TIME,
@@ -66,7 +67,7 @@ from .multirun import (
     sweep_directory,
 )
 from .output import late_last
-from .plan import PLAN, Options, Plan, plan_points, read_plan, require_salib
+from .plan import plan_points, require_salib
 from .runner import (
     check_user_configs,
     composing,

@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 from ackermann.conf import assembly as build
 from ackermann.conf import values as config_values
 
+from .batch_plan import PlanPoint, read_plan
 from .errors import UsageError
 from .files import (
     mark_failed,
@@ -36,7 +37,7 @@ from .jobs import (
 )
 from .multirun import read_reason
 from .output import late_last, metrics_row
-from .plan import PlanPoint, read_plan, with_values
+from .plan import with_values
 
 SHARD_CONFIG = "batch_shard"
 # a shard's counts (its metrics.csv)

@@ -29,9 +29,9 @@ from ackermann.core.scenarios import ClosedLoop
 from ackermann.core.study import Dimension
 from ackermann.core.tuning import FAILED_OUTCOMES, check_statistic, objective, penalized
 
+from .batch_plan import Options as BatchOptions
 from .errors import UsageError
 from .multirun import parse_override
-from .plan import Options as BatchOptions
 from .plan import dimension, plan_points, with_values
 
 MAX_ROBOTS = 100_000

@@ -20,6 +20,7 @@ import pytest
 from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
+from ackermann.cli import batch_plan
 from ackermann.cli import plan as planning
 from ackermann.cli.app import app
 from ackermann.core import experiment
@@ -143,7 +144,7 @@ def test_structure_and_dead_time_split_groups_and_shards():
             "plant=dynamic",
             *SHORT,
         ],
-        planning.Options(shard_size=3),
+        batch_plan.Options(shard_size=3),
     )
     assert len(plan["points"]) == 8
     # map x dead time (0 or 5 samples of the delay line): 4 groups of the 2 frictions each
@@ -163,7 +164,7 @@ def test_a_drawn_dead_time_batches_by_its_line_length():
     plan = plan_of(
         "simulate",
         ["asymmetry.steer_dead_time=interval(0,0.06)", *SHORT],
-        planning.Options(samples=12, sample_seed=1),
+        batch_plan.Options(samples=12, sample_seed=1),
     )
     assert len(plan["points"]) == 12
     dead = [p["set"]["asymmetry.steer_dead_time"] for p in plan["points"]]
@@ -201,7 +202,7 @@ def test_a_fractional_dead_time_in_a_batch_gives_its_metrics_run_alone(results):
 
 
 def test_values_are_typed_by_the_schema_and_checked_per_point():
-    plan = plan_of("simulate", ["robot.mass=2,1.5", *SHORT], planning.Options())
+    plan = plan_of("simulate", ["robot.mass=2,1.5", *SHORT], batch_plan.Options())
     assert [p["set"]["robot.mass"] for p in plan["points"]] == [2.0, 1.5]
     assert isinstance(plan["points"][0]["set"]["robot.mass"], float)
     with pytest.raises(
@@ -209,11 +210,11 @@ def test_values_are_typed_by_the_schema_and_checked_per_point():
         match=r"^sweep point 1 \(robot.mass=-1\): robot.mass "
         r"must be in \(0, 1000\] \(got -1",
     ):
-        plan_of("simulate", ["robot.mass=1.5,-1"], planning.Options())
+        plan_of("simulate", ["robot.mass=1.5,-1"], batch_plan.Options())
     with pytest.raises(planning.UsageError, match=r"sweep point 1 \(robot.mass=abc\): robot.mass"):
-        plan_of("simulate", ["robot.mass=1.5,abc"], planning.Options())
+        plan_of("simulate", ["robot.mass=1.5,abc"], batch_plan.Options())
     with pytest.raises(planning.UsageError, match=r"robot.nope"):
-        plan_of("simulate", ["robot.nope=1,2"], planning.Options())
+        plan_of("simulate", ["robot.nope=1,2"], batch_plan.Options())
 
 
 def test_samples_follow_hydra_intervals_and_choices():
@@ -224,7 +225,9 @@ def test_samples_follow_hydra_intervals_and_choices():
         "asymmetry=choice(symmetric,asymmetric)",
         "scenario=turn_test",
     ]
-    points, keys, dims = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
+    points, keys, dims = planning.points_of(
+        overrides, batch_plan.Options(samples=400, sample_seed=3)
+    )
     assert len(points) == 400 and keys == [
         "friction",
         "seed",
@@ -239,17 +242,17 @@ def test_samples_follow_hydra_intervals_and_choices():
     lat = np.log10(np.array(values["surface.lateral_per_friction"], dtype=float))
     assert lat.min() >= -2 and lat.max() < 0 and abs(lat.mean() + 1) < 0.15  # log-uniform
     assert 150 < values["asymmetry"].count("symmetric") < 250
-    again, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=3))
-    other, _, _ = planning.points_of(overrides, planning.Options(samples=400, sample_seed=4))
+    again, _, _ = planning.points_of(overrides, batch_plan.Options(samples=400, sample_seed=3))
+    other, _, _ = planning.points_of(overrides, batch_plan.Options(samples=400, sample_seed=4))
     assert again == points and other != points  # the seed of the draw decides it
     lhs, _, _ = planning.points_of(
-        ["friction=interval(0,1)"], planning.Options(samples=50, method="lhs")
+        ["friction=interval(0,1)"], batch_plan.Options(samples=50, method="lhs")
     )
     strata = np.floor(np.array([float(p[0].split("=")[1]) for p in lhs]) * 50)
     assert sorted(strata) == list(range(50))  # a Latin hypercube: one point per stratum
     sobol, _, dims = planning.points_of(
         ["friction=interval(0.1,0.9)", "seed=int(interval(0,5))"],
-        planning.Options(samples=16, method="sobol"),
+        batch_plan.Options(samples=16, method="sobol"),
     )
     assert len(sobol) == 16 * (2 + 2)  # Saltelli: N (d + 2)
 
@@ -261,7 +264,7 @@ def test_wide_integer_intervals_are_drawn_exactly_within_their_range(method):
     top = 2**63 - 1  # the largest seed
     for low, high in ((top - 10, top), (0, 9_000_000_000_000_000_000)):
         points, _, dims = planning.points_of(
-            [f"seed=int(interval({low}, {high}))"], planning.Options(samples=16, method=method)
+            [f"seed=int(interval({low}, {high}))"], batch_plan.Options(samples=16, method=method)
         )
         assert (dims[0].low, dims[0].high) == (low, high)
         seeds = [int(p[0].split("=")[1]) for p in points]
@@ -653,7 +656,7 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
     overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
     assert "hydra/launcher=submitit_slurm" in overrides
     plan = plan_of(
-        "simulate", overrides, planning.Options(samples=8, method="lhs", shard_size=1024)
+        "simulate", overrides, batch_plan.Options(samples=8, method="lhs", shard_size=1024)
     )
     assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
     assert [d["key"] for d in plan["sampled"]] == [
@@ -758,10 +761,10 @@ def test_review_cases_are_refused_on_one_line(results):
 
 
 def test_force_add_of_a_batch_key_batches_and_log_integers_are_log_uniform():
-    plan = plan_of("simulate", ["++friction=0.2,0.8", "scenario=turn_test"], planning.Options())
+    plan = plan_of("simulate", ["++friction=0.2,0.8", "scenario=turn_test"], batch_plan.Options())
     assert len(plan["groups"]) == 1 and [p["set"]["friction"] for p in plan["points"]] == [0.2, 0.8]
     points, _, _ = planning.points_of(
-        ["seed=tag(log,int(interval(1,100)))"], planning.Options(samples=2000)
+        ["seed=tag(log,int(interval(1,100)))"], batch_plan.Options(samples=2000)
     )
     seeds = np.array([int(p[0].split("=")[1]) for p in points])
     assert seeds.min() >= 1 and seeds.max() <= 100
@@ -817,16 +820,16 @@ def test_resume_reruns_a_shard_whose_rows_are_damaged_and_refuses_bad_settings(r
 
 def test_a_plan_reads_back_as_written_and_a_damaged_one_is_refused(tmp_path):
     plan = planning.plan_points(
-        "simulate", ["friction=0.2,0.8", "obstacles=none", "sim.duration=2"], planning.Options()
+        "simulate", ["friction=0.2,0.8", "obstacles=none", "sim.duration=2"], batch_plan.Options()
     )
     text = json.dumps(plan.to_json())
-    assert planning.Plan.from_json(json.loads(text)) == plan
+    assert batch_plan.Plan.from_json(json.loads(text)) == plan
     assert plan.method == "grid" and [p.set["friction"] for p in plan.points] == [0.2, 0.8]
     data = json.loads(text)
     data["shards"][0]["points"] = [0, 7]  # a point the plan does not have
     (tmp_path / "batch.json").write_text(json.dumps(data))
     with pytest.raises(planning.UsageError, match="not a batch sweep's plan"):
-        planning.read_plan(tmp_path)
+        batch_plan.read_plan(tmp_path)
 
 
 def test_a_plan_written_before_the_plan_was_typed_reads_back_byte_for_byte():
@@ -883,6 +886,6 @@ def test_a_plan_written_before_the_plan_was_typed_reads_back_byte_for_byte():
         ],
         "notes": ["a note"],
     }
-    plan = planning.Plan.from_json(json.loads(json.dumps(old)))
+    plan = batch_plan.Plan.from_json(json.loads(json.dumps(old)))
     assert json.dumps(plan.to_json()) == json.dumps(old)
     assert plan.points[1].error == "ValueError: no course" and plan.points[0].record
