@@ -236,7 +236,7 @@ def sobol_indices(names: Sequence[str], y: np.ndarray, seed: int) -> dict[str, n
     from SALib.analyze import sobol  # noqa: PLC0415 (SALib imports pandas and scipy: heavy)
 
     y = np.asarray(y, dtype=float)
-    if y.shape != (points_drawn(len(y) // (len(names) + 2), len(names), "sobol"),):
+    if y.ndim != 1 or len(y) == 0 or len(y) % (len(names) + 2):
         raise ParameterError(
             "values",
             f"need N ({len(names)} + 2) of them, one per point of the design (got {y.shape})",
