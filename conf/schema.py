@@ -26,6 +26,7 @@ from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
 from ackermann.core.plant import PlantSettings
 from ackermann.core.predictor import PredictorSettings
+from ackermann.core.trackers import TRACKERS, keys_of
 from ackermann.core.training import NetworkSettings, TrainSettings
 from ackermann.core.training_data import DataSettings
 
@@ -235,6 +236,11 @@ def unknown_key_message(full_key: str, config: str = "simulate") -> str:
             f"data.asymmetry_ranges='{{{leaf}: [low, high], ...}}' (or add a key with "
             f"+{full_key}=[low,high])"
         )
+    if parent == "controller.params":
+        keys = "; ".join(
+            f"{name}: {', '.join(keys_of(name))}" for name in TRACKERS if keys_of(name)
+        )
+        return f"{full_key}: unknown key '{leaf}'; a tracker's keys ({keys})"
     if parent.startswith("obstacles.obstacles"):
         keys = ", ".join(f"{shape}: {', '.join(k)}" for shape, k in SHAPE_KEYS.items())
         return f"{full_key}: unknown key '{leaf}'; an obstacle has name, type and ({keys})"

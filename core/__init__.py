@@ -28,8 +28,8 @@ def source_hash() -> str:
     """A hash of all of this package's sources (the numerics that produced a result); read
     once per process."""
     digest = hashlib.sha1()
-    for path in sorted(HERE.glob("*.py")):
-        digest.update(path.name.encode())
+    for path in sorted(HERE.rglob("*.py")):
+        digest.update(path.relative_to(HERE).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
@@ -61,7 +61,7 @@ class CoreCacheLocator(_USER_LOCATOR):  # type: ignore[misc]
 
     @classmethod
     def from_function(cls, py_func: Any, py_file: str) -> CoreCacheLocator | None:
-        if not os.path.exists(py_file) or Path(py_file).resolve().parent != HERE:
+        if not os.path.exists(py_file) or HERE not in Path(py_file).resolve().parents:
             return None
         self = cls(py_func, py_file)
         try:

@@ -35,7 +35,7 @@ from .compensation import (
     S_VMIN,
     Compensation,
 )
-from .controller import TrackingLaw, track, within_traction
+from .controller import TrackingLaw, within_traction
 from .estimation import EstimatorSettings, estimate_state
 from .estimation import pack as pack_estimator
 from .measurement import SensorNoise, measure, measure_batch
@@ -60,6 +60,8 @@ from .residual import (
     update_adaptive,
 )
 from .rollout import Trajectory
+from .trackers import command
+from .trackers.gains import TRACKER_MEMORY
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 RECORDABLE = ("corrections", "steer_demand", "estimates", "state_estimates")
@@ -116,6 +118,7 @@ class Memory(NamedTuple):
     adaptive: np.ndarray  # (B, len(ADAPTIVE_TIME_CONSTANTS), 4) the adaptive features
     intended: np.ndarray  # (B,) the law's intended steering angle (NaN: not yet)
     last_estimate: np.ndarray  # (B, 6) the state estimator's last estimate
+    tracker: np.ndarray  # (B, TRACKER_MEMORY) what the tracker keeps (its nearest path point)
 
 
 class Record(NamedTuple):
@@ -182,6 +185,7 @@ def memories(batch: int) -> Memory:
         np.zeros((batch, len(ADAPTIVE_TIME_CONSTANTS), 4)),
         np.full(batch, np.nan),
         np.zeros((batch, 6)),
+        np.zeros((batch, TRACKER_MEMORY)),
     )
 
 
@@ -192,18 +196,21 @@ def track_ahead(
     ahead: np.ndarray,
     ref_ahead: np.ndarray,
     predicting: bool,
+    refs: np.ndarray,
     nominal: np.ndarray,
     gains: np.ndarray,
+    memory: np.ndarray,
     intended: float,
 ) -> tuple[float, float, float]:
-    """The law's (u1, u2, delta_des): with a dead-time predictor, the steering (u1, and the
-    demand it steers to) from the state and reference at the command's arrival, the drive
-    (u2, undelayed) from those of now; without one, :func:`track` of now. ``intended``: the
-    sideslip law's memory (:func:`~ackermann.core.controller.track`)."""
+    """The tracker's (u1, u2, target angle): with a dead-time predictor, the steering (u1, and
+    the target it steers to) from the state and reference at the command's arrival, the drive
+    (u2, undelayed) from those of now; without one, :func:`~ackermann.core.trackers.command`
+    of now. ``refs``: the robot's whole reference (the path trackers' path); ``memory``: its
+    tracker memory row; ``intended``: the flatness law's memory."""
     if not predicting:
-        return track(state, ref, nominal, gains, intended)
-    u1, _, d = track(ahead, ref_ahead, nominal, gains, intended)
-    _, u2, _ = track(state, ref, nominal, gains, intended)
+        return command(state, ref, refs, nominal, gains, memory, intended)
+    u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended)
+    _, u2, _ = command(state, ref, refs, nominal, gains, memory, intended)
     return u1, u2, d
 
 
@@ -249,6 +256,7 @@ def phases(
     ids = net.feature_ids
     integral, observed, filtered = memory.integral, memory.observed, memory.filtered
     adaptive, intended, last_estimate = memory.adaptive, memory.intended, memory.last_estimate
+    tracked = memory.tracker
     commands, corrections, estimates = out.commands, out.corrections, out.estimates
     demand, state_estimates = out.demand, out.state_estimates
     ref, corrected, feats, r = work.ref, work.corrected, work.feats, work.residual
@@ -294,7 +302,9 @@ def phases(
                 # (held over it: the drive the law asks for now, which acts undelayed)
                 drive = math.nan
                 if predicts(pred, b):
-                    drive = track(state, refs[b, k], nominal, gains, intended[b])[1]
+                    drive = command(
+                        state, refs[b, k], refs[b], nominal, gains, tracked[b], intended[b]
+                    )[1]
                 predicting = predict(
                     state,
                     refs[b],
@@ -310,7 +320,16 @@ def phases(
                     drive,
                 )
                 u1_plain, u2_plain, d_plain = track_ahead(
-                    state, refs[b, k], ahead, ref_ahead, predicting, nominal, gains, intended[b]
+                    state,
+                    refs[b, k],
+                    ahead,
+                    ref_ahead,
+                    predicting,
+                    refs[b],
+                    nominal,
+                    gains,
+                    tracked[b],
+                    intended[b],
                 )
                 for i in range(6):
                     ref[i] = refs[b, k, i]
@@ -334,7 +353,16 @@ def phases(
                             ref_ahead[4] += push_x
                             ref_ahead[5] += push_y
                     u1, u2, d = track_ahead(
-                        state, ref, ahead, ref_ahead, predicting, nominal, gains, intended[b]
+                        state,
+                        ref,
+                        ahead,
+                        ref_ahead,
+                        predicting,
+                        refs[b],
+                        nominal,
+                        gains,
+                        tracked[b],
+                        intended[b],
                     )
                 else:
                     u1, u2, d = u1_plain, u2_plain, d_plain
@@ -408,8 +436,10 @@ def phases(
                         corrected_ahead,
                         ref_ahead,
                         predicting,
+                        refs[b],
                         nominal,
                         gains,
+                        tracked[b],
                         intended[b],
                     )
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]

@@ -14,8 +14,9 @@ PACKAGES = {"core": "ackermann.core", "conf": "ackermann.conf", "cli": "ackerman
 
 
 def _module_name(path: Path) -> str:
-    package = PACKAGES[path.parent.name]
-    return package if path.stem == "__init__" else f"{package}.{path.stem}"
+    top, *inner = path.relative_to(ROOT).with_suffix("").parts
+    parts = [PACKAGES[top], *inner]
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def _imports(path: Path, known: set[str]) -> set[str]:
@@ -41,7 +42,7 @@ def _imports(path: Path, known: set[str]) -> set[str]:
 
 
 def import_graph() -> dict[str, set[str]]:
-    files = [p for d in PACKAGES for p in sorted((ROOT / d).glob("*.py"))]
+    files = [p for d in PACKAGES for p in sorted((ROOT / d).rglob("*.py"))]
     known = {_module_name(p) for p in files}
     return {_module_name(p): _imports(p, known) for p in files}
 
@@ -82,6 +83,10 @@ def test_the_graph_sees_function_level_and_relative_imports():
     assert "ackermann.core.plant" in graph["ackermann.core.closed_loop"]
     assert "ackermann.conf.errors" in graph["ackermann.conf.assembly"]
     assert "ackermann.conf.assembly" in graph["ackermann.cli.tasks"]
+    # a sub-package's modules, and its relative imports of its own
+    assert "ackermann.core.trackers.actuation" in graph["ackermann.core.trackers.flatness"]
+    assert "ackermann.core.trackers.lqr" in graph["ackermann.core.trackers"]
+    assert "ackermann.core.dynamics" in graph["ackermann.core.trackers.lqr"]
 
 
 def test_no_import_cycle_in_core_and_cli():

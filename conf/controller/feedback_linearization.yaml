@@ -16,3 +16,5 @@ law: sideslip           # sideslip: the CG's sideslip dynamics (beta', docs/cont
 model: nominal          # the model the law inverts: nominal (the symmetric robot, the paper's
                         # design) or known (the robot's configured or identified asymmetry:
                         # misalignment, steering branches, drive split; docs/controller.md)
+tracker: flatness        # the tracker slot (core/trackers): flatness | pure_pursuit | stanley | lqr
+params: {}              # the tracker's own keys (none for flatness)

@@ -15,3 +15,5 @@ law: paper              # the paper's quasi-static sideslip inversion (docs/cont
 model: nominal          # the model the law inverts: nominal (the symmetric robot, the paper's
                         # design) or known (the robot's configured or identified asymmetry:
                         # misalignment, steering branches, drive split; docs/controller.md)
+tracker: flatness        # the tracker slot (core/trackers): flatness | pure_pursuit | stanley | lqr
+params: {}              # the tracker's own keys (none for flatness)

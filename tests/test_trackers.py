@@ -1,0 +1,176 @@
+"""The tracker slot: pure pursuit, Stanley and LQR against their textbook behaviour (pure
+pursuit's rear axle on a circle, Stanley's exponential approach, LQR's linear closed loop),
+mirror symmetry on the symmetric robot, both shipped maps without collision, the same numbers
+in a population as alone, and their keys checked where they are made."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import make_plant, mirror
+from scipy.linalg import expm
+
+from ackermann.cli.runner import compose
+from ackermann.conf.assembly import build_simulation
+from ackermann.core.closed_loop import run_closed_loop
+from ackermann.core.controller import ControllerGains, TrackingLaw
+from ackermann.core.params import ParameterError, RobotParams
+from ackermann.core.population import run_population
+from ackermann.core.trackers import TRACKERS, lqr
+from ackermann.core.trackers.gains import G_TRACKER, G_TRACKER_PARAMS
+
+PATH_TRACKERS = ("pure_pursuit", "stanley", "lqr")
+ROBOT = RobotParams()
+LR = ROBOT.wheelbase * ROBOT.distance_ratio  # [m] CG to rear axle
+LF = ROBOT.wheelbase - LR
+
+
+def law(tracker: str, **keys) -> TrackingLaw:
+    params = keys.pop("params", {})
+    gains = ControllerGains(tracker=tracker, params=params, **keys)
+    return TrackingLaw.design(ROBOT, gains, dt=0.01)
+
+
+def straight(t: np.ndarray, v: float = 0.6) -> np.ndarray:
+    return np.column_stack([v * t, 0 * t, v + 0 * t, 0 * t, 0 * t, 0 * t])
+
+
+def circle(t: np.ndarray, radius: float = 2.0, v: float = 0.6) -> np.ndarray:
+    w = v / radius
+    return np.column_stack(
+        [
+            radius * np.sin(w * t),
+            radius * (1 - np.cos(w * t)),
+            v * np.cos(w * t),
+            v * np.sin(w * t),
+            -v * w * np.sin(w * t),
+            v * w * np.cos(w * t),
+        ]
+    )
+
+
+def run(tracker_law: TrackingLaw, refs: np.ndarray, kind: str = "kinematic", **initial):
+    plant = make_plant(kind)
+    x0 = plant.initial_state(1, **initial)
+    return plant, run_closed_loop(plant, tracker_law, x0, refs[None])
+
+
+def test_pure_pursuit_puts_the_rear_axle_on_a_circle_and_the_cg_outside_it():
+    radius = 2.0
+    t = 0.01 * np.arange(4001)
+    _, r = run(law("pure_pursuit"), circle(t, radius), v_x=0.6)
+    x, y, psi = r.state("x")[:, 0], r.state("y")[:, 0], r.state("psi")[:, 0]
+    late = slice(2000, 3500)  # 20 to 35 s: settled, the path's end still beyond the look-ahead
+    rear = np.hypot(x - LR * np.cos(psi), y - LR * np.sin(psi) - radius)
+    cg = np.hypot(x, y - radius)
+    # the arc through two points of a circle, tangent at one of them, is that circle
+    assert np.abs(rear[late] - radius).max() < 1e-6
+    offset = math.sqrt(radius**2 + LR**2) - radius  # 4.9 mm: the steady offset of the CG
+    assert np.abs(cg[late] - radius - offset).max() < 1e-6
+
+
+def test_stanley_approaches_a_straight_line_at_its_gain():
+    gain, soft, v = 1.0, 0.3, 0.6
+    t = 0.01 * np.arange(801)
+    tracker = law("stanley", k_steer=60.0, params={"gain": gain, "softening": soft})
+    _, r = run(tracker, straight(t, v), y=0.02, v_x=v)
+    psi = r.state("psi")[:, 0]
+    front = r.state("y")[:, 0] + LF * np.sin(psi)
+    # e' = -V sin(atan(k e / (k_soft + V))) ~ -k V / (k_soft + V) e: between 1/2 and 1/20 of
+    # the start the logarithm falls at that rate (the angle loop's and the servo's lags are
+    # a few hundredths of a second)
+    rate = gain * v / (soft + v)
+    start = np.argmax(front < 0.01)
+    stop = np.argmax(front < 0.001)
+    fitted = np.polyfit(t[start:stop], np.log(front[start:stop]), 1)[0]
+    assert fitted == pytest.approx(-rate, rel=0.02)
+    assert front.min() > -0.02 * 0.05  # no overshoot beyond 5% of the offset
+
+
+def test_lqr_follows_its_linear_closed_loop_on_a_straight_line():
+    tracker = law("lqr")
+    block = tracker.packed_gains[G_TRACKER_PARAMS:]
+    speeds = block[lqr.LQ_SPEEDS : lqr.LQ_GAINS]
+    v = float(speeds[8])  # a designed speed (no interpolation between gains)
+    k = block[lqr.LQ_GAINS + 4 * 8 : lqr.LQ_GAINS + 4 * 9]
+    t = 0.01 * np.arange(301)
+    _, r = run(tracker, straight(t, v), y=0.01, v_x=v)
+    # the discrete closed loop x+ = (Ad - Bd K) x of the linear model (module doc)
+    a, b = lqr.linear_model(tracker.nominal, v)
+    m = np.zeros((5, 5))
+    m[:4, :4], m[:4, 4] = a * 0.01, b * 0.01
+    phi = expm(m)
+    closed = phi[:4, :4] - np.outer(phi[:4, 4], k)
+    x = np.array([0.01, 0.0, 0.0, 0.0])
+    linear = [x[0]]
+    for _ in range(300):
+        x = closed @ x
+        linear.append(x[0])
+    assert np.abs(r.state("y")[:, 0] - np.array(linear)).max() < 1e-4 * 0.01
+    assert abs(r.state("y")[-1, 0]) < 1e-4
+
+
+@pytest.mark.parametrize("tracker", PATH_TRACKERS)
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_a_mirrored_path_gives_the_mirrored_run(tracker, kind):
+    t = 0.01 * np.arange(1501)
+    left = circle(t, 1.5)
+    right = left * np.array([1, -1, 1, -1, 1, -1])
+    plant, a = run(law(tracker), left, kind, y=-0.1, psi=0.2, v_x=0.3)
+    _, b = run(law(tracker), right, kind, y=0.1, psi=-0.2, v_x=0.3)
+    assert np.abs(a.states - mirror(plant, b.states)).max() < 1e-9
+    assert np.abs(a.commands[..., 0] + b.commands[..., 0]).max() < 1e-9
+    assert np.abs(a.commands[..., 1] - b.commands[..., 1]).max() < 1e-9
+
+
+@pytest.mark.parametrize("tracker", PATH_TRACKERS)
+@pytest.mark.parametrize("obstacles", ["shapes", "dense"])
+def test_each_tracker_completes_the_shipped_maps(tracker, obstacles):
+    setup = build_simulation(
+        compose("simulate", [f"controller={tracker}", f"obstacles={obstacles}"])
+    )
+    assert setup.experiment is not None
+    metrics = setup.experiment.run().metrics
+    assert metrics["collisions"] == 0
+    assert metrics["returned_home"]
+    assert metrics["rms_error_steady"] < 0.03  # within 3 cm of the CG's reference
+
+
+def test_a_tracker_in_a_population_gives_its_numbers_alone():
+    overrides = ["sim.duration=40", "obstacles=shapes", "asymmetry=asymmetric"]
+    experiments = [
+        build_simulation(
+            compose("simulate", [*overrides, f"controller={c}", f"seed={s}"])
+        ).experiment
+        for c, s in (("pure_pursuit", 0), ("lqr", 1), ("stanley", 2), ("feedback_linearization", 3))
+    ]
+    population = run_population(experiments)
+    for b, e in enumerate(experiments):
+        alone = e.run().metrics
+        for name in ("rms_error", "rms_error_steady", "max_error", "min_clearance"):
+            assert population.metrics[name][b] == pytest.approx(alone[name], rel=1e-9)
+
+
+def test_the_tracker_and_its_keys_are_checked_where_made():
+    with pytest.raises(ParameterError, match="tracker must be one of flatness, pure_pursuit"):
+        ControllerGains(tracker="mpc")
+    with pytest.raises(
+        ParameterError, match=r"params\.lookahead: unknown key|params\.lookahead unknown key"
+    ):
+        ControllerGains(tracker="pure_pursuit", params={"lookahead": 1.0})
+    with pytest.raises(ParameterError, match=r"params\.gain must be in \(0, inf\)"):
+        ControllerGains(tracker="stanley", params={"gain": -1.0})
+    with pytest.raises(ParameterError, match="the flatness tracker has no params"):
+        ControllerGains(params={"gain": 1.0})
+    assert TRACKERS[0] == "flatness" and ControllerGains().tracker == "flatness"
+
+
+def test_the_default_tracker_block_is_empty_and_a_path_trackers_is_not():
+    flat = law("flatness").packed_gains
+    assert not flat[G_TRACKER_PARAMS:].any()
+    pursuit = law("pure_pursuit").packed_gains
+    assert pursuit[G_TRACKER_PARAMS:].any()
+    assert pursuit[G_TRACKER] == TRACKERS.index("pure_pursuit")
+    assert np.array_equal(pursuit[:G_TRACKER], flat[:G_TRACKER])
