@@ -140,7 +140,9 @@ def figure(table: pd.DataFrame, path: Path) -> None:
     for (r, plant), (c, course) in itertools.product(enumerate(PLANTS), enumerate(MAPS)):
         ax = axes[r, c]
         for j, cond in enumerate(conditions):
-            rows = table[(table.plant == plant) & (table.map == course) & (table.condition == cond)]
+            rows = table[
+                (table["plant"] == plant) & (table["map"] == course) & (table.condition == cond)
+            ]
             rows = rows.set_index("tracker").loc[labels]
             x = np.arange(len(labels)) + (j - (len(conditions) - 1) / 2) * width
             err = [rows.mean_mm - rows.low_mm, rows.high_mm - rows.mean_mm]
@@ -215,7 +217,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "tracker_survival.csv", index=False)
     for plant, course in itertools.product(PLANTS, MAPS):
-        part = table[(table.plant == plant) & (table.map == course)]
+        part = table[(table["plant"] == plant) & (table["map"] == course)]
         print(f"\n### {plant} plant, {course} map\n")
         print(markdown(part.drop(columns=["plant", "map", "robots"]), digits=3))
     if args.figure:

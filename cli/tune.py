@@ -76,6 +76,7 @@ from .tune_space import (
     require_optuna,
     resolved,
     unit_of,
+    value_at,
 )
 
 SPEC = "tune.json"
@@ -157,10 +158,8 @@ def write_groups(
     keys replaced (a config-group option: ``<group>=tuned hydra.searchpath=[file://RUN_DIR]``)."""
     written = []
     for group in dict.fromkeys(s.group for s in searched):
-        values = dict(base[group])
-        for s in searched:
-            if s.group == group:
-                values[s.key.split(".", 1)[1]] = best[s.key]
+        tuned = {s.key.split(".", 1)[1]: best[s.key] for s in searched if s.group == group}
+        values = with_values(base[group], tuned)
         keys = ", ".join(s.key for s in searched if s.group == group)
         text = (
             f"# {group} tuned by `ackermann tune` (trial {trial}; searched: {keys}); use "
@@ -503,7 +502,7 @@ def study(
         "reason",
     ]
     rows: dict[str, list[Any]] = {c: [] for c in columns}
-    defaults = {s.key: base[s.group][s.key.split(".", 1)[1]] for s in searched}
+    defaults = {s.key: value_at(base, s.key) for s in searched}
     holdout_rows(holdout, "tuned", on_holdout["tuned"], tuned, rows)
     holdout_rows(holdout, "default", on_holdout["default"], defaults, rows)
     write_csv(run_dir / HOLDOUT, rows)

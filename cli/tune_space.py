@@ -198,6 +198,27 @@ def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _lookup(node: Any, group: str, name: str, where: str) -> Any:
+    """The value at ``name`` (dotted, e.g. ``params.lookahead_time``) in a group's values;
+    UsageError naming the level where it is unknown."""
+    path = group
+    for part in name.split("."):
+        if not isinstance(node, dict) or part not in node:
+            keys = ", ".join(node) if isinstance(node, dict) else "none"
+            raise UsageError(f"{where}: unknown key '{part}'; keys in {path}: {keys}")
+        node, path = node[part], f"{path}.{part}"
+    return node
+
+
+def value_at(base: dict[str, Any], key: str) -> Any:
+    """The value of ``key`` (``GROUP.KEY``, or deeper: ``controller.params.gain``) in a
+    config's plain values."""
+    node: Any = base
+    for part in key.split("."):
+        node = node[part]
+    return node
+
+
 def parse_search(
     texts: tuple[str, ...], base: dict[str, Any], groups: set[str], given: set[str], drawn: set[str]
 ) -> list[Searched]:
@@ -224,16 +245,13 @@ def parse_search(
         group, _, name = key.partition(".")
         if o.is_add() or o.is_delete() or o.package is not None or o.is_hydra_override():
             raise UsageError(f"{where}: give a plain GROUP.KEY=SPEC (no +, ~, @ or hydra keys)")
-        if group not in groups or group == "hydra" or not name or "." in name:
+        if group not in groups or group == "hydra" or not name:
             names = ", ".join(sorted(groups - {"hydra"}))
             raise UsageError(
                 f"{where}: {key} is not a key of a config group; searched keys "
-                f"are GROUP.KEY (groups: {names})"
+                f"are GROUP.KEY or GROUP.KEY.KEY (groups: {names})"
             )
-        if name not in base.get(group, {}):
-            keys = ", ".join(base.get(group, {}))
-            raise UsageError(f"{where}: unknown key '{name}'; keys in {group}: {keys}")
-        default = base[group][name]
+        default = _lookup(base.get(group, {}), group, name, where)
         if not _number(default):
             raise UsageError(
                 f"{where}: {key} is not a number (it holds {default!r}); only "

@@ -182,6 +182,34 @@ def test_a_study_writes_its_files_and_a_tuned_group_that_simulate_uses(results):
     assert used["kp"] == pytest.approx(best["controller.kp"])
 
 
+def test_a_trackers_own_key_is_searched_and_lands_in_its_tuned_group(results):
+    out = _tune(
+        "controller=stanley",
+        "--search",
+        "controller.params.gain=interval(1,6)",
+        "--trials",
+        "2",
+        *SMALL,
+        *TINY,
+    )
+    assert out.exit_code == 0, out.output
+    run_dir = _run_dir(results)
+    trials = pd.read_csv(run_dir / "trials.csv")
+    assert trials["controller.params.gain"].between(1, 6).all()
+    best = trials.loc[trials["objective"].idxmin()]
+    summary = pd.read_csv(run_dir / "summary.csv").set_index("config")
+    assert summary.loc["default", "controller.params.gain"] == pytest.approx(
+        ControllerGains(tracker="stanley").tracker_settings.gain
+    )
+    tuned = yaml.safe_load((run_dir / "controller" / "tuned.yaml").read_text())
+    defaults = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())["controller"]
+    assert tuned["tracker"] == "stanley"
+    assert tuned["params"] == {
+        **defaults["params"],
+        "gain": pytest.approx(best["controller.params.gain"]),
+    }
+
+
 @pytest.mark.slow  # a whole study, the held-out runs and its files
 def test_a_resumed_study_goes_on_with_its_search_space_and_refuses_another(results, monkeypatch):
     args = ["--search", KP, *SMALL, *TINY]
@@ -260,6 +288,15 @@ def test_ctrl_c_keeps_the_finished_trials_and_resume_finishes_the_study(results,
         (["--search", KP, "--search", KP], "searched twice"),
         (["--search", KP, "controller.kp=2"], "also set by an override"),
         (["--search", KP, "controller=choice(feedback_linearization)"], "group is drawn"),
+        (
+            ["--search", "controller.params.gain=interval(1,2)"],
+            "unknown key 'gain'; keys in controller.params: ",
+        ),
+        (
+            ["controller=stanley", "--search", "controller.params.gian=interval(1,2)"],
+            "unknown key 'gian'; keys in controller.params: gain, softening",
+        ),
+        (["--search", "controller.kp.x=interval(1,2)"], "unknown key 'x'; keys in controller.kp"),
         (["--search", KP, "--trials", "0"], "--trials must be in [1, 100000]"),
         (["--search", KP, "--robots", "0"], "--robots must be in"),
         (["--search", KP, "--holdout-seed", "0"], "--holdout-seed must differ"),
