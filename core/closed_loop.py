@@ -201,16 +201,18 @@ def track_ahead(
     gains: np.ndarray,
     memory: np.ndarray,
     intended: float,
+    k: int,
 ) -> tuple[float, float, float]:
-    """The tracker's (u1, u2, target angle): with a dead-time predictor, the steering (u1, and
-    the target it steers to) from the state and reference at the command's arrival, the drive
-    (u2, undelayed) from those of now; without one, :func:`~ackermann.core.trackers.command`
-    of now. ``refs``: the robot's whole reference (the path trackers' path); ``memory``: its
-    tracker memory row; ``intended``: the flatness law's memory."""
+    """The tracker's (u1, u2, target angle) at step ``k``: with a dead-time predictor, the
+    steering (u1, and the target it steers to) from the state and reference at the command's
+    arrival, the drive (u2, undelayed) from those of now; without one,
+    :func:`~ackermann.core.trackers.command` of now. ``refs``: the robot's whole reference
+    (the path trackers' path); ``memory``: its tracker memory row; ``intended``: the flatness
+    law's memory."""
     if not predicting:
-        return command(state, ref, refs, nominal, gains, memory, intended)
-    u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended)
-    _, u2, _ = command(state, ref, refs, nominal, gains, memory, intended)
+        return command(state, ref, refs, nominal, gains, memory, intended, k)
+    u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended, k)
+    _, u2, _ = command(state, ref, refs, nominal, gains, memory, intended, k)
     return u1, u2, d
 
 
@@ -303,7 +305,7 @@ def phases(
                 drive = math.nan
                 if predicts(pred, b):
                     drive = command(
-                        state, refs[b, k], refs[b], nominal, gains, tracked[b], intended[b]
+                        state, refs[b, k], refs[b], nominal, gains, tracked[b], intended[b], k
                     )[1]
                 predicting = predict(
                     state,
@@ -330,6 +332,7 @@ def phases(
                     gains,
                     tracked[b],
                     intended[b],
+                    k,
                 )
                 for i in range(6):
                     ref[i] = refs[b, k, i]
@@ -363,6 +366,7 @@ def phases(
                         gains,
                         tracked[b],
                         intended[b],
+                        k,
                     )
                 else:
                     u1, u2, d = u1_plain, u2_plain, d_plain
@@ -441,6 +445,7 @@ def phases(
                         gains,
                         tracked[b],
                         intended[b],
+                        k,
                     )
                 max_cmd = nominal[dyn.P_MAX_STEER_CMD]
                 u1 = min(max(u1, -max_cmd), max_cmd)

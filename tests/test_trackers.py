@@ -1,5 +1,6 @@
-"""The tracker slot: pure pursuit, Stanley and LQR against their textbook behaviour (pure
-pursuit's rear axle on a circle, Stanley's exponential approach, LQR's linear closed loop),
+"""The tracker slot: pure pursuit, Stanley, LQR and MPPI against their textbook behaviour (pure
+pursuit's rear axle on a circle, Stanley's exponential approach, LQR's linear closed loop,
+MPPI's CG on the path it optimises for),
 mirror symmetry on the symmetric robot, both shipped maps without collision, the same numbers
 in a population as alone, and their keys checked where they are made."""
 
@@ -21,7 +22,7 @@ from ackermann.core.population import run_population
 from ackermann.core.trackers import TRACKERS, lqr
 from ackermann.core.trackers.gains import G_TRACKER, G_TRACKER_PARAMS
 
-PATH_TRACKERS = ("pure_pursuit", "stanley", "lqr")
+PATH_TRACKERS = ("pure_pursuit", "stanley", "lqr", "mppi")
 ROBOT = RobotParams()
 LR = ROBOT.wheelbase * ROBOT.distance_ratio  # [m] CG to rear axle
 LF = ROBOT.wheelbase - LR
@@ -112,6 +113,29 @@ def test_lqr_follows_its_linear_closed_loop_on_a_straight_line():
     assert abs(r.state("y")[-1, 0]) < 1e-4
 
 
+def test_mppi_brings_the_cg_onto_a_line_and_a_circle():
+    t = 0.01 * np.arange(1001)
+    _, r = run(law("mppi"), straight(t), y=0.02, v_x=0.6)
+    y = r.state("y")[:, 0]
+    assert np.abs(y[500:]).max() < 5e-4  # after 5 s
+    assert y.min() > -0.2 * 0.02  # overshoot under a fifth of the offset
+    # on a circle its model is the robot's but for the speed it holds over the horizon: the CG
+    # itself settles on the path (pure pursuit's rear axle does, and its CG runs 4.9 mm out)
+    t = 0.01 * np.arange(3001)
+    _, r = run(law("mppi"), circle(t, 2.0), v_x=0.6)
+    cg = np.hypot(r.state("x")[:, 0], r.state("y")[:, 0] - 2.0)
+    assert np.abs(cg[2000:2800] - 2.0).max() < 1e-3
+
+
+def test_mppi_is_reproducible_and_its_seed_draws_other_samples():
+    t = 0.01 * np.arange(501)
+    runs = [run(law("mppi", params={"seed": s}), circle(t), y=0.05, v_x=0.6)[1] for s in (0, 0, 1)]
+    assert np.array_equal(runs[0].commands, runs[1].commands)
+    assert not np.array_equal(runs[0].commands, runs[2].commands)
+    # other samples, the same tracker: the paths agree to millimetres (the servo rates do not)
+    assert np.abs(runs[0].states[..., :2] - runs[2].states[..., :2]).max() < 5e-3
+
+
 @pytest.mark.parametrize("tracker", PATH_TRACKERS)
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
 def test_a_mirrored_path_gives_the_mirrored_run(tracker, kind):
@@ -144,7 +168,13 @@ def test_a_tracker_in_a_population_gives_its_numbers_alone():
         build_simulation(
             compose("simulate", [*overrides, f"controller={c}", f"seed={s}"])
         ).experiment
-        for c, s in (("pure_pursuit", 0), ("lqr", 1), ("stanley", 2), ("feedback_linearization", 3))
+        for c, s in (
+            ("pure_pursuit", 0),
+            ("lqr", 1),
+            ("stanley", 2),
+            ("feedback_linearization", 3),
+            ("mppi", 4),
+        )
     ]
     population = run_population(experiments)
     for b, e in enumerate(experiments):
@@ -162,6 +192,12 @@ def test_the_tracker_and_its_keys_are_checked_where_made():
         ControllerGains(tracker="pure_pursuit", params={"lookahead": 1.0})
     with pytest.raises(ParameterError, match=r"params\.gain must be in \(0, inf\)"):
         ControllerGains(tracker="stanley", params={"gain": -1.0})
+    with pytest.raises(ParameterError, match=r"params\.samples must be even"):
+        ControllerGains(tracker="mppi", params={"samples": 7})
+    with pytest.raises(ParameterError, match=r"params\.horizon must be a whole number"):
+        ControllerGains(tracker="mppi", params={"horizon": 2.5})
+    with pytest.raises(ParameterError, match=r"params\.horizon must be in \[1, 126\]"):
+        ControllerGains(tracker="mppi", params={"horizon": 1000})
     with pytest.raises(ParameterError, match="the flatness tracker has no params"):
         ControllerGains(params={"gain": 1.0})
     assert TRACKERS[0] == "flatness" and ControllerGains().tracker == "flatness"

@@ -3,7 +3,8 @@
 A tracker is one module of this package: a frozen ``Settings`` dataclass (its keys,
 ``controller.params.*``, range-checked where made) with ``pack(nominal, dt)`` (its block of
 the gain vector, ``gains.G_TRACKER_PARAMS`` on), and a compiled ``command(state, ref, refs,
-nominal, gains, memory) -> (u1, u2, target angle)``. The loop calls :func:`command`, which
+nominal, gains, memory) -> (u1, u2, target angle)`` (with the step ``k`` as a last argument
+where it needs one, as MPPI does). The loop calls :func:`command`, which
 picks the tracker by ``gains[G_TRACKER]``; the shared parts of the gain vector (the angle
 loop, the steering limit's share, the adhesion, ``controller.model``) mean the same to every
 tracker, and the dead-time predictor, the state estimator and every compensation work with
@@ -13,7 +14,8 @@ any of them (they act on the state the tracker reads or on its commands).
   sideslip law or the paper's (``controller.law``), :mod:`.flatness`;
 - ``pure_pursuit``: the rear axle on the arc through a look-ahead point, :mod:`.pure_pursuit`;
 - ``stanley``: the front axle's heading and cross-track errors, :mod:`.stanley`;
-- ``lqr``: LQR on the linearised path-error model with the servo, :mod:`.lqr`.
+- ``lqr``: LQR on the linearised path-error model with the servo, :mod:`.lqr`;
+- ``mppi``: sampling model-predictive steering over the nominal model, :mod:`.mppi`.
 
 Adding one (docs/controller.md): its module here, its name in :data:`TRACKERS` and
 :data:`SETTINGS`, and its line in :func:`command` (a compiled dispatch is written out).
@@ -30,16 +32,17 @@ from numba import njit
 
 from ackermann.core.params import ParameterError
 
-from . import flatness, lqr, pure_pursuit, stanley
+from . import flatness, lqr, mppi, pure_pursuit, stanley
 from .gains import G_TRACKER, N_TRACKER_PARAMS
 
-TRACKERS = ("flatness", "pure_pursuit", "stanley", "lqr")  # G_TRACKER: the index
+TRACKERS = ("flatness", "pure_pursuit", "stanley", "lqr", "mppi")  # G_TRACKER: the index
 # each tracker's settings (flatness has none beyond the controller group's own keys)
 SETTINGS: dict[str, type | None] = {
     "flatness": None,
     "pure_pursuit": pure_pursuit.Settings,
     "stanley": stanley.Settings,
     "lqr": lqr.Settings,
+    "mppi": mppi.Settings,
 }
 
 
@@ -95,6 +98,7 @@ def command(
     gains: np.ndarray,
     memory: np.ndarray,
     intended: float,
+    k: int,
 ) -> tuple[float, float, float]:
     """The commands (u1 [rad/s], u2 [V], the tracker's steering target [rad]) of the tracker
     ``gains[G_TRACKER]`` for one robot.
@@ -110,6 +114,7 @@ def command(
         gains: the packed gains (``gains.G_*``, then the tracker's block).
         memory: the robot's tracker memory (``gains.TRACKER_MEMORY``), kept between steps.
         intended: the flatness law's target of the step before (NaN at the start).
+        k: the control step (the same for every call of a step).
     """
     kind = int(gains[G_TRACKER])
     if kind == 1:
@@ -118,4 +123,6 @@ def command(
         return stanley.command(state, ref, refs, nominal, gains, memory)
     if kind == 3:
         return lqr.command(state, ref, refs, nominal, gains, memory)
+    if kind == 4:
+        return mppi.command(state, ref, refs, nominal, gains, memory, k)
     return flatness.track(state, ref, nominal, gains, intended)

@@ -33,5 +33,5 @@ LAWS = ("sideslip", "paper")  # G_LAW: 0 = the sideslip dynamics, 1 = the paper'
 MODELS = ("nominal", "known")  # G_MODEL: 0 = the symmetric robot, 1 = its known asymmetry
 # what a tracker keeps per robot from step to step (the loop's Memory.tracker row): the path
 # index it is nearest to, then the tracker's own
-TRACKER_MEMORY = 4
+TRACKER_MEMORY = 128  # (MPPI's mean sequence of up to 126 periods)
 M_NEAREST = 0

@@ -16,6 +16,8 @@ from numba import njit
 
 from .gains import M_NEAREST
 
+SCAN = 500  # [samples] how far :func:`heading` looks for where a resting reference moves
+
 
 @njit(cache=True, error_model="numpy")
 def nearest(refs: np.ndarray, memory: np.ndarray, window: int, px: float, py: float) -> int:
@@ -47,14 +49,14 @@ def ahead(refs: np.ndarray, start: int, px: float, py: float, distance: float) -
 def heading(refs: np.ndarray, i: int, fallback: float) -> float:
     """[rad] the path's direction at index ``i``: of the reference's velocity there; where the
     reference rests, toward the next point it moves to, or after its last move the direction
-    it last moved in; ``fallback`` for a reference that never moves."""
+    it last moved in (each looked for within ``SCAN`` samples); else ``fallback``."""
     if math.hypot(refs[i, 2], refs[i, 3]) > 1e-9:
         return math.atan2(refs[i, 3], refs[i, 2])
-    for j in range(i + 1, refs.shape[0]):
+    for j in range(i + 1, min(i + SCAN, refs.shape[0])):
         dx, dy = refs[j, 0] - refs[i, 0], refs[j, 1] - refs[i, 1]
         if math.hypot(dx, dy) > 1e-6:
             return math.atan2(dy, dx)
-    for j in range(i - 1, -1, -1):
+    for j in range(i - 1, max(i - SCAN, -1), -1):
         if math.hypot(refs[j, 2], refs[j, 3]) > 1e-9:
             return math.atan2(refs[j, 3], refs[j, 2])
     return fallback
