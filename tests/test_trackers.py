@@ -6,6 +6,7 @@ in a population as alone, and their keys checked where they are made."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,7 +20,7 @@ from ackermann.core.closed_loop import run_closed_loop
 from ackermann.core.controller import ControllerGains, TrackingLaw
 from ackermann.core.params import ParameterError, RobotParams
 from ackermann.core.population import run_population
-from ackermann.core.trackers import TRACKERS, lqr
+from ackermann.core.trackers import SETTINGS, TRACKERS, lqr
 from ackermann.core.trackers.gains import G_TRACKER, G_TRACKER_PARAMS
 
 PATH_TRACKERS = ("pure_pursuit", "stanley", "lqr", "mppi")
@@ -210,3 +211,11 @@ def test_the_default_tracker_block_is_empty_and_a_path_trackers_is_not():
     assert pursuit[G_TRACKER_PARAMS:].any()
     assert pursuit[G_TRACKER] == TRACKERS.index("pure_pursuit")
     assert np.array_equal(pursuit[:G_TRACKER], flat[:G_TRACKER])
+
+
+@pytest.mark.parametrize("tracker", PATH_TRACKERS)
+def test_a_trackers_preset_is_its_settings_defaults(tracker):
+    # a library user's ControllerGains(tracker=...) gets the numbers the preset ships
+    values = compose("simulate", [f"controller={tracker}"])
+    params = dict(values.controller.params)
+    assert params == dataclasses.asdict(SETTINGS[tracker]())

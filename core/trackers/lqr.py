@@ -48,11 +48,13 @@ assert LQ_GAINS + 4 * N_SPEEDS <= N_TRACKER_PARAMS
 class Settings(SpeedKeeping):
     """LQR's keys (``controller.params.*``): the weights of the errors and of the command."""
 
-    q_lateral: float = 400.0  # [1/m^2] the lateral offset's weight (1 / (5 cm)^2)
-    q_heading: float = 25.0  # [1/rad^2] the heading error's weight
+    k_speed: float = 4.3  # [1/s] (tuned: benchmarks/tune_trackers.sh)
+    k_along: float = 3.8  # [1/s]
+    q_lateral: float = 23000.0  # [1/m^2] the lateral offset's weight
+    q_heading: float = 15.0  # [1/rad^2] the heading error's weight
     q_steer: float = 0.0  # [1/rad^2] the wheels' angle beyond the feedforward
     q_rate: float = 0.0  # [s^2/rad^2] the servo's rate
-    r_rate: float = 1.0  # [s^2/rad^2] the steering-rate command's weight
+    r_rate: float = 5.7  # [s^2/rad^2] the steering-rate command's weight
     max_speed: float = 2.0  # [m/s] the fastest speed designed for (above it, its gains)
 
     def __post_init__(self) -> None:

@@ -39,7 +39,9 @@ PP_TIME, PP_MIN = T_OWN, T_OWN + 1  # the block's slots: look-ahead time [s] and
 class Settings(SpeedKeeping):
     """Pure pursuit's keys (``controller.params.*``)."""
 
-    lookahead_time: float = 0.5  # [s] look-ahead distance per unit speed
+    k_speed: float = 9.9  # [1/s] (tuned: benchmarks/tune_trackers.sh)
+    k_along: float = 2.4  # [1/s]
+    lookahead_time: float = 0.41  # [s] look-ahead distance per unit speed
     lookahead_min: float = 0.2  # [m] the look-ahead distance at standstill
 
     def __post_init__(self) -> None:

@@ -36,8 +36,10 @@ ST_GAIN, ST_SOFT = T_OWN, T_OWN + 1  # the block's slots: k [1/s], k_soft [m/s]
 class Settings(SpeedKeeping):
     """Stanley's keys (``controller.params.*``)."""
 
-    gain: float = 2.0  # [1/s] k: the cross-track error's gain
-    softening: float = 0.3  # [m/s] k_soft: keeps the law gentle at low speed
+    k_speed: float = 5.6  # [1/s] (tuned: benchmarks/tune_trackers.sh)
+    k_along: float = 4.7  # [1/s]
+    gain: float = 3.4  # [1/s] k: the cross-track error's gain
+    softening: float = 0.4  # [m/s] k_soft: keeps the law gentle at low speed
 
     def __post_init__(self) -> None:
         super().__post_init__()
