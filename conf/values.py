@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import types
 import typing
 from typing import Any, TypeVar
@@ -166,10 +167,33 @@ def identifiers(
     }
 
 
+def portable_path(path: str) -> str:
+    """``path`` with the results root (``ACKERMANN_RESULTS``, default ``results``) written
+    ``${results}``: the same file under another root names alike."""
+    root = os.path.normpath(os.environ.get("ACKERMANN_RESULTS") or "results")
+    norm = os.path.normpath(path)
+    if norm == root or norm.startswith(root + os.sep):
+        return "${results}" + norm[len(root) :]
+    return path
+
+
 def config_hash(cfg: Config) -> str:
     """``cfg-`` and 16 hex digits of the resolved config's SHA-256, Hydra's own node and the
     ``output`` keys left out: which files a run writes does not change its numbers, so the
-    same run with and without its figures hashes alike (and as before those keys existed)."""
+    same run with and without its figures hashes alike (and as before those keys existed).
+    ``residual.path`` counts only with ``residual.enabled``, and then with the results root
+    left out of it (:func:`portable_path`)."""
     values = {k: v for k, v in values_of(cfg).items() if k != "output"}
+    residual = values.get("residual")
+    if isinstance(residual, dict) and "path" in residual:
+        # where the network lies is no part of the numbers when none is used, and under the
+        # results root it is named from the root: the same point hashes alike on a laptop
+        # and on a cluster (ACKERMANN_RESULTS)
+        residual = dict(residual)
+        if residual.get("enabled") is not True:
+            del residual["path"]
+        else:
+            residual["path"] = portable_path(str(residual["path"]))
+        values["residual"] = residual
     text = json.dumps(values, sort_keys=True, default=str)
     return "cfg-" + hashlib.sha256(text.encode()).hexdigest()[:16]
