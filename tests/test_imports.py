@@ -1,4 +1,4 @@
-"""The import graph of ``core/``, ``conf/`` and ``cli/``, built from the source with every
+"""The import graph of ``core/``, ``conf/``, ``cli/`` and ``env/``, built from the source with every
 import counted (function-level and ``TYPE_CHECKING`` ones too), has no cycle; the command
 registry names functions that exist; imports run core <- conf <- cli, never back."""
 
@@ -10,7 +10,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = {"core": "ackermann.core", "conf": "ackermann.conf", "cli": "ackermann.cli"}
+PACKAGES = {
+    "core": "ackermann.core",
+    "conf": "ackermann.conf",
+    "cli": "ackermann.cli",
+    "env": "ackermann.env",
+}
 
 
 def _module_name(path: Path) -> str:
@@ -101,6 +106,8 @@ def test_imports_run_from_cli_to_conf_to_core_and_the_leaves_import_nothing_of_t
             assert not {d for d in deps if not d.startswith("ackermann.core")}, module
         if module.startswith("ackermann.conf"):
             assert not {d for d in deps if d.startswith("ackermann.cli")}, module
+        if not module.startswith("ackermann.env"):  # a front-end: nothing imports it
+            assert not {d for d in deps if d.startswith("ackermann.env")}, module
     assert graph["ackermann.conf.errors"] == set()
     assert graph["ackermann.cli.errors"] == {"ackermann.conf.errors"}
     assert graph["ackermann.cli.files"] == set()

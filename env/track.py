@@ -1,0 +1,410 @@
+"""``ackermann/Track-v0``: the closed-loop course as a Gymnasium environment.
+
+An agent drives the robot of a ``simulate`` config (its map, planned reference, plant,
+asymmetry, sensors and tracker) around the course. :class:`TrackVectorEnv` steps ``num_envs``
+robots in one compiled call a step (:mod:`ackermann.core.episodes`); :class:`TrackEnv` is one
+robot. Each robot runs its own episode (Gymnasium 1.x next-step autoreset).
+
+Spaces (SI units, float64):
+
+- action: (u1 [rad/s] steering-rate command, u2 [V] drive voltage), within
+  [-max_steer_rate_command, max_steer_rate_command] x [0, max_drive_voltage] of the robot;
+- observation: the measured physical state (x [m], y [m], psi [rad], v_x [m/s], delta [rad],
+  omega [rad/s], and on ``plant=dynamic`` v_y [m/s], yaw rate [rad/s]; ``sensors=typical``
+  adds its noise), then the reference's position ``preview`` seconds ahead (default 0, 0.25,
+  0.5, 1.0 s) in the robot's frame (forward, left) [m], then the 16 bumper ranges [m].
+
+Reward per step: ``- reward_error * e dt + reward_progress * (CG displacement along the
+reference's direction) - reward_collision * [contact]`` with e [m] the distance from the
+reference point of the step (defaults 10 /m/s, 1 /m, 10). Termination: contact with an
+obstacle or wall, or home (past the reference's arrival, within the scenario's
+``home_tolerance`` of the reference's last point and slower than 0.05 m/s;
+``home_ends_episode=False`` runs to the duration). Truncation: ``sim.duration``.
+
+``reset(seed=s)`` draws each robot's start offset and noise stream from ``s`` (and, with
+``asymmetry_ranges``, its asymmetry: domain randomisation, a new robot each episode); the same
+seed gives the same episodes. ``infos["tracker_action"]`` holds the configured tracker's
+commands for the observation returned (the baseline an agent is compared with); with
+``evaluate=True`` a robot's episode end carries its ``metrics`` (those of ``metrics.csv``,
+by the one evaluation): stepping with ``tracker_action`` gives ``ackermann simulate``'s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from ackermann.conf.assembly import SimulationSetup, build_simulation
+from ackermann.core import dynamics as dyn
+from ackermann.core.contact import FIELD_OF_VIEW_DEG, MAX_RANGE, N_BUMPER, wall_edges
+from ackermann.core.episodes import advance_batch, observe_batch, tracker_batch
+from ackermann.core.evaluation import clearance_of, course_of
+from ackermann.core.experiment import ClosedLoopExperiment, initial_state
+from ackermann.core.params import AsymmetryParams
+from ackermann.core.plant import Plant
+from ackermann.core.rollout import Trajectory
+from ackermann.core.scenarios import evaluate_closed_loop
+from ackermann.core.trackers.gains import TRACKER_MEMORY
+from ackermann.core.training_data import draw_asymmetry
+
+PREVIEW = (0.0, 0.25, 0.5, 1.0)  # [s]
+STILL = 0.05  # [m/s] home: slower than this
+SEEDS = 2**31 - 1  # each episode's own seed is drawn below this
+
+
+class EnvError(ValueError):
+    """A bad environment argument: the message names it and what it takes."""
+
+
+def setup_of(overrides: Sequence[str]) -> SimulationSetup:
+    """The closed-loop run of ``ackermann simulate <overrides>``, built and checked by the
+    config's own assembly (a bad key or value raises its one-line UsageError)."""
+    from ackermann.cli.runner import compose  # noqa: PLC0415 (Hydra: when an env is made)
+
+    if isinstance(overrides, str):
+        raise EnvError(f"overrides must be a list of KEY=VALUE strings (got {overrides!r})")
+    setup = build_simulation(compose("simulate", list(overrides)))
+    if setup.experiment is None:
+        raise EnvError("overrides: the environment runs scenario=closed_loop")
+    return setup
+
+
+class TrackVectorEnv(VectorEnv):
+    """``num_envs`` robots on the course of ``overrides`` (a ``simulate`` config), stepped in
+    one compiled call a step. See the module docstring for the spaces, reward and episodes."""
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        overrides: Sequence[str] = (),
+        *,
+        preview: Sequence[float] = PREVIEW,
+        reward_error: float = 10.0,
+        reward_progress: float = 1.0,
+        reward_collision: float = 10.0,
+        asymmetry_ranges: dict[str, Sequence[float]] | None = None,
+        home_ends_episode: bool = True,
+        evaluate: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or not 1 <= num_envs:
+            raise EnvError(f"num_envs must be a whole number >= 1 (got {num_envs!r})")
+        for name, value in (
+            ("reward_error", reward_error),
+            ("reward_progress", reward_progress),
+            ("reward_collision", reward_collision),
+        ):
+            if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise EnvError(f"{name} must be a finite number >= 0 (got {value!r})")
+        if render_mode not in (None, "rgb_array"):
+            raise EnvError(f"render_mode must be None or 'rgb_array' (got {render_mode!r})")
+        self.setup = setup_of(overrides)
+        e = self.setup.experiment
+        assert e is not None
+        if e.compensation.active or e.estimator.active or e.predictor.kind != "none":
+            raise EnvError(
+                "overrides: the environment runs the plain loop (the agent is the "
+                "compensation): leave compensation, estimator and predictor at none"
+            )
+        if e.network is not None:
+            raise EnvError("overrides: the environment runs the plain loop: residual=off")
+        self.experiment = e
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.home_ends_episode = bool(home_ends_episode)
+        self.evaluate = bool(evaluate)
+        self.weights = (float(reward_error), float(reward_progress), float(reward_collision))
+        self.ranges = self._ranges(asymmetry_ranges)
+        plant, robot = e.plant, e.robot
+        self.dt = plant.dt
+        self.refs = np.ascontiguousarray(e.references()[0])
+        self.n_steps = self.refs.shape[0] - 1
+        self.n_physical = plant.n_physical
+        self.preview = np.array([round(float(t) / self.dt) for t in preview], dtype=np.int64)
+        if (self.preview < 0).any():
+            raise EnvError(f"preview must be times >= 0 [s] (got {list(preview)})")
+        course = course_of(e.obstacle_map)
+        self.course = course
+        self.rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(e.obstacle_map)]))
+        self.bumper = np.array(
+            [robot.front_distance, robot.bumper_width, math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE]
+        )
+        self.footprint = np.array([robot.rear_distance, robot.front_distance, 0.5 * robot.track])
+        n_obs = self.n_physical + 2 * len(self.preview) + N_BUMPER
+        low = np.full(n_obs, -np.inf)
+        high = np.full(n_obs, np.inf)
+        low[n_obs - N_BUMPER :], high[n_obs - N_BUMPER :] = 0.0, MAX_RANGE
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float64)
+        p = e.law.nominal
+        self.action_low = np.array([-p[dyn.P_MAX_STEER_CMD], 0.0])
+        self.action_high = np.array([p[dyn.P_MAX_STEER_CMD], p[dyn.P_MAX_VOLTAGE]])
+        self.single_action_space = spaces.Box(self.action_low, self.action_high, dtype=np.float64)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, num_envs
+        )
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        n = plant.n_states
+        self.states = np.zeros((num_envs, n))
+        self.after = np.zeros((num_envs, n))
+        self.measured = np.zeros((num_envs, n))
+        self.obs = np.zeros((num_envs, n_obs))
+        self.tracked = np.zeros((num_envs, 2))
+        self.steps = np.zeros(num_envs, dtype=np.int64)
+        self.params = np.repeat(plant.params[:1], num_envs, axis=0)
+        self.substeps = np.full(num_envs, plant.substeps, dtype=np.int64)
+        self.noise = np.zeros((num_envs, e.sensors.rows(0, [0]).shape[1]))
+        self.memory = np.zeros((num_envs, TRACKER_MEMORY))
+        self.intended = np.full(num_envs, np.nan)
+        self.done = np.zeros(num_envs, dtype=bool)
+        self.rng = np.random.default_rng()
+        self.episode_seeds = np.zeros(num_envs, dtype=np.int64)
+        self.history: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
+        self.actions: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
+
+    # --- episodes -------------------------------------------------------------------------
+
+    def _ranges(self, ranges: dict[str, Sequence[float]] | None) -> dict[str, list[float]]:
+        if not ranges:
+            return {}
+        if not isinstance(ranges, dict):
+            raise EnvError(f"asymmetry_ranges must be a mapping key: [low, high] (got {ranges!r})")
+        keys = [f for f in AsymmetryParams.__dataclass_fields__]
+        out = {}
+        for key, value in ranges.items():
+            if key not in keys:
+                raise EnvError(f"asymmetry_ranges.{key}: unknown key; keys: {', '.join(keys)}")
+            if key == "steer_dead_time":
+                raise EnvError(
+                    "asymmetry_ranges.steer_dead_time: the dead time sets the state's length, "
+                    "which a batch shares: set it with asymmetry.steer_dead_time instead"
+                )
+            pair = list(value) if isinstance(value, list | tuple) else []
+            if len(pair) != 2 or not all(isinstance(v, int | float) for v in pair):
+                raise EnvError(f"asymmetry_ranges.{key}: give [low, high] (got {value!r})")
+            if not pair[0] <= pair[1]:
+                raise EnvError(f"asymmetry_ranges.{key}: needs low <= high (got {pair})")
+            out[key] = [float(pair[0]), float(pair[1])]
+        return out
+
+    def _start(self, b: int) -> None:
+        """Robot b's new episode: its seed, start, noise stream and (if drawn) its robot."""
+        e = self.experiment
+        seed = int(self.rng.integers(SEEDS))
+        self.episode_seeds[b] = seed
+        plant = e.plant
+        if self.ranges:
+            asym = draw_asymmetry(
+                np.random.default_rng([seed, 11]), self.setup.shared.asymmetry, self.ranges, self.dt
+            )
+            plant = Plant.create(
+                e.robot,
+                asym,
+                self.setup.ground,
+                kind=plant.kind,
+                dt=self.dt,
+                substeps=e.sim.substeps,
+                surface=self.setup.shared.surface,
+                seed=e.seed,
+            )
+        self.params[b] = plant.params[0]
+        self.substeps[b] = plant.substeps
+        start = e.scenario.start_offset(seed)
+        self.states[b] = initial_state(plant, e.sim, start, _start_pose(e))[0]
+        self.noise[b] = e.sensors.rows(seed, [b], gyro=plant.kind == "dynamic")[0]
+        self.steps[b] = 0
+        self.memory[b] = 0.0
+        self.intended[b] = np.nan
+        self.done[b] = False
+        self.history[b] = [self.states[b].copy()] if self.evaluate else []
+        self.actions[b] = []
+
+    def _observe(self) -> None:
+        observe_batch(
+            self.states,
+            self.noise,
+            self.steps,
+            self.refs,
+            self.preview,
+            self.n_physical,
+            self.bumper,
+            self.course.circles,
+            self.rays,
+            self.measured,
+            self.obs,
+        )
+        p = self.experiment.law
+        tracker_batch(
+            self.measured,
+            self.steps,
+            self.refs,
+            p.nominal,
+            p.packed_gains,
+            self.memory,
+            self.intended,
+            self.tracked,
+        )
+
+    def _infos(self) -> dict[str, Any]:
+        return {"tracker_action": self.tracked.copy(), "seed": self.episode_seeds.copy()}
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if isinstance(seed, list):  # (one seed draws every robot's episode)
+            seed = seed[0]
+        super().reset(seed=seed)
+        self.rng = np.random.default_rng(seed)
+        for b in range(self.num_envs):
+            self._start(b)
+        self._observe()
+        return self.obs.copy(), self._infos()
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+        if not np.isfinite(actions).all():
+            raise EnvError("actions must be finite (u1 [rad/s], u2 [V] per robot)")
+        actions = np.clip(actions, self.action_low, self.action_high)
+        restart = self.done.copy()
+        advance_batch(
+            self.states,
+            actions,
+            self.params,
+            self.substeps,
+            self.experiment.plant.kind == "dynamic",
+            self.experiment.plant.delay_steps,
+            self.dt,
+            self.after,
+        )
+        k = np.minimum(self.steps, self.n_steps)
+        ref = self.refs[k]
+        speed = np.hypot(ref[:, 2], ref[:, 3])
+        tangent = np.where(
+            speed[:, None] > 1e-9, ref[:, 2:4] / np.maximum(speed, 1e-12)[:, None], 0.0
+        )
+        moved = self.after[:, :2] - self.states[:, :2]
+        progress = (moved * tangent).sum(axis=1)
+        self.states, self.after = self.after, self.states
+        self.steps += 1
+        k = np.minimum(self.steps, self.n_steps)
+        error = np.hypot(self.states[:, 0] - self.refs[k, 0], self.states[:, 1] - self.refs[k, 1])
+        poses = np.ascontiguousarray(self.states[:, [dyn.X, dyn.Y, dyn.PSI]])
+        contact = clearance_of(poses, self.footprint, self.course) < 0.0
+        last = self.refs[-1, :2]
+        home = (
+            (self.steps * self.dt >= self._arrival())
+            & (np.hypot(*(self.states[:, :2] - last).T) <= self.experiment.scenario.home_tolerance)
+            & (np.abs(self.states[:, dyn.VX]) < STILL)
+        )
+        w_error, w_progress, w_collision = self.weights
+        rewards = -w_error * error * self.dt + w_progress * progress - w_collision * contact
+        terminated = contact | (home & self.home_ends_episode)
+        truncated = (self.steps >= self.n_steps) & ~terminated
+        infos: dict[str, Any] = {}
+        if self.evaluate:
+            for b in np.flatnonzero(~restart):
+                self.history[b].append(self.states[b].copy())
+                self.actions[b].append(actions[b].copy())
+        ended = (terminated | truncated) & ~restart
+        if self.evaluate and ended.any():
+            metrics = np.empty(self.num_envs, dtype=object)
+            for b in np.flatnonzero(ended):
+                metrics[b] = self._metrics(int(b))
+            infos["metrics"] = metrics
+            infos["_metrics"] = ended.copy()
+        # next-step autoreset: a robot whose episode ended last step starts anew (its action
+        # is not taken: its state, reward and flags are those of its new start)
+        for b in np.flatnonzero(restart):
+            self._start(int(b))
+        rewards[restart] = 0.0
+        terminated[restart] = False
+        truncated[restart] = False
+        self.done = terminated | truncated
+        self._observe()
+        infos.update(self._infos())
+        return self.obs.copy(), rewards, terminated, truncated, infos
+
+    def _arrival(self) -> float:
+        reference = self.experiment.reference
+        assert reference is not None
+        return float(reference.arrival_time)
+
+    def _metrics(self, b: int) -> dict[str, Any]:
+        """Robot b's episode by the one evaluation: the metrics of ``metrics.csv``."""
+        e = self.experiment
+        states = np.stack(self.history[b])[:, None, :]
+        commands = np.stack(self.actions[b])[:, None, :]
+        n = states.shape[0]
+        run = Trajectory(
+            t=self.dt * np.arange(n),
+            states=states,
+            commands=commands,
+            state_names=e.plant.state_names,
+            references=self.refs[:n, None, :],
+        )
+        assert e.reference is not None
+        return evaluate_closed_loop(
+            run, e.reference, e.obstacle_map, e.robot, e.scenario, math.nan
+        ).metrics
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        """An RGB image (H, W, 3) of the course with every robot, as the animation draws it."""
+        if self.render_mode != "rgb_array":
+            return None
+        from .render import frame  # noqa: PLC0415 (matplotlib: only to render)
+
+        return frame(self.experiment, self.states, self.refs[np.minimum(self.steps, self.n_steps)])
+
+
+def _start_pose(e: ClosedLoopExperiment) -> tuple[float, float, float]:
+    return (*e.obstacle_map.start, e.obstacle_map.start_heading)
+
+
+class TrackEnv(gym.Env):
+    """One robot of ``ackermann/Track-v0`` (:class:`TrackVectorEnv` with ``num_envs=1``,
+    without autoreset: call ``reset`` after an episode ends)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, overrides: Sequence[str] = (), **kwargs: Any) -> None:
+        self.vector = TrackVectorEnv(1, overrides, **kwargs)
+        self.observation_space = self.vector.single_observation_space
+        self.action_space = self.vector.single_action_space
+        self.render_mode = self.vector.render_mode
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        obs, infos = self.vector.reset(seed=seed, options=options)
+        return obs[0], _first(infos)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.vector.done[0]:
+            raise gym.error.ResetNeeded("the episode ended: call reset()")
+        obs, rewards, terminated, truncated, infos = self.vector.step(np.asarray(action)[None])
+        return obs[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), _first(infos)
+
+    def render(self) -> np.ndarray | None:
+        return self.vector.render()
+
+
+def _first(infos: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in infos.items():
+        if key.startswith("_"):
+            continue
+        mask = infos.get(f"_{key}")
+        if mask is not None and not mask[0]:
+            continue
+        out[key] = value[0]
+    return out
