@@ -128,6 +128,7 @@ def figure(table: pd.DataFrame, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter  # noqa: PLC0415
 
     plt.rcParams.update({"font.size": 8})
     fig, axes = plt.subplots(
@@ -157,11 +158,15 @@ def figure(table: pd.DataFrame, path: Path) -> None:
                 label="symmetric robot" if j == 0 else None,
             )
         ax.set_yscale("log")
+        ax.yaxis.set_major_locator(FixedLocator([0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100]))
+        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_title(f"{plant} plant, {course} map")
         ax.set_ylabel("rms_error_steady [mm]")
         ax.set_xticks(np.arange(len(labels)), labels, rotation=20, ha="right")
         ax.grid(axis="y", which="both", alpha=0.3)
-    axes[0, 0].legend(loc="upper left", fontsize=7)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="outside lower center", ncol=len(names), frameon=False)
     fig.suptitle(
         f"Tracking error of {int(table.robots.iloc[0])} held-out asymmetric robots per tracker "
         "(bars: mean with 95% interval; dashes: the symmetric robot)"
@@ -176,7 +181,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=200)
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--replot", type=Path, default=None, help="draw --figure from this CSV")
     args = parser.parse_args()
+    if args.replot:
+        figure(pd.read_csv(args.replot), args.figure or Path("tracker_survival.png"))
+        return
     asyms = robots(args.robots)
     symmetric = [AsymmetryParams()] * args.robots
     rows = []
