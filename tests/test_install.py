@@ -15,7 +15,7 @@ from ackermann.cli.app import app
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
-EXTRA_ONLY = ("torch", "onnx", "salib", "pandas", "optuna")
+EXTRA_ONLY = ("torch", "onnx", "salib", "pandas", "optuna", "gymnasium")
 
 
 def _name(requirement: str) -> str:
@@ -33,11 +33,13 @@ def test_the_base_install_leaves_the_heavy_extras_out():
     assert {"torch", "onnx"} <= {_name(r) for r in extras["train"]}
     assert "salib" in {_name(r) for r in extras["sensitivity"]}
     assert "optuna" in {_name(r) for r in extras["tune"]}
-    assert "ackermann-runner[train,sensitivity,tune]" in extras["dev"]  # the suite has them all
+    assert "gymnasium" in {_name(r) for r in extras["env"]}
+    assert "ackermann-runner[train,sensitivity,tune,env]" in extras["dev"]  # the suite: them all
 
 
 def test_a_simulation_and_a_batch_sweep_load_none_of_the_extras(tmp_path):
-    """The commands of the base install never import torch, onnx, SALib, pandas or Optuna."""
+    """The commands of the base install never import torch, onnx, SALib, pandas, Optuna or
+    Gymnasium."""
     code = (
         "import sys, os\n"
         "os.environ['ACKERMANN_RESULTS'] = sys.argv[1]\n"
@@ -50,7 +52,7 @@ def test_a_simulation_and_a_batch_sweep_load_none_of_the_extras(tmp_path):
         "              'obstacles=none', 'sim.duration=3', 'friction=interval(0.2,0.9)']):\n"
         "    out = r.invoke(app, args)\n"
         "    assert out.exit_code == 0, out.output\n"
-        "print(sorted(m for m in ('torch', 'onnx', 'SALib', 'pandas', 'optuna')\n"
+        "print(sorted(m for m in ('torch', 'onnx', 'SALib', 'pandas', 'optuna', 'gymnasium')\n"
         "             if m in sys.modules))\n"
     )
     out = subprocess.run(
