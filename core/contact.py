@@ -92,32 +92,68 @@ def bumper_ranges(
     edges: np.ndarray,
 ) -> np.ndarray:
     """``(K, 16)`` ranges [m] for poses ``(K, 3)`` (x, y, psi of the CG)."""
-    n = N_BUMPER
-    out = np.empty((poses.shape[0], n))
+    out = np.empty((poses.shape[0], N_BUMPER))
+    near = np.ones(edges.shape[0], dtype=np.bool_)
     for k in range(poses.shape[0]):
         x, y, psi = poses[k, 0], poses[k, 1], poses[k, 2]
-        c, s = math.cos(psi), math.sin(psi)
-        for i in range(n):
-            frac = i / (n - 1) - 0.5  # sensor 0 at frac -0.5: the left end (lat = +width/2)
-            lat = -frac * width
-            ox = x + c * front - s * lat
-            oy = y + s * front + c * lat
-            ang = psi - frac * fov
-            dx, dy = math.cos(ang), math.sin(ang)
-            best = max_range
-            for j in range(circles.shape[0]):
-                best = min(
-                    best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1], circles[j, 2])
-                )
-            for j in range(edges.shape[0]):
+        ray_fan(x, y, psi, front, width, fov, max_range, circles, edges, near, out[k])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def ray_fan(
+    x: float,
+    y: float,
+    psi: float,
+    front: float,
+    width: float,
+    fov: float,
+    max_range: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    near: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The 16 ranges [m] of the pose (x, y, psi) into ``out``, against the circles and the
+    edges where ``near`` is true (an edge no ray can reach may be left out: the ranges are
+    the same)."""
+    n = N_BUMPER
+    c, s = math.cos(psi), math.sin(psi)
+    for i in range(n):
+        frac = i / (n - 1) - 0.5  # sensor 0 at frac -0.5: the left end (lat = +width/2)
+        lat = -frac * width
+        ox = x + c * front - s * lat
+        oy = y + s * front + c * lat
+        ang = psi - frac * fov
+        dx, dy = math.cos(ang), math.sin(ang)
+        best = max_range
+        for j in range(circles.shape[0]):
+            best = min(
+                best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1], circles[j, 2])
+            )
+        for j in range(edges.shape[0]):
+            if near[j]:
                 best = min(
                     best,
                     _ray_segment(
                         ox, oy, dx, dy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
                     ),
                 )
-            out[k, i] = best
-    return out
+        out[i] = best
+
+
+@njit(cache=True, error_model="numpy")
+def edges_near(
+    x: float, y: float, psi: float, front: float, reach: float, edges: np.ndarray, near: np.ndarray
+) -> None:
+    """``near[j]``: whether edge j comes within ``reach`` [m] of the bumper's centre (``front``
+    ahead of the CG at x, y, psi): no ray shorter than ``reach`` from a sensor within it
+    reaches the others."""
+    cx, cy = x + front * math.cos(psi), y + front * math.sin(psi)
+    for j in range(edges.shape[0]):
+        near[j] = (
+            _segment_point(cx, cy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]) <= reach
+        )
 
 
 @njit(cache=True, error_model="numpy")

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .contact import bumper_ranges
+from .contact import N_BUMPER, edges_near, ray_fan
 from .measurement import measure
 from .trackers import command
 
@@ -65,7 +65,8 @@ def observe_batch(
     ``bumper``: (front, width, field of view, max range) of the bumper array
     (:func:`~ackermann.core.contact.bumper_ranges`), seen from the true pose."""
     last = refs.shape[0] - 1
-    pose = np.empty((1, 3))
+    near = np.empty(edges.shape[0], dtype=np.bool_)
+    reach = 0.5 * bumper[1] + bumper[3]  # no ray reaches farther from the bumper's centre
     for b in range(states.shape[0]):
         k = int(steps[b])
         measure(states[b], noise[b], k, measured[b])
@@ -80,10 +81,10 @@ def observe_batch(
             out[b, at] = c * dx + s * dy
             out[b, at + 1] = -s * dx + c * dy
             at += 2
-        pose[0, 0], pose[0, 1], pose[0, 2] = states[b, dyn.X], states[b, dyn.Y], states[b, dyn.PSI]
-        ranges = bumper_ranges(pose, bumper[0], bumper[1], bumper[2], bumper[3], circles, edges)
-        for i in range(ranges.shape[1]):
-            out[b, at + i] = ranges[0, i]
+        x, y, psi = states[b, dyn.X], states[b, dyn.Y], states[b, dyn.PSI]
+        edges_near(x, y, psi, bumper[0], reach, edges, near)  # (the others cannot be hit)
+        row = out[b, at : at + N_BUMPER]
+        ray_fan(x, y, psi, bumper[0], bumper[1], bumper[2], bumper[3], circles, edges, near, row)
 
 
 @njit(cache=True, error_model="numpy")

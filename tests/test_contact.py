@@ -12,8 +12,11 @@ from ackermann.core.contact import (
     MAX_RANGE,
     N_BUMPER,
     bumper_ranges,
+    edges_near,
     footprint_clearance,
     pack_obstacles,
+    ray_fan,
+    wall_edges,
 )
 from ackermann.core.geometry import make_map
 from ackermann.core.params import RobotParams
@@ -75,6 +78,34 @@ def test_polygons_far_from_the_footprint_are_skipped_without_changing_the_cleara
     alone = np.min([_clearance(_map([o]), poses) for o in obstacles], axis=0)
     assert (together < 0).any() and (together > 0.5).any()  # overlaps and free poses both
     np.testing.assert_array_equal(together, alone)
+
+
+def test_edges_no_ray_can_reach_are_left_out_without_changing_the_ranges():
+    """The agent's observation tests only the edges within a ray's reach of the bumper: its
+    ranges equal the full test's at poses near, facing and far from every obstacle."""
+    m = _map(
+        [
+            {"type": "polygon", "vertices": [[1.0, -0.5], [2.0, -0.5], [2.0, 0.5], [1.0, 0.5]]},
+            {"type": "polygon", "vertices": [[-3.0, -3.0], [-1.0, -2.5], [-2.0, -1.0]]},
+            {"type": "circle", "center": [-2.0, 2.0], "radius": 0.4},
+        ]
+    )
+    c, e, _ = pack_obstacles(m)
+    edges = np.ascontiguousarray(np.vstack([e, wall_edges(m)]))
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(-4.5, 4.5, (500, 2)), rng.uniform(-math.pi, math.pi, 500)])
+    full = bumper_ranges(poses, R.front_distance, R.bumper_width, fov, MAX_RANGE, c, edges)
+    near = np.empty(edges.shape[0], dtype=bool)
+    row = np.empty(N_BUMPER)
+    left_out = 0
+    reach = 0.5 * R.bumper_width + MAX_RANGE
+    for k, (x, y, psi) in enumerate(poses):
+        edges_near(x, y, psi, R.front_distance, reach, edges, near)
+        left_out += (~near).sum()
+        ray_fan(x, y, psi, R.front_distance, R.bumper_width, fov, MAX_RANGE, c, edges, near, row)
+        np.testing.assert_array_equal(row, full[k])
+    assert (full < MAX_RANGE).any() and left_out > 0.5 * poses.shape[0] * edges.shape[0]
 
 
 def _ray_circle(o, d, c, r):
