@@ -170,11 +170,11 @@ def identifiers(
 def portable_path(path: str) -> str:
     """``path`` with the results root (``ACKERMANN_RESULTS``, default ``results``) written
     ``${results}``: the same file under another root names alike."""
-    root = os.path.normpath(os.environ.get("ACKERMANN_RESULTS") or "results")
-    norm = os.path.normpath(path)
-    if norm == root or norm.startswith(root + os.sep):
-        return "${results}" + norm[len(root) :]
-    return path
+    root = os.path.abspath(os.environ.get("ACKERMANN_RESULTS") or "results")
+    full = os.path.abspath(path)
+    if full == root or full.startswith(root.rstrip(os.sep) + os.sep):
+        return "${results}" + full[len(root.rstrip(os.sep)) :]
+    return os.path.normpath(path)
 
 
 def config_hash(cfg: Config) -> str:

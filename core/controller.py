@@ -147,7 +147,10 @@ class ControllerGains:
         if self.tracker_settings is not None:
             if nominal is None:
                 nominal = pack_parameters(RobotParams(), AsymmetryParams(), GroundParams())
-            g[G_TRACKER_PARAMS:] = pack_block(self.tracker, self.tracker_settings, nominal, dt)
+            known = self.model == "known"
+            g[G_TRACKER_PARAMS:] = pack_block(
+                self.tracker, self.tracker_settings, nominal, dt, known
+            )
         return g
 
 

@@ -26,12 +26,16 @@ obstacle or wall, or home (past the reference's arrival, within the scenario's
 seed gives the same episodes. ``infos["tracker_action"]`` holds the configured tracker's
 commands for the observation returned (the baseline an agent is compared with); with
 ``evaluate=True`` a robot's episode end carries its ``metrics`` (those of ``metrics.csv``,
-by the one evaluation): stepping with ``tracker_action`` gives ``ackermann simulate``'s.
+by the one evaluation): stepping with ``tracker_action`` and ``home_ends_episode=False``
+gives ``ackermann simulate``'s (an episode that ends at home is shorter than simulate's run).
+It keeps each robot's episode for that, about 300 bytes a robot-step.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,7 +50,7 @@ from ackermann.core.contact import FIELD_OF_VIEW_DEG, MAX_RANGE, N_BUMPER, wall_
 from ackermann.core.episodes import advance_batch, observe_batch, tracker_batch
 from ackermann.core.evaluation import clearance_of, course_of
 from ackermann.core.experiment import ClosedLoopExperiment, initial_state
-from ackermann.core.params import AsymmetryParams
+from ackermann.core.params import AsymmetryParams, ParameterError
 from ackermann.core.plant import Plant
 from ackermann.core.rollout import Trajectory
 from ackermann.core.scenarios import evaluate_closed_loop
@@ -56,6 +60,8 @@ from ackermann.core.training_data import draw_asymmetry
 PREVIEW = (0.0, 0.25, 0.5, 1.0)  # [s]
 STILL = 0.05  # [m/s] home: slower than this
 SEEDS = 2**31 - 1  # each episode's own seed is drawn below this
+MAX_ENVS = 1_000_000  # robots in one vector env
+MAX_PREVIEW = 60.0  # [s] the farthest preview (the reference is held after its end)
 
 
 class EnvError(ValueError):
@@ -95,8 +101,13 @@ class TrackVectorEnv(VectorEnv):
         evaluate: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or not 1 <= num_envs:
-            raise EnvError(f"num_envs must be a whole number >= 1 (got {num_envs!r})")
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, int | np.integer)
+            or not 1 <= num_envs <= MAX_ENVS
+        ):
+            raise EnvError(f"num_envs must be a whole number in [1, {MAX_ENVS}] (got {num_envs!r})")
+        num_envs = int(num_envs)
         for name, value in (
             ("reward_error", reward_error),
             ("reward_progress", reward_progress),
@@ -106,7 +117,7 @@ class TrackVectorEnv(VectorEnv):
                 raise EnvError(f"{name} must be a finite number >= 0 (got {value!r})")
         if render_mode not in (None, "rgb_array"):
             raise EnvError(f"render_mode must be None or 'rgb_array' (got {render_mode!r})")
-        self.setup = setup_of(overrides)
+        self.setup: SimulationSetup = setup_of(overrides)
         e = self.setup.experiment
         assert e is not None
         if e.compensation.active or e.estimator.active or e.predictor.kind != "none":
@@ -116,21 +127,28 @@ class TrackVectorEnv(VectorEnv):
             )
         if e.network is not None:
             raise EnvError("overrides: the environment runs the plain loop: residual=off")
-        self.experiment = e
+        self.experiment: ClosedLoopExperiment = e
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.home_ends_episode = bool(home_ends_episode)
         self.evaluate = bool(evaluate)
         self.weights = (float(reward_error), float(reward_progress), float(reward_collision))
-        self.ranges = self._ranges(asymmetry_ranges)
+        self.ranges = ranges_of(asymmetry_ranges, self.setup.shared.asymmetry)
         plant, robot = e.plant, e.robot
         self.dt = plant.dt
         self.refs = np.ascontiguousarray(e.references()[0])
         self.n_steps = self.refs.shape[0] - 1
         self.n_physical = plant.n_physical
-        self.preview = np.array([round(float(t) / self.dt) for t in preview], dtype=np.int64)
-        if (self.preview < 0).any():
-            raise EnvError(f"preview must be times >= 0 [s] (got {list(preview)})")
+        times = list(preview) if isinstance(preview, list | tuple | np.ndarray) else None
+        if (
+            not times
+            or not all(isinstance(t, numbers.Real) and not isinstance(t, bool) for t in times)
+            or not all(0.0 <= float(t) <= MAX_PREVIEW for t in times)
+        ):
+            raise EnvError(
+                f"preview must be a list of times in [0, {MAX_PREVIEW:g}] [s] (got {preview!r})"
+            )
+        self.preview = np.array([round(float(t) / self.dt) for t in times], dtype=np.int64)
         course = course_of(e.obstacle_map)
         self.course = course
         self.rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(e.obstacle_map)]))
@@ -164,35 +182,12 @@ class TrackVectorEnv(VectorEnv):
         self.memory = np.zeros((num_envs, TRACKER_MEMORY))
         self.intended = np.full(num_envs, np.nan)
         self.done = np.zeros(num_envs, dtype=bool)
-        self.rng = np.random.default_rng()
-        self.episode_seeds = np.zeros(num_envs, dtype=np.int64)
+        self.rng: np.random.Generator = np.random.default_rng()
+        self.episode_seeds: np.ndarray = np.zeros(num_envs, dtype=np.int64)
         self.history: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
         self.actions: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
 
     # --- episodes -------------------------------------------------------------------------
-
-    def _ranges(self, ranges: dict[str, Sequence[float]] | None) -> dict[str, list[float]]:
-        if not ranges:
-            return {}
-        if not isinstance(ranges, dict):
-            raise EnvError(f"asymmetry_ranges must be a mapping key: [low, high] (got {ranges!r})")
-        keys = [f for f in AsymmetryParams.__dataclass_fields__]
-        out = {}
-        for key, value in ranges.items():
-            if key not in keys:
-                raise EnvError(f"asymmetry_ranges.{key}: unknown key; keys: {', '.join(keys)}")
-            if key == "steer_dead_time":
-                raise EnvError(
-                    "asymmetry_ranges.steer_dead_time: the dead time sets the state's length, "
-                    "which a batch shares: set it with asymmetry.steer_dead_time instead"
-                )
-            pair = list(value) if isinstance(value, list | tuple) else []
-            if len(pair) != 2 or not all(isinstance(v, int | float) for v in pair):
-                raise EnvError(f"asymmetry_ranges.{key}: give [low, high] (got {value!r})")
-            if not pair[0] <= pair[1]:
-                raise EnvError(f"asymmetry_ranges.{key}: needs low <= high (got {pair})")
-            out[key] = [float(pair[0]), float(pair[1])]
-        return out
 
     def _start(self, b: int) -> None:
         """Robot b's new episode: its seed, start, noise stream and (if drawn) its robot."""
@@ -270,7 +265,13 @@ class TrackVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+        try:
+            actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+        except (TypeError, ValueError):
+            raise EnvError(
+                f"actions must be ({self.num_envs}, 2): u1 [rad/s], u2 [V] per robot (got "
+                f"{np.shape(actions)})"
+            ) from None
         if not np.isfinite(actions).all():
             raise EnvError("actions must be finite (u1 [rad/s], u2 [V] per robot)")
         actions = np.clip(actions, self.action_low, self.action_high)
@@ -363,6 +364,42 @@ class TrackVectorEnv(VectorEnv):
         from .render import frame  # noqa: PLC0415 (matplotlib: only to render)
 
         return frame(self.experiment, self.states, self.refs[np.minimum(self.steps, self.n_steps)])
+
+
+def ranges_of(
+    ranges: dict[str, Sequence[float]] | None, base: AsymmetryParams
+) -> dict[str, list[float]]:
+    """The checked ``asymmetry_ranges``: known keys, [low, high] finite with low <= high,
+    both ends robots the asymmetry's own checks accept (EnvError naming the key)."""
+    if not ranges:
+        return {}
+    if not isinstance(ranges, dict):
+        raise EnvError(f"asymmetry_ranges must be a mapping key: [low, high] (got {ranges!r})")
+    keys = [f for f in AsymmetryParams.__dataclass_fields__]
+    out = {}
+    for key, value in ranges.items():
+        if key not in keys:
+            raise EnvError(f"asymmetry_ranges.{key}: unknown key; keys: {', '.join(keys)}")
+        if key == "steer_dead_time":
+            raise EnvError(
+                "asymmetry_ranges.steer_dead_time: the dead time sets the state's length, "
+                "which a batch shares: set it with asymmetry.steer_dead_time instead"
+            )
+        pair = list(value) if isinstance(value, list | tuple) else []
+        if len(pair) != 2 or not all(
+            isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+            for v in pair
+        ):
+            raise EnvError(f"asymmetry_ranges.{key}: give [low, high] (got {value!r})")
+        if not pair[0] <= pair[1]:
+            raise EnvError(f"asymmetry_ranges.{key}: needs low <= high (got {pair})")
+        for end in pair:  # both ends are robots the asymmetry's own checks accept
+            try:
+                dataclasses.replace(base, **{key: float(end)})
+            except ParameterError as exc:
+                raise EnvError(f"asymmetry_ranges.{key}: at {end:g}: {exc}") from None
+        out[key] = [float(pair[0]), float(pair[1])]
+    return out
 
 
 def _start_pose(e: ClosedLoopExperiment) -> tuple[float, float, float]:

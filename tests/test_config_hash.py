@@ -30,6 +30,17 @@ def test_the_network_used_and_the_numbers_change_the_hash():
     )
 
 
+def test_a_path_names_alike_however_the_root_is_spelled(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    cfg = compose("simulate", ["residual=on", "residual.path=results/residual/x.pt"])
+    monkeypatch.delenv("ACKERMANN_RESULTS", raising=False)
+    relative = config_hash(cfg)
+    monkeypatch.setenv("ACKERMANN_RESULTS", str(tmp_path / "results"))
+    assert config_hash(cfg) == relative
+    monkeypatch.setenv("ACKERMANN_RESULTS", "./results/")
+    assert config_hash(cfg) == relative
+
+
 def test_a_path_is_portable_only_under_the_results_root(monkeypatch):
     monkeypatch.setenv("ACKERMANN_RESULTS", "/data/results")
     assert portable_path("/data/results/residual/a.pt") == "${results}/residual/a.pt"

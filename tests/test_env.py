@@ -104,6 +104,16 @@ def test_driving_into_an_obstacle_ends_the_episode_with_the_penalty():
     assert rewards[0] < -9.0
 
 
+def test_actions_of_the_wrong_shape_are_named():
+    env = TrackVectorEnv(2, SHORT)
+    env.reset(seed=0)
+    with pytest.raises(EnvError, match=r"actions must be \(2, 2\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(EnvError, match="actions must be finite"):
+        env.step(np.full((2, 2), np.nan))
+    assert TrackVectorEnv(np.int64(2), SHORT).num_envs == 2
+
+
 def test_a_frame_is_an_image_of_the_course():
     env = TrackVectorEnv(2, SHORT, render_mode="rgb_array")
     env.reset(seed=0)
@@ -115,11 +125,20 @@ def test_a_frame_is_an_image_of_the_course():
 @pytest.mark.parametrize(
     ("kwargs", "words"),
     [
-        ({"num_envs": 0}, "num_envs must be a whole number >= 1"),
+        ({"num_envs": 0}, r"num_envs must be a whole number in \[1, 1000000\]"),
         ({"reward_error": -1.0}, "reward_error must be a finite number >= 0"),
         ({"overrides": ["compensation=observer"]}, "the environment runs the plain loop"),
         ({"overrides": "obstacles=dense"}, "overrides must be a list"),
         ({"render_mode": "human"}, "render_mode must be None or 'rgb_array'"),
+        ({"preview": [-1.0]}, "preview must be a list of times in"),
+        ({"preview": ["a"]}, "preview must be a list of times in"),
+        ({"preview": 5}, "preview must be a list of times in"),
+        ({"preview": [1e30]}, "preview must be a list of times in"),
+        (
+            {"asymmetry_ranges": {"steer_time_constant_left": [0.5, 1.5]}},
+            "asymmetry_ranges.steer_time_constant_left: at 1.5",
+        ),
+        ({"asymmetry_ranges": {"steer_gain_right": [0.5, float("inf")]}}, "give \\[low, high\\]"),
     ],
 )
 def test_bad_arguments_are_named(kwargs, words):

@@ -137,6 +137,36 @@ def test_mppi_is_reproducible_and_its_seed_draws_other_samples():
     assert np.abs(runs[0].states[..., :2] - runs[2].states[..., :2]).max() < 5e-3
 
 
+def test_mppis_calls_within_a_step_do_not_compound():
+    # the loop may ask a tracker again within a step (a predicted or corrected state): MPPI
+    # starts each call of a step from the same base, so the same inputs give the same command
+    from ackermann.core.trackers import command
+
+    tracker = law("mppi")
+    t = 0.01 * np.arange(301)
+    refs = circle(t)
+    state = np.array([0.0, 0.05, 0.0, 0.6, 0.0, 0.0])
+    memory = np.zeros(128)
+    args = (state, refs[10], refs, tracker.nominal, tracker.packed_gains, memory, np.nan)
+    first = [command(*args, 10) for _ in range(3)]
+    assert first[0] == first[1] == first[2]
+    assert command(*args, 11) != first[0]  # the next step starts from this one's result
+
+
+def test_a_known_model_designs_on_the_servo_its_commands_meet():
+    # with controller.model=known the commands are inverted into a unit-gain servo with the
+    # faster branch's lag: LQR designs on that servo, not on the branches' mean
+    from ackermann.core.params import AsymmetryParams, GroundParams
+    from ackermann.core.plant import pack_parameters
+
+    asym = AsymmetryParams(steer_gain_right=0.5, steer_time_constant_right=0.05)
+    p = pack_parameters(ROBOT, asym, GroundParams())
+    _, b_known = lqr.linear_model(p, 1.0, known=True)
+    _, b_mean = lqr.linear_model(p, 1.0)
+    assert b_known[3] == pytest.approx(1.0 / ROBOT.steer_time_constant)
+    assert b_mean[3] == pytest.approx(0.75 / (0.5 * (ROBOT.steer_time_constant + 0.05)))
+
+
 @pytest.mark.parametrize("tracker", PATH_TRACKERS)
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
 def test_a_mirrored_path_gives_the_mirrored_run(tracker, kind):
@@ -197,8 +227,12 @@ def test_the_tracker_and_its_keys_are_checked_where_made():
         ControllerGains(tracker="mppi", params={"samples": 7})
     with pytest.raises(ParameterError, match=r"params\.horizon must be a whole number"):
         ControllerGains(tracker="mppi", params={"horizon": 2.5})
-    with pytest.raises(ParameterError, match=r"params\.horizon must be in \[1, 126\]"):
+    with pytest.raises(ParameterError, match=r"params\.horizon must be in \[1, 63\]"):
         ControllerGains(tracker="mppi", params={"horizon": 1000})
+    with pytest.raises(ParameterError, match=r"params\.search_time must be in \(0, 600\]"):
+        ControllerGains(tracker="stanley", params={"search_time": 1e20})
+    with pytest.raises(ParameterError, match=r"params\.q_lateral must be in"):
+        ControllerGains(tracker="lqr", params={"q_lateral": 1e300})
     with pytest.raises(ParameterError, match="the flatness tracker has no params"):
         ControllerGains(params={"gain": 1.0})
     assert TRACKERS[0] == "flatness" and ControllerGains().tracker == "flatness"

@@ -79,12 +79,15 @@ def keys_of(tracker: str) -> list[str]:
     return [] if cls is None else [f.name for f in dataclasses.fields(cls)]
 
 
-def pack_block(tracker: str, settings: Any, nominal: np.ndarray, dt: float) -> np.ndarray:
+def pack_block(
+    tracker: str, settings: Any, nominal: np.ndarray, dt: float, known: bool = False
+) -> np.ndarray:
     """The tracker's block of the gain vector, ``N_TRACKER_PARAMS`` long (zeros past its
-    own slots; all zeros for flatness)."""
+    own slots; all zeros for flatness); ``known``: the law is on the known model
+    (``controller.model=known``), whose servo its commands are inverted through."""
     block = np.zeros(N_TRACKER_PARAMS)
     if settings is not None:
-        own = settings.pack(nominal, dt)
+        own = settings.pack(nominal, dt, known)
         block[: own.shape[0]] = own
     return block
 

@@ -199,6 +199,16 @@ def drive_voltage(
 
 
 @njit(cache=True, error_model="numpy")
+def servo_model(p: np.ndarray, known: bool) -> tuple[float, float]:
+    """(time constant [s], gain) of the servo a model-based tracker designs on: with the known
+    model (:func:`servo_command` inverts the branches into a unit-gain servo with the faster
+    branch's lag) that servo; else the branches' mean (the nominal robot's are equal)."""
+    if known:
+        return min(p[dyn.P_TAU_L], p[dyn.P_TAU_R]), 1.0
+    return 0.5 * (p[dyn.P_TAU_L] + p[dyn.P_TAU_R]), 0.5 * (p[dyn.P_GAIN_L] + p[dyn.P_GAIN_R])
+
+
+@njit(cache=True, error_model="numpy")
 def servo_command(u1: float, omega: float, p: np.ndarray, gains: np.ndarray) -> float:
     """A steering-rate command [rad/s] as sent: within the servo's limit, and with the known
     model (``controller.model=known``) through the known servo's inverse

@@ -36,8 +36,8 @@ class SpeedKeeping:
     search_time: float = 2.0  # [s] the nearest-point search's window ahead of the last one
 
     def __post_init__(self) -> None:
-        for key in ("k_speed", "search_time"):
-            check_range(self, key, 0.0, None, low_open=True)
+        check_range(self, "k_speed", 0.0, None, low_open=True)
+        check_range(self, "search_time", 0.0, 600.0, low_open=True)
         check_range(self, "k_along", 0.0, None)
 
     def pack_speed(self, block: np.ndarray, dt: float) -> None:

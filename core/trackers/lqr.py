@@ -31,7 +31,7 @@ from numba import njit
 from ackermann.core import dynamics as dyn
 from ackermann.core.params import check_range
 
-from .actuation import servo_command, wheel_angle
+from .actuation import servo_command, servo_model, wheel_angle
 from .gains import G_KSTEER, G_STEER_USE, G_TRACKER_PARAMS, N_TRACKER_PARAMS
 from .geometric import T_OWN, T_WINDOW, SpeedKeeping, keep_speed
 from .path import curvature, heading, nearest, wrap
@@ -59,17 +59,18 @@ class Settings(SpeedKeeping):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for key in ("q_lateral", "r_rate"):
-            check_range(self, key, 0.0, None, low_open=True)
+        # (bounded: the Riccati equation stays well-conditioned within these ranges)
+        check_range(self, "q_lateral", 0.0, 1e9, low_open=True)
+        check_range(self, "r_rate", 1e-6, 1e6)
         for key in ("q_heading", "q_steer", "q_rate"):
-            check_range(self, key, 0.0, None)
-        check_range(self, "max_speed", MIN_SPEED, None, low_open=True)
+            check_range(self, key, 0.0, 1e9)
+        check_range(self, "max_speed", MIN_SPEED, 20.0, low_open=True)
 
-    def gain(self, nominal: np.ndarray, dt: float, speed: float) -> np.ndarray:
+    def gain(self, nominal: np.ndarray, dt: float, speed: float, known: bool = False) -> np.ndarray:
         """K (4,) at ``speed`` [m/s] on the law's model ``nominal``, period ``dt`` [s]."""
-        import scipy.linalg
+        import scipy.linalg  # noqa: PLC0415 (scipy: only when an LQR law is built)
 
-        a, b = linear_model(nominal, speed)
+        a, b = linear_model(nominal, speed, known)
         n = a.shape[0]
         block = np.zeros((n + 1, n + 1))
         block[:n, :n], block[:n, n] = a * dt, b * dt
@@ -80,24 +81,26 @@ class Settings(SpeedKeeping):
         x = scipy.linalg.solve_discrete_are(ad, bd, q, r)
         return np.linalg.solve(r + bd.T @ x @ bd, bd.T @ x @ ad)[0]
 
-    def pack(self, nominal: np.ndarray, dt: float) -> np.ndarray:
+    def pack(self, nominal: np.ndarray, dt: float, known: bool = False) -> np.ndarray:
         """The tracker's block of the gain vector: the speeds and each one's K."""
         block = np.zeros(LQ_GAINS + 4 * N_SPEEDS)
         self.pack_speed(block, dt)
         speeds = np.geomspace(MIN_SPEED, self.max_speed, N_SPEEDS)
         block[LQ_SPEEDS:LQ_GAINS] = speeds
         for j, v in enumerate(speeds):
-            block[LQ_GAINS + 4 * j : LQ_GAINS + 4 * j + 4] = self.gain(nominal, dt, float(v))
+            block[LQ_GAINS + 4 * j : LQ_GAINS + 4 * j + 4] = self.gain(nominal, dt, float(v), known)
         return block
 
 
-def linear_model(nominal: np.ndarray, speed: float) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of the path-error model at ``speed`` [m/s] on a straight path (module doc),
-    the servo's branches averaged (the nominal robot's are equal)."""
+def linear_model(
+    nominal: np.ndarray, speed: float, known: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the path-error model at ``speed`` [m/s] on a straight path (module doc), with
+    the servo the law's commands meet (:func:`~.actuation.servo_model`: with the known model
+    the inverted, unit-gain one)."""
     l = nominal[dyn.P_WHEELBASE]
     cl = nominal[dyn.P_REAR_DIST] / l
-    tau = 0.5 * (nominal[dyn.P_TAU_L] + nominal[dyn.P_TAU_R])
-    g = 0.5 * (nominal[dyn.P_GAIN_L] + nominal[dyn.P_GAIN_R])
+    tau, g = servo_model(nominal, known)
     a = np.array(
         [
             [0.0, speed, speed * cl, 0.0],

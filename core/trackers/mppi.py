@@ -13,8 +13,10 @@ angle of its velocity to the path's, and ``r_rate`` times the command squared. T
 is the average of the sequences weighted by exp(-(cost - min cost) / ``temperature``); its
 first command is sent.
 
-The samples are a pure function of (``seed``, pair, step, period), so a run is reproducible
-and a robot's samples do not depend on the other robots of a batch. The speed keeps the
+The samples are a pure function of (``seed``, pair, step, period), a stream apart from the
+sensors' noise, so a run is reproducible and a robot's samples do not depend on the other
+robots of a batch. Every call of a step starts from the same base sequence (the loop asks
+again for a predicted or corrected state), so the calls never compound. The speed keeps the
 reference's schedule as the other path trackers' (:mod:`.geometric`). A step costs
 ``samples x horizon`` model periods (64 x 40 by default, about 0.2 µs each).
 """
@@ -31,8 +33,8 @@ from ackermann.core import dynamics as dyn
 from ackermann.core.measurement import gaussian
 from ackermann.core.params import ParameterError, check_range
 
-from .actuation import servo_command, wheel_angle
-from .gains import G_DT, G_STEER_USE, G_TRACKER_PARAMS, TRACKER_MEMORY
+from .actuation import servo_command, servo_model, wheel_angle
+from .gains import G_DT, G_MODEL, G_STEER_USE, G_TRACKER_PARAMS, TRACKER_MEMORY
 from .geometric import T_OWN, T_WINDOW, SpeedKeeping, keep_speed
 from .path import nearest, wrap
 
@@ -41,10 +43,11 @@ NAME = "mppi"
 MP_HORIZON, MP_SAMPLES, MP_TEMPERATURE, MP_NOISE, MP_Q_LAT, MP_Q_HEAD, MP_R, MP_SEED = range(
     T_OWN, T_OWN + 8
 )
-# the memory row: the nearest path point (slot 0), the step the mean was last shifted for
-# (+1; 0: never), the mean sequence
-M_STEP, M_MEAN = 1, 2
-MAX_HORIZON = TRACKER_MEMORY - M_MEAN
+# the memory row: the nearest path point (slot 0), the step the base was set for (+1; 0:
+# never), the step's base sequence (the last step's result, a period on), this step's result
+M_STEP, M_BASE = 1, 2
+MAX_HORIZON = (TRACKER_MEMORY - M_BASE) // 2
+STREAM = np.uint64(0x6D70706973616D70)  # keeps the samples apart from the sensors' noise
 CLIMB = 20  # [samples] a rollout's nearest path point moves at most this far a period
 
 
@@ -79,7 +82,7 @@ class Settings(SpeedKeeping):
         for key in ("q_heading", "r_rate"):
             check_range(self, key, 0.0, None)
 
-    def pack(self, nominal: np.ndarray, dt: float) -> np.ndarray:
+    def pack(self, nominal: np.ndarray, dt: float, known: bool = False) -> np.ndarray:
         """The tracker's block of the gain vector."""
         block = np.zeros(T_OWN + 8)
         self.pack_speed(block, dt)
@@ -119,24 +122,28 @@ def command(
     MPPI at control step ``k``."""
     block = gains[G_TRACKER_PARAMS:]
     horizon, samples = int(block[MP_HORIZON]), int(block[MP_SAMPLES])
-    mean = memory[M_MEAN : M_MEAN + horizon]
-    if memory[M_STEP] != k + 1:  # a new step: the mean of the last one, a period on
+    base = memory[M_BASE : M_BASE + horizon]
+    mean = memory[M_BASE + MAX_HORIZON : M_BASE + MAX_HORIZON + horizon]
+    if memory[M_STEP] != k + 1:  # a new step: its base is the last step's result, a period on
         shift = int(k + 1 - memory[M_STEP]) if memory[M_STEP] > 0.0 else 0
         for h in range(horizon):
-            mean[h] = mean[min(h + shift, horizon - 1)] if shift > 0 else mean[h]
+            base[h] = mean[min(h + shift, horizon - 1)] if shift > 0 else 0.0
         memory[M_STEP] = k + 1
+    # every call of a step starts from the same base (the loop may ask again for a corrected
+    # or a predicted state): the calls do not compound, and the last one's result carries on
+    for h in range(horizon):
+        mean[h] = base[h]
     dt = gains[G_DT]
     l = p[dyn.P_WHEELBASE]
     cl = p[dyn.P_REAR_DIST] / l
-    tau = 0.5 * (p[dyn.P_TAU_L] + p[dyn.P_TAU_R])
-    g = 0.5 * (p[dyn.P_GAIN_L] + p[dyn.P_GAIN_R])
+    tau, g = servo_model(p, gains[G_MODEL] == 1.0)
     a = math.exp(-dt / tau)
     max_delta = gains[G_STEER_USE] * p[dyn.P_MAX_STEER]
     max_rate = p[dyn.P_MAX_STEER_CMD]
     delta0 = wheel_angle(state, p, gains)
     speed = max(state[dyn.VX], 0.0)
     start = nearest(refs, memory, int(block[T_WINDOW]), state[dyn.X], state[dyn.Y])
-    seed = np.uint64(int(block[MP_SEED]))
+    seed = np.uint64(int(block[MP_SEED])) ^ STREAM
     last = refs.shape[0] - 1
     costs = np.empty(samples)
     noise = np.empty((samples, horizon))

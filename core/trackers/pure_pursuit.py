@@ -49,7 +49,7 @@ class Settings(SpeedKeeping):
         check_range(self, "lookahead_time", 0.0, None)
         check_range(self, "lookahead_min", 0.0, None, low_open=True)
 
-    def pack(self, nominal: np.ndarray, dt: float) -> np.ndarray:
+    def pack(self, nominal: np.ndarray, dt: float, known: bool = False) -> np.ndarray:
         """The tracker's block of the gain vector."""
         block = np.zeros(T_OWN + 2)
         self.pack_speed(block, dt)
