@@ -196,17 +196,26 @@ def describe(point: list[str], swept: list[str]) -> str:
     return " ".join(shown) or " ".join(point)
 
 
+# the launchers that submit to Slurm (submitit's, and the shipped preset on it) and the
+# commands they call: sbatch submits the array, srun starts each task on its node
+SLURM_LAUNCHERS = ("submitit_slurm", "slurm_cpu")
+SLURM_COMMANDS = ("sbatch", "srun")
+
+
 def check_launcher(overrides: list[str]) -> None:
-    """A launcher that cannot work on this machine is refused before any job (Slurm's needs
-    ``sbatch``; submitit would otherwise fail inside Hydra, job by job)."""
+    """A launcher that cannot work on this machine is refused before any job and before the
+    pre-flight (Slurm's needs ``sbatch`` and ``srun``; submitit would otherwise fail inside
+    Hydra, job by job)."""
     for o in overrides:
-        if o.replace(" ", "").lstrip("+") == "hydra/launcher=submitit_slurm" and (
-            shutil.which("sbatch") is None
-        ):
+        key, _, value = o.replace(" ", "").lstrip("+").partition("=")
+        if key != "hydra/launcher" or value not in SLURM_LAUNCHERS:
+            continue
+        missing = [c for c in SLURM_COMMANDS if shutil.which(c) is None]
+        if missing:
             raise UsageError(
-                "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is "
-                "not on PATH); run the sweep where Slurm is, or try it here with "
-                "hydra/launcher=submitit_local"
+                f"hydra/launcher={value}: no Slurm on this machine ({' and '.join(missing)} "
+                f"{'is' if len(missing) == 1 else 'are'} not on PATH); run the sweep where "
+                "Slurm is, or try it here with hydra/launcher=submitit_local"
             )
 
 

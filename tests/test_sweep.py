@@ -421,10 +421,29 @@ def test_a_slurm_sweep_where_there_is_no_slurm_is_refused(results, monkeypatch):
     monkeypatch.setattr(shutil, "which", lambda name: None)
     out = runner.invoke(app, ["sweep", "hydra/launcher=submitit_slurm", "friction=0.2,0.3", *FAST])
     assert out.exit_code == 2
-    assert "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch is not on PATH)" in (
-        out.output
+    assert (
+        "hydra/launcher=submitit_slurm: no Slurm on this machine (sbatch and srun are not on "
+        "PATH)" in out.output
     )
     assert not (results / "sweeps").exists()
+    # a cluster's login node with sbatch but no srun: refused before the pre-flight too
+    monkeypatch.setattr(
+        shutil, "which", lambda name: "/usr/bin/sbatch" if name == "sbatch" else None
+    )
+    out = runner.invoke(app, ["sweep", "--batch", "hydra/launcher=slurm_cpu", "seed=0,1", *FAST])
+    assert out.exit_code == 2
+    assert "hydra/launcher=slurm_cpu: no Slurm on this machine (srun is not on PATH)" in out.output
+    assert not (results / "sweeps").exists()
+
+
+def test_the_slurm_preset_is_submitits_slurm_launcher_with_a_cluster_users_options():
+    from ackermann.cli.runner import compose
+
+    launcher = compose("simulate", ["hydra/launcher=slurm_cpu"]).hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    for key in ("partition", "account", "qos", "mem_gb", "cpus_per_task", "timeout_min", "setup"):
+        assert key in launcher, key
+    assert launcher.cpus_per_task == 8 and list(launcher.setup) == []
 
 
 def test_a_given_sweep_directory_is_used_once(results, tmp_path):
