@@ -654,11 +654,11 @@ def test_the_readme_slurm_study_is_a_valid_plan(monkeypatch):
     args = shlex.split(study.replace("$USER", "user"))[2:]  # after `ackermann sweep`
     assert args[:4] == ["--batch", "--samples", "100000", "--method"]
     overrides = [a for a in args[5:] if not a.startswith("--") and a != "1024"]
-    assert "hydra/launcher=submitit_slurm" in overrides
+    assert "hydra/launcher=slurm_cpu" in overrides
     plan = plan_of(
         "simulate", overrides, batch_plan.Options(samples=8, method="lhs", shard_size=1024)
     )
-    assert len(plan["points"]) == 8 and "hydra/launcher=submitit_slurm" in plan["hydra"]
+    assert len(plan["points"]) == 8 and "hydra/launcher=slurm_cpu" in plan["hydra"]
     assert [d["key"] for d in plan["sampled"]] == [
         "friction",
         "asymmetry.steer_misalignment_deg",
