@@ -7,7 +7,8 @@ Pre-flight, in this process:
   2. each point split into its structural overrides (map, plant, scenario, sim, groups, ...:
      composed once per distinct set) and its batch values (``BATCH_KEYS``: typed by the
      config schema once per distinct value, then set on the group's plain values);
-  3. every point built and checked as ``ackermann simulate`` would (~0.3 ms a point);
+  3. every point built and checked as ``ackermann simulate`` would (about 2.5 ms a point:
+     ``benchmarks/bench_preflight.py``);
      groups = (structural overrides, steering dead-time samples), each cut into shards of
      at most ``--shard-size`` points;
   4. the plan written to ``batch.json``; one Hydra multirun over ``shard=0..S-1``
