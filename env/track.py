@@ -49,7 +49,7 @@ from ackermann.core import dynamics as dyn
 from ackermann.core.contact import FIELD_OF_VIEW_DEG, MAX_RANGE, N_BUMPER, wall_edges
 from ackermann.core.episodes import advance_batch, observe_batch, tracker_batch
 from ackermann.core.evaluation import clearance_of, course_of
-from ackermann.core.experiment import ClosedLoopExperiment, initial_state
+from ackermann.core.experiment import ClosedLoopExperiment, course_start, initial_state
 from ackermann.core.params import AsymmetryParams, ParameterError
 from ackermann.core.plant import Plant
 from ackermann.core.rollout import Trajectory
@@ -60,7 +60,7 @@ from ackermann.core.training_data import draw_asymmetry
 PREVIEW = (0.0, 0.25, 0.5, 1.0)  # [s]
 STILL = 0.05  # [m/s] home: slower than this
 SEEDS = 2**31 - 1  # each episode's own seed is drawn below this
-MAX_ENVS = 1_000_000  # robots in one vector env
+MAX_ENVS = 100_000  # robots in one vector env (each keeps about 1.5 kB: its tracker memory)
 MAX_PREVIEW = 60.0  # [s] the farthest preview (the reference is held after its end)
 
 
@@ -212,7 +212,7 @@ class TrackVectorEnv(VectorEnv):
         self.params[b] = plant.params[0]
         self.substeps[b] = plant.substeps
         start = e.scenario.start_offset(seed)
-        self.states[b] = initial_state(plant, e.sim, start, _start_pose(e))[0]
+        self.states[b] = initial_state(plant, e.sim, start, course_start(e.obstacle_map))[0]
         self.noise[b] = e.sensors.rows(seed, [b], gyro=plant.kind == "dynamic")[0]
         self.steps[b] = 0
         self.memory[b] = 0.0
@@ -400,10 +400,6 @@ def ranges_of(
                 raise EnvError(f"asymmetry_ranges.{key}: at {end:g}: {exc}") from None
         out[key] = [float(pair[0]), float(pair[1])]
     return out
-
-
-def _start_pose(e: ClosedLoopExperiment) -> tuple[float, float, float]:
-    return (*e.obstacle_map.start, e.obstacle_map.start_heading)
 
 
 class TrackEnv(gym.Env):

@@ -125,7 +125,7 @@ def test_a_frame_is_an_image_of_the_course():
 @pytest.mark.parametrize(
     ("kwargs", "words"),
     [
-        ({"num_envs": 0}, r"num_envs must be a whole number in \[1, 1000000\]"),
+        ({"num_envs": 0}, r"num_envs must be a whole number in \[1, 100000\]"),
         ({"reward_error": -1.0}, "reward_error must be a finite number >= 0"),
         ({"overrides": ["compensation=observer"]}, "the environment runs the plain loop"),
         ({"overrides": "obstacles=dense"}, "overrides must be a list"),
