@@ -14,6 +14,7 @@ import numpy as np
 
 from ackermann.conf.assembly import Outputs
 from ackermann.core.dynamics import P_MISALIGN
+from ackermann.core.manoeuvres import ManoeuvreResult
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import (
     DIRECTIONS,
@@ -47,6 +48,53 @@ def turn_test_timeseries(result: TurnTestResult) -> dict[str, Any]:
         table["u1"].append(cmds[:, 0])
         table["u2"].append(cmds[:, 1])
     return {c: np.concatenate(v) for c, v in table.items()}
+
+
+# a manoeuvre's timeseries.csv: the turn test's columns (as run, in the world frame), then
+# the yaw rate, the CG's body-lateral acceleration and, closed loop, the reference and error
+MANOEUVRE_EXTRA = ["yaw_rate", "a_lat", "x_ref", "y_ref", "error"]
+
+
+def manoeuvre_timeseries(result: ManoeuvreResult) -> dict[str, Any]:
+    """Long-format table of both runs: one row per sample per direction (SI units); u1, u2
+    held from each row to the next (empty on the last row); the reference and error empty
+    for an open-loop manoeuvre."""
+    table: dict[str, Any] = {c: [] for c in TIMESERIES_COLUMNS + MANOEUVRE_EXTRA}
+    for direction, run, signals in zip(DIRECTIONS, result.runs, result.signals, strict=True):
+        n = len(run.t)
+        cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
+        table["t"].append(run.t)
+        table["direction"].append(np.full(n, direction))
+        for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
+            table[name].append(run.state(name)[:, 0])
+        table["u1"].append(cmds[:, 0])
+        table["u2"].append(cmds[:, 1])
+        table["yaw_rate"].append(signals.yaw_rate)
+        table["a_lat"].append(signals.a_lat)
+        refs = run.references
+        table["x_ref"].append(refs[:, 0, 0] if refs is not None else np.full(n, np.nan))
+        table["y_ref"].append(refs[:, 0, 1] if refs is not None else np.full(n, np.nan))
+        table["error"].append(signals.error)
+    return {c: np.concatenate(v) for c, v in table.items()}
+
+
+def write_manoeuvre(
+    run_dir: Path,
+    result: ManoeuvreResult,
+    ids: dict[str, Any],
+    plant: Plant,
+    outputs: Outputs = Outputs(),
+) -> None:
+    """timeseries.csv, the manoeuvre's figure, run.json, then metrics.csv (last: marks the
+    run complete): each metric left, right and their asymmetry index, then the identifiers."""
+    if outputs.timeseries:
+        write_csv(run_dir / "timeseries.csv", manoeuvre_timeseries(result))
+    if outputs.figures:
+        from . import manoeuvre_figures  # noqa: PLC0415 (matplotlib: only when drawing)
+
+        figures.save(manoeuvre_figures.figure(result, ids), run_dir / result.manoeuvre.name)
+    write_json(run_dir / "run.json", run_info(plant))
+    write_csv(run_dir / "metrics.csv", one_row({**result.table(), **ids}))
 
 
 def late_last(columns: list[str]) -> list[str]:

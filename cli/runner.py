@@ -33,6 +33,10 @@ from .errors import UsageError
 from .files import disk_error
 from .jobs import check_results_root, claim, output_closed, say_if_first_run
 
+# the open-loop scenarios (no tracking law: only the plant's kernels compile); the same as
+# ackermann.conf.assembly.OPEN_LOOP, here without importing the numerics (tested)
+OPEN_LOOP = ("turn_test", "step_steer", "sine_with_dwell")
+
 __all__ = ["UsageError", "compose", "composing", "run", "run_hydra", "split_args"]
 
 CONFIG_MODULE = "ackermann.conf"
@@ -321,8 +325,8 @@ def run(command: str, args: list[str]) -> int:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
     if not info_only:
-        turn_test = command == "simulate" and cfg.scenario.get("kind") == "turn_test"
-        say_if_first_run(command, ("plant",) if turn_test else ("closed loop",))
+        open_loop = command == "simulate" and cfg.scenario.get("kind") in OPEN_LOOP
+        say_if_first_run(command, ("plant",) if open_loop else ("closed loop",))
     return run_hydra(spec.task, spec.config_name, args)
 
 

@@ -13,28 +13,42 @@ from omegaconf import DictConfig
 
 from ackermann.conf import assembly as build
 from ackermann.conf import values as config_values
+from ackermann.core.manoeuvres import ManoeuvreResult, run_closed, run_open
 from ackermann.core.scenarios import ClosedLoopResult, TurnTestResult, run_turn_test
 
 from . import output
 from .jobs import run_task, sweep_job
 
+Result = ClosedLoopResult | TurnTestResult | ManoeuvreResult
 
-def run_setup(setup: build.SimulationSetup) -> ClosedLoopResult | TurnTestResult:
+
+def run_setup(setup: build.SimulationSetup) -> Result:
     """Run a built setup; returns the scenario's result object."""
     if setup.experiment is not None:
         return setup.experiment.run()
+    manoeuvre = setup.manoeuvre
+    if manoeuvre is not None:
+        if manoeuvre.loop == "closed":
+            return run_closed(manoeuvre, setup.experiments)  # type: ignore[arg-type]
+        return run_open(
+            manoeuvre,  # type: ignore[arg-type]
+            setup.plant,
+            setup.robot,
+            duration=setup.sim.duration,
+            initial=build.start_state(setup),
+        )
     assert setup.turn_test is not None
     return run_turn_test(
         setup.plant, setup.turn_test, duration=setup.sim.duration, initial=build.start_state(setup)
     )
 
 
-def run_and_write(
-    setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]
-) -> ClosedLoopResult | TurnTestResult:
+def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]) -> Result:
     """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
     result = run_setup(setup)
-    if isinstance(result, TurnTestResult):
+    if isinstance(result, ManoeuvreResult):
+        output.write_manoeuvre(run_dir, result, ids, setup.plant, setup.outputs)
+    elif isinstance(result, TurnTestResult):
         output.write_turn_test(run_dir, result, ids, setup.plant, setup.outputs)
     else:
         output.write_closed_loop(run_dir, result, ids, setup.plant, setup.outputs)
@@ -53,17 +67,27 @@ def seed_draws(setup: build.SimulationSetup) -> list[str]:
         surface.lateral_per_friction > 0 or surface.yaw_per_friction > 0
     ):
         uses.append("the ground's random field")
-    if setup.experiment is not None:
-        if setup.experiment.sensors.active:
+    experiment = setup.experiment or (setup.experiments[0] if setup.experiments else None)
+    if experiment is not None:
+        if experiment.sensors.active:
             uses.append("measurement noise")
-        scenario = setup.experiment.scenario
+        scenario = experiment.scenario
         if scenario.initial_offset != 0 or scenario.initial_heading_offset != 0:
             uses.append("the random start")
     return uses
 
 
-def outcome(result: ClosedLoopResult | TurnTestResult, ids: dict[str, Any]) -> str:
+def outcome(result: Result, ids: dict[str, Any]) -> str:
     """The run's outcome and main metrics, in a line or two."""
+    if isinstance(result, ManoeuvreResult):
+        table = result.table()
+        shown = result.manoeuvre.METRICS[:3]
+        parts = [
+            f"{m} {table[m + '_left']:.4g} left, {table[m + '_right']:.4g} right "
+            f"(asymmetry {table[m + '_asymmetry']:.3g})"
+            for m in shown
+        ]
+        return f"{result.manoeuvre.name}: " + "\n  ".join(parts)
     if isinstance(result, TurnTestResult):
         return (
             f"turn test: radius left {result.radius_left:.4f} m, right "

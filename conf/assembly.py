@@ -32,6 +32,7 @@ from ackermann.core.experiment import (
     traction_of,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
+from ackermann.core.manoeuvres import MANOEUVRES, Manoeuvre
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
     MAX_SEED,
@@ -75,7 +76,9 @@ class Outputs:
     timeseries: bool = True
 
 
-SCENARIO_KINDS = ("closed_loop", "turn_test")
+SCENARIO_KINDS = ("closed_loop", "turn_test", *MANOEUVRES)
+# the open-loop scenarios: the commands are the scenario's, no tracking law runs
+OPEN_LOOP = ("turn_test", *(name for name, m in MANOEUVRES.items() if m.loop == "open"))
 T = TypeVar("T")
 
 
@@ -137,7 +140,9 @@ class SimulationSetup:
     """Everything a simulate run needs, built and validated from the composed config.
 
     ``experiment`` is the closed-loop run (its reference None when not planned yet) for
-    ``scenario_kind == "closed_loop"``; ``turn_test`` the scenario for ``"turn_test"``.
+    ``scenario_kind == "closed_loop"``; ``turn_test`` the scenario for ``"turn_test"``;
+    ``manoeuvre`` a standard manoeuvre's settings, with ``experiments`` its left and right
+    closed-loop runs where it is closed loop.
     """
 
     scenario_kind: str
@@ -147,6 +152,8 @@ class SimulationSetup:
     seed: int
     experiment: ClosedLoopExperiment | None = None
     turn_test: TurnTest | None = None
+    manoeuvre: Manoeuvre | None = None
+    experiments: tuple[ClosedLoopExperiment, ...] = ()
     notes: tuple[str, ...] = ()  # one-line notes on settings that act otherwise than asked
     outputs: Outputs = Outputs()  # the optional files the run writes (the output keys)
 
@@ -194,38 +201,43 @@ def build_simulation(
     kind = scenario_values.pop("kind", None)
     if kind not in SCENARIO_KINDS:
         raise UsageError(f"scenario.kind must be one of {', '.join(SCENARIO_KINDS)} (got {kind!r})")
-    check_memory(sim, robots=2 if kind == "turn_test" else 1)
+    check_memory(sim, robots=1 if kind == "closed_loop" else 2)
     predictor = make(PredictorSettings, "predictor", node(cfg, "predictor"))
     estimator = make(
         EstimatorSettings, "estimator", node(cfg, "estimator") if "estimator" in cfg else {}
     )
-    if kind == "turn_test":
+    if kind in OPEN_LOOP:
+        what = "the turn test" if kind == "turn_test" else f"scenario={kind}"
         if predictor.kind != "none":
             raise UsageError(
                 f"predictor={predictor.kind}: the dead-time predictor is part of the "
-                "tracking law: use it with scenario=closed_loop (the turn test is "
+                f"tracking law: use it with a closed-loop scenario ({what} is "
                 "open loop; predictor=none)"
             )
         residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
         if residual_on or cfg["compensation"]["kind"] != "none":
             raise UsageError(
                 "residual=on and compensation=... correct the tracking law: "
-                "use them with scenario=closed_loop (the turn test is open "
+                f"use them with a closed-loop scenario ({what} is open "
                 "loop)"
             )
         if shared.sensors.active:
             raise UsageError(
                 "sensors: measurement noise is what the tracking law reads: use "
-                "it with scenario=closed_loop (the turn test is open loop; "
+                f"it with a closed-loop scenario ({what} is open loop; "
                 "sensors=ideal)"
             )
         if estimator.active:
             raise UsageError(
                 "estimator: the state estimator feeds the tracking law: use it "
-                "with scenario=closed_loop (the turn test is open loop; "
+                f"with a closed-loop scenario ({what} is open loop; "
                 "estimator=none)"
             )
-        turn_test = _turn_test(scenario_values, shared)
+        turn_test, manoeuvre = None, None
+        if kind == "turn_test":
+            turn_test = _turn_test(scenario_values, shared)
+        else:
+            manoeuvre = _manoeuvre(kind, scenario_values, shared)
         plant = Plant.create(
             robot,
             shared.asymmetry,
@@ -237,19 +249,27 @@ def build_simulation(
             seed=seed,
         )
         return SimulationSetup(
-            scenario_kind="turn_test",
+            scenario_kind=kind,
             shared=shared,
             ground=ground,
             plant=plant,
             seed=seed,
             turn_test=turn_test,
+            manoeuvre=manoeuvre,
             notes=_substep_notes(plant, sim),
             outputs=outputs,
         )
-    scenario = make(ClosedLoop, "scenario", scenario_values)
-    spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
-    name = str(picked.get("obstacles", "map"))
-    obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
+    closed_manoeuvre: Any = None
+    if kind == "closed_loop":
+        scenario = make(ClosedLoop, "scenario", scenario_values)
+        spec = make(MapSpec, "obstacles", node(cfg, "obstacles"))
+        name = str(picked.get("obstacles", "map"))
+        obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
+    else:  # a closed-loop manoeuvre: its own course and reference, driven through
+        closed_manoeuvre = _manoeuvre(kind, scenario_values, shared)
+        scenario = ClosedLoop(stop_at_collision=False)
+        sim = dataclasses.replace(sim, v_x0=closed_manoeuvre.entry_speed)
+        obstacle_map = closed_manoeuvre.course(kind, robot, +1)
     given = network is not None
     compensation, network, trained_plant = build_compensation(cfg, robot, sim, network)
     if network is not None and shared.gains.model != "nominal":
@@ -266,6 +286,8 @@ def build_simulation(
     def planning(
         m: ObstacleMap, planner: PlannerParams, s: SimSettings, traction: Traction | None
     ) -> Reference | None:
+        if closed_manoeuvre is not None:  # the left run's (the right one is its mirror)
+            return closed_manoeuvre.reference(robot, s.dt, s.duration, +1) if plan else None
         return plan_reference(m, spec, planner, s, traction) if plan else None
 
     try:
@@ -309,6 +331,23 @@ def build_simulation(
         notes += (
             f"residual.path was trained on plant={trained_plant}; this run is "
             f"plant={shared.plant.kind}",
+        )
+    if closed_manoeuvre is not None:
+        mirrored = dataclasses.replace(
+            experiment,
+            obstacle_map=closed_manoeuvre.course(kind, robot, -1),
+            reference=closed_manoeuvre.reference(robot, sim.dt, sim.duration, -1) if plan else None,
+        )
+        return SimulationSetup(
+            scenario_kind=kind,
+            shared=shared,
+            ground=ground,
+            plant=experiment.plant,
+            seed=seed,
+            manoeuvre=closed_manoeuvre,
+            experiments=(experiment, mirrored),
+            notes=notes,
+            outputs=outputs,
         )
     return SimulationSetup(
         scenario_kind="closed_loop",
@@ -430,6 +469,18 @@ def check_simulation(cfg: DictConfig) -> SimulationSetup:
     """A sweep point's check: everything but planning (its job plans, and a course the planner
     cannot solve fails that job alone)."""
     return build_simulation(cfg, plan=False)
+
+
+def _manoeuvre(kind: str, values: dict[str, Any], shared: RobotSetup) -> Manoeuvre:
+    """The checked settings of a standard manoeuvre (its keys, the robot's limits, the run's
+    duration)."""
+    manoeuvre = make(MANOEUVRES[kind], "scenario", values)
+    try:
+        manoeuvre.check(shared.robot, shared.sim.duration, shared.sim.dt)
+    except ParameterError as exc:
+        where = "sim" if exc.key == "duration" else "scenario"
+        raise UsageError(f"{where}.{exc}") from None
+    return manoeuvre
 
 
 def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:
