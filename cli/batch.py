@@ -125,7 +125,14 @@ def run(args: list[str], options: Options, *, resume: Path | None = None) -> int
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
     scenarios = {g.scenario for g in plan.groups}
-    kernels = {"closed_loop": "population", "turn_test": "turn tests"}
+    kernels = {
+        "closed_loop": "population",
+        "turn_test": "turn tests",
+        "step_steer": "plant",
+        "sine_with_dwell": "plant",
+        "constant_radius": "closed loop",
+        "double_lane_change": "closed loop",
+    }
     say_if_first_run("sweep", tuple(kernels[s] for s in sorted(scenarios) if s in kernels))
     n_points, n_shards = len(plan.points), len(plan.shards)
     if resume is None:

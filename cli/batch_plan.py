@@ -18,6 +18,16 @@ from ackermann.core.study import (
 
 from .errors import UsageError
 
+# the scenario kinds a plan's group may hold (ackermann.conf.assembly.SCENARIO_KINDS, tested)
+SCENARIOS = (
+    "closed_loop",
+    "turn_test",
+    "step_steer",
+    "sine_with_dwell",
+    "constant_radius",
+    "double_lane_change",
+)
+
 PLAN = "batch.json"
 PLAN_FORMAT = 1
 DEFAULT_SHARD_SIZE = 1024
@@ -85,7 +95,7 @@ class Group:
             and isinstance(group.delay_steps, int)
             and isinstance(group.values, dict)
             and isinstance(group.choices, dict)
-            and group.scenario in ("closed_loop", "turn_test"),
+            and group.scenario in SCENARIOS,
             "a malformed group",
         )
         return group

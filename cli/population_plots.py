@@ -23,6 +23,16 @@ from .files import as_number
 POPULATION_METRICS = {
     "closed_loop": ("rms_error_steady", "max_error", "min_clearance", "a_lat_oscillation"),
     "turn_test": ("turn_radius_left", "turn_radius_right", "turn_radius_asymmetry"),
+    # the standard manoeuvres: each side and the asymmetry index of their headline metric
+    **{
+        name: tuple(f"{metric}_{side}" for side in ("left", "right", "asymmetry"))
+        for name, metric in (
+            ("step_steer", "response_time"),
+            ("sine_with_dwell", "yaw_rate_ratio_early"),
+            ("constant_radius", "understeer_gradient"),
+            ("double_lane_change", "max_error"),
+        )
+    },
 }
 MAX_SERIES = 10  # groups drawn with a legend entry each; the rest together as "other groups"
 

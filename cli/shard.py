@@ -221,6 +221,8 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
             }
             rows[r].update({**metrics_row(metrics, ids), "status": "ok", "reason": ""})
             steps += int(round(setup.sim.duration / setup.sim.dt))
+    elif built and group.scenario != "turn_test":  # a standard manoeuvre, robot by robot
+        steps = _manoeuvres(shard, built, rows, run_dir)
     elif built:
         setups = [setup for _, _, setup, _ in built]
         starts = np.vstack([build.start_state(s) for s in setups])
@@ -295,6 +297,40 @@ def run_shard(sweep_dir: Path, shard: int, run_dir: Path) -> None:
     }
     write_csv(run_dir / "metrics.csv", one_row(counts))
     print(f"shard {shard}: {ok} of {len(rows)} points ok ({elapsed:.2f} s)")
+
+
+def _manoeuvres(
+    shard: int,
+    built: list[tuple[int, PlanPoint, build.SimulationSetup, dict[str, Any]]],
+    rows: list[dict[str, Any]],
+    run_dir: Path,
+) -> int:
+    """Run a shard's standard manoeuvres (each robot's left and right runs; in slices, so
+    that progress shows and Ctrl-C is seen) into their ``rows``; the robot-steps run."""
+    from ackermann.core.scenarios import Diverged  # noqa: PLC0415 (numba kernels: in the job)
+
+    from .tasks import run_setup  # noqa: PLC0415 (its figures: in the job)
+
+    def one(setup: build.SimulationSetup) -> dict[str, float] | str:
+        try:
+            result = run_setup(setup)
+        except Diverged as exc:
+            return f"diverged: {exc}"
+        if not all(np.isfinite(run.states).all() for run in result.runs):  # type: ignore[union-attr]
+            return "diverged (a state turned NaN or infinite)"
+        return result.table()  # type: ignore[union-attr]
+
+    tick = Ticker(f"shard {shard}", len(built), record=run_dir / PROGRESS_FILE)
+    parts = in_slices(lambda i, j: [one(b[2]) for b in built[i:j]], len(built), 4, tick)
+    found = [item for part in parts for item in part]
+    steps = 0
+    for (r, _, setup, ids), metrics in zip(built, found, strict=True):
+        if isinstance(metrics, str):
+            rows[r].update(status="failed", reason=metrics)
+            continue
+        rows[r].update({**metrics, **ids, "status": "ok", "reason": ""})
+        steps += 2 * int(round(setup.sim.duration / setup.sim.dt))
+    return steps
 
 
 def write_points(path: Path, rows: list[dict[str, Any]], swept: list[str]) -> None:

@@ -80,6 +80,7 @@ class ManoeuvreResult:
     metrics: tuple[dict[str, float], dict[str, float]]
     robot: RobotParams
     courses: tuple[ObstacleMap, ObstacleMap] | None = None
+    tracker: str | None = None  # the closed-loop runs' tracker (``controller.tracker``)
 
     def table(self) -> dict[str, float]:
         """``metric_columns`` with their values."""
@@ -97,6 +98,7 @@ def _result(
     robot: RobotParams,
     errors: Sequence[np.ndarray | None] = (None, None),
     courses: tuple[ObstacleMap, ObstacleMap] | None = None,
+    tracker: str | None = None,
 ) -> ManoeuvreResult:
     signals = tuple(signals_of(run, 0, error) for run, error in zip(runs, errors, strict=True))
     views = (signals[0], signals[1].mirrored())
@@ -107,6 +109,7 @@ def _result(
         metrics=(manoeuvre.metrics(views[0], robot), manoeuvre.metrics(views[1], robot)),
         robot=robot,
         courses=courses,
+        tracker=tracker,
     )
 
 
@@ -150,4 +153,5 @@ def run_closed(
         robot,
         errors=[r.error for r in results],
         courses=(results[0].obstacle_map, results[1].obstacle_map),
+        tracker=experiments[0].law.gains.tracker,
     )

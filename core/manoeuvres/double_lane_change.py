@@ -22,7 +22,10 @@ sections and over each open one by a quintic step (zero slope and curvature at b
 the robot starts on it ``approach`` before the track at the entry speed. The left run
 changes to the left first; the right run is its mirror image. Metrics, over the track:
 
-- ``cones_hit`` [-]: cones the footprint touched; ``passed`` = 1 when none (0 otherwise);
+- ``cones_hit`` [-]: cones the footprint touched;
+- ``lane_departures`` [-]: gated sections (of the three) where the CG left the lane between
+  their cone lines (a robot that slips between cones, or skips the side lane, does);
+- ``passed`` = 1 when neither happened (0 otherwise);
 - ``max_error`` [m]: the CG's largest distance from the reference point;
 - ``max_lateral_acceleration`` [m/s^2] and ``max_yaw_rate`` [rad/s]: their largest size;
 - ``min_cone_clearance`` [m]: the footprint's least distance to a cone (negative: a hit).
@@ -70,6 +73,7 @@ class DoubleLaneChange:
     loop: ClassVar[str] = "closed"
     METRICS: ClassVar[tuple[str, ...]] = (
         "cones_hit",
+        "lane_departures",
         "passed",
         "max_error",
         "max_lateral_acceleration",
@@ -216,9 +220,16 @@ class DoubleLaneChange:
                 np.min(footprint_clearance(poses, rear, front, half, circle, empty_edges, starts))
             )
         hit = int(np.count_nonzero(least < 0.0))
+        departures = 0
+        for lane, (i0, i1) in ((1, (0, 1)), (3, (2, 3)), (5, (4, 5))):
+            right, left = self.lanes(robot)[lane]
+            inside = (x >= SECTIONS[i0] * self.scale) & (x <= SECTIONS[i1] * self.scale)
+            y = s.y[inside]
+            departures += int(bool(np.any((y < right) | (y > left))) or not y.size)
         return {
             "cones_hit": float(hit),
-            "passed": 1.0 if hit == 0 else 0.0,
+            "lane_departures": float(departures),
+            "passed": 1.0 if hit == 0 and departures == 0 else 0.0,
             "max_error": float(np.nanmax(s.error[k])),
             "max_lateral_acceleration": float(np.max(np.abs(s.a_lat[k]))),
             "max_yaw_rate": float(np.max(np.abs(s.yaw_rate[k]))),
