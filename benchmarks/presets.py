@@ -213,6 +213,14 @@ def experiment(
     return setup.experiment
 
 
+def setup(overrides: Iterable[str] = ()) -> assembly.SimulationSetup:
+    """What ``ackermann simulate <overrides>`` runs, any scenario (a standard manoeuvre's
+    ``manoeuvre`` and, closed loop, its two ``experiments``), built and checked by the CLI's
+    own assembly."""
+    cfg = compose(overrides)
+    return assembly.build_simulation(cfg.values, picked=cfg.choices)
+
+
 def identifiers(overrides: Iterable[str] = ()) -> dict[str, Any]:
     """What the CLI writes beside every metric of ``ackermann simulate <overrides>`` (but for
     its ``overrides`` and ``config_hash``, which are the command line's)."""

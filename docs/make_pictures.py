@@ -12,6 +12,9 @@ under 300 KB.
   fig8.png        ackermann train-residual                             (fig8.png)
   population.png  ackermann sweep --batch --samples 256 ... (population_scatter.png)
   run.gif         ackermann animate <the fig11 run> --speed 10 --fps 3  (animation.gif)
+  lane_change.png ackermann simulate scenario=double_lane_change asymmetry=asymmetric
+                  controller=lqr                                       (double_lane_change.png)
+  step_steer.png  ackermann simulate scenario=step_steer asymmetry=asymmetric  (step_steer.png)
 
 Run: ``python docs/make_pictures.py`` (about two minutes on two cores), or only some:
 ``python docs/make_pictures.py fig10.png run.gif`` (runs only the commands they need).
@@ -74,7 +77,16 @@ def shrink_gif(src: Path, name: str) -> Path:
     return dest
 
 
-PICTURES = ("fig10.png", "fig11.png", "fig12.png", "fig8.png", "population.png", "run.gif")
+PICTURES = (
+    "fig10.png",
+    "fig11.png",
+    "fig12.png",
+    "fig8.png",
+    "population.png",
+    "run.gif",
+    "lane_change.png",
+    "step_steer.png",
+)
 
 
 def main() -> None:
@@ -138,6 +150,25 @@ def main() -> None:
                 env=env,
             )
             made.append(shrink_png(t / "population" / "population_scatter.png", "population.png"))
+        if "lane_change.png" in wanted:
+            ackermann(
+                "simulate",
+                "scenario=double_lane_change",
+                "asymmetry=asymmetric",
+                "controller=lqr",
+                f"hydra.run.dir={t / 'lane_change'}",
+                env=env,
+            )
+            made.append(shrink_png(t / "lane_change" / "double_lane_change.png", "lane_change.png"))
+        if "step_steer.png" in wanted:
+            ackermann(
+                "simulate",
+                "scenario=step_steer",
+                "asymmetry=asymmetric",
+                f"hydra.run.dir={t / 'step_steer'}",
+                env=env,
+            )
+            made.append(shrink_png(t / "step_steer" / "step_steer.png", "step_steer.png"))
         if "run.gif" in wanted:
             ackermann(
                 "animate",
