@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ackermann.core.geometry import ObstacleMap
+from ackermann.core.manoeuvres import MANOEUVRES
 from ackermann.core.params import surface_name
 from ackermann.core.residual import TARGETS, feature_set_name
 from ackermann.core.scenarios import DIRECTIONS, ClosedLoopResult, TurnTestResult
@@ -329,6 +330,20 @@ METRIC_LABELS = {
     "steer_saturation": ("share of time at the steering limit", "-"),
     "sim_time": ("simulation wall time", "s"),
 }
+
+
+def _manoeuvre_labels() -> dict[str, tuple[str, str]]:
+    """Each side of every manoeuvre's metrics, and their asymmetry index, in words."""
+    out = {}
+    for manoeuvre in MANOEUVRES.values():
+        for metric, (words, unit) in manoeuvre.LABELS.items():
+            out[f"{metric}_left"] = (f"{words}, left", unit)
+            out[f"{metric}_right"] = (f"{words}, right (mirrored)", unit)
+            out[f"{metric}_asymmetry"] = (f"{words}: left/right index", "-")
+    return out
+
+
+METRIC_LABELS = {**_manoeuvre_labels(), **METRIC_LABELS}
 METRIC_UNITS = {m: unit for m, (_, unit) in METRIC_LABELS.items()}
 
 

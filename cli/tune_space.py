@@ -40,7 +40,8 @@ SEED_RANGE = "int(interval(0,2147483647))"  # each robot's own seed, when none i
 DIRECTIONS = ("minimize", "maximize")
 REPLANNED = ("planner", "sim", "obstacles")  # groups whose keys change a course's reference
 CLOSED_LOOPS_ONLY = (
-    "tune runs closed loops (its metrics are theirs): scenario=turn_test is not taken"
+    "tune runs closed loops on the course (its metrics are theirs): scenario=closed_loop only "
+    "(the turn test and the standard manoeuvres are not taken)"
 )
 TUNE_EXTRA = "pip install 'ackermann-runner[tune]' (in a clone: .venv/bin/pip install -e '.[tune]')"
 # the core dataclass of each group, whose field comments give the searched keys' units

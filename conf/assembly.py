@@ -211,27 +211,27 @@ def build_simulation(
         if predictor.kind != "none":
             raise UsageError(
                 f"predictor={predictor.kind}: the dead-time predictor is part of the "
-                f"tracking law: use it with a closed-loop scenario ({what} is "
-                "open loop; predictor=none)"
+                "tracking law: use it with scenario=closed_loop or a closed-loop manoeuvre "
+                f"({what} is open loop; predictor=none)"
             )
         residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
         if residual_on or cfg["compensation"]["kind"] != "none":
             raise UsageError(
                 "residual=on and compensation=... correct the tracking law: "
-                f"use them with a closed-loop scenario ({what} is open "
-                "loop)"
+                "use them with scenario=closed_loop or a closed-loop manoeuvre "
+                f"({what} is open loop)"
             )
         if shared.sensors.active:
             raise UsageError(
                 "sensors: measurement noise is what the tracking law reads: use "
-                f"it with a closed-loop scenario ({what} is open loop; "
-                "sensors=ideal)"
+                "it with scenario=closed_loop or a closed-loop manoeuvre "
+                f"({what} is open loop; sensors=ideal)"
             )
         if estimator.active:
             raise UsageError(
                 "estimator: the state estimator feeds the tracking law: use it "
-                f"with a closed-loop scenario ({what} is open loop; "
-                "estimator=none)"
+                "with scenario=closed_loop or a closed-loop manoeuvre "
+                f"({what} is open loop; estimator=none)"
             )
         turn_test, manoeuvre = None, None
         if kind == "turn_test":
@@ -459,7 +459,9 @@ def kinematic_friction_note(setup: SimulationSetup) -> str:
         )
     why = (
         "the open-loop turn test has no traction-aware reference or law"
-        if setup.experiment is None
+        if setup.scenario_kind == "turn_test"
+        else f"scenario={setup.scenario_kind} is open loop"
+        if setup.experiment is None and not setup.experiments
         else "controller.traction_aware=false"
     )
     return f"friction acts on plant=dynamic only here (the no-slip plant never slides; {why})"

@@ -142,6 +142,165 @@ def ray_fan(
         out[i] = best
 
 
+BLOCK = 8  # edges per block of :func:`edge_blocks`
+BLOCK_MARGIN = 1e-9  # [m] a block is skipped only when it is this much beyond reach
+
+
+@njit(cache=True, error_model="numpy")
+def edge_blocks(edges: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The polygon edges in blocks of at most ``BLOCK`` consecutive edges of one polygon
+    (``starts``: each polygon's first edge, and the end): ``(Q, 3)`` each block's bounding
+    circle (centre: its endpoints' mean; radius: to the farthest endpoint) and ``(Q, 2)`` its
+    edges' span [first, end). Every point of an edge lies within its block's circle (a
+    segment lies within any circle holding both its ends)."""
+    n = 0
+    for pi in range(starts.shape[0] - 1):
+        n += (starts[pi + 1] - starts[pi] + BLOCK - 1) // BLOCK
+    circles = np.zeros((n, 3))
+    spans = np.zeros((n, 2), dtype=np.int64)
+    q = 0
+    for pi in range(starts.shape[0] - 1):
+        for j0 in range(starts[pi], starts[pi + 1], BLOCK):
+            j1 = min(j0 + BLOCK, starts[pi + 1])
+            cx, cy = 0.0, 0.0
+            for j in range(j0, j1):
+                cx += edges[j, 0] + edges[j, 2]
+                cy += edges[j, 1] + edges[j, 3]
+            cx /= 2 * (j1 - j0)
+            cy /= 2 * (j1 - j0)
+            r = 0.0
+            for j in range(j0, j1):
+                r = max(
+                    r,
+                    math.hypot(edges[j, 0] - cx, edges[j, 1] - cy),
+                    math.hypot(edges[j, 2] - cx, edges[j, 3] - cy),
+                )
+            circles[q, 0], circles[q, 1], circles[q, 2] = cx, cy, r
+            spans[q, 0], spans[q, 1] = j0, j1
+            q += 1
+    return circles, spans
+
+
+@njit(cache=True, error_model="numpy")
+def fan_of(width: float, fov: float) -> np.ndarray:
+    """``(16, 3)``: each sensor's lateral offset [m] on the bumper and the cosine and sine of
+    its ray's angle to the heading (sensor 0 at the left end), as :func:`ray_fan` places
+    them."""
+    out = np.empty((N_BUMPER, 3))
+    for i in range(N_BUMPER):
+        frac = i / (N_BUMPER - 1) - 0.5
+        out[i, 0] = -frac * width
+        out[i, 1], out[i, 2] = math.cos(-frac * fov), math.sin(-frac * fov)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def ray_fan_blocks(
+    x: float,
+    y: float,
+    psi: float,
+    front: float,
+    fan: np.ndarray,
+    max_range: float,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    blocks: np.ndarray,
+    spans: np.ndarray,
+    active: np.ndarray,
+    bounds: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """:func:`ray_fan`'s 16 ranges [m] (its sensors and rays by ``fan``, :func:`fan_of`)
+    against the circles, the polygon edges by block (:func:`edge_blocks`: only blocks
+    ``active`` for this pose, :func:`blocks_near`, and of those only the ones whose bounding
+    circle the ray's segment, as far as the nearest hit so far, enters) and the arena walls
+    ``bounds`` (x0, y0, x1, y1; NaN: none), met from inside by two divisions (from outside,
+    as their four edges). A skipped edge lies where the ray cannot meet it before its
+    nearest hit, so the ranges are :func:`ray_fan`'s with the walls' edges to rounding (the
+    rays' directions come by angle addition: tested to 1e-12 m)."""
+    walls = not math.isnan(bounds[0])
+    c, s = math.cos(psi), math.sin(psi)
+    for i in range(N_BUMPER):
+        lat = fan[i, 0]
+        ox = x + c * front - s * lat
+        oy = y + s * front + c * lat
+        dx = c * fan[i, 1] - s * fan[i, 2]  # cos(psi + a), sin(psi + a)
+        dy = s * fan[i, 1] + c * fan[i, 2]
+        best = max_range
+        for j in range(circles.shape[0]):
+            best = min(
+                best, _ray_circle(ox, oy, dx, dy, circles[j, 0], circles[j, 1], circles[j, 2])
+            )
+        if walls:
+            best = min(best, _ray_walls(ox, oy, dx, dy, bounds))
+        for q in range(blocks.shape[0]):
+            if not active[q]:
+                continue
+            px, py = blocks[q, 0] - ox, blocks[q, 1] - oy
+            t = min(max(px * dx + py * dy, 0.0), best)  # the segment's point nearest the centre
+            ex, ey = px - t * dx, py - t * dy
+            bound = blocks[q, 2] + BLOCK_MARGIN
+            if ex * ex + ey * ey > bound * bound:
+                continue
+            for j in range(spans[q, 0], spans[q, 1]):
+                best = min(
+                    best,
+                    _ray_segment(
+                        ox, oy, dx, dy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]
+                    ),
+                )
+        out[i] = best
+
+
+@njit(cache=True, error_model="numpy")
+def _ray_walls(ox: float, oy: float, dx: float, dy: float, bounds: np.ndarray) -> float:
+    """Where the ray from (ox, oy) along (dx, dy) meets the arena walls ``bounds``: from
+    inside, the nearer of its exits across x and y; from outside, its nearest crossing of the
+    four wall segments (as :func:`ray_fan` finds it)."""
+    x0, y0, x1, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
+    if x0 <= ox <= x1 and y0 <= oy <= y1:
+        t = np.inf
+        if dx > 0.0:
+            t = (x1 - ox) / dx
+        elif dx < 0.0:
+            t = (x0 - ox) / dx
+        if dy > 0.0:
+            t = min(t, (y1 - oy) / dy)
+        elif dy < 0.0:
+            t = min(t, (y0 - oy) / dy)
+        return t
+    return min(
+        _ray_segment(ox, oy, dx, dy, x0, y0, x1, y0),
+        _ray_segment(ox, oy, dx, dy, x1, y0, x1, y1),
+        _ray_segment(ox, oy, dx, dy, x1, y1, x0, y1),
+        _ray_segment(ox, oy, dx, dy, x0, y1, x0, y0),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_near(
+    x: float,
+    y: float,
+    psi: float,
+    front: float,
+    reach: float,
+    blocks: np.ndarray,
+    active: np.ndarray,
+) -> None:
+    """``active[q]``: whether block q's bounding circle comes within ``reach`` [m] of the
+    bumper's centre (``front`` ahead of the CG at x, y, psi) and reaches ahead of the bumper's
+    line: no ray shorter than ``reach`` from a sensor within it reaches the others, and every
+    ray starts on that line and points ahead of it (within the field of view, under 180
+    degrees)."""
+    c, s = math.cos(psi), math.sin(psi)
+    cx, cy = x + front * c, y + front * s
+    for q in range(blocks.shape[0]):
+        ux, uy = blocks[q, 0] - cx, blocks[q, 1] - cy
+        within = reach + BLOCK_MARGIN + blocks[q, 2]  # the circle's gap <= reach
+        ahead = ux * c + uy * s + blocks[q, 2] + BLOCK_MARGIN >= 0.0
+        active[q] = ahead and ux * ux + uy * uy <= within * within
+
+
 @njit(cache=True, error_model="numpy")
 def edges_near(
     x: float, y: float, psi: float, front: float, reach: float, edges: np.ndarray, near: np.ndarray

@@ -21,12 +21,13 @@ import numpy as np
 from numba import njit
 
 from . import dynamics as dyn
-from .contact import N_BUMPER, edges_near, ray_fan
+from .contact import N_BUMPER, blocks_near, fan_of, footprint_clearance, ray_fan_blocks
+from .evaluation import lower_to_walls
 from .measurement import measure
 from .trackers import command
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def advance_batch(
     states: np.ndarray,
     actions: np.ndarray,
@@ -35,15 +36,20 @@ def advance_batch(
     dynamic: bool,
     n_delay: int,
     dt: float,
+    hold: np.ndarray,
     out: np.ndarray,
 ) -> None:
     """``out[b]``: robot b's state after one period under ``actions[b]`` (u1 [rad/s], u2 [V],
-    saturated by the plant), ``params`` one row per robot, ``substeps[b]`` its RK4 steps."""
+    saturated by the plant), ``params`` one row per robot, ``substeps[b]`` its RK4 steps;
+    where ``hold[b]`` (an episode just started) its state as it is."""
     for b in range(states.shape[0]):
-        dyn.advance(states, actions, params, b, dynamic, n_delay, dt, int(substeps[b]), out)
+        if hold[b]:
+            out[b] = states[b]
+        else:
+            dyn.advance(states, actions, params, b, dynamic, n_delay, dt, int(substeps[b]), out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def observe_batch(
     states: np.ndarray,
     noise: np.ndarray,
@@ -54,6 +60,9 @@ def observe_batch(
     bumper: np.ndarray,
     circles: np.ndarray,
     edges: np.ndarray,
+    blocks: np.ndarray,
+    spans: np.ndarray,
+    bounds: np.ndarray,
     measured: np.ndarray,
     out: np.ndarray,
 ) -> None:
@@ -63,9 +72,13 @@ def observe_batch(
     in the measured body frame (forward, left) [m], then its bumper ranges [m].
 
     ``bumper``: (front, width, field of view, max range) of the bumper array
-    (:func:`~ackermann.core.contact.bumper_ranges`), seen from the true pose."""
+    (:func:`~ackermann.core.contact.bumper_ranges`), seen from the true pose, against the
+    ``circles``, the polygon ``edges`` by their ``blocks`` and ``spans``
+    (:func:`~ackermann.core.contact.edge_blocks`) and the arena walls ``bounds`` (NaN:
+    none)."""
     last = refs.shape[0] - 1
-    near = np.empty(edges.shape[0], dtype=np.bool_)
+    active = np.empty(blocks.shape[0], dtype=np.bool_)
+    fan = fan_of(bumper[1], bumper[2])
     reach = 0.5 * bumper[1] + bumper[3]  # no ray reaches farther from the bumper's centre
     for b in range(states.shape[0]):
         k = int(steps[b])
@@ -82,12 +95,15 @@ def observe_batch(
             out[b, at + 1] = -s * dx + c * dy
             at += 2
         x, y, psi = states[b, dyn.X], states[b, dyn.Y], states[b, dyn.PSI]
-        edges_near(x, y, psi, bumper[0], reach, edges, near)  # (the others cannot be hit)
+        blocks_near(x, y, psi, bumper[0], reach, blocks, active)  # (the others cannot be hit)
         row = out[b, at : at + N_BUMPER]
-        ray_fan(x, y, psi, bumper[0], bumper[1], bumper[2], bumper[3], circles, edges, near, row)
+        ray_fan_blocks(
+            x, y, psi, bumper[0], fan, bumper[3], circles, edges, blocks, spans, active, bounds,
+            row,
+        )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def tracker_batch(
     measured: np.ndarray,
     steps: np.ndarray,
@@ -111,3 +127,125 @@ def tracker_batch(
         out[b, dyn.STEER_CMD] = min(max(u1, -limit), limit)
         out[b, dyn.DRIVE_CMD] = min(max(u2, 0.0), nominal[dyn.P_MAX_VOLTAGE])
         intended[b] = d
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def outcome_batch(
+    states: np.ndarray,
+    after: np.ndarray,
+    steps: np.ndarray,
+    refs: np.ndarray,
+    footprint: np.ndarray,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    starts: np.ndarray,
+    bounds: np.ndarray,
+    settings: np.ndarray,
+    hold: np.ndarray,
+    rewards: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+) -> None:
+    """Each robot's reward and flags for the period from ``states[b]`` (at step
+    ``steps[b]``) to ``after[b]``: the error to the reference at the new step, the CG's
+    displacement along the reference's direction, contact of the footprint (rear, front,
+    half width) with the course (circles, polygon edges and starts, arena ``bounds``, NaN:
+    none). ``settings``: the error, progress and collision weights, dt [s], the reference's
+    arrival [s], the home tolerance [m], the speed [m/s] below which the robot is at rest,
+    and 1 where reaching home ends the episode. Where ``hold[b]`` (an episode just started:
+    it took no action) the reward is zero and neither flag is set."""
+    n_steps = refs.shape[0] - 1
+    w_error, w_progress, w_collision = settings[0], settings[1], settings[2]
+    dt, arrival, tolerance, still = settings[3], settings[4], settings[5], settings[6]
+    home_ends = settings[7] == 1.0
+    poses = np.empty((states.shape[0], 3))
+    for b in range(states.shape[0]):
+        poses[b, 0], poses[b, 1], poses[b, 2] = after[b, dyn.X], after[b, dyn.Y], after[b, dyn.PSI]
+    clearance = footprint_clearance(
+        poses, footprint[0], footprint[1], footprint[2], circles, edges, starts
+    )
+    if not math.isnan(bounds[0]):
+        lower_to_walls(poses, footprint[0], footprint[1], footprint[2], bounds, clearance)
+    for b in range(states.shape[0]):
+        if hold[b]:
+            rewards[b], terminated[b], truncated[b] = 0.0, False, False
+            continue
+        k = min(steps[b], n_steps)
+        speed = math.hypot(refs[k, 2], refs[k, 3])
+        tx, ty = 0.0, 0.0
+        if speed > 1e-9:
+            tx, ty = refs[k, 2] / max(speed, 1e-12), refs[k, 3] / max(speed, 1e-12)
+        progress = (after[b, dyn.X] - states[b, dyn.X]) * tx + (
+            after[b, dyn.Y] - states[b, dyn.Y]
+        ) * ty
+        step = steps[b] + 1
+        k = min(step, n_steps)
+        error = math.hypot(after[b, dyn.X] - refs[k, 0], after[b, dyn.Y] - refs[k, 1])
+        contact = clearance[b] < 0.0
+        home = (
+            step * dt >= arrival
+            and math.hypot(after[b, dyn.X] - refs[n_steps, 0], after[b, dyn.Y] - refs[n_steps, 1])
+            <= tolerance
+            and abs(after[b, dyn.VX]) < still
+        )
+        hit = 1.0 if contact else 0.0
+        rewards[b] = -w_error * error * dt + w_progress * progress - w_collision * hit
+        terminated[b] = contact or (home and home_ends)
+        truncated[b] = step >= n_steps and not terminated[b]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def step_chunk(
+    i0: int,
+    i1: int,
+    states: np.ndarray,
+    actions: np.ndarray,
+    params: np.ndarray,
+    substeps: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    hold: np.ndarray,
+    after: np.ndarray,
+    steps: np.ndarray,
+    ahead: np.ndarray,
+    refs: np.ndarray,
+    footprint: np.ndarray,
+    circles: np.ndarray,
+    edges: np.ndarray,
+    starts: np.ndarray,
+    bounds: np.ndarray,
+    settings: np.ndarray,
+    rewards: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+    noise: np.ndarray,
+    preview: np.ndarray,
+    n_physical: int,
+    bumper: np.ndarray,
+    blocks: np.ndarray,
+    spans: np.ndarray,
+    measured: np.ndarray,
+    obs: np.ndarray,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    memory: np.ndarray,
+    intended: np.ndarray,
+    tracked: np.ndarray,
+) -> None:
+    """Robots ``i0 .. i1`` through one agent step in one call: :func:`advance_batch` from
+    ``states`` into ``after``, :func:`outcome_batch`, then :func:`observe_batch` and
+    :func:`tracker_batch` of ``after`` at the steps ``ahead`` (the arguments are theirs)."""
+    s = slice(i0, i1)
+    advance_batch(
+        states[s], actions[s], params[s], substeps[s], dynamic, n_delay, dt, hold[s], after[s]
+    )
+    outcome_batch(
+        states[s], after[s], steps[s], refs, footprint, circles, edges, starts, bounds,
+        settings, hold[s], rewards[s], terminated[s], truncated[s],
+    )  # fmt: skip
+    observe_batch(
+        after[s], noise[s], ahead[s], refs, preview, n_physical, bumper, circles, edges, blocks,
+        spans, bounds, measured[s], obs[s],
+    )  # fmt: skip
+    tracker_batch(measured[s], ahead[s], refs, nominal, gains, memory[s], intended[s], tracked[s])

@@ -168,23 +168,34 @@ def clearance_of(poses: np.ndarray, footprint: np.ndarray, course: Course) -> np
     clearance = footprint_clearance(
         poses, rear, front, half, course.circles, course.edges, course.starts
     )
-    bounds = course.bounds
-    if not math.isnan(bounds[0]):  # the walls: the corners' distance inside the arena
-        bx = (-rear, front, front, -rear)
-        by = (-half, -half, half, half)
-        for k in range(poses.shape[0]):
-            c = math.cos(poses[k, 2])
-            s = math.sin(poses[k, 2])
-            wall = np.inf
-            for q in range(4):
-                wx = poses[k, 0] + c * bx[q] - s * by[q]
-                wy = poses[k, 1] + s * bx[q] + c * by[q]
-                inside = min(
-                    min(wx - bounds[0], bounds[2] - wx), min(wy - bounds[1], bounds[3] - wy)
-                )
-                wall = min(wall, inside)
-            clearance[k] = min(clearance[k], wall)
+    if not math.isnan(course.bounds[0]):
+        lower_to_walls(poses, rear, front, half, course.bounds, clearance)
     return clearance
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def lower_to_walls(
+    poses: np.ndarray,
+    rear: float,
+    front: float,
+    half: float,
+    bounds: np.ndarray,
+    clearance: np.ndarray,
+) -> None:
+    """``clearance[k]`` lowered to the footprint's distance inside the arena walls ``bounds``
+    (x0, y0, x1, y1) at pose k: its corners' least distance to them (negative outside)."""
+    bx = (-rear, front, front, -rear)
+    by = (-half, -half, half, half)
+    for k in range(poses.shape[0]):
+        c = math.cos(poses[k, 2])
+        s = math.sin(poses[k, 2])
+        wall = np.inf
+        for q in range(4):
+            wx = poses[k, 0] + c * bx[q] - s * by[q]
+            wy = poses[k, 1] + s * bx[q] + c * by[q]
+            inside = min(min(wx - bounds[0], bounds[2] - wx), min(wy - bounds[1], bounds[3] - wy))
+            wall = min(wall, inside)
+        clearance[k] = min(clearance[k], wall)
 
 
 @njit(cache=True, error_model="numpy")

@@ -29,6 +29,11 @@ commands for the observation returned (the baseline an agent is compared with); 
 by the one evaluation): stepping with ``tracker_action`` and ``home_ends_episode=False``
 gives ``ackermann simulate``'s (an episode that ends at home is shorter than simulate's run).
 It keeps each robot's episode for that, about 300 bytes a robot-step.
+
+A step runs its compiled kernels over chunks of ``chunk`` robots on ``threads`` threads
+(default: the cores this process may use; :class:`~ackermann.core.chunks.ChunkPool`): the
+calling thread and its helpers take chunks as they come free, so another process on a core
+slows a step by that core's share and no more. ``close()`` ends the helpers.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,9 +52,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 from ackermann.conf.assembly import SimulationSetup, build_simulation
 from ackermann.core import dynamics as dyn
-from ackermann.core.contact import FIELD_OF_VIEW_DEG, MAX_RANGE, N_BUMPER, wall_edges
-from ackermann.core.episodes import advance_batch, observe_batch, tracker_batch
-from ackermann.core.evaluation import clearance_of, course_of
+from ackermann.core.chunks import ChunkPool
+from ackermann.core.contact import (
+    FIELD_OF_VIEW_DEG,
+    MAX_RANGE,
+    N_BUMPER,
+    edge_blocks,
+    wall_edges,
+)
+from ackermann.core.episodes import observe_batch, step_chunk, tracker_batch
+from ackermann.core.evaluation import course_of
 from ackermann.core.experiment import ClosedLoopExperiment, course_start, initial_state
 from ackermann.core.params import AsymmetryParams, ParameterError
 from ackermann.core.plant import Plant
@@ -100,6 +113,8 @@ class TrackVectorEnv(VectorEnv):
         home_ends_episode: bool = True,
         evaluate: bool = False,
         render_mode: str | None = None,
+        threads: int | None = None,
+        chunk: int = 64,
     ) -> None:
         if (
             isinstance(num_envs, bool)
@@ -117,6 +132,13 @@ class TrackVectorEnv(VectorEnv):
                 raise EnvError(f"{name} must be a finite number >= 0 (got {value!r})")
         if render_mode not in (None, "rgb_array"):
             raise EnvError(f"render_mode must be None or 'rgb_array' (got {render_mode!r})")
+        if threads is None and isinstance(num_envs, int) and isinstance(chunk, int):
+            threads = 1 if num_envs <= chunk else None  # (one chunk: no helper to keep)
+        try:
+            self.pool = ChunkPool(threads, chunk)
+        except ValueError as exc:
+            raise EnvError(str(exc)) from None
+        weakref.finalize(self, self.pool.close)
         self.setup: SimulationSetup = setup_of(overrides)
         e = self.setup.experiment
         assert e is not None
@@ -152,10 +174,24 @@ class TrackVectorEnv(VectorEnv):
         course = course_of(e.obstacle_map)
         self.course = course
         self.rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(e.obstacle_map)]))
+        self.blocks, self.spans = edge_blocks(course.edges, course.starts)
         self.bumper = np.array(
             [robot.front_distance, robot.bumper_width, math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE]
         )
         self.footprint = np.array([robot.rear_distance, robot.front_distance, 0.5 * robot.track])
+        reference = e.reference
+        assert reference is not None
+        # outcome_batch's settings: the reward weights, dt, arrival, home tolerance, rest speed
+        self.outcome_settings = np.array(
+            [
+                *self.weights,
+                self.dt,
+                reference.arrival_time,
+                e.scenario.home_tolerance,
+                STILL,
+                1.0 if self.home_ends_episode else 0.0,
+            ]
+        )
         n_obs = self.n_physical + 2 * len(self.preview) + N_BUMPER
         low = np.full(n_obs, -np.inf)
         high = np.full(n_obs, np.inf)
@@ -222,33 +258,44 @@ class TrackVectorEnv(VectorEnv):
         self.actions[b] = []
 
     def _observe(self) -> None:
+        law = self.experiment.law
+        self.pool.map(
+            lambda i, j: self._observe_chunk(i, j, self.states, self.steps, law), self.num_envs
+        )
+
+    def _observe_chunk(
+        self, i: int, j: int, states: np.ndarray, steps: np.ndarray, law: Any
+    ) -> None:
+        """Robots i..j's observation of ``states`` at ``steps``, and the tracker's commands."""
         observe_batch(
-            self.states,
-            self.noise,
-            self.steps,
+            states[i:j],
+            self.noise[i:j],
+            steps[i:j],
             self.refs,
             self.preview,
             self.n_physical,
             self.bumper,
             self.course.circles,
-            self.rays,
-            self.measured,
-            self.obs,
+            self.course.edges,
+            self.blocks,
+            self.spans,
+            self.course.bounds,
+            self.measured[i:j],
+            self.obs[i:j],
         )
-        p = self.experiment.law
         tracker_batch(
-            self.measured,
-            self.steps,
+            self.measured[i:j],
+            steps[i:j],
             self.refs,
-            p.nominal,
-            p.packed_gains,
-            self.memory,
-            self.intended,
-            self.tracked,
+            law.nominal,
+            law.packed_gains,
+            self.memory[i:j],
+            self.intended[i:j],
+            self.tracked[i:j],
         )
 
     def _infos(self) -> dict[str, Any]:
-        return {"tracker_action": self.tracked.copy(), "seed": self.episode_seeds.copy()}
+        return {"tracker_action": self.tracked, "seed": self.episode_seeds.copy()}
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -259,8 +306,9 @@ class TrackVectorEnv(VectorEnv):
         self.rng = np.random.default_rng(seed)
         for b in range(self.num_envs):
             self._start(b)
+        self.obs, self.tracked = np.empty_like(self.obs), np.empty_like(self.tracked)
         self._observe()
-        return self.obs.copy(), self._infos()
+        return self.obs, self._infos()
 
     def step(
         self, actions: np.ndarray
@@ -274,42 +322,64 @@ class TrackVectorEnv(VectorEnv):
             ) from None
         if not np.isfinite(actions).all():
             raise EnvError("actions must be finite (u1 [rad/s], u2 [V] per robot)")
-        actions = np.clip(actions, self.action_low, self.action_high)
+        actions = np.maximum(np.minimum(actions, self.action_high), self.action_low)
+        # next-step autoreset: a robot whose episode ended last step starts anew (its action
+        # is not taken: its state, reward and flags are those of its new start)
         restart = self.done.copy()
-        advance_batch(
+        for b in np.flatnonzero(restart):
+            self._start(int(b))
+        ahead = self.steps + 1 - restart  # the step each robot is observed at
+        dynamic = self.experiment.plant.kind == "dynamic"
+        delay = self.experiment.plant.delay_steps
+        course, law = self.course, self.experiment.law
+        # this step's outputs, fresh (the caller keeps them; no copies)
+        rewards, terminated = np.empty(self.num_envs), np.empty(self.num_envs, dtype=bool)
+        truncated = np.empty(self.num_envs, dtype=bool)
+        self.obs, self.tracked = np.empty_like(self.obs), np.empty_like(self.tracked)
+
+        args = (
             self.states,
             actions,
             self.params,
             self.substeps,
-            self.experiment.plant.kind == "dynamic",
-            self.experiment.plant.delay_steps,
+            dynamic,
+            delay,
             self.dt,
+            restart,
             self.after,
+            self.steps,
+            ahead,
+            self.refs,
+            self.footprint,
+            course.circles,
+            course.edges,
+            course.starts,
+            course.bounds,
+            self.outcome_settings,
+            rewards,
+            terminated,
+            truncated,
+            self.noise,
+            self.preview,
+            self.n_physical,
+            self.bumper,
+            self.blocks,
+            self.spans,
+            self.measured,
+            self.obs,
+            law.nominal,
+            law.packed_gains,
+            self.memory,
+            self.intended,
+            self.tracked,
         )
-        k = np.minimum(self.steps, self.n_steps)
-        ref = self.refs[k]
-        speed = np.hypot(ref[:, 2], ref[:, 3])
-        tangent = np.where(
-            speed[:, None] > 1e-9, ref[:, 2:4] / np.maximum(speed, 1e-12)[:, None], 0.0
-        )
-        moved = self.after[:, :2] - self.states[:, :2]
-        progress = (moved * tangent).sum(axis=1)
+
+        def chunk(i: int, j: int) -> None:  # a chunk's period, outcome and observation
+            step_chunk(i, j, *args)
+
+        self.pool.map(chunk, self.num_envs)
         self.states, self.after = self.after, self.states
-        self.steps += 1
-        k = np.minimum(self.steps, self.n_steps)
-        error = np.hypot(self.states[:, 0] - self.refs[k, 0], self.states[:, 1] - self.refs[k, 1])
-        poses = np.ascontiguousarray(self.states[:, [dyn.X, dyn.Y, dyn.PSI]])
-        contact = clearance_of(poses, self.footprint, self.course) < 0.0
-        last = self.refs[-1, :2]
-        home = (
-            (self.steps * self.dt >= self._arrival())
-            & (np.hypot(*(self.states[:, :2] - last).T) <= self.experiment.scenario.home_tolerance)
-            & (np.abs(self.states[:, dyn.VX]) < STILL)
-        )
-        w_error, w_progress, w_collision = self.weights
-        rewards = -w_error * error * self.dt + w_progress * progress - w_collision * contact
-        terminated = contact | (home & self.home_ends_episode)
-        truncated = (self.steps >= self.n_steps) & ~terminated
+        self.steps = ahead
         infos: dict[str, Any] = {}
         if self.evaluate:
             for b in np.flatnonzero(~restart):
@@ -322,17 +392,13 @@ class TrackVectorEnv(VectorEnv):
                 metrics[b] = self._metrics(int(b))
             infos["metrics"] = metrics
             infos["_metrics"] = ended.copy()
-        # next-step autoreset: a robot whose episode ended last step starts anew (its action
-        # is not taken: its state, reward and flags are those of its new start)
-        for b in np.flatnonzero(restart):
-            self._start(int(b))
-        rewards[restart] = 0.0
-        terminated[restart] = False
-        truncated[restart] = False
         self.done = terminated | truncated
-        self._observe()
         infos.update(self._infos())
-        return self.obs.copy(), rewards, terminated, truncated, infos
+        return self.obs, rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """End the step's helper threads."""
+        self.pool.close()
 
     def _arrival(self) -> float:
         reference = self.experiment.reference

@@ -11,11 +11,15 @@ from ackermann.core.contact import (
     FIELD_OF_VIEW_DEG,
     MAX_RANGE,
     N_BUMPER,
+    blocks_near,
     bumper_ranges,
+    edge_blocks,
     edges_near,
+    fan_of,
     footprint_clearance,
     pack_obstacles,
     ray_fan,
+    ray_fan_blocks,
     wall_edges,
 )
 from ackermann.core.geometry import make_map
@@ -106,6 +110,58 @@ def test_edges_no_ray_can_reach_are_left_out_without_changing_the_ranges():
         ray_fan(x, y, psi, R.front_distance, R.bumper_width, fov, MAX_RANGE, c, edges, near, row)
         np.testing.assert_array_equal(row, full[k])
     assert (full < MAX_RANGE).any() and left_out > 0.5 * poses.shape[0] * edges.shape[0]
+
+
+@pytest.mark.parametrize("name", ["shapes", "dense"])
+def test_edges_visited_by_block_give_the_full_ranges(name):
+    """The agent's rays visit a polygon's edges in blocks of eight, skipping a block whose
+    bounding circle is out of the bumper's reach, behind it or off the ray before its nearest
+    hit, and meet the arena walls by two divisions: on each shipped map,
+    at poses all over it, the ranges equal the full test's (to 1e-12 m: the rays' directions
+    come by angle addition), and on the shapes map most blocks are skipped."""
+    from importlib.resources import files
+
+    import yaml
+
+    spec = yaml.safe_load(files("ackermann.conf").joinpath(f"obstacles/{name}.yaml").read_text())
+    m = make_map(
+        name, spec["start"], spec["goal"], spec["obstacles"], keep_out=0.1,
+        bounds=spec.get("bounds"),
+    )  # fmt: skip
+    c, e, starts = pack_obstacles(m)
+    edges = np.ascontiguousarray(np.vstack([e, wall_edges(m)]))
+    blocks, spans = edge_blocks(e, starts)
+    bounds = np.array(m.bounds if m.bounds is not None else (np.nan,) * 4)
+    # every edge lies inside its block's circle, and the blocks hold every edge once
+    covered = []
+    for (cx, cy, r), (j0, j1) in zip(blocks, spans, strict=True):
+        ends = e[j0:j1].reshape(-1, 2)
+        assert (np.hypot(ends[:, 0] - cx, ends[:, 1] - cy) <= r + 1e-12).all()
+        covered.extend(range(j0, j1))
+    assert covered == list(range(len(e)))
+    fov = math.radians(FIELD_OF_VIEW_DEG)
+    rng = np.random.default_rng(7)
+    x0, y0, x1, y1 = m.bounds if m.bounds is not None else (-1.0, -1.0, 6.0, 6.0)
+    x0, y0, x1, y1 = x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5  # (some poses outside the walls)
+    poses = np.column_stack(
+        [rng.uniform(x0, x1, 400), rng.uniform(y0, y1, 400), rng.uniform(-math.pi, math.pi, 400)]
+    )
+    full = bumper_ranges(poses, R.front_distance, R.bumper_width, fov, MAX_RANGE, c, edges)
+    active = np.empty(blocks.shape[0], dtype=bool)
+    row = np.empty(N_BUMPER)
+    fan = fan_of(R.bumper_width, fov)
+    skipped = 0
+    reach = 0.5 * R.bumper_width + MAX_RANGE
+    for k, (x, y, psi) in enumerate(poses):
+        blocks_near(x, y, psi, R.front_distance, reach, blocks, active)
+        skipped += (~active).sum()
+        ray_fan_blocks(
+            x, y, psi, R.front_distance, fan, MAX_RANGE, c, e, blocks, spans, active, bounds, row
+        )
+        np.testing.assert_allclose(row, full[k], rtol=0, atol=1e-12)
+    assert (full < MAX_RANGE).any()
+    if name == "shapes":  # (the dense map's circles are tested whole; its walls are one block)
+        assert skipped > 0.3 * poses.shape[0] * blocks.shape[0]
 
 
 def _ray_circle(o, d, c, r):

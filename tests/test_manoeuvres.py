@@ -383,3 +383,10 @@ def test_a_manoeuvre_sweep_is_a_hydra_multirun(results):
     assert len(summary) == 2
     assert {"passed_left", "passed_right", "max_error_asymmetry"} <= set(summary.columns)
     assert np.isfinite(summary.max_error_left).all()
+
+
+@pytest.mark.parametrize("name", sorted(MANOEUVRES))
+def test_every_metric_has_words_and_a_unit(name):
+    manoeuvre = MANOEUVRES[name]
+    assert set(manoeuvre.LABELS) == set(manoeuvre.METRICS)
+    assert all(words and unit for words, unit in manoeuvre.LABELS.values())

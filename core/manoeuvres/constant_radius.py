@@ -59,6 +59,13 @@ class ConstantRadius:
         "max_lateral_acceleration",
         "rms_radius_error",
     )
+    LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
+        "understeer_gradient": ("understeer gradient", "deg/(m/s²)"),
+        "steer_at_zero": ("steering angle at zero lateral acceleration", "deg"),
+        "steer_offset": ("steering offset", "deg"),
+        "max_lateral_acceleration": ("largest lateral acceleration", "m/s²"),
+        "rms_radius_error": ("RMS radius error", "m"),
+    }
 
     radius: float = 1.0  # [m] of the CG's circle
     start_speed: float = 0.3  # [m/s] reference speed at t = 0 (also the start's)

@@ -80,6 +80,15 @@ class DoubleLaneChange:
         "max_yaw_rate",
         "min_cone_clearance",
     )
+    LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
+        "cones_hit": ("cones hit", "-"),
+        "lane_departures": ("lane departures", "-"),
+        "passed": ("passed", "-"),
+        "max_error": ("largest tracking error", "m"),
+        "max_lateral_acceleration": ("largest lateral acceleration", "m/s²"),
+        "max_yaw_rate": ("largest yaw rate", "rad/s"),
+        "min_cone_clearance": ("smallest cone clearance", "m"),
+    }
 
     entry_speed: float = 1.0  # [m/s] the reference's speed, and the robot's at the start
     scale: float = 0.1  # [-] the standard's lengths times this (0.1: a 12.5-m track)

@@ -46,6 +46,13 @@ class SineWithDwell:
         "lateral_displacement",
         "heading_change",
     )
+    LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
+        "yaw_rate_peak": ("peak yaw rate after the reversal", "rad/s"),
+        "yaw_rate_ratio_early": ("early yaw-rate ratio", "-"),
+        "yaw_rate_ratio_late": ("late yaw-rate ratio", "-"),
+        "lateral_displacement": ("lateral displacement", "m"),
+        "heading_change": ("heading change", "rad"),
+    }
 
     drive_voltage: float = 6.0  # u2 [V] held throughout (~0.7 m/s on the derived robot)
     settle_time: float = 2.0  # [s] straight ahead before the beginning of steer

@@ -48,6 +48,14 @@ class StepSteer:
         "settling_time",
         "lateral_acceleration_steady",
     )
+    LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
+        "yaw_rate_steady": ("steady yaw rate", "rad/s"),
+        "response_time": ("yaw-rate response time", "s"),
+        "rise_time": ("yaw-rate rise time", "s"),
+        "overshoot": ("yaw-rate overshoot", "-"),
+        "settling_time": ("yaw-rate settling time", "s"),
+        "lateral_acceleration_steady": ("steady lateral acceleration", "m/s²"),
+    }
 
     drive_voltage: float = 4.0  # u2 [V] held throughout (~0.48 m/s on the derived robot)
     settle_time: float = 2.0  # [s] straight ahead before the step
