@@ -9,8 +9,8 @@ the best of ``--repeats`` (the host's other load only ever slows a repeat).
 With ``--load``, a busy process holds one core throughout (the shared machine's usual state):
 the env's chunks then go to whichever thread is free.
 
-Run: ``python benchmarks/bench_env.py [--steps 2000] [--repeats 5] [--load]`` (about a
-minute once compiled).
+Run: ``python benchmarks/bench_env.py [--steps 2000] [--repeats 5] [--load] [--chunk 64]``
+(about a minute once compiled).
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ def best(rate: Callable[[], float], repeats: int) -> float:
     return max(rate() for _ in range(repeats))
 
 
-def env_rate(n: int, steps: int, repeats: int, threads: int) -> float:
-    env = TrackVectorEnv(n, ["obstacles=shapes"], threads=threads, chunk=256)
+def env_rate(n: int, steps: int, repeats: int, threads: int, chunk: int) -> float:
+    env = TrackVectorEnv(n, ["obstacles=shapes"], threads=threads, chunk=chunk)
     _, infos = env.reset(seed=0)
     env.step(infos["tracker_action"])  # warm
 
@@ -86,6 +86,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--load", action="store_true", help="hold one core busy meanwhile")
+    parser.add_argument("--chunk", type=int, default=64, help="robots per chunk (the env's)")
     args = parser.parse_args()
     cores = available_cores()
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if args.load else None
@@ -98,8 +99,8 @@ def main() -> None:
         print("|---|---|---|---|---|---|")
         for n in (1, 16, 256, 1024):
             steps = max(300, args.steps // max(1, n // 16))
-            env = env_rate(n, steps, args.repeats, cores)
-            one = env_rate(n, steps, args.repeats, 1)
+            env = env_rate(n, steps, args.repeats, cores, args.chunk)
+            one = env_rate(n, steps, args.repeats, 1, args.chunk)
             loop = loop_rate(n, steps, args.repeats)
             plant = rollout_rate(n, steps, args.repeats)
             print(
