@@ -208,11 +208,15 @@ def track_ahead(
     arrival, the drive (u2, undelayed) from those of now; without one,
     :func:`~ackermann.core.trackers.command` of now. ``refs``: the robot's whole reference
     (the path trackers' path); ``memory``: its tracker memory row; ``intended``: the flatness
-    law's memory."""
+    law's memory.
+
+    The drive's call comes first, so that what the steering's call leaves in ``memory`` is
+    what carries on: the path point found ahead (the search for it goes forward from the
+    one found now) and MPPI's sequence, optimised from the predicted state."""
     if not predicting:
         return command(state, ref, refs, nominal, gains, memory, intended, k)
-    u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended, k)
     _, u2, _ = command(state, ref, refs, nominal, gains, memory, intended, k)
+    u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended, k)
     return u1, u2, d
 
 

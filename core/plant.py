@@ -200,6 +200,28 @@ def _rollout_kernel(
     return out
 
 
+@njit(cache=True, parallel=True, error_model="numpy")
+def _rollout_parallel(
+    initial: np.ndarray,
+    commands: np.ndarray,
+    params: np.ndarray,
+    dynamic: bool,
+    n_delay: int,
+    dt: float,
+    substeps: int,
+) -> np.ndarray:
+    """:func:`_rollout_kernel` with threads over robots in one parallel region: each thread
+    takes its robots through every step (no region, and no wait for every thread, per step)."""
+    n_steps = commands.shape[0]
+    out = np.empty((n_steps + 1,) + initial.shape)
+    out[0] = initial
+    for i in prange(initial.shape[0]):
+        b = np.int64(i)  # prange indices are unsigned; keep the kernel's index signed
+        for k in range(n_steps):
+            dyn.advance(out[k], commands[k], params, b, dynamic, n_delay, dt, substeps, out[k + 1])
+    return out
+
+
 @dataclass(frozen=True)
 class Plant:
     """A robot plant for a given physics fidelity and parameter set.
@@ -315,21 +337,8 @@ class Plant:
     def rollout(self, initial: np.ndarray, commands: np.ndarray) -> np.ndarray:
         """Open-loop run: ``(K+1, B, n_states)`` states for ``(K, B, 2)`` commands."""
         initial, commands = self._check(initial, commands)
-        if initial.shape[0] >= PARALLEL_MIN_BATCH:  # threads over robots, step by step
-            out = np.empty((commands.shape[0] + 1,) + initial.shape)
-            out[0] = initial
-            for k in range(commands.shape[0]):
-                out[k + 1] = _step_batch_parallel(
-                    out[k],
-                    commands[k],
-                    self.params,
-                    self.kind == "dynamic",
-                    self.delay_steps,
-                    self.dt,
-                    self.substeps,
-                )
-            return out
-        return _rollout_kernel(
+        kernel = _rollout_parallel if initial.shape[0] >= PARALLEL_MIN_BATCH else _rollout_kernel
+        return kernel(
             initial,
             commands,
             self.params,
@@ -374,4 +383,4 @@ class Plant:
 
 
 # the compiled entry points a caller waits for on a cold cache, by what they run
-COMPILED = {"plant": _rollout_kernel}
+COMPILED = {"plant": _rollout_kernel}  # (its parallel twin compiles on first use)

@@ -426,6 +426,26 @@ def test_batch_rows_equal_single_robot_runs(kind):
         assert np.array_equal(batch[i], plant.step(s[i : i + 1], u[i : i + 1])[0])
 
 
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_a_threaded_rollout_equals_each_robot_run_alone(kind):
+    """Above the threshold the rollout runs threads over robots (one parallel region for the
+    whole run): each robot's rows are its run alone, and the same as stepping it."""
+    plant = make_plant(kind, ASYMMETRIC)
+    rng = np.random.default_rng(1)
+    B, K = 80, 60
+    s = plant.initial_state(B, v_x=0.5)
+    s[:, dyn.PSI] = rng.uniform(-3, 3, B)
+    u = np.stack([np.column_stack([rng.uniform(-4, 4, B), rng.uniform(0, 12, B)])] * K)
+    u[:, :, 0] *= np.sign(np.sin(np.arange(K) / 7.0))[:, None]  # both steering branches
+    run = plant.rollout(s, u)
+    for i in (0, 41, 79):
+        assert np.array_equal(run[:, i], plant.rollout(s[i : i + 1], u[:, i : i + 1])[:, 0])
+    stepped = s
+    for k in range(K):
+        stepped = plant.step(stepped, u[k])
+    assert np.array_equal(run[-1], stepped)
+
+
 def test_per_robot_parameter_rows():
     a = make_plant("dynamic")
     b = make_plant("dynamic", friction=0.1)

@@ -128,6 +128,35 @@ def test_mppi_brings_the_cg_onto_a_line_and_a_circle():
     assert np.abs(cg[2000:2800] - 2.0).max() < 1e-3
 
 
+def test_mppi_with_the_predictor_steers_through_a_dead_time():
+    """A 50-ms steering dead time, unknown to MPPI's own model, unsettles it on a circle; the
+    dead-time predictor (the state at the command's arrival) gives back its dead-time-free
+    accuracy: its sequence is optimised from the predicted state and carries on from there."""
+    from ackermann.core.params import AsymmetryParams
+    from ackermann.core.predictor import PredictorSettings
+
+    t = 0.01 * np.arange(3001)
+    refs = circle(t, 2.0)[None]
+    errors = {}
+    for name, dead_time, predictor in (
+        ("none", 0.0, "none"),
+        ("late", 0.05, "none"),
+        ("predicted", 0.05, "known"),
+    ):
+        plant = make_plant("kinematic", AsymmetryParams(steer_dead_time=dead_time))
+        r = run_closed_loop(
+            plant,
+            law("mppi"),
+            plant.initial_state(1, v_x=0.6),
+            refs,
+            predictor=PredictorSettings(kind=predictor),
+        )
+        cg = np.hypot(r.state("x")[:, 0], r.state("y")[:, 0] - 2.0)
+        errors[name] = np.abs(cg[2000:2800] - 2.0).max()
+    assert errors["late"] > 20 * errors["none"]  # (16.7 mm against 0.16 mm)
+    assert errors["predicted"] < 1.1 * errors["none"] + 1e-5
+
+
 def test_mppi_is_reproducible_and_its_seed_draws_other_samples():
     t = 0.01 * np.arange(501)
     runs = [run(law("mppi", params={"seed": s}), circle(t), y=0.05, v_x=0.6)[1] for s in (0, 0, 1)]
