@@ -60,7 +60,7 @@ from .residual import (
     update_adaptive,
 )
 from .rollout import Trajectory
-from .trackers import command
+from .trackers import command, drive
 from .trackers.gains import TRACKER_MEMORY
 
 Correction = Callable[[int, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
@@ -212,10 +212,11 @@ def track_ahead(
 
     The drive's call comes first, so that what the steering's call leaves in ``memory`` is
     what carries on: the path point found ahead (the search for it goes forward from the
-    one found now) and MPPI's sequence, optimised from the predicted state."""
+    one found now) and MPPI's sequence, optimised from the predicted state (its drive call
+    runs no optimisation: :func:`~ackermann.core.trackers.drive`)."""
     if not predicting:
         return command(state, ref, refs, nominal, gains, memory, intended, k)
-    _, u2, _ = command(state, ref, refs, nominal, gains, memory, intended, k)
+    u2 = drive(state, ref, refs, nominal, gains, memory, intended, k)
     u1, _, d = command(ahead, ref_ahead, refs, nominal, gains, memory, intended, k)
     return u1, u2, d
 

@@ -129,3 +129,22 @@ def command(
     if kind == 4:
         return mppi.command(state, ref, refs, nominal, gains, memory, k)
     return flatness.track(state, ref, nominal, gains, intended)
+
+
+@njit(cache=True, error_model="numpy")
+def drive(
+    state: np.ndarray,
+    ref: np.ndarray,
+    refs: np.ndarray,
+    nominal: np.ndarray,
+    gains: np.ndarray,
+    memory: np.ndarray,
+    intended: float,
+    k: int,
+) -> float:
+    """The drive voltage u2 [V] alone of :func:`command` (its arguments): MPPI's without its
+    optimisation (its speed loop reads the state and the reference only), every other
+    tracker's from its command."""
+    if int(gains[G_TRACKER]) == 4:
+        return mppi.drive(state, ref, nominal, gains)
+    return command(state, ref, refs, nominal, gains, memory, intended, k)[1]

@@ -197,3 +197,10 @@ def command(
     u1 = servo_command(mean[0], state[dyn.OMEGA], p, gains)
     aim = min(max(delta0 + g * mean[0] * dt, -max_delta), max_delta)
     return u1, keep_speed(state, ref, delta0, p, gains), aim
+
+
+@njit(cache=True, error_model="numpy")
+def drive(state: np.ndarray, ref: np.ndarray, p: np.ndarray, gains: np.ndarray) -> float:
+    """u2 [V] of :func:`command`, which its optimisation does not change: the shared speed
+    loop at the wheels' present angle."""
+    return keep_speed(state, ref, wheel_angle(state, p, gains), p, gains)
