@@ -11,6 +11,7 @@ the first job; after the last (or at Ctrl-C) the sweep's own ``aggregate`` write
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sys
 import time
@@ -24,7 +25,7 @@ import yaml
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import Glob, Override
+from hydra.core.override_parser.types import Glob, Override, OverrideType, ValueType
 from hydra.core.plugins import Plugins
 from omegaconf import DictConfig
 
@@ -183,7 +184,27 @@ def _split(parsed: list[Override], texts: list[str]) -> tuple[list[list[str]], l
     return points, empty
 
 
+# ``key=number`` as the sampling designs write it (Python's repr of a float or an int): parsed
+# without Hydra's grammar (about 1 ms an override), to the same Override (tested)
+PLAIN_NUMBER = re.compile(
+    r"(?P<key>[A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*)="
+    r"(?P<value>-?(?:0|[1-9][0-9]*)(?P<frac>\.[0-9]+)?(?P<exp>e[-+]?[0-9]+)?)"
+)
+
+
 def parse_override(parser: OverridesParser, override: str) -> Override:
+    plain = PLAIN_NUMBER.fullmatch(override)
+    if plain is not None:
+        text = plain["value"]
+        number = float(text) if plain["frac"] or plain["exp"] else int(text)
+        return Override(
+            type=OverrideType.CHANGE,
+            key_or_group=plain["key"],
+            value_type=ValueType.ELEMENT,
+            _value=number,
+            package=None,
+            input_line=override,
+        )
     try:
         return parser.parse_override(override)
     except Exception as exc:  # noqa: BLE001 (a parse error is the user's: one line)

@@ -14,7 +14,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Override, RangeSweep
+from hydra.core.override_parser.types import (
+    ChoiceSweep,
+    IntervalSweep,
+    Override,
+    RangeSweep,
+    ValueType,
+)
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
@@ -176,10 +182,35 @@ class Typist:
             del self.scratch["hydra"]
         self.config_name = config_name
         self.seen: dict[str, Any] = {}
+        self.kinds: dict[str, str | None] = {}
+
+    def _numeric(self, key: str) -> str | None:
+        """How the schema types a number at ``key``: "float" (a float node: 1 -> 1.0),
+        "plain" (untyped: kept as given) or None (anything else: typed the slow way)."""
+        if key not in self.kinds:
+            kind = None
+            try:
+                OmegaConf.update(self.scratch, key, 1, merge=True)
+                one = OmegaConf.select(self.scratch, key, throw_on_missing=True)
+                OmegaConf.update(self.scratch, key, 0.5, merge=True)
+                half = OmegaConf.select(self.scratch, key, throw_on_missing=True)
+                if type(one) is float and type(half) is float and (one, half) == (1.0, 0.5):
+                    kind = "float"
+                elif type(one) is int and type(half) is float and (one, half) == (1, 0.5):
+                    kind = "plain"
+            except OmegaConfBaseException:
+                pass
+            self.kinds[key] = kind
+        return self.kinds[key]
 
     def __call__(self, override: str, parsed: Override) -> Any:
         if len(self.seen) > 100_000:  # drawn values are all distinct: memory bounded
             self.seen.clear()
+        given = parsed.value()
+        if isinstance(given, int | float) and not isinstance(given, bool):
+            kind = self._numeric(parsed.key_or_group)  # a drawn number: typed at once
+            if kind is not None and parsed.value_type == ValueType.ELEMENT:
+                return float(given) if kind == "float" else given
         if override not in self.seen:
             key = parsed.key_or_group
             try:

@@ -403,9 +403,8 @@ def _obstacle_map(
                 f"obstacles: malformed map entry ({type(exc).__name__}: {exc})"
             ) from exc
 
-    key = json.dumps(
-        [name, dataclasses.asdict(spec), keep_out(robot, planner)], sort_keys=True, default=repr
-    )
+    fields = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}  # (plain values)
+    key = json.dumps([name, fields, keep_out(robot, planner)], sort_keys=True, default=repr)
     return _remembered(_MAPS, key, make)
 
 

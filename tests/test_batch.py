@@ -889,3 +889,56 @@ def test_a_plan_written_before_the_plan_was_typed_reads_back_byte_for_byte():
     plan = batch_plan.Plan.from_json(json.loads(json.dumps(old)))
     assert json.dumps(plan.to_json()) == json.dumps(old)
     assert plan.points[1].error == "ValueError: no course" and plan.points[0].record
+
+
+def test_a_drawn_points_overrides_parse_as_hydra_parses_them():
+    """``key=number`` as the sampling designs write it skips Hydra's grammar: the Override is
+    the one Hydra's parser gives; anything else goes to the parser."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from ackermann.cli.multirun import PLAIN_NUMBER, parse_override
+
+    parser = OverridesParser.create()
+    rng = np.random.default_rng(0)
+    values = [repr(float(v)) for v in rng.normal(0, 10.0 ** rng.uniform(-8, 8, 300))]
+    values += ["0", "7", "-3", "12345", "1e-05", "2.5e+20", "-0.0", "0.1"]
+    for value in values:
+        text = f"asymmetry.steer_misalignment_deg={value}"
+        assert PLAIN_NUMBER.fullmatch(text), text
+        fast, slow = parse_override(parser, text), parser.parse_override(text)
+        assert fast == slow and type(fast.value()) is type(slow.value()), text
+    for other in ["x=007", "seed=range(0,4)", "obstacles=dense", "+robot.mass=2", "a.b=1_000"]:
+        assert not PLAIN_NUMBER.fullmatch(other)
+        assert parse_override(parser, other) == parser.parse_override(other)
+
+
+def test_drawn_numbers_are_typed_as_the_schema_types_them():
+    """A drawn number is typed from its key's node at once (a float node makes 2 into 2.0;
+    an untyped one keeps it), as the full update and select would type it; other keys (an
+    integer node, a boolean) go the full way, a bad value still fails."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from ackermann.cli.multirun import parse_override
+    from ackermann.cli.plan import Typist
+    from ackermann.cli.runner import compose
+
+    cfg = compose("simulate", [])
+    parser = OverridesParser.create()
+    fast, slow = Typist(cfg, "simulate"), Typist(cfg, "simulate")
+    slow._numeric = lambda key: None  # the full update and select for every value
+    for text in [
+        "friction=0.5",
+        "friction=1",
+        "robot.mass=2",
+        "robot.mass=1.25",
+        "asymmetry.steer_misalignment_deg=-1.5",
+        "asymmetry.steer_dead_time=0",
+        "seed=7",
+        "controller.kp=3",
+        "scenario.initial_offset=0.2",
+    ]:
+        parsed = parse_override(parser, text)
+        a, b = fast(text, parsed), slow(text, parsed)
+        assert a == b and type(a) is type(b), (text, a, b)
+    with pytest.raises(planning.UsageError):
+        fast("seed=0.5", parse_override(parser, "seed=0.5"))  # an integer node: refused
