@@ -106,8 +106,10 @@ def test_bad_input_gives_one_line_naming_the_key(override, expected):
 @settings(max_examples=25, deadline=None)
 @given(mass=st.floats(0.1, 50), mu=st.floats(0.01, 1.5), dt=st.floats(0.001, 0.05))
 def test_config_round_trip(mass, mu, dt):
-    """Values given on the command line come back unchanged in the built objects."""
-    setup = _build(f"robot.mass={mass!r}", f"friction={mu!r}", f"sim.dt={dt!r}")
+    """Values given on the command line come back unchanged in the built objects (built
+    without planning: each dt would plan the course anew)."""
+    cfg = compose("simulate", [f"robot.mass={mass!r}", f"friction={mu!r}", f"sim.dt={dt!r}"])
+    setup = build_simulation(cfg, plan=False)
     assert (setup.robot.mass, setup.ground.friction, setup.sim.dt) == (mass, mu, dt)
 
 

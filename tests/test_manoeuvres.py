@@ -310,8 +310,16 @@ def test_the_light_lists_match_the_assembly():
 @pytest.mark.parametrize("name", sorted(MANOEUVRES))
 def test_simulate_writes_a_complete_manoeuvre_run(tmp_path, name):
     run_dir = tmp_path / name
+    short = ["sim.duration=12"] if name == "constant_radius" else []  # (40 s by default)
     out = runner.invoke(
-        app, ["simulate", f"scenario={name}", "asymmetry=asymmetric", f"hydra.run.dir={run_dir}"]
+        app,
+        [
+            "simulate",
+            f"scenario={name}",
+            "asymmetry=asymmetric",
+            *short,
+            f"hydra.run.dir={run_dir}",
+        ],
     )
     assert out.exit_code == 0, out.output
     for file in ("timeseries.csv", "metrics.csv", f"{name}.png", f"{name}.svg", "run.json"):
@@ -375,8 +383,9 @@ def test_a_manoeuvre_population_gives_each_robot_its_run_alone(results):
 
 
 def test_a_manoeuvre_sweep_is_a_hydra_multirun(results):
+    lean = ["output.figures=false", "output.timeseries=false"]
     out = runner.invoke(
-        app, ["sweep", "scenario=double_lane_change", "controller=pure_pursuit,lqr"]
+        app, ["sweep", "scenario=double_lane_change", "controller=pure_pursuit,lqr", *lean]
     )
     assert out.exit_code == 0, out.output
     summary = pd.read_csv(the_sweep_dir(results) / "summary.csv")
