@@ -135,3 +135,15 @@ def crossing_time(t: np.ndarray, values: np.ndarray, level: float, start: int = 
         return float(t[k])
     w = (level - values[k - 1]) / (values[k] - values[k - 1])
     return float(t[k - 1] + w * (t[k] - t[k - 1]))
+
+
+def mirrored_commands(angle: np.ndarray, dt: float, drive_voltage: float) -> np.ndarray:
+    """``(K, 2, 2)`` open-loop commands from a nominal steering angle [rad] at the K+1 sample
+    times: row 0 steers by it (to the left first), row 1 by its mirror image; each period's
+    u1 is the angle's change over it divided by ``dt`` (so the nominal servo's angle meets
+    it at every sample), u2 the held ``drive_voltage`` [V]."""
+    rate = np.diff(angle) / dt
+    out = np.zeros((len(rate), 2, 2))
+    out[:, 0, dyn.STEER_CMD], out[:, 1, dyn.STEER_CMD] = rate, -rate
+    out[:, :, dyn.DRIVE_CMD] = drive_voltage
+    return out

@@ -27,10 +27,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from ackermann.core import dynamics as dyn
 from ackermann.core.params import ParameterError, RobotParams, check_range
 
-from .signals import Signals
+from .signals import Signals, mirrored_commands
 
 
 @dataclass(frozen=True)
@@ -122,12 +121,7 @@ class SineWithDwell:
     def commands(self, n_steps: int, dt: float) -> np.ndarray:
         """``(n_steps, 2, 2)``: row 0 steers left first, row 1 right first (mirrored); each
         period's u1 is the nominal angle's change over it divided by dt."""
-        angle = self.angle(dt * np.arange(n_steps + 1))
-        rate = np.diff(angle) / dt
-        out = np.zeros((n_steps, 2, 2))
-        out[:, 0, dyn.STEER_CMD], out[:, 1, dyn.STEER_CMD] = rate, -rate
-        out[:, :, dyn.DRIVE_CMD] = self.drive_voltage
-        return out
+        return mirrored_commands(self.angle(dt * np.arange(n_steps + 1)), dt, self.drive_voltage)
 
     def metrics(self, s: Signals, robot: RobotParams) -> dict[str, float]:
         """The metrics of one (mirrored) run; displacement and heading in the frame of the

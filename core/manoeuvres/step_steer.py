@@ -26,10 +26,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from ackermann.core import dynamics as dyn
 from ackermann.core.params import ParameterError, RobotParams, check_range
 
-from .signals import Signals, crossing_time
+from .signals import Signals, crossing_time, mirrored_commands
 
 SETTLE_BAND = 0.05  # settling: within 5% of the steady yaw rate
 
@@ -111,11 +110,7 @@ class StepSteer:
         angle = np.radians(self.steer_angle_deg) * np.clip(
             (t - self.settle_time) / self.ramp_time, 0.0, 1.0
         )
-        rate = np.diff(angle) / dt
-        out = np.zeros((n_steps, 2, 2))
-        out[:, 0, dyn.STEER_CMD], out[:, 1, dyn.STEER_CMD] = rate, -rate
-        out[:, :, dyn.DRIVE_CMD] = self.drive_voltage
-        return out
+        return mirrored_commands(angle, dt, self.drive_voltage)
 
     def metrics(self, s: Signals, robot: RobotParams) -> dict[str, float]:
         """The metrics of one (mirrored) run. The transient ones read the yaw rate's change
