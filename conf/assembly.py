@@ -266,6 +266,12 @@ def build_simulation(
         name = str(picked.get("obstacles", "map"))
         obstacle_map = _obstacle_map(name, spec, robot, shared.planner)
     else:  # a closed-loop manoeuvre: its own course and reference, driven through
+        placed = [key for key in ("x0", "y0", "psi0") if getattr(sim, key) is not None]
+        if placed:
+            raise UsageError(
+                f"sim.{placed[0]}: scenario={kind} starts on its own course (the start of its "
+                "reference, mirrored for the right run); leave sim.x0, y0, psi0 at null"
+            )
         closed_manoeuvre = _manoeuvre(kind, scenario_values, shared)
         scenario = ClosedLoop(stop_at_collision=False)
         sim = dataclasses.replace(sim, v_x0=closed_manoeuvre.entry_speed)

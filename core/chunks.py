@@ -80,8 +80,10 @@ class ChunkPool:
                 self._open = False
                 while self._busy:
                     self._cv.wait()
+                self._job = None  # (what fn holds is not kept alive by the pool)
         if self._error is not None:
-            raise self._error
+            error, self._error = self._error, None
+            raise error
 
     def _drain(self, job: tuple[Callable[[int, int], None], int, itertools.count[int]]) -> None:
         fn, n, counter = job
@@ -119,5 +121,6 @@ class ChunkPool:
             self._closed = True
             self._cv.notify_all()
         for helper in self._helpers:
-            helper.join()
+            if helper is not threading.current_thread():  # (a finaliser may run on one)
+                helper.join()
         self._helpers = []

@@ -71,3 +71,21 @@ def test_the_env_gives_the_same_numbers_on_one_thread_and_two():
         env.close()
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_an_env_dropped_without_close_ends_its_helpers():
+    import gc
+
+    from ackermann.env import TrackVectorEnv
+
+    def helpers() -> int:
+        return sum(t.name.startswith("ackermann-chunks") for t in threading.enumerate())
+
+    before = helpers()
+    env = TrackVectorEnv(20, ["obstacles=shapes"], threads=2, chunk=8)
+    _, infos = env.reset(seed=0)
+    env.step(infos["tracker_action"])
+    assert helpers() == before + 1
+    del env, infos
+    gc.collect()
+    assert helpers() == before

@@ -345,6 +345,8 @@ def test_simulate_writes_a_complete_manoeuvre_run(tmp_path, name):
         (["scenario=double_lane_change", "sim.duration=5"], "sim.duration"),
         (["scenario=constant_radius", "scenario.radius=0.2"], "scenario.radius"),
         (["scenario=constant_radius", "+scenario.speed=1"], "scenario.speed"),
+        (["scenario=constant_radius", "scenario.end_speed=0.3"], "scenario.end_speed"),
+        (["scenario=double_lane_change", "sim.y0=0.05"], "sim.y0"),
     ],
 )
 def test_bad_manoeuvre_settings_exit_2_with_one_line(tmp_path, overrides, message):
@@ -399,3 +401,35 @@ def test_every_metric_has_words_and_a_unit(name):
     manoeuvre = MANOEUVRES[name]
     assert set(manoeuvre.LABELS) == set(manoeuvre.METRICS)
     assert all(words and unit for words, unit in manoeuvre.LABELS.values())
+
+
+def test_degenerate_runs_give_nan_metrics_not_errors():
+    """A robot that stands still, or whose state turns NaN, gives NaN metrics (and a lane
+    change it never reached is not passed), never an exception."""
+    n = 1200
+    t = 0.01 * np.arange(n)
+    zero = np.zeros(n)
+    still = Signals(t, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero,
+                    zero)  # fmt: skip
+    broken = dataclasses.replace(still, x=np.full(n, np.nan), a_lat=np.full(n, np.nan))
+    for signals in (still, broken):
+        for manoeuvre in (StepSteer(), SineWithDwell(), ConstantRadius(), DoubleLaneChange()):
+            metrics = manoeuvre.metrics(signals, ROBOT)
+            assert set(metrics) == set(manoeuvre.METRICS)
+        assert math.isnan(ConstantRadius().metrics(signals, ROBOT)["understeer_gradient"])
+    assert DoubleLaneChange().metrics(broken, ROBOT)["passed"] == 0.0
+
+
+def test_the_sine_with_dwells_peak_is_the_one_before_the_completion():
+    """A robot that spins on after the completion of steer does not make its peak larger (and
+    its ratios smaller): the peak is taken between the reversal and COS."""
+    m = SineWithDwell()
+    t = 0.01 * np.arange(701)
+    zero = np.zeros_like(t)
+    dwell = np.where((t > 2.8) & (t < m.completion), -0.5, 0.0)  # the dwell's yaw (to the right)
+    spin = np.where(t > m.completion + 0.5, -2.0, 0.0)  # then a spin the same way
+    s = Signals(t, zero, zero, zero, zero, zero, zero, dwell + spin, zero, zero, zero, zero,
+                zero, zero)  # fmt: skip
+    metrics = m.metrics(s, ROBOT)
+    assert metrics["yaw_rate_peak"] == pytest.approx(0.5)
+    assert metrics["yaw_rate_ratio_early"] == pytest.approx(4.0)  # 2.0 / 0.5: spinning

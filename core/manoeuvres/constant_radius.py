@@ -43,6 +43,8 @@ from ackermann.core.planner import Reference
 from .signals import Signals
 
 AVERAGE_SPAN = 0.5  # [s] moving average of the lateral acceleration's peak
+MIN_SPREAD = 0.05  # [m/s^2] the least range of lateral accelerations the fit takes
+MIN_RAMP = 0.05  # [m/s] the least difference of end_speed and start_speed
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,12 @@ class ConstantRadius:
         check_range(self, "end_speed", 0.0, 2.0, low_open=True)
         check_range(self, "settle_time", 0.0, 3600.0)
         check_range(self, "fit_lateral_acceleration", 0.0, 100.0, low_open=True)
+        if abs(self.end_speed - self.start_speed) < MIN_RAMP:
+            raise ParameterError(
+                "end_speed",
+                f"must differ from start_speed by at least {MIN_RAMP:g} m/s (the gradient is a "
+                f"slope over a range of speeds; got {self.start_speed:g} and {self.end_speed:g})",
+            )
 
     @property
     def entry_speed(self) -> float:
@@ -155,16 +163,25 @@ class ConstantRadius:
         lr_k = np.clip(robot.rear_distance * curvature, -0.999, 0.999)
         geometric = np.arctan(robot.wheelbase * curvature / np.sqrt(1.0 - lr_k * lr_k))
         excess = s.delta - geometric
-        window = (s.t >= self.settle_time) & (s.a_lat <= self.fit_lateral_acceleration)
+        # from the settling to the first sample beyond the fit's lateral acceleration (a robot
+        # whose grip gives way below it again does not come back into the fit)
+        beyond = np.flatnonzero(
+            (s.t >= self.settle_time) & ~(s.a_lat <= self.fit_lateral_acceleration)
+        )
+        end = s.t[beyond[0]] if beyond.size else np.inf
+        window = (s.t >= self.settle_time) & (s.t < end)
         window &= np.isfinite(s.a_lat) & np.isfinite(excess)
         n = max(1, int(round(AVERAGE_SPAN / (s.t[1] - s.t[0]))))
         smooth = np.convolve(s.a_lat, np.ones(n) / n, mode="valid")
         out = dict.fromkeys(self.METRICS, math.nan)
         out["max_lateral_acceleration"] = float(np.max(smooth)) if smooth.size else math.nan
-        if np.count_nonzero(window) < 10:
+        if np.count_nonzero(window) < 10 or np.ptp(s.a_lat[window]) < MIN_SPREAD:
+            return out  # no range of lateral accelerations to fit a slope to
+        try:
+            slope, offset = np.polyfit(s.a_lat[window], excess[window], 1)
+            intercept = np.polyfit(s.a_lat[window], s.delta[window], 1)[1]
+        except np.linalg.LinAlgError:
             return out
-        slope, offset = np.polyfit(s.a_lat[window], excess[window], 1)
-        intercept = np.polyfit(s.a_lat[window], s.delta[window], 1)[1]
         distance = np.hypot(s.x[window], s.y[window] - self.radius)
         out["understeer_gradient"] = math.degrees(slope)
         out["steer_at_zero"] = math.degrees(intercept)

@@ -215,8 +215,8 @@ class DoubleLaneChange:
         on = (x + robot.front_distance >= 0.0) & (x - robot.rear_distance <= self.length)
         on &= np.isfinite(x)
         idx = np.flatnonzero(on)
-        if not idx.size:
-            return dict.fromkeys(self.METRICS, math.nan)
+        if not idx.size:  # it never reached the track: not passed, nothing measured
+            return dict.fromkeys(self.METRICS, math.nan) | {"passed": 0.0}
         k = slice(int(idx[0]), int(idx[-1]) + 1)
         poses = np.ascontiguousarray(np.column_stack([x[k], s.y[k], s.psi[k]]))
         cones = self.cones(robot, +1)
@@ -239,8 +239,14 @@ class DoubleLaneChange:
             "cones_hit": float(hit),
             "lane_departures": float(departures),
             "passed": 1.0 if hit == 0 and departures == 0 else 0.0,
-            "max_error": float(np.nanmax(s.error[k])),
-            "max_lateral_acceleration": float(np.max(np.abs(s.a_lat[k]))),
-            "max_yaw_rate": float(np.max(np.abs(s.yaw_rate[k]))),
+            "max_error": _largest(s.error[k]),
+            "max_lateral_acceleration": _largest(np.abs(s.a_lat[k])),
+            "max_yaw_rate": _largest(np.abs(s.yaw_rate[k])),
             "min_cone_clearance": float(np.min(least)),
         }
+
+
+def _largest(values: np.ndarray) -> float:
+    """The largest finite value; NaN where there is none."""
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else math.nan

@@ -54,7 +54,8 @@ class Signals:
         return dataclasses.replace(self, **{name: -getattr(self, name) for name in MIRRORED})
 
     def at(self, time: float) -> int:
-        """Index of the sample nearest ``time`` [s] (clipped to the run)."""
+        """Index of the first sample at or after ``time`` [s] (to rounding; clipped to the
+        run)."""
         return int(
             np.clip(np.searchsorted(self.t, time - 1e-9 * max(1.0, abs(time))), 0, len(self.t) - 1)
         )

@@ -5,8 +5,8 @@ steer, BOS), the nominal steering angle follows A sin(2 pi f tau) for three quar
 period, holds -A for ``dwell``, and returns to zero over the last quarter (the completion of
 steer, COS, 1/f + dwell after BOS). Metrics (the standard's, with its times as keys):
 
-- ``yaw_rate_peak`` [rad/s]: the largest yaw rate after the reversal, in the dwell's
-  direction (the standard's second peak);
+- ``yaw_rate_peak`` [rad/s]: the largest yaw rate between the reversal and COS, in the
+  dwell's direction (the standard's second peak);
 - ``yaw_rate_ratio_early`` [-]: the yaw rate ``ratio_time_early`` after COS over the peak
   (FMVSS 126: 1.0 s, at most 0.35 for a stable car); ``yaw_rate_ratio_late`` the same at
   ``ratio_time_late`` (1.75 s, at most 0.20);
@@ -128,13 +128,18 @@ class SineWithDwell:
         pose at BOS (a misaligned robot's straight run already curves)."""
         bos = s.at(self.settle_time)
         reversal = s.at(self.settle_time + 0.5 / self.frequency)  # the angle crosses zero
+        cos = s.at(self.completion)
         dwell_side = -s.yaw_rate  # the dwell steers to the right of a left-first run
-        peak = float(np.max(dwell_side[reversal:]))
+        # the standard's peak: the yaw rate's between the reversal and COS (not a later one of
+        # a robot that spins on: that would make its ratios look small)
+        peak = float(np.max(dwell_side[reversal : cos + 1]))
         at_early = s.at(self.completion + self.ratio_time_early)
         at_late = s.at(self.completion + self.ratio_time_late)
         k = s.at(self.settle_time + self.displacement_time)
         c, n = math.cos(s.psi[bos]), math.sin(s.psi[bos])
         lateral = -n * (s.x[k] - s.x[bos]) + c * (s.y[k] - s.y[bos])
+        if not math.isfinite(peak):
+            peak = math.nan
         return {
             "yaw_rate_peak": peak,
             "yaw_rate_ratio_early": float(dwell_side[at_early]) / peak if peak > 0 else math.nan,
