@@ -21,7 +21,6 @@ TITLES = {
     "constant_radius": "Constant radius (ISO 4138)",
     "double_lane_change": "Double lane change (ISO 3888-1, scaled)",
 }
-SHOWN = 3  # metrics listed under the title
 
 
 def _views(result: ManoeuvreResult) -> tuple[Signals, Signals]:
@@ -38,7 +37,7 @@ def _metric_lines(result: ManoeuvreResult) -> str:
     return "\n".join(
         f"{m}: {table[m + '_left']:.4g} left, {table[m + '_right']:.4g} right "
         f"(asymmetry index {table[m + '_asymmetry']:+.2f})"
-        for m in result.manoeuvre.METRICS[:SHOWN]
+        for m in result.manoeuvre.HEADLINE
     )
 
 

@@ -81,7 +81,7 @@ def outcome(result: Result, ids: dict[str, Any]) -> str:
     """The run's outcome and main metrics, in a line or two."""
     if isinstance(result, ManoeuvreResult):
         table = result.table()
-        shown = result.manoeuvre.METRICS[:3]
+        shown = result.manoeuvre.HEADLINE
         parts = [
             f"{m} {table[m + '_left']:.4g} left, {table[m + '_right']:.4g} right "
             f"(asymmetry {table[m + '_asymmetry']:.3g})"

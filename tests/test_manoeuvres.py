@@ -400,6 +400,7 @@ def test_a_manoeuvre_sweep_is_a_hydra_multirun(results):
 def test_every_metric_has_words_and_a_unit(name):
     manoeuvre = MANOEUVRES[name]
     assert set(manoeuvre.LABELS) == set(manoeuvre.METRICS)
+    assert set(manoeuvre.HEADLINE) <= set(manoeuvre.METRICS)
     assert all(words and unit for words, unit in manoeuvre.LABELS.values())
 
 

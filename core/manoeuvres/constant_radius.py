@@ -61,6 +61,11 @@ class ConstantRadius:
         "max_lateral_acceleration",
         "rms_radius_error",
     )
+    HEADLINE: ClassVar[tuple[str, ...]] = (
+        "understeer_gradient",
+        "steer_offset",
+        "rms_radius_error",
+    )  # shown first
     LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
         "understeer_gradient": ("understeer gradient", "deg/(m/s²)"),
         "steer_at_zero": ("steering angle at zero lateral acceleration", "deg"),

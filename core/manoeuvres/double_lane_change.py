@@ -80,6 +80,11 @@ class DoubleLaneChange:
         "max_yaw_rate",
         "min_cone_clearance",
     )
+    HEADLINE: ClassVar[tuple[str, ...]] = (
+        "passed",
+        "min_cone_clearance",
+        "max_error",
+    )  # shown first
     LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
         "cones_hit": ("cones hit", "-"),
         "lane_departures": ("lane departures", "-"),

@@ -45,6 +45,11 @@ class SineWithDwell:
         "lateral_displacement",
         "heading_change",
     )
+    HEADLINE: ClassVar[tuple[str, ...]] = (
+        "yaw_rate_peak",
+        "yaw_rate_ratio_early",
+        "lateral_displacement",
+    )  # shown first
     LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
         "yaw_rate_peak": ("peak yaw rate after the reversal", "rad/s"),
         "yaw_rate_ratio_early": ("early yaw-rate ratio", "-"),

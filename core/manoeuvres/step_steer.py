@@ -47,6 +47,11 @@ class StepSteer:
         "settling_time",
         "lateral_acceleration_steady",
     )
+    HEADLINE: ClassVar[tuple[str, ...]] = (
+        "yaw_rate_steady",
+        "response_time",
+        "rise_time",
+    )  # shown first
     LABELS: ClassVar[dict[str, tuple[str, str]]] = {  # each metric's words and unit
         "yaw_rate_steady": ("steady yaw rate", "rad/s"),
         "response_time": ("yaw-rate response time", "s"),
