@@ -97,9 +97,7 @@ def figure(result: ManoeuvreResult, ids: dict[str, Any]) -> Any:
         ax_bottom.set_ylabel("yaw rate r [rad/s]")
         ax_bottom.set_xlabel("distance along the track [m]")
     ax_top.legend(loc="best", fontsize=7)
-    tracker = (
-        f", controller={ids['controller']}" if m.loop == "closed" and "controller" in ids else ""
-    )
+    tracker = f", tracker={result.tracker}" if result.tracker else ""
     fig.suptitle(
         f"{TITLES.get(m.name, m.name)}: plant={ids.get('plant')}, asymmetry={ids.get('asymmetry')}"
         f"{tracker}\n{ground_words(ids)}\n{_metric_lines(result)}",
