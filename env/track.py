@@ -58,7 +58,6 @@ from ackermann.core.contact import (
     MAX_RANGE,
     N_BUMPER,
     edge_blocks,
-    wall_edges,
 )
 from ackermann.core.episodes import observe_batch, step_chunk, tracker_batch
 from ackermann.core.evaluation import course_of
@@ -173,7 +172,6 @@ class TrackVectorEnv(VectorEnv):
         self.preview = np.array([round(float(t) / self.dt) for t in times], dtype=np.int64)
         course = course_of(e.obstacle_map)
         self.course = course
-        self.rays = np.ascontiguousarray(np.vstack([course.edges, wall_edges(e.obstacle_map)]))
         self.blocks, self.spans = edge_blocks(course.edges, course.starts)
         self.bumper = np.array(
             [robot.front_distance, robot.bumper_width, math.radians(FIELD_OF_VIEW_DEG), MAX_RANGE]

@@ -347,6 +347,8 @@ def test_simulate_writes_a_complete_manoeuvre_run(tmp_path, name):
         (["scenario=constant_radius", "+scenario.speed=1"], "scenario.speed"),
         (["scenario=constant_radius", "scenario.end_speed=0.3"], "scenario.end_speed"),
         (["scenario=double_lane_change", "sim.y0=0.05"], "sim.y0"),
+        (["scenario=double_lane_change", "scenario.cone_radius=0.05"], "scenario.cone_radius"),
+        (["scenario=constant_radius", "scenario.radius=1000"], "scenario.radius"),
     ],
 )
 def test_bad_manoeuvre_settings_exit_2_with_one_line(tmp_path, overrides, message):

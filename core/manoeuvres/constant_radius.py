@@ -112,6 +112,15 @@ class ConstantRadius:
                 f"({self.radius:g} m) needs more steering than robot.max_steer_deg "
                 f"({robot.max_steer_deg:g} deg) allows",
             )
+        low, high = sorted((self.start_speed, self.end_speed))
+        span = min(high**2 / self.radius, self.fit_lateral_acceleration) - low**2 / self.radius
+        if span < MIN_SPREAD:
+            raise ParameterError(
+                "radius",
+                f"({self.radius:g} m) and the speeds {self.start_speed:g} .. {self.end_speed:g} "
+                f"m/s span {max(span, 0.0):.3g} m/s^2 of lateral acceleration below "
+                f"fit_lateral_acceleration; the fit needs at least {MIN_SPREAD:g}",
+            )
         if duration < self.settle_time + 100 * dt:
             raise ParameterError(
                 "duration",

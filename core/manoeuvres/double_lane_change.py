@@ -122,7 +122,16 @@ class DoubleLaneChange:
         return {1: (right1, -right1), 3: (right3, right3 + w[3]), 5: (right1, right1 + w[5])}
 
     def check(self, robot: RobotParams, duration: float, dt: float) -> None:
-        """ParameterError (its key) for a run too short to clear the track."""
+        """ParameterError (its key) for cones that close a lane to the robot or a run too
+        short to clear the track."""
+        room = min(right_left[1] - right_left[0] for right_left in self.lanes(robot).values())
+        room = 0.5 * (room - robot.track)  # the narrowest lane's margin each side [m]
+        if self.cone_radius >= room:
+            raise ParameterError(
+                "cone_radius",
+                f"({self.cone_radius:g} m) must be below the narrowest lane's margin beside the "
+                f"robot ({room:.3g} m at scale {self.scale:g})",
+            )
         need = (self.approach + self.length + robot.rear_distance) / self.entry_speed
         if duration < need + 10 * dt:
             raise ParameterError(
