@@ -338,6 +338,48 @@ def tune(
 
 
 @app.command(
+    context_settings=PASS_THROUGH,
+    help=(
+        "Identify a robot's asymmetries from its log: the steering lag and gain per direction, "
+        "the dead time, the misalignment, the drive's torque split and, on the slip plant, "
+        "the rear stiffness per side, fitted by multiple-shooting least squares, each with a "
+        "95% interval and whether the log pins it down. LOG: a CSV file with t [s], u1 "
+        "[rad/s], u2 [V] and some of x, y, psi, v_x, delta, omega_delta, v_y, yaw_rate (a "
+        "simulate run's timeseries.csv works as it is; docs/identify.md). Writes "
+        "results/identify/<timestamp>/: asymmetry/identified.yaml, identify.csv, fit.csv, "
+        "identify.png|svg, metrics.csv.\n\n"
+        "Keys: plant=kinematic|dynamic, identify.fit=[names], identify.name, "
+        "identify.segment, identify.max_dead_time, robot.*, asymmetry.* (the start), "
+        "friction (see all with --cfg job).\n\n"
+        "Examples:\n\n\b\n"
+        "  ackermann simulate scenario=identification sensors=typical asymmetry=asymmetric\n"
+        "  ackermann identify results/simulate/DIR/timeseries.csv\n"
+        "  ackermann identify my_robot.csv plant=dynamic identify.name=my_robot\n"
+        "  ackermann simulate hydra.searchpath=[file://RUN_DIR] asymmetry=identified"
+    ),
+)
+def identify(
+    log: Path = typer.Argument(..., help="the log (CSV)", metavar="LOG"),
+    overrides: Optional[list[str]] = typer.Argument(  # noqa: UP045
+        None, help=OVERRIDES_HELP, metavar="[OVERRIDES]..."
+    ),
+) -> None:
+    from .errors import UsageError  # noqa: PLC0415 (start-up: --help loads Typer only)
+    from .runner import override_key, quote, run  # noqa: PLC0415
+
+    given = list(overrides or [])
+    if any(override_key(o) == "identify.log" for o in given):
+        typer.echo("ackermann identify: give the log as LOG, not identify.log=", err=True)
+        raise typer.Exit(2)
+    try:
+        value = quote(str(log.resolve()))
+    except UsageError as exc:
+        typer.echo(f"ackermann identify: LOG {exc}", err=True)
+        raise typer.Exit(2) from None
+    raise typer.Exit(run("identify", [f"identify.log={value}", *given]))
+
+
+@app.command(
     help=(
         "Animate a finished run as a GIF: the robot's footprint with its steered front wheels, "
         "its path, the reference, the obstacles and the 16 bumper rays (from the run's "

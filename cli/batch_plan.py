@@ -26,6 +26,7 @@ SCENARIOS = (
     "sine_with_dwell",
     "constant_radius",
     "double_lane_change",
+    "identification",  # refused by the plan: one robot a job
 )
 
 PLAN = "batch.json"

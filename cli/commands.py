@@ -72,6 +72,13 @@ COMMANDS: dict[str, Command] = {
         sweep_job_ref=f"{_CLI}.train:train_sweep_job_task",
         check_ref="ackermann.conf.train_setup:build_training",
     ),
+    "identify": Command(
+        config_name="identify",
+        task_ref=f"{_CLI}.identify:identify_task",
+        build_ref="ackermann.conf.identify_setup:build_identification",
+        sweep_job_ref=f"{_CLI}.identify:identify_sweep_job_task",
+        check_ref="ackermann.conf.identify_setup:build_identification",
+    ),
 }
 CONFIG_COMMANDS = {c.config_name: name for name, c in COMMANDS.items()}  # config -> command
 

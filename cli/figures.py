@@ -457,3 +457,38 @@ def training_figure(result: TrainResult, features: tuple[str, ...], choices: dic
         fontsize=9,
     )
     return fig
+
+
+def excitation_figure(result: Any, ids: dict[str, Any]) -> Any:
+    """scenario=identification: the steering angle against its reference, the commands, and
+    the speed over the log."""
+    plt = pyplot()
+    run = result.run
+    fig, axes = plt.subplots(3, 1, figsize=(7.2, 5.6), sharex=True, layout="constrained")
+    t = run.t
+    axes[0].plot(t, np.degrees(result.reference), color="0.5", lw=0.9, label="reference")
+    axes[0].plot(
+        t, np.degrees(run.state("delta")[:, 0]), color=COLORS["left"], lw=0.8, label="δ (servo)"
+    )
+    axes[0].set_ylabel("steering angle δ [deg]")
+    axes[0].legend(loc="upper right")
+    axes[1].step(
+        t[:-1], run.commands[:, 0, 0], where="post", color=COLORS["right"], lw=0.6, label="u1"
+    )
+    axes[1].set_ylabel("u1 [rad/s]")
+    ax2 = axes[1].twinx()
+    ax2.step(t[:-1], run.commands[:, 0, 1], where="post", color="0.3", lw=0.9, label="u2")
+    ax2.set_ylabel("u2 [V]")
+    ax2.grid(False)
+    lines = axes[1].get_lines() + ax2.get_lines()
+    axes[1].legend(lines, [ln.get_label() for ln in lines], loc="upper right")
+    axes[2].plot(t, run.state("v_x")[:, 0], color=COLORS["left"], lw=0.9, label="v_x")
+    axes[2].set_ylabel("speed v_x [m/s]")
+    axes[2].set_xlabel("t [s]")
+    axes[2].legend(loc="lower right")
+    fig.suptitle(
+        f"Identification excitation ({ids.get('plant', '?')} plant, asymmetry="
+        f"{ids.get('asymmetry', '?')}, {ground_words(ids)})",
+        fontsize=9,
+    )
+    return fig

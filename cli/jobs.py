@@ -96,6 +96,8 @@ KERNEL_MODULES = {
     "population": "population",
     "turn tests": "population",
     "plant": "plant",
+    "identification": "identification.model",
+    "excitation": "identification.excitation",
 }
 
 

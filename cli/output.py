@@ -14,6 +14,7 @@ import numpy as np
 
 from ackermann.conf.assembly import Outputs
 from ackermann.core.dynamics import P_MISALIGN
+from ackermann.core.identification.excitation import ExcitationResult
 from ackermann.core.manoeuvres import ManoeuvreResult
 from ackermann.core.plant import Plant
 from ackermann.core.scenarios import (
@@ -95,6 +96,77 @@ def write_manoeuvre(
         figures.save(manoeuvre_figures.figure(result, ids), run_dir / result.manoeuvre.name)
     write_json(run_dir / "run.json", run_info(plant))
     write_csv(run_dir / "metrics.csv", one_row({**result.table(), **ids}))
+
+
+# scenario=identification's timeseries.csv: the turn test's columns (the true state), the slip
+# plant's lateral speed and yaw rate (NaN on the no-slip plant), the steering-angle reference,
+# then what the sensors measured of each state (the true value with sensors=ideal)
+MEASURED_COLUMNS = [
+    f"{name}_measured"
+    for name in ("x", "y", "psi", "v_x", "delta", "omega_delta", "v_y", "yaw_rate")
+]
+EXCITATION_EXTRA = ["v_y", "yaw_rate", "delta_reference", *MEASURED_COLUMNS]
+
+
+def excitation_timeseries(result: ExcitationResult) -> dict[str, Any]:
+    """One row per sample (SI units); u1, u2 held from each row to the next (empty on the
+    last row)."""
+    run = result.run
+    n = len(run.t)
+    names = run.state_names
+    table: dict[str, Any] = {"t": run.t, "direction": np.full(n, "excitation")}
+    for name in ("x", "y", "psi", "v_x", "delta", "omega_delta"):
+        table[name] = run.state(name)[:, 0]
+    cmds = np.vstack([run.commands[:, 0, :], np.full((1, 2), np.nan)])
+    table["u1"], table["u2"] = cmds[:, 0], cmds[:, 1]
+    for name in ("v_y", "yaw_rate"):
+        table[name] = run.state(name)[:, 0] if name in names else np.full(n, np.nan)
+    table["delta_reference"] = result.reference
+    for name, column in zip(
+        ("x", "y", "psi", "v_x", "delta", "omega_delta", "v_y", "yaw_rate"),
+        MEASURED_COLUMNS,
+        strict=True,
+    ):
+        if name in names and not (name == "v_y"):  # the lateral speed: no sensor reads it
+            table[column] = result.measured[:, 0, names.index(name)]
+        else:
+            table[column] = np.full(n, np.nan)
+    return table
+
+
+def excitation_metrics(result: ExcitationResult) -> dict[str, Any]:
+    """What the log holds: its length, cycles, the steering's reach each way and time in
+    each branch, and the speeds."""
+    run = result.run
+    delta = run.state("delta")[:, 0]
+    u1 = run.commands[:, 0, 0]
+    dt = float(run.t[1] - run.t[0])
+    return {
+        "duration": float(run.t[-1]),
+        "cycles": float(run.t[-1] / result.excitation.cycle_time),
+        "max_delta_left_deg": float(np.degrees(max(delta.max(), 0.0))),
+        "max_delta_right_deg": float(np.degrees(max(-delta.min(), 0.0))),
+        "steer_left_time": float(dt * np.sum(u1 > 0)),
+        "steer_right_time": float(dt * np.sum(u1 < 0)),
+        "max_speed": float(run.state("v_x")[:, 0].max()),
+        "max_steer_rate_command": float(np.abs(u1).max()),
+    }
+
+
+def write_excitation(
+    run_dir: Path,
+    result: ExcitationResult,
+    ids: dict[str, Any],
+    plant: Plant,
+    outputs: Outputs = Outputs(),
+) -> None:
+    """timeseries.csv (the log: always, whatever output.timeseries says, as it is the run's
+    product), the figure, run.json, then metrics.csv (last: marks the run complete)."""
+    write_csv(run_dir / "timeseries.csv", excitation_timeseries(result))
+    if outputs.figures:
+        figures.save(figures.excitation_figure(result, ids), run_dir / "identification")
+    write_json(run_dir / "run.json", run_info(plant))
+    write_csv(run_dir / "metrics.csv", one_row({**excitation_metrics(result), **ids}))
 
 
 def late_last(columns: list[str]) -> list[str]:

@@ -328,6 +328,11 @@ def plan_points(config_name: str, overrides: list[str], options: Options) -> Pla
             except UsageError as exc:
                 shown_text = " ".join(f"{k}={v}" for k, v in shown.items()) or " ".join(point)
                 raise UsageError(f"sweep point {i} ({shown_text}): {exc}") from exc
+            if setup.scenario_kind == "identification":
+                raise UsageError(
+                    "scenario=identification records one robot's log a job: sweep it "
+                    "without --batch (ackermann sweep ... scenario=identification)"
+                )
             seed_use.see(setup)
             for note in setup.notes:
                 if note not in notes:

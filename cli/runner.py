@@ -325,9 +325,20 @@ def run(command: str, args: list[str]) -> int:
         print(f"ackermann {command}: {exc}", file=sys.stderr)
         return 2
     if not info_only:
-        open_loop = command == "simulate" and cfg.scenario.get("kind") in OPEN_LOOP
-        say_if_first_run(command, ("plant",) if open_loop else ("closed loop",))
+        say_if_first_run(command, kernel_families(command, cfg))
     return run_hydra(spec.task, spec.config_name, args)
+
+
+def kernel_families(command: str, cfg: DictConfig) -> tuple[str, ...]:
+    """The compiled kernel families a run of ``command`` with ``cfg`` waits for."""
+    if command == "identify":
+        return ("identification",)
+    kind = cfg.scenario.get("kind") if "scenario" in cfg else None
+    if command == "simulate" and kind == "identification":
+        return ("excitation",)
+    if command == "simulate" and kind in OPEN_LOOP:
+        return ("plant",)
+    return ("closed loop",)
 
 
 def hydra_path(path: Path, key: str) -> str:

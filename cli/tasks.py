@@ -13,19 +13,29 @@ from omegaconf import DictConfig
 
 from ackermann.conf import assembly as build
 from ackermann.conf import values as config_values
+from ackermann.core.identification.excitation import ExcitationResult, run_excitation
 from ackermann.core.manoeuvres import ManoeuvreResult, run_closed, run_open
 from ackermann.core.scenarios import ClosedLoopResult, TurnTestResult, run_turn_test
 
 from . import output
 from .jobs import run_task, sweep_job
 
-Result = ClosedLoopResult | TurnTestResult | ManoeuvreResult
+Result = ClosedLoopResult | TurnTestResult | ManoeuvreResult | ExcitationResult
 
 
 def run_setup(setup: build.SimulationSetup) -> Result:
     """Run a built setup; returns the scenario's result object."""
     if setup.experiment is not None:
         return setup.experiment.run()
+    if setup.excitation is not None:
+        return run_excitation(
+            setup.excitation,
+            setup.plant,
+            setup.robot,
+            duration=setup.sim.duration,
+            initial=build.start_state(setup),
+            noise=setup.shared.sensors.pack(setup.seed, 0, gyro=setup.plant.kind == "dynamic"),
+        )
     manoeuvre = setup.manoeuvre
     if manoeuvre is not None:
         if manoeuvre.loop == "closed":
@@ -46,7 +56,9 @@ def run_setup(setup: build.SimulationSetup) -> Result:
 def run_and_write(setup: build.SimulationSetup, run_dir: Path, ids: dict[str, Any]) -> Result:
     """Run a built setup and write its files into ``run_dir`` (metrics.csv last)."""
     result = run_setup(setup)
-    if isinstance(result, ManoeuvreResult):
+    if isinstance(result, ExcitationResult):
+        output.write_excitation(run_dir, result, ids, setup.plant, setup.outputs)
+    elif isinstance(result, ManoeuvreResult):
         output.write_manoeuvre(run_dir, result, ids, setup.plant, setup.outputs)
     elif isinstance(result, TurnTestResult):
         output.write_turn_test(run_dir, result, ids, setup.plant, setup.outputs)
@@ -67,6 +79,8 @@ def seed_draws(setup: build.SimulationSetup) -> list[str]:
         surface.lateral_per_friction > 0 or surface.yaw_per_friction > 0
     ):
         uses.append("the ground's random field")
+    if setup.excitation is not None and setup.shared.sensors.active:
+        uses.append("measurement noise")
     experiment = setup.experiment or (setup.experiments[0] if setup.experiments else None)
     if experiment is not None:
         if experiment.sensors.active:
@@ -79,6 +93,14 @@ def seed_draws(setup: build.SimulationSetup) -> list[str]:
 
 def outcome(result: Result, ids: dict[str, Any]) -> str:
     """The run's outcome and main metrics, in a line or two."""
+    if isinstance(result, ExcitationResult):
+        m = output.excitation_metrics(result)
+        return (
+            f"identification log: {m['duration']:g} s ({m['cycles']:.3g} cycles), steering "
+            f"{m['max_delta_left_deg']:.3g} deg left to {m['max_delta_right_deg']:.3g} deg right, "
+            f"speed up to {m['max_speed']:.3g} m/s; identify it with: ackermann identify "
+            "RUN_DIR/timeseries.csv"
+        )
     if isinstance(result, ManoeuvreResult):
         table = result.table()
         shown = result.manoeuvre.HEADLINE

@@ -32,6 +32,7 @@ from ackermann.core.experiment import (
     traction_of,
 )
 from ackermann.core.geometry import MapError, ObstacleMap
+from ackermann.core.identification.excitation import Excitation
 from ackermann.core.manoeuvres import MANOEUVRES, Manoeuvre
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import (
@@ -76,7 +77,7 @@ class Outputs:
     timeseries: bool = True
 
 
-SCENARIO_KINDS = ("closed_loop", "turn_test", *MANOEUVRES)
+SCENARIO_KINDS = ("closed_loop", "turn_test", *MANOEUVRES, "identification")
 # the open-loop scenarios: the commands are the scenario's, no tracking law runs
 OPEN_LOOP = ("turn_test", *(name for name, m in MANOEUVRES.items() if m.loop == "open"))
 T = TypeVar("T")
@@ -154,6 +155,7 @@ class SimulationSetup:
     turn_test: TurnTest | None = None
     manoeuvre: Manoeuvre | None = None
     experiments: tuple[ClosedLoopExperiment, ...] = ()
+    excitation: Excitation | None = None  # scenario=identification's settings
     notes: tuple[str, ...] = ()  # one-line notes on settings that act otherwise than asked
     outputs: Outputs = Outputs()  # the optional files the run writes (the output keys)
 
@@ -206,6 +208,10 @@ def build_simulation(
     estimator = make(
         EstimatorSettings, "estimator", node(cfg, "estimator") if "estimator" in cfg else {}
     )
+    if kind == "identification":
+        return _identification(
+            cfg, scenario_values, shared, ground, seed, outputs, predictor, estimator
+        )
     if kind in OPEN_LOOP:
         what = "the turn test" if kind == "turn_test" else f"scenario={kind}"
         if predictor.kind != "none":
@@ -488,6 +494,61 @@ def _manoeuvre(kind: str, values: dict[str, Any], shared: RobotSetup) -> Manoeuv
         where = "sim" if exc.key == "duration" else "scenario"
         raise UsageError(f"{where}.{exc}") from None
     return manoeuvre
+
+
+def _identification(
+    cfg: dict[str, Any],
+    values: dict[str, Any],
+    shared: RobotSetup,
+    ground: GroundParams,
+    seed: int,
+    outputs: Outputs,
+    predictor: PredictorSettings,
+    estimator: EstimatorSettings,
+) -> SimulationSetup:
+    """``scenario=identification``: the excitation's settings, checked against the robot."""
+    for key in ("drive_voltages", "step_angles_deg"):
+        if key in values:
+            if not isinstance(values[key], list):
+                raise UsageError(f"scenario.{key} must be a list of numbers (got {values[key]!r})")
+            values[key] = tuple(values[key])
+    excitation = make(Excitation, "scenario", values)
+    try:
+        excitation.check(shared.robot, shared.sim.duration, shared.sim.dt)
+    except ParameterError as exc:
+        where = "sim" if exc.key in ("duration", "dt") else "scenario"
+        raise UsageError(f"{where}.{exc}") from None
+    residual_on = flag("residual.enabled", cfg["residual"]["enabled"])
+    if (
+        predictor.kind != "none"
+        or residual_on
+        or cfg["compensation"]["kind"] != "none"
+        or estimator.active
+    ):
+        raise UsageError(
+            "scenario=identification steers by its own angle loop: predictor, residual, "
+            "compensation and estimator act on the tracking law (leave them at none/off)"
+        )
+    plant = Plant.create(
+        shared.robot,
+        shared.asymmetry,
+        ground,
+        kind=shared.plant.kind,
+        dt=shared.sim.dt,
+        substeps=shared.sim.substeps,
+        surface=shared.surface,
+        seed=seed,
+    )
+    return SimulationSetup(
+        scenario_kind="identification",
+        shared=shared,
+        ground=ground,
+        plant=plant,
+        seed=seed,
+        excitation=excitation,
+        notes=_substep_notes(plant, shared.sim),
+        outputs=outputs,
+    )
 
 
 def _turn_test(values: dict[str, Any], shared: RobotSetup) -> TurnTest:

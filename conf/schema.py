@@ -21,6 +21,7 @@ from ackermann.core.controller import ControllerGains
 from ackermann.core.estimation import EstimatorSettings
 from ackermann.core.experiment import MapSpec, SimSettings
 from ackermann.core.geometry import SHAPE_KEYS
+from ackermann.core.identification import IdentifySettings
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, RobotParams, SurfaceParams
 from ackermann.core.planner import PlannerParams
@@ -107,6 +108,12 @@ ResidualConfig = schema_of(
     name="ResidualConfig",
 )
 _DataSchema = schema_of(DataSettings)
+# ``identify``: the log (the command's LOG argument) and the name of the asymmetry file lead
+IdentifySchema = schema_of(
+    IdentifySettings,
+    (("log", str, "???"), ("name", str, "identified")),
+    name="IdentifySchema",
+)
 
 
 @dataclass
@@ -166,11 +173,23 @@ class TrainResidualConfig(RobotAndLawConfig):
     output: Optional[str] = None  # where the artifact is also copied; null: run dir only  # noqa: UP045
 
 
+@dataclass
+class IdentifyConfig:
+    """Primary config of ``ackermann identify``."""
+
+    robot: RobotSchema = field(default_factory=RobotSchema)  # type: ignore[valid-type]
+    plant: PlantConfig = field(default_factory=PlantConfig)  # type: ignore[valid-type]
+    asymmetry: AsymmetrySchema = field(default_factory=AsymmetrySchema)  # type: ignore[valid-type]
+    friction: float = 0.8  # mu [-], Table 5
+    identify: IdentifySchema = field(default_factory=IdentifySchema)  # type: ignore[valid-type]
+
+
 def register() -> None:
     """Put the schema in Hydra's ConfigStore (idempotent)."""
     cs = ConfigStore.instance()
     cs.store(name="simulate_schema", node=SimulateConfig)
     cs.store(name="train_residual_schema", node=TrainResidualConfig)
+    cs.store(name="identify_schema", node=IdentifyConfig)
 
 
 SCHEMAS: dict[str, type] = {
@@ -190,6 +209,7 @@ SCHEMAS: dict[str, type] = {
     "network": NetworkConfig,
     "train": TrainSchema,
     "sensors": SensorsSchema,
+    "identify": IdentifySchema,
 }
 # the core dataclass each group configures (tests check every preset against it)
 CORE_CLASSES: dict[str, type] = {
@@ -209,9 +229,18 @@ CORE_CLASSES: dict[str, type] = {
     "network": NetworkSettings,
     "train": TrainSettings,
     "sensors": SensorNoise,
+    "identify": IdentifySettings,
 }
-CLI_ONLY: dict[str, tuple[str, ...]] = {"residual": ("enabled", "path"), "data": ("path", "cache")}
-TOP_LEVEL: dict[str, type] = {"simulate": SimulateConfig, "train_residual": TrainResidualConfig}
+CLI_ONLY: dict[str, tuple[str, ...]] = {
+    "residual": ("enabled", "path"),
+    "data": ("path", "cache"),
+    "identify": ("log", "name"),
+}
+TOP_LEVEL: dict[str, type] = {
+    "simulate": SimulateConfig,
+    "train_residual": TrainResidualConfig,
+    "identify": IdentifyConfig,
+}
 
 
 def group_fields(key: str, config: str = "simulate") -> list[str]:

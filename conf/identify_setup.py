@@ -1,0 +1,78 @@
+"""``identify``'s assembly: the robot, the plant, the fit's start and settings from a composed
+config, and the log, read and checked (a bad log: one line, exit 2, before any run
+directory)."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from ackermann.core.identification import IdentifySettings, Log, LogError, read_log
+from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
+from ackermann.core.plant import PlantSettings
+
+from .errors import UsageError
+from .schema import group_fields, unknown_key_message
+from .values import Config, make, node, values_of
+
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")  # a config option's file name
+
+
+@dataclass(frozen=True)
+class IdentifySetup:
+    """Everything an identify run needs, built and checked."""
+
+    robot: RobotParams
+    asymmetry: AsymmetryParams
+    ground: GroundParams
+    plant_kind: str
+    settings: IdentifySettings
+    fitted: tuple[str, ...]
+    log: Log
+    name: str
+
+
+def build_identification(cfg: Config) -> IdentifySetup:
+    """Validate a composed ``identify`` config and read its log."""
+    values = values_of(cfg)
+    known = set(group_fields("", "identify"))
+    for key in values:
+        if key not in known:
+            raise UsageError(unknown_key_message(str(key), "identify"))
+    robot = make(RobotParams, "robot", node(values, "robot"))
+    asymmetry = make(AsymmetryParams, "asymmetry", node(values, "asymmetry"))
+    plant = make(PlantSettings, "plant", node(values, "plant"))
+    ground = make(GroundParams, "", {"friction": values["friction"]})
+    keys = node(values, "identify")
+    log_path, name = keys.pop("log"), keys.pop("name")
+    if not isinstance(name, str) or not NAME.fullmatch(name):
+        raise UsageError(
+            f"identify.name must be a file name of letters, digits, '_', '-' and '.' "
+            f"(starting with a letter or digit, at most 100); got {name!r}"
+        )
+    fit = keys.get("fit")
+    if fit is not None:
+        if not isinstance(fit, list):
+            raise UsageError(
+                f"identify.fit must be a list of parameter names or null (got {fit!r})"
+            )
+        keys["fit"] = tuple(str(f) for f in fit)
+    settings = make(IdentifySettings, "identify", keys)
+    try:
+        fitted = settings.fitted(plant.kind)
+    except ParameterError as exc:
+        raise UsageError(f"identify.{exc}") from None
+    try:
+        log = read_log(str(log_path), min_duration=2 * settings.segment)
+    except LogError as exc:
+        raise UsageError(f"log {exc}") from None
+    return IdentifySetup(
+        robot=robot,
+        asymmetry=asymmetry,
+        ground=ground,
+        plant_kind=plant.kind,
+        settings=settings,
+        fitted=fitted,
+        log=log,
+        name=name,
+    )

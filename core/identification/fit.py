@@ -1,0 +1,761 @@
+"""Fit a robot's asymmetry parameters to a log: weighted least squares on the multiple-shooting
+simulation error (:mod:`.model`), with confidence intervals and an identifiability report.
+
+1. Which parameters the log excites: the Jacobian's columns at the start (a parameter whose
+   column is zero, e.g. the left branch's lag in a log that never steers left, keeps its start
+   value and is reported with the reason).
+2. A start for the dead time and the steering lag, which trade against each other: a grid of
+   dead times (every whole sample up to ``max_dead_time``) times three lags, evaluated as one
+   population; the best row starts the fit.
+3. scipy's ``least_squares`` (trust-region reflective, within each parameter's bounds) with a
+   Jacobian of forward differences, every column one row of one population.
+4. Each channel's residuals are weighted by their own rms after the first fit, and the fit
+   repeated (the log's noise is not known in advance).
+5. Confidence intervals: the Jacobian by central differences, and a covariance robust to the
+   residuals' correlation within a segment (a segment's start error is shared by its samples):
+   the cluster sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g) (J'J)^-1 with the segments as
+   clusters and the G / (G - 1) correction, and Student's t with G - 1 degrees of freedom.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ackermann.core import dynamics as dyn
+from ackermann.core.params import (
+    AsymmetryParams,
+    GroundParams,
+    ParameterError,
+    RobotParams,
+    check_range,
+)
+from ackermann.core.plant import MAX_SUBSTEPS, automatic_substeps, pack_parameters
+
+from .log import UNITS, Log
+from .model import dead_time_rows, shoot
+
+Say = Callable[[str], object]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A parameter the fit can move: its config key, bounds, the width of its plausible range
+    (``scale``: what "pinned down" is measured against) and its unit."""
+
+    name: str
+    key: str
+    low: float
+    high: float
+    scale: float
+    unit: str
+
+
+PARAMETERS: dict[str, Parameter] = {
+    p.name: p
+    for p in (
+        Parameter(
+            "steer_time_constant_left", "asymmetry.steer_time_constant_left", 1e-3, 1.0, 0.05, "s"
+        ),
+        Parameter(
+            "steer_time_constant_right", "asymmetry.steer_time_constant_right", 1e-3, 1.0, 0.05, "s"
+        ),
+        Parameter("steer_gain_left", "asymmetry.steer_gain_left", 0.05, 10.0, 0.2, "-"),
+        Parameter("steer_gain_right", "asymmetry.steer_gain_right", 0.05, 10.0, 0.2, "-"),
+        Parameter("steer_dead_time", "asymmetry.steer_dead_time", 0.0, 1.0, 0.05, "s"),
+        Parameter(
+            "steer_misalignment_deg", "asymmetry.steer_misalignment_deg", -10.0, 10.0, 2.0, "deg"
+        ),
+        Parameter("drive_torque_left", "asymmetry.drive_torque_left", 0.05, 2.0, 0.2, "-"),
+        Parameter("drive_torque_right", "asymmetry.drive_torque_right", 0.05, 2.0, 0.2, "-"),
+        Parameter("rear_stiffness_left", "asymmetry.rear_stiffness_left", 0.05, 10.0, 0.5, "-"),
+        Parameter("rear_stiffness_right", "asymmetry.rear_stiffness_right", 0.05, 10.0, 0.5, "-"),
+        Parameter("friction", "friction", 0.02, 1.5, 0.2, "-"),
+    )
+}
+SLIP_ONLY = ("rear_stiffness_left", "rear_stiffness_right")
+# what is fitted unless identify.fit says otherwise (friction: only where the log reaches the
+# adhesion limit, which a user asks for)
+DEFAULT_FIT = {
+    "kinematic": tuple(n for n in PARAMETERS if n not in (*SLIP_ONLY, "friction")),
+    "dynamic": tuple(n for n in PARAMETERS if n != "friction"),
+}
+# the weights' first guess: sensors=typical's standard deviations (core/measurement.py)
+NOISE_GUESS = {
+    "x": 0.01,
+    "y": 0.01,
+    "psi": 0.005,
+    "v_x": 0.01,
+    "delta": 0.003,
+    "omega_delta": 0.4,
+    "v_y": 0.01,
+    "yaw_rate": 0.002,
+}
+STATE_INDEX = {
+    "x": dyn.X,
+    "y": dyn.Y,
+    "psi": dyn.PSI,
+    "v_x": dyn.VX,
+    "delta": dyn.DELTA,
+    "omega_delta": dyn.OMEGA,
+    "v_y": dyn.VY,
+    "yaw_rate": dyn.YAW_RATE,
+}
+RESET = ("x", "y", "psi", "v_x", "delta", "v_y", "yaw_rate")  # a segment starts from these
+PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of its scale
+CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
+LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
+
+
+@dataclass(frozen=True)
+class IdentifySettings:
+    """How the fit runs (the ``identify`` keys)."""
+
+    fit: tuple[str, ...] | None = None  # the parameters fitted; None: the plant's DEFAULT_FIT
+    segment: float = 2.0  # [s] multiple-shooting segment length
+    max_dead_time: float = 0.1  # [s] the longest dead time considered
+    max_scored: int = 60000  # samples scored at most (a longer log is scored at a stride)
+    reweight: int = 1  # fits after the first, each with the channels reweighted
+    max_iterations: int = 100  # least_squares evaluations of the residual, a fit
+
+    def __post_init__(self) -> None:
+        check_range(self, "segment", 0.0, 600.0, low_open=True)
+        check_range(self, "max_dead_time", 0.0, 1.0)
+        check_range(self, "max_scored", 100, 10_000_000)
+        check_range(self, "reweight", 0, 10)
+        check_range(self, "max_iterations", 1, 100_000)
+        if self.fit is not None:
+            if not self.fit:
+                raise ParameterError("fit", "must name at least one parameter (or be null)")
+            for name in self.fit:
+                if name not in PARAMETERS:
+                    raise ParameterError(
+                        "fit", f"has {name!r}; choose from {', '.join(PARAMETERS)}"
+                    )
+            if len(set(self.fit)) != len(self.fit):
+                raise ParameterError("fit", "names a parameter twice")
+
+    def fitted(self, plant_kind: str) -> tuple[str, ...]:
+        """The fitted parameters on ``plant_kind``; ParameterError for a slip-plant one on the
+        no-slip plant."""
+        names = DEFAULT_FIT[plant_kind] if self.fit is None else self.fit
+        if plant_kind == "kinematic":
+            slip = [n for n in names if n in SLIP_ONLY]
+            if slip:
+                raise ParameterError(
+                    "fit",
+                    f"has {slip[0]}, which acts on the slip plant only (plant=dynamic); the "
+                    "no-slip plant has no tire stiffness",
+                )
+        return tuple(names)
+
+
+def start_values(
+    robot: RobotParams, asymmetry: AsymmetryParams, ground: GroundParams
+) -> dict[str, float]:
+    """Every parameter's value in the given robot (a None steering value: the nominal one)."""
+
+    def nominal(value: float | None, default: float) -> float:
+        return default if value is None else float(value)
+
+    a = asymmetry
+    return {
+        "steer_time_constant_left": nominal(a.steer_time_constant_left, robot.steer_time_constant),
+        "steer_time_constant_right": nominal(
+            a.steer_time_constant_right, robot.steer_time_constant
+        ),
+        "steer_gain_left": nominal(a.steer_gain_left, robot.steer_gain),
+        "steer_gain_right": nominal(a.steer_gain_right, robot.steer_gain),
+        "steer_dead_time": a.steer_dead_time,
+        "steer_misalignment_deg": a.steer_misalignment_deg,
+        "drive_torque_left": a.drive_torque_left,
+        "drive_torque_right": a.drive_torque_right,
+        "rear_stiffness_left": a.rear_stiffness_left,
+        "rear_stiffness_right": a.rear_stiffness_right,
+        "friction": ground.friction,
+    }
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One parameter's result: its value, 95% interval (NaN where not fitted), standard error,
+    whether the log pins it down, and why not."""
+
+    name: str
+    key: str
+    value: float
+    ci_low: float
+    ci_high: float
+    std_error: float
+    identifiable: bool
+    reason: str
+    start: float
+    unit: str
+
+
+@dataclass(frozen=True)
+class Identification:
+    """What :func:`identify` found. ``signals``: the sample times ``t`` and, per measured
+    channel, the measurement and the identified model's multiple-shooting simulation at the
+    scored samples (``{channel: (measured, simulated)}``); ``fit``: per channel its residual
+    rms, the samples it has, and its unit."""
+
+    estimates: tuple[Estimate, ...]
+    asymmetry: AsymmetryParams
+    friction: float
+    fit: dict[str, tuple[float, int, str]]
+    t: np.ndarray
+    signals: dict[str, tuple[np.ndarray, np.ndarray]]
+    segments: int
+    samples: int
+    evaluations: int
+    seconds: float
+    plant_kind: str
+
+    def estimate(self, name: str) -> Estimate:
+        return next(e for e in self.estimates if e.name == name)
+
+
+# each segment's own start, fitted in every measured one of these channels (a start taken from
+# one measured sample carries its noise into the segment, and the rate at which a speed's
+# error dies out depends on the drive's and the tires' parameters: a fit would bend them to
+# the noise)
+NUISANCE = RESET
+NUISANCE_SCALE = {k: v for k, v in NOISE_GUESS.items() if k in RESET}
+
+
+class Problem:
+    """The multiple-shooting least-squares problem of a log (module docstring).
+
+    A row of values holds the fitted parameters (``names``), then, segment by segment, the
+    segment's start in each measured channel of :data:`NUISANCE` (``starts``)."""
+
+    def __init__(
+        self,
+        log: Log,
+        robot: RobotParams,
+        asymmetry: AsymmetryParams,
+        ground: GroundParams,
+        plant_kind: str,
+        settings: IdentifySettings,
+        names: tuple[str, ...],
+    ) -> None:
+        self.log, self.robot, self.settings, self.names = log, robot, settings, names
+        self.dynamic = plant_kind == "dynamic"
+        self.n_phys = 8 if self.dynamic else 6
+        self.start = start_values(robot, asymmetry, ground)
+        self.base = pack_parameters(robot, asymmetry, ground)
+        dt = log.dt
+        channels = [c for c in log.columns() if STATE_INDEX[c] < self.n_phys]
+        self.ignored = [c for c in log.columns() if c not in channels]
+        self.channels = channels
+        measured = np.full((log.samples, self.n_phys), np.nan)
+        for c in channels:
+            measured[:, STATE_INDEX[c]] = log.measured[c]
+        self.measured = measured
+        lead = math.ceil(settings.max_dead_time / dt - 1e-9) + 1  # samples of command history
+        length = max(2, round(settings.segment / dt))
+        starts, stops, firsts, record = [], [], [], []
+        for a, b in log.records:
+            k = a + lead
+            first = 1
+            while k < b - 1:
+                stop = min(k + length, b - 1)
+                if b - 1 - stop < length // 2:  # a short remainder joins this segment
+                    stop = b - 1
+                starts.append(k)
+                stops.append(stop)
+                firsts.append(first)
+                record.append(a)
+                first = -1
+                k = stop
+        if len(starts) < 2:
+            raise ParameterError(
+                "segment",
+                f"cuts the log into {len(starts)} segment (at least 2 needed: a log of "
+                f"{log.duration:.3g} s with identify.segment = {settings.segment:g} s); "
+                "give a shorter segment or a longer log",
+            )
+        self.seg_start = np.array(starts, dtype=np.int64)
+        self.seg_stop = np.array(stops, dtype=np.int64)
+        self.seg_record = np.array(firsts, dtype=np.int64)
+        self.record_start = np.array(record, dtype=np.int64)
+        self.init = np.full((len(starts), self.n_phys), np.nan)  # measured where measured
+        for c in channels:
+            if c in RESET:
+                self.init[:, STATE_INDEX[c]] = measured[self.seg_start, STATE_INDEX[c]]
+        self.nuisance = [c for c in NUISANCE if c in channels]
+        self.nuisance_index = np.array([STATE_INDEX[c] for c in self.nuisance], dtype=np.int64)
+        guess = self.init[:, self.nuisance_index]
+        self.starts_guess = np.where(np.isnan(guess), 0.0, guess).ravel()
+        scored = np.concatenate(
+            [np.arange(a + 1, b + 1) for a, b in zip(starts, stops, strict=True)]
+        )
+        owner = np.concatenate(
+            [np.full(b - a, s) for s, (a, b) in enumerate(zip(starts, stops, strict=True))]
+        )
+        stride = max(1, math.ceil(scored.size / settings.max_scored))
+        self.scored, self.owner = scored[::stride], owner[::stride]
+        self.slot = np.full(log.samples, -1, dtype=np.int64)
+        self.slot[self.scored] = np.arange(self.scored.size)
+        self.columns = np.array([STATE_INDEX[c] for c in channels], dtype=np.int64)
+        target = measured[self.scored][:, self.columns]  # (N, C)
+        self.mask = ~np.isnan(target)
+        self.target = np.where(self.mask, target, 0.0)
+        self.sigma = np.array([NOISE_GUESS[c] for c in channels])
+        self.commands = np.where(np.isnan(log.commands), 0.0, log.commands)
+        self.psi = channels.index("psi") if "psi" in channels else -1
+        self.evaluations = 0
+        self.max_steer = robot.max_steer
+        self.residual_owner = np.repeat(self.owner, len(channels))  # each residual's segment
+
+    @property
+    def segments(self) -> int:
+        return int(self.seg_start.size)
+
+    @property
+    def width(self) -> int:
+        """Values a row: the fitted parameters, then every segment's fitted start."""
+        return len(self.names) + self.segments * len(self.nuisance)
+
+    def initial(self) -> np.ndarray:
+        """``(1, width)`` the start: the parameters' given values and each segment's start
+        as measured."""
+        named = np.array([self.start[n] for n in self.names])
+        low, high = self.lower_upper()
+        return np.clip(np.concatenate([named, self.starts_guess]), low, high)[None]
+
+    def rows(self, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Packed parameter rows, dead-time shifts, segment starts ``(R, S, n_phys)`` and the
+        sub-steps for ``(R, width)`` values."""
+        n_rows = thetas.shape[0]
+        values = np.repeat(self.base[None, :], n_rows, axis=0)
+        full = {n: np.full(n_rows, v) for n, v in self.start.items()}
+        for j, name in enumerate(self.names):
+            full[name] = thetas[:, j]
+        stiffness = self.robot.rear_cornering_stiffness
+        values[:, dyn.P_TAU_L] = full["steer_time_constant_left"]
+        values[:, dyn.P_TAU_R] = full["steer_time_constant_right"]
+        values[:, dyn.P_GAIN_L] = full["steer_gain_left"]
+        values[:, dyn.P_GAIN_R] = full["steer_gain_right"]
+        values[:, dyn.P_MISALIGN] = np.radians(full["steer_misalignment_deg"])
+        values[:, dyn.P_TORQUE_L] = full["drive_torque_left"]
+        values[:, dyn.P_TORQUE_R] = full["drive_torque_right"]
+        values[:, dyn.P_REAR_STIFF_L] = stiffness * full["rear_stiffness_left"]
+        values[:, dyn.P_REAR_STIFF_R] = stiffness * full["rear_stiffness_right"]
+        values[:, dyn.P_FRICTION] = full["friction"]
+        shifts, fractions = dead_time_rows(full["steer_dead_time"], self.log.dt)
+        values[:, dyn.P_DEAD_FRACTION] = fractions
+        init = np.repeat(self.init[None], n_rows, axis=0)
+        fitted = thetas[:, len(self.names) :].reshape(n_rows, self.segments, len(self.nuisance))
+        init[:, :, self.nuisance_index] = fitted
+        kind = "dynamic" if self.dynamic else "kinematic"
+        substeps = max(automatic_substeps(v, kind, self.log.dt) for v in values)
+        return values, shifts, init, min(substeps, MAX_SUBSTEPS)
+
+    def simulate(self, thetas: np.ndarray) -> np.ndarray:
+        """``(R, N, n_phys)`` the simulated state at the scored samples, a row per value row."""
+        thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+        params, shifts, init, substeps = self.rows(thetas)
+        out = np.zeros((thetas.shape[0], self.scored.size, self.n_phys))
+        shoot(
+            params,
+            shifts,
+            self.commands,
+            self.seg_start,
+            self.seg_stop,
+            self.seg_record,
+            self.record_start,
+            init,
+            self.slot,
+            self.dynamic,
+            self.log.dt,
+            substeps,
+            out,
+        )
+        self.evaluations += thetas.shape[0]
+        return out
+
+    def errors(self, sim: np.ndarray) -> np.ndarray:
+        """``(R, N, C)`` simulated minus measured at the scored samples (0 where unmeasured;
+        heading wrapped to (-pi, pi]); a diverged row's errors are 1e6 (never chosen)."""
+        e = sim[:, :, self.columns] - self.target[None]
+        if self.psi >= 0:
+            e[:, :, self.psi] = np.angle(np.exp(1j * e[:, :, self.psi]))
+        e = np.where(self.mask[None], e, 0.0)
+        return np.where(np.isfinite(e), e, 1e6)
+
+    def residuals(self, thetas: np.ndarray) -> np.ndarray:
+        """``(R, N * C)`` the weighted residuals of value rows."""
+        e = self.errors(self.simulate(thetas)) / self.sigma
+        return e.reshape(e.shape[0], -1)
+
+    def lower_upper(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each value's bounds (a segment's steering angle: the stops; its pose: none)."""
+        low = [PARAMETERS[n].low for n in self.names]
+        high = [PARAMETERS[n].high for n in self.names]
+        if "steer_dead_time" in self.names:
+            high[self.names.index("steer_dead_time")] = self.settings.max_dead_time
+        edge = [self.max_steer if c == "delta" else np.inf for c in self.nuisance]
+        low += [-e for e in edge] * self.segments
+        high += edge * self.segments
+        return np.array(low), np.array(high)
+
+    def scales(self) -> np.ndarray:
+        """Each value's scale (a segment's start: its channel's typical noise)."""
+        nuisance = [NUISANCE_SCALE[c] for c in self.nuisance] * self.segments
+        return np.array([PARAMETERS[n].scale for n in self.names] + nuisance)
+
+    def jacobian(self, theta: np.ndarray, central: bool = False) -> Jacobian:
+        """The residuals and Jacobian at ``theta`` by finite differences (forward, or
+        central), as one population: a row per parameter, and one per channel of the segment
+        starts (a segment's start moves only that segment, so all segments move at once)."""
+        p, q = len(self.names), len(self.nuisance)
+        h = 1e-4 * self.scales()
+        _, high = self.lower_upper()
+        h = np.where(theta + h > high, -h, h)
+        rows = [theta]
+        for sign in (1.0, -1.0) if central else (1.0,):
+            for j in range(p):
+                rows.append(theta.copy())
+                rows[-1][j] += sign * h[j]
+            for c in range(q):
+                rows.append(theta.copy())
+                rows[-1][p + c :: q] += sign * h[p + c :: q]
+        r = self.residuals(np.vstack(rows))
+        n = p + q
+        diff = (r[1 : n + 1] - r[n + 1 :]) / 2.0 if central else r[1 : n + 1] - r[0]
+        owner = self.residual_owner
+        starts = np.empty((r.shape[1], q))
+        for c in range(q):
+            starts[:, c] = diff[p + c] / h[p + c + q * owner]
+        return Jacobian(r[0], (diff[:p] / h[:p, None]).T, starts, owner, self.segments)
+
+
+class Jacobian:
+    """Residuals ``r`` ``(M,)`` and the Jacobian in its two blocks: ``named`` ``(M, p)``, the
+    parameters' columns, and ``starts`` ``(M, q)``: the residual's derivative by its own
+    segment's start in each channel (``owner`` ``(M,)`` the segment; every other segment's
+    start leaves it alone)."""
+
+    def __init__(
+        self, r: np.ndarray, named: np.ndarray, starts: np.ndarray, owner: np.ndarray, segments: int
+    ) -> None:
+        self.r, self.named, self.starts, self.owner, self.segments = (
+            r,
+            named,
+            starts,
+            owner,
+            segments,
+        )
+
+    def blocks(self) -> tuple[np.ndarray, ...]:
+        """The normal equations' blocks: A'A ``(p, p)``, per segment A_s'B_s ``(S, p, q)``
+        and B_s'B_s ``(S, q, q)``, and the gradients A'r ``(p,)``, B_s'r_s ``(S, q)``."""
+        a, b, r, o = self.named, self.starts, self.r, self.owner
+        p, q, n = a.shape[1], b.shape[1], self.segments
+        ab = np.zeros((n, p, q))
+        np.add.at(ab, o, a[:, :, None] * b[:, None, :])
+        bb = np.zeros((n, q, q))
+        np.add.at(bb, o, b[:, :, None] * b[:, None, :])
+        gb = np.zeros((n, q))
+        np.add.at(gb, o, b * r[:, None])
+        return a.T @ a, ab, bb, a.T @ r, gb
+
+    def profiled(self) -> np.ndarray:
+        """``(M, p)`` the parameters' columns with the segment starts projected out, segment
+        by segment."""
+        out = self.named.copy()
+        if self.starts.shape[1] == 0:
+            return out
+        for s in range(self.segments):
+            m = np.flatnonzero(self.owner == s)
+            b = self.starts[m]
+            coef, *_ = np.linalg.lstsq(b, self.named[m], rcond=None)
+            out[m] -= b @ coef
+        return out
+
+
+def _solve_step(blocks: tuple[np.ndarray, ...], lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """The damped Gauss-Newton step (Marquardt's scaling) for the parameters and every
+    segment's start, the starts eliminated segment by segment (Schur complement)."""
+    aa, ab, bb, ga, gb = blocks
+    p, q = aa.shape[0], bb.shape[1]
+    aa = aa + lam * np.diag(np.maximum(np.diag(aa), 1e-12))
+    diag_b = np.maximum(np.einsum("sii->si", bb), 1e-12)
+    bb = bb + lam * diag_b[:, :, None] * np.eye(q)[None]
+    inv = np.linalg.inv(bb) if q else bb
+    reduced = aa - np.einsum("spq,sqr,str->pt", ab, inv, ab) if q else aa
+    rhs = -ga + (np.einsum("spq,sqr,sr->p", ab, inv, gb) if q else 0.0)
+    step = np.linalg.solve(reduced, rhs) if p else np.zeros(0)
+    starts = (
+        -np.einsum("sqr,sr->sq", inv, gb + np.einsum("spq,p->sq", ab, step))
+        if q
+        else np.zeros((ab.shape[0], 0))
+    )
+    return step, starts
+
+
+def _levenberg_marquardt(
+    problem: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_evaluations: int
+) -> tuple[np.ndarray, float, int]:
+    """Minimise the sum of squared residuals within the bounds: Levenberg-Marquardt steps,
+    each clipped to the bounds and kept only if it lowers the cost. Returns (values, cost,
+    residual evaluations)."""
+    p = len(problem.names)
+    jac = problem.jacobian(theta)
+    cost = float(jac.r @ jac.r)
+    lam, used = 1e-3, 1
+    while used < max_evaluations:
+        step, starts = _solve_step(jac.blocks(), lam)
+        trial = theta.copy()
+        trial[:p] += step
+        trial[p:] += starts.ravel()
+        trial = np.clip(trial, lo, hi)
+        r = problem.residuals(trial[None])[0]
+        used += 1
+        new = float(r @ r)
+        if new < cost:
+            moved = np.max(np.abs(trial - theta) / problem.scales())
+            gain = (cost - new) / cost
+            theta, cost = trial, new
+            lam = max(lam / 3.0, 1e-9)
+            if gain < 1e-10 or moved < 1e-8:
+                break
+            jac = problem.jacobian(theta)
+        else:
+            lam *= 4.0
+            if lam > 1e10:
+                break
+    return theta, cost, used
+
+
+def identify(
+    log: Log,
+    robot: RobotParams,
+    asymmetry: AsymmetryParams,
+    ground: GroundParams,
+    plant_kind: str,
+    settings: IdentifySettings = IdentifySettings(),
+    say: Say = lambda _: None,
+) -> Identification:
+    """Fit the parameters ``settings.fitted(plant_kind)`` to ``log`` starting from the robot
+    given (module docstring); ``say`` gets a line at each stage."""
+    from scipy.stats import t as student  # noqa: PLC0415 (scipy: only when fitting)
+
+    began = time.perf_counter()
+    names = settings.fitted(plant_kind)
+    problem = Problem(log, robot, asymmetry, ground, plant_kind, settings, names)
+    start = problem.initial()[0]
+    low, high = problem.lower_upper()
+    # 1. what the log excites
+    norms = np.sqrt(np.sum(problem.jacobian(start).named ** 2, axis=0))
+    excited = norms > 1e-9 * max(float(norms.max()), 1e-300)
+    reasons = {n: _reason(n, log, plant_kind) for n, e in zip(names, excited, strict=True) if not e}
+    free = [j for j in range(len(names)) if excited[j]]
+    if not free:
+        raise ParameterError(
+            "fit",
+            "names no parameter this log excites: "
+            + "; ".join(f"{n}: {r}" for n, r in reasons.items()),
+        )
+    say(
+        f"identify: {log.duration:.1f} s of log, {problem.segments} segments of "
+        f"{settings.segment:g} s, channels {', '.join(problem.channels)}; fitting "
+        f"{len(free)} of {len(names)} parameters"
+    )
+    sub = Problem(
+        log, robot, asymmetry, ground, plant_kind, settings, tuple(names[j] for j in free)
+    )
+    kept = free + list(range(len(names), start.size))  # and every segment's start
+    theta = start[kept]
+    lo, hi = low[kept], high[kept]
+    # 2. the start grid: dead time x lag
+    grid = _start_grid(sub, theta, lo, hi)
+    if len(grid) > 1:
+        costs = np.sum(sub.residuals(grid) ** 2, axis=1)
+        theta = grid[int(np.argmin(costs))]
+        say(f"identify: start grid of {len(grid)} dead time and lag pairs ({_clock(began)})")
+    # 3-4. least squares, then reweighted
+    for fit in range(settings.reweight + 1):
+        theta, cost, used = _levenberg_marquardt(sub, theta, lo, hi, settings.max_iterations)
+        e = sub.errors(sub.simulate(theta))[0]
+        rms = np.sqrt(np.sum(e**2, axis=0) / np.maximum(sub.mask.sum(axis=0), 1))
+        say(
+            f"identify: fit {fit + 1} of {settings.reweight + 1}: cost {cost:.4g} over "
+            f"{e.size} residuals, {used} steps tried ({_clock(began)})"
+        )
+        if fit < settings.reweight:
+            sub.sigma = np.maximum(rms, 1e-12 * sub.sigma)
+    # 5. intervals
+    final_jac = sub.jacobian(theta, central=True)
+    cov = _cluster_covariance(final_jac.profiled(), final_jac.r, sub.residual_owner, sub.segments)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    quantile = float(student.ppf(0.975, max(sub.segments - 1, 1)))
+    corr = cov / np.outer(np.maximum(se, 1e-300), np.maximum(se, 1e-300))
+    values = dict(problem.start)
+    estimates = []
+    for j, name in enumerate(names):
+        par = PARAMETERS[name]
+        if j not in free:
+            estimates.append(
+                Estimate(
+                    name,
+                    par.key,
+                    problem.start[name],
+                    math.nan,
+                    math.nan,
+                    math.nan,
+                    False,
+                    reasons[name],
+                    problem.start[name],
+                    par.unit,
+                )
+            )
+            continue
+        i = free.index(j)
+        value = float(theta[i])
+        values[name] = value
+        half = quantile * float(se[i])
+        pinned = math.isfinite(half) and half <= PINNED * par.scale
+        reason = ""
+        if not pinned:
+            others = [(abs(corr[i, k]), sub.names[k]) for k in range(len(sub.names)) if k != i]
+            best = max(others, default=(0.0, ""))
+            if best[0] >= CORRELATED:
+                reason = f"trades against {best[1]} (correlation {best[0]:.3f})"
+            else:
+                reason = (
+                    f"the log excites it too little (95% interval +-{half:.3g} {par.unit}; "
+                    f"pinned needs +-{PINNED * par.scale:g})"
+                )
+        estimates.append(
+            Estimate(
+                name,
+                par.key,
+                value,
+                value - half,
+                value + half,
+                float(se[i]),
+                pinned,
+                reason,
+                problem.start[name],
+                par.unit,
+            )
+        )
+    identified = replace(
+        asymmetry,
+        **{n: values[n] for n in names if n != "friction"},
+    )
+    starts = theta[len(sub.names) :]
+    final = problem.simulate(np.array([values[n] for n in names] + list(starts)))[0]
+    e = problem.errors(final[None])[0]
+    fit_table = {
+        c: (
+            float(np.sqrt(np.sum(e[:, k] ** 2) / max(int(problem.mask[:, k].sum()), 1))),
+            int(problem.mask[:, k].sum()),
+            UNITS[c],
+        )
+        for k, c in enumerate(problem.channels)
+    }
+    signals = {
+        c: (problem.measured[problem.scored, STATE_INDEX[c]], final[:, STATE_INDEX[c]])
+        for c in problem.channels
+    }
+    return Identification(
+        estimates=tuple(estimates),
+        asymmetry=identified,
+        friction=values["friction"],
+        fit=fit_table,
+        t=log.t[problem.scored],
+        signals=signals,
+        segments=problem.segments,
+        samples=int(problem.scored.size),
+        evaluations=problem.evaluations + sub.evaluations,
+        seconds=time.perf_counter() - began,
+        plant_kind=plant_kind,
+    )
+
+
+def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Rows of dead time (each whole sample to the bound) times lag (LAG_STARTS, both sides),
+    over the fitted ones of these; the start itself if neither is fitted."""
+    names = sub.names
+    dead = names.index("steer_dead_time") if "steer_dead_time" in names else -1
+    lags = [
+        names.index(n)
+        for n in ("steer_time_constant_left", "steer_time_constant_right")
+        if n in names
+    ]
+    dts = (
+        [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
+    )
+    taus: list[float] = [0.0] if not lags else list(LAG_STARTS)
+    rows = []
+    for d in dts:
+        for tau in taus:
+            row = theta.copy()
+            if dead >= 0:
+                row[dead] = min(max(d, lo[dead]), hi[dead])
+            for j in lags:
+                row[j] = min(max(float(tau), lo[j]), hi[j])
+            rows.append(row)
+    return np.array(rows)
+
+
+def _cluster_covariance(
+    jac: np.ndarray, r: np.ndarray, owner: np.ndarray, groups: int
+) -> np.ndarray:
+    """The cluster-robust covariance of least-squares estimates (module docstring)."""
+    bread = np.linalg.pinv(jac.T @ jac)
+    scores = np.zeros((groups, jac.shape[1]))
+    np.add.at(scores, owner, jac * r[:, None])
+    meat = scores.T @ scores * groups / max(groups - 1, 1)
+    return bread @ meat @ bread
+
+
+def _reason(name: str, log: Log, plant_kind: str) -> str:
+    """Why a parameter's column is zero in this log, in the user's words."""
+    u1 = np.concatenate([log.commands[a : b - 1, 0] for a, b in log.records])
+    has = set(log.measured)
+    if name.endswith("_left") and name.startswith("steer"):
+        return (
+            "the log never steers left (no u1 > 0)"
+            if not np.any(u1 > 0)
+            else "no measured channel shows the left steering branch"
+        )
+    if name.endswith("_right") and name.startswith("steer"):
+        return (
+            "the log never steers right (no u1 < 0)"
+            if not np.any(u1 < 0)
+            else "no measured channel shows the right steering branch"
+        )
+    if name == "steer_dead_time":
+        return (
+            "the steering command never changes"
+            if np.ptp(u1) == 0
+            else "no measured channel shows the steering's timing"
+        )
+    if name == "steer_misalignment_deg":
+        return "needs psi, x and y or yaw_rate measured while the robot moves"
+    if name.startswith("drive_torque"):
+        return (
+            "needs v_x (or the path) measured while u2 drives the robot"
+            if "v_x" in has
+            else "v_x is not measured"
+        )
+    if name.startswith("rear_stiffness"):
+        return "needs the slip plant's lateral motion (yaw_rate, v_y or the path) in turns"
+    return (
+        "the log never reaches the adhesion limit"
+        if plant_kind == "dynamic"
+        else "the no-slip plant has no adhesion limit in its steering"
+    )
+
+
+def _clock(began: float) -> str:
+    return f"{time.perf_counter() - began:.1f} s"
