@@ -1,0 +1,423 @@
+"""Identification from a log: the log's checks, the multiple-shooting model against the plant,
+the fit's recovery of a known robot, its intervals and identifiability report, the excitation
+manoeuvre, and the ``identify`` command."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from ackermann.cli.app import app
+from ackermann.core.identification import (
+    IdentifySettings,
+    Log,
+    LogError,
+    identify,
+    read_log,
+    start_values,
+)
+from ackermann.core.identification.excitation import Excitation, run_excitation
+from ackermann.core.identification.fit import Problem, _cluster_covariance
+from ackermann.core.identification.model import dead_time_rows
+from ackermann.core.measurement import SensorNoise
+from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
+from ackermann.core.plant import Plant
+
+runner = CliRunner()
+ROBOT = RobotParams()
+GROUND = GroundParams(0.8)
+TRUTH = AsymmetryParams(
+    steer_time_constant_left=0.012,
+    steer_time_constant_right=0.04,
+    steer_gain_left=1.0,
+    steer_gain_right=0.88,
+    steer_dead_time=0.035,  # a fraction of a sample: 3.5 periods
+    steer_misalignment_deg=1.2,
+    drive_torque_left=1.0,
+    drive_torque_right=0.9,
+    rear_stiffness_left=1.0,
+    rear_stiffness_right=0.8,
+)
+SHORT = Excitation(drive_voltages=(5.0, 9.0), step_angles_deg=(8.0,), chirp_time=3.0)
+TYPICAL = SensorNoise(0.01, 0.005, 0.01, 0.003, 0.4, 0.002)
+
+
+def _record(kind="kinematic", asymmetry=TRUTH, noise=None, excitation=SHORT, seed=0):
+    plant = Plant.create(ROBOT, asymmetry, GROUND, kind=kind, dt=0.01)
+    row = (noise or SensorNoise()).pack(seed, 0, gyro=kind == "dynamic")
+    duration = excitation.cycle_time
+    return run_excitation(
+        excitation,
+        plant,
+        ROBOT,
+        duration=duration,
+        initial=plant.initial_state(1, v_x=0.5),
+        noise=row,
+    )
+
+
+def _log(result, exact=False, drop=("v_y",)) -> Log:
+    run = result.run
+    source = run.states if exact else result.measured
+    measured = {n: source[:, 0, i] for i, n in enumerate(run.state_names) if n not in drop}
+    commands = np.vstack([run.commands[:, 0], np.full((1, 2), np.nan)])
+    return Log("test", run.t, commands, measured, ((0, len(run.t)),), 0.01)
+
+
+def _csv(path: Path, rows: dict) -> Path:
+    pd.DataFrame(rows).to_csv(path, index=False)
+    return path
+
+
+def _good(n=400):
+    t = 0.01 * np.arange(n)
+    return {
+        "t": t,
+        "u1": np.sin(t),
+        "u2": np.full(n, 4.0),
+        "psi": 0.1 * t,
+        "delta": 0.01 * np.sin(t),
+    }
+
+
+# --- the log ------------------------------------------------------------------------------
+
+
+def test_a_good_log_is_read_with_its_channels_and_period(tmp_path):
+    log = read_log(_csv(tmp_path / "log.csv", _good()))
+    assert log.columns() == ["psi", "delta"]
+    assert log.dt == pytest.approx(0.01)
+    assert log.records == ((0, 400),)
+    assert math.isnan(log.commands[-1, 0])  # nothing is held after the last sample
+
+
+def test_measured_columns_come_before_the_true_ones(tmp_path):
+    rows = _good()
+    rows["delta_measured"] = rows["delta"] + 1.0
+    log = read_log(_csv(tmp_path / "log.csv", rows))
+    np.testing.assert_allclose(log.measured["delta"], rows["delta"] + 1.0)
+
+
+def test_a_direction_column_starts_a_record_where_it_changes(tmp_path):
+    one = _good(200)
+    both = {k: np.concatenate([v, v]) for k, v in one.items()}  # t restarts at 0
+    both["direction"] = ["left"] * 200 + ["right"] * 200
+    log = read_log(_csv(tmp_path / "log.csv", both))
+    assert log.records == ((0, 200), (200, 400))
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda r: r.pop("u2"), "no column u2"),
+        (lambda r: (r.pop("psi"), r.pop("delta")), "no measured channel"),
+        (lambda r: r["t"].__setitem__(100, r["t"][99]), "row 102: t does not increase"),
+        (lambda r: r["t"].__setitem__(slice(100, None), r["t"][100:] + 0.005), "irregular t"),
+        (lambda r: r.update({k: v[:30] for k, v in r.items()}), "too short"),
+        (lambda r: r.update(u1=np.zeros(400)), "no excitation"),
+        (lambda r: r["u1"].__setitem__(5, np.nan), "row 7: u1 is empty"),
+    ],
+)
+def test_a_bad_log_gets_one_line_naming_what_is_wrong(tmp_path, change, message):
+    rows = {k: np.array(v, dtype=float) for k, v in _good().items()}
+    change(rows)
+    with pytest.raises(LogError, match=message):
+        read_log(_csv(tmp_path / "log.csv", rows))
+
+
+def test_non_numbers_nan_text_ragged_rows_and_binary_files_are_refused(tmp_path):
+    text = "t,u1,u2,psi\n0,0,1,0\n0.01,abc,1,0\n"
+    (tmp_path / "a.csv").write_text(text)
+    with pytest.raises(LogError, match="row 3: u1 is 'abc'"):
+        read_log(tmp_path / "a.csv")
+    (tmp_path / "b.csv").write_text("t,u1,u2,psi\n0,0,1,nan\n")
+    with pytest.raises(LogError, match="psi is nan"):
+        read_log(tmp_path / "b.csv")
+    (tmp_path / "c.csv").write_text("t,u1,u2,psi\n0,0,1\n")
+    with pytest.raises(LogError, match="3 cells for 4 columns"):
+        read_log(tmp_path / "c.csv")
+    (tmp_path / "d.csv").write_bytes(b"\xff\xfe\x00\x01" * 100)
+    with pytest.raises(LogError, match="not a text"):
+        read_log(tmp_path / "d.csv")
+    with pytest.raises(LogError, match="no such log file"):
+        read_log(tmp_path / "missing.csv")
+
+
+def test_a_huge_log_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    from ackermann.core.identification import log as log_module
+
+    monkeypatch.setattr(log_module, "MAX_LOG_BYTES", 100)
+    with pytest.raises(LogError, match="at most"):
+        read_log(_csv(tmp_path / "log.csv", _good()))
+
+
+# --- the model ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("dead", [0.0, 0.01, 0.035, 0.05, 0.0999])
+def test_dead_time_rows_split_into_whole_samples_and_a_fraction_in_0_1(dead):
+    shift, fraction = dead_time_rows(np.array([dead]), 0.01)
+    assert 0 < fraction[0] <= 1
+    assert (shift[0] + fraction[0]) * 0.01 == pytest.approx(max(dead, 1e-11), abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
+def test_one_segment_of_the_model_is_the_plant_itself(kind):
+    """With the true parameters and the true start, the model's simulation of a log is the
+    plant's run of it (a fractional dead time included), to round-off."""
+    result = _record(kind)
+    log = _log(result, exact=True, drop=())
+    settings = IdentifySettings(segment=5.0)
+    names = settings.fitted(kind)
+    problem = Problem(log, ROBOT, AsymmetryParams(), GROUND, kind, settings, names)
+    truth = start_values(ROBOT, TRUTH, GROUND)
+    theta = np.array([truth[n] for n in names] + list(problem.starts_guess))
+    sim = problem.simulate(theta[None])[0]
+    run = result.run.states[problem.scored, 0, : problem.n_phys]
+    np.testing.assert_allclose(sim, run, atol=1e-9)
+
+
+def test_a_log_too_short_for_two_segments_is_refused():
+    log = _log(_record(), exact=True)
+    with pytest.raises(ParameterError, match="segment"):
+        Problem(
+            log,
+            ROBOT,
+            AsymmetryParams(),
+            GROUND,
+            "kinematic",
+            IdentifySettings(segment=60.0),
+            ("steer_dead_time",),
+        )
+
+
+# --- the fit ------------------------------------------------------------------------------
+
+
+def test_a_noise_free_log_gives_the_robot_back():
+    fit = identify(_log(_record(), exact=True), ROBOT, AsymmetryParams(), GROUND, "kinematic")
+    truth = start_values(ROBOT, TRUTH, GROUND)
+    for e in fit.estimates:
+        assert e.value == pytest.approx(truth[e.name], rel=1e-3, abs=1e-4), e.name
+        assert e.identifiable, e.name
+    assert max(rms for rms, _, _ in fit.fit.values()) < 1e-3
+
+
+def test_the_slip_plants_rear_stiffness_comes_back_from_a_noise_free_log():
+    result = _record("dynamic")
+    settings = IdentifySettings(
+        fit=("rear_stiffness_left", "rear_stiffness_right", "steer_misalignment_deg")
+    )
+    start = AsymmetryParams(
+        **{
+            k: v
+            for k, v in TRUTH.__dict__.items()
+            if not k.startswith("rear") and k != "steer_misalignment_deg"
+        }
+    )
+    fit = identify(_log(result, exact=True), ROBOT, start, GROUND, "dynamic", settings)
+    assert fit.estimate("rear_stiffness_left").value == pytest.approx(1.0, rel=1e-3)
+    assert fit.estimate("rear_stiffness_right").value == pytest.approx(0.8, rel=1e-3)
+    assert fit.estimate("steer_misalignment_deg").value == pytest.approx(1.2, abs=1e-3)
+
+
+def test_under_typical_noise_the_steering_parameters_land_within_their_intervals():
+    result = _record(noise=TYPICAL, excitation=Excitation(), seed=3)
+    fit = identify(_log(result), ROBOT, AsymmetryParams(), GROUND, "kinematic")
+    truth = start_values(ROBOT, TRUTH, GROUND)
+    for name in (
+        "steer_misalignment_deg",
+        "steer_dead_time",
+        "steer_gain_right",
+        "steer_time_constant_right",
+    ):
+        e = fit.estimate(name)
+        assert e.identifiable
+        assert abs(e.value - truth[name]) <= 5 * e.std_error, (name, e)
+    assert fit.estimate("steer_misalignment_deg").std_error < 0.02  # [deg]
+    # the residuals are the sensors' noise: the model explains the rest
+    assert fit.fit["delta"][0] == pytest.approx(0.003, rel=0.1)
+    assert fit.fit["psi"][0] == pytest.approx(0.005, rel=0.1)
+
+
+def test_a_log_that_never_steers_left_cannot_pin_the_left_branch():
+    plant = Plant.create(ROBOT, TRUTH, GROUND, dt=0.01)
+    n = 2000
+    u1 = np.zeros(n)
+    for k0 in range(100, n, 400):  # steer right, then let the servo coast
+        u1[k0 : k0 + 10] = -2.0
+        u1[k0 + 200 : k0 + 210] = -0.0
+    commands = np.column_stack([u1, np.full(n, 6.0)])[:, None, :]
+    states = plant.rollout(plant.initial_state(1, v_x=0.7), commands)
+    measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
+    log = Log(
+        "right only",
+        0.01 * np.arange(n + 1),
+        np.vstack([commands[:, 0], [[np.nan, np.nan]]]),
+        measured,
+        ((0, n + 1),),
+        0.01,
+    )
+    fit = identify(log, ROBOT, AsymmetryParams(), GROUND, "kinematic")
+    left = fit.estimate("steer_gain_left")
+    assert not left.identifiable and "never steers left" in left.reason
+    assert math.isnan(left.ci_low) and left.value == 1.0  # kept at its start
+    assert fit.estimate("steer_gain_right").identifiable
+
+
+def test_the_slip_plants_parameters_are_refused_on_the_no_slip_plant():
+    with pytest.raises(ParameterError, match="slip plant only"):
+        IdentifySettings(fit=("rear_stiffness_left",)).fitted("kinematic")
+    with pytest.raises(ParameterError, match="choose from"):
+        IdentifySettings(fit=("mass",))
+
+
+def test_cluster_intervals_cover_a_linear_models_truth_about_95_percent():
+    """Least squares on a line with errors shared within clusters: the cluster-robust 95%
+    intervals (t with G - 1 degrees of freedom) cover the true slope in about 95% of draws,
+    where the plain ones would not."""
+    from scipy.stats import t as student
+
+    rng = np.random.default_rng(0)
+    groups, per, covered, draws = 30, 40, 0, 400
+    owner = np.repeat(np.arange(groups), per)
+    x = rng.normal(size=groups * per) + np.repeat(rng.normal(size=groups), per)
+    jac = np.column_stack([x, np.ones_like(x)])
+    q = student.ppf(0.975, groups - 1)
+    for _ in range(draws):
+        noise = rng.normal(size=x.size) + 2.0 * np.repeat(rng.normal(size=groups), per) * x
+        y = 0.5 * x + noise
+        beta, *_ = np.linalg.lstsq(jac, y, rcond=None)
+        r = y - jac @ beta
+        cov = _cluster_covariance(jac, -r, owner, groups)
+        covered += abs(beta[0] - 0.5) <= q * math.sqrt(cov[0, 0])
+    assert 0.91 <= covered / draws <= 0.985
+
+
+# --- the excitation -----------------------------------------------------------------------
+
+
+def test_the_excitation_steers_both_ways_within_the_limits_at_each_speed():
+    result = _record(noise=TYPICAL, excitation=Excitation())
+    u1 = result.run.commands[:, 0, 0]
+    delta = result.run.state("delta")[:, 0]
+    assert np.abs(u1).max() <= ROBOT.max_steer_rate_command + 1e-12
+    assert np.abs(delta).max() < ROBOT.max_steer  # the angle loop keeps it off the stops
+    assert (u1 > 1).any() and (u1 < -1).any()
+    speeds = result.run.state("v_x")[:, 0]
+    assert speeds.max() > 1.0 and speeds.min() < 0.4
+    # the angle loop follows its reference despite the robot's weaker right branch (it lags
+    # the ramps by the dead time and the servo's lag: 4 rad/s x 0.047 s)
+    assert np.median(np.abs(delta - result.reference)) < math.radians(0.5)
+    assert np.abs(delta - result.reference).max() < 1.2 * 4.0 * (0.035 + 0.012)
+
+
+def test_the_excitation_refuses_what_the_robot_cannot_do():
+    with pytest.raises(ParameterError, match="steer_rate"):
+        Excitation(steer_rate=10.0).check(ROBOT, 60.0, 0.01)
+    with pytest.raises(ParameterError, match="duration"):
+        Excitation().check(ROBOT, 10.0, 0.01)
+    with pytest.raises(ParameterError, match="chirp_end_hz"):
+        Excitation(chirp_end_hz=20.0).check(ROBOT, 60.0, 0.01)
+    with pytest.raises(ParameterError, match="drive_voltages"):
+        Excitation(drive_voltages=())
+
+
+# --- the command line ---------------------------------------------------------------------
+
+
+SHORT_SCENARIO = [
+    "scenario=identification",
+    "scenario.drive_voltages=[5,9]",
+    "scenario.step_angles_deg=[8]",
+    "scenario.chirp_time=3",
+    "sim.duration=24",
+]
+
+
+def test_simulate_records_a_log_that_identify_reads_and_simulate_then_uses(tmp_path):
+    log_dir, fit_dir = tmp_path / "log", tmp_path / "fit"
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            *SHORT_SCENARIO,
+            "sensors=typical",
+            "asymmetry=asymmetric",
+            f"hydra.run.dir={log_dir}",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    ts = pd.read_csv(log_dir / "timeseries.csv")
+    assert {"delta_measured", "psi_measured", "delta_reference"} <= set(ts.columns)
+    assert (ts.delta_measured - ts.delta).std() == pytest.approx(0.003, rel=0.1)
+    out = runner.invoke(
+        app, ["identify", str(log_dir / "timeseries.csv"), f"hydra.run.dir={fit_dir}"]
+    )
+    assert out.exit_code == 0, out.output
+    for name in (
+        "identify.csv",
+        "fit.csv",
+        "identify.png",
+        "identify.svg",
+        "metrics.csv",
+        "asymmetry/identified.yaml",
+    ):
+        assert (fit_dir / name).is_file(), name
+    table = pd.read_csv(fit_dir / "identify.csv")
+    assert list(table.columns[:5]) == ["parameter", "value", "ci_low", "ci_high", "identifiable"]
+    row = table.set_index("parameter").loc["asymmetry.steer_misalignment_deg"]
+    assert row.ci_low <= 1.5 <= row.ci_high or abs(row.value - 1.5) < 0.05
+    assert set(pd.read_csv(fit_dir / "fit.csv").channel) >= {"x", "y", "psi", "v_x", "delta"}
+    # the identified robot, at once: simulate picks its asymmetry file from the run directory
+    sim_dir = tmp_path / "sim"
+    out = runner.invoke(
+        app,
+        [
+            "simulate",
+            "scenario=turn_test",
+            f"hydra.searchpath=[file://{fit_dir}]",
+            "asymmetry=identified",
+            f"hydra.run.dir={sim_dir}",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    config = (sim_dir / ".hydra" / "config.yaml").read_text()
+    assert f"steer_misalignment_deg: {row.value:.10g}"[:30] in config
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["missing.csv"], "no such log file"),
+        (["LOG", "identify.fit=[rear_stiffness_left]"], "slip plant only"),
+        (["LOG", "identify.fit=[mass]"], "choose from"),
+        (["LOG", "identify.name=../x"], "identify.name"),
+        (["LOG", "identify.segment=-1"], "identify.segment"),
+        (["LOG", "identify.log=other.csv"], "give the log as LOG"),
+        (["LOG", "identify.nope=1"], "identify.nope"),
+    ],
+)
+def test_bad_identify_input_exits_2_with_one_line_and_no_run(tmp_path, args, message):
+    path = _csv(tmp_path / "log.csv", _good())
+    args = [
+        str(path) if a == "LOG" else str(tmp_path / a) if a.endswith(".csv") and "=" not in a else a
+        for a in args
+    ]
+    run_dir = tmp_path / "run"
+    out = runner.invoke(app, ["identify", *args, f"hydra.run.dir={run_dir}"])
+    assert out.exit_code == 2, out.output
+    lines = [line for line in out.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0], out.output
+    assert not run_dir.exists()
+
+
+def test_a_batch_sweep_refuses_the_excitation(tmp_path, results):
+    out = runner.invoke(app, ["sweep", "--batch", "scenario=identification", "seed=0,1"])
+    assert out.exit_code == 2, out.output
+    assert "without --batch" in out.output
