@@ -4,11 +4,16 @@ simulation error (:mod:`.model`), with confidence intervals and an identifiabili
 1. Which parameters the log excites: the Jacobian's columns at the start (a parameter whose
    column is zero, e.g. the left branch's lag in a log that never steers left, keeps its start
    value and is reported with the reason).
-2. A start for the dead time and the steering lag, which trade against each other: a grid of
-   dead times (every whole sample up to ``max_dead_time``) times three lags, evaluated as one
-   population; the best row starts the fit.
-3. scipy's ``least_squares`` (trust-region reflective, within each parameter's bounds) with a
-   Jacobian of forward differences, every column one row of one population.
+2. Starts for the dead time and the steering lags, which trade against each other: a grid of
+   dead times (every whole sample up to ``max_dead_time``) times three lags a branch,
+   evaluated as one population; its ``starts`` best rows are each refined a few steps (3.)
+   and the lowest cost goes on.
+3. Levenberg-Marquardt within each parameter's bounds, on a Jacobian of forward differences
+   (every column one row of one population). Every segment's start is fitted too (a few
+   values a segment: :mod:`.model`), which a general solver would carry as hundreds of dense
+   columns (scipy's ``least_squares``: an SVD of them each iteration, about ten times the
+   time); a start moves only its own segment, so the normal equations eliminate the starts
+   segment by segment (a Schur complement) and each step solves for the parameters alone.
 4. Each channel's residuals are weighted by their own rms after the first fit, and the fit
    repeated (the log's noise is not known in advance).
 5. Confidence intervals: the Jacobian by central differences, and a covariance robust to the
@@ -19,6 +24,7 @@ simulation error (:mod:`.model`), with confidence intervals and an identifiabili
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -109,6 +115,7 @@ RESET = ("x", "y", "psi", "v_x", "delta", "v_y", "yaw_rate")  # a segment starts
 PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of its scale
 CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
 LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
+TRIAL_STEPS = 12  # residual evaluations each of the grid's best rows gets before one is kept
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,7 @@ class IdentifySettings:
     segment: float = 2.0  # [s] multiple-shooting segment length
     max_dead_time: float = 0.1  # [s] the longest dead time considered
     max_scored: int = 60000  # samples scored at most (a longer log is scored at a stride)
+    starts: int = 4  # the start grid's best rows refined (the lowest cost is kept)
     reweight: int = 1  # fits after the first, each with the channels reweighted
     max_iterations: int = 100  # least_squares evaluations of the residual, a fit
 
@@ -126,6 +134,7 @@ class IdentifySettings:
         check_range(self, "segment", 0.0, 600.0, low_open=True)
         check_range(self, "max_dead_time", 0.0, 1.0)
         check_range(self, "max_scored", 100, 10_000_000)
+        check_range(self, "starts", 1, 100)
         check_range(self, "reweight", 0, 10)
         check_range(self, "max_iterations", 1, 100_000)
         if self.fit is not None:
@@ -457,13 +466,17 @@ class Jacobian:
         """The normal equations' blocks: A'A ``(p, p)``, per segment A_s'B_s ``(S, p, q)``
         and B_s'B_s ``(S, q, q)``, and the gradients A'r ``(p,)``, B_s'r_s ``(S, q)``."""
         a, b, r, o = self.named, self.starts, self.r, self.owner
+        # residuals come segment by segment (owner never decreases): sums over runs
+        edges = np.flatnonzero(np.diff(o)) + 1
+        first = np.concatenate([[0], edges])
+        present = o[first]
         p, q, n = a.shape[1], b.shape[1], self.segments
         ab = np.zeros((n, p, q))
-        np.add.at(ab, o, a[:, :, None] * b[:, None, :])
         bb = np.zeros((n, q, q))
-        np.add.at(bb, o, b[:, :, None] * b[:, None, :])
         gb = np.zeros((n, q))
-        np.add.at(gb, o, b * r[:, None])
+        ab[present] = np.add.reduceat(a[:, :, None] * b[:, None, :], first, axis=0)
+        bb[present] = np.add.reduceat(b[:, :, None] * b[:, None, :], first, axis=0)
+        gb[present] = np.add.reduceat(b * r[:, None], first, axis=0)
         return a.T @ a, ab, bb, a.T @ r, gb
 
     def profiled(self) -> np.ndarray:
@@ -520,12 +533,11 @@ def _levenberg_marquardt(
         used += 1
         new = float(r @ r)
         if new < cost:
-            moved = np.max(np.abs(trial - theta) / problem.scales())
             gain = (cost - new) / cost
             theta, cost = trial, new
-            lam = max(lam / 3.0, 1e-9)
-            if gain < 1e-10 or moved < 1e-8:
+            if gain < 1e-12 and lam < 1.0:  # a full Gauss-Newton step gains nothing more
                 break
+            lam = max(lam / 3.0, 1e-9)
             jac = problem.jacobian(theta)
         else:
             lam *= 4.0
@@ -574,12 +586,17 @@ def identify(
     kept = free + list(range(len(names), start.size))  # and every segment's start
     theta = start[kept]
     lo, hi = low[kept], high[kept]
-    # 2. the start grid: dead time x lag
+    # 2. the start grid (dead time x each branch's lag), its best rows refined, the best kept
     grid = _start_grid(sub, theta, lo, hi)
     if len(grid) > 1:
         costs = np.sum(sub.residuals(grid) ** 2, axis=1)
-        theta = grid[int(np.argmin(costs))]
-        say(f"identify: start grid of {len(grid)} dead time and lag pairs ({_clock(began)})")
+        order = [int(i) for i in np.argsort(costs)][: settings.starts]
+        say(
+            f"identify: start grid of {len(grid)} dead times and lags, the best "
+            f"{len(order)} refined ({_clock(began)})"
+        )
+        trials = [_levenberg_marquardt(sub, grid[i], lo, hi, TRIAL_STEPS) for i in order]
+        theta = min(trials, key=lambda f: f[1])[0]
     # 3-4. least squares, then reweighted
     for fit in range(settings.reweight + 1):
         theta, cost, used = _levenberg_marquardt(sub, theta, lo, hi, settings.max_iterations)
@@ -682,8 +699,9 @@ def identify(
 
 
 def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Rows of dead time (each whole sample to the bound) times lag (LAG_STARTS, both sides),
-    over the fitted ones of these; the start itself if neither is fitted."""
+    """Rows of dead time (each whole sample to its bound) times each fitted branch's lag
+    (LAG_STARTS, the branches apart: a dead time trades against the lags, so a start far
+    along that valley may end in the wrong dip); the start itself if none is fitted."""
     names = sub.names
     dead = names.index("steer_dead_time") if "steer_dead_time" in names else -1
     lags = [
@@ -691,18 +709,15 @@ def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray)
         for n in ("steer_time_constant_left", "steer_time_constant_right")
         if n in names
     ]
-    dts = (
-        [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
-    )
-    taus: list[float] = [0.0] if not lags else list(LAG_STARTS)
+    dts = [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
     rows = []
     for d in dts:
-        for tau in taus:
+        for taus in itertools.product(LAG_STARTS, repeat=len(lags)):
             row = theta.copy()
             if dead >= 0:
                 row[dead] = min(max(d, lo[dead]), hi[dead])
-            for j in lags:
-                row[j] = min(max(float(tau), lo[j]), hi[j])
+            for j, tau in zip(lags, taus, strict=True):
+                row[j] = min(max(tau, lo[j]), hi[j])
             rows.append(row)
     return np.array(rows)
 
