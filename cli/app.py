@@ -72,7 +72,7 @@ def _main(
         "Simulate the robot and write timeseries.csv, metrics.csv and figures. By default the "
         "closed loop: out to the goal around the obstacles and home (paper Figs 10-11).\n\n"
         "Config groups: scenario=closed_loop|turn_test|step_steer|sine_with_dwell|"
-        "constant_radius|double_lane_change, obstacles=shapes|dense|none, "
+        "constant_radius|double_lane_change|identification, obstacles=shapes|dense|none, "
         "plant=kinematic|dynamic, asymmetry=symmetric|asymmetric|paper, "
         "robot=derived|paper_literal, surface=flat|table5, sim=table4, "
         "planner=potential_field, controller=feedback_linearization, residual=off|on, "

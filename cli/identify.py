@@ -1,8 +1,8 @@
 """``ackermann identify LOG``: fit the robot's asymmetry parameters to its log and write, in the
 run directory:
 
-  ``asymmetry/<identify.name>.yaml`` the asymmetry group with the fitted values (every key:
-      the fitted ones, and the others as the config gave them), usable at once as
+  ``asymmetry/<identify.name>.yaml`` the asymmetry group with the fitted values the log pins
+      down (every other key as the config gave it, the fit's value in a comment), usable as
       ``ackermann simulate hydra.searchpath=[file://RUN_DIR] asymmetry=<name>``;
   ``identify.csv`` one row per fitted parameter: its config key, value, 95% interval, whether
       the log pins it down, and why not;
@@ -39,6 +39,7 @@ IDENTIFY_COLUMNS = [
     "start",
     "unit",
     "reason",
+    "segments",
 ]
 FIT_COLUMNS = ["channel", "rms", "unit", "samples"]
 PANELS = ("delta", "psi", "v_x", "yaw_rate", "x", "y")  # the figure's channels, in order
@@ -79,9 +80,12 @@ def asymmetry_yaml(result: Identification, setup: IdentifySetup) -> str:
         else:
             note = f"95% interval [{e.ci_low:.6g}, {e.ci_high:.6g}]"
             if not e.identifiable:
-                note += f"; NOT pinned down: {e.reason}"
+                note = (
+                    f"kept at the start: the fit's {e.value:.6g} {note} is NOT pinned down "
+                    f"({e.reason})"
+                )
         lines.append(f"{name}: {text}  # {note}")
-    if "friction" in fitted:
+    if "friction" in fitted and fitted["friction"].identifiable:
         e = fitted["friction"]
         lines.append(
             f"# friction (mu) fitted {e.value:.6g} [{e.ci_low:.6g}, {e.ci_high:.6g}]: give it as "
@@ -139,6 +143,7 @@ def write_identification(run_dir: Path, result: Identification, setup: IdentifyS
                 e.start,
                 e.unit,
                 e.reason,
+                e.segments,
             ),
             strict=True,
         ):
@@ -175,7 +180,10 @@ def report(result: Identification, setup: IdentifySetup, run_dir: Path) -> None:
             line = f"  {e.key} = {e.value:.5g} {e.unit} [{e.ci_low:.5g}, {e.ci_high:.5g}]"
         else:
             line = f"  {e.key}: kept at {e.start:.5g} {e.unit}"
-        print(line + ("" if e.identifiable else f"  (not pinned down: {e.reason})"))
+        if not e.identifiable:
+            kept = f"; {setup.name}.yaml keeps {e.start:.5g}" if math.isfinite(e.ci_low) else ""
+            line += f"  (not pinned down: {e.reason}{kept})"
+        print(line)
     print(
         f"identified in {result.seconds:.1f} s; use it: ackermann simulate "
         f"hydra.searchpath=[file://{run_dir.resolve()}] asymmetry={setup.name}"

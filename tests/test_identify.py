@@ -278,13 +278,13 @@ def test_the_slip_plants_parameters_are_refused_on_the_no_slip_plant():
 
 
 def test_cluster_intervals_cover_a_linear_models_truth_about_95_percent():
-    """Least squares on a line with errors shared within clusters: the cluster-robust 95%
-    intervals (t with G - 1 degrees of freedom) cover the true slope in about 95% of draws,
-    where the plain ones would not."""
+    """Least squares on a line with errors shared within clusters and of unequal size: the
+    cluster jackknife's 95% intervals (t with G - 1 degrees of freedom) cover the true slope
+    in about 95% of draws (the plain least-squares ones: under a quarter)."""
     from scipy.stats import t as student
 
     rng = np.random.default_rng(0)
-    groups, per, covered, draws = 30, 40, 0, 400
+    groups, per, covered, plain, draws = 30, 40, 0, 0, 400
     owner = np.repeat(np.arange(groups), per)
     x = rng.normal(size=groups * per) + np.repeat(rng.normal(size=groups), per)
     jac = np.column_stack([x, np.ones_like(x)])
@@ -296,7 +296,10 @@ def test_cluster_intervals_cover_a_linear_models_truth_about_95_percent():
         r = y - jac @ beta
         cov = _cluster_covariance(jac, -r, owner, groups)
         covered += abs(beta[0] - 0.5) <= q * math.sqrt(cov[0, 0])
+        naive = (r @ r) / (r.size - 2) * np.linalg.inv(jac.T @ jac)
+        plain += abs(beta[0] - 0.5) <= 1.96 * math.sqrt(naive[0, 0])
     assert 0.91 <= covered / draws <= 0.985
+    assert plain / draws < 0.5
 
 
 # --- the excitation -----------------------------------------------------------------------

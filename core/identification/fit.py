@@ -16,10 +16,12 @@ simulation error (:mod:`.model`), with confidence intervals and an identifiabili
    segment by segment (a Schur complement) and each step solves for the parameters alone.
 4. Each channel's residuals are weighted by their own rms after the first fit, and the fit
    repeated (the log's noise is not known in advance).
-5. Confidence intervals: the Jacobian by central differences, and a covariance robust to the
-   residuals' correlation within a segment (a segment's start error is shared by its samples):
-   the cluster sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g) (J'J)^-1 with the segments as
-   clusters and the G / (G - 1) correction, and Student's t with G - 1 degrees of freedom.
+5. Confidence intervals: the Jacobian by central differences, the segment starts projected
+   out, and a covariance robust to the residuals' correlation within a segment and to
+   segments of unequal weight: the cluster jackknife over the segments
+   (:func:`_cluster_covariance`), and Student's t with one degree of freedom fewer than the
+   parameter's effective number of segments (:func:`_effective_clusters`: a parameter that
+   only a few segments show gets the wider interval those few allow).
 """
 
 from __future__ import annotations
@@ -204,11 +206,14 @@ class Estimate:
     reason: str
     start: float
     unit: str
+    segments: float = math.nan  # the effective number of segments its interval rests on
 
 
 @dataclass(frozen=True)
 class Identification:
-    """What :func:`identify` found. ``signals``: the sample times ``t`` and, per measured
+    """What :func:`identify` found. ``asymmetry``: the start with every pinned-down value
+    (``Estimate.identifiable``) put in; ``friction`` likewise. ``signals``: the sample times
+    ``t`` and, per measured
     channel, the measurement and the identified model's multiple-shooting simulation at the
     scored samples (``{channel: (measured, simulated)}``); ``fit``: per channel its residual
     rms, the samples it has, and its unit."""
@@ -229,12 +234,15 @@ class Identification:
         return next(e for e in self.estimates if e.name == name)
 
 
-# each segment's own start, fitted in every measured one of these channels (a start taken from
-# one measured sample carries its noise into the segment, and the rate at which a speed's
-# error dies out depends on the drive's and the tires' parameters: a fit would bend them to
-# the noise)
-NUISANCE = RESET
-NUISANCE_SCALE = {k: v for k, v in NOISE_GUESS.items() if k in RESET}
+# each segment's own start, fitted in every measured one of these channels: the integrators,
+# whose start error a segment keeps to its end (one measured sample would carry its noise
+# through the segment). The stable states (the speed, the slip plant's lateral speed and yaw
+# rate, the servo's rate) carry on from the previous segment's end instead: their errors die
+# out within a tenth of a second, and a start fitted for each would leave the drive's and the
+# tires' parameters to be fitted to the rate at which a start's error dies out (a bias that
+# grows with the number of segments)
+NUISANCE = ("x", "y", "psi", "delta")
+NUISANCE_SCALE = {k: v for k, v in NOISE_GUESS.items() if k in NUISANCE}
 
 
 class Problem:
@@ -293,10 +301,15 @@ class Problem:
         self.seg_stop = np.array(stops, dtype=np.int64)
         self.seg_record = np.array(firsts, dtype=np.int64)
         self.record_start = np.array(record, dtype=np.int64)
-        self.init = np.full((len(starts), self.n_phys), np.nan)  # measured where measured
+        # a record's first segment starts from the measurement in every measured channel; the
+        # others carry on but for the fitted starts (NUISANCE)
+        self.init = np.full((len(starts), self.n_phys), np.nan)
+        heads = np.flatnonzero(self.seg_record >= 0)
         for c in channels:
             if c in RESET:
-                self.init[:, STATE_INDEX[c]] = measured[self.seg_start, STATE_INDEX[c]]
+                j = STATE_INDEX[c]
+                rows = np.arange(len(starts)) if c in NUISANCE else heads
+                self.init[rows, j] = measured[self.seg_start[rows], j]
         self.nuisance = [c for c in NUISANCE if c in channels]
         self.nuisance_index = np.array([STATE_INDEX[c] for c in self.nuisance], dtype=np.int64)
         guess = self.init[:, self.nuisance_index]
@@ -421,96 +434,135 @@ class Problem:
 
     def jacobian(self, theta: np.ndarray, central: bool = False) -> Jacobian:
         """The residuals and Jacobian at ``theta`` by finite differences (forward, or
-        central), as one population: a row per parameter, and one per channel of the segment
-        starts (a segment's start moves only that segment, so all segments move at once)."""
+        central), as one population: a row per parameter, and two per channel of the segment
+        starts, one moving every even segment's start and one every odd one's. A start moves
+        its own segment and, through the states it carries on (the speed, the servo's rate,
+        the slip plant's lateral motion), the next one; those die out within a tenth of a
+        second, so the segment after that is left alone, and each row's difference splits
+        into both without overlap."""
         p, q = len(self.names), len(self.nuisance)
         h = 1e-4 * self.scales()
-        _, high = self.lower_upper()
-        h = np.where(theta + h > high, -h, h)
+        low, high = self.lower_upper()
+        h = np.where(theta + h > high, -h, h)  # forward differences point into the bounds
+        parity = np.arange(self.segments) % 2
         rows = [theta]
-        for sign in (1.0, -1.0) if central else (1.0,):
+        steps = [1.0, -1.0] if central else [1.0]
+        for sign in steps:
             for j in range(p):
                 rows.append(theta.copy())
                 rows[-1][j] += sign * h[j]
             for c in range(q):
-                rows.append(theta.copy())
-                rows[-1][p + c :: q] += sign * h[p + c :: q]
-        r = self.residuals(np.vstack(rows))
-        n = p + q
-        diff = (r[1 : n + 1] - r[n + 1 :]) / 2.0 if central else r[1 : n + 1] - r[0]
+                for even in (0, 1):
+                    moved = np.zeros(theta.size, dtype=bool)
+                    moved[p + c + q * np.flatnonzero(parity == even)] = True
+                    rows.append(theta.copy())
+                    rows[-1][moved] += sign * h[moved]
+        rows_ = np.vstack(rows)
+        if central:  # one-sided where a step would cross either bound
+            rows_ = np.clip(rows_, low, high)
+        r = self.residuals(rows_)
+        n = p + 2 * q
+        if central:
+            span = rows_[1 : n + 1] - rows_[n + 1 :]
+            diff = r[1 : n + 1] - r[n + 1 :]
+        else:
+            span = rows_[1 : n + 1] - rows_[0]
+            diff = r[1 : n + 1] - r[0]
+        named_span = np.array([span[j, j] for j in range(p)])
+        named = (diff[:p] / np.where(named_span == 0, 1.0, named_span)[:, None]).T
+        named[:, named_span == 0] = 0.0
         owner = self.residual_owner
-        starts = np.empty((r.shape[1], q))
+        mine = parity[owner]  # each residual's segment's parity
+        follows = self.seg_record[owner] < 0  # its segment carries on from the previous one
+        own = np.zeros((r.shape[1], q))
+        cross = np.zeros((r.shape[1], q))
         for c in range(q):
-            starts[:, c] = diff[p + c] / h[p + c + q * owner]
-        return Jacobian(r[0], (diff[:p] / h[:p, None]).T, starts, owner, self.segments)
+            for even in (0, 1):
+                k = p + 2 * c + even
+                column = p + c + q * np.arange(self.segments)
+                size = span[k, column]  # per segment: its start's step in this row
+                here = mine == even
+                own[here, c] = diff[k, here] / np.where(size == 0, 1.0, size)[owner[here]]
+                back = (~here) & follows
+                prev = owner[back] - 1
+                cross[back, c] = diff[k, back] / np.where(size == 0, 1.0, size)[prev]
+        return Jacobian(r[0], named, own, cross, owner, self.segments, self.seg_record < 0)
 
 
 class Jacobian:
-    """Residuals ``r`` ``(M,)`` and the Jacobian in its two blocks: ``named`` ``(M, p)``, the
-    parameters' columns, and ``starts`` ``(M, q)``: the residual's derivative by its own
-    segment's start in each channel (``owner`` ``(M,)`` the segment; every other segment's
-    start leaves it alone)."""
+    """Residuals ``r`` ``(M,)`` and the Jacobian in blocks: ``named`` ``(M, p)``, the
+    parameters' columns; ``own`` ``(M, q)``, each residual's derivative by its own segment's
+    start in each channel; ``cross`` ``(M, q)``, by the previous segment's (zero in a record's
+    first segment). ``owner`` ``(M,)``: each residual's segment."""
 
     def __init__(
-        self, r: np.ndarray, named: np.ndarray, starts: np.ndarray, owner: np.ndarray, segments: int
+        self,
+        r: np.ndarray,
+        named: np.ndarray,
+        own: np.ndarray,
+        cross: np.ndarray,
+        owner: np.ndarray,
+        segments: int,
+        follows: np.ndarray,
     ) -> None:
-        self.r, self.named, self.starts, self.owner, self.segments = (
-            r,
-            named,
-            starts,
-            owner,
-            segments,
+        self.r, self.named, self.own, self.cross = r, named, own, cross
+        self.owner, self.segments, self.follows = owner, segments, follows
+
+    def starts_matrix(self) -> Any:
+        """``(M, S q)`` the segment starts' columns, sparse (a residual row has its own
+        segment's and the previous one's)."""
+        from scipy import sparse  # noqa: PLC0415 (scipy: only when fitting)
+
+        m, q = self.own.shape
+        rows = np.arange(m)
+        cols_own = self.owner[:, None] * q + np.arange(q)[None, :]
+        data = [self.own.ravel()]
+        rr = [np.repeat(rows, q)]
+        cc = [cols_own.ravel()]
+        back = self.follows[self.owner]
+        if back.any():
+            cols_back = (self.owner[back] - 1)[:, None] * q + np.arange(q)[None, :]
+            data.append(self.cross[back].ravel())
+            rr.append(np.repeat(rows[back], q))
+            cc.append(cols_back.ravel())
+        return sparse.csr_matrix(
+            (np.concatenate(data), (np.concatenate(rr), np.concatenate(cc))),
+            shape=(m, self.segments * q),
         )
 
-    def blocks(self) -> tuple[np.ndarray, ...]:
-        """The normal equations' blocks: A'A ``(p, p)``, per segment A_s'B_s ``(S, p, q)``
-        and B_s'B_s ``(S, q, q)``, and the gradients A'r ``(p,)``, B_s'r_s ``(S, q)``."""
-        a, b, r, o = self.named, self.starts, self.r, self.owner
-        # residuals come segment by segment (owner never decreases): sums over runs
-        edges = np.flatnonzero(np.diff(o)) + 1
-        first = np.concatenate([[0], edges])
-        present = o[first]
-        p, q, n = a.shape[1], b.shape[1], self.segments
-        ab = np.zeros((n, p, q))
-        bb = np.zeros((n, q, q))
-        gb = np.zeros((n, q))
-        ab[present] = np.add.reduceat(a[:, :, None] * b[:, None, :], first, axis=0)
-        bb[present] = np.add.reduceat(b[:, :, None] * b[:, None, :], first, axis=0)
-        gb[present] = np.add.reduceat(b * r[:, None], first, axis=0)
-        return a.T @ a, ab, bb, a.T @ r, gb
+    def step(self, lam: float) -> tuple[np.ndarray, np.ndarray]:
+        """The damped Gauss-Newton step (Marquardt's scaling) for the parameters and every
+        segment's start: the normal equations, sparse (the starts' block is tridiagonal)."""
+        from scipy import sparse  # noqa: PLC0415 (scipy: only when fitting)
+        from scipy.sparse.linalg import spsolve  # noqa: PLC0415
+
+        a = sparse.csr_matrix(self.named)
+        jac = sparse.hstack([a, self.starts_matrix()], format="csr")
+        normal = (jac.T @ jac).tocsc()
+        grad = jac.T @ self.r
+        diag = np.maximum(normal.diagonal(), 1e-12)
+        damped = normal + sparse.diags(lam * diag)
+        delta = spsolve(damped.tocsc(), -grad)
+        p = self.named.shape[1]
+        return delta[:p], delta[p:]
 
     def profiled(self) -> np.ndarray:
-        """``(M, p)`` the parameters' columns with the segment starts projected out, segment
-        by segment."""
-        out = self.named.copy()
-        if self.starts.shape[1] == 0:
-            return out
-        for s in range(self.segments):
-            m = np.flatnonzero(self.owner == s)
-            b = self.starts[m]
-            coef, *_ = np.linalg.lstsq(b, self.named[m], rcond=None)
-            out[m] -= b @ coef
-        return out
+        """``(M, p)`` the parameters' columns with the segment starts projected out."""
+        from scipy.sparse.linalg import splu  # noqa: PLC0415 (scipy: only when fitting)
+
+        if self.own.shape[1] == 0:
+            return self.named.copy()
+        b = self.starts_matrix()
+        gram = (b.T @ b).tocsc()
+        gram = gram + 1e-12 * max(float(gram.diagonal().max()), 1.0) * _identity(gram.shape[0])
+        coef = splu(gram).solve(np.asarray(b.T @ self.named))
+        return self.named - b @ coef
 
 
-def _solve_step(blocks: tuple[np.ndarray, ...], lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """The damped Gauss-Newton step (Marquardt's scaling) for the parameters and every
-    segment's start, the starts eliminated segment by segment (Schur complement)."""
-    aa, ab, bb, ga, gb = blocks
-    p, q = aa.shape[0], bb.shape[1]
-    aa = aa + lam * np.diag(np.maximum(np.diag(aa), 1e-12))
-    diag_b = np.maximum(np.einsum("sii->si", bb), 1e-12)
-    bb = bb + lam * diag_b[:, :, None] * np.eye(q)[None]
-    inv = np.linalg.inv(bb) if q else bb
-    reduced = aa - np.einsum("spq,sqr,str->pt", ab, inv, ab) if q else aa
-    rhs = -ga + (np.einsum("spq,sqr,sr->p", ab, inv, gb) if q else 0.0)
-    step = np.linalg.solve(reduced, rhs) if p else np.zeros(0)
-    starts = (
-        -np.einsum("sqr,sr->sq", inv, gb + np.einsum("spq,p->sq", ab, step))
-        if q
-        else np.zeros((ab.shape[0], 0))
-    )
-    return step, starts
+def _identity(n: int) -> Any:
+    from scipy import sparse  # noqa: PLC0415 (scipy: only when fitting)
+
+    return sparse.identity(n, format="csc")
 
 
 def _levenberg_marquardt(
@@ -524,19 +576,20 @@ def _levenberg_marquardt(
     cost = float(jac.r @ jac.r)
     lam, used = 1e-3, 1
     while used < max_evaluations:
-        step, starts = _solve_step(jac.blocks(), lam)
+        step, starts = jac.step(lam)
         trial = theta.copy()
         trial[:p] += step
-        trial[p:] += starts.ravel()
+        trial[p:] += starts
         trial = np.clip(trial, lo, hi)
         r = problem.residuals(trial[None])[0]
         used += 1
         new = float(r @ r)
         if new < cost:
             gain = (cost - new) / cost
+            moved = float(np.max(np.abs(trial - theta) / problem.scales()))
             theta, cost = trial, new
-            if gain < 1e-12 and lam < 1.0:  # a full Gauss-Newton step gains nothing more
-                break
+            if (gain < 1e-12 and lam < 1.0) or moved < 1e-10 or cost < 1e-20 * r.size:
+                break  # a full Gauss-Newton step gains nothing more, or moves nothing
             lam = max(lam / 3.0, 1e-9)
             jac = problem.jacobian(theta)
         else:
@@ -607,12 +660,14 @@ def identify(
             f"{e.size} residuals, {used} steps tried ({_clock(began)})"
         )
         if fit < settings.reweight:
-            sub.sigma = np.maximum(rms, 1e-12 * sub.sigma)
+            sub.sigma = np.maximum(rms, 1e-6 * sub.sigma)  # (an exact log: rms ~ 1e-15)
     # 5. intervals
     final_jac = sub.jacobian(theta, central=True)
-    cov = _cluster_covariance(final_jac.profiled(), final_jac.r, sub.residual_owner, sub.segments)
+    profiled = final_jac.profiled()
+    cov = _cluster_covariance(profiled, final_jac.r, sub.residual_owner, sub.segments)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    quantile = float(student.ppf(0.975, max(sub.segments - 1, 1)))
+    clusters = _effective_clusters(profiled, sub.residual_owner, sub.segments)
+    quantiles = student.ppf(0.975, np.maximum(clusters - 1.0, 1.0))
     corr = cov / np.outer(np.maximum(se, 1e-300), np.maximum(se, 1e-300))
     values = dict(problem.start)
     estimates = []
@@ -637,7 +692,7 @@ def identify(
         i = free.index(j)
         value = float(theta[i])
         values[name] = value
-        half = quantile * float(se[i])
+        half = float(quantiles[i]) * float(se[i])
         pinned = math.isfinite(half) and half <= PINNED * par.scale
         reason = ""
         if not pinned:
@@ -662,11 +717,15 @@ def identify(
                 reason,
                 problem.start[name],
                 par.unit,
+                float(clusters[i]),
             )
         )
+    # the robot identified: the values the log pins down; the others keep their start (a
+    # value the log cannot pin down, e.g. the no-slip plant's torque split, is noise)
+    pinned = {e.name for e in estimates if e.identifiable}
     identified = replace(
         asymmetry,
-        **{n: values[n] for n in names if n != "friction"},
+        **{n: values[n] for n in names if n != "friction" and n in pinned},
     )
     starts = theta[len(sub.names) :]
     final = problem.simulate(np.array([values[n] for n in names] + list(starts)))[0]
@@ -686,7 +745,7 @@ def identify(
     return Identification(
         estimates=tuple(estimates),
         asymmetry=identified,
-        friction=values["friction"],
+        friction=values["friction"] if "friction" in pinned else problem.start["friction"],
         fit=fit_table,
         t=log.t[problem.scored],
         signals=signals,
@@ -709,7 +768,9 @@ def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray)
         for n in ("steer_time_constant_left", "steer_time_constant_right")
         if n in names
     ]
-    dts = [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
+    dts = (
+        [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
+    )
     rows = []
     for d in dts:
         for taus in itertools.product(LAG_STARTS, repeat=len(lags)):
@@ -725,12 +786,39 @@ def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray)
 def _cluster_covariance(
     jac: np.ndarray, r: np.ndarray, owner: np.ndarray, groups: int
 ) -> np.ndarray:
-    """The cluster-robust covariance of least-squares estimates (module docstring)."""
+    """The cluster jackknife covariance of least-squares estimates: each cluster left out in
+    turn, the estimate's shift one Gauss-Newton step from the full fit,
+    d_g = (J'J - J_g'J_g)^-1 J_g' r_g, and V = (G - 1) / G sum_g (d_g - mean d)(d_g - mean d)'.
+    Unlike the plain cluster sandwich it does not shrink where a few clusters carry most of the
+    information (a segment with the log's only chirp); ``r`` is the residual (data minus
+    model or model minus data: V does not depend on the sign)."""
+    full = jac.T @ jac
+    shifts = np.zeros((groups, jac.shape[1]))
+    for g in range(groups):
+        m = owner == g
+        if not m.any():
+            continue
+        jg = jac[m]
+        shifts[g] = np.linalg.lstsq(full - jg.T @ jg, jg.T @ r[m], rcond=None)[0]
+    centred = shifts - shifts.mean(axis=0)
+    return centred.T @ centred * (groups - 1) / max(groups, 1)
+
+
+def _effective_clusters(jac: np.ndarray, owner: np.ndarray, groups: int) -> np.ndarray:
+    """``(p,)`` each parameter's effective number of clusters, (sum_g w_g)^2 / sum_g w_g^2
+    with w_g = (B J_g'J_g B)_ii, B = (J'J)^-1, the share of the parameter's variance cluster g
+    carries: where a few segments hold a parameter's information (the drive's few speed
+    steps), its interval's t quantile takes that few minus one degrees of freedom, not G - 1
+    (after Carter, Schnepel and Steigerwald's effective number of clusters)."""
     bread = np.linalg.pinv(jac.T @ jac)
-    scores = np.zeros((groups, jac.shape[1]))
-    np.add.at(scores, owner, jac * r[:, None])
-    meat = scores.T @ scores * groups / max(groups - 1, 1)
-    return bread @ meat @ bread
+    weights = np.zeros((groups, jac.shape[1]))
+    for g in range(groups):
+        jg = jac[owner == g]
+        if jg.size:
+            weights[g] = np.einsum("ij,jk,ki->i", bread, jg.T @ jg, bread)
+    total = weights.sum(axis=0)
+    square = (weights**2).sum(axis=0)
+    return np.where(square > 0, total**2 / np.maximum(square, 1e-300), 1.0)
 
 
 def _reason(name: str, log: Log, plant_kind: str) -> str:

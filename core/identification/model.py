@@ -3,12 +3,12 @@ of parameter rows at once.
 
 Multiple shooting: the log is cut into segments of ``segment`` seconds; each starts from its
 own initial state and runs the logged commands open loop to its end. Every segment's start
-in each measured channel (position, heading, speed, steering angle, the slip plant's lateral
-speed and yaw rate) is fitted with the parameters: one measured sample would carry its noise
-through the segment (a steering angle 0.003 rad off turns the heading by 0.02 rad in 2 s at
-1 m/s), and a speed's start error dies out at a rate the drive's and the tires' parameters
-set, which a fit would bend to the noise. The servo's rate, and a channel not measured,
-carries on from the previous segment's end. An error in the
+in the measured integrators (position, heading, steering angle) is fitted with the
+parameters: one measured sample would carry its noise through the segment (a steering angle
+0.003 rad off turns the heading by 0.02 rad in 2 s at 1 m/s). The stable states (the speed,
+the slip plant's lateral speed and yaw rate, the servo's rate) and any channel not measured
+carry on from the previous segment's end; a record's first segment starts from the
+measurement. An error in the
 parameters then shows within every segment, and a segment's error in position cannot grow
 over the whole log (a misalignment's heading drift would otherwise swamp every other effect).
 
