@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -722,10 +723,10 @@ def identify(
         )
     # the robot identified: the values the log pins down; the others keep their start (a
     # value the log cannot pin down, e.g. the no-slip plant's torque split, is noise)
-    pinned = {e.name for e in estimates if e.identifiable}
+    pinned_down = {e.name for e in estimates if e.identifiable}
     identified = replace(
         asymmetry,
-        **{n: values[n] for n in names if n != "friction" and n in pinned},
+        **{n: values[n] for n in names if n != "friction" and n in pinned_down},
     )
     starts = theta[len(sub.names) :]
     final = problem.simulate(np.array([values[n] for n in names] + list(starts)))[0]
@@ -745,7 +746,7 @@ def identify(
     return Identification(
         estimates=tuple(estimates),
         asymmetry=identified,
-        friction=values["friction"] if "friction" in pinned else problem.start["friction"],
+        friction=values["friction"] if "friction" in pinned_down else problem.start["friction"],
         fit=fit_table,
         t=log.t[problem.scored],
         signals=signals,
