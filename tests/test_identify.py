@@ -4,6 +4,7 @@ manoeuvre, and the ``identify`` command."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -166,20 +167,49 @@ def test_dead_time_rows_split_into_whole_samples_and_a_fraction_in_0_1(dead):
     assert (shift[0] + fraction[0]) * 0.01 == pytest.approx(max(dead, 1e-11), abs=1e-12)
 
 
+def _wild_log(plant: Plant) -> tuple[Log, np.ndarray]:
+    """A log that starts in motion (the servo turning), with steering commands beyond the
+    robot's limit and a changing drive voltage, exactly measured."""
+    rng = np.random.default_rng(1)
+    n = 1200
+    u1 = np.repeat(rng.uniform(-9.0, 9.0, n // 20), 20)  # |u1| up to 9 > 5 rad/s
+    u1 -= np.cumsum(u1) * 0.002  # keep the angle from the stops
+    u2 = np.repeat(rng.uniform(3.0, 9.0, n // 200), 200)
+    commands = np.column_stack([u1, u2])[:, None, :]
+    start = plant.initial_state(1, v_x=0.6, delta=0.1, omega_delta=1.0)
+    states = plant.rollout(start, commands)
+    measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
+    held = np.vstack([commands[:, 0], [[np.nan, np.nan]]])
+    return Log("wild", 0.01 * np.arange(n + 1), held, measured, ((0, n + 1),), 0.01), states
+
+
 @pytest.mark.parametrize("kind", ["kinematic", "dynamic"])
-def test_one_segment_of_the_model_is_the_plant_itself(kind):
-    """With the true parameters and the true start, the model's simulation of a log is the
-    plant's run of it (a fractional dead time included), to round-off."""
-    result = _record(kind)
-    log = _log(result, exact=True, drop=())
-    settings = IdentifySettings(segment=5.0)
+def test_the_model_runs_each_segment_as_the_plant_does(kind):
+    """With the true parameters and the true starts, the model's multiple-shooting simulation
+    of a log is the plant's own run of it: a fractional dead time, commands beyond the
+    robot's limit, a start in motion and states carried from segment to segment included
+    (to round-off, at the same RK4 sub-steps)."""
+    settings = IdentifySettings(segment=3.0)
     names = settings.fitted(kind)
+    probe = Plant.create(ROBOT, TRUTH, GROUND, kind=kind, dt=0.01)
+    log, _ = _wild_log(probe)
+    substeps = Problem(log, ROBOT, AsymmetryParams(), GROUND, kind, settings, names).substeps
+    plant = Plant.create(ROBOT, TRUTH, GROUND, kind=kind, dt=0.01, substeps=substeps)
+    log, states = _wild_log(plant)
     problem = Problem(log, ROBOT, AsymmetryParams(), GROUND, kind, settings, names)
+    assert problem.segments >= 3
     truth = start_values(ROBOT, TRUTH, GROUND)
     theta = np.array([truth[n] for n in names] + list(problem.starts_guess))
     sim = problem.simulate(theta[None])[0]
-    run = result.run.states[problem.scored, 0, : problem.n_phys]
-    np.testing.assert_allclose(sim, run, atol=1e-9)
+    np.testing.assert_allclose(sim, states[problem.scored, 0, : problem.n_phys], atol=1e-9)
+    # the no-slip plant's yaw rate, scored where a gyro is logged, follows from its states
+    if kind == "kinematic":
+        gyro = dataclasses.replace(log, measured={**log.measured, "yaw_rate": log.measured["v_x"]})
+        with_gyro = Problem(gyro, ROBOT, AsymmetryParams(), GROUND, kind, settings, names)
+        rate = with_gyro.simulate(theta[None])[0][:, with_gyro.index["yaw_rate"]]
+        s = states[with_gyro.scored, 0]
+        misalign = math.radians(TRUTH.steer_misalignment_deg)
+        np.testing.assert_allclose(rate, s[:, 3] * np.tan(s[:, 4] + misalign) / ROBOT.wheelbase)
 
 
 def test_a_log_too_short_for_two_segments_is_refused():

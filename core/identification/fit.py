@@ -37,6 +37,7 @@ import numpy as np
 
 from ackermann.core import dynamics as dyn
 from ackermann.core.params import (
+    GRAVITY,
     AsymmetryParams,
     GroundParams,
     ParameterError,
@@ -114,10 +115,12 @@ STATE_INDEX = {
     "v_y": dyn.VY,
     "yaw_rate": dyn.YAW_RATE,
 }
-RESET = ("x", "y", "psi", "v_x", "delta", "v_y", "yaw_rate")  # a segment starts from these
+# a record's first segment starts from these where measured
+RESET = ("x", "y", "psi", "v_x", "delta", "omega_delta", "v_y", "yaw_rate")
 PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of its scale
 CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
 LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
+GRID_DEAD_TIMES = 26  # dead times in the start grid at most (every sample up to 0.25 s at 100 Hz)
 TRIAL_STEPS = 12  # residual evaluations each of the grid's best rows gets before one is kept
 
 
@@ -246,6 +249,61 @@ NUISANCE = ("x", "y", "psi", "delta")
 NUISANCE_SCALE = {k: v for k, v in NOISE_GUESS.items() if k in NUISANCE}
 
 
+MIN_SEGMENT = 10  # samples a segment holds at least
+MIN_SCORED = 10  # scored samples a segment keeps at least (max_scored's stride)
+
+
+def segments_of(
+    log: Log, settings: IdentifySettings
+) -> tuple[list[int], list[int], list[int], list[int]]:
+    """The multiple-shooting segments of a log: their first and last samples, 1 for a record's
+    first segment (else -1), and each one's record start. Each record begins after
+    ``max_dead_time`` of command history; a short remainder joins the segment before it.
+    ParameterError (``segment``) for segments under MIN_SEGMENT samples or fewer than two."""
+    dt = log.dt
+    length = round(settings.segment / dt)
+    if length < MIN_SEGMENT:
+        raise ParameterError(
+            "segment",
+            f"({settings.segment:g} s) must hold at least {MIN_SEGMENT} samples of the log's "
+            f"period {dt:g} s (at least {MIN_SEGMENT * dt:.4g} s)",
+        )
+    lead = math.ceil(settings.max_dead_time / dt - 1e-9) + 1  # samples of command history
+    starts, stops, firsts, record = [], [], [], []
+    for a, b in log.records:
+        k = a + lead
+        first = 1
+        while k < b - 1 - MIN_SEGMENT:
+            stop = min(k + length, b - 1)
+            if b - 1 - stop < length // 2:  # a short remainder joins this segment
+                stop = b - 1
+            starts.append(k)
+            stops.append(stop)
+            firsts.append(first)
+            record.append(a)
+            first = -1
+            k = stop
+    if len(starts) < 2:
+        raise ParameterError(
+            "segment",
+            f"cuts the log into {len(starts)} segment{'' if len(starts) == 1 else 's'} (at "
+            f"least 2 needed: {log.duration:.4g} s of log, less {lead} samples of command "
+            f"history a record for identify.max_dead_time, in segments of "
+            f"{settings.segment:g} s); give a shorter segment or a longer log",
+        )
+    return starts, stops, firsts, record
+
+
+def _heading_of_path(log: Log, starts: np.ndarray) -> np.ndarray:
+    """A heading guess at each start from the measured path's direction over the next tenth
+    of a second (0 where the robot does not move)."""
+    ahead = np.minimum(starts + max(1, round(0.1 / log.dt)), log.samples - 1)
+    dx = log.measured["x"][ahead] - log.measured["x"][starts]
+    dy = log.measured["y"][ahead] - log.measured["y"][starts]
+    heading = np.arctan2(dy, dx)
+    return np.where(np.hypot(dx, dy) > 1e-6, np.nan_to_num(heading), 0.0)
+
+
 class Problem:
     """The multiple-shooting least-squares problem of a log (module docstring).
 
@@ -268,36 +326,22 @@ class Problem:
         self.start = start_values(robot, asymmetry, ground)
         self.base = pack_parameters(robot, asymmetry, ground)
         dt = log.dt
-        channels = [c for c in log.columns() if STATE_INDEX[c] < self.n_phys]
+        # the channels scored: the plant's states, and on the no-slip plant the yaw rate as
+        # it follows from them (v_x tan(delta + misalignment) / l)
+        derived = not self.dynamic and "yaw_rate" in log.measured
+        self.index = dict(STATE_INDEX)
+        if derived:
+            self.index["yaw_rate"] = self.n_phys
+        self.n_out = self.n_phys + (1 if derived else 0)
+        channels = [c for c in log.columns() if self.index[c] < self.n_out]
         self.ignored = [c for c in log.columns() if c not in channels]
         self.channels = channels
         measured = np.full((log.samples, self.n_phys), np.nan)
         for c in channels:
-            measured[:, STATE_INDEX[c]] = log.measured[c]
+            if self.index[c] < self.n_phys:
+                measured[:, STATE_INDEX[c]] = log.measured[c]
         self.measured = measured
-        lead = math.ceil(settings.max_dead_time / dt - 1e-9) + 1  # samples of command history
-        length = max(2, round(settings.segment / dt))
-        starts, stops, firsts, record = [], [], [], []
-        for a, b in log.records:
-            k = a + lead
-            first = 1
-            while k < b - 1:
-                stop = min(k + length, b - 1)
-                if b - 1 - stop < length // 2:  # a short remainder joins this segment
-                    stop = b - 1
-                starts.append(k)
-                stops.append(stop)
-                firsts.append(first)
-                record.append(a)
-                first = -1
-                k = stop
-        if len(starts) < 2:
-            raise ParameterError(
-                "segment",
-                f"cuts the log into {len(starts)} segment (at least 2 needed: a log of "
-                f"{log.duration:.3g} s with identify.segment = {settings.segment:g} s); "
-                "give a shorter segment or a longer log",
-            )
+        starts, stops, firsts, record = segments_of(log, settings)
         self.seg_start = np.array(starts, dtype=np.int64)
         self.seg_stop = np.array(stops, dtype=np.int64)
         self.seg_record = np.array(firsts, dtype=np.int64)
@@ -307,34 +351,73 @@ class Problem:
         self.init = np.full((len(starts), self.n_phys), np.nan)
         heads = np.flatnonzero(self.seg_record >= 0)
         for c in channels:
-            if c in RESET:
+            if c in RESET and self.index[c] < self.n_phys:
                 j = STATE_INDEX[c]
                 rows = np.arange(len(starts)) if c in NUISANCE else heads
                 self.init[rows, j] = measured[self.seg_start[rows], j]
-        self.nuisance = [c for c in NUISANCE if c in channels]
+        if "v_x" not in log.measured:  # the steady speed of the record's first drive voltage
+            u2 = self.commands_raw(log)[self.seg_start[heads], 1]
+            force = robot.drive_force_gain * u2 - robot.rolling_resistance * robot.mass * GRAVITY
+            damping = max(robot.drive_force_damping, 1e-9)
+            self.init[heads, dyn.VX] = np.maximum(force / damping, 0.0)
+        # the integrators' starts are fitted: those measured, and the heading wherever the
+        # path is (it shows in x and y)
+        path = "x" in channels and "y" in channels
+        self.nuisance = [c for c in NUISANCE if c in channels or (c == "psi" and path)]
         self.nuisance_index = np.array([STATE_INDEX[c] for c in self.nuisance], dtype=np.int64)
+        if "psi" in self.nuisance and "psi" not in channels:
+            self.init[:, dyn.PSI] = _heading_of_path(log, self.seg_start)
         guess = self.init[:, self.nuisance_index]
         self.starts_guess = np.where(np.isnan(guess), 0.0, guess).ravel()
+        lengths = self.seg_stop - self.seg_start
+        stride = max(1, math.ceil(int(lengths.sum()) / settings.max_scored))
+        if int(np.min(lengths)) // stride < MIN_SCORED:
+            raise ParameterError(
+                "max_scored",
+                f"({settings.max_scored}) leaves a segment under {MIN_SCORED} scored samples "
+                f"(every {stride}th of {int(np.min(lengths))}); raise it or lengthen "
+                "identify.segment",
+            )
         scored = np.concatenate(
-            [np.arange(a + 1, b + 1) for a, b in zip(starts, stops, strict=True)]
+            [np.arange(a + stride, b + 1, stride) for a, b in zip(starts, stops, strict=True)]
         )
         owner = np.concatenate(
-            [np.full(b - a, s) for s, (a, b) in enumerate(zip(starts, stops, strict=True))]
+            [
+                np.full(len(range(a + stride, b + 1, stride)), s)
+                for s, (a, b) in enumerate(zip(starts, stops, strict=True))
+            ]
         )
-        stride = max(1, math.ceil(scored.size / settings.max_scored))
-        self.scored, self.owner = scored[::stride], owner[::stride]
+        self.scored, self.owner = scored, owner
         self.slot = np.full(log.samples, -1, dtype=np.int64)
         self.slot[self.scored] = np.arange(self.scored.size)
-        self.columns = np.array([STATE_INDEX[c] for c in channels], dtype=np.int64)
-        target = measured[self.scored][:, self.columns]  # (N, C)
+        self.columns = np.array([self.index[c] for c in channels], dtype=np.int64)
+        target = np.column_stack([log.measured[c][self.scored] for c in channels])  # (N, C)
         self.mask = ~np.isnan(target)
         self.target = np.where(self.mask, target, 0.0)
         self.sigma = np.array([NOISE_GUESS[c] for c in channels])
-        self.commands = np.where(np.isnan(log.commands), 0.0, log.commands)
+        self.commands = self.commands_raw(log)
         self.psi = channels.index("psi") if "psi" in channels else -1
         self.evaluations = 0
         self.max_steer = robot.max_steer
         self.residual_owner = np.repeat(self.owner, len(channels))  # each residual's segment
+        # sub-steps fixed for the problem (a row's residuals must not depend on the others
+        # it is evaluated with): the start's, with room for stiffer rear tires
+        packed = self.base.copy()
+        for key, factor in (
+            (dyn.P_REAR_STIFF_L, "rear_stiffness_left"),
+            (dyn.P_REAR_STIFF_R, "rear_stiffness_right"),
+        ):
+            packed[key] = robot.rear_cornering_stiffness * max(self.start[factor], 2.0)
+        kind = "dynamic" if self.dynamic else "kinematic"
+        self.substeps = min(automatic_substeps(packed, kind, dt), MAX_SUBSTEPS)
+
+    def commands_raw(self, log: Log) -> np.ndarray:
+        """The log's commands as the plant takes them: u1 within the robot's limit (the
+        plant's dead-time line holds clipped commands), 0 where none is held."""
+        commands = np.where(np.isnan(log.commands), 0.0, log.commands)
+        limit = self.robot.max_steer_rate_command
+        commands[:, 0] = np.clip(commands[:, 0], -limit, limit)
+        return commands
 
     @property
     def segments(self) -> int:
@@ -376,9 +459,7 @@ class Problem:
         init = np.repeat(self.init[None], n_rows, axis=0)
         fitted = thetas[:, len(self.names) :].reshape(n_rows, self.segments, len(self.nuisance))
         init[:, :, self.nuisance_index] = fitted
-        kind = "dynamic" if self.dynamic else "kinematic"
-        substeps = max(automatic_substeps(v, kind, self.log.dt) for v in values)
-        return values, shifts, init, min(substeps, MAX_SUBSTEPS)
+        return values, shifts, init, self.substeps
 
     def simulate(self, thetas: np.ndarray) -> np.ndarray:
         """``(R, N, n_phys)`` the simulated state at the scored samples, a row per value row."""
@@ -401,6 +482,11 @@ class Problem:
             out,
         )
         self.evaluations += thetas.shape[0]
+        if self.n_out > self.n_phys:  # the no-slip plant's yaw rate
+            l = self.robot.wheelbase
+            misalign = params[:, dyn.P_MISALIGN][:, None]
+            rate = out[:, :, dyn.VX] * np.tan(out[:, :, dyn.DELTA] + misalign) / l
+            out = np.concatenate([out, rate[:, :, None]], axis=2)
         return out
 
     def errors(self, sim: np.ndarray) -> np.ndarray:
@@ -411,6 +497,17 @@ class Problem:
             e[:, :, self.psi] = np.angle(np.exp(1j * e[:, :, self.psi]))
         e = np.where(self.mask[None], e, 0.0)
         return np.where(np.isfinite(e), e, 1e6)
+
+    def costs(self, thetas: np.ndarray) -> np.ndarray:
+        """``(R,)`` each value row's sum of squared weighted residuals, evaluated in chunks
+        of rows that keep the simulated states under about 160 MB."""
+        per = max(1, int(2e7 // max(self.scored.size * self.n_out, 1)))
+        return np.concatenate(
+            [
+                np.sum(self.residuals(thetas[i : i + per]) ** 2, axis=1)
+                for i in range(0, thetas.shape[0], per)
+            ]
+        )
 
     def residuals(self, thetas: np.ndarray) -> np.ndarray:
         """``(R, N * C)`` the weighted residuals of value rows."""
@@ -620,8 +717,17 @@ def identify(
     low, high = problem.lower_upper()
     # 1. what the log excites
     norms = np.sqrt(np.sum(problem.jacobian(start).named ** 2, axis=0))
-    excited = norms > 1e-9 * max(float(norms.max()), 1e-300)
-    reasons = {n: _reason(n, log, plant_kind) for n, e in zip(names, excited, strict=True) if not e}
+    held = low[: len(names)] >= high[: len(names)]  # bounds that leave no room
+    excited = (norms > 1e-9 * max(float(norms.max()), 1e-300)) & ~held
+    reasons = {
+        n: (
+            f"held at {start[j]:g} by its bounds (identify.max_dead_time = 0)"
+            if held[j]
+            else _reason(n, log, plant_kind)
+        )
+        for j, n in enumerate(names)
+        if not excited[j]
+    }
     free = [j for j in range(len(names)) if excited[j]]
     if not free:
         raise ParameterError(
@@ -629,11 +735,14 @@ def identify(
             "names no parameter this log excites: "
             + "; ".join(f"{n}: {r}" for n, r in reasons.items()),
         )
+    seg = float(np.median(problem.seg_stop - problem.seg_start)) * log.dt
     say(
-        f"identify: {log.duration:.1f} s of log, {problem.segments} segments of "
-        f"{settings.segment:g} s, channels {', '.join(problem.channels)}; fitting "
-        f"{len(free)} of {len(names)} parameters"
+        f"identify: {log.duration:.1f} s of log, {problem.segments} segments of about "
+        f"{seg:.3g} s, channels {', '.join(problem.channels)}; fitting {len(free)} of "
+        f"{len(names)} parameters"
     )
+    for c in problem.ignored:
+        say(f"identify: note: {c} is not a state of the {plant_kind} plant: not used")
     sub = Problem(
         log, robot, asymmetry, ground, plant_kind, settings, tuple(names[j] for j in free)
     )
@@ -643,7 +752,7 @@ def identify(
     # 2. the start grid (dead time x each branch's lag), its best rows refined, the best kept
     grid = _start_grid(sub, theta, lo, hi)
     if len(grid) > 1:
-        costs = np.sum(sub.residuals(grid) ** 2, axis=1)
+        costs = sub.costs(grid)
         order = [int(i) for i in np.argsort(costs)][: settings.starts]
         say(
             f"identify: start grid of {len(grid)} dead times and lags, the best "
@@ -706,13 +815,14 @@ def identify(
                     f"the log excites it too little (95% interval +-{half:.3g} {par.unit}; "
                     f"pinned needs +-{PINNED * par.scale:g})"
                 )
+        bound_low, bound_high = low[j], high[j]
         estimates.append(
             Estimate(
                 name,
                 par.key,
                 value,
-                value - half,
-                value + half,
+                max(value - half, bound_low),
+                min(value + half, bound_high),
                 float(se[i]),
                 pinned,
                 reason,
@@ -740,8 +850,7 @@ def identify(
         for k, c in enumerate(problem.channels)
     }
     signals = {
-        c: (problem.measured[problem.scored, STATE_INDEX[c]], final[:, STATE_INDEX[c]])
-        for c in problem.channels
+        c: (log.measured[c][problem.scored], final[:, problem.index[c]]) for c in problem.channels
     }
     return Identification(
         estimates=tuple(estimates),
@@ -759,7 +868,8 @@ def identify(
 
 
 def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Rows of dead time (each whole sample to its bound) times each fitted branch's lag
+    """Rows of dead time (each whole sample to its bound, at most GRID_DEAD_TIMES) times each
+    fitted branch's lag
     (LAG_STARTS, the branches apart: a dead time trades against the lags, so a start far
     along that valley may end in the wrong dip); the start itself if none is fitted."""
     names = sub.names
@@ -769,9 +879,12 @@ def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray)
         for n in ("steer_time_constant_left", "steer_time_constant_right")
         if n in names
     ]
-    dts = (
-        [theta[dead]] if dead < 0 else list(np.arange(0, hi[dead] / sub.log.dt + 1e-9) * sub.log.dt)
-    )
+    if dead < 0:
+        dts = [0.0]
+    else:  # every whole sample, or GRID_DEAD_TIMES of them spread to the bound
+        n_max = int(math.floor(hi[dead] / sub.log.dt + 1e-9))
+        samples = np.unique(np.round(np.linspace(0, n_max, min(n_max + 1, GRID_DEAD_TIMES))))
+        dts = list(samples * sub.log.dt)
     rows = []
     for d in dts:
         for taus in itertools.product(LAG_STARTS, repeat=len(lags)):

@@ -60,7 +60,7 @@ def shoot(
         shifts: ``(R,)`` whole samples the row's steering commands run late.
         commands: ``(K+1, 2)`` the log's commands (u1, u2) held from each sample.
         seg_start, seg_stop: ``(S,)`` each segment's first and last sample.
-        seg_record: ``(S,)`` each segment's record, -1 after the record's first segment.
+        seg_record: ``(S,)`` 1 for a record's first segment, -1 for the others.
         record_start: ``(S,)`` the first sample of each segment's record.
         init: ``(R, S, n_phys)`` the state a row's segment starts from, NaN where it carries
             on from the previous segment's end (the servo's rate always does).
@@ -81,14 +81,13 @@ def shoot(
             k0 = seg_start[s]
             first = record_start[s]
             rec = seg_record[s]
-            if rec >= 0:  # a record's first segment: nothing to carry on from
+            if rec >= 0:  # a record's first segment: nothing to carry on from (0 unmeasured)
                 for j in range(n_phys):
                     state[0, j] = 0.0
             for j in range(n_phys):
                 if not np.isnan(init[r, s, j]):
                     state[0, j] = init[r, s, j]
             if rec >= 0:
-                state[0, dyn.OMEGA] = 0.0
                 if dynamic:  # the no-slip lateral motion where not measured
                     t = np.tan(state[0, dyn.DELTA] + row[0, dyn.P_MISALIGN])
                     lr_over_l = row[0, dyn.P_REAR_DIST] / row[0, dyn.P_WHEELBASE]
