@@ -1,10 +1,11 @@
 """Identification on simulated logs: how well ``ackermann identify`` finds robots it did not
 know, and whether the identified robot predicts the true one's closed loop.
 
-For each of ``--robots`` robots drawn from the attribution study's ranges (misalignment in
-[-2, 2] deg, dead time one of 0, 0.01, ..., 0.08 s, the right branch's lag in [0.01, 0.1] s and
-gain in [0.7, 1], the right wheel's torque in [0.8, 1.2], on the slip plant the right rear
-stiffness in [0.6, 1]; the left side nominal):
+For each of ``--robots`` robots drawn from the attribution study's ranges, both sides apart
+and the dead time continuous (so that neither the start nor the start grid holds the truth):
+misalignment in [-2, 2] deg, dead time in [0, 0.08] s, each branch's lag in [0.01, 0.1] s and
+gain in [0.7, 1], each rear wheel's torque share in [0.8, 1.2] and, on the slip plant, rear
+stiffness in [0.6, 1]:
 
 1. record ``sim.duration`` (60 s) of ``scenario=identification`` with ``sensors=typical``
    (the robot's index its seed), as ``ackermann simulate`` does;
@@ -40,7 +41,6 @@ from ackermann.core.identification.excitation import run_excitation  # noqa: E40
 from ackermann.core.params import AsymmetryParams, GroundParams  # noqa: E402
 from ackermann.core.population import run_population  # noqa: E402
 
-DEAD_TIMES = (0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)
 # (parameter, the target: absolute [its unit] or relative, as the study reports it)
 TARGETS = {
     "steer_misalignment_deg": ("abs", 0.1),
@@ -61,10 +61,14 @@ def draw(n: int, seed: int) -> list[AsymmetryParams]:
     return [
         AsymmetryParams(
             steer_misalignment_deg=float(rng.uniform(-2, 2)),
-            steer_dead_time=float(rng.choice(DEAD_TIMES)),
+            steer_dead_time=float(rng.uniform(0.0, 0.08)),
+            steer_time_constant_left=float(rng.uniform(0.01, 0.1)),
             steer_time_constant_right=float(rng.uniform(0.01, 0.1)),
+            steer_gain_left=float(rng.uniform(0.7, 1.0)),
             steer_gain_right=float(rng.uniform(0.7, 1.0)),
+            drive_torque_left=float(rng.uniform(0.8, 1.2)),
             drive_torque_right=float(rng.uniform(0.8, 1.2)),
+            rear_stiffness_left=float(rng.uniform(0.6, 1.0)),
             rear_stiffness_right=float(rng.uniform(0.6, 1.0)),
         )
         for _ in range(n)
@@ -128,12 +132,14 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=50)
     parser.add_argument("--plant", default="kinematic", choices=("kinematic", "dynamic"))
     parser.add_argument("--seed", type=int, default=0, help="the draw of the robots")
-    parser.add_argument("--out", type=Path, default=Path("results/identification_study.csv"))
+    parser.add_argument("--out", type=Path, default=None, help="per-parameter rows (CSV)")
+    parser.add_argument("--limit-seconds", type=float, default=0.0, help="stop drawing after")
     args = parser.parse_args()
     robots = draw(args.robots, args.seed)
     settings = IdentifySettings()
     names = settings.fitted(args.plant)
     rows = []
+    study_began = time.perf_counter()
     identified: list[AsymmetryParams] = []
     seconds = []
     for i, truth in enumerate(robots):
@@ -180,9 +186,14 @@ def main() -> None:
                 }
             )
         print(f"robot {i}: identified in {seconds[-1]:.1f} s", flush=True)
+        if args.limit_seconds and time.perf_counter() - study_began > args.limit_seconds:
+            print(f"stopping after {i + 1} robots (--limit-seconds)")
+            robots = robots[: i + 1]
+            break
     true_rms = closed_loops(robots, args.plant)
     fitted_rms = closed_loops(identified, args.plant)
     ratio = fitted_rms / true_rms
+    args.out = args.out or Path(f"results/identification_study_{args.plant}.csv")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     import csv  # noqa: PLC0415
 
@@ -191,7 +202,7 @@ def main() -> None:
         w.writeheader()
         w.writerows(rows)
     print(
-        f"\n{args.robots} robots, {args.plant} plant, 60 s of scenario=identification with "
+        f"\n{len(robots)} robots, {args.plant} plant, 60 s of scenario=identification with "
         "sensors=typical each\n"
     )
     print(

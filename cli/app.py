@@ -368,6 +368,13 @@ def identify(
     from .runner import override_key, quote, run  # noqa: PLC0415
 
     given = list(overrides or [])
+    if "=" in str(log) and not log.exists():
+        typer.echo(
+            f"ackermann identify: LOG {log}: no such log file (the log comes first: "
+            "ackermann identify LOG [OVERRIDES])",
+            err=True,
+        )
+        raise typer.Exit(2)
     if any(override_key(o) == "identify.log" for o in given):
         typer.echo("ackermann identify: give the log as LOG, not identify.log=", err=True)
         raise typer.Exit(2)

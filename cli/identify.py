@@ -97,7 +97,7 @@ def asymmetry_yaml(result: Identification, setup: IdentifySetup) -> str:
 def figure(result: Identification, ids: dict[str, Any]) -> Any:
     """Measured against the identified model's signals, one panel a channel."""
     plt = figures.pyplot()
-    shown = [c for c in PANELS if c in result.signals][:4]
+    shown = [c for c in PANELS if c in result.signals][:4] or list(result.signals)[:4]
     fig, axes = plt.subplots(
         len(shown), 1, figsize=(7.2, 1.6 + 1.5 * len(shown)), sharex=True, layout="constrained"
     )
@@ -106,7 +106,7 @@ def figure(result: Identification, ids: dict[str, Any]) -> Any:
     for ax, channel in zip(axes, shown, strict=True):
         measured, simulated = result.signals[channel]
         scale, unit = (180 / math.pi, "deg") if units[channel] == "rad" else (1.0, units[channel])
-        if channel == "yaw_rate":
+        if units[channel] == "rad/s":
             scale, unit = 180 / math.pi, "deg/s"
         ax.plot(result.t, scale * measured, ".", ms=1.2, color="0.55", label="measured")
         ax.plot(result.t, scale * simulated, "-", lw=0.8, color="#1f77b4", label="identified model")

@@ -513,8 +513,11 @@ def _identification(
                 raise UsageError(f"scenario.{key} must be a list of numbers (got {values[key]!r})")
             values[key] = tuple(values[key])
     excitation = make(Excitation, "scenario", values)
+    a, robot = shared.asymmetry, shared.robot
+    lags = [v for v in (a.steer_time_constant_left, a.steer_time_constant_right) if v is not None]
+    delay = a.steer_dead_time + max([robot.steer_time_constant, *lags])
     try:
-        excitation.check(shared.robot, shared.sim.duration, shared.sim.dt)
+        excitation.check(robot, shared.sim.duration, shared.sim.dt, delay)
     except ParameterError as exc:
         where = "sim" if exc.key in ("duration", "dt") else "scenario"
         raise UsageError(f"{where}.{exc}") from None

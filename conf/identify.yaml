@@ -18,8 +18,9 @@ identify:
   segment: 2.0        # [s] multiple-shooting segment length
   max_dead_time: 0.1  # [s] the longest steering dead time considered
   max_scored: 60000   # samples scored at most (a longer log is scored at a stride)
+  starts: 4           # the start grid's best rows (dead time x lags) refined; the best goes on
   reweight: 1         # fits after the first, each channel weighted by its residuals' rms
-  max_iterations: 100 # residual evaluations a fit may try
+  max_iterations: 100 # Levenberg-Marquardt steps a fit may try
 
 hydra:
   run:

@@ -4,10 +4,14 @@ directory)."""
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
+import numpy as np
+
 from ackermann.core.identification import IdentifySettings, Log, LogError, read_log
+from ackermann.core.identification.fit import Problem
 from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 from ackermann.core.plant import PlantSettings
 
@@ -15,6 +19,7 @@ from .errors import UsageError
 from .schema import group_fields, unknown_key_message
 from .values import Config, make, node, values_of
 
+STEER_SLACK = 0.02  # [rad] a measured angle may pass the stop by this (its sensor's noise)
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")  # a config option's file name
 
 
@@ -66,6 +71,18 @@ def build_identification(cfg: Config) -> IdentifySetup:
         log = read_log(str(log_path), min_duration=2 * settings.segment)
     except LogError as exc:
         raise UsageError(f"log {exc}") from None
+    if "delta" in log.measured:
+        reach = float(np.nanmax(np.abs(log.measured["delta"])))
+        if reach > robot.max_steer + STEER_SLACK:
+            raise UsageError(
+                f"log {log.path}: its delta reaches {math.degrees(reach):.3g} deg, beyond "
+                f"robot.max_steer_deg ({robot.max_steer_deg:g}): give the robot's own stop "
+                "(robot.max_steer_deg=...)"
+            )
+    try:  # the segments and their scoring, before any run directory
+        Problem(log, robot, asymmetry, ground, plant.kind, settings, fitted)
+    except ParameterError as exc:
+        raise UsageError(f"identify.{exc}") from None
     return IdentifySetup(
         robot=robot,
         asymmetry=asymmetry,

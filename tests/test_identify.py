@@ -82,7 +82,7 @@ def _good(n=400):
         "u1": np.sin(t),
         "u2": np.full(n, 4.0),
         "psi": 0.1 * t,
-        "delta": 0.01 * np.sin(t),
+        "delta": 0.3 * np.sin(t),
     }
 
 
@@ -147,6 +147,28 @@ def test_non_numbers_nan_text_ragged_rows_and_binary_files_are_refused(tmp_path)
         read_log(tmp_path / "d.csv")
     with pytest.raises(LogError, match="no such log file"):
         read_log(tmp_path / "missing.csv")
+
+
+def test_excel_exports_are_read_and_doubtful_columns_refused(tmp_path):
+    rows = pd.DataFrame(_good())
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + rows.to_csv(index=False).encode())
+    assert read_log(tmp_path / "bom.csv").columns() == ["psi", "delta"]
+    (tmp_path / "dup.csv").write_text("t,u1,u2,psi,psi\n0,0,1,0,0\n")
+    with pytest.raises(LogError, match="column psi appears 2 times"):
+        read_log(tmp_path / "dup.csv")
+    (tmp_path / "us.csv").write_text("t,u1,u2,psi\n0,1_0,1,0\n")
+    with pytest.raises(LogError, match="not a number"):
+        read_log(tmp_path / "us.csv")
+
+
+@pytest.mark.parametrize(
+    ("scale", "message"), [(100.0, "period is 1 s"), (1e-4, "period is 1e-06")]
+)
+def test_a_period_out_of_reason_is_refused(tmp_path, scale, message):
+    rows = _good()
+    rows["t"] = rows["t"] * scale
+    with pytest.raises(LogError, match=message):
+        read_log(_csv(tmp_path / "log.csv", rows))
 
 
 def test_a_huge_log_is_refused_before_it_is_read(tmp_path, monkeypatch):
@@ -279,11 +301,11 @@ def test_a_log_that_never_steers_left_cannot_pin_the_left_branch():
     plant = Plant.create(ROBOT, TRUTH, GROUND, dt=0.01)
     n = 2000
     u1 = np.zeros(n)
-    for k0 in range(100, n, 400):  # steer right, then let the servo coast
-        u1[k0 : k0 + 10] = -2.0
-        u1[k0 + 200 : k0 + 210] = -0.0
+    for k0 in range(100, n, 400):  # steer right a little, then let the servo coast
+        u1[k0 : k0 + 5] = -1.0
     commands = np.column_stack([u1, np.full(n, 6.0)])[:, None, :]
     states = plant.rollout(plant.initial_state(1, v_x=0.7), commands)
+    assert np.abs(states[:, 0, 4]).max() < 0.9 * ROBOT.max_steer  # off the stop
     measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
     log = Log(
         "right only",
@@ -329,7 +351,7 @@ def test_cluster_intervals_cover_a_linear_models_truth_about_95_percent():
         naive = (r @ r) / (r.size - 2) * np.linalg.inv(jac.T @ jac)
         plain += abs(beta[0] - 0.5) <= 1.96 * math.sqrt(naive[0, 0])
     assert 0.91 <= covered / draws <= 0.985
-    assert plain / draws < 0.5
+    assert plain / draws < 0.3
 
 
 # --- the excitation -----------------------------------------------------------------------
@@ -359,6 +381,10 @@ def test_the_excitation_refuses_what_the_robot_cannot_do():
         Excitation(chirp_end_hz=20.0).check(ROBOT, 60.0, 0.01)
     with pytest.raises(ParameterError, match="drive_voltages"):
         Excitation(drive_voltages=())
+    # the angle loop's gain against the steering's delay: 5 /s takes 0.19 s, 20 /s does not
+    Excitation().check(ROBOT, 60.0, 0.01, delay=0.18)
+    with pytest.raises(ParameterError, match="angle_gain"):
+        Excitation(angle_gain=20.0).check(ROBOT, 60.0, 0.01, delay=0.18)
 
 
 # --- the command line ---------------------------------------------------------------------
@@ -434,10 +460,14 @@ def test_simulate_records_a_log_that_identify_reads_and_simulate_then_uses(tmp_p
         (["LOG", "identify.segment=-1"], "identify.segment"),
         (["LOG", "identify.log=other.csv"], "give the log as LOG"),
         (["LOG", "identify.nope=1"], "identify.nope"),
+        (["LOG", "identify.segment=0.05"], "at least 10 samples"),
+        (["LOG", "identify.max_scored=100", "identify.segment=0.2"], "identify.max_scored"),
+        (["LOG", "robot.max_steer_deg=10"], "robot.max_steer_deg"),  # the log steers to 17 deg
+        (["plant=dynamic", "LOG"], "the log comes first"),
     ],
 )
 def test_bad_identify_input_exits_2_with_one_line_and_no_run(tmp_path, args, message):
-    path = _csv(tmp_path / "log.csv", _good())
+    path = _csv(tmp_path / "log.csv", _good(1000))
     args = [
         str(path) if a == "LOG" else str(tmp_path / a) if a.endswith(".csv") and "=" not in a else a
         for a in args

@@ -34,6 +34,11 @@ from ackermann.core.params import ParameterError, RobotParams, check_range
 from ackermann.core.plant import Plant
 from ackermann.core.rollout import Trajectory
 
+# the angle loop's gain times the steering's delay (dead time + lag + a period) at most this:
+# the loop k/s with a delay L keeps a phase margin of pi/2 - k L, about 33 deg at 1 (the
+# attribution study's slowest robot, 0.08 s dead time and 0.1 s lag, takes the default 5 /s)
+LOOP_MARGIN = 1.0
+
 
 @dataclass(frozen=True)
 class Excitation:
@@ -68,7 +73,7 @@ class Excitation:
         check_range(self, "chirp_start_hz", 0.0, 50.0, low_open=True)
         check_range(self, "chirp_end_hz", 0.0, 50.0, low_open=True)
         check_range(self, "chirp_time", 0.0, 600.0)
-        check_range(self, "angle_gain", 0.0, 1000.0)
+        check_range(self, "angle_gain", 0.0, 50.0)
         if self.chirp_end_hz < self.chirp_start_hz:
             raise ParameterError(
                 "chirp_end_hz",
@@ -95,9 +100,18 @@ class Excitation:
         """[s] one pass through every drive voltage."""
         return self.part_time * len(self.drive_voltages)
 
-    def check(self, robot: RobotParams, duration: float, dt: float) -> None:
-        """ParameterError (its key) for a sequence beyond the robot's limits, or a run that
-        holds less than one cycle."""
+    def check(self, robot: RobotParams, duration: float, dt: float, delay: float = 0.0) -> None:
+        """ParameterError (its key) for a sequence beyond the robot's limits, an angle loop
+        that would oscillate (``delay``: the robot's steering dead time plus its slowest lag
+        [s]), or a run that holds less than one cycle."""
+        lag = delay + dt  # the loop reads the angle a period late
+        if self.angle_gain * lag > LOOP_MARGIN:
+            raise ParameterError(
+                "angle_gain",
+                f"({self.angle_gain:g} /s) with this robot's steering delay ({lag:.3g} s: dead "
+                f"time, lag and a period) would make the angle loop oscillate; at most "
+                f"{LOOP_MARGIN / lag:.3g} /s",
+            )
         if self.steer_rate > robot.max_steer_rate_command:
             raise ParameterError(
                 "steer_rate",

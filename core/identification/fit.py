@@ -134,7 +134,7 @@ class IdentifySettings:
     max_scored: int = 60000  # samples scored at most (a longer log is scored at a stride)
     starts: int = 4  # the start grid's best rows refined (the lowest cost is kept)
     reweight: int = 1  # fits after the first, each with the channels reweighted
-    max_iterations: int = 100  # least_squares evaluations of the residual, a fit
+    max_iterations: int = 100  # Levenberg-Marquardt steps a fit may try
 
     def __post_init__(self) -> None:
         check_range(self, "segment", 0.0, 600.0, low_open=True)

@@ -50,6 +50,7 @@ MAX_LOG_BYTES = 1_000_000_000  # [B] a log file (a 100 Hz hour with every column
 MAX_LOG_ROWS = 1_000_000  # samples (about 2.8 h at 100 Hz)
 MIN_ROWS = 50  # samples of a record worth fitting
 PERIOD_TOLERANCE = 0.01  # a row's step in t may differ from dt by this fraction of dt
+MIN_PERIOD, MAX_PERIOD = 1e-4, 0.1  # [s] the log's period (10 kHz to 10 Hz)
 
 
 class LogError(ValueError):
@@ -89,6 +90,8 @@ def _number(text: str, row: int, column: str, where: str) -> float:
     if text == "":
         return math.nan
     try:
+        if "_" in text:  # float() takes "1_0"; a log's number does not
+            raise ValueError(text)
         value = float(text)
     except ValueError:
         raise LogError(f"{where}: row {row}: {column} is {text[:40]!r}, not a number") from None
@@ -113,12 +116,18 @@ def read_log(path: str | os.PathLike[str], min_duration: float = 0.0) -> Log:
             "(cut it into shorter logs)"
         )
     try:
-        with p.open(newline="", encoding="utf-8") as f:
+        with p.open(newline="", encoding="utf-8-sig") as f:  # (an Excel export's BOM)
             reader = csv.reader(f)
             header = next(reader, None)
             if header is None:
                 raise LogError(f"{where}: empty file; a log is a CSV file with a header row")
             names = [h.strip() for h in header]
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            if repeated:
+                raise LogError(
+                    f"{where}: column {repeated[0]} appears {names.count(repeated[0])} times; "
+                    "give each column once"
+                )
             missing = [c for c in ("t", "u1", "u2") if c not in names]
             if missing:
                 raise LogError(
@@ -183,6 +192,12 @@ def _checked(
             "within a record)"
         )
     dt = float(np.median(steps))
+    if not MIN_PERIOD <= dt <= MAX_PERIOD:
+        raise LogError(
+            f"{where}: its period is {dt:.6g} s; identify takes {MIN_PERIOD:g} to "
+            f"{MAX_PERIOD:g} s (the servo's lag and dead time last tens of milliseconds: t "
+            "in seconds? resample the log)"
+        )
     if np.any(np.abs(steps - dt) > PERIOD_TOLERANCE * dt):
         bad = _first_row(records, t, lambda d: abs(d - dt) > PERIOD_TOLERANCE * dt)
         raise LogError(
@@ -208,8 +223,8 @@ def _checked(
     duration = sum((b - a - 1) * dt for a, b in kept)
     if duration < min_duration:
         raise LogError(
-            f"{where}: too short: {duration:.3g} s of records of at least {MIN_ROWS} samples; "
-            f"the fit needs at least {min_duration:g} s (two identify.segment lengths)"
+            f"{where}: too short: {duration:.6g} s of records of at least {MIN_ROWS} samples; "
+            f"the fit needs more than {min_duration:.6g} s (two identify.segment lengths)"
         )
     measured = {c: np.asarray(columns[c], dtype=float) for c in CHANNELS if c in columns}
     if all(np.isnan(v).all() for v in measured.values()):
