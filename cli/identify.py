@@ -77,6 +77,11 @@ def asymmetry_yaml(result: Identification, setup: IdentifySetup) -> str:
             note = "not fitted: as the config gave it"
         elif not math.isfinite(e.ci_low):
             note = f"not fitted ({e.reason}): kept at {e.start:g}"
+        elif not e.identifiable and value != e.start:
+            note = (
+                f"the mean of both sides: the fit's {e.value:.6g} [{e.ci_low:.6g}, "
+                f"{e.ci_high:.6g}] is NOT pinned down ({e.reason}), the two sides' mean is"
+            )
         else:
             note = f"95% interval [{e.ci_low:.6g}, {e.ci_high:.6g}]"
             if not e.identifiable:
@@ -85,6 +90,7 @@ def asymmetry_yaml(result: Identification, setup: IdentifySetup) -> str:
                     f"({e.reason})"
                 )
         lines.append(f"{name}: {text}  # {note}")
+    lines += [f"# {note}" for note in result.notes]
     if "friction" in fitted and fitted["friction"].identifiable:
         e = fitted["friction"]
         lines.append(
@@ -181,9 +187,16 @@ def report(result: Identification, setup: IdentifySetup, run_dir: Path) -> None:
         else:
             line = f"  {e.key}: kept at {e.start:.5g} {e.unit}"
         if not e.identifiable:
-            kept = f"; {setup.name}.yaml keeps {e.start:.5g}" if math.isfinite(e.ci_low) else ""
+            written = getattr(result.asymmetry, e.name, None)
+            kept = (
+                f"; {setup.name}.yaml has {float(written):.5g}"
+                if math.isfinite(e.ci_low) and written is not None
+                else ""
+            )
             line += f"  (not pinned down: {e.reason}{kept})"
         print(line)
+    for note in result.notes:
+        print(f"  note: {note}")
     print(
         f"identified in {result.seconds:.1f} s; use it: ackermann simulate "
         f"hydra.searchpath=[file://{run_dir.resolve()}] asymmetry={setup.name}"

@@ -260,22 +260,17 @@ def test_a_noise_free_log_gives_the_robot_back():
     assert max(rms for rms, _, _ in fit.fit.values()) < 1e-3
 
 
-def test_the_slip_plants_rear_stiffness_comes_back_from_a_noise_free_log():
-    result = _record("dynamic")
-    settings = IdentifySettings(
-        fit=("rear_stiffness_left", "rear_stiffness_right", "steer_misalignment_deg")
+def test_the_slip_plant_gives_all_ten_parameters_back_from_the_symmetric_start():
+    """Every parameter of the slip plant (the rear stiffness per side included) from a
+    noise-free log, starting from the symmetric robot."""
+    fit = identify(
+        _log(_record("dynamic"), exact=True), ROBOT, AsymmetryParams(), GROUND, "dynamic"
     )
-    start = AsymmetryParams(
-        **{
-            k: v
-            for k, v in TRUTH.__dict__.items()
-            if not k.startswith("rear") and k != "steer_misalignment_deg"
-        }
-    )
-    fit = identify(_log(result, exact=True), ROBOT, start, GROUND, "dynamic", settings)
-    assert fit.estimate("rear_stiffness_left").value == pytest.approx(1.0, rel=1e-3)
-    assert fit.estimate("rear_stiffness_right").value == pytest.approx(0.8, rel=1e-3)
-    assert fit.estimate("steer_misalignment_deg").value == pytest.approx(1.2, abs=1e-3)
+    truth = start_values(ROBOT, TRUTH, GROUND)
+    assert len(fit.estimates) == 10
+    for e in fit.estimates:
+        assert e.value == pytest.approx(truth[e.name], rel=1e-3, abs=1e-4), e.name
+        assert e.identifiable, e.name
 
 
 def test_under_typical_noise_the_steering_parameters_land_within_their_intervals():

@@ -117,6 +117,11 @@ STATE_INDEX = {
 }
 # a record's first segment starts from these where measured
 RESET = ("x", "y", "psi", "v_x", "delta", "omega_delta", "v_y", "yaw_rate")
+PAIRS = (
+    ("drive_torque_left", "drive_torque_right"),
+    ("rear_stiffness_left", "rear_stiffness_right"),
+)
+LEFT_OVER = 3.0  # a channel's residual rms above this many typical noises is said so
 PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of its scale
 CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
 LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
@@ -233,6 +238,7 @@ class Identification:
     evaluations: int
     seconds: float
     plant_kind: str
+    notes: tuple[str, ...] = ()  # what the asymmetry took otherwise than an estimate says
 
     def estimate(self, name: str) -> Estimate:
         return next(e for e in self.estimates if e.name == name)
@@ -775,6 +781,13 @@ def identify(
     final_jac = sub.jacobian(theta, central=True)
     profiled = final_jac.profiled()
     cov = _cluster_covariance(profiled, final_jac.r, sub.residual_owner, sub.segments)
+    # the jackknife leaves a parameter no shift where one segment holds all of its
+    # information (that segment left out, nothing is left to fit it): never below the
+    # cluster sandwich's variance
+    sandwich = _cluster_sandwich(profiled, final_jac.r, sub.residual_owner, sub.segments)
+    floor = np.sqrt(np.maximum(np.diag(sandwich), 0.0) / np.maximum(np.diag(cov), 1e-300))
+    scale_up = np.maximum(floor, 1.0)
+    cov = cov * np.outer(scale_up, scale_up)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     clusters = _effective_clusters(profiled, sub.residual_owner, sub.segments)
     quantiles = student.ppf(0.975, np.maximum(clusters - 1.0, 1.0))
@@ -805,7 +818,12 @@ def identify(
         half = float(quantiles[i]) * float(se[i])
         pinned = math.isfinite(half) and half <= PINNED * par.scale
         reason = ""
-        if not pinned:
+        if not pinned and clusters[i] < 2.0:
+            reason = (
+                f"about one segment shows it ({clusters[i]:.2g} effectively): 95% interval "
+                f"+-{half:.3g} {par.unit}"
+            )
+        elif not pinned:
             others = [(abs(corr[i, k]), sub.names[k]) for k in range(len(sub.names)) if k != i]
             best = max(others, default=(0.0, ""))
             if best[0] >= CORRELATED:
@@ -834,10 +852,25 @@ def identify(
     # the robot identified: the values the log pins down; the others keep their start (a
     # value the log cannot pin down, e.g. the no-slip plant's torque split, is noise)
     pinned_down = {e.name for e in estimates if e.identifiable}
-    identified = replace(
-        asymmetry,
-        **{n: values[n] for n in names if n != "friction" and n in pinned_down},
-    )
+    written = {n: values[n] for n in names if n != "friction" and n in pinned_down}
+    notes: list[str] = []
+    # a pair whose split the log does not show but whose mean it does (the no-slip plant's
+    # torque shares: the total drive shows in the speed, the split hardly): both sides get
+    # the fitted mean
+    for left, right in PAIRS:
+        if {left, right} <= set(sub.names) and not {left, right} & pinned_down:
+            i, k = sub.names.index(left), sub.names.index(right)
+            var = (cov[i, i] + cov[k, k] + 2 * cov[i, k]) / 4
+            clusters_mean = min(clusters[i], clusters[k])
+            half = float(student.ppf(0.975, max(clusters_mean - 1, 1.0))) * math.sqrt(max(var, 0))
+            if half <= PINNED * PARAMETERS[left].scale:
+                mean = 0.5 * (values[left] + values[right])
+                written[left] = written[right] = mean
+                notes.append(
+                    f"{left} and {right}: the log pins their mean ({mean:.4g} +- {half:.2g}) "
+                    "but not the split: both sides take the mean"
+                )
+    identified = replace(asymmetry, **written)
     starts = theta[len(sub.names) :]
     final = problem.simulate(np.array([values[n] for n in names] + list(starts)))[0]
     e = problem.errors(final[None])[0]
@@ -849,6 +882,14 @@ def identify(
         )
         for k, c in enumerate(problem.channels)
     }
+    for c, (rms, _, unit) in fit_table.items():
+        if rms > LEFT_OVER * NOISE_GUESS[c]:
+            say(
+                f"identify: note: the fit leaves {rms:.3g} {unit} rms in {c}, "
+                f"{rms / NOISE_GUESS[c]:.3g} times typical sensors' noise: a robot the "
+                "plant does not describe, noisier sensors, or a local minimum (try other "
+                "asymmetry.* starts or plant=dynamic)"
+            )
     signals = {
         c: (log.measured[c][problem.scored], final[:, problem.index[c]]) for c in problem.channels
     }
@@ -864,6 +905,7 @@ def identify(
         evaluations=problem.evaluations + sub.evaluations,
         seconds=time.perf_counter() - began,
         plant_kind=plant_kind,
+        notes=tuple(notes),
     )
 
 
@@ -916,6 +958,14 @@ def _cluster_covariance(
         shifts[g] = np.linalg.lstsq(full - jg.T @ jg, jg.T @ r[m], rcond=None)[0]
     centred = shifts - shifts.mean(axis=0)
     return centred.T @ centred * (groups - 1) / max(groups, 1)
+
+
+def _cluster_sandwich(jac: np.ndarray, r: np.ndarray, owner: np.ndarray, groups: int) -> np.ndarray:
+    """The cluster sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g) (J'J)^-1, G / (G - 1)."""
+    bread = np.linalg.pinv(jac.T @ jac)
+    scores = np.zeros((groups, jac.shape[1]))
+    np.add.at(scores, owner, jac * r[:, None])
+    return bread @ (scores.T @ scores) @ bread * groups / max(groups - 1, 1)
 
 
 def _effective_clusters(jac: np.ndarray, owner: np.ndarray, groups: int) -> np.ndarray:
