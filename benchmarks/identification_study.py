@@ -201,6 +201,10 @@ def main() -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    with args.out.with_name(args.out.stem + "_heldout.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["robot", "rms_error_steady_true", "rms_error_steady_identified"])
+        w.writerows(zip(range(len(robots)), true_rms, fitted_rms, strict=True))
     print(
         f"\n{len(robots)} robots, {args.plant} plant, 60 s of scenario=identification with "
         "sensors=typical each\n"

@@ -411,7 +411,14 @@ def test_simulate_records_a_log_that_identify_reads_and_simulate_then_uses(tmp_p
     assert {"delta_measured", "psi_measured", "delta_reference"} <= set(ts.columns)
     assert (ts.delta_measured - ts.delta).std() == pytest.approx(0.003, rel=0.1)
     out = runner.invoke(
-        app, ["identify", str(log_dir / "timeseries.csv"), f"hydra.run.dir={fit_dir}"]
+        app,
+        [
+            "identify",
+            str(log_dir / "timeseries.csv"),
+            "identify.max_dead_time=0.06",  # (a smaller start grid: a shorter test)
+            "identify.starts=2",
+            f"hydra.run.dir={fit_dir}",
+        ],
     )
     assert out.exit_code == 0, out.output
     for name in (
