@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ackermann.core.identification import IdentifySettings, Log, LogError, read_log
-from ackermann.core.identification.fit import Problem
+from ackermann.core.identification.problem import Problem
 from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 from ackermann.core.plant import PlantSettings
 

@@ -23,8 +23,9 @@ from ackermann.core.identification import (
     start_values,
 )
 from ackermann.core.identification.excitation import Excitation, run_excitation
-from ackermann.core.identification.fit import Problem, _cluster_covariance
+from ackermann.core.identification.fit import _cluster_covariance
 from ackermann.core.identification.model import dead_time_rows
+from ackermann.core.identification.problem import Problem
 from ackermann.core.measurement import SensorNoise
 from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 from ackermann.core.plant import Plant

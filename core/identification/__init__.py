@@ -1,7 +1,8 @@
 """Identification of a robot's asymmetries from its log: read and check the log (:mod:`.log`),
-shoot the plant over it for a population of parameter rows (:mod:`.model`), fit, with
-confidence intervals and an identifiability report (:mod:`.fit`), and the excitation
-manoeuvre that records a log pinning every parameter (:mod:`.excitation`)."""
+shoot the plant over it for a population of parameter rows (:mod:`.model`), what can be
+fitted (:mod:`.settings`), the least-squares problem and its Jacobian (:mod:`.problem`), the
+fit with confidence intervals and an identifiability report (:mod:`.fit`), and the
+excitation manoeuvre that records a log pinning every parameter (:mod:`.excitation`)."""
 
 from .fit import (
     DEFAULT_FIT,
