@@ -5,6 +5,7 @@ directory)."""
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass
 
@@ -35,6 +36,23 @@ class IdentifySetup:
     fitted: tuple[str, ...]
     log: Log
     name: str
+
+
+_READ: dict[tuple[str, float, int, int], Log] = {}  # the last log read, by path and file stamp
+
+
+def _read(path: str, min_duration: float) -> Log:
+    """:func:`read_log`, kept for the run's task after its pre-flight read the same file
+    (unchanged: same size and modification time), so that a large log is read once."""
+    try:
+        info = os.stat(path)
+        key = (os.path.realpath(path), min_duration, info.st_size, info.st_mtime_ns)
+    except OSError:
+        return read_log(path, min_duration=min_duration)  # its own one-line error
+    if key not in _READ:
+        _READ.clear()
+        _READ[key] = read_log(path, min_duration=min_duration)
+    return _READ[key]
 
 
 def build_identification(cfg: Config) -> IdentifySetup:
@@ -68,7 +86,7 @@ def build_identification(cfg: Config) -> IdentifySetup:
     except ParameterError as exc:
         raise UsageError(f"identify.{exc}") from None
     try:
-        log = read_log(str(log_path), min_duration=2 * settings.segment)
+        log = _read(str(log_path), 2 * settings.segment)
     except LogError as exc:
         raise UsageError(f"log {exc}") from None
     if "delta" in log.measured:

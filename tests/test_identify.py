@@ -487,3 +487,28 @@ def test_a_batch_sweep_refuses_the_excitation(tmp_path, results):
     out = runner.invoke(app, ["sweep", "--batch", "scenario=identification", "seed=0,1"])
     assert out.exit_code == 2, out.output
     assert "without --batch" in out.output
+
+
+def test_a_run_reads_its_log_once_and_a_changed_log_again(tmp_path, monkeypatch):
+    """The pre-flight and the run's task share one read of an unchanged log."""
+    from ackermann.cli.runner import compose
+    from ackermann.conf import identify_setup
+
+    path = _csv(tmp_path / "log.csv", _good(1000))
+    reads = []
+    real = identify_setup.read_log
+    monkeypatch.setattr(
+        identify_setup, "read_log", lambda *a, **k: reads.append(1) or real(*a, **k)
+    )
+    cfg = compose("identify", [f"identify.log={path}"])
+    first = identify_setup.build_identification(cfg)
+    assert identify_setup.build_identification(cfg).log is first.log
+    assert len(reads) == 1
+    rows = _good(1000)
+    rows["u2"] = rows["u2"] + 1.0
+    _csv(path, rows)
+    import os
+
+    os.utime(path, ns=(1, 10**18))  # a new modification time, whatever the clock's resolution
+    assert identify_setup.build_identification(cfg).log.commands[0, 1] == 5.0
+    assert len(reads) == 2

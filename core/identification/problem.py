@@ -151,7 +151,6 @@ class Problem:
         for c in channels:
             if self.index[c] < self.n_phys:
                 measured[:, STATE_INDEX[c]] = log.measured[c]
-        self.measured = measured
         starts, stops, firsts, record = segments_of(log, settings)
         self.seg_start = np.array(starts, dtype=np.int64)
         self.seg_stop = np.array(stops, dtype=np.int64)
@@ -457,18 +456,14 @@ class Jacobian:
 
     def profiled(self) -> np.ndarray:
         """``(M, p)`` the parameters' columns with the segment starts projected out."""
-        from scipy.sparse.linalg import splu  # noqa: PLC0415 (scipy: only when fitting)
+        from scipy import sparse  # noqa: PLC0415 (scipy: only when fitting)
+        from scipy.sparse.linalg import splu  # noqa: PLC0415
 
         if self.own.shape[1] == 0:
             return self.named.copy()
         b = self.starts_matrix()
         gram = (b.T @ b).tocsc()
-        gram = gram + 1e-12 * max(float(gram.diagonal().max()), 1.0) * _identity(gram.shape[0])
+        ridge = 1e-12 * max(float(gram.diagonal().max()), 1.0)
+        gram = gram + ridge * sparse.identity(gram.shape[0], format="csc")
         coef = splu(gram).solve(np.asarray(b.T @ self.named))
         return self.named - b @ coef
-
-
-def _identity(n: int) -> Any:
-    from scipy import sparse  # noqa: PLC0415 (scipy: only when fitting)
-
-    return sparse.identity(n, format="csc")
