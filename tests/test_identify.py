@@ -23,7 +23,7 @@ from ackermann.core.identification import (
     start_values,
 )
 from ackermann.core.identification.excitation import Excitation, run_excitation
-from ackermann.core.identification.fit import _cluster_covariance
+from ackermann.core.identification.intervals import cluster_covariance
 from ackermann.core.identification.model import dead_time_rows
 from ackermann.core.identification.problem import Problem
 from ackermann.core.measurement import SensorNoise
@@ -288,9 +288,52 @@ def test_under_typical_noise_the_steering_parameters_land_within_their_intervals
         assert e.identifiable
         assert abs(e.value - truth[name]) <= 5 * e.std_error, (name, e)
     assert fit.estimate("steer_misalignment_deg").std_error < 0.02  # [deg]
+    # the no-slip plant shows the drive's total (the dither's speed steps) but hardly which
+    # wheel is the stronger: neither side is pinned, each interval holds the truth, and the
+    # robot takes the mean on both sides
+    for name in ("drive_torque_left", "drive_torque_right"):
+        e = fit.estimate(name)
+        assert not e.identifiable
+        assert e.ci_low <= truth[name] <= e.ci_high
+    mean = 0.5 * (truth["drive_torque_left"] + truth["drive_torque_right"])
+    assert fit.asymmetry.drive_torque_left == fit.asymmetry.drive_torque_right
+    assert fit.asymmetry.drive_torque_left == pytest.approx(mean, rel=0.02)
     # the residuals are the sensors' noise: the model explains the rest
     assert fit.fit["delta"][0] == pytest.approx(0.003, rel=0.1)
     assert fit.fit["psi"][0] == pytest.approx(0.005, rel=0.1)
+
+
+def test_a_pair_whose_sides_swapped_fit_as_well_pins_neither_and_takes_the_mean():
+    """Straight ahead (no steering, no misalignment) the no-slip plant's two drive torques act
+    on the speed alike: the log pins the two values, never which side has which. The mirror is
+    found, neither side is pinned, each interval spans both, the robot takes their mean."""
+    truth = dataclasses.replace(TRUTH, steer_misalignment_deg=0.0)
+    plant = Plant.create(ROBOT, truth, GROUND, dt=0.01)
+    n = 1200
+    u2 = np.where((np.arange(n) // 150) % 2 == 0, 3.0, 9.0)  # steps to the adhesion limit
+    u2 = u2 + np.where((np.arange(n) // 10) % 2 == 0, 0.3, -0.3)  # and a dither under it
+    commands = np.column_stack([np.zeros(n), u2])[:, None, :]
+    states = plant.rollout(plant.initial_state(1, v_x=0.3), commands)
+    measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
+    log = Log(
+        "straight",
+        0.01 * np.arange(n + 1),
+        np.vstack([commands[:, 0], [[np.nan, np.nan]]]),
+        measured,
+        ((0, n + 1),),
+        0.01,
+    )
+    settings = IdentifySettings(fit=("drive_torque_left", "drive_torque_right"))
+    # (from a start that is not symmetric itself: from equal sides the fit keeps them equal)
+    start = AsymmetryParams(drive_torque_left=1.02, drive_torque_right=0.98)
+    fit = identify(log, ROBOT, start, GROUND, "kinematic", settings)
+    left, right = fit.estimate("drive_torque_left"), fit.estimate("drive_torque_right")
+    assert sorted([left.value, right.value]) == pytest.approx([0.9, 1.0], abs=1e-3)
+    for e in (left, right):
+        assert not e.identifiable and "swapped" in e.reason
+        assert e.ci_low <= min(left.value, right.value) <= max(left.value, right.value) <= e.ci_high
+    assert fit.asymmetry.drive_torque_left == fit.asymmetry.drive_torque_right
+    assert fit.asymmetry.drive_torque_left == pytest.approx(0.95, abs=1e-4)
 
 
 def test_a_log_that_never_steers_left_cannot_pin_the_left_branch():
@@ -342,7 +385,7 @@ def test_cluster_intervals_cover_a_linear_models_truth_about_95_percent():
         y = 0.5 * x + noise
         beta, *_ = np.linalg.lstsq(jac, y, rcond=None)
         r = y - jac @ beta
-        cov = _cluster_covariance(jac, -r, owner, groups)
+        cov = cluster_covariance(jac, -r, owner, groups)
         covered += abs(beta[0] - 0.5) <= q * math.sqrt(cov[0, 0])
         naive = (r @ r) / (r.size - 2) * np.linalg.inv(jac.T @ jac)
         plain += abs(beta[0] - 0.5) <= 1.96 * math.sqrt(naive[0, 0])
@@ -368,6 +411,22 @@ def test_the_excitation_steers_both_ways_within_the_limits_at_each_speed():
     assert np.abs(delta - result.reference).max() < 1.2 * 4.0 * (0.035 + 0.012)
 
 
+def test_the_drive_dither_alternates_about_each_parts_voltage():
+    excitation = Excitation(drive_dither_volts=0.3, drive_dither_hold=0.1)
+    n = int(round(excitation.cycle_time / 0.01))
+    _, _, volts = excitation.reference(n, 0.01)
+    part = np.minimum((0.01 * np.arange(n) // excitation.part_time).astype(int), 2)
+    offset = volts - np.array(excitation.drive_voltages)[part]
+    assert set(np.round(offset, 12)) == {0.3, -0.3}
+    # each level held exactly ten periods from the start (a hold of whole periods switches on
+    # the period, never one early or late from rounding): +, -, +, ...
+    assert (offset[:10] > 0).all() and (offset[10:20] < 0).all()
+    switches = np.flatnonzero(np.diff(np.sign(offset))) + 1
+    assert (np.diff(switches) == 10).all() and switches[0] == 10
+    _, _, plain = Excitation(drive_dither_volts=0.0).reference(n, 0.01)
+    assert set(plain) == set(excitation.drive_voltages)
+
+
 def test_the_excitation_refuses_what_the_robot_cannot_do():
     with pytest.raises(ParameterError, match="steer_rate"):
         Excitation(steer_rate=10.0).check(ROBOT, 60.0, 0.01)
@@ -377,6 +436,17 @@ def test_the_excitation_refuses_what_the_robot_cannot_do():
         Excitation(chirp_end_hz=20.0).check(ROBOT, 60.0, 0.01)
     with pytest.raises(ParameterError, match="drive_voltages"):
         Excitation(drive_voltages=())
+    # the dither on top of the fastest part stays within the drive's voltage
+    Excitation(drive_voltages=(11.7,)).check(ROBOT, 60.0, 0.01)
+    with pytest.raises(ParameterError, match="drive_voltages plus drive_dither_volts"):
+        Excitation(drive_voltages=(11.8,)).check(ROBOT, 60.0, 0.01)
+    # ... and below the slowest part: the drive keeps forward
+    with pytest.raises(ParameterError, match="drive_dither_volts.*slowest"):
+        Excitation(drive_voltages=(0.3, 6.0)).check(ROBOT, 60.0, 0.01)
+    with pytest.raises(ParameterError, match="drive_dither_hold"):
+        Excitation(drive_dither_hold=0.015).check(ROBOT, 60.0, 0.01)
+    with pytest.raises(ParameterError, match="drive_dither_volts"):
+        Excitation(drive_dither_volts=-1.0)
     # the angle loop's gain against the steering's delay: 5 /s takes 0.19 s, 20 /s does not
     Excitation().check(ROBOT, 60.0, 0.01, delay=0.18)
     with pytest.raises(ParameterError, match="angle_gain"):

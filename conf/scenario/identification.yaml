@@ -15,5 +15,7 @@ scenario:
   chirp_end_hz: 2.0         # [Hz]
   chirp_time: 6.0           # [s]
   angle_gain: 5.0           # [1/s] u1 = reference rate + angle_gain (reference - measured angle)
+  drive_dither_volts: 0.3   # [V] u2 alternates this above and below the part's voltage (the drive's strength)
+  drive_dither_hold: 0.1    # [s] each level of the dither
 sim:
   duration: 60.0

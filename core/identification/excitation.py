@@ -3,7 +3,8 @@
 A cycle, repeated to fill ``sim.duration``, of one part per drive voltage in
 ``drive_voltages`` (each a speed: about 0.12 m/s a volt on the derived robot), each:
 
-1. ``settle_time`` straight ahead: the speed settles (the drive's gain and split);
+1. ``settle_time`` straight ahead: the speed settles, but for the dither's ripple below (the
+   drive);
 2. a steering step to the left and back, then to the right and back, for each angle of
    ``step_angles_deg``, each held ``hold_time``: the steering ramps at ``steer_rate`` in both
    directions (each branch's gain, from the angle reached, and lag, from the ramp's start and
@@ -12,6 +13,13 @@ A cycle, repeated to fill ``sim.duration``, of one part per drive voltage in
 3. a chirp: the steering angle swept through ``chirp_amplitude_deg`` from
    ``chirp_start_hz`` to ``chirp_end_hz`` over ``chirp_time`` (the lags at rising frequency
    and, on the slip plant, the tires' lateral response).
+
+Throughout, the drive voltage alternates ``drive_dither_volts`` above and below the part's,
+each level held ``drive_dither_hold``: the speed's response to each small step (about 40 ms on
+the derived robot) shows the drive's strength, the total of the torque shares, which the big
+steps between the parts hide (they drive the wheels into their adhesion limit, and a settled
+speed hardly depends on it). The default +-0.3 V keeps each wheel under its adhesion on the
+default ground (mu 0.8); on a slippery floor a smaller dither does the same.
 
 The steering is commanded as a rate (u1): open loop, a gain that differs between directions
 would walk the angle into its stop step by step. So the sequence is an angle reference, and
@@ -56,6 +64,8 @@ class Excitation:
     chirp_end_hz: float = 2.0  # [Hz]
     chirp_time: float = 6.0  # [s]
     angle_gain: float = 5.0  # [1/s] u1 = reference rate + angle_gain (reference - measured)
+    drive_dither_volts: float = 0.3  # [V] u2 alternates this above and below the part's
+    drive_dither_hold: float = 0.1  # [s] each level of the dither
 
     def __post_init__(self) -> None:
         if not self.drive_voltages:
@@ -74,6 +84,8 @@ class Excitation:
         check_range(self, "chirp_end_hz", 0.0, 50.0, low_open=True)
         check_range(self, "chirp_time", 0.0, 600.0)
         check_range(self, "angle_gain", 0.0, 50.0)
+        check_range(self, "drive_dither_volts", 0.0, 10.0)
+        check_range(self, "drive_dither_hold", 0.0, 60.0, low_open=True)
         if self.chirp_end_hz < self.chirp_start_hz:
             raise ParameterError(
                 "chirp_end_hz",
@@ -134,11 +146,25 @@ class Excitation:
                 f"above robot.max_steer_rate_command ({robot.max_steer_rate_command:g}); "
                 "lower either",
             )
-        top = max(self.drive_voltages)
-        if top > robot.max_drive_voltage:
+        top, low = max(self.drive_voltages), min(self.drive_voltages)
+        dither = self.drive_dither_volts
+        if top + dither > robot.max_drive_voltage:
             raise ParameterError(
                 "drive_voltages",
-                f"must be <= robot.max_drive_voltage ({robot.max_drive_voltage:g} V); got {top:g}",
+                f"plus drive_dither_volts must stay <= robot.max_drive_voltage "
+                f"({robot.max_drive_voltage:g} V); got {top:g} + {dither:g} V",
+            )
+        if low - dither <= 0:
+            raise ParameterError(
+                "drive_dither_volts",
+                f"({dither:g} V) must stay below the slowest of drive_voltages ({low:g} V) so "
+                "that the drive keeps forward",
+            )
+        if dither > 0 and self.drive_dither_hold < 2 * dt - 1e-12:
+            raise ParameterError(
+                "drive_dither_hold",
+                f"({self.drive_dither_hold:g} s) must hold each level at least two periods "
+                f"of sim.dt ({2 * dt:g} s)",
             )
         if duration + 1e-9 < self.cycle_time:
             raise ParameterError(
@@ -176,6 +202,10 @@ class Excitation:
         chirp = math.radians(self.chirp_amplitude_deg) * window * np.sin(2 * math.pi * cycles)
         angle += np.where(inside, chirp, 0.0)
         volts = np.asarray(self.drive_voltages, dtype=float)[part]
+        # the dither's level over each period, from the period's start (1e-9: a hold of a
+        # whole number of periods switches on the period, not one late from rounding)
+        level = np.floor(t / self.drive_dither_hold + 1e-9) % 2
+        volts = volts + self.drive_dither_volts * (1.0 - 2.0 * level)
         return angle, np.diff(angle) / dt, volts[:-1]
 
 

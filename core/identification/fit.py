@@ -16,12 +16,18 @@ simulation error (:mod:`.model`), with confidence intervals and an identifiabili
    is one sparse solve (:meth:`Jacobian.step`).
 4. Each channel's residuals are weighted by their own rms after the first fit, and the fit
    repeated (the log's noise is not known in advance).
-5. Confidence intervals: the Jacobian by central differences, the segment starts projected
+5. A left/right pair swapped and refined: where the mirror is a minimum of its own and fits
+   the log almost as well, the log does not say which side is which, and neither side is
+   pinned. "Almost": a cost gap under t^2 (95%, the pair's effective segments less one)
+   times how much the residuals' correlation widens the variance of the pair's difference.
+   Where the log shows the sign only through a weak term, this names the wrong side for at
+   most about 2.5% of logs.
+6. Confidence intervals: the Jacobian by central differences, the segment starts projected
    out, and a covariance robust to the residuals' correlation within a segment and to
    segments of unequal weight: the cluster jackknife over the segments
-   (:func:`_cluster_covariance`), and Student's t with one degree of freedom fewer than the
-   parameter's effective number of segments (:func:`_effective_clusters`: a parameter that
-   only a few segments show gets the wider interval those few allow).
+   (:func:`.intervals.cluster_covariance`), and Student's t with one degree of freedom fewer
+   than the parameter's effective number of segments (:func:`.intervals.effective_clusters`:
+   a parameter that only a few segments show gets the wider interval those few allow).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numpy as np
 
 from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 
+from .intervals import cluster_covariance, cluster_sandwich, effective_clusters
 from .log import UNITS, Log
 from .problem import NOISE_GUESS, Problem
 from .settings import DEFAULT_FIT, PARAMETERS, IdentifySettings, Parameter, start_values
@@ -218,19 +225,23 @@ def identify(
         )
         if fit < settings.reweight:
             sub.sigma = np.maximum(rms, 1e-6 * sub.sigma)  # (an exact log: rms ~ 1e-15)
-    # 5. intervals
+    # 5. a left/right pair's mirror (the two sides swapped), refined: a log can pin the two
+    # values but not which side has which (the no-slip plant's drive shows its weaker wheel
+    # at the adhesion limit, hardly which wheel it is)
+    theta, cost, mirrored = _mirrors(sub, theta, cost, lo, hi, say)
+    # 6. intervals
     final_jac = sub.jacobian(theta, central=True)
     profiled = final_jac.profiled()
-    cov = _cluster_covariance(profiled, final_jac.r, sub.residual_owner, sub.segments)
+    cov = cluster_covariance(profiled, final_jac.r, sub.residual_owner, sub.segments)
     # the jackknife leaves a parameter no shift where one segment holds all of its
     # information (that segment left out, nothing is left to fit it): never below the
     # cluster sandwich's variance
-    sandwich = _cluster_sandwich(profiled, final_jac.r, sub.residual_owner, sub.segments)
+    sandwich = cluster_sandwich(profiled, final_jac.r, sub.residual_owner, sub.segments)
     floor = np.sqrt(np.maximum(np.diag(sandwich), 0.0) / np.maximum(np.diag(cov), 1e-300))
     scale_up = np.maximum(floor, 1.0)
     cov = cov * np.outer(scale_up, scale_up)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    clusters = _effective_clusters(profiled, sub.residual_owner, sub.segments)
+    clusters = effective_clusters(profiled, sub.residual_owner, sub.segments)
     quantiles = student.ppf(0.975, np.maximum(clusters - 1.0, 1.0))
     corr = cov / np.outer(np.maximum(se, 1e-300), np.maximum(se, 1e-300))
     values = dict(problem.start)
@@ -290,6 +301,32 @@ def identify(
                 float(clusters[i]),
             )
         )
+    # a pair whose mirror fits the log as well: neither side pinned, each interval both ways
+    dof = max(int(sub.mask.sum()) - theta.size, 1)
+    naive = np.linalg.pinv(profiled.T @ profiled) * max(cost / dof, 1e-300)
+    for (left, right), gap in mirrored.items():
+        i, k = sub.names.index(left), sub.names.index(right)
+        d_robust = cov[i, i] + cov[k, k] - 2 * cov[i, k]
+        d_naive = naive[i, i] + naive[k, k] - 2 * naive[i, k]
+        widening = d_robust / d_naive if d_naive > 0 else math.inf
+        t = float(student.ppf(0.975, max(min(clusters[i], clusters[k]) - 1.0, 1.0)))
+        needed = t * t * max(widening, 1.0) if math.isfinite(widening) else math.inf
+        if gap >= needed:
+            continue
+        j_l, j_r = names.index(left), names.index(right)
+        a, b = estimates[j_l], estimates[j_r]
+        why = (
+            f"left and right swapped fit the log as well (cost gap {gap:.2g}; telling them "
+            f"apart needs {needed:.2g}): the log does not show which side is which"
+        )
+        for j, e in ((j_l, a), (j_r, b)):
+            estimates[j] = replace(
+                e,
+                ci_low=min(a.ci_low, b.ci_low),
+                ci_high=max(a.ci_high, b.ci_high),
+                identifiable=False,
+                reason=why,
+            )
     # the robot identified: the values the log pins down; the others keep their start (a
     # value the log cannot pin down, e.g. the no-slip plant's torque split, is noise)
     pinned_down = {e.name for e in estimates if e.identifiable}
@@ -350,6 +387,52 @@ def identify(
     )
 
 
+def _mirrors(
+    sub: Problem, theta: np.ndarray, cost: float, lo: np.ndarray, hi: np.ndarray, say: Say
+) -> tuple[np.ndarray, float, dict[tuple[str, str], float]]:
+    """Each fitted pair with its two values swapped and refined (:func:`_mirror_fit`): where a
+    mirror fits better it is taken and every pair is tried again from there. Returns the fit,
+    its cost, and per pair whose mirror is a minimum of its own the cost gap to it in units of
+    the residuals' variance."""
+    pairs = [(left, right) for left, right in PAIRS if {left, right} <= set(sub.names)]
+    dof = max(int(sub.mask.sum()) - theta.size, 1)
+    gaps: dict[tuple[str, str], float] = {}
+    for _ in range(len(pairs) + 1):
+        gaps, taken = {}, False
+        for left, right in pairs:
+            i, k = sub.names.index(left), sub.names.index(right)
+            other = _mirror_fit(sub, theta, i, k, lo, hi)
+            if other is None:
+                continue
+            if other[1] < cost:
+                say(f"identify: {left} and {right} swapped fit better: taken")
+                theta, cost, taken = other[0], other[1], True
+                break
+            gaps[(left, right)] = (other[1] - cost) / max(cost / dof, 1e-300)
+        if not taken:
+            break
+    return theta, cost, gaps
+
+
+def _mirror_fit(
+    sub: Problem, theta: np.ndarray, i: int, k: int, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, float] | None:
+    """The fit with parameters ``i`` and ``k`` swapped, refined TRIAL_STEPS and then fully;
+    None where the two are equal or the refinement goes back to the fit's side (the mirror is
+    no minimum of its own)."""
+    split = theta[i] - theta[k]
+    if abs(split) < 1e-6 * PARAMETERS[sub.names[i]].scale:
+        return None
+    trial = theta.copy()
+    trial[i], trial[k] = theta[k], theta[i]
+    trial = np.clip(trial, lo, hi)
+    for steps in (TRIAL_STEPS, sub.settings.max_iterations):
+        trial, trial_cost, _ = _levenberg_marquardt(sub, trial, lo, hi, steps)
+        if (trial[i] - trial[k]) * split >= 0:
+            return None
+    return trial, trial_cost
+
+
 def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Rows of dead time (each whole sample to its bound, at most GRID_DEAD_TIMES) times each
     fitted branch's lag
@@ -378,52 +461,6 @@ def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray)
                 row[j] = min(max(tau, lo[j]), hi[j])
             rows.append(row)
     return np.array(rows)
-
-
-def _cluster_covariance(
-    jac: np.ndarray, r: np.ndarray, owner: np.ndarray, groups: int
-) -> np.ndarray:
-    """The cluster jackknife covariance of least-squares estimates: each cluster left out in
-    turn, the estimate's shift one Gauss-Newton step from the full fit,
-    d_g = (J'J - J_g'J_g)^-1 J_g' r_g, and V = (G - 1) / G sum_g (d_g - mean d)(d_g - mean d)'.
-    Unlike the plain cluster sandwich it does not shrink where a few clusters carry most of the
-    information (a segment with the log's only chirp); ``r`` is the residual (data minus
-    model or model minus data: V does not depend on the sign)."""
-    full = jac.T @ jac
-    shifts = np.zeros((groups, jac.shape[1]))
-    for g in range(groups):
-        m = owner == g
-        if not m.any():
-            continue
-        jg = jac[m]
-        shifts[g] = np.linalg.lstsq(full - jg.T @ jg, jg.T @ r[m], rcond=None)[0]
-    centred = shifts - shifts.mean(axis=0)
-    return centred.T @ centred * (groups - 1) / max(groups, 1)
-
-
-def _cluster_sandwich(jac: np.ndarray, r: np.ndarray, owner: np.ndarray, groups: int) -> np.ndarray:
-    """The cluster sandwich (J'J)^-1 (sum_g J_g' r_g r_g' J_g) (J'J)^-1, G / (G - 1)."""
-    bread = np.linalg.pinv(jac.T @ jac)
-    scores = np.zeros((groups, jac.shape[1]))
-    np.add.at(scores, owner, jac * r[:, None])
-    return bread @ (scores.T @ scores) @ bread * groups / max(groups - 1, 1)
-
-
-def _effective_clusters(jac: np.ndarray, owner: np.ndarray, groups: int) -> np.ndarray:
-    """``(p,)`` each parameter's effective number of clusters, (sum_g w_g)^2 / sum_g w_g^2
-    with w_g = (B J_g'J_g B)_ii, B = (J'J)^-1, the share of the parameter's variance cluster g
-    carries: where a few segments hold a parameter's information (the drive's few speed
-    steps), its interval's t quantile takes that few minus one degrees of freedom, not G - 1
-    (after Carter, Schnepel and Steigerwald's effective number of clusters)."""
-    bread = np.linalg.pinv(jac.T @ jac)
-    weights = np.zeros((groups, jac.shape[1]))
-    for g in range(groups):
-        jg = jac[owner == g]
-        if jg.size:
-            weights[g] = np.einsum("ij,jk,ki->i", bread, jg.T @ jg, bread)
-    total = weights.sum(axis=0)
-    square = (weights**2).sum(axis=0)
-    return np.where(square > 0, total**2 / np.maximum(square, 1e-300), 1.0)
 
 
 def _reason(name: str, log: Log, plant_kind: str) -> str:
