@@ -52,6 +52,7 @@ from .files import (
     write_csv,
     write_json,
 )
+from .joblock import holder
 from .jobs import (
     check_results_root,
     say,
@@ -66,6 +67,7 @@ from .multirun import (
     outcomes_said,
     relative_dir,
     sweep_directory,
+    unfinished,
 )
 from .output import late_last
 from .plan import plan_points, require_salib
@@ -212,16 +214,15 @@ def _resumed_settings(plan: Plan, given: list[str], sweep_dir: Path) -> list[str
 def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     """Print where the summary is and the points that failed; the exit code."""
     rows = summary["rows"]
-    failed = [r for r in rows if r["status"] != "ok"]
+    failed = [r for r in rows if r["status"] not in ("ok", "running")]
+    running = [r for r in rows if r["status"] == "running"]
     say(f"summary: {sweep_dir / 'summary.csv'}")
-    if not failed:
+    if not failed and not running:
         say(f"{len(rows)} of {len(rows)} points succeeded{outcomes_said(rows)}")
         return 0
-    account = "; ".join(f"point {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
-    more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
     print(
-        f"ackermann sweep: {len(rows) - len(failed)} of {len(rows)} points succeeded; "
-        f"failed: {account}{more}",
+        f"ackermann sweep: {len(rows) - len(failed) - len(running)} of {len(rows)} points "
+        "succeeded" + unfinished(failed, running, 0, "point", "points", sweep_dir),
         file=sys.stderr,
     )
     return 1
@@ -242,6 +243,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
     for k, entry in enumerate(plan.shards):
         d = dirs.get(k)
         found, why = shard_rows(d, k)
+        who = holder(d) if d is not None and not found else None
         timing = (d / JOB_TIME) if d is not None else None
         seconds = timing.read_text().strip() if timing is not None and timing.is_file() else ""
         by_point = {str(r.get("job")): r for r in found}
@@ -253,8 +255,12 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                     "job": str(i),
                     "shard": str(k),
                     **point.shown,
-                    "status": "failed",
-                    "reason": why or f"shard {k} has no row for it",
+                    "status": "failed" if who is None else "running",
+                    "reason": (
+                        f"shard {k} still running in another process ({who})"
+                        if who is not None
+                        else why or f"shard {k} has no row for it"
+                    ),
                 }
             for name in row:
                 if (

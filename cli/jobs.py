@@ -27,6 +27,7 @@ import ackermann.core  # noqa: F401 (its kernels cache in the folder of these so
 
 from .errors import SIGNALS, OutputClosed, Terminated, UsageError, stopped
 from .files import JOB_TIME, disk_error, mark_failed, write_job_time
+from .joblock import holding
 
 RESUME_ENV = "ACKERMANN_SWEEP_RESUME"  # "1" in a resumed sweep's jobs (set through Hydra)
 # the sweep's size and start, for each job's progress line (set through Hydra: any launcher)
@@ -428,13 +429,15 @@ def finished(run_dir: Path) -> bool:
 
 
 def sweep_job(work: Work, done: Callable[[Path], bool] = finished) -> str:
-    """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded) or "skipped" (a
-    resumed sweep's job that ``done`` says finished before)."""
+    """Run ``work`` as one sweep job: "ok", "failed" (``FAILED`` recorded), "skipped" (a
+    resumed sweep's job that ``done`` says finished before) or "running" (another process
+    runs it now: :mod:`.joblock`)."""
     hc = HydraConfig.get()
     with logged():
         outcome = _sweep_job(work, hc, done)  # Ctrl-C: no progress line, the sweep stops
         try:
-            say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
+            if outcome != "running":  # that one counts where it runs
+                say_progress(Path(str(hc.sweep.dir)), int(hc.job.num))
         except BrokenPipeError:  # the job is done; the next one is not started
             output_closed()
     return outcome
@@ -446,6 +449,14 @@ def _sweep_job(work: Work, hc: Any, finished_before: Callable[[Path], bool]) -> 
     if SIGNALS["output_closed"] and os.getpid() == SWEEP_PROCESS["pid"]:
         raise OutputClosed  # as SIGPIPE would stop it, but between jobs: nothing half-written
     run_dir = Path(hc.runtime.output_dir)
+    with holding(run_dir) as other:  # one process a job, however many launches ask for it
+        if other is not None:
+            say(f"job {hc.job.num}: running in another process ({other}): skipped")
+            return "running"
+        return _run_job(work, hc, run_dir, finished_before)
+
+
+def _run_job(work: Work, hc: Any, run_dir: Path, finished_before: Callable[[Path], bool]) -> str:
     done = finished_before(run_dir)
     if os.environ.get(RESUME_ENV) == "1" and done:
         say(f"job {hc.job.num}: finished before, skipped")

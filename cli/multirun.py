@@ -30,7 +30,8 @@ from hydra.core.plugins import Plugins
 from omegaconf import DictConfig
 
 from .errors import UsageError, stopped
-from .jobs import RESUME_ENV, claim, exit_code, launching, progress_setting, watching
+from .joblock import WAIT_POLL, held_jobs
+from .jobs import RESUME_ENV, claim, exit_code, launching, progress_setting, say, watching
 from .runner import composing, hydra_path, override_key, run_hydra
 
 
@@ -101,6 +102,9 @@ def launch(
             watching(run.settings, "sweep", run.total, run.unit, run.done),
         ):
             run_hydra(run.task, run.config_name, hydra_args)
+        # a launcher that failed (a worker killed) may leave jobs running: none is left
+        # computing unseen, and the summary counts what they write
+        wait_for_held(run.sweep_dir, run.kind)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         print(
@@ -118,7 +122,57 @@ def launch(
     except UsageError as exc:  # e.g. every job failed before writing its directory
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return exit_code(1)
+    if run.kind == "jobs":  # a job never started has no directory: count it all the same
+        summary["planned"] = run.jobs
     return exit_code(report(summary, run.sweep_dir))
+
+
+def wait_for_held(sweep_dir: Path, kind: str) -> None:
+    """Wait (a look every few seconds, asleep between) while any job of ``sweep_dir`` runs
+    in another process (:mod:`.joblock`), saying so once."""
+    held = held_jobs(job_dirs(sweep_dir)) if sweep_dir.is_dir() else {}
+    if not held:
+        return
+    first = next(iter(held.values()))
+    say(
+        f"ackermann sweep: {len(held)} {kind if len(held) > 1 else kind[:-1]} still running "
+        f"in {'other processes' if len(held) > 1 else 'another process'} ({first}"
+        f"{', ...' if len(held) > 1 else ''}); waiting for them (Ctrl-C stops waiting: they "
+        f"run on, and `ackermann sweep --resume {sweep_dir}` collects them after)"
+    )
+    while held:
+        time.sleep(WAIT_POLL)
+        held = held_jobs(list(held))
+
+
+def unfinished(
+    failed: list[dict[str, Any]],
+    running: list[dict[str, Any]],
+    never: int,
+    word: str,
+    words: str,
+    sweep_dir: Path,
+) -> str:
+    """The rest of a summary line whose sweep is not complete: the failed ``word``s (five
+    named), those still running elsewhere, those never started, and what to do."""
+    parts = []
+    if failed:
+        named = "; ".join(f"{word} {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
+        more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
+        parts.append(f"failed: {named}{more}")
+    if running:
+        parts.append(
+            f"{len(running)} still running in another process ({running[0]['reason']}"
+            f"{', ...' if len(running) > 1 else ''}): `ackermann sweep --resume {sweep_dir}` "
+            "collects them when they end"
+        )
+    if never:
+        parts.append(
+            f"{never} {word if never == 1 else words} never started (the launcher stopped)"
+        )
+    if failed or never:
+        parts.append(f"`ackermann sweep --resume {sweep_dir}` runs what did not finish again")
+    return "".join(f"; {p}" for p in parts)
 
 
 # said once, before a sweep over ``seed`` runs, when no point draws anything from it

@@ -26,6 +26,7 @@ from omegaconf.errors import OmegaConfBaseException
 from . import commands, sweep_plots
 from .errors import UsageError
 from .files import JOB_TIME, as_number, disk_error, write_csv
+from .joblock import holder
 from .jobs import (
     RESUME_ENV,
     check_results_root,
@@ -48,6 +49,7 @@ from .multirun import (
     read_reason,
     relative_dir,
     sweep_directory,
+    unfinished,
 )
 from .output import late_last
 from .runner import (
@@ -258,8 +260,10 @@ def _resumed(sweep_dir: Path, given: list[str]) -> tuple[str, list[str]]:
 
 def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     rows = summary["rows"]
-    failed = [r for r in rows if r["status"] != "ok"]
-    ok = len(rows) - len(failed)
+    failed = [r for r in rows if r["status"] not in ("ok", "running")]
+    running = [r for r in rows if r["status"] == "running"]
+    ok = len(rows) - len(failed) - len(running)
+    planned = max(int(summary.get("planned") or 0), len(rows))
     say(f"summary: {sweep_dir / 'summary.csv'}")
     scored = [
         r
@@ -276,13 +280,12 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
             f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
             f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}"
         )
-    if not failed:
+    if not failed and not running and planned == len(rows):
         say(f"{ok} of {len(rows)} jobs succeeded{outcomes_said(rows)}")
         return 0
-    account = "; ".join(f"job {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
-    more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
     print(
-        f"ackermann sweep: {ok} of {len(rows)} jobs succeeded; failed: {account}{more}",
+        f"ackermann sweep: {ok} of {planned} jobs succeeded"
+        + unfinished(failed, running, planned - len(rows), "job", "jobs", sweep_dir),
         file=sys.stderr,
     )
     return 1
@@ -340,7 +343,9 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         point = dict(item.lstrip("+~").split("=", 1) for item in overrides[d] if "=" in item)
         row: dict[str, Any] = {"job": job_number(d), **{k: point.get(k, "") for k in swept}}
         metrics = d / "metrics.csv"
-        if (d / "FAILED").is_file():
+        if (who := holder(d)) is not None:
+            row.update(status="running", reason=f"still running in another process ({who})")
+        elif (d / "FAILED").is_file():
             row.update(status="failed", reason=read_reason(d / "FAILED"))
         elif d in unreadable:
             row.update(status="failed", reason=unreadable[d])

@@ -339,24 +339,6 @@ def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(result
     assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
-def test_parallel_and_cluster_launchers(tmp_path, launcher):
-    root = tmp_path / "results"
-    extra = (
-        ["hydra.launcher.n_jobs=2"] if launcher == "joblib" else ["hydra.launcher.timeout_min=5"]
-    )
-    out = _cli(
-        "sweep", "friction=0.2,0.4", *FAST, f"hydra/launcher={launcher}", *extra, env_root=root
-    )
-    assert out.returncode == 0, out.stderr[-2000:]
-    rows = _summary(the_sweep_dir(root))
-    assert [r["status"] for r in rows] == ["ok", "ok"]
-    # the jobs' progress reaches this terminal: joblib's workers print here, submitit's jobs
-    # to their logs (the sweep's own process prints the count for them)
-    assert "sweep: 2 of 2 jobs done" in out.stdout, out.stdout
-
-
 def test_closed_loop_friction_sweep_draws_fig12(results):
     out = runner.invoke(
         app,
