@@ -58,6 +58,7 @@ from .runner import (
     composing,
     describe_composition_error,
     hydra_path,
+    kernel_families,
     override_key,
     split_args,
 )
@@ -68,9 +69,11 @@ def preflight(
     check: Callable[[DictConfig], Any],
     overrides: list[str],
     seen: Callable[[Any], None] | None = None,
+    composed: Callable[[DictConfig], None] | None = None,
 ) -> tuple[int, list[str]]:
     """Compose and validate every point; a bad one raises UsageError naming it. ``seen``
-    gets each point's checked result (None where its check raised an unexpected error).
+    gets each point's checked result (None where its check raised an unexpected error),
+    ``composed`` each point's composed config.
 
     Hydra composes a point in ~0.15 s (it reloads every config file), so points that differ
     from an already composed one only in plain ``key=value`` overrides of non-group keys are
@@ -139,6 +142,8 @@ def preflight(
                 try:
                     for o in plain:
                         OmegaConf.update(cfg, o.key_or_group, o.value(), merge=True)
+                    if composed is not None:
+                        composed(cfg)
                     checked = _check_point(check, cfg)
                     if seen is not None:
                         seen(checked)
@@ -188,14 +193,19 @@ def run(command: str, args: list[str], *, resume: Path | None = None) -> int:
                 f"{command})"
             )
         seed_use = SeedUse(spec.seed_draws)
-        count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see)
+        families: set[str] = set()  # the kernels the points' runs wait for
+
+        def kernels(cfg: DictConfig) -> None:
+            families.update(kernel_families(command, cfg))
+
+        count, swept = preflight(spec.config_name, spec.check, overrides, seed_use.see, kernels)
         given = [o for o in overrides if override_key(o) == "hydra.sweep.dir"]
         overrides = [o for o in overrides if o not in given]
         sweep_dir = sweep_directory(given, resume)
     except UsageError as exc:
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return 2
-    say_if_first_run("sweep")
+    say_if_first_run("sweep", tuple(sorted(families)))
     if resume is None and (note := seed_use.note(swept)):
         print(f"ackermann sweep: note: {note}", file=sys.stderr, flush=True)
     say(f"sweep: {count} jobs -> {sweep_dir}")

@@ -91,6 +91,31 @@ def test_a_job_running_elsewhere_is_not_run_again_nor_counted_failed(results):
     assert out.exit_code == 0 and "2 of 2 jobs succeeded" in out.output, out.output
 
 
+def test_a_batch_shard_running_elsewhere_gives_its_points_as_running(results):
+    args = ["sweep", "--batch", "--shard-size", "2", "scenario=turn_test", "sim.duration=6"]
+    out = runner.invoke(app, [*args, "asymmetry.rear_stiffness_right=0.6,0.8,1.0"])
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    for name in ("metrics.csv", "points.csv"):  # shard 0 as if an earlier launch still ran it
+        (sweep_dir / "0" / name).unlink()
+    proc = _hold(sweep_dir / "0" / LOCK, 60)
+    try:
+        out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+        rows = _summary(sweep_dir)
+        assert [r["status"] for r in rows] == ["running", "running", "ok"]
+        assert (
+            rows[0]["reason"]
+            == f"shard 0 still running in another process (pid {proc.pid} on a test host)"
+        )
+        assert out.exit_code == 1
+        assert "1 of 3 points succeeded; 2 still running in another process" in out.output
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0 and "3 of 3 points succeeded" in out.output, out.output
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "launcher",
