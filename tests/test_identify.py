@@ -294,6 +294,7 @@ def test_under_typical_noise_the_steering_parameters_land_within_their_intervals
     for name in ("drive_torque_left", "drive_torque_right"):
         e = fit.estimate(name)
         assert not e.identifiable
+        assert "swapped" in e.reason or "the split is not pinned (the mean is)" in e.reason
         assert e.ci_low <= truth[name] <= e.ci_high
     mean = 0.5 * (truth["drive_torque_left"] + truth["drive_torque_right"])
     assert fit.asymmetry.drive_torque_left == fit.asymmetry.drive_torque_right

@@ -16,12 +16,9 @@ simulation error (:mod:`.model`), with confidence intervals and an identifiabili
    is one sparse solve (:meth:`Jacobian.step`).
 4. Each channel's residuals are weighted by their own rms after the first fit, and the fit
    repeated (the log's noise is not known in advance).
-5. A left/right pair swapped and refined: where the mirror is a minimum of its own and fits
-   the log almost as well, the log does not say which side is which, and neither side is
-   pinned. "Almost": a cost gap under t^2 (95%, the pair's effective segments less one)
-   times how much the residuals' correlation widens the variance of the pair's difference.
-   Where the log shows the sign only through a weak term, this names the wrong side for at
-   most about 2.5% of logs.
+5. A left/right pair swapped and refined (:mod:`.pairs`): where the mirror fits better it is
+   taken; where it fits almost as well, or the plant shows the split too weakly for a local
+   interval to hold (the no-slip plant's torque shares), neither side is pinned.
 6. Confidence intervals: the Jacobian by central differences, the segment starts projected
    out, and a covariance robust to the residuals' correlation within a segment and to
    segments of unequal weight: the cluster jackknife over the segments
@@ -44,8 +41,10 @@ from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError,
 
 from .intervals import cluster_covariance, cluster_sandwich, effective_clusters
 from .log import UNITS, Log
+from .pairs import PAIRS, mirrors, unsplit
 from .problem import NOISE_GUESS, Problem
 from .settings import DEFAULT_FIT, PARAMETERS, IdentifySettings, Parameter, start_values
+from .solver import TRIAL_STEPS, levenberg_marquardt
 
 __all__ = [
     "DEFAULT_FIT",
@@ -61,16 +60,11 @@ __all__ = [
 
 Say = Callable[[str], object]
 
-PAIRS = (
-    ("drive_torque_left", "drive_torque_right"),
-    ("rear_stiffness_left", "rear_stiffness_right"),
-)
 LEFT_OVER = 3.0  # a channel's residual rms above this many typical noises is said so
 PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of its scale
 CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
 LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
 GRID_DEAD_TIMES = 26  # dead times in the start grid at most (every sample up to 0.25 s at 100 Hz)
-TRIAL_STEPS = 12  # residual evaluations each of the grid's best rows gets before one is kept
 
 
 @dataclass(frozen=True)
@@ -115,40 +109,6 @@ class Identification:
 
     def estimate(self, name: str) -> Estimate:
         return next(e for e in self.estimates if e.name == name)
-
-
-def _levenberg_marquardt(
-    problem: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_evaluations: int
-) -> tuple[np.ndarray, float, int]:
-    """Minimise the sum of squared residuals within the bounds: Levenberg-Marquardt steps,
-    each clipped to the bounds and kept only if it lowers the cost. Returns (values, cost,
-    residual evaluations)."""
-    p = len(problem.names)
-    jac = problem.jacobian(theta)
-    cost = float(jac.r @ jac.r)
-    lam, used = 1e-3, 1
-    while used < max_evaluations:
-        step, starts = jac.step(lam)
-        trial = theta.copy()
-        trial[:p] += step
-        trial[p:] += starts
-        trial = np.clip(trial, lo, hi)
-        r = problem.residuals(trial[None])[0]
-        used += 1
-        new = float(r @ r)
-        if new < cost:
-            gain = (cost - new) / cost
-            moved = float(np.max(np.abs(trial - theta) / problem.scales()))
-            theta, cost = trial, new
-            if (gain < 1e-12 and lam < 1.0) or moved < 1e-10 or cost < 1e-20 * r.size:
-                break  # a full Gauss-Newton step gains nothing more, or moves nothing
-            lam = max(lam / 3.0, 1e-9)
-            jac = problem.jacobian(theta)
-        else:
-            lam *= 4.0
-            if lam > 1e10:
-                break
-    return theta, cost, used
 
 
 def identify(
@@ -212,11 +172,11 @@ def identify(
             f"identify: start grid of {len(grid)} dead times and lags, the best "
             f"{len(order)} refined ({_clock(began)})"
         )
-        trials = [_levenberg_marquardt(sub, grid[i], lo, hi, TRIAL_STEPS) for i in order]
+        trials = [levenberg_marquardt(sub, grid[i], lo, hi, TRIAL_STEPS) for i in order]
         theta = min(trials, key=lambda f: f[1])[0]
     # 3-4. least squares, then reweighted
     for fit in range(settings.reweight + 1):
-        theta, cost, used = _levenberg_marquardt(sub, theta, lo, hi, settings.max_iterations)
+        theta, cost, used = levenberg_marquardt(sub, theta, lo, hi, settings.max_iterations)
         e = sub.errors(sub.simulate(theta))[0]
         rms = np.sqrt(np.sum(e**2, axis=0) / np.maximum(sub.mask.sum(axis=0), 1))
         say(
@@ -228,7 +188,7 @@ def identify(
     # 5. a left/right pair's mirror (the two sides swapped), refined: a log can pin the two
     # values but not which side has which (the no-slip plant's drive shows its weaker wheel
     # at the adhesion limit, hardly which wheel it is)
-    theta, cost, mirrored = _mirrors(sub, theta, cost, lo, hi, say)
+    theta, cost, mirrored = mirrors(sub, theta, cost, lo, hi, say)
     # 6. intervals
     final_jac = sub.jacobian(theta, central=True)
     profiled = final_jac.profiled()
@@ -301,32 +261,10 @@ def identify(
                 float(clusters[i]),
             )
         )
-    # a pair whose mirror fits the log as well: neither side pinned, each interval both ways
-    dof = max(int(sub.mask.sum()) - theta.size, 1)
-    naive = np.linalg.pinv(profiled.T @ profiled) * max(cost / dof, 1e-300)
-    for (left, right), gap in mirrored.items():
-        i, k = sub.names.index(left), sub.names.index(right)
-        d_robust = cov[i, i] + cov[k, k] - 2 * cov[i, k]
-        d_naive = naive[i, i] + naive[k, k] - 2 * naive[i, k]
-        widening = d_robust / d_naive if d_naive > 0 else math.inf
-        t = float(student.ppf(0.975, max(min(clusters[i], clusters[k]) - 1.0, 1.0)))
-        needed = t * t * max(widening, 1.0) if math.isfinite(widening) else math.inf
-        if gap >= needed:
-            continue
-        j_l, j_r = names.index(left), names.index(right)
-        a, b = estimates[j_l], estimates[j_r]
-        why = (
-            f"left and right swapped fit the log as well (cost gap {gap:.2g}; telling them "
-            f"apart needs {needed:.2g}): the log does not show which side is which"
-        )
-        for j, e in ((j_l, a), (j_r, b)):
-            estimates[j] = replace(
-                e,
-                ci_low=min(a.ci_low, b.ci_low),
-                ci_high=max(a.ci_high, b.ci_high),
-                identifiable=False,
-                reason=why,
-            )
+    # a pair whose sides the log does not tell apart: neither pinned, each interval both ways
+    estimates = unsplit(
+        estimates, names, sub, (theta, cost, profiled), mirrored, cov, clusters, plant_kind
+    )
     # the robot identified: the values the log pins down; the others keep their start (a
     # value the log cannot pin down, e.g. the no-slip plant's torque split, is noise)
     pinned_down = {e.name for e in estimates if e.identifiable}
@@ -385,52 +323,6 @@ def identify(
         plant_kind=plant_kind,
         notes=tuple(notes),
     )
-
-
-def _mirrors(
-    sub: Problem, theta: np.ndarray, cost: float, lo: np.ndarray, hi: np.ndarray, say: Say
-) -> tuple[np.ndarray, float, dict[tuple[str, str], float]]:
-    """Each fitted pair with its two values swapped and refined (:func:`_mirror_fit`): where a
-    mirror fits better it is taken and every pair is tried again from there. Returns the fit,
-    its cost, and per pair whose mirror is a minimum of its own the cost gap to it in units of
-    the residuals' variance."""
-    pairs = [(left, right) for left, right in PAIRS if {left, right} <= set(sub.names)]
-    dof = max(int(sub.mask.sum()) - theta.size, 1)
-    gaps: dict[tuple[str, str], float] = {}
-    for _ in range(len(pairs) + 1):
-        gaps, taken = {}, False
-        for left, right in pairs:
-            i, k = sub.names.index(left), sub.names.index(right)
-            other = _mirror_fit(sub, theta, i, k, lo, hi)
-            if other is None:
-                continue
-            if other[1] < cost:
-                say(f"identify: {left} and {right} swapped fit better: taken")
-                theta, cost, taken = other[0], other[1], True
-                break
-            gaps[(left, right)] = (other[1] - cost) / max(cost / dof, 1e-300)
-        if not taken:
-            break
-    return theta, cost, gaps
-
-
-def _mirror_fit(
-    sub: Problem, theta: np.ndarray, i: int, k: int, lo: np.ndarray, hi: np.ndarray
-) -> tuple[np.ndarray, float] | None:
-    """The fit with parameters ``i`` and ``k`` swapped, refined TRIAL_STEPS and then fully;
-    None where the two are equal or the refinement goes back to the fit's side (the mirror is
-    no minimum of its own)."""
-    split = theta[i] - theta[k]
-    if abs(split) < 1e-6 * PARAMETERS[sub.names[i]].scale:
-        return None
-    trial = theta.copy()
-    trial[i], trial[k] = theta[k], theta[i]
-    trial = np.clip(trial, lo, hi)
-    for steps in (TRIAL_STEPS, sub.settings.max_iterations):
-        trial, trial_cost, _ = _levenberg_marquardt(sub, trial, lo, hi, steps)
-        if (trial[i] - trial[k]) * split >= 0:
-            return None
-    return trial, trial_cost
 
 
 def _start_grid(sub: Problem, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
