@@ -256,6 +256,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                     "shard": str(k),
                     **point.shown,
                     "status": "failed" if who is None else "running",
+                    "holder": who or "",
                     "reason": (
                         f"shard {k} still running in another process ({who})"
                         if who is not None
@@ -266,7 +267,7 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
                 if (
                     name not in metric_names
                     and name not in swept
-                    and name not in ("job", "shard", "status", "reason", "dir")
+                    and name not in ("job", "shard", "status", "reason", "dir", "holder")
                 ):
                     metric_names.append(name)
             row["job_seconds"] = seconds

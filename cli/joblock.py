@@ -34,6 +34,8 @@ except ImportError:  # not POSIX: no locks, jobs run unguarded
 LOCK = ".lock"
 HELD = (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK)  # another process holds it
 WAIT_POLL = 2.0  # [s] between looks at the jobs still held, waiting for them
+GRACE_LOOKS = 3  # after a launcher failed: looks with none held before the wait ends
+TRIES = 5  # attempts at a job's lock, 50 ms apart, before it is taken as held
 
 
 def _describe(fd: int) -> str:
@@ -57,14 +59,18 @@ def holding(job_dir: Path) -> Iterator[str | None]:
         yield None
         return
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            if exc.errno in HELD:
-                yield _describe(fd)
-                return
-            yield None  # a filesystem without locks: unguarded
-            return
+        for attempt in range(TRIES):  # a look by holder() holds it for a moment: try again
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError as exc:
+                if exc.errno not in HELD:
+                    yield None  # a filesystem without locks: unguarded
+                    return
+                if attempt == TRIES - 1:
+                    yield _describe(fd)
+                    return
+                time.sleep(0.05)
         since = time.strftime("%Y-%m-%d %H:%M:%S")
         try:
             os.ftruncate(fd, 0)

@@ -30,7 +30,7 @@ from hydra.core.plugins import Plugins
 from omegaconf import DictConfig
 
 from .errors import UsageError, stopped
-from .joblock import WAIT_POLL, held_jobs
+from .joblock import GRACE_LOOKS, WAIT_POLL, held_jobs
 from .jobs import RESUME_ENV, claim, exit_code, launching, progress_setting, say, watching
 from .runner import composing, hydra_path, override_key, run_hydra
 
@@ -101,10 +101,10 @@ def launch(
             launching(),
             watching(run.settings, "sweep", run.total, run.unit, run.done),
         ):
-            run_hydra(run.task, run.config_name, hydra_args)
-        # a launcher that failed (a worker killed) may leave jobs running: none is left
-        # computing unseen, and the summary counts what they write
-        wait_for_held(run.sweep_dir, run.kind)
+            code = run_hydra(run.task, run.config_name, hydra_args)
+        # a launcher that failed (a task killed) may leave jobs running, or still starting:
+        # none is left computing unseen, and the summary counts what they write
+        wait_for_held(run.sweep_dir, run.kind, GRACE_LOOKS if code else 1)
     except KeyboardInterrupt as exc:
         reason, code = stopped(exc)
         print(
@@ -127,22 +127,30 @@ def launch(
     return exit_code(report(summary, run.sweep_dir))
 
 
-def wait_for_held(sweep_dir: Path, kind: str) -> None:
-    """Wait (a look every few seconds, asleep between) while any job of ``sweep_dir`` runs
-    in another process (:mod:`.joblock`), saying so once."""
-    held = held_jobs(job_dirs(sweep_dir)) if sweep_dir.is_dir() else {}
-    if not held:
-        return
-    first = next(iter(held.values()))
-    say(
-        f"ackermann sweep: {len(held)} {kind if len(held) > 1 else kind[:-1]} still running "
-        f"in {'other processes' if len(held) > 1 else 'another process'} ({first}"
-        f"{', ...' if len(held) > 1 else ''}); waiting for them (Ctrl-C stops waiting: they "
-        f"run on, and `ackermann sweep --resume {sweep_dir}` collects them after)"
-    )
-    while held:
-        time.sleep(WAIT_POLL)
-        held = held_jobs(list(held))
+def wait_for_held(sweep_dir: Path, kind: str, looks: int = 1) -> None:
+    """Wait (a look at every job every few seconds, asleep between) while any job of
+    ``sweep_dir`` runs in another process (:mod:`.joblock`), until ``looks`` looks in a row
+    find none (more than one: after a launcher failed, a job may still be starting); says
+    so once."""
+    said, empty = False, 0
+    while empty < looks and sweep_dir.is_dir():
+        held = held_jobs(job_dirs(sweep_dir))
+        if not held:
+            empty += 1
+        else:
+            empty = 0
+            if not said:
+                n = len(held)
+                say(
+                    f"sweep: {n} {kind if n > 1 else kind[:-1]} still running in "
+                    f"{'other processes' if n > 1 else 'another process'} "
+                    f"({next(iter(held.values()))}{', ...' if n > 1 else ''}); waiting for "
+                    f"{'them' if n > 1 else 'it'} (Ctrl-C stops the wait; jobs on a cluster "
+                    f"run on, and `ackermann sweep --resume {sweep_dir}` collects them after)"
+                )
+                said = True
+        if empty < looks:
+            time.sleep(WAIT_POLL)
 
 
 def unfinished(
@@ -161,10 +169,11 @@ def unfinished(
         more = f"; and {len(failed) - 5} more" if len(failed) > 5 else ""
         parts.append(f"failed: {named}{more}")
     if running:
+        n, holders = len(running), {r["holder"] for r in running}
         parts.append(
-            f"{len(running)} still running in another process ({running[0]['reason']}"
-            f"{', ...' if len(running) > 1 else ''}): `ackermann sweep --resume {sweep_dir}` "
-            "collects them when they end"
+            f"{n} {word if n == 1 else words} still running elsewhere ({running[0]['holder']}"
+            f"{', ...' if len(holders) > 1 else ''}): `ackermann sweep --resume {sweep_dir}` "
+            f"collects {'it' if n == 1 else 'them'} after"
         )
     if never:
         parts.append(

@@ -354,7 +354,9 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         row: dict[str, Any] = {"job": job_number(d), **{k: point.get(k, "") for k in swept}}
         metrics = d / "metrics.csv"
         if (who := holder(d)) is not None:
-            row.update(status="running", reason=f"still running in another process ({who})")
+            row.update(
+                status="running", reason=f"still running in another process ({who})", holder=who
+            )
         elif (d / "FAILED").is_file():
             row.update(status="failed", reason=read_reason(d / "FAILED"))
         elif d in unreadable:

@@ -15,6 +15,7 @@ import pytest
 from conftest import the_sweep_dir
 from typer.testing import CliRunner
 
+from ackermann.cli import multirun
 from ackermann.cli.app import app
 from ackermann.cli.joblock import LOCK, holder, holding
 
@@ -62,7 +63,7 @@ def test_a_held_directory_is_another_processs_until_that_process_dies(tmp_path):
     assert holder(tmp_path) is None  # let go when the job ends
 
 
-def test_a_job_running_elsewhere_is_not_run_again_nor_counted_failed(results):
+def test_a_job_running_elsewhere_is_not_run_again_nor_counted_failed(results, monkeypatch):
     out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
     assert out.exit_code == 0, out.output
     sweep_dir = the_sweep_dir(results)
@@ -74,16 +75,31 @@ def test_a_job_running_elsewhere_is_not_run_again_nor_counted_failed(results):
         assert [r["status"] for r in rows] == ["ok", "running"]
         assert f"pid {proc.pid}" in rows[1]["reason"]
         assert out.exit_code == 1
-        assert "1 of 2 jobs succeeded; 1 still running in another process" in out.output
+        assert (
+            f"1 of 2 jobs succeeded; 1 job still running elsewhere (pid {proc.pid} on a "
+            "test host): `ackermann sweep --resume"
+        ) in out.output
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-    # a resume while it runs skips it, waits for it, and counts what it left (nothing here)
-    proc = _hold(sweep_dir / "1" / LOCK, 2)
+    # a resume while it runs skips it, waits for it, and counts what it left (nothing here:
+    # the holder is killed as soon as the wait has seen it)
+    proc = _hold(sweep_dir / "1" / LOCK, 600)
+    looked = multirun.held_jobs
+
+    def held_then_gone(dirs):
+        found = looked(dirs)
+        if found:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        return found
+
+    monkeypatch.setattr(multirun, "held_jobs", held_then_gone)
+    monkeypatch.setattr(multirun, "WAIT_POLL", 0.05)
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
-    proc.wait()
+    assert proc.poll() is not None
     assert "job 1: running in another process (pid" in out.output
-    assert "1 job still running in another process" in out.output  # and it waited
+    assert "sweep: 1 job still running in another process" in out.output  # and it waited
     assert out.exit_code == 1
     assert "failed: job 1 friction=0.4: did not finish" in out.output
     assert f"`ackermann sweep --resume {sweep_dir}` runs what did not finish again" in out.output
@@ -108,12 +124,48 @@ def test_a_batch_shard_running_elsewhere_gives_its_points_as_running(results):
             == f"shard 0 still running in another process (pid {proc.pid} on a test host)"
         )
         assert out.exit_code == 1
-        assert "1 of 3 points succeeded; 2 still running in another process" in out.output
+        assert (
+            f"1 of 3 points succeeded; 2 points still running elsewhere (pid {proc.pid} on a "
+            "test host): "
+        ) in out.output
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert out.exit_code == 0 and "3 of 3 points succeeded" in out.output, out.output
+
+
+def test_after_a_launcher_fails_the_sweep_waits_for_its_jobs_still_running(results, monkeypatch):
+    """A launcher that fails while a job runs on in another process (a killed task's
+    sibling): the sweep waits for that job and counts what it wrote."""
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4", *FAST])
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    metrics = sweep_dir / "1" / "metrics.csv"
+    written = metrics.read_bytes()
+    metrics.unlink()
+    proc = _hold(sweep_dir / "1" / LOCK, 600)
+    looked = multirun.held_jobs
+
+    def finishes_when_seen(dirs):  # the job ends (its metrics written) once the wait saw it
+        found = looked(dirs)
+        if found:
+            metrics.write_bytes(written)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        return found
+
+    def failing_launcher(*_):
+        print("ackermann: Hydra could not run the job: a launcher's error", file=sys.stderr)
+        return 1
+
+    monkeypatch.setattr(multirun, "held_jobs", finishes_when_seen)
+    monkeypatch.setattr(multirun, "WAIT_POLL", 0.05)
+    monkeypatch.setattr(multirun, "run_hydra", failing_launcher)
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert proc.poll() is not None  # it was seen, waited for
+    assert "sweep: 1 job still running in another process" in out.output
+    assert out.exit_code == 0 and "2 of 2 jobs succeeded" in out.output, out.output
 
 
 @pytest.mark.slow
@@ -126,9 +178,9 @@ def test_a_batch_shard_running_elsewhere_gives_its_points_as_running(results):
     ids=["joblib", "submitit_local"],
 )
 def test_a_worker_killed_mid_sweep_then_resume_computes_each_point_once(tmp_path, launcher):
-    """kill -9 of the process running job 1: the sweep counts all its jobs and names
-    ``--resume``, no job is left running unseen, and the resumed sweep's summary is an
-    uninterrupted sweep's."""
+    """kill -9 of the process running job 0: the sweep counts all its jobs and names
+    ``--resume``, no job is left running, and the resumed sweep's summary is an uninterrupted
+    sweep's."""
     points = ["friction=0.2,0.4", "scenario=turn_test", "sim.duration=150"]
     points += ["output.figures=false"]
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path / "results"))
@@ -141,9 +193,9 @@ def test_a_worker_killed_mid_sweep_then_resume_computes_each_point_once(tmp_path
         text=True,
         env=env,
     )
-    lock, deadline = sweep_dir / "1" / LOCK, time.monotonic() + 240
-    while (who := holder(lock.parent) if lock.is_file() else None) is None:
-        assert time.monotonic() < deadline and proc.poll() is None, "job 1 never ran"
+    lock, deadline = sweep_dir / "0" / LOCK, time.monotonic() + 240
+    while not (who := (holder(lock.parent) if lock.is_file() else None) or "").startswith("pid"):
+        assert time.monotonic() < deadline and proc.poll() is None, "job 0 never ran"
         time.sleep(0.05)
     os.kill(int(who.split()[1]), signal.SIGKILL)  # the job's own process (a worker)
     out, err = proc.communicate(timeout=240)
@@ -156,7 +208,7 @@ def test_a_worker_killed_mid_sweep_then_resume_computes_each_point_once(tmp_path
         for d in sweep_dir.iterdir()
         if (d / "metrics.csv").is_file()
     }
-    assert "1" not in done
+    assert "0" not in done
     resumed = subprocess.run(
         [sys.executable, "-m", "ackermann.cli.app", "sweep", "--resume", str(sweep_dir)],
         capture_output=True,

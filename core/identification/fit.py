@@ -39,6 +39,7 @@ import numpy as np
 
 from ackermann.core.params import AsymmetryParams, GroundParams, ParameterError, RobotParams
 
+from .estimate import Estimate
 from .intervals import cluster_covariance, cluster_sandwich, effective_clusters
 from .log import UNITS, Log
 from .pairs import PAIRS, mirrors, unsplit
@@ -65,24 +66,6 @@ PINNED = 0.5  # identifiable: its 95% interval's half-width is at most this of i
 CORRELATED = 0.95  # |r| from which a poorly pinned parameter is said to trade with another
 LAG_STARTS = (0.005, 0.02, 0.06)  # [s] the steering lags of the start grid
 GRID_DEAD_TIMES = 26  # dead times in the start grid at most (every sample up to 0.25 s at 100 Hz)
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """One parameter's result: its value, 95% interval (NaN where not fitted), standard error,
-    whether the log pins it down, and why not."""
-
-    name: str
-    key: str
-    value: float
-    ci_low: float
-    ci_high: float
-    std_error: float
-    identifiable: bool
-    reason: str
-    start: float
-    unit: str
-    segments: float = math.nan  # the effective number of segments its interval rests on
 
 
 @dataclass(frozen=True)

@@ -16,16 +16,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .estimate import Estimate
 from .problem import Problem
 from .settings import PARAMETERS
 from .solver import TRIAL_STEPS, levenberg_marquardt
-
-if TYPE_CHECKING:
-    from .fit import Estimate
 
 Say = Callable[[str], object]
 
