@@ -134,7 +134,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the draw of the robots")
     parser.add_argument("--out", type=Path, default=None, help="per-parameter rows (CSV)")
     parser.add_argument("--limit-seconds", type=float, default=0.0, help="stop drawing after")
+    parser.add_argument(
+        "--summarize", action="store_true", help="print the tables of the rows --out holds"
+    )
     args = parser.parse_args()
+    if args.summarize:
+        summarize(args.out or Path(f"results/identification_study_{args.plant}.csv"), args.plant)
+        return
     robots = draw(args.robots, args.seed)
     settings = IdentifySettings()
     names = settings.fitted(args.plant)
@@ -203,10 +209,24 @@ def main() -> None:
         w.writerows(rows)
     with args.out.with_name(args.out.stem + "_heldout.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["robot", "rms_error_steady_true", "rms_error_steady_identified"])
-        w.writerows(zip(range(len(robots)), true_rms, fitted_rms, strict=True))
+        w.writerow(
+            ["robot", "rms_error_steady_true", "rms_error_steady_identified", "identify_seconds"]
+        )
+        w.writerows(zip(range(len(robots)), true_rms, fitted_rms, seconds, strict=True))
+    report(rows, names, args.plant, ratio, seconds)
+
+
+def report(
+    rows: list[dict],
+    names: tuple[str, ...],
+    plant: str,
+    ratio: np.ndarray,
+    seconds: list[float],
+) -> None:
+    """The study's tables: per parameter, the drive's total, the held-out ratio, the time."""
+    robots = sorted({int(r["robot"]) for r in rows})
     print(
-        f"\n{len(robots)} robots, {args.plant} plant, 60 s of scenario=identification with "
+        f"\n{len(robots)} robots, {plant} plant, 60 s of scenario=identification with "
         "sensors=typical each\n"
     )
     print(
@@ -238,6 +258,28 @@ def main() -> None:
             f"{np.mean(cover):.0%} | {np.mean(pinned):.0%} |"
         )
     print(f"\nall parameters: 95% intervals cover the truth for {covered_all / counted:.0%}")
+    shares = ("drive_torque_left", "drive_torque_right")
+    if all(n in names for n in shares):  # the mean: what the no-slip plant's file takes
+        mean = {
+            key: np.array(
+                [
+                    np.mean(
+                        [
+                            float(r[key])
+                            for r in rows
+                            if int(r["robot"]) == i and r["parameter"] in shares
+                        ]
+                    )
+                    for i in robots
+                ]
+            )
+            for key in ("truth", "value")
+        }
+        err = np.abs(mean["value"] / mean["truth"] - 1.0)
+        print(
+            f"the drive's total (the torque shares' mean): error median {np.median(err):.2%}, "
+            f"90th pct {np.quantile(err, 0.9):.2%}, largest {err.max():.2%}"
+        )
     ok = np.isfinite(ratio)
     dev = np.abs(ratio[ok] - 1.0)
     print(
@@ -245,10 +287,31 @@ def main() -> None:
         f"{np.median(ratio[ok]):.3f}, within 10% for {np.mean(dev <= 0.10):.0%} of "
         f"{ok.sum()} robots (largest deviation {dev.max():.1%})"
     )
-    print(
-        f"identify on a 60-s log: median {np.median(seconds):.1f} s, largest "
-        f"{np.max(seconds):.1f} s (2 threads)"
+    if seconds:
+        print(
+            f"identify on a 60-s log: median {np.median(seconds):.1f} s, largest "
+            f"{np.max(seconds):.1f} s (2 threads)"
+        )
+
+
+def summarize(out: Path, plant: str) -> None:
+    """:func:`report` from the rows an earlier run wrote (``out`` and its ``_heldout.csv``)."""
+    import csv  # noqa: PLC0415
+
+    with out.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for key in ("truth", "value", "ci_low", "ci_high"):
+            r[key] = float(r[key])
+        r["identifiable"] = r["identifiable"] == "True"
+    with out.with_name(out.stem + "_heldout.csv").open(newline="") as f:
+        held = list(csv.DictReader(f))
+    ratio = np.array(
+        [float(h["rms_error_steady_identified"]) / float(h["rms_error_steady_true"]) for h in held]
     )
+    seconds = [float(h["identify_seconds"]) for h in held if h.get("identify_seconds")]
+    names = tuple(dict.fromkeys(r["parameter"] for r in rows))
+    report(rows, names, plant, ratio, seconds)
 
 
 if __name__ == "__main__":
