@@ -477,7 +477,16 @@ def excitation_figure(result: Any, ids: dict[str, Any]) -> Any:
     )
     axes[1].set_ylabel("u1 [rad/s]")
     ax2 = axes[1].twinx()
-    ax2.step(t[:-1], run.commands[:, 0, 1], where="post", color="0.3", lw=0.9, label="u2")
+    dither = result.excitation.drive_dither_volts
+    ax2.step(
+        t[:-1],
+        run.commands[:, 0, 1],
+        where="post",
+        color="0.3",
+        lw=0.5,
+        alpha=0.8,
+        label=f"u2 (±{dither:g} V dither)" if dither > 0 else "u2",
+    )
     ax2.set_ylabel("u2 [V]")
     ax2.grid(False)
     lines = axes[1].get_lines() + ax2.get_lines()
@@ -488,7 +497,7 @@ def excitation_figure(result: Any, ids: dict[str, Any]) -> Any:
     axes[2].legend(loc="lower right")
     fig.suptitle(
         f"Identification excitation ({ids.get('plant', '?')} plant, asymmetry="
-        f"{ids.get('asymmetry', '?')}, {ground_words(ids)})",
+        f"{ids.get('asymmetry', '?')})\n{ground_words(ids)}",
         fontsize=9,
     )
     return fig
