@@ -71,6 +71,14 @@ def _log(result, exact=False, drop=("v_y",)) -> Log:
     return Log("test", run.t, commands, measured, ((0, len(run.t)),), 0.01)
 
 
+def _rolled_log(name: str, plant: Plant, states: np.ndarray, commands: np.ndarray) -> Log:
+    """The exact log of a rollout of ``plant`` (every state measured, 100 Hz)."""
+    n = commands.shape[0]
+    measured = {s: states[:, 0, i] for i, s in enumerate(plant.state_names)}
+    held = np.vstack([commands[:, 0], [[np.nan, np.nan]]])
+    return Log(name, 0.01 * np.arange(n + 1), held, measured, ((0, n + 1),), 0.01)
+
+
 def _csv(path: Path, rows: dict) -> Path:
     pd.DataFrame(rows).to_csv(path, index=False)
     return path
@@ -315,15 +323,7 @@ def test_a_pair_whose_sides_swapped_fit_as_well_pins_neither_and_takes_the_mean(
     u2 = u2 + np.where((np.arange(n) // 10) % 2 == 0, 0.3, -0.3)  # and a dither under it
     commands = np.column_stack([np.zeros(n), u2])[:, None, :]
     states = plant.rollout(plant.initial_state(1, v_x=0.3), commands)
-    measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
-    log = Log(
-        "straight",
-        0.01 * np.arange(n + 1),
-        np.vstack([commands[:, 0], [[np.nan, np.nan]]]),
-        measured,
-        ((0, n + 1),),
-        0.01,
-    )
+    log = _rolled_log("straight", plant, states, commands)
     settings = IdentifySettings(fit=("drive_torque_left", "drive_torque_right"))
     # (from a start that is not symmetric itself: from equal sides the fit keeps them equal)
     start = AsymmetryParams(drive_torque_left=1.02, drive_torque_right=0.98)
@@ -346,15 +346,7 @@ def test_a_log_that_never_steers_left_cannot_pin_the_left_branch():
     commands = np.column_stack([u1, np.full(n, 6.0)])[:, None, :]
     states = plant.rollout(plant.initial_state(1, v_x=0.7), commands)
     assert np.abs(states[:, 0, 4]).max() < 0.9 * ROBOT.max_steer  # off the stop
-    measured = {name: states[:, 0, i] for i, name in enumerate(plant.state_names)}
-    log = Log(
-        "right only",
-        0.01 * np.arange(n + 1),
-        np.vstack([commands[:, 0], [[np.nan, np.nan]]]),
-        measured,
-        ((0, n + 1),),
-        0.01,
-    )
+    log = _rolled_log("right only", plant, states, commands)
     fit = identify(log, ROBOT, AsymmetryParams(), GROUND, "kinematic")
     left = fit.estimate("steer_gain_left")
     assert not left.identifiable and "never steers left" in left.reason
