@@ -316,6 +316,20 @@ def _read_metrics(path: Path) -> tuple[dict[str, str] | None, str]:
     return dict(zip(rows[0], rows[1], strict=True)), ""
 
 
+def _planned(sweep_dir: Path) -> list[list[str]]:
+    """The points of the sweep recorded in ``sweep_dir`` (its ``multirun.yaml``), in job
+    order; [] where there is no readable record (then only the job directories count)."""
+    try:
+        hydra_node = yaml.safe_load((sweep_dir / "multirun.yaml").read_text())["hydra"]
+        recorded = [str(o) for o in hydra_node["overrides"]["task"]]
+        config_name = str(hydra_node["job"]["config_name"])
+        return expand(recorded, config_name)[0]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, UsageError):
+        return []
+    except Exception:  # noqa: BLE001 (a record Hydra cannot expand: the directories count)
+        return []
+
+
 def aggregate(sweep_dir: Path) -> dict[str, Any]:
     """Rebuild ``summary.csv`` and the figures from the job directories of a sweep."""
     sweep_dir = Path(sweep_dir)
@@ -342,8 +356,11 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         if not (isinstance(loaded, list) and all(isinstance(o, str) for o in loaded)):
             loaded, unreadable[d] = [], "garbled .hydra/overrides.yaml (not a list of overrides)"
         overrides[d] = loaded
+    # the points the sweep planned that never started (no directory: a launcher that failed)
+    numbers = {job_number(d) for d in jobs}
+    never = {i: p for i, p in enumerate(_planned(sweep_dir)) if i not in numbers}
     values: dict[str, set] = {}
-    for ov in overrides.values():
+    for ov in [*overrides.values(), *never.values()]:
         for item in ov:
             key, _, value = item.partition("=")
             values.setdefault(key.lstrip("+~"), set()).add(value)
@@ -378,6 +395,13 @@ def aggregate(sweep_dir: Path) -> dict[str, Any]:
         row["job_seconds"] = timing.read_text().strip() if timing.is_file() else ""
         row["point"] = " ".join(f"{k}={point.get(k, '')}" for k in swept)
         rows.append(row)
+    for i, planned in never.items():
+        point = dict(item.lstrip("+~").split("=", 1) for item in planned if "=" in item)
+        row = {"job": i, **{k: point.get(k, "") for k in swept}}
+        row.update(status="failed", reason="never started (the launcher stopped before it)")
+        row.update(dir="", job_seconds="", point=" ".join(f"{k}={point.get(k, '')}" for k in swept))
+        rows.append(row)
+    rows.sort(key=lambda r: int(r["job"]))
     columns = late_last(["job", *swept, *metric_names, "status", "reason", "dir", "job_seconds"])
     table = {c: [str(r.get(c, "")) for r in rows] for c in columns}
     try:

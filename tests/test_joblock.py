@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -166,6 +167,27 @@ def test_after_a_launcher_fails_the_sweep_waits_for_its_jobs_still_running(resul
     assert proc.poll() is not None  # it was seen, waited for
     assert "sweep: 1 job still running in another process" in out.output
     assert out.exit_code == 0 and "2 of 2 jobs succeeded" in out.output, out.output
+
+
+def test_a_job_that_never_started_is_in_the_summary_and_resume_runs_it(results):
+    """A launcher that stopped before a job began leaves no directory for it: the summary
+    (rebuilt by --aggregate too) has its row all the same, from the sweep's record."""
+    out = runner.invoke(app, ["sweep", "friction=0.2,0.4,0.6", *FAST])
+    assert out.exit_code == 0, out.output
+    sweep_dir = the_sweep_dir(results)
+    shutil.rmtree(sweep_dir / "2")
+    out = runner.invoke(app, ["sweep", "--aggregate", str(sweep_dir)])
+    rows = _summary(sweep_dir)
+    assert [(r["job"], r["friction"], r["status"]) for r in rows] == [
+        ("0", "0.2", "ok"),
+        ("1", "0.4", "ok"),
+        ("2", "0.6", "failed"),
+    ]
+    assert rows[2]["reason"] == "never started (the launcher stopped before it)"
+    assert out.exit_code == 1
+    assert "2 of 3 jobs succeeded; failed: job 2 friction=0.6: never started" in out.output
+    out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
+    assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output, out.output
 
 
 @pytest.mark.slow

@@ -332,8 +332,12 @@ def test_a_closed_output_pipe_stops_the_sweep_and_keeps_its_finished_jobs(result
     sweep_dir = the_sweep_dir(results)
     rows = _summary(sweep_dir)
     assert rows[0]["status"] == "ok"  # the job that saw the pipe closed had finished
+    assert len(rows) == 3  # every job planned, those never started too
     assert all(
-        r["status"] == "ok" or r["reason"] == "did not finish (no metrics.csv)" for r in rows
+        r["status"] == "ok"
+        or r["reason"]
+        in ("did not finish (no metrics.csv)", "never started (the launcher stopped before it)")
+        for r in rows
     )
     out = runner.invoke(app, ["sweep", "--resume", str(sweep_dir)])
     assert out.exit_code == 0 and "3 of 3 jobs succeeded" in out.output
