@@ -203,7 +203,7 @@ def test_a_worker_killed_mid_sweep_then_resume_computes_each_point_once(tmp_path
     """kill -9 of the process running job 0: the sweep counts all its jobs and names
     ``--resume``, no job is left running, and the resumed sweep's summary is an uninterrupted
     sweep's."""
-    points = ["friction=0.2,0.4", "scenario=turn_test", "sim.duration=150"]
+    points = ["friction=0.2,0.4", "scenario=turn_test", "sim.duration=600"]
     points += ["output.figures=false"]
     env = dict(os.environ, ACKERMANN_RESULTS=str(tmp_path / "results"))
     sweep_dir = tmp_path / "sweep"
