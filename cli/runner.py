@@ -118,12 +118,11 @@ def compose(config_name: str, overrides: list[str]) -> DictConfig:
 
 
 # config options that come with a package of their own, and how to get it
-OPTIONAL_PLUGINS = {
-    "hydra/launcher": {
-        "ray": "install Ray's launcher in an environment of its own: pip install -e '.[ray]' in "
-        "a clone (it pins cloudpickle<3, which the joblib launcher's joblib cannot use)",
-    }
-}
+RAY_NEEDS = (
+    "install Ray's launcher in an environment of its own: pip install -e '.[ray]' in a clone "
+    "(it pins cloudpickle<3, which the joblib launcher's joblib cannot use)"
+)
+OPTIONAL_PLUGINS = {"hydra/launcher": {"ray": RAY_NEEDS, "ray_cluster": RAY_NEEDS}}
 
 
 MAX_CONFIG_FILE = 1_000_000  # [bytes] a user's config file (a map: ~100 bytes an obstacle)
@@ -293,6 +292,24 @@ def describe_composition_error(
     return _first_line(exc)
 
 
+# a launcher's error that a setting of ours answers: (what its message says, the setting)
+LAUNCHER_HINTS = (
+    (
+        "object_store_memory must not be provided",
+        "to join a running Ray cluster use hydra/launcher=ray_cluster (or add "
+        "+hydra.launcher.ray.init.object_store_memory=null)",
+    ),
+)
+
+
+def launcher_hint(message: str) -> str:
+    """`` (what to do)`` for a launcher's error that one of our settings answers, else ""."""
+    for said, hint in LAUNCHER_HINTS:
+        if said in message:
+            return f" ({hint})"
+    return ""
+
+
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.split("\n")[0] if text else type(exc).__name__
@@ -398,7 +415,8 @@ def run_hydra(task: Callable[[Any], Any], config_name: str, args: list[str]) -> 
         if full_error == "1":  # asked for: the whole trace
             raise
         print(
-            f"ackermann: Hydra could not run the job: {type(exc).__name__}: {_first_line(exc)}",
+            f"ackermann: Hydra could not run the job: {type(exc).__name__}: {_first_line(exc)}"
+            + launcher_hint(str(exc)),
             file=sys.stderr,
         )
         return 1

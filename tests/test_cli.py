@@ -483,6 +483,10 @@ def test_a_claim_is_exclusive_under_concurrency(tmp_path):
         ),
         (["hydra/launcher=ray"], "hydra/launcher=ray: not installed here (install Ray's launcher"),
         (
+            ["hydra/launcher=ray_cluster"],
+            "hydra/launcher=ray_cluster: not installed here (install Ray's launcher",
+        ),
+        (
             ["planner.max_speed=1e6"],
             "planner.max_speed must be <= the robot's top speed at "
             "robot.max_drive_voltage (1.427 m/s); got 1e+06",
@@ -954,3 +958,11 @@ def test_animating_a_run_without_its_timeseries_says_why(tmp_path, monkeypatch):
     out = runner.invoke(app, ["animate", str(run_dir)])
     assert out.exit_code == 2 and len(out.output.strip().splitlines()) == 1
     assert "the run was made with output.timeseries=false" in out.output
+
+
+def test_a_launchers_error_that_a_preset_answers_says_which():
+    from ackermann.cli.runner import launcher_hint
+
+    said = "When connecting to an existing cluster, object_store_memory must not be provided."
+    assert "use hydra/launcher=ray_cluster" in launcher_hint(said)
+    assert launcher_hint("some other launcher error") == ""
