@@ -222,7 +222,7 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
         return 0
     print(
         f"ackermann sweep: {len(rows) - len(failed) - len(running)} of {len(rows)} points "
-        "succeeded" + unfinished(failed, running, 0, "point", "points", sweep_dir),
+        "succeeded" + unfinished(failed, running, "point", "points", sweep_dir),
         file=sys.stderr,
     )
     return 1

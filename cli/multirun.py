@@ -122,8 +122,6 @@ def launch(
     except UsageError as exc:  # e.g. every job failed before writing its directory
         print(f"ackermann sweep: {exc}", file=sys.stderr)
         return exit_code(1)
-    if run.kind == "jobs":  # a job never started has no directory: count it all the same
-        summary["planned"] = run.jobs
     return exit_code(report(summary, run.sweep_dir))
 
 
@@ -156,13 +154,13 @@ def wait_for_held(sweep_dir: Path, kind: str, looks: int = 1) -> None:
 def unfinished(
     failed: list[dict[str, Any]],
     running: list[dict[str, Any]],
-    never: int,
     word: str,
     words: str,
     sweep_dir: Path,
 ) -> str:
     """The rest of a summary line whose sweep is not complete: the failed ``word``s (five
-    named), those still running elsewhere, those never started, and what to do."""
+    named; a job that never started is one, with that reason), those still running
+    elsewhere, and what to do."""
     parts = []
     if failed:
         named = "; ".join(f"{word} {r['job']} {r['point']}: {r['reason']}" for r in failed[:5])
@@ -175,11 +173,7 @@ def unfinished(
             f"{', ...' if len(holders) > 1 else ''}): `ackermann sweep --resume {sweep_dir}` "
             f"collects {'it' if n == 1 else 'them'} after"
         )
-    if never:
-        parts.append(
-            f"{never} {word if never == 1 else words} never started (the launcher stopped)"
-        )
-    if failed or never:
+    if failed:
         parts.append(f"`ackermann sweep --resume {sweep_dir}` runs what did not finish again")
     return "".join(f"; {p}" for p in parts)
 

@@ -273,7 +273,6 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
     failed = [r for r in rows if r["status"] not in ("ok", "running")]
     running = [r for r in rows if r["status"] == "running"]
     ok = len(rows) - len(failed) - len(running)
-    planned = max(int(summary.get("planned") or 0), len(rows))
     say(f"summary: {sweep_dir / 'summary.csv'}")
     scored = [
         r
@@ -290,12 +289,12 @@ def report(summary: dict[str, Any], sweep_dir: Path) -> int:
             f"(final validation loss {as_number(best['validation_loss']):.4g}, test R^2 "
             f"{as_number(best.get('r2_mean')) or float('nan'):.3f}): {best['dir']}"
         )
-    if not failed and not running and planned == len(rows):
+    if not failed and not running:
         say(f"{ok} of {len(rows)} jobs succeeded{outcomes_said(rows)}")
         return 0
     print(
-        f"ackermann sweep: {ok} of {planned} jobs succeeded"
-        + unfinished(failed, running, planned - len(rows), "job", "jobs", sweep_dir),
+        f"ackermann sweep: {ok} of {len(rows)} jobs succeeded"
+        + unfinished(failed, running, "job", "jobs", sweep_dir),
         file=sys.stderr,
     )
     return 1

@@ -52,21 +52,27 @@ def mirrors(
     sub: Problem, theta: np.ndarray, cost: float, lo: np.ndarray, hi: np.ndarray, say: Say
 ) -> tuple[np.ndarray, float, dict[tuple[str, str], float]]:
     """Each fitted pair with its two values swapped and refined (:func:`mirror_fit`): where a
-    mirror fits better it is taken and every pair is tried again from there. Returns the fit,
-    its cost, and per pair whose mirror is a minimum of its own the cost gap to it in units of
-    the residuals' variance."""
+    mirror fits better it is taken and the other pairs are tried again from there (the taken
+    pair's mirror is then the fit it left, its cost known). Returns the fit, its cost, and per
+    pair whose mirror is a minimum of its own the cost gap to it in units of the residuals'
+    variance."""
     pairs = [(left, right) for left, right in PAIRS if {left, right} <= set(sub.names)]
     dof = max(int(sub.mask.sum()) - theta.size, 1)
     gaps: dict[tuple[str, str], float] = {}
+    known: dict[tuple[str, str], float] = {}  # the taken pair: the cost of the fit it left
     for _ in range(len(pairs) + 1):
         gaps, taken = {}, False
         for left, right in pairs:
+            if (left, right) in known:
+                gaps[(left, right)] = (known[(left, right)] - cost) / max(cost / dof, 1e-300)
+                continue
             i, k = sub.names.index(left), sub.names.index(right)
             other = mirror_fit(sub, theta, i, k, lo, hi)
             if other is None:
                 continue
             if other[1] < cost:
                 say(f"identify: {left} and {right} swapped fit better: taken")
+                known = {(left, right): cost}
                 theta, cost, taken = other[0], other[1], True
                 break
             gaps[(left, right)] = (other[1] - cost) / max(cost / dof, 1e-300)
